@@ -1,0 +1,1 @@
+"""c5xd: the printer-side daemon (HTTP API, job queue, printer link, calibration, storage)."""

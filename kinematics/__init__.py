@@ -1,0 +1,1 @@
+"""Machine kinematics: part-frame tool-paths in, machine moves and G-code out."""
