@@ -1,0 +1,64 @@
+"""`c5x slice`: slice a surface region into a conformal tool-path (and G-code, with kinematics)."""
+from __future__ import annotations
+
+import json
+import sys
+
+NAME = "slice"
+HELP = "slice a bounded surface region into a conformal layer"
+
+
+def add_arguments(p) -> None:
+    p.add_argument("mesh", help="the part's mesh (STL, OBJ, PLY, 3MF), mm")
+    p.add_argument("--boundary", required=True, help="boundary file (JSON: outer loop, then holes)")
+    p.add_argument("--machine", help="machine config (YAML); needed for --gcode")
+    p.add_argument("--pattern", choices=["contour", "zigzag"])
+    p.add_argument("--angle", type=float, help="zig-zag direction, degrees")
+    p.add_argument("--perimeters", type=int, help="zig-zag: perimeter loops before the scan-lines")
+    p.add_argument("--width", type=float, help="bead width w, mm (default 0.5)")
+    p.add_argument("--layer-height", type=float, help="layer height, mm (default 0.2)")
+    p.add_argument("--speed", type=float, help="tip speed, mm/s (default 20)")
+    p.add_argument("--strategy", help="projection (the thesis's method) or another strategy")
+    p.add_argument("--no-compensation", action="store_true", help="turn off width compensation")
+    p.add_argument("--max-segment", type=float, help="longest tool-path segment, mm (default 0.2)")
+    p.add_argument("--toolpath", help="write the tool-path file (JSON) here")
+    p.add_argument("--gcode", help="write G-code here (needs --machine)")
+
+
+def settings_from_args(args) -> dict:
+    keys = ("pattern", "angle", "perimeters", "width", "layer_height", "speed", "strategy", "max_segment")
+    out = {k: getattr(args, k) for k in keys if getattr(args, k) is not None}
+    if args.no_compensation:
+        out["compensation"] = False
+    return out
+
+
+def run(args) -> int:
+    from slicing import SliceSettings, slice_files
+
+    if args.gcode and not args.machine:
+        raise ValueError("--gcode needs --machine MACHINE.yaml")
+    settings = SliceSettings.parse(settings_from_args(args))
+    tp = slice_files(args.mesh, args.boundary, settings)
+    if args.toolpath:
+        tp.write(args.toolpath)
+    if args.gcode:
+        write_gcode(args, tp)
+    r = tp.report
+    summary = {k: r[k] for k in ("strategy", "pattern", "paths", "points", "coverage", "double_coverage")}
+    summary["spacing_median_mm"] = r["spacing_mm"].get("median")
+    summary["width_range_mm"] = [r["widths_mm"].get("min"), r["widths_mm"].get("max")]
+    json.dump(summary, sys.stdout)
+    sys.stdout.write("\n")
+    return 0
+
+
+def write_gcode(args, tp) -> None:
+    from kinematics import load_machine
+    from kinematics.gcode import toolpath_to_gcode
+    from slicing import load_mesh
+
+    machine = load_machine(args.machine)
+    result = toolpath_to_gcode(tp.to_dict(), machine, job_name=args.mesh, mesh=load_mesh(args.mesh))
+    with open(args.gcode, "w") as f:
+        f.write(result.text)

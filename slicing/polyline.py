@@ -1,0 +1,73 @@
+"""Polylines as arrays: lengths, densifying, and nearest points on many segments at once."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def segment_lengths(points: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(np.diff(points, axis=0), axis=1)
+
+
+def densify(points: np.ndarray, max_len: float) -> np.ndarray:
+    """Insert points so no segment is longer than max_len (the original points are kept)."""
+    if len(points) < 2:
+        return points
+    seg = segment_lengths(points)
+    n = np.maximum(1, np.ceil(seg / max_len).astype(int))
+    t = _fractions(n)
+    start = np.repeat(np.arange(len(seg)), n)
+    out = points[start] + t[:, None] * (points[start + 1] - points[start])
+    return np.vstack([out, points[-1:]])
+
+
+def _fractions(n: np.ndarray) -> np.ndarray:
+    total = int(n.sum())
+    first = np.repeat(np.cumsum(n) - n, n)
+    return (np.arange(total) - first) / np.repeat(n, n)
+
+
+class SegmentSet:
+    """Many polylines' segments, for nearest-point queries with per-vertex values (widths)."""
+
+    def __init__(self, polylines: list[np.ndarray], values: list[np.ndarray] | None = None,
+                 labels: list[int] | None = None):
+        a, b, va, vb, lab = [], [], [], [], []
+        for i, p in enumerate(polylines):
+            if len(p) < 2:
+                continue
+            a.append(p[:-1])
+            b.append(p[1:])
+            v = values[i] if values is not None else np.zeros(len(p))
+            va.append(v[:-1])
+            vb.append(v[1:])
+            lab.append(np.full(len(p) - 1, i if labels is None else labels[i]))
+        self.empty = not a
+        if self.empty:
+            return
+        self.a, self.b = np.vstack(a), np.vstack(b)
+        self.va, self.vb = np.concatenate(va), np.concatenate(vb)
+        self.label = np.concatenate(lab)
+        self.tree = cKDTree(0.5 * (self.a + self.b))
+        self.half_len = 0.5 * np.linalg.norm(self.b - self.a, axis=1).max()
+
+    def candidates(self, query: np.ndarray, k: int = 8):
+        """Distances, parameters and values on the k segments nearest (by midpoint) to each query."""
+        k = min(k, len(self.a))
+        _, idx = self.tree.query(query, k=k)
+        idx = idx.reshape(len(query), k)
+        a, b = self.a[idx], self.b[idx]
+        d = b - a
+        t = np.einsum("qkj,qkj->qk", query[:, None, :] - a, d) / np.maximum(np.einsum("qkj,qkj->qk", d, d), 1e-300)
+        t = np.clip(t, 0.0, 1.0)
+        foot = a + t[..., None] * d
+        dist = np.linalg.norm(query[:, None, :] - foot, axis=2)
+        value = self.va[idx] + t * (self.vb[idx] - self.va[idx])
+        return dist, value, self.label[idx], idx
+
+    def nearest(self, query: np.ndarray, k: int = 8):
+        """Distance to the nearest segment and the value interpolated there."""
+        dist, value, _, _ = self.candidates(query, k)
+        j = dist.argmin(axis=1)
+        r = np.arange(len(query))
+        return dist[r, j], value[r, j]

@@ -1,0 +1,61 @@
+"""Slicing settings: the options of `c5x slice`, validated once, with messages naming the option."""
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .errors import SliceInputError
+
+STRATEGIES = ("projection",)
+
+
+class SliceSettings(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    pattern: Literal["contour", "zigzag"] = "contour"
+    angle: float = Field(0.0, description="zig-zag scan-line direction in the projection plane, degrees")
+    width: float = Field(0.5, gt=0.05, le=5.0, description="nominal bead width w, mm")
+    layer_height: float = Field(0.2, gt=0.01, le=2.0, description="bead height h, mm")
+    speed: float = Field(20.0, gt=0.0, le=1000.0, description="tip speed relative to the part, mm/s")
+    strategy: Literal["projection"] = "projection"
+    compensation: bool = True
+    perimeters: int = Field(1, ge=0, le=100, description="zig-zag: perimeter loops before the scan-lines")
+    min_width_factor: float = Field(0.75, gt=0.0, le=1.0)
+    max_width_factor: float = Field(1.5, ge=1.0, le=4.0)
+    max_segment: float = Field(0.2, gt=0.005, le=10.0, description="longest segment between tool-path points, mm")
+    snap_tolerance: float = Field(0.5, gt=0.0, le=50.0, description="how far a boundary point may be from the surface, mm")
+    coverage_samples: int = Field(100_000, ge=1000, le=5_000_000)
+
+    @model_validator(mode="after")
+    def _check(self) -> "SliceSettings":
+        if not math.isfinite(self.angle):
+            raise ValueError("angle must be a finite number of degrees")
+        if self.layer_height >= self.width:
+            raise ValueError(f"layer_height ({self.layer_height} mm) must be smaller than width ({self.width} mm)")
+        return self
+
+    @classmethod
+    def parse(cls, data: dict | None = None, **overrides) -> "SliceSettings":
+        """Build settings from user data, turning pydantic's report into one SliceInputError line."""
+        merged = {**(data or {}), **{k: v for k, v in overrides.items() if v is not None}}
+        try:
+            return cls(**merged)
+        except ValidationError as exc:
+            raise SliceInputError(describe_validation_error(exc)) from None
+        except TypeError as exc:
+            raise SliceInputError(f"settings: {exc}") from None
+
+
+def describe_validation_error(exc: ValidationError) -> str:
+    parts = []
+    for err in exc.errors():
+        where = ".".join(str(p) for p in err.get("loc", ())) or "settings"
+        msg = err.get("msg", "invalid")
+        if err.get("type") == "extra_forbidden":
+            msg = "unknown option"
+        got = err.get("input")
+        got_s = f" (got {got!r})" if where != "settings" and not isinstance(got, dict) else ""
+        parts.append(f"setting '{where}': {msg}{got_s}")
+    return "; ".join(parts)

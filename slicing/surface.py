@@ -1,0 +1,128 @@
+"""The part's surface: ray casting, closest points and smooth normals over one mesh.
+
+Expensive derived data (the embree scene, per-corner normals) is built once and cached on the
+object, trimesh-style. All queries take and return arrays.
+"""
+from __future__ import annotations
+
+from functools import cached_property
+
+import numpy as np
+import trimesh
+
+CREASE_DEG = 50.0  # faces meeting at a sharper edge do not share a smooth normal
+
+
+class Surface:
+    def __init__(self, mesh: trimesh.Trimesh, crease_deg: float = CREASE_DEG):
+        self.mesh = mesh
+        self.crease_cos = float(np.cos(np.radians(crease_deg)))
+
+    @cached_property
+    def triangles(self) -> np.ndarray:
+        return np.asarray(self.mesh.triangles, dtype=np.float64)
+
+    @cached_property
+    def face_normals(self) -> np.ndarray:
+        return np.asarray(self.mesh.face_normals, dtype=np.float64)
+
+    @cached_property
+    def scene(self):
+        """The embree scene; None when embree is unavailable (then trimesh's caster is used)."""
+        try:
+            from embreex import rtcore_scene
+            from embreex.mesh_construction import TriangleMesh
+        except ImportError:  # pragma: no cover - embreex is a declared dependency
+            return None
+        scene = rtcore_scene.EmbreeScene()
+        TriangleMesh(scene=scene, vertices=self.mesh.vertices.astype(np.float32),
+                     indices=self.mesh.faces.astype(np.int32))
+        return scene
+
+    @cached_property
+    def corner_normals(self) -> np.ndarray:
+        """(F, 3, 3): a smooth normal per face corner: the angle-weighted mean of the normals of
+        the faces around the corner's vertex, leaving out faces that meet this one across a
+        crease (so a cylinder's rim keeps a sharp edge while the dome stays smooth)."""
+        mesh = self.mesh
+        faces = mesh.faces
+        n_corner = faces.size
+        weighted = (self.face_normals[:, None, :] * mesh.face_angles[:, :, None]).reshape(-1, 3)
+        corner_vertex = faces.ravel()
+        vn = np.stack([np.bincount(corner_vertex, weights=weighted[:, k], minlength=len(mesh.vertices))
+                       for k in range(3)], axis=1)
+        acc = vn[corner_vertex]
+        sharp = mesh.face_adjacency_angles > np.arccos(self.crease_cos)
+        if sharp.any():
+            sharp_vertex = np.zeros(len(mesh.vertices), dtype=bool)
+            sharp_vertex[mesh.face_adjacency_edges[sharp].ravel()] = True
+            acc[sharp_vertex[corner_vertex]] = self._crease_corner_sums(sharp_vertex, weighted)
+        acc /= np.linalg.norm(acc, axis=1, keepdims=True).clip(1e-300)
+        return acc.reshape(-1, 3, 3)
+
+    def _crease_corner_sums(self, sharp_vertex: np.ndarray, weighted: np.ndarray) -> np.ndarray:
+        """Normal sums for the corners at crease vertices, over same-side faces only."""
+        faces = self.mesh.faces
+        corner_vertex = faces.ravel()
+        corners = np.flatnonzero(sharp_vertex[corner_vertex])
+        cv = corner_vertex[corners]
+        order = np.argsort(cv, kind="stable")
+        sorted_v = cv[order]
+        uniq, starts, counts = np.unique(sorted_v, return_index=True, return_counts=True)
+        group = np.searchsorted(uniq, cv)
+        deg = counts[group]
+        pair_self = np.repeat(np.arange(len(corners)), deg)
+        offs = np.arange(len(pair_self)) - np.repeat(np.cumsum(deg) - deg, deg)
+        pair_other = order[starts[group[pair_self]] + offs]
+        fn = self.face_normals
+        f_self, f_other = corners[pair_self] // 3, corners[pair_other] // 3
+        keep = np.einsum("ij,ij->i", fn[f_self], fn[f_other]) >= self.crease_cos
+        src = weighted[corners[pair_other[keep]]]
+        dst = pair_self[keep]
+        return np.stack([np.bincount(dst, weights=src[:, k], minlength=len(corners)) for k in range(3)], axis=1)
+
+    def normals_at(self, faces: np.ndarray, bary: np.ndarray) -> np.ndarray:
+        """Interpolated unit normals at points given by face index and barycentric coordinates."""
+        n = np.einsum("ij,ijk->ik", bary, self.corner_normals[faces])
+        return n / np.linalg.norm(n, axis=1, keepdims=True).clip(1e-300)
+
+    def points_at(self, faces: np.ndarray, bary: np.ndarray) -> np.ndarray:
+        return np.einsum("ij,ijk->ik", bary, self.triangles[faces])
+
+    def cast(self, origins: np.ndarray, direction: np.ndarray):
+        """First hits of rays from `origins` along one or many directions.
+
+        Returns (hit mask, points, face index, barycentric); rows without a hit hold NaN / -1.
+        Hit points are rebuilt from barycentric coordinates in float64, so embree's float32
+        precision affects only which point is hit, not where it is reported.
+        """
+        origins = np.asarray(origins, dtype=np.float64)
+        dirs = np.broadcast_to(np.asarray(direction, dtype=np.float64), origins.shape)
+        n = len(origins)
+        if self.scene is not None and n:
+            res = self.scene.run(origins.astype(np.float32), np.ascontiguousarray(dirs, dtype=np.float32),
+                                 output=1)
+            face = np.asarray(res["primID"], dtype=np.int64)
+            hit = (face >= 0) & (res["geomID"] >= 0)
+            u, v = np.asarray(res["u"], dtype=np.float64), np.asarray(res["v"], dtype=np.float64)
+            bary = np.stack([1.0 - u - v, u, v], axis=1)
+        else:
+            face = np.full(n, -1, dtype=np.int64)
+            bary = np.zeros((n, 3))
+            if n:
+                loc, ray, tri = self.mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
+                face[ray] = tri
+                bary[ray] = trimesh.triangles.points_to_barycentric(self.triangles[tri], loc)
+            hit = face >= 0
+        points = np.full((n, 3), np.nan)
+        if hit.any():
+            points[hit] = self.points_at(face[hit], bary[hit])
+        face[~hit] = -1
+        return hit, points, face, bary
+
+    def closest(self, points: np.ndarray):
+        """Closest surface points: (points, distance, face index, barycentric)."""
+        points = np.asarray(points, dtype=np.float64)
+        closest, dist, face = trimesh.proximity.closest_point(self.mesh, points)
+        bary = trimesh.triangles.points_to_barycentric(self.triangles[face], closest)
+        return closest, dist, face, bary
