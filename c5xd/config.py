@@ -1,0 +1,182 @@
+"""The daemon's configuration: one YAML file, validated once at load.
+
+Every option has a default, so an empty file (or none) is a working config that drives the
+built-in simulator on loopback. Errors name the option as it is spelt in the file.
+"""
+from __future__ import annotations
+
+import ipaddress
+from pathlib import Path
+from typing import Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_MACHINE = "config/e3d-toolchanger.yaml"
+
+
+class ConfigError(ValueError):
+    """A config problem, as one line naming the file and the option."""
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class ServerConfig(_Section):
+    host: str = "127.0.0.1"
+    port: int = Field(7125, ge=0, le=65535)
+
+
+class PrinterConfig(_Section):
+    # A serial device (/dev/ttyACM0) or a pyserial URL (socket://host:port); None = simulator.
+    port: str | None = None
+    baud: int = Field(115200, gt=0)
+    in_flight: int = Field(4, ge=1, le=64)
+    dialect: Literal["rrf", "marlin", "klipper"] = "rrf"
+
+
+class SimulatorConfig(_Section):
+    enabled: bool = False
+    speed: float = Field(1.0, gt=0, le=100000)
+
+
+class AuthConfig(_Section):
+    api_keys: list[str] = []
+    trusted_networks: list[str] = []
+
+    @field_validator("api_keys")
+    @classmethod
+    def _keys_long_enough(cls, keys: list[str]) -> list[str]:
+        for key in keys:
+            if len(key) < 8:
+                raise ValueError("each API key must be at least 8 characters long")
+        return keys
+
+    @field_validator("trusted_networks")
+    @classmethod
+    def _cidrs(cls, nets: list[str]) -> list[str]:
+        for net in nets:
+            try:
+                ipaddress.ip_network(net, strict=False)
+            except ValueError:
+                raise ValueError(f"{net!r} is not a network in CIDR notation (e.g. 192.168.1.0/24)")
+        return nets
+
+    @property
+    def configured(self) -> bool:
+        return bool(self.api_keys or self.trusted_networks)
+
+
+class LimitsConfig(_Section):
+    max_upload_mb: float = Field(200.0, gt=0)
+    max_settings_kb: float = Field(64.0, gt=0)
+
+
+class QueueConfig(_Section):
+    autostart: bool = True
+
+
+class SlicingConfig(_Section):
+    workers: int = Field(1, ge=1, le=16)
+    start_method: Literal["spawn", "forkserver"] = "forkserver"
+
+
+class Config(_Section):
+    server: ServerConfig = ServerConfig()
+    printer: PrinterConfig = PrinterConfig()
+    simulator: SimulatorConfig = SimulatorConfig()
+    machine: str = DEFAULT_MACHINE
+    state_dir: str = "~/.local/state/c5xd"
+    auth: AuthConfig = AuthConfig()
+    limits: LimitsConfig = LimitsConfig()
+    queue: QueueConfig = QueueConfig()
+    slicing: SlicingConfig = SlicingConfig()
+
+    @model_validator(mode="after")
+    def _loopback_without_auth(self) -> "Config":
+        if not self.auth.configured and not _is_loopback(self.server.host):
+            raise ValueError(
+                f"server.host {self.server.host!r} is not a loopback address, but no auth is "
+                "configured: set auth.api_keys or auth.trusted_networks, or listen on 127.0.0.1")
+        return self
+
+    @property
+    def simulate(self) -> bool:
+        return self.simulator.enabled or not self.printer.port
+
+    def machine_path(self, base: Path | None = None) -> Path:
+        path = Path(self.machine).expanduser()
+        if path.is_absolute():
+            return path
+        for root in (base, Path.cwd(), REPO_ROOT):
+            if root is not None and (root / path).exists():
+                return root / path
+        return (base or Path.cwd()) / path
+
+    def state_path(self) -> Path:
+        return Path(self.state_dir).expanduser()
+
+
+def _is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def _option_name(loc: tuple) -> str:
+    return ".".join(str(p) for p in loc if not str(p).startswith("function-"))
+
+
+def describe_validation_error(exc: ValidationError, where: str) -> str:
+    """One line per problem, each naming the option as spelt in the YAML."""
+    parts = []
+    for err in exc.errors():
+        name = _option_name(err["loc"])
+        msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "extra_forbidden":
+            msg = "unknown option"
+        parts.append(f"option '{name}': {msg}" if name else msg)
+    return f"{where}: " + "; ".join(parts)
+
+
+def load_config(path: str | Path | None = None, overrides: dict | None = None) -> Config:
+    """Read and validate the YAML file (or defaults), applying command-line overrides.
+
+    ``overrides`` maps dotted option names ("server.port") to values; None values are skipped.
+    """
+    data: dict = {}
+    where = "config"
+    if path is not None:
+        where = f"config {path}"
+        try:
+            text = Path(path).read_text()
+        except OSError as exc:
+            raise ConfigError(f"{where}: cannot read: {exc.strerror}") from None
+        try:
+            data = yaml.safe_load(text) or {}
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            at = f" at line {mark.line + 1}" if mark else ""
+            raise ConfigError(f"{where}: not valid YAML{at}") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"{where}: the top level must be a mapping of options")
+    for dotted, value in (overrides or {}).items():
+        if value is None:
+            continue
+        node = data
+        *parents, leaf = dotted.split(".")
+        for key in parents:
+            node = node.setdefault(key, {}) if isinstance(node.get(key, {}), dict) else {}
+        node[leaf] = value
+    try:
+        config = Config.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(describe_validation_error(exc, where)) from None
+    if path is not None and not Path(config.machine).is_absolute():
+        config.machine = str(config.machine_path(Path(path).resolve().parent))
+    return config

@@ -1,0 +1,69 @@
+"""The daemon's one error type and the middleware that turns every failure into JSON.
+
+Callers' mistakes are 4xx with a sentence a person can act on; anything else is a 500 whose
+message names the exception, and the daemon keeps serving.
+"""
+from __future__ import annotations
+
+import json
+import logging
+
+from aiohttp import web
+
+log = logging.getLogger("c5xd.errors")
+
+
+class ApiError(Exception):
+    """An error a client caused (or could see), rendered as ``{"error": {code, message}}``."""
+
+    def __init__(self, status: int, code: str, message: str):
+        super().__init__(message)
+        self.status = status
+        self.code = code
+        self.message = " ".join(str(message).split())
+
+
+def bad_request(message: str, code: str = "bad_request") -> ApiError:
+    return ApiError(400, code, message)
+
+
+def not_found(message: str) -> ApiError:
+    return ApiError(404, "not_found", message)
+
+
+def conflict(message: str, code: str = "invalid_state") -> ApiError:
+    return ApiError(409, code, message)
+
+
+def error_response(status: int, code: str, message: str) -> web.Response:
+    body = {"error": {"code": code, "message": message}}
+    return web.Response(status=status, text=json.dumps(body), content_type="application/json")
+
+
+# aiohttp's own HTTP exceptions carry a status; these codes say what they mean in our API.
+_HTTP_CODES = {400: "bad_request", 401: "unauthorized", 403: "forbidden", 404: "not_found",
+               405: "method_not_allowed", 413: "too_large", 415: "unsupported_media_type"}
+
+
+@web.middleware
+async def error_middleware(request: web.Request, handler):
+    try:
+        return await handler(request)
+    except ApiError as exc:
+        return error_response(exc.status, exc.code, exc.message)
+    except web.HTTPException as exc:
+        if exc.status < 400:
+            raise
+        message = exc.text if exc.text and not exc.text.startswith(f"{exc.status}:") else exc.reason
+        if exc.status == 404:
+            message = f"no such endpoint: {request.method} {request.path}"
+        elif exc.status == 405:
+            message = f"{request.method} is not allowed on {request.path}"
+        elif exc.status == 413:
+            message = "request body too large"
+        return error_response(exc.status, _HTTP_CODES.get(exc.status, "http_error"), message)
+    except (ConnectionResetError, web.HTTPException):
+        raise
+    except Exception as exc:  # the daemon's own fault: log it, answer 500, stay up
+        log.exception("internal error on %s %s", request.method, request.path)
+        return error_response(500, "internal", f"internal error ({type(exc).__name__}): {exc}")

@@ -1,0 +1,132 @@
+"""Live notifications: named events published by components, streamed to clients.
+
+Clients subscribe with server-sent events (``GET /api/events``) or a websocket
+(``GET /api/websocket``). Each subscriber has a bounded queue; one that cannot keep up loses the
+oldest events rather than slowing the daemon (it gets a ``dropped`` count instead).
+"""
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+from typing import Any
+
+from aiohttp import web
+
+EVENT_NAMES = ("job_changed", "job_removed", "queue_changed", "printer_status",
+               "slicing_progress", "print_progress", "console", "calibration_changed")
+
+
+class Subscriber:
+    def __init__(self, names: set[str] | None, size: int = 500):
+        self.names = names
+        self.queue: asyncio.Queue = asyncio.Queue(maxsize=size)
+        self.dropped = 0
+
+    def offer(self, event: dict) -> None:
+        if self.names and event["event"] not in self.names:
+            return
+        if self.queue.full():
+            self.queue.get_nowait()
+            self.dropped += 1
+        self.queue.put_nowait(event)
+
+
+class EventBus:
+    def __init__(self):
+        self.subscribers: set[Subscriber] = set()
+        self.seq = 0
+
+    def publish(self, name: str, data: Any) -> None:
+        self.seq += 1
+        if not self.subscribers:
+            return
+        event = {"event": name, "seq": self.seq, "time": time.time(), "data": data}
+        for sub in list(self.subscribers):
+            sub.offer(event)
+
+    def subscribe(self, names: set[str] | None = None) -> Subscriber:
+        sub = Subscriber(names)
+        self.subscribers.add(sub)
+        return sub
+
+    def unsubscribe(self, sub: Subscriber) -> None:
+        self.subscribers.discard(sub)
+
+    def register(self, server) -> None:
+        server.register_endpoint(
+            "GET", "/api/events", self.handle_sse, tag="events",
+            summary="Live events as server-sent events",
+            description="One `event:` per notification; `?events=a,b` filters by name. "
+                        f"Names: {', '.join(EVENT_NAMES)}.",
+            params={"events": "comma-separated event names to receive (default all)"},
+            response_type="text/event-stream")
+        server.register_endpoint(
+            "GET", "/api/websocket", self.handle_ws, tag="events",
+            summary="Live events over a websocket",
+            description="Each message is a JSON object {event, seq, time, data}; `?events=a,b` "
+                        "filters by name.",
+            params={"events": "comma-separated event names to receive (default all)"},
+            response_type="websocket")
+
+    def _names(self, request: web.Request) -> set[str] | None:
+        raw = request.query.get("events")
+        if not raw:
+            return None
+        names = {n.strip() for n in raw.split(",") if n.strip()}
+        unknown = names - set(EVENT_NAMES)
+        if unknown:
+            from .errors import bad_request
+            raise bad_request(f"unknown event name(s) {', '.join(sorted(unknown))}; "
+                              f"known: {', '.join(EVENT_NAMES)}")
+        return names
+
+    async def handle_sse(self, request: web.Request) -> web.StreamResponse:
+        names = self._names(request)
+        resp = web.StreamResponse(headers={"Content-Type": "text/event-stream",
+                                           "Cache-Control": "no-cache"})
+        await resp.prepare(request)
+        sub = self.subscribe(names)
+        try:
+            await resp.write(b": connected\n\n")
+            while True:
+                try:
+                    event = await asyncio.wait_for(sub.queue.get(), timeout=15)
+                except asyncio.TimeoutError:
+                    await resp.write(b": keep-alive\n\n")
+                    continue
+                payload = json.dumps({**event, "dropped": sub.dropped})
+                await resp.write(f"event: {event['event']}\nid: {event['seq']}\n"
+                                 f"data: {payload}\n\n".encode())
+        except (ConnectionResetError, asyncio.CancelledError):
+            pass
+        finally:
+            self.unsubscribe(sub)
+        return resp
+
+    async def handle_ws(self, request: web.Request) -> web.WebSocketResponse:
+        names = self._names(request)
+        ws = web.WebSocketResponse(heartbeat=20)
+        await ws.prepare(request)
+        sub = self.subscribe(names)
+        reader = asyncio.ensure_future(ws.receive())  # notices the client closing
+        try:
+            while not ws.closed:
+                getter = asyncio.ensure_future(sub.queue.get())
+                done, _ = await asyncio.wait({getter, reader}, return_when=asyncio.FIRST_COMPLETED)
+                if reader in done:
+                    getter.cancel()
+                    msg = reader.result()
+                    if msg.type in (web.WSMsgType.CLOSE, web.WSMsgType.CLOSING,
+                                    web.WSMsgType.CLOSED, web.WSMsgType.ERROR):
+                        break
+                    reader = asyncio.ensure_future(ws.receive())
+                    continue
+                await ws.send_str(json.dumps({**getter.result(), "dropped": sub.dropped}))
+        except (ConnectionResetError, asyncio.CancelledError):
+            pass
+        finally:
+            reader.cancel()
+            self.unsubscribe(sub)
+            await ws.close()
+        return ws

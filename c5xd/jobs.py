@@ -1,0 +1,478 @@
+"""Jobs: what a job is, its states, and the endpoints that create, change and remove them.
+
+Two kinds: ``conformal`` (mesh + boundary + settings, sliced here) and ``gcode`` (uploaded, e.g.
+a base part from PrusaSlicer). Files live under ``<state_dir>/jobs/<id>/`` with fixed names; the
+database row is written after the files, so an accepted job is complete on disk.
+"""
+from __future__ import annotations
+
+import io
+import json
+import shutil
+import time
+import uuid
+import zipfile
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from aiohttp import web
+
+from .errors import ApiError, bad_request, conflict, not_found
+from .uploads import Part, read_multipart, safe_name
+
+if TYPE_CHECKING:
+    from .server import Server
+
+STATES = ("queued", "slicing", "ready", "printing", "paused", "done", "failed", "cancelled")
+WAITING = ("queued", "slicing", "ready")          # in the queue, not yet printing
+ACTIVE = ("printing", "paused")                    # on the printer
+FINAL = ("done", "failed", "cancelled")
+
+MESH_TYPES = ("stl", "obj", "ply", "3mf", "off", "glb", "gltf")
+# Fixed on-disk names: nothing a client sends becomes a path.
+FILES = {"boundary": "boundary.json", "gcode": "job.gcode", "toolpath": "toolpath.json",
+         "report": "report.json"}
+EXPORT_FORMAT = "c5xd-job/1"
+GCODE_EXTS = (".gcode", ".gco", ".g", ".nc", ".txt")
+
+MULTIPART = {"multipart/form-data": {"schema": {"type": "object", "properties": {
+    "mesh": {"type": "string", "format": "binary", "description": "STL, OBJ, PLY or 3MF, mm"},
+    "boundary": {"type": "string", "format": "binary", "description": "the boundary file (JSON)"},
+    "settings": {"$ref": "#/components/schemas/Settings"},
+    "gcode": {"type": "string", "format": "binary", "description": "a plain G-code job"},
+    "name": {"type": "string"}}}}}
+
+
+def new_id() -> str:
+    return uuid.uuid4().hex[:12]
+
+
+def mesh_file(job_dir: Path) -> Path | None:
+    found = sorted(job_dir.glob("mesh.*"))
+    return found[0] if found else None
+
+
+def parse_settings(data: Any, where: str = "settings") -> dict:
+    """Validate conformal settings (the options of ``c5x slice``); returns them all, filled in."""
+    if not isinstance(data, dict):
+        raise bad_request(f"{where} must be a JSON object of slicing options", "invalid_settings")
+    from slicing import SliceInputError, SliceSettings
+    try:
+        return SliceSettings.parse(data).model_dump()
+    except SliceInputError as exc:
+        raise bad_request(str(exc), "invalid_settings") from None
+
+
+class JobManager:
+    def __init__(self, server: "Server"):
+        self.server = server
+        self.storage = server.storage
+        self.limits = server.config.limits
+        reg = server.register_endpoint
+        reg("POST", "/api/jobs", self.handle_submit, tag="jobs", status=201, schema="Job",
+            summary="Submit a job", body=MULTIPART,
+            description="Conformal: parts `mesh`, `boundary`, `settings` (JSON, the options of "
+                        "`c5x slice`). Plain G-code: a part `gcode`. Optional part `name`. The "
+                        "inputs are checked before the job is accepted.")
+        reg("GET", "/api/jobs", self.handle_list, tag="jobs", schema="JobList",
+            summary="List jobs (queue order first, then the rest)",
+            params={"state": "comma-separated states to include"})
+        reg("POST", "/api/jobs/import", self.handle_import, tag="jobs", status=201, schema="Job",
+            summary="Submit a job exported earlier",
+            body={"multipart/form-data": {"schema": {"type": "object", "properties": {
+                "bundle": {"type": "string", "format": "binary"}}}}})
+        reg("GET", "/api/jobs/{id}", self.handle_get, tag="jobs", schema="Job",
+            summary="One job, with its quality report once sliced")
+        reg("PATCH", "/api/jobs/{id}", self.handle_patch, tag="jobs", schema="Job",
+            summary="Rename a job or change its settings (which re-slices it)",
+            body={"application/json": {"schema": {"type": "object", "properties": {
+                "name": {"type": "string"},
+                "settings": {"$ref": "#/components/schemas/Settings"}}}}})
+        reg("DELETE", "/api/jobs/{id}", self.handle_delete, tag="jobs",
+            summary="Remove a job and its files (not while it prints)")
+        reg("POST", "/api/jobs/{id}/cancel", self.handle_cancel, tag="jobs", schema="Job",
+            summary="Cancel a job: stop its slicing or its print, or take it off the queue")
+        reg("GET", "/api/jobs/{id}/files/{file}", self.handle_file, tag="jobs",
+            response_type="application/octet-stream",
+            summary="Download a job file: mesh, boundary, settings, toolpath, gcode, report")
+        reg("GET", "/api/jobs/{id}/export", self.handle_export, tag="jobs",
+            response_type="application/zip",
+            summary="Export the job as one self-contained file (zip) to submit again later")
+        reg("GET", "/api/jobs/{id}/history", self.handle_job_history, tag="jobs",
+            summary="The job's state changes, newest first")
+        reg("GET", "/api/history", self.handle_history, tag="jobs",
+            summary="State changes of all jobs, newest first", params={"limit": "at most this many"})
+
+    # -- lifecycle ------------------------------------------------------------------------
+    async def start(self) -> None:
+        self._recover()
+
+    def _recover(self) -> None:
+        """Bring jobs left mid-way by a stopped daemon to an honest state."""
+        interrupted = False
+        for job in self.storage.list_jobs(states=["slicing"]):
+            self.storage.update_job(job["id"], state="queued",
+                                    history="slicing restarts: the daemon stopped while slicing")
+        for job in self.storage.list_jobs(states=list(ACTIVE)):
+            line = self.server.printer.recovered_line(job["id"], job.get("last_line") or 0)
+            total = job.get("total_lines") or "?"
+            reason = (f"the daemon stopped while this job was {job['state']}; last acknowledged "
+                      f"line {line} of {total}; not restarted (check the part before printing "
+                      f"again)")
+            self.storage.update_job(job["id"], state="failed", reason=reason, last_line=line,
+                                    finished=time.time(), position=None)
+            interrupted = True
+        for orphan in self.storage.jobs_dir.iterdir():
+            if orphan.is_dir() and self.storage.get_job(orphan.name) is None:
+                shutil.rmtree(orphan, ignore_errors=True)  # an upload cut off before it was accepted
+        if interrupted:
+            self.server.queue.hold("a print was interrupted by a daemon stop")
+
+    # -- model ----------------------------------------------------------------------------
+    def get(self, job_id: str) -> dict:
+        job = self.storage.get_job(job_id)
+        if job is None:
+            raise not_found(f"no job with id {job_id!r}")
+        return job
+
+    def public(self, job: dict) -> dict:
+        jid = job["id"]
+        d = self.storage.job_dir(jid)
+        files = {}
+        for key in ("mesh", "boundary", "gcode", "toolpath", "report"):
+            path = mesh_file(d) if key == "mesh" else d / FILES[key]
+            if path is not None and path.exists():
+                files[key] = f"/api/jobs/{jid}/files/{key}"
+        progress = {"slicing": self.server.slicer.progress.get(jid)}
+        if job["kind"] == "conformal" and job["state"] in ("ready", "printing", "paused", "done"):
+            progress["slicing"] = 1.0
+        total, line = job.get("total_lines"), job.get("last_line")
+        live = self.server.printer.job_progress(jid)
+        if live:
+            line, total = live
+        progress.update(line=line, total_lines=total,
+                        fraction=round(line / total, 4) if line and total else
+                        (1.0 if job["state"] == "done" else 0.0))
+        queue = self.storage.queued_ids()
+        out = {k: job.get(k) for k in ("id", "name", "kind", "state", "reason", "settings",
+                                        "report", "calibration", "sources", "created", "updated",
+                                        "started", "finished", "revision")}
+        out.update(queue_position=queue.index(jid) if jid in queue else None,
+                   progress=progress, files=files)
+        return out
+
+    def set_state(self, job_id: str, state: str, **fields) -> dict:
+        assert state in STATES, state
+        if state in FINAL or state in ACTIVE:
+            fields.setdefault("position", None)
+        if state in FINAL:
+            fields.setdefault("finished", time.time())
+        self.storage.update_job(job_id, state=state, **fields)
+        return self.changed(job_id)
+
+    def changed(self, job_id: str) -> dict:
+        job = self.public(self.get(job_id))
+        self.server.events.publish("job_changed", job)
+        return job
+
+    def create(self, kind: str, name: str, staged: Path, settings: dict,
+               sources: dict[str, str]) -> dict:
+        """Turn a staging folder holding the job's input files into an accepted job."""
+        job_id = staged.name
+        final = self.storage.job_dir(job_id)
+        staged.rename(final)
+        now = time.time()
+        state = "queued" if kind == "conformal" else "ready"
+        self.storage.insert_job({"id": job_id, "name": name, "kind": kind, "state": state,
+                                 "settings": settings, "sources": sources, "position": "end",
+                                 "created": now, "updated": now})
+        job = self.changed(job_id)
+        self.server.events.publish("queue_changed", self.server.queue.describe())
+        if kind == "conformal":
+            self.server.slicer.kick()
+        else:
+            self.server.queue.kick()
+        return job
+
+    def staging_dir(self) -> Path:
+        # Staged inside jobs/ so the final rename is atomic; an unaccepted one is swept at start.
+        return self.storage.jobs_dir / new_id()
+
+    # -- submission -----------------------------------------------------------------------
+    async def handle_submit(self, request: web.Request) -> web.Response:
+        staged = self.staging_dir()
+        try:
+            parts = await read_multipart(
+                request, staged, int(self.limits.max_upload_mb * 1024 * 1024),
+                int(self.limits.max_settings_kb * 1024), {"mesh", "boundary", "gcode", "settings"},
+                {"settings", "name"}, "POST /api/jobs")
+            job = await self.accept_parts(parts, staged)
+        except BaseException:
+            shutil.rmtree(staged, ignore_errors=True)
+            raise
+        return web.json_response(job, status=201)
+
+    async def accept_parts(self, parts: dict[str, Part], staged: Path,
+                           default_name: str | None = None) -> dict:
+        name_part = parts.pop("name", None)
+        name = safe_name(name_part.text("part 'name'") if name_part else None, "job name", "")
+        if "gcode" in parts:
+            extra = sorted(set(parts) - {"gcode"})
+            if extra:
+                raise bad_request(f"a G-code job takes only the part 'gcode'; also got "
+                                  f"{', '.join(extra)}", "invalid_parts")
+            return await self.accept_gcode(parts["gcode"], staged, name or default_name)
+        missing = [p for p in ("mesh", "boundary") if p not in parts]
+        if missing:
+            raise bad_request(
+                f"missing part(s) {', '.join(missing)}: a conformal job needs parts mesh, "
+                f"boundary and settings (JSON); a G-code job needs a part gcode", "missing_parts")
+        return await self.accept_conformal(parts, staged, name or default_name)
+
+    async def accept_gcode(self, part: Part, staged: Path, name: str | None) -> dict:
+        if part.path is None:
+            raise bad_request("part 'gcode' must be a file upload", "invalid_gcode")
+        src_name = safe_name(part.filename, "gcode file name", "job.gcode")
+        check_gcode(part.path, src_name)
+        part.path.rename(staged / FILES["gcode"])
+        return self.create("gcode", name or Path(src_name).stem, staged, {},
+                           {"gcode": src_name})
+
+    async def accept_conformal(self, parts: dict[str, Part], staged: Path,
+                               name: str | None) -> dict:
+        settings_raw: Any = {}
+        if "settings" in parts:
+            text = parts["settings"].text("part 'settings'")
+            try:
+                settings_raw = json.loads(text) if text.strip() else {}
+            except json.JSONDecodeError as exc:
+                raise bad_request(f"part 'settings' is not valid JSON ({exc.msg} at line "
+                                  f"{exc.lineno} column {exc.colno})", "invalid_settings") from None
+        settings = parse_settings(settings_raw, "part 'settings'")
+        mesh, boundary = parts["mesh"], parts["boundary"]
+        for p in (mesh, boundary):
+            if p.path is None:
+                raise bad_request(f"part {p.name!r} must be a file upload", "invalid_parts")
+        mesh_name = safe_name(mesh.filename, "mesh file name", "mesh.stl")
+        ext = Path(mesh_name).suffix.lower().lstrip(".") or "stl"
+        if ext not in MESH_TYPES:
+            raise bad_request(f"mesh {mesh_name!r}: unknown mesh type '.{ext}' (use one of "
+                              f"{', '.join(MESH_TYPES)})", "invalid_mesh")
+        boundary_name = safe_name(boundary.filename, "boundary file name", "boundary.json")
+        mesh_path = staged / f"mesh.{ext}"
+        mesh.path.rename(mesh_path)
+        boundary.path.rename(staged / FILES["boundary"])
+        await self.server.slicer.validate(mesh_path, staged / FILES["boundary"], settings,
+                                          {"mesh": mesh_name, "boundary": boundary_name})
+        return self.create("conformal", name or Path(mesh_name).stem, staged, settings,
+                           {"mesh": mesh_name, "boundary": boundary_name})
+
+    # -- reading --------------------------------------------------------------------------
+    async def handle_list(self, request: web.Request) -> web.Response:
+        states = [s for s in request.query.get("state", "").split(",") if s]
+        bad = [s for s in states if s not in STATES]
+        if bad:
+            raise bad_request(f"unknown state(s) {', '.join(bad)}; states are {', '.join(STATES)}")
+        jobs = [self.public(j) for j in self.storage.list_jobs(states or None)]
+        return web.json_response({"jobs": jobs})
+
+    async def handle_get(self, request: web.Request) -> web.Response:
+        return web.json_response(self.public(self.get(request.match_info["id"])))
+
+    async def handle_file(self, request: web.Request) -> web.StreamResponse:
+        job = self.get(request.match_info["id"])
+        key = request.match_info["file"]
+        d = self.storage.job_dir(job["id"])
+        if key == "settings":
+            return web.json_response(job["settings"])
+        if key not in (*FILES, "mesh"):
+            raise not_found(f"no file {key!r}; files are mesh, boundary, settings, toolpath, "
+                            f"gcode, report")
+        path = mesh_file(d) if key == "mesh" else d / FILES[key]
+        if path is None or not path.exists():
+            raise not_found(f"job {job['id']} has no {key} file (yet): it is {job['state']}")
+        download = (job.get("sources") or {}).get(key) or f"{job['name'] or job['id']}{path.suffix}"
+        return web.FileResponse(path, headers={
+            "Content-Disposition": f'attachment; filename="{safe_name(download)}"'})
+
+    async def handle_job_history(self, request: web.Request) -> web.Response:
+        job = self.get(request.match_info["id"])
+        return web.json_response({"history": self.storage.history(job["id"])})
+
+    async def handle_history(self, request: web.Request) -> web.Response:
+        try:
+            limit = int(request.query.get("limit", 200))
+        except ValueError:
+            raise bad_request("limit must be an integer") from None
+        return web.json_response({"history": self.storage.history(limit=max(1, min(limit, 5000)))})
+
+    # -- changing -------------------------------------------------------------------------
+    async def handle_patch(self, request: web.Request) -> web.Response:
+        job = self.get(request.match_info["id"])
+        body = await json_body(request)
+        unknown = set(body) - {"name", "settings"}
+        if unknown:
+            raise bad_request(f"unknown field(s) {', '.join(sorted(unknown))}; a job's name and "
+                              f"settings can be changed")
+        fields: dict[str, Any] = {}
+        if "name" in body:
+            if not isinstance(body["name"], str):
+                raise bad_request("name must be a string")
+            fields["name"] = safe_name(body["name"], "job name", job["name"])
+        reslice = False
+        if "settings" in body:
+            if job["kind"] != "conformal":
+                raise conflict(f"job {job['id']} is a G-code job: it has no slicing settings")
+            if job["state"] in ACTIVE:
+                raise conflict(f"job {job['id']} is {job['state']}: its settings cannot change "
+                               f"now (cancel it first)")
+            if not isinstance(body["settings"], dict):
+                raise bad_request("settings must be a JSON object", "invalid_settings")
+            fields["settings"] = parse_settings({**job["settings"], **body["settings"]})
+            reslice = True
+        if reslice:
+            await self.server.slicer.cancel(job["id"])
+            fields.update(state="queued", reason=None, report=None, calibration=None,
+                          finished=None, revision=job["revision"] + 1)
+            if job["state"] not in WAITING:
+                fields["position"] = "end"
+            for key in ("toolpath", "gcode", "report"):
+                (self.storage.job_dir(job["id"]) / FILES[key]).unlink(missing_ok=True)
+            self.storage.update_job(job["id"], history="settings changed: re-slicing", **fields)
+            self.server.slicer.kick()
+            self.server.events.publish("queue_changed", self.server.queue.describe())
+        elif fields:
+            self.storage.update_job(job["id"], **fields)
+        return web.json_response(self.changed(job["id"]))
+
+    async def handle_cancel(self, request: web.Request) -> web.Response:
+        job = self.get(request.match_info["id"])
+        return web.json_response(await self.cancel(job))
+
+    async def cancel(self, job: dict) -> dict:
+        state = job["state"]
+        if state in FINAL:
+            raise conflict(f"job {job['id']} is already {state}")
+        if state in ACTIVE:
+            await self.server.printer.cancel_job(job["id"])
+            return self.public(self.get(job["id"]))
+        if state == "slicing":
+            await self.server.slicer.cancel(job["id"])
+        out = self.set_state(job["id"], "cancelled", reason="cancelled by request")
+        self.server.events.publish("queue_changed", self.server.queue.describe())
+        self.server.queue.kick()
+        return out
+
+    async def handle_delete(self, request: web.Request) -> web.Response:
+        job = self.get(request.match_info["id"])
+        if job["state"] in ACTIVE:
+            raise conflict(f"job {job['id']} is {job['state']}: cancel it before removing it")
+        if job["state"] == "slicing":
+            await self.server.slicer.cancel(job["id"])
+        self.storage.delete_job(job["id"])
+        self.server.slicer.progress.pop(job["id"], None)
+        self.server.events.publish("job_removed", {"id": job["id"]})
+        self.server.events.publish("queue_changed", self.server.queue.describe())
+        self.server.queue.kick()
+        return web.json_response({"removed": job["id"]})
+
+    # -- export / import ------------------------------------------------------------------
+    async def handle_export(self, request: web.Request) -> web.Response:
+        job = self.get(request.match_info["id"])
+        d = self.storage.job_dir(job["id"])
+        inputs = {"gcode": d / FILES["gcode"]} if job["kind"] == "gcode" else {
+            "mesh": mesh_file(d), "boundary": d / FILES["boundary"]}
+        manifest = {"format": EXPORT_FORMAT, "name": job["name"], "kind": job["kind"],
+                    "settings": job["settings"], "sources": job.get("sources") or {},
+                    "files": {k: p.name for k, p in inputs.items()},
+                    "exported_from": job["id"], "report": job.get("report"),
+                    "calibration": job.get("calibration")}
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+            zf.writestr("job.json", json.dumps(manifest, indent=1))
+            for path in inputs.values():
+                zf.write(path, path.name)
+        name = safe_name(f"{job['name'] or job['id']}.c5xjob.zip")
+        return web.Response(body=buf.getvalue(), content_type="application/zip",
+                            headers={"Content-Disposition": f'attachment; filename="{name}"'})
+
+    async def handle_import(self, request: web.Request) -> web.Response:
+        staged = self.staging_dir()
+        try:
+            parts = await read_multipart(
+                request, staged, int(self.limits.max_upload_mb * 1024 * 1024),
+                int(self.limits.max_settings_kb * 1024), {"bundle"}, set(),
+                "POST /api/jobs/import")
+            if "bundle" not in parts:
+                raise bad_request("missing part 'bundle' (a file from GET /api/jobs/{id}/export)",
+                                  "missing_parts")
+            job = await self.accept_parts(unpack_bundle(parts.pop("bundle").path, staged), staged)
+        except BaseException:
+            shutil.rmtree(staged, ignore_errors=True)
+            raise
+        return web.json_response(job, status=201)
+
+
+def unpack_bundle(path: Path, staged: Path) -> dict[str, Part]:
+    """Read an exported job back into submission parts (only its named members, no paths)."""
+    try:
+        zf = zipfile.ZipFile(path)
+    except zipfile.BadZipFile:
+        raise bad_request("part 'bundle' is not a job export (not a zip file)", "invalid_bundle") from None
+    with zf:
+        try:
+            manifest = json.loads(zf.read("job.json"))
+        except (KeyError, ValueError):
+            raise bad_request("part 'bundle' has no readable job.json", "invalid_bundle") from None
+        if not isinstance(manifest, dict) or manifest.get("format") != EXPORT_FORMAT:
+            raise bad_request(f"part 'bundle' is not a {EXPORT_FORMAT} export", "invalid_bundle")
+        sources = manifest.get("sources") or {}
+        parts: dict[str, Part] = {}
+        files = manifest.get("files") or {}
+        for key, member in files.items():
+            if key not in ("mesh", "boundary", "gcode") or not isinstance(member, str):
+                raise bad_request(f"job.json names an unknown file {key!r}", "invalid_bundle")
+            try:
+                data = zf.read(member)
+            except KeyError:
+                raise bad_request(f"the export lacks its {key} file {member!r}", "invalid_bundle") from None
+            target = staged / f"part-{key}"
+            target.write_bytes(data)
+            suffix = Path(member).suffix
+            parts[key] = Part(key, sources.get(key) or f"{key}{suffix}", path=target, size=len(data))
+        if manifest.get("kind") == "conformal":
+            parts["settings"] = Part("settings", None, data=json.dumps(manifest.get("settings") or {}).encode())
+        if manifest.get("name"):
+            parts["name"] = Part("name", None, data=str(manifest["name"]).encode())
+    return parts
+
+
+def check_gcode(path: Path, name: str) -> None:
+    """A cheap look at the start of the file: text, with at least one G/M/T command."""
+    with open(path, "rb") as fh:
+        head = fh.read(256 * 1024)
+    if not head.strip():
+        raise bad_request(f"G-code {name!r} is empty", "invalid_gcode")
+    if b"\x00" in head:
+        raise bad_request(f"G-code {name!r} is a binary file, not text G-code", "invalid_gcode")
+    text = head.decode("latin-1")
+    for line in text.splitlines():
+        word = line.split(";", 1)[0].strip().upper()
+        if word[:1] == "N":  # a line number prefix
+            word = word.split(" ", 1)[-1] if " " in word else ""
+        if word[:1] in ("G", "M", "T") and word[1:2].isdigit():
+            return
+    raise bad_request(f"G-code {name!r} has no G, M or T command in its first 256 kB",
+                      "invalid_gcode")
+
+
+async def json_body(request: web.Request) -> dict:
+    if request.content_length is not None and request.content_length > 1024 * 1024:
+        raise ApiError(413, "too_large", "JSON request bodies are limited to 1 MB")
+    try:
+        body = await request.json()
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise bad_request(f"the request body is not valid JSON ({exc})") from None
+    if not isinstance(body, dict):
+        raise bad_request("the request body must be a JSON object")
+    return body

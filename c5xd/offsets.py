@@ -1,0 +1,186 @@
+"""Calibration offsets: run the probe routines, store every result, apply the current one.
+
+The routines themselves (probing over the link and fitting ``c_A``, ``c_B``, tool offsets) live
+in ``c5xd/calibration*``; this component runs them, stores each result with its time, method
+and residuals, and hands the current offsets to every job sliced afterwards. A job records
+which offsets it was sliced with.
+"""
+from __future__ import annotations
+
+import importlib
+import inspect
+import logging
+import pkgutil
+from typing import TYPE_CHECKING, Any
+
+from aiohttp import web
+
+from .errors import ApiError, bad_request, conflict, not_found
+
+if TYPE_CHECKING:
+    from .server import Server
+
+log = logging.getLogger("c5xd.offsets")
+
+
+class Calibration:
+    def __init__(self, server: "Server"):
+        self.server = server
+        self.storage = server.storage
+        reg = server.register_endpoint
+        reg("GET", "/api/calibration", self.handle_get, tag="calibration",
+            summary="The current offsets and every stored calibration result, newest first")
+        reg("POST", "/api/calibration", self.handle_set, tag="calibration", status=201,
+            summary="Store offsets measured elsewhere (method 'manual' unless given)",
+            body={"application/json": {"schema": {"type": "object", "required": ["offsets"],
+                  "properties": {"offsets": {"type": "object"}, "method": {"type": "string"},
+                                 "residuals": {}}}}})
+        reg("POST", "/api/calibration/run", self.handle_run, tag="calibration", status=201,
+            summary="Run a probe routine over the printer link and store its result",
+            body={"application/json": {"schema": {"type": "object", "required": ["routine"],
+                  "properties": {"routine": {"type": "string"}, "params": {"type": "object"}}}}})
+        reg("GET", "/api/calibration/routines", self.handle_routines, tag="calibration",
+            summary="The probe routines this daemon can run")
+        reg("POST", "/api/calibration/{cal_id}/activate", self.handle_activate,
+            tag="calibration", summary="Make an earlier calibration result the current one")
+
+    def current(self) -> dict | None:
+        cal_id = self.storage.get_setting("calibration.current")
+        if cal_id is not None:
+            cal = self.storage.get_calibration(cal_id)
+            if cal is not None:
+                return cal
+        latest = self.storage.calibrations(limit=1)
+        return latest[0] if latest else None
+
+    def store(self, method: str, offsets: dict, residuals: Any = None,
+              routine: str | None = None, details: Any = None) -> dict:
+        self._check_offsets(offsets)
+        cal = self.storage.add_calibration(method, offsets, residuals, routine, details)
+        self.storage.set_setting("calibration.current", cal["id"])
+        self.server.events.publish("calibration_changed", cal)
+        return cal
+
+    def _check_offsets(self, offsets: Any) -> None:
+        if not isinstance(offsets, dict) or not offsets:
+            raise bad_request("'offsets' must be a non-empty JSON object", "invalid_offsets")
+        try:  # the machine model is the judge of what an offset is
+            from kinematics import load_machine
+            load_machine(str(self.server.config.machine_path())).with_calibration(offsets)
+        except ImportError:
+            return
+        except (ValueError, TypeError, KeyError) as exc:
+            raise bad_request(f"offsets rejected by the machine model: {exc}",
+                              "invalid_offsets") from None
+        except OSError:
+            return  # no machine file: nothing to check against here
+
+    # -- routines -------------------------------------------------------------------------
+    def routines(self) -> dict[str, Any]:
+        """Public coroutine functions ``run_*`` in the c5xd.calibration* modules, by name."""
+        import c5xd
+        found: dict[str, Any] = {}
+        for info in pkgutil.iter_modules(c5xd.__path__):
+            if not info.name.startswith("calibration"):
+                continue
+            try:
+                module = importlib.import_module(f"c5xd.{info.name}")
+            except Exception as exc:
+                log.warning("cannot import c5xd.%s: %s", info.name, exc)
+                continue
+            for name, fn in vars(module).items():
+                if name.startswith("run_") and inspect.iscoroutinefunction(fn):
+                    found[name[4:]] = fn
+        return found
+
+    async def handle_routines(self, request: web.Request) -> web.Response:
+        return web.json_response({"routines": [
+            {"name": name, "description": (inspect.getdoc(fn) or "").split("\n")[0]}
+            for name, fn in sorted(self.routines().items())]})
+
+    async def handle_run(self, request: web.Request) -> web.Response:
+        from .jobs import json_body
+        body = await json_body(request)
+        routines = self.routines()
+        name = body.get("routine")
+        if name not in routines:
+            raise bad_request(f"unknown routine {name!r}; routines: "
+                              f"{', '.join(sorted(routines)) or 'none available'}")
+        params = body.get("params") or {}
+        if not isinstance(params, dict):
+            raise bad_request("'params' must be a JSON object")
+        printer = self.server.printer
+        if not printer.can_start():
+            raise conflict("the printer must be connected and idle to calibrate "
+                           f"(it is {printer.status()['state']})")
+        try:
+            result = await routines[name](printer.link, **params)
+        except TypeError as exc:
+            raise bad_request(f"routine {name}: {exc}") from None
+        except ValueError as exc:
+            raise ApiError(422, "calibration_failed", f"routine {name}: {exc}") from None
+        offsets = _get(result, "offsets")
+        residuals = _get(result, "residuals")
+        details = {k: v for k, v in (_as_dict(result) or {}).items()
+                   if k not in ("offsets", "residuals")}
+        cal = self.store(f"probe:{name}", offsets, residuals, name, _jsonable(details))
+        return web.json_response(cal, status=201)
+
+    async def handle_get(self, request: web.Request) -> web.Response:
+        return web.json_response({"current": self.current(),
+                                  "history": self.storage.calibrations()})
+
+    async def handle_set(self, request: web.Request) -> web.Response:
+        from .jobs import json_body
+        body = await json_body(request)
+        method = body.get("method", "manual")
+        if not isinstance(method, str):
+            raise bad_request("'method' must be a string")
+        cal = self.store(method, body.get("offsets"), _jsonable(body.get("residuals")))
+        return web.json_response(cal, status=201)
+
+    async def handle_activate(self, request: web.Request) -> web.Response:
+        try:
+            cal_id = int(request.match_info["cal_id"])
+        except ValueError:
+            raise bad_request("a calibration id is an integer") from None
+        cal = self.storage.get_calibration(cal_id)
+        if cal is None:
+            raise not_found(f"no calibration with id {cal_id}")
+        self.storage.set_setting("calibration.current", cal_id)
+        self.server.events.publish("calibration_changed", cal)
+        return web.json_response(cal)
+
+
+def _as_dict(obj: Any) -> dict | None:
+    if isinstance(obj, dict):
+        return obj
+    if hasattr(obj, "to_dict"):
+        return obj.to_dict()
+    if hasattr(obj, "__dataclass_fields__"):
+        import dataclasses
+        return dataclasses.asdict(obj)
+    return None
+
+
+def _get(obj: Any, name: str) -> Any:
+    d = _as_dict(obj)
+    return _jsonable(d.get(name) if d is not None else getattr(obj, name, None))
+
+
+def _jsonable(value: Any) -> Any:
+    try:
+        import numpy as np
+    except ImportError:  # pragma: no cover
+        np = None
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if np is not None and isinstance(value, np.ndarray):
+        return value.tolist()
+    if np is not None and isinstance(value, np.generic):
+        return value.item()
+    if hasattr(value, "__dataclass_fields__") or hasattr(value, "to_dict"):
+        return _jsonable(_as_dict(value))
+    return value

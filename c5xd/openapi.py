@@ -1,0 +1,94 @@
+"""The OpenAPI 3.1 document, built from the endpoints components registered.
+
+Because the document is generated from the same registry that adds the routes, every endpoint
+the daemon serves is described here, and nothing is described that is not served.
+"""
+from __future__ import annotations
+
+import re
+from typing import TYPE_CHECKING
+
+from . import __version__
+
+if TYPE_CHECKING:
+    from .server import Endpoint
+
+_ERROR = {"type": "object", "required": ["error"], "properties": {"error": {
+    "type": "object", "required": ["code", "message"],
+    "properties": {"code": {"type": "string", "examples": ["not_found"]},
+                   "message": {"type": "string"}}}}}
+
+JOB_STATES = ["queued", "slicing", "ready", "printing", "paused", "done", "failed", "cancelled"]
+
+_JOB = {"type": "object", "properties": {
+    "id": {"type": "string"}, "name": {"type": "string"},
+    "kind": {"type": "string", "enum": ["conformal", "gcode"]},
+    "state": {"type": "string", "enum": JOB_STATES},
+    "reason": {"type": ["string", "null"], "description": "why the job failed or was cancelled"},
+    "settings": {"type": "object"},
+    "report": {"type": ["object", "null"], "description": "quality report once sliced"},
+    "calibration": {"type": ["object", "null"],
+                    "description": "the calibration offsets the job was sliced with"},
+    "queue_position": {"type": ["integer", "null"]},
+    "progress": {"type": "object"},
+    "files": {"type": "object", "additionalProperties": {"type": "string"}},
+    "created": {"type": "number"}, "updated": {"type": "number"},
+    "started": {"type": ["number", "null"]}, "finished": {"type": ["number", "null"]},
+    "revision": {"type": "integer", "description": "bumped every time the settings change"}}}
+
+_OBJ = {"type": "object"}
+
+
+def _settings_schema() -> dict:
+    try:
+        from slicing import SliceSettings
+    except Exception:  # slicing not importable: describe the settings loosely
+        return {"type": "object", "description": "the options of `c5x slice`"}
+    schema = SliceSettings.model_json_schema()
+    schema.pop("title", None)
+    return schema
+
+
+def schemas() -> dict:
+    return {"Error": _ERROR, "Job": _JOB, "JobList": {"type": "object", "properties": {
+        "jobs": {"type": "array", "items": {"$ref": "#/components/schemas/Job"}}}},
+            "Settings": _settings_schema(), "Object": _OBJ}
+
+
+def build(endpoints: list["Endpoint"]) -> dict:
+    paths: dict[str, dict] = {}
+    for ep in endpoints:
+        op: dict = {"summary": ep.summary, "operationId": ep.operation_id, "tags": [ep.tag]}
+        if ep.description:
+            op["description"] = ep.description
+        params = [{"name": name, "in": "path", "required": True, "schema": {"type": "string"}}
+                  for name in re.findall(r"{(\w+)}", ep.path)]
+        params += [{"name": name, "in": "query", "required": False, "description": text,
+                    "schema": {"type": "string"}} for name, text in ep.params.items()]
+        if params:
+            op["parameters"] = params
+        if ep.body:
+            op["requestBody"] = {"required": True, "content": ep.body}
+        op["responses"] = _responses(ep)
+        paths.setdefault(ep.path, {})[ep.method.lower()] = op
+    return {"openapi": "3.1.0",
+            "info": {"title": "c5xd", "version": __version__,
+                     "description": "Printer-side service for conformal layers on 5-axis "
+                                    "(3+2, rotary-bed) printers."},
+            "components": {"schemas": schemas(), "securitySchemes": {
+                "apiKey": {"type": "apiKey", "in": "header", "name": "X-Api-Key"}}},
+            "security": [{}, {"apiKey": []}],
+            "paths": paths}
+
+
+def _responses(ep: "Endpoint") -> dict:
+    ok = str(ep.status)
+    if ep.response_type == "application/json":
+        content = {"application/json": {"schema": {"$ref": f"#/components/schemas/{ep.schema}"}}}
+    else:
+        content = {ep.response_type: {"schema": {"type": "string"}}}
+    out = {ok: {"description": ep.summary, "content": content}}
+    err = {"content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}}
+    out["4XX"] = {"description": "the request was wrong; the message says how", **err}
+    out["5XX"] = {"description": "the daemon failed", **err}
+    return out

@@ -1,0 +1,123 @@
+"""The job queue: its order, whether it runs, and starting the next job when the printer is free.
+
+The order is persisted (``jobs.position``) and so is whether the queue runs. Jobs print strictly
+in queue order: a head job still slicing holds the ones behind it. With ``queue.autostart`` off
+the queue pauses after every print, so someone can clear the bed before the next starts.
+"""
+from __future__ import annotations
+
+import asyncio
+import logging
+from typing import TYPE_CHECKING
+
+from aiohttp import web
+
+from .errors import bad_request, conflict
+
+if TYPE_CHECKING:
+    from .server import Server
+
+log = logging.getLogger("c5xd.queue")
+
+
+class JobQueue:
+    def __init__(self, server: "Server"):
+        self.server = server
+        self.storage = server.storage
+        self.autostart = server.config.queue.autostart
+        self._pending: asyncio.Handle | None = None
+        reg = server.register_endpoint
+        reg("GET", "/api/queue", self.handle_get, tag="queue",
+            summary="The queue: whether it runs, and its jobs in print order")
+        reg("POST", "/api/queue/start", self.handle_start, tag="queue",
+            summary="Start (or resume) the queue: the next ready job prints when the printer is free")
+        reg("POST", "/api/queue/pause", self.handle_pause, tag="queue",
+            summary="Pause the queue: the current print goes on, no new one starts")
+        reg("PUT", "/api/queue/order", self.handle_order, tag="queue",
+            summary="Reorder the queue",
+            body={"application/json": {"schema": {"type": "object", "required": ["jobs"],
+                  "properties": {"jobs": {"type": "array", "items": {"type": "string"},
+                                          "description": "every waiting job's id, in the new order"}}}}})
+
+    @property
+    def running(self) -> bool:
+        return self.storage.get_setting("queue.state", "running") == "running"
+
+    def describe(self) -> dict:
+        jobs = self.storage.list_jobs(states=["queued", "slicing", "ready"])
+        current = self.server.printer.current_job_id
+        return {"state": "running" if self.running else "paused",
+                "reason": self.storage.get_setting("queue.reason"),
+                "autostart": self.autostart, "current_job": current,
+                "jobs": [{"id": j["id"], "name": j["name"], "state": j["state"]} for j in jobs]}
+
+    def _set(self, state: str, reason: str | None = None) -> None:
+        self.storage.set_setting("queue.state", state)
+        self.storage.set_setting("queue.reason", reason)
+        self.server.events.publish("queue_changed", self.describe())
+
+    def hold(self, reason: str) -> None:
+        """Pause the queue for a reason a person must look at (e.g. after a crashed print)."""
+        log.warning("queue paused: %s", reason)
+        self._set("paused", reason)
+
+    async def start(self) -> None:
+        self.kick()
+
+    async def stop(self) -> None:
+        if self._pending:
+            self._pending.cancel()
+
+    def kick(self) -> None:
+        """Look for a job to start, soon (several kicks in one loop pass coalesce)."""
+        if self._pending is None:
+            self._pending = asyncio.get_running_loop().call_soon(self._advance)
+
+    def _advance(self) -> None:
+        self._pending = None
+        if not self.running or not self.server.printer.can_start():
+            return
+        order = self.storage.list_jobs(states=["queued", "slicing", "ready"], limit=1)
+        if not order or order[0]["state"] != "ready":
+            return
+        self.server.printer.start_job(order[0])
+
+    def print_finished(self, job_id: str, state: str) -> None:
+        if not self.autostart and self.running:
+            self._set("paused", f"queue.autostart is off: start the queue to print the next job "
+                                f"(job {job_id} ended {state})")
+        self.kick()
+
+    async def handle_get(self, request: web.Request) -> web.Response:
+        return web.json_response(self.describe())
+
+    async def handle_start(self, request: web.Request) -> web.Response:
+        self._set("running")
+        self.kick()
+        return web.json_response(self.describe())
+
+    async def handle_pause(self, request: web.Request) -> web.Response:
+        self._set("paused", "paused by request")
+        return web.json_response(self.describe())
+
+    async def handle_order(self, request: web.Request) -> web.Response:
+        from .jobs import json_body
+        body = await json_body(request)
+        ids = body.get("jobs")
+        if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):
+            raise bad_request("'jobs' must be a list of job ids")
+        waiting = [j["id"] for j in self.storage.list_jobs(states=["queued", "slicing", "ready"])]
+        unknown = [i for i in ids if i not in waiting]
+        if unknown:
+            raise conflict(f"job(s) {', '.join(unknown)} are not waiting in the queue",
+                           "not_in_queue")
+        if len(set(ids)) != len(ids):
+            raise bad_request("a job id appears twice in 'jobs'")
+        missing = [i for i in waiting if i not in ids]
+        if missing:
+            raise bad_request(f"'jobs' must list every waiting job; missing {', '.join(missing)}")
+        self.storage.set_order(ids)
+        self.server.events.publish("queue_changed", self.describe())
+        self.server.slicer.kick()
+        self.kick()
+        return web.json_response(self.describe())

@@ -1,0 +1,139 @@
+"""The daemon's wiring: one aiohttp application, the components, and their endpoint registry.
+
+Each component registers its own routes with ``register_endpoint`` (Moonraker-style); the same
+registry feeds ``/openapi.json``. Components are started in order and stopped in reverse.
+"""
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Awaitable, Callable
+
+from aiohttp import web
+
+from . import __version__, openapi
+from .auth import Authorizer
+from .config import Config
+from .errors import error_middleware
+from .events import EventBus
+from .storage import Storage
+
+log = logging.getLogger("c5xd")
+
+Handler = Callable[[web.Request], Awaitable[web.StreamResponse]]
+
+
+@dataclass
+class Endpoint:
+    method: str
+    path: str
+    handler: Handler
+    summary: str
+    tag: str = "server"
+    description: str = ""
+    body: dict | None = None          # OpenAPI requestBody.content
+    params: dict[str, str] = field(default_factory=dict)
+    status: int = 200
+    schema: str = "Object"
+    response_type: str = "application/json"
+
+    @property
+    def operation_id(self) -> str:
+        words = [w.strip("{}") for w in self.path.split("/") if w and w != "api"]
+        return self.method.lower() + "_" + "_".join(words).replace(".", "_")
+
+
+class Server:
+    def __init__(self, config: Config):
+        self.config = config
+        self.started = time.time()
+        self.endpoints: list[Endpoint] = []
+        self.storage = Storage(config.state_path())
+        self.events = EventBus()
+        self.authorizer = Authorizer(config.auth)
+        max_body = int(config.limits.max_upload_mb * 1024 * 1024)
+        self.app = web.Application(middlewares=[error_middleware, self.authorizer.middleware],
+                                   client_max_size=max_body)
+        self.app["server"] = self
+        self.components: dict[str, object] = {}
+        self.register_endpoint("GET", "/healthz", self._healthz, summary="Liveness probe")
+        self.register_endpoint("GET", "/openapi.json", self._openapi,
+                               summary="This API's OpenAPI document")
+        self.register_endpoint("GET", "/api/server", self._info, summary="Daemon information")
+        self.events.register(self)
+        self._load_components()
+
+    def _load_components(self) -> None:
+        # Imported here so each module stays importable on its own (tests, tools).
+        from .jobs import JobManager
+        from .octoprint import OctoPrintCompat
+        from .offsets import Calibration
+        from .printer import Printer
+        from .queue import JobQueue
+        from .slicer import Slicer
+        self.components["printer"] = Printer(self)
+        self.components["calibration"] = Calibration(self)
+        self.components["slicer"] = Slicer(self)
+        self.components["jobs"] = JobManager(self)
+        self.components["queue"] = JobQueue(self)
+        self.components["octoprint"] = OctoPrintCompat(self)
+
+    def __getattr__(self, name: str):
+        try:
+            return self.__dict__["components"][name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def register_endpoint(self, method: str, path: str, handler: Handler, **doc) -> None:
+        ep = Endpoint(method, path, handler, **doc)
+        self.endpoints.append(ep)
+        self.app.router.add_route(method, path, handler)
+
+    async def start(self) -> None:
+        for name, comp in self.components.items():
+            if hasattr(comp, "start"):
+                await comp.start()
+        log.info("c5xd %s started, state in %s", __version__, self.storage.root)
+
+    async def stop(self) -> None:
+        for comp in reversed(list(self.components.values())):
+            if hasattr(comp, "stop"):
+                try:
+                    await comp.stop()
+                except Exception:
+                    log.exception("stopping %s", type(comp).__name__)
+        self.storage.close()
+
+    async def _healthz(self, request: web.Request) -> web.Response:
+        return web.json_response({"ok": True, "uptime": round(time.time() - self.started, 3)})
+
+    async def _openapi(self, request: web.Request) -> web.Response:
+        return web.json_response(openapi.build(self.endpoints))
+
+    async def _info(self, request: web.Request) -> web.Response:
+        return web.json_response({
+            "version": __version__, "state_dir": str(self.storage.root),
+            "machine": str(self.config.machine), "simulate": self.config.simulate,
+            "components": list(self.components)})
+
+
+async def run_server(server: Server, stop: asyncio.Event, ready: Callable[[str], None] | None = None):
+    """Serve until ``stop`` is set; ``ready`` receives the URL once listening."""
+    runner = web.AppRunner(server.app, access_log=None, handle_signals=False)
+    await runner.setup()
+    await server.start()
+    site = web.TCPSite(runner, server.config.server.host, server.config.server.port)
+    try:
+        await site.start()
+        sock = site._server.sockets[0]  # the real port when 0 was asked for
+        host, port = sock.getsockname()[:2]
+        url = f"http://{host}:{port}"
+        server.url = url
+        if ready:
+            ready(url)
+        await stop.wait()
+    finally:
+        await runner.cleanup()
+        await server.stop()

@@ -1,0 +1,311 @@
+"""Slicing on the host: conformal jobs are sliced and turned into G-code in worker processes.
+
+The event loop never runs geometry. Each slicing (and each submission check) runs in its own
+one-worker ``ProcessPoolExecutor`` forked from a forkserver that has the geometry libraries
+preloaded, so starting one is cheap and cancelling one is killing its process. Workers report
+progress by rewriting a small JSON file in the job's folder, which the daemon polls.
+"""
+from __future__ import annotations
+
+import asyncio
+import inspect
+import json
+import logging
+import multiprocessing
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable
+
+from .errors import bad_request
+
+if TYPE_CHECKING:
+    from .server import Server
+
+log = logging.getLogger("c5xd.slicer")
+
+PROGRESS_FILE = "progress.json"
+PRELOAD = ["c5xd.slicer", "numpy", "scipy.spatial", "trimesh", "slicing", "kinematics",
+           "kinematics.gcode"]
+_context = None
+
+
+def worker_context(method: str = "forkserver"):
+    global _context
+    if _context is None:
+        _context = multiprocessing.get_context(method)
+        if method == "forkserver":
+            _context.set_forkserver_preload(PRELOAD)
+    return _context
+
+
+# ---------------------------------------------------------------------------------------------
+# Worker side: plain functions, run in the child process. They return errors as data, since a
+# library's exception class may not survive pickling back to the daemon.
+
+def _write_json(path: Path, data: Any) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data))
+    os.replace(tmp, path)
+
+
+class _Progress:
+    def __init__(self, job_dir: Path, lo: float = 0.0, hi: float = 1.0):
+        self.path = Path(job_dir) / PROGRESS_FILE
+        self.lo, self.hi = lo, hi
+        self.last = 0.0
+
+    def __call__(self, fraction: float, stage: str = "") -> None:
+        now = time.monotonic()
+        if now - self.last < 0.1 and fraction < 1.0:
+            return
+        self.last = now
+        value = self.lo + (self.hi - self.lo) * max(0.0, min(1.0, float(fraction)))
+        _write_json(self.path, {"fraction": round(value, 4), "stage": stage})
+
+    def span(self, lo: float, hi: float) -> "_Progress":
+        return _Progress(self.path.parent, self.lo + (self.hi - self.lo) * lo,
+                         self.lo + (self.hi - self.lo) * hi)
+
+
+def _accepts(fn: Callable, name: str) -> bool:
+    try:
+        return name in inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def validate_inputs(mesh_path: str, boundary_path: str, settings: dict) -> str | None:
+    """The checks a submission must pass: a readable mesh, a well-formed boundary on it."""
+    try:
+        import numpy as np
+        from slicing import SliceSettings
+        from slicing.io import load_boundary, load_mesh, loop_name
+        from slicing.surface import Surface
+        s = SliceSettings.parse(settings)
+        mesh = load_mesh(mesh_path)
+        loops = load_boundary(boundary_path)
+        surface = Surface(mesh)
+        for i, loop in enumerate(loops):
+            _, dist, _, _ = surface.closest(loop)
+            far = np.flatnonzero(dist > s.snap_tolerance)
+            if len(far):
+                j = int(far[0])
+                return (f"boundary: {loop_name(i)} point {j} {np.round(loop[j], 3).tolist()} is "
+                        f"{dist[j]:.2f} mm from the surface (tolerance {s.snap_tolerance} mm); "
+                        f"{len(far)} point(s) of this loop are off the surface")
+    except ValueError as exc:
+        return " ".join(str(exc).split())
+    return None
+
+
+def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
+              calibration: dict | None, job_name: str) -> dict:
+    """Slice one conformal job and write its tool-path file, G-code and report."""
+    job_dir = Path(job_dir)
+    progress = _Progress(job_dir)
+    try:
+        from kinematics import load_machine
+        from kinematics.gcode import toolpath_to_gcode
+        from slicing import SliceSettings, slice_files
+        progress(0.01, "loading machine")
+        machine = load_machine(machine_path)
+        if calibration:
+            machine = machine.with_calibration(calibration)
+        kwargs: dict[str, Any] = {}
+        if _accepts(slice_files, "progress"):
+            kwargs["progress"] = progress.span(0.02, 0.7)
+        progress(0.02, "slicing")
+        tp = slice_files(mesh_path, str(job_dir / "boundary.json"), SliceSettings.parse(settings),
+                         **kwargs)
+        toolpath = tp.to_dict()
+        _write_json(job_dir / "toolpath.json", toolpath)
+        progress(0.7, "writing G-code")
+        mesh = None
+        if _accepts(toolpath_to_gcode, "mesh"):
+            from slicing.io import load_mesh
+            mesh = load_mesh(mesh_path)
+        res = toolpath_to_gcode(toolpath, machine, job_name=job_name,
+                                **({"mesh": mesh} if mesh is not None else {}))
+        tmp = job_dir / "job.gcode.tmp"
+        tmp.write_text(res.text)
+        os.replace(tmp, job_dir / "job.gcode")
+        report = {"slicing": getattr(tp, "report", None) or toolpath.get("report"),
+                  "gcode": getattr(res, "report", None)}
+        _write_json(job_dir / "report.json", report)
+        progress(1.0, "done")
+        return {"report": report, "lines": res.text.count("\n")}
+    except ValueError as exc:  # the libraries' user-facing errors (SliceInputError, ...)
+        return {"error": " ".join(str(exc).split())}
+    except Exception as exc:
+        return {"error": f"internal error while slicing ({type(exc).__name__}): {exc}",
+                "internal": True}
+
+
+# ---------------------------------------------------------------------------------------------
+# Daemon side.
+
+class WorkerRun:
+    """One call in its own worker process, which ``kill`` ends at once."""
+
+    def __init__(self, context, fn: Callable, *args):
+        self.executor = ProcessPoolExecutor(max_workers=1, mp_context=context)
+        self.future = asyncio.wrap_future(self.executor.submit(fn, *args))
+        self.killed = False
+
+    def kill(self) -> None:
+        self.killed = True
+        for proc in list(getattr(self.executor, "_processes", {}).values()):
+            if proc.is_alive():
+                proc.kill()
+        self.executor.shutdown(wait=False, cancel_futures=True)
+
+    async def result(self, timeout: float | None = None):
+        """The call's result; on timeout (TimeoutError) the call keeps running."""
+        try:
+            return await asyncio.wait_for(asyncio.shield(self.future), timeout)
+        finally:
+            if self.future.done():
+                self.executor.shutdown(wait=False)
+
+
+class Slicer:
+    def __init__(self, server: "Server"):
+        self.server = server
+        self.storage = server.storage
+        self.config = server.config.slicing
+        self.context = worker_context(self.config.start_method)
+        self.progress: dict[str, float] = {}
+        self.runs: dict[str, WorkerRun] = {}
+        self.tasks: dict[str, asyncio.Task] = {}
+        self._closing = False
+
+    async def start(self) -> None:
+        self.kick()
+
+    async def stop(self) -> None:
+        self._closing = True
+        for job_id, run in list(self.runs.items()):
+            run.kill()
+            self.storage.update_job(job_id, state="queued", history="daemon stopping: "
+                                    "slicing will restart")
+        for task in list(self.tasks.values()):
+            task.cancel()
+        await asyncio.gather(*self.tasks.values(), return_exceptions=True)
+
+    # -- submission checks ---------------------------------------------------------------
+    async def validate(self, mesh_path: Path, boundary_path: Path, settings: dict,
+                       names: dict[str, str]) -> None:
+        run = WorkerRun(self.context, validate_inputs, str(mesh_path), str(boundary_path),
+                        settings)
+        try:
+            error = await run.result(timeout=120)
+        except asyncio.TimeoutError:
+            run.kill()
+            raise bad_request("the mesh took longer than 120 s to check; is it reasonable?",
+                              "invalid_mesh") from None
+        except BrokenProcessPool:
+            raise bad_request("the mesh crashed the reader (is it a valid mesh file?)",
+                              "invalid_mesh") from None
+        if error:
+            # The libraries name our staging paths; the client knows its own file names.
+            error = error.replace(str(mesh_path), repr(names["mesh"]))
+            error = error.replace(str(boundary_path), repr(names["boundary"]))
+            code = "invalid_boundary" if error.startswith("boundary") else (
+                "invalid_settings" if error.startswith("setting") else "invalid_mesh")
+            raise bad_request(error, code)
+
+    # -- scheduling ------------------------------------------------------------------------
+    def kick(self) -> None:
+        if self._closing:
+            return
+        free = self.config.workers - len(self.tasks)
+        if free <= 0:
+            return
+        for job in self.storage.list_jobs(states=["queued"]):
+            if free <= 0:
+                break
+            if job["id"] in self.tasks:
+                continue
+            self.tasks[job["id"]] = asyncio.get_running_loop().create_task(self._slice(job))
+            free -= 1
+
+    async def _slice(self, job: dict) -> None:
+        job_id = job["id"]
+        jobs = self.server.jobs
+        job_dir = self.storage.job_dir(job_id)
+        try:
+            calibration = self.server.calibration.current()
+            (job_dir / PROGRESS_FILE).unlink(missing_ok=True)
+            self.progress[job_id] = 0.0
+            jobs.set_state(job_id, "slicing", reason=None, position=job["position"])
+            from .jobs import mesh_file
+            run = WorkerRun(self.context, slice_job, str(job_dir), str(mesh_file(job_dir)),
+                            job["settings"], str(self.server.config.machine_path()),
+                            calibration["offsets"] if calibration else None,
+                            job["name"] or job_id)
+            self.runs[job_id] = run
+            result = await self._watch(job_id, run, job_dir)
+            if run.killed:
+                return  # cancelled or re-sliced: whoever killed it set the state
+            if "error" in result:
+                jobs.set_state(job_id, "failed", reason=f"slicing failed: {result['error']}")
+            else:
+                used = None if calibration is None else {
+                    k: calibration[k] for k in ("id", "time", "method", "routine", "offsets")}
+                self.progress[job_id] = 1.0
+                jobs.set_state(job_id, "ready", report=result["report"], calibration=used,
+                               position=job["position"])
+            self.server.events.publish("queue_changed", self.server.queue.describe())
+        except BrokenProcessPool:
+            if not self.runs.get(job_id) or not self.runs[job_id].killed:
+                jobs.set_state(job_id, "failed", reason="slicing failed: the worker process died")
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:
+            log.exception("slicing %s", job_id)
+            if self.storage.get_job(job_id):
+                jobs.set_state(job_id, "failed", reason=f"slicing failed: {exc}")
+        finally:
+            self.runs.pop(job_id, None)
+            self.tasks.pop(job_id, None)
+            self.progress.pop(job_id, None)
+            if not self._closing:
+                self.kick()
+                self.server.queue.kick()
+
+    async def _watch(self, job_id: str, run: WorkerRun, job_dir: Path) -> dict:
+        path = job_dir / PROGRESS_FILE
+        last = -1.0
+        while True:
+            try:
+                return await run.result(timeout=0.25)
+            except asyncio.TimeoutError:
+                if run.killed:
+                    return {}
+            except (BrokenProcessPool, asyncio.CancelledError):
+                # A killed worker ends its future one way or the other; a real cancel of this
+                # task still propagates.
+                if run.killed and not asyncio.current_task().cancelling():
+                    return {}
+                raise
+            try:
+                data = json.loads(path.read_text())
+            except (OSError, ValueError):
+                continue
+            fraction = float(data.get("fraction", 0))
+            if fraction != last:
+                last = fraction
+                self.progress[job_id] = fraction
+                self.server.events.publish("slicing_progress", {
+                    "id": job_id, "progress": fraction, "stage": data.get("stage")})
+
+    async def cancel(self, job_id: str) -> None:
+        run = self.runs.get(job_id)
+        task = self.tasks.get(job_id)
+        if run:
+            run.kill()
+        if task:
+            await asyncio.gather(task, return_exceptions=True)

@@ -1,0 +1,201 @@
+"""The daemon's state on disk: one SQLite database (WAL) plus a folder of files per job.
+
+Every write is a small transaction, so calling these from the event loop is cheap; the job
+files (meshes, G-code) are written by the request that uploaded them or by the slicing worker.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import sqlite3
+import time
+from pathlib import Path
+from typing import Any
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS jobs (
+    id TEXT PRIMARY KEY,
+    name TEXT NOT NULL,
+    kind TEXT NOT NULL,
+    state TEXT NOT NULL,
+    reason TEXT,
+    settings TEXT NOT NULL DEFAULT '{}',
+    report TEXT,
+    calibration TEXT,
+    sources TEXT,
+    position INTEGER,
+    total_lines INTEGER,
+    last_line INTEGER,
+    created REAL NOT NULL,
+    updated REAL NOT NULL,
+    started REAL,
+    finished REAL,
+    revision INTEGER NOT NULL DEFAULT 0
+);
+CREATE INDEX IF NOT EXISTS jobs_position ON jobs(position);
+CREATE TABLE IF NOT EXISTS settings (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS history (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    job_id TEXT NOT NULL,
+    time REAL NOT NULL,
+    state TEXT NOT NULL,
+    message TEXT
+);
+CREATE INDEX IF NOT EXISTS history_job ON history(job_id);
+CREATE TABLE IF NOT EXISTS calibration (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    time REAL NOT NULL,
+    method TEXT NOT NULL,
+    routine TEXT,
+    offsets TEXT NOT NULL,
+    residuals TEXT,
+    details TEXT
+);
+"""
+
+_JSON_COLUMNS = ("settings", "report", "calibration", "sources")
+JOB_COLUMNS = ("id", "name", "kind", "state", "reason", "settings", "report", "calibration",
+               "sources",
+               "position", "total_lines", "last_line", "created", "updated", "started",
+               "finished", "revision")
+
+
+class Storage:
+    def __init__(self, state_dir: Path):
+        self.root = Path(state_dir)
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.jobs_dir = self.root / "jobs"
+        self.jobs_dir.mkdir(exist_ok=True)
+        self.db = sqlite3.connect(self.root / "c5xd.sqlite3", isolation_level=None,
+                                  check_same_thread=False)
+        self.db.row_factory = sqlite3.Row
+        self.db.execute("PRAGMA journal_mode=WAL")
+        # NORMAL under WAL survives a crashed process (only power loss can drop the last commit).
+        self.db.execute("PRAGMA synchronous=NORMAL")
+        self.db.executescript(SCHEMA)
+
+    def close(self) -> None:
+        self.db.close()
+
+    # -- jobs -----------------------------------------------------------------------------
+    def job_dir(self, job_id: str) -> Path:
+        return self.jobs_dir / job_id
+
+    def insert_job(self, job: dict[str, Any]) -> None:
+        row = _encode(job)
+        cols = [c for c in JOB_COLUMNS if c in row]
+        with self.db:
+            self.db.execute("BEGIN IMMEDIATE")
+            if row.get("position") == "end":
+                row["position"] = self._next_position()
+            self.db.execute(f"INSERT INTO jobs ({', '.join(cols)}) VALUES "
+                            f"({', '.join('?' for _ in cols)})", [row[c] for c in cols])
+            self._history(job["id"], job["state"], job.get("reason"))
+
+    def update_job(self, job_id: str, history: str | None = None, **fields: Any) -> None:
+        """Update columns; a new ``state`` is also written to the history table."""
+        fields["updated"] = time.time()
+        row = _encode(fields)
+        if row.get("position") == "end":
+            row["position"] = self._next_position()
+        sets = ", ".join(f"{k} = ?" for k in row)
+        with self.db:
+            self.db.execute("BEGIN IMMEDIATE")
+            self.db.execute(f"UPDATE jobs SET {sets} WHERE id = ?", [*row.values(), job_id])
+            if "state" in fields or history:
+                self._history(job_id, fields.get("state", "note"), history or fields.get("reason"))
+
+    def get_job(self, job_id: str) -> dict[str, Any] | None:
+        row = self.db.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        return _decode(row) if row else None
+
+    def list_jobs(self, states: list[str] | None = None, limit: int = 1000) -> list[dict]:
+        query = "SELECT * FROM jobs"
+        args: list[Any] = []
+        if states:
+            query += f" WHERE state IN ({', '.join('?' for _ in states)})"
+            args += states
+        query += " ORDER BY position IS NULL, position, created LIMIT ?"
+        return [_decode(r) for r in self.db.execute(query, [*args, limit])]
+
+    def queued_ids(self) -> list[str]:
+        return [r[0] for r in self.db.execute(
+            "SELECT id FROM jobs WHERE position IS NOT NULL ORDER BY position")]
+
+    def set_order(self, ids: list[str]) -> None:
+        with self.db:
+            self.db.execute("BEGIN IMMEDIATE")
+            for pos, job_id in enumerate(ids):
+                self.db.execute("UPDATE jobs SET position = ? WHERE id = ?", (pos, job_id))
+
+    def delete_job(self, job_id: str) -> None:
+        with self.db:
+            self.db.execute("DELETE FROM jobs WHERE id = ?", (job_id,))
+            self.db.execute("DELETE FROM history WHERE job_id = ?", (job_id,))
+        shutil.rmtree(self.job_dir(job_id), ignore_errors=True)
+
+    def _next_position(self) -> int:
+        row = self.db.execute("SELECT MAX(position) FROM jobs").fetchone()
+        return 0 if row[0] is None else row[0] + 1
+
+    # -- history --------------------------------------------------------------------------
+    def _history(self, job_id: str, state: str, message: str | None) -> None:
+        self.db.execute("INSERT INTO history (job_id, time, state, message) VALUES (?, ?, ?, ?)",
+                        (job_id, time.time(), state, message))
+
+    def history(self, job_id: str | None = None, limit: int = 200) -> list[dict]:
+        if job_id:
+            rows = self.db.execute("SELECT * FROM history WHERE job_id = ? ORDER BY id DESC "
+                                   "LIMIT ?", (job_id, limit))
+        else:
+            rows = self.db.execute("SELECT * FROM history ORDER BY id DESC LIMIT ?", (limit,))
+        return [dict(r) for r in rows]
+
+    # -- settings -------------------------------------------------------------------------
+    def get_setting(self, key: str, default: Any = None) -> Any:
+        row = self.db.execute("SELECT value FROM settings WHERE key = ?", (key,)).fetchone()
+        return json.loads(row[0]) if row else default
+
+    def set_setting(self, key: str, value: Any) -> None:
+        with self.db:
+            self.db.execute("INSERT INTO settings (key, value) VALUES (?, ?) ON CONFLICT(key) "
+                            "DO UPDATE SET value = excluded.value", (key, json.dumps(value)))
+
+    # -- calibration ----------------------------------------------------------------------
+    def add_calibration(self, method: str, offsets: dict, residuals: Any = None,
+                        routine: str | None = None, details: Any = None) -> dict:
+        with self.db:
+            cur = self.db.execute(
+                "INSERT INTO calibration (time, method, routine, offsets, residuals, details) "
+                "VALUES (?, ?, ?, ?, ?, ?)",
+                (time.time(), method, routine, json.dumps(offsets), json.dumps(residuals),
+                 json.dumps(details)))
+        return self.get_calibration(cur.lastrowid)
+
+    def get_calibration(self, cal_id: int) -> dict | None:
+        row = self.db.execute("SELECT * FROM calibration WHERE id = ?", (cal_id,)).fetchone()
+        return _decode_cal(row) if row else None
+
+    def calibrations(self, limit: int = 100) -> list[dict]:
+        rows = self.db.execute("SELECT * FROM calibration ORDER BY id DESC LIMIT ?", (limit,))
+        return [_decode_cal(r) for r in rows]
+
+
+def _encode(fields: dict[str, Any]) -> dict[str, Any]:
+    return {k: (json.dumps(v) if k in _JSON_COLUMNS and v is not None else v)
+            for k, v in fields.items()}
+
+
+def _decode(row: sqlite3.Row) -> dict[str, Any]:
+    job = dict(row)
+    for key in _JSON_COLUMNS:
+        if job.get(key) is not None:
+            job[key] = json.loads(job[key])
+    return job
+
+
+def _decode_cal(row: sqlite3.Row) -> dict[str, Any]:
+    cal = dict(row)
+    for key in ("offsets", "residuals", "details"):
+        cal[key] = json.loads(cal[key]) if cal[key] is not None else None
+    return cal
