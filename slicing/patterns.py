@@ -70,7 +70,8 @@ def zigzag(region: list[np.ndarray], width: float, angle_deg: float, perimeters:
     """
     pattern = Pattern([Curve(p, True, "boundary") for p in region], [])
     last = _rings(pattern, region, width, perimeters) if perimeters else list(range(len(region)))
-    core = clip.offset(region, -(perimeters + 0.5) * width)
+    # C, grown by a hair so a scan-line lying exactly on a straight stretch of C is kept
+    core = clip.offset(region, -(perimeters + 0.5) * width + 1e-4)
     core = [p for p in core if len(p) >= 3 and abs(clip.area(p)) > 1e-12]
     if not core:
         if len(pattern.curves) == len(region):
@@ -79,9 +80,11 @@ def zigzag(region: list[np.ndarray], width: float, angle_deg: float, perimeters:
     theta = np.radians(angle_deg)
     u = np.array([np.cos(theta), np.sin(theta)])
     v = np.array([-np.sin(theta), np.cos(theta)])
+    # lines a width apart, centred on the band the infill must cover (the region shrunk by N·w)
     allpts = np.vstack(core)
     vs, ts = allpts @ v, allpts @ u
-    n_lines = int(np.floor((vs.max() - vs.min()) / width)) + 1
+    band = (vs.max() - vs.min()) + width
+    n_lines = max(1, int(np.rint(band / width)))
     v_mid = 0.5 * (vs.max() + vs.min())
     v_lines = v_mid + (np.arange(n_lines) - (n_lines - 1) / 2.0) * width
     t0, t1 = ts.min() - width, ts.max() + width

@@ -1,0 +1,73 @@
+"""Spacing against the formula: exact on a plane, growing as 1/cos(slope) on a sphere."""
+import numpy as np
+import pytest
+
+from slicing import SliceSettings, shapes, slice_surface
+from slicing.polyline import SegmentSet
+
+
+def test_plane_gives_exact_spacing():
+    phi = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    loop = np.stack([12 * np.cos(phi), 8 * np.sin(phi), np.zeros_like(phi)], 1)
+    tp = slice_surface(shapes.plane(), [loop], SliceSettings(compensation=False))
+    sp = tp.report["spacing_mm"]
+    assert sp["min"] == pytest.approx(0.5, abs=0.002)
+    assert sp["max"] == pytest.approx(0.5, abs=0.002)
+    assert tp.report["coverage"] > 0.99
+
+
+def test_plane_zigzag_lines_are_w_apart_at_the_requested_angle():
+    loop = np.array([[-10, -10, 0], [10, -10, 0], [10, 10, 0], [-10, 10, 0]], float)
+    for angle in (0.0, 17.0, 45.0, 100.0):
+        tp = slice_surface(shapes.plane(), [loop], SliceSettings(pattern="zigzag", angle=angle, perimeters=1))
+        infill = [p for p in tp.paths if p.kind == "infill"]
+        assert infill
+        pts = np.vstack([p.points for p in infill])
+        u = np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])
+        v = np.array([-u[1], u[0]])
+        # points on the long straight runs sit on lines spaced exactly w apart across v
+        offs = pts[:, :2] @ v
+        frac = (offs - offs.min()) / 0.5
+        interior = np.abs(pts[:, :2]).max(axis=1) < 8.5
+        assert np.abs(frac[interior] - np.rint(frac[interior])).max() < 0.01, angle
+        assert tp.report["coverage"] > 0.97, (angle, tp.report["coverage"])
+
+
+def test_sphere_spacing_grows_as_the_projection_error_formula():
+    R = 20.0
+    mesh = shapes.sphere_cap(R, 75, n_faces=120_000)
+    r_b = R * np.sin(np.radians(72))
+    loop = shapes.circle(r_b, shapes.sphere_height(R), 256)
+    tp = slice_surface(mesh, [loop], SliceSettings(compensation=False))
+    rings = [p.points for p in tp.paths if p.kind == "perimeter"]
+    rings.sort(key=lambda p: -np.hypot(p[:, 0], p[:, 1]).mean())
+    near_60 = []
+    for outer, inner in zip(rings[:-1], rings[1:]):
+        r1, r2 = np.hypot(outer[:, 0], outer[:, 1]).mean(), np.hypot(inner[:, 0], inner[:, 1]).mean()
+        if r2 < 3:
+            break
+        d, _ = SegmentSet([outer]).nearest(inner)
+        # exact: the chord between the circles at planar radii r1, r2 on the sphere
+        chord = np.hypot(r1 - r2, np.sqrt(R * R - r1 * r1) - np.sqrt(R * R - r2 * r2))
+        assert np.median(d) == pytest.approx(chord, rel=0.01)
+        slope = np.degrees(np.arcsin(0.5 * (r1 + r2) / R))
+        # the thesis's figure 5.5: w / cos(slope), doubling near 60 degrees
+        assert np.median(d) == pytest.approx(0.5 / np.cos(np.radians(slope)), rel=0.03)
+        near_60.append((abs(slope - 60), np.median(d) / 0.5))
+    off, ratio = min(near_60)
+    assert off < 2.0 and 1.9 < ratio < 2.1
+
+
+def test_normals_are_smooth_and_match_the_sphere():
+    R = 20.0
+    mesh = shapes.sphere_cap(R, 50, n_faces=20_000)
+    loop = shapes.circle(R * np.sin(np.radians(45)), shapes.sphere_height(R), 128)
+    tp = slice_surface(mesh, [loop], SliceSettings())
+    pts = np.vstack([p.points for p in tp.paths])
+    nrm = np.vstack([p.normals for p in tp.paths])
+    exact = pts / np.linalg.norm(pts, axis=1, keepdims=True)
+    angle = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", nrm, exact), -1, 1)))
+    face_angle = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", mesh.face_normals[mesh.nearest.on_surface(pts)[2]], exact), -1, 1)))
+    assert angle.max() < 0.3
+    assert angle.mean() < 0.5 * face_angle.mean()  # interpolated, not faceted
+    assert np.abs(np.linalg.norm(pts, axis=1) - R).max() < 0.01  # on the surface
