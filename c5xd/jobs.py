@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 from aiohttp import web
 
 from .errors import ApiError, bad_request, conflict, not_found
-from .uploads import Part, read_multipart, safe_name
+from .uploads import Part, content_disposition, read_multipart, safe_name
 
 if TYPE_CHECKING:
     from .server import Server
@@ -293,7 +293,7 @@ class JobManager:
             raise not_found(f"job {job['id']} has no {key} file (yet): it is {job['state']}")
         download = (job.get("sources") or {}).get(key) or f"{job['name'] or job['id']}{path.suffix}"
         return web.FileResponse(path, headers={
-            "Content-Disposition": f'attachment; filename="{safe_name(download)}"'})
+            "Content-Disposition": content_disposition(safe_name(download))})
 
     async def handle_job_history(self, request: web.Request) -> web.Response:
         job = self.get(request.match_info["id"])
@@ -394,7 +394,7 @@ class JobManager:
                 zf.write(path, path.name)
         name = safe_name(f"{job['name'] or job['id']}.c5xjob.zip")
         return web.Response(body=buf.getvalue(), content_type="application/zip",
-                            headers={"Content-Disposition": f'attachment; filename="{name}"'})
+                            headers={"Content-Disposition": content_disposition(name)})
 
     async def handle_import(self, request: web.Request) -> web.Response:
         staged = self.staging_dir()

@@ -23,6 +23,7 @@ from .storage import Storage
 log = logging.getLogger("c5xd")
 
 Handler = Callable[[web.Request], Awaitable[web.StreamResponse]]
+SERVER_KEY: web.AppKey["Server"] = web.AppKey("server")
 
 
 @dataclass
@@ -56,7 +57,7 @@ class Server:
         max_body = int(config.limits.max_upload_mb * 1024 * 1024)
         self.app = web.Application(middlewares=[error_middleware, self.authorizer.middleware],
                                    client_max_size=max_body)
-        self.app["server"] = self
+        self.app[SERVER_KEY] = self
         self.components: dict[str, object] = {}
         self.register_endpoint("GET", "/healthz", self._healthz, summary="Liveness probe")
         self.register_endpoint("GET", "/openapi.json", self._openapi,

@@ -80,22 +80,10 @@ def _accepts(fn: Callable, name: str) -> bool:
 def validate_inputs(mesh_path: str, boundary_path: str, settings: dict) -> str | None:
     """The checks a submission must pass: a readable mesh, a well-formed boundary on it."""
     try:
-        import numpy as np
-        from slicing import SliceSettings
-        from slicing.io import load_boundary, load_mesh, loop_name
-        from slicing.surface import Surface
+        from slicing import SliceSettings, Surface, load_boundary, load_mesh
+        from slicing.pipeline import snap_loops
         s = SliceSettings.parse(settings)
-        mesh = load_mesh(mesh_path)
-        loops = load_boundary(boundary_path)
-        surface = Surface(mesh)
-        for i, loop in enumerate(loops):
-            _, dist, _, _ = surface.closest(loop)
-            far = np.flatnonzero(dist > s.snap_tolerance)
-            if len(far):
-                j = int(far[0])
-                return (f"boundary: {loop_name(i)} point {j} {np.round(loop[j], 3).tolist()} is "
-                        f"{dist[j]:.2f} mm from the surface (tolerance {s.snap_tolerance} mm); "
-                        f"{len(far)} point(s) of this loop are off the surface")
+        snap_loops(Surface(load_mesh(mesh_path)), load_boundary(boundary_path), s.snap_tolerance)
     except ValueError as exc:
         return " ".join(str(exc).split())
     return None
@@ -211,8 +199,9 @@ class Slicer:
                               "invalid_mesh") from None
         if error:
             # The libraries name our staging paths; the client knows its own file names.
-            error = error.replace(str(mesh_path), repr(names["mesh"]))
-            error = error.replace(str(boundary_path), repr(names["boundary"]))
+            for key, path in (("mesh", mesh_path), ("boundary", boundary_path)):
+                error = error.replace(f"{key} {path}", str(path))
+                error = error.replace(str(path), f"{key} {names[key]!r}")
             code = "invalid_boundary" if error.startswith("boundary") else (
                 "invalid_settings" if error.startswith("setting") else "invalid_mesh")
             raise bad_request(error, code)

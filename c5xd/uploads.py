@@ -15,7 +15,7 @@ from aiohttp import web
 from .errors import ApiError, bad_request
 
 CHUNK = 256 * 1024
-_UNSAFE = re.compile(r"[^A-Za-z0-9._+\- ()\[\]]+")
+_UNSAFE = re.compile(r"[^\w.+\- ()\[\]]+")
 
 
 @dataclass
@@ -37,19 +37,36 @@ class Part:
 def safe_name(name: str | None, what: str = "file name", default: str = "upload") -> str:
     """The client's file name, checked and cleaned for display.
 
-    A name that tries to leave its folder ('../x', '/etc/x', 'a\\..\\b') is refused outright
-    rather than quietly rewritten, so the client learns its upload was wrong.
+    A name holding a path ('../x', '/etc/x', 'a\\..\\b') is refused outright rather than
+    quietly rewritten, so the client learns its upload was wrong.
     """
     if name is None or not name.strip():
         return default
     if "\x00" in name or any(ord(c) < 32 for c in name):
         raise bad_request(f"{what} {name!r} contains control characters")
-    parts = re.split(r"[\\/]", name)
-    if name.startswith(("/", "\\")) or re.match(r"^[A-Za-z]:", name) or ".." in parts:
+    # Any folder part is refused, not only '..': a job's files have no folders to go in.
+    if re.search(r"[\\/]", name) or re.match(r"^[A-Za-z]:", name) or name.strip() == "..":
         raise bad_request(f"{what} {name!r} must be a plain name, not a path")
-    base = unicodedata.normalize("NFKC", parts[-1])
+    base = unicodedata.normalize("NFKC", name)
     base = _UNSAFE.sub("_", base).strip(" .")[:120]
     return base or default
+
+
+def _raw_filename(field) -> str | None:
+    """The file name as sent: aiohttp unescapes backslashes (quoted-pairs), which would hide a
+    Windows path like '..\\..\\x' from the path check."""
+    raw = field.headers.get("Content-Disposition", "")
+    m = re.search(r'filename="((?:[^"\\]|\\.)*)"', raw)
+    if m and "\\" in m.group(1):
+        return m.group(1).replace('\\"', '"')
+    return field.filename
+
+
+def content_disposition(name: str) -> str:
+    """An attachment header for a (safe) name, ASCII fallback plus the UTF-8 original."""
+    from urllib.parse import quote
+    fallback = name.encode("ascii", "replace").decode().replace("?", "_")
+    return f"attachment; filename=\"{fallback}\"; filename*=UTF-8''{quote(name)}"
 
 
 def check_length(request: web.Request, limit: int) -> None:
@@ -81,7 +98,7 @@ async def read_multipart(request: web.Request, dest: Path, limit: int, text_limi
                 raise bad_request(f"unknown part {name!r} (expected: {known})")
             if name in parts:
                 raise bad_request(f"part {name!r} was sent twice")
-            part = Part(name, field.filename)
+            part = Part(name, _raw_filename(field))
             cap = text_limit if name in text_parts else limit
             buf = bytearray() if cap == text_limit else None
             fh = None if buf is not None else open(dest / f"part-{name}", "wb")

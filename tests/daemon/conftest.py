@@ -1,0 +1,180 @@
+"""Daemon fixtures: the real aiohttp server on a loopback port, in a thread or a subprocess.
+
+The in-thread daemon is the real ``Server`` and ``run_server`` (its own event loop, real sockets,
+real worker processes, real simulator pty); tests talk to it over HTTP like any client.
+"""
+from __future__ import annotations
+
+import asyncio
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import requests
+
+from c5xd.config import load_config
+
+REPO = Path(__file__).resolve().parents[2]
+EXAMPLE = REPO / "examples" / "buzzer"
+SIM_SPEED = 200.0
+
+
+class Daemon:
+    def __init__(self, state_dir: Path, **overrides):
+        self.state_dir = state_dir
+        opts = {"state_dir": str(state_dir), "server.port": 0, "simulator.speed": SIM_SPEED}
+        opts.update(overrides)
+        self.config = load_config(None, opts)
+        self.url = None
+        self.server = None
+        self._ready = threading.Event()
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        from c5xd.server import Server, run_server
+
+        async def main():
+            self.loop = asyncio.get_running_loop()
+            self.stop_event = asyncio.Event()
+            self.server = Server(self.config)
+
+            def ready(url):
+                self.url = url
+                self._ready.set()
+            await run_server(self.server, self.stop_event, ready)
+        try:
+            asyncio.run(main())
+        except BaseException as exc:  # surfaced by start()
+            self._error = exc
+            self._ready.set()
+
+    def start(self) -> "Daemon":
+        self._thread.start()
+        if not self._ready.wait(30) or self._error:
+            raise RuntimeError(f"daemon did not start: {self._error!r}")
+        return self
+
+    def stop(self) -> None:
+        if self._thread.is_alive():
+            self.loop.call_soon_threadsafe(self.stop_event.set)
+            self._thread.join(30)
+
+    # -- HTTP helpers ---------------------------------------------------------------------
+    def get(self, path, **kw):
+        return requests.get(self.url + path, timeout=30, **kw)
+
+    def post(self, path, **kw):
+        return requests.post(self.url + path, timeout=60, **kw)
+
+    def request(self, method, path, **kw):
+        return requests.request(method, self.url + path, timeout=60, **kw)
+
+    def wait_state(self, job_id, states, timeout=60.0) -> dict:
+        states = (states,) if isinstance(states, str) else tuple(states)
+        deadline = time.monotonic() + timeout
+        job = None
+        while time.monotonic() < deadline:
+            job = self.get(f"/api/jobs/{job_id}").json()
+            if job["state"] in states:
+                return job
+            time.sleep(0.05)
+        raise AssertionError(f"job {job_id} never reached {states}; last: {job}")
+
+    def wait_connected(self, timeout=30.0) -> dict:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            status = self.get("/api/printer").json()
+            if status["connection"] == "connected":
+                return status
+            time.sleep(0.05)
+        raise AssertionError(f"printer never connected: {status}")
+
+
+@pytest.fixture
+def daemon(tmp_path):
+    d = Daemon(tmp_path / "state").start()
+    yield d
+    d.stop()
+
+
+@pytest.fixture
+def make_daemon(tmp_path):
+    started = []
+
+    def make(**overrides) -> Daemon:
+        d = Daemon(tmp_path / "state", **overrides).start()
+        started.append(d)
+        return d
+    yield make
+    for d in started:
+        d.stop()
+
+
+class DaemonProcess:
+    """A real ``c5xd`` command in a subprocess, for restart and kill tests."""
+
+    def __init__(self, state_dir: Path, *extra: str):
+        self.state_dir = state_dir
+        self.args = [sys.executable, "-m", "c5xd.main", "--simulate", "--port", "0",
+                     "--state-dir", str(state_dir), "--sim-speed", str(SIM_SPEED),
+                     "--log-level", "WARNING", *extra]
+        self.proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True, cwd=REPO, start_new_session=True)
+        line = self.proc.stdout.readline()
+        m = re.search(r"listening on (http://\S+)", line)
+        if not m:
+            self.proc.kill()
+            raise RuntimeError(f"c5xd did not start: {line!r} {self.proc.stderr.read()}")
+        self.url = m.group(1)
+
+    def kill(self) -> None:
+        os.kill(self.proc.pid, signal.SIGKILL)
+        self.proc.wait(10)
+        # its forkserver and simulator children die with their pipes closed
+        time.sleep(0.2)
+
+    def terminate(self) -> int:
+        self.proc.send_signal(signal.SIGTERM)
+        return self.proc.wait(30)
+
+    get = Daemon.get
+    post = Daemon.post
+    wait_state = Daemon.wait_state
+    wait_connected = Daemon.wait_connected
+
+
+@pytest.fixture
+def daemon_process(tmp_path):
+    procs = []
+
+    def start(*extra) -> DaemonProcess:
+        p = DaemonProcess(tmp_path / "state", *extra)
+        procs.append(p)
+        return p
+    yield start
+    for p in procs:
+        if p.proc.poll() is None:
+            p.proc.kill()
+            p.proc.wait(10)
+
+
+def gcode_bytes(n_moves: int = 50) -> bytes:
+    lines = ["; a plain test job", "G21", "G90", "M83", "G28"]
+    lines += [f"G1 X{i % 40:.1f} Y{(i * 7) % 40:.1f} Z1.0 E0.05 F3000" for i in range(n_moves)]
+    lines += ["M400"]
+    return ("\n".join(lines) + "\n").encode()
+
+
+def conformal_files(boundary: str = "boundary.json", settings: dict | None = None) -> dict:
+    import json
+    s = settings if settings is not None else json.loads((EXAMPLE / "settings.json").read_text())
+    return {"mesh": ("buzzer.stl", (EXAMPLE / "buzzer.stl").read_bytes()),
+            "boundary": (boundary, (EXAMPLE / boundary).read_bytes()),
+            "settings": (None, json.dumps(s))}
