@@ -1,0 +1,91 @@
+"""Pause and resume moves for a 5-axis rotary-bed machine, as plain G-code lines (no I/O).
+
+On a rotary-bed machine the tool never tilts: whatever A and B are, the tool axis is machine +Z,
+and while printing the nozzle sits above the surface with the surface normal pointing at it. So
+"lift along the tool axis" is a pure +Z move — it leaves the part — and it goes up to ``safe_z``,
+the height above which nothing on the platter can reach at any tilt, so that parking and rotary
+moves afterwards cannot touch the print. The lift is clamped to ``z_max``; a lift that cannot reach
+``safe_z`` still lifts as far as it may, and then parks nowhere and turns no rotary axis.
+
+Resume runs in the safe order: rotary axes while lifted, then X Y, then lower, then unretract,
+then set E, feed and the modes back, so the firmware is in exactly the saved state.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from c5xd.link.gcode_state import ModalState
+
+
+@dataclass
+class PauseGeometry:
+    """The few machine numbers pausing needs (the daemon fills them from the machine config)."""
+    z_max: float = math.inf        # top of Z travel
+    safe_z: float = -math.inf      # above this, no A/B pose brings the platter or part to the tip
+    lift: float = 5.0              # lift at least this much above the pause point
+    retract: float = 1.0           # mm of filament
+    park_xy: tuple | None = None   # optional parking spot, reached only at or above safe_z
+    retract_feed: float = 1800.0
+    z_feed: float = 600.0
+    travel_feed: float = 3000.0
+    rotary_feed: float = 1800.0
+
+    def __post_init__(self):
+        for name in ("lift", "retract"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"pause {name} must not be negative, got {getattr(self, name)}")
+
+    def lift_height(self, z: float) -> float:
+        return max(z, min(max(z + self.lift, self.safe_z), self.z_max))
+
+
+def num(v: float) -> str:
+    """Shortest text that reads back as exactly ``v``."""
+    text = repr(float(v))
+    return text[:-2] if text.endswith(".0") else text
+
+
+def pause_moves(saved: ModalState, geom: PauseGeometry) -> list[str]:
+    pos = saved.position
+    lift_z = geom.lift_height(pos["Z"])
+    lines = ["G90", "M83"]
+    if geom.retract:
+        lines.append(f"G1 E-{num(geom.retract)} F{num(geom.retract_feed)}")
+    lines.append(f"G0 Z{num(lift_z)} F{num(geom.z_feed)}")
+    if geom.park_xy is not None and lift_z >= geom.safe_z:
+        lines.append(f"G0 X{num(geom.park_xy[0])} Y{num(geom.park_xy[1])} F{num(geom.travel_feed)}")
+    return lines
+
+
+def resume_moves(saved: ModalState, geom: PauseGeometry, *, current: ModalState | None = None,
+                 heater_targets: dict | None = None) -> list[str]:
+    """Lines that bring the machine from its paused pose back to ``saved`` exactly.
+
+    ``current`` is the state while paused (where the pause moves, and anything the user did,
+    left it); ``heater_targets`` the targets now, so heaters switched off meanwhile are waited for.
+    """
+    pos = saved.position
+    lines = ["G90", "M83"]
+    if current is not None and current.tool != saved.tool:
+        lines.append(f"T{saved.tool}")
+    for name, target in sorted(saved.targets.items()):
+        if heater_targets is None or heater_targets.get(name) == target or not target:
+            continue
+        lines.append(f"M190 S{num(target)}" if name == "B" else f"M109 T{name[1:]} S{num(target)}")
+    lift_z = geom.lift_height(pos["Z"])
+    now_z = current.position.get("Z") if current is not None else None
+    if now_z is not None and now_z > lift_z:
+        lift_z = now_z
+    lines.append(f"G0 Z{num(lift_z)} F{num(geom.z_feed)}")
+    lines.append(f"G0 A{num(pos['A'])} B{num(pos['B'])} F{num(geom.rotary_feed)}")
+    lines.append(f"G0 X{num(pos['X'])} Y{num(pos['Y'])} F{num(geom.travel_feed)}")
+    lines.append(f"G0 Z{num(pos['Z'])} F{num(geom.z_feed)}")
+    if geom.retract:
+        lines.append(f"G1 E{num(geom.retract)} F{num(geom.retract_feed)}")
+    lines.append(f"G92 E{num(pos['E'])}")
+    lines.append("G91" if saved.relative_axes else "G90")
+    lines.append("M83" if saved.relative_e else "M82")
+    if saved.feed is not None:
+        lines.append(f"G1 F{num(saved.feed)}")
+    return lines

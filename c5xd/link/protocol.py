@@ -1,0 +1,176 @@
+"""The host side of the RepRap serial line protocol, with no I/O: pure functions and small records.
+
+Outgoing: ``N<n> <command>*<checksum>`` framing (:func:`frame`), comment stripping
+(:func:`clean_line`), and a bounded resend history (:class:`History`).
+
+Incoming: :func:`parse_response` turns one line the firmware sent into a :class:`Response` whose
+``kind`` says what it means for flow control:
+
+============  ==================================================================================
+``ok``        one command answered; ``fields`` may hold Marlin ADVANCED_OK ``N``/``P``/``B``
+``resend``    ``Resend: N`` / ``rs N`` — the firmware accepted everything before ``line``
+``busy``      ``busy: processing`` (Marlin host keepalive): alive, still working
+``wait``      Marlin's idle marker: its queue is empty
+``error``     ``Error:...``; ``recoverable`` is True for line-number and checksum errors
+              (a resend follows), False for everything else (the job must stop)
+``start``     the firmware (re)booted: line numbers reset, any job is lost
+``action``    ``// action:NAME args`` host action requests (pause, resume, cancel, ...)
+``info``      anything else (echo:, temperature auto-reports, M114 output, probe results)
+============  ==================================================================================
+
+Temperature (``T:210.0 /210.0 B:60.1 /60.0``), position (``X:1.0 Y:2.0 ... Count ...``) and probe
+(``Bed X: Y: Z:`` / ``Stopped at height``) reports are parsed wherever they appear, including in
+an ``ok`` line (``ok T:20.0 /0.0``).
+"""
+from __future__ import annotations
+
+import re
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+#: Commands that may legitimately keep the firmware silent (or only ``busy:``) for a long time:
+#: the streamer suspends its response timeout while one is outstanding.
+LONG_COMMANDS = frozenset({"G28", "G29", "G30", "G32", "G38.2", "G38.3", "G38.4", "G38.5", "G4",
+                           "M109", "M190", "M191", "M116", "M400", "M303", "M600", "M48"})
+
+#: Commands the host handles itself: they pause the job instead of being sent (a firmware
+#: would otherwise block on an LCD click).
+PAUSE_COMMANDS = frozenset({"M0", "M1", "M25", "M226", "M601"})
+
+_RECOVERABLE = re.compile(r"checksum|line ?number|expected line|no line number|last line|"
+                          r"format error|wrong line", re.I)
+_RESEND = re.compile(r"^(?:resend|rs)[:\s]\s*N?:?\s*(\d+)", re.I)
+_TEMP = re.compile(r"(?<![A-Za-z@])(T\d*|B|C):\s*(-?\d+(?:\.\d+)?)"
+                   r"(?:\s*/\s*(-?\d+(?:\.\d+)?))?")
+_AXIS = re.compile(r"\b([XYZABCUVWE]\d?):\s*(-?\d+(?:\.\d+)?)")
+_PROBE_MARLIN = re.compile(r"Bed\s+X:\s*(-?[\d.]+)\s+Y:\s*(-?[\d.]+)\s+Z:\s*(-?[\d.]+)", re.I)
+_PROBE_RRF = re.compile(r"stopped at height\s+(-?[\d.]+)", re.I)
+_OK_FIELD = re.compile(r"\b([NPB])(\d+)\b")
+
+
+def checksum(text: str) -> int:
+    """XOR of the bytes of ``text`` — the RepRap line checksum."""
+    c = 0
+    for b in text.encode("ascii", "replace"):
+        c ^= b
+    return c
+
+
+def frame(number: int, command: str) -> str:
+    """``N<number> <command>*<checksum>`` (without the newline)."""
+    body = f"N{number} {command}"
+    return f"{body}*{checksum(body)}"
+
+
+def clean_line(raw: str) -> str:
+    """A G-code line without its comment and surrounding blanks ('' for nothing to send).
+
+    ``;`` starts a comment; so does ``(`` in the RepRap dialects we talk to. A ``*`` or ``N`` that
+    the file itself carries would clash with our own framing, so an existing checksum is dropped.
+    """
+    line = raw.split(";", 1)[0]
+    if "(" in line:
+        line = re.sub(r"\([^)]*\)?", "", line)
+    line = line.split("*", 1)[0].strip()
+    if line[:1] in ("N", "n") and len(line) > 1 and line[1].isdigit():
+        line = line.split(None, 1)[1] if " " in line else ""
+    return line
+
+
+def command_word(line: str) -> str:
+    """The command word, upper-cased: 'G1', 'M109', 'T0', 'G38.2' ('' for none)."""
+    word = line.split(None, 1)[0] if line else ""
+    return word.upper()
+
+
+class History:
+    """The last ``size`` framed lines by number, for answering resend requests."""
+
+    def __init__(self, size: int = 512):
+        if size < 8:
+            raise ValueError(f"resend history size must be at least 8, got {size}")
+        self.size = size
+        self._lines: OrderedDict[int, str] = OrderedDict()
+
+    def add(self, number: int, framed: str) -> None:
+        self._lines[number] = framed
+        while len(self._lines) > self.size:
+            self._lines.popitem(last=False)
+
+    def get(self, number: int) -> str | None:
+        return self._lines.get(number)
+
+    def clear(self) -> None:
+        self._lines.clear()
+
+
+@dataclass
+class Response:
+    kind: str
+    text: str
+    line: int | None = None          # resend target
+    recoverable: bool = True         # for errors
+    fields: dict = field(default_factory=dict)   # ADVANCED_OK N/P/B
+    temperatures: dict | None = None  # {"T0": (actual, target|None), "B": ...}
+    position: dict | None = None      # {"X": .., "Y": .., ...}
+    probe_z: float | None = None
+    action: str | None = None         # for ``// action:``
+
+
+def parse_temperatures(text: str) -> dict | None:
+    found = {}
+    for name, actual, target in _TEMP.findall(text):
+        found[name] = (float(actual), float(target) if target else None)
+    if not found:
+        return None
+    if "T" in found and "T0" not in found:
+        found["T0"] = found["T"]
+    found.pop("T", None)
+    return found
+
+
+def parse_position(text: str) -> dict | None:
+    head = re.split(r"\bCount\b", text, maxsplit=1)[0]
+    found = {k: float(v) for k, v in _AXIS.findall(head)}
+    if not {"X", "Y", "Z"} <= found.keys():
+        return None
+    if "E0" in found and "E" not in found:
+        found["E"] = found["E0"]
+    return found
+
+
+def parse_probe(text: str) -> float | None:
+    m = _PROBE_MARLIN.search(text) or _PROBE_RRF.search(text)
+    return float(m.groups()[-1]) if m else None
+
+
+def parse_response(raw: str) -> Response:
+    text = raw.strip()
+    low = text.lower()
+    if low.startswith("ok"):
+        rest = text[2:].strip()
+        fields = {k: int(v) for k, v in _OK_FIELD.findall(rest)} if rest[:1] in "NPB" else {}
+        return Response("ok", text, fields=fields,
+                        temperatures=parse_temperatures(rest) if "T:" in rest else None)
+    m = _RESEND.match(text)
+    if m:
+        return Response("resend", text, line=int(m.group(1)))
+    if low.startswith(("error", "!!")):
+        message = text.split(":", 1)[1].strip() if ":" in text else text
+        return Response("error", text, recoverable=bool(_RECOVERABLE.search(message)))
+    if "busy:" in low:
+        return Response("busy", text)
+    if low == "wait":
+        return Response("wait", text)
+    if low == "start" or low.startswith("reprapfirmware for"):
+        return Response("start", text)
+    if low.startswith("//") and "action:" in low:
+        action = text.split("action:", 1)[1].strip()
+        return Response("action", text, action=action)
+    r = Response("info", text)
+    if "T:" in text:
+        r.temperatures = parse_temperatures(text)
+    if "X:" in text:
+        r.position = parse_position(text)
+    r.probe_z = parse_probe(text)
+    return r

@@ -1,0 +1,487 @@
+"""Flow control: several numbered lines in flight, resends, lost ``ok``s, timeouts.
+
+The streamer owns one open connection (an asyncio reader/writer pair) and sends three kinds of
+lines, in this priority: lines the firmware asked to have again, commands (``command()``), and the
+current job's lines. At most ``window`` of them are unanswered at any time — the firmware's
+command buffer (Marlin BUFSIZE, RRF's queue), where OctoPrint and printcore keep one.
+
+Exactly-once rests on the firmware's line check: it runs a numbered line only if its number is
+``last + 1``, so a duplicate can never run twice, and a line the host never got an answer for is
+asked for again (``Resend: N``). The host's part is to know, conservatively, how far the firmware
+has got — ``frontier``, the highest number known to be accepted:
+
+* a plain ``ok`` answers the oldest unanswered transmission (firmwares answer in order);
+* ``Resend: N`` means every line before N was accepted;
+* Marlin ADVANCED_OK ``ok N<n>`` names the last accepted line;
+* ``ok T:...`` answers the oldest pending ``M105``: everything sent before it has been answered.
+
+A lost ``ok`` makes the first rule lag, never lead; the streamer notices the silence after a few
+round trips (``stall``) and sends a *numbered* ``M105`` (a tickle): once it is accepted, every
+line before it was. A resend burst — Marlin rejects every line that was in flight behind a bad one,
+each with its own ``Resend: N`` — is answered once: the transmissions in flight at the first
+request are marked stale, and further requests for the same N while stale ones are outstanding
+are the burst, not news.
+
+Timeouts: silence longer than ``timeout`` (``busy:`` and temperature reports count as life) fails
+the job, unless a long command (G28, G29, G30, G4, M109, M190, M400, ...) is outstanding, when
+``long_timeout`` applies. Emergency stop (``M112``) bypasses the window and the numbering.
+"""
+from __future__ import annotations
+
+import asyncio
+import time
+from collections import deque
+from typing import Callable
+
+from c5xd.link.gcode_state import ModalState
+from c5xd.link.protocol import (LONG_COMMANDS, PAUSE_COMMANDS, History, Response, command_word,
+                                frame, parse_response)
+from c5xd.link.results import LinkError, StreamResult
+
+MAX_REJECTIONS = 30      # the same line rejected this many times running: the link is unusable
+
+
+class _Entry:
+    """One transmission of one line."""
+    __slots__ = ("number", "command", "data", "stale", "sent_at", "long", "m105", "waiter", "tickle")
+
+    def __init__(self, number, command, data, waiter=None):
+        self.number = number
+        self.command = command
+        self.data = data
+        self.stale = False
+        self.sent_at = 0.0
+        word = command_word(command)
+        self.long = word in LONG_COMMANDS
+        self.m105 = word == "M105"
+        self.waiter = waiter
+        self.tickle = False
+
+    def again(self) -> "_Entry":
+        return _Entry(self.number, self.command, self.data)
+
+
+class _Job:
+    def __init__(self, commands: list[tuple[int, str]], on_progress):
+        self.commands = commands
+        self.numbers: list[int] = []      # line number of each command sent so far
+        self.pos = 0                      # next command to send
+        self.acked = 0                    # commands acknowledged
+        self.held = False
+        self.on_progress = on_progress
+        self.started = time.monotonic()
+        self.resends_at_start = 0
+        self.tickles_at_start = 0
+        self.done: asyncio.Future = asyncio.get_running_loop().create_future()
+
+
+class Streamer:
+    def __init__(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, *,
+                 window: int = 4, timeout: float = 10.0, long_timeout: float = 900.0,
+                 history: int = 512, on_response: Callable[[Response], None] | None = None,
+                 on_line: Callable[[str, str], None] | None = None,
+                 on_pause_request: Callable[[str], None] | None = None):
+        if window < 1:
+            raise ValueError(f"in_flight must be at least 1, got {window}")
+        if timeout <= 0:
+            raise ValueError(f"timeout must be positive, got {timeout}")
+        self._reader, self._writer = reader, writer
+        self.window = window
+        self.timeout = timeout
+        self.long_timeout = long_timeout
+        self._on_response = on_response or (lambda r: None)
+        self._on_line = on_line
+        self._on_pause_request = on_pause_request or (lambda why: None)
+        self._history = History(history)
+        self._outstanding: deque[_Entry] = deque()
+        self._resend: deque[int] = deque()
+        self._commands: deque[tuple[str, asyncio.Future, bool]] = deque()
+        self._waiters: dict[int, asyncio.Future] = {}
+        self._collected: list[str] = []
+        self.next_number = 1
+        self.frontier = 0
+        self._floor = 0                  # lines at or below this number are never sent again
+        self._rewind_target: int | None = None
+        self._rejections = 0
+        self._job: _Job | None = None
+        self.state = ModalState()
+        self.resends = 0
+        self.tickles = 0
+        self.bytes_sent = 0
+        self._rtt = 0.005
+        self._last_rx = time.monotonic()
+        self._tickle_at: float | None = None
+        self._tickles_out = 0
+        self.closed: asyncio.Future = asyncio.get_running_loop().create_future()
+        self._tasks: list[asyncio.Task] = []
+
+    # ---- lifecycle -------------------------------------------------------------------------
+    def start(self) -> None:
+        self._tasks = [asyncio.create_task(self._read_loop(), name="c5xd-link-read"),
+                       asyncio.create_task(self._watchdog(), name="c5xd-link-watchdog")]
+
+    async def close(self, reason: str = "link closed") -> None:
+        self._lost(reason)
+        for task in self._tasks:
+            task.cancel()
+        for task in self._tasks:
+            try:
+                await task
+            except (asyncio.CancelledError, Exception):
+                pass
+        try:
+            self._writer.close()
+        except Exception:   # the port may already be gone
+            pass
+
+    @property
+    def alive(self) -> bool:
+        return not self.closed.done()
+
+    # ---- numbering -------------------------------------------------------------------------
+    def reset_numbering(self, last: int = 0) -> None:
+        """Forget everything in flight; the firmware's next line is ``last + 1`` (after M110)."""
+        self._resend.clear()
+        for e in self._outstanding:
+            if e.number is not None:
+                e.stale = True
+        self.next_number = last + 1
+        self.frontier = last
+        self._floor = last
+        self._rewind_target = None
+
+    def resync(self) -> str:
+        """The unnumbered M110 that makes the firmware expect our next number; drops pending resends."""
+        self._resend.clear()
+        self._floor = self.next_number - 1
+        for e in self._outstanding:
+            if e.number is not None:
+                e.stale = True
+        return f"M110 N{self.next_number - 1}"
+
+    # ---- sending ---------------------------------------------------------------------------
+    def _window_used(self) -> int:
+        return len(self._outstanding) - self._tickles_out
+
+    @property
+    def unsettled(self) -> bool:
+        """Something sent is not yet known to be accepted (or answered)."""
+        return (bool(self._resend) or max(self.frontier, self._floor) < self.next_number - 1
+                or any(not e.stale for e in self._outstanding))
+
+    def _new_entry(self, command: str, numbered: bool = True, waiter=None) -> _Entry:
+        if not numbered:
+            return _Entry(None, command, (command + "\n").encode("ascii", "replace"), waiter)
+        n = self.next_number
+        self.next_number += 1
+        e = _Entry(n, command, (frame(n, command) + "\n").encode("ascii", "replace"), waiter)
+        self._history.add(n, e)
+        self.state.update(command)
+        return e
+
+    def _pump(self) -> None:
+        if not self.alive:
+            return
+        used = self._window_used()
+        out: list[_Entry] = []
+        job = self._job
+        while used < self.window:
+            if self._resend:
+                n = self._resend.popleft()
+                if n <= self._floor:
+                    continue
+                original = self._history.get(n)
+                if original is None:
+                    self._fail_job(f"firmware asked again for line {n}, older than the "
+                                   f"{self._history.size}-line resend history")
+                    return
+                e = original.again()
+            elif self._commands:
+                command, waiter, numbered = self._commands.popleft()
+                e = self._new_entry(command, numbered, None if numbered else waiter)
+                if numbered:
+                    self._waiters[e.number] = waiter
+            elif job is not None and not job.held and job.pos < len(job.commands):
+                command = job.commands[job.pos][1]
+                if command_word(command) in PAUSE_COMMANDS:
+                    job.numbers.append(self.next_number - 1)
+                    job.pos += 1
+                    job.held = True
+                    self._on_pause_request(f"{command_word(command)} in the job")
+                    break
+                e = self._new_entry(command)
+                job.numbers.append(e.number)
+                job.pos += 1
+            else:
+                break
+            out.append(e)
+            used += 1
+        if out:
+            self._transmit(out)
+
+    def _transmit(self, entries: list[_Entry]) -> None:
+        now = time.monotonic()
+        for e in entries:
+            e.sent_at = now
+            self._outstanding.append(e)
+            if self._on_line:
+                self._on_line("send", e.data.decode("ascii", "replace").rstrip())
+        data = b"".join(e.data for e in entries)
+        self.bytes_sent += len(data)
+        try:
+            self._writer.write(data)
+        except Exception as exc:          # the port went away under us
+            self._lost(f"port write failed: {exc}")
+
+    def _tickle(self) -> None:
+        """Send an M105 to learn where the firmware is (numbered when nothing awaits a resend)."""
+        e = self._new_entry("M105", numbered=not self._resend)
+        e.tickle = True
+        self._tickle_at = time.monotonic()
+        self._tickles_out += 1
+        self.tickles += 1
+        self._transmit([e])
+
+    def send_now(self, command: str) -> None:
+        """Write an unnumbered line at once, outside the window (M112)."""
+        data = (command + "\n").encode("ascii", "replace")
+        self.bytes_sent += len(data)
+        if self._on_line:
+            self._on_line("send", command)
+        self._writer.write(data)
+
+    async def command(self, command: str, *, numbered: bool = True) -> list[str]:
+        """Send one command; its response lines (the ``ok`` line last) once it is acknowledged."""
+        if not self.alive:
+            raise LinkError(f"printer not connected ({self.closed.result()})")
+        waiter = asyncio.get_running_loop().create_future()
+        self._commands.append((command, waiter, numbered))
+        self._pump()
+        return await waiter
+
+    # ---- jobs ------------------------------------------------------------------------------
+    async def run_job(self, commands: list[tuple[int, str]], on_progress=None) -> StreamResult:
+        if self._job is not None:
+            raise LinkError("a job is already streaming")
+        if not self.alive:
+            raise LinkError(f"printer not connected ({self.closed.result()})")
+        job = self._job = _Job(commands, on_progress)
+        job.resends_at_start, job.tickles_at_start = self.resends, self.tickles
+        if not commands:
+            self._finish_job("done", None)
+        self._pump()
+        try:
+            return await job.done
+        finally:
+            self._job = None
+
+    def hold(self, held: bool) -> None:
+        if self._job is not None:
+            self._job.held = held
+            if not held:
+                self._pump()
+
+    @property
+    def job_active(self) -> bool:
+        return self._job is not None and not self._job.done.done()
+
+    async def settle(self) -> None:
+        """Wait until everything sent so far is acknowledged (a line boundary)."""
+        while self.alive and self.unsettled:
+            await asyncio.sleep(0.002)
+        if not self.alive:
+            raise LinkError(f"printer connection lost ({self.closed.result()})")
+
+    def _finish_job(self, state: str, reason: str | None) -> None:
+        job = self._job
+        if job is None or job.done.done():
+            return
+        last = job.commands[job.acked - 1][0] if job.acked else None
+        job.done.set_result(StreamResult(
+            state=state, reason=reason, lines=len(job.commands), acked=job.acked,
+            last_acked_line=last, resends=self.resends - job.resends_at_start,
+            seconds=round(time.monotonic() - job.started, 3),
+            tickles=self.tickles - job.tickles_at_start))
+
+    def end_job(self, state: str, reason: str | None) -> None:
+        """Stop the job: no more of its lines; lines not yet accepted are dropped."""
+        job = self._job
+        if job is None or job.done.done():
+            return
+        job.pos = len(job.commands)
+        if self.alive:
+            resync = self.resync()
+            self._commands.appendleft((resync, asyncio.get_running_loop().create_future(), False))
+            self._pump()
+        self._finish_job(state, reason)
+
+    def _fail_job(self, reason: str) -> None:
+        self.end_job("failed", reason)
+
+    # ---- receiving -------------------------------------------------------------------------
+    async def _read_loop(self) -> None:
+        try:
+            while True:
+                raw = await self._reader.readline()
+                if not raw:
+                    self._lost("port closed (end of stream)")
+                    return
+                text = raw.decode("ascii", "replace").strip()
+                if not text:
+                    continue
+                self._last_rx = time.monotonic()
+                if self._on_line:
+                    self._on_line("recv", text)
+                self._dispatch(parse_response(text))
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:     # serial errors when the device vanishes
+            self._lost(f"port vanished ({type(exc).__name__}: {exc})")
+
+    def _dispatch(self, r: Response) -> None:
+        kind = r.kind
+        if kind == "ok":
+            self._on_ok(r)
+        elif kind == "resend":
+            self._on_resend(r.line)
+        elif kind == "error" and not r.recoverable:
+            self._collected.append(r.text)
+            self._fail_job(f"firmware error: {r.text}")
+        elif kind == "start":
+            self._on_reset(r.text)
+        elif kind == "wait":
+            if self._outstanding and self._tickle_at is None:
+                self._tickle()
+        elif kind in ("info", "action", "error"):
+            self._collected.append(r.text)
+        self._on_response(r)
+
+    def _on_ok(self, r: Response) -> None:
+        out = self._outstanding
+        popped = 0
+        if r.temperatures is not None:
+            popped = next((i + 1 for i, e in enumerate(out) if e.m105 and not e.stale), 0)
+        if not popped and "N" in r.fields:
+            n = r.fields["N"]
+            popped = next((i + 1 for i in range(len(out) - 1, -1, -1)
+                           if out[i].number == n and not out[i].stale), 0)
+        if not popped and out:
+            popped = 1
+        lines = self._collected + [r.text]
+        self._collected = []
+        now = time.monotonic()
+        for i in range(popped):
+            e = out.popleft()
+            if e.tickle:
+                self._tickles_out -= 1
+                if not self._tickles_out:
+                    self._tickle_at = None
+            if e.stale:
+                continue
+            if i == popped - 1:
+                self._rtt += 0.1 * ((now - e.sent_at) - self._rtt)
+                self._accept(e, lines)
+            else:
+                self._accept(e, [])
+        if "N" in r.fields:
+            self._advance(r.fields["N"])
+        self._pump()
+
+    def _accept(self, e: _Entry, lines: list[str]) -> None:
+        waiter = self._waiters.pop(e.number, None) if e.number is not None else e.waiter
+        if waiter is not None and not waiter.done():
+            waiter.set_result(lines)
+        if e.number is not None:
+            self._advance(e.number)
+
+    def _advance(self, n: int) -> None:
+        if n <= self.frontier:
+            return
+        self.frontier = n
+        self._rejections = 0
+        if self._waiters:
+            for number in [k for k in self._waiters if k <= n]:
+                waiter = self._waiters.pop(number)
+                if not waiter.done():
+                    waiter.set_result([])
+        job = self._job
+        if job is not None and not job.done.done():
+            before = job.acked
+            while job.acked < len(job.numbers) and job.numbers[job.acked] <= n:
+                job.acked += 1
+            if job.acked != before and job.on_progress is not None:
+                job.on_progress(job.commands[job.acked - 1][0], len(job.commands))
+            if job.acked == len(job.commands):
+                self._finish_job("done", None)
+
+    def _on_resend(self, n: int) -> None:
+        self._advance(n - 1)
+        if n >= self.next_number or n <= self._floor:
+            return      # nothing after n - 1 is in flight, or it belongs to a stopped job
+        if n == self._rewind_target and any(e.stale for e in self._outstanding):
+            return      # the burst behind the first bad line
+        self._rejections = self._rejections + 1 if n == self._rewind_target else 1
+        if self._rejections > MAX_REJECTIONS:
+            self._fail_job(f"line {n} rejected {MAX_REJECTIONS} times running; the link is unusable")
+            return
+        for e in self._outstanding:
+            if e.number is not None and e.number >= n:
+                e.stale = True
+        self._resend = deque(range(n, self.next_number))
+        self._rewind_target = n
+        self.resends += 1
+        self._pump()
+
+    def _on_reset(self, text: str) -> None:
+        self._finish_job("failed", f"printer reset (firmware said {text!r}); the job was stopped")
+        self._resend.clear()
+        self._outstanding.clear()
+        self._tickle_at = None
+        self._tickles_out = 0
+        self._history.clear()
+        self.next_number = 1
+        self.frontier = self._floor = 0
+        self._rewind_target = None
+        self._fail_waiters("printer reset")
+        self._commands.appendleft(("M110 N0", asyncio.get_running_loop().create_future(), False))
+        self._pump()
+
+    def _fail_waiters(self, reason: str) -> None:
+        for waiter in list(self._waiters.values()) + [c[1] for c in self._commands] + [
+                e.waiter for e in self._outstanding if e.waiter is not None]:
+            if not waiter.done():
+                waiter.set_exception(LinkError(reason))
+        self._waiters.clear()
+        self._commands.clear()
+
+    def _lost(self, reason: str) -> None:
+        if self.closed.done():
+            return
+        self.closed.set_result(reason)
+        self._finish_job("failed", reason)
+        self._fail_waiters(reason)
+
+    # ---- watchdog --------------------------------------------------------------------------
+    def stall_after(self) -> float:
+        return min(self.timeout / 2, max(0.02, 6 * self._rtt))
+
+    async def _watchdog(self) -> None:
+        while self.alive:
+            await asyncio.sleep(0.005)
+            if not (self._outstanding or self.unsettled):
+                continue
+            now = time.monotonic()
+            quiet = now - self._last_rx
+            long_busy = any(e.long and not e.stale for e in self._outstanding)
+            stall = self.stall_after()
+            limit = self.long_timeout if long_busy else self.timeout
+            if quiet > limit:
+                reason = f"no answer from the printer for {quiet:.1f} s"
+                self._fail_job(reason)
+                self._fail_waiters(reason)
+                self._last_rx = now
+                continue
+            retickle = self._tickle_at is None or (now - self._tickle_at > 4 * stall
+                                                   and self._tickles_out < 2)
+            if quiet > stall and retickle and (not long_busy or quiet > stall * 50):
+                self._tickle()

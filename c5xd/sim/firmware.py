@@ -1,0 +1,338 @@
+"""The simulated firmware's interpreter: line checking, commands, motion time, heaters, probing.
+
+It knows nothing of bytes or ptys: :mod:`c5xd.sim.server` hands it whole lines and gives it a
+``say(text)`` callable. Line checking follows Marlin's ``gcode_line_error`` rules (the number is
+checked before the checksum, every rejected line is answered with an error, a resend request for
+``last + 1`` and an ``ok``), which is what makes the host's line numbers an exactly-once guarantee:
+a line is executed only when its number is ``last + 1`` and its checksum matches.
+
+Time: a move lasts its length over its feed rate, divided by ``sim_speed`` (``inf``: no time at
+all). Moves are queued in a 16-slot planner, so the ``ok`` of a move comes when it is *planned*,
+as on a real board; ``M400``, probing, homing and dwell wait for the planner to empty.
+"""
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from c5xd.link.gcode_state import words as parse_words
+from c5xd.link.protocol import checksum
+from c5xd.sim.geometry import MachineTruth
+
+AXES = "XYZABE"
+PLANNER_SLOTS = 16
+
+
+@dataclass
+class LogEntry:
+    """One executed command: its line number (None if unnumbered), text, time, tool pose."""
+    n: int | None
+    cmd: str
+    t: float
+    before: tuple
+    after: tuple
+    tool: int
+
+
+@dataclass
+class MachineLimits:
+    """The simulated machine's travel (machine frame, mm / degrees)."""
+    x: tuple = (-100.0, 100.0)
+    y: tuple = (-100.0, 100.0)
+    z: tuple = (0.0, 150.0)
+    a: tuple = (-95.0, 95.0)
+
+    def check(self, pos: dict) -> str | None:
+        for axis, (lo, hi) in (("X", self.x), ("Y", self.y), ("Z", self.z), ("A", self.a)):
+            if not lo - 1e-9 <= pos[axis] <= hi + 1e-9:
+                return f"{axis}{pos[axis]:.3f} outside {lo}..{hi}"
+        return None
+
+
+class Firmware:
+    def __init__(self, dialect, *, sim_speed: float = math.inf, truth: MachineTruth | None = None,
+                 limits: MachineLimits | None = None, say=None, heat_rate: float = 8.0):
+        if not sim_speed > 0:
+            raise ValueError(f"sim_speed must be positive (inf for no motion time), got {sim_speed}")
+        self.dialect = dialect
+        self.sim_speed = sim_speed
+        self.truth = truth or MachineTruth()
+        self.limits = limits or MachineLimits()
+        self.say = say or (lambda text: None)
+        self.heat_rate = heat_rate
+        self.log: list[LogEntry] = []
+        self.rng = np.random.default_rng(0)
+        self.reboot()
+
+    # ---- state -----------------------------------------------------------------------------
+    def reboot(self) -> None:
+        self.last_n = 0
+        self.pos = dict.fromkeys(AXES, 0.0)
+        self.pos["Z"] = self.limits.z[1] * 0.5
+        self.relative_axes = False     # G91
+        self.relative_e = False        # M83 (E is also relative under G91, as in Marlin 2)
+        self.feed = 3000.0
+        self.tool = 0
+        self.halted = False
+        self.heaters = {"T0": [20.0, 0.0, 0.0], "B": [20.0, 0.0, 0.0]}   # actual, target, since
+        self.planner: deque[float] = deque()
+        self.executed = 0
+
+    def pose(self) -> tuple:
+        return tuple(self.pos[a] for a in AXES)
+
+    def temperatures(self) -> dict:
+        now = time.monotonic()
+        out = {}
+        for name, (start, target, since) in self.heaters.items():
+            span = (now - since) * self.heat_rate * self.sim_speed if math.isfinite(self.sim_speed) else math.inf
+            delta = target - start if target > 0 else 20.0 - start
+            step = math.copysign(min(abs(delta), span), delta)
+            out[name] = (start + step, target)
+        return out
+
+    # ---- line checking -------------------------------------------------------------------------
+    def check_line(self, line: str) -> str | None:
+        """The command to execute, or None after answering a rejected line."""
+        if not line.startswith("N"):
+            if "*" in line:
+                return self._reject(self.dialect.line_error(self.last_n))
+            return line
+        star = line.rfind("*")
+        head = line if star < 0 else line[:star]
+        try:
+            number = int(head[1:].split(None, 1)[0])
+        except (ValueError, IndexError):
+            return self._reject(self.dialect.line_error(self.last_n))
+        command = head.split(None, 1)[1].strip() if " " in head else ""
+        is_m110 = command.upper().startswith("M110")
+        if number != self.last_n + 1 and not is_m110:
+            return self._reject(self.dialect.line_error(self.last_n))
+        if star < 0:
+            return self._reject(self.dialect.missing_checksum(self.last_n))
+        try:
+            given = int(line[star + 1:].strip())
+        except ValueError:
+            given = -1
+        if given != checksum(head):
+            return self._reject(self.dialect.checksum_error(self.last_n))
+        self.last_n = number
+        return command
+
+    def _reject(self, message: str) -> None:
+        self.say(message)
+        self.say(self.dialect.resend(self.last_n + 1))
+        self.say("ok")
+        return None
+
+    # ---- execution -----------------------------------------------------------------------------
+    async def execute(self, command: str, number: int | None) -> str:
+        """Run one accepted command; returns the text of its ``ok`` line (the caller sends it)."""
+        before = self.pose()
+        words = parse_words(command)
+        word = command.split(None, 1)[0].upper() if command else ""
+        reply_extra = ""
+        handler = getattr(self, "_" + word.replace(".", "_"), None)
+        if self.halted and word != "M999":
+            return ""
+        if handler is None:
+            if word.startswith("T") and word[1:].isdigit():
+                await self._drain()
+                self.tool = int(word[1:])
+            elif word:
+                self.say(self.dialect.unknown(word))
+        else:
+            reply_extra = await handler(words) or ""
+        self.executed += 1
+        self.log.append(LogEntry(number, command, time.monotonic(), before, self.pose(), self.tool))
+        if word == "M110" and "N" in words:
+            self.last_n = int(words["N"])
+        if self.halted:
+            return ""
+        free = max(0, 8 - len(self.planner))
+        ok = self.dialect.ok(self.last_n, free)
+        return f"{ok} {reply_extra}".strip() if reply_extra else ok
+
+    async def _sleep(self, seconds: float) -> None:
+        if seconds > 0 and math.isfinite(self.sim_speed):
+            await asyncio.sleep(seconds / self.sim_speed)
+
+    async def _drain(self) -> None:
+        """Wait for the planner to run out (M400 semantics)."""
+        if self.planner:
+            wait = self.planner[-1] - time.monotonic()
+            self.planner.clear()
+            if wait > 0:
+                await self._keepalive(wait)
+
+    async def _keepalive(self, wall_seconds: float) -> None:
+        """Wait real seconds, saying ``busy:`` every 2 s like Marlin's host keepalive."""
+        end = time.monotonic() + wall_seconds
+        while (left := end - time.monotonic()) > 0:
+            await asyncio.sleep(min(left, 2.0))
+            if end - time.monotonic() > 0:
+                self.say(self.dialect.busy())
+
+    async def _plan(self, duration: float) -> None:
+        if not math.isfinite(self.sim_speed) or duration <= 0:
+            return
+        now = time.monotonic()
+        while self.planner and self.planner[0] <= now:
+            self.planner.popleft()
+        if len(self.planner) >= PLANNER_SLOTS:
+            await asyncio.sleep(self.planner[0] - now)
+            self.planner.popleft()
+            now = time.monotonic()
+        start = max(now, self.planner[-1]) if self.planner else now
+        self.planner.append(start + duration / self.sim_speed)
+
+    # ---- motion ----------------------------------------------------------------------------
+    def _target(self, words: dict) -> dict:
+        target = dict(self.pos)
+        for axis in "XYZAB":
+            if axis in words:
+                target[axis] = self.pos[axis] + words[axis] if self.relative_axes else words[axis]
+        if "E" in words:
+            relative = self.relative_axes or self.relative_e
+            target["E"] = self.pos["E"] + words["E"] if relative else words["E"]
+        return target
+
+    async def _G1(self, words: dict):
+        if "F" in words:
+            self.feed = words["F"]
+        target = self._target(words)
+        problem = self.limits.check(target)
+        if problem:
+            self.say(f"echo:move refused, {problem}")
+            return None
+        linear = math.dist([self.pos[a] for a in "XYZ"], [target[a] for a in "XYZ"])
+        length = linear or math.dist([self.pos[a] for a in "ABE"], [target[a] for a in "ABE"])
+        self.pos = target
+        await self._plan(length / (self.feed / 60.0))
+        return None
+
+    _G0 = _G1
+
+    async def _G4(self, words: dict):
+        await self._drain()
+        await self._keepalive((words.get("P", 0.0) / 1000.0 + words.get("S", 0.0)) /
+                              (self.sim_speed if math.isfinite(self.sim_speed) else math.inf))
+
+    async def _G28(self, words: dict):
+        await self._drain()
+        await self._keepalive(3.0 / self.sim_speed if math.isfinite(self.sim_speed) else 0.0)
+        for axis in "XYZ":
+            if not words or axis in words:
+                self.pos[axis] = self.limits.z[1] if axis == "Z" else 0.0
+
+    async def _G90(self, words):
+        self.relative_axes = False
+
+    async def _G91(self, words):
+        self.relative_axes = True
+
+    async def _M82(self, words):
+        self.relative_e = False
+
+    async def _M83(self, words):
+        self.relative_e = True
+
+    async def _G92(self, words):
+        for axis in AXES:
+            if axis in words:
+                self.pos[axis] = words[axis]
+
+    async def _M400(self, words):
+        await self._drain()
+
+    async def _M114(self, words):
+        self.say(self.dialect.position(self.pos))
+
+    async def _M105(self, words):
+        return self.dialect.temperatures(self.temperatures())
+
+    async def _M110(self, words):
+        return None
+
+    async def _M115(self, words):
+        self.say(f"FIRMWARE_NAME:c5xd-sim-{self.dialect.name} PROTOCOL_VERSION:1.0 "
+                 "EXTRUDER_COUNT:2 AXIS_COUNT:6")
+
+    async def _M999(self, words):
+        self.halted = False
+
+    async def _M112(self, words):
+        self.emergency_stop()
+
+    def emergency_stop(self) -> None:
+        self.halted = True
+        self.planner.clear()
+        for heater in self.heaters.values():
+            heater[:] = [20.0, 0.0, time.monotonic()]
+        self.say(self.dialect.halted())
+
+    # ---- heaters ---------------------------------------------------------------------------
+    def _set_heater(self, name: str, target: float) -> None:
+        actual = self.temperatures().get(name, (20.0, 0.0))[0]
+        self.heaters[name] = [actual, target, time.monotonic()]
+
+    def _heater_name(self, words: dict) -> str:
+        return f"T{int(words.get('T', self.tool))}"
+
+    async def _M104(self, words):
+        self._set_heater(self._heater_name(words), words.get("S", 0.0))
+
+    async def _M140(self, words):
+        self._set_heater("B", words.get("S", 0.0))
+
+    async def _M109(self, words, name=None):
+        name = name or self._heater_name(words)
+        self._set_heater(name, words.get("S", words.get("R", 0.0)))
+        await self._drain()
+        while abs(self.temperatures()[name][0] - self.heaters[name][1]) > 0.5:
+            left = abs(self.temperatures()[name][0] - self.heaters[name][1]) / (self.heat_rate * self.sim_speed)
+            await asyncio.sleep(min(1.0, left + 0.001))
+            self.say(self.dialect.temperatures(self.temperatures()))
+
+    async def _M190(self, words):
+        await self._M109(words, name="B")
+
+    # ---- probing ---------------------------------------------------------------------------
+    def _probe_noise(self) -> float:
+        sigma = self.truth.probe_noise
+        return float(self.rng.normal(0.0, sigma)) if sigma > 0 else 0.0
+
+    async def _G30(self, words: dict):
+        """Probe straight down at the current (or given) X Y; report the trigger height."""
+        await self._drain()
+        start = [words.get("X", self.pos["X"]), words.get("Y", self.pos["Y"]), self.pos["Z"]]
+        end = [start[0], start[1], self.limits.z[0]]
+        hit = self.truth.first_contact(start, end, self.pos["A"], self.pos["B"],
+                                       self.truth.tool_z_error.get(self.tool, 0.0))
+        self.pos["X"], self.pos["Y"] = start[0], start[1]
+        if hit is None:
+            self.say(self.dialect.probe_failed())
+            return None
+        self.say(self.dialect.probe(start[0], start[1], float(hit[2]) + self._probe_noise()))
+        return None
+
+    async def _G38_2(self, words: dict):
+        """Move towards the target until the tip touches something; stop there."""
+        await self._drain()
+        target = self._target(words)
+        start = [self.pos[a] for a in "XYZ"]
+        hit = self.truth.first_contact(start, [target[a] for a in "XYZ"], self.pos["A"], self.pos["B"],
+                                       self.truth.tool_z_error.get(self.tool, 0.0))
+        if hit is None:
+            self.say(self.dialect.probe_failed())
+            return None
+        noisy = hit + self._probe_noise() * (np.asarray([target[a] for a in "XYZ"]) - start) / max(
+            1e-9, math.dist(start, [target[a] for a in "XYZ"]))
+        self.pos.update(X=float(noisy[0]), Y=float(noisy[1]), Z=float(noisy[2]))
+        return None
+

@@ -1,0 +1,266 @@
+"""The simulator's wire: a real pseudo-terminal, the byte-level faults, and the baud-rate throttle.
+
+The port the host opens (``Simulator.port``) is a symlink to the pty's slave side that stays at the
+same path across a vanish/return, the way udev's ``/dev/serial/by-id/...`` names do for a USB
+board that is unplugged and plugged back.
+
+Throttle: with ``baud`` set, every byte takes 10/baud seconds (8N1) to arrive and to leave, on a
+virtual clock, so a host is held to what a real link of that speed could carry; the bytes in
+transit are what a UART and its FIFO would hold. Without it the link is as fast as the pty.
+"""
+from __future__ import annotations
+
+import asyncio
+import math
+import os
+import tempfile
+import time
+import tty
+from collections import deque
+
+from c5xd.sim.dialects import DIALECTS
+from c5xd.sim.faults import Faults
+from c5xd.sim.firmware import Firmware, MachineLimits
+from c5xd.sim.geometry import MachineTruth
+
+
+class Simulator:
+    def __init__(self, dialect: str = "rrf", *, sim_speed: float = math.inf,
+                 truth: MachineTruth | None = None, faults: Faults | dict | None = None,
+                 machine: MachineLimits | None = None, baud: int | None = None,
+                 port_dir: str | None = None):
+        if dialect not in DIALECTS:
+            raise ValueError(f"unknown simulator dialect {dialect!r} (known: {', '.join(DIALECTS)})")
+        self.faults = faults if isinstance(faults, Faults) else Faults.from_dict(faults)
+        self.firmware = Firmware(DIALECTS[dialect](), sim_speed=sim_speed, truth=truth,
+                                 limits=machine, say=self._say)
+        self.baud = baud
+        self._dir = port_dir or tempfile.mkdtemp(prefix="c5xd-sim-")
+        self.port = os.path.join(self._dir, "ttyC5X")
+        self._master = self._slave = None
+        self._rx = bytearray()
+        self._queue: deque[tuple[float, str]] = deque()
+        self._wake = asyncio.Event()
+        self._rx_clock = 0.0
+        self._tx_clock = 0.0
+        self._out: deque[tuple[float, bytes]] = deque()
+        self._pending = bytearray()
+        self._flush_handle = None
+        self._task: asyncio.Task | None = None
+        self._restore_handle = None
+        self.present = False
+        self.bytes_in = 0
+        self.lines_in = 0
+        self.max_queued = 0
+        self.dropped_lines = 0
+        self.corrupted_lines = 0
+        self.dropped_oks = 0
+
+    @property
+    def log(self):
+        """Executed commands in order (:class:`c5xd.sim.firmware.LogEntry`)."""
+        return self.firmware.log
+
+    # ---- lifecycle -------------------------------------------------------------------------
+    async def start(self) -> "Simulator":
+        self._loop = asyncio.get_running_loop()
+        self._open()
+        self._task = asyncio.create_task(self._process(), name="c5xd-sim")
+        return self
+
+    async def close(self) -> None:
+        if self._restore_handle:
+            self._restore_handle.cancel()
+        if self._task:
+            self._task.cancel()
+            try:
+                await self._task
+            except asyncio.CancelledError:
+                pass
+        self._shut()
+        try:
+            os.rmdir(self._dir)
+        except OSError:
+            pass
+
+    def _open(self) -> None:
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave)
+        os.set_blocking(self._master, False)
+        tmp = self.port + ".new"
+        if os.path.lexists(tmp):
+            os.unlink(tmp)
+        os.symlink(os.ttyname(self._slave), tmp)
+        os.replace(tmp, self.port)
+        self._loop.add_reader(self._master, self._read)
+        self.present = True
+        for line in self.firmware.dialect.boot():
+            self._say(line)
+
+    def _shut(self) -> None:
+        if self._master is None:
+            return
+        self._loop.remove_reader(self._master)
+        self._loop.remove_writer(self._master)
+        if self._flush_handle:
+            self._flush_handle.cancel()
+            self._flush_handle = None
+        for fd in (self._master, self._slave):
+            os.close(fd)
+        self._master = self._slave = None
+        self._queue.clear()
+        self._out.clear()
+        self._pending.clear()
+        self._rx.clear()
+        self.present = False
+        if os.path.lexists(self.port):
+            os.unlink(self.port)
+
+    def vanish(self, back_after: float | None = None) -> None:
+        """Take the port away (a USB cable pulled); bring it back after ``back_after`` seconds."""
+        self._shut()
+        if back_after is not None:
+            self._restore_handle = self._loop.call_later(back_after, self.restore)
+
+    def restore(self) -> None:
+        """Bring the port back; like a USB board re-enumerating, the firmware has rebooted."""
+        if self._master is None:
+            self.firmware.reboot()
+            self._open()
+
+    def reset(self) -> None:
+        """Reboot the firmware: state lost, line numbers back to 0, boot banner sent."""
+        self._queue.clear()
+        self.firmware.reboot()
+        for line in self.firmware.dialect.boot():
+            self._say(line)
+
+    # ---- receiving -------------------------------------------------------------------------
+    def _read(self) -> None:
+        try:
+            data = os.read(self._master, 65536)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:          # nobody holds the slave open: nothing to read
+            return
+        self.bytes_in += len(data)
+        self._rx += data
+        now = time.monotonic()
+        while (end := self._rx.find(b"\n")) >= 0:
+            raw = bytes(self._rx[:end + 1])
+            del self._rx[:end + 1]
+            line = raw.decode("ascii", "replace").strip()
+            if self.baud:
+                self._rx_clock = max(self._rx_clock, now) + len(raw) * 10.0 / self.baud
+                arrival = self._rx_clock
+            else:
+                arrival = now
+            if not line:
+                continue
+            self.lines_in += 1
+            if _is_emergency(line):          # Marlin's EMERGENCY_PARSER: acted on at once
+                self.firmware.emergency_stop()
+                continue
+            self._queue.append((arrival, line))
+        self.max_queued = max(self.max_queued, len(self._queue))
+        self._wake.set()
+
+    async def _process(self) -> None:
+        while True:
+            if not self._queue:
+                self._wake.clear()
+                await self._wake.wait()
+                continue
+            arrival, line = self._queue[0]
+            wait = arrival - time.monotonic()
+            if wait > 0:
+                await asyncio.sleep(wait)
+                continue
+            self._queue.popleft()
+            await self._handle(line)
+
+    async def _handle(self, line: str) -> None:
+        faults, fw = self.faults, self.firmware
+        numbered = line.startswith("N") and "*" in line
+        if numbered and faults.roll(faults.line_errors):
+            self.dropped_lines += 1
+            return
+        if numbered and faults.roll(faults.checksum_errors):
+            self.corrupted_lines += 1
+            line = faults.corrupt(line)
+        command = fw.check_line(line)
+        if command is None:
+            return
+        count = fw.executed + 1
+        if faults.reset_at == count:
+            faults.reset_at = None
+            self.reset()
+            return
+        if faults.vanish_at == count:
+            faults.vanish_at = None
+            self.vanish(faults.vanish_for)
+            return
+        number = fw.last_n if line.startswith("N") else None
+        ok = await fw.execute(command, number)
+        if faults.busy_storm_at == count:
+            for _ in range(faults.busy_storm_lines):
+                self._say(fw.dialect.busy())
+        if faults.roll(faults.garbage):
+            self._say(faults.noise())
+        if ok:
+            if faults.roll(faults.dropped_oks):
+                self.dropped_oks += 1
+            else:
+                self._say(ok)
+
+    # ---- sending ---------------------------------------------------------------------------
+    def _say(self, text: str) -> None:
+        if self._master is None:
+            return
+        data = (text + "\n").encode("ascii", "replace")
+        now = time.monotonic()
+        if self.baud:
+            self._tx_clock = max(self._tx_clock, now) + len(data) * 10.0 / self.baud
+            self._out.append((self._tx_clock, data))
+        else:
+            self._out.append((now, data))
+        self._flush()
+
+    def _flush(self) -> None:
+        if self._flush_handle:
+            self._flush_handle.cancel()
+            self._flush_handle = None
+        now = time.monotonic()
+        while self._out and self._out[0][0] <= now + 2e-4:
+            self._pending += self._out.popleft()[1]
+        if self._pending and self._master is not None:
+            try:
+                written = os.write(self._master, self._pending)
+                del self._pending[:written]
+            except BlockingIOError:
+                pass
+            except OSError:
+                self._pending.clear()
+            if self._pending:
+                self._loop.add_writer(self._master, self._flush)
+            else:
+                self._loop.remove_writer(self._master)
+        if self._out and self._flush_handle is None and self._master is not None:
+            self._flush_handle = self._loop.call_at(
+                self._loop.time() + (self._out[0][0] - now), self._flush)
+
+
+def _is_emergency(line: str) -> bool:
+    body = line.split("*", 1)[0].split()
+    if body and body[0].startswith("N"):
+        body = body[1:]
+    return bool(body) and body[0].upper() == "M112"
+
+
+async def start_simulator(dialect: str = "rrf", sim_speed: float = math.inf, truth=None,
+                          faults=None, machine=None, baud: int | None = None,
+                          port_dir: str | None = None) -> Simulator:
+    """Start a simulated printer on a fresh pty; ``sim.port`` is the path to open."""
+    sim = Simulator(dialect, sim_speed=sim_speed, truth=truth, faults=faults, machine=machine,
+                    baud=baud, port_dir=port_dir)
+    return await sim.start()
