@@ -34,12 +34,13 @@ class PrinterConfig(_Section):
     port: str | None = None
     baud: int = Field(115200, gt=0)
     in_flight: int = Field(4, ge=1, le=64)
-    dialect: Literal["rrf", "marlin", "klipper"] = "rrf"
 
 
 class SimulatorConfig(_Section):
     enabled: bool = False
-    speed: float = Field(1.0, gt=0, le=100000)
+    # How many times faster than real time moves, dwells and heating run (inf: instantly).
+    speed: float = Field(1.0, gt=0)
+    dialect: Literal["rrf", "marlin"] = "rrf"
 
 
 class AuthConfig(_Section):

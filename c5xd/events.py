@@ -53,6 +53,13 @@ class EventBus:
     def unsubscribe(self, sub: Subscriber) -> None:
         self.subscribers.discard(sub)
 
+    def close(self) -> None:
+        """End every stream (the daemon is stopping); None is the end-of-stream marker."""
+        for sub in list(self.subscribers):
+            if sub.queue.full():
+                sub.queue.get_nowait()
+            sub.queue.put_nowait(None)
+
     def register(self, server) -> None:
         server.register_endpoint(
             "GET", "/api/events", self.handle_sse, tag="events",
@@ -91,10 +98,12 @@ class EventBus:
             await resp.write(b": connected\n\n")
             while True:
                 try:
-                    event = await asyncio.wait_for(sub.queue.get(), timeout=15)
+                    event = await asyncio.wait_for(sub.queue.get(), timeout=5)
                 except asyncio.TimeoutError:
-                    await resp.write(b": keep-alive\n\n")
+                    await resp.write(b": keep-alive\n\n")  # also notices a client gone
                     continue
+                if event is None:
+                    break
                 payload = json.dumps({**event, "dropped": sub.dropped})
                 await resp.write(f"event: {event['event']}\nid: {event['seq']}\n"
                                  f"data: {payload}\n\n".encode())
@@ -122,6 +131,8 @@ class EventBus:
                         break
                     reader = asyncio.ensure_future(ws.receive())
                     continue
+                if getter.result() is None:
+                    break
                 await ws.send_str(json.dumps({**getter.result(), "dropped": sub.dropped}))
         except (ConnectionResetError, asyncio.CancelledError):
             pass

@@ -178,7 +178,7 @@ class Printer:
             if self.config.simulate:
                 if self.sim is None:
                     from .sim import start_simulator
-                    self.sim = await start_simulator(dialect=pc.dialect,
+                    self.sim = await start_simulator(dialect=self.config.simulator.dialect,
                                                      sim_speed=self.config.simulator.speed)
                 port = self.sim.port
             await self._close_link()

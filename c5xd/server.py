@@ -136,5 +136,6 @@ async def run_server(server: Server, stop: asyncio.Event, ready: Callable[[str],
             ready(url)
         await stop.wait()
     finally:
+        server.events.close()
         await runner.cleanup()
         await server.stop()

@@ -1,0 +1,57 @@
+"""Live events: a client subscribed over SSE or websocket sees job and queue changes as they happen."""
+from __future__ import annotations
+
+import asyncio
+import json
+
+import aiohttp
+import requests
+
+from .conftest import gcode_bytes
+
+
+def sse_events(resp):
+    event = {}
+    for raw in resp.iter_lines(decode_unicode=True):
+        if raw.startswith("event:"):
+            event["event"] = raw[6:].strip()
+        elif raw.startswith("data:"):
+            event["data"] = json.loads(raw[5:])
+        elif raw == "" and event:
+            yield event
+            event = {}
+
+
+def test_sse_sees_the_new_job(daemon):
+    daemon.post("/api/queue/pause")
+    with requests.get(daemon.url + "/api/events?events=job_changed,queue_changed",
+                      stream=True, timeout=10) as resp:
+        assert resp.headers["Content-Type"].startswith("text/event-stream")
+        job = daemon.post("/api/jobs", files={"gcode": ("a.gcode", gcode_bytes())}).json()
+        seen = []
+        for ev in sse_events(resp):
+            seen.append(ev["event"])
+            if ev["event"] == "queue_changed" and job["id"] in [j["id"] for j in ev["data"]["data"]["jobs"]]:
+                break
+        assert "job_changed" in seen
+
+
+def test_unknown_event_name(daemon):
+    resp = daemon.get("/api/events?events=nonsense")
+    assert resp.status_code == 400 and "nonsense" in resp.json()["error"]["message"]
+
+
+def test_websocket_sees_removal(daemon):
+    daemon.post("/api/queue/pause")
+    job = daemon.post("/api/jobs", files={"gcode": ("a.gcode", gcode_bytes())}).json()
+
+    async def watch():
+        async with aiohttp.ClientSession() as s:
+            async with s.ws_connect(daemon.url + "/api/websocket?events=job_removed") as ws:
+                await asyncio.sleep(0.1)
+                await asyncio.to_thread(daemon.request, "DELETE", f"/api/jobs/{job['id']}")
+                msg = await asyncio.wait_for(ws.receive_json(), 10)
+                return msg
+    msg = asyncio.run(watch())
+    assert msg["event"] == "job_removed" and msg["data"] == {"id": job["id"]}
+    assert daemon.get(f"/api/jobs/{job['id']}").status_code == 404
