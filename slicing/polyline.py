@@ -54,7 +54,7 @@ class SegmentSet:
     def candidates(self, query: np.ndarray, k: int = 8):
         """Distances, parameters and values on the k segments nearest (by midpoint) to each query."""
         k = min(k, len(self.a))
-        _, idx = self.tree.query(query, k=k)
+        _, idx = self.tree.query(query, k=k, workers=-1)
         idx = idx.reshape(len(query), k)
         a, b = self.a[idx], self.b[idx]
         d = b - a

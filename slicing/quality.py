@@ -49,7 +49,7 @@ def coverage(surface, region2d, basis, d, height, beads: SegmentSet, n_samples: 
     hit, pts, face, _ = surface.cast(uv @ basis + height * d, -d)
     pts, face = pts[hit], face[hit]
     weight = 1.0 / np.clip(np.abs(surface.face_normals[face] @ d), 1e-3, None)
-    dist, width, label, _ = beads.candidates(pts, k=12)
+    dist, width, label, _ = beads.candidates(pts, k=8)
     inside = dist <= 0.5 * width + 1e-9
     covered = inside.any(axis=1)
     lab = np.where(inside, label, -1)

@@ -9,6 +9,7 @@ from functools import cached_property
 
 import numpy as np
 import trimesh
+from scipy.spatial import cKDTree
 
 CREASE_DEG = 50.0  # faces meeting at a sharper edge do not share a smooth normal
 
@@ -35,8 +36,9 @@ class Surface:
         except ImportError:  # pragma: no cover - embreex is a declared dependency
             return None
         scene = rtcore_scene.EmbreeScene()
-        TriangleMesh(scene=scene, vertices=self.mesh.vertices.astype(np.float32),
-                     indices=self.mesh.faces.astype(np.int32))
+        # plain arrays: embreex walks trimesh's tracked arrays row by row, 3x slower
+        TriangleMesh(scene=scene, vertices=np.array(self.mesh.vertices, dtype=np.float32),
+                     indices=np.array(self.mesh.faces, dtype=np.int32))
         return scene
 
     @cached_property
@@ -110,7 +112,8 @@ class Surface:
             face = np.full(n, -1, dtype=np.int64)
             bary = np.zeros((n, 3))
             if n:
-                loc, ray, tri = self.mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
+                caster = trimesh.ray.ray_triangle.RayMeshIntersector(self.mesh)
+                loc, ray, tri = caster.intersects_location(origins, dirs, multiple_hits=False)
                 face[ray] = tri
                 bary[ray] = trimesh.triangles.points_to_barycentric(self.triangles[tri], loc)
             hit = face >= 0
@@ -120,9 +123,55 @@ class Surface:
         face[~hit] = -1
         return hit, points, face, bary
 
-    def closest(self, points: np.ndarray):
-        """Closest surface points: (points, distance, face index, barycentric)."""
+    @cached_property
+    def _centroid_index(self):
+        """KD-tree over the centroids of ordinary triangles; the few long ones (fans, slivers)
+        are kept apart and always tested, so the tree's reach bound stays tight."""
+        centres = self.triangles.mean(axis=1)
+        off = self.triangles - centres[:, None, :]
+        reach = np.sqrt(np.einsum("fij,fij->fi", off, off).max(axis=1))
+        n_big = min(4096, int((reach > 4.0 * np.median(reach)).sum()))
+        order = np.argsort(reach)
+        small, big = order[:len(order) - n_big], order[len(order) - n_big:]
+        return cKDTree(centres[small]), small, float(reach[small].max()), big
+
+    def closest(self, points: np.ndarray, k: int = 8):
+        """Closest surface points: (points, distance, face index, barycentric).
+
+        Exact: the k ordinary triangles with the nearest centroids give an upper bound b; every
+        ordinary triangle whose centroid lies within b + reach, and every long triangle whose
+        bounding sphere comes nearer than b, is then tested.
+        """
         points = np.asarray(points, dtype=np.float64)
-        closest, dist, face = trimesh.proximity.closest_point(self.mesh, points)
+        tree, small, reach, big = self._centroid_index
+        k = min(k, len(small))
+        _, idx = tree.query(points, k=k)
+        idx = small[idx.reshape(len(points), k)]
+        _, bound, _ = self._best_of(points, np.repeat(np.arange(len(points)), k), idx.ravel())
+        balls = tree.query_ball_point(points, bound + reach + 1e-9)
+        qi = [np.repeat(np.arange(len(points)), [len(b) for b in balls])]
+        fi = [small[np.concatenate([np.asarray(b, dtype=np.int64) for b in balls])]]
+        if len(big):
+            centres = self.triangles[big].mean(axis=1)
+            big_reach = np.linalg.norm(self.triangles[big] - centres[:, None, :], axis=2).max(axis=1)
+            lower = np.linalg.norm(points[:, None, :] - centres[None], axis=2) - big_reach[None]
+            q, b = np.nonzero(lower <= bound[:, None] + 1e-9)
+            qi.append(q)
+            fi.append(big[b])
+        closest, best, face = self._best_of(points, np.concatenate(qi), np.concatenate(fi))
         bary = trimesh.triangles.points_to_barycentric(self.triangles[face], closest)
-        return closest, dist, face, bary
+        return closest, best, face, bary
+
+    def _best_of(self, points, query_index, faces):
+        """Per query point, the nearest of the candidate (query_index, face) pairs; queries with
+        no candidate get distance inf."""
+        cand = trimesh.triangles.closest_point(self.triangles[faces], points[query_index])
+        dist = np.linalg.norm(cand - points[query_index], axis=1)
+        order = np.lexsort((dist, query_index))
+        first = order[np.unique(query_index[order], return_index=True)[1]]
+        closest = np.full((len(points), 3), np.nan)
+        best = np.full(len(points), np.inf)
+        face = np.zeros(len(points), dtype=np.int64)
+        q = query_index[first]
+        closest[q], best[q], face[q] = cand[first], dist[first], faces[first]
+        return closest, best, face

@@ -1,0 +1,73 @@
+"""Benchmark: slice the thesis's buzzer on a 150k-face mesh (issue 2's speed bar: <= 1.0 s median,
+peak memory < 500 MB), and the same pipeline with trimesh's default (non-embree) ray caster.
+
+Run: python benchmarks/bench_slice.py [--faces 150000] [--repeat 7]
+Mesh loading (reading the STL) is timed and reported apart; everything after it is "slice":
+building the surface (embree scene, normals), snapping, projection, pattern, compensation,
+ordering and the quality report.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from slicing import SliceSettings, Surface, load_boundary, load_mesh, shapes, slice_surface  # noqa: E402
+
+
+class NoEmbreeSurface(Surface):
+    scene = None  # falls back to trimesh's own ray caster
+
+
+def run(args):
+    tmp = Path(tempfile.mkdtemp())
+    mesh_path = tmp / "buzzer.stl"
+    shapes.buzzer(args.faces).export(str(mesh_path))
+    (tmp / "b.json").write_text(json.dumps({"boundaries": [shapes.circle(19, shapes.buzzer_height(), 256).tolist()]}))
+    loads, times, slow = [], [], []
+    settings = SliceSettings(pattern=args.pattern)
+    for _ in range(args.repeat):
+        t = time.perf_counter()
+        mesh = load_mesh(mesh_path)
+        loops = load_boundary(tmp / "b.json")
+        loads.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        tp = slice_surface(Surface(mesh), loops, settings)
+        times.append(time.perf_counter() - t)
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # before the slow caster
+    for _ in range(max(1, args.repeat // 3)):
+        mesh = load_mesh(mesh_path)
+        t = time.perf_counter()
+        slice_surface(NoEmbreeSurface(mesh), loops, settings)
+        slow.append(time.perf_counter() - t)
+    med, med_slow = statistics.median(times), statistics.median(slow)
+    result = {
+        "faces": len(mesh.faces), "pattern": args.pattern, "points": tp.n_points,
+        "coverage": round(tp.report["coverage"], 4),
+        "load_median_s": round(statistics.median(loads), 3),
+        "slice_median_s": round(med, 3), "slice_all_s": [round(x, 3) for x in times],
+        "stages_last_run_s": tp.report["timing_s"],
+        "slice_trimesh_raycaster_median_s": round(med_slow, 3),
+        "embree_speedup": round(med_slow / med, 2),
+        "peak_rss_mb": round(peak_mb, 1),
+        "bar": {"slice_median_s<=1.0": med <= 1.0, "peak_rss_mb<500": peak_mb < 500},
+    }
+    print(json.dumps(result, indent=2))
+    return 0 if all(result["bar"].values()) else 1
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser()
+    p.add_argument("--faces", type=int, default=150_000)
+    p.add_argument("--repeat", type=int, default=7)
+    p.add_argument("--pattern", default="contour")
+    sys.exit(run(p.parse_args()))
