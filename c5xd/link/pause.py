@@ -83,7 +83,8 @@ def resume_moves(saved: ModalState, geom: PauseGeometry, *, current: ModalState 
     lines.append(f"G0 Z{num(pos['Z'])} F{num(geom.z_feed)}")
     if geom.retract:
         lines.append(f"G1 E{num(geom.retract)} F{num(geom.retract_feed)}")
-    lines.append(f"G92 E{num(pos['E'])}")
+    if not saved.relative_e:        # absolute E: the file's E values must go on from where they were
+        lines.append(f"G92 E{num(pos['E'])}")
     lines.append("G91" if saved.relative_axes else "G90")
     lines.append("M83" if saved.relative_e else "M82")
     if saved.feed is not None:

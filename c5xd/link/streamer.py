@@ -95,7 +95,7 @@ class Streamer:
         self._history = History(history)
         self._outstanding: deque[_Entry] = deque()
         self._resend: deque[int] = deque()
-        self._commands: deque[tuple[str, asyncio.Future, bool]] = deque()
+        self._commands: deque[tuple[str, asyncio.Future | None, bool]] = deque()
         self._waiters: dict[int, asyncio.Future] = {}
         self._collected: list[str] = []
         self.next_number = 1
@@ -199,7 +199,7 @@ class Streamer:
             elif self._commands:
                 command, waiter, numbered = self._commands.popleft()
                 e = self._new_entry(command, numbered, None if numbered else waiter)
-                if numbered:
+                if numbered and waiter is not None:
                     self._waiters[e.number] = waiter
             elif job is not None and not job.held and job.pos < len(job.commands):
                 command = job.commands[job.pos][1]
@@ -311,7 +311,7 @@ class Streamer:
         job.pos = len(job.commands)
         if self.alive:
             resync = self.resync()
-            self._commands.appendleft((resync, asyncio.get_running_loop().create_future(), False))
+            self._commands.appendleft((resync, None, False))
             self._pump()
         self._finish_job(state, reason)
 
@@ -443,13 +443,13 @@ class Streamer:
         self.frontier = self._floor = 0
         self._rewind_target = None
         self._fail_waiters("printer reset")
-        self._commands.appendleft(("M110 N0", asyncio.get_running_loop().create_future(), False))
+        self._commands.appendleft(("M110 N0", None, False))
         self._pump()
 
     def _fail_waiters(self, reason: str) -> None:
         for waiter in list(self._waiters.values()) + [c[1] for c in self._commands] + [
                 e.waiter for e in self._outstanding if e.waiter is not None]:
-            if not waiter.done():
+            if waiter is not None and not waiter.done():
                 waiter.set_exception(LinkError(reason))
         self._waiters.clear()
         self._commands.clear()

@@ -18,6 +18,7 @@ class Faults:
     busy_storm_at: int | None = None    # flood ``busy: processing`` before this command's ok
     busy_storm_lines: int = 300
     reset_at: int | None = None     # reboot (``start``, line numbers back to 0) at this command
+    hang_at: int | None = None      # stop answering anything from this command on
     vanish_at: int | None = None    # the port disappears at this command ...
     vanish_for: float | None = 1.0  # ... and returns this many seconds later (None: stays away)
     seed: int = 0

@@ -181,6 +181,8 @@ class Simulator:
 
     async def _handle(self, line: str) -> None:
         faults, fw = self.faults, self.firmware
+        if faults.hang_at is not None and fw.executed + 1 >= faults.hang_at:
+            return
         numbered = line.startswith("N") and "*" in line
         if numbered and faults.roll(faults.line_errors):
             self.dropped_lines += 1

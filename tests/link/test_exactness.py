@@ -1,0 +1,45 @@
+"""Exactly once, in order, over a real pty, through injected line faults."""
+import asyncio
+
+from c5xd.link import PrinterLink
+from c5xd.sim import start_simulator
+from tests.link.helpers import executed, plain_job
+
+
+async def _run(dialect, n, faults, in_flight=4):
+    sim = await start_simulator(dialect, faults=faults)
+    link = PrinterLink(sim.port, in_flight=in_flight)
+    try:
+        await link.connect()
+        job = plain_job(n)
+        result = await link.stream(job)
+        return sim, job, result
+    finally:
+        await link.close()
+        await sim.close()
+
+
+def test_100k_lines_with_checksum_errors_lost_oks_and_a_busy_storm_run_exactly_once():
+    faults = dict(checksum_errors=0.02, dropped_oks=0.005, busy_storm_at=50_000,
+                  busy_storm_lines=2000, seed=7)
+    sim, job, result = asyncio.run(_run("rrf", 100_000, faults))
+    assert sim.corrupted_lines > 1500 and sim.dropped_oks > 300      # the faults really happened
+    assert result.state == "done", result
+    assert result.acked == 100_000 and result.last_acked_line == 99_999
+    assert executed(sim) == job                  # every line, in order, none twice
+    assert result.resends >= sim.corrupted_lines * 0.8
+    assert sim.max_queued <= 4 + 2               # the window (plus at most two tickles)
+
+
+def test_marlin_lost_lines_and_line_noise_also_come_out_exact():
+    faults = dict(checksum_errors=0.01, line_errors=0.01, dropped_oks=0.01, garbage=0.01, seed=3)
+    sim, job, result = asyncio.run(_run("marlin", 20_000, faults, in_flight=6))
+    assert sim.dropped_lines > 100 and result.state == "done", result
+    assert executed(sim) == job
+
+
+def test_one_line_in_flight_works_too():
+    sim, job, result = asyncio.run(_run("marlin", 500, dict(checksum_errors=0.05, seed=1),
+                                        in_flight=1))
+    assert result.state == "done" and executed(sim) == job
+    assert sim.max_queued <= 3

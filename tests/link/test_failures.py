@@ -1,0 +1,142 @@
+"""What a job comes to when the printer misbehaves, and how the link comes back."""
+import asyncio
+import os
+
+import pytest
+
+from c5xd.link import LinkError, PrinterLink
+from c5xd.sim import start_simulator
+from tests.link.helpers import executed, plain_job
+
+
+def test_vanished_port_fails_the_job_at_the_last_acked_line_and_the_link_recovers():
+    async def main():
+        sim = await start_simulator("rrf", faults=dict(vanish_at=3001, vanish_for=0.6))
+        events = []
+        link = PrinterLink(sim.port, on_event=lambda name, data: events.append(name))
+        await link.connect()
+        job = plain_job(6000)
+        result = await link.stream(job)
+        assert result.state == "failed" and "vanished" in result.reason
+        ran = executed(sim)
+        assert ran == job[:len(ran)]                 # nothing out of order before the loss
+        assert result.last_acked_line is not None and result.last_acked_line <= len(ran) - 1
+        assert result.last_acked_line >= len(ran) - 1 - 4      # at most the window behind
+        assert link.status["connected"] is False
+        with pytest.raises(LinkError):
+            await link.command("M105")
+        await link.wait_connected(5.0)                # the port came back
+        again = await link.stream(plain_job(200))
+        assert again.state == "done"
+        assert executed(sim)[-200:] == plain_job(200)
+        assert "disconnected" in events and "reconnected" in events
+        await link.close()
+        await sim.close()
+    asyncio.run(main())
+
+
+def test_firmware_reset_stops_the_job_and_says_why():
+    async def main():
+        sim = await start_simulator("marlin", faults=dict(reset_at=1500))
+        link = PrinterLink(sim.port)
+        await link.connect()
+        result = await link.stream(plain_job(3000))
+        assert result.state == "failed" and "reset" in result.reason
+        assert 1400 <= result.acked < 1500
+        # line numbers were renegotiated: the next job runs whole
+        again = await link.stream(plain_job(100))
+        assert again.state == "done" and executed(sim)[-100:] == plain_job(100)
+        await link.close()
+        await sim.close()
+    asyncio.run(main())
+
+
+def test_a_fatal_firmware_error_stops_the_job_and_later_lines_never_run():
+    async def main():
+        sim = await start_simulator("marlin")
+        link = PrinterLink(sim.port)
+        await link.connect()
+        job = plain_job(300) + ["M112"] + plain_job(300)
+        result = await link.stream(job)
+        assert result.state == "failed" and "halted" in result.reason
+        assert link.status["state"] == "halted"
+        assert len(executed(sim)) <= 300 + 6         # only what was already in the buffer
+        await link.close()
+        await sim.close()
+    asyncio.run(main())
+
+
+def test_silent_printer_times_out_but_long_commands_are_exempt():
+    async def main():
+        sim = await start_simulator("rrf", sim_speed=1.0)
+        link = PrinterLink(sim.port, timeout=0.5)
+        await link.connect()
+        result = await link.stream(["G4 S1.5", "G28", "M400", "G1 X1 F6000"])
+        assert result.state == "done", result        # 1.5 s + homing, far over the timeout
+        sim.faults.hang_at = sim.firmware.executed + 20
+        result = await link.stream(plain_job(100))
+        assert result.state == "failed" and "no answer" in result.reason
+        assert result.acked < 25
+        await link.close()
+        await sim.close()
+    asyncio.run(main())
+
+
+def test_emergency_stop_goes_out_of_band_ahead_of_queued_moves():
+    async def main():
+        sim = await start_simulator("marlin", sim_speed=1.0)
+        link = PrinterLink(sim.port, in_flight=4)
+        await link.connect()
+        slow = [f"G1 X{10 * (i % 2)} F600 " for i in range(40)]   # a second per move
+        job = asyncio.create_task(link.stream(["G4 S2"] + slow))
+        await asyncio.sleep(0.5)
+        await link.emergency_stop()
+        result = await job
+        assert result.state == "cancelled" and "M112" in result.reason
+        for _ in range(100):
+            if sim.firmware.halted:
+                break
+            await asyncio.sleep(0.01)
+        assert sim.firmware.halted                    # within a moment, not after the queue
+        assert len([c for c in executed(sim) if c.startswith("G1")]) <= 4
+        await link.close()
+        await sim.close()
+    asyncio.run(main())
+
+
+def test_networked_board_over_tcp():
+    """socket://host:port: a ser2net-style bridge in front of the simulator's pty."""
+    async def main():
+        import serial_asyncio
+        sim = await start_simulator("rrf", faults=dict(checksum_errors=0.02, seed=5))
+        pr, pw = await serial_asyncio.open_serial_connection(url=sim.port, baudrate=250000)
+
+        async def pipe(reader, writer):
+            while data := await reader.read(4096):
+                writer.write(data)
+
+        async def bridge(reader, writer):
+            await asyncio.gather(pipe(reader, pw), pipe(pr, writer), return_exceptions=True)
+
+        server = await asyncio.start_server(bridge, "127.0.0.1", 0)
+        port = server.sockets[0].getsockname()[1]
+        link = PrinterLink(f"socket://127.0.0.1:{port}", reconnect=False)
+        await link.connect()
+        result = await link.stream(plain_job(2000))
+        assert result.state == "done" and executed(sim) == plain_job(2000)
+        await link.close()
+        server.close()
+        pw.close()
+        await sim.close()
+    asyncio.run(main())
+
+
+def test_bad_ports_are_one_line_errors():
+    async def main():
+        with pytest.raises(LinkError, match="/nonexistent/tty"):
+            await PrinterLink("/nonexistent/ttyUSB9").connect()
+        with pytest.raises(LinkError, match="socket://host:port"):
+            await PrinterLink("socket://nohost").connect()
+        with pytest.raises(ValueError, match="in_flight"):
+            PrinterLink("/dev/null", in_flight=0)
+    asyncio.run(main())
