@@ -135,6 +135,10 @@ class Simulator:
         for line in self.firmware.dialect.boot():
             self._say(line)
 
+    def host_action(self, action: str) -> None:
+        """Ask the host for something, as firmware does from its menu or a runout sensor."""
+        self._say(f"// action:{action}")
+
     # ---- receiving -------------------------------------------------------------------------
     def _read(self) -> None:
         try:
