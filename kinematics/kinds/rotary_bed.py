@@ -1,0 +1,193 @@
+"""The rotary-bed 3+2 machine of the spec: X/Y/Z linear, a tilting cradle (A, about u_A through
+c_A) carrying a rotating platter (B, about u_B through c_B).
+
+    p_M(A, B) = c_A + R(u_A, A) · (c_B − c_A + R(u_B, B) · p)
+
+Inverse kinematics puts the surface normal on machine +Z. Of the two solutions per point the
+choice is: limits first, then continuity of B; B is unwrapped, and held steady where the normal
+is within ``motion.singularity_deg`` of the B axis (there B is free and would otherwise spin).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from kinematics.errors import KinematicsError, MachineConfigError
+from kinematics.kind import Kinematics
+from kinematics.rotation import Z, rotate, signed_angle, wrap
+
+
+class RotaryBed(Kinematics):
+    axes = ("x", "y", "z", "a", "b")
+
+    def __init__(self, config):
+        super().__init__(config)
+        if config.axes.tilt is None or config.axes.rotate is None:
+            raise MachineConfigError("axes: a rotary_bed machine needs axes.tilt and axes.rotate")
+        if config.geometry is None:
+            raise MachineConfigError("geometry: a rotary_bed machine needs c_A, c_B (and u_A, u_B)")
+        g = config.geometry
+        self.c_A, self.u_A = np.array(g.c_A, float), np.array(g.u_A, float)
+        self.c_B, self.u_B = np.array(g.c_B, float), np.array(g.u_B, float)
+        self.tilt, self.rot = config.axes.tilt, config.axes.rotate
+        self.sin_singular = np.sin(np.radians(config.motion.singularity_deg))
+
+    # -- forward ---------------------------------------------------------------------------
+    def to_machine(self, p: np.ndarray, A, B) -> np.ndarray:
+        """Points given in P -> machine frame at angles (A, B)."""
+        return self.c_A + rotate(self.c_B - self.c_A + rotate(p, self.u_B, B), self.u_A, A)
+
+    def place(self, p: np.ndarray, poses: np.ndarray) -> np.ndarray:
+        """Points given in P -> machine frame, row by row under poses."""
+        return self.to_machine(p, poses[:, 3], poses[:, 4])
+
+    def unplace(self, x: np.ndarray, poses: np.ndarray) -> np.ndarray:
+        """Machine-frame points -> P, row by row under poses."""
+        inner = rotate(x - self.c_A, self.u_A, -poses[:, 3]) - (self.c_B - self.c_A)
+        return rotate(inner, self.u_B, -poses[:, 4])
+
+    def forward(self, poses: np.ndarray):
+        poses = np.atleast_2d(poses)
+        A, B = poses[:, 3], poses[:, 4]
+        tips = self.unplace(poses[:, :3], poses)
+        axes = rotate(rotate(np.broadcast_to(Z, tips.shape), self.u_A, -A), self.u_B, -B)
+        return tips, axes
+
+    def swing_height(self, radius: float) -> float:
+        # |p_M − c_A| ≤ |c_B − c_A| + |p| in every orientation
+        return float(self.c_A[2] + np.linalg.norm(self.c_B - self.c_A) + radius)
+
+    # -- inverse ---------------------------------------------------------------------------
+    def solutions(self, normals: np.ndarray):
+        """Both exact (A, B) per normal: ((A1, B1), (A2, B2), reachable mask).
+
+        R(u_B, B)·n must lie on the circle m·u_B = n·u_B and R(u_A, A)·m = +Z on m·u_A = z·u_A;
+        the two circles on the unit sphere meet in m = α u_A + β u_B ± γ (u_A × u_B)."""
+        n = np.atleast_2d(normals)
+        uA, uB = self.u_A, self.u_B
+        c = uA @ uB
+        a0, b0 = Z @ uA, n @ uB
+        alpha = (a0 - c * b0) / (1 - c * c)
+        beta = (b0 - c * a0) / (1 - c * c)
+        rad = (1 - (alpha**2 + beta**2 + 2 * alpha * beta * c)) / (1 - c * c)
+        reachable = rad > -1e-12
+        gamma = np.sqrt(np.clip(rad, 0.0, None))
+        w = np.cross(uA, uB)
+        base = alpha[:, None] * uA + beta[:, None] * uB
+        sols = []
+        for s in (1.0, -1.0):
+            m = base + (s * gamma)[:, None] * w
+            sols.append((signed_angle(m, np.broadcast_to(Z, m.shape), uA), signed_angle(n, m, uB)))
+        return sols[0], sols[1], reachable
+
+    def tilt_for(self, normals: np.ndarray, B) -> np.ndarray:
+        """The A that brings R(u_B, B)·n closest to +Z (exact when B is a solution)."""
+        m = rotate(normals, self.u_B, B)
+        return signed_angle(m, np.broadcast_to(Z, m.shape), self.u_A)
+
+    def inverse(self, tips, normals, path_starts=None, prev=None, where=None):
+        """Poses (N, 5) for tool tips and unit normals in P.
+
+        path_starts: indices where a new continuous path begins (travel in between, where the
+        solution may change); prev: the pose before the first point; where(i): a name for point
+        i in error messages."""
+        tips, n = np.atleast_2d(tips).astype(float), np.atleast_2d(normals).astype(float)
+        N = len(n)
+        where = where or (lambda i: f"point {i}")
+        starts = np.array([0] if path_starts is None else path_starts, int)
+        (A1, B1), (A2, B2), ok = self.solutions(n)
+        if not ok.all():
+            i = int(np.argmin(ok))
+            raise KinematicsError(f"{where(i)}: normal {np.round(n[i], 4).tolist()} cannot be "
+                                  "brought to the tool axis by these rotary axes")
+        free = np.linalg.norm(np.cross(n, self.u_B), axis=1) < self.sin_singular
+
+        # B modulo 180 is the same for both solutions, so the continuous choice is a cumsum.
+        beta = np.where(free, np.nan, B1 % 180.0)
+        valid = ~free
+        if not valid.any():
+            seed = 0.0 if prev is None else prev[4] % 180.0
+            beta[:] = seed
+        else:
+            if not valid[0]:
+                beta[0] = beta[np.argmax(valid)] if prev is None else prev[4] % 180.0
+                valid = valid.copy()
+                valid[0] = True
+            held = np.maximum.accumulate(np.where(valid, np.arange(N), 0))
+            beta = beta[held]
+        U = beta[0] + np.concatenate([[0.0], np.cumsum(wrap(np.diff(beta), 90.0))])
+        if prev is not None:
+            U += 180.0 * np.round((prev[4] - U[0]) / 180.0)
+
+        branches = []
+        for b in (0.0, 180.0):
+            T = U + b
+            d1, d2 = wrap(B1 - T), wrap(B2 - T)
+            Bb = np.where(free, T, T + np.where(np.abs(d1) <= np.abs(d2), d1, d2))
+            Ab = self.tilt_for(n, Bb)
+            poses = np.column_stack([self.to_machine(tips, Ab, Bb), Ab, Bb])
+            branches.append((poses, self._bad(poses)))
+        return self._choose(branches, starts, N, prev, where)
+
+    def _bad(self, poses):
+        """Per pose: out of linear travel or tilt range (B range is met by 360° shifts)."""
+        lin = poses[:, :3]
+        bad = ((lin < self.lin_min - 1e-9) | (lin > self.lin_max + 1e-9)).any(axis=1)
+        a = poses[:, 3] * self.tilt.sign
+        if self.tilt.min is not None:
+            bad |= a < self.tilt.min - 1e-9
+        if self.tilt.max is not None:
+            bad |= a > self.tilt.max + 1e-9
+        return bad
+
+    def _choose(self, branches, starts, N, prev, where):
+        ends = np.append(starts[1:], N)
+        out = np.empty((N, 5))
+        (P0, bad0), (P1, bad1) = branches
+        last_b = None if prev is None else prev[4]
+        for s, e in zip(starts, ends):
+            if s == e:
+                continue
+            ok0, ok1 = not bad0[s:e].any(), not bad1[s:e].any()
+            if ok0 and ok1:
+                pick = 0 if last_b is None or abs(P0[s, 4] - last_b) <= abs(P1[s, 4] - last_b) + 1e-9 else 1
+            elif ok0 or ok1:
+                pick = 0 if ok0 else 1
+            else:
+                both = bad0[s:e] & bad1[s:e]
+                if both.any():
+                    i = s + int(np.argmax(both))
+                    _, why = self.check_limits(P0[i:i + 1])
+                    _, why1 = self.check_limits(P1[i:i + 1])
+                    raise KinematicsError(f"{where(i)}: unreachable, both solutions leave the limits "
+                                          f"({why}; or {why1})", point=i)
+                i0, i1 = s + int(np.argmax(bad0[s:e])), s + int(np.argmax(bad1[s:e]))
+                raise KinematicsError(
+                    f"{where(max(i0, i1))}: no continuous solution along the path: one solution "
+                    f"leaves the limits at {where(i0)}, the other at {where(i1)}; split the path "
+                    "or widen the tilt range", point=max(i0, i1))
+            seg = (P0 if pick == 0 else P1)[s:e].copy()
+            seg[:, 4] += 360.0 * self._turns(seg[:, 4], last_b, where(s))
+            out[s:e] = seg
+            last_b = seg[-1, 4]
+        return out
+
+    def _turns(self, B, last_b, name):
+        """Whole turns to add to a path's B: nearest to the previous B, inside the B range."""
+        k = 0.0 if last_b is None else np.round((last_b - B[0]) / 360.0)
+        r = self.rot
+        if r.wrap or (r.min is None and r.max is None):
+            return k
+        lo = -np.inf if r.min is None else r.min
+        hi = np.inf if r.max is None else r.max
+        if r.sign < 0:
+            lo, hi = -hi, -lo
+        k_lo = np.ceil((lo - B.min()) / 360.0 - 1e-12)
+        k_hi = np.floor((hi - B.max()) / 360.0 + 1e-12)
+        if k_lo > k_hi:
+            raise KinematicsError(f"{name}: the path turns B through {B.max() - B.min():.1f}°, more "
+                                  f"than the B range [{r.min}, {r.max}] allows")
+        return float(np.clip(k, k_lo, k_hi))
+
+
+def load_kinematics(config):
+    return RotaryBed(config)
