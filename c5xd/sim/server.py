@@ -18,6 +18,8 @@ import time
 import tty
 from collections import deque
 
+import numpy as np
+
 from c5xd.sim.dialects import DIALECTS
 from c5xd.sim.faults import Faults
 from c5xd.sim.firmware import Firmware, MachineLimits
@@ -34,6 +36,7 @@ class Simulator:
         self.faults = faults if isinstance(faults, Faults) else Faults.from_dict(faults)
         self.firmware = Firmware(DIALECTS[dialect](), sim_speed=sim_speed, truth=truth,
                                  limits=machine, say=self._say)
+        self.firmware.rng = np.random.default_rng(self.faults.seed)   # probe noise, repeatable
         self.baud = baud
         self._dir = port_dir or tempfile.mkdtemp(prefix="c5xd-sim-")
         self.port = os.path.join(self._dir, "ttyC5X")

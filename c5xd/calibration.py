@@ -1,0 +1,233 @@
+"""Probe calibration of the rotary-bed geometry (``shared/spec/kinematics.md``): the A axis line,
+the platter centre (B axis), and a tool's Z offset.
+
+Each routine is a coroutine ``run_<name>(link, **params)`` over a :class:`c5xd.link.PrinterLink`
+(the daemon's ``offsets`` component finds them by that name) and returns a
+:class:`CalibrationResult` whose ``offsets`` are in the form ``Machine.with_calibration`` takes
+(``c_A``, ``c_B``, ``tool_offsets``), with the residual of every probe. When the residuals say the
+model does not fit (a dirty platter, a probe hitting the wrong thing, a loose cradle) the routine
+refuses with :class:`CalibrationError` instead of returning numbers that look precise.
+
+The fits are plain linear least squares:
+
+* **A axis** (tilt about +X through ``c_A``; platter top ``h`` above the axis): the platter top at
+  tilt A is the plane ``n(A)·(p − c_A) = h`` with ``n(A) = (0, −sin A, cos A)``, so a vertical
+  probe at ``y`` that triggers at height ``z`` gives one equation linear in ``(c_Az, c_Ay, h)``::
+
+      z cos A − y sin A = c_Az cos A − c_Ay sin A + h
+
+  Three tilts determine it; more (and several points per tilt) leave residuals to judge it by.
+* **Platter centre**: a cylindrical reference block on the platter is touched from four sides at
+  each B angle (A = 0); the midpoints of opposite touches are its centre, exactly, whatever the
+  touch height. Its centre circles the B axis, so a circle fit (Kåsa: ``x² + y² = 2ax + 2by + c``,
+  linear) through three or more centres gives ``c_B``'s x and y.
+* **Tool Z offset**: the same platter points probed with the reference tool and with the tool;
+  the offset is the mean difference (``+`` = the tool's tip sits higher than the reference's).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from c5xd.link.protocol import parse_position, parse_probe
+
+
+class CalibrationError(ValueError):
+    """The probing does not support a result (too few probes, residuals too large, no contact)."""
+
+
+@dataclass
+class CalibrationResult:
+    method: str
+    offsets: dict
+    residuals: list            # mm, one per probe (or per fitted point)
+    rms: float
+    max_abs: float
+    details: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+# ---- fits (pure) -----------------------------------------------------------------------------
+def fit_a_axis(y, z, a_deg):
+    """Least-squares ``(c_Ay, c_Az, h)`` from vertical probes at ``y`` hitting ``z`` at tilts A."""
+    y, z, a = (np.asarray(v, float) for v in (y, z, a_deg))
+    if len(np.unique(np.round(a, 6))) < 3:
+        raise CalibrationError("the A axis fit needs probes at three or more different tilts")
+    c, s = np.cos(np.radians(a)), np.sin(np.radians(a))
+    m = np.column_stack([c, -s, np.ones_like(c)])
+    rhs = z * c - y * s
+    (cz, cy, h), *_ = np.linalg.lstsq(m, rhs, rcond=None)
+    # residual in mm along the probe (vertical): divide the plane-equation error by cos A
+    residuals = (m @ [cz, cy, h] - rhs) / c
+    return float(cy), float(cz), float(h), residuals
+
+
+def fit_circle(xy):
+    """Kåsa circle fit: centre (x, y), radius, radial residuals."""
+    xy = np.asarray(xy, float)
+    if len(xy) < 3:
+        raise CalibrationError("the circle fit needs three or more points")
+    m = np.column_stack([2 * xy, np.ones(len(xy))])
+    rhs = (xy ** 2).sum(axis=1)
+    (cx, cy, c), *_ = np.linalg.lstsq(m, rhs, rcond=None)
+    r = math.sqrt(max(c + cx * cx + cy * cy, 0.0))
+    residuals = np.hypot(xy[:, 0] - cx, xy[:, 1] - cy) - r
+    return float(cx), float(cy), r, residuals
+
+
+def _judge(method: str, residuals, max_residual: float) -> tuple[float, float]:
+    residuals = np.asarray(residuals, float)
+    rms = float(np.sqrt(np.mean(residuals ** 2)))
+    worst = float(np.max(np.abs(residuals)))
+    if rms > max_residual:
+        raise CalibrationError(f"{method}: probe residuals too large (rms {rms:.4f} mm, worst "
+                               f"{worst:.4f} mm, allowed rms {max_residual} mm); check the platter "
+                               "and the probe and run it again")
+    return rms, worst
+
+
+# ---- probing over the link -------------------------------------------------------------------
+def _f(v: float) -> str:
+    return f"{v:.4f}"
+
+
+async def _move(link, **axes) -> None:
+    words = " ".join(f"{k}{_f(v)}" for k, v in axes.items() if k != "F")
+    await link.command(f"G0 {words} F{axes.get('F', 3000)}")
+
+
+async def _probe_down(link, x: float, y: float, probe_command: str) -> float:
+    await _move(link, X=x, Y=y)
+    lines = await link.command(probe_command)
+    for line in lines:
+        z = parse_probe(line)
+        if z is not None:
+            return z
+    raise CalibrationError(f"probe at X{x:.3f} Y{y:.3f} found no surface ({' | '.join(lines)})")
+
+
+async def _touch(link, axis: str, target: float) -> float:
+    """G38.2 towards ``target`` along ``axis``; the ``axis`` coordinate where it touched."""
+    lines = await link.command(f"G38.2 {axis}{_f(target)} F300")
+    if any(line.lower().startswith("error") for line in lines):
+        raise CalibrationError(f"touch towards {axis}{target:.3f} found nothing ({' | '.join(lines)})")
+    for line in await link.command("M114"):
+        pos = parse_position(line)
+        if pos:
+            return pos[axis]
+    raise CalibrationError("no position report after a touch")
+
+
+async def run_a_axis(link, *, c_A=(0.0, 0.0, 30.0), c_B=(0.0, 0.0, 35.0),
+                     tilts=(-60.0, -45.0, -30.0, 0.0, 30.0, 45.0, 60.0),
+                     probe_offsets=((-8.0, -4.0), (-8.0, 0.0), (-8.0, 4.0),
+                                    (-4.0, -4.0), (-4.0, 0.0), (-4.0, 4.0)),
+                     safe_z: float | None = None, probe_command: str = "G30 S-1",
+                     max_residual: float = 0.02) -> CalibrationResult:
+    """The tilt (A) axis line and the platter top, from Z probes of the platter at several tilts.
+
+    ``c_A``/``c_B`` are the nominal values (machine config); ``probe_offsets`` are X/Y offsets
+    from the nominal platter centre, chosen clear of the reference block (at +X on the platter).
+    """
+    tilts = [float(a) for a in tilts]
+    safe_z = float(safe_z if safe_z is not None else c_B[2] + 30.0)
+    ys, zs, angles = [], [], []
+    await link.command("G90")
+    await _move(link, Z=safe_z)
+    for a in tilts:
+        await _move(link, A=a, B=0.0)
+        for dx, dy in probe_offsets:
+            x, y = c_B[0] + dx, c_B[1] + dy
+            zs.append(await _probe_down(link, x, y, probe_command))
+            ys.append(y)
+            angles.append(a)
+            await _move(link, Z=safe_z)
+    await _move(link, A=0.0, B=0.0)
+    cy, cz, h, residuals = fit_a_axis(ys, zs, angles)
+    rms, worst = _judge("A axis", residuals, max_residual)
+    return CalibrationResult(
+        "a_axis", {"c_A": [float(c_A[0]), cy, cz], "c_B": [float(c_B[0]), float(c_B[1]), cz + h]},
+        residuals.tolist(), rms, worst,
+        {"probes": len(zs), "tilts": tilts, "platter_above_axis": h,
+         "direction_assumed": [1.0, 0.0, 0.0]})
+
+
+async def run_platter_centre(link, *, c_B=(0.0, 0.0, 35.0), block_xy=(12.0, 0.0),
+                             block_radius: float = 4.0, block_height: float = 8.0,
+                             b_angles=(0.0, 60.0, 120.0, 180.0, 240.0, 300.0), clearance: float = 3.0,
+                             max_residual: float = 0.02) -> CalibrationResult:
+    """The B axis centre (``c_B`` x, y), touching the reference block from four sides at several B.
+
+    ``block_xy`` is the block's nominal centre on the platter (platter frame); it only has to be
+    right to within ``clearance``: the touches measure where it really is.
+    """
+    angles = [float(b) for b in b_angles]
+    top = float(c_B[2]) + block_height + clearance
+    touch_z = float(c_B[2]) + block_height / 2
+    reach = block_radius + clearance
+    centres = []
+    await link.command("G90")
+    await _move(link, Z=top)
+    await _move(link, A=0.0)
+    for b in angles:
+        await _move(link, B=b)
+        t = math.radians(b)
+        gx = c_B[0] + block_xy[0] * math.cos(t) - block_xy[1] * math.sin(t)
+        gy = c_B[1] + block_xy[0] * math.sin(t) + block_xy[1] * math.cos(t)
+        touches = {}
+        for axis, sign in (("X", -1), ("X", 1)):
+            await _move(link, Z=top)
+            await _move(link, X=gx + sign * reach, Y=gy)
+            await _move(link, Z=touch_z)
+            touches[(axis, sign)] = await _touch(link, "X", gx)
+        cx = 0.5 * (touches[("X", -1)] + touches[("X", 1)])
+        for sign in (-1, 1):
+            await _move(link, Z=top)
+            await _move(link, X=cx, Y=gy + sign * reach)
+            await _move(link, Z=touch_z)
+            touches[("Y", sign)] = await _touch(link, "Y", gy)
+        cy = 0.5 * (touches[("Y", -1)] + touches[("Y", 1)])
+        centres.append((cx, cy))
+        await _move(link, Z=top)
+    await _move(link, B=0.0)
+    x, y, radius, residuals = fit_circle(centres)
+    rms, worst = _judge("platter centre", residuals, max_residual)
+    return CalibrationResult(
+        "platter_centre", {"c_B": [x, y, float(c_B[2])]}, residuals.tolist(), rms, worst,
+        {"b_angles": angles, "block_centres": [list(c) for c in centres],
+         "block_orbit_radius": radius})
+
+
+async def run_tool_z_offset(link, *, tool: int = 1, reference_tool: int = 0,
+                            c_B=(0.0, 0.0, 35.0), tool_offset=(0.0, 0.0, 0.0),
+                            points=((-8.0, -4.0), (-8.0, 4.0), (-4.0, 0.0), (0.0, -8.0), (0.0, 8.0)),
+                            safe_z: float | None = None, probe_command: str = "G30 S-1",
+                            max_residual: float = 0.02) -> CalibrationResult:
+    """A tool's Z offset against the reference tool, from the same platter points probed by both
+    (A = B = 0). ``tool_offset`` is the configured offset; its X and Y are kept."""
+    safe_z = float(safe_z if safe_z is not None else c_B[2] + 30.0)
+    heights = {}
+    await link.command("G90")
+    await _move(link, Z=safe_z)
+    await _move(link, A=0.0, B=0.0)
+    for t in (reference_tool, tool):
+        await link.command(f"T{int(t)}")
+        zs = []
+        for dx, dy in points:
+            zs.append(await _probe_down(link, c_B[0] + dx, c_B[1] + dy, probe_command))
+            await _move(link, Z=safe_z)
+        heights[t] = np.asarray(zs)
+    await link.command(f"T{int(reference_tool)}")
+    diff = heights[reference_tool] - heights[tool]     # + : the tool's tip is higher
+    dz = float(diff.mean())
+    residuals = diff - dz
+    rms, worst = _judge("tool Z offset", residuals, max_residual)
+    return CalibrationResult(
+        "tool_z_offset",
+        {"tool_offsets": {f"T{int(tool)}": [float(tool_offset[0]), float(tool_offset[1]), dz]}},
+        residuals.tolist(), rms, worst, {"tool": int(tool), "reference_tool": int(reference_tool),
+                                         "points": len(points)})

@@ -1,0 +1,81 @@
+"""Probe calibration against the simulator, whose true geometry hides offsets of a few tenths."""
+import asyncio
+
+import numpy as np
+import pytest
+
+from c5xd.calibration import (CalibrationError, fit_a_axis, fit_circle, run_a_axis,
+                              run_platter_centre, run_tool_z_offset)
+from c5xd.link import PrinterLink
+from c5xd.sim import Cylinder, MachineTruth, start_simulator
+
+NOMINAL = dict(c_A=(0.0, 0.0, 30.0), c_B=(0.0, 0.0, 35.0))
+
+
+def hidden_truth(seed: int) -> MachineTruth:
+    rng = np.random.default_rng(seed)
+    d = rng.uniform(0.15, 0.4, 6) * rng.choice([-1, 1], 6)      # a few tenths, either way
+    return MachineTruth(c_a=(0.0, d[0], 30.0 + d[1]), c_b=(d[2], d[3], 35.0 + d[4]),
+                        block=Cylinder(12.0 + d[5], -d[5], 4.0, 8.0),
+                        tool_z_error={1: float(d[1] * 0.7)}, probe_noise=0.002)
+
+
+async def _calibrate(truth, dialect, seed=0):
+    sim = await start_simulator(dialect, truth=truth, faults=dict(seed=seed))
+    link = PrinterLink(sim.port)
+    await link.connect()
+    try:
+        a = await run_a_axis(link, **NOMINAL)
+        b = await run_platter_centre(link, c_B=NOMINAL["c_B"])
+        t = await run_tool_z_offset(link, tool=1, c_B=NOMINAL["c_B"])
+    finally:
+        await link.close()
+        await sim.close()
+    return a, b, t
+
+
+@pytest.mark.parametrize("seed,dialect", [(1, "rrf"), (2, "marlin"), (3, "rrf")])
+def test_hidden_offsets_are_recovered_to_two_hundredths(seed, dialect):
+    truth = hidden_truth(seed)
+    a, b, t = asyncio.run(_calibrate(truth, dialect, seed))
+    assert a.offsets["c_A"][1:] == pytest.approx(truth.c_a[1:], abs=0.02)
+    assert a.offsets["c_B"][2] == pytest.approx(truth.c_b[2], abs=0.02)
+    assert b.offsets["c_B"][:2] == pytest.approx(truth.c_b[:2], abs=0.02)
+    assert t.offsets["tool_offsets"]["T1"][2] == pytest.approx(truth.tool_z_error[1], abs=0.02)
+    # the nominal numbers were off by more than the tolerance: something was really measured
+    assert abs(truth.c_a[1] - NOMINAL["c_A"][1]) > 0.1 and abs(truth.c_b[0]) > 0.1
+    for r in (a, b, t):
+        assert r.rms < 0.01 and len(r.residuals) >= 3
+
+
+def test_a_probe_that_does_not_fit_the_model_is_refused():
+    truth = hidden_truth(4)
+    truth.probe_noise = 0.05           # a dirty platter / a sticky probe
+
+    async def main():
+        sim = await start_simulator("rrf", truth=truth)
+        link = PrinterLink(sim.port)
+        await link.connect()
+        try:
+            with pytest.raises(CalibrationError, match="residuals too large"):
+                await run_a_axis(link, **NOMINAL)
+        finally:
+            await link.close()
+            await sim.close()
+    asyncio.run(main())
+
+
+def test_fits_on_exact_data_and_their_refusals():
+    a = np.array([-40.0, 0.0, 25.0, 50.0])
+    cy, cz, h = 0.7, 28.0, 6.0
+    y = np.array([-3.0, 0.0, 2.0, 4.0])
+    z = cz + (h + np.sin(np.radians(a)) * (y - cy)) / np.cos(np.radians(a))
+    fy, fz, fh, res = fit_a_axis(y, z, a)
+    assert (fy, fz, fh) == pytest.approx((cy, cz, h), abs=1e-9) and np.abs(res).max() < 1e-9
+    with pytest.raises(CalibrationError, match="three or more different tilts"):
+        fit_a_axis(y[:2], z[:2], a[:2])
+    t = np.radians([10.0, 100.0, 200.0])
+    x, y0, r, res = fit_circle(np.column_stack([1.5 + 12 * np.cos(t), -0.5 + 12 * np.sin(t)]))
+    assert (x, y0, r) == pytest.approx((1.5, -0.5, 12.0)) and np.abs(res).max() < 1e-9
+    with pytest.raises(CalibrationError, match="three or more points"):
+        fit_circle([[0, 0], [1, 1]])
