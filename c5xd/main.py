@@ -46,7 +46,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 async def _serve(config) -> int:
+    from .sdnotify import Notifier, server_status
     from .server import Server, run_server
+    notifier = Notifier.from_env()  # before Server(): its workers must not inherit NOTIFY_SOCKET
     server = Server(config)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
@@ -56,6 +58,8 @@ async def _serve(config) -> int:
     def ready(url: str) -> None:
         print(f"c5xd: listening on {url} (state in {server.storage.root}"
               f"{', simulated printer' if config.simulate else ''})", flush=True)
+        notifier.ready(f"listening on {url}")
+        notifier.start(stop, lambda: server_status(server))
 
     await run_server(server, stop, ready)
     return 0
