@@ -263,17 +263,46 @@ def format_validation_error(exc: ValidationError, source: str) -> str:
     return f"{source}: " + "; ".join(parts)
 
 
-def read_config(source) -> tuple[dict, str, Path | None]:
-    """YAML path or dict -> (raw dict, name for messages, directory for relative paths)."""
-    if isinstance(source, dict):
-        return dict(source), "machine config", None
-    path = Path(source)
+def _read_yaml(path: Path) -> dict:
     try:
         raw = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         raise MachineConfigError(f"{path}: not valid YAML: {' '.join(str(exc).split())}") from None
     if not isinstance(raw, dict):
         raise MachineConfigError(f"{path}: a machine config must be a YAML mapping")
+    return raw
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _without_urdf_values(base: dict) -> dict:
+    """A base config's geometry and axis ranges give way to the derived config's URDF."""
+    base = {k: v for k, v in base.items() if k != "geometry"}
+    axes = base.get("axes") or {}
+    base["axes"] = {k: {b: x for b, x in (v or {}).items() if b not in ("min", "max")}
+                    for k, v in axes.items()}
+    return base
+
+
+def read_config(source) -> tuple[dict, str, Path | None]:
+    """YAML path or dict -> (raw dict, name for messages, directory for relative paths).
+
+    ``base: other.yaml`` (relative to the file) starts from another config and overrides it."""
+    if isinstance(source, dict):
+        return dict(source), "machine config", None
+    path = Path(source)
+    raw = _read_yaml(path)
+    if "base" in raw:
+        base_path = path.parent / str(raw.pop("base"))
+        if not base_path.is_file():
+            raise MachineConfigError(f"{path.name}: base: no such file {base_path}")
+        base, _, _ = read_config(base_path)
+        raw = _merge(_without_urdf_values(base) if raw.get("urdf") else base, raw)
     return raw, path.name, path.parent
 
 

@@ -21,7 +21,7 @@ from kinematics.plan import Move, Plan, plan_job
 from kinematics.textcols import format_lines
 from kinematics.toolpath import placement_matrix
 
-E_DECIMALS = 5
+E_DECIMALS = 6  # a 20 µm move near the pole extrudes under a micron of filament
 
 
 @dataclass
@@ -64,7 +64,7 @@ class _Writer:
         self.placement = placement_matrix(placement)
         self.decimals = self.cfg.gcode.decimals
         self.g93 = machine.feed_model == "inverse_time"
-        self.f_dec = 4 if self.g93 else 1
+        self.f_dec = 4 if self.g93 else 3  # F over a few microns of XYZ is small
         tool = machine.tool
         self.shift = (np.array(tool.offset) if self.cfg.tool_offsets_by == "gcode" else np.zeros(3))
 

@@ -97,7 +97,14 @@ def plan_job(toolpath: dict, machine, placement=None, mesh=None) -> Plan:
     motion = cfg.motion
     pts_in = read_toolpath(toolpath, placement)
     pts, poses, seg = subdivide(pts_in, kin, motion.tolerance, motion.max_rotary_step)
-    q = pts.tips
+    # Quantise to what the G-code will say, and measure lengths, E and F from the tip path the
+    # firmware will really follow: short rotation-heavy moves would otherwise carry the
+    # rounding of their few microns into the bead width and speed.
+    shift = np.zeros(poses.shape[1])
+    if cfg.tool_offsets_by == "gcode":
+        shift[:3] = machine.tool.offset
+    poses = np.round(poses - shift, cfg.gcode.decimals) + shift
+    q, _ = kin.forward(poses)
     dev = kin.deviation(poses[seg], poses[seg + 1], q[seg], q[seg + 1])
 
     # per extrusion move (segment seg[i] -> seg[i] + 1)

@@ -68,7 +68,10 @@ class RotaryBed(Kinematics):
         a0, b0 = Z @ uA, n @ uB
         alpha = (a0 - c * b0) / (1 - c * c)
         beta = (b0 - c * a0) / (1 - c * c)
-        rad = (1 - (alpha**2 + beta**2 + 2 * alpha * beta * c)) / (1 - c * c)
+        # γ² = (1 − |α u_A + β u_B|²) / (1 − c²), with 1 − b0² written as |n × u_B|²: near the
+        # pole 1 − b0² cancels to nothing, while the cross product keeps every digit.
+        s2 = np.einsum("ij,ij->i", *(2 * [np.cross(n, uB)]))
+        rad = (s2 - c * c - a0 * a0 + 2 * c * a0 * b0) / (1 - c * c) ** 2
         reachable = rad > -1e-12
         gamma = np.sqrt(np.clip(rad, 0.0, None))
         w = np.cross(uA, uB)

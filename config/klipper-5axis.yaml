@@ -1,0 +1,40 @@
+# A Voron/Jubilee-style 5-axis build on Klipper: the cradle tilts about machine Y (extra G-code
+# axis B, a manual_stepper with gcode_axis: B, motor turning the other way: sign -1) and the
+# platter rotates on C. Klipper reads F over X/Y/Z; the extra axes follow in the same time.
+# Values marked "probed" are measured by calibration and overridden by its results.
+name: Klipper 5-axis (tilt about Y)
+kind: rotary_bed
+flavour: klipper
+axes:
+  x: {letter: X, min: 0, max: 350, max_speed: 300}
+  y: {letter: Y, min: 0, max: 350, max_speed: 300}
+  z: {letter: Z, min: 0, max: 300, max_speed: 25}
+  tilt: {letter: B, min: -100, max: 100, sign: -1, max_speed: 180}
+  rotate: {letter: C, max_speed: 720}
+geometry:
+  c_A: [175.0, 175.0, 30.0]   # probed
+  u_A: [0.0, 1.0, 0.0]        # tilt about machine Y
+  c_B: [175.0, 175.0, 42.0]   # probed
+  u_B: [0.0, 0.0, 1.0]
+platter: {diameter: 60.0, thickness: 6.0}
+feed: {model: xyz}
+materials:
+  pla: {filament_diameter: 1.75, flow: 0.98, temperature: 215, bed_temperature: 60}
+tools:
+  - {name: T0, number: 0, nozzle_diameter: 0.4, material: pla, offset: [0.0, 0.0, 0.0]}   # probed
+conformal_tool: T0
+tool_offsets_by: gcode        # no firmware tool offsets: the G-code carries them
+head:
+  clearance: 0.2
+  solids:
+    - {name: nozzle, type: cone, z0: 0.0, z1: 4.0, r0: 0.5, r1: 3.5}
+    - {name: toolhead, type: box, min: [-25.0, -25.0, 12.0], max: [25.0, 35.0, 70.0]}
+gcode:
+  start: |
+    G28
+    M190 S{bed_temperature}
+    M109 S{temperature}
+  end: |
+    TURN_OFF_HEATERS
+    G0 B0
+    M84

@@ -1,0 +1,116 @@
+"""Reading G-code back: what the firmware would do with each move (verify's input).
+
+Deliberately independent of the writer: it reads the text the way a firmware does (modal
+G90/G91, M82/M83, G92, G93/G94, tool selection, comments), knowing only the machine's axis
+letters.
+"""
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from kinematics.errors import KinematicsError
+
+_WORD = re.compile(r"([A-Za-z])\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)")
+_COMMENT = re.compile(r"\([^)]*\)")
+
+
+@dataclass
+class Moves:
+    start: np.ndarray  # (M, k) firmware axis values before each move (NaN where unknown)
+    end: np.ndarray  # (M, k)
+    e: np.ndarray  # (M,) relative extrusion
+    feed: np.ndarray  # (M,) F in force
+    inverse_time: np.ndarray  # (M,) bool: G93 in force
+    tool: np.ndarray  # (M,) selected tool number (-1: none)
+    line: np.ndarray  # (M,) 1-based line numbers
+    header: dict
+
+
+def _header(lines) -> dict:
+    out = {}
+    for raw in lines[:200]:
+        s = raw.strip().lstrip(";").strip()
+        if s.startswith("placement:"):
+            try:
+                out["placement"] = np.array(json.loads(s.split(":", 1)[1]), float)
+            except (ValueError, TypeError):
+                raise KinematicsError(f"G-code header: unreadable placement line {raw.strip()!r}") from None
+        elif s.startswith("layer_height ="):
+            out["layer_height"] = float(s.split("=", 1)[1])
+    return out
+
+
+def parse_gcode(text: str, letters: tuple[str, ...]) -> Moves:
+    letters = tuple(L.upper() for L in letters)
+    col = {L: j for j, L in enumerate(letters)}
+    pos = np.full(len(letters), np.nan)
+    absolute, e_relative, g93, feed, tool = True, False, False, np.nan, -1
+    starts, ends, es, feeds, inv, tools, nums = [], [], [], [], [], [], []
+    lines = text.splitlines()
+    for num, raw in enumerate(lines, 1):
+        s = _COMMENT.sub("", raw.split(";", 1)[0]).strip().upper()
+        if not s:
+            continue
+        words = _WORD.findall(s)
+        if not words:
+            continue
+        letter, code = words[0]
+        if letter == "T":
+            tool = int(float(code))
+            continue
+        if letter == "M":
+            code = int(float(code))
+            if code == 82:
+                e_relative = False
+            elif code == 83:
+                e_relative = True
+            continue
+        if letter != "G":
+            continue
+        g = float(code)
+        args = words[1:]
+        if g in (0.0, 1.0):
+            new = pos.copy()
+            e = 0.0
+            for L, v in args:
+                v = float(v)
+                if L in col:
+                    new[col[L]] = v if absolute else new[col[L]] + v
+                elif L == "E":
+                    if not e_relative:
+                        raise KinematicsError(f"G-code line {num}: extrusion with M82 (absolute E) "
+                                              "in force; the spec's G-code is relative (M83)")
+                    e = v
+                elif L == "F":
+                    feed = v
+            starts.append(pos)
+            ends.append(new)
+            es.append(e)
+            feeds.append(feed)
+            inv.append(g93)
+            tools.append(tool)
+            nums.append(num)
+            pos = new
+        elif g == 90.0:
+            absolute = True
+        elif g == 91.0:
+            absolute = False
+        elif g == 92.0:
+            for L, v in args:
+                if L in col:
+                    pos = pos.copy()
+                    pos[col[L]] = float(v)
+        elif g == 93.0:
+            g93 = True
+        elif g == 94.0:
+            g93 = False
+        elif g == 28.0:
+            pos = np.full(len(letters), np.nan)  # homed: where exactly is the firmware's business
+    k = len(letters)
+    return Moves(start=np.array(starts, float).reshape(-1, k), end=np.array(ends, float).reshape(-1, k),
+                 e=np.array(es, float), feed=np.array(feeds, float), inverse_time=np.array(inv, bool),
+                 tool=np.array(tools, int), line=np.array(nums, int), header=_header(lines))
