@@ -1,0 +1,70 @@
+"""`c5x submit`: send a job to the daemon — a mesh with its boundary and settings, or G-code."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from clients.http import Client, add_connection_arguments
+
+NAME = "submit"
+HELP = "submit a job to a running c5xd: MESH --boundary B.json [slicing options], or FILE.gcode"
+
+GCODE_EXTS = (".gcode", ".gco", ".g", ".nc")
+
+
+def add_arguments(p) -> None:
+    p.add_argument("file", help="the part's mesh (STL, OBJ, PLY, 3MF), or a G-code file")
+    p.add_argument("--boundary", help="boundary file (JSON: outer loop, then holes); for a mesh")
+    p.add_argument("--settings", help="a JSON file of slicing options (flags below override it)")
+    p.add_argument("--gcode", action="store_true", help="FILE is G-code whatever its extension")
+    p.add_argument("--name", help="the job's name (default: the file's name)")
+    p.add_argument("--pattern", choices=["contour", "zigzag"])
+    p.add_argument("--angle", type=float, help="zig-zag direction, degrees")
+    p.add_argument("--perimeters", type=int, help="zig-zag: perimeter loops before the scan-lines")
+    p.add_argument("--width", type=float, help="bead width w, mm")
+    p.add_argument("--layer-height", type=float, help="layer height, mm")
+    p.add_argument("--speed", type=float, help="tip speed, mm/s")
+    p.add_argument("--strategy", help="slicing strategy (default: the daemon's best)")
+    p.add_argument("--no-compensation", action="store_true", help="turn off width compensation")
+    p.add_argument("--max-segment", type=float, help="longest tool-path segment, mm")
+    p.add_argument("--watch", action="store_true",
+                   help="then follow the job like `c5x watch` (exit status: its outcome)")
+    p.add_argument("--json", action="store_true", help="print the accepted job as JSON")
+    add_connection_arguments(p)
+
+
+def slicing_settings(args) -> dict:
+    from clients.commands.slice import settings_from_args
+    settings: dict = {}
+    if args.settings:
+        try:
+            settings = json.loads(Path(args.settings).read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"--settings {args.settings}: not valid JSON ({exc.msg} at line "
+                             f"{exc.lineno})") from None
+        if not isinstance(settings, dict):
+            raise ValueError(f"--settings {args.settings}: expected a JSON object of options")
+    return {**settings, **settings_from_args(args)}
+
+
+def run(args) -> int:
+    client = Client.from_args(args)
+    path = Path(args.file)
+    fields = {"name": args.name} if args.name else {}
+    if args.gcode or path.suffix.lower() in GCODE_EXTS:
+        if args.boundary or args.settings:
+            raise ValueError("a G-code job takes no --boundary or --settings")
+        job = client.upload("/api/jobs", {"gcode": path}, fields)
+    else:
+        if not args.boundary:
+            raise ValueError(f"{args.file}: a mesh needs --boundary B.json (or pass --gcode)")
+        fields["settings"] = json.dumps(slicing_settings(args))
+        job = client.upload("/api/jobs", {"mesh": path, "boundary": Path(args.boundary)}, fields)
+    if args.json:
+        print(json.dumps(job))
+    else:
+        print(f"job {job['id']} ({job['name']}) accepted: {job['state']}")
+    if args.watch:
+        from clients.commands.watch import follow
+        return follow(client, job["id"])
+    return 0
