@@ -123,6 +123,7 @@ def verify_gcode(mesh, machine, gcode_text: str, layer_height: float | None = 0.
     if machine.config.tool_offsets_by == "gcode":
         offsets = {t.number: np.array(t.offset) for t in machine.config.tools}
         tools = np.r_[mv.tool[:1], mv.tool]
+        tools[tools < 0] = machine.tool.number  # no T word: the machine's conformal tool
         for number, off in offsets.items():
             model[tools == number, :3] += off
     start, end = model[:-1], model[1:]
