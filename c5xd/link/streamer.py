@@ -112,6 +112,7 @@ class Streamer:
         self._last_rx = time.monotonic()
         self._tickle_at: float | None = None
         self._tickles_out = 0
+        self._pump_scheduled = False
         self.closed: asyncio.Future = asyncio.get_running_loop().create_future()
         self._tasks: list[asyncio.Task] = []
 
@@ -320,19 +321,24 @@ class Streamer:
 
     # ---- receiving -------------------------------------------------------------------------
     async def _read_loop(self) -> None:
+        pending = b""
         try:
             while True:
-                raw = await self._reader.readline()
-                if not raw:
+                chunk = await self._reader.read(65536)    # a chunk, not a line: one wake-up for many
+                if not chunk:
                     self._lost("port closed (end of stream)")
                     return
-                text = raw.decode("ascii", "replace").strip()
-                if not text:
-                    continue
+                *complete, pending = (pending + chunk).split(b"\n")
                 self._last_rx = time.monotonic()
-                if self._on_line:
-                    self._on_line("recv", text)
-                self._dispatch(parse_response(text))
+                for raw in complete:
+                    text = raw.decode("ascii", "replace").strip()
+                    if not text:
+                        continue
+                    if self._on_line:
+                        self._on_line("recv", text)
+                    self._dispatch(parse_response(text))
+                    if not self.alive:
+                        return
         except asyncio.CancelledError:
             raise
         except Exception as exc:     # serial errors when the device vanishes
@@ -385,6 +391,16 @@ class Streamer:
                 self._accept(e, [])
         if "N" in r.fields:
             self._advance(r.fields["N"])
+        self._pump_soon()
+
+    def _pump_soon(self) -> None:
+        """Pump once after all lines already read are dispatched: one write for several lines."""
+        if not self._pump_scheduled:
+            self._pump_scheduled = True
+            asyncio.get_running_loop().call_soon(self._scheduled_pump)
+
+    def _scheduled_pump(self) -> None:
+        self._pump_scheduled = False
         self._pump()
 
     def _accept(self, e: _Entry, lines: list[str]) -> None:

@@ -26,4 +26,4 @@ async def open_transport(port: str, baud: int = 250000, *, limit: int = 1 << 16)
         return await serial_asyncio.open_serial_connection(
             url=port, baudrate=baud, limit=limit, timeout=0, write_timeout=0)
     except serial.SerialException as exc:
-        raise OSError(f"cannot open printer port {port}: {exc}") from None
+        raise OSError(str(exc)) from None

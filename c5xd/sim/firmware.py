@@ -42,9 +42,9 @@ class LogEntry:
 @dataclass
 class MachineLimits:
     """The simulated machine's travel (machine frame, mm / degrees)."""
-    x: tuple = (-100.0, 100.0)
-    y: tuple = (-100.0, 100.0)
-    z: tuple = (0.0, 150.0)
+    x: tuple = (-300.0, 300.0)
+    y: tuple = (-300.0, 300.0)
+    z: tuple = (0.0, 250.0)
     a: tuple = (-95.0, 95.0)
 
     def check(self, pos: dict) -> str | None:
@@ -84,7 +84,7 @@ class Firmware:
         self.executed = 0
 
     def pose(self) -> tuple:
-        return tuple(self.pos[a] for a in AXES)
+        return tuple(self.pos.values())     # X Y Z A B E: the dict keeps that order
 
     def temperatures(self) -> dict:
         now = time.monotonic()

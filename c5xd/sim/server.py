@@ -233,7 +233,8 @@ class Simulator:
             self._out.append((self._tx_clock, data))
         else:
             self._out.append((now, data))
-        self._flush()
+        if self._flush_handle is None:      # one write for all a batch of lines has to say
+            self._flush_handle = self._loop.call_soon(self._flush)
 
     def _flush(self) -> None:
         if self._flush_handle:

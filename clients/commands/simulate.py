@@ -1,0 +1,48 @@
+"""`c5x simulate`: run the built-in printer simulator on a pty until interrupted."""
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import sys
+
+NAME = "simulate"
+HELP = "run the simulated 5-axis printer on a pseudo-terminal; prints the port to open"
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--dialect", choices=["rrf", "marlin"], default="rrf")
+    p.add_argument("--sim-speed", type=float, default=math.inf,
+                   help="run moves and heating this many times faster (default: no motion time)")
+    p.add_argument("--baud", type=int, help="throttle the wire to this baud rate (8N1)")
+    p.add_argument("--faults", default="{}",
+                   help='fault injection as JSON, e.g. \'{"checksum_errors": 0.02, "dropped_oks": 0.005}\'')
+    p.add_argument("--port-dir", help="directory for the port symlink (default: a fresh temp dir)")
+
+
+def run(args) -> int:
+    try:
+        faults = json.loads(args.faults)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--faults is not JSON: {exc}") from None
+    if not isinstance(faults, dict):
+        raise ValueError("--faults must be a JSON object")
+    if args.baud is not None and args.baud <= 0:
+        raise ValueError(f"--baud must be positive, got {args.baud}")
+    asyncio.run(_serve(args, faults))
+    return 0
+
+
+async def _serve(args, faults) -> None:
+    from c5xd.sim import start_simulator
+
+    sim = await start_simulator(args.dialect, sim_speed=args.sim_speed, faults=faults,
+                                baud=args.baud, port_dir=args.port_dir)
+    print(sim.port, flush=True)
+    try:
+        while True:
+            await asyncio.sleep(3600)
+    finally:
+        print(json.dumps({"executed": sim.firmware.executed, "lines_in": sim.lines_in,
+                          "bytes_in": sim.bytes_in}), file=sys.stderr)
+        await sim.close()
