@@ -147,28 +147,20 @@ class Printer:
             await asyncio.gather(self.run.task, return_exceptions=True)
         await self._close_link()
         if self.sim is not None:
-            close = getattr(self.sim, "stop", None) or getattr(self.sim, "close", None)
-            if close:
-                res = close()
-                if asyncio.iscoroutine(res):
-                    await res
+            await self.sim.close()
             self.sim = None
 
     async def _close_link(self) -> None:
         if self.link is not None:
-            close = getattr(self.link, "close", None) or getattr(self.link, "disconnect", None)
-            if close:
-                try:
-                    res = close()
-                    if asyncio.iscoroutine(res):
-                        await res
-                except Exception:
-                    log.exception("closing the link")
+            try:
+                await self.link.close()
+            except Exception:
+                log.exception("closing the link")
             self.link = None
 
     async def connect(self) -> None:
         try:
-            from .link import PrinterLink
+            from .link import LinkError, PrinterLink
         except ImportError as exc:
             self._set_connection("error", f"the printer link is not available ({exc})")
             return
@@ -176,6 +168,8 @@ class Printer:
         port = pc.port
         try:
             if self.config.simulate:
+                if self.sim is not None and self.halted:
+                    self.sim.reset()  # the simulated board reboots, as a real one is reset
                 if self.sim is None:
                     from .sim import start_simulator
                     self.sim = await start_simulator(dialect=self.config.simulator.dialect,
@@ -185,7 +179,7 @@ class Printer:
             self.link = PrinterLink(port, pc.baud, in_flight=pc.in_flight,
                                     on_line=self._on_line, on_event=self._on_event)
             await self.link.connect()
-        except Exception as exc:
+        except (LinkError, OSError) as exc:
             log.warning("cannot connect to the printer at %s: %s", port, exc)
             self._set_connection("error", f"cannot connect to {port}: {exc}")
             return
@@ -197,30 +191,50 @@ class Printer:
         self.connection, self.connection_error = state, error
         self.server.events.publish("printer_status", self.status())
 
-    def _on_line(self, *args) -> None:
-        # The link reports each line sent or received; the console shows them live.
-        if len(args) == 1:
-            direction, text = "recv", args[0]
-        else:
-            direction, text = str(args[0]), args[1]
-        self.server.events.publish("console", {"direction": direction, "line": str(text)})
+    def _on_line(self, direction: str, text: str) -> None:
+        # Every line sent or received; the console shows them live. While a job streams that
+        # is thousands a second, so only subscribers asking for "console" pay for them.
+        self.server.events.publish("console", {"direction": direction, "line": text})
 
-    def _on_event(self, *args) -> None:
-        if len(args) == 1 and isinstance(args[0], dict):
-            name, data = args[0].get("event", "link"), args[0]
-        else:
-            name, data = (str(args[0]) if args else "link"), (args[1] if len(args) > 1 else None)
-        if name in ("disconnected", "closed", "error", "halted", "lost"):
-            self.connection = "error" if name != "disconnected" else "disconnected"
-            self.connection_error = str(data) if data else name
+    def _on_event(self, name: str, data: dict) -> None:
+        if name == "disconnected":
+            self._set_connection("disconnected", (data or {}).get("reason") or "port closed")
+        elif name in ("connected", "reconnected"):
+            self._set_connection("connected", None)
+            self.server.queue.kick()
+        elif name == "emergency_stop":
+            self.halted = self.halted or "emergency stop"
+        if name in ("paused", "resumed") and self.run:
+            self._mirror_pause(name == "paused")
         self.server.events.publish("printer_status", self.status())
 
+    def _mirror_pause(self, paused: bool) -> None:
+        """The firmware can pause a job itself (filament runout, an action command)."""
+        run = self.run
+        if paused and not run.paused_at:
+            run.paused_at = time.time()
+            self.server.jobs.set_state(run.job["id"], "paused", last_line=run.acked)
+        elif not paused and run.paused_at:
+            run.paused_total += time.time() - run.paused_at
+            run.paused_at = None
+            self.server.jobs.set_state(run.job["id"], "printing", last_line=run.acked)
+
     async def _publish_status(self) -> None:
-        last = None
+        """Poll temperatures and position now and then, and tell clients what changed."""
+        from .link import LinkError
+        last, tick = None, 0
         while True:
             await asyncio.sleep(0.5)
+            tick += 1
+            if self.link is not None and self.connection == "connected" and not self.halted \
+                    and tick % 4 == 0 and not self._console_lock.locked():
+                try:
+                    await asyncio.wait_for(self.link.command("M105"), 5)
+                    await asyncio.wait_for(self.link.command("M114"), 5)
+                except (LinkError, asyncio.TimeoutError):
+                    pass
             status = self.status()
-            snapshot = {k: v for k, v in status.items() if k != "time"}
+            snapshot = {k: v for k, v in status.items() if k not in ("time", "link")}
             if snapshot != last:
                 last = snapshot
                 self.server.events.publish("printer_status", status)
@@ -232,7 +246,7 @@ class Printer:
 
     def can_start(self) -> bool:
         return self.link is not None and self.connection == "connected" and self.run is None \
-            and self.halted is None
+            and self.halted is None and self._link_status().get("state") == "idle"
 
     def job_progress(self, job_id: str) -> tuple[int, int] | None:
         if self.run and self.run.job["id"] == job_id:
@@ -240,28 +254,24 @@ class Printer:
         return None
 
     def _link_status(self) -> dict:
-        try:
-            raw = self.link.status if self.link is not None else {}
-            return dict(raw() if callable(raw) else raw or {})
-        except Exception:
-            return {}
+        return dict(self.link.status) if self.link is not None else {}
 
     def status(self) -> dict:
         link = self._link_status()
         if self.halted:
             state = "halted"
-        elif self.run:
-            state = "paused" if self.run.paused_at else "printing"
-        elif self.connection == "connected":
-            state = "idle"
-        else:
+        elif self.connection != "connected":
             state = "offline"
-        position = link.get("position") or {k: link.get(k) for k in "XYZAB" if k in link}
+        else:
+            state = link.get("state") or "idle"
+        position = link.get("position") or {}
         out: dict[str, Any] = {
             "connection": self.connection, "error": self.connection_error or self.halted,
             "state": state, "simulated": self.config.simulate,
-            "temperatures": link.get("temperatures") or link.get("temps") or {},
-            "position": position, "job": None, "time": time.time(), "link": link}
+            "temperatures": link.get("temperatures") or {},
+            "position": {axis: position.get(axis) for axis in "XYZAB"},
+            "job": None, "time": time.time(),
+            "link": {k: link.get(k) for k in ("port", "lines", "disconnect_reason")}}
         if self.run:
             r = self.run
             line = r.numbers[r.acked - 1] if r.acked else 0
@@ -321,27 +331,23 @@ class Printer:
             self.server.events.publish("printer_status", self.status())
             self.server.queue.print_finished(job_id, final)
 
-    def _outcome(self, run: PrintRun, result: Any) -> tuple[str, str | None]:
-        acked = _get(result, "acked", "lines_acked", "lines", default=None)
-        if isinstance(acked, int):
-            run.acked = max(run.acked, min(acked, run.total))
+    def _outcome(self, run: PrintRun, result) -> tuple[str, str | None]:
+        """The job's final state from the link's StreamResult."""
+        if result.last_acked_line is not None:
+            run.acked = result.last_acked_line + 1
+        where = f"line {run.acked} of {run.total}"
         if run.estop:
-            return "failed", f"emergency stop at line {run.acked} of {run.total}"
-        if run.cancel_requested or _get(result, "cancelled", default=False):
-            return "cancelled", f"cancelled by request at line {run.acked} of {run.total}"
-        error = _get(result, "error", default=None)
-        if error:
-            return "failed", f"printing failed at line {run.acked} of {run.total}: {error}"
-        if _get(result, "ok", "completed", default=True) is False:
-            return "failed", f"the print stopped at line {run.acked} of {run.total}"
-        run.acked = run.total
-        return "done", None
+            return "failed", f"emergency stop at {where}"
+        if result.state == "done":
+            run.acked = run.total
+            return "done", None
+        if result.state == "cancelled" or run.cancel_requested:
+            return "cancelled", f"cancelled by request at {where}"
+        return "failed", f"printing failed at {where}: {result.reason}"
 
     def _progress_cb(self, run: PrintRun):
-        def on_progress(acked, *rest):
-            if isinstance(acked, dict):
-                acked = _get(acked, "acked", "lines_acked", "line", default=run.acked)
-            run.acked = int(acked)
+        def on_progress(index: int, total: int) -> None:
+            run.acked = index + 1  # the link reports the 0-based index of the last ack
             self.recorder.write(run.acked)
         return on_progress
 
@@ -364,27 +370,31 @@ class Printer:
             raise conflict(f"job {job_id} is not the one printing")
         return self.run
 
+    async def _link_call(self, what: str, coro) -> None:
+        from .link import LinkError
+        try:
+            await coro
+        except LinkError as exc:
+            raise conflict(f"cannot {what}: {exc}", "printer_error") from None
+
     async def pause_job(self) -> None:
         run = self._require_run()
         if run.paused_at:
             raise conflict(f"job {run.job['id']} is already paused")
-        await self.link.pause()
-        run.paused_at = time.time()
-        self.server.jobs.set_state(run.job["id"], "paused", last_line=run.acked)
+        await self._link_call("pause", self.link.pause())
+        self._mirror_pause(True)
 
     async def resume_job(self) -> None:
         run = self._require_run()
         if not run.paused_at:
             raise conflict(f"job {run.job['id']} is not paused")
-        await self.link.resume()
-        run.paused_total += time.time() - run.paused_at
-        run.paused_at = None
-        self.server.jobs.set_state(run.job["id"], "printing", last_line=run.acked)
+        await self._link_call("resume", self.link.resume())
+        self._mirror_pause(False)
 
     async def cancel_job(self, job_id: str | None = None) -> None:
         run = self._require_run(job_id)
         run.cancel_requested = True
-        await self.link.cancel()
+        await self._link_call("cancel", self.link.cancel())
         if run.task:
             await asyncio.gather(run.task, return_exceptions=True)
 
@@ -410,7 +420,7 @@ class Printer:
         if self.run:
             self.run.estop = True
         self.halted = "emergency stop: reconnect (POST /api/printer/connect) once it is safe"
-        await self.link.emergency_stop()
+        await self._link_call("stop", self.link.emergency_stop())
         if self.run and self.run.task:
             try:
                 await asyncio.wait_for(asyncio.gather(self.run.task, return_exceptions=True), 5)
@@ -429,6 +439,7 @@ class Printer:
 
     async def handle_gcode(self, request: web.Request) -> web.Response:
         from .jobs import json_body
+        from .link import LinkError
         body = await json_body(request)
         command = body.get("command")
         if not isinstance(command, str) or not command.strip():
@@ -448,13 +459,8 @@ class Printer:
                     replies += [str(r) for r in await asyncio.wait_for(self.link.command(line), 60)]
                 except asyncio.TimeoutError:
                     raise ApiError(504, "printer_timeout", f"no answer to {line!r} in 60 s") from None
+                except LinkError as exc:
+                    raise conflict(f"{line!r}: {exc}", "printer_error") from None
         return web.json_response({"command": lines, "response": replies})
 
 
-def _get(obj: Any, *names: str, default: Any = None) -> Any:
-    for name in names:
-        if isinstance(obj, dict) and name in obj:
-            return obj[name]
-        if hasattr(obj, name):
-            return getattr(obj, name)
-    return default

@@ -1,0 +1,146 @@
+"""Jobs over HTTP on the simulator: conformal and plain G-code to done, pause/resume/cancel,
+queue order, re-slicing on a settings change, export and resubmission, OctoPrint upload."""
+from __future__ import annotations
+
+import time
+
+import requests
+
+from .conftest import conformal_files, gcode_bytes
+
+
+def submit_gcode(d, name, n_moves=50):
+    resp = d.post("/api/jobs", files={"gcode": (f"{name}.gcode", gcode_bytes(n_moves))})
+    assert resp.status_code == 201, resp.text
+    return resp.json()
+
+
+def test_conformal_job_sliced_and_printed(daemon):
+    daemon.wait_connected()
+    resp = daemon.post("/api/jobs", files=conformal_files())
+    assert resp.status_code == 201, resp.text
+    job = resp.json()
+    assert job["kind"] == "conformal" and job["state"] in ("queued", "slicing")
+    job = daemon.wait_state(job["id"], ("printing", "done", "failed"), timeout=120)
+    assert job["state"] != "failed", job["reason"]
+    assert job["report"]["slicing"]["coverage"] > 0.5
+    toolpath = daemon.get(job["files"]["toolpath"]).json()
+    assert toolpath["frame"] == "part" and toolpath["paths"]
+    gcode = daemon.get(job["files"]["gcode"]).text
+    assert "G1" in gcode
+    job = daemon.wait_state(job["id"], ("done", "failed"), timeout=180)
+    assert job["state"] == "done", job["reason"]
+    n_commands = sum(1 for line in gcode.splitlines() if line.split(";")[0].strip())
+    assert job["progress"]["line"] == job["progress"]["total_lines"] == n_commands
+
+
+def test_gcode_job_printed_to_done(daemon):
+    daemon.wait_connected()
+    job = submit_gcode(daemon, "base", 200)
+    job = daemon.wait_state(job["id"], ("done", "failed"))
+    assert job["state"] == "done", job["reason"]
+    assert job["started"] <= job["finished"]
+    states = [h["state"] for h in reversed(daemon.get(f"/api/jobs/{job['id']}/history").json()["history"])]
+    assert states == ["ready", "printing", "done"]
+
+
+def test_pause_resume_cancel(daemon):
+    daemon.wait_connected()
+    job = submit_gcode(daemon, "long", 20000)
+    daemon.wait_state(job["id"], "printing")
+    resp = daemon.post("/api/printer/pause")
+    assert resp.status_code == 200, resp.text
+    assert daemon.get(f"/api/jobs/{job['id']}").json()["state"] == "paused"
+    line = daemon.get("/api/printer").json()["job"]["line"]
+    time.sleep(0.5)
+    assert daemon.get("/api/printer").json()["job"]["line"] == line  # really held
+    assert daemon.post("/api/printer/pause").status_code == 409
+    assert daemon.post("/api/printer/resume").status_code == 200
+    daemon.wait_state(job["id"], "printing")
+    deadline = time.monotonic() + 10
+    while daemon.get("/api/printer").json()["job"]["line"] <= line and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert daemon.get("/api/printer").json()["job"]["line"] > line
+    resp = daemon.post(f"/api/jobs/{job['id']}/cancel")
+    assert resp.status_code == 200, resp.text
+    job = daemon.wait_state(job["id"], "cancelled")
+    assert job["progress"]["line"] < job["progress"]["total_lines"]
+    assert daemon.get("/api/printer").json()["state"] == "idle"
+
+
+def test_queue_order_respected(daemon):
+    daemon.wait_connected()
+    daemon.post("/api/queue/pause")
+    ids = [submit_gcode(daemon, f"p{i}", 30)["id"] for i in range(3)]
+    order = [ids[1], ids[2], ids[0]]
+    assert requests.put(daemon.url + "/api/queue/order", json={"jobs": order}, timeout=10).ok
+    daemon.post("/api/queue/start")
+    for i in order:
+        daemon.wait_state(i, "done")
+    started = [daemon.get(f"/api/jobs/{i}").json()["started"] for i in order]
+    assert started == sorted(started)
+
+
+def test_autostart_off_pauses_after_each_job(make_daemon):
+    d = make_daemon(**{"queue.autostart": False})
+    d.wait_connected()
+    a, b = submit_gcode(d, "a")["id"], submit_gcode(d, "b")["id"]
+    d.wait_state(a, "done")
+    time.sleep(0.3)
+    assert d.get(f"/api/jobs/{b}").json()["state"] == "ready"
+    assert d.get("/api/queue").json()["state"] == "paused"
+    d.post("/api/queue/start")
+    d.wait_state(b, "done")
+
+
+def test_settings_change_reslices_and_export_roundtrip(daemon):
+    daemon.post("/api/queue/pause")
+    job = daemon.post("/api/jobs", files=conformal_files()).json()
+    job = daemon.wait_state(job["id"], ("ready", "failed"), timeout=120)
+    assert job["state"] == "ready", job["reason"]
+    first = daemon.get(job["files"]["gcode"]).text
+    resp = daemon.request("PATCH", f"/api/jobs/{job['id']}", json={"settings": {"width": 0.7}})
+    assert resp.status_code == 200, resp.text
+    assert resp.json()["revision"] == 1 and resp.json()["state"] in ("queued", "slicing")
+    job = daemon.wait_state(job["id"], ("ready", "failed"), timeout=120)
+    assert job["settings"]["width"] == 0.7 and job["report"]["slicing"]["settings"]["width"] == 0.7
+    assert daemon.get(job["files"]["gcode"]).text != first
+
+    bundle = daemon.get(f"/api/jobs/{job['id']}/export")
+    assert bundle.headers["Content-Type"] == "application/zip"
+    resp = daemon.post("/api/jobs/import", files={"bundle": ("job.zip", bundle.content)})
+    assert resp.status_code == 201, resp.text
+    again = daemon.wait_state(resp.json()["id"], ("ready", "failed"), timeout=120)
+    assert again["id"] != job["id"] and again["settings"] == job["settings"]
+    assert daemon.get(again["files"]["mesh"]).content == daemon.get(job["files"]["mesh"]).content
+    bad = daemon.post("/api/jobs/import", files={"bundle": ("job.zip", b"not a zip")})
+    assert bad.status_code == 400 and "not a zip" in bad.json()["error"]["message"]
+
+
+def test_cancel_while_slicing(daemon):
+    daemon.post("/api/queue/pause")
+    job = daemon.post("/api/jobs", files=conformal_files()).json()
+    daemon.wait_state(job["id"], "slicing", timeout=30)
+    resp = daemon.post(f"/api/jobs/{job['id']}/cancel")
+    assert resp.status_code == 200 and resp.json()["state"] == "cancelled"
+    time.sleep(0.5)
+    job = daemon.get(f"/api/jobs/{job['id']}").json()
+    assert job["state"] == "cancelled" and "gcode" not in job["files"]
+
+
+def test_octoprint_upload_prints(daemon):
+    daemon.wait_connected()
+    resp = daemon.post("/api/files/local", files={"file": ("from-prusaslicer.gcode", gcode_bytes())},
+                       data={"print": "true"})
+    assert resp.status_code == 201, resp.text
+    body = resp.json()
+    assert body["done"] is True and body["files"]["local"]["name"] == "from-prusaslicer.gcode"
+    daemon.wait_state(body["job"]["id"], "done")
+
+
+def test_console(daemon):
+    daemon.wait_connected()
+    resp = daemon.post("/api/printer/gcode", json={"command": "M114"})
+    assert resp.status_code == 200, resp.text
+    assert any("X:" in line for line in resp.json()["response"])
+    assert daemon.post("/api/printer/gcode", json={"command": 5}).status_code == 400
