@@ -80,6 +80,8 @@ class Server:
         self.components["jobs"] = JobManager(self)
         self.components["queue"] = JobQueue(self)
         self.components["octoprint"] = OctoPrintCompat(self)
+        from .dashboard import Dashboard
+        self.components["dashboard"] = Dashboard(self)
 
     def __getattr__(self, name: str):
         try:

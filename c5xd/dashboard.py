@@ -1,0 +1,91 @@
+"""The bundled web dashboard: its static files, and a part's mesh as STL for its 3D preview.
+
+The files live in ``clients/dashboard/`` and are served as they are (no build step, nothing
+fetched from elsewhere). When the daemon wants an API key the page is opened as
+``/dashboard/?api_key=KEY``: the page's own assets are linked with the same key so the browser
+can load them, and the script sends it with every request.
+"""
+from __future__ import annotations
+
+import asyncio
+import html
+import urllib.parse
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from aiohttp import web
+
+from .errors import not_found
+
+if TYPE_CHECKING:
+    from .server import Server
+
+ROOT = Path(__file__).resolve().parent.parent / "clients" / "dashboard"
+TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css", ".svg": "image/svg+xml"}
+ASSETS = ("style.css", "view3d.js", "app.js")
+
+
+class Dashboard:
+    def __init__(self, server: "Server", root: Path = ROOT):
+        self.server = server
+        self.root = root
+        reg = server.register_endpoint
+        reg("GET", "/", self.handle_root, tag="dashboard", summary="Redirect to the dashboard",
+            response_type="text/html")
+        reg("GET", "/dashboard/", self.handle_index, tag="dashboard",
+            summary="The web dashboard", response_type="text/html")
+        reg("GET", "/dashboard/{file}", self.handle_file, tag="dashboard",
+            summary="The dashboard's static files", response_type="application/octet-stream")
+        reg("GET", "/api/jobs/{id}/mesh.stl", self.handle_mesh_stl, tag="dashboard",
+            response_type="model/stl",
+            summary="The job's mesh as binary STL (whatever format it was uploaded in)")
+
+    async def handle_root(self, request: web.Request) -> web.Response:
+        raise web.HTTPFound("/dashboard/" + (f"?{request.query_string}" if request.query_string else ""))
+
+    async def handle_index(self, request: web.Request) -> web.Response:
+        text = (self.root / "index.html").read_text()
+        key = request.query.get("api_key")
+        if key:
+            suffix = "?api_key=" + html.escape(urllib.parse.quote(key, safe=""))
+            for asset in ASSETS:
+                text = text.replace(f'"{asset}"', f'"{asset}{suffix}"')
+        return web.Response(text=text, content_type="text/html",
+                            headers={"Cache-Control": "no-cache"})
+
+    async def handle_file(self, request: web.Request) -> web.StreamResponse:
+        name = request.match_info["file"]
+        path = self.root / name
+        # Only plain files of this folder: nothing a request names leaves it.
+        if "/" in name or name.startswith(".") or path.suffix not in TYPES or not path.is_file():
+            raise not_found(f"no dashboard file {name!r}")
+        return web.FileResponse(path, headers={"Content-Type": TYPES[path.suffix],
+                                               "Cache-Control": "no-cache"})
+
+    async def handle_mesh_stl(self, request: web.Request) -> web.StreamResponse:
+        from .jobs import mesh_file
+        job = self.server.jobs.get(request.match_info["id"])
+        path = mesh_file(self.server.storage.job_dir(job["id"]))
+        if path is None:
+            raise not_found(f"job {job['id']} has no mesh (it is a {job['kind']} job)")
+        if path.suffix.lower() == ".stl" and _is_binary_stl(path):
+            return web.FileResponse(path, headers={"Content-Type": "model/stl"})
+        body = await asyncio.to_thread(_to_binary_stl, path)
+        return web.Response(body=body, content_type="model/stl")
+
+
+def _is_binary_stl(path: Path) -> bool:
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        head = fh.read(84)
+    return len(head) == 84 and 84 + int.from_bytes(head[80:84], "little") * 50 == size
+
+
+def _to_binary_stl(path: Path) -> bytes:
+    import trimesh
+    mesh = trimesh.load(path, force="mesh")
+    return trimesh.exchange.stl.export_stl(mesh)
+
+
+def load_component(server: "Server") -> Dashboard:
+    return Dashboard(server)

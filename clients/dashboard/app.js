@@ -1,0 +1,499 @@
+// The c5xd dashboard: printer, queue, jobs, submission with boundary drawing, console and
+// calibration, kept live by the daemon's server-sent events (GET /api/events).
+"use strict";
+
+const $ = id => document.getElementById(id);
+const FINAL = ["done", "failed", "cancelled"], WAITING = ["queued", "slicing", "ready"];
+
+// -- talking to the daemon ------------------------------------------------------------------
+const params = new URLSearchParams(location.search);
+const apiKey = params.get("api_key") || localStorage.getItem("c5x_api_key") || "";
+if (params.get("api_key")) localStorage.setItem("c5x_api_key", apiKey);
+
+async function api(method, path, body) {
+  const opts = {method, headers: apiKey ? {"X-Api-Key": apiKey} : {}};
+  if (body instanceof FormData) opts.body = body;
+  else if (body !== undefined) {
+    opts.body = JSON.stringify(body);
+    opts.headers["Content-Type"] = "application/json";
+  }
+  const resp = await fetch(path, opts);
+  const type = resp.headers.get("Content-Type") || "";
+  const data = type.includes("json") ? await resp.json() : await resp.arrayBuffer();
+  if (!resp.ok) throw new Error(data && data.error ? data.error.message : `${method} ${path}: HTTP ${resp.status}`);
+  return data;
+}
+
+function notice(text, kind = "error") {
+  const n = $("notice");
+  n.textContent = text;
+  n.className = kind === "error" ? "" : "info";
+  n.hidden = !text;
+  clearTimeout(notice.timer);
+  if (text) notice.timer = setTimeout(() => { n.hidden = true; }, kind === "error" ? 12000 : 4000);
+}
+
+// A button handler that reports the daemon's refusal instead of failing silently.
+const act = fn => async (...a) => { try { await fn(...a); } catch (e) { notice(e.message); } };
+
+function fmtTime(s) {
+  if (s === null || s === undefined || !isFinite(s)) return "";
+  s = Math.max(0, Math.round(s));
+  const h = Math.floor(s / 3600), m = Math.floor(s / 60) % 60, sec = String(s % 60).padStart(2, "0");
+  return (h ? `${h}:${String(m).padStart(2, "0")}` : `${m}`) + `:${sec} left`;
+}
+
+function setBar(prefix, fraction, left) {
+  const f = Math.max(0, Math.min(1, fraction || 0));
+  $(prefix + "-bar").style.width = (f * 100).toFixed(1) + "%";
+  $(prefix + "-pct").textContent = (f * 100).toFixed(1) + "%";
+  $(prefix + "-left").textContent = fmtTime(left);
+}
+
+function el(tag, attrs = {}, ...children) {
+  const e = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs)) {
+    if (k.startsWith("on")) e.addEventListener(k.slice(2), v);
+    else if (k === "class") e.className = v;
+    else e.setAttribute(k, v);
+  }
+  for (const c of children) e.append(c);
+  return e;
+}
+
+// -- state ------------------------------------------------------------------------------------
+const state = {printer: null, queue: null, jobs: new Map(), selected: null,
+               sliceStart: new Map(), printLeft: new Map(), calibration: null};
+window.c5x = state;  // for people poking around in the browser console, and for tests
+
+// -- tabs -------------------------------------------------------------------------------------
+function showTab(name) {
+  for (const b of document.querySelectorAll(".tab")) b.classList.toggle("on", b.dataset.tab === name);
+  for (const p of document.querySelectorAll(".panel")) p.hidden = p.id !== "tab-" + name;
+  if (name === "console") consoleStream.open(); else consoleStream.close();
+  if (name === "calibration") loadCalibration().catch(e => notice(e.message));
+  (name === "new" ? drawView : jobView).draw();
+}
+for (const b of document.querySelectorAll(".tab")) b.addEventListener("click", () => showTab(b.dataset.tab));
+
+// -- printer ----------------------------------------------------------------------------------
+function renderPrinter(s) {
+  state.printer = s;
+  const pill = $("printer-pill");
+  pill.textContent = `printer ${s.state}`;
+  pill.className = "pill " + ({printing: "ok", idle: "ok", paused: "warn"}[s.state] || "bad");
+  $("p-connection").textContent = s.connection + (s.error ? ` — ${s.error}` : "") + (s.simulated ? " (simulated)" : "");
+  $("p-state").textContent = s.state;
+  const temps = Object.entries(s.temperatures || {}).sort();
+  $("p-temps").textContent = temps.length
+    ? temps.map(([n, t]) => `${n} ${(+t.actual).toFixed(1)} / ${(+t.target).toFixed(0)} °C`).join(" · ") : "—";
+  $("p-axes").replaceChildren(...["X", "Y", "Z", "A", "B"].map(a => {
+    const v = (s.position || {})[a];
+    return el("div", {}, el("b", {}, a), v === null || v === undefined ? "—" : (+v).toFixed(2));
+  }));
+  const job = s.job;
+  $("p-job").hidden = !job;
+  if (job) {
+    $("p-job-name").textContent = `${job.name || job.id}: line ${job.line} / ${job.total_lines}`;
+    setBar("p-job", job.progress, job.time_left);
+    state.printLeft.set(job.id, job.time_left);
+  }
+  const paused = s.state === "paused";
+  $("btn-pause").disabled = !job || paused;
+  $("btn-resume").disabled = !job || !paused;
+  $("btn-cancel").disabled = !job;
+  $("btn-estop").disabled = s.connection !== "connected";
+  $("btn-connect").disabled = !!job;
+  if (state.selected) renderJob();
+}
+
+$("btn-pause").addEventListener("click", act(async () => renderPrinter(await api("POST", "/api/printer/pause"))));
+$("btn-resume").addEventListener("click", act(async () => renderPrinter(await api("POST", "/api/printer/resume"))));
+$("btn-cancel").addEventListener("click", act(async () => {
+  if (confirm("Cancel the print in progress?")) renderPrinter(await api("POST", "/api/printer/cancel"));
+}));
+$("btn-estop").addEventListener("click", act(async () => {
+  if (confirm("Emergency stop: halt the printer now? The print fails.")) renderPrinter(await api("POST", "/api/printer/emergency_stop"));
+}));
+$("btn-connect").addEventListener("click", act(async () => renderPrinter(await api("POST", "/api/printer/connect"))));
+
+// -- queue and job lists ----------------------------------------------------------------------
+function renderQueue(q) {
+  if (q) state.queue = q;
+  q = state.queue;
+  if (!q) return;
+  $("q-state").textContent = q.state;
+  $("q-state").className = "pill " + (q.state === "running" ? "ok" : "warn");
+  $("q-reason").textContent = q.reason || "";
+  $("btn-q-start").disabled = q.state === "running";
+  $("btn-q-pause").disabled = q.state !== "running";
+  const ids = q.jobs.map(j => j.id);
+  $("q-list").replaceChildren(...ids.map((id, i) => {
+    const job = state.jobs.get(id) || q.jobs[i];
+    const move = async d => {
+      const order = ids.slice();
+      [order[i], order[i + d]] = [order[i + d], order[i]];
+      renderQueue(await api("PUT", "/api/queue/order", {jobs: order}));
+    };
+    return el("li", {class: id === state.selected ? "selected" : "", "data-id": id},
+      el("span", {class: "name", onclick: () => selectJob(id)}, `${i + 1}. ${job.name || id}`),
+      el("span", {class: "pill"}, jobStateText(job)),
+      el("button", {title: "earlier", "aria-label": "move up", onclick: act(() => move(-1)), ...(i ? {} : {disabled: ""})}, "↑"),
+      el("button", {title: "later", "aria-label": "move down", onclick: act(() => move(1)), ...(i < ids.length - 1 ? {} : {disabled: ""})}, "↓"),
+      el("button", {title: "remove", "aria-label": "remove", onclick: act(() => removeJob(id))}, "✕"));
+  }));
+  if (!ids.length) $("q-list").replaceChildren(el("li", {class: "muted"}, "No job waiting."));
+  const others = [...state.jobs.values()].filter(j => !ids.includes(j.id))
+    .sort((a, b) => (b.updated || 0) - (a.updated || 0)).slice(0, 12);
+  $("recent-list").replaceChildren(...others.map(job => el("li",
+    {class: job.id === state.selected ? "selected" : "", "data-id": job.id},
+    el("span", {class: "name", onclick: () => selectJob(job.id)}, job.name || job.id),
+    el("span", {class: "pill"}, jobStateText(job)))));
+}
+
+function jobStateText(job) {
+  const p = job.progress || {};
+  if (job.state === "slicing") return `slicing ${Math.round((p.slicing || 0) * 100)}%`;
+  if (job.state === "printing" || job.state === "paused") return `${job.state} ${Math.round((p.fraction || 0) * 100)}%`;
+  return job.state;
+}
+
+async function removeJob(id) {
+  const job = state.jobs.get(id);
+  if (!confirm(`Remove job ${job ? job.name : id} and its files?`)) return;
+  await api("DELETE", `/api/jobs/${id}`);
+}
+
+$("btn-q-start").addEventListener("click", act(async () => renderQueue(await api("POST", "/api/queue/start"))));
+$("btn-q-pause").addEventListener("click", act(async () => renderQueue(await api("POST", "/api/queue/pause"))));
+
+// -- one job: detail, preview, report ---------------------------------------------------------
+const jobView = new C5XView.View3D($("job-canvas"));
+let preview = {id: null, mesh: false, toolpath: false, revision: null};
+
+function selectJob(id) {
+  state.selected = id;
+  showTab("job");
+  renderJob();
+  renderQueue();
+}
+
+function renderJob() {
+  const job = state.jobs.get(state.selected);
+  $("j-body").hidden = !job;
+  if (!job) { $("j-title").textContent = "No job selected"; return; }
+  $("j-title").textContent = `${job.name || job.id} (${job.kind})`;
+  $("j-state").textContent = job.state;
+  $("j-state").className = "pill " + ({done: "ok", failed: "bad", cancelled: "warn"}[job.state] || "");
+  $("j-reason").textContent = job.reason || "";
+  const p = job.progress || {};
+  const sliced = job.kind === "gcode" || job.files.toolpath ? 1 : (p.slicing || 0);
+  let sliceLeft = null;
+  if (job.state === "slicing" && p.slicing > 0.02 && state.sliceStart.has(job.id)) {
+    // The daemon reports slicing as a fraction: extrapolate the time left from the rate so far.
+    const spent = (Date.now() - state.sliceStart.get(job.id)) / 1000;
+    sliceLeft = spent * (1 - p.slicing) / p.slicing;
+  }
+  setBar("j-slice", sliced, sliceLeft);
+  const printing = job.state === "printing" || job.state === "paused";
+  setBar("j-print", p.fraction, printing ? state.printLeft.get(job.id) : null);
+  $("btn-j-cancel").disabled = FINAL.includes(job.state);
+  $("btn-j-remove").disabled = printing;
+  for (const [id, file] of [["j-gcode", job.files.gcode], ["j-export", `/api/jobs/${job.id}/export`]]) {
+    const a = $(id);
+    a.hidden = !file;
+    if (file) a.href = file + (apiKey ? `?api_key=${encodeURIComponent(apiKey)}` : "");
+  }
+  renderReport(job.report);
+  loadPreview(job).catch(e => notice(`preview: ${e.message}`));
+}
+
+$("btn-j-cancel").addEventListener("click", act(async () => {
+  const job = await api("POST", `/api/jobs/${state.selected}/cancel`);
+  state.jobs.set(job.id, job);
+  renderJob();
+}));
+$("btn-j-remove").addEventListener("click", act(() => removeJob(state.selected)));
+
+async function loadPreview(job) {
+  if (preview.id !== job.id || preview.revision !== job.revision) {
+    preview = {id: job.id, mesh: false, toolpath: false, revision: job.revision};
+    jobView.clearMesh();
+    $("j-legend").hidden = true;
+  }
+  if (job.kind !== "conformal") return;
+  if (!preview.mesh) {
+    preview.mesh = true;
+    jobView.setMesh(C5XView.parseSTL(await api("GET", `/api/jobs/${job.id}/mesh.stl`)));
+    if (job.files.boundary) {
+      const b = await api("GET", job.files.boundary);
+      showLoops(jobView, "boundary", b.boundaries, false);
+    }
+  }
+  if (!preview.toolpath && job.files.toolpath) {
+    preview.toolpath = true;
+    const range = jobView.setToolpath(await api("GET", job.files.toolpath));
+    $("j-wmin").textContent = range.min.toFixed(2);
+    $("j-wmax").textContent = range.max.toFixed(2);
+    $("j-legend").hidden = false;
+  }
+}
+
+// The report's figures a person looks at first; the rest is in the JSON below it.
+const REPORT_ROWS = [
+  ["Coverage", r => pct(r.slicing?.coverage)],
+  ["Double coverage", r => pct(r.slicing?.double_coverage)],
+  ["Paths / points", r => r.slicing && `${r.slicing.paths} / ${r.slicing.points}`],
+  ["Extrusion length", r => num(r.slicing?.extrusion_length_mm, 0, " mm")],
+  ["Region area", r => num(r.slicing?.region_area_mm2, 0, " mm²")],
+  ["Spacing median / max", r => r.slicing?.spacing_mm && `${num(r.slicing.spacing_mm.median, 3)} / ${num(r.slicing.spacing_mm.max, 3)} mm`],
+  ["Width min / median / max", r => r.slicing?.widths_mm && `${num(r.slicing.widths_mm.min, 3)} / ${num(r.slicing.widths_mm.median, 3)} / ${num(r.slicing.widths_mm.max, 3)} mm`],
+  ["At max width", r => pct(r.slicing?.widths_mm?.share_at_max)],
+  ["Compensation", r => r.slicing?.compensation],
+  ["Print time", r => r.gcode?.print_time_s !== undefined && fmtTime(r.gcode.print_time_s).replace(" left", "")],
+  ["Filament", r => num(r.gcode?.filament_mm, 1, " mm")],
+  ["Collision", r => r.gcode?.collision && (r.gcode.collision.first ? `at ${JSON.stringify(r.gcode.collision.first)}` : "none found")],
+  ["Warnings", r => r.gcode?.warnings && (r.gcode.warnings.join("; ") || "none")],
+];
+const pct = v => (v === undefined || v === null) ? null : (v * 100).toFixed(2) + " %";
+const num = (v, d, unit = "") => (v === undefined || v === null) ? null : (+v).toFixed(d) + unit;
+
+function renderReport(report) {
+  const rows = report ? REPORT_ROWS.map(([k, f]) => [k, f(report)]).filter(([, v]) => v) : [];
+  $("j-report").replaceChildren(...(rows.length ? rows.map(([k, v]) => el("tr", {}, el("td", {}, k), el("td", {}, String(v))))
+    : [el("tr", {}, el("td", {}, "—"), el("td", {}, "available once the job is sliced"))]));
+  $("j-report-json").textContent = report ? JSON.stringify(report, null, 1) : "";
+}
+
+function showLoops(view, name, loops, withPoints) {
+  const colour = i => i === 0 ? [1, 0.35, 0.2] : [0.3, 0.8, 1];
+  view.setLines(name, loops, loops.map((l, i) => l.map(() => colour(i))), {closed: true});
+  if (withPoints) view.setLines(name + "-pts", loops, loops.map((l, i) => l.map(() => colour(i))), {points: true, size: 7});
+}
+
+// -- new job: upload, drawing the boundary on the part ----------------------------------------
+const drawView = new C5XView.View3D($("draw-canvas"));
+const drawing = {loops: [[]], on: false, meshLoaded: false};
+state.drawing = drawing;
+state.views = {job: jobView, draw: drawView};
+
+function kind() { return document.querySelector("input[name=kind]:checked").value; }
+for (const r of document.querySelectorAll("input[name=kind]")) r.addEventListener("change", () => {
+  $("f-conformal").hidden = kind() !== "conformal";
+  $("f-gcodebox").hidden = kind() !== "gcode";
+});
+
+$("f-mesh").addEventListener("change", act(async () => {
+  const file = $("f-mesh").files[0];
+  drawing.meshLoaded = false;
+  drawView.clearMesh();
+  if (!file) return;
+  if (!/\.stl$/i.test(file.name)) {
+    $("draw-status").textContent = "Drawing on the part needs an STL mesh; use a boundary file for other formats.";
+    return;
+  }
+  drawView.setMesh(C5XView.parseSTL(await file.arrayBuffer()));
+  drawing.meshLoaded = true;
+  redrawBoundary();
+}));
+
+function setDrawing(on) {
+  drawing.on = on && drawing.meshLoaded;
+  $("btn-draw").classList.toggle("on", drawing.on);
+  $("btn-draw").textContent = drawing.on ? "Stop drawing" : "Draw boundary";
+  drawView.onPick = drawing.on ? (p) => { drawing.loops[drawing.loops.length - 1].push(p.map(v => +v.toFixed(4))); redrawBoundary(); } : null;
+}
+
+function drawnLoops() { return drawing.loops.filter(l => l.length >= 3); }
+
+function redrawBoundary() {
+  const loops = drawing.loops.filter(l => l.length);
+  if (loops.length) showLoops(drawView, "boundary", loops, true);
+  else { drawView.clearLines("boundary"); drawView.clearLines("boundary-pts"); }
+  const [outer, ...holes] = drawing.loops;
+  $("draw-status").textContent = !outer.length && !holes.length ? (drawing.on ? "Click on the part to place the outer loop's points." : "No boundary drawn.")
+    : `Outer loop: ${outer.length} point(s)` + (holes.length ? `; holes: ${holes.map(h => h.length).join(", ")} point(s)` : "")
+      + (outer.length < 3 ? " — the outer loop needs at least 3." : "");
+  $("btn-hole").disabled = drawing.loops[drawing.loops.length - 1].length < 3;
+  $("btn-undo").disabled = !outer.length;
+}
+
+$("btn-draw").addEventListener("click", () => {
+  if (!drawing.meshLoaded) { notice("Choose an STL mesh first: its part appears above to draw on."); return; }
+  setDrawing(!drawing.on);
+  redrawBoundary();
+});
+$("btn-hole").addEventListener("click", () => { drawing.loops.push([]); setDrawing(true); redrawBoundary(); });
+$("btn-undo").addEventListener("click", () => {
+  const loops = drawing.loops;
+  if (!loops[loops.length - 1].length && loops.length > 1) loops.pop();
+  loops[loops.length - 1].pop();
+  redrawBoundary();
+});
+$("btn-clear").addEventListener("click", () => { drawing.loops = [[]]; redrawBoundary(); });
+
+$("job-form").addEventListener("submit", act(async e => {
+  e.preventDefault();
+  const form = new FormData();
+  const name = $("f-name").value.trim();
+  if (name) form.append("name", name);
+  if (kind() === "gcode") {
+    const g = $("f-gcode").files[0];
+    if (!g) throw new Error("Choose a G-code file.");
+    form.append("gcode", g, g.name);
+  } else {
+    const mesh = $("f-mesh").files[0];
+    if (!mesh) throw new Error("Choose a mesh file.");
+    form.append("mesh", mesh, mesh.name);
+    const file = $("f-boundary").files[0], loops = drawnLoops();
+    if (loops.length && drawing.loops[0].length >= 3) {
+      form.append("boundary", new Blob([JSON.stringify({boundaries: loops})], {type: "application/json"}), "drawn-boundary.json");
+    } else if (file) {
+      form.append("boundary", file, file.name);
+    } else {
+      throw new Error("Give a boundary: choose a boundary file, or draw one on the part (3 points at least).");
+    }
+    form.append("settings", JSON.stringify({
+      pattern: $("f-pattern").value, width: +$("f-width").value, layer_height: +$("f-layer").value,
+      speed: +$("f-speed").value, angle: +$("f-angle").value, compensation: $("f-comp").checked}));
+  }
+  $("btn-submit").disabled = true;
+  $("f-result").textContent = "Uploading and checking…";
+  try {
+    const job = await api("POST", "/api/jobs", form);
+    state.jobs.set(job.id, job);
+    $("f-result").textContent = `Job ${job.id} accepted (${job.state}).`;
+    notice(`Job ${job.name} accepted.`, "info");
+    setDrawing(false);
+    selectJob(job.id);
+  } catch (err) {
+    $("f-result").textContent = err.message;
+    throw err;
+  } finally {
+    $("btn-submit").disabled = false;
+  }
+}));
+
+// -- console ----------------------------------------------------------------------------------
+const consoleLines = [];
+function consoleAppend(dir, line) {
+  consoleLines.push(`${dir === "send" ? "›" : "‹"} ${line}`);
+  if (consoleLines.length > 500) consoleLines.splice(0, consoleLines.length - 500);
+  const log = $("console-log");
+  log.textContent = consoleLines.join("\n");
+  log.scrollTop = log.scrollHeight;
+}
+// Console lines can run to thousands a second while printing: subscribed only while shown.
+const consoleStream = {
+  src: null,
+  open() {
+    if (this.src) return;
+    this.src = new EventSource(eventsURL("console"));
+    this.src.addEventListener("console", e => { const d = JSON.parse(e.data).data; consoleAppend(d.direction, d.line); });
+  },
+  close() { if (this.src) { this.src.close(); this.src = null; } },
+};
+$("console-form").addEventListener("submit", act(async e => {
+  e.preventDefault();
+  const command = $("console-input").value;
+  if (!command.trim()) return;
+  const answer = await api("POST", "/api/printer/gcode", {command});
+  if (!consoleStream.src) { command.split("\n").forEach(c => consoleAppend("send", c)); }
+  if (!consoleStream.src) answer.response.forEach(r => consoleAppend("recv", r));
+  $("console-input").value = "";
+}));
+
+// -- calibration ------------------------------------------------------------------------------
+function flat(obj, prefix = "") {
+  if (obj === null || typeof obj !== "object") return [[prefix || "value", obj]];
+  return Object.entries(obj).flatMap(([k, v]) =>
+    v !== null && typeof v === "object" && !Array.isArray(v) ? flat(v, prefix + k + ".")
+      : [[prefix + k, Array.isArray(v) ? v.map(x => typeof x === "number" ? +x.toFixed(5) : JSON.stringify(x)).join(", ") : v]]);
+}
+function kvRows(table, obj) {
+  const rows = obj === null || obj === undefined ? [] : flat(obj);
+  $(table).replaceChildren(...(rows.length ? rows.map(([k, v]) => el("tr", {}, el("td", {}, k),
+    el("td", {}, typeof v === "number" ? String(+v.toFixed(6)) : String(v))))
+    : [el("tr", {}, el("td", {}, "—"), el("td", {}, "none"))]));
+}
+
+async function loadCalibration() {
+  const [cal, routines] = await Promise.all([api("GET", "/api/calibration"), api("GET", "/api/calibration/routines")]);
+  state.calibration = cal;
+  const cur = cal.current;
+  $("cal-current").textContent = cur ? `Current: #${cur.id}, ${cur.method}, ${new Date(cur.time * 1000).toLocaleString()}`
+    : "No calibration stored: jobs are sliced with the machine file's nominal offsets.";
+  kvRows("cal-offsets", cur && cur.offsets);
+  kvRows("cal-residuals", cur && cur.residuals);
+  $("cal-routines").replaceChildren(...routines.routines.map(r => el("li", {},
+    el("span", {class: "name"}, `${r.name} — ${r.description}`),
+    el("button", {onclick: act(async ev => {
+      ev.target.disabled = true;
+      try { await api("POST", "/api/calibration/run", {routine: r.name}); notice(`Calibration ${r.name} stored.`, "info"); await loadCalibration(); }
+      finally { ev.target.disabled = false; }
+    })}, "Run"))));
+  $("cal-history").replaceChildren(...cal.history.map(c => el("li", {},
+    el("span", {class: "name"}, `#${c.id} ${c.method} ${new Date(c.time * 1000).toLocaleString()}`),
+    cur && cur.id === c.id ? el("span", {class: "pill ok"}, "current")
+      : el("button", {onclick: act(async () => { await api("POST", `/api/calibration/${c.id}/activate`); await loadCalibration(); })}, "Use"))));
+  if (!cal.history.length) $("cal-history").replaceChildren(el("li", {class: "muted"}, "No result stored yet."));
+}
+
+// -- live events ------------------------------------------------------------------------------
+function eventsURL(names) {
+  const q = new URLSearchParams({events: names});
+  if (apiKey) q.set("api_key", apiKey);
+  return `/api/events?${q}`;
+}
+
+function onJob(job) {
+  const old = state.jobs.get(job.id);
+  if (job.state === "slicing" && (!old || old.state !== "slicing")) state.sliceStart.set(job.id, Date.now());
+  state.jobs.set(job.id, job);
+  renderQueue();
+  if (job.id === state.selected) renderJob();
+}
+
+function connectEvents() {
+  const src = new EventSource(eventsURL("job_changed,job_removed,queue_changed,printer_status,slicing_progress,print_progress,calibration_changed"));
+  const pill = $("events-pill");
+  src.onopen = () => { pill.textContent = "live"; pill.className = "pill ok"; refresh().catch(e => notice(e.message)); };
+  src.onerror = () => { pill.textContent = "reconnecting…"; pill.className = "pill bad"; };
+  const on = (name, fn) => src.addEventListener(name, e => fn(JSON.parse(e.data).data));
+  on("printer_status", renderPrinter);
+  on("queue_changed", renderQueue);
+  on("job_changed", onJob);
+  on("job_removed", d => {
+    state.jobs.delete(d.id);
+    if (state.selected === d.id) { state.selected = null; renderJob(); jobView.clearMesh(); }
+    renderQueue();
+  });
+  on("slicing_progress", d => {
+    const job = state.jobs.get(d.id);
+    if (!job) return;
+    if (!state.sliceStart.has(d.id)) state.sliceStart.set(d.id, Date.now());
+    job.progress = {...job.progress, slicing: d.progress};
+    onJob(job);
+  });
+  on("print_progress", d => {
+    const job = state.jobs.get(d.id);
+    state.printLeft.set(d.id, d.time_left);
+    if (!job) return;
+    job.progress = {...job.progress, line: d.line, total_lines: d.total_lines, fraction: d.progress};
+    onJob(job);
+  });
+  on("calibration_changed", () => { if (!$("tab-calibration").hidden) loadCalibration().catch(e => notice(e.message)); });
+}
+
+async function refresh() {
+  const [printer, queue, jobs] = await Promise.all([api("GET", "/api/printer"), api("GET", "/api/queue"), api("GET", "/api/jobs")]);
+  state.jobs = new Map(jobs.jobs.map(j => [j.id, j]));
+  renderPrinter(printer);
+  renderQueue(queue);
+  if (!state.selected && printer.job) state.selected = printer.job.id;
+  renderJob();
+}
+
+if (!jobView.ok) notice("This browser has no WebGL: the 3D preview and boundary drawing are off; the rest works.");
+redrawBoundary();
+connectEvents();
