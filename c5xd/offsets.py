@@ -55,8 +55,14 @@ class Calibration:
 
     def store(self, method: str, offsets: dict, residuals: Any = None,
               routine: str | None = None, details: Any = None) -> dict:
+        """Store a result. A routine measures part of the geometry (the A axis, one tool), so the
+        stored offsets are the current ones updated with what was measured; ``details.measured``
+        keeps what this run alone found."""
         self._check_offsets(offsets)
-        cal = self.storage.add_calibration(method, offsets, residuals, routine, details)
+        merged = merge_offsets((self.current() or {}).get("offsets") or {}, offsets)
+        self._check_offsets(merged)
+        details = {**(details or {}), "measured": offsets}
+        cal = self.storage.add_calibration(method, merged, residuals, routine, details)
         self.storage.set_setting("calibration.current", cal["id"])
         self.server.events.publish("calibration_changed", cal)
         return cal
@@ -74,6 +80,28 @@ class Calibration:
                               "invalid_offsets") from None
         except OSError:
             return  # no machine file: nothing to check against here
+
+    def machine(self):
+        """The machine model with the current offsets applied (None when it cannot load)."""
+        try:
+            from kinematics import load_machine
+            machine = load_machine(str(self.server.config.machine_path()))
+            current = self.current()
+            return machine.with_calibration(current["offsets"]) if current else machine
+        except (ImportError, OSError, ValueError) as exc:
+            log.warning("machine model unavailable: %s", exc)
+            return None
+
+    def nominal(self, routine) -> dict:
+        """The routine's nominal-geometry parameters, from the machine model as calibrated so far,
+        so a probe starts from where the machine believes its axes are."""
+        machine = self.machine()
+        if machine is None:
+            return {}
+        geometry = machine.config.geometry
+        known = {"c_A": list(geometry.c_A), "c_B": list(geometry.c_B)}
+        accepted = inspect.signature(routine).parameters
+        return {k: v for k, v in known.items() if k in accepted}
 
     # -- routines -------------------------------------------------------------------------
     def routines(self) -> dict[str, Any]:
@@ -109,6 +137,7 @@ class Calibration:
         params = body.get("params") or {}
         if not isinstance(params, dict):
             raise bad_request("'params' must be a JSON object")
+        params = {**self.nominal(routines[name]), **params}
         printer = self.server.printer
         if not printer.can_start():
             raise conflict("the printer must be connected and idle to calibrate "
@@ -150,6 +179,15 @@ class Calibration:
         self.storage.set_setting("calibration.current", cal_id)
         self.server.events.publish("calibration_changed", cal)
         return web.json_response(cal)
+
+
+def merge_offsets(base: dict, new: dict) -> dict:
+    """``new`` over ``base``; tool offsets merge per tool."""
+    out = {**base, **{k: v for k, v in new.items() if k != "tool_offsets"}}
+    tools = {**(base.get("tool_offsets") or {}), **(new.get("tool_offsets") or {})}
+    if tools:
+        out["tool_offsets"] = tools
+    return out
 
 
 def _as_dict(obj: Any) -> dict | None:

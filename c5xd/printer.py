@@ -173,7 +173,8 @@ class Printer:
                 if self.sim is None:
                     from .sim import start_simulator
                     self.sim = await start_simulator(dialect=self.config.simulator.dialect,
-                                                     sim_speed=self.config.simulator.speed)
+                                                     sim_speed=self.config.simulator.speed,
+                                                     truth=self._sim_truth())
                 port = self.sim.port
             await self._close_link()
             self.link = PrinterLink(port, pc.baud, in_flight=pc.in_flight,
@@ -186,6 +187,25 @@ class Printer:
         self.halted = None
         self._set_connection("connected", None)
         self.server.queue.kick()
+
+    # The simulated machine is built "as built": its axes sit a little off the machine config's
+    # nominal geometry, so probing finds something to correct, as on a real machine.
+    SIM_AS_BUILT = {"c_A": (0.0, 0.35, -0.2), "c_B": (0.3, -0.25, 0.15)}
+
+    def _sim_truth(self):
+        from .sim import MachineTruth
+        try:
+            from kinematics import load_machine
+            geometry = load_machine(str(self.config.machine_path())).config.geometry
+        except (ImportError, OSError, ValueError) as exc:
+            log.warning("simulator: machine model unavailable (%s); default geometry", exc)
+            return None
+        shift = self.SIM_AS_BUILT
+        return MachineTruth(
+            c_a=tuple(float(v + d) for v, d in zip(geometry.c_A, shift["c_A"])),
+            u_a=tuple(geometry.u_A),
+            c_b=tuple(float(v + d) for v, d in zip(geometry.c_B, shift["c_B"])),
+            u_b=tuple(geometry.u_B))
 
     def _set_connection(self, state: str, error: str | None) -> None:
         self.connection, self.connection_error = state, error

@@ -1,0 +1,57 @@
+"""Calibration over HTTP: probe on the simulator, store with time/method/residuals, and apply the
+current offsets to every job sliced afterwards (the job says which it used)."""
+from __future__ import annotations
+
+from c5xd.printer import Printer
+
+from .conftest import conformal_files
+
+
+def test_probe_store_and_apply(daemon):
+    daemon.wait_connected()
+    daemon.post("/api/queue/pause")
+    before = daemon.post("/api/jobs", files=conformal_files()).json()
+    before = daemon.wait_state(before["id"], ("ready", "failed"), timeout=120)
+    assert before["state"] == "ready", before["reason"]
+    assert before["calibration"] is None
+
+    names = [r["name"] for r in daemon.get("/api/calibration/routines").json()["routines"]]
+    assert "platter_centre" in names
+    resp = daemon.post("/api/calibration/run", json={"routine": "platter_centre"})
+    assert resp.status_code == 201, resp.text
+    cal = resp.json()
+    # the simulated machine's platter centre sits off the nominal one by SIM_AS_BUILT
+    dx, dy, _ = Printer.SIM_AS_BUILT["c_B"]
+    cx, cy, _ = cal["offsets"]["c_B"]
+    assert abs(cx - (150.0 + dx)) < 0.02 and abs(cy - (100.0 + dy)) < 0.02
+    assert cal["method"] == "probe:platter_centre" and cal["time"] > 0
+    assert len(cal["residuals"]) >= 3 and max(abs(r) for r in cal["residuals"]) < 0.02
+
+    listing = daemon.get("/api/calibration").json()
+    assert listing["current"]["id"] == cal["id"] and listing["history"][0]["id"] == cal["id"]
+
+    after = daemon.post("/api/jobs", files=conformal_files()).json()
+    after = daemon.wait_state(after["id"], ("ready", "failed"), timeout=120)
+    assert after["state"] == "ready", after["reason"]
+    assert after["calibration"]["id"] == cal["id"]
+    assert after["calibration"]["offsets"]["c_B"] == cal["offsets"]["c_B"]
+    g_before = daemon.get(before["files"]["gcode"]).text
+    g_after = daemon.get(after["files"]["gcode"]).text
+    assert g_before != g_after  # the moves follow the measured platter centre
+
+
+def test_manual_offsets_and_errors(daemon):
+    resp = daemon.post("/api/calibration", json={"offsets": {"tool_offsets": {"T1": [0, 0, 0.12]}},
+                                                 "method": "feeler gauge"})
+    assert resp.status_code == 201, resp.text
+    first = resp.json()
+    resp = daemon.post("/api/calibration", json={"offsets": {"c_B": [150.2, 100.1, 52.0]}})
+    merged = resp.json()["offsets"]
+    assert merged["tool_offsets"] == {"T1": [0, 0, 0.12]} and merged["c_B"] == [150.2, 100.1, 52.0]
+    bad = daemon.post("/api/calibration", json={"offsets": {"warp": 1}})
+    assert bad.status_code == 400 and "warp" in bad.json()["error"]["message"]
+    bad = daemon.post("/api/calibration/run", json={"routine": "nope"})
+    assert bad.status_code == 400 and "platter_centre" in bad.json()["error"]["message"]
+    back = daemon.post(f"/api/calibration/{first['id']}/activate")
+    assert back.status_code == 200
+    assert daemon.get("/api/calibration").json()["current"]["id"] == first["id"]
