@@ -106,17 +106,17 @@ def zigzag(region: list[np.ndarray], width: float, angle_deg: float, perimeters:
         idx = pattern.add(Curve(p, False, "infill", nb))
         piece_ids.append(idx)
         by_line.setdefault(j, []).append(idx)
-    links = _connectors(pieces, line_of, core, width)
-    _chain(pattern, pieces, piece_ids, line_of, links, last)
+    links = connectors(pieces, line_of, core, width)
+    chain(pattern, pieces, piece_ids, line_of, links, last)
     return pattern
 
 
-def _connectors(pieces, line_of, core, width):
+def connectors(pieces, line_of, core, width):
     """Which piece ends can be joined along C: {(piece, end): [(piece, end, polyline), ...]}.
 
     Two ends are joinable when they lie on the same loop of C, next to each other along it (no
     other line ends between), on neighbouring scan-lines, and the walk along C is short."""
-    ends = np.array([[p[0], p[-1]] for p in pieces]).reshape(-1, 2)   # row 2i = start, 2i+1 = end
+    ends = np.array([[p[0], p[-1]] for p in pieces]).reshape(-1, pieces[0].shape[1])  # row 2i start, 2i+1 end
     loop_id, param, seg_len = _locate_on_loops(ends, core)
     links = {}
     for lid, loop in enumerate(core):
@@ -176,10 +176,10 @@ def _walk(loop, seg_len, s0, s1):
     closed = np.vstack([loop, loop[:1]])
     ring = np.concatenate([cum, cum[1:] + perimeter])
     pts = np.vstack([closed, closed[1:]])
-    return np.stack([np.interp(ss, ring, pts[:, 0]), np.interp(ss, ring, pts[:, 1])], 1)
+    return np.stack([np.interp(ss, ring, pts[:, k]) for k in range(pts.shape[1])], 1)
 
 
-def _chain(pattern, pieces, piece_ids, line_of, links, last):
+def chain(pattern, pieces, piece_ids, line_of, links, last):
     """Join pieces into zig-zag paths: leave a piece at one end, cross to the next line."""
     used = np.zeros(len(pieces), dtype=bool)
     for first in range(len(pieces)):

@@ -7,14 +7,23 @@ from functools import partial
 import numpy as np
 import trimesh
 
-from . import compensation, patterns, projection, quality
+from . import compensation, geodesic, patterns, projection, quality, widths
 from .errors import SliceInputError
 from .io import check_mesh, load_boundary, load_mesh, loop_name
 from .ordering import order_paths
-from .polyline import SegmentSet
+from .patterns import Curve
+from .polyline import SegmentSet, densify
 from .settings import SliceSettings
 from .surface import Surface
 from .toolpath import Path, Toolpath
+
+GAP_FILL_MIN = 0.1  # of w: narrower gaps are left to the width optimisation
+
+STRATEGY_REASONS = {
+    "geodesic": "plans on the surface itself: beads are geodesic parallels, w apart at any slope, "
+                "with no projection error to compensate",
+    "projection": "the seed thesis's method: a flat pattern projected along the boundary's mean normal",
+}
 
 
 def snap_loops(surface: Surface, loops: list[np.ndarray], tolerance: float) -> list[np.ndarray]:
@@ -49,91 +58,132 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
     surface = mesh if isinstance(mesh, Surface) else Surface(check_mesh(mesh))
     loops = snap_loops(surface, [np.asarray(l, dtype=np.float64) for l in loops], s.snap_tolerance)
     w = s.width
-    if s.pattern == "contour":
-        fill = partial(patterns.contour, width=w)
+    if s.strategy == "projection":
+        if s.pattern == "contour":
+            fill = partial(patterns.contour, width=w)
+        else:
+            fill = partial(patterns.zigzag, width=w, angle_deg=s.angle, perimeters=s.perimeters)
+        plan = projection.plan(surface, loops, fill, s.max_segment)
     else:
-        fill = partial(patterns.zigzag, width=w, angle_deg=s.angle, perimeters=s.perimeters)
-    curves = projection.plan(surface, loops, fill, s.max_segment)
+        plan = geodesic.plan(surface, loops, s)
     timing["plan"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    pat = curves.pattern
-    neighbours = [c.neighbours for c in pat.curves]
-    is_boundary = np.array([c.kind == "boundary" for c in pat.curves])
-    widths = [np.full(len(p), 0.0 if b else w) for p, b in zip(curves.points, is_boundary)]
+    curves = plan.pattern.curves
+    is_boundary = np.array([c.kind == "boundary" for c in curves])
+    bead_w = [np.full(len(p), 0.0 if b else w) for p, b in zip(plan.points, is_boundary)]
     lo, hi = s.min_width_factor * w, s.max_width_factor * w
-    if s.compensation:
-        widths = compensation.greedy(curves.points, neighbours, widths, lo, hi)
-    timing["compensation"] = time.perf_counter() - t
+    method = s.width_method
+    if method == "greedy":
+        bead_w = compensation.greedy(plan.points, [c.neighbours for c in curves], bead_w, lo, hi)
+    elif method == "global":
+        bead_w = _global_widths(surface, plan, is_boundary, bead_w, s, lo, hi)
+        is_boundary = np.array([c.kind == "boundary" for c in plan.pattern.curves])
+    timing["widths"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    paths = _assemble(curves, widths, s)
-    paths = order_paths(paths)
+    paths = order_paths(_assemble(plan, bead_w, s))
     timing["assemble"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    report = _report(surface, curves, widths, is_boundary, paths, s)
+    report = _report(surface, plan, bead_w, is_boundary, paths, s)
     timing["report"] = time.perf_counter() - t
     report["timing_s"] = {k: round(v, 4) for k, v in timing.items()}
     out = [Path(p["kind"], p["points"], p["normals"], p["widths"], p["heights"], p["speeds"]) for p in paths]
     return Toolpath(out, report)
 
 
-def _assemble(curves, widths, s: SliceSettings) -> list[dict]:
+def _global_widths(surface, plan, is_boundary, bead_w, s, lo, hi):
+    printed = np.flatnonzero(~is_boundary)
+    pts = [plan.points[i] for i in printed]
+    nrm = [plan.normals[i] for i in printed]
+    boundary = [plan.points[i] for i in np.flatnonzero(is_boundary)]
+    flat, facing = widths.optimise(pts, nrm, boundary, s.width, lo, hi)
+    split = np.split(flat, np.cumsum([len(p) for p in pts])[:-1])
+    for i, wi in zip(printed, split):
+        bead_w[i] = wi
+    if s.gap_fill:
+        for centre, wid in widths.gaps(pts, flat, facing, lo, hi, min_gap=GAP_FILL_MIN * s.width):
+            dense = densify(centre, s.max_segment)
+            wd = np.interp(np.linspace(0, 1, len(dense)), np.linspace(0, 1, len(wid)), wid)
+            _, nearest = _nearest_normals(plan, dense)
+            on, face, bary = surface.drop_onto(dense, nearest, lift=0.2)
+            idx = plan.pattern.add(Curve(on, False, "gapfill", []))
+            plan.pattern.paths.append(("gapfill", [idx]))
+            plan.points.append(on)
+            plan.normals.append(surface.normals_at(face, bary))
+            bead_w.append(wd)
+    return bead_w
+
+
+def _nearest_normals(plan, pts):
+    from scipy.spatial import cKDTree
+    allp = np.vstack(plan.points)
+    alln = np.vstack(plan.normals)
+    _, j = cKDTree(allp).query(pts)
+    return allp[j], alln[j]
+
+
+def _assemble(plan, widths_, s: SliceSettings) -> list[dict]:
     paths = []
-    for kind, members in curves.pattern.paths:
+    for kind, members in plan.pattern.paths:
         pts, nrm, wid, cid = [], [], [], []
         for m in members:
             i = m if m >= 0 else -m - 1
             sl = slice(None) if m >= 0 else slice(None, None, -1)
-            p, n, wd = curves.points[i][sl], curves.normals[i][sl], widths[i][sl]
+            p, n, wd = plan.points[i][sl], plan.normals[i][sl], widths_[i][sl]
             if pts and len(p) and np.allclose(pts[-1][-1], p[0], atol=1e-9):
                 p, n, wd = p[1:], n[1:], wd[1:]  # a joint is one point, not two
             pts.append(p), nrm.append(n), wid.append(wd), cid.append(np.full(len(p), i))
         points = np.vstack(pts)
         if len(points) < 2:
             continue
-        closed = len(members) == 1 and curves.pattern.curves[members[0] if members[0] >= 0 else -members[0] - 1].closed
+        first = members[0] if members[0] >= 0 else -members[0] - 1
+        closed = len(members) == 1 and plan.pattern.curves[first].closed
         paths.append({"kind": kind, "closed": closed, "points": points, "normals": np.vstack(nrm),
                       "widths": np.concatenate(wid), "heights": np.full(len(points), s.layer_height),
                       "speeds": np.full(len(points), s.speed), "curve": np.concatenate(cid)})
     return paths
 
 
-def _report(surface, curves, widths, is_boundary, paths, s: SliceSettings) -> dict:
+def _report(surface, plan, bead_w, is_boundary, paths, s: SliceSettings) -> dict:
     w = s.width
-    printed = [i for i in range(len(curves.points)) if not is_boundary[i]]
-    # spacing: centreline to centreline between printed beads that are pattern neighbours
+    curves = plan.pattern.curves
+    printed = [i for i in range(len(plan.points)) if not is_boundary[i]]
     gaps = []
     for i in printed:
-        nb = [j for j in curves.pattern.curves[i].neighbours if not is_boundary[j]]
-        if nb and curves.pattern.curves[i].kind != "connector":
-            segs = SegmentSet([curves.points[j] for j in nb])
-            gaps.append(segs.nearest(curves.points[i])[0])
+        nb = [j for j in curves[i].neighbours if not is_boundary[j]]
+        if nb and curves[i].kind != "connector":
+            gaps.append(SegmentSet([plan.points[j] for j in nb]).nearest(plan.points[i])[0])
     spacing = np.concatenate(gaps) if gaps else np.zeros(0)
-    beads = SegmentSet([curves.points[i] for i in printed], [widths[i] for i in printed], labels=printed)
-    cov = quality.coverage(surface, curves.region2d, curves.plane_basis, curves.direction,
-                           curves.plane_height, beads, s.coverage_samples)
+    beads = SegmentSet([plan.points[i] for i in printed], [bead_w[i] for i in printed], labels=printed)
+    band = s.max_width_factor * w
+    if isinstance(plan, geodesic.SurfacePlan):
+        inside, w_in, outside, w_out = quality.region_samples_3d(plan.region, s.coverage_samples, band)
+        cov = quality.measure(inside, w_in, outside, w_out, beads, plan.region.area)
+    else:
+        inside, w_in, outside, w_out = quality.planar_samples(surface, plan.region2d, plan.plane_basis, plan.direction,
+                                                              plan.plane_height, s.coverage_samples, band)
+        cov = quality.measure(inside, w_in, outside, w_out, beads)
     all_w = np.concatenate([p["widths"] for p in paths]) if paths else np.zeros(0)
     lo, hi = s.min_width_factor * w, s.max_width_factor * w
     seg = [np.linalg.norm(np.diff(p["points"], axis=0), axis=1) for p in paths]
     return {
         "strategy": s.strategy,
-        "strategy_reason": "requested" if s.strategy else "default",
+        "strategy_reason": STRATEGY_REASONS[s.strategy] + (
+            " (the default)" if s.strategy == SliceSettings.model_fields["strategy"].default else " (requested)"),
         "pattern": s.pattern,
         "settings": s.model_dump(),
-        "projection_direction": curves.direction.round(6).tolist(),
+        "compensation": s.width_method,
+        "projection_direction": np.round(plan.direction, 6).tolist(),
         "paths": len(paths),
+        "gapfill_paths": sum(1 for p in paths if p["kind"] == "gapfill"),
         "points": int(sum(len(p["points"]) for p in paths)),
         "extrusion_length_mm": float(sum(x.sum() for x in seg)),
         "max_segment_mm": float(max((x.max() for x in seg if len(x)), default=0.0)),
         "spacing_mm": quality.stats(spacing, w),
-        "coverage": cov["coverage"],
-        "double_coverage": cov["double_coverage"],
-        "coverage_samples": cov["samples"],
-        "region_area_mm2": cov["surface_area_mm2"],
+        **cov,
         "widths_mm": {**quality.stats(all_w, w),
                       "share_at_min": float(np.mean(all_w <= lo + 1e-9)) if len(all_w) else 0.0,
                       "share_at_max": float(np.mean(all_w >= hi - 1e-9)) if len(all_w) else 0.0},
-        "compensation": "greedy" if s.compensation else "off",
     }

@@ -43,25 +43,64 @@ def _signed_area(p):
     return 0.5 * float(np.dot(p[:, 0], np.roll(p[:, 1], -1)) - np.dot(np.roll(p[:, 0], -1), p[:, 1]))
 
 
-def coverage(surface, region2d, basis, d, height, beads: SegmentSet, n_samples: int):
-    """Area-weighted share of the surface region covered by beads, and covered more than once."""
-    uv, _ = region_samples(region2d, n_samples)
-    hit, pts, face, _ = surface.cast(uv @ basis + height * d, -d)
-    pts, face = pts[hit], face[hit]
-    weight = 1.0 / np.clip(np.abs(surface.face_normals[face] @ d), 1e-3, None)
-    dist, width, label, _ = beads.candidates(pts, k=8)
-    inside = dist <= 0.5 * width + 1e-9
-    covered = inside.any(axis=1)
-    lab = np.where(inside, label, -1)
-    lab.sort(axis=1)
-    distinct = ((np.diff(lab, axis=1) != 0) & (lab[:, 1:] >= 0)).sum(axis=1) + (lab[:, 0] >= 0)
-    total = weight.sum()
-    return {
-        "coverage": float(weight[covered].sum() / total),
-        "double_coverage": float(weight[distinct >= 2].sum() / total),
-        "samples": int(len(pts)),
-        "surface_area_mm2": float(total * (abs(sum(_signed_area(p) for p in region2d)) / max(len(uv), 1))),
-    }
+def planar_samples(surface, region2d, basis, d, height, n_samples: int, band: float):
+    """Area-weighted surface samples inside the flat region, and in a band just outside it."""
+    import pyclipper
+
+    from . import clip
+    flat_area = abs(sum(_signed_area(p) for p in region2d))
+    ring = clip.boolean(clip.offset(region2d, band), region2d, pyclipper.CT_DIFFERENCE)
+    ring_area = abs(sum(_signed_area(p) for p in ring))
+    out = []
+    for loops, n in ((region2d, n_samples), (ring, max(1000, int(n_samples * ring_area / flat_area)))):
+        uv, cell = region_samples(loops, n)
+        hit, pts, face, _ = surface.cast(uv @ basis + height * d, -d)
+        weight = cell / np.clip(np.abs(surface.face_normals[face[hit]] @ d), 1e-3, None)
+        out += [pts[hit], weight]
+    return out
+
+
+def region_samples_3d(region, n_samples: int, band: float, seed: int = 0):
+    """Area-weighted random samples of the region's submesh: inside (distance > 0) and the band
+    within `band` outside the boundary. Intrinsic: no projection involved."""
+    tri = region.vertices[region.triangles]
+    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1) / 2
+    total = area.sum()
+    n = int(n_samples * total / max(region.area, 1e-9))
+    rng = np.random.default_rng(seed)
+    face = rng.choice(len(area), size=n, p=area / total)
+    r = rng.random((n, 2))
+    flip = r.sum(axis=1) > 1
+    r[flip] = 1 - r[flip]
+    bary = np.column_stack([1 - r.sum(axis=1), r])
+    pts = np.einsum("ij,ijk->ik", bary, tri[face])
+    dist = np.einsum("ij,ij->i", bary, region.distance[region.triangles[face]])
+    each = total / n
+    inside = dist > 0
+    outside = (dist <= 0) & (dist > -band)
+    return pts[inside], np.full(inside.sum(), each), pts[outside], np.full(outside.sum(), each)
+
+
+def measure(inside, w_in, outside, w_out, beads: SegmentSet, region_area: float | None = None) -> dict:
+    """Coverage, double coverage and spill from weighted samples and the beads' footprints."""
+    def covering(pts):
+        dist, width, label, _ = beads.candidates(pts, k=8)
+        hit = dist <= 0.5 * width + 1e-9
+        lab = np.where(hit, label, -1)
+        lab.sort(axis=1)
+        distinct = ((np.diff(lab, axis=1) != 0) & (lab[:, 1:] >= 0)).sum(axis=1) + (lab[:, 0] >= 0)
+        return distinct
+
+    c_in = covering(inside)
+    total = w_in.sum()
+    out = {"coverage": float(w_in[c_in >= 1].sum() / total),
+           "double_coverage": float(w_in[c_in >= 2].sum() / total),
+           "coverage_samples": int(len(inside)),
+           "region_area_mm2": float(region_area if region_area is not None else total)}
+    if len(outside):
+        c_out = covering(outside)
+        out["spill"] = float(w_out[c_out >= 1].sum() / out["region_area_mm2"])
+    return out
 
 
 def stats(values: np.ndarray, nominal: float | None = None) -> dict:

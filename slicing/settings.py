@@ -8,7 +8,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from .errors import SliceInputError
 
-STRATEGIES = ("projection",)
+STRATEGIES = ("geodesic", "projection")
 
 
 class SliceSettings(BaseModel):
@@ -19,8 +19,12 @@ class SliceSettings(BaseModel):
     width: float = Field(0.5, gt=0.05, le=5.0, description="nominal bead width w, mm")
     layer_height: float = Field(0.2, gt=0.01, le=2.0, description="bead height h, mm")
     speed: float = Field(20.0, gt=0.0, le=1000.0, description="tip speed relative to the part, mm/s")
-    strategy: Literal["projection"] = "projection"
+    strategy: Literal["geodesic", "projection"] = "geodesic"
     compensation: bool = True
+    compensation_method: Literal["auto", "greedy", "global"] = Field(
+        "auto", description="greedy: the thesis's pass; global: all widths chosen together; "
+                            "auto: greedy for projection, global for geodesic")
+    gap_fill: bool = True
     perimeters: int = Field(1, ge=0, le=100, description="zig-zag: perimeter loops before the scan-lines")
     min_width_factor: float = Field(0.75, gt=0.0, le=1.0)
     max_width_factor: float = Field(1.5, ge=1.0, le=4.0)
@@ -35,6 +39,14 @@ class SliceSettings(BaseModel):
         if self.layer_height >= self.width:
             raise ValueError(f"layer_height ({self.layer_height} mm) must be smaller than width ({self.width} mm)")
         return self
+
+    @property
+    def width_method(self) -> str:
+        if not self.compensation:
+            return "off"
+        if self.compensation_method != "auto":
+            return self.compensation_method
+        return "greedy" if self.strategy == "projection" else "global"
 
     @classmethod
     def parse(cls, data: dict | None = None, **overrides) -> "SliceSettings":

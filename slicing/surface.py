@@ -162,6 +162,18 @@ class Surface:
         bary = trimesh.triangles.points_to_barycentric(self.triangles[face], closest)
         return closest, best, face, bary
 
+    def drop_onto(self, points: np.ndarray, normals: np.ndarray, lift: float = 0.1):
+        """Points just off the surface moved onto it along their (approximate) normals, by casting
+        from `lift` above; the few rays that miss fall back to the exact closest point.
+        Returns (points, face index, barycentric)."""
+        normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+        hit, pts, face, bary = self.cast(points + lift * normals, -normals)
+        near = hit & (np.linalg.norm(pts - points, axis=1) <= 2 * lift)
+        if not near.all():
+            c, _, f, b = self.closest(points[~near])
+            pts[~near], face[~near], bary[~near] = c, f, b
+        return pts, face, bary
+
     def _best_of(self, points, query_index, faces):
         """Per query point, the nearest of the candidate (query_index, face) pairs; queries with
         no candidate get distance inf."""

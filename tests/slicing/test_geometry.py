@@ -9,7 +9,7 @@ from slicing.polyline import SegmentSet
 def test_plane_gives_exact_spacing():
     phi = np.linspace(0, 2 * np.pi, 200, endpoint=False)
     loop = np.stack([12 * np.cos(phi), 8 * np.sin(phi), np.zeros_like(phi)], 1)
-    tp = slice_surface(shapes.plane(), [loop], SliceSettings(compensation=False))
+    tp = slice_surface(shapes.plane(), [loop], SliceSettings(strategy="projection", compensation=False))
     sp = tp.report["spacing_mm"]
     assert sp["min"] == pytest.approx(0.5, abs=0.002)
     assert sp["max"] == pytest.approx(0.5, abs=0.002)
@@ -19,7 +19,7 @@ def test_plane_gives_exact_spacing():
 def test_plane_zigzag_lines_are_w_apart_at_the_requested_angle():
     loop = np.array([[-10, -10, 0], [10, -10, 0], [10, 10, 0], [-10, 10, 0]], float)
     for angle in (0.0, 17.0, 45.0, 100.0):
-        tp = slice_surface(shapes.plane(), [loop], SliceSettings(pattern="zigzag", angle=angle, perimeters=1))
+        tp = slice_surface(shapes.plane(), [loop], SliceSettings(strategy="projection", pattern="zigzag", angle=angle, perimeters=1))
         infill = [p for p in tp.paths if p.kind == "infill"]
         assert infill
         pts = np.vstack([p.points for p in infill])
@@ -38,7 +38,7 @@ def test_sphere_spacing_grows_as_the_projection_error_formula():
     mesh = shapes.sphere_cap(R, 75, n_faces=120_000)
     r_b = R * np.sin(np.radians(72))
     loop = shapes.circle(r_b, shapes.sphere_height(R), 256)
-    tp = slice_surface(mesh, [loop], SliceSettings(compensation=False))
+    tp = slice_surface(mesh, [loop], SliceSettings(strategy="projection", compensation=False))
     rings = [p.points for p in tp.paths if p.kind == "perimeter"]
     rings.sort(key=lambda p: -np.hypot(p[:, 0], p[:, 1]).mean())
     near_60 = []

@@ -17,7 +17,7 @@ def spheroid_cap_area(r_max, a=20.0, c=8.0):
     ("contour", True, 0.99), ("contour", False, 0.88), ("zigzag", True, 0.97)])
 def test_buzzer_coverage_meets_the_bar(buzzer_files, pattern, compensation, bar):
     mesh, boundary = buzzer_files
-    tp = slice_files(mesh, boundary, SliceSettings(pattern=pattern, compensation=compensation))
+    tp = slice_files(mesh, boundary, SliceSettings(strategy="projection", pattern=pattern, compensation=compensation))
     assert tp.report["coverage"] >= bar, tp.report
     widths = np.concatenate([p.widths for p in tp.paths])
     assert widths.min() >= 0.375 - 1e-9 and widths.max() <= 0.75 + 1e-9
@@ -27,7 +27,7 @@ def test_uncompensated_coverage_matches_the_area_ratio(buzzer_files):
     """Without compensation, beads of width w laid at planar spacing w cover the flattened area:
     coverage ~ (planar area) / (surface area). An independent check of the estimator."""
     mesh, boundary = buzzer_files
-    tp = slice_files(mesh, boundary, SliceSettings(compensation=False))
+    tp = slice_files(mesh, boundary, SliceSettings(strategy="projection", compensation=False))
     expected = np.pi * 19 ** 2 / spheroid_cap_area(19)
     assert tp.report["coverage"] == pytest.approx(expected, abs=0.01)
     assert tp.report["region_area_mm2"] == pytest.approx(spheroid_cap_area(19), rel=0.01)
@@ -35,12 +35,13 @@ def test_uncompensated_coverage_matches_the_area_ratio(buzzer_files):
 
 def test_compensation_widens_beads_on_the_slope(buzzer_files):
     mesh, boundary = buzzer_files
-    tp = slice_files(mesh, boundary, SliceSettings())
+    tp = slice_files(mesh, boundary, SliceSettings(strategy="projection"))
     pts = np.vstack([p.points for p in tp.paths])
     w = np.concatenate([p.widths for p in tp.paths])
     r = np.hypot(pts[:, 0], pts[:, 1])
     assert np.median(w[r > 18]) > 0.6          # steep rim: wide beads
-    assert np.median(w[r < 5]) == pytest.approx(0.5, abs=0.02)  # flat top: nominal
+    # flat top: nominal, give or take the greedy pass's own wide/thin alternation
+    assert 0.45 < np.percentile(w[r < 5], 5) and np.percentile(w[r < 5], 95) < 0.55
 
 
 def test_region_with_a_hole(tmp_path):
@@ -49,14 +50,14 @@ def test_region_with_a_hole(tmp_path):
     outer = shapes.circle(19, h, 256)
     hole = shapes.circle(4, h, 128, centre=(6.0, 0.0))
     mesh, boundary = write_job(tmp_path, shapes.buzzer(40_000), [outer, hole])
-    for pattern in ("contour", "zigzag"):
-        tp = slice_files(mesh, boundary, SliceSettings(pattern=pattern, angle=30))
+    for strategy, pattern in [(s, p) for s in ("projection", "geodesic") for p in ("contour", "zigzag")]:
+        tp = slice_files(mesh, boundary, SliceSettings(strategy=strategy, pattern=pattern, angle=30))
         pts = np.vstack([p.points for p in tp.paths])
         w = np.concatenate([p.widths for p in tp.paths])
         d_hole = np.hypot(pts[:, 0] - 6.0, pts[:, 1])
         # no bead strays into the hole: its centreline stays half a width outside the hole's edge
-        assert (d_hole - 0.5 * w).min() > 4.0 - 0.05, pattern
-        assert tp.report["coverage"] >= 0.95, (pattern, tp.report["coverage"])
+        assert (d_hole - 0.5 * w).min() > 4.0 - 0.05, (strategy, pattern)
+        assert tp.report["coverage"] >= 0.95, (strategy, pattern, tp.report["coverage"])
         # beads do hug the hole
         assert (d_hole < 4.0 + 0.6).any()
 

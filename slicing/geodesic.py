@@ -1,0 +1,166 @@
+"""The `geodesic` strategy: plan on the surface itself, with no projection error.
+
+Contour beads are iso-lines of the geodesic distance from all boundary loops (holes included) at
+(k + ½)·w. Zig-zag beads are iso-lines of the signed geodesic distance from a reference curve
+across the region (the surface's section by the plane through the region's centre along the
+requested angle), kept where the boundary distance exceeds N·w + w/2, and joined alternately at
+their ends by connectors that follow that iso-line of the boundary distance, so they lie on the
+surface and abut the last perimeter. Every iso-line is a geodesic parallel, so neighbouring beads
+are w apart on the surface at any slope.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import patterns
+from .errors import SliceInputError
+from .loops3d import check_crossings
+from .patterns import Curve, Pattern
+from .polyline import densify
+from .projection import plane_basis
+from .surface import Surface
+from .surface_region import SurfaceRegion, build as build_region
+
+
+@dataclass
+class SurfacePlan:
+    pattern: Pattern
+    points: list[np.ndarray]
+    normals: list[np.ndarray]
+    region: SurfaceRegion
+    direction: np.ndarray
+
+
+def plan(surface: Surface, loops: list[np.ndarray], settings) -> SurfacePlan:
+    check_crossings(surface, loops)
+    region = build_region(surface, loops)
+    w = settings.width
+    if region.distance.max() < 0.5 * w:
+        raise SliceInputError(f"region too small for one bead: the boundary's inner distance reaches only "
+                              f"{max(region.distance.max(), 0):.3g} mm, less than half the width {w} mm")
+    pattern = Pattern([Curve(np.vstack([s, s[:1]]), True, "boundary") for s in region.samples], [])
+    d = _mean_normal(region)
+    if settings.pattern == "contour":
+        _rings(pattern, region, w, None)
+    else:
+        _zigzag(pattern, region, w, settings.angle, settings.perimeters, d)
+    if len(pattern.curves) == len(region.samples):
+        raise SliceInputError("region too small for one bead")
+    points = [densify(c.points, settings.max_segment) for c in pattern.curves]
+    normals = _normals(surface, region, points)
+    for c, p in zip(pattern.curves, points):
+        c.points = p
+    return SurfacePlan(pattern, points, normals, region, d)
+
+
+def _mean_normal(region: SurfaceRegion) -> np.ndarray:
+    inside = (region.distance[region.triangles] > 0).all(axis=1)
+    p = region.vertices[region.triangles[inside]]
+    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]).sum(axis=0)
+    return n / np.linalg.norm(n)
+
+
+def _rings(pattern: Pattern, region: SurfaceRegion, w: float, levels: int | None) -> list[int]:
+    previous = list(range(len(region.samples)))
+    dmax = region.distance.max()
+    k = 0
+    while (levels is None or k < levels) and (k + 0.5) * w < dmax:
+        current = []
+        for pts, _, _, _, closed in region.iso_lines(region.distance, (k + 0.5) * w):
+            if _length(pts) < w:
+                continue  # a speck around the deepest point: its area is negligible
+            idx = pattern.add(Curve(pts, closed, "perimeter", list(previous)))
+            pattern.paths.append(("perimeter", [idx]))
+            current.append(idx)
+        if not current:
+            break
+        previous = current
+        k += 1
+    return previous
+
+
+def _zigzag(pattern, region, w, angle_deg, perimeters, d):
+    last = _rings(pattern, region, w, perimeters) if perimeters else list(range(len(region.samples)))
+    limit = (perimeters + 0.5) * w
+    if region.distance.max() <= limit:
+        return
+    e1, e2 = plane_basis(d)
+    th = np.radians(angle_deg)
+    u = np.cos(th) * e1 + np.sin(th) * e2
+    v = -np.sin(th) * e1 + np.cos(th) * e2
+    inside = region.distance > limit
+    centre = region.vertices[inside].mean(axis=0)
+    phi = (region.vertices - centre) @ v
+    reference = region.iso_lines(phi, 0.0)
+    if not reference:
+        raise SliceInputError("zig-zag: no reference curve crosses the region at this angle")
+    sources = [region.sources(a, b, t) for _, a, b, t, _ in reference]
+    s = np.sign(phi) * region.distance_from(sources)
+    s_in = s[inside]
+    band = (s_in.max() - s_in.min()) + w
+    n_lines = max(1, int(np.rint(band / w)))
+    mid = 0.5 * (s_in.max() + s_in.min())
+    levels = mid + (np.arange(n_lines) - (n_lines - 1) / 2.0) * w
+    pieces, line_of = [], []
+    for j, level in enumerate(levels):
+        for pts, a, b, t, _ in region.iso_lines(s, level):
+            f = (1 - t) * region.distance[a] + t * region.distance[b] - limit
+            for piece in _runs_above(pts, f):
+                if _length(piece) > 1e-6:
+                    pieces.append(piece if (piece[-1] - piece[0]) @ u >= 0 else piece[::-1])
+                    line_of.append(j)
+    if not pieces:
+        return
+    line_of = np.array(line_of)
+    order = np.lexsort((np.array([p[0] @ u for p in pieces]), line_of))
+    pieces = [pieces[i] for i in order]
+    line_of = line_of[order]
+    piece_ids, by_line = [], {}
+    for p, j in zip(pieces, line_of):
+        idx = pattern.add(Curve(p, False, "infill", list(last) + by_line.get(j - 1, [])))
+        piece_ids.append(idx)
+        by_line.setdefault(j, []).append(idx)
+    core = [pts[:-1] if closed else pts for pts, _, _, _, closed in region.iso_lines(region.distance, limit)]
+    links = patterns.connectors(pieces, line_of, core, w)
+    patterns.chain(pattern, pieces, piece_ids, line_of, links, last)
+
+
+def _runs_above(points: np.ndarray, f: np.ndarray) -> list[np.ndarray]:
+    """Pieces of a polyline where f >= 0, cut exactly where f crosses zero (f linear per segment)."""
+    above = f >= 0
+    if above.all():
+        return [points]
+    if not above.any():
+        return []
+    runs = []
+    change = np.flatnonzero(above[1:] != above[:-1])
+    tau = f[change] / (f[change] - f[change + 1])
+    cross = points[change] + tau[:, None] * (points[change + 1] - points[change])
+    bounds = np.concatenate([[0], change + 1, [len(points)]])
+    for r in range(len(bounds) - 1):
+        lo, hi = bounds[r], bounds[r + 1]
+        if not above[lo]:
+            continue
+        seg = [points[lo:hi]]
+        if r > 0:
+            seg.insert(0, cross[r - 1][None])
+        if r < len(change):
+            seg.append(cross[r][None])
+        runs.append(np.vstack(seg))
+    return runs
+
+
+def _length(p: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+
+
+def _normals(surface: Surface, region: SurfaceRegion, points: list[np.ndarray]) -> list[np.ndarray]:
+    """Interpolated surface normals at points lying on the surface."""
+    allpts = np.vstack(points)
+    _, nearest = cKDTree(region.vertices).query(allpts)
+    _, face, bary = surface.drop_onto(allpts, region.vertex_normals[nearest], lift=0.05)
+    n = surface.normals_at(face, bary)
+    return np.split(n, np.cumsum([len(p) for p in points])[:-1])

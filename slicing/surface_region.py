@@ -1,0 +1,262 @@
+"""The region on the surface itself: which faces lie inside the boundary, and the geodesic
+(signed) distance from the boundary to every vertex there.
+
+The boundary loops are sampled densely on the surface; the faces they cross, dilated by one ring
+of faces, form a band that splits the mesh. The side of the outer loop that holds the holes (or,
+with no holes, the smaller side) is the region. Distances come from fast marching
+(potpourri3d) started on the boundary samples themselves, so the field starts exactly on the
+boundary rather than at the nearest vertices. Inside is positive.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import potpourri3d as pp3d
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from .errors import SliceInputError
+from .io import loop_name
+from .polyline import densify
+from .surface import Surface
+
+
+@dataclass
+class SurfaceRegion:
+    surface: Surface
+    faces: np.ndarray           # region faces of the full mesh (inside + boundary band)
+    vertices: np.ndarray        # (V, 3) submesh vertices
+    triangles: np.ndarray       # (F, 3) submesh faces, indexing `vertices`
+    vertex_normals: np.ndarray  # (V, 3) smooth unit normals
+    distance: np.ndarray        # (V,) signed geodesic distance to the boundary, inside > 0
+    samples: list[np.ndarray]   # dense boundary samples per loop (on the surface)
+    area: float                 # area of the inside (distance > 0), mm²
+
+    @cached_property
+    def fmm(self):
+        return pp3d.MeshFastMarchingDistanceSolver(self.vertices, self.triangles)
+
+    @cached_property
+    def edges(self) -> np.ndarray:
+        return pp3d.edges(self.vertices, self.triangles)
+
+    @cached_property
+    def _marcher(self):
+        return pp3d.MeshMarchingTrianglesSolver(self.vertices, self.triangles)
+
+    def to_submesh(self, face: np.ndarray, bary: np.ndarray):
+        """Full-mesh (face, barycentric) to submesh ones; points off the region are dropped."""
+        pos = np.searchsorted(self.faces, face).clip(0, len(self.faces) - 1)
+        ok = self.faces[pos] == face
+        return pos[ok], bary[ok], ok
+
+    def distance_from(self, curves: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+        """Unsigned geodesic distance on the submesh from curves given as full-mesh
+        (face, barycentric) samples."""
+        sub_curves = []
+        for face, bary in curves:
+            f, b, _ = self.to_submesh(face, bary)
+            if len(f):
+                sub_curves.append([(int(x), y.tolist()) for x, y in zip(f, b)])
+        if not sub_curves:
+            raise SliceInputError("boundary: no part of the distance source lies inside the region")
+        return np.asarray(self.fmm.compute_distance(sub_curves), dtype=np.float64)
+
+    def iso_lines(self, field: np.ndarray, level: float):
+        """Iso-lines of a vertex field: list of (points (N,3), a, b, t, closed), each point lying
+        on the submesh edge from vertex a[i] to b[i] at parameter t[i]."""
+        curves = self._marcher.marching_triangles(field, float(level))
+        out = []
+        edges = self.edges
+        for c in curves:
+            if len(c) < 2:
+                continue
+            e = np.fromiter((p[0] for p in c), dtype=np.int64, count=len(c))
+            t = np.fromiter((p[1][0] for p in c), dtype=np.float64, count=len(c))
+            a, b = edges[e, 0], edges[e, 1]
+            pts = (1 - t)[:, None] * self.vertices[a] + t[:, None] * self.vertices[b]
+            closed = len(pts) > 2 and np.linalg.norm(pts[0] - pts[-1]) < 1e-9
+            keep = np.ones(len(pts), dtype=bool)
+            keep[1:] = np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9
+            if closed:
+                keep[-1] = True  # closed curves end on their first point
+            pts, a, b, t = pts[keep], a[keep], b[keep], t[keep]
+            if len(pts) >= 2:
+                out.append((pts, a, b, t, bool(closed)))
+        return out
+
+    def edge_faces(self, a: np.ndarray, b: np.ndarray, t: np.ndarray):
+        """(face, barycentric) in the submesh of points at parameter t on edges (a, b)."""
+        tri = self.triangles
+        n = len(self.vertices)
+        key = np.concatenate([np.minimum(tri[:, i], tri[:, (i + 1) % 3]) * n + np.maximum(tri[:, i], tri[:, (i + 1) % 3])
+                              for i in range(3)])
+        face_of = np.tile(np.arange(len(tri)), 3)
+        order = np.argsort(key)
+        q = np.minimum(a, b) * n + np.maximum(a, b)
+        face = face_of[order[np.searchsorted(key[order], q)]]
+        corners = tri[face]
+        bary = (corners == a[:, None]) * (1 - t)[:, None] + (corners == b[:, None]) * t[:, None]
+        return face, bary
+
+    def sources(self, a, b, t):
+        """FMM source curve in full-mesh terms, from points on submesh edges."""
+        face, bary = self.edge_faces(a, b, t)
+        return self.faces[face], bary
+
+
+def sample_loops(surface: Surface, loops: list[np.ndarray], spacing: float):
+    """Dense samples of each (snapped) loop dropped onto the surface: [(points, face, bary)]."""
+    out = []
+    for loop in loops:
+        _, _, f, b = surface.closest(loop)
+        n = surface.normals_at(f, b)
+        closed = np.vstack([loop, loop[:1]])
+        seg = np.linalg.norm(np.diff(closed, axis=0), axis=1)
+        k = np.maximum(1, np.ceil(seg / spacing)).astype(int)
+        dense = densify(closed, spacing)[:-1]
+        out.append(surface.drop_onto(dense, _spread(n, k)))
+    return out
+
+
+def _spread(values: np.ndarray, pieces: np.ndarray) -> np.ndarray:
+    """Per-vertex values linearly interpolated onto a closed loop densified into `pieces`."""
+    nxt = np.roll(values, -1, axis=0)
+    first = np.repeat(np.cumsum(pieces) - pieces, pieces)
+    t = ((np.arange(pieces.sum()) - first) / np.repeat(pieces, pieces))[:, None]
+    idx = np.repeat(np.arange(len(values)), pieces)
+    return (1 - t) * values[idx] + t * nxt[idx]
+
+
+def build(surface: Surface, loops: list[np.ndarray], spacing: float | None = None) -> SurfaceRegion:
+    mesh = surface.mesh
+    if spacing is None:
+        spacing = float(min(0.05, 0.25 * np.median(mesh.edges_unique_length)))
+    dropped = sample_loops(surface, loops, spacing)
+    samples = [d[0] for d in dropped]
+    loop_of = np.concatenate([np.full(len(s), k) for k, s in enumerate(samples)])
+    sample_face = np.concatenate([d[1] for d in dropped])
+    sample_normal = surface.normals_at(sample_face, np.vstack([d[2] for d in dropped]))
+    n_faces = len(mesh.faces)
+    # the band: faces holding a sample, plus every face sharing a vertex with one
+    crossed = np.zeros(n_faces, dtype=bool)
+    crossed[sample_face] = True
+    touched = np.zeros(len(mesh.vertices), dtype=bool)
+    touched[mesh.faces[crossed].ravel()] = True
+    band = touched[mesh.faces].any(axis=1)
+    adj = mesh.face_adjacency
+    keep = ~band[adj[:, 0]] & ~band[adj[:, 1]]
+    graph = sp.coo_matrix((np.ones(keep.sum()), (adj[keep, 0], adj[keep, 1])), shape=(n_faces, n_faces))
+    _, label = connected_components(graph, directed=False)
+    label[band] = -1
+    inside_label = _pick_inside(mesh, label, band, adj, sample_face, loop_of, len(loops))
+    inside_faces = label == inside_label
+    region_faces = np.flatnonzero(inside_faces | band)
+    sub_f = mesh.faces[region_faces]
+    used, inverse = np.unique(sub_f.ravel(), return_inverse=True)
+    tri = inverse.reshape(-1, 3)
+    verts = np.asarray(mesh.vertices)[used]
+    corner = surface.corner_normals[region_faces].reshape(-1, 3)
+    vn = np.stack([np.bincount(inverse, weights=corner[:, k], minlength=len(used)) for k in range(3)], axis=1)
+    vn /= np.linalg.norm(vn, axis=1, keepdims=True).clip(1e-300)
+    sign = _vertex_signs(mesh, used, inside_faces, band, samples, sample_normal)
+    region = SurfaceRegion(surface, region_faces, verts, tri, vn, np.zeros(len(used)), samples, 0.0)
+    region.distance = sign * region.distance_from([(d[1], d[2]) for d in dropped])
+    region.area = _inside_area(verts, tri, region.distance)
+    return region
+
+
+def _pick_inside(mesh, label, band, adj, sample_face, loop_of, n_loops) -> int:
+    """The smaller side of the outer loop, checked to border every hole."""
+    face_loop = np.full(len(mesh.faces), -1)
+    face_loop[sample_face] = loop_of
+    # spread loop ids over the band so components next to it can read them
+    band_faces = np.flatnonzero(band)
+    centres = mesh.triangles_center
+    tree = cKDTree(centres[sample_face])
+    _, nearest = tree.query(centres[band_faces])
+    face_loop[band_faces] = loop_of[nearest]
+    a, b = adj[:, 0], adj[:, 1]
+    borders = {}
+    for x, y in ((a, b), (b, a)):
+        m = (label[x] >= 0) & band[y]
+        for comp, lp in set(zip(label[x][m].tolist(), face_loop[y][m].tolist())):
+            borders.setdefault(comp, set()).add(lp)
+    candidates = [c for c, lps in borders.items() if 0 in lps]
+    if not candidates:
+        raise SliceInputError("boundary: the outer loop does not divide the surface into an inside and an outside")
+    if len(candidates) < 2:
+        raise SliceInputError("region too small for one bead, or the mesh is too coarse to resolve it: "
+                              "the outer loop encloses no whole triangle of the surface")
+    # the region is the smaller side of the outer loop; each hole must open into it
+    areas = mesh.area_faces
+    inside = min(candidates, key=lambda c: float(areas[label == c].sum()))
+    missing = sorted(set(range(1, n_loops)) - borders[inside])
+    if missing:
+        raise SliceInputError(f"boundary: {loop_name(missing[0])} is not inside the outer loop "
+                              "(or lies inside another hole)")
+    return inside
+
+
+def _vertex_signs(mesh, used, inside_faces, band, samples, sample_normal) -> np.ndarray:
+    """+1 inside, -1 outside for each submesh vertex."""
+    n_v = len(mesh.vertices)
+    inside_v = np.zeros(n_v, dtype=bool)
+    inside_v[mesh.faces[inside_faces].ravel()] = True
+    outside_v = np.zeros(n_v, dtype=bool)
+    outside_v[mesh.faces[~inside_faces & ~band].ravel()] = True
+    sign = np.where(inside_v, 1.0, np.where(outside_v, -1.0, 0.0))
+    band_v = np.zeros(n_v, dtype=bool)
+    band_v[mesh.faces[band].ravel()] = True
+    unknown = np.flatnonzero(band_v & (sign == 0))
+    if len(unknown):
+        known = np.flatnonzero(band_v & (sign != 0))
+        sign[unknown] = _local_side(np.asarray(mesh.vertices), unknown, known, sign, samples, sample_normal)
+    return sign[used]
+
+
+def _local_side(verts, unknown, known, sign, samples, sample_normal) -> np.ndarray:
+    """Side of the boundary for band vertices no clear face vouches for, from the loop's tangent
+    and the surface normal, each loop oriented by the band vertices whose side is known."""
+    pts = np.vstack(samples)
+    tang = np.vstack([np.roll(s, -1, axis=0) - np.roll(s, 1, axis=0) for s in samples])
+    loop_id = np.concatenate([np.full(len(s), k) for k, s in enumerate(samples)])
+    tree = cKDTree(pts)
+
+    def side(idx):
+        _, j = tree.query(verts[idx])
+        return np.sign(np.einsum("ij,ij->i", np.cross(verts[idx] - pts[j], tang[j]), sample_normal[j])), loop_id[j]
+
+    s_known, l_known = side(known)
+    orient = np.ones(len(samples))
+    for k in range(len(samples)):
+        m = l_known == k
+        if m.any():
+            orient[k] = 1.0 if np.sum(s_known[m] * sign[known][m]) >= 0 else -1.0
+    s_unk, l_unk = side(unknown)
+    out = s_unk * orient[l_unk]
+    out[out == 0] = 1.0
+    return out
+
+
+def _inside_area(verts, tri, dist) -> float:
+    """Area of {dist > 0}, clipping each triangle linearly."""
+    p = verts[tri]
+    d = dist[tri]
+    full = (d > 0).all(axis=1)
+    area = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1) / 2
+    total = area[full].sum()
+    mixed = ~full & (d > 0).any(axis=1)
+    # sub-sample mixed triangles (a thin band along the boundary): exact enough at 64 samples
+    if mixed.any():
+        rng = np.random.default_rng(0)
+        r = rng.random((64, 2))
+        flip = r.sum(axis=1) > 1
+        r[flip] = 1 - r[flip]
+        bary = np.column_stack([1 - r.sum(axis=1), r])
+        share = ((d[mixed] @ bary.T) > 0).mean(axis=1)
+        total += (area[mixed] * share).sum()
+    return float(total)
