@@ -70,6 +70,7 @@ window.c5x = state;  // for people poking around in the browser console, and for
 function showTab(name) {
   for (const b of document.querySelectorAll(".tab")) b.classList.toggle("on", b.dataset.tab === name);
   for (const p of document.querySelectorAll(".panel")) p.hidden = p.id !== "tab-" + name;
+  document.querySelector("main").dataset.tab = name;
   if (name === "console") consoleStream.open(); else consoleStream.close();
   if (name === "calibration") loadCalibration().catch(e => notice(e.message));
   (name === "new" ? drawView : jobView).draw();
@@ -125,6 +126,10 @@ function renderQueue(q) {
   $("q-state").textContent = q.state;
   $("q-state").className = "pill " + (q.state === "running" ? "ok" : "warn");
   $("q-reason").textContent = q.reason || "";
+  const current = q.current_job && (state.jobs.get(q.current_job) || {id: q.current_job});
+  $("q-current").hidden = !current;
+  if (current) $("q-current").replaceChildren("On the printer: ",
+    el("a", {href: "#", onclick: e => { e.preventDefault(); selectJob(current.id); }}, current.name || current.id));
   $("btn-q-start").disabled = q.state === "running";
   $("btn-q-pause").disabled = q.state !== "running";
   const ids = q.jobs.map(j => j.id);
@@ -133,7 +138,7 @@ function renderQueue(q) {
     const move = async d => {
       const order = ids.slice();
       [order[i], order[i + d]] = [order[i + d], order[i]];
-      renderQueue(await api("PUT", "/api/queue/order", {jobs: order}));
+      await api("PUT", "/api/queue/order", {jobs: order});
     };
     return el("li", {class: id === state.selected ? "selected" : "", "data-id": id},
       el("span", {class: "name", onclick: () => selectJob(id)}, `${i + 1}. ${job.name || id}`),
@@ -164,8 +169,10 @@ async function removeJob(id) {
   await api("DELETE", `/api/jobs/${id}`);
 }
 
-$("btn-q-start").addEventListener("click", act(async () => renderQueue(await api("POST", "/api/queue/start"))));
-$("btn-q-pause").addEventListener("click", act(async () => renderQueue(await api("POST", "/api/queue/pause"))));
+// The answers are not drawn: a start answers before the job it starts has left the queue, so
+// the queue_changed events that follow are the truth.
+$("btn-q-start").addEventListener("click", act(() => api("POST", "/api/queue/start")));
+$("btn-q-pause").addEventListener("click", act(() => api("POST", "/api/queue/pause")));
 
 // -- one job: detail, preview, report ---------------------------------------------------------
 const jobView = new C5XView.View3D($("job-canvas"));
@@ -204,7 +211,8 @@ function renderJob() {
     a.hidden = !file;
     if (file) a.href = file + (apiKey ? `?api_key=${encodeURIComponent(apiKey)}` : "");
   }
-  renderReport(job.report);
+  renderReport(job.report, job.kind);
+  document.querySelector("#tab-job .viewwrap").hidden = job.kind !== "conformal";
   loadPreview(job).catch(e => notice(`preview: ${e.message}`));
 }
 
@@ -227,7 +235,7 @@ async function loadPreview(job) {
     jobView.setMesh(C5XView.parseSTL(await api("GET", `/api/jobs/${job.id}/mesh.stl`)));
     if (job.files.boundary) {
       const b = await api("GET", job.files.boundary);
-      showLoops(jobView, "boundary", b.boundaries, false);
+      showLoops(jobView, "boundary", b.boundaries);
     }
   }
   if (!preview.toolpath && job.files.toolpath) {
@@ -258,22 +266,21 @@ const REPORT_ROWS = [
 const pct = v => (v === undefined || v === null) ? null : (v * 100).toFixed(2) + " %";
 const num = (v, d, unit = "") => (v === undefined || v === null) ? null : (+v).toFixed(d) + unit;
 
-function renderReport(report) {
+function renderReport(report, kind) {
   const rows = report ? REPORT_ROWS.map(([k, f]) => [k, f(report)]).filter(([, v]) => v) : [];
   $("j-report").replaceChildren(...(rows.length ? rows.map(([k, v]) => el("tr", {}, el("td", {}, k), el("td", {}, String(v))))
-    : [el("tr", {}, el("td", {}, "—"), el("td", {}, "available once the job is sliced"))]));
+    : [el("tr", {}, el("td", {}, "—"), el("td", {}, kind === "gcode" ? "none for a G-code job" : "available once the job is sliced"))]));
   $("j-report-json").textContent = report ? JSON.stringify(report, null, 1) : "";
 }
 
-function showLoops(view, name, loops, withPoints) {
+function showLoops(view, name, loops, points = false) {
   const colour = i => i === 0 ? [1, 0.35, 0.2] : [0.3, 0.8, 1];
-  view.setLines(name, loops, loops.map((l, i) => l.map(() => colour(i))), {closed: true});
-  if (withPoints) view.setLines(name + "-pts", loops, loops.map((l, i) => l.map(() => colour(i))), {points: true, size: 7});
+  view.setLines(name, loops, loops.map((l, i) => l.map(() => colour(i))), points ? {points: true, size: 7} : {closed: true});
 }
 
 // -- new job: upload, drawing the boundary on the part ----------------------------------------
 const drawView = new C5XView.View3D($("draw-canvas"));
-const drawing = {loops: [[]], on: false, meshLoaded: false};
+const drawing = {loops: [[]], normals: [[]], on: false, meshLoaded: false};
 state.drawing = drawing;
 state.views = {job: jobView, draw: drawView};
 
@@ -301,15 +308,26 @@ function setDrawing(on) {
   drawing.on = on && drawing.meshLoaded;
   $("btn-draw").classList.toggle("on", drawing.on);
   $("btn-draw").textContent = drawing.on ? "Stop drawing" : "Draw boundary";
-  drawView.onPick = drawing.on ? (p) => { drawing.loops[drawing.loops.length - 1].push(p.map(v => +v.toFixed(4))); redrawBoundary(); } : null;
+  drawView.onPick = drawing.on ? (p, n) => {
+    drawing.loops[drawing.loops.length - 1].push(p.map(v => +v.toFixed(4)));
+    drawing.normals[drawing.normals.length - 1].push(n);
+    redrawBoundary();
+  } : null;
 }
 
 function drawnLoops() { return drawing.loops.filter(l => l.length >= 3); }
 
 function redrawBoundary() {
   const loops = drawing.loops.filter(l => l.length);
-  if (loops.length) showLoops(drawView, "boundary", loops, true);
-  else { drawView.clearLines("boundary"); drawView.clearLines("boundary-pts"); }
+  if (loops.length) {
+    // Each edge laid onto the surface, so the loop shows where it will cut the part.
+    const draped = drawing.loops.map((loop, li) => loop.flatMap((p, i) => {
+      const j = (i + 1) % loop.length, ns = drawing.normals[li];
+      return loop.length > 1 ? drawView.drape(p, loop[j], ns[i], ns[j]).slice(0, -1) : [p];
+    })).filter(l => l.length);
+    showLoops(drawView, "boundary", draped, false);
+    showLoops(drawView, "boundary-pts", loops, true);
+  } else { drawView.clearLines("boundary"); drawView.clearLines("boundary-pts"); }
   const [outer, ...holes] = drawing.loops;
   $("draw-status").textContent = !outer.length && !holes.length ? (drawing.on ? "Click on the part to place the outer loop's points." : "No boundary drawn.")
     : `Outer loop: ${outer.length} point(s)` + (holes.length ? `; holes: ${holes.map(h => h.length).join(", ")} point(s)` : "")
@@ -323,14 +341,15 @@ $("btn-draw").addEventListener("click", () => {
   setDrawing(!drawing.on);
   redrawBoundary();
 });
-$("btn-hole").addEventListener("click", () => { drawing.loops.push([]); setDrawing(true); redrawBoundary(); });
+$("btn-hole").addEventListener("click", () => { drawing.loops.push([]); drawing.normals.push([]); setDrawing(true); redrawBoundary(); });
 $("btn-undo").addEventListener("click", () => {
   const loops = drawing.loops;
-  if (!loops[loops.length - 1].length && loops.length > 1) loops.pop();
+  if (!loops[loops.length - 1].length && loops.length > 1) { loops.pop(); drawing.normals.pop(); }
   loops[loops.length - 1].pop();
+  drawing.normals[drawing.normals.length - 1].pop();
   redrawBoundary();
 });
-$("btn-clear").addEventListener("click", () => { drawing.loops = [[]]; redrawBoundary(); });
+$("btn-clear").addEventListener("click", () => { drawing.loops = [[]]; drawing.normals = [[]]; redrawBoundary(); });
 
 $("job-form").addEventListener("submit", act(async e => {
   e.preventDefault();

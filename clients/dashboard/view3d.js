@@ -194,14 +194,31 @@ class View3D {
     return {x: (c[0] / c[3] + 1) / 2 * w, y: (1 - c[1] / c[3]) / 2 * h};
   }
 
-  // The surface point under CSS pixel (x, y): nearest ray-triangle hit (Moller-Trumbore).
+  // The surface point under CSS pixel (x, y).
   pick(x, y) {
     if (!this.mesh) return null;
     const {w, h} = this.matrices();
     const eye = this.eye(), fwd = V3.norm(V3.sub(this.target, eye));
     const right = V3.norm(V3.cross(fwd, [0, 0, 1])), up = V3.cross(right, fwd);
     const t = Math.tan(0.4), nx = (2 * x / w - 1) * t * (w / h), ny = (1 - 2 * y / h) * t;
-    const dir = V3.norm(V3.add(fwd, V3.add(V3.scale(right, nx), V3.scale(up, ny))));
+    return this.cast(eye, V3.norm(V3.add(fwd, V3.add(V3.scale(right, nx), V3.scale(up, ny)))));
+  }
+
+  // A straight segment between two surface points, laid onto the surface (for showing loops
+  // as they will be cut, not as chords through the part): each step cast back along the normal.
+  drape(a, b, na, nb, steps = 12) {
+    const out = [a], n = V3.norm(V3.add(na, nb)), lift = this.dist;
+    for (let i = 1; i < steps; i++) {
+      const p = V3.add(a, V3.scale(V3.sub(b, a), i / steps));
+      const hit = this.cast(V3.add(p, V3.scale(n, lift)), V3.scale(n, -1));
+      out.push(hit ? hit.point : p);
+    }
+    out.push(b);
+    return out;
+  }
+
+  // Nearest ray-triangle hit (Moller-Trumbore) from eye along unit dir: {point, normal} or null.
+  cast(eye, dir) {
     const P = this.mesh.positions, n = P.length / 9;
     let best = Infinity, bestTri = -1;
     for (let i = 0; i < n; i++) {
@@ -225,7 +242,8 @@ class View3D {
     const o = bestTri * 9;
     const normal = V3.norm(V3.cross([P[o + 3] - P[o], P[o + 4] - P[o + 1], P[o + 5] - P[o + 2]],
                                     [P[o + 6] - P[o], P[o + 7] - P[o + 1], P[o + 8] - P[o + 2]]));
-    return {point: V3.add(eye, V3.scale(dir, best)), normal};
+    // Facing the ray, so it points out of the side that was hit.
+    return {point: V3.add(eye, V3.scale(dir, best)), normal: V3.dot(normal, dir) > 0 ? V3.scale(normal, -1) : normal};
   }
 
   // -- input ------------------------------------------------------------------------------

@@ -1,0 +1,333 @@
+"""The dashboard in real headless Chromium against a real c5xd on the simulator.
+
+What a person would check: a job uploaded through the page is previewed (the canvas shows the
+part and coloured tool-paths), prints, pauses, resumes and finishes; a boundary clicked onto the
+part is sliced; the page fits a desktop and a phone screen. Screenshots go to tests/artifacts/.
+"""
+from __future__ import annotations
+
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from .conftest import ARTIFACTS, EXAMPLE, Daemon, gcode_text
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+DESKTOP = {"width": 1280, "height": 800}
+PHONE = {"width": 390, "height": 844}
+
+pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists() and not shutil.which("chromium"),
+                                reason="Debian's chromium is not installed (apt-get install chromium)")
+
+
+@pytest.fixture(scope="module")
+def daemon(tmp_path_factory):
+    d = Daemon(tmp_path_factory.mktemp("dash") / "state", sim_speed=2000.0)
+    d.wait_connected()
+    yield d
+    d.terminate()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM if Path(CHROMIUM).exists()
+                              else shutil.which("chromium"), args=ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def open_page(browser, daemon):
+    pages = []
+
+    def open_(viewport=DESKTOP):
+        context = browser.new_context(viewport=viewport)
+        page = context.new_page()
+        page.errors = []
+        page.on("pageerror", lambda e: page.errors.append(str(e)))
+        page.set_default_timeout(30_000)
+        page.goto(daemon.url + "/")
+        page.wait_for_function("document.getElementById('events-pill').textContent === 'live'")
+        pages.append(page)
+        return page
+    yield open_
+    for page in pages:
+        errors = page.errors
+        page.context.close()
+        assert not errors, f"script errors on the page: {errors}"
+
+
+def shot(page, name: str) -> None:
+    page.screenshot(path=str(ARTIFACTS / f"dashboard-{name}.png"), full_page=True)
+
+
+def canvas_stats(page, canvas_id: str) -> dict:
+    """Share of the canvas not background, and how many pixels are strongly coloured (paths)."""
+    return page.evaluate("""id => {
+        const c = document.getElementById(id), w = c.width, h = c.height;
+        const t = document.createElement('canvas'); t.width = w; t.height = h;
+        const g = t.getContext('2d'); g.drawImage(c, 0, 0);
+        const d = g.getImageData(0, 0, w, h).data;
+        let drawn = 0, coloured = 0;
+        for (let i = 0; i < d.length; i += 4) {
+            const r = d[i], gg = d[i + 1], b = d[i + 2];
+            if (Math.abs(r - 23) + Math.abs(gg - 26) + Math.abs(b - 31) > 30) drawn++;
+            if (Math.max(r, gg, b) - Math.min(r, gg, b) > 60) coloured++;
+        }
+        return {drawn: drawn / (w * h), coloured, w, h};
+    }""", canvas_id)
+
+
+def pause_queue(page) -> None:
+    if page.inner_text("#q-state") != "paused":
+        page.click("#btn-q-pause")
+    page.wait_for_function("document.getElementById('q-state').textContent === 'paused'")
+
+
+def wait_job_state(page, *states: str, timeout: float = 90_000) -> str:
+    page.wait_for_function("s => s.includes(document.getElementById('j-state').textContent)",
+                           arg=list(states), timeout=timeout)
+    return page.inner_text("#j-state")
+
+
+def submit_form(page) -> str:
+    page.click("#btn-submit")
+    page.wait_for_function("/accepted/.test(document.getElementById('f-result').textContent)"
+                           " || document.getElementById('f-result').textContent.length > 40")
+    text = page.inner_text("#f-result")
+    assert "accepted" in text, text
+    return text.split()[1]
+
+
+def test_upload_preview_print_pause_resume_done(open_page, daemon):
+    page = open_page()
+    pause_queue(page)
+    page.click("button[data-tab=new]")
+    page.set_input_files("#f-mesh", str(EXAMPLE / "buzzer.stl"))
+    page.set_input_files("#f-boundary", str(EXAMPLE / "boundary.json"))
+    page.fill("#f-name", "from the page")
+    job_id = submit_form(page)
+    assert page.is_visible("#tab-job")
+    assert wait_job_state(page, "ready", "failed") == "ready", page.inner_text("#j-reason")
+
+    # The preview: the part and its tool-paths, coloured by width, with the legend's range.
+    page.wait_for_function("c5x.views.job.layers.toolpath && !document.getElementById('j-legend').hidden")
+    page.wait_for_timeout(300)
+    stats = canvas_stats(page, "job-canvas")
+    assert stats["drawn"] > 0.05, stats
+    assert stats["coloured"] > 2000, stats
+    assert "Coverage" in page.inner_text("#j-report")
+    job = daemon.get(f"/api/jobs/{job_id}").json()
+    widths = job["report"]["slicing"]["widths_mm"]
+    assert page.inner_text("#j-wmin") == f"{widths['min']:.2f}"
+    assert page.inner_text("#j-slice-pct") == "100.0%"
+    shot(page, "preview-1280")
+
+    # Orbit and zoom change the picture.
+    before = page.evaluate("[c5x.views.job.yaw, c5x.views.job.dist]")
+    box = page.locator("#job-canvas").bounding_box()
+    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    page.mouse.down()
+    page.mouse.move(box["x"] + box["width"] / 2 + 120, box["y"] + box["height"] / 2 + 30, steps=5)
+    page.mouse.up()
+    page.mouse.wheel(0, -400)
+    after = page.evaluate("[c5x.views.job.yaw, c5x.views.job.dist]")
+    assert after[0] != before[0] and after[1] < before[1]
+
+    print_pause_resume_done(page, daemon, job_id, "1280")
+
+
+def print_pause_resume_done(page, daemon, job_id: str, tag: str) -> None:
+    """Start the queue from the page, pause and resume the print, and see it finish."""
+    page.click("#btn-q-start")
+    assert wait_job_state(page, "printing", "done") == "printing"
+    page.click("#btn-pause")
+    assert wait_job_state(page, "paused") == "paused"
+    page.wait_for_function("document.getElementById('p-state').textContent === 'paused'")
+    line = daemon.get(f"/api/jobs/{job_id}").json()["progress"]["line"]
+    page.wait_for_timeout(1000)
+    assert daemon.get(f"/api/jobs/{job_id}").json()["progress"]["line"] == line  # really paused
+    assert page.is_enabled("#btn-resume") and not page.is_enabled("#btn-pause")
+    shot(page, f"paused-{tag}")
+    page.click("#btn-resume")
+    state = wait_job_state(page, "done", "failed", "cancelled", timeout=120_000)
+    assert state == "done", page.inner_text("#j-reason")
+    assert page.inner_text("#j-print-pct") == "100.0%"
+    page.wait_for_function("document.getElementById('p-state').textContent === 'idle'")
+    shot(page, f"done-{tag}")
+
+
+def test_gcode_job_through_the_page_prints_pauses_resumes_and_finishes(open_page, daemon, tmp_path):
+    page = open_page(PHONE)
+    pause_queue(page)
+    path = tmp_path / "plain.gcode"
+    path.write_text(gcode_text(3000))
+    page.click("button[data-tab=new]")
+    page.check("input[name=kind][value=gcode]")
+    page.set_input_files("#f-gcode", str(path))
+    page.fill("#f-name", "plain from a phone")
+    job_id = submit_form(page)
+    assert wait_job_state(page, "ready") == "ready"
+    assert page.inner_text("#j-title") == "plain from a phone (gcode)"
+    print_pause_resume_done(page, daemon, job_id, "phone")
+
+
+def _surface_targets(radius: float, count: int, phase: float = 0.0) -> np.ndarray:
+    """Points on the part's top at this radius: where a vertical ray from above meets it."""
+    import trimesh
+    mesh = trimesh.load(EXAMPLE / "buzzer.stl")
+    a = phase + np.arange(count) * 2 * np.pi / count
+    origins = np.column_stack([radius * np.cos(a), radius * np.sin(a), np.full(count, 100.0)])
+    loc, ray, _ = mesh.ray.intersects_location(origins, np.tile([0.0, 0.0, -1.0], (count, 1)))
+    top = np.full(count, -np.inf)
+    np.maximum.at(top, ray, loc[:, 2])
+    return np.column_stack([origins[:, :2], top])
+
+
+def _polygon_area(points: np.ndarray) -> float:
+    x, y = points[:, 0], points[:, 1]
+    return 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def test_draw_boundary_with_hole_on_the_part_and_slice(open_page, daemon):
+    page = open_page()
+    pause_queue(page)
+    page.click("button[data-tab=new]")
+    page.set_input_files("#f-mesh", str(EXAMPLE / "buzzer.stl"))
+    page.wait_for_function("c5x.drawing.meshLoaded")
+    page.click("#btn-draw")
+    box = page.locator("#draw-canvas").bounding_box()
+
+    def click_on_part(target):
+        sp = page.evaluate("p => c5x.views.draw.project(p)", [float(v) for v in target])
+        page.mouse.click(box["x"] + sp["x"], box["y"] + sp["y"])
+
+    outer = _surface_targets(13.0, 8)
+    hole = _surface_targets(5.0, 5, phase=0.3)
+    for p in outer:
+        click_on_part(p)
+    page.click("#btn-hole")
+    for p in hole:
+        click_on_part(p)
+    assert page.inner_text("#draw-status") == "Outer loop: 8 point(s); holes: 5 point(s)"
+    loops = page.evaluate("c5x.drawing.loops")
+    assert [len(loop) for loop in loops] == [8, 5]
+    for drawn, wanted in ((loops[0], outer), (loops[1], hole)):
+        err = np.linalg.norm(np.array(drawn) - wanted, axis=1)
+        assert err.max() < 0.5, f"picked points stray {err.max():.2f} mm from where was clicked"
+    page.wait_for_timeout(300)
+    assert canvas_stats(page, "draw-canvas")["coloured"] > 30  # the loops are drawn
+    shot(page, "boundary-drawn-1280")
+
+    page.select_option("#f-pattern", "zigzag")
+    page.fill("#f-width", "0.6")
+    job_id = submit_form(page)
+    assert wait_job_state(page, "ready", "failed") == "ready", page.inner_text("#j-reason")
+    job = daemon.get(f"/api/jobs/{job_id}").json()
+    assert job["settings"]["pattern"] == "zigzag" and job["settings"]["width"] == 0.6
+    sent = daemon.get(f"/api/jobs/{job_id}/files/boundary").json()["boundaries"]
+    assert np.allclose(sent[0], loops[0], atol=1e-3) and np.allclose(sent[1], loops[1], atol=1e-3)
+    report = job["report"]["slicing"]
+    planar = _polygon_area(outer) - _polygon_area(hole)
+    # The region's area is measured on the dome, a few per cent above its plan area.
+    assert 0.97 * planar < report["region_area_mm2"] < 1.15 * planar, (report["region_area_mm2"], planar)
+    assert report["coverage"] > 0.9
+    page.wait_for_function("c5x.views.job.layers.toolpath")
+    page.wait_for_timeout(300)
+    shot(page, "boundary-sliced-1280")
+    assert canvas_stats(page, "job-canvas")["coloured"] > 1000
+
+
+def test_gcode_upload_reorder_and_remove(open_page, daemon, tmp_path):
+    page = open_page()
+    pause_queue(page)
+    ids = []
+    for n in range(2):
+        path = tmp_path / f"plain{n}.gcode"
+        path.write_text(gcode_text(50))
+        page.click("button[data-tab=new]")
+        page.check("input[name=kind][value=gcode]")
+        page.set_input_files("#f-gcode", str(path))
+        page.fill("#f-name", "")
+        ids.append(submit_form(page))
+    page.wait_for_function("ids => ids.every(id => document.querySelector(`#q-list li[data-id='${id}']`))", arg=ids)
+    order = lambda: [j["id"] for j in daemon.get("/api/queue").json()["jobs"]]
+    first, second = order().index(ids[0]), order().index(ids[1])
+    assert first < second
+    page.click(f"#q-list li[data-id='{ids[1]}'] button[aria-label='move up']")
+    page.wait_for_function("ids => { const li = [...document.querySelectorAll('#q-list li')].map(l => l.dataset.id);"
+                           " return li.indexOf(ids[1]) < li.indexOf(ids[0]); }", arg=ids)
+    assert order().index(ids[1]) < order().index(ids[0])
+    page.on("dialog", lambda d: d.accept())
+    for job_id in ids:
+        page.click(f"#q-list li[data-id='{job_id}'] button[aria-label='remove']")
+        page.wait_for_selector(f"#q-list li[data-id='{job_id}']", state="detached")
+    assert not set(ids) & set(order())
+
+
+def test_calibration_page_shows_offsets_and_residuals(open_page, daemon):
+    first = daemon.post("/api/calibration", json={
+        "offsets": {"tool_offsets": {"T0": [0.0, 0.0, 0.0]}}, "method": "manual",
+        "residuals": {"rms_mm": 0.0123}}).json()
+    second = daemon.post("/api/calibration", json={
+        "offsets": {"tool_offsets": {"T0": [0.1, -0.2, 0.05]}}, "method": "manual",
+        "residuals": {"rms_mm": 0.0456, "max_mm": 0.09}})
+    assert second.status_code == 201, second.text
+    page = open_page()
+    page.click("button[data-tab=calibration]")
+    page.wait_for_function("/#/.test(document.getElementById('cal-current').textContent)")
+    offsets = page.inner_text("#cal-offsets")
+    assert "tool_offsets.T0" in offsets and "0.1, -0.2, 0.05" in offsets
+    assert "0.0456" in page.inner_text("#cal-residuals")
+    assert "tool_z_offset" in page.inner_text("#cal-routines")
+    page.click(f"#cal-history li:has-text('#{first['id']} ') button")
+    page.wait_for_function("id => document.getElementById('cal-current').textContent.startsWith(`Current: #${id},`)",
+                           arg=first["id"])
+    assert "0.0123" in page.inner_text("#cal-residuals")
+    assert daemon.get("/api/calibration").json()["current"]["id"] == first["id"]
+    shot(page, "calibration-1280")
+
+
+def test_console_sends_gcode_and_shows_the_reply(open_page):
+    page = open_page()
+    page.click("button[data-tab=console]")
+    page.fill("#console-input", "M115")
+    page.click("#console-form button")
+    page.wait_for_function("/› M115/.test(document.getElementById('console-log').textContent)")
+    page.wait_for_function("document.getElementById('console-log').textContent.split('\\n').length > 1")
+    assert page.input_value("#console-input") == ""
+
+
+@pytest.mark.parametrize("viewport", [DESKTOP, PHONE], ids=["1280x800", "phone-390x844"])
+def test_layout_fits_and_key_controls_are_visible(open_page, viewport):
+    page = open_page(viewport)
+    width = viewport["width"]
+    tag = f"{width}x{viewport['height']}"
+    for tab, controls in (("job", ["#btn-pause", "#btn-q-start", "#btn-q-pause", "#job-canvas"]),
+                          ("new", ["#f-mesh", "#btn-draw", "#btn-submit", "#draw-canvas"]),
+                          ("console", ["#console-input"]),
+                          ("calibration", ["#cal-offsets"])):
+        page.click(f"button[data-tab={tab}]")
+        overflow = page.evaluate("document.documentElement.scrollWidth")
+        assert overflow <= width, f"{tab} tab is {overflow} px wide in a {width} px viewport"
+        for sel in ["nav button[data-tab=job]", "nav button[data-tab=new]", *controls]:
+            loc = page.locator(sel)
+            loc.scroll_into_view_if_needed()
+            assert loc.is_visible(), f"{sel} is not visible on the {tab} tab at {tag}"
+            b = loc.bounding_box()
+            assert b["x"] >= 0 and b["x"] + b["width"] <= width + 0.5, f"{sel} sticks out at {tag}"
+        page.evaluate("window.scrollTo(0, 0)")
+        shot(page, f"{tab}-{tag}")
+    # The preview canvas keeps a usable size on a phone.
+    page.click("button[data-tab=job]")
+    b = page.locator("#job-canvas").bounding_box()
+    assert b["width"] >= min(300, width - 40) and b["height"] >= 250
+    assert math.isclose(page.evaluate("window.innerWidth"), width)
