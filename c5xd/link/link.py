@@ -71,8 +71,7 @@ class PrinterLink:
                             on_response=self._on_response, on_line=self.on_line,
                             on_pause_request=self._on_pause_request)
         streamer.start()
-        for attempt in range(HANDSHAKE_TRIES):
-            streamer.reset_numbering(0)
+        for attempt in range(HANDSHAKE_TRIES):      # boot banners may come first: try again
             try:
                 await asyncio.wait_for(streamer.command("M110 N0", numbered=False),
                                        timeout=min(2.0, self.timeout))
@@ -81,7 +80,6 @@ class PrinterLink:
                 if not streamer.alive or attempt == HANDSHAKE_TRIES - 1:
                     await streamer.close()
                     raise LinkError(f"no answer from a printer on {self.port}") from None
-        streamer.reset_numbering(0)
         self._streamer = streamer
         self._state = "idle"
         self.disconnect_reason = None

@@ -8,6 +8,7 @@ Incoming: :func:`parse_response` turns one line the firmware sent into a :class:
 
 ============  ==================================================================================
 ``ok``        one command answered; ``fields`` may hold Marlin ADVANCED_OK ``N``/``P``/``B``
+              (or Repetier's ``ok <line>`` as ``N``)
 ``resend``    ``Resend: N`` / ``rs N`` — the firmware accepted everything before ``line``
 ``busy``      ``busy: processing`` (Marlin host keepalive): alive, still working
 ``wait``      Marlin's idle marker: its queue is empty
@@ -149,7 +150,10 @@ def parse_response(raw: str) -> Response:
     low = text.lower()
     if low.startswith("ok"):
         rest = text[2:].strip()
-        fields = {k: int(v) for k, v in _OK_FIELD.findall(rest)} if rest[:1] in "NPB" else {}
+        if rest.isdigit():       # Repetier: ``ok 123`` names the line it acknowledges
+            fields = {"N": int(rest)}
+        else:
+            fields = {k: int(v) for k, v in _OK_FIELD.findall(rest)} if rest[:1] in "NPB" else {}
         return Response("ok", text, fields=fields,
                         temperatures=parse_temperatures(rest) if "T:" in rest else None)
     m = _RESEND.match(text)

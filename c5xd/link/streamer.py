@@ -113,6 +113,7 @@ class Streamer:
         self._tickle_at: float | None = None
         self._tickles_out = 0
         self._pump_scheduled = False
+        self._renumber_pending = False
         self.closed: asyncio.Future = asyncio.get_running_loop().create_future()
         self._tasks: list[asyncio.Task] = []
 
@@ -140,24 +141,31 @@ class Streamer:
         return not self.closed.done()
 
     # ---- numbering -------------------------------------------------------------------------
-    def reset_numbering(self, last: int = 0) -> None:
-        """Forget everything in flight; the firmware's next line is ``last + 1`` (after M110)."""
+    def _renumber(self, last: int) -> None:
+        """An ``M110 N<last>`` is going out: from here the firmware's next line is ``last + 1``.
+
+        Numbering changes only here, in wire order, so a number is never given to a new line
+        while an older line with that number may still reach the firmware.
+        """
         self._resend.clear()
+        self._mark_stale()
+        if last < self.next_number - 1:
+            self._history.clear()
+        self.next_number = last + 1
+        self.frontier = self._floor = last
+        self._rewind_target = None
+        self._renumber_pending = False
+
+    def _mark_stale(self) -> None:
         for e in self._outstanding:
             if e.number is not None:
                 e.stale = True
-        self.next_number = last + 1
-        self.frontier = last
-        self._floor = last
-        self._rewind_target = None
 
     def resync(self) -> str:
         """The unnumbered M110 that makes the firmware expect our next number; drops pending resends."""
         self._resend.clear()
         self._floor = self.next_number - 1
-        for e in self._outstanding:
-            if e.number is not None:
-                e.stale = True
+        self._mark_stale()
         return f"M110 N{self.next_number - 1}"
 
     # ---- sending ---------------------------------------------------------------------------
@@ -172,6 +180,8 @@ class Streamer:
 
     def _new_entry(self, command: str, numbered: bool = True, waiter=None) -> _Entry:
         if not numbered:
+            if command[:4].upper() == "M110":     # entries are made in wire order: renumber here
+                self._renumber(_m110_number(command))
             return _Entry(None, command, (command + "\n").encode("ascii", "replace"), waiter)
         n = self.next_number
         self.next_number += 1
@@ -193,6 +203,7 @@ class Streamer:
                     continue
                 original = self._history.get(n)
                 if original is None:
+                    self._resend.clear()
                     self._fail_job(f"firmware asked again for line {n}, older than the "
                                    f"{self._history.size}-line resend history")
                     return
@@ -236,7 +247,7 @@ class Streamer:
 
     def _tickle(self) -> None:
         """Send an M105 to learn where the firmware is (numbered when nothing awaits a resend)."""
-        e = self._new_entry("M105", numbered=not self._resend)
+        e = self._new_entry("M105", numbered=not (self._resend or self._renumber_pending))
         e.tickle = True
         self._tickle_at = time.monotonic()
         self._tickles_out += 1
@@ -431,6 +442,8 @@ class Streamer:
                 self._finish_job("done", None)
 
     def _on_resend(self, n: int) -> None:
+        if self._renumber_pending:
+            return      # the firmware restarted; its numbers mean nothing until our M110 N0
         self._advance(n - 1)
         if n >= self.next_number or n <= self._floor:
             return      # nothing after n - 1 is in flight, or it belongs to a stopped job
@@ -450,15 +463,17 @@ class Streamer:
 
     def _on_reset(self, text: str) -> None:
         self._finish_job("failed", f"printer reset (firmware said {text!r}); the job was stopped")
+        # What was in flight may or may not be answered by the rebooted firmware: numbered lines
+        # become stale (their answers count for nothing), no old line is ever sent again, and
+        # nothing numbered goes out before the M110 N0 that restarts the numbering.
         self._resend.clear()
-        self._outstanding.clear()
-        self._tickle_at = None
-        self._tickles_out = 0
+        self._mark_stale()
         self._history.clear()
-        self.next_number = 1
-        self.frontier = self._floor = 0
-        self._rewind_target = None
-        self._fail_waiters("printer reset")
+        self._renumber_pending = True
+        for waiter in self._waiters.values():
+            if not waiter.done():
+                waiter.set_exception(LinkError("printer reset"))
+        self._waiters.clear()
         self._commands.appendleft(("M110 N0", None, False))
         self._pump()
 
@@ -501,3 +516,10 @@ class Streamer:
                                                    and self._tickles_out < 2)
             if quiet > stall and retickle and (not long_busy or quiet > stall * 50):
                 self._tickle()
+
+
+def _m110_number(command: str) -> int:
+    for word in command.split()[1:]:
+        if word[:1] in "Nn" and word[1:].lstrip("-").isdigit():
+            return int(word[1:])
+    return 0

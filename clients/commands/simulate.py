@@ -4,6 +4,7 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import signal
 import sys
 
 NAME = "simulate"
@@ -39,9 +40,11 @@ async def _serve(args, faults) -> None:
     sim = await start_simulator(args.dialect, sim_speed=args.sim_speed, faults=faults,
                                 baud=args.baud, port_dir=args.port_dir)
     print(sim.port, flush=True)
+    stop = asyncio.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):      # end cleanly: report, remove the port
+        asyncio.get_running_loop().add_signal_handler(sig, stop.set)
     try:
-        while True:
-            await asyncio.sleep(3600)
+        await stop.wait()
     finally:
         print(json.dumps({"executed": sim.firmware.executed, "lines_in": sim.lines_in,
                           "bytes_in": sim.bytes_in}), file=sys.stderr)

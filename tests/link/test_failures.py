@@ -51,6 +51,34 @@ def test_firmware_reset_stops_the_job_and_says_why():
     asyncio.run(main())
 
 
+def test_reboots_at_any_moment_never_cost_or_repeat_a_line():
+    """A boot banner can arrive while the link is mid-handshake or a tickle is in flight; the
+    numbering restarts in wire order, so no later line is mistaken for an earlier one."""
+    async def main():
+        sim = await start_simulator("rrf")
+        link = PrinterLink(sim.port)
+        await link.connect()
+        for k in range(5):
+            sim.reset()
+            if k % 2:
+                await asyncio.sleep(0.05)
+            job = plain_job(300 + k)
+            start = len(sim.log)
+            result = await link.stream(job)
+            if result.state == "failed":     # the banner came after the job had started
+                assert "reset" in result.reason and result.acked == 0
+                result = await link.stream(job)
+            assert result.state == "done", result
+            ran = [e.cmd for e in sim.log[start:] if e.n is not None and e.cmd != "M105"]
+            # lines already in flight when the firmware rebooted may run (as on a real board:
+            # at most the window), then the whole job, once, in order
+            head = len(ran) - len(job)
+            assert 0 <= head <= 4 and ran[:head] == job[:head] and ran[head:] == job
+        await link.close()
+        await sim.close()
+    asyncio.run(main())
+
+
 def test_a_fatal_firmware_error_stops_the_job_and_later_lines_never_run():
     async def main():
         sim = await start_simulator("marlin")

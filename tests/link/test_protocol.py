@@ -27,6 +27,7 @@ def test_ok_variants():
     assert parse_response("ok").kind == "ok"
     adv = parse_response("ok N123 P15 B3")
     assert adv.fields == {"N": 123, "P": 15, "B": 3}
+    assert parse_response("ok 77").fields == {"N": 77}          # Repetier
     temp = parse_response("ok T:210.5 /210.0 B:60.0 /60.0 @:127 B@:0")
     assert temp.kind == "ok" and temp.temperatures == {"T0": (210.5, 210.0), "B": (60.0, 60.0)}
     assert temp.fields == {}
