@@ -114,6 +114,7 @@ class Streamer:
         self._tickles_out = 0
         self._pump_scheduled = False
         self._renumber_pending = False
+        self._untrusted_oks = 0
         self.closed: asyncio.Future = asyncio.get_running_loop().create_future()
         self._tasks: list[asyncio.Task] = []
 
@@ -155,6 +156,9 @@ class Streamer:
         self.frontier = self._floor = last
         self._rewind_target = None
         self._renumber_pending = False
+        # ADVANCED_OK line numbers in answers to what is already in flight belong to the old
+        # numbering: do not read them until everything up to this M110 is answered
+        self._untrusted_oks = len(self._outstanding) + 1
 
     def _mark_stale(self) -> None:
         for e in self._outstanding:
@@ -378,7 +382,9 @@ class Streamer:
         popped = 0
         if r.temperatures is not None:
             popped = next((i + 1 for i, e in enumerate(out) if e.m105 and not e.stale), 0)
-        if not popped and "N" in r.fields:
+        trust_n = self._untrusted_oks <= 0
+        self._untrusted_oks -= 1
+        if not popped and trust_n and "N" in r.fields:
             n = r.fields["N"]
             popped = next((i + 1 for i in range(len(out) - 1, -1, -1)
                            if out[i].number == n and not out[i].stale), 0)
@@ -400,7 +406,7 @@ class Streamer:
                 self._accept(e, lines)
             else:
                 self._accept(e, [])
-        if "N" in r.fields:
+        if trust_n and "N" in r.fields:
             self._advance(r.fields["N"])
         self._pump_soon()
 
