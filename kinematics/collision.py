@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from kinematics.rotation import apply
 from kinematics.toolpath import placement_matrix
 
 SAMPLE_MM = 1.0  # spacing of surface samples, part and platter, near small solids
@@ -98,7 +99,7 @@ def _part_samples(mesh, placement) -> np.ndarray:
     if long.any():  # only the big facets need refining: flat sides, bottoms
         extra, _ = trimesh.remesh.subdivide_to_size(v, f[long], max_edge=SAMPLE_MM, max_iter=10)
         v = np.vstack([v, extra])
-    return v @ T[:3, :3].T + T[:3, 3]
+    return apply(T[:3, :3], v) + T[:3, 3]
 
 
 def _checked_poses(plan, kin):

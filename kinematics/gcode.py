@@ -121,20 +121,27 @@ class _Writer:
             out.append(f"G0{words}" + (f" F{m.feed:.1f}" if m.feed > 0 else ""))
         return out
 
-    def _beads(self, pp) -> str:
-        fw = self._firmware(pp.poses)
+    def _beads(self) -> list[str]:
+        """Every path's extrusion moves, formatted in one go; one string per path."""
+        paths = self.plan.paths
+        fw = [self._firmware(pp.poses) for pp in paths]
+        ends = np.vstack([f[1:] for f in fw])
+        starts = np.vstack([f[:-1] for f in fw])  # a word is left out when it does not change
+        first = np.zeros(len(ends), bool)
+        first[np.cumsum([0] + [len(pp.e) for pp in paths[:-1]])] = True
         scale = 10.0 ** self.decimals
-        fields = []
-        for j, letter in enumerate(self.kin.letters):
-            iv = np.rint(fw[:, j] * scale)
-            fields.append((letter, fw[1:, j], self.decimals, iv[1:] != iv[:-1]))
-        fields.append(("E", pp.e, E_DECIMALS, None))
+        fields = [(L, ends[:, j], self.decimals, np.rint(ends[:, j] * scale) != np.rint(starts[:, j] * scale))
+                  for j, L in enumerate(self.kin.letters)]
+        fields.append(("E", np.concatenate([pp.e for pp in paths]), E_DECIMALS, None))
+        feed = np.concatenate([pp.feed for pp in paths])
         if self.g93:
-            fields.append(("F", pp.feed, self.f_dec, None))  # G93 needs F on every move
+            fields.append(("F", feed, self.f_dec, None))  # G93 needs F on every move
         else:
-            fv = np.rint(pp.feed * 10.0 ** self.f_dec)
-            fields.append(("F", pp.feed, self.f_dec, np.r_[True, fv[1:] != fv[:-1]]))
-        return format_lines("G1", fields, n=len(pp.e)).decode("ascii")
+            fv = np.rint(feed * 10.0 ** self.f_dec)
+            fields.append(("F", feed, self.f_dec, first | np.r_[True, fv[1:] != fv[:-1]]))
+        text, off = format_lines("G1", fields, n=len(ends), offsets=True)
+        bounds = off[np.cumsum([0] + [len(pp.e) for pp in paths])]
+        return [text[a:b - 1].decode("ascii") for a, b in zip(bounds[:-1], bounds[1:])]
 
     def text(self) -> str:
         c = self.fl.comment_prefix
@@ -143,7 +150,7 @@ class _Writer:
                  "G90\nM83\nG94"]
         total = max(self.plan.report["time_s"], 1e-9)
         elapsed, last_pct = 0.0, -1
-        for pp in self.plan.paths:
+        for pp, beads in zip(self.plan.paths, self._beads()):
             block = [f"{c} path {pp.index} ({pp.kind})"]
             pct = int(100 * elapsed / total)
             if self.cfg.gcode.progress and pct != last_pct:
@@ -153,7 +160,7 @@ class _Writer:
             if self.g93:
                 block.append("G93")
             parts.append("\n".join(block))
-            parts.append(self._beads(pp).rstrip("\n"))
+            parts.append(beads)
             if self.g93:
                 parts.append("G94")
             elapsed += sum(m.seconds for m in pp.travel) + float(pp.seconds.sum())

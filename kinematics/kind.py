@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from kinematics.config import MachineConfig
+from kinematics.rotation import rowdot
 
 
 class Kinematics:
@@ -99,12 +100,22 @@ class Kinematics:
         the straight segment q0 -> q1 while the axes move linearly from P0 to P1."""
         worst = np.zeros(len(P0))
         d = q1 - q0
-        dd = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
+        dd = np.maximum(rowdot(d, d), 1e-300)
         for t in ts:
-            tip, _ = self.forward(P0 + t * (P1 - P0))
-            u = np.clip(np.einsum("ij,ij->i", tip - q0, d) / dd, 0.0, 1.0)
+            tip = self.tips(P0 + t * (P1 - P0))
+            u = np.clip(rowdot(tip - q0, d) / dd, 0.0, 1.0)
             worst = np.maximum(worst, np.linalg.norm(tip - q0 - u[:, None] * d, axis=1))
         return worst
+
+    def tips(self, poses: np.ndarray) -> np.ndarray:
+        """Only the tool tips of forward(poses), in P."""
+        return self.forward(poses)[0]
+
+    def inverse_near(self, tips, normals, ref):
+        """Poses for points inserted between poses already solved; ``ref`` holds the linear
+        interpolation of their neighbours, which picks the solution; (poses, out of limits)."""
+        poses = self.inverse(tips, normals)
+        return poses, np.zeros(len(poses), bool)
 
     def swing_height(self, radius: float) -> float:
         """Lowest tip Z (machine frame) above anything within ``radius`` of the platter centre

@@ -10,6 +10,7 @@ import numpy as np
 from kinematics.errors import KinematicsError
 from kinematics.extrusion import filament_length
 from kinematics.feed import feed_words, move_times
+from kinematics.rotation import apply
 from kinematics.toolpath import Points, read_toolpath
 
 MAX_PASSES = 8
@@ -53,12 +54,18 @@ class Plan:
 
 def subdivide(pts: Points, kin, tolerance: float, step: float):
     """Insert points until the machine's linear axis interpolation keeps the tip within
-    ``tolerance`` of each straight segment and no rotary axis moves more than ``step``."""
+    ``tolerance`` of each straight segment and no rotary axis moves more than ``step``.
+
+    The whole job is solved once; inserted points are solved next to their neighbours
+    (``inverse_near``) and only the segments they make are measured again."""
     rotary = kin.rotary
+    poses = kin.inverse(pts.tips, pts.n, pts.starts, where=pts.where)
+    check = np.ones(len(pts.path), bool)  # the segment starting at this point needs measuring
     for _ in range(MAX_PASSES):
+        seg = np.flatnonzero((pts.path[:-1] == pts.path[1:]) & check[:-1])
+        if not len(seg):
+            break
         q = pts.tips
-        poses = kin.inverse(q, pts.n, pts.starts, where=pts.where)
-        seg = np.flatnonzero(pts.path[:-1] == pts.path[1:])
         dev = kin.deviation(poses[seg], poses[seg + 1], q[seg], q[seg + 1], ts=(0.5,))
         k = np.ceil(np.sqrt(dev / (SAFETY * tolerance)))
         if rotary.any():
@@ -66,30 +73,69 @@ def subdivide(pts: Points, kin, tolerance: float, step: float):
             k = np.maximum(k, np.ceil(turn / step - 1e-9))
         k = np.maximum(k, 1).astype(np.int64)
         if k.max() == 1:
-            return pts, poses, seg
-        pts = _insert(pts, seg, k)
-    q = pts.tips
-    poses = kin.inverse(q, pts.n, pts.starts, where=pts.where)
+            break
+        counts = np.ones(len(pts.path), np.int64)
+        counts[seg] = k
+        pts, idx, t = _insert(pts, counts)
+        new = t > 0
+        j = np.minimum(idx + 1, len(poses) - 1)
+        ref = poses[idx] + t[:, None] * (poses[j] - poses[idx])
+        solved, bad = kin.inverse_near(pts.tips[new], pts.n[new], ref[new])
+        poses = poses[idx]
+        poses[new] = solved
+        # An inserted point outside the limits, or one whose normal turns the other way round
+        # than its neighbours' B did (near the pole): solve the whole job afresh.
+        check = np.repeat(counts > 1, counts)
+        if bad.any():
+            poses = kin.inverse(pts.tips, pts.n, pts.starts, where=pts.where)
+            check[:] = True
+        elif rotary.any():
+            poses = _resolve_flips(poses, pts, kin, check)
     return pts, poses, np.flatnonzero(pts.path[:-1] == pts.path[1:])
 
 
-def _insert(pts: Points, seg: np.ndarray, k: np.ndarray) -> Points:
+def _resolve_flips(poses, pts: Points, kin, check):
+    """Solve again, whole, each path where a B step exceeds 90°: there an inserted point's
+    normal turned the other way round than the neighbours' B did (near the pole). Marks the
+    path's segments in ``check`` for measuring again."""
+    rotary = kin.rotary
+    step = np.abs(np.diff(poses[:, rotary], axis=0)).max(axis=1)
+    flips = np.flatnonzero((step > 90.0) & (pts.path[1:] == pts.path[:-1]))
+    if not len(flips):
+        return poses
+    starts = pts.starts
+    ends = np.r_[starts[1:], len(pts.path)]
+    for k in np.unique(np.searchsorted(starts, flips, side="right") - 1):
+        s, e = starts[k], ends[k]
+        prev = poses[s - 1] if s > 0 else None
+        poses[s:e] = kin.inverse(pts.tips[s:e], pts.n[s:e], [0], prev=prev,
+                                 where=lambda i, s=s: pts.where(s + i))
+        check[s:e] = True
+    return poses
+
+
+def _insert(pts: Points, counts: np.ndarray):
+    """Points with counts[i] - 1 new ones evenly after point i; (points, source index, t)."""
     N = len(pts.path)
-    counts = np.ones(N, np.int64)
-    counts[seg] = k
     idx = np.repeat(np.arange(N), counts)
     first = np.repeat(np.cumsum(counts) - counts, counts)
     t = (np.arange(len(idx)) - first) / np.repeat(counts, counts)
     j = np.minimum(idx + 1, N - 1)
 
+    new = np.flatnonzero(t > 0)
+    i0, i1, tn = idx[new], j[new], t[new]
+
     def lerp(a):
-        tt = t.reshape((-1,) + (1,) * (a.ndim - 1))
-        return a[idx] + tt * (a[j] - a[idx])
+        out = a[idx]
+        tt = tn.reshape((-1,) + (1,) * (a.ndim - 1))
+        out[new] = a[i0] + tt * (a[i1] - a[i0])
+        return out
 
     n = lerp(pts.n)
-    n /= np.linalg.norm(n, axis=1)[:, None]
-    return Points(s=lerp(pts.s), n=n, w=lerp(pts.w), h=lerp(pts.h), v=lerp(pts.v),
-                  path=pts.path[idx], local=np.where(t == 0, pts.local[idx], -1), kinds=pts.kinds)
+    n[new] /= np.linalg.norm(n[new], axis=1)[:, None]
+    out = Points(s=lerp(pts.s), n=n, w=lerp(pts.w), h=lerp(pts.h), v=lerp(pts.v),
+                 path=pts.path[idx], local=np.where(t == 0, pts.local[idx], -1), kinds=pts.kinds)
+    return out, idx, t
 
 
 def plan_job(toolpath: dict, machine, placement=None, mesh=None) -> Plan:
@@ -104,8 +150,8 @@ def plan_job(toolpath: dict, machine, placement=None, mesh=None) -> Plan:
     if cfg.tool_offsets_by == "gcode":
         shift[:3] = machine.tool.offset
     poses = np.round(poses - shift, cfg.gcode.decimals) + shift
-    q, _ = kin.forward(poses)
-    dev = kin.deviation(poses[seg], poses[seg + 1], q[seg], q[seg + 1])
+    q = kin.tips(poses)
+    dev = kin.deviation(poses[seg], poses[seg + 1], q[seg], q[seg + 1], ts=(0.5,))
 
     # per extrusion move (segment seg[i] -> seg[i] + 1)
     length = np.linalg.norm(q[seg + 1] - q[seg], axis=1)
@@ -127,17 +173,19 @@ def plan_job(toolpath: dict, machine, placement=None, mesh=None) -> Plan:
         z_safe = float(kin.lin_max[2])
     traveller = _Traveller(machine, z_safe)
 
-    paths, prev = [], None
+    ranges = list(zip(pts.starts, np.r_[pts.starts[1:], len(pts.path)]))
     move_of = np.full(len(pts.path), -1)
     move_of[seg] = np.arange(len(seg))
-    for s, e_ in zip(pts.starts, np.r_[pts.starts[1:], len(pts.path)]):
+    firsts = np.array([s for s, _ in ranges])
+    lasts = np.array([e - 1 for _, e in ranges])
+    travels = traveller.between(poses[lasts[:-1]], poses[firsts], pts.path[firsts])
+    paths = []
+    for (s, e_), travel in zip(ranges, travels):
         p = int(pts.path[s])
-        travel = traveller.between(prev, poses[s], f"travel to path {p}")
         mv = move_of[s:e_ - 1]
         paths.append(PathPlan(index=p, kind=pts.kinds[p], travel=travel, poses=poses[s:e_],
                               feed=feed[mv], e=e[mv], seconds=seconds[mv]))
-        prev = poses[e_ - 1]
-    end = traveller.finish(prev)
+    end = traveller.finish(poses[lasts[-1]])
 
     travel_s = sum(m.seconds for pp in paths for m in pp.travel) + sum(m.seconds for m in end)
     rot = np.abs(delta[:, kin.rotary]).max(axis=0) if kin.rotary.any() else np.zeros(0)
@@ -168,7 +216,7 @@ def plan_job(toolpath: dict, machine, placement=None, mesh=None) -> Plan:
 def _mesh_in_platter(mesh, placement) -> np.ndarray:
     from kinematics.toolpath import placement_matrix
     T = placement_matrix(placement)
-    return np.asarray(mesh.vertices, float) @ T[:3, :3].T + T[:3, 3]
+    return apply(T[:3, :3], np.asarray(mesh.vertices, float)) + T[:3, 3]
 
 
 class _Traveller:
@@ -181,43 +229,57 @@ class _Traveller:
         self.z_safe = z_safe
         self.z_max = float(self.kin.lin_max[2])
 
-    def _move(self, a, b, z_only=False) -> Move:
-        delta = (b - a)[None, :]
+    def _moves(self, a, b):
+        """(seconds, F) of travel moves a -> b, rows."""
+        delta = b - a
         req = np.linalg.norm(delta[:, :3], axis=1) / self.m.travel_speed
         t, _ = move_times(delta, req, self.kin.max_speeds)
-        f = feed_words(delta, t, self.model, self.kin.rotary)
-        return Move(pose=b.copy(), e=0.0, feed=float(f[0]), seconds=float(t[0]), z_only=z_only)
+        return t, feed_words(delta, t, self.model, self.kin.rotary)
 
     def _filament(self, sign: float) -> list[Move]:
         r = self.m.retract_length
         return [Move(None, sign * r, self.m.retract_speed * 60.0, r / self.m.retract_speed)] if r > 0 else []
 
-    def _check(self, poses, name):
-        i, why = self.kin.check_limits(np.array(poses))
+    def _check(self, poses, names):
+        i, why = self.kin.check_limits(poses)
         if i is not None:
-            raise KinematicsError(f"{name}: move outside the limits ({why})")
+            raise KinematicsError(f"{names[i]}: move outside the limits ({why})")
 
-    def between(self, prev, nxt, name) -> list[Move]:
-        lift = self.m.travel_lift
-        if prev is None:
-            z = min(max(self.z_safe, nxt[2] + lift), self.z_max)
-            up, over = nxt.copy(), nxt.copy()
-            up[2] = over[2] = z
-            self._check([over, nxt], name)
-            first = self._move(up, up, z_only=True)
-            return [first, self._move(up, over), self._move(over, nxt)]
-        turn = np.abs(nxt - prev)[self.kin.rotary].max() if self.kin.rotary.any() else 0.0
-        z = max(prev[2], nxt[2]) + lift
-        if turn > self.m.small_rotation:
-            z = max(z, self.z_safe)
-        z = min(z, self.z_max)
-        up, over = prev.copy(), nxt.copy()
-        up[2] = over[2] = z
-        self._check([up, over, nxt], name)
-        return (self._filament(-1) + [self._move(prev, up, z_only=True), self._move(up, over),
-                                      self._move(over, nxt)] + self._filament(+1))
+    def between(self, ends, starts, path_ids) -> list[list[Move]]:
+        """The travel before each path: from the previous path's end (none before the first)."""
+        lift, rot = self.m.travel_lift, self.kin.rotary
+        names = [f"travel to path {p}" for p in path_ids]
+        first = starts[0]
+        z0 = min(max(self.z_safe, first[2] + lift), self.z_max)
+        up0, over0 = first.copy(), first.copy()
+        up0[2] = over0[2] = z0
+        self._check(np.array([over0, first]), names)
+        t0, f0 = self._moves(np.array([up0, over0]), np.array([over0, first]))
+        out = [[Move(up0, 0.0, 0.0, 0.0, z_only=True), Move(over0, 0.0, float(f0[0]), float(t0[0])),
+                Move(first.copy(), 0.0, float(f0[1]), float(t0[1]))]]
+        if len(starts) == 1:
+            return out
+        nxt = starts[1:]
+        turn = np.abs(nxt - ends)[:, rot].max(axis=1) if rot.any() else np.zeros(len(nxt))
+        z = np.maximum(ends[:, 2], nxt[:, 2]) + lift
+        z = np.where(turn > self.m.small_rotation, np.maximum(z, self.z_safe), z)
+        z = np.minimum(z, self.z_max)
+        up, over = ends.copy(), nxt.copy()
+        up[:, 2] = over[:, 2] = z
+        k = len(nxt)
+        order = np.stack([up, over, nxt], axis=1).reshape(-1, ends.shape[1])
+        self._check(order, [n for n in names[1:] for _ in range(3)])
+        t, f = self._moves(np.stack([ends, up, over], 1).reshape(-1, ends.shape[1]), order)
+        t, f = t.reshape(k, 3), f.reshape(k, 3)
+        retract, unretract = self._filament(-1), self._filament(+1)
+        for i in range(k):
+            out.append(retract + [Move(up[i], 0.0, float(f[i, 0]), float(t[i, 0]), z_only=True),
+                                  Move(over[i], 0.0, float(f[i, 1]), float(t[i, 1])),
+                                  Move(nxt[i].copy(), 0.0, float(f[i, 2]), float(t[i, 2]))] + unretract)
+        return out
 
     def finish(self, prev) -> list[Move]:
         up = prev.copy()
         up[2] = min(max(prev[2] + self.m.travel_lift, self.z_safe), self.z_max)
-        return self._filament(-1) + [self._move(prev, up, z_only=True)]
+        t, f = self._moves(prev[None], up[None])
+        return self._filament(-1) + [Move(up, 0.0, float(f[0]), float(t[0]), z_only=True)]

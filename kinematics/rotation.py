@@ -1,4 +1,7 @@
-"""Rotations about a fixed axis, vectorised over angles (Rodrigues' formula, no matrices)."""
+"""Rotations about a fixed axis, vectorised over angles (Rodrigues' formula, no matrices per
+point). Products with the fixed axis are written out per component: ``np.cross`` on (N, 3)
+arrays is slow, and BLAS on (N, 3) x (3, 3) stalls badly when other processes load the CPUs
+(measured 0.3 ms vs 40 ms for the same product)."""
 from __future__ import annotations
 
 import numpy as np
@@ -6,21 +9,42 @@ import numpy as np
 Z = np.array([0.0, 0.0, 1.0])
 
 
+def skew(u: np.ndarray) -> np.ndarray:
+    """K with K @ v = u × v."""
+    return np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+
+
+def dot(v: np.ndarray, u) -> np.ndarray:
+    """v · u for rows v (..., 3) and one vector u."""
+    return v[..., 0] * u[0] + v[..., 1] * u[1] + v[..., 2] * u[2]
+
+
+def rowdot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+def cross(u, v: np.ndarray) -> np.ndarray:
+    """u × v for one vector u and rows v (..., 3)."""
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack([u[1] * z - u[2] * y, u[2] * x - u[0] * z, u[0] * y - u[1] * x], axis=-1)
+
+
 def rotate(v: np.ndarray, u: np.ndarray, deg) -> np.ndarray:
     """R(u, deg) · v, right-hand rule; v (N,3) or (3,), deg scalar or (N,)."""
     t = np.radians(deg)
     c, s = np.cos(t)[..., None], np.sin(t)[..., None]
     v = np.asarray(v, dtype=float)
-    uv = (v @ u)[..., None]
-    return v * c + np.cross(u, v) * s + u * uv * (1.0 - c)
+    uv = dot(v, u)[..., None]
+    return v * c + cross(u, v) * s + u * (uv * (1.0 - c))
 
 
 def signed_angle(a: np.ndarray, b: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Angle in degrees that rotates a onto b about u, after projecting both onto the plane
     normal to u; 0 where either projection vanishes."""
-    a_p = a - (a @ u)[..., None] * u
-    b_p = b - (b @ u)[..., None] * u
-    return np.degrees(np.arctan2(np.cross(a_p, b_p) @ u, np.einsum("...i,...i->...", a_p, b_p)))
+    a_p = a - dot(a, u)[..., None] * u
+    b_p = b - dot(b, u)[..., None] * u
+    # (a × b)·u = b · (u × a)
+    return np.degrees(np.arctan2(rowdot(b_p, cross(u, a_p)), rowdot(a_p, b_p)))
 
 
 def wrap(deg, half: float = 180.0):
@@ -30,3 +54,9 @@ def wrap(deg, half: float = 180.0):
 
 def rotation_matrix(u: np.ndarray, deg: float) -> np.ndarray:
     return rotate(np.eye(3), np.asarray(u, float), deg).T
+
+
+def apply(R: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """R · v for one 3x3 matrix and rows v (N, 3), written out (see the module note on BLAS)."""
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack([R[i, 0] * x + R[i, 1] * y + R[i, 2] * z for i in range(3)], axis=-1)

@@ -47,7 +47,8 @@ def _block(letter: bytes, values, decimals: int, mask):
     return chars, keep
 
 
-def format_lines(command: str, fields, n: int | None = None) -> bytes:
+def format_lines(command: str, fields, n: int | None = None, offsets: bool = False):
+    """The lines as one byte string; with offsets=True also the (n + 1,) start offsets."""
     n = n if n is not None else len(fields[0][1])
     head = np.frombuffer(command.encode(), np.uint8)
     chars = [np.broadcast_to(head, (n, len(head)))]
@@ -58,4 +59,8 @@ def format_lines(command: str, fields, n: int | None = None) -> bytes:
         keeps.append(k)
     chars.append(np.full((n, 1), ord("\n"), np.uint8))
     keeps.append(np.ones((n, 1), bool))
-    return np.hstack(chars)[np.hstack(keeps)].tobytes()
+    keep = np.hstack(keeps)
+    text = np.hstack(chars)[keep].tobytes()
+    if offsets:
+        return text, np.concatenate([[0], np.cumsum(keep.sum(axis=1))])
+    return text

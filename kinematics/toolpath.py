@@ -2,11 +2,13 @@
 the path and field."""
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
 
 from kinematics.errors import KinematicsError
+from kinematics.rotation import apply
 
 FIELDS = ("points", "normals", "widths", "heights", "speeds")
 
@@ -49,49 +51,75 @@ def placement_matrix(placement) -> np.ndarray:
     return T
 
 
+def _check_path(k: int, p) -> int:
+    if not isinstance(p, dict):
+        raise KinematicsError(f"tool-path: paths[{k}]: must be an object")
+    for f in FIELDS:
+        if f not in p:
+            raise KinematicsError(f"tool-path: paths[{k}]: missing {f!r}")
+    m = len(p["points"])
+    for f in FIELDS[1:]:
+        if len(p[f]) != m:
+            raise KinematicsError(f"tool-path: paths[{k}].{f}: {len(p[f])} values for {m} points")
+    return m
+
+
+def _flat(paths, field: str, dim: int, counts) -> np.ndarray:
+    chain = itertools.chain.from_iterable
+    total = int(sum(counts)) * dim
+    try:
+        src = chain(chain(p[field] for p in paths)) if dim > 1 else chain(p[field] for p in paths)
+        a = np.fromiter(src, float, count=total)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or not np.isfinite(a).all():
+        for k, p in enumerate(paths):  # the slow way, only to name the culprit
+            try:
+                v = np.asarray(p[field], float)
+            except (TypeError, ValueError):
+                raise KinematicsError(f"tool-path: paths[{k}].{field}: values must be numbers") from None
+            if v.shape != ((len(v), dim) if dim > 1 else (len(v),)) or not np.isfinite(v).all():
+                raise KinematicsError(f"tool-path: paths[{k}].{field}: expected finite "
+                                      f"{'[x, y, z] triples' if dim > 1 else 'numbers'}")
+    return a.reshape(-1, dim) if dim > 1 else a
+
+
 def read_toolpath(toolpath: dict, placement=None) -> Points:
     if not isinstance(toolpath, dict) or not isinstance(toolpath.get("paths"), list):
         raise KinematicsError("tool-path: needs a 'paths' list")
     if toolpath.get("units", "mm") != "mm":
         raise KinematicsError(f"tool-path: units must be 'mm', got {toolpath.get('units')!r}")
     T = placement_matrix(placement)
-    cols = {f: [] for f in FIELDS}
-    path_ids, local, kinds = [], [], {}
-    for k, p in enumerate(toolpath["paths"]):
-        try:
-            arrs = {f: np.asarray(p[f], float) for f in FIELDS}
-        except KeyError as exc:
-            raise KinematicsError(f"tool-path: paths[{k}]: missing {exc.args[0]!r}") from None
-        except (TypeError, ValueError):
-            raise KinematicsError(f"tool-path: paths[{k}]: values must be numbers") from None
-        m = len(arrs["points"])
-        for f in FIELDS:
-            a = arrs[f]
-            shape = (m, 3) if f in ("points", "normals") else (m,)
-            if a.shape != shape or not np.all(np.isfinite(a)):
-                raise KinematicsError(f"tool-path: paths[{k}].{f}: expected {m} finite "
-                                      f"{'[x, y, z]' if len(shape) == 2 else 'numbers'}, got shape {a.shape}")
-        for f, lo in (("widths", 0.0), ("heights", 0.0), ("speeds", 0.0)):
-            if m and arrs[f].min() <= lo:
-                j = int(np.argmin(arrs[f]))
-                raise KinematicsError(f"tool-path: paths[{k}].{f}[{j}]: must be positive, got {arrs[f][j]:g}")
-        norm = np.linalg.norm(arrs["normals"], axis=1)
-        if m and norm.min() < 1e-9:
-            raise KinematicsError(f"tool-path: paths[{k}].normals[{int(np.argmin(norm))}]: zero normal")
-        arrs["normals"] = arrs["normals"] / norm[:, None]
-        # Repeated points carry no extrusion and no direction; keep the first of each run.
-        keep = np.r_[True, np.linalg.norm(np.diff(arrs["points"], axis=0), axis=1) > 1e-9] if m else []
-        if m and np.count_nonzero(keep) < 2:
-            continue
-        for f in FIELDS:
-            cols[f].append(arrs[f][keep])
-        path_ids.append(np.full(np.count_nonzero(keep), k))
-        local.append(np.flatnonzero(keep))
-        kinds[k] = p.get("kind", "perimeter")
-    if not path_ids:
+    paths = toolpath["paths"]
+    counts = np.array([_check_path(k, p) for k, p in enumerate(paths)], np.int64)
+    s, n = _flat(paths, "points", 3, counts), _flat(paths, "normals", 3, counts)
+    w, h, v = (_flat(paths, f, 1, counts) for f in ("widths", "heights", "speeds"))
+    path = np.repeat(np.arange(len(paths)), counts)
+    first = np.cumsum(counts) - counts
+    local = np.arange(len(path)) - np.repeat(first, counts)
+
+    def name(i):
+        return f"paths[{path[i]}]", int(local[i])
+    for f, a in (("widths", w), ("heights", h), ("speeds", v)):
+        if len(a) and a.min() <= 0:
+            i = int(np.argmin(a))
+            where, j = name(i)
+            raise KinematicsError(f"tool-path: {where}.{f}[{j}]: must be positive, got {a[i]:g}")
+    norm = np.linalg.norm(n, axis=1)
+    if len(norm) and norm.min() < 1e-9:
+        where, j = name(int(np.argmin(norm)))
+        raise KinematicsError(f"tool-path: {where}.normals[{j}]: zero normal")
+    n = n / norm[:, None]
+    # Repeated points carry no extrusion and no direction: keep the first of each run, and
+    # only paths that still have two points.
+    keep = np.ones(len(path), bool)
+    if len(path) > 1:
+        keep[1:] = (np.linalg.norm(np.diff(s, axis=0), axis=1) > 1e-9) | (path[1:] != path[:-1])
+    kept = np.bincount(path[keep], minlength=len(paths))
+    keep &= kept[path] >= 2
+    if not keep.any():
         raise KinematicsError("tool-path: no path with two or more distinct points")
-    s = np.concatenate(cols["points"]) @ T[:3, :3].T + T[:3, 3]
-    n = np.concatenate(cols["normals"]) @ T[:3, :3].T
-    return Points(s=s, n=n, w=np.concatenate(cols["widths"]), h=np.concatenate(cols["heights"]),
-                  v=np.concatenate(cols["speeds"]), path=np.concatenate(path_ids),
-                  local=np.concatenate(local), kinds=kinds)
+    kinds = {int(k): paths[k].get("kind", "perimeter") for k in np.flatnonzero(kept >= 2)}
+    R, t = T[:3, :3], T[:3, 3]
+    return Points(s=apply(R, s[keep]) + t, n=apply(R, n[keep]), w=w[keep], h=h[keep], v=v[keep],
+                  path=path[keep], local=local[keep], kinds=kinds)

@@ -24,6 +24,7 @@ from kinematics.extrusion import implied_width
 from kinematics.feed import move_seconds
 from kinematics.gcode_parse import parse_gcode
 from kinematics.machine import Machine, load_machine
+from kinematics.rotation import apply
 from kinematics.toolpath import placement_matrix, read_toolpath
 
 LIMITS = {"offset_error_mm": 0.01, "axis_angle_deg": 0.1, "mid_segment_deviation_mm": 0.01,
@@ -141,9 +142,9 @@ def verify_gcode(mesh, machine, gcode_text: str, layer_height: float | None = 0.
 
     # into the part frame, where the mesh and the tool-path file live
     R, t = T[:3, :3], T[:3, 3]
-    tip_part = (q1 - t) @ R
-    axis_part = a1 @ R
-    mid_part = (0.5 * (q0 + q1) - t) @ R
+    tip_part = apply(R.T, q1 - t)
+    axis_part = apply(R.T, a1)
+    mid_part = apply(R.T, 0.5 * (q0 + q1) - t)
 
     ref = _ToolpathIndex(toolpath) if toolpath is not None else None
     want_end = ref.at(tip_part) if ref else None

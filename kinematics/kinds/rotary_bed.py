@@ -4,8 +4,10 @@ c_A) carrying a rotating platter (B, about u_B through c_B).
     p_M(A, B) = c_A + R(u_A, A) · (c_B − c_A + R(u_B, B) · p)
 
 Inverse kinematics puts the surface normal on machine +Z. Of the two solutions per point the
-choice is: limits first, then continuity of B; B is unwrapped, and held steady where the normal
-is within ``motion.singularity_deg`` of the B axis (there B is free and would otherwise spin).
+choice is: limits first, then continuity of B; B is unwrapped. Near the B axis (the pole of a
+dome) B is free or nearly so and would spin: there the tool axis may lean up to
+``motion.singularity_deg`` from the normal, B is held at the pole and eases back to its exact
+value by ten times that tilt; beyond it every pose is exact.
 """
 from __future__ import annotations
 
@@ -13,7 +15,10 @@ import numpy as np
 
 from kinematics.errors import KinematicsError, MachineConfigError
 from kinematics.kind import Kinematics
-from kinematics.rotation import Z, rotate, signed_angle, wrap
+from kinematics.rotation import Z, cross, dot, rotate, rowdot, signed_angle, wrap
+
+
+EASE_FROM, EASE_TO = 5.0, 10.0
 
 
 class RotaryBed(Kinematics):
@@ -30,6 +35,12 @@ class RotaryBed(Kinematics):
         self.c_B, self.u_B = np.array(g.c_B, float), np.array(g.u_B, float)
         self.tilt, self.rot = config.axes.tilt, config.axes.rotate
         self.sin_singular = np.sin(np.radians(config.motion.singularity_deg))
+        # The usual build (tilt axis horizontal, B axis vertical) gets the second solution by
+        # symmetry; ``mirror`` is then the horizontal part of c_B − c_A.
+        self.mirror = None
+        if abs(self.u_A[2]) < 1e-12 and np.allclose(self.u_B, Z, atol=1e-12, rtol=0):
+            h = self.c_B - self.c_A
+            self.mirror = np.array([h[0], h[1], 0.0])
 
     # -- forward ---------------------------------------------------------------------------
     def to_machine(self, p: np.ndarray, A, B) -> np.ndarray:
@@ -45,6 +56,22 @@ class RotaryBed(Kinematics):
         inner = rotate(x - self.c_A, self.u_A, -poses[:, 3]) - (self.c_B - self.c_A)
         return rotate(inner, self.u_B, -poses[:, 4])
 
+    def tips(self, poses: np.ndarray) -> np.ndarray:
+        return self.unplace(poses[:, :3], poses)
+
+    def inverse_near(self, tips, normals, ref):
+        """The exact solution whose B is nearest the neighbours' interpolation, or near the
+        pole the interpolated B as far as the allowance lets it stray; (poses, out of limits)."""
+        n = np.atleast_2d(normals)
+        (A1, B1), (A2, B2), ok = self.solutions(n)
+        d1, d2 = wrap(B1 - ref[:, 4]), wrap(B2 - ref[:, 4])
+        B = ref[:, 4] + np.where(np.abs(d1) <= np.abs(d2), d1, d2)
+        room = self._allowance(n)
+        B = B + np.clip(ref[:, 4] - B, -room, room)
+        A = self.tilt_for(n, B)
+        poses = np.column_stack([self.to_machine(np.atleast_2d(tips), A, B), A, B])
+        return poses, self._bad(poses) | ~ok
+
     def forward(self, poses: np.ndarray):
         poses = np.atleast_2d(poses)
         A, B = poses[:, 3], poses[:, 4]
@@ -57,20 +84,22 @@ class RotaryBed(Kinematics):
         return float(self.c_A[2] + np.linalg.norm(self.c_B - self.c_A) + radius)
 
     # -- inverse ---------------------------------------------------------------------------
-    def solutions(self, normals: np.ndarray):
-        """Both exact (A, B) per normal: ((A1, B1), (A2, B2), reachable mask).
+    def solutions(self, normals: np.ndarray, tilts: bool = True):
+        """Both exact (A, B) per normal: ((A1, B1), (A2, B2), reachable mask); A is None
+        with tilts=False.
 
         R(u_B, B)·n must lie on the circle m·u_B = n·u_B and R(u_A, A)·m = +Z on m·u_A = z·u_A;
         the two circles on the unit sphere meet in m = α u_A + β u_B ± γ (u_A × u_B)."""
         n = np.atleast_2d(normals)
         uA, uB = self.u_A, self.u_B
         c = uA @ uB
-        a0, b0 = Z @ uA, n @ uB
+        a0, b0 = Z @ uA, dot(n, uB)
         alpha = (a0 - c * b0) / (1 - c * c)
         beta = (b0 - c * a0) / (1 - c * c)
         # γ² = (1 − |α u_A + β u_B|²) / (1 − c²), with 1 − b0² written as |n × u_B|²: near the
         # pole 1 − b0² cancels to nothing, while the cross product keeps every digit.
-        s2 = np.einsum("ij,ij->i", *(2 * [np.cross(n, uB)]))
+        nxu = cross(uB, n)
+        s2 = rowdot(nxu, nxu)
         rad = (s2 - c * c - a0 * a0 + 2 * c * a0 * b0) / (1 - c * c) ** 2
         reachable = rad > -1e-12
         gamma = np.sqrt(np.clip(rad, 0.0, None))
@@ -79,7 +108,8 @@ class RotaryBed(Kinematics):
         sols = []
         for s in (1.0, -1.0):
             m = base + (s * gamma)[:, None] * w
-            sols.append((signed_angle(m, np.broadcast_to(Z, m.shape), uA), signed_angle(n, m, uB)))
+            A = signed_angle(m, np.broadcast_to(Z, m.shape), uA) if tilts else None
+            sols.append((A, signed_angle(n, m, uB)))
         return sols[0], sols[1], reachable
 
     def tilt_for(self, normals: np.ndarray, B) -> np.ndarray:
@@ -97,39 +127,91 @@ class RotaryBed(Kinematics):
         N = len(n)
         where = where or (lambda i: f"point {i}")
         starts = np.array([0] if path_starts is None else path_starts, int)
-        (A1, B1), (A2, B2), ok = self.solutions(n)
+        (_, B1), (_, B2), ok = self.solutions(n, tilts=False)
         if not ok.all():
             i = int(np.argmin(ok))
             raise KinematicsError(f"{where(i)}: normal {np.round(n[i], 4).tolist()} cannot be "
                                   "brought to the tool axis by these rotary axes")
-        free = np.linalg.norm(np.cross(n, self.u_B), axis=1) < self.sin_singular
-
-        # B modulo 180 is the same for both solutions, so the continuous choice is a cumsum.
-        beta = np.where(free, np.nan, B1 % 180.0)
-        valid = ~free
-        if not valid.any():
-            seed = 0.0 if prev is None else prev[4] % 180.0
-            beta[:] = seed
-        else:
-            if not valid[0]:
-                beta[0] = beta[np.argmax(valid)] if prev is None else prev[4] % 180.0
-                valid = valid.copy()
-                valid[0] = True
-            held = np.maximum.accumulate(np.where(valid, np.arange(N), 0))
-            beta = beta[held]
+        # Near the B axis the tool axis may lean up to singularity_deg from the normal: B
+        # then lags its ideal value by up to ``allowed`` instead of spinning (held outright
+        # at the pole itself). B modulo 180 is the same for both solutions, so this is done
+        # once, and the continuous choice of B is a cumsum.
+        allowed = self._allowance(n)
+        soft = allowed > 0
+        beta = B1 % 180.0
+        if soft.any():
+            beta = self._ease(beta, allowed, soft, None if prev is None else prev[4] % 180.0)
         U = beta[0] + np.concatenate([[0.0], np.cumsum(wrap(np.diff(beta), 90.0))])
         if prev is not None:
             U += 180.0 * np.round((prev[4] - U[0]) / 180.0)
+        free = soft  # no snapping to the exact solution where B was eased
 
         branches = []
         for b in (0.0, 180.0):
-            T = U + b
-            d1, d2 = wrap(B1 - T), wrap(B2 - T)
-            Bb = np.where(free, T, T + np.where(np.abs(d1) <= np.abs(d2), d1, d2))
-            Ab = self.tilt_for(n, Bb)
-            poses = np.column_stack([self.to_machine(tips, Ab, Bb), Ab, Bb])
+            if b and self.mirror is not None:
+                poses = self._mirrored(branches[0][0])
+            else:
+                T = U + b
+                d1, d2 = wrap(B1 - T), wrap(B2 - T)
+                Bb = np.where(free, T, T + np.where(np.abs(d1) <= np.abs(d2), d1, d2))
+                Ab = self.tilt_for(n, Bb)
+                poses = np.column_stack([self.to_machine(tips, Ab, Bb), Ab, Bb])
             branches.append((poses, self._bad(poses)))
         return self._choose(branches, starts, N, prev, where)
+
+    def _mirrored(self, poses):
+        """The other solution, (−A, B + 180°), for a horizontal tilt axis and a vertical B
+        axis: with D the half turn about machine Z, R(u_A, −A)·R(Z, B + 180°) = D·R(u_A, A)·R(Z, B),
+        so the tip is mirrored through the tilt axis, less the cradle's horizontal offset h
+        (c_B − c_A off vertical) turned by A."""
+        out = poses.copy()
+        rel = poses[:, :3] - self.c_A
+        if self.mirror.any():
+            rel = rel - 2.0 * rotate(np.broadcast_to(self.mirror, rel.shape), self.u_A, poses[:, 3])
+        out[:, 0], out[:, 1] = self.c_A[0] - rel[:, 0], self.c_A[1] - rel[:, 1]
+        out[:, 2] = self.c_A[2] + rel[:, 2]
+        out[:, 3], out[:, 4] = -poses[:, 3], poses[:, 4] + 180.0
+        return out
+
+    def _allowance(self, n):
+        """How far B may stray from its exact value at each normal, degrees. The lean allowed
+        is singularity_deg; the allowance tapers to nothing between EASE_FROM and EASE_TO
+        times that tilt, so B joins its exact value continuously and beyond it poses are exact."""
+        sin_tilt = np.linalg.norm(cross(self.u_B, n), axis=1)
+        tilt = np.degrees(np.arcsin(np.clip(sin_tilt, 0.0, 1.0)))
+        eps = self.config.motion.singularity_deg
+        with np.errstate(divide="ignore", invalid="ignore"):
+            allowed = np.degrees(np.arcsin(np.clip(self.sin_singular / sin_tilt, 0.0, 1.0)))
+            taper = np.clip((EASE_TO * eps - tilt) / ((EASE_TO - EASE_FROM) * eps), 0.0, 1.0)
+        return np.where(sin_tilt > 0, allowed * taper, 90.0)
+
+    @staticmethod
+    def _ease(beta, allowed, soft, prev_beta):
+        """B (mod 180) that moves only as far as the allowed lean forces it, at soft points."""
+        out = beta.copy()
+        idx = np.flatnonzero(soft)
+        hard = np.flatnonzero(~soft)
+        b_list, a_list = beta.tolist(), allowed.tolist()
+        last = -2
+        b = 0.0
+        for i in idx.tolist():
+            if i != last + 1:  # a new run of soft points: start from the point before it
+                if i > 0:
+                    b = float(out[i - 1])
+                elif prev_beta is not None:
+                    b = prev_beta
+                else:
+                    after = hard[hard > i]
+                    b = b_list[after[0]] if len(after) else b_list[i]
+            d = (b_list[i] - b + 90.0) % 180.0 - 90.0
+            room = a_list[i]
+            if d > room:
+                b += d - room
+            elif d < -room:
+                b += d + room
+            out[i] = b
+            last = i
+        return out
 
     def _bad(self, poses):
         """Per pose: out of linear travel or tilt range (B range is met by 360° shifts)."""

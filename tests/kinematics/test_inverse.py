@@ -8,6 +8,7 @@ from hypothesis import given, settings, strategies as st
 from kinematics import KinematicsError, load_machine
 from kinematics.flavours import flavour_names
 from kinematics.gcode import toolpath_to_gcode
+from kinematics.kinds.rotary_bed import EASE_TO
 from tests.kinematics.conftest import MACHINES, machine_path, raw_config
 from tests.kinematics.synthetic import pole_line, rings
 
@@ -55,12 +56,13 @@ def test_forward_inverts_both_solutions(m, flavour, p, tilt, azimuth):
     pose = kin.inverse(p, n)
     tip, axis = kin.forward(pose)
     np.testing.assert_allclose(tip, p, atol=1e-9)
-    tilt_deg = tilt * _reach(m)
-    if tilt_deg > m.config.motion.singularity_deg:
+    tilt_deg, eps = tilt * _reach(m), m.config.motion.singularity_deg
+    if tilt_deg > EASE_TO * eps:
         np.testing.assert_allclose(axis, n, atol=1e-9)
         assert np.isclose(pose[0, 3], A1[0]) or np.isclose(pose[0, 3], A2[0])
-    else:
-        assert np.linalg.norm(axis - n) <= 2 * np.sin(np.radians(tilt_deg)) + 1e-12
+    else:  # near the pole the axis may lean by the threshold, no more
+        lean = np.degrees(np.arccos(np.clip(axis @ n[0], -1, 1)))[0]
+        assert lean <= eps + 1e-9
 
 
 def test_cartesian_kind_is_the_null_machine():
