@@ -82,6 +82,8 @@ class QueueConfig(_Section):
 class SlicingConfig(_Section):
     workers: int = Field(1, ge=1, le=16)
     start_method: Literal["spawn", "forkserver"] = "forkserver"
+    # CPU priority of slicing workers (os.nice increment): below the daemon's own.
+    nice: int = Field(10, ge=0, le=19)
 
 
 class Config(_Section):

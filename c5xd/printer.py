@@ -82,6 +82,34 @@ class PrintRun:
         self.cancel_requested = False
         self.estop = False
         self.task: asyncio.Task | None = None
+        # The longest wait between two lines sent while printing: a stalled event loop shows
+        # here first (what the firmware sees as a stutter).
+        self.streaming = asyncio.Event()  # set once the link has the job (pause/cancel wait)
+        self.last_send: float | None = None
+        self.last_ok: float | None = None
+        self.max_gap = 0.0    # between two lines sent (includes the firmware's own waits)
+        self.max_delay = 0.0  # from an "ok" to the next line sent: the host's own reaction
+        self.max_gap_at: tuple[int, float] | None = None  # (acked lines, wall time) at the gap
+
+    def note_send(self) -> None:
+        now = time.monotonic()
+        if self.last_send is not None and not self.paused_at and now - self.last_send > self.max_gap:
+            self.max_gap = now - self.last_send
+            self.max_gap_at = (self.acked, time.time())
+        if self.last_ok is not None and not self.paused_at:
+            self.max_delay = max(self.max_delay, now - self.last_ok)
+        self.last_send = now
+        self.last_ok = None
+
+    def note_ok(self) -> None:
+        if self.last_ok is None:
+            self.last_ok = time.monotonic()
+
+    def stats(self) -> dict:
+        return {"lines": self.total, "acked": self.acked, "seconds": round(self.elapsed(), 2),
+                "max_line_gap_ms": round(self.max_gap * 1000, 2),
+                "max_line_gap_at": self.max_gap_at,
+                "max_send_delay_ms": round(self.max_delay * 1000, 2)}
 
     @property
     def total(self) -> int:
@@ -214,6 +242,11 @@ class Printer:
     def _on_line(self, direction: str, text: str) -> None:
         # Every line sent or received; the console shows them live. While a job streams that
         # is thousands a second, so only subscribers asking for "console" pay for them.
+        if self.run is not None:
+            if direction == "send":
+                self.run.note_send()
+            elif text.startswith("ok"):
+                self.run.note_ok()
         self.server.events.publish("console", {"direction": direction, "line": text})
 
     def _on_event(self, name: str, data: dict) -> None:
@@ -286,7 +319,7 @@ class Printer:
             state = link.get("state") or "idle"
         position = link.get("position") or {}
         out: dict[str, Any] = {
-            "connection": self.connection, "error": self.connection_error or self.halted,
+            "connection": self.connection, "error": self.halted or self.connection_error,
             "state": state, "simulated": self.config.simulate,
             "temperatures": link.get("temperatures") or {},
             "position": {axis: position.get(axis) for axis in "XYZAB"},
@@ -298,7 +331,9 @@ class Printer:
             out["job"] = {"id": r.job["id"], "name": r.job["name"], "line": r.acked,
                           "file_line": line, "total_lines": r.total,
                           "progress": round(r.acked / r.total, 4) if r.total else 0.0,
-                          "elapsed": round(r.elapsed(), 1), "time_left": r.time_left()}
+                          "elapsed": round(r.elapsed(), 1), "time_left": r.time_left(),
+                          "max_line_gap_ms": round(r.max_gap * 1000, 2),
+                          "max_send_delay_ms": round(r.max_delay * 1000, 2)}
         return out
 
     def recovered_line(self, job_id: str, default: int) -> int:
@@ -317,7 +352,7 @@ class Printer:
         job_id = run.job["id"]
         jobs = self.server.jobs
         final, reason = "failed", None
-        saver = None
+        saver = result = None
         try:
             from .jobs import FILES
             path = self.storage.job_dir(job_id) / FILES["gcode"]
@@ -326,7 +361,13 @@ class Printer:
             self.storage.update_job(job_id, total_lines=run.total)
             self.recorder.open(job_id, run.total)
             saver = asyncio.get_running_loop().create_task(self._save_progress(run))
-            result = await self.link.stream(run.commands, on_progress=self._progress_cb(run))
+            if run.cancel_requested:  # cancelled while the file was being read
+                final, reason = "cancelled", "cancelled by request before it started"
+                return
+            stream = self.link.stream(run.commands, on_progress=self._progress_cb(run))
+            # link.stream takes the job before its first await, so waiters see it printing
+            run.streaming.set()
+            result = await stream
             final, reason = self._outcome(run, result)
         except asyncio.CancelledError:
             reason = (f"the daemon stopped while printing; last acknowledged line {run.acked} of "
@@ -345,9 +386,14 @@ class Printer:
                 saver.cancel()
             self.recorder.close()
             self.run = None
-            if self.storage.get_job(job_id):
+            job = self.storage.get_job(job_id)
+            if job:
+                if result is not None:
+                    stats = {**run.stats(), "resends": result.resends, "link_seconds": result.seconds}
+                else:
+                    stats = run.stats()
                 jobs.set_state(job_id, final, reason=reason, last_line=run.acked,
-                               total_lines=run.total)
+                               total_lines=run.total, report={**(job["report"] or {}), "print": stats})
             self.server.events.publish("printer_status", self.status())
             self.server.queue.print_finished(job_id, final)
 
@@ -383,12 +429,18 @@ class Printer:
                     "progress": round(run.acked / run.total, 4) if run.total else 0.0,
                     "time_left": run.time_left()})
 
-    def _require_run(self, job_id: str | None = None) -> PrintRun:
-        if self.run is None:
+    async def _require_run(self, job_id: str | None = None) -> PrintRun:
+        run = self.run
+        if run is None:
             raise conflict("nothing is printing")
-        if job_id is not None and self.run.job["id"] != job_id:
+        if job_id is not None and run.job["id"] != job_id:
             raise conflict(f"job {job_id} is not the one printing")
-        return self.run
+        if not run.streaming.is_set() and not run.cancel_requested:
+            try:  # the job was just started: its G-code is still being read
+                await asyncio.wait_for(run.streaming.wait(), 30)
+            except asyncio.TimeoutError:
+                raise conflict("the print is still starting; try again") from None
+        return run
 
     async def _link_call(self, what: str, coro) -> None:
         from .link import LinkError
@@ -398,23 +450,27 @@ class Printer:
             raise conflict(f"cannot {what}: {exc}", "printer_error") from None
 
     async def pause_job(self) -> None:
-        run = self._require_run()
+        run = await self._require_run()
         if run.paused_at:
             raise conflict(f"job {run.job['id']} is already paused")
         await self._link_call("pause", self.link.pause())
         self._mirror_pause(True)
 
     async def resume_job(self) -> None:
-        run = self._require_run()
+        run = await self._require_run()
         if not run.paused_at:
             raise conflict(f"job {run.job['id']} is not paused")
         await self._link_call("resume", self.link.resume())
         self._mirror_pause(False)
 
     async def cancel_job(self, job_id: str | None = None) -> None:
-        run = self._require_run(job_id)
+        run = self.run
+        if run is not None and not run.streaming.is_set():
+            run.cancel_requested = True  # _print sees it before streaming
+        run = await self._require_run(job_id)
         run.cancel_requested = True
-        await self._link_call("cancel", self.link.cancel())
+        if run.streaming.is_set():
+            await self._link_call("cancel", self.link.cancel())
         if run.task:
             await asyncio.gather(run.task, return_exceptions=True)
 

@@ -135,16 +135,71 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
 # ---------------------------------------------------------------------------------------------
 # Daemon side.
 
-class WorkerRun:
-    """One call in its own worker process, which ``kill`` ends at once."""
+def _noop() -> None:
+    return None
 
-    def __init__(self, context, fn: Callable, *args):
-        self.executor = ProcessPoolExecutor(max_workers=1, mp_context=context)
-        self.future = asyncio.wrap_future(self.executor.submit(fn, *args))
+
+def _init_worker(daemon_pid: int, nice: int) -> None:
+    """Worker initializer. Slicing is batch work: at a lower CPU priority it takes what the
+    daemon's event loop (status answers, the print stream) leaves, on a busy machine too."""
+    if nice:
+        try:
+            os.nice(nice)
+        except OSError:
+            pass
+    _exit_with_daemon(daemon_pid)
+
+
+def _exit_with_daemon(daemon_pid: int) -> None:
+    """End this worker when the daemon is gone.
+
+    A pool worker forked by the forkserver is not the daemon's child, and it holds both ends
+    of its task pipe, so a killed daemon would leave it waiting for work forever (and keep the
+    forkserver alive). A thread that polls the daemon's pid ends it instead.
+    """
+    import threading
+
+    def watch():
+        while True:
+            time.sleep(1.0)
+            try:
+                os.kill(daemon_pid, 0)
+            except ProcessLookupError:
+                os._exit(1)
+            except PermissionError:
+                pass
+    threading.Thread(target=watch, daemon=True, name="c5xd-daemon-watch").start()
+
+
+class WorkerRun:
+    """One call in its own worker process, which ``kill`` ends at once.
+
+    Starting a process waits for the forkserver to fork it (and, the first time, to import the
+    preloaded libraries: seconds), so the launch happens in a thread, never on the event loop.
+    """
+
+    def __init__(self, context, fn: Callable, *args, nice: int = 10):
+        self.context, self.fn, self.args, self.nice = context, fn, args, nice
+        self.executor: ProcessPoolExecutor | None = None
+        self.future: asyncio.Future | None = None
         self.killed = False
+
+    async def start(self) -> "WorkerRun":
+        def launch():
+            executor = ProcessPoolExecutor(max_workers=1, mp_context=self.context,
+                                           initializer=_init_worker,
+                                           initargs=(os.getpid(), self.nice))
+            return executor, executor.submit(self.fn, *self.args)
+        self.executor, future = await asyncio.to_thread(launch)
+        self.future = asyncio.wrap_future(future)
+        if self.killed:
+            self.kill()
+        return self
 
     def kill(self) -> None:
         self.killed = True
+        if self.executor is None:
+            return  # still launching: start() kills it once it exists
         for proc in list(getattr(self.executor, "_processes", {}).values()):
             if proc.is_alive():
                 proc.kill()
@@ -169,12 +224,25 @@ class Slicer:
         self.runs: dict[str, WorkerRun] = {}
         self.tasks: dict[str, asyncio.Task] = {}
         self._closing = False
+        self._warm: asyncio.Task | None = None
 
     async def start(self) -> None:
+        # Start the forkserver and let it import the geometry libraries now, in the background,
+        # so the first submission does not wait for them.
+        self._warm = asyncio.get_running_loop().create_task(self._warm_up())
         self.kick()
+
+    async def _warm_up(self) -> None:
+        try:
+            run = await WorkerRun(self.context, _noop).start()
+            await run.result()
+        except Exception as exc:  # a broken worker setup shows again, with context, on use
+            log.warning("warming the slicing workers failed: %s", exc)
 
     async def stop(self) -> None:
         self._closing = True
+        if self._warm is not None:
+            self._warm.cancel()
         for job_id, run in list(self.runs.items()):
             run.kill()
             self.storage.update_job(job_id, state="queued", history="daemon stopping: "
@@ -186,8 +254,8 @@ class Slicer:
     # -- submission checks ---------------------------------------------------------------
     async def validate(self, mesh_path: Path, boundary_path: Path, settings: dict,
                        names: dict[str, str]) -> None:
-        run = WorkerRun(self.context, validate_inputs, str(mesh_path), str(boundary_path),
-                        settings)
+        run = await WorkerRun(self.context, validate_inputs, str(mesh_path), str(boundary_path),
+                              settings, nice=self.config.nice).start()
         try:
             error = await run.result(timeout=120)
         except asyncio.TimeoutError:
@@ -234,8 +302,9 @@ class Slicer:
             run = WorkerRun(self.context, slice_job, str(job_dir), str(mesh_file(job_dir)),
                             job["settings"], str(self.server.config.machine_path()),
                             calibration["offsets"] if calibration else None,
-                            job["name"] or job_id)
+                            job["name"] or job_id, nice=self.config.nice)
             self.runs[job_id] = run
+            await run.start()
             result = await self._watch(job_id, run, job_dir)
             if run.killed:
                 return  # cancelled or re-sliced: whoever killed it set the state

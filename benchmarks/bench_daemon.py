@@ -1,0 +1,201 @@
+"""Daemon responsiveness: GET status latency under load while a large job slices and another
+streams, and the longest gap between lines streamed to the printer meanwhile.
+
+    python benchmarks/bench_daemon.py [--clients 50] [--sim-speed 1] [--moves 12000]
+
+Runs a real ``c5xd`` in a subprocess, its printer the simulator in another (``c5x simulate``;
+``--in-process-sim`` runs it inside the daemon instead, as ``c5xd --simulate`` does). First an idle baseline (the same clients, the
+printer idle, nothing slicing), then the loaded run: a plain G-code job of short moves streams
+(the simulator executes them in real time, ``--sim-speed 1``) while a large conformal job
+slices in a worker; ``--clients`` concurrent clients GET ``/api/printer`` for as long as both
+are going on, each every ``--interval`` seconds (default 50 ms, a dashboard polling at 20 Hz:
+1000 requests/s in all; ``--interval 0`` sends back to back and measures saturation, where the
+latency is mostly queueing behind the other clients). Bars: p99 <= 20 ms, longest line gap <= 50 ms. Note the clients run
+on the same machine as the daemon and its slicing worker (2 cores here), so they compete.
+"""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import aiohttp
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+EXAMPLE = REPO / "examples" / "buzzer"
+BIG_SETTINGS = {"pattern": "contour", "width": 0.3, "layer_height": 0.15, "speed": 20,
+                "max_segment": 0.05}
+
+
+def start_daemon(state_dir: str, sim_speed: float, in_process: bool):
+    """The daemon, and the simulated printer in its own process (as a real printer is its own
+    machine) unless ``in_process`` (the ``--simulate`` mode, simulator on the daemon's loop)."""
+    procs = []
+    args = [sys.executable, "-m", "c5xd.main", "--port", "0", "--state-dir", state_dir,
+            "--log-level", "WARNING"]
+    if in_process:
+        args += ["--simulate", "--sim-speed", str(sim_speed)]
+    else:
+        sim = subprocess.Popen([sys.executable, "-m", "clients.cli", "simulate", "--sim-speed",
+                                str(sim_speed)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                               text=True, cwd=REPO)
+        procs.append(sim)
+        config = Path(state_dir) / "c5xd.yaml"
+        config.write_text(f"printer:\n  port: {sim.stdout.readline().strip()}\n")
+        args += ["--config", str(config)]
+    daemon = subprocess.Popen(args, stdout=subprocess.PIPE, text=True, cwd=REPO)
+    procs.insert(0, daemon)
+    m = re.search(r"listening on (http://\S+)", daemon.stdout.readline())
+    if not m:
+        for p in procs:
+            p.kill()
+        sys.exit("c5xd did not start")
+    return procs, m.group(1)
+
+
+def short_moves(n: int) -> bytes:
+    # 0.2 mm moves at 100 mm/s: 2 ms each, so the firmware wants a line every 2 ms.
+    t = np.arange(n) * 0.2 / 15.0
+    x = 100 + 15 * np.cos(t)
+    y = 100 + 15 * np.sin(t)
+    body = "\n".join(f"G1 X{a:.3f} Y{b:.3f} F6000" for a, b in zip(x, y))
+    # No G28 and no travel to the start (G92 says we are there): homing and a long first move
+    # are the firmware's own multi-second waits, which would hide the host's gaps.
+    return f"G21\nG90\nG92 X{x[0]:.3f} Y{y[0]:.3f} Z5\n{body}\n".encode()
+
+
+async def hammer(url: str, clients: int, keep_going, interval: float) -> list[float]:
+    """``clients`` concurrent clients, each polling every ``interval`` s (0: back to back)."""
+    latencies: list[float] = []
+    connector = aiohttp.TCPConnector(limit=clients)
+    async with aiohttp.ClientSession(connector=connector) as session:
+        async def client(k: int):
+            await asyncio.sleep(interval * k / clients)  # spread the clients over the period
+            while await keep_going():
+                t0 = time.perf_counter()
+                async with session.get(url + "/api/printer") as resp:
+                    await resp.read()
+                    assert resp.status == 200
+                dt = time.perf_counter() - t0
+                latencies.append(dt)
+                if interval:
+                    await asyncio.sleep(max(0.0, interval - dt))
+        await asyncio.gather(*(client(k) for k in range(clients)))
+    return latencies
+
+
+def summary(lat: list[float]) -> str:
+    a = np.asarray(lat) * 1000
+    return (f"n={len(a)}  p50={np.percentile(a, 50):.2f} ms  p99={np.percentile(a, 99):.2f} ms  "
+            f"max={a.max():.2f} ms")
+
+
+async def main(args) -> int:
+    with tempfile.TemporaryDirectory() as state:
+        procs, url = start_daemon(state, args.sim_speed, args.in_process_sim)
+        try:
+            async with aiohttp.ClientSession() as s:
+                async def get(path):
+                    async with s.get(url + path) as r:
+                        return await r.json()
+                while (await get("/api/printer"))["connection"] != "connected":
+                    await asyncio.sleep(0.1)
+
+                end = time.monotonic() + args.baseline
+
+                async def baseline_going():
+                    return time.monotonic() < end
+                base = await hammer(url, args.clients, baseline_going, args.interval)
+                print(f"idle baseline, {args.clients} clients every {args.interval * 1000:.0f} ms:   "
+                      f"{summary(base)}")
+
+                form = aiohttp.FormData()
+                form.add_field("gcode", short_moves(args.moves), filename="moves.gcode")
+                async with s.post(url + "/api/jobs", data=form) as r:
+                    stream_job = (await r.json())["id"]
+                while (await get(f"/api/jobs/{stream_job}"))["state"] != "printing":
+                    await asyncio.sleep(0.05)
+                form = aiohttp.FormData()
+                form.add_field("mesh", (EXAMPLE / "buzzer.stl").read_bytes(), filename="buzzer.stl")
+                form.add_field("boundary", (EXAMPLE / "boundary.json").read_bytes(),
+                               filename="boundary.json")
+                form.add_field("settings", json.dumps(BIG_SETTINGS))
+                t_submit, wall_submit = time.monotonic(), time.time()
+                async with s.post(url + "/api/jobs", data=form) as r:
+                    big = await r.json()
+                    assert r.status == 201, big
+                while (await get(f"/api/jobs/{big['id']}"))["state"] == "queued":
+                    await asyncio.sleep(0.02)
+
+                state = {"checked": 0.0, "going": True}
+
+                async def loaded_going():
+                    # both conditions re-checked every 0.2 s, by one client at a time
+                    now = time.monotonic()
+                    if now - state["checked"] > 0.2:
+                        state["checked"] = now
+                        a = (await get(f"/api/jobs/{big['id']}"))["state"]
+                        b = (await get(f"/api/jobs/{stream_job}"))["state"]
+                        state["going"] = a == "slicing" and b == "printing"
+                    return state["going"]
+                t0 = time.monotonic()
+                loaded = await hammer(url, args.clients, loaded_going, args.interval)
+                window = time.monotonic() - t0
+                print(f"slicing + streaming, {args.clients} clients: {summary(loaded)}  "
+                      f"({len(loaded) / window:.0f} req/s over {window:.1f} s)")
+
+                while (await get(f"/api/jobs/{big['id']}"))["state"] == "slicing":
+                    await asyncio.sleep(0.1)
+                big_job = await get(f"/api/jobs/{big['id']}")
+                print(f"large job: {big_job['state']} after {time.monotonic() - t_submit:.1f} s"
+                      f" ({(big_job.get('report') or {}).get('slicing', {}).get('points', '?')} points)"
+                      + (f": {big_job['reason']}" if big_job["state"] == "failed" else ""))
+                status = await get("/api/printer")
+                if status["job"]:
+                    print(f"streaming job: line {status['job']['line']} of "
+                          f"{status['job']['total_lines']} when the slicing ended")
+                    async with s.post(url + f"/api/jobs/{stream_job}/cancel") as r:
+                        await r.read()
+                job = await get(f"/api/jobs/{stream_job}")
+                stats = (job.get("report") or {}).get("print", {})
+                print(f"streaming job {job['state']}: longest gap between lines sent "
+                      f"{stats.get('max_line_gap_ms', float('nan')):.1f} ms, longest delay from "
+                      f"an ok to the next line {stats.get('max_send_delay_ms', float('nan')):.1f} ms"
+                      f", over {stats.get('acked')} lines in {stats.get('seconds')} s; the longest gap"
+                      f" after line {(stats.get('max_line_gap_at') or ['?'])[0]}, "
+                      f"{(stats.get('max_line_gap_at') or [0, 0])[1] - wall_submit:+.1f} s from the "
+                      f"large job's submission")
+                p99 = np.percentile(np.asarray(loaded) * 1000, 99)
+                # The host's part of a gap is the wait from an "ok" (room in the firmware's
+                # buffer) to the next line; the rest of a raw gap is the firmware busy moving.
+                gap = stats.get("max_send_delay_ms", 1e9)
+                print(f"bars: p99 {p99:.2f} ms <= 20 ms: {'yes' if p99 <= 20 else 'NO'};  "
+                      f"host line gap {gap:.1f} ms <= 50 ms: {'yes' if gap <= 50 else 'NO'};  "
+                      f"loaded/idle p99 ratio {p99 / np.percentile(np.asarray(base) * 1000, 99):.2f}")
+        finally:
+            for proc in procs:
+                proc.terminate()
+                proc.wait(30)
+    return 0
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--clients", type=int, default=50)
+    p.add_argument("--sim-speed", type=float, default=1.0)
+    p.add_argument("--moves", type=int, default=24000)
+    p.add_argument("--baseline", type=float, default=3.0, help="seconds of idle baseline")
+    p.add_argument("--in-process-sim", action="store_true",
+                   help="run the simulator inside the daemon (c5xd --simulate) instead of in its "
+                        "own process")
+    p.add_argument("--interval", type=float, default=0.05,
+                   help="each client polls every this many seconds (a dashboard at 20 Hz); "
+                        "0 = back to back, which measures saturation instead")
+    sys.exit(asyncio.run(main(p.parse_args())))
