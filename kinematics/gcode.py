@@ -21,7 +21,7 @@ from kinematics.plan import Move, Plan, plan_job
 from kinematics.textcols import format_lines
 from kinematics.toolpath import placement_matrix
 
-E_DECIMALS = 6  # a 20 µm move near the pole extrudes under a micron of filament
+E_DECIMALS = 7  # a 2 µm move near the pole extrudes 0.08 µm of filament: keep 0.1%
 
 
 @dataclass

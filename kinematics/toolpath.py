@@ -11,6 +11,7 @@ from kinematics.errors import KinematicsError
 from kinematics.rotation import apply
 
 FIELDS = ("points", "normals", "widths", "heights", "speeds")
+MIN_STEP = 0.002  # mm: closer points merge (far below the 0.01 mm tolerance, above rounding)
 
 
 @dataclass
@@ -110,11 +111,12 @@ def read_toolpath(toolpath: dict, placement=None) -> Points:
         where, j = name(int(np.argmin(norm)))
         raise KinematicsError(f"tool-path: {where}.normals[{j}]: zero normal")
     n = n / norm[:, None]
-    # Repeated points carry no extrusion and no direction: keep the first of each run, and
-    # only paths that still have two points.
+    # Points (nearly) on top of the previous one carry no extrusion and no direction: keep
+    # the first of each run, and only paths that still have two points.
     keep = np.ones(len(path), bool)
     if len(path) > 1:
-        keep[1:] = (np.linalg.norm(np.diff(s, axis=0), axis=1) > 1e-9) | (path[1:] != path[:-1])
+        step = np.linalg.norm(np.diff(s, axis=0), axis=1)
+        keep[1:] = (step > MIN_STEP) | (path[1:] != path[:-1])
     kept = np.bincount(path[keep], minlength=len(paths))
     keep &= kept[path] >= 2
     if not keep.any():

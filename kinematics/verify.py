@@ -27,6 +27,8 @@ from kinematics.machine import Machine, load_machine
 from kinematics.rotation import apply
 from kinematics.toolpath import placement_matrix, read_toolpath
 
+NEAREST = 4  # tool-path points looked at per tip
+
 LIMITS = {"offset_error_mm": 0.01, "axis_angle_deg": 0.1, "mid_segment_deviation_mm": 0.01,
           "width_error": 0.005, "speed_error": 0.01}
 
@@ -73,10 +75,13 @@ class _ToolpathIndex:
         self.same_next = np.r_[pts.path[1:] == pts.path[:-1], False]
 
     def at(self, x):
-        _, j = self.tree.query(x)
+        _, near = self.tree.query(x, k=min(NEAREST, len(self.q)))
+        near = near.reshape(len(x), -1)
         best_d = np.full(len(x), np.inf)
         seg, t = np.zeros(len(x), int), np.zeros(len(x))
-        for a in (j - 1, j):  # the segments either side of the nearest point
+        # the segments either side of each of the nearest points: a closed loop's last point
+        # sits on its first, and the nearest of the two need not be the right one
+        for a in [near[:, c] + o for c in range(near.shape[1]) for o in (-1, 0)]:
             a = np.clip(a, 0, len(self.q) - 2)
             ok = self.same_next[a]
             d = self.q[a + 1] - self.q[a]
