@@ -17,6 +17,7 @@ class Faults:
     garbage: float = 0.0            # a line of noise bytes before a response
     busy_storm_at: int | None = None    # flood ``busy: processing`` before this command's ok
     busy_storm_lines: int = 300
+    busy_storm_seconds: float = 0.0     # ... spread over this long, the command still unanswered
     reset_at: int | None = None     # reboot (``start``, line numbers back to 0) at this command
     hang_at: int | None = None      # stop answering anything from this command on
     vanish_at: int | None = None    # the port disappears at this command ...

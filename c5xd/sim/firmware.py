@@ -76,6 +76,7 @@ class Firmware:
         self.pos["Z"] = self.limits.z[1] * 0.5
         self.relative_axes = False     # G91
         self.relative_e = False        # M83 (E is also relative under G91, as in Marlin 2)
+        self.inverse_time = False      # G93
         self.feed = 3000.0
         self.tool = 0
         self.halted = False
@@ -147,7 +148,10 @@ class Firmware:
             elif word:
                 self.say(self.dialect.unknown(word))
         else:
-            reply_extra = await handler(words) or ""
+            try:
+                reply_extra = await handler(words) or ""
+            except (ArithmeticError, ValueError, KeyError) as exc:   # a bad word, not a dead board
+                self.say(f"Error: {word}: {exc}")
         self.executed += 1
         self.log.append(LogEntry(number, command, time.monotonic(), before, self.pose(), self.tool))
         if word == "M110" and "N" in words:
@@ -204,7 +208,10 @@ class Firmware:
 
     async def _G1(self, words: dict):
         if "F" in words:
-            self.feed = words["F"]
+            if words["F"] > 0:
+                self.feed = words["F"]
+            else:       # what boards do: keep moving at the last feed, say so, do not stop
+                self.say(f"echo: F{words['F']:g} ignored, feed stays {self.feed:g}")
         target = self._target(words)
         problem = self.limits.check(target)
         if problem:
@@ -213,7 +220,10 @@ class Firmware:
         linear = math.dist([self.pos[a] for a in "XYZ"], [target[a] for a in "XYZ"])
         length = linear or math.dist([self.pos[a] for a in "ABE"], [target[a] for a in "ABE"])
         self.pos = target
-        await self._plan(length / (self.feed / 60.0))
+        if self.inverse_time:          # G93: F is moves per minute
+            await self._plan(60.0 / self.feed)
+        else:
+            await self._plan(length / (self.feed / 60.0))
         return None
 
     _G0 = _G1
@@ -229,6 +239,12 @@ class Firmware:
         for axis in "XYZ":
             if not words or axis in words:
                 self.pos[axis] = self.limits.z[1] if axis == "Z" else 0.0
+
+    async def _G93(self, words):
+        self.inverse_time = True
+
+    async def _G94(self, words):
+        self.inverse_time = False
 
     async def _G90(self, words):
         self.relative_axes = False

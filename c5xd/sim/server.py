@@ -30,7 +30,7 @@ class Simulator:
     def __init__(self, dialect: str = "rrf", *, sim_speed: float = math.inf,
                  truth: MachineTruth | None = None, faults: Faults | dict | None = None,
                  machine: MachineLimits | None = None, baud: int | None = None,
-                 port_dir: str | None = None):
+                 port_dir: str | None = None, rx_lines: int = 32):
         if dialect not in DIALECTS:
             raise ValueError(f"unknown simulator dialect {dialect!r} (known: {', '.join(DIALECTS)})")
         self.faults = faults if isinstance(faults, Faults) else Faults.from_dict(faults)
@@ -38,6 +38,8 @@ class Simulator:
                                  limits=machine, say=self._say)
         self.firmware.rng = np.random.default_rng(self.faults.seed)   # probe noise, repeatable
         self.baud = baud
+        self.rx_lines = rx_lines      # the board's receive buffer, in lines; more are lost
+        self.overflowed_lines = 0
         self._dir = port_dir or tempfile.mkdtemp(prefix="c5xd-sim-")
         self.port = os.path.join(self._dir, "ttyC5X")
         self._master = self._slave = None
@@ -168,6 +170,9 @@ class Simulator:
             if _is_emergency(line):          # Marlin's EMERGENCY_PARSER: acted on at once
                 self.firmware.emergency_stop()
                 continue
+            if len(self._queue) >= self.rx_lines:   # a full receive buffer drops what comes
+                self.overflowed_lines += 1
+                continue
             self._queue.append((arrival, line))
         self.max_queued = max(self.max_queued, len(self._queue))
         self._wake.set()
@@ -212,8 +217,12 @@ class Simulator:
         number = fw.last_n if line.startswith("N") else None
         ok = await fw.execute(command, number)
         if faults.busy_storm_at == count:
-            for _ in range(faults.busy_storm_lines):
-                self._say(fw.dialect.busy())
+            bursts = 20 if faults.busy_storm_seconds > 0 else 1
+            for burst in range(bursts):
+                for _ in range(faults.busy_storm_lines // bursts):
+                    self._say(fw.dialect.busy())
+                if faults.busy_storm_seconds > 0:
+                    await asyncio.sleep(faults.busy_storm_seconds / bursts)
         if faults.roll(faults.garbage):
             self._say(faults.noise())
         if ok:
@@ -269,8 +278,8 @@ def _is_emergency(line: str) -> bool:
 
 async def start_simulator(dialect: str = "rrf", sim_speed: float = math.inf, truth=None,
                           faults=None, machine=None, baud: int | None = None,
-                          port_dir: str | None = None) -> Simulator:
+                          port_dir: str | None = None, rx_lines: int = 32) -> Simulator:
     """Start a simulated printer on a fresh pty; ``sim.port`` is the path to open."""
     sim = Simulator(dialect, sim_speed=sim_speed, truth=truth, faults=faults, machine=machine,
-                    baud=baud, port_dir=port_dir)
+                    baud=baud, port_dir=port_dir, rx_lines=rx_lines)
     return await sim.start()

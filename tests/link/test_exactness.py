@@ -6,9 +6,9 @@ from c5xd.sim import start_simulator
 from tests.link.helpers import executed, plain_job
 
 
-async def _run(dialect, n, faults, in_flight=4):
-    sim = await start_simulator(dialect, faults=faults)
-    link = PrinterLink(sim.port, in_flight=in_flight)
+async def _run(dialect, n, faults, in_flight=4, timeout=10.0, rx_lines=32):
+    sim = await start_simulator(dialect, faults=faults, rx_lines=rx_lines)
+    link = PrinterLink(sim.port, in_flight=in_flight, timeout=timeout)
     try:
         await link.connect()
         job = plain_job(n)
@@ -21,8 +21,10 @@ async def _run(dialect, n, faults, in_flight=4):
 
 def test_100k_lines_with_checksum_errors_lost_oks_and_a_busy_storm_run_exactly_once():
     faults = dict(checksum_errors=0.02, dropped_oks=0.005, busy_storm_at=50_000,
-                  busy_storm_lines=2000, seed=7)
-    sim, job, result = asyncio.run(_run("rrf", 100_000, faults))
+                  busy_storm_lines=2000, busy_storm_seconds=1.5, seed=7)
+    # the storm keeps the firmware from answering for 1.5 s, three times the timeout: busy:
+    # lines are life, so the job carries on
+    sim, job, result = asyncio.run(_run("rrf", 100_000, faults, timeout=0.5))
     assert sim.corrupted_lines > 1500 and sim.dropped_oks > 300      # the faults really happened
     assert result.state == "done", result
     assert result.acked == 100_000 and result.last_acked_line == 99_999
@@ -43,3 +45,10 @@ def test_one_line_in_flight_works_too():
                                         in_flight=1))
     assert result.state == "done" and executed(sim) == job
     assert sim.max_queued <= 3
+
+
+def test_a_window_larger_than_the_firmware_buffer_costs_resends_not_lines():
+    """Lines sent into a full receive buffer are lost; the numbering brings them back."""
+    sim, job, result = asyncio.run(_run("marlin", 5000, dict(seed=4), in_flight=12, rx_lines=4))
+    assert sim.overflowed_lines > 0 and result.resends > 0
+    assert result.state == "done" and executed(sim) == job
