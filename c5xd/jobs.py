@@ -6,6 +6,7 @@ database row is written after the files, so an accepted job is complete on disk.
 """
 from __future__ import annotations
 
+import asyncio
 import io
 import json
 import shutil
@@ -135,7 +136,7 @@ class JobManager:
             raise not_found(f"no job with id {job_id!r}")
         return job
 
-    def public(self, job: dict) -> dict:
+    def public(self, job: dict, queue: list[str] | None = None) -> dict:
         jid = job["id"]
         d = self.storage.job_dir(jid)
         files = {}
@@ -153,7 +154,8 @@ class JobManager:
         progress.update(line=line, total_lines=total,
                         fraction=round(line / total, 4) if line and total else
                         (1.0 if job["state"] == "done" else 0.0))
-        queue = self.storage.queued_ids()
+        if queue is None:
+            queue = self.storage.queued_ids()
         out = {k: job.get(k) for k in ("id", "name", "kind", "state", "reason", "settings",
                                         "report", "calibration", "sources", "created", "updated",
                                         "started", "finished", "revision")}
@@ -273,7 +275,8 @@ class JobManager:
         bad = [s for s in states if s not in STATES]
         if bad:
             raise bad_request(f"unknown state(s) {', '.join(bad)}; states are {', '.join(STATES)}")
-        jobs = [self.public(j) for j in self.storage.list_jobs(states or None)]
+        queue = self.storage.queued_ids()
+        jobs = [self.public(j, queue) for j in self.storage.list_jobs(states or None)]
         return web.json_response({"jobs": jobs})
 
     async def handle_get(self, request: web.Request) -> web.Response:
@@ -387,13 +390,16 @@ class JobManager:
                     "files": {k: p.name for k, p in inputs.items()},
                     "exported_from": job["id"], "report": job.get("report"),
                     "calibration": job.get("calibration")}
-        buf = io.BytesIO()
-        with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
-            zf.writestr("job.json", json.dumps(manifest, indent=1))
-            for path in inputs.values():
-                zf.write(path, path.name)
+        def pack() -> bytes:  # deflating a mesh takes a while: not on the event loop
+            buf = io.BytesIO()
+            with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+                zf.writestr("job.json", json.dumps(manifest, indent=1))
+                for path in inputs.values():
+                    zf.write(path, path.name)
+            return buf.getvalue()
+        body = await asyncio.to_thread(pack)
         name = safe_name(f"{job['name'] or job['id']}.c5xjob.zip")
-        return web.Response(body=buf.getvalue(), content_type="application/zip",
+        return web.Response(body=body, content_type="application/zip",
                             headers={"Content-Disposition": content_disposition(name)})
 
     async def handle_import(self, request: web.Request) -> web.Response:
@@ -406,7 +412,8 @@ class JobManager:
             if "bundle" not in parts:
                 raise bad_request("missing part 'bundle' (a file from GET /api/jobs/{id}/export)",
                                   "missing_parts")
-            job = await self.accept_parts(unpack_bundle(parts.pop("bundle").path, staged), staged)
+            unpacked = await asyncio.to_thread(unpack_bundle, parts.pop("bundle").path, staged)
+            job = await self.accept_parts(unpacked, staged)
         except BaseException:
             shutil.rmtree(staged, ignore_errors=True)
             raise

@@ -7,6 +7,7 @@ which offsets it was sliced with.
 """
 from __future__ import annotations
 
+import asyncio
 import importlib
 import inspect
 import logging
@@ -53,14 +54,14 @@ class Calibration:
         latest = self.storage.calibrations(limit=1)
         return latest[0] if latest else None
 
-    def store(self, method: str, offsets: dict, residuals: Any = None,
-              routine: str | None = None, details: Any = None) -> dict:
+    async def store(self, method: str, offsets: dict, residuals: Any = None,
+                    routine: str | None = None, details: Any = None) -> dict:
         """Store a result. A routine measures part of the geometry (the A axis, one tool), so the
         stored offsets are the current ones updated with what was measured; ``details.measured``
         keeps what this run alone found."""
-        self._check_offsets(offsets)
+        await asyncio.to_thread(self._check_offsets, offsets)  # loads the machine model
         merged = merge_offsets((self.current() or {}).get("offsets") or {}, offsets)
-        self._check_offsets(merged)
+        await asyncio.to_thread(self._check_offsets, merged)
         details = {**(details or {}), "measured": offsets}
         cal = self.storage.add_calibration(method, merged, residuals, routine, details)
         self.storage.set_setting("calibration.current", cal["id"])
@@ -137,7 +138,7 @@ class Calibration:
         params = body.get("params") or {}
         if not isinstance(params, dict):
             raise bad_request("'params' must be a JSON object")
-        params = {**self.nominal(routines[name]), **params}
+        params = {**await asyncio.to_thread(self.nominal, routines[name]), **params}
         printer = self.server.printer
         if not printer.can_start():
             raise conflict("the printer must be connected and idle to calibrate "
@@ -152,7 +153,7 @@ class Calibration:
         residuals = _get(result, "residuals")
         details = {k: v for k, v in (_as_dict(result) or {}).items()
                    if k not in ("offsets", "residuals")}
-        cal = self.store(f"probe:{name}", offsets, residuals, name, _jsonable(details))
+        cal = await self.store(f"probe:{name}", offsets, residuals, name, _jsonable(details))
         return web.json_response(cal, status=201)
 
     async def handle_get(self, request: web.Request) -> web.Response:
@@ -165,7 +166,7 @@ class Calibration:
         method = body.get("method", "manual")
         if not isinstance(method, str):
             raise bad_request("'method' must be a string")
-        cal = self.store(method, body.get("offsets"), _jsonable(body.get("residuals")))
+        cal = await self.store(method, body.get("offsets"), _jsonable(body.get("residuals")))
         return web.json_response(cal, status=201)
 
     async def handle_activate(self, request: web.Request) -> web.Response:

@@ -200,9 +200,10 @@ class Printer:
                     self.sim.reset()  # the simulated board reboots, as a real one is reset
                 if self.sim is None:
                     from .sim import start_simulator
+                    truth = await asyncio.to_thread(self._sim_truth)
                     self.sim = await start_simulator(dialect=self.config.simulator.dialect,
                                                      sim_speed=self.config.simulator.speed,
-                                                     truth=self._sim_truth())
+                                                     truth=truth)
                 port = self.sim.port
             await self._close_link()
             self.link = PrinterLink(port, pc.baud, in_flight=pc.in_flight,

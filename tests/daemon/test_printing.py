@@ -144,3 +144,23 @@ def test_console(daemon):
     assert resp.status_code == 200, resp.text
     assert any("X:" in line for line in resp.json()["response"])
     assert daemon.post("/api/printer/gcode", json={"command": 5}).status_code == 400
+
+
+def test_emergency_stop_then_reconnect(daemon):
+    daemon.wait_connected()
+    job = submit_gcode(daemon, "long", 20000)
+    daemon.wait_state(job["id"], "printing")
+    resp = daemon.post("/api/printer/emergency_stop")
+    assert resp.status_code == 200, resp.text
+    assert resp.json()["state"] == "halted"
+    job = daemon.wait_state(job["id"], "failed")
+    assert "emergency stop" in job["reason"]
+    queue = daemon.get("/api/queue").json()
+    assert queue["state"] == "paused" and queue["reason"] == "emergency stop"
+    nxt = submit_gcode(daemon, "next")
+    assert daemon.get(f"/api/jobs/{nxt['id']}").json()["state"] == "ready"  # nothing starts
+    resp = daemon.post("/api/printer/connect")
+    assert resp.status_code == 200, resp.text
+    assert resp.json()["state"] == "idle"
+    daemon.post("/api/queue/start")
+    daemon.wait_state(nxt["id"], "done")
