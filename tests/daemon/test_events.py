@@ -55,3 +55,23 @@ def test_websocket_sees_removal(daemon):
     msg = asyncio.run(watch())
     assert msg["event"] == "job_removed" and msg["data"] == {"id": job["id"]}
     assert daemon.get(f"/api/jobs/{job['id']}").status_code == 404
+
+
+def test_progress_and_console_events(daemon):
+    from .conftest import conformal_files
+    daemon.wait_connected()
+    names = "slicing_progress,print_progress,console,printer_status"
+    with requests.get(daemon.url + f"/api/events?events={names}", stream=True, timeout=60) as resp:
+        daemon.post("/api/printer/gcode", json={"command": "M114"})
+        job = daemon.post("/api/jobs", files=conformal_files()).json()
+        seen: dict[str, list] = {}
+        for ev in sse_events(resp):
+            seen.setdefault(ev["event"], []).append(ev["data"]["data"])
+            if "print_progress" in seen:
+                break
+    assert any(c["direction"] == "send" and c["line"] == "M114" for c in seen["console"])
+    fractions = [e["progress"] for e in seen["slicing_progress"] if e["id"] == job["id"]]
+    assert fractions and fractions == sorted(fractions)
+    assert seen["print_progress"][0]["id"] == job["id"] and seen["print_progress"][0]["line"] > 0
+    assert any(s["state"] == "printing" for s in seen["printer_status"])
+    daemon.post(f"/api/jobs/{job['id']}/cancel")
