@@ -18,7 +18,8 @@ Interface (what the daemon calls)::
 :class:`StreamResult` (state done / cancelled / failed, reason, last acknowledged input line,
 resends, seconds). ``on_line(direction, text)`` sees every line sent ("send") and received
 ("recv"); ``on_event(name, data)`` gets connected, disconnected, reconnected, job_started,
-job_finished, paused, resumed, pause_requested, action, printer_reset, emergency_stop.
+job_finished, paused, resumed, pause_requested, action, action_failed, printer_reset,
+emergency_stop.
 States: disconnected, idle, printing, pausing, paused, resuming, cancelling, halted.
 
 Modules: :mod:`protocol` (pure framing and parsing), :mod:`transport` (opening ports),

@@ -183,6 +183,9 @@ class PrinterLink:
         streamer.hold(True)
         try:
             await streamer.settle()
+            if not streamer.job_active:      # the job ended while we waited: nothing to pause
+                self._state = "idle"
+                return
             await streamer.command("M400")
             report = await streamer.command("M114")
             saved = streamer.state.copy()
@@ -278,12 +281,17 @@ class PrinterLink:
 
     def _on_pause_request(self, why: str) -> None:
         self.on_event("pause_requested", {"why": why})
-        self._state = "printing"
         self._background(self.pause())
 
     def _background(self, coro) -> None:
+        """Run a pause/resume/cancel the firmware or the file asked for; report its failure."""
         task = asyncio.get_running_loop().create_task(coro)
-        task.add_done_callback(lambda t: t.cancelled() or t.exception())   # errors seen via events
+
+        def done(t: asyncio.Task) -> None:
+            if not t.cancelled() and t.exception() is not None:
+                self.on_event("action_failed", {"error": str(t.exception())})
+
+        task.add_done_callback(done)
         self._pausing = task
 
 
