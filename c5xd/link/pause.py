@@ -36,6 +36,16 @@ class PauseGeometry:
             if getattr(self, name) < 0:
                 raise ValueError(f"pause {name} must not be negative, got {getattr(self, name)}")
 
+    @classmethod
+    def for_machine(cls, *, z_max: float, c_a, c_b, platter_radius: float, part_height: float,
+                    margin: float = 5.0, **options) -> "PauseGeometry":
+        """``safe_z`` from the machine's geometry: no point of the platter or of a part up to
+        ``part_height`` tall is farther from the A axis point ``c_a`` than
+        ``|c_b - c_a| + sqrt(r² + h²)``, whatever A and B are, so above that (plus ``margin``)
+        rotary moves and parking cannot touch anything."""
+        reach = math.dist(c_a, c_b) + math.hypot(platter_radius, part_height)
+        return cls(z_max=z_max, safe_z=float(c_a[2]) + reach + margin, **options)
+
     def lift_height(self, z: float) -> float:
         return max(z, min(max(z + self.lift, self.safe_z), self.z_max))
 

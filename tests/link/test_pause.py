@@ -181,3 +181,14 @@ def test_firmware_action_pause_and_resume_and_cancel_with_end_script():
     ran_beads = [c for c in ran if "E0.05" in c]
     assert 0 < len(ran_beads) < len(beads) and ran_beads == beads[:len(ran_beads)]
     assert not segments_inside(TRUTH, sim.log)
+
+
+def test_safe_height_from_the_machine_clears_the_part_at_every_tilt():
+    geom = PauseGeometry.for_machine(z_max=120.0, c_a=TRUTH.c_a, c_b=TRUTH.c_b,
+                                     platter_radius=22.5, part_height=15.0, margin=1.0)
+    a, b = np.meshgrid(np.linspace(-95, 95, 39), np.linspace(0, 360, 37))
+    rim = np.array([[22.5 * math.cos(t), 22.5 * math.sin(t), 0.0] for t in np.linspace(0, 6.3, 64)]
+                   + [[0.0, 0.0, 15.0]])
+    highest = max(TRUTH.to_machine(p, ai, bi)[2] for ai, bi in zip(a.ravel()[::7], b.ravel()[::7])
+                  for p in rim)
+    assert highest < geom.safe_z < highest + 10.0
