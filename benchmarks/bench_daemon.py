@@ -107,6 +107,7 @@ async def main(args) -> int:
                         return await r.json()
                 while (await get("/api/printer"))["connection"] != "connected":
                     await asyncio.sleep(0.1)
+                await asyncio.sleep(args.settle)  # the slicing workers' forkserver warms up
 
                 end = time.monotonic() + args.baseline
 
@@ -175,9 +176,11 @@ async def main(args) -> int:
                 p99 = np.percentile(np.asarray(loaded) * 1000, 99)
                 # The host's part of a gap is the wait from an "ok" (room in the firmware's
                 # buffer) to the next line; the rest of a raw gap is the firmware busy moving.
-                gap = stats.get("max_send_delay_ms", 1e9)
+                gap = stats.get("max_line_gap_ms", 1e9)
+                host = stats.get("max_send_delay_ms", 1e9)
                 print(f"bars: p99 {p99:.2f} ms <= 20 ms: {'yes' if p99 <= 20 else 'NO'};  "
-                      f"host line gap {gap:.1f} ms <= 50 ms: {'yes' if gap <= 50 else 'NO'};  "
+                      f"line gap {gap:.1f} ms <= 50 ms: {'yes' if gap <= 50 else 'NO'} "
+                      f"(host's part {host:.1f} ms);  "
                       f"loaded/idle p99 ratio {p99 / np.percentile(np.asarray(base) * 1000, 99):.2f}")
         finally:
             for proc in procs:
@@ -192,6 +195,7 @@ if __name__ == "__main__":
     p.add_argument("--sim-speed", type=float, default=1.0)
     p.add_argument("--moves", type=int, default=24000)
     p.add_argument("--baseline", type=float, default=3.0, help="seconds of idle baseline")
+    p.add_argument("--settle", type=float, default=5.0, help="seconds to wait after start-up")
     p.add_argument("--in-process-sim", action="store_true",
                    help="run the simulator inside the daemon (c5xd --simulate) instead of in its "
                         "own process")

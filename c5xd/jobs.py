@@ -17,6 +17,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from aiohttp import web
+# Imported with the daemon, not on first use: importing the geometry stack takes most of a
+# second, which would stall the event loop (and a print's stream) in the middle of a request.
+from slicing import SliceInputError, SliceSettings
 
 from .errors import ApiError, bad_request, conflict, not_found
 from .uploads import Part, content_disposition, read_multipart, safe_name
@@ -57,7 +60,6 @@ def parse_settings(data: Any, where: str = "settings") -> dict:
     """Validate conformal settings (the options of ``c5x slice``); returns them all, filled in."""
     if not isinstance(data, dict):
         raise bad_request(f"{where} must be a JSON object of slicing options", "invalid_settings")
-    from slicing import SliceInputError, SliceSettings
     try:
         return SliceSettings.parse(data).model_dump()
     except SliceInputError as exc:

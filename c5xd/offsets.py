@@ -15,6 +15,7 @@ import pkgutil
 from typing import TYPE_CHECKING, Any
 
 from aiohttp import web
+import kinematics  # noqa: F401  (loaded with the daemon: see jobs.py)
 
 from .errors import ApiError, bad_request, conflict, not_found
 
@@ -44,6 +45,9 @@ class Calibration:
             summary="The probe routines this daemon can run")
         reg("POST", "/api/calibration/{cal_id}/activate", self.handle_activate,
             tag="calibration", summary="Make an earlier calibration result the current one")
+
+    async def start(self) -> None:
+        self.routines()  # import the routine modules now rather than inside a request
 
     def current(self) -> dict | None:
         cal_id = self.storage.get_setting("calibration.current")
