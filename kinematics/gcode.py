@@ -106,27 +106,34 @@ class _Writer:
             f"{c} worst mid-segment deviation [mm] = {r['subdivision']['worst_deviation_mm']:.5f}",
         ]
 
-    def _travel(self, moves: list[Move]) -> list[str]:
+    def _travel_blocks(self, blocks: list[list[Move]]) -> list[str]:
+        """Each list of travel moves as G-code lines; positions converted all at once."""
+        posed = [m for moves in blocks for m in moves if m.pose is not None]
+        fw = iter(self._firmware(np.array([m.pose for m in posed]))) if posed else iter(())
+        d, letters = self.decimals, self.kin.letters
         out = []
-        for m in moves:
-            if m.pose is None:
-                out.append(f"G1 E{m.e:.{E_DECIMALS}f} F{m.feed:.1f}")
-                continue
-            fw = self._firmware(m.pose)[0]
-            d = self.decimals
-            if m.z_only:
-                words = f" {self.kin.letters[2]}{fw[2]:.{d}f}"
-            else:
-                words = "".join(f" {L}{v:.{d}f}" for L, v in zip(self.kin.letters, fw))
-            out.append(f"G0{words}" + (f" F{m.feed:.1f}" if m.feed > 0 else ""))
+        for moves in blocks:
+            lines = []
+            for m in moves:
+                if m.pose is None:
+                    lines.append(f"G1 E{m.e:.{E_DECIMALS}f} F{m.feed:.1f}")
+                    continue
+                row = next(fw)
+                words = (f" {letters[2]}{row[2]:.{d}f}" if m.z_only else
+                         "".join(f" {L}{v:.{d}f}" for L, v in zip(letters, row)))
+                lines.append(f"G0{words}" + (f" F{m.feed:.1f}" if m.feed > 0 else ""))
+            out.append("\n".join(lines))
         return out
 
     def _beads(self) -> list[str]:
         """Every path's extrusion moves, formatted in one go; one string per path."""
         paths = self.plan.paths
-        fw = [self._firmware(pp.poses) for pp in paths]
-        ends = np.vstack([f[1:] for f in fw])
-        starts = np.vstack([f[:-1] for f in fw])  # a word is left out when it does not change
+        fw = self._firmware(np.vstack([pp.poses for pp in paths]))
+        path_start = np.cumsum([0] + [len(pp.poses) for pp in paths[:-1]])
+        is_end = np.ones(len(fw), bool)
+        is_end[path_start] = False
+        ends = fw[is_end]
+        starts = fw[np.flatnonzero(is_end) - 1]  # a word is left out when it does not change
         first = np.zeros(len(ends), bool)
         first[np.cumsum([0] + [len(pp.e) for pp in paths[:-1]])] = True
         scale = 10.0 ** self.decimals
@@ -150,13 +157,14 @@ class _Writer:
                  "G90\nM83\nG94"]
         total = max(self.plan.report["time_s"], 1e-9)
         elapsed, last_pct = 0.0, -1
-        for pp, beads in zip(self.plan.paths, self._beads()):
+        travels = self._travel_blocks([pp.travel for pp in self.plan.paths] + [self.plan.end])
+        for pp, beads, travel in zip(self.plan.paths, self._beads(), travels):
             block = [f"{c} path {pp.index} ({pp.kind})"]
             pct = int(100 * elapsed / total)
             if self.cfg.gcode.progress and pct != last_pct:
                 block.append(self.fl.progress(pct, (total - elapsed) / 60.0))
                 last_pct = pct
-            block += self._travel(pp.travel)
+            block.append(travel)
             if self.g93:
                 block.append("G93")
             parts.append("\n".join(block))
@@ -164,7 +172,7 @@ class _Writer:
             if self.g93:
                 parts.append("G94")
             elapsed += sum(m.seconds for m in pp.travel) + float(pp.seconds.sum())
-        parts.append("\n".join(self._travel(self.plan.end)))
+        parts.append(travels[-1])
         if self.cfg.gcode.progress:
             parts.append(self.fl.progress(100, 0))
         parts.append(self.cfg.gcode.end.format_map(values).rstrip("\n"))

@@ -27,24 +27,14 @@ class Kinematics:
         self.linear = [ax.x, ax.y, ax.z]
         self.lin_min = np.array([a.min for a in self.linear])
         self.lin_max = np.array([a.max for a in self.linear])
+        # per-column facts the planner and writer need
+        self._axis_configs = [getattr(ax, {"a": "tilt", "b": "rotate"}.get(n, n)) for n in self.axes]
+        self.letters = tuple(a.letter.upper() for a in self._axis_configs)
+        self.rotary = np.array([n in ("a", "b") for n in self.axes])
+        self.max_speeds = np.array([a.max_speed for a in self._axis_configs], float)  # mm/s, deg/s
 
-    # -- per-column facts the planner and writer need -----------------------------------
     def axis_configs(self):
-        ax = self.config.axes
-        return [getattr(ax, {"a": "tilt", "b": "rotate"}.get(n, n)) for n in self.axes]
-
-    @property
-    def letters(self) -> tuple[str, ...]:
-        return tuple(a.letter.upper() for a in self.axis_configs())
-
-    @property
-    def rotary(self) -> np.ndarray:
-        return np.array([n in ("a", "b") for n in self.axes])
-
-    @property
-    def max_speeds(self) -> np.ndarray:
-        """mm/s for linear columns, deg/s for rotary ones."""
-        return np.array([a.max_speed for a in self.axis_configs()], float)
+        return self._axis_configs
 
     def to_firmware(self, poses: np.ndarray) -> np.ndarray:
         out = np.array(poses, float, copy=True)

@@ -59,63 +59,64 @@ def subdivide(pts: Points, kin, tolerance: float, step: float):
     The whole job is solved once; inserted points are solved next to their neighbours
     (``inverse_near``) and only the segments they make are measured again."""
     rotary = kin.rotary
-    poses = kin.inverse(pts.tips, pts.n, pts.starts, where=pts.where)
-    check = np.ones(len(pts.path), bool)  # the segment starting at this point needs measuring
+    q = pts.tips
+    poses = kin.inverse(q, pts.n, pts.starts, where=pts.where)
+    seg = np.flatnonzero(pts.path[:-1] == pts.path[1:])  # segments to measure
     for _ in range(MAX_PASSES):
-        seg = np.flatnonzero((pts.path[:-1] == pts.path[1:]) & check[:-1])
         if not len(seg):
             break
-        q = pts.tips
         dev = kin.deviation(poses[seg], poses[seg + 1], q[seg], q[seg + 1], ts=(0.5,))
         k = np.ceil(np.sqrt(dev / (SAFETY * tolerance)))
         if rotary.any():
             turn = np.abs(poses[seg + 1] - poses[seg])[:, rotary].max(axis=1)
             k = np.maximum(k, np.ceil(turn / step - 1e-9))
-        k = np.maximum(k, 1).astype(np.int64)
-        if k.max() == 1:
+        split = k > 1
+        if not split.any():
             break
         counts = np.ones(len(pts.path), np.int64)
-        counts[seg] = k
-        pts, idx, t = _insert(pts, counts)
-        new = t > 0
-        j = np.minimum(idx + 1, len(poses) - 1)
-        ref = poses[idx] + t[:, None] * (poses[j] - poses[idx])
-        solved, bad = kin.inverse_near(pts.tips[new], pts.n[new], ref[new])
-        poses = poses[idx]
-        poses[new] = solved
-        # An inserted point outside the limits, or one whose normal turns the other way round
-        # than its neighbours' B did (near the pole): solve the whole job afresh.
-        check = np.repeat(counts > 1, counts)
-        if bad.any():
-            poses = kin.inverse(pts.tips, pts.n, pts.starts, where=pts.where)
-            check[:] = True
+        counts[seg[split]] = k[split]
+        pts, idx, t, new = _insert(pts, counts)
+        i0 = idx[new]
+        ref = poses[i0] + t[new][:, None] * (poses[i0 + 1] - poses[i0])
+        q_new = pts.s[new] + pts.h[new][:, None] * pts.n[new]
+        solved, bad = kin.inverse_near(q_new, pts.n[new], ref)
+        poses, q = poses[idx], q[idx]
+        poses[new], q[new] = solved, q_new
+        # the segments the new points made: from each, and from the point before each
+        seg = np.unique(np.r_[new, new - 1])
+        if bad.any():  # an inserted point left the limits next to its neighbours: afresh
+            poses = kin.inverse(q, pts.n, pts.starts, where=pts.where)
+            seg = np.arange(len(q) - 1)
         elif rotary.any():
-            poses = _resolve_flips(poses, pts, kin, check)
+            poses, seg = _resolve_flips(poses, pts, kin, seg)
+        seg = seg[pts.path[seg] == pts.path[seg + 1]]
     return pts, poses, np.flatnonzero(pts.path[:-1] == pts.path[1:])
 
 
-def _resolve_flips(poses, pts: Points, kin, check):
-    """Solve again, whole, each path where a B step exceeds 90°: there an inserted point's
-    normal turned the other way round than the neighbours' B did (near the pole). Marks the
-    path's segments in ``check`` for measuring again."""
+def _resolve_flips(poses, pts: Points, kin, seg):
+    """Solve again, whole, each path where a B step over 90° appeared among the new segments:
+    there an inserted point's normal turned the other way round than its neighbours' B did
+    (near the pole). Returns the poses and the segments to measure."""
     rotary = kin.rotary
-    step = np.abs(np.diff(poses[:, rotary], axis=0)).max(axis=1)
-    flips = np.flatnonzero((step > 90.0) & (pts.path[1:] == pts.path[:-1]))
+    step = np.abs(poses[seg + 1] - poses[seg])[:, rotary].max(axis=1)
+    flips = seg[(step > 90.0) & (pts.path[seg] == pts.path[seg + 1])]
     if not len(flips):
-        return poses
+        return poses, seg
     starts = pts.starts
     ends = np.r_[starts[1:], len(pts.path)]
+    redo = [seg]
     for k in np.unique(np.searchsorted(starts, flips, side="right") - 1):
         s, e = starts[k], ends[k]
         prev = poses[s - 1] if s > 0 else None
         poses[s:e] = kin.inverse(pts.tips[s:e], pts.n[s:e], [0], prev=prev,
                                  where=lambda i, s=s: pts.where(s + i))
-        check[s:e] = True
-    return poses
+        redo.append(np.arange(s, e - 1))
+    return poses, np.unique(np.concatenate(redo))
 
 
 def _insert(pts: Points, counts: np.ndarray):
-    """Points with counts[i] - 1 new ones evenly after point i; (points, source index, t)."""
+    """Points with counts[i] - 1 new ones evenly after point i; (points, source index, t,
+    indices of the new points)."""
     N = len(pts.path)
     idx = np.repeat(np.arange(N), counts)
     first = np.repeat(np.cumsum(counts) - counts, counts)
@@ -133,9 +134,11 @@ def _insert(pts: Points, counts: np.ndarray):
 
     n = lerp(pts.n)
     n[new] /= np.linalg.norm(n[new], axis=1)[:, None]
+    local = pts.local[idx]
+    local[new] = -1
     out = Points(s=lerp(pts.s), n=n, w=lerp(pts.w), h=lerp(pts.h), v=lerp(pts.v),
-                 path=pts.path[idx], local=np.where(t == 0, pts.local[idx], -1), kinds=pts.kinds)
-    return out, idx, t
+                 path=pts.path[idx], local=local, kinds=pts.kinds)
+    return out, idx, t, new
 
 
 def plan_job(toolpath: dict, machine, placement=None, mesh=None) -> Plan:

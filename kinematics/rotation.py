@@ -32,7 +32,12 @@ def cross(u, v: np.ndarray) -> np.ndarray:
 def rotate(v: np.ndarray, u: np.ndarray, deg) -> np.ndarray:
     """R(u, deg) · v, right-hand rule; v (N,3) or (3,), deg scalar or (N,)."""
     t = np.radians(deg)
-    c, s = np.cos(t)[..., None], np.sin(t)[..., None]
+    return rotate_cs(v, u, np.cos(t), np.sin(t))
+
+
+def rotate_cs(v: np.ndarray, u: np.ndarray, c, s) -> np.ndarray:
+    """rotate() with the angle's cosine and sine already known."""
+    c, s = np.asarray(c)[..., None], np.asarray(s)[..., None]
     v = np.asarray(v, dtype=float)
     uv = dot(v, u)[..., None]
     return v * c + cross(u, v) * s + u * (uv * (1.0 - c))
@@ -41,10 +46,19 @@ def rotate(v: np.ndarray, u: np.ndarray, deg) -> np.ndarray:
 def signed_angle(a: np.ndarray, b: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Angle in degrees that rotates a onto b about u, after projecting both onto the plane
     normal to u; 0 where either projection vanishes."""
+    return signed_angle_cs(a, b, u)[0]
+
+
+def signed_angle_cs(a: np.ndarray, b: np.ndarray, u: np.ndarray):
+    """signed_angle(), with the angle's cosine and sine as well."""
     a_p = a - dot(a, u)[..., None] * u
     b_p = b - dot(b, u)[..., None] * u
     # (a × b)·u = b · (u × a)
-    return np.degrees(np.arctan2(rowdot(b_p, cross(u, a_p)), rowdot(a_p, b_p)))
+    y, x = rowdot(b_p, cross(u, a_p)), rowdot(a_p, b_p)
+    r = np.hypot(x, y)
+    safe = r > 0
+    r = np.where(safe, r, 1.0)
+    return np.degrees(np.arctan2(y, x)), np.where(safe, x / r, 1.0), np.where(safe, y / r, 0.0)
 
 
 def wrap(deg, half: float = 180.0):

@@ -4,8 +4,8 @@
 
 gives ``G1 X12.345 E0.01234`` lines as one byte string, each line ending in a newline. A field
 whose mask is False is left out of that line. Each field is laid out in a fixed-width block of
-a character matrix with a keep-mask (unused leading digits, absent signs and words); one boolean
-index then packs the matrix into the text, row by row.
+one character matrix with a keep-mask (unused leading digits, absent signs and words); one
+boolean index then packs the matrix into the text, row by row.
 """
 from __future__ import annotations
 
@@ -16,51 +16,54 @@ _POW10 = 10 ** np.arange(19, dtype=np.int64)
 _TRIPLES = np.array([list(f"{i:03d}".encode()) for i in range(1000)], np.uint8)
 
 
-def _digit_matrix(a: np.ndarray, width: int) -> np.ndarray:
-    """(n, width) ASCII digits of non-negative integers, zero-padded on the left."""
-    chunks = -(-width // 3)
-    cols = [_TRIPLES[(a // _POW10[3 * k]) % 1000] for k in range(chunks - 1, -1, -1)]
-    return np.hstack(cols)[:, 3 * chunks - width:]
+def _digits_into(out: np.ndarray, a: np.ndarray, width: int) -> None:
+    """Write the ASCII digits of non-negative integers a, zero-padded to width, into out."""
+    col = width
+    k = 0
+    while col > 0:
+        take = min(3, col)
+        trip = _TRIPLES[(a // _POW10[3 * k]) % 1000]
+        out[:, col - take:col] = trip[:, 3 - take:]
+        col -= take
+        k += 1
 
 
-def _block(letter: bytes, values, decimals: int, mask):
+def _prepare(letter: bytes, values, decimals: int, mask):
     iv = np.rint(np.asarray(values, float) * 10.0**decimals).astype(np.int64)
-    n = len(iv)
-    neg = iv < 0
     a = np.abs(iv)
     ip = a // _POW10[decimals]
     nd = np.maximum(np.searchsorted(_POW10, ip, side="right"), 1)
-    width = int(nd.max()) if n else 1
-    int_digits = _digit_matrix(ip, width)
-    int_keep = np.arange(width - 1, -1, -1)[None, :] < nd[:, None]
-    parts = [np.broadcast_to(np.frombuffer(b" " + letter, np.uint8), (n, len(letter) + 1)),
-             np.where(neg, ord("-"), ord(" ")).astype(np.uint8)[:, None], int_digits]
-    keeps = [np.ones((n, len(letter) + 1), bool), neg[:, None], int_keep]
-    if decimals:
-        fp = a % _POW10[decimals]
-        frac = _digit_matrix(fp, decimals)
-        parts += [np.full((n, 1), ord("."), np.uint8), frac]
-        keeps += [np.ones((n, decimals + 1), bool)]
-    chars, keep = np.hstack(parts), np.hstack(keeps)
-    if mask is not None:
-        keep &= np.asarray(mask, bool)[:, None]
-    return chars, keep
+    width = int(nd.max()) if len(iv) else 1
+    return letter, decimals, mask, iv < 0, a, ip, nd, width
 
 
 def format_lines(command: str, fields, n: int | None = None, offsets: bool = False):
     """The lines as one byte string; with offsets=True also the (n + 1,) start offsets."""
     n = n if n is not None else len(fields[0][1])
-    head = np.frombuffer(command.encode(), np.uint8)
-    chars = [np.broadcast_to(head, (n, len(head)))]
-    keeps = [np.ones((n, len(head)), bool)]
-    for letter, values, decimals, mask in fields:
-        c, k = _block(letter.encode(), values, decimals, mask)
-        chars.append(c)
-        keeps.append(k)
-    chars.append(np.full((n, 1), ord("\n"), np.uint8))
-    keeps.append(np.ones((n, 1), bool))
-    keep = np.hstack(keeps)
-    text = np.hstack(chars)[keep].tobytes()
+    head = command.encode()
+    prepared = [_prepare(L.encode(), v, d, m) for L, v, d, m in fields]
+    widths = [1 + len(p[0]) + 1 + p[7] + (p[1] + 1 if p[1] else 0) for p in prepared]
+    W = len(head) + sum(widths) + 1
+    chars = np.empty((n, W), np.uint8)
+    keep = np.ones((n, W), bool)
+    chars[:, :len(head)] = np.frombuffer(head, np.uint8)
+    c = len(head)
+    for (letter, d, mask, neg, a, ip, nd, width), fw in zip(prepared, widths):
+        lead = 1 + len(letter)
+        chars[:, c:c + lead] = np.frombuffer(b" " + letter, np.uint8)
+        chars[:, c + lead] = np.where(neg, ord("-"), ord(" "))
+        keep[:, c + lead] = neg
+        ic = c + lead + 1
+        _digits_into(chars[:, ic:ic + width], ip, width)
+        keep[:, ic:ic + width] = np.arange(width - 1, -1, -1)[None, :] < nd[:, None]
+        if d:
+            chars[:, ic + width] = ord(".")
+            _digits_into(chars[:, ic + width + 1:ic + width + 1 + d], a % _POW10[d], d)
+        if mask is not None:
+            keep[:, c:c + fw] &= np.asarray(mask, bool)[:, None]
+        c += fw
+    chars[:, c] = ord("\n")
+    text = chars[keep].tobytes()
     if offsets:
         return text, np.concatenate([[0], np.cumsum(keep.sum(axis=1))])
     return text

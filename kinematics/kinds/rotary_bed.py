@@ -15,7 +15,7 @@ import numpy as np
 
 from kinematics.errors import KinematicsError, MachineConfigError
 from kinematics.kind import Kinematics
-from kinematics.rotation import Z, cross, dot, rotate, rowdot, signed_angle, wrap
+from kinematics.rotation import Z, cross, dot, rotate, rotate_cs, rowdot, signed_angle, signed_angle_cs, wrap
 
 
 EASE_FROM, EASE_TO = 5.0, 10.0
@@ -68,8 +68,7 @@ class RotaryBed(Kinematics):
         B = ref[:, 4] + np.where(np.abs(d1) <= np.abs(d2), d1, d2)
         room = self._allowance(n)
         B = B + np.clip(ref[:, 4] - B, -room, room)
-        A = self.tilt_for(n, B)
-        poses = np.column_stack([self.to_machine(np.atleast_2d(tips), A, B), A, B])
+        poses = self._pose_for(np.atleast_2d(tips), n, B)
         return poses, self._bad(poses) | ~ok
 
     def forward(self, poses: np.ndarray):
@@ -92,6 +91,11 @@ class RotaryBed(Kinematics):
         the two circles on the unit sphere meet in m = α u_A + β u_B ± γ (u_A × u_B)."""
         n = np.atleast_2d(normals)
         uA, uB = self.u_A, self.u_B
+        if self.mirror is not None and not tilts:
+            # horizontal tilt axis, vertical B: R(u_B, B)·n must point along w = u_A × Z
+            w = np.cross(uA, uB)
+            B1 = np.degrees(np.arctan2(n[:, 0] * w[1] - n[:, 1] * w[0], n[:, 0] * w[0] + n[:, 1] * w[1]))
+            return (None, B1), (None, B1 + 180.0), np.ones(len(n), bool)
         c = uA @ uB
         a0, b0 = Z @ uA, dot(n, uB)
         alpha = (a0 - c * b0) / (1 - c * c)
@@ -111,6 +115,15 @@ class RotaryBed(Kinematics):
             A = signed_angle(m, np.broadcast_to(Z, m.shape), uA) if tilts else None
             sols.append((A, signed_angle(n, m, uB)))
         return sols[0], sols[1], reachable
+
+    def _pose_for(self, tips, n, B) -> np.ndarray:
+        """Poses with the given B and the best tilt for it (tilt_for and to_machine in one,
+        sharing their cosines and sines)."""
+        t = np.radians(B)
+        cB, sB = np.cos(t), np.sin(t)
+        A, cA, sA = signed_angle_cs(rotate_cs(n, self.u_B, cB, sB), np.broadcast_to(Z, n.shape), self.u_A)
+        inner = self.c_B - self.c_A + rotate_cs(tips, self.u_B, cB, sB)
+        return np.column_stack([self.c_A + rotate_cs(inner, self.u_A, cA, sA), A, B])
 
     def tilt_for(self, normals: np.ndarray, B) -> np.ndarray:
         """The A that brings R(u_B, B)·n closest to +Z (exact when B is a solution)."""
@@ -154,8 +167,7 @@ class RotaryBed(Kinematics):
                 T = U + b
                 d1, d2 = wrap(B1 - T), wrap(B2 - T)
                 Bb = np.where(free, T, T + np.where(np.abs(d1) <= np.abs(d2), d1, d2))
-                Ab = self.tilt_for(n, Bb)
-                poses = np.column_stack([self.to_machine(tips, Ab, Bb), Ab, Bb])
+                poses = self._pose_for(tips, n, Bb)
             branches.append((poses, self._bad(poses)))
         return self._choose(branches, starts, N, prev, where)
 
