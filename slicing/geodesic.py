@@ -32,6 +32,7 @@ class SurfacePlan:
     normals: list[np.ndarray]
     region: SurfaceRegion
     direction: np.ndarray
+    nominal_width: float          # the spacing the beads were laid at
 
 
 def plan(surface: Surface, loops: list[np.ndarray], settings) -> SurfacePlan:
@@ -53,7 +54,8 @@ def plan(surface: Surface, loops: list[np.ndarray], settings) -> SurfacePlan:
     normals = _normals(surface, region, points)
     for c, p in zip(pattern.curves, points):
         c.points = p
-    return SurfacePlan(pattern, points, normals, region, d)
+    nominal = ring_spacing(region.distance.max(), w) if settings.pattern == "contour" else w
+    return SurfacePlan(pattern, points, normals, region, d, nominal)
 
 
 def _mean_normal(region: SurfaceRegion) -> np.ndarray:
@@ -63,13 +65,24 @@ def _mean_normal(region: SurfaceRegion) -> np.ndarray:
     return n / np.linalg.norm(n)
 
 
+def ring_spacing(dmax: float, w: float) -> float:
+    """Spacing of contour levels: w adjusted so a whole number of beads spans the deepest point.
+
+    With n = round(dmax / w) beads between the boundary and the deepest point, levels at
+    (k + ½)·dmax/n leave no sliver at the centre (a long thin region gets exactly n beads a side)
+    and stay within w·(1 ± 1/2n) of the requested spacing."""
+    n = max(1, int(np.rint(dmax / w)))
+    return dmax / n
+
+
 def _rings(pattern: Pattern, region: SurfaceRegion, w: float, levels: int | None) -> list[int]:
     previous = list(range(len(region.samples)))
     dmax = region.distance.max()
+    step = ring_spacing(dmax, w) if levels is None else w
     k = 0
-    while (levels is None or k < levels) and (k + 0.5) * w < dmax:
+    while (levels is None or k < levels) and (k + 0.5) * step < dmax:
         current = []
-        for pts, _, _, _, closed in region.iso_lines(region.distance, (k + 0.5) * w):
+        for pts, _, _, _, closed in region.iso_lines(region.distance, (k + 0.5) * step):
             if _length(pts) < w:
                 continue  # a speck around the deepest point: its area is negligible
             idx = pattern.add(Curve(pts, closed, "perimeter", list(previous)))

@@ -63,7 +63,7 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
             fill = partial(patterns.contour, width=w)
         else:
             fill = partial(patterns.zigzag, width=w, angle_deg=s.angle, perimeters=s.perimeters)
-        plan = projection.plan(surface, loops, fill, s.max_segment)
+        plan = projection.plan(surface, loops, fill, s.max_segment, w)
     else:
         plan = geodesic.plan(surface, loops, s)
     timing["plan"] = time.perf_counter() - t
@@ -71,7 +71,7 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
     t = time.perf_counter()
     curves = plan.pattern.curves
     is_boundary = np.array([c.kind == "boundary" for c in curves])
-    bead_w = [np.full(len(p), 0.0 if b else w) for p, b in zip(plan.points, is_boundary)]
+    bead_w = [np.full(len(p), 0.0 if b else plan.nominal_width) for p, b in zip(plan.points, is_boundary)]
     lo, hi = s.min_width_factor * w, s.max_width_factor * w
     method = s.width_method
     if method == "greedy":
@@ -94,25 +94,32 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
 
 
 def _global_widths(surface, plan, is_boundary, bead_w, s, lo, hi):
-    printed = np.flatnonzero(~is_boundary)
-    pts = [plan.points[i] for i in printed]
-    nrm = [plan.normals[i] for i in printed]
+    """Widths chosen together; gaps they cannot close get gap-fill beads, and then all widths,
+    the gap-fill beads' included, are chosen together once more so none jumps beside another."""
     boundary = [plan.points[i] for i in np.flatnonzero(is_boundary)]
-    flat, facing = widths.optimise(pts, nrm, boundary, s.width, lo, hi)
-    split = np.split(flat, np.cumsum([len(p) for p in pts])[:-1])
-    for i, wi in zip(printed, split):
-        bead_w[i] = wi
+    printed = list(np.flatnonzero(~is_boundary))
+    pts = [plan.points[i] for i in printed]
+    flat, facing = widths.optimise(pts, [plan.normals[i] for i in printed], boundary, plan.nominal_width, lo, hi,
+                                   s.max_width_jump * s.width)
+    added = []
     if s.gap_fill:
-        for centre, wid in widths.gaps(pts, flat, facing, lo, hi, min_gap=GAP_FILL_MIN * s.width):
+        for centre, _ in widths.gaps(pts, flat, facing, lo, hi, min_gap=GAP_FILL_MIN * s.width):
             dense = densify(centre, s.max_segment)
-            wd = np.interp(np.linspace(0, 1, len(dense)), np.linspace(0, 1, len(wid)), wid)
             _, nearest = _nearest_normals(plan, dense)
             on, face, bary = surface.drop_onto(dense, nearest, lift=0.2)
             idx = plan.pattern.add(Curve(on, False, "gapfill", []))
             plan.pattern.paths.append(("gapfill", [idx]))
             plan.points.append(on)
             plan.normals.append(surface.normals_at(face, bary))
-            bead_w.append(wd)
+            bead_w.append(np.full(len(on), lo))
+            added.append(idx)
+    if added:
+        printed += added
+        pts = [plan.points[i] for i in printed]
+        flat, _ = widths.optimise(pts, [plan.normals[i] for i in printed], boundary, plan.nominal_width, lo, hi,
+                                  s.max_width_jump * s.width)
+    for i, wi in zip(printed, np.split(flat, np.cumsum([len(p) for p in pts])[:-1])):
+        bead_w[i] = wi
     return bead_w
 
 

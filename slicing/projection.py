@@ -28,6 +28,7 @@ class SurfaceCurves:
     plane_height: float
     region2d: list[np.ndarray]
     missed: int                   # pattern points whose ray missed the surface
+    nominal_width: float = 0.0    # the flat pattern's spacing
 
 
 def boundary_direction(surface: Surface, outer: np.ndarray, spacing: float) -> np.ndarray:
@@ -52,7 +53,7 @@ def plane_basis(d: np.ndarray) -> np.ndarray:
     return np.stack([e1, np.cross(d, e1)])
 
 
-def plan(surface: Surface, loops: list[np.ndarray], pattern_fn, max_segment: float) -> SurfaceCurves:
+def plan(surface: Surface, loops: list[np.ndarray], pattern_fn, max_segment: float, width: float) -> SurfaceCurves:
     d = boundary_direction(surface, loops[0], max_segment)
     basis = plane_basis(d)
     height = float((surface.mesh.vertices @ d).max()) + 1.0
@@ -60,7 +61,7 @@ def plan(surface: Surface, loops: list[np.ndarray], pattern_fn, max_segment: flo
     pattern = pattern_fn(region)
     flat = [np.vstack([c.points, c.points[:1]]) if c.closed else c.points for c in pattern.curves]
     pts, nrm, missed = project_curves(surface, flat, d, basis, height, max_segment)
-    return SurfaceCurves(pattern, pts, nrm, d, basis, height, region, missed)
+    return SurfaceCurves(pattern, pts, nrm, d, basis, height, region, missed, width)
 
 
 def project_curves(surface, flat, d, basis, height, max_segment, passes: int = 3):

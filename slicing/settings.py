@@ -28,6 +28,8 @@ class SliceSettings(BaseModel):
     perimeters: int = Field(1, ge=0, le=100, description="zig-zag: perimeter loops before the scan-lines")
     min_width_factor: float = Field(0.75, gt=0.0, le=1.0)
     max_width_factor: float = Field(1.5, ge=1.0, le=4.0)
+    max_width_jump: float = Field(0.15, gt=0.0, le=1.0,
+                                  description="global widths: most a bead's width may differ from its neighbour's, in w")
     max_segment: float = Field(0.2, gt=0.005, le=10.0, description="longest segment between tool-path points, mm")
     snap_tolerance: float = Field(0.5, gt=0.0, le=50.0, description="how far a boundary point may be from the surface, mm")
     coverage_samples: int = Field(50_000, ge=1000, le=5_000_000)

@@ -152,7 +152,7 @@ def build(surface: Surface, loops: list[np.ndarray], spacing: float | None = Non
     graph = sp.coo_matrix((np.ones(keep.sum()), (adj[keep, 0], adj[keep, 1])), shape=(n_faces, n_faces))
     _, label = connected_components(graph, directed=False)
     label[band] = -1
-    inside_label = _pick_inside(mesh, label, band, adj, sample_face, loop_of, len(loops))
+    inside_label = _pick_inside(surface, loops, label, band, adj, sample_face, loop_of, len(loops))
     inside_faces = label == inside_label
     region_faces = np.flatnonzero(inside_faces | band)
     sub_f = mesh.faces[region_faces]
@@ -169,8 +169,10 @@ def build(surface: Surface, loops: list[np.ndarray], spacing: float | None = Non
     return region
 
 
-def _pick_inside(mesh, label, band, adj, sample_face, loop_of, n_loops) -> int:
-    """The smaller side of the outer loop, checked to border every hole."""
+def _pick_inside(surface, loops, label, band, adj, sample_face, loop_of, n_loops) -> int:
+    mesh = surface.mesh
+    """The side of the outer loop seen looking down into it (else the smaller side), checked to
+    border every hole."""
     face_loop = np.full(len(mesh.faces), -1)
     face_loop[sample_face] = loop_of
     # spread loop ids over the band so components next to it can read them
@@ -191,14 +193,40 @@ def _pick_inside(mesh, label, band, adj, sample_face, loop_of, n_loops) -> int:
     if len(candidates) < 2:
         raise SliceInputError("region too small for one bead, or the mesh is too coarse to resolve it: "
                               "the outer loop encloses no whole triangle of the surface")
-    # the region is the smaller side of the outer loop; each hole must open into it
-    areas = mesh.area_faces
-    inside = min(candidates, key=lambda c: float(areas[label == c].sum()))
+    inside = _side_seen_from_above(surface, loops, label, set(candidates))
+    if inside is None:  # nothing decisive seen: take the smaller side
+        areas = mesh.area_faces
+        inside = min(candidates, key=lambda c: float(areas[label == c].sum()))
     missing = sorted(set(range(1, n_loops)) - borders[inside])
     if missing:
         raise SliceInputError(f"boundary: {loop_name(missing[0])} is not inside the outer loop "
                               "(or lies inside another hole)")
     return inside
+
+
+def _side_seen_from_above(surface, loops, label, candidates) -> int | None:
+    """The side of the outer loop one sees looking down the boundary's mean normal into the
+    loop: rays cast through points inside the flattened loops hit that side first."""
+    from .projection import boundary_direction, plane_basis
+    from .quality import region_samples
+    from .region import build_region
+    try:
+        d = boundary_direction(surface, loops[0], 1.0)
+        basis = plane_basis(d)
+        flat = build_region([l @ basis.T for l in loops])
+    except SliceInputError:
+        return None
+    uv, _ = region_samples(flat, 400)
+    if not len(uv):
+        return None
+    height = float((surface.mesh.vertices @ d).max()) + 1.0
+    hit, _, face, _ = surface.cast(uv @ basis + height * d, -d)
+    votes = label[face[hit]]
+    votes = votes[np.isin(votes, list(candidates))]
+    if not len(votes):
+        return None
+    values, counts = np.unique(votes, return_counts=True)
+    return int(values[counts.argmax()])
 
 
 def _vertex_signs(mesh, used, inside_faces, band, samples, sample_normal) -> np.ndarray:

@@ -23,6 +23,7 @@ from scipy.sparse.linalg import cg
 from scipy.spatial import cKDTree
 
 FIT, ALONG, ACROSS, PRIOR = 1.0, 0.5, 0.3, 0.05
+JUMP_REWEIGHT = 3.0
 
 
 @dataclass
@@ -102,12 +103,15 @@ def _refine(p, P, q, q_prev, next_ok, prev_ok):
     return out_g, out_i, out_t
 
 
-def optimise(points, normals, boundary, w: float, lo: float, hi: float, fixed: np.ndarray | None = None):
-    """Widths for every bead point (flattened in curve order) and the facing data used."""
+def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump: float | None = None):
+    """Widths for every bead point (flattened in curve order) and the facing data used.
+
+    With max_jump, neighbouring beads whose widths still differ by more are pulled together
+    harder (their across-rows reweighted) for a few rounds: smoothness wins where it must."""
     reach = 2.0 * hi
     f = facing(points, normals, boundary, reach)
     n = sum(len(p) for p in points)
-    rows, cols, vals, rhs, wts = [], [], [], [], []
+    rows, cols, vals, rhs, wts, across = [], [], [], [], [], []
     r = 0
     P_idx = np.arange(n)
     for s in range(2):
@@ -132,6 +136,7 @@ def optimise(points, normals, boundary, w: float, lo: float, hi: float, fixed: n
         rows += [base, base, base]; cols += [b, qa, qb]
         vals += [np.ones(m), -(1 - qt), -qt]
         rhs += [np.zeros(m)]; wts += [np.full(m, ACROSS)]
+        across.append(base)
         r += m
     sizes = np.array([len(p) for p in points])
     start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
@@ -146,14 +151,30 @@ def optimise(points, normals, boundary, w: float, lo: float, hi: float, fixed: n
     W = np.concatenate(wts)
     A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(r, n))
     b = np.concatenate(rhs)
-    Aw = sp.diags(W) @ A
-    M = (Aw.T @ Aw).tocsr()
-    y = Aw.T @ (W * b)
+    across = np.concatenate(across) if across else np.zeros(0, dtype=np.int64)
     # a bead never reaches past the boundary it faces: w_p <= 2 g (but never below lo)
     edge_gap = np.where(f.other == -2, f.gap, np.inf).min(axis=1)
     upper = np.clip(2.0 * edge_gap, lo, hi)
     x = np.full(n, w).clip(lo, upper)
-    free = np.ones(n, dtype=bool)
+    for _ in range(4 if max_jump else 1):
+        x = _bounded_lsq(A, b, W, x, lo, upper)
+        if not max_jump or not len(across):
+            break
+        jump = np.abs(A[across] @ x)
+        worse = jump > 0.9 * max_jump
+        if not worse.any():
+            break
+        W[across[worse]] *= JUMP_REWEIGHT
+    return np.clip(x, lo, upper), f
+
+
+def _bounded_lsq(A, b, W, x0, lo, upper):
+    """min |W (A x - b)|² with lo <= x <= upper, by clamping and re-solving (an active set)."""
+    Aw = sp.diags(W) @ A
+    M = (Aw.T @ Aw).tocsr()
+    y = Aw.T @ (W * b)
+    x = x0.copy()
+    free = np.ones(len(x), dtype=bool)
     for _ in range(8):
         x = _solve(M, y, x, free)
         low, high = free & (x < lo), free & (x > upper)
@@ -161,7 +182,7 @@ def optimise(points, normals, boundary, w: float, lo: float, hi: float, fixed: n
             break
         x[low], x[high] = lo, upper[high]
         free &= ~(low | high)
-    return np.clip(x, lo, upper), f
+    return x
 
 
 def _solve(M, y, x, free):
@@ -195,8 +216,10 @@ def gaps(points, widths_flat, f: Facing, lo: float, hi: float, min_gap: float):
         o_curve = np.where(o >= 0, curve[np.maximum(o, 0)], -1)
         owner = (o == -2) | (o_curve > curve) | ((o_curve == curve) & (np.maximum(o, 0) > np.arange(len(P))))
         want = (residual > min_gap) & owner
-        centre = P + sign * f.side * (0.5 * widths_flat + 0.5 * residual)[:, None]
         width = np.clip(residual, lo, hi)
+        # midway in a gap between beads; against the boundary, flush with it, never past it
+        offset = np.where(o == -2, g - 0.5 * width, 0.5 * widths_flat + 0.5 * residual)
+        centre = P + sign * f.side * offset[:, None]
         for run in _runs(want, curve):
             if len(run) >= 2:
                 out.append((centre[run], width[run]))

@@ -1,0 +1,45 @@
+"""Judge any tool-path against its region, independently of the strategy that made it.
+
+Uses the intrinsic region (faces inside the boundary, geodesic distance) and area-weighted
+samples of it, so the projection and geodesic strategies are measured the same way.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import quality
+from .polyline import SegmentSet
+from .surface import Surface
+from .surface_region import SurfaceRegion, build
+from .widths import facing
+
+
+def evaluate(surface: Surface, loops, toolpath, width: float, region: SurfaceRegion | None = None,
+             samples: int = 100_000, max_width_factor: float = 1.5) -> dict:
+    region = region or build(surface, loops)
+    paths = toolpath.paths
+    beads = SegmentSet([p.points for p in paths], [p.widths for p in paths])
+    inside, w_in, outside, w_out = quality.region_samples_3d(region, samples, max_width_factor * width)
+    out = quality.measure(inside, w_in, outside, w_out, beads, region.area)
+    all_w = np.concatenate([p.widths for p in paths])
+    out["width_min_over_w"] = float(all_w.min() / width)
+    out["width_max_over_w"] = float(all_w.max() / width)
+    out["width_jump_over_w"] = width_jump(paths, max_width_factor * width) / width
+    return out
+
+
+def width_jump(paths, hi: float) -> float:
+    """Largest width difference between a bead point and the neighbouring bead facing it."""
+    pts = [p.points for p in paths]
+    f = facing(pts, [p.normals for p in paths], [], 2.0 * hi)
+    W = np.concatenate([p.widths for p in paths])
+    n = len(W)
+    worst = 0.0
+    for s in range(2):
+        o, t, g = f.other[:, s], f.t[:, s], f.gap[:, s]
+        ok = (o >= 0) & (g <= hi)   # beads that actually touch or nearly
+        q = np.maximum(o, 0)
+        wq = (1 - t) * W[q] + t * W[np.minimum(q + 1, n - 1)]
+        if ok.any():
+            worst = max(worst, float(np.abs(W - wq)[ok].max()))
+    return worst
