@@ -20,6 +20,7 @@ class StreamResult:
     resends: int                  # resend rounds the firmware asked for (bursts counted once)
     seconds: float
     tickles: int = 0              # M105s sent to recover lost acknowledgements
+    bytes_sent: int = 0           # on the wire, resends and tickles included
 
     def as_dict(self) -> dict:
         return asdict(self)

@@ -72,6 +72,7 @@ class _Job:
         self.started = time.monotonic()
         self.resends_at_start = 0
         self.tickles_at_start = 0
+        self.bytes_at_start = 0
         self.done: asyncio.Future = asyncio.get_running_loop().create_future()
 
 
@@ -283,6 +284,7 @@ class Streamer:
             raise LinkError(f"printer not connected ({self.closed.result()})")
         job = self._job = _Job(commands, on_progress)
         job.resends_at_start, job.tickles_at_start = self.resends, self.tickles
+        job.bytes_at_start = self.bytes_sent
         if not commands:
             self._finish_job("done", None)
         self._pump()
@@ -317,7 +319,8 @@ class Streamer:
             state=state, reason=reason, lines=len(job.commands), acked=job.acked,
             last_acked_line=last, resends=self.resends - job.resends_at_start,
             seconds=round(time.monotonic() - job.started, 3),
-            tickles=self.tickles - job.tickles_at_start))
+            tickles=self.tickles - job.tickles_at_start,
+            bytes_sent=self.bytes_sent - job.bytes_at_start))
 
     def end_job(self, state: str, reason: str | None) -> None:
         """Stop the job: no more of its lines; lines not yet accepted are dropped."""

@@ -63,7 +63,6 @@ async def _stream(args, lines: list[str]) -> dict:
         except LinkError as exc:
             raise OSError(str(exc)) from None
         result = await link.stream(lines, on_progress=progress)
-        bytes_sent = link._streamer.bytes_sent if link._streamer else None
     finally:
         await link.close()
         if sim is not None:
@@ -72,5 +71,5 @@ async def _stream(args, lines: list[str]) -> dict:
            "state": result.state, "reason": result.reason, "acked": result.acked,
            "last_acked_line": result.last_acked_line, "tickles": result.tickles,
            "lines_per_second": round(result.lines / result.seconds, 1) if result.seconds else None,
-           "bytes_sent": bytes_sent}
+           "bytes_sent": result.bytes_sent}
     return out

@@ -192,3 +192,32 @@ def test_safe_height_from_the_machine_clears_the_part_at_every_tilt():
     highest = max(TRUTH.to_machine(p, ai, bi)[2] for ai, bi in zip(a.ravel()[::7], b.ravel()[::7])
                   for p in rim)
     assert highest < geom.safe_z < highest + 10.0
+
+
+def test_relative_moves_and_absolute_extrusion_carry_on_exactly_after_a_pause():
+    """G91 moves and M82 extrusion after the pause land where they would have without it."""
+    body = [f"G1 X0.5 Y-0.25 Z0.125 E0.{i + 1:02d} F1500" for i in range(40)]
+    job = ["G90", "M82", "G92 E0", "G1 X10 Y10 Z50 A10 B20 F3000", "G91"] + body
+
+    async def run(lines):
+        sim = await start_simulator("rrf", truth=TRUTH, machine=LIMITS)
+        link = PrinterLink(sim.port, pause_geometry=GEOM)
+        await link.connect()
+        stream = asyncio.create_task(link.stream(lines))
+        if "M0" in lines:
+            for _ in range(500):
+                if link.status["state"] == "paused":
+                    break
+                await asyncio.sleep(0.01)
+            assert link.status["state"] == "paused"
+            await link.resume()
+        result = await stream
+        await link.close()
+        await sim.close()
+        assert result.state == "done"
+        return sim
+
+    straight = asyncio.run(run(job))
+    paused = asyncio.run(run(job[:25] + ["M0"] + job[25:]))
+    assert paused.log[-1].after == straight.log[-1].after       # X Y Z A B and E, exactly
+    assert paused.firmware.relative_axes and not paused.firmware.relative_e
