@@ -129,41 +129,64 @@ def _checked_poses(plan, kin):
     return np.vstack(poses), names
 
 
+def _reach_up(kin, poses, tip_M, what, pts, platter):
+    """Per pose, the highest head-frame z the target can reach: a cheap bound that rules out
+    the solids sitting higher (carriage, heater block) for most poses."""
+    if what == "part":
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        centre, r = (lo + hi) / 2, np.linalg.norm(hi - lo) / 2
+        return (kin.place(np.broadcast_to(centre, (len(poses), 3)), poses) - tip_M)[:, 2] + r
+    R, th = platter
+    o = kin.place(np.zeros((len(poses), 3)), poses)
+    nu = kin.place(np.broadcast_to([0.0, 0.0, 1.0], (len(poses), 3)), poses) - o
+    spread = R * np.sqrt(np.clip(1.0 - nu[:, 2] ** 2, 0.0, None))
+    return np.maximum(o[:, 2], o[:, 2] - th * nu[:, 2]) - tip_M[:, 2] + spread
+
+
+def _solid_bottom(solid, clearance: float) -> float:
+    return (solid.min[2] if solid.type == "box" else solid.z0) - clearance
+
+
 def check_collisions(plan, machine, mesh=None, placement=None) -> dict:
     head = machine.config.head
     kin = machine.kinematics
     if not head.solids:
         return {"checked_poses": 0, "first": None, "skipped": "no head solids in the machine config"}
     poses, names = _checked_poses(plan, kin)
+    R, th = machine.config.platter.diameter / 2, machine.config.platter.thickness
     targets = [("platter", _platter_samples(machine.config.platter.diameter))]
     if mesh is not None:
         targets.insert(0, ("part", _part_samples(mesh, placement)))
     tip_M = poses[:, :3]
-    R, th = machine.config.platter.diameter / 2, machine.config.platter.thickness
+    reach = {what: _reach_up(kin, poses, tip_M, what, pts, (R, th)) for what, pts in targets}
     c = head.clearance
     hits = []  # (pose index, solid, with, depth)
     thinned = {}
     for solid in head.solids:
         centre, radius = _bounding_ball(solid, c)
         spacing = COARSE_MM if radius > LARGE_MM else SAMPLE_MM
-        centres_P = kin.unplace(tip_M + centre, poses)
+        bottom = _solid_bottom(solid, c)
         for what, pts in targets:
+            rows_in = np.flatnonzero(reach[what] > bottom)
+            if not len(rows_in):
+                continue
             if (what, spacing) not in thinned:
                 thinned[what, spacing] = _thin(pts, spacing / 2)
             pts = thinned[what, spacing]
+            centres_P = kin.unplace(tip_M[rows_in] + centre, poses[rows_in])
             lists = cKDTree(pts).query_ball_point(centres_P, radius)
             counts = np.fromiter((len(x) for x in lists), np.int64, len(lists))
             if not counts.any():
                 continue
             cand = np.concatenate([np.asarray(x, np.int64) for x in lists if len(x)])
-            row = np.repeat(np.arange(len(poses)), counts)
+            row = np.repeat(rows_in, counts)
             depth = _inside(solid, kin.place(pts[cand], poses[row]) - tip_M[row], c)
             if (depth > 0).any():
                 i = int(np.argmax(depth > 0))
                 hits.append((int(row[i]), solid.name, what, float(depth[row == row[i]].max())))
         # the head's own surface against the platter disc (edge-on contacts), for the poses
-        # whose solid comes near the platter at all
-        near = np.flatnonzero(np.linalg.norm(centres_P, axis=1) < radius + np.hypot(R, th))
+        # where the platter reaches up to the solid at all
+        near = np.flatnonzero(reach["platter"] > bottom)
         samples = _thin(_solid_samples(solid), spacing)
         for start in range(0, len(near), 1024):
             rows = np.repeat(near[start:start + 1024], len(samples))

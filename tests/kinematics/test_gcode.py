@@ -151,3 +151,32 @@ def test_worst_mid_segment_deviation_is_reported_and_met():
     sub = r.report["subdivision"]
     assert sub["inserted_points"] > 0 and 0 < sub["worst_deviation_mm"] <= 0.01
     assert f"{sub['worst_deviation_mm']:.5f}" in r.text
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda p: p.pop("normals"), r"paths\[0\]: missing 'normals'"),
+    (lambda p: p["widths"].pop(), r"paths\[0\].widths: 2 values for 3 points"),
+    (lambda p: p["speeds"].__setitem__(1, -5), r"paths\[0\].speeds\[1\]: must be positive, got -5"),
+    (lambda p: p["normals"].__setitem__(2, [0, 0, 0]), r"paths\[0\].normals\[2\]: zero normal"),
+    (lambda p: p["points"].__setitem__(1, [1, "x", 0]), r"paths\[0\].points: values must be numbers"),
+    (lambda p: p["points"].__setitem__(1, [1, float("nan"), 0]), r"paths\[0\].points: expected finite"),
+])
+def test_bad_toolpath_names_path_and_field(edit, message):
+    tp = _flat([(0, 0), (1, 0), (2, 0)])
+    edit(tp["paths"][0])
+    with pytest.raises(KinematicsError, match=message):
+        toolpath_to_gcode(tp, E3D)
+
+
+def test_bad_placement_is_refused():
+    with pytest.raises(KinematicsError, match="placement: must be a rigid transform"):
+        toolpath_to_gcode(_flat([(0, 0), (1, 0)]), E3D, placement=np.diag([2.0, 1, 1, 1]))
+
+
+def test_placement_moves_the_part_on_the_platter():
+    shift = np.eye(4)
+    shift[:3, 3] = [3.0, -2.0, 0.0]
+    a = toolpath_to_gcode(_flat([(0, 0), (1, 0)]), E3D)
+    b = toolpath_to_gcode(_flat([(0, 0), (1, 0)]), E3D, placement=shift)
+    np.testing.assert_allclose(b.plan.poses[:, :3] - a.plan.poses[:, :3], [[3.0, -2.0, 0.0]] * 2, atol=1e-9)
+    assert "; placement: [[1.0, 0.0, 0.0, 3.0]" in b.text

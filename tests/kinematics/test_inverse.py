@@ -65,12 +65,28 @@ def test_forward_inverts_both_solutions(m, flavour, p, tilt, azimuth):
         assert lean <= eps + 1e-9
 
 
-def test_cartesian_kind_is_the_null_machine():
+def _cartesian():
     raw = raw_config()
     raw["kind"] = "cartesian"
     for k in ("tilt", "rotate"):
         raw["axes"].pop(k)
-    m = load_machine(raw)
+    return load_machine(raw)
+
+
+@pytest.mark.parametrize("flavour", flavour_names())
+@settings(max_examples=30, deadline=None)
+@given(p=point)
+def test_forward_inverts_on_the_cartesian_kind(flavour, p):
+    """The reachable cone of a 3-axis machine is the single direction +Z."""
+    kin = _cartesian().with_flavour(flavour).kinematics
+    p, up = np.array([p]), np.array([[0.0, 0.0, 1.0]])
+    tip, axis = kin.forward(kin.inverse(p, up))
+    np.testing.assert_allclose(tip, p, atol=1e-9)
+    np.testing.assert_allclose(axis, up, atol=1e-9)
+
+
+def test_cartesian_kind_is_the_null_machine():
+    m = _cartesian()
     kin = m.kinematics
     p = np.array([[1.0, 2.0, 3.0], [-4.0, 5.0, 6.0]])
     up = np.tile([0.0, 0.0, 1.0], (2, 1))
