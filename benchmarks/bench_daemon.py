@@ -173,6 +173,8 @@ async def main(args) -> int:
                       f" after line {(stats.get('max_line_gap_at') or ['?'])[0]}, "
                       f"{(stats.get('max_line_gap_at') or [0, 0])[1] - wall_submit:+.1f} s from the "
                       f"large job's submission")
+                lag = (await get("/healthz"))["loop_lag_ms"]["max"]
+                print(f"event loop: longest lag since start-up {lag:.1f} ms")
                 p99 = np.percentile(np.asarray(loaded) * 1000, 99)
                 # The host's part of a gap is the wait from an "ok" (room in the firmware's
                 # buffer) to the next line; the rest of a raw gap is the firmware busy moving.

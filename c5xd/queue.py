@@ -83,6 +83,11 @@ class JobQueue:
         self.server.printer.start_job(order[0])
 
     def print_finished(self, job_id: str, state: str) -> None:
+        if state == "failed":
+            # Whatever failed it (a lost port, a firmware halt, a daemon stop), a half-printed
+            # part may be on the bed: someone must look before the next job starts.
+            self.hold(f"job {job_id} failed while printing: check the printer, then start the queue")
+            return
         if not self.autostart and self.running:
             self._set("paused", f"queue.autostart is off: start the queue to print the next job "
                                 f"(job {job_id} ended {state})")

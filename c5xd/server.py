@@ -59,6 +59,8 @@ class Server:
                                    client_max_size=max_body)
         self.app[SERVER_KEY] = self
         self.components: dict[str, object] = {}
+        self.loop_lag = (0.0, 0.0)  # (last, max) seconds
+        self._lag_task: asyncio.Task | None = None
         self.register_endpoint("GET", "/healthz", self._healthz, summary="Liveness probe")
         self.register_endpoint("GET", "/openapi.json", self._openapi,
                                summary="This API's OpenAPI document")
@@ -98,9 +100,23 @@ class Server:
         for name, comp in self.components.items():
             if hasattr(comp, "start"):
                 await comp.start()
+        self._lag_task = asyncio.get_running_loop().create_task(self._watch_loop_lag())
         log.info("c5xd %s started, state in %s", __version__, self.storage.root)
 
+    async def _watch_loop_lag(self, period: float = 0.1) -> None:
+        """How late the event loop wakes a sleeper: a blocked loop shows here (and in /healthz)."""
+        loop = asyncio.get_running_loop()
+        while True:
+            t0 = loop.time()
+            await asyncio.sleep(period)
+            lag = loop.time() - t0 - period
+            self.loop_lag = (lag, max(self.loop_lag[1], lag))
+            if lag > 0.25:
+                log.warning("the event loop was blocked for %.0f ms", lag * 1000)
+
     async def stop(self) -> None:
+        if self._lag_task is not None:
+            self._lag_task.cancel()
         for comp in reversed(list(self.components.values())):
             if hasattr(comp, "stop"):
                 try:
@@ -110,7 +126,9 @@ class Server:
         self.storage.close()
 
     async def _healthz(self, request: web.Request) -> web.Response:
-        return web.json_response({"ok": True, "uptime": round(time.time() - self.started, 3)})
+        return web.json_response({"ok": True, "uptime": round(time.time() - self.started, 3),
+                                  "loop_lag_ms": {"last": round(self.loop_lag[0] * 1000, 2),
+                                                  "max": round(self.loop_lag[1] * 1000, 2)}})
 
     async def _openapi(self, request: web.Request) -> web.Response:
         return web.json_response(openapi.build(self.endpoints))

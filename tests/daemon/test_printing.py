@@ -164,3 +164,19 @@ def test_emergency_stop_then_reconnect(daemon):
     assert resp.json()["state"] == "idle"
     daemon.post("/api/queue/start")
     daemon.wait_state(nxt["id"], "done")
+
+
+def test_lost_port_fails_the_job_and_holds_the_queue(daemon):
+    daemon.wait_connected()
+    job = submit_gcode(daemon, "long", 20000)
+    after = submit_gcode(daemon, "after")
+    daemon.wait_state(job["id"], "printing")
+    sim = daemon.server.printer.sim
+    daemon.loop.call_soon_threadsafe(sim.vanish, 1.0)  # the USB cable is pulled for a second
+    job = daemon.wait_state(job["id"], "failed", timeout=30)
+    assert f"of {job['progress']['total_lines']}" in job["reason"]
+    queue = daemon.get("/api/queue").json()
+    assert queue["state"] == "paused" and job["id"] in queue["reason"]
+    daemon.wait_connected(timeout=30)  # the link reopens the port by itself
+    time.sleep(0.5)
+    assert daemon.get(f"/api/jobs/{after['id']}").json()["state"] == "ready"
