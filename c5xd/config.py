@@ -122,6 +122,19 @@ class Config(_Section):
         return Path(self.state_dir).expanduser()
 
 
+def check_machine(config: Config) -> None:
+    """Load the machine model once at start-up, so a wrong path or option is said now, naming
+    the option, rather than when the first job is sliced."""
+    from kinematics import load_machine
+    path = config.machine_path()
+    if not path.exists():
+        raise ConfigError(f"option 'machine': no machine config at {path}")
+    try:
+        load_machine(str(path))
+    except ValueError as exc:
+        raise ConfigError(f"option 'machine' ({path}): {exc}") from None
+
+
 def _is_loopback(host: str) -> bool:
     if host == "localhost":
         return True

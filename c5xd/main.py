@@ -7,7 +7,7 @@ import logging
 import signal
 import sys
 
-from .config import ConfigError, load_config
+from .config import ConfigError, check_machine, load_config
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -33,6 +33,7 @@ def main(argv: list[str] | None = None) -> int:
             "server.host": args.host, "server.port": args.port, "state_dir": args.state_dir,
             "simulator.enabled": args.simulate, "simulator.speed": args.sim_speed,
             "machine": args.machine})
+        check_machine(config)
     except ConfigError as exc:
         print(f"c5xd: {exc}", file=sys.stderr)
         return 2

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 import requests
@@ -96,3 +97,30 @@ def test_openapi_describes_every_route(daemon):
 def test_octoprint_version(daemon):
     v = daemon.get("/api/version").json()
     assert v["api"] and "OctoPrint" in v["text"]
+
+
+def test_example_config_documents_every_option(tmp_path):
+    import yaml
+    from c5xd.config import Config, check_machine
+    example = REPO / "config" / "c5xd.yaml"
+    config = load_config(example)
+    check_machine(config)
+    written = yaml.safe_load(example.read_text())
+    for name, field in Config.model_fields.items():
+        assert name in written, f"config/c5xd.yaml lacks option {name!r}"
+        sub = field.annotation
+        if hasattr(sub, "model_fields"):
+            missing = set(sub.model_fields) - set(written[name])
+            assert not missing, f"config/c5xd.yaml lacks {name}.{sorted(missing)}"
+    # "every option shown with its default": the example changes nothing but where it looks
+    defaults = load_config(None).model_dump()
+    assert {**config.model_dump(), "machine": None} == {**defaults, "machine": None}
+    assert Path(config.machine).resolve() == (REPO / "config" / "e3d-toolchanger.yaml").resolve()
+
+
+def test_missing_machine_is_named(tmp_path):
+    path = tmp_path / "c5xd.yaml"
+    path.write_text("machine: nowhere.yaml\n")
+    proc = subprocess.run([sys.executable, "-m", "c5xd.main", "--config", str(path)],
+                          capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert proc.returncode == 2 and "option 'machine'" in proc.stderr and "nowhere.yaml" in proc.stderr

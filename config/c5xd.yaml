@@ -1,0 +1,38 @@
+# c5xd daemon configuration (every option shown with its default).
+# Run: c5xd --config config/c5xd.yaml   (command-line flags override these)
+
+server:
+  host: 127.0.0.1          # a non-loopback address needs auth.api_keys or auth.trusted_networks
+  port: 7125
+
+printer:
+  port: null               # /dev/ttyACM0, or socket://host:port; null = the built-in simulator
+  baud: 115200
+  in_flight: 4             # lines in flight before waiting for an ok
+
+simulator:
+  enabled: false           # true (or --simulate): the simulator even when printer.port is set
+  speed: 1.0               # moves, dwells and heating run this many times faster (--sim-speed)
+  dialect: rrf             # rrf or marlin
+
+# The machine model (kinematics YAML); a relative path is looked up next to this file, then in
+# the current folder, then in the repository's config/ folder.
+machine: e3d-toolchanger.yaml
+
+state_dir: ~/.local/state/c5xd   # the database and the job files (--state-dir)
+
+auth:
+  api_keys: []             # sent as X-Api-Key (slicers' OctoPrint upload) or Authorization: Bearer
+  trusted_networks: []     # CIDR, e.g. [192.168.1.0/24]: no key needed from there
+
+limits:
+  max_upload_mb: 200       # a whole submission (mesh + boundary + settings, or G-code)
+  max_settings_kb: 64
+
+queue:
+  autostart: true          # start the next job when the printer is free; false: pause after each
+
+slicing:
+  workers: 1               # conformal jobs sliced at once, each in its own process
+  start_method: forkserver # or spawn
+  nice: 10                 # CPU priority of the slicing workers below the daemon's own
