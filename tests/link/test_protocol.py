@@ -34,7 +34,8 @@ def test_ok_variants():
 
 
 def test_resend_spellings():
-    for text in ("Resend: 17", "Resend:17", "rs 17", "rs N17", "resend 17"):
+    for text in ("Resend: 17", "Resend:17", "rs 17", "rs N17", "resend 17", "Resend:N:17",
+                 "rs N17 Expected checksum 67"):       # the last two: Teacup
         r = parse_response(text)
         assert (r.kind, r.line) == ("resend", 17), text
 
