@@ -47,7 +47,7 @@ class PrinterLink:
         self._temperatures: dict = {}
         self._position: dict = {}
         self._saved: ModalState | None = None
-        self._pausing: asyncio.Task | None = None
+        self._action_task: asyncio.Task | None = None
         self._job_lines = 0
         self._progress = (None, 0)
         self.last_result: StreamResult | None = None
@@ -171,9 +171,6 @@ class PrinterLink:
         finally:
             if self._state in ("printing", "paused", "pausing", "cancelling"):
                 self._state = "idle" if streamer.alive else "disconnected"
-        if self._state != "halted" and streamer.alive and result.state == "failed" \
-                and "firmware error" in (result.reason or "") and "halt" in result.reason.lower():
-            self._state = "halted"
         self.last_result = result
         self.on_event("job_finished", result.as_dict())
         return result
@@ -298,7 +295,7 @@ class PrinterLink:
                 self.on_event("action_failed", {"error": str(t.exception())})
 
         task.add_done_callback(done)
-        self._pausing = task
+        self._action_task = task
 
 
 def _position_in(lines: list[str]) -> dict:
