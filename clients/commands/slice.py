@@ -42,18 +42,22 @@ def run(args) -> int:
     tp = slice_files(args.mesh, args.boundary, settings)
     if args.toolpath:
         tp.write(args.toolpath)
-    if args.gcode:
-        write_gcode(args, tp)
+    gcode_report = write_gcode(args, tp) if args.gcode else None
     r = tp.report
     summary = {k: r[k] for k in ("strategy", "pattern", "paths", "points", "coverage", "double_coverage")}
     summary["spacing_median_mm"] = r["spacing_mm"].get("median")
     summary["width_range_mm"] = [r["widths_mm"].get("min"), r["widths_mm"].get("max")]
+    if gcode_report:
+        g = gcode_report
+        summary["gcode"] = {"time_s": round(g["time_s"], 1), "filament_mm": round(g["filament_mm"], 2),
+                            "worst_deviation_mm": g["subdivision"]["worst_deviation_mm"],
+                            "clamped_moves": g["feed"]["clamped_moves"], "warnings": g["warnings"]}
     json.dump(summary, sys.stdout)
     sys.stdout.write("\n")
     return 0
 
 
-def write_gcode(args, tp) -> None:
+def write_gcode(args, tp) -> dict:
     from kinematics import load_machine
     from kinematics.gcode import toolpath_to_gcode
     from slicing import load_mesh
@@ -62,3 +66,4 @@ def write_gcode(args, tp) -> None:
     result = toolpath_to_gcode(tp.to_dict(), machine, job_name=args.mesh, mesh=load_mesh(args.mesh))
     with open(args.gcode, "w") as f:
         f.write(result.text)
+    return result.report

@@ -203,26 +203,28 @@ class RotaryBed(Kinematics):
         out = beta.copy()
         idx = np.flatnonzero(soft)
         hard = np.flatnonzero(~soft)
-        b_list, a_list = beta.tolist(), allowed.tolist()
-        last = -2
+        # the value each run of soft points starts from: the point before it, else the B
+        # before the job, else the first exact B after the run
+        run_start = np.r_[True, np.diff(idx) > 1]
+        seed = np.where(idx > 0, beta[np.maximum(idx - 1, 0)], np.nan)
+        if len(idx) and idx[0] == 0:
+            after = hard[0] if len(hard) else 0
+            seed[0] = prev_beta if prev_beta is not None else beta[after]
+        b_list, a_list = beta[idx].tolist(), allowed[idx].tolist()
+        starts, seeds = run_start.tolist(), seed.tolist()
+        res = [0.0] * len(idx)
         b = 0.0
-        for i in idx.tolist():
-            if i != last + 1:  # a new run of soft points: start from the point before it
-                if i > 0:
-                    b = float(out[i - 1])
-                elif prev_beta is not None:
-                    b = prev_beta
-                else:
-                    after = hard[hard > i]
-                    b = b_list[after[0]] if len(after) else b_list[i]
-            d = (b_list[i] - b + 90.0) % 180.0 - 90.0
-            room = a_list[i]
+        for k in range(len(idx)):
+            if starts[k]:
+                b = seeds[k]
+            d = (b_list[k] - b + 90.0) % 180.0 - 90.0
+            room = a_list[k]
             if d > room:
                 b += d - room
             elif d < -room:
                 b += d + room
-            out[i] = b
-            last = i
+            res[k] = b
+        out[idx] = res
         return out
 
     def _bad(self, poses):

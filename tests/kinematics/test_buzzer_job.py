@@ -48,7 +48,8 @@ def test_c5x_slice_gcode_then_verify(tmp_path, capsys):
     assert main(["slice", str(EXAMPLE / "buzzer.stl"), "--boundary", str(EXAMPLE / "boundary.json"),
                  "--machine", machine, "--pattern", "contour", "--toolpath", str(toolpath),
                  "--gcode", str(gcode)]) == 0
-    capsys.readouterr()
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["gcode"]["worst_deviation_mm"] <= 0.01 and summary["gcode"]["filament_mm"] > 0
     assert "; flavour: rrf" in gcode.read_text()
     assert main(["verify", str(EXAMPLE / "buzzer.stl"), "--machine", machine, "--gcode", str(gcode),
                  "--toolpath", str(toolpath)]) == 0
