@@ -103,7 +103,8 @@ def _part_samples(mesh, placement) -> np.ndarray:
 
 
 def _checked_poses(plan, kin):
-    """Poses to check, in job order, with a name for each."""
+    """Poses to check, in job order, with (path plan, pose index) for each, or (None, path
+    index) for travel, named only when reported."""
     poses, names = [], []
     prev = None  # where the machine is; unknown before the first move
     for pp in plan.paths:
@@ -113,7 +114,7 @@ def _checked_poses(plan, kin):
             if prev is not None:
                 t = np.linspace(0, 1, TRAVEL_SAMPLES)[:, None]
                 poses.append(prev + t * (m.pose - prev))
-                names += [f"travel to path {pp.index}"] * TRAVEL_SAMPLES
+                names += [(None, pp.index)] * TRAVEL_SAMPLES
             prev = m.pose
         P = pp.poses
         tips, _ = kin.forward(P)
@@ -124,7 +125,7 @@ def _checked_poses(plan, kin):
         keep[-1] = True
         idx = np.flatnonzero(keep)
         poses.append(P[idx])
-        names += [f"path {pp.index} move {i}" for i in idx]
+        names += [(pp, int(i)) for i in idx]
         prev = P[-1]
     return np.vstack(poses), names
 
@@ -200,7 +201,9 @@ def check_collisions(plan, machine, mesh=None, placement=None) -> dict:
     first = None
     if hits:
         i, solid, what, depth = min(hits)
-        first = {"where": names[i], "solid": solid, "with": what, "depth_mm": depth,
+        pp, k = names[i]
+        where = f"travel to path {k}" if pp is None else pp.name(k)
+        first = {"where": where, "solid": solid, "with": what, "depth_mm": depth,
                  "pose": np.round(kin.to_firmware(poses[i:i + 1])[0], 4).tolist()}
     return {"checked_poses": int(len(poses)), "first": first,
             "solids": [s.name for s in head.solids], "part_checked": mesh is not None}

@@ -37,6 +37,14 @@ class PathPlan:
     feed: np.ndarray  # (m - 1,)
     e: np.ndarray
     seconds: np.ndarray
+    local: np.ndarray  # (m,) the tool-path file's point index of each pose, -1 for inserted
+
+    def name(self, i: int) -> str:
+        """Pose i in the tool-path file's terms."""
+        if self.local[i] >= 0:
+            return f"path {self.index} point {int(self.local[i])}"
+        before = self.local[:i][self.local[:i] >= 0]
+        return f"path {self.index} after point {int(before[-1]) if len(before) else 0}"
 
 
 @dataclass
@@ -187,7 +195,7 @@ def plan_job(toolpath: dict, machine, placement=None, mesh=None) -> Plan:
         p = int(pts.path[s])
         mv = move_of[s:e_ - 1]
         paths.append(PathPlan(index=p, kind=pts.kinds[p], travel=travel, poses=poses[s:e_],
-                              feed=feed[mv], e=e[mv], seconds=seconds[mv]))
+                              feed=feed[mv], e=e[mv], seconds=seconds[mv], local=pts.local[s:e_]))
     end = traveller.finish(poses[lasts[-1]])
 
     travel_s = sum(m.seconds for pp in paths for m in pp.travel) + sum(m.seconds for m in end)
@@ -258,7 +266,8 @@ class _Traveller:
         up0[2] = over0[2] = z0
         self._check(np.array([over0, first]), names)
         t0, f0 = self._moves(np.array([up0, over0]), np.array([over0, first]))
-        out = [[Move(up0, 0.0, 0.0, 0.0, z_only=True), Move(over0, 0.0, float(f0[0]), float(t0[0])),
+        z_feed = min(self.m.travel_speed, float(self.kin.max_speeds[2])) * 60.0
+        out = [[Move(up0, 0.0, z_feed, 0.0, z_only=True), Move(over0, 0.0, float(f0[0]), float(t0[0])),
                 Move(first.copy(), 0.0, float(f0[1]), float(t0[1]))]]
         if len(starts) == 1:
             return out

@@ -134,6 +134,12 @@ def test_collision_names_the_first_colliding_point():
     assert clear.report["collision"]["first"] is None and clear.report["collision"]["part_checked"]
 
 
+def test_collision_along_a_bead_names_the_tool_path_point():
+    tp = _flat([(x, 0) for x in range(-10, 3)])  # towards the wall at x = 3: the block reaches 8.2 mm
+    with pytest.raises(KinematicsError, match=r"collision at path 0 point 5: head solid 'heater block'"):
+        toolpath_to_gcode(tp, E3D, mesh=_wall())
+
+
 def test_collision_with_the_platter():
     # a point just above the platter's edge whose normal lies almost flat: tilting it up
     # swings the platter into the heater block
