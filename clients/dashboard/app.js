@@ -7,8 +7,7 @@ const FINAL = ["done", "failed", "cancelled"], WAITING = ["queued", "slicing", "
 
 // -- talking to the daemon ------------------------------------------------------------------
 const params = new URLSearchParams(location.search);
-const apiKey = params.get("api_key") || localStorage.getItem("c5x_api_key") || "";
-if (params.get("api_key")) localStorage.setItem("c5x_api_key", apiKey);
+const apiKey = params.get("api_key") || "";
 
 async function api(method, path, body) {
   const opts = {method, headers: apiKey ? {"X-Api-Key": apiKey} : {}};
@@ -90,7 +89,8 @@ function renderPrinter(s) {
     ? temps.map(([n, t]) => `${n} ${(+t.actual).toFixed(1)} / ${(+t.target).toFixed(0)} °C`).join(" · ") : "—";
   $("p-axes").replaceChildren(...["X", "Y", "Z", "A", "B"].map(a => {
     const v = (s.position || {})[a];
-    return el("div", {}, el("b", {}, a), v === null || v === undefined ? "—" : (+v).toFixed(2));
+    // B turns without end stops, so its angle can run to five digits: fewer decimals then.
+    return el("div", {}, el("b", {}, a), v === null || v === undefined ? "—" : (+v).toFixed(Math.abs(v) >= 1000 ? 1 : 2));
   }));
   const job = s.job;
   $("p-job").hidden = !job;
@@ -423,11 +423,13 @@ $("console-form").addEventListener("submit", act(async e => {
 }));
 
 // -- calibration ------------------------------------------------------------------------------
+const fmtList = v => v.map(x => typeof x === "number" ? +x.toFixed(6) : JSON.stringify(x)).join(", ");
 function flat(obj, prefix = "") {
+  if (Array.isArray(obj)) return [[prefix || `${obj.length} value(s), mm`, fmtList(obj)]];
   if (obj === null || typeof obj !== "object") return [[prefix || "value", obj]];
   return Object.entries(obj).flatMap(([k, v]) =>
     v !== null && typeof v === "object" && !Array.isArray(v) ? flat(v, prefix + k + ".")
-      : [[prefix + k, Array.isArray(v) ? v.map(x => typeof x === "number" ? +x.toFixed(5) : JSON.stringify(x)).join(", ") : v]]);
+      : [[prefix + k, Array.isArray(v) ? fmtList(v) : v]]);
 }
 function kvRows(table, obj) {
   const rows = obj === null || obj === undefined ? [] : flat(obj);
@@ -440,12 +442,14 @@ async function loadCalibration() {
   const [cal, routines] = await Promise.all([api("GET", "/api/calibration"), api("GET", "/api/calibration/routines")]);
   state.calibration = cal;
   const cur = cal.current;
-  $("cal-current").textContent = cur ? `Current: #${cur.id}, ${cur.method}, ${new Date(cur.time * 1000).toLocaleString()}`
+  const fit = cur && cur.details && typeof cur.details.rms === "number"
+    ? `; fit rms ${cur.details.rms.toPrecision(3)} mm, worst ${(+cur.details.max_abs).toPrecision(3)} mm` : "";
+  $("cal-current").textContent = cur ? `Current: #${cur.id}, ${cur.method}, ${new Date(cur.time * 1000).toLocaleString()}${fit}`
     : "No calibration stored: jobs are sliced with the machine file's nominal offsets.";
   kvRows("cal-offsets", cur && cur.offsets);
   kvRows("cal-residuals", cur && cur.residuals);
   $("cal-routines").replaceChildren(...routines.routines.map(r => el("li", {},
-    el("span", {class: "name"}, `${r.name} — ${r.description}`),
+    el("span", {class: "name"}, `${r.name} — ${r.description.replace(/``/g, "")}`),
     el("button", {onclick: act(async ev => {
       ev.target.disabled = true;
       try { await api("POST", "/api/calibration/run", {routine: r.name}); notice(`Calibration ${r.name} stored.`, "info"); await loadCalibration(); }

@@ -296,6 +296,21 @@ def test_calibration_page_shows_offsets_and_residuals(open_page, daemon):
     shot(page, "calibration-1280")
 
 
+def test_probe_routine_run_from_the_page_shows_its_residuals(open_page, daemon):
+    page = open_page()
+    page.click("button[data-tab=calibration]")
+    page.click("#cal-routines li:has-text('platter_centre') button")
+    page.wait_for_function("/probe:platter_centre/.test(document.getElementById('cal-current').textContent)")
+    assert "fit rms" in page.inner_text("#cal-current")
+    cal = daemon.get("/api/calibration").json()["current"]
+    assert cal["routine"] == "platter_centre"
+    rows = page.locator("#cal-residuals tr")
+    assert rows.count() >= 1 and "c_B" in page.inner_text("#cal-offsets")
+    shown = [float(v) for v in page.inner_text("#cal-residuals td:nth-child(2)").split(",")]
+    assert np.allclose(shown, cal["residuals"], atol=1e-6)
+    shot(page, "calibration-probe-1280")
+
+
 def test_console_sends_gcode_and_shows_the_reply(open_page):
     page = open_page()
     page.click("button[data-tab=console]")
@@ -331,3 +346,21 @@ def test_layout_fits_and_key_controls_are_visible(open_page, viewport):
     b = page.locator("#job-canvas").bounding_box()
     assert b["width"] >= min(300, width - 40) and b["height"] >= 250
     assert math.isclose(page.evaluate("window.innerWidth"), width)
+
+
+def test_dashboard_with_an_api_key(browser, start_daemon, tmp_path):
+    key = "dash-key-0123456"
+    config = tmp_path / "keyed.yaml"
+    config.write_text(f"auth:\n  api_keys: [{key}]\n")
+    d = start_daemon("--config", str(config))
+    assert d.get("/dashboard/").status_code == 401
+    context = browser.new_context(viewport=DESKTOP)
+    page = context.new_page()
+    errors = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(f"{d.url}/?api_key={key}")  # / redirects to /dashboard/, keeping the key
+    page.wait_for_function("document.getElementById('events-pill').textContent === 'live'")
+    page.wait_for_function("document.getElementById('p-connection').textContent.startsWith('connected')")
+    assert page.url.startswith(f"{d.url}/dashboard/?api_key=")
+    context.close()
+    assert not errors, errors
