@@ -122,3 +122,15 @@ def test_cli_verify_bad_input(tmp_path, buzzer, capsys):
     assert main(["verify", str(mesh), "--machine", str(bad), "--gcode", str(g)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "bad.yaml: platter.diameter" in err
+
+
+def test_wrapping_b_axis_stays_in_one_turn_and_verifies(buzzer):
+    from tests.kinematics.conftest import raw_config
+    raw = raw_config()
+    raw["axes"]["rotate"]["wrap"] = True  # firmware reads B modulo 360, the short way round
+    m = load_machine(raw)
+    tp = rings(r_max=8.0)
+    text = toolpath_to_gcode(tp, m).text
+    b = [float(x) for x in re.findall(r"^G[01] .*?B(-?[\d.]+)", text, re.M)]
+    assert min(b) >= 0.0 and max(b) < 360.0
+    _must_show(verify_gcode(buzzer, m, text, toolpath=tp))
