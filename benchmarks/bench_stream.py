@@ -1,6 +1,6 @@
 """Streaming throughput: `c5x stream` against Printrun's printcore, on the same simulator.
 
-    python benchmarks/bench_stream.py [--lines 20000] [--in-flight 4] [--dialect rrf]
+    python benchmarks/bench_stream.py [--lines 20000] [--repeat 3] [--in-flight 4] [--dialect rrf]
 
 Runs, in one go:
 1. the simulator (`c5x simulate`, its own process, no motion time) on a pty;
@@ -8,6 +8,9 @@ Runs, in one go:
 3. printcore (Printrun's host core, one line in flight) on the same file and the same simulator;
 4. both again against a simulator throttled to 250000 baud (8N1: 25000 bytes/s each way), and
    the fraction of the link's byte capacity each kept busy.
+
+Each figure is the median of ``--repeat`` runs, interleaved, so that other work on a shared
+machine weighs on both sides alike; the load average is printed with the result.
 
 printcore is not a dependency of c5xd: this script installs it with
 ``pip install --no-deps printrun`` when it is missing (and says so), or skips it with --no-printcore.
@@ -97,43 +100,58 @@ def utilisation(result: dict) -> float:
     return result["bytes_sent"] * 10.0 / (result["seconds"] * BAUD)
 
 
+def median_run(runs: list[dict]) -> dict:
+    """The run with the median lines per second (others' load on a shared machine is noise)."""
+    ranked = sorted(runs, key=lambda r: r["lines_per_second"])
+    best = dict(ranked[len(ranked) // 2])
+    best["runs_lines_per_second"] = [r["lines_per_second"] for r in runs]
+    return best
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--lines", type=int, default=20000)
-    ap.add_argument("--baud-lines", type=int, default=10000, help="lines for the 250000-baud run")
+    ap.add_argument("--lines", type=int, default=20000, help="lines per c5x stream run")
+    ap.add_argument("--printcore-lines", type=int, default=5000, help="lines per printcore run")
+    ap.add_argument("--baud-lines", type=int, default=5000, help="lines for the 250000-baud runs")
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each; the median is reported")
     ap.add_argument("--in-flight", type=int, default=4)
     ap.add_argument("--dialect", default="rrf", choices=["rrf", "marlin"])
     ap.add_argument("--no-printcore", action="store_true")
     args = ap.parse_args()
     have_printcore = not args.no_printcore and ensure_printcore()
-    lines = job(args.lines)
+    lines = job(max(args.lines, args.printcore_lines, args.baud_lines))
+    report = {"machine": f"{os.cpu_count()} cpus", "load_average_before": os.getloadavg()[0],
+              "in_flight": args.in_flight, "dialect": args.dialect, "repeat": args.repeat}
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "job.gcode")
         with open(path, "w") as f:
-            f.write("\n".join(lines) + "\n")
+            f.write("\n".join(lines[:args.lines]) + "\n")
         baud_path = os.path.join(tmp, "baud.gcode")
         with open(baud_path, "w") as f:
             f.write("\n".join(lines[:args.baud_lines]) + "\n")
-        report = {"machine": f"{os.cpu_count()} cpus", "lines": args.lines,
-                  "in_flight": args.in_flight, "dialect": args.dialect}
 
         proc, port = start_sim("--dialect", args.dialect)
-        try:
-            ours = c5x_stream(path, port, args.in_flight)
-            report["c5x_stream"] = ours
+        try:        # interleaved, so both see the same load on a shared machine
+            ours, theirs = [], []
+            for _ in range(args.repeat):
+                ours.append(c5x_stream(path, port, args.in_flight))
+                if have_printcore:
+                    theirs.append(printcore_stream(lines[:args.printcore_lines], port))
+            report["c5x_stream"] = median_run(ours)
             if have_printcore:
-                theirs = printcore_stream(lines, port)
-                report["printcore"] = theirs
-                report["speedup"] = round(ours["lines_per_second"] / theirs["lines_per_second"], 1)
+                report["printcore"] = median_run(theirs)
+                report["speedup"] = round(report["c5x_stream"]["lines_per_second"]
+                                          / report["printcore"]["lines_per_second"], 1)
         finally:
             proc.terminate()
             proc.wait()
 
         proc, port = start_sim("--dialect", args.dialect, "--baud", str(BAUD))
         try:
-            ours = c5x_stream(baud_path, port, args.in_flight)
-            ours["link_utilisation"] = round(utilisation(ours), 3)
-            report["c5x_stream_250000_baud"] = ours
+            runs = [c5x_stream(baud_path, port, args.in_flight) for _ in range(args.repeat)]
+            for r in runs:
+                r["link_utilisation"] = round(utilisation(r), 3)
+            report["c5x_stream_250000_baud"] = median_run(runs)
             if have_printcore:
                 theirs = printcore_stream(lines[:args.baud_lines], port)
                 theirs["link_utilisation"] = round(utilisation(theirs), 3)
@@ -141,13 +159,15 @@ def main() -> int:
         finally:
             proc.terminate()
             proc.wait()
+    report["load_average_after"] = os.getloadavg()[0]
 
     print(json.dumps(report, indent=2))
-    ok = report["c5x_stream_250000_baud"]["link_utilisation"] >= 0.9 and (
-        "speedup" not in report or report["speedup"] >= 10)
+    use = report["c5x_stream_250000_baud"]["link_utilisation"]
+    ok = use >= 0.9 and ("speedup" not in report or report["speedup"] >= 10)
     print(f"speed-up over printcore: {report.get('speedup', 'n/a')}x (bar 10x); "
-          f"250000-baud link use: {report['c5x_stream_250000_baud']['link_utilisation']:.1%} "
-          f"(bar 90%) -> {'PASS' if ok else 'FAIL'}")
+          f"250000-baud link use: {use:.1%} (bar 90%) -> {'PASS' if ok else 'FAIL'}"
+          f" (load average {report['load_average_before']:.1f} -> {report['load_average_after']:.1f}"
+          f" on {os.cpu_count()} cpus)")
     return 0 if ok else 1
 
 
