@@ -9,11 +9,6 @@ import numpy as np
 Z = np.array([0.0, 0.0, 1.0])
 
 
-def skew(u: np.ndarray) -> np.ndarray:
-    """K with K @ v = u × v."""
-    return np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
-
-
 def dot(v: np.ndarray, u) -> np.ndarray:
     """v · u for rows v (..., 3) and one vector u."""
     return v[..., 0] * u[0] + v[..., 1] * u[1] + v[..., 2] * u[2]

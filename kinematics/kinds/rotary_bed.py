@@ -117,18 +117,13 @@ class RotaryBed(Kinematics):
         return sols[0], sols[1], reachable
 
     def _pose_for(self, tips, n, B) -> np.ndarray:
-        """Poses with the given B and the best tilt for it (tilt_for and to_machine in one,
-        sharing their cosines and sines)."""
+        """Poses with the given B and the tilt that brings R(u_B, B)·n closest to +Z (exact
+        when B is a solution), sharing the cosines and sines of both rotations."""
         t = np.radians(B)
         cB, sB = np.cos(t), np.sin(t)
         A, cA, sA = signed_angle_cs(rotate_cs(n, self.u_B, cB, sB), np.broadcast_to(Z, n.shape), self.u_A)
         inner = self.c_B - self.c_A + rotate_cs(tips, self.u_B, cB, sB)
         return np.column_stack([self.c_A + rotate_cs(inner, self.u_A, cA, sA), A, B])
-
-    def tilt_for(self, normals: np.ndarray, B) -> np.ndarray:
-        """The A that brings R(u_B, B)·n closest to +Z (exact when B is a solution)."""
-        m = rotate(normals, self.u_B, B)
-        return signed_angle(m, np.broadcast_to(Z, m.shape), self.u_A)
 
     def inverse(self, tips, normals, path_starts=None, prev=None, where=None):
         """Poses (N, 5) for tool tips and unit normals in P.
