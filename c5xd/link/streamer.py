@@ -39,26 +39,29 @@ from c5xd.link.protocol import (LONG_COMMANDS, PAUSE_COMMANDS, History, Response
 from c5xd.link.results import LinkError, StreamResult
 
 MAX_REJECTIONS = 30      # the same line rejected this many times running: the link is unusable
+_PLAIN_OK = parse_response("ok")      # most of what a firmware says; parsed once
 
 
 class _Entry:
     """One transmission of one line."""
     __slots__ = ("number", "command", "data", "stale", "sent_at", "long", "m105", "waiter", "tickle")
 
-    def __init__(self, number, command, data, waiter=None):
+    def __init__(self, number, command, data, waiter=None, word=None):
         self.number = number
         self.command = command
         self.data = data
         self.stale = False
         self.sent_at = 0.0
-        word = command_word(command)
+        word = command_word(command) if word is None else word
         self.long = word in LONG_COMMANDS
         self.m105 = word == "M105"
         self.waiter = waiter
         self.tickle = False
 
     def again(self) -> "_Entry":
-        return _Entry(self.number, self.command, self.data)
+        e = _Entry(self.number, self.command, self.data, word="")
+        e.long, e.m105 = self.long, self.m105
+        return e
 
 
 class _Job:
@@ -183,14 +186,14 @@ class Streamer:
         return (bool(self._resend) or max(self.frontier, self._floor) < self.next_number - 1
                 or any(not e.stale for e in self._outstanding))
 
-    def _new_entry(self, command: str, numbered: bool = True, waiter=None) -> _Entry:
+    def _new_entry(self, command: str, numbered: bool = True, waiter=None, word=None) -> _Entry:
         if not numbered:
             if command[:4].upper() == "M110":     # entries are made in wire order: renumber here
                 self._renumber(_m110_number(command))
             return _Entry(None, command, (command + "\n").encode("ascii", "replace"), waiter)
         n = self.next_number
         self.next_number += 1
-        e = _Entry(n, command, (frame(n, command) + "\n").encode("ascii", "replace"), waiter)
+        e = _Entry(n, command, (frame(n, command) + "\n").encode("ascii", "replace"), waiter, word)
         self._history.add(n, e)
         self.state.update(command)
         return e
@@ -220,13 +223,14 @@ class Streamer:
                     self._waiters[e.number] = waiter
             elif job is not None and not job.held and job.pos < len(job.commands):
                 command = job.commands[job.pos][1]
-                if command_word(command) in PAUSE_COMMANDS:
+                word = command_word(command)
+                if word in PAUSE_COMMANDS:
                     job.numbers.append(self.next_number - 1)
                     job.pos += 1
                     job.held = True
-                    self._on_pause_request(f"{command_word(command)} in the job")
+                    self._on_pause_request(f"{word} in the job")
                     break
-                e = self._new_entry(command)
+                e = self._new_entry(command, word=word)
                 job.numbers.append(e.number)
                 job.pos += 1
             else:
@@ -354,7 +358,7 @@ class Streamer:
                         continue
                     if self._on_line:
                         self._on_line("recv", text)
-                    self._dispatch(parse_response(text))
+                    self._dispatch(_PLAIN_OK if text == "ok" else parse_response(text))
                     if not self.alive:
                         return
         except asyncio.CancelledError:

@@ -217,9 +217,12 @@ class Firmware:
         if problem:
             self.say(f"echo:move refused, {problem}")
             return None
-        linear = math.dist([self.pos[a] for a in "XYZ"], [target[a] for a in "XYZ"])
-        length = linear or math.dist([self.pos[a] for a in "ABE"], [target[a] for a in "ABE"])
+        old = self.pos
         self.pos = target
+        if math.isinf(self.sim_speed):
+            return None                      # no motion time: the length does not matter
+        linear = math.dist([old[a] for a in "XYZ"], [target[a] for a in "XYZ"])
+        length = linear or math.dist([old[a] for a in "ABE"], [target[a] for a in "ABE"])
         if self.inverse_time:          # G93: F is moves per minute
             await self._plan(60.0 / self.feed)
         else:

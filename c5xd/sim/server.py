@@ -167,7 +167,7 @@ class Simulator:
             if not line:
                 continue
             self.lines_in += 1
-            if _is_emergency(line):          # Marlin's EMERGENCY_PARSER: acted on at once
+            if "M112" in line and _is_emergency(line):   # Marlin's EMERGENCY_PARSER: at once
                 self.firmware.emergency_stop()
                 continue
             if len(self._queue) >= self.rx_lines:   # a full receive buffer drops what comes
@@ -196,10 +196,10 @@ class Simulator:
         if faults.hang_at is not None and fw.executed + 1 >= faults.hang_at:
             return
         numbered = line.startswith("N") and "*" in line
-        if numbered and faults.roll(faults.line_errors):
+        if numbered and faults.line_errors and faults.roll(faults.line_errors):
             self.dropped_lines += 1
             return
-        if numbered and faults.roll(faults.checksum_errors):
+        if numbered and faults.checksum_errors and faults.roll(faults.checksum_errors):
             self.corrupted_lines += 1
             line = faults.corrupt(line)
         command = fw.check_line(line)
