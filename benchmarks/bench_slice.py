@@ -1,5 +1,8 @@
-"""Benchmark: slice the thesis's buzzer on a 150k-face mesh (issue 2's speed bar: <= 1.0 s median,
-peak memory < 500 MB), and the same pipeline with trimesh's default (non-embree) ray caster.
+"""Benchmark: slice the thesis's buzzer on a 150k-face mesh.
+
+Issue 2's bar: the `projection` pipeline <= 1.0 s median, peak memory < 500 MB, and its ratio
+against the same pipeline on trimesh's own (non-embree) triangle ray caster.
+Issue 7's bar: the default strategy (`geodesic`) <= 2.0 s median.
 
 Run: python benchmarks/bench_slice.py [--faces 150000] [--repeat 7]
 Mesh loading (reading the STL) is timed and reported apart; everything after it is "slice":
@@ -34,7 +37,7 @@ def run(args):
     shapes.buzzer(args.faces).export(str(mesh_path))
     (tmp / "b.json").write_text(json.dumps({"boundaries": [shapes.circle(19, shapes.buzzer_height(), 256).tolist()]}))
     loads, times, slow = [], [], []
-    settings = SliceSettings(pattern=args.pattern)
+    settings = SliceSettings(pattern=args.pattern, strategy="projection")
     for _ in range(args.repeat):
         t = time.perf_counter()
         mesh = load_mesh(mesh_path)
@@ -50,16 +53,28 @@ def run(args):
         slice_surface(NoEmbreeSurface(mesh), loops, settings)
         slow.append(time.perf_counter() - t)
     med, med_slow = statistics.median(times), statistics.median(slow)
+    geo = []
+    for _ in range(args.repeat):
+        mesh = load_mesh(mesh_path)
+        t = time.perf_counter()
+        gtp = slice_surface(Surface(mesh), loops, SliceSettings(pattern=args.pattern))
+        geo.append(time.perf_counter() - t)
+    med_geo = statistics.median(geo)
     result = {
         "faces": len(mesh.faces), "pattern": args.pattern, "points": tp.n_points,
         "coverage": round(tp.report["coverage"], 4),
         "load_median_s": round(statistics.median(loads), 3),
-        "slice_median_s": round(med, 3), "slice_all_s": [round(x, 3) for x in times],
+        "projection_median_s": round(med, 3), "slice_all_s": [round(x, 3) for x in times],
         "stages_last_run_s": tp.report["timing_s"],
         "slice_trimesh_raycaster_median_s": round(med_slow, 3),
         "embree_speedup": round(med_slow / med, 2),
         "peak_rss_mb": round(peak_mb, 1),
-        "bar": {"slice_median_s<=1.0": med <= 1.0, "peak_rss_mb<500": peak_mb < 500},
+        "default_strategy": gtp.report["strategy"],
+        "default_median_s": round(med_geo, 3), "default_all_s": [round(x, 3) for x in geo],
+        "default_stages_last_run_s": gtp.report["timing_s"],
+        "default_coverage": round(gtp.report["coverage"], 4),
+        "bar": {"projection_median_s<=1.0": med <= 1.0, "peak_rss_mb<500": peak_mb < 500,
+                "default_median_s<=2.0": med_geo <= 2.0},
     }
     print(json.dumps(result, indent=2))
     return 0 if all(result["bar"].values()) else 1

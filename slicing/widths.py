@@ -56,14 +56,14 @@ def facing(points: list[np.ndarray], normals: list[np.ndarray], boundary: list[n
     B = np.vstack(boundary) if boundary else np.zeros((0, 3))
     allpts = np.vstack([P, B])
     is_edge = np.concatenate([np.zeros(len(P), bool), np.ones(len(B), bool)])
-    k = min(48, len(allpts))
-    dist, nb = cKDTree(allpts).query(P, k=k, distance_upper_bound=reach)
+    k = min(32, len(allpts))
+    dist, nb = cKDTree(allpts).query(P, k=k, distance_upper_bound=reach, workers=-1)
     valid = np.isfinite(dist)
     nb = np.where(valid, nb, 0)
     own = valid & ~is_edge[nb] & (curve[np.minimum(nb, len(P) - 1)] == curve[:, None])
     delta = allpts[nb] - P[:, None, :]
     along_m = np.einsum("pkj,pj->pk", delta, m)
-    length = np.linalg.norm(delta, axis=2).clip(1e-12)
+    length = np.sqrt(np.einsum("pkj,pkj->pk", delta, delta)).clip(1e-12)
     gap = np.full((len(P), 2), np.inf)
     other = np.full((len(P), 2), -1, dtype=np.int64)
     tpar = np.zeros((len(P), 2))
@@ -186,18 +186,17 @@ def _bounded_lsq(A, b, W, x0, lo, upper):
 
 
 def _solve(M, y, x, free):
-    """Solve M x = y for the free entries with the others held at their values."""
-    idx = np.flatnonzero(free)
-    if not len(idx):
+    """Solve M x = y for the free entries with the others held at their values: fixed rows and
+    columns become identity rows (cheap diagonal scalings, no sub-matrix slicing)."""
+    if not free.any():
         return x
-    Mff = M[idx][:, idx]
-    rhs = y[idx] - M[idx] @ np.where(free, 0.0, x)
-    diag = Mff.diagonal()
-    pre = sp.diags(1.0 / diag.clip(1e-12))
-    sol, _ = cg(Mff, rhs, x0=x[idx], M=pre, rtol=1e-9, maxiter=2000)
-    out = x.copy()
-    out[idx] = sol
-    return out
+    keep = sp.diags(free.astype(np.float64))
+    fixed = np.where(free, 0.0, x)
+    Mf = (keep @ M @ keep + sp.diags((~free).astype(np.float64))).tocsr()
+    rhs = np.where(free, y - M @ fixed, x)
+    pre = sp.diags(1.0 / Mf.diagonal().clip(1e-12))
+    sol, _ = cg(Mf, rhs, x0=x, M=pre, rtol=1e-9, maxiter=2000)
+    return np.where(free, sol, x)
 
 
 def gaps(points, widths_flat, f: Facing, lo: float, hi: float, min_gap: float):
