@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from clients.cli import main
@@ -33,6 +34,9 @@ def test_sliced_buzzer_verifies(job):
     assert result.report["subdivision"]["worst_deviation_mm"] <= 0.01
     v = verify_gcode(mesh, MACHINE, result.text, toolpath=tp)
     _must_show(v)  # offset ≤ 0.01 mm, axis ≤ 0.1°, mid-segment ≤ 0.01 mm, widths 0.5%, speed 1%
+    # over the dome's top too, B never jumps more than the configured step within a bead
+    steps = np.concatenate([np.abs(np.diff(pp.poses[:, 4])) for pp in result.plan.paths])
+    assert steps.max() <= MACHINE.config.motion.max_rotary_step + 1e-6
 
 
 def test_sliced_buzzer_fails_with_one_bent_a_word(job):
