@@ -87,7 +87,8 @@ class JobManager:
         reg("GET", "/api/jobs/{id}", self.handle_get, tag="jobs", schema="Job",
             summary="One job, with its quality report once sliced")
         reg("PATCH", "/api/jobs/{id}", self.handle_patch, tag="jobs", schema="Job",
-            summary="Rename a job or change its settings (which re-slices it)",
+            summary="Rename a job or change its settings (which re-slices it; a finished job "
+                    "goes back in the queue)",
             body={"application/json": {"schema": {"type": "object", "properties": {
                 "name": {"type": "string"},
                 "settings": {"$ref": "#/components/schemas/Settings"}}}}})

@@ -494,15 +494,16 @@ class Printer:
     async def handle_estop(self, request: web.Request) -> web.Response:
         if self.link is None:
             raise conflict("the printer is not connected")
-        if self.run:
-            self.run.estop = True
+        run = self.run  # the print may end (and self.run go None) while we wait below
+        if run:
+            run.estop = True
         self.halted = "emergency stop: reconnect (POST /api/printer/connect) once it is safe"
         await self._link_call("stop", self.link.emergency_stop())
-        if self.run and self.run.task:
+        if run and run.task:
             try:
-                await asyncio.wait_for(asyncio.gather(self.run.task, return_exceptions=True), 5)
+                await asyncio.wait_for(asyncio.gather(run.task, return_exceptions=True), 5)
             except asyncio.TimeoutError:
-                self.run.task.cancel()
+                run.task.cancel()
         self.server.queue.hold("emergency stop")
         return web.json_response(self.status())
 

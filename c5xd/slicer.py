@@ -294,6 +294,9 @@ class Slicer:
         jobs = self.server.jobs
         job_dir = self.storage.job_dir(job_id)
         try:
+            job = self.storage.get_job(job_id)
+            if job is None or job["state"] != "queued":
+                return  # cancelled or removed between the kick and this task's first step
             calibration = self.server.calibration.current()
             (job_dir / PROGRESS_FILE).unlink(missing_ok=True)
             self.progress[job_id] = 0.0

@@ -23,6 +23,9 @@ from c5xd.config import load_config
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "examples" / "buzzer"
 SIM_SPEED = 200.0
+# Coarse beads slice in a third of the example's time: for tests where the tool-path's detail
+# is not the point (re-slicing, export, calibration, events).
+FAST_SETTINGS = {"pattern": "contour", "width": 1.0, "layer_height": 0.3, "speed": 20}
 
 
 class Daemon:

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from c5xd.printer import Printer
 
-from .conftest import conformal_files
+from .conftest import FAST_SETTINGS, conformal_files
 
 
 def test_probe_store_and_apply(daemon):
     daemon.wait_connected()
     daemon.post("/api/queue/pause")
-    before = daemon.post("/api/jobs", files=conformal_files()).json()
+    before = daemon.post("/api/jobs", files=conformal_files(settings=FAST_SETTINGS)).json()
     before = daemon.wait_state(before["id"], ("ready", "failed"), timeout=120)
     assert before["state"] == "ready", before["reason"]
     assert before["calibration"] is None
@@ -30,7 +30,7 @@ def test_probe_store_and_apply(daemon):
     listing = daemon.get("/api/calibration").json()
     assert listing["current"]["id"] == cal["id"] and listing["history"][0]["id"] == cal["id"]
 
-    after = daemon.post("/api/jobs", files=conformal_files()).json()
+    after = daemon.post("/api/jobs", files=conformal_files(settings=FAST_SETTINGS)).json()
     after = daemon.wait_state(after["id"], ("ready", "failed"), timeout=120)
     assert after["state"] == "ready", after["reason"]
     assert after["calibration"]["id"] == cal["id"]

@@ -58,12 +58,12 @@ def test_websocket_sees_removal(daemon):
 
 
 def test_progress_and_console_events(daemon):
-    from .conftest import conformal_files
+    from .conftest import FAST_SETTINGS, conformal_files
     daemon.wait_connected()
     names = "slicing_progress,print_progress,console,printer_status"
     with requests.get(daemon.url + f"/api/events?events={names}", stream=True, timeout=60) as resp:
         daemon.post("/api/printer/gcode", json={"command": "M114"})
-        job = daemon.post("/api/jobs", files=conformal_files()).json()
+        job = daemon.post("/api/jobs", files=conformal_files(settings=FAST_SETTINGS)).json()
         seen: dict[str, list] = {}
         for ev in sse_events(resp):
             seen.setdefault(ev["event"], []).append(ev["data"]["data"])

@@ -6,7 +6,7 @@ import time
 
 import requests
 
-from .conftest import conformal_files, gcode_bytes
+from .conftest import FAST_SETTINGS, conformal_files, gcode_bytes
 
 
 def submit_gcode(d, name, n_moves=50):
@@ -95,15 +95,15 @@ def test_autostart_off_pauses_after_each_job(make_daemon):
 
 def test_settings_change_reslices_and_export_roundtrip(daemon):
     daemon.post("/api/queue/pause")
-    job = daemon.post("/api/jobs", files=conformal_files()).json()
+    job = daemon.post("/api/jobs", files=conformal_files(settings=FAST_SETTINGS)).json()
     job = daemon.wait_state(job["id"], ("ready", "failed"), timeout=120)
     assert job["state"] == "ready", job["reason"]
     first = daemon.get(job["files"]["gcode"]).text
-    resp = daemon.request("PATCH", f"/api/jobs/{job['id']}", json={"settings": {"width": 0.7}})
+    resp = daemon.request("PATCH", f"/api/jobs/{job['id']}", json={"settings": {"width": 1.2}})
     assert resp.status_code == 200, resp.text
     assert resp.json()["revision"] == 1 and resp.json()["state"] in ("queued", "slicing")
     job = daemon.wait_state(job["id"], ("ready", "failed"), timeout=120)
-    assert job["settings"]["width"] == 0.7 and job["report"]["slicing"]["settings"]["width"] == 0.7
+    assert job["settings"]["width"] == 1.2 and job["report"]["slicing"]["settings"]["width"] == 1.2
     assert daemon.get(job["files"]["gcode"]).text != first
 
     bundle = daemon.get(f"/api/jobs/{job['id']}/export")
