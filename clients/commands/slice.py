@@ -23,6 +23,8 @@ def add_arguments(p) -> None:
     p.add_argument("--max-segment", type=float, help="longest tool-path segment, mm (default 0.2)")
     p.add_argument("--toolpath", help="write the tool-path file (JSON) here")
     p.add_argument("--gcode", help="write G-code here (needs --machine)")
+    p.add_argument("--allow-collision", action="store_true",
+                   help="write the G-code even when the print head would hit the part or platter")
 
 
 def settings_from_args(args) -> dict:
@@ -63,7 +65,8 @@ def write_gcode(args, tp) -> dict:
     from slicing import load_mesh
 
     machine = load_machine(args.machine)
-    result = toolpath_to_gcode(tp.to_dict(), machine, job_name=args.mesh, mesh=load_mesh(args.mesh))
+    result = toolpath_to_gcode(tp.to_dict(), machine, job_name=args.mesh, mesh=load_mesh(args.mesh),
+                               allow_collision=getattr(args, "allow_collision", False))
     with open(args.gcode, "w") as f:
         f.write(result.text)
     return result.report
