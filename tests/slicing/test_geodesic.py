@@ -1,0 +1,98 @@
+"""The geodesic strategy: beads w apart on the surface at any slope, the region found on the
+surface itself, widths chosen together without wide/thin alternation."""
+import numpy as np
+import pytest
+
+from slicing import SliceSettings, Surface, shapes, slice_surface
+from slicing.evaluate import evaluate
+from slicing.pipeline import snap_loops
+from slicing.polyline import SegmentSet
+from slicing.surface_region import build
+
+R = 20.0
+
+
+@pytest.fixture(scope="module")
+def steep_cap():
+    mesh = shapes.sphere_cap(R, 85, 60_000)
+    loop = shapes.circle(R * np.sin(np.radians(85)), shapes.sphere_height(R), 256)
+    return Surface(mesh), [loop]
+
+
+def test_distance_field_matches_the_sphere(steep_cap):
+    surface, loops = steep_cap
+    region = build(surface, snap_loops(surface, loops, 0.5))
+    theta = np.arccos(np.clip(region.vertices[:, 2] / R, -1, 1))
+    exact = R * (np.radians(85) - theta)   # geodesic distance to the boundary circle
+    err = np.abs(region.distance - exact)
+    near, far = (exact > 0) & (exact < 3), exact >= 3
+    # the field starts on the boundary itself: within a few µm near it ...
+    assert err[near].max() < 0.02
+    # ... and fast marching's first-order error grows to under 1 % at the pole, 29.7 mm away
+    assert (err[far] / exact[far]).max() < 0.01
+    assert region.area == pytest.approx(2 * np.pi * R * R * (1 - np.cos(np.radians(85))), rel=0.005)
+
+
+def test_spacing_stays_w_at_85_degrees_where_projection_fails(steep_cap):
+    surface, loops = steep_cap
+    geo = slice_surface(surface, loops, SliceSettings(compensation=False))
+    rings = sorted((p.points for p in geo.paths), key=lambda p: -np.hypot(p[:, 0], p[:, 1]).mean())
+    d = np.concatenate([SegmentSet([a]).nearest(b)[0] for a, b in zip(rings[:-1], rings[1:])
+                        if np.hypot(b[:, 0], b[:, 1]).mean() > 3])
+    # within 1 % of the level spacing (w fitted to the cap's depth), on the steepest rings too
+    spacing = geo.report["settings"]["width"]
+    assert np.percentile(np.abs(d - spacing), 99) < 0.01
+    proj = slice_surface(surface, loops, SliceSettings(strategy="projection"))
+    region = build(surface, snap_loops(surface, loops, 0.5))
+    m_geo = evaluate(surface, loops, slice_surface(surface, loops, SliceSettings()), 0.5, region)
+    m_proj = evaluate(surface, loops, proj, 0.5, region)
+    assert m_geo["coverage"] >= 0.995 and m_geo["double_coverage"] <= 0.03 and m_geo["spill"] <= 0.005
+    assert m_proj["coverage"] < 0.8   # the thesis's own limit, as its figure 5.5 predicts
+
+
+def test_global_widths_do_not_alternate_on_the_buzzer():
+    surface = Surface(shapes.buzzer(40_000))
+    loops = [shapes.circle(19, shapes.buzzer_height(), 256)]
+    region = build(surface, snap_loops(surface, loops, 0.5))
+    greedy = evaluate(surface, loops, slice_surface(surface, loops, SliceSettings(strategy="projection")), 0.5, region)
+    geo_tp = slice_surface(surface, loops, SliceSettings())
+    geo = evaluate(surface, loops, geo_tp, 0.5, region)
+    assert geo["width_jump_over_w"] <= 0.15 < greedy["width_jump_over_w"]
+    assert geo["coverage"] >= 0.995
+    assert geo_tp.report["strategy"] == "geodesic" and "default" in geo_tp.report["strategy_reason"]
+    assert geo_tp.report["compensation"] == "global"
+
+
+def test_projection_can_use_global_widths_too():
+    surface = Surface(shapes.buzzer(40_000))
+    loops = [shapes.circle(19, shapes.buzzer_height(), 256)]
+    tp = slice_surface(surface, loops, SliceSettings(strategy="projection", compensation_method="global"))
+    assert tp.report["compensation"] == "global"
+    assert tp.report["coverage"] >= 0.99
+    w = np.concatenate([p.widths for p in tp.paths])
+    assert w.min() >= 0.375 - 1e-9 and w.max() <= 0.75 + 1e-9
+
+
+def test_geodesic_zigzag_lines_are_w_apart_on_a_slope():
+    mesh = shapes.sphere_cap(R, 60, 40_000)
+    loop = shapes.circle(R * np.sin(np.radians(60)), shapes.sphere_height(R), 256)
+    tp = slice_surface(mesh, [loop], SliceSettings(pattern="zigzag", angle=0, compensation=False))
+    infill = [p for p in tp.paths if p.kind == "infill"]
+    assert infill and tp.report["coverage"] > 0.97
+    # across the scan-lines, on the surface, the next line is w away, even on the 60° flanks
+    from slicing.widths import facing
+    f = facing([p.points for p in infill], [p.normals for p in infill], [], 0.75)
+    gaps = f.gap[(f.other >= 0) & (f.gap < 0.75)]
+    assert len(gaps) > 1000
+    assert np.median(gaps) == pytest.approx(0.5, abs=0.005)
+    assert np.percentile(np.abs(gaps - 0.5), 90) < 0.02
+
+
+def test_region_side_and_holes_found_on_the_surface():
+    surface = Surface(shapes.buzzer(40_000))
+    h = shapes.buzzer_height()
+    loops = [shapes.circle(19, h, 256), shapes.circle(4, h, 128, centre=(7.0, 0.0))]
+    region = build(surface, snap_loops(surface, loops, 0.5))
+    inside = region.vertices[region.distance > 0.3]
+    r_hole = np.hypot(inside[:, 0] - 7, inside[:, 1])
+    assert (r_hole > 4.0).all() and (np.hypot(inside[:, 0], inside[:, 1]) < 19).all()
