@@ -66,6 +66,7 @@ class Firmware:
         self.say = say or (lambda text: None)
         self.heat_rate = heat_rate
         self.log: list[LogEntry] = []
+        self.resend_requests = 0
         self.rng = np.random.default_rng(0)
         self.reboot()
 
@@ -126,6 +127,7 @@ class Firmware:
         return command
 
     def _reject(self, message: str) -> None:
+        self.resend_requests += 1
         self.say(message)
         self.say(self.dialect.resend(self.last_n + 1))
         self.say("ok")

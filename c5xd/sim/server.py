@@ -62,6 +62,10 @@ class Simulator:
         self.dropped_oks = 0
 
     @property
+    def resend_requests(self) -> int:
+        return self.firmware.resend_requests
+
+    @property
     def log(self):
         """Executed commands in order (:class:`c5xd.sim.firmware.LogEntry`)."""
         return self.firmware.log

@@ -29,7 +29,9 @@ def test_100k_lines_with_checksum_errors_lost_oks_and_a_busy_storm_run_exactly_o
     assert result.state == "done", result
     assert result.acked == 100_000 and result.last_acked_line == 99_999
     assert executed(sim) == job                  # every line, in order, none twice
-    assert result.resends >= sim.corrupted_lines * 0.8
+    # each bad line costs one rewind: the burst of requests behind it is answered once
+    assert sim.corrupted_lines * 0.8 <= result.resends <= sim.corrupted_lines
+    assert sim.resend_requests > 1.5 * result.resends        # ... though the firmware asked more
     assert sim.max_queued <= 4 + 2               # the window (plus at most two tickles)
 
 
