@@ -208,7 +208,8 @@ async def run_tool_z_offset(link, *, tool: int = 1, reference_tool: int = 0,
                             safe_z: float | None = None, probe_command: str = "G30 S-1",
                             max_residual: float = 0.02) -> CalibrationResult:
     """A tool's Z offset against the reference tool, from the same platter points probed by both
-    (A = B = 0). ``tool_offset`` is the configured offset; its X and Y are kept."""
+    (A = B = 0). ``tool_offset`` is the offset configured now (and active in the firmware while
+    probing): its X and Y are kept, and the measured difference is added to its Z."""
     safe_z = float(safe_z if safe_z is not None else c_B[2] + 30.0)
     heights = {}
     await link.command("G90")
@@ -228,6 +229,7 @@ async def run_tool_z_offset(link, *, tool: int = 1, reference_tool: int = 0,
     rms, worst = _judge("tool Z offset", residuals, max_residual)
     return CalibrationResult(
         "tool_z_offset",
-        {"tool_offsets": {f"T{int(tool)}": [float(tool_offset[0]), float(tool_offset[1]), dz]}},
+        {"tool_offsets": {f"T{int(tool)}": [float(tool_offset[0]), float(tool_offset[1]),
+                                             float(tool_offset[2]) + dz]}},
         residuals.tolist(), rms, worst, {"tool": int(tool), "reference_tool": int(reference_tool),
                                          "points": len(points)})
