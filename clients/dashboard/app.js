@@ -133,6 +133,13 @@ function renderQueue(q) {
   $("btn-q-start").disabled = q.state === "running";
   $("btn-q-pause").disabled = q.state !== "running";
   const ids = q.jobs.map(j => j.id);
+  const others = [...state.jobs.values()].filter(j => !ids.includes(j.id))
+    .sort((a, b) => (b.updated || 0) - (a.updated || 0)).slice(0, 12);
+  // Rebuilt only when something shown changed, so a button is not replaced under the pointer.
+  const shown = JSON.stringify([state.selected, ids.map(id => [id, state.jobs.get(id) ? [state.jobs.get(id).name, jobStateText(state.jobs.get(id))] : 0]),
+                                others.map(j => [j.id, j.name, jobStateText(j)])]);
+  if (shown === renderQueue.shown) return;
+  renderQueue.shown = shown;
   $("q-list").replaceChildren(...ids.map((id, i) => {
     const job = state.jobs.get(id) || q.jobs[i];
     const move = async d => {
@@ -148,8 +155,6 @@ function renderQueue(q) {
       el("button", {title: "remove", "aria-label": "remove", onclick: act(() => removeJob(id))}, "✕"));
   }));
   if (!ids.length) $("q-list").replaceChildren(el("li", {class: "muted"}, "No job waiting."));
-  const others = [...state.jobs.values()].filter(j => !ids.includes(j.id))
-    .sort((a, b) => (b.updated || 0) - (a.updated || 0)).slice(0, 12);
   $("recent-list").replaceChildren(...others.map(job => el("li",
     {class: job.id === state.selected ? "selected" : "", "data-id": job.id},
     el("span", {class: "name", onclick: () => selectJob(job.id)}, job.name || job.id),

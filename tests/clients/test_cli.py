@@ -69,6 +69,39 @@ def test_watch_shows_a_live_bar_and_exits_with_done(start_daemon, tmp_path):
     assert err.rstrip().endswith(f"job {jid} done")
 
 
+def test_watch_on_a_terminal_redraws_one_line(start_daemon, tmp_path):
+    import pty
+    daemon = start_daemon(sim_speed=100.0)
+    daemon.wait_connected()
+    env = {"C5X_URL": daemon.url, "XDG_CONFIG_HOME": str(tmp_path / "no-config")}
+    assert c5x("queue", "pause", env=env).returncode == 0
+    jid = job_id(c5x("submit", str(gcode_file(tmp_path, 2000)), env=env).stdout)
+    leader, follower = pty.openpty()
+    watch = subprocess.Popen([sys.executable, "-m", "clients.cli", "watch", jid], cwd=REPO,
+                             env={**os.environ, **env}, stdin=follower, stdout=follower,
+                             stderr=follower)
+    os.close(follower)
+    time.sleep(0.5)
+    assert c5x("queue", "start", env=env).returncode == 0
+    screen = b""
+    while True:
+        try:
+            chunk = os.read(leader, 4096)
+        except OSError:  # the watcher exited and the pty closed
+            break
+        if not chunk:
+            break
+        screen += chunk
+    os.close(leader)
+    assert watch.wait(30) == 0
+    text = screen.decode()
+    redraws = text.split("\r\x1b[K")
+    assert len(redraws) >= 4, text  # redrawn in place, not scrolled
+    assert sum("printing  [" in r for r in redraws) >= 2
+    assert not any("\n" in r for r in redraws[1:-1]), text  # each state on the same line
+    assert redraws[-1].strip() == f"job {jid} done"
+
+
 def test_watch_exit_status_is_the_outcome_cancelled_and_failed(daemon, env, tmp_path):
     assert c5x("queue", "pause", env=env).returncode == 0
     jid = job_id(c5x("submit", str(gcode_file(tmp_path, 50)), env=env).stdout)

@@ -99,6 +99,7 @@ def wait_job_state(page, *states: str, timeout: float = 90_000) -> str:
 
 
 def submit_form(page) -> str:
+    page.evaluate("document.getElementById('f-result').textContent = ''")  # no stale answer
     page.click("#btn-submit")
     page.wait_for_function("/accepted/.test(document.getElementById('f-result').textContent)"
                            " || document.getElementById('f-result').textContent.length > 40")
