@@ -362,7 +362,10 @@ class Printer:
             self.storage.update_job(job_id, total_lines=run.total)
             self.recorder.open(job_id, run.total)
             saver = asyncio.get_running_loop().create_task(self._save_progress(run))
-            if run.cancel_requested:  # cancelled while the file was being read
+            if run.estop:  # stopped while the file was being read
+                final, reason = "failed", "emergency stop before the print started"
+                return
+            if run.cancel_requested:
                 final, reason = "cancelled", "cancelled by request before it started"
                 return
             stream = self.link.stream(run.commands, on_progress=self._progress_cb(run))
