@@ -32,7 +32,7 @@ class SliceSettings(BaseModel):
                                   description="global widths: most a bead's width may differ from its neighbour's, in w")
     max_segment: float = Field(0.2, gt=0.005, le=10.0, description="longest segment between tool-path points, mm")
     snap_tolerance: float = Field(0.5, gt=0.0, le=50.0, description="how far a boundary point may be from the surface, mm")
-    coverage_samples: int = Field(50_000, ge=1000, le=5_000_000)
+    coverage_samples: int = Field(40_000, ge=1000, le=5_000_000)
 
     @model_validator(mode="after")
     def _check(self) -> "SliceSettings":

@@ -54,10 +54,15 @@ class Surface:
         vn = np.stack([np.bincount(corner_vertex, weights=weighted[:, k], minlength=len(mesh.vertices))
                        for k in range(3)], axis=1)
         acc = vn[corner_vertex]
-        sharp = mesh.face_adjacency_angles > np.arccos(self.crease_cos)
-        if sharp.any():
+        # a crease of angle θ tilts the mean normal θ/2 away from the faces on either side, so a
+        # corner whose face leans more than half the crease angle from it marks a crease vertex
+        unit = acc / np.linalg.norm(acc, axis=1, keepdims=True).clip(1e-300)
+        lean = np.einsum("ij,ij->i", np.repeat(self.face_normals, 3, axis=0), unit)
+        half_cos = np.cos(0.5 * np.arccos(self.crease_cos))
+        sharp_corner = lean < half_cos
+        if sharp_corner.any():
             sharp_vertex = np.zeros(len(mesh.vertices), dtype=bool)
-            sharp_vertex[mesh.face_adjacency_edges[sharp].ravel()] = True
+            sharp_vertex[corner_vertex[sharp_corner]] = True
             acc[sharp_vertex[corner_vertex]] = self._crease_corner_sums(sharp_vertex, weighted)
         acc /= np.linalg.norm(acc, axis=1, keepdims=True).clip(1e-300)
         return acc.reshape(-1, 3, 3)
