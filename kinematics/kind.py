@@ -97,6 +97,26 @@ class Kinematics:
             worst = np.maximum(worst, np.linalg.norm(tip - q0 - u[:, None] * d, axis=1))
         return worst
 
+    def deviation_bound(self, P0, P1) -> np.ndarray:
+        """An upper bound of deviation() from the axis changes alone, without trigonometry
+        (a machine that does not rotate follows its segments exactly)."""
+        return np.zeros(len(P0))
+
+    def mid_deviation(self, P0, P1, q0, q1, limit: float, exact_worst: bool = False) -> np.ndarray:
+        """deviation() at mid-segment where the bound says it may exceed ``limit``, and the
+        bound elsewhere; with exact_worst also measured wherever the bound exceeds the worst
+        measured value, so the maximum is the true worst."""
+        out = self.deviation_bound(P0, P1)
+        todo = np.flatnonzero(out > limit)
+        if len(todo):
+            out[todo] = self.deviation(P0[todo], P1[todo], q0[todo], q1[todo], ts=(0.5,))
+        if exact_worst:
+            worst = out[todo].max() if len(todo) else 0.0
+            more = np.setdiff1d(np.flatnonzero(out > worst), todo)
+            if len(more):
+                out[more] = self.deviation(P0[more], P1[more], q0[more], q1[more], ts=(0.5,))
+        return out
+
     def tips(self, poses: np.ndarray) -> np.ndarray:
         """Only the tool tips of forward(poses), in P."""
         return self.forward(poses)[0]

@@ -73,7 +73,7 @@ def subdivide(pts: Points, kin, tolerance: float, step: float):
     for _ in range(MAX_PASSES):
         if not len(seg):
             break
-        dev = kin.deviation(poses[seg], poses[seg + 1], q[seg], q[seg + 1], ts=(0.5,))
+        dev = kin.mid_deviation(poses[seg], poses[seg + 1], q[seg], q[seg + 1], SAFETY * tolerance)
         k = np.ceil(np.sqrt(dev / (SAFETY * tolerance)))
         if rotary.any():
             turn = np.abs(poses[seg + 1] - poses[seg])[:, rotary].max(axis=1)
@@ -162,7 +162,8 @@ def plan_job(toolpath: dict, machine, placement=None, mesh=None) -> Plan:
         shift[:3] = machine.tool.offset
     poses = np.round(poses - shift, cfg.gcode.decimals) + shift
     q = kin.tips(poses)
-    dev = kin.deviation(poses[seg], poses[seg + 1], q[seg], q[seg + 1], ts=(0.5,))
+    dev = kin.mid_deviation(poses[seg], poses[seg + 1], q[seg], q[seg + 1], SAFETY * motion.tolerance,
+                            exact_worst=True)
 
     # per extrusion move (segment seg[i] -> seg[i] + 1)
     length = np.linalg.norm(q[seg + 1] - q[seg], axis=1)

@@ -35,6 +35,7 @@ class RotaryBed(Kinematics):
         self.c_B, self.u_B = np.array(g.c_B, float), np.array(g.u_B, float)
         self.tilt, self.rot = config.axes.tilt, config.axes.rotate
         self.sin_singular = np.sin(np.radians(config.motion.singularity_deg))
+        self.arm = float(np.linalg.norm(self.c_B - self.c_A))
         # The usual build (tilt axis horizontal, B axis vertical) gets the second solution by
         # symmetry; ``mirror`` is then the horizontal part of c_B − c_A.
         self.mirror = None
@@ -55,6 +56,17 @@ class RotaryBed(Kinematics):
         """Machine-frame points -> P, row by row under poses."""
         inner = rotate(x - self.c_A, self.u_A, -poses[:, 3]) - (self.c_B - self.c_A)
         return rotate(inner, self.u_B, -poses[:, 4])
+
+    def deviation_bound(self, P0, P1) -> np.ndarray:
+        # tip(t) = R(t)ᵀ·(X(t) − c_A) − const with both rotations' rates below ω = |ΔA| + |ΔB|:
+        # |tip''| ≤ ω²·(|X − c_A| + |c_B − c_A|) + 2ω·|ΔX|, and a curve strays from its chord
+        # by at most max|tip''| / 8.
+        d = P1 - P0
+        w = np.radians(np.abs(d[:, 3]) + np.abs(d[:, 4]))
+        dx = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2 + d[:, 2] ** 2)
+        r0 = P0[:, :3] - self.c_A
+        r = np.sqrt(r0[:, 0] ** 2 + r0[:, 1] ** 2 + r0[:, 2] ** 2) + dx + self.arm
+        return (w * w * r + 2.0 * w * dx) / 8.0
 
     def tips(self, poses: np.ndarray) -> np.ndarray:
         return self.unplace(poses[:, :3], poses)

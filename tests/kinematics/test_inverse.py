@@ -153,3 +153,17 @@ def test_limits_pick_the_other_solution():
     raw["axes"]["tilt"].update(min=-10, max=30)
     with pytest.raises(KinematicsError, match="point 0: unreachable.*A -?40.000 outside"):
         load_machine(raw).kinematics.inverse(np.zeros((1, 3)), n)
+
+
+@pytest.mark.parametrize("m", ROTARY, ids=MACHINES)
+def test_deviation_bound_is_an_upper_bound(m):
+    """Subdivision measures only the segments the cheap bound cannot clear."""
+    kin = m.kinematics
+    rng = np.random.default_rng(7)
+    P0 = np.column_stack([rng.uniform(50, 200, (4000, 3)), rng.uniform(-90, 90, 4000), rng.uniform(-720, 720, 4000)])
+    P1 = P0 + np.column_stack([rng.normal(0, 1, (4000, 3)), rng.normal(0, 8, 4000), rng.normal(0, 8, 4000)])
+    q0, q1 = kin.tips(P0), kin.tips(P1)
+    exact = kin.deviation(P0, P1, q0, q1, ts=(0.5,))
+    assert (kin.deviation_bound(P0, P1) >= exact - 1e-12).all()
+    mixed = kin.mid_deviation(P0, P1, q0, q1, limit=0.01, exact_worst=True)
+    assert mixed.max() == pytest.approx(exact.max(), rel=1e-12)
