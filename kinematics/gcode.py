@@ -116,7 +116,7 @@ class _Writer:
             lines = []
             for m in moves:
                 if m.pose is None:
-                    lines.append(f"G1 E{m.e:.{E_DECIMALS}f} F{m.feed:.1f}")
+                    lines.append(f"G1 E{m.e:.5f} F{m.feed:.1f}")
                     continue
                 row = next(fw)
                 words = (f" {letters[2]}{row[2]:.{d}f}" if m.z_only else

@@ -266,10 +266,11 @@ class _Traveller:
         up0, over0 = first.copy(), first.copy()
         up0[2] = over0[2] = z0
         self._check(np.array([over0, first]), names)
-        t0, f0 = self._moves(np.array([up0, over0]), np.array([over0, first]))
+        t0, f0 = self._moves(over0[None], first[None])
+        # where the machine is before the first move is unknown: say the speeds outright
         z_feed = min(self.m.travel_speed, float(self.kin.max_speeds[2])) * 60.0
-        out = [[Move(up0, 0.0, z_feed, 0.0, z_only=True), Move(over0, 0.0, float(f0[0]), float(t0[0])),
-                Move(first.copy(), 0.0, float(f0[1]), float(t0[1]))]]
+        out = [[Move(up0, 0.0, z_feed, 0.0, z_only=True), Move(over0, 0.0, self.m.travel_speed * 60.0, 0.0),
+                Move(first.copy(), 0.0, float(f0[0]), float(t0[0]))]]
         if len(starts) == 1:
             return out
         nxt = starts[1:]
