@@ -114,10 +114,11 @@ def _global_widths(surface, plan, is_boundary, bead_w, s, lo, hi):
             bead_w.append(np.full(len(on), lo))
             added.append(idx)
     if added:
+        warm = np.concatenate([flat, *[bead_w[i] for i in added]])
         printed += added
         pts = [plan.points[i] for i in printed]
         flat, _ = widths.optimise(pts, [plan.normals[i] for i in printed], boundary, plan.nominal_width, lo, hi,
-                                  s.max_width_jump * s.width)
+                                  s.max_width_jump * s.width, x0=warm)
     for i, wi in zip(printed, np.split(flat, np.cumsum([len(p) for p in pts])[:-1])):
         bead_w[i] = wi
     return bead_w

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import cg
 from scipy.spatial import cKDTree
 
 FIT, ALONG, ACROSS, PRIOR = 1.0, 0.5, 0.3, 0.05
@@ -103,7 +102,8 @@ def _refine(p, P, q, q_prev, next_ok, prev_ok):
     return out_g, out_i, out_t
 
 
-def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump: float | None = None):
+def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump: float | None = None,
+             x0: np.ndarray | None = None):
     """Widths for every bead point (flattened in curve order) and the facing data used.
 
     With max_jump, neighbouring beads whose widths still differ by more are pulled together
@@ -155,7 +155,7 @@ def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump
     # a bead never reaches past the boundary it faces: w_p <= 2 g (but never below lo)
     edge_gap = np.where(f.other == -2, f.gap, np.inf).min(axis=1)
     upper = np.clip(2.0 * edge_gap, lo, hi)
-    x = np.full(n, w).clip(lo, upper)
+    x = (np.full(n, w) if x0 is None else np.asarray(x0, dtype=np.float64)).clip(lo, upper)
     for _ in range(4 if max_jump else 1):
         x = _bounded_lsq(A, b, W, x, lo, upper)
         if not max_jump or not len(across):
@@ -194,9 +194,30 @@ def _solve(M, y, x, free):
     fixed = np.where(free, 0.0, x)
     Mf = (keep @ M @ keep + sp.diags((~free).astype(np.float64))).tocsr()
     rhs = np.where(free, y - M @ fixed, x)
-    pre = sp.diags(1.0 / Mf.diagonal().clip(1e-12))
-    sol, _ = cg(Mf, rhs, x0=x, M=pre, rtol=1e-9, maxiter=2000)
+    sol = _pcg(Mf, rhs, x, 1.0 / Mf.diagonal().clip(1e-12))
     return np.where(free, sol, x)
+
+
+def _pcg(M, b, x, inv_diag, rtol: float = 1e-7, maxiter: int = 500):
+    """Jacobi-preconditioned conjugate gradients. Written out so the vector products are plain
+    element-wise sums: BLAS's threaded dot spins badly when the machine is busy (10x slower)."""
+    r = b - M @ x
+    z = inv_diag * r
+    p = z.copy()
+    rz = float(np.sum(r * z))
+    stop = rtol * float(np.sqrt(np.sum(b * b)))
+    for _ in range(maxiter):
+        if np.sqrt(np.sum(r * r)) <= stop:
+            break
+        q = M @ p
+        alpha = rz / float(np.sum(p * q))
+        x = x + alpha * p
+        r = r - alpha * q
+        z = inv_diag * r
+        rz_new = float(np.sum(r * z))
+        p = z + (rz_new / rz) * p
+        rz = rz_new
+    return x
 
 
 def gaps(points, widths_flat, f: Facing, lo: float, hi: float, min_gap: float):
