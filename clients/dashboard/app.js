@@ -105,6 +105,7 @@ function renderPrinter(s) {
   $("btn-cancel").disabled = !job;
   $("btn-estop").disabled = s.connection !== "connected";
   $("btn-connect").disabled = !!job;
+  renderQueue();
   if (state.selected) renderJob();
 }
 
@@ -126,7 +127,9 @@ function renderQueue(q) {
   $("q-state").textContent = q.state;
   $("q-state").className = "pill " + (q.state === "running" ? "ok" : "warn");
   $("q-reason").textContent = q.reason || "";
-  const current = q.current_job && (state.jobs.get(q.current_job) || {id: q.current_job});
+  // From the printer's status: the queue's own current_job is only as fresh as its last event.
+  const pjob = state.printer && state.printer.job;
+  const current = pjob && (state.jobs.get(pjob.id) || pjob);
   $("q-current").hidden = !current;
   if (current) $("q-current").replaceChildren("On the printer: ",
     el("a", {href: "#", onclick: e => { e.preventDefault(); selectJob(current.id); }}, current.name || current.id));
@@ -193,7 +196,12 @@ function selectJob(id) {
 function renderJob() {
   const job = state.jobs.get(state.selected);
   $("j-body").hidden = !job;
-  if (!job) { $("j-title").textContent = "No job selected"; return; }
+  if (!job) {
+    $("j-title").textContent = "No job selected: pick one in the queue, or submit a new job";
+    document.querySelector("#tab-job .viewwrap").hidden = true;
+    renderReport(null);
+    return;
+  }
   $("j-title").textContent = `${job.name || job.id} (${job.kind})`;
   $("j-state").textContent = job.state;
   $("j-state").className = "pill " + ({done: "ok", failed: "bad", cancelled: "warn"}[job.state] || "");
@@ -521,6 +529,9 @@ async function refresh() {
   if (!state.selected && printer.job) state.selected = printer.job.id;
   renderJob();
 }
+
+for (const b of document.querySelectorAll(".viewbtns button"))
+  b.addEventListener("click", () => state.views[b.dataset.view].look(b.dataset.look));
 
 if (!jobView.ok) notice("This browser has no WebGL: the 3D preview and boundary drawing are off; the rest works.");
 redrawBoundary();

@@ -125,6 +125,13 @@ class View3D {
 
   clearMesh() { this.mesh = null; this.layers = {}; this.draw(); }
 
+  // The starting view (three-quarter, from above), or straight down onto the part ("top").
+  look(kind = "fit") {
+    this.yaw = -0.6;
+    this.pitch = kind === "top" ? 1.55 : 0.75;
+    this.fit();
+  }
+
   fit() {
     if (!this.mesh) return;
     const {lo, hi} = this.mesh;

@@ -205,6 +205,8 @@ def test_draw_boundary_with_hole_on_the_part_and_slice(open_page, daemon):
     page.set_input_files("#f-mesh", str(EXAMPLE / "buzzer.stl"))
     page.wait_for_function("c5x.drawing.meshLoaded")
     page.click("#btn-draw")
+    page.click("#tab-new .viewbtns button[data-look=top]")  # straight down onto the part
+    assert page.evaluate("c5x.views.draw.pitch") > 1.5
     box = page.locator("#draw-canvas").bounding_box()
 
     def click_on_part(target):
@@ -327,7 +329,7 @@ def test_layout_fits_and_key_controls_are_visible(open_page, viewport):
     page = open_page(viewport)
     width = viewport["width"]
     tag = f"{width}x{viewport['height']}"
-    for tab, controls in (("job", ["#btn-pause", "#btn-q-start", "#btn-q-pause", "#job-canvas"]),
+    for tab, controls in (("job", ["#btn-pause", "#btn-q-start", "#btn-q-pause"]),
                           ("new", ["#f-mesh", "#btn-draw", "#btn-submit", "#draw-canvas"]),
                           ("console", ["#console-input"]),
                           ("calibration", ["#cal-offsets"])):
@@ -343,8 +345,8 @@ def test_layout_fits_and_key_controls_are_visible(open_page, viewport):
         page.evaluate("window.scrollTo(0, 0)")
         shot(page, f"{tab}-{tag}")
     # The preview canvas keeps a usable size on a phone.
-    page.click("button[data-tab=job]")
-    b = page.locator("#job-canvas").bounding_box()
+    page.click("button[data-tab=new]")
+    b = page.locator("#draw-canvas").bounding_box()
     assert b["width"] >= min(300, width - 40) and b["height"] >= 250
     assert math.isclose(page.evaluate("window.innerWidth"), width)
 
