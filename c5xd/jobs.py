@@ -110,6 +110,8 @@ class JobManager:
     # -- lifecycle ------------------------------------------------------------------------
     async def start(self) -> None:
         self._recover()
+        self.server.slicer.kick()  # jobs the recovery put back in the queue
+        self.server.queue.kick()
 
     def _recover(self) -> None:
         """Bring jobs left mid-way by a stopped daemon to an honest state."""

@@ -62,3 +62,20 @@ def test_kill_mid_print_leaves_job_failed_with_reason(daemon_process):
     queue = d2.get("/api/queue").json()
     assert queue["state"] == "paused" and "interrupted" in queue["reason"]
     assert d2.get(f"/api/jobs/{after}").json()["state"] == "ready"
+
+
+def test_kill_mid_slicing_slices_again_after_restart(daemon_process):
+    from .conftest import FAST_SETTINGS, conformal_files
+    d = daemon_process()
+    d.post("/api/queue/pause")
+    job = d.post("/api/jobs", files=conformal_files(settings=FAST_SETTINGS)).json()
+    d.wait_state(job["id"], "slicing")
+    d.kill()
+
+    d2 = daemon_process()
+    history = d2.get(f"/api/jobs/{job['id']}/history").json()["history"]
+    assert history[0]["state"] in ("queued", "slicing", "ready")
+    assert any("slicing restarts" in (h["message"] or "") for h in history)
+    job = d2.wait_state(job["id"], ("ready", "failed"), timeout=120)
+    assert job["state"] == "ready", job["reason"]
+    assert d2.get(job["files"]["gcode"]).status_code == 200
