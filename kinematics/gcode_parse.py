@@ -95,6 +95,9 @@ def parse_gcode(text: str, letters: tuple[str, ...]) -> Moves:
             tools.append(tool)
             nums.append(num)
             pos = new
+        elif g in (2.0, 3.0):
+            raise KinematicsError(f"G-code line {num}: arcs (G2/G3) cannot be replayed; the "
+                                  "spec's G-code is straight moves")
         elif g == 90.0:
             absolute = True
         elif g == 91.0:

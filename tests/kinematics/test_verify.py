@@ -86,6 +86,29 @@ def test_a_wrong_e_or_f_word_fails(buzzer):
 def test_no_extrusion_is_an_error(buzzer):
     with pytest.raises(KinematicsError, match="no extruding moves"):
         verify_gcode(buzzer, E3D, "G28\nG1 X10 Y10 F3000\n")
+    with pytest.raises(KinematicsError, match="line 3: arcs"):
+        verify_gcode(buzzer, E3D, "G28\nM83\nG2 X10 Y10 I5 J0 E1\n")
+    with pytest.raises(KinematicsError, match="line 2: extrusion with M82"):
+        verify_gcode(buzzer, E3D, "M82\nG1 X10 Y10 E1\n")
+
+
+def test_relative_positioning_is_replayed(buzzer):
+    from kinematics.gcode_parse import parse_gcode
+    tp = zigzag(r_max=6.0)
+    text = toolpath_to_gcode(tp, E3D).text
+    lines = text.splitlines()
+    moves = parse_gcode(text, E3D.kinematics.letters)
+    k = len(moves.line) // 2
+    while moves.e[k] <= 0:
+        k += 1
+    i = moves.line[k] - 1
+    delta = moves.end[k] - moves.start[k]
+    words = " ".join(f"{L}{d:.3f}" for L, d in zip(E3D.kinematics.letters, delta))
+    e = re.search(r" E[\d.]+", lines[i]).group(0)
+    lines[i] = f"G91\nG1 {words}{e} F{moves.feed[k]:.3f}\nG90"
+    assert verify_gcode(buzzer, E3D, "\n".join(lines) + "\n", toolpath=tp)["ok"]
+    lines[i] = lines[i].replace("G91\n", "")  # the same numbers read as absolute: way off
+    assert not verify_gcode(buzzer, E3D, "\n".join(lines) + "\n", toolpath=tp)["ok"]
 
 
 def _write_job(tmp_path, buzzer, text=None):
