@@ -79,3 +79,15 @@ def test_kill_mid_slicing_slices_again_after_restart(daemon_process):
     job = d2.wait_state(job["id"], ("ready", "failed"), timeout=120)
     assert job["state"] == "ready", job["reason"]
     assert d2.get(job["files"]["gcode"]).status_code == 200
+
+
+def test_sigterm_mid_print_fails_the_job_honestly(daemon_process):
+    d = daemon_process()
+    d.wait_connected()
+    job = submit(d, "long", n_moves=20000)
+    d.wait_state(job, "printing")
+    assert d.terminate() == 0
+    d2 = daemon_process()
+    job = d2.get(f"/api/jobs/{job}").json()
+    assert job["state"] == "failed" and "not restarted" in job["reason"]
+    assert d2.get("/api/queue").json()["state"] == "paused"
