@@ -102,11 +102,18 @@ class EventBus:
                 except asyncio.TimeoutError:
                     await resp.write(b": keep-alive\n\n")  # also notices a client gone
                     continue
-                if event is None:
+                # Whatever else is waiting goes out in the same write: a console stream at
+                # print speed is thousands of lines a second.
+                batch = [event]
+                while batch[-1] is not None and not sub.queue.empty() and len(batch) < 500:
+                    batch.append(sub.queue.get_nowait())
+                chunk = "".join(f"event: {e['event']}\nid: {e['seq']}\n"
+                                f"data: {json.dumps({**e, 'dropped': sub.dropped})}\n\n"
+                                for e in batch if e is not None)
+                if chunk:
+                    await resp.write(chunk.encode())
+                if batch[-1] is None:
                     break
-                payload = json.dumps({**event, "dropped": sub.dropped})
-                await resp.write(f"event: {event['event']}\nid: {event['seq']}\n"
-                                 f"data: {payload}\n\n".encode())
         except (ConnectionResetError, asyncio.CancelledError):
             pass
         finally:
