@@ -417,7 +417,9 @@ class JobManager:
             if "bundle" not in parts:
                 raise bad_request("missing part 'bundle' (a file from GET /api/jobs/{id}/export)",
                                   "missing_parts")
-            unpacked = await asyncio.to_thread(unpack_bundle, parts.pop("bundle").path, staged)
+            bundle = parts.pop("bundle").path
+            unpacked = await asyncio.to_thread(unpack_bundle, bundle, staged)
+            bundle.unlink()
             job = await self.accept_parts(unpacked, staged)
         except BaseException:
             shutil.rmtree(staged, ignore_errors=True)

@@ -113,6 +113,8 @@ def test_settings_change_reslices_and_export_roundtrip(daemon):
     again = daemon.wait_state(resp.json()["id"], ("ready", "failed"), timeout=120)
     assert again["id"] != job["id"] and again["settings"] == job["settings"]
     assert daemon.get(again["files"]["mesh"]).content == daemon.get(job["files"]["mesh"]).content
+    kept = sorted(p.name for p in (daemon.state_dir / "jobs" / again["id"]).iterdir())
+    assert kept == sorted(p.name for p in (daemon.state_dir / "jobs" / job["id"]).iterdir())
     bad = daemon.post("/api/jobs/import", files={"bundle": ("job.zip", b"not a zip")})
     assert bad.status_code == 400 and "not a zip" in bad.json()["error"]["message"]
 
