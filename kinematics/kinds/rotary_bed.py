@@ -75,7 +75,7 @@ class RotaryBed(Kinematics):
         """The exact solution whose B is nearest the neighbours' interpolation, or near the
         pole the interpolated B as far as the allowance lets it stray; (poses, out of limits)."""
         n = np.atleast_2d(normals)
-        (A1, B1), (A2, B2), ok = self.solutions(n)
+        (_, B1), (_, B2), ok = self.solutions(n, tilts=False)
         d1, d2 = wrap(B1 - ref[:, 4]), wrap(B2 - ref[:, 4])
         B = ref[:, 4] + np.where(np.abs(d1) <= np.abs(d2), d1, d2)
         room = self._allowance(n)
