@@ -45,9 +45,16 @@ def worker_context(method: str = "forkserver"):
 # Worker side: plain functions, run in the child process. They return errors as data, since a
 # library's exception class may not survive pickling back to the daemon.
 
+def _plain(obj: Any) -> Any:
+    """json.dumps fallback: numpy scalars and arrays (libraries' reports hold them)."""
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    return str(obj)
+
+
 def _write_json(path: Path, data: Any) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data))
+    tmp.write_text(json.dumps(data, default=_plain))
     os.replace(tmp, path)
 
 
@@ -124,7 +131,9 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
                   "gcode": getattr(res, "report", None)}
         _write_json(job_dir / "report.json", report)
         progress(1.0, "done")
-        return {"report": report, "lines": res.text.count("\n")}
+        # what goes back to the daemon (and into its database) is plain JSON
+        return {"report": json.loads(json.dumps(report, default=_plain)),
+                "lines": res.text.count("\n")}
     except ValueError as exc:  # the libraries' user-facing errors (SliceInputError, ...)
         return {"error": " ".join(str(exc).split())}
     except Exception as exc:
