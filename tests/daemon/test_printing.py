@@ -182,3 +182,18 @@ def test_lost_port_fails_the_job_and_holds_the_queue(daemon):
     daemon.wait_connected(timeout=30)  # the link reopens the port by itself
     time.sleep(0.5)
     assert daemon.get(f"/api/jobs/{after['id']}").json()["state"] == "ready"
+
+
+def test_unreachable_part_fails_with_the_reason(make_daemon, tmp_path):
+    # a machine whose cradle tilts only 2 degrees cannot face the buzzer's flanks to the nozzle
+    from .conftest import REPO
+    text = (REPO / "config" / "e3d-toolchanger.yaml").read_text()
+    stiff = tmp_path / "stiff.yaml"
+    stiff.write_text(text.replace("min: -95, max: 95", "min: -2, max: 2"))
+    d = make_daemon(machine=str(stiff))
+    d.post("/api/queue/pause")
+    job = d.post("/api/jobs", files=conformal_files(settings=FAST_SETTINGS)).json()
+    job = d.wait_state(job["id"], ("ready", "failed"), timeout=120)
+    assert job["state"] == "failed" and job["reason"].startswith("slicing failed: ")
+    assert "internal error" not in job["reason"] and "gcode" not in job["files"]
+    assert d.get("/api/queue").json()["jobs"] == []
