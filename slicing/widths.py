@@ -4,7 +4,7 @@ Every bead point looks sideways, across the bead, on both sides (in the surface'
 and finds what faces it there: another bead (its centreline and width there) or the boundary.
 All widths are then chosen together by sparse least squares:
 
-    beads facing each other:  w_p/2 + w_q/2 = g      (touch, neither gap nor overlap)
+    beads facing each other:  w_p/2 + w_q/2 = g(1+ε) (touch, overlapping by a hair, not gapping)
     a bead facing the edge:   w_p/2 = g              (fill to the boundary, spill nothing)
     along a bead:             w_p = w_p+1            (smooth)
     across to the neighbour:  w_p = w_q              (no wide/thin alternation; weak)
@@ -22,6 +22,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 FIT, ALONG, ACROSS, PRIOR = 1.0, 0.5, 0.3, 0.05
+OVERLAP = 0.008  # of the gap: neighbouring beads overlap by this share rather than merely touch
 JUMP_REWEIGHT = 3.0
 
 
@@ -130,7 +131,7 @@ def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump
         base = r + np.arange(m)
         rows += [base, base, base]; cols += [b, qa, qb]
         vals += [np.full(m, 0.5), 0.5 * (1 - qt), 0.5 * qt]
-        rhs += [g[bead]]; wts += [np.full(m, FIT)]
+        rhs += [g[bead] * (1 + OVERLAP)]; wts += [np.full(m, FIT)]
         r += m
         base = r + np.arange(m)
         rows += [base, base, base]; cols += [b, qa, qb]
