@@ -23,7 +23,10 @@ JOB_STATES = ["queued", "slicing", "ready", "printing", "paused", "done", "faile
 _JOB = {"type": "object", "properties": {
     "id": {"type": "string"}, "name": {"type": "string"},
     "kind": {"type": "string", "enum": ["conformal", "gcode"]},
-    "state": {"type": "string", "enum": JOB_STATES},
+    "state": {"type": "string", "enum": JOB_STATES, "description":
+              "queued: accepted, waiting for a slicing worker; slicing; ready: sliced (or plain "
+              "G-code), waiting its turn in the queue; printing; paused; done; failed (reason "
+              "says why, and for a print the last acknowledged line); cancelled"},
     "reason": {"type": ["string", "null"], "description": "why the job failed or was cancelled"},
     "settings": {"type": "object"},
     "report": {"type": ["object", "null"], "description": "quality report once sliced"},
