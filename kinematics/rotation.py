@@ -32,8 +32,18 @@ def rotate(v: np.ndarray, u: np.ndarray, deg) -> np.ndarray:
 
 def rotate_cs(v: np.ndarray, u: np.ndarray, c, s) -> np.ndarray:
     """rotate() with the angle's cosine and sine already known."""
-    c, s = np.asarray(c)[..., None], np.asarray(s)[..., None]
     v = np.asarray(v, dtype=float)
+    k = np.flatnonzero(np.abs(u) == 1.0)
+    if len(k) == 1 and v.ndim == 2:  # about a coordinate axis: a plane rotation
+        k = int(k[0])
+        i, j = (k + 1) % 3, (k + 2) % 3
+        s = s * u[k]
+        out = np.empty(np.broadcast_shapes(v.shape, np.shape(c) + (3,)))
+        out[:, k] = v[:, k]
+        out[:, i] = c * v[:, i] - s * v[:, j]
+        out[:, j] = s * v[:, i] + c * v[:, j]
+        return out
+    c, s = np.asarray(c)[..., None], np.asarray(s)[..., None]
     uv = dot(v, u)[..., None]
     return v * c + cross(u, v) * s + u * (uv * (1.0 - c))
 
