@@ -230,9 +230,7 @@ function renderJob() {
 }
 
 $("btn-j-cancel").addEventListener("click", act(async () => {
-  const job = await api("POST", `/api/jobs/${state.selected}/cancel`);
-  state.jobs.set(job.id, job);
-  renderJob();
+  onJob(await api("POST", `/api/jobs/${state.selected}/cancel`));
 }));
 $("btn-j-remove").addEventListener("click", act(() => removeJob(state.selected)));
 
@@ -393,7 +391,7 @@ $("job-form").addEventListener("submit", act(async e => {
   $("f-result").textContent = "Uploading and checking…";
   try {
     const job = await api("POST", "/api/jobs", form);
-    state.jobs.set(job.id, job);
+    onJob(job);
     $("f-result").textContent = `Job ${job.id} accepted (${job.state}).`;
     notice(`Job ${job.name} accepted.`, "info");
     setDrawing(false);
@@ -484,6 +482,8 @@ function eventsURL(names) {
 
 function onJob(job) {
   const old = state.jobs.get(job.id);
+  // An HTTP answer can arrive after the events that followed it: keep the newer job.
+  if (old && old !== job && (old.updated || 0) > (job.updated || 0)) return;
   if (job.state === "slicing" && (!old || old.state !== "slicing")) state.sliceStart.set(job.id, Date.now());
   state.jobs.set(job.id, job);
   renderQueue();

@@ -7,6 +7,7 @@ part is sliced; the page fits a desktop and a phone screen. Screenshots go to te
 from __future__ import annotations
 
 import math
+import re
 import shutil
 from pathlib import Path
 
@@ -86,6 +87,19 @@ def canvas_stats(page, canvas_id: str) -> dict:
     }""", canvas_id)
 
 
+def watch_texts(page, *ids: str) -> None:
+    """Record every text these elements show from now on (seen() reads them back)."""
+    page.evaluate("""ids => { window.seenTexts = {};
+        for (const id of ids) {
+            const e = document.getElementById(id), texts = window.seenTexts[id] = [];
+            new MutationObserver(() => texts.push(e.textContent)).observe(e, {childList: true, characterData: true, subtree: true});
+        } }""", list(ids))
+
+
+def seen(page, id_: str) -> list[str]:
+    return page.evaluate("id => window.seenTexts[id]", id_)
+
+
 def pause_queue(page) -> None:
     if page.inner_text("#q-state") != "paused":
         page.click("#btn-q-pause")
@@ -115,6 +129,7 @@ def test_upload_preview_print_pause_resume_done(open_page, daemon):
     page.set_input_files("#f-mesh", str(EXAMPLE / "buzzer.stl"))
     page.set_input_files("#f-boundary", str(EXAMPLE / "boundary.json"))
     page.fill("#f-name", "from the page")
+    watch_texts(page, "j-slice-left", "j-slice-pct", "j-print-left")
     job_id = submit_form(page)
     assert page.is_visible("#tab-job")
     assert wait_job_state(page, "ready", "failed") == "ready", page.inner_text("#j-reason")
@@ -130,6 +145,11 @@ def test_upload_preview_print_pause_resume_done(open_page, daemon):
     widths = job["report"]["slicing"]["widths_mm"]
     assert page.inner_text("#j-wmin") == f"{widths['min']:.2f}"
     assert page.inner_text("#j-slice-pct") == "100.0%"
+    # Slicing reports few steps (0.02 for most of it, then 0.7): once one past the start was
+    # shown, the time left must have been too.
+    if any(2.0 < float(t.rstrip("%")) < 100.0 for t in seen(page, "j-slice-pct") if t):
+        assert any(re.fullmatch(r"\d+:\d\d left", t) for t in seen(page, "j-slice-left")), \
+            (seen(page, "j-slice-pct"), seen(page, "j-slice-left"))
     shot(page, "preview-1280")
 
     # Orbit and zoom change the picture.
@@ -162,6 +182,9 @@ def print_pause_resume_done(page, daemon, job_id: str, tag: str) -> None:
     state = wait_job_state(page, "done", "failed", "cancelled", timeout=120_000)
     assert state == "done", page.inner_text("#j-reason")
     assert page.inner_text("#j-print-pct") == "100.0%"
+    if tag == "1280":  # the buzzer prints long enough for the daemon's estimate to show
+        assert any(re.fullmatch(r"\d+:\d\d left", t) for t in seen(page, "j-print-left")), \
+            seen(page, "j-print-left")
     page.wait_for_function("document.getElementById('p-state').textContent === 'idle'")
     shot(page, f"done-{tag}")
 
