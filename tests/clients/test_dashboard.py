@@ -390,3 +390,23 @@ def test_dashboard_with_an_api_key(browser, start_daemon, tmp_path):
     assert page.url.startswith(f"{d.url}/dashboard/?api_key=")
     context.close()
     assert not errors, errors
+
+
+def test_a_refused_submission_says_why_on_the_page(open_page, tmp_path):
+    page = open_page()
+    far = tmp_path / "far.json"
+    far.write_text('{"boundaries": [[[0, 0, 40], [5, 0, 40], [0, 5, 40]]]}')
+    page.click("button[data-tab=new]")
+    page.set_input_files("#f-mesh", str(EXAMPLE / "buzzer.stl"))
+    page.set_input_files("#f-boundary", str(far))
+    page.click("#btn-submit")
+    page.wait_for_function("!/Uploading/.test(document.getElementById('f-result').textContent)"
+                           " && document.getElementById('f-result').textContent")
+    text = page.inner_text("#f-result")
+    assert "boundary" in text and "loop 0" in text and "point 0" in text, text
+    assert page.is_visible("#notice") and page.inner_text("#notice") == text
+    assert page.is_enabled("#btn-submit")
+    # Nothing to submit at all: the page says what is missing without asking the daemon.
+    page.set_input_files("#f-mesh", [])
+    page.click("#btn-submit")
+    page.wait_for_function("document.getElementById('notice').textContent === 'Choose a mesh file.'")
