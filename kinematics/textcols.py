@@ -42,18 +42,20 @@ def format_lines(command: str, fields, n: int | None = None, offsets: bool = Fal
     n = n if n is not None else len(fields[0][1])
     head = command.encode()
     prepared = [_prepare(L.encode(), v, d, m) for L, v, d, m in fields]
-    widths = [1 + len(p[0]) + 1 + p[7] + (p[1] + 1 if p[1] else 0) for p in prepared]
+    signed = [bool(p[3].any()) for p in prepared]  # a sign column only where one is needed
+    widths = [1 + len(p[0]) + sg + p[7] + (p[1] + 1 if p[1] else 0) for p, sg in zip(prepared, signed)]
     W = len(head) + sum(widths) + 1
     chars = np.empty((n, W), np.uint8)
     keep = np.ones((n, W), bool)
     chars[:, :len(head)] = np.frombuffer(head, np.uint8)
     c = len(head)
-    for (letter, d, mask, neg, a, ip, nd, width), fw in zip(prepared, widths):
+    for (letter, d, mask, neg, a, ip, nd, width), fw, sg in zip(prepared, widths, signed):
         lead = 1 + len(letter)
         chars[:, c:c + lead] = np.frombuffer(b" " + letter, np.uint8)
-        chars[:, c + lead] = np.where(neg, ord("-"), ord(" "))
-        keep[:, c + lead] = neg
-        ic = c + lead + 1
+        if sg:
+            chars[:, c + lead] = np.where(neg, ord("-"), ord(" "))
+            keep[:, c + lead] = neg
+        ic = c + lead + sg
         _digits_into(chars[:, ic:ic + width], ip, width)
         keep[:, ic:ic + width] = np.arange(width - 1, -1, -1)[None, :] < nd[:, None]
         if d:
