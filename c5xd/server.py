@@ -6,6 +6,7 @@ registry feeds ``/openapi.json``. Components are started in order and stopped in
 from __future__ import annotations
 
 import asyncio
+import gc
 import logging
 import time
 from dataclasses import dataclass, field
@@ -101,6 +102,11 @@ class Server:
             if hasattr(comp, "start"):
                 await comp.start()
         self._lag_task = asyncio.get_running_loop().create_task(self._watch_loop_lag())
+        # The geometry stack leaves ~100k long-lived objects; a full garbage collection walks
+        # them all (90 ms here, several times that on a busy machine), stalling the loop and
+        # the print stream. Frozen, later collections skip them.
+        gc.collect()
+        gc.freeze()
         log.info("c5xd %s started, state in %s", __version__, self.storage.root)
 
     async def _watch_loop_lag(self, period: float = 0.1) -> None:
