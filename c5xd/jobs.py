@@ -120,11 +120,13 @@ class JobManager:
             self.storage.update_job(job["id"], state="queued",
                                     history="slicing restarts: the daemon stopped while slicing")
         for job in self.storage.list_jobs(states=list(ACTIVE)):
-            line = self.server.printer.recovered_line(job["id"], job.get("last_line") or 0)
+            line, file_line = self.server.printer.recovered_line(job["id"],
+                                                                 job.get("last_line") or 0)
             total = job.get("total_lines") or "?"
+            in_file = f" (G-code file line {file_line})" if file_line else ""
             reason = (f"the daemon stopped while this job was {job['state']}; last acknowledged "
-                      f"line {line} of {total}; not restarted (check the part before printing "
-                      f"again)")
+                      f"line {line} of {total}{in_file}; not restarted (check the part before "
+                      f"printing again)")
             self.storage.update_job(job["id"], state="failed", reason=reason, last_line=line,
                                     finished=time.time(), position=None)
             interrupted = True

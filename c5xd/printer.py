@@ -39,7 +39,11 @@ def gcode_commands(text: str) -> tuple[list[str], list[int]]:
 
 
 class LineRecorder:
-    """The last acknowledged line of the current print, in a file that outlives the daemon."""
+    """The last acknowledged line of the current print, in a file that outlives the daemon.
+
+    One fixed-size record, "job_id acked total file_line", rewritten in place on every
+    acknowledgement (a pwrite, no fsync: it has to survive the daemon, not the machine).
+    """
 
     def __init__(self, path: Path):
         self.path = path
@@ -48,25 +52,26 @@ class LineRecorder:
     def open(self, job_id: str, total: int) -> None:
         self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         self.job_id, self.total = job_id, total
-        self.write(0)
+        self.write(0, 0)
 
-    def write(self, line: int) -> None:
+    def write(self, acked: int, file_line: int) -> None:
         if self.fd is not None:
-            record = f"{self.job_id} {line} {self.total}".ljust(_LINE_RECORD - 1) + "\n"
-            os.pwrite(self.fd, record.encode(), 0)
+            record = f"{self.job_id} {acked} {self.total} {file_line}".ljust(_LINE_RECORD - 1)
+            os.pwrite(self.fd, (record + "\n").encode(), 0)
 
     def close(self) -> None:
         if self.fd is not None:
             os.close(self.fd)
             self.fd = None
 
-    def read(self, job_id: str) -> int | None:
+    def read(self, job_id: str) -> tuple[int, int] | None:
+        """(acknowledged commands, their last one's line number in the G-code file)."""
         try:
             words = self.path.read_text().split()
         except OSError:
             return None
-        if len(words) >= 2 and words[0] == job_id:
-            return int(words[1])
+        if len(words) >= 4 and words[0] == job_id:
+            return int(words[1]), int(words[3])
         return None
 
 
@@ -337,9 +342,12 @@ class Printer:
                           "max_send_delay_ms": round(r.max_delay * 1000, 2)}
         return out
 
-    def recovered_line(self, job_id: str, default: int) -> int:
-        line = self.recorder.read(job_id)
-        return max(line, default) if line is not None else default
+    def recovered_line(self, job_id: str, default: int) -> tuple[int, int | None]:
+        """After a crash: the job's last acknowledged command and its G-code file line."""
+        found = self.recorder.read(job_id)
+        if found is None or found[0] < default:
+            return default, None
+        return found
 
     # -- printing -------------------------------------------------------------------------
     def start_job(self, job: dict) -> None:
@@ -418,7 +426,7 @@ class Printer:
     def _progress_cb(self, run: PrintRun):
         def on_progress(index: int, total: int) -> None:
             run.acked = index + 1  # the link reports the 0-based index of the last ack
-            self.recorder.write(run.acked)
+            self.recorder.write(run.acked, run.numbers[index])
         return on_progress
 
     async def _save_progress(self, run: PrintRun) -> None:

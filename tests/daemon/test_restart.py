@@ -58,6 +58,8 @@ def test_kill_mid_print_leaves_job_failed_with_reason(daemon_process):
     assert f"of {job['progress']['total_lines']}" in job["reason"]
     recorded = job["progress"]["line"]
     assert recorded >= line and f"line {recorded} of" in job["reason"]
+    # the file line named is that command's: 5 header lines (1 a comment) before the moves
+    assert f"(G-code file line {recorded + 1})" in job["reason"]
     # the queue holds rather than starting the next job on a half-printed bed
     queue = d2.get("/api/queue").json()
     assert queue["state"] == "paused" and "interrupted" in queue["reason"]
