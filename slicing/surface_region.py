@@ -18,6 +18,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from . import marching
 from .errors import SliceInputError
 from .io import loop_name
 from .polyline import densify
@@ -38,14 +39,6 @@ class SurfaceRegion:
     @cached_property
     def fmm(self):
         return pp3d.MeshFastMarchingDistanceSolver(self.vertices, self.triangles)
-
-    @cached_property
-    def edges(self) -> np.ndarray:
-        return pp3d.edges(self.vertices, self.triangles)
-
-    @cached_property
-    def _marcher(self):
-        return pp3d.MeshMarchingTrianglesSolver(self.vertices, self.triangles)
 
     def to_submesh(self, face: np.ndarray, bary: np.ndarray):
         """Full-mesh (face, barycentric) to submesh ones; points off the region are dropped."""
@@ -68,17 +61,8 @@ class SurfaceRegion:
     def iso_lines(self, field: np.ndarray, level: float):
         """Iso-lines of a vertex field: list of (points (N,3), a, b, t, closed), each point lying
         on the submesh edge from vertex a[i] to b[i] at parameter t[i]."""
-        curves = self._marcher.marching_triangles(field, float(level))
         out = []
-        edges = self.edges
-        for c in curves:
-            if len(c) < 2:
-                continue
-            e = np.fromiter((p[0] for p in c), dtype=np.int64, count=len(c))
-            t = np.fromiter((p[1][0] for p in c), dtype=np.float64, count=len(c))
-            a, b = edges[e, 0], edges[e, 1]
-            pts = (1 - t)[:, None] * self.vertices[a] + t[:, None] * self.vertices[b]
-            closed = len(pts) > 2 and np.linalg.norm(pts[0] - pts[-1]) < 1e-9
+        for pts, a, b, t, closed in marching.iso_lines(self.vertices, self.triangles, field, float(level)):
             keep = np.ones(len(pts), dtype=bool)
             keep[1:] = np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9
             if closed:
