@@ -132,8 +132,9 @@ class _Writer:
         path_start = np.cumsum([0] + [len(pp.poses) for pp in paths[:-1]])
         is_end = np.ones(len(fw), bool)
         is_end[path_start] = False
-        ends = fw[is_end]
-        starts = fw[np.flatnonzero(is_end) - 1]  # a word is left out when it does not change
+        at = np.flatnonzero(is_end)
+        ends = np.take(fw, at, axis=0)
+        starts = np.take(fw, at - 1, axis=0)  # a word is left out when it does not change
         first = np.zeros(len(ends), bool)
         first[np.cumsum([0] + [len(pp.e) for pp in paths[:-1]])] = True
         scale = 10.0 ** self.decimals

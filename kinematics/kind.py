@@ -107,14 +107,18 @@ class Kinematics:
         bound elsewhere; with exact_worst also measured wherever the bound exceeds the worst
         measured value, so the maximum is the true worst."""
         out = self.deviation_bound(P0, P1)
+
+        def measure(i):
+            t = (np.take(a, i, axis=0) for a in (P0, P1, q0, q1))
+            out[i] = self.deviation(*t, ts=(0.5,))
         todo = np.flatnonzero(out > limit)
         if len(todo):
-            out[todo] = self.deviation(P0[todo], P1[todo], q0[todo], q1[todo], ts=(0.5,))
+            measure(todo)
         if exact_worst:
             worst = out[todo].max() if len(todo) else 0.0
             more = np.setdiff1d(np.flatnonzero(out > worst), todo)
             if len(more):
-                out[more] = self.deviation(P0[more], P1[more], q0[more], q1[more], ts=(0.5,))
+                measure(more)
         return out
 
     def tips(self, poses: np.ndarray) -> np.ndarray:

@@ -73,10 +73,11 @@ def subdivide(pts: Points, kin, tolerance: float, step: float):
     for _ in range(MAX_PASSES):
         if not len(seg):
             break
-        dev = kin.mid_deviation(poses[seg], poses[seg + 1], q[seg], q[seg + 1], SAFETY * tolerance)
+        P0, P1, q0, q1 = _take(poses, seg), _take(poses, seg + 1), _take(q, seg), _take(q, seg + 1)
+        dev = kin.mid_deviation(P0, P1, q0, q1, SAFETY * tolerance)
         k = np.ceil(np.sqrt(dev / (SAFETY * tolerance)))
         if rotary.any():
-            turn = np.abs(poses[seg + 1] - poses[seg])[:, rotary].max(axis=1)
+            turn = np.abs(P1 - P0)[:, rotary].max(axis=1)
             k = np.maximum(k, np.ceil(turn / step - 1e-9))
         split = k > 1
         if not split.any():
@@ -88,7 +89,7 @@ def subdivide(pts: Points, kin, tolerance: float, step: float):
         ref = poses[i0] + t[new][:, None] * (poses[i0 + 1] - poses[i0])
         q_new = pts.s[new] + pts.h[new][:, None] * pts.n[new]
         solved, bad = kin.inverse_near(q_new, pts.n[new], ref)
-        poses, q = poses[idx], q[idx]
+        poses, q = _take(poses, idx), _take(q, idx)
         poses[new], q[new] = solved, q_new
         # the segments the new points made: from each, and from the point before each
         seg = np.unique(np.r_[new, new - 1])
@@ -99,6 +100,11 @@ def subdivide(pts: Points, kin, tolerance: float, step: float):
             poses, seg = _resolve_flips(poses, pts, kin, seg)
         seg = seg[pts.path[seg] == pts.path[seg + 1]]
     return pts, poses, np.flatnonzero(pts.path[:-1] == pts.path[1:])
+
+
+def _take(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """a[idx] along the first axis; np.take is several times faster than fancy indexing."""
+    return np.take(a, idx, axis=0)
 
 
 def _resolve_flips(poses, pts: Points, kin, seg):
@@ -135,17 +141,17 @@ def _insert(pts: Points, counts: np.ndarray):
     i0, i1, tn = idx[new], j[new], t[new]
 
     def lerp(a):
-        out = a[idx]
+        out = _take(a, idx)
         tt = tn.reshape((-1,) + (1,) * (a.ndim - 1))
         out[new] = a[i0] + tt * (a[i1] - a[i0])
         return out
 
     n = lerp(pts.n)
     n[new] /= np.linalg.norm(n[new], axis=1)[:, None]
-    local = pts.local[idx]
+    local = _take(pts.local, idx)
     local[new] = -1
     out = Points(s=lerp(pts.s), n=n, w=lerp(pts.w), h=lerp(pts.h), v=lerp(pts.v),
-                 path=pts.path[idx], local=local, kinds=pts.kinds)
+                 path=_take(pts.path, idx), local=local, kinds=pts.kinds)
     return out, idx, t, new
 
 
@@ -162,13 +168,13 @@ def plan_job(toolpath: dict, machine, placement=None, mesh=None) -> Plan:
         shift[:3] = machine.tool.offset
     poses = np.round(poses - shift, cfg.gcode.decimals) + shift
     q = kin.tips(poses)
-    dev = kin.mid_deviation(poses[seg], poses[seg + 1], q[seg], q[seg + 1], SAFETY * motion.tolerance,
-                            exact_worst=True)
+    P0, P1, q0, q1 = _take(poses, seg), _take(poses, seg + 1), _take(q, seg), _take(q, seg + 1)
+    dev = kin.mid_deviation(P0, P1, q0, q1, SAFETY * motion.tolerance, exact_worst=True)
 
     # per extrusion move (segment seg[i] -> seg[i] + 1)
-    length = np.linalg.norm(q[seg + 1] - q[seg], axis=1)
+    length = np.linalg.norm(q1 - q0, axis=1)
     speed = 0.5 * (pts.v[seg] + pts.v[seg + 1])
-    delta = poses[seg + 1] - poses[seg]
+    delta = P1 - P0
     seconds, clamped = move_times(delta, length / speed, kin.max_speeds)
     feed = feed_words(delta, seconds, machine.feed_model, kin.rotary)
     e = filament_length(length, 0.5 * (pts.w[seg] + pts.w[seg + 1]), 0.5 * (pts.h[seg] + pts.h[seg + 1]),

@@ -123,5 +123,6 @@ def read_toolpath(toolpath: dict, placement=None) -> Points:
         raise KinematicsError("tool-path: no path with two or more distinct points")
     kinds = {int(k): paths[k].get("kind", "perimeter") for k in np.flatnonzero(kept >= 2)}
     R, t = T[:3, :3], T[:3, 3]
-    return Points(s=apply(R, s[keep]) + t, n=apply(R, n[keep]), w=w[keep], h=h[keep], v=v[keep],
-                  path=path[keep], local=local[keep], kinds=kinds)
+    k = np.flatnonzero(keep)
+    s, n, w, h, v, path, local = (np.take(a, k, axis=0) for a in (s, n, w, h, v, path, local))
+    return Points(s=apply(R, s) + t, n=apply(R, n), w=w, h=h, v=v, path=path, local=local, kinds=kinds)
