@@ -29,7 +29,7 @@ def check_crossings(surface, loops: list[np.ndarray], what: str = "boundary") ->
     i, j = i[~adjacent & near], j[~adjacent & near]
     if not len(i):
         return
-    _, _, face, bary = surface.closest(0.5 * (mid[i] + mid[j]))
+    _, _, face, bary = surface.snap(0.5 * (mid[i] + mid[j]), 0.1)
     n = surface.normals_at(face, bary)
     e1 = np.cross(n, np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
     e1 /= np.linalg.norm(e1, axis=1, keepdims=True)

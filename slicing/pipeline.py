@@ -29,7 +29,7 @@ STRATEGY_REASONS = {
 def snap_loops(surface: Surface, loops: list[np.ndarray], tolerance: float) -> list[np.ndarray]:
     """Move every boundary point to its nearest surface point; too far is an error naming it."""
     sizes = [len(l) for l in loops]
-    closest, dist, _, _ = surface.closest(np.vstack(loops))
+    closest, dist, _, _ = surface.snap(np.vstack(loops), tolerance)
     for k, (c, dd) in enumerate(zip(np.split(closest, np.cumsum(sizes)[:-1]), np.split(dist, np.cumsum(sizes)[:-1]))):
         far = np.flatnonzero(dd > tolerance)
         if len(far):

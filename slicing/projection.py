@@ -35,7 +35,7 @@ def boundary_direction(surface: Surface, outer: np.ndarray, spacing: float) -> n
     """Mean unit normal of the surface sampled evenly along the outer loop."""
     loop = np.vstack([outer, outer[:1]])
     samples = densify(loop, spacing)[:-1]
-    _, _, face, bary = surface.closest(samples)
+    _, _, face, bary = surface.snap(samples, 0.05)
     n = surface.normals_at(face, bary).mean(axis=0)
     norm = np.linalg.norm(n)
     if norm < 1e-3:

@@ -167,6 +167,34 @@ class Surface:
         bary = trimesh.triangles.points_to_barycentric(self.triangles[face], closest)
         return closest, best, face, bary
 
+    @cached_property
+    def vertex_normals(self) -> np.ndarray:
+        corner = self.corner_normals.reshape(-1, 3)
+        faces = self.mesh.faces.ravel()
+        vn = np.stack([np.bincount(faces, weights=corner[:, k], minlength=len(self.mesh.vertices))
+                       for k in range(3)], axis=1)
+        return vn / np.linalg.norm(vn, axis=1, keepdims=True).clip(1e-300)
+
+    @cached_property
+    def _vertex_tree(self):
+        return cKDTree(np.asarray(self.mesh.vertices))
+
+    def snap(self, points: np.ndarray, reach: float):
+        """Points near the surface moved onto it along the local normal (the nearest vertex's),
+        by casting from `reach` above: for a smooth surface this is the closest point to first
+        order, at the cost of one ray each. Returns (points, distance moved, face, barycentric);
+        a point whose ray finds nothing within `reach` gets the exact closest point instead."""
+        points = np.asarray(points, dtype=np.float64)
+        _, v = self._vertex_tree.query(points)
+        normals = self.vertex_normals[v]
+        hit, pts, face, bary = self.cast(points + reach * normals, -normals)
+        dist = np.linalg.norm(pts - points, axis=1)
+        good = hit & (dist <= reach)
+        if not good.all():
+            c, d, f, b = self.closest(points[~good])
+            pts[~good], dist[~good], face[~good], bary[~good] = c, d, f, b
+        return pts, dist, face, bary
+
     def drop_onto(self, points: np.ndarray, normals: np.ndarray, lift: float = 0.1):
         """Points just off the surface moved onto it along their (approximate) normals, by casting
         from `lift` above; the few rays that miss fall back to the exact closest point.

@@ -96,7 +96,7 @@ def sample_loops(surface: Surface, loops: list[np.ndarray], spacing: float):
     """Dense samples of each (snapped) loop dropped onto the surface: [(points, face, bary)]."""
     out = []
     for loop in loops:
-        _, _, f, b = surface.closest(loop)
+        _, _, f, b = surface.snap(loop, 0.05)
         n = surface.normals_at(f, b)
         closed = np.vstack([loop, loop[:1]])
         seg = np.linalg.norm(np.diff(closed, axis=0), axis=1)
