@@ -173,6 +173,7 @@ def print_pause_resume_done(page, daemon, job_id: str, tag: str) -> None:
     page.click("#btn-pause")
     assert wait_job_state(page, "paused") == "paused"
     page.wait_for_function("document.getElementById('p-state').textContent === 'paused'")
+    page.wait_for_timeout(500)  # lines already in the firmware's queue may still be acknowledged
     line = daemon.get(f"/api/jobs/{job_id}").json()["progress"]["line"]
     page.wait_for_timeout(1000)
     assert daemon.get(f"/api/jobs/{job_id}").json()["progress"]["line"] == line  # really paused
@@ -193,7 +194,7 @@ def test_gcode_job_through_the_page_prints_pauses_resumes_and_finishes(open_page
     page = open_page(PHONE)
     pause_queue(page)
     path = tmp_path / "plain.gcode"
-    path.write_text(gcode_text(3000))
+    path.write_text(gcode_text(6000))
     page.click("button[data-tab=new]")
     page.check("input[name=kind][value=gcode]")
     page.set_input_files("#f-gcode", str(path))
