@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
 import re
 import subprocess
 import sys
@@ -58,6 +59,12 @@ def start_daemon(state_dir: str, sim_speed: float, in_process: bool):
             p.kill()
         sys.exit("c5xd did not start")
     return procs, m.group(1)
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process so far (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def short_moves(n: int) -> bytes:
@@ -146,11 +153,15 @@ async def main(args) -> int:
                         b = (await get(f"/api/jobs/{stream_job}"))["state"]
                         state["going"] = a == "slicing" and b == "printing"
                     return state["going"]
-                t0 = time.monotonic()
+                t0, cpu0 = time.monotonic(), cpu_seconds(procs[0].pid)
                 loaded = await hammer(url, args.clients, loaded_going, args.interval)
                 window = time.monotonic() - t0
+                cpu = cpu_seconds(procs[0].pid) - cpu0
                 print(f"slicing + streaming, {args.clients} clients: {summary(loaded)}  "
                       f"({len(loaded) / window:.0f} req/s over {window:.1f} s)")
+                print(f"daemon process CPU meanwhile: {100 * cpu / window:.0f}% of one core "
+                      f"({1e6 * cpu / max(1, len(loaded)):.0f} us per request, streaming included;"
+                      f" machine load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
 
                 while (await get(f"/api/jobs/{big['id']}"))["state"] == "slicing":
                     await asyncio.sleep(0.1)
