@@ -21,7 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-FIT, ALONG, ACROSS, PRIOR = 1.0, 0.5, 0.3, 0.05
+FIT, ALONG, ACROSS, PRIOR = 1.0, 0.5, 0.6, 0.05
 OVERLAP = 0.008  # of the gap: neighbouring beads overlap by this share rather than merely touch
 JUMP_REWEIGHT = 3.0
 
