@@ -55,3 +55,17 @@ def test_manual_offsets_and_errors(daemon):
     back = daemon.post(f"/api/calibration/{first['id']}/activate")
     assert back.status_code == 200
     assert daemon.get("/api/calibration").json()["current"]["id"] == first["id"]
+
+
+def test_a_axis_with_params_finds_the_as_built_tilt_axis(daemon):
+    daemon.wait_connected()
+    resp = daemon.post("/api/calibration/run", json={
+        "routine": "a_axis", "params": {"tilts": [-45, -30, 0, 30, 45]}})
+    assert resp.status_code == 201, resp.text
+    cal = resp.json()
+    _, dy, dz = Printer.SIM_AS_BUILT["c_A"]
+    _, cy, cz = cal["offsets"]["c_A"]
+    assert abs(cy - (100.0 + dy)) < 0.02 and abs(cz - (40.0 + dz)) < 0.02
+    assert cal["details"]["measured"]["c_A"] == cal["offsets"]["c_A"]
+    bad = daemon.post("/api/calibration/run", json={"routine": "a_axis", "params": {"tilts": [0]}})
+    assert bad.status_code == 422 and "three or more" in bad.json()["error"]["message"]
