@@ -32,7 +32,7 @@ def test_recipes_run_verbatim(start_daemon, tmp_path):
     config = tmp_path / "c5xd.yaml"
     config.write_text(f"auth:\n  api_keys: [{KEY}]\n")
     # Slow enough that the print is still running when the recipes pause it.
-    daemon = start_daemon("--config", str(config), sim_speed=200.0)
+    daemon = start_daemon("--config", str(config), sim_speed=20.0)
     work = tmp_path / "work"
     work.mkdir()
     (work / "examples").symlink_to(REPO / "examples")
