@@ -21,8 +21,11 @@ from scipy.spatial import cKDTree
 from . import marching
 from .errors import SliceInputError
 from .io import loop_name
-from .polyline import densify
+from .polyline import SegmentSet, densify
 from .surface import Surface
+
+
+NEAR_EXACT = 1.5  # mm from the boundary where the straight-line distance seeds fast marching
 
 
 @dataclass
@@ -46,17 +49,49 @@ class SurfaceRegion:
         ok = self.faces[pos] == face
         return pos[ok], bary[ok], ok
 
-    def distance_from(self, curves: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    def distance_from(self, curves: list[tuple[np.ndarray, np.ndarray]], near: float = 0.0) -> np.ndarray:
         """Unsigned geodesic distance on the submesh from curves given as full-mesh
-        (face, barycentric) samples."""
-        sub_curves = []
+        (face, barycentric) samples.
+
+        With `near` > 0, vertices within that distance of the curves are seeded with their exact
+        (straight-line) distance to the curves' polylines, and fast marching carries on from
+        there: first-order marching error then starts `near` away instead of at the curve, where
+        converging fronts (a concave boundary, a hole's rim) are most sensitive to it."""
+        sub_curves, polylines = [], []
         for face, bary in curves:
             f, b, _ = self.to_submesh(face, bary)
             if len(f):
                 sub_curves.append([(int(x), y.tolist()) for x, y in zip(f, b)])
+                polylines.append(np.einsum("ij,ijk->ik", b, self.vertices[self.triangles[f]]))
         if not sub_curves:
             raise SliceInputError("boundary: no part of the distance source lies inside the region")
-        return np.asarray(self.fmm.compute_distance(sub_curves), dtype=np.float64)
+        distances = [[0.0] * len(c) for c in sub_curves]
+        if near > 0:
+            seeds, d_seed = self._near_seeds(polylines, near)
+            if len(seeds):
+                corner_face = self._vertex_face[seeds]
+                corner = (self.triangles[corner_face] == seeds[:, None]).astype(np.float64)
+                sub_curves.append([(int(f), c.tolist()) for f, c in zip(corner_face, corner)])
+                distances.append(d_seed.tolist())
+        return np.asarray(self.fmm.compute_distance(sub_curves, distances), dtype=np.float64)
+
+    @cached_property
+    def _vertex_face(self) -> np.ndarray:
+        out = np.zeros(len(self.vertices), dtype=np.int64)
+        out[self.triangles.ravel()] = np.repeat(np.arange(len(self.triangles)), 3)
+        return out
+
+    def _near_seeds(self, polylines, near: float):
+        closed = [np.vstack([p, p[:1]]) for p in polylines]
+        segs = SegmentSet(closed)
+        tree = cKDTree(np.vstack(polylines))
+        d0, _ = tree.query(self.vertices, distance_upper_bound=near + 0.5)
+        cand = np.flatnonzero(np.isfinite(d0))
+        if not len(cand):
+            return cand, np.zeros(0)
+        d, _ = segs.nearest(self.vertices[cand])
+        keep = d < near
+        return cand[keep], d[keep]
 
     def iso_lines(self, field: np.ndarray, level: float):
         """Iso-lines of a vertex field: list of (points (N,3), a, b, t, closed), each point lying
@@ -148,7 +183,7 @@ def build(surface: Surface, loops: list[np.ndarray], spacing: float | None = Non
     vn /= np.linalg.norm(vn, axis=1, keepdims=True).clip(1e-300)
     sign = _vertex_signs(mesh, used, inside_faces, band, samples, sample_normal)
     region = SurfaceRegion(surface, region_faces, verts, tri, vn, np.zeros(len(used)), samples, 0.0)
-    region.distance = sign * region.distance_from([(d[1], d[2]) for d in dropped])
+    region.distance = sign * region.distance_from([(d[1], d[2]) for d in dropped], near=NEAR_EXACT)
     region.area = _inside_area(verts, tri, region.distance)
     return region
 
