@@ -96,3 +96,14 @@ def test_region_side_and_holes_found_on_the_surface():
     inside = region.vertices[region.distance > 0.3]
     r_hole = np.hypot(inside[:, 0] - 7, inside[:, 1])
     assert (r_hole > 4.0).all() and (np.hypot(inside[:, 0], inside[:, 1]) < 19).all()
+
+
+def test_skinny_triangles_crowding_a_pole_still_give_a_full_layer():
+    """A plain polar grid (as CAD exports often are) has slivers a few µm wide at the pole;
+    fast marching errs most on such triangles, so the layer is judged on it too."""
+    surface = Surface(shapes.polar_buzzer(40_000))
+    loops = [shapes.circle(19, shapes.buzzer_height(), 256)]
+    tp = slice_surface(surface, loops, SliceSettings())
+    m = evaluate(surface, loops, tp, 0.5)
+    assert m["coverage"] >= 0.995 and m["double_coverage"] <= 0.03 and m["spill"] <= 0.005
+    assert m["width_jump_over_w"] <= 0.15
