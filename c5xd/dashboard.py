@@ -85,7 +85,3 @@ def _to_binary_stl(path: Path) -> bytes:
     import trimesh
     mesh = trimesh.load(path, force="mesh")
     return trimesh.exchange.stl.export_stl(mesh)
-
-
-def load_component(server: "Server") -> Dashboard:
-    return Dashboard(server)
