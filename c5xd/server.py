@@ -62,6 +62,7 @@ class Server:
         self.components: dict[str, object] = {}
         self.loop_lag = (0.0, 0.0)  # (last, max) seconds
         self._lag_task: asyncio.Task | None = None
+        self._checkpoint_task: asyncio.Task | None = None
         self.register_endpoint("GET", "/healthz", self._healthz, summary="Liveness probe")
         self.register_endpoint("GET", "/openapi.json", self._openapi,
                                summary="This API's OpenAPI document")
@@ -102,6 +103,7 @@ class Server:
             if hasattr(comp, "start"):
                 await comp.start()
         self._lag_task = asyncio.get_running_loop().create_task(self._watch_loop_lag())
+        self._checkpoint_task = asyncio.get_running_loop().create_task(self._checkpoints())
         # The geometry stack leaves ~100k long-lived objects; a full garbage collection walks
         # them all (90 ms here, several times that on a busy machine), stalling the loop and
         # the print stream. Frozen, later collections skip them.
@@ -120,9 +122,18 @@ class Server:
             if lag > 0.25:
                 log.warning("the event loop was blocked for %.0f ms", lag * 1000)
 
+    async def _checkpoints(self, period: float = 10.0) -> None:
+        while True:
+            await asyncio.sleep(period)
+            try:
+                await asyncio.to_thread(self.storage.checkpoint)
+            except Exception as exc:  # a busy database: the next round catches up
+                log.warning("database checkpoint: %s", exc)
+
     async def stop(self) -> None:
-        if self._lag_task is not None:
-            self._lag_task.cancel()
+        for task in (self._lag_task, self._checkpoint_task):
+            if task is not None:
+                task.cancel()
         for comp in reversed(list(self.components.values())):
             if hasattr(comp, "stop"):
                 try:

@@ -70,12 +70,23 @@ class Storage:
                                   check_same_thread=False)
         self.db.row_factory = sqlite3.Row
         self.db.execute("PRAGMA journal_mode=WAL")
-        # NORMAL under WAL survives a crashed process (only power loss can drop the last commit).
+        # NORMAL under WAL survives a crashed process (only power loss can drop the last commit)
+        # and commits never fsync; only checkpoints do, and those run in checkpoint(), off the
+        # event loop, instead of inside whichever commit fills the log (an fsync behind a busy
+        # disk takes hundreds of ms).
         self.db.execute("PRAGMA synchronous=NORMAL")
+        self.db.execute("PRAGMA wal_autocheckpoint=0")
         self.db.executescript(SCHEMA)
+        self.path = self.root / "c5xd.sqlite3"
 
     def close(self) -> None:
         self.db.close()
+
+    def checkpoint(self) -> None:
+        """Copy the write-ahead log into the database file (blocking: call it from a thread)."""
+        with sqlite3.connect(self.path, isolation_level=None) as db:
+            db.execute("PRAGMA wal_checkpoint(PASSIVE)")
+        db.close()
 
     # -- jobs -----------------------------------------------------------------------------
     def job_dir(self, job_id: str) -> Path:
