@@ -17,7 +17,7 @@ from .settings import SliceSettings
 from .surface import Surface
 from .toolpath import Path, Toolpath
 
-GAP_FILL_MIN = 0.1  # of w: narrower gaps are left to the width optimisation
+GAP_FILL_MIN = 0.2  # of w: narrower gaps are left to the width optimisation
 
 STRATEGY_REASONS = {
     "geodesic": "plans on the surface itself: beads are geodesic parallels, w apart at any slope, "
