@@ -91,7 +91,12 @@ def printcore_stream(lines: list[str], port: str) -> dict:
     core.startprint(gcode)
     finished.wait(timeout=1800)
     seconds = time.monotonic() - start
-    core.disconnect()
+    for _ in range(50):     # printcore's disconnect races its own sender thread's start
+        try:
+            core.disconnect()
+            break
+        except RuntimeError:
+            time.sleep(0.1)
     return {"lines": len(lines), "seconds": round(seconds, 3),
             "lines_per_second": round(len(lines) / seconds, 1), "bytes_sent": sent_bytes[0]}
 
