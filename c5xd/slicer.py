@@ -8,7 +8,6 @@ progress by rewriting a small JSON file in the job's folder, which the daemon po
 from __future__ import annotations
 
 import asyncio
-import inspect
 import json
 import logging
 import multiprocessing
@@ -77,13 +76,6 @@ class _Progress:
                          self.lo + (self.hi - self.lo) * hi)
 
 
-def _accepts(fn: Callable, name: str) -> bool:
-    try:
-        return name in inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        return False
-
-
 def validate_inputs(mesh_path: str, boundary_path: str, settings: dict) -> str | None:
     """The checks a submission must pass: a readable mesh, a well-formed boundary on it."""
     try:
@@ -109,21 +101,14 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
         machine = load_machine(machine_path)
         if calibration:
             machine = machine.with_calibration(calibration)
-        kwargs: dict[str, Any] = {}
-        if _accepts(slice_files, "progress"):
-            kwargs["progress"] = progress.span(0.02, 0.7)
         progress(0.02, "slicing")
         tp = slice_files(mesh_path, str(job_dir / "boundary.json"), SliceSettings.parse(settings),
-                         **kwargs)
+                         progress=progress.span(0.02, 0.7))
         toolpath = tp.to_dict()
         _write_json(job_dir / "toolpath.json", toolpath)
         progress(0.7, "writing G-code")
-        mesh = None
-        if _accepts(toolpath_to_gcode, "mesh"):
-            from slicing.io import load_mesh
-            mesh = load_mesh(mesh_path)
-        res = toolpath_to_gcode(toolpath, machine, job_name=job_name,
-                                **({"mesh": mesh} if mesh is not None else {}))
+        from slicing.io import load_mesh
+        res = toolpath_to_gcode(toolpath, machine, job_name=job_name, mesh=load_mesh(mesh_path))
         tmp = job_dir / "job.gcode.tmp"
         tmp.write_text(res.text)
         os.replace(tmp, job_dir / "job.gcode")

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import time
 from functools import partial
+from typing import Callable
 
 import numpy as np
 import trimesh
@@ -40,19 +41,24 @@ def snap_loops(surface: Surface, loops: list[np.ndarray], tolerance: float) -> l
     return np.split(closest, np.cumsum(sizes)[:-1])
 
 
-def slice_files(mesh_path, boundary_path, settings: SliceSettings | dict | None = None) -> Toolpath:
+def slice_files(mesh_path, boundary_path, settings: SliceSettings | dict | None = None,
+                progress: Progress | None = None) -> Toolpath:
+    """Slice from files. `progress(fraction, stage)` is called as the stages finish."""
     t0 = time.perf_counter()
     mesh = load_mesh(mesh_path)
     loops = load_boundary(boundary_path)
     t_load = time.perf_counter() - t0
-    tp = slice_surface(mesh, loops, settings)
+    if progress:
+        progress(0.05, "mesh loaded")
+    tp = slice_surface(mesh, loops, settings, progress=_span(progress, 0.05, 1.0))
     tp.report["timing_s"]["load"] = round(t_load, 4)
     return tp
 
 
 def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
-                  settings: SliceSettings | dict | None = None) -> Toolpath:
+                  settings: SliceSettings | dict | None = None, progress: Progress | None = None) -> Toolpath:
     s = settings if isinstance(settings, SliceSettings) else SliceSettings.parse(settings or {})
+    report_progress = progress or (lambda fraction, stage: None)
     timing = {}
     t = time.perf_counter()
     surface = mesh if isinstance(mesh, Surface) else Surface(check_mesh(mesh))
@@ -67,6 +73,7 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
     else:
         plan = geodesic.plan(surface, loops, s)
     timing["plan"] = time.perf_counter() - t
+    report_progress(0.55, "bead centrelines planned")
 
     t = time.perf_counter()
     curves = plan.pattern.curves
@@ -80,17 +87,30 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
         bead_w = _global_widths(surface, plan, is_boundary, bead_w, s, lo, hi)
         is_boundary = np.array([c.kind == "boundary" for c in plan.pattern.curves])
     timing["widths"] = time.perf_counter() - t
+    report_progress(0.8, "widths chosen")
 
     t = time.perf_counter()
     paths = order_paths(_assemble(plan, bead_w, s))
     timing["assemble"] = time.perf_counter() - t
+    report_progress(0.85, "paths ordered")
 
     t = time.perf_counter()
     report = _report(surface, plan, bead_w, is_boundary, paths, s)
     timing["report"] = time.perf_counter() - t
     report["timing_s"] = {k: round(v, 4) for k, v in timing.items()}
+    report_progress(1.0, "quality measured")
     out = [Path(p["kind"], p["points"], p["normals"], p["widths"], p["heights"], p["speeds"]) for p in paths]
     return Toolpath(out, report)
+
+
+Progress = Callable[[float, str], None]
+
+
+def _span(progress: Progress | None, lo: float, hi: float) -> Progress | None:
+    """A progress callback whose 0..1 maps onto lo..hi of the outer one."""
+    if progress is None:
+        return None
+    return lambda fraction, stage: progress(lo + (hi - lo) * fraction, stage)
 
 
 def _global_widths(surface, plan, is_boundary, bead_w, s, lo, hi):

@@ -12,19 +12,25 @@ def add_arguments(p) -> None:
     p.add_argument("mesh", help="the part's mesh (STL, OBJ, PLY, 3MF), mm")
     p.add_argument("--boundary", required=True, help="boundary file (JSON: outer loop, then holes)")
     p.add_argument("--machine", help="machine config (YAML); needed for --gcode")
+    add_slicing_options(p)
+    p.add_argument("--toolpath", help="write the tool-path file (JSON) here")
+    p.add_argument("--gcode", help="write G-code here (needs --machine)")
+    p.add_argument("--allow-collision", action="store_true",
+                   help="write the G-code even when the print head would hit the part or platter")
+
+
+def add_slicing_options(p) -> None:
+    """The slicing options, shared by `c5x slice` and `c5x submit`."""
     p.add_argument("--pattern", choices=["contour", "zigzag"])
     p.add_argument("--angle", type=float, help="zig-zag direction, degrees")
     p.add_argument("--perimeters", type=int, help="zig-zag: perimeter loops before the scan-lines")
     p.add_argument("--width", type=float, help="bead width w, mm (default 0.5)")
     p.add_argument("--layer-height", type=float, help="layer height, mm (default 0.2)")
     p.add_argument("--speed", type=float, help="tip speed, mm/s (default 20)")
-    p.add_argument("--strategy", help="projection (the thesis's method) or another strategy")
+    p.add_argument("--strategy",
+                   help="geodesic (default: plans on the surface) or projection (the thesis's method)")
     p.add_argument("--no-compensation", action="store_true", help="turn off width compensation")
     p.add_argument("--max-segment", type=float, help="longest tool-path segment, mm (default 0.2)")
-    p.add_argument("--toolpath", help="write the tool-path file (JSON) here")
-    p.add_argument("--gcode", help="write G-code here (needs --machine)")
-    p.add_argument("--allow-collision", action="store_true",
-                   help="write the G-code even when the print head would hit the part or platter")
 
 
 def settings_from_args(args) -> dict:

@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from clients.commands.slice import add_slicing_options
 from clients.http import Client, add_connection_arguments
 
 NAME = "submit"
@@ -18,15 +19,7 @@ def add_arguments(p) -> None:
     p.add_argument("--settings", help="a JSON file of slicing options (flags below override it)")
     p.add_argument("--gcode", action="store_true", help="FILE is G-code whatever its extension")
     p.add_argument("--name", help="the job's name (default: the file's name)")
-    p.add_argument("--pattern", choices=["contour", "zigzag"])
-    p.add_argument("--angle", type=float, help="zig-zag direction, degrees")
-    p.add_argument("--perimeters", type=int, help="zig-zag: perimeter loops before the scan-lines")
-    p.add_argument("--width", type=float, help="bead width w, mm")
-    p.add_argument("--layer-height", type=float, help="layer height, mm")
-    p.add_argument("--speed", type=float, help="tip speed, mm/s")
-    p.add_argument("--strategy", help="slicing strategy (default: the daemon's best)")
-    p.add_argument("--no-compensation", action="store_true", help="turn off width compensation")
-    p.add_argument("--max-segment", type=float, help="longest tool-path segment, mm")
+    add_slicing_options(p)
     p.add_argument("--watch", action="store_true",
                    help="then follow the job like `c5x watch` (exit status: its outcome)")
     p.add_argument("--json", action="store_true", help="print the accepted job as JSON")
