@@ -19,14 +19,14 @@ BEGIN, END = "<!-- curl:begin -->", "<!-- curl:end -->"
 
 
 def curl_lines() -> tuple[str, list[str]]:
-    for source in (REPO / "README.md", REPO / "clients" / "curl-examples.md"):
+    for source in (REPO / "README.md",):
         if source.exists() and BEGIN in source.read_text():
             text = source.read_text()
             section = text[text.index(BEGIN) + len(BEGIN):text.index(END)]
             blocks = re.findall(r"```sh\n(.*?)```", section, re.S)
             lines = [l for b in blocks for l in b.splitlines() if l.strip() and not l.lstrip().startswith("#")]
             return source.name, lines
-    pytest.fail("no curl section between the markers in README.md or clients/curl-examples.md")
+    pytest.fail("no curl section between the markers in README.md")
 
 
 def test_readme_curl_lines_run_verbatim(daemon_process, tmp_path):
