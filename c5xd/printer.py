@@ -212,7 +212,8 @@ class Printer:
                 port = self.sim.port
             await self._close_link()
             self.link = PrinterLink(port, pc.baud, in_flight=pc.in_flight,
-                                    on_line=self._on_line, on_event=self._on_event)
+                                    on_line=self._on_line, on_event=self._on_event,
+                                    pause_geometry=self._pause_geometry())
             await self.link.connect()
         except (LinkError, OSError) as exc:
             log.warning("cannot connect to the printer at %s: %s", port, exc)
@@ -225,6 +226,28 @@ class Printer:
     # The simulated machine is built "as built": its axes sit a little off the machine config's
     # nominal geometry, so probing finds something to correct, as on a real machine.
     SIM_AS_BUILT = {"c_A": (0.0, 0.35, -0.2), "c_B": (0.3, -0.25, 0.15)}
+
+    # a pause lifts to where no part up to this tall, at any A/B, can reach the nozzle
+    PAUSE_PART_HEIGHT = 50.0
+
+    def _pause_geometry(self):
+        """Pause lift and rotary clearance from the machine config (limits, axis geometry,
+        platter), so a paused 5-axis job never rotates the part into the nozzle."""
+        from .link.pause import PauseGeometry
+        try:
+            from kinematics import load_machine
+            c = load_machine(str(self.config.machine_path())).config
+        except (ImportError, OSError, ValueError) as exc:
+            log.warning("pause: machine model unavailable (%s); default lift", exc)
+            return None
+        try:
+            return PauseGeometry.for_machine(z_max=float(c.axes.z.max), c_a=tuple(c.geometry.c_A),
+                                             c_b=tuple(c.geometry.c_B),
+                                             platter_radius=0.5 * float(c.platter.diameter),
+                                             part_height=self.PAUSE_PART_HEIGHT)
+        except (TypeError, ValueError) as exc:  # a machine without a Z limit or platter size
+            log.warning("pause: incomplete machine geometry (%s); default lift", exc)
+            return None
 
     def _sim_truth(self):
         from .sim import MachineTruth
