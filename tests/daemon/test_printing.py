@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+
 import requests
 
 from .conftest import FAST_SETTINGS, conformal_files, gcode_bytes
@@ -55,6 +56,12 @@ def test_pause_resume_cancel(daemon):
     time.sleep(0.5)
     assert daemon.get("/api/printer").json()["job"]["line"] == line  # really held
     assert daemon.post("/api/printer/pause").status_code == 409
+    # lifted clear of anything the platter can swing through: the A axis height plus its reach
+    # to the platter's rim and a 50 mm part, plus margin (E3D config: 40 + 12 + 54.8 + 5 mm)
+    deadline = time.monotonic() + 10
+    while daemon.get("/api/printer").json()["position"]["Z"] < 111 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert daemon.get("/api/printer").json()["position"]["Z"] >= 40 + 12 + 54.8 + 5 - 0.1
     assert daemon.post("/api/printer/resume").status_code == 200
     daemon.wait_state(job["id"], "printing")
     deadline = time.monotonic() + 10
