@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 
-
+import pytest
 import requests
 
 from .conftest import FAST_SETTINGS, conformal_files, gcode_bytes
@@ -49,6 +49,9 @@ def test_pause_resume_cancel(daemon):
     daemon.wait_connected()
     job = submit_gcode(daemon, "long", 20000)
     daemon.wait_state(job["id"], "printing")
+    deadline = time.monotonic() + 10   # past the homing, down at the job's Z1.0
+    while daemon.get("/api/printer").json()["job"]["line"] < 20 and time.monotonic() < deadline:
+        time.sleep(0.02)
     resp = daemon.post("/api/printer/pause")
     assert resp.status_code == 200, resp.text
     assert daemon.get(f"/api/jobs/{job['id']}").json()["state"] == "paused"
@@ -61,7 +64,7 @@ def test_pause_resume_cancel(daemon):
     deadline = time.monotonic() + 10
     while daemon.get("/api/printer").json()["position"]["Z"] < 111 and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert daemon.get("/api/printer").json()["position"]["Z"] >= 40 + 12 + 54.8 + 5 - 0.1
+    assert daemon.get("/api/printer").json()["position"]["Z"] == pytest.approx(40 + 12 + 54.8 + 5, abs=0.1)
     assert daemon.post("/api/printer/resume").status_code == 200
     daemon.wait_state(job["id"], "printing")
     deadline = time.monotonic() + 10
