@@ -91,6 +91,8 @@ class JobQueue:
         if not self.autostart and self.running:
             self._set("paused", f"queue.autostart is off: start the queue to print the next job "
                                 f"(job {job_id} ended {state})")
+        else:  # the printer is free: clients following the queue see its current job go
+            self.server.events.publish("queue_changed", self.describe())
         self.kick()
 
     async def handle_get(self, request: web.Request) -> web.Response:

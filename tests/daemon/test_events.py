@@ -36,6 +36,20 @@ def test_sse_sees_the_new_job(daemon):
         assert "job_changed" in seen
 
 
+def test_queue_event_when_a_print_ends(daemon):
+    daemon.wait_connected()
+    with requests.get(daemon.url + "/api/events?events=queue_changed",
+                      stream=True, timeout=30) as resp:
+        job = daemon.post("/api/jobs", files={"gcode": ("a.gcode", gcode_bytes())}).json()
+        printing = False
+        for ev in sse_events(resp):
+            current = ev["data"]["data"]["current_job"]
+            printing = printing or current == job["id"]
+            if printing and current is None:
+                break
+    assert daemon.get(f"/api/jobs/{job['id']}").json()["state"] == "done"
+
+
 def test_unknown_event_name(daemon):
     resp = daemon.get("/api/events?events=nonsense")
     assert resp.status_code == 400 and "nonsense" in resp.json()["error"]["message"]
