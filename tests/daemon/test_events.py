@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import asyncio
 import json
+import threading
+import time
 
 import aiohttp
 import requests
@@ -38,16 +40,28 @@ def test_sse_sees_the_new_job(daemon):
 
 def test_queue_event_when_a_print_ends(daemon):
     daemon.wait_connected()
-    with requests.get(daemon.url + "/api/events?events=queue_changed",
-                      stream=True, timeout=30) as resp:
-        job = daemon.post("/api/jobs", files={"gcode": ("a.gcode", gcode_bytes())}).json()
-        printing = False
-        for ev in sse_events(resp):
-            current = ev["data"]["data"]["current_job"]
-            printing = printing or current == job["id"]
-            if printing and current is None:
-                break
-    assert daemon.get(f"/api/jobs/{job['id']}").json()["state"] == "done"
+    currents: list = []
+    resp = requests.get(daemon.url + "/api/events?events=queue_changed", stream=True, timeout=60)
+
+    def read():  # in a thread, so the test's own deadline holds however quiet the stream is
+        try:
+            for ev in sse_events(resp):
+                currents.append(ev["data"]["data"]["current_job"])
+        except (requests.RequestException, AttributeError, ValueError):
+            pass
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    job = daemon.post("/api/jobs", files={"gcode": ("a.gcode", gcode_bytes())}).json()
+    daemon.wait_state(job["id"], "done")
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        if job["id"] in currents and currents[-1] is None and currents.index(job["id"]) < len(currents) - 1:
+            break
+        time.sleep(0.05)
+    resp.close()
+    assert job["id"] in currents, currents
+    assert currents[-1] is None, f"no queue_changed event said the printer was free again: {currents}"
 
 
 def test_unknown_event_name(daemon):
