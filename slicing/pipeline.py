@@ -7,6 +7,7 @@ from typing import Callable
 
 import numpy as np
 import trimesh
+from scipy.spatial import cKDTree
 
 from . import compensation, geodesic, patterns, projection, quality, widths
 from .errors import SliceInputError
@@ -29,16 +30,16 @@ STRATEGY_REASONS = {
 
 def snap_loops(surface: Surface, loops: list[np.ndarray], tolerance: float) -> list[np.ndarray]:
     """Move every boundary point to its nearest surface point; too far is an error naming it."""
-    sizes = [len(l) for l in loops]
+    cuts = np.cumsum([len(l) for l in loops])[:-1]
     closest, dist, _, _ = surface.snap(np.vstack(loops), tolerance)
-    for k, (c, dd) in enumerate(zip(np.split(closest, np.cumsum(sizes)[:-1]), np.split(dist, np.cumsum(sizes)[:-1]))):
+    for k, dd in enumerate(np.split(dist, cuts)):
         far = np.flatnonzero(dd > tolerance)
         if len(far):
             j = int(far[0])
             raise SliceInputError(
                 f"boundary: {loop_name(k)} point {j} is {dd[j]:.3f} mm from the surface "
                 f"(tolerance {tolerance} mm){f'; {len(far) - 1} more points too' if len(far) > 1 else ''}")
-    return np.split(closest, np.cumsum(sizes)[:-1])
+    return np.split(closest, cuts)
 
 
 def slice_files(mesh_path, boundary_path, settings: SliceSettings | dict | None = None,
@@ -122,11 +123,13 @@ def _global_widths(surface, plan, is_boundary, bead_w, s, lo, hi):
     flat, facing = widths.optimise(pts, [plan.normals[i] for i in printed], boundary, plan.nominal_width, lo, hi,
                                    s.max_width_jump * s.width)
     added = []
-    if s.gap_fill:
-        for centre, _ in widths.gaps(pts, flat, facing, lo, hi, min_gap=GAP_FILL_MIN * s.width):
+    gaps = widths.gaps(pts, flat, facing, lo, hi, min_gap=GAP_FILL_MIN * s.width) if s.gap_fill else []
+    if gaps:
+        bead_points, bead_normals = np.vstack(plan.points), np.vstack(plan.normals)
+        tree = cKDTree(bead_points)
+        for centre, _ in gaps:
             dense = densify(centre, s.max_segment)
-            _, nearest = _nearest_normals(plan, dense)
-            on, face, bary = surface.drop_onto(dense, nearest, lift=0.2)
+            on, face, bary = surface.drop_onto(dense, bead_normals[tree.query(dense)[1]], lift=0.2)
             idx = plan.pattern.add(Curve(on, False, "gapfill", []))
             plan.pattern.paths.append(("gapfill", [idx]))
             plan.points.append(on)
@@ -142,14 +145,6 @@ def _global_widths(surface, plan, is_boundary, bead_w, s, lo, hi):
     for i, wi in zip(printed, np.split(flat, np.cumsum([len(p) for p in pts])[:-1])):
         bead_w[i] = wi
     return bead_w
-
-
-def _nearest_normals(plan, pts):
-    from scipy.spatial import cKDTree
-    allp = np.vstack(plan.points)
-    alln = np.vstack(plan.normals)
-    _, j = cKDTree(allp).query(pts)
-    return allp[j], alln[j]
 
 
 def _assemble(plan, widths_, s: SliceSettings) -> list[dict]:

@@ -7,6 +7,9 @@ counts as covered when it lies within half the local width of some bead's centre
 from __future__ import annotations
 
 import numpy as np
+import pyclipper
+
+from . import clip
 
 from .polyline import SegmentSet
 
@@ -15,7 +18,7 @@ def region_samples(region2d: list[np.ndarray], n_target: int, seed: int = 0):
     """Jittered-grid samples inside the flat region (even-odd over all loops): (uv, cell area)."""
     allpts = np.vstack(region2d)
     lo, hi = allpts.min(axis=0), allpts.max(axis=0)
-    area = abs(sum(_signed_area(p) for p in region2d))
+    area = abs(clip.total_area(region2d))
     h = np.sqrt(area / n_target)
     ys = np.arange(lo[1] + 0.5 * h, hi[1], h)
     a = np.vstack([p for p in region2d])
@@ -39,18 +42,11 @@ def region_samples(region2d: list[np.ndarray], n_target: int, seed: int = 0):
     return uv, area / max(len(uv), 1)
 
 
-def _signed_area(p):
-    return 0.5 * float(np.dot(p[:, 0], np.roll(p[:, 1], -1)) - np.dot(np.roll(p[:, 0], -1), p[:, 1]))
-
-
 def planar_samples(surface, region2d, basis, d, height, n_samples: int, band: float):
     """Area-weighted surface samples inside the flat region, and in a band just outside it."""
-    import pyclipper
-
-    from . import clip
-    flat_area = abs(sum(_signed_area(p) for p in region2d))
+    flat_area = abs(clip.total_area(region2d))
     ring = clip.boolean(clip.offset(region2d, band), region2d, pyclipper.CT_DIFFERENCE)
-    ring_area = abs(sum(_signed_area(p) for p in ring))
+    ring_area = abs(clip.total_area(ring))
     out = []
     for loops, n in ((region2d, n_samples), (ring, max(1000, int(n_samples * ring_area / flat_area)))):
         uv, cell = region_samples(loops, n)

@@ -39,8 +39,8 @@ def first_self_intersection(path: np.ndarray) -> tuple[int, int] | None:
 def build_region(loops2d: list[np.ndarray], what: str = "boundary") -> list[np.ndarray]:
     """Check the flattened loops and orient them for Clipper: outer CCW, holes CW."""
     for k, loop in enumerate(loops2d):
-        if len(clip.simplified(loop)) != 1 or first_self_intersection(loop) is not None:
-            hit = first_self_intersection(loop)
+        hit = first_self_intersection(loop)
+        if hit is not None or len(clip.simplified(loop)) != 1:
             where = f" (edge {hit[0]}-{hit[0] + 1} crosses edge {hit[1]}-{(hit[1] + 1) % len(loop)})" if hit else ""
             raise SliceInputError(f"{what}: {loop_name(k)} crosses itself{where}")
         if abs(clip.area(loop)) < 1e-9:
