@@ -49,7 +49,6 @@ class SegmentSet:
         self.va, self.vb = np.concatenate(va), np.concatenate(vb)
         self.label = np.concatenate(lab)
         self.tree = cKDTree(0.5 * (self.a + self.b))
-        self.half_len = 0.5 * np.linalg.norm(self.b - self.a, axis=1).max()
 
     def candidates(self, query: np.ndarray, k: int = 8):
         """Distances, parameters and values on the k segments nearest (by midpoint) to each query."""

@@ -27,7 +27,6 @@ class SurfaceCurves:
     plane_basis: np.ndarray       # (2, 3): e1, e2 of the projection plane
     plane_height: float
     region2d: list[np.ndarray]
-    missed: int                   # pattern points whose ray missed the surface
     nominal_width: float = 0.0    # the flat pattern's spacing
 
 
@@ -60,8 +59,8 @@ def plan(surface: Surface, loops: list[np.ndarray], pattern_fn, max_segment: flo
     region = build_region([loop @ basis.T for loop in loops])
     pattern = pattern_fn(region)
     flat = [np.vstack([c.points, c.points[:1]]) if c.closed else c.points for c in pattern.curves]
-    pts, nrm, missed = project_curves(surface, flat, d, basis, height, max_segment)
-    return SurfaceCurves(pattern, pts, nrm, d, basis, height, region, missed, width)
+    pts, nrm = project_curves(surface, flat, d, basis, height, max_segment)
+    return SurfaceCurves(pattern, pts, nrm, d, basis, height, region, width)
 
 
 def project_curves(surface, flat, d, basis, height, max_segment, passes: int = 3):
@@ -97,7 +96,7 @@ def project_curves(surface, flat, d, basis, height, max_segment, passes: int = 3
             f"boundary: {missed} points of the fill pattern miss the surface when projected along "
             f"({d[0]:.3f}, {d[1]:.3f}, {d[2]:.3f}): the region has holes in the mesh or is not "
             "visible from one direction")
-    return [h[0] for h in hits], [h[1] for h in hits], missed
+    return [h[0] for h in hits], [h[1] for h in hits]
 
 
 def _subdivide(points2d: np.ndarray, pieces: np.ndarray) -> np.ndarray:
