@@ -179,7 +179,7 @@ def _report(surface, plan, bead_w, is_boundary, paths, s: SliceSettings) -> dict
         if nb and curves[i].kind != "connector":
             gaps.append(SegmentSet([plan.points[j] for j in nb]).nearest(plan.points[i])[0])
     spacing = np.concatenate(gaps) if gaps else np.zeros(0)
-    beads = SegmentSet([plan.points[i] for i in printed], [bead_w[i] for i in printed], labels=printed)
+    beads = SegmentSet([p["points"] for p in paths], [p["widths"] for p in paths])
     band = s.max_width_factor * w
     if isinstance(plan, geodesic.SurfacePlan):
         inside, w_in, outside, w_out = quality.region_samples_3d(plan.region, s.coverage_samples, band)

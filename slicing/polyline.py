@@ -32,12 +32,16 @@ class SegmentSet:
 
     def __init__(self, polylines: list[np.ndarray], values: list[np.ndarray] | None = None,
                  labels: list[int] | None = None):
-        a, b, va, vb, lab = [], [], [], [], []
+        a, b, va, vb, lab, arc, loop = [], [], [], [], [], [], []
         for i, p in enumerate(polylines):
             if len(p) < 2:
                 continue
             a.append(p[:-1])
             b.append(p[1:])
+            seg = segment_lengths(p)
+            arc.append(np.cumsum(seg) - 0.5 * seg)
+            closed = np.linalg.norm(p[-1] - p[0]) <= 1e-9
+            loop.append(np.full(len(p) - 1, seg.sum() if closed else np.inf))
             v = values[i] if values is not None else np.zeros(len(p))
             va.append(v[:-1])
             vb.append(v[1:])
@@ -48,6 +52,8 @@ class SegmentSet:
         self.a, self.b = np.vstack(a), np.vstack(b)
         self.va, self.vb = np.concatenate(va), np.concatenate(vb)
         self.label = np.concatenate(lab)
+        self.arc = np.concatenate(arc)      # arc length along its polyline at each segment's middle
+        self.loop = np.concatenate(loop)    # the polyline's length when closed, else inf
         self.tree = cKDTree(0.5 * (self.a + self.b))
 
     def candidates(self, query: np.ndarray, k: int = 8):
@@ -63,6 +69,13 @@ class SegmentSet:
         dist = np.linalg.norm(query[:, None, :] - foot, axis=2)
         value = self.va[idx] + t * (self.vb[idx] - self.va[idx])
         return dist, value, self.label[idx], idx
+
+    def apart_along(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """Distance along their polyline between segments i and j (inf on different polylines),
+        the short way round a closed one."""
+        d = np.abs(self.arc[i] - self.arc[j])
+        d = np.minimum(d, self.loop[i] - d)
+        return np.where(self.label[i] == self.label[j], d, np.inf)
 
     def nearest(self, query: np.ndarray, k: int = 8):
         """Distance to the nearest segment and the value interpolated there."""

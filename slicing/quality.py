@@ -13,6 +13,8 @@ from . import clip
 
 from .polyline import SegmentSet
 
+FOLD = 2.0  # of the width: parts of one path this far apart along it are distinct beads
+
 
 def region_samples(region2d: list[np.ndarray], n_target: int, seed: int = 0):
     """Jittered-grid samples inside the flat region (even-odd over all loops): (uv, cell area)."""
@@ -80,12 +82,16 @@ def region_samples_3d(region, n_samples: int, band: float, seed: int = 0):
 def measure(inside, w_in, outside, w_out, beads: SegmentSet, region_area: float | None = None) -> dict:
     """Coverage, double coverage and spill from weighted samples and the beads' footprints."""
     def covering(pts):
-        dist, width, label, _ = beads.candidates(pts, k=8)
+        """How many distinct beads cover each point: 0, 1 or 2 (two or more). A path folding
+        back over itself (a ring's two sides, a zig-zag over its connector) counts twice;
+        neighbouring segments of one path around a corner do not."""
+        dist, width, _, idx = beads.candidates(pts, k=8)
         hit = dist <= 0.5 * width + 1e-9
-        lab = np.where(hit, label, -1)
-        lab.sort(axis=1)
-        distinct = ((np.diff(lab, axis=1) != 0) & (lab[:, 1:] >= 0)).sum(axis=1) + (lab[:, 0] >= 0)
-        return distinct
+        k = hit.shape[1]
+        i, j = np.triu_indices(k, 1)
+        reach = FOLD * np.maximum(width[:, i], width[:, j])
+        distinct = hit[:, i] & hit[:, j] & (beads.apart_along(idx[:, i], idx[:, j]) > reach)
+        return hit.any(axis=1).astype(np.int64) + distinct.any(axis=1)
 
     c_in = covering(inside)
     total = w_in.sum()

@@ -71,3 +71,30 @@ def test_normals_are_smooth_and_match_the_sphere():
     assert angle.max() < 0.3
     assert angle.mean() < 0.5 * face_angle.mean()  # interpolated, not faceted
     assert np.abs(np.linalg.norm(pts, axis=1) - R).max() < 0.01  # on the surface
+
+
+def _measure_on_strip(paths, widths):
+    from slicing import quality
+    rng = np.random.default_rng(1)
+    pts = np.c_[rng.uniform(0, 10, 20000), rng.uniform(-0.5, 0.5, 20000), np.zeros(20000)]
+    beads = SegmentSet(paths, widths)
+    return quality.measure(pts, np.full(len(pts), 1.0), np.zeros((0, 3)), np.zeros(0), beads)
+
+
+def test_a_path_folding_back_over_itself_counts_as_double_coverage():
+    # one path: along y = -0.15, a U-turn, back along y = +0.15; beads 0.5 wide overlap by 0.2
+    t = np.linspace(0, 10, 101)
+    there = np.c_[t, np.full_like(t, -0.15), 0 * t]
+    back = np.c_[t[::-1], np.full_like(t, 0.15), 0 * t]
+    path = np.vstack([there, back])
+    m = _measure_on_strip([path], [np.full(len(path), 0.5)])
+    # the overlap band is 0.2 of the strip's 1.0 width (the U-turn's share is small)
+    assert 0.18 < m["double_coverage"] < 0.23
+    assert m["coverage"] > 0.75
+
+
+def test_a_corner_of_one_path_is_not_double_coverage():
+    zig = np.array([[0.0, 0, 0], [5.0, 0, 0], [5.0, 0.001, 0], [10.0, 0.001, 0]])
+    path = np.vstack([np.linspace(zig[i], zig[i + 1], 30) for i in range(3)])
+    m = _measure_on_strip([path], [np.full(len(path), 0.5)])
+    assert m["double_coverage"] == 0.0
