@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import SliceInputError
 
@@ -33,6 +33,16 @@ class SliceSettings(BaseModel):
     max_segment: float = Field(0.2, gt=0.005, le=10.0, description="longest segment between tool-path points, mm")
     snap_tolerance: float = Field(0.5, gt=0.0, le=50.0, description="how far a boundary point may be from the surface, mm")
     coverage_samples: int = Field(40_000, ge=1000, le=5_000_000)
+    split_angle: float | None = Field(
+        55.0, description="projection: a region whose normals spread more than this from its projection "
+                          "direction is split into sub-regions with their own directions, degrees; 0 or None: never")
+
+    @field_validator("split_angle")
+    @classmethod
+    def _check_split_angle(cls, v: float | None) -> float | None:
+        if v is not None and v != 0 and not (10.0 <= v < 90.0):
+            raise ValueError("must be 0 (never split) or from 10 up to (not including) 90 degrees")
+        return v
 
     @model_validator(mode="after")
     def _check(self) -> "SliceSettings":
