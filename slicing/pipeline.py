@@ -9,7 +9,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from . import compensation, geodesic, patterns, projection, quality, widths
+from . import compensation, geodesic, patterns, projection, quality, split, widths
 from .errors import SliceInputError
 from .io import check_mesh, load_boundary, load_mesh, loop_name
 from .ordering import order_paths
@@ -65,12 +65,14 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
     surface = mesh if isinstance(mesh, Surface) else Surface(check_mesh(mesh))
     loops = snap_loops(surface, [np.asarray(l, dtype=np.float64) for l in loops], s.snap_tolerance)
     w = s.width
+    extra = {}
     if s.strategy == "projection":
         if s.pattern == "contour":
             fill = partial(patterns.contour, width=w)
         else:
             fill = partial(patterns.zigzag, width=w, angle_deg=s.angle, perimeters=s.perimeters)
         plan = projection.plan(surface, loops, fill, s.max_segment, w)
+        plan, extra["projection_split"] = split.plan(surface, loops, s, plan)
     else:
         plan = geodesic.plan(surface, loops, s)
     timing["plan"] = time.perf_counter() - t
@@ -97,6 +99,7 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
 
     t = time.perf_counter()
     report = _report(surface, plan, bead_w, is_boundary, paths, s)
+    report.update(extra)
     timing["report"] = time.perf_counter() - t
     report["timing_s"] = {k: round(v, 4) for k, v in timing.items()}
     report_progress(1.0, "quality measured")
