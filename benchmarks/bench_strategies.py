@@ -1,9 +1,11 @@
 """The strategy table (issue 7): the thesis's `projection` method against the default, on the
 same cases, measured by the same strategy-independent evaluator (slicing.evaluate).
 
-Run: python benchmarks/bench_strategies.py [--faces 60000] [--markdown]
+Run: python benchmarks/bench_strategies.py [--faces 60000] [--markdown] [--split]
 Prints a table (markdown with --markdown, kept in the README) and checks the default's bars:
 coverage >= 99.5 %, double coverage <= 3 %, spill <= 0.5 %, widths in range, width jump <= 0.15 w.
+With --split, a second table: projection without its split (split_angle 0, the thesis's method
+as it was) beside projection with it (the default split_angle), with the sub-regions it made.
 """
 from __future__ import annotations
 
@@ -56,20 +58,26 @@ def run(args):
         snapped = snap_loops(surface, loops, 0.5)
         region = build(surface, snapped)
         row = {"case": name}
-        for label, strategy in (("projection", "projection"), ("default", default)):
+        runs = [("projection", {"strategy": "projection"}), ("default", {"strategy": default})]
+        if args.split:
+            runs.append(("unsplit", {"strategy": "projection", "split_angle": 0}))
+        for label, options in runs:
             t = time.perf_counter()
             try:
-                tp = slice_surface(surface, loops, SliceSettings(strategy=strategy, pattern=args.pattern))
+                tp = slice_surface(surface, loops, SliceSettings(pattern=args.pattern, **options))
             except ValueError as exc:
                 row[label] = {"error": str(exc)}
                 continue
             dt = time.perf_counter() - t
             m = evaluate(surface, snapped, tp, w, region)
             m["seconds"] = dt
+            m["sub_regions"] = tp.report.get("projection_split", {}).get("sub_regions", 1)
             row[label] = m
         rows.append(row)
         print(json.dumps(row), file=sys.stderr)
     print(table(rows, default) if args.markdown else json.dumps(rows, indent=1))
+    if args.split and args.markdown:
+        print("\n" + split_table(rows))
     ok = all(_meets(r["default"]) for r in rows)
     print(f"\ndefault ({default}) meets every bar: {ok}")
     return 0 if ok else 1
@@ -100,10 +108,22 @@ def table(rows, default) -> str:
     return "\n".join(lines)
 
 
+def split_table(rows) -> str:
+    head = "| case | coverage % | double % | spill % | width/w | jump/w | sub-regions | coverage % | double % | spill % | width/w | jump/w | s |"
+    lines = ["Left: `projection` without its split (split_angle 0). Right: `projection` with it (default split_angle).\n",
+             head, "|" + "---|" * 13]
+    for r in rows:
+        right = r["projection"]
+        lines.append("| " + " | ".join([r["case"], *_cell(r["unsplit"]), str(right.get("sub_regions", "")), *_cell(right),
+                                        f"{right.get('seconds', 0):.2f}"]) + " |")
+    return "\n".join(lines)
+
+
 if __name__ == "__main__":
     p = argparse.ArgumentParser()
     p.add_argument("--faces", type=int, default=60_000)
     p.add_argument("--pattern", default="contour")
     p.add_argument("--markdown", action="store_true")
     p.add_argument("--only", help="comma-separated parts of case names to run")
+    p.add_argument("--split", action="store_true", help="also projection without its split, in a second table")
     sys.exit(run(p.parse_args()))

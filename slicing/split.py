@@ -48,9 +48,12 @@ def plan(surface, loops, settings, flat_plan):
     summary = {"split_angle_deg": angle, "spread_deg": round(spread, 2), "sub_regions": 1}
     if not angle or spread <= angle:
         return flat_plan, summary
+    # past arccos(1 / max width) the planar spacing stretches further than the widest bead
+    # closes, so sub-regions are made that tight even when the split angle is looser
+    target = min(angle, float(np.degrees(np.arccos(1.0 / settings.max_width_factor))))
     region = build_region(surface, loops)
     weight = _vertex_areas(region)
-    label, dirs = partition(region.vertex_normals, weight, _edges(region.triangles), angle,
+    label, dirs = partition(region.vertex_normals, weight, _edges(region.triangles), target,
                             MIN_SHARE * weight.sum())
     if len(dirs) == 1:
         return flat_plan, summary
@@ -59,7 +62,7 @@ def plan(surface, loops, settings, flat_plan):
     worst = np.ones(len(dirs))
     np.minimum.at(worst, label, np.einsum("ij,ij->i", region.vertex_normals, dirs[label]))
     worst = np.degrees(np.arccos(np.clip(worst, -1.0, 1.0)))
-    summary.update(sub_regions=len(dirs), directions=np.round(dirs, 6).tolist(),
+    summary.update(sub_regions=len(dirs), target_deg=round(target, 2), directions=np.round(dirs, 6).tolist(),
                    max_angle_deg=np.round(worst, 2).tolist(),
                    area_mm2=np.round(np.bincount(label, weights=weight), 2).tolist())
     return surface_plan, summary
@@ -121,24 +124,31 @@ class FlatPieces:
             own = sources[src_label == i]
             if len(own):
                 D[members[i]] = cKDTree(own @ B.T).query(flat[i])[0]
-        for _ in range(2 * len(self.bases) + 2):
-            before = D.copy()
+        fresh = np.isfinite(D)
+        for _ in range(4 * len(self.bases) + 4):
+            # only vertices whose distance fell since they were last read can lower another's
+            fell = np.zeros(len(X), dtype=bool)
             for i, B in enumerate(self.bases):
-                ports = self.ports[i][np.isfinite(D[self.ports[i]])]
+                ports = self.ports[i][fresh[self.ports[i]]]
                 if len(ports):
-                    D[members[i]] = np.minimum(D[members[i]], _min_plus(flat[i], X[ports] @ B.T, D[ports]))
-            if np.allclose(before, D, rtol=0.0, atol=1e-9, equal_nan=False) and np.isfinite(D).all():
+                    cand = _min_plus(flat[i], X[ports] @ B.T, D[ports])
+                    lower = cand < D[members[i]] - 1e-9
+                    D[members[i][lower]] = cand[lower]
+                    fell[members[i][lower]] = True
+            if not fell.any():
                 break
+            fresh = fell
         return D
 
 
 def _min_plus(points: np.ndarray, ports: np.ndarray, value: np.ndarray) -> np.ndarray:
     """min over ports of (value + flat distance), in blocks to bound memory."""
     out = np.empty(len(points))
+    pp, qq = np.einsum("ij,ij->i", points, points), np.einsum("ij,ij->i", ports, ports)
     step = max(1, CHUNK // len(ports))
     for s in range(0, len(points), step):
-        d = np.linalg.norm(points[s:s + step, None, :] - ports[None], axis=2) + value[None]
-        out[s:s + step] = d.min(axis=1)
+        d2 = pp[s:s + step, None] + qq[None] - 2.0 * points[s:s + step] @ ports.T
+        out[s:s + step] = (np.sqrt(np.maximum(d2, 0.0)) + value[None]).min(axis=1)
     return out
 
 
