@@ -42,7 +42,7 @@ def test_spacing_stays_w_at_85_degrees_where_projection_fails(steep_cap):
     # within 1 % of the level spacing (w fitted to the cap's depth), on the steepest rings too
     spacing = geo.report["settings"]["width"]
     assert np.percentile(np.abs(d - spacing), 99) < 0.01
-    proj = slice_surface(surface, loops, SliceSettings(strategy="projection"))
+    proj = slice_surface(surface, loops, SliceSettings(strategy="projection", split_angle=0))  # one direction
     region = build(surface, snap_loops(surface, loops, 0.5))
     m_geo = evaluate(surface, loops, slice_surface(surface, loops, SliceSettings()), 0.5, region)
     m_proj = evaluate(surface, loops, proj, 0.5, region)

@@ -38,7 +38,8 @@ def test_sphere_spacing_grows_as_the_projection_error_formula():
     mesh = shapes.sphere_cap(R, 75, n_faces=120_000)
     r_b = R * np.sin(np.radians(72))
     loop = shapes.circle(r_b, shapes.sphere_height(R), 256)
-    tp = slice_surface(mesh, [loop], SliceSettings(strategy="projection", compensation=False))
+    # one projection direction (the split, on by default past 55°, would cure what is measured)
+    tp = slice_surface(mesh, [loop], SliceSettings(strategy="projection", compensation=False, split_angle=0))
     rings = [p.points for p in tp.paths if p.kind == "perimeter"]
     rings.sort(key=lambda p: -np.hypot(p[:, 0], p[:, 1]).mean())
     near_60 = []
