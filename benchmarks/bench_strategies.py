@@ -4,8 +4,9 @@ same cases, measured by the same strategy-independent evaluator (slicing.evaluat
 Run: python benchmarks/bench_strategies.py [--faces 60000] [--markdown] [--split]
 Prints a table (markdown with --markdown, kept in the README) and checks the default's bars:
 coverage >= 99.5 %, double coverage <= 3 %, spill <= 0.5 %, widths in range, width jump <= 0.15 w.
-With --split, a second table: projection without its split (split_angle 0, the thesis's method
-as it was) beside projection with it (the default split_angle), with the sub-regions it made.
+The projection column is the thesis's method itself, one direction (split_angle 0). With --split,
+a second table: that beside projection split into sub-regions (the default split_angle), with
+how many it made.
 """
 from __future__ import annotations
 
@@ -58,9 +59,10 @@ def run(args):
         snapped = snap_loops(surface, loops, 0.5)
         region = build(surface, snapped)
         row = {"case": name}
-        runs = [("projection", {"strategy": "projection"}), ("default", {"strategy": default})]
+        # the thesis's method as it stands: one projection direction
+        runs = [("projection", {"strategy": "projection", "split_angle": 0}), ("default", {"strategy": default})]
         if args.split:
-            runs.append(("unsplit", {"strategy": "projection", "split_angle": 0}))
+            runs.append(("split", {"strategy": "projection"}))
         for label, options in runs:
             t = time.perf_counter()
             try:
@@ -109,12 +111,14 @@ def table(rows, default) -> str:
 
 
 def split_table(rows) -> str:
-    head = "| case | coverage % | double % | spill % | width/w | jump/w | sub-regions | coverage % | double % | spill % | width/w | jump/w | s |"
-    lines = ["Left: `projection` without its split (split_angle 0). Right: `projection` with it (default split_angle).\n",
-             head, "|" + "---|" * 13]
+    head = ("| case | coverage % | double % | spill % | width/w | jump/w | s | sub-regions | coverage % | double % | "
+            "spill % | width/w | jump/w | s |")
+    lines = ["Left: `projection` with one direction (split_angle 0). Right: `projection` split (default split_angle).\n",
+             head, "|" + "---|" * 14]
     for r in rows:
-        right = r["projection"]
-        lines.append("| " + " | ".join([r["case"], *_cell(r["unsplit"]), str(right.get("sub_regions", "")), *_cell(right),
+        left, right = r["projection"], r["split"]
+        lines.append("| " + " | ".join([r["case"], *_cell(left), f"{left.get('seconds', 0):.2f}",
+                                        str(right.get("sub_regions", "")), *_cell(right),
                                         f"{right.get('seconds', 0):.2f}"]) + " |")
     return "\n".join(lines)
 
