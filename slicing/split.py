@@ -50,7 +50,7 @@ def plan(surface, loops, settings, flat_plan):
         return flat_plan, summary
     # past arccos(1 / max width) the planar spacing stretches further than the widest bead
     # closes, so sub-regions are made that tight even when the split angle is looser
-    target = min(angle, float(np.degrees(np.arccos(1.0 / settings.max_width_factor))))
+    target = min(angle, max(10.0, float(np.degrees(np.arccos(1.0 / settings.max_width_factor)))))
     region = build_region(surface, loops)
     weight = _vertex_areas(region)
     label, dirs = partition(region.vertex_normals, weight, _edges(region.triangles), target,

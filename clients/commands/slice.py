@@ -29,12 +29,15 @@ def add_slicing_options(p) -> None:
     p.add_argument("--speed", type=float, help="tip speed, mm/s (default 20)")
     p.add_argument("--strategy",
                    help="geodesic (default: plans on the surface) or projection (the thesis's method)")
+    p.add_argument("--split-angle", type=float,
+                   help="projection: split a region whose normals spread further than this into sub-regions "
+                        "with their own directions, degrees (default 55; 0: never)")
     p.add_argument("--no-compensation", action="store_true", help="turn off width compensation")
     p.add_argument("--max-segment", type=float, help="longest tool-path segment, mm (default 0.2)")
 
 
 def settings_from_args(args) -> dict:
-    keys = ("pattern", "angle", "perimeters", "width", "layer_height", "speed", "strategy", "max_segment")
+    keys = ("pattern", "angle", "perimeters", "width", "layer_height", "speed", "strategy", "max_segment", "split_angle")
     out = {k: getattr(args, k) for k in keys if getattr(args, k) is not None}
     if args.no_compensation:
         out["compensation"] = False

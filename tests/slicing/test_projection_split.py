@@ -2,6 +2,10 @@
 
 Everything is measured by slicing.evaluate (the strategy-independent evaluator) or read off the
 tool-path itself, on the project's reference meshes."""
+import json
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -13,6 +17,7 @@ from slicing.pipeline import snap_loops
 from slicing.polyline import SegmentSet
 from slicing.quality import measure, region_samples_3d
 from slicing.surface_region import build
+from tests.slicing.conftest import write_job
 
 R, W = 20.0, 0.5
 
@@ -175,3 +180,17 @@ def test_bad_split_angle_is_one_line_naming_it(bad):
         SliceSettings.parse({"strategy": "projection", "split_angle": bad})
     msg = str(exc.value)
     assert "split_angle" in msg and "\n" not in msg
+
+
+def test_cli_takes_split_angle_and_refuses_a_bad_one(tmp_path):
+    mesh, boundary = write_job(tmp_path, shapes.sphere_cap(R, 85, 20_000),
+                               [shapes.circle(R * np.sin(np.radians(85)), shapes.sphere_height(R), 128)])
+    cli = [sys.executable, "-m", "clients.cli", "slice", str(mesh), "--boundary", str(boundary), "--strategy", "projection"]
+    r = subprocess.run(cli + ["--split-angle", "95"], capture_output=True, text=True)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and "split_angle" in lines[0], r.stderr
+    out = tmp_path / "tp.json"
+    r = subprocess.run(cli + ["--split-angle", "40", "--toolpath", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    info = json.loads(out.read_text())["report"]["projection_split"]
+    assert info["split_angle_deg"] == 40 and info["sub_regions"] >= 3 and max(info["max_angle_deg"]) <= 40
