@@ -53,11 +53,11 @@ def plan(surface, loops, settings, flat_plan):
     target = min(angle, max(10.0, float(np.degrees(np.arccos(1.0 / settings.max_width_factor)))))
     region = build_region(surface, loops)
     weight = _vertex_areas(region)
-    label, dirs = partition(region.vertex_normals, weight, _edges(region.triangles), target,
-                            MIN_SHARE * weight.sum())
+    edges = _edges(region.triangles)
+    label, dirs = partition(region.vertex_normals, weight, edges, target, MIN_SHARE * weight.sum())
     if len(dirs) == 1:
         return flat_plan, summary
-    pieces = FlatPieces(region, label, dirs)
+    pieces = FlatPieces(region, label, dirs, edges)
     surface_plan = _plan_pieces(surface, pieces, settings, flat_plan.direction)
     worst = np.ones(len(dirs))
     np.minimum.at(worst, label, np.einsum("ij,ij->i", region.vertex_normals, dirs[label]))
@@ -94,12 +94,11 @@ class FlatPieces:
     SurfaceRegion (same vertices, loops and iso-lines) with distances in the piecewise-flat
     metric, so the surface planner lays its rings and scan-lines by it."""
 
-    def __init__(self, region: SurfaceRegion, label: np.ndarray, directions: np.ndarray):
+    def __init__(self, region: SurfaceRegion, label: np.ndarray, directions: np.ndarray, edges: np.ndarray):
         self.region, self.label = region, label
         self.bases = np.stack([plane_basis(d) for d in directions])
         self.vertex_tree = cKDTree(region.vertices)
-        e = _edges(region.triangles)
-        cross = e[label[e[:, 0]] != label[e[:, 1]]]
+        cross = edges[label[edges[:, 0]] != label[edges[:, 1]]]
         both = np.vstack([cross, cross[:, ::-1]])
         # ports of sub-region i: the vertices across its border, where distance flows in from
         self.ports = [np.unique(both[label[both[:, 0]] == i, 1]) for i in range(len(directions))]
@@ -158,8 +157,11 @@ def partition(normals, weight, edges, max_angle_deg: float, min_weight: float):
     cos_max = np.cos(np.radians(max_angle_deg))
     centres = _means(normals, weight, np.zeros(len(normals), dtype=int), 1)
     while True:
+        lab = None
         for _ in range(LLOYD_STEPS):
-            lab = np.argmax(normals @ centres.T, axis=1)
+            previous, lab = lab, np.argmax(normals @ centres.T, axis=1)
+            if previous is not None and np.array_equal(lab, previous):
+                break
             fresh = _means(normals, weight, lab, len(centres))
             centres = np.where(np.isfinite(fresh), fresh, centres)  # an emptied seed keeps its place
         lab = _contiguous(lab, edges, weight, min_weight)
@@ -204,8 +206,10 @@ def _contiguous(lab, edges, weight, min_weight) -> np.ndarray:
 
 
 def _edges(triangles: np.ndarray) -> np.ndarray:
-    e = np.vstack([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
-    return np.unique(np.sort(e, axis=1), axis=0)
+    e = np.sort(np.vstack([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1)
+    n = int(triangles.max()) + 1
+    key = np.unique(e[:, 0].astype(np.int64) * n + e[:, 1])
+    return np.stack([key // n, key % n], axis=1)
 
 
 def _vertex_areas(region: SurfaceRegion) -> np.ndarray:
