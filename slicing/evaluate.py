@@ -11,7 +11,7 @@ from . import quality
 from .polyline import SegmentSet
 from .surface import Surface
 from .surface_region import SurfaceRegion, build
-from .widths import facing
+from .widths import facing_pairs
 
 
 def evaluate(surface: Surface, loops, toolpath, width: float, region: SurfaceRegion | None = None,
@@ -30,16 +30,6 @@ def evaluate(surface: Surface, loops, toolpath, width: float, region: SurfaceReg
 
 def width_jump(paths, hi: float) -> float:
     """Largest width difference between a bead point and the neighbouring bead facing it."""
-    pts = [p.points for p in paths]
-    f = facing(pts, [p.normals for p in paths], [], 2.0 * hi)
-    W = np.concatenate([p.widths for p in paths])
-    n = len(W)
-    worst = 0.0
-    for s in range(2):
-        o, t, g = f.other[:, s], f.t[:, s], f.gap[:, s]
-        ok = (o >= 0) & (g <= hi)   # beads that actually touch or nearly
-        q = np.maximum(o, 0)
-        wq = (1 - t) * W[q] + t * W[np.minimum(q + 1, n - 1)]
-        if ok.any():
-            worst = max(worst, float(np.abs(W - wq)[ok].max()))
-    return worst
+    p, qa, qb, t = facing_pairs([q.points for q in paths], [q.normals for q in paths], hi)
+    W = np.concatenate([q.widths for q in paths])
+    return float(np.abs(W[p] - (1 - t) * W[qa] - t * W[qb]).max(initial=0.0))

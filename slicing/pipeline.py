@@ -14,12 +14,13 @@ from .errors import SliceInputError
 from .io import check_mesh, load_boundary, load_mesh, loop_name
 from .ordering import order_paths
 from .patterns import Curve
-from .polyline import SegmentSet, densify
+from .polyline import SegmentSet, densify, resample
 from .settings import SliceSettings
 from .surface import Surface
 from .toolpath import Path, Toolpath
 
 GAP_FILL_MIN = 0.2  # of w: narrower gaps are left to the width optimisation
+SHIFT_MAX = 0.5     # of w: how far a bead point may move sideways to share out space
 
 STRATEGY_REASONS = {
     "geodesic": "plans on the surface itself: beads are geodesic parallels, w apart at any slope, "
@@ -94,6 +95,8 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
 
     t = time.perf_counter()
     paths = order_paths(_assemble(plan, bead_w, s))
+    if method == "global":
+        _limit_jumps(paths, s)
     timing["assemble"] = time.perf_counter() - t
     report_progress(0.85, "paths ordered")
 
@@ -118,14 +121,14 @@ def _span(progress: Progress | None, lo: float, hi: float) -> Progress | None:
 
 
 def _global_widths(surface, plan, is_boundary, bead_w, s, lo, hi):
-    """Widths chosen together; gaps they cannot close get gap-fill beads, and then all widths,
-    the gap-fill beads' included, are chosen together once more so none jumps beside another."""
+    """Widths and sideways shifts chosen together; gaps they cannot close get gap-fill beads, and
+    then all of them, the gap-fill beads' included, are chosen together once more so none jumps
+    beside another. After each shift the widths are solved again where the beads now lie."""
     boundary = [plan.points[i] for i in np.flatnonzero(is_boundary)]
     printed = list(np.flatnonzero(~is_boundary))
-    pts = [plan.points[i] for i in printed]
-    flat, facing = widths.optimise(pts, [plan.normals[i] for i in printed], boundary, plan.nominal_width, lo, hi,
-                                   s.max_width_jump * s.width)
+    flat, facing = _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, None)
     added = []
+    pts = [plan.points[i] for i in printed]
     gaps = widths.gaps(pts, flat, facing, lo, hi, min_gap=GAP_FILL_MIN * s.width) if s.gap_fill else []
     if gaps:
         bead_points, bead_normals = np.vstack(plan.points), np.vstack(plan.normals)
@@ -142,12 +145,46 @@ def _global_widths(surface, plan, is_boundary, bead_w, s, lo, hi):
     if added:
         warm = np.concatenate([flat, *[bead_w[i] for i in added]])
         printed += added
-        pts = [plan.points[i] for i in printed]
-        flat, _ = widths.optimise(pts, [plan.normals[i] for i in printed], boundary, plan.nominal_width, lo, hi,
-                                  s.max_width_jump * s.width, x0=warm)
-    for i, wi in zip(printed, np.split(flat, np.cumsum([len(p) for p in pts])[:-1])):
+        flat, _ = _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm)
+    for i, wi in zip(printed, np.split(flat, np.cumsum([len(plan.points[i]) for i in printed])[:-1])):
         bead_w[i] = wi
     return bead_w
+
+
+def _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm):
+    """One joint solve of widths and shifts, the beads moved onto their shifted places on the
+    surface, and the widths solved again there (the shifts were chosen to first order)."""
+    def solve(x0, move):
+        return widths.optimise([plan.points[i] for i in printed], [plan.normals[i] for i in printed], boundary,
+                               plan.nominal_width, lo, hi, s.max_width_jump * s.width, x0=x0, move=move)
+    flat, shift, facing = solve(warm, SHIFT_MAX * s.width)
+    if np.abs(shift).max(initial=0.0) > 1e-6:
+        cuts = np.cumsum([len(plan.points[i]) for i in printed])[:-1]
+        moved = np.vstack([plan.points[i] for i in printed]) + shift[:, None] * facing.side
+        pieces = []
+        for p, n, wi in zip(np.split(moved, cuts), np.split(np.vstack([plan.normals[i] for i in printed]), cuts),
+                            np.split(flat, cuts)):
+            dense, a, t = resample(p, s.max_segment)   # a bead shifted outwards grows longer
+            b = np.minimum(a + 1, len(p) - 1)
+            pieces.append((dense, (1 - t)[:, None] * n[a] + t[:, None] * n[b], (1 - t) * wi[a] + t * wi[b]))
+        on, face, bary = surface.drop_onto(np.vstack([q[0] for q in pieces]), np.vstack([q[1] for q in pieces]),
+                                           lift=0.2)
+        nrm = surface.normals_at(face, bary)
+        cuts = np.cumsum([len(q[0]) for q in pieces])[:-1]
+        for i, p, q in zip(printed, np.split(on, cuts), np.split(nrm, cuts)):
+            plan.points[i], plan.normals[i] = p, q
+            plan.pattern.curves[i].points = p
+        flat, _, facing = solve(np.concatenate([q[2] for q in pieces]), 0.0)
+    return flat, facing
+
+
+def _limit_jumps(paths, s: SliceSettings):
+    """The width-jump limit made exact on the tool-path itself (the solve only aims at it)."""
+    flat = widths.limit_jumps([p["points"] for p in paths], [p["normals"] for p in paths],
+                              np.concatenate([p["widths"] for p in paths]), s.max_width_jump * s.width,
+                              s.max_width_factor * s.width)
+    for p, wi in zip(paths, np.split(flat, np.cumsum([len(p["points"]) for p in paths])[:-1])):
+        p["widths"] = wi
 
 
 def _assemble(plan, widths_, s: SliceSettings) -> list[dict]:

@@ -11,14 +11,18 @@ def segment_lengths(points: np.ndarray) -> np.ndarray:
 
 def densify(points: np.ndarray, max_len: float) -> np.ndarray:
     """Insert points so no segment is longer than max_len (the original points are kept)."""
-    if len(points) < 2:
-        return points
+    return points if len(points) < 2 else resample(points, max_len)[0]
+
+
+def resample(points: np.ndarray, max_len: float):
+    """densify, and where each new point lies: (points, segment start, t), so values carried by
+    the old points can be interpolated onto the new ones."""
     seg = segment_lengths(points)
     n = np.maximum(1, np.ceil(seg / max_len).astype(int))
     t = _fractions(n)
     start = np.repeat(np.arange(len(seg)), n)
     out = points[start] + t[:, None] * (points[start + 1] - points[start])
-    return np.vstack([out, points[-1:]])
+    return np.vstack([out, points[-1:]]), np.append(start, len(seg) - 1), np.append(t, 1.0)
 
 
 def _fractions(n: np.ndarray) -> np.ndarray:

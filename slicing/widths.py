@@ -10,8 +10,12 @@ All widths are then chosen together by sparse least squares:
     across to the neighbour:  w_p = w_q              (no wide/thin alternation; weak)
     prior:                    w_p = w                (weak)
 
-bounded to [lo, hi] by clamping and re-solving the free ones (an active set). Where a gap is
-still wider than the beads can close, a `gapfill` bead is laid along its middle.
+bounded to [lo, hi] by clamping and re-solving the free ones (an active set). Where beads are
+not evenly spaced (a ring facing itself, fronts from different boundaries meeting) widths alone
+leave slivers or doubles, so there the beads may also shift sideways, and space is shared out
+as well as width (what variable-width engines do by moving and re-counting beads). Where a gap
+is still wider than the beads can close, a `gapfill` bead is laid along its middle. Last, the
+limit on the width jump between facing beads is made exact by lowering the wider one.
 """
 from __future__ import annotations
 
@@ -21,9 +25,12 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-FIT, ALONG, ACROSS, PRIOR = 1.0, 0.5, 0.6, 0.05
+FIT, ALONG, ACROSS, PRIOR, TIE = 1.0, 0.5, 0.6, 0.05, 10.0
 OVERLAP = 0.008  # of the gap: neighbouring beads overlap by this share rather than merely touch
-JUMP_REWEIGHT = 3.0
+JUMP_REWEIGHT = GAP_REWEIGHT = 3.0
+ROUNDS = 5
+PRIOR_SHIFT = 0.5  # shifts are a last resort: stiffer than widths, so they stay local
+UNEVEN, ZONE = 0.03, 3.0  # shifts are free within ZONE·w of spacing off nominal by UNEVEN·w
 
 
 @dataclass
@@ -45,13 +52,21 @@ def facing(points: list[np.ndarray], normals: list[np.ndarray], boundary: list[n
     start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     idx_in = np.arange(len(P)) - np.repeat(start, sizes)
     last = np.repeat(sizes - 1, sizes)
-    prev = np.where(idx_in > 0, np.arange(len(P)) - 1, np.arange(len(P)))
-    nxt = np.where(idx_in < last, np.arange(len(P)) + 1, np.arange(len(P)))
+    first = np.repeat(start, sizes)
+    has_next = idx_in < last   # segment (i, i+1) exists
+    # a closed curve (its first point repeated last) has no ends: its seam sees both sides
+    closed = np.repeat(np.linalg.norm(P[start + sizes - 1] - P[start], axis=1) <= 1e-9, sizes) & (sizes[curve] > 2)
+    i = np.arange(len(P))
+    prev = np.where(idx_in > 0, i - 1, np.where(closed, first + last - 1, i))
+    nxt = np.where(has_next, i + 1, np.where(closed, first + 1, i))
     tangent = P[nxt] - P[prev]
     tangent /= np.linalg.norm(tangent, axis=1, keepdims=True).clip(1e-12)
     m = np.cross(N, tangent)
     m /= np.linalg.norm(m, axis=1, keepdims=True).clip(1e-12)
-    has_next = idx_in < last   # segment (i, i+1) exists
+    # the segments on either side of each point, by their start, so a facing point found on
+    # either copy of a seam is refined the same
+    seg_next = np.where(has_next, np.arange(len(P)), np.where(closed, first, -1))
+    seg_prev = np.where(idx_in > 0, np.arange(len(P)) - 1, np.where(closed, first + last - 1, -1))
 
     B = np.vstack(boundary) if boundary else np.zeros((0, 3))
     allpts = np.vstack([P, B])
@@ -83,17 +98,20 @@ def facing(points: list[np.ndarray], normals: list[np.ndarray], boundary: list[n
         bead = hit & ~is_edge[q]
         # refine on the facing bead: exact distance to its segments on either side of q
         qb = q[bead]
-        best_g, best_i, best_t = _refine(P[bead], P, qb, prev[qb], has_next[qb], has_next[prev[qb]] & (prev[qb] != qb))
+        best_g, best_i, best_t = _refine(P[bead], P, qb, seg_next[qb], seg_prev[qb])
         gap[bead, s], other[bead, s], tpar[bead, s] = best_g, best_i, best_t
     return Facing(gap, other, tpar, m)
 
 
-def _refine(p, P, q, q_prev, next_ok, prev_ok):
-    """Distance from p to the segments (q, q+1) and (q-1, q); returns (gap, seg start, t)."""
+def _refine(p, P, q, seg_next, seg_prev):
+    """Distance from p to the segments starting at seg_next and seg_prev (-1: none) around
+    point q; returns (gap, segment start, t)."""
     out_g = np.linalg.norm(P[q] - p, axis=1)
-    out_i = q.copy()
-    out_t = np.zeros(len(q))
-    for a, ok in ((q, next_ok), (q_prev, prev_ok)):
+    out_i = np.where(seg_next >= 0, seg_next, np.maximum(seg_prev, 0))
+    out_t = np.where(seg_next >= 0, 0.0, 1.0)
+    for a in (seg_next, seg_prev):
+        ok = a >= 0
+        a = np.maximum(a, 0)
         b = np.minimum(a + 1, len(P) - 1)
         d = P[b] - P[a]
         t = np.clip(np.einsum("ij,ij->i", p - P[a], d) / np.einsum("ij,ij->i", d, d).clip(1e-300), 0, 1)
@@ -104,89 +122,150 @@ def _refine(p, P, q, q_prev, next_ok, prev_ok):
 
 
 def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump: float | None = None,
-             x0: np.ndarray | None = None):
-    """Widths for every bead point (flattened in curve order) and the facing data used.
+             x0: np.ndarray | None = None, move: float = 0.0):
+    """Widths for every bead point (flattened in curve order), sideways offsets, and the facing
+    data used.
 
-    With max_jump, neighbouring beads whose widths still differ by more are pulled together
-    harder (their across-rows reweighted) for a few rounds: smoothness wins where it must."""
+    With move > 0 every bead point may also shift across its bead (along its side vector, in the
+    tangent plane) by up to `move`, so beads can share out space as well as width: where a ring
+    faces itself or fronts meet, the innermost beads spread or close up instead of leaving a
+    sliver or doubling. Points facing the boundary stay put (they hold the edge).
+
+    Gaps are worse than overlaps (a hairline gap shows, a hairline overlap does not), so rows
+    left with a gap are reweighted for a few rounds; with max_jump, so are neighbouring beads
+    whose widths still differ by more than it: smoothness wins where it must."""
     reach = 2.0 * hi
     f = facing(points, normals, boundary, reach)
-    n = sum(len(p) for p in points)
-    rows, cols, vals, rhs, wts, across = [], [], [], [], [], []
+    P = np.vstack(points)
+    n = len(P)
+    sizes = np.array([len(p) for p in points])
+    start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    nxt_ok = (np.arange(n) - np.repeat(start, sizes)) < np.repeat(sizes - 1, sizes)
+    cols_n = 2 * n if move > 0 else n
+    rows, cols, vals, rhs, wts, across, fits = [], [], [], [], [], [], []
     r = 0
     P_idx = np.arange(n)
+
+    def add(row_cols, row_vals, b, weight):
+        nonlocal r
+        m = len(b)
+        base = r + np.arange(m)
+        for c, v in zip(row_cols, row_vals):
+            rows.append(base)
+            cols.append(c)
+            vals.append(np.broadcast_to(v, (m,)).astype(np.float64))
+        rhs.append(b)
+        wts.append(np.full(m, weight))
+        r += m
+        return base
+
     for s in range(2):
         g, o, t = f.gap[:, s], f.other[:, s], f.t[:, s]
         edge = o == -2
-        # w_p/2 = g
         e = P_idx[edge]
-        rows += [r + np.arange(len(e))]; cols += [e]; vals += [np.full(len(e), 0.5)]
-        rhs += [g[edge]]; wts += [np.full(len(e), FIT)]
-        r += len(e)
+        fits.append(add([e], [0.5], g[edge], FIT))
         bead = (o >= 0) & (g <= reach)
         b = P_idx[bead]
         qa, qt = o[bead], t[bead]
         qb = np.minimum(qa + 1, n - 1)
-        m = len(b)
-        base = r + np.arange(m)
-        rows += [base, base, base]; cols += [b, qa, qb]
-        vals += [np.full(m, 0.5), 0.5 * (1 - qt), 0.5 * qt]
-        rhs += [g[bead] * (1 + OVERLAP)]; wts += [np.full(m, FIT)]
-        r += m
-        base = r + np.arange(m)
-        rows += [base, base, base]; cols += [b, qa, qb]
-        vals += [np.ones(m), -(1 - qt), -qt]
-        rhs += [np.zeros(m)]; wts += [np.full(m, ACROSS)]
-        across.append(base)
-        r += m
-    sizes = np.array([len(p) for p in points])
-    start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    nxt_ok = (np.arange(n) - np.repeat(start, sizes)) < np.repeat(sizes - 1, sizes)
+        fit_cols, fit_vals = [b, qa, qb], [0.5, 0.5 * (1 - qt), 0.5 * qt]
+        if move > 0:
+            # the gap after the shifts, to first order: g + e·(shift of q*) - e·(shift of p)
+            q_star = (1 - qt)[:, None] * P[qa] + qt[:, None] * P[qb]
+            e_dir = (q_star - P[b]) / g[bead, None].clip(1e-12)
+            for i, coef in ((b, 1.0), (qa, -(1 - qt)), (qb, -qt)):
+                fit_cols.append(n + i)
+                fit_vals.append(coef * np.einsum("ij,ij->i", e_dir, f.side[i]))
+        fits.append(add(fit_cols, fit_vals, g[bead] * (1 + OVERLAP), FIT))
+        across.append(add([b, qa, qb], [1.0, -(1 - qt), -qt], np.zeros(len(b)), ACROSS))
     a = P_idx[nxt_ok]
-    base = r + np.arange(len(a))
-    rows += [base, base]; cols += [a, a + 1]; vals += [np.ones(len(a)), -np.ones(len(a))]
-    rhs += [np.zeros(len(a))]; wts += [np.full(len(a), ALONG)]
-    r += len(a)
-    rows += [r + P_idx]; cols += [P_idx]; vals += [np.ones(n)]; rhs += [np.full(n, w)]; wts += [np.full(n, PRIOR)]
-    r += n
+    add([a, a + 1], [1.0, -1.0], np.zeros(len(a)), ALONG)
+    add([P_idx], [1.0], np.full(n, w), PRIOR)
+    ti, tj = coincident(P)
+    add([ti, tj], [1.0, -1.0], np.zeros(len(ti)), TIE)
+    held = np.zeros(0)
+    if move > 0:
+        add([n + a, n + a + 1], [1.0, -1.0], np.zeros(len(a)), ALONG)
+        add([n + P_idx], [1.0], np.zeros(n), PRIOR_SHIFT)
+        add([n + ti, n + tj], [1.0, -1.0], np.zeros(len(ti)), TIE)
+        # a point facing the boundary holds still: it holds the edge; and beads evenly spaced
+        # (most of them) have nothing to share out, so only those near uneven spacing move
+        held = np.where((f.other == -2).any(axis=1), 0.0, move * _freedom(P, f, w, reach))
+        # a joint between two curves holds still too: each would shift it its own way
+        curve = np.repeat(np.arange(len(points)), sizes)
+        joint = curve[ti] != curve[tj]
+        held[ti[joint]] = held[tj[joint]] = 0.0
     W = np.concatenate(wts)
-    A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(r, n))
+    A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(r, cols_n))
     b = np.concatenate(rhs)
-    across = np.concatenate(across) if across else np.zeros(0, dtype=np.int64)
+    across = np.concatenate(across)
+    fits = np.concatenate(fits)
     # a bead never reaches past the boundary it faces: w_p <= 2 g (but never below lo)
     edge_gap = np.where(f.other == -2, f.gap, np.inf).min(axis=1)
-    upper = np.clip(2.0 * edge_gap, lo, hi)
-    x = (np.full(n, w) if x0 is None else np.asarray(x0, dtype=np.float64)).clip(lo, upper)
-    for _ in range(4 if max_jump else 1):
-        x = _bounded_lsq(A, b, W, x, lo, upper)
-        if not max_jump or not len(across):
+    lower = np.concatenate([np.full(n, lo), -held])
+    upper = np.concatenate([np.clip(2.0 * edge_gap, lo, hi), held])
+    x = np.zeros(cols_n)
+    x[:n] = w if x0 is None else np.asarray(x0, dtype=np.float64)
+    x = x.clip(lower, upper)
+    tol = 1e-3 * w
+    for _ in range(1 if move > 0 else ROUNDS):
+        x = _bounded_lsq(A, b, W, x, lower, upper, paired=move > 0)
+        gap_rows = fits[(A[fits] @ x - b[fits]) < -tol]
+        jump_rows = across[np.abs(A[across] @ x) > 0.9 * max_jump] if max_jump else across[:0]
+        if not len(gap_rows) and not len(jump_rows):
             break
-        jump = np.abs(A[across] @ x)
-        worse = jump > 0.9 * max_jump
-        if not worse.any():
-            break
-        W[across[worse]] *= JUMP_REWEIGHT
-    return np.clip(x, lo, upper), f
+        W[gap_rows] *= GAP_REWEIGHT
+        W[jump_rows] *= JUMP_REWEIGHT
+    x = np.clip(x, lower, upper)
+    widths_ = x[:n]
+    if len(ti):
+        widths_[ti] = widths_[tj] = 0.5 * (widths_[ti] + widths_[tj])   # one point, one width
+    shift = x[n:] if move > 0 else np.zeros(n)
+    if len(ti):
+        shift[ti] = shift[tj] = 0.5 * (shift[ti] + shift[tj])
+    return widths_, shift, f
 
 
-def _bounded_lsq(A, b, W, x0, lo, upper):
-    """min |W (A x - b)|² with lo <= x <= upper, by clamping and re-solving (an active set)."""
+def _freedom(P, f: Facing, w: float, reach: float) -> np.ndarray:
+    """How far each point may shift, as a share of the most: 1 where a neighbour (or the edge)
+    is off the nominal spacing by 2·UNEVEN·w or more, fading to 0 at UNEVEN·w and ZONE·w away.
+    Continuous, so nearly equal inputs give nearly equal tool-paths."""
+    nominal = np.where(f.other == -2, 0.5 * w, w)
+    dev = np.where((f.other != -1) & (f.gap <= reach), np.abs(f.gap - nominal), 0.0).max(axis=1)
+    strength = np.clip(dev / (UNEVEN * w) - 1.0, 0.0, 1.0)
+    out = strength.copy()
+    seeds = np.flatnonzero(strength > 0)
+    if len(seeds):
+        radius = ZONE * w
+        near = cKDTree(P[seeds]).sparse_distance_matrix(cKDTree(P), radius, output_type="coo_matrix")
+        np.maximum.at(out, near.col, strength[seeds][near.row] * (1.0 - near.data / radius))
+    return out
+
+
+def coincident(P: np.ndarray, tol: float = 1e-7):
+    """Pairs of bead points at the same place (a closed curve's ends, a joint between curves)."""
+    pairs = cKDTree(P).query_pairs(tol, output_type="ndarray")
+    return pairs[:, 0], pairs[:, 1]
+
+
+def _bounded_lsq(A, b, W, x0, lower, upper, paired: bool = False):
+    """min |W (A x - b)|² with lower <= x <= upper, by clamping and re-solving (an active set)."""
     Aw = sp.diags(W) @ A
     M = (Aw.T @ Aw).tocsr()
     y = Aw.T @ (W * b)
     x = x0.copy()
-    free = np.ones(len(x), dtype=bool)
+    free = lower < upper
     for _ in range(8):
-        x = _solve(M, y, x, free)
-        low, high = free & (x < lo), free & (x > upper)
+        x = _solve(M, y, x, free, paired)
+        low, high = free & (x < lower), free & (x > upper)
         if not (low.any() or high.any()):
             break
-        x[low], x[high] = lo, upper[high]
+        x[low], x[high] = lower[low], upper[high]
         free &= ~(low | high)
     return x
 
 
-def _solve(M, y, x, free):
+def _solve(M, y, x, free, paired: bool = False):
     """Solve M x = y for the free entries with the others held at their values: fixed rows and
     columns become identity rows (cheap diagonal scalings, no sub-matrix slicing)."""
     if not free.any():
@@ -195,15 +274,31 @@ def _solve(M, y, x, free):
     fixed = np.where(free, 0.0, x)
     Mf = (keep @ M @ keep + sp.diags((~free).astype(np.float64))).tocsr()
     rhs = np.where(free, y - M @ fixed, x)
-    sol = _pcg(Mf, rhs, x, 1.0 / Mf.diagonal().clip(1e-12))
+    sol = _pcg(Mf, rhs, x, _block_jacobi(Mf, paired))
     return np.where(free, sol, x)
 
 
-def _pcg(M, b, x, inv_diag, rtol: float = 1e-7, maxiter: int = 500):
+def _block_jacobi(M, paired: bool):
+    """Preconditioner: the inverse of M's diagonal or, when paired (2n unknowns: the widths,
+    then the shifts), of its 2x2 blocks (w_p, s_p): a bead seen from one side only fixes
+    w_p/2 + s_p but not each, and the plain diagonal cannot see that."""
+    diag = M.diagonal().clip(1e-12)
+    if not paired:
+        return lambda r: r / diag
+    n = M.shape[0] // 2
+    i = np.arange(n)
+    a, d = diag[:n], diag[n:]
+    b = np.asarray(M[i, n + i]).ravel()
+    det = a * d - b * b
+    det = np.where(np.abs(det) > 1e-12 * a * d, det, a * d)
+    return lambda r: np.concatenate([(d * r[:n] - b * r[n:]) / det, (a * r[n:] - b * r[:n]) / det])
+
+
+def _pcg(M, b, x, precondition, rtol: float = 1e-7, maxiter: int = 500):
     """Jacobi-preconditioned conjugate gradients. Written out so the vector products are plain
     element-wise sums: BLAS's threaded dot spins badly when the machine is busy (10x slower)."""
     r = b - M @ x
-    z = inv_diag * r
+    z = precondition(r)
     p = z.copy()
     rz = float(np.sum(r * z))
     stop = rtol * float(np.sqrt(np.sum(b * b)))
@@ -214,11 +309,45 @@ def _pcg(M, b, x, inv_diag, rtol: float = 1e-7, maxiter: int = 500):
         alpha = rz / float(np.sum(p * q))
         x = x + alpha * p
         r = r - alpha * q
-        z = inv_diag * r
+        z = precondition(r)
         rz_new = float(np.sum(r * z))
         p = z + (rz_new / rz) * p
         rz = rz_new
     return x
+
+
+def facing_pairs(points, normals, hi: float):
+    """Every bead point and the bead facing it within hi (no boundary): (p, qa, qb, t), the
+    facing point lying at t between bead points qa and qb. What the width-jump limit is
+    about, measured and enforced alike."""
+    f = facing(points, normals, [], 2.0 * hi)
+    n = len(f.gap)
+    out = [[], [], [], []]
+    for s in range(2):
+        o, t, g = f.other[:, s], f.t[:, s], f.gap[:, s]
+        ok = (o >= 0) & (g <= hi)
+        for lst, v in zip(out, (np.flatnonzero(ok), o[ok], np.minimum(o[ok] + 1, n - 1), t[ok])):
+            lst.append(v)
+    return tuple(np.concatenate(v) for v in out)
+
+
+def limit_jumps(points, normals, widths_flat, max_jump: float, hi: float, sweeps: int = 200) -> np.ndarray:
+    """Widths no more than max_jump apart from the bead facing them, by lowering (never raising:
+    that could spill past the boundary or over a neighbour) the wider side until none is."""
+    p, qa, qb, t = facing_pairs(points, normals, hi)
+    W = np.array(widths_flat, dtype=np.float64)
+    ti, tj = coincident(np.vstack(points))
+    J = max_jump * (1 - 1e-6)
+    for _ in range(sweeps):
+        before = W.copy()
+        np.minimum.at(W, p, (1 - t) * W[qa] + t * W[qb] + J)
+        cap = W[p] + J
+        np.minimum.at(W, qa[t < 1], cap[t < 1])
+        np.minimum.at(W, qb[t > 0], cap[t > 0])
+        W[ti] = W[tj] = np.minimum(W[ti], W[tj])
+        if np.array_equal(W, before):
+            break
+    return W
 
 
 def gaps(points, widths_flat, f: Facing, lo: float, hi: float, min_gap: float):

@@ -107,3 +107,45 @@ def test_skinny_triangles_crowding_a_pole_still_give_a_full_layer():
     m = evaluate(surface, loops, tp, 0.5)
     assert m["coverage"] >= 0.995 and m["double_coverage"] <= 0.03 and m["spill"] <= 0.005
     assert m["width_jump_over_w"] <= 0.15
+
+
+def _stadium_on_buzzer(half_length=12.0, radius=1.6):
+    h = shapes.buzzer_height()
+    t = np.linspace(-np.pi / 2, np.pi / 2, 64)
+    xy = np.vstack([np.c_[half_length + radius * np.cos(t), radius * np.sin(t)],
+                    np.c_[-half_length - radius * np.cos(t), -radius * np.sin(t)]])
+    return np.c_[xy, h(np.hypot(xy[:, 0], xy[:, 1]))]
+
+
+@pytest.mark.parametrize("case", ["two holes", "long thin"])
+def test_where_fronts_meet_or_a_ring_faces_itself_the_layer_still_meets_every_bar(case):
+    """The two cases where iso-lines alone leave slivers: beads share out the space there by
+    shifting sideways as well as widening, and no width jumps beside its neighbour."""
+    surface = Surface(shapes.buzzer(60_000))
+    h = shapes.buzzer_height()
+    if case == "two holes":
+        loops = [shapes.circle(19, h, 256), shapes.circle(4, h, 128, centre=(7.0, 0.0)),
+                 shapes.circle(3, h, 128, centre=(-6.0, 5.0))]
+    else:
+        loops = [_stadium_on_buzzer()]
+    tp = slice_surface(surface, loops, SliceSettings())
+    m = evaluate(surface, loops, tp, 0.5)
+    assert m["coverage"] >= 0.995 and m["double_coverage"] <= 0.03 and m["spill"] <= 0.005
+    assert 0.75 - 1e-9 <= m["width_min_over_w"] and m["width_max_over_w"] <= 1.5 + 1e-9
+    assert m["width_jump_over_w"] <= 0.15
+    # the report the user reads says the same
+    assert tp.report["coverage"] >= 0.995 and tp.report["double_coverage"] <= 0.03
+
+
+def test_the_width_jump_limit_lowers_the_wider_bead_and_never_raises_one():
+    from slicing.widths import limit_jumps
+    x = np.linspace(0, 10, 51)
+    lines = [np.c_[x, np.full_like(x, 0.5 * k), 0 * x] for k in range(3)]
+    normals = [np.tile([0.0, 0, 1], (len(x), 1)) for _ in lines]
+    w = np.concatenate([np.full(51, 0.5), np.full(51, 0.7), np.full(51, 0.5)])
+    w[51 + 20:51 + 30] = 0.45   # a thin stretch in the middle line
+    out = limit_jumps(lines, normals, w, 0.075, 0.75)
+    assert (out <= w + 1e-12).all()
+    assert out[51:102].max() <= 0.575 + 1e-9          # the wide middle line came down to 0.5 + 0.075
+    assert out[51 + 20:51 + 30] == pytest.approx(0.45)  # the thin stretch was left as it was
+    assert out[:51] == pytest.approx(0.5) and out[102:] == pytest.approx(0.5)
