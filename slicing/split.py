@@ -23,6 +23,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from . import geodesic
+from .errors import SliceInputError
 from .patterns import Curve, Pattern
 from .polyline import densify
 from .projection import plane_basis
@@ -45,13 +46,17 @@ def plan(surface, loops, settings, flat_plan):
     the region planned by sub-regions. Returns (plan, summary for the report)."""
     angle = settings.split_angle
     spread = spread_deg(flat_plan.normals, flat_plan.direction)
-    summary = {"split_angle_deg": angle, "spread_deg": round(spread, 2), "sub_regions": 1}
+    summary = {"split": False, "split_angle_deg": angle, "spread_deg": round(spread, 2), "sub_regions": 1,
+               "directions": [np.round(flat_plan.direction, 6).tolist()]}
     if not angle or spread <= angle:
         return flat_plan, summary
     # past arccos(1 / max width) the planar spacing stretches further than the widest bead
     # closes, so sub-regions are made that tight even when the split angle is looser
     target = min(angle, max(10.0, float(np.degrees(np.arccos(1.0 / settings.max_width_factor)))))
-    region = build_region(surface, loops)
+    try:
+        region = build_region(surface, loops)
+    except SliceInputError as exc:  # the one-direction plan stands; the report says why
+        return flat_plan, {**summary, "not_split": str(exc)}
     weight = _vertex_areas(region)
     edges = _edges(region.triangles)
     label, dirs = partition(region.vertex_normals, weight, edges, target, MIN_SHARE * weight.sum())
@@ -62,7 +67,7 @@ def plan(surface, loops, settings, flat_plan):
     worst = np.ones(len(dirs))
     np.minimum.at(worst, label, np.einsum("ij,ij->i", region.vertex_normals, dirs[label]))
     worst = np.degrees(np.arccos(np.clip(worst, -1.0, 1.0)))
-    summary.update(sub_regions=len(dirs), target_deg=round(target, 2), directions=np.round(dirs, 6).tolist(),
+    summary.update(split=True, sub_regions=len(dirs), target_deg=round(target, 2), directions=np.round(dirs, 6).tolist(),
                    max_angle_deg=np.round(worst, 2).tolist(),
                    area_mm2=np.round(np.bincount(label, weights=weight), 2).tolist())
     return surface_plan, summary

@@ -55,7 +55,7 @@ def test_steep_cap_split_covers_what_one_direction_leaves_bare(slope, unsplit_be
     assert m["coverage"] >= 0.995, m
     assert m["double_coverage"] <= 0.01 and m["spill"] <= 0.005, m
     info = tp.report["projection_split"]
-    assert info["sub_regions"] >= 2 and len(info["directions"]) == info["sub_regions"]
+    assert info["split"] and info["sub_regions"] >= 2 and len(info["directions"]) == info["sub_regions"]
     assert np.allclose(np.linalg.norm(info["directions"], axis=1), 1.0, atol=1e-5)
     # each sub-region's normals stay within the split angle of its own direction
     assert max(info["max_angle_deg"]) <= SliceSettings().split_angle
@@ -72,7 +72,9 @@ def test_gentle_region_is_not_split_and_unchanged(which):
         phi = np.linspace(0, 2 * np.pi, 256, endpoint=False)
         case = Case(shapes.plane(20, 100), [np.c_[15 * np.cos(phi), 15 * np.sin(phi), 0 * phi]])
     split_on, split_off = case.slice(), case.slice(split_angle=None)
-    assert split_on.report["projection_split"]["sub_regions"] == 1
+    info = split_on.report["projection_split"]
+    assert not info["split"] and info["sub_regions"] == 1
+    assert info["directions"] == [split_on.report["projection_direction"]]
     assert split_on.report["projection_split"]["spread_deg"] <= SliceSettings().split_angle
     assert len(split_on.paths) == len(split_off.paths)
     for a, b in zip(split_on.paths, split_off.paths):
