@@ -13,7 +13,8 @@ perimeter. With a single sub-region it is the plain projection's pattern again.
 
 Sub-regions are clusters of vertex normals (farthest-point seeds, then Lloyd iterations on the
 sphere), taken as connected pieces, small pieces merged into their neighbours, until every normal
-lies within the split angle of its own sub-region's direction.
+lies within the split angle of its own sub-region's direction, or within arccos(1 / max width)
+when that is tighter.
 """
 from __future__ import annotations
 
@@ -193,16 +194,18 @@ def _contiguous(lab, edges, weight, min_weight) -> np.ndarray:
     graph = sp.coo_matrix((np.ones(same.sum()), (a[same], b[same])), shape=(n, n))
     _, comp = connected_components(graph, directed=False)
     area = np.bincount(comp, weights=weight)
+    alone = np.zeros(len(area), dtype=bool)  # pieces with no neighbour to join (a detached bit of mesh)
     while True:
         alive = np.flatnonzero(area > 0)
-        light = alive[area[alive] < min_weight]
+        light = alive[(area[alive] < min_weight) & ~alone[alive]]
         if not len(light) or len(alive) == 1:
             break
         c = light[np.argmin(area[light])]
         ca, cb = comp[a], comp[b]
         border = np.concatenate([cb[(ca == c) & (cb != c)], ca[(cb == c) & (ca != c)]])
         if not len(border):
-            break
+            alone[c] = True
+            continue
         other = np.bincount(border).argmax()
         comp[comp == c] = other
         area[other] += area[c]
