@@ -25,6 +25,11 @@ from .surface import Surface
 from .surface_region import SurfaceRegion, build as build_region
 
 
+EDGE_INSET = 0.1  # of w: the outermost zig-zag lines sit this far inside the core's edge
+EXTENT_TRIM = 0.01
+BRIDGE = 0.25     # of w: a zig-zag line dipping out of the core by less than this is not cut
+
+
 @dataclass
 class SurfacePlan:
     pattern: Pattern
@@ -46,15 +51,15 @@ def plan(surface: Surface, loops: list[np.ndarray], settings) -> SurfacePlan:
     d = _mean_normal(region)
     if settings.pattern == "contour":
         _rings(pattern, region, w, None)
+        nominal = ring_spacing(region.distance.max(), w)
     else:
-        _zigzag(pattern, region, w, settings.angle, settings.perimeters, d)
+        nominal = _zigzag(pattern, region, w, settings.angle, settings.perimeters, d)
     if len(pattern.curves) == len(region.samples):
         raise SliceInputError("region too small for one bead")
     points = [densify(c.points, settings.max_segment) for c in pattern.curves]
     normals = _normals(surface, region, points)
     for c, p in zip(pattern.curves, points):
         c.points = p
-    nominal = ring_spacing(region.distance.max(), w) if settings.pattern == "contour" else w
     return SurfacePlan(pattern, points, normals, region, d, nominal)
 
 
@@ -95,11 +100,12 @@ def _rings(pattern: Pattern, region: SurfaceRegion, w: float, levels: int | None
     return previous
 
 
-def _zigzag(pattern, region, w, angle_deg, perimeters, d):
+def _zigzag(pattern, region, w, angle_deg, perimeters, d) -> float:
+    """Lay the zig-zag; returns the spacing of its lines."""
     last = _rings(pattern, region, w, perimeters) if perimeters else list(range(len(region.samples)))
     limit = (perimeters + 0.5) * w
     if region.distance.max() <= limit:
-        return
+        return w
     e1, e2 = plane_basis(d)
     th = np.radians(angle_deg)
     u = np.cos(th) * e1 + np.sin(th) * e2
@@ -112,21 +118,29 @@ def _zigzag(pattern, region, w, angle_deg, perimeters, d):
         raise SliceInputError("zig-zag: no reference curve crosses the region at this angle")
     sources = [region.sources(a, b, t) for _, a, b, t, _ in reference]
     s = np.sign(phi) * region.distance_from(sources)
-    s_in = s[inside]
-    band = (s_in.max() - s_in.min()) + w
-    n_lines = max(1, int(np.rint(band / w)))
-    mid = 0.5 * (s_in.max() + s_in.min())
-    levels = mid + (np.arange(n_lines) - (n_lines - 1) / 2.0) * w
+    core = region.iso_lines(region.distance, limit)
+    # the core's extent across the lines, from its edge (its vertices fall short of the edge by
+    # up to an edge length): all but its outermost EXTENT_TRIM of length, so one stray bump
+    # of the edge does not set where every line goes
+    s_edge = np.concatenate([(1 - t) * s[a] + t * s[b] for _, a, b, t, _ in core])
+    lo_s, hi_s = np.percentile(s_edge, [100 * EXTENT_TRIM, 100 * (1 - EXTENT_TRIM)])
+    # lines from just inside one edge of the core to just inside the other, spaced as near w
+    # as fits a whole number of gaps (as rings are): a thin region gets evenly spaced lines
+    # and no wide gap beside its perimeter. Exactly on the edge a line would only graze it.
+    lo_s, hi_s = lo_s + EDGE_INSET * w, hi_s - EDGE_INSET * w
+    n_gaps = int(np.rint(max(hi_s - lo_s, 0.0) / w))
+    spacing = (hi_s - lo_s) / n_gaps if n_gaps else w
+    levels = lo_s + np.arange(n_gaps + 1) * spacing if n_gaps else np.array([0.5 * (lo_s + hi_s)])
     pieces, line_of = [], []
     for j, level in enumerate(levels):
         for pts, a, b, t, _ in region.iso_lines(s, level):
             f = (1 - t) * region.distance[a] + t * region.distance[b] - limit
-            for piece in _runs_above(pts, f):
+            for piece in _runs_above(pts, f, BRIDGE * w):
                 if _length(piece) > 1e-6:
                     pieces.append(piece if (piece[-1] - piece[0]) @ u >= 0 else piece[::-1])
                     line_of.append(j)
     if not pieces:
-        return
+        return w
     line_of = np.array(line_of)
     order = np.lexsort((np.array([p[0] @ u for p in pieces]), line_of))
     pieces = [pieces[i] for i in order]
@@ -136,13 +150,18 @@ def _zigzag(pattern, region, w, angle_deg, perimeters, d):
         idx = pattern.add(Curve(p, False, "infill", list(last) + by_line.get(j - 1, [])))
         piece_ids.append(idx)
         by_line.setdefault(j, []).append(idx)
-    core = [pts[:-1] if closed else pts for pts, _, _, _, closed in region.iso_lines(region.distance, limit)]
+    core = [pts[:-1] if closed else pts for pts, _, _, _, closed in core]
     links = patterns.connectors(pieces, line_of, core, w)
     patterns.chain(pattern, pieces, piece_ids, line_of, links, last)
+    return spacing
 
 
-def _runs_above(points: np.ndarray, f: np.ndarray) -> list[np.ndarray]:
-    """Pieces of a polyline where f >= 0, cut exactly where f crosses zero (f linear per segment)."""
+def _runs_above(points: np.ndarray, f: np.ndarray, slack: float = 0.0) -> list[np.ndarray]:
+    """Pieces of a polyline where f >= 0, cut exactly where f crosses zero (f linear per segment).
+    A dip below zero by less than slack between two pieces does not cut them apart: a line
+    running along the edge of the core would otherwise fray into fragments on every wiggle."""
+    if slack > 0:
+        f = _bridge_dips(f, slack)
     above = f >= 0
     if above.all():
         return [points]
@@ -164,6 +183,23 @@ def _runs_above(points: np.ndarray, f: np.ndarray) -> list[np.ndarray]:
             seg.append(cross[r][None])
         runs.append(np.vstack(seg))
     return runs
+
+
+def _bridge_dips(f: np.ndarray, slack: float) -> np.ndarray:
+    """f with its interior runs of negative values lifted above zero where they stay above -slack."""
+    below = f < 0
+    if not below.any() or below.all():
+        return f
+    edges = np.flatnonzero(np.diff(below.astype(np.int8)))
+    starts, ends = edges[below[edges + 1]] + 1, edges[~below[edges + 1]] + 1   # dips as [start, end)
+    if len(ends) and (not len(starts) or ends[0] <= starts[0]):
+        ends = ends[1:]               # a dip at the very start is an end, not a dip
+    starts = starts[:len(ends)]       # likewise one running to the end
+    out = f.copy()
+    for a, b in zip(starts, ends):
+        if f[a:b].min() > -slack:
+            out[a:b] = slack          # lifted: no crossing inside, the piece runs on through
+    return out
 
 
 def _length(p: np.ndarray) -> float:

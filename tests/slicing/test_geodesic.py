@@ -149,3 +149,20 @@ def test_the_width_jump_limit_lowers_the_wider_bead_and_never_raises_one():
     assert out[51:102].max() <= 0.575 + 1e-9          # the wide middle line came down to 0.5 + 0.075
     assert out[51 + 20:51 + 30] == pytest.approx(0.45)  # the thin stretch was left as it was
     assert out[:51] == pytest.approx(0.5) and out[102:] == pytest.approx(0.5)
+
+
+def test_zigzag_fills_a_thin_strip_with_evenly_spaced_lines():
+    surface = Surface(shapes.buzzer(60_000))
+    loops = [_stadium_on_buzzer()]
+    tp = slice_surface(surface, loops, SliceSettings(pattern="zigzag", angle=0))
+    m = evaluate(surface, loops, tp, 0.5)
+    assert m["coverage"] >= 0.98 and m["double_coverage"] <= 0.03 and m["width_jump_over_w"] <= 0.15
+    # across the middle of the strip: the perimeter's two sides and the lines between, evenly
+    pts = np.vstack([p.points for p in tp.paths])
+    y = np.sort(pts[np.abs(pts[:, 0] - 3.0) < 0.08, 1])
+    rows = np.split(y, np.flatnonzero(np.diff(y) > 0.2) + 1)
+    centres = np.array([r.mean() for r in rows])
+    gaps = np.diff(centres)
+    assert len(centres) == 6      # perimeter, four lines, perimeter: none lost to the thin core
+    # neighbours between w and 1.25 w apart: no line squeezed in, no wide gap by the perimeter
+    assert 0.5 * 0.98 < gaps.min() and gaps.max() < 0.5 * 1.25
