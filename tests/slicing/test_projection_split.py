@@ -119,19 +119,50 @@ def _by_border(case, directions, band_deg=3.0):
     return (inside[near], w_in[near]), (inside[~near], w_in[~near])
 
 
-@pytest.mark.parametrize("pattern", ["contour", "zigzag"])
-def test_no_gap_and_no_double_bead_along_the_borders(pattern, cap85):
-    tp = cap85.slice(pattern=pattern, angle=20)
-    dirs = tp.report["projection_split"]["directions"]
-    near, away = _by_border(cap85, dirs)
+def _border_and_rest(case, tp):
+    """Coverage measures of the samples along the borders, checked against the rest's."""
+    near, away = _by_border(case, tp.report["projection_split"]["directions"])
     assert len(near[0]) > 2000  # the borders are long: a real sample of them
     beads = SegmentSet([p.points for p in tp.paths], [p.widths for p in tp.paths])
     none = (np.zeros((0, 3)), np.zeros(0))
     at, off = measure(*near, *none, beads), measure(*away, *none, beads)
     # a seam would leave a bare strip or a doubled bead along the border: it is as well
     # covered as the rest of the region
-    assert at["coverage"] >= 0.99 and at["coverage"] >= off["coverage"] - 0.005, (at, off)
-    assert at["double_coverage"] <= 0.01 and at["double_coverage"] <= off["double_coverage"] + 0.005, (at, off)
+    assert at["coverage"] >= off["coverage"] - 0.005, (at, off)
+    assert at["double_coverage"] <= off["double_coverage"] + 0.005, (at, off)
+    return at
+
+
+@pytest.mark.parametrize("pattern", ["contour", "zigzag"])
+def test_no_gap_and_no_double_bead_along_the_borders(pattern, cap85):
+    at = _border_and_rest(cap85, cap85.slice(pattern=pattern, angle=20))
+    assert at["coverage"] >= 0.99 and at["double_coverage"] <= 0.01, at
+
+
+def lopsided():
+    """The cap down to 100° cut by the plane x = -5: normals leaning up to ~80° from the mean and
+    mostly one way, so no symmetry of the sphere lines the borders up."""
+    z0, rs = R * np.cos(np.radians(100)), np.sqrt(R * R - 25.0)
+    t = np.linspace(np.pi - np.arcsin(z0 / rs), np.arcsin(z0 / rs), 120)
+    cut = np.c_[np.full(len(t), -5.0), rs * np.cos(t), rs * np.sin(t)]
+    r0 = np.sqrt(R * R - z0 * z0)
+    phi = np.linspace(np.arctan2(cut[-1, 1], -5.0), np.arctan2(cut[0, 1], -5.0) + 2 * np.pi, 240)[1:-1]
+    rim = np.c_[r0 * np.cos(phi), r0 * np.sin(phi), np.full(len(phi), z0)]
+    return Case(shapes.sphere_cap(R, 110, 40_000), [np.vstack([cut, rim])])
+
+
+def test_a_lopsided_region_splits_as_well():
+    case = lopsided()
+    plain = case.evaluate(case.slice(split_angle=0))
+    tp = case.slice()
+    m = case.evaluate(tp)
+    assert tp.report["projection_split"]["sub_regions"] >= 2
+    assert plain["coverage"] < 0.95 and m["coverage"] >= 0.99, (plain, m)
+    assert m["double_coverage"] <= 0.01 and m["spill"] <= 0.005, m
+    # seamless on this one too: zig-zag, and contour with global widths (the greedy pass leaves
+    # its slivers where rings from opposite sides meet, which here runs along a border)
+    for options in ({"pattern": "zigzag", "angle": 30}, {"compensation_method": "global"}):
+        _border_and_rest(case, case.slice(**options))
 
 
 def test_zigzag_lines_run_on_across_the_borders(cap85):
