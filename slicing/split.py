@@ -56,15 +56,14 @@ def plan(surface, loops, settings, flat_plan):
     target = min(angle, max(10.0, float(np.degrees(np.arccos(1.0 / settings.max_width_factor)))))
     try:
         region = build_region(surface, loops)
+        weight = _vertex_areas(region)
+        edges = _edges(region.triangles)
+        label, dirs = partition(region.vertex_normals, weight, edges, target, MIN_SHARE * weight.sum())
+        if len(dirs) == 1:
+            return flat_plan, summary
+        surface_plan = _plan_pieces(surface, FlatPieces(region, label, dirs, edges), settings, flat_plan.direction)
     except SliceInputError as exc:  # the one-direction plan stands; the report says why
         return flat_plan, {**summary, "not_split": str(exc)}
-    weight = _vertex_areas(region)
-    edges = _edges(region.triangles)
-    label, dirs = partition(region.vertex_normals, weight, edges, target, MIN_SHARE * weight.sum())
-    if len(dirs) == 1:
-        return flat_plan, summary
-    pieces = FlatPieces(region, label, dirs, edges)
-    surface_plan = _plan_pieces(surface, pieces, settings, flat_plan.direction)
     worst = np.ones(len(dirs))
     np.minimum.at(worst, label, np.einsum("ij,ij->i", region.vertex_normals, dirs[label]))
     worst = np.degrees(np.arccos(np.clip(worst, -1.0, 1.0)))
