@@ -21,6 +21,7 @@ from .toolpath import Path, Toolpath
 
 GAP_FILL_MIN = 0.2  # of w: narrower gaps are left to the width optimisation
 SHIFT_MAX = 0.5     # of w: how far a bead point may move sideways to share out space
+WIDTH_RATE = 0.3    # most a bead's width changes per mm along it (0.15 w over half a width)
 
 STRATEGY_REASONS = {
     "geodesic": "plans on the surface itself: beads are geodesic parallels, w apart at any slope, "
@@ -182,7 +183,7 @@ def _limit_jumps(paths, s: SliceSettings):
     """The width-jump limit made exact on the tool-path itself (the solve only aims at it)."""
     flat = widths.limit_jumps([p["points"] for p in paths], [p["normals"] for p in paths],
                               np.concatenate([p["widths"] for p in paths]), s.max_width_jump * s.width,
-                              s.max_width_factor * s.width)
+                              s.max_width_factor * s.width, rate=WIDTH_RATE)
     for p, wi in zip(paths, np.split(flat, np.cumsum([len(p["points"]) for p in paths])[:-1])):
         p["widths"] = wi
 

@@ -331,12 +331,20 @@ def facing_pairs(points, normals, hi: float):
     return tuple(np.concatenate(v) for v in out)
 
 
-def limit_jumps(points, normals, widths_flat, max_jump: float, hi: float, sweeps: int = 200) -> np.ndarray:
-    """Widths no more than max_jump apart from the bead facing them, by lowering (never raising:
-    that could spill past the boundary or over a neighbour) the wider side until none is."""
+def limit_jumps(points, normals, widths_flat, max_jump: float, hi: float, rate: float,
+                sweeps: int = 400) -> np.ndarray:
+    """Widths no more than max_jump apart from the bead facing them, and changing along a bead
+    by no more than `rate` per mm travelled (an extruder cannot change its flow in a step), by
+    lowering (never raising: that could spill past the boundary or over a neighbour) the wider
+    side until none is."""
     p, qa, qb, t = facing_pairs(points, normals, hi)
     W = np.array(widths_flat, dtype=np.float64)
-    ti, tj = coincident(np.vstack(points))
+    P = np.vstack(points)
+    ti, tj = coincident(P)
+    sizes = np.array([len(q) for q in points])
+    last = np.cumsum(sizes) - 1
+    a = np.setdiff1d(np.arange(len(P) - 1), last)      # segments (a, a+1) within a bead
+    step = rate * np.linalg.norm(P[a + 1] - P[a], axis=1) * (1 - 1e-6)
     J = max_jump * (1 - 1e-6)
     for _ in range(sweeps):
         before = W.copy()
@@ -345,6 +353,8 @@ def limit_jumps(points, normals, widths_flat, max_jump: float, hi: float, sweeps
         np.minimum.at(W, qa[t < 1], cap[t < 1])
         np.minimum.at(W, qb[t > 0], cap[t > 0])
         W[ti] = W[tj] = np.minimum(W[ti], W[tj])
+        W[a] = np.minimum(W[a], W[a + 1] + step)
+        W[a + 1] = np.minimum(W[a + 1], W[a] + step)
         if np.array_equal(W, before):
             break
     return W

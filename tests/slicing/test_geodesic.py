@@ -144,7 +144,7 @@ def test_the_width_jump_limit_lowers_the_wider_bead_and_never_raises_one():
     normals = [np.tile([0.0, 0, 1], (len(x), 1)) for _ in lines]
     w = np.concatenate([np.full(51, 0.5), np.full(51, 0.7), np.full(51, 0.5)])
     w[51 + 20:51 + 30] = 0.45   # a thin stretch in the middle line
-    out = limit_jumps(lines, normals, w, 0.075, 0.75)
+    out = limit_jumps(lines, normals, w, 0.075, 0.75, rate=10.0)
     assert (out <= w + 1e-12).all()
     assert out[51:102].max() <= 0.575 + 1e-9          # the wide middle line came down to 0.5 + 0.075
     assert out[51 + 20:51 + 30] == pytest.approx(0.45)  # the thin stretch was left as it was
@@ -166,3 +166,15 @@ def test_zigzag_fills_a_thin_strip_with_evenly_spaced_lines():
     assert len(centres) == 6      # perimeter, four lines, perimeter: none lost to the thin core
     # neighbours between w and 1.25 w apart: no line squeezed in, no wide gap by the perimeter
     assert 0.5 * 0.98 < gaps.min() and gaps.max() < 0.5 * 1.25
+
+
+@pytest.mark.parametrize("pattern", ["contour", "zigzag"])
+def test_widths_change_gradually_along_every_bead(pattern):
+    """An extruder cannot change its flow in a step: along a bead the width changes by at most
+    0.3 mm per mm (WIDTH_RATE), the line ends and joints of a zig-zag included."""
+    from slicing.pipeline import WIDTH_RATE
+    surface = Surface(shapes.buzzer(40_000))
+    tp = slice_surface(surface, [shapes.circle(19, shapes.buzzer_height(), 256)], SliceSettings(pattern=pattern))
+    for p in tp.paths:
+        seg = np.linalg.norm(np.diff(p.points, axis=0), axis=1)
+        assert (np.abs(np.diff(p.widths)) <= WIDTH_RATE * seg + 1e-9).all(), p.kind
