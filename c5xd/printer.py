@@ -304,15 +304,18 @@ class Printer:
     async def _publish_status(self) -> None:
         """Poll temperatures and position now and then, and tell clients what changed."""
         from .link import LinkError
-        last, tick = None, 0
+        last, tick, polled = None, 0, None
         while True:
             await asyncio.sleep(0.5)
             tick += 1
-            if self.link is not None and self.connection == "connected" and not self.halted \
-                    and tick % 4 == 0 and not self._console_lock.locked():
+            connected = self.link is not None and self.connection == "connected"
+            # a fresh connection is asked at once, so status shows a position from the start
+            due = tick % 4 == 0 or polled is not self.link
+            if connected and due and not self.halted and not self._console_lock.locked():
                 try:
                     await asyncio.wait_for(self.link.command("M105"), 5)
                     await asyncio.wait_for(self.link.command("M114"), 5)
+                    polled = self.link
                 except (LinkError, asyncio.TimeoutError):
                     pass
             status = self.status()
