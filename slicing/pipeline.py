@@ -86,6 +86,8 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
     bead_w = [np.full(len(p), 0.0 if b else plan.nominal_width) for p, b in zip(plan.points, is_boundary)]
     lo, hi = s.min_width_factor * w, s.max_width_factor * w
     method = s.width_method
+    if extra.get("projection_split", {}).get("split") and s.compensation_method == "auto" and s.compensation:
+        method = "global"   # greedy widths alternate wide and thin where sub-regions meet
     if method == "greedy":
         bead_w = compensation.greedy(plan.points, [c.neighbours for c in curves], bead_w, lo, hi)
     elif method == "global":
@@ -105,6 +107,7 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
     report = _report(surface, plan, bead_w, is_boundary, paths, s)
     report.update(extra)
     timing["report"] = time.perf_counter() - t
+    report["compensation"] = method
     report["timing_s"] = {k: round(v, 4) for k, v in timing.items()}
     report_progress(1.0, "quality measured")
     out = [Path(p["kind"], p["points"], p["normals"], p["widths"], p["heights"], p["speeds"]) for p in paths]

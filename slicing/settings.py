@@ -23,7 +23,7 @@ class SliceSettings(BaseModel):
     compensation: bool = True
     compensation_method: Literal["auto", "greedy", "global"] = Field(
         "auto", description="greedy: the thesis's pass; global: all widths chosen together; "
-                            "auto: greedy for projection, global for geodesic")
+                            "auto: greedy for projection (global once it splits), global for geodesic")
     gap_fill: bool = True
     perimeters: int = Field(1, ge=0, le=100, description="zig-zag: perimeter loops before the scan-lines")
     min_width_factor: float = Field(0.75, gt=0.0, le=1.0)

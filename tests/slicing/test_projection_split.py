@@ -157,8 +157,10 @@ def test_a_lopsided_region_splits_as_well():
     tp = case.slice()
     m = case.evaluate(tp)
     assert tp.report["projection_split"]["sub_regions"] >= 2
-    assert plain["coverage"] < 0.95 and m["coverage"] >= 0.99, (plain, m)
-    assert m["double_coverage"] <= 0.01 and m["spill"] <= 0.005, m
+    assert plain["coverage"] < 0.95 and m["coverage"] >= 0.995, (plain, m)
+    # a split plan gets global widths (auto): the default's bars, the width jump's included
+    assert tp.report["compensation"] == "global"
+    assert m["double_coverage"] <= 0.03 and m["spill"] <= 0.005 and m["width_jump_over_w"] <= 0.15, m
     # seamless on this one too: zig-zag, and contour with global widths (the greedy pass leaves
     # its slivers where rings from opposite sides meet, which here runs along a border)
     for options in ({"pattern": "zigzag", "angle": 30}, {"compensation_method": "global"}):
@@ -170,7 +172,8 @@ def test_zigzag_lines_run_on_across_the_borders(cap85):
     tp = cap85.slice(pattern="zigzag", angle=20)
     m = cap85.evaluate(tp)
     assert plain["coverage"] < 0.85, plain
-    assert m["coverage"] >= 0.99 and m["double_coverage"] <= 0.01 and m["spill"] <= 0.005, m
+    assert m["coverage"] >= 0.995 and m["double_coverage"] <= 0.03 and m["spill"] <= 0.005, m
+    assert m["width_jump_over_w"] <= 0.15, m
     dirs = tp.report["projection_split"]["directions"]
     infill = [p for p in tp.paths if p.kind == "infill"]
     # the scan-lines and their connectors are a few long paths, not pieces per sub-region
