@@ -50,10 +50,10 @@ def plan(surface: Surface, loops: list[np.ndarray], settings) -> SurfacePlan:
     pattern = Pattern([Curve(np.vstack([s, s[:1]]), True, "boundary") for s in region.samples], [])
     d = _mean_normal(region)
     if settings.pattern == "contour":
-        _rings(pattern, region, w, None)
+        lay_rings(pattern, region, w, None)
         nominal = ring_spacing(region.distance.max(), w)
     else:
-        nominal = _zigzag(pattern, region, w, settings.angle, settings.perimeters, d)
+        nominal = lay_zigzag(pattern, region, w, settings.angle, settings.perimeters, d)
     if len(pattern.curves) == len(region.samples):
         raise SliceInputError("region too small for one bead")
     points = [densify(c.points, settings.max_segment) for c in pattern.curves]
@@ -80,7 +80,10 @@ def ring_spacing(dmax: float, w: float) -> float:
     return dmax / n
 
 
-def _rings(pattern: Pattern, region: SurfaceRegion, w: float, levels: int | None) -> list[int]:
+def lay_rings(pattern: Pattern, region, w: float, levels: int | None) -> list[int]:
+    """Contour rings as iso-lines of region.distance (all of them, or the first `levels`) added
+    to the pattern; returns the innermost ones. Any region with samples, distance and iso_lines
+    will do (the split projection passes its piecewise-flat one)."""
     previous = list(range(len(region.samples)))
     dmax = region.distance.max()
     step = ring_spacing(dmax, w) if levels is None else w
@@ -100,9 +103,9 @@ def _rings(pattern: Pattern, region: SurfaceRegion, w: float, levels: int | None
     return previous
 
 
-def _zigzag(pattern, region, w, angle_deg, perimeters, d) -> float:
+def lay_zigzag(pattern, region, w, angle_deg, perimeters, d) -> float:
     """Lay the zig-zag; returns the spacing of its lines."""
-    last = _rings(pattern, region, w, perimeters) if perimeters else list(range(len(region.samples)))
+    last = lay_rings(pattern, region, w, perimeters) if perimeters else list(range(len(region.samples)))
     limit = (perimeters + 0.5) * w
     if region.distance.max() <= limit:
         return w

@@ -78,10 +78,10 @@ def _plan_pieces(surface, pieces: "FlatPieces", s, direction) -> geodesic.Surfac
     pieces.distance = np.sign(region.distance) * pieces.flat_distance(np.vstack(region.samples))
     pattern = Pattern([Curve(np.vstack([b, b[:1]]), True, "boundary") for b in region.samples], [])
     if s.pattern == "contour":
-        geodesic._rings(pattern, pieces, w, None)
+        geodesic.lay_rings(pattern, pieces, w, None)
         nominal = geodesic.ring_spacing(pieces.distance.max(), w)
     else:
-        geodesic._zigzag(pattern, pieces, w, s.angle, s.perimeters, direction)
+        geodesic.lay_zigzag(pattern, pieces, w, s.angle, s.perimeters, direction)
         nominal = w
     points = [densify(c.points, s.max_segment) for c in pattern.curves]
     for c, p in zip(pattern.curves, points):
