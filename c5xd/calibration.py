@@ -135,13 +135,18 @@ async def run_a_axis(link, *, c_A=(0.0, 0.0, 30.0), c_B=(0.0, 0.0, 35.0),
     """
     tilts = [float(a) for a in tilts]
     safe_z = float(safe_z if safe_z is not None else c_B[2] + 30.0)
+    h = float(c_B[2]) - float(c_A[2])
     ys, zs, angles = [], [], []
     await link.command("G90")
     await _move(link, Z=safe_z)
     for a in tilts:
         await _move(link, A=a, B=0.0)
+        # aim at the tilted platter, not where it lies flat: tilting swings its centre by
+        # h·sin A sideways (10 mm at 60° on a platter 12 mm above the axis, enough to probe
+        # past a 45 mm platter's edge), and its offsets shrink by cos A seen from above
+        sa, ca = np.sin(np.radians(a)), np.cos(np.radians(a))
         for dx, dy in probe_offsets:
-            x, y = c_B[0] + dx, c_B[1] + dy
+            x, y = c_B[0] + dx, c_A[1] - h * sa + dy * ca
             zs.append(await _probe_down(link, x, y, probe_command))
             ys.append(y)
             angles.append(a)

@@ -48,6 +48,29 @@ def test_hidden_offsets_are_recovered_to_two_hundredths(seed, dialect):
         assert r.rms < 0.01 and len(r.residuals) >= 3
 
 
+def test_the_default_tilts_calibrate_a_platter_high_above_its_axis():
+    """The E3D cradle: platter 12 mm above the tilt axis, 45 mm across. At the default ±60° its
+    centre swings 10 mm sideways; probes aimed where it lies flat would miss its edge."""
+    nominal = dict(c_A=(150.0, 100.0, 40.0), c_B=(150.0, 100.0, 52.0))
+    truth = MachineTruth(c_a=(150.0, 100.3, 39.8), c_b=(150.2, 100.3, 52.25), platter_radius=22.5,
+                         block=Cylinder(12.0, 0.0, 4.0, 8.0), probe_noise=0.002)
+
+    async def main():
+        sim = await start_simulator("rrf", truth=truth)
+        link = PrinterLink(sim.port)
+        await link.connect()
+        try:
+            return await run_a_axis(link, **nominal)
+        finally:
+            await link.close()
+            await sim.close()
+    a = asyncio.run(main())
+    assert min(a.details["tilts"]) <= -60 and max(a.details["tilts"]) >= 60
+    assert a.offsets["c_A"][1:] == pytest.approx(truth.c_a[1:], abs=0.02)
+    assert a.offsets["c_B"][2] == pytest.approx(truth.c_b[2], abs=0.02)
+    assert a.rms < 0.01
+
+
 def test_a_probe_that_does_not_fit_the_model_is_refused():
     truth = hidden_truth(4)
     truth.probe_noise = 0.05           # a dirty platter / a sticky probe

@@ -69,3 +69,15 @@ def test_a_axis_with_params_finds_the_as_built_tilt_axis(daemon):
     assert cal["details"]["measured"]["c_A"] == cal["offsets"]["c_A"]
     bad = daemon.post("/api/calibration/run", json={"routine": "a_axis", "params": {"tilts": [0]}})
     assert bad.status_code == 422 and "three or more" in bad.json()["error"]["message"]
+
+
+def test_a_axis_with_no_params_works_on_the_configured_machine(daemon):
+    """What the dashboard's button sends: the routine's own tilts (±60°) on the E3D cradle."""
+    daemon.wait_connected()
+    resp = daemon.post("/api/calibration/run", json={"routine": "a_axis"})
+    assert resp.status_code == 201, resp.text
+    cal = resp.json()
+    _, dy, dz = Printer.SIM_AS_BUILT["c_A"]
+    _, cy, cz = cal["offsets"]["c_A"]
+    assert abs(cy - (100.0 + dy)) < 0.02 and abs(cz - (40.0 + dz)) < 0.02
+    assert max(cal["details"]["details"]["tilts"]) >= 60
