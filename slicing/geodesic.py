@@ -27,6 +27,7 @@ from .surface_region import SurfaceRegion, build as build_region
 
 EDGE_INSET = 0.1  # of w: the outermost zig-zag lines sit this far inside the core's edge
 EXTENT_TRIM = 0.01
+LINE_OVERLAP = 0.15  # of w: zig-zag lines reach this far into the last perimeter
 BRIDGE = 0.25     # of w: a zig-zag line dipping out of the core by less than this is not cut
 
 
@@ -122,6 +123,11 @@ def lay_zigzag(pattern, region, w, angle_deg, perimeters, d) -> float:
     sources = [region.sources(a, b, t) for _, a, b, t, _ in reference]
     s = np.sign(phi) * region.distance_from(sources)
     core = region.iso_lines(region.distance, limit)
+    # lines (and the connectors joining them) run a little past the core's edge, into the
+    # last perimeter: a line meeting the perimeter at a slant leaves a notch beside its end
+    # that no width can fill. With no perimeter they stop at the edge: past it is spill.
+    reach = limit - LINE_OVERLAP * w if perimeters else limit
+    edge = region.iso_lines(region.distance, reach)
     # the core's extent across the lines, from its edge (its vertices fall short of the edge by
     # up to an edge length): all but its outermost EXTENT_TRIM of length, so one stray bump
     # of the edge does not set where every line goes
@@ -137,7 +143,7 @@ def lay_zigzag(pattern, region, w, angle_deg, perimeters, d) -> float:
     pieces, line_of = [], []
     for j, level in enumerate(levels):
         for pts, a, b, t, _ in region.iso_lines(s, level):
-            f = (1 - t) * region.distance[a] + t * region.distance[b] - limit
+            f = (1 - t) * region.distance[a] + t * region.distance[b] - reach
             for piece in _runs_above(pts, f, BRIDGE * w):
                 if _length(piece) > 1e-6:
                     pieces.append(piece if (piece[-1] - piece[0]) @ u >= 0 else piece[::-1])
@@ -153,8 +159,8 @@ def lay_zigzag(pattern, region, w, angle_deg, perimeters, d) -> float:
         idx = pattern.add(Curve(p, False, "infill", list(last) + by_line.get(j - 1, [])))
         piece_ids.append(idx)
         by_line.setdefault(j, []).append(idx)
-    core = [pts[:-1] if closed else pts for pts, _, _, _, closed in core]
-    links = patterns.connectors(pieces, line_of, core, w)
+    edge = [pts[:-1] if closed else pts for pts, _, _, _, closed in edge]
+    links = patterns.connectors(pieces, line_of, edge, w)
     patterns.chain(pattern, pieces, piece_ids, line_of, links, last)
     return spacing
 
