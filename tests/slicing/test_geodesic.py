@@ -117,8 +117,9 @@ def _stadium_on_buzzer(half_length=12.0, radius=1.6):
     return np.c_[xy, h(np.hypot(xy[:, 0], xy[:, 1]))]
 
 
+@pytest.mark.parametrize("pattern", ["contour", "zigzag"])
 @pytest.mark.parametrize("case", ["two holes", "long thin"])
-def test_where_fronts_meet_or_a_ring_faces_itself_the_layer_still_meets_every_bar(case):
+def test_where_fronts_meet_or_a_ring_faces_itself_the_layer_still_meets_every_bar(case, pattern):
     """The two cases where iso-lines alone leave slivers: beads share out the space there by
     shifting sideways as well as widening, and no width jumps beside its neighbour."""
     surface = Surface(shapes.buzzer(60_000))
@@ -128,7 +129,7 @@ def test_where_fronts_meet_or_a_ring_faces_itself_the_layer_still_meets_every_ba
                  shapes.circle(3, h, 128, centre=(-6.0, 5.0))]
     else:
         loops = [_stadium_on_buzzer()]
-    tp = slice_surface(surface, loops, SliceSettings())
+    tp = slice_surface(surface, loops, SliceSettings(pattern=pattern))
     m = evaluate(surface, loops, tp, 0.5)
     assert m["coverage"] >= 0.995 and m["double_coverage"] <= 0.03 and m["spill"] <= 0.005
     assert 0.75 - 1e-9 <= m["width_min_over_w"] and m["width_max_over_w"] <= 1.5 + 1e-9
