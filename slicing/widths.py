@@ -141,7 +141,24 @@ def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump
     sizes = np.array([len(p) for p in points])
     start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     nxt_ok = (np.arange(n) - np.repeat(start, sizes)) < np.repeat(sizes - 1, sizes)
-    cols_n = 2 * n if move > 0 else n
+    ti, tj = coincident(P)
+    free = np.zeros(0, dtype=np.int64)
+    if move > 0:
+        # a point facing the boundary holds still: it holds the edge; and beads evenly spaced
+        # (most of them) have nothing to share out, so only those near uneven spacing move
+        held = np.where((f.other == -2).any(axis=1), 0.0, move * _freedom(P, f, w, reach))
+        # a joint between two curves holds still too: each would shift it its own way
+        curve = np.repeat(np.arange(len(points)), sizes)
+        joint = curve[ti] != curve[tj]
+        held[ti[joint]] = held[tj[joint]] = 0.0
+        free = np.flatnonzero(held > 0)
+    # shift unknowns only for the points free to move, after the widths: column scol[i]
+    # (a point held still points at a column with a zero coefficient)
+    cols_n = n + len(free)
+    scol = np.full(n, n)
+    scol[free] = n + np.arange(len(free))
+    moving = np.zeros(n, dtype=bool)
+    moving[free] = True
     rows, cols, vals, rhs, wts, across, fits = [], [], [], [], [], [], []
     r = 0
     P_idx = np.arange(n)
@@ -159,6 +176,12 @@ def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump
         r += m
         return base
 
+    def shift_pairs(i, j):
+        """Rows s_i = s_j where either moves (the held one counts as 0)."""
+        k = moving[i] | moving[j]
+        i, j = i[k], j[k]
+        add([scol[i], scol[j]], [moving[i] * 1.0, moving[j] * -1.0], np.zeros(len(i)), ALONG)
+
     for s in range(2):
         g, o, t = f.gap[:, s], f.other[:, s], f.t[:, s]
         edge = o == -2
@@ -169,32 +192,23 @@ def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump
         qa, qt = o[bead], t[bead]
         qb = np.minimum(qa + 1, n - 1)
         fit_cols, fit_vals = [b, qa, qb], [0.5, 0.5 * (1 - qt), 0.5 * qt]
-        if move > 0:
+        if len(free):
             # the gap after the shifts, to first order: g + e·(shift of q*) - e·(shift of p)
             q_star = (1 - qt)[:, None] * P[qa] + qt[:, None] * P[qb]
             e_dir = (q_star - P[b]) / g[bead, None].clip(1e-12)
             for i, coef in ((b, 1.0), (qa, -(1 - qt)), (qb, -qt)):
-                fit_cols.append(n + i)
-                fit_vals.append(coef * np.einsum("ij,ij->i", e_dir, f.side[i]))
+                fit_cols.append(scol[i])
+                fit_vals.append(moving[i] * coef * np.einsum("ij,ij->i", e_dir, f.side[i]))
         fits.append(add(fit_cols, fit_vals, g[bead] * (1 + OVERLAP), FIT))
         across.append(add([b, qa, qb], [1.0, -(1 - qt), -qt], np.zeros(len(b)), ACROSS))
     a = P_idx[nxt_ok]
     add([a, a + 1], [1.0, -1.0], np.zeros(len(a)), ALONG)
     add([P_idx], [1.0], np.full(n, w), PRIOR)
-    ti, tj = coincident(P)
     add([ti, tj], [1.0, -1.0], np.zeros(len(ti)), TIE)
-    held = np.zeros(0)
-    if move > 0:
-        add([n + a, n + a + 1], [1.0, -1.0], np.zeros(len(a)), ALONG)
-        add([n + P_idx], [1.0], np.zeros(n), PRIOR_SHIFT)
-        add([n + ti, n + tj], [1.0, -1.0], np.zeros(len(ti)), TIE)
-        # a point facing the boundary holds still: it holds the edge; and beads evenly spaced
-        # (most of them) have nothing to share out, so only those near uneven spacing move
-        held = np.where((f.other == -2).any(axis=1), 0.0, move * _freedom(P, f, w, reach))
-        # a joint between two curves holds still too: each would shift it its own way
-        curve = np.repeat(np.arange(len(points)), sizes)
-        joint = curve[ti] != curve[tj]
-        held[ti[joint]] = held[tj[joint]] = 0.0
+    if len(free):
+        shift_pairs(a, a + 1)
+        add([scol[free]], [1.0], np.zeros(len(free)), PRIOR_SHIFT)
+        shift_pairs(ti, tj)
     W = np.concatenate(wts)
     A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(r, cols_n))
     b = np.concatenate(rhs)
@@ -202,14 +216,15 @@ def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump
     fits = np.concatenate(fits)
     # a bead never reaches past the boundary it faces: w_p <= 2 g (but never below lo)
     edge_gap = np.where(f.other == -2, f.gap, np.inf).min(axis=1)
-    lower = np.concatenate([np.full(n, lo), -held])
-    upper = np.concatenate([np.clip(2.0 * edge_gap, lo, hi), held])
+    lower = np.concatenate([np.full(n, lo), -held[free] if len(free) else []])
+    upper = np.concatenate([np.clip(2.0 * edge_gap, lo, hi), held[free] if len(free) else []])
     x = np.zeros(cols_n)
     x[:n] = w if x0 is None else np.asarray(x0, dtype=np.float64)
     x = x.clip(lower, upper)
     tol = 1e-3 * w
+    pairs = (free, n + np.arange(len(free))) if len(free) else None
     for _ in range(1 if move > 0 else ROUNDS):
-        x = _bounded_lsq(A, b, W, x, lower, upper, paired=move > 0)
+        x = _bounded_lsq(A, b, W, x, lower, upper, pairs)
         gap_rows = fits[(A[fits] @ x - b[fits]) < -tol]
         jump_rows = across[np.abs(A[across] @ x) > 0.9 * max_jump] if max_jump else across[:0]
         if not len(gap_rows) and not len(jump_rows):
@@ -218,11 +233,11 @@ def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump
         W[jump_rows] *= JUMP_REWEIGHT
     x = np.clip(x, lower, upper)
     widths_ = x[:n]
-    if len(ti):
-        widths_[ti] = widths_[tj] = 0.5 * (widths_[ti] + widths_[tj])   # one point, one width
-    shift = x[n:] if move > 0 else np.zeros(n)
-    if len(ti):
-        shift[ti] = shift[tj] = 0.5 * (shift[ti] + shift[tj])
+    shift = np.zeros(n)
+    shift[free] = x[n:]
+    for v in (widths_, shift):
+        if len(ti):
+            v[ti] = v[tj] = 0.5 * (v[ti] + v[tj])   # one point, one value
     return widths_, shift, f
 
 
@@ -248,7 +263,7 @@ def coincident(P: np.ndarray, tol: float = 1e-7):
     return pairs[:, 0], pairs[:, 1]
 
 
-def _bounded_lsq(A, b, W, x0, lower, upper, paired: bool = False):
+def _bounded_lsq(A, b, W, x0, lower, upper, pairs=None):
     """min |W (A x - b)|² with lower <= x <= upper, by clamping and re-solving (an active set)."""
     Aw = sp.diags(W) @ A
     M = (Aw.T @ Aw).tocsr()
@@ -256,7 +271,7 @@ def _bounded_lsq(A, b, W, x0, lower, upper, paired: bool = False):
     x = x0.copy()
     free = lower < upper
     for _ in range(8):
-        x = _solve(M, y, x, free, paired)
+        x = _solve(M, y, x, free, pairs)
         low, high = free & (x < lower), free & (x > upper)
         if not (low.any() or high.any()):
             break
@@ -265,7 +280,7 @@ def _bounded_lsq(A, b, W, x0, lower, upper, paired: bool = False):
     return x
 
 
-def _solve(M, y, x, free, paired: bool = False):
+def _solve(M, y, x, free, pairs=None):
     """Solve M x = y for the free entries with the others held at their values: fixed rows and
     columns become identity rows (cheap diagonal scalings, no sub-matrix slicing)."""
     if not free.any():
@@ -274,24 +289,29 @@ def _solve(M, y, x, free, paired: bool = False):
     fixed = np.where(free, 0.0, x)
     Mf = (keep @ M @ keep + sp.diags((~free).astype(np.float64))).tocsr()
     rhs = np.where(free, y - M @ fixed, x)
-    sol = _pcg(Mf, rhs, x, _block_jacobi(Mf, paired))
+    sol = _pcg(Mf, rhs, x, _block_jacobi(Mf, pairs))
     return np.where(free, sol, x)
 
 
-def _block_jacobi(M, paired: bool):
-    """Preconditioner: the inverse of M's diagonal or, when paired (2n unknowns: the widths,
-    then the shifts), of its 2x2 blocks (w_p, s_p): a bead seen from one side only fixes
-    w_p/2 + s_p but not each, and the plain diagonal cannot see that."""
+def _block_jacobi(M, pairs):
+    """Preconditioner: the inverse of M's diagonal, with the 2x2 blocks (w_p, s_p) of the points
+    that may shift (pairs: their width and shift unknowns) inverted whole: a bead seen from one
+    side only fixes w_p/2 + s_p but not each, and the plain diagonal cannot see that."""
     diag = M.diagonal().clip(1e-12)
-    if not paired:
+    if pairs is None:
         return lambda r: r / diag
-    n = M.shape[0] // 2
-    i = np.arange(n)
-    a, d = diag[:n], diag[n:]
-    b = np.asarray(M[i, n + i]).ravel()
+    i, j = pairs
+    a, d = diag[i], diag[j]
+    b = np.asarray(M[i, j]).ravel()
     det = a * d - b * b
     det = np.where(np.abs(det) > 1e-12 * a * d, det, a * d)
-    return lambda r: np.concatenate([(d * r[:n] - b * r[n:]) / det, (a * r[n:] - b * r[:n]) / det])
+
+    def apply(r):
+        z = r / diag
+        z[i] = (d * r[i] - b * r[j]) / det
+        z[j] = (a * r[j] - b * r[i]) / det
+        return z
+    return apply
 
 
 def _pcg(M, b, x, precondition, rtol: float = 1e-7, maxiter: int = 500):
