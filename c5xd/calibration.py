@@ -4,7 +4,7 @@ the platter centre (B axis), and a tool's Z offset.
 Each routine is a coroutine ``run_<name>(link, **params)`` over a :class:`c5xd.link.PrinterLink`
 (the daemon's ``offsets`` component finds them by that name) and returns a
 :class:`CalibrationResult` whose ``offsets`` are in the form ``Machine.with_calibration`` takes
-(``c_A``, ``c_B``, ``tool_offsets``), with the residual of every probe. When the residuals say the
+(``c_A``, ``u_A``, ``c_B``, ``tool_offsets``), with the residual of every probe. When the residuals say the
 model does not fit (a dirty platter, a probe hitting the wrong thing, a loose cradle) the routine
 refuses with :class:`CalibrationError` instead of returning numbers that look precise.
 
@@ -17,6 +17,8 @@ The fits are plain linear least squares:
       z cos A − y sin A = c_Az cos A − c_Ay sin A + h
 
   Three tilts determine it; more (and several points per tilt) leave residuals to judge it by.
+  Probed at two X positions, the same equation with ``c_Ay``, ``c_Az`` and ``h`` linear in X
+  gives the axis's direction as well (``fit_a_axis_line``).
 * **Platter centre**: a cylindrical reference block on the platter is touched from four sides at
   each B angle (A = 0); the midpoints of opposite touches are its centre, exactly, whatever the
   touch height. Its centre circles the B axis, so a circle fit (Kåsa: ``x² + y² = 2ax + 2by + c``,
@@ -64,6 +66,29 @@ def fit_a_axis(y, z, a_deg):
     # residual in mm along the probe (vertical): divide the plane-equation error by cos A
     residuals = (m @ [cz, cy, h] - rhs) / c
     return float(cy), float(cz), float(h), residuals
+
+
+def fit_a_axis_line(x, y, z, a_deg, x0: float):
+    """The A axis as a line, from probes at two or more X positions: least squares
+    ``(c_Ay, c_Az, h)`` at ``x0`` and their slopes along X, to first order in the axis's tilt
+    (its direction is ``(1, dy/dx, dz/dx)``; the platter top may lean along X too)::
+
+        z cos A − y sin A = (c_Az + k_z dx) cos A − (c_Ay + k_y dx) sin A + h + k_h dx
+
+    Returns (c_Ay, c_Az, h, unit direction, residuals)."""
+    x, y, z, a = (np.asarray(v, float) for v in (x, y, z, a_deg))
+    if len(np.unique(np.round(a, 6))) < 3:
+        raise CalibrationError("the A axis fit needs probes at three or more different tilts")
+    if len(np.unique(np.round(x, 6))) < 2:
+        raise CalibrationError("the A axis direction needs probes at two or more X positions")
+    c, s, dx = np.cos(np.radians(a)), np.sin(np.radians(a)), x - x0
+    m = np.column_stack([c, dx * c, -s, -dx * s, np.ones_like(c), dx])
+    rhs = z * c - y * s
+    sol, *_ = np.linalg.lstsq(m, rhs, rcond=None)
+    cz, kz, cy, ky, h, _ = sol
+    residuals = (m @ sol - rhs) / c
+    u = np.array([1.0, ky, kz])
+    return float(cy), float(cz), float(h), u / np.linalg.norm(u), residuals
 
 
 def fit_circle(xy):
@@ -124,19 +149,21 @@ async def _touch(link, axis: str, target: float) -> float:
 
 async def run_a_axis(link, *, c_A=(0.0, 0.0, 30.0), c_B=(0.0, 0.0, 35.0),
                      tilts=(-60.0, -45.0, -30.0, 0.0, 30.0, 45.0, 60.0),
-                     probe_offsets=((-8.0, -4.0), (-8.0, 0.0), (-8.0, 4.0),
-                                    (-4.0, -4.0), (-4.0, 0.0), (-4.0, 4.0)),
+                     probe_offsets=((-10.0, -4.0), (-10.0, 0.0), (-10.0, 4.0),
+                                    (4.0, -4.0), (4.0, 0.0), (4.0, 4.0)),
                      safe_z: float | None = None, probe_command: str = "G30 S-1",
                      max_residual: float = 0.02) -> CalibrationResult:
     """The tilt (A) axis line and the platter top, from Z probes of the platter at several tilts.
 
     ``c_A``/``c_B`` are the nominal values (machine config); ``probe_offsets`` are X/Y offsets
     from the nominal platter centre, chosen clear of the reference block (at +X on the platter).
+    Probes at two or more X offsets give the axis's direction ``u_A`` too (14 mm apart by
+    default, so a probe's 2 µm of noise is 0.01° of it); at one X it is assumed +X.
     """
     tilts = [float(a) for a in tilts]
     safe_z = float(safe_z if safe_z is not None else c_B[2] + 30.0)
     h = float(c_B[2]) - float(c_A[2])
-    ys, zs, angles = [], [], []
+    xs, ys, zs, angles = [], [], [], []
     await link.command("G90")
     await _move(link, Z=safe_z)
     for a in tilts:
@@ -148,17 +175,25 @@ async def run_a_axis(link, *, c_A=(0.0, 0.0, 30.0), c_B=(0.0, 0.0, 35.0),
         for dx, dy in probe_offsets:
             x, y = c_B[0] + dx, c_A[1] - h * sa + dy * ca
             zs.append(await _probe_down(link, x, y, probe_command))
+            xs.append(x)
             ys.append(y)
             angles.append(a)
             await _move(link, Z=safe_z)
     await _move(link, A=0.0, B=0.0)
-    cy, cz, h, residuals = fit_a_axis(ys, zs, angles)
+    x0 = float(c_B[0])   # c_A is any point of the axis line: the one below the platter centre
+    if len(set(xs)) >= 2:
+        cy, cz, h, u, residuals = fit_a_axis_line(xs, ys, zs, angles, x0)
+        offsets = {"c_A": [x0, cy, cz], "u_A": u.tolist()}
+        direction = {"direction_fitted": u.tolist(),
+                     "direction_off_x_deg": float(np.degrees(np.arccos(np.clip(u[0], -1, 1))))}
+    else:
+        cy, cz, h, residuals = fit_a_axis(ys, zs, angles)
+        offsets = {"c_A": [x0, cy, cz]}
+        direction = {"direction_assumed": [1.0, 0.0, 0.0]}
     rms, worst = _judge("A axis", residuals, max_residual)
-    return CalibrationResult(
-        "a_axis", {"c_A": [float(c_A[0]), cy, cz], "c_B": [float(c_B[0]), float(c_B[1]), cz + h]},
-        residuals.tolist(), rms, worst,
-        {"probes": len(zs), "tilts": tilts, "platter_above_axis": h,
-         "direction_assumed": [1.0, 0.0, 0.0]})
+    offsets["c_B"] = [x0, float(c_B[1]), cz + h]
+    return CalibrationResult("a_axis", offsets, residuals.tolist(), rms, worst,
+                             {"probes": len(zs), "tilts": tilts, "platter_above_axis": h, **direction})
 
 
 async def run_platter_centre(link, *, c_B=(0.0, 0.0, 35.0), block_xy=(12.0, 0.0),

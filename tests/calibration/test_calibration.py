@@ -71,6 +71,42 @@ def test_the_default_tilts_calibrate_a_platter_high_above_its_axis():
     assert a.rms < 0.01
 
 
+def test_a_leaning_tilt_axis_is_measured_as_a_line():
+    """A cradle whose axis leans 0.25° off machine X: the routine measures its direction (u_A)
+    too, and the kinematics fed with it put a platter point where the true machine has it."""
+    lean = np.array([1.0, 0.0035, -0.0025])
+    truth = MachineTruth(c_a=(150.0, 100.3, 39.8), u_a=tuple(lean / np.linalg.norm(lean)),
+                         c_b=(150.0, 100.3, 52.25), platter_radius=22.5, block=Cylinder(12.0, 0.0, 4.0, 8.0),
+                         probe_noise=0.002)
+
+    async def main():
+        sim = await start_simulator("rrf", truth=truth)
+        link = PrinterLink(sim.port)
+        await link.connect()
+        try:
+            return await run_a_axis(link, c_A=(150.0, 100.0, 40.0), c_B=(150.0, 100.0, 52.0))
+        finally:
+            await link.close()
+            await sim.close()
+    a = asyncio.run(main())
+    u = np.asarray(a.offsets["u_A"])
+    assert np.degrees(np.arccos(np.clip(u @ truth.u_a, -1, 1))) < 0.02
+    assert a.details["direction_off_x_deg"] == pytest.approx(0.246, abs=0.02)
+    # the measured line is the true one: at the platter centre's X and 20 mm to either side
+    ca = np.asarray(a.offsets["c_A"])
+    for dx in (-20.0, 0.0, 20.0):
+        on_fit = ca + dx / u[0] * u
+        on_true = np.asarray(truth.c_a) + (on_fit[0] - truth.c_a[0]) / truth.u_a[0] * np.asarray(truth.u_a)
+        assert np.linalg.norm(on_fit - on_true) < 0.02
+    assert a.offsets["c_B"][2] == pytest.approx(truth.c_b[2], abs=0.02)
+    # the result is what kinematics takes
+    from kinematics import load_machine
+    from pathlib import Path
+    machine = load_machine(str(Path(__file__).resolve().parents[2] / "config" / "e3d-toolchanger.yaml"))
+    calibrated = machine.with_calibration(a.offsets)
+    assert np.allclose(calibrated.config.geometry.u_A, u)
+
+
 def test_a_probe_that_does_not_fit_the_model_is_refused():
     truth = hidden_truth(4)
     truth.probe_noise = 0.05           # a dirty platter / a sticky probe
