@@ -2,7 +2,8 @@
 
 A key is accepted from ``X-Api-Key`` (what OctoPrint clients and slicers send), from
 ``Authorization: Bearer KEY``, or from an ``api_key`` query parameter (for browsers' EventSource,
-which cannot set headers). ``/healthz`` is always open so supervisors can probe it.
+which cannot set headers). ``/healthz`` is always open so supervisors can probe it, and so are
+the dashboard's static files (``/``, ``/dashboard/…``): they hold no data.
 """
 from __future__ import annotations
 
@@ -14,7 +15,10 @@ from aiohttp import web
 from .config import AuthConfig
 from .errors import error_response
 
-OPEN_PATHS = frozenset({"/healthz"})
+OPEN_PATHS = frozenset({"/healthz", "/"})
+# the dashboard's own files hold no data (every API call it makes is checked): open, so a
+# browser without the key gets the page, which then asks for the key
+OPEN_PREFIXES = ("/dashboard/",)
 
 
 class Authorizer:
@@ -38,7 +42,7 @@ class Authorizer:
 
     def check(self, request: web.Request) -> web.Response | None:
         """None when the request may proceed, else the error response to send."""
-        if request.path in OPEN_PATHS:
+        if request.path in OPEN_PATHS or (request.method == "GET" and request.path.startswith(OPEN_PREFIXES)):
             return None
         peer = self._peer(request)
         if not self.configured:

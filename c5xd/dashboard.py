@@ -1,15 +1,13 @@
 """The bundled web dashboard: its static files, and a part's mesh as STL for its 3D preview.
 
 The files live in ``clients/dashboard/`` and are served as they are (no build step, nothing
-fetched from elsewhere). When the daemon wants an API key the page is opened as
-``/dashboard/?api_key=KEY``: the page's own assets are linked with the same key so the browser
-can load them, and the script sends it with every request.
+fetched from elsewhere), to anyone: they hold no data. When the daemon wants an API key the page
+asks for it the first time an API call is refused and keeps it in the browser's local storage
+(``/dashboard/?api_key=KEY`` gives it up front); the script sends it with every request.
 """
 from __future__ import annotations
 
 import asyncio
-import html
-import urllib.parse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -22,7 +20,6 @@ if TYPE_CHECKING:
 
 ROOT = Path(__file__).resolve().parent.parent / "clients" / "dashboard"
 TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css", ".svg": "image/svg+xml"}
-ASSETS = ("style.css", "view3d.js", "app.js")
 
 
 class Dashboard:
@@ -44,13 +41,7 @@ class Dashboard:
         raise web.HTTPFound("/dashboard/" + (f"?{request.query_string}" if request.query_string else ""))
 
     async def handle_index(self, request: web.Request) -> web.Response:
-        text = (self.root / "index.html").read_text()
-        key = request.query.get("api_key")
-        if key:
-            suffix = "?api_key=" + html.escape(urllib.parse.quote(key, safe=""))
-            for asset in ASSETS:
-                text = text.replace(f'"{asset}"', f'"{asset}{suffix}"')
-        return web.Response(text=text, content_type="text/html",
+        return web.Response(text=(self.root / "index.html").read_text(), content_type="text/html",
                             headers={"Cache-Control": "no-cache"})
 
     async def handle_file(self, request: web.Request) -> web.StreamResponse:

@@ -7,7 +7,18 @@ const FINAL = ["done", "failed", "cancelled"], WAITING = ["queued", "slicing", "
 
 // -- talking to the daemon ------------------------------------------------------------------
 const params = new URLSearchParams(location.search);
-const apiKey = params.get("api_key") || "";
+const KEY_STORE = "c5xd.api_key";
+if (params.get("api_key")) localStorage.setItem(KEY_STORE, params.get("api_key"));
+const apiKey = params.get("api_key") || localStorage.getItem(KEY_STORE) || "";
+
+// The daemon refused the key (or none was given): ask for one, keep it, start again with it.
+function askForKey(message) {
+  const form = $("key-form");
+  if (!form.hidden) return;
+  $("key-why").textContent = message;
+  form.hidden = false;
+  $("key-input").focus();
+}
 
 async function api(method, path, body) {
   const opts = {method, headers: apiKey ? {"X-Api-Key": apiKey} : {}};
@@ -19,6 +30,7 @@ async function api(method, path, body) {
   const resp = await fetch(path, opts);
   const type = resp.headers.get("Content-Type") || "";
   const data = type.includes("json") ? await resp.json() : await resp.arrayBuffer();
+  if (resp.status === 401) askForKey(data && data.error ? data.error.message : "an API key is required");
   if (!resp.ok) throw new Error(data && data.error ? data.error.message : `${method} ${path}: HTTP ${resp.status}`);
   return data;
 }
@@ -494,7 +506,11 @@ function connectEvents() {
   const src = new EventSource(eventsURL("job_changed,job_removed,queue_changed,printer_status,slicing_progress,print_progress,calibration_changed"));
   const pill = $("events-pill");
   src.onopen = () => { pill.textContent = "live"; pill.className = "pill ok"; refresh().catch(e => notice(e.message)); };
-  src.onerror = () => { pill.textContent = "reconnecting…"; pill.className = "pill bad"; };
+  src.onerror = () => {
+    pill.textContent = "reconnecting…"; pill.className = "pill bad";
+    // an event stream cannot say why it failed: ask the API, which says so (a 401 asks for a key)
+    api("GET", "/api/status").catch(() => {});
+  };
   const on = (name, fn) => src.addEventListener(name, e => fn(JSON.parse(e.data).data));
   on("printer_status", renderPrinter);
   on("queue_changed", renderQueue);
@@ -536,3 +552,11 @@ for (const b of document.querySelectorAll(".viewbtns button"))
 if (!jobView.ok) notice("This browser has no WebGL: the 3D preview and boundary drawing are off; the rest works.");
 redrawBoundary();
 connectEvents();
+
+$("key-form").addEventListener("submit", ev => {
+  ev.preventDefault();
+  const key = $("key-input").value.trim();
+  if (!key) return;
+  localStorage.setItem(KEY_STORE, key);
+  location.replace(location.pathname);   // start again, the key from storage, none in the URL
+});

@@ -380,7 +380,10 @@ def test_dashboard_with_an_api_key(browser, start_daemon, tmp_path):
     config = tmp_path / "keyed.yaml"
     config.write_text(f"auth:\n  api_keys: [{key}]\n")
     d = start_daemon("--config", str(config))
-    assert d.get("/dashboard/").status_code == 401
+    # the page's own files are open (they hold no data); what it asks the API is not
+    assert d.get("/dashboard/").status_code == 200 and d.get("/dashboard/app.js").status_code == 200
+    assert d.get("/api/status").status_code == 401
+    assert d.post("/dashboard/").status_code in (401, 405)
     context = browser.new_context(viewport=DESKTOP)
     page = context.new_page()
     errors = []
@@ -389,6 +392,28 @@ def test_dashboard_with_an_api_key(browser, start_daemon, tmp_path):
     page.wait_for_function("document.getElementById('events-pill').textContent === 'live'")
     page.wait_for_function("document.getElementById('p-connection').textContent.startsWith('connected')")
     assert page.url.startswith(f"{d.url}/dashboard/?api_key=")
+    assert page.is_hidden("#key-form")
+    context.close()
+
+    # Opened without the key: the page asks for it, a wrong one is refused, the right one kept.
+    context = browser.new_context(viewport=DESKTOP)
+    page = context.new_page()
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(f"{d.url}/dashboard/")
+    page.wait_for_selector("#key-form", state="visible")
+    assert "API key is required" in page.inner_text("#key-why")
+    page.fill("#key-input", "not-the-key")
+    page.click("#key-save")
+    page.wait_for_selector("#key-form", state="visible")
+    page.wait_for_function("document.getElementById('key-why').textContent.includes('not valid')")
+    page.fill("#key-input", key)
+    page.click("#key-save")
+    page.wait_for_function("document.getElementById('p-connection').textContent.startsWith('connected')")
+    page.wait_for_function("document.getElementById('events-pill').textContent === 'live'")
+    assert page.is_hidden("#key-form") and "api_key" not in page.url
+    page.reload()   # remembered by this browser
+    page.wait_for_function("document.getElementById('p-connection').textContent.startsWith('connected')")
+    assert page.is_hidden("#key-form")
     context.close()
     assert not errors, errors
 
