@@ -11,7 +11,7 @@ from . import quality
 from .polyline import SegmentSet
 from .surface import Surface
 from .surface_region import SurfaceRegion, build
-from .widths import facing_pairs
+from .facing import facing_pairs
 
 
 def evaluate(surface: Surface, loops, toolpath, width: float, region: SurfaceRegion | None = None,

@@ -1,8 +1,8 @@
 """Global extrusion-width optimisation, and gap fill where widths alone cannot close a gap.
 
-Every bead point looks sideways, across the bead, on both sides (in the surface's tangent plane)
-and finds what faces it there: another bead (its centreline and width there) or the boundary.
-All widths are then chosen together by sparse least squares:
+Every bead point looks sideways, across the bead, on both sides (in the surface's tangent plane,
+``facing``) and finds what faces it there: another bead (its centreline and width there) or the
+boundary. All widths are then chosen together by sparse least squares (``lsq``):
 
     beads facing each other:  w_p/2 + w_q/2 = g(1+ε) (touch, overlapping by a hair, not gapping)
     a bead facing the edge:   w_p/2 = g              (fill to the boundary, spill nothing)
@@ -19,11 +19,12 @@ limit on the width jump between facing beads is made exact by lowering the wider
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
+
+from .facing import Facing, coincident, facing, facing_pairs
+from .lsq import bounded_lsq
 
 FIT, ALONG, ACROSS, PRIOR, TIE = 1.0, 0.5, 0.6, 0.05, 10.0
 OVERLAP = 0.008  # of the gap: neighbouring beads overlap by this share rather than merely touch
@@ -31,94 +32,6 @@ JUMP_REWEIGHT = GAP_REWEIGHT = 3.0
 ROUNDS = 5
 PRIOR_SHIFT = 0.5  # shifts are a last resort: stiffer than widths, so they stay local
 UNEVEN, ZONE = 0.03, 3.0  # shifts are free within ZONE·w of spacing off nominal by UNEVEN·w
-
-
-@dataclass
-class Facing:
-    """For each bead point and each side (0: +m, 1: -m): what lies across, or -1 for nothing."""
-    gap: np.ndarray        # (P, 2) centreline-to-centreline (or -edge) distance
-    other: np.ndarray      # (P, 2) index of the facing bead point (segment start), -1 none, -2 edge
-    t: np.ndarray          # (P, 2) parameter on the facing segment
-    side: np.ndarray       # (P, 3) unit side vector m = n x tangent
-
-
-def facing(points: list[np.ndarray], normals: list[np.ndarray], boundary: list[np.ndarray],
-           reach: float, cone: float = 0.6) -> Facing:
-    """Look across every bead point, both sides, up to `reach`."""
-    sizes = np.array([len(p) for p in points])
-    P = np.vstack(points)
-    N = np.vstack(normals)
-    curve = np.repeat(np.arange(len(points)), sizes)
-    start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    idx_in = np.arange(len(P)) - np.repeat(start, sizes)
-    last = np.repeat(sizes - 1, sizes)
-    first = np.repeat(start, sizes)
-    has_next = idx_in < last   # segment (i, i+1) exists
-    # a closed curve (its first point repeated last) has no ends: its seam sees both sides
-    closed = np.repeat(np.linalg.norm(P[start + sizes - 1] - P[start], axis=1) <= 1e-9, sizes) & (sizes[curve] > 2)
-    i = np.arange(len(P))
-    prev = np.where(idx_in > 0, i - 1, np.where(closed, first + last - 1, i))
-    nxt = np.where(has_next, i + 1, np.where(closed, first + 1, i))
-    tangent = P[nxt] - P[prev]
-    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True).clip(1e-12)
-    m = np.cross(N, tangent)
-    m /= np.linalg.norm(m, axis=1, keepdims=True).clip(1e-12)
-    # the segments on either side of each point, by their start, so a facing point found on
-    # either copy of a seam is refined the same
-    seg_next = np.where(has_next, np.arange(len(P)), np.where(closed, first, -1))
-    seg_prev = np.where(idx_in > 0, np.arange(len(P)) - 1, np.where(closed, first + last - 1, -1))
-
-    B = np.vstack(boundary) if boundary else np.zeros((0, 3))
-    allpts = np.vstack([P, B])
-    is_edge = np.concatenate([np.zeros(len(P), bool), np.ones(len(B), bool)])
-    k = min(32, len(allpts))
-    dist, nb = cKDTree(allpts).query(P, k=k, distance_upper_bound=reach, workers=-1)
-    valid = np.isfinite(dist)
-    nb = np.where(valid, nb, 0)
-    own = valid & ~is_edge[nb] & (curve[np.minimum(nb, len(P) - 1)] == curve[:, None])
-    delta = allpts[nb] - P[:, None, :]
-    along_m = np.einsum("pkj,pj->pk", delta, m)
-    length = np.sqrt(np.einsum("pkj,pkj->pk", delta, delta)).clip(1e-12)
-    gap = np.full((len(P), 2), np.inf)
-    other = np.full((len(P), 2), -1, dtype=np.int64)
-    tpar = np.zeros((len(P), 2))
-    for s, sign in enumerate((1.0, -1.0)):
-        ok = valid & (sign * along_m > cone * length)
-        # a point on the same bead counts only when it faces us across, not along, the bead
-        ok &= ~own | (np.abs(along_m) > 0.9 * length)
-        d = np.where(ok, length, np.inf)
-        j = d.argmin(axis=1)
-        r = np.arange(len(P))
-        hit = np.isfinite(d[r, j])
-        q = nb[r, j]
-        g = d[r, j]
-        edge = hit & is_edge[q]
-        gap[edge, s] = g[edge]
-        other[edge, s] = -2
-        bead = hit & ~is_edge[q]
-        # refine on the facing bead: exact distance to its segments on either side of q
-        qb = q[bead]
-        best_g, best_i, best_t = _refine(P[bead], P, qb, seg_next[qb], seg_prev[qb])
-        gap[bead, s], other[bead, s], tpar[bead, s] = best_g, best_i, best_t
-    return Facing(gap, other, tpar, m)
-
-
-def _refine(p, P, q, seg_next, seg_prev):
-    """Distance from p to the segments starting at seg_next and seg_prev (-1: none) around
-    point q; returns (gap, segment start, t)."""
-    out_g = np.linalg.norm(P[q] - p, axis=1)
-    out_i = np.where(seg_next >= 0, seg_next, np.maximum(seg_prev, 0))
-    out_t = np.where(seg_next >= 0, 0.0, 1.0)
-    for a in (seg_next, seg_prev):
-        ok = a >= 0
-        a = np.maximum(a, 0)
-        b = np.minimum(a + 1, len(P) - 1)
-        d = P[b] - P[a]
-        t = np.clip(np.einsum("ij,ij->i", p - P[a], d) / np.einsum("ij,ij->i", d, d).clip(1e-300), 0, 1)
-        g = np.linalg.norm(P[a] + t[:, None] * d - p, axis=1)
-        better = ok & (g < out_g)
-        out_g[better], out_i[better], out_t[better] = g[better], a[better], t[better]
-    return out_g, out_i, out_t
 
 
 def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump: float | None = None,
@@ -224,7 +137,7 @@ def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump
     tol = 1e-3 * w
     pairs = (free, n + np.arange(len(free))) if len(free) else None
     for _ in range(1 if move > 0 else ROUNDS):
-        x = _bounded_lsq(A, b, W, x, lower, upper, pairs)
+        x = bounded_lsq(A, b, W, x, lower, upper, pairs)
         gap_rows = fits[(A[fits] @ x - b[fits]) < -tol]
         jump_rows = across[np.abs(A[across] @ x) > 0.9 * max_jump] if max_jump else across[:0]
         if not len(gap_rows) and not len(jump_rows):
@@ -255,100 +168,6 @@ def _freedom(P, f: Facing, w: float, reach: float) -> np.ndarray:
         near = cKDTree(P[seeds]).sparse_distance_matrix(cKDTree(P), radius, output_type="coo_matrix")
         np.maximum.at(out, near.col, strength[seeds][near.row] * (1.0 - near.data / radius))
     return out
-
-
-def coincident(P: np.ndarray, tol: float = 1e-7):
-    """Pairs of bead points at the same place (a closed curve's ends, a joint between curves)."""
-    pairs = cKDTree(P).query_pairs(tol, output_type="ndarray")
-    return pairs[:, 0], pairs[:, 1]
-
-
-def _bounded_lsq(A, b, W, x0, lower, upper, pairs=None):
-    """min |W (A x - b)|² with lower <= x <= upper, by clamping and re-solving (an active set)."""
-    Aw = sp.diags(W) @ A
-    M = (Aw.T @ Aw).tocsr()
-    y = Aw.T @ (W * b)
-    x = x0.copy()
-    free = lower < upper
-    for _ in range(8):
-        x = _solve(M, y, x, free, pairs)
-        low, high = free & (x < lower), free & (x > upper)
-        if not (low.any() or high.any()):
-            break
-        x[low], x[high] = lower[low], upper[high]
-        free &= ~(low | high)
-    return x
-
-
-def _solve(M, y, x, free, pairs=None):
-    """Solve M x = y for the free entries with the others held at their values: fixed rows and
-    columns become identity rows (cheap diagonal scalings, no sub-matrix slicing)."""
-    if not free.any():
-        return x
-    keep = sp.diags(free.astype(np.float64))
-    fixed = np.where(free, 0.0, x)
-    Mf = (keep @ M @ keep + sp.diags((~free).astype(np.float64))).tocsr()
-    rhs = np.where(free, y - M @ fixed, x)
-    sol = _pcg(Mf, rhs, x, _block_jacobi(Mf, pairs))
-    return np.where(free, sol, x)
-
-
-def _block_jacobi(M, pairs):
-    """Preconditioner: the inverse of M's diagonal, with the 2x2 blocks (w_p, s_p) of the points
-    that may shift (pairs: their width and shift unknowns) inverted whole: a bead seen from one
-    side only fixes w_p/2 + s_p but not each, and the plain diagonal cannot see that."""
-    diag = M.diagonal().clip(1e-12)
-    if pairs is None:
-        return lambda r: r / diag
-    i, j = pairs
-    a, d = diag[i], diag[j]
-    b = np.asarray(M[i, j]).ravel()
-    det = a * d - b * b
-    det = np.where(np.abs(det) > 1e-12 * a * d, det, a * d)
-
-    def apply(r):
-        z = r / diag
-        z[i] = (d * r[i] - b * r[j]) / det
-        z[j] = (a * r[j] - b * r[i]) / det
-        return z
-    return apply
-
-
-def _pcg(M, b, x, precondition, rtol: float = 1e-7, maxiter: int = 500):
-    """Jacobi-preconditioned conjugate gradients. Written out so the vector products are plain
-    element-wise sums: BLAS's threaded dot spins badly when the machine is busy (10x slower)."""
-    r = b - M @ x
-    z = precondition(r)
-    p = z.copy()
-    rz = float(np.sum(r * z))
-    stop = rtol * float(np.sqrt(np.sum(b * b)))
-    for _ in range(maxiter):
-        if np.sqrt(np.sum(r * r)) <= stop:
-            break
-        q = M @ p
-        alpha = rz / float(np.sum(p * q))
-        x = x + alpha * p
-        r = r - alpha * q
-        z = precondition(r)
-        rz_new = float(np.sum(r * z))
-        p = z + (rz_new / rz) * p
-        rz = rz_new
-    return x
-
-
-def facing_pairs(points, normals, hi: float):
-    """Every bead point and the bead facing it within hi (no boundary): (p, qa, qb, t), the
-    facing point lying at t between bead points qa and qb. What the width-jump limit is
-    about, measured and enforced alike."""
-    f = facing(points, normals, [], 2.0 * hi)
-    n = len(f.gap)
-    out = [[], [], [], []]
-    for s in range(2):
-        o, t, g = f.other[:, s], f.t[:, s], f.gap[:, s]
-        ok = (o >= 0) & (g <= hi)
-        for lst, v in zip(out, (np.flatnonzero(ok), o[ok], np.minimum(o[ok] + 1, n - 1), t[ok])):
-            lst.append(v)
-    return tuple(np.concatenate(v) for v in out)
 
 
 def limit_jumps(points, normals, widths_flat, max_jump: float, hi: float, rate: float,

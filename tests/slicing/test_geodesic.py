@@ -80,7 +80,7 @@ def test_geodesic_zigzag_lines_are_w_apart_on_a_slope():
     infill = [p for p in tp.paths if p.kind == "infill"]
     assert infill and tp.report["coverage"] > 0.97
     # across the scan-lines, on the surface, the next line is w away, even on the 60° flanks
-    from slicing.widths import facing
+    from slicing.facing import facing
     f = facing([p.points for p in infill], [p.normals for p in infill], [], 0.75)
     gaps = f.gap[(f.other >= 0) & (f.gap < 0.75)]
     assert len(gaps) > 1000

@@ -1,0 +1,119 @@
+"""What faces each bead point: across the bead, on both sides, in the surface's tangent plane,
+the nearest other bead (its centreline there) or the boundary. Widths are chosen, limited and
+judged from it (``widths``, ``evaluate``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+@dataclass
+class Facing:
+    """For each bead point and each side (0: +m, 1: -m): what lies across, or -1 for nothing."""
+    gap: np.ndarray        # (P, 2) centreline-to-centreline (or -edge) distance
+    other: np.ndarray      # (P, 2) index of the facing bead point (segment start), -1 none, -2 edge
+    t: np.ndarray          # (P, 2) parameter on the facing segment
+    side: np.ndarray       # (P, 3) unit side vector m = n x tangent
+
+
+def facing(points: list[np.ndarray], normals: list[np.ndarray], boundary: list[np.ndarray],
+           reach: float, cone: float = 0.6) -> Facing:
+    """Look across every bead point, both sides, up to `reach`."""
+    sizes = np.array([len(p) for p in points])
+    P = np.vstack(points)
+    N = np.vstack(normals)
+    curve = np.repeat(np.arange(len(points)), sizes)
+    start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    idx_in = np.arange(len(P)) - np.repeat(start, sizes)
+    last = np.repeat(sizes - 1, sizes)
+    first = np.repeat(start, sizes)
+    has_next = idx_in < last   # segment (i, i+1) exists
+    # a closed curve (its first point repeated last) has no ends: its seam sees both sides
+    closed = np.repeat(np.linalg.norm(P[start + sizes - 1] - P[start], axis=1) <= 1e-9, sizes) & (sizes[curve] > 2)
+    i = np.arange(len(P))
+    prev = np.where(idx_in > 0, i - 1, np.where(closed, first + last - 1, i))
+    nxt = np.where(has_next, i + 1, np.where(closed, first + 1, i))
+    tangent = P[nxt] - P[prev]
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True).clip(1e-12)
+    m = np.cross(N, tangent)
+    m /= np.linalg.norm(m, axis=1, keepdims=True).clip(1e-12)
+    # the segments on either side of each point, by their start, so a facing point found on
+    # either copy of a seam is refined the same
+    seg_next = np.where(has_next, np.arange(len(P)), np.where(closed, first, -1))
+    seg_prev = np.where(idx_in > 0, np.arange(len(P)) - 1, np.where(closed, first + last - 1, -1))
+
+    B = np.vstack(boundary) if boundary else np.zeros((0, 3))
+    allpts = np.vstack([P, B])
+    is_edge = np.concatenate([np.zeros(len(P), bool), np.ones(len(B), bool)])
+    k = min(32, len(allpts))
+    dist, nb = cKDTree(allpts).query(P, k=k, distance_upper_bound=reach, workers=-1)
+    valid = np.isfinite(dist)
+    nb = np.where(valid, nb, 0)
+    own = valid & ~is_edge[nb] & (curve[np.minimum(nb, len(P) - 1)] == curve[:, None])
+    delta = allpts[nb] - P[:, None, :]
+    along_m = np.einsum("pkj,pj->pk", delta, m)
+    length = np.sqrt(np.einsum("pkj,pkj->pk", delta, delta)).clip(1e-12)
+    gap = np.full((len(P), 2), np.inf)
+    other = np.full((len(P), 2), -1, dtype=np.int64)
+    tpar = np.zeros((len(P), 2))
+    for s, sign in enumerate((1.0, -1.0)):
+        ok = valid & (sign * along_m > cone * length)
+        # a point on the same bead counts only when it faces us across, not along, the bead
+        ok &= ~own | (np.abs(along_m) > 0.9 * length)
+        d = np.where(ok, length, np.inf)
+        j = d.argmin(axis=1)
+        r = np.arange(len(P))
+        hit = np.isfinite(d[r, j])
+        q = nb[r, j]
+        g = d[r, j]
+        edge = hit & is_edge[q]
+        gap[edge, s] = g[edge]
+        other[edge, s] = -2
+        bead = hit & ~is_edge[q]
+        # refine on the facing bead: exact distance to its segments on either side of q
+        qb = q[bead]
+        best_g, best_i, best_t = _refine(P[bead], P, qb, seg_next[qb], seg_prev[qb])
+        gap[bead, s], other[bead, s], tpar[bead, s] = best_g, best_i, best_t
+    return Facing(gap, other, tpar, m)
+
+
+def _refine(p, P, q, seg_next, seg_prev):
+    """Distance from p to the segments starting at seg_next and seg_prev (-1: none) around
+    point q; returns (gap, segment start, t)."""
+    out_g = np.linalg.norm(P[q] - p, axis=1)
+    out_i = np.where(seg_next >= 0, seg_next, np.maximum(seg_prev, 0))
+    out_t = np.where(seg_next >= 0, 0.0, 1.0)
+    for a in (seg_next, seg_prev):
+        ok = a >= 0
+        a = np.maximum(a, 0)
+        b = np.minimum(a + 1, len(P) - 1)
+        d = P[b] - P[a]
+        t = np.clip(np.einsum("ij,ij->i", p - P[a], d) / np.einsum("ij,ij->i", d, d).clip(1e-300), 0, 1)
+        g = np.linalg.norm(P[a] + t[:, None] * d - p, axis=1)
+        better = ok & (g < out_g)
+        out_g[better], out_i[better], out_t[better] = g[better], a[better], t[better]
+    return out_g, out_i, out_t
+
+
+def facing_pairs(points, normals, hi: float):
+    """Every bead point and the bead facing it within hi (no boundary): (p, qa, qb, t), the
+    facing point lying at t between bead points qa and qb. What the width-jump limit is
+    about, measured and enforced alike."""
+    f = facing(points, normals, [], 2.0 * hi)
+    n = len(f.gap)
+    out = [[], [], [], []]
+    for s in range(2):
+        o, t, g = f.other[:, s], f.t[:, s], f.gap[:, s]
+        ok = (o >= 0) & (g <= hi)
+        for lst, v in zip(out, (np.flatnonzero(ok), o[ok], np.minimum(o[ok] + 1, n - 1), t[ok])):
+            lst.append(v)
+    return tuple(np.concatenate(v) for v in out)
+
+
+def coincident(P: np.ndarray, tol: float = 1e-7):
+    """Pairs of bead points at the same place (a closed curve's ends, a joint between curves)."""
+    pairs = cKDTree(P).query_pairs(tol, output_type="ndarray")
+    return pairs[:, 0], pairs[:, 1]
