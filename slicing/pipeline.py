@@ -9,7 +9,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from . import compensation, geodesic, patterns, projection, quality, split, widths
+from . import compensation, gapfill, geodesic, patterns, projection, quality, split, widths
 from .errors import SliceInputError
 from .io import check_mesh, load_boundary, load_mesh, loop_name
 from .ordering import order_paths
@@ -131,28 +131,46 @@ def _global_widths(surface, plan, is_boundary, bead_w, s, lo, hi):
     boundary = [plan.points[i] for i in np.flatnonzero(is_boundary)]
     printed = list(np.flatnonzero(~is_boundary))
     flat, facing = _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, None)
-    added = []
     pts = [plan.points[i] for i in printed]
     gaps = widths.gaps(pts, flat, facing, lo, hi, min_gap=GAP_FILL_MIN * s.width) if s.gap_fill else []
-    if gaps:
-        bead_points, bead_normals = np.vstack(plan.points), np.vstack(plan.normals)
-        tree = cKDTree(bead_points)
-        for centre, _ in gaps:
-            dense = densify(centre, s.max_segment)
-            on, face, bary = surface.drop_onto(dense, bead_normals[tree.query(dense)[1]], lift=0.2)
-            idx = plan.pattern.add(Curve(on, False, "gapfill", []))
-            plan.pattern.paths.append(("gapfill", [idx]))
-            plan.points.append(on)
-            plan.normals.append(surface.normals_at(face, bary))
-            bead_w.append(np.full(len(on), lo))
-            added.append(idx)
+    added = _add_gapfill(surface, plan, [centre for centre, _ in gaps], bead_w, lo, s)
     if added:
         warm = np.concatenate([flat, *[bead_w[i] for i in added]])
         printed += added
         flat, _ = _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm)
+    if s.gap_fill and s.pattern == "contour" and hasattr(plan, "region"):
+        # what no bead faces: the spindle ahead of a ring's tip where a region narrows (zig-zag
+        # lines end at the perimeter instead, and gap beads there would mostly double it)
+        cuts = np.cumsum([len(plan.points[i]) for i in printed])[:-1]
+        strands = gapfill.bare_strands(plan.region, [plan.points[i] for i in printed], np.split(flat, cuts),
+                                       s.width, lo, s.max_segment)
+        more = _add_gapfill(surface, plan, strands, bead_w, lo, s)
+        if more:
+            warm = np.concatenate([flat, *[bead_w[i] for i in more]])
+            printed += more
+            flat, _ = _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm)
     for i, wi in zip(printed, np.split(flat, np.cumsum([len(plan.points[i]) for i in printed])[:-1])):
         bead_w[i] = wi
     return bead_w
+
+
+def _add_gapfill(surface, plan, centres, bead_w, lo, s) -> list[int]:
+    """Gap-fill beads along the given centrelines, dropped onto the surface; their curve ids."""
+    if not centres:
+        return []
+    bead_points, bead_normals = np.vstack(plan.points), np.vstack(plan.normals)
+    tree = cKDTree(bead_points)
+    added = []
+    for centre in centres:
+        dense = densify(centre, s.max_segment)
+        on, face, bary = surface.drop_onto(dense, bead_normals[tree.query(dense)[1]], lift=0.2)
+        idx = plan.pattern.add(Curve(on, False, "gapfill", []))
+        plan.pattern.paths.append(("gapfill", [idx]))
+        plan.points.append(on)
+        plan.normals.append(surface.normals_at(face, bary))
+        bead_w.append(np.full(len(on), lo))
+        added.append(idx)
+    return added
 
 
 def _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm):

@@ -179,3 +179,20 @@ def test_widths_change_gradually_along_every_bead(pattern):
     for p in tp.paths:
         seg = np.linalg.norm(np.diff(p.points, axis=0), axis=1)
         assert (np.abs(np.diff(p.widths)) <= WIDTH_RATE * seg + 1e-9).all(), p.kind
+
+
+def test_where_a_region_narrows_gap_fill_beads_take_the_spindles_ahead_of_ring_tips():
+    """A wedge: each ring ends in a tip where the region gets too thin for it, and the strand
+    ahead of the tip faces no bead sideways; it is found bare and gets a gap-fill bead."""
+    plane = Surface(shapes.plane(20, 200))
+    corners = np.array([[-15.0, -3.0], [15.0, 0.0], [-15.0, 3.0]])
+    xy = np.vstack([np.linspace(corners[i], corners[(i + 1) % 3], 60, endpoint=False) for i in range(3)])
+    loops = [np.c_[xy, np.zeros(len(xy))]]
+    tp = slice_surface(plane, loops, SliceSettings())
+    without = evaluate(plane, loops, slice_surface(plane, loops, SliceSettings(gap_fill=False)), 0.5)
+    m = evaluate(plane, loops, tp, 0.5)
+    assert tp.report["gapfill_paths"] >= 2
+    # the last 1.9 mm of the tip is thinner than the narrowest bead: 0.4 % of the wedge stays bare
+    assert without["coverage"] < 0.98 < 0.99 <= m["coverage"]
+    assert m["spill"] <= 0.005 and m["width_jump_over_w"] <= 0.15
+    assert m["double_coverage"] <= 0.05   # gap beads no narrower than 0.75 w overlap thin spindles
