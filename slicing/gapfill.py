@@ -32,7 +32,7 @@ def bare_strands(region, points: list[np.ndarray], widths: list[np.ndarray], w: 
     if not len(inside):
         return []
     beads = SegmentSet(points, widths)
-    dist, width, _, _ = beads.candidates(inside, k=8)
+    dist, width, _, _ = beads.candidates(inside, k=4)   # the nearest few decide it; half the time of 8
     bare = inside[~(dist <= 0.5 * width + 1e-9).any(axis=1)]
     if len(bare) < 3:
         return []
