@@ -138,7 +138,7 @@ def _global_widths(surface, plan, is_boundary, bead_w, s, lo, hi):
         warm = np.concatenate([flat, *[bead_w[i] for i in added]])
         printed += added
         flat, _ = _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm)
-    if s.gap_fill and s.pattern == "contour" and hasattr(plan, "region"):
+    if s.gap_fill and s.pattern == "contour" and isinstance(plan, geodesic.SurfacePlan):
         # what no bead faces: the spindle ahead of a ring's tip where a region narrows (zig-zag
         # lines end at the perimeter instead, and gap beads there would mostly double it)
         cuts = np.cumsum([len(plan.points[i]) for i in printed])[:-1]
