@@ -19,6 +19,13 @@ class Facing:
     side: np.ndarray       # (P, 3) unit side vector m = n x tangent
 
 
+def has_next(sizes: np.ndarray) -> np.ndarray:
+    """For curves of these sizes laid end to end: whether each point is followed by another of
+    its own curve (segment (i, i+1) lies within a bead)."""
+    start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    return (np.arange(int(sizes.sum())) - np.repeat(start, sizes)) < np.repeat(sizes - 1, sizes)
+
+
 def facing(points: list[np.ndarray], normals: list[np.ndarray], boundary: list[np.ndarray],
            reach: float, cone: float = 0.6) -> Facing:
     """Look across every bead point, both sides, up to `reach`."""
@@ -30,19 +37,19 @@ def facing(points: list[np.ndarray], normals: list[np.ndarray], boundary: list[n
     idx_in = np.arange(len(P)) - np.repeat(start, sizes)
     last = np.repeat(sizes - 1, sizes)
     first = np.repeat(start, sizes)
-    has_next = idx_in < last   # segment (i, i+1) exists
+    follows = has_next(sizes)
     # a closed curve (its first point repeated last) has no ends: its seam sees both sides
     closed = np.repeat(np.linalg.norm(P[start + sizes - 1] - P[start], axis=1) <= 1e-9, sizes) & (sizes[curve] > 2)
     i = np.arange(len(P))
     prev = np.where(idx_in > 0, i - 1, np.where(closed, first + last - 1, i))
-    nxt = np.where(has_next, i + 1, np.where(closed, first + 1, i))
+    nxt = np.where(follows, i + 1, np.where(closed, first + 1, i))
     tangent = P[nxt] - P[prev]
     tangent /= np.linalg.norm(tangent, axis=1, keepdims=True).clip(1e-12)
     m = np.cross(N, tangent)
     m /= np.linalg.norm(m, axis=1, keepdims=True).clip(1e-12)
     # the segments on either side of each point, by their start, so a facing point found on
     # either copy of a seam is refined the same
-    seg_next = np.where(has_next, np.arange(len(P)), np.where(closed, first, -1))
+    seg_next = np.where(follows, np.arange(len(P)), np.where(closed, first, -1))
     seg_prev = np.where(idx_in > 0, np.arange(len(P)) - 1, np.where(closed, first + last - 1, -1))
 
     B = np.vstack(boundary) if boundary else np.zeros((0, 3))

@@ -26,7 +26,7 @@ from .surface_region import SurfaceRegion, build as build_region
 
 
 EDGE_INSET = 0.1  # of w: the outermost zig-zag lines sit this far inside the core's edge
-EXTENT_TRIM = 0.01
+EXTENT_TRIM = 0.01  # share of the core's edge, at either end across the lines, left out of its extent
 LINE_OVERLAP = 0.15  # of w: zig-zag lines reach this far into the last perimeter
 BRIDGE = 0.25     # of w: a zig-zag line dipping out of the core by less than this is not cut
 
@@ -127,7 +127,7 @@ def lay_zigzag(pattern, region, w, angle_deg, perimeters, d) -> float:
     # last perimeter: a line meeting the perimeter at a slant leaves a notch beside its end
     # that no width can fill. With no perimeter they stop at the edge: past it is spill.
     reach = limit - LINE_OVERLAP * w if perimeters else limit
-    edge = region.iso_lines(region.distance, reach)
+    edge = region.iso_lines(region.distance, reach) if reach != limit else core
     # the core's extent across the lines, from its edge (its vertices fall short of the edge by
     # up to an edge length): all but its outermost EXTENT_TRIM of length, so one stray bump
     # of the edge does not set where every line goes

@@ -104,10 +104,9 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
     report_progress(0.85, "paths ordered")
 
     t = time.perf_counter()
-    report = _report(surface, plan, bead_w, is_boundary, paths, s)
+    report = _report(surface, plan, bead_w, is_boundary, paths, s, method)
     report.update(extra)
     timing["report"] = time.perf_counter() - t
-    report["compensation"] = method
     report["timing_s"] = {k: round(v, 4) for k, v in timing.items()}
     report_progress(1.0, "quality measured")
     out = [Path(p["kind"], p["points"], p["normals"], p["widths"], p["heights"], p["speeds"]) for p in paths]
@@ -131,27 +130,32 @@ def _global_widths(surface, plan, is_boundary, bead_w, s, lo, hi):
     boundary = [plan.points[i] for i in np.flatnonzero(is_boundary)]
     printed = list(np.flatnonzero(~is_boundary))
     flat, facing = _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, None)
-    pts = [plan.points[i] for i in printed]
-    gaps = widths.gaps(pts, flat, facing, lo, hi, min_gap=GAP_FILL_MIN * s.width) if s.gap_fill else []
-    added = _add_gapfill(surface, plan, [centre for centre, _ in gaps], bead_w, lo, s)
-    if added:
-        warm = np.concatenate([flat, *[bead_w[i] for i in added]])
-        printed += added
-        flat, _ = _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm)
+
+    def fill(centres):
+        """Gap-fill beads along these centrelines, and every width solved again with them."""
+        nonlocal flat
+        added = _add_gapfill(surface, plan, centres, bead_w, lo, s)
+        if added:
+            warm = np.concatenate([flat, *[bead_w[i] for i in added]])
+            printed.extend(added)
+            flat, _ = _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm)
+
+    if s.gap_fill:
+        pts = [plan.points[i] for i in printed]
+        fill([centre for centre, _ in widths.gaps(pts, flat, facing, lo, hi, min_gap=GAP_FILL_MIN * s.width)])
     if s.gap_fill and s.pattern == "contour" and isinstance(plan, geodesic.SurfacePlan):
         # what no bead faces: the spindle ahead of a ring's tip where a region narrows (zig-zag
         # lines end at the perimeter instead, and gap beads there would mostly double it)
-        cuts = np.cumsum([len(plan.points[i]) for i in printed])[:-1]
-        strands = gapfill.bare_strands(plan.region, [plan.points[i] for i in printed], np.split(flat, cuts),
-                                       s.width, lo, s.max_segment)
-        more = _add_gapfill(surface, plan, strands, bead_w, lo, s)
-        if more:
-            warm = np.concatenate([flat, *[bead_w[i] for i in more]])
-            printed += more
-            flat, _ = _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm)
-    for i, wi in zip(printed, np.split(flat, np.cumsum([len(plan.points[i]) for i in printed])[:-1])):
+        fill(gapfill.bare_strands(plan.region, [plan.points[i] for i in printed], _per_curve(flat, plan, printed),
+                                  s.width, lo, s.max_segment))
+    for i, wi in zip(printed, _per_curve(flat, plan, printed)):
         bead_w[i] = wi
     return bead_w
+
+
+def _per_curve(flat, plan, curves):
+    """A flat array over the given curves' points, split back per curve."""
+    return np.split(flat, np.cumsum([len(plan.points[i]) for i in curves])[:-1])
 
 
 def _add_gapfill(surface, plan, centres, bead_w, lo, s) -> list[int]:
@@ -231,7 +235,7 @@ def _assemble(plan, widths_, s: SliceSettings) -> list[dict]:
     return paths
 
 
-def _report(surface, plan, bead_w, is_boundary, paths, s: SliceSettings) -> dict:
+def _report(surface, plan, bead_w, is_boundary, paths, s: SliceSettings, method: str) -> dict:
     w = s.width
     curves = plan.pattern.curves
     printed = [i for i in range(len(plan.points)) if not is_boundary[i]]
@@ -259,7 +263,7 @@ def _report(surface, plan, bead_w, is_boundary, paths, s: SliceSettings) -> dict
             " (the default)" if s.strategy == SliceSettings.model_fields["strategy"].default else " (requested)"),
         "pattern": s.pattern,
         "settings": s.model_dump(),
-        "compensation": s.width_method,
+        "compensation": method,
         "projection_direction": np.round(plan.direction, 6).tolist(),
         "paths": len(paths),
         "gapfill_paths": sum(1 for p in paths if p["kind"] == "gapfill"),

@@ -34,8 +34,7 @@ def _fractions(n: np.ndarray) -> np.ndarray:
 class SegmentSet:
     """Many polylines' segments, for nearest-point queries with per-vertex values (widths)."""
 
-    def __init__(self, polylines: list[np.ndarray], values: list[np.ndarray] | None = None,
-                 labels: list[int] | None = None):
+    def __init__(self, polylines: list[np.ndarray], values: list[np.ndarray] | None = None):
         a, b, va, vb, lab, arc, loop = [], [], [], [], [], [], []
         for i, p in enumerate(polylines):
             if len(p) < 2:
@@ -49,7 +48,7 @@ class SegmentSet:
             v = values[i] if values is not None else np.zeros(len(p))
             va.append(v[:-1])
             vb.append(v[1:])
-            lab.append(np.full(len(p) - 1, i if labels is None else labels[i]))
+            lab.append(np.full(len(p) - 1, i))
         self.empty = not a
         if self.empty:
             return

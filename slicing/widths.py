@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from .facing import Facing, coincident, facing, facing_pairs
+from .facing import Facing, coincident, facing, facing_pairs, has_next
 from .lsq import bounded_lsq
 
 FIT, ALONG, ACROSS, PRIOR, TIE = 1.0, 0.5, 0.6, 0.05, 10.0
@@ -52,8 +52,7 @@ def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump
     P = np.vstack(points)
     n = len(P)
     sizes = np.array([len(p) for p in points])
-    start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    nxt_ok = (np.arange(n) - np.repeat(start, sizes)) < np.repeat(sizes - 1, sizes)
+    nxt_ok = has_next(sizes)
     ti, tj = coincident(P)
     free = np.zeros(0, dtype=np.int64)
     if move > 0:
@@ -180,9 +179,7 @@ def limit_jumps(points, normals, widths_flat, max_jump: float, hi: float, rate: 
     W = np.array(widths_flat, dtype=np.float64)
     P = np.vstack(points)
     ti, tj = coincident(P)
-    sizes = np.array([len(q) for q in points])
-    last = np.cumsum(sizes) - 1
-    a = np.setdiff1d(np.arange(len(P) - 1), last)      # segments (a, a+1) within a bead
+    a = np.flatnonzero(has_next(np.array([len(q) for q in points])))   # segments (a, a+1) within a bead
     step = rate * np.linalg.norm(P[a + 1] - P[a], axis=1) * (1 - 1e-6)
     J = max_jump * (1 - 1e-6)
     for _ in range(sweeps):
