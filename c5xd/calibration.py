@@ -57,8 +57,7 @@ class CalibrationResult:
 def fit_a_axis(y, z, a_deg):
     """Least-squares ``(c_Ay, c_Az, h)`` from vertical probes at ``y`` hitting ``z`` at tilts A."""
     y, z, a = (np.asarray(v, float) for v in (y, z, a_deg))
-    if len(np.unique(np.round(a, 6))) < 3:
-        raise CalibrationError("the A axis fit needs probes at three or more different tilts")
+    _need_tilts(a)
     c, s = np.cos(np.radians(a)), np.sin(np.radians(a))
     m = np.column_stack([c, -s, np.ones_like(c)])
     rhs = z * c - y * s
@@ -77,8 +76,7 @@ def fit_a_axis_line(x, y, z, a_deg, x0: float):
 
     Returns (c_Ay, c_Az, h, unit direction, residuals)."""
     x, y, z, a = (np.asarray(v, float) for v in (x, y, z, a_deg))
-    if len(np.unique(np.round(a, 6))) < 3:
-        raise CalibrationError("the A axis fit needs probes at three or more different tilts")
+    _need_tilts(a)
     if len(np.unique(np.round(x, 6))) < 2:
         raise CalibrationError("the A axis direction needs probes at two or more X positions")
     c, s, dx = np.cos(np.radians(a)), np.sin(np.radians(a)), x - x0
@@ -89,6 +87,11 @@ def fit_a_axis_line(x, y, z, a_deg, x0: float):
     residuals = (m @ sol - rhs) / c
     u = np.array([1.0, ky, kz])
     return float(cy), float(cz), float(h), u / np.linalg.norm(u), residuals
+
+
+def _need_tilts(a: np.ndarray) -> None:
+    if len(np.unique(np.round(a, 6))) < 3:
+        raise CalibrationError("the A axis fit needs probes at three or more different tilts")
 
 
 def fit_circle(xy):
@@ -162,7 +165,7 @@ async def run_a_axis(link, *, c_A=(0.0, 0.0, 30.0), c_B=(0.0, 0.0, 35.0),
     """
     tilts = [float(a) for a in tilts]
     safe_z = float(safe_z if safe_z is not None else c_B[2] + 30.0)
-    h = float(c_B[2]) - float(c_A[2])
+    h_nominal = float(c_B[2]) - float(c_A[2])
     xs, ys, zs, angles = [], [], [], []
     await link.command("G90")
     await _move(link, Z=safe_z)
@@ -173,7 +176,7 @@ async def run_a_axis(link, *, c_A=(0.0, 0.0, 30.0), c_B=(0.0, 0.0, 35.0),
         # past a 45 mm platter's edge), and its offsets shrink by cos A seen from above
         sa, ca = np.sin(np.radians(a)), np.cos(np.radians(a))
         for dx, dy in probe_offsets:
-            x, y = c_B[0] + dx, c_A[1] - h * sa + dy * ca
+            x, y = c_B[0] + dx, c_A[1] - h_nominal * sa + dy * ca
             zs.append(await _probe_down(link, x, y, probe_command))
             xs.append(x)
             ys.append(y)
