@@ -57,15 +57,20 @@ def test_manual_offsets_and_errors(daemon):
     assert daemon.get("/api/calibration").json()["current"]["id"] == first["id"]
 
 
+def _assert_as_built_tilt_axis(cal):
+    """The measured tilt axis is where the simulated machine really has it (SIM_AS_BUILT)."""
+    _, dy, dz = Printer.SIM_AS_BUILT["c_A"]
+    _, cy, cz = cal["offsets"]["c_A"]
+    assert abs(cy - (100.0 + dy)) < 0.02 and abs(cz - (40.0 + dz)) < 0.02
+
+
 def test_a_axis_with_params_finds_the_as_built_tilt_axis(daemon):
     daemon.wait_connected()
     resp = daemon.post("/api/calibration/run", json={
         "routine": "a_axis", "params": {"tilts": [-45, -30, 0, 30, 45]}})
     assert resp.status_code == 201, resp.text
     cal = resp.json()
-    _, dy, dz = Printer.SIM_AS_BUILT["c_A"]
-    _, cy, cz = cal["offsets"]["c_A"]
-    assert abs(cy - (100.0 + dy)) < 0.02 and abs(cz - (40.0 + dz)) < 0.02
+    _assert_as_built_tilt_axis(cal)
     assert cal["details"]["measured"]["c_A"] == cal["offsets"]["c_A"]
     bad = daemon.post("/api/calibration/run", json={"routine": "a_axis", "params": {"tilts": [0]}})
     assert bad.status_code == 422 and "three or more" in bad.json()["error"]["message"]
@@ -77,7 +82,5 @@ def test_a_axis_with_no_params_works_on_the_configured_machine(daemon):
     resp = daemon.post("/api/calibration/run", json={"routine": "a_axis"})
     assert resp.status_code == 201, resp.text
     cal = resp.json()
-    _, dy, dz = Printer.SIM_AS_BUILT["c_A"]
-    _, cy, cz = cal["offsets"]["c_A"]
-    assert abs(cy - (100.0 + dy)) < 0.02 and abs(cz - (40.0 + dz)) < 0.02
+    _assert_as_built_tilt_axis(cal)
     assert max(cal["details"]["details"]["tilts"]) >= 60
