@@ -7,7 +7,7 @@ Runs a real ``c5xd`` in a subprocess, its printer the simulator in another (``c5
 ``--in-process-sim`` runs it inside the daemon instead, as ``c5xd --simulate`` does). First an idle baseline (the same clients, the
 printer idle, nothing slicing), then the loaded run: a plain G-code job of short moves streams
 (the simulator executes them in real time, ``--sim-speed 1``) while a large conformal job
-slices in a worker; ``--clients`` concurrent clients GET ``/api/printer`` for as long as both
+slices in a worker; ``--clients`` concurrent clients GET ``/api/c5xd/printer`` for as long as both
 are going on, each every ``--interval`` seconds (default 50 ms, a dashboard polling at 20 Hz:
 1000 requests/s in all; ``--interval 0`` sends back to back and measures saturation, where the
 latency is mostly queueing behind the other clients). Bars: p99 <= 20 ms, longest line gap <= 50 ms. Note the clients run
@@ -87,7 +87,7 @@ async def hammer(url: str, clients: int, keep_going, interval: float) -> list[fl
             await asyncio.sleep(interval * k / clients)  # spread the clients over the period
             while await keep_going():
                 t0 = time.perf_counter()
-                async with session.get(url + "/api/printer") as resp:
+                async with session.get(url + "/api/c5xd/printer") as resp:
                     await resp.read()
                     assert resp.status == 200
                 dt = time.perf_counter() - t0
@@ -112,7 +112,7 @@ async def main(args) -> int:
                 async def get(path):
                     async with s.get(url + path) as r:
                         return await r.json()
-                while (await get("/api/printer"))["connection"] != "connected":
+                while (await get("/api/c5xd/printer"))["connection"] != "connected":
                     await asyncio.sleep(0.1)
                 await asyncio.sleep(args.settle)  # the slicing workers' forkserver warms up
 
@@ -169,7 +169,7 @@ async def main(args) -> int:
                 print(f"large job: {big_job['state']} after {time.monotonic() - t_submit:.1f} s"
                       f" ({(big_job.get('report') or {}).get('slicing', {}).get('points', '?')} points)"
                       + (f": {big_job['reason']}" if big_job["state"] == "failed" else ""))
-                status = await get("/api/printer")
+                status = await get("/api/c5xd/printer")
                 if status["job"]:
                     print(f"streaming job: line {status['job']['line']} of "
                           f"{status['job']['total_lines']} when the slicing ended")

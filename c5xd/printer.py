@@ -146,9 +146,11 @@ class Printer:
         self._connect_task: asyncio.Task | None = None
         self._console_lock = asyncio.Lock()
         reg = server.register_endpoint
-        reg("GET", "/api/printer", self.handle_status, tag="printer",
+        reg("GET", "/api/c5xd/printer", self.handle_status, tag="printer",
             summary="Printer status: connection, state, temperatures, X Y Z A B, current job, "
-                    "line, progress, time left")
+                    "line, progress, time left",
+            description="c5xd's own, richer status. `GET /api/printer` answers in OctoPrint's "
+                        "shape for OctoPrint clients.")
         reg("POST", "/api/printer/pause", self.handle_pause, tag="printer",
             summary="Pause the current print")
         reg("POST", "/api/printer/resume", self.handle_resume, tag="printer",

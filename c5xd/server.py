@@ -66,7 +66,7 @@ class Server:
         self.register_endpoint("GET", "/healthz", self._healthz, summary="Liveness probe")
         self.register_endpoint("GET", "/openapi.json", self._openapi,
                                summary="This API's OpenAPI document")
-        self.register_endpoint("GET", "/api/server", self._info, summary="Daemon information")
+        self.register_endpoint("GET", "/api/c5xd/server", self._info, summary="Daemon information")
         self.events.register(self)
         self._load_components()
 

@@ -17,7 +17,7 @@ def run(args) -> int:
     client = Client.from_args(args)
     job_id = args.job
     if job_id is None:
-        current = client.get("/api/printer").get("job")
+        current = client.get("/api/c5xd/printer").get("job")
         if not current:
             raise ValueError("nothing is printing: name the job to cancel")
         job_id = current["id"]

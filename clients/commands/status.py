@@ -17,7 +17,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     client = Client.from_args(args)
-    printer, queue = client.get("/api/printer"), client.get("/api/queue")
+    printer, queue = client.get("/api/c5xd/printer"), client.get("/api/queue")
     if args.json:
         print(json.dumps({"printer": printer, "queue": queue}))
         return 0

@@ -26,7 +26,7 @@ def run(args) -> int:
 
 
 def default_job(client: Client) -> str:
-    current = client.get("/api/printer").get("job")
+    current = client.get("/api/c5xd/printer").get("job")
     if current:
         return current["id"]
     queue = client.get("/api/queue")["jobs"]

@@ -538,7 +538,7 @@ function connectEvents() {
 }
 
 async function refresh() {
-  const [printer, queue, jobs] = await Promise.all([api("GET", "/api/printer"), api("GET", "/api/queue"), api("GET", "/api/jobs")]);
+  const [printer, queue, jobs] = await Promise.all([api("GET", "/api/c5xd/printer"), api("GET", "/api/queue"), api("GET", "/api/jobs")]);
   state.jobs = new Map(jobs.jobs.map(j => [j.id, j]));
   renderPrinter(printer);
   renderQueue(queue);

@@ -54,7 +54,7 @@ class Daemon(DaemonProcess):
 
     def wait_connected(self) -> dict:
         return self.wait(lambda: (lambda s: s if s["connection"] == "connected" else None)(
-            self.get("/api/printer").json()), "the printer to connect", 30)
+            self.get("/api/c5xd/printer").json()), "the printer to connect", 30)
 
     def terminate(self) -> int:
         if self.proc.poll() is None:

@@ -52,4 +52,4 @@ def test_recipes_run_verbatim(start_daemon, tmp_path):
     job = daemon.get(f"/api/jobs/{job_id}", headers={"X-Api-Key": KEY}).json()
     assert job["state"] == "cancelled" and job["report"]["slicing"]["coverage"] > 0.99
     # Without the key the daemon refuses; the recipes really needed it.
-    assert daemon.get("/api/printer").status_code == 401
+    assert daemon.get("/api/c5xd/printer").status_code == 401

@@ -93,7 +93,7 @@ class Daemon:
     def wait_connected(self, timeout=30.0) -> dict:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            status = self.get("/api/printer").json()
+            status = self.get("/api/c5xd/printer").json()
             if status["connection"] == "connected":
                 return status
             time.sleep(0.05)

@@ -50,32 +50,32 @@ def test_pause_resume_cancel(daemon):
     job = submit_gcode(daemon, "long", 20000)
     daemon.wait_state(job["id"], "printing")
     deadline = time.monotonic() + 10   # past the homing, down at the job's Z1.0
-    while daemon.get("/api/printer").json()["job"]["line"] < 20 and time.monotonic() < deadline:
+    while daemon.get("/api/c5xd/printer").json()["job"]["line"] < 20 and time.monotonic() < deadline:
         time.sleep(0.02)
     resp = daemon.post("/api/printer/pause")
     assert resp.status_code == 200, resp.text
     assert daemon.get(f"/api/jobs/{job['id']}").json()["state"] == "paused"
-    line = daemon.get("/api/printer").json()["job"]["line"]
+    line = daemon.get("/api/c5xd/printer").json()["job"]["line"]
     time.sleep(0.5)
-    assert daemon.get("/api/printer").json()["job"]["line"] == line  # really held
+    assert daemon.get("/api/c5xd/printer").json()["job"]["line"] == line  # really held
     assert daemon.post("/api/printer/pause").status_code == 409
     # lifted clear of anything the platter can swing through: the A axis height plus its reach
     # to the platter's rim and a 50 mm part, plus margin (E3D config: 40 + 12 + 54.8 + 5 mm)
     deadline = time.monotonic() + 10
-    while daemon.get("/api/printer").json()["position"]["Z"] < 111 and time.monotonic() < deadline:
+    while daemon.get("/api/c5xd/printer").json()["position"]["Z"] < 111 and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert daemon.get("/api/printer").json()["position"]["Z"] == pytest.approx(40 + 12 + 54.8 + 5, abs=0.1)
+    assert daemon.get("/api/c5xd/printer").json()["position"]["Z"] == pytest.approx(40 + 12 + 54.8 + 5, abs=0.1)
     assert daemon.post("/api/printer/resume").status_code == 200
     daemon.wait_state(job["id"], "printing")
     deadline = time.monotonic() + 10
-    while daemon.get("/api/printer").json()["job"]["line"] <= line and time.monotonic() < deadline:
+    while daemon.get("/api/c5xd/printer").json()["job"]["line"] <= line and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert daemon.get("/api/printer").json()["job"]["line"] > line
+    assert daemon.get("/api/c5xd/printer").json()["job"]["line"] > line
     resp = daemon.post(f"/api/jobs/{job['id']}/cancel")
     assert resp.status_code == 200, resp.text
     job = daemon.wait_state(job["id"], "cancelled")
     assert job["progress"]["line"] < job["progress"]["total_lines"]
-    assert daemon.get("/api/printer").json()["state"] == "idle"
+    assert daemon.get("/api/c5xd/printer").json()["state"] == "idle"
 
 
 def test_queue_order_respected(daemon):

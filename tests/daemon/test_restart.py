@@ -45,7 +45,7 @@ def test_kill_mid_print_leaves_job_failed_with_reason(daemon_process):
     d.wait_state(long_job, "printing")
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
-        line = d.get("/api/printer").json()["job"]["line"]
+        line = d.get("/api/c5xd/printer").json()["job"]["line"]
         if line > 50:
             break
         time.sleep(0.05)
