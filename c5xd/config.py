@@ -27,6 +27,18 @@ class _Section(BaseModel):
 class ServerConfig(_Section):
     host: str = "127.0.0.1"
     port: int = Field(7125, ge=0, le=65535)
+    # Host names (besides IP literals, localhost, this machine's name and `host`) that requests
+    # may be addressed to; "*" for any (behind a reverse proxy that checks it). c5xd/origin.py.
+    allowed_hosts: list[str] = []
+    # Web origins other than the daemon's own whose pages may call the API ("*": any).
+    allowed_origins: list[str] = []
+
+    @field_validator("allowed_hosts", "allowed_origins")
+    @classmethod
+    def _patterns(cls, values: list[str], info) -> list[str]:
+        from .origin import check_pattern
+        what = "origin" if info.field_name == "allowed_origins" else "host"
+        return [check_pattern(v, what) for v in values]
 
 
 class PrinterConfig(_Section):

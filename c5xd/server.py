@@ -19,6 +19,7 @@ from .auth import Authorizer
 from .config import Config
 from .errors import error_middleware
 from .events import EventBus
+from .origin import OriginGuard
 from .storage import Storage
 
 log = logging.getLogger("c5xd")
@@ -55,8 +56,11 @@ class Server:
         self.storage = Storage(config.state_path())
         self.events = EventBus()
         self.authorizer = Authorizer(config.auth)
+        self.origin_guard = OriginGuard(config.server.host, config.server.allowed_hosts,
+                                        config.server.allowed_origins)
         max_body = int(config.limits.max_upload_mb * 1024 * 1024)
-        self.app = web.Application(middlewares=[error_middleware, self.authorizer.middleware],
+        self.app = web.Application(middlewares=[error_middleware, self.origin_guard.middleware,
+                                                self.authorizer.middleware],
                                    client_max_size=max_body)
         self.app[SERVER_KEY] = self
         self.components: dict[str, object] = {}

@@ -4,6 +4,11 @@
 server:
   host: 127.0.0.1          # a non-loopback address needs auth.api_keys or auth.trusted_networks
   port: 7125
+  # Browsers must address the daemon by an IP, localhost, this machine's name or one listed
+  # here (a DNS-rebinding page sends its own name); "*" for any, behind a proxy that checks it.
+  allowed_hosts: []        # e.g. [printer.lan, "*.example.lan"]
+  # Web pages of other origins allowed to call the API (the daemon's own dashboard always is).
+  allowed_origins: []      # e.g. ["http://octopi.local", "http://*.lan:8080"]
 
 printer:
   port: null               # /dev/ttyACM0, or socket://host:port; null = the built-in simulator
