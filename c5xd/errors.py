@@ -9,6 +9,7 @@ import json
 import logging
 
 from aiohttp import web
+from aiohttp.http_exceptions import HttpProcessingError
 
 log = logging.getLogger("c5xd.errors")
 
@@ -62,6 +63,9 @@ async def error_middleware(request: web.Request, handler):
         elif exc.status == 413:
             message = "request body too large"
         return error_response(exc.status, _HTTP_CODES.get(exc.status, "http_error"), message)
+    except HttpProcessingError as exc:  # a malformed request aiohttp noticed while a handler read it
+        text = " ".join(str(exc.message).split())[:200]
+        return error_response(400, "bad_request", f"malformed request: {text}")
     except (ConnectionResetError, web.HTTPException):
         raise
     except Exception as exc:  # the daemon's own fault: log it, answer 500, stay up

@@ -13,6 +13,7 @@ import shutil
 import time
 import uuid
 import zipfile
+import zlib
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -21,6 +22,7 @@ from aiohttp import web
 # second, which would stall the event loop (and a print's stream) in the middle of a request.
 from slicing import SliceInputError, SliceSettings
 
+from .bodies import json_body, parse_json  # noqa: F401  (json_body: used by the other components)
 from .errors import ApiError, bad_request, conflict, not_found
 from .uploads import Part, content_disposition, read_multipart, safe_name
 
@@ -253,10 +255,9 @@ class JobManager:
         if "settings" in parts:
             text = parts["settings"].text("part 'settings'")
             try:
-                settings_raw = json.loads(text) if text.strip() else {}
-            except json.JSONDecodeError as exc:
-                raise bad_request(f"part 'settings' is not valid JSON ({exc.msg} at line "
-                                  f"{exc.lineno} column {exc.colno})", "invalid_settings") from None
+                settings_raw = parse_json(text, "part 'settings'") if text.strip() else {}
+            except ApiError as exc:
+                raise bad_request(exc.message, "invalid_settings") from None
         settings = parse_settings(settings_raw, "part 'settings'")
         mesh, boundary = parts["mesh"], parts["boundary"]
         for p in (mesh, boundary):
@@ -420,7 +421,8 @@ class JobManager:
                 raise bad_request("missing part 'bundle' (a file from GET /api/jobs/{id}/export)",
                                   "missing_parts")
             bundle = parts.pop("bundle").path
-            unpacked = await asyncio.to_thread(unpack_bundle, bundle, staged)
+            unpacked = await asyncio.to_thread(unpack_bundle, bundle, staged,
+                                                 int(self.limits.max_upload_mb * 1024 * 1024))
             bundle.unlink()
             job = await self.accept_parts(unpacked, staged)
         except BaseException:
@@ -429,38 +431,57 @@ class JobManager:
         return web.json_response(job, status=201)
 
 
-def unpack_bundle(path: Path, staged: Path) -> dict[str, Part]:
+def unpack_bundle(path: Path, staged: Path, limit: int) -> dict[str, Part]:
     """Read an exported job back into submission parts (only its named members, no paths)."""
     try:
         zf = zipfile.ZipFile(path)
-    except zipfile.BadZipFile:
+    except (zipfile.BadZipFile, OSError, ValueError):
         raise bad_request("part 'bundle' is not a job export (not a zip file)", "invalid_bundle") from None
     with zf:
         try:
-            manifest = json.loads(zf.read("job.json"))
-        except (KeyError, ValueError):
-            raise bad_request("part 'bundle' has no readable job.json", "invalid_bundle") from None
+            manifest = parse_json(_member(zf, "job.json", staged / "job.json", 1024 * 1024).read_bytes(),
+                                  "the export's job.json")
+        except ApiError as exc:
+            raise bad_request(exc.message, "invalid_bundle") from None
         if not isinstance(manifest, dict) or manifest.get("format") != EXPORT_FORMAT:
             raise bad_request(f"part 'bundle' is not a {EXPORT_FORMAT} export", "invalid_bundle")
-        sources = manifest.get("sources") or {}
+        sources, files = manifest.get("sources") or {}, manifest.get("files") or {}
+        if not isinstance(sources, dict) or not isinstance(files, dict):
+            raise bad_request("job.json: 'sources' and 'files' must be objects", "invalid_bundle")
         parts: dict[str, Part] = {}
-        files = manifest.get("files") or {}
         for key, member in files.items():
             if key not in ("mesh", "boundary", "gcode") or not isinstance(member, str):
                 raise bad_request(f"job.json names an unknown file {key!r}", "invalid_bundle")
-            try:
-                data = zf.read(member)
-            except KeyError:
-                raise bad_request(f"the export lacks its {key} file {member!r}", "invalid_bundle") from None
-            target = staged / f"part-{key}"
-            target.write_bytes(data)
-            suffix = Path(member).suffix
-            parts[key] = Part(key, sources.get(key) or f"{key}{suffix}", path=target, size=len(data))
+            target = _member(zf, member, staged / f"part-{key}", limit, f"its {key} file")
+            source = sources.get(key)
+            parts[key] = Part(key, source if isinstance(source, str) else f"{key}{Path(member).suffix}",
+                              path=target, size=target.stat().st_size)
+        (staged / "job.json").unlink(missing_ok=True)
         if manifest.get("kind") == "conformal":
             parts["settings"] = Part("settings", None, data=json.dumps(manifest.get("settings") or {}).encode())
         if manifest.get("name"):
             parts["name"] = Part("name", None, data=str(manifest["name"]).encode())
     return parts
+
+
+def _member(zf: zipfile.ZipFile, member: str, target: Path, limit: int, what: str = "job.json") -> Path:
+    """Unpack one member to ``target``, streamed, refused once it passes ``limit`` (a zip bomb
+    says it is small), and any damage in the archive a 400."""
+    try:
+        with zf.open(member) as src, open(target, "wb") as out:
+            size = 0
+            while chunk := src.read(256 * 1024):
+                size += len(chunk)
+                if size > limit:
+                    raise ApiError(413, "too_large", f"the export's {what} unpacks to more than "
+                                                     f"{limit / 1e6:.1f} MB")
+                out.write(chunk)
+    except KeyError:
+        raise bad_request(f"the export lacks {what} {member!r}", "invalid_bundle") from None
+    except (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, RuntimeError, ValueError) as exc:
+        raise bad_request(f"the export's {what} {member!r} cannot be unpacked ({exc})",
+                          "invalid_bundle") from None
+    return target
 
 
 def check_gcode(path: Path, name: str) -> None:
@@ -480,15 +501,3 @@ def check_gcode(path: Path, name: str) -> None:
             return
     raise bad_request(f"G-code {name!r} has no G, M or T command in its first 256 kB",
                       "invalid_gcode")
-
-
-async def json_body(request: web.Request) -> dict:
-    if request.content_length is not None and request.content_length > 1024 * 1024:
-        raise ApiError(413, "too_large", "JSON request bodies are limited to 1 MB")
-    try:
-        body = await request.json()
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise bad_request(f"the request body is not valid JSON ({exc})") from None
-    if not isinstance(body, dict):
-        raise bad_request("the request body must be a JSON object")
-    return body

@@ -10,7 +10,8 @@ import unicodedata
 from dataclasses import dataclass
 from pathlib import Path
 
-from aiohttp import web
+from aiohttp import BodyPartReader, web
+from aiohttp.http_exceptions import HttpProcessingError
 
 from .errors import ApiError, bad_request
 
@@ -69,6 +70,15 @@ def content_disposition(name: str) -> str:
     return f"attachment; filename=\"{fallback}\"; filename*=UTF-8''{quote(name)}"
 
 
+def _reason(exc: Exception) -> str:
+    if isinstance(exc, HttpProcessingError):  # "400, message: Invalid HTTP header: b'...'"
+        text = exc.message if isinstance(exc.message, str) else str(exc)
+    else:
+        text = str(exc) or type(exc).__name__
+    text = " ".join(text.split())
+    return text[:160] + "..." if len(text) > 160 else text
+
+
 def check_length(request: web.Request, limit: int) -> None:
     if request.content_length is not None and request.content_length > limit:
         raise too_large(request.content_length, limit)
@@ -92,7 +102,13 @@ async def read_multipart(request: web.Request, dest: Path, limit: int, text_limi
     try:
         reader = await request.multipart()
         while (field := await reader.next()) is not None:
+            if not isinstance(field, BodyPartReader):
+                raise bad_request("a part is itself a multipart body: nested multipart parts "
+                                  "are not accepted; send each file as its own part")
             name = field.name or ""
+            if not name:
+                raise bad_request("a part has no name (each part needs Content-Disposition: "
+                                  "form-data; name=\"...\")")
             if name not in file_parts | text_parts:
                 known = ", ".join(sorted(file_parts | text_parts))
                 raise bad_request(f"unknown part {name!r} (expected: {known})")
@@ -123,6 +139,8 @@ async def read_multipart(request: web.Request, dest: Path, limit: int, text_limi
             else:
                 part.path = dest / f"part-{name}"
             parts[name] = part
-    except (ValueError, AssertionError) as exc:  # aiohttp's complaints about a malformed body
-        raise bad_request(f"malformed multipart body: {exc}") from None
+    except (ValueError, AssertionError, HttpProcessingError) as exc:
+        # aiohttp's complaints about a malformed body: a bad or over-long part header, a missing
+        # boundary, a body cut short
+        raise bad_request(f"malformed multipart body: {_reason(exc)}") from None
     return parts

@@ -53,6 +53,8 @@ def load_boundary(path: str | os.PathLike) -> list[np.ndarray]:
         data = json.loads(path.read_text())
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise SliceInputError(f"boundary {path}: not valid JSON ({_short(exc)})") from None
+    except RecursionError:
+        raise SliceInputError(f"boundary {path}: nested too deep to be a boundary file") from None
     return parse_boundary(data, str(path))
 
 

@@ -1,0 +1,85 @@
+"""Reading JSON request bodies: the type checked, the size limited as it streams in, the
+nesting bounded.
+
+``request.json()`` would buffer up to the upload limit (hundreds of MB) before parsing, and a
+document nested 100,000 deep overflows Python's recursion while decoding; both are a caller's
+mistake and get a 4xx here.
+"""
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from aiohttp import web
+
+from .errors import ApiError, bad_request
+
+MAX_DEPTH = 32
+JSON_LIMIT = 1024 * 1024
+CHUNK = 64 * 1024
+
+
+def too_deep(what: str) -> ApiError:
+    return bad_request(f"{what} is nested more than {MAX_DEPTH} levels deep")
+
+
+def depth_ok(value: Any, limit: int = MAX_DEPTH) -> bool:
+    """Whether a parsed document nests at most ``limit`` containers (iterative: no recursion)."""
+    stack = [(value, 1)]
+    while stack:
+        node, depth = stack.pop()
+        if isinstance(node, dict):
+            node = node.values()
+        elif not isinstance(node, list):
+            continue
+        if depth > limit:
+            return False
+        stack.extend((child, depth + 1) for child in node if isinstance(child, (dict, list)))
+    return True
+
+
+def parse_json(text: str | bytes, what: str) -> Any:
+    """Decode a JSON document, every failure a 400 naming ``what``."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise bad_request(f"{what} is not valid JSON ({exc.msg} at line {exc.lineno} column "
+                          f"{exc.colno})") from None
+    except UnicodeDecodeError:
+        raise bad_request(f"{what} is not UTF-8 text") from None
+    except RecursionError:
+        raise too_deep(what) from None
+    if not depth_ok(value):
+        raise too_deep(what)
+    return value
+
+
+def _is_json(content_type: str) -> bool:
+    return content_type == "application/json" or content_type.endswith("+json")
+
+
+async def read_limited(request: web.Request, limit: int, what: str) -> bytes:
+    """The body, refused with 413 as soon as it passes ``limit`` (no Content-Length needed)."""
+    if request.content_length is not None and request.content_length > limit:
+        raise ApiError(413, "too_large", f"{what} is limited to {limit // 1024} kB")
+    buf = bytearray()
+    async for chunk in request.content.iter_chunked(CHUNK):
+        buf += chunk
+        if len(buf) > limit:
+            raise ApiError(413, "too_large", f"{what} is limited to {limit // 1024} kB")
+    return bytes(buf)
+
+
+async def json_body(request: web.Request, limit: int = JSON_LIMIT) -> dict:
+    """The request's JSON object."""
+    raw = await read_limited(request, limit, "a JSON request body")
+    if not raw.strip():
+        raise bad_request("the request body must be a JSON object (it is empty)")
+    if not _is_json(request.content_type):
+        raise ApiError(415, "unsupported_media_type",
+                       f"{request.method} {request.path} takes application/json "
+                       f"(got {request.content_type or 'no Content-Type'})")
+    body = parse_json(raw, "the request body")
+    if not isinstance(body, dict):
+        raise bad_request("the request body must be a JSON object")
+    return body
