@@ -69,6 +69,7 @@ class Calibration:
         details = {**(details or {}), "measured": offsets}
         cal = self.storage.add_calibration(method, merged, residuals, routine, details)
         self.storage.set_setting("calibration.current", cal["id"])
+        self.server.machine.set_calibration(merged)
         self.server.events.publish("calibration_changed", cal)
         return cal
 
@@ -182,6 +183,7 @@ class Calibration:
         if cal is None:
             raise not_found(f"no calibration with id {cal_id}")
         self.storage.set_setting("calibration.current", cal_id)
+        self.server.machine.set_calibration(cal.get("offsets") or {})
         self.server.events.publish("calibration_changed", cal)
         return web.json_response(cal)
 

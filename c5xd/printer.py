@@ -19,6 +19,7 @@ from aiohttp import web
 from .errors import ApiError, bad_request, conflict
 
 if TYPE_CHECKING:
+    from .machine import Machine
     from .server import Server
 
 log = logging.getLogger("c5xd.printer")
@@ -145,6 +146,7 @@ class Printer:
         self._status_task: asyncio.Task | None = None
         self._connect_task: asyncio.Task | None = None
         self._console_lock = asyncio.Lock()
+        server.machine.on_change(self._machine_changed)
         reg = server.register_endpoint
         reg("GET", "/api/printer", self.handle_status, tag="printer",
             summary="Printer status: connection, state, temperatures, X Y Z A B, current job, "
@@ -208,16 +210,23 @@ class Printer:
                     truth = await asyncio.to_thread(self._sim_truth)
                     self.sim = await start_simulator(dialect=self.config.simulator.dialect,
                                                      sim_speed=self.config.simulator.speed,
-                                                     truth=truth)
+                                                     truth=truth, axes=self.machine.letters,
+                                                     machine=self.machine.sim_limits(),
+                                                     tools=self._sim_tools())
                 port = self.sim.port
             await self._close_link()
             self.link = PrinterLink(port, pc.baud, in_flight=pc.in_flight,
                                     on_line=self._on_line, on_event=self._on_event,
-                                    pause_geometry=self._pause_geometry())
+                                    pause_geometry=self._pause_geometry(),
+                                    axes=self.machine.letters)
             await self.link.connect()
         except (LinkError, OSError) as exc:
             log.warning("cannot connect to the printer at %s: %s", port, exc)
             self._set_connection("error", f"cannot connect to {port}: {exc}")
+            return
+        except Exception as exc:    # never end the connect task silently: status says why
+            log.exception("connecting to the printer at %s", port)
+            self._set_connection("error", f"cannot connect to {port}: {type(exc).__name__}: {exc}")
             return
         self.halted = None
         self._set_connection("connected", None)
@@ -227,42 +236,23 @@ class Printer:
     # nominal geometry, so probing finds something to correct, as on a real machine.
     SIM_AS_BUILT = {"c_A": (0.0, 0.35, -0.2), "c_B": (0.3, -0.25, 0.15)}
 
-    # a pause lifts to where no part up to this tall, at any A/B, can reach the nozzle
-    PAUSE_PART_HEIGHT = 50.0
+    @property
+    def machine(self) -> "Machine":
+        return self.server.machine
 
     def _pause_geometry(self):
-        """Pause lift and rotary clearance from the machine config (limits, axis geometry,
-        platter), so a paused 5-axis job never rotates the part into the nozzle."""
-        from .link.pause import PauseGeometry
-        try:
-            from kinematics import load_machine
-            c = load_machine(str(self.config.machine_path())).config
-        except (ImportError, OSError, ValueError) as exc:
-            log.warning("pause: machine model unavailable (%s); default lift", exc)
-            return None
-        try:
-            return PauseGeometry.for_machine(z_max=float(c.axes.z.max), c_a=tuple(c.geometry.c_A),
-                                             c_b=tuple(c.geometry.c_B),
-                                             platter_radius=0.5 * float(c.platter.diameter),
-                                             part_height=self.PAUSE_PART_HEIGHT)
-        except (TypeError, ValueError) as exc:  # a machine without a Z limit or platter size
-            log.warning("pause: incomplete machine geometry (%s); default lift", exc)
-            return None
+        return self.machine.pause_geometry()
+
+    def _machine_changed(self, machine: "Machine") -> None:
+        """Calibration moved the axes: pauses from now on clear the part as it really sits."""
+        if self.link is not None:
+            self.link.pause_geometry = machine.pause_geometry() or self.link.pause_geometry
 
     def _sim_truth(self):
-        from .sim import MachineTruth
-        try:
-            from kinematics import load_machine
-            geometry = load_machine(str(self.config.machine_path())).config.geometry
-        except (ImportError, OSError, ValueError) as exc:
-            log.warning("simulator: machine model unavailable (%s); default geometry", exc)
-            return None
-        shift = self.SIM_AS_BUILT
-        return MachineTruth(
-            c_a=tuple(float(v + d) for v, d in zip(geometry.c_A, shift["c_A"])),
-            u_a=tuple(geometry.u_A),
-            c_b=tuple(float(v + d) for v, d in zip(geometry.c_B, shift["c_B"])),
-            u_b=tuple(geometry.u_B))
+        return self.machine.truth(self.SIM_AS_BUILT)
+
+    def _sim_tools(self) -> list[int]:
+        return [h.tool for h in self.machine.heaters if h.tool is not None]
 
     def _set_connection(self, state: str, error: str | None) -> None:
         self.connection, self.connection_error = state, error
@@ -350,11 +340,19 @@ class Printer:
         else:
             state = link.get("state") or "idle"
         position = link.get("position") or {}
+        temperatures = link.get("temperatures") or {}
+        machine = self.machine
         out: dict[str, Any] = {
             "connection": self.connection, "error": self.halted or self.connection_error,
             "state": state, "simulated": self.config.simulate,
-            "temperatures": link.get("temperatures") or {},
-            "position": {axis: position.get(axis) for axis in "XYZAB"},
+            # as the firmware names them (T0, T1, B) ...
+            "temperatures": temperatures,
+            # ... and as the machine config does: every heater, reported or not
+            "heaters": machine.heater_status({k: (v["actual"], v["target"])
+                                              for k, v in temperatures.items()}),
+            "position": machine.position(position),   # keyed by the configured letters
+            "rotary": machine.rotary_status(position),
+            "axes": [a.describe() for a in machine.axes],
             "job": None, "time": time.time(),
             "link": {k: link.get(k) for k in ("port", "lines", "disconnect_reason")}}
         if self.run:
@@ -508,9 +506,15 @@ class Printer:
         run = await self._require_run(job_id)
         run.cancel_requested = True
         if run.streaming.is_set():
-            await self._link_call("cancel", self.link.cancel())
+            machine = self.machine
+            z = machine.linear[2:3] or "Z"
+            # heaters off at once, then lift from where the nozzle really is, then the end script
+            await self._link_call("cancel", self.link.cancel(
+                lambda position: machine.lift_and_end(position.get(z), run.job["name"]),
+                before=machine.heaters_off()))
         if run.task:
             await asyncio.gather(run.task, return_exceptions=True)
+        self.server.queue.kick()    # the next job waited for the stop lines
 
     # -- handlers -------------------------------------------------------------------------
     async def handle_status(self, request: web.Request) -> web.Response:

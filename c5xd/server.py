@@ -73,11 +73,13 @@ class Server:
     def _load_components(self) -> None:
         # Imported here so each module stays importable on its own (tests, tools).
         from .jobs import JobManager
+        from .machine import Machine
         from .octoprint import OctoPrintCompat
         from .offsets import Calibration
         from .printer import Printer
         from .queue import JobQueue
         from .slicer import Slicer
+        self.components["machine"] = Machine(self)
         self.components["printer"] = Printer(self)
         self.components["calibration"] = Calibration(self)
         self.components["slicer"] = Slicer(self)

@@ -55,6 +55,22 @@ def _duration(seconds: float) -> str:
     return (f"{h}h " if h else "") + (f"{m}m " if h or m else "") + f"{s}s"
 
 
+def template_values(machine: Machine, job_name: str = "job", *, time_s: float = 0.0,
+                    filament_mm: float = 0.0) -> dict:
+    """The values the start/end templates' placeholders stand for (also the daemon's, when it
+    runs the end script after a cancel)."""
+    tool, mat = machine.tool, machine.material
+    return {
+        "job_name": job_name, "flavour": machine.flavour.name, "machine": machine.config.name,
+        "tool": tool.name, "tool_number": tool.number,
+        "temperature": tool.temperature if tool.temperature is not None else mat.temperature,
+        "bed_temperature": mat.bed_temperature, "filament_diameter": mat.filament_diameter,
+        "nozzle_diameter": tool.nozzle_diameter, "tool_offset_x": tool.offset[0],
+        "tool_offset_y": tool.offset[1], "tool_offset_z": tool.offset[2],
+        "estimated_seconds": round(time_s), "filament_mm": round(filament_mm, 2),
+    }
+
+
 class _Writer:
     def __init__(self, machine: Machine, plan: Plan, job_name: str, placement):
         self.machine, self.plan, self.job = machine, plan, job_name
@@ -74,16 +90,9 @@ class _Writer:
         return fw
 
     def _fields(self):
-        tool, mat, r = self.machine.tool, self.machine.material, self.plan.report
-        return {
-            "job_name": self.job, "flavour": self.fl.name, "machine": self.cfg.name,
-            "tool": tool.name, "tool_number": tool.number,
-            "temperature": tool.temperature if tool.temperature is not None else mat.temperature,
-            "bed_temperature": mat.bed_temperature, "filament_diameter": mat.filament_diameter,
-            "nozzle_diameter": tool.nozzle_diameter, "tool_offset_x": tool.offset[0],
-            "tool_offset_y": tool.offset[1], "tool_offset_z": tool.offset[2],
-            "estimated_seconds": round(r["time_s"]), "filament_mm": round(r["filament_mm"], 2),
-        }
+        r = self.plan.report
+        return template_values(self.machine, self.job, time_s=r["time_s"],
+                               filament_mm=r["filament_mm"])
 
     def header(self) -> list[str]:
         r, c = self.plan.report, self.fl.comment_prefix

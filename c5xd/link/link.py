@@ -27,7 +27,8 @@ class PrinterLink:
                  on_line: Callable[[str, str], None] | None = None,
                  on_event: Callable[[str, dict], None] | None = None,
                  pause_geometry: PauseGeometry | None = None, long_timeout: float = 900.0,
-                 history: int = 512, reconnect_interval: float = 0.5, reconnect: bool = True):
+                 history: int = 512, reconnect_interval: float = 0.5, reconnect: bool = True,
+                 axes: str = "XYZAB"):
         if in_flight < 1:
             raise ValueError(f"in_flight must be at least 1, got {in_flight}")
         if not timeout > 0:
@@ -40,6 +41,7 @@ class PrinterLink:
         self.pause_geometry = pause_geometry or PauseGeometry()
         self.reconnect_interval = reconnect_interval
         self.reconnect = reconnect
+        self.axes = axes.upper()      # the machine's axis letters, linear then rotary (no E)
         self._streamer: Streamer | None = None
         self._supervisor: asyncio.Task | None = None
         self._closing = False
@@ -69,7 +71,7 @@ class PrinterLink:
         streamer = Streamer(reader, writer, window=self.in_flight, timeout=self.timeout,
                             long_timeout=self.long_timeout, history=self.history,
                             on_response=self._on_response, on_line=self.on_line,
-                            on_pause_request=self._on_pause_request)
+                            on_pause_request=self._on_pause_request, axes=self.axes)
         streamer.start()
         for attempt in range(HANDSHAKE_TRIES):      # boot banners may come first: try again
             try:
@@ -195,12 +197,16 @@ class PrinterLink:
             saved.fill_unknown(_position_in(report))
             missing = [a for a, v in saved.position.items() if v is None]
             if missing:
-                raise LinkError(f"cannot pause: position of {''.join(missing)} unknown")
+                raise LinkError(f"the position of {' '.join(missing)} is not known "
+                                "(not in the firmware's M114 report)")
             for line in pause_moves(saved, self.pause_geometry):
                 await streamer.command(line)
             await streamer.settle()
         except LinkError:
+            # a pause that cannot be done leaves the print running, never held
             self._state = "printing" if streamer.alive else "disconnected"
+            if streamer.alive and streamer.job_active:
+                streamer.hold(False)
             raise
         self._saved = saved
         self._state = "paused"
@@ -223,20 +229,31 @@ class PrinterLink:
         streamer.hold(False)
         self.on_event("resumed", {})
 
-    async def cancel(self, end_script_lines: Iterable[str] | None = None) -> None:
-        """Stop the job (its unsent lines are dropped) and run the machine's end script."""
+    async def cancel(self, end_script_lines=None, *, before: Iterable[str] = ()) -> None:
+        """Stop the job (its unsent lines are dropped) and run the machine's stop lines.
+
+        ``before`` goes out at once (heaters off); ``end_script_lines`` is a list of lines, or a
+        callable given the machine's position once the moves already accepted have run (after
+        ``M400``/``M114``), so the lift can be computed from where the nozzle really is.
+        """
         streamer = self._live()
         if not streamer.job_active:
             raise LinkError(f"nothing to cancel (printer is {self._state})")
         self._state = "cancelling"
         streamer.hold(True)
         streamer.end_job("cancelled", "cancelled by request")
-        for raw in end_script_lines or ():
-            line = clean_line(raw)
-            if line:
+        try:
+            for line in _cleaned(before):
                 await streamer.command(line)
-        self._saved = None
-        self._state = "idle"
+            if callable(end_script_lines):
+                await streamer.command("M400")
+                position = _position_in(await streamer.command("M114"))
+                end_script_lines = end_script_lines(position)
+            for line in _cleaned(end_script_lines or ()):
+                await streamer.command(line)
+        finally:
+            self._saved = None
+            self._state = "idle" if streamer.alive else "disconnected"
 
     async def emergency_stop(self) -> None:
         """M112, out of band: not numbered, not queued behind anything."""
@@ -296,6 +313,10 @@ class PrinterLink:
 
         task.add_done_callback(done)
         self._action_task = task
+
+
+def _cleaned(lines: Iterable[str]) -> list[str]:
+    return [c for c in (clean_line(raw) for raw in lines) if c]
 
 
 def _position_in(lines: list[str]) -> dict:

@@ -56,15 +56,23 @@ def num(v: float) -> str:
     return text[:-2] if text.endswith(".0") else text
 
 
+def _letters(state: ModalState) -> tuple[str, str, str, str]:
+    """X, Y, Z and the rotary letters of the machine the state is kept for (E is last)."""
+    axes = state.axes
+    return axes[0], axes[1], axes[2], axes[3:-1]
+
+
 def pause_moves(saved: ModalState, geom: PauseGeometry) -> list[str]:
     pos = saved.position
-    lift_z = geom.lift_height(pos["Z"])
+    x, y, z, _ = _letters(saved)
+    lift_z = geom.lift_height(pos[z])
     lines = ["G90", "M83"]
     if geom.retract:
         lines.append(f"G1 E-{num(geom.retract)} F{num(geom.retract_feed)}")
-    lines.append(f"G0 Z{num(lift_z)} F{num(geom.z_feed)}")
+    lines.append(f"G0 {z}{num(lift_z)} F{num(geom.z_feed)}")
     if geom.park_xy is not None and lift_z >= geom.safe_z:
-        lines.append(f"G0 X{num(geom.park_xy[0])} Y{num(geom.park_xy[1])} F{num(geom.travel_feed)}")
+        lines.append(f"G0 {x}{num(geom.park_xy[0])} {y}{num(geom.park_xy[1])} "
+                     f"F{num(geom.travel_feed)}")
     return lines
 
 
@@ -83,14 +91,17 @@ def resume_moves(saved: ModalState, geom: PauseGeometry, *, current: ModalState 
         if heater_targets is None or heater_targets.get(name) == target or not target:
             continue
         lines.append(f"M190 S{num(target)}" if name == "B" else f"M109 T{name[1:]} S{num(target)}")
-    lift_z = geom.lift_height(pos["Z"])
-    now_z = current.position.get("Z") if current is not None else None
+    x, y, z, rotary = _letters(saved)
+    lift_z = geom.lift_height(pos[z])
+    now_z = current.position.get(z) if current is not None else None
     if now_z is not None and now_z > lift_z:
         lift_z = now_z
-    lines.append(f"G0 Z{num(lift_z)} F{num(geom.z_feed)}")
-    lines.append(f"G0 A{num(pos['A'])} B{num(pos['B'])} F{num(geom.rotary_feed)}")
-    lines.append(f"G0 X{num(pos['X'])} Y{num(pos['Y'])} F{num(geom.travel_feed)}")
-    lines.append(f"G0 Z{num(pos['Z'])} F{num(geom.z_feed)}")
+    lines.append(f"G0 {z}{num(lift_z)} F{num(geom.z_feed)}")
+    if rotary:
+        turn = " ".join(f"{a}{num(pos[a])}" for a in rotary)
+        lines.append(f"G0 {turn} F{num(geom.rotary_feed)}")
+    lines.append(f"G0 {x}{num(pos[x])} {y}{num(pos[y])} F{num(geom.travel_feed)}")
+    lines.append(f"G0 {z}{num(pos[z])} F{num(geom.z_feed)}")
     if geom.retract:
         lines.append(f"G1 E{num(geom.retract)} F{num(geom.retract_feed)}")
     if not saved.relative_e:        # absolute E: the file's E values must go on from where they were

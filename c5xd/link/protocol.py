@@ -43,7 +43,10 @@ _RECOVERABLE = re.compile(r"checksum|line ?number|expected line|no line number|l
 _RESEND = re.compile(r"^(?:resend|rs)[:\s]\s*N?:?\s*(\d+)", re.I)
 _TEMP = re.compile(r"(?<![A-Za-z@])(T\d*|B|C):\s*(-?\d+(?:\.\d+)?)"
                    r"(?:\s*/\s*(-?\d+(?:\.\d+)?))?")
-_AXIS = re.compile(r"\b([XYZABCUVWE]\d?):\s*(-?\d+(?:\.\d+)?)")
+_HAS_TEMP = re.compile(r"(?<![A-Za-z@])T\d*:\s*-?\d")
+# an axis word of a position report: any letter (a machine names its own), E0/E1 for extruders;
+# written with or without spaces between the words (Marlin 1.x: "X:0.00Y:0.00Z:0.00")
+_AXIS = re.compile(r"(?<![A-Za-z])([A-Z]\d?):\s*(-?\d+(?:\.\d+)?)")
 _PROBE_MARLIN = re.compile(r"Bed\s+X:\s*(-?[\d.]+)\s+Y:\s*(-?[\d.]+)\s+Z:\s*(-?[\d.]+)", re.I)
 _PROBE_RRF = re.compile(r"stopped at height\s+(-?[\d.]+)", re.I)
 _OK_FIELD = re.compile(r"\b([NPB])(\d+)\b")
@@ -154,8 +157,11 @@ def parse_response(raw: str) -> Response:
             fields = {"N": int(rest)}
         else:
             fields = {k: int(v) for k, v in _OK_FIELD.findall(rest)} if rest[:1] in "NPB" else {}
+        # some firmware answers M105 and M114 on the ok line itself (``ok T0:.. T1:..``,
+        # ``ok X:.. Y:..``, ``ok C: X:..``)
         return Response("ok", text, fields=fields,
-                        temperatures=parse_temperatures(rest) if "T:" in rest else None)
+                        temperatures=parse_temperatures(rest) if _HAS_TEMP.search(rest) else None,
+                        position=parse_position(rest) if "X:" in rest else None)
     m = _RESEND.match(text)
     if m:
         return Response("resend", text, line=int(m.group(1)))
@@ -172,7 +178,7 @@ def parse_response(raw: str) -> Response:
         action = text.split("action:", 1)[1].strip()
         return Response("action", text, action=action)
     r = Response("info", text)
-    if "T:" in text:
+    if _HAS_TEMP.search(text):
         r.temperatures = parse_temperatures(text)
     if "X:" in text:
         r.position = parse_position(text)

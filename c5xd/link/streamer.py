@@ -84,7 +84,7 @@ class Streamer:
                  window: int = 4, timeout: float = 10.0, long_timeout: float = 900.0,
                  history: int = 512, on_response: Callable[[Response], None] | None = None,
                  on_line: Callable[[str, str], None] | None = None,
-                 on_pause_request: Callable[[str], None] | None = None):
+                 on_pause_request: Callable[[str], None] | None = None, axes: str = "XYZAB"):
         if window < 1:
             raise ValueError(f"in_flight must be at least 1, got {window}")
         if timeout <= 0:
@@ -108,7 +108,7 @@ class Streamer:
         self._rewind_target: int | None = None
         self._rejections = 0
         self._job: _Job | None = None
-        self.state = ModalState()
+        self.state = ModalState.for_axes(axes)   # the machine's letters, linear then rotary
         self.resends = 0
         self.tickles = 0
         self.bytes_sent = 0

@@ -32,14 +32,16 @@ class Marlin:
     def boot(self) -> list[str]:
         return ["start", "echo:Marlin 2.1.2 (c5xd simulator)", "echo: Last Updated: 2026"]
 
-    def temperatures(self, temps: dict) -> str:
-        parts = [f"T:{temps['T0'][0]:.2f} /{temps['T0'][1]:.2f}",
+    def temperatures(self, temps: dict, tool: int = 0) -> str:
+        # Marlin: the active tool as T, the bed, then every hotend by number
+        current = temps.get(f"T{tool}") or next(v for k, v in temps.items() if k != "B")
+        parts = [f"T:{current[0]:.2f} /{current[1]:.2f}",
                  f"B:{temps['B'][0]:.2f} /{temps['B'][1]:.2f}"]
         parts += [f"{k}:{v[0]:.2f} /{v[1]:.2f}" for k, v in temps.items() if k not in ("B",)]
         return " ".join(parts) + " @:0 B@:0"
 
     def position(self, pos: dict) -> str:
-        return _fmt_axes(pos, "XYZABE", 3) + " Count X:0 Y:0 Z:0"
+        return _fmt_axes(pos, "".join(pos), 3) + " Count X:0 Y:0 Z:0"
 
     def probe(self, x: float, y: float, z: float) -> str:
         return f"Bed X: {x:.3f} Y: {y:.3f} Z: {z:.4f}"
@@ -76,11 +78,16 @@ class RepRapFirmware(Marlin):
     def boot(self) -> list[str]:
         return ["RepRapFirmware for Duet 3 (c5xd simulator) version 3.5.1"]
 
-    def temperatures(self, temps: dict) -> str:
-        return " ".join(f"{k if k != 'T0' else 'T'}:{v[0]:.1f} /{v[1]:.1f}" for k, v in temps.items())
+    def temperatures(self, temps: dict, tool: int = 0) -> str:
+        # one tool: "T:", as RRF says it; several: each by number
+        tools = [k for k in temps if k != "B"]
+        single = len(tools) == 1
+        return " ".join(f"{'T' if single and k != 'B' else k}:{v[0]:.1f} /{v[1]:.1f}"
+                        for k, v in temps.items())
 
     def position(self, pos: dict) -> str:
-        return (_fmt_axes(pos, "XYZAB", 3) + f" E:{pos['E']:.3f} E0:{pos['E']:.1f}"
+        axes = "".join(k for k in pos if k != "E")
+        return (_fmt_axes(pos, axes, 3) + f" E:{pos['E']:.3f} E0:{pos['E']:.1f}"
                 " Count 0 0 0 Machine 0.000 0.000 0.000 Bed comp 0.000")
 
     def probe(self, x: float, y: float, z: float) -> str:

@@ -24,7 +24,7 @@ from c5xd.link.gcode_state import words as parse_words
 from c5xd.link.protocol import checksum
 from c5xd.sim.geometry import MachineTruth
 
-AXES = "XYZABE"
+AXES = "XYZAB"          # the reference machine's letters; any machine's are given to Firmware
 PLANNER_SLOTS = 16
 
 
@@ -41,14 +41,14 @@ class LogEntry:
 
 @dataclass
 class MachineLimits:
-    """The simulated machine's travel (machine frame, mm / degrees)."""
+    """The simulated machine's travel (machine frame, mm / degrees); ``a`` is the tilt axis."""
     x: tuple = (-300.0, 300.0)
     y: tuple = (-300.0, 300.0)
     z: tuple = (0.0, 250.0)
     a: tuple = (-95.0, 95.0)
 
-    def check(self, pos: dict) -> str | None:
-        for axis, (lo, hi) in (("X", self.x), ("Y", self.y), ("Z", self.z), ("A", self.a)):
+    def check(self, pos: dict, letters: str = AXES) -> str | None:
+        for axis, (lo, hi) in zip(letters[:4], (self.x, self.y, self.z, self.a)):
             if not lo - 1e-9 <= pos[axis] <= hi + 1e-9:
                 return f"{axis}{pos[axis]:.3f} outside {lo}..{hi}"
         return None
@@ -56,7 +56,8 @@ class MachineLimits:
 
 class Firmware:
     def __init__(self, dialect, *, sim_speed: float = math.inf, truth: MachineTruth | None = None,
-                 limits: MachineLimits | None = None, say=None, heat_rate: float = 8.0):
+                 limits: MachineLimits | None = None, say=None, heat_rate: float = 8.0,
+                 axes: str = AXES, tools=(0,)):
         if not sim_speed > 0:
             raise ValueError(f"sim_speed must be positive (inf for no motion time), got {sim_speed}")
         self.dialect = dialect
@@ -65,6 +66,11 @@ class Firmware:
         self.limits = limits or MachineLimits()
         self.say = say or (lambda text: None)
         self.heat_rate = heat_rate
+        # the machine's letters: X Y Z, then the tilt and the rotation axis if it has them
+        self.letters = axes.upper()
+        self.lin = self.letters[:3]
+        self.rot = self.letters[3:]
+        self.tools = tuple(sorted(int(t) for t in tools)) or (0,)
         self.log: list[LogEntry] = []
         self.resend_requests = 0
         self.rng = np.random.default_rng(0)
@@ -73,20 +79,27 @@ class Firmware:
     # ---- state -----------------------------------------------------------------------------
     def reboot(self) -> None:
         self.last_n = 0
-        self.pos = dict.fromkeys(AXES, 0.0)
-        self.pos["Z"] = self.limits.z[1] * 0.5
+        self.pos = dict.fromkeys(self.letters + "E", 0.0)
+        self.pos[self.lin[2]] = self.limits.z[1] * 0.5
         self.relative_axes = False     # G91
         self.relative_e = False        # M83 (E is also relative under G91, as in Marlin 2)
         self.inverse_time = False      # G93
         self.feed = 3000.0
         self.tool = 0
         self.halted = False
-        self.heaters = {"T0": [20.0, 0.0, 0.0], "B": [20.0, 0.0, 0.0]}   # actual, target, since
+        # actual, target, since: one heater per tool, and the bed
+        self.heaters = {**{f"T{t}": [20.0, 0.0, 0.0] for t in self.tools}, "B": [20.0, 0.0, 0.0]}
+        self.tool_temps = {}      # RRF tool temperatures: tool -> [active, standby, state 0/1/2]
         self.planner: deque[float] = deque()
         self.executed = 0
 
     def pose(self) -> tuple:
-        return tuple(self.pos.values())     # X Y Z A B E: the dict keeps that order
+        return tuple(self.pos.values())     # X Y Z, rotary axes, E: the dict keeps that order
+
+    def angles(self) -> tuple[float, float]:
+        """(tilt, rotation) in degrees; 0 for an axis the machine does not have."""
+        rot = [self.pos[a] for a in self.rot] + [0.0, 0.0]
+        return rot[0], rot[1]
 
     def temperatures(self) -> dict:
         now = time.monotonic()
@@ -144,9 +157,9 @@ class Firmware:
         if self.halted and word != "M999":
             return ""
         if handler is None:
-            if word.startswith("T") and word[1:].isdigit():
+            if word.startswith("T") and word[1:].lstrip("-").isdigit():
                 await self._drain()
-                self.tool = int(word[1:])
+                self.select_tool(int(word[1:]))
             elif word:
                 self.say(self.dialect.unknown(word))
         else:
@@ -200,7 +213,7 @@ class Firmware:
     # ---- motion ----------------------------------------------------------------------------
     def _target(self, words: dict) -> dict:
         target = dict(self.pos)
-        for axis in "XYZAB":
+        for axis in self.letters:
             if axis in words:
                 target[axis] = self.pos[axis] + words[axis] if self.relative_axes else words[axis]
         if "E" in words:
@@ -215,7 +228,7 @@ class Firmware:
             else:       # what boards do: keep moving at the last feed, say so, do not stop
                 self.say(f"echo: F{words['F']:g} ignored, feed stays {self.feed:g}")
         target = self._target(words)
-        problem = self.limits.check(target)
+        problem = self.limits.check(target, self.letters)
         if problem:
             self.say(f"echo:move refused, {problem}")
             return None
@@ -223,8 +236,9 @@ class Firmware:
         self.pos = target
         if math.isinf(self.sim_speed):
             return None                      # no motion time: the length does not matter
-        linear = math.dist([old[a] for a in "XYZ"], [target[a] for a in "XYZ"])
-        length = linear or math.dist([old[a] for a in "ABE"], [target[a] for a in "ABE"])
+        linear = math.dist([old[a] for a in self.lin], [target[a] for a in self.lin])
+        rest = self.rot + "E"
+        length = linear or math.dist([old[a] for a in rest], [target[a] for a in rest])
         if self.inverse_time:          # G93: F is moves per minute
             await self._plan(60.0 / self.feed)
         else:
@@ -241,9 +255,9 @@ class Firmware:
     async def _G28(self, words: dict):
         await self._drain()
         await self._keepalive(3.0 / self.sim_speed if math.isfinite(self.sim_speed) else 0.0)
-        for axis in "XYZ":
+        for axis in self.lin:
             if not words or axis in words:
-                self.pos[axis] = self.limits.z[1] if axis == "Z" else 0.0
+                self.pos[axis] = self.limits.z[1] if axis == self.lin[2] else 0.0
 
     async def _G93(self, words):
         self.inverse_time = True
@@ -264,7 +278,7 @@ class Firmware:
         self.relative_e = True
 
     async def _G92(self, words):
-        for axis in AXES:
+        for axis in self.pos:
             if axis in words:
                 self.pos[axis] = words[axis]
 
@@ -275,7 +289,7 @@ class Firmware:
         self.say(self.dialect.position(self.pos))
 
     async def _M105(self, words):
-        return self.dialect.temperatures(self.temperatures())
+        return self.dialect.temperatures(self.temperatures(), self.tool)
 
     async def _M110(self, words):
         return None
@@ -299,14 +313,50 @@ class Firmware:
 
     # ---- heaters ---------------------------------------------------------------------------
     def _set_heater(self, name: str, target: float) -> None:
-        actual = self.temperatures().get(name, (20.0, 0.0))[0]
+        if name not in self.heaters:
+            raise ValueError(f"no heater {name} (this machine has {', '.join(self.heaters)})")
+        actual = self.temperatures()[name][0]
         self.heaters[name] = [actual, target, time.monotonic()]
 
     def _heater_name(self, words: dict) -> str:
         return f"T{int(words.get('T', self.tool))}"
 
+    def _tool_temps(self, words: dict, key: str) -> None:
+        """RRF tool temperatures (M568 P S R A, G10 P S R): the heater follows the tool's state."""
+        tool = int(words.get(key, self.tool))
+        name = f"T{tool}"
+        if name not in self.heaters:
+            raise ValueError(f"no heater for tool {tool}")
+        active, standby, state = self.tool_temps.get(tool, [0.0, 0.0, 2 if tool == self.tool else 0])
+        active = words.get("S", active)
+        standby = words.get("R", standby)
+        if "A" in words:
+            state = int(words["A"])
+        self.tool_temps[tool] = [active, standby, state]
+        self._set_heater(name, (0.0, standby, active)[max(0, min(2, state))])
+
+    def select_tool(self, tool: int) -> None:
+        """RRF: the tool put down goes to its standby temperature, the tool taken to its active
+        one (for tools whose temperatures were set); T-1 puts the tool down. Marlin: no change."""
+        if self.dialect.name == "rrf" and tool != self.tool:
+            left, taken = self.tool_temps.get(self.tool), self.tool_temps.get(tool)
+            if left is not None:
+                left[2] = 1
+                self._set_heater(f"T{self.tool}", left[1])
+            if taken is not None:
+                taken[2] = 2
+                self._set_heater(f"T{tool}", taken[0])
+        self.tool = tool
+
     async def _M104(self, words):
         self._set_heater(self._heater_name(words), words.get("S", 0.0))
+
+    async def _M568(self, words):
+        self._tool_temps(words, "P")
+
+    async def _G10(self, words):
+        if "S" in words or "R" in words:       # temperatures; G10 P X Y Z (offsets) is accepted
+            self._tool_temps(words, "P")
 
     async def _M140(self, words):
         self._set_heater("B", words.get("S", 0.0))
@@ -318,10 +368,27 @@ class Firmware:
         while abs(self.temperatures()[name][0] - self.heaters[name][1]) > 0.5:
             left = abs(self.temperatures()[name][0] - self.heaters[name][1]) / (self.heat_rate * self.sim_speed)
             await asyncio.sleep(min(1.0, left + 0.001))
-            self.say(self.dialect.temperatures(self.temperatures()))
+            self.say(self.dialect.temperatures(self.temperatures(), self.tool))
 
     async def _M190(self, words):
         await self._M109(words, name="B")
+
+    async def _M116(self, words):
+        """Wait for heaters to reach their targets (RRF): P the tool's, else all."""
+        names = [f"T{int(words['P'])}"] if "P" in words else list(self.heaters)
+        await self._drain()
+        for name in names:
+            while (self.heaters[name][1] > 0
+                   and abs(self.temperatures()[name][0] - self.heaters[name][1]) > 0.5):
+                await asyncio.sleep(0.05)
+        return None
+
+    def heaters_off(self) -> None:
+        for name in self.heaters:
+            self._set_heater(name, 0.0)
+
+    async def _TURN_OFF_HEATERS(self, words):     # Klipper
+        self.heaters_off()
 
     # ---- probing ---------------------------------------------------------------------------
     def _probe_noise(self) -> float:
@@ -331,11 +398,12 @@ class Firmware:
     async def _G30(self, words: dict):
         """Probe straight down at the current (or given) X Y; report the trigger height."""
         await self._drain()
-        start = [words.get("X", self.pos["X"]), words.get("Y", self.pos["Y"]), self.pos["Z"]]
+        x, y, z = self.lin
+        start = [words.get(x, self.pos[x]), words.get(y, self.pos[y]), self.pos[z]]
         end = [start[0], start[1], self.limits.z[0]]
-        hit = self.truth.first_contact(start, end, self.pos["A"], self.pos["B"],
+        hit = self.truth.first_contact(start, end, *self.angles(),
                                        self.truth.tool_z_error.get(self.tool, 0.0))
-        self.pos["X"], self.pos["Y"] = start[0], start[1]
+        self.pos[x], self.pos[y] = start[0], start[1]
         if hit is None:
             self.say(self.dialect.probe_failed())
             return None
@@ -346,14 +414,14 @@ class Firmware:
         """Move towards the target until the tip touches something; stop there."""
         await self._drain()
         target = self._target(words)
-        start = [self.pos[a] for a in "XYZ"]
-        hit = self.truth.first_contact(start, [target[a] for a in "XYZ"], self.pos["A"], self.pos["B"],
+        start = [self.pos[a] for a in self.lin]
+        hit = self.truth.first_contact(start, [target[a] for a in self.lin], *self.angles(),
                                        self.truth.tool_z_error.get(self.tool, 0.0))
         if hit is None:
             self.say(self.dialect.probe_failed())
             return None
-        noisy = hit + self._probe_noise() * (np.asarray([target[a] for a in "XYZ"]) - start) / max(
-            1e-9, math.dist(start, [target[a] for a in "XYZ"]))
-        self.pos.update(X=float(noisy[0]), Y=float(noisy[1]), Z=float(noisy[2]))
+        end = [target[a] for a in self.lin]
+        noisy = hit + self._probe_noise() * (np.asarray(end) - start) / max(1e-9, math.dist(start, end))
+        self.pos.update(zip(self.lin, (float(v) for v in noisy)))
         return None
 

@@ -30,12 +30,13 @@ class Simulator:
     def __init__(self, dialect: str = "rrf", *, sim_speed: float = math.inf,
                  truth: MachineTruth | None = None, faults: Faults | dict | None = None,
                  machine: MachineLimits | None = None, baud: int | None = None,
-                 port_dir: str | None = None, rx_lines: int = 32):
+                 port_dir: str | None = None, rx_lines: int = 32, axes: str = "XYZAB",
+                 tools=(0,)):
         if dialect not in DIALECTS:
             raise ValueError(f"unknown simulator dialect {dialect!r} (known: {', '.join(DIALECTS)})")
         self.faults = faults if isinstance(faults, Faults) else Faults.from_dict(faults)
         self.firmware = Firmware(DIALECTS[dialect](), sim_speed=sim_speed, truth=truth,
-                                 limits=machine, say=self._say)
+                                 limits=machine, say=self._say, axes=axes, tools=tools)
         self.firmware.rng = np.random.default_rng(self.faults.seed)   # probe noise, repeatable
         self.baud = baud
         self.rx_lines = rx_lines      # the board's receive buffer, in lines; more are lost
@@ -282,8 +283,10 @@ def _is_emergency(line: str) -> bool:
 
 async def start_simulator(dialect: str = "rrf", sim_speed: float = math.inf, truth=None,
                           faults=None, machine=None, baud: int | None = None,
-                          port_dir: str | None = None, rx_lines: int = 32) -> Simulator:
-    """Start a simulated printer on a fresh pty; ``sim.port`` is the path to open."""
+                          port_dir: str | None = None, rx_lines: int = 32, axes: str = "XYZAB",
+                          tools=(0,)) -> Simulator:
+    """Start a simulated printer on a fresh pty; ``sim.port`` is the path to open; ``axes`` are
+    the machine's letters (X Y Z, then tilt and rotation), ``tools`` its heated tools' numbers."""
     sim = Simulator(dialect, sim_speed=sim_speed, truth=truth, faults=faults, machine=machine,
-                    baud=baud, port_dir=port_dir, rx_lines=rx_lines)
+                    baud=baud, port_dir=port_dir, rx_lines=rx_lines, axes=axes, tools=tools)
     return await sim.start()

@@ -1,0 +1,96 @@
+"""Stopping a print leaves the machine safe, judged by what the simulated firmware received and did:
+a cancel turns every heater off and lifts the nozzle clear before the end script turns anything;
+a pause that cannot be done answers 409 with the reason and the print goes on."""
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from .conftest import gcode_bytes
+
+# E3D reference machine: the A axis at 40 mm, the platter 12 mm above it, 22.5 mm radius, a part
+# up to 50 mm tall, 5 mm margin: nothing reaches above this at any tilt
+E3D_SAFE_Z = 40 + 12 + 54.8 + 5
+
+
+def heated_job(n_moves: int) -> bytes:
+    """Two hotends and the bed heated, then a long low job (the nozzle 1 mm above the platter)."""
+    head = b"M140 S60\nM104 T0 S215\nM568 P1 S205 A2\n"
+    return head + gcode_bytes(n_moves)
+
+
+def wait_line(d, line, timeout=20.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        job = d.get("/api/printer").json()["job"]
+        if job and job["line"] >= line:
+            return job
+        time.sleep(0.02)
+    raise AssertionError(f"the print never reached line {line}")
+
+
+def test_cancel_turns_every_heater_off_and_lifts_clear_before_the_end_script(daemon):
+    daemon.wait_connected()
+    job = daemon.post("/api/jobs", files={"gcode": ("hot.gcode", heated_job(20000))}).json()
+    daemon.wait_state(job["id"], "printing")
+    wait_line(daemon, 40)
+    sim = daemon.server.printer.sim
+    heaters = sim.firmware.temperatures()
+    assert heaters["T0"][1] == 215 and heaters["T1"][1] == 205 and heaters["B"][1] == 60
+    deadline = time.monotonic() + 5      # the status polls temperatures every 2 s
+    while time.monotonic() < deadline:
+        status = daemon.get("/api/printer").json()
+        if status["heaters"]["T1"]["target"] is not None:
+            break
+        time.sleep(0.1)
+    # every heater of the machine, named as its config names them; the bed is not "B"
+    assert set(status["heaters"]) == {"T0", "T1", "bed"}
+    assert status["heaters"]["T1"]["target"] == 205 and status["heaters"]["bed"]["target"] == 60
+    mark = len(sim.log)
+    resp = daemon.post("/api/printer/cancel")
+    assert resp.status_code == 200, resp.text
+    assert daemon.wait_state(job["id"], "cancelled")["state"] == "cancelled"
+
+    after = sim.log[mark:]
+    cmds = [e.cmd for e in after]
+    for off in ("M104 T0 S0", "M104 T1 S0", "M140 S0"):
+        assert off in cmds, f"{off} never reached the firmware: {cmds}"
+    assert all(target == 0 for _, target in sim.firmware.temperatures().values())
+    # the lift is straight up (no X Y or rotary change) to where nothing can touch the nozzle
+    lift = next(e for e in after if e.after[2] > e.before[2] + 1)
+    assert lift.after[:2] == lift.before[:2] and lift.after[3:5] == lift.before[3:5]
+    assert lift.after[2] >= E3D_SAFE_Z - 1e-6
+    # the machine's end script ran, its rotary move only once the nozzle was up there
+    end = cmds.index("G0 A0")
+    assert "M84" in cmds[end:] and "T-1" in cmds
+    assert after[end].before[2] >= E3D_SAFE_Z - 1e-6
+    # nothing of the job ran once the heaters were off
+    first_off = cmds.index("M104 T0 S0")
+    assert not any(c.startswith("G1 X") for c in cmds[first_off:])
+    status = daemon.get("/api/printer").json()
+    assert status["state"] == "idle" and status["heaters"]["T1"]["target"] in (0, 0.0, None)
+
+
+def test_a_pause_that_cannot_be_done_says_why_and_the_print_goes_on(daemon):
+    daemon.wait_connected()
+    sim = daemon.server.printer.sim
+    # a firmware whose M114 names only X Y Z E (Klipper's form), and a job that never sets the
+    # rotary axes: where A and B are cannot be known, so resuming could not restore them
+    klipper_m114 = (lambda pos: f"X:{pos['X']:.3f} Y:{pos['Y']:.3f} Z:{pos['Z']:.3f} "
+                                f"E:{pos['E']:.3f}")
+    daemon.loop.call_soon_threadsafe(setattr, sim.firmware.dialect, "position", klipper_m114)
+    job = daemon.post("/api/jobs", files={"gcode": ("plain.gcode", gcode_bytes(3000))}).json()
+    daemon.wait_state(job["id"], "printing")
+    wait_line(daemon, 20)
+    resp = daemon.post("/api/printer/pause")
+    assert resp.status_code == 409, resp.text
+    message = resp.json()["error"]["message"]
+    assert "cannot pause" in message and "A B" in message and "M114" in message
+    assert message.count("cannot pause") == 1
+    # not frozen: still printing, lines still going, and it finishes
+    line = daemon.get("/api/printer").json()["job"]["line"]
+    assert daemon.get(f"/api/jobs/{job['id']}").json()["state"] == "printing"
+    wait_line(daemon, line + 50)
+    assert daemon.wait_state(job["id"], ("done", "failed"), timeout=60)["state"] == "done"
+    assert daemon.get("/api/printer").json()["state"] == "idle"
