@@ -12,10 +12,14 @@ import trimesh
 from .errors import SliceInputError
 
 MESH_TYPES = ("stl", "obj", "ply", "3mf", "off", "glb", "gltf")
+UNITS = {"mm": 1.0, "inch": 25.4, "m": 1000.0}   # millimetres per unit
 
 
-def load_mesh(path: str | os.PathLike, file_type: str | None = None) -> trimesh.Trimesh:
-    """Load a triangle mesh (STL, OBJ, PLY, 3MF, ...), all scene geometry merged into one."""
+def load_mesh(path: str | os.PathLike, file_type: str | None = None, units: str = "mm",
+              process: bool = True) -> trimesh.Trimesh:
+    """Load a triangle mesh (STL, OBJ, PLY, 3MF, ...), all scene geometry merged into one, each
+    object placed by its transform (a 3MF build item's, a glTF node's), scaled to mm from `units`.
+    process=False keeps the file's triangles as they are (a soup, for STL), for intake to mend."""
     path = Path(path)
     if not path.is_file():
         raise SliceInputError(f"mesh {path}: no such file")
@@ -25,17 +29,28 @@ def load_mesh(path: str | os.PathLike, file_type: str | None = None) -> trimesh.
     if file_type not in MESH_TYPES:
         raise SliceInputError(f"mesh {path}: unknown mesh type '.{file_type}' (use one of {', '.join(MESH_TYPES)})")
     try:
-        loaded = trimesh.load(str(path), file_type=file_type, force="mesh", process=True)
+        loaded = trimesh.load(str(path), file_type=file_type, force="mesh", process=process)
     except Exception as exc:  # trimesh raises many kinds for malformed files
         raise SliceInputError(f"mesh {path}: not a readable {file_type.upper()} mesh ({_short(exc)})") from None
+    if units not in UNITS:
+        raise SliceInputError(f"setting 'units': must be one of {', '.join(UNITS)} (got {units!r})")
+    if isinstance(loaded, trimesh.Trimesh) and UNITS[units] != 1.0:
+        loaded.apply_scale(UNITS[units])
+    if not process:
+        if not isinstance(loaded, trimesh.Trimesh) or len(getattr(loaded, "faces", ())) == 0:
+            raise SliceInputError(f"{path}: contains no triangles")
+        return loaded
     return check_mesh(loaded, str(path))
 
 
 def check_mesh(mesh, where: str = "mesh") -> trimesh.Trimesh:
     if not isinstance(mesh, trimesh.Trimesh) or len(getattr(mesh, "faces", ())) == 0:
         raise SliceInputError(f"{where}: contains no triangles")
-    if not np.isfinite(mesh.vertices).all():
-        raise SliceInputError(f"{where}: vertex coordinates contain NaN or infinity")
+    broken = ~np.isfinite(mesh.vertices).all(axis=1)
+    if broken.any():  # a few broken vertices: their faces go, the rest of the part stays
+        mesh.update_faces(~broken[mesh.faces].any(axis=1))
+        if len(mesh.faces) == 0:
+            raise SliceInputError(f"{where}: every vertex coordinate is NaN or infinite")
     mesh.remove_unreferenced_vertices()
     nondegenerate = mesh.nondegenerate_faces()
     if not nondegenerate.all():

@@ -9,9 +9,9 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from . import compensation, gapfill, geodesic, patterns, projection, quality, split, widths
+from . import compensation, gapfill, geodesic, intake, patterns, projection, quality, split, widths
 from .errors import SliceInputError
-from .io import check_mesh, load_boundary, load_mesh, loop_name
+from .io import UNITS, load_boundary, load_mesh, loop_name
 from .ordering import order_paths
 from .patterns import Curve
 from .polyline import SegmentSet, densify, resample
@@ -22,6 +22,8 @@ from .toolpath import Path, Toolpath
 GAP_FILL_MIN = 0.2  # of w: narrower gaps are left to the width optimisation
 SHIFT_MAX = 0.5     # of w: how far a bead point may move sideways to share out space
 WIDTH_RATE = 0.3    # most a bead's width changes per mm along it (0.15 w over half a width)
+REFINE = 1.0        # of w: the longest edge of the patch planned on
+GROW = (1.0, 2.0, 4.0, np.inf)   # the intake ball's sizes, tried in turn while the region reaches its edge
 
 STRATEGY_REASONS = {
     "geodesic": "plans on the surface itself: beads are geodesic parallels, w apart at any slope, "
@@ -47,13 +49,14 @@ def snap_loops(surface: Surface, loops: list[np.ndarray], tolerance: float) -> l
 def slice_files(mesh_path, boundary_path, settings: SliceSettings | dict | None = None,
                 progress: Progress | None = None) -> Toolpath:
     """Slice from files. `progress(fraction, stage)` is called as the stages finish."""
+    s = settings if isinstance(settings, SliceSettings) else SliceSettings.parse(settings or {})
     t0 = time.perf_counter()
-    mesh = load_mesh(mesh_path)
-    loops = load_boundary(boundary_path)
+    mesh = load_mesh(mesh_path, units=s.units, process=False)   # intake mends what it needs
+    loops = [l * UNITS[s.units] for l in load_boundary(boundary_path)]
     t_load = time.perf_counter() - t0
     if progress:
         progress(0.05, "mesh loaded")
-    tp = slice_surface(mesh, loops, settings, progress=_span(progress, 0.05, 1.0))
+    tp = slice_surface(mesh, loops, s, progress=_span(progress, 0.05, 1.0))
     tp.report["timing_s"]["load"] = round(t_load, 4)
     return tp
 
@@ -64,20 +67,28 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
     report_progress = progress or (lambda fraction, stage: None)
     timing = {}
     t = time.perf_counter()
-    surface = mesh if isinstance(mesh, Surface) else Surface(check_mesh(mesh))
-    loops = snap_loops(surface, [np.asarray(l, dtype=np.float64) for l in loops], s.snap_tolerance)
+    raw = mesh.mesh if isinstance(mesh, Surface) else mesh
+    given = [np.asarray(l, dtype=np.float64) for l in loops]
     w = s.width
-    extra = {}
-    if s.strategy == "projection":
-        if s.pattern == "contour":
-            fill = partial(patterns.contour, width=w)
-        else:
-            fill = partial(patterns.zigzag, width=w, angle_deg=s.angle, perimeters=s.perimeters)
-        plan = projection.plan(surface, loops, fill, s.max_segment, w)
-        plan, extra["projection_split"] = split.plan(surface, loops, s, plan)
-    else:
+    for grow in GROW:
+        surface, part = prepare(raw, given, s, grow)
+        timing["intake"] = time.perf_counter() - t
+        loops = snap_loops(surface, given, s.snap_tolerance)
+        extra = {}
+        if s.strategy == "projection":
+            if s.pattern == "contour":
+                fill = partial(patterns.contour, width=w)
+            else:
+                fill = partial(patterns.zigzag, width=w, angle_deg=s.angle, perimeters=s.perimeters)
+            plan = projection.plan(surface, loops, fill, s.max_segment, w)
+            plan, extra["projection_split"] = split.plan(surface, loops, s, plan)
+            break
         plan = geodesic.plan(surface, loops, s)
-    timing["plan"] = time.perf_counter() - t
+        region = plan.region
+        if not part.reaches_edge(region.vertices[region.distance > 0]):
+            break
+    extra["mesh_intake"] = _intake_report(raw, part, surface)
+    timing["plan"] = time.perf_counter() - t - timing["intake"]
     report_progress(0.55, "bead centrelines planned")
 
     t = time.perf_counter()
@@ -114,6 +125,35 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
 
 
 Progress = Callable[[float, str], None]
+
+
+def prepare(mesh: trimesh.Trimesh, loops: list[np.ndarray], s: SliceSettings, grow: float = 1.0):
+    """The surface planned on: the mended patch of the mesh round the boundary, refined to edges
+    no longer than REFINE·w; and the patch (what was mended, where it was cut from the mesh)."""
+    part = intake.patch(mesh, loops, np.inf if s.strategy == "projection" else grow)
+    sizes = [len(l) for l in loops]
+    _, _, face, _ = Surface(part.mesh).closest(np.vstack(loops))
+    intake.keep_pieces(part, face, sizes, loop_name)
+    refined = intake.refine(part.mesh, REFINE * s.width)
+    part.mended["refined_faces"] = len(refined.faces) if len(refined.faces) > len(part.mesh.faces) else 0
+    return Surface(refined), part
+
+
+def _intake_report(mesh, part, surface) -> dict:
+    v = np.asarray(mesh.vertices)
+    v = v[np.isfinite(v).all(axis=1)]
+    size = float(np.ptp(v, axis=0).max()) if len(v) else 0.0
+    warnings = []
+    if size < 5.0:
+        warnings.append(f"the mesh is only {size:.3g} mm across: if it was drawn in inches or metres, "
+                        "set units to inch or m")
+    elif size > 2000.0:
+        warnings.append(f"the mesh is {size:.4g} mm across, larger than any printer: check its units "
+                        "(setting units: mm, inch or m)")
+    return {"faces_in_file": part.faces_in, "faces_near_region": int(len(part.mesh.faces)),
+            "faces_planned_on": int(len(surface.mesh.faces)), "size_mm": round(size, 3),
+            "mended": part.lines(), "counts": {k: v for k, v in part.mended.items() if v},
+            "warnings": warnings}
 
 
 def _span(progress: Progress | None, lo: float, hi: float) -> Progress | None:

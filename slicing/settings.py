@@ -20,6 +20,7 @@ class SliceSettings(BaseModel):
     layer_height: float = Field(0.2, gt=0.01, le=2.0, description="bead height h, mm")
     speed: float = Field(20.0, gt=0.0, le=1000.0, description="tip speed relative to the part, mm/s")
     strategy: Literal["geodesic", "projection"] = "geodesic"
+    units: Literal["mm", "inch", "m"] = Field("mm", description="the unit the mesh and boundary files are drawn in")
     compensation: bool = True
     compensation_method: Literal["auto", "greedy", "global"] = Field(
         "auto", description="greedy: the thesis's pass; global: all widths chosen together; "

@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 
 from . import marching
 from .errors import SliceInputError
+from .intake import split_fans
 from .io import loop_name
 from .polyline import SegmentSet, densify
 from .surface import Surface
@@ -182,6 +183,10 @@ def build(surface: Surface, loops: list[np.ndarray], spacing: float | None = Non
     vn = np.stack([np.bincount(inverse, weights=corner[:, k], minlength=len(used)) for k in range(3)], axis=1)
     vn /= np.linalg.norm(vn, axis=1, keepdims=True).clip(1e-300)
     sign = _vertex_signs(mesh, used, inside_faces, band, samples, sample_normal)
+    # a subset of a manifold mesh can pinch: two fans meeting at one vertex, which fast marching
+    # cannot take; each fan gets its own copy of the vertex
+    tri, orig = split_fans(tri)
+    verts, vn, sign = verts[orig], vn[orig], sign[orig]
     region = SurfaceRegion(surface, region_faces, verts, tri, vn, np.zeros(len(used)), samples, 0.0)
     region.distance = sign * region.distance_from([(d[1], d[2]) for d in dropped], near=NEAR_EXACT)
     region.area = _inside_area(verts, tri, region.distance)

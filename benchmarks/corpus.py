@@ -1,0 +1,281 @@
+"""The real-mesh corpus (issue 11), made by code: one mesh per kind of file people actually have,
+each with a boundary, and the defects common exporters and scanners put into STL files, applied to
+the example buzzer.
+
+Nothing here is clean on purpose: the scan is noisy and open with holes and bowtie vertices, the
+CAD exports are long slivers and big flat facets. Boundaries are curves in the plan view lifted
+onto the mesh itself by casting straight down (or, for the torus, its own parametrisation), so they
+lie on the faceted surface the file holds, as a user picking points on it would get them.
+
+    from benchmarks import corpus
+    for name, mesh, loops in corpus.meshes(): ...
+    for name, mesh, loops, expect in corpus.defects(): ...   # expect: "slices" or "refused"
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "buzzer"
+
+
+# ---------------------------------------------------------------- helpers
+
+def _grid(n: int, half: float, fn, jitter: float = 0.0, seed: int = 0):
+    """An open heightfield sheet z = fn(x, y) on an n x n grid of a square (jittered in plan)."""
+    xs = np.linspace(-half, half, n + 1)
+    x, y = np.meshgrid(xs, xs, indexing="ij")
+    if jitter:
+        rng = np.random.default_rng(seed)
+        step = 2 * half / n
+        inner = np.zeros_like(x, dtype=bool)
+        inner[1:-1, 1:-1] = True
+        x = x + inner * rng.uniform(-jitter, jitter, x.shape) * step
+        y = y + inner * rng.uniform(-jitter, jitter, y.shape) * step
+    v = np.stack([x, y, fn(x, y)], -1).reshape(-1, 3)
+    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[:-1, 1:], idx[1:, 1:]
+    f = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)])
+    return v, f
+
+
+def _closed_block(top_v, top_f, n: int, base: float):
+    """Close a heightfield sheet made by _grid into a solid: walls down to z = base and a floor."""
+    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    rim = np.concatenate([idx[:, 0], idx[-1, 1:], idx[-2::-1, -1], idx[0, -2:0:-1]])
+    m = len(top_v)
+    bottom = top_v[rim].copy()
+    bottom[:, 2] = base
+    v = np.vstack([top_v, bottom, [[0.0, 0.0, base]]])
+    t, b = rim, m + np.arange(len(rim))
+    tn, bn = np.roll(t, -1), np.roll(b, -1)
+    c = len(v) - 1
+    f = np.vstack([top_f, np.stack([t, b, bn], 1), np.stack([t, bn, tn], 1), np.stack([np.full(len(rim), c), bn, b], 1)])
+    return _outward(trimesh.Trimesh(v, f, process=False))
+
+
+def _outward(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    if mesh.volume < 0:
+        mesh.invert()
+    return mesh
+
+
+def lift(mesh: trimesh.Trimesh, xy: np.ndarray) -> np.ndarray:
+    """Plan-view points lifted onto the mesh's top surface by casting straight down."""
+    xy = np.asarray(xy, dtype=np.float64)
+    top = float(mesh.bounds[1, 2]) + 1.0
+    origins = np.c_[xy, np.full(len(xy), top)]
+    caster = trimesh.ray.ray_triangle.RayMeshIntersector(mesh)
+    loc, ray, _ = caster.intersects_location(origins, np.tile([0.0, 0.0, -1.0], (len(xy), 1)), multiple_hits=False)
+    z = np.full(len(xy), np.nan)
+    z[ray] = loc[:, 2]
+    if np.isnan(z).any():
+        raise RuntimeError(f"corpus: {np.isnan(z).sum()} boundary points miss the mesh")
+    return np.c_[xy, z]
+
+
+def _circle_xy(r: float, n: int = 256, centre=(0.0, 0.0)) -> np.ndarray:
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return np.c_[centre[0] + r * np.cos(t), centre[1] + r * np.sin(t)]
+
+
+# ---------------------------------------------------------------- the corpus
+
+def scan(seed: int = 1):
+    """A 3D scan of a gentle bump: an open, noisy, irregular sheet (60 x 60 mm, ~46k faces) with
+    holes beside the region and bowtie (non-manifold) vertices, some inside it."""
+    n, half = 150, 30.0
+    v, f = _grid(n, half, lambda x, y: 6.0 * np.exp(-(x ** 2 + y ** 2) / 300.0), jitter=0.3, seed=seed)
+    rng = np.random.default_rng(seed)
+    v[:, 2] += rng.normal(0.0, 0.02, len(v))  # scanner noise, 20 µm
+    centres = v[f].mean(axis=1)
+    keep = np.ones(len(f), dtype=bool)
+    for cx, cy, r in ((22.0, 3.0, 2.5), (-20.0, -18.0, 3.0), (5.0, -23.0, 1.5), (-24.0, 12.0, 2.0)):
+        keep &= np.hypot(centres[:, 0] - cx, centres[:, 1] - cy) > r  # holes beside the region
+    # bowties: around a few vertices drop two opposite faces of the six, leaving two fans that
+    # touch only at the vertex (what a scanner's hole filling often leaves)
+    for cx, cy in ((17.5, -3.0), (-9.0, 9.0), (2.0, -6.0), (-25.0, -2.0)):
+        vi = int(np.argmin(np.hypot(v[:, 0] - cx, v[:, 1] - cy) + 1e9 * (np.abs(v[:, 0]) > half - 1)))
+        around = np.flatnonzero((f == vi).any(axis=1) & keep)
+        ang = np.arctan2(centres[around, 1] - v[vi, 1], centres[around, 0] - v[vi, 0])
+        order = around[np.argsort(ang)]
+        keep[order[[0, 3]]] = False
+    mesh = trimesh.Trimesh(v, f[keep], process=False)
+    loop = lift(mesh, _circle_xy(15.0, 256))
+    return mesh, [loop]
+
+
+def sliver_cad(sectors: int = 72):
+    """A CAD export of a surface of revolution (the buzzer's shape) as long strips: the dome in
+    four bands of slivers and the wall one band of strips running its whole height (< 1,000
+    faces); the region is a patch of that wall, so every triangle it touches crosses its boundary."""
+    radius, dome, wall = 20.0, 8.0, 10.0
+    t = np.linspace(0.0, np.pi / 2, 5)[1:]                 # four dome bands below the pole
+    rings = [(radius * np.sin(a), wall + dome * np.cos(a)) for a in t] + [(radius, 0.0)]
+    phi = np.linspace(0, 2 * np.pi, sectors, endpoint=False)
+    v = [[0.0, 0.0, wall + dome]]
+    for r, z in rings:
+        v += np.c_[r * np.cos(phi), r * np.sin(phi), np.full(sectors, z)].tolist()
+    v.append([0.0, 0.0, 0.0])
+    v = np.asarray(v)
+    ring = lambda k: 1 + k * sectors + np.arange(sectors)        # noqa: E731
+    f = [np.c_[np.zeros(sectors, int), ring(0), np.roll(ring(0), -1)]]
+    for k in range(len(rings) - 1):
+        a, b = ring(k), ring(k + 1)
+        f += [np.c_[a, b, np.roll(b, -1)], np.c_[a, np.roll(b, -1), np.roll(a, -1)]]
+    last = ring(len(rings) - 1)
+    f.append(np.c_[np.full(sectors, len(v) - 1), np.roll(last, -1), last])
+    mesh = _outward(trimesh.Trimesh(v, np.vstack(f), process=False))
+    assert len(mesh.faces) < 1000
+    s = np.linspace(0, 2 * np.pi, 300, endpoint=False)
+    th, z = 0.4 * np.cos(s), 5.0 + 3.5 * np.sin(s)      # 16 x 7 mm on the wall
+    loop = np.c_[radius * np.cos(th), radius * np.sin(th), z]
+    return mesh, [trimesh.proximity.closest_point(mesh, loop)[0]]
+
+
+def steep_dome(radius: float = 20.0, n: int = 100):
+    """A heightfield dome (a sphere's cap on a square grid, 0.5 mm cells) whose rim drops
+    vertically: slivers stand nearly upright round it, and the boundary sits at 85° of slope."""
+    half = 25.0
+    v, f = _grid(n, half, lambda x, y: np.sqrt(np.clip(radius ** 2 - x ** 2 - y ** 2, 0.0, None)))
+    mesh = _closed_block(v, f, n, -5.0)
+    return mesh, [lift(mesh, _circle_xy(radius * np.sin(np.radians(85.0)), 360))]
+
+
+def creased_cad():
+    """A CAD part with sharp creases: a truncated pyramid (flat top, 55° sides, sharp corners)
+    exported as a few big triangles, the region spanning the top and all four sides."""
+    top, base_half, height = 8.0, 8.0 + 10.0 / np.tan(np.radians(55.0)), 10.0
+    sq = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=float)
+    v = np.vstack([np.c_[top * sq, np.full(4, height)], np.c_[base_half * sq, np.zeros(4)]])
+    f = [[0, 1, 2], [0, 2, 3], [4, 6, 5], [4, 7, 6]]
+    for i in range(4):
+        j = (i + 1) % 4
+        f += [[i, 4 + i, 4 + j], [i, 4 + j, j]]
+    mesh = _outward(trimesh.Trimesh(v, np.array(f), process=False))
+    return mesh, [lift(mesh, _circle_xy(12.5, 256))]
+
+
+def torus(R: float = 20.0, r: float = 8.0, n_major: int = 256, n_minor: int = 96):
+    """A torus whose region climbs the tube's outer side from its top down past the equator."""
+    u = np.linspace(0, 2 * np.pi, n_major, endpoint=False)
+    w = np.linspace(0, 2 * np.pi, n_minor, endpoint=False)
+    U, W = np.meshgrid(u, w, indexing="ij")
+    v = np.stack([(R + r * np.cos(W)) * np.cos(U), (R + r * np.cos(W)) * np.sin(U), r * np.sin(W)], -1).reshape(-1, 3)
+    idx = np.arange(n_major * n_minor).reshape(n_major, n_minor)
+    a, b = idx, np.roll(idx, -1, axis=0)
+    c, d = np.roll(idx, -1, axis=1), np.roll(b, -1, axis=1)
+    f = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)])
+    mesh = _outward(trimesh.Trimesh(v, f, process=False))
+    s = np.linspace(0, 2 * np.pi, 300, endpoint=False)
+    uu, ww = 0.5 * np.cos(s), np.radians(40.0) + np.radians(55.0) * np.sin(s)
+    loop = np.c_[(R + r * np.cos(ww)) * np.cos(uu), (R + r * np.cos(ww)) * np.sin(uu), r * np.sin(ww)]
+    # onto the facets (the parametric curve lies up to 4 µm off the chords)
+    loop = trimesh.proximity.closest_point(mesh, loop)[0]
+    return mesh, [loop]
+
+
+def faceted():
+    """A coarse faceted part: a low-poly sphere (320 facets, edges ~6 mm), region on its cap."""
+    mesh = trimesh.creation.icosphere(subdivisions=2, radius=20.0)
+    return mesh, [lift(mesh, _circle_xy(14.0, 256))]
+
+
+def meshes():
+    """(name, mesh, loops) for every mesh of the corpus."""
+    yield "scan (noise, holes, bowties)", *scan()
+    yield "sliver CAD export (<1k faces)", *sliver_cad()
+    yield "heightfield dome, boundary at 85°", *steep_dome()
+    yield "creased CAD part (55° sides)", *creased_cad()
+    yield "torus, up the tube's side", *torus()
+    yield "coarse faceted sphere (320 faces)", *faceted()
+
+
+# ---------------------------------------------------------------- defects on the example buzzer
+
+def example():
+    """The example buzzer as its file holds it (a triangle soup, as every STL is) and its boundary."""
+    import json
+    mesh = trimesh.load(str(EXAMPLE / "buzzer.stl"), process=False)
+    loops = [np.asarray(l, dtype=float) for l in json.loads((EXAMPLE / "boundary.json").read_text())["boundaries"]]
+    return mesh, loops
+
+
+def _merged(mesh):
+    m = mesh.copy()
+    m.merge_vertices()
+    return m
+
+
+def _faces_near(mesh, centre, r):
+    c = mesh.triangles_center
+    return np.hypot(c[:, 0] - centre[0], c[:, 1] - centre[1]) < r
+
+
+def defects():
+    """(name, mesh, loops, expect) for each defect applied to the example buzzer; expect is
+    "slices" (it must slice, covering what is left) or "refused" (one line, exit 2)."""
+    soup, loops = example()
+    base = _merged(soup)
+    top = base.triangles_center[:, 2] > 12.0 + 0.0 * base.faces[:, 0]
+
+    v, f = base.vertices.copy(), base.faces.copy()
+    collapsed = f.copy()
+    collapsed[::50, 2] = collapsed[::50, 1]      # every 50th face collapsed onto an edge
+    yield "every 50th face zero-area", trimesh.Trimesh(v, collapsed, process=False), loops, "slices"
+
+    yield "every face duplicated", trimesh.Trimesh(v, np.vstack([f, f]), process=False), loops, "slices"
+
+    tri = base.triangles.reshape(-1, 3)
+    yield "unmerged vertices (triangle soup)", trimesh.Trimesh(tri, np.arange(len(tri)).reshape(-1, 3), process=False), loops, "slices"
+
+    flipped = f.copy()
+    patch = _faces_near(base, (6.0, -4.0), 5.0) & top
+    flipped[patch] = flipped[patch][:, ::-1]
+    yield "flipped patch (r = 5 mm, in the region)", trimesh.Trimesh(v, flipped, process=False), loops, "slices"
+
+    hole = ~(_faces_near(base, (-6.0, 5.0), 2.5) & top)
+    yield "hole inside the region (r = 2.5 mm)", trimesh.Trimesh(v, f[hole], process=False), loops, "slices"
+
+    # a fin: a strip of triangles standing up along a row of region edges, sharing them
+    e = base.edges_unique
+    mid = base.vertices[e].mean(axis=1)
+    chain = e[(np.abs(mid[:, 1] - 3.0) < 0.3) & (np.abs(mid[:, 0]) < 4.0) & (mid[:, 2] > 12.0)]
+    up = np.arange(len(chain)) + len(v)
+    fin_v = np.vstack([v, base.vertices[chain[:, 0]] + [0.0, 0.0, 3.0]])
+    fin_f = np.vstack([f, np.c_[chain[:, 0], chain[:, 1], up]])
+    yield "non-manifold fin (edges shared by 3 faces)", trimesh.Trimesh(fin_v, fin_f, process=False), loops, "slices"
+
+    body = trimesh.creation.icosphere(subdivisions=3, radius=8.0)
+    body.apply_translation([40.0, 0.0, 8.0])
+    two = trimesh.util.concatenate([base, body])
+    yield "second body beside the part", trimesh.Trimesh(two.vertices, two.faces, process=False), loops, "slices"
+
+    nan_v = v.copy()
+    inside = np.flatnonzero(np.hypot(v[:, 0] - 4.0, v[:, 1] - 9.0) < 0.6)[:1]
+    away = np.flatnonzero(v[:, 2] < 0.01)[:5]                     # on the floor, far from the region
+    nan_v[np.r_[inside, away]] = np.nan
+    yield "NaN vertices (one in the region, five away)", trimesh.Trimesh(nan_v, f, process=False), loops, "slices"
+
+    bow = np.ones(len(f), dtype=bool)
+    centres = base.triangles_center
+    for cx, cy in ((3.0, 3.0), (-8.0, -8.0), (10.0, -2.0), (-12.0, 6.0), (0.0, -15.0)):
+        vi = int(np.argmin(np.hypot(v[:, 0] - cx, v[:, 1] - cy) + 100 * (v[:, 2] < 12)))
+        around = np.flatnonzero((f == vi).any(axis=1))
+        ang = np.arctan2(centres[around, 1] - v[vi, 1], centres[around, 0] - v[vi, 0])
+        order = around[np.argsort(ang)]
+        bow[order[[0, len(order) // 2]]] = False
+    yield "non-manifold vertices (bowties, in the region)", trimesh.Trimesh(v, f[bow], process=False), loops, "slices"
+
+    cross = ~_faces_near(base, (19.0, 0.0), 1.5)
+    yield "hole the boundary crosses", trimesh.Trimesh(v, f[cross], process=False), loops, "refused"
+
+    halves = base.triangles_center[:, 0] > 0
+    a = base.submesh([np.flatnonzero(halves)], append=True)
+    b = base.submesh([np.flatnonzero(~halves)], append=True)
+    b.apply_translation([-0.3, 0.0, 0.0])
+    split = trimesh.util.concatenate([a, b])
+    yield "boundary on two bodies (part cut in two, 0.3 mm apart)", trimesh.Trimesh(split.vertices, split.faces,
+                                                                                     process=False), loops, "refused"

@@ -1,0 +1,344 @@
+"""Mesh intake: the part's mesh as files hold it, mended into a clean manifold patch around the
+region, without asking, as mesh tools do.
+
+Only the faces near the boundary are read (a ball round the loops, grown when the region turns out
+to reach its edge), so the work scales with the region, not the file. On that patch: vertices
+merged, faces with broken (NaN) corners, zero area or a twin dropped, one-triangle holes closed,
+winding made consistent, edges shared by more than two faces and vertices where separate fans meet
+cut apart, and pieces that do not carry the boundary (other bodies, a fin) set aside. Every mend
+is counted for the report. What cannot be mended is a SliceInputError naming what and where.
+
+Then the patch is refined so that no edge is longer than the given length (`refine`): every long
+edge is split at its midpoint, each face split by the edges of it that were, until none is too
+long. Midpoints lie on the old edges, so flat facets keep their plane and creases stay where they
+were, exactly; the mesh stays conforming (no T-junctions) because an edge is split for both faces.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import trimesh
+from scipy.sparse.csgraph import connected_components
+
+from .errors import SliceInputError
+
+MERGE_DIGITS = 1e-6   # of the patch's size: vertices closer than this are one
+ZERO_AREA = 1e-12     # of the patch's size squared: a face smaller than this has no area
+MARGIN = 2.0          # mm beyond the loops' reach that the first ball takes in
+
+
+@dataclass
+class Patch:
+    mesh: trimesh.Trimesh
+    centre: np.ndarray
+    radius: float             # inf: the whole mesh
+    mended: dict = field(default_factory=dict)   # what was mended: count per kind
+    faces_in: int = 0
+
+    def reaches_edge(self, points: np.ndarray) -> bool:
+        """Whether points (of the region) lie where the ball cut the mesh: the patch was too small."""
+        return bool(np.isfinite(self.radius)
+                    and (np.linalg.norm(points - self.centre, axis=1) > self.radius - 1e-9).any())
+
+    def lines(self) -> list[str]:
+        faces = self.mended.get("other_piece_faces", 0)
+        return [MENDS[k].format(n=v, faces=faces) for k, v in self.mended.items() if v and k in MENDS]
+
+
+MENDS = {
+    "broken_vertices": "ignored {n} vertices with NaN or infinite coordinates (and their faces)",
+    "merged_vertices": "merged {n} duplicate vertices",
+    "zero_area_faces": "dropped {n} zero-area faces",
+    "duplicate_faces": "dropped {n} duplicated faces",
+    "holes_closed": "closed {n} one-triangle holes",
+    "flipped_faces": "flipped {n} faces to a consistent winding",
+    "nonmanifold_edges": "cut {n} edges shared by more than two faces apart",
+    "split_vertices": "split {n} non-manifold vertices apart",
+    "other_pieces": "set aside {n} pieces not connected to the region (other bodies, fins: {faces} faces)",
+    "refined_faces": "refined the patch to {n} faces",
+}
+
+
+def patch(mesh: trimesh.Trimesh, loops: list[np.ndarray], grow: float = 1.0) -> Patch:
+    """The mended patch of `mesh` round the loops; `grow` scales the ball (inf: the whole mesh)."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    if len(f) == 0:
+        raise SliceInputError("mesh: contains no triangles")
+    if f.min() < 0 or f.max() >= len(v):
+        raise SliceInputError("mesh: a face refers to a vertex that does not exist")
+    mended = {}
+    finite = np.isfinite(v).all(axis=1)
+    mended["broken_vertices"] = int((~finite).sum())
+    pts = np.vstack(loops)
+    centre = pts.mean(axis=0)
+    reach = float(np.linalg.norm(pts - centre, axis=1).max())
+    radius = (1.1 * reach + MARGIN) * grow
+    near = np.zeros(len(v), dtype=bool)
+    near[finite] = np.einsum("ij,ij->i", v[finite] - centre, v[finite] - centre) <= radius * radius
+    if near[finite].all():
+        radius = np.inf
+    keep = near[f].any(axis=1) & finite[f].all(axis=1)
+    f = f[keep]
+    if not len(f):
+        raise SliceInputError("mesh: no triangles near the boundary")
+    v, f = _merge(v, f, mended)
+    f = _drop_degenerate(v, f, mended)
+    f = _drop_twins(f, mended)
+    if not len(f):
+        raise SliceInputError("mesh: every triangle near the boundary has zero area")
+    v, f = _manifold(v, f, mended)
+    f = _close_triangle_holes(f, mended)
+    return Patch(trimesh.Trimesh(v, f, process=False), centre, radius, mended, int(len(mesh.faces)))
+
+
+def _merge(v, f, mended):
+    used, f = np.unique(f, return_inverse=True)
+    f = f.reshape(-1, 3)
+    pv = v[used]
+    size = float(np.ptp(pv, axis=0).max()) or 1.0
+    key = np.floor(pv / (MERGE_DIGITS * size) + 0.5).astype(np.int64)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    mended["merged_vertices"] = int(len(pv) - len(first))
+    return pv[first], inverse.ravel()[f]
+
+
+def _drop_degenerate(v, f, mended):
+    t = v[f]
+    area2 = np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+    size = float(np.ptp(v, axis=0).max()) or 1.0
+    ok = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0]) & (area2 > ZERO_AREA * size * size)
+    mended["zero_area_faces"] = int((~ok).sum())
+    return f[ok]
+
+
+def _drop_twins(f, mended):
+    _, first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
+    mended["duplicate_faces"] = int(len(f) - len(first))
+    return f[np.sort(first)]
+
+
+def _edges(f):
+    """Undirected edges of every face corner-pair: (keys (3F,), face (3F,), corner (3F,)); edge i of
+    a face runs from its corner i to corner i+1."""
+    a, b = f, np.roll(f, -1, axis=1)
+    lo, hi = np.minimum(a, b).ravel(), np.maximum(a, b).ravel()
+    n = int(f.max()) + 1
+    return lo * n + hi, np.repeat(np.arange(len(f)), 3), np.tile(np.arange(3), len(f))
+
+
+def _manifold(v, f, mended):
+    """Winding made consistent and the surface cut apart where it is not manifold."""
+    key, face, corner = _edges(f)
+    order = np.argsort(key, kind="stable")
+    k_sorted = key[order]
+    starts = np.flatnonzero(np.r_[True, k_sorted[1:] != k_sorted[:-1]])
+    counts = np.diff(np.r_[starts, len(key)])
+    # each edge joins at most one pair of faces: of three or more, the pair lying flattest
+    pair_a, pair_b = [], []
+    two = starts[counts == 2]
+    pair_a.append(order[two]), pair_b.append(order[two + 1])
+    many = np.flatnonzero(counts > 2)
+    mended["nonmanifold_edges"] = int(len(many))
+    if len(many):
+        n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        for s, c in zip(starts[many], counts[many]):   # few: the edges of fins and seams
+            members = order[s:s + c]
+            nm = n[face[members]]
+            dots = np.abs(nm @ nm.T) - 2 * np.eye(c)
+            i, j = np.unravel_index(np.argmax(dots), dots.shape)
+            pair_a.append(members[[i]]), pair_b.append(members[[j]])
+    ea, eb = np.concatenate(pair_a), np.concatenate(pair_b)   # half-edge ids (3F indexing)
+    fa, fb = face[ea], face[eb]
+    # same direction along the shared edge: one of the two faces is the wrong way round
+    same = f[fa, corner[ea]] == f[fb, corner[eb]]
+    flip = _orientation(len(f), fa, fb, same, v, f)
+    mended["flipped_faces"] = int(flip.sum())
+    if flip.any():
+        f = f.copy()
+        f[flip] = f[flip][:, ::-1]
+    clash = same ^ flip[fa] ^ flip[fb]   # still the same way round: a Möbius-like seam, cut there
+    ea, eb, fa, fb = ea[~clash], eb[~clash], fa[~clash], fb[~clash]
+    ends_a = _edge_ends(f, fa, corner[ea], flip[fa])
+    ends_b = _edge_ends(f, fb, corner[eb], flip[fb])
+    f, orig = _split_fans(f, fa, ends_a, fb, ends_b)
+    mended["split_vertices"] = int(len(orig) - len(np.unique(orig)))
+    return v[orig], f
+
+
+def split_fans(f: np.ndarray):
+    """A consistently wound, edge-manifold face set cut apart at vertices where fans of faces
+    meet only at the vertex (what picking a subset of a good mesh can leave). Returns the new
+    faces and, per new vertex, the old one it copies."""
+    key, face, corner = _edges(f)
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    pair = np.flatnonzero(ks[1:] == ks[:-1])
+    ea, eb = order[pair], order[pair + 1]
+    fa, fb = face[ea], face[eb]
+    ends_a = np.stack([corner[ea], (corner[ea] + 1) % 3], axis=1)
+    ends_b = np.stack([corner[eb], (corner[eb] + 1) % 3], axis=1)
+    return _split_fans(f, fa, ends_a, fb, ends_b)
+
+
+def _split_fans(f, fa, ends_a, fb, ends_b):
+    """Corners joined across each shared edge; a vertex gets one copy per fan of faces round it."""
+    va = f[fa[:, None], ends_a]                  # (E, 2) vertex ids at the two ends
+    vb = f[fb[:, None], ends_b]
+    match_b = np.where(va[:, :1] == vb[:, :1], ends_b, ends_b[:, ::-1])
+    ca = (3 * fa[:, None] + ends_a).ravel()
+    cb = (3 * fb[:, None] + match_b).ravel()
+    n_c = 3 * len(f)
+    graph = sp.coo_matrix((np.ones(len(ca)), (ca, cb)), shape=(n_c, n_c))
+    n_comp, label = connected_components(graph, directed=False)
+    orig = np.zeros(n_comp, dtype=np.int64)
+    orig[label] = f.ravel()
+    return label.reshape(-1, 3), orig
+
+
+def _edge_ends(f, faces, corners, flipped):
+    """Corner indices (E, 2) of the two ends of each face's edge `corners` (numbered before any flip)."""
+    c0, c1 = corners, (corners + 1) % 3
+    c0 = np.where(flipped, 2 - c0, c0)
+    c1 = np.where(flipped, 2 - c1, c1)
+    return np.stack([c0, c1], axis=1)
+
+
+def _orientation(n_faces, fa, fb, same, v, f) -> np.ndarray:
+    """Which faces to flip so neighbours agree, each connected piece keeping the way most of its
+    area already faces. Two copies of each face, one per winding, joined so that a component of
+    copies is a consistently wound piece."""
+    up, down = np.arange(n_faces), np.arange(n_faces) + n_faces
+    src = np.concatenate([np.where(same, fa, fa), np.where(same, fa + n_faces, fa + n_faces)])
+    dst = np.concatenate([np.where(same, fb + n_faces, fb), np.where(same, fb, fb + n_faces)])
+    g = sp.coo_matrix((np.ones(len(src)), (src, dst)), shape=(2 * n_faces, 2 * n_faces))
+    _, label = connected_components(g, directed=False)
+    lu, ld = label[up], label[down]
+    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    # per component: the area of faces kept as they are if this component is the one kept
+    kept_area = np.bincount(lu, weights=area, minlength=2 * n_faces)
+    # a face is flipped when its pair's other component holds more unflipped area (ties: lower label)
+    choose_up = (kept_area[lu] > kept_area[ld]) | ((kept_area[lu] == kept_area[ld]) & (lu <= ld))
+    return ~choose_up & (lu != ld)
+
+
+def _close_triangle_holes(f, mended):
+    """Holes of three edges (a dropped or missing face) closed by that face."""
+    key, face, corner = _edges(f)
+    uniq, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+    bnd = cnt[inv] == 1
+    if not bnd.any():
+        mended["holes_closed"] = 0
+        return f
+    a = f[face[bnd], corner[bnd]]
+    b = f[face[bnd], (corner[bnd] + 1) % 3]
+    # the hole runs the boundary the other way: b -> a; follow it where each vertex has one way on
+    out_deg = np.bincount(b, minlength=int(f.max()) + 1)
+    ok = out_deg[b] == 1
+    succ = np.full(int(f.max()) + 1, -1)
+    succ[b[ok]] = a[ok]
+    s1 = succ[b]
+    s2 = np.where(s1 >= 0, succ[np.maximum(s1, 0)], -1)
+    s3 = np.where(s2 >= 0, succ[np.maximum(s2, 0)], -1)
+    tri = (s3 == b) & (s1 != b) & (s2 != b) & ok
+    cand = np.stack([b[tri], s1[tri], s2[tri]], axis=1)
+    if not len(cand):
+        mended["holes_closed"] = 0
+        return f
+    _, first = np.unique(np.sort(cand, axis=1), axis=0, return_index=True)
+    new = cand[first]
+    mended["holes_closed"] = int(len(new))
+    return np.vstack([f, new])
+
+
+def keep_pieces(p: Patch, face_of_point: np.ndarray, loop_sizes: list[int], loop_names) -> Patch:
+    """Only the connected piece carrying the boundary; a boundary on two pieces is an error."""
+    mesh = p.mesh
+    key, face, _ = _edges(mesh.faces)
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    pair = np.flatnonzero(ks[1:] == ks[:-1])
+    fa, fb = face[order[pair]], face[order[pair + 1]]
+    n = len(mesh.faces)
+    _, label = connected_components(sp.coo_matrix((np.ones(len(fa)), (fa, fb)), shape=(n, n)), directed=False)
+    lab = label[face_of_point]
+    pieces, share = np.unique(lab, return_counts=True)
+    if len(pieces) > 1:
+        cuts = np.cumsum(loop_sizes)[:-1]
+        main = pieces[np.argmax(share)]
+        for k, ll in enumerate(np.split(lab, cuts)):
+            off = np.flatnonzero(ll != main)
+            if len(off):
+                raise SliceInputError(
+                    f"boundary: {loop_names(k)} runs over {len(pieces)} separate bodies of the mesh (points "
+                    f"{off[0]}..{off[-1]} lie on another than the rest); a boundary must stay on one surface")
+    keep = label == pieces[0]
+    others = np.unique(label[~keep])
+    p.mended["other_pieces"] = int(len(others))
+    p.mended["other_piece_faces"] = int((~keep).sum())
+    if (~keep).any():
+        sub = mesh.faces[keep]
+        used, inv = np.unique(sub, return_inverse=True)
+        p.mesh = trimesh.Trimesh(mesh.vertices[used], inv.reshape(-1, 3), process=False)
+    return p
+
+
+def refine(mesh: trimesh.Trimesh, max_edge: float, max_rounds: int = 12) -> trimesh.Trimesh:
+    """Split every edge longer than max_edge at its midpoint, each face by the edges of it that
+    were split (into 2, 3 or 4), until none is longer. Conforming and exact: no vertex moves."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    for _ in range(max_rounds):
+        a, b = f, np.roll(f, -1, axis=1)                       # edge i: corner i -> i+1
+        length = np.linalg.norm(v[a] - v[b], axis=2)
+        if length.max() <= max_edge:
+            break
+        n = len(v)
+        key = np.minimum(a, b) * n + np.maximum(a, b)
+        long_keys = np.unique(key[length > max_edge])
+        mid_id = n + np.arange(len(long_keys))
+        lo, hi = long_keys // n, long_keys % n
+        v = np.vstack([v, 0.5 * (v[lo] + v[hi])])
+        pos = np.searchsorted(long_keys, key).clip(0, len(long_keys) - 1)
+        split = long_keys[pos] == key
+        m = np.where(split, mid_id[pos], -1)                   # (F, 3) midpoint of edge i or -1
+        f = _split_faces(f, m, split, v)
+    return trimesh.Trimesh(v, f, process=False)
+
+
+def _split_faces(f, m, split, v):
+    count = split.sum(axis=1)
+    out = [f[count == 0]]
+    # one edge split: the face halves through its midpoint and the opposite corner
+    one = count == 1
+    if one.any():
+        i = split[one].argmax(axis=1)
+        r = np.arange(one.sum())
+        ff, mm = f[one], m[one]
+        c0, c1, c2 = ff[r, i], ff[r, (i + 1) % 3], ff[r, (i + 2) % 3]
+        mid = mm[r, i]
+        out += [np.c_[c0, mid, c2], np.c_[mid, c1, c2]]
+    # two split: the unsplit edge's corners fan from the split midpoints, the longer diagonal cut
+    two = count == 2
+    if two.any():
+        j = (~split[two]).argmax(axis=1)                       # the edge not split: corner j -> j+1
+        r = np.arange(two.sum())
+        ff, mm = f[two], m[two]
+        cj, cj1, cj2 = ff[r, j], ff[r, (j + 1) % 3], ff[r, (j + 2) % 3]
+        m1, m2 = mm[r, (j + 1) % 3], mm[r, (j + 2) % 3]        # on edges j+1 -> j+2 and j+2 -> j
+        out.append(np.c_[m1, cj2, m2])                          # the corner between both midpoints
+        # the quad cj, cj1, m1, m2: cut along its shorter diagonal
+        d1 = np.linalg.norm(v[cj] - v[m1], axis=1)
+        d2 = np.linalg.norm(v[cj1] - v[m2], axis=1)
+        short1 = d1 <= d2
+        out += [np.where(short1[:, None], np.c_[cj, cj1, m1], np.c_[cj, cj1, m2]),
+                np.where(short1[:, None], np.c_[cj, m1, m2], np.c_[cj1, m1, m2])]
+    three = count == 3
+    if three.any():
+        ff, mm = f[three], m[three]
+        out += [np.c_[ff[:, 0], mm[:, 0], mm[:, 2]], np.c_[ff[:, 1], mm[:, 1], mm[:, 0]],
+                np.c_[ff[:, 2], mm[:, 2], mm[:, 1]], mm]
+    return np.vstack(out)
