@@ -276,9 +276,14 @@ def keep_pieces(p: Patch, face_of_point: np.ndarray, loop_sizes: list[int], loop
                     f"boundary: {loop_names(k)} runs over {len(pieces)} separate bodies of the mesh (points "
                     f"{off[0]}..{off[-1]} lie on another than the rest); a boundary must stay on one surface")
     keep = label == pieces[0]
-    others = np.unique(label[~keep])
-    p.mended["other_pieces"] = int(len(others))
-    p.mended["other_piece_faces"] = int((~keep).sum())
+    # pieces the ball's cut made are no news; the ones wholly inside it are other bodies, fins
+    cut = np.zeros(label.max() + 1, dtype=bool)
+    if np.isfinite(p.radius):
+        far = np.linalg.norm(mesh.vertices - p.centre, axis=1) > p.radius
+        cut[label[far[mesh.faces].any(axis=1)]] = True
+    other = ~keep & ~cut[label]
+    p.mended["other_pieces"] = int(len(np.unique(label[other])))
+    p.mended["other_piece_faces"] = int(other.sum())
     if (~keep).any():
         sub = mesh.faces[keep]
         used, inv = np.unique(sub, return_inverse=True)
@@ -286,19 +291,31 @@ def keep_pieces(p: Patch, face_of_point: np.ndarray, loop_sizes: list[int], loop
     return p
 
 
-def refine(mesh: trimesh.Trimesh, max_edge: float, max_rounds: int = 12) -> trimesh.Trimesh:
+def refine(mesh: trimesh.Trimesh, max_edge: float, keep_below: float | None = None,
+           max_rounds: int = 16) -> trimesh.Trimesh:
     """Split every edge longer than max_edge at its midpoint, each face by the edges of it that
-    were split (into 2, 3 or 4), until none is longer. Conforming and exact: no vertex moves."""
+    were split (into 2, 3 or 4), until none is longer. Conforming and exact: no vertex moves.
+    The file's own edges up to `keep_below` are left whole (a fine mesh is planned on as it is);
+    the edges that splitting makes are split down to max_edge all the same."""
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
+    n0 = len(v)
+    a, b = f, np.roll(f, -1, axis=1)
+    length = np.linalg.norm(v[a] - v[b], axis=2)
+    fine = np.unique((np.minimum(a, b) * n0 + np.maximum(a, b))[length <= (keep_below or 0.0)])
     for _ in range(max_rounds):
         a, b = f, np.roll(f, -1, axis=1)                       # edge i: corner i -> i+1
         length = np.linalg.norm(v[a] - v[b], axis=2)
-        if length.max() <= max_edge:
-            break
         n = len(v)
-        key = np.minimum(a, b) * n + np.maximum(a, b)
-        long_keys = np.unique(key[length > max_edge])
+        lo_v, hi_v = np.minimum(a, b), np.maximum(a, b)
+        too_long = length > max_edge
+        if len(fine) and too_long.any():
+            old = (hi_v < n0) & too_long
+            too_long[old] = ~np.isin(lo_v[old] * n0 + hi_v[old], fine)
+        if not too_long.any():
+            break
+        key = lo_v * n + hi_v
+        long_keys = np.unique(key[too_long])
         mid_id = n + np.arange(len(long_keys))
         lo, hi = long_keys // n, long_keys % n
         v = np.vstack([v, 0.5 * (v[lo] + v[hi])])

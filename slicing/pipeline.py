@@ -22,7 +22,8 @@ from .toolpath import Path, Toolpath
 GAP_FILL_MIN = 0.2  # of w: narrower gaps are left to the width optimisation
 SHIFT_MAX = 0.5     # of w: how far a bead point may move sideways to share out space
 WIDTH_RATE = 0.3    # most a bead's width changes per mm along it (0.15 w over half a width)
-REFINE = 1.0        # of w: the longest edge of the patch planned on
+REFINE = 1.0        # of w: the longest edge of the patch planned on ...
+REFINE_FROM = 1.5   # of w: ... where the file's edges are longer than this (finer ones are kept)
 GROW = (1.0, 2.0, 4.0, np.inf)   # the intake ball's sizes, tried in turn while the region reaches its edge
 
 STRATEGY_REASONS = {
@@ -134,7 +135,7 @@ def prepare(mesh: trimesh.Trimesh, loops: list[np.ndarray], s: SliceSettings, gr
     sizes = [len(l) for l in loops]
     _, _, face, _ = Surface(part.mesh).closest(np.vstack(loops))
     intake.keep_pieces(part, face, sizes, loop_name)
-    refined = intake.refine(part.mesh, REFINE * s.width)
+    refined = intake.refine(part.mesh, REFINE * s.width, REFINE_FROM * s.width)
     part.mended["refined_faces"] = len(refined.faces) if len(refined.faces) > len(part.mesh.faces) else 0
     return Surface(refined), part
 
