@@ -99,12 +99,12 @@ def _daemon(tmp_path, config: str = "") -> Daemon:
         extra = ("--config", str(path))
     d = Daemon(tmp_path / "state", *extra)
     d.wait_connected()
-    d.wait(lambda: d.get("/api/printer").json()["temperatures"], "temperatures", 30)
+    d.wait(lambda: d.get("/api/c5xd/printer").json()["temperatures"], "temperatures", 30)
     return d
 
 
 def _targets(d: Daemon) -> dict:
-    return {name: t.get("target") for name, t in d.get("/api/printer").json()["temperatures"].items()}
+    return {name: t.get("target") for name, t in d.get("/api/c5xd/printer").json()["temperatures"].items()}
 
 
 def _run_attack(browser, attacker: int, daemon_url: str) -> dict:
@@ -123,7 +123,7 @@ def test_a_cross_site_page_cannot_upload_print_heat_or_read(browser, attacker, t
         out = _run_attack(browser, attacker, d.url)
         time.sleep(0.5)  # anything the requests set off would show by now (sim speed 2000)
         assert d.get("/api/jobs").json()["jobs"] == [], "the cross-site upload made a job"
-        assert d.get("/api/printer").json()["state"] == "idle"
+        assert d.get("/api/c5xd/printer").json()["state"] == "idle"
         assert _targets(d) == before, "the cross-site text/plain POST reached the firmware"
         assert out["read"].startswith("blocked"), out
         # what the page's requests got: 403 JSON naming the origin

@@ -23,7 +23,7 @@ def heated_job(n_moves: int) -> bytes:
 def wait_line(d, line, timeout=20.0):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        job = d.get("/api/printer").json()["job"]
+        job = d.get("/api/c5xd/printer").json()["job"]
         if job and job["line"] >= line:
             return job
         time.sleep(0.02)
@@ -40,7 +40,7 @@ def test_cancel_turns_every_heater_off_and_lifts_clear_before_the_end_script(dae
     assert heaters["T0"][1] == 215 and heaters["T1"][1] == 205 and heaters["B"][1] == 60
     deadline = time.monotonic() + 5      # the status polls temperatures every 2 s
     while time.monotonic() < deadline:
-        status = daemon.get("/api/printer").json()
+        status = daemon.get("/api/c5xd/printer").json()
         if status["heaters"]["T1"]["target"] is not None:
             break
         time.sleep(0.1)
@@ -68,7 +68,7 @@ def test_cancel_turns_every_heater_off_and_lifts_clear_before_the_end_script(dae
     # nothing of the job ran once the heaters were off
     first_off = cmds.index("M104 T0 S0")
     assert not any(c.startswith("G1 X") for c in cmds[first_off:])
-    status = daemon.get("/api/printer").json()
+    status = daemon.get("/api/c5xd/printer").json()
     assert status["state"] == "idle" and status["heaters"]["T1"]["target"] in (0, 0.0, None)
 
 
@@ -89,8 +89,8 @@ def test_a_pause_that_cannot_be_done_says_why_and_the_print_goes_on(daemon):
     assert "cannot pause" in message and "A B" in message and "M114" in message
     assert message.count("cannot pause") == 1
     # not frozen: still printing, lines still going, and it finishes
-    line = daemon.get("/api/printer").json()["job"]["line"]
+    line = daemon.get("/api/c5xd/printer").json()["job"]["line"]
     assert daemon.get(f"/api/jobs/{job['id']}").json()["state"] == "printing"
     wait_line(daemon, line + 50)
     assert daemon.wait_state(job["id"], ("done", "failed"), timeout=60)["state"] == "done"
-    assert daemon.get("/api/printer").json()["state"] == "idle"
+    assert daemon.get("/api/c5xd/printer").json()["state"] == "idle"
