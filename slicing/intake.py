@@ -35,7 +35,8 @@ class Patch:
     centre: np.ndarray
     radius: float             # inf: the whole mesh
     mended: dict = field(default_factory=dict)   # what was mended: count per kind
-    faces_in: int = 0
+    faces_in: int = 0         # in the file
+    faces_read: int = 0       # of them, in the ball round the region
 
     def reaches_edge(self, points: np.ndarray) -> bool:
         """Whether points (of the region) lie where the ball cut the mesh: the patch was too small."""
@@ -84,6 +85,7 @@ def patch(mesh: trimesh.Trimesh, loops: list[np.ndarray], grow: float = 1.0) -> 
     f = f[keep]
     if not len(f):
         raise SliceInputError("mesh: no triangles near the boundary")
+    faces_read = len(f)
     v, f = _merge(v, f, mended)
     f = _drop_degenerate(v, f, mended)
     f = _drop_twins(f, mended)
@@ -91,7 +93,7 @@ def patch(mesh: trimesh.Trimesh, loops: list[np.ndarray], grow: float = 1.0) -> 
         raise SliceInputError("mesh: every triangle near the boundary has zero area")
     v, f = _manifold(v, f, mended)
     f = _close_triangle_holes(f, mended)
-    return Patch(trimesh.Trimesh(v, f, process=False), centre, radius, mended, int(len(mesh.faces)))
+    return Patch(trimesh.Trimesh(v, f, process=False), centre, radius, mended, int(len(mesh.faces)), faces_read)
 
 
 def _merge(v, f, mended):

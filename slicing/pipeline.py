@@ -151,7 +151,7 @@ def _intake_report(mesh, part, surface) -> dict:
     elif size > 2000.0:
         warnings.append(f"the mesh is {size:.4g} mm across, larger than any printer: check its units "
                         "(setting units: mm, inch or m)")
-    return {"faces_in_file": part.faces_in, "faces_near_region": int(len(part.mesh.faces)),
+    return {"faces_in_file": part.faces_in, "faces_read": part.faces_read, "faces_near_region": int(len(part.mesh.faces)),
             "faces_planned_on": int(len(surface.mesh.faces)), "size_mm": round(size, 3),
             "mended": part.lines(), "counts": {k: v for k, v in part.mended.items() if v},
             "warnings": warnings}
