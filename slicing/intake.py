@@ -37,6 +37,7 @@ class Patch:
     mended: dict = field(default_factory=dict)   # what was mended: count per kind
     faces_in: int = 0         # in the file
     faces_read: int = 0       # of them, in the ball round the region
+    piece: np.ndarray | None = None   # per face: which connected piece it is on
 
     def reaches_edge(self, points: np.ndarray) -> bool:
         """Whether points (of the region) lie where the ball cut the mesh: the patch was too small."""
@@ -84,27 +85,46 @@ def patch(mesh: trimesh.Trimesh, loops: list[np.ndarray], grow: float = 1.0) -> 
     keep = near[f].any(axis=1) & finite[f].all(axis=1)
     f = f[keep]
     if not len(f):
-        raise SliceInputError("mesh: no triangles near the boundary")
+        raise _far_away(v[finite], loops)
     faces_read = len(f)
     v, f = _merge(v, f, mended)
     f = _drop_degenerate(v, f, mended)
     f = _drop_twins(f, mended)
     if not len(f):
         raise SliceInputError("mesh: every triangle near the boundary has zero area")
-    v, f = _manifold(v, f, mended)
-    f = _close_triangle_holes(f, mended)
-    return Patch(trimesh.Trimesh(v, f, process=False), centre, radius, mended, int(len(mesh.faces)), faces_read)
+    v, f, piece = _manifold(v, f, mended)
+    f, piece = _close_triangle_holes(f, piece, mended)
+    out = Patch(trimesh.Trimesh(v, f, process=False), centre, radius, mended, int(len(mesh.faces)), faces_read)
+    out.piece = piece
+    return out
+
+
+def _far_away(v, loops) -> SliceInputError:
+    """The error for loops nowhere near the mesh, naming the loop point nearest to it."""
+    from scipy.spatial import cKDTree
+    from .io import loop_name
+    if not len(v):
+        return SliceInputError("mesh: every vertex coordinate is NaN or infinite")
+    d, _ = cKDTree(v).query(loops[0])
+    j = int(np.argmin(d))
+    return SliceInputError(f"boundary: {loop_name(0)} point {j} is {d[j]:.4g} mm from the mesh, and the rest farther "
+                           "or as far: the boundary is not on this part (is it in the mesh's frame and units?)")
 
 
 def _merge(v, f, mended):
-    used, f = np.unique(f, return_inverse=True)
-    f = f.reshape(-1, 3)
-    pv = v[used]
+    used = np.zeros(len(v), dtype=bool)
+    used[f.ravel()] = True
+    old = np.flatnonzero(used)
+    index = np.cumsum(used) - 1
+    pv = v[old]
+    lo = pv.min(axis=0)
     size = float(np.ptp(pv, axis=0).max()) or 1.0
-    key = np.floor(pv / (MERGE_DIGITS * size) + 0.5).astype(np.int64)
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    q = np.floor((pv - lo) / (MERGE_DIGITS * size) + 0.5).astype(np.int64)
+    span = q.max(axis=0) + 1
+    key = (q[:, 0] * span[1] + q[:, 1]) * span[2] + q[:, 2]      # < 1e18: one sortable number
+    _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
     mended["merged_vertices"] = int(len(pv) - len(first))
-    return pv[first], inverse.ravel()[f]
+    return pv[first], inverse.ravel()[index[f]]
 
 
 def _drop_degenerate(v, f, mended):
@@ -117,7 +137,12 @@ def _drop_degenerate(v, f, mended):
 
 
 def _drop_twins(f, mended):
-    _, first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
+    t = np.sort(f, axis=1)
+    n = int(f.max()) + 1
+    if n < 2 ** 21:
+        _, first = np.unique((t[:, 0] * n + t[:, 1]) * n + t[:, 2], return_index=True)
+    else:
+        _, first = np.unique(t, axis=0, return_index=True)
     mended["duplicate_faces"] = int(len(f) - len(first))
     return f[np.sort(first)]
 
@@ -157,7 +182,7 @@ def _manifold(v, f, mended):
     fa, fb = face[ea], face[eb]
     # same direction along the shared edge: one of the two faces is the wrong way round
     same = f[fa, corner[ea]] == f[fb, corner[eb]]
-    flip = _orientation(len(f), fa, fb, same, v, f)
+    flip = _orientation(len(f), fa, fb, same, v, f) if same.any() else np.zeros(len(f), dtype=bool)
     mended["flipped_faces"] = int(flip.sum())
     if flip.any():
         f = f.copy()
@@ -168,7 +193,9 @@ def _manifold(v, f, mended):
     ends_b = _edge_ends(f, fb, corner[eb], flip[fb])
     f, orig = _split_fans(f, fa, ends_a, fb, ends_b)
     mended["split_vertices"] = int(len(orig) - len(np.unique(orig)))
-    return v[orig], f
+    n = len(f)
+    _, piece = connected_components(sp.coo_matrix((np.ones(len(fa)), (fa, fb)), shape=(n, n)), directed=False)
+    return v[orig], f, piece
 
 
 def split_fans(f: np.ndarray):
@@ -227,14 +254,14 @@ def _orientation(n_faces, fa, fb, same, v, f) -> np.ndarray:
     return ~choose_up & (lu != ld)
 
 
-def _close_triangle_holes(f, mended):
+def _close_triangle_holes(f, piece, mended):
     """Holes of three edges (a dropped or missing face) closed by that face."""
     key, face, corner = _edges(f)
     uniq, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
     bnd = cnt[inv] == 1
     if not bnd.any():
         mended["holes_closed"] = 0
-        return f
+        return f, piece
     a = f[face[bnd], corner[bnd]]
     b = f[face[bnd], (corner[bnd] + 1) % 3]
     # the hole runs the boundary the other way: b -> a; follow it where each vertex has one way on
@@ -247,26 +274,31 @@ def _close_triangle_holes(f, mended):
     s3 = np.where(s2 >= 0, succ[np.maximum(s2, 0)], -1)
     tri = (s3 == b) & (s1 != b) & (s2 != b) & ok
     cand = np.stack([b[tri], s1[tri], s2[tri]], axis=1)
+    cand_piece = piece[face[bnd][tri]]
     if not len(cand):
         mended["holes_closed"] = 0
-        return f
+        return f, piece
     _, first = np.unique(np.sort(cand, axis=1), axis=0, return_index=True)
     new = cand[first]
     mended["holes_closed"] = int(len(new))
-    return np.vstack([f, new])
+    # a closed hole joins the pieces round it (a hole between two pieces is left as it is: its
+    # three edges would belong to one piece only if they do already)
+    return np.vstack([f, new]), np.concatenate([piece, cand_piece[first]])
 
 
-def keep_pieces(p: Patch, face_of_point: np.ndarray, loop_sizes: list[int], loop_names) -> Patch:
-    """Only the connected piece carrying the boundary; a boundary on two pieces is an error."""
+def keep_pieces(p: Patch, loops: list[np.ndarray], loop_names) -> Patch:
+    """Only the connected piece carrying the boundary (each loop point's nearest vertex says which
+    piece it is on); a boundary on two pieces is an error."""
+    from scipy.spatial import cKDTree
     mesh = p.mesh
-    key, face, _ = _edges(mesh.faces)
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    pair = np.flatnonzero(ks[1:] == ks[:-1])
-    fa, fb = face[order[pair]], face[order[pair + 1]]
-    n = len(mesh.faces)
-    _, label = connected_components(sp.coo_matrix((np.ones(len(fa)), (fa, fb)), shape=(n, n)), directed=False)
-    lab = label[face_of_point]
+    label = p.piece
+    if label.max() == 0:
+        return p
+    vertex_label = np.zeros(len(mesh.vertices), dtype=np.int64)
+    vertex_label[mesh.faces.ravel()] = np.repeat(label, 3)
+    _, nearest = cKDTree(mesh.vertices).query(np.vstack(loops))
+    lab = vertex_label[nearest]
+    loop_sizes = [len(l) for l in loops]
     pieces, share = np.unique(lab, return_counts=True)
     if len(pieces) > 1:
         cuts = np.cumsum(loop_sizes)[:-1]
@@ -304,6 +336,8 @@ def refine(mesh: trimesh.Trimesh, max_edge: float, keep_below: float | None = No
     n0 = len(v)
     a, b = f, np.roll(f, -1, axis=1)
     length = np.linalg.norm(v[a] - v[b], axis=2)
+    if length.max() <= max(max_edge, keep_below or 0.0):
+        return mesh
     fine = np.unique((np.minimum(a, b) * n0 + np.maximum(a, b))[length <= (keep_below or 0.0)])
     for _ in range(max_rounds):
         a, b = f, np.roll(f, -1, axis=1)                       # edge i: corner i -> i+1

@@ -71,24 +71,14 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
     raw = mesh.mesh if isinstance(mesh, Surface) else mesh
     given = [np.asarray(l, dtype=np.float64) for l in loops]
     w = s.width
-    for grow in GROW:
-        surface, part = prepare(raw, given, s, grow)
-        timing["intake"] = time.perf_counter() - t
-        loops = snap_loops(surface, given, s.snap_tolerance)
-        extra = {}
-        if s.strategy == "projection":
-            if s.pattern == "contour":
-                fill = partial(patterns.contour, width=w)
-            else:
-                fill = partial(patterns.zigzag, width=w, angle_deg=s.angle, perimeters=s.perimeters)
-            plan = projection.plan(surface, loops, fill, s.max_segment, w)
-            plan, extra["projection_split"] = split.plan(surface, loops, s, plan)
-            break
-        plan = geodesic.plan(surface, loops, s)
-        region = plan.region
-        if not part.reaches_edge(region.vertices[region.distance > 0]):
-            break
-    extra["mesh_intake"] = _intake_report(raw, part, surface)
+    size, unit_warnings = _size_check(raw)
+    try:
+        surface, part, plan, extra = _plan(raw, given, s, timing, t)
+    except SliceInputError as exc:
+        if unit_warnings:   # a part too small to slice may just be drawn in another unit
+            raise SliceInputError(f"{exc}; {unit_warnings[0]}") from None
+        raise
+    extra["mesh_intake"] = _intake_report(part, surface, size, unit_warnings)
     timing["plan"] = time.perf_counter() - t - timing["intake"]
     report_progress(0.55, "bead centrelines planned")
 
@@ -128,19 +118,41 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
 Progress = Callable[[float, str], None]
 
 
+def _plan(raw, given, s: SliceSettings, timing: dict, t: float):
+    """Intake and the plan, on a patch grown until the region lies wholly inside it."""
+    w = s.width
+    for grow in GROW:
+        surface, part = prepare(raw, given, s, grow)
+        timing["intake"] = time.perf_counter() - t
+        loops = snap_loops(surface, given, s.snap_tolerance)
+        extra = {}
+        if s.strategy == "projection":
+            if s.pattern == "contour":
+                fill = partial(patterns.contour, width=w)
+            else:
+                fill = partial(patterns.zigzag, width=w, angle_deg=s.angle, perimeters=s.perimeters)
+            plan = projection.plan(surface, loops, fill, s.max_segment, w)
+            plan, extra["projection_split"] = split.plan(surface, loops, s, plan)
+            break
+        plan = geodesic.plan(surface, loops, s)
+        region = plan.region
+        if not part.reaches_edge(region.vertices[region.distance > 0]):
+            break
+    return surface, part, plan, extra
+
+
 def prepare(mesh: trimesh.Trimesh, loops: list[np.ndarray], s: SliceSettings, grow: float = 1.0):
     """The surface planned on: the mended patch of the mesh round the boundary, refined to edges
     no longer than REFINE·w; and the patch (what was mended, where it was cut from the mesh)."""
     part = intake.patch(mesh, loops, np.inf if s.strategy == "projection" else grow)
-    sizes = [len(l) for l in loops]
-    _, _, face, _ = Surface(part.mesh).closest(np.vstack(loops))
-    intake.keep_pieces(part, face, sizes, loop_name)
+    intake.keep_pieces(part, loops, loop_name)
     refined = intake.refine(part.mesh, REFINE * s.width, REFINE_FROM * s.width)
     part.mended["refined_faces"] = len(refined.faces) if len(refined.faces) > len(part.mesh.faces) else 0
     return Surface(refined), part
 
 
-def _intake_report(mesh, part, surface) -> dict:
+def _size_check(mesh) -> tuple[float, list[str]]:
+    """The part's size, and a warning when it suggests the file is not in the unit read."""
     v = np.asarray(mesh.vertices)
     v = v[np.isfinite(v).all(axis=1)]
     size = float(np.ptp(v, axis=0).max()) if len(v) else 0.0
@@ -151,6 +163,10 @@ def _intake_report(mesh, part, surface) -> dict:
     elif size > 2000.0:
         warnings.append(f"the mesh is {size:.4g} mm across, larger than any printer: check its units "
                         "(setting units: mm, inch or m)")
+    return size, warnings
+
+
+def _intake_report(part, surface, size, warnings) -> dict:
     return {"faces_in_file": part.faces_in, "faces_read": part.faces_read, "faces_near_region": int(len(part.mesh.faces)),
             "faces_planned_on": int(len(surface.mesh.faces)), "size_mm": round(size, 3),
             "mended": part.lines(), "counts": {k: v for k, v in part.mended.items() if v},
