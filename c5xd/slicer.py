@@ -102,13 +102,13 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
         if calibration:
             machine = machine.with_calibration(calibration)
         progress(0.02, "slicing")
-        tp = slice_files(mesh_path, str(job_dir / "boundary.json"), SliceSettings.parse(settings),
-                         progress=progress.span(0.02, 0.7))
+        s = SliceSettings.parse(settings)
+        tp = slice_files(mesh_path, str(job_dir / "boundary.json"), s, progress=progress.span(0.02, 0.7))
         toolpath = tp.to_dict()
         _write_json(job_dir / "toolpath.json", toolpath)
         progress(0.7, "writing G-code")
         from slicing.io import load_mesh
-        res = toolpath_to_gcode(toolpath, machine, job_name=job_name, mesh=load_mesh(mesh_path))
+        res = toolpath_to_gcode(toolpath, machine, job_name=job_name, mesh=load_mesh(mesh_path, units=s.units))
         tmp = job_dir / "job.gcode.tmp"
         tmp.write_text(res.text)
         os.replace(tmp, job_dir / "job.gcode")

@@ -34,10 +34,11 @@ def add_slicing_options(p) -> None:
                         "with their own directions, degrees (default 55; 0: never)")
     p.add_argument("--no-compensation", action="store_true", help="turn off width compensation")
     p.add_argument("--max-segment", type=float, help="longest tool-path segment, mm (default 0.2)")
+    p.add_argument("--units", choices=["mm", "inch", "m"], help="the unit the mesh and boundary are drawn in (default mm)")
 
 
 def settings_from_args(args) -> dict:
-    keys = ("pattern", "angle", "perimeters", "width", "layer_height", "speed", "strategy", "max_segment", "split_angle")
+    keys = ("pattern", "angle", "perimeters", "width", "layer_height", "speed", "strategy", "max_segment", "split_angle", "units")
     out = {k: getattr(args, k) for k in keys if getattr(args, k) is not None}
     if args.no_compensation:
         out["compensation"] = False
@@ -74,7 +75,7 @@ def write_gcode(args, tp) -> dict:
     from slicing import load_mesh
 
     machine = load_machine(args.machine)
-    result = toolpath_to_gcode(tp.to_dict(), machine, job_name=args.mesh, mesh=load_mesh(args.mesh),
+    result = toolpath_to_gcode(tp.to_dict(), machine, job_name=args.mesh, mesh=load_mesh(args.mesh, units=args.units or "mm"),
                                allow_collision=getattr(args, "allow_collision", False))
     with open(args.gcode, "w") as f:
         f.write(result.text)
