@@ -161,7 +161,7 @@ def lay_zigzag(pattern, region, w, angle_deg, perimeters, d) -> float:
         by_line.setdefault(j, []).append(idx)
     edge = [pts[:-1] if closed else pts for pts, _, _, _, closed in edge]
     links = patterns.connectors(pieces, line_of, edge, w)
-    patterns.chain(pattern, pieces, piece_ids, line_of, links, last)
+    patterns.chain(pattern, pieces, piece_ids, line_of, links, last, tails=bool(perimeters), width=w)
     return spacing
 
 

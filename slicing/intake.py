@@ -326,9 +326,9 @@ def keep_pieces(p: Patch, loops: list[np.ndarray], loop_names) -> Patch:
 
 
 def refine(mesh: trimesh.Trimesh, max_edge: float, keep_below: float | None = None,
-           max_rounds: int = 16) -> trimesh.Trimesh:
-    """Split every edge longer than max_edge at its midpoint, each face by the edges of it that
-    were split (into 2, 3 or 4), until none is longer. Conforming and exact: no vertex moves.
+           max_rounds: int = 64) -> trimesh.Trimesh:
+    """Split the longest edge of every face whose longest edge exceeds max_edge at its midpoint,
+    each face by those of its edges that were split (into 2, 3 or 4), until none is longer. Conforming and exact: no vertex moves.
     The file's own edges up to `keep_below` are left whole (a fine mesh is planned on as it is);
     the edges that splitting makes are split down to max_edge all the same."""
     v = np.asarray(mesh.vertices, dtype=np.float64)
@@ -344,7 +344,9 @@ def refine(mesh: trimesh.Trimesh, max_edge: float, keep_below: float | None = No
         length = np.linalg.norm(v[a] - v[b], axis=2)
         n = len(v)
         lo_v, hi_v = np.minimum(a, b), np.maximum(a, b)
-        too_long = length > max_edge
+        # longest-edge bisection: a face's longest edge is split (its neighbour splits along, to
+        # stay conforming), so slivers are cut across rather than into smaller slivers
+        too_long = (length > max_edge) & (length >= length.max(axis=1, keepdims=True))
         if len(fine) and too_long.any():
             old = (hi_v < n0) & too_long
             too_long[old] = ~np.isin(lo_v[old] * n0 + hi_v[old], fine)

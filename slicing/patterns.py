@@ -179,15 +179,23 @@ def _walk(loop, seg_len, s0, s1):
     return np.stack([np.interp(ss, ring, pts[:, k]) for k in range(pts.shape[1])], 1)
 
 
-def chain(pattern, pieces, piece_ids, line_of, links, last):
-    """Join pieces into zig-zag paths: leave a piece at one end, cross to the next line."""
+def chain(pattern, pieces, piece_ids, line_of, links, last, tails: bool = False, width: float = 0.0):
+    """Join pieces into zig-zag paths: leave a piece at one end, cross to the next line.
+
+    With `tails`, a path's free end (where its first or last line stops short of the neighbouring
+    line, which turned the other way) runs on along the core's edge towards that line's end,
+    stopping w/2 short of it: the wedge between the two lines and the perimeter, which no line or
+    connector reaches, gets a bead."""
     used = np.zeros(len(pieces), dtype=bool)
+    joined = set()
+    paths = []
     for first in range(len(pieces)):
         if used[first]:
             continue
         curves, cur, exit_end, step = [], first, 1, 0
         if (first, 0) in links and (first, 1) not in links:
             exit_end = 0  # begin at the free end so the chain runs as far as it can
+        start = (first, 1 - exit_end)
         while True:
             used[cur] = True
             pid = piece_ids[cur]
@@ -204,8 +212,42 @@ def chain(pattern, pieces, piece_ids, line_of, links, last):
             step = int(line_of[other] - line_of[cur])
             cidx = pattern.add(Curve(poly, False, "connector", list(last)))
             curves.append(cidx)
+            joined.update({(cur, exit_end), (other, entry_end)})
             cur, exit_end = other, 1 - entry_end
+        paths.append((curves, start, (cur, exit_end)))
+    for curves, start, end in paths:
+        if tails:
+            head = _tail(links, joined, start, width)
+            if head is not None:
+                curves.insert(0, pattern.add(Curve(head[::-1], False, "connector", list(last))))
+            foot = _tail(links, joined, end, width)
+            if foot is not None and end != start:
+                curves.append(pattern.add(Curve(foot, False, "connector", list(last))))
         pattern.paths.append(("infill", curves))
+
+
+def _tail(links, joined, end, width):
+    """The walk along the core from a free piece end towards the nearest joined end of a
+    neighbouring line, cut w/2 short of it; None when there is none or it is too short."""
+    if end in joined:
+        return None
+    options = [(poly, _polyline_length(poly)) for other, other_end, poly in links.get(end, [])
+               if (other, other_end) in joined]
+    if not options:
+        return None
+    poly, length = min(options, key=lambda o: o[1])
+    keep = length - 0.5 * width
+    if keep < 0.5 * width:
+        return None
+    seg = np.linalg.norm(np.diff(poly, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    k = int(np.searchsorted(s, keep))
+    t = (keep - s[k - 1]) / max(seg[k - 1], 1e-12)
+    return np.vstack([poly[:k], poly[k - 1] + t * (poly[k] - poly[k - 1])])
+
+
+def _polyline_length(p) -> float:
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
 
 
 def _too_small(region, width) -> str:
