@@ -156,6 +156,16 @@ def _edges(f):
     return lo * n + hi, np.repeat(np.arange(len(f)), 3), np.tile(np.arange(3), len(f))
 
 
+def face_adjacency(f: np.ndarray) -> np.ndarray:
+    """(E, 2) pairs of faces sharing an edge (of an edge-manifold face set): trimesh's
+    face_adjacency, by one sort of integer edge keys."""
+    key, face, _ = _edges(f)
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    pair = np.flatnonzero(ks[1:] == ks[:-1])
+    return np.stack([face[order[pair]], face[order[pair + 1]]], axis=1)
+
+
 def _manifold(v, f, mended):
     """Winding made consistent and the surface cut apart where it is not manifold."""
     key, face, corner = _edges(f)

@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 
 from . import marching
 from .errors import SliceInputError
-from .intake import split_fans
+from .intake import face_adjacency, split_fans
 from .io import loop_name
 from .polyline import SegmentSet, densify
 from .surface import Surface
@@ -167,7 +167,7 @@ def build(surface: Surface, loops: list[np.ndarray], spacing: float | None = Non
     touched = np.zeros(len(mesh.vertices), dtype=bool)
     touched[mesh.faces[crossed].ravel()] = True
     band = touched[mesh.faces].any(axis=1)
-    adj = mesh.face_adjacency
+    adj = face_adjacency(np.asarray(mesh.faces))
     keep = ~band[adj[:, 0]] & ~band[adj[:, 1]]
     graph = sp.coo_matrix((np.ones(keep.sum()), (adj[keep, 0], adj[keep, 1])), shape=(n_faces, n_faces))
     _, label = connected_components(graph, directed=False)
