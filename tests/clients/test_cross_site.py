@@ -167,7 +167,7 @@ def test_dns_rebinding_is_refused_and_the_dashboard_on_localhost_works(browser, 
             for base in (f"http://localhost:{port}", d.url):
                 page.goto(base + "/")
                 page.wait_for_function("document.getElementById('events-pill').textContent === 'live'")
-                status = page.evaluate("fetch('/api/printer', {method: 'GET'}).then(r => r.status)")
+                status = page.evaluate("fetch('/api/c5xd/printer', {method: 'GET'}).then(r => r.status)")
                 assert status == 200
                 posted = page.evaluate("fetch('/api/queue/pause', {method: 'POST'}).then(r => r.status)")
                 assert posted == 200
