@@ -6,7 +6,7 @@ Issue 7's bar: the default strategy (`geodesic`) <= 2.0 s median.
 
 Run: python benchmarks/bench_slice.py [--faces 150000] [--repeat 7]
 Mesh loading (reading the STL) is timed and reported apart; everything after it is "slice":
-building the surface (embree scene, normals), snapping, projection, pattern, compensation,
+building the surface (normals, Embree's scene on every cast), snapping, projection, pattern, compensation,
 ordering and the quality report.
 """
 from __future__ import annotations
@@ -28,7 +28,16 @@ from slicing import SliceSettings, Surface, load_boundary, load_mesh, shapes, sl
 
 
 class NoEmbreeSurface(Surface):
-    scene = None  # falls back to trimesh's own ray caster
+    """The same surface casting with trimesh's own triangle caster instead of Embree."""
+
+    def _first_hits(self, origins, dirs):
+        import trimesh
+        face, bary = np.full(len(origins), -1, dtype=np.int64), np.zeros((len(origins), 3))
+        caster = trimesh.ray.ray_triangle.RayMeshIntersector(self.mesh)
+        loc, ray, tri = caster.intersects_location(origins, dirs, multiple_hits=False)
+        face[ray] = tri
+        bary[ray] = trimesh.triangles.points_to_barycentric(self.triangles[tri], loc)
+        return face, bary
 
 
 def run(args):

@@ -26,6 +26,7 @@ from kinematics.gcode_parse import parse_gcode
 from kinematics.machine import Machine, load_machine
 from kinematics.rotation import apply
 from kinematics.toolpath import placement_matrix, read_toolpath
+from slicing.rays import first_hits
 
 NEAREST = 4  # tool-path points looked at per tip
 
@@ -40,10 +41,12 @@ def _surface_along(mesh, tips, axes):
     n = len(tips)
     dist = np.full(n, np.nan)
     normal = np.full((n, 3), np.nan)
-    loc, ray, tri = mesh.ray.intersects_location(tips, -axes, multiple_hits=False)
+    tri, bary = first_hits(mesh.vertices, mesh.faces, tips, -axes)
+    ray = np.flatnonzero(tri >= 0)
     if len(ray):
+        loc = np.einsum("ij,ijk->ik", bary[ray], mesh.triangles[tri[ray]])
         dist[ray] = np.linalg.norm(loc - tips[ray], axis=1)
-        normal[ray] = _interpolated_normal(mesh, loc, tri)
+        normal[ray] = _interpolated_normal(mesh, loc, tri[ray])
     miss = np.flatnonzero(np.isnan(dist))
     if len(miss):
         closest, d, tri = trimesh.proximity.closest_point(mesh, tips[miss])

@@ -1,6 +1,6 @@
 """The part's surface: ray casting, closest points and smooth normals over one mesh.
 
-Expensive derived data (the embree scene, per-corner normals) is built once and cached on the
+Expensive derived data (per-corner normals, the closest-point index) is built once and cached on the
 object, trimesh-style. All queries take and return arrays.
 """
 from __future__ import annotations
@@ -10,6 +10,8 @@ from functools import cached_property
 import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
+
+from slicing import rays
 
 CREASE_DEG = 50.0  # faces meeting at a sharper edge do not share a smooth normal
 
@@ -26,20 +28,6 @@ class Surface:
     @cached_property
     def face_normals(self) -> np.ndarray:
         return np.asarray(self.mesh.face_normals, dtype=np.float64)
-
-    @cached_property
-    def scene(self):
-        """The embree scene; None when embree is unavailable (then trimesh's caster is used)."""
-        try:
-            from embreex import rtcore_scene
-            from embreex.mesh_construction import TriangleMesh
-        except ImportError:  # pragma: no cover - embreex is a declared dependency
-            return None
-        scene = rtcore_scene.EmbreeScene()
-        # plain arrays: embreex walks trimesh's tracked arrays row by row, 3x slower
-        TriangleMesh(scene=scene, vertices=np.array(self.mesh.vertices, dtype=np.float32),
-                     indices=np.array(self.mesh.faces, dtype=np.int32))
-        return scene
 
     @cached_property
     def corner_normals(self) -> np.ndarray:
@@ -106,27 +94,16 @@ class Surface:
         origins = np.asarray(origins, dtype=np.float64)
         dirs = np.broadcast_to(np.asarray(direction, dtype=np.float64), origins.shape)
         n = len(origins)
-        if self.scene is not None and n:
-            res = self.scene.run(origins.astype(np.float32), np.ascontiguousarray(dirs, dtype=np.float32),
-                                 output=1)
-            face = np.asarray(res["primID"], dtype=np.int64)
-            hit = (face >= 0) & (res["geomID"] >= 0)
-            u, v = np.asarray(res["u"], dtype=np.float64), np.asarray(res["v"], dtype=np.float64)
-            bary = np.stack([1.0 - u - v, u, v], axis=1)
-        else:
-            face = np.full(n, -1, dtype=np.int64)
-            bary = np.zeros((n, 3))
-            if n:
-                caster = trimesh.ray.ray_triangle.RayMeshIntersector(self.mesh)
-                loc, ray, tri = caster.intersects_location(origins, dirs, multiple_hits=False)
-                face[ray] = tri
-                bary[ray] = trimesh.triangles.points_to_barycentric(self.triangles[tri], loc)
-            hit = face >= 0
+        face, bary = self._first_hits(origins, dirs)
+        hit = face >= 0
         points = np.full((n, 3), np.nan)
         if hit.any():
             points[hit] = self.points_at(face[hit], bary[hit])
         face[~hit] = -1
         return hit, points, face, bary
+
+    def _first_hits(self, origins: np.ndarray, dirs: np.ndarray):
+        return rays.first_hits(self.mesh.vertices, self.mesh.faces, origins, dirs)
 
     @cached_property
     def _centroid_index(self):
