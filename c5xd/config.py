@@ -12,8 +12,7 @@ from typing import Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_MACHINE = "config/e3d-toolchanger.yaml"
+from . import DEFAULT_PORT, machines
 
 
 class ConfigError(ValueError):
@@ -26,7 +25,7 @@ class _Section(BaseModel):
 
 class ServerConfig(_Section):
     host: str = "127.0.0.1"
-    port: int = Field(7125, ge=0, le=65535)
+    port: int = Field(DEFAULT_PORT, ge=0, le=65535)
 
 
 class PrinterConfig(_Section):
@@ -90,7 +89,7 @@ class Config(_Section):
     server: ServerConfig = ServerConfig()
     printer: PrinterConfig = PrinterConfig()
     simulator: SimulatorConfig = SimulatorConfig()
-    machine: str = DEFAULT_MACHINE
+    machine: str = machines.DEFAULT  # a bundled machine's name or a path (c5xd/machines.py)
     state_dir: str = "~/.local/state/c5xd"
     auth: AuthConfig = AuthConfig()
     limits: LimitsConfig = LimitsConfig()
@@ -110,13 +109,12 @@ class Config(_Section):
         return self.simulator.enabled or not self.printer.port
 
     def machine_path(self, base: Path | None = None) -> Path:
-        path = Path(self.machine).expanduser()
-        if path.is_absolute():
-            return path
-        for root in (base, Path.cwd(), REPO_ROOT):
-            if root is not None and (root / path).exists():
-                return root / path
-        return (base or Path.cwd()) / path
+        """The machine config file: ``machine`` as a path (next to the config file, then in the
+        current folder) or a bundled machine's name. ConfigError naming the option if neither."""
+        try:
+            return machines.resolve(self.machine, tuple(b for b in (base, Path.cwd()) if b))
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
 
     def state_path(self) -> Path:
         return Path(self.state_dir).expanduser()
@@ -127,8 +125,6 @@ def check_machine(config: Config) -> None:
     the option, rather than when the first job is sliced."""
     from kinematics import load_machine
     path = config.machine_path()
-    if not path.exists():
-        raise ConfigError(f"option 'machine': no machine config at {path}")
     try:
         load_machine(str(path))
     except ValueError as exc:
@@ -194,5 +190,10 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
     except ValidationError as exc:
         raise ConfigError(describe_validation_error(exc, where)) from None
     if path is not None and not Path(config.machine).is_absolute():
-        config.machine = str(config.machine_path(Path(path).resolve().parent))
+        # fixed now, relative to the file; left as it is when nothing matches, for
+        # check_machine to say so
+        try:
+            config.machine = str(config.machine_path(Path(path).resolve().parent))
+        except ConfigError:
+            pass
     return config

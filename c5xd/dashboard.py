@@ -8,6 +8,7 @@ asks for it the first time an API call is refused and keeps it in the browser's 
 from __future__ import annotations
 
 import asyncio
+import importlib.resources
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -18,7 +19,8 @@ from .errors import not_found
 if TYPE_CHECKING:
     from .server import Server
 
-ROOT = Path(__file__).resolve().parent.parent / "clients" / "dashboard"
+# the package clients.dashboard, wherever it is installed (pip installs it as a plain folder)
+ROOT = Path(str(importlib.resources.files("clients.dashboard")))
 TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css", ".svg": "image/svg+xml"}
 
 

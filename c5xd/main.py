@@ -7,6 +7,7 @@ import logging
 import signal
 import sys
 
+from . import DEFAULT_PORT
 from .config import ConfigError, check_machine, load_config
 
 
@@ -18,9 +19,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sim-speed", type=float, metavar="N",
                    help="the simulator runs N times faster than real time")
     p.add_argument("--host", help="listen on this address (default 127.0.0.1)")
-    p.add_argument("--port", type=int, help="listen on this TCP port (default 7125; 0 = any free)")
+    p.add_argument("--port", type=int, help=f"listen on this TCP port (default {DEFAULT_PORT}; 0 = any free)")
     p.add_argument("--state-dir", metavar="DIR", help="where the database and job files live")
-    p.add_argument("--machine", metavar="FILE", help="the machine config (kinematics YAML)")
+    p.add_argument("--machine", metavar="NAME|FILE",
+                   help="a bundled machine (c5x machines lists them) or a machine config YAML")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     return p
 

@@ -3,7 +3,7 @@
 
 server:
   host: 127.0.0.1          # a non-loopback address needs auth.api_keys or auth.trusted_networks
-  port: 7125
+  port: 7350               # clear of Moonraker (7125) and OctoPrint (5000)
 
 printer:
   port: null               # /dev/ttyACM0, or socket://host:port; null = the built-in simulator
@@ -15,9 +15,9 @@ simulator:
   speed: 1.0               # moves, dwells and heating run this many times faster (--sim-speed)
   dialect: rrf             # rrf or marlin
 
-# The machine model (kinematics YAML); a relative path is looked up next to this file, then in
-# the current folder, then in the repository's config/ folder.
-machine: e3d-toolchanger.yaml
+# The machine model: a bundled machine's name (`c5x machines` lists them) or a kinematics YAML
+# file; a relative path is looked up next to this file, then in the current folder.
+machine: e3d-toolchanger
 
 state_dir: ~/.local/state/c5xd   # the database and the job files (--state-dir)
 

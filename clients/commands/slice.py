@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 NAME = "slice"
 HELP = "slice a bounded surface region into a conformal layer"
@@ -11,7 +12,8 @@ HELP = "slice a bounded surface region into a conformal layer"
 def add_arguments(p) -> None:
     p.add_argument("mesh", help="the part's mesh (STL, OBJ, PLY, 3MF), mm")
     p.add_argument("--boundary", required=True, help="boundary file (JSON: outer loop, then holes)")
-    p.add_argument("--machine", help="machine config (YAML); needed for --gcode")
+    p.add_argument("--machine", metavar="NAME|FILE",
+                   help="a bundled machine (c5x machines lists them) or a machine config YAML; needed for --gcode")
     add_slicing_options(p)
     p.add_argument("--toolpath", help="write the tool-path file (JSON) here")
     p.add_argument("--gcode", help="write G-code here (needs --machine)")
@@ -45,10 +47,13 @@ def settings_from_args(args) -> dict:
 
 
 def run(args) -> int:
+    from c5xd import machines
     from slicing import SliceSettings, slice_files
 
     if args.gcode and not args.machine:
-        raise ValueError("--gcode needs --machine MACHINE.yaml")
+        raise ValueError("--gcode needs --machine (a bundled machine or a machine config YAML)")
+    if args.machine:  # said now, not after slicing
+        args.machine = str(machines.resolve(args.machine, (Path.cwd(),), option="--machine"))
     settings = SliceSettings.parse(settings_from_args(args))
     tp = slice_files(args.mesh, args.boundary, settings)
     if args.toolpath:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 NAME = "verify"
 HELP = ("replay G-code through forward kinematics; JSON figures on stdout, exit 1 when a "
@@ -11,7 +12,8 @@ HELP = ("replay G-code through forward kinematics; JSON figures on stdout, exit 
 
 def add_arguments(p) -> None:
     p.add_argument("mesh", help="the part's mesh (STL, OBJ, PLY, 3MF), part frame, mm")
-    p.add_argument("--machine", required=True, help="machine config (YAML)")
+    p.add_argument("--machine", required=True, metavar="NAME|FILE",
+                   help="a bundled machine (c5x machines lists them) or a machine config YAML")
     p.add_argument("--gcode", required=True, help="the G-code file to replay")
     p.add_argument("--layer-height", type=float,
                    help="expected tip height above the surface, mm (default: the file's header, else 0.2)")
@@ -30,12 +32,13 @@ def _load_mesh(path: str):
 
 
 def run(args) -> int:
+    from c5xd import machines
     from kinematics import load_machine
     from kinematics.verify import verify_gcode
 
     if args.layer_height is not None and not args.layer_height > 0:
         raise ValueError(f"--layer-height must be positive, got {args.layer_height}")
-    machine = load_machine(args.machine)
+    machine = load_machine(str(machines.resolve(args.machine, (Path.cwd(),), option="--machine")))
     mesh = _load_mesh(args.mesh)
     with open(args.gcode) as f:
         text = f.read()
