@@ -22,3 +22,7 @@ One file per concern, each component registering its own endpoints with the serv
 """
 
 __version__ = "0.1.0"
+
+# the HTTP port when none is configured: clear of Moonraker's 7125 (and the 7126... of KIAUH's
+# further instances) and OctoPrint's 5000, which share printer hosts with it
+DEFAULT_PORT = 7350

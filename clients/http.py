@@ -17,7 +17,9 @@ import urllib.request
 from pathlib import Path
 from typing import Any, Iterator
 
-DEFAULT_URL = "http://127.0.0.1:7125"
+from c5xd import DEFAULT_PORT
+
+DEFAULT_URL = f"http://127.0.0.1:{DEFAULT_PORT}"
 
 
 class DaemonError(ValueError):

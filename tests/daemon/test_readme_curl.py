@@ -1,8 +1,9 @@
 """The README's curl lines, run verbatim against a real ``c5xd --simulate``.
 
-The lines name ``127.0.0.1:7125``; the daemon under test listens on a free port instead (so
-parallel test runs cannot collide), and curl is pointed at it by a ``connect-to`` line in a
-private ``.curlrc`` (``CURL_HOME``), which leaves the command lines themselves untouched.
+The lines name ``127.0.0.1:7350`` (the default port); the daemon under test listens on a free
+port instead (so parallel test runs cannot collide), and curl is pointed at it by a
+``connect-to`` line in a private ``.curlrc`` (``CURL_HOME``), which leaves the command lines
+themselves untouched.
 """
 from __future__ import annotations
 
@@ -12,6 +13,8 @@ import re
 import subprocess
 
 import pytest
+
+from c5xd import DEFAULT_PORT
 
 from .conftest import REPO
 
@@ -34,7 +37,7 @@ def test_readme_curl_lines_run_verbatim(daemon_process, tmp_path):
     assert lines and all(l.startswith("curl ") for l in lines), lines
     d = daemon_process()
     port = d.url.rsplit(":", 1)[1]
-    (tmp_path / ".curlrc").write_text(f"connect-to = 127.0.0.1:7125:127.0.0.1:{port}\n")
+    (tmp_path / ".curlrc").write_text(f"connect-to = 127.0.0.1:{DEFAULT_PORT}:127.0.0.1:{port}\n")
     env = {**os.environ, "CURL_HOME": str(tmp_path)}
     submitted = None
     for line in lines:
