@@ -28,13 +28,14 @@ class PrinterLink:
                  on_event: Callable[[str, dict], None] | None = None,
                  pause_geometry: PauseGeometry | None = None, long_timeout: float = 900.0,
                  history: int = 512, reconnect_interval: float = 0.5, reconnect: bool = True,
-                 axes: str = "XYZAB"):
+                 axes: str = "XYZAB", stall_timeout: float = 120.0):
         if in_flight < 1:
             raise ValueError(f"in_flight must be at least 1, got {in_flight}")
         if not timeout > 0:
             raise ValueError(f"timeout must be positive, got {timeout}")
         self.port, self.baud = port, baud
         self.in_flight, self.timeout, self.long_timeout = in_flight, timeout, long_timeout
+        self.stall_timeout = stall_timeout   # no line accepted this long: busy/wait or not, fail
         self.history = history
         self.on_line = on_line
         self.on_event = on_event or (lambda name, data: None)
@@ -71,7 +72,8 @@ class PrinterLink:
         streamer = Streamer(reader, writer, window=self.in_flight, timeout=self.timeout,
                             long_timeout=self.long_timeout, history=self.history,
                             on_response=self._on_response, on_line=self.on_line,
-                            on_pause_request=self._on_pause_request, axes=self.axes)
+                            on_pause_request=self._on_pause_request, axes=self.axes,
+                            stall_timeout=self.stall_timeout)
         streamer.start()
         for attempt in range(HANDSHAKE_TRIES):      # boot banners may come first: try again
             try:

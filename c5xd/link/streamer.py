@@ -39,12 +39,14 @@ from c5xd.link.protocol import (LONG_COMMANDS, PAUSE_COMMANDS, History, Response
 from c5xd.link.results import LinkError, StreamResult
 
 MAX_REJECTIONS = 30      # the same line rejected this many times running: the link is unusable
+MAX_RESYNCS = 3          # numbered M110s in a row the firmware does not follow: the same
 _PLAIN_OK = parse_response("ok")      # most of what a firmware says; parsed once
 
 
 class _Entry:
     """One transmission of one line."""
-    __slots__ = ("number", "command", "data", "stale", "sent_at", "long", "m105", "waiter", "tickle")
+    __slots__ = ("number", "command", "data", "stale", "sent_at", "long", "m105", "m110", "waiter",
+                 "tickle")
 
     def __init__(self, number, command, data, waiter=None, word=None):
         self.number = number
@@ -55,12 +57,13 @@ class _Entry:
         word = command_word(command) if word is None else word
         self.long = word in LONG_COMMANDS
         self.m105 = word == "M105"
+        self.m110 = word == "M110"
         self.waiter = waiter
         self.tickle = False
 
     def again(self) -> "_Entry":
         e = _Entry(self.number, self.command, self.data, word="")
-        e.long, e.m105 = self.long, self.m105
+        e.long, e.m105, e.m110 = self.long, self.m105, self.m110
         return e
 
 
@@ -84,7 +87,8 @@ class Streamer:
                  window: int = 4, timeout: float = 10.0, long_timeout: float = 900.0,
                  history: int = 512, on_response: Callable[[Response], None] | None = None,
                  on_line: Callable[[str, str], None] | None = None,
-                 on_pause_request: Callable[[str], None] | None = None, axes: str = "XYZAB"):
+                 on_pause_request: Callable[[str], None] | None = None, axes: str = "XYZAB",
+                 stall_timeout: float = 120.0):
         if window < 1:
             raise ValueError(f"in_flight must be at least 1, got {window}")
         if timeout <= 0:
@@ -93,6 +97,7 @@ class Streamer:
         self.window = window
         self.timeout = timeout
         self.long_timeout = long_timeout
+        self.stall_timeout = max(stall_timeout, timeout)
         self._on_response = on_response or (lambda r: None)
         self._on_line = on_line
         self._on_pause_request = on_pause_request or (lambda why: None)
@@ -114,6 +119,8 @@ class Streamer:
         self.bytes_sent = 0
         self._rtt = 0.005
         self._last_rx = time.monotonic()
+        self._last_progress = time.monotonic()   # a line accepted: busy/wait lines are not this
+        self._resyncs = 0                        # numbered M110s since the last accepted line
         self._tickle_at: float | None = None
         self._tickles_out = 0
         self._pump_scheduled = False
@@ -242,6 +249,9 @@ class Streamer:
 
     def _transmit(self, entries: list[_Entry]) -> None:
         now = time.monotonic()
+        if not self._outstanding:       # the clocks run from the first line nobody has answered
+            self._last_rx = max(self._last_rx, now - self.stall_after())
+            self._last_progress = now
         for e in entries:
             e.sent_at = now
             self._outstanding.append(e)
@@ -389,7 +399,9 @@ class Streamer:
         popped = 0
         if r.temperatures is not None:
             popped = next((i + 1 for i, e in enumerate(out) if e.m105 and not e.stale), 0)
-        trust_n = self._untrusted_oks <= 0
+        # an ADVANCED_OK N beyond anything sent is another numbering than ours (a firmware
+        # that kept its counter from an earlier host): it says nothing about our lines
+        trust_n = self._untrusted_oks <= 0 and r.fields.get("N", 0) < self.next_number
         self._untrusted_oks -= 1
         if not popped and trust_n and "N" in r.fields:
             n = r.fields["N"]
@@ -402,6 +414,8 @@ class Streamer:
         now = time.monotonic()
         for i in range(popped):
             e = out.popleft()
+            if not e.stale:
+                self._last_progress = now
             if e.tickle:
                 self._tickles_out -= 1
                 if not self._tickles_out:
@@ -439,6 +453,8 @@ class Streamer:
             return
         self.frontier = n
         self._rejections = 0
+        self._resyncs = 0
+        self._last_progress = time.monotonic()
         if self._waiters:
             for number in [k for k in self._waiters if k <= n]:
                 waiter = self._waiters.pop(number)
@@ -457,6 +473,14 @@ class Streamer:
     def _on_resend(self, n: int) -> None:
         if self._renumber_pending:
             return      # the firmware restarted; its numbers mean nothing until our M110 N0
+        m110_out = any(e.m110 for e in self._outstanding)
+        if n > self.next_number or (n <= self._floor and self.next_number - 1 > self._floor):
+            # a line never sent, or one from before our last M110: the firmware counts lines
+            # its own way (it kept its counter from an earlier host, or missed our M110).
+            # Requests from lines that were on the way before an M110 still in flight are old news.
+            if not m110_out:
+                self._numbering_mismatch(n)
+            return
         self._advance(n - 1)
         if n >= self.next_number or n <= self._floor:
             return      # nothing after n - 1 is in flight, or it belongs to a stopped job
@@ -472,6 +496,39 @@ class Streamer:
         self._resend = deque(range(n, self.next_number))
         self._rewind_target = n
         self.resends += 1
+        self._pump()
+
+    def _numbering_mismatch(self, n: int) -> None:
+        """The firmware asked for line ``n``, which does not follow anything we sent.
+
+        Before a job has had a line accepted this is a firmware that kept its line counter
+        (Marlin does, across host connections): a *numbered* ``N<f> M110 N<f>``, which every
+        firmware takes whatever it expected, puts it back on our numbering and the lines after
+        ``f`` go again. Once a job is under way nobody can say which of its lines ran: the job
+        fails, saying so; the numbering is put right for what comes next.
+        """
+        job = self._job
+        sent = self.next_number - 1
+        if job is not None and not job.done.done() and job.acked > 0:
+            self._fail_job(f"the firmware asked for line {n}, but the host's lines run "
+                           f"{self._floor + 1}..{sent}: its line numbering no longer matches "
+                           f"(was it reset, or is another host talking to it?); the job was stopped "
+                           f"after {job.acked} accepted lines")
+        self._resyncs += 1
+        if self._resyncs > MAX_RESYNCS:
+            self._fail_job(f"the firmware keeps asking for lines never sent (line {n}) after "
+                           f"{MAX_RESYNCS} numbered M110 resyncs; the link is unusable")
+            self._fail_waiters(f"printer line numbering does not follow M110 (asked for line {n})")
+            return
+        f = max(self.frontier, self._floor)
+        self._mark_stale()
+        self._resend = deque(range(f + 1, self.next_number))
+        self._rewind_target = f + 1
+        self._untrusted_oks = len(self._outstanding) + 1
+        command = f"M110 N{f}"
+        e = _Entry(None, command, (frame(f, command) + "\n").encode("ascii", "replace"))
+        self.resends += 1
+        self._transmit([e])
         self._pump()
 
     def _on_reset(self, text: str) -> None:
@@ -519,11 +576,14 @@ class Streamer:
             long_busy = any(e.long and not e.stale for e in self._outstanding)
             stall = self.stall_after()
             limit = self.long_timeout if long_busy else self.timeout
-            if quiet > limit:
-                reason = f"no answer from the printer for {quiet:.1f} s"
+            stuck = now - self._last_progress
+            if quiet > limit or stuck > max(limit, self.stall_timeout):
+                reason = (f"no answer from the printer for {quiet:.1f} s" if quiet > limit else
+                          f"no line accepted for {stuck:.1f} s (the printer only said "
+                          f"busy/wait or asked for lines again)")
                 self._fail_job(reason)
                 self._fail_waiters(reason)
-                self._last_rx = now
+                self._last_rx = self._last_progress = now
                 continue
             retickle = self._tickle_at is None or (now - self._tickle_at > 4 * stall
                                                    and self._tickles_out < 2)

@@ -168,3 +168,23 @@ def test_bad_ports_are_one_line_errors():
         with pytest.raises(ValueError, match="in_flight"):
             PrinterLink("/dev/null", in_flight=0)
     asyncio.run(main())
+
+
+def test_busy_for_ever_does_not_hold_off_the_no_progress_timeout():
+    """``busy:`` is life, not progress: a firmware that keeps saying it without taking a line
+    (here for 6 s, three times ``stall_timeout``) fails the job after ``stall_timeout``."""
+    async def main():
+        sim = await start_simulator("marlin", faults=dict(busy_storm_at=40, busy_storm_lines=2000,
+                                                          busy_storm_seconds=6.0))
+        link = PrinterLink(sim.port, timeout=0.5, stall_timeout=2.0)
+        await link.connect()
+        t0 = asyncio.get_running_loop().time()
+        result = await asyncio.wait_for(link.stream(plain_job(500)), 20)
+        took = asyncio.get_running_loop().time() - t0
+        await link.close()
+        await sim.close()
+        return result, took
+    result, took = asyncio.run(main())
+    assert result.state == "failed" and "no line accepted for" in result.reason
+    assert "busy" in result.reason and 2.0 <= took < 6.0
+    assert result.acked < 500
