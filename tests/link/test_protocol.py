@@ -1,4 +1,6 @@
 """The pure line protocol: framing, cleaning, and what each firmware answer means."""
+import pytest
+
 from c5xd.link.protocol import History, checksum, clean_line, frame, parse_response
 
 
@@ -71,3 +73,42 @@ def test_reports():
     assert parse_response("G30 S-1: Z probe stopped at height 0.512 mm").probe_z == 0.512
     heating = parse_response("T:180.2 /210.0 B:60.0 /60.0 @:127 B@:0 W:?")
     assert heating.kind == "info" and heating.temperatures["T0"] == (180.2, 210.0)
+
+
+@pytest.mark.parametrize("line, expected", [
+    # Marlin 2 multi-axis, with the stepper counts after "Count" (not positions)
+    ("X:10.00 Y:20.00 Z:5.00 A:0.00 B:90.00 E:1.50 Count X:800 Y:1600 Z:2000 A:0 B:7200",
+     {"X": 10.0, "Y": 20.0, "Z": 5.0, "A": 0.0, "B": 90.0, "E": 1.5}),
+    # Marlin 1.x, no spaces between words
+    ("X:1.00Y:2.00Z:3.00E:0.00 Count X: 80.00Y:160.00Z:1200.00",
+     {"X": 1.0, "Y": 2.0, "Z": 3.0, "E": 0.0}),
+    # OctoPrint's VirtualPrinter, on the ok line, "Count:" with A B C step counts
+    ("ok X:0.0 Y:0.0 Z:0.0 E:0.0 Count: A:0 B:0 C:0", {"X": 0.0, "Y": 0.0, "Z": 0.0, "E": 0.0}),
+    # RepRapFirmware with U V axes (Open5x), its "C:" prefix and Machine/Bed comp tail
+    ("C: X:10.000 Y:20.000 Z:5.000 U:-30.000 V:720.500 E:51.000 E0:51.0 E1:0.0 Count 800 1600 "
+     "2000 Machine 10.00 20.00 5.00 Bed comp 0.00",
+     {"X": 10.0, "Y": 20.0, "Z": 5.0, "U": -30.0, "V": 720.5, "E": 51.0}),
+    # Klipper: X Y Z E only
+    ("X:175.000 Y:175.000 Z:42.000 E:0.000", {"X": 175.0, "Y": 175.0, "Z": 42.0, "E": 0.0}),
+    # firmware that answers M114 on its ok line
+    ("ok X:1.5 Y:2.5 Z:3.5 B:-10.0 C:370.0 E:0", {"X": 1.5, "Y": 2.5, "Z": 3.5, "B": -10.0,
+                                                 "C": 370.0, "E": 0.0}),
+])
+def test_positions_in_every_firmware_form(line, expected):
+    r = parse_response(line)
+    found = {k: v for k, v in (r.position or {}).items() if len(k) == 1}
+    assert found == expected
+
+
+@pytest.mark.parametrize("line, expected", [
+    ("ok T0:210.0 /210.0 T1:25.0 /205.0 B:60.0 /60.0", {"T0": (210.0, 210.0), "T1": (25.0, 205.0),
+                                                         "B": (60.0, 60.0)}),       # RRF, 2 tools
+    ("T:200.00 /210.00 B:60.00 /60.00 T0:200.00 /210.00 T1:30.00 /0.00 @:0 B@:0",
+     {"T0": (200.0, 210.0), "T1": (30.0, 0.0), "B": (60.0, 60.0)}),                 # Marlin
+    ("ok B:59.9 /60.0 T0:215.1 /215.0 T1:21.0 /0.0", {"T0": (215.1, 215.0), "T1": (21.0, 0.0),
+                                                      "B": (59.9, 60.0)}),          # Klipper
+    ("ok T0:21.30/ 0.00 T1:21.30/ 205.00 B:21.30/ 0.00 @:64",
+     {"T0": (21.3, 0.0), "T1": (21.3, 205.0), "B": (21.3, 0.0)}),                   # VirtualPrinter
+])
+def test_every_heater_of_a_multi_tool_printer(line, expected):
+    assert parse_response(line).temperatures == expected
