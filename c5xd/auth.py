@@ -3,19 +3,27 @@
 A key is accepted from ``X-Api-Key`` (what OctoPrint clients and slicers send), from
 ``Authorization: Bearer KEY``, or from an ``api_key`` query parameter (for browsers' EventSource,
 which cannot set headers). ``/healthz`` is always open so supervisors can probe it, and so are
-the dashboard's static files (``/``, ``/dashboard/…``): they hold no data.
+the dashboard's static files (``/``, ``/dashboard/…``): they hold no data. So is asking for a key
+(OctoPrint's application-keys workflow, ``/plugin/appkeys/…``): a person grants it, or not.
+
+OctoPrint's endpoints refuse a missing or wrong key with 403, as OctoPrint does (Home Assistant
+starts its re-authentication on that status); c5xd's own say 401.
 """
 from __future__ import annotations
 
 import hmac
 import ipaddress
+from typing import Callable
 
 from aiohttp import web
 
 from .config import AuthConfig
-from .errors import error_response
+from .errors import error_style, render_error
 
 OPEN_PATHS = frozenset({"/healthz", "/"})
+OPEN_ANY_METHOD = ("/plugin/appkeys/",)
+# who the request's key acts as (read by OctoPrint's login/currentuser)
+USER = web.RequestKey("c5xd_user", str) if hasattr(web, "RequestKey") else "c5xd_user"
 # the dashboard's own files hold no data (every API call it makes is checked): open, so a
 # browser without the key gets the page, which then asks for the key
 OPEN_PREFIXES = ("/dashboard/",)
@@ -26,6 +34,8 @@ class Authorizer:
         self.keys = [k.encode() for k in config.api_keys]
         self.networks = [ipaddress.ip_network(n, strict=False) for n in config.trusted_networks]
         self.configured = config.configured
+        # further key checks (granted application keys), each ``key -> its user, or None``
+        self.key_checks: list[Callable[[str], str | None]] = []
 
     def _peer(self, request: web.Request):
         try:
@@ -42,23 +52,39 @@ class Authorizer:
 
     def check(self, request: web.Request) -> web.Response | None:
         """None when the request may proceed, else the error response to send."""
-        if request.path in OPEN_PATHS or (request.method == "GET" and request.path.startswith(OPEN_PREFIXES)):
+        if request.path in OPEN_PATHS or request.path.startswith(OPEN_ANY_METHOD) or (
+                request.method == "GET" and request.path.startswith(OPEN_PREFIXES)):
             return None
         peer = self._peer(request)
         if not self.configured:
             if peer is not None and peer.is_loopback:
                 return None
-            return error_response(403, "forbidden",
-                                  "no auth is configured, so only loopback clients are served")
+            return render_error(request, 403, "forbidden",
+                                "no auth is configured, so only loopback clients are served")
         if peer is not None and any(peer in net for net in self.networks):
             return None
+        status = 403 if error_style(request) == "octoprint" else 401
         key = self._key(request)
         if key is None:
-            return error_response(401, "unauthorized",
-                                  "an API key is required: send it in the X-Api-Key header")
-        if any(hmac.compare_digest(key.encode(), k) for k in self.keys):
+            return render_error(request, status, "unauthorized",
+                                "an API key is required: send it in the X-Api-Key header")
+        user = self.user_for(key)
+        if user is not None:
+            request[USER] = user
             return None
-        return error_response(401, "unauthorized", "the API key is not valid")
+        return render_error(request, status, "unauthorized", "the API key is not valid")
+
+    def user_for(self, key: str) -> str | None:
+        """Who a key acts as: "c5xd" for the config's keys, a granted app's user; None if
+        the key is not valid."""
+        raw = key.encode()
+        if any(hmac.compare_digest(raw, k) for k in self.keys):
+            return "c5xd"
+        for check in self.key_checks:
+            user = check(key)
+            if user is not None:
+                return user
+        return None
 
     @web.middleware
     async def middleware(self, request: web.Request, handler):

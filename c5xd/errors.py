@@ -8,9 +8,15 @@ from __future__ import annotations
 import json
 import logging
 
+from typing import Callable
+
 from aiohttp import web
 
 log = logging.getLogger("c5xd.errors")
+
+# Which error shape a request gets: OctoPrint's endpoints answer as OctoPrint does
+# (``{"error": "message"}``), so its clients show the message; all others in c5xd's shape.
+ERROR_STYLE: web.AppKey[Callable[[web.Request], str]] = web.AppKey("error_style")
 
 
 class ApiError(Exception):
@@ -35,9 +41,18 @@ def conflict(message: str, code: str = "invalid_state") -> ApiError:
     return ApiError(409, code, message)
 
 
-def error_response(status: int, code: str, message: str) -> web.Response:
-    body = {"error": {"code": code, "message": message}}
+def error_response(status: int, code: str, message: str, style: str = "c5xd") -> web.Response:
+    body = {"error": message} if style == "octoprint" else {"error": {"code": code, "message": message}}
     return web.Response(status=status, text=json.dumps(body), content_type="application/json")
+
+
+def error_style(request: web.Request) -> str:
+    style = request.app.get(ERROR_STYLE)
+    return style(request) if style is not None else "c5xd"
+
+
+def render_error(request: web.Request, status: int, code: str, message: str) -> web.Response:
+    return error_response(status, code, message, error_style(request))
 
 
 # aiohttp's own HTTP exceptions carry a status; these codes say what they mean in our API.
@@ -50,7 +65,7 @@ async def error_middleware(request: web.Request, handler):
     try:
         return await handler(request)
     except ApiError as exc:
-        return error_response(exc.status, exc.code, exc.message)
+        return render_error(request, exc.status, exc.code, exc.message)
     except web.HTTPException as exc:
         if exc.status < 400:
             raise
@@ -61,9 +76,9 @@ async def error_middleware(request: web.Request, handler):
             message = f"{request.method} is not allowed on {request.path}"
         elif exc.status == 413:
             message = "request body too large"
-        return error_response(exc.status, _HTTP_CODES.get(exc.status, "http_error"), message)
+        return render_error(request, exc.status, _HTTP_CODES.get(exc.status, "http_error"), message)
     except (ConnectionResetError, web.HTTPException):
         raise
     except Exception as exc:  # the daemon's own fault: log it, answer 500, stay up
         log.exception("internal error on %s %s", request.method, request.path)
-        return error_response(500, "internal", f"internal error ({type(exc).__name__}): {exc}")
+        return render_error(request, 500, "internal", f"internal error ({type(exc).__name__}): {exc}")

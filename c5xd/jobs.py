@@ -94,6 +94,9 @@ class JobManager:
                 "settings": {"$ref": "#/components/schemas/Settings"}}}}})
         reg("DELETE", "/api/jobs/{id}", self.handle_delete, tag="jobs",
             summary="Remove a job and its files (not while it prints)")
+        reg("POST", "/api/jobs/{id}/start", self.handle_start, tag="jobs", schema="Job",
+            summary="Print this job: now if the printer is free, else next in the queue "
+                    "(also a stored upload, which the queue never starts by itself)")
         reg("POST", "/api/jobs/{id}/cancel", self.handle_cancel, tag="jobs", schema="Job",
             summary="Cancel a job: stop its slicing or its print, or take it off the queue")
         reg("GET", "/api/jobs/{id}/files/{file}", self.handle_file, tag="jobs",
@@ -167,6 +170,7 @@ class JobManager:
                                         "report", "calibration", "sources", "created", "updated",
                                         "started", "finished", "revision")}
         out.update(queue_position=queue.index(jid) if jid in queue else None,
+                   stored=job["state"] in WAITING and job.get("position") is None,
                    progress=progress, files=files)
         return out
 
@@ -185,15 +189,17 @@ class JobManager:
         return job
 
     def create(self, kind: str, name: str, staged: Path, settings: dict,
-               sources: dict[str, str]) -> dict:
-        """Turn a staging folder holding the job's input files into an accepted job."""
+               sources: dict[str, Any], store: bool = False) -> dict:
+        """Turn a staging folder holding the job's input files into an accepted job; a
+        stored one waits outside the queue's order until asked for by name."""
         job_id = staged.name
         final = self.storage.job_dir(job_id)
         staged.rename(final)
         now = time.time()
         state = "queued" if kind == "conformal" else "ready"
         self.storage.insert_job({"id": job_id, "name": name, "kind": kind, "state": state,
-                                 "settings": settings, "sources": sources, "position": "end",
+                                 "settings": settings, "sources": sources,
+                                 "position": None if store else "end",
                                  "created": now, "updated": now})
         job = self.changed(job_id)
         self.server.events.publish("queue_changed", self.server.queue.describe())
@@ -238,14 +244,15 @@ class JobManager:
                 f"boundary and settings (JSON); a G-code job needs a part gcode", "missing_parts")
         return await self.accept_conformal(parts, staged, name or default_name)
 
-    async def accept_gcode(self, part: Part, staged: Path, name: str | None) -> dict:
+    async def accept_gcode(self, part: Part, staged: Path, name: str | None,
+                           sources: dict | None = None, store: bool = False) -> dict:
         if part.path is None:
             raise bad_request("part 'gcode' must be a file upload", "invalid_gcode")
         src_name = safe_name(part.filename, "gcode file name", "job.gcode")
         check_gcode(part.path, src_name)
         part.path.rename(staged / FILES["gcode"])
         return self.create("gcode", name or Path(src_name).stem, staged, {},
-                           {"gcode": src_name})
+                           {"gcode": src_name, **(sources or {})}, store=store)
 
     async def accept_conformal(self, parts: dict[str, Part], staged: Path,
                                name: str | None) -> dict:
@@ -355,6 +362,11 @@ class JobManager:
             self.storage.update_job(job["id"], **fields)
         return web.json_response(self.changed(job["id"]))
 
+    async def handle_start(self, request: web.Request) -> web.Response:
+        job = self.get(request.match_info["id"])
+        self.server.queue.print_now_or_next(job)
+        return web.json_response(self.public(self.get(job["id"])))
+
     async def handle_cancel(self, request: web.Request) -> web.Response:
         job = self.get(request.match_info["id"])
         return web.json_response(await self.cancel(job))
@@ -375,6 +387,11 @@ class JobManager:
 
     async def handle_delete(self, request: web.Request) -> web.Response:
         job = self.get(request.match_info["id"])
+        await self.remove(job)
+        return web.json_response({"removed": job["id"]})
+
+    async def remove(self, job: dict) -> None:
+        """Remove a job and its files (not while it prints)."""
         if job["state"] in ACTIVE:
             raise conflict(f"job {job['id']} is {job['state']}: cancel it before removing it")
         if job["state"] == "slicing":
@@ -384,7 +401,6 @@ class JobManager:
         self.server.events.publish("job_removed", {"id": job["id"]})
         self.server.events.publish("queue_changed", self.server.queue.describe())
         self.server.queue.kick()
-        return web.json_response({"removed": job["id"]})
 
     # -- export / import ------------------------------------------------------------------
     async def handle_export(self, request: web.Request) -> web.Response:

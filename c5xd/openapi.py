@@ -73,7 +73,8 @@ def build(endpoints: list["Endpoint"]) -> dict:
         if ep.body:
             op["requestBody"] = {"required": True, "content": ep.body}
         op["responses"] = _responses(ep)
-        paths.setdefault(ep.path, {})[ep.method.lower()] = op
+        # "{path:.+}" (a route's pattern) is "{path}" in the document, as aiohttp names it
+        paths.setdefault(re.sub(r"{(\w+):[^}]+}", r"{\1}", ep.path), {})[ep.method.lower()] = op
     return {"openapi": "3.1.0",
             "info": {"title": "c5xd", "version": __version__,
                      "description": "Printer-side service for conformal layers on 5-axis "

@@ -225,6 +225,13 @@ class Printer:
         self._set_connection("connected", None)
         self.server.queue.kick()
 
+    async def disconnect(self, reason: str = "disconnected by request") -> None:
+        """Close the link (and keep it closed until a connect), never under a running job."""
+        if self.run:
+            raise conflict("a job is printing: cancel it before disconnecting")
+        await self._close_link()
+        self._set_connection("disconnected", reason)
+
     # The simulated machine is built "as built": its axes sit a little off the machine config's
     # nominal geometry, so probing finds something to correct, as on a real machine.
     SIM_AS_BUILT = {"c_A": (0.0, 0.35, -0.2), "c_B": (0.3, -0.25, 0.15)}
@@ -556,18 +563,28 @@ class Printer:
 
     async def handle_gcode(self, request: web.Request) -> web.Response:
         from .jobs import json_body
-        from .link import LinkError
         body = await json_body(request)
         command = body.get("command")
         if not isinstance(command, str) or not command.strip():
             raise bad_request("'command' must be a non-empty string of G-code")
+        lines, _ = gcode_commands(command)
+        if not lines:
+            raise bad_request("'command' holds only comments")
+        self.check_console()
+        return web.json_response({"command": lines, "response": await self.console(lines)})
+
+    def check_console(self) -> None:
+        """Console commands go to an idle or paused printer only: mid-print they would land
+        between the job's own moves."""
         if self.link is None or self.connection != "connected":
             raise conflict(f"the printer is not connected ({self.connection_error or self.connection})")
         if self.run and not self.run.paused_at:
             raise conflict("a job is printing: pause it before sending console commands")
-        lines, _ = gcode_commands(command)
-        if not lines:
-            raise bad_request("'command' holds only comments")
+
+    async def console(self, lines: list[str]) -> list[str]:
+        """Send console lines one by one; the firmware's replies."""
+        from .link import LinkError
+        self.check_console()
         replies: list[str] = []
         async with self._console_lock:
             for line in lines:
@@ -578,6 +595,4 @@ class Printer:
                     raise ApiError(504, "printer_timeout", f"no answer to {line!r} in 60 s") from None
                 except LinkError as exc:
                     raise conflict(f"{line!r}: {exc}", "printer_error") from None
-        return web.json_response({"command": lines, "response": replies})
-
-
+        return replies

@@ -3,6 +3,11 @@
 The order is persisted (``jobs.position``) and so is whether the queue runs. Jobs print strictly
 in queue order: a head job still slicing holds the ones behind it. With ``queue.autostart`` off
 the queue pauses after every print, so someone can clear the bed before the next starts.
+
+A *stored* job (a G-code upload sent without ``print``, as OctoPrint keeps a file) waits at
+``ready`` outside the order (its position is empty): the queue never starts it. It prints only
+when asked by name (``POST /api/jobs/{id}/start``, OctoPrint's select-and-print, ``/api/job``
+start); so does a queued one asked for by name: now if the printer is free, else next.
 """
 from __future__ import annotations
 
@@ -43,13 +48,20 @@ class JobQueue:
     def running(self) -> bool:
         return self.storage.get_setting("queue.state", "running") == "running"
 
-    def describe(self) -> dict:
+    def waiting(self) -> tuple[list[dict], list[dict]]:
+        """The jobs in print order, and the stored ones (which the queue does not start)."""
         jobs = self.storage.list_jobs(states=["queued", "slicing", "ready"])
+        return ([j for j in jobs if j["position"] is not None],
+                [j for j in jobs if j["position"] is None])
+
+    def describe(self) -> dict:
+        queued, stored = self.waiting()
         current = self.server.printer.current_job_id
+        brief = lambda jobs: [{"id": j["id"], "name": j["name"], "state": j["state"]} for j in jobs]
         return {"state": "running" if self.running else "paused",
                 "reason": self.storage.get_setting("queue.reason"),
                 "autostart": self.autostart, "current_job": current,
-                "jobs": [{"id": j["id"], "name": j["name"], "state": j["state"]} for j in jobs]}
+                "jobs": brief(queued), "stored": brief(stored)}
 
     def _set(self, state: str, reason: str | None = None) -> None:
         self.storage.set_setting("queue.state", state)
@@ -78,9 +90,24 @@ class JobQueue:
         if not self.running or not self.server.printer.can_start():
             return
         order = self.storage.list_jobs(states=["queued", "slicing", "ready"], limit=1)
-        if not order or order[0]["state"] != "ready":
+        if not order or order[0]["position"] is None or order[0]["state"] != "ready":
             return
         self.server.printer.start_job(order[0])
+
+    def print_now_or_next(self, job: dict) -> str:
+        """Print this job: at once if the printer is free, else first in the queue (which
+        still waits for the queue to run). Returns "started" or "next"."""
+        if job["state"] not in ("queued", "slicing", "ready"):
+            raise conflict(f"job {job['id']} is {job['state']}: only a waiting job can be "
+                           f"started", "not_waiting")
+        if job["state"] == "ready" and self.server.printer.can_start():
+            self.server.printer.start_job(job)
+            return "started"
+        others = [j["id"] for j in self.waiting()[0] if j["id"] != job["id"]]
+        self.storage.set_order([job["id"], *others])
+        self.server.events.publish("queue_changed", self.describe())
+        self.kick()
+        return "next"
 
     def print_finished(self, job_id: str, state: str) -> None:
         if state == "failed":
@@ -113,7 +140,7 @@ class JobQueue:
         ids = body.get("jobs")
         if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):
             raise bad_request("'jobs' must be a list of job ids")
-        waiting = [j["id"] for j in self.storage.list_jobs(states=["queued", "slicing", "ready"])]
+        waiting = [j["id"] for j in self.waiting()[0]]
         unknown = [i for i in ids if i not in waiting]
         if unknown:
             raise conflict(f"job(s) {', '.join(unknown)} are not waiting in the queue",

@@ -17,7 +17,7 @@ from aiohttp import web
 from . import __version__, openapi
 from .auth import Authorizer
 from .config import Config
-from .errors import error_middleware
+from .errors import ERROR_STYLE, error_middleware
 from .events import EventBus
 from .storage import Storage
 
@@ -43,7 +43,7 @@ class Endpoint:
 
     @property
     def operation_id(self) -> str:
-        words = [w.strip("{}") for w in self.path.split("/") if w and w != "api"]
+        words = [w.strip("{}").split(":")[0] for w in self.path.split("/") if w and w != "api"]
         return self.method.lower() + "_" + "_".join(words).replace(".", "_")
 
 
@@ -59,6 +59,8 @@ class Server:
         self.app = web.Application(middlewares=[error_middleware, self.authorizer.middleware],
                                    client_max_size=max_body)
         self.app[SERVER_KEY] = self
+        self._octoprint_resources: set = set()   # routes answering in OctoPrint's shapes
+        self.app[ERROR_STYLE] = self._error_style
         self.components: dict[str, object] = {}
         self.loop_lag = (0.0, 0.0)  # (last, max) seconds
         self._lag_task: asyncio.Task | None = None
@@ -96,7 +98,13 @@ class Server:
     def register_endpoint(self, method: str, path: str, handler: Handler, **doc) -> None:
         ep = Endpoint(method, path, handler, **doc)
         self.endpoints.append(ep)
-        self.app.router.add_route(method, path, handler)
+        route = self.app.router.add_route(method, path, handler)
+        if ep.tag == "octoprint":
+            self._octoprint_resources.add(route.resource)
+
+    def _error_style(self, request: web.Request) -> str:
+        resource = getattr(request.match_info.route, "resource", None)
+        return "octoprint" if resource in self._octoprint_resources else "c5xd"
 
     async def start(self) -> None:
         for name, comp in self.components.items():

@@ -1,0 +1,262 @@
+"""OctoPrint's files, as c5xd's G-code jobs: the listing, one file, select/print, delete.
+
+An OctoPrint file is a path (``folder/name.gcode``) that can be printed again and again; a c5xd
+job prints once and keeps its record. So a path names the *newest* job holding it: an upload
+keeps its path (and ``userdata``) in the job's ``sources.octoprint``; c5xd's own jobs with
+G-code appear under ``c5xd/<name>-<id>.gcode``. Printing a path whose job has finished makes a
+new job from the same G-code (the old one stays in the history), and the path moves to it.
+
+Which file is *selected* (OctoPrint's "loaded" file, started by ``/api/job`` start) is kept in
+the settings table, so it survives a restart as OctoPrint's does not need to.
+"""
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from aiohttp import web
+
+from ..errors import ApiError, bad_request, conflict, not_found
+from ..uploads import safe_name
+from . import analysis, state
+from .common import TAG, base_url, command, file_url, is_true, no_content
+
+if TYPE_CHECKING:
+    from ..server import Server
+
+C5XD_FOLDER = "c5xd"
+SELECTED = "octoprint.selected"
+ACTIVE = ("printing", "paused")
+FINAL = ("done", "failed", "cancelled")
+LOCATIONS = ("local", "sdcard")
+
+
+def check_location(location: str) -> None:
+    if location not in LOCATIONS:
+        raise not_found(f"no file location {location!r} (c5xd has 'local')")
+    if location == "sdcard":
+        raise not_found("SD support is disabled: c5xd keeps files on its host ('local')")
+
+
+def clean_folder(folder: str | None, what: str = "path") -> str:
+    """A folder path from a client, each part a safe name; '' for the top level."""
+    parts = [p for p in (folder or "").replace("\\", "/").split("/") if p.strip()]
+    if any(p.strip() in (".", "..") for p in parts):
+        raise bad_request(f"{what} {folder!r} must not contain '.' or '..'")
+    return "/".join(safe_name(p, what) for p in parts)
+
+
+class Files:
+    def __init__(self, server: "Server"):
+        self.server = server
+        self._analysis: dict[str, dict] = {}
+        reg = server.register_endpoint
+        reg("GET", "/api/files", self.handle_list_all, tag=TAG,
+            params={"recursive": "true: folders with their contents"},
+            summary="OctoPrint file list: every G-code job, uploads under their path")
+        reg("GET", "/api/files/{location}", self.handle_list, tag=TAG,
+            params={"recursive": "true: folders with their contents"},
+            summary="OctoPrint file list of one location ('local')")
+        reg("GET", "/api/files/{location}/{path:.+}", self.handle_one, tag=TAG,
+            summary="OctoPrint: one file (or folder)")
+        reg("POST", "/api/files/{location}/{path:.+}", self.handle_command, tag=TAG, status=204,
+            summary="OctoPrint file command: select (and print), unselect",
+            body={"application/json": {"schema": {"type": "object", "required": ["command"],
+                  "properties": {"command": {"type": "string", "enum": ["select", "unselect"]},
+                                 "print": {"type": "boolean"}}}}})
+        reg("DELETE", "/api/files/{location}/{path:.+}", self.handle_delete, tag=TAG, status=204,
+            summary="OctoPrint: delete a file (its jobs) or a folder of uploads")
+
+    # -- the path <-> job index -----------------------------------------------------------
+    def gcode_path(self, job: dict) -> Path:
+        from ..jobs import FILES
+        return self.server.storage.job_dir(job["id"]) / FILES["gcode"]
+
+    def path_of(self, job: dict) -> str | None:
+        octo = (job.get("sources") or {}).get("octoprint") or {}
+        if octo.get("path"):
+            return octo["path"]
+        if not self.gcode_path(job).exists():
+            return None
+        return f"{C5XD_FOLDER}/{safe_name(job['name'] or 'job')}-{job['id']}.gcode"
+
+    def index(self) -> dict[str, list[dict]]:
+        """Every path, with the jobs holding it, newest first."""
+        out: dict[str, list[dict]] = {}
+        for job in sorted(self.server.storage.list_jobs(limit=100000),
+                          key=lambda j: j["created"], reverse=True):
+            path = self.path_of(job)
+            if path is not None and self.gcode_path(job).exists():
+                out.setdefault(path, []).append(job)
+        return out
+
+    def current(self, path: str) -> dict | None:
+        jobs = self.index().get(path)
+        return jobs[0] if jobs else None
+
+    def selected(self) -> dict | None:
+        job_id = self.server.storage.get_setting(SELECTED)
+        return self.server.storage.get_job(job_id) if job_id else None
+
+    def select(self, job: dict | None) -> None:
+        self.server.storage.set_setting(SELECTED, job["id"] if job else None)
+
+    def analysis(self, job: dict) -> dict:
+        if job["id"] not in self._analysis:
+            path = self.gcode_path(job)
+            self._analysis[job["id"]] = analysis.analyse(path) if path.exists() else {}
+        return self._analysis[job["id"]]
+
+    # -- shapes ---------------------------------------------------------------------------
+    def entry(self, request: web.Request, path: str, jobs: list[dict]) -> dict:
+        job = jobs[0]
+        name = path.rsplit("/", 1)[-1]
+        octo = (job.get("sources") or {}).get("octoprint") or {}
+        out = {"name": name, "display": name, "path": path, "type": "machinecode",
+               "typePath": ["machinecode", "gcode"], "origin": "local",
+               "size": self.gcode_path(job).stat().st_size, "date": int(job["created"]),
+               "refs": {"resource": file_url(request, path),
+                        "download": f"{base_url(request)}/api/jobs/{job['id']}/files/gcode"},
+               "c5xd": {"job": job["id"], "state": job["state"]}}
+        found = self.analysis(job)
+        if found:
+            out["gcodeAnalysis"] = found
+        if "userdata" in octo:
+            out["userdata"] = octo["userdata"]
+        ended = [j for j in jobs if j["state"] in FINAL and j.get("started")]
+        if ended:
+            last = max(ended, key=lambda j: j["finished"] or 0)
+            out["prints"] = {"success": sum(j["state"] == "done" for j in ended),
+                             "failure": sum(j["state"] != "done" for j in ended),
+                             "last": {"date": last["finished"], "success": last["state"] == "done",
+                                      "printTime": round((last["finished"] or 0) - last["started"], 1)}}
+        return out
+
+    def tree(self, request: web.Request, recursive: bool, under: str = "") -> list[dict]:
+        """The entries directly in folder ``under`` (with folders' contents if recursive)."""
+        prefix = f"{under}/" if under else ""
+        files, folders = [], set()
+        for path, jobs in self.index().items():
+            if not path.startswith(prefix):
+                continue
+            rest = path[len(prefix):]
+            if "/" in rest:
+                folders.add(rest.split("/", 1)[0])
+            else:
+                files.append(self.entry(request, path, jobs))
+        for folder in sorted(folders):
+            full = prefix + folder
+            entry = {"name": folder, "display": folder, "path": full, "type": "folder",
+                     "typePath": ["folder"], "origin": "local",
+                     "refs": {"resource": file_url(request, full)}}
+            if recursive:
+                entry["children"] = self.tree(request, True, full)
+            files.append(entry)
+        return sorted(files, key=lambda e: (e["type"] != "folder", e["path"]))
+
+    def _usage(self) -> dict:
+        usage = shutil.disk_usage(self.server.storage.root)
+        return {"free": usage.free, "total": usage.total}
+
+    # -- reading --------------------------------------------------------------------------
+    async def handle_list_all(self, request: web.Request) -> web.Response:
+        recursive = is_true(request.query.get("recursive", "false"))
+        return web.json_response({"files": self.tree(request, recursive), **self._usage()})
+
+    async def handle_list(self, request: web.Request) -> web.Response:
+        check_location(request.match_info["location"])
+        return await self.handle_list_all(request)
+
+    async def handle_one(self, request: web.Request) -> web.Response:
+        check_location(request.match_info["location"])
+        path = request.match_info["path"].strip("/")
+        jobs = self.index().get(path)
+        if jobs:
+            return web.json_response(self.entry(request, path, jobs))
+        recursive = is_true(request.query.get("recursive", "true"))
+        children = self.tree(request, recursive, path)
+        if not children:
+            raise not_found(f"no file or folder {path!r}")
+        name = path.rsplit("/", 1)[-1]
+        return web.json_response({"name": name, "display": name, "path": path,
+                                  "type": "folder", "typePath": ["folder"], "origin": "local",
+                                  "refs": {"resource": file_url(request, path)},
+                                  "children": children})
+
+    # -- commands -------------------------------------------------------------------------
+    async def printable(self, job: dict) -> dict:
+        """The job to print for this file: itself while it waits, else a fresh copy."""
+        if job["state"] in ("queued", "slicing", "ready"):
+            return job
+        jobs = self.server.jobs
+        staged = jobs.staging_dir()
+        staged.mkdir(parents=True)
+        try:
+            shutil.copyfile(self.gcode_path(job), staged / self.gcode_path(job).name)
+            sources = dict(job.get("sources") or {})
+            if not (sources.get("octoprint") or {}).get("path"):
+                sources["octoprint"] = {"path": self.path_of(job)}
+            return jobs.create("gcode", job["name"], staged, {}, sources, store=True)
+        except BaseException:
+            shutil.rmtree(staged, ignore_errors=True)
+            raise
+
+    async def select_and_print(self, job: dict, start: bool) -> tuple[dict, bool]:
+        """Select a file's job and, if asked, print it; (the job, whether it started)."""
+        if start:
+            job = await self.printable(job)
+        self.select(job)
+        started = start and self.server.queue.print_now_or_next(job) == "started"
+        return job, started
+
+    async def handle_command(self, request: web.Request) -> web.Response:
+        check_location(request.match_info["location"])
+        path = request.match_info["path"].strip("/")
+        name, body = await command(request, {"select": [], "unselect": [], "slice": [],
+                                             "analyse": [], "copy": ["destination"],
+                                             "move": ["destination"], "uploadSd": []})
+        printer = self.server.printer
+        if name == "unselect":
+            if printer.run is not None:
+                raise conflict("Printer is already printing, cannot unselect current file")
+            self.select(None)
+            return no_content()
+        job = self.current(path)
+        if job is None:
+            raise not_found(f"no file {path!r}")
+        if name == "select":
+            if printer.run is not None:
+                raise conflict("Printer is already printing, cannot select a new file")
+            start = is_true(body.get("print", False))
+            if start and not state.operational(printer):
+                raise conflict("Printer is not operational, cannot directly start printing")
+            await self.select_and_print(job, start)
+            return no_content()
+        if name == "analyse":
+            self._analysis.pop(job["id"], None)
+            self.analysis(job)
+            return no_content()
+        if name == "slice":
+            raise ApiError(415, "unsupported_media_type",
+                           "Cannot slice file, not a model file: c5xd slices conformal jobs "
+                           "submitted to POST /api/jobs (mesh, boundary, settings)")
+        raise bad_request(f"command {name!r} is not supported by c5xd (select, unselect, analyse)")
+
+    async def handle_delete(self, request: web.Request) -> web.Response:
+        check_location(request.match_info["location"])
+        path = request.match_info["path"].strip("/")
+        index = self.index()
+        doomed = index.get(path)
+        if doomed is None:
+            if path == C5XD_FOLDER:
+                raise conflict("c5xd's own jobs are removed one by one (or DELETE /api/jobs/{id})")
+            doomed = [j for p, jobs in index.items() if p.startswith(path + "/") for j in jobs]
+            if not doomed:
+                raise not_found(f"no file or folder {path!r}")
+        if any(j["state"] in ACTIVE for j in doomed):
+            raise conflict("Trying to delete a file that is currently being printed")
+        for job in doomed:
+            await self.server.jobs.remove(job)
+            self._analysis.pop(job["id"], None)
+        return no_content()
