@@ -76,6 +76,9 @@ class Upload:
             path, name = self._target(text, upload.filename)
             userdata = self._userdata(text)
             old = self.files.current(path)
+            selected = self.files.selected()
+            # OctoPrint reloads a selected file that an upload replaces
+            reselect = old is not None and selected is not None and selected["id"] == old["id"]
             if old is not None and is_true(text.get("noOverwrite", "false")):
                 raise conflict("File already exists and noOverwrite was set", "exists")
             if old is not None and old["state"] in ACTIVE:
@@ -98,7 +101,8 @@ class Upload:
             raise
         if old is not None and old["state"] in ("queued", "slicing", "ready"):
             await jobs.remove(old)  # replaced, as OctoPrint overwrites the file
-        return self._answer(request, job, path, name, is_true(text.get("select", "false")),
+        return self._answer(request, job, path, name,
+                            reselect or is_true(text.get("select", "false")),
                             is_true(text.get("print", "false")))
 
     def _target(self, text: dict, uploaded: str | None) -> tuple[str, str]:
