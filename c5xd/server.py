@@ -56,8 +56,12 @@ class Server:
         self.events = EventBus()
         self.authorizer = Authorizer(config.auth)
         max_body = int(config.limits.max_upload_mb * 1024 * 1024)
-        self.app = web.Application(middlewares=[error_middleware, self.authorizer.middleware],
-                                   client_max_size=max_body)
+        # "//api/printer/bed" (pyoctoprintapi's bed URL) is redirected (308) to the merged path,
+        # as OctoPrint's Flask routing does
+        merge = web.normalize_path_middleware(append_slash=False, merge_slashes=True)
+        self.app = web.Application(
+            middlewares=[merge, error_middleware, self.authorizer.middleware],
+            client_max_size=max_body)
         self.app[SERVER_KEY] = self
         self._octoprint_resources: set = set()   # routes answering in OctoPrint's shapes
         self.app[ERROR_STYLE] = self._error_style
