@@ -14,7 +14,8 @@ from typing import Any
 from aiohttp import web
 
 EVENT_NAMES = ("job_changed", "job_removed", "queue_changed", "printer_status",
-               "slicing_progress", "print_progress", "console", "calibration_changed")
+               "slicing_progress", "print_progress", "console", "calibration_changed",
+               "appkeys_changed")
 
 
 class Subscriber:

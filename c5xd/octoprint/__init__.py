@@ -36,5 +36,9 @@ class OctoPrintCompat:
         self.connection = ConnectionApi(server, self.profile)
         self.appkeys = AppKeys(server)
 
+    async def start(self) -> None:
+        await self.appkeys.start()
+
     async def stop(self) -> None:
+        await self.appkeys.stop()
         await self.printer.stop()

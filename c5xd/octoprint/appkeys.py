@@ -10,6 +10,7 @@ database: the key itself is shown once, to the app, and can be revoked.
 """
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import hmac
 import secrets
@@ -55,6 +56,7 @@ class AppKeys:
         self.server = server
         self.pending: dict[str, Pending] = {}     # by app_token
         self.allowed: dict[str, str] = {}         # app_token -> key, until the app fetches it
+        self._sweeper: asyncio.Task | None = None
         server.authorizer.key_checks.append(self.user_for)
         reg = server.register_endpoint
         reg("GET", "/plugin/appkeys/probe", self.handle_probe, tag=TAG, status=204,
@@ -73,6 +75,19 @@ class AppKeys:
                   "properties": {"decision": {"type": "boolean"}}}}})
         reg("DELETE", "/api/c5xd/appkeys/keys/{id}", self.handle_revoke, tag="appkeys",
             summary="Revoke an app's key")
+
+    async def start(self) -> None:
+        self._sweeper = asyncio.get_running_loop().create_task(self._sweep_now_and_then())
+
+    async def stop(self) -> None:
+        if self._sweeper is not None:
+            self._sweeper.cancel()
+
+    async def _sweep_now_and_then(self) -> None:
+        """Lapsed requests leave the dashboard even when nobody asks the daemon anything."""
+        while True:
+            await asyncio.sleep(2.0)
+            self._sweep()
 
     # -- keys -----------------------------------------------------------------------------
     def _keys(self) -> list[dict]:

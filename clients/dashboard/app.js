@@ -178,6 +178,7 @@ function renderQueue(q) {
 
 function jobStateText(job) {
   const p = job.progress || {};
+  if (job.stored) return "stored";
   if (job.state === "slicing") return `slicing ${Math.round((p.slicing || 0) * 100)}%`;
   if (job.state === "printing" || job.state === "paused") return `${job.state} ${Math.round((p.fraction || 0) * 100)}%`;
   return job.state;
@@ -229,6 +230,8 @@ function renderJob() {
   setBar("j-slice", sliced, sliceLeft);
   const printing = job.state === "printing" || job.state === "paused";
   setBar("j-print", p.fraction, printing ? state.printLeft.get(job.id) : null);
+  // a stored upload (sent without "print") waits outside the queue until someone prints it
+  $("btn-j-start").hidden = !job.stored;
   $("btn-j-cancel").disabled = FINAL.includes(job.state);
   $("btn-j-remove").disabled = printing;
   for (const [id, file] of [["j-gcode", job.files.gcode], ["j-export", `/api/jobs/${job.id}/export`]]) {
@@ -245,6 +248,23 @@ $("btn-j-cancel").addEventListener("click", act(async () => {
   onJob(await api("POST", `/api/jobs/${state.selected}/cancel`));
 }));
 $("btn-j-remove").addEventListener("click", act(() => removeJob(state.selected)));
+$("btn-j-start").addEventListener("click", act(async () => {
+  onJob(await api("POST", `/api/jobs/${state.selected}/start`));
+}));
+
+// -- apps asking for a key (OctoPrint's application keys: Home Assistant, Cura, ...) ------------
+function renderAppKeys(requests) {
+  const list = requests || [];
+  $("appkeys-card").hidden = !list.length;
+  const decide = (id, decision) => act(async () => {
+    renderAppKeys((await api("POST", `/api/c5xd/appkeys/requests/${id}`, {decision})).requests);
+  });
+  $("appkeys-list").replaceChildren(...list.map(r => el("li", {"data-id": r.id},
+    el("span", {class: "name"}, `${r.app} asks for access —`),
+    el("span", {class: "muted"}, `(from ${r.remote}${r.user ? `, for ${r.user}` : ""})`),
+    el("button", {class: "allow", onclick: decide(r.id, true)}, "Allow"),
+    el("button", {class: "deny danger", onclick: decide(r.id, false)}, "Deny"))));
+}
 
 async function loadPreview(job) {
   if (preview.id !== job.id || preview.revision !== job.revision) {
@@ -503,7 +523,7 @@ function onJob(job) {
 }
 
 function connectEvents() {
-  const src = new EventSource(eventsURL("job_changed,job_removed,queue_changed,printer_status,slicing_progress,print_progress,calibration_changed"));
+  const src = new EventSource(eventsURL("job_changed,job_removed,queue_changed,printer_status,slicing_progress,print_progress,calibration_changed,appkeys_changed"));
   const pill = $("events-pill");
   src.onopen = () => { pill.textContent = "live"; pill.className = "pill ok"; refresh().catch(e => notice(e.message)); };
   src.onerror = () => {
@@ -534,11 +554,13 @@ function connectEvents() {
     job.progress = {...job.progress, line: d.line, total_lines: d.total_lines, fraction: d.progress};
     onJob(job);
   });
+  on("appkeys_changed", d => renderAppKeys(d.requests));
   on("calibration_changed", () => { if (!$("tab-calibration").hidden) loadCalibration().catch(e => notice(e.message)); });
 }
 
 async function refresh() {
-  const [printer, queue, jobs] = await Promise.all([api("GET", "/api/c5xd/printer"), api("GET", "/api/queue"), api("GET", "/api/jobs")]);
+  const [printer, queue, jobs, appkeys] = await Promise.all([api("GET", "/api/c5xd/printer"), api("GET", "/api/queue"), api("GET", "/api/jobs"), api("GET", "/api/c5xd/appkeys")]);
+  renderAppKeys(appkeys.requests);
   state.jobs = new Map(jobs.jobs.map(j => [j.id, j]));
   renderPrinter(printer);
   renderQueue(queue);

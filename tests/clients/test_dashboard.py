@@ -436,3 +436,69 @@ def test_a_refused_submission_says_why_on_the_page(open_page, tmp_path):
     page.set_input_files("#f-mesh", [])
     page.click("#btn-submit")
     page.wait_for_function("document.getElementById('notice').textContent === 'Choose a mesh file.'")
+
+
+def _keep_polling(url: str) -> tuple[dict, "threading.Event", "threading.Thread"]:
+    """What an app does after asking for a key: poll its Location until the answer."""
+    import threading
+    import time
+
+    import requests
+    r = requests.post(url + "/plugin/appkeys/request", json={"app": "Home Assistant", "user": "admin"},
+                      timeout=10)
+    assert r.status_code == 201
+    poll, result, stop = r.headers["Location"], {}, threading.Event()
+
+    def run():
+        while not stop.is_set():
+            answer = requests.get(poll, timeout=10)
+            if answer.status_code != 202:
+                result["answer"] = answer
+                return
+            time.sleep(0.5)
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    return result, stop, t
+
+
+def test_an_app_asking_for_access_is_allowed_or_denied_on_the_page(open_page, daemon):
+    page = open_page()
+    for decision, button in ((True, "button.allow"), (False, "button.deny")):
+        result, stop, poller = _keep_polling(daemon.url)
+        try:
+            card = page.locator("#appkeys-card")
+            card.wait_for(state="visible")
+            text = card.inner_text()
+            assert "Home Assistant asks for access" in text and "for admin" in text
+            assert card.locator("button.allow").is_visible() and card.locator("button.deny").is_visible()
+            if decision:
+                shot(page, "appkeys")
+            card.locator(button).click()
+            poller.join(15)
+        finally:
+            stop.set()
+        answer = result["answer"]
+        if decision:
+            assert answer.status_code == 200 and len(answer.json()["api_key"]) > 20
+        else:
+            assert answer.status_code == 404
+        page.wait_for_function("document.getElementById('appkeys-card').hidden")
+    keys = daemon.get("/api/c5xd/appkeys").json()["keys"]
+    assert [k["app"] for k in keys] == ["Home Assistant"]  # the allowed one only
+
+
+def test_a_stored_upload_is_printed_from_the_page(open_page, daemon):
+    import requests
+    page = open_page()
+    r = requests.post(daemon.url + "/api/files/local", timeout=30,
+                      files={"file": ("stored-from-slicer.gcode", gcode_text().encode())})
+    assert r.status_code == 201 and r.json()["job"]["stored"] is True
+    job_id = r.json()["job"]["id"]
+    item = page.locator(f'#recent-list li[data-id="{job_id}"]')
+    item.wait_for()
+    assert "stored" in item.inner_text()
+    item.locator(".name").click()
+    page.locator("#btn-j-start").wait_for(state="visible")
+    page.click("#btn-j-start")
+    assert wait_job_state(page, "done") == "done"
+    assert page.locator("#btn-j-start").is_hidden()
