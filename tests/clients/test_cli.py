@@ -228,3 +228,16 @@ def test_daemon_refusals_are_shown_with_its_message(daemon, env, tmp_path):
     assert r.stderr.strip() == "c5x submit: G-code 'empty.gcode' is empty (HTTP 400 invalid_gcode)"
     r = c5x("watch", "0123456789ab", env=env)
     assert r.returncode == 2 and "no job with id '0123456789ab'" in r.stderr
+
+
+def test_start_prints_a_stored_upload(daemon, env, tmp_path):
+    import requests
+    up = requests.post(daemon.url + "/api/files/local", timeout=30,
+                       files={"file": ("stored.gcode", gcode_text(50).encode())}).json()["job"]
+    assert up["stored"] is True
+    r = c5x("start", up["id"], env=env)
+    assert r.returncode == 0 and up["id"] in r.stdout, r.stdout + r.stderr
+    assert daemon.wait_state(up["id"], "done")
+    again = c5x("start", up["id"], env=env)
+    assert again.returncode != 0 and "only a waiting job" in again.stderr
+    assert again.stderr.count("\n") == 1
