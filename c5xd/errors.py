@@ -7,10 +7,10 @@ from __future__ import annotations
 
 import json
 import logging
-
 from typing import Callable
 
 from aiohttp import web
+from aiohttp.http_exceptions import HttpProcessingError
 
 log = logging.getLogger("c5xd.errors")
 
@@ -77,6 +77,9 @@ async def error_middleware(request: web.Request, handler):
         elif exc.status == 413:
             message = "request body too large"
         return render_error(request, exc.status, _HTTP_CODES.get(exc.status, "http_error"), message)
+    except HttpProcessingError as exc:  # a malformed request aiohttp noticed while a handler read it
+        text = " ".join(str(exc.message).split())[:200]
+        return render_error(request, 400, "bad_request", f"malformed request: {text}")
     except (ConnectionResetError, web.HTTPException):
         raise
     except Exception as exc:  # the daemon's own fault: log it, answer 500, stay up

@@ -19,6 +19,7 @@ from .auth import Authorizer
 from .config import Config
 from .errors import ERROR_STYLE, error_middleware
 from .events import EventBus
+from .origin import OriginGuard
 from .storage import Storage
 
 log = logging.getLogger("c5xd")
@@ -55,12 +56,15 @@ class Server:
         self.storage = Storage(config.state_path())
         self.events = EventBus()
         self.authorizer = Authorizer(config.auth)
+        self.origin_guard = OriginGuard(config.server.host, config.server.allowed_hosts,
+                                        config.server.allowed_origins)
         max_body = int(config.limits.max_upload_mb * 1024 * 1024)
         # "//api/printer/bed" (pyoctoprintapi's bed URL) is redirected (308) to the merged path,
         # as OctoPrint's Flask routing does
         merge = web.normalize_path_middleware(append_slash=False, merge_slashes=True)
         self.app = web.Application(
-            middlewares=[merge, error_middleware, self.authorizer.middleware],
+            middlewares=[merge, error_middleware, self.origin_guard.middleware,
+                         self.authorizer.middleware],
             client_max_size=max_body)
         self.app[SERVER_KEY] = self
         self._octoprint_resources: set = set()   # routes answering in OctoPrint's shapes
@@ -79,11 +83,13 @@ class Server:
     def _load_components(self) -> None:
         # Imported here so each module stays importable on its own (tests, tools).
         from .jobs import JobManager
+        from .machine import Machine
         from .octoprint import OctoPrintCompat
         from .offsets import Calibration
         from .printer import Printer
         from .queue import JobQueue
         from .slicer import Slicer
+        self.components["machine"] = Machine(self)
         self.components["printer"] = Printer(self)
         self.components["calibration"] = Calibration(self)
         self.components["slicer"] = Slicer(self)

@@ -2,11 +2,10 @@
 
 Cura reads the current profile's name, model and axis speeds; OctoPrint's ``/api/printer``
 leaves the bed out when the profile has no heated bed. c5xd has one machine, so one profile,
-``_default``, always current; it is read from the machine config once, at start.
+``_default``, always current, made from the machine component (its config, its heaters).
 """
 from __future__ import annotations
 
-import logging
 from typing import TYPE_CHECKING
 
 from aiohttp import web
@@ -17,45 +16,37 @@ from .common import TAG, base_url
 if TYPE_CHECKING:
     from ..server import Server
 
-log = logging.getLogger("c5xd.octoprint")
 PROFILE_ID = "_default"
 
 
 class PrinterProfile:
     def __init__(self, server: "Server"):
         self.server = server
-        self.machine = None
-        try:
-            from kinematics import load_machine
-            self.machine = load_machine(str(server.config.machine_path())).config
-        except (ImportError, OSError, ValueError) as exc:  # checked at start-up; be safe here
-            log.warning("printer profile: machine config unavailable (%s)", exc)
         reg = server.register_endpoint
         reg("GET", "/api/printerprofiles", self.handle_list, tag=TAG,
             summary="OctoPrint printer profiles: the one machine, from its config")
         reg("GET", "/api/printerprofiles/{profile}", self.handle_one, tag=TAG,
             summary="One OctoPrint printer profile")
 
+    @property
+    def machine(self):
+        """The machine config (None if it could not be loaded)."""
+        model = self.server.machine.model
+        return model.config if model is not None else None
+
     def letter(self, axis: str) -> str:
         """The machine's letter for OctoPrint's axis x, y or z."""
-        if self.machine is None:
-            return axis.upper()
-        return getattr(self.machine.axes, axis).letter
+        found = [a.letter for a in self.server.machine.axes if a.role == axis]
+        return found[0] if found else axis.upper()
 
     @property
     def extruders(self) -> list:
-        """The tools that lay material (a probe is a tool too, but not an extruder)."""
-        if self.machine is None:
-            return []
-        return [t for t in self.machine.tools if t.kind != "probe"]
+        """The tools with a heater (a probe is a tool too, but lays nothing)."""
+        return [h for h in self.server.machine.heaters if h.tool is not None]
 
     @property
     def heated_bed(self) -> bool:
-        known = self.server.printer.status().get("temperatures") or {}
-        if "B" in known:
-            return True
-        return self.machine is not None and any(
-            (m.bed_temperature or 0) > 0 for m in self.machine.materials.values())
+        return any(h.tool is None for h in self.server.machine.heaters)
 
     def describe(self, request: web.Request) -> dict:
         m = self.machine
@@ -70,7 +61,9 @@ class PrinterProfile:
                     volume[size] = float(a.max) - float(a.min)
         axes["e"] = {"speed": 300, "inverted": False}
         tools = self.extruders
-        nozzle = next((t.nozzle_diameter for t in tools if t.nozzle_diameter), 0.4)
+        numbers = {h.tool for h in tools}
+        nozzle = next((t.nozzle_diameter for t in (m.tools if m is not None else [])
+                       if t.number in numbers and t.nozzle_diameter), 0.4)
         name = m.name if m is not None else "c5xd"
         return {"id": PROFILE_ID, "name": name, "model": name, "color": "default",
                 "current": True, "default": True,

@@ -64,11 +64,16 @@ def heater_name(name: str) -> str | None:
 
 
 def temperatures(printer: "Printer") -> dict:
-    """``{"tool0": {"actual", "target", "offset"}, "bed": ...}`` from the heaters the link has
-    heard of (an M105 poll runs every two seconds)."""
+    """``{"tool0": {"actual", "target", "offset"}, "bed": ...}``: every heater of the machine
+    config (tool N is OctoPrint's ``toolN``, as OctoPrint maps ``toolN`` to ``TN``; a heater not
+    reported yet has None), then any other the firmware reports (a chamber)."""
+    status = printer.status()
     out = {}
-    for name, t in sorted((printer.status().get("temperatures") or {}).items()):
+    for h in (status.get("heaters") or {}).values():
+        key = "bed" if h.get("tool") is None else f"tool{h['tool']}"
+        out[key] = {"actual": h.get("actual"), "target": h.get("target"), "offset": 0}
+    for name, t in sorted((status.get("temperatures") or {}).items()):
         key = heater_name(name)
-        if key is not None:
+        if key is not None and key not in out:
             out[key] = {"actual": t.get("actual"), "target": t.get("target"), "offset": 0}
-    return out
+    return dict(sorted(out.items()))

@@ -141,7 +141,8 @@ def test_cura_connect_upload_print_and_queue(keyed):
                       or {}).get("T0"), "the first temperature report")
     cura = Cura(d.url, KEY)
     seen = cura.connect()
-    assert seen["state"] == "idle" and seen["extruders"] == 1 and seen["bed"]
+    # the reference machine has two heated extruders (T0, T1); T2 is a probe, T3 a cold syringe
+    assert seen["state"] == "idle" and seen["extruders"] == 2 and seen["bed"]
     assert seen["sd"] is False and seen["wait_for_analysis"] is False
     assert seen["printer"] == "E3D Toolchanger 5-axis (TAMS)"
     assert seen["axes"]["x"] == (12000, False) and seen["axes"]["z"] == (1200, False)
