@@ -59,10 +59,13 @@ class JobApi:
                     "printTimeLeft": None, "printTimeLeftOrigin": None}
         if run is not None:
             fraction = run.acked / run.total if run.total else 0.0
+            size = self._file(job)["size"] or 0
             left, origin = run.time_left(), "linear"
             if left is None and estimate is not None:
                 left, origin = round(estimate * (1.0 - fraction)), "analysis"
-            progress.update(completion=round(100.0 * fraction, 3), filepos=run.acked,
+            # filepos is a byte offset in OctoPrint (apps divide it by the size): the share of
+            # commands acknowledged, applied to the file's size
+            progress.update(completion=round(100.0 * fraction, 3), filepos=int(size * fraction),
                             printTime=round(run.elapsed()), printTimeLeft=left,
                             printTimeLeftOrigin=origin if left is not None else None)
         last = None

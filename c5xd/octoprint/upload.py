@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 
 from aiohttp import web
 
+from ..bodies import depth_ok
 from ..errors import ApiError, bad_request, conflict
 from ..uploads import read_multipart, safe_name
 from . import bgcode, state
@@ -121,10 +122,16 @@ class Upload:
         if "userdata" not in text:
             return None
         try:
-            return json.loads(text["userdata"])
+            value = json.loads(text["userdata"])
         except json.JSONDecodeError as exc:
             raise bad_request(f"userdata contains invalid JSON ({exc.msg} at column "
                               f"{exc.colno})", "invalid_userdata") from None
+        except RecursionError:
+            raise bad_request("userdata contains invalid JSON (nested too deep)",
+                              "invalid_userdata") from None
+        if not depth_ok(value):
+            raise bad_request("userdata contains invalid JSON (nested too deep)", "invalid_userdata")
+        return value
 
     def _answer(self, request: web.Request, job: dict, path: str, name: str, select: bool,
                 start: bool) -> web.Response:

@@ -59,17 +59,27 @@ SHAPES = {
 }
 
 
+def message(path: str, err: dict) -> str:
+    """The error's message: OctoPrint's endpoints answer in OctoPrint's shape, {"error": "..."},
+    c5xd's own in its {"error": {"code", "message"}}."""
+    if path.startswith("/api/files/"):
+        assert isinstance(err["error"], str), err
+        return err["error"]
+    assert set(err["error"]) == {"code", "message"}, err
+    return err["error"]["message"]
+
+
 @pytest.mark.parametrize("path", UPLOADS)
 def test_every_malformed_multipart_shape_is_a_400(daemon, path):
     for shape, body in SHAPES.items():
         status, err = raw_post(daemon, path, f"multipart/form-data; boundary={B}", body)
         assert status == 400, (shape, status, err)
-        assert set(err["error"]) == {"code", "message"}, (shape, err)
+        assert message(path, err), (shape, err)
     for ctype in ("multipart/form-data", "multipart/form-data; boundary="):
         status, err = raw_post(daemon, path, ctype, b"x")
-        assert status == 400 and "boundary" in err["error"]["message"], (ctype, err)
+        assert status == 400 and "boundary" in message(path, err), (ctype, err)
     status, err = raw_post(daemon, path, "text/plain", b"G28\n")
-    assert status == 415 and "multipart/form-data" in err["error"]["message"]
+    assert status == 415 and "multipart/form-data" in message(path, err)
     assert daemon.get("/api/jobs").json()["jobs"] == []
 
 
