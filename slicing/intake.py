@@ -124,7 +124,15 @@ def _merge(v, f, mended):
     key = (q[:, 0] * span[1] + q[:, 1]) * span[2] + q[:, 2]      # < 1e18: one sortable number
     _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
     mended["merged_vertices"] = int(len(pv) - len(first))
-    return pv[first], inverse.ravel()[index[f]]
+    # numbered in the order the faces first use them, as a file lists them: the same part read
+    # from an STL soup or held in memory gets the same numbering, whatever its float rounding
+    group = inverse.ravel()[index[f.ravel()]]
+    _, first_corner = np.unique(group, return_index=True)
+    rank = np.empty(len(first), dtype=np.int64)
+    rank[np.argsort(first_corner, kind="stable")] = np.arange(len(first))
+    out_v = np.empty_like(pv[first])
+    out_v[rank] = pv[first]
+    return out_v, rank[group].reshape(-1, 3)
 
 
 def _drop_degenerate(v, f, mended):
@@ -337,8 +345,8 @@ def keep_pieces(p: Patch, loops: list[np.ndarray], loop_names) -> Patch:
 
 def refine(mesh: trimesh.Trimesh, max_edge: float, keep_below: float | None = None,
            max_rounds: int = 64) -> trimesh.Trimesh:
-    """Split the longest edge of every face whose longest edge exceeds max_edge at its midpoint,
-    each face by those of its edges that were split (into 2, 3 or 4), until none is longer. Conforming and exact: no vertex moves.
+    """Split every edge longer than max_edge at its midpoint, each face by those of its edges
+    that were split (into 2, 3 or 4), until none is longer. Conforming and exact: no vertex moves.
     The file's own edges up to `keep_below` are left whole (a fine mesh is planned on as it is);
     the edges that splitting makes are split down to max_edge all the same."""
     v = np.asarray(mesh.vertices, dtype=np.float64)
@@ -354,9 +362,10 @@ def refine(mesh: trimesh.Trimesh, max_edge: float, keep_below: float | None = No
         length = np.linalg.norm(v[a] - v[b], axis=2)
         n = len(v)
         lo_v, hi_v = np.minimum(a, b), np.maximum(a, b)
-        # longest-edge bisection: a face's longest edge is split (its neighbour splits along, to
-        # stay conforming), so slivers are cut across rather than into smaller slivers
-        too_long = (length > max_edge) & (length >= length.max(axis=1, keepdims=True))
+        # every long edge at once, not only each face's longest: bisecting near-equilateral
+        # triangles by their longest edge turns on float rounding (a file's float32 against the
+        # same part in memory gave tool-paths 0.03 mm apart), splitting all of them does not
+        too_long = length > max_edge
         if len(fine) and too_long.any():
             old = (hi_v < n0) & too_long
             too_long[old] = ~np.isin(lo_v[old] * n0 + hi_v[old], fine)
