@@ -134,7 +134,7 @@ def test_units_m_and_a_warning_when_the_size_suggests_another_unit(part, tmp_pat
     assert slice_files(path, b, {"units": "m"}).report["coverage"] >= 0.995
     big = tmp_path / "big.stl"
     _binary_stl(big, v * 60.0, f)          # a 2.4 m part: drawn in cm, say, or a mistake
-    tp = slice_files(big, _boundary(tmp_path, shapes.circle(900, lambda r: 60 * H(r / 60), 512), "big.json"),
+    tp = slice_files(big, _boundary(tmp_path, shapes.circle(90, lambda r: 60 * H(r / 60), 256), "big.json"),
                      {"width": 5.0, "layer_height": 1.0, "coverage_samples": 5000})
     assert any("larger than any printer" in w for w in tp.report["mesh_intake"]["warnings"])
     with pytest.raises(SliceInputError, match="setting 'units'"):
