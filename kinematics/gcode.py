@@ -40,13 +40,19 @@ def toolpath_to_gcode(toolpath: dict, machine, *, job_name: str = "job", mesh=No
     plan = plan_job(toolpath, machine, placement=placement, mesh=mesh)
     collision = check_collisions(plan, machine, mesh, placement)
     plan.report["collision"] = collision
-    if collision["first"] is not None and not allow_collision:
-        c = collision["first"]
-        raise KinematicsError(f"collision at {c['where']}: head solid {c['solid']!r} hits the "
-                              f"{c['with']} ({c['depth_mm']:.2f} mm deep); pass allow_collision "
-                              "to write the G-code anyway")
+    if collision["first"] is not None:
+        if not allow_collision:
+            raise KinematicsError(f"collision at {_collision_text(collision['first'])}; pass "
+                                  "allow_collision to write the G-code anyway")
+        # written anyway on the user's word: the report and the file's header both keep that word
+        collision["allowed"] = True
     text = _Writer(machine, plan, job_name, placement).text()
     return GcodeResult(text=text, report=plan.report, plan=plan)
+
+
+def _collision_text(c: dict) -> str:
+    return (f"{c['where']}: head solid {c['solid']!r} hits the {c['with']} "
+            f"({c['depth_mm']:.2f} mm deep)")
 
 
 def _duration(seconds: float) -> str:
@@ -113,7 +119,14 @@ class _Writer:
             f"{c} layer_height = {float(np.median(heights)):.4g}",
             f"{c} placement: {json.dumps(np.round(self.placement, 12).tolist())}",
             f"{c} worst mid-segment deviation [mm] = {r['subdivision']['worst_deviation_mm']:.5f}",
-        ]
+        ] + self._collision_lines()
+
+    def _collision_lines(self) -> list[str]:
+        col = self.plan.report.get("collision", {})
+        if not col.get("allowed"):
+            return []
+        return [f"{self.fl.comment_prefix} WARNING: collision allowed by the user: at "
+                f"{_collision_text(col['first'])}"]
 
     def _travel_blocks(self, blocks: list[list[Move]]) -> list[str]:
         """Each list of travel moves as G-code lines; positions converted all at once."""
