@@ -67,7 +67,8 @@ def run(args) -> int:
         g = gcode_report
         summary["gcode"] = {"time_s": round(g["time_s"], 1), "filament_mm": round(g["filament_mm"], 2),
                             "worst_deviation_mm": g["subdivision"]["worst_deviation_mm"],
-                            "clamped_moves": g["feed"]["clamped_moves"], "warnings": g["warnings"]}
+                            "clamped_moves": g["feed"]["clamped_moves"], "warnings": g["warnings"],
+                            "collision_allowed": g["collision"].get("first") if g["collision"].get("allowed") else None}
     json.dump(summary, sys.stdout)
     sys.stdout.write("\n")
     return 0
