@@ -101,7 +101,7 @@ def _unit_for_this_machine(tmp_path) -> str:
     if exe is None:
         pytest.skip("the c5xd command is not installed (pip install -e .)")
     unit = tmp_path / "c5xd.service"
-    unit.write_text(UNIT.read_text().replace("/usr/local/bin/c5xd", exe))
+    unit.write_text(UNIT.read_text().replace("/opt/c5xd/bin/c5xd", exe))
     return str(unit)
 
 
@@ -128,3 +128,35 @@ def test_unit_is_sandboxed(tmp_path):
         pytest.skip(f"this systemd-analyze cannot score units offline: {r.stderr.strip()}")
     score = float(r.stdout.rsplit("Overall exposure level for", 1)[1].split(":")[1].split()[0])
     assert score <= 3.0, r.stdout[-2000:]
+
+
+def _verify(unit: str):
+    return subprocess.run(["systemd-analyze", "verify", "--man=no", unit], capture_output=True,
+                          text=True, timeout=60)
+
+
+def test_unit_names_what_exists_and_the_drop_in_recipe_works(tmp_path):
+    text = UNIT.read_text()
+    # the comment's and Documentation='s files: the install script puts the README there
+    install = (REPO / "scripts" / "install.sh").read_text()
+    assert "Documentation=file:///usr/local/share/doc/c5xd/README.md\n" in text
+    assert "DOC=/usr/local/share/doc/c5xd/README.md" in install
+    assert "ExecStart=/opt/c5xd/bin/c5xd --config /etc/c5xd/c5xd.yaml --state-dir /var/lib/c5xd\n" in text
+    assert "INSTALL.md" not in text and "scripts/install.sh" in text
+    if shutil.which("systemd-analyze") is None:
+        pytest.skip("systemd-analyze is not installed (apt-get install systemd)")
+    # the recipe the unit's comment and the README give: an empty ExecStart= first
+    recipe = text.split("#   [Service]\n", 1)[1].split("[Unit]", 1)[0]
+    lines = [l.removeprefix("#   ") for l in recipe.splitlines()]
+    assert lines[:2] == ["ExecStart=", "ExecStart=/path/to/c5xd --config /etc/c5xd/c5xd.yaml --state-dir /var/lib/c5xd"]
+    unit = _unit_for_this_machine(tmp_path)
+    exe = shutil.which("c5xd")
+    dropin = tmp_path / "c5xd.service.d"
+    dropin.mkdir()
+    (dropin / "override.conf").write_text("[Service]\n" + "\n".join(lines[:2]).replace("/path/to/c5xd", exe) + "\n")
+    r = _verify(unit)
+    assert r.returncode == 0 and not r.stderr.strip(), r.stderr
+    # without the empty line systemd refuses it, as the issue found
+    (dropin / "override.conf").write_text(f"[Service]\nExecStart={exe} --config /etc/c5xd/c5xd.yaml\n")
+    r = _verify(unit)
+    assert "more than one ExecStart=" in r.stderr, r.stderr
