@@ -13,6 +13,7 @@ import shutil
 import time
 import uuid
 import zipfile
+import zlib
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -21,6 +22,7 @@ from aiohttp import web
 # second, which would stall the event loop (and a print's stream) in the middle of a request.
 from slicing import SliceInputError, SliceSettings
 
+from .bodies import json_body, parse_json  # noqa: F401  (json_body: used by the other components)
 from .errors import ApiError, bad_request, conflict, not_found
 from .uploads import Part, content_disposition, read_multipart, safe_name
 
@@ -94,6 +96,9 @@ class JobManager:
                 "settings": {"$ref": "#/components/schemas/Settings"}}}}})
         reg("DELETE", "/api/jobs/{id}", self.handle_delete, tag="jobs",
             summary="Remove a job and its files (not while it prints)")
+        reg("POST", "/api/jobs/{id}/start", self.handle_start, tag="jobs", schema="Job",
+            summary="Print this job: now if the printer is free, else next in the queue "
+                    "(also a stored upload, which the queue never starts by itself)")
         reg("POST", "/api/jobs/{id}/cancel", self.handle_cancel, tag="jobs", schema="Job",
             summary="Cancel a job: stop its slicing or its print, or take it off the queue")
         reg("GET", "/api/jobs/{id}/files/{file}", self.handle_file, tag="jobs",
@@ -167,6 +172,7 @@ class JobManager:
                                         "report", "calibration", "sources", "created", "updated",
                                         "started", "finished", "revision")}
         out.update(queue_position=queue.index(jid) if jid in queue else None,
+                   stored=job["state"] in WAITING and job.get("position") is None,
                    progress=progress, files=files)
         return out
 
@@ -185,15 +191,17 @@ class JobManager:
         return job
 
     def create(self, kind: str, name: str, staged: Path, settings: dict,
-               sources: dict[str, str]) -> dict:
-        """Turn a staging folder holding the job's input files into an accepted job."""
+               sources: dict[str, Any], store: bool = False) -> dict:
+        """Turn a staging folder holding the job's input files into an accepted job; a
+        stored one waits outside the queue's order until asked for by name."""
         job_id = staged.name
         final = self.storage.job_dir(job_id)
         staged.rename(final)
         now = time.time()
         state = "queued" if kind == "conformal" else "ready"
         self.storage.insert_job({"id": job_id, "name": name, "kind": kind, "state": state,
-                                 "settings": settings, "sources": sources, "position": "end",
+                                 "settings": settings, "sources": sources,
+                                 "position": None if store else "end",
                                  "created": now, "updated": now})
         job = self.changed(job_id)
         self.server.events.publish("queue_changed", self.server.queue.describe())
@@ -238,14 +246,15 @@ class JobManager:
                 f"boundary and settings (JSON); a G-code job needs a part gcode", "missing_parts")
         return await self.accept_conformal(parts, staged, name or default_name)
 
-    async def accept_gcode(self, part: Part, staged: Path, name: str | None) -> dict:
+    async def accept_gcode(self, part: Part, staged: Path, name: str | None,
+                           sources: dict | None = None, store: bool = False) -> dict:
         if part.path is None:
             raise bad_request("part 'gcode' must be a file upload", "invalid_gcode")
         src_name = safe_name(part.filename, "gcode file name", "job.gcode")
         check_gcode(part.path, src_name)
         part.path.rename(staged / FILES["gcode"])
         return self.create("gcode", name or Path(src_name).stem, staged, {},
-                           {"gcode": src_name})
+                           {"gcode": src_name, **(sources or {})}, store=store)
 
     async def accept_conformal(self, parts: dict[str, Part], staged: Path,
                                name: str | None) -> dict:
@@ -253,10 +262,9 @@ class JobManager:
         if "settings" in parts:
             text = parts["settings"].text("part 'settings'")
             try:
-                settings_raw = json.loads(text) if text.strip() else {}
-            except json.JSONDecodeError as exc:
-                raise bad_request(f"part 'settings' is not valid JSON ({exc.msg} at line "
-                                  f"{exc.lineno} column {exc.colno})", "invalid_settings") from None
+                settings_raw = parse_json(text, "part 'settings'") if text.strip() else {}
+            except ApiError as exc:
+                raise bad_request(exc.message, "invalid_settings") from None
         settings = parse_settings(settings_raw, "part 'settings'")
         mesh, boundary = parts["mesh"], parts["boundary"]
         for p in (mesh, boundary):
@@ -355,6 +363,11 @@ class JobManager:
             self.storage.update_job(job["id"], **fields)
         return web.json_response(self.changed(job["id"]))
 
+    async def handle_start(self, request: web.Request) -> web.Response:
+        job = self.get(request.match_info["id"])
+        self.server.queue.print_now_or_next(job)
+        return web.json_response(self.public(self.get(job["id"])))
+
     async def handle_cancel(self, request: web.Request) -> web.Response:
         job = self.get(request.match_info["id"])
         return web.json_response(await self.cancel(job))
@@ -375,6 +388,11 @@ class JobManager:
 
     async def handle_delete(self, request: web.Request) -> web.Response:
         job = self.get(request.match_info["id"])
+        await self.remove(job)
+        return web.json_response({"removed": job["id"]})
+
+    async def remove(self, job: dict) -> None:
+        """Remove a job and its files (not while it prints)."""
         if job["state"] in ACTIVE:
             raise conflict(f"job {job['id']} is {job['state']}: cancel it before removing it")
         if job["state"] == "slicing":
@@ -384,7 +402,6 @@ class JobManager:
         self.server.events.publish("job_removed", {"id": job["id"]})
         self.server.events.publish("queue_changed", self.server.queue.describe())
         self.server.queue.kick()
-        return web.json_response({"removed": job["id"]})
 
     # -- export / import ------------------------------------------------------------------
     async def handle_export(self, request: web.Request) -> web.Response:
@@ -420,7 +437,8 @@ class JobManager:
                 raise bad_request("missing part 'bundle' (a file from GET /api/jobs/{id}/export)",
                                   "missing_parts")
             bundle = parts.pop("bundle").path
-            unpacked = await asyncio.to_thread(unpack_bundle, bundle, staged)
+            unpacked = await asyncio.to_thread(unpack_bundle, bundle, staged,
+                                                 int(self.limits.max_upload_mb * 1024 * 1024))
             bundle.unlink()
             job = await self.accept_parts(unpacked, staged)
         except BaseException:
@@ -429,38 +447,57 @@ class JobManager:
         return web.json_response(job, status=201)
 
 
-def unpack_bundle(path: Path, staged: Path) -> dict[str, Part]:
+def unpack_bundle(path: Path, staged: Path, limit: int) -> dict[str, Part]:
     """Read an exported job back into submission parts (only its named members, no paths)."""
     try:
         zf = zipfile.ZipFile(path)
-    except zipfile.BadZipFile:
+    except (zipfile.BadZipFile, OSError, ValueError):
         raise bad_request("part 'bundle' is not a job export (not a zip file)", "invalid_bundle") from None
     with zf:
         try:
-            manifest = json.loads(zf.read("job.json"))
-        except (KeyError, ValueError):
-            raise bad_request("part 'bundle' has no readable job.json", "invalid_bundle") from None
+            manifest = parse_json(_member(zf, "job.json", staged / "job.json", 1024 * 1024).read_bytes(),
+                                  "the export's job.json")
+        except ApiError as exc:
+            raise bad_request(exc.message, "invalid_bundle") from None
         if not isinstance(manifest, dict) or manifest.get("format") != EXPORT_FORMAT:
             raise bad_request(f"part 'bundle' is not a {EXPORT_FORMAT} export", "invalid_bundle")
-        sources = manifest.get("sources") or {}
+        sources, files = manifest.get("sources") or {}, manifest.get("files") or {}
+        if not isinstance(sources, dict) or not isinstance(files, dict):
+            raise bad_request("job.json: 'sources' and 'files' must be objects", "invalid_bundle")
         parts: dict[str, Part] = {}
-        files = manifest.get("files") or {}
         for key, member in files.items():
             if key not in ("mesh", "boundary", "gcode") or not isinstance(member, str):
                 raise bad_request(f"job.json names an unknown file {key!r}", "invalid_bundle")
-            try:
-                data = zf.read(member)
-            except KeyError:
-                raise bad_request(f"the export lacks its {key} file {member!r}", "invalid_bundle") from None
-            target = staged / f"part-{key}"
-            target.write_bytes(data)
-            suffix = Path(member).suffix
-            parts[key] = Part(key, sources.get(key) or f"{key}{suffix}", path=target, size=len(data))
+            target = _member(zf, member, staged / f"part-{key}", limit, f"its {key} file")
+            source = sources.get(key)
+            parts[key] = Part(key, source if isinstance(source, str) else f"{key}{Path(member).suffix}",
+                              path=target, size=target.stat().st_size)
+        (staged / "job.json").unlink(missing_ok=True)
         if manifest.get("kind") == "conformal":
             parts["settings"] = Part("settings", None, data=json.dumps(manifest.get("settings") or {}).encode())
         if manifest.get("name"):
             parts["name"] = Part("name", None, data=str(manifest["name"]).encode())
     return parts
+
+
+def _member(zf: zipfile.ZipFile, member: str, target: Path, limit: int, what: str = "job.json") -> Path:
+    """Unpack one member to ``target``, streamed, refused once it passes ``limit`` (a zip bomb
+    says it is small), and any damage in the archive a 400."""
+    try:
+        with zf.open(member) as src, open(target, "wb") as out:
+            size = 0
+            while chunk := src.read(256 * 1024):
+                size += len(chunk)
+                if size > limit:
+                    raise ApiError(413, "too_large", f"the export's {what} unpacks to more than "
+                                                     f"{limit / 1e6:.1f} MB")
+                out.write(chunk)
+    except KeyError:
+        raise bad_request(f"the export lacks {what} {member!r}", "invalid_bundle") from None
+    except (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, RuntimeError, ValueError) as exc:
+        raise bad_request(f"the export's {what} {member!r} cannot be unpacked ({exc})",
+                          "invalid_bundle") from None
+    return target
 
 
 def check_gcode(path: Path, name: str) -> None:
@@ -480,15 +517,3 @@ def check_gcode(path: Path, name: str) -> None:
             return
     raise bad_request(f"G-code {name!r} has no G, M or T command in its first 256 kB",
                       "invalid_gcode")
-
-
-async def json_body(request: web.Request) -> dict:
-    if request.content_length is not None and request.content_length > 1024 * 1024:
-        raise ApiError(413, "too_large", "JSON request bodies are limited to 1 MB")
-    try:
-        body = await request.json()
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise bad_request(f"the request body is not valid JSON ({exc})") from None
-    if not isinstance(body, dict):
-        raise bad_request("the request body must be a JSON object")
-    return body
