@@ -25,6 +25,9 @@ The fits are plain linear least squares:
   linear) through three or more centres gives ``c_B``'s x and y.
 * **Tool Z offset**: the same platter points probed with the reference tool and with the tool;
   the offset is the mean difference (``+`` = the tool's tip sits higher than the reference's).
+
+``axes`` names the machine's tilt and rotation letters (``AB``; ``UV`` on Open5x, ``BC`` on the
+Klipper build): the daemon passes the configured ones. The A-axis fit assumes a tilt about +X.
 """
 from __future__ import annotations
 
@@ -155,7 +158,7 @@ async def run_a_axis(link, *, c_A=(0.0, 0.0, 30.0), c_B=(0.0, 0.0, 35.0),
                      probe_offsets=((-10.0, -4.0), (-10.0, 0.0), (-10.0, 4.0),
                                     (4.0, -4.0), (4.0, 0.0), (4.0, 4.0)),
                      safe_z: float | None = None, probe_command: str = "G30 S-1",
-                     max_residual: float = 0.02) -> CalibrationResult:
+                     max_residual: float = 0.02, axes: str = "AB") -> CalibrationResult:
     """The tilt (A) axis line and the platter top, from Z probes of the platter at several tilts.
 
     ``c_A``/``c_B`` are the nominal values (machine config); ``probe_offsets`` are X/Y offsets
@@ -170,7 +173,7 @@ async def run_a_axis(link, *, c_A=(0.0, 0.0, 30.0), c_B=(0.0, 0.0, 35.0),
     await link.command("G90")
     await _move(link, Z=safe_z)
     for a in tilts:
-        await _move(link, A=a, B=0.0)
+        await _move(link, **{axes[0]: a, axes[1]: 0.0})
         # aim at the tilted platter, not where it lies flat: tilting swings its centre by
         # h·sin A sideways (10 mm at 60° on a platter 12 mm above the axis, enough to probe
         # past a 45 mm platter's edge), and its offsets shrink by cos A seen from above
@@ -182,7 +185,7 @@ async def run_a_axis(link, *, c_A=(0.0, 0.0, 30.0), c_B=(0.0, 0.0, 35.0),
             ys.append(y)
             angles.append(a)
             await _move(link, Z=safe_z)
-    await _move(link, A=0.0, B=0.0)
+    await _move(link, **{axes[0]: 0.0, axes[1]: 0.0})
     x0 = float(c_B[0])   # c_A is any point of the axis line: the one below the platter centre
     if len(set(xs)) >= 2:
         cy, cz, h, u, residuals = fit_a_axis_line(xs, ys, zs, angles, x0)
@@ -202,7 +205,7 @@ async def run_a_axis(link, *, c_A=(0.0, 0.0, 30.0), c_B=(0.0, 0.0, 35.0),
 async def run_platter_centre(link, *, c_B=(0.0, 0.0, 35.0), block_xy=(12.0, 0.0),
                              block_radius: float = 4.0, block_height: float = 8.0,
                              b_angles=(0.0, 60.0, 120.0, 180.0, 240.0, 300.0), clearance: float = 3.0,
-                             max_residual: float = 0.02) -> CalibrationResult:
+                             max_residual: float = 0.02, axes: str = "AB") -> CalibrationResult:
     """The B axis centre (``c_B`` x, y), touching the reference block from four sides at several B.
 
     ``block_xy`` is the block's nominal centre on the platter (platter frame); it only has to be
@@ -215,9 +218,9 @@ async def run_platter_centre(link, *, c_B=(0.0, 0.0, 35.0), block_xy=(12.0, 0.0)
     centres = []
     await link.command("G90")
     await _move(link, Z=top)
-    await _move(link, A=0.0)
+    await _move(link, **{axes[0]: 0.0})
     for b in angles:
-        await _move(link, B=b)
+        await _move(link, **{axes[1]: b})
         t = math.radians(b)
         gx = c_B[0] + block_xy[0] * math.cos(t) - block_xy[1] * math.sin(t)
         gy = c_B[1] + block_xy[0] * math.sin(t) + block_xy[1] * math.cos(t)
@@ -236,7 +239,7 @@ async def run_platter_centre(link, *, c_B=(0.0, 0.0, 35.0), block_xy=(12.0, 0.0)
         cy = 0.5 * (touches[("Y", -1)] + touches[("Y", 1)])
         centres.append((cx, cy))
         await _move(link, Z=top)
-    await _move(link, B=0.0)
+    await _move(link, **{axes[1]: 0.0})
     x, y, radius, residuals = fit_circle(centres)
     rms, worst = _judge("platter centre", residuals, max_residual)
     return CalibrationResult(
@@ -249,7 +252,7 @@ async def run_tool_z_offset(link, *, tool: int = 1, reference_tool: int = 0,
                             c_B=(0.0, 0.0, 35.0), tool_offset=(0.0, 0.0, 0.0),
                             points=((-8.0, -4.0), (-8.0, 4.0), (-4.0, 0.0), (0.0, -8.0), (0.0, 8.0)),
                             safe_z: float | None = None, probe_command: str = "G30 S-1",
-                            max_residual: float = 0.02) -> CalibrationResult:
+                            max_residual: float = 0.02, axes: str = "AB") -> CalibrationResult:
     """A tool's Z offset against the reference tool, from the same platter points probed by both
     (A = B = 0). ``tool_offset`` is the offset configured now (and active in the firmware while
     probing): its X and Y are kept, and the measured difference is added to its Z."""
@@ -257,7 +260,7 @@ async def run_tool_z_offset(link, *, tool: int = 1, reference_tool: int = 0,
     heights = {}
     await link.command("G90")
     await _move(link, Z=safe_z)
-    await _move(link, A=0.0, B=0.0)
+    await _move(link, **{axes[0]: 0.0, axes[1]: 0.0})
     for t in (reference_tool, tool):
         await link.command(f"T{int(t)}")
         zs = []

@@ -89,23 +89,20 @@ class Calibration:
 
     def machine(self):
         """The machine model with the current offsets applied (None when it cannot load)."""
-        try:
-            from kinematics import load_machine
-            machine = load_machine(str(self.server.config.machine_path()))
-            current = self.current()
-            return machine.with_calibration(current["offsets"]) if current else machine
-        except (ImportError, OSError, ValueError) as exc:
-            log.warning("machine model unavailable: %s", exc)
-            return None
+        return self.server.machine.model
 
     def nominal(self, routine) -> dict:
         """The routine's nominal-geometry parameters, from the machine model as calibrated so far,
-        so a probe starts from where the machine believes its axes are."""
+        so a probe starts from where the machine believes its axes are, and the machine's tilt
+        and rotation letters."""
         machine = self.machine()
-        if machine is None:
+        if machine is None or machine.config.geometry is None:
             return {}
         geometry = machine.config.geometry
         known = {"c_A": list(geometry.c_A), "c_B": list(geometry.c_B)}
+        rotary = self.server.machine.rotary
+        if len(rotary) == 2:
+            known["axes"] = rotary
         accepted = inspect.signature(routine).parameters
         return {k: v for k, v in known.items() if k in accepted}
 
@@ -144,6 +141,9 @@ class Calibration:
         if not isinstance(params, dict):
             raise bad_request("'params' must be a JSON object")
         params = {**await asyncio.to_thread(self.nominal, routines[name]), **params}
+        if not self.server.machine.rotary:
+            raise conflict(f"the {self.server.machine.kind} machine has no rotary axes: "
+                           "there is no axis geometry to calibrate")
         printer = self.server.printer
         if not printer.can_start():
             raise conflict("the printer must be connected and idle to calibrate "

@@ -363,7 +363,11 @@ class Printer:
                           "progress": round(r.acked / r.total, 4) if r.total else 0.0,
                           "elapsed": round(r.elapsed(), 1), "time_left": r.time_left(),
                           "max_line_gap_ms": round(r.max_gap * 1000, 2),
-                          "max_send_delay_ms": round(r.max_delay * 1000, 2)}
+                          "max_send_delay_ms": round(r.max_delay * 1000, 2),
+                          # paused: where the job stopped, by the machine's letters (and E)
+                          "paused_at": ({**machine.position(link["saved_position"]),
+                                         "E": link["saved_position"].get("E")}
+                                        if link.get("saved_position") else None)}
         return out
 
     def recovered_line(self, job_id: str, default: int) -> tuple[int, int | None]:

@@ -278,6 +278,8 @@ class PrinterLink:
             "lines": {"sent": (s.next_number - 1) if s else 0, "acked": s.frontier if s else 0,
                       "resends": s.resends if s else 0},
             "job": {"lines": self._job_lines, "last_acked_line": self._progress[0]},
+            # where a pause left the job (the state resume returns to), while paused
+            "saved_position": dict(self._saved.position) if self._saved is not None else None,
             "disconnect_reason": self.disconnect_reason,
         }
 

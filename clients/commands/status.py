@@ -1,4 +1,5 @@
-"""`c5x status`: the printer (connection, state, temperatures, X Y Z A B), its job, the queue."""
+"""`c5x status`: the printer (connection, state, every heater, its axes by their own letters), its
+job, the queue."""
 from __future__ import annotations
 
 import json
@@ -24,14 +25,15 @@ def run(args) -> int:
     state = printer["state"] + (" (simulated)" if printer.get("simulated") else "")
     print(f"printer   {state}, {printer['connection']}"
           + (f": {printer['error']}" if printer.get("error") else ""))
-    temps = printer.get("temperatures") or {}
+    # heaters named as the machine config names them (older daemons: the firmware's names)
+    temps = printer.get("heaters") or printer.get("temperatures") or {}
     if temps:
-        print("heaters   " + "  ".join(
-            f"{name} {t.get('actual', 0):.1f}/{t.get('target', 0):.0f}°C"
-            for name, t in sorted(temps.items())))
+        print("heaters   " + "  ".join(f"{name} {_temp(t.get('actual'))}/{_temp(t.get('target'), 0)}°C"
+                                       for name, t in temps.items()))
     pos = printer.get("position") or {}
-    print("position  " + "  ".join(
-        f"{axis} {pos[axis]:.3f}" if pos.get(axis) is not None else f"{axis} ?" for axis in "XYZAB"))
+    rotary = printer.get("rotary") or {}
+    letters = [a["letter"] for a in printer.get("axes") or []] or list(pos)
+    print("position  " + "  ".join(_axis(a, pos.get(a), rotary.get(a)) for a in letters))
     job = printer.get("job")
     if job:
         print(f"job       {job['id']} {job['name']}  {bar(job['progress'])}  line "
@@ -39,3 +41,15 @@ def run(args) -> int:
     print(f"queue     {queue['state']}" + (f" ({queue['reason']})" if queue.get("reason") else "")
           + f", {len(queue['jobs'])} waiting")
     return 0
+
+
+def _temp(value, decimals: int = 1) -> str:
+    return "?" if value is None else f"{value:.{decimals}f}"
+
+
+def _axis(letter: str, value, turns: dict | None) -> str:
+    if value is None:
+        return f"{letter} ?"
+    if turns is not None:       # a platter that turns for ever: its angle, and whole turns
+        return f"{letter} {turns['angle']:.2f}° ({turns['turns']:+d} turns)"
+    return f"{letter} {value:.3f}"

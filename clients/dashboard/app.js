@@ -96,13 +96,19 @@ function renderPrinter(s) {
   pill.className = "pill " + ({printing: "ok", idle: "ok", paused: "warn"}[s.state] || "bad");
   $("p-connection").textContent = s.connection + (s.error ? ` — ${s.error}` : "") + (s.simulated ? " (simulated)" : "");
   $("p-state").textContent = s.state;
-  const temps = Object.entries(s.temperatures || {}).sort();
+  // every heater, named as the machine config names it (T0, T1, bed), and the machine's own axes
+  const temps = Object.entries(s.heaters || s.temperatures || {});
+  const deg = (v, d) => v === null || v === undefined ? "?" : (+v).toFixed(d);
   $("p-temps").textContent = temps.length
-    ? temps.map(([n, t]) => `${n} ${(+t.actual).toFixed(1)} / ${(+t.target).toFixed(0)} °C`).join(" · ") : "—";
-  $("p-axes").replaceChildren(...["X", "Y", "Z", "A", "B"].map(a => {
+    ? temps.map(([n, t]) => `${n} ${deg(t.actual, 1)} / ${deg(t.target, 0)} °C`).join(" · ") : "—";
+  const letters = (s.axes || []).map(a => a.letter);
+  const rotary = s.rotary || {};
+  $("p-axes").replaceChildren(...(letters.length ? letters : Object.keys(s.position || {})).map(a => {
     const v = (s.position || {})[a];
-    // B turns without end stops, so its angle can run to five digits: fewer decimals then.
-    return el("div", {}, el("b", {}, a), v === null || v === undefined ? "—" : (+v).toFixed(Math.abs(v) >= 1000 ? 1 : 2));
+    const turn = rotary[a];   // a platter that turns for ever: its angle in [0, 360) and whole turns
+    const text = v === null || v === undefined ? "—"
+      : turn ? `${(+turn.angle).toFixed(2)}° ${turn.turns >= 0 ? "+" : ""}${turn.turns} turns` : (+v).toFixed(2);
+    return el("div", {}, el("b", {}, a), text);
   }));
   const job = s.job;
   $("p-job").hidden = !job;
