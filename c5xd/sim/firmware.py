@@ -78,6 +78,7 @@ class Firmware:
 
     # ---- state -----------------------------------------------------------------------------
     def reboot(self) -> None:
+        self.boots = getattr(self, "boots", 0) + 1     # a wait under way ends with its boot
         self.last_n = 0
         self.pos = dict.fromkeys(self.letters + "E", 0.0)
         self.pos[self.lin[2]] = self.limits.z[1] * 0.5
@@ -364,8 +365,9 @@ class Firmware:
     async def _M109(self, words, name=None):
         name = name or self._heater_name(words)
         self._set_heater(name, words.get("S", words.get("R", 0.0)))
+        boots = self.boots
         await self._drain()
-        while abs(self.temperatures()[name][0] - self.heaters[name][1]) > 0.5:
+        while self._heating(name, boots):
             left = abs(self.temperatures()[name][0] - self.heaters[name][1]) / (self.heat_rate * self.sim_speed)
             await asyncio.sleep(min(1.0, left + 0.001))
             self.say(self.dialect.temperatures(self.temperatures(), self.tool))
@@ -376,12 +378,19 @@ class Firmware:
     async def _M116(self, words):
         """Wait for heaters to reach their targets (RRF): P the tool's, else all."""
         names = [f"T{int(words['P'])}"] if "P" in words else list(self.heaters)
+        boots = self.boots
         await self._drain()
         for name in names:
-            while (self.heaters[name][1] > 0
-                   and abs(self.temperatures()[name][0] - self.heaters[name][1]) > 0.5):
+            while self._heating(name, boots):
                 await asyncio.sleep(0.05)
         return None
+
+    def _heating(self, name: str, boots: int) -> bool:
+        """Still short of a target: a heater switched off (an emergency stop), or a reboot,
+        ends the wait, as on a real board."""
+        actual, target = self.temperatures()[name]
+        return (not self.halted and target > 0 and self.boots == boots
+                and abs(actual - target) > 0.5)
 
     def heaters_off(self) -> None:
         for name in self.heaters:

@@ -49,7 +49,7 @@ def slab_files(tmp_path) -> dict:
 def wait_for(d, predicate, what, timeout=60.0):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        status = d.get("/api/printer").json()
+        status = d.get("/api/c5xd/printer").json()
         if predicate(status):
             return status
         time.sleep(0.02)
@@ -78,7 +78,7 @@ def test_machine_end_to_end(name, make_daemon, tmp_path):
     resp = d.post("/api/printer/pause")
     assert resp.status_code == 200, resp.text
     assert d.get(f"/api/jobs/{job['id']}").json()["state"] == "paused"
-    paused = d.get("/api/printer").json()
+    paused = d.get("/api/c5xd/printer").json()
     saved = paused["job"]["paused_at"]
     assert set(saved) == set(letters) | {"E"} and None not in saved.values()
     # the position recorded is where the firmware was when the pause moves began
@@ -94,7 +94,7 @@ def test_machine_end_to_end(name, make_daemon, tmp_path):
     assert all(top["position"][a] == pytest.approx(saved[a]) for a in letters if a != "Z")
     line = paused["job"]["line"]
     time.sleep(0.3)
-    assert d.get("/api/printer").json()["job"]["line"] == line          # really held
+    assert d.get("/api/c5xd/printer").json()["job"]["line"] == line          # really held
     assert d.post("/api/printer/resume").status_code == 200
     job = d.wait_state(job["id"], ("done", "failed"), timeout=180)
     assert job["state"] == "done", job["reason"]

@@ -188,3 +188,28 @@ def test_busy_for_ever_does_not_hold_off_the_no_progress_timeout():
     assert result.state == "failed" and "no line accepted for" in result.reason
     assert "busy" in result.reason and 2.0 <= took < 6.0
     assert result.acked < 500
+
+
+def test_an_emergency_stop_while_heating_leaves_a_board_that_answers_after_its_reset():
+    """M112 during M109: the wait ends with the heaters off; the reset board answers again
+    (before, the simulated board waited for a heater that was off for ever)."""
+    async def main():
+        sim = await start_simulator("rrf", sim_speed=1.0)         # 8 C/s: M109 S200 takes 22 s
+        link = PrinterLink(sim.port, timeout=1.0)
+        await link.connect()
+        stream = asyncio.create_task(link.stream(["M104 S200", "M109 S200", "G1 X1 F600"]))
+        while not sim.firmware.heaters["T0"][1]:
+            await asyncio.sleep(0.01)
+        await asyncio.sleep(0.2)
+        await link.emergency_stop()
+        result = await asyncio.wait_for(stream, 5)
+        assert result.state == "cancelled" and "emergency stop" in result.reason
+        assert sim.firmware.temperatures()["T0"][1] == 0
+        sim.reset()
+        await link.close()
+        again = PrinterLink(sim.port, timeout=1.0)
+        await asyncio.wait_for(again.connect(), 10)
+        assert any("T:" in line for line in await asyncio.wait_for(again.command("M105"), 5))
+        await again.close()
+        await sim.close()
+    asyncio.run(main())

@@ -27,3 +27,38 @@ def test_heating_waits_reports_temperatures_and_does_not_time_out():
         await link.close()
         await sim.close()
     asyncio.run(main())
+
+
+def _targets(link):
+    return {k: v["target"] for k, v in link.status["temperatures"].items()}
+
+
+def test_the_simulator_heats_per_tool_and_reports_every_heater():
+    """RRF's tool temperatures (M568 P S R A, G10 P S R, tool change to standby), M104 T, M116;
+    every heater in every M105 answer, read by the link."""
+    async def main():
+        sim = await start_simulator("rrf", sim_speed=100.0, tools=(0, 1, 3))
+        link = PrinterLink(sim.port, timeout=2.0)
+        await link.connect()
+        await link.command("M568 P1 S205")          # tool 1 not selected: its heater stays off
+        await link.command("M105")
+        assert _targets(link) == {"T0": 0.0, "T1": 0.0, "T3": 0.0, "B": 0.0}
+        await link.command("M568 P1 A2")            # active: 205
+        await link.command("G10 P0 S200 R150")      # tool 0 selected: active at once
+        await link.command("M104 T3 S60")
+        await link.command("M140 S55")
+        await link.command("M105")
+        assert _targets(link) == {"T0": 200.0, "T1": 205.0, "T3": 60.0, "B": 55.0}
+        await link.command("T1")                    # tool 0 put down: its standby temperature
+        await link.command("M105")
+        assert _targets(link) == {"T0": 150.0, "T1": 205.0, "T3": 60.0, "B": 55.0}
+        start = time.monotonic()
+        await link.command("M116 P1")               # waits for tool 1 only: 185 C at 800 C/s
+        assert time.monotonic() - start > 0.15
+        await link.command("M105")
+        assert abs(link.status["temperatures"]["T1"]["actual"] - 205) < 1.0
+        reply = await link.command("M104 T2 S200")  # no heater on tool 2: the firmware says so
+        assert any("no heater T2" in line for line in reply)
+        await link.close()
+        await sim.close()
+    asyncio.run(main())
