@@ -1,7 +1,7 @@
 """Binary G-code (``.bgcode``, PrusaSlicer's and PrusaLink's format) decoded to text G-code.
 
-The decoding is gcode-lib's (``gcode_lib.read_bgcode``: blocks, checksums, deflate,
-heatshrink, MeatPack), a pure-Python wheel, so it installs on a Raspberry Pi as anywhere. Pure
+The decoding is gcode-lib's (blocks, checksums, Deflate, Heatshrink, MeatPack), a pure-Python
+wheel, so it installs on a Raspberry Pi as anywhere. Pure
 Python decompression of a large file keeps a CPU busy for a while, so it runs in its own
 process (``python -m c5xd.octoprint.bgcode SRC DST``), away from the event loop and the print
 stream. Without gcode-lib an upload of binary G-code is refused with 415, saying so.
@@ -32,10 +32,21 @@ def available() -> bool:
     return True
 
 
+def decode_text(data: bytes) -> str:
+    """The G-code text of a .bgcode file's bytes (ValueError for a bad file)."""
+    try:
+        # gcode-lib's block reader, which its read_bgcode calls before parsing every line into
+        # objects: the text alone takes 0.05 s for 7 MB where the parse-and-render takes 6-11 s
+        from gcode_lib._bgcode import _bgcode_split
+    except ImportError:  # a gcode-lib that moved it: the public, slower way
+        from gcode_lib import read_bgcode, to_text
+        return to_text(read_bgcode(data))
+    return _bgcode_split(data)[3]
+
+
 def decode_file(src: Path, dst: Path) -> int:
     """Write the text G-code of ``src`` to ``dst``; the number of lines."""
-    from gcode_lib import read_bgcode, to_text
-    text = to_text(read_bgcode(Path(src).read_bytes()))
+    text = decode_text(Path(src).read_bytes())
     Path(dst).write_text(text, encoding="utf-8")
     return text.count("\n")
 

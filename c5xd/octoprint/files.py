@@ -11,6 +11,7 @@ the settings table, so it survives a restart as OctoPrint's does not need to.
 """
 from __future__ import annotations
 
+import asyncio
 import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -193,7 +194,9 @@ class Files:
         staged = jobs.staging_dir()
         staged.mkdir(parents=True)
         try:
-            shutil.copyfile(self.gcode_path(job), staged / self.gcode_path(job).name)
+            # a large G-code file takes a while to copy: not on the event loop
+            await asyncio.to_thread(shutil.copyfile, self.gcode_path(job),
+                                    staged / self.gcode_path(job).name)
             sources = dict(job.get("sources") or {})
             if not (sources.get("octoprint") or {}).get("path"):
                 sources["octoprint"] = {"path": self.path_of(job)}

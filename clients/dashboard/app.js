@@ -559,13 +559,13 @@ function connectEvents() {
 }
 
 async function refresh() {
-  const [printer, queue, jobs, appkeys] = await Promise.all([api("GET", "/api/c5xd/printer"), api("GET", "/api/queue"), api("GET", "/api/jobs"), api("GET", "/api/c5xd/appkeys")]);
-  renderAppKeys(appkeys.requests);
+  const [printer, queue, jobs] = await Promise.all([api("GET", "/api/c5xd/printer"), api("GET", "/api/queue"), api("GET", "/api/jobs")]);
   state.jobs = new Map(jobs.jobs.map(j => [j.id, j]));
   renderPrinter(printer);
   renderQueue(queue);
   if (!state.selected && printer.job) state.selected = printer.job.id;
   renderJob();
+  renderAppKeys((await api("GET", "/api/c5xd/appkeys")).requests);
 }
 
 for (const b of document.querySelectorAll(".viewbtns button"))

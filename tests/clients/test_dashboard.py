@@ -101,6 +101,8 @@ def seen(page, id_: str) -> list[str]:
 
 
 def pause_queue(page) -> None:
+    # the page goes live before its first look at the queue has answered
+    page.wait_for_function("document.getElementById('q-state').textContent !== ''")
     if page.inner_text("#q-state") != "paused":
         page.click("#btn-q-pause")
     page.wait_for_function("document.getElementById('q-state').textContent === 'paused'")
