@@ -48,7 +48,8 @@ class Authorizer:
         auth = request.headers.get("Authorization", "")
         if not key and auth.lower().startswith("bearer "):
             key = auth[7:].strip()
-        return key or request.query.get("api_key")
+        # api_key (c5xd's dashboard) or apikey (OctoPrint's spelling, e.g. in download links)
+        return key or request.query.get("api_key") or request.query.get("apikey")
 
     def check(self, request: web.Request) -> web.Response | None:
         """None when the request may proceed, else the error response to send."""

@@ -77,11 +77,12 @@ class PrinterApi:
         try:
             await asyncio.wait_for(asyncio.shield(task), SEND_WAIT)
         except asyncio.TimeoutError:
-            pass  # still going (heating, a long move): OctoPrint would have queued it too
+            task.late = True  # still going (heating, a long move): OctoPrint queues it too
 
     def _sent(self, task: asyncio.Task) -> None:
         self._sending.discard(task)
-        if not task.cancelled() and task.exception() is not None:
+        failed = not task.cancelled() and task.exception() is not None
+        if failed and getattr(task, "late", False):  # the client got its 204 already
             log.warning("OctoPrint command failed after its answer: %s", task.exception())
 
     # -- state ----------------------------------------------------------------------------

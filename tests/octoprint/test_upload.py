@@ -185,3 +185,4 @@ def test_bad_key_is_403_on_octoprint_paths_401_on_c5xd_paths(keyed):
     assert upload(keyed, headers={"X-Api-Key": "wrong-key-123"}).status_code == 403
     assert keyed.get("/api/jobs", headers={"X-Api-Key": "wrong-key-123"}).status_code == 401
     assert keyed.get("/plugin/appkeys/probe").status_code == 204  # asking needs no key
+    assert keyed.get(f"/api/version?apikey={KEY}").status_code == 200  # OctoPrint's query key
