@@ -47,6 +47,8 @@ def run(args) -> int:
         print(f"{n:>3}. {job_line(jobs.get(entry['id'], entry))}")
     if not queue["jobs"]:
         print("     (no job waiting)")
+    for entry in queue.get("stored") or []:  # uploads sent without print: `c5x start ID` prints one
+        print(f"stored {job_line(jobs.get(entry['id'], entry))}")
     return 0
 
 

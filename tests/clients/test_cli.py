@@ -235,6 +235,8 @@ def test_start_prints_a_stored_upload(daemon, env, tmp_path):
     up = requests.post(daemon.url + "/api/files/local", timeout=30,
                        files={"file": ("stored.gcode", gcode_text(50).encode())}).json()["job"]
     assert up["stored"] is True
+    listed = c5x("queue", env=env).stdout
+    assert "(no job waiting)" in listed and f"stored {up['id']}" in listed
     r = c5x("start", up["id"], env=env)
     assert r.returncode == 0 and up["id"] in r.stdout, r.stdout + r.stderr
     assert daemon.wait_state(up["id"], "done")
