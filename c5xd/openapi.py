@@ -65,7 +65,7 @@ def build(endpoints: list["Endpoint"]) -> dict:
         if ep.description:
             op["description"] = ep.description
         params = [{"name": name, "in": "path", "required": True, "schema": {"type": "string"}}
-                  for name in re.findall(r"{(\w+)}", ep.path)]
+                  for name in re.findall(r"{(\w+)(?::[^}]+)?}", ep.path)]
         params += [{"name": name, "in": "query", "required": False, "description": text,
                     "schema": {"type": "string"}} for name, text in ep.params.items()]
         if params:

@@ -44,7 +44,7 @@ async def command(request: web.Request, valid: dict[str, list[str]]) -> tuple[st
     from ..jobs import json_body
     body = await json_body(request)
     name = body.get("command")
-    if name not in valid:
+    if not isinstance(name, str) or name not in valid:
         raise bad_request(f"command is invalid: {name!r} (valid: {', '.join(sorted(valid))})")
     missing = [p for p in valid[name] if p not in body]
     if missing:

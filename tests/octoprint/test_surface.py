@@ -132,3 +132,23 @@ def test_connection_profiles_settings_and_user(daemon):
     assert daemon.get("/api/server").json()["version"]
     assert daemon.get("/api/system/commands").json() == {"core": [], "custom": []}
     assert daemon.post("/api/system/commands/core/shutdown").status_code == 404
+
+
+def test_malformed_commands_are_400_not_500(daemon):
+    for path in ("/api/job", "/api/connection", "/api/printer/tool", "/api/printer/bed",
+                 "/api/printer/printhead", "/api/files/local/x.gcode"):
+        for body in ({"command": {}}, {"command": ["start"]}, {"command": None}, {}):
+            r = daemon.post(path, json=body)
+            assert r.status_code in (400, 404, 409), (path, body, r.status_code, r.text)
+            assert isinstance(r.json()["error"], str)
+
+
+def test_openapi_describes_the_octoprint_routes_and_their_path_parameters(daemon):
+    doc = daemon.get("/openapi.json").json()
+    op = doc["paths"]["/api/files/{location}/{path}"]["get"]
+    assert [p["name"] for p in op["parameters"]] == ["location", "path"]
+    assert doc["paths"]["/api/c5xd/printer"]["get"]["tags"] == ["printer"]
+    assert doc["paths"]["/api/printer"]["get"]["tags"] == ["octoprint"]
+    upload = doc["paths"]["/api/files/{location}"]["post"]["requestBody"]["content"]
+    assert {"file", "print", "select", "path", "userdata", "noOverwrite"} <= set(
+        upload["multipart/form-data"]["schema"]["properties"])
