@@ -120,12 +120,14 @@ class AppKeys:
 
     def describe(self) -> dict:
         self._sweep()
+        return self._state()
+
+    def _state(self) -> dict:
         return {"requests": [p.public() for p in self.pending.values()],
                 "keys": [{k: v for k, v in key.items() if k != "hash"} for key in self._keys()]}
 
     def _publish(self) -> None:
-        self.server.events.publish("appkeys_changed", {
-            "requests": [p.public() for p in self.pending.values()]})
+        self.server.events.publish("appkeys_changed", self._state())
 
     async def handle_probe(self, request: web.Request) -> web.Response:
         return no_content()
@@ -190,4 +192,5 @@ class AppKeys:
         if len(kept) == len(keys):
             raise not_found(f"no app key {request.match_info['id']!r}")
         self.server.storage.set_setting(KEYS_SETTING, kept)
+        self._publish()
         return web.json_response(self.describe())

@@ -253,11 +253,24 @@ $("btn-j-start").addEventListener("click", act(async () => {
 }));
 
 // -- apps asking for a key (OctoPrint's application keys: Home Assistant, Cura, ...) ------------
-function renderAppKeys(requests) {
+function renderApps(keys) {
+  const list = keys || [];
+  $("apps-card").hidden = !list.length;
+  $("apps-list").replaceChildren(...list.map(k => el("li", {"data-id": k.id},
+    el("span", {class: "name"}, `${k.app}${k.user ? ` (${k.user})` : ""}`),
+    el("button", {class: "revoke", onclick: act(async () => {
+      if (confirm(`Revoke ${k.app}'s key? It will have to ask again.`))
+        renderApps((await api("DELETE", `/api/c5xd/appkeys/keys/${k.id}`)).keys);
+    })}, "Revoke"))));
+}
+
+function renderAppKeys(requests, keys) {
+  if (keys) renderApps(keys);
   const list = requests || [];
   $("appkeys-card").hidden = !list.length;
   const decide = (id, decision) => act(async () => {
-    renderAppKeys((await api("POST", `/api/c5xd/appkeys/requests/${id}`, {decision})).requests);
+    const answer = await api("POST", `/api/c5xd/appkeys/requests/${id}`, {decision});
+    renderAppKeys(answer.requests, answer.keys);
   });
   $("appkeys-list").replaceChildren(...list.map(r => el("li", {"data-id": r.id},
     el("span", {class: "name"}, `${r.app} asks for access —`),
@@ -554,7 +567,7 @@ function connectEvents() {
     job.progress = {...job.progress, line: d.line, total_lines: d.total_lines, fraction: d.progress};
     onJob(job);
   });
-  on("appkeys_changed", d => renderAppKeys(d.requests));
+  on("appkeys_changed", d => renderAppKeys(d.requests, d.keys));
   on("calibration_changed", () => { if (!$("tab-calibration").hidden) loadCalibration().catch(e => notice(e.message)); });
 }
 
@@ -565,7 +578,8 @@ async function refresh() {
   renderQueue(queue);
   if (!state.selected && printer.job) state.selected = printer.job.id;
   renderJob();
-  renderAppKeys((await api("GET", "/api/c5xd/appkeys")).requests);
+  const appkeys = await api("GET", "/api/c5xd/appkeys");
+  renderAppKeys(appkeys.requests, appkeys.keys);
 }
 
 for (const b of document.querySelectorAll(".viewbtns button"))

@@ -487,6 +487,13 @@ def test_an_app_asking_for_access_is_allowed_or_denied_on_the_page(open_page, da
         page.wait_for_function("document.getElementById('appkeys-card').hidden")
     keys = daemon.get("/api/c5xd/appkeys").json()["keys"]
     assert [k["app"] for k in keys] == ["Home Assistant"]  # the allowed one only
+    apps = page.locator("#apps-card")
+    apps.wait_for(state="visible")
+    assert "Home Assistant (admin)" in apps.inner_text()
+    page.on("dialog", lambda d: d.accept())
+    apps.locator("button.revoke").click()
+    page.wait_for_function("document.getElementById('apps-card').hidden")
+    assert daemon.get("/api/c5xd/appkeys").json()["keys"] == []
 
 
 def test_a_stored_upload_is_printed_from_the_page(open_page, daemon):
