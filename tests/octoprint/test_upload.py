@@ -186,3 +186,13 @@ def test_bad_key_is_403_on_octoprint_paths_401_on_c5xd_paths(keyed):
     assert keyed.get("/api/jobs", headers={"X-Api-Key": "wrong-key-123"}).status_code == 401
     assert keyed.get("/plugin/appkeys/probe").status_code == 204  # asking needs no key
     assert keyed.get(f"/api/version?apikey={KEY}").status_code == 200  # OctoPrint's query key
+
+
+def test_a_name_with_spaces_and_accents_round_trips_through_its_location(daemon):
+    resp = upload(daemon, "Pièce finale v2.gcode", path="mes pièces")
+    assert resp.status_code == 201
+    location = resp.headers["Location"]
+    assert " " not in location and location.endswith("/Pi%C3%A8ce%20finale%20v2.gcode")
+    entry = daemon.get(location[len(daemon.url):]).json()
+    assert entry["path"] == "mes pièces/Pièce finale v2.gcode"
+    assert daemon.request("DELETE", location[len(daemon.url):]).status_code == 204
