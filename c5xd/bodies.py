@@ -1,4 +1,4 @@
-"""Reading JSON request bodies: the type checked, the size limited as it streams in, the
+"""Reading what a request carries: query integers within their bounds, and JSON bodies: the type checked, the size limited as it streams in, the
 nesting bounded.
 
 ``request.json()`` would buffer up to the upload limit (hundreds of MB) before parsing, and a
@@ -83,3 +83,18 @@ async def json_body(request: web.Request, limit: int = JSON_LIMIT) -> dict:
     if not isinstance(body, dict):
         raise bad_request("the request body must be a JSON object")
     return body
+
+
+def query_int(request: web.Request, name: str, default: int, lo: int, hi: int | None = None) -> int:
+    """An integer query parameter within [lo, hi]; anything else is a 400 that says so."""
+    raw = request.query.get(name)
+    if raw is None:
+        return default
+    try:
+        value = int(raw, 10)
+    except ValueError:
+        raise bad_request(f"'{name}' must be an integer (got {raw[:40]!r})") from None
+    if value < lo or (hi is not None and value > hi):
+        span = f"from {lo} to {hi}" if hi is not None else f"at least {lo}"
+        raise bad_request(f"'{name}' must be {span} (got {value})")
+    return value

@@ -59,7 +59,11 @@ async def error_middleware(request: web.Request, handler):
         if exc.status == 404:
             message = f"no such endpoint: {request.method} {request.path}"
         elif exc.status == 405:
-            message = f"{request.method} is not allowed on {request.path}"
+            allowed = ", ".join(sorted(getattr(exc, "allowed_methods", ()) or ()))
+            message = f"{request.method} is not allowed on {request.path} (allowed: {allowed})"
+            resp = error_response(405, "method_not_allowed", message)
+            resp.headers["Allow"] = allowed  # RFC 9110: a 405 says what is allowed
+            return resp
         elif exc.status == 413:
             message = "request body too large"
         return error_response(exc.status, _HTTP_CODES.get(exc.status, "http_error"), message)

@@ -13,6 +13,8 @@ from typing import Any
 
 from aiohttp import web
 
+from .openapi import comma_list
+
 EVENT_NAMES = ("job_changed", "job_removed", "queue_changed", "printer_status",
                "slicing_progress", "print_progress", "console", "calibration_changed")
 
@@ -66,14 +68,19 @@ class EventBus:
             summary="Live events as server-sent events",
             description="One `event:` per notification; `?events=a,b` filters by name. "
                         f"Names: {', '.join(EVENT_NAMES)}.",
-            params={"events": "comma-separated event names to receive (default all)"},
-            response_type="text/event-stream")
+            params={"events": comma_list(EVENT_NAMES, "event names to receive (default all)")},
+            response_type="text/event-stream", response_schema={
+                "type": "object", "required": ["data"], "properties": {
+                    "event": {"type": "string", "enum": list(EVENT_NAMES)},
+                    "data": {"type": "string", "contentMediaType": "application/json",
+                             "description": "the JSON object {event, seq, time, data}"},
+                    "id": {"type": "string"}}})
         server.register_endpoint(
             "GET", "/api/websocket", self.handle_ws, tag="events",
             summary="Live events over a websocket",
             description="Each message is a JSON object {event, seq, time, data}; `?events=a,b` "
                         "filters by name.",
-            params={"events": "comma-separated event names to receive (default all)"},
+            params={"events": comma_list(EVENT_NAMES, "event names to receive (default all)")},
             response_type="websocket")
 
     def _names(self, request: web.Request) -> set[str] | None:

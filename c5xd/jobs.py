@@ -22,9 +22,10 @@ from aiohttp import web
 # second, which would stall the event loop (and a print's stream) in the middle of a request.
 from slicing import SliceInputError, SliceSettings
 
-from .bodies import json_body, parse_json  # noqa: F401  (json_body: used by the other components)
+from .bodies import json_body, parse_json, query_int  # noqa: F401  (json_body: used by the other components)
 from .errors import ApiError, bad_request, conflict, not_found
-from .uploads import Part, content_disposition, read_multipart, safe_name
+from .openapi import comma_list
+from .uploads import NAME_SCHEMA, Part, content_disposition, read_multipart, safe_name
 
 if TYPE_CHECKING:
     from .server import Server
@@ -39,6 +40,9 @@ MESH_TYPES = ("stl", "obj", "ply", "3mf", "off", "glb", "gltf")
 FILES = {"boundary": "boundary.json", "gcode": "job.gcode", "toolpath": "toolpath.json",
          "report": "report.json"}
 EXPORT_FORMAT = "c5xd-job/1"
+# /api/jobs/{id}, except that 'import' is not a job id: its own route (POST) answers other
+# methods with 405 and the right Allow, rather than "no job with id 'import'"
+JOB_PATH = "/api/jobs/{id:(?!import$)[^/]+}"
 GCODE_EXTS = (".gcode", ".gco", ".g", ".nc", ".txt")
 
 MULTIPART = {"multipart/form-data": {"schema": {"type": "object", "properties": {
@@ -46,7 +50,8 @@ MULTIPART = {"multipart/form-data": {"schema": {"type": "object", "properties": 
     "boundary": {"type": "string", "format": "binary", "description": "the boundary file (JSON)"},
     "settings": {"$ref": "#/components/schemas/Settings"},
     "gcode": {"type": "string", "format": "binary", "description": "a plain G-code job"},
-    "name": {"type": "string"}}}}}
+    "name": NAME_SCHEMA}},
+    "example": {"gcode": "G28\nG1 X10 Y10 Z5 F3000\nM84\n", "name": "example"}}}
 
 
 def new_id() -> str:
@@ -81,20 +86,20 @@ class JobManager:
                         "inputs are checked before the job is accepted.")
         reg("GET", "/api/jobs", self.handle_list, tag="jobs", schema="JobList",
             summary="List jobs (queue order first, then the rest)",
-            params={"state": "comma-separated states to include"})
+            params={"state": comma_list(STATES, "states to include (default all)")})
         reg("POST", "/api/jobs/import", self.handle_import, tag="jobs", status=201, schema="Job",
             summary="Submit a job exported earlier",
             body={"multipart/form-data": {"schema": {"type": "object", "properties": {
                 "bundle": {"type": "string", "format": "binary"}}}}})
-        reg("GET", "/api/jobs/{id}", self.handle_get, tag="jobs", schema="Job",
+        reg("GET", JOB_PATH, self.handle_get, tag="jobs", schema="Job",
             summary="One job, with its quality report once sliced")
-        reg("PATCH", "/api/jobs/{id}", self.handle_patch, tag="jobs", schema="Job",
+        reg("PATCH", JOB_PATH, self.handle_patch, tag="jobs", schema="Job",
             summary="Rename a job or change its settings (which re-slices it; a finished job "
                     "goes back in the queue)",
-            body={"application/json": {"schema": {"type": "object", "properties": {
-                "name": {"type": "string"},
-                "settings": {"$ref": "#/components/schemas/Settings"}}}}})
-        reg("DELETE", "/api/jobs/{id}", self.handle_delete, tag="jobs",
+            body={"application/json": {"schema": {
+                "type": "object", "additionalProperties": False, "properties": {
+                    "name": NAME_SCHEMA, "settings": {"$ref": "#/components/schemas/Settings"}}}}})
+        reg("DELETE", JOB_PATH, self.handle_delete, tag="jobs",
             summary="Remove a job and its files (not while it prints)")
         reg("POST", "/api/jobs/{id}/cancel", self.handle_cancel, tag="jobs", schema="Job",
             summary="Cancel a job: stop its slicing or its print, or take it off the queue")
@@ -107,7 +112,9 @@ class JobManager:
         reg("GET", "/api/jobs/{id}/history", self.handle_job_history, tag="jobs",
             summary="The job's state changes, newest first")
         reg("GET", "/api/history", self.handle_history, tag="jobs",
-            summary="State changes of all jobs, newest first", params={"limit": "at most this many"})
+            summary="State changes of all jobs, newest first",
+            params={"limit": {"type": "integer", "minimum": 1, "maximum": 5000, "default": 200,
+                              "description": "at most this many"}})
 
     # -- lifecycle ------------------------------------------------------------------------
     async def start(self) -> None:
@@ -311,11 +318,8 @@ class JobManager:
         return web.json_response({"history": self.storage.history(job["id"])})
 
     async def handle_history(self, request: web.Request) -> web.Response:
-        try:
-            limit = int(request.query.get("limit", 200))
-        except ValueError:
-            raise bad_request("limit must be an integer") from None
-        return web.json_response({"history": self.storage.history(limit=max(1, min(limit, 5000)))})
+        limit = query_int(request, "limit", 200, 1, 5000)
+        return web.json_response({"history": self.storage.history(limit=limit)})
 
     # -- changing -------------------------------------------------------------------------
     async def handle_patch(self, request: web.Request) -> web.Response:

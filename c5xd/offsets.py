@@ -24,6 +24,12 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("c5xd.offsets")
 
+_VEC3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
+# What Machine.with_calibration takes; the machine model still judges the values.
+OFFSETS_SCHEMA = {"type": "object", "minProperties": 1, "additionalProperties": False,
+                  "properties": {"c_A": _VEC3, "u_A": _VEC3, "c_B": _VEC3, "u_B": _VEC3,
+                                 "tool_offsets": {"type": "object", "additionalProperties": _VEC3}}}
+
 
 class Calibration:
     def __init__(self, server: "Server"):
@@ -35,16 +41,17 @@ class Calibration:
         reg("POST", "/api/calibration", self.handle_set, tag="calibration", status=201,
             summary="Store offsets measured elsewhere (method 'manual' unless given)",
             body={"application/json": {"schema": {"type": "object", "required": ["offsets"],
-                  "properties": {"offsets": {"type": "object"}, "method": {"type": "string"},
+                  "properties": {"offsets": OFFSETS_SCHEMA, "method": {"type": "string"},
                                  "residuals": {}}}}})
         reg("POST", "/api/calibration/run", self.handle_run, tag="calibration", status=201,
             summary="Run a probe routine over the printer link and store its result",
             body={"application/json": {"schema": {"type": "object", "required": ["routine"],
-                  "properties": {"routine": {"type": "string"}, "params": {"type": "object"}}}}})
+                  "properties": {"routine": {"type": "string", "enum": sorted(self.routines())},
+                                 "params": {"type": "object"}}}}})
         reg("GET", "/api/calibration/routines", self.handle_routines, tag="calibration",
             summary="The probe routines this daemon can run")
         reg("POST", "/api/calibration/{cal_id}/activate", self.handle_activate,
-            tag="calibration", summary="Make an earlier calibration result the current one")
+            tag="calibration", path_schemas={"cal_id": {"type": "integer", "minimum": 1}}, summary="Make an earlier calibration result the current one")
 
     async def start(self) -> None:
         self.routines()  # import the routine modules now rather than inside a request
@@ -75,12 +82,15 @@ class Calibration:
     def _check_offsets(self, offsets: Any) -> None:
         if not isinstance(offsets, dict) or not offsets:
             raise bad_request("'offsets' must be a non-empty JSON object", "invalid_offsets")
+        if not isinstance(offsets.get("tool_offsets", {}), dict):
+            raise bad_request("'offsets.tool_offsets' must be an object of tool: [x, y, z]",
+                              "invalid_offsets")
         try:  # the machine model is the judge of what an offset is
             from kinematics import load_machine
             load_machine(str(self.server.config.machine_path())).with_calibration(offsets)
         except ImportError:
             return
-        except (ValueError, TypeError, KeyError) as exc:
+        except (ValueError, TypeError, KeyError, AttributeError) as exc:
             raise bad_request(f"offsets rejected by the machine model: {exc}",
                               "invalid_offsets") from None
         except OSError:
@@ -136,10 +146,10 @@ class Calibration:
         body = await json_body(request)
         routines = self.routines()
         name = body.get("routine")
-        if name not in routines:
+        if not isinstance(name, str) or name not in routines:
             raise bad_request(f"unknown routine {name!r}; routines: "
                               f"{', '.join(sorted(routines)) or 'none available'}")
-        params = body.get("params") or {}
+        params = body.get("params", {})
         if not isinstance(params, dict):
             raise bad_request("'params' must be a JSON object")
         params = {**await asyncio.to_thread(self.nominal, routines[name]), **params}

@@ -64,16 +64,18 @@ def build(endpoints: list["Endpoint"]) -> dict:
         op: dict = {"summary": ep.summary, "operationId": ep.operation_id, "tags": [ep.tag]}
         if ep.description:
             op["description"] = ep.description
-        params = [{"name": name, "in": "path", "required": True, "schema": {"type": "string"}}
-                  for name in re.findall(r"{(\w+)}", ep.path)]
-        params += [{"name": name, "in": "query", "required": False, "description": text,
-                    "schema": {"type": "string"}} for name, text in ep.params.items()]
+        params = [{"name": name, "in": "path", "required": True,
+                   "schema": ep.path_schemas.get(name, {"type": "string", "minLength": 1})}
+                  for name in re.findall(r"{(\w+)}", ep.doc_path)]
+        params += [query_param(name, spec) for name, spec in ep.params.items()]
         if params:
             op["parameters"] = params
         if ep.body:
             op["requestBody"] = {"required": True, "content": ep.body}
         op["responses"] = _responses(ep)
-        paths.setdefault(ep.path, {})[ep.method.lower()] = op
+        if ep.schema == "Job" and ep.status == 201:
+            op["responses"][str(ep.status)]["links"] = _job_links(endpoints)
+        paths.setdefault(ep.doc_path, {})[ep.method.lower()] = op
     return {"openapi": "3.1.0",
             "info": {"title": "c5xd", "version": __version__,
                      "description": "Printer-side service for conformal layers on 5-axis "
@@ -84,10 +86,42 @@ def build(endpoints: list["Endpoint"]) -> dict:
             "paths": paths}
 
 
+def _job_links(endpoints: list["Endpoint"]) -> dict:
+    """From a created job to everything done with it (what stateful clients and tests follow)."""
+    return {ep.operation_id: {"operationId": ep.operation_id,
+                              "parameters": {"path.id": "$response.body#/id"}}
+            for ep in endpoints if ep.doc_path.startswith("/api/jobs/{id}")
+            # what every job has (a G-code job has no mesh, a queued one no G-code yet)
+            and ep.doc_path.count("{") == 1 and not ep.doc_path.endswith("mesh.stl")}
+
+
+def query_param(name: str, spec: str | dict) -> dict:
+    """A query parameter: a plain description (a free string), or its schema with a
+    ``description``; an array schema is sent comma-separated (``?state=ready,done``)."""
+    if isinstance(spec, str):
+        return {"name": name, "in": "query", "required": False, "description": spec,
+                "schema": {"type": "string"}}
+    spec = dict(spec)
+    out = {"name": name, "in": "query", "required": False,
+           "description": spec.pop("description", "")}
+    if spec.get("type") == "array":
+        out.update(style="form", explode=False)
+    out["schema"] = spec
+    return out
+
+
+def comma_list(values, description: str) -> dict:
+    """A query parameter holding a comma-separated list of names from ``values``."""
+    return {"type": "array", "items": {"type": "string", "enum": list(values)},
+            "minItems": 1, "description": description}
+
+
 def _responses(ep: "Endpoint") -> dict:
     ok = str(ep.status)
     if ep.response_type == "application/json":
         content = {"application/json": {"schema": {"$ref": f"#/components/schemas/{ep.schema}"}}}
+    elif ep.response_schema is not None:
+        content = {ep.response_type: {"schema": ep.response_schema}}
     else:
         content = {ep.response_type: {"schema": {"type": "string"}}}
     out = {ok: {"description": ep.summary, "content": content}}

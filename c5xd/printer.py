@@ -162,7 +162,7 @@ class Printer:
         reg("POST", "/api/printer/gcode", self.handle_gcode, tag="printer",
             summary="Send raw G-code (console); answers the firmware's reply lines",
             body={"application/json": {"schema": {"type": "object", "required": ["command"],
-                  "properties": {"command": {"type": "string",
+                  "properties": {"command": {"type": "string", "pattern": "^\\s*[A-Za-z]",
                                              "description": "one or more lines of G-code"}}}}})
 
     # -- lifecycle ------------------------------------------------------------------------

@@ -36,8 +36,11 @@ class JobQueue:
         reg("PUT", "/api/queue/order", self.handle_order, tag="queue",
             summary="Reorder the queue",
             body={"application/json": {"schema": {"type": "object", "required": ["jobs"],
-                  "properties": {"jobs": {"type": "array", "items": {"type": "string"},
-                                          "description": "every waiting job's id, in the new order"}}}}})
+                  "properties": {"jobs": {"type": "array", "uniqueItems": True,
+                                          "items": {"type": "string"},
+                                          "description": "waiting jobs' ids in the new order: "
+                                          "they go to the head of the queue, the jobs not "
+                                          "listed keep their order behind them"}}}}})
 
     @property
     def running(self) -> bool:
@@ -113,16 +116,18 @@ class JobQueue:
         ids = body.get("jobs")
         if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):
             raise bad_request("'jobs' must be a list of job ids")
-        waiting = [j["id"] for j in self.storage.list_jobs(states=["queued", "slicing", "ready"])]
-        unknown = [i for i in ids if i not in waiting]
+        waiting = self.storage.queued_ids()
+        known = set(waiting)
+        unknown = [i for i in ids if i not in known]
         if unknown:
-            raise conflict(f"job(s) {', '.join(unknown)} are not waiting in the queue",
-                           "not_in_queue")
+            shown = ", ".join(unknown[:10]) + (f" and {len(unknown) - 10} more" if len(unknown) > 10 else "")
+            raise conflict(f"job(s) {shown} are not waiting in the queue", "not_in_queue")
         if len(set(ids)) != len(ids):
             raise bad_request("a job id appears twice in 'jobs'")
-        missing = [i for i in waiting if i not in ids]
-        if missing:
-            raise bad_request(f"'jobs' must list every waiting job; missing {', '.join(missing)}")
+        # The listed jobs go first, in that order; the rest keep theirs behind them, so a client
+        # that sees one page of a long queue can still move jobs to its head.
+        listed = set(ids)
+        ids = ids + [i for i in waiting if i not in listed]
         self.storage.set_order(ids)
         self.server.events.publish("queue_changed", self.describe())
         self.server.slicer.kick()

@@ -8,6 +8,7 @@ from __future__ import annotations
 import asyncio
 import gc
 import logging
+import re
 import time
 from dataclasses import dataclass, field
 from typing import Awaitable, Callable
@@ -37,14 +38,21 @@ class Endpoint:
     tag: str = "server"
     description: str = ""
     body: dict | None = None          # OpenAPI requestBody.content
-    params: dict[str, str] = field(default_factory=dict)
+    params: dict[str, str | dict] = field(default_factory=dict)   # query: description or schema
+    path_schemas: dict[str, dict] = field(default_factory=dict)
+    response_schema: dict | None = None   # for a non-JSON response type
     status: int = 200
     schema: str = "Object"
     response_type: str = "application/json"
 
     @property
+    def doc_path(self) -> str:
+        """The path as documented: '{id:regex}' (the router's own match rule) is '{id}'."""
+        return re.sub(r"{(\w+):[^}]*}", r"{\1}", self.path)
+
+    @property
     def operation_id(self) -> str:
-        words = [w.strip("{}") for w in self.path.split("/") if w and w != "api"]
+        words = [w.strip("{}") for w in self.doc_path.split("/") if w and w != "api"]
         return self.method.lower() + "_" + "_".join(words).replace(".", "_")
 
 
@@ -101,6 +109,9 @@ class Server:
         ep = Endpoint(method, path, handler, **doc)
         self.endpoints.append(ep)
         self.app.router.add_route(method, path, handler)
+        if method == "GET":  # HEAD wherever GET is: the same headers, no body (aiohttp drops it)
+            streams = ep.response_type in ("text/event-stream", "websocket")
+            self.app.router.add_route("HEAD", path, _head_of_stream(ep) if streams else handler)
 
     async def start(self) -> None:
         for name, comp in self.components.items():
@@ -159,6 +170,14 @@ class Server:
             "version": __version__, "state_dir": str(self.storage.root),
             "machine": str(self.config.machine), "simulate": self.config.simulate,
             "components": list(self.components)})
+
+
+def _head_of_stream(ep: Endpoint) -> Handler:
+    """HEAD of an endless stream: its headers, without subscribing to anything."""
+    async def head(request: web.Request) -> web.Response:
+        return web.Response(content_type=ep.response_type if "/" in ep.response_type
+                            else "application/octet-stream")
+    return head
 
 
 async def run_server(server: Server, stop: asyncio.Event, ready: Callable[[str], None] | None = None):

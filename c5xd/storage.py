@@ -136,8 +136,8 @@ class Storage:
     def set_order(self, ids: list[str]) -> None:
         with self.db:
             self.db.execute("BEGIN IMMEDIATE")
-            for pos, job_id in enumerate(ids):
-                self.db.execute("UPDATE jobs SET position = ? WHERE id = ?", (pos, job_id))
+            self.db.executemany("UPDATE jobs SET position = ? WHERE id = ?",
+                                ((pos, job_id) for pos, job_id in enumerate(ids)))
 
     def delete_job(self, job_id: str) -> None:
         with self.db:

@@ -35,6 +35,11 @@ class Part:
             raise bad_request(f"{what} is not UTF-8 text") from None
 
 
+# What safe_name accepts, for the OpenAPI document: no control characters, no folders.
+NAME_SCHEMA = {"type": "string", "description": "shown shortened to 120 characters",
+               "pattern": "^(?![A-Za-z]:)(?!\\s*\\.\\.\\s*$)[^\\u0000-\\u001f\\u007f/\\\\]*$"}
+
+
 def safe_name(name: str | None, what: str = "file name", default: str = "upload") -> str:
     """The client's file name, checked and cleaned for display.
 
