@@ -80,11 +80,19 @@ def validate_inputs(mesh_path: str, boundary_path: str, settings: dict) -> str |
     """The checks a submission must pass: a readable mesh, a well-formed boundary on it."""
     try:
         from slicing import SliceSettings, Surface, load_boundary, load_mesh
+        from slicing.boundary_check import check_loops, check_point_count, check_region
         from slicing.pipeline import snap_loops
         s = SliceSettings.parse(settings)
-        snap_loops(Surface(load_mesh(mesh_path)), load_boundary(boundary_path), s.snap_tolerance)
+        loops = load_boundary(boundary_path)
+        check_point_count(loops)
+        surface = Surface(load_mesh(mesh_path))
+        loops = snap_loops(surface, loops, s.snap_tolerance)
+        check_loops(surface, loops)
+        check_region(surface, loops, s.width)
     except ValueError as exc:
         return " ".join(str(exc).split())
+    except (MemoryError, RecursionError) as exc:  # what a huge or pathological input can do
+        return f"the inputs are too large or too deeply nested to check ({type(exc).__name__})"
     return None
 
 
@@ -264,6 +272,8 @@ class Slicer:
             for key, path in (("mesh", mesh_path), ("boundary", boundary_path)):
                 error = error.replace(f"{key} {path}", str(path))
                 error = error.replace(str(path), f"{key} {names[key]!r}")
+                if error.startswith(f"{key}: "):  # the geometry checks name no file
+                    error = f"{key} {names[key]!r}: " + error[len(key) + 2:]
             code = "invalid_boundary" if error.startswith("boundary") else (
                 "invalid_settings" if error.startswith("setting") else "invalid_mesh")
             raise bad_request(error, code)

@@ -17,7 +17,6 @@ from scipy.spatial import cKDTree
 
 from . import patterns
 from .errors import SliceInputError
-from .loops3d import check_crossings
 from .patterns import Curve, Pattern
 from .polyline import densify
 from .projection import plane_basis
@@ -42,7 +41,6 @@ class SurfacePlan:
 
 
 def plan(surface: Surface, loops: list[np.ndarray], settings) -> SurfacePlan:
-    check_crossings(surface, loops)
     region = build_region(surface, loops)
     w = settings.width
     if region.distance.max() < 0.5 * w:

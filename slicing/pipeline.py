@@ -10,6 +10,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from . import compensation, gapfill, geodesic, patterns, projection, quality, split, widths
+from .boundary_check import check_loops, check_point_count
 from .errors import SliceInputError
 from .io import check_mesh, load_boundary, load_mesh, loop_name
 from .ordering import order_paths
@@ -65,7 +66,10 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
     timing = {}
     t = time.perf_counter()
     surface = mesh if isinstance(mesh, Surface) else Surface(check_mesh(mesh))
-    loops = snap_loops(surface, [np.asarray(l, dtype=np.float64) for l in loops], s.snap_tolerance)
+    loops = [np.asarray(l, dtype=np.float64) for l in loops]
+    check_point_count(loops)
+    loops = snap_loops(surface, loops, s.snap_tolerance)
+    check_loops(surface, loops)
     w = s.width
     extra = {}
     if s.strategy == "projection":

@@ -9,31 +9,9 @@ import numpy as np
 import pyclipper
 
 from . import clip
+from .boundary_check import first_self_intersection
 from .errors import SliceInputError
 from .io import loop_name
-
-
-def first_self_intersection(path: np.ndarray) -> tuple[int, int] | None:
-    """Indices (i, j) of the first pair of non-adjacent edges that cross, or None."""
-    n = len(path)
-    a = path
-    b = np.roll(path, -1, axis=0)
-    d = b - a
-    for start in range(0, n, 512):
-        i = np.arange(start, min(n, start + 512))[:, None]
-        j = np.arange(n)[None, :]
-        p, r = a[i], d[i]                 # (k,1,2)
-        q, s = a[j], d[j]                 # (1,n,2)
-        rxs = r[..., 0] * s[..., 1] - r[..., 1] * s[..., 0]
-        qp = q - p
-        t = (qp[..., 0] * s[..., 1] - qp[..., 1] * s[..., 0]) / np.where(rxs == 0, np.nan, rxs)
-        u = (qp[..., 0] * r[..., 1] - qp[..., 1] * r[..., 0]) / np.where(rxs == 0, np.nan, rxs)
-        adjacent = (np.abs(i - j) <= 1) | (np.abs(i - j) == n - 1)
-        hit = (t > 1e-9) & (t < 1 - 1e-9) & (u > 1e-9) & (u < 1 - 1e-9) & ~adjacent & (j > i)
-        if hit.any():
-            k, m = np.argwhere(hit)[0]
-            return int(i[k, 0]), int(m)
-    return None
 
 
 def build_region(loops2d: list[np.ndarray], what: str = "boundary") -> list[np.ndarray]:

@@ -219,7 +219,7 @@ def _pick_inside(surface, loops, label, band, adj, sample_face, loop_of, n_loops
     missing = sorted(set(range(1, n_loops)) - borders[inside])
     if missing:
         raise SliceInputError(f"boundary: {loop_name(missing[0])} is not inside the outer loop "
-                              "(or lies inside another hole)")
+                              "(or lies inside another hole): its point 0 is outside the region")
     return inside
 
 
