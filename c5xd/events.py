@@ -16,7 +16,8 @@ from aiohttp import web
 from .openapi import comma_list
 
 EVENT_NAMES = ("job_changed", "job_removed", "queue_changed", "printer_status",
-               "slicing_progress", "print_progress", "console", "calibration_changed")
+               "slicing_progress", "print_progress", "console", "calibration_changed",
+               "appkeys_changed")
 
 
 class Subscriber:

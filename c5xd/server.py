@@ -18,7 +18,7 @@ from aiohttp import web
 from . import __version__, openapi
 from .auth import Authorizer
 from .config import Config
-from .errors import error_middleware
+from .errors import ERROR_STYLE, error_middleware
 from .events import EventBus
 from .origin import OriginGuard
 from .storage import Storage
@@ -67,10 +67,16 @@ class Server:
         self.origin_guard = OriginGuard(config.server.host, config.server.allowed_hosts,
                                         config.server.allowed_origins)
         max_body = int(config.limits.max_upload_mb * 1024 * 1024)
-        self.app = web.Application(middlewares=[error_middleware, self.origin_guard.middleware,
-                                                self.authorizer.middleware],
-                                   client_max_size=max_body)
+        # "//api/printer/bed" (pyoctoprintapi's bed URL) is redirected (308) to the merged path,
+        # as OctoPrint's Flask routing does
+        merge = web.normalize_path_middleware(append_slash=False, merge_slashes=True)
+        self.app = web.Application(
+            middlewares=[merge, error_middleware, self.origin_guard.middleware,
+                         self.authorizer.middleware],
+            client_max_size=max_body)
         self.app[SERVER_KEY] = self
+        self._octoprint_resources: set = set()   # routes answering in OctoPrint's shapes
+        self.app[ERROR_STYLE] = self._error_style
         self.components: dict[str, object] = {}
         self.loop_lag = (0.0, 0.0)  # (last, max) seconds
         self._lag_task: asyncio.Task | None = None
@@ -78,18 +84,20 @@ class Server:
         self.register_endpoint("GET", "/healthz", self._healthz, summary="Liveness probe")
         self.register_endpoint("GET", "/openapi.json", self._openapi,
                                summary="This API's OpenAPI document")
-        self.register_endpoint("GET", "/api/server", self._info, summary="Daemon information")
+        self.register_endpoint("GET", "/api/c5xd/server", self._info, summary="Daemon information")
         self.events.register(self)
         self._load_components()
 
     def _load_components(self) -> None:
         # Imported here so each module stays importable on its own (tests, tools).
         from .jobs import JobManager
+        from .machine import Machine
         from .octoprint import OctoPrintCompat
         from .offsets import Calibration
         from .printer import Printer
         from .queue import JobQueue
         from .slicer import Slicer
+        self.components["machine"] = Machine(self)
         self.components["printer"] = Printer(self)
         self.components["calibration"] = Calibration(self)
         self.components["slicer"] = Slicer(self)
@@ -108,10 +116,16 @@ class Server:
     def register_endpoint(self, method: str, path: str, handler: Handler, **doc) -> None:
         ep = Endpoint(method, path, handler, **doc)
         self.endpoints.append(ep)
-        self.app.router.add_route(method, path, handler)
+        route = self.app.router.add_route(method, path, handler)
+        if ep.tag == "octoprint":
+            self._octoprint_resources.add(route.resource)
         if method == "GET":  # HEAD wherever GET is: the same headers, no body (aiohttp drops it)
             streams = ep.response_type in ("text/event-stream", "websocket")
             self.app.router.add_route("HEAD", path, _head_of_stream(ep) if streams else handler)
+
+    def _error_style(self, request: web.Request) -> str:
+        resource = getattr(request.match_info.route, "resource", None)
+        return "octoprint" if resource in self._octoprint_resources else "c5xd"
 
     async def start(self) -> None:
         for name, comp in self.components.items():

@@ -79,13 +79,15 @@ class _Progress:
 def validate_inputs(mesh_path: str, boundary_path: str, settings: dict) -> str | None:
     """The checks a submission must pass: a readable mesh, a well-formed boundary on it."""
     try:
-        from slicing import SliceSettings, Surface, load_boundary, load_mesh
+        from slicing import SliceSettings, load_boundary, load_mesh
         from slicing.boundary_check import check_loops, check_point_count, check_region
-        from slicing.pipeline import snap_loops
+        from slicing.io import UNITS
+        from slicing.pipeline import prepare, snap_loops
         s = SliceSettings.parse(settings)
-        loops = load_boundary(boundary_path)
+        loops = [l * UNITS[s.units] for l in load_boundary(boundary_path)]
         check_point_count(loops)
-        surface = Surface(load_mesh(mesh_path))
+        # the surface slicing plans on (mended, refined), whole: inside and outside are its
+        surface, _ = prepare(load_mesh(mesh_path, units=s.units, process=False), loops, s, float("inf"))
         loops = snap_loops(surface, loops, s.snap_tolerance)
         check_loops(surface, loops)
         check_region(surface, loops, s.width)
