@@ -87,10 +87,18 @@ def validate_inputs(mesh_path: str, boundary_path: str, settings: dict) -> str |
         loops = [l * UNITS[s.units] for l in load_boundary(boundary_path)]
         check_point_count(loops)
         # the surface slicing plans on (mended, refined), whole: inside and outside are its
-        surface, _ = prepare(load_mesh(mesh_path, units=s.units, process=False), loops, s, float("inf"))
-        loops = snap_loops(surface, loops, s.snap_tolerance)
-        check_loops(surface, loops)
-        check_region(surface, loops, s.width)
+        surface, part = prepare(load_mesh(mesh_path, units=s.units, process=False), loops, s, float("inf"))
+        try:
+            loops = snap_loops(surface, loops, s.snap_tolerance)
+            check_loops(surface, loops)
+            check_region(surface, loops, s.width)
+        except ValueError as exc:
+            broken = part.mended.get("broken_vertices", 0)
+            if not broken:
+                raise
+            # the cause is the mesh, not the boundary: faces round those vertices were left out
+            raise ValueError(f"mesh {mesh_path}: {broken} vertex(es) with NaN or infinite "
+                             f"coordinates (their faces were left out, and then: {exc})") from None
     except ValueError as exc:
         return " ".join(str(exc).split())
     except (MemoryError, RecursionError) as exc:  # what a huge or pathological input can do

@@ -12,7 +12,9 @@ STRATEGIES = ("geodesic", "projection")
 
 
 class SliceSettings(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # strict: `true` is not a width and "0.5" is not a number (a JSON or YAML typo, not a value);
+    # whole numbers are accepted where a number is asked for
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
     pattern: Literal["contour", "zigzag"] = "contour"
     angle: float = Field(0.0, description="zig-zag scan-line direction in the projection plane, degrees")
