@@ -79,12 +79,30 @@ class _Progress:
 def validate_inputs(mesh_path: str, boundary_path: str, settings: dict) -> str | None:
     """The checks a submission must pass: a readable mesh, a well-formed boundary on it."""
     try:
-        from slicing import SliceSettings, Surface, load_boundary, load_mesh
-        from slicing.pipeline import snap_loops
+        from slicing import SliceSettings, load_boundary, load_mesh
+        from slicing.boundary_check import check_loops, check_point_count, check_region
+        from slicing.io import UNITS
+        from slicing.pipeline import prepare, snap_loops
         s = SliceSettings.parse(settings)
-        snap_loops(Surface(load_mesh(mesh_path)), load_boundary(boundary_path), s.snap_tolerance)
+        loops = [l * UNITS[s.units] for l in load_boundary(boundary_path)]
+        check_point_count(loops)
+        # the surface slicing plans on (mended, refined), whole: inside and outside are its
+        surface, part = prepare(load_mesh(mesh_path, units=s.units, process=False), loops, s, float("inf"))
+        try:
+            loops = snap_loops(surface, loops, s.snap_tolerance)
+            check_loops(surface, loops)
+            check_region(surface, loops, s.width)
+        except ValueError as exc:
+            broken = part.mended.get("broken_vertices", 0)
+            if not broken:
+                raise
+            # the cause is the mesh, not the boundary: faces round those vertices were left out
+            raise ValueError(f"mesh {mesh_path}: {broken} vertex(es) with NaN or infinite "
+                             f"coordinates (their faces were left out, and then: {exc})") from None
     except ValueError as exc:
         return " ".join(str(exc).split())
+    except (MemoryError, RecursionError) as exc:  # what a huge or pathological input can do
+        return f"the inputs are too large or too deeply nested to check ({type(exc).__name__})"
     return None
 
 
@@ -264,6 +282,8 @@ class Slicer:
             for key, path in (("mesh", mesh_path), ("boundary", boundary_path)):
                 error = error.replace(f"{key} {path}", str(path))
                 error = error.replace(str(path), f"{key} {names[key]!r}")
+                if error.startswith(f"{key}: "):  # the geometry checks name no file
+                    error = f"{key} {names[key]!r}: " + error[len(key) + 2:]
             code = "invalid_boundary" if error.startswith("boundary") else (
                 "invalid_settings" if error.startswith("setting") else "invalid_mesh")
             raise bad_request(error, code)
