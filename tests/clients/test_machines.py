@@ -90,3 +90,10 @@ def test_slice_to_gcode_for_a_bundled_machine_by_name_from_another_folder(tmp_pa
                str(EXAMPLE / "boundary.json"), "--machine", "prusa", "--gcode", "x.gcode", cwd=tmp_path)
     assert proc.returncode == 2 and proc.stderr.startswith("c5x slice: option '--machine': 'prusa'")
     assert not (tmp_path / "x.gcode").exists()
+
+
+def test_machines_piped_into_head_is_no_error(tmp_path):
+    proc = subprocess.run(f"{sys.executable} -m clients.cli machines --paths | head -n 1", shell=True,
+                          capture_output=True, text=True, cwd=tmp_path, timeout=120,
+                          executable="/bin/bash")
+    assert proc.stdout.startswith("e3d-toolchanger ") and proc.stderr == ""
