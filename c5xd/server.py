@@ -8,6 +8,7 @@ from __future__ import annotations
 import asyncio
 import gc
 import logging
+import re
 import time
 from dataclasses import dataclass, field
 from typing import Awaitable, Callable
@@ -37,14 +38,21 @@ class Endpoint:
     tag: str = "server"
     description: str = ""
     body: dict | None = None          # OpenAPI requestBody.content
-    params: dict[str, str] = field(default_factory=dict)
+    params: dict[str, str | dict] = field(default_factory=dict)   # query: description or schema
+    path_schemas: dict[str, dict] = field(default_factory=dict)
+    response_schema: dict | None = None   # for a non-JSON response type
     status: int = 200
     schema: str = "Object"
     response_type: str = "application/json"
 
     @property
+    def doc_path(self) -> str:
+        """The path as documented: '{id:regex}' (the router's own match rule) is '{id}'."""
+        return re.sub(r"{(\w+):[^}]*}", r"{\1}", self.path)
+
+    @property
     def operation_id(self) -> str:
-        words = [w.strip("{}").split(":")[0] for w in self.path.split("/") if w and w != "api"]
+        words = [w.strip("{}") for w in self.doc_path.split("/") if w and w != "api"]
         return self.method.lower() + "_" + "_".join(words).replace(".", "_")
 
 
@@ -111,6 +119,9 @@ class Server:
         route = self.app.router.add_route(method, path, handler)
         if ep.tag == "octoprint":
             self._octoprint_resources.add(route.resource)
+        if method == "GET":  # HEAD wherever GET is: the same headers, no body (aiohttp drops it)
+            streams = ep.response_type in ("text/event-stream", "websocket")
+            self.app.router.add_route("HEAD", path, _head_of_stream(ep) if streams else handler)
 
     def _error_style(self, request: web.Request) -> str:
         resource = getattr(request.match_info.route, "resource", None)
@@ -173,6 +184,14 @@ class Server:
             "version": __version__, "state_dir": str(self.storage.root),
             "machine": str(self.config.machine), "simulate": self.config.simulate,
             "components": list(self.components)})
+
+
+def _head_of_stream(ep: Endpoint) -> Handler:
+    """HEAD of an endless stream: its headers, without subscribing to anything."""
+    async def head(request: web.Request) -> web.Response:
+        return web.Response(content_type=ep.response_type if "/" in ep.response_type
+                            else "application/octet-stream")
+    return head
 
 
 async def run_server(server: Server, stop: asyncio.Event, ready: Callable[[str], None] | None = None):
