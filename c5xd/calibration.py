@@ -1,5 +1,5 @@
 """Probe calibration of the rotary-bed geometry (``shared/spec/kinematics.md``): the A axis line,
-the platter centre (B axis), and a tool's Z offset.
+the platter centre (B axis), the B axis direction, and a tool's Z offset.
 
 Each routine is a coroutine ``run_<name>(link, **params)`` over a :class:`c5xd.link.PrinterLink`
 (the daemon's ``offsets`` component finds them by that name) and returns a
@@ -23,6 +23,9 @@ The fits are plain linear least squares:
   each B angle (A = 0); the midpoints of opposite touches are its centre, exactly, whatever the
   touch height. Its centre circles the B axis, so a circle fit (Kåsa: ``x² + y² = 2ax + 2by + c``,
   linear) through three or more centres gives ``c_B``'s x and y.
+* **B axis direction**: the platter top probed on a ring at A = 0 at several B angles; a plane
+  per angle (linear least squares), their upward normals averaged (a face's wobble turns with
+  B and cancels): ``u_B``.
 * **Tool Z offset**: the same platter points probed with the reference tool and with the tool;
   the offset is the mean difference (``+`` = the tool's tip sits higher than the reference's).
 
@@ -110,6 +113,26 @@ def fit_circle(xy):
     return float(cx), float(cy), r, residuals
 
 
+def fit_b_direction(xs, ys, zs, groups):
+    """The B axis direction from platter-top probes at A = 0, grouped by B angle: a plane
+    ``z = a x + b y + c`` per group (one linear least squares each), its upward normal, and their
+    mean: the platter face is square to its axis only to a tolerance, and its wobble turns with
+    B, so over B angles spread round the circle it averages out. (u_B, residuals in mm)."""
+    xs, ys, zs, groups = (np.asarray(v, float) for v in (xs, ys, zs, groups))
+    normals, residuals = [], np.empty_like(zs)
+    for g in np.unique(groups):
+        k = groups == g
+        if k.sum() < 3:
+            raise CalibrationError("the B axis fit needs three or more probes at each B angle")
+        m = np.column_stack([xs[k], ys[k], np.ones(k.sum())])
+        (a, b, c), *_ = np.linalg.lstsq(m, zs[k], rcond=None)
+        residuals[k] = zs[k] - m @ (a, b, c)
+        n = np.array([-a, -b, 1.0])
+        normals.append(n / np.linalg.norm(n))
+    u = np.mean(normals, axis=0)
+    return u / np.linalg.norm(u), residuals
+
+
 def _judge(method: str, residuals, max_residual: float) -> tuple[float, float]:
     residuals = np.asarray(residuals, float)
     rms = float(np.sqrt(np.mean(residuals ** 2)))
@@ -129,6 +152,22 @@ def _f(v: float) -> str:
 async def _move(link, **axes) -> None:
     words = " ".join(f"{k}{_f(v)}" for k, v in axes.items() if k != "F")
     await link.command(f"G0 {words} F{axes.get('F', 3000)}")
+
+
+async def _turning_flat(link, z: float, angles, axes: str):
+    """Up to ``z``, the tilt level, then each B angle in turn (yielded once the platter is there)."""
+    await link.command("G90")
+    await _move(link, Z=z)
+    await _move(link, **{axes[0]: 0.0})
+    for b in angles:
+        await _move(link, **{axes[1]: b})
+        yield b
+
+
+def _turned(xy, b: float) -> tuple[float, float]:
+    """A platter-frame point (x, y) as it lies after B turned by ``b`` degrees."""
+    t = math.radians(b)
+    return (xy[0] * math.cos(t) - xy[1] * math.sin(t), xy[0] * math.sin(t) + xy[1] * math.cos(t))
 
 
 async def _probe_down(link, x: float, y: float, probe_command: str) -> float:
@@ -216,14 +255,9 @@ async def run_platter_centre(link, *, c_B=(0.0, 0.0, 35.0), block_xy=(12.0, 0.0)
     touch_z = float(c_B[2]) + block_height / 2
     reach = block_radius + clearance
     centres = []
-    await link.command("G90")
-    await _move(link, Z=top)
-    await _move(link, **{axes[0]: 0.0})
-    for b in angles:
-        await _move(link, **{axes[1]: b})
-        t = math.radians(b)
-        gx = c_B[0] + block_xy[0] * math.cos(t) - block_xy[1] * math.sin(t)
-        gy = c_B[1] + block_xy[0] * math.sin(t) + block_xy[1] * math.cos(t)
+    async for b in _turning_flat(link, top, angles, axes):
+        bx, by = _turned(block_xy, b)
+        gx, gy = c_B[0] + bx, c_B[1] + by
         touches = {}
         for axis, sign in (("X", -1), ("X", 1)):
             await _move(link, Z=top)
@@ -246,6 +280,41 @@ async def run_platter_centre(link, *, c_B=(0.0, 0.0, 35.0), block_xy=(12.0, 0.0)
         "platter_centre", {"c_B": [x, y, float(c_B[2])]}, residuals.tolist(), rms, worst,
         {"b_angles": angles, "block_centres": [list(c) for c in centres],
          "block_orbit_radius": radius})
+
+
+async def run_b_axis(link, *, c_B=(0.0, 0.0, 35.0), radius: float = 18.0, points: int = 8,
+                     b_angles=(0.0, 90.0, 180.0, 270.0), block_xy=(12.0, 0.0),
+                     block_radius: float = 4.0, clearance: float = 3.0,
+                     safe_z: float | None = None, probe_command: str = "G30 S-1",
+                     max_residual: float = 0.02, axes: str = "AB") -> CalibrationResult:
+    """The B axis direction (``u_B``), from the platter top probed on a ring at A = 0, at several B.
+
+    A B axis a few hundredths of a degree off square to the A axis leaves normals near the pole
+    unreachable exactly; measured, kinematics allows for it. ``radius`` is the probe ring's
+    (mm from the platter centre), kept off the reference block (``block_xy``, which turns with B).
+    """
+    angles = [float(b) for b in b_angles]
+    safe_z = float(safe_z if safe_z is not None else c_B[2] + 30.0)
+    xs, ys, zs, groups = [], [], [], []
+    async for b in _turning_flat(link, safe_z, angles, axes):
+        bx, by = _turned(block_xy, b)
+        for k in range(points):
+            phi = 2 * math.pi * (k + 0.5) / points
+            dx, dy = radius * math.cos(phi), radius * math.sin(phi)
+            if math.hypot(dx - bx, dy - by) < block_radius + clearance:
+                continue            # the reference block stands there at this B
+            zs.append(await _probe_down(link, c_B[0] + dx, c_B[1] + dy, probe_command))
+            xs.append(c_B[0] + dx)
+            ys.append(c_B[1] + dy)
+            groups.append(b)
+            await _move(link, Z=safe_z)
+    await _move(link, **{axes[1]: 0.0})
+    u, residuals = fit_b_direction(xs, ys, zs, groups)
+    rms, worst = _judge("B axis direction", residuals, max_residual)
+    return CalibrationResult(
+        "b_axis", {"u_B": u.tolist()}, residuals.tolist(), rms, worst,
+        {"probes": len(zs), "b_angles": angles,
+         "direction_off_z_deg": float(np.degrees(np.arccos(np.clip(u[2], -1.0, 1.0))))})
 
 
 async def run_tool_z_offset(link, *, tool: int = 1, reference_tool: int = 0,

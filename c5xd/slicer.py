@@ -102,13 +102,22 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
         if calibration:
             machine = machine.with_calibration(calibration)
         progress(0.02, "slicing")
-        tp = slice_files(mesh_path, str(job_dir / "boundary.json"), SliceSettings.parse(settings),
+        parsed = SliceSettings.parse(settings)
+        tp = slice_files(mesh_path, str(job_dir / "boundary.json"), parsed,
                          progress=progress.span(0.02, 0.7))
         toolpath = tp.to_dict()
         _write_json(job_dir / "toolpath.json", toolpath)
         progress(0.7, "writing G-code")
+        from kinematics.verify import require_verified
         from slicing.io import load_mesh
-        res = toolpath_to_gcode(toolpath, machine, job_name=job_name, mesh=load_mesh(mesh_path))
+        mesh = load_mesh(mesh_path)
+        res = toolpath_to_gcode(toolpath, machine, job_name=job_name, mesh=mesh)
+        progress(0.9, "verifying the G-code")
+        # what is printed passes `c5x verify` on the same (calibrated) machine
+        verified = require_verified(mesh, machine, res.text, layer_height=parsed.layer_height,
+                                    toolpath=toolpath)
+        res.report["verify"] = {k: {"worst": c["worst"], "limit": c["limit"]}
+                                for k, c in verified["checks"].items()}
         tmp = job_dir / "job.gcode.tmp"
         tmp.write_text(res.text)
         os.replace(tmp, job_dir / "job.gcode")

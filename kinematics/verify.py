@@ -199,3 +199,17 @@ def verify_gcode(mesh, machine, gcode_text: str, layer_height: float | None = 0.
     return {"ok": all(c["ok"] for c in checks.values()), "machine": machine.name,
             "extruding_moves": int(len(ix)), "layer_height": layer_height,
             "checks": checks, "figures": figures}
+
+
+def require_verified(mesh, machine, gcode_text: str, layer_height: float | None = 0.2,
+                     toolpath=None) -> dict:
+    """The last step of slicing: the G-code replayed as ``c5x verify`` would; a KinematicsError
+    naming every broken check (worst value, limit, G-code line) when it would not pass, so no
+    G-code that verify rejects is ever written. The verify result otherwise."""
+    result = verify_gcode(mesh, machine, gcode_text, layer_height=layer_height, toolpath=toolpath)
+    if not result["ok"]:
+        broken = [f"{name} worst {c['worst']:.4g} (limit {c['limit']:g}) at G-code line "
+                  f"{c.get('at_line')}" for name, c in result["checks"].items() if not c["ok"]]
+        raise KinematicsError("the G-code does not pass its own check (c5x verify): "
+                              + "; ".join(broken))
+    return result

@@ -58,7 +58,7 @@ def run(args) -> int:
     tp = slice_files(args.mesh, args.boundary, settings)
     if args.toolpath:
         tp.write(args.toolpath)
-    gcode_report = write_gcode(args, tp) if args.gcode else None
+    gcode_report = write_gcode(args, tp, settings.layer_height) if args.gcode else None
     r = tp.report
     summary = {k: r[k] for k in ("strategy", "pattern", "paths", "points", "coverage", "double_coverage")}
     summary["spacing_median_mm"] = r["spacing_mm"].get("median")
@@ -73,14 +73,20 @@ def run(args) -> int:
     return 0
 
 
-def write_gcode(args, tp) -> dict:
+def write_gcode(args, tp, layer_height: float) -> dict:
     from kinematics import load_machine
     from kinematics.gcode import toolpath_to_gcode
     from slicing import load_mesh
 
+    from kinematics.verify import require_verified
+
     machine = load_machine(args.machine)
-    result = toolpath_to_gcode(tp.to_dict(), machine, job_name=args.mesh, mesh=load_mesh(args.mesh),
+    mesh = load_mesh(args.mesh)
+    toolpath = tp.to_dict()
+    result = toolpath_to_gcode(toolpath, machine, job_name=args.mesh, mesh=mesh,
                                allow_collision=getattr(args, "allow_collision", False))
+    # the last step: what is written passes `c5x verify` on the same machine
+    require_verified(mesh, machine, result.text, layer_height=layer_height, toolpath=toolpath)
     with open(args.gcode, "w") as f:
         f.write(result.text)
     return result.report

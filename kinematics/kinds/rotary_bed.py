@@ -7,7 +7,9 @@ Inverse kinematics puts the surface normal on machine +Z. Of the two solutions p
 choice is: limits first, then continuity of B; B is unwrapped. Near the B axis (the pole of a
 dome) B is free or nearly so and would spin: there the tool axis may lean up to
 ``motion.singularity_deg`` from the normal, B is held at the pole and eases back to its exact
-value by ten times that tilt; beyond it every pose is exact.
+value by ten times that tilt; beyond it every pose is exact. A B axis off perpendicular to the
+A axis by a skew (a calibrated ``u_B``) cannot reach normals within the skew of itself exactly:
+there the lean allowed is ``singularity_deg`` plus the skew, and no pose leans further.
 """
 from __future__ import annotations
 
@@ -34,7 +36,12 @@ class RotaryBed(Kinematics):
         self.c_A, self.u_A = np.array(g.c_A, float), np.array(g.u_A, float)
         self.c_B, self.u_B = np.array(g.c_B, float), np.array(g.u_B, float)
         self.tilt, self.rot = config.axes.tilt, config.axes.rotate
-        self.sin_singular = np.sin(np.radians(config.motion.singularity_deg))
+        # A B axis a little off perpendicular to the A axis (as built, as calibrated) cannot
+        # bring normals within that skew of itself to the tool axis exactly: near the pole the
+        # lean allowed is the configured one plus the skew, and no pose leans further.
+        self.skew_deg = float(np.degrees(np.arcsin(min(1.0, abs(float(self.u_A @ self.u_B))))))
+        self.lean_deg = config.motion.singularity_deg + self.skew_deg
+        self.sin_singular = np.sin(np.radians(self.lean_deg))
         self.arm = float(np.linalg.norm(self.c_B - self.c_A))
         # The usual build (tilt axis horizontal, B axis vertical) gets the second solution by
         # symmetry; ``mirror`` is then the horizontal part of c_B − c_A.
@@ -149,9 +156,14 @@ class RotaryBed(Kinematics):
         starts = np.array([0] if path_starts is None else path_starts, int)
         (_, B1), (_, B2), ok = self.solutions(n, tilts=False)
         if not ok.all():
-            i = int(np.argmin(ok))
-            raise KinematicsError(f"{where(i)}: normal {np.round(n[i], 4).tolist()} cannot be "
-                                  "brought to the tool axis by these rotary axes")
+            # where the circles miss each other (a skewed B axis, within its skew of the pole)
+            # both solutions are the nearest approach: fine if it leans no more than allowed
+            near = self._lean(self._pose_for(tips[~ok], n[~ok], B1[~ok]), n[~ok])
+            far = near > self.lean_deg + 1e-9
+            if far.any():
+                i = int(np.flatnonzero(~ok)[np.argmax(far)])
+                raise KinematicsError(f"{where(i)}: normal {np.round(n[i], 4).tolist()} cannot be "
+                                      "brought to the tool axis by these rotary axes")
         # Near the B axis the tool axis may lean up to singularity_deg from the normal: B
         # then lags its ideal value by up to ``allowed`` instead of spinning (held outright
         # at the pole itself). B modulo 180 is the same for both solutions, so this is done
@@ -173,8 +185,13 @@ class RotaryBed(Kinematics):
             else:
                 T = U + b
                 d1, d2 = wrap(B1 - T), wrap(B2 - T)
-                Bb = np.where(free, T, T + np.where(np.abs(d1) <= np.abs(d2), d1, d2))
-                poses = self._pose_for(tips, n, Bb)
+                exact = T + np.where(np.abs(d1) <= np.abs(d2), d1, d2)
+                poses = self._pose_for(tips, n, np.where(free, T, exact))
+                # the eased B assumes perpendicular axes; where a skewed machine would lean
+                # further than allowed with it, the nearest exact solution instead
+                over = free & (self._lean(poses, n) > self.lean_deg + 1e-9)
+                if over.any():
+                    poses[over] = self._pose_for(tips[over], n[over], exact[over])
             branches.append((poses, self._bad(poses)))
         return self._choose(branches, starts, N, prev, where)
 
@@ -192,13 +209,18 @@ class RotaryBed(Kinematics):
         out[:, 3], out[:, 4] = -poses[:, 3], poses[:, 4] + 180.0
         return out
 
+    def _lean(self, poses, n) -> np.ndarray:
+        """Degrees between the tool axis at each pose and its normal."""
+        _, axes = self.forward(poses)
+        return np.degrees(np.arccos(np.clip(rowdot(axes, n), -1.0, 1.0)))
+
     def _allowance(self, n):
         """How far B may stray from its exact value at each normal, degrees. The lean allowed
         is singularity_deg; the allowance tapers to nothing between EASE_FROM and EASE_TO
         times that tilt, so B joins its exact value continuously and beyond it poses are exact."""
         sin_tilt = np.linalg.norm(cross(self.u_B, n), axis=1)
         tilt = np.degrees(np.arcsin(np.clip(sin_tilt, 0.0, 1.0)))
-        eps = self.config.motion.singularity_deg
+        eps = self.lean_deg
         with np.errstate(divide="ignore", invalid="ignore"):
             allowed = np.degrees(np.arcsin(np.clip(self.sin_singular / sin_tilt, 0.0, 1.0)))
             taper = np.clip((EASE_TO * eps - tilt) / ((EASE_TO - EASE_FROM) * eps), 0.0, 1.0)

@@ -138,3 +138,31 @@ def test_fits_on_exact_data_and_their_refusals():
     assert (x, y0, r) == pytest.approx((1.5, -0.5, 12.0)) and np.abs(res).max() < 1e-9
     with pytest.raises(CalibrationError, match="three or more points"):
         fit_circle([[0, 0], [1, 1]])
+
+
+@pytest.mark.parametrize("lean_deg, toward", [(0.08, 30.0), (0.03, 200.0)])
+def test_the_b_axis_direction_is_recovered_to_a_hundredth_of_a_degree(lean_deg, toward):
+    """A B axis a few hundredths of a degree off square (the case where slicing near the pole
+    used to go wrong), found from the platter top; the reference block is stepped around."""
+    from c5xd.calibration import run_b_axis
+    t, d = np.radians(lean_deg), np.radians(toward)
+    u_b = (np.sin(t) * np.cos(d), np.sin(t) * np.sin(d), np.cos(t))
+    truth = MachineTruth(c_a=(150.0, 100.3, 39.8), c_b=(150.2, 100.3, 52.25), u_b=u_b,
+                         platter_radius=22.5, block=Cylinder(12.0, 0.0, 4.0, 8.0), probe_noise=0.002)
+
+    async def main():
+        sim = await start_simulator("rrf", truth=truth)
+        link = PrinterLink(sim.port)
+        await link.connect()
+        try:
+            return await run_b_axis(link, c_B=(150.0, 100.0, 52.0))
+        finally:
+            await link.close()
+            await sim.close()
+
+    result = asyncio.run(main())
+    u = np.asarray(result.offsets["u_B"])
+    error = np.degrees(np.arccos(np.clip(u @ np.asarray(u_b), -1, 1)))
+    assert error < 0.01, (error, result.details)
+    assert result.details["direction_off_z_deg"] == pytest.approx(lean_deg, abs=0.01)
+    assert result.rms < 0.005 and result.details["probes"] >= 24
