@@ -33,6 +33,19 @@ STATES = ("queued", "slicing", "ready", "printing", "paused", "done", "failed", 
 WAITING = ("queued", "slicing", "ready")          # in the queue, not yet printing
 ACTIVE = ("printing", "paused")                    # on the printer
 FINAL = ("done", "failed", "cancelled")
+# The job state machine: the states each may go to (JobManager.transition writes them, and
+# nothing else does). A finished or ready conformal job goes back to queued when its settings
+# change (re-sliced); slicing goes back to queued when the daemon stops under it.
+TRANSITIONS = {
+    "queued": {"slicing", "cancelled", "failed"},
+    "slicing": {"ready", "failed", "cancelled", "queued"},
+    "ready": {"printing", "queued", "cancelled", "failed"},
+    "printing": {"paused", "done", "failed", "cancelled"},
+    "paused": {"printing", "done", "failed", "cancelled"},
+    "done": {"queued"},
+    "failed": {"queued"},
+    "cancelled": {"queued"},
+}
 
 MESH_TYPES = ("stl", "obj", "ply", "3mf", "off", "glb", "gltf")
 # Fixed on-disk names: nothing a client sends becomes a path.
@@ -122,8 +135,8 @@ class JobManager:
         """Bring jobs left mid-way by a stopped daemon to an honest state."""
         interrupted = False
         for job in self.storage.list_jobs(states=["slicing"]):
-            self.storage.update_job(job["id"], state="queued",
-                                    history="slicing restarts: the daemon stopped while slicing")
+            self.transition(job["id"], "queued",
+                            history="slicing restarts: the daemon stopped while slicing")
         for job in self.storage.list_jobs(states=list(ACTIVE)):
             line, file_line = self.server.printer.recovered_line(job["id"],
                                                                  job.get("last_line") or 0)
@@ -132,8 +145,7 @@ class JobManager:
             reason = (f"the daemon stopped while this job was {job['state']}; last acknowledged "
                       f"line {line} of {total}{in_file}; not restarted (check the part before "
                       f"printing again)")
-            self.storage.update_job(job["id"], state="failed", reason=reason, last_line=line,
-                                    finished=time.time(), position=None)
+            self.transition(job["id"], "failed", reason=reason, last_line=line)
             interrupted = True
         for orphan in self.storage.jobs_dir.iterdir():
             if orphan.is_dir() and self.storage.get_job(orphan.name) is None:
@@ -177,13 +189,31 @@ class JobManager:
         return out
 
     def set_state(self, job_id: str, state: str, **fields) -> dict:
-        assert state in STATES, state
+        old = self.transition(job_id, state, **fields)
+        job = self.changed(job_id)
+        self._announce(job_id, old, state)
+        return job
+
+    def _announce(self, job_id: str, old: str | None, new: str) -> None:
+        if old != new:
+            self.server.bus.emit("job:state_changed", id=job_id, old=old, new=new)
+
+    def transition(self, job_id: str, state: str, **fields) -> str | None:
+        """The only writer of a job's state: ``old -> state`` must be in TRANSITIONS (a
+        programming error otherwise, said as such); the old state back. No client event here:
+        :meth:`set_state` is the one that tells everyone."""
+        if state not in STATES:
+            raise ValueError(f"unknown job state {state!r}")
+        job = self.storage.get_job(job_id)
+        old = job["state"] if job else None
+        if job is not None and old != state and state not in TRANSITIONS[old]:
+            raise RuntimeError(f"job {job_id}: no transition from {old} to {state}")
         if state in FINAL or state in ACTIVE:
             fields.setdefault("position", None)
         if state in FINAL:
             fields.setdefault("finished", time.time())
         self.storage.update_job(job_id, state=state, **fields)
-        return self.changed(job_id)
+        return old
 
     def changed(self, job_id: str) -> dict:
         job = self.public(self.get(job_id))
@@ -350,13 +380,15 @@ class JobManager:
             reslice = True
         if reslice:
             await self.server.slicer.cancel(job["id"])
-            fields.update(state="queued", reason=None, report=None, calibration=None,
+            fields.update(reason=None, report=None, calibration=None,
                           finished=None, revision=job["revision"] + 1)
             if job["state"] not in WAITING:
                 fields["position"] = "end"
             for key in ("toolpath", "gcode", "report"):
                 (self.storage.job_dir(job["id"]) / FILES[key]).unlink(missing_ok=True)
-            self.storage.update_job(job["id"], history="settings changed: re-slicing", **fields)
+            old = self.transition(job["id"], "queued", history="settings changed: re-slicing",
+                                  **fields)
+            self._announce(job["id"], old, "queued")
             self.server.slicer.kick()
             self.server.events.publish("queue_changed", self.server.queue.describe())
         elif fields:

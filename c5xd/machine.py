@@ -12,14 +12,15 @@ the few facts the printer side works with, once, so nothing past it assumes one 
 * ``position()`` / ``heater_status()``: a firmware report keyed by the configured letters and
   heater names (a continuous rotary axis as its angle in [0, 360) plus whole turns).
 
-It is re-derived when calibration changes (``set_calibration``) and tells listeners so.
+It is re-derived when calibration changes (``set_calibration``) and says so on the bus
+(``machine:changed``).
 """
 from __future__ import annotations
 
 import logging
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any
 
 from .link.pause import PauseGeometry, num
 
@@ -97,7 +98,6 @@ class Machine:
         self.nominal = self._load()
         self.model = self.nominal
         self.calibration: dict | None = None
-        self._listeners: list[Callable[["Machine"], None]] = []
         self._derive()
 
     def _load(self):
@@ -122,7 +122,7 @@ class Machine:
 
     # -- calibration ----------------------------------------------------------------------
     def set_calibration(self, offsets: dict | None) -> None:
-        """Re-derive the model from the nominal one with these offsets; listeners are told."""
+        """Re-derive the model from the nominal one with these offsets; ``machine:changed``."""
         if self.nominal is None:
             return
         try:
@@ -132,11 +132,8 @@ class Machine:
             return
         self.calibration = dict(offsets or {})
         self._derive()
-        for listener in list(self._listeners):
-            listener(self)
-
-    def on_change(self, listener: Callable[["Machine"], None]) -> None:
-        self._listeners.append(listener)
+        if self.server is not None:
+            self.server.bus.emit("machine:changed")
 
     # -- letters --------------------------------------------------------------------------
     @property

@@ -146,7 +146,7 @@ class Printer:
         self._status_task: asyncio.Task | None = None
         self._connect_task: asyncio.Task | None = None
         self._console_lock = asyncio.Lock()
-        server.machine.on_change(self._machine_changed)
+        server.bus.subscribe("machine:changed", self._machine_changed)
         reg = server.register_endpoint
         reg("GET", "/api/c5xd/printer", self.handle_status, tag="printer",
             summary="Printer status: connection, state, temperatures, X Y Z A B, current job, "
@@ -232,7 +232,7 @@ class Printer:
             return
         self.halted = None
         self._set_connection("connected", None)
-        self.server.queue.kick()
+        self.server.bus.emit("printer:ready")
 
     async def disconnect(self, reason: str = "disconnected by request") -> None:
         """Close the link (and keep it closed until a connect), never under a running job."""
@@ -252,8 +252,9 @@ class Printer:
     def _pause_geometry(self):
         return self.machine.pause_geometry()
 
-    def _machine_changed(self, machine: "Machine") -> None:
+    def _machine_changed(self) -> None:
         """Calibration moved the axes: pauses from now on clear the part as it really sits."""
+        machine = self.machine
         if self.link is not None:
             self.link.pause_geometry = machine.pause_geometry() or self.link.pause_geometry
 
@@ -279,10 +280,12 @@ class Printer:
 
     def _on_event(self, name: str, data: dict) -> None:
         if name == "disconnected":
-            self._set_connection("disconnected", (data or {}).get("reason") or "port closed")
+            reason = (data or {}).get("reason") or "port closed"
+            self._set_connection("disconnected", reason)
+            self.server.bus.emit("printer:lost", reason=reason)
         elif name in ("connected", "reconnected"):
             self._set_connection("connected", None)
-            self.server.queue.kick()
+            self.server.bus.emit("printer:ready")
         elif name == "emergency_stop":
             self.halted = self.halted or "emergency stop"
         if name in ("paused", "resumed") and self.run:
@@ -444,7 +447,7 @@ class Printer:
                 jobs.set_state(job_id, final, reason=reason, last_line=run.acked,
                                total_lines=run.total, report={**(job["report"] or {}), "print": stats})
             self.server.events.publish("printer_status", self.status())
-            self.server.queue.print_finished(job_id, final)
+            self.server.bus.emit("print:finished", id=job_id, state=final)
 
     def _outcome(self, run: PrintRun, result) -> tuple[str, str | None]:
         """The job's final state from the link's StreamResult."""
@@ -527,7 +530,7 @@ class Printer:
                 before=machine.heaters_off()))
         if run.task:
             await asyncio.gather(run.task, return_exceptions=True)
-        self.server.queue.kick()    # the next job waited for the stop lines
+        self.server.bus.emit("printer:ready")    # the next job waited for the stop lines
 
     # -- handlers -------------------------------------------------------------------------
     async def handle_status(self, request: web.Request) -> web.Response:

@@ -31,6 +31,9 @@ class JobQueue:
         self.storage = server.storage
         self.autostart = server.config.queue.autostart
         self._pending: asyncio.Handle | None = None
+        server.bus.subscribe("print:finished", lambda id, state: self.print_finished(id, state))
+        server.bus.subscribe("printer:ready", self.kick)
+        server.bus.subscribe("job:state_changed", self._job_changed)
         reg = server.register_endpoint
         reg("GET", "/api/queue", self.handle_get, tag="queue",
             summary="The queue: whether it runs, and its jobs in print order")
@@ -108,6 +111,10 @@ class JobQueue:
         self.server.events.publish("queue_changed", self.describe())
         self.kick()
         return "next"
+
+    def _job_changed(self, id: str, old: str, new: str) -> None:
+        if new == "ready":      # sliced (or re-sliced): it may be next
+            self.kick()
 
     def print_finished(self, job_id: str, state: str) -> None:
         if state == "failed":

@@ -10,7 +10,7 @@ import gc
 import logging
 import time
 from dataclasses import dataclass, field
-from typing import Awaitable, Callable
+from typing import TYPE_CHECKING, Awaitable, Callable, TypeVar
 
 from aiohttp import web
 
@@ -18,12 +18,22 @@ from . import __version__, openapi
 from .auth import Authorizer
 from .config import Config
 from .errors import ERROR_STYLE, error_middleware
+from .bus import Bus
 from .events import EventBus
 from .origin import OriginGuard
 from .storage import Storage
 
 log = logging.getLogger("c5xd")
 
+if TYPE_CHECKING:
+    from .jobs import JobManager
+    from .machine import Machine
+    from .offsets import Calibration
+    from .printer import Printer
+    from .queue import JobQueue
+    from .slicer import Slicer
+
+T = TypeVar("T")
 Handler = Callable[[web.Request], Awaitable[web.StreamResponse]]
 SERVER_KEY: web.AppKey["Server"] = web.AppKey("server")
 
@@ -54,7 +64,8 @@ class Server:
         self.started = time.time()
         self.endpoints: list[Endpoint] = []
         self.storage = Storage(config.state_path())
-        self.events = EventBus()
+        self.events = EventBus()     # to clients (SSE)
+        self.bus = Bus()              # between parts
         self.authorizer = Authorizer(config.auth)
         self.origin_guard = OriginGuard(config.server.host, config.server.allowed_hosts,
                                         config.server.allowed_origins)
@@ -99,11 +110,36 @@ class Server:
         from .dashboard import Dashboard
         self.components["dashboard"] = Dashboard(self)
 
-    def __getattr__(self, name: str):
-        try:
-            return self.__dict__["components"][name]
-        except KeyError:
-            raise AttributeError(name) from None
+    # -- typed lookup: parts get each other by type, created in one place, in dependency order
+    def lookup(self, kind: type[T]) -> T:
+        for comp in self.components.values():
+            if isinstance(comp, kind):
+                return comp
+        raise LookupError(f"no {kind.__name__} component in this daemon")
+
+    @property
+    def machine(self) -> "Machine":
+        return self.components["machine"]
+
+    @property
+    def printer(self) -> "Printer":
+        return self.components["printer"]
+
+    @property
+    def calibration(self) -> "Calibration":
+        return self.components["calibration"]
+
+    @property
+    def slicer(self) -> "Slicer":
+        return self.components["slicer"]
+
+    @property
+    def jobs(self) -> "JobManager":
+        return self.components["jobs"]
+
+    @property
+    def queue(self) -> "JobQueue":
+        return self.components["queue"]
 
     def register_endpoint(self, method: str, path: str, handler: Handler, **doc) -> None:
         ep = Endpoint(method, path, handler, **doc)

@@ -248,8 +248,10 @@ class Slicer:
             self._warm.cancel()
         for job_id, run in list(self.runs.items()):
             run.kill()
-            self.storage.update_job(job_id, state="queued", history="daemon stopping: "
-                                    "slicing will restart")
+            job = self.storage.get_job(job_id)
+            if job is not None and job["state"] == "slicing":
+                self.server.jobs.transition(job_id, "queued",
+                                            history="daemon stopping: slicing will restart")
         for task in list(self.tasks.values()):
             task.cancel()
         await asyncio.gather(*self.tasks.values(), return_exceptions=True)
@@ -337,8 +339,7 @@ class Slicer:
             self.tasks.pop(job_id, None)
             self.progress.pop(job_id, None)
             if not self._closing:
-                self.kick()
-                self.server.queue.kick()
+                self.kick()     # the queue hears of a ready job from the store (job:state_changed)
 
     async def _watch(self, job_id: str, run: WorkerRun, job_dir: Path) -> dict:
         path = job_dir / PROGRESS_FILE

@@ -1,0 +1,46 @@
+"""The daemon's internal event bus: part-to-part events, apart from the clients' event stream.
+
+    bus.subscribe("print:finished", fn)      # fn(**data), called in emit order
+    bus.emit("print:finished", job_id=..., state=...)
+
+Events (the names a part may rely on):
+
+========================  ==================================================================
+``job:state_changed``     ``id, old, new`` — written by the job store, the only writer of state
+``print:finished``        ``id, state`` — a print run ended (done, failed, cancelled)
+``printer:ready``         the printer is connected and idle (after a connect, a reconnect, a stop)
+``printer:lost``          ``reason`` — the link is gone
+``machine:changed``       the machine model was re-derived (calibration)
+========================  ==================================================================
+
+Listeners run synchronously, in the order they subscribed; one that raises is logged and the
+others still run, so a faulty listener cannot stop a print from being recorded.
+"""
+from __future__ import annotations
+
+import logging
+from collections import defaultdict
+from typing import Callable
+
+log = logging.getLogger("c5xd.bus")
+
+EVENTS = ("job:state_changed", "print:finished", "printer:ready", "printer:lost", "machine:changed")
+
+
+class Bus:
+    def __init__(self):
+        self._listeners: dict[str, list[Callable[..., None]]] = defaultdict(list)
+
+    def subscribe(self, event: str, listener: Callable[..., None]) -> None:
+        if event not in EVENTS:
+            raise ValueError(f"unknown bus event {event!r} (known: {', '.join(EVENTS)})")
+        self._listeners[event].append(listener)
+
+    def emit(self, event: str, **data) -> None:
+        if event not in EVENTS:
+            raise ValueError(f"unknown bus event {event!r} (known: {', '.join(EVENTS)})")
+        for listener in list(self._listeners[event]):
+            try:
+                listener(**data)
+            except Exception:
+                log.exception("%s listener %s", event, getattr(listener, "__qualname__", listener))
