@@ -540,12 +540,8 @@ def check_gcode(path: Path, name: str) -> None:
         raise bad_request(f"G-code {name!r} is empty", "invalid_gcode")
     if b"\x00" in head:
         raise bad_request(f"G-code {name!r} is a binary file, not text G-code", "invalid_gcode")
-    text = head.decode("latin-1")
-    for line in text.splitlines():
-        word = line.split(";", 1)[0].strip().upper()
-        if word[:1] == "N":  # a line number prefix
-            word = word.split(" ", 1)[-1] if " " in word else ""
-        if word[:1] in ("G", "M", "T") and word[1:2].isdigit():
-            return
+    from .gcode import is_command
+    if any(is_command(line) for line in head.decode("latin-1").splitlines()):
+        return
     raise bad_request(f"G-code {name!r} has no G, M or T command in its first 256 kB",
                       "invalid_gcode")

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 from aiohttp import web
 
 from .errors import ApiError, bad_request, conflict
+from .gcode import commands as gcode_commands
 
 if TYPE_CHECKING:
     from .machine import Machine
@@ -26,17 +27,6 @@ log = logging.getLogger("c5xd.printer")
 
 LINE_FILE = "printing.line"
 _LINE_RECORD = 64  # fixed-size record: "job_id line total" padded, rewritten in place
-
-
-def gcode_commands(text: str) -> tuple[list[str], list[int]]:
-    """The commands to send (comments and blank lines dropped) and each one's file line number."""
-    commands, numbers = [], []
-    for number, raw in enumerate(text.splitlines(), 1):
-        line = raw.split(";", 1)[0].strip()
-        if line:
-            commands.append(line)
-            numbers.append(number)
-    return commands, numbers
 
 
 class LineRecorder:

@@ -32,7 +32,7 @@ accepted, whatever ``busy:``/``wait`` lines come meanwhile (``long_timeout`` wit
 command out).
 
 Modules: :mod:`protocol` (pure framing and parsing), :mod:`transport` (opening ports),
-:mod:`streamer` (flow control), :mod:`gcode_state` (modal state), :mod:`pause` (pause/resume
+:mod:`streamer` (flow control), :mod:`c5xd.gcode` (G-code text, modal state), :mod:`pause` (pause/resume
 moves), :mod:`link` (job policy and reconnection).
 """
 from c5xd.link.link import PrinterLink

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from c5xd.link.gcode_state import ModalState
+from c5xd.gcode import ModalState
 
 
 @dataclass

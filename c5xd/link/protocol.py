@@ -1,7 +1,7 @@
 """The host side of the RepRap serial line protocol, with no I/O: pure functions and small records.
 
-Outgoing: ``N<n> <command>*<checksum>`` framing (:func:`frame`), comment stripping
-(:func:`clean_line`), and a bounded resend history (:class:`History`).
+Outgoing: ``N<n> <command>*<checksum>`` framing (:func:`frame`) and a bounded resend history
+(:class:`History`); comments and command words are :mod:`c5xd.gcode`'s.
 
 Incoming: :func:`parse_response` turns one line the firmware sent into a :class:`Response` whose
 ``kind`` says what it means for flow control:
@@ -28,6 +28,8 @@ from __future__ import annotations
 import re
 from collections import OrderedDict
 from dataclasses import dataclass, field
+
+from c5xd.gcode import clean_line, command_word  # noqa: F401  (G-code text lives there)
 
 #: Commands that may legitimately keep the firmware silent (or only ``busy:``) for a long time:
 #: the streamer suspends its response timeout while one is outstanding.
@@ -64,27 +66,6 @@ def frame(number: int, command: str) -> str:
     """``N<number> <command>*<checksum>`` (without the newline)."""
     body = f"N{number} {command}"
     return f"{body}*{checksum(body)}"
-
-
-def clean_line(raw: str) -> str:
-    """A G-code line without its comment and surrounding blanks ('' for nothing to send).
-
-    ``;`` starts a comment; so does ``(`` in the RepRap dialects we talk to. A ``*`` or ``N`` that
-    the file itself carries would clash with our own framing, so an existing checksum is dropped.
-    """
-    line = raw.split(";", 1)[0]
-    if "(" in line:
-        line = re.sub(r"\([^)]*\)?", "", line)
-    line = line.split("*", 1)[0].strip()
-    if line[:1] in ("N", "n") and len(line) > 1 and line[1].isdigit():
-        line = line.split(None, 1)[1] if " " in line else ""
-    return line
-
-
-def command_word(line: str) -> str:
-    """The command word, upper-cased: 'G1', 'M109', 'T0', 'G38.2' ('' for none)."""
-    word = line.split(None, 1)[0] if line else ""
-    return word.upper()
 
 
 class History:

@@ -33,7 +33,7 @@ import time
 from collections import deque
 from typing import Callable
 
-from c5xd.link.gcode_state import ModalState
+from c5xd.gcode import ModalState
 from c5xd.link.protocol import (LONG_COMMANDS, PAUSE_COMMANDS, History, Response, command_word,
                                 frame, parse_response)
 from c5xd.link.results import LinkError, StreamResult

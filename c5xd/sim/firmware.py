@@ -20,9 +20,39 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from c5xd.link.gcode_state import words as parse_words
-from c5xd.link.protocol import checksum
 from c5xd.sim.geometry import MachineTruth
+
+def parse_words(command: str) -> dict[str, float]:
+    """The firmware's own reading of a command's words (a letter, then a number), scanned a
+    character at a time as a board does: not the host's parser, so it checks the host's."""
+    parts = command.upper().split(None, 1)
+    text = parts[1] if len(parts) > 1 else ""
+    out, i, n = {}, 0, len(text)
+    while i < n:
+        letter = text[i]
+        i += 1
+        if not "A" <= letter <= "Z":
+            continue
+        while i < n and text[i] == " ":
+            i += 1
+        start = i
+        while i < n and (text[i].isdigit() or text[i] in ".-+"):
+            i += 1
+        if i > start:
+            try:
+                out[letter] = float(text[start:i])
+            except ValueError:      # "1.2.3", "-": no number, as a board would skip it
+                pass
+    return out
+
+
+def checksum(text: str) -> int:
+    """The line checksum as the board computes it: XOR of its bytes."""
+    c = 0
+    for byte in text.encode("ascii", "replace"):
+        c ^= byte
+    return c
+
 
 AXES = "XYZAB"          # the reference machine's letters; any machine's are given to Firmware
 PLANNER_SLOTS = 16

@@ -1,16 +1,61 @@
-"""What the firmware's modal state is after the lines sent so far: positions, modes, feed, tool,
-heater targets. Updated with every line as it is first sent; at a pause (all sent lines executed)
-it is the state to come back to.
+"""G-code text, once: comments, command words, words, the commands of a file, and the modal
+state a line leaves the firmware in. Used by the upload check, the printer (the commands it
+streams and counts), the console and the link (framing, pause and resume); the machine's axis
+letters come from :mod:`c5xd.machine`. The simulator keeps a tokeniser of its own
+(:mod:`c5xd.sim.firmware`): a test double that shared the host's parser could not catch the
+host's parsing bugs.
 
-Positions are computed with the same float arithmetic the firmware uses on the same decimal text,
-so a pose restored from here is the pose the file left, bit for bit — an ``M114`` report (rounded
-to 2-3 decimals) could not promise that. An axis whose position is unknown (never set, or just
-homed) is ``None``; the pause routine asks the firmware for it.
+Modal state: what the firmware's state is after the lines sent so far — positions, modes, feed,
+tool, heater targets. Updated with every line as it is first sent; at a pause (all sent lines
+executed) it is the state to come back to. Positions are computed with the same float arithmetic
+the firmware uses on the same decimal text, so a pose restored from here is the pose the file
+left, bit for bit — an ``M114`` report (rounded to 2-3 decimals) could not promise that. An axis
+whose position is unknown (never set, or just homed) is ``None``; the pause routine asks the
+firmware for it.
 """
 from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
+
+def clean_line(raw: str) -> str:
+    """A G-code line without its comment and surrounding blanks ('' for nothing to send).
+
+    ``;`` starts a comment; so does ``(`` in the RepRap dialects we talk to. A ``*`` or ``N`` that
+    the file itself carries would clash with our own framing, so an existing checksum is dropped.
+    """
+    line = raw.split(";", 1)[0]
+    if "(" in line:
+        line = re.sub(r"\([^)]*\)?", "", line)
+    line = line.split("*", 1)[0].strip()
+    if line[:1] in ("N", "n") and len(line) > 1 and line[1].isdigit():
+        line = line.split(None, 1)[1] if " " in line else ""
+    return line
+
+
+def command_word(line: str) -> str:
+    """The command word, upper-cased: 'G1', 'M109', 'T0', 'G38.2' ('' for none)."""
+    word = line.split(None, 1)[0] if line else ""
+    return word.upper()
+
+
+def commands(text: str) -> tuple[list[str], list[int]]:
+    """The commands of a G-code text (comments, blank lines, old line numbers and checksums
+    dropped) and each one's line number in the text."""
+    out, numbers = [], []
+    for number, raw in enumerate(text.splitlines(), 1):
+        line = clean_line(raw)
+        if line:
+            out.append(line)
+            numbers.append(number)
+    return out, numbers
+
+
+def is_command(line: str) -> bool:
+    """A G, M or T command with its number (``G1``, ``M104``, ``T0``), after cleaning."""
+    word = command_word(clean_line(line))
+    return word[:1] in ("G", "M", "T") and word[1:2].isdigit()
+
 
 AXES = "XYZABE"     # the reference machine's; a machine's own letters come from c5xd.machine
 _WORD = re.compile(r"([A-Z])\s*(-?\d*\.?\d+(?:[eE][-+]?\d+)?)")
