@@ -17,7 +17,6 @@ from scipy.spatial import cKDTree
 
 from . import patterns
 from .errors import SliceInputError
-from .loops3d import check_crossings
 from .patterns import Curve, Pattern
 from .polyline import densify
 from .projection import plane_basis
@@ -42,7 +41,6 @@ class SurfacePlan:
 
 
 def plan(surface: Surface, loops: list[np.ndarray], settings) -> SurfacePlan:
-    check_crossings(surface, loops)
     region = build_region(surface, loops)
     w = settings.width
     if region.distance.max() < 0.5 * w:
@@ -161,7 +159,7 @@ def lay_zigzag(pattern, region, w, angle_deg, perimeters, d) -> float:
         by_line.setdefault(j, []).append(idx)
     edge = [pts[:-1] if closed else pts for pts, _, _, _, closed in edge]
     links = patterns.connectors(pieces, line_of, edge, w)
-    patterns.chain(pattern, pieces, piece_ids, line_of, links, last)
+    patterns.chain(pattern, pieces, piece_ids, line_of, links, last, tails=bool(perimeters), width=w)
     return spacing
 
 
