@@ -120,13 +120,22 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
         if calibration:
             machine = machine.with_calibration(calibration)
         progress(0.02, "slicing")
-        s = SliceSettings.parse(settings)
-        tp = slice_files(mesh_path, str(job_dir / "boundary.json"), s, progress=progress.span(0.02, 0.7))
+        parsed = SliceSettings.parse(settings)
+        tp = slice_files(mesh_path, str(job_dir / "boundary.json"), parsed,
+                         progress=progress.span(0.02, 0.7))
         toolpath = tp.to_dict()
         _write_json(job_dir / "toolpath.json", toolpath)
         progress(0.7, "writing G-code")
+        from kinematics.verify import require_verified
         from slicing.io import load_mesh
-        res = toolpath_to_gcode(toolpath, machine, job_name=job_name, mesh=load_mesh(mesh_path, units=s.units))
+        mesh = load_mesh(mesh_path, units=parsed.units)
+        res = toolpath_to_gcode(toolpath, machine, job_name=job_name, mesh=mesh)
+        progress(0.9, "verifying the G-code")
+        # what is printed passes `c5x verify` on the same (calibrated) machine
+        verified = require_verified(mesh, machine, res.text, layer_height=parsed.layer_height,
+                                    toolpath=toolpath)
+        res.report["verify"] = {k: {"worst": c["worst"], "limit": c["limit"]}
+                                for k, c in verified["checks"].items()}
         tmp = job_dir / "job.gcode.tmp"
         tmp.write_text(res.text)
         os.replace(tmp, job_dir / "job.gcode")
@@ -257,8 +266,10 @@ class Slicer:
             self._warm.cancel()
         for job_id, run in list(self.runs.items()):
             run.kill()
-            self.storage.update_job(job_id, state="queued", history="daemon stopping: "
-                                    "slicing will restart")
+            job = self.storage.get_job(job_id)
+            if job is not None and job["state"] == "slicing":
+                self.server.jobs.transition(job_id, "queued",
+                                            history="daemon stopping: slicing will restart")
         for task in list(self.tasks.values()):
             task.cancel()
         await asyncio.gather(*self.tasks.values(), return_exceptions=True)
@@ -348,8 +359,7 @@ class Slicer:
             self.tasks.pop(job_id, None)
             self.progress.pop(job_id, None)
             if not self._closing:
-                self.kick()
-                self.server.queue.kick()
+                self.kick()     # the queue hears of a ready job from the store (job:state_changed)
 
     async def _watch(self, job_id: str, run: WorkerRun, job_dir: Path) -> dict:
         path = job_dir / PROGRESS_FILE
