@@ -21,7 +21,8 @@ from .config import AuthConfig
 from .errors import error_style, render_error
 
 OPEN_PATHS = frozenset({"/healthz", "/"})
-OPEN_ANY_METHOD = ("/plugin/appkeys/",)
+# asking for a key, and OctoPrint's push socket (its clients authenticate inside it)
+OPEN_ANY_METHOD = ("/plugin/appkeys/", "/sockjs/")
 # who the request's key acts as (read by OctoPrint's login/currentuser)
 USER = web.RequestKey("c5xd_user", str) if hasattr(web, "RequestKey") else "c5xd_user"
 # the dashboard's own files hold no data (every API call it makes is checked): open, so a
@@ -56,6 +57,11 @@ class Authorizer:
         if request.path in OPEN_PATHS or request.path.startswith(OPEN_ANY_METHOD) or (
                 request.method == "GET" and request.path.startswith(OPEN_PREFIXES)):
             return None
+        return self.decide(request)
+
+    def decide(self, request: web.Request) -> web.Response | None:
+        """The key and network check alone (for the open paths that authenticate later, like
+        OctoPrint's push socket)."""
         peer = self._peer(request)
         if not self.configured:
             if peer is not None and peer.is_loopback:

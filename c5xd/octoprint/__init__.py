@@ -5,7 +5,7 @@ the ``octoprint client`` command.
 One module per part of OctoPrint's API (Moonraker's layout): ``upload`` and ``files`` (files
 are c5xd's G-code jobs), ``job``, ``printer`` and ``connection`` (c5xd's printer, its state
 translated in ``state``), ``profiles`` (the machine config), ``server_info`` (version,
-settings, login), ``appkeys``. They answer in OctoPrint's documented shapes, errors too
+settings, login), ``appkeys``, ``push`` (the SockJS socket apps watch prints with). They answer in OctoPrint's documented shapes, errors too
 (``{"error": "..."}``, 403 for a bad key), and hold no state of their own beyond the app-key
 requests in flight: jobs, queue and printer stay the owners.
 """
@@ -25,6 +25,7 @@ class OctoPrintCompat:
         from .job import JobApi
         from .printer import PrinterApi
         from .profiles import PrinterProfile
+        from .push import Push
         from .server_info import ServerInfo
         from .upload import Upload
         self.profile = PrinterProfile(server)
@@ -35,6 +36,7 @@ class OctoPrintCompat:
         self.printer = PrinterApi(server, self.profile)
         self.connection = ConnectionApi(server, self.profile)
         self.appkeys = AppKeys(server)
+        self.push = Push(server, self.server_info, self.job)
 
     async def start(self) -> None:
         await self.appkeys.start()

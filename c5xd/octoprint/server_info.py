@@ -9,6 +9,7 @@ keys in the config and for trusted networks).
 """
 from __future__ import annotations
 
+import secrets
 import uuid
 from typing import TYPE_CHECKING
 
@@ -24,6 +25,7 @@ if TYPE_CHECKING:
 
 UUID_SETTING = "octoprint.uuid"
 DEFAULT_USER = "c5xd"
+MAX_SESSIONS = 256
 PERMISSIONS = ["STATUS", "CONNECTION", "CONTROL", "FILES_LIST", "FILES_UPLOAD",
                "FILES_DOWNLOAD", "FILES_DELETE", "FILES_SELECT", "PRINT", "GCODE_VIEWER",
                "MONITOR_TERMINAL", "WEBCAM"]
@@ -33,6 +35,7 @@ class ServerInfo:
     def __init__(self, server: "Server", profile: "PrinterProfile"):
         self.server = server
         self.profile = profile
+        self.sessions: dict[str, str] = {}   # passive-login session -> user, newest last
         reg = server.register_endpoint
         reg("GET", "/api/version", self.handle_version, tag=TAG,
             summary="OctoPrint version (slicers' connection test)")
@@ -43,7 +46,7 @@ class ServerInfo:
         reg("POST", "/api/login", self.handle_login, tag=TAG,
             summary="OctoPrint login: passive (with the API key) answers the user")
         reg("POST", "/api/logout", self.handle_logout, tag=TAG, status=204,
-            summary="OctoPrint logout (nothing to end: c5xd keeps no sessions)")
+            summary="OctoPrint logout (nothing to end: c5xd keeps no login sessions)")
         reg("GET", "/api/currentuser", self.handle_currentuser, tag=TAG,
             summary="OctoPrint: the user the API key acts as")
         reg("GET", "/api/system/commands", self.handle_system, tag=TAG,
@@ -102,12 +105,20 @@ class ServerInfo:
 
     async def handle_login(self, request: web.Request) -> web.Response:
         from ..jobs import json_body
-        body = await json_body(request) if request.can_read_body else {}
+        if request.content_type in ("application/x-www-form-urlencoded", "multipart/form-data"):
+            body = dict(await request.post())  # OctoPrint takes form values too (its client)
+        else:
+            body = await json_body(request) if request.can_read_body else {}
         if "user" in body or "pass" in body:
             raise ApiError(403, "forbidden", "c5xd has no user accounts: send an API key "
                                              "(X-Api-Key) and log in passively")
         user = self.user(request)
-        user.update(_is_external_client=False, _login_mechanism="apikey")
+        # the session is what a push-socket client sends back as {"auth": "name:session"}
+        session = secrets.token_hex(16)
+        self.sessions[session] = user["name"]
+        while len(self.sessions) > MAX_SESSIONS:
+            self.sessions.pop(next(iter(self.sessions)))
+        user.update(session=session, _is_external_client=False, _login_mechanism="apikey")
         return web.json_response(user)
 
     async def handle_logout(self, request: web.Request) -> web.Response:
