@@ -40,6 +40,8 @@ _JOB = {"type": "object", "properties": {
     "revision": {"type": "integer", "description": "bumped every time the settings change"}}}
 
 _OBJ = {"type": "object"}
+_OCTOPRINT_ERROR = {"type": "object", "required": ["error"],
+                    "properties": {"error": {"type": "string"}}}
 
 
 def _settings_schema() -> dict:
@@ -53,7 +55,7 @@ def _settings_schema() -> dict:
 
 
 def schemas() -> dict:
-    return {"Error": _ERROR, "Job": _JOB, "JobList": {"type": "object", "properties": {
+    return {"Error": _ERROR, "OctoPrintError": _OCTOPRINT_ERROR, "Job": _JOB, "JobList": {"type": "object", "properties": {
         "jobs": {"type": "array", "items": {"$ref": "#/components/schemas/Job"}}}},
             "Settings": _settings_schema(), "Object": _OBJ}
 
@@ -125,7 +127,11 @@ def _responses(ep: "Endpoint") -> dict:
     else:
         content = {ep.response_type: {"schema": {"type": "string"}}}
     out = {ok: {"description": ep.summary, "content": content}}
-    err = {"content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}}
+    if ep.status in (101, 204):  # a websocket upgrade, or OctoPrint's empty answer: no body
+        out = {ok: {"description": ep.summary}}
+    # OctoPrint's endpoints answer errors in OctoPrint's shape, {"error": "message"}
+    error = "OctoPrintError" if ep.tag == "octoprint" else "Error"
+    err = {"content": {"application/json": {"schema": {"$ref": f"#/components/schemas/{error}"}}}}
     out["4XX"] = {"description": "the request was wrong; the message says how", **err}
     out["5XX"] = {"description": "the daemon failed", **err}
     return out

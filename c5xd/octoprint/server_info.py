@@ -105,8 +105,12 @@ class ServerInfo:
 
     async def handle_login(self, request: web.Request) -> web.Response:
         from ..jobs import json_body
-        if request.content_type in ("application/x-www-form-urlencoded", "multipart/form-data"):
-            body = dict(await request.post())  # OctoPrint takes form values too (its client)
+        if request.content_type == "application/x-www-form-urlencoded":
+            # OctoPrint takes form values too (its own client posts a form)
+            from ..bodies import read_limited
+            from urllib.parse import parse_qsl
+            raw = await read_limited(request, 64 * 1024, "a login form")
+            body = dict(parse_qsl(raw.decode("utf-8", "replace")))
         else:
             body = await json_body(request) if request.can_read_body else {}
         if "user" in body or "pass" in body:
