@@ -16,6 +16,7 @@ from .errors import ApiError, bad_request
 
 MAX_DEPTH = 32
 JSON_LIMIT = 1024 * 1024
+JSON_LIMIT_KEY: web.AppKey[int] = web.AppKey("json_limit", int)   # limits.max_json_kb, set by Server
 CHUNK = 64 * 1024
 
 
@@ -70,9 +71,10 @@ async def read_limited(request: web.Request, limit: int, what: str) -> bytes:
     return bytes(buf)
 
 
-async def json_body(request: web.Request, limit: int = JSON_LIMIT) -> dict:
+async def json_body(request: web.Request, limit: int | None = None) -> dict:
     """The request's JSON object."""
-    raw = await read_limited(request, limit, "a JSON request body")
+    limit = limit or request.app.get(JSON_LIMIT_KEY, JSON_LIMIT)
+    raw = await read_limited(request, limit, "a JSON request body (limits.max_json_kb)")
     if not raw.strip():
         raise bad_request("the request body must be a JSON object (it is empty)")
     if not _is_json(request.content_type):

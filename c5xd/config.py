@@ -84,6 +84,8 @@ class AuthConfig(_Section):
 class LimitsConfig(_Section):
     max_upload_mb: float = Field(200.0, gt=0)
     max_settings_kb: float = Field(64.0, gt=0)
+    max_json_kb: float = Field(1024.0, gt=0)       # a JSON request body, counted as it arrives
+    max_gcode_line_kb: float = Field(64.0, gt=0)   # one line of an uploaded G-code file
 
 
 class QueueConfig(_Section):
@@ -95,6 +97,12 @@ class SlicingConfig(_Section):
     start_method: Literal["spawn", "forkserver"] = "forkserver"
     # CPU priority of slicing workers (os.nice increment): below the daemon's own.
     nice: int = Field(10, ge=0, le=19)
+    # A slicing that runs longer than this fails (its worker is killed); seconds.
+    time_limit_s: float = Field(1800.0, gt=0)
+    # Submission checks (mesh and boundary, G-code) run at once, each in its own process; more
+    # wait their turn, and past max_waiting_checks a submission is told to come back (429).
+    max_checks: int = Field(2, ge=1, le=16)
+    max_waiting_checks: int = Field(16, ge=0, le=1000)
 
 
 class Config(_Section):

@@ -258,7 +258,7 @@ class JobManager:
         if part.path is None:
             raise bad_request("part 'gcode' must be a file upload", "invalid_gcode")
         src_name = safe_name(part.filename, "gcode file name", "job.gcode")
-        check_gcode(part.path, src_name)
+        await self.server.slicer.check_gcode(part.path, src_name)
         part.path.rename(staged / FILES["gcode"])
         return self.create("gcode", name or Path(src_name).stem, staged, {},
                            {"gcode": src_name, **(sources or {})}, store=store)
@@ -502,22 +502,3 @@ def _member(zf: zipfile.ZipFile, member: str, target: Path, limit: int, what: st
         raise bad_request(f"the export's {what} {member!r} cannot be unpacked ({exc})",
                           "invalid_bundle") from None
     return target
-
-
-def check_gcode(path: Path, name: str) -> None:
-    """A cheap look at the start of the file: text, with at least one G/M/T command."""
-    with open(path, "rb") as fh:
-        head = fh.read(256 * 1024)
-    if not head.strip():
-        raise bad_request(f"G-code {name!r} is empty", "invalid_gcode")
-    if b"\x00" in head:
-        raise bad_request(f"G-code {name!r} is a binary file, not text G-code", "invalid_gcode")
-    text = head.decode("latin-1")
-    for line in text.splitlines():
-        word = line.split(";", 1)[0].strip().upper()
-        if word[:1] == "N":  # a line number prefix
-            word = word.split(" ", 1)[-1] if " " in word else ""
-        if word[:1] in ("G", "M", "T") and word[1:2].isdigit():
-            return
-    raise bad_request(f"G-code {name!r} has no G, M or T command in its first 256 kB",
-                      "invalid_gcode")

@@ -17,6 +17,7 @@ from aiohttp import web
 
 from . import __version__, openapi
 from .auth import Authorizer
+from .bodies import JSON_LIMIT_KEY
 from .config import Config
 from .errors import ERROR_STYLE, error_middleware
 from .events import EventBus
@@ -75,6 +76,7 @@ class Server:
                          self.authorizer.middleware],
             client_max_size=max_body)
         self.app[SERVER_KEY] = self
+        self.app[JSON_LIMIT_KEY] = int(config.limits.max_json_kb * 1024)
         self._octoprint_resources: set = set()   # routes answering in OctoPrint's shapes
         self.app[ERROR_STYLE] = self._error_style
         self.components: dict[str, object] = {}

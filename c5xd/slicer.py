@@ -18,7 +18,7 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
-from .errors import bad_request
+from .errors import ApiError, bad_request
 
 if TYPE_CHECKING:
     from .server import Server
@@ -26,7 +26,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("c5xd.slicer")
 
 PROGRESS_FILE = "progress.json"
-PRELOAD = ["c5xd.slicer", "numpy", "scipy.spatial", "trimesh", "slicing", "kinematics",
+PRELOAD = ["c5xd.slicer", "c5xd.gcode_check", "numpy", "scipy.spatial", "trimesh", "slicing", "kinematics",
            "kinematics.gcode"]
 _context = None
 
@@ -103,6 +103,16 @@ def validate_inputs(mesh_path: str, boundary_path: str, settings: dict) -> str |
         return " ".join(str(exc).split())
     except (MemoryError, RecursionError) as exc:  # what a huge or pathological input can do
         return f"the inputs are too large or too deeply nested to check ({type(exc).__name__})"
+    return None
+
+
+def gcode_file_error(path: str, name: str, max_line: int) -> str | None:
+    """The G-code upload check (c5xd/gcode_check.py), its error as text."""
+    from .gcode_check import GcodeError, check_gcode
+    try:
+        check_gcode(path, name, max_line)
+    except GcodeError as exc:
+        return str(exc)
     return None
 
 
@@ -236,6 +246,8 @@ class Slicer:
         self.runs: dict[str, WorkerRun] = {}
         self.tasks: dict[str, asyncio.Task] = {}
         self._closing = False
+        self._checks = asyncio.Semaphore(self.config.max_checks)
+        self._waiting = 0
         self._warm: asyncio.Task | None = None
 
     async def start(self) -> None:
@@ -264,19 +276,38 @@ class Slicer:
         await asyncio.gather(*self.tasks.values(), return_exceptions=True)
 
     # -- submission checks ---------------------------------------------------------------
+    async def run_check(self, fn: Callable, *args, timeout: float, what: str, code: str):
+        """``fn(*args)`` in its own worker process, at most ``slicing.max_checks`` at once: a
+        flood of submissions waits its turn (or is told to come back) instead of starting a
+        process each. Returns what ``fn`` returns; a timeout or a crash is the input's 400."""
+        if self._checks.locked() and self._waiting >= self.config.max_waiting_checks:
+            raise ApiError(429, "busy", f"{self._waiting} submissions are waiting to be checked; "
+                                        f"try again in a minute")
+        self._waiting += 1
+        try:
+            await self._checks.acquire()
+        finally:
+            self._waiting -= 1
+        try:
+            run = await WorkerRun(self.context, fn, *args, nice=self.config.nice).start()
+            try:
+                return await run.result(timeout=timeout)
+            except asyncio.TimeoutError:
+                run.kill()
+                raise bad_request(f"{what} took longer than {timeout:.0f} s to check; is it "
+                                  f"reasonable?", code) from None
+            except BrokenProcessPool:
+                raise bad_request(f"{what} crashed the checker (is it a valid file?)", code) from None
+            except asyncio.CancelledError:  # the client went away: so does the check
+                run.kill()
+                raise
+        finally:
+            self._checks.release()
+
     async def validate(self, mesh_path: Path, boundary_path: Path, settings: dict,
                        names: dict[str, str]) -> None:
-        run = await WorkerRun(self.context, validate_inputs, str(mesh_path), str(boundary_path),
-                              settings, nice=self.config.nice).start()
-        try:
-            error = await run.result(timeout=120)
-        except asyncio.TimeoutError:
-            run.kill()
-            raise bad_request("the mesh took longer than 120 s to check; is it reasonable?",
-                              "invalid_mesh") from None
-        except BrokenProcessPool:
-            raise bad_request("the mesh crashed the reader (is it a valid mesh file?)",
-                              "invalid_mesh") from None
+        error = await self.run_check(validate_inputs, str(mesh_path), str(boundary_path), settings,
+                                     timeout=120, what="the mesh", code="invalid_mesh")
         if error:
             # The libraries name our staging paths; the client knows its own file names.
             for key, path in (("mesh", mesh_path), ("boundary", boundary_path)):
@@ -287,6 +318,13 @@ class Slicer:
             code = "invalid_boundary" if error.startswith("boundary") else (
                 "invalid_settings" if error.startswith("setting") else "invalid_mesh")
             raise bad_request(error, code)
+
+    async def check_gcode(self, path: Path, name: str) -> None:
+        max_line = int(self.server.config.limits.max_gcode_line_kb * 1024)
+        error = await self.run_check(gcode_file_error, str(path), name, max_line, timeout=300,
+                                     what=f"G-code {name!r}", code="invalid_gcode")
+        if error:
+            raise bad_request(error, "invalid_gcode")
 
     # -- scheduling ------------------------------------------------------------------------
     def kick(self) -> None:

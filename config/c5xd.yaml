@@ -33,6 +33,8 @@ auth:
 limits:
   max_upload_mb: 200       # a whole submission (mesh + boundary + settings, or G-code)
   max_settings_kb: 64
+  max_json_kb: 1024        # a JSON request body (counted as it streams in)
+  max_gcode_line_kb: 64    # one line of an uploaded G-code file
 
 queue:
   autostart: true          # start the next job when the printer is free; false: pause after each
@@ -41,3 +43,6 @@ slicing:
   workers: 1               # conformal jobs sliced at once, each in its own process
   start_method: forkserver # or spawn
   nice: 10                 # CPU priority of the slicing workers below the daemon's own
+  time_limit_s: 1800       # a slicing that takes longer fails
+  max_checks: 2            # submission checks (mesh + boundary, G-code) at once, each a process
+  max_waiting_checks: 16   # more waiting than this: 429, come back later

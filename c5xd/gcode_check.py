@@ -1,0 +1,67 @@
+"""The check an uploaded G-code file passes before it becomes a job: text, every line a G, M or T
+command (optionally after an N line number) or a comment or blank, no line longer than
+``limits.max_gcode_line_kb``. The first bad line's number is in the error.
+
+Files run to hundreds of MB. The check reads them in chunks and lets compiled regular
+expressions find the first offending line of a chunk (no per-line Python loop), and the daemon
+runs it in a worker process (``Slicer.run_check``): a thread would hold the GIL the event loop
+and the print stream need while a regex scans megabytes.
+"""
+from __future__ import annotations
+
+import re
+
+CHUNK = 4 * 1024 * 1024
+_CONTROL = re.compile(rb"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]")
+# a line start not followed by: blanks, an optional N number, then a command letter and digit,
+# a comment (';', '('), the '%' tape marker, or the end of the line
+_BAD_LINE = re.compile(rb"^(?![ \t\r]*(?:[Nn][0-9]*[ \t]*)?(?:[GMTgmt][0-9]|[;(%]|\r?$))", re.M)
+_COMMAND = re.compile(rb"^[ \t\r]*(?:[Nn][0-9]*[ \t]*)?[GMTgmt][0-9]", re.M)
+
+
+class GcodeError(ValueError):
+    """A message naming the file and the line, for the client."""
+
+
+def _line_error(name: str, line: int, text: bytes, why: str) -> GcodeError:
+    shown = text[:60].split(b"\n", 1)[0].decode("utf-8", "replace")
+    return GcodeError(f"G-code {name!r} line {line}: {why} (it reads {shown!r})")
+
+
+def check_gcode(path: str, name: str, max_line: int) -> int:
+    """Raise GcodeError naming the first bad line; return the number of lines."""
+    limit = (f"more than the {max_line // 1024} kB a line may have (limits.max_gcode_line_kb)")
+    lines, carry, has_command = 0, b"", False
+    with open(path, "rb") as fh:
+        while True:
+            chunk = fh.read(CHUNK)
+            data = carry + chunk
+            if not data:
+                break
+            if lines == 0 and b"\x00" in data[:4096]:
+                raise GcodeError(f"G-code {name!r} is a binary file, not text G-code")
+            cut = len(data) if not chunk else data.rfind(b"\n") + 1   # whole lines only
+            block, carry = data[:cut], data[cut:]
+            if len(carry) > max_line:
+                raise _line_error(name, lines + block.count(b"\n") + 1, carry, f"a line {limit}")
+            found = [(m.start(), why) for m, why in (
+                (_CONTROL.search(block), "a control character: this is not text G-code"),
+                (_BAD_LINE.search(block), "not a G, M or T command, nor a comment")) if m]
+            lengths = list(map(len, block.split(b"\n")))
+            if max(lengths) > max_line:
+                k = next(i for i, n in enumerate(lengths) if n > max_line)
+                found.append((sum(lengths[:k]) + k, f"{lengths[k]} bytes long, {limit}"))
+            if found:
+                at, why = min(found)
+                start = block.rfind(b"\n", 0, at) + 1
+                raise _line_error(name, lines + block.count(b"\n", 0, at) + 1, block[start:], why)
+            has_command = has_command or _COMMAND.search(block) is not None
+            lines += block.count(b"\n") + (0 if block.endswith(b"\n") or not block else 1)
+            if not chunk:
+                break
+    if not has_command:
+        with open(path, "rb") as fh:
+            empty = not fh.read(1 << 16).strip()
+        raise GcodeError(f"G-code {name!r} is empty" if empty else
+                         f"G-code {name!r} has no G, M or T command (only comments)")
+    return lines
