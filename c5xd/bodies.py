@@ -100,3 +100,15 @@ def query_int(request: web.Request, name: str, default: int, lo: int, hi: int | 
         span = f"from {lo} to {hi}" if hi is not None else f"at least {lo}"
         raise bad_request(f"'{name}' must be {span} (got {value})")
     return value
+
+
+PAGE = 1000          # the most jobs one answer (or one queue_changed event) lists
+PAGING = {"limit": {"type": "integer", "minimum": 1, "maximum": PAGE, "default": PAGE,
+                    "description": "at most this many (the answer's total says how many there are)"},
+          "offset": {"type": "integer", "minimum": 0, "default": 0,
+                     "description": "skip this many first"}}
+
+
+def page(request: web.Request) -> tuple[int, int]:
+    """The limit and offset a listing request asks for."""
+    return query_int(request, "limit", PAGE, 1, PAGE), query_int(request, "offset", 0, 0)

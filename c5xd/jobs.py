@@ -22,7 +22,7 @@ from aiohttp import web
 # second, which would stall the event loop (and a print's stream) in the middle of a request.
 from slicing import SliceInputError, SliceSettings
 
-from .bodies import json_body, parse_json, query_int  # noqa: F401  (json_body: used by the other components)
+from .bodies import PAGING, json_body, page, parse_json, query_int  # noqa: F401  (json_body: used by the other components)
 from .errors import ApiError, bad_request, conflict, not_found
 from .openapi import comma_list
 from .uploads import NAME_SCHEMA, Part, content_disposition, read_multipart, safe_name
@@ -85,8 +85,8 @@ class JobManager:
                         "`c5x slice`). Plain G-code: a part `gcode`. Optional part `name`. The "
                         "inputs are checked before the job is accepted.")
         reg("GET", "/api/jobs", self.handle_list, tag="jobs", schema="JobList",
-            summary="List jobs (queue order first, then the rest)",
-            params={"state": comma_list(STATES, "states to include (default all)")})
+            summary="List jobs (queue order first, then the rest; paged: limit, offset, total)",
+            params={"state": comma_list(STATES, "states to include (default all)"), **PAGING})
         reg("POST", "/api/jobs/import", self.handle_import, tag="jobs", status=201, schema="Job",
             summary="Submit a job exported earlier",
             body={"multipart/form-data": {"schema": {"type": "object", "properties": {
@@ -155,7 +155,7 @@ class JobManager:
             raise not_found(f"no job with id {job_id!r}")
         return job
 
-    def public(self, job: dict, queue: list[str] | None = None) -> dict:
+    def public(self, job: dict, queue: dict[str, int] | None = None) -> dict:
         jid = job["id"]
         d = self.storage.job_dir(jid)
         files = {}
@@ -174,11 +174,11 @@ class JobManager:
                         fraction=round(line / total, 4) if line and total else
                         (1.0 if job["state"] == "done" else 0.0))
         if queue is None:
-            queue = self.storage.queued_ids()
+            queue = {k: n for n, k in enumerate(self.storage.queued_ids())}
         out = {k: job.get(k) for k in ("id", "name", "kind", "state", "reason", "settings",
                                         "report", "calibration", "sources", "created", "updated",
                                         "started", "finished", "revision")}
-        out.update(queue_position=queue.index(jid) if jid in queue else None,
+        out.update(queue_position=queue.get(jid),
                    stored=job["state"] in WAITING and job.get("position") is None,
                    progress=progress, files=files)
         return out
@@ -297,9 +297,11 @@ class JobManager:
         bad = [s for s in states if s not in STATES]
         if bad:
             raise bad_request(f"unknown state(s) {', '.join(bad)}; states are {', '.join(STATES)}")
-        queue = self.storage.queued_ids()
-        jobs = [self.public(j, queue) for j in self.storage.list_jobs(states or None)]
-        return web.json_response({"jobs": jobs})
+        limit, offset = page(request)
+        queue = {jid: k for k, jid in enumerate(self.storage.queued_ids())}
+        jobs = [self.public(j, queue) for j in self.storage.list_jobs(states or None, limit, offset)]
+        return web.json_response({"jobs": jobs, "total": self.storage.count_jobs(states or None),
+                                  "limit": limit, "offset": offset})
 
     async def handle_get(self, request: web.Request) -> web.Response:
         return web.json_response(self.public(self.get(request.match_info["id"])))

@@ -54,7 +54,9 @@ def _settings_schema() -> dict:
 
 def schemas() -> dict:
     return {"Error": _ERROR, "Job": _JOB, "JobList": {"type": "object", "properties": {
-        "jobs": {"type": "array", "items": {"$ref": "#/components/schemas/Job"}}}},
+        "jobs": {"type": "array", "items": {"$ref": "#/components/schemas/Job"}},
+        "total": {"type": "integer", "description": "jobs matching, on every page"},
+        "limit": {"type": "integer"}, "offset": {"type": "integer"}}},
             "Settings": _settings_schema(), "Object": _OBJ}
 
 

@@ -17,12 +17,15 @@ from typing import TYPE_CHECKING
 
 from aiohttp import web
 
+from .bodies import PAGE, PAGING, page
 from .errors import bad_request, conflict
 
 if TYPE_CHECKING:
     from .server import Server
 
 log = logging.getLogger("c5xd.queue")
+
+WAITING = ["queued", "slicing", "ready"]
 
 
 class JobQueue:
@@ -32,8 +35,9 @@ class JobQueue:
         self.autostart = server.config.queue.autostart
         self._pending: asyncio.Handle | None = None
         reg = server.register_endpoint
-        reg("GET", "/api/queue", self.handle_get, tag="queue",
-            summary="The queue: whether it runs, and its jobs in print order")
+        reg("GET", "/api/queue", self.handle_get, tag="queue", params=PAGING,
+            summary="The queue: whether it runs, and its jobs in print order (paged: limit, "
+                    "offset, total)")
         reg("POST", "/api/queue/start", self.handle_start, tag="queue",
             summary="Start (or resume) the queue: the next ready job prints when the printer is free")
         reg("POST", "/api/queue/pause", self.handle_pause, tag="queue",
@@ -51,20 +55,19 @@ class JobQueue:
     def running(self) -> bool:
         return self.storage.get_setting("queue.state", "running") == "running"
 
-    def waiting(self) -> tuple[list[dict], list[dict]]:
-        """The jobs in print order, and the stored ones (which the queue does not start)."""
-        jobs = self.storage.list_jobs(states=["queued", "slicing", "ready"])
-        return ([j for j in jobs if j["position"] is not None],
-                [j for j in jobs if j["position"] is None])
-
-    def describe(self) -> dict:
-        queued, stored = self.waiting()
+    def describe(self, limit: int = PAGE, offset: int = 0) -> dict:
+        """The queue in print order (a page of it: ``total`` says how many there are) and the
+        stored jobs (waiting, which the queue does not start)."""
+        queued = self.storage.list_jobs(WAITING, limit, offset, queued=True)
+        stored = self.storage.list_jobs(WAITING, PAGE, 0, queued=False)
         current = self.server.printer.current_job_id
         brief = lambda jobs: [{"id": j["id"], "name": j["name"], "state": j["state"]} for j in jobs]
         return {"state": "running" if self.running else "paused",
                 "reason": self.storage.get_setting("queue.reason"),
                 "autostart": self.autostart, "current_job": current,
-                "jobs": brief(queued), "stored": brief(stored)}
+                "jobs": brief(queued), "total": self.storage.count_jobs(WAITING, queued=True),
+                "limit": limit, "offset": offset,
+                "stored": brief(stored), "stored_total": self.storage.count_jobs(WAITING, queued=False)}
 
     def _set(self, state: str, reason: str | None = None) -> None:
         self.storage.set_setting("queue.state", state)
@@ -106,7 +109,7 @@ class JobQueue:
         if job["state"] == "ready" and self.server.printer.can_start():
             self.server.printer.start_job(job)
             return "started"
-        others = [j["id"] for j in self.waiting()[0] if j["id"] != job["id"]]
+        others = [i for i in self.storage.queued_ids() if i != job["id"]]
         self.storage.set_order([job["id"], *others])
         self.server.events.publish("queue_changed", self.describe())
         self.kick()
@@ -126,7 +129,8 @@ class JobQueue:
         self.kick()
 
     async def handle_get(self, request: web.Request) -> web.Response:
-        return web.json_response(self.describe())
+        limit, offset = page(request)
+        return web.json_response(self.describe(limit, offset))
 
     async def handle_start(self, request: web.Request) -> web.Response:
         self._set("running")

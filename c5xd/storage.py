@@ -120,14 +120,26 @@ class Storage:
         row = self.db.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
         return _decode(row) if row else None
 
-    def list_jobs(self, states: list[str] | None = None, limit: int = 1000) -> list[dict]:
-        query = "SELECT * FROM jobs"
-        args: list[Any] = []
+    @staticmethod
+    def _where(states: list[str] | None, queued: bool | None) -> tuple[str, list[Any]]:
+        """queued: True, only jobs with a place in the queue; False, only those without."""
+        terms, args = [], []
         if states:
-            query += f" WHERE state IN ({', '.join('?' for _ in states)})"
+            terms.append(f"state IN ({', '.join('?' for _ in states)})")
             args += states
-        query += " ORDER BY position IS NULL, position, created LIMIT ?"
-        return [_decode(r) for r in self.db.execute(query, [*args, limit])]
+        if queued is not None:
+            terms.append("position IS NOT NULL" if queued else "position IS NULL")
+        return (" WHERE " + " AND ".join(terms) if terms else ""), args
+
+    def list_jobs(self, states: list[str] | None = None, limit: int = 1000, offset: int = 0,
+                  queued: bool | None = None) -> list[dict]:
+        where, args = self._where(states, queued)
+        query = f"SELECT * FROM jobs{where} ORDER BY position IS NULL, position, created LIMIT ? OFFSET ?"
+        return [_decode(r) for r in self.db.execute(query, [*args, limit, offset])]
+
+    def count_jobs(self, states: list[str] | None = None, queued: bool | None = None) -> int:
+        where, args = self._where(states, queued)
+        return self.db.execute(f"SELECT COUNT(*) FROM jobs{where}", args).fetchone()[0]
 
     def queued_ids(self) -> list[str]:
         return [r[0] for r in self.db.execute(
