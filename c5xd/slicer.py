@@ -392,12 +392,20 @@ class Slicer:
     async def _watch(self, job_id: str, run: WorkerRun, job_dir: Path) -> dict:
         path = job_dir / PROGRESS_FILE
         last = -1.0
+        limit = self.config.time_limit_s
+        deadline = time.monotonic() + limit
         while True:
             try:
                 return await run.result(timeout=0.25)
             except asyncio.TimeoutError:
                 if run.killed:
                     return {}
+                if time.monotonic() > deadline:  # the worker is killed; the job says why
+                    run.kill()
+                    run.killed = False  # not a cancel: _slice reports the error below
+                    return {"error": f"it took longer than {limit:g} s (slicing.time_limit_s); "
+                                     f"coarser settings (a wider bead, a longer max_segment) "
+                                     f"slice faster"}
             except (BrokenProcessPool, asyncio.CancelledError):
                 # A killed worker ends its future one way or the other; a real cancel of this
                 # task still propagates.
