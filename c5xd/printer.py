@@ -12,11 +12,12 @@ import logging
 import os
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Sequence
 
 from aiohttp import web
 
 from .errors import ApiError, bad_request, conflict
+from .gcode_file import GcodeFile
 
 if TYPE_CHECKING:
     from .machine import Machine
@@ -77,10 +78,9 @@ class LineRecorder:
 
 
 class PrintRun:
-    def __init__(self, job: dict, commands: list[str], numbers: list[int]):
+    def __init__(self, job: dict):
         self.job = job
-        self.commands = commands
-        self.numbers = numbers
+        self.commands: Sequence[tuple[int, str]] = ()   # a GcodeFile once the print starts
         self.acked = 0
         self.started = time.time()
         self.paused_at: float | None = None
@@ -120,6 +120,9 @@ class PrintRun:
     @property
     def total(self) -> int:
         return len(self.commands)
+
+    def file_line(self, index: int) -> int:
+        return self.commands.file_line(index) if hasattr(self.commands, "file_line") else index + 1
 
     def elapsed(self) -> float:
         paused = self.paused_total + ((time.time() - self.paused_at) if self.paused_at else 0)
@@ -366,7 +369,7 @@ class Printer:
             "link": {k: link.get(k) for k in ("port", "lines", "disconnect_reason")}}
         if self.run:
             r = self.run
-            line = r.numbers[r.acked - 1] if r.acked else 0
+            line = r.file_line(r.acked - 1) if r.acked else 0
             out["job"] = {"id": r.job["id"], "name": r.job["name"], "line": r.acked,
                           "file_line": line, "total_lines": r.total,
                           "progress": round(r.acked / r.total, 4) if r.total else 0.0,
@@ -386,7 +389,7 @@ class Printer:
     def start_job(self, job: dict) -> None:
         jobs = self.server.jobs
         jobs.set_state(job["id"], "printing", started=time.time(), reason=None, last_line=0)
-        self.run = PrintRun(job, [], [])
+        self.run = PrintRun(job)
         self.run.task = asyncio.get_running_loop().create_task(self._print(self.run))
         self.server.events.publish("queue_changed", self.server.queue.describe())
 
@@ -398,8 +401,8 @@ class Printer:
         try:
             from .jobs import FILES
             path = self.storage.job_dir(job_id) / FILES["gcode"]
-            text = await asyncio.to_thread(path.read_text, errors="replace")
-            run.commands, run.numbers = await asyncio.to_thread(gcode_commands, text)
+            # read from disk as it streams (c5xd/gcode_file.py), never held whole in memory
+            run.commands = await asyncio.to_thread(GcodeFile.scan, path)
             self.storage.update_job(job_id, total_lines=run.total)
             self.recorder.open(job_id, run.total)
             saver = asyncio.get_running_loop().create_task(self._save_progress(run))
@@ -430,6 +433,8 @@ class Printer:
             if saver:
                 saver.cancel()
             self.recorder.close()
+            if isinstance(run.commands, GcodeFile):
+                run.commands.close()
             self.run = None
             job = self.storage.get_job(job_id)
             if job:
@@ -459,7 +464,7 @@ class Printer:
     def _progress_cb(self, run: PrintRun):
         def on_progress(index: int, total: int) -> None:
             run.acked = index + 1  # the link reports the 0-based index of the last ack
-            self.recorder.write(run.acked, run.numbers[index])
+            self.recorder.write(run.acked, run.file_line(index))
         return on_progress
 
     async def _save_progress(self, run: PrintRun) -> None:

@@ -153,13 +153,16 @@ class PrinterLink:
         streamer = self._live()
         if streamer.job_active:
             raise LinkError("a job is already streaming")
-        commands = []
-        for i, raw in enumerate(lines):
-            c = clean_line(raw)
-            if c:
-                commands.append((i, c))
-            if i % 20000 == 19999:       # a big file: let the loop breathe while we read it
-                await asyncio.sleep(0)
+        if getattr(lines, "cleaned", False):   # (index, command) pairs read from disk as needed
+            commands = lines
+        else:
+            commands = []
+            for i, raw in enumerate(lines):
+                c = clean_line(raw)
+                if c:
+                    commands.append((i, c))
+                if i % 20000 == 19999:       # a big file: let the loop breathe while we read it
+                    await asyncio.sleep(0)
         self._job_lines = len(commands)
 
         def progress(index, total):

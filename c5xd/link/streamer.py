@@ -31,7 +31,7 @@ from __future__ import annotations
 import asyncio
 import time
 from collections import deque
-from typing import Callable
+from typing import Callable, Sequence
 
 from c5xd.link.gcode_state import ModalState
 from c5xd.link.protocol import (LONG_COMMANDS, PAUSE_COMMANDS, History, Response, command_word,
@@ -67,10 +67,33 @@ class _Entry:
         return e
 
 
+class _SentNumbers:
+    """The line number each job command went out with, by command index, kept only from the
+    oldest one not yet acknowledged: a long job's millions of numbers are not held."""
+
+    def __init__(self):
+        self._numbers: deque[int] = deque()
+        self._base = 0          # index of the first number kept
+
+    def append(self, number: int) -> None:
+        self._numbers.append(number)
+
+    def __len__(self) -> int:
+        return self._base + len(self._numbers)
+
+    def __getitem__(self, index: int) -> int:
+        return self._numbers[index - self._base]
+
+    def forget_before(self, index: int) -> None:
+        while self._base < index and self._numbers:
+            self._numbers.popleft()
+            self._base += 1
+
+
 class _Job:
-    def __init__(self, commands: list[tuple[int, str]], on_progress):
-        self.commands = commands
-        self.numbers: list[int] = []      # line number of each command sent so far
+    def __init__(self, commands: Sequence[tuple[int, str]], on_progress):
+        self.commands = commands          # a list, or a GcodeFile read from disk as it goes
+        self.numbers = _SentNumbers()     # line number of each command sent so far
         self.pos = 0                      # next command to send
         self.acked = 0                    # commands acknowledged
         self.held = False
@@ -465,6 +488,7 @@ class Streamer:
             before = job.acked
             while job.acked < len(job.numbers) and job.numbers[job.acked] <= n:
                 job.acked += 1
+            job.numbers.forget_before(job.acked)
             if job.acked != before and job.on_progress is not None:
                 job.on_progress(job.commands[job.acked - 1][0], len(job.commands))
             if job.acked == len(job.commands):

@@ -1,0 +1,118 @@
+"""A G-code job read from disk as it streams: its commands by index, without the file in memory.
+
+A print of a 150 MB file is millions of commands; as Python strings in lists they take a
+gigabyte or more (twice over, when each layer keeps its own copy). Here one pass over the file
+(in a thread, at print start) notes where every BLOCK-th command starts; a command is then found
+by reading its block from the file, and only the last two blocks read are held. The streamer
+asks for commands in order (and for one a window behind), so each block is read once.
+
+Items are ``(index, command)``, the command as ``clean_line`` leaves it (no comment, no checksum
+or line number of the file's own): what ``Link.stream`` sends, as it numbers the lists it is
+given; ``file_line(index)`` is the command's line in the file.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .link.protocol import clean_line
+
+BLOCK = 2048
+READ = 256 * 1024
+
+
+def _lines(fh, offset: int):
+    """(byte offset, line bytes without its newline) from ``offset`` on."""
+    fh.seek(offset)
+    rest = b""
+    while True:
+        data = fh.read(READ)
+        if not data:
+            if rest:
+                yield offset, rest
+            return
+        data = rest + data
+        start = 0
+        while (end := data.find(b"\n", start)) >= 0:
+            yield offset + start, data[start:end]
+            start = end + 1
+        offset += start
+        rest = data[start:]
+
+
+def _command(raw: bytes) -> str:
+    s = raw.strip()
+    if not s or s[:1] == b";":
+        return ""
+    if b"(" not in s and b"*" not in s and b";" not in s and s[:1] not in b"Nn":
+        return s.decode("utf-8", "replace")     # what clean_line would leave, without its work
+    return clean_line(raw.decode("utf-8", "replace"))
+
+
+class GcodeFile(Sequence):
+    cleaned = True      # Link.stream takes it as it is, without a cleaned copy
+
+    def __init__(self, path: Path, offsets: np.ndarray, lines: np.ndarray, count: int):
+        self.path = Path(path)
+        self._offsets, self._first_lines, self._count = offsets, lines, count
+        self._cache: dict[int, tuple[list[tuple[int, str]], list[int]]] = {}
+        self._fh = None
+
+    @classmethod
+    def scan(cls, path: Path) -> "GcodeFile":
+        """One pass: the byte offset and file line number of every BLOCK-th command."""
+        offsets, first_lines, count = [], [], 0
+        with open(path, "rb") as fh:
+            for number, (offset, raw) in enumerate(_lines(fh, 0), 1):
+                if _command(raw):
+                    if count % BLOCK == 0:
+                        offsets.append(offset)
+                        first_lines.append(number)
+                    count += 1
+        return cls(path, np.array(offsets, dtype=np.int64), np.array(first_lines, dtype=np.int64), count)
+
+    def __len__(self) -> int:
+        return self._count
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(self._count))]
+        if index < 0:
+            index += self._count
+        if not 0 <= index < self._count:
+            raise IndexError(index)
+        return self._block(index)[0][index % BLOCK]
+
+    def file_line(self, index: int) -> int:
+        """The file line (from 1) the command at ``index`` is on."""
+        return self._block(index)[1][index % BLOCK]
+
+    def _block(self, index: int) -> tuple[list[tuple[int, str]], list[int]]:
+        block = index // BLOCK
+        if block not in self._cache:
+            self._cache = {b: c for b, c in self._cache.items() if b == block - 1}
+            self._cache[block] = self._read(block)
+        return self._cache[block]
+
+    def _read(self, block: int) -> tuple[list[tuple[int, str]], list[int]]:
+        if self._fh is None:
+            self._fh = open(self.path, "rb")
+        commands: list[tuple[int, str]] = []
+        lines: list[int] = []
+        index, number = block * BLOCK, int(self._first_lines[block])
+        for _, raw in _lines(self._fh, int(self._offsets[block])):
+            command = _command(raw)
+            if command:
+                commands.append((index + len(commands), command))
+                lines.append(number)
+                if len(commands) == BLOCK:
+                    break
+            number += 1
+        return commands, lines
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None

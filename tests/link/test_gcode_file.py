@@ -1,0 +1,27 @@
+"""A job read from disk as it streams gives the link exactly the commands the whole file, read
+and cleaned line by line, would: same order, same text, same file line numbers."""
+from __future__ import annotations
+
+from c5xd.gcode_file import BLOCK, GcodeFile
+from c5xd.link.protocol import clean_line
+
+
+def test_same_commands_as_the_whole_file(tmp_path):
+    head = (b"; head\r\nG28 ; home\r\n\r\nN7 G1 X1*44\r\n(c) G1 X2\r\nT0\r\n   \r\n;;\r\n"
+            b"M117 caf\xc3\xa9\r\nn9 m105\r\nG1 (mid) X3\r\n")
+    body = b"".join(b"G1 X%d Y%d E0.1 ; move\n" % (i, i % 7) if i % 5 else b"; layer\n"
+                    for i in range(3 * BLOCK + 17))
+    path = tmp_path / "job.gcode"
+    path.write_bytes(head + body + b"M84")            # no newline at the end
+    text = (head + body + b"M84").decode()
+    lines = text.splitlines()
+    want = [c for c in (clean_line(l) for l in lines) if c]
+    want_lines = [n for n, l in enumerate(lines, 1) if clean_line(l)]
+    g = GcodeFile.scan(path)
+    assert len(g) == len(want)
+    assert [c for _, c in g] == want and [i for i, _ in g] == list(range(len(want)))
+    assert [g.file_line(i) for i in range(len(g))] == want_lines
+    # the streamer's pattern: forward, and a few behind the newest
+    assert g[BLOCK + 3] == (BLOCK + 3, want[BLOCK + 3]) and g[BLOCK - 2][1] == want[BLOCK - 2]
+    assert g[-1] == (len(want) - 1, "M84")
+    g.close()
