@@ -1,5 +1,6 @@
 """The check an uploaded G-code file passes before it becomes a job: text, every line a G, M or T
-command (optionally after an N line number) or a comment or blank, no line longer than
+command (optionally after an N line number; for Klipper, an extended command such as
+TURN_OFF_HEATERS too) or a comment or blank, no line longer than
 ``limits.max_gcode_line_kb``. The first bad line's number is in the error.
 
 Files run to hundreds of MB. The check reads them in chunks and lets compiled regular
@@ -15,8 +16,16 @@ CHUNK = 4 * 1024 * 1024
 _CONTROL = re.compile(rb"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]")
 # a line start not followed by: blanks, an optional N number, then a command letter and digit,
 # a comment (';', '('), the '%' tape marker, or the end of the line
-_BAD_LINE = re.compile(rb"^(?![ \t\r]*(?:[Nn][0-9]*[ \t]*)?(?:[GMTgmt][0-9]|[;(%]|\r?$))", re.M)
-_COMMAND = re.compile(rb"^[ \t\r]*(?:[Nn][0-9]*[ \t]*)?[GMTgmt][0-9]", re.M)
+# (T-1: no tool, as RepRapFirmware and our own end scripts write it)
+_BAD_LINE = re.compile(rb"^(?![ \t\r]*(?:[Nn][0-9]*[ \t]*)?(?:[GMgm][0-9]|[Tt]-?[0-9]|[;(%]|\r?$))", re.M)
+_COMMAND = re.compile(rb"^[ \t\r]*(?:[Nn][0-9]*[ \t]*)?(?:[GMgm][0-9]|[Tt]-?[0-9])", re.M)
+
+
+# Klipper's extended commands (TURN_OFF_HEATERS, PRINT_START, SET_VELOCITY_LIMIT VELOCITY=...):
+# accepted where the machine's flavour is klipper; a letter then digits is a classic command
+_BAD_LINE_KLIPPER = re.compile(
+    rb"^(?![ \t\r]*(?:[Nn][0-9]*[ \t]*)?(?:[GMgm][0-9]|[Tt]-?[0-9]|[;(%]|\r?$|"
+    rb"[A-Za-z][A-Za-z0-9_]*[A-Za-z_][A-Za-z0-9_]*(?:[ \t]|\r?$)))", re.M)
 
 
 class GcodeError(ValueError):
@@ -28,8 +37,10 @@ def _line_error(name: str, line: int, text: bytes, why: str) -> GcodeError:
     return GcodeError(f"G-code {name!r} line {line}: {why} (it reads {shown!r})")
 
 
-def check_gcode(path: str, name: str, max_line: int) -> int:
-    """Raise GcodeError naming the first bad line; return the number of lines."""
+def check_gcode(path: str, name: str, max_line: int, extended: bool = False) -> int:
+    """Raise GcodeError naming the first bad line; return the number of lines. ``extended``:
+    Klipper's extended commands count as commands too."""
+    bad_line = _BAD_LINE_KLIPPER if extended else _BAD_LINE
     limit = (f"more than the {max_line // 1024} kB a line may have (limits.max_gcode_line_kb)")
     lines, carry, has_command = 0, b"", False
     with open(path, "rb") as fh:
@@ -46,7 +57,7 @@ def check_gcode(path: str, name: str, max_line: int) -> int:
                 raise _line_error(name, lines + block.count(b"\n") + 1, carry, f"a line {limit}")
             found = [(m.start(), why) for m, why in (
                 (_CONTROL.search(block), "a control character: this is not text G-code"),
-                (_BAD_LINE.search(block), "not a G, M or T command, nor a comment")) if m]
+                (bad_line.search(block), "not a G, M or T command, nor a comment")) if m]
             lengths = list(map(len, block.split(b"\n")))
             if max(lengths) > max_line:
                 k = next(i for i, n in enumerate(lengths) if n > max_line)

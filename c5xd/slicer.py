@@ -106,11 +106,11 @@ def validate_inputs(mesh_path: str, boundary_path: str, settings: dict) -> str |
     return None
 
 
-def gcode_file_error(path: str, name: str, max_line: int) -> str | None:
+def gcode_file_error(path: str, name: str, max_line: int, extended: bool) -> str | None:
     """The G-code upload check (c5xd/gcode_check.py), its error as text."""
     from .gcode_check import GcodeError, check_gcode
     try:
-        check_gcode(path, name, max_line)
+        check_gcode(path, name, max_line, extended)
     except GcodeError as exc:
         return str(exc)
     return None
@@ -321,7 +321,9 @@ class Slicer:
 
     async def check_gcode(self, path: Path, name: str) -> None:
         max_line = int(self.server.config.limits.max_gcode_line_kb * 1024)
-        error = await self.run_check(gcode_file_error, str(path), name, max_line, timeout=300,
+        model = self.server.machine.model
+        extended = model is not None and model.config.flavour == "klipper"
+        error = await self.run_check(gcode_file_error, str(path), name, max_line, extended, timeout=300,
                                      what=f"G-code {name!r}", code="invalid_gcode")
         if error:
             raise bad_request(error, "invalid_gcode")
