@@ -57,7 +57,9 @@ def schemas() -> dict:
         "jobs": {"type": "array", "items": {"$ref": "#/components/schemas/Job"}},
         "total": {"type": "integer", "description": "jobs matching, on every page"},
         "limit": {"type": "integer"}, "offset": {"type": "integer"}}},
-            "Settings": _settings_schema(), "Object": _OBJ}
+            "Settings": _settings_schema(), "Object": _OBJ,
+            "OctoPrintError": {"type": "object", "required": ["error"],
+                               "properties": {"error": {"type": "string"}}}}
 
 
 def build(endpoints: list["Endpoint"]) -> dict:
@@ -127,7 +129,12 @@ def _responses(ep: "Endpoint") -> dict:
     else:
         content = {ep.response_type: {"schema": {"type": "string"}}}
     out = {ok: {"description": ep.summary, "content": content}}
-    err = {"content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}}
+    if ep.status == 204:
+        out = {ok: {"description": ep.summary}}   # no content, as it says
+    schema: dict = {"$ref": "#/components/schemas/Error"}
+    if ep.tag == "octoprint":  # OctoPrint's own {"error": "..."}; ours where no handler ran
+        schema = {"anyOf": [{"$ref": "#/components/schemas/OctoPrintError"}, schema]}
+    err = {"content": {"application/json": {"schema": schema}}}
     out["4XX"] = {"description": "the request was wrong; the message says how", **err}
     out["5XX"] = {"description": "the daemon failed", **err}
     return out
