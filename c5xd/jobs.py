@@ -22,7 +22,7 @@ from aiohttp import web
 # second, which would stall the event loop (and a print's stream) in the middle of a request.
 from slicing import SliceInputError, SliceSettings
 
-from .bodies import json_body, parse_json, query_int  # noqa: F401  (json_body: used by the other components)
+from .bodies import PAGING, json_body, page, parse_json, query_int  # noqa: F401  (json_body: used by the other components)
 from .errors import ApiError, bad_request, conflict, not_found
 from .openapi import comma_list
 from .uploads import NAME_SCHEMA, Part, content_disposition, read_multipart, safe_name
@@ -98,8 +98,8 @@ class JobManager:
                         "`c5x slice`). Plain G-code: a part `gcode`. Optional part `name`. The "
                         "inputs are checked before the job is accepted.")
         reg("GET", "/api/jobs", self.handle_list, tag="jobs", schema="JobList",
-            summary="List jobs (queue order first, then the rest)",
-            params={"state": comma_list(STATES, "states to include (default all)")})
+            summary="List jobs (queue order first, then the rest; paged: limit, offset, total)",
+            params={"state": comma_list(STATES, "states to include (default all)"), **PAGING})
         reg("POST", "/api/jobs/import", self.handle_import, tag="jobs", status=201, schema="Job",
             summary="Submit a job exported earlier",
             body={"multipart/form-data": {"schema": {"type": "object", "properties": {
@@ -167,7 +167,7 @@ class JobManager:
             raise not_found(f"no job with id {job_id!r}")
         return job
 
-    def public(self, job: dict, queue: list[str] | None = None) -> dict:
+    def public(self, job: dict, queue: dict[str, int] | None = None) -> dict:
         jid = job["id"]
         d = self.storage.job_dir(jid)
         files = {}
@@ -186,11 +186,11 @@ class JobManager:
                         fraction=round(line / total, 4) if line and total else
                         (1.0 if job["state"] == "done" else 0.0))
         if queue is None:
-            queue = self.storage.queued_ids()
+            queue = {k: n for n, k in enumerate(self.storage.queued_ids())}
         out = {k: job.get(k) for k in ("id", "name", "kind", "state", "reason", "settings",
                                         "report", "calibration", "sources", "created", "updated",
                                         "started", "finished", "revision")}
-        out.update(queue_position=queue.index(jid) if jid in queue else None,
+        out.update(queue_position=queue.get(jid),
                    stored=job["state"] in WAITING and job.get("position") is None,
                    progress=progress, files=files)
         return out
@@ -288,7 +288,7 @@ class JobManager:
         if part.path is None:
             raise bad_request("part 'gcode' must be a file upload", "invalid_gcode")
         src_name = safe_name(part.filename, "gcode file name", "job.gcode")
-        check_gcode(part.path, src_name)
+        await self.server.slicer.check_gcode(part.path, src_name)
         part.path.rename(staged / FILES["gcode"])
         return self.create("gcode", name or Path(src_name).stem, staged, {},
                            {"gcode": src_name, **(sources or {})}, store=store)
@@ -327,9 +327,11 @@ class JobManager:
         bad = [s for s in states if s not in STATES]
         if bad:
             raise bad_request(f"unknown state(s) {', '.join(bad)}; states are {', '.join(STATES)}")
-        queue = self.storage.queued_ids()
-        jobs = [self.public(j, queue) for j in self.storage.list_jobs(states or None)]
-        return web.json_response({"jobs": jobs})
+        limit, offset = page(request)
+        queue = {jid: k for k, jid in enumerate(self.storage.queued_ids())}
+        jobs = [self.public(j, queue) for j in self.storage.list_jobs(states or None, limit, offset)]
+        return web.json_response({"jobs": jobs, "total": self.storage.count_jobs(states or None),
+                                  "limit": limit, "offset": offset})
 
     async def handle_get(self, request: web.Request) -> web.Response:
         return web.json_response(self.public(self.get(request.match_info["id"])))
@@ -534,18 +536,3 @@ def _member(zf: zipfile.ZipFile, member: str, target: Path, limit: int, what: st
         raise bad_request(f"the export's {what} {member!r} cannot be unpacked ({exc})",
                           "invalid_bundle") from None
     return target
-
-
-def check_gcode(path: Path, name: str) -> None:
-    """A cheap look at the start of the file: text, with at least one G/M/T command."""
-    with open(path, "rb") as fh:
-        head = fh.read(256 * 1024)
-    if not head.strip():
-        raise bad_request(f"G-code {name!r} is empty", "invalid_gcode")
-    if b"\x00" in head:
-        raise bad_request(f"G-code {name!r} is a binary file, not text G-code", "invalid_gcode")
-    from .gcode import is_command
-    if any(is_command(line) for line in head.decode("latin-1").splitlines()):
-        return
-    raise bad_request(f"G-code {name!r} has no G, M or T command in its first 256 kB",
-                      "invalid_gcode")

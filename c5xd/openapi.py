@@ -55,9 +55,12 @@ def _settings_schema() -> dict:
 
 
 def schemas() -> dict:
-    return {"Error": _ERROR, "OctoPrintError": _OCTOPRINT_ERROR, "Job": _JOB, "JobList": {"type": "object", "properties": {
-        "jobs": {"type": "array", "items": {"$ref": "#/components/schemas/Job"}}}},
-            "Settings": _settings_schema(), "Object": _OBJ}
+    return {"Error": _ERROR, "Job": _JOB, "JobList": {"type": "object", "properties": {
+        "jobs": {"type": "array", "items": {"$ref": "#/components/schemas/Job"}},
+        "total": {"type": "integer", "description": "jobs matching, on every page"},
+        "limit": {"type": "integer"}, "offset": {"type": "integer"}}},
+            "Settings": _settings_schema(), "Object": _OBJ,
+            "OctoPrintError": _OCTOPRINT_ERROR}
 
 
 def build(endpoints: list["Endpoint"]) -> dict:
@@ -127,11 +130,12 @@ def _responses(ep: "Endpoint") -> dict:
     else:
         content = {ep.response_type: {"schema": {"type": "string"}}}
     out = {ok: {"description": ep.summary, "content": content}}
-    if ep.status in (101, 204):  # a websocket upgrade, or OctoPrint's empty answer: no body
+    if ep.status in (101, 204):  # a websocket upgrade, or an empty answer: no body
         out = {ok: {"description": ep.summary}}
-    # OctoPrint's endpoints answer errors in OctoPrint's shape, {"error": "message"}
-    error = "OctoPrintError" if ep.tag == "octoprint" else "Error"
-    err = {"content": {"application/json": {"schema": {"$ref": f"#/components/schemas/{error}"}}}}
+    schema: dict = {"$ref": "#/components/schemas/Error"}
+    if ep.tag == "octoprint":  # OctoPrint's own {"error": "..."}; ours where no handler ran
+        schema = {"anyOf": [{"$ref": "#/components/schemas/OctoPrintError"}, schema]}
+    err = {"content": {"application/json": {"schema": schema}}}
     out["4XX"] = {"description": "the request was wrong; the message says how", **err}
     out["5XX"] = {"description": "the daemon failed", **err}
     return out
