@@ -18,6 +18,8 @@ def add_arguments(p) -> None:
                    help="the part's mesh (STL, OBJ, PLY, 3MF): the head is checked against it")
     p.add_argument("--machine", required=True, metavar="NAME|FILE",
                    help="a bundled machine (c5x machines lists them) or a machine config YAML")
+    p.add_argument("--units", choices=["mm", "inch", "m"],
+                   help="the unit the mesh is drawn in (default mm; the tool-path file is in mm)")
     p.add_argument("--gcode", required=True, help="write G-code here")
     p.add_argument("--allow-collision", action="store_true",
                    help="write the G-code even when the print head would hit the part or platter "
@@ -41,7 +43,12 @@ def run(args) -> int:
 
     args.machine = str(machines.resolve(args.machine, (Path.cwd(),), option="--machine"))
     tp = read_toolpath(args.toolpath)
-    g = write_gcode(args, tp)
+    import numpy as np
+    # verify checks the tip against the heights the file asks for; an edited file may vary them
+    heights = np.concatenate([np.asarray(p.heights, float) for p in tp.paths]) if tp.paths else []
+    if not len(heights):
+        raise ValueError(f"{args.toolpath}: the tool-path has no points")
+    g = write_gcode(args, tp, layer_height=float(np.median(heights)))
     col = g["collision"]
     summary = {"paths": len(tp.paths), "points": tp.n_points, "time_s": round(g["time_s"], 1),
                "filament_mm": round(g["filament_mm"], 2),

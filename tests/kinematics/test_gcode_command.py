@@ -54,7 +54,10 @@ def _flat_toolpath(path):
 def test_a_collision_is_refused_unless_allowed_and_then_recorded(tmp_path):
     tp, wall, out = tmp_path / "tp.json", tmp_path / "wall.stl", tmp_path / "out.gcode"
     _flat_toolpath(tp)
-    trimesh.creation.box(bounds=[[3.0, -10.0, 0.0], [4.0, 10.0, 30.0]]).export(wall)
+    # the beads lie on a slab's top at z = 5; a wall beside it stands in the heater block's way
+    slab = trimesh.creation.box(bounds=[[-5.0, -5.0, 0.0], [2.8, 5.0, 5.0]])
+    tall = trimesh.creation.box(bounds=[[3.0, -10.0, 0.0], [4.0, 10.0, 30.0]])
+    trimesh.util.concatenate([slab, tall]).export(wall)
     machine = str(machine_path("e3d-toolchanger.yaml"))
     r = c5x("gcode", str(tp), "--mesh", str(wall), "--machine", machine, "--gcode", str(out), cwd=tmp_path)
     assert r.returncode == 2 and not out.exists()
