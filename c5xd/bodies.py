@@ -1,4 +1,4 @@
-"""Reading JSON request bodies: the type checked, the size limited as it streams in, the
+"""Reading what a request carries: query integers within their bounds, and JSON bodies: the type checked, the size limited as it streams in, the
 nesting bounded.
 
 ``request.json()`` would buffer up to the upload limit (hundreds of MB) before parsing, and a
@@ -16,6 +16,7 @@ from .errors import ApiError, bad_request
 
 MAX_DEPTH = 32
 JSON_LIMIT = 1024 * 1024
+JSON_LIMIT_KEY: web.AppKey[int] = web.AppKey("json_limit", int)   # limits.max_json_kb, set by Server
 CHUNK = 64 * 1024
 
 
@@ -70,9 +71,10 @@ async def read_limited(request: web.Request, limit: int, what: str) -> bytes:
     return bytes(buf)
 
 
-async def json_body(request: web.Request, limit: int = JSON_LIMIT) -> dict:
+async def json_body(request: web.Request, limit: int | None = None) -> dict:
     """The request's JSON object."""
-    raw = await read_limited(request, limit, "a JSON request body")
+    limit = limit or request.app.get(JSON_LIMIT_KEY, JSON_LIMIT)
+    raw = await read_limited(request, limit, "a JSON request body (limits.max_json_kb)")
     if not raw.strip():
         raise bad_request("the request body must be a JSON object (it is empty)")
     if not _is_json(request.content_type):
@@ -83,3 +85,30 @@ async def json_body(request: web.Request, limit: int = JSON_LIMIT) -> dict:
     if not isinstance(body, dict):
         raise bad_request("the request body must be a JSON object")
     return body
+
+
+def query_int(request: web.Request, name: str, default: int, lo: int, hi: int | None = None) -> int:
+    """An integer query parameter within [lo, hi]; anything else is a 400 that says so."""
+    raw = request.query.get(name)
+    if raw is None:
+        return default
+    try:
+        value = int(raw, 10)
+    except ValueError:
+        raise bad_request(f"'{name}' must be an integer (got {raw[:40]!r})") from None
+    if value < lo or (hi is not None and value > hi):
+        span = f"from {lo} to {hi}" if hi is not None else f"at least {lo}"
+        raise bad_request(f"'{name}' must be {span} (got {value})")
+    return value
+
+
+PAGE = 1000          # the most jobs one answer (or one queue_changed event) lists
+PAGING = {"limit": {"type": "integer", "minimum": 1, "maximum": PAGE, "default": PAGE,
+                    "description": "at most this many (the answer's total says how many there are)"},
+          "offset": {"type": "integer", "minimum": 0, "default": 0,
+                     "description": "skip this many first"}}
+
+
+def page(request: web.Request) -> tuple[int, int]:
+    """The limit and offset a listing request asks for."""
+    return query_int(request, "limit", PAGE, 1, PAGE), query_int(request, "offset", 0, 0)

@@ -1,5 +1,5 @@
 """Probe calibration of the rotary-bed geometry (``shared/spec/kinematics.md``): the A axis line,
-the platter centre (B axis), and a tool's Z offset.
+the platter centre (B axis), the B axis direction, and a tool's Z offset.
 
 Each routine is a coroutine ``run_<name>(link, **params)`` over a :class:`c5xd.link.PrinterLink`
 (the daemon's ``offsets`` component finds them by that name) and returns a
@@ -23,8 +23,14 @@ The fits are plain linear least squares:
   each B angle (A = 0); the midpoints of opposite touches are its centre, exactly, whatever the
   touch height. Its centre circles the B axis, so a circle fit (Kåsa: ``x² + y² = 2ax + 2by + c``,
   linear) through three or more centres gives ``c_B``'s x and y.
+* **B axis direction**: the platter top probed on a ring at A = 0 at several B angles; a plane
+  per angle (linear least squares), their upward normals averaged (a face's wobble turns with
+  B and cancels): ``u_B``.
 * **Tool Z offset**: the same platter points probed with the reference tool and with the tool;
   the offset is the mean difference (``+`` = the tool's tip sits higher than the reference's).
+
+``axes`` names the machine's tilt and rotation letters (``AB``; ``UV`` on Open5x, ``BC`` on the
+Klipper build): the daemon passes the configured ones. The A-axis fit assumes a tilt about +X.
 """
 from __future__ import annotations
 
@@ -107,6 +113,26 @@ def fit_circle(xy):
     return float(cx), float(cy), r, residuals
 
 
+def fit_b_direction(xs, ys, zs, groups):
+    """The B axis direction from platter-top probes at A = 0, grouped by B angle: a plane
+    ``z = a x + b y + c`` per group (one linear least squares each), its upward normal, and their
+    mean: the platter face is square to its axis only to a tolerance, and its wobble turns with
+    B, so over B angles spread round the circle it averages out. (u_B, residuals in mm)."""
+    xs, ys, zs, groups = (np.asarray(v, float) for v in (xs, ys, zs, groups))
+    normals, residuals = [], np.empty_like(zs)
+    for g in np.unique(groups):
+        k = groups == g
+        if k.sum() < 3:
+            raise CalibrationError("the B axis fit needs three or more probes at each B angle")
+        m = np.column_stack([xs[k], ys[k], np.ones(k.sum())])
+        (a, b, c), *_ = np.linalg.lstsq(m, zs[k], rcond=None)
+        residuals[k] = zs[k] - m @ (a, b, c)
+        n = np.array([-a, -b, 1.0])
+        normals.append(n / np.linalg.norm(n))
+    u = np.mean(normals, axis=0)
+    return u / np.linalg.norm(u), residuals
+
+
 def _judge(method: str, residuals, max_residual: float) -> tuple[float, float]:
     residuals = np.asarray(residuals, float)
     rms = float(np.sqrt(np.mean(residuals ** 2)))
@@ -126,6 +152,22 @@ def _f(v: float) -> str:
 async def _move(link, **axes) -> None:
     words = " ".join(f"{k}{_f(v)}" for k, v in axes.items() if k != "F")
     await link.command(f"G0 {words} F{axes.get('F', 3000)}")
+
+
+async def _turning_flat(link, z: float, angles, axes: str):
+    """Up to ``z``, the tilt level, then each B angle in turn (yielded once the platter is there)."""
+    await link.command("G90")
+    await _move(link, Z=z)
+    await _move(link, **{axes[0]: 0.0})
+    for b in angles:
+        await _move(link, **{axes[1]: b})
+        yield b
+
+
+def _turned(xy, b: float) -> tuple[float, float]:
+    """A platter-frame point (x, y) as it lies after B turned by ``b`` degrees."""
+    t = math.radians(b)
+    return (xy[0] * math.cos(t) - xy[1] * math.sin(t), xy[0] * math.sin(t) + xy[1] * math.cos(t))
 
 
 async def _probe_down(link, x: float, y: float, probe_command: str) -> float:
@@ -155,7 +197,7 @@ async def run_a_axis(link, *, c_A=(0.0, 0.0, 30.0), c_B=(0.0, 0.0, 35.0),
                      probe_offsets=((-10.0, -4.0), (-10.0, 0.0), (-10.0, 4.0),
                                     (4.0, -4.0), (4.0, 0.0), (4.0, 4.0)),
                      safe_z: float | None = None, probe_command: str = "G30 S-1",
-                     max_residual: float = 0.02) -> CalibrationResult:
+                     max_residual: float = 0.02, axes: str = "AB") -> CalibrationResult:
     """The tilt (A) axis line and the platter top, from Z probes of the platter at several tilts.
 
     ``c_A``/``c_B`` are the nominal values (machine config); ``probe_offsets`` are X/Y offsets
@@ -170,7 +212,7 @@ async def run_a_axis(link, *, c_A=(0.0, 0.0, 30.0), c_B=(0.0, 0.0, 35.0),
     await link.command("G90")
     await _move(link, Z=safe_z)
     for a in tilts:
-        await _move(link, A=a, B=0.0)
+        await _move(link, **{axes[0]: a, axes[1]: 0.0})
         # aim at the tilted platter, not where it lies flat: tilting swings its centre by
         # h·sin A sideways (10 mm at 60° on a platter 12 mm above the axis, enough to probe
         # past a 45 mm platter's edge), and its offsets shrink by cos A seen from above
@@ -182,7 +224,7 @@ async def run_a_axis(link, *, c_A=(0.0, 0.0, 30.0), c_B=(0.0, 0.0, 35.0),
             ys.append(y)
             angles.append(a)
             await _move(link, Z=safe_z)
-    await _move(link, A=0.0, B=0.0)
+    await _move(link, **{axes[0]: 0.0, axes[1]: 0.0})
     x0 = float(c_B[0])   # c_A is any point of the axis line: the one below the platter centre
     if len(set(xs)) >= 2:
         cy, cz, h, u, residuals = fit_a_axis_line(xs, ys, zs, angles, x0)
@@ -202,7 +244,7 @@ async def run_a_axis(link, *, c_A=(0.0, 0.0, 30.0), c_B=(0.0, 0.0, 35.0),
 async def run_platter_centre(link, *, c_B=(0.0, 0.0, 35.0), block_xy=(12.0, 0.0),
                              block_radius: float = 4.0, block_height: float = 8.0,
                              b_angles=(0.0, 60.0, 120.0, 180.0, 240.0, 300.0), clearance: float = 3.0,
-                             max_residual: float = 0.02) -> CalibrationResult:
+                             max_residual: float = 0.02, axes: str = "AB") -> CalibrationResult:
     """The B axis centre (``c_B`` x, y), touching the reference block from four sides at several B.
 
     ``block_xy`` is the block's nominal centre on the platter (platter frame); it only has to be
@@ -213,14 +255,9 @@ async def run_platter_centre(link, *, c_B=(0.0, 0.0, 35.0), block_xy=(12.0, 0.0)
     touch_z = float(c_B[2]) + block_height / 2
     reach = block_radius + clearance
     centres = []
-    await link.command("G90")
-    await _move(link, Z=top)
-    await _move(link, A=0.0)
-    for b in angles:
-        await _move(link, B=b)
-        t = math.radians(b)
-        gx = c_B[0] + block_xy[0] * math.cos(t) - block_xy[1] * math.sin(t)
-        gy = c_B[1] + block_xy[0] * math.sin(t) + block_xy[1] * math.cos(t)
+    async for b in _turning_flat(link, top, angles, axes):
+        bx, by = _turned(block_xy, b)
+        gx, gy = c_B[0] + bx, c_B[1] + by
         touches = {}
         for axis, sign in (("X", -1), ("X", 1)):
             await _move(link, Z=top)
@@ -236,7 +273,7 @@ async def run_platter_centre(link, *, c_B=(0.0, 0.0, 35.0), block_xy=(12.0, 0.0)
         cy = 0.5 * (touches[("Y", -1)] + touches[("Y", 1)])
         centres.append((cx, cy))
         await _move(link, Z=top)
-    await _move(link, B=0.0)
+    await _move(link, **{axes[1]: 0.0})
     x, y, radius, residuals = fit_circle(centres)
     rms, worst = _judge("platter centre", residuals, max_residual)
     return CalibrationResult(
@@ -245,11 +282,46 @@ async def run_platter_centre(link, *, c_B=(0.0, 0.0, 35.0), block_xy=(12.0, 0.0)
          "block_orbit_radius": radius})
 
 
+async def run_b_axis(link, *, c_B=(0.0, 0.0, 35.0), radius: float = 18.0, points: int = 8,
+                     b_angles=(0.0, 90.0, 180.0, 270.0), block_xy=(12.0, 0.0),
+                     block_radius: float = 4.0, clearance: float = 3.0,
+                     safe_z: float | None = None, probe_command: str = "G30 S-1",
+                     max_residual: float = 0.02, axes: str = "AB") -> CalibrationResult:
+    """The B axis direction (``u_B``), from the platter top probed on a ring at A = 0, at several B.
+
+    A B axis a few hundredths of a degree off square to the A axis leaves normals near the pole
+    unreachable exactly; measured, kinematics allows for it. ``radius`` is the probe ring's
+    (mm from the platter centre), kept off the reference block (``block_xy``, which turns with B).
+    """
+    angles = [float(b) for b in b_angles]
+    safe_z = float(safe_z if safe_z is not None else c_B[2] + 30.0)
+    xs, ys, zs, groups = [], [], [], []
+    async for b in _turning_flat(link, safe_z, angles, axes):
+        bx, by = _turned(block_xy, b)
+        for k in range(points):
+            phi = 2 * math.pi * (k + 0.5) / points
+            dx, dy = radius * math.cos(phi), radius * math.sin(phi)
+            if math.hypot(dx - bx, dy - by) < block_radius + clearance:
+                continue            # the reference block stands there at this B
+            zs.append(await _probe_down(link, c_B[0] + dx, c_B[1] + dy, probe_command))
+            xs.append(c_B[0] + dx)
+            ys.append(c_B[1] + dy)
+            groups.append(b)
+            await _move(link, Z=safe_z)
+    await _move(link, **{axes[1]: 0.0})
+    u, residuals = fit_b_direction(xs, ys, zs, groups)
+    rms, worst = _judge("B axis direction", residuals, max_residual)
+    return CalibrationResult(
+        "b_axis", {"u_B": u.tolist()}, residuals.tolist(), rms, worst,
+        {"probes": len(zs), "b_angles": angles,
+         "direction_off_z_deg": float(np.degrees(np.arccos(np.clip(u[2], -1.0, 1.0))))})
+
+
 async def run_tool_z_offset(link, *, tool: int = 1, reference_tool: int = 0,
                             c_B=(0.0, 0.0, 35.0), tool_offset=(0.0, 0.0, 0.0),
                             points=((-8.0, -4.0), (-8.0, 4.0), (-4.0, 0.0), (0.0, -8.0), (0.0, 8.0)),
                             safe_z: float | None = None, probe_command: str = "G30 S-1",
-                            max_residual: float = 0.02) -> CalibrationResult:
+                            max_residual: float = 0.02, axes: str = "AB") -> CalibrationResult:
     """A tool's Z offset against the reference tool, from the same platter points probed by both
     (A = B = 0). ``tool_offset`` is the offset configured now (and active in the firmware while
     probing): its X and Y are kept, and the measured difference is added to its Z."""
@@ -257,7 +329,7 @@ async def run_tool_z_offset(link, *, tool: int = 1, reference_tool: int = 0,
     heights = {}
     await link.command("G90")
     await _move(link, Z=safe_z)
-    await _move(link, A=0.0, B=0.0)
+    await _move(link, **{axes[0]: 0.0, axes[1]: 0.0})
     for t in (reference_tool, tool):
         await link.command(f"T{int(t)}")
         zs = []

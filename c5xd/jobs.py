@@ -22,9 +22,10 @@ from aiohttp import web
 # second, which would stall the event loop (and a print's stream) in the middle of a request.
 from slicing import SliceInputError, SliceSettings
 
-from .bodies import json_body, parse_json  # noqa: F401  (json_body: used by the other components)
+from .bodies import PAGING, json_body, page, parse_json, query_int  # noqa: F401  (json_body: used by the other components)
 from .errors import ApiError, bad_request, conflict, not_found
-from .uploads import Part, content_disposition, read_multipart, safe_name
+from .openapi import comma_list
+from .uploads import NAME_SCHEMA, Part, content_disposition, read_multipart, safe_name
 
 if TYPE_CHECKING:
     from .server import Server
@@ -33,12 +34,28 @@ STATES = ("queued", "slicing", "ready", "printing", "paused", "done", "failed", 
 WAITING = ("queued", "slicing", "ready")          # in the queue, not yet printing
 ACTIVE = ("printing", "paused")                    # on the printer
 FINAL = ("done", "failed", "cancelled")
+# The job state machine: the states each may go to (JobManager.transition writes them, and
+# nothing else does). A finished or ready conformal job goes back to queued when its settings
+# change (re-sliced); slicing goes back to queued when the daemon stops under it.
+TRANSITIONS = {
+    "queued": {"slicing", "cancelled", "failed"},
+    "slicing": {"ready", "failed", "cancelled", "queued"},
+    "ready": {"printing", "queued", "cancelled", "failed"},
+    "printing": {"paused", "done", "failed", "cancelled"},
+    "paused": {"printing", "done", "failed", "cancelled"},
+    "done": {"queued"},
+    "failed": {"queued"},
+    "cancelled": {"queued"},
+}
 
 MESH_TYPES = ("stl", "obj", "ply", "3mf", "off", "glb", "gltf")
 # Fixed on-disk names: nothing a client sends becomes a path.
 FILES = {"boundary": "boundary.json", "gcode": "job.gcode", "toolpath": "toolpath.json",
          "report": "report.json"}
 EXPORT_FORMAT = "c5xd-job/1"
+# /api/jobs/{id}, except that 'import' is not a job id: its own route (POST) answers other
+# methods with 405 and the right Allow, rather than "no job with id 'import'"
+JOB_PATH = "/api/jobs/{id:(?!import$)[^/]+}"
 GCODE_EXTS = (".gcode", ".gco", ".g", ".nc", ".txt")
 
 MULTIPART = {"multipart/form-data": {"schema": {"type": "object", "properties": {
@@ -46,7 +63,8 @@ MULTIPART = {"multipart/form-data": {"schema": {"type": "object", "properties": 
     "boundary": {"type": "string", "format": "binary", "description": "the boundary file (JSON)"},
     "settings": {"$ref": "#/components/schemas/Settings"},
     "gcode": {"type": "string", "format": "binary", "description": "a plain G-code job"},
-    "name": {"type": "string"}}}}}
+    "name": NAME_SCHEMA}},
+    "example": {"gcode": "G28\nG1 X10 Y10 Z5 F3000\nM84\n", "name": "example"}}}
 
 
 def new_id() -> str:
@@ -80,21 +98,21 @@ class JobManager:
                         "`c5x slice`). Plain G-code: a part `gcode`. Optional part `name`. The "
                         "inputs are checked before the job is accepted.")
         reg("GET", "/api/jobs", self.handle_list, tag="jobs", schema="JobList",
-            summary="List jobs (queue order first, then the rest)",
-            params={"state": "comma-separated states to include"})
+            summary="List jobs (queue order first, then the rest; paged: limit, offset, total)",
+            params={"state": comma_list(STATES, "states to include (default all)"), **PAGING})
         reg("POST", "/api/jobs/import", self.handle_import, tag="jobs", status=201, schema="Job",
             summary="Submit a job exported earlier",
             body={"multipart/form-data": {"schema": {"type": "object", "properties": {
                 "bundle": {"type": "string", "format": "binary"}}}}})
-        reg("GET", "/api/jobs/{id}", self.handle_get, tag="jobs", schema="Job",
+        reg("GET", JOB_PATH, self.handle_get, tag="jobs", schema="Job",
             summary="One job, with its quality report once sliced")
-        reg("PATCH", "/api/jobs/{id}", self.handle_patch, tag="jobs", schema="Job",
+        reg("PATCH", JOB_PATH, self.handle_patch, tag="jobs", schema="Job",
             summary="Rename a job or change its settings (which re-slices it; a finished job "
                     "goes back in the queue)",
-            body={"application/json": {"schema": {"type": "object", "properties": {
-                "name": {"type": "string"},
-                "settings": {"$ref": "#/components/schemas/Settings"}}}}})
-        reg("DELETE", "/api/jobs/{id}", self.handle_delete, tag="jobs",
+            body={"application/json": {"schema": {
+                "type": "object", "additionalProperties": False, "properties": {
+                    "name": NAME_SCHEMA, "settings": {"$ref": "#/components/schemas/Settings"}}}}})
+        reg("DELETE", JOB_PATH, self.handle_delete, tag="jobs",
             summary="Remove a job and its files (not while it prints)")
         reg("POST", "/api/jobs/{id}/start", self.handle_start, tag="jobs", schema="Job",
             summary="Print this job: now if the printer is free, else next in the queue "
@@ -110,7 +128,9 @@ class JobManager:
         reg("GET", "/api/jobs/{id}/history", self.handle_job_history, tag="jobs",
             summary="The job's state changes, newest first")
         reg("GET", "/api/history", self.handle_history, tag="jobs",
-            summary="State changes of all jobs, newest first", params={"limit": "at most this many"})
+            summary="State changes of all jobs, newest first",
+            params={"limit": {"type": "integer", "minimum": 1, "maximum": 5000, "default": 200,
+                              "description": "at most this many"}})
 
     # -- lifecycle ------------------------------------------------------------------------
     async def start(self) -> None:
@@ -122,8 +142,8 @@ class JobManager:
         """Bring jobs left mid-way by a stopped daemon to an honest state."""
         interrupted = False
         for job in self.storage.list_jobs(states=["slicing"]):
-            self.storage.update_job(job["id"], state="queued",
-                                    history="slicing restarts: the daemon stopped while slicing")
+            self.transition(job["id"], "queued",
+                            history="slicing restarts: the daemon stopped while slicing")
         for job in self.storage.list_jobs(states=list(ACTIVE)):
             line, file_line = self.server.printer.recovered_line(job["id"],
                                                                  job.get("last_line") or 0)
@@ -132,8 +152,7 @@ class JobManager:
             reason = (f"the daemon stopped while this job was {job['state']}; last acknowledged "
                       f"line {line} of {total}{in_file}; not restarted (check the part before "
                       f"printing again)")
-            self.storage.update_job(job["id"], state="failed", reason=reason, last_line=line,
-                                    finished=time.time(), position=None)
+            self.transition(job["id"], "failed", reason=reason, last_line=line)
             interrupted = True
         for orphan in self.storage.jobs_dir.iterdir():
             if orphan.is_dir() and self.storage.get_job(orphan.name) is None:
@@ -148,7 +167,7 @@ class JobManager:
             raise not_found(f"no job with id {job_id!r}")
         return job
 
-    def public(self, job: dict, queue: list[str] | None = None) -> dict:
+    def public(self, job: dict, queue: dict[str, int] | None = None) -> dict:
         jid = job["id"]
         d = self.storage.job_dir(jid)
         files = {}
@@ -167,23 +186,41 @@ class JobManager:
                         fraction=round(line / total, 4) if line and total else
                         (1.0 if job["state"] == "done" else 0.0))
         if queue is None:
-            queue = self.storage.queued_ids()
+            queue = {k: n for n, k in enumerate(self.storage.queued_ids())}
         out = {k: job.get(k) for k in ("id", "name", "kind", "state", "reason", "settings",
                                         "report", "calibration", "sources", "created", "updated",
                                         "started", "finished", "revision")}
-        out.update(queue_position=queue.index(jid) if jid in queue else None,
+        out.update(queue_position=queue.get(jid),
                    stored=job["state"] in WAITING and job.get("position") is None,
                    progress=progress, files=files)
         return out
 
     def set_state(self, job_id: str, state: str, **fields) -> dict:
-        assert state in STATES, state
+        old = self.transition(job_id, state, **fields)
+        job = self.changed(job_id)
+        self._announce(job_id, old, state)
+        return job
+
+    def _announce(self, job_id: str, old: str | None, new: str) -> None:
+        if old != new:
+            self.server.bus.emit("job:state_changed", id=job_id, old=old, new=new)
+
+    def transition(self, job_id: str, state: str, **fields) -> str | None:
+        """The only writer of a job's state: ``old -> state`` must be in TRANSITIONS (a
+        programming error otherwise, said as such); the old state back. No client event here:
+        :meth:`set_state` is the one that tells everyone."""
+        if state not in STATES:
+            raise ValueError(f"unknown job state {state!r}")
+        job = self.storage.get_job(job_id)
+        old = job["state"] if job else None
+        if job is not None and old != state and state not in TRANSITIONS[old]:
+            raise RuntimeError(f"job {job_id}: no transition from {old} to {state}")
         if state in FINAL or state in ACTIVE:
             fields.setdefault("position", None)
         if state in FINAL:
             fields.setdefault("finished", time.time())
         self.storage.update_job(job_id, state=state, **fields)
-        return self.changed(job_id)
+        return old
 
     def changed(self, job_id: str) -> dict:
         job = self.public(self.get(job_id))
@@ -251,7 +288,7 @@ class JobManager:
         if part.path is None:
             raise bad_request("part 'gcode' must be a file upload", "invalid_gcode")
         src_name = safe_name(part.filename, "gcode file name", "job.gcode")
-        check_gcode(part.path, src_name)
+        await self.server.slicer.check_gcode(part.path, src_name)
         part.path.rename(staged / FILES["gcode"])
         return self.create("gcode", name or Path(src_name).stem, staged, {},
                            {"gcode": src_name, **(sources or {})}, store=store)
@@ -290,9 +327,11 @@ class JobManager:
         bad = [s for s in states if s not in STATES]
         if bad:
             raise bad_request(f"unknown state(s) {', '.join(bad)}; states are {', '.join(STATES)}")
-        queue = self.storage.queued_ids()
-        jobs = [self.public(j, queue) for j in self.storage.list_jobs(states or None)]
-        return web.json_response({"jobs": jobs})
+        limit, offset = page(request)
+        queue = {jid: k for k, jid in enumerate(self.storage.queued_ids())}
+        jobs = [self.public(j, queue) for j in self.storage.list_jobs(states or None, limit, offset)]
+        return web.json_response({"jobs": jobs, "total": self.storage.count_jobs(states or None),
+                                  "limit": limit, "offset": offset})
 
     async def handle_get(self, request: web.Request) -> web.Response:
         return web.json_response(self.public(self.get(request.match_info["id"])))
@@ -318,11 +357,8 @@ class JobManager:
         return web.json_response({"history": self.storage.history(job["id"])})
 
     async def handle_history(self, request: web.Request) -> web.Response:
-        try:
-            limit = int(request.query.get("limit", 200))
-        except ValueError:
-            raise bad_request("limit must be an integer") from None
-        return web.json_response({"history": self.storage.history(limit=max(1, min(limit, 5000)))})
+        limit = query_int(request, "limit", 200, 1, 5000)
+        return web.json_response({"history": self.storage.history(limit=limit)})
 
     # -- changing -------------------------------------------------------------------------
     async def handle_patch(self, request: web.Request) -> web.Response:
@@ -350,13 +386,15 @@ class JobManager:
             reslice = True
         if reslice:
             await self.server.slicer.cancel(job["id"])
-            fields.update(state="queued", reason=None, report=None, calibration=None,
+            fields.update(reason=None, report=None, calibration=None,
                           finished=None, revision=job["revision"] + 1)
             if job["state"] not in WAITING:
                 fields["position"] = "end"
             for key in ("toolpath", "gcode", "report"):
                 (self.storage.job_dir(job["id"]) / FILES[key]).unlink(missing_ok=True)
-            self.storage.update_job(job["id"], history="settings changed: re-slicing", **fields)
+            old = self.transition(job["id"], "queued", history="settings changed: re-slicing",
+                                  **fields)
+            self._announce(job["id"], old, "queued")
             self.server.slicer.kick()
             self.server.events.publish("queue_changed", self.server.queue.describe())
         elif fields:
@@ -498,22 +536,3 @@ def _member(zf: zipfile.ZipFile, member: str, target: Path, limit: int, what: st
         raise bad_request(f"the export's {what} {member!r} cannot be unpacked ({exc})",
                           "invalid_bundle") from None
     return target
-
-
-def check_gcode(path: Path, name: str) -> None:
-    """A cheap look at the start of the file: text, with at least one G/M/T command."""
-    with open(path, "rb") as fh:
-        head = fh.read(256 * 1024)
-    if not head.strip():
-        raise bad_request(f"G-code {name!r} is empty", "invalid_gcode")
-    if b"\x00" in head:
-        raise bad_request(f"G-code {name!r} is a binary file, not text G-code", "invalid_gcode")
-    text = head.decode("latin-1")
-    for line in text.splitlines():
-        word = line.split(";", 1)[0].strip().upper()
-        if word[:1] == "N":  # a line number prefix
-            word = word.split(" ", 1)[-1] if " " in word else ""
-        if word[:1] in ("G", "M", "T") and word[1:2].isdigit():
-            return
-    raise bad_request(f"G-code {name!r} has no G, M or T command in its first 256 kB",
-                      "invalid_gcode")

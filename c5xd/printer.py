@@ -12,11 +12,13 @@ import logging
 import os
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Sequence
 
 from aiohttp import web
 
 from .errors import ApiError, bad_request, conflict
+from .gcode import commands as gcode_commands
+from .gcode_file import GcodeFile
 
 if TYPE_CHECKING:
     from .machine import Machine
@@ -26,17 +28,6 @@ log = logging.getLogger("c5xd.printer")
 
 LINE_FILE = "printing.line"
 _LINE_RECORD = 64  # fixed-size record: "job_id line total" padded, rewritten in place
-
-
-def gcode_commands(text: str) -> tuple[list[str], list[int]]:
-    """The commands to send (comments and blank lines dropped) and each one's file line number."""
-    commands, numbers = [], []
-    for number, raw in enumerate(text.splitlines(), 1):
-        line = raw.split(";", 1)[0].strip()
-        if line:
-            commands.append(line)
-            numbers.append(number)
-    return commands, numbers
 
 
 class LineRecorder:
@@ -77,10 +68,9 @@ class LineRecorder:
 
 
 class PrintRun:
-    def __init__(self, job: dict, commands: list[str], numbers: list[int]):
+    def __init__(self, job: dict):
         self.job = job
-        self.commands = commands
-        self.numbers = numbers
+        self.commands: Sequence[tuple[int, str]] = ()   # a GcodeFile once the print starts
         self.acked = 0
         self.started = time.time()
         self.paused_at: float | None = None
@@ -121,6 +111,9 @@ class PrintRun:
     def total(self) -> int:
         return len(self.commands)
 
+    def file_line(self, index: int) -> int:
+        return self.commands.file_line(index) if hasattr(self.commands, "file_line") else index + 1
+
     def elapsed(self) -> float:
         paused = self.paused_total + ((time.time() - self.paused_at) if self.paused_at else 0)
         return time.time() - self.started - paused
@@ -146,7 +139,7 @@ class Printer:
         self._status_task: asyncio.Task | None = None
         self._connect_task: asyncio.Task | None = None
         self._console_lock = asyncio.Lock()
-        server.machine.on_change(self._machine_changed)
+        server.bus.subscribe("machine:changed", self._machine_changed)
         reg = server.register_endpoint
         reg("GET", "/api/c5xd/printer", self.handle_status, tag="printer",
             summary="Printer status: connection, state, temperatures, X Y Z A B, current job, "
@@ -166,7 +159,7 @@ class Printer:
         reg("POST", "/api/printer/gcode", self.handle_gcode, tag="printer",
             summary="Send raw G-code (console); answers the firmware's reply lines",
             body={"application/json": {"schema": {"type": "object", "required": ["command"],
-                  "properties": {"command": {"type": "string",
+                  "properties": {"command": {"type": "string", "pattern": "^\\s*[A-Za-z]",
                                              "description": "one or more lines of G-code"}}}}})
 
     # -- lifecycle ------------------------------------------------------------------------
@@ -232,7 +225,7 @@ class Printer:
             return
         self.halted = None
         self._set_connection("connected", None)
-        self.server.queue.kick()
+        self.server.bus.emit("printer:ready")
 
     async def disconnect(self, reason: str = "disconnected by request") -> None:
         """Close the link (and keep it closed until a connect), never under a running job."""
@@ -252,8 +245,9 @@ class Printer:
     def _pause_geometry(self):
         return self.machine.pause_geometry()
 
-    def _machine_changed(self, machine: "Machine") -> None:
+    def _machine_changed(self) -> None:
         """Calibration moved the axes: pauses from now on clear the part as it really sits."""
+        machine = self.machine
         if self.link is not None:
             self.link.pause_geometry = machine.pause_geometry() or self.link.pause_geometry
 
@@ -279,10 +273,12 @@ class Printer:
 
     def _on_event(self, name: str, data: dict) -> None:
         if name == "disconnected":
-            self._set_connection("disconnected", (data or {}).get("reason") or "port closed")
+            reason = (data or {}).get("reason") or "port closed"
+            self._set_connection("disconnected", reason)
+            self.server.bus.emit("printer:lost", reason=reason)
         elif name in ("connected", "reconnected"):
             self._set_connection("connected", None)
-            self.server.queue.kick()
+            self.server.bus.emit("printer:ready")
         elif name == "emergency_stop":
             self.halted = self.halted or "emergency stop"
         if name in ("paused", "resumed") and self.run:
@@ -366,13 +362,17 @@ class Printer:
             "link": {k: link.get(k) for k in ("port", "lines", "disconnect_reason")}}
         if self.run:
             r = self.run
-            line = r.numbers[r.acked - 1] if r.acked else 0
+            line = r.file_line(r.acked - 1) if r.acked else 0
             out["job"] = {"id": r.job["id"], "name": r.job["name"], "line": r.acked,
                           "file_line": line, "total_lines": r.total,
                           "progress": round(r.acked / r.total, 4) if r.total else 0.0,
                           "elapsed": round(r.elapsed(), 1), "time_left": r.time_left(),
                           "max_line_gap_ms": round(r.max_gap * 1000, 2),
-                          "max_send_delay_ms": round(r.max_delay * 1000, 2)}
+                          "max_send_delay_ms": round(r.max_delay * 1000, 2),
+                          # paused: where the job stopped, by the machine's letters (and E)
+                          "paused_at": ({**machine.position(link["saved_position"]),
+                                         "E": link["saved_position"].get("E")}
+                                        if link.get("saved_position") else None)}
         return out
 
     def recovered_line(self, job_id: str, default: int) -> tuple[int, int | None]:
@@ -386,7 +386,7 @@ class Printer:
     def start_job(self, job: dict) -> None:
         jobs = self.server.jobs
         jobs.set_state(job["id"], "printing", started=time.time(), reason=None, last_line=0)
-        self.run = PrintRun(job, [], [])
+        self.run = PrintRun(job)
         self.run.task = asyncio.get_running_loop().create_task(self._print(self.run))
         self.server.events.publish("queue_changed", self.server.queue.describe())
 
@@ -398,8 +398,8 @@ class Printer:
         try:
             from .jobs import FILES
             path = self.storage.job_dir(job_id) / FILES["gcode"]
-            text = await asyncio.to_thread(path.read_text, errors="replace")
-            run.commands, run.numbers = await asyncio.to_thread(gcode_commands, text)
+            # read from disk as it streams (c5xd/gcode_file.py), never held whole in memory
+            run.commands = await asyncio.to_thread(GcodeFile.scan, path)
             self.storage.update_job(job_id, total_lines=run.total)
             self.recorder.open(job_id, run.total)
             saver = asyncio.get_running_loop().create_task(self._save_progress(run))
@@ -430,6 +430,8 @@ class Printer:
             if saver:
                 saver.cancel()
             self.recorder.close()
+            if isinstance(run.commands, GcodeFile):
+                run.commands.close()
             self.run = None
             job = self.storage.get_job(job_id)
             if job:
@@ -440,7 +442,7 @@ class Printer:
                 jobs.set_state(job_id, final, reason=reason, last_line=run.acked,
                                total_lines=run.total, report={**(job["report"] or {}), "print": stats})
             self.server.events.publish("printer_status", self.status())
-            self.server.queue.print_finished(job_id, final)
+            self.server.bus.emit("print:finished", id=job_id, state=final)
 
     def _outcome(self, run: PrintRun, result) -> tuple[str, str | None]:
         """The job's final state from the link's StreamResult."""
@@ -459,7 +461,7 @@ class Printer:
     def _progress_cb(self, run: PrintRun):
         def on_progress(index: int, total: int) -> None:
             run.acked = index + 1  # the link reports the 0-based index of the last ack
-            self.recorder.write(run.acked, run.numbers[index])
+            self.recorder.write(run.acked, run.file_line(index))
         return on_progress
 
     async def _save_progress(self, run: PrintRun) -> None:
@@ -523,7 +525,7 @@ class Printer:
                 before=machine.heaters_off()))
         if run.task:
             await asyncio.gather(run.task, return_exceptions=True)
-        self.server.queue.kick()    # the next job waited for the stop lines
+        self.server.bus.emit("printer:ready")    # the next job waited for the stop lines
 
     # -- handlers -------------------------------------------------------------------------
     async def handle_status(self, request: web.Request) -> web.Response:

@@ -17,12 +17,15 @@ from typing import TYPE_CHECKING
 
 from aiohttp import web
 
+from .bodies import PAGE, PAGING, page
 from .errors import bad_request, conflict
 
 if TYPE_CHECKING:
     from .server import Server
 
 log = logging.getLogger("c5xd.queue")
+
+WAITING = ["queued", "slicing", "ready"]
 
 
 class JobQueue:
@@ -31,9 +34,13 @@ class JobQueue:
         self.storage = server.storage
         self.autostart = server.config.queue.autostart
         self._pending: asyncio.Handle | None = None
+        server.bus.subscribe("print:finished", lambda id, state: self.print_finished(id, state))
+        server.bus.subscribe("printer:ready", self.kick)
+        server.bus.subscribe("job:state_changed", self._job_changed)
         reg = server.register_endpoint
-        reg("GET", "/api/queue", self.handle_get, tag="queue",
-            summary="The queue: whether it runs, and its jobs in print order")
+        reg("GET", "/api/queue", self.handle_get, tag="queue", params=PAGING,
+            summary="The queue: whether it runs, and its jobs in print order (paged: limit, "
+                    "offset, total)")
         reg("POST", "/api/queue/start", self.handle_start, tag="queue",
             summary="Start (or resume) the queue: the next ready job prints when the printer is free")
         reg("POST", "/api/queue/pause", self.handle_pause, tag="queue",
@@ -41,27 +48,29 @@ class JobQueue:
         reg("PUT", "/api/queue/order", self.handle_order, tag="queue",
             summary="Reorder the queue",
             body={"application/json": {"schema": {"type": "object", "required": ["jobs"],
-                  "properties": {"jobs": {"type": "array", "items": {"type": "string"},
-                                          "description": "every waiting job's id, in the new order"}}}}})
+                  "properties": {"jobs": {"type": "array", "uniqueItems": True,
+                                          "items": {"type": "string"},
+                                          "description": "waiting jobs' ids in the new order: "
+                                          "they go to the head of the queue, the jobs not "
+                                          "listed keep their order behind them"}}}}})
 
     @property
     def running(self) -> bool:
         return self.storage.get_setting("queue.state", "running") == "running"
 
-    def waiting(self) -> tuple[list[dict], list[dict]]:
-        """The jobs in print order, and the stored ones (which the queue does not start)."""
-        jobs = self.storage.list_jobs(states=["queued", "slicing", "ready"])
-        return ([j for j in jobs if j["position"] is not None],
-                [j for j in jobs if j["position"] is None])
-
-    def describe(self) -> dict:
-        queued, stored = self.waiting()
+    def describe(self, limit: int = PAGE, offset: int = 0) -> dict:
+        """The queue in print order (a page of it: ``total`` says how many there are) and the
+        stored jobs (waiting, which the queue does not start)."""
+        queued = self.storage.list_jobs(WAITING, limit, offset, queued=True)
+        stored = self.storage.list_jobs(WAITING, PAGE, 0, queued=False)
         current = self.server.printer.current_job_id
         brief = lambda jobs: [{"id": j["id"], "name": j["name"], "state": j["state"]} for j in jobs]
         return {"state": "running" if self.running else "paused",
                 "reason": self.storage.get_setting("queue.reason"),
                 "autostart": self.autostart, "current_job": current,
-                "jobs": brief(queued), "stored": brief(stored)}
+                "jobs": brief(queued), "total": self.storage.count_jobs(WAITING, queued=True),
+                "limit": limit, "offset": offset,
+                "stored": brief(stored), "stored_total": self.storage.count_jobs(WAITING, queued=False)}
 
     def _set(self, state: str, reason: str | None = None) -> None:
         self.storage.set_setting("queue.state", state)
@@ -103,11 +112,15 @@ class JobQueue:
         if job["state"] == "ready" and self.server.printer.can_start():
             self.server.printer.start_job(job)
             return "started"
-        others = [j["id"] for j in self.waiting()[0] if j["id"] != job["id"]]
+        others = [i for i in self.storage.queued_ids() if i != job["id"]]
         self.storage.set_order([job["id"], *others])
         self.server.events.publish("queue_changed", self.describe())
         self.kick()
         return "next"
+
+    def _job_changed(self, id: str, old: str, new: str) -> None:
+        if new == "ready":      # sliced (or re-sliced): it may be next
+            self.kick()
 
     def print_finished(self, job_id: str, state: str) -> None:
         if state == "failed":
@@ -123,7 +136,8 @@ class JobQueue:
         self.kick()
 
     async def handle_get(self, request: web.Request) -> web.Response:
-        return web.json_response(self.describe())
+        limit, offset = page(request)
+        return web.json_response(self.describe(limit, offset))
 
     async def handle_start(self, request: web.Request) -> web.Response:
         self._set("running")
@@ -140,16 +154,18 @@ class JobQueue:
         ids = body.get("jobs")
         if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):
             raise bad_request("'jobs' must be a list of job ids")
-        waiting = [j["id"] for j in self.waiting()[0]]
-        unknown = [i for i in ids if i not in waiting]
+        waiting = self.storage.queued_ids()
+        known = set(waiting)
+        unknown = [i for i in ids if i not in known]
         if unknown:
-            raise conflict(f"job(s) {', '.join(unknown)} are not waiting in the queue",
-                           "not_in_queue")
+            shown = ", ".join(unknown[:10]) + (f" and {len(unknown) - 10} more" if len(unknown) > 10 else "")
+            raise conflict(f"job(s) {shown} are not waiting in the queue", "not_in_queue")
         if len(set(ids)) != len(ids):
             raise bad_request("a job id appears twice in 'jobs'")
-        missing = [i for i in waiting if i not in ids]
-        if missing:
-            raise bad_request(f"'jobs' must list every waiting job; missing {', '.join(missing)}")
+        # The listed jobs go first, in that order; the rest keep theirs behind them, so a client
+        # that sees one page of a long queue can still move jobs to its head.
+        listed = set(ids)
+        ids = ids + [i for i in waiting if i not in listed]
         self.storage.set_order(ids)
         self.server.events.publish("queue_changed", self.describe())
         self.server.slicer.kick()

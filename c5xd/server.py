@@ -8,22 +8,34 @@ from __future__ import annotations
 import asyncio
 import gc
 import logging
+import re
 import time
 from dataclasses import dataclass, field
-from typing import Awaitable, Callable
+from typing import TYPE_CHECKING, Awaitable, Callable, TypeVar
 
 from aiohttp import web
 
 from . import __version__, openapi
 from .auth import Authorizer
+from .bodies import JSON_LIMIT_KEY
 from .config import Config
 from .errors import ERROR_STYLE, error_middleware
+from .bus import Bus
 from .events import EventBus
 from .origin import OriginGuard
 from .storage import Storage
 
 log = logging.getLogger("c5xd")
 
+if TYPE_CHECKING:
+    from .jobs import JobManager
+    from .machine import Machine
+    from .offsets import Calibration
+    from .printer import Printer
+    from .queue import JobQueue
+    from .slicer import Slicer
+
+T = TypeVar("T")
 Handler = Callable[[web.Request], Awaitable[web.StreamResponse]]
 SERVER_KEY: web.AppKey["Server"] = web.AppKey("server")
 
@@ -37,14 +49,21 @@ class Endpoint:
     tag: str = "server"
     description: str = ""
     body: dict | None = None          # OpenAPI requestBody.content
-    params: dict[str, str] = field(default_factory=dict)
+    params: dict[str, str | dict] = field(default_factory=dict)   # query: description or schema
+    path_schemas: dict[str, dict] = field(default_factory=dict)
+    response_schema: dict | None = None   # for a non-JSON response type
     status: int = 200
     schema: str = "Object"
     response_type: str = "application/json"
 
     @property
+    def doc_path(self) -> str:
+        """The path as documented: '{id:regex}' (the router's own match rule) is '{id}'."""
+        return re.sub(r"{(\w+):[^}]*}", r"{\1}", self.path)
+
+    @property
     def operation_id(self) -> str:
-        words = [w.strip("{}").split(":")[0] for w in self.path.split("/") if w and w != "api"]
+        words = [w.strip("{}") for w in self.doc_path.split("/") if w and w != "api"]
         return self.method.lower() + "_" + "_".join(words).replace(".", "_")
 
 
@@ -54,7 +73,8 @@ class Server:
         self.started = time.time()
         self.endpoints: list[Endpoint] = []
         self.storage = Storage(config.state_path())
-        self.events = EventBus()
+        self.events = EventBus()     # to clients (SSE)
+        self.bus = Bus()              # between parts
         self.authorizer = Authorizer(config.auth)
         self.origin_guard = OriginGuard(config.server.host, config.server.allowed_hosts,
                                         config.server.allowed_origins)
@@ -67,6 +87,7 @@ class Server:
                          self.authorizer.middleware],
             client_max_size=max_body)
         self.app[SERVER_KEY] = self
+        self.app[JSON_LIMIT_KEY] = int(config.limits.max_json_kb * 1024)
         self._octoprint_resources: set = set()   # routes answering in OctoPrint's shapes
         self.app[ERROR_STYLE] = self._error_style
         self.components: dict[str, object] = {}
@@ -99,11 +120,36 @@ class Server:
         from .dashboard import Dashboard
         self.components["dashboard"] = Dashboard(self)
 
-    def __getattr__(self, name: str):
-        try:
-            return self.__dict__["components"][name]
-        except KeyError:
-            raise AttributeError(name) from None
+    # -- typed lookup: parts get each other by type, created in one place, in dependency order
+    def lookup(self, kind: type[T]) -> T:
+        for comp in self.components.values():
+            if isinstance(comp, kind):
+                return comp
+        raise LookupError(f"no {kind.__name__} component in this daemon")
+
+    @property
+    def machine(self) -> "Machine":
+        return self.components["machine"]
+
+    @property
+    def printer(self) -> "Printer":
+        return self.components["printer"]
+
+    @property
+    def calibration(self) -> "Calibration":
+        return self.components["calibration"]
+
+    @property
+    def slicer(self) -> "Slicer":
+        return self.components["slicer"]
+
+    @property
+    def jobs(self) -> "JobManager":
+        return self.components["jobs"]
+
+    @property
+    def queue(self) -> "JobQueue":
+        return self.components["queue"]
 
     def register_endpoint(self, method: str, path: str, handler: Handler, **doc) -> None:
         ep = Endpoint(method, path, handler, **doc)
@@ -111,6 +157,9 @@ class Server:
         route = self.app.router.add_route(method, path, handler)
         if ep.tag == "octoprint":
             self._octoprint_resources.add(route.resource)
+        if method == "GET":  # HEAD wherever GET is: the same headers, no body (aiohttp drops it)
+            streams = ep.response_type in ("text/event-stream", "websocket")
+            self.app.router.add_route("HEAD", path, _head_of_stream(ep) if streams else handler)
 
     def _error_style(self, request: web.Request) -> str:
         resource = getattr(request.match_info.route, "resource", None)
@@ -173,6 +222,14 @@ class Server:
             "version": __version__, "state_dir": str(self.storage.root),
             "machine": str(self.config.machine), "simulate": self.config.simulate,
             "components": list(self.components)})
+
+
+def _head_of_stream(ep: Endpoint) -> Handler:
+    """HEAD of an endless stream: its headers, without subscribing to anything."""
+    async def head(request: web.Request) -> web.Response:
+        return web.Response(content_type=ep.response_type if "/" in ep.response_type
+                            else "application/octet-stream")
+    return head
 
 
 async def run_server(server: Server, stop: asyncio.Event, ready: Callable[[str], None] | None = None):

@@ -10,6 +10,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from . import compensation, gapfill, geodesic, intake, patterns, projection, quality, split, widths
+from .boundary_check import check_loops, check_point_count
 from .errors import SliceInputError
 from .io import UNITS, load_boundary, load_mesh, loop_name
 from .ordering import order_paths
@@ -70,6 +71,7 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
     t = time.perf_counter()
     raw = mesh.mesh if isinstance(mesh, Surface) else mesh
     given = [np.asarray(l, dtype=np.float64) for l in loops]
+    check_point_count(given)
     w = s.width
     size, unit_warnings = _size_check(raw)
     try:
@@ -125,6 +127,7 @@ def _plan(raw, given, s: SliceSettings, timing: dict, t: float):
         surface, part = prepare(raw, given, s, grow)
         timing["intake"] = time.perf_counter() - t
         loops = snap_loops(surface, given, s.snap_tolerance)
+        check_loops(surface, loops)
         extra = {}
         if s.strategy == "projection":
             if s.pattern == "contour":

@@ -12,7 +12,7 @@ import asyncio
 import time
 from typing import Callable, Iterable
 
-from c5xd.link.gcode_state import ModalState
+from c5xd.gcode import ModalState
 from c5xd.link.pause import PauseGeometry, pause_moves, resume_moves
 from c5xd.link.protocol import clean_line, parse_position
 from c5xd.link.results import LinkError, StreamResult
@@ -153,13 +153,16 @@ class PrinterLink:
         streamer = self._live()
         if streamer.job_active:
             raise LinkError("a job is already streaming")
-        commands = []
-        for i, raw in enumerate(lines):
-            c = clean_line(raw)
-            if c:
-                commands.append((i, c))
-            if i % 20000 == 19999:       # a big file: let the loop breathe while we read it
-                await asyncio.sleep(0)
+        if getattr(lines, "cleaned", False):   # (index, command) pairs read from disk as needed
+            commands = lines
+        else:
+            commands = []
+            for i, raw in enumerate(lines):
+                c = clean_line(raw)
+                if c:
+                    commands.append((i, c))
+                if i % 20000 == 19999:       # a big file: let the loop breathe while we read it
+                    await asyncio.sleep(0)
         self._job_lines = len(commands)
 
         def progress(index, total):
@@ -278,6 +281,8 @@ class PrinterLink:
             "lines": {"sent": (s.next_number - 1) if s else 0, "acked": s.frontier if s else 0,
                       "resends": s.resends if s else 0},
             "job": {"lines": self._job_lines, "last_acked_line": self._progress[0]},
+            # where a pause left the job (the state resume returns to), while paused
+            "saved_position": dict(self._saved.position) if self._saved is not None else None,
             "disconnect_reason": self.disconnect_reason,
         }
 

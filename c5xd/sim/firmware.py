@@ -20,9 +20,39 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from c5xd.link.gcode_state import words as parse_words
-from c5xd.link.protocol import checksum
 from c5xd.sim.geometry import MachineTruth
+
+def parse_words(command: str) -> dict[str, float]:
+    """The firmware's own reading of a command's words (a letter, then a number), scanned a
+    character at a time as a board does: not the host's parser, so it checks the host's."""
+    parts = command.upper().split(None, 1)
+    text = parts[1] if len(parts) > 1 else ""
+    out, i, n = {}, 0, len(text)
+    while i < n:
+        letter = text[i]
+        i += 1
+        if not "A" <= letter <= "Z":
+            continue
+        while i < n and text[i] == " ":
+            i += 1
+        start = i
+        while i < n and (text[i].isdigit() or text[i] in ".-+"):
+            i += 1
+        if i > start:
+            try:
+                out[letter] = float(text[start:i])
+            except ValueError:      # "1.2.3", "-": no number, as a board would skip it
+                pass
+    return out
+
+
+def checksum(text: str) -> int:
+    """The line checksum as the board computes it: XOR of its bytes."""
+    c = 0
+    for byte in text.encode("ascii", "replace"):
+        c ^= byte
+    return c
+
 
 AXES = "XYZAB"          # the reference machine's letters; any machine's are given to Firmware
 PLANNER_SLOTS = 16
@@ -78,6 +108,7 @@ class Firmware:
 
     # ---- state -----------------------------------------------------------------------------
     def reboot(self) -> None:
+        self.boots = getattr(self, "boots", 0) + 1     # a wait under way ends with its boot
         self.last_n = 0
         self.pos = dict.fromkeys(self.letters + "E", 0.0)
         self.pos[self.lin[2]] = self.limits.z[1] * 0.5
@@ -364,8 +395,9 @@ class Firmware:
     async def _M109(self, words, name=None):
         name = name or self._heater_name(words)
         self._set_heater(name, words.get("S", words.get("R", 0.0)))
+        boots = self.boots
         await self._drain()
-        while abs(self.temperatures()[name][0] - self.heaters[name][1]) > 0.5:
+        while self._heating(name, boots):
             left = abs(self.temperatures()[name][0] - self.heaters[name][1]) / (self.heat_rate * self.sim_speed)
             await asyncio.sleep(min(1.0, left + 0.001))
             self.say(self.dialect.temperatures(self.temperatures(), self.tool))
@@ -376,12 +408,19 @@ class Firmware:
     async def _M116(self, words):
         """Wait for heaters to reach their targets (RRF): P the tool's, else all."""
         names = [f"T{int(words['P'])}"] if "P" in words else list(self.heaters)
+        boots = self.boots
         await self._drain()
         for name in names:
-            while (self.heaters[name][1] > 0
-                   and abs(self.temperatures()[name][0] - self.heaters[name][1]) > 0.5):
+            while self._heating(name, boots):
                 await asyncio.sleep(0.05)
         return None
+
+    def _heating(self, name: str, boots: int) -> bool:
+        """Still short of a target: a heater switched off (an emergency stop), or a reboot,
+        ends the wait, as on a real board."""
+        actual, target = self.temperatures()[name]
+        return (not self.halted and target > 0 and self.boots == boots
+                and abs(actual - target) > 0.5)
 
     def heaters_off(self) -> None:
         for name in self.heaters:

@@ -96,13 +96,19 @@ function renderPrinter(s) {
   pill.className = "pill " + ({printing: "ok", idle: "ok", paused: "warn"}[s.state] || "bad");
   $("p-connection").textContent = s.connection + (s.error ? ` — ${s.error}` : "") + (s.simulated ? " (simulated)" : "");
   $("p-state").textContent = s.state;
-  const temps = Object.entries(s.temperatures || {}).sort();
+  // every heater, named as the machine config names it (T0, T1, bed), and the machine's own axes
+  const temps = Object.entries(s.heaters || s.temperatures || {});
+  const deg = (v, d) => v === null || v === undefined ? "?" : (+v).toFixed(d);
   $("p-temps").textContent = temps.length
-    ? temps.map(([n, t]) => `${n} ${(+t.actual).toFixed(1)} / ${(+t.target).toFixed(0)} °C`).join(" · ") : "—";
-  $("p-axes").replaceChildren(...["X", "Y", "Z", "A", "B"].map(a => {
+    ? temps.map(([n, t]) => `${n} ${deg(t.actual, 1)} / ${deg(t.target, 0)} °C`).join(" · ") : "—";
+  const letters = (s.axes || []).map(a => a.letter);
+  const rotary = s.rotary || {};
+  $("p-axes").replaceChildren(...(letters.length ? letters : Object.keys(s.position || {})).map(a => {
     const v = (s.position || {})[a];
-    // B turns without end stops, so its angle can run to five digits: fewer decimals then.
-    return el("div", {}, el("b", {}, a), v === null || v === undefined ? "—" : (+v).toFixed(Math.abs(v) >= 1000 ? 1 : 2));
+    const turn = rotary[a];   // a platter that turns for ever: its angle in [0, 360) and whole turns
+    const text = v === null || v === undefined ? "—"
+      : turn ? `${(+turn.angle).toFixed(2)}° ${turn.turns >= 0 ? "+" : ""}${turn.turns} turns` : (+v).toFixed(2);
+    return el("div", {}, el("b", {}, a), text);
   }));
   const job = s.job;
   $("p-job").hidden = !job;
@@ -253,11 +259,24 @@ $("btn-j-start").addEventListener("click", act(async () => {
 }));
 
 // -- apps asking for a key (OctoPrint's application keys: Home Assistant, Cura, ...) ------------
-function renderAppKeys(requests) {
+function renderApps(keys) {
+  const list = keys || [];
+  $("apps-card").hidden = !list.length;
+  $("apps-list").replaceChildren(...list.map(k => el("li", {"data-id": k.id},
+    el("span", {class: "name"}, `${k.app}${k.user ? ` (${k.user})` : ""}`),
+    el("button", {class: "revoke", onclick: act(async () => {
+      if (confirm(`Revoke ${k.app}'s key? It will have to ask again.`))
+        renderApps((await api("DELETE", `/api/c5xd/appkeys/keys/${k.id}`)).keys);
+    })}, "Revoke"))));
+}
+
+function renderAppKeys(requests, keys) {
+  if (keys) renderApps(keys);
   const list = requests || [];
   $("appkeys-card").hidden = !list.length;
   const decide = (id, decision) => act(async () => {
-    renderAppKeys((await api("POST", `/api/c5xd/appkeys/requests/${id}`, {decision})).requests);
+    const answer = await api("POST", `/api/c5xd/appkeys/requests/${id}`, {decision});
+    renderAppKeys(answer.requests, answer.keys);
   });
   $("appkeys-list").replaceChildren(...list.map(r => el("li", {"data-id": r.id},
     el("span", {class: "name"}, `${r.app} asks for access —`),
@@ -554,18 +573,19 @@ function connectEvents() {
     job.progress = {...job.progress, line: d.line, total_lines: d.total_lines, fraction: d.progress};
     onJob(job);
   });
-  on("appkeys_changed", d => renderAppKeys(d.requests));
+  on("appkeys_changed", d => renderAppKeys(d.requests, d.keys));
   on("calibration_changed", () => { if (!$("tab-calibration").hidden) loadCalibration().catch(e => notice(e.message)); });
 }
 
 async function refresh() {
-  const [printer, queue, jobs, appkeys] = await Promise.all([api("GET", "/api/c5xd/printer"), api("GET", "/api/queue"), api("GET", "/api/jobs"), api("GET", "/api/c5xd/appkeys")]);
-  renderAppKeys(appkeys.requests);
+  const [printer, queue, jobs] = await Promise.all([api("GET", "/api/c5xd/printer"), api("GET", "/api/queue"), api("GET", "/api/jobs")]);
   state.jobs = new Map(jobs.jobs.map(j => [j.id, j]));
   renderPrinter(printer);
   renderQueue(queue);
   if (!state.selected && printer.job) state.selected = printer.job.id;
   renderJob();
+  const appkeys = await api("GET", "/api/c5xd/appkeys");
+  renderAppKeys(appkeys.requests, appkeys.keys);
 }
 
 for (const b of document.querySelectorAll(".viewbtns button"))
