@@ -227,8 +227,10 @@ class WorkerRun:
             self.kill()
         return self
 
-    def kill(self) -> None:
-        self.killed = True
+    def kill(self, cancelled: bool = True) -> None:
+        """End the call's process. ``cancelled``: someone else (a cancel, a re-slice) decides
+        the job's state; False for a kill whose reason the caller reports itself."""
+        self.killed = self.killed or cancelled
         if self.executor is None:
             return  # still launching: start() kills it once it exists
         for proc in list(getattr(self.executor, "_processes", {}).values()):
@@ -413,8 +415,7 @@ class Slicer:
                 if run.killed:
                     return {}
                 if time.monotonic() > deadline:  # the worker is killed; the job says why
-                    run.kill()
-                    run.killed = False  # not a cancel: _slice reports the error below
+                    run.kill(cancelled=False)
                     return {"error": f"it took longer than {limit:g} s (slicing.time_limit_s); "
                                      f"coarser settings (a wider bead, a longer max_segment) "
                                      f"slice faster"}
