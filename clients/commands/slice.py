@@ -59,7 +59,7 @@ def run(args) -> int:
     tp = slice_files(args.mesh, args.boundary, settings)
     if args.toolpath:
         tp.write(args.toolpath)
-    gcode_report = write_gcode(args, tp, settings.layer_height) if args.gcode else None
+    gcode_report = write_gcode(args, tp, settings.layer_height, verify=True) if args.gcode else None
     r = tp.report
     summary = {k: r[k] for k in ("strategy", "pattern", "paths", "points", "coverage", "double_coverage")}
     summary["spacing_median_mm"] = r["spacing_mm"].get("median")
@@ -75,7 +75,7 @@ def run(args) -> int:
     return 0
 
 
-def write_gcode(args, tp, layer_height: float) -> dict:
+def write_gcode(args, tp, layer_height: float | None = None, verify: bool = False) -> dict:
     from kinematics import load_machine
     from kinematics.gcode import toolpath_to_gcode
     from slicing import load_mesh
@@ -87,8 +87,8 @@ def write_gcode(args, tp, layer_height: float) -> dict:
     toolpath = tp.to_dict()
     result = toolpath_to_gcode(toolpath, machine, job_name=args.mesh, mesh=mesh,
                                allow_collision=getattr(args, "allow_collision", False))
-    # the last step: what is written passes `c5x verify` on the same machine
-    require_verified(mesh, machine, result.text, layer_height=layer_height, toolpath=toolpath)
+    if verify:      # slicing's last step: what `c5x slice` writes passes `c5x verify`
+        require_verified(mesh, machine, result.text, layer_height=layer_height, toolpath=toolpath)
     with open(args.gcode, "w") as f:
         f.write(result.text)
     return result.report
