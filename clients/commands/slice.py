@@ -83,7 +83,7 @@ def write_gcode(args, tp, layer_height: float | None = None, verify: bool = Fals
     from kinematics.verify import require_verified
 
     machine = load_machine(args.machine)
-    mesh = load_mesh(args.mesh, units=args.units or "mm")
+    mesh = load_mesh(args.mesh, units=getattr(args, "units", None) or "mm")
     toolpath = tp.to_dict()
     result = toolpath_to_gcode(toolpath, machine, job_name=args.mesh, mesh=mesh,
                                allow_collision=getattr(args, "allow_collision", False))
