@@ -1,5 +1,5 @@
 """`c5x gcode`: a tool-path file (as `c5x slice --toolpath` wrote it, edited or not) into G-code,
-with the same kinematics, collision check and report as `c5x slice --gcode`."""
+with the same kinematics, collision check, closing verify and report as `c5x slice --gcode`."""
 from __future__ import annotations
 
 import json
@@ -48,7 +48,7 @@ def run(args) -> int:
     heights = np.concatenate([np.asarray(p.heights, float) for p in tp.paths]) if tp.paths else []
     if not len(heights):
         raise ValueError(f"{args.toolpath}: the tool-path has no points")
-    g = write_gcode(args, tp, layer_height=float(np.median(heights)))
+    g = write_gcode(args, tp, layer_height=float(np.median(heights)), verify=True)
     col = g["collision"]
     summary = {"paths": len(tp.paths), "points": tp.n_points, "time_s": round(g["time_s"], 1),
                "filament_mm": round(g["filament_mm"], 2),

@@ -21,9 +21,11 @@ def test_schemathesis_finds_no_server_error_and_no_undocumented_response(make_da
     # an instantaneous simulator: console moves and dwells the fuzzer sends take no time
     d = make_daemon(**{"simulator.speed": float("inf")})
     d.wait_connected()
+    # one worker: schemathesis's workers are threads, and with two CPython 3.11.7's ast.parse
+    # (hypothesis describing its filters) raced into "AST constructor recursion depth mismatch"
     proc = subprocess.run(
         [shutil.which("schemathesis"), "--config-file", str(CONFIG), "run",
-         d.url + "/openapi.json", "--seed", "1", "--workers", "2", "--max-failures", "50",
+         d.url + "/openapi.json", "--seed", "1", "--workers", "1", "--max-failures", "50",
          "--continue-on-failure", "--report", "junit", "--report-junit-path",
          str(tmp_path / "junit.xml")],
         capture_output=True, text=True, timeout=480, cwd=tmp_path)
