@@ -573,7 +573,7 @@ function connectEvents() {
     job.progress = {...job.progress, line: d.line, total_lines: d.total_lines, fraction: d.progress};
     onJob(job);
   });
-  on("appkeys_changed", d => renderAppKeys(d.requests, d.keys));
+  on("appkeys_changed", d => { state.appkeysEvents = (state.appkeysEvents || 0) + 1; renderAppKeys(d.requests, d.keys); });
   on("calibration_changed", () => { if (!$("tab-calibration").hidden) loadCalibration().catch(e => notice(e.message)); });
 }
 
@@ -584,8 +584,10 @@ async function refresh() {
   renderQueue(queue);
   if (!state.selected && printer.job) state.selected = printer.job.id;
   renderJob();
+  // an event that came while this answer was on its way is newer than the answer: keep it
+  const seen = state.appkeysEvents || 0;
   const appkeys = await api("GET", "/api/c5xd/appkeys");
-  renderAppKeys(appkeys.requests, appkeys.keys);
+  if ((state.appkeysEvents || 0) === seen) renderAppKeys(appkeys.requests, appkeys.keys);
 }
 
 for (const b of document.querySelectorAll(".viewbtns button"))
