@@ -478,10 +478,14 @@ $("console-form").addEventListener("submit", act(async e => {
   e.preventDefault();
   const command = $("console-input").value;
   if (!command.trim()) return;
-  const answer = await api("POST", "/api/printer/gcode", {command});
+  // cleared as it is sent, as a terminal does (the console stream may show it before the
+  // answer comes); given back if the daemon refuses it, to be corrected
+  $("console-input").value = "";
+  let answer;
+  try { answer = await api("POST", "/api/printer/gcode", {command}); }
+  catch (err) { if (!$("console-input").value) $("console-input").value = command; throw err; }
   if (!consoleStream.src) { command.split("\n").forEach(c => consoleAppend("send", c)); }
   if (!consoleStream.src) answer.response.forEach(r => consoleAppend("recv", r));
-  $("console-input").value = "";
 }));
 
 // -- calibration ------------------------------------------------------------------------------
