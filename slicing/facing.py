@@ -19,6 +19,35 @@ class Facing:
     side: np.ndarray       # (P, 3) unit side vector m = n x tangent
 
 
+@dataclass
+class Along:
+    """Where each bead point lies along the printed path its curve is part of."""
+    path: np.ndarray       # (curves,) path of each curve
+    arc: np.ndarray        # (P,) arc length of each point along its path
+    fold: float            # points of one path nearer than this along it are one bead
+
+
+def path_arcs(lengths_of, paths, curves: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """For the given curves (ids into a pattern): the path each is part of and, per point, its
+    arc length along that path. `lengths_of(i)` gives curve i's cumulative point arc lengths;
+    `paths` is the pattern's [(kind, members)], a negative member -i-1 traversed reversed."""
+    where = {}
+    for k, (_, members) in enumerate(paths):
+        offset = 0.0
+        for m in members:
+            i = m if m >= 0 else -m - 1
+            cum = lengths_of(i)
+            where[i] = (k, offset, m < 0, cum[-1])
+            offset += cum[-1]
+    path = np.array([where.get(i, (-1 - n,))[0] for n, i in enumerate(curves)], dtype=np.int64)
+    arcs = []
+    for i in curves:
+        cum = lengths_of(i)
+        _, offset, reverse, total = where.get(i, (0, 0.0, False, cum[-1]))
+        arcs.append(offset + (total - cum if reverse else cum))
+    return path, np.concatenate(arcs) if arcs else np.zeros(0)
+
+
 def has_next(sizes: np.ndarray) -> np.ndarray:
     """For curves of these sizes laid end to end: whether each point is followed by another of
     its own curve (segment (i, i+1) lies within a bead)."""
@@ -27,8 +56,11 @@ def has_next(sizes: np.ndarray) -> np.ndarray:
 
 
 def facing(points: list[np.ndarray], normals: list[np.ndarray], boundary: list[np.ndarray],
-           reach: float, cone: float = 0.6) -> Facing:
-    """Look across every bead point, both sides, up to `reach`."""
+           reach: float, cone: float = 0.6, along: Along | None = None) -> Facing:
+    """Look across every bead point, both sides, up to `reach`. With `along`, a point of the
+    same path less than `along.fold` away along it is the same bead round a corner (a zig-zag
+    line and its connector), or a hair beside it (an iso-line's points crowding a vertex), not
+    a bead facing this one: it is not seen. So the evaluator tells one bead from two."""
     sizes = np.array([len(p) for p in points])
     P = np.vstack(points)
     N = np.vstack(normals)
@@ -59,7 +91,13 @@ def facing(points: list[np.ndarray], normals: list[np.ndarray], boundary: list[n
     dist, nb = cKDTree(allpts).query(P, k=k, distance_upper_bound=reach, workers=-1)
     valid = np.isfinite(dist)
     nb = np.where(valid, nb, 0)
-    own = valid & ~is_edge[nb] & (curve[np.minimum(nb, len(P) - 1)] == curve[:, None])
+    nb_bead = np.minimum(nb, len(P) - 1)
+    own = valid & ~is_edge[nb] & (curve[nb_bead] == curve[:, None])
+    if along is not None:
+        pid = along.path[curve]
+        corner = (valid & ~is_edge[nb] & (pid[nb_bead] == pid[:, None])
+                  & (np.abs(along.arc[nb_bead] - along.arc[:, None]) < along.fold))
+        valid = valid & ~corner
     delta = allpts[nb] - P[:, None, :]
     along_m = np.einsum("pkj,pj->pk", delta, m)
     length = np.sqrt(np.einsum("pkj,pkj->pk", delta, delta)).clip(1e-12)

@@ -21,12 +21,13 @@ from .patterns import Curve, Pattern
 from .polyline import densify
 from .projection import plane_basis
 from .surface import Surface
-from .surface_region import SurfaceRegion, build as build_region
+from .surface_region import NEAR_EXACT, SurfaceRegion, build as build_region
 
 
-EDGE_INSET = 0.1  # of w: the outermost zig-zag lines sit this far inside the core's edge
+EDGE_INSET = 0.15  # of w: the outermost zig-zag lines sit this far inside the core's edge
 EXTENT_TRIM = 0.01  # share of the core's edge, at either end across the lines, left out of its extent
 LINE_OVERLAP = 0.15  # of w: zig-zag lines reach this far into the last perimeter
+CONNECTOR_OVERLAP = 0.05  # of w: ... and the connectors running along it this far
 BRIDGE = 0.25     # of w: a zig-zag line dipping out of the core by less than this is not cut
 
 
@@ -119,13 +120,17 @@ def lay_zigzag(pattern, region, w, angle_deg, perimeters, d) -> float:
     if not reference:
         raise SliceInputError("zig-zag: no reference curve crosses the region at this angle")
     sources = [region.sources(a, b, t) for _, a, b, t, _ in reference]
-    s = np.sign(phi) * region.distance_from(sources)
+    # seeded exactly near the reference, as the boundary distance is: first-order marching
+    # from a curve overestimates the first triangles' distances, crowding the lines beside it
+    s = np.sign(phi) * region.distance_from(sources, near=NEAR_EXACT, closed=[c for *_, c in reference])
     core = region.iso_lines(region.distance, limit)
-    # lines (and the connectors joining them) run a little past the core's edge, into the
-    # last perimeter: a line meeting the perimeter at a slant leaves a notch beside its end
-    # that no width can fill. With no perimeter they stop at the edge: past it is spill.
+    # lines run a little past the core's edge, into the last perimeter: a line meeting the
+    # perimeter at a slant leaves a notch beside its end that no width can fill. Connectors,
+    # which run along the perimeter, only a hair (there more is double coverage and nothing
+    # else). With no perimeter both stop at the edge: past it is spill.
     reach = limit - LINE_OVERLAP * w if perimeters else limit
-    edge = region.iso_lines(region.distance, reach) if reach != limit else core
+    along = limit - CONNECTOR_OVERLAP * w if perimeters else limit
+    edge = region.iso_lines(region.distance, along) if along != limit else core
     # the core's extent across the lines, from its edge (its vertices fall short of the edge by
     # up to an edge length): all but its outermost EXTENT_TRIM of length, so one stray bump
     # of the edge does not set where every line goes

@@ -12,6 +12,9 @@ import numpy as np
 
 from . import clip
 from .errors import SliceInputError
+from .polyline import SegmentSet
+
+TAIL_CLEARANCE = 0.4   # of w: a tail stops this close to another line's centreline
 
 
 @dataclass
@@ -217,13 +220,30 @@ def chain(pattern, pieces, piece_ids, line_of, links, last, tails: bool = False,
         paths.append((curves, start, (cur, exit_end)))
     for curves, start, end in paths:
         if tails:
-            head = _tail(links, joined, start, width)
+            head = _trim_tail(_tail(links, joined, start, width), pieces, start, width)
             if head is not None:
                 curves.insert(0, pattern.add(Curve(head[::-1], False, "connector", list(last))))
-            foot = _tail(links, joined, end, width)
+            foot = _trim_tail(_tail(links, joined, end, width), pieces, end, width)
             if foot is not None and end != start:
                 curves.append(pattern.add(Curve(foot, False, "connector", list(last))))
         pattern.paths.append(("infill", curves))
+
+
+def _trim_tail(tail, pieces, end, width):
+    """A tail cut where it comes within TAIL_CLEARANCE·w of another line: where the core's
+    edge runs at a glancing angle to the lines, the wedge between it and the line it
+    approaches is thinner than any bead, and a tail running on into it only doubles that line."""
+    if tail is None:
+        return None
+    others = [p for i, p in enumerate(pieces) if i != end[0]]
+    if not others:
+        return tail
+    d, _ = SegmentSet(others).nearest(tail)
+    close = np.flatnonzero(d < TAIL_CLEARANCE * width)
+    if not len(close):
+        return tail
+    k = int(close[0])
+    return tail[:k] if k >= 2 else None
 
 
 def _tail(links, joined, end, width):

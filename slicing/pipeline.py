@@ -12,6 +12,7 @@ from scipy.spatial import cKDTree
 from . import compensation, gapfill, geodesic, intake, patterns, projection, quality, split, widths
 from .boundary_check import check_loops, check_point_count
 from .errors import SliceInputError
+from .facing import Along, path_arcs
 from .io import UNITS, load_boundary, load_mesh, loop_name
 from .ordering import order_paths
 from .patterns import Curve
@@ -203,9 +204,10 @@ def _global_widths(surface, plan, is_boundary, bead_w, s, lo, hi):
     if s.gap_fill:
         pts = [plan.points[i] for i in printed]
         fill([centre for centre, _ in widths.gaps(pts, flat, facing, lo, hi, min_gap=GAP_FILL_MIN * s.width)])
-    if s.gap_fill and s.pattern == "contour" and isinstance(plan, geodesic.SurfacePlan):
-        # what no bead faces: the spindle ahead of a ring's tip where a region narrows (zig-zag
-        # lines end at the perimeter instead, and gap beads there would mostly double it)
+    if s.gap_fill and isinstance(plan, geodesic.SurfacePlan):
+        # what no bead faces: the spindle ahead of a ring's tip where a region narrows, and the
+        # notch a zig-zag leaves where two lines' ends are staggered along a slanting edge and
+        # no connector joins them there (every other gap, at either side)
         fill(gapfill.bare_strands(plan.region, [plan.points[i] for i in printed], _per_curve(flat, plan, printed),
                                   s.width, lo, s.max_segment))
     for i, wi in zip(printed, _per_curve(flat, plan, printed)):
@@ -241,8 +243,11 @@ def _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm):
     """One joint solve of widths and shifts, the beads moved onto their shifted places on the
     surface, and the widths solved again there (the shifts were chosen to first order)."""
     def solve(x0, move):
+        path, arc = path_arcs(lambda i: _cumulative(plan.points[i]), plan.pattern.paths, printed)
+        along = Along(path, arc, quality.FOLD * s.width)   # as the evaluator tells one bead from two
         return widths.optimise([plan.points[i] for i in printed], [plan.normals[i] for i in printed], boundary,
-                               plan.nominal_width, lo, hi, s.max_width_jump * s.width, x0=x0, move=move)
+                               plan.nominal_width, lo, hi, s.max_width_jump * s.width, x0=x0, move=move,
+                               along=along)
     flat, shift, facing = solve(warm, SHIFT_MAX * s.width)
     if np.abs(shift).max(initial=0.0) > 1e-6:
         cuts = np.cumsum([len(plan.points[i]) for i in printed])[:-1]
@@ -262,6 +267,10 @@ def _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm):
             plan.pattern.curves[i].points = p
         flat, _, facing = solve(np.concatenate([q[2] for q in pieces]), 0.0)
     return flat, facing
+
+
+def _cumulative(p: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
 
 
 def _limit_jumps(paths, s: SliceSettings):

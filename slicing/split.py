@@ -111,7 +111,7 @@ class FlatPieces:
     def __getattr__(self, name):
         return getattr(self.region, name)
 
-    def distance_from(self, curves, near: float = 0.0) -> np.ndarray:
+    def distance_from(self, curves, near: float = 0.0, closed=None) -> np.ndarray:
         """Piecewise-flat distance from curves given as full-mesh (face, barycentric) samples."""
         return self.flat_distance(np.vstack([self.region.surface.points_at(f, b) for f, b in curves]))
 

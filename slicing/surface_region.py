@@ -50,25 +50,28 @@ class SurfaceRegion:
         ok = self.faces[pos] == face
         return pos[ok], bary[ok], ok
 
-    def distance_from(self, curves: list[tuple[np.ndarray, np.ndarray]], near: float = 0.0) -> np.ndarray:
+    def distance_from(self, curves: list[tuple[np.ndarray, np.ndarray]], near: float = 0.0,
+                      closed: list[bool] | None = None) -> np.ndarray:
         """Unsigned geodesic distance on the submesh from curves given as full-mesh
         (face, barycentric) samples.
 
         With `near` > 0, vertices within that distance of the curves are seeded with their exact
         (straight-line) distance to the curves' polylines, and fast marching carries on from
         there: first-order marching error then starts `near` away instead of at the curve, where
-        converging fronts (a concave boundary, a hole's rim) are most sensitive to it."""
-        sub_curves, polylines = [], []
-        for face, bary in curves:
+        converging fronts (a concave boundary, a hole's rim) are most sensitive to it. `closed`
+        says per curve whether it is a loop (the default) or an open curve."""
+        sub_curves, polylines, loops = [], [], []
+        for k, (face, bary) in enumerate(curves):
             f, b, _ = self.to_submesh(face, bary)
             if len(f):
                 sub_curves.append([(int(x), y.tolist()) for x, y in zip(f, b)])
                 polylines.append(np.einsum("ij,ijk->ik", b, self.vertices[self.triangles[f]]))
+                loops.append(True if closed is None else closed[k])
         if not sub_curves:
             raise SliceInputError("boundary: no part of the distance source lies inside the region")
         distances = [[0.0] * len(c) for c in sub_curves]
         if near > 0:
-            seeds, d_seed = self._near_seeds(polylines, near)
+            seeds, d_seed = self._near_seeds(polylines, near, loops)
             if len(seeds):
                 corner_face = self._vertex_face[seeds]
                 corner = (self.triangles[corner_face] == seeds[:, None]).astype(np.float64)
@@ -82,9 +85,8 @@ class SurfaceRegion:
         out[self.triangles.ravel()] = np.repeat(np.arange(len(self.triangles)), 3)
         return out
 
-    def _near_seeds(self, polylines, near: float):
-        closed = [np.vstack([p, p[:1]]) for p in polylines]
-        segs = SegmentSet(closed)
+    def _near_seeds(self, polylines, near: float, closed: list[bool]):
+        segs = SegmentSet([np.vstack([p, p[:1]]) if c else p for p, c in zip(polylines, closed)])
         tree = cKDTree(np.vstack(polylines))
         d0, _ = tree.query(self.vertices, distance_upper_bound=near + 0.5)
         cand = np.flatnonzero(np.isfinite(d0))

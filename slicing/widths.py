@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from .facing import Facing, coincident, facing, facing_pairs, has_next
+from .facing import Along, Facing, coincident, facing, facing_pairs, has_next
 from .lsq import bounded_lsq
 
 FIT, ALONG, ACROSS, PRIOR, TIE = 1.0, 0.5, 0.6, 0.05, 10.0
@@ -35,7 +35,7 @@ UNEVEN, ZONE = 0.03, 3.0  # shifts are free within ZONE·w of spacing off nomina
 
 
 def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump: float | None = None,
-             x0: np.ndarray | None = None, move: float = 0.0):
+             x0: np.ndarray | None = None, move: float = 0.0, along: Along | None = None):
     """Widths for every bead point (flattened in curve order), sideways offsets, and the facing
     data used.
 
@@ -46,9 +46,11 @@ def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump
 
     Gaps are worse than overlaps (a hairline gap shows, a hairline overlap does not), so rows
     left with a gap are reweighted for a few rounds; with max_jump, so are neighbouring beads
-    whose widths still differ by more than it: smoothness wins where it must."""
+    whose widths still differ by more than it: smoothness wins where it must. `along` says which
+    points are one bead round a corner (facing.Along), so a zig-zag line does not squeeze its
+    own connector."""
     reach = 2.0 * hi
-    f = facing(points, normals, boundary, reach)
+    f = facing(points, normals, boundary, reach, along=along)
     P = np.vstack(points)
     n = len(P)
     sizes = np.array([len(p) for p in points])
