@@ -1,5 +1,6 @@
 """What a job comes to when the printer misbehaves, and how the link comes back."""
 import asyncio
+import time
 import os
 
 import pytest
@@ -204,6 +205,11 @@ def test_an_emergency_stop_while_heating_leaves_a_board_that_answers_after_its_r
         await link.emergency_stop()
         result = await asyncio.wait_for(stream, 5)
         assert result.state == "cancelled" and "emergency stop" in result.reason
+        # the board reads M112 from the pty a moment after the host wrote it (the race this
+        # test lost about one run in three when it looked at once)
+        deadline = time.monotonic() + 2.0
+        while sim.firmware.temperatures()["T0"][1] != 0 and time.monotonic() < deadline:
+            await asyncio.sleep(0.01)
         assert sim.firmware.temperatures()["T0"][1] == 0
         sim.reset()
         await link.close()
