@@ -89,7 +89,9 @@ class LimitsConfig(_Section):
 
 
 class QueueConfig(_Section):
-    autostart: bool = True
+    # False: review, then print: a job prints only when someone starts it (c5xd/queue.py).
+    # Strict: "yes" or "1" in the file is an error naming queue.autostart, never a guess.
+    autostart: bool = Field(False, strict=True)
 
 
 class SlicingConfig(_Section):

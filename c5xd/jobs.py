@@ -63,8 +63,22 @@ MULTIPART = {"multipart/form-data": {"schema": {"type": "object", "properties": 
     "boundary": {"type": "string", "format": "binary", "description": "the boundary file (JSON)"},
     "settings": {"$ref": "#/components/schemas/Settings"},
     "gcode": {"type": "string", "format": "binary", "description": "a plain G-code job"},
-    "name": NAME_SCHEMA}},
+    "name": NAME_SCHEMA,
+    "print": {"type": "string", "enum": ["true", "false"],
+              "description": "true: print it once it is ready (sliced) and the printer is free, "
+                             "as POST /api/jobs/{id}/start does; false (the default): it waits "
+                             "at ready to be reviewed and started"}}},
     "example": {"gcode": "G28\nG1 X10 Y10 Z5 F3000\nM84\n", "name": "example"}}}
+
+
+def print_part(part: Part | None) -> bool:
+    """The submission's ``print`` part: exactly true or false (a typo never prints)."""
+    if part is None:
+        return False
+    text = part.text("part 'print'").strip().lower()
+    if text not in ("true", "false"):
+        raise bad_request(f"part 'print' must be true or false, got {text[:40]!r}", "invalid_parts")
+    return text == "true"
 
 
 def new_id() -> str:
@@ -95,8 +109,10 @@ class JobManager:
         reg("POST", "/api/jobs", self.handle_submit, tag="jobs", status=201, schema="Job",
             summary="Submit a job", body=MULTIPART,
             description="Conformal: parts `mesh`, `boundary`, `settings` (JSON, the options of "
-                        "`c5x slice`). Plain G-code: a part `gcode`. Optional part `name`. The "
-                        "inputs are checked before the job is accepted.")
+                        "`c5x slice`). Plain G-code: a part `gcode`. Optional parts `name` and "
+                        "`print` (`true`: print it once ready, unasked for otherwise unless "
+                        "`queue.autostart` is on). The inputs are checked before the job is "
+                        "accepted.")
         reg("GET", "/api/jobs", self.handle_list, tag="jobs", schema="JobList",
             summary="List jobs (queue order first, then the rest; paged: limit, offset, total)",
             params={"state": comma_list(STATES, "states to include (default all)"), **PAGING})
@@ -259,11 +275,15 @@ class JobManager:
             parts = await read_multipart(
                 request, staged, int(self.limits.max_upload_mb * 1024 * 1024),
                 int(self.limits.max_settings_kb * 1024), {"mesh", "boundary", "gcode", "settings"},
-                {"settings", "name"}, "POST /api/jobs")
+                {"settings", "name", "print"}, "POST /api/jobs")
+            start = print_part(parts.pop("print", None))
             job = await self.accept_parts(parts, staged)
         except BaseException:
             shutil.rmtree(staged, ignore_errors=True)
             raise
+        if start:  # asked for with the upload: as POST /api/jobs/{id}/start would
+            self.server.queue.print_now_or_next(self.get(job["id"]))
+            job = self.public(self.get(job["id"]))
         return web.json_response(job, status=201)
 
     async def accept_parts(self, parts: dict[str, Part], staged: Path,

@@ -1,8 +1,14 @@
 """The job queue: its order, whether it runs, and starting the next job when the printer is free.
 
 The order is persisted (``jobs.position``) and so is whether the queue runs. Jobs print strictly
-in queue order: a head job still slicing holds the ones behind it. With ``queue.autostart`` off
-the queue pauses after every print, so someone can clear the bed before the next starts.
+in queue order: a head job still slicing holds the ones behind it.
+
+Review, then print: with ``queue.autostart`` off (the default) nothing prints that nobody asked
+to print. Each job waits at ``ready``, its preview and quality report in front of the operator,
+until someone starts it (``POST /api/jobs/{id}/start``, ``c5x start``, the dashboard's Print,
+``print=true`` on an upload) or starts the queue, which then prints the next ready job only and
+pauses again as it starts it. With ``queue.autostart: true`` the queue runs on by itself, a job
+after another, until it is paused (or a print fails).
 
 A *stored* job (a G-code upload sent without ``print``, as OctoPrint keeps a file) waits at
 ``ready`` outside the order (its position is empty): the queue never starts it. It prints only
@@ -26,6 +32,8 @@ if TYPE_CHECKING:
 log = logging.getLogger("c5xd.queue")
 
 WAITING = ["queued", "slicing", "ready"]
+HELD = ("queue.autostart is off: each job waits at ready until it is started (Print on the job, "
+        "or Start queue for the next one)")
 
 
 class JobQueue:
@@ -42,7 +50,8 @@ class JobQueue:
             summary="The queue: whether it runs, and its jobs in print order (paged: limit, "
                     "offset, total)")
         reg("POST", "/api/queue/start", self.handle_start, tag="queue",
-            summary="Start (or resume) the queue: the next ready job prints when the printer is free")
+            summary="Start (or resume) the queue: the next ready job prints when the printer is "
+                    "free (with queue.autostart off, that one job only)")
         reg("POST", "/api/queue/pause", self.handle_pause, tag="queue",
             summary="Pause the queue: the current print goes on, no new one starts")
         reg("PUT", "/api/queue/order", self.handle_order, tag="queue",
@@ -56,7 +65,14 @@ class JobQueue:
 
     @property
     def running(self) -> bool:
-        return self.storage.get_setting("queue.state", "running") == "running"
+        default = "running" if self.autostart else "paused"
+        return self.storage.get_setting("queue.state", default) == "running"
+
+    def _reason(self) -> str | None:
+        reason = self.storage.get_setting("queue.reason")
+        if reason is None and not self.running and not self.autostart:
+            reason = HELD
+        return reason
 
     def describe(self, limit: int = PAGE, offset: int = 0) -> dict:
         """The queue in print order (a page of it: ``total`` says how many there are) and the
@@ -66,7 +82,7 @@ class JobQueue:
         current = self.server.printer.current_job_id
         brief = lambda jobs: [{"id": j["id"], "name": j["name"], "state": j["state"]} for j in jobs]
         return {"state": "running" if self.running else "paused",
-                "reason": self.storage.get_setting("queue.reason"),
+                "reason": self._reason(),
                 "autostart": self.autostart, "current_job": current,
                 "jobs": brief(queued), "total": self.storage.count_jobs(WAITING, queued=True),
                 "limit": limit, "offset": offset,
@@ -101,11 +117,17 @@ class JobQueue:
         order = self.storage.list_jobs(states=["queued", "slicing", "ready"], limit=1)
         if not order or order[0]["position"] is None or order[0]["state"] != "ready":
             return
-        self.server.printer.start_job(order[0])
+        job = order[0]
+        self.server.printer.start_job(job)
+        if not self.autostart:  # one job per start: the next waits to be asked for
+            self._set("paused", f"queue.autostart is off: job {job['id']} started; start the "
+                                f"queue again to print the next")
 
     def print_now_or_next(self, job: dict) -> str:
-        """Print this job: at once if the printer is free, else first in the queue (which
-        still waits for the queue to run). Returns "started" or "next"."""
+        """Print this job: at once if it is ready and the printer is free, else first in the
+        queue. Without autostart the queue is started for it, so it prints once it is sliced
+        and the printer is free (with autostart the queue runs already, unless someone paused
+        it). Returns "started" or "next"."""
         if job["state"] not in ("queued", "slicing", "ready"):
             raise conflict(f"job {job['id']} is {job['state']}: only a waiting job can be "
                            f"started", "not_waiting")
@@ -114,7 +136,10 @@ class JobQueue:
             return "started"
         others = [i for i in self.storage.queued_ids() if i != job["id"]]
         self.storage.set_order([job["id"], *others])
-        self.server.events.publish("queue_changed", self.describe())
+        if not self.autostart and not self.running:
+            self._set("running")   # publishes the queue
+        else:
+            self.server.events.publish("queue_changed", self.describe())
         self.kick()
         return "next"
 
@@ -128,11 +153,9 @@ class JobQueue:
             # part may be on the bed: someone must look before the next job starts.
             self.hold(f"job {job_id} failed while printing: check the printer, then start the queue")
             return
-        if not self.autostart and self.running:
-            self._set("paused", f"queue.autostart is off: start the queue to print the next job "
-                                f"(job {job_id} ended {state})")
-        else:  # the printer is free: clients following the queue see its current job go
-            self.server.events.publish("queue_changed", self.describe())
+        # the printer is free: clients following the queue see its current job go (and a queue
+        # started during the print, without autostart, prints its next job now)
+        self.server.events.publish("queue_changed", self.describe())
         self.kick()
 
     async def handle_get(self, request: web.Request) -> web.Response:

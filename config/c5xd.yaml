@@ -37,7 +37,8 @@ limits:
   max_gcode_line_kb: 64    # one line of an uploaded G-code file
 
 queue:
-  autostart: true          # start the next job when the printer is free; false: pause after each
+  autostart: false         # false: each job waits at ready until started (review, then print);
+                           # true: the queue prints one job after another by itself
 
 slicing:
   workers: 1               # conformal jobs sliced at once, each in its own process

@@ -20,6 +20,9 @@ def add_arguments(p) -> None:
     p.add_argument("--gcode", action="store_true", help="FILE is G-code whatever its extension")
     p.add_argument("--name", help="the job's name (default: the file's name)")
     add_slicing_options(p)
+    p.add_argument("--print", action="store_true", dest="print_",
+                   help="print it once it is ready (sliced) and the printer is free; otherwise "
+                        "it waits at ready for `c5x start ID` (unless queue.autostart is on)")
     p.add_argument("--watch", action="store_true",
                    help="then follow the job like `c5x watch` (exit status: its outcome)")
     p.add_argument("--json", action="store_true", help="print the accepted job as JSON")
@@ -44,6 +47,8 @@ def run(args) -> int:
     client = Client.from_args(args)
     path = Path(args.file)
     fields = {"name": args.name} if args.name else {}
+    if args.print_:
+        fields["print"] = "true"
     if args.gcode or path.suffix.lower() in GCODE_EXTS:
         if args.boundary or args.settings:
             raise ValueError("a G-code job takes no --boundary or --settings")

@@ -82,6 +82,9 @@ def follow(client: Client, job_id: str) -> int:
             total = p.get("total_lines")
             view.show(state, p.get("fraction"), f"line {p.get('line') or 0}/{total or '?'}",
                       left)
+        elif state == "ready" and not job.get("started"):
+            # review, then print: it waits until someone starts it
+            view.show(state, 0.0, f"waiting to be started: c5x start {job_id}", None)
         else:
             view.show(state, p.get("fraction") if state != "queued" else 0.0, "", None)
 

@@ -22,11 +22,11 @@ class Daemon(DaemonProcess):
     """``c5xd --simulate`` in its own session (the daemon tests' launcher), with extra env."""
 
     def __init__(self, state_dir: Path, *extra: str, env: dict | None = None,
-                 sim_speed: float = 2000.0):
+                 sim_speed: float = 2000.0, autostart: bool = True):
         saved = dict(os.environ)
         os.environ.update(env or {})
         try:  # a later --sim-speed wins over the launcher's own
-            super().__init__(state_dir, "--sim-speed", str(sim_speed), *extra)
+            super().__init__(state_dir, "--sim-speed", str(sim_speed), *extra, autostart=autostart)
         finally:
             os.environ.clear()
             os.environ.update(saved)

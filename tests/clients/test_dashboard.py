@@ -28,7 +28,8 @@ pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists() and not shutil.which
 
 @pytest.fixture(scope="module")
 def daemon(tmp_path_factory):
-    d = Daemon(tmp_path_factory.mktemp("dash") / "state", sim_speed=2000.0)
+    # the shipped default: review, then print (each job waits at ready until started)
+    d = Daemon(tmp_path_factory.mktemp("dash") / "state", sim_speed=2000.0, autostart=False)
     d.wait_connected()
     yield d
     d.terminate()
@@ -165,12 +166,18 @@ def test_upload_preview_print_pause_resume_done(open_page, daemon):
     after = page.evaluate("[c5x.views.job.yaw, c5x.views.job.dist]")
     assert after[0] != before[0] and after[1] < before[1]
 
-    print_pause_resume_done(page, daemon, job_id, "1280")
+    # Review, then print: the sliced job waits, its Print button in front of the operator.
+    page.wait_for_timeout(1500)
+    assert page.inner_text("#j-state") == "ready" and page.inner_text("#p-state") == "idle"
+    assert daemon.get(f"/api/jobs/{job_id}").json()["state"] == "ready"
+    assert page.is_visible("#btn-j-start") and page.inner_text("#btn-j-start") == "Print"
+    print_pause_resume_done(page, daemon, job_id, "1280", start="#btn-j-start")
 
 
-def print_pause_resume_done(page, daemon, job_id: str, tag: str) -> None:
-    """Start the queue from the page, pause and resume the print, and see it finish."""
-    page.click("#btn-q-start")
+def print_pause_resume_done(page, daemon, job_id: str, tag: str, start: str = "#btn-q-start") -> None:
+    """Start it from the page (the job's Print or the queue's start), pause and resume the
+    print, and see it finish."""
+    page.click(start)
     assert wait_job_state(page, "printing", "done") == "printing"
     page.click("#btn-pause")
     assert wait_job_state(page, "paused") == "paused"

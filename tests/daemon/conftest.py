@@ -31,7 +31,10 @@ FAST_SETTINGS = {"pattern": "contour", "width": 1.0, "layer_height": 0.3, "speed
 class Daemon:
     def __init__(self, state_dir: Path, **overrides):
         self.state_dir = state_dir
-        opts = {"state_dir": str(state_dir), "server.port": 0, "simulator.speed": SIM_SPEED}
+        # These tests are about printing: their queue starts each job as it is ready. The
+        # default (review, then print: nothing prints unasked) is tested with autostart False.
+        opts = {"state_dir": str(state_dir), "server.port": 0, "simulator.speed": SIM_SPEED,
+                "queue.autostart": True}
         opts.update(overrides)
         self.config = load_config(None, opts)
         self.url = None
@@ -123,8 +126,13 @@ def make_daemon(tmp_path):
 class DaemonProcess:
     """A real ``c5xd`` command in a subprocess, for restart and kill tests."""
 
-    def __init__(self, state_dir: Path, *extra: str):
+    def __init__(self, state_dir: Path, *extra: str, autostart: bool = False):
         self.state_dir = state_dir
+        if autostart and "--config" not in extra:  # a test about printing, not about review
+            state_dir.parent.mkdir(parents=True, exist_ok=True)
+            config = state_dir.parent / f"{state_dir.name}-autostart.yaml"
+            config.write_text("queue:\n  autostart: true\n")
+            extra = ("--config", str(config), *extra)
         self.args = [sys.executable, "-m", "c5xd.main", "--simulate", "--port", "0",
                      "--state-dir", str(state_dir), "--sim-speed", str(SIM_SPEED),
                      "--log-level", "WARNING", *extra]
@@ -157,8 +165,8 @@ class DaemonProcess:
 def daemon_process(tmp_path):
     procs = []
 
-    def start(*extra) -> DaemonProcess:
-        p = DaemonProcess(tmp_path / "state", *extra)
+    def start(*extra, autostart: bool = True) -> DaemonProcess:
+        p = DaemonProcess(tmp_path / "state", *extra, autostart=autostart)
         procs.append(p)
         return p
     yield start

@@ -95,6 +95,7 @@ def test_autostart_off_pauses_after_each_job(make_daemon):
     d = make_daemon(**{"queue.autostart": False})
     d.wait_connected()
     a, b = submit_gcode(d, "a")["id"], submit_gcode(d, "b")["id"]
+    d.post("/api/queue/start")   # without autostart nothing prints unasked (test_review_then_print)
     d.wait_state(a, "done")
     time.sleep(0.3)
     assert d.get(f"/api/jobs/{b}").json()["state"] == "ready"

@@ -35,7 +35,7 @@ def curl_lines() -> tuple[str, list[str]]:
 def test_readme_curl_lines_run_verbatim(daemon_process, tmp_path):
     source, lines = curl_lines()
     assert lines and all(l.startswith("curl ") for l in lines), lines
-    d = daemon_process()
+    d = daemon_process(autostart=False)   # the README's daemon: the default config
     port = d.url.rsplit(":", 1)[1]
     (tmp_path / ".curlrc").write_text(f"connect-to = 127.0.0.1:{DEFAULT_PORT}:127.0.0.1:{port}\n")
     env = {**os.environ, "CURL_HOME": str(tmp_path)}
