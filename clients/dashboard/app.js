@@ -27,12 +27,106 @@ async function api(method, path, body) {
     opts.body = JSON.stringify(body);
     opts.headers["Content-Type"] = "application/json";
   }
-  const resp = await fetch(path, opts);
-  const type = resp.headers.get("Content-Type") || "";
-  const data = type.includes("json") ? await resp.json() : await resp.arrayBuffer();
+  let resp, data;
+  try {
+    resp = await fetch(path, opts);
+    const type = resp.headers.get("Content-Type") || "";
+    data = type.includes("json") ? await resp.json() : await resp.arrayBuffer();
+  } catch (e) {
+    // No answer at all (the daemon stopped, the network went): say so in words, never the
+    // browser's "Failed to fetch", and let the connection banner take over.
+    daemonLost();
+    throw new Error(`No answer from the c5xd daemon (unreachable since ${clock(conn.daemonSince)}): ` +
+                    `${method === "GET" ? "the page shows what it knew then" : "it may not have been done"}.`);
+  }
   if (resp.status === 401) askForKey(data && data.error ? data.error.message : "an API key is required");
   if (!resp.ok) throw new Error(data && data.error ? data.error.message : `${method} ${path}: HTTP ${resp.status}`);
   return data;
+}
+
+// -- connection truth -----------------------------------------------------------------------
+// What the page cannot reach it says plainly (a banner naming what is lost and since when),
+// greys what it last knew and disables what cannot work; it recovers by itself.
+const conn = {daemon: "up", daemonSince: null, printerSince: null, timer: null, retry: null};
+const clock = t => t ? new Date(t).toLocaleTimeString() : "?";
+const ago = t => { const s = Math.round((Date.now() - t) / 1000); return s < 90 ? `${s} s ago` : `${Math.round(s / 60)} min ago`; };
+
+function daemonLost() {
+  if (conn.daemon === "lost") return;
+  conn.daemon = "lost";
+  conn.daemonSince = Date.now();
+  // ask again every 2 s; the event stream retries by itself as well
+  conn.retry = setInterval(() => {
+    fetch("/api/status", {headers: apiKey ? {"X-Api-Key": apiKey} : {}})
+      .then(r => { if (r.status < 500) daemonBack(); }).catch(() => {});
+  }, 2000);
+  renderConnection();
+}
+
+function daemonBack(byEvents = false) {
+  if (conn.daemon !== "lost") return;
+  conn.daemon = "up";
+  conn.daemonSince = null;
+  clearInterval(conn.retry);
+  unlockControls();
+  renderConnection();
+  if (byEvents) return;   // the stream's open refreshes everything
+  if (!events.src || events.src.readyState === EventSource.CLOSED) connectEvents();
+  else refresh().catch(e => notice(e.message));
+}
+
+function printerSeen(s) {
+  const lost = s.connection !== "connected";
+  if (lost && !conn.printerSince) conn.printerSince = Date.now();
+  if (!lost) conn.printerSince = null;
+}
+
+// Controls are disabled while the daemon cannot be reached; the renderers set their own
+// states again once it answers (the view buttons only move the picture: they stay).
+const CONTROLS = "main button:not([data-view]), main input, main select, #console-form button";
+function lockControls() {
+  for (const e of document.querySelectorAll(CONTROLS)) {
+    if (!e.dataset.locked) { e.dataset.locked = e.disabled ? "was" : "1"; }
+    e.disabled = true;
+  }
+}
+function unlockControls() {
+  for (const e of document.querySelectorAll("[data-locked]")) {
+    e.disabled = e.dataset.locked === "was";
+    delete e.dataset.locked;
+  }
+  redrawBoundary();
+}
+
+function renderConnection() {
+  const lost = conn.daemon === "lost", s = state.printer;
+  const printerLost = !lost && s && s.connection !== "connected";
+  document.body.classList.toggle("daemon-lost", lost);
+  document.body.classList.toggle("printer-lost", !!printerLost);
+  const banner = $("conn-banner");
+  banner.hidden = !lost && !printerLost;
+  if (lost) {
+    banner.replaceChildren(el("b", {}, "No connection to the c5xd daemon"),
+      ` since ${clock(conn.daemonSince)} (${ago(conn.daemonSince)}). What you see is the last known state, greyed;` +
+      " the controls are off until the daemon answers again. Trying again every 2 s…");
+    const pill = $("printer-pill");
+    pill.textContent = `printer unknown${s ? ` (last known: ${s.state})` : ""}`;
+    pill.className = "pill bad";
+    $("events-pill").textContent = "daemon lost";
+    $("events-pill").className = "pill bad";
+    for (const id of ["p-job-left", "j-print-left", "j-slice-left"]) if ($(id).textContent) $(id).textContent = "time left unknown";
+    if (s) {
+      $("p-connection").textContent = `unknown: the daemon is not answering (last known: ${s.connection})`;
+      $("p-state").textContent = `unknown (last known: ${s.state})`;
+    }
+    lockControls();
+  } else if (printerLost) {
+    banner.replaceChildren(el("b", {}, `The printer is not connected (${s.error || s.connection})`),
+      ` — seen since ${clock(conn.printerSince)} (${ago(conn.printerSince)}). Its values are the last known,` +
+      " greyed; printing, console and calibration are off until it is back (Reconnect tries now).");
+  }
+  if ((lost || printerLost) && !conn.timer) conn.timer = setInterval(renderConnection, 1000);
+  if (!lost && !printerLost && conn.timer) { clearInterval(conn.timer); conn.timer = null; }
 }
 
 function notice(text, kind = "error") {
@@ -91,6 +185,7 @@ for (const b of document.querySelectorAll(".tab")) b.addEventListener("click", (
 // -- printer ----------------------------------------------------------------------------------
 function renderPrinter(s) {
   state.printer = s;
+  printerSeen(s);
   const pill = $("printer-pill");
   pill.textContent = `printer ${s.state}`;
   pill.className = "pill " + ({printing: "ok", idle: "ok", paused: "warn"}[s.state] || "bad");
@@ -121,8 +216,13 @@ function renderPrinter(s) {
   $("btn-pause").disabled = !job || paused;
   $("btn-resume").disabled = !job || !paused;
   $("btn-cancel").disabled = !job;
-  $("btn-estop").disabled = s.connection !== "connected";
+  const offline = s.connection !== "connected";
+  $("btn-estop").disabled = offline;
   $("btn-connect").disabled = !!job;
+  if (offline) for (const id of ["btn-pause", "btn-resume", "btn-cancel"]) $(id).disabled = true;
+  $("console-input").disabled = $("console-form").querySelector("button").disabled = offline;
+  for (const b of document.querySelectorAll("#cal-routines button")) b.disabled = offline;
+  renderConnection();
   renderQueue();
   if (state.selected) renderJob();
 }
@@ -236,8 +336,10 @@ function renderJob() {
   setBar("j-slice", sliced, sliceLeft);
   const printing = job.state === "printing" || job.state === "paused";
   setBar("j-print", p.fraction, printing ? state.printLeft.get(job.id) : null);
-  // a stored upload (sent without "print") waits outside the queue until someone prints it
-  $("btn-j-start").hidden = !job.stored;
+  // Review, then print: a waiting job (a stored upload too) prints when someone asks for it;
+  // one still slicing is asked for now and prints once it is sliced.
+  $("btn-j-start").hidden = !WAITING.includes(job.state);
+  $("btn-j-start").textContent = job.state === "ready" ? "Print" : "Print when sliced";
   $("btn-j-cancel").disabled = FINAL.includes(job.state);
   $("btn-j-remove").disabled = printing;
   for (const [id, file] of [["j-gcode", job.files.gcode], ["j-export", `/api/jobs/${job.id}/export`]]) {
@@ -545,20 +647,33 @@ function onJob(job) {
   if (job.id === state.selected) renderJob();
 }
 
+const events = {src: null, seen: {}, removed: new Set()};
 function connectEvents() {
-  const src = new EventSource(eventsURL("job_changed,job_removed,queue_changed,printer_status,slicing_progress,print_progress,calibration_changed,appkeys_changed"));
+  if (events.src) events.src.close();
+  const src = events.src = new EventSource(eventsURL("job_changed,job_removed,queue_changed,printer_status,slicing_progress,print_progress,calibration_changed,appkeys_changed"));
   const pill = $("events-pill");
-  src.onopen = () => { pill.textContent = "live"; pill.className = "pill ok"; refresh().catch(e => notice(e.message)); };
-  src.onerror = () => {
-    pill.textContent = "reconnecting…"; pill.className = "pill bad";
-    // an event stream cannot say why it failed: ask the API, which says so (a 401 asks for a key)
-    api("GET", "/api/status").catch(() => {});
+  src.onopen = () => {
+    pill.textContent = "live"; pill.className = "pill ok";
+    daemonBack(true);
+    refresh().catch(e => notice(e.message));
   };
-  const on = (name, fn) => src.addEventListener(name, e => fn(JSON.parse(e.data).data));
+  src.onerror = () => {
+    if (conn.daemon !== "lost") { pill.textContent = "reconnecting…"; pill.className = "pill warn"; }
+    // an event stream cannot say why it failed: ask the API, which says so (a 401 asks for a
+    // key; no answer at all shows the connection banner)
+    api("GET", "/api/status").catch(() => {});
+    if (src.readyState === EventSource.CLOSED) setTimeout(() => { if (events.src === src) connectEvents(); }, 2000);
+  };
+  // Every event counts per name, so an HTTP answer that left before it cannot overwrite it.
+  const on = (name, fn) => src.addEventListener(name, e => {
+    events.seen[name] = (events.seen[name] || 0) + 1;
+    fn(JSON.parse(e.data).data);
+  });
   on("printer_status", renderPrinter);
   on("queue_changed", renderQueue);
-  on("job_changed", onJob);
+  on("job_changed", job => { job._event = events.seen.job_changed; onJob(job); });
   on("job_removed", d => {
+    events.removed.add(d.id);
     state.jobs.delete(d.id);
     if (state.selected === d.id) { state.selected = null; renderJob(); jobView.clearMesh(); }
     renderQueue();
@@ -577,21 +692,35 @@ function connectEvents() {
     job.progress = {...job.progress, line: d.line, total_lines: d.total_lines, fraction: d.progress};
     onJob(job);
   });
-  on("appkeys_changed", d => { state.appkeysEvents = (state.appkeysEvents || 0) + 1; renderAppKeys(d.requests, d.keys); });
+  on("appkeys_changed", d => renderAppKeys(d.requests, d.keys));
   on("calibration_changed", () => { if (!$("tab-calibration").hidden) loadCalibration().catch(e => notice(e.message)); });
 }
 
 async function refresh() {
+  // An answer older than an event must not overwrite what the event said: each part of the
+  // answer is taken only if no event of its kind came while it was on its way (jobs one by
+  // one, newest "updated" wins; a job removed meanwhile stays removed).
+  const seen = name => events.seen[name] || 0;
+  const before = {printer: seen("printer_status"), queue: seen("queue_changed"), jobs: seen("job_changed")};
+  const removedBefore = events.removed.size;
   const [printer, queue, jobs] = await Promise.all([api("GET", "/api/c5xd/printer"), api("GET", "/api/queue"), api("GET", "/api/jobs")]);
-  state.jobs = new Map(jobs.jobs.map(j => [j.id, j]));
-  renderPrinter(printer);
-  renderQueue(queue);
+  const removedSince = new Set([...events.removed].slice(removedBefore));
+  const fresh = new Map();
+  for (const j of jobs.jobs) {
+    if (removedSince.has(j.id)) continue;
+    const known = state.jobs.get(j.id);
+    fresh.set(j.id, known && (known.updated || 0) > (j.updated || 0) ? known : j);
+  }
+  // a job an event brought in while the answer travelled is newer than the answer
+  for (const [id, j] of state.jobs) if (!fresh.has(id) && (j._event || 0) > before.jobs) fresh.set(id, j);
+  state.jobs = fresh;
+  if (seen("printer_status") === before.printer) renderPrinter(printer); else renderPrinter(state.printer);
+  if (seen("queue_changed") === before.queue) renderQueue(queue); else renderQueue();
   if (!state.selected && printer.job) state.selected = printer.job.id;
   renderJob();
-  // an event that came while this answer was on its way is newer than the answer: keep it
-  const seen = state.appkeysEvents || 0;
+  const keysBefore = seen("appkeys_changed");
   const appkeys = await api("GET", "/api/c5xd/appkeys");
-  if ((state.appkeysEvents || 0) === seen) renderAppKeys(appkeys.requests, appkeys.keys);
+  if (seen("appkeys_changed") === keysBefore) renderAppKeys(appkeys.requests, appkeys.keys);
 }
 
 for (const b of document.querySelectorAll(".viewbtns button"))
