@@ -139,6 +139,8 @@ class Printer:
         self._status_task: asyncio.Task | None = None
         self._connect_task: asyncio.Task | None = None
         self._console_lock = asyncio.Lock()
+        from .console import ConsoleFeed   # every line once, tagged user / job / poll / ...
+        self.feed = ConsoleFeed(server.events, printing=lambda: self.run is not None)
         server.bus.subscribe("machine:changed", self._machine_changed)
         reg = server.register_endpoint
         reg("GET", "/api/c5xd/printer", self.handle_status, tag="printer",
@@ -269,7 +271,7 @@ class Printer:
                 self.run.note_send()
             elif text.startswith("ok"):
                 self.run.note_ok()
-        self.server.events.publish("console", {"direction": direction, "line": text})
+        self.feed.line(direction, text)
 
     def _on_event(self, name: str, data: dict) -> None:
         if name == "disconnected":
@@ -592,9 +594,9 @@ class Printer:
         from .link import LinkError
         self.check_console()
         replies: list[str] = []
-        async with self._console_lock:
+        async with self._console_lock, self.feed.user():
             for line in lines:
-                self.server.events.publish("console", {"direction": "send", "line": line})
+                self.feed.typed(line)
                 try:
                     replies += [str(r) for r in await asyncio.wait_for(self.link.command(line), 60)]
                 except asyncio.TimeoutError:

@@ -1,0 +1,93 @@
+"""The console feed: every line to and from the firmware, published once, tagged with whose it is.
+
+Five kinds of traffic share the link, and each ``console`` event says which it is (``source``):
+
+- ``user``: what someone typed in a console (``POST /api/printer/gcode``, OctoPrint's command
+  endpoint) and the firmware's answers to it. A typed command is published once, as typed; the
+  link's numbered copy of it (``N12 M115*39``) is not repeated.
+- ``job``: the lines of the print (thousands a second) and the firmware's answers to them.
+- ``poll``: the daemon's own look at the printer (M105 and M114 every two seconds, the link's
+  M105 keep-alive) and the reports they bring back. Clients hide these unless asked for.
+- ``daemon``: commands the daemon sends by itself outside a print (a cancel's heaters off and
+  lift, calibration probing) and their answers.
+- ``firmware``: what the firmware says unasked (start-up banner, ``echo:`` lines).
+"""
+from __future__ import annotations
+
+import re
+from collections import deque
+from typing import TYPE_CHECKING, Callable
+
+from .gcode import clean_line, command_word
+
+if TYPE_CHECKING:
+    from .events import EventBus
+
+SOURCES = ("user", "job", "poll", "daemon", "firmware")
+POLL_COMMANDS = frozenset({"M105", "M114"})
+# A temperature or position report, as Marlin, RRF, Klipper and OctoPrint's VirtualPrinter word
+# them: "ok T:20.0 /0.0 B:...", " T0:21.30/ 0.00", "ok B:...", "X:0.00 Y:... Count ...", "C: X:..."
+_REPORT = re.compile(r"^\s*(?:ok\s+)?(?:C:\s*)?(?:T\d*|B|X)\s*:")
+
+
+class ConsoleFeed:
+    def __init__(self, events: "EventBus", printing: Callable[[], bool]):
+        self.events = events
+        self.printing = printing
+        self._user = 0             # console commands under way (the printer's console lock: one)
+        self._echo: str | None = None
+        # who sent each line not yet acknowledged, oldest first (bounded: a lost "ok" must not
+        # grow it for ever)
+        self._owners: deque[str] = deque(maxlen=256)
+
+    def publish(self, direction: str, line: str, source: str) -> None:
+        self.events.publish("console", {"direction": direction, "line": line, "source": source})
+
+    def user(self) -> "_UserWindow":
+        """Around console commands (``async with``, beside the console lock): everything on
+        the link meanwhile is their traffic."""
+        return _UserWindow(self)
+
+    def typed(self, line: str) -> None:
+        """A console command, as typed, before it goes to the link."""
+        self.publish("send", line, "user")
+        self._echo = clean_line(line).upper()
+
+    def line(self, direction: str, text: str) -> None:
+        """A line the link sent or received.
+
+        The firmware answers commands in the order they were sent, each answer ending with its
+        ``ok``: so a received line belongs to the oldest command not yet acknowledged, whoever
+        sent it (the daemon's poll and a typed command can be on the link together)."""
+        if direction == "send":
+            command = clean_line(text).upper()
+            if self._user and self._echo is not None and command == self._echo:
+                self._echo = None   # the typed command, numbered for the wire: shown already
+                self._owners.append("user")
+                return
+            if command_word(command) in POLL_COMMANDS:   # not typed: the daemon's or the link's own
+                source = "poll"
+            elif self._user:
+                source = "user"
+            else:
+                source = "job" if self.printing() else "daemon"
+            self._owners.append(source)
+        else:
+            source = self._owners[0] if self._owners else "firmware"
+            if source != "user" and _REPORT.match(text):
+                source = "poll"
+            if text.startswith("ok") and self._owners:
+                self._owners.popleft()
+        self.publish(direction, text, source)
+
+
+class _UserWindow:
+    def __init__(self, feed: ConsoleFeed):
+        self.feed = feed
+
+    async def __aenter__(self) -> None:
+        self.feed._user += 1
+
+    async def __aexit__(self, *exc) -> None:
+        self.feed._user -= 1
+        self.feed._echo = None

@@ -1,0 +1,66 @@
+"""The console feed on the event stream: each typed command once, every line tagged with whose
+it is, so a console can hide the daemon's own polling (c5xd/console.py)."""
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import requests
+
+from c5xd.console import SOURCES
+
+from .conftest import gcode_bytes
+
+
+def collect(url: str, seconds: float) -> tuple[list[dict], threading.Thread]:
+    lines: list[dict] = []
+    started = threading.Event()
+
+    def run():
+        with requests.get(url + "/api/events?events=console", stream=True, timeout=60) as resp:
+            started.set()
+            end = time.monotonic() + seconds
+            for raw in resp.iter_lines(decode_unicode=True):
+                if raw and raw.startswith("data:"):
+                    lines.append(json.loads(raw[5:])["data"])
+                if time.monotonic() > end:
+                    return
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    started.wait(10)
+    time.sleep(0.2)
+    return lines, t
+
+
+def test_typed_commands_once_and_polling_tagged(daemon):
+    daemon.wait_connected()
+    lines, t = collect(daemon.url, 5.0)
+    for command in ("M115", "M114"):
+        r = daemon.post("/api/printer/gcode", json={"command": command})
+        assert r.status_code == 200, r.text
+    t.join(20)
+    assert lines and all(l["source"] in SOURCES for l in lines)
+    user = [l for l in lines if l["source"] == "user"]
+    sent = [l["line"] for l in user if l["direction"] == "send"]
+    assert sent == ["M115", "M114"]                 # once each, as typed
+    assert any(l["direction"] == "recv" and "X:" in l["line"] for l in user)   # M114's answer
+    assert any(l["direction"] == "recv" and "FIRMWARE" in l["line"].upper() for l in user)
+    # the daemon's own polling, M105 and M114 every 2 s, is there but tagged as such
+    poll = [l for l in lines if l["source"] == "poll"]
+    assert {l["line"].split("*")[0].split()[-1] for l in poll if l["direction"] == "send"} >= {"M105", "M114"}
+    assert any(l["direction"] == "recv" and "T" in l["line"] for l in poll)
+    assert not [l for l in lines if l["source"] not in ("user", "poll")], \
+        [l for l in lines if l["source"] not in ("user", "poll")][:5]
+
+
+def test_a_print_s_lines_are_the_job_s(daemon):
+    daemon.wait_connected()
+    lines, t = collect(daemon.url, 3.0)
+    job = daemon.post("/api/jobs", files={"gcode": ("p.gcode", gcode_bytes(400))}).json()
+    daemon.wait_state(job["id"], "done")
+    t.join(20)
+    job_lines = [l for l in lines if l["source"] == "job"]
+    assert sum(l["direction"] == "send" and "G1 X" in l["line"] for l in job_lines) > 100
+    assert not any(l["source"] == "user" for l in lines)
+    assert not any("G1 X" in l["line"] for l in lines if l["source"] != "job")
