@@ -124,7 +124,8 @@ def test_installed_daemon_prints_the_example_from_an_empty_folder(installed, tmp
         url = m.group(1)
         assert "<html" in _curl(url + "/dashboard/").lower()
         job = json.loads(_curl("-F", f"mesh=@{EXAMPLE / 'buzzer.stl'}", "-F", f"boundary=@{EXAMPLE / 'boundary.json'}",
-                               "-F", f"settings=@{EXAMPLE / 'settings.json'}", url + "/api/jobs"))
+                               "-F", f"settings=@{EXAMPLE / 'settings.json'}",
+                               "-F", "print=true", url + "/api/jobs"))   # nothing prints unasked
         deadline = time.monotonic() + 240
         while time.monotonic() < deadline:
             job = json.loads(_curl(f"{url}/api/jobs/{job['id']}"))
