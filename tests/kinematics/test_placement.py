@@ -1,0 +1,205 @@
+"""Placement: the part on the platter, from its own flat face, from the machine's bed
+coordinates, or from what a base part's planar slicer G-code printed."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from kinematics import KinematicsError, load_machine
+from kinematics.placement import (base_extents, base_mismatch, check_on_base, machine_placement,
+                                  placement_on_base, resting_placement)
+
+ROOT = Path(__file__).resolve().parents[2]
+BUZZER = ROOT / "examples" / "buzzer" / "buzzer.stl"
+MACHINES = ["e3d-toolchanger", "klipper-5axis", "open5x-prusa"]
+
+
+def _rigid(deg_x: float, deg_y: float, deg_z: float, shift) -> np.ndarray:
+    T = trimesh.transformations.euler_matrix(*np.radians([deg_x, deg_y, deg_z]), "sxyz")
+    T[:3, 3] = shift
+    return T
+
+
+def _placed(mesh, T):
+    return mesh.vertices @ T[:3, :3].T + T[:3, 3]
+
+
+def test_a_tilted_buzzer_is_stood_back_on_its_base_centred_on_the_b_axis():
+    buzzer = trimesh.load(BUZZER)
+    moved = buzzer.copy().apply_transform(_rigid(20.0, -25.0, 70.0, (13.0, -40.0, 7.5)))
+    T, facts = resting_placement(moved.vertices, moved.faces)
+    v = _placed(moved, T)
+    # upright again: every height as in the original (its base at z = 0), the base on the axis
+    assert np.allclose(np.sort(v[:, 2]), np.sort(buzzer.vertices[:, 2]), atol=1e-9)
+    bottom = v[np.abs(v[:, 2]) < 1e-9]
+    assert np.allclose((bottom.min(axis=0) + bottom.max(axis=0))[:2] / 2, 0.0, atol=1e-6)
+    assert facts["face_area_mm2"] == pytest.approx(np.pi * 20 ** 2, rel=0.01)
+    assert 30.0 < facts["turned_deg"] < 35.0  # 20 and 25 degrees about X and Y
+
+
+def test_a_part_lying_on_no_down_face_stands_on_its_biggest_flat_face():
+    # a regular tetrahedron balanced on a vertex: every face 70.5 degrees from down
+    tet = trimesh.Trimesh(20.0 * np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]),
+                          [[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]])
+    tet.fix_normals()
+    lying = tet.copy().apply_transform(trimesh.geometry.align_vectors(tet.face_normals[3],
+                                                                      [0, 0, 1]))
+    lying.apply_translation([5.0, -3.0, 40.0])
+    assert (-lying.face_normals[:, 2] < np.cos(np.radians(45))).all()
+    T, facts = resting_placement(lying.vertices, lying.faces)
+    v = _placed(lying, T)
+    assert v[:, 2].min() == pytest.approx(0.0, abs=1e-9)
+    assert (np.abs(v[:, 2]) < 1e-9).sum() == 3  # the biggest face flat on the platter
+    assert facts["face_area_mm2"] == pytest.approx(lying.area_faces.max())
+
+
+def test_a_sphere_has_nothing_to_stand_on_and_says_so():
+    ball = trimesh.creation.icosphere(4, radius=10.0)
+    with pytest.raises(KinematicsError, match="no flat face to stand on"):
+        resting_placement(ball.vertices, ball.faces)
+
+
+@pytest.mark.parametrize("name", MACHINES)
+def test_machine_placement_is_the_bed_seen_from_the_platter(name):
+    machine = load_machine(ROOT / "config" / f"{name}.yaml")
+    kin = machine.kinematics
+    T = machine_placement(machine)
+    bed = np.array([[10.0, 20.0, 0.2], [120.0, 80.0, 15.0]])
+    zero = np.zeros((2, len(kin.axes)))
+    p = bed @ T[:3, :3].T + T[:3, 3]
+    assert np.allclose(kin.place(p, zero), bed, atol=1e-9)
+
+
+# -- base G-code, in the shapes two slicers write ---------------------------------------------
+def cura_style_box(x0, y0, x1, y1, height, z0=0.0, layer=0.2, width=0.4) -> str:
+    """A box as Cura writes it: extents in its header, absolute E (M82), the start script's
+    prime lines before LAYER:0, a skirt, walls, fill, retractions, then a relative end script.
+    ``z0``: the Z of the platter top in the machine's coordinates (a slicer's Z offset)."""
+    c = width / 2
+    lo, hi = (x0 + c, y0 + c), (x1 - c, y1 - c)
+    layers = int(round(height / layer))
+    out = [";FLAVOR:Marlin", f";Layer height: {layer}",
+           f";MINX:{lo[0]:.3f}", f";MINY:{lo[1]:.3f}", f";MINZ:{z0 + layer:.3f}",
+           f";MAXX:{hi[0]:.3f}", f";MAXY:{hi[1]:.3f}", f";MAXZ:{z0 + layers * layer:.3f}",
+           ";Generated with Cura_SteamEngine 5.3.0", "M140 S60", "M104 S210", "M109 S210",
+           "M82 ;absolute extrusion mode", "G28 ;Home", "G92 E0", "G1 Z2.0 F3000",
+           "G1 X0.1 Y20 Z0.28 F5000.0", "G1 X0.1 Y200.0 Z0.28 F1500.0 E15 ;prime line",
+           "G1 X0.4 Y200.0 Z0.28 F5000.0", "G1 X0.4 Y20 Z0.28 F1500.0 E30", "G92 E0",
+           "G1 F2700 E-5", f";LAYER_COUNT:{layers}"]
+    e = 0.0
+    for k in range(layers):
+        z = z0 + (k + 1) * layer
+        out += [f";LAYER:{k}", f"G0 F6000 X{lo[0] - 3:.3f} Y{lo[1] - 3:.3f} Z{z:.3f}"]
+        if k == 0:
+            out.append(";TYPE:SKIRT")
+            for x, y in ((hi[0] + 3, lo[1] - 3), (hi[0] + 3, hi[1] + 3), (lo[0] - 3, hi[1] + 3),
+                         (lo[0] - 3, lo[1] - 3)):
+                e += 2.0
+                out.append(f"G1 F1200 X{x:.3f} Y{y:.3f} E{e:.5f}")
+        out += [";MESH:box.stl", f"G0 F6000 X{lo[0]:.3f} Y{lo[1]:.3f}", ";TYPE:WALL-OUTER"]
+        for x, y in ((hi[0], lo[1]), (hi[0], hi[1]), (lo[0], hi[1]), (lo[0], lo[1])):
+            e += 2.0
+            out.append(f"G1 F1200 X{x:.3f} Y{y:.3f} E{e:.5f}")
+        out += [f"G1 F2700 E{e - 5:.5f}", f"G0 F6000 X{lo[0] + 1:.3f} Y{lo[1] + 1:.3f}",
+                f"G1 F2700 E{e:.5f}", ";TYPE:FILL"]
+        e += 3.0
+        out.append(f"G1 F1200 X{hi[0] - 1:.3f} Y{hi[1] - 1:.3f} E{e:.5f}")
+    out += ["M140 S0", "G91", "G1 E-2 F2700", "G1 E-2 Z0.2 F2400", "G1 X5 Y5 F3000", "G1 Z10",
+            "G90", "G1 X0 Y300", "M82", "M104 S0"]
+    return "\n".join(out) + "\n"
+
+
+def prusa_style_disc(cx, cy, radius, height, z0=0.0, layer=0.2, width=0.45) -> str:
+    """A disc as PrusaSlicer writes it with arc fitting: relative E (M83), the start G-code
+    (TYPE:Custom) with its purge line at the bed's front, a skirt, perimeters as two G2 arcs."""
+    r = radius - width / 2
+    out = ["; generated by PrusaSlicer 2.6.1", "M83", ";TYPE:Custom", "G28 W", "G1 Y-3 F1000",
+           f"G1 Z{z0 + 0.2:.3f} F720", "G1 X60 E9 F1000 ; intro line", "G1 X100 E12.5 F1000", "G92 E0"]
+    for k in range(int(round(height / layer))):
+        z = z0 + (k + 1) * layer
+        out += [";LAYER_CHANGE", f";Z:{z:.2f}", f"G1 Z{z:.3f} F720"]
+        if k == 0:
+            out += [";TYPE:Skirt/Brim", f"G1 X{cx + r + 4:.3f} Y{cy:.3f} F9000",
+                    f"G2 X{cx - r - 4:.3f} Y{cy:.3f} I{-(r + 4):.3f} J0 E3 F1200",
+                    f"G2 X{cx + r + 4:.3f} Y{cy:.3f} I{r + 4:.3f} J0 E3"]
+        out += [";TYPE:External perimeter", f"G1 X{cx + r:.3f} Y{cy:.3f} F9000",
+                f"G2 X{cx - r:.3f} Y{cy:.3f} I{-r:.3f} J0 E2.1 F1200",
+                f"G2 X{cx + r:.3f} Y{cy:.3f} I{r:.3f} J0 E2.1",
+                ";TYPE:Support material", f"G1 X{cx:.3f} Y{cy - r - 6:.3f} E0.5"]
+    out += [";TYPE:Custom", f"G1 Z{z0 + 30:.3f} F720", "M104 S0", "M140 S0"]
+    return "\n".join(out) + "\n"
+
+
+def _header_box(text):
+    h = {k: float(v) for k, v in (ln[1:].split(":") for ln in text.splitlines()
+                                  if ln[:5] in (";MINX", ";MINY", ";MINZ", ";MAXX", ";MAXY", ";MAXZ"))}
+    return np.array([h["MINX"], h["MINY"], h["MINZ"]]), np.array([h["MAXX"], h["MAXY"], h["MAXZ"]])
+
+
+@pytest.mark.parametrize("name", MACHINES)
+def test_base_extents_match_what_cura_says_it_printed(name):
+    machine = load_machine(ROOT / "config" / f"{name}.yaml")
+    T = machine_placement(machine)
+    text = cura_style_box(40, 30, 80, 55, height=6.0, z0=-T[2, 3])
+    base = base_extents(text, machine)
+    low, high = _header_box(text)  # Cura's own account of its extrusion, in bed coordinates
+    to_p = lambda p: p @ T[:3, :3].T + T[:3, 3]  # noqa: E731
+    assert np.allclose(base.low, to_p(low), atol=1e-9)
+    assert np.allclose(base.high, to_p(high), atol=1e-9)
+    assert base.moves == 30 * (4 + 1)  # walls and fill; not the prime lines or the skirt
+
+
+def test_base_extents_count_an_arcs_bulge_and_skip_skirt_support_and_purge():
+    machine = load_machine(ROOT / "config" / "e3d-toolchanger.yaml")
+    T = machine_placement(machine)
+    base = base_extents(prusa_style_disc(150.0, 100.0, 10.0, 1.0, z0=52.0), machine)
+    r = 10.0 - 0.45 / 2
+    low = np.array([150 - r, 100 - r, 52.2]) @ T[:3, :3].T + T[:3, 3]
+    high = np.array([150 + r, 100 + r, 53.0]) @ T[:3, :3].T + T[:3, 3]
+    assert np.allclose(base.low, low, atol=0.02) and np.allclose(base.high, high, atol=0.02)
+
+
+def test_a_base_gcode_sliced_for_a_bed_at_z0_is_refused_with_the_offset_it_needs():
+    machine = load_machine(ROOT / "config" / "e3d-toolchanger.yaml")  # platter top at Z 52
+    with pytest.raises(KinematicsError, match=r"first layer is 51\.80 mm below the platter.*"
+                                              r"Z offset of 52 mm"):
+        base_extents(cura_style_box(40, 30, 80, 55, height=1.0), machine)
+
+
+def test_extruding_with_a_rotary_axis_turned_is_not_a_base_part():
+    machine = load_machine(ROOT / "config" / "e3d-toolchanger.yaml")
+    with pytest.raises(KinematicsError, match="line 3: extrudes with B at 30"):
+        base_extents("M83\nG1 X150 Y100 Z52.2 B30\nG1 X160 E1\n", machine)
+
+
+def _box_mesh(x0, y0, x1, y1, height):
+    return trimesh.creation.box(bounds=[[x0, y0, 0.0], [x1, y1, height]])
+
+
+def test_a_mesh_placed_on_its_base_print_agrees_and_a_wrong_one_is_refused():
+    machine = load_machine(ROOT / "config" / "e3d-toolchanger.yaml")
+    T_bed = machine_placement(machine)
+    text = cura_style_box(140 - 20, 100 - 12.5, 140 + 20, 100 + 12.5, height=6.0, z0=52.0)
+    base = base_extents(text, machine)
+    part = _box_mesh(-20, -12.5, 20, 12.5, 6.0)  # the STL that was sliced, as exported from CAD
+    T = placement_on_base(part.vertices, base)
+    m = check_on_base(part.vertices, T, base, width=0.4)
+    assert m["worst_mm"] < 1e-6
+    # the box was sliced 10 mm off the platter centre: the placement found says so
+    assert np.allclose(T[:3, 3], [-10.0, 0.0, 0.0], atol=1e-9)
+    # the mesh as the slicer had it on its bed, through the machine's bed placement: the same
+    on_bed = _box_mesh(120, 87.5, 160, 112.5, 6.0).apply_translation([0, 0, 52.0])
+    assert check_on_base(on_bed.vertices, T_bed, base, width=0.4)["worst_mm"] < 1e-6
+    # 2 mm off in y: refused, saying which side and by how much
+    T_off = T.copy()
+    T_off[1, 3] += 2.0
+    with pytest.raises(KinematicsError, match=r"y max side is 2\.00 mm beyond what the base"):
+        check_on_base(part.vertices, T_off, base, width=0.4)
+    # a different part (2 mm taller) on the right place: refused too
+    taller = _box_mesh(-20, -12.5, 20, 12.5, 8.0)
+    with pytest.raises(KinematicsError, match=r"z max side is 2\.00 mm beyond"):
+        check_on_base(taller.vertices, placement_on_base(taller.vertices, base), base, width=0.4)
+    assert base_mismatch(taller.vertices, T, base, 0.4)["sides_mm"]["z max"] == pytest.approx(2.0)
