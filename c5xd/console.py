@@ -11,9 +11,16 @@ Five kinds of traffic share the link, and each ``console`` event says which it i
 - ``daemon``: commands the daemon sends by itself outside a print (a cancel's heaters off and
   lift, calibration probing) and their answers.
 - ``firmware``: what the firmware says unasked (start-up banner, ``echo:`` lines).
+
+Each line is a ``console`` event ``{direction, line, source}``; the same lines also go out
+gathered, up to 50 ms of them in one ``console_lines`` event ``{lines: [[direction, source,
+line], ...]}``, which is what the dashboard follows (thousands of events a second cost the
+daemon and the browser more than the lines themselves). Neither is built unless someone
+subscribes to it.
 """
 from __future__ import annotations
 
+import asyncio
 import re
 from collections import deque
 from typing import TYPE_CHECKING, Callable
@@ -23,6 +30,9 @@ from .gcode import clean_line, command_word
 if TYPE_CHECKING:
     from .events import EventBus
 
+# console_lines: the same lines gathered for up to 50 ms (or 1,000 lines) into one event, each
+# [direction, source, line]: at print speed one event per line costs more than the lines.
+BATCH_S, BATCH_LINES = 0.05, 1000
 SOURCES = ("user", "job", "poll", "daemon", "firmware")
 POLL_COMMANDS = frozenset({"M105", "M114"})
 # A temperature or position report, as Marlin, RRF, Klipper and OctoPrint's VirtualPrinter word
@@ -39,9 +49,27 @@ class ConsoleFeed:
         # who sent each line not yet acknowledged, oldest first (bounded: a lost "ok" must not
         # grow it for ever)
         self._owners: deque[str] = deque(maxlen=256)
+        self._batch: list[list[str]] = []
+        self._flush_at: asyncio.TimerHandle | None = None
 
     def publish(self, direction: str, line: str, source: str) -> None:
-        self.events.publish("console", {"direction": direction, "line": line, "source": source})
+        if self.events.wants("console"):
+            self.events.publish("console", {"direction": direction, "line": line, "source": source})
+        if self.events.wants("console_lines"):
+            self._batch.append([direction, source, line])
+            if len(self._batch) >= BATCH_LINES:
+                self.flush()
+            elif self._flush_at is None:
+                self._flush_at = asyncio.get_running_loop().call_later(BATCH_S, self.flush)
+
+    def flush(self) -> None:
+        """The lines gathered so far, as one console_lines event."""
+        if self._flush_at is not None:
+            self._flush_at.cancel()
+            self._flush_at = None
+        if self._batch:
+            lines, self._batch = self._batch, []
+            self.events.publish("console_lines", {"lines": lines})
 
     def user(self) -> "_UserWindow":
         """Around console commands (``async with``, beside the console lock): everything on

@@ -16,8 +16,8 @@ from aiohttp import web
 from .openapi import comma_list
 
 EVENT_NAMES = ("job_changed", "job_removed", "queue_changed", "printer_status",
-               "slicing_progress", "print_progress", "console", "calibration_changed",
-               "appkeys_changed")
+               "slicing_progress", "print_progress", "console", "console_lines",
+               "calibration_changed", "appkeys_changed")
 
 
 class Subscriber:
@@ -39,6 +39,17 @@ class EventBus:
     def __init__(self):
         self.subscribers: set[Subscriber] = set()
         self.seq = 0
+        self._wanted: set[str] = set()
+        self._all = False
+
+    def wants(self, name: str) -> bool:
+        """Whether any subscriber takes this event (a publisher of thousands a second asks
+        before it builds one)."""
+        return self._all or name in self._wanted
+
+    def _recount(self) -> None:
+        self._all = any(sub.names is None for sub in self.subscribers)
+        self._wanted = set().union(*(sub.names for sub in self.subscribers if sub.names))
 
     def publish(self, name: str, data: Any) -> None:
         self.seq += 1
@@ -51,10 +62,12 @@ class EventBus:
     def subscribe(self, names: set[str] | None = None) -> Subscriber:
         sub = Subscriber(names)
         self.subscribers.add(sub)
+        self._recount()
         return sub
 
     def unsubscribe(self, sub: Subscriber) -> None:
         self.subscribers.discard(sub)
+        self._recount()
 
     def close(self) -> None:
         """End every stream (the daemon is stopping); None is the end-of-stream marker."""

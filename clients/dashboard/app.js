@@ -558,36 +558,106 @@ $("job-form").addEventListener("submit", act(async e => {
 }));
 
 // -- console ----------------------------------------------------------------------------------
-const consoleLines = [];
-function consoleAppend(dir, line) {
-  consoleLines.push(`${dir === "send" ? "›" : "‹"} ${line}`);
-  if (consoleLines.length > 500) consoleLines.splice(0, consoleLines.length - 500);
-  const log = $("console-log");
-  log.textContent = consoleLines.join("\n");
-  log.scrollTop = log.scrollHeight;
+// While printing the daemon streams thousands of lines a second: they go into bounded rings
+// (the last 1,000 lines shown), drawn at most once a frame, and only the rows in view exist in
+// the page. The daemon tags each line (source: user, job, poll, daemon, firmware); its own
+// polling is hidden unless asked for.
+const CON = {max: 1000, rowH: 16, seq: 0, rings: {main: [], poll: []}, list: [], dirty: false,
+             frame: 0, follow: true, dropped: 0, received: 0};
+state.console = CON;
+function consoleAdd(d) {
+  const ring = d.source === "poll" ? CON.rings.poll : CON.rings.main;
+  ring.push({n: ++CON.seq, dir: d.direction, line: d.line, source: d.source || "firmware"});
+  if (ring.length > CON.max * 1.5) ring.splice(0, ring.length - CON.max);   // amortised trim
+  CON.received++;
+  CON.dirty = true;
+  if (!CON.frame) CON.frame = requestAnimationFrame(consoleRender);
 }
+function consoleVisible() {
+  const job = $("con-job").checked, poll = $("con-poll").checked;
+  const main = CON.rings.main.filter(e => job || e.source !== "job");
+  const polls = poll ? CON.rings.poll : [];
+  const out = [];   // the two rings merged in arrival order, the last 1,000
+  let i = main.length - 1, j = polls.length - 1;
+  while (out.length < CON.max && (i >= 0 || j >= 0)) {
+    out.push(j < 0 || (i >= 0 && main[i].n > polls[j].n) ? main[i--] : polls[j--]);
+  }
+  return out.reverse();
+}
+function consoleRender() {
+  CON.frame = 0;
+  const log = $("console-log"), rows = $("console-rows");
+  if (CON.dirty) { CON.list = consoleVisible(); CON.dirty = false; }
+  const list = CON.list, h = CON.rowH;
+  // the scroll height is the whole list's; the rows drawn are those in view
+  $("console-spacer").style.height = list.length * h + "px";
+  if (CON.follow) log.scrollTop = log.scrollHeight;
+  const first = Math.max(0, Math.floor(log.scrollTop / h) - 4);
+  const count = Math.min(list.length - first, Math.ceil(log.clientHeight / h) + 8);
+  rows.style.transform = `translateY(${first * h}px)`;
+  while (rows.children.length < count) rows.append(document.createElement("div"));
+  while (rows.children.length > count) rows.lastChild.remove();
+  for (let k = 0; k < count; k++) {
+    const e = list[first + k], row = rows.children[k];
+    const text = `${e.dir === "send" ? "›" : "‹"} ${e.line}\n`;
+    if (row.textContent !== text) row.textContent = text;
+    if (row.className !== e.source) row.className = e.source;
+  }
+  $("con-count").textContent = `${list.length} line(s) shown` + (CON.dropped ? `, ${CON.dropped} skipped by the stream` : "");
+}
+function consoleRedraw() { CON.dirty = true; if (!CON.frame) CON.frame = requestAnimationFrame(consoleRender); }
+$("console-log").addEventListener("scroll", () => {
+  const log = $("console-log");
+  CON.follow = log.scrollTop + log.clientHeight >= log.scrollHeight - 2 * CON.rowH;
+  if (!CON.frame) CON.frame = requestAnimationFrame(consoleRender);
+});
+for (const id of ["con-job", "con-poll"]) $(id).addEventListener("change", consoleRedraw);
+$("btn-con-clear").addEventListener("click", () => { CON.rings = {main: [], poll: []}; CON.follow = true; consoleRedraw(); });
 // Console lines can run to thousands a second while printing: subscribed only while shown.
 const consoleStream = {
   src: null,
   open() {
     if (this.src) return;
-    this.src = new EventSource(eventsURL("console"));
-    this.src.addEventListener("console", e => { const d = JSON.parse(e.data).data; consoleAppend(d.direction, d.line); });
+    // the daemon gathers up to 50 ms of lines into one event: [direction, source, line] each
+    this.src = new EventSource(eventsURL("console_lines"));
+    this.src.addEventListener("console_lines", e => {
+      const m = JSON.parse(e.data);
+      CON.dropped = m.dropped || 0;
+      for (const [direction, source, line] of m.data.lines) consoleAdd({direction, source, line});
+    });
+    consoleRedraw();
   },
   close() { if (this.src) { this.src.close(); this.src = null; } },
 };
+// Command history, kept in this browser: ↑ and ↓ walk it, as in a terminal.
+const HISTORY_KEY = "c5xd.console_history";
+const history = (() => { try { return JSON.parse(localStorage.getItem(HISTORY_KEY)) || []; } catch { return []; } })();
+let historyAt = history.length;
+$("console-input").addEventListener("keydown", e => {
+  if (e.key !== "ArrowUp" && e.key !== "ArrowDown") return;
+  e.preventDefault();
+  historyAt = Math.max(0, Math.min(history.length, historyAt + (e.key === "ArrowUp" ? -1 : 1)));
+  $("console-input").value = history[historyAt] || "";
+});
 $("console-form").addEventListener("submit", act(async e => {
   e.preventDefault();
   const command = $("console-input").value;
   if (!command.trim()) return;
+  if (history[history.length - 1] !== command) history.push(command);
+  history.splice(0, Math.max(0, history.length - 100));
+  localStorage.setItem(HISTORY_KEY, JSON.stringify(history));
+  historyAt = history.length;
   // cleared as it is sent, as a terminal does (the console stream may show it before the
   // answer comes); given back if the daemon refuses it, to be corrected
   $("console-input").value = "";
   let answer;
   try { answer = await api("POST", "/api/printer/gcode", {command}); }
   catch (err) { if (!$("console-input").value) $("console-input").value = command; throw err; }
-  if (!consoleStream.src) { command.split("\n").forEach(c => consoleAppend("send", c)); }
-  if (!consoleStream.src) answer.response.forEach(r => consoleAppend("recv", r));
+  // the console stream shows the command once, and its answer; without it, the answer here
+  if (!consoleStream.src) {
+    answer.command.forEach(c => consoleAdd({direction: "send", line: c, source: "user"}));
+    answer.response.forEach(r => consoleAdd({direction: "recv", line: r, source: "user"}));
+  }
 }));
 
 // -- calibration ------------------------------------------------------------------------------
