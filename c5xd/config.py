@@ -45,6 +45,10 @@ class PrinterConfig(_Section):
     port: str | None = None
     baud: int = Field(115200, gt=0)
     in_flight: int = Field(4, ge=1, le=64)
+    # seconds of silence (no answer at all) before a line counts as lost and the firmware as hung
+    timeout: float = Field(10.0, gt=0, le=3600)
+    # seconds without a job line accepted (busy:, wait and answered polls are not progress)
+    stall_timeout: float = Field(120.0, gt=0, le=86400)
 
 
 class SimulatorConfig(_Section):

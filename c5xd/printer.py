@@ -210,7 +210,8 @@ class Printer:
                                                      tools=self._sim_tools())
                 port = self.sim.port
             await self._close_link()
-            self.link = PrinterLink(port, pc.baud, in_flight=pc.in_flight,
+            self.link = PrinterLink(port, pc.baud, in_flight=pc.in_flight, timeout=pc.timeout,
+                                    stall_timeout=pc.stall_timeout,
                                     on_line=self._on_line, on_event=self._on_event,
                                     pause_geometry=self._pause_geometry(),
                                     axes=self.machine.letters)
@@ -281,6 +282,8 @@ class Printer:
             self.server.bus.emit("printer:ready")
         elif name == "emergency_stop":
             self.halted = self.halted or "emergency stop"
+        elif name == "responsive" and self.run is None:
+            self.server.bus.emit("printer:ready")      # it answers again: the queue may go on
         if name in ("paused", "resumed") and self.run:
             self._mirror_pause(name == "paused")
         self.server.events.publish("printer_status", self.status())
@@ -325,8 +328,12 @@ class Printer:
         return self.run.job["id"] if self.run else None
 
     def can_start(self) -> bool:
-        return self.link is not None and self.connection == "connected" and self.run is None \
-            and self.halted is None and self._link_status().get("state") == "idle"
+        """Connected, idle and answering: a hung firmware is not ready, nothing starts into it."""
+        if self.link is None or self.connection != "connected" or self.run is not None \
+                or self.halted is not None:
+            return False
+        link = self._link_status()
+        return link.get("state") == "idle" and bool(link.get("responsive"))
 
     def job_progress(self, job_id: str) -> tuple[int, int] | None:
         if self.run and self.run.job["id"] == job_id:
@@ -342,13 +349,19 @@ class Printer:
             state = "halted"
         elif self.connection != "connected":
             state = "offline"
+        elif not link.get("responsive", True):
+            state = "unresponsive"
         else:
             state = link.get("state") or "idle"
         position = link.get("position") or {}
         temperatures = link.get("temperatures") or {}
         machine = self.machine
+        unresponsive = (f"the firmware does not answer ({link.get('unresponsive_reason')}); "
+                        "nothing starts until it does, or reconnect (POST /api/printer/connect)"
+                        if state == "unresponsive" else None)
         out: dict[str, Any] = {
-            "connection": self.connection, "error": self.halted or self.connection_error,
+            "connection": self.connection,
+            "error": self.halted or self.connection_error or unresponsive,
             "state": state, "simulated": self.config.simulate,
             # as the firmware names them (T0, T1, B) ...
             "temperatures": temperatures,

@@ -14,6 +14,8 @@ printer:
   port: null               # /dev/ttyACM0, or socket://host:port; null = the built-in simulator
   baud: 115200
   in_flight: 4             # lines in flight before waiting for an ok
+  timeout: 10.0            # s of silence: the line is lost, the firmware hung (not ready)
+  stall_timeout: 120.0     # s without a job line accepted (busy, wait, polls are no progress)
 
 simulator:
   enabled: false           # true (or --simulate): the simulator even when printer.port is set

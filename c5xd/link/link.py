@@ -73,7 +73,7 @@ class PrinterLink:
                             long_timeout=self.long_timeout, history=self.history,
                             on_response=self._on_response, on_line=self.on_line,
                             on_pause_request=self._on_pause_request, axes=self.axes,
-                            stall_timeout=self.stall_timeout)
+                            stall_timeout=self.stall_timeout, on_health=self._on_health)
         streamer.start()
         for attempt in range(HANDSHAKE_TRIES):      # boot banners may come first: try again
             try:
@@ -270,13 +270,25 @@ class PrinterLink:
 
     # ---- status ------------------------------------------------------------------------------
     @property
+    def responsive(self) -> bool:
+        """The firmware answers (False since a line went unanswered past a timeout)."""
+        s = self._streamer
+        return s is not None and s.alive and s.responsive
+
+    def _on_health(self, responsive: bool, reason: str | None) -> None:
+        self.on_event("responsive" if responsive else "unresponsive", {"reason": reason})
+
+    @property
     def status(self) -> dict:
         s = self._streamer
+        temperatures = dict(self._temperatures)   # one C-level copy: read from other threads too
         return {
             "connected": s is not None and s.alive,
+            "responsive": s is not None and s.alive and s.responsive,
+            "unresponsive_reason": s.unresponsive_reason if s is not None else None,
             "port": self.port,
             "state": self._state,
-            "temperatures": {k: {"actual": v[0], "target": v[1]} for k, v in self._temperatures.items()},
+            "temperatures": {k: {"actual": v[0], "target": v[1]} for k, v in temperatures.items()},
             "position": dict(self._position),
             "lines": {"sent": (s.next_number - 1) if s else 0, "acked": s.frontier if s else 0,
                       "resends": s.resends if s else 0},

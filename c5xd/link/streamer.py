@@ -24,7 +24,12 @@ are the burst, not news.
 
 Timeouts: silence longer than ``timeout`` (``busy:`` and temperature reports count as life) fails
 the job, unless a long command (G28, G29, G30, G4, M109, M190, M400, ...) is outstanding, when
-``long_timeout`` applies. Emergency stop (``M112``) bypasses the window and the numbering.
+``long_timeout`` applies. No progress for ``stall_timeout`` fails it too: progress is a job line
+(or a console or pause command) accepted, never a status query (``M105``/``M114``) answered, so a
+firmware that answers the host's polls but takes no line is not mistaken for one that prints.
+Either trip marks the firmware unresponsive (``responsive`` False, ``on_health``) whatever is
+going on, a job, a held job or none, until it answers again. Emergency stop (``M112``) bypasses
+the window and the numbering.
 """
 from __future__ import annotations
 
@@ -40,13 +45,14 @@ from c5xd.link.results import LinkError, StreamResult
 
 MAX_REJECTIONS = 30      # the same line rejected this many times running: the link is unusable
 MAX_RESYNCS = 3          # numbered M110s in a row the firmware does not follow: the same
+QUERY_COMMANDS = frozenset({"M105", "M114"})   # status polls: answered, yet nothing printed
 _PLAIN_OK = parse_response("ok")      # most of what a firmware says; parsed once
 
 
 class _Entry:
     """One transmission of one line."""
     __slots__ = ("number", "command", "data", "stale", "sent_at", "long", "m105", "m110", "waiter",
-                 "tickle")
+                 "tickle", "query")
 
     def __init__(self, number, command, data, waiter=None, word=None):
         self.number = number
@@ -58,12 +64,13 @@ class _Entry:
         self.long = word in LONG_COMMANDS
         self.m105 = word == "M105"
         self.m110 = word == "M110"
+        self.query = word in QUERY_COMMANDS   # a status poll: its answer is not progress
         self.waiter = waiter
         self.tickle = False
 
     def again(self) -> "_Entry":
         e = _Entry(self.number, self.command, self.data, word="")
-        e.long, e.m105, e.m110 = self.long, self.m105, self.m110
+        e.long, e.m105, e.m110, e.query = self.long, self.m105, self.m110, self.query
         return e
 
 
@@ -111,7 +118,8 @@ class Streamer:
                  history: int = 512, on_response: Callable[[Response], None] | None = None,
                  on_line: Callable[[str, str], None] | None = None,
                  on_pause_request: Callable[[str], None] | None = None, axes: str = "XYZAB",
-                 stall_timeout: float = 120.0):
+                 stall_timeout: float = 120.0,
+                 on_health: Callable[[bool, str | None], None] | None = None):
         if window < 1:
             raise ValueError(f"in_flight must be at least 1, got {window}")
         if timeout <= 0:
@@ -124,6 +132,10 @@ class Streamer:
         self._on_response = on_response or (lambda r: None)
         self._on_line = on_line
         self._on_pause_request = on_pause_request or (lambda why: None)
+        self._on_health = on_health or (lambda responsive, reason: None)
+        # False once the firmware let a line go unanswered past a timeout, until it answers again
+        self.responsive = True
+        self.unresponsive_reason: str | None = None
         self._history = History(history)
         self._outstanding: deque[_Entry] = deque()
         self._resend: deque[int] = deque()
@@ -142,7 +154,7 @@ class Streamer:
         self.bytes_sent = 0
         self._rtt = 0.005
         self._last_rx = time.monotonic()
-        self._last_progress = time.monotonic()   # a line accepted: busy/wait lines are not this
+        self._last_progress = time.monotonic()   # a line accepted: busy/wait lines and polls are not
         self._resyncs = 0                        # numbered M110s since the last accepted line
         self._tickle_at: float | None = None
         self._tickles_out = 0
@@ -435,9 +447,11 @@ class Streamer:
         lines = self._collected + [r.text]
         self._collected = []
         now = time.monotonic()
+        if popped and not self.responsive:
+            self._healthy()
         for i in range(popped):
             e = out.popleft()
-            if not e.stale:
+            if not e.stale and not e.query:
                 self._last_progress = now
             if e.tickle:
                 self._tickles_out -= 1
@@ -477,7 +491,6 @@ class Streamer:
         self.frontier = n
         self._rejections = 0
         self._resyncs = 0
-        self._last_progress = time.monotonic()
         if self._waiters:
             for number in [k for k in self._waiters if k <= n]:
                 waiter = self._waiters.pop(number)
@@ -489,8 +502,10 @@ class Streamer:
             while job.acked < len(job.numbers) and job.numbers[job.acked] <= n:
                 job.acked += 1
             job.numbers.forget_before(job.acked)
-            if job.acked != before and job.on_progress is not None:
-                job.on_progress(job.commands[job.acked - 1][0], len(job.commands))
+            if job.acked != before:
+                self._last_progress = time.monotonic()    # progress: job lines, nothing else
+                if job.on_progress is not None:
+                    job.on_progress(job.commands[job.acked - 1][0], len(job.commands))
             if job.acked == len(job.commands):
                 self._finish_job("done", None)
 
@@ -586,6 +601,25 @@ class Streamer:
         self._finish_job("failed", reason)
         self._fail_waiters(reason)
 
+    # ---- health ----------------------------------------------------------------------------
+    def _unhealthy(self, reason: str) -> None:
+        if self.responsive:
+            self.responsive, self.unresponsive_reason = False, reason
+            self._on_health(False, reason)
+
+    def _probe(self) -> None:
+        """After a timeout: forget what went unanswered (a hung board dropped it, or will answer
+        it late, which the resync makes harmless) and ask again with an ``M110``, every
+        ``timeout`` until it is answered: the window never stays full of lines nobody answers."""
+        self._outstanding.clear()
+        self._tickles_out, self._tickle_at = 0, None
+        self._commands.appendleft((self.resync(), None, False))
+        self._pump()
+
+    def _healthy(self) -> None:
+        self.responsive, self.unresponsive_reason = True, None
+        self._on_health(True, None)
+
     # ---- watchdog --------------------------------------------------------------------------
     def stall_after(self) -> float:
         return min(self.timeout / 2, max(0.02, 6 * self._rtt))
@@ -604,9 +638,11 @@ class Streamer:
             if quiet > limit or stuck > max(limit, self.stall_timeout):
                 reason = (f"no answer from the printer for {quiet:.1f} s" if quiet > limit else
                           f"no line accepted for {stuck:.1f} s (the printer only said "
-                          f"busy/wait or asked for lines again)")
+                          f"busy/wait, asked for lines again or answered status polls)")
                 self._fail_job(reason)
                 self._fail_waiters(reason)
+                self._unhealthy(reason)
+                self._probe()
                 self._last_rx = self._last_progress = now
                 continue
             retickle = self._tickle_at is None or (now - self._tickle_at > 4 * stall

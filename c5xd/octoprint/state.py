@@ -16,6 +16,7 @@ _STATES = {
     "offline": ("Offline", {"closedOrError"}),
     "disconnected": ("Offline", {"closedOrError"}),
     "halted": ("Error", {"closedOrError", "error"}),
+    "unresponsive": ("Error", {"closedOrError", "error"}),
     "idle": ("Operational", {"operational", "ready"}),
     "starting": ("Starting", {"operational", "printing"}),
     "printing": ("Printing", {"operational", "printing"}),
@@ -41,7 +42,7 @@ def printer_state(printer: "Printer") -> dict:
     state = c5xd_state(printer)
     text, on = _STATES[state]
     error = status.get("error") or None
-    if state == "halted" and error:
+    if state in ("halted", "unresponsive") and error:
         text = f"Error: {error}"
     elif state == "offline" and error:
         text = f"Offline after error: {error}"

@@ -168,6 +168,17 @@ def daemon_process(tmp_path):
             p.proc.wait(10)
 
 
+def wait_for(d, predicate, what, timeout=60.0):
+    """The printer status once ``predicate(status)`` holds (AssertionError after ``timeout``)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        status = d.get("/api/c5xd/printer").json()
+        if predicate(status):
+            return status
+        time.sleep(0.02)
+    raise AssertionError(f"never {what}: {status}")
+
+
 def gcode_bytes(n_moves: int = 50) -> bytes:
     lines = ["; a plain test job", "G21", "G90", "M83", "G28"]
     lines += [f"G1 X{i % 40:.1f} Y{(i * 7) % 40:.1f} Z1.0 E0.05 F3000" for i in range(n_moves)]

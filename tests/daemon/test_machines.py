@@ -12,7 +12,7 @@ import pytest
 
 from c5xd.printer import Printer
 
-from .conftest import FAST_SETTINGS, REPO, conformal_files
+from .conftest import FAST_SETTINGS, REPO, conformal_files, wait_for
 
 CARTESIAN = REPO / "tests" / "daemon" / "machines" / "cartesian.yaml"
 MACHINES = {
@@ -44,16 +44,6 @@ def slab_files(tmp_path) -> dict:
     return {"mesh": ("slab.stl", path.read_bytes()),
             "boundary": ("slab.json", json.dumps({"boundaries": [loop]})),
             "settings": (None, json.dumps(FAST_SETTINGS))}
-
-
-def wait_for(d, predicate, what, timeout=60.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        status = d.get("/api/c5xd/printer").json()
-        if predicate(status):
-            return status
-        time.sleep(0.02)
-    raise AssertionError(f"never {what}: {status}")
 
 
 @pytest.mark.parametrize("name", list(MACHINES))

@@ -204,6 +204,11 @@ def test_an_emergency_stop_while_heating_leaves_a_board_that_answers_after_its_r
         await link.emergency_stop()
         result = await asyncio.wait_for(stream, 5)
         assert result.state == "cancelled" and "emergency stop" in result.reason
+        # the link ends the job as it writes M112; the board reads it a moment later
+        for _ in range(100):
+            if sim.firmware.halted:
+                break
+            await asyncio.sleep(0.01)
         assert sim.firmware.temperatures()["T0"][1] == 0
         sim.reset()
         await link.close()
