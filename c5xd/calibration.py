@@ -30,7 +30,15 @@ The fits are plain linear least squares:
   the offset is the mean difference (``+`` = the tool's tip sits higher than the reference's).
 
 ``axes`` names the machine's tilt and rotation letters (``AB``; ``UV`` on Open5x, ``BC`` on the
-Klipper build): the daemon passes the configured ones. The A-axis fit assumes a tilt about +X.
+Klipper build; empty on a cartesian printer, where only ``tool_z_offset`` applies), ``u_A`` the
+tilt axis's nominal direction (+X on the E3D, +Y on the Klipper build) and ``signs`` the
+firmware's sense of each rotary axis (``sign`` in the machine config: G-code value = sign × the
+model's right-hand angle): the daemon passes them from the machine model. The A-axis fit is
+written about +X; for another direction it runs in the frame (``u``, ``w = ẑ × u``, ``ẑ``),
+where a tilt about ``u`` is a tilt about +X, and the result is turned back.
+
+Each routine says what the machine must have for it (``requires``: ``"rotary"`` for the axis
+geometry); the daemon refuses the others on a machine without them.
 """
 from __future__ import annotations
 
@@ -95,6 +103,18 @@ def fit_a_axis_line(x, y, z, a_deg, x0: float):
     return float(cy), float(cz), float(h), u / np.linalg.norm(u), residuals
 
 
+def axis_frame(u_a) -> tuple[np.ndarray, np.ndarray]:
+    """The fit's frame for a tilt axis of nominal direction ``u_a``: its horizontal unit ``u``
+    and ``w = ẑ × u``; for ``u_a`` = +X that is (+X, +Y), the frame the fits are written in."""
+    u = np.array(u_a, float)
+    u[2] = 0.0
+    if np.linalg.norm(u) < 1e-6:
+        raise CalibrationError(f"the tilt axis direction {list(u_a)} is not horizontal enough "
+                               "to probe its platter from above")
+    u /= np.linalg.norm(u)
+    return u, np.cross([0.0, 0.0, 1.0], u)
+
+
 def _need_tilts(a: np.ndarray) -> None:
     if len(np.unique(np.round(a, 6))) < 3:
         raise CalibrationError("the A axis fit needs probes at three or more different tilts")
@@ -154,14 +174,23 @@ async def _move(link, **axes) -> None:
     await link.command(f"G0 {words} F{axes.get('F', 3000)}")
 
 
-async def _turning_flat(link, z: float, angles, axes: str):
-    """Up to ``z``, the tilt level, then each B angle in turn (yielded once the platter is there)."""
+async def _turning_flat(link, z: float, angles, axes: str, signs=(1, 1)):
+    """Up to ``z``, the tilt level, then each B angle (the model's, right-hand about u_B) in
+    turn, yielded once the platter is there."""
     await link.command("G90")
     await _move(link, Z=z)
     await _move(link, **{axes[0]: 0.0})
     for b in angles:
-        await _move(link, **{axes[1]: b})
+        await _move(link, **{axes[1]: signs[1] * b})
         yield b
+
+
+def requires(*needs: str):
+    """What a routine needs of the machine (``"rotary"``: tilt and rotation axes)."""
+    def mark(fn):
+        fn.requires = frozenset(needs)
+        return fn
+    return mark
 
 
 def _turned(xy, b: float) -> tuple[float, float]:
@@ -192,59 +221,71 @@ async def _touch(link, axis: str, target: float) -> float:
     raise CalibrationError("no position report after a touch")
 
 
-async def run_a_axis(link, *, c_A=(0.0, 0.0, 30.0), c_B=(0.0, 0.0, 35.0),
-                     tilts=(-60.0, -45.0, -30.0, 0.0, 30.0, 45.0, 60.0),
+@requires("rotary")
+async def run_a_axis(link, *, c_A=(0.0, 0.0, 30.0), c_B=(0.0, 0.0, 35.0), u_A=(1.0, 0.0, 0.0),
+                     signs=(1, 1), tilts=(-60.0, -45.0, -30.0, 0.0, 30.0, 45.0, 60.0),
                      probe_offsets=((-10.0, -4.0), (-10.0, 0.0), (-10.0, 4.0),
                                     (4.0, -4.0), (4.0, 0.0), (4.0, 4.0)),
                      safe_z: float | None = None, probe_command: str = "G30 S-1",
                      max_residual: float = 0.02, axes: str = "AB") -> CalibrationResult:
     """The tilt (A) axis line and the platter top, from Z probes of the platter at several tilts.
 
-    ``c_A``/``c_B`` are the nominal values (machine config); ``probe_offsets`` are X/Y offsets
-    from the nominal platter centre, chosen clear of the reference block (at +X on the platter).
-    Probes at two or more X offsets give the axis's direction ``u_A`` too (14 mm apart by
-    default, so a probe's 2 µm of noise is 0.01° of it); at one X it is assumed +X.
+    ``c_A``/``c_B``/``u_A`` are the nominal values (machine model); ``probe_offsets`` are
+    offsets from the nominal platter centre along the tilt axis and across it (``w = ẑ × u``),
+    chosen clear of the reference block (at +X on the platter). Probes at two or more offsets
+    along the axis give its direction ``u_A`` too (14 mm apart by default, so a probe's 2 µm of
+    noise is 0.01° of it); at one, it is assumed the nominal one.
     """
     tilts = [float(a) for a in tilts]
     safe_z = float(safe_z if safe_z is not None else c_B[2] + 30.0)
     h_nominal = float(c_B[2]) - float(c_A[2])
-    xs, ys, zs, angles = [], [], [], []
+    u, w = axis_frame(u_A)
+    s0 = float(np.dot(c_B, u))     # c_A is any point of the axis line: the one by the platter centre
+    t_axis = float(np.dot(c_A, w))
+    ss, ts, zs, angles = [], [], [], []
     await link.command("G90")
     await _move(link, Z=safe_z)
     for a in tilts:
-        await _move(link, **{axes[0]: a, axes[1]: 0.0})
+        await _move(link, **{axes[0]: signs[0] * a, axes[1]: 0.0})
         # aim at the tilted platter, not where it lies flat: tilting swings its centre by
         # h·sin A sideways (10 mm at 60° on a platter 12 mm above the axis, enough to probe
         # past a 45 mm platter's edge), and its offsets shrink by cos A seen from above
         sa, ca = np.sin(np.radians(a)), np.cos(np.radians(a))
-        for dx, dy in probe_offsets:
-            x, y = c_B[0] + dx, c_A[1] - h_nominal * sa + dy * ca
-            zs.append(await _probe_down(link, x, y, probe_command))
-            xs.append(x)
-            ys.append(y)
+        for ds, dt in probe_offsets:
+            s_, t_ = s0 + ds, t_axis - h_nominal * sa + dt * ca
+            x, y = s_ * u[:2] + t_ * w[:2]
+            zs.append(await _probe_down(link, float(x), float(y), probe_command))
+            ss.append(s_)
+            ts.append(t_)
             angles.append(a)
             await _move(link, Z=safe_z)
     await _move(link, **{axes[0]: 0.0, axes[1]: 0.0})
-    x0 = float(c_B[0])   # c_A is any point of the axis line: the one below the platter centre
-    if len(set(xs)) >= 2:
-        cy, cz, h, u, residuals = fit_a_axis_line(xs, ys, zs, angles, x0)
-        offsets = {"c_A": [x0, cy, cz], "u_A": u.tolist()}
-        direction = {"direction_fitted": u.tolist(),
-                     "direction_off_x_deg": float(np.degrees(np.arccos(np.clip(u[0], -1, 1))))}
+    z_hat = np.array([0.0, 0.0, 1.0])
+    if len(set(ss)) >= 2:
+        ct, cz, h, d, residuals = fit_a_axis_line(ss, ts, zs, angles, s0)
+        direction_m = d[0] * u + d[1] * w + d[2] * z_hat      # back from the fit's frame
+        offsets = {"u_A": direction_m.tolist()}
+        direction = {"direction_fitted": direction_m.tolist(),
+                     "direction_off_nominal_deg": float(np.degrees(np.arccos(np.clip(d[0], -1, 1))))}
     else:
-        cy, cz, h, residuals = fit_a_axis(ys, zs, angles)
-        offsets = {"c_A": [x0, cy, cz]}
-        direction = {"direction_assumed": [1.0, 0.0, 0.0]}
+        ct, cz, h, residuals = fit_a_axis(ts, zs, angles)
+        direction = {"direction_assumed": u.tolist()}
+        offsets = {}
     rms, worst = _judge("A axis", residuals, max_residual)
-    offsets["c_B"] = [x0, float(c_B[1]), cz + h]
-    return CalibrationResult("a_axis", offsets, residuals.tolist(), rms, worst,
-                             {"probes": len(zs), "tilts": tilts, "platter_above_axis": h, **direction})
+    offsets["c_A"] = (s0 * u + ct * w + cz * z_hat).tolist()
+    offsets["c_B"] = (s0 * u + float(np.dot(c_B, w)) * w + (cz + h) * z_hat).tolist()
+    return CalibrationResult("a_axis", {"c_A": offsets.pop("c_A"), **offsets}, residuals.tolist(),
+                             rms, worst, {"probes": len(zs), "tilts": tilts,
+                                          "platter_above_axis": h, "axis_frame": [u.tolist(), w.tolist()],
+                                          **direction})
 
 
+@requires("rotary")
 async def run_platter_centre(link, *, c_B=(0.0, 0.0, 35.0), block_xy=(12.0, 0.0),
                              block_radius: float = 4.0, block_height: float = 8.0,
                              b_angles=(0.0, 60.0, 120.0, 180.0, 240.0, 300.0), clearance: float = 3.0,
-                             max_residual: float = 0.02, axes: str = "AB") -> CalibrationResult:
+                             max_residual: float = 0.02, axes: str = "AB",
+                             signs=(1, 1)) -> CalibrationResult:
     """The B axis centre (``c_B`` x, y), touching the reference block from four sides at several B.
 
     ``block_xy`` is the block's nominal centre on the platter (platter frame); it only has to be
@@ -255,7 +296,7 @@ async def run_platter_centre(link, *, c_B=(0.0, 0.0, 35.0), block_xy=(12.0, 0.0)
     touch_z = float(c_B[2]) + block_height / 2
     reach = block_radius + clearance
     centres = []
-    async for b in _turning_flat(link, top, angles, axes):
+    async for b in _turning_flat(link, top, angles, axes, signs):
         bx, by = _turned(block_xy, b)
         gx, gy = c_B[0] + bx, c_B[1] + by
         touches = {}
@@ -282,11 +323,13 @@ async def run_platter_centre(link, *, c_B=(0.0, 0.0, 35.0), block_xy=(12.0, 0.0)
          "block_orbit_radius": radius})
 
 
+@requires("rotary")
 async def run_b_axis(link, *, c_B=(0.0, 0.0, 35.0), radius: float = 18.0, points: int = 8,
                      b_angles=(0.0, 90.0, 180.0, 270.0), block_xy=(12.0, 0.0),
                      block_radius: float = 4.0, clearance: float = 3.0,
                      safe_z: float | None = None, probe_command: str = "G30 S-1",
-                     max_residual: float = 0.02, axes: str = "AB") -> CalibrationResult:
+                     max_residual: float = 0.02, axes: str = "AB",
+                     signs=(1, 1)) -> CalibrationResult:
     """The B axis direction (``u_B``), from the platter top probed on a ring at A = 0, at several B.
 
     A B axis a few hundredths of a degree off square to the A axis leaves normals near the pole
@@ -296,7 +339,7 @@ async def run_b_axis(link, *, c_B=(0.0, 0.0, 35.0), radius: float = 18.0, points
     angles = [float(b) for b in b_angles]
     safe_z = float(safe_z if safe_z is not None else c_B[2] + 30.0)
     xs, ys, zs, groups = [], [], [], []
-    async for b in _turning_flat(link, safe_z, angles, axes):
+    async for b in _turning_flat(link, safe_z, angles, axes, signs):
         bx, by = _turned(block_xy, b)
         for k in range(points):
             phi = 2 * math.pi * (k + 0.5) / points
@@ -317,19 +360,24 @@ async def run_b_axis(link, *, c_B=(0.0, 0.0, 35.0), radius: float = 18.0, points
          "direction_off_z_deg": float(np.degrees(np.arccos(np.clip(u[2], -1.0, 1.0))))})
 
 
+@requires()
 async def run_tool_z_offset(link, *, tool: int = 1, reference_tool: int = 0,
                             c_B=(0.0, 0.0, 35.0), tool_offset=(0.0, 0.0, 0.0),
                             points=((-8.0, -4.0), (-8.0, 4.0), (-4.0, 0.0), (0.0, -8.0), (0.0, 8.0)),
                             safe_z: float | None = None, probe_command: str = "G30 S-1",
-                            max_residual: float = 0.02, axes: str = "AB") -> CalibrationResult:
-    """A tool's Z offset against the reference tool, from the same platter points probed by both
-    (A = B = 0). ``tool_offset`` is the offset configured now (and active in the firmware while
-    probing): its X and Y are kept, and the measured difference is added to its Z."""
+                            max_residual: float = 0.02, axes: str = "AB",
+                            tool_name: str | None = None) -> CalibrationResult:
+    """A tool's Z offset against the reference tool, from the same platter (or bed) points
+    probed by both (A = B = 0 where the machine has them; ``axes`` empty on a cartesian printer,
+    ``c_B`` then the bed's centre on its top). ``tool_offset`` is the offset configured now (and
+    active in the firmware while probing): its X and Y are kept, and the measured difference is
+    added to its Z; ``tool_name`` is how the machine config names the tool (``T<tool>``)."""
     safe_z = float(safe_z if safe_z is not None else c_B[2] + 30.0)
     heights = {}
     await link.command("G90")
     await _move(link, Z=safe_z)
-    await _move(link, **{axes[0]: 0.0, axes[1]: 0.0})
+    if axes:
+        await _move(link, **{a: 0.0 for a in axes})
     for t in (reference_tool, tool):
         await link.command(f"T{int(t)}")
         zs = []
@@ -344,7 +392,7 @@ async def run_tool_z_offset(link, *, tool: int = 1, reference_tool: int = 0,
     rms, worst = _judge("tool Z offset", residuals, max_residual)
     return CalibrationResult(
         "tool_z_offset",
-        {"tool_offsets": {f"T{int(tool)}": [float(tool_offset[0]), float(tool_offset[1]),
-                                             float(tool_offset[2]) + dz]}},
+        {"tool_offsets": {tool_name or f"T{int(tool)}": [float(tool_offset[0]), float(tool_offset[1]),
+                                                         float(tool_offset[2]) + dz]}},
         residuals.tolist(), rms, worst, {"tool": int(tool), "reference_tool": int(reference_tool),
                                          "points": len(points)})

@@ -235,13 +235,43 @@ class Machine:
         return MachineLimits(x=(ax.x.min, ax.x.max), y=(ax.y.min, ax.y.max),
                              z=(ax.z.min, ax.z.max), a=a)
 
+    def rotary_signs(self) -> tuple[int, int]:
+        """The firmware's sense of the tilt and rotation axes (G-code value = sign × the model's
+        right-hand angle about u_A, u_B); (1, 1) where the machine has none."""
+        if self.nominal is None:
+            return 1, 1
+        ax = self.nominal.config.axes
+        return tuple(int(getattr(getattr(ax, role, None), "sign", 1) or 1)
+                     for role in ("tilt", "rotate"))
+
+    def bed_centre(self) -> tuple[float, float, float] | None:
+        """A machine without rotary geometry: the middle of its X/Y travel on the bed's top (Z 0)."""
+        if self.nominal is None:
+            return None
+        ax = self.nominal.config.axes
+        return (0.5 * (ax.x.min + ax.x.max), 0.5 * (ax.y.min + ax.y.max), 0.0)
+
     def truth(self, shift: dict[str, Any]):
         """The simulator's machine, "as built": the nominal geometry shifted a little, so probing
-        finds something to correct, as on a real machine (None without rotary geometry)."""
-        if self.nominal is None or self.nominal.config.geometry is None:
+        finds something to correct, as on a real machine. The simulator turns its axes by the
+        G-code value, so an axis whose firmware turns the other way (``sign: -1``) is the model's
+        direction reversed there. A machine without rotary geometry gets a flat bed (no axis
+        ever turns it) the size of its platter, its top ``shift["c_B"]`` off Z 0."""
+        if self.nominal is None:
             return None
         from .sim import MachineTruth
-        g = self.nominal.config.geometry
+        c = self.nominal.config
+        tool_error = {int(k): float(v) for k, v in (shift.get("tool_z_error") or {}).items()}
+        g = c.geometry
+        if g is None:
+            bed = tuple(float(v + d) for v, d in zip(self.bed_centre(), shift["c_B"]))
+            return MachineTruth(c_a=(bed[0], bed[1], bed[2] - 50.0), c_b=bed,
+                                platter_radius=0.5 * float(c.platter.diameter),
+                                platter_thickness=float(c.platter.thickness), block=None,
+                                tool_z_error=tool_error)
+        s_a, s_b = self.rotary_signs()
         return MachineTruth(
-            c_a=tuple(float(v + d) for v, d in zip(g.c_A, shift["c_A"])), u_a=tuple(g.u_A),
-            c_b=tuple(float(v + d) for v, d in zip(g.c_B, shift["c_B"])), u_b=tuple(g.u_B))
+            c_a=tuple(float(v + d) for v, d in zip(g.c_A, shift["c_A"])),
+            u_a=tuple(s_a * float(v) for v in g.u_A),
+            c_b=tuple(float(v + d) for v, d in zip(g.c_B, shift["c_B"])),
+            u_b=tuple(s_b * float(v) for v in g.u_B), tool_z_error=tool_error)

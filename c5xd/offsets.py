@@ -101,18 +101,29 @@ class Calibration:
         """The machine model with the current offsets applied (None when it cannot load)."""
         return self.server.machine.model
 
-    def nominal(self, routine) -> dict:
+    def nominal(self, routine, params: dict | None = None) -> dict:
         """The routine's nominal-geometry parameters, from the machine model as calibrated so far,
-        so a probe starts from where the machine believes its axes are, and the machine's tilt
-        and rotation letters."""
+        so a probe starts from where the machine believes its axes are: the tilt axis's line and
+        direction, the platter centre (a cartesian printer's bed centre), the rotary letters and
+        the firmware's sense of them, and for a tool the offset it has now and its name."""
         machine = self.machine()
-        if machine is None or machine.config.geometry is None:
+        if machine is None:
             return {}
+        part = self.server.machine
         geometry = machine.config.geometry
-        known = {"c_A": list(geometry.c_A), "c_B": list(geometry.c_B)}
-        rotary = self.server.machine.rotary
-        if len(rotary) == 2:
+        if geometry is not None:
+            known: dict[str, Any] = {"c_A": list(geometry.c_A), "c_B": list(geometry.c_B),
+                                     "u_A": list(geometry.u_A), "signs": list(part.rotary_signs())}
+        else:
+            known = {"c_B": list(part.bed_centre())}
+        rotary = part.rotary
+        if len(rotary) == 2 or not rotary:
             known["axes"] = rotary
+        number = (params or {}).get("tool", inspect.signature(routine).parameters.get("tool"))
+        number = getattr(number, "default", number)
+        tool = next((t for t in machine.config.tools if t.number == number), None)
+        if tool is not None:
+            known["tool_offset"], known["tool_name"] = list(tool.offset), tool.name
         accepted = inspect.signature(routine).parameters
         return {k: v for k, v in known.items() if k in accepted}
 
@@ -150,10 +161,12 @@ class Calibration:
         params = body.get("params", {})
         if not isinstance(params, dict):
             raise bad_request("'params' must be a JSON object")
-        params = {**await asyncio.to_thread(self.nominal, routines[name]), **params}
-        if not self.server.machine.rotary:
+        if "rotary" in getattr(routines[name], "requires", {"rotary"}) \
+                and not self.server.machine.rotary:
             raise conflict(f"the {self.server.machine.kind} machine has no rotary axes: "
-                           "there is no axis geometry to calibrate")
+                           f"there is no axis geometry to calibrate ({name}); "
+                           "tool_z_offset works on it")
+        params = {**await asyncio.to_thread(self.nominal, routines[name], params), **params}
         printer = self.server.printer
         if not printer.can_start():
             raise conflict("the printer must be connected and idle to calibrate "

@@ -237,7 +237,8 @@ class Printer:
 
     # The simulated machine is built "as built": its axes sit a little off the machine config's
     # nominal geometry, so probing finds something to correct, as on a real machine.
-    SIM_AS_BUILT = {"c_A": (0.0, 0.35, -0.2), "c_B": (0.3, -0.25, 0.15)}
+    SIM_AS_BUILT = {"c_A": (0.25, 0.35, -0.2), "c_B": (0.3, -0.25, 0.15),
+                    "tool_z_error": {1: 0.12}}   # tool 1's tip 0.12 mm higher than configured
 
     @property
     def machine(self) -> "Machine":

@@ -7,7 +7,7 @@ import pytest
 from c5xd.calibration import (CalibrationError, fit_a_axis, fit_circle, run_a_axis,
                               run_platter_centre, run_tool_z_offset)
 from c5xd.link import PrinterLink
-from c5xd.sim import Cylinder, MachineTruth, start_simulator
+from c5xd.sim import Cylinder, MachineLimits, MachineTruth, start_simulator
 
 NOMINAL = dict(c_A=(0.0, 0.0, 30.0), c_B=(0.0, 0.0, 35.0))
 
@@ -91,7 +91,7 @@ def test_a_leaning_tilt_axis_is_measured_as_a_line():
     a = asyncio.run(main())
     u = np.asarray(a.offsets["u_A"])
     assert np.degrees(np.arccos(np.clip(u @ truth.u_a, -1, 1))) < 0.02
-    assert a.details["direction_off_x_deg"] == pytest.approx(0.246, abs=0.02)
+    assert a.details["direction_off_nominal_deg"] == pytest.approx(0.246, abs=0.02)
     # the measured line is the true one: at the platter centre's X and 20 mm to either side
     ca = np.asarray(a.offsets["c_A"])
     for dx in (-20.0, 0.0, 20.0):
@@ -166,3 +166,34 @@ def test_the_b_axis_direction_is_recovered_to_a_hundredth_of_a_degree(lean_deg, 
     assert error < 0.01, (error, result.details)
     assert result.details["direction_off_z_deg"] == pytest.approx(lean_deg, abs=0.01)
     assert result.rms < 0.005 and result.details["probes"] >= 24
+
+
+def test_a_tilt_axis_about_y_turning_the_other_way_is_measured_in_its_own_frame():
+    """The Klipper build: the cradle tilts about machine Y, its motor the other way (sign -1, so
+    G-code B = −the right-hand angle about +Y), letters B and C. The fit runs in the axis's own
+    frame: the line across it (X) and its height are found; the +X assumption could not fit."""
+    nominal = dict(c_A=(175.0, 175.0, 30.0), c_B=(175.0, 175.0, 42.0))
+    # the simulator turns by the G-code value: the axis reversed there (Machine.truth does so)
+    truth = MachineTruth(c_a=(175.3, 175.0, 29.8), u_a=(0.0, -1.0, 0.0), c_b=(175.3, 175.0, 42.1),
+                         platter_radius=30.0, block=Cylinder(12.0, 0.0, 4.0, 8.0), probe_noise=0.002)
+
+    async def main(**frame):
+        sim = await start_simulator("marlin", truth=truth, axes="XYZBC",
+                                    machine=MachineLimits(x=(0, 350), y=(0, 350), z=(0, 300),
+                                                          a=(-100, 100)))
+        link = PrinterLink(sim.port, axes="XYZBC")
+        await link.connect()
+        try:
+            return await run_a_axis(link, axes="BC", **nominal, **frame)
+        finally:
+            await link.close()
+            await sim.close()
+    a = asyncio.run(main(u_A=(0.0, 1.0, 0.0), signs=(-1, 1)))
+    assert a.offsets["c_A"][0] == pytest.approx(truth.c_a[0], abs=0.02)     # across the axis
+    assert a.offsets["c_A"][2] == pytest.approx(truth.c_a[2], abs=0.02)
+    assert a.offsets["c_B"][2] == pytest.approx(truth.c_b[2], abs=0.02)
+    u = np.asarray(a.offsets["u_A"])
+    assert np.degrees(np.arccos(np.clip(u @ [0.0, 1.0, 0.0], -1, 1))) < 0.05   # +Y, as configured
+    assert a.rms < 0.01
+    with pytest.raises(CalibrationError):       # what the routine did before: a tilt about +X
+        asyncio.run(main())

@@ -2,6 +2,8 @@
 current offsets to every job sliced afterwards (the job says which it used)."""
 from __future__ import annotations
 
+import pytest
+
 from c5xd.printer import Printer
 
 from .conftest import FAST_SETTINGS, conformal_files
@@ -84,3 +86,34 @@ def test_a_axis_with_no_params_works_on_the_configured_machine(daemon):
     cal = resp.json()
     _assert_as_built_tilt_axis(cal)
     assert max(cal["details"]["details"]["tilts"]) >= 60
+
+
+def test_a_axis_on_the_klipper_build_measures_its_tilt_about_y(make_daemon):
+    """The machine model says the Klipper cradle tilts about +Y, its motor the other way: the
+    routine probes and fits in that frame, and finds the simulated machine as built."""
+    d = make_daemon(machine="klipper-5axis")
+    d.wait_connected()
+    resp = d.post("/api/calibration/run", json={"routine": "a_axis"})
+    assert resp.status_code == 201, resp.text
+    cal = resp.json()
+    dx, _, dz = Printer.SIM_AS_BUILT["c_A"]
+    cx, _, cz = cal["offsets"]["c_A"]          # nominal (175, 175, 30); X is across the axis
+    assert abs(cx - (175.0 + dx)) < 0.02 and abs(cz - (30.0 + dz)) < 0.02
+    ux, uy, uz = cal["offsets"]["u_A"]
+    assert uy > 0.9999 and abs(ux) < 1e-3 and abs(uz) < 1e-3
+    assert d.server.machine.model.config.geometry.c_A[0] == cx   # applied to the machine
+
+
+def test_tool_z_offset_works_on_a_cartesian_printer(make_daemon):
+    """A plain 3-axis printer has no axis geometry, but its second hotend's height is measured
+    all the same: the bed probed with each tool at its centre, stored under the tool's name."""
+    from .test_machines import CARTESIAN
+    d = make_daemon(machine=str(CARTESIAN))
+    d.wait_connected()
+    refused = d.post("/api/calibration/run", json={"routine": "a_axis"})
+    assert refused.status_code == 409 and "no rotary axes" in refused.json()["error"]["message"]
+    resp = d.post("/api/calibration/run", json={"routine": "tool_z_offset"})
+    assert resp.status_code == 201, resp.text
+    offset = resp.json()["offsets"]["tool_offsets"]["E1"]
+    assert offset[2] == pytest.approx(Printer.SIM_AS_BUILT["tool_z_error"][1], abs=0.01)
+    assert d.server.machine.model.config.tools[1].offset[2] == offset[2]
