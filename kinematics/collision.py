@@ -4,7 +4,9 @@ The head is a few simple solids (``head.solids``: nozzle cone, heater block, car
 head frame: origin at the nozzle tip, axes parallel to the machine's. At each checked pose the
 part (mesh vertices, refined to ``SAMPLE_MM``) and the platter (points on its top face and rim)
 are carried into the head frame and tested against the solids; the head's own surface samples
-are tested against the platter disc too, which catches a solid edge-on to the platter.
+are tested against the platter disc too, which catches a solid edge-on to the platter. A skin of
+several layers is checked against the part plus the layers below: each layer's poses (and the
+travel to it) against the tops of the beads printed before it.
 """
 from __future__ import annotations
 
@@ -148,6 +150,20 @@ def _solid_bottom(solid, clearance: float) -> float:
     return (solid.min[2] if solid.type == "box" else solid.z0) - clearance
 
 
+def _layers_below(plan, names) -> list:
+    """For a skin of several layers: the beads already printed below each layer (their tops, the
+    tips' path), checked against the poses of that layer and the travel to it."""
+    pts = plan.points
+    if not pts.layers:
+        return []
+    of_path = {p: v[0] for p, v in pts.layers.items()}
+    pose_layer = np.array([of_path.get(pp.index if pp is not None else k, 1) for pp, k in names])
+    point_layer = pts.layer
+    tips = pts.tips
+    return [(f"layers below layer {L}", tips[point_layer < L], pose_layer == L)
+            for L in sorted(set(of_path.values())) if L > 1 and (point_layer < L).any()]
+
+
 def check_collisions(plan, machine, mesh=None, placement=None) -> dict:
     head = machine.config.head
     kin = machine.kinematics
@@ -155,11 +171,13 @@ def check_collisions(plan, machine, mesh=None, placement=None) -> dict:
         return {"checked_poses": 0, "first": None, "skipped": "no head solids in the machine config"}
     poses, names = _checked_poses(plan, kin)
     R, th = machine.config.platter.diameter / 2, machine.config.platter.thickness
-    targets = [("platter", _platter_samples(machine.config.platter.diameter))]
+    targets = [("platter", _platter_samples(machine.config.platter.diameter), None)]
     if mesh is not None:
-        targets.insert(0, ("part", _part_samples(mesh, placement)))
+        targets.insert(0, ("part", _part_samples(mesh, placement), None))
+    targets += _layers_below(plan, names)
     tip_M = poses[:, :3]
-    reach = {what: _reach_up(kin, poses, tip_M, what, pts, (R, th)) for what, pts in targets}
+    reach = [_reach_up(kin, poses, tip_M, "platter" if what == "platter" else "part", pts, (R, th))
+             for what, pts, _ in targets]
     c = head.clearance
     hits = []  # (pose index, solid, with, depth)
     thinned = {}
@@ -167,13 +185,16 @@ def check_collisions(plan, machine, mesh=None, placement=None) -> dict:
         centre, radius = _bounding_ball(solid, c)
         spacing = COARSE_MM if radius > LARGE_MM else SAMPLE_MM
         bottom = _solid_bottom(solid, c)
-        for what, pts in targets:
-            rows_in = np.flatnonzero(reach[what] > bottom)
+        for j, (what, pts, rows) in enumerate(targets):
+            up = reach[j] > bottom
+            if rows is not None:
+                up &= rows
+            rows_in = np.flatnonzero(up)
             if not len(rows_in):
                 continue
-            if (what, spacing) not in thinned:
-                thinned[what, spacing] = _thin(pts, spacing / 2)
-            pts = thinned[what, spacing]
+            if (j, spacing) not in thinned:
+                thinned[j, spacing] = _thin(pts, spacing / 2)
+            pts = thinned[j, spacing]
             centres_P = kin.unplace(tip_M[rows_in] + centre, poses[rows_in])
             lists = cKDTree(pts).query_ball_point(centres_P, radius)
             counts = np.fromiter((len(x) for x in lists), np.int64, len(lists))
@@ -187,7 +208,7 @@ def check_collisions(plan, machine, mesh=None, placement=None) -> dict:
                 hits.append((int(row[i]), solid.name, what, float(depth[row == row[i]].max())))
         # the head's own surface against the platter disc (edge-on contacts), for the poses
         # where the platter reaches up to the solid at all
-        near = np.flatnonzero(reach["platter"] > bottom)
+        near = np.flatnonzero(reach[[t[0] for t in targets].index("platter")] > bottom)
         samples = _thin(_solid_samples(solid), spacing)
         for start in range(0, len(near), 1024):
             rows = np.repeat(near[start:start + 1024], len(samples))

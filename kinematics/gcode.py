@@ -181,8 +181,15 @@ class _Writer:
         total = max(self.plan.report["time_s"], 1e-9)
         elapsed, last_pct = 0.0, -1
         travels = self._travel_blocks([pp.travel for pp in self.plan.paths] + [self.plan.end])
+        layers, layer = self.plan.points.layers, None
+        n_layers = max((v[0] for v in layers.values()), default=1)
         for pp, beads, travel in zip(self.plan.paths, self._beads(), travels):
-            block = [f"{c} path {pp.index} ({pp.kind})"]
+            block = []
+            if pp.index in layers and layers[pp.index][0] != layer:
+                # read back by verify (kinematics/gcode_parse.py): the layers below lift the surface
+                layer, offset = layers[pp.index]
+                block.append(f"; layer {layer} of {n_layers}: surface offset {offset:.6g} mm")
+            block.append(f"{c} path {pp.index} ({pp.kind})")
             pct = int(100 * elapsed / total)
             if self.cfg.gcode.progress and pct != last_pct:
                 block.append(self.fl.progress(pct, (total - elapsed) / 60.0))

@@ -16,6 +16,8 @@ from kinematics.errors import KinematicsError
 
 _WORD = re.compile(r"([A-Za-z])\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)")
 _COMMENT = re.compile(r"\([^)]*\)")
+# the writer's marker before each layer of a skin (kinematics/gcode.py)
+LAYER_MARK = re.compile(r"^\s*;\s*layer (\d+) of (\d+): surface offset ([-+0-9.eE]+) mm")
 
 
 @dataclass
@@ -28,6 +30,7 @@ class Moves:
     tool: np.ndarray  # (M,) selected tool number (-1: none)
     line: np.ndarray  # (M,) 1-based line numbers
     header: dict
+    base: np.ndarray | None = None  # (M,) surface offset of the skin's layer each move is in, mm
 
 
 def _header(lines) -> dict:
@@ -49,11 +52,15 @@ def parse_gcode(text: str, letters: tuple[str, ...]) -> Moves:
     col = {L: j for j, L in enumerate(letters)}
     pos = np.full(len(letters), np.nan)
     absolute, e_relative, g93, feed, tool = True, False, False, np.nan, -1
-    starts, ends, es, feeds, inv, tools, nums = [], [], [], [], [], [], []
+    starts, ends, es, feeds, inv, tools, nums, bases = [], [], [], [], [], [], [], []
+    base = 0.0
     lines = text.splitlines()
     for num, raw in enumerate(lines, 1):
         s = _COMMENT.sub("", raw.split(";", 1)[0]).strip().upper()
         if not s:
+            mark = LAYER_MARK.match(raw) if "layer" in raw else None
+            if mark:
+                base = float(mark.group(3))
             continue
         words = _WORD.findall(s)
         if not words:
@@ -94,6 +101,7 @@ def parse_gcode(text: str, letters: tuple[str, ...]) -> Moves:
             inv.append(g93)
             tools.append(tool)
             nums.append(num)
+            bases.append(base)
             pos = new
         elif g in (2.0, 3.0):
             raise KinematicsError(f"G-code line {num}: arcs (G2/G3) cannot be replayed; the "
@@ -116,4 +124,5 @@ def parse_gcode(text: str, letters: tuple[str, ...]) -> Moves:
     k = len(letters)
     return Moves(start=np.array(starts, float).reshape(-1, k), end=np.array(ends, float).reshape(-1, k),
                  e=np.array(es, float), feed=np.array(feeds, float), inverse_time=np.array(inv, bool),
-                 tool=np.array(tools, int), line=np.array(nums, int), header=_header(lines))
+                 tool=np.array(tools, int), line=np.array(nums, int), header=_header(lines),
+                 base=np.array(bases, float))

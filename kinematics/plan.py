@@ -151,7 +151,7 @@ def _insert(pts: Points, counts: np.ndarray):
     local = _take(pts.local, idx)
     local[new] = -1
     out = Points(s=lerp(pts.s), n=n, w=lerp(pts.w), h=lerp(pts.h), v=lerp(pts.v),
-                 path=_take(pts.path, idx), local=local, kinds=pts.kinds)
+                 path=_take(pts.path, idx), local=local, kinds=pts.kinds, layers=pts.layers)
     return out, idx, t, new
 
 

@@ -3,7 +3,7 @@ the path and field."""
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -25,6 +25,24 @@ class Points:
     path: np.ndarray  # (N,) index into the tool-path file's paths
     local: np.ndarray  # (N,) index of the point within its path (original points; -1 inserted)
     kinds: dict  # path index -> kind
+    layers: dict = field(default_factory=dict)  # path index -> (layer, surface offset mm) of a skin
+
+    @property
+    def base(self) -> np.ndarray:
+        """(N,) how far each point's surface lies above the part's (layers above the first)."""
+        return self._per_path(1, 0.0)
+
+    @property
+    def layer(self) -> np.ndarray:
+        return self._per_path(0, 1).astype(np.int64)
+
+    def _per_path(self, j: int, default) -> np.ndarray:
+        if not self.layers:
+            return np.full(len(self.path), float(default))
+        table = np.full(int(max(self.path.max(initial=0), max(self.layers)) + 1), float(default))
+        for p, v in self.layers.items():
+            table[p] = v[j]
+        return table[self.path]
 
     @property
     def starts(self) -> np.ndarray:
@@ -85,6 +103,16 @@ def _flat(paths, field: str, dim: int, counts) -> np.ndarray:
     return a.reshape(-1, dim) if dim > 1 else a
 
 
+def _layer_of(k: int, p: dict) -> tuple[int, float]:
+    """(layer, surface offset) of a path of a skin, checked."""
+    layer, offset = p.get("layer", 1), p.get("offset", 0.0)
+    if isinstance(layer, bool) or not isinstance(layer, int) or layer < 1:
+        raise KinematicsError(f"tool-path: paths[{k}].layer: must be a whole number from 1, got {layer!r}")
+    if isinstance(offset, bool) or not isinstance(offset, (int, float)) or not np.isfinite(offset) or offset < 0:
+        raise KinematicsError(f"tool-path: paths[{k}].offset: must be a number of mm, 0 or more, got {offset!r}")
+    return layer, float(offset)
+
+
 def read_toolpath(toolpath: dict, placement=None) -> Points:
     if not isinstance(toolpath, dict) or not isinstance(toolpath.get("paths"), list):
         raise KinematicsError("tool-path: needs a 'paths' list")
@@ -122,7 +150,8 @@ def read_toolpath(toolpath: dict, placement=None) -> Points:
     if not keep.any():
         raise KinematicsError("tool-path: no path with two or more distinct points")
     kinds = {int(k): paths[k].get("kind", "perimeter") for k in np.flatnonzero(kept >= 2)}
+    layers = {k: _layer_of(k, paths[k]) for k in kinds if "layer" in paths[k] or "offset" in paths[k]}
     R, t = T[:3, :3], T[:3, 3]
     k = np.flatnonzero(keep)
     s, n, w, h, v, path, local = (np.take(a, k, axis=0) for a in (s, n, w, h, v, path, local))
-    return Points(s=apply(R, s) + t, n=apply(R, n), w=w, h=h, v=v, path=path, local=local, kinds=kinds)
+    return Points(s=apply(R, s) + t, n=apply(R, n), w=w, h=h, v=v, path=path, local=local, kinds=kinds, layers=layers)

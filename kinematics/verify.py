@@ -6,7 +6,9 @@ Independent of the writer: the G-code text is parsed here (``kinematics.gcode_pa
 every extruding move is put back into the part frame by the machine's forward kinematics.
 Figures, each with its worst value, its limit and where:
 
-- ``offset_error_mm``: |tip height above the surface along the tool axis − layer height|
+- ``offset_error_mm``: |tip height above the surface along the tool axis − layer height| (for
+  a skin's layer k, − the layers below too: the tool-path file's path ``offset``, or the G-code's
+  ``; layer k of N: surface offset X mm`` comments)
 - ``axis_angle_deg``: tool axis against the surface normal (interpolated vertex normals of the
   mesh; against the tool-path file's normals when it is given)
 - ``mid_segment_deviation_mm``: the tip's path between two poses (axes interpolated linearly)
@@ -99,7 +101,7 @@ class _ToolpathIndex:
             return v[seg] + tt * (v[seg + 1] - v[seg])
 
         n = lerp(p.n)
-        return {"dist": best_d, "w": lerp(p.w), "h": lerp(p.h), "v": lerp(p.v),
+        return {"dist": best_d, "w": lerp(p.w), "h": lerp(p.h), "v": lerp(p.v), "base": lerp(p.base),
                 "n": n / np.linalg.norm(n, axis=1)[:, None]}
 
 
@@ -159,9 +161,11 @@ def verify_gcode(mesh, machine, gcode_text: str, layer_height: float | None = 0.
     want_mid = ref.at(mid_part) if ref else None
     h_end = want_end["h"] if ref else np.full(len(ix), layer_height)
     h_mid = want_mid["h"] if ref else np.full(len(ix), layer_height)
+    # a skin's layer k rides on the layers below: its surface lies their height above the part's
+    base = want_end["base"] if ref else mv.base[ix]
 
     dist, surf_n = _surface_along(mesh, tip_part, axis_part)
-    offset_err = np.abs(dist - h_end)
+    offset_err = np.abs(dist - (base + h_end))
     angle_mesh = _angle(axis_part, surf_n)
     angle = _angle(axis_part, want_end["n"]) if ref else angle_mesh
 

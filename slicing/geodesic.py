@@ -52,7 +52,8 @@ def plan(surface: Surface, loops: list[np.ndarray], settings) -> SurfacePlan:
         lay_rings(pattern, region, w, None)
         nominal = ring_spacing(region.distance.max(), w)
     else:
-        nominal = lay_zigzag(pattern, region, w, settings.angle, settings.perimeters, d)
+        nominal = lay_zigzag(pattern, region, w, settings.angle, settings.perimeters, d,
+                             square_to=getattr(settings, "square_to", None))
     if len(pattern.curves) == len(region.samples):
         raise SliceInputError("region too small for one bead")
     points = [densify(c.points, settings.max_segment) for c in pattern.curves]
@@ -102,8 +103,10 @@ def lay_rings(pattern: Pattern, region, w: float, levels: int | None) -> list[in
     return previous
 
 
-def lay_zigzag(pattern, region, w, angle_deg, perimeters, d) -> float:
-    """Lay the zig-zag; returns the spacing of its lines."""
+def lay_zigzag(pattern, region, w, angle_deg, perimeters, d, square_to: float | None = None) -> float:
+    """Lay the zig-zag; returns the spacing of its lines. With `square_to` (the angle of the
+    layer below) the lines are the geodesics normal to that layer's reference curve, so they cross
+    its lines at right angles on the surface (squareness.py)."""
     last = lay_rings(pattern, region, w, perimeters) if perimeters else list(range(len(region.samples)))
     limit = (perimeters + 0.5) * w
     if region.distance.max() <= limit:
@@ -118,8 +121,12 @@ def lay_zigzag(pattern, region, w, angle_deg, perimeters, d) -> float:
     reference = region.iso_lines(phi, 0.0)
     if not reference:
         raise SliceInputError("zig-zag: no reference curve crosses the region at this angle")
-    sources = [region.sources(a, b, t) for _, a, b, t, _ in reference]
-    s = np.sign(phi) * region.distance_from(sources)
+    if square_to is None:
+        sources = [region.sources(a, b, t) for _, a, b, t, _ in reference]
+        s = np.sign(phi) * region.distance_from(sources)
+    else:
+        from .squareness import along_normals
+        s = along_normals(region, square_to - angle_deg, u, v, centre)
     core = region.iso_lines(region.distance, limit)
     # lines (and the connectors joining them) run a little past the core's edge, into the
     # last perimeter: a line meeting the perimeter at a slant leaves a notch beside its end

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from functools import partial
 from typing import Callable
 
@@ -66,16 +67,35 @@ def slice_files(mesh_path, boundary_path, settings: SliceSettings | dict | None 
 def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
                   settings: SliceSettings | dict | None = None, progress: Progress | None = None) -> Toolpath:
     s = settings if isinstance(settings, SliceSettings) else SliceSettings.parse(settings or {})
-    report_progress = progress or (lambda fraction, stage: None)
-    timing = {}
-    t = time.perf_counter()
     raw = mesh.mesh if isinstance(mesh, Surface) else mesh
     given = [np.asarray(l, dtype=np.float64) for l in loops]
     check_point_count(given)
+    if s.layers > 1 or s.angles or s.patterns:
+        from .layers import slice_layers
+        return slice_layers(raw, given, s, progress)
+    return slice_layer(raw, given, s, progress).toolpath
+
+
+@dataclass
+class Layer:
+    """One layer sliced: its tool-path, the surface it was planned on, and the patch cut out."""
+    toolpath: Toolpath
+    surface: Surface
+    part: object
+    paths: list[dict]
+
+
+def slice_layer(raw, given: list[np.ndarray], s: SliceSettings, progress: Progress | None = None,
+                prepared=None, start: np.ndarray | None = None) -> Layer:
+    """One layer on the mesh (or on `prepared`, a (surface, patch) already mended and refined:
+    a layer above the first), its paths ordered from `start` (where the nozzle is)."""
+    report_progress = progress or (lambda fraction, stage: None)
+    timing = {}
+    t = time.perf_counter()
     w = s.width
     size, unit_warnings = _size_check(raw)
     try:
-        surface, part, plan, extra = _plan(raw, given, s, timing, t)
+        surface, part, plan, extra = _plan(raw, given, s, timing, t, prepared)
     except SliceInputError as exc:
         if unit_warnings:   # a part too small to slice may just be drawn in another unit
             raise SliceInputError(f"{exc}; {unit_warnings[0]}") from None
@@ -101,7 +121,7 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
     report_progress(0.8, "widths chosen")
 
     t = time.perf_counter()
-    paths = order_paths(_assemble(plan, bead_w, s))
+    paths = order_paths(_assemble(plan, bead_w, s), start)
     if method == "global":
         _limit_jumps(paths, s)
     timing["assemble"] = time.perf_counter() - t
@@ -110,21 +130,23 @@ def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
     t = time.perf_counter()
     report = _report(surface, plan, bead_w, is_boundary, paths, s, method)
     report.update(extra)
+
     timing["report"] = time.perf_counter() - t
     report["timing_s"] = {k: round(v, 4) for k, v in timing.items()}
     report_progress(1.0, "quality measured")
     out = [Path(p["kind"], p["points"], p["normals"], p["widths"], p["heights"], p["speeds"]) for p in paths]
-    return Toolpath(out, report)
+    return Layer(Toolpath(out, report), surface, part, paths)
 
 
 Progress = Callable[[float, str], None]
 
 
-def _plan(raw, given, s: SliceSettings, timing: dict, t: float):
-    """Intake and the plan, on a patch grown until the region lies wholly inside it."""
+def _plan(raw, given, s: SliceSettings, timing: dict, t: float, prepared=None):
+    """Intake and the plan, on a patch grown until the region lies wholly inside it (or on the
+    prepared surface as it is)."""
     w = s.width
-    for grow in GROW:
-        surface, part = prepare(raw, given, s, grow)
+    for grow in GROW if prepared is None else (np.inf,):
+        surface, part = prepare(raw, given, s, grow) if prepared is None else prepared
         timing["intake"] = time.perf_counter() - t
         loops = snap_loops(surface, given, s.snap_tolerance)
         check_loops(surface, loops)

@@ -36,6 +36,26 @@ class SliceSettings(BaseModel):
     max_segment: float = Field(0.2, gt=0.005, le=10.0, description="longest segment between tool-path points, mm")
     snap_tolerance: float = Field(0.5, gt=0.0, le=50.0, description="how far a boundary point may be from the surface, mm")
     coverage_samples: int = Field(40_000, ge=1000, le=5_000_000)
+    layers: int = Field(1, ge=1, le=50, description="conformal layers, each laid on the one below: layer k on the "
+                                                     "surface offset by (k-1)·layer_height along its normals")
+    layer_inset: float = Field(0.0, ge=0.0, le=10.0, description="each layer's boundary lies this much inside the "
+                                                                  "one below's, mm")
+    angles: list[float] | None = Field(None, min_length=1, max_length=50,
+                                       description="zig-zag angle per layer, repeated in turn (0, 90: crossing "
+                                                   "layers); in place of angle")
+    patterns: list[Literal["contour", "zigzag"]] | None = Field(
+        None, min_length=1, max_length=50, description="pattern per layer, repeated in turn; in place of pattern")
+    square_to: float | None = Field(
+        None, description="zig-zag: lines square to those of a layer at this angle (the geodesics normal to its "
+                          "reference curve), so they cross it at 90° on a curved surface too; degrees")
+    seam: Literal["nearest", "aligned", "concave"] = Field(
+        "nearest", description="where a joined contour starts: nearest the nozzle, aligned on one line from the "
+                               "region's centre, or hidden in the sharpest concave place of the boundary")
+    join_contours: bool = Field(True, description="contour rings joined into one extrusion where the region allows")
+    tool: str | None = Field(None, min_length=1, max_length=64,
+                             description="the machine's tool to print with (default: its conformal_tool)")
+    material: str | None = Field(None, min_length=1, max_length=64,
+                                 description="one of the machine's materials (default: the tool's)")
     split_angle: float | None = Field(
         55.0, description="projection: a region whose normals spread more than this from its projection "
                           "direction is split into sub-regions with their own directions, degrees; 0 or None: never")
@@ -49,7 +69,7 @@ class SliceSettings(BaseModel):
 
     @model_validator(mode="after")
     def _check(self) -> "SliceSettings":
-        if not math.isfinite(self.angle):
+        if not math.isfinite(self.angle) or not all(math.isfinite(a) for a in self.angles or ()):
             raise ValueError("angle must be a finite number of degrees")
         if self.layer_height >= self.width:
             raise ValueError(f"layer_height ({self.layer_height} mm) must be smaller than width ({self.width} mm)")
@@ -62,6 +82,32 @@ class SliceSettings(BaseModel):
         if self.compensation_method != "auto":
             return self.compensation_method
         return "greedy" if self.strategy == "projection" else "global"
+
+    def for_layer(self, k: int) -> "SliceSettings":
+        """The settings layer k (1-based) is sliced with: its pattern and angle from the lists."""
+        update = {"layers": 1, "angles": None, "patterns": None}
+        if self.patterns:
+            update["pattern"] = self.layer_pattern(k)
+        if self.angles:
+            update["angle"] = self.layer_angle(k)
+            if self._squared(k):   # crossing the layer below: square to its lines on the surface
+                update["square_to"] = self.layer_angle(k - 1)
+        return self.model_copy(update=update)
+
+    def layer_angle(self, k: int) -> float:
+        return float(self.angles[(k - 1) % len(self.angles)]) if self.angles else self.angle
+
+    def layer_pattern(self, k: int) -> str:
+        return self.patterns[(k - 1) % len(self.patterns)] if self.patterns else self.pattern
+
+    def _squared(self, k: int) -> bool:
+        """Whether layer k's zig-zag lines are laid square to layer k − 1's: it crosses a zig-zag
+        at 90° whose lines are parallels (a layer squared to one below has the parallels' normals
+        as lines, and lines square to those are parallels again)."""
+        if k < 2 or self.layer_pattern(k) != "zigzag" or self.layer_pattern(k - 1) != "zigzag":
+            return False
+        crossing = abs(((self.layer_angle(k) - self.layer_angle(k - 1)) % 180.0) - 90.0) < 1e-9
+        return crossing and not self._squared(k - 1)
 
     @classmethod
     def parse(cls, data: dict | None = None, **overrides) -> "SliceSettings":

@@ -16,19 +16,25 @@ class Path:
     widths: np.ndarray        # (N,)
     heights: np.ndarray
     speeds: np.ndarray
+    layer: int | None = None  # of a skin of several layers: which, from 1 (the part's surface)
+    offset: float = 0.0       # ... and how far its surface lies above the part's, mm
 
     def to_dict(self, decimals: int = 5) -> dict:
-        return {"kind": self.kind,
-                "points": np.round(self.points, decimals).tolist(),
-                "normals": np.round(self.normals, 7).tolist(),
-                "widths": np.round(self.widths, decimals).tolist(),
-                "heights": np.round(self.heights, decimals).tolist(),
-                "speeds": np.round(self.speeds, 4).tolist()}
+        out = {"kind": self.kind,
+               "points": np.round(self.points, decimals).tolist(),
+               "normals": np.round(self.normals, 7).tolist(),
+               "widths": np.round(self.widths, decimals).tolist(),
+               "heights": np.round(self.heights, decimals).tolist(),
+               "speeds": np.round(self.speeds, 4).tolist()}
+        if self.layer is not None:
+            out["layer"], out["offset"] = int(self.layer), round(float(self.offset), 9)
+        return out
 
     @classmethod
     def from_dict(cls, d: dict) -> "Path":
         return cls(d["kind"], *(np.asarray(d[k], dtype=np.float64)
-                                for k in ("points", "normals", "widths", "heights", "speeds")))
+                                for k in ("points", "normals", "widths", "heights", "speeds")),
+                   layer=d.get("layer"), offset=float(d.get("offset", 0.0)))
 
 
 @dataclass

@@ -1,6 +1,7 @@
 """`c5x slice`: slice a surface region into a conformal tool-path (and G-code, with kinematics)."""
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -37,13 +38,37 @@ def add_slicing_options(p) -> None:
     p.add_argument("--no-compensation", action="store_true", help="turn off width compensation")
     p.add_argument("--max-segment", type=float, help="longest tool-path segment, mm (default 0.2)")
     p.add_argument("--units", choices=["mm", "inch", "m"], help="the unit the mesh and boundary are drawn in (default mm)")
+    p.add_argument("--layers", type=int, help="conformal layers, each on the one below (default 1)")
+    p.add_argument("--layer-inset", type=float, help="each layer's boundary this far inside the one below's, mm")
+    p.add_argument("--angles", type=_numbers, metavar="A,B,...",
+                   help="zig-zag angle per layer, in turn (0,90: crossing layers)")
+    p.add_argument("--patterns", type=_words, metavar="P,Q,...", help="pattern per layer, in turn (contour,zigzag)")
+    p.add_argument("--seam", choices=["nearest", "aligned", "concave"],
+                   help="where a joined contour starts (default nearest)")
+    p.add_argument("--no-join", action="store_true", help="print contour rings as separate paths")
+    p.add_argument("--tool", help="the machine's tool to print with (default: its conformal tool)")
+    p.add_argument("--material", help="one of the machine's materials (default: the tool's)")
+
+
+def _numbers(text: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers separated by commas, got {text!r}") from None
+
+
+def _words(text: str) -> list[str]:
+    return [x.strip() for x in text.split(",")]
 
 
 def settings_from_args(args) -> dict:
-    keys = ("pattern", "angle", "perimeters", "width", "layer_height", "speed", "strategy", "max_segment", "split_angle", "units")
-    out = {k: getattr(args, k) for k in keys if getattr(args, k) is not None}
+    keys = ("pattern", "angle", "perimeters", "width", "layer_height", "speed", "strategy", "max_segment", "split_angle",
+            "units", "layers", "layer_inset", "angles", "patterns", "seam", "tool", "material")
+    out = {k: getattr(args, k) for k in keys if getattr(args, k, None) is not None}
     if args.no_compensation:
         out["compensation"] = False
+    if getattr(args, "no_join", False):
+        out["join_contours"] = False
     return out
 
 

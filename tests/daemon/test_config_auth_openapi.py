@@ -91,7 +91,10 @@ def test_openapi_describes_every_route(daemon):
     assert {"mesh", "boundary", "settings", "gcode"} <= set(props)
     assert doc["components"]["schemas"]["Job"]["properties"]["state"]["enum"] == [
         "queued", "slicing", "ready", "printing", "paused", "done", "failed", "cancelled"]
-    assert "width" in doc["components"]["schemas"]["Settings"]["properties"]
+    settings = doc["components"]["schemas"]["Settings"]["properties"]
+    assert "width" in settings
+    assert settings["layers"]["minimum"] == 1 and settings["layers"]["type"] == "integer"
+    assert {"angles", "patterns", "layer_inset", "seam", "tool", "material"} <= set(settings)
 
 
 def test_octoprint_version(daemon):

@@ -17,6 +17,11 @@ from .conftest import EXAMPLE, conformal_files
     ({"perimeters": 2.0, "pattern": "zigzag"}, ["'perimeters'", "valid integer"]),
     ({"compensation": 1}, ["'compensation'", "valid boolean"]),
     ({"split_angle": "55"}, ["'split_angle'"]),
+    ({"layers": "3"}, ["'layers'", "valid integer"]),
+    ({"layers": 3.5}, ["'layers'", "valid integer"]),
+    ({"angles": "0,90"}, ["'angles'", "valid list"]),
+    ({"angles": [0, "90"]}, ["'angles.1'", "valid number"]),
+    ({"layer_inset": -1}, ["'layer_inset'", "greater than or equal to 0"]),
 ])
 def test_settings_are_not_coerced(daemon, settings, words):
     resp = daemon.post("/api/jobs", files=conformal_files(settings=settings))

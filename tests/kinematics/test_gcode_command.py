@@ -84,3 +84,36 @@ def test_bad_tool_path_files_are_one_line(tmp_path):
                 "--gcode", str(tmp_path / "o.gcode"), cwd=tmp_path)
         assert r.returncode == 2, (name, r.stderr)
         assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr and name in r.stderr, (name, r.stderr)
+
+
+def _two_layer_toolpath(path, z2):
+    """Layer 1 along x on a slab's top (z = 5); layer 2 (its surface 0.2 mm up) across it along y,
+    its points at z2."""
+    ys = [-2.0, -1.0, 0.0, 1.0, 2.0]
+    path.write_text(json.dumps({"units": "mm", "frame": "part", "paths": [
+        {"kind": "infill", "layer": 1, "offset": 0.0, "points": [[x, 0.0, 5.0] for x in ys],
+         "normals": [[0, 0, 1]] * 5, "widths": [0.5] * 5, "heights": [0.2] * 5, "speeds": [20.0] * 5},
+        {"kind": "infill", "layer": 2, "offset": 0.2, "points": [[0.0, y, z2] for y in ys],
+         "normals": [[0, 0, 1]] * 5, "widths": [0.5] * 5, "heights": [0.2] * 5, "speeds": [20.0] * 5}]}))
+
+
+def test_a_layer_is_checked_against_the_layers_below(tmp_path):
+    """A second layer edited down into the first (its tip 0.05 mm under the first layer's top)
+    ploughs through it: refused, naming the layers below; laid on top of it, it is written and
+    verifies at two layer heights above the slab."""
+    slab, tp, out = tmp_path / "slab.stl", tmp_path / "tp.json", tmp_path / "out.gcode"
+    # the slab's top as a fine sheet: verify compares the tool axis with its smooth normals
+    top = trimesh.creation.box(bounds=[[-6.0, -6.0, 0.0], [6.0, 6.0, 5.0]])
+    v, f = trimesh.remesh.subdivide_to_size(top.vertices, top.faces[top.face_normals[:, 2] > 0.9], 0.5)
+    trimesh.Trimesh(v, f).export(slab)
+    machine = str(machine_path("e3d-toolchanger.yaml"))
+    _two_layer_toolpath(tp, 4.95)
+    r = c5x("gcode", str(tp), "--mesh", str(slab), "--machine", machine, "--gcode", str(out), cwd=tmp_path)
+    assert r.returncode == 2 and not out.exists(), r.stderr
+    assert "collision at path 1 point" in r.stderr and "hits the layers below layer 2" in r.stderr
+    _two_layer_toolpath(tp, 5.2)
+    r = c5x("gcode", str(tp), "--mesh", str(slab), "--machine", machine, "--gcode", str(out), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "; layer 2 of 2: surface offset 0.2 mm" in out.read_text()
+    v = c5x("verify", str(slab), "--machine", machine, "--gcode", str(out), cwd=tmp_path)
+    assert v.returncode == 0 and json.loads(v.stdout)["checks"]["offset_error_mm"]["worst"] < 0.01, v.stdout

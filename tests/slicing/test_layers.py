@@ -1,0 +1,168 @@
+"""Skins of several layers (issue 16 item 1): the buzzer with three crossing zig-zag layers, sliced
+and written to G-code by `c5x slice`, replayed through forward kinematics; a fold refused."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import cKDTree
+
+from tests.slicing.conftest import write_job
+
+REPO = Path(__file__).resolve().parents[2]
+STL, BOUNDARY = REPO / "examples/buzzer/buzzer.stl", REPO / "examples/buzzer/boundary.json"
+H = 0.2
+
+
+def c5x(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "clients.cli", *map(str, args)], capture_output=True,
+                          text=True, timeout=600, cwd=cwd)
+
+
+@pytest.fixture(scope="module")
+def skin(tmp_path_factory):
+    d = tmp_path_factory.mktemp("skin")
+    tp, gcode = d / "skin.json", d / "skin.gcode"
+    r = c5x("slice", STL, "--boundary", BOUNDARY, "--machine", "e3d-toolchanger", "--pattern", "zigzag",
+            "--layers", 3, "--angles", "0,90", "--toolpath", tp, "--gcode", gcode, cwd=d)
+    assert r.returncode == 0, r.stderr
+    return json.loads(tp.read_text()), gcode.read_text()
+
+
+def test_each_layer_tip_rides_k_layer_heights_above_the_part(skin):
+    """Replaying the G-code through forward kinematics: layer k's nozzle tip is k·h above the
+    original surface (the buzzer's own mesh), within ±0.01 mm, on every extruding move."""
+    from kinematics import load_machine
+    from kinematics.gcode_parse import parse_gcode
+    from slicing import Surface, load_mesh
+    _, text = skin
+    machine = load_machine(REPO / "config/e3d-toolchanger.yaml")
+    kin = machine.kinematics
+    lines = text.splitlines()
+    marks = [i + 1 for i, line in enumerate(lines) if line.startswith("; layer ")]
+    assert [lines[i - 1].split(":")[0] for i in marks] == ["; layer 1 of 3", "; layer 2 of 3", "; layer 3 of 3"]
+    mv = parse_gcode(text, kin.letters)
+    extruding = mv.e > 1e-9
+    layer = np.searchsorted(marks, mv.line[extruding])   # 1, 2 or 3
+    tips, _ = kin.forward(kin.from_firmware(mv.end[extruding]))
+    surface = Surface(load_mesh(STL))
+    _, dist, _, _ = surface.closest(tips)
+    for k in (1, 2, 3):
+        err = np.abs(dist[layer == k] - k * H)
+        assert (layer == k).sum() > 1000
+        assert err.max() <= 0.01, (k, err.max())
+
+
+def test_each_layer_covers_its_region_on_its_own_surface(skin):
+    tp, _ = skin
+    layers = tp["report"]["layers"]
+    assert [l["layer"] for l in layers] == [1, 2, 3]
+    assert [l["angle"] for l in layers] == [0.0, 90.0, 0.0]
+    assert [l["surface_offset_mm"] for l in layers] == pytest.approx([0.0, 0.2, 0.4])
+    for l in layers:
+        assert l["coverage"] >= 0.995, l
+    assert tp["report"]["coverage"] == min(l["coverage"] for l in layers)
+    # every path says which layer it is and how high its surface lies
+    assert {(p["layer"], p["offset"]) for p in tp["paths"]} == {(1, 0.0), (2, 0.2), (3, 0.4)}
+
+
+def _lines(tp, layer):
+    """Infill segments of one layer brought down onto the part's surface, with their directions
+    over ±1 mm (a bead's direction, not one segment's) and normals."""
+    a, b, n, t = [], [], [], []
+    for p in tp["paths"]:
+        if p["layer"] != layer or p["kind"] != "infill":
+            continue
+        x, nn = np.array(p["points"]), np.array(p["normals"])
+        x = x - p["offset"] * nn
+        i = np.arange(len(x) - 1)
+        a.append(x[:-1]), b.append(x[1:]), n.append(nn[1:])
+        t.append(x[np.minimum(i + 6, len(x) - 1)] - x[np.maximum(i - 5, 0)])
+    return [np.vstack(v) for v in (a, b, n, t)]
+
+
+def crossing_angles(tp, lower, upper, centre, inside):
+    """The angle (degrees, in the surface's tangent plane) at every crossing of two layers'
+    zig-zag lines more than `inside` mm from the centre's axis... within `inside` of it."""
+    a1, b1, _, t1 = _lines(tp, lower)
+    a2, b2, n2, t2 = _lines(tp, upper)
+    pairs = cKDTree((a1 + b1) / 2).query_ball_point((a2 + b2) / 2, 0.3)
+    j2 = np.repeat(np.arange(len(a2)), [len(q) for q in pairs])
+    j1 = np.concatenate([np.asarray(q, int) for q in pairs])
+    n = n2[j2]
+
+    def flat(v):
+        return v - np.einsum("ij,ij->i", v, n)[:, None] * n
+    e1, e2, r = flat(b1[j1] - a1[j1]), flat(b2[j2] - a2[j2]), flat(a1[j1] - a2[j2])
+
+    def cross(u, v):
+        return np.einsum("ij,ij->i", np.cross(u, v), n)
+    den = cross(e2, e1)
+    ok = np.abs(den) > 1e-12
+    s, t = cross(r, e1) / np.where(ok, den, 1), cross(r, e2) / np.where(ok, den, 1)
+    hit = ok & (s >= 0) & (s <= 1) & (t >= 0) & (t <= 1)
+    at = a2[j2] + s[:, None] * (b2[j2] - a2[j2])
+    hit &= np.hypot(at[:, 0] - centre[0], at[:, 1] - centre[1]) < inside
+    f1, f2 = flat(t1[j1]), flat(t2[j2])
+    c = np.abs(np.einsum("ij,ij->i", f1, f2)) / np.linalg.norm(f1, axis=1) / np.linalg.norm(f2, axis=1)
+    return np.degrees(np.arccos(np.clip(c, 0, 1)))[hit]
+
+
+def test_crossing_layers_cross_square_on_the_curved_surface(skin):
+    """The 0°/90° skin's zig-zag lines cross at 90° ± 2° on the dome (not only in the projection
+    plane): 90 % of the crossings inside the last perimeters (1.5 mm in from the boundary circle of
+    radius 19), the median within 1°."""
+    tp, _ = skin
+    for lower, upper in ((1, 2), (2, 3)):
+        ang = crossing_angles(tp, lower, upper, (0.0, 0.0), 17.5)
+        assert len(ang) > 2000
+        assert abs(np.median(ang) - 90) <= 1.0, np.median(ang)
+        assert np.mean(np.abs(ang - 90) <= 2.0) >= 0.9, (lower, upper, np.percentile(ang, [1, 5, 10, 50]))
+
+
+def test_the_cli_says_what_is_wrong_with_layer_options(tmp_path):
+    for args, said in ((["--layers", "0"], "setting 'layers'"), (["--angles", "0,x"], "--angles"),
+                       (["--patterns", "zigzag,spiral"], "setting 'patterns.1'")):
+        r = c5x("slice", STL, "--boundary", BOUNDARY, *args, cwd=tmp_path)
+        assert r.returncode == 2 and said in r.stderr and r.stderr.count("\n") == 1, r.stderr
+
+
+def _bowl(radius: float):
+    """A square plate with a spherical bowl of the given radius pressed into it (concave)."""
+    g = np.linspace(-6, 6, 121)
+    x, y = np.meshgrid(g, g)
+    r2 = x ** 2 + y ** 2
+    rim = 0.8 * radius
+    z = np.where(r2 < rim ** 2, radius - np.sqrt(np.clip(radius ** 2 - r2, 0, None)),
+                 radius - np.sqrt(radius ** 2 - rim ** 2))
+    v = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
+    n = len(g)
+    i = np.arange(n - 1)
+    a = (i[:, None] * n + i[None, :]).ravel()
+    f = np.vstack([np.column_stack([a, a + 1, a + n]), np.column_stack([a + 1, a + n + 1, a + n])])
+    return trimesh.Trimesh(v, f, process=False), lambda rr: np.full_like(rr, 0.0)
+
+
+def test_a_fold_of_the_offset_surfaces_is_refused_with_the_place_named(tmp_path):
+    """A bowl of radius 2 mm: three layers of 0.2 mm (0.6 mm) stay clear of its fold; twelve
+    (2.4 mm) fold in it, and the job is refused naming a point in the bowl."""
+    mesh, _ = _bowl(2.0)
+    t = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+    ring = np.column_stack([4.5 * np.cos(t), 4.5 * np.sin(t), np.zeros_like(t)])
+    ring[:, 2] = 2.0 - np.sqrt(2.0 ** 2 - 1.6 ** 2)
+    stl, boundary = write_job(tmp_path, mesh, [ring], "bowl")
+    ok = c5x("slice", stl, "--boundary", boundary, "--layers", 3, "--toolpath", tmp_path / "ok.json", cwd=tmp_path)
+    assert ok.returncode == 0, ok.stderr
+    assert json.loads((tmp_path / "ok.json").read_text())["report"]["fold"]["smallest_concave_radius_mm"] > 0.6
+    r = c5x("slice", stl, "--boundary", boundary, "--layers", 12, cwd=tmp_path)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert "layers: the offset surfaces fold near (" in r.stderr and "12 × 0.2" in r.stderr
+    x, y, _ = (float(v) for v in r.stderr.split("near (")[1].split(")")[0].split(","))
+    assert np.hypot(x, y) < 1.6      # in the bowl
+    radius = float(r.stderr.split("radius of ")[1].split(" mm")[0])
+    assert 1.5 < radius < 2.5
