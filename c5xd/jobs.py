@@ -95,9 +95,14 @@ def parse_settings(data: Any, where: str = "settings") -> dict:
     if not isinstance(data, dict):
         raise bad_request(f"{where} must be a JSON object of slicing options", "invalid_settings")
     try:
-        return SliceSettings.parse(data).model_dump()
+        parsed = SliceSettings.parse(data).model_dump()
     except SliceInputError as exc:
         raise bad_request(str(exc), "invalid_settings") from None
+    if parsed.get("placement") == "base":
+        raise bad_request(f"{where}: placement 'base' places the part onto a base part's G-code "
+                          "print, which this job does not have; use auto, machine, identity or a "
+                          "4x4 matrix", "invalid_settings")
+    return parsed
 
 
 class JobManager:

@@ -139,7 +139,12 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
         from kinematics.verify import require_verified
         from slicing.io import load_mesh
         mesh = load_mesh(mesh_path, units=parsed.units)
-        res = toolpath_to_gcode(toolpath, machine, job_name=job_name, mesh=mesh)
+        from kinematics.placement import resolve_placement
+        placement, placed = resolve_placement(parsed.placement, mesh.vertices, mesh.faces,
+                                              machine)
+        res = toolpath_to_gcode(toolpath, machine, job_name=job_name, mesh=mesh,
+                                placement=placement)
+        res.report["placement"] = placed
         progress(0.9, "verifying the G-code")
         # what is printed passes `c5x verify` on the same (calibrated) machine
         verified = require_verified(mesh, machine, res.text, layer_height=parsed.layer_height,

@@ -26,6 +26,7 @@ FLAT_DEG = 1.0        # faces within this of one plane are one flat face
 SUPPORT_MM = 1e-3     # a face the part can rest on lies on the part's supporting plane
 DOWN_DEG = 45.0       # a resting face "points down" within this of -Z
 MIN_AREA_FRACTION = 0.01  # of the part's surface, for a flat face to stand on
+DEFAULT_LINE = 0.4    # mm: a 0.4 mm nozzle's line, when the base G-code does not say its width
 
 
 def _rotation_onto(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -141,6 +142,7 @@ class BaseExtents:
     high: np.ndarray   # (3,)
     first_layer: float  # Z of the lowest extrusion (above the platter)
     moves: int          # extruding moves seen
+    width: float = DEFAULT_LINE  # the part's line width (PrusaSlicer's ;WIDTH: comments)
 
     @property
     def footprint_centre(self) -> np.ndarray:
@@ -149,6 +151,7 @@ class BaseExtents:
 
 _WORD = re.compile(r"([A-Z])\s*([-+]?(?:\d+\.?\d*|\.\d+))")
 _TYPE = re.compile(r"^\s*;\s*TYPE:(.*)$", re.I)
+_WIDTH = re.compile(r"^\s*;\s*WIDTH:\s*([0-9.]+)", re.I)
 # what slicers extrude that is not the part (PrusaSlicer, Cura, Orca names of start/end scripts,
 # skirts, brims, supports, wipe and prime towers)
 NOT_PART = ("custom", "skirt", "brim", "support", "wipe", "prime", "purge")
@@ -168,7 +171,7 @@ def base_extents(text: str, machine) -> BaseExtents:
     rotary = [L for L, r in zip(letters, kin.rotary) if r]
     pos = dict.fromkeys(letters, 0.0)
     absolute, e_absolute, e_last = True, True, 0.0
-    pts = []
+    pts, widths = [], []
     part = ";TYPE:" not in text.upper()
     for num, raw in enumerate(text.splitlines(), 1):
         m = _MOTION.match(raw)
@@ -177,6 +180,10 @@ def base_extents(text: str, machine) -> BaseExtents:
             if t:
                 kind = t.group(1).strip().lower()
                 part = not any(word in kind for word in NOT_PART)
+            elif part and raw.lstrip()[:7].upper() == ";WIDTH:":
+                w = _WIDTH.match(raw)
+                if w:
+                    widths.append(float(w.group(1)))
             continue
         code = m.group(1).upper()
         code = code[0] + str(int(code[1:]))
@@ -235,7 +242,8 @@ def base_extents(text: str, machine) -> BaseExtents:
             f"platter top is at machine Z {z_top:g}): slice it with a Z offset of {z_top:g} mm "
             "(PrusaSlicer: Printer Settings > General > Z offset), or give the firmware its Z "
             "zero at the platter top")
-    return BaseExtents(P.min(axis=0), P.max(axis=0), float(P[:, 2].min()), len(pts) // 2)
+    width = float(np.median(widths)) if widths else DEFAULT_LINE
+    return BaseExtents(P.min(axis=0), P.max(axis=0), float(P[:, 2].min()), len(pts) // 2, width)
 
 
 def _arc(a, b, i, j, clockwise):
@@ -267,15 +275,15 @@ def placement_on_base(vertices, base: BaseExtents) -> np.ndarray:
     return T
 
 
-def base_mismatch(vertices, placement, base: BaseExtents, width: float = 0.0) -> dict:
+def base_mismatch(vertices, placement, base: BaseExtents, width: float | None = None) -> dict:
     """How far the placed mesh's box is from the printed one, side by side, in mm.
 
-    Extrusion centrelines lie half a bead inside the outer walls (``width``), and the top
-    layer's centreline half a layer below the top: both are allowed for. The bottom is the
-    platter (P's z = 0), where the part's first layer was laid."""
+    Extrusion centrelines lie half a line inside the outer walls (``width``, by default the
+    base G-code's own); the top layer's moves are at the part's top. The bottom is the platter
+    (P's z = 0), where the part's first layer was laid."""
     v = _placed(vertices, placement)
     low, high = v.min(axis=0), v.max(axis=0)
-    half = width / 2.0
+    half = (base.width if width is None else width) / 2.0
     printed_low = np.array([base.low[0] - half, base.low[1] - half, 0.0])
     printed_high = np.array([base.high[0] + half, base.high[1] + half, base.high[2]])
     sides = {"x min": low[0] - printed_low[0], "x max": high[0] - printed_high[0],
@@ -286,7 +294,7 @@ def base_mismatch(vertices, placement, base: BaseExtents, width: float = 0.0) ->
             "worst": worst, "worst_mm": float(abs(sides[worst]))}
 
 
-def check_on_base(vertices, placement, base: BaseExtents, width: float = 0.0,
+def check_on_base(vertices, placement, base: BaseExtents, width: float | None = None,
                   tolerance: float = 1.0) -> dict:
     """base_mismatch, or a KinematicsError naming the side when it is over ``tolerance``."""
     m = base_mismatch(vertices, placement, base, width)
@@ -298,3 +306,43 @@ def check_on_base(vertices, placement, base: BaseExtents, width: float = 0.0,
             f"G-code printed (allowed {tolerance:g} mm): is it the part that was printed, placed "
             "where it was printed?")
     return m
+
+
+# -- a job's placement setting ----------------------------------------------------------------
+def resolve_placement(how, vertices, faces, machine, base_gcode: str | None = None,
+                      tolerance: float = 1.0) -> tuple[np.ndarray, dict]:
+    """A job's ``placement`` setting -> (4x4, facts for the report).
+
+    ``how``: None or "identity" (the mesh is drawn in P), "auto" (``resting_placement``),
+    "machine" (``machine_placement``), "base" (``placement_on_base``; needs ``base_gcode``) or
+    a 4x4 list. With a base G-code, whatever the placement, it is checked against what the base
+    printed (``check_on_base``)."""
+    from kinematics.toolpath import placement_matrix
+
+    facts: dict = {"how": how if isinstance(how, str) or how is None else "matrix"}
+    vertices = np.asarray(vertices, float)
+    base = base_extents(base_gcode, machine) if base_gcode is not None else None
+    if how in (None, "identity"):
+        T = np.eye(4)
+        facts["how"] = "identity"
+    elif how == "auto":
+        T, more = resting_placement(vertices, faces)
+        facts.update(more)
+    elif how == "machine":
+        T = machine_placement(machine)
+    elif how == "base":
+        if base is None:
+            raise KinematicsError("placement base: needs the base part's G-code")
+        T = placement_on_base(vertices, base)
+    elif isinstance(how, str):
+        raise KinematicsError(f"placement: {how!r} is not one of identity, auto, machine, base "
+                              "or a 4x4 matrix")
+    else:
+        T = placement_matrix(how)
+    if base is not None:
+        facts["base"] = {"low_mm": np.round(base.low, 4).tolist(),
+                         "high_mm": np.round(base.high, 4).tolist(), "moves": base.moves,
+                         "line_width_mm": base.width,
+                         **check_on_base(vertices, T, base, tolerance=tolerance)}
+    facts["matrix"] = np.round(T, 12).tolist()
+    return T, facts

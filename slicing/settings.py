@@ -56,9 +56,38 @@ class SliceSettings(BaseModel):
                              description="the machine's tool to print with (default: its conformal_tool)")
     material: str | None = Field(None, min_length=1, max_length=64,
                                  description="one of the machine's materials (default: the tool's)")
+    # where the part sits on the platter; slicing works in the part frame and ignores it, the
+    # kinematics, collision check and verify use it (kinematics/placement.py)
+    placement: Literal["identity", "auto", "machine", "base"] | list[list[float]] | None = Field(
+        None, description="the part on the platter: identity (the mesh is drawn in the platter "
+                          "frame, the default), auto (on its lowest flat face, centred on the B "
+                          "axis), machine (the mesh is in the machine's bed coordinates, as a "
+                          "3-axis slicer placed it), base (onto the base part's G-code print), "
+                          "or a rigid 4x4 part-to-platter matrix")
     split_angle: float | None = Field(
         55.0, description="projection: a region whose normals spread more than this from its projection "
                           "direction is split into sub-regions with their own directions, degrees; 0 or None: never")
+
+    @field_validator("placement", mode="before")
+    @classmethod
+    def _check_placement(cls, v):
+        names = ("identity", "auto", "machine", "base")
+        if v is None or (isinstance(v, str) and v in names):
+            return v
+        rows = v if isinstance(v, list) and len(v) == 4 else None
+        if rows is None or any(not isinstance(r, list) or len(r) != 4 for r in rows) or any(
+                isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x)
+                for r in rows for x in r):
+            raise ValueError("must be identity, auto, machine, base or a 4x4 matrix of numbers "
+                             "(part -> platter)")
+        R = [r[:3] for r in rows[:3]]
+        gram = [[sum(R[i][k] * R[j][k] for k in range(3)) for j in range(3)] for i in range(3)]
+        det = (R[0][0] * (R[1][1] * R[2][2] - R[1][2] * R[2][1]) - R[0][1] * (R[1][0] * R[2][2] - R[1][2] * R[2][0])
+               + R[0][2] * (R[1][0] * R[2][1] - R[1][1] * R[2][0]))
+        if (any(abs(gram[i][j] - (i == j)) > 1e-6 for i in range(3) for j in range(3)) or det <= 0
+                or any(abs(x - y) > 1e-12 for x, y in zip(rows[3], (0, 0, 0, 1)))):
+            raise ValueError("must be a rigid transform: rotation and translation only, last row 0 0 0 1")
+        return [[float(x) for x in r] for r in rows]
 
     @field_validator("split_angle")
     @classmethod

@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from clients.commands.slice import write_gcode
+from clients.commands.slice import add_placement_arguments, write_gcode
 
 NAME = "gcode"
 HELP = "turn a tool-path file (edited or not) into G-code for a machine"
@@ -24,6 +24,7 @@ def add_arguments(p) -> None:
     p.add_argument("--allow-collision", action="store_true",
                    help="write the G-code even when the print head would hit the part or platter "
                         "(recorded in the G-code header and the report)")
+    add_placement_arguments(p)
 
 
 def read_toolpath(path: str):
@@ -55,7 +56,8 @@ def run(args) -> int:
                "worst_deviation_mm": g["subdivision"]["worst_deviation_mm"],
                "clamped_moves": g["feed"]["clamped_moves"], "warnings": g["warnings"],
                "collision": ({"allowed": True, "first": col["first"]} if col.get("allowed")
-                             else None)}
+                             else None),
+               "placement": g["placement"]["how"]}
     json.dump(summary, sys.stdout)
     sys.stdout.write("\n")
     return 0

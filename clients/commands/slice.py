@@ -48,6 +48,18 @@ def add_slicing_options(p) -> None:
     p.add_argument("--no-join", action="store_true", help="print contour rings as separate paths")
     p.add_argument("--tool", help="the machine's tool to print with (default: its conformal tool)")
     p.add_argument("--material", help="one of the machine's materials (default: the tool's)")
+    add_placement_arguments(p)
+
+
+def add_placement_arguments(p) -> None:
+    p.add_argument("--placement", metavar="auto|machine|identity|base|FILE.json",
+                   help="the part on the platter: auto (on its lowest flat face, centred on the "
+                        "B axis), machine (the mesh is in the machine's bed coordinates), identity "
+                        "(drawn in the platter frame; the default), base (onto --base's print), "
+                        "or a JSON file holding a 4x4 part-to-platter matrix")
+    p.add_argument("--base", metavar="BASE.gcode",
+                   help="the base part's planar G-code: the placement is checked against what it "
+                        "printed (refused over 1 mm off); with it the placement defaults to base")
 
 
 def _numbers(text: str) -> list[float]:
@@ -94,10 +106,38 @@ def run(args) -> int:
         summary["gcode"] = {"time_s": round(g["time_s"], 1), "filament_mm": round(g["filament_mm"], 2),
                             "worst_deviation_mm": g["subdivision"]["worst_deviation_mm"],
                             "clamped_moves": g["feed"]["clamped_moves"], "warnings": g["warnings"],
-                            "collision_allowed": g["collision"].get("first") if g["collision"].get("allowed") else None}
+                            "collision_allowed": g["collision"].get("first") if g["collision"].get("allowed") else None,
+                            "placement": g["placement"]["how"]}
     json.dump(summary, sys.stdout)
     sys.stdout.write("\n")
     return 0
+
+
+def placement_from_args(args, mesh, machine):
+    """--placement and --base -> (4x4, report facts); bad files are one-line errors."""
+    from kinematics.placement import resolve_placement
+
+    how = getattr(args, "placement", None)
+    base = getattr(args, "base", None)
+    if how not in (None, "auto", "machine", "identity", "base"):
+        try:
+            how = json.loads(Path(how).read_text())
+        except OSError as exc:
+            raise ValueError(f"--placement {args.placement}: not auto, machine, identity or base, "
+                             f"and not a file that can be read ({exc.strerror})") from None
+        except ValueError:
+            raise ValueError(f"--placement {args.placement}: not JSON (a 4x4 matrix, or one of "
+                             "auto, machine, identity, base)") from None
+        if isinstance(how, dict):
+            how = how.get("placement", how)
+    text = None
+    if base:
+        try:
+            text = Path(base).read_text(encoding="utf-8", errors="replace")
+        except OSError as exc:
+            raise ValueError(f"--base {base}: cannot read it ({exc.strerror})") from None
+        how = "base" if how is None else how
+    return resolve_placement(how, mesh.vertices, mesh.faces, machine, base_gcode=text)
 
 
 def write_gcode(args, tp, layer_height: float | None = None, verify: bool = False) -> dict:
@@ -110,8 +150,11 @@ def write_gcode(args, tp, layer_height: float | None = None, verify: bool = Fals
     machine = load_machine(args.machine)
     mesh = load_mesh(args.mesh, units=getattr(args, "units", None) or "mm")
     toolpath = tp.to_dict()
+    placement, placed = placement_from_args(args, mesh, machine)
     result = toolpath_to_gcode(toolpath, machine, job_name=args.mesh, mesh=mesh,
-                               allow_collision=getattr(args, "allow_collision", False))
+                               allow_collision=getattr(args, "allow_collision", False),
+                               placement=placement)
+    result.report["placement"] = placed
     if verify:      # slicing's last step: what `c5x slice` writes passes `c5x verify`
         require_verified(mesh, machine, result.text, layer_height=layer_height, toolpath=toolpath)
     with open(args.gcode, "w") as f:
