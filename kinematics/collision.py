@@ -22,6 +22,7 @@ LARGE_MM = 10.0
 POSE_STEP_MM = 1.0  # tip travel between checked poses along a bead
 POSE_STEP_DEG = 5.0  # rotation between checked poses
 TRAVEL_SAMPLES = 8  # poses checked along each travel move
+BEAD_TOP_MARGIN = 0.02  # mm: the layers below are checked this much under their beads' tops
 
 
 def _inside(solid, x: np.ndarray, clearance: float) -> np.ndarray:
@@ -159,7 +160,8 @@ def _layers_below(plan, names) -> list:
     of_path = {p: v[0] for p, v in pts.layers.items()}
     pose_layer = np.array([of_path.get(pp.index if pp is not None else k, 1) for pp, k in names])
     point_layer = pts.layer
-    tips = pts.tips
+    # a bead's top is where the nozzle's face rode: leaving its last bead, the nozzle touches it
+    tips = pts.s + (pts.h - BEAD_TOP_MARGIN)[:, None] * pts.n
     return [(f"layers below layer {L}", tips[point_layer < L], pose_layer == L)
             for L in sorted(set(of_path.values())) if L > 1 and (point_layer < L).any()]
 

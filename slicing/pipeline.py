@@ -10,7 +10,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from . import compensation, gapfill, geodesic, intake, patterns, projection, quality, split, widths
+from . import compensation, gapfill, geodesic, intake, joining, patterns, projection, quality, split, widths
 from .boundary_check import check_loops, check_point_count
 from .errors import SliceInputError
 from .io import UNITS, load_boundary, load_mesh, loop_name
@@ -121,16 +121,23 @@ def slice_layer(raw, given: list[np.ndarray], s: SliceSettings, progress: Progre
     report_progress(0.8, "widths chosen")
 
     t = time.perf_counter()
-    paths = order_paths(_assemble(plan, bead_w, s), start)
+    assembled = _assemble(plan, bead_w, s)
+    if s.pattern == "contour" and s.join_contours:
+        start = joining.seam_point(assembled, s.seam, plan.direction) if s.seam != "nearest" else start
+    paths = order_paths(assembled, start)
     if method == "global":
         _limit_jumps(paths, s)
+    joins = 0
+    if s.pattern == "contour" and s.join_contours:
+        paths, joins = joining.join_rings(paths, surface, s.width, s.max_segment)
     timing["assemble"] = time.perf_counter() - t
     report_progress(0.85, "paths ordered")
 
     t = time.perf_counter()
     report = _report(surface, plan, bead_w, is_boundary, paths, s, method)
     report.update(extra)
-
+    report["contour_joins"] = joins
+    report["travels"] = max(len(paths) - 1, 0)   # between paths; the first path's approach aside
     timing["report"] = time.perf_counter() - t
     report["timing_s"] = {k: round(v, 4) for k, v in timing.items()}
     report_progress(1.0, "quality measured")
