@@ -51,7 +51,7 @@ TRANSITIONS = {
 MESH_TYPES = ("stl", "obj", "ply", "3mf", "off", "glb", "gltf")
 # Fixed on-disk names: nothing a client sends becomes a path.
 FILES = {"boundary": "boundary.json", "gcode": "job.gcode", "toolpath": "toolpath.json",
-         "report": "report.json"}
+         "report": "report.json", "base": "base.gcode"}
 EXPORT_FORMAT = "c5xd-job/1"
 # /api/jobs/{id}, except that 'import' is not a job id: its own route (POST) answers other
 # methods with 405 and the right Allow, rather than "no job with id 'import'"
@@ -63,6 +63,12 @@ MULTIPART = {"multipart/form-data": {"schema": {"type": "object", "properties": 
     "boundary": {"type": "string", "format": "binary", "description": "the boundary file (JSON)"},
     "settings": {"$ref": "#/components/schemas/Settings"},
     "gcode": {"type": "string", "format": "binary", "description": "a plain G-code job"},
+    "base": {"type": "string", "format": "binary",
+             "description": "with mesh and boundary: the base part's planar G-code (a slicer's, "
+                            "rotary axes at zero), printed first; the conformal layers follow "
+                            "on it in the same job, the mesh placed where the base was printed "
+                            "(placement 'base' unless the settings say otherwise; refused more "
+                            "than 1 mm off)"},
     "name": NAME_SCHEMA,
     "print": {"type": "string", "enum": ["true", "false"],
               "description": "true: print it once it is ready (sliced) and the printer is free, "
@@ -90,7 +96,7 @@ def mesh_file(job_dir: Path) -> Path | None:
     return found[0] if found else None
 
 
-def parse_settings(data: Any, where: str = "settings") -> dict:
+def parse_settings(data: Any, where: str = "settings", with_base: bool = False) -> dict:
     """Validate conformal settings (the options of ``c5x slice``); returns them all, filled in."""
     if not isinstance(data, dict):
         raise bad_request(f"{where} must be a JSON object of slicing options", "invalid_settings")
@@ -98,7 +104,7 @@ def parse_settings(data: Any, where: str = "settings") -> dict:
         parsed = SliceSettings.parse(data).model_dump()
     except SliceInputError as exc:
         raise bad_request(str(exc), "invalid_settings") from None
-    if parsed.get("placement") == "base":
+    if parsed.get("placement") == "base" and not with_base:
         raise bad_request(f"{where}: placement 'base' places the part onto a base part's G-code "
                           "print, which this job does not have; use auto, machine, identity or a "
                           "4x4 matrix", "invalid_settings")
@@ -142,7 +148,7 @@ class JobManager:
             summary="Cancel a job: stop its slicing or its print, or take it off the queue")
         reg("GET", "/api/jobs/{id}/files/{file}", self.handle_file, tag="jobs",
             response_type="application/octet-stream",
-            summary="Download a job file: mesh, boundary, settings, toolpath, gcode, report")
+            summary="Download a job file: mesh, boundary, settings, toolpath, gcode, report, base")
         reg("GET", "/api/jobs/{id}/export", self.handle_export, tag="jobs",
             response_type="application/zip",
             summary="Export the job as one self-contained file (zip) to submit again later")
@@ -192,7 +198,7 @@ class JobManager:
         jid = job["id"]
         d = self.storage.job_dir(jid)
         files = {}
-        for key in ("mesh", "boundary", "gcode", "toolpath", "report"):
+        for key in ("mesh", "boundary", "gcode", "toolpath", "report", "base"):
             path = mesh_file(d) if key == "mesh" else d / FILES[key]
             if path is not None and path.exists():
                 files[key] = f"/api/jobs/{jid}/files/{key}"
@@ -279,7 +285,7 @@ class JobManager:
         try:
             parts = await read_multipart(
                 request, staged, int(self.limits.max_upload_mb * 1024 * 1024),
-                int(self.limits.max_settings_kb * 1024), {"mesh", "boundary", "gcode", "settings"},
+                int(self.limits.max_settings_kb * 1024), {"mesh", "boundary", "gcode", "settings", "base"},
                 {"settings", "name", "print"}, "POST /api/jobs")
             start = print_part(parts.pop("print", None))
             job = await self.accept_parts(parts, staged)
@@ -327,9 +333,10 @@ class JobManager:
                 settings_raw = parse_json(text, "part 'settings'") if text.strip() else {}
             except ApiError as exc:
                 raise bad_request(exc.message, "invalid_settings") from None
-        settings = parse_settings(settings_raw, "part 'settings'")
+        base = parts.get("base")
+        settings = parse_settings(settings_raw, "part 'settings'", with_base=base is not None)
         mesh, boundary = parts["mesh"], parts["boundary"]
-        for p in (mesh, boundary):
+        for p in (mesh, boundary) + ((base,) if base is not None else ()):
             if p.path is None:
                 raise bad_request(f"part {p.name!r} must be a file upload", "invalid_parts")
         mesh_name = safe_name(mesh.filename, "mesh file name", "mesh.stl")
@@ -338,13 +345,20 @@ class JobManager:
             raise bad_request(f"mesh {mesh_name!r}: unknown mesh type '.{ext}' (use one of "
                               f"{', '.join(MESH_TYPES)})", "invalid_mesh")
         boundary_name = safe_name(boundary.filename, "boundary file name", "boundary.json")
+        sources = {"mesh": mesh_name, "boundary": boundary_name}
+        base_path = None
+        if base is not None:  # the whole part in one job: checked as any G-code upload
+            sources["base"] = safe_name(base.filename, "base file name", "base.gcode")
+            await self.server.slicer.check_gcode(base.path, sources["base"])
+            base_path = staged / FILES["base"]
+            base.path.rename(base_path)
         mesh_path = staged / f"mesh.{ext}"
         mesh.path.rename(mesh_path)
         boundary.path.rename(staged / FILES["boundary"])
         await self.server.slicer.validate(mesh_path, staged / FILES["boundary"], settings,
-                                          {"mesh": mesh_name, "boundary": boundary_name})
-        return self.create("conformal", name or Path(mesh_name).stem, staged, settings,
-                           {"mesh": mesh_name, "boundary": boundary_name})
+                                          {"mesh": mesh_name, "boundary": boundary_name},
+                                          base_path=base_path)
+        return self.create("conformal", name or Path(mesh_name).stem, staged, settings, sources)
 
     # -- reading --------------------------------------------------------------------------
     async def handle_list(self, request: web.Request) -> web.Response:
@@ -407,7 +421,9 @@ class JobManager:
                                f"now (cancel it first)")
             if not isinstance(body["settings"], dict):
                 raise bad_request("settings must be a JSON object", "invalid_settings")
-            fields["settings"] = parse_settings({**job["settings"], **body["settings"]})
+            fields["settings"] = parse_settings(
+                {**job["settings"], **body["settings"]},
+                with_base=(self.storage.job_dir(job["id"]) / FILES["base"]).exists())
             reslice = True
         if reslice:
             await self.server.slicer.cancel(job["id"])
@@ -472,6 +488,8 @@ class JobManager:
         d = self.storage.job_dir(job["id"])
         inputs = {"gcode": d / FILES["gcode"]} if job["kind"] == "gcode" else {
             "mesh": mesh_file(d), "boundary": d / FILES["boundary"]}
+        if job["kind"] == "conformal" and (d / FILES["base"]).exists():  # a whole-part job
+            inputs["base"] = d / FILES["base"]
         manifest = {"format": EXPORT_FORMAT, "name": job["name"], "kind": job["kind"],
                     "settings": job["settings"], "sources": job.get("sources") or {},
                     "files": {k: p.name for k, p in inputs.items()},
@@ -529,7 +547,7 @@ def unpack_bundle(path: Path, staged: Path, limit: int) -> dict[str, Part]:
             raise bad_request("job.json: 'sources' and 'files' must be objects", "invalid_bundle")
         parts: dict[str, Part] = {}
         for key, member in files.items():
-            if key not in ("mesh", "boundary", "gcode") or not isinstance(member, str):
+            if key not in ("mesh", "boundary", "gcode", "base") or not isinstance(member, str):
                 raise bad_request(f"job.json names an unknown file {key!r}", "invalid_bundle")
             target = _member(zf, member, staged / f"part-{key}", limit, f"its {key} file")
             source = sources.get(key)

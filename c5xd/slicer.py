@@ -26,6 +26,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("c5xd.slicer")
 
 PROGRESS_FILE = "progress.json"
+BASE_FILE = "base.gcode"  # a whole-part job's base part (jobs.FILES["base"])
 PRELOAD = ["c5xd.slicer", "c5xd.gcode_check", "numpy", "scipy.spatial", "trimesh", "slicing", "kinematics",
            "kinematics.gcode"]
 _context = None
@@ -76,8 +77,10 @@ class _Progress:
                          self.lo + (self.hi - self.lo) * hi)
 
 
-def validate_inputs(mesh_path: str, boundary_path: str, settings: dict) -> str | None:
-    """The checks a submission must pass: a readable mesh, a well-formed boundary on it."""
+def validate_inputs(mesh_path: str, boundary_path: str, settings: dict,
+                    base_path: str | None = None, machine_path: str | None = None) -> str | None:
+    """The checks a submission must pass: a readable mesh, a well-formed boundary on it, and
+    with a base part's G-code, the mesh placed where that base was printed."""
     try:
         from slicing import SliceSettings, load_boundary, load_mesh
         from slicing.boundary_check import check_loops, check_point_count, check_region
@@ -99,6 +102,13 @@ def validate_inputs(mesh_path: str, boundary_path: str, settings: dict) -> str |
             # the cause is the mesh, not the boundary: faces round those vertices were left out
             raise ValueError(f"mesh {mesh_path}: {broken} vertex(es) with NaN or infinite "
                              f"coordinates (their faces were left out, and then: {exc})") from None
+        if base_path is not None:
+            from kinematics import load_machine
+            from kinematics.placement import resolve_placement
+            mesh = load_mesh(mesh_path, units=s.units)
+            text = Path(base_path).read_text(encoding="utf-8", errors="replace")
+            resolve_placement(s.placement or "base", mesh.vertices, mesh.faces,
+                              load_machine(machine_path), base_gcode=text)
     except ValueError as exc:
         return " ".join(str(exc).split())
     except (MemoryError, RecursionError) as exc:  # what a huge or pathological input can do
@@ -139,9 +149,12 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
         from kinematics.verify import require_verified
         from slicing.io import load_mesh
         mesh = load_mesh(mesh_path, units=parsed.units)
-        from kinematics.placement import resolve_placement
-        placement, placed = resolve_placement(parsed.placement, mesh.vertices, mesh.faces,
-                                              machine)
+        from kinematics.placement import base_extents, join_base, resolve_placement
+        base_path = job_dir / BASE_FILE
+        base_text = base_path.read_text(encoding="utf-8", errors="replace") if base_path.exists() else None
+        how = parsed.placement if parsed.placement is not None or base_text is None else "base"
+        placement, placed = resolve_placement(how, mesh.vertices, mesh.faces, machine,
+                                              base_gcode=base_text)
         res = toolpath_to_gcode(toolpath, machine, job_name=job_name, mesh=mesh,
                                 placement=placement)
         res.report["placement"] = placed
@@ -151,8 +164,11 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
                                     toolpath=toolpath)
         res.report["verify"] = {k: {"worst": c["worst"], "limit": c["limit"]}
                                 for k, c in verified["checks"].items()}
+        text = res.text
+        if base_text is not None:  # the whole part: the base print, then the conformal layers
+            text, res.report["base"] = join_base(base_text, base_extents(base_text, machine), text)
         tmp = job_dir / "job.gcode.tmp"
-        tmp.write_text(res.text)
+        tmp.write_text(text)
         os.replace(tmp, job_dir / "job.gcode")
         report = {"slicing": getattr(tp, "report", None) or toolpath.get("report"),
                   "gcode": getattr(res, "report", None)}
@@ -160,7 +176,7 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
         progress(1.0, "done")
         # what goes back to the daemon (and into its database) is plain JSON
         return {"report": json.loads(json.dumps(report, default=_plain)),
-                "lines": res.text.count("\n")}
+                "lines": text.count("\n")}
     except ValueError as exc:  # the libraries' user-facing errors (SliceInputError, ...)
         return {"error": " ".join(str(exc).split())}
     except Exception as exc:
@@ -323,8 +339,10 @@ class Slicer:
             self._checks.release()
 
     async def validate(self, mesh_path: Path, boundary_path: Path, settings: dict,
-                       names: dict[str, str]) -> None:
+                       names: dict[str, str], base_path: Path | None = None) -> None:
         error = await self.run_check(validate_inputs, str(mesh_path), str(boundary_path), settings,
+                                     None if base_path is None else str(base_path),
+                                     str(self.server.config.machine_path()),
                                      timeout=120, what="the mesh", code="invalid_mesh")
         if error:
             # The libraries name our staging paths; the client knows its own file names.
@@ -334,7 +352,8 @@ class Slicer:
                 if error.startswith(f"{key}: "):  # the geometry checks name no file
                     error = f"{key} {names[key]!r}: " + error[len(key) + 2:]
             code = "invalid_boundary" if error.startswith("boundary") else (
-                "invalid_settings" if error.startswith("setting") else "invalid_mesh")
+                "invalid_settings" if error.startswith("setting") else
+                "invalid_base" if error.startswith(("placement", "base")) else "invalid_mesh")
             raise bad_request(error, code)
 
     async def check_gcode(self, path: Path, name: str) -> None:

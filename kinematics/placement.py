@@ -143,6 +143,7 @@ class BaseExtents:
     first_layer: float  # Z of the lowest extrusion (above the platter)
     moves: int          # extruding moves seen
     width: float = DEFAULT_LINE  # the part's line width (PrusaSlicer's ;WIDTH: comments)
+    last_line: int = 0  # 1-based line of the last extrusion of the part (its end script follows)
 
     @property
     def footprint_centre(self) -> np.ndarray:
@@ -171,7 +172,7 @@ def base_extents(text: str, machine) -> BaseExtents:
     rotary = [L for L, r in zip(letters, kin.rotary) if r]
     pos = dict.fromkeys(letters, 0.0)
     absolute, e_absolute, e_last = True, True, 0.0
-    pts, widths = [], []
+    pts, widths, last, moves = [], [], 0, 0
     part = ";TYPE:" not in text.upper()
     for num, raw in enumerate(text.splitlines(), 1):
         m = _MOTION.match(raw)
@@ -226,6 +227,7 @@ def base_extents(text: str, machine) -> BaseExtents:
             b = np.array([pos[L] for L in lin])
             if (a == b).all():  # an unretract, a prime in place: nothing laid anywhere new
                 continue
+            last, moves = num, moves + 1
             if code in ("G2", "G3") and ("I" in words or "J" in words):
                 pts.extend(_arc(a, b, words.get("I", 0.0), words.get("J", 0.0), code == "G2"))
             pts.extend((a, b))
@@ -243,7 +245,7 @@ def base_extents(text: str, machine) -> BaseExtents:
             "(PrusaSlicer: Printer Settings > General > Z offset), or give the firmware its Z "
             "zero at the platter top")
     width = float(np.median(widths)) if widths else DEFAULT_LINE
-    return BaseExtents(P.min(axis=0), P.max(axis=0), float(P[:, 2].min()), len(pts) // 2, width)
+    return BaseExtents(P.min(axis=0), P.max(axis=0), float(P[:, 2].min()), moves, width, last)
 
 
 def _arc(a, b, i, j, clockwise):
@@ -346,3 +348,34 @@ def resolve_placement(how, vertices, faces, machine, base_gcode: str | None = No
                          **check_on_base(vertices, T, base, tolerance=tolerance)}
     facts["matrix"] = np.round(T, 12).tolist()
     return T, facts
+
+
+# -- the whole part in one job: the base print, then the conformal layers ----------------------
+_HOME = re.compile(r"^\s*(?:N\d+\s+)?G0*28(?![0-9.])", re.I)
+
+
+def join_base(base_gcode: str, base: BaseExtents, conformal_gcode: str,
+              lift: float = 5.0) -> tuple[str, dict]:
+    """One G-code: the base part up to its last extrusion, a lift, then the conformal layers
+    without homing.
+
+    The base's own end script goes: slicers' end scripts turn the steppers off (the position
+    is lost) and present the part; and the conformal start script's homing goes, because
+    homing Z over a printed part can drive the probe or nozzle into it, and the position is
+    known after the base. The conformal start script's heating and tool selection stay."""
+    lines = base_gcode.splitlines()
+    kept, dropped = lines[:base.last_line], lines[base.last_line:]
+    out, homes = [], 0
+    for line in conformal_gcode.splitlines():
+        if _HOME.match(line):
+            homes += 1
+            out.append(f"; c5xd: '{line.strip()}' left out after the base part: the position "
+                       "is known, and homing could hit the part")
+        else:
+            out.append(line)
+    text = "\n".join(kept + [
+        f"; c5xd: the base part ends here ({len(dropped)} line(s) of its end script left out); "
+        "the conformal layers follow",
+        "G91", f"G1 Z{lift:g} F600", "G90"] + out) + "\n"
+    return text, {"base_lines": len(kept), "end_script_lines_left_out": len(dropped),
+                  "homing_left_out": homes, "lift_mm": lift}

@@ -276,7 +276,9 @@ class Firmware:
             await self._plan(length / (self.feed / 60.0))
         return None
 
-    _G0 = _G1
+    # an arc ends where its words say; the board's path between is not simulated (its length
+    # is taken as the chord's), only where it leaves the head and how much it extruded
+    _G0 = _G2 = _G3 = _G1
 
     async def _G4(self, words: dict):
         await self._drain()

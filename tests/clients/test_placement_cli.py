@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from tests.kinematics.test_placement import prusa_style_disc
+from tests.slicer_gcode import prusa_style_disc
 
 from .conftest import EXAMPLE
 from .test_cli import c5x
