@@ -50,6 +50,7 @@ class ConsoleFeed:
         # grow it for ever)
         self._owners: deque[str] = deque(maxlen=256)
         self._batch: list[list[str]] = []
+        self.tool: int | None = None   # the last tool selected (T<n>) on the link: the one in use
         self._flush_at: asyncio.TimerHandle | None = None
 
     def publish(self, direction: str, line: str, source: str) -> None:
@@ -89,11 +90,14 @@ class ConsoleFeed:
         sent it (the daemon's poll and a typed command can be on the link together)."""
         if direction == "send":
             command = clean_line(text).upper()
+            word = command_word(command)
+            if word[:1] == "T" and word[1:].isdigit():   # a tool change: the tool in use
+                self.tool = int(word[1:])
             if self._user and self._echo is not None and command == self._echo:
                 self._echo = None   # the typed command, numbered for the wire: shown already
                 self._owners.append("user")
                 return
-            if command_word(command) in POLL_COMMANDS:   # not typed: the daemon's or the link's own
+            if word in POLL_COMMANDS:   # not typed: the daemon's or the link's own
                 source = "poll"
             elif self._user:
                 source = "user"

@@ -196,11 +196,15 @@ class JobManager:
             progress["slicing"] = 1.0
         total, line = job.get("total_lines"), job.get("last_line")
         live = self.server.printer.job_progress(jid)
-        if live:
+        if live:   # printing: the printer's status and print_progress figures, the same model
             line, total = live
-        progress.update(line=line, total_lines=total,
-                        fraction=round(line / total, 4) if line and total else
-                        (1.0 if job["state"] == "done" else 0.0))
+            figures = self.server.progress.figures(jid, line, total)
+            progress.update(line=line, total_lines=total, fraction=figures["progress"],
+                            time_left=figures["time_left"], finish_at=figures["finish_at"])
+        else:
+            progress.update(line=line, total_lines=total,
+                            fraction=round(line / total, 4) if line and total else
+                            (1.0 if job["state"] == "done" else 0.0))
         if queue is None:
             queue = {k: n for n, k in enumerate(self.storage.queued_ids())}
         out = {k: job.get(k) for k in ("id", "name", "kind", "state", "reason", "settings",

@@ -359,6 +359,7 @@ class Printer:
                                               for k, v in temperatures.items()}),
             "position": machine.position(position),   # keyed by the configured letters
             "rotary": machine.rotary_status(position),
+            "tool": self.feed.tool,   # the tool in use: the last T<n> sent (c5xd/console.py)
             "axes": [a.describe() for a in machine.axes],
             "job": None, "time": time.time(),
             "link": {k: link.get(k) for k in ("port", "lines", "disconnect_reason")}}
@@ -367,8 +368,9 @@ class Printer:
             line = r.file_line(r.acked - 1) if r.acked else 0
             out["job"] = {"id": r.job["id"], "name": r.job["name"], "line": r.acked,
                           "file_line": line, "total_lines": r.total,
-                          "progress": round(r.acked / r.total, 4) if r.total else 0.0,
-                          "elapsed": round(r.elapsed(), 1), "time_left": r.time_left(),
+                          # progress, time_left, finish_at: the one model (c5xd/progress.py)
+                          **self.server.progress.figures(r.job["id"], r.acked, r.total),
+                          "elapsed": round(r.elapsed(), 1),
                           "max_line_gap_ms": round(r.max_gap * 1000, 2),
                           "max_send_delay_ms": round(r.max_delay * 1000, 2),
                           # paused: where the job stopped, by the machine's letters (and E)
@@ -475,8 +477,7 @@ class Printer:
                 self.storage.update_job(run.job["id"], last_line=run.acked)
                 self.server.events.publish("print_progress", {
                     "id": run.job["id"], "line": run.acked, "total_lines": run.total,
-                    "progress": round(run.acked / run.total, 4) if run.total else 0.0,
-                    "time_left": run.time_left()})
+                    **self.server.progress.figures(run.job["id"], run.acked, run.total)})
 
     async def _require_run(self, job_id: str | None = None) -> PrintRun:
         run = self.run

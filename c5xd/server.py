@@ -32,6 +32,7 @@ if TYPE_CHECKING:
     from .machine import Machine
     from .offsets import Calibration
     from .printer import Printer
+    from .progress import ProgressModel
     from .queue import JobQueue
     from .slicer import Slicer
 
@@ -112,6 +113,10 @@ class Server:
         from .slicer import Slicer
         self.components["machine"] = Machine(self)
         self.components["printer"] = Printer(self)
+        from .progress import ProgressModel
+        self.components["progress"] = ProgressModel(self)
+        from .heaters import Heaters
+        self.components["heaters"] = Heaters(self)
         self.components["calibration"] = Calibration(self)
         self.components["slicer"] = Slicer(self)
         self.components["jobs"] = JobManager(self)
@@ -134,6 +139,10 @@ class Server:
     @property
     def printer(self) -> "Printer":
         return self.components["printer"]
+
+    @property
+    def progress(self) -> "ProgressModel":
+        return self.components["progress"]
 
     @property
     def calibration(self) -> "Calibration":

@@ -58,14 +58,17 @@ class JobApi:
         progress = {"completion": None, "filepos": None, "printTime": None,
                     "printTimeLeft": None, "printTimeLeftOrigin": None}
         if run is not None:
-            fraction = run.acked / run.total if run.total else 0.0
+            # the daemon's one progress model (c5xd/progress.py): what its own clients show
+            figures = self.server.progress.figures(run.job["id"], run.acked, run.total)
+            fraction = figures["progress"]
             size = self._file(job)["size"] or 0
-            left, origin = run.time_left(), "linear"
+            left, origin = figures["time_left"], "estimate"
             if left is None and estimate is not None:
                 left, origin = round(estimate * (1.0 - fraction)), "analysis"
             # filepos is a byte offset in OctoPrint (apps divide it by the size): the share of
             # commands acknowledged, applied to the file's size
-            progress.update(completion=round(100.0 * fraction, 3), filepos=int(size * fraction),
+            lines = run.acked / run.total if run.total else 0.0
+            progress.update(completion=round(100.0 * fraction, 3), filepos=int(size * lines),
                             printTime=round(run.elapsed()), printTimeLeft=left,
                             printTimeLeftOrigin=origin if left is not None else None)
         last = None

@@ -44,7 +44,8 @@ class Bar:
         self.last = None
         self.stage_started: dict[str, float] = {}
 
-    def show(self, state: str, fraction: float | None, detail: str, left: float | None) -> None:
+    def show(self, state: str, fraction: float | None, detail: str, left: float | None,
+             ends: float | None = None) -> None:
         now = time.monotonic()
         self.stage_started.setdefault(state, now)
         if state == "slicing" and left is None and fraction:
@@ -54,6 +55,8 @@ class Bar:
         text = f"{state:<9} {bar(fraction)}  {detail}".rstrip()
         if left is not None and state in ("slicing", "printing"):
             text += f"  {duration(left)} left"
+        if ends is not None and state == "printing":   # the daemon's estimate, as a clock time
+            text += f", ends {time.strftime('%H:%M', time.localtime(ends))}"
         key = (state, round((fraction or 0) * (100 if self.tty else 20)))
         if self.tty:
             self.out.write("\r\x1b[K" + text)
@@ -72,7 +75,9 @@ def follow(client: Client, job_id: str) -> int:
     job = client.get(f"/api/jobs/{job_id}")
     view = Bar()
     state = job["state"]
-    left = None
+    # time left and finish from the daemon's progress model (print_progress), as the dashboard
+    left = (job.get("progress") or {}).get("time_left")
+    ends = (job.get("progress") or {}).get("finish_at")
 
     def render(job: dict) -> None:
         p = job.get("progress") or {}
@@ -81,7 +86,7 @@ def follow(client: Client, job_id: str) -> int:
         elif state in ("printing", "paused"):
             total = p.get("total_lines")
             view.show(state, p.get("fraction"), f"line {p.get('line') or 0}/{total or '?'}",
-                      left)
+                      left, ends)
         elif state == "ready" and not job.get("started"):
             # review, then print: it waits until someone starts it
             view.show(state, 0.0, f"waiting to be started: c5x start {job_id}", None)
@@ -102,7 +107,7 @@ def follow(client: Client, job_id: str) -> int:
         elif name == "slicing_progress":
             job = {**job, "progress": {**job.get("progress", {}), "slicing": data["progress"]}}
         elif name == "print_progress":
-            left = data.get("time_left")
+            left, ends = data.get("time_left"), data.get("finish_at")
             job = {**job, "progress": {**job.get("progress", {}), "line": data["line"],
                                        "total_lines": data["total_lines"],
                                        "fraction": data["progress"]}}

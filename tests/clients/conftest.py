@@ -5,13 +5,12 @@ import json
 import os
 import signal
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
 import requests
 
-from tests.daemon.conftest import DaemonProcess
+from tests.daemon.conftest import DaemonProcess, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "examples" / "buzzer"
@@ -38,14 +37,7 @@ class Daemon(DaemonProcess):
         return requests.post(self.url + path, timeout=60, **kw)
 
     def wait(self, predicate, what: str, timeout: float = 60.0):
-        deadline = time.monotonic() + timeout
-        last = None
-        while time.monotonic() < deadline:
-            last = predicate()
-            if last:
-                return last
-            time.sleep(0.1)
-        raise AssertionError(f"timed out waiting for {what}")
+        return wait_for(predicate, what, timeout)
 
     def wait_state(self, job_id: str, states, timeout: float = 60.0) -> dict:
         states = (states,) if isinstance(states, str) else tuple(states)

@@ -189,3 +189,14 @@ def conformal_files(boundary: str = "boundary.json", settings: dict | None = Non
     return {"mesh": ("buzzer.stl", (EXAMPLE / "buzzer.stl").read_bytes()),
             "boundary": (boundary, (EXAMPLE / boundary).read_bytes()),
             "settings": (None, json.dumps(s))}
+
+
+def wait_for(predicate, what: str, timeout: float = 30.0):
+    deadline = time.monotonic() + timeout
+    last = None
+    while time.monotonic() < deadline:
+        last = predicate()
+        if last:
+            return last
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what} (last: {last!r})")

@@ -2,11 +2,10 @@
 as slicers do and to hold a print on the printer (paused) while something else is tried."""
 from __future__ import annotations
 
-import time
 
 import pytest
 
-from tests.daemon.conftest import Daemon, daemon, gcode_bytes, make_daemon  # noqa: F401
+from tests.daemon.conftest import Daemon, daemon, gcode_bytes, make_daemon, wait_for  # noqa: F401
 
 KEY = "octo-test-key-1"
 
@@ -17,15 +16,6 @@ def upload(d, name="part.gcode", data=None, headers=None, **fields):
                   data={k: str(v) for k, v in fields.items()}, headers=headers or {})
 
 
-def wait_for(predicate, what: str, timeout: float = 30.0):
-    deadline = time.monotonic() + timeout
-    last = None
-    while time.monotonic() < deadline:
-        last = predicate()
-        if last:
-            return last
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what} (last: {last!r})")
 
 
 def hold_a_print(d) -> str:

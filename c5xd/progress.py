@@ -1,0 +1,176 @@
+"""One progress model for a print, from the G-code's own time estimate.
+
+A print's fraction and time left are not extrapolated from the rate of lines so far (which says
+"4:14 left" five seconds before the end of a job whose last lines are its slow ones): each
+command of the job's G-code has its planned time, the time its moves take at their feed rates
+(distance over F, every axis of the move counted, as RepRapFirmware and Marlin plan a combined
+move; G4 dwells), and where the file carries the slicer's own estimate (``M73 R``: minutes
+remaining, as PrusaSlicer and Cura write it) that is followed, the planned times spreading it
+between its marks. So
+
+- ``progress`` = planned time of the commands acknowledged / planned time of the whole job,
+- ``time_left`` = planned time of the rest, in the machine's time (the simulator runs
+  ``simulator.speed`` times faster than real time, so its estimate is that much shorter),
+- ``finish_at`` = now + time_left (epoch seconds), for a clock time,
+
+and the printer's status, the ``print_progress`` event and the job (``progress.fraction``) give
+the same figures: the dashboard's printer card, job panel and queue and ``c5x watch`` show one
+model. Until the table is built (in a worker process at print start, then kept beside the job
+as ``timetable.npy``), ``progress`` is by lines and ``time_left`` is null: unknown, not guessed.
+"""
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import re
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .gcode_file import _command, _lines
+
+if TYPE_CHECKING:
+    from .server import Server
+
+log = logging.getLogger("c5xd.progress")
+
+TABLE = "timetable.npy"
+_WORD = re.compile(r"([A-Z])\s*([-+]?\d*\.?\d+(?:[eE][-+]?\d+)?)")
+MOVES = frozenset({"G0", "G1", "G2", "G3"})
+
+
+def planned_seconds(path: str | Path, linear: str, rotary: str = "") -> tuple[np.ndarray, bool]:
+    """The cumulative planned seconds at the end of each command of a G-code file (indexed as
+    ``GcodeFile`` numbers its commands), and whether ``M73 R`` marks shaped it.
+
+    A move lasts its length over F, as the firmware plans it: the linear axes' distance, or
+    where they stay, the rotary axes' (and E's) in degrees; under G93 (inverse time, which
+    conformal jobs use for their tilted moves) it lasts 1/F minutes."""
+    per: list[float] = []
+    marks: list[tuple[int, float]] = []      # (command index, seconds remaining there)
+    axes = linear + rotary
+    pos = dict.fromkeys(axes + "E", 0.0)
+    absolute, inverse, feed = True, False, 3000.0 / 60.0   # the firmware's feed until an F
+    with open(path, "rb") as fh:
+        for _, raw in _lines(fh, 0):
+            cmd = _command(raw)
+            if not cmd:
+                continue
+            upper = cmd.upper()
+            word = upper.split(None, 1)[0]
+            t = 0.0
+            if word in MOVES:
+                words = dict(_WORD.findall(upper[len(word):]))
+                if "F" in words and float(words["F"]) > 0:
+                    feed = float(words["F"]) / 60.0
+                lin = rot = 0.0
+                for a in axes:
+                    if a in words:
+                        v = float(words[a])
+                        delta = v - pos[a] if absolute else v
+                        pos[a] = v if absolute else pos[a] + v
+                        if a in linear:
+                            lin += delta * delta
+                        else:
+                            rot += delta * delta
+                if "E" in words:   # M83: relative extrusion, as c5xd's G-code and slicers write
+                    rot += float(words["E"]) ** 2
+                t = 1.0 / feed if inverse else math.sqrt(lin or rot) / feed
+            elif word == "G4":
+                words = dict(_WORD.findall(upper[2:]))
+                t = float(words.get("S", 0.0)) + float(words.get("P", 0.0)) / 1000.0
+            elif word == "G90":
+                absolute = True
+            elif word == "G91":
+                absolute = False
+            elif word in ("G93", "G94"):
+                inverse = word == "G93"
+            elif word == "M73":
+                words = dict(_WORD.findall(upper[3:]))
+                if "R" in words:
+                    marks.append((len(per), float(words["R"]) * 60.0))
+            per.append(t)
+    planned = np.cumsum(np.asarray(per, dtype=np.float64))
+    if len(marks) < 2 or not len(planned):
+        return planned, False
+    # The slicer's marks: the time done at each is its first "remaining" minus this one; the
+    # planned times spread it between marks (np.interp over the planned clock).
+    idx = np.array([m[0] for m in marks])
+    done = marks[0][1] - np.array([m[1] for m in marks])
+    at = np.maximum.accumulate(planned[np.minimum(idx, len(planned) - 1)])
+    at = at + np.arange(len(at)) * 1e-9            # strictly increasing for interp
+    done = np.maximum.accumulate(done)
+    shaped = np.interp(planned, at, done)
+    # after the last mark the planned times go on
+    tail = planned > at[-1]
+    shaped[tail] = done[-1] + (planned[tail] - at[-1])
+    return shaped, True
+
+
+class ProgressModel:
+    def __init__(self, server: "Server"):
+        self.server = server
+        self.tables: dict[str, tuple[np.ndarray, str]] = {}   # job id -> (cumulative s, source)
+        self._pool: ProcessPoolExecutor | None = None
+        self._building: dict[str, asyncio.Task] = {}
+        server.bus.subscribe("job:state_changed", self._job_changed)
+
+    @property
+    def speed(self) -> float:
+        """Machine seconds per planned second: the simulator runs N times faster."""
+        cfg = self.server.config
+        return 1.0 / cfg.simulator.speed if cfg.simulate else 1.0
+
+    async def stop(self) -> None:
+        for task in self._building.values():
+            task.cancel()
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+
+    def _job_changed(self, id: str, old: str | None, new: str) -> None:
+        if new == "printing" and id not in self.tables and id not in self._building:
+            self._building[id] = asyncio.get_running_loop().create_task(self._build(id))
+        elif new in ("done", "failed", "cancelled", "queued"):
+            self.tables.pop(id, None)     # re-sliced or finished: built again when it prints
+
+    async def _build(self, job_id: str) -> None:
+        from .jobs import FILES
+        try:
+            folder = self.server.storage.job_dir(job_id)
+            gcode, cached = folder / FILES["gcode"], folder / TABLE
+            if cached.exists() and cached.stat().st_mtime >= gcode.stat().st_mtime:
+                data = await asyncio.to_thread(np.load, cached)
+                table, source = data[:-1], ("m73" if data[-1] else "planned")
+            else:
+                if self._pool is None:
+                    import multiprocessing
+                    self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("forkserver"))
+                loop = asyncio.get_running_loop()
+                machine = self.server.machine
+                table, marked = await loop.run_in_executor(
+                    self._pool, planned_seconds, str(gcode), machine.linear, machine.rotary)
+                source = "m73" if marked else "planned"
+                await asyncio.to_thread(np.save, cached, np.append(table, float(marked)))
+            self.tables[job_id] = (table, source)
+        except Exception as exc:   # no estimate: progress by lines, time left unknown
+            log.warning("no time estimate for job %s: %s", job_id, exc)
+        finally:
+            self._building.pop(job_id, None)
+
+    def figures(self, job_id: str, acked: int, total: int) -> dict:
+        """The print's progress, time left and finish time: the one model every client shows."""
+        found = self.tables.get(job_id)
+        if found is None or len(found[0]) != total or not total or found[0][-1] <= 0:
+            return {"progress": round(acked / total, 4) if total else 0.0, "time_left": None,
+                    "finish_at": None, "estimate": "lines"}
+        table, source = found
+        whole = float(table[-1])
+        done = float(table[acked - 1]) if acked > 0 else 0.0
+        left = (whole - done) * self.speed
+        return {"progress": round(done / whole, 4), "time_left": round(left, 1),
+                "finish_at": round(time.time() + left, 1), "estimate": source,
+                "planned_s": round(whole * self.speed, 1)}
