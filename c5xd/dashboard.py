@@ -14,13 +14,14 @@ from typing import TYPE_CHECKING
 
 from aiohttp import web
 
-from .errors import not_found
+from .errors import ApiError, not_found
 
 if TYPE_CHECKING:
     from .server import Server
 
 # the package clients.dashboard, wherever it is installed (pip installs it as a plain folder)
 ROOT = Path(str(importlib.resources.files("clients.dashboard")))
+PATHS = "paths.json"    # the G-code's replay, kept beside the job
 TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css", ".svg": "image/svg+xml"}
 
 
@@ -38,6 +39,11 @@ class Dashboard:
         reg("GET", "/api/jobs/{id}/mesh.stl", self.handle_mesh_stl, tag="dashboard",
             response_type="model/stl",
             summary="The job's mesh as binary STL (whatever format it was uploaded in)")
+        reg("GET", "/api/jobs/{id}/paths.json", self.handle_paths, tag="dashboard",
+            summary="The job's G-code replayed through forward kinematics into part-frame "
+                    "paths (a tool-path file's shape, each point with its G-code line), for the "
+                    "preview of G-code jobs and the printed-so-far overlay")
+        self._pool = None
 
     async def handle_root(self, request: web.Request) -> web.Response:
         raise web.HTTPFound("/dashboard/" + (f"?{request.query_string}" if request.query_string else ""))
@@ -54,6 +60,29 @@ class Dashboard:
             raise not_found(f"no dashboard file {name!r}")
         return web.FileResponse(path, headers={"Content-Type": TYPES[path.suffix],
                                                "Cache-Control": "no-cache"})
+
+    async def handle_paths(self, request: web.Request) -> web.StreamResponse:
+        from .jobs import FILES
+        job = self.server.jobs.get(request.match_info["id"])
+        folder = self.server.storage.job_dir(job["id"])
+        gcode, cached = folder / FILES["gcode"], folder / PATHS
+        if not gcode.exists():
+            raise not_found(f"job {job['id']} has no G-code yet ({job['state']})")
+        if not (cached.exists() and cached.stat().st_mtime >= gcode.stat().st_mtime):
+            if self._pool is None:   # a worker process: the replay is seconds of CPU on a Pi
+                import multiprocessing
+                from concurrent.futures import ProcessPoolExecutor
+                self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("forkserver"))
+            loop = asyncio.get_running_loop()
+            problem = await loop.run_in_executor(self._pool, _write_paths, str(gcode),
+                                                 self.server.machine.path, str(cached))
+            if problem:
+                raise ApiError(422, "no_preview", f"job {job['id']}: {problem}")
+        return web.FileResponse(cached, headers={"Content-Type": "application/json"})
+
+    async def stop(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
 
     async def handle_mesh_stl(self, request: web.Request) -> web.StreamResponse:
         from .jobs import mesh_file
@@ -78,3 +107,22 @@ def _to_binary_stl(path: Path) -> bytes:
     import trimesh
     mesh = trimesh.load(path, force="mesh")
     return trimesh.exchange.stl.export_stl(mesh)
+
+
+def _write_paths(gcode: str, machine: str, out: str) -> str | None:
+    """In a worker process: the replay written to ``out``; the reason when there is none."""
+    import json
+    import os
+
+    from kinematics.errors import KinematicsError
+    from kinematics.replay import part_paths
+    try:
+        text = Path(gcode).read_text(errors="replace")
+        paths = part_paths(machine, text)
+    except (KinematicsError, ValueError) as exc:
+        return str(exc)
+    tmp = out + ".tmp"
+    with open(tmp, "w") as fh:
+        json.dump(paths, fh, separators=(",", ":"))
+    os.replace(tmp, out)
+    return None

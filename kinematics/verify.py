@@ -24,6 +24,7 @@ from kinematics.extrusion import implied_width
 from kinematics.feed import move_seconds
 from kinematics.gcode_parse import parse_gcode
 from kinematics.machine import Machine, load_machine
+from kinematics.replay import model_moves
 from kinematics.rotation import apply
 from kinematics.toolpath import placement_matrix, read_toolpath
 from slicing.rays import first_hits
@@ -124,21 +125,8 @@ def verify_gcode(mesh, machine, gcode_text: str, layer_height: float | None = 0.
         layer_height = header.get("layer_height", 0.2)
     T = placement_matrix(header.get("placement"))
 
-    # firmware values -> model poses; the sequence is unwrapped as the firmware moves it
-    seq = np.vstack([mv.start[:1], mv.end]) if len(mv.end) else np.zeros((0, len(kin.axes)))
-    known = ~np.isnan(seq).any(axis=1)
-    model = np.full_like(seq, np.nan)
-    model[known] = kin.from_firmware(seq[known])
-    if machine.config.tool_offsets_by == "gcode":
-        offsets = {t.number: np.array(t.offset) for t in machine.config.tools}
-        tools = np.r_[mv.tool[:1], mv.tool]
-        tools[tools < 0] = machine.tool.number  # no T word: the machine's conformal tool
-        for number, off in offsets.items():
-            model[tools == number, :3] += off
-    start, end = model[:-1], model[1:]
-    moving = np.abs(end - start).max(axis=1) > 1e-9 if len(end) else np.zeros(0, bool)
-    extruding = (mv.e > 1e-9) & moving & ~np.isnan(start).any(axis=1) & ~np.isnan(end).any(axis=1)
-    ix = np.flatnonzero(extruding)
+    # firmware values -> model poses (the sequence unwrapped as the firmware moves it)
+    start, end, ix = model_moves(machine, mv)
     if not len(ix):
         raise KinematicsError("G-code: no extruding moves to verify")
     P0, P1 = start[ix], end[ix]

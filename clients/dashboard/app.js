@@ -115,6 +115,7 @@ function renderConnection() {
     $("events-pill").textContent = "daemon lost";
     $("events-pill").className = "pill bad";
     for (const id of ["p-job-left", "j-print-left", "j-slice-left"]) if ($(id).textContent) $(id).textContent = "time left unknown";
+    for (const id of ["p-job-ends", "j-print-ends"]) $(id).textContent = "";
     if (s) {
       $("p-connection").textContent = `unknown: the daemon is not answering (last known: ${s.connection})`;
       $("p-state").textContent = `unknown (last known: ${s.state})`;
@@ -148,11 +149,30 @@ function fmtTime(s) {
   return (h ? `${h}:${String(m).padStart(2, "0")}` : `${m}`) + `:${sec} left`;
 }
 
-function setBar(prefix, fraction, left) {
+function setBar(prefix, fraction, left, finishAt) {
   const f = Math.max(0, Math.min(1, fraction || 0));
   $(prefix + "-bar").style.width = (f * 100).toFixed(1) + "%";
   $(prefix + "-pct").textContent = (f * 100).toFixed(1) + "%";
   $(prefix + "-left").textContent = fmtTime(left);
+  const ends = $(prefix + "-ends");   // the finish as a clock time
+  if (ends) ends.textContent = finishAt ? `· ends ${new Date(finishAt * 1000).toLocaleTimeString([], {hour: "2-digit", minute: "2-digit"})}` : "";
+}
+
+// The print's figures come from the daemon's one progress model (its time estimate, not the
+// page's extrapolation): the latest of the printer's status and the print_progress events,
+// shown alike in the printer card, the job panel and the queue.
+function renderCardProgress() {
+  const job = state.printer && state.printer.job, live = job && liveFigures(job.id);
+  if (!live) return;
+  setBar("p-job", live.progress, live.time_left, live.finish_at);
+  if (live.time_left === null && live.estimate === "lines") $("p-job-left").textContent = "estimating time…";
+}
+function liveFigures(id) { const l = state.live; return l && l.id === id ? l : null; }
+function setLive(id, f) {
+  const old = state.live;
+  if (old && old.id === id && old.at > f.at) return;   // an older report: keep the newer
+  state.live = {id, progress: f.progress, time_left: f.time_left, finish_at: f.finish_at,
+                estimate: f.estimate, at: f.at};
 }
 
 function el(tag, attrs = {}, ...children) {
@@ -168,7 +188,7 @@ function el(tag, attrs = {}, ...children) {
 
 // -- state ------------------------------------------------------------------------------------
 const state = {printer: null, queue: null, jobs: new Map(), selected: null,
-               sliceStart: new Map(), printLeft: new Map(), calibration: null};
+               sliceStart: new Map(), live: null, calibration: null};
 window.c5x = state;  // for people poking around in the browser console, and for tests
 
 // -- tabs -------------------------------------------------------------------------------------
@@ -191,11 +211,7 @@ function renderPrinter(s) {
   pill.className = "pill " + ({printing: "ok", idle: "ok", paused: "warn"}[s.state] || "bad");
   $("p-connection").textContent = s.connection + (s.error ? ` — ${s.error}` : "") + (s.simulated ? " (simulated)" : "");
   $("p-state").textContent = s.state;
-  // every heater, named as the machine config names it (T0, T1, bed), and the machine's own axes
-  const temps = Object.entries(s.heaters || s.temperatures || {});
-  const deg = (v, d) => v === null || v === undefined ? "?" : (+v).toFixed(d);
-  $("p-temps").textContent = temps.length
-    ? temps.map(([n, t]) => `${n} ${deg(t.actual, 1)} / ${deg(t.target, 0)} °C`).join(" · ") : "—";
+  renderHeaters(s);
   const letters = (s.axes || []).map(a => a.letter);
   const rotary = s.rotary || {};
   $("p-axes").replaceChildren(...(letters.length ? letters : Object.keys(s.position || {})).map(a => {
@@ -209,8 +225,8 @@ function renderPrinter(s) {
   $("p-job").hidden = !job;
   if (job) {
     $("p-job-name").textContent = `${job.name || job.id}: line ${job.line} / ${job.total_lines}`;
-    setBar("p-job", job.progress, job.time_left);
-    state.printLeft.set(job.id, job.time_left);
+    setLive(job.id, {...job, at: s.time || 0});
+    renderCardProgress();
   }
   const paused = s.state === "paused";
   $("btn-pause").disabled = !job || paused;
@@ -227,7 +243,82 @@ function renderPrinter(s) {
   if (state.selected) renderJob();
 }
 
-$("btn-pause").addEventListener("click", act(async () => renderPrinter(await api("POST", "/api/printer/pause"))));
+// -- heaters: every one by its configured name, the tool in use marked, set and off (refused by
+// the daemon while a job prints, so disabled here then), a graph of the last 10 minutes ---------
+const HEAT = {history: new Map(), colours: ["#ff7a45", "#4aa3ff", "#b37feb", "#36cfc9"], drawn: 0};
+const heaterColour = (name, i) => name === "bed" ? "#3fbf6f" : HEAT.colours[i % HEAT.colours.length];
+function renderHeaters(s) {
+  const heaters = Object.entries(s.heaters || {});
+  const deg = (v, d) => v === null || v === undefined ? "?" : (+v).toFixed(d);
+  const now = Date.now() / 1000;   // the page's clock, as the graph's "now"
+  for (const [name, h] of heaters) {   // the history: a sample a second at most, 10 minutes kept
+    const list = HEAT.history.get(name) || [];
+    if (!list.length || now - list[list.length - 1][0] >= 1) list.push([now, h.actual, h.target]);
+    while (list.length && list[0][0] < now - 600) list.shift();
+    HEAT.history.set(name, list);
+  }
+  const busy = !!s.job && s.state !== "paused", offline = s.connection !== "connected";
+  const why = busy ? "a job is printing: pause it to change a heater" : offline ? "the printer is not connected" : "";
+  const shown = JSON.stringify([heaters.map(([n, h]) => [n, h.tool]), s.tool, busy, offline]);
+  if (renderHeaters.shown !== shown) {   // rebuilt only when its shape changes (inputs keep focus)
+    renderHeaters.shown = shown;
+    $("p-temps").replaceChildren(...heaters.map(([name, h], i) => {
+      const input = el("input", {type: "number", min: "0", max: name === "bed" ? "150" : "350", step: "1",
+                                 "aria-label": `${name} target, °C`, placeholder: "°C"});
+      const set = target => act(async () => {
+        if (!(target >= 0)) throw new Error(`Give ${name} a target in °C.`);
+        renderPrinter((await api("POST", `/api/printer/heaters/${encodeURIComponent(name)}`, {target})).status);
+      });
+      return el("tr", {"data-heater": name},
+        el("td", {}, el("span", {class: "swatch", style: `background:${heaterColour(name, i)}`}), name,
+           h.tool !== null && h.tool === s.tool ? el("span", {class: "tag", title: "the tool in use"}, "in use") : ""),
+        el("td", {class: "temp"}),
+        el("td", {class: "set"}, input,
+           el("button", {class: "set-btn", title: why || `set ${name}`, ...(why ? {disabled: ""} : {}),
+                         onclick: e => set(+input.value)(e)}, "Set"),
+           el("button", {class: "off-btn", title: why || `turn ${name} off`, ...(why ? {disabled: ""} : {}),
+                         onclick: set(0)}, "Off")));
+    }));
+  }
+  for (const [name, h] of heaters) {
+    const row = document.querySelector(`#p-temps tr[data-heater="${CSS.escape(name)}"] td.temp`);
+    if (!row) continue;
+    const heating = h.target > 0 && h.actual !== null && h.actual < h.target - 2;
+    row.replaceChildren(`${deg(h.actual, 1)} / ${deg(h.target, 0)} °C`,
+      heating ? el("span", {class: "tag heat"}, "heating") : "");
+  }
+  if (now - HEAT.drawn >= 1) { HEAT.drawn = now; drawHeaterGraph(now); }
+}
+
+function drawHeaterGraph(now) {
+  const c = $("heater-graph"), dpr = window.devicePixelRatio || 1;
+  const w = c.clientWidth, h = c.clientHeight;
+  if (!w || !h) return;
+  if (c.width !== Math.round(w * dpr)) { c.width = Math.round(w * dpr); c.height = Math.round(h * dpr); }
+  const g = c.getContext("2d");
+  g.setTransform(dpr, 0, 0, dpr, 0, 0);
+  g.clearRect(0, 0, w, h);
+  let top = 50;
+  for (const list of HEAT.history.values()) for (const [, a, t] of list) top = Math.max(top, a || 0, t || 0);
+  top = Math.ceil(top / 50) * 50;
+  const x = t => w - (now - t) / 600 * (w - 30), y = v => h - 14 - (v / top) * (h - 22);
+  g.fillStyle = "#8d96a3"; g.font = "10px sans-serif";
+  g.fillText(`${top} °C`, 2, 10); g.fillText("−10 min", 30, h - 2); g.fillText("now", w - 22, h - 2);
+  [...HEAT.history.entries()].forEach(([name, list], i) => {
+    g.strokeStyle = heaterColour(name, i);
+    for (const [k, dash] of [[1, []], [2, [4, 3]]]) {   // actual solid, target dashed
+      g.setLineDash(dash); g.beginPath();
+      list.forEach((p, j) => { if (p[k] === null || p[k] === undefined) return; j ? g.lineTo(x(p[0]), y(p[k])) : g.moveTo(x(p[0]), y(p[k])); });
+      if (list.length) { const last = list[list.length - 1]; if (last[k] !== null) g.lineTo(x(now), y(last[k])); }
+      g.stroke();
+    }
+  });
+  g.setLineDash([]);
+}
+// the graph moves on even when no status comes (temperatures steady)
+setInterval(() => { if (state.printer && conn.daemon !== "lost") drawHeaterGraph(Date.now() / 1000); }, 5000);
+
+$("btn-pause").addEventListener("click", act(async () => { NOTE.pausedHere = Date.now(); renderPrinter(await api("POST", "/api/printer/pause")); }));
 $("btn-resume").addEventListener("click", act(async () => renderPrinter(await api("POST", "/api/printer/resume"))));
 $("btn-cancel").addEventListener("click", act(async () => {
   if (confirm("Cancel the print in progress?")) renderPrinter(await api("POST", "/api/printer/cancel"));
@@ -286,7 +377,8 @@ function jobStateText(job) {
   const p = job.progress || {};
   if (job.stored) return "stored";
   if (job.state === "slicing") return `slicing ${Math.round((p.slicing || 0) * 100)}%`;
-  if (job.state === "printing" || job.state === "paused") return `${job.state} ${Math.round((p.fraction || 0) * 100)}%`;
+  const live = liveFigures(job.id);
+  if (job.state === "printing" || job.state === "paused") return `${job.state} ${((live ? live.progress : p.fraction) * 100 || 0).toFixed(1)}%`;
   return job.state;
 }
 
@@ -335,7 +427,8 @@ function renderJob() {
   }
   setBar("j-slice", sliced, sliceLeft);
   const printing = job.state === "printing" || job.state === "paused";
-  setBar("j-print", p.fraction, printing ? state.printLeft.get(job.id) : null);
+  const live = printing ? liveFigures(job.id) : null;
+  setBar("j-print", live ? live.progress : p.fraction, live ? live.time_left : null, live ? live.finish_at : null);
   // Review, then print: a waiting job (a stored upload too) prints when someone asks for it;
   // one still slicing is asked for now and prints once it is sliced.
   $("btn-j-start").hidden = !WAITING.includes(job.state);
@@ -348,7 +441,7 @@ function renderJob() {
     if (file) a.href = file + (apiKey ? `?api_key=${encodeURIComponent(apiKey)}` : "");
   }
   renderReport(job.report, job.kind);
-  document.querySelector("#tab-job .viewwrap").hidden = job.kind !== "conformal";
+  document.querySelector("#tab-job .viewwrap").hidden = job.kind !== "conformal" && !job.files.gcode;
   loadPreview(job).catch(e => notice(`preview: ${e.message}`));
 }
 
@@ -393,7 +486,22 @@ async function loadPreview(job) {
     jobView.clearMesh();
     $("j-legend").hidden = true;
   }
-  if (job.kind !== "conformal") return;
+  const printing = job.state === "printing" || job.state === "paused";
+  if (job.kind !== "conformal") {
+    // a G-code job: its G-code replayed by the daemon through forward kinematics
+    if (!preview.toolpath && job.files.gcode) {
+      preview.toolpath = true;
+      preview.replay = await api("GET", `/api/jobs/${job.id}/paths.json`);
+      if (preview.id === job.id) jobView.setToolpath(preview.replay);
+    }
+    showPrinted(job);
+    return;
+  }
+  if (printing && !preview.replay && !preview.replayAsked && job.files.gcode) {
+    preview.replayAsked = true;   // for the printed-so-far overlay
+    api("GET", `/api/jobs/${job.id}/paths.json`).then(r => { if (preview.id === job.id) { preview.replay = r; showPrinted(job); } })
+      .catch(e => notice(`preview: ${e.message}`));
+  }
   if (!preview.mesh) {
     preview.mesh = true;
     jobView.setMesh(C5XView.parseSTL(await api("GET", `/api/jobs/${job.id}/mesh.stl`)));
@@ -409,6 +517,19 @@ async function loadPreview(job) {
     $("j-wmax").textContent = range.max.toFixed(2);
     $("j-legend").hidden = false;
   }
+  showPrinted(job);
+}
+
+// During a print, the part of the path already printed is drawn over it in white (the line
+// the printer acknowledged, on the replayed G-code), at most once a second.
+function showPrinted(job) {
+  const live = state.printer && state.printer.job;
+  if (!preview.replay || preview.id !== job.id) return;
+  const line = live && live.id === job.id ? live.file_line : (job.state === "done" ? Infinity : null);
+  if (line === null) { if (jobView.layers.printed) jobView.clearLines("printed"); return; }
+  if (preview.printedLine === line || Date.now() - (preview.printedAt || 0) < 1000 && line !== Infinity) return;
+  preview.printedLine = line; preview.printedAt = Date.now();
+  preview.printedPoints = jobView.setPrinted(preview.replay, line);
 }
 
 // The report's figures a person looks at first; the rest is in the JSON below it.
@@ -439,7 +560,8 @@ function renderReport(report, kind) {
 
 function showLoops(view, name, loops, points = false) {
   const colour = i => i === 0 ? [1, 0.35, 0.2] : [0.3, 0.8, 1];
-  view.setLines(name, loops, loops.map((l, i) => l.map(() => colour(i))), points ? {points: true, size: 7} : {closed: true});
+  // drawn over everything: a boundary stays visible above the beads that lie on it
+  view.setLines(name, loops, loops.map((l, i) => l.map(() => colour(i))), points ? {points: true, size: 7, over: true} : {closed: true, over: true});
 }
 
 // -- new job: upload, drawing the boundary on the part ----------------------------------------
@@ -465,7 +587,20 @@ $("f-mesh").addEventListener("change", act(async () => {
   }
   drawView.setMesh(C5XView.parseSTL(await file.arrayBuffer()));
   drawing.meshLoaded = true;
+  if ($("f-boundary").files[0]) $("f-boundary").dispatchEvent(new Event("change"));   // drawn again
   redrawBoundary();
+}));
+
+// A boundary chosen as a file is drawn on the part too (over the surface), before submitting.
+$("f-boundary").addEventListener("change", act(async () => {
+  const file = $("f-boundary").files[0];
+  drawView.clearLines("boundary-file");
+  if (!file) return;
+  let loops;
+  try { loops = JSON.parse(await file.text()).boundaries; } catch (e) { loops = null; }
+  if (!Array.isArray(loops) || !loops.length) throw new Error(`${file.name}: not a boundary file ({"boundaries": [[[x, y, z], ...], ...]})`);
+  showLoops(drawView, "boundary-file", loops);
+  $("draw-status").textContent = `Boundary file ${file.name}: ${loops.length} loop(s), drawn on the part.`;
 }));
 
 function setDrawing(on) {
@@ -707,10 +842,45 @@ function eventsURL(names) {
   return `/api/events?${q}`;
 }
 
+// -- notifications: in the page, and through the browser's Notification API once allowed ------
+const NOTE = {pausedHere: 0, told: new Set()};
+function toast(title, body, kind) {
+  const t = el("div", {class: "toast " + kind, role: kind === "bad" ? "alert" : "status"},
+    el("div", {}, el("b", {}, title), body || ""),
+    el("button", {"aria-label": "dismiss", onclick: () => t.remove()}, "✕"));
+  $("toasts").append(t);
+  if (kind !== "bad") setTimeout(() => t.remove(), 20000);   // a failure stays until dismissed
+}
+function notifyJob(old, job) {
+  if (!old || old.state === job.state) return;
+  const key = `${job.id}:${job.state}:${job.updated}`;
+  if (NOTE.told.has(key)) return;
+  let title = null;
+  if (job.state === "done" && ["printing", "paused"].includes(old.state)) title = `${job.name}: done`;
+  else if (job.state === "failed" && ["printing", "paused", "slicing"].includes(old.state)) title = `${job.name}: failed`;
+  else if (job.state === "paused" && old.state === "printing" && Date.now() - NOTE.pausedHere > 15000)
+    title = `${job.name}: paused by the printer or the job`;
+  if (!title) return;
+  NOTE.told.add(key);
+  const body = job.reason || (job.state === "done" ? "the print finished" : "");
+  toast(title, body, job.state === "done" ? "ok" : "bad");
+  if ("Notification" in window && Notification.permission === "granted") {
+    try { new Notification(`c5xd — ${title}`, {body, tag: key}); } catch (e) { /* a page without the right: the toast says it */ }
+  }
+}
+function renderNotifyButton() {
+  const b = $("btn-notify");
+  b.hidden = !("Notification" in window) || Notification.permission === "granted";
+  if (!b.hidden && Notification.permission === "denied") { b.textContent = "Notifications blocked"; b.disabled = true; }
+}
+$("btn-notify").addEventListener("click", act(async () => { await Notification.requestPermission(); renderNotifyButton(); }));
+renderNotifyButton();
+
 function onJob(job) {
   const old = state.jobs.get(job.id);
   // An HTTP answer can arrive after the events that followed it: keep the newer job.
   if (old && old !== job && (old.updated || 0) > (job.updated || 0)) return;
+  notifyJob(old, job);
   if (job.state === "slicing" && (!old || old.state !== "slicing")) state.sliceStart.set(job.id, Date.now());
   state.jobs.set(job.id, job);
   renderQueue();
@@ -737,7 +907,8 @@ function connectEvents() {
   // Every event counts per name, so an HTTP answer that left before it cannot overwrite it.
   const on = (name, fn) => src.addEventListener(name, e => {
     events.seen[name] = (events.seen[name] || 0) + 1;
-    fn(JSON.parse(e.data).data);
+    const m = JSON.parse(e.data);
+    fn(m.data, m.time);
   });
   on("printer_status", renderPrinter);
   on("queue_changed", renderQueue);
@@ -755,9 +926,10 @@ function connectEvents() {
     job.progress = {...job.progress, slicing: d.progress};
     onJob(job);
   });
-  on("print_progress", d => {
+  on("print_progress", (d, time) => {
     const job = state.jobs.get(d.id);
-    state.printLeft.set(d.id, d.time_left);
+    setLive(d.id, {...d, at: time});
+    renderCardProgress();
     if (!job) return;
     job.progress = {...job.progress, line: d.line, total_lines: d.total_lines, fraction: d.progress};
     onJob(job);

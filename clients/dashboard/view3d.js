@@ -123,7 +123,7 @@ class View3D {
     this.fit();
   }
 
-  clearMesh() { this.mesh = null; this.layers = {}; this.draw(); }
+  clearMesh() { this.mesh = null; this.bounds = null; this.layers = {}; this.draw(); }
 
   // The starting view (three-quarter, from above), or straight down onto the part ("top").
   look(kind = "fit") {
@@ -133,15 +133,17 @@ class View3D {
   }
 
   fit() {
-    if (!this.mesh) return;
-    const {lo, hi} = this.mesh;
+    const b = this.mesh || this.bounds;
+    if (!b) return;
+    const {lo, hi} = b;
     this.target = V3.scale(V3.add(lo, hi), 0.5);
     this.dist = Math.max(1, Math.hypot(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2])) * 1.15;
     this.draw();
   }
 
   // lines: list of polylines [[x,y,z], ...]; colours: per polyline a per-point list of [r,g,b]
-  setLines(name, polylines, colours, {closed = false, points = false, size = 6} = {}) {
+  // over: drawn after everything else, never hidden (a boundary above the beads in top view)
+  setLines(name, polylines, colours, {closed = false, points = false, size = 6, over = false} = {}) {
     const pos = [], col = [];
     polylines.forEach((line, li) => {
       const n = line.length, segs = closed ? n : n - 1;
@@ -156,7 +158,7 @@ class View3D {
       }
     });
     if (!pos.length) { delete this.layers[name]; this.draw(); return; }
-    const layer = {count: pos.length / 3, points, size};
+    const layer = {count: pos.length / 3, points, size, over};
     if (this.gl) {
       layer.pbuf = this._buffer(new Float32Array(pos));
       layer.cbuf = this._buffer(new Float32Array(col));
@@ -172,12 +174,43 @@ class View3D {
     let wmin = Infinity, wmax = -Infinity;
     for (const path of toolpath.paths)
       for (const w of path.widths) { if (w < wmin) wmin = w; if (w > wmax) wmax = w; }
-    const span = wmax - wmin || 1;
+    const span = wmax - wmin;   // 0: one width (a G-code job's replay): the ramp's middle
     // Lifted a hair along the normal, so beads stay visible over the surface they lie on.
     const lines = toolpath.paths.map(p => p.points.map((q, i) => V3.add(q, V3.scale(p.normals[i], 0.05))));
-    const colours = toolpath.paths.map(p => p.widths.map(w => rampColour((w - wmin) / span)));
+    const colours = toolpath.paths.map(p => p.widths.map(w => rampColour(span ? (w - wmin) / span : 0.5)));
     this.setLines("toolpath", lines, colours);
+    if (!this.mesh) {   // a G-code job: no part to fit the view to, the paths are the picture
+      const lo = [Infinity, Infinity, Infinity], hi = [-Infinity, -Infinity, -Infinity];
+      for (const line of lines) for (const q of line) for (let i = 0; i < 3; i++) {
+        if (q[i] < lo[i]) lo[i] = q[i];
+        if (q[i] > hi[i]) hi[i] = q[i];
+      }
+      if (isFinite(lo[0])) { this.bounds = {lo, hi}; this.fit(); }
+    }
     return {min: wmin, max: wmax};
+  }
+
+  // What is printed so far, drawn over the paths in white: the replayed G-code's points (each
+  // with its file line) up to the line the printer has acknowledged.
+  setPrinted(replay, line) {
+    const lines = [];
+    for (const p of replay.paths) {
+      if (p.lines[0] > line) break;
+      let n = p.lines.length;
+      if (p.lines[n - 1] > line) { n = 1; while (n < p.lines.length && p.lines[n] <= line) n++; }
+      if (n > 1) lines.push(p.points.slice(0, n).map((q, i) => V3.add(q, V3.scale(p.normals[i], 0.12))));
+    }
+    this.setLines("printed", lines, lines.map(l => l.map(() => [0.95, 0.95, 0.95])));
+    return lines.reduce((k, l) => k + l.length, 0);
+  }
+
+  // Pan: the target moves in the view plane, a pixel of drag a pixel of picture.
+  pan(dx, dy) {
+    const fwd = V3.norm(V3.sub(this.target, this.eye()));
+    const right = V3.norm(V3.cross(fwd, [0, 0, 1])), up = V3.cross(right, fwd);
+    const perPixel = 2 * this.dist * Math.tan(0.4) / (this.canvas.clientHeight || 1);
+    this.target = V3.add(this.target, V3.add(V3.scale(right, -dx * perPixel), V3.scale(up, dy * perPixel)));
+    this.draw();
   }
 
   // -- camera -----------------------------------------------------------------------------
@@ -256,25 +289,34 @@ class View3D {
   // -- input ------------------------------------------------------------------------------
   _bindInput() {
     const c = this.canvas, pointers = new Map();
-    let moved = 0, pinch = null;
+    let moved = 0, pinch = null, panning = false;
     c.addEventListener("pointerdown", e => {
       c.setPointerCapture(e.pointerId);
       pointers.set(e.pointerId, [e.clientX, e.clientY]);
       moved = 0;
+      // right or middle button, or shift held: pan instead of orbit
+      panning = e.button === 1 || e.button === 2 || e.shiftKey;
       if (pointers.size === 2) {
         const [a, b] = [...pointers.values()];
-        pinch = {d: Math.hypot(a[0] - b[0], a[1] - b[1]), dist: this.dist};
+        pinch = {d: Math.hypot(a[0] - b[0], a[1] - b[1]), dist: this.dist,
+                 mid: [(a[0] + b[0]) / 2, (a[1] + b[1]) / 2]};
       }
     });
+    c.addEventListener("contextmenu", e => e.preventDefault());
     c.addEventListener("pointermove", e => {
       const last = pointers.get(e.pointerId);
       if (!last) return;
       const dx = e.clientX - last[0], dy = e.clientY - last[1];
       pointers.set(e.pointerId, [e.clientX, e.clientY]);
       moved += Math.abs(dx) + Math.abs(dy);
-      if (pointers.size === 2 && pinch) {
+      if (pointers.size === 2 && pinch) {   // two fingers: pinch zooms, moving both pans
         const [a, b] = [...pointers.values()];
         this.dist = pinch.dist * pinch.d / Math.max(1, Math.hypot(a[0] - b[0], a[1] - b[1]));
+        const mid = [(a[0] + b[0]) / 2, (a[1] + b[1]) / 2];
+        this.pan(mid[0] - pinch.mid[0], mid[1] - pinch.mid[1]);
+        pinch.mid = mid;
+      } else if (pointers.size === 1 && panning) {
+        this.pan(dx, dy);
       } else if (pointers.size === 1) {
         this.yaw -= dx * 0.01;
         this.pitch = Math.min(1.55, Math.max(-1.55, this.pitch + dy * 0.01));
@@ -330,12 +372,15 @@ class View3D {
     const lp = this.lineProg;
     gl.useProgram(lp);
     gl.uniformMatrix4fv(gl.getUniformLocation(lp, "mvp"), false, mvp);
-    for (const layer of Object.values(this.layers)) {
+    const layers = Object.values(this.layers);
+    for (const layer of [...layers.filter(l => !l.over), ...layers.filter(l => l.over)]) {
+      if (layer.over) gl.disable(gl.DEPTH_TEST);
       gl.uniform1f(gl.getUniformLocation(lp, "size"), layer.size * dpr);
       this._attr(lp, "p", layer.pbuf);
       this._attr(lp, "c", layer.cbuf);
       gl.drawArrays(layer.points ? gl.POINTS : gl.LINES, 0, layer.count);
     }
+    gl.enable(gl.DEPTH_TEST);
     this.frames = (this.frames || 0) + 1;
   }
 

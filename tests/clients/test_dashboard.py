@@ -199,17 +199,23 @@ def print_pause_resume_done(page, daemon, job_id: str, tag: str, start: str = "#
     shot(page, f"done-{tag}")
 
 
-def test_gcode_job_through_the_page_prints_pauses_resumes_and_finishes(open_page, daemon, tmp_path):
-    page = open_page(PHONE)
-    pause_queue(page)
+def submit_gcode_on_the_page(page, tmp_path, moves: int, name: str) -> str:
+    """A G-code file submitted through the New job tab; its id once it is ready."""
     path = tmp_path / "plain.gcode"
-    path.write_text(gcode_text(6000))
+    path.write_text(gcode_text(moves))
     page.click("button[data-tab=new]")
     page.check("input[name=kind][value=gcode]")
     page.set_input_files("#f-gcode", str(path))
-    page.fill("#f-name", "plain from a phone")
+    page.fill("#f-name", name)
     job_id = submit_form(page)
     assert wait_job_state(page, "ready") == "ready"
+    return job_id
+
+
+def test_gcode_job_through_the_page_prints_pauses_resumes_and_finishes(open_page, daemon, tmp_path):
+    page = open_page(PHONE)
+    pause_queue(page)
+    job_id = submit_gcode_on_the_page(page, tmp_path, 6000, "plain from a phone")
     assert page.inner_text("#j-title") == "plain from a phone (gcode)"
     print_pause_resume_done(page, daemon, job_id, "phone")
 
@@ -518,3 +524,21 @@ def test_a_stored_upload_is_printed_from_the_page(open_page, daemon):
     page.click("#btn-j-start")
     assert wait_job_state(page, "done") == "done"
     assert page.locator("#btn-j-start").is_hidden()
+
+
+def test_on_a_phone_the_job_tab_shows_preview_and_report_first(open_page, daemon):
+    from tests.daemon.conftest import FAST_SETTINGS, conformal_files
+    job = daemon.post("/api/jobs", files=conformal_files(settings=FAST_SETTINGS)).json()
+    daemon.wait_state(job["id"], ("ready", "failed"), timeout=120)
+    page = open_page(PHONE)
+    page.locator(f'li[data-id="{job["id"]}"] .name').click()
+    page.wait_for_function("c5x.views.job.layers.toolpath")
+    page.wait_for_function("document.getElementById('j-report').textContent.includes('Coverage')")
+    page.evaluate("window.scrollTo(0, 0)")
+    top = lambda sel: page.locator(sel).bounding_box()["y"]
+    # the preview and the report come before the printer card, the queue and the job list
+    for first in ("#job-canvas", "#j-report"):
+        for later in ("#printer-card", "#queue-card", "#recent-list"):
+            assert top(first) < top(later), f"{first} is below {later} on a phone"
+    assert top("#job-canvas") < 844, "the preview does not start on the first screen"
+    shot(page, "job-first-phone")

@@ -49,3 +49,19 @@ def test_mesh_as_stl_for_any_upload_format(start_daemon, tmp_path):
     r = d.get(f"/api/jobs/{g.json()['id']}/mesh.stl")
     assert r.status_code == 404 and "gcode job" in r.json()["error"]["message"]
     assert d.get("/api/jobs/nosuchjob000/mesh.stl").status_code == 404
+
+
+def test_paths_replay_of_a_job_s_gcode(start_daemon):
+    from .conftest import gcode_text
+    d = start_daemon(autostart=False)
+    g = d.post("/api/jobs", files={"gcode": ("a.gcode", gcode_text(50).encode())}).json()
+    r = d.get(f"/api/jobs/{g['id']}/paths.json")
+    assert r.status_code == 200 and r.headers["Content-Type"].startswith("application/json")
+    body = r.json()
+    assert body["frame"] == "part" and body["moves"] == 49   # 50 moves, the first from home
+    assert all(len(p["points"]) == len(p["lines"]) == len(p["normals"]) for p in body["paths"])
+    assert d.get(f"/api/jobs/{g['id']}/paths.json").json() == body     # kept beside the job
+    travel = d.post("/api/jobs", files={"gcode": ("t.gcode", b"G28\nG1 X1 F3000\n")}).json()
+    r = d.get(f"/api/jobs/{travel['id']}/paths.json")
+    assert r.status_code == 422 and "no extruding moves" in r.json()["error"]["message"]
+    assert d.get("/api/jobs/nosuchjob000/paths.json").status_code == 404

@@ -1,0 +1,56 @@
+"""Heaters in the page (real headless Chromium): every heater by its configured name, the tool in
+use marked, set and off from the page, refused (disabled) while a job prints, and a live graph."""
+from __future__ import annotations
+
+from .conftest import gcode_text
+from .test_dashboard import DESKTOP, PHONE, browser, canvas_stats, pytestmark, shot  # noqa: F401
+from .test_dashboard_connection import open_live
+
+
+def row(page, name: str) -> str:
+    return page.inner_text(f'#p-temps tr[data-heater="{name}"]')
+
+
+def test_heaters_by_name_set_off_guarded_and_graphed(browser, start_daemon):
+    d = start_daemon(autostart=False, sim_speed=50.0)
+    status = d.wait_connected()
+    names = list(status["heaters"])
+    tool = next(n for n in names if status["heaters"][n]["tool"] is not None)
+    page = open_live(browser, d.url, DESKTOP)
+    page.wait_for_selector(f'#p-temps tr[data-heater="{tool}"]')
+    assert [page.get_attribute(r, "data-heater") for r in ["#p-temps tr"]] and \
+        page.evaluate("[...document.querySelectorAll('#p-temps tr')].map(r => r.dataset.heater)") == names
+    # set the tool from the page: it heats, and the page says so
+    page.fill(f'#p-temps tr[data-heater="{tool}"] input', "200")
+    page.click(f'#p-temps tr[data-heater="{tool}"] .set-btn')
+    page.wait_for_function("n => document.querySelector(`#p-temps tr[data-heater='${n}']`).textContent.includes('/ 200 °C')", arg=tool)
+    page.wait_for_function("n => document.querySelector(`#p-temps tr[data-heater='${n}']`).textContent.includes('heating')", arg=tool)
+    assert d.get("/api/c5xd/printer").json()["heaters"][tool]["target"] == 200
+    page.wait_for_timeout(2500)   # a few samples on the graph
+    assert canvas_stats(page, "heater-graph")["coloured"] > 50
+    # the tool in use is marked
+    tool_no = status["heaters"][tool]["tool"]
+    assert d.post("/api/printer/gcode", json={"command": f"T{tool_no}"}).status_code == 200
+    page.wait_for_function("n => document.querySelector(`#p-temps tr[data-heater='${n}']`).textContent.includes('in use')", arg=tool)
+    shot(page, "heaters-1280")
+    phone = open_live(browser, d.url, PHONE)
+    phone.wait_for_selector(f'#p-temps tr[data-heater="{tool}"]')
+    phone.wait_for_timeout(1200)
+    b = phone.locator("#p-temps").bounding_box()
+    assert b["x"] >= 0 and b["x"] + b["width"] <= PHONE["width"] + 0.5, b
+    shot(phone, "heaters-phone")
+    phone.context.close()
+    # off
+    page.click(f'#p-temps tr[data-heater="{tool}"] .off-btn')
+    page.wait_for_function("n => document.querySelector(`#p-temps tr[data-heater='${n}']`).textContent.includes('/ 0 °C')", arg=tool)
+    # guarded while printing: the daemon refuses, the page has the controls off and says why
+    r = d.post("/api/jobs", files={"gcode": ("long.gcode", gcode_text(20000).encode()), "print": (None, "true")})
+    assert r.status_code == 201
+    page.wait_for_function("document.getElementById('p-state').textContent === 'printing'")
+    page.wait_for_function("document.querySelector('#p-temps .set-btn').disabled")
+    assert "pause it" in page.get_attribute("#p-temps .set-btn", "title")
+    assert page.is_disabled(f'#p-temps tr[data-heater="bed"] .off-btn')
+    assert d.post("/api/printer/heaters/bed", json={"target": 0}).status_code == 409
+    d.post(f"/api/jobs/{r.json()['id']}/cancel")
+    assert not page.errors, page.errors
+    page.context.close()
