@@ -215,8 +215,12 @@ function renderPrinter(s) {
   const letters = (s.axes || []).map(a => a.letter);
   const rotary = s.rotary || {};
   $("p-axes").replaceChildren(...(letters.length ? letters : Object.keys(s.position || {})).map(a => {
-    const v = (s.position || {})[a];
-    const turn = rotary[a];   // a platter that turns for ever: its angle in [0, 360) and whole turns
+    let v = (s.position || {})[a];
+    if (v === null || v === undefined) v = (state.lastPosition || {})[a];   // last known, greyed
+    else (state.lastPosition = state.lastPosition || {})[a] = v;
+    // a platter that turns for ever: its angle in [0, 360) and whole turns (the last known too)
+    const turn = rotary[a] || ((s.position || {})[a] == null ? (state.lastRotary || {})[a] : null);
+    if (rotary[a]) (state.lastRotary = state.lastRotary || {})[a] = rotary[a];
     const text = v === null || v === undefined ? "—"
       : turn ? `${(+turn.angle).toFixed(2)}° ${turn.turns >= 0 ? "+" : ""}${turn.turns} turns` : (+v).toFixed(2);
     return el("div", {}, el("b", {}, a), text);
@@ -253,7 +257,7 @@ function renderHeaters(s) {
   const now = Date.now() / 1000;   // the page's clock, as the graph's "now"
   for (const [name, h] of heaters) {   // the history: a sample a second at most, 10 minutes kept
     const list = HEAT.history.get(name) || [];
-    if (!list.length || now - list[list.length - 1][0] >= 1) list.push([now, h.actual, h.target]);
+    if (h.actual !== null && (!list.length || now - list[list.length - 1][0] >= 1)) list.push([now, h.actual, h.target]);
     while (list.length && list[0][0] < now - 600) list.shift();
     HEAT.history.set(name, list);
   }
@@ -284,6 +288,11 @@ function renderHeaters(s) {
     const row = document.querySelector(`#p-temps tr[data-heater="${CSS.escape(name)}"] td.temp`);
     if (!row) continue;
     const heating = h.target > 0 && h.actual !== null && h.actual < h.target - 2;
+    const known = (HEAT.history.get(name) || []).slice(-1)[0];
+    if (h.actual === null && known) {   // not reported (the printer is gone): the last known, said so
+      row.replaceChildren(`${deg(known[1], 1)} / ${deg(known[2], 0)} °C (last known)`);
+      continue;
+    }
     row.replaceChildren(`${deg(h.actual, 1)} / ${deg(h.target, 0)} °C`,
       heating ? el("span", {class: "tag heat"}, "heating") : "");
   }

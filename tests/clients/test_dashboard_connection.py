@@ -115,6 +115,8 @@ def test_printer_disconnected_says_so_and_recovers(browser, start_daemon):
     for sel in ("#btn-estop", "#btn-pause", "#console-input"):
         assert page.is_disabled(sel), sel
     assert page.is_enabled("#btn-connect") and page.is_enabled("#btn-submit")
+    # the last known values stay, greyed and said to be so
+    assert "(last known)" in page.inner_text("#p-temps") and "—" not in page.inner_text("#p-axes")
     shot(page, "printer-lost-1280")
     page.click("#btn-connect")
     page.wait_for_function("document.getElementById('conn-banner').hidden")
