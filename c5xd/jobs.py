@@ -293,6 +293,17 @@ class JobManager:
         return self.create("gcode", name or Path(src_name).stem, staged, {},
                            {"gcode": src_name, **(sources or {})}, store=store)
 
+    def check_tool(self, settings: dict) -> None:
+        """A job's tool and material are the printer's: one it does not have is the caller's 400."""
+        model = self.server.machine.model
+        if model is None or (settings.get("tool") is None and settings.get("material") is None):
+            return
+        from kinematics.errors import MachineConfigError
+        try:
+            model.with_job(settings.get("tool"), settings.get("material"))
+        except MachineConfigError as exc:
+            raise bad_request(str(exc), "invalid_settings") from None
+
     async def accept_conformal(self, parts: dict[str, Part], staged: Path,
                                name: str | None) -> dict:
         settings_raw: Any = {}
@@ -303,6 +314,7 @@ class JobManager:
             except ApiError as exc:
                 raise bad_request(exc.message, "invalid_settings") from None
         settings = parse_settings(settings_raw, "part 'settings'")
+        self.check_tool(settings)
         mesh, boundary = parts["mesh"], parts["boundary"]
         for p in (mesh, boundary):
             if p.path is None:
@@ -383,6 +395,7 @@ class JobManager:
             if not isinstance(body["settings"], dict):
                 raise bad_request("settings must be a JSON object", "invalid_settings")
             fields["settings"] = parse_settings({**job["settings"], **body["settings"]})
+            self.check_tool(fields["settings"])
             reslice = True
         if reslice:
             await self.server.slicer.cancel(job["id"])

@@ -131,6 +131,7 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
             machine = machine.with_calibration(calibration)
         progress(0.02, "slicing")
         parsed = SliceSettings.parse(settings)
+        machine = machine.with_job(parsed.tool, parsed.material)   # the job's tool and material
         tp = slice_files(mesh_path, str(job_dir / "boundary.json"), parsed,
                          progress=progress.span(0.02, 0.7))
         toolpath = tp.to_dict()

@@ -52,6 +52,31 @@ class Machine:
             hits[0]["offset"] = offset
         return self._replace(raw)
 
+    def with_job(self, tool: str | None = None, material: str | None = None) -> "Machine":
+        """The machine as a job asks for it: printing with `tool` (by name, or number as text)
+        and `material` (its temperatures and filament then come from the material). A name the
+        machine does not have is a MachineConfigError naming the setting and what there is."""
+        if tool is None and material is None:
+            return self
+        raw = self.config.model_dump(mode="python")
+        name = self.tool.name
+        if tool is not None:
+            hits = [t for t in raw["tools"] if t["name"] == str(tool) or str(t["number"]) == str(tool).lstrip("Tt")]
+            printing = [t["name"] for t in raw["tools"] if t["kind"] != "probe" and t["nozzle_diameter"]]
+            if not hits or hits[0]["name"] not in printing:
+                raise MachineConfigError(f"setting 'tool': {self.name} has no tool {tool!r} to print with "
+                                         f"(its tools: {', '.join(printing)})")
+            name = hits[0]["name"]
+            raw["conformal_tool"] = name
+        if material is not None:
+            if material not in raw["materials"]:
+                raise MachineConfigError(f"setting 'material': {self.name} has no material {material!r} "
+                                         f"(its materials: {', '.join(raw['materials'])})")
+            for t in raw["tools"]:
+                if t["name"] == name:
+                    t["material"], t["temperature"] = material, None   # the material's temperature
+        return Machine(validate(raw, self.source), self.source)
+
     def _replace(self, update: dict) -> "Machine":
         raw = {**self.config.model_dump(mode="python"), **update}
         return Machine(validate(raw, self.source), self.source)

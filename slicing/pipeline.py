@@ -125,11 +125,11 @@ def slice_layer(raw, given: list[np.ndarray], s: SliceSettings, progress: Progre
     if s.pattern == "contour" and s.join_contours:
         start = joining.seam_point(assembled, s.seam, plan.direction) if s.seam != "nearest" else start
     paths = order_paths(assembled, start)
-    if method == "global":
-        _limit_jumps(paths, s)
     joins = 0
     if s.pattern == "contour" and s.join_contours:
         paths, joins = joining.join_rings(paths, surface, s.width, s.max_segment)
+    if method == "global":
+        _limit_jumps(paths, s)   # on the joined paths: a step between rings faces beads too
     timing["assemble"] = time.perf_counter() - t
     report_progress(0.85, "paths ordered")
 

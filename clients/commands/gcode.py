@@ -21,6 +21,8 @@ def add_arguments(p) -> None:
     p.add_argument("--units", choices=["mm", "inch", "m"],
                    help="the unit the mesh is drawn in (default mm; the tool-path file is in mm)")
     p.add_argument("--gcode", required=True, help="write G-code here")
+    p.add_argument("--tool", help="the machine's tool to print with (default: its conformal tool)")
+    p.add_argument("--material", help="one of the machine's materials (default: the tool's)")
     p.add_argument("--allow-collision", action="store_true",
                    help="write the G-code even when the print head would hit the part or platter "
                         "(recorded in the G-code header and the report)")

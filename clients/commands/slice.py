@@ -81,6 +81,9 @@ def run(args) -> int:
     if args.machine:  # said now, not after slicing
         args.machine = str(machines.resolve(args.machine, (Path.cwd(),), option="--machine"))
     settings = SliceSettings.parse(settings_from_args(args))
+    if args.machine:
+        from kinematics import load_machine
+        load_machine(args.machine).with_job(settings.tool, settings.material)
     tp = slice_files(args.mesh, args.boundary, settings)
     if args.toolpath:
         tp.write(args.toolpath)
@@ -107,7 +110,7 @@ def write_gcode(args, tp, layer_height: float | None = None, verify: bool = Fals
 
     from kinematics.verify import require_verified
 
-    machine = load_machine(args.machine)
+    machine = load_machine(args.machine).with_job(getattr(args, "tool", None), getattr(args, "material", None))
     mesh = load_mesh(args.mesh, units=getattr(args, "units", None) or "mm")
     toolpath = tp.to_dict()
     result = toolpath_to_gcode(toolpath, machine, job_name=args.mesh, mesh=mesh,

@@ -35,7 +35,7 @@ def test_distance_field_matches_the_sphere(steep_cap):
 
 def test_spacing_stays_w_at_85_degrees_where_projection_fails(steep_cap):
     surface, loops = steep_cap
-    geo = slice_surface(surface, loops, SliceSettings(compensation=False))
+    geo = slice_surface(surface, loops, SliceSettings(compensation=False, join_contours=False))  # rings as laid
     rings = sorted((p.points for p in geo.paths), key=lambda p: -np.hypot(p[:, 0], p[:, 1]).mean())
     d = np.concatenate([SegmentSet([a]).nearest(b)[0] for a, b in zip(rings[:-1], rings[1:])
                         if np.hypot(b[:, 0], b[:, 1]).mean() > 3])

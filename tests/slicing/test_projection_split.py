@@ -30,7 +30,10 @@ class Case:
         self.region = build(self.surface, self.snapped)
 
     def slice(self, **options):
-        return slice_surface(self.surface, self.loops, SliceSettings(strategy="projection", **options))
+        # the split is judged on rings as laid (joining them, issue 16, adds its steps' overlap:
+        # tests/slicing/test_contour_join.py)
+        return slice_surface(self.surface, self.loops,
+                             SliceSettings(strategy="projection", **{"join_contours": False, **options}))
 
     def evaluate(self, tp):
         return evaluate(self.surface, self.snapped, tp, W, self.region, samples=60_000)
