@@ -63,8 +63,22 @@ MULTIPART = {"multipart/form-data": {"schema": {"type": "object", "properties": 
     "boundary": {"type": "string", "format": "binary", "description": "the boundary file (JSON)"},
     "settings": {"$ref": "#/components/schemas/Settings"},
     "gcode": {"type": "string", "format": "binary", "description": "a plain G-code job"},
-    "name": NAME_SCHEMA}},
+    "name": NAME_SCHEMA,
+    "print": {"type": "string", "enum": ["true", "false"],
+              "description": "true: print it once it is ready (sliced) and the printer is free, "
+                             "as POST /api/jobs/{id}/start does; false (the default): it waits "
+                             "at ready to be reviewed and started"}}},
     "example": {"gcode": "G28\nG1 X10 Y10 Z5 F3000\nM84\n", "name": "example"}}}
+
+
+def print_part(part: Part | None) -> bool:
+    """The submission's ``print`` part: exactly true or false (a typo never prints)."""
+    if part is None:
+        return False
+    text = part.text("part 'print'").strip().lower()
+    if text not in ("true", "false"):
+        raise bad_request(f"part 'print' must be true or false, got {text[:40]!r}", "invalid_parts")
+    return text == "true"
 
 
 def new_id() -> str:
@@ -81,9 +95,14 @@ def parse_settings(data: Any, where: str = "settings") -> dict:
     if not isinstance(data, dict):
         raise bad_request(f"{where} must be a JSON object of slicing options", "invalid_settings")
     try:
-        return SliceSettings.parse(data).model_dump()
+        parsed = SliceSettings.parse(data).model_dump()
     except SliceInputError as exc:
         raise bad_request(str(exc), "invalid_settings") from None
+    if parsed.get("placement") == "base":
+        raise bad_request(f"{where}: placement 'base' places the part onto a base part's G-code "
+                          "print, which this job does not have; use auto, machine, identity or a "
+                          "4x4 matrix", "invalid_settings")
+    return parsed
 
 
 class JobManager:
@@ -95,8 +114,10 @@ class JobManager:
         reg("POST", "/api/jobs", self.handle_submit, tag="jobs", status=201, schema="Job",
             summary="Submit a job", body=MULTIPART,
             description="Conformal: parts `mesh`, `boundary`, `settings` (JSON, the options of "
-                        "`c5x slice`). Plain G-code: a part `gcode`. Optional part `name`. The "
-                        "inputs are checked before the job is accepted.")
+                        "`c5x slice`). Plain G-code: a part `gcode`. Optional parts `name` and "
+                        "`print` (`true`: print it once ready, unasked for otherwise unless "
+                        "`queue.autostart` is on). The inputs are checked before the job is "
+                        "accepted.")
         reg("GET", "/api/jobs", self.handle_list, tag="jobs", schema="JobList",
             summary="List jobs (queue order first, then the rest; paged: limit, offset, total)",
             params={"state": comma_list(STATES, "states to include (default all)"), **PAGING})
@@ -259,11 +280,15 @@ class JobManager:
             parts = await read_multipart(
                 request, staged, int(self.limits.max_upload_mb * 1024 * 1024),
                 int(self.limits.max_settings_kb * 1024), {"mesh", "boundary", "gcode", "settings"},
-                {"settings", "name"}, "POST /api/jobs")
+                {"settings", "name", "print"}, "POST /api/jobs")
+            start = print_part(parts.pop("print", None))
             job = await self.accept_parts(parts, staged)
         except BaseException:
             shutil.rmtree(staged, ignore_errors=True)
             raise
+        if start:  # asked for with the upload: as POST /api/jobs/{id}/start would
+            self.server.queue.print_now_or_next(self.get(job["id"]))
+            job = self.public(self.get(job["id"]))
         return web.json_response(job, status=201)
 
     async def accept_parts(self, parts: dict[str, Part], staged: Path,
