@@ -12,6 +12,18 @@ are going on, each every ``--interval`` seconds (default 50 ms, a dashboard poll
 1000 requests/s in all; ``--interval 0`` sends back to back and measures saturation, where the
 latency is mostly queueing behind the other clients). Bars: p99 <= 20 ms, longest line gap <= 50 ms. Note the clients run
 on the same machine as the daemon and its slicing worker (2 cores here), so they compete.
+
+    nice -n 10 python benchmarks/bench_daemon.py --stream-first [--flood 1000] [--phase 6]
+
+The bars of "the stream comes first" (issue 17, item 8): a job of short moves streams the whole
+time (the firmware wants a line every 2 ms: about 500 lines/s), and its rate is measured
+(lines acknowledged per second, from the daemon's own count) in phases of ``--phase`` seconds:
+no clients (the idle rate), 50 clients polling status at 20 Hz (status p99 <= 20 ms), 200
+clients likewise, then ``--flood`` G-code submissions as fast as the daemon takes them (16 at a
+time; a 429 is waited out and sent again). Bars: every loaded phase keeps >= 95 % of the idle
+rate, and no gap between two lines sent exceeds 50 ms over the whole print. The clients run in
+this process, which lowers its own CPU priority (``--client-nice``, default 10 more) once the
+daemon and the simulator have started, so the figures measure the daemon, not the clients.
 """
 from __future__ import annotations
 
@@ -98,6 +110,13 @@ async def hammer(url: str, clients: int, keep_going, interval: float) -> list[fl
     return latencies
 
 
+def json_getter(session, url: str):
+    async def get(path):
+        async with session.get(url + path) as r:
+            return await r.json()
+    return get
+
+
 def summary(lat: list[float]) -> str:
     a = np.asarray(lat) * 1000
     return (f"n={len(a)}  p50={np.percentile(a, 50):.2f} ms  p99={np.percentile(a, 99):.2f} ms  "
@@ -109,9 +128,7 @@ async def main(args) -> int:
         procs, url = start_daemon(state, args.sim_speed, args.in_process_sim)
         try:
             async with aiohttp.ClientSession() as s:
-                async def get(path):
-                    async with s.get(url + path) as r:
-                        return await r.json()
+                get = json_getter(s, url)
                 while (await get("/api/c5xd/printer"))["connection"] != "connected":
                     await asyncio.sleep(0.1)
                 await asyncio.sleep(args.settle)  # the slicing workers' forkserver warms up
@@ -202,6 +219,115 @@ async def main(args) -> int:
     return 0
 
 
+def small_gcode(k: int) -> bytes:
+    return ("; flood job %d\nG21\nG90\n" % k + "".join(
+        f"G1 X{i % 40} Y{(i * 7) % 40} F3000\n" for i in range(20))).encode()
+
+
+async def flood(url: str, n: int, concurrency: int = 16) -> tuple[int, int, float]:
+    """``n`` G-code submissions, ``concurrency`` at a time; (accepted, 429s waited out, s)."""
+    accepted, busy, t0 = 0, 0, time.monotonic()
+    todo = iter(range(n))
+    async with aiohttp.ClientSession(connector=aiohttp.TCPConnector(limit=concurrency)) as session:
+        async def worker():
+            nonlocal accepted, busy
+            for k in todo:
+                while True:
+                    form = aiohttp.FormData()
+                    form.add_field("gcode", small_gcode(k), filename=f"flood{k}.gcode")
+                    async with session.post(url + "/api/jobs", data=form) as r:
+                        await r.read()
+                        if r.status == 429:
+                            busy += 1
+                            await asyncio.sleep(0.05)
+                            continue
+                        assert r.status == 201, r.status
+                        accepted += 1
+                        break
+        await asyncio.gather(*(worker() for _ in range(concurrency)))
+    return accepted, busy, time.monotonic() - t0
+
+
+async def stream_first(args) -> int:
+    with tempfile.TemporaryDirectory() as state:
+        procs, url = start_daemon(state, args.sim_speed, args.in_process_sim)
+        os.nice(args.client_nice)   # the clients below the daemon and the simulator
+        try:
+            async with aiohttp.ClientSession() as s:
+                get = json_getter(s, url)
+                while (await get("/api/c5xd/printer"))["state"] != "idle":
+                    await asyncio.sleep(0.1)
+                await asyncio.sleep(args.settle)
+                form = aiohttp.FormData()
+                form.add_field("gcode", short_moves(args.moves), filename="moves.gcode")
+                form.add_field("print", "true")
+                async with s.post(url + "/api/jobs", data=form) as r:
+                    stream_job = (await r.json())["id"]
+                while (await get(f"/api/jobs/{stream_job}"))["state"] != "printing":
+                    await asyncio.sleep(0.05)
+                await asyncio.sleep(2.0)        # past the start: the firmware's buffer is full
+
+                async def line():
+                    return (await get("/api/c5xd/printer"))["job"]["line"]
+
+                async def phase(name, load):
+                    """The stream's rate while ``load`` runs (for at least --phase seconds)."""
+                    l0, t0 = await line(), time.monotonic()
+                    out = await load()
+                    l1, t1 = await line(), time.monotonic()
+                    return (l1 - l0) / (t1 - t0), out, t1 - t0
+
+                def clients(n):
+                    async def load():
+                        end = time.monotonic() + args.phase
+
+                        async def going():
+                            return time.monotonic() < end
+                        return await hammer(url, n, going, args.interval)
+                    return load
+
+                async def quiet():
+                    await asyncio.sleep(args.phase)
+                idle, _, _ = await phase("idle", quiet)
+                print(f"stream, no clients: {idle:.0f} lines/s (the idle rate)")
+                results = {}
+                for n in (50, 200):
+                    rate, lat, took = await phase(f"{n} clients", clients(n))
+                    results[n] = (rate, lat)
+                    print(f"stream, {n} clients polling every {args.interval * 1000:.0f} ms: "
+                          f"{rate:.0f} lines/s ({100 * rate / idle:.1f} % of idle); status "
+                          f"{summary(lat)} ({len(lat) / took:.0f} req/s)")
+
+                async def submissions():
+                    return await flood(url, args.flood)
+                rate_f, (accepted, busy, took), _ = await phase("flood", submissions)
+                print(f"stream, {args.flood} submissions: {rate_f:.0f} lines/s ({100 * rate_f / idle:.1f}"
+                      f" % of idle); {accepted} accepted in {took:.1f} s "
+                      f"({accepted / took:.0f}/s, {busy} answered 429 and sent again)")
+                async with s.post(url + f"/api/jobs/{stream_job}/cancel") as r:
+                    await r.read()
+                while (job := await get(f"/api/jobs/{stream_job}"))["state"] not in (
+                        "cancelled", "failed", "done"):
+                    await asyncio.sleep(0.1)
+                stats = (job.get("report") or {}).get("print", {})
+                gap = stats.get("max_line_gap_ms", float("nan"))
+                print(f"longest gap between two lines sent over the whole print: {gap:.1f} ms "
+                      f"(host's part, ok to next line: {stats.get('max_send_delay_ms', float('nan')):.1f}"
+                      f" ms), {stats.get('acked')} lines")
+                p99 = np.percentile(np.asarray(results[50][1]) * 1000, 99)
+                worst = min(results[50][0], results[200][0], rate_f) / idle
+                print(f"bars: stream >= 95 % of idle under load: {100 * worst:.1f} % "
+                      f"{'yes' if worst >= 0.95 else 'NO'};  gap <= 50 ms: "
+                      f"{'yes' if gap <= 50 else 'NO'};  status p99 at 50 clients {p99:.2f} ms <= 20 ms:"
+                      f" {'yes' if p99 <= 20 else 'NO'};  load average {os.getloadavg()[0]:.1f} "
+                      f"on {os.cpu_count()} cores")
+        finally:
+            for proc in procs:
+                proc.terminate()
+                proc.wait(30)
+    return 0
+
+
 if __name__ == "__main__":
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--clients", type=int, default=50)
@@ -215,4 +341,14 @@ if __name__ == "__main__":
     p.add_argument("--interval", type=float, default=0.05,
                    help="each client polls every this many seconds (a dashboard at 20 Hz); "
                         "0 = back to back, which measures saturation instead")
-    sys.exit(asyncio.run(main(p.parse_args())))
+    p.add_argument("--stream-first", action="store_true",
+                   help="the stream-first bars: the stream's rate idle, at 50 and 200 clients and "
+                        "during a submission flood, and the longest line gap")
+    p.add_argument("--flood", type=int, default=1000, help="submissions in the flood phase")
+    p.add_argument("--phase", type=float, default=6.0, help="seconds per client phase")
+    p.add_argument("--client-nice", type=int, default=10,
+                   help="how much lower the clients' CPU priority is than the daemon's")
+    args = p.parse_args()
+    if args.stream_first:
+        args.moves = max(args.moves, 200000)
+    sys.exit(asyncio.run(stream_first(args) if args.stream_first else main(args)))

@@ -172,7 +172,7 @@ class Calibration:
             raise conflict("the printer must be connected and idle to calibrate "
                            f"(it is {printer.status()['state']})")
         try:
-            result = await routines[name](printer.link, **params)
+            result = await printer.conn.run_on_link(routines[name], **params)
         except TypeError as exc:
             raise bad_request(f"routine {name}: {exc}") from None
         except ValueError as exc:

@@ -66,10 +66,10 @@ class PrinterLink:
 
     async def _open(self) -> None:
         try:
-            reader, writer = await open_transport(self.port, self.baud)
+            source, writer = await open_transport(self.port, self.baud)
         except OSError as exc:
             raise LinkError(str(exc)) from None
-        streamer = Streamer(reader, writer, window=self.in_flight, timeout=self.timeout,
+        streamer = Streamer(source, writer, window=self.in_flight, timeout=self.timeout,
                             long_timeout=self.long_timeout, history=self.history,
                             on_response=self._on_response, on_line=self.on_line,
                             on_pause_request=self._on_pause_request, axes=self.axes,
@@ -262,6 +262,10 @@ class PrinterLink:
 
     async def emergency_stop(self) -> None:
         """M112, out of band: not numbered, not queued behind anything."""
+        self.emergency_stop_now()
+
+    def emergency_stop_now(self) -> None:
+        """:meth:`emergency_stop` as a plain call (from a callback: no task to wait for)."""
         streamer = self._live()
         streamer.send_now("M112")
         streamer.end_job("cancelled", "emergency stop (M112)")

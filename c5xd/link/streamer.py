@@ -1,6 +1,7 @@
 """Flow control: several numbered lines in flight, resends, lost ``ok``s, timeouts.
 
-The streamer owns one open connection (an asyncio reader/writer pair) and sends three kinds of
+The streamer owns one open connection (a :class:`c5xd.link.transport.Source` that pushes what the
+port says, and a writer) and sends three kinds of
 lines, in this priority: lines the firmware asked to have again, commands (``command()``), and the
 current job's lines. At most ``window`` of them are unanswered at any time — the firmware's
 command buffer (Marlin BUFSIZE, RRF's queue), where OctoPrint and printcore keep one.
@@ -113,7 +114,7 @@ class _Job:
 
 
 class Streamer:
-    def __init__(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, *,
+    def __init__(self, source, writer, *,
                  window: int = 4, timeout: float = 10.0, long_timeout: float = 900.0,
                  history: int = 512, on_response: Callable[[Response], None] | None = None,
                  on_line: Callable[[str, str], None] | None = None,
@@ -124,7 +125,9 @@ class Streamer:
             raise ValueError(f"in_flight must be at least 1, got {window}")
         if timeout <= 0:
             raise ValueError(f"timeout must be positive, got {timeout}")
-        self._reader, self._writer = reader, writer
+        self._source, self._writer = source, writer
+        self._rx_pending = b""
+        self._pump_wanted = False
         self.window = window
         self.timeout = timeout
         self.long_timeout = long_timeout
@@ -158,7 +161,6 @@ class Streamer:
         self._resyncs = 0                        # numbered M110s since the last accepted line
         self._tickle_at: float | None = None
         self._tickles_out = 0
-        self._pump_scheduled = False
         self._renumber_pending = False
         self._untrusted_oks = 0
         self.closed: asyncio.Future = asyncio.get_running_loop().create_future()
@@ -166,8 +168,8 @@ class Streamer:
 
     # ---- lifecycle -------------------------------------------------------------------------
     def start(self) -> None:
-        self._tasks = [asyncio.create_task(self._read_loop(), name="c5xd-link-read"),
-                       asyncio.create_task(self._watchdog(), name="c5xd-link-watchdog")]
+        self._tasks = [asyncio.create_task(self._watchdog(), name="c5xd-link-watchdog")]
+        self._source.listen(self._on_data, self._lost)
 
     async def close(self, reason: str = "link closed") -> None:
         self._lost(reason)
@@ -263,7 +265,8 @@ class Streamer:
                 e = self._new_entry(command, numbered, None if numbered else waiter)
                 if numbered and waiter is not None:
                     self._waiters[e.number] = waiter
-            elif job is not None and not job.held and job.pos < len(job.commands):
+            elif job is not None and not job.held and job.pos < len(job.commands) \
+                    and not job.done.done():      # an ended job sends nothing more
                 command = job.commands[job.pos][1]
                 word = command_word(command)
                 if word in PAUSE_COMMANDS:
@@ -387,29 +390,26 @@ class Streamer:
         self.end_job("failed", reason)
 
     # ---- receiving -------------------------------------------------------------------------
-    async def _read_loop(self) -> None:
-        pending = b""
+    def _on_data(self, chunk: bytes) -> None:
+        """A chunk from the port (often several lines: one wake-up for many); the window is
+        refilled once, after all of them, so several lines go out in one write."""
+        *complete, self._rx_pending = (self._rx_pending + chunk).split(b"\n")
+        self._last_rx = time.monotonic()
         try:
-            while True:
-                chunk = await self._reader.read(65536)    # a chunk, not a line: one wake-up for many
-                if not chunk:
-                    self._lost("port closed (end of stream)")
+            for raw in complete:
+                text = raw.decode("ascii", "replace").strip()
+                if not text:
+                    continue
+                if self._on_line:
+                    self._on_line("recv", text)
+                self._dispatch(_PLAIN_OK if text == "ok" else parse_response(text))
+                if not self.alive:
                     return
-                *complete, pending = (pending + chunk).split(b"\n")
-                self._last_rx = time.monotonic()
-                for raw in complete:
-                    text = raw.decode("ascii", "replace").strip()
-                    if not text:
-                        continue
-                    if self._on_line:
-                        self._on_line("recv", text)
-                    self._dispatch(_PLAIN_OK if text == "ok" else parse_response(text))
-                    if not self.alive:
-                        return
-        except asyncio.CancelledError:
-            raise
-        except Exception as exc:     # serial errors when the device vanishes
-            self._lost(f"port vanished ({type(exc).__name__}: {exc})")
+            if self._pump_wanted:
+                self._pump_wanted = False
+                self._pump()
+        except Exception as exc:     # never the transport's problem: the link is unusable
+            self._lost(f"link error ({type(exc).__name__}: {exc})")
 
     def _dispatch(self, r: Response) -> None:
         kind = r.kind
@@ -466,17 +466,7 @@ class Streamer:
                 self._accept(e, [])
         if trust_n and "N" in r.fields:
             self._advance(r.fields["N"])
-        self._pump_soon()
-
-    def _pump_soon(self) -> None:
-        """Pump once after all lines already read are dispatched: one write for several lines."""
-        if not self._pump_scheduled:
-            self._pump_scheduled = True
-            asyncio.get_running_loop().call_soon(self._scheduled_pump)
-
-    def _scheduled_pump(self) -> None:
-        self._pump_scheduled = False
-        self._pump()
+        self._pump_wanted = True       # once the chunk's lines are all read (_on_data)
 
     def _accept(self, e: _Entry, lines: list[str]) -> None:
         waiter = self._waiters.pop(e.number, None) if e.number is not None else e.waiter

@@ -7,6 +7,13 @@ board that is unplugged and plugged back.
 Throttle: with ``baud`` set, every byte takes 10/baud seconds (8N1) to arrive and to leave, on a
 virtual clock, so a host is held to what a real link of that speed could carry; the bytes in
 transit are what a UART and its FIFO would hold. Without it the link is as fast as the pty.
+
+Latency and work: ``latency`` (s) delays every line each way (a USB round trip, a network
+bridge); ``work`` (s) is what the firmware spends on each command, one at a time. A command's
+``ok`` leaves when its work is done, counted from when the line arrived (not from when this
+process got round to it), and arrives ``latency`` later. Timers finer than a millisecond need
+the loop's selector to wait that finely (``c5x simulate`` uses ``select`` and a 1 ns timer slack
+then); ``output_lateness`` says how late the lines really left.
 """
 from __future__ import annotations
 
@@ -31,7 +38,9 @@ class Simulator:
                  truth: MachineTruth | None = None, faults: Faults | dict | None = None,
                  machine: MachineLimits | None = None, baud: int | None = None,
                  port_dir: str | None = None, rx_lines: int = 32, axes: str = "XYZAB",
-                 tools=(0,)):
+                 tools=(0,), latency: float = 0.0, work: float = 0.0):
+        if latency < 0 or work < 0:
+            raise ValueError(f"latency and work must not be negative, got {latency}, {work}")
         if dialect not in DIALECTS:
             raise ValueError(f"unknown simulator dialect {dialect!r} (known: {', '.join(DIALECTS)})")
         self.faults = faults if isinstance(faults, Faults) else Faults.from_dict(faults)
@@ -39,6 +48,10 @@ class Simulator:
                                  limits=machine, say=self._say, axes=axes, tools=tools)
         self.firmware.rng = np.random.default_rng(self.faults.seed)   # probe noise, repeatable
         self.baud = baud
+        self.latency, self.work = latency, work
+        self._busy_until = 0.0        # the firmware's work on earlier commands ends then
+        self._early = 0.0 if (latency or work) else 2e-4   # a line may leave this much early
+        self._late = [0.0, 0.0, 0]    # lines' lateness leaving: sum, max, count
         self.rx_lines = rx_lines      # the board's receive buffer, in lines; more are lost
         self.overflowed_lines = 0
         self._dir = port_dir or tempfile.mkdtemp(prefix="c5xd-sim-")
@@ -169,6 +182,7 @@ class Simulator:
                 arrival = self._rx_clock
             else:
                 arrival = now
+            arrival += self.latency
             if not line:
                 continue
             self.lines_in += 1
@@ -194,9 +208,16 @@ class Simulator:
                 await asyncio.sleep(wait)
                 continue
             self._queue.popleft()
-            await self._handle(line)
+            await self._handle(line, arrival)
 
-    async def _handle(self, line: str) -> None:
+    @property
+    def output_lateness(self) -> dict:
+        """How late lines left compared with when they were due (ms: mean, max, lines)."""
+        total, worst, n = self._late
+        return {"mean_ms": round(1000 * total / n, 4) if n else None,
+                "max_ms": round(1000 * worst, 3), "lines": n}
+
+    async def _handle(self, line: str, arrival: float | None = None) -> None:
         faults, fw = self.faults, self.firmware
         if faults.hang_at is not None and fw.executed + 1 >= faults.hang_at:
             return
@@ -220,7 +241,11 @@ class Simulator:
             self.vanish(faults.vanish_for)
             return
         number = fw.last_n if line.startswith("N") else None
+        start = max(arrival if arrival is not None else time.monotonic(), self._busy_until)
         ok = await fw.execute(command, number)
+        done = max(start + self.work, time.monotonic()) if self.work else None
+        if done is not None:
+            self._busy_until = done
         if faults.busy_storm_at == count:
             bursts = 20 if faults.busy_storm_seconds > 0 else 1
             for burst in range(bursts):
@@ -234,19 +259,22 @@ class Simulator:
             if faults.roll(faults.dropped_oks):
                 self.dropped_oks += 1
             else:
-                self._say(ok)
+                self._say(ok, at=done)
 
     # ---- sending ---------------------------------------------------------------------------
-    def _say(self, text: str) -> None:
+    def _say(self, text: str, at: float | None = None) -> None:
+        """Send ``text`` (at ``at``, when the firmware's work on it is done; else now)."""
         if self._master is None:
             return
         data = (text + "\n").encode("ascii", "replace")
-        now = time.monotonic()
+        now = time.monotonic() if at is None else at
         if self.baud:
             self._tx_clock = max(self._tx_clock, now) + len(data) * 10.0 / self.baud
-            self._out.append((self._tx_clock, data))
-        else:
-            self._out.append((now, data))
+            now = self._tx_clock
+        due = now + self.latency
+        if self._out and due < self._out[-1][0]:
+            due = self._out[-1][0]          # lines leave in the order they were said
+        self._out.append((due, data))
         if self._flush_handle is None:      # one write for all a batch of lines has to say
             self._flush_handle = self._loop.call_soon(self._flush)
 
@@ -255,8 +283,14 @@ class Simulator:
             self._flush_handle.cancel()
             self._flush_handle = None
         now = time.monotonic()
-        while self._out and self._out[0][0] <= now + 2e-4:
-            self._pending += self._out.popleft()[1]
+        while self._out and self._out[0][0] <= now + self._early:
+            due, data = self._out.popleft()
+            self._pending += data
+            if self.latency:
+                late = now - due
+                self._late[0] += late
+                self._late[1] = max(self._late[1], late)
+                self._late[2] += 1
         if self._pending and self._master is not None:
             try:
                 written = os.write(self._master, self._pending)
@@ -284,9 +318,10 @@ def _is_emergency(line: str) -> bool:
 async def start_simulator(dialect: str = "rrf", sim_speed: float = math.inf, truth=None,
                           faults=None, machine=None, baud: int | None = None,
                           port_dir: str | None = None, rx_lines: int = 32, axes: str = "XYZAB",
-                          tools=(0,)) -> Simulator:
+                          tools=(0,), latency: float = 0.0, work: float = 0.0) -> Simulator:
     """Start a simulated printer on a fresh pty; ``sim.port`` is the path to open; ``axes`` are
     the machine's letters (X Y Z, then tilt and rotation), ``tools`` its heated tools' numbers."""
     sim = Simulator(dialect, sim_speed=sim_speed, truth=truth, faults=faults, machine=machine,
-                    baud=baud, port_dir=port_dir, rx_lines=rx_lines, axes=axes, tools=tools)
+                    baud=baud, port_dir=port_dir, rx_lines=rx_lines, axes=axes, tools=tools,
+                    latency=latency, work=work)
     return await sim.start()

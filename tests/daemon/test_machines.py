@@ -114,6 +114,11 @@ def test_machine_end_to_end(name, make_daemon, tmp_path):
     resp = d.post("/api/printer/emergency_stop")
     assert resp.status_code == 200 and resp.json()["state"] == "halted"
     assert "emergency stop" in d.wait_state(third["id"], "failed")["reason"]
+    # M112 is on the wire when the daemon answers; the board reads it a moment later (its
+    # simulator runs on the link's thread, which may not have had its next turn yet)
+    deadline = time.monotonic() + 2.0
+    while not sim.firmware.halted and time.monotonic() < deadline:
+        time.sleep(0.01)
     assert sim.firmware.halted
     resp = d.post("/api/printer/connect")
     assert resp.status_code == 200 and resp.json()["state"] == "idle", resp.text

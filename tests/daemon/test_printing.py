@@ -185,7 +185,7 @@ def test_lost_port_fails_the_job_and_holds_the_queue(daemon):
     after = submit_gcode(daemon, "after")
     daemon.wait_state(job["id"], "printing")
     sim = daemon.server.printer.sim
-    daemon.loop.call_soon_threadsafe(sim.vanish, 1.0)  # the USB cable is pulled for a second
+    daemon.server.printer.conn.thread.post(sim.vanish, 1.0)  # the USB cable pulled for a second
     job = daemon.wait_state(job["id"], "failed", timeout=30)
     assert f"of {job['progress']['total_lines']}" in job["reason"]
     queue = daemon.get("/api/queue").json()

@@ -1,0 +1,136 @@
+"""Does the link keep the firmware's command window full? `c5x stream` against a simulated board
+behind a slow link: every line takes ``--latency-ms`` to arrive and its ``ok`` as long to come
+back, the firmware spends ``--work-ms`` on each command, and ``--in-flight`` commands may be
+unanswered at once (Marlin's ADVANCED_OK dialect).
+
+    nice -n 10 python benchmarks/bench_window.py [--lines 8000] [--repeat 3] [--latency-ms 1]
+        [--work-ms 0.2] [--in-flight 4] [--daemon]
+
+A host that answers every ``ok`` at once keeps ``in_flight`` lines on the way all the time:
+``in_flight`` lines per round trip (``2 × latency + work``), 4 per 2.2 ms = 1,818 lines/s with
+the defaults. The figure is the share of that ideal the host reaches (bar: 94 %); the slack is
+the host's reaction time (from an ``ok`` arriving to the next line leaving) plus the
+simulator's own lateness, which it measures and which is printed too (it counts against the
+host). ``--daemon`` streams the same file as a job through a running c5xd instead (its link on
+its own thread), the printer being the same simulator process.
+
+The simulator and the streamer each run in their own process; the load average is printed with
+the result, since on a shared machine other work weighs on both.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from bench_stream import c5x_stream  # noqa: E402  (the same `c5x stream` run)
+
+
+def job(n: int) -> str:
+    # short moves with all five axes: ~40 bytes a line, far under what the latency allows
+    return "\n".join(f"G1 X{100 + (i % 400) * 0.125:.3f} Y{100 + (i % 331) * 0.1:.3f} "
+                     f"A{(i % 60) * 0.5:.1f} B{(i * 3) % 360:.1f} F6000" for i in range(n)) + "\n"
+
+
+def start_sim(args) -> tuple[subprocess.Popen, str]:
+    proc = subprocess.Popen([sys.executable, "-m", "clients.cli", "simulate", "--dialect", "marlin",
+                             "--latency-ms", str(args.latency_ms), "--work-ms", str(args.work_ms)],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    port = proc.stdout.readline().strip()
+    if not port:
+        raise SystemExit(f"the simulator did not start: {proc.stderr.read()}")
+    return proc, port
+
+
+def stop_sim(proc: subprocess.Popen) -> dict:
+    proc.terminate()
+    _, err = proc.communicate(timeout=30)
+    for line in reversed(err.splitlines()):
+        if line.startswith("{"):
+            return json.loads(line)
+    return {}
+
+
+def via_stream(path: str, port: str, in_flight: int) -> float:
+    summary = c5x_stream(path, port, in_flight)
+    return summary["lines"] / summary["seconds"]
+
+
+def via_daemon(path: str, port: str, in_flight: int) -> float:
+    import requests
+    with tempfile.TemporaryDirectory() as state:
+        config = Path(state) / "c5xd.yaml"
+        config.write_text(f"printer:\n  port: {port}\n  in_flight: {in_flight}\n"
+                          "queue:\n  autostart: true\n")
+        daemon = subprocess.Popen([sys.executable, "-m", "c5xd.main", "--config", str(config),
+                                   "--port", "0", "--state-dir", state, "--log-level", "WARNING"],
+                                  cwd=ROOT, stdout=subprocess.PIPE, text=True)
+        try:
+            url = re.search(r"listening on (http://\S+)", daemon.stdout.readline()).group(1)
+            while requests.get(url + "/api/c5xd/printer").json()["state"] != "idle":
+                time.sleep(0.1)
+            with open(path, "rb") as f:
+                job_id = requests.post(url + "/api/jobs", files={"gcode": ("w.gcode", f)},
+                                       data={"print": "true"}).json()["id"]
+            while (j := requests.get(f"{url}/api/jobs/{job_id}").json())["state"] not in (
+                    "done", "failed", "cancelled"):
+                time.sleep(0.2)
+            if j["state"] != "done":
+                raise SystemExit(f"the job ended {j['state']}: {j['reason']}")
+            stats = j["report"]["print"]
+            return stats["lines"] / stats["link_seconds"]
+        finally:
+            daemon.terminate()
+            daemon.wait(30)
+
+
+def main(args) -> int:
+    ideal = args.in_flight / ((2 * args.latency_ms + args.work_ms) / 1000.0)
+    with tempfile.NamedTemporaryFile("w", suffix=".gcode", delete=False) as f:
+        f.write(job(args.lines))
+    rates, lateness = [], []
+    try:
+        for _ in range(args.repeat):
+            sim, port = start_sim(args)
+            try:
+                rates.append((via_daemon if args.daemon else via_stream)(f.name, port,
+                                                                         args.in_flight))
+            finally:
+                lateness.append(stop_sim(sim).get("output_lateness") or {})
+    finally:
+        os.unlink(f.name)
+    rate = statistics.median(rates)
+    late = [x["mean_ms"] for x in lateness if x.get("mean_ms") is not None]
+    who = "c5xd (the link on its own thread)" if args.daemon else "c5x stream"
+    print(f"{who}, {args.lines} lines, {args.in_flight} in flight, latency {args.latency_ms} ms "
+          f"each way, firmware work {args.work_ms} ms per command")
+    print(f"ideal {ideal:.0f} lines/s; measured {rate:.0f} lines/s (median of {args.repeat}: "
+          f"{', '.join(f'{r:.0f}' for r in rates)})")
+    print(f"simulator's own lateness sending: mean {statistics.mean(late) if late else float('nan'):.3f}"
+          f" ms per line (counts against the host)")
+    share = rate / ideal
+    print(f"window kept full: {100 * share:.1f} % of the ideal (bar 94 %): "
+          f"{'yes' if share >= 0.94 else 'NO'};  load average {os.getloadavg()[0]:.1f} on "
+          f"{os.cpu_count()} cores")
+    return 0
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--lines", type=int, default=8000)
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--latency-ms", type=float, default=1.0)
+    p.add_argument("--work-ms", type=float, default=0.2)
+    p.add_argument("--in-flight", type=int, default=4)
+    p.add_argument("--daemon", action="store_true",
+                   help="stream as a job through a c5xd daemon instead of c5x stream")
+    sys.exit(main(p.parse_args()))

@@ -1,0 +1,351 @@
+"""The print-run part: one print at a time, from its G-code file to its outcome.
+
+It streams a job through the connection part (:mod:`c5xd.connection`), mirrors pause and resume
+(the host's or the firmware's own), runs a cancel's stop lines, and records the last
+acknowledged line both in the database (every second) and in a small file rewritten on every
+acknowledgement (on the link thread, as the acknowledgement comes), so a daemon killed
+mid-print can say exactly where the print stopped. It writes the job's state only through the
+job store and says ``print:finished`` on the bus when a print ends.
+"""
+from __future__ import annotations
+
+import asyncio
+import logging
+import os
+import threading
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Sequence
+
+from .errors import conflict
+from .gcode_file import GcodeFile
+
+if TYPE_CHECKING:
+    from .connection import Connection
+    from .server import Server
+
+log = logging.getLogger("c5xd.printer")
+
+LINE_FILE = "printing.line"
+_LINE_RECORD = 64  # fixed-size record: "job_id line total" padded, rewritten in place
+
+
+class LineRecorder:
+    """The last acknowledged line of the current print, in a file that outlives the daemon.
+
+    One fixed-size record, "job_id acked total file_line", rewritten in place on every
+    acknowledgement (a pwrite, no fsync: it has to survive the daemon, not the machine).
+    """
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.fd: int | None = None
+        # written on the link thread, closed on the daemon's: never a write to a closed fd
+        # (or to whatever file took its number)
+        self._lock = threading.Lock()
+
+    def open(self, job_id: str, total: int) -> None:
+        with self._lock:
+            self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            self.job_id, self.total = job_id, total
+        self.write(0, 0)
+
+    def write(self, acked: int, file_line: int) -> None:
+        with self._lock:
+            if self.fd is not None:
+                record = f"{self.job_id} {acked} {self.total} {file_line}".ljust(_LINE_RECORD - 1)
+                os.pwrite(self.fd, (record + "\n").encode(), 0)
+
+    def close(self) -> None:
+        with self._lock:
+            if self.fd is not None:
+                os.close(self.fd)
+                self.fd = None
+
+    def read(self, job_id: str) -> tuple[int, int] | None:
+        """(acknowledged commands, their last one's line number in the G-code file)."""
+        try:
+            words = self.path.read_text().split()
+        except OSError:
+            return None
+        if len(words) >= 4 and words[0] == job_id:
+            return int(words[1]), int(words[3])
+        return None
+
+
+class PrintRun:
+    """One print's record: its job, its commands, how far the firmware got, its timing."""
+
+    def __init__(self, job: dict):
+        self.job = job
+        self.commands: Sequence[tuple[int, str]] = ()   # a GcodeFile once the print starts
+        self.acked = 0
+        self.started = time.time()
+        self.paused_at: float | None = None
+        self.paused_total = 0.0
+        self.cancel_requested = False
+        self.estop = False
+        self.task: asyncio.Task | None = None
+        # The longest wait between two lines sent while printing: a stalled event loop shows
+        # here first (what the firmware sees as a stutter).
+        self.streaming = asyncio.Event()  # set once the link has the job (pause/cancel wait)
+        self.last_send: float | None = None
+        self.last_ok: float | None = None
+        self.max_gap = 0.0    # between two lines sent (includes the firmware's own waits)
+        self.max_delay = 0.0  # from an "ok" to the next line sent: the host's own reaction
+        self.max_gap_at: tuple[int, float] | None = None  # (acked lines, wall time) at the gap
+
+    def note_send(self) -> None:
+        now = time.monotonic()
+        if self.last_send is not None and not self.paused_at and now - self.last_send > self.max_gap:
+            self.max_gap = now - self.last_send
+            self.max_gap_at = (self.acked, time.time())
+        if self.last_ok is not None and not self.paused_at:
+            self.max_delay = max(self.max_delay, now - self.last_ok)
+        self.last_send = now
+        self.last_ok = None
+
+    def note_ok(self) -> None:
+        if self.last_ok is None:
+            self.last_ok = time.monotonic()
+
+    def stats(self) -> dict:
+        return {"lines": self.total, "acked": self.acked, "seconds": round(self.elapsed(), 2),
+                "max_line_gap_ms": round(self.max_gap * 1000, 2),
+                "max_line_gap_at": self.max_gap_at,
+                "max_send_delay_ms": round(self.max_delay * 1000, 2)}
+
+    @property
+    def total(self) -> int:
+        return len(self.commands)
+
+    def file_line(self, index: int) -> int:
+        return self.commands.file_line(index) if hasattr(self.commands, "file_line") else index + 1
+
+    def elapsed(self) -> float:
+        paused = self.paused_total + ((time.time() - self.paused_at) if self.paused_at else 0)
+        return time.time() - self.started - paused
+
+    def time_left(self) -> float | None:
+        if self.acked < 10:
+            return None
+        return round(self.elapsed() / self.acked * (self.total - self.acked), 1)
+
+
+class PrintRunner:
+    def __init__(self, server: "Server", connection: "Connection", *, publish_status):
+        self.server = server
+        self.storage = server.storage
+        self.conn = connection
+        self.run: PrintRun | None = None
+        self.recorder = LineRecorder(self.storage.root / LINE_FILE)
+        self._publish_status = publish_status
+        connection.on_wire = self._on_wire
+
+    @property
+    def machine(self):
+        return self.server.machine
+
+    @property
+    def current_job_id(self) -> str | None:
+        return self.run.job["id"] if self.run else None
+
+    def job_progress(self, job_id: str) -> tuple[int, int] | None:
+        if self.run and self.run.job["id"] == job_id:
+            return self.run.acked, self.run.total
+        return None
+
+    def _on_wire(self, direction: str, text: str) -> None:
+        # on the link thread, as each line goes or comes: the gaps a firmware sees
+        run = self.run
+        if run is not None:
+            if direction == "send":
+                run.note_send()
+            elif text.startswith("ok"):
+                run.note_ok()
+
+    async def stop(self) -> None:
+        if self.run and self.run.task:
+            # A graceful stop mid-print: the job is failed honestly, as after a crash.
+            self.run.task.cancel()
+            await asyncio.gather(self.run.task, return_exceptions=True)
+
+    def mirror_pause(self, paused: bool) -> None:
+        """The firmware can pause a job itself (filament runout, an action command)."""
+        run = self.run
+        if run is None:
+            return
+        if paused and not run.paused_at:
+            run.paused_at = time.time()
+            self.server.jobs.set_state(run.job["id"], "paused", last_line=run.acked)
+        elif not paused and run.paused_at:
+            run.paused_total += time.time() - run.paused_at
+            run.paused_at = None
+            self.server.jobs.set_state(run.job["id"], "printing", last_line=run.acked)
+
+    def recovered_line(self, job_id: str, default: int) -> tuple[int, int | None]:
+        """After a crash: the job's last acknowledged command and its G-code file line."""
+        found = self.recorder.read(job_id)
+        if found is None or found[0] < default:
+            return default, None
+        return found
+
+    # -- printing -------------------------------------------------------------------------
+    def start_job(self, job: dict) -> None:
+        jobs = self.server.jobs
+        jobs.set_state(job["id"], "printing", started=time.time(), reason=None, last_line=0)
+        self.run = PrintRun(job)
+        self.run.task = asyncio.get_running_loop().create_task(self._print(self.run))
+        self.server.events.publish("queue_changed", self.server.queue.describe())
+
+    async def _print(self, run: PrintRun) -> None:
+        job_id = run.job["id"]
+        jobs = self.server.jobs
+        final, reason = "failed", None
+        saver = result = None
+        try:
+            from .jobs import FILES
+            path = self.storage.job_dir(job_id) / FILES["gcode"]
+            # read from disk as it streams (c5xd/gcode_file.py), never held whole in memory
+            run.commands = await asyncio.to_thread(GcodeFile.scan, path)
+            self.storage.update_job(job_id, total_lines=run.total)
+            self.recorder.open(job_id, run.total)
+            saver = asyncio.get_running_loop().create_task(self._save_progress(run))
+            if run.estop:  # stopped while the file was being read
+                final, reason = "failed", "emergency stop before the print started"
+                return
+            if run.cancel_requested:
+                final, reason = "cancelled", "cancelled by request before it started"
+                return
+            stream = self.conn.stream(run.commands, on_progress=self._progress_cb(run))
+            # the link loop runs calls in the order they come: the stream takes the job before a
+            # pause or cancel sent after this can look for it
+            run.streaming.set()
+            result = await stream
+            final, reason = self._outcome(run, result)
+        except asyncio.CancelledError:
+            reason = (f"the daemon stopped while printing; last acknowledged line {run.acked} of "
+                      f"{run.total}; not restarted")
+            raise
+        except Exception as exc:
+            if run.cancel_requested:
+                final, reason = "cancelled", "cancelled by request"
+            elif run.estop:
+                final, reason = "failed", "emergency stop"
+            else:
+                log.exception("printing %s", job_id)
+                reason = f"printing failed at line {run.acked} of {run.total}: {exc}"
+        finally:
+            if saver:
+                saver.cancel()
+            self.recorder.close()
+            if isinstance(run.commands, GcodeFile):
+                run.commands.close()
+            self.run = None
+            job = self.storage.get_job(job_id)
+            if job:
+                if result is not None:
+                    stats = {**run.stats(), "resends": result.resends, "link_seconds": result.seconds}
+                else:
+                    stats = run.stats()
+                jobs.set_state(job_id, final, reason=reason, last_line=run.acked,
+                               total_lines=run.total, report={**(job["report"] or {}), "print": stats})
+            self._publish_status()
+            self.server.bus.emit("print:finished", id=job_id, state=final)
+
+    def _outcome(self, run: PrintRun, result) -> tuple[str, str | None]:
+        """The job's final state from the link's StreamResult."""
+        if result.last_acked_line is not None:
+            run.acked = result.last_acked_line + 1
+        where = f"line {run.acked} of {run.total}"
+        if run.estop:
+            return "failed", f"emergency stop at {where}"
+        if result.state == "done":
+            run.acked = run.total
+            return "done", None
+        if result.state == "cancelled" or run.cancel_requested:
+            return "cancelled", f"cancelled by request at {where}"
+        return "failed", f"printing failed at {where}: {result.reason}"
+
+    def _progress_cb(self, run: PrintRun):
+        def on_progress(index: int, total: int) -> None:
+            run.acked = index + 1  # the link reports the 0-based index of the last ack
+            self.recorder.write(run.acked, run.file_line(index))
+        return on_progress
+
+    async def _save_progress(self, run: PrintRun) -> None:
+        last = -1
+        while True:
+            await asyncio.sleep(1.0)
+            if run.acked != last:
+                last = run.acked
+                self.storage.update_job(run.job["id"], last_line=run.acked)
+                self.server.events.publish("print_progress", {
+                    "id": run.job["id"], "line": run.acked, "total_lines": run.total,
+                    "progress": round(run.acked / run.total, 4) if run.total else 0.0,
+                    "time_left": run.time_left()})
+
+    async def _require_run(self, job_id: str | None = None) -> PrintRun:
+        run = self.run
+        if run is None:
+            raise conflict("nothing is printing")
+        if job_id is not None and run.job["id"] != job_id:
+            raise conflict(f"job {job_id} is not the one printing")
+        if not run.streaming.is_set() and not run.cancel_requested:
+            try:  # the job was just started: its G-code is still being read
+                await asyncio.wait_for(run.streaming.wait(), 30)
+            except asyncio.TimeoutError:
+                raise conflict("the print is still starting; try again") from None
+        return run
+
+    async def _link_call(self, what: str, coro) -> None:
+        from .link import LinkError
+        try:
+            await coro
+        except LinkError as exc:
+            raise conflict(f"cannot {what}: {exc}", "printer_error") from None
+
+    async def pause_job(self) -> None:
+        run = await self._require_run()
+        if run.paused_at:
+            raise conflict(f"job {run.job['id']} is already paused")
+        await self._link_call("pause", self.conn.pause())
+        self.mirror_pause(True)
+
+    async def resume_job(self) -> None:
+        run = await self._require_run()
+        if not run.paused_at:
+            raise conflict(f"job {run.job['id']} is not paused")
+        await self._link_call("resume", self.conn.resume())
+        self.mirror_pause(False)
+
+    async def cancel_job(self, job_id: str | None = None) -> None:
+        run = self.run
+        if run is not None and not run.streaming.is_set():
+            run.cancel_requested = True  # _print sees it before streaming
+        run = await self._require_run(job_id)
+        run.cancel_requested = True
+        if run.streaming.is_set():
+            machine = self.machine
+            z = machine.linear[2:3] or "Z"
+            # heaters off at once, then lift from where the nozzle really is, then the end script
+            await self._link_call("cancel", self.conn.cancel(
+                lambda position: machine.lift_and_end(position.get(z), run.job["name"]),
+                before=machine.heaters_off()))
+        if run.task:
+            await asyncio.gather(run.task, return_exceptions=True)
+        self.server.bus.emit("printer:ready")    # the next job waited for the stop lines
+
+    async def emergency_stop(self) -> None:
+        """M112 ahead of everything, whatever the print is doing; the print fails."""
+        run = self.run  # the print may end (and self.run go None) while we wait below
+        if run:
+            run.estop = True
+        self.conn.halted = "emergency stop: reconnect (POST /api/printer/connect) once it is safe"
+        await self._link_call("stop", self.conn.emergency_stop())
+        if run and run.task:
+            try:
+                await asyncio.wait_for(asyncio.gather(run.task, return_exceptions=True), 5)
+            except asyncio.TimeoutError:
+                run.task.cancel()
+        self.server.queue.hold("emergency stop")
