@@ -45,6 +45,10 @@ class PrinterConfig(_Section):
     port: str | None = None
     baud: int = Field(115200, gt=0)
     in_flight: int = Field(4, ge=1, le=64)
+    # seconds of silence (no answer at all) before a line counts as lost and the firmware as hung
+    timeout: float = Field(10.0, gt=0, le=3600)
+    # seconds without a job line accepted (busy:, wait and answered polls are not progress)
+    stall_timeout: float = Field(120.0, gt=0, le=86400)
 
 
 class SimulatorConfig(_Section):
@@ -89,7 +93,9 @@ class LimitsConfig(_Section):
 
 
 class QueueConfig(_Section):
-    autostart: bool = True
+    # False: review, then print: a job prints only when someone starts it (c5xd/queue.py).
+    # Strict: "yes" or "1" in the file is an error naming queue.autostart, never a guess.
+    autostart: bool = Field(False, strict=True)
 
 
 class SlicingConfig(_Section):

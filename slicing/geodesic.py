@@ -53,7 +53,8 @@ def plan(surface: Surface, loops: list[np.ndarray], settings) -> SurfacePlan:
         lay_rings(pattern, region, w, None)
         nominal = ring_spacing(region.distance.max(), w)
     else:
-        nominal = lay_zigzag(pattern, region, w, settings.angle, settings.perimeters, d)
+        nominal = lay_zigzag(pattern, region, w, settings.angle, settings.perimeters, d,
+                             square_to=getattr(settings, "square_to", None))
     if len(pattern.curves) == len(region.samples):
         raise SliceInputError("region too small for one bead")
     points = [densify(c.points, settings.max_segment) for c in pattern.curves]
@@ -103,8 +104,10 @@ def lay_rings(pattern: Pattern, region, w: float, levels: int | None) -> list[in
     return previous
 
 
-def lay_zigzag(pattern, region, w, angle_deg, perimeters, d) -> float:
-    """Lay the zig-zag; returns the spacing of its lines."""
+def lay_zigzag(pattern, region, w, angle_deg, perimeters, d, square_to: float | None = None) -> float:
+    """Lay the zig-zag; returns the spacing of its lines. With `square_to` (the angle of the
+    layer below) the lines are the geodesics normal to that layer's reference curve, so they cross
+    its lines at right angles on the surface (squareness.py)."""
     last = lay_rings(pattern, region, w, perimeters) if perimeters else list(range(len(region.samples)))
     limit = (perimeters + 0.5) * w
     if region.distance.max() <= limit:
@@ -119,10 +122,14 @@ def lay_zigzag(pattern, region, w, angle_deg, perimeters, d) -> float:
     reference = region.iso_lines(phi, 0.0)
     if not reference:
         raise SliceInputError("zig-zag: no reference curve crosses the region at this angle")
-    sources = [region.sources(a, b, t) for _, a, b, t, _ in reference]
-    # seeded exactly near the reference, as the boundary distance is: first-order marching
-    # from a curve overestimates the first triangles' distances, crowding the lines beside it
-    s = np.sign(phi) * region.distance_from(sources, near=NEAR_EXACT, closed=[c for *_, c in reference])
+    if square_to is None:
+        sources = [region.sources(a, b, t) for _, a, b, t, _ in reference]
+        # seeded exactly near the reference, as the boundary distance is: first-order marching
+        # from a curve overestimates the first triangles' distances, crowding the lines beside it
+        s = np.sign(phi) * region.distance_from(sources, near=NEAR_EXACT, closed=[c for *_, c in reference])
+    else:
+        from .squareness import along_normals
+        s = along_normals(region, square_to - angle_deg, u, v, centre)
     core = region.iso_lines(region.distance, limit)
     # lines run a little past the core's edge, into the last perimeter: a line meeting the
     # perimeter at a slant leaves a notch beside its end that no width can fill. Connectors,

@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from clients.commands.slice import write_gcode
+from clients.commands.slice import add_placement_arguments, write_gcode
 
 NAME = "gcode"
 HELP = "turn a tool-path file (edited or not) into G-code for a machine"
@@ -21,9 +21,12 @@ def add_arguments(p) -> None:
     p.add_argument("--units", choices=["mm", "inch", "m"],
                    help="the unit the mesh is drawn in (default mm; the tool-path file is in mm)")
     p.add_argument("--gcode", required=True, help="write G-code here")
+    p.add_argument("--tool", help="the machine's tool to print with (default: its conformal tool)")
+    p.add_argument("--material", help="one of the machine's materials (default: the tool's)")
     p.add_argument("--allow-collision", action="store_true",
                    help="write the G-code even when the print head would hit the part or platter "
                         "(recorded in the G-code header and the report)")
+    add_placement_arguments(p)
 
 
 def read_toolpath(path: str):
@@ -55,7 +58,8 @@ def run(args) -> int:
                "worst_deviation_mm": g["subdivision"]["worst_deviation_mm"],
                "clamped_moves": g["feed"]["clamped_moves"], "warnings": g["warnings"],
                "collision": ({"allowed": True, "first": col["first"]} if col.get("allowed")
-                             else None)}
+                             else None),
+               "placement": g["placement"]["how"]}
     json.dump(summary, sys.stdout)
     sys.stdout.write("\n")
     return 0

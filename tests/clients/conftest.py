@@ -5,13 +5,12 @@ import json
 import os
 import signal
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
 import requests
 
-from tests.daemon.conftest import DaemonProcess
+from tests.daemon.conftest import DaemonProcess, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "examples" / "buzzer"
@@ -22,11 +21,11 @@ class Daemon(DaemonProcess):
     """``c5xd --simulate`` in its own session (the daemon tests' launcher), with extra env."""
 
     def __init__(self, state_dir: Path, *extra: str, env: dict | None = None,
-                 sim_speed: float = 2000.0):
+                 sim_speed: float = 2000.0, autostart: bool = True):
         saved = dict(os.environ)
         os.environ.update(env or {})
         try:  # a later --sim-speed wins over the launcher's own
-            super().__init__(state_dir, "--sim-speed", str(sim_speed), *extra)
+            super().__init__(state_dir, "--sim-speed", str(sim_speed), *extra, autostart=autostart)
         finally:
             os.environ.clear()
             os.environ.update(saved)
@@ -38,14 +37,7 @@ class Daemon(DaemonProcess):
         return requests.post(self.url + path, timeout=60, **kw)
 
     def wait(self, predicate, what: str, timeout: float = 60.0):
-        deadline = time.monotonic() + timeout
-        last = None
-        while time.monotonic() < deadline:
-            last = predicate()
-            if last:
-                return last
-            time.sleep(0.1)
-        raise AssertionError(f"timed out waiting for {what}")
+        return wait_for(predicate, what, timeout)
 
     def wait_state(self, job_id: str, states, timeout: float = 60.0) -> dict:
         states = (states,) if isinstance(states, str) else tuple(states)

@@ -28,7 +28,8 @@ pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists() and not shutil.which
 
 @pytest.fixture(scope="module")
 def daemon(tmp_path_factory):
-    d = Daemon(tmp_path_factory.mktemp("dash") / "state", sim_speed=2000.0)
+    # the shipped default: review, then print (each job waits at ready until started)
+    d = Daemon(tmp_path_factory.mktemp("dash") / "state", sim_speed=2000.0, autostart=False)
     d.wait_connected()
     yield d
     d.terminate()
@@ -165,12 +166,18 @@ def test_upload_preview_print_pause_resume_done(open_page, daemon):
     after = page.evaluate("[c5x.views.job.yaw, c5x.views.job.dist]")
     assert after[0] != before[0] and after[1] < before[1]
 
-    print_pause_resume_done(page, daemon, job_id, "1280")
+    # Review, then print: the sliced job waits, its Print button in front of the operator.
+    page.wait_for_timeout(1500)
+    assert page.inner_text("#j-state") == "ready" and page.inner_text("#p-state") == "idle"
+    assert daemon.get(f"/api/jobs/{job_id}").json()["state"] == "ready"
+    assert page.is_visible("#btn-j-start") and page.inner_text("#btn-j-start") == "Print"
+    print_pause_resume_done(page, daemon, job_id, "1280", start="#btn-j-start")
 
 
-def print_pause_resume_done(page, daemon, job_id: str, tag: str) -> None:
-    """Start the queue from the page, pause and resume the print, and see it finish."""
-    page.click("#btn-q-start")
+def print_pause_resume_done(page, daemon, job_id: str, tag: str, start: str = "#btn-q-start") -> None:
+    """Start it from the page (the job's Print or the queue's start), pause and resume the
+    print, and see it finish."""
+    page.click(start)
     assert wait_job_state(page, "printing", "done") == "printing"
     page.click("#btn-pause")
     assert wait_job_state(page, "paused") == "paused"
@@ -192,17 +199,23 @@ def print_pause_resume_done(page, daemon, job_id: str, tag: str) -> None:
     shot(page, f"done-{tag}")
 
 
-def test_gcode_job_through_the_page_prints_pauses_resumes_and_finishes(open_page, daemon, tmp_path):
-    page = open_page(PHONE)
-    pause_queue(page)
+def submit_gcode_on_the_page(page, tmp_path, moves: int, name: str) -> str:
+    """A G-code file submitted through the New job tab; its id once it is ready."""
     path = tmp_path / "plain.gcode"
-    path.write_text(gcode_text(6000))
+    path.write_text(gcode_text(moves))
     page.click("button[data-tab=new]")
     page.check("input[name=kind][value=gcode]")
     page.set_input_files("#f-gcode", str(path))
-    page.fill("#f-name", "plain from a phone")
+    page.fill("#f-name", name)
     job_id = submit_form(page)
     assert wait_job_state(page, "ready") == "ready"
+    return job_id
+
+
+def test_gcode_job_through_the_page_prints_pauses_resumes_and_finishes(open_page, daemon, tmp_path):
+    page = open_page(PHONE)
+    pause_queue(page)
+    job_id = submit_gcode_on_the_page(page, tmp_path, 6000, "plain from a phone")
     assert page.inner_text("#j-title") == "plain from a phone (gcode)"
     print_pause_resume_done(page, daemon, job_id, "phone")
 
@@ -511,3 +524,21 @@ def test_a_stored_upload_is_printed_from_the_page(open_page, daemon):
     page.click("#btn-j-start")
     assert wait_job_state(page, "done") == "done"
     assert page.locator("#btn-j-start").is_hidden()
+
+
+def test_on_a_phone_the_job_tab_shows_preview_and_report_first(open_page, daemon):
+    from tests.daemon.conftest import FAST_SETTINGS, conformal_files
+    job = daemon.post("/api/jobs", files=conformal_files(settings=FAST_SETTINGS)).json()
+    daemon.wait_state(job["id"], ("ready", "failed"), timeout=120)
+    page = open_page(PHONE)
+    page.locator(f'li[data-id="{job["id"]}"] .name').click()
+    page.wait_for_function("c5x.views.job.layers.toolpath")
+    page.wait_for_function("document.getElementById('j-report').textContent.includes('Coverage')")
+    page.evaluate("window.scrollTo(0, 0)")
+    top = lambda sel: page.locator(sel).bounding_box()["y"]
+    # the preview and the report come before the printer card, the queue and the job list
+    for first in ("#job-canvas", "#j-report"):
+        for later in ("#printer-card", "#queue-card", "#recent-list"):
+            assert top(first) < top(later), f"{first} is below {later} on a phone"
+    assert top("#job-canvas") < 844, "the preview does not start on the first screen"
+    shot(page, "job-first-phone")

@@ -95,6 +95,7 @@ def test_autostart_off_pauses_after_each_job(make_daemon):
     d = make_daemon(**{"queue.autostart": False})
     d.wait_connected()
     a, b = submit_gcode(d, "a")["id"], submit_gcode(d, "b")["id"]
+    d.post("/api/queue/start")   # without autostart nothing prints unasked (test_review_then_print)
     d.wait_state(a, "done")
     time.sleep(0.3)
     assert d.get(f"/api/jobs/{b}").json()["state"] == "ready"
@@ -184,7 +185,7 @@ def test_lost_port_fails_the_job_and_holds_the_queue(daemon):
     after = submit_gcode(daemon, "after")
     daemon.wait_state(job["id"], "printing")
     sim = daemon.server.printer.sim
-    daemon.loop.call_soon_threadsafe(sim.vanish, 1.0)  # the USB cable is pulled for a second
+    daemon.server.printer.conn.thread.post(sim.vanish, 1.0)  # the USB cable pulled for a second
     job = daemon.wait_state(job["id"], "failed", timeout=30)
     assert f"of {job['progress']['total_lines']}" in job["reason"]
     queue = daemon.get("/api/queue").json()
