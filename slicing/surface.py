@@ -14,6 +14,8 @@ from scipy.spatial import cKDTree
 from slicing import rays
 
 CREASE_DEG = 50.0  # faces meeting at a sharper edge do not share a smooth normal
+LOCAL_RAYS = 2000  # batches of up to this many short rays are cast on the faces near them ...
+LOCAL_SHARE = 0.25  # ... when those are at most this share of the mesh
 
 
 class Surface:
@@ -84,23 +86,47 @@ class Surface:
     def points_at(self, faces: np.ndarray, bary: np.ndarray) -> np.ndarray:
         return np.einsum("ij,ijk->ik", bary, self.triangles[faces])
 
-    def cast(self, origins: np.ndarray, direction: np.ndarray):
+    def cast(self, origins: np.ndarray, direction: np.ndarray, within: float | None = None):
         """First hits of rays from `origins` along one or many directions.
 
         Returns (hit mask, points, face index, barycentric); rows without a hit hold NaN / -1.
         Hit points are rebuilt from barycentric coordinates in float64, so embree's float32
-        precision affects only which point is hit, not where it is reported.
+        precision affects only which point is hit, not where it is reported. With `within`,
+        only hits up to `within` direction-lengths from the origin count (farther ones may be
+        reported or not).
         """
         origins = np.asarray(origins, dtype=np.float64)
         dirs = np.broadcast_to(np.asarray(direction, dtype=np.float64), origins.shape)
         n = len(origins)
-        face, bary = self._first_hits(origins, dirs)
+        near = self._faces_near_rays(origins, dirs, within) if within is not None else None
+        if near is None:
+            face, bary = self._first_hits(origins, dirs)
+        else:
+            # Embree builds its scene anew for every batch: for a few short rays (a join
+            # between rings, a gap-fill bead) the faces they can reach are a scene a fraction
+            # of the size, and each is the same face as in the whole
+            face, bary = rays.first_hits(self.mesh.vertices, self.mesh.faces[near], origins, dirs)
+            face = np.where(face >= 0, near[np.maximum(face, 0)], -1)
         hit = face >= 0
         points = np.full((n, 3), np.nan)
         if hit.any():
             points[hit] = self.points_at(face[hit], bary[hit])
         face[~hit] = -1
         return hit, points, face, bary
+
+    def _faces_near_rays(self, origins, dirs, within: float) -> np.ndarray | None:
+        """Every face a ray could meet within `within` of its origin (the ordinary triangles
+        whose centroids lie near the ray's segment, and all the long ones), or None when that
+        is no small part of the mesh."""
+        if len(origins) > LOCAL_RAYS:
+            return None
+        tree, small, reach, big = self._centroid_index
+        length = within * np.linalg.norm(dirs, axis=1)
+        mid = origins + 0.5 * within * dirs
+        balls = tree.query_ball_point(mid, 0.5 * length + reach + 1e-9)
+        near = np.unique(np.concatenate([small[np.concatenate([np.asarray(b, dtype=np.int64) for b in balls])],
+                                         big]))
+        return near if len(near) <= LOCAL_SHARE * len(self.mesh.faces) else None
 
     def _first_hits(self, origins: np.ndarray, dirs: np.ndarray):
         return rays.first_hits(self.mesh.vertices, self.mesh.faces, origins, dirs)
@@ -164,7 +190,7 @@ class Surface:
         points = np.asarray(points, dtype=np.float64)
         _, v = self._vertex_tree.query(points)
         normals = self.vertex_normals[v]
-        hit, pts, face, bary = self.cast(points + reach * normals, -normals)
+        hit, pts, face, bary = self.cast(points + reach * normals, -normals, within=2 * reach)
         dist = np.linalg.norm(pts - points, axis=1)
         good = hit & (dist <= reach)
         if not good.all():
@@ -177,7 +203,7 @@ class Surface:
         from `lift` above; the few rays that miss fall back to the exact closest point.
         Returns (points, face index, barycentric)."""
         normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
-        hit, pts, face, bary = self.cast(points + lift * normals, -normals)
+        hit, pts, face, bary = self.cast(points + lift * normals, -normals, within=3 * lift)
         near = hit & (np.linalg.norm(pts - points, axis=1) <= 2 * lift)
         if not near.all():
             c, _, f, b = self.closest(points[~near])

@@ -83,3 +83,27 @@ def test_no_rays_and_no_faces():
     assert face.shape == (0,) and bary.shape == (0, 3)
     face, bary = rays.first_hits(np.zeros((0, 3)), np.zeros((0, 3), int), np.zeros((4, 3)), [0, 0, -1])
     assert (face == -1).all() and (bary == 0).all()
+
+
+def test_short_rays_cast_on_the_faces_near_them_hit_what_the_whole_mesh_gives():
+    """Surface.cast(within=...) builds Embree's scene from the faces the rays can reach only
+    (joins between rings, gap-fill beads: a few rays each); every hit within reach is the same
+    face and point as on the whole mesh, and the batch really was cast on a small scene."""
+    from slicing.surface import Surface
+    surface = Surface(shapes.buzzer(60_000))
+    rng = np.random.default_rng(3)
+    on, _, face, bary = surface.snap(np.c_[rng.uniform(-15, 15, (300, 2)), np.full(300, 20.0)], 30.0)
+    normals = surface.normals_at(face, bary)
+    lift = 0.2
+    origins = on + lift * normals + rng.normal(0, 0.05, on.shape)
+    dirs = -normals + rng.normal(0, 0.1, on.shape)
+    near = surface._faces_near_rays(origins[:5], dirs[:5], 3 * lift)
+    assert near is not None and len(near) < 0.01 * len(surface.mesh.faces)
+    for batch in (slice(0, 2), slice(0, 5), slice(0, 300)):
+        whole = surface.cast(origins[batch], dirs[batch])
+        local = surface.cast(origins[batch], dirs[batch], within=3 * lift)
+        t = np.linalg.norm(whole[1] - origins[batch], axis=1) / np.linalg.norm(dirs[batch], axis=1)
+        reach = whole[0] & (t <= 3 * lift)
+        assert reach.sum() >= 0.9 * len(t)
+        assert np.array_equal(whole[2][reach], local[2][reach])
+        assert np.abs(whole[1][reach] - local[1][reach]).max(initial=0.0) == 0.0
