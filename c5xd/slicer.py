@@ -80,40 +80,58 @@ class _Progress:
 def validate_inputs(mesh_path: str, boundary_path: str, settings: dict,
                     base_path: str | None = None, machine_path: str | None = None) -> str | None:
     """The checks a submission must pass: a readable mesh, a well-formed boundary on it, and
-    with a base part's G-code, the mesh placed where that base was printed."""
+    with a base part's G-code, the mesh placed where that base was printed.
+
+    The mesh goes through slicing's own intake, as the slice will: read as the file holds it
+    (no trimesh processing of the whole part), mended and refined only in a ball round the
+    boundary, grown while the region reaches its edge, so a big part costs its file's reading
+    and the region's work, not a whole-mesh repair, and the errors are the slice's own."""
     try:
         from slicing import SliceSettings, load_boundary, load_mesh
         from slicing.boundary_check import check_loops, check_point_count, check_region
         from slicing.io import UNITS
-        from slicing.pipeline import prepare, snap_loops
+        from slicing.pipeline import GROW, prepare, snap_loops
         s = SliceSettings.parse(settings)
         loops = [l * UNITS[s.units] for l in load_boundary(boundary_path)]
         check_point_count(loops)
-        # the surface slicing plans on (mended, refined), whole: inside and outside are its
-        surface, part = prepare(load_mesh(mesh_path, units=s.units, process=False), loops, s, float("inf"))
-        try:
-            loops = snap_loops(surface, loops, s.snap_tolerance)
-            check_loops(surface, loops)
-            check_region(surface, loops, s.width)
-        except ValueError as exc:
-            broken = part.mended.get("broken_vertices", 0)
-            if not broken:
-                raise
-            # the cause is the mesh, not the boundary: faces round those vertices were left out
-            raise ValueError(f"mesh {mesh_path}: {broken} vertex(es) with NaN or infinite "
-                             f"coordinates (their faces were left out, and then: {exc})") from None
+        mesh = load_mesh(mesh_path, units=s.units, process=False)
+        for grow in GROW:
+            # the surface slicing plans on (mended, refined): inside and outside are its
+            surface, part = prepare(mesh, loops, s, grow)
+            try:
+                snapped = snap_loops(surface, loops, s.snap_tolerance)
+                check_loops(surface, snapped)
+                region = check_region(surface, snapped, s.width)
+            except ValueError as exc:
+                broken = part.mended.get("broken_vertices", 0)
+                if not broken:
+                    raise
+                # the cause is the mesh, not the boundary: faces round those vertices were left out
+                raise ValueError(f"mesh {mesh_path}: {broken} vertex(es) with NaN or infinite "
+                                 f"coordinates (their faces were left out, and then: {exc})") from None
+            if not part.reaches_edge(region.vertices[region.distance > 0]):
+                break
         if base_path is not None:
             from kinematics import load_machine
             from kinematics.placement import resolve_placement
-            mesh = load_mesh(mesh_path, units=s.units)
+            vertices, faces = _finite_part(mesh)
             text = Path(base_path).read_text(encoding="utf-8", errors="replace")
-            resolve_placement(s.placement or "base", mesh.vertices, mesh.faces,
-                              load_machine(machine_path), base_gcode=text)
+            resolve_placement(s.placement or "base", vertices, faces, load_machine(machine_path), base_gcode=text)
     except ValueError as exc:
         return " ".join(str(exc).split())
     except (MemoryError, RecursionError) as exc:  # what a huge or pathological input can do
         return f"the inputs are too large or too deeply nested to check ({type(exc).__name__})"
     return None
+
+
+def _finite_part(mesh):
+    """The mesh's vertices and faces as read, less faces with a NaN or infinite corner."""
+    import numpy as np
+    v, f = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+    finite = np.isfinite(v).all(axis=1)
+    f = f[finite[f].all(axis=1)]
+    used, inverse = np.unique(f, return_inverse=True)
+    return v[used], inverse.reshape(-1, 3)
 
 
 def gcode_file_error(path: str, name: str, max_line: int, extended: bool) -> str | None:

@@ -158,8 +158,9 @@ def check_loops(surface, loops: list[np.ndarray], where: str = "boundary") -> No
                           f"the second")
 
 
-def check_region(surface, loops: list[np.ndarray], width: float, where: str = "boundary") -> None:
-    """The region the loops enclose on the surface: holes inside it, room for one bead."""
+def check_region(surface, loops: list[np.ndarray], width: float, where: str = "boundary"):
+    """The region the loops enclose on the surface: holes inside it, room for one bead.
+    Returns the region (surface_region.SurfaceRegion)."""
     from .surface_region import build
     span = float(np.ptp(loops[0], axis=0).max())
 
@@ -178,6 +179,7 @@ def check_region(surface, loops: list[np.ndarray], width: float, where: str = "b
     depth = float(region.distance.max())
     if depth < 0.5 * width:
         raise too_small(f" and the farthest point inside is {max(depth, 0):.3g} mm from the boundary")
+    return region
 
 
 def _xyz(p: np.ndarray) -> str:

@@ -27,6 +27,7 @@ from .errors import SliceInputError
 MERGE_DIGITS = 1e-6   # of the patch's size: vertices closer than this are one
 ZERO_AREA = 1e-12     # of the patch's size squared: a face smaller than this has no area
 MARGIN = 2.0          # mm beyond the loops' reach that the first ball takes in
+TIE = 1e-6            # relative: lengths this close count as equal in refinement's choices
 
 
 @dataclass
@@ -82,7 +83,15 @@ def patch(mesh: trimesh.Trimesh, loops: list[np.ndarray], grow: float = 1.0) -> 
     near[finite] = np.einsum("ij,ij->i", v[finite] - centre, v[finite] - centre) <= radius * radius
     if near[finite].all():
         radius = np.inf
-    keep = near[f].any(axis=1) & finite[f].all(axis=1)
+    ok = finite[f].all(axis=1)
+    keep = near[f].any(axis=1) & ok
+    if np.isfinite(radius):
+        # a big facet can cross the ball with every corner outside it (a CAD face, a coarse
+        # plate): faces whose bounding sphere reaches into the ball come along
+        t = v[f[ok]]
+        c = t.mean(axis=1)
+        r = np.sqrt(np.einsum("fij,fij->fi", t - c[:, None], t - c[:, None]).max(axis=1))
+        keep[np.flatnonzero(ok)[np.linalg.norm(c - centre, axis=1) - r <= radius]] = True
     f = f[keep]
     if not len(f):
         raise _far_away(v[finite], loops)
@@ -352,11 +361,15 @@ def refine(mesh: trimesh.Trimesh, max_edge: float, keep_below: float | None = No
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
     n0 = len(v)
+    # lengths a hair either side of a bar count as on it: CAD parts have round sizes, so an edge
+    # halved down to exactly max_edge is common, and whether 1e-9 mm of noise split it again
+    # (four times the faces there) must not be up to the noise
+    max_edge, keep_below = max_edge * (1 + TIE), (keep_below or 0.0) * (1 + TIE)
     a, b = f, np.roll(f, -1, axis=1)
     length = np.linalg.norm(v[a] - v[b], axis=2)
-    if length.max() <= max(max_edge, keep_below or 0.0):
+    if length.max() <= max(max_edge, keep_below):
         return mesh
-    fine = np.unique((np.minimum(a, b) * n0 + np.maximum(a, b))[length <= (keep_below or 0.0)])
+    fine = np.unique((np.minimum(a, b) * n0 + np.maximum(a, b))[length <= keep_below])
     for _ in range(max_rounds):
         a, b = f, np.roll(f, -1, axis=1)                       # edge i: corner i -> i+1
         length = np.linalg.norm(v[a] - v[b], axis=2)

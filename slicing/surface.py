@@ -106,7 +106,7 @@ class Surface:
             # between rings, a gap-fill bead) the faces they can reach are a scene a fraction
             # of the size, and each is the same face as in the whole
             face, bary = rays.first_hits(self.mesh.vertices, self.mesh.faces[near], origins, dirs)
-            face = np.where(face >= 0, near[np.maximum(face, 0)], -1)
+            face = np.where(face >= 0, near[np.maximum(face, 0)], -1) if len(near) else face
         hit = face >= 0
         points = np.full((n, 3), np.nan)
         if hit.any():
