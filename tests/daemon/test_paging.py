@@ -48,3 +48,9 @@ def test_1020_waiting_jobs_page_and_reorder(make_daemon):
     assert r.status_code == 200, r.text
     assert d.get("/api/queue", params={"limit": 1, "offset": 1019}).json()["jobs"][0]["id"] == ids[0]
     assert d.get(f"/api/jobs/{ids[0]}").json()["queue_position"] == 1019
+
+
+def test_an_offset_past_what_the_database_counts_is_a_400(daemon):
+    r = daemon.get("/api/jobs?limit=37&offset=14338516840334164492288")
+    assert r.status_code == 400 and "'offset' must be from 0 to" in r.json()["error"]["message"]
+    assert daemon.get(f"/api/jobs?offset={2 ** 63 - 1}").json()["jobs"] == []
