@@ -12,12 +12,14 @@ import importlib
 import inspect
 import logging
 import pkgutil
+import time
 from typing import TYPE_CHECKING, Any
 
 from aiohttp import web
 import kinematics  # noqa: F401  (loaded with the daemon: see jobs.py)
 
 from .errors import ApiError, bad_request, conflict, not_found
+from .gcode import clean_line, command_word
 
 if TYPE_CHECKING:
     from .server import Server
@@ -31,10 +33,56 @@ OFFSETS_SCHEMA = {"type": "object", "minProperties": 1, "additionalProperties": 
                                  "tool_offsets": {"type": "object", "additionalProperties": _VEC3}}}
 
 
+PROBES = frozenset({"G38.2", "G38.3", "G38.4", "G38.5", "G30"})
+
+
+class CalibrationStopped(Exception):
+    pass
+
+
+class RoutineRun:
+    """A probe routine under way: what it has done so far, and whether a stop was asked for."""
+
+    def __init__(self, routine: str):
+        self.routine, self.started = routine, time.time()
+        self.commands = self.probes = 0
+        self.command: str | None = None
+        self.stop = False
+
+    def describe(self) -> dict:
+        return {"routine": self.routine, "started": self.started,
+                "elapsed": round(time.time() - self.started, 1), "commands": self.commands,
+                "probes": self.probes, "command": self.command, "stopping": self.stop}
+
+
+class _TrackedLink:
+    """The printer link as a routine sees it: each command counted (the run's progress, on the
+    calibration_progress event), and none sent once a stop is asked for."""
+
+    def __init__(self, link, run: RoutineRun, changed):
+        self._link, self._run, self._changed = link, run, changed
+
+    def __getattr__(self, name):
+        return getattr(self._link, name)
+
+    async def command(self, line: str):
+        if self._run.stop:
+            raise CalibrationStopped(line)
+        self._run.command = line
+        self._changed()
+        out = await self._link.command(line)
+        self._run.commands += 1
+        if command_word(clean_line(line)) in PROBES:
+            self._run.probes += 1
+        self._changed()
+        return out
+
+
 class Calibration:
     def __init__(self, server: "Server"):
         self.server = server
         self.storage = server.storage
+        self.running: RoutineRun | None = None
         reg = server.register_endpoint
         reg("GET", "/api/calibration", self.handle_get, tag="calibration",
             summary="The current offsets and every stored calibration result, newest first")
@@ -48,6 +96,9 @@ class Calibration:
             body={"application/json": {"schema": {"type": "object", "required": ["routine"],
                   "properties": {"routine": {"type": "string", "enum": sorted(self.routines())},
                                  "params": {"type": "object"}}}}})
+        reg("POST", "/api/calibration/stop", self.handle_stop, tag="calibration",
+            summary="Stop the probe routine under way: no command after the current one, the "
+                    "probe lifted clear; nothing is stored")
         reg("GET", "/api/calibration/routines", self.handle_routines, tag="calibration",
             summary="The probe routines this daemon can run")
         reg("POST", "/api/calibration/{cal_id}/activate", self.handle_activate,
@@ -168,15 +219,27 @@ class Calibration:
                            "tool_z_offset works on it")
         params = {**await asyncio.to_thread(self.nominal, routines[name], params), **params}
         printer = self.server.printer
+        if self.running is not None:
+            raise conflict(f"calibration {self.running.routine} is running: stop it or wait")
         if not printer.can_start():
             raise conflict("the printer must be connected and idle to calibrate "
                            f"(it is {printer.status()['state']})")
+        run = self.running = RoutineRun(name)
+        self._progress()
         try:
-            result = await routines[name](printer.link, **params)
+            result = await routines[name](_TrackedLink(printer.link, run, self._progress), **params)
+        except CalibrationStopped:
+            await self._lift_clear(printer)
+            raise conflict(f"calibration {name} stopped by request after {run.commands} "
+                           f"command(s), {run.probes} probe(s); nothing stored", "stopped") from None
         except TypeError as exc:
             raise bad_request(f"routine {name}: {exc}") from None
         except ValueError as exc:
             raise ApiError(422, "calibration_failed", f"routine {name}: {exc}") from None
+        finally:
+            self.running = None
+            self._progress()
+            self.server.queue.kick()   # a job asked for meanwhile may start now
         offsets = _get(result, "offsets")
         residuals = _get(result, "residuals")
         details = {k: v for k, v in (_as_dict(result) or {}).items()
@@ -184,9 +247,36 @@ class Calibration:
         cal = await self.store(f"probe:{name}", offsets, residuals, name, _jsonable(details))
         return web.json_response(cal, status=201)
 
+    def _progress(self) -> None:
+        self.server.events.publish("calibration_progress",
+                                   {"running": self.running.describe() if self.running else None})
+
+    async def _lift_clear(self, printer) -> None:
+        """After a stop: the probe lifted straight up, clear of the part, then the end script."""
+        from .link import LinkError
+        machine = self.server.machine
+        try:
+            # where the probe really is (moves done, then asked), so the lift reaches the
+            # pause clearance above it, as a cancel's does
+            for line in ("M400", "M114"):
+                await asyncio.wait_for(printer.link.command(line), 60)
+            z = printer.status()["position"].get(machine.linear[2:3] or "Z")
+            for line in machine.lift_and_end(z, "calibration"):
+                await asyncio.wait_for(printer.link.command(line), 60)
+        except (LinkError, asyncio.TimeoutError) as exc:
+            log.warning("lifting clear after a stopped calibration: %s", exc)
+
+    async def handle_stop(self, request: web.Request) -> web.Response:
+        if self.running is None:
+            raise conflict("no calibration is running")
+        self.running.stop = True
+        self._progress()
+        return web.json_response({"running": self.running.describe()})
+
     async def handle_get(self, request: web.Request) -> web.Response:
         return web.json_response({"current": self.current(),
-                                  "history": self.storage.calibrations()})
+                                  "history": self.storage.calibrations(),
+                                  "running": self.running.describe() if self.running else None})
 
     async def handle_set(self, request: web.Request) -> web.Response:
         from .jobs import json_body

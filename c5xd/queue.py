@@ -110,9 +110,13 @@ class JobQueue:
         if self._pending is None:
             self._pending = asyncio.get_running_loop().call_soon(self._advance)
 
+    def _printer_free(self) -> bool:
+        """Connected, idle, no print and no calibration routine under way."""
+        return self.server.printer.can_start() and self.server.calibration.running is None
+
     def _advance(self) -> None:
         self._pending = None
-        if not self.running or not self.server.printer.can_start():
+        if not self.running or not self._printer_free():
             return
         order = self.storage.list_jobs(states=["queued", "slicing", "ready"], limit=1)
         if not order or order[0]["position"] is None or order[0]["state"] != "ready":
@@ -131,7 +135,7 @@ class JobQueue:
         if job["state"] not in ("queued", "slicing", "ready"):
             raise conflict(f"job {job['id']} is {job['state']}: only a waiting job can be "
                            f"started", "not_waiting")
-        if job["state"] == "ready" and self.server.printer.can_start():
+        if job["state"] == "ready" and self._printer_free():
             self.server.printer.start_job(job)
             return "started"
         others = [i for i in self.storage.queued_ids() if i != job["id"]]

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 import requests
 
-from tests.daemon.conftest import DaemonProcess, wait_for
+from tests.daemon.conftest import DaemonProcess, wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "examples" / "buzzer"
@@ -37,7 +37,7 @@ class Daemon(DaemonProcess):
         return requests.post(self.url + path, timeout=60, **kw)
 
     def wait(self, predicate, what: str, timeout: float = 60.0):
-        return wait_for(predicate, what, timeout)
+        return wait_until(predicate, what, timeout)
 
     def wait_state(self, job_id: str, states, timeout: float = 60.0) -> dict:
         states = (states,) if isinstance(states, str) else tuple(states)

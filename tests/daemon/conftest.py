@@ -202,7 +202,8 @@ def conformal_files(boundary: str = "boundary.json", settings: dict | None = Non
             "settings": (None, json.dumps(s))}
 
 
-def wait_for(predicate, what: str, timeout: float = 30.0):
+def wait_until(predicate, what: str, timeout: float = 30.0):
+    """``predicate()``'s value once it is true (AssertionError after ``timeout``)."""
     deadline = time.monotonic() + timeout
     last = None
     while time.monotonic() < deadline:

@@ -2,7 +2,7 @@
 and the tool in use in the printer's status."""
 from __future__ import annotations
 
-from .conftest import gcode_bytes, wait_for
+from .conftest import gcode_bytes, wait_until
 
 
 def test_set_and_turn_off_every_heater_by_name(daemon):
@@ -14,12 +14,12 @@ def test_set_and_turn_off_every_heater_by_name(daemon):
         r = daemon.post(f"/api/printer/heaters/{name}", json={"target": target})
         assert r.status_code == 200, r.text
         assert r.json()["command"] in (f"M104 T{status['heaters'][name]['tool']} S{target}", f"M140 S{target}")
-        wait_for(lambda: daemon.get("/api/c5xd/printer").json()["heaters"][name]["target"] == target,
+        wait_until(lambda: daemon.get("/api/c5xd/printer").json()["heaters"][name]["target"] == target,
                  f"{name}'s target to be {target}")
-        wait_for(lambda: daemon.get("/api/c5xd/printer").json()["heaters"][name]["actual"] > 25,
+        wait_until(lambda: daemon.get("/api/c5xd/printer").json()["heaters"][name]["actual"] > 25,
                  f"{name} to heat")
         assert daemon.post(f"/api/printer/heaters/{name}", json={"target": 0}).status_code == 200
-        wait_for(lambda: daemon.get("/api/c5xd/printer").json()["heaters"][name]["target"] == 0,
+        wait_until(lambda: daemon.get("/api/c5xd/printer").json()["heaters"][name]["target"] == 0,
                  f"{name} off")
 
 
@@ -37,10 +37,10 @@ def test_refused_while_printing_and_the_tool_in_use_is_shown(daemon):
     daemon.wait_connected()
     r = daemon.post("/api/printer/gcode", json={"command": "T1"})
     assert r.status_code == 200, r.text
-    wait_for(lambda: daemon.get("/api/c5xd/printer").json()["tool"] == 1, "tool 1 in use")
+    wait_until(lambda: daemon.get("/api/c5xd/printer").json()["tool"] == 1, "tool 1 in use")
     job = daemon.post("/api/jobs", files={"gcode": ("t0.gcode", b"T0\n" + gcode_bytes(20000))}).json()
     daemon.wait_state(job["id"], "printing")
-    wait_for(lambda: daemon.get("/api/c5xd/printer").json()["tool"] == 0, "tool 0 in use")
+    wait_until(lambda: daemon.get("/api/c5xd/printer").json()["tool"] == 0, "tool 0 in use")
     r = daemon.post("/api/printer/heaters/bed", json={"target": 0})
     assert r.status_code == 409 and "printing" in r.json()["error"]["message"]
     daemon.post(f"/api/jobs/{job['id']}/cancel")
