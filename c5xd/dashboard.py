@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 from aiohttp import web
 
-from .errors import ApiError, not_found
+from .errors import conflict, not_found
 
 if TYPE_CHECKING:
     from .server import Server
@@ -77,7 +77,7 @@ class Dashboard:
             problem = await loop.run_in_executor(self._pool, _write_paths, str(gcode),
                                                  self.server.machine.path, str(cached))
             if problem:
-                raise ApiError(422, "no_preview", f"job {job['id']}: {problem}")
+                raise conflict(f"job {job['id']}: {problem}", "no_preview")
         return web.FileResponse(cached, headers={"Content-Type": "application/json"})
 
     async def stop(self) -> None:

@@ -242,6 +242,7 @@ function renderPrinter(s) {
   if (offline) for (const id of ["btn-pause", "btn-resume", "btn-cancel"]) $(id).disabled = true;
   $("console-input").disabled = $("console-form").querySelector("button").disabled = offline;
   for (const b of document.querySelectorAll("#cal-routines button")) b.disabled = offline;
+  if (state.calRun) renderCalRun(state.calRun);
   renderConnection();
   renderQueue();
   if (state.selected) renderJob();
@@ -820,10 +821,33 @@ function kvRows(table, obj) {
     : [el("tr", {}, el("td", {}, "—"), el("td", {}, "none"))]));
 }
 
+// A probe routine under way: its progress (probes and commands so far, the one running), the
+// printer shown as calibrating, and a Stop (the daemon sends nothing after the current command
+// and lifts the probe clear; nothing is stored).
+function renderCalRun(run) {
+  state.calRun = run;
+  $("cal-running").hidden = !run;
+  if (run) {
+    const secs = Math.round(run.elapsed + (Date.now() / 1000 - (run.seenAt || Date.now() / 1000)));
+    $("cal-running-text").textContent = `${run.stopping ? "Stopping" : "Running"} ${run.routine}: ` +
+      `${run.probes} probe(s), ${run.commands} command(s), ${Math.floor(secs / 60)}:${String(secs % 60).padStart(2, "0")}` +
+      (run.command ? ` — ${run.command}` : "");
+    $("btn-cal-stop").disabled = run.stopping;
+  }
+  for (const b of document.querySelectorAll("#cal-routines button")) b.disabled = !!run || (state.printer && state.printer.connection !== "connected");
+  if (state.printer) {
+    $("p-state").textContent = run ? `calibrating (${run.routine})` : state.printer.state;
+    $("printer-pill").textContent = `printer ${run ? "calibrating" : state.printer.state}`;
+    if (run) $("printer-pill").className = "pill warn";
+  }
+}
+$("btn-cal-stop").addEventListener("click", act(async () => renderCalRun((await api("POST", "/api/calibration/stop")).running)));
+
 async function loadCalibration() {
   const [cal, routines] = await Promise.all([api("GET", "/api/calibration"), api("GET", "/api/calibration/routines")]);
   state.calibration = cal;
   const cur = cal.current;
+  renderCalRun(cal.running);
   const fit = cur && cur.details && typeof cur.details.rms === "number"
     ? `; fit rms ${cur.details.rms.toPrecision(3)} mm, worst ${(+cur.details.max_abs).toPrecision(3)} mm` : "";
   $("cal-current").textContent = cur ? `Current: #${cur.id}, ${cur.method}, ${new Date(cur.time * 1000).toLocaleString()}${fit}`
@@ -899,7 +923,7 @@ function onJob(job) {
 const events = {src: null, seen: {}, removed: new Set()};
 function connectEvents() {
   if (events.src) events.src.close();
-  const src = events.src = new EventSource(eventsURL("job_changed,job_removed,queue_changed,printer_status,slicing_progress,print_progress,calibration_changed,appkeys_changed"));
+  const src = events.src = new EventSource(eventsURL("job_changed,job_removed,queue_changed,printer_status,slicing_progress,print_progress,calibration_changed,calibration_progress,appkeys_changed"));
   const pill = $("events-pill");
   src.onopen = () => {
     pill.textContent = "live"; pill.className = "pill ok";
@@ -944,6 +968,7 @@ function connectEvents() {
     onJob(job);
   });
   on("appkeys_changed", d => renderAppKeys(d.requests, d.keys));
+  on("calibration_progress", d => renderCalRun(d.running));
   on("calibration_changed", () => { if (!$("tab-calibration").hidden) loadCalibration().catch(e => notice(e.message)); });
 }
 
