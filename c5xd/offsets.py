@@ -227,7 +227,14 @@ class Calibration:
         run = self.running = RoutineRun(name)
         self._progress()
         try:
-            result = await routines[name](_TrackedLink(printer.link, run, self._progress), **params)
+            # the routine probes on the link's own thread (c5xd/connection.py); its progress
+            # comes back to this loop
+            loop = asyncio.get_running_loop()
+            changed = lambda: loop.call_soon_threadsafe(self._progress)  # noqa: E731
+
+            async def tracked(link, **kw):
+                return await routines[name](_TrackedLink(link, run, changed), **kw)
+            result = await printer.conn.run_on_link(tracked, **params)
         except CalibrationStopped:
             await self._lift_clear(printer)
             raise conflict(f"calibration {name} stopped by request after {run.commands} "
@@ -259,10 +266,10 @@ class Calibration:
             # where the probe really is (moves done, then asked), so the lift reaches the
             # pause clearance above it, as a cancel's does
             for line in ("M400", "M114"):
-                await asyncio.wait_for(printer.link.command(line), 60)
+                await asyncio.wait_for(printer.conn.command(line), 60)
             z = printer.status()["position"].get(machine.linear[2:3] or "Z")
             for line in machine.lift_and_end(z, "calibration"):
-                await asyncio.wait_for(printer.link.command(line), 60)
+                await asyncio.wait_for(printer.conn.command(line), 60)
         except (LinkError, asyncio.TimeoutError) as exc:
             log.warning("lifting clear after a stopped calibration: %s", exc)
 
