@@ -68,6 +68,8 @@ function daemonBack(byEvents = false) {
   conn.daemon = "up";
   conn.daemonSince = null;
   clearInterval(conn.retry);
+  // the "no answer" notices of the outage are over with it
+  if ($("notice").textContent.startsWith("No answer from the c5xd daemon")) notice("");
   unlockControls();
   renderConnection();
   if (byEvents) return;   // the stream's open refreshes everything

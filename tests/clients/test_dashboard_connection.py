@@ -84,6 +84,7 @@ def test_daemon_killed_mid_print_says_so_and_recovers(browser, tmp_path):
                 page.wait_for_function("document.getElementById('conn-banner').hidden", timeout=20_000)
                 page.wait_for_function("document.getElementById('events-pill').textContent === 'live'")
                 assert not page.evaluate("document.body.classList.contains('daemon-lost')")
+                assert page.is_hidden("#notice")   # the outage's "no answer" went with it
                 # the truth after the restart: the interrupted print failed, saying why
                 page.wait_for_function("document.getElementById('j-state').textContent === 'failed'")
                 assert "daemon" in page.inner_text("#j-reason")
