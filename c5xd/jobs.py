@@ -63,6 +63,12 @@ MULTIPART = {"multipart/form-data": {"schema": {"type": "object", "properties": 
     "boundary": {"type": "string", "format": "binary", "description": "the boundary file (JSON)"},
     "settings": {"$ref": "#/components/schemas/Settings"},
     "gcode": {"type": "string", "format": "binary", "description": "a plain G-code job"},
+    "toolpath": {"type": "string", "format": "binary",
+                 "description": "a tool-path file (as `c5x slice --toolpath` writes it, edited or not), "
+                                "with the part `mesh`: turned into G-code for this printer with the checks "
+                                "of `c5x gcode` (a 400 naming what is wrong), then a G-code job; its "
+                                "`settings` take only tool, material, placement, units and allow_collision "
+                                "(a collision allowed is named in the report and the G-code header)"},
     "name": NAME_SCHEMA,
     "print": {"type": "string", "enum": ["true", "false"],
               "description": "true: print it once it is ready (sliced) and the printer is free, "
@@ -79,6 +85,33 @@ def print_part(part: Part | None) -> bool:
     if text not in ("true", "false"):
         raise bad_request(f"part 'print' must be true or false, got {text[:40]!r}", "invalid_parts")
     return text == "true"
+
+
+def _settings_json(parts: dict[str, Part]) -> Any:
+    """The submission's ``settings`` part as JSON ({} when absent or blank)."""
+    if "settings" not in parts:
+        return {}
+    text = parts["settings"].text("part 'settings'")
+    try:
+        return parse_json(text, "part 'settings'") if text.strip() else {}
+    except ApiError as exc:
+        raise bad_request(exc.message, "invalid_settings") from None
+
+
+def _stage_mesh(mesh: Part, other: Part, staged: Path) -> tuple[str, Path]:
+    """The mesh part (and its companion, both file uploads, checked) moved into the staging
+    folder under a name its type says; (the client's file name, where it now is)."""
+    for p in (mesh, other):
+        if p.path is None:
+            raise bad_request(f"part {p.name!r} must be a file upload", "invalid_parts")
+    mesh_name = safe_name(mesh.filename, "mesh file name", "mesh.stl")
+    ext = Path(mesh_name).suffix.lower().lstrip(".") or "stl"
+    if ext not in MESH_TYPES:
+        raise bad_request(f"mesh {mesh_name!r}: unknown mesh type '.{ext}' (use one of "
+                          f"{', '.join(MESH_TYPES)})", "invalid_mesh")
+    mesh_path = staged / f"mesh.{ext}"
+    mesh.path.rename(mesh_path)
+    return mesh_name, mesh_path
 
 
 def new_id() -> str:
@@ -279,7 +312,7 @@ class JobManager:
         try:
             parts = await read_multipart(
                 request, staged, int(self.limits.max_upload_mb * 1024 * 1024),
-                int(self.limits.max_settings_kb * 1024), {"mesh", "boundary", "gcode", "settings"},
+                int(self.limits.max_settings_kb * 1024), {"mesh", "boundary", "gcode", "settings", "toolpath"},
                 {"settings", "name", "print"}, "POST /api/jobs")
             start = print_part(parts.pop("print", None))
             job = await self.accept_parts(parts, staged)
@@ -301,6 +334,8 @@ class JobManager:
                 raise bad_request(f"a G-code job takes only the part 'gcode'; also got "
                                   f"{', '.join(extra)}", "invalid_parts")
             return await self.accept_gcode(parts["gcode"], staged, name or default_name)
+        if "toolpath" in parts:
+            return await self.accept_toolpath(parts, staged, name or default_name)
         missing = [p for p in ("mesh", "boundary") if p not in parts]
         if missing:
             raise bad_request(
@@ -318,6 +353,45 @@ class JobManager:
         return self.create("gcode", name or Path(src_name).stem, staged, {},
                            {"gcode": src_name, **(sources or {})}, store=store)
 
+    async def accept_toolpath(self, parts: dict[str, Part], staged: Path, name: str | None) -> dict:
+        """A tool-path file and its mesh, turned into G-code here (as `c5x gcode` does): a G-code job."""
+        from .slicer import TOOLPATH_OPTIONS, toolpath_gcode
+        extra = sorted(set(parts) - {"toolpath", "mesh", "settings"})
+        if extra or "mesh" not in parts:
+            raise bad_request("a tool-path job takes the parts toolpath and mesh (and settings); "
+                              + (f"also got {', '.join(extra)}" if extra else "the part mesh is missing"),
+                              "invalid_parts" if extra else "missing_parts")
+        options = _settings_json(parts)
+        if not isinstance(options, dict):
+            raise bad_request("part 'settings' must be a JSON object", "invalid_settings")
+        unknown = sorted(set(options) - TOOLPATH_OPTIONS)
+        if unknown:
+            raise bad_request(f"setting '{unknown[0]}': not an option of a tool-path job (those are "
+                              f"{', '.join(sorted(TOOLPATH_OPTIONS))})", "invalid_settings")
+        if not isinstance(options.get("allow_collision", False), bool):
+            raise bad_request("setting 'allow_collision': must be true or false", "invalid_settings")
+        checked = parse_settings({k: v for k, v in options.items() if k != "allow_collision"}, "part 'settings'")
+        self.check_tool(checked)
+        options = {**{k: checked[k] for k in ("tool", "material", "placement", "units")},
+                   "allow_collision": options.get("allow_collision", False)}
+        toolpath = parts["toolpath"]
+        mesh_name, mesh_path = _stage_mesh(parts["mesh"], toolpath, staged)
+        tp_name = safe_name(toolpath.filename, "tool-path file name", "toolpath.json")
+        toolpath.path.rename(staged / FILES["toolpath"])
+        calibration = self.server.calibration.current()
+        out = staged / "from-toolpath.gcode"
+        result = await self.server.slicer.run_check(
+            toolpath_gcode, str(staged / FILES["toolpath"]), str(mesh_path), options,
+            str(self.server.config.machine_path()), calibration["offsets"] if calibration else None,
+            str(out), name or Path(tp_name).stem, timeout=600, what=f"tool-path {tp_name!r}", code="invalid_toolpath")
+        if "error" in result:
+            raise bad_request(f"tool-path {tp_name!r}: {result['error']}", "invalid_toolpath")
+        job = await self.accept_gcode(Part("gcode", Path(tp_name).stem + ".gcode", out), staged,
+                                      name or Path(tp_name).stem,
+                                      sources={"toolpath": tp_name, "mesh": mesh_name})
+        self.storage.update_job(job["id"], report={"gcode": result["report"]})
+        return self.public(self.get(job["id"]))
+
     def check_tool(self, settings: dict) -> None:
         """A job's tool and material are the printer's: one it does not have is the caller's 400."""
         model = self.server.machine.model
@@ -331,27 +405,11 @@ class JobManager:
 
     async def accept_conformal(self, parts: dict[str, Part], staged: Path,
                                name: str | None) -> dict:
-        settings_raw: Any = {}
-        if "settings" in parts:
-            text = parts["settings"].text("part 'settings'")
-            try:
-                settings_raw = parse_json(text, "part 'settings'") if text.strip() else {}
-            except ApiError as exc:
-                raise bad_request(exc.message, "invalid_settings") from None
-        settings = parse_settings(settings_raw, "part 'settings'")
+        settings = parse_settings(_settings_json(parts), "part 'settings'")
         self.check_tool(settings)
-        mesh, boundary = parts["mesh"], parts["boundary"]
-        for p in (mesh, boundary):
-            if p.path is None:
-                raise bad_request(f"part {p.name!r} must be a file upload", "invalid_parts")
-        mesh_name = safe_name(mesh.filename, "mesh file name", "mesh.stl")
-        ext = Path(mesh_name).suffix.lower().lstrip(".") or "stl"
-        if ext not in MESH_TYPES:
-            raise bad_request(f"mesh {mesh_name!r}: unknown mesh type '.{ext}' (use one of "
-                              f"{', '.join(MESH_TYPES)})", "invalid_mesh")
+        boundary = parts["boundary"]
+        mesh_name, mesh_path = _stage_mesh(parts["mesh"], boundary, staged)
         boundary_name = safe_name(boundary.filename, "boundary file name", "boundary.json")
-        mesh_path = staged / f"mesh.{ext}"
-        mesh.path.rename(mesh_path)
         boundary.path.rename(staged / FILES["boundary"])
         await self.server.slicer.validate(mesh_path, staged / FILES["boundary"], settings,
                                           {"mesh": mesh_name, "boundary": boundary_name})

@@ -116,6 +116,47 @@ def gcode_file_error(path: str, name: str, max_line: int, extended: bool) -> str
     return None
 
 
+TOOLPATH_OPTIONS = {"tool", "material", "placement", "units", "allow_collision"}
+
+
+def toolpath_gcode(toolpath_path: str, mesh_path: str, options: dict, machine_path: str,
+                   calibration: dict | None, out_path: str, job_name: str) -> dict:
+    """A tool-path file (edited or not) into G-code with `c5x gcode`'s checks: readable, within
+    the machine, no collision unless allowed (then recorded in the report and the header), and the
+    closing verify. {"report": ...} or {"error": one line}."""
+    try:
+        import numpy as np
+        from kinematics import load_machine
+        from kinematics.gcode import toolpath_to_gcode
+        from kinematics.placement import resolve_placement
+        from kinematics.verify import require_verified
+        from slicing.io import load_mesh
+        try:
+            toolpath = json.loads(Path(toolpath_path).read_text())
+        except (UnicodeDecodeError, ValueError) as exc:
+            return {"error": f"not a JSON tool-path file ({exc})"}
+        machine = load_machine(machine_path)
+        if calibration:
+            machine = machine.with_calibration(calibration)
+        machine = machine.with_job(options.get("tool"), options.get("material"))
+        mesh = load_mesh(mesh_path, units=options.get("units") or "mm")
+        placement, placed = resolve_placement(options.get("placement"), mesh.vertices, mesh.faces, machine)
+        res = toolpath_to_gcode(toolpath, machine, job_name=job_name, mesh=mesh, placement=placement,
+                                allow_collision=bool(options.get("allow_collision")))
+        res.report["placement"] = placed
+        heights = [h for p in toolpath["paths"] for h in p["heights"]]
+        verified = require_verified(mesh, machine, res.text, layer_height=float(np.median(heights)),
+                                    toolpath=toolpath)
+        res.report["verify"] = {k: {"worst": c["worst"], "limit": c["limit"]}
+                                for k, c in verified["checks"].items()}
+        Path(out_path).write_text(res.text)
+        return {"report": json.loads(json.dumps(res.report, default=_plain))}
+    except ValueError as exc:
+        return {"error": " ".join(str(exc).split())}
+    except (KeyError, TypeError, AttributeError) as exc:
+        return {"error": f"not a tool-path file ({type(exc).__name__}: {exc})"}
+
+
 def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
               calibration: dict | None, job_name: str) -> dict:
     """Slice one conformal job and write its tool-path file, G-code and report."""

@@ -23,44 +23,61 @@ SEAM_SMOOTH = 1.0  # mm: the concave seam looks at the boundary's turn over this
 
 
 def join_rings(paths: list[dict], surface, width: float, max_segment: float) -> tuple[list[dict], int]:
-    """Paths with consecutive adjacent perimeter rings joined; and how many joins were made."""
-    out, joins = [], 0
+    """Paths with consecutive adjacent perimeter rings joined; and how many joins were made. The
+    steps of all joins are dropped onto the surface in one batch (a cast builds the ray scene)."""
+    groups: list[list[dict]] = []
     for p in paths:
-        prev = out[-1] if out else None
-        if (prev is not None and prev["kind"] == "perimeter" and p["kind"] == "perimeter" and p["closed"]
-                and (prev["closed"] or prev.get("joined")) and len(prev["points"]) > 3
-                and np.linalg.norm(p["points"] - prev["points"][-1], axis=1).min() <= JOIN_REACH * width):
-            out[-1] = _join(prev, p, surface, width, max_segment)
-            joins += 1
+        last = groups[-1][-1] if groups else None
+        if (last is not None and last["kind"] == "perimeter" and p["kind"] == "perimeter" and p["closed"]
+                and last["closed"] and len(last["points"]) > 3
+                and np.linalg.norm(p["points"] - groups[-1][-1]["points"][-1], axis=1).min() <= JOIN_REACH * width):
+            groups[-1].append(p)
         else:
-            out.append(p)
-    return out, joins
-
-
-def _join(a: dict, b: dict, surface, width: float, max_segment: float) -> dict:
-    pts = a["points"]
-    back = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts[::-1], axis=0), axis=1))]
-    keep = len(pts) - int(np.searchsorted(back, JOIN_SHORT * width))   # points kept of ring a
-    keep = max(keep, 2)
-    b = _turned(b, pts[keep - 1], pts[keep - 1] - pts[keep - 2])
-    start, end = pts[keep - 1], b["points"][0]
-    line = densify(np.vstack([start, end]), max_segment)[1:-1]
-    body = {}
-    if len(line):
-        t = np.linalg.norm(line - start, axis=1) / max(np.linalg.norm(end - start), 1e-12)
-        n0, n1 = a["normals"][keep - 1], b["normals"][0]
-        guess = (1 - t)[:, None] * n0 + t[:, None] * n1
-        on, face, bary = surface.drop_onto(line, guess, lift=0.2)
-        body = {"points": on, "normals": surface.normals_at(face, bary),
-                "widths": (1 - t) * a["widths"][keep - 1] + t * b["widths"][0],
-                "heights": (1 - t) * a["heights"][keep - 1] + t * b["heights"][0],
-                "speeds": (1 - t) * a["speeds"][keep - 1] + t * b["speeds"][0],
-                "curve": np.full(len(on), a["curve"][keep - 1])}
-    q = dict(a)
-    for key in ARRAY_KEYS:
-        q[key] = np.concatenate([a[key][:keep], *([body[key]] if body else []), b[key]])
-    q["closed"], q["joined"] = False, True
-    return q
+            groups.append([p])
+    pieces, steps = [], []   # per group: [ring, step, ring, step, ...]; the steps' raw points
+    for g in groups:
+        seq = [g[0]]
+        for b in g[1:]:
+            a = seq.pop()
+            pts = a["points"]
+            back = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(pts[::-1], axis=0), axis=1))]
+            keep = max(len(pts) - int(np.searchsorted(back, JOIN_SHORT * width)), 2)   # of ring a
+            b = _turned(b, pts[keep - 1], pts[keep - 1] - pts[keep - 2])
+            cut = {key: a[key][:keep] for key in ARRAY_KEYS}
+            line = densify(np.vstack([pts[keep - 1], b["points"][0]]), max_segment)[1:-1]
+            steps.append((cut, b, line))
+            seq += [cut, len(steps) - 1, b]
+        pieces.append(seq)
+    if steps:
+        lines = [st[2] for st in steps]
+        t = [np.linalg.norm(l - st[0]["points"][-1], axis=1)
+             / max(np.linalg.norm(st[1]["points"][0] - st[0]["points"][-1]), 1e-12) for l, st in zip(lines, steps)]
+        guess = [(1 - ti)[:, None] * st[0]["normals"][-1] + ti[:, None] * st[1]["normals"][0] for ti, st in zip(t, steps)]
+        flat = np.vstack(lines) if any(len(l) for l in lines) else np.zeros((0, 3))
+        if len(flat):
+            on, face, bary = surface.drop_onto(flat, np.vstack(guess), lift=0.2)
+            normals = surface.normals_at(face, bary)
+        cuts = np.cumsum([len(l) for l in lines])[:-1]
+        bodies = []
+        for (a, b, _), ti, pts_, nrm in zip(steps, t, np.split(on if len(flat) else flat, cuts),
+                                            np.split(normals if len(flat) else flat, cuts)):
+            bodies.append({"points": pts_, "normals": nrm,
+                           "widths": (1 - ti) * a["widths"][-1] + ti * b["widths"][0],
+                           "heights": (1 - ti) * a["heights"][-1] + ti * b["heights"][0],
+                           "speeds": (1 - ti) * a["speeds"][-1] + ti * b["speeds"][0],
+                           "curve": np.full(len(pts_), a["curve"][-1])})
+    out = []
+    for g, seq in zip(groups, pieces):
+        if len(g) == 1:
+            out.append(g[0])
+            continue
+        parts = [bodies[x] if isinstance(x, int) else x for x in seq]
+        q = dict(g[0])
+        for key in ARRAY_KEYS:
+            q[key] = np.concatenate([part[key] for part in parts])
+        q["closed"], q["joined"] = False, True
+        out.append(q)
+    return out, len(steps)
 
 
 def _turned(ring: dict, near: np.ndarray, heading: np.ndarray) -> dict:

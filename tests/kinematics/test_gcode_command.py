@@ -21,7 +21,7 @@ def test_an_edited_buzzer_tool_path_becomes_gcode_that_verifies(tmp_path):
     repo = Path(__file__).resolve().parents[2]
     stl, tp = str(repo / EXAMPLE_STL), tmp_path / "buzzer.json"
     r = c5x("slice", stl, "--boundary", str(repo / "examples/buzzer/boundary.json"),
-            "--pattern", "contour", "--toolpath", str(tp), cwd=tmp_path)
+            "--pattern", "contour", "--no-join", "--toolpath", str(tp), cwd=tmp_path)   # a path per ring
     assert r.returncode == 0, r.stderr
     data = json.loads(tp.read_text())
     # the user's edit: the outermost ring dropped, every remaining bead 10 % slower
