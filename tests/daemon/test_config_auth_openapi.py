@@ -88,7 +88,7 @@ def test_openapi_describes_every_route(daemon):
             assert op["summary"] and op["responses"], (method, path)
     submit = doc["paths"]["/api/jobs"]["post"]
     props = submit["requestBody"]["content"]["multipart/form-data"]["schema"]["properties"]
-    assert {"mesh", "boundary", "settings", "gcode"} <= set(props)
+    assert {"mesh", "boundary", "settings", "gcode", "toolpath"} <= set(props)
     assert doc["components"]["schemas"]["Job"]["properties"]["state"]["enum"] == [
         "queued", "slicing", "ready", "printing", "paused", "done", "failed", "cancelled"]
     settings = doc["components"]["schemas"]["Settings"]["properties"]

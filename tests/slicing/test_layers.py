@@ -166,3 +166,20 @@ def test_a_fold_of_the_offset_surfaces_is_refused_with_the_place_named(tmp_path)
     assert np.hypot(x, y) < 1.6      # in the bowl
     radius = float(r.stderr.split("radius of ")[1].split(" mm")[0])
     assert 1.5 < radius < 2.5
+
+
+def test_layer_inset_moves_each_layers_boundary_in_along_the_surface():
+    """layer_inset 1 mm: layer k's outermost bead runs (k − 1) mm further in from the boundary
+    (carried up onto its surface) than the first layer's w/2, within 0.05 mm all round; every layer
+    is still covered."""
+    from slicing import Surface, load_boundary, load_mesh, slice_files
+    tp = slice_files(STL, BOUNDARY, {"layers": 3, "layer_inset": 1.0})
+    surface = Surface(load_mesh(STL))
+    on, _, face, bary = surface.snap(load_boundary(BOUNDARY)[0], 1.0)
+    normals = surface.normals_at(face, bary)
+    for k in (1, 2, 3):
+        beads = np.vstack([p.points for p in tp.paths if p.layer == k])
+        gap, _ = cKDTree(beads).query(on + (k - 1) * H * normals)
+        want = (k - 1) * 1.0 + 0.25
+        assert np.abs(np.percentile(gap, [2, 50, 98]) - want).max() < 0.05, (k, np.percentile(gap, [2, 50, 98]))
+    assert min(l["coverage"] for l in tp.report["layers"]) >= 0.995
