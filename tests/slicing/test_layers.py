@@ -115,14 +115,14 @@ def crossing_angles(tp, lower, upper, centre, inside):
 
 def test_crossing_layers_cross_square_on_the_curved_surface(skin):
     """The 0°/90° skin's zig-zag lines cross at 90° ± 2° on the dome (not only in the projection
-    plane): 90 % of the crossings inside the last perimeters (1.5 mm in from the boundary circle of
-    radius 19), the median within 1°."""
+    plane): 99 % of the crossings inside the last perimeters (1.5 mm in from the boundary circle of
+    radius 19), the median within 0.5°."""
     tp, _ = skin
     for lower, upper in ((1, 2), (2, 3)):
         ang = crossing_angles(tp, lower, upper, (0.0, 0.0), 17.5)
         assert len(ang) > 2000
-        assert abs(np.median(ang) - 90) <= 1.0, np.median(ang)
-        assert np.mean(np.abs(ang - 90) <= 2.0) >= 0.9, (lower, upper, np.percentile(ang, [1, 5, 10, 50]))
+        assert abs(np.median(ang) - 90) <= 0.5, np.median(ang)
+        assert np.mean(np.abs(ang - 90) <= 2.0) >= 0.99, (lower, upper, np.percentile(ang, [0.5, 1, 5, 50]))
 
 
 def test_the_cli_says_what_is_wrong_with_layer_options(tmp_path):
