@@ -50,7 +50,7 @@ TRANSITIONS = {
 
 MESH_TYPES = ("stl", "obj", "ply", "3mf", "off", "glb", "gltf")
 # Fixed on-disk names: nothing a client sends becomes a path.
-FILES = {"boundary": "boundary.json", "gcode": "job.gcode", "toolpath": "toolpath.json",
+FILES = {"boundary": "boundary.json", "gcode": "job.gcode", "toolpath": "toolpath.json", "base": "base.gcode",
          "report": "report.json"}
 EXPORT_FORMAT = "c5xd-job/1"
 # /api/jobs/{id}, except that 'import' is not a job id: its own route (POST) answers other
@@ -69,6 +69,11 @@ MULTIPART = {"multipart/form-data": {"schema": {"type": "object", "properties": 
                                 "of `c5x gcode` (a 400 naming what is wrong), then a G-code job; its "
                                 "`settings` take only tool, material, placement, units and allow_collision "
                                 "(a collision allowed is named in the report and the G-code header)"},
+    "base": {"type": "string", "format": "binary",
+             "description": "the whole part in one job: the base part's planar G-code (a slicer's, rotary "
+                            "axes at zero), printed first, then the conformal layers on it; the mesh's "
+                            "placement (default: onto what the base printed) is checked against the base's "
+                            "printed extents, refused over 1 mm off"},
     "name": NAME_SCHEMA,
     "print": {"type": "string", "enum": ["true", "false"],
               "description": "true: print it once it is ready (sliced) and the printer is free, "
@@ -123,15 +128,18 @@ def mesh_file(job_dir: Path) -> Path | None:
     return found[0] if found else None
 
 
-def parse_settings(data: Any, where: str = "settings") -> dict:
-    """Validate conformal settings (the options of ``c5x slice``); returns them all, filled in."""
+def parse_settings(data: Any, where: str = "settings", base: bool = False) -> dict:
+    """Validate conformal settings (the options of ``c5x slice``); returns them all, filled in.
+    With a base part's G-code (`base`) the placement is onto what it printed unless given."""
     if not isinstance(data, dict):
         raise bad_request(f"{where} must be a JSON object of slicing options", "invalid_settings")
     try:
         parsed = SliceSettings.parse(data).model_dump()
     except SliceInputError as exc:
         raise bad_request(str(exc), "invalid_settings") from None
-    if parsed.get("placement") == "base":
+    if base and parsed.get("placement") is None:
+        parsed["placement"] = "base"
+    if parsed.get("placement") == "base" and not base:
         raise bad_request(f"{where}: placement 'base' places the part onto a base part's G-code "
                           "print, which this job does not have; use auto, machine, identity or a "
                           "4x4 matrix", "invalid_settings")
@@ -312,7 +320,7 @@ class JobManager:
         try:
             parts = await read_multipart(
                 request, staged, int(self.limits.max_upload_mb * 1024 * 1024),
-                int(self.limits.max_settings_kb * 1024), {"mesh", "boundary", "gcode", "settings", "toolpath"},
+                int(self.limits.max_settings_kb * 1024), {"mesh", "boundary", "gcode", "settings", "toolpath", "base"},
                 {"settings", "name", "print"}, "POST /api/jobs")
             start = print_part(parts.pop("print", None))
             job = await self.accept_parts(parts, staged)
@@ -405,7 +413,8 @@ class JobManager:
 
     async def accept_conformal(self, parts: dict[str, Part], staged: Path,
                                name: str | None) -> dict:
-        settings = parse_settings(_settings_json(parts), "part 'settings'")
+        base = parts.get("base")
+        settings = parse_settings(_settings_json(parts), "part 'settings'", base=base is not None)
         self.check_tool(settings)
         boundary = parts["boundary"]
         mesh_name, mesh_path = _stage_mesh(parts["mesh"], boundary, staged)
@@ -413,8 +422,15 @@ class JobManager:
         boundary.path.rename(staged / FILES["boundary"])
         await self.server.slicer.validate(mesh_path, staged / FILES["boundary"], settings,
                                           {"mesh": mesh_name, "boundary": boundary_name})
-        return self.create("conformal", name or Path(mesh_name).stem, staged, settings,
-                           {"mesh": mesh_name, "boundary": boundary_name})
+        sources = {"mesh": mesh_name, "boundary": boundary_name}
+        if base is not None:   # the whole part: the base's planar G-code first, then the layers
+            if base.path is None:
+                raise bad_request("part 'base' must be a file upload (the base part's G-code)", "invalid_parts")
+            sources["base"] = safe_name(base.filename, "base file name", "base.gcode")
+            await self.server.slicer.check_gcode(base.path, sources["base"])
+            base.path.rename(staged / FILES["base"])
+            await self.server.slicer.check_base(mesh_path, staged / FILES["base"], settings, sources["base"])
+        return self.create("conformal", name or Path(mesh_name).stem, staged, settings, sources)
 
     # -- reading --------------------------------------------------------------------------
     async def handle_list(self, request: web.Request) -> web.Response:

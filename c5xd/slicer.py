@@ -26,6 +26,8 @@ if TYPE_CHECKING:
 log = logging.getLogger("c5xd.slicer")
 
 PROGRESS_FILE = "progress.json"
+# between a whole-part job's base G-code and its conformal layers (verified on their own)
+BASE_DONE = "; ---- c5xd: the base part is printed; the conformal layers follow ----\n"
 PRELOAD = ["c5xd.slicer", "c5xd.gcode_check", "numpy", "scipy.spatial", "trimesh", "slicing", "kinematics",
            "kinematics.gcode"]
 _context = None
@@ -116,6 +118,30 @@ def gcode_file_error(path: str, name: str, max_line: int, extended: bool) -> str
     return None
 
 
+def _job_machine(machine_path: str, calibration: dict | None, settings):
+    from kinematics import load_machine
+    machine = load_machine(machine_path)
+    if calibration:
+        machine = machine.with_calibration(calibration)
+    return machine.with_job(settings.tool, settings.material)
+
+
+def base_placement_error(mesh_path: str, base_path: str, settings: dict, machine_path: str,
+                         calibration: dict | None) -> str | None:
+    """A whole-part job's check: the mesh, placed as asked, on what the base G-code printed."""
+    try:
+        from kinematics.placement import resolve_placement
+        from slicing import SliceSettings
+        from slicing.io import load_mesh
+        s = SliceSettings.parse(settings)
+        mesh = load_mesh(mesh_path, units=s.units)
+        resolve_placement(s.placement, mesh.vertices, mesh.faces, _job_machine(machine_path, calibration, s),
+                          base_gcode=Path(base_path).read_text(errors="replace"))
+    except ValueError as exc:
+        return " ".join(str(exc).split())
+    return None
+
+
 TOOLPATH_OPTIONS = {"tool", "material", "placement", "units", "allow_collision"}
 
 
@@ -182,8 +208,10 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
         from slicing.io import load_mesh
         mesh = load_mesh(mesh_path, units=parsed.units)
         from kinematics.placement import resolve_placement
+        base = job_dir / "base.gcode"
+        base_text = base.read_text(errors="replace") if base.exists() else None
         placement, placed = resolve_placement(parsed.placement, mesh.vertices, mesh.faces,
-                                              machine)
+                                              machine, base_gcode=base_text)
         res = toolpath_to_gcode(toolpath, machine, job_name=job_name, mesh=mesh,
                                 placement=placement)
         res.report["placement"] = placed
@@ -194,7 +222,11 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
         res.report["verify"] = {k: {"worst": c["worst"], "limit": c["limit"]}
                                 for k, c in verified["checks"].items()}
         tmp = job_dir / "job.gcode.tmp"
-        tmp.write_text(res.text)
+        if base_text is not None:   # the whole part: the base printed first, then the layers on it
+            res.report["base"] = {"lines": base_text.count("\n")}
+            tmp.write_text(base_text.rstrip("\n") + "\n" + BASE_DONE + res.text)
+        else:
+            tmp.write_text(res.text)
         os.replace(tmp, job_dir / "job.gcode")
         report = {"slicing": getattr(tp, "report", None) or toolpath.get("report"),
                   "gcode": getattr(res, "report", None)}
@@ -378,6 +410,16 @@ class Slicer:
             code = "invalid_boundary" if error.startswith("boundary") else (
                 "invalid_settings" if error.startswith("setting") else "invalid_mesh")
             raise bad_request(error, code)
+
+    async def check_base(self, mesh_path: Path, base_path: Path, settings: dict, name: str) -> None:
+        """The mesh placed as the settings say, against what the base G-code printed."""
+        calibration = self.server.calibration.current()
+        error = await self.run_check(base_placement_error, str(mesh_path), str(base_path), settings,
+                                     str(self.server.config.machine_path()),
+                                     calibration["offsets"] if calibration else None,
+                                     timeout=120, what=f"base G-code {name!r}", code="invalid_placement")
+        if error:
+            raise bad_request(f"base {name!r}: {error}", "invalid_placement")
 
     async def check_gcode(self, path: Path, name: str) -> None:
         max_line = int(self.server.config.limits.max_gcode_line_kb * 1024)

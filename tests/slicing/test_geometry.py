@@ -39,7 +39,8 @@ def test_sphere_spacing_grows_as_the_projection_error_formula():
     r_b = R * np.sin(np.radians(72))
     loop = shapes.circle(r_b, shapes.sphere_height(R), 256)
     # one projection direction (the split, on by default past 55°, would cure what is measured)
-    tp = slice_surface(mesh, [loop], SliceSettings(strategy="projection", compensation=False, split_angle=0))
+    tp = slice_surface(mesh, [loop], SliceSettings(strategy="projection", compensation=False, split_angle=0,
+                                                   join_contours=False))   # rings as laid, one path each
     rings = [p.points for p in tp.paths if p.kind == "perimeter"]
     rings.sort(key=lambda p: -np.hypot(p[:, 0], p[:, 1]).mean())
     near_60 = []
