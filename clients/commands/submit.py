@@ -56,8 +56,17 @@ def run(args) -> int:
     else:
         if not args.boundary:
             raise ValueError(f"{args.file}: a mesh needs --boundary B.json (or pass --gcode)")
-        fields["settings"] = json.dumps(slicing_settings(args))
-        job = client.upload("/api/jobs", {"mesh": path, "boundary": Path(args.boundary)}, fields)
+        settings = slicing_settings(args)
+        if getattr(args, "placement", None) in ("auto", "machine", "identity", "base"):
+            settings["placement"] = args.placement
+        elif getattr(args, "placement", None):
+            raise ValueError("c5x submit: --placement takes auto, machine, identity or base (a matrix goes in "
+                             "--settings)")
+        fields["settings"] = json.dumps(settings)
+        files = {"mesh": path, "boundary": Path(args.boundary)}
+        if getattr(args, "base", None):   # the whole part: the base's G-code printed first
+            files["base"] = Path(args.base)
+        job = client.upload("/api/jobs", files, fields)
     if args.json:
         print(json.dumps(job))
     else:

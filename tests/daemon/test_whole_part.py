@@ -50,3 +50,15 @@ def test_base_then_three_layers_to_done_and_a_2mm_mismatch_refused(daemon):
     # every line of it was sent and acknowledged: the base's and the layers'
     commands = [l for l in gcode.splitlines() if l.split(";", 1)[0].strip()]
     assert report["print"]["acked"] == report["print"]["lines"] == len(commands), report["print"]
+
+
+def test_c5x_submit_sends_the_base_and_says_why_it_is_refused(daemon, tmp_path):
+    import subprocess
+    import sys
+    tall = tmp_path / "taller-base.gcode"   # a base printed 2 mm taller than the mesh
+    tall.write_text(cura_style_box(130.0, 80.0, 170.0, 120.0, height=20.0, z0=52.0))
+    r = subprocess.run([sys.executable, "-m", "clients.cli", "submit", str(EXAMPLE / "buzzer.stl"), "--boundary",
+                        str(EXAMPLE / "boundary.json"), "--layers", "3", "--base", str(tall), "--url", daemon.url],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0 and r.stderr.count("\n") == 1, r.stderr
+    assert "base 'taller-base.gcode': placement: the mesh's z max side is 2.00 mm inside what the base" in r.stderr
