@@ -50,8 +50,8 @@ TRANSITIONS = {
 
 MESH_TYPES = ("stl", "obj", "ply", "3mf", "off", "glb", "gltf")
 # Fixed on-disk names: nothing a client sends becomes a path.
-FILES = {"boundary": "boundary.json", "gcode": "job.gcode", "toolpath": "toolpath.json", "base": "base.gcode",
-         "report": "report.json"}
+FILES = {"boundary": "boundary.json", "gcode": "job.gcode", "toolpath": "toolpath.json",
+         "report": "report.json", "base": "base.gcode"}
 EXPORT_FORMAT = "c5xd-job/1"
 # /api/jobs/{id}, except that 'import' is not a job id: its own route (POST) answers other
 # methods with 405 and the right Allow, rather than "no job with id 'import'"
@@ -70,10 +70,11 @@ MULTIPART = {"multipart/form-data": {"schema": {"type": "object", "properties": 
                                 "`settings` take only tool, material, placement, units and allow_collision "
                                 "(a collision allowed is named in the report and the G-code header)"},
     "base": {"type": "string", "format": "binary",
-             "description": "the whole part in one job: the base part's planar G-code (a slicer's, rotary "
-                            "axes at zero), printed first, then the conformal layers on it; the mesh's "
-                            "placement (default: onto what the base printed) is checked against the base's "
-                            "printed extents, refused over 1 mm off"},
+             "description": "with mesh and boundary: the base part's planar G-code (a slicer's, "
+                            "rotary axes at zero), printed first; the conformal layers follow "
+                            "on it in the same job, the mesh placed where the base was printed "
+                            "(placement 'base' unless the settings say otherwise; refused more "
+                            "than 1 mm off)"},
     "name": NAME_SCHEMA,
     "print": {"type": "string", "enum": ["true", "false"],
               "description": "true: print it once it is ready (sliced) and the printer is free, "
@@ -128,18 +129,15 @@ def mesh_file(job_dir: Path) -> Path | None:
     return found[0] if found else None
 
 
-def parse_settings(data: Any, where: str = "settings", base: bool = False) -> dict:
-    """Validate conformal settings (the options of ``c5x slice``); returns them all, filled in.
-    With a base part's G-code (`base`) the placement is onto what it printed unless given."""
+def parse_settings(data: Any, where: str = "settings", with_base: bool = False) -> dict:
+    """Validate conformal settings (the options of ``c5x slice``); returns them all, filled in."""
     if not isinstance(data, dict):
         raise bad_request(f"{where} must be a JSON object of slicing options", "invalid_settings")
     try:
         parsed = SliceSettings.parse(data).model_dump()
     except SliceInputError as exc:
         raise bad_request(str(exc), "invalid_settings") from None
-    if base and parsed.get("placement") is None:
-        parsed["placement"] = "base"
-    if parsed.get("placement") == "base" and not base:
+    if parsed.get("placement") == "base" and not with_base:
         raise bad_request(f"{where}: placement 'base' places the part onto a base part's G-code "
                           "print, which this job does not have; use auto, machine, identity or a "
                           "4x4 matrix", "invalid_settings")
@@ -183,7 +181,7 @@ class JobManager:
             summary="Cancel a job: stop its slicing or its print, or take it off the queue")
         reg("GET", "/api/jobs/{id}/files/{file}", self.handle_file, tag="jobs",
             response_type="application/octet-stream",
-            summary="Download a job file: mesh, boundary, settings, toolpath, gcode, report")
+            summary="Download a job file: mesh, boundary, settings, toolpath, gcode, report, base")
         reg("GET", "/api/jobs/{id}/export", self.handle_export, tag="jobs",
             response_type="application/zip",
             summary="Export the job as one self-contained file (zip) to submit again later")
@@ -233,7 +231,7 @@ class JobManager:
         jid = job["id"]
         d = self.storage.job_dir(jid)
         files = {}
-        for key in ("mesh", "boundary", "gcode", "toolpath", "report"):
+        for key in ("mesh", "boundary", "gcode", "toolpath", "report", "base"):
             path = mesh_file(d) if key == "mesh" else d / FILES[key]
             if path is not None and path.exists():
                 files[key] = f"/api/jobs/{jid}/files/{key}"
@@ -242,11 +240,15 @@ class JobManager:
             progress["slicing"] = 1.0
         total, line = job.get("total_lines"), job.get("last_line")
         live = self.server.printer.job_progress(jid)
-        if live:
+        if live:   # printing: the printer's status and print_progress figures, the same model
             line, total = live
-        progress.update(line=line, total_lines=total,
-                        fraction=round(line / total, 4) if line and total else
-                        (1.0 if job["state"] == "done" else 0.0))
+            figures = self.server.progress.figures(jid, line, total)
+            progress.update(line=line, total_lines=total, fraction=figures["progress"],
+                            time_left=figures["time_left"], finish_at=figures["finish_at"])
+        else:
+            progress.update(line=line, total_lines=total,
+                            fraction=round(line / total, 4) if line and total else
+                            (1.0 if job["state"] == "done" else 0.0))
         if queue is None:
             queue = {k: n for n, k in enumerate(self.storage.queued_ids())}
         out = {k: job.get(k) for k in ("id", "name", "kind", "state", "reason", "settings",
@@ -414,22 +416,24 @@ class JobManager:
     async def accept_conformal(self, parts: dict[str, Part], staged: Path,
                                name: str | None) -> dict:
         base = parts.get("base")
-        settings = parse_settings(_settings_json(parts), "part 'settings'", base=base is not None)
+        settings = parse_settings(_settings_json(parts), "part 'settings'", with_base=base is not None)
         self.check_tool(settings)
         boundary = parts["boundary"]
+        if base is not None and base.path is None:
+            raise bad_request(f"part {base.name!r} must be a file upload", "invalid_parts")
         mesh_name, mesh_path = _stage_mesh(parts["mesh"], boundary, staged)
         boundary_name = safe_name(boundary.filename, "boundary file name", "boundary.json")
-        boundary.path.rename(staged / FILES["boundary"])
-        await self.server.slicer.validate(mesh_path, staged / FILES["boundary"], settings,
-                                          {"mesh": mesh_name, "boundary": boundary_name})
         sources = {"mesh": mesh_name, "boundary": boundary_name}
-        if base is not None:   # the whole part: the base's planar G-code first, then the layers
-            if base.path is None:
-                raise bad_request("part 'base' must be a file upload (the base part's G-code)", "invalid_parts")
+        base_path = None
+        if base is not None:  # the whole part in one job: checked as any G-code upload
             sources["base"] = safe_name(base.filename, "base file name", "base.gcode")
             await self.server.slicer.check_gcode(base.path, sources["base"])
-            base.path.rename(staged / FILES["base"])
-            await self.server.slicer.check_base(mesh_path, staged / FILES["base"], settings, sources["base"])
+            base_path = staged / FILES["base"]
+            base.path.rename(base_path)
+        boundary.path.rename(staged / FILES["boundary"])
+        await self.server.slicer.validate(mesh_path, staged / FILES["boundary"], settings,
+                                          {"mesh": mesh_name, "boundary": boundary_name},
+                                          base_path=base_path)
         return self.create("conformal", name or Path(mesh_name).stem, staged, settings, sources)
 
     # -- reading --------------------------------------------------------------------------
@@ -493,7 +497,9 @@ class JobManager:
                                f"now (cancel it first)")
             if not isinstance(body["settings"], dict):
                 raise bad_request("settings must be a JSON object", "invalid_settings")
-            fields["settings"] = parse_settings({**job["settings"], **body["settings"]})
+            fields["settings"] = parse_settings(
+                {**job["settings"], **body["settings"]},
+                with_base=(self.storage.job_dir(job["id"]) / FILES["base"]).exists())
             self.check_tool(fields["settings"])
             reslice = True
         if reslice:
@@ -559,6 +565,8 @@ class JobManager:
         d = self.storage.job_dir(job["id"])
         inputs = {"gcode": d / FILES["gcode"]} if job["kind"] == "gcode" else {
             "mesh": mesh_file(d), "boundary": d / FILES["boundary"]}
+        if job["kind"] == "conformal" and (d / FILES["base"]).exists():  # a whole-part job
+            inputs["base"] = d / FILES["base"]
         manifest = {"format": EXPORT_FORMAT, "name": job["name"], "kind": job["kind"],
                     "settings": job["settings"], "sources": job.get("sources") or {},
                     "files": {k: p.name for k, p in inputs.items()},
@@ -616,7 +624,7 @@ def unpack_bundle(path: Path, staged: Path, limit: int) -> dict[str, Part]:
             raise bad_request("job.json: 'sources' and 'files' must be objects", "invalid_bundle")
         parts: dict[str, Part] = {}
         for key, member in files.items():
-            if key not in ("mesh", "boundary", "gcode") or not isinstance(member, str):
+            if key not in ("mesh", "boundary", "gcode", "base") or not isinstance(member, str):
                 raise bad_request(f"job.json names an unknown file {key!r}", "invalid_bundle")
             target = _member(zf, member, staged / f"part-{key}", limit, f"its {key} file")
             source = sources.get(key)

@@ -26,8 +26,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("c5xd.slicer")
 
 PROGRESS_FILE = "progress.json"
-# between a whole-part job's base G-code and its conformal layers (verified on their own)
-BASE_DONE = "; ---- c5xd: the base part is printed; the conformal layers follow ----\n"
+BASE_FILE = "base.gcode"  # a whole-part job's base part (jobs.FILES["base"])
 PRELOAD = ["c5xd.slicer", "c5xd.gcode_check", "numpy", "scipy.spatial", "trimesh", "slicing", "kinematics",
            "kinematics.gcode"]
 _context = None
@@ -78,8 +77,10 @@ class _Progress:
                          self.lo + (self.hi - self.lo) * hi)
 
 
-def validate_inputs(mesh_path: str, boundary_path: str, settings: dict) -> str | None:
-    """The checks a submission must pass: a readable mesh, a well-formed boundary on it."""
+def validate_inputs(mesh_path: str, boundary_path: str, settings: dict,
+                    base_path: str | None = None, machine_path: str | None = None) -> str | None:
+    """The checks a submission must pass: a readable mesh, a well-formed boundary on it, and
+    with a base part's G-code, the mesh placed where that base was printed."""
     try:
         from slicing import SliceSettings, load_boundary, load_mesh
         from slicing.boundary_check import check_loops, check_point_count, check_region
@@ -101,6 +102,13 @@ def validate_inputs(mesh_path: str, boundary_path: str, settings: dict) -> str |
             # the cause is the mesh, not the boundary: faces round those vertices were left out
             raise ValueError(f"mesh {mesh_path}: {broken} vertex(es) with NaN or infinite "
                              f"coordinates (their faces were left out, and then: {exc})") from None
+        if base_path is not None:
+            from kinematics import load_machine
+            from kinematics.placement import resolve_placement
+            mesh = load_mesh(mesh_path, units=s.units)
+            text = Path(base_path).read_text(encoding="utf-8", errors="replace")
+            resolve_placement(s.placement or "base", mesh.vertices, mesh.faces,
+                              load_machine(machine_path), base_gcode=text)
     except ValueError as exc:
         return " ".join(str(exc).split())
     except (MemoryError, RecursionError) as exc:  # what a huge or pathological input can do
@@ -115,30 +123,6 @@ def gcode_file_error(path: str, name: str, max_line: int, extended: bool) -> str
         check_gcode(path, name, max_line, extended)
     except GcodeError as exc:
         return str(exc)
-    return None
-
-
-def _job_machine(machine_path: str, calibration: dict | None, settings):
-    from kinematics import load_machine
-    machine = load_machine(machine_path)
-    if calibration:
-        machine = machine.with_calibration(calibration)
-    return machine.with_job(settings.tool, settings.material)
-
-
-def base_placement_error(mesh_path: str, base_path: str, settings: dict, machine_path: str,
-                         calibration: dict | None) -> str | None:
-    """A whole-part job's check: the mesh, placed as asked, on what the base G-code printed."""
-    try:
-        from kinematics.placement import resolve_placement
-        from slicing import SliceSettings
-        from slicing.io import load_mesh
-        s = SliceSettings.parse(settings)
-        mesh = load_mesh(mesh_path, units=s.units)
-        resolve_placement(s.placement, mesh.vertices, mesh.faces, _job_machine(machine_path, calibration, s),
-                          base_gcode=Path(base_path).read_text(errors="replace"))
-    except ValueError as exc:
-        return " ".join(str(exc).split())
     return None
 
 
@@ -207,11 +191,12 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
         from kinematics.verify import require_verified
         from slicing.io import load_mesh
         mesh = load_mesh(mesh_path, units=parsed.units)
-        from kinematics.placement import resolve_placement
-        base = job_dir / "base.gcode"
-        base_text = base.read_text(errors="replace") if base.exists() else None
-        placement, placed = resolve_placement(parsed.placement, mesh.vertices, mesh.faces,
-                                              machine, base_gcode=base_text)
+        from kinematics.placement import base_extents, join_base, resolve_placement
+        base_path = job_dir / BASE_FILE
+        base_text = base_path.read_text(encoding="utf-8", errors="replace") if base_path.exists() else None
+        how = parsed.placement if parsed.placement is not None or base_text is None else "base"
+        placement, placed = resolve_placement(how, mesh.vertices, mesh.faces, machine,
+                                              base_gcode=base_text)
         res = toolpath_to_gcode(toolpath, machine, job_name=job_name, mesh=mesh,
                                 placement=placement)
         res.report["placement"] = placed
@@ -221,12 +206,11 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
                                     toolpath=toolpath)
         res.report["verify"] = {k: {"worst": c["worst"], "limit": c["limit"]}
                                 for k, c in verified["checks"].items()}
+        text = res.text
+        if base_text is not None:  # the whole part: the base print, then the conformal layers
+            text, res.report["base"] = join_base(base_text, base_extents(base_text, machine), text)
         tmp = job_dir / "job.gcode.tmp"
-        if base_text is not None:   # the whole part: the base printed first, then the layers on it
-            res.report["base"] = {"lines": base_text.count("\n")}
-            tmp.write_text(base_text.rstrip("\n") + "\n" + BASE_DONE + res.text)
-        else:
-            tmp.write_text(res.text)
+        tmp.write_text(text)
         os.replace(tmp, job_dir / "job.gcode")
         report = {"slicing": getattr(tp, "report", None) or toolpath.get("report"),
                   "gcode": getattr(res, "report", None)}
@@ -234,7 +218,7 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
         progress(1.0, "done")
         # what goes back to the daemon (and into its database) is plain JSON
         return {"report": json.loads(json.dumps(report, default=_plain)),
-                "lines": res.text.count("\n")}
+                "lines": text.count("\n")}
     except ValueError as exc:  # the libraries' user-facing errors (SliceInputError, ...)
         return {"error": " ".join(str(exc).split())}
     except Exception as exc:
@@ -397,8 +381,10 @@ class Slicer:
             self._checks.release()
 
     async def validate(self, mesh_path: Path, boundary_path: Path, settings: dict,
-                       names: dict[str, str]) -> None:
+                       names: dict[str, str], base_path: Path | None = None) -> None:
         error = await self.run_check(validate_inputs, str(mesh_path), str(boundary_path), settings,
+                                     None if base_path is None else str(base_path),
+                                     str(self.server.config.machine_path()),
                                      timeout=120, what="the mesh", code="invalid_mesh")
         if error:
             # The libraries name our staging paths; the client knows its own file names.
@@ -408,18 +394,9 @@ class Slicer:
                 if error.startswith(f"{key}: "):  # the geometry checks name no file
                     error = f"{key} {names[key]!r}: " + error[len(key) + 2:]
             code = "invalid_boundary" if error.startswith("boundary") else (
-                "invalid_settings" if error.startswith("setting") else "invalid_mesh")
+                "invalid_settings" if error.startswith("setting") else
+                "invalid_base" if error.startswith(("placement", "base")) else "invalid_mesh")
             raise bad_request(error, code)
-
-    async def check_base(self, mesh_path: Path, base_path: Path, settings: dict, name: str) -> None:
-        """The mesh placed as the settings say, against what the base G-code printed."""
-        calibration = self.server.calibration.current()
-        error = await self.run_check(base_placement_error, str(mesh_path), str(base_path), settings,
-                                     str(self.server.config.machine_path()),
-                                     calibration["offsets"] if calibration else None,
-                                     timeout=120, what=f"base G-code {name!r}", code="invalid_placement")
-        if error:
-            raise bad_request(f"base {name!r}: {error}", "invalid_placement")
 
     async def check_gcode(self, path: Path, name: str) -> None:
         max_line = int(self.server.config.limits.max_gcode_line_kb * 1024)
