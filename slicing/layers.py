@@ -129,8 +129,9 @@ def slice_layers(raw, given: list[np.ndarray], s, progress=None) -> Toolpath:
     per_layer = []
     for k, layer in enumerate(layers, 1):
         r = layer.toolpath.report
-        per_layer.append({"layer": k, "surface_offset_mm": round((k - 1) * h, 9),
-                          "angle": s.layer_angle(k), "square_to_layer_below": s.for_layer(k).square_to is not None, **{key: r[key] for key in LAYER_KEYS if key in r}})
+        per_layer.append({"layer": k, "surface_offset_mm": round((k - 1) * h, 9), "angle": s.layer_angle(k),
+                          "square_to_layer_below": s.for_layer(k).square_to is not None,
+                          **{key: r[key] for key in LAYER_KEYS if key in r}})
     report.update({
         "layers": per_layer,
         "settings": s.model_dump(),
@@ -145,8 +146,6 @@ def slice_layers(raw, given: list[np.ndarray], s, progress=None) -> Toolpath:
     })
     report["timing_s"] = {**first.toolpath.report["timing_s"],
                           "layers": round(time.perf_counter() - t0, 4)}
-    out = []
     for k, d, p in paths:
         p.layer, p.offset = k, d
-        out.append(p)
-    return Toolpath(out, report)
+    return Toolpath([p for _, _, p in paths], report)
