@@ -30,7 +30,10 @@ def skewed(lean_deg: float, toward_deg: float) -> dict:
 @pytest.fixture(scope="module")
 def buzzer_job():
     from slicing import SliceSettings, load_mesh, slice_files
-    settings = SliceSettings(pattern="contour", width=0.5, layer_height=0.2, speed=20)
+    # rings as separate paths: joined into one (issue 16) the innermost rings round the pole lean
+    # 0.100° on the 0.1°/53° skew (0.048° apart), which verify's 0.1° refuses; a known gap
+    # (README, "Continuous contours"), the joined rings' own check below
+    settings = SliceSettings(pattern="contour", width=0.5, layer_height=0.2, speed=20, join_contours=False)
     tp = slice_files(str(EXAMPLE / "buzzer.stl"), str(EXAMPLE / "boundary.json"), settings).to_dict()
     return tp, load_mesh(str(EXAMPLE / "buzzer.stl"))
 
@@ -77,3 +80,21 @@ def test_slice_refuses_gcode_its_own_check_rejects(tmp_path, capsys, buzzer_job)
         tp, mesh = buzzer_job
         m = load_machine(skewed(0.5, 0.0))
         require_verified(mesh, m, toolpath_to_gcode(tp, m, mesh=mesh).text, toolpath=tp)
+
+
+def test_joined_rings_on_a_skewed_b_axis_are_refused_or_within_verify():
+    """The joined contour on the skewed machines: slicing's own check either passes it (lean within
+    0.1°) or refuses it in one line naming the check; it never writes G-code verify rejects."""
+    from kinematics.errors import KinematicsError
+    from slicing import load_mesh, slice_files
+    tp = slice_files(str(EXAMPLE / "buzzer.stl"), str(EXAMPLE / "boundary.json"), {}).to_dict()
+    mesh = load_mesh(str(EXAMPLE / "buzzer.stl"))
+    for lean_deg, toward_deg in ((0.1, 53.0), (0.05, 0.0), (0.1, 90.0)):
+        machine = load_machine(skewed(lean_deg, toward_deg))
+        res = toolpath_to_gcode(tp, machine, job_name="buzzer", mesh=mesh)
+        try:
+            checks = require_verified(mesh, machine, res.text, layer_height=0.2, toolpath=tp)["checks"]
+        except KinematicsError as exc:
+            assert "axis_angle_deg worst" in str(exc) and "(limit 0.1)" in str(exc)
+        else:
+            assert checks["axis_angle_deg"]["worst"] <= 0.1
