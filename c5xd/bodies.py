@@ -103,12 +103,14 @@ def query_int(request: web.Request, name: str, default: int, lo: int, hi: int | 
 
 
 PAGE = 1000          # the most jobs one answer (or one queue_changed event) lists
+MAX_OFFSET = 2 ** 62  # what SQLite's 64-bit integers hold (a larger one was a 500)
 PAGING = {"limit": {"type": "integer", "minimum": 1, "maximum": PAGE, "default": PAGE,
                     "description": "at most this many (the answer's total says how many there are)"},
-          "offset": {"type": "integer", "minimum": 0, "default": 0,
+          "offset": {"type": "integer", "minimum": 0, "maximum": MAX_OFFSET, "default": 0,
                      "description": "skip this many first"}}
 
 
 def page(request: web.Request) -> tuple[int, int]:
     """The limit and offset a listing request asks for."""
-    return query_int(request, "limit", PAGE, 1, PAGE), query_int(request, "offset", 0, 0)
+    return (query_int(request, "limit", PAGE, 1, PAGE),
+            query_int(request, "offset", 0, 0, MAX_OFFSET))

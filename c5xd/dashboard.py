@@ -77,7 +77,8 @@ class Dashboard:
             problem = await loop.run_in_executor(self._pool, _write_paths, str(gcode),
                                                  self.server.machine.path, str(cached))
             if problem:
-                raise ApiError(422, "no_preview", f"job {job['id']}: {problem}")
+                # 409: this job (its G-code) has nothing to show; the request itself was fine
+                raise ApiError(409, "no_preview", f"job {job['id']}: {problem}")
         return web.FileResponse(cached, headers={"Content-Type": "application/json"})
 
     async def stop(self) -> None:

@@ -63,5 +63,5 @@ def test_paths_replay_of_a_job_s_gcode(start_daemon):
     assert d.get(f"/api/jobs/{g['id']}/paths.json").json() == body     # kept beside the job
     travel = d.post("/api/jobs", files={"gcode": ("t.gcode", b"G28\nG1 X1 F3000\n")}).json()
     r = d.get(f"/api/jobs/{travel['id']}/paths.json")
-    assert r.status_code == 422 and "no extruding moves" in r.json()["error"]["message"]
+    assert r.status_code == 409 and "no extruding moves" in r.json()["error"]["message"]
     assert d.get("/api/jobs/nosuchjob000/paths.json").status_code == 404

@@ -34,7 +34,8 @@ def test_1020_waiting_jobs_page_and_reorder(make_daemon):
     jobs = d.get("/api/jobs", params={"limit": 7, "offset": 1015}).json()
     assert [j["id"] for j in jobs["jobs"]] == ids[1015:] and jobs["total"] == 1020
     assert d.get("/api/jobs", params={"state": "done"}).json()["total"] == 0
-    for bad in ({"limit": 0}, {"limit": 1001}, {"offset": -1}, {"limit": "x"}):
+    for bad in ({"limit": 0}, {"limit": 1001}, {"offset": -1}, {"limit": "x"},
+                {"offset": 14338516840334164492288}):  # schemathesis found this one a 500
         r = d.get("/api/jobs", params=bad)
         assert r.status_code == 400 and ("'limit'" in r.text or "'offset'" in r.text), (bad, r.text)
 
