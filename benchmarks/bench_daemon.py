@@ -270,8 +270,11 @@ async def stream_first(args) -> int:
                 async def line():
                     return (await get("/api/c5xd/printer"))["job"]["line"]
 
+                phases = []      # (name, wall-clock start)
+
                 async def phase(name, load):
                     """The stream's rate while ``load`` runs (for at least --phase seconds)."""
+                    phases.append((name, time.time()))
                     l0, t0 = await line(), time.monotonic()
                     out = await load()
                     l1, t1 = await line(), time.monotonic()
@@ -311,6 +314,9 @@ async def stream_first(args) -> int:
                     await asyncio.sleep(0.1)
                 stats = (job.get("report") or {}).get("print", {})
                 gap = stats.get("max_line_gap_ms", float("nan"))
+                at = (stats.get("max_line_gap_at") or [None, 0])[1]
+                during = [n for n, t in phases if t <= at]
+                print(f"the longest gap came {'during ' + during[-1] if during else 'before the phases'}")
                 print(f"longest gap between two lines sent over the whole print: {gap:.1f} ms "
                       f"(host's part, ok to next line: {stats.get('max_send_delay_ms', float('nan')):.1f}"
                       f" ms), {stats.get('acked')} lines")

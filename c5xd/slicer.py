@@ -106,6 +106,9 @@ def validate_inputs(mesh_path: str, boundary_path: str, settings: dict) -> str |
     return None
 
 
+SMALL_GCODE = 64 * 1024   # bytes: G-code this small is checked in a thread, not a process
+
+
 def gcode_file_error(path: str, name: str, max_line: int, extended: bool) -> str | None:
     """The G-code upload check (c5xd/gcode_check.py), its error as text."""
     from .gcode_check import GcodeError, check_gcode
@@ -336,8 +339,13 @@ class Slicer:
         max_line = int(self.server.config.limits.max_gcode_line_kb * 1024)
         model = self.server.machine.model
         extended = model is not None and model.config.flavour == "klipper"
-        error = await self.run_check(gcode_file_error, str(path), name, max_line, extended, timeout=300,
-                                     what=f"G-code {name!r}", code="invalid_gcode")
+        if path.stat().st_size <= SMALL_GCODE:
+            # a fraction of a millisecond of scanning: a worker process (a fork, a pool, its
+            # exit) would cost far more, at every submission of a flood, than the check itself
+            error = await asyncio.to_thread(gcode_file_error, str(path), name, max_line, extended)
+        else:
+            error = await self.run_check(gcode_file_error, str(path), name, max_line, extended,
+                                         timeout=300, what=f"G-code {name!r}", code="invalid_gcode")
         if error:
             raise bad_request(error, "invalid_gcode")
 

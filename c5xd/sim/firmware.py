@@ -236,7 +236,8 @@ class Firmware:
             self.planner.popleft()
         if len(self.planner) >= PLANNER_SLOTS:
             await asyncio.sleep(self.planner[0] - now)
-            self.planner.popleft()
+            if self.planner:        # an emergency stop or a reboot may have emptied it meanwhile
+                self.planner.popleft()
             now = time.monotonic()
         start = max(now, self.planner[-1]) if self.planner else now
         self.planner.append(start + duration / self.sim_speed)
