@@ -51,7 +51,7 @@ TRANSITIONS = {
 MESH_TYPES = ("stl", "obj", "ply", "3mf", "off", "glb", "gltf")
 # Fixed on-disk names: nothing a client sends becomes a path.
 FILES = {"boundary": "boundary.json", "gcode": "job.gcode", "toolpath": "toolpath.json",
-         "report": "report.json"}
+         "report": "report.json", "base": "base.gcode"}
 EXPORT_FORMAT = "c5xd-job/1"
 # /api/jobs/{id}, except that 'import' is not a job id: its own route (POST) answers other
 # methods with 405 and the right Allow, rather than "no job with id 'import'"
@@ -63,6 +63,12 @@ MULTIPART = {"multipart/form-data": {"schema": {"type": "object", "properties": 
     "boundary": {"type": "string", "format": "binary", "description": "the boundary file (JSON)"},
     "settings": {"$ref": "#/components/schemas/Settings"},
     "gcode": {"type": "string", "format": "binary", "description": "a plain G-code job"},
+    "base": {"type": "string", "format": "binary",
+             "description": "with mesh and boundary: the base part's planar G-code (a slicer's, "
+                            "rotary axes at zero), printed first; the conformal layers follow "
+                            "on it in the same job, the mesh placed where the base was printed "
+                            "(placement 'base' unless the settings say otherwise; refused more "
+                            "than 1 mm off)"},
     "name": NAME_SCHEMA,
     "print": {"type": "string", "enum": ["true", "false"],
               "description": "true: print it once it is ready (sliced) and the printer is free, "
@@ -90,14 +96,19 @@ def mesh_file(job_dir: Path) -> Path | None:
     return found[0] if found else None
 
 
-def parse_settings(data: Any, where: str = "settings") -> dict:
+def parse_settings(data: Any, where: str = "settings", with_base: bool = False) -> dict:
     """Validate conformal settings (the options of ``c5x slice``); returns them all, filled in."""
     if not isinstance(data, dict):
         raise bad_request(f"{where} must be a JSON object of slicing options", "invalid_settings")
     try:
-        return SliceSettings.parse(data).model_dump()
+        parsed = SliceSettings.parse(data).model_dump()
     except SliceInputError as exc:
         raise bad_request(str(exc), "invalid_settings") from None
+    if parsed.get("placement") == "base" and not with_base:
+        raise bad_request(f"{where}: placement 'base' places the part onto a base part's G-code "
+                          "print, which this job does not have; use auto, machine, identity or a "
+                          "4x4 matrix", "invalid_settings")
+    return parsed
 
 
 class JobManager:
@@ -137,7 +148,7 @@ class JobManager:
             summary="Cancel a job: stop its slicing or its print, or take it off the queue")
         reg("GET", "/api/jobs/{id}/files/{file}", self.handle_file, tag="jobs",
             response_type="application/octet-stream",
-            summary="Download a job file: mesh, boundary, settings, toolpath, gcode, report")
+            summary="Download a job file: mesh, boundary, settings, toolpath, gcode, report, base")
         reg("GET", "/api/jobs/{id}/export", self.handle_export, tag="jobs",
             response_type="application/zip",
             summary="Export the job as one self-contained file (zip) to submit again later")
@@ -187,7 +198,7 @@ class JobManager:
         jid = job["id"]
         d = self.storage.job_dir(jid)
         files = {}
-        for key in ("mesh", "boundary", "gcode", "toolpath", "report"):
+        for key in ("mesh", "boundary", "gcode", "toolpath", "report", "base"):
             path = mesh_file(d) if key == "mesh" else d / FILES[key]
             if path is not None and path.exists():
                 files[key] = f"/api/jobs/{jid}/files/{key}"
@@ -196,11 +207,15 @@ class JobManager:
             progress["slicing"] = 1.0
         total, line = job.get("total_lines"), job.get("last_line")
         live = self.server.printer.job_progress(jid)
-        if live:
+        if live:   # printing: the printer's status and print_progress figures, the same model
             line, total = live
-        progress.update(line=line, total_lines=total,
-                        fraction=round(line / total, 4) if line and total else
-                        (1.0 if job["state"] == "done" else 0.0))
+            figures = self.server.progress.figures(jid, line, total)
+            progress.update(line=line, total_lines=total, fraction=figures["progress"],
+                            time_left=figures["time_left"], finish_at=figures["finish_at"])
+        else:
+            progress.update(line=line, total_lines=total,
+                            fraction=round(line / total, 4) if line and total else
+                            (1.0 if job["state"] == "done" else 0.0))
         if queue is None:
             queue = {k: n for n, k in enumerate(self.storage.queued_ids())}
         out = {k: job.get(k) for k in ("id", "name", "kind", "state", "reason", "settings",
@@ -274,7 +289,7 @@ class JobManager:
         try:
             parts = await read_multipart(
                 request, staged, int(self.limits.max_upload_mb * 1024 * 1024),
-                int(self.limits.max_settings_kb * 1024), {"mesh", "boundary", "gcode", "settings"},
+                int(self.limits.max_settings_kb * 1024), {"mesh", "boundary", "gcode", "settings", "base"},
                 {"settings", "name", "print"}, "POST /api/jobs")
             start = print_part(parts.pop("print", None))
             job = await self.accept_parts(parts, staged)
@@ -313,6 +328,17 @@ class JobManager:
         return self.create("gcode", name or Path(src_name).stem, staged, {},
                            {"gcode": src_name, **(sources or {})}, store=store)
 
+    def check_tool(self, settings: dict) -> None:
+        """A job's tool and material are the printer's: one it does not have is the caller's 400."""
+        model = self.server.machine.model
+        if model is None or (settings.get("tool") is None and settings.get("material") is None):
+            return
+        from kinematics.errors import MachineConfigError
+        try:
+            model.with_job(settings.get("tool"), settings.get("material"))
+        except MachineConfigError as exc:
+            raise bad_request(str(exc), "invalid_settings") from None
+
     async def accept_conformal(self, parts: dict[str, Part], staged: Path,
                                name: str | None) -> dict:
         settings_raw: Any = {}
@@ -322,9 +348,11 @@ class JobManager:
                 settings_raw = parse_json(text, "part 'settings'") if text.strip() else {}
             except ApiError as exc:
                 raise bad_request(exc.message, "invalid_settings") from None
-        settings = parse_settings(settings_raw, "part 'settings'")
+        base = parts.get("base")
+        settings = parse_settings(settings_raw, "part 'settings'", with_base=base is not None)
+        self.check_tool(settings)
         mesh, boundary = parts["mesh"], parts["boundary"]
-        for p in (mesh, boundary):
+        for p in (mesh, boundary) + ((base,) if base is not None else ()):
             if p.path is None:
                 raise bad_request(f"part {p.name!r} must be a file upload", "invalid_parts")
         mesh_name = safe_name(mesh.filename, "mesh file name", "mesh.stl")
@@ -333,13 +361,20 @@ class JobManager:
             raise bad_request(f"mesh {mesh_name!r}: unknown mesh type '.{ext}' (use one of "
                               f"{', '.join(MESH_TYPES)})", "invalid_mesh")
         boundary_name = safe_name(boundary.filename, "boundary file name", "boundary.json")
+        sources = {"mesh": mesh_name, "boundary": boundary_name}
+        base_path = None
+        if base is not None:  # the whole part in one job: checked as any G-code upload
+            sources["base"] = safe_name(base.filename, "base file name", "base.gcode")
+            await self.server.slicer.check_gcode(base.path, sources["base"])
+            base_path = staged / FILES["base"]
+            base.path.rename(base_path)
         mesh_path = staged / f"mesh.{ext}"
         mesh.path.rename(mesh_path)
         boundary.path.rename(staged / FILES["boundary"])
         await self.server.slicer.validate(mesh_path, staged / FILES["boundary"], settings,
-                                          {"mesh": mesh_name, "boundary": boundary_name})
-        return self.create("conformal", name or Path(mesh_name).stem, staged, settings,
-                           {"mesh": mesh_name, "boundary": boundary_name})
+                                          {"mesh": mesh_name, "boundary": boundary_name},
+                                          base_path=base_path)
+        return self.create("conformal", name or Path(mesh_name).stem, staged, settings, sources)
 
     # -- reading --------------------------------------------------------------------------
     async def handle_list(self, request: web.Request) -> web.Response:
@@ -402,7 +437,10 @@ class JobManager:
                                f"now (cancel it first)")
             if not isinstance(body["settings"], dict):
                 raise bad_request("settings must be a JSON object", "invalid_settings")
-            fields["settings"] = parse_settings({**job["settings"], **body["settings"]})
+            fields["settings"] = parse_settings(
+                {**job["settings"], **body["settings"]},
+                with_base=(self.storage.job_dir(job["id"]) / FILES["base"]).exists())
+            self.check_tool(fields["settings"])
             reslice = True
         if reslice:
             await self.server.slicer.cancel(job["id"])
@@ -467,6 +505,8 @@ class JobManager:
         d = self.storage.job_dir(job["id"])
         inputs = {"gcode": d / FILES["gcode"]} if job["kind"] == "gcode" else {
             "mesh": mesh_file(d), "boundary": d / FILES["boundary"]}
+        if job["kind"] == "conformal" and (d / FILES["base"]).exists():  # a whole-part job
+            inputs["base"] = d / FILES["base"]
         manifest = {"format": EXPORT_FORMAT, "name": job["name"], "kind": job["kind"],
                     "settings": job["settings"], "sources": job.get("sources") or {},
                     "files": {k: p.name for k, p in inputs.items()},
@@ -524,7 +564,7 @@ def unpack_bundle(path: Path, staged: Path, limit: int) -> dict[str, Part]:
             raise bad_request("job.json: 'sources' and 'files' must be objects", "invalid_bundle")
         parts: dict[str, Part] = {}
         for key, member in files.items():
-            if key not in ("mesh", "boundary", "gcode") or not isinstance(member, str):
+            if key not in ("mesh", "boundary", "gcode", "base") or not isinstance(member, str):
                 raise bad_request(f"job.json names an unknown file {key!r}", "invalid_bundle")
             target = _member(zf, member, staged / f"part-{key}", limit, f"its {key} file")
             source = sources.get(key)

@@ -282,8 +282,7 @@ class PrintRunner:
                 self.storage.update_job(run.job["id"], last_line=run.acked)
                 self.server.events.publish("print_progress", {
                     "id": run.job["id"], "line": run.acked, "total_lines": run.total,
-                    "progress": round(run.acked / run.total, 4) if run.total else 0.0,
-                    "time_left": run.time_left()})
+                    **self.server.progress.figures(run.job["id"], run.acked, run.total)})
 
     async def _require_run(self, job_id: str | None = None) -> PrintRun:
         run = self.run

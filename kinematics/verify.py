@@ -6,7 +6,9 @@ Independent of the writer: the G-code text is parsed here (``kinematics.gcode_pa
 every extruding move is put back into the part frame by the machine's forward kinematics.
 Figures, each with its worst value, its limit and where:
 
-- ``offset_error_mm``: |tip height above the surface along the tool axis − layer height|
+- ``offset_error_mm``: |tip height above the surface along the tool axis − layer height| (for
+  a skin's layer k, − the layers below too: the tool-path file's path ``offset``, or the G-code's
+  ``; layer k of N: surface offset X mm`` comments)
 - ``axis_angle_deg``: tool axis against the surface normal (interpolated vertex normals of the
   mesh; against the tool-path file's normals when it is given)
 - ``mid_segment_deviation_mm``: the tip's path between two poses (axes interpolated linearly)
@@ -24,6 +26,7 @@ from kinematics.extrusion import implied_width
 from kinematics.feed import move_seconds
 from kinematics.gcode_parse import parse_gcode
 from kinematics.machine import Machine, load_machine
+from kinematics.replay import model_moves
 from kinematics.rotation import apply
 from kinematics.toolpath import placement_matrix, read_toolpath
 from slicing.rays import first_hits
@@ -99,7 +102,7 @@ class _ToolpathIndex:
             return v[seg] + tt * (v[seg + 1] - v[seg])
 
         n = lerp(p.n)
-        return {"dist": best_d, "w": lerp(p.w), "h": lerp(p.h), "v": lerp(p.v),
+        return {"dist": best_d, "w": lerp(p.w), "h": lerp(p.h), "v": lerp(p.v), "base": lerp(p.base),
                 "n": n / np.linalg.norm(n, axis=1)[:, None]}
 
 
@@ -124,21 +127,8 @@ def verify_gcode(mesh, machine, gcode_text: str, layer_height: float | None = 0.
         layer_height = header.get("layer_height", 0.2)
     T = placement_matrix(header.get("placement"))
 
-    # firmware values -> model poses; the sequence is unwrapped as the firmware moves it
-    seq = np.vstack([mv.start[:1], mv.end]) if len(mv.end) else np.zeros((0, len(kin.axes)))
-    known = ~np.isnan(seq).any(axis=1)
-    model = np.full_like(seq, np.nan)
-    model[known] = kin.from_firmware(seq[known])
-    if machine.config.tool_offsets_by == "gcode":
-        offsets = {t.number: np.array(t.offset) for t in machine.config.tools}
-        tools = np.r_[mv.tool[:1], mv.tool]
-        tools[tools < 0] = machine.tool.number  # no T word: the machine's conformal tool
-        for number, off in offsets.items():
-            model[tools == number, :3] += off
-    start, end = model[:-1], model[1:]
-    moving = np.abs(end - start).max(axis=1) > 1e-9 if len(end) else np.zeros(0, bool)
-    extruding = (mv.e > 1e-9) & moving & ~np.isnan(start).any(axis=1) & ~np.isnan(end).any(axis=1)
-    ix = np.flatnonzero(extruding)
+    # firmware values -> model poses (the sequence unwrapped as the firmware moves it)
+    start, end, ix = model_moves(machine, mv)
     if not len(ix):
         raise KinematicsError("G-code: no extruding moves to verify")
     P0, P1 = start[ix], end[ix]
@@ -159,9 +149,11 @@ def verify_gcode(mesh, machine, gcode_text: str, layer_height: float | None = 0.
     want_mid = ref.at(mid_part) if ref else None
     h_end = want_end["h"] if ref else np.full(len(ix), layer_height)
     h_mid = want_mid["h"] if ref else np.full(len(ix), layer_height)
+    # a skin's layer k rides on the layers below: its surface lies their height above the part's
+    base = want_end["base"] if ref else mv.base[ix]
 
     dist, surf_n = _surface_along(mesh, tip_part, axis_part)
-    offset_err = np.abs(dist - h_end)
+    offset_err = np.abs(dist - (base + h_end))
     angle_mesh = _angle(axis_part, surf_n)
     angle = _angle(axis_part, want_end["n"]) if ref else angle_mesh
 
