@@ -176,7 +176,7 @@ def daemon_process(tmp_path):
             p.proc.wait(10)
 
 
-def wait_for(d, predicate, what, timeout=60.0):
+def wait_status(d, predicate, what, timeout=60.0):
     """The printer status once ``predicate(status)`` holds (AssertionError after ``timeout``)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

@@ -2,7 +2,7 @@
 starts into it (idle, mid-print or with the job paused); once it answers again the queue goes on."""
 import time
 
-from .conftest import gcode_bytes, wait_for
+from .conftest import gcode_bytes, wait_status
 
 
 def submit(d, name, n_moves=50):
@@ -28,7 +28,7 @@ def hang(d):
 def printing_with_one_waiting(d):
     first = submit(d, "first", 4000)
     d.wait_state(first["id"], "printing")
-    wait_for(d, lambda s: s["job"] and s["job"]["line"] > 20, "under way")
+    wait_status(d, lambda s: s["job"] and s["job"]["line"] > 20, "under way")
     return first, submit(d, "second")
 
 
@@ -36,13 +36,13 @@ def test_an_idle_printer_that_stops_answering_is_not_ready_until_it_answers(make
     d = make_daemon(**{"printer.timeout": 1.0})
     d.wait_connected()
     hang(d)
-    status = wait_for(d, lambda s: s["state"] == "unresponsive", "unresponsive", 30)
+    status = wait_status(d, lambda s: s["state"] == "unresponsive", "unresponsive", 30)
     assert "does not answer" in status["error"] and status["connection"] == "connected"
     assert d.get("/api/printer").status_code == 409       # OctoPrint clients: not operational
     job = submit(d, "waits")
     held_for(d, job["id"], 3.0)                  # the job does not start into a hung firmware
     d.server.printer.sim.faults.hang_at = None   # the firmware answers again
-    wait_for(d, lambda s: s["state"] in ("idle", "printing"), "answering again", 30)
+    wait_status(d, lambda s: s["state"] in ("idle", "printing"), "answering again", 30)
     assert d.wait_state(job["id"], ("done", "failed"), timeout=60)["state"] == "done"
 
 
@@ -53,7 +53,7 @@ def test_a_firmware_that_hangs_mid_print_fails_the_job_and_nothing_follows(make_
     hang(d)
     failed = d.wait_state(first["id"], "failed", timeout=30)
     assert "no answer" in failed["reason"], failed["reason"]
-    status = wait_for(d, lambda s: s["state"] == "unresponsive", "unresponsive", 30)
+    status = wait_status(d, lambda s: s["state"] == "unresponsive", "unresponsive", 30)
     assert status["job"] is None
     held_for(d, second["id"], 3.0)
 
@@ -67,5 +67,5 @@ def test_a_paused_job_on_a_firmware_that_hangs_fails_and_nothing_follows(make_da
     hang(d)                                      # only the status polls go out now
     failed = d.wait_state(first["id"], "failed", timeout=30)
     assert "no answer" in failed["reason"], failed["reason"]
-    wait_for(d, lambda s: s["state"] == "unresponsive", "unresponsive", 30)
+    wait_status(d, lambda s: s["state"] == "unresponsive", "unresponsive", 30)
     held_for(d, second["id"], 3.0)

@@ -12,7 +12,7 @@ import pytest
 
 from c5xd.printer import Printer
 
-from .conftest import FAST_SETTINGS, REPO, conformal_files, wait_for
+from .conftest import FAST_SETTINGS, REPO, conformal_files, wait_status
 
 CARTESIAN = REPO / "tests" / "daemon" / "machines" / "cartesian.yaml"
 MACHINES = {
@@ -63,7 +63,7 @@ def test_machine_end_to_end(name, make_daemon, tmp_path):
     assert job["state"] == "printing", job["reason"]
     gcode = d.get(job["files"]["gcode"]).text
     start_lines = len([ln for ln in machine.model.config.gcode.start.splitlines() if ln.strip()])
-    wait_for(d, lambda s: s["job"] and s["job"]["line"] > start_lines + 30, "past the start script")
+    wait_status(d, lambda s: s["job"] and s["job"]["line"] > start_lines + 30, "past the start script")
     mark = len(sim.log)
     resp = d.post("/api/printer/pause")
     assert resp.status_code == 200, resp.text
@@ -79,7 +79,7 @@ def test_machine_end_to_end(name, make_daemon, tmp_path):
     lift_z = geom.lift_height(saved["Z"])
     assert lift_z >= min(geom.safe_z, geom.z_max) or not machine.rotary
     assert lift_z >= saved["Z"] + geom.lift or lift_z == geom.z_max
-    top = wait_for(d, lambda s: s["position"]["Z"] is not None
+    top = wait_status(d, lambda s: s["position"]["Z"] is not None
                    and s["position"]["Z"] >= lift_z - 1e-3, "lifted")
     assert all(top["position"][a] == pytest.approx(saved[a]) for a in letters if a != "Z")
     line = paused["job"]["line"]
@@ -94,7 +94,7 @@ def test_machine_end_to_end(name, make_daemon, tmp_path):
     # -- the same G-code again, cancelled: every heater off, the nozzle lifted ---------------
     again = d.post("/api/jobs", files={"gcode": ("again.gcode", gcode.encode())}).json()
     d.wait_state(again["id"], "printing")
-    wait_for(d, lambda s: s["job"] and s["job"]["line"] > start_lines + 30, "past the start script")
+    wait_status(d, lambda s: s["job"] and s["job"]["line"] > start_lines + 30, "past the start script")
     mark = len(sim.log)
     assert d.post("/api/printer/cancel").status_code == 200
     assert d.wait_state(again["id"], "cancelled")["state"] == "cancelled"
@@ -104,7 +104,7 @@ def test_machine_end_to_end(name, make_daemon, tmp_path):
     assert lift.after[:2] == lift.before[:2]
     assert lift.after[2] >= min(geom.safe_z, geom.z_max) or not machine.rotary
     # the status polls the heaters every 2 s
-    wait_for(d, lambda s: s["state"] == "idle" and all(h["target"] in (0, None)
+    wait_status(d, lambda s: s["state"] == "idle" and all(h["target"] in (0, None)
                                                        for h in s["heaters"].values()),
              "idle with every heater off", timeout=10)
 
