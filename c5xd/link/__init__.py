@@ -31,9 +31,12 @@ accepted; later, the job fails saying so. ``timeout`` is silence; ``stall_timeou
 accepted, whatever ``busy:``/``wait`` lines come meanwhile (``long_timeout`` with a long
 command out).
 
-Modules: :mod:`protocol` (pure framing and parsing), :mod:`transport` (opening ports),
-:mod:`streamer` (flow control), :mod:`c5xd.gcode` (G-code text, modal state), :mod:`pause` (pause/resume
-moves), :mod:`link` (job policy and reconnection).
+Modules: :mod:`protocol` (pure framing and parsing), :mod:`transport` (opening ports; bytes
+pushed to the streamer as they come), :mod:`streamer` (flow control), :mod:`c5xd.gcode` (G-code
+text, modal state), :mod:`pause` (pause/resume moves), :mod:`link` (job policy and
+reconnection), :mod:`thread` (the link's own thread and loop, as the daemon runs it: a
+``PrinterLink`` is used from the loop it was made on, and from other threads only through
+``LinkThread.call``/``post``).
 """
 from c5xd.link.link import PrinterLink
 from c5xd.link.pause import PauseGeometry
