@@ -85,3 +85,19 @@ def test_a_whole_part_job_exports_and_imports_with_its_base(daemon):
     assert daemon.get(again["files"]["base"]).text == base
     assert again["report"]["gcode"]["placement"]["matrix"] == job["report"]["gcode"]["placement"]["matrix"]
     assert daemon.get(again["files"]["gcode"]).text.count("\n") == daemon.get(job["files"]["gcode"]).text.count("\n")
+
+
+def test_c5x_submit_sends_the_base_and_says_why_it_is_refused(daemon, tmp_path):
+    """`c5x submit --base`: the base part's G-code goes with the mesh; one 2 mm taller than the
+    mesh is refused in one line naming the side."""
+    import subprocess
+    import sys
+    from tests.kinematics.test_placement import cura_style_box
+    from .conftest import EXAMPLE
+    tall = tmp_path / "taller-base.gcode"
+    tall.write_text(cura_style_box(130.0, 80.0, 170.0, 120.0, height=20.0, z0=52.0))
+    r = subprocess.run([sys.executable, "-m", "clients.cli", "submit", str(EXAMPLE / "buzzer.stl"), "--boundary",
+                        str(EXAMPLE / "boundary.json"), "--layers", "3", "--base", str(tall), "--url", daemon.url],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0 and r.stderr.count("\n") == 1, r.stderr
+    assert "z max side is 2.00 mm" in r.stderr and "what the base" in r.stderr, r.stderr
