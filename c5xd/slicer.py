@@ -134,6 +134,9 @@ def _finite_part(mesh):
     return v[used], inverse.reshape(-1, 3)
 
 
+SMALL_GCODE = 64 * 1024   # bytes: G-code this small is checked in a thread, not a process
+
+
 def gcode_file_error(path: str, name: str, max_line: int, extended: bool) -> str | None:
     """The G-code upload check (c5xd/gcode_check.py), its error as text."""
     from .gcode_check import GcodeError, check_gcode
@@ -142,6 +145,47 @@ def gcode_file_error(path: str, name: str, max_line: int, extended: bool) -> str
     except GcodeError as exc:
         return str(exc)
     return None
+
+
+TOOLPATH_OPTIONS = {"tool", "material", "placement", "units", "allow_collision"}
+
+
+def toolpath_gcode(toolpath_path: str, mesh_path: str, options: dict, machine_path: str,
+                   calibration: dict | None, out_path: str, job_name: str) -> dict:
+    """A tool-path file (edited or not) into G-code with `c5x gcode`'s checks: readable, within
+    the machine, no collision unless allowed (then recorded in the report and the header), and the
+    closing verify. {"report": ...} or {"error": one line}."""
+    try:
+        import numpy as np
+        from kinematics import load_machine
+        from kinematics.gcode import toolpath_to_gcode
+        from kinematics.placement import resolve_placement
+        from kinematics.verify import require_verified
+        from slicing.io import load_mesh
+        try:
+            toolpath = json.loads(Path(toolpath_path).read_text())
+        except (UnicodeDecodeError, ValueError) as exc:
+            return {"error": f"not a JSON tool-path file ({exc})"}
+        machine = load_machine(machine_path)
+        if calibration:
+            machine = machine.with_calibration(calibration)
+        machine = machine.with_job(options.get("tool"), options.get("material"))
+        mesh = load_mesh(mesh_path, units=options.get("units") or "mm")
+        placement, placed = resolve_placement(options.get("placement"), mesh.vertices, mesh.faces, machine)
+        res = toolpath_to_gcode(toolpath, machine, job_name=job_name, mesh=mesh, placement=placement,
+                                allow_collision=bool(options.get("allow_collision")))
+        res.report["placement"] = placed
+        heights = [h for p in toolpath["paths"] for h in p["heights"]]
+        verified = require_verified(mesh, machine, res.text, layer_height=float(np.median(heights)),
+                                    toolpath=toolpath)
+        res.report["verify"] = {k: {"worst": c["worst"], "limit": c["limit"]}
+                                for k, c in verified["checks"].items()}
+        Path(out_path).write_text(res.text)
+        return {"report": json.loads(json.dumps(res.report, default=_plain))}
+    except ValueError as exc:
+        return {"error": " ".join(str(exc).split())}
+    except (KeyError, TypeError, AttributeError) as exc:
+        return {"error": f"not a tool-path file ({type(exc).__name__}: {exc})"}
 
 
 def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
@@ -379,8 +423,13 @@ class Slicer:
         max_line = int(self.server.config.limits.max_gcode_line_kb * 1024)
         model = self.server.machine.model
         extended = model is not None and model.config.flavour == "klipper"
-        error = await self.run_check(gcode_file_error, str(path), name, max_line, extended, timeout=300,
-                                     what=f"G-code {name!r}", code="invalid_gcode")
+        if path.stat().st_size <= SMALL_GCODE:
+            # a fraction of a millisecond of scanning: a worker process (a fork, a pool, its
+            # exit) would cost far more, at every submission of a flood, than the check itself
+            error = await asyncio.to_thread(gcode_file_error, str(path), name, max_line, extended)
+        else:
+            error = await self.run_check(gcode_file_error, str(path), name, max_line, extended,
+                                         timeout=300, what=f"G-code {name!r}", code="invalid_gcode")
         if error:
             raise bad_request(error, "invalid_gcode")
 

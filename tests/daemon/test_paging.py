@@ -34,7 +34,8 @@ def test_1020_waiting_jobs_page_and_reorder(make_daemon):
     jobs = d.get("/api/jobs", params={"limit": 7, "offset": 1015}).json()
     assert [j["id"] for j in jobs["jobs"]] == ids[1015:] and jobs["total"] == 1020
     assert d.get("/api/jobs", params={"state": "done"}).json()["total"] == 0
-    for bad in ({"limit": 0}, {"limit": 1001}, {"offset": -1}, {"limit": "x"}):
+    for bad in ({"limit": 0}, {"limit": 1001}, {"offset": -1}, {"limit": "x"},
+                {"offset": 14338516840334164492288}):  # schemathesis found this one a 500
         r = d.get("/api/jobs", params=bad)
         assert r.status_code == 400 and ("'limit'" in r.text or "'offset'" in r.text), (bad, r.text)
 
@@ -48,3 +49,9 @@ def test_1020_waiting_jobs_page_and_reorder(make_daemon):
     assert r.status_code == 200, r.text
     assert d.get("/api/queue", params={"limit": 1, "offset": 1019}).json()["jobs"][0]["id"] == ids[0]
     assert d.get(f"/api/jobs/{ids[0]}").json()["queue_position"] == 1019
+
+
+def test_an_offset_past_what_the_database_counts_is_a_400(daemon):
+    r = daemon.get("/api/jobs?limit=37&offset=14338516840334164492288")
+    assert r.status_code == 400 and "'offset' must be from 0 to" in r.json()["error"]["message"]
+    assert daemon.get(f"/api/jobs?offset={2 ** 63 - 1}").json()["jobs"] == []

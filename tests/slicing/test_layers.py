@@ -115,14 +115,14 @@ def crossing_angles(tp, lower, upper, centre, inside):
 
 def test_crossing_layers_cross_square_on_the_curved_surface(skin):
     """The 0°/90° skin's zig-zag lines cross at 90° ± 2° on the dome (not only in the projection
-    plane): 90 % of the crossings inside the last perimeters (1.5 mm in from the boundary circle of
-    radius 19), the median within 1°."""
+    plane): 99 % of the crossings inside the last perimeters (1.5 mm in from the boundary circle of
+    radius 19), the median within 0.5°."""
     tp, _ = skin
     for lower, upper in ((1, 2), (2, 3)):
         ang = crossing_angles(tp, lower, upper, (0.0, 0.0), 17.5)
         assert len(ang) > 2000
-        assert abs(np.median(ang) - 90) <= 1.0, np.median(ang)
-        assert np.mean(np.abs(ang - 90) <= 2.0) >= 0.9, (lower, upper, np.percentile(ang, [1, 5, 10, 50]))
+        assert abs(np.median(ang) - 90) <= 0.5, np.median(ang)
+        assert np.mean(np.abs(ang - 90) <= 2.0) >= 0.99, (lower, upper, np.percentile(ang, [0.5, 1, 5, 50]))
 
 
 def test_the_cli_says_what_is_wrong_with_layer_options(tmp_path):
@@ -166,3 +166,20 @@ def test_a_fold_of_the_offset_surfaces_is_refused_with_the_place_named(tmp_path)
     assert np.hypot(x, y) < 1.6      # in the bowl
     radius = float(r.stderr.split("radius of ")[1].split(" mm")[0])
     assert 1.5 < radius < 2.5
+
+
+def test_layer_inset_moves_each_layers_boundary_in_along_the_surface():
+    """layer_inset 1 mm: layer k's outermost bead runs (k − 1) mm further in from the boundary
+    (carried up onto its surface) than the first layer's w/2, within 0.05 mm all round; every layer
+    is still covered."""
+    from slicing import Surface, load_boundary, load_mesh, slice_files
+    tp = slice_files(STL, BOUNDARY, {"layers": 3, "layer_inset": 1.0})
+    surface = Surface(load_mesh(STL))
+    on, _, face, bary = surface.snap(load_boundary(BOUNDARY)[0], 1.0)
+    normals = surface.normals_at(face, bary)
+    for k in (1, 2, 3):
+        beads = np.vstack([p.points for p in tp.paths if p.layer == k])
+        gap, _ = cKDTree(beads).query(on + (k - 1) * H * normals)
+        want = (k - 1) * 1.0 + 0.25
+        assert np.abs(np.percentile(gap, [2, 50, 98]) - want).max() < 0.05, (k, np.percentile(gap, [2, 50, 98]))
+    assert min(l["coverage"] for l in tp.report["layers"]) >= 0.995
