@@ -101,6 +101,8 @@ class Surface:
         near = self._faces_near_rays(origins, dirs, within) if within is not None else None
         if near is None:
             face, bary = self._first_hits(origins, dirs)
+        elif not len(near):  # no face within reach of any ray: nothing to hit
+            face, bary = np.full(n, -1), np.full((n, 3), np.nan)
         else:
             # Embree builds its scene anew for every batch: for a few short rays (a join
             # between rings, a gap-fill bead) the faces they can reach are a scene a fraction

@@ -107,3 +107,13 @@ def test_short_rays_cast_on_the_faces_near_them_hit_what_the_whole_mesh_gives():
         assert reach.sum() >= 0.9 * len(t)
         assert np.array_equal(whole[2][reach], local[2][reach])
         assert np.abs(whole[1][reach] - local[1][reach]).max(initial=0.0) == 0.0
+
+
+def test_short_rays_with_no_face_in_reach_miss_and_say_so():
+    """A boundary drawn 200 mm from the part: its snapping rays reach no face at all (a
+    submission got an IndexError, a 500, for it)."""
+    from slicing.surface import Surface
+    surface = Surface(shapes.buzzer(2_000))
+    origins = np.array([[200.0, 0.0, 40.0], [205.0, 0.0, 40.0]])
+    hit, points, face, _ = surface.cast(origins, [0.0, 0.0, -1.0], within=1.0)
+    assert not hit.any() and (face == -1).all() and np.isnan(points).all()
