@@ -68,15 +68,19 @@ def compare(other: Path, repeat: int) -> dict:
             "coverage": [round(here[0]["coverage"], 5), round(there[0]["coverage"], 5)]}
 
 
-def skin(tmp: Path, pattern: str, angles: str | None) -> tuple[dict, str]:
+def skin(tmp: Path, pattern: str, angles: str | None) -> tuple[dict, str | None, float]:
+    """The three-layer skin's tool-path, and its G-code (None, with the reason printed, when
+    slicing's own check refuses it)."""
     tp, g = tmp / f"{pattern}.json", tmp / f"{pattern}.gcode"
     args = [sys.executable, "-m", "clients.cli", "slice", str(STL), "--boundary", str(BOUNDARY), "--machine",
             "e3d-toolchanger", "--pattern", pattern, "--layers", "3", "--toolpath", str(tp), "--gcode", str(g)]
     if angles:
         args += ["--angles", angles]
     t = time.perf_counter()
-    subprocess.run(args, check=True, capture_output=True, cwd=str(ROOT), env={**os.environ, "PYTHONPATH": str(ROOT)})
-    return json.loads(tp.read_text()), g.read_text(), time.perf_counter() - t
+    r = subprocess.run(args, capture_output=True, text=True, cwd=str(ROOT), env={**os.environ, "PYTHONPATH": str(ROOT)})
+    if r.returncode:
+        print(f"{pattern}: {r.stderr.strip()}", file=sys.stderr)
+    return json.loads(tp.read_text()), (g.read_text() if g.exists() else None), time.perf_counter() - t
 
 
 def tip_errors(text: str) -> list[float]:
@@ -110,7 +114,7 @@ def main() -> int:
     ang = np.concatenate([crossing_angles(zz, a, b, (0.0, 0.0), 17.5) for a, b in ((1, 2), (2, 3))])
     out["zigzag_0_90"] = {
         "seconds": round(zz_s, 2),
-        "tip_error_mm_per_layer": [round(e, 5) for e in tip_errors(zz_text)],
+        "tip_error_mm_per_layer": [round(e, 5) for e in tip_errors(zz_text)] if zz_text else None,
         "coverage_per_layer": [round(l["coverage"], 5) for l in zz["report"]["layers"]],
         "crossings": int(len(ang)), "crossing_median_deg": round(float(np.median(ang)), 2),
         "crossing_share_within_2deg": round(float(np.mean(np.abs(ang - 90) <= 2)), 4),
@@ -121,7 +125,8 @@ def main() -> int:
                       "coverage_per_layer": [round(l["coverage"], 5) for l in ct["report"]["layers"]],
                       "paths_per_layer": [sum(1 for p in ct["paths"] if p["layer"] == k) for k in (1, 2, 3)],
                       "travels": travels(ct_text)}
-    bars = {"tip_within_0.01": max(out["zigzag_0_90"]["tip_error_mm_per_layer"] + out["contour"]["tip_error_mm_per_layer"]) <= 0.01,
+    bars = {"tip_within_0.01": max((out["zigzag_0_90"]["tip_error_mm_per_layer"] or [1.0])
+                                   + out["contour"]["tip_error_mm_per_layer"]) <= 0.01,
             "coverage_each_layer>=0.995": min(out["zigzag_0_90"]["coverage_per_layer"] + out["contour"]["coverage_per_layer"]) >= 0.995,
             "crossings_all_within_2deg": out["zigzag_0_90"]["crossing_share_within_2deg"] == 1.0,
             "contour_one_travel_per_layer": out["contour"]["travels"] <= 2}
