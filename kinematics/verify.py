@@ -31,7 +31,8 @@ from kinematics.rotation import apply
 from kinematics.toolpath import placement_matrix, read_toolpath
 from slicing.rays import first_hits
 
-NEAREST = 4  # tool-path points looked at per tip
+NEAREST = 12  # tool-path points looked at per tip
+CROSSING_MM = 0.002  # segments this close to the nearest are all "here" (the G-code rounds to 0.001)
 
 LIMITS = {"offset_error_mm": 0.01, "axis_angle_deg": 0.1, "mid_segment_deviation_mm": 0.01,
           "width_error": 0.005, "speed_error": 0.01}
@@ -85,6 +86,7 @@ class _ToolpathIndex:
         near = near.reshape(len(x), -1)
         best_d = np.full(len(x), np.inf)
         seg, t = np.zeros(len(x), int), np.zeros(len(x))
+        dists, widths = [], []
         # the segments either side of each of the nearest points: a closed loop's last point
         # sits on its first, and the nearest of the two need not be the right one
         for a in [near[:, c] + o for c in range(near.shape[1]) for o in (-1, 0)]:
@@ -95,14 +97,22 @@ class _ToolpathIndex:
             dist = np.where(ok, np.linalg.norm(x - self.q[a] - u[:, None] * d, axis=1), np.inf)
             better = dist < best_d
             best_d, seg, t = np.where(better, dist, best_d), np.where(better, a, seg), np.where(better, u, t)
+            dists.append(dist)
+            widths.append(self.p.w[a] + u * (self.p.w[a + 1] - self.p.w[a]))
         p = self.p
+        # where the file's path crosses itself (a zig-zag line's tail looping by a few
+        # hundredths of a millimetre) a point lies on two segments within the G-code's
+        # rounding, and geometry alone cannot tell which one a move runs along: every width
+        # asked for there is one the move may rightly have
+        dists, widths = np.array(dists), np.array(widths)
+        either = np.where(dists <= best_d + CROSSING_MM, widths, np.nan)
 
         def lerp(v):
             tt = t.reshape((-1,) + (1,) * (v.ndim - 1))
             return v[seg] + tt * (v[seg + 1] - v[seg])
 
         n = lerp(p.n)
-        return {"dist": best_d, "w": lerp(p.w), "h": lerp(p.h), "v": lerp(p.v), "base": lerp(p.base),
+        return {"dist": best_d, "w": lerp(p.w), "w_either": either.T, "h": lerp(p.h), "v": lerp(p.v), "base": lerp(p.base),
                 "n": n / np.linalg.norm(n, axis=1)[:, None]}
 
 
@@ -178,7 +188,8 @@ def verify_gcode(mesh, machine, gcode_text: str, layer_height: float | None = 0.
                                "mean": float(speed.mean())},
     }
     if ref:
-        checks["width_error"] = _figure(np.abs(width / want_mid["w"] - 1), lim["width_error"], lines)
+        checks["width_error"] = _figure(np.nanmin(np.abs(width[:, None] / want_mid["w_either"] - 1), axis=1),
+                                        lim["width_error"], lines)
         # A move slower than asked because an axis runs at its configured top speed is the
         # machine's limit (the job report counts those), not a wrong F.
         at_limit = (np.abs(P1 - P0) / secs[:, None] / kin.max_speeds).max(axis=1) > 0.99

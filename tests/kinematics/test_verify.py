@@ -4,6 +4,8 @@ from __future__ import annotations
 import json
 import re
 
+import numpy as np
+
 import pytest
 
 from clients.cli import main
@@ -156,3 +158,40 @@ def test_wrapping_b_axis_stays_in_one_turn_and_verifies(buzzer):
     b = [float(x) for x in re.findall(r"^G[01] .*?B(-?[\d.]+)", text, re.M)]
     assert min(b) >= 0.0 and max(b) < 360.0
     _must_show(verify_gcode(buzzer, m, text, toolpath=tp))
+
+
+@pytest.fixture(scope="module")
+def sliced_zigzag():
+    """The example buzzer's zig-zag as `c5x slice` plans it: its lines' tails loop across
+    themselves by a few hundredths of a millimetre, where one point lies on two segments."""
+    from pathlib import Path
+    from slicing import SliceSettings, load_mesh, slice_files
+    ex = Path(__file__).resolve().parents[2] / "examples" / "buzzer"
+    tp = slice_files(str(ex / "buzzer.stl"), str(ex / "boundary.json"),
+                     SliceSettings.parse({"pattern": "zigzag"})).to_dict()
+    mesh = load_mesh(str(ex / "buzzer.stl"))
+    return tp, mesh, toolpath_to_gcode(tp, E3D, mesh=mesh).text
+
+
+def test_a_path_crossing_itself_verifies_and_a_wrong_e_there_is_still_caught(sliced_zigzag):
+    tp, mesh, text = sliced_zigzag
+    v = verify_gcode(mesh, E3D, text, toolpath=tp)
+    _must_show(v)   # before: width_error 1.9 %, the crossing segment's width taken for the move's
+    # 3 % more filament on a move where the path crosses itself is still a width error
+    from kinematics.verify import _ToolpathIndex
+    from kinematics.gcode_parse import parse_gcode
+    kin = E3D.kinematics
+    mv = parse_gcode(text, kin.letters)
+    ix = mv.e > 0
+    t0, _ = kin.forward(kin.from_firmware(mv.start[ix]))
+    t1, _ = kin.forward(kin.from_firmware(mv.end[ix]))
+    either = _ToolpathIndex(tp).at((t0 + t1) / 2)["w_either"]
+    crossing = np.flatnonzero((np.isfinite(either).sum(axis=1) > 2)
+                              & (np.nanmax(either, axis=1) - np.nanmin(either, axis=1) > 0.005))
+    assert len(crossing)   # the case this test is about is really in the file
+    line = int(mv.line[ix][crossing[0]])
+    lines = text.splitlines()
+    e = float(re.search(r" E([\d.]+)", lines[line - 1]).group(1))
+    lines[line - 1] = re.sub(r" E[\d.]+", f" E{e * 1.03:.7f}", lines[line - 1])
+    bad = verify_gcode(mesh, E3D, "\n".join(lines) + "\n", toolpath=tp)
+    assert not bad["ok"] and bad["checks"]["width_error"]["at_line"] == line
