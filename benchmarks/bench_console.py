@@ -8,8 +8,8 @@ stream runs as fast as the link allows), opens the dashboard in headless Chromiu
 page's event stream), prints a G-code job of short moves and, for --seconds, times a trivial
 script call in the page (``page.evaluate``, a round trip through the page's main thread) every
 50 ms. Prints the round trips' p50 / p95 / max, the print's line rate and the console lines the
-page took in. Bar (issue 15): p95 ≤ 100 ms with ≥ 5,000 console lines/s streaming into the page
-(the print's lines and the firmware's answers); the G-code line rate is printed beside it.
+page took in. Bar (issue 15): p95 ≤ 100 ms during a print streaming ≥ 5,000 G-code lines/s
+(each shown with its answer, so about twice that into the page).
 """
 from __future__ import annotations
 
@@ -104,11 +104,11 @@ def main() -> int:
           f"({figures['samples']} samples); print {figures['lines_per_s']} lines/s, page took "
           f"{figures['console_lines_per_s']} console lines/s, {figures['buffered']} buffered, "
           f"{figures['rows_in_page']} rows in the page; load {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
-    ok = figures["p95_ms"] <= 100 and figures["console_lines_per_s"] >= 5000
-    print("bar (p95 <= 100 ms with >= 5,000 console lines/s into the page):", "met" if ok else "NOT met")
+    ok = figures["p95_ms"] <= 100 and figures["lines_per_s"] >= 5000
+    print("bar (p95 <= 100 ms during a print of >= 5,000 G-code lines/s):", "met" if ok else "NOT met")
     if figures["lines_per_s"] < 5000:
         print(f"the print itself streamed {figures['lines_per_s']} G-code lines/s (< 5,000): the "
-              "link's rate on this machine, not the page's")
+              "bar was not tested (the link's rate on this machine, not the page's)")
     return 0 if ok else 1
 
 

@@ -1,7 +1,7 @@
 """The Console tab in real headless Chromium: each command shown once, the daemon's polling
 hidden unless asked for, clear, history; and the bar of issue 15: during a print streaming at
-least 5,000 console lines/s into the page, with the console open for 60 s, a script round trip
-in the page stays within 100 ms (p95). The measurement is benchmarks/bench_console.py's."""
+least 5,000 G-code lines/s (each shown with its answer: twice that into the page), with the
+console open for 60 s, a script round trip in the page stays within 100 ms (p95). The measurement is benchmarks/bench_console.py's."""
 from __future__ import annotations
 
 import pytest
@@ -76,11 +76,10 @@ def test_console_open_during_a_fast_print_keeps_the_page_responsive(browser, fas
     finally:
         fast_daemon.post(f"/api/jobs/{job_id}/cancel")
     print("console bar:", figures)
-    # The bar's stream: at least 5,000 console lines a second into the page (the print's lines
-    # and their answers). The print's own G-code rate is printed with the figures: the link
-    # bounds it (4,967 lines/s with no console at all at load 7 on the shared 2-core machine),
-    # not the page, and benchmarks/bench_console.py reports both.
-    assert figures["console_lines_per_s"] >= 5000, f"the stream was too slow to test the bar: {figures}"
+    # The bar's stream: a print of at least 5,000 G-code lines a second (7,490 with the console
+    # open on a quiet 2-core machine; on one loaded by other work the link cannot reach it,
+    # and the test says so rather than judge the page on a slower stream)
+    assert figures["lines_per_s"] >= 5000, f"the print streamed too slowly to test the bar: {figures}"
     assert figures["p95_ms"] <= 100, figures
     assert figures["buffered"] <= 1000 and figures["rows_in_page"] < 100, figures
     page.context.close()
