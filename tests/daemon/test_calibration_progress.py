@@ -3,11 +3,8 @@ calibration_progress event) and can be stopped: no command after the current one
 lifted clear, nothing stored; no job starts while it runs."""
 from __future__ import annotations
 
-import json
 import threading
 import time
-
-import requests
 
 from .conftest import gcode_bytes, wait_until
 
@@ -15,15 +12,7 @@ from .conftest import gcode_bytes, wait_until
 def test_a_running_calibration_shows_progress_and_stops(make_daemon):
     d = make_daemon(**{"simulator.speed": 5.0, "queue.autostart": False})
     d.wait_connected()
-    answer, console = {}, []
-
-    def follow():
-        with requests.get(d.url + "/api/events?events=console", stream=True, timeout=90) as r:
-            for raw in r.iter_lines(decode_unicode=True):
-                if raw and raw.startswith("data:"):
-                    console.append({**json.loads(raw[5:])["data"], "at": time.monotonic()})
-    threading.Thread(target=follow, daemon=True).start()
-    time.sleep(0.3)
+    answer = {}
     t = threading.Thread(target=lambda: answer.setdefault(
         "r", d.post("/api/calibration/run", json={"routine": "b_axis"})), daemon=True)
     t.start()
@@ -34,7 +23,6 @@ def test_a_running_calibration_shows_progress_and_stops(make_daemon):
     # a job asked for meanwhile waits for the routine
     job = d.post("/api/jobs", files={"gcode": ("j.gcode", gcode_bytes()), "print": (None, "true")}).json()
     assert job["state"] == "ready"
-    probing_z = d.get("/api/c5xd/printer").json()["position"]["Z"]
     stopped = time.monotonic()
     stop = d.post("/api/calibration/stop")
     assert stop.status_code == 200 and stop.json()["running"]["stopping"] is True
@@ -43,13 +31,14 @@ def test_a_running_calibration_shows_progress_and_stops(make_daemon):
     assert r.status_code == 409 and "stopped by request" in r.json()["error"]["message"], r.text
     listing = d.get("/api/calibration").json()
     assert listing["running"] is None and listing["history"] == []    # nothing stored
-    # the probe was lifted clear (straight up) before anything else
-    # the probe was lifted clear, straight up, before anything else moved (the console feed
-    # shows the daemon's commands after the stop, the print's only after them)
-    sent = [e for e in console if e["direction"] == "send"]
-    after = [e["line"] for e in sent if e["at"] > stopped]
-    lifts = [float(w[1:].split("*")[0]) for line in after for w in line.split()
-             if line.split()[1:2] == ["G0"] and w.startswith("Z")]
-    assert lifts and lifts[0] >= probing_z + 4.99, (probing_z, after[:6])
+    # the probe was lifted clear, straight up, before anything else moved: judged by what
+    # the simulated board executed after the stop (its log holds each command's pose before
+    # and after, on this process's clock), not by a status poll, which may be older than the
+    # probe's last move
+    moved = [e for e in d.server.printer.sim.firmware.log if e.t > stopped and e.before[:3] != e.after[:3]]
+    assert moved, "nothing moved after the stop"
+    lift = moved[0]
+    assert lift.after[:2] == lift.before[:2] and lift.after[2] >= lift.before[2] + 4.99, \
+        (lift.cmd, lift.before[:3], lift.after[:3])
     assert d.wait_state(job["id"], "done", timeout=60)["state"] == "done"  # then it printed
     assert d.post("/api/calibration/stop").status_code == 409            # nothing to stop
