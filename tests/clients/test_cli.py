@@ -156,7 +156,7 @@ def test_submit_conformal_status_queue_move_and_remove(daemon, env, tmp_path):
 
 
 def test_pause_resume_cancel_the_print(daemon, env, tmp_path):
-    jid = job_id(c5x("submit", str(gcode_file(tmp_path, 8000)), env=env).stdout)
+    jid = job_id(c5x("submit", str(gcode_file(tmp_path, 60000)), env=env).stdout)
     daemon.wait_state(jid, "printing")
     r = c5x("pause", env=env)
     assert r.returncode == 0 and r.stdout.startswith(f"printer paused job {jid}"), r.stdout + r.stderr
