@@ -67,7 +67,7 @@ class Dashboard:
         folder = self.server.storage.job_dir(job["id"])
         gcode, cached = folder / FILES["gcode"], folder / PATHS
         if not gcode.exists():
-            raise not_found(f"job {job['id']} has no G-code yet ({job['state']})")
+            raise conflict(f"job {job['id']} has no G-code yet ({job['state']})", "no_gcode")
         if not (cached.exists() and cached.stat().st_mtime >= gcode.stat().st_mtime):
             if self._pool is None:   # a worker process: the replay is seconds of CPU on a Pi
                 import multiprocessing
@@ -89,7 +89,8 @@ class Dashboard:
         job = self.server.jobs.get(request.match_info["id"])
         path = mesh_file(self.server.storage.job_dir(job["id"]))
         if path is None:
-            raise not_found(f"job {job['id']} has no mesh (it is a {job['kind']} job)")
+            # 409, not 404: the job is there, and a G-code job has no mesh to give
+            raise conflict(f"job {job['id']} has no mesh (it is a {job['kind']} job)", "no_mesh")
         if path.suffix.lower() == ".stl" and _is_binary_stl(path):
             return web.FileResponse(path, headers={"Content-Type": "model/stl"})
         body = await asyncio.to_thread(_to_binary_stl, path)

@@ -14,7 +14,9 @@ from scipy.spatial import cKDTree
 from slicing import rays
 
 CREASE_DEG = 50.0  # faces meeting at a sharper edge do not share a smooth normal
-LOCAL_RAYS = 2000  # batches of up to this many short rays are cast on the faces near them ...
+LOCAL_RAYS = 64  # batches of up to this many short rays are cast on the faces near them ...
+# (2,000 changed a wedge's gap fill, 5 beads -> 4 and 99.2 -> 98.8 % covered: the local scene is
+# not yet shown to give the whole mesh's hits for such batches; tiny ones, a join, are where it pays)
 LOCAL_SHARE = 0.25  # ... when those are at most this share of the mesh
 
 

@@ -47,7 +47,7 @@ def test_mesh_as_stl_for_any_upload_format(start_daemon, tmp_path):
     assert np.allclose(back.bounds, mesh.bounds, atol=1e-4)
     g = d.post("/api/jobs", files={"gcode": ("a.gcode", b"G28\nG1 X1\n")})
     r = d.get(f"/api/jobs/{g.json()['id']}/mesh.stl")
-    assert r.status_code == 404 and "gcode job" in r.json()["error"]["message"]
+    assert r.status_code == 409 and "gcode job" in r.json()["error"]["message"]
     assert d.get("/api/jobs/nosuchjob000/mesh.stl").status_code == 404
 
 

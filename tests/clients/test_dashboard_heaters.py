@@ -12,7 +12,9 @@ def row(page, name: str) -> str:
 
 
 def test_heaters_by_name_set_off_guarded_and_graphed(browser, start_daemon):
-    d = start_daemon(autostart=False, sim_speed=50.0)
+    # heating at 8 °C/s times the speed: at 50x the tool is at 200 °C within half a second,
+    # before a status poll can show it heating
+    d = start_daemon(autostart=False, sim_speed=2.0)
     status = d.wait_connected()
     names = list(status["heaters"])
     tool = next(n for n in names if status["heaters"][n]["tool"] is not None)

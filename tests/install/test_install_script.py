@@ -133,7 +133,7 @@ def test_installed_daemon_prints_the_example_from_an_empty_folder(installed, tmp
                 break
             time.sleep(0.5)
         assert job["state"] == "done", job
-        assert job["report"]["slicing"]["coverage"] > 0.999 and job["report"]["slicing"]["paths"] == 40
+        assert job["report"]["slicing"]["coverage"] > 0.999 and job["report"]["slicing"]["paths"] == 1  # the contour rings, joined
         assert list(empty.iterdir()) == [], "c5xd wrote into the folder it was started from"
     finally:
         proc.terminate()
