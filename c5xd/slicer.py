@@ -113,10 +113,12 @@ def validate_inputs(mesh_path: str, boundary_path: str, settings: dict,
                 break
         if base_path is not None:
             from kinematics import load_machine
-            from kinematics.placement import resolve_placement
+            from kinematics.placement import base_extents, resolve_placement
             vertices, faces = _finite_part(mesh)
             text = Path(base_path).read_text(encoding="utf-8", errors="replace")
-            resolve_placement(s.placement or "base", vertices, faces, load_machine(machine_path), base_gcode=text)
+            machine = load_machine(machine_path)
+            resolve_placement(s.placement or "base", vertices, faces, machine,
+                              base=base_extents(text, machine))
     except ValueError as exc:
         return " ".join(str(exc).split())
     except (MemoryError, RecursionError) as exc:  # what a huge or pathological input can do
@@ -215,9 +217,9 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
         from kinematics.placement import base_extents, join_base, resolve_placement
         base_path = job_dir / BASE_FILE
         base_text = base_path.read_text(encoding="utf-8", errors="replace") if base_path.exists() else None
-        how = parsed.placement if parsed.placement is not None or base_text is None else "base"
-        placement, placed = resolve_placement(how, mesh.vertices, mesh.faces, machine,
-                                              base_gcode=base_text)
+        base = base_extents(base_text, machine) if base_text is not None else None
+        how = parsed.placement if parsed.placement is not None or base is None else "base"
+        placement, placed = resolve_placement(how, mesh.vertices, mesh.faces, machine, base=base)
         res = toolpath_to_gcode(toolpath, machine, job_name=job_name, mesh=mesh,
                                 placement=placement)
         res.report["placement"] = placed
@@ -229,7 +231,7 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
                                 for k, c in verified["checks"].items()}
         text = res.text
         if base_text is not None:  # the whole part: the base print, then the conformal layers
-            text, res.report["base"] = join_base(base_text, base_extents(base_text, machine), text)
+            text, res.report["base"] = join_base(base_text, base, text)
         tmp = job_dir / "job.gcode.tmp"
         tmp.write_text(text)
         os.replace(tmp, job_dir / "job.gcode")

@@ -311,19 +311,18 @@ def check_on_base(vertices, placement, base: BaseExtents, width: float | None = 
 
 
 # -- a job's placement setting ----------------------------------------------------------------
-def resolve_placement(how, vertices, faces, machine, base_gcode: str | None = None,
+def resolve_placement(how, vertices, faces, machine, base: BaseExtents | None = None,
                       tolerance: float = 1.0) -> tuple[np.ndarray, dict]:
     """A job's ``placement`` setting -> (4x4, facts for the report).
 
     ``how``: None or "identity" (the mesh is drawn in P), "auto" (``resting_placement``),
-    "machine" (``machine_placement``), "base" (``placement_on_base``; needs ``base_gcode``) or
-    a 4x4 list. With a base G-code, whatever the placement, it is checked against what the base
+    "machine" (``machine_placement``), "base" (``placement_on_base``; needs ``base``, what
+    ``base_extents`` read of the base G-code) or a 4x4 list. With a base, whatever the placement, it is checked against what the base
     printed (``check_on_base``)."""
     from kinematics.toolpath import placement_matrix
 
     facts: dict = {"how": how if isinstance(how, str) or how is None else "matrix"}
     vertices = np.asarray(vertices, float)
-    base = base_extents(base_gcode, machine) if base_gcode is not None else None
     if how in (None, "identity"):
         T = np.eye(4)
         facts["how"] = "identity"

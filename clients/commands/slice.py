@@ -118,7 +118,7 @@ def run(args) -> int:
 
 def placement_from_args(args, mesh, machine):
     """--placement and --base -> (4x4, report facts); bad files are one-line errors."""
-    from kinematics.placement import resolve_placement
+    from kinematics.placement import base_extents, resolve_placement
 
     how = getattr(args, "placement", None)
     base = getattr(args, "base", None)
@@ -140,7 +140,8 @@ def placement_from_args(args, mesh, machine):
         except OSError as exc:
             raise ValueError(f"--base {base}: cannot read it ({exc.strerror})") from None
         how = "base" if how is None else how
-    return resolve_placement(how, mesh.vertices, mesh.faces, machine, base_gcode=text)
+    return resolve_placement(how, mesh.vertices, mesh.faces, machine,
+                             base=base_extents(text, machine) if text is not None else None)
 
 
 def write_gcode(args, tp, layer_height: float | None = None, verify: bool = False) -> dict:
