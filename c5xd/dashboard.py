@@ -43,6 +43,13 @@ class Dashboard:
             summary="The job's G-code replayed through forward kinematics into part-frame "
                     "paths (a tool-path file's shape, each point with its G-code line), for the "
                     "preview of G-code jobs and the printed-so-far overlay")
+        reg("GET", "/api/c5xd/machine", self.handle_machine, tag="dashboard",
+            summary="The machine a job is for: its tools, materials and platter (what the "
+                    "dashboard's job form offers and its preview draws)")
+        reg("GET", "/api/jobs/{id}/placement", self.handle_placement, tag="dashboard",
+            summary="Where the job's part sits on the platter: the platter (frame P: its centre "
+                    "on its top surface, z up the B axis) and the part -> platter 4x4 matrix, "
+                    "resolved (null until sliced for auto, machine and base)")
         self._pool = None
 
     async def handle_root(self, request: web.Request) -> web.Response:
@@ -80,6 +87,47 @@ class Dashboard:
                 raise conflict(f"job {job['id']}: {problem}", "no_preview")
         return web.FileResponse(cached, headers={"Content-Type": "application/json"})
 
+    def _platter(self) -> dict | None:
+        model = self.server.machine.model
+        if model is None:
+            return None
+        p = model.config.platter
+        return {"diameter": p.diameter, "thickness": p.thickness, "centre": [0.0, 0.0, 0.0],
+                "axis": [0.0, 0.0, 1.0]}
+
+    async def handle_machine(self, request: web.Request) -> web.Response:
+        model = self.server.machine.model
+        cfg = model.config if model is not None else None
+        return web.json_response({
+            "name": cfg.name if cfg else None, "kind": self.server.machine.kind,
+            "platter": self._platter(),
+            "tools": [{"name": t.name, "number": t.number, "kind": t.kind, "material": t.material}
+                      for t in cfg.tools] if cfg else [],
+            "conformal_tool": cfg.conformal_tool if cfg else None,
+            "materials": sorted(cfg.materials) if cfg else []})
+
+    async def handle_placement(self, request: web.Request) -> web.Response:
+        """The slicer's resolved placement (the report's) when there is one; a G-code job's from
+        its header (a plain slicer's G-code names none: its moves are in P, identity); before
+        slicing, the setting when it is the matrix itself."""
+        from .jobs import FILES
+        job = self.server.jobs.get(request.match_info["id"])
+        placed = ((job.get("report") or {}).get("gcode") or {}).get("placement")
+        how = (job.get("settings") or {}).get("placement")
+        out = {"platter": self._platter(), "how": "identity" if how is None else
+               how if isinstance(how, str) else "matrix", "matrix": None, "resolved": False}
+        if isinstance(placed, dict) and placed.get("matrix"):
+            out.update(how=placed.get("how", out["how"]), matrix=placed["matrix"], resolved=True)
+        elif job["kind"] == "gcode":
+            gcode = self.server.storage.job_dir(job["id"]) / FILES["gcode"]
+            matrix = await asyncio.to_thread(_header_placement, gcode)
+            out.update(how="matrix" if matrix else "identity", resolved=True,
+                       matrix=matrix or [[float(i == j) for j in range(4)] for i in range(4)])
+        elif how in (None, "identity") or isinstance(how, list):
+            out.update(resolved=True, matrix=how if isinstance(how, list) else
+                       [[float(i == j) for j in range(4)] for i in range(4)])
+        return web.json_response(out)
+
     async def stop(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)
@@ -108,6 +156,21 @@ def _to_binary_stl(path: Path) -> bytes:
     import trimesh
     mesh = trimesh.load(path, force="mesh")
     return trimesh.exchange.stl.export_stl(mesh)
+
+
+def _header_placement(gcode: Path) -> list | None:
+    """The ``placement:`` line of a G-code file's header (c5xd writes one), or None."""
+    from kinematics.errors import KinematicsError
+    from kinematics.gcode_parse import _header
+    if not gcode.exists():
+        return None
+    with open(gcode, errors="replace") as fh:
+        head = [line for _, line in zip(range(200), fh)]
+    try:
+        matrix = _header(head).get("placement")
+    except KinematicsError:
+        return None
+    return None if matrix is None else matrix.tolist()
 
 
 def _write_paths(gcode: str, machine: str, out: str) -> str | None:

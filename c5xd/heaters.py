@@ -6,9 +6,16 @@ through the console, so it is guarded as the console is: refused (409) while a j
 changed temperature mid-print spoils the part; pause it first), refused while the printer is
 not connected. The names are the machine config's (``c5xd/machine.py``); the active tool is the
 last ``T<n>`` the link sent (``c5xd/console.py``), shown by the printer's status as ``tool``.
+
+The daemon keeps the last 10 minutes of every heater's temperature and target itself (a sample
+every 2 s, the status poll's period, in a bounded ring): ``GET /api/printer/heaters/history``
+gives them, so a dashboard opened or reloaded mid-print draws the whole 10 minutes at once.
 """
 from __future__ import annotations
 
+import asyncio
+import time
+from collections import deque
 from typing import TYPE_CHECKING
 
 from aiohttp import web
@@ -19,11 +26,44 @@ if TYPE_CHECKING:
     from .server import Server
 
 MAX_TARGET = {"tool": 350.0, "bed": 150.0}   # °C: beyond what any heater here may be asked
+HISTORY_S = 600.0    # the graph's window
+SAMPLE_S = 2.0       # the status poll's period (c5xd/connection.py): faster samples repeat it
+
+
+class HeaterHistory:
+    """The last ``window`` seconds of every heater, a sample each ``period``: one ring of
+    (time, {name: (actual, target)}), bounded by its length, so memory stays the same however
+    long the daemon runs."""
+
+    def __init__(self, window: float = HISTORY_S, period: float = SAMPLE_S):
+        self.window, self.period = window, period
+        self.samples: deque[tuple[float, dict]] = deque(maxlen=int(window / period) + 1)
+
+    def add(self, now: float, heaters: dict) -> None:
+        self.samples.append((now, {n: (h["actual"], h["target"]) for n, h in heaters.items()}))
+
+    def describe(self, now: float | None = None) -> dict:
+        """Columns, the times shared: {"time": [...], "heaters": {name: {"actual": [...],
+        "target": [...]}}} (None where the heater was not reported: the printer was away)."""
+        now = time.time() if now is None else now
+        kept = [s for s in self.samples if s[0] >= now - self.window]
+        names = list(kept[-1][1]) if kept else []
+        return {"window_s": self.window, "period_s": self.period, "now": now,
+                "time": [round(t, 2) for t, _ in kept],
+                "heaters": {n: {"actual": [s.get(n, (None, None))[0] for _, s in kept],
+                                "target": [s.get(n, (None, None))[1] for _, s in kept]}
+                            for n in names}}
 
 
 class Heaters:
     def __init__(self, server: "Server"):
         self.server = server
+        self.history = HeaterHistory()
+        self._task: asyncio.Task | None = None
+        server.register_endpoint(
+            "GET", "/api/printer/heaters/history", self.handle_history, tag="printer",
+            summary="Every heater's temperature and target over the last 10 minutes, sampled "
+                    "by the daemon every 2 s (for a graph that is whole from the first look)")
         server.register_endpoint(
             "POST", "/api/printer/heaters/{name}", self.handle_set, tag="printer",
             summary="Set a heater's target temperature by its configured name (0: off); "
@@ -32,6 +72,21 @@ class Heaters:
                 "type": "object", "required": ["target"], "additionalProperties": False,
                 "properties": {"target": {"type": "number", "minimum": 0, "maximum": 350,
                                           "description": "°C; 0 turns the heater off"}}}}})
+
+    async def start(self) -> None:
+        self._task = asyncio.get_running_loop().create_task(self._sample())
+
+    async def stop(self) -> None:
+        if self._task:
+            self._task.cancel()
+
+    async def _sample(self) -> None:
+        while True:
+            self.history.add(time.time(), self.server.printer.status()["heaters"])
+            await asyncio.sleep(self.history.period)
+
+    async def handle_history(self, request: web.Request) -> web.Response:
+        return web.json_response(self.history.describe())
 
     def command(self, name: str, target: float) -> str:
         heaters = {h.name: h for h in self.server.machine.heaters}

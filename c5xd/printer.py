@@ -42,6 +42,8 @@ class Printer:
         self._status_task: asyncio.Task | None = None
         self._connect_task: asyncio.Task | None = None
         self._console_lock = asyncio.Lock()
+        # when the connection last changed state, by the daemon's clock: a page's "lost since"
+        self._conn_seen: tuple[str, float] = (self.conn.state, time.time())
         from .console import ConsoleFeed   # every line once, tagged user / job / poll / ...
         self.feed = ConsoleFeed(server.events, printing=lambda: self.run is not None)
         server.bus.subscribe("machine:changed", self._machine_changed)
@@ -158,6 +160,7 @@ class Printer:
         self.feed.line(direction, text)
 
     def _on_event(self, name: str, data: dict) -> None:
+        self._connection_since()   # every change of the connection's state comes this way
         if name in ("paused", "resumed"):
             self.prints.mirror_pause(name == "paused")
         self.publish_status()
@@ -188,6 +191,11 @@ class Printer:
     def _link_status(self) -> dict:
         return self.conn.status()
 
+    def _connection_since(self) -> float:
+        if self._conn_seen[0] != self.connection:
+            self._conn_seen = (self.connection, time.time())
+        return self._conn_seen[1]
+
     def status(self) -> dict:
         link = self._link_status()
         if self.halted:
@@ -206,6 +214,7 @@ class Printer:
                         if state == "unresponsive" else None)
         out: dict[str, Any] = {
             "connection": self.connection,
+            "connection_since": round(self._connection_since(), 3),   # epoch s, daemon's clock
             "error": self.halted or self.connection_error or unresponsive,
             "state": state, "simulated": self.config.simulate,
             # as the firmware names them (T0, T1, B) ...

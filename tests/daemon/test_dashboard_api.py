@@ -1,0 +1,82 @@
+"""What the dashboard asks the daemon for beyond the job API: the heaters' last 10 minutes, kept
+by the daemon; when the printer's connection last changed, by the daemon's clock; the machine's
+tools, materials and platter; and where a job's part sits on that platter."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import requests
+
+from c5xd.heaters import HeaterHistory
+
+from .conftest import FAST_SETTINGS, conformal_files, gcode_bytes, wait_until
+
+
+def test_heater_history_is_the_daemons_own_samples(daemon):
+    daemon.wait_connected()
+    assert daemon.post("/api/printer/heaters/bed", json={"target": 60}).status_code == 200
+    hist = wait_until(lambda: (lambda h: h if len(h["time"]) >= 4 and 60 in h["heaters"]["bed"]["target"]
+                               else None)(daemon.get("/api/printer/heaters/history").json()),
+                      "four samples, the bed's target 60 among them", 20)
+    assert hist["window_s"] == 600 and hist["period_s"] == 2
+    steps = np.diff(hist["time"])
+    assert (steps > 1.5).all() and (steps < 3.5).all(), steps   # a sample every 2 s
+    bed = hist["heaters"]["bed"]
+    assert len(bed["actual"]) == len(bed["target"]) == len(hist["time"])
+    heated = [a for a, t in zip(bed["actual"], bed["target"]) if t == 60]
+    assert abs(heated[-1] - 60) < 3, bed      # the simulator heats fast: at its target
+    assert set(hist["heaters"]) == set(daemon.get("/api/c5xd/printer").json()["heaters"])
+    daemon.post("/api/printer/heaters/bed", json={"target": 0})
+
+
+def test_heater_history_is_bounded_to_its_window():
+    h = HeaterHistory(window=600, period=2)
+    for k in range(5000):   # nearly three hours of samples
+        h.add(1000.0 + 2 * k, {"T0": {"actual": 20.0 + k, "target": 200.0}})
+    out = h.describe(now=1000.0 + 2 * 4999)
+    assert len(h.samples) == 301 and len(out["time"]) == 301
+    assert out["time"][0] == 1000.0 + 2 * 4699 and out["heaters"]["T0"]["actual"][-1] == 20.0 + 4999
+
+
+def test_connection_since_is_when_the_link_changed(daemon):
+    status = daemon.wait_connected()
+    connected_since = status["connection_since"]
+    assert connected_since <= time.time()
+    time.sleep(2.5)   # a status poll or two later: still the same moment
+    assert daemon.get("/api/c5xd/printer").json()["connection_since"] == connected_since
+    before = time.time()
+    r = requests.post(daemon.url + "/api/connection", json={"command": "disconnect"}, timeout=10)
+    assert r.status_code == 204, r.text
+    lost = daemon.get("/api/c5xd/printer").json()
+    assert lost["connection"] != "connected" and before - 0.01 <= lost["connection_since"] <= time.time()
+    time.sleep(1.0)
+    assert daemon.get("/api/c5xd/printer").json()["connection_since"] == lost["connection_since"]
+
+
+def test_machine_tools_materials_and_platter(daemon):
+    m = daemon.get("/api/c5xd/machine").json()
+    assert [t["name"] for t in m["tools"]][:2] == ["T0", "T1"] and m["conformal_tool"] in [t["name"] for t in m["tools"]]
+    assert {"pla-white", "pla-red"} <= set(m["materials"])
+    assert m["platter"]["diameter"] == 45.0 and m["platter"]["thickness"] == 6.0
+
+
+def test_placement_of_a_job_on_the_platter(daemon):
+    turned = [[0.0, -1.0, 0.0, 3.0], [1.0, 0.0, 0.0, -2.0], [0.0, 0.0, 1.0, 0.0], [0, 0, 0, 1]]
+    auto = daemon.post("/api/jobs", files=conformal_files(settings={**FAST_SETTINGS, "placement": "auto"})).json()
+    early = daemon.get(f"/api/jobs/{auto['id']}/placement").json()
+    if early["resolved"] is False:   # auto is resolved by the slicer, not before
+        assert early["how"] == "auto" and early["matrix"] is None
+    assert early["platter"]["diameter"] == 45.0
+    by_matrix = daemon.post("/api/jobs", files=conformal_files(settings={**FAST_SETTINGS, "placement": turned})).json()
+    assert daemon.get(f"/api/jobs/{by_matrix['id']}/placement").json()["matrix"] == turned
+    for job, how in ((auto, "auto"), (by_matrix, "matrix")):
+        job = daemon.wait_state(job["id"], ("ready", "printing", "done", "failed"), timeout=180)
+        assert job["state"] != "failed", job["reason"]
+        placed = daemon.get(f"/api/jobs/{job['id']}/placement").json()
+        assert placed["resolved"] and placed["how"] == how
+        assert np.allclose(placed["matrix"], job["report"]["gcode"]["placement"]["matrix"])
+    plain = daemon.post("/api/jobs", files={"gcode": ("plain.gcode", gcode_bytes())}).json()
+    placed = daemon.get(f"/api/jobs/{plain['id']}/placement").json()
+    assert placed["how"] == "identity" and np.allclose(placed["matrix"], np.eye(4))
+    assert daemon.get("/api/jobs/nope/placement").status_code == 404
