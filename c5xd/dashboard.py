@@ -101,7 +101,10 @@ class Dashboard:
         return web.json_response({
             "name": cfg.name if cfg else None, "kind": self.server.machine.kind,
             "platter": self._platter(),
-            "tools": [{"name": t.name, "number": t.number, "kind": t.kind, "material": t.material}
+            # prints: a tool a job may name (a probe, or a tool without a nozzle, may not)
+            "tools": [{"name": t.name, "number": t.number, "kind": t.kind, "material": t.material,
+                       "nozzle_diameter": t.nozzle_diameter,
+                       "prints": t.kind != "probe" and bool(t.nozzle_diameter)}
                       for t in cfg.tools] if cfg else [],
             "conformal_tool": cfg.conformal_tool if cfg else None,
             "materials": sorted(cfg.materials) if cfg else []})
@@ -114,6 +117,8 @@ class Dashboard:
         job = self.server.jobs.get(request.match_info["id"])
         placed = ((job.get("report") or {}).get("gcode") or {}).get("placement")
         how = (job.get("settings") or {}).get("placement")
+        if how is None and (self.server.storage.job_dir(job["id"]) / FILES["base"]).exists():
+            how = "base"   # a whole-part job's default: onto what the base printed
         out = {"platter": self._platter(), "how": "identity" if how is None else
                how if isinstance(how, str) else "matrix", "matrix": None, "resolved": False}
         if isinstance(placed, dict) and placed.get("matrix"):

@@ -30,6 +30,7 @@ async function api(method, path, body) {
   let resp, data;
   try {
     resp = await fetch(path, opts);
+    conn.lastContact = Date.now();
     const type = resp.headers.get("Content-Type") || "";
     data = type.includes("json") ? await resp.json() : await resp.arrayBuffer();
   } catch (e) {
@@ -47,14 +48,18 @@ async function api(method, path, body) {
 // -- connection truth -----------------------------------------------------------------------
 // What the page cannot reach it says plainly (a banner naming what is lost and since when),
 // greys what it last knew and disables what cannot work; it recovers by itself.
-const conn = {daemon: "up", daemonSince: null, printerSince: null, timer: null, retry: null};
+// Each "since" says whose clock it is: the printer's loss is the daemon's record (the status's
+// connection_since); the daemon's own loss can only be the page's last contact with it.
+const conn = {daemon: "up", daemonSince: null, printerSince: null, timer: null, retry: null, lastContact: null};
 const clock = t => t ? new Date(t).toLocaleTimeString() : "?";
-const ago = t => { const s = Math.round((Date.now() - t) / 1000); return s < 90 ? `${s} s ago` : `${Math.round(s / 60)} min ago`; };
+const ago = (t, now = Date.now()) => { const s = Math.max(0, Math.round((now - t) / 1000)); return s < 90 ? `${s} s ago` : `${Math.round(s / 60)} min ago`; };
 
 function daemonLost() {
   if (conn.daemon === "lost") return;
   conn.daemon = "lost";
-  conn.daemonSince = Date.now();
+  // the last answer or event (an open event stream counts until it broke), by the page's clock
+  conn.daemonSince = conn.lastContact || Date.now();
+  conn.away = conn.away || {since: conn.daemonSince};
   // ask again every 2 s; the event stream retries by itself as well
   conn.retry = setInterval(() => {
     fetch("/api/status", {headers: apiKey ? {"X-Api-Key": apiKey} : {}})
@@ -79,13 +84,14 @@ function daemonBack(byEvents = false) {
 
 function printerSeen(s) {
   const lost = s.connection !== "connected";
-  if (lost && !conn.printerSince) conn.printerSince = Date.now();
+  if (s._at === undefined) s._at = Date.now();   // when this status came: the daemon's "now" then
+  if (lost && !conn.printerSince) conn.printerSince = Date.now();   // for a daemon that says nothing
   if (!lost) conn.printerSince = null;
 }
 
 // Controls are disabled while the daemon cannot be reached; the renderers set their own
 // states again once it answers (the view buttons only move the picture: they stay).
-const CONTROLS = "main button:not([data-view]), main input, main select, #console-form button";
+const CONTROLS = "main button:not([data-view]), main input:not([data-view]), main select, #console-form button";
 function lockControls() {
   for (const e of document.querySelectorAll(CONTROLS)) {
     if (!e.dataset.locked) { e.dataset.locked = e.disabled ? "was" : "1"; }
@@ -109,7 +115,8 @@ function renderConnection() {
   banner.hidden = !lost && !printerLost;
   if (lost) {
     banner.replaceChildren(el("b", {}, "No connection to the c5xd daemon"),
-      ` since ${clock(conn.daemonSince)} (${ago(conn.daemonSince)}). What you see is the last known state, greyed;` +
+      ` since ${clock(conn.daemonSince)} (this page's last contact with it, by this page's clock; ${ago(conn.daemonSince)}).` +
+      " What you see is the last known state, greyed;" +
       " the controls are off until the daemon answers again. Trying again every 2 s…");
     const pill = $("printer-pill");
     pill.textContent = `printer unknown${s ? ` (last known: ${s.state})` : ""}`;
@@ -124,8 +131,13 @@ function renderConnection() {
     }
     lockControls();
   } else if (printerLost) {
+    // the daemon's record of when the link went, and its clock for "ago" (its time at the
+    // status, plus what has passed here since)
+    const since = s.connection_since ? s.connection_since * 1000 : conn.printerSince;
+    const now = s.connection_since ? s.time * 1000 + (Date.now() - s._at) : Date.now();
     banner.replaceChildren(el("b", {}, `The printer is not connected (${s.error || s.connection})`),
-      ` — seen since ${clock(conn.printerSince)} (${ago(conn.printerSince)}). Its values are the last known,` +
+      ` — since ${clock(since)}${s.connection_since ? " by the daemon's clock" : " (first seen by this page)"} (${ago(since, now)}).` +
+      " Its values are the last known," +
       " greyed; printing, console and calibration are off until it is back (Reconnect tries now).");
   }
   if ((lost || printerLost) && !conn.timer) conn.timer = setInterval(renderConnection, 1000);
@@ -327,6 +339,20 @@ function drawHeaterGraph(now) {
   });
   g.setLineDash([]);
 }
+// The daemon keeps the last 10 minutes itself (a sample every 2 s): a page opened or reloaded
+// mid-print, or back after an outage, draws all of it. Its times are the daemon's clock, moved
+// onto the page's (the graph's "now") by the difference at the answer; what the page sampled
+// after the daemon's last sample stays.
+async function loadHeaterHistory() {
+  const h = await api("GET", "/api/printer/heaters/history");
+  const shift = Date.now() / 1000 - h.now, last = h.time.length ? h.time[h.time.length - 1] + shift : -Infinity;
+  for (const [name, cols] of Object.entries(h.heaters)) {
+    const list = h.time.map((t, i) => [t + shift, cols.actual[i], cols.target[i]]).filter(p => p[1] !== null);
+    HEAT.history.set(name, [...list, ...(HEAT.history.get(name) || []).filter(p => p[0] > last)]);
+  }
+  HEAT.loaded = h.time.length;
+  drawHeaterGraph(Date.now() / 1000);
+}
 // the graph moves on even when no status comes (temperatures steady)
 setInterval(() => { if (state.printer && conn.daemon !== "lost") drawHeaterGraph(Date.now() / 1000); }, 5000);
 
@@ -495,6 +521,7 @@ function renderAppKeys(requests, keys) {
 async function loadPreview(job) {
   if (preview.id !== job.id || preview.revision !== job.revision) {
     preview = {id: job.id, mesh: false, toolpath: false, revision: job.revision};
+    $("j-placement").textContent = "";
     jobView.clearMesh();
     $("j-legend").hidden = true;
   }
@@ -507,6 +534,7 @@ async function loadPreview(job) {
       if (preview.id === job.id) jobView.setToolpath(preview.replay);
     }
     showPrinted(job);
+    await loadPlacement(job);
     return;
   }
   if (printing && !preview.replay && !preview.replayAsked && job.files.gcode) {
@@ -530,7 +558,36 @@ async function loadPreview(job) {
     $("j-legend").hidden = false;
   }
   showPrinted(job);
+  await loadPlacement(job);
 }
+
+// Where the part sits on the platter (the daemon resolves the job's placement: identity, auto,
+// machine, base or a matrix): the view draws the platter and the part on it, in the platter's
+// frame, or the part alone in its own frame (the checkbox). Asked again until it is resolved
+// (auto, machine and base are resolved by the slicer).
+async function loadPlacement(job) {
+  const key = `${job.id}:${job.revision}:${job.state}`;
+  if (preview.placementKey === key || (preview.placement && preview.placement.resolved)) return;
+  preview.placementKey = key;
+  const placed = await api("GET", `/api/jobs/${job.id}/placement`);
+  if (preview.id !== job.id) return;
+  preview.placement = placed;
+  showPlacement();
+}
+const PLACEMENTS = {identity: "the mesh is drawn in the platter's frame", auto: "on its lowest flat face, centred on B",
+                    machine: "where a 3-axis slicer placed it", base: "onto what the base G-code printed",
+                    matrix: "by the job's 4x4 matrix"};
+function showPlacement() {
+  const placed = preview.placement, on = $("j-platter").checked;
+  if (!placed) return;
+  jobView.setPlatter(placed.platter, placed.matrix, on && placed.resolved);
+  const p = placed.platter;
+  $("j-placement").textContent = !p ? "" : !placed.resolved
+    ? `Placement ${placed.how}: resolved when the job is sliced; the part is shown in its own frame.`
+    : on ? `On the platter (⌀${p.diameter} mm, ${p.thickness} mm thick; the B axis in yellow). Placement: ${placed.how} — ${PLACEMENTS[placed.how] || ""}.`
+      : "The part in its own frame (the platter hidden).";
+}
+$("j-platter").addEventListener("change", showPlacement);
 
 // During a print, the part of the path already printed is drawn over it in white (the line
 // the printer acknowledged, on the replayed G-code), at most once a second.
@@ -662,8 +719,12 @@ $("btn-undo").addEventListener("click", () => {
 });
 $("btn-clear").addEventListener("click", () => { drawing.loops = [[]]; drawing.normals = [[]]; redrawBoundary(); });
 
+// A refusal, the page's or the daemon's (its 400 message as it is), is said beside the button.
 $("job-form").addEventListener("submit", act(async e => {
   e.preventDefault();
+  try { await submitJob(); } catch (err) { $("f-result").textContent = err.message; throw err; }
+}));
+async function submitJob() {
   const form = new FormData();
   const name = $("f-name").value.trim();
   if (name) form.append("name", name);
@@ -683,9 +744,9 @@ $("job-form").addEventListener("submit", act(async e => {
     } else {
       throw new Error("Give a boundary: choose a boundary file, or draw one on the part (3 points at least).");
     }
-    form.append("settings", JSON.stringify({
-      pattern: $("f-pattern").value, width: +$("f-width").value, layer_height: +$("f-layer").value,
-      speed: +$("f-speed").value, angle: +$("f-angle").value, compensation: $("f-comp").checked}));
+    form.append("settings", JSON.stringify(jobSettings()));
+    const base = $("f-base").files[0];
+    if (base) form.append("base", base, base.name);
   }
   $("btn-submit").disabled = true;
   $("f-result").textContent = "Uploading and checking…";
@@ -696,13 +757,51 @@ $("job-form").addEventListener("submit", act(async e => {
     notice(`Job ${job.name} accepted.`, "info");
     setDrawing(false);
     selectJob(job.id);
-  } catch (err) {
-    $("f-result").textContent = err.message;
-    throw err;
   } finally {
     $("btn-submit").disabled = false;
   }
-}));
+}
+
+// The settings part, as the daemon takes it (slicing/settings.py): what the form leaves at its
+// default is not sent; lists per layer replace the single angle and pattern. The daemon checks
+// the rest (a tool or material the machine lacks, a placement base without a base G-code) and
+// its 400 message is shown as it is.
+function jobSettings() {
+  const out = {pattern: $("f-pattern").value, width: +$("f-width").value, layer_height: +$("f-layer").value,
+               speed: +$("f-speed").value, angle: +$("f-angle").value, compensation: $("f-comp").checked};
+  const layers = $("f-layers").value.trim();
+  if (layers !== "" && +layers !== 1) {
+    if (!Number.isInteger(+layers)) throw new Error(`Layers: ${JSON.stringify(layers)} is not a whole number.`);
+    out.layers = +layers;
+  }
+  const list = id => $(id).value.split(/[,\s]+/).filter(Boolean);
+  const angles = list("f-angles");
+  if (angles.length) {
+    const bad = angles.find(a => !isFinite(+a));
+    if (bad !== undefined) throw new Error(`Angles per layer: ${JSON.stringify(bad)} is not a number of degrees (e.g. 0,90).`);
+    out.angles = angles.map(Number);
+    delete out.angle;
+  }
+  const patterns = list("f-patterns");
+  if (patterns.length) { out.patterns = patterns; delete out.pattern; }
+  for (const [key, id] of [["tool", "f-tool"], ["material", "f-material"], ["placement", "f-placement"]])
+    if ($(id).value) out[key] = $(id).value;
+  return out;
+}
+
+// The machine's tools that print and its materials, for the job form (GET /api/c5xd/machine).
+async function loadMachine() {
+  const m = await api("GET", "/api/c5xd/machine");
+  state.machine = m;
+  const keep = id => $(id).value;
+  const tool = keep("f-tool"), material = keep("f-material");
+  $("f-tool").replaceChildren(el("option", {value: ""}, `the machine's (${m.conformal_tool || "default"})`),
+    ...m.tools.filter(t => t.prints).map(t => el("option", {value: t.name},
+      `${t.name} (${t.kind}${t.nozzle_diameter ? `, ${t.nozzle_diameter} mm` : ""}${t.material ? `, ${t.material}` : ""})`)));
+  $("f-material").replaceChildren(el("option", {value: ""}, "the tool's"),
+    ...m.materials.map(name => el("option", {value: name}, name)));
+  $("f-tool").value = tool; $("f-material").value = material;
+}
 
 // -- console ----------------------------------------------------------------------------------
 // While printing the daemon streams thousands of lines a second: they go into bounded rings
@@ -888,20 +987,33 @@ function toast(title, body, kind) {
 }
 function notifyJob(old, job) {
   if (!old || old.state === job.state) return;
-  const key = `${job.id}:${job.state}:${job.updated}`;
-  if (NOTE.told.has(key)) return;
   let title = null;
   if (job.state === "done" && ["printing", "paused"].includes(old.state)) title = `${job.name}: done`;
   else if (job.state === "failed" && ["printing", "paused", "slicing"].includes(old.state)) title = `${job.name}: failed`;
   else if (job.state === "paused" && old.state === "printing" && Date.now() - NOTE.pausedHere > 15000)
     title = `${job.name}: paused by the printer or the job`;
-  if (!title) return;
+  if (title) tell(job, title, job.reason || (job.state === "done" ? "the print finished" : ""));
+}
+function tell(job, title, body) {
+  const key = `${job.id}:${job.state}:${job.updated}`;
+  if (NOTE.told.has(key)) return;
   NOTE.told.add(key);
-  const body = job.reason || (job.state === "done" ? "the print finished" : "");
   toast(title, body, job.state === "done" ? "ok" : "bad");
+  NOTE.last = {title, body};   // for tests and people poking around
   if ("Notification" in window && Notification.permission === "granted") {
     try { new Notification(`c5xd — ${title}`, {body, tag: key}); } catch (e) { /* a page without the right: the toast says it */ }
   }
+}
+// What the events did not bring (the page was cut off, or an answer outran them): a job that
+// ended, known before in another state, or new to the page and ended after its last contact
+// (the daemon's clock: offset is daemon minus page, from the printer's status).
+function notifyMissed(old, job, away, offset) {
+  if (!["done", "failed"].includes(job.state) || (old && old.state === job.state)) return;
+  const ended = (job.finished || job.updated || 0) * 1000 - offset;   // on the page's clock
+  if (!old && !(away && ended >= away.since - 1000)) return;
+  const when = ended ? ` at ${clock(ended)}` : "";
+  const body = (job.state === "done" ? `the print finished${when}` : `it failed${when}${job.reason ? `: ${job.reason}` : ""}`);
+  tell(job, `${job.name}: ${job.state}${away ? " while this page was away" : ""}`, body);
 }
 function renderNotifyButton() {
   const b = $("btn-notify");
@@ -928,11 +1040,17 @@ function connectEvents() {
   const src = events.src = new EventSource(eventsURL("job_changed,job_removed,queue_changed,printer_status,slicing_progress,print_progress,calibration_changed,calibration_progress,appkeys_changed"));
   const pill = $("events-pill");
   src.onopen = () => {
+    src.wasOpen = true;
+    conn.lastContact = Date.now();
     pill.textContent = "live"; pill.className = "pill ok";
     daemonBack(true);
     refresh().catch(e => notice(e.message));
   };
   src.onerror = () => {
+    // the stream was the daemon's word until it broke: that is the last contact, and what
+    // happened after it comes by the next look at the jobs
+    if (src.wasOpen) { conn.lastContact = Date.now(); src.wasOpen = false; }
+    conn.away = conn.away || {since: conn.lastContact || Date.now()};
     if (conn.daemon !== "lost") { pill.textContent = "reconnecting…"; pill.className = "pill warn"; }
     // an event stream cannot say why it failed: ask the API, which says so (a 401 asks for a
     // key; no answer at all shows the connection banner)
@@ -942,6 +1060,7 @@ function connectEvents() {
   // Every event counts per name, so an HTTP answer that left before it cannot overwrite it.
   const on = (name, fn) => src.addEventListener(name, e => {
     events.seen[name] = (events.seen[name] || 0) + 1;
+    conn.lastContact = Date.now();
     const m = JSON.parse(e.data);
     fn(m.data, m.time);
   });
@@ -991,11 +1110,17 @@ async function refresh() {
   }
   // a job an event brought in while the answer travelled is newer than the answer
   for (const [id, j] of state.jobs) if (!fresh.has(id) && (j._event || 0) > before.jobs) fresh.set(id, j);
+  // the jobs that ended unseen are told now; an outage's "away" is over with this answer
+  const away = conn.away, offset = printer.time ? printer.time * 1000 - Date.now() : 0;
+  conn.away = null;
+  for (const [id, j] of fresh) notifyMissed(state.jobs.get(id), j, away, offset);
   state.jobs = fresh;
   if (seen("printer_status") === before.printer) renderPrinter(printer); else renderPrinter(state.printer);
   if (seen("queue_changed") === before.queue) renderQueue(queue); else renderQueue();
   if (!state.selected && printer.job) state.selected = printer.job.id;
   renderJob();
+  loadHeaterHistory().catch(e => notice(`heater history: ${e.message}`));
+  if (!state.machine) loadMachine().catch(e => notice(`machine: ${e.message}`));
   const keysBefore = seen("appkeys_changed");
   const appkeys = await api("GET", "/api/c5xd/appkeys");
   if (seen("appkeys_changed") === keysBefore) renderAppKeys(appkeys.requests, appkeys.keys);

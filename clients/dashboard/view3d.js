@@ -24,6 +24,15 @@ const M4 = {
       }
     return o;
   },
+  // a row-major 4x4 as JSON gives it ([[...], ...]) -> column-major, as WebGL takes it
+  fromRows(rows) {
+    const o = new Float32Array(16);
+    for (let r = 0; r < 4; r++) for (let c = 0; c < 4; c++) o[c * 4 + r] = rows[r][c];
+    return o;
+  },
+  point(m, p) {  // an affine m applied to a point
+    return [0, 1, 2].map(r => m[r] * p[0] + m[4 + r] * p[1] + m[8 + r] * p[2] + m[12 + r]);
+  },
   apply(m, p) {  // -> clip coordinates [x, y, z, w]
     const o = [0, 0, 0, 0];
     for (let r = 0; r < 4; r++) o[r] = m[r] * p[0] + m[4 + r] * p[1] + m[8 + r] * p[2] + m[12 + r];
@@ -68,6 +77,9 @@ class View3D {
     this.layers = {};           // name -> {buffer, colours, count, mode, size}
     this.yaw = -0.6; this.pitch = 0.75; this.dist = 100; this.target = [0, 0, 0];
     this.onPick = null;         // (point, normal) => void, while picking is on
+    // part -> what is drawn: null, the part frame; the job's placement, the platter frame
+    // (layers marked frame: "platter" are drawn in that frame as they are, the platter itself)
+    this.model = null;
     if (!gl) return;
     this.meshProg = this._program(MESH_VS, MESH_FS);
     this.lineProg = this._program(LINE_VS, LINE_FS);
@@ -123,7 +135,7 @@ class View3D {
     this.fit();
   }
 
-  clearMesh() { this.mesh = null; this.bounds = null; this.layers = {}; this.draw(); }
+  clearMesh() { this.mesh = null; this.bounds = null; this.layers = {}; this.model = null; this.draw(); }
 
   // The starting view (three-quarter, from above), or straight down onto the part ("top").
   look(kind = "fit") {
@@ -135,7 +147,13 @@ class View3D {
   fit() {
     const b = this.mesh || this.bounds;
     if (!b) return;
-    const {lo, hi} = b;
+    let {lo, hi} = b;
+    if (this.model) {   // the part's box as placed: its corners moved, boxed again
+      const m = this.model, corners = [0, 1, 2, 3, 4, 5, 6, 7].map(k =>
+        M4.point(m, [k & 1 ? hi[0] : lo[0], k & 2 ? hi[1] : lo[1], k & 4 ? hi[2] : lo[2]]));
+      lo = [0, 1, 2].map(i => Math.min(...corners.map(c => c[i])));
+      hi = [0, 1, 2].map(i => Math.max(...corners.map(c => c[i])));
+    }
     this.target = V3.scale(V3.add(lo, hi), 0.5);
     this.dist = Math.max(1, Math.hypot(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2])) * 1.15;
     this.draw();
@@ -143,7 +161,8 @@ class View3D {
 
   // lines: list of polylines [[x,y,z], ...]; colours: per polyline a per-point list of [r,g,b]
   // over: drawn after everything else, never hidden (a boundary above the beads in top view)
-  setLines(name, polylines, colours, {closed = false, points = false, size = 6, over = false} = {}) {
+  // frame "platter": the points are in the platter frame, drawn only while the view shows it
+  setLines(name, polylines, colours, {closed = false, points = false, size = 6, over = false, frame = "part"} = {}) {
     const pos = [], col = [];
     polylines.forEach((line, li) => {
       const n = line.length, segs = closed ? n : n - 1;
@@ -158,7 +177,7 @@ class View3D {
       }
     });
     if (!pos.length) { delete this.layers[name]; this.draw(); return; }
-    const layer = {count: pos.length / 3, points, size, over};
+    const layer = {count: pos.length / 3, points, size, over, frame};
     if (this.gl) {
       layer.pbuf = this._buffer(new Float32Array(pos));
       layer.cbuf = this._buffer(new Float32Array(col));
@@ -204,6 +223,30 @@ class View3D {
     return lines.reduce((k, l) => k + l.length, 0);
   }
 
+  // The platter (frame P: its centre on its top surface, z up the B axis) as a wire disc, and
+  // the part drawn where the placement (part -> P, a row-major 4x4) puts it; on false, the
+  // part frame again, without the platter. The view is fitted to the part, not the platter.
+  setPlatter(platter, placement, on = true) {
+    this.model = on && placement ? M4.fromRows(placement) : null;
+    if (!on || !platter) { delete this.layers.platter; delete this.layers["platter-axis"]; this.fit(); return; }
+    const r = platter.diameter / 2, t = platter.thickness, n = 72, lines = [];
+    const ring = (rad, z) => Array.from({length: n + 1}, (_, i) =>
+      [rad * Math.cos(2 * Math.PI * i / n), rad * Math.sin(2 * Math.PI * i / n), z]);
+    lines.push(ring(r, 0), ring(r, -t), ring(r * 2 / 3, 0), ring(r / 3, 0));
+    for (let k = 0; k < 12; k++) {   // its side, and a mark every 30° (the B angle reads off them)
+      const a = 2 * Math.PI * k / 12, c = Math.cos(a), s = Math.sin(a);
+      lines.push([[r * c, r * s, 0], [r * c, r * s, -t]]);
+      if (k % 3 === 0) lines.push([[0, 0, 0], [r * c, r * s, 0]]);
+    }
+    // violet: apart from the part's greys, the width ramp and the boundary colours
+    const colours = lines.map((l, i) => l.map(() => i < 4 ? [0.65, 0.52, 0.88] : [0.45, 0.38, 0.6]));
+    this.setLines("platter", lines, colours, {frame: "platter"});
+    // the B axis, through the part (drawn over it): where the part turns about
+    this.setLines("platter-axis", [[[0, 0, -t], [0, 0, r * 1.2]]], [[[0.9, 0.75, 0.3], [0.9, 0.75, 0.3]]],
+                  {frame: "platter", over: true});
+    this.fit();
+  }
+
   // Pan: the target moves in the view plane, a pixel of drag a pixel of picture.
   pan(dx, dy) {
     const fwd = V3.norm(V3.sub(this.target, this.eye()));
@@ -228,8 +271,10 @@ class View3D {
   }
 
   // A part-frame point -> CSS pixels in the canvas (null when behind the eye).
-  project(p) {
-    const {mvp, w, h} = this.matrices(), c = M4.apply(mvp, p);
+  // frame "platter": p is in the platter frame (as the platter is drawn)
+  project(p, frame = "part") {
+    const {mvp, w, h} = this.matrices();
+    const c = M4.apply(mvp, this.model && frame !== "platter" ? M4.point(this.model, p) : p);
     if (c[3] <= 0) return null;
     return {x: (c[0] / c[3] + 1) / 2 * w, y: (1 - c[1] / c[3]) / 2 * h};
   }
@@ -355,7 +400,8 @@ class View3D {
     gl.viewport(0, 0, w, h);
     gl.clearColor(0.09, 0.10, 0.12, 1);
     gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
-    const {mvp} = this.matrices();
+    const {mvp: frame} = this.matrices();
+    const mvp = this.model ? M4.mul(frame, this.model) : frame;   // the part, as placed
     if (this.mesh) {
       const p = this.meshProg;
       gl.useProgram(p);
@@ -371,9 +417,9 @@ class View3D {
     }
     const lp = this.lineProg;
     gl.useProgram(lp);
-    gl.uniformMatrix4fv(gl.getUniformLocation(lp, "mvp"), false, mvp);
-    const layers = Object.values(this.layers);
+    const layers = Object.values(this.layers).filter(l => l.frame !== "platter" || this.model);
     for (const layer of [...layers.filter(l => !l.over), ...layers.filter(l => l.over)]) {
+      gl.uniformMatrix4fv(gl.getUniformLocation(lp, "mvp"), false, layer.frame === "platter" ? frame : mvp);
       if (layer.over) gl.disable(gl.DEPTH_TEST);
       gl.uniform1f(gl.getUniformLocation(lp, "size"), layer.size * dpr);
       this._attr(lp, "p", layer.pbuf);
