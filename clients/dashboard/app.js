@@ -73,6 +73,8 @@ function daemonBack(byEvents = false) {
   conn.daemon = "up";
   conn.daemonSince = null;
   clearInterval(conn.retry);
+  // the API answers; the event stream may still be on its way back (its open says "live")
+  if (!byEvents) { $("events-pill").textContent = "reconnecting…"; $("events-pill").className = "pill warn"; }
   // the "no answer" notices of the outage are over with it
   if ($("notice").textContent.startsWith("No answer from the c5xd daemon")) notice("");
   unlockControls();
@@ -265,6 +267,7 @@ function renderPrinter(s) {
 // -- heaters: every one by its configured name, the tool in use marked, set and off (refused by
 // the daemon while a job prints, so disabled here then), a graph of the last 10 minutes ---------
 const HEAT = {history: new Map(), colours: ["#ff7a45", "#4aa3ff", "#b37feb", "#36cfc9"], drawn: 0};
+state.heat = HEAT;
 const heaterColour = (name, i) => name === "bed" ? "#3fbf6f" : HEAT.colours[i % HEAT.colours.length];
 function renderHeaters(s) {
   const heaters = Object.entries(s.heaters || {});
@@ -574,7 +577,7 @@ async function loadPlacement(job) {
   preview.placement = placed;
   showPlacement();
 }
-const PLACEMENTS = {identity: "the mesh is drawn in the platter's frame", auto: "on its lowest flat face, centred on B",
+const PLACEMENTS = {identity: "the part is drawn in the platter's frame as it is", auto: "on its lowest flat face, centred on B",
                     machine: "where a 3-axis slicer placed it", base: "onto what the base G-code printed",
                     matrix: "by the job's 4x4 matrix"};
 function showPlacement() {

@@ -56,6 +56,7 @@ def test_daemon_killed_mid_print_says_so_and_recovers(browser, tmp_path):
             page.wait_for_function(LOST_CHECK, timeout=15_000)
             banner = page.inner_text("#conn-banner")
             assert " since " in banner and "last known" in banner, banner
+            assert "this page's last contact with it, by this page's clock" in banner, banner
             # nothing that needs the daemon can be pressed
             for sel in ("#btn-pause", "#btn-resume", "#btn-cancel", "#btn-estop", "#btn-connect",
                         "#btn-q-start", "#btn-j-cancel", "#btn-submit"):
@@ -112,6 +113,17 @@ def test_printer_disconnected_says_so_and_recovers(browser, start_daemon):
     page.wait_for_function("!document.getElementById('conn-banner').hidden")
     banner = page.inner_text("#conn-banner")
     assert banner.startswith("The printer is not connected") and " since " in banner, banner
+    # the daemon's record of when the link went, by its clock: a page opened afterwards, which
+    # never saw the printer connected, says the same moment
+    since = d.get("/api/c5xd/printer").json()["connection_since"]
+    told = page.evaluate("t => new Date(t * 1000).toLocaleTimeString()", since)
+    assert f"since {told} by the daemon's clock" in banner, (banner, told)
+    page.wait_for_timeout(1500)
+    later = open_live(browser, d.url, PHONE)
+    later.wait_for_function("!document.getElementById('conn-banner').hidden")
+    assert f"since {told} by the daemon's clock" in later.inner_text("#conn-banner")
+    shot(later, "printer-lost-phone")
+    later.context.close()
     assert page.evaluate("document.body.classList.contains('printer-lost')")
     for sel in ("#btn-estop", "#btn-pause", "#console-input"):
         assert page.is_disabled(sel), sel

@@ -2,6 +2,8 @@
 use marked, set and off from the page, refused (disabled) while a job prints, and a live graph."""
 from __future__ import annotations
 
+import time
+
 from .conftest import gcode_text
 from .test_dashboard import DESKTOP, PHONE, browser, canvas_stats, pytestmark, shot  # noqa: F401
 from .test_dashboard_connection import open_live
@@ -56,3 +58,42 @@ def test_heaters_by_name_set_off_guarded_and_graphed(browser, start_daemon):
     d.post(f"/api/jobs/{r.json()['id']}/cancel")
     assert not page.errors, page.errors
     page.context.close()
+
+
+# the graph's drawn share in a band of its width: x0..x1 as fractions, 0 the left (−10 min)
+BAND = """([x0, x1]) => {
+    const c = document.getElementById('heater-graph'), g = c.getContext('2d');
+    const d = g.getImageData(Math.round(c.width * x0), 0, Math.round(c.width * (x1 - x0)), c.height).data;
+    let n = 0;
+    for (let i = 0; i < d.length; i += 4)
+        if (d[i + 3] > 0 && Math.max(d[i], d[i + 1], d[i + 2]) - Math.min(d[i], d[i + 1], d[i + 2]) > 60) n++;
+    return n;
+}"""
+
+
+def test_a_page_opened_or_reloaded_mid_print_draws_the_daemons_history(browser, start_daemon):
+    d = start_daemon(autostart=False, sim_speed=2.0)
+    d.wait_connected()
+    assert d.post("/api/printer/heaters/bed", json={"target": 60}).status_code == 200
+    r = d.post("/api/jobs", files={"gcode": ("long.gcode", gcode_text(20000).encode()), "print": (None, "true")})
+    assert r.status_code == 201, r.text
+    d.wait_state(r.json()["id"], "printing")
+    time.sleep(12)   # six of the daemon's samples before any page looks
+    for viewport, tag in ((DESKTOP, "1280"), (PHONE, "phone")):
+        page = open_live(browser, d.url, viewport)
+        for look in ("opened", "reloaded"):
+            if look == "reloaded":
+                page.reload()
+                page.wait_for_function("document.getElementById('events-pill').textContent === 'live'")
+            opened = page.evaluate("Date.now() / 1000")
+            page.wait_for_function("c5x.heat.loaded >= 6")
+            bed = page.evaluate("c5x.heat.history.get('bed')")
+            assert opened - bed[0][0] > 9, (look, opened, bed[:3])   # from before the page was
+            assert any(p[2] == 60 for p in bed) and bed[-1][1] > bed[0][1], bed
+            page.wait_for_timeout(1100)
+            # drawn: the bed's line in the last tenth before "now" includes what the page never saw
+            assert page.evaluate(BAND, [0.9, 0.985]) > 20, look
+            shot(page, f"heater-history-{look}-{tag}")
+        assert not page.errors, page.errors
+        page.context.close()
+    d.post(f"/api/jobs/{r.json()['id']}/cancel")

@@ -75,3 +75,110 @@ def test_the_page_asks_before_it_notifies(browser, start_daemon):
     if page.evaluate("Notification.permission") == "default":
         assert page.is_visible("#btn-notify")
     context.close()
+
+
+class Link:
+    """A TCP relay between the browser and the daemon that can be cut (every connection closed,
+    new ones refused) and mended: the page loses the daemon while the daemon goes on printing."""
+
+    def __init__(self, upstream_port: int):
+        import socket
+        import threading
+        self.up, self.cut_off, self.socks = upstream_port, False, []
+        self.server = socket.create_server(("127.0.0.1", 0))
+        self.port = self.server.getsockname()[1]
+        self._threading = threading
+        threading.Thread(target=self._accept, daemon=True).start()
+
+    def _accept(self):
+        import socket
+        while True:
+            try:
+                client, _ = self.server.accept()
+            except OSError:
+                return
+            if self.cut_off:
+                client.close()
+                continue
+            upstream = socket.create_connection(("127.0.0.1", self.up))
+            self.socks += [client, upstream]
+            for a, b in ((client, upstream), (upstream, client)):
+                self._threading.Thread(target=self._pump, args=(a, b), daemon=True).start()
+
+    @staticmethod
+    def _pump(a, b):
+        try:
+            while data := a.recv(65536):
+                b.sendall(data)
+        except OSError:
+            pass
+        finally:
+            for s in (a, b):
+                try:
+                    s.close()
+                except OSError:
+                    pass
+
+    def cut(self):
+        self.cut_off = True
+        for s in self.socks:
+            try:
+                s.shutdown(2)
+            except OSError:
+                pass
+        self.socks = []
+
+    def mend(self):
+        self.cut_off = False
+
+    def close(self):
+        self.cut()
+        self.server.close()
+
+
+def test_what_ended_while_the_page_was_away_is_told_on_reconnect(browser, start_daemon):
+    d = start_daemon(autostart=False, sim_speed=20.0)
+    d.wait_connected()
+    link = Link(int(d.url.rsplit(":", 1)[1]))
+    pages = []
+    try:
+        for viewport in (DESKTOP, PHONE):
+            context = browser.new_context(viewport=viewport, permissions=["notifications"])
+            context.add_init_script(RECORD)
+            page = context.new_page()
+            page.errors = []
+            page.on("pageerror", lambda e, page=page: page.errors.append(str(e)))
+            page.goto(f"http://127.0.0.1:{link.port}/")
+            page.wait_for_function("document.getElementById('events-pill').textContent === 'live'")
+            pages.append(page)
+        jobs = {}
+        for name, moves in (("short", 2500), ("second", 300)):
+            r = d.post("/api/jobs", files={"gcode": (f"{name}.gcode", gcode_text(moves).encode())})
+            jobs[name] = r.json()["id"]
+        assert d.post(f"/api/jobs/{jobs['short']}/start").status_code == 200
+        for page in pages:
+            page.wait_for_function("document.getElementById('p-state').textContent === 'printing'")
+        link.cut()   # the page is cut off; the daemon prints on
+        for page in pages:
+            page.wait_for_function("document.body.classList.contains('daemon-lost')", timeout=15_000)
+        # while away: the first print ends, and a second, new to the pages, is sent and ends
+        d.wait_state(jobs["short"], "done", timeout=120)
+        d.post(f"/api/jobs/{jobs['second']}/start")
+        d.wait_state(jobs["second"], "done", timeout=120)
+        link.mend()
+        for page, tag in zip(pages, ("1280", "phone")):
+            page.wait_for_function("!document.body.classList.contains('daemon-lost')", timeout=20_000)
+            for name in ("short", "second"):
+                page.wait_for_function("t => window.notes.some(n => n[0] === t)",
+                                       arg=f"c5xd — {name}: done while this page was away")
+                assert f"{name}: done while this page was away" in page.inner_text("#toasts")
+            body = page.evaluate("window.notes.find(n => n[0].includes('short: done'))[1]")
+            assert body.startswith("the print finished at "), body
+            page.wait_for_function("document.getElementById('events-pill').textContent === 'live'", timeout=20_000)
+            shot(page, f"away-told-{tag}")
+            assert page.evaluate("window.notes.length") == 2   # told once each
+            assert not page.errors, page.errors
+    finally:
+        for page in pages:
+            page.context.close()
+        link.close()
