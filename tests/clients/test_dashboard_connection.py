@@ -70,8 +70,9 @@ def test_daemon_killed_mid_print_says_so_and_recovers(browser, tmp_path):
             # an action tried anyway answers in words, not the browser's "Failed to fetch"
             message = page.evaluate("api('POST', '/api/printer/pause').then(() => 'answered', e => e.message)")
             assert message.startswith("No answer from the c5xd daemon"), message
-            page.evaluate("document.getElementById('btn-pause').disabled = false")
-            page.click("#btn-pause")   # even a control forced on says it in words
+            # even a control forced on says it in words (forced and pressed in one turn: the
+            # banner's once-a-second refresh turns it off again)
+            page.evaluate("(b => { b.disabled = false; b.click(); })(document.getElementById('btn-pause'))")
             page.wait_for_selector("#notice", state="visible")
             assert "No answer from the c5xd daemon" in page.inner_text("#notice")
             assert "Failed to fetch" not in page.inner_text("body")

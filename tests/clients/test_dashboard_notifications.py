@@ -47,7 +47,8 @@ def test_done_failed_and_paused_by_the_job_are_told(browser, start_daemon):
     assert r.status_code == 200, r.text
     d.post("/api/queue/start")   # the failure held the queue; started again
 
-    paused = submit("pausing", gcode_text(100) + "M25\n" + gcode_text(100))
+    # long after its M25: the rest cannot end (at 200x) before the page's own pause is pressed
+    paused = submit("pausing", gcode_text(100) + "M25\n" + gcode_text(20000))
     d.wait_state(paused, "paused")
     page.wait_for_function("window.notes.some(n => n[0].startsWith('c5xd — pausing: paused'))")
     shot(page, "notifications-1280")
@@ -55,6 +56,7 @@ def test_done_failed_and_paused_by_the_job_are_told(browser, start_daemon):
     count = page.evaluate("window.notes.length")
     d.post("/api/printer/resume")
     d.wait_state(paused, "printing")
+    page.wait_for_function("document.getElementById('p-state').textContent === 'printing'")
     page.click("#btn-pause")
     d.wait_state(paused, "paused")
     page.wait_for_timeout(1000)
