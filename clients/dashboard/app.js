@@ -354,6 +354,7 @@ async function loadHeaterHistory() {
     HEAT.history.set(name, [...list, ...(HEAT.history.get(name) || []).filter(p => p[0] > last)]);
   }
   HEAT.loaded = h.time.length;
+  if (state.printer) renderHeaters(state.printer);   // a heater not reported now: its last known
   drawHeaterGraph(Date.now() / 1000);
 }
 // the graph moves on even when no status comes (temperatures steady)
@@ -800,7 +801,7 @@ async function loadMachine() {
   const tool = keep("f-tool"), material = keep("f-material");
   $("f-tool").replaceChildren(el("option", {value: ""}, `the machine's (${m.conformal_tool || "default"})`),
     ...m.tools.filter(t => t.prints).map(t => el("option", {value: t.name},
-      `${t.name} (${t.kind}${t.nozzle_diameter ? `, ${t.nozzle_diameter} mm` : ""}${t.material ? `, ${t.material}` : ""})`)));
+      [t.name, t.nozzle_diameter && `${t.nozzle_diameter} mm`, t.material].filter(Boolean).join(" · "))));
   $("f-material").replaceChildren(el("option", {value: ""}, "the tool's"),
     ...m.materials.map(name => el("option", {value: name}, name)));
   $("f-tool").value = tool; $("f-material").value = material;
