@@ -112,9 +112,16 @@ class Connection:
     async def command(self, line: str) -> list[str]:
         return await self.thread.call(self._live().command, line)
 
-    async def stream(self, commands, *, on_progress) -> Any:
-        """The job streamed to its end; ``on_progress`` is called on the link thread."""
-        return await self.thread.call(self._live().stream, commands, on_progress=on_progress)
+    async def stream(self, commands, *, on_progress, on_start=None) -> Any:
+        """The job streamed to its end; ``on_progress`` is called on the link thread, and so is
+        ``on_start``, just before the job's first line can go out."""
+        link = self._live()
+
+        async def there():
+            if on_start is not None:
+                on_start()
+            return await link.stream(commands, on_progress=on_progress)
+        return await self.thread.call(there)
 
     async def pause(self) -> None:
         await self.thread.call(self._live().pause)

@@ -4,7 +4,10 @@ A print of a 150 MB file is millions of commands; as Python strings in lists the
 gigabyte or more (twice over, when each layer keeps its own copy). Here one pass over the file
 (in a thread, at print start) notes where every BLOCK-th command starts; a command is then found
 by reading its block from the file, and only the last two blocks read are held. The streamer
-asks for commands in order (and for one a window behind), so each block is read once.
+asks for commands in order (and for one a window behind), so each block is read once, and the
+next block is read ahead in a thread of its own: reading 2,048 lines is milliseconds of Python
+(tens under load), which the link thread would otherwise spend with the firmware's buffer
+draining (the longest gap of a print came at block boundaries).
 
 Items are ``(index, command)``, the command as ``clean_line`` leaves it (no comment, no checksum
 or line number of the file's own): what ``Link.stream`` sends, as it numbers the lists it is
@@ -13,6 +16,7 @@ given; ``file_line(index)`` is the command's line in the file.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -58,7 +62,8 @@ class GcodeFile(Sequence):
         self.path = Path(path)
         self._offsets, self._first_lines, self._count = offsets, lines, count
         self._cache: dict[int, tuple[list[tuple[int, str]], list[int]]] = {}
-        self._fh = None
+        self._ahead: tuple[int, Future] | None = None     # (block, its read under way)
+        self._reader: ThreadPoolExecutor | None = None
 
     @classmethod
     def scan(cls, path: Path) -> "GcodeFile":
@@ -92,27 +97,36 @@ class GcodeFile(Sequence):
     def _block(self, index: int) -> tuple[list[tuple[int, str]], list[int]]:
         block = index // BLOCK
         if block not in self._cache:
+            ahead = self._ahead
+            read = ahead[1].result() if ahead is not None and ahead[0] == block else \
+                self._read(block)
             self._cache = {b: c for b, c in self._cache.items() if b == block - 1}
-            self._cache[block] = self._read(block)
+            self._cache[block] = read
+            if (block + 1) * BLOCK < self._count and (ahead is None or ahead[0] <= block):
+                if self._reader is None:
+                    self._reader = ThreadPoolExecutor(1, thread_name_prefix="c5xd-gcode-ahead")
+                self._ahead = (block + 1, self._reader.submit(self._read, block + 1))
         return self._cache[block]
 
     def _read(self, block: int) -> tuple[list[tuple[int, str]], list[int]]:
-        if self._fh is None:
-            self._fh = open(self.path, "rb")
+        """A block's commands and their file lines (a file handle of its own: the read ahead
+        runs in another thread)."""
         commands: list[tuple[int, str]] = []
         lines: list[int] = []
         index, number = block * BLOCK, int(self._first_lines[block])
-        for _, raw in _lines(self._fh, int(self._offsets[block])):
-            command = _command(raw)
-            if command:
-                commands.append((index + len(commands), command))
-                lines.append(number)
-                if len(commands) == BLOCK:
-                    break
-            number += 1
+        with open(self.path, "rb") as fh:
+            for _, raw in _lines(fh, int(self._offsets[block])):
+                command = _command(raw)
+                if command:
+                    commands.append((index + len(commands), command))
+                    lines.append(number)
+                    if len(commands) == BLOCK:
+                        break
+                number += 1
         return commands, lines
 
     def close(self) -> None:
-        if self._fh is not None:
-            self._fh.close()
-            self._fh = None
+        if self._reader is not None:
+            self._reader.shutdown(wait=False, cancel_futures=True)
+            self._reader = None
+        self._ahead = None

@@ -94,8 +94,17 @@ class PrintRun:
         self.max_gap = 0.0    # between two lines sent (includes the firmware's own waits)
         self.max_delay = 0.0  # from an "ok" to the next line sent: the host's own reaction
         self.max_gap_at: tuple[int, float] | None = None  # (acked lines, wall time) at the gap
+        self.timing = False   # set once the link has the job (begin_timing)
+
+    def begin_timing(self) -> None:
+        """The link has the job: gaps count from here (on the link thread). Before, the file
+        was being read and the firmware idle, answering status polls: no stutter to measure."""
+        self.last_send = self.last_ok = None
+        self.timing = True
 
     def note_send(self) -> None:
+        if not self.timing:
+            return
         now = time.monotonic()
         if self.last_send is not None and not self.paused_at and now - self.last_send > self.max_gap:
             self.max_gap = now - self.last_send
@@ -106,7 +115,7 @@ class PrintRun:
         self.last_ok = None
 
     def note_ok(self) -> None:
-        if self.last_ok is None:
+        if self.timing and self.last_ok is None:
             self.last_ok = time.monotonic()
 
     def stats(self) -> dict:
@@ -217,7 +226,8 @@ class PrintRunner:
             if run.cancel_requested:
                 final, reason = "cancelled", "cancelled by request before it started"
                 return
-            stream = self.conn.stream(run.commands, on_progress=self._progress_cb(run))
+            stream = self.conn.stream(run.commands, on_progress=self._progress_cb(run),
+                                      on_start=run.begin_timing)
             # the link loop runs calls in the order they come: the stream takes the job before a
             # pause or cancel sent after this can look for it
             run.streaming.set()

@@ -77,16 +77,15 @@ class JobQueue:
     def describe(self, limit: int = PAGE, offset: int = 0) -> dict:
         """The queue in print order (a page of it: ``total`` says how many there are) and the
         stored jobs (waiting, which the queue does not start)."""
-        queued = self.storage.list_jobs(WAITING, limit, offset, queued=True)
-        stored = self.storage.list_jobs(WAITING, PAGE, 0, queued=False)
+        queued = self.storage.brief_jobs(WAITING, limit, offset, queued=True)
+        stored = self.storage.brief_jobs(WAITING, PAGE, 0, queued=False)
         current = self.server.printer.current_job_id
-        brief = lambda jobs: [{"id": j["id"], "name": j["name"], "state": j["state"]} for j in jobs]
         return {"state": "running" if self.running else "paused",
                 "reason": self._reason(),
                 "autostart": self.autostart, "current_job": current,
-                "jobs": brief(queued), "total": self.storage.count_jobs(WAITING, queued=True),
+                "jobs": queued, "total": self.storage.count_jobs(WAITING, queued=True),
                 "limit": limit, "offset": offset,
-                "stored": brief(stored), "stored_total": self.storage.count_jobs(WAITING, queued=False)}
+                "stored": stored, "stored_total": self.storage.count_jobs(WAITING, queued=False)}
 
     def _set(self, state: str, reason: str | None = None) -> None:
         self.storage.set_setting("queue.state", state)

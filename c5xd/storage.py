@@ -133,9 +133,18 @@ class Storage:
 
     def list_jobs(self, states: list[str] | None = None, limit: int = 1000, offset: int = 0,
                   queued: bool | None = None) -> list[dict]:
+        return [_decode(r) for r in self._listed("*", states, limit, offset, queued)]
+
+    def brief_jobs(self, states: list[str] | None = None, limit: int = 1000, offset: int = 0,
+                   queued: bool | None = None) -> list[dict]:
+        """As :meth:`list_jobs`, only id, name and state: no JSON columns decoded (the queue
+        is described on every submission; a flood of them must stay cheap)."""
+        return [dict(r) for r in self._listed("id, name, state", states, limit, offset, queued)]
+
+    def _listed(self, columns: str, states, limit: int, offset: int, queued):
         where, args = self._where(states, queued)
-        query = f"SELECT * FROM jobs{where} ORDER BY position IS NULL, position, created LIMIT ? OFFSET ?"
-        return [_decode(r) for r in self.db.execute(query, [*args, limit, offset])]
+        return self.db.execute(f"SELECT {columns} FROM jobs{where} ORDER BY position IS NULL, "
+                               "position, created LIMIT ? OFFSET ?", [*args, limit, offset])
 
     def count_jobs(self, states: list[str] | None = None, queued: bool | None = None) -> int:
         where, args = self._where(states, queued)
