@@ -23,7 +23,13 @@ clients likewise, then ``--flood`` G-code submissions as fast as the daemon take
 time; a 429 is waited out and sent again). Bars: every loaded phase keeps >= 95 % of the idle
 rate, and no gap between two lines sent exceeds 50 ms over the whole print. The clients run in
 this process, which lowers its own CPU priority (``--client-nice``, default 10 more) once the
-daemon and the simulator have started, so the figures measure the daemon, not the clients.
+daemon and the simulator have started, so the figures measure the daemon, not the clients. The
+status p99 is timed by one more client at the daemon's priority (``status_probe.py``, polling
+at the same rate), since a client starved of CPU counts its own wait as latency; the load
+clients' own figure is printed beside it. The simulated printer runs first (SCHED_FIFO where
+allowed, ``--sim-sched``; see ``simulator_first.py``): a real board does not share the host's
+CPU. ``--daemon-repo DIR`` runs c5xd from another checkout (the daemon as it was: before and
+after with the same script in the same session).
 """
 from __future__ import annotations
 
@@ -36,21 +42,28 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import aiohttp
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "benchmarks"))
+from simulator_first import add_arguments as add_sim_arguments, prioritise, priority  # noqa: E402
 EXAMPLE = REPO / "examples" / "buzzer"
 BIG_SETTINGS = {"pattern": "contour", "width": 0.3, "layer_height": 0.15, "speed": 20,
                 "max_segment": 0.05}
 
 
-def start_daemon(state_dir: str, sim_speed: float, in_process: bool):
+def start_daemon(state_dir: str, sim_speed: float, in_process: bool, repo: Path = REPO,
+                 sim_first: tuple[str, int] | None = None):
     """The daemon, and the simulated printer in its own process (as a real printer is its own
-    machine) unless ``in_process`` (the ``--simulate`` mode, simulator on the daemon's loop)."""
+    machine; ``sim_first``: its priority, see simulator_first.py) unless ``in_process`` (the
+    ``--simulate`` mode, simulator on the daemon's link thread). ``repo``: the c5xd tree both
+    run from (another checkout measures the daemon as it was, with this same script)."""
     procs = []
+    env = {**os.environ, "PYTHONPATH": str(repo)}
     args = [sys.executable, "-m", "c5xd.main", "--port", "0", "--state-dir", state_dir,
             "--log-level", "WARNING"]
     if in_process:
@@ -58,12 +71,13 @@ def start_daemon(state_dir: str, sim_speed: float, in_process: bool):
     else:
         sim = subprocess.Popen([sys.executable, "-m", "clients.cli", "simulate", "--sim-speed",
                                 str(sim_speed)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                               text=True, cwd=REPO)
+                               text=True, cwd=repo, env=env,
+                               preexec_fn=(lambda: prioritise(*sim_first)) if sim_first else None)
         procs.append(sim)
         config = Path(state_dir) / "c5xd.yaml"
         config.write_text(f"printer:\n  port: {sim.stdout.readline().strip()}\n")
         args += ["--config", str(config)]
-    daemon = subprocess.Popen(args, stdout=subprocess.PIPE, text=True, cwd=REPO)
+    daemon = subprocess.Popen(args, stdout=subprocess.PIPE, text=True, cwd=repo, env=env)
     procs.insert(0, daemon)
     m = re.search(r"listening on (http://\S+)", daemon.stdout.readline())
     if not m:
@@ -77,6 +91,9 @@ def cpu_seconds(pid: int) -> float:
     """User + system CPU time of a process so far (Linux /proc)."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+PACE = 500     # lines/s the firmware takes short_moves at: one 2 ms move a line
 
 
 def short_moves(n: int) -> bytes:
@@ -219,6 +236,16 @@ async def main(args) -> int:
     return 0
 
 
+def status_probe(url: str, seconds: float, interval: float) -> dict:
+    """benchmarks/status_probe.py's latencies (run from a thread at the daemon's priority)."""
+    out = subprocess.run([sys.executable, str(REPO / "benchmarks" / "status_probe.py"), url,
+                          "--seconds", str(seconds), "--interval", str(interval)],
+                         capture_output=True, text=True, timeout=seconds + 120)
+    if out.returncode != 0:
+        raise SystemExit(f"the status probe failed: {out.stderr.strip()}")
+    return json.loads(out.stdout)
+
+
 def small_gcode(k: int) -> bytes:
     return ("; flood job %d\nG21\nG90\n" % k + "".join(
         f"G1 X{i % 40} Y{(i * 7) % 40} F3000\n" for i in range(20))).encode()
@@ -250,7 +277,15 @@ async def flood(url: str, n: int, concurrency: int = 16) -> tuple[int, int, floa
 
 async def stream_first(args) -> int:
     with tempfile.TemporaryDirectory() as state:
-        procs, url = start_daemon(state, args.sim_speed, args.in_process_sim)
+        procs, url = start_daemon(state, args.sim_speed, args.in_process_sim,
+                                  Path(args.daemon_repo), (args.sim_sched, args.sim_nice))
+        if not args.in_process_sim:
+            print(f"c5xd from {args.daemon_repo}; its simulated printer at "
+                  f"{priority(procs[1].pid)}, the daemon at nice {os.nice(0)}")
+        # Linux keeps a nice value per thread: a thread made now keeps the daemon's priority
+        # after this one lowers its own, and the status probe is started from it
+        launcher = ThreadPoolExecutor(1)
+        launcher.submit(int).result()
         os.nice(args.client_nice)   # the clients below the daemon and the simulator
         try:
             async with aiohttp.ClientSession() as s:
@@ -286,20 +321,26 @@ async def stream_first(args) -> int:
 
                         async def going():
                             return time.monotonic() < end
-                        return await hammer(url, n, going, args.interval)
+                        probe = asyncio.get_running_loop().run_in_executor(
+                            launcher, status_probe, url, args.phase, args.interval)
+                        lat = await hammer(url, n, going, args.interval)
+                        return lat, await probe
                     return load
 
                 async def quiet():
                     await asyncio.sleep(args.phase)
                 idle, _, _ = await phase("idle", quiet)
-                print(f"stream, no clients: {idle:.0f} lines/s (the idle rate)")
+                print(f"stream, no clients: {idle:.0f} lines/s (the idle rate; the firmware's own "
+                      f"pace is {PACE} lines/s: on a loaded machine the idle phase falls short too)")
                 results = {}
                 for n in (50, 200):
-                    rate, lat, took = await phase(f"{n} clients", clients(n))
-                    results[n] = (rate, lat)
+                    rate, (lat, probe), took = await phase(f"{n} clients", clients(n))
+                    results[n] = (rate, lat, probe)
                     print(f"stream, {n} clients polling every {args.interval * 1000:.0f} ms: "
                           f"{rate:.0f} lines/s ({100 * rate / idle:.1f} % of idle); status "
-                          f"{summary(lat)} ({len(lat) / took:.0f} req/s)")
+                          f"{summary(lat)} ({len(lat) / took:.0f} req/s) at the clients' nice "
+                          f"{os.nice(0)}; the probe at nice {probe['nice']}: "
+                          f"{summary(np.asarray(probe['ms']) / 1000)}")
 
                 async def submissions():
                     return await flood(url, args.flood)
@@ -320,12 +361,16 @@ async def stream_first(args) -> int:
                 print(f"longest gap between two lines sent over the whole print: {gap:.1f} ms "
                       f"(host's part, ok to next line: {stats.get('max_send_delay_ms', float('nan')):.1f}"
                       f" ms), {stats.get('acked')} lines")
-                p99 = np.percentile(np.asarray(results[50][1]) * 1000, 99)
+                p99 = np.percentile(np.asarray(results[50][2]["ms"]), 99)
+                p99_load = np.percentile(np.asarray(results[50][1]) * 1000, 99)
                 worst = min(results[50][0], results[200][0], rate_f) / idle
+                least = min(results[50][0], results[200][0], rate_f) / PACE
+                print(f"the slowest loaded phase: {100 * least:.1f} % of the firmware's pace")
                 print(f"bars: stream >= 95 % of idle under load: {100 * worst:.1f} % "
                       f"{'yes' if worst >= 0.95 else 'NO'};  gap <= 50 ms: "
                       f"{'yes' if gap <= 50 else 'NO'};  status p99 at 50 clients {p99:.2f} ms <= 20 ms:"
-                      f" {'yes' if p99 <= 20 else 'NO'};  load average {os.getloadavg()[0]:.1f} "
+                      f" {'yes' if p99 <= 20 else 'NO'} (the probe; the load clients' own "
+                      f"{p99_load:.2f} ms);  load average {os.getloadavg()[0]:.1f} "
                       f"on {os.cpu_count()} cores")
         finally:
             for proc in procs:
@@ -352,6 +397,9 @@ if __name__ == "__main__":
                         "during a submission flood, and the longest line gap")
     p.add_argument("--flood", type=int, default=1000, help="submissions in the flood phase")
     p.add_argument("--phase", type=float, default=6.0, help="seconds per client phase")
+    p.add_argument("--daemon-repo", default=str(REPO),
+                   help="run c5xd (and the simulator) from this checkout (default: this one)")
+    add_sim_arguments(p)
     p.add_argument("--client-nice", type=int, default=10,
                    help="how much lower the clients' CPU priority is than the daemon's")
     args = p.parse_args()

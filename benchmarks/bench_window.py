@@ -33,6 +33,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from bench_stream import c5x_stream  # noqa: E402  (the same `c5x stream` run)
+from simulator_first import add_arguments as add_sim_arguments, prioritise, priority  # noqa: E402
 
 
 def job(n: int) -> str:
@@ -44,10 +45,12 @@ def job(n: int) -> str:
 def start_sim(args) -> tuple[subprocess.Popen, str]:
     proc = subprocess.Popen([sys.executable, "-m", "clients.cli", "simulate", "--dialect", "marlin",
                              "--latency-ms", str(args.latency_ms), "--work-ms", str(args.work_ms)],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: prioritise(args.sim_sched, args.sim_nice))
     port = proc.stdout.readline().strip()
     if not port:
         raise SystemExit(f"the simulator did not start: {proc.stderr.read()}")
+    args.sim_priority = priority(proc.pid)
     return proc, port
 
 
@@ -117,6 +120,7 @@ def main(args) -> int:
           f"{', '.join(f'{r:.0f}' for r in rates)})")
     print(f"simulator's own lateness sending: mean {statistics.mean(late) if late else float('nan'):.3f}"
           f" ms per line (counts against the host)")
+    print(f"simulator at {args.sim_priority}, the host streaming at nice {os.nice(0)}")
     share = rate / ideal
     print(f"window kept full: {100 * share:.1f} % of the ideal (bar 94 %): "
           f"{'yes' if share >= 0.94 else 'NO'};  load average {os.getloadavg()[0]:.1f} on "
@@ -131,6 +135,7 @@ if __name__ == "__main__":
     p.add_argument("--latency-ms", type=float, default=1.0)
     p.add_argument("--work-ms", type=float, default=0.2)
     p.add_argument("--in-flight", type=int, default=4)
+    add_sim_arguments(p)
     p.add_argument("--daemon", action="store_true",
                    help="stream as a job through a c5xd daemon instead of c5x stream")
     sys.exit(main(p.parse_args()))

@@ -194,7 +194,12 @@ class Simulator:
                 continue
             self._queue.append((arrival, line))
         self.max_queued = max(self.max_queued, len(self._queue))
-        self._wake.set()
+        if self._queue and self._queue[0][0] > now:
+            # behind a latency: wake the firmware when the line is due, not now (waking now to
+            # sleep until then is two more loop turns a line, late lines on a busy machine)
+            self._loop.call_at(self._queue[0][0], self._wake.set)
+        else:
+            self._wake.set()
 
     async def _process(self) -> None:
         while True:
@@ -276,7 +281,9 @@ class Simulator:
             due = self._out[-1][0]          # lines leave in the order they were said
         self._out.append((due, data))
         if self._flush_handle is None:      # one write for all a batch of lines has to say
-            self._flush_handle = self._loop.call_soon(self._flush)
+            # (the loop's clock is time.monotonic: a due time is a loop time)
+            self._flush_handle = self._loop.call_at(self._out[0][0], self._flush) \
+                if self.latency else self._loop.call_soon(self._flush)
 
     def _flush(self) -> None:
         if self._flush_handle:

@@ -25,3 +25,30 @@ def test_same_commands_as_the_whole_file(tmp_path):
     assert g[BLOCK + 3] == (BLOCK + 3, want[BLOCK + 3]) and g[BLOCK - 2][1] == want[BLOCK - 2]
     assert g[-1] == (len(want) - 1, "M84")
     g.close()
+
+
+def test_the_next_block_is_read_ahead_off_the_streams_thread(tmp_path):
+    """The stream reads forward; the block after the one it is in is read in another thread
+    meanwhile, so the link thread never stops to read 2,048 lines; close ends that thread."""
+    import threading
+    import time
+
+    path = tmp_path / "job.gcode"
+    path.write_bytes(b"".join(b"G1 X%d F600\n" % i for i in range(3 * BLOCK + 5)))
+    readers = []
+
+    class Watched(GcodeFile):
+        def _read(self, block):
+            readers.append((block, threading.current_thread() is threading.main_thread()))
+            return super()._read(block)
+
+    g = GcodeFile.scan(path)
+    w = Watched(g.path, g._offsets, g._first_lines, len(g))
+    assert [c for _, c in w] == [f"G1 X{i} F600" for i in range(3 * BLOCK + 5)]
+    assert readers[0] == (0, True)                   # the first block: nothing read ahead yet
+    assert sorted(b for b, here in readers[1:] if not here) == [1, 2, 3], readers
+    w.close()
+    deadline = time.monotonic() + 5
+    while any(t.name.startswith("c5xd-gcode-ahead") for t in threading.enumerate()):
+        assert time.monotonic() < deadline, "the read-ahead thread outlived close()"
+        time.sleep(0.01)
