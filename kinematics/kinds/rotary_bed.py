@@ -41,7 +41,11 @@ class RotaryBed(Kinematics):
         # lean allowed is the configured one plus the skew, and no pose leans further.
         self.skew_deg = float(np.degrees(np.arcsin(min(1.0, abs(float(self.u_A @ self.u_B))))))
         self.lean_deg = config.motion.singularity_deg + self.skew_deg
-        self.sin_singular = np.sin(np.radians(self.lean_deg))
+        # what easing B may add to the lean: singularity_deg, not lean_deg (the skew is the
+        # lean no pose can avoid within the skew of the pole, not room for B to lag elsewhere:
+        # lagging into it leaned joined rings round the pole 0.100°, past verify's 0.1°)
+        self.hold_deg = config.motion.singularity_deg
+        self.sin_singular = np.sin(np.radians(self.hold_deg))
         self.arm = float(np.linalg.norm(self.c_B - self.c_A))
         # The usual build (tilt axis horizontal, B axis vertical) gets the second solution by
         # symmetry; ``mirror`` is then the horizontal part of c_B − c_A.
@@ -155,11 +159,13 @@ class RotaryBed(Kinematics):
         where = where or (lambda i: f"point {i}")
         starts = np.array([0] if path_starts is None else path_starts, int)
         (_, B1), (_, B2), ok = self.solutions(n, tilts=False)
+        floor = np.zeros(N)   # the lean no pose avoids: the nearest approach, where none is exact
         if not ok.all():
             # where the circles miss each other (a skewed B axis, within its skew of the pole)
             # both solutions are the nearest approach: fine if it leans no more than allowed
             near = self._lean(self._pose_for(tips[~ok], n[~ok], B1[~ok]), n[~ok])
             far = near > self.lean_deg + 1e-9
+            floor[~ok] = near
             if far.any():
                 i = int(np.flatnonzero(~ok)[np.argmax(far)])
                 raise KinematicsError(f"{where(i)}: normal {np.round(n[i], 4).tolist()} cannot be "
@@ -189,7 +195,7 @@ class RotaryBed(Kinematics):
                 poses = self._pose_for(tips, n, np.where(free, T, exact))
                 # the eased B assumes perpendicular axes; where a skewed machine would lean
                 # further than allowed with it, the nearest exact solution instead
-                over = free & (self._lean(poses, n) > self.lean_deg + 1e-9)
+                over = free & (self._lean(poses, n) > np.maximum(self.hold_deg, floor) + 1e-9)
                 if over.any():
                     poses[over] = self._pose_for(tips[over], n[over], exact[over])
             branches.append((poses, self._bad(poses)))

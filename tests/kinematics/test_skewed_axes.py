@@ -30,9 +30,7 @@ def skewed(lean_deg: float, toward_deg: float) -> dict:
 @pytest.fixture(scope="module")
 def buzzer_job():
     from slicing import SliceSettings, load_mesh, slice_files
-    # rings as separate paths: joined into one (issue 16) the innermost rings round the pole lean
-    # 0.100° on the 0.1°/53° skew (0.048° apart), which verify's 0.1° refuses; a known gap
-    # (README, "Continuous contours"), the joined rings' own check below
+    # rings as separate paths here (each starts B afresh); joined, below
     settings = SliceSettings(pattern="contour", width=0.5, layer_height=0.2, speed=20, join_contours=False)
     tp = slice_files(str(EXAMPLE / "buzzer.stl"), str(EXAMPLE / "boundary.json"), settings).to_dict()
     return tp, load_mesh(str(EXAMPLE / "buzzer.stl"))
@@ -61,6 +59,10 @@ def test_a_pose_near_the_pole_never_leans_past_the_allowance():
         _, axes = k.forward(k.inverse(np.tile([0.0, 0.0, 10.0], (len(n), 1)), n))
         lean = np.degrees(np.arccos(np.clip((axes * n).sum(axis=1), -1, 1)))
         assert lean.max() <= k.lean_deg + 1e-9, tilt
+        # where an exact pose exists, holding B back leans the tool no more than singularity_deg
+        # (the skew is no licence to lean further there)
+        _, _, exact = k.solutions(n, tilts=False)
+        assert lean[exact].max(initial=0.0) <= 0.05 + 1e-9, tilt
 
 
 def test_slice_refuses_gcode_its_own_check_rejects(tmp_path, capsys, buzzer_job):
@@ -82,19 +84,18 @@ def test_slice_refuses_gcode_its_own_check_rejects(tmp_path, capsys, buzzer_job)
         require_verified(mesh, m, toolpath_to_gcode(tp, m, mesh=mesh).text, toolpath=tp)
 
 
-def test_joined_rings_on_a_skewed_b_axis_are_refused_or_within_verify():
-    """The joined contour on the skewed machines: slicing's own check either passes it (lean within
-    0.1°) or refuses it in one line naming the check; it never writes G-code verify rejects."""
-    from kinematics.errors import KinematicsError
+def test_joined_rings_on_a_skewed_b_axis_print_within_verify():
+    """The joined contour (one path, the innermost rings round the pole) on the skewed machines:
+    it passes slicing's own check, the tool leaning no more than singularity_deg (0.05°, and the
+    G-code's rounding). Before, B held back through the joins leaned it 0.100° on the 0.1°/53°
+    skew, past verify's 0.1°, and slicing refused it."""
     from slicing import load_mesh, slice_files
     tp = slice_files(str(EXAMPLE / "buzzer.stl"), str(EXAMPLE / "boundary.json"), {}).to_dict()
+    assert len(tp["paths"]) == 1
     mesh = load_mesh(str(EXAMPLE / "buzzer.stl"))
     for lean_deg, toward_deg in ((0.1, 53.0), (0.05, 0.0), (0.1, 90.0)):
         machine = load_machine(skewed(lean_deg, toward_deg))
         res = toolpath_to_gcode(tp, machine, job_name="buzzer", mesh=mesh)
-        try:
-            checks = require_verified(mesh, machine, res.text, layer_height=0.2, toolpath=tp)["checks"]
-        except KinematicsError as exc:
-            assert "axis_angle_deg worst" in str(exc) and "(limit 0.1)" in str(exc)
-        else:
-            assert checks["axis_angle_deg"]["worst"] <= 0.1
+        checks = require_verified(mesh, machine, res.text, layer_height=0.2, toolpath=tp)["checks"]
+        assert checks["axis_angle_deg"]["worst"] <= 0.05 + 0.002, (lean_deg, toward_deg)
+        assert checks["width_error"]["worst"] < 0.005
