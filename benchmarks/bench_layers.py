@@ -118,7 +118,8 @@ def main() -> int:
         "coverage_per_layer": [round(l["coverage"], 5) for l in zz["report"]["layers"]],
         "crossings": int(len(ang)), "crossing_median_deg": round(float(np.median(ang)), 2),
         "crossing_share_within_2deg": round(float(np.mean(np.abs(ang - 90) <= 2)), 4),
-        "crossing_p5_deg": round(float(np.percentile(ang, 5)), 2)}
+        "crossing_p5_deg": round(float(np.percentile(ang, 5)), 2),
+        "crossing_worst_off_90_deg": round(float(np.abs(ang - 90).max()), 2)}
     ct, ct_text, ct_s = skin(tmp, "contour", None)
     out["contour"] = {"seconds": round(ct_s, 2),
                       "tip_error_mm_per_layer": [round(e, 5) for e in tip_errors(ct_text)],

@@ -6,25 +6,26 @@ curves that cross at 90° do not cross at 90° away from the centre (on the buzz
 crossings open to 86° at 15 mm). The lines that cross C's parallels at right angles everywhere are
 the geodesics normal to C: the level sets of ψ(x) = where along C the point nearest x lies. ψ is
 C's arc length extended over the surface by the vector heat method (potpourri3d's
-``extend_scalar``, each point taking the value of its geodesically nearest source), then made
-square, face by face, to the very field whose level sets the layer below's lines are (sparse least
-squares: the heat estimate alone left 7 % of the buzzer's crossings outside 90 ± 2°, this 0.3 %).
+``extend_scalar``, each point taking the value of its geodesically nearest source), then carried
+from the curve along the steepest descent of the very field whose level sets the layer below's
+lines are, vertex by vertex through the face the descent runs across, so ψ's level sets are that
+field's orthogonal trajectories. The heat estimate alone left 7 % of the buzzer's crossings
+outside 90 ± 2°; made square to it face by face by least squares 0.14 / 0.26 % (layers 1/2,
+2/3: the faces outnumber the vertices two to one, so the misfit spreads); carried along the
+descent 0.09 / 0.19 %.
 Their spacing follows the surface (closer on a dome away from C); the widths solve shares that out.
 """
 from __future__ import annotations
 
 import numpy as np
 import potpourri3d as pp3d
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from scipy.spatial import cKDTree
 
 from .errors import SliceInputError
+from .surface_region import NEAR_EXACT
 
 SOURCE_STEP = 0.01   # mm between samples of the reference curve
 SOURCE_REACH = 0.3   # mm: vertices this near the curve take the arc length of their foot on it
-PIN = 10.0           # weight holding ψ to the arc length near the curve
-SMOOTH = 0.01        # weight of the smoothing, per edge (keeps the least squares well posed)
 
 
 def along_normals(region, turn_deg: float, u: np.ndarray, v: np.ndarray, centre: np.ndarray) -> np.ndarray:
@@ -55,36 +56,11 @@ def along_normals(region, turn_deg: float, u: np.ndarray, v: np.ndarray, centre:
     solver = pp3d.MeshVectorHeatSolver(region.vertices, region.triangles)
     psi = np.asarray(solver.extend_scalar(vert.tolist(), a[j[vert]]), dtype=np.float64)
     # the lines of the layer below are level sets of the signed distance from its reference
-    # curve; ψ made square to that field face by face (least squares, from the heat estimate)
+    # curve, marched as that layer's were (seeded exactly near the curve); ψ carried along that
+    # field's descent from the curve (the heat estimate kept where a descent leaves the mesh)
     sources = [region.sources(a_, b_, t_) for _, a_, b_, t_, _ in curves]
-    below = np.sign(phi) * region.distance_from(sources)
-    return _square_to(region, below, psi, vert, a[j[vert]])
-
-
-def _square_to(region, field: np.ndarray, guess: np.ndarray, fixed: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """ψ with ∇ψ·∇field = 0 on every face (weighted by its area), ψ = values at `fixed`, a little
-    smoothing, solved as sparse least squares around `guess`."""
-    v, f = region.vertices, region.triangles
-    p = v[f]
-    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    area2 = np.linalg.norm(n, axis=1).clip(1e-300)
-    n /= area2[:, None]
-    edges = [p[:, 2] - p[:, 1], p[:, 0] - p[:, 2], p[:, 1] - p[:, 0]]
-    basis = np.stack([np.cross(n, e) / area2[:, None] for e in edges], axis=1)   # (F, 3 corners, 3)
-    g = np.einsum("fi,fij->fj", field[f], basis)
-    g /= np.linalg.norm(g, axis=1, keepdims=True).clip(1e-300)
-    coef = np.einsum("fij,fj->fi", basis, g) * np.sqrt(0.5 * area2)[:, None]
-    rows = [sp.csr_matrix((coef.ravel(), (np.repeat(np.arange(len(f)), 3), f.ravel())), shape=(len(f), len(v)))]
-    rows.append(sp.csr_matrix((np.full(len(fixed), PIN), (np.arange(len(fixed)), fixed)), shape=(len(fixed), len(v))))
-    e = np.unique(np.sort(np.vstack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
-    k = np.arange(len(e))
-    rows.append(sp.csr_matrix((np.r_[np.full(len(e), SMOOTH), np.full(len(e), -SMOOTH)], (np.r_[k, k], np.r_[e[:, 0], e[:, 1]])),
-                              shape=(len(e), len(v))))
-    A = sp.vstack(rows).tocsr()
-    rhs = np.r_[np.zeros(len(f)), PIN * values, np.zeros(len(e))]
-    # solved for the correction to the heat estimate: the normal equations, factorised once
-    r = rhs - A @ guess
-    return guess + spla.spsolve((A.T @ A).tocsc(), A.T @ r)
+    below = np.sign(phi) * region.distance_from(sources, near=NEAR_EXACT, closed=[c for *_, c in curves])
+    return _transport(region, below, psi, vert, a[j[vert]])
 
 
 def _densify_with_arc(pts: np.ndarray, t: np.ndarray, step: float):
@@ -95,3 +71,59 @@ def _densify_with_arc(pts: np.ndarray, t: np.ndarray, step: float):
     f = (np.arange(k.sum()) - np.repeat(np.cumsum(k) - k, k)) / np.repeat(k, k)
     fine = pts[idx] + f[:, None] * (pts[idx + 1] - pts[idx])
     return np.vstack([fine, pts[-1:]]), np.r_[t[idx] + f * seg[idx], t[-1]], None
+
+
+def _transport(region, field: np.ndarray, guess: np.ndarray, fixed: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """ψ carried unchanged along the steepest descent of `field` from every vertex down to the
+    vertices held at `values`: each vertex takes ψ where the line from it against field's
+    gradient leaves its one-ring (interpolated on the opposite edge of the face it runs
+    through), so ψ's level sets are field's orthogonal trajectories of the very triangulated
+    field whose level sets the lines below are. Vertices whose line leaves the mesh keep
+    `guess`. Solved as a fixed point, all vertices at once: the dependencies run from larger
+    |field| to smaller, so it settles in as many rounds as the longest chain of faces."""
+    v, f = region.vertices, region.triangles
+    p = v[f]
+    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    area2 = np.linalg.norm(n, axis=1).clip(1e-300)
+    n /= area2[:, None]
+    edges = [p[:, 2] - p[:, 1], p[:, 0] - p[:, 2], p[:, 1] - p[:, 0]]
+    g = sum(field[f[:, k], None] * np.cross(n, edges[k]) / area2[:, None] for k in range(3))
+    # the descent direction at a vertex: its faces' gradients, area weighted, made tangent
+    gv = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(gv, f[:, k], g * area2[:, None])
+    nv = region.vertex_normals
+    gv -= np.einsum("ij,ij->i", gv, nv)[:, None] * nv
+    d = -np.sign(field)[:, None] * gv          # towards the curve from either side
+    # every (vertex, face) corner: does d point into the face's angle at that vertex?
+    corner = np.repeat(np.arange(len(f)), 3)
+    k = np.tile(np.arange(3), len(f))
+    vi = f[corner, k]
+    ai, bi = f[corner, (k + 1) % 3], f[corner, (k + 2) % 3]
+    ea, eb = v[ai] - v[vi], v[bi] - v[vi]
+    dd = d[vi]
+    # d = α·ea + β·eb in the face's plane (least squares in 3-D: d is tangent, nearly in plane)
+    aa, ab, bb = (ea * ea).sum(1), (ea * eb).sum(1), (eb * eb).sum(1)
+    da, db = (dd * ea).sum(1), (dd * eb).sum(1)
+    det = (aa * bb - ab * ab).clip(1e-300)
+    alpha, beta = (bb * da - ab * db) / det, (aa * db - ab * da) / det
+    ok = (alpha >= -1e-12) & (beta >= -1e-12) & (alpha + beta > 1e-300)
+    t = np.where(ok, beta / np.where(ok, alpha + beta, 1.0), 0.0)
+    # one face per vertex: the first whose angle holds d
+    order = np.flatnonzero(ok)
+    first = np.full(len(v), -1)
+    first[vi[order[::-1]]] = order[::-1]
+    held = np.zeros(len(v), dtype=bool)
+    held[fixed] = True
+    moving = np.flatnonzero((first >= 0) & ~held)
+    c = first[moving]
+    a_, b_, t_ = ai[c], bi[c], t[c]
+    psi = guess.copy()
+    psi[fixed] = values
+    for _ in range(4 * int(np.sqrt(len(v))) + 10):
+        new = (1 - t_) * psi[a_] + t_ * psi[b_]
+        change = np.abs(new - psi[moving]).max(initial=0.0)
+        psi[moving] = new
+        if change < 1e-12:
+            break
+    return psi

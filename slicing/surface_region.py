@@ -72,18 +72,23 @@ class SurfaceRegion:
         distances = [[0.0] * len(c) for c in sub_curves]
         if near > 0:
             seeds, d_seed = self._near_seeds(polylines, near, loops)
+            # each seed given as the corner of a face whose corners are all seeds: fast marching
+            # starts a seed's face's other corners at the seed's value plus their distance from
+            # it, and keeps that; a corner beyond the seeded band then stays too far (0.2 mm on
+            # the buzzer's pole, a kink in every zig-zag line across it)
+            seeded = np.zeros(len(self.vertices), dtype=bool)
+            seeded[seeds] = True
+            whole = np.flatnonzero(seeded[self.triangles].all(axis=1))
+            face_of = np.full(len(self.vertices), -1)
+            face_of[self.triangles[whole].ravel()] = np.repeat(whole, 3)
+            keep = face_of[seeds] >= 0
+            seeds, d_seed = seeds[keep], d_seed[keep]
             if len(seeds):
-                corner_face = self._vertex_face[seeds]
+                corner_face = face_of[seeds]
                 corner = (self.triangles[corner_face] == seeds[:, None]).astype(np.float64)
                 sub_curves.append([(int(f), c.tolist()) for f, c in zip(corner_face, corner)])
                 distances.append(d_seed.tolist())
         return np.asarray(self.fmm.compute_distance(sub_curves, distances), dtype=np.float64)
-
-    @cached_property
-    def _vertex_face(self) -> np.ndarray:
-        out = np.zeros(len(self.vertices), dtype=np.int64)
-        out[self.triangles.ravel()] = np.repeat(np.arange(len(self.triangles)), 3)
-        return out
 
     def _near_seeds(self, polylines, near: float, closed: list[bool]):
         segs = SegmentSet([np.vstack([p, p[:1]]) if c else p for p, c in zip(polylines, closed)])

@@ -196,3 +196,27 @@ def test_where_a_region_narrows_gap_fill_beads_take_the_spindles_ahead_of_ring_t
     assert without["coverage"] < 0.98 < 0.99 <= m["coverage"]
     assert m["spill"] <= 0.005 and m["width_jump_over_w"] <= 0.15
     assert m["double_coverage"] <= 0.05   # gap beads no narrower than 0.75 w overlap thin spindles
+
+
+def test_a_field_seeded_near_its_curve_stays_true_past_the_seeded_band():
+    """The zig-zag's reference field on the example buzzer's dome (radius ~50 mm, a polar mesh
+    with a pole vertex): distances from the section y = 0, carried by fast marching from the
+    straight-line seeds within NEAR_EXACT of it, just past that band (up to 4 mm, where the
+    dome's curvature puts the distance to the curve under 0.01 mm off the geodesic one) stay
+    within 0.15 mm of it, 90 % of them within 0.03 mm (first-order marching's own error). Before,
+    a seed's face reaching past the band started its outer corners too far and held them: 0.25 mm
+    off beside the pole, a kink in every zig-zag line across it."""
+    from pathlib import Path
+    from slicing import load_boundary, load_mesh
+    from slicing.surface_region import NEAR_EXACT
+    example = Path(__file__).resolve().parents[2] / "examples" / "buzzer"
+    surface = Surface(load_mesh(str(example / "buzzer.stl")))
+    region = build(surface, snap_loops(surface, load_boundary(str(example / "boundary.json")), 0.5))
+    curves = region.iso_lines(region.vertices[:, 1], 0.0)
+    field = region.distance_from([region.sources(a, b, t) for _, a, b, t, _ in curves], near=NEAR_EXACT,
+                                 closed=[c for *_, c in curves])
+    exact, _ = SegmentSet([c[0] for c in curves]).nearest(region.vertices)
+    band = (exact > NEAR_EXACT) & (exact < 4.0) & (np.hypot(*region.vertices[:, :2].T) < 6.0)
+    assert band.sum() > 50
+    err = np.abs(field[band] - exact[band])
+    assert err.max() < 0.15 and np.percentile(err, 90) < 0.03, np.percentile(err, [90, 100])

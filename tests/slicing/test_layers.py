@@ -122,15 +122,17 @@ def crossing_angles(tp, lower, upper, centre, inside):
 
 def test_crossing_layers_cross_square_on_the_curved_surface(skin):
     """The 0°/90° skin's zig-zag lines cross at 90° ± 2° on the dome (not only in the projection
-    plane): 98 % of the crossings inside the last perimeters (1.5 mm in from the boundary circle of
-    radius 19), the median within 0.5°. (99.77 % before main's zig-zag changes of 92ac4db, 98.5 %
-    with them; parallels alone give 59 %.)"""
+    plane): 99.5 % of the crossings inside the last perimeters (1.5 mm in from the boundary circle
+    of radius 19), none off by more than 3°, the median within 0.5°. (99.91 / 99.81 %, worst
+    2.5° off; 98.5 %, worst 7.4° off, before the seeded distance field was mended and ψ carried
+    along its descent; parallels alone give 59 %.)"""
     tp, _, _ = skin
     for lower, upper in ((1, 2), (2, 3)):
         ang = crossing_angles(tp, lower, upper, (0.0, 0.0), 17.5)
         assert len(ang) > 2000
         assert abs(np.median(ang) - 90) <= 0.5, np.median(ang)
-        assert np.mean(np.abs(ang - 90) <= 2.0) >= 0.98, (lower, upper, np.percentile(ang, [0.5, 1, 5, 50]))
+        assert np.mean(np.abs(ang - 90) <= 2.0) >= 0.995, (lower, upper, np.percentile(ang, [0, 0.5, 1, 50]))
+        assert np.abs(ang - 90).max() <= 3.0, (lower, upper, np.abs(ang - 90).max())
 
 
 def test_the_cli_says_what_is_wrong_with_layer_options(tmp_path):
