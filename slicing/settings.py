@@ -40,6 +40,10 @@ class SliceSettings(BaseModel):
                                                      "surface offset by (k-1)·layer_height along its normals")
     layer_inset: float = Field(0.0, ge=0.0, le=10.0, description="each layer's boundary lies this much inside the "
                                                                   "one below's, mm")
+    folds: Literal["refuse", "trim"] = Field(
+        "refuse", description="where the layers' offset surfaces fold (the part concave with a radius under the "
+                              "layers' height): refuse the job naming the place, or trim each layer's region away "
+                              "from it")
     angles: list[float] | None = Field(None, min_length=1, max_length=50,
                                        description="zig-zag angle per layer, repeated in turn (0, 90: crossing "
                                                    "layers); in place of angle")

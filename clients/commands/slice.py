@@ -40,6 +40,8 @@ def add_slicing_options(p) -> None:
     p.add_argument("--units", choices=["mm", "inch", "m"], help="the unit the mesh and boundary are drawn in (default mm)")
     p.add_argument("--layers", type=int, help="conformal layers, each on the one below (default 1)")
     p.add_argument("--layer-inset", type=float, help="each layer's boundary this far inside the one below's, mm")
+    p.add_argument("--folds", choices=["refuse", "trim"],
+                   help="where the layers' offset surfaces fold: refuse (default) or trim each layer away from it")
     p.add_argument("--angles", type=_numbers, metavar="A,B,...",
                    help="zig-zag angle per layer, in turn (0,90: crossing layers)")
     p.add_argument("--patterns", type=_words, metavar="P,Q,...", help="pattern per layer, in turn (contour,zigzag)")
@@ -75,7 +77,7 @@ def _words(text: str) -> list[str]:
 
 def settings_from_args(args) -> dict:
     keys = ("pattern", "angle", "perimeters", "width", "layer_height", "speed", "strategy", "max_segment", "split_angle",
-            "units", "layers", "layer_inset", "angles", "patterns", "seam", "tool", "material")
+            "units", "layers", "layer_inset", "folds", "angles", "patterns", "seam", "tool", "material")
     out = {k: getattr(args, k) for k in keys if getattr(args, k, None) is not None}
     if args.no_compensation:
         out["compensation"] = False

@@ -178,6 +178,33 @@ def test_a_fold_of_the_offset_surfaces_is_refused_with_the_place_named(tmp_path)
     assert 1.5 < radius < 2.5
 
 
+def test_a_fold_is_trimmed_away_from_each_layer_it_would_fold_with_folds_trim(tmp_path):
+    """The same bowl and twelve layers with `--folds trim`: the layers whose tips would lie
+    deeper than the bowl's radius (10 to 12: k × 0.2 mm from 2.0 mm, the bowl's estimated radius
+    1.99 mm) keep clear of it (no bead within 2 mm of the axis, the bowl's rim at 1.6 mm plus a
+    bead width), and their reports name the place; the layers below still fill the bowl, and
+    every layer covers its own (trimmed) region."""
+    mesh, _ = _bowl(2.0)
+    t = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+    ring = np.column_stack([4.5 * np.cos(t), 4.5 * np.sin(t), np.full_like(t, 2.0 - np.sqrt(2.0 ** 2 - 1.6 ** 2))])
+    stl, boundary = write_job(tmp_path, mesh, [ring], "bowl")
+    out = tmp_path / "trimmed.json"
+    r = c5x("slice", stl, "--boundary", boundary, "--layers", 12, "--folds", "trim", "--toolpath", out, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    tp = json.loads(out.read_text())
+    for layer in tp["report"]["layers"]:
+        k, trimmed = layer["layer"], layer["fold_trimmed"]
+        beads = np.vstack([p["points"] for p in tp["paths"] if p["layer"] == k])
+        reach = np.hypot(beads[:, 0], beads[:, 1]).min()
+        assert layer["coverage"] >= 0.995, layer
+        if k < 10:
+            assert trimmed is None and reach < 0.5, (k, trimmed, reach)
+        else:
+            assert reach > 2.0, (k, reach)
+            assert np.hypot(*trimmed["near_mm"][:2]) < 1.6 and trimmed["limit_mm"] == pytest.approx(k * H)
+            assert 1.5 < trimmed["smallest_concave_radius_mm"] < k * H
+
+
 def test_layer_inset_moves_each_layers_boundary_in_along_the_surface():
     """layer_inset 1 mm: layer k's outermost bead runs (k − 1) mm further in from the boundary
     (carried up onto its surface) than the first layer's w/2, within 0.05 mm all round; every layer
