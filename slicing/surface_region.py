@@ -74,7 +74,7 @@ class SurfaceRegion:
             seeds, d_seed = self._near_seeds(polylines, near, loops)
             # each seed given as the corner of a face whose corners are all seeds: fast marching
             # starts a seed's face's other corners at the seed's value plus their distance from
-            # it, and keeps that; a corner beyond the seeded band then stays too far (0.2 mm on
+            # it, and keeps that; a corner beyond the seeded band then stays too far (0.25 mm on
             # the buzzer's pole, a kink in every zig-zag line across it)
             seeded = np.zeros(len(self.vertices), dtype=bool)
             seeded[seeds] = True
