@@ -4,7 +4,7 @@ back, the firmware spends ``--work-ms`` on each command, and ``--in-flight`` com
 unanswered at once (Marlin's ADVANCED_OK dialect).
 
     nice -n 10 python benchmarks/bench_window.py [--lines 8000] [--repeat 3] [--latency-ms 1]
-        [--work-ms 0.2] [--in-flight 4] [--daemon]
+        [--work-ms 0.2] [--in-flight 4] [--daemon] [--repo CHECKOUT]
 
 A host that answers every ``ok`` at once keeps ``in_flight`` lines on the way all the time:
 ``in_flight`` lines per round trip (``2 × latency + work``), 4 per 2.2 ms = 1,818 lines/s with
@@ -15,7 +15,12 @@ host). ``--daemon`` streams the same file as a job through a running c5xd instea
 its own thread), the printer being the same simulator process.
 
 The simulator and the streamer each run in their own process; the load average is printed with
-the result, since on a shared machine other work weighs on both.
+the result, since on a shared machine other work weighs on both. So is the host's CPU per line,
+which the load does not change: the ``c5x stream`` process's CPU time (user + system, from the
+kernel's accounting of the finished child) less that of streaming 10 lines (start-up, imports,
+the handshake), over the lines; and the streamer's own CPU per line in-process
+(``benchmarks/streamer_cpu.py``: no I/O, no waiting). ``--repo`` runs another checkout's
+``c5x stream`` and streamer (a before/after with the same simulator and bench).
 """
 from __future__ import annotations
 
@@ -23,6 +28,7 @@ import argparse
 import json
 import os
 import re
+import resource
 import statistics
 import subprocess
 import sys
@@ -32,7 +38,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from bench_stream import c5x_stream  # noqa: E402  (the same `c5x stream` run)
 from simulator_first import add_arguments as add_sim_arguments, prioritise, priority  # noqa: E402
 
 
@@ -63,12 +68,26 @@ def stop_sim(proc: subprocess.Popen) -> dict:
     return {}
 
 
-def via_stream(path: str, port: str, in_flight: int) -> float:
-    summary = c5x_stream(path, port, in_flight)
-    return summary["lines"] / summary["seconds"]
+def c5x_stream(repo: Path, path: str, port: str, in_flight: int) -> tuple[dict, float]:
+    """`c5x stream` of ``repo``: its summary and the CPU seconds (user + system) it used."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    out = subprocess.run([sys.executable, "-m", "clients.cli", "stream", path, "--port", port,
+                          "--in-flight", str(in_flight), "--quiet"], cwd=repo,
+                         env={**os.environ, "PYTHONPATH": str(repo)},
+                         capture_output=True, text=True, timeout=900)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if out.returncode != 0:
+        raise SystemExit(f"c5x stream failed: {out.stdout} {out.stderr}")
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return json.loads(out.stdout), cpu
 
 
-def via_daemon(path: str, port: str, in_flight: int) -> float:
+def via_stream(path: str, port: str, in_flight: int, repo: Path) -> tuple[float, float]:
+    summary, cpu = c5x_stream(repo, path, port, in_flight)
+    return summary["lines"] / summary["seconds"], cpu
+
+
+def via_daemon(path: str, port: str, in_flight: int, repo: Path) -> tuple[float, None]:
     import requests
     with tempfile.TemporaryDirectory() as state:
         config = Path(state) / "c5xd.yaml"
@@ -76,7 +95,8 @@ def via_daemon(path: str, port: str, in_flight: int) -> float:
                           "queue:\n  autostart: true\n")
         daemon = subprocess.Popen([sys.executable, "-m", "c5xd.main", "--config", str(config),
                                    "--port", "0", "--state-dir", state, "--log-level", "WARNING"],
-                                  cwd=ROOT, stdout=subprocess.PIPE, text=True)
+                                  cwd=repo, stdout=subprocess.PIPE, text=True,
+                                  env={**os.environ, "PYTHONPATH": str(repo)})
         try:
             url = re.search(r"listening on (http://\S+)", daemon.stdout.readline()).group(1)
             while requests.get(url + "/api/c5xd/printer").json()["state"] != "idle":
@@ -90,27 +110,49 @@ def via_daemon(path: str, port: str, in_flight: int) -> float:
             if j["state"] != "done":
                 raise SystemExit(f"the job ended {j['state']}: {j['reason']}")
             stats = j["report"]["print"]
-            return stats["lines"] / stats["link_seconds"]
+            return stats["lines"] / stats["link_seconds"], None
         finally:
             daemon.terminate()
             daemon.wait(30)
+
+
+def streamer_cpu(repo: Path) -> str:
+    """The in-process figure (benchmarks/streamer_cpu.py) for ``repo``'s streamer."""
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "streamer_cpu.py"),
+                          "--repeat", "3", "--repo", str(repo)], capture_output=True, text=True,
+                         timeout=600)
+    if out.returncode != 0:
+        return f"(not measured: {out.stderr.strip().splitlines()[-1:]})"
+    return out.stdout.strip().split(": ", 1)[-1]
 
 
 def main(args) -> int:
     ideal = args.in_flight / ((2 * args.latency_ms + args.work_ms) / 1000.0)
     with tempfile.NamedTemporaryFile("w", suffix=".gcode", delete=False) as f:
         f.write(job(args.lines))
-    rates, lateness = [], []
+    with tempfile.NamedTemporaryFile("w", suffix=".gcode", delete=False) as short:
+        short.write(job(10))
+    repo = Path(args.repo).resolve()
+    rates, lateness, cpus, start_cpus = [], [], [], []
     try:
         for _ in range(args.repeat):
-            sim, port = start_sim(args)
-            try:
-                rates.append((via_daemon if args.daemon else via_stream)(f.name, port,
-                                                                         args.in_flight))
-            finally:
-                lateness.append(stop_sim(sim).get("output_lateness") or {})
+            for name, into in ((f.name, cpus), (short.name, start_cpus)):
+                if args.daemon and into is start_cpus:
+                    continue
+                sim, port = start_sim(args)
+                try:
+                    rate, cpu = (via_daemon if args.daemon else via_stream)(
+                        name, port, args.in_flight, repo)
+                    if into is cpus:
+                        rates.append(rate)
+                    into.append(cpu)
+                finally:
+                    late = stop_sim(sim).get("output_lateness") or {}
+                    if into is cpus:
+                        lateness.append(late)
     finally:
         os.unlink(f.name)
+        os.unlink(short.name)
     rate = statistics.median(rates)
     late = [x["mean_ms"] for x in lateness if x.get("mean_ms") is not None]
     who = "c5xd (the link on its own thread)" if args.daemon else "c5x stream"
@@ -121,6 +163,13 @@ def main(args) -> int:
     print(f"simulator's own lateness sending: mean {statistics.mean(late) if late else float('nan'):.3f}"
           f" ms per line (counts against the host)")
     print(f"simulator at {args.sim_priority}, the host streaming at nice {os.nice(0)}")
+    if not args.daemon:
+        per_line = [1e6 * (c - statistics.median(start_cpus)) / (args.lines - 10) for c in cpus]
+        inner = streamer_cpu(repo)
+        print(f"host CPU per line: c5x stream {statistics.median(per_line):.1f} µs (runs "
+              f"{', '.join(f'{x:.1f}' for x in per_line)}; its start-up, "
+              f"{statistics.median(start_cpus):.2f} s, taken off); the streamer alone, "
+              f"in-process: {inner}")
     share = rate / ideal
     print(f"window kept full: {100 * share:.1f} % of the ideal (bar 94 %): "
           f"{'yes' if share >= 0.94 else 'NO'};  load average {os.getloadavg()[0]:.1f} on "
@@ -135,6 +184,8 @@ if __name__ == "__main__":
     p.add_argument("--latency-ms", type=float, default=1.0)
     p.add_argument("--work-ms", type=float, default=0.2)
     p.add_argument("--in-flight", type=int, default=4)
+    p.add_argument("--repo", default=str(ROOT),
+                   help="the c5xd checkout whose `c5x stream` (or daemon) runs (default: this one)")
     add_sim_arguments(p)
     p.add_argument("--daemon", action="store_true",
                    help="stream as a job through a c5xd daemon instead of c5x stream")

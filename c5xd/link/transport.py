@@ -1,5 +1,6 @@
-"""Opening the byte stream to a printer: a serial port (pyserial-asyncio) or, for networked boards
-and serial-to-TCP bridges, ``socket://host:port`` / ``tcp://host:port``. Both give a
+"""Opening the byte stream to a printer: a serial port (opened by pyserial, read and written by
+the loop) or, for networked boards and serial-to-TCP bridges, ``socket://host:port`` /
+``tcp://host:port``. Both give a
 :class:`Source` (bytes pushed to a callback as they come) and a writer (``write``, ``close``);
 nothing above this module knows which it got.
 
@@ -16,7 +17,6 @@ from typing import Callable
 from urllib.parse import urlsplit
 
 import serial
-import serial_asyncio
 
 _NETWORK_SCHEMES = ("socket", "tcp")
 
@@ -69,34 +69,91 @@ async def open_transport(port: str, baud: int = 250000):
         transport, source = await loop.create_connection(Source, url.hostname, url.port)
         return source, transport
     try:
-        transport, source = await serial_asyncio.create_serial_connection(
-            loop, Source, url=port, baudrate=baud, timeout=0, write_timeout=0)
-    except serial.SerialException as exc:
+        ser = serial.serial_for_url(port, baudrate=baud, timeout=0, write_timeout=0)
+    except (serial.SerialException, ValueError) as exc:
         raise OSError(str(exc)) from None
-    return source, _DirectWriter(transport)
+    source = Source()
+    return source, _Port(loop, source, ser)
 
 
-class _DirectWriter:
-    """pyserial-asyncio's transport queues every write for the next loop turn (two epoll
-    changes and a turn of latency per write); when nothing is queued, write the fd at once, as
-    asyncio's own socket transports do, and leave only the remainder to the transport."""
+class _Port:
+    """A serial port on the loop, read and written with one ``os.read`` / ``os.write`` each.
 
-    def __init__(self, transport):
-        self._transport = transport
-        self._fd = transport.serial.fd
+    pyserial-asyncio's transport reads through ``Serial.read``, two ``select()`` calls, a timeout
+    object and a copy for every chunk, and queues every write for the next loop turn (two epoll
+    changes and a turn of latency): per line of a stream that was more than the streamer's own
+    work. pyserial still opens and configures the port (baud rate, raw mode, non-blocking); the
+    bytes go straight to the descriptor, a write's remainder (the port's buffer full) waits for
+    the descriptor to take it, as asyncio's own socket transports do.
+    """
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, source: Source, ser):
+        self._loop, self._source, self._serial = loop, source, ser
+        self._fd = ser.fd
+        self._pending = bytearray()
+        self._closed = False
+        loop.add_reader(self._fd, self._read_ready)
+
+    def _read_ready(self) -> None:
+        try:
+            data = os.read(self._fd, 65536)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as exc:       # a pty whose other end closed, a USB board unplugged: EIO
+            self._close(serial.SerialException(f"read failed: {exc}"))
+            return
+        if not data:
+            self._close(serial.SerialException("device reports readiness to read but returned "
+                                               "no data (device disconnected?)"))
+            return
+        self._source.data_received(data)
 
     def write(self, data: bytes) -> None:
-        if self._transport.get_write_buffer_size() == 0 and not self._transport.is_closing():
+        if self._closed:
+            return
+        if not self._pending:
             try:
                 n = os.write(self._fd, data)
             except (BlockingIOError, InterruptedError):
                 n = 0
             except OSError as exc:
                 raise ConnectionError(f"write to the printer port failed: {exc}") from None
-            data = data[n:]
-            if not data:
+            if n == len(data):
                 return
-        self._transport.write(data)
+            data = data[n:]
+            self._loop.add_writer(self._fd, self._write_ready)
+        self._pending += data
+
+    def _write_ready(self) -> None:
+        try:
+            n = os.write(self._fd, self._pending)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as exc:
+            self._close(serial.SerialException(f"write failed: {exc}"))
+            return
+        del self._pending[:n]
+        if not self._pending:
+            self._loop.remove_writer(self._fd)
 
     def close(self) -> None:
-        self._transport.close()
+        if self._pending and not self._closed:     # what is still queued, if the port takes it
+            try:
+                os.write(self._fd, self._pending)
+            except OSError:
+                pass
+        self._close(None)
+
+    def _close(self, exc: Exception | None) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._loop.remove_reader(self._fd)
+        if self._pending:
+            self._loop.remove_writer(self._fd)
+            self._pending.clear()
+        try:
+            self._serial.close()
+        except Exception:        # a vanished device: closing may fail too, nothing to keep
+            pass
+        self._loop.call_soon(self._source.connection_lost, exc)
