@@ -52,6 +52,9 @@ _AXIS = re.compile(r"(?<![A-Za-z])([A-Z]\d?):\s*(-?\d+(?:\.\d+)?)")
 _PROBE_MARLIN = re.compile(r"Bed\s+X:\s*(-?[\d.]+)\s+Y:\s*(-?[\d.]+)\s+Z:\s*(-?[\d.]+)", re.I)
 _PROBE_RRF = re.compile(r"stopped at height\s+(-?[\d.]+)", re.I)
 _OK_FIELD = re.compile(r"\b([NPB])(\d+)\b")
+# Marlin ADVANCED_OK as Marlin writes it, the answer to nearly every line of a job: matched whole
+# on the port's bytes, it needs none of parse_response's tests (see parse_advanced_ok)
+_ADVANCED_OK = re.compile(rb"ok N(\d+) P\d+ B\d+\r?")
 
 
 def checksum(text: str) -> int:
@@ -127,6 +130,14 @@ def parse_position(text: str) -> dict | None:
 def parse_probe(text: str) -> float | None:
     m = _PROBE_MARLIN.search(text) or _PROBE_RRF.search(text)
     return float(m.groups()[-1]) if m else None
+
+
+def parse_advanced_ok(raw: bytes) -> Response | None:
+    """``ok N<n> P<p> B<b>`` exactly (what ``parse_response`` would make of it), else None."""
+    m = _ADVANCED_OK.fullmatch(raw)
+    if m is None:
+        return None
+    return Response("ok", raw.decode("ascii").rstrip(), fields={"N": int(m[1])})
 
 
 def parse_response(raw: str) -> Response:

@@ -41,7 +41,7 @@ from typing import Callable, Sequence
 
 from c5xd.gcode import ModalState
 from c5xd.link.protocol import (LONG_COMMANDS, PAUSE_COMMANDS, History, Response, command_word,
-                                frame, parse_response)
+                                frame, parse_advanced_ok, parse_response)
 from c5xd.link.results import LinkError, StreamResult
 
 MAX_REJECTIONS = 30      # the same line rejected this many times running: the link is unusable
@@ -92,10 +92,14 @@ class _SentNumbers:
     def __getitem__(self, index: int) -> int:
         return self._numbers[index - self._base]
 
-    def forget_before(self, index: int) -> None:
-        while self._base < index and self._numbers:
-            self._numbers.popleft()
+    def forget_upto(self, number: int) -> int:
+        """Drop the leading numbers up to ``number`` (accepted); the index of the first one kept,
+        which is how many commands are acknowledged (numbers only grow within a job)."""
+        numbers = self._numbers
+        while numbers and numbers[0] <= number:
+            numbers.popleft()
             self._base += 1
+        return self._base
 
 
 class _Job:
@@ -152,6 +156,7 @@ class Streamer:
         self._rejections = 0
         self._job: _Job | None = None
         self.state = ModalState.for_axes(axes)   # the machine's letters, linear then rotary
+        self._unapplied: list[str] = []           # new lines made, not yet in ``state``
         self.resends = 0
         self.tickles = 0
         self.bytes_sent = 0
@@ -239,7 +244,7 @@ class Streamer:
         self.next_number += 1
         e = _Entry(n, command, (frame(n, command) + "\n").encode("ascii", "replace"), waiter, word)
         self._history.add(n, e)
-        self.state.update(command)
+        self._unapplied.append(command)      # the modal state: once the line is on its way
         return e
 
     def _pump(self) -> None:
@@ -286,21 +291,29 @@ class Streamer:
             self._transmit(out)
 
     def _transmit(self, entries: list[_Entry]) -> None:
-        now = time.monotonic()
-        if not self._outstanding:       # the clocks run from the first line nobody has answered
-            self._last_rx = max(self._last_rx, now - self.stall_after())
-            self._last_progress = now
-        for e in entries:
-            e.sent_at = now
-            self._outstanding.append(e)
-            if self._on_line:
-                self._on_line("send", e.data.decode("ascii", "replace").rstrip())
-        data = b"".join(e.data for e in entries)
-        self.bytes_sent += len(data)
+        # the lines go first, in one write; the book-keeping (modal state, the recorder's
+        # lines) after, off the time between an ``ok`` and the next line
+        data = entries[0].data if len(entries) == 1 else b"".join([e.data for e in entries])
         try:
             self._writer.write(data)
         except Exception as exc:          # the port went away under us
             self._lost(f"port write failed: {exc}")
+        now = time.monotonic()
+        if not self._outstanding:       # the clocks run from the first line nobody has answered
+            self._last_rx = max(self._last_rx, now - self.stall_after())
+            self._last_progress = now
+        self.bytes_sent += len(data)
+        self._outstanding.extend(entries)
+        for e in entries:
+            e.sent_at = now
+        if self._unapplied:
+            update = self.state.update
+            for command in self._unapplied:
+                update(command)
+            self._unapplied.clear()
+        if self._on_line:
+            for e in entries:
+                self._on_line("send", e.data.decode("ascii", "replace").rstrip())
 
     def _tickle(self) -> None:
         """Send an M105 to learn where the firmware is (numbered when nothing awaits a resend)."""
@@ -397,12 +410,17 @@ class Streamer:
         self._last_rx = time.monotonic()
         try:
             for raw in complete:
-                text = raw.decode("ascii", "replace").strip()
-                if not text:
-                    continue
+                r = parse_advanced_ok(raw)
+                if r is not None:
+                    text = r.text
+                else:
+                    text = raw.decode("ascii", "replace").strip()
+                    if not text:
+                        continue
+                    r = _PLAIN_OK if text == "ok" else parse_response(text)
                 if self._on_line:
                     self._on_line("recv", text)
-                self._dispatch(_PLAIN_OK if text == "ok" else parse_response(text))
+                self._dispatch(r)
                 if not self.alive:
                     return
             if self._pump_wanted:
@@ -436,16 +454,23 @@ class Streamer:
             popped = next((i + 1 for i, e in enumerate(out) if e.m105 and not e.stale), 0)
         # an ADVANCED_OK N beyond anything sent is another numbering than ours (a firmware
         # that kept its counter from an earlier host): it says nothing about our lines
-        trust_n = self._untrusted_oks <= 0 and r.fields.get("N", 0) < self.next_number
+        n = r.fields.get("N")
+        trust_n = n is not None and self._untrusted_oks <= 0 and n < self.next_number
         self._untrusted_oks -= 1
-        if not popped and trust_n and "N" in r.fields:
-            n = r.fields["N"]
-            popped = next((i + 1 for i in range(len(out) - 1, -1, -1)
-                           if out[i].number == n and not out[i].stale), 0)
+        if not popped and trust_n:
+            i = len(out)       # the newest live transmission of line n (a resend's, if any)
+            for e in reversed(out):
+                if e.number == n and not e.stale:
+                    popped = i
+                    break
+                i -= 1
         if not popped and out:
             popped = 1
-        lines = self._collected + [r.text]
-        self._collected = []
+        if self._collected:
+            lines = self._collected + [r.text]
+            self._collected = []
+        else:
+            lines = [r.text]
         now = time.monotonic()
         if popped and not self.responsive:
             self._healthy()
@@ -464,8 +489,8 @@ class Streamer:
                 self._accept(e, lines)
             else:
                 self._accept(e, [])
-        if trust_n and "N" in r.fields:
-            self._advance(r.fields["N"])
+        if trust_n and n > self.frontier:
+            self._advance(n)
         self._pump_wanted = True       # once the chunk's lines are all read (_on_data)
 
     def _accept(self, e: _Entry, lines: list[str]) -> None:
@@ -489,9 +514,7 @@ class Streamer:
         job = self._job
         if job is not None and not job.done.done():
             before = job.acked
-            while job.acked < len(job.numbers) and job.numbers[job.acked] <= n:
-                job.acked += 1
-            job.numbers.forget_before(job.acked)
+            job.acked = job.numbers.forget_upto(n)
             if job.acked != before:
                 self._last_progress = time.monotonic()    # progress: job lines, nothing else
                 if job.on_progress is not None:
