@@ -65,7 +65,8 @@ class Heaters:
             summary="Every heater's temperature and target over the last 10 minutes, sampled "
                     "by the daemon every 2 s (for a graph that is whole from the first look)")
         server.register_endpoint(
-            "POST", "/api/printer/heaters/{name}", self.handle_set, tag="printer",
+            # not "history" (its GET, above): that path answers only GET
+            "POST", "/api/printer/heaters/{name:(?!history$)[^/]+}", self.handle_set, tag="printer",
             summary="Set a heater's target temperature by its configured name (0: off); "
                     "refused while a job prints",
             body={"application/json": {"schema": {
