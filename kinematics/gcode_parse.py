@@ -47,13 +47,31 @@ def _header(lines) -> dict:
     return out
 
 
-def parse_gcode(text: str, letters: tuple[str, ...]) -> Moves:
+def arc_points(a, b, i, j, clockwise):
+    """Points along a G2/G3 arc in the XY plane from a to b about a + (i, j), every 10 degrees
+    at most, z interpolated linearly; a and b included."""
+    c = a[:2] + (i, j)
+    t0 = np.arctan2(*(a[:2] - c)[::-1])
+    t1 = np.arctan2(*(b[:2] - c)[::-1])
+    sweep = (t0 - t1) % (2 * np.pi) if clockwise else (t1 - t0) % (2 * np.pi)
+    if sweep < 1e-9:
+        sweep = 2 * np.pi
+    t = t0 + (-1 if clockwise else 1) * np.linspace(0, sweep, max(2, int(np.degrees(sweep) / 10) + 1))
+    r = np.linalg.norm(a[:2] - c)
+    z = np.linspace(a[2], b[2], len(t))
+    return list(np.column_stack([c[0] + r * np.cos(t), c[1] + r * np.sin(t), z]))
+
+
+def parse_gcode(text: str, letters: tuple[str, ...], planar: bool = False) -> Moves:
+    """The moves of a G-code file. c5xd's own files are straight moves with relative E (the
+    spec's); ``planar`` also reads what slicers write for a flat part (an uploaded job, a
+    whole-part job's base): arcs become chords, absolute E (M82) becomes each move's share."""
     letters = tuple(L.upper() for L in letters)
     col = {L: j for j, L in enumerate(letters)}
     pos = np.full(len(letters), np.nan)
     absolute, e_relative, g93, feed, tool = True, False, False, np.nan, -1
     starts, ends, es, feeds, inv, tools, nums, bases = [], [], [], [], [], [], [], []
-    base = 0.0
+    base, e_last = 0.0, 0.0
     lines = text.splitlines()
     for num, raw in enumerate(lines, 1):
         s = _COMMENT.sub("", raw.split(";", 1)[0]).strip().upper()
@@ -80,7 +98,11 @@ def parse_gcode(text: str, letters: tuple[str, ...]) -> Moves:
             continue
         g = float(code)
         args = words[1:]
-        if g in (0.0, 1.0):
+        arc = g in (2.0, 3.0)
+        if arc and not planar:
+            raise KinematicsError(f"G-code line {num}: arcs (G2/G3) cannot be replayed; the "
+                                  "spec's G-code is straight moves")
+        if g in (0.0, 1.0) or arc:
             new = pos.copy()
             e = 0.0
             for L, v in args:
@@ -89,30 +111,42 @@ def parse_gcode(text: str, letters: tuple[str, ...]) -> Moves:
                     new[col[L]] = v if absolute else new[col[L]] + v
                 elif L == "E":
                     if not e_relative:
-                        raise KinematicsError(f"G-code line {num}: extrusion with M82 (absolute E) "
-                                              "in force; the spec's G-code is relative (M83)")
+                        if not planar:
+                            raise KinematicsError(f"G-code line {num}: extrusion with M82 (absolute "
+                                                  "E) in force; the spec's G-code is relative (M83)")
+                        v, e_last = v - e_last, v
                     e = v
                 elif L == "F":
                     feed = v
-            starts.append(pos)
-            ends.append(new)
-            es.append(e)
-            feeds.append(feed)
-            inv.append(g93)
-            tools.append(tool)
-            nums.append(num)
-            bases.append(base)
+            ij = {L: float(v) for L, v in args if L in "IJ"}
+            xyz = [col.get(L) for L in "XYZ"]
+            if arc and ij and None not in xyz and not np.isnan(pos[xyz]).any():
+                chord = np.array(arc_points(pos[xyz], new[xyz], ij.get("I", 0.0), ij.get("J", 0.0),
+                                            g == 2.0))
+                way = np.repeat(pos[None], len(chord), axis=0)
+                way[:, xyz] = chord
+                way[-1] = new
+            else:   # a line, or an arc whose start is unknown (drawn as its chord)
+                way = np.array([pos, new])
+            for a, b in zip(way[:-1], way[1:]):
+                starts.append(a)
+                ends.append(b)
+                es.append(e / (len(way) - 1))
+                feeds.append(feed)
+                inv.append(g93)
+                tools.append(tool)
+                nums.append(num)
+                bases.append(base)
             pos = new
-        elif g in (2.0, 3.0):
-            raise KinematicsError(f"G-code line {num}: arcs (G2/G3) cannot be replayed; the "
-                                  "spec's G-code is straight moves")
         elif g == 90.0:
             absolute = True
         elif g == 91.0:
             absolute = False
         elif g == 92.0:
             for L, v in args:
-                if L in col:
+                if L == "E":
+                    e_last = float(v)
+                elif L in col:
                     pos = pos.copy()
                     pos[col[L]] = float(v)
         elif g == 93.0:

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kinematics.errors import KinematicsError
+from kinematics.gcode_parse import arc_points
 
 FLAT_DEG = 1.0        # faces within this of one plane are one flat face
 SUPPORT_MM = 1e-3     # a face the part can rest on lies on the part's supporting plane
@@ -229,7 +230,7 @@ def base_extents(text: str, machine) -> BaseExtents:
                 continue
             last, moves = num, moves + 1
             if code in ("G2", "G3") and ("I" in words or "J" in words):
-                pts.extend(_arc(a, b, words.get("I", 0.0), words.get("J", 0.0), code == "G2"))
+                pts.extend(arc_points(a, b, words.get("I", 0.0), words.get("J", 0.0), code == "G2"))
             pts.extend((a, b))
     if not pts:
         raise KinematicsError("base G-code: it extrudes nothing (no G1 with a positive E)")
@@ -246,19 +247,6 @@ def base_extents(text: str, machine) -> BaseExtents:
             "zero at the platter top")
     width = float(np.median(widths)) if widths else DEFAULT_LINE
     return BaseExtents(P.min(axis=0), P.max(axis=0), float(P[:, 2].min()), moves, width, last)
-
-
-def _arc(a, b, i, j, clockwise):
-    c = a[:2] + (i, j)
-    t0 = np.arctan2(*(a[:2] - c)[::-1])
-    t1 = np.arctan2(*(b[:2] - c)[::-1])
-    sweep = (t0 - t1) % (2 * np.pi) if clockwise else (t1 - t0) % (2 * np.pi)
-    if sweep < 1e-9:
-        sweep = 2 * np.pi
-    t = t0 + (-1 if clockwise else 1) * np.linspace(0, sweep, max(2, int(np.degrees(sweep) / 10) + 1))
-    r = np.linalg.norm(a[:2] - c)
-    z = np.linspace(a[2], b[2], len(t))
-    return list(np.column_stack([c[0] + r * np.cos(t), c[1] + r * np.sin(t), z]))
 
 
 def _placed(vertices, placement) -> np.ndarray:
@@ -372,7 +360,13 @@ def join_base(base_gcode: str, base: BaseExtents, conformal_gcode: str,
                        "is known, and homing could hit the part")
         else:
             out.append(line)
-    text = "\n".join(kept + [
+    # readers take a c5xd file's placement and layer height from its first lines (the preview's
+    # replay among them); here those lines sit after the whole base, so they are said up front too
+    said = [ln for ln in conformal_gcode.splitlines()[:200]
+            if ln.lstrip("; ").startswith(("placement:", "layer_height ="))]
+    lead = ([f"; c5xd: a base part ({len(kept)} line(s)), then conformal layers; theirs:"] + said
+            if said else [])
+    text = "\n".join(lead + kept + [
         f"; c5xd: the base part ends here ({len(dropped)} line(s) of its end script left out); "
         "the conformal layers follow",
         "G91", f"G1 Z{lift:g} F600", "G90"] + out) + "\n"

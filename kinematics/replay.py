@@ -47,7 +47,7 @@ def model_moves(machine: Machine, mv, unset_at_home: bool = False):
 def part_paths(machine, gcode_text: str, max_points: int = 400_000) -> dict:
     machine = machine if isinstance(machine, Machine) else load_machine(machine)
     kin = machine.kinematics
-    mv = parse_gcode(gcode_text, kin.letters)
+    mv = parse_gcode(gcode_text, kin.letters, planar=True)
     start, end, ix = model_moves(machine, mv, unset_at_home=True)
     if not len(ix):
         raise KinematicsError("G-code: no extruding moves to show")
@@ -75,4 +75,4 @@ def part_paths(machine, gcode_text: str, max_points: int = 400_000) -> dict:
                       "widths": [0.0] * len(pts),
                       "lines": [int(lines[a]) - 1] + [int(v) for v in lines[a:b]]})
     return {"units": "mm", "frame": "part", "paths": paths, "moves": int(len(ix)),
-            "placement": mv.header.get("placement")}
+            "placement": None if mv.header.get("placement") is None else T.tolist()}

@@ -32,6 +32,7 @@ from kinematics.toolpath import placement_matrix, read_toolpath
 from slicing.rays import first_hits
 
 NEAREST = 12  # tool-path points looked at per tip
+ALONG_COS = np.cos(np.radians(20.0))  # a move runs its own segment's way within 20 degrees
 CROSSING_MM = 0.002  # segments this close to the nearest are all "here" (the G-code rounds to 0.001)
 
 LIMITS = {"offset_error_mm": 0.01, "axis_angle_deg": 0.1, "mid_segment_deviation_mm": 0.01,
@@ -81,12 +82,14 @@ class _ToolpathIndex:
         self.tree = cKDTree(self.q)
         self.same_next = np.r_[pts.path[1:] == pts.path[:-1], False]
 
-    def at(self, x):
+    def at(self, x, along=None):
+        """What the file asks for at each point ``x``; ``along`` (the moves' directions), where
+        given, tells a move's own segment from one its path crosses there."""
         _, near = self.tree.query(x, k=min(NEAREST, len(self.q)))
         near = near.reshape(len(x), -1)
         best_d = np.full(len(x), np.inf)
         seg, t = np.zeros(len(x), int), np.zeros(len(x))
-        dists, widths = [], []
+        dists, widths, aligned = [], [], []
         # the segments either side of each of the nearest points: a closed loop's last point
         # sits on its first, and the nearest of the two need not be the right one
         for a in [near[:, c] + o for c in range(near.shape[1]) for o in (-1, 0)]:
@@ -98,14 +101,22 @@ class _ToolpathIndex:
             better = dist < best_d
             best_d, seg, t = np.where(better, dist, best_d), np.where(better, a, seg), np.where(better, u, t)
             dists.append(dist)
+            if along is not None:
+                aligned.append(np.einsum("ij,ij->i", d, along)
+                               >= ALONG_COS * np.linalg.norm(d, axis=1) * np.linalg.norm(along, axis=1))
             widths.append(self.p.w[a] + u * (self.p.w[a + 1] - self.p.w[a]))
         p = self.p
         # where the file's path crosses itself (a zig-zag line's tail looping by a few
         # hundredths of a millimetre) a point lies on two segments within the G-code's
         # rounding, and geometry alone cannot tell which one a move runs along: every width
-        # asked for there is one the move may rightly have
+        # asked for there is one the move may rightly have -- unless the direction tells: a
+        # move runs its own segment's way, and a tail folding back over it runs the other way
         dists, widths = np.array(dists), np.array(widths)
-        either = np.where(dists <= best_d + CROSSING_MM, widths, np.nan)
+        here = dists <= best_d + CROSSING_MM
+        if along is not None:
+            own = here & np.array(aligned)
+            here = np.where(own.any(axis=0), own, here)
+        either = np.where(here, widths, np.nan)
 
         def lerp(v):
             tt = t.reshape((-1,) + (1,) * (v.ndim - 1))
@@ -156,7 +167,7 @@ def verify_gcode(mesh, machine, gcode_text: str, layer_height: float | None = 0.
 
     ref = _ToolpathIndex(toolpath) if toolpath is not None else None
     want_end = ref.at(tip_part) if ref else None
-    want_mid = ref.at(mid_part) if ref else None
+    want_mid = ref.at(mid_part, along=apply(R.T, q1 - q0)) if ref else None
     h_end = want_end["h"] if ref else np.full(len(ix), layer_height)
     h_mid = want_mid["h"] if ref else np.full(len(ix), layer_height)
     # a skin's layer k rides on the layers below: its surface lies their height above the part's

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from tests.slicer_gcode import prusa_style_disc
@@ -52,6 +53,11 @@ def test_the_base_then_three_conformal_layers_to_done(daemon):
     assert "G1 Z82.000 F720" not in cmds  # the base's end-script lift (Z0 + 30)
     for k in (1, 2, 3):
         assert f"; layer {k} of 3" in gcode
+    # the preview replays the whole file in the part's frame: the conformal layers' placement
+    # is found though their header comes after the base's thousands of lines
+    replay = daemon.get(f"/api/jobs/{job['id']}/paths.json")
+    assert replay.status_code == 200, replay.text
+    assert np.allclose(replay.json()["placement"], placed["matrix"], atol=1e-9)
 
 
 @pytest.mark.parametrize("base, settings, message", [
