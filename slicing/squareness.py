@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 import potpourri3d as pp3d
+import scipy.sparse as sp
+from scipy.sparse.linalg import spsolve
 from scipy.spatial import cKDTree
 
 from .errors import SliceInputError
@@ -26,6 +28,10 @@ from .surface_region import NEAR_EXACT
 
 SOURCE_STEP = 0.01   # mm between samples of the reference curve
 SOURCE_REACH = 0.3   # mm: vertices this near the curve take the arc length of their foot on it
+# weight (1/mm²) holding ψ to its transported values while its faces are squared to the field
+# below (_squared): on the buzzer's 8,542 crossings 0.1 and 0.2 leave 3 and 2 outside 90 ± 2°,
+# 0.01 lets ψ drift (11 outside), 0.4 and 1 hold it too hard (8, 7); 12 without squaring
+HOLD = 0.1
 
 
 def along_normals(region, turn_deg: float, u: np.ndarray, v: np.ndarray, centre: np.ndarray) -> np.ndarray:
@@ -60,7 +66,8 @@ def along_normals(region, turn_deg: float, u: np.ndarray, v: np.ndarray, centre:
     # field's descent from the curve (the heat estimate kept where a descent leaves the mesh)
     sources = [region.sources(a_, b_, t_) for _, a_, b_, t_, _ in curves]
     below = np.sign(phi) * region.distance_from(sources, near=NEAR_EXACT, closed=[c for *_, c in curves])
-    return _transport(region, below, psi, vert, a[j[vert]])
+    psi = _transport(region, below, psi, vert, a[j[vert]])
+    return _squared(region, below, psi, vert)
 
 
 def _densify_with_arc(pts: np.ndarray, t: np.ndarray, step: float):
@@ -82,12 +89,8 @@ def _transport(region, field: np.ndarray, guess: np.ndarray, fixed: np.ndarray, 
     `guess`. Solved as a fixed point, all vertices at once: the dependencies run from larger
     |field| to smaller, so it settles in as many rounds as the longest chain of faces."""
     v, f = region.vertices, region.triangles
-    p = v[f]
-    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    area2 = np.linalg.norm(n, axis=1).clip(1e-300)
-    n /= area2[:, None]
-    edges = [p[:, 2] - p[:, 1], p[:, 0] - p[:, 2], p[:, 1] - p[:, 0]]
-    g = sum(field[f[:, k], None] * np.cross(n, edges[k]) / area2[:, None] for k in range(3))
+    basis, area2 = _gradient_basis(region)
+    g = sum(field[f[:, k], None] * basis[k] for k in range(3))
     # the descent direction at a vertex: its faces' gradients, area weighted, made tangent
     gv = np.zeros_like(v)
     for k in range(3):
@@ -126,4 +129,41 @@ def _transport(region, field: np.ndarray, guess: np.ndarray, fixed: np.ndarray, 
         psi[moving] = new
         if change < 1e-12:
             break
+    return psi
+
+
+def _gradient_basis(region):
+    """Per face, the gradient of each corner's hat function (3 × (F, 3)), and twice its area."""
+    p = region.vertices[region.triangles]
+    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    area2 = np.linalg.norm(n, axis=1).clip(1e-300)
+    n /= area2[:, None]
+    edges = [p[:, 2] - p[:, 1], p[:, 0] - p[:, 2], p[:, 1] - p[:, 0]]
+    return [np.cross(n, e) / area2[:, None] for e in edges], area2
+
+
+def _squared(region, field: np.ndarray, psi0: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+    """ψ with its gradient square to `field`'s on every face, as near as least squares gets it:
+    min Σ_faces area·(∇ψ·∇field/|∇field|)² + HOLD·Σ_vertices area·(ψ − ψ0)², ψ held at ψ0 on
+    `fixed`. The transport alone takes each vertex's value from one face along a vertex-averaged
+    descent, so where the marched field's level sets bend within a few faces (its first-order
+    error beside the pole and on the rim) ψ's do not bend with them: 4 + 8 crossings of 8,542
+    were 2.0-2.5° off there, 0 + 3 are after (worst 2.1°)."""
+    f = region.triangles
+    nv = len(region.vertices)
+    basis, area2 = _gradient_basis(region)
+    g = sum(field[f[:, k], None] * basis[k] for k in range(3))
+    g /= np.linalg.norm(g, axis=1, keepdims=True).clip(1e-300)
+    w = np.sqrt(area2 / 2)
+    coef = np.stack([w * np.einsum("ij,ij->i", g, basis[k]) for k in range(3)], axis=1)
+    m = sp.csr_matrix((coef.ravel(), (np.repeat(np.arange(len(f)), 3), f.ravel())), shape=(len(f), nv))
+    area = np.bincount(f.ravel(), np.repeat(area2 / 6, 3), minlength=nv)
+    held = np.zeros(nv, dtype=bool)
+    held[fixed] = True
+    free = np.flatnonzero(~held)
+    mf = m[:, free]
+    a = (mf.T @ mf + HOLD * sp.diags(area[free])).tocsc()
+    b = mf.T @ (-(m[:, held] @ psi0[held])) + HOLD * area[free] * psi0[free]
+    psi = psi0.copy()
+    psi[free] = spsolve(a, b)
     return psi
