@@ -12,7 +12,8 @@ lines are, vertex by vertex through the face the descent runs across, so ψ's le
 field's orthogonal trajectories. The heat estimate alone left 7 % of the buzzer's crossings
 outside 90 ± 2°; made square to it face by face by least squares 0.14 / 0.26 % (layers 1/2,
 2/3: the faces outnumber the vertices two to one, so the misfit spreads); carried along the
-descent 0.09 / 0.19 %.
+descent 0.09 / 0.19 %; carried, then squared face by face while held near the carried values,
+0 / 0.07 % (3 of 8,542, worst 2.1° off).
 Their spacing follows the surface (closer on a dome away from C); the widths solve shares that out.
 """
 from __future__ import annotations

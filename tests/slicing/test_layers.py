@@ -122,17 +122,18 @@ def crossing_angles(tp, lower, upper, centre, inside):
 
 def test_crossing_layers_cross_square_on_the_curved_surface(skin):
     """The 0°/90° skin's zig-zag lines cross at 90° ± 2° on the dome (not only in the projection
-    plane): 99.5 % of the crossings inside the last perimeters (1.5 mm in from the boundary circle
-    of radius 19), none off by more than 3°, the median within 0.5°. (99.91 / 99.81 %, worst
-    2.5° off; 98.5 %, worst 7.4° off, before the seeded distance field was mended and ψ carried
+    plane): 99.9 % of the crossings inside the last perimeters (1.5 mm in from the boundary circle
+    of radius 19), none off by more than 2.5°, the median within 0.5°. (100 / 99.93 %, worst
+    2.1° off; 99.91 / 99.81 %, worst 2.5° off, before ψ was squared face by face after its
+    transport; 98.5 %, worst 7.4° off, before the seeded distance field was mended and ψ carried
     along its descent; parallels alone give 59 %.)"""
     tp, _, _ = skin
     for lower, upper in ((1, 2), (2, 3)):
         ang = crossing_angles(tp, lower, upper, (0.0, 0.0), 17.5)
         assert len(ang) > 2000
         assert abs(np.median(ang) - 90) <= 0.5, np.median(ang)
-        assert np.mean(np.abs(ang - 90) <= 2.0) >= 0.995, (lower, upper, np.percentile(ang, [0, 0.5, 1, 50]))
-        assert np.abs(ang - 90).max() <= 3.0, (lower, upper, np.abs(ang - 90).max())
+        assert np.mean(np.abs(ang - 90) <= 2.0) >= 0.999, (lower, upper, np.percentile(ang, [0, 0.1, 1, 50]))
+        assert np.abs(ang - 90).max() <= 2.5, (lower, upper, np.abs(ang - 90).max())
 
 
 def test_the_cli_says_what_is_wrong_with_layer_options(tmp_path):
