@@ -1012,11 +1012,15 @@ function tell(job, title, body) {
 // ended, known before in another state, or new to the page and ended after its last contact
 // (the daemon's clock: offset is daemon minus page, from the printer's status).
 function notifyMissed(old, job, away, offset) {
-  if (!["done", "failed"].includes(job.state) || (old && old.state === job.state)) return;
+  // a pause is told unless this page asked for it (as notifyJob does)
+  const paused = job.state === "paused" && Date.now() - NOTE.pausedHere > 15000;
+  if (!(["done", "failed"].includes(job.state) || paused) || (old && old.state === job.state)) return;
   const ended = (job.finished || job.updated || 0) * 1000 - offset;   // on the page's clock
   if (!old && !(away && ended >= away.since - 1000)) return;
   const when = ended ? ` at ${clock(ended)}` : "";
-  const body = (job.state === "done" ? `the print finished${when}` : `it failed${when}${job.reason ? `: ${job.reason}` : ""}`);
+  const why = job.reason ? `: ${job.reason}` : "";
+  const body = {done: `the print finished${when}`, failed: `it failed${when}${why}`,
+                paused: `the printer or the job paused it${when}${why}`}[job.state];
   tell(job, `${job.name}: ${job.state}${away ? " while this page was away" : ""}`, body);
 }
 function renderNotifyButton() {

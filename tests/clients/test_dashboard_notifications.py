@@ -154,8 +154,9 @@ def test_what_ended_while_the_page_was_away_is_told_on_reconnect(browser, start_
             page.wait_for_function("document.getElementById('events-pill').textContent === 'live'")
             pages.append(page)
         jobs = {}
-        for name, moves in (("short", 2500), ("second", 300)):
-            r = d.post("/api/jobs", files={"gcode": (f"{name}.gcode", gcode_text(moves).encode())})
+        for name, text in (("short", gcode_text(2500)), ("second", gcode_text(300)),
+                           ("halts", gcode_text(50) + "M25\n" + gcode_text(20000))):
+            r = d.post("/api/jobs", files={"gcode": (f"{name}.gcode", text.encode())})
             jobs[name] = r.json()["id"]
         assert d.post(f"/api/jobs/{jobs['short']}/start").status_code == 200
         for page in pages:
@@ -167,6 +168,9 @@ def test_what_ended_while_the_page_was_away_is_told_on_reconnect(browser, start_
         d.wait_state(jobs["short"], "done", timeout=120)
         d.post(f"/api/jobs/{jobs['second']}/start")
         d.wait_state(jobs["second"], "done", timeout=120)
+        # and a third pauses itself (its M25): a pause nobody on this page asked for
+        d.post(f"/api/jobs/{jobs['halts']}/start")
+        d.wait_state(jobs["halts"], "paused", timeout=120)
         link.mend()
         for page, tag in zip(pages, ("1280", "phone")):
             page.wait_for_function("!document.body.classList.contains('daemon-lost')", timeout=20_000)
@@ -174,11 +178,14 @@ def test_what_ended_while_the_page_was_away_is_told_on_reconnect(browser, start_
                 page.wait_for_function("t => window.notes.some(n => n[0] === t)",
                                        arg=f"c5xd — {name}: done while this page was away")
                 assert f"{name}: done while this page was away" in page.inner_text("#toasts")
+            page.wait_for_function("t => window.notes.some(n => n[0] === t)",
+                                   arg="c5xd — halts: paused while this page was away")
+            assert "halts: paused while this page was away" in page.inner_text("#toasts")
             body = page.evaluate("window.notes.find(n => n[0].includes('short: done'))[1]")
             assert body.startswith("the print finished at "), body
             page.wait_for_function("document.getElementById('events-pill').textContent === 'live'", timeout=20_000)
             shot(page, f"away-told-{tag}")
-            assert page.evaluate("window.notes.length") == 2   # told once each
+            assert page.evaluate("window.notes.length") == 3   # told once each
             assert not page.errors, page.errors
     finally:
         for page in pages:
