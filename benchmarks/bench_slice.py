@@ -30,7 +30,7 @@ from slicing import SliceSettings, Surface, load_boundary, load_mesh, shapes, sl
 class NoEmbreeSurface(Surface):
     """The same surface casting with trimesh's own triangle caster instead of Embree."""
 
-    def _first_hits(self, origins, dirs):
+    def _first_hits(self, origins, dirs, edges=False):
         import trimesh
         face, bary = np.full(len(origins), -1, dtype=np.int64), np.zeros((len(origins), 3))
         caster = trimesh.ray.ray_triangle.RayMeshIntersector(self.mesh)

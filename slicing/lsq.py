@@ -29,12 +29,21 @@ def _solve(M, y, x, free, pairs=None):
     columns become identity rows (cheap diagonal scalings, no sub-matrix slicing)."""
     if not free.any():
         return x
-    keep = sp.diags(free.astype(np.float64))
     fixed = np.where(free, 0.0, x)
-    Mf = (keep @ M @ keep + sp.diags((~free).astype(np.float64))).tocsr()
+    Mf = _held(M, free)
     rhs = np.where(free, y - M @ fixed, x)
     sol = _pcg(Mf, rhs, x, _block_jacobi(Mf, pairs))
     return np.where(free, sol, x)
+
+
+def _held(M, free):
+    """M with the rows and columns of the entries not free replaced by the identity's: the
+    entries zeroed in place (no sparse products: a solve makes up to eight of these)."""
+    M = M.tocsr()
+    rows = np.repeat(np.arange(M.shape[0]), np.diff(M.indptr))
+    data = M.data * (free[rows] & free[M.indices])
+    return (sp.csr_matrix((data, M.indices, M.indptr), shape=M.shape)
+            + sp.diags((~free).astype(np.float64))).tocsr()
 
 
 def _block_jacobi(M, pairs):

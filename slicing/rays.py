@@ -23,10 +23,14 @@ from __future__ import annotations
 import numpy as np
 
 _INSIDE_TOL = 1e-9  # barycentric slack: a ray through an edge or a corner hits either face
+EDGE = 1e-7         # barycentric: a hit this near a face's edge is chosen among the faces round it
 
 
 def first_hits(vertices: np.ndarray, faces: np.ndarray, origins: np.ndarray,
-               directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+               directions: np.ndarray, edges: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """With `edges`, a ray passing within EDGE of a face's edge takes the face chosen among all
+    those round it, not the one Embree named: the answer is then the same whatever the scene
+    (the whole mesh or the faces near the rays), at the cost of testing those faces."""
     import igl.embree
 
     vertices = np.ascontiguousarray(vertices, dtype=np.float64)
@@ -40,12 +44,12 @@ def first_hits(vertices: np.ndarray, faces: np.ndarray, origins: np.ndarray,
         return face, bary
     # given N it casts from o + tol·N along −N and from o − tol·N along +N: N = −d looks ahead first
     near = igl.embree.line_mesh_intersection(origins, -dirs, vertices, faces)[:, 0].astype(np.int64)
-    _place(vertices, faces, origins, dirs, np.flatnonzero(near >= 0), near, face, bary)
+    _place(vertices, faces, origins, dirs, np.flatnonzero(near >= 0), near, face, bary, edges)
     lost = np.flatnonzero((near >= 0) & (face < 0))
     if len(lost):
         found, found_bary = _forward_only(vertices, faces, origins[lost], dirs[lost])
         near[lost] = found
-        _place(vertices, faces, origins, dirs, lost[found >= 0], near, face, bary)
+        _place(vertices, faces, origins, dirs, lost[found >= 0], near, face, bary, edges)
         # Embree saw a hit that the exact test puts a hair off every face near it (a graze
         # along an edge): keep Embree's answer rather than lose it
         grazed = (found >= 0) & (face[lost] < 0)
@@ -53,14 +57,20 @@ def first_hits(vertices: np.ndarray, faces: np.ndarray, origins: np.ndarray,
     return face, bary
 
 
-def _place(vertices, faces, origins, dirs, rays, near, face, bary):
+def _place(vertices, faces, origins, dirs, rays, near, face, bary, edges=False):
     """Exact hits of `rays` near the faces Embree found for them: the face itself, nearly always
-    the one the ray passes through; failing that (the beam's winner was a neighbour), the faces
-    around its corners."""
+    the one the ray passes through; failing that (the beam's winner was a neighbour), or with
+    `edges` when the ray passes within EDGE of the face's edge, the faces around its corners.
+    Which of the faces round an edge Embree names depends on its scene; the nearest crossing
+    among all of them does not."""
     _nearest_crossing(vertices, faces, origins, dirs, rays, near[rays], face, bary)
-    rays = rays[face[rays] < 0]
+    redo = face[rays] < 0
+    if edges:
+        redo |= bary[rays].min(axis=1) < EDGE
+    rays = rays[redo]
     if len(rays):
         ray, cand = _corner_neighbours(faces, len(vertices), rays, near[rays])
+        face[rays] = -1
         _nearest_crossing(vertices, faces, origins, dirs, ray, cand, face, bary)
 
 
@@ -78,7 +88,7 @@ def _nearest_crossing(vertices, faces, origins, dirs, ray, cand, face, bary):
     t_min[ray[lead]] = t[lead]
     keep = t <= t_min[ray] + 1e-12 * (1.0 + t_min[ray])
     ray, cand, b = ray[keep], cand[keep], b[keep]
-    order = np.lexsort((-b.min(axis=1), ray))
+    order = np.lexsort((cand, -b.min(axis=1), ray))   # the lowest face of equals: any scene's
     first = order[np.unique(ray[order], return_index=True)[1]]
     face[ray[first]], bary[ray[first]] = cand[first], b[first]
 

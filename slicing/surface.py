@@ -14,9 +14,12 @@ from scipy.spatial import cKDTree
 from slicing import rays
 
 CREASE_DEG = 50.0  # faces meeting at a sharper edge do not share a smooth normal
-LOCAL_RAYS = 64  # batches of up to this many short rays are cast on the faces near them ...
-# (2,000 changed a wedge's gap fill, 5 beads -> 4 and 99.2 -> 98.8 % covered: the local scene is
-# not yet shown to give the whole mesh's hits for such batches; tiny ones, a join, are where it pays)
+LOCAL_RAYS = 4096  # batches of up to this many short rays are cast on the faces near them ...
+# (a snap of the boundary, its samples dropped on: each saved the whole mesh's Embree scene, 45 ms
+# on the buzzer). Once, 2,000 changed a wedge's gap fill (99.2 -> 98.8 %): a ray through an edge
+# took whichever face Embree named, and that depends on the scene; now it is chosen among the
+# faces round the edge (rays.EDGE), and the corpus and the buzzer slice the same, bit for bit,
+# with 64 or with every batch local.
 LOCAL_SHARE = 0.25  # ... when those are at most this share of the mesh
 
 
@@ -100,16 +103,18 @@ class Surface:
         origins = np.asarray(origins, dtype=np.float64)
         dirs = np.broadcast_to(np.asarray(direction, dtype=np.float64), origins.shape)
         n = len(origins)
-        near = self._faces_near_rays(origins, dirs, within) if within is not None else None
+        # Embree builds its scene anew for every batch: for a few short rays (a snap of the
+        # boundary, a join between rings, a gap-fill bead) the faces they can reach are a scene
+        # a fraction of the size; such batches place rays through an edge by rays.EDGE's rule,
+        # so that scene and the whole mesh give the same hits
+        small = within is not None and n <= LOCAL_RAYS
+        near = self._faces_near_rays(origins, dirs, within) if small else None
         if near is None:
-            face, bary = self._first_hits(origins, dirs)
+            face, bary = self._first_hits(origins, dirs, small)
         elif not len(near):  # no face within reach of any ray: nothing to hit
             face, bary = np.full(n, -1), np.full((n, 3), np.nan)
         else:
-            # Embree builds its scene anew for every batch: for a few short rays (a join
-            # between rings, a gap-fill bead) the faces they can reach are a scene a fraction
-            # of the size, and each is the same face as in the whole
-            face, bary = rays.first_hits(self.mesh.vertices, self.mesh.faces[near], origins, dirs)
+            face, bary = rays.first_hits(self.mesh.vertices, self.mesh.faces[near], origins, dirs, edges=True)
             face = np.where(face >= 0, near[np.maximum(face, 0)], -1) if len(near) else face
         hit = face >= 0
         points = np.full((n, 3), np.nan)
@@ -122,8 +127,6 @@ class Surface:
         """Every face a ray could meet within `within` of its origin (the ordinary triangles
         whose centroids lie near the ray's segment, and all the long ones), or None when that
         is no small part of the mesh."""
-        if len(origins) > LOCAL_RAYS:
-            return None
         tree, small, reach, big = self._centroid_index
         length = within * np.linalg.norm(dirs, axis=1)
         mid = origins + 0.5 * within * dirs
@@ -132,8 +135,8 @@ class Surface:
                                          big]))
         return near if len(near) <= LOCAL_SHARE * len(self.mesh.faces) else None
 
-    def _first_hits(self, origins: np.ndarray, dirs: np.ndarray):
-        return rays.first_hits(self.mesh.vertices, self.mesh.faces, origins, dirs)
+    def _first_hits(self, origins: np.ndarray, dirs: np.ndarray, edges: bool = False):
+        return rays.first_hits(self.mesh.vertices, self.mesh.faces, origins, dirs, edges)
 
     @cached_property
     def _centroid_index(self):

@@ -96,6 +96,47 @@ class SurfaceRegion:
         keep = d < near
         return cand[keep], d[keep]
 
+    @cached_property
+    def vertex_tree(self) -> cKDTree:
+        return cKDTree(self.vertices)
+
+    @cached_property
+    def _faces_round(self):
+        """The submesh faces round each vertex, CSR-style: (start per vertex, faces)."""
+        corner_vertex = self.triangles.ravel()
+        faces = np.argsort(corner_vertex, kind="stable") // 3
+        start = np.concatenate([[0], np.cumsum(np.bincount(corner_vertex, minlength=len(self.vertices)))])
+        return start, faces
+
+    def locate(self, points: np.ndarray, tol: float = 1e-6):
+        """Full-mesh (face, barycentric) of points lying on the submesh (iso-line points and the
+        chords between them), found among the faces round each point's nearest vertex, with
+        no ray cast; `found` is False for a point none of them holds within tol mm (a point in a
+        sliver whose corners all lie farther than some other vertex)."""
+        _, v = self.vertex_tree.query(points)
+        start, round_v = self._faces_round
+        count = start[v + 1] - start[v]
+        q = np.repeat(np.arange(len(points)), count)
+        f = round_v[np.repeat(start[v], count) + np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)]
+        tri = self.vertices[self.triangles[f]]
+        e1, e2, r = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0], points[q] - tri[:, 0]
+        n = np.cross(e1, e2)
+        nn = np.einsum("ij,ij->i", n, n).clip(1e-300)
+        # barycentrics of the point's projection on the face's plane (Cramer, via cross products)
+        b1 = np.einsum("ij,ij->i", np.cross(r, e2), n) / nn
+        b2 = np.einsum("ij,ij->i", np.cross(e1, r), n) / nn
+        bary = np.stack([1.0 - b1 - b2, b1, b2], axis=1)
+        off = np.abs(np.einsum("ij,ij->i", r, n)) / np.sqrt(nn)
+        inside = bary.min(axis=1)
+        ok = (inside >= -1e-9) & (off <= tol)
+        q, f, bary, inside = q[ok], f[ok], bary[ok], inside[ok]
+        order = np.lexsort((f, -inside, q))         # the face it is most inside; then the lowest
+        first = order[np.unique(q[order], return_index=True)[1]]
+        face = np.full(len(points), -1, dtype=np.int64)
+        out = np.zeros((len(points), 3))
+        face[q[first]], out[q[first]] = self.faces[f[first]], bary[first]
+        return face, out, face >= 0
+
     def iso_lines(self, field: np.ndarray, level: float):
         """Iso-lines of a vertex field: list of (points (N,3), a, b, t, closed), each point lying
         on the submesh edge from vertex a[i] to b[i] at parameter t[i]."""

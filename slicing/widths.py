@@ -184,18 +184,34 @@ def limit_jumps(points, normals, widths_flat, max_jump: float, hi: float, rate: 
     a = np.flatnonzero(has_next(np.array([len(q) for q in points])))   # segments (a, a+1) within a bead
     step = rate * np.linalg.norm(P[a + 1] - P[a], axis=1) * (1 - 1e-6)
     J = max_jump * (1 - 1e-6)
+    lower_p, lower_a, lower_b = _min_into(p), _min_into(qa[t < 1]), _min_into(qb[t > 0])
     for _ in range(sweeps):
         before = W.copy()
-        np.minimum.at(W, p, (1 - t) * W[qa] + t * W[qb] + J)
+        lower_p(W, (1 - t) * W[qa] + t * W[qb] + J)
         cap = W[p] + J
-        np.minimum.at(W, qa[t < 1], cap[t < 1])
-        np.minimum.at(W, qb[t > 0], cap[t > 0])
+        lower_a(W, cap[t < 1])
+        lower_b(W, cap[t > 0])
         W[ti] = W[tj] = np.minimum(W[ti], W[tj])
         W[a] = np.minimum(W[a], W[a + 1] + step)
         W[a + 1] = np.minimum(W[a + 1], W[a] + step)
         if np.array_equal(W, before):
             break
     return W
+
+
+def _min_into(index: np.ndarray):
+    """np.minimum.at(W, index, values) as a function of (W, values), the grouping by index
+    sorted once: the jump limit runs it three times a sweep, for up to 400 sweeps."""
+    if not len(index):
+        return lambda W, values: None
+    order = np.argsort(index, kind="stable")
+    sorted_index = index[order]
+    starts = np.flatnonzero(np.r_[True, sorted_index[1:] != sorted_index[:-1]])
+    targets = sorted_index[starts]
+
+    def lower(W, values):
+        W[targets] = np.minimum(W[targets], np.minimum.reduceat(values[order], starts))
+    return lower
 
 
 def gaps(points, widths_flat, f: Facing, lo: float, hi: float, min_gap: float):
