@@ -287,8 +287,7 @@ def _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm):
             dense, a, t = resample(p, s.max_segment)   # a bead shifted outwards grows longer
             b = np.minimum(a + 1, len(p) - 1)
             pieces.append((dense, (1 - t)[:, None] * n[a] + t[:, None] * n[b], (1 - t) * wi[a] + t * wi[b]))
-        on, face, bary = surface.drop_onto(np.vstack([q[0] for q in pieces]), np.vstack([q[1] for q in pieces]),
-                                           lift=0.2)
+        on, face, bary = _onto(surface, plan, np.vstack([q[0] for q in pieces]), np.vstack([q[1] for q in pieces]))
         nrm = surface.normals_at(face, bary)
         cuts = np.cumsum([len(q[0]) for q in pieces])[:-1]
         for i, p, q in zip(printed, np.split(on, cuts), np.split(nrm, cuts)):
@@ -296,6 +295,21 @@ def _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm):
             plan.pattern.curves[i].points = p
         flat, _, facing = solve(np.concatenate([q[2] for q in pieces]), 0.0)
     return flat, facing
+
+
+def _onto(surface, plan, points, normals):
+    """Bead points after the shifts dropped onto the surface: (points, face, barycentric). Most
+    did not move (only points near uneven spacing may) and still lie on the surface planned on:
+    those are found on the faces round them (geodesic plans), the rest are cast down."""
+    if not isinstance(plan, geodesic.SurfacePlan):
+        return surface.drop_onto(points, normals, lift=0.2)
+    face, bary, found = plan.region.locate(points)
+    on = np.empty_like(points)
+    on[found] = surface.points_at(face[found], bary[found])
+    lost = np.flatnonzero(~found)
+    if len(lost):
+        on[lost], face[lost], bary[lost] = surface.drop_onto(points[lost], normals[lost], lift=0.2)
+    return on, face, bary
 
 
 def _cumulative(p: np.ndarray) -> np.ndarray:
