@@ -3,7 +3,7 @@ region, without asking, as mesh tools do.
 
 Only the faces near the boundary are read (a ball round the loops, grown when the region turns out
 to reach its edge), so the work scales with the region, not the file. Every vertex is moved onto
-a 2^-10 mm grid first (GRID: float noise then gives the same mesh). On that patch: vertices
+a 2^-11 mm grid first (GRID: float noise then gives the same mesh). On that patch: vertices
 merged, faces with broken (NaN) corners, zero area or a twin dropped, one-triangle holes closed,
 winding made consistent, edges shared by more than two faces and vertices where separate fans meet
 cut apart, and pieces that do not carry the boundary (other bodies, a fin) set aside. Every mend
@@ -29,13 +29,15 @@ MERGE_DIGITS = 1e-6   # of the patch's size: vertices closer than this are one
 ZERO_AREA = 1e-12     # of the patch's size squared: a face smaller than this has no area
 MARGIN = 2.0          # mm beyond the loops' reach that the first ball takes in
 TIE = 1e-6            # relative: lengths this close count as equal in refinement's choices
-GRID = 2.0 ** -10     # mm (~1 µm): vertices are moved to the nearest multiple of this
+GRID = 2.0 ** -11     # mm (~0.5 µm): vertices are moved to the nearest multiple of this
 # Why: fast marching accepts vertices whose fronts arrive at once (a symmetric part has many) in
 # an order that 1e-9 mm of float noise decides, and its first-order update then differs by up to
 # 0.06 mm ten millimetres in: the same part re-exported moved its tool-path 0.2-0.5 mm. On the
 # grid the two files are one mesh, bit for bit, and so is everything planned on it (unless noise
-# crosses a half-step: 2·noise/GRID of the coordinates, 2e-6 at 1e-9 mm). A power of two keeps
-# refinement's midpoints exact, and half a micrometre is far below what a bead resolves.
+# crosses a half-step: 2·noise/GRID of the coordinates, 4e-6 at 1e-9 mm). A power of two keeps
+# refinement's midpoints exact, and a quarter of a micrometre is far below what a bead resolves.
+# Which grid it is moves the sliver wall's zig-zag inside its noise (2^-8 to 2^-20 mm: 99.38 to
+# 99.50 % covered; the file as it is 99.58 %, the file under 1e-9 mm of noise 99.32 to 99.61 %).
 
 
 @dataclass
