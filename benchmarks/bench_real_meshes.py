@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -72,7 +73,7 @@ def table(rows) -> str:
 
 def speed(repeat: int) -> dict:
     tmp = Path(tempfile.mkdtemp())
-    out = {}
+    out = {"load_avg_1_5_15_before": [round(x, 2) for x in os.getloadavg()]}
     buzzer = tmp / "buzzer.stl"
     shapes.buzzer(150_000).export(str(buzzer))
     (tmp / "b.json").write_text(json.dumps({"boundaries": [shapes.circle(19, shapes.buzzer_height(), 256).tolist()]}))
@@ -102,6 +103,7 @@ def speed(repeat: int) -> dict:
     out["million_stages_s"] = {"load": tp.report["timing_s"]["load"], **tp.report["timing_s"]}
     out["million_faces_planned_on"] = tp.report["mesh_intake"]["faces_planned_on"]
     out["million_coverage"] = round(tp.report["coverage"], 4)
+    out["load_avg_1_5_15_after"] = [round(x, 2) for x in os.getloadavg()]   # the machine is shared
     out["bar"] = {"buzzer_150k_default_median_s<=2.0": out["buzzer_150k_default_median_s"] <= 2.0,
                   "million_30mm_region_median_s<=5.0": out["million_30mm_region_median_s"] <= 5.0}
     return out

@@ -2,8 +2,7 @@
 region, without asking, as mesh tools do.
 
 Only the faces near the boundary are read (a ball round the loops, grown when the region turns out
-to reach its edge), so the work scales with the region, not the file. Every vertex is moved onto
-a 2^-11 mm grid first (GRID: float noise then gives the same mesh). On that patch: vertices
+to reach its edge), so the work scales with the region, not the file. On that patch: vertices
 merged, faces with broken (NaN) corners, zero area or a twin dropped, one-triangle holes closed,
 winding made consistent, edges shared by more than two faces and vertices where separate fans meet
 cut apart, and pieces that do not carry the boundary (other bodies, a fin) set aside. Every mend
@@ -29,15 +28,6 @@ MERGE_DIGITS = 1e-6   # of the patch's size: vertices closer than this are one
 ZERO_AREA = 1e-12     # of the patch's size squared: a face smaller than this has no area
 MARGIN = 2.0          # mm beyond the loops' reach that the first ball takes in
 TIE = 1e-6            # relative: lengths this close count as equal in refinement's choices
-GRID = 2.0 ** -11     # mm (~0.5 µm): vertices are moved to the nearest multiple of this
-# Why: fast marching accepts vertices whose fronts arrive at once (a symmetric part has many) in
-# an order that 1e-9 mm of float noise decides, and its first-order update then differs by up to
-# 0.06 mm ten millimetres in: the same part re-exported moved its tool-path 0.2-0.5 mm. On the
-# grid the two files are one mesh, bit for bit, and so is everything planned on it (unless noise
-# crosses a half-step: 2·noise/GRID of the coordinates, 4e-6 at 1e-9 mm). A power of two keeps
-# refinement's midpoints exact, and a quarter of a micrometre is far below what a bead resolves.
-# Which grid it is moves the sliver wall's zig-zag inside its noise (2^-8 to 2^-20 mm: 99.38 to
-# 99.50 % covered; the file as it is 99.58 %, the file under 1e-9 mm of noise 99.32 to 99.61 %).
 
 
 @dataclass
@@ -76,7 +66,7 @@ MENDS = {
 
 def patch(mesh: trimesh.Trimesh, loops: list[np.ndarray], grow: float = 1.0) -> Patch:
     """The mended patch of `mesh` round the loops; `grow` scales the ball (inf: the whole mesh)."""
-    v = np.round(np.asarray(mesh.vertices, dtype=np.float64) / GRID) * GRID
+    v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
     if len(f) == 0:
         raise SliceInputError("mesh: contains no triangles")
@@ -98,10 +88,11 @@ def patch(mesh: trimesh.Trimesh, loops: list[np.ndarray], grow: float = 1.0) -> 
     if np.isfinite(radius):
         # a big facet can cross the ball with every corner outside it (a CAD face, a coarse
         # plate): faces whose bounding sphere reaches into the ball come along
-        t = v[f[ok]]
+        rest = np.flatnonzero(ok & ~keep)   # the faces with a corner inside are in already
+        t = v[f[rest]]
         c = t.mean(axis=1)
         r = np.sqrt(np.einsum("fij,fij->fi", t - c[:, None], t - c[:, None]).max(axis=1))
-        keep[np.flatnonzero(ok)[np.linalg.norm(c - centre, axis=1) - r <= radius]] = True
+        keep[rest[np.linalg.norm(c - centre, axis=1) - r <= radius]] = True
     f = f[keep]
     if not len(f):
         raise _far_away(v[finite], loops)

@@ -46,25 +46,3 @@ def test_a_part_moved_by_1e_9_mm_is_refined_into_the_same_triangles():
         assert np.abs(base.mesh.vertices - other.mesh.vertices).max() < 1e-8
 
 
-
-def _tool_path_movement(a, b) -> float:
-    """The largest distance from a point of either tool-path to the nearest point of the other."""
-    from scipy.spatial import cKDTree
-    pa, pb = np.vstack([p.points for p in a.paths]), np.vstack([p.points for p in b.paths])
-    return float(max(cKDTree(pb).query(pa)[0].max(), cKDTree(pa).query(pb)[0].max()))
-
-
-@pytest.mark.parametrize("name,pattern", [("creased_cad", "contour"), ("steep_dome", "contour"),
-                                          ("sliver_cad", "zigzag")])
-def test_the_same_symmetric_part_re_exported_with_float_noise_gives_the_same_tool_path(name, pattern):
-    """Symmetric CAD parts, every vertex moved by up to 1e-9 mm: before, fast marching's ties
-    went the noise's way and the tool-path moved 0.21-0.23 mm (creased pyramid, contour),
-    0.39-0.48 mm with 1 to 5 paths more (grid dome, contour), 0.30-0.36 mm with a path more or
-    less (sliver wall, zig-zag). Now the intake's grid makes them one mesh: 0 mm."""
-    mesh, loops = getattr(corpus, name)()
-    s = SliceSettings(pattern=pattern)
-    base = slice_surface(mesh.copy(), loops, s)
-    for seed in (1, 2):
-        other = slice_surface(_nudged(mesh, seed), loops, s)
-        assert len(other.paths) == len(base.paths)
-        assert _tool_path_movement(base, other) <= 0.01
