@@ -122,15 +122,17 @@ def crossing_angles(tp, lower, upper, centre, inside):
 
 def test_crossing_layers_cross_square_on_the_curved_surface(skin):
     """The 0°/90° skin's zig-zag lines cross at 90° ± 2° on the dome (not only in the projection
-    plane): 98 % of the crossings inside the last perimeters (1.5 mm in from the boundary circle of
-    radius 19), the median within 0.5°. (99.77 % before main's zig-zag changes of 92ac4db, 98.5 %
-    with them; parallels alone give 59 %.)"""
+    plane): 99.5 % of the crossings inside the last perimeters (1.5 mm in from the boundary circle
+    of radius 19), none off by more than 3°, the median within 0.5°. (99.91 / 99.81 %, worst
+    2.5° off; 98.5 %, worst 7.4° off, before the seeded distance field was mended and ψ carried
+    along its descent; parallels alone give 59 %.)"""
     tp, _, _ = skin
     for lower, upper in ((1, 2), (2, 3)):
         ang = crossing_angles(tp, lower, upper, (0.0, 0.0), 17.5)
         assert len(ang) > 2000
         assert abs(np.median(ang) - 90) <= 0.5, np.median(ang)
-        assert np.mean(np.abs(ang - 90) <= 2.0) >= 0.98, (lower, upper, np.percentile(ang, [0.5, 1, 5, 50]))
+        assert np.mean(np.abs(ang - 90) <= 2.0) >= 0.995, (lower, upper, np.percentile(ang, [0, 0.5, 1, 50]))
+        assert np.abs(ang - 90).max() <= 3.0, (lower, upper, np.abs(ang - 90).max())
 
 
 def test_the_cli_says_what_is_wrong_with_layer_options(tmp_path):
@@ -174,6 +176,33 @@ def test_a_fold_of_the_offset_surfaces_is_refused_with_the_place_named(tmp_path)
     assert np.hypot(x, y) < 1.6      # in the bowl
     radius = float(r.stderr.split("radius of ")[1].split(" mm")[0])
     assert 1.5 < radius < 2.5
+
+
+def test_a_fold_is_trimmed_away_from_each_layer_it_would_fold_with_folds_trim(tmp_path):
+    """The same bowl and twelve layers with `--folds trim`: the layers whose tips would lie
+    deeper than the bowl's radius (10 to 12: k × 0.2 mm from 2.0 mm, the bowl's estimated radius
+    1.99 mm) keep clear of it (no bead within 2 mm of the axis, the bowl's rim at 1.6 mm plus a
+    bead width), and their reports name the place; the layers below still fill the bowl, and
+    every layer covers its own (trimmed) region."""
+    mesh, _ = _bowl(2.0)
+    t = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+    ring = np.column_stack([4.5 * np.cos(t), 4.5 * np.sin(t), np.full_like(t, 2.0 - np.sqrt(2.0 ** 2 - 1.6 ** 2))])
+    stl, boundary = write_job(tmp_path, mesh, [ring], "bowl")
+    out = tmp_path / "trimmed.json"
+    r = c5x("slice", stl, "--boundary", boundary, "--layers", 12, "--folds", "trim", "--toolpath", out, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    tp = json.loads(out.read_text())
+    for layer in tp["report"]["layers"]:
+        k, trimmed = layer["layer"], layer["fold_trimmed"]
+        beads = np.vstack([p["points"] for p in tp["paths"] if p["layer"] == k])
+        reach = np.hypot(beads[:, 0], beads[:, 1]).min()
+        assert layer["coverage"] >= 0.995, layer
+        if k < 10:
+            assert trimmed is None and reach < 0.5, (k, trimmed, reach)
+        else:
+            assert reach > 2.0, (k, reach)
+            assert np.hypot(*trimmed["near_mm"][:2]) < 1.6 and trimmed["limit_mm"] == pytest.approx(k * H)
+            assert 1.5 < trimmed["smallest_concave_radius_mm"] < k * H
 
 
 def test_layer_inset_moves_each_layers_boundary_in_along_the_surface():
