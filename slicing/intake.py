@@ -88,10 +88,11 @@ def patch(mesh: trimesh.Trimesh, loops: list[np.ndarray], grow: float = 1.0) -> 
     if np.isfinite(radius):
         # a big facet can cross the ball with every corner outside it (a CAD face, a coarse
         # plate): faces whose bounding sphere reaches into the ball come along
-        t = v[f[ok]]
+        rest = np.flatnonzero(ok & ~keep)   # the faces with a corner inside are in already
+        t = v[f[rest]]
         c = t.mean(axis=1)
         r = np.sqrt(np.einsum("fij,fij->fi", t - c[:, None], t - c[:, None]).max(axis=1))
-        keep[np.flatnonzero(ok)[np.linalg.norm(c - centre, axis=1) - r <= radius]] = True
+        keep[rest[np.linalg.norm(c - centre, axis=1) - r <= radius]] = True
     f = f[keep]
     if not len(f):
         raise _far_away(v[finite], loops)

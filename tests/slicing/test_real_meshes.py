@@ -45,3 +45,4 @@ def test_a_part_moved_by_1e_9_mm_is_refined_into_the_same_triangles():
         assert np.array_equal(base.mesh.faces, other.mesh.faces)
         assert np.abs(base.mesh.vertices - other.mesh.vertices).max() < 1e-8
 
+
