@@ -19,7 +19,8 @@ the result, since on a shared machine other work weighs on both. So is the host'
 which the load does not change: the ``c5x stream`` process's CPU time (user + system, from the
 kernel's accounting of the finished child) less that of streaming 10 lines (start-up, imports,
 the handshake), over the lines; and the streamer's own CPU per line in-process
-(``benchmarks/streamer_cpu.py``: no I/O, no waiting). ``--repo`` runs another checkout's
+(``benchmarks/streamer_cpu.py``: no I/O, no waiting), as CPU time and, under callgrind, as
+machine instructions, the one figure the load cannot move. ``--repo`` runs another checkout's
 ``c5x stream`` and streamer (a before/after with the same simulator and bench).
 """
 from __future__ import annotations
@@ -69,7 +70,7 @@ def stop_sim(proc: subprocess.Popen) -> dict:
 
 
 def c5x_stream(repo: Path, path: str, port: str, in_flight: int) -> tuple[dict, float]:
-    """`c5x stream` of ``repo``: its summary and the CPU seconds (user + system) it used."""
+    """`c5x stream` of ``repo``: its summary and the CPU seconds it used (user, system)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     out = subprocess.run([sys.executable, "-m", "clients.cli", "stream", path, "--port", port,
                           "--in-flight", str(in_flight), "--quiet"], cwd=repo,
@@ -78,11 +79,11 @@ def c5x_stream(repo: Path, path: str, port: str, in_flight: int) -> tuple[dict, 
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if out.returncode != 0:
         raise SystemExit(f"c5x stream failed: {out.stdout} {out.stderr}")
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    cpu = (after.ru_utime - before.ru_utime, after.ru_stime - before.ru_stime)
     return json.loads(out.stdout), cpu
 
 
-def via_stream(path: str, port: str, in_flight: int, repo: Path) -> tuple[float, float]:
+def via_stream(path: str, port: str, in_flight: int, repo: Path) -> tuple[float, tuple]:
     summary, cpu = c5x_stream(repo, path, port, in_flight)
     return summary["lines"] / summary["seconds"], cpu
 
@@ -116,11 +117,11 @@ def via_daemon(path: str, port: str, in_flight: int, repo: Path) -> tuple[float,
             daemon.wait(30)
 
 
-def streamer_cpu(repo: Path) -> str:
+def streamer_cpu(repo: Path, *how: str) -> str:
     """The in-process figure (benchmarks/streamer_cpu.py) for ``repo``'s streamer."""
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "streamer_cpu.py"),
-                          "--repeat", "3", "--repo", str(repo)], capture_output=True, text=True,
-                         timeout=600)
+                          "--repeat", "3", "--repo", str(repo), *how], capture_output=True,
+                         text=True, timeout=1800)
     if out.returncode != 0:
         return f"(not measured: {out.stderr.strip().splitlines()[-1:]})"
     return out.stdout.strip().split(": ", 1)[-1]
@@ -164,12 +165,17 @@ def main(args) -> int:
           f" ms per line (counts against the host)")
     print(f"simulator at {args.sim_priority}, the host streaming at nice {os.nice(0)}")
     if not args.daemon:
-        per_line = [1e6 * (c - statistics.median(start_cpus)) / (args.lines - 10) for c in cpus]
-        inner = streamer_cpu(repo)
-        print(f"host CPU per line: c5x stream {statistics.median(per_line):.1f} µs (runs "
-              f"{', '.join(f'{x:.1f}' for x in per_line)}; its start-up, "
-              f"{statistics.median(start_cpus):.2f} s, taken off); the streamer alone, "
-              f"in-process: {inner}")
+        def per_line(k: int) -> list[float]:
+            start = statistics.median(c[k] for c in start_cpus)
+            return [1e6 * (c[k] - start) / (args.lines - 10) for c in cpus]
+        user, system = per_line(0), per_line(1)
+        total = [u + s for u, s in zip(user, system)]
+        print(f"host CPU per line, c5x stream: {statistics.median(total):.1f} µs = user "
+              f"{statistics.median(user):.1f} + system {statistics.median(system):.1f} (median; "
+              f"runs {', '.join(f'{x:.1f}' for x in total)}; its start-up, "
+              f"{statistics.median(sum(c) for c in start_cpus):.2f} s, taken off)")
+        print(f"the streamer alone, in-process: {streamer_cpu(repo)}")
+        print(f"the streamer alone, instructions: {streamer_cpu(repo, '--instructions')}")
     share = rate / ideal
     print(f"window kept full: {100 * share:.1f} % of the ideal (bar 94 %): "
           f"{'yes' if share >= 0.94 else 'NO'};  load average {os.getloadavg()[0]:.1f} on "

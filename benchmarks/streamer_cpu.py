@@ -6,16 +6,25 @@ time, so the figure is the thread's CPU (``time.thread_time``) over the lines: w
 machine changes is when that CPU is given, not how much of it there is.
 
     python benchmarks/streamer_cpu.py [--lines 20000] [--repeat 5] [--recorder] [--repo CHECKOUT]
+        [--instructions]
 
 ``--recorder`` gives the streamer an ``on_line`` callback as the daemon's does (each line sent
 and received handed on), so its cost is counted too. ``--repo`` measures another checkout's
 streamer (a before/after).
+
+CPU time still moves with the machine (a core shared with another thread, caches, a VM's host):
+``--instructions`` counts the machine instructions instead, under ``valgrind --tool=callgrind``
+(about 2 ms a line there): the difference between a 2,500- and a 500-line job, over the 2,000
+lines, so start-up and imports cancel out. That figure is the same on a loaded machine.
 """
 from __future__ import annotations
 
 import argparse
 import asyncio
+import re
+import shutil
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -84,6 +93,23 @@ def measure(lines: int = 20000, repeat: int = 5, window: int = 4,
     return out
 
 
+def instructions(repo: str | None = None, short: int = 500, long: int = 2500) -> float | None:
+    """Machine instructions per streamed line (callgrind), or None without valgrind."""
+    if shutil.which("valgrind") is None:
+        return None
+    counts = []
+    for n in (short, long):
+        out = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
+                              sys.executable, __file__, "--lines", str(n), "--repeat", "1"]
+                             + (["--repo", repo] if repo else []),
+                             capture_output=True, text=True, timeout=900)
+        found = re.search(r"Collected : (\d+)", out.stderr)
+        if out.returncode != 0 or found is None:
+            raise SystemExit(f"callgrind run failed: {out.stderr.strip()[-300:]}")
+        counts.append(int(found.group(1)))
+    return (counts[1] - counts[0]) / (long - short)
+
+
 if __name__ == "__main__":
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--lines", type=int, default=20000)
@@ -91,7 +117,14 @@ if __name__ == "__main__":
     p.add_argument("--in-flight", type=int, default=4)
     p.add_argument("--recorder", action="store_true")
     p.add_argument("--repo", help="the c5xd checkout whose streamer is measured")
+    p.add_argument("--instructions", action="store_true",
+                   help="count instructions per line under callgrind instead of CPU time")
     a = p.parse_args()
+    if a.instructions:
+        per_line = instructions(a.repo)
+        print("valgrind is not installed" if per_line is None else
+              f"streamer instructions per line: {per_line:,.0f} (callgrind, 2,500 - 500 lines)")
+        sys.exit(0)
     runs = measure(a.lines, a.repeat, a.in_flight, a.recorder)
     print(f"streamer CPU per line: median {statistics.median(runs):.1f} µs "
           f"(runs {', '.join(f'{r:.1f}' for r in runs)}; {a.lines} lines, {a.in_flight} in flight"
