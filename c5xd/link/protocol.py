@@ -82,7 +82,7 @@ class History:
 
     def add(self, number: int, framed: str) -> None:
         self._lines[number] = framed
-        while len(self._lines) > self.size:
+        if len(self._lines) > self.size:      # one in, one out: never more than one over
             self._lines.popitem(last=False)
 
     def get(self, number: int) -> str | None:

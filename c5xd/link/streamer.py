@@ -157,6 +157,8 @@ class Streamer:
         self._job: _Job | None = None
         self.state = ModalState.for_axes(axes)   # the machine's letters, linear then rotary
         self._unapplied: list[str] = []           # new lines made, not yet in ``state``
+        self._in_rx = False                       # in _on_data: progress is reported after it
+        self._progress_due: _Job | None = None
         self.resends = 0
         self.tickles = 0
         self.bytes_sent = 0
@@ -408,6 +410,7 @@ class Streamer:
         refilled once, after all of them, so several lines go out in one write."""
         *complete, self._rx_pending = (self._rx_pending + chunk).split(b"\n")
         self._last_rx = time.monotonic()
+        self._in_rx = True
         try:
             for raw in complete:
                 r = parse_advanced_ok(raw)
@@ -427,6 +430,19 @@ class Streamer:
                 self._pump_wanted = False
                 self._pump()
         except Exception as exc:     # never the transport's problem: the link is unusable
+            self._lost(f"link error ({type(exc).__name__}: {exc})")
+        finally:
+            self._in_rx = False
+            if self._progress_due is not None:
+                self._report_progress()
+
+    def _report_progress(self) -> None:
+        """The job's progress callback (the daemon's recorder writes its file there): once the
+        lines the chunk made room for are written, not between an ``ok`` and the next line."""
+        job, self._progress_due = self._progress_due, None
+        try:
+            job.on_progress(job.commands[job.acked - 1][0], len(job.commands))
+        except Exception as exc:
             self._lost(f"link error ({type(exc).__name__}: {exc})")
 
     def _dispatch(self, r: Response) -> None:
@@ -494,7 +510,10 @@ class Streamer:
         self._pump_wanted = True       # once the chunk's lines are all read (_on_data)
 
     def _accept(self, e: _Entry, lines: list[str]) -> None:
-        waiter = self._waiters.pop(e.number, None) if e.number is not None else e.waiter
+        if e.number is None:
+            waiter = e.waiter
+        else:       # a job's line has no waiter: no dict look-up for it
+            waiter = self._waiters.pop(e.number, None) if self._waiters else None
         if waiter is not None and not waiter.done():
             waiter.set_result(lines)
         if e.number is not None:
@@ -518,7 +537,9 @@ class Streamer:
             if job.acked != before:
                 self._last_progress = time.monotonic()    # progress: job lines, nothing else
                 if job.on_progress is not None:
-                    job.on_progress(job.commands[job.acked - 1][0], len(job.commands))
+                    self._progress_due = job
+                    if not self._in_rx:      # else once the chunk's lines are answered
+                        self._report_progress()
             if job.acked == len(job.commands):
                 self._finish_job("done", None)
 
