@@ -4,7 +4,7 @@ back, the firmware spends ``--work-ms`` on each command, and ``--in-flight`` com
 unanswered at once (Marlin's ADVANCED_OK dialect).
 
     nice -n 10 python benchmarks/bench_window.py [--lines 8000] [--repeat 3] [--latency-ms 1]
-        [--work-ms 0.2] [--in-flight 4] [--daemon] [--repo CHECKOUT]
+        [--work-ms 0.2] [--in-flight 4] [--daemon] [--repo CHECKOUT] [--instructions]
 
 A host that answers every ``ok`` at once keeps ``in_flight`` lines on the way all the time:
 ``in_flight`` lines per round trip (``2 × latency + work``), 4 per 2.2 ms = 1,818 lines/s with
@@ -15,12 +15,13 @@ host). ``--daemon`` streams the same file as a job through a running c5xd instea
 its own thread), the printer being the same simulator process.
 
 The simulator and the streamer each run in their own process; the load average is printed with
-the result, since on a shared machine other work weighs on both. So is the host's CPU per line,
-which the load does not change: the ``c5x stream`` process's CPU time (user + system, from the
-kernel's accounting of the finished child) less that of streaming 10 lines (start-up, imports,
-the handshake), over the lines; and the streamer's own CPU per line in-process
-(``benchmarks/streamer_cpu.py``: no I/O, no waiting), as CPU time and, under callgrind, as
-machine instructions, the one figure the load cannot move. ``--repo`` runs another checkout's
+the result, since on a shared machine other work weighs on both. So is the host's CPU per line:
+the ``c5x stream`` process's CPU time (user and system, from the kernel's accounting of the
+finished child) less that of streaming 10 lines (start-up, imports, the handshake), over the
+lines; and the streamer's own CPU per line in-process (``benchmarks/streamer_cpu.py``: no I/O, no
+waiting). CPU time too moves with the load (a shared core, cold caches after every wait); with
+``--instructions`` (two minutes more) the streamer's machine instructions per line are counted
+under callgrind, the one figure the load cannot move. ``--repo`` runs another checkout's
 ``c5x stream`` and streamer (a before/after with the same simulator and bench).
 """
 from __future__ import annotations
@@ -175,7 +176,8 @@ def main(args) -> int:
               f"runs {', '.join(f'{x:.1f}' for x in total)}; its start-up, "
               f"{statistics.median(sum(c) for c in start_cpus):.2f} s, taken off)")
         print(f"the streamer alone, in-process: {streamer_cpu(repo)}")
-        print(f"the streamer alone, instructions: {streamer_cpu(repo, '--instructions')}")
+        if args.instructions:
+            print(f"the streamer alone, instructions: {streamer_cpu(repo, '--instructions')}")
     share = rate / ideal
     print(f"window kept full: {100 * share:.1f} % of the ideal (bar 94 %): "
           f"{'yes' if share >= 0.94 else 'NO'};  load average {os.getloadavg()[0]:.1f} on "
@@ -192,6 +194,8 @@ if __name__ == "__main__":
     p.add_argument("--in-flight", type=int, default=4)
     p.add_argument("--repo", default=str(ROOT),
                    help="the c5xd checkout whose `c5x stream` (or daemon) runs (default: this one)")
+    p.add_argument("--instructions", action="store_true",
+                   help="also count the streamer's instructions per line under callgrind")
     add_sim_arguments(p)
     p.add_argument("--daemon", action="store_true",
                    help="stream as a job through a c5xd daemon instead of c5x stream")
