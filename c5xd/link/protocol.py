@@ -54,7 +54,7 @@ _PROBE_RRF = re.compile(r"stopped at height\s+(-?[\d.]+)", re.I)
 _OK_FIELD = re.compile(r"\b([NPB])(\d+)\b")
 # Marlin ADVANCED_OK as Marlin writes it, the answer to nearly every line of a job: matched whole
 # on the port's bytes, it needs none of parse_response's tests (see parse_advanced_ok)
-_ADVANCED_OK = re.compile(rb"ok N(\d+) P\d+ B\d+\r?")
+_ADVANCED_OK = re.compile(rb"ok N(\d+) P(\d+) B(\d+)\r?")
 
 
 def checksum(text: str) -> int:
@@ -137,7 +137,8 @@ def parse_advanced_ok(raw: bytes) -> Response | None:
     m = _ADVANCED_OK.fullmatch(raw)
     if m is None:
         return None
-    return Response("ok", raw.decode("ascii").rstrip(), fields={"N": int(m[1])})
+    return Response("ok", raw.decode("ascii").rstrip(),
+                    fields={"N": int(m[1]), "P": int(m[2]), "B": int(m[3])})
 
 
 def parse_response(raw: str) -> Response:

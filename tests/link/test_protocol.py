@@ -1,7 +1,8 @@
 """The pure line protocol: framing, cleaning, and what each firmware answer means."""
 import pytest
 
-from c5xd.link.protocol import History, checksum, clean_line, frame, parse_response
+from c5xd.link.protocol import (History, checksum, clean_line, frame, parse_advanced_ok,
+                                parse_response)
 
 
 def test_frame_carries_the_xor_checksum_marlin_checks():
@@ -33,6 +34,19 @@ def test_ok_variants():
     temp = parse_response("ok T:210.5 /210.0 B:60.0 /60.0 @:127 B@:0")
     assert temp.kind == "ok" and temp.temperatures == {"T0": (210.5, 210.0), "B": (60.0, 60.0)}
     assert temp.fields == {}
+
+
+@pytest.mark.parametrize("line", [b"ok N12 P15 B3", b"ok N0 P0 B0\r", b"ok N123456 P15 B15"])
+def test_advanced_ok_read_whole_as_parse_response_reads_it(line):
+    fast = parse_advanced_ok(line)
+    assert fast == parse_response(line.decode())
+
+
+@pytest.mark.parametrize("line", [b"ok", b"ok 12", b"ok N12 P15 B3 T:210.0 /210.0",
+                                  b"ok T:20.0 /0.0 B:21.0 /0.0", b" ok N12 P15 B3",
+                                  b"okN12 P15 B3", b"Resend: 12", b"ok N12 P15"])
+def test_anything_else_goes_to_the_full_parser(line):
+    assert parse_advanced_ok(line) is None
 
 
 def test_resend_spellings():
