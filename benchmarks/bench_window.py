@@ -4,7 +4,7 @@ back, the firmware spends ``--work-ms`` on each command, and ``--in-flight`` com
 unanswered at once (Marlin's ADVANCED_OK dialect).
 
     nice -n 10 python benchmarks/bench_window.py [--lines 8000] [--repeat 3] [--latency-ms 1]
-        [--work-ms 0.2] [--in-flight 4] [--daemon] [--repo CHECKOUT]
+        [--work-ms 0.2] [--in-flight 4] [--daemon] [--repo CHECKOUT] [--instructions]
 
 A host that answers every ``ok`` at once keeps ``in_flight`` lines on the way all the time:
 ``in_flight`` lines per round trip (``2 × latency + work``), 4 per 2.2 ms = 1,818 lines/s with
@@ -15,11 +15,13 @@ host). ``--daemon`` streams the same file as a job through a running c5xd instea
 its own thread), the printer being the same simulator process.
 
 The simulator and the streamer each run in their own process; the load average is printed with
-the result, since on a shared machine other work weighs on both. So is the host's CPU per line,
-which the load does not change: the ``c5x stream`` process's CPU time (user + system, from the
-kernel's accounting of the finished child) less that of streaming 10 lines (start-up, imports,
-the handshake), over the lines; and the streamer's own CPU per line in-process
-(``benchmarks/streamer_cpu.py``: no I/O, no waiting). ``--repo`` runs another checkout's
+the result, since on a shared machine other work weighs on both. So is the host's CPU per line:
+the ``c5x stream`` process's CPU time (user and system, from the kernel's accounting of the
+finished child) less that of streaming 10 lines (start-up, imports, the handshake), over the
+lines; and the streamer's own CPU per line in-process (``benchmarks/streamer_cpu.py``: no I/O, no
+waiting). CPU time too moves with the load (a shared core, cold caches after every wait); with
+``--instructions`` (two minutes more) the streamer's machine instructions per line are counted
+under callgrind, the one figure the load cannot move. ``--repo`` runs another checkout's
 ``c5x stream`` and streamer (a before/after with the same simulator and bench).
 """
 from __future__ import annotations
@@ -69,7 +71,7 @@ def stop_sim(proc: subprocess.Popen) -> dict:
 
 
 def c5x_stream(repo: Path, path: str, port: str, in_flight: int) -> tuple[dict, float]:
-    """`c5x stream` of ``repo``: its summary and the CPU seconds (user + system) it used."""
+    """`c5x stream` of ``repo``: its summary and the CPU seconds it used (user, system)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     out = subprocess.run([sys.executable, "-m", "clients.cli", "stream", path, "--port", port,
                           "--in-flight", str(in_flight), "--quiet"], cwd=repo,
@@ -78,11 +80,11 @@ def c5x_stream(repo: Path, path: str, port: str, in_flight: int) -> tuple[dict, 
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if out.returncode != 0:
         raise SystemExit(f"c5x stream failed: {out.stdout} {out.stderr}")
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    cpu = (after.ru_utime - before.ru_utime, after.ru_stime - before.ru_stime)
     return json.loads(out.stdout), cpu
 
 
-def via_stream(path: str, port: str, in_flight: int, repo: Path) -> tuple[float, float]:
+def via_stream(path: str, port: str, in_flight: int, repo: Path) -> tuple[float, tuple]:
     summary, cpu = c5x_stream(repo, path, port, in_flight)
     return summary["lines"] / summary["seconds"], cpu
 
@@ -116,11 +118,11 @@ def via_daemon(path: str, port: str, in_flight: int, repo: Path) -> tuple[float,
             daemon.wait(30)
 
 
-def streamer_cpu(repo: Path) -> str:
+def streamer_cpu(repo: Path, *how: str) -> str:
     """The in-process figure (benchmarks/streamer_cpu.py) for ``repo``'s streamer."""
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "streamer_cpu.py"),
-                          "--repeat", "3", "--repo", str(repo)], capture_output=True, text=True,
-                         timeout=600)
+                          "--repeat", "3", "--repo", str(repo), *how], capture_output=True,
+                         text=True, timeout=1800)
     if out.returncode != 0:
         return f"(not measured: {out.stderr.strip().splitlines()[-1:]})"
     return out.stdout.strip().split(": ", 1)[-1]
@@ -164,12 +166,18 @@ def main(args) -> int:
           f" ms per line (counts against the host)")
     print(f"simulator at {args.sim_priority}, the host streaming at nice {os.nice(0)}")
     if not args.daemon:
-        per_line = [1e6 * (c - statistics.median(start_cpus)) / (args.lines - 10) for c in cpus]
-        inner = streamer_cpu(repo)
-        print(f"host CPU per line: c5x stream {statistics.median(per_line):.1f} µs (runs "
-              f"{', '.join(f'{x:.1f}' for x in per_line)}; its start-up, "
-              f"{statistics.median(start_cpus):.2f} s, taken off); the streamer alone, "
-              f"in-process: {inner}")
+        def per_line(k: int) -> list[float]:
+            start = statistics.median(c[k] for c in start_cpus)
+            return [1e6 * (c[k] - start) / (args.lines - 10) for c in cpus]
+        user, system = per_line(0), per_line(1)
+        total = [u + s for u, s in zip(user, system)]
+        print(f"host CPU per line, c5x stream: {statistics.median(total):.1f} µs = user "
+              f"{statistics.median(user):.1f} + system {statistics.median(system):.1f} (median; "
+              f"runs {', '.join(f'{x:.1f}' for x in total)}; its start-up, "
+              f"{statistics.median(sum(c) for c in start_cpus):.2f} s, taken off)")
+        print(f"the streamer alone, in-process: {streamer_cpu(repo)}")
+        if args.instructions:
+            print(f"the streamer alone, instructions: {streamer_cpu(repo, '--instructions')}")
     share = rate / ideal
     print(f"window kept full: {100 * share:.1f} % of the ideal (bar 94 %): "
           f"{'yes' if share >= 0.94 else 'NO'};  load average {os.getloadavg()[0]:.1f} on "
@@ -186,6 +194,8 @@ if __name__ == "__main__":
     p.add_argument("--in-flight", type=int, default=4)
     p.add_argument("--repo", default=str(ROOT),
                    help="the c5xd checkout whose `c5x stream` (or daemon) runs (default: this one)")
+    p.add_argument("--instructions", action="store_true",
+                   help="also count the streamer's instructions per line under callgrind")
     add_sim_arguments(p)
     p.add_argument("--daemon", action="store_true",
                    help="stream as a job through a c5xd daemon instead of c5x stream")
