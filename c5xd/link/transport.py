@@ -72,6 +72,12 @@ async def open_transport(port: str, baud: int = 250000):
         ser = serial.serial_for_url(port, baudrate=baud, timeout=0, write_timeout=0)
     except (serial.SerialException, ValueError) as exc:
         raise OSError(str(exc)) from None
+    if not isinstance(getattr(ser, "fd", None), int):
+        # pyserial's emulated ports (loop://, rfc2217://, spy://) have no descriptor a loop can
+        # wait on; a serial-to-network bridge is reached as socket://host:port instead
+        ser.close()
+        raise OSError(f"printer port {port!r} is not a serial device (a path such as "
+                      "/dev/ttyACM0) or a socket://host:port address")
     source = Source()
     return source, _Port(loop, source, ser)
 

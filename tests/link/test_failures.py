@@ -166,6 +166,9 @@ def test_bad_ports_are_one_line_errors():
             await PrinterLink("/nonexistent/ttyUSB9").connect()
         with pytest.raises(LinkError, match="socket://host:port"):
             await PrinterLink("socket://nohost").connect()
+        # pyserial's emulated ports have no descriptor to wait on: said, not a traceback later
+        with pytest.raises(LinkError, match="'loop://' is not a serial device"):
+            await PrinterLink("loop://").connect()
         with pytest.raises(ValueError, match="in_flight"):
             PrinterLink("/dev/null", in_flight=0)
     asyncio.run(main())
