@@ -52,7 +52,9 @@ def test_every_line_runs_once_in_order_on_the_virtual_printer(case, settings, wi
         assert result.state == "done", (case, result)
         assert vp.executed == lines, case
         if wire.get("lose"):
-            assert vp.lost > 3 and result.resends >= vp.lost
+            # every lost line was sent again (a resend round counts once however many lines it
+            # covers, so resends alone can be fewer than the lines lost)
+            assert vp.lost > 3 and result.resends >= 1 and vp.numbered >= len(lines) + vp.lost
         if wire.get("drop_oks"):
             assert vp.dropped > 5
     finally:

@@ -120,6 +120,7 @@ class VirtualPrinterPort:
         self.lose, self.drop_oks, self.noise, self.busy = lose, drop_oks, noise, busy
         self.rng = random.Random(seed)
         self.lost = self.dropped = 0
+        self.numbered = 0   # numbered lines the host sent, lost ones included
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
         self.port = os.ttyname(self._slave)
@@ -145,6 +146,7 @@ class VirtualPrinterPort:
             pending += data
             *lines, pending = pending.split(b"\n")
             for line in lines:
+                self.numbered += line.startswith(b"N")
                 if self.lose and line.startswith(b"N") and self.rng.random() < self.lose:
                     self.lost += 1
                     continue
