@@ -166,13 +166,13 @@ def _to_binary_stl(path: Path) -> bytes:
 def _header_placement(gcode: Path) -> list | None:
     """The ``placement:`` line of a G-code file's header (c5xd writes one), or None."""
     from kinematics.errors import KinematicsError
-    from kinematics.gcode_parse import _header
+    from kinematics.gcode_parse import read_header
     if not gcode.exists():
         return None
     with open(gcode, errors="replace") as fh:
         head = [line for _, line in zip(range(200), fh)]
     try:
-        matrix = _header(head).get("placement")
+        matrix = read_header(head).get("placement")
     except KinematicsError:
         return None
     return None if matrix is None else matrix.tolist()

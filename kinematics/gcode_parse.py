@@ -33,7 +33,8 @@ class Moves:
     base: np.ndarray | None = None  # (M,) surface offset of the skin's layer each move is in, mm
 
 
-def _header(lines) -> dict:
+def read_header(lines) -> dict:
+    """What a c5xd file says of itself in its first 200 lines: its placement and layer height."""
     out = {}
     for raw in lines[:200]:
         s = raw.strip().lstrip(";").strip()
@@ -158,5 +159,5 @@ def parse_gcode(text: str, letters: tuple[str, ...], planar: bool = False) -> Mo
     k = len(letters)
     return Moves(start=np.array(starts, float).reshape(-1, k), end=np.array(ends, float).reshape(-1, k),
                  e=np.array(es, float), feed=np.array(feeds, float), inverse_time=np.array(inv, bool),
-                 tool=np.array(tools, int), line=np.array(nums, int), header=_header(lines),
+                 tool=np.array(tools, int), line=np.array(nums, int), header=read_header(lines),
                  base=np.array(bases, float))
