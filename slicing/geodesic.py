@@ -53,7 +53,8 @@ def plan(surface: Surface, loops: list[np.ndarray], settings) -> SurfacePlan:
         nominal = ring_spacing(region.distance.max(), w)
     else:
         nominal = lay_zigzag(pattern, region, w, settings.angle, settings.perimeters, d,
-                             square_to=getattr(settings, "square_to", None))
+                             square_to=getattr(settings, "square_to", None),
+                             smooth=getattr(settings, "_crossing", False))
     if len(pattern.curves) == len(region.samples):
         raise SliceInputError("region too small for one bead")
     points = [densify(c.points, settings.max_segment) for c in pattern.curves]
@@ -103,10 +104,12 @@ def lay_rings(pattern: Pattern, region, w: float, levels: int | None) -> list[in
     return previous
 
 
-def lay_zigzag(pattern, region, w, angle_deg, perimeters, d, square_to: float | None = None) -> float:
+def lay_zigzag(pattern, region, w, angle_deg, perimeters, d, square_to: float | None = None,
+               smooth: bool = False) -> float:
     """Lay the zig-zag; returns the spacing of its lines. With `square_to` (the angle of the
     layer below) the lines are the geodesics normal to that layer's reference curve, so they cross
-    its lines at right angles on the surface (squareness.py)."""
+    its lines at right angles on the surface (squareness.py). With `smooth` (parallels another
+    layer crosses) the marched field's face-scale bends are taken out (squareness.smoothed)."""
     last = lay_rings(pattern, region, w, perimeters) if perimeters else list(range(len(region.samples)))
     limit = (perimeters + 0.5) * w
     if region.distance.max() <= limit:
@@ -126,6 +129,9 @@ def lay_zigzag(pattern, region, w, angle_deg, perimeters, d, square_to: float | 
         # seeded exactly near the reference, as the boundary distance is: first-order marching
         # from a curve overestimates the first triangles' distances, crowding the lines beside it
         s = np.sign(phi) * region.distance_from(sources, near=NEAR_EXACT, closed=[c for *_, c in reference])
+        if smooth:
+            from .squareness import smoothed
+            s = smoothed(region, s)
     else:
         from .squareness import along_normals
         s = along_normals(region, square_to - angle_deg, u, v, centre)

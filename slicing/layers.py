@@ -176,6 +176,8 @@ def slice_layers(raw, given: list[np.ndarray], s, progress=None) -> Toolpath:
         r = layer.toolpath.report
         per_layer.append({"layer": k, "surface_offset_mm": round((k - 1) * h, 9), "angle": s.layer_angle(k),
                           "square_to_layer_below": s.for_layer(k).square_to is not None,
+                          # crossing a neighbour's zig-zag at 90°: lines smoothed and held in place
+                          "crossing": s.for_layer(k)._crossing,
                           "fold_trimmed": trims[k - 1],
                           **{key: r[key] for key in LAYER_KEYS if key in r}})
     report.update({

@@ -277,7 +277,8 @@ def _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm):
         return widths.optimise([plan.points[i] for i in printed], [plan.normals[i] for i in printed], boundary,
                                plan.nominal_width, lo, hi, s.max_width_jump * s.width, x0=x0, move=move,
                                along=along)
-    flat, shift, facing = solve(warm, SHIFT_MAX * s.width)
+    # lines crossing another layer's square hold their places: a shift bends them off square
+    flat, shift, facing = solve(warm, 0.0 if getattr(s, "_crossing", False) else SHIFT_MAX * s.width)
     if np.abs(shift).max(initial=0.0) > 1e-6:
         cuts = np.cumsum([len(plan.points[i]) for i in printed])[:-1]
         moved = np.vstack([plan.points[i] for i in printed]) + shift[:, None] * facing.side

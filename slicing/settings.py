@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
 from .errors import SliceInputError
 
@@ -71,6 +71,9 @@ class SliceSettings(BaseModel):
     split_angle: float | None = Field(
         55.0, description="projection: a region whose normals spread more than this from its projection "
                           "direction is split into sub-regions with their own directions, degrees; 0 or None: never")
+    # set by for_layer, not by a user: this layer's zig-zag lines cross (or are crossed by) a
+    # neighbouring layer's at 90°, so the slice keeps them straight (squareness.py)
+    _crossing: bool = PrivateAttr(False)
 
     @field_validator("placement", mode="before")
     @classmethod
@@ -125,7 +128,9 @@ class SliceSettings(BaseModel):
             update["angle"] = self.layer_angle(k)
             if self._squared(k):   # crossing the layer below: square to its lines on the surface
                 update["square_to"] = self.layer_angle(k - 1)
-        return self.model_copy(update=update)
+        out = self.model_copy(update=update)
+        out._crossing = self._crosses_below(k) or self._crosses_below(k + 1)
+        return out
 
     def layer_angle(self, k: int) -> float:
         return float(self.angles[(k - 1) % len(self.angles)]) if self.angles else self.angle
@@ -137,10 +142,13 @@ class SliceSettings(BaseModel):
         """Whether layer k's zig-zag lines are laid square to layer k − 1's: it crosses a zig-zag
         at 90° whose lines are parallels (a layer squared to one below has the parallels' normals
         as lines, and lines square to those are parallels again)."""
-        if k < 2 or self.layer_pattern(k) != "zigzag" or self.layer_pattern(k - 1) != "zigzag":
+        return self._crosses_below(k) and not self._squared(k - 1)
+
+    def _crosses_below(self, k: int) -> bool:
+        """Whether layers k and k − 1 are zig-zags whose lines cross at 90°."""
+        if k < 2 or k > self.layers or self.layer_pattern(k) != "zigzag" or self.layer_pattern(k - 1) != "zigzag":
             return False
-        crossing = abs(((self.layer_angle(k) - self.layer_angle(k - 1)) % 180.0) - 90.0) < 1e-9
-        return crossing and not self._squared(k - 1)
+        return abs(((self.layer_angle(k) - self.layer_angle(k - 1)) % 180.0) - 90.0) < 1e-9
 
     @classmethod
     def parse(cls, data: dict | None = None, **overrides) -> "SliceSettings":

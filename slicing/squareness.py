@@ -13,7 +13,13 @@ field's orthogonal trajectories. The heat estimate alone left 7 % of the buzzer'
 outside 90 ± 2°; made square to it face by face by least squares 0.14 / 0.26 % (layers 1/2,
 2/3: the faces outnumber the vertices two to one, so the misfit spreads); carried along the
 descent 0.09 / 0.19 %; carried, then squared face by face while held near the carried values,
-0 / 0.07 % (3 of 8,542, worst 2.1° off).
+0 / 0.07 % (3 of 8,542, worst 2.1° off). The last of those came from the field below itself and
+from the width solve: fast marching's first-order error bends the parallels within a few faces
+beside the pole (by up to ±6° over 0.3 mm), differently on each layer's surface, and the width
+solve's sideways shifts bent lines by up to 4° in their last 1.5 mm before the perimeter. So in
+a crossing skin the parallels and the field below are `smoothed`, and the crossing layers'
+lines hold their places in the width solve (pipeline, `_crossing`): every crossing within
+90 ± 2°, worst 0.94 / 1.23° off.
 Their spacing follows the surface (closer on a dome away from C); the widths solve shares that out.
 """
 from __future__ import annotations
@@ -33,6 +39,7 @@ SOURCE_REACH = 0.3   # mm: vertices this near the curve take the arc length of t
 # below (_squared): on the buzzer's 8,542 crossings 0.1 and 0.2 leave 3 and 2 outside 90 ± 2°,
 # 0.01 lets ψ drift (11 outside), 0.4 and 1 hold it too hard (8, 7); 12 without squaring
 HOLD = 0.1
+SMOOTH_HOLD = 1.0   # 1/mm²: how near `smoothed` keeps the marched field (0.1 measured the same)
 
 
 def along_normals(region, turn_deg: float, u: np.ndarray, v: np.ndarray, centre: np.ndarray) -> np.ndarray:
@@ -66,7 +73,8 @@ def along_normals(region, turn_deg: float, u: np.ndarray, v: np.ndarray, centre:
     # curve, marched as that layer's were (seeded exactly near the curve); ψ carried along that
     # field's descent from the curve (the heat estimate kept where a descent leaves the mesh)
     sources = [region.sources(a_, b_, t_) for _, a_, b_, t_, _ in curves]
-    below = np.sign(phi) * region.distance_from(sources, near=NEAR_EXACT, closed=[c for *_, c in curves])
+    below = smoothed(region, np.sign(phi) * region.distance_from(sources, near=NEAR_EXACT,
+                                                                 closed=[c for *_, c in curves]))
     psi = _transport(region, below, psi, vert, a[j[vert]])
     return _squared(region, below, psi, vert)
 
@@ -168,3 +176,34 @@ def _squared(region, field: np.ndarray, psi0: np.ndarray, fixed: np.ndarray) -> 
     psi = psi0.copy()
     psi[free] = spsolve(a, b)
     return psi
+
+
+def smoothed(region, field: np.ndarray) -> np.ndarray:
+    """A marched distance field with its face-scale bends taken out: the field whose gradient
+    best fits the field's unit face gradients each averaged over its corners' one-rings, held to
+    it by SMOOTH_HOLD. Fast marching's first-order error bends a zig-zag's parallels within a
+    few faces, differently on each layer's surface (marched on its own mesh), so a layer
+    squared to its own march of the field below does not follow the bends of the lines that
+    were laid (2 of 8,542 crossings beside the buzzer's pole 2.1-2.3° off, none after). Only
+    crossing skins pay for it (a sparse solve: 0.05-0.07 s on the example buzzer's 6,701-vertex
+    region at load 1.7, three in a 0°/90°/0° skin): a single layer's zig-zag is left as marched."""
+    f = region.triangles
+    nv = len(region.vertices)
+    basis, area2 = _gradient_basis(region)
+    g = sum(field[f[:, k], None] * basis[k] for k in range(3))
+    gv = np.zeros((nv, 3))
+    for k in range(3):
+        np.add.at(gv, f[:, k], g * area2[:, None])
+    x = sum(gv[f[:, k]] for k in range(3))
+    # back into each face's plane, unit length: a distance's gradient
+    n = np.cross(basis[0], basis[1])
+    n /= np.linalg.norm(n, axis=1, keepdims=True).clip(1e-300)
+    x -= np.einsum("ij,ij->i", x, n)[:, None] * n
+    x /= np.linalg.norm(x, axis=1, keepdims=True).clip(1e-300)
+    w = np.sqrt(area2 / 2)
+    rows = np.repeat(np.arange(len(f)), 3)
+    d = sp.vstack([sp.csr_matrix((np.stack([w * basis[k][:, c] for k in range(3)], axis=1).ravel(),
+                                  (rows, f.ravel())), shape=(len(f), nv)) for c in range(3)]).tocsr()
+    area = np.bincount(f.ravel(), np.repeat(area2 / 6, 3), minlength=nv)
+    a = (d.T @ d + SMOOTH_HOLD * sp.diags(area)).tocsc()
+    return spsolve(a, d.T @ np.concatenate([w * x[:, c] for c in range(3)]) + SMOOTH_HOLD * area * field)

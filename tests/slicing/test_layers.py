@@ -76,6 +76,24 @@ def test_each_layer_covers_its_region_on_its_own_surface(skin):
         # every path says which layer it is and how high its surface lies
         assert {(p["layer"], p["offset"]) for p in tp["paths"]} == {(1, 0.0), (2, 0.2), (3, 0.4)}
     assert [l["angle"] for l in zigzag["report"]["layers"]] == [0.0, 90.0, 0.0]
+    # the report says which layers cross a neighbour square (their lines kept straight)
+    assert [l["crossing"] for l in zigzag["report"]["layers"]] == [True, True, True]
+    assert [l["crossing"] for l in contour["report"]["layers"]] == [False, False, False]
+
+
+@pytest.mark.parametrize("settings, crossing", [
+    ({"pattern": "zigzag", "layers": 3, "angles": [0, 90]}, [True, True, True]),
+    ({"pattern": "zigzag", "layers": 3, "angles": [0, 0, 90]}, [False, True, True]),
+    ({"pattern": "zigzag", "layers": 2, "angles": [0, 45]}, [False, False]),
+    ({"layers": 2, "angles": [0, 90], "patterns": ["zigzag", "contour"]}, [False, False]),
+    ({"pattern": "zigzag", "angles": [0, 90]}, [False]),     # one layer: nothing crosses it
+])
+def test_only_layers_crossing_a_neighbour_square_are_kept_straight(settings, crossing):
+    """Smoothing the parallels and holding the lines still (what squareness needs) is for zig-zag
+    layers crossing a neighbour at 90° only: any other layer is sliced as a single layer is."""
+    from slicing import SliceSettings
+    s = SliceSettings.parse(settings)
+    assert [s.for_layer(k)._crossing for k in range(1, s.layers + 1)] == crossing
 
 
 def _lines(tp, layer):
@@ -122,18 +140,18 @@ def crossing_angles(tp, lower, upper, centre, inside):
 
 def test_crossing_layers_cross_square_on_the_curved_surface(skin):
     """The 0°/90° skin's zig-zag lines cross at 90° ± 2° on the dome (not only in the projection
-    plane): 99.9 % of the crossings inside the last perimeters (1.5 mm in from the boundary circle
-    of radius 19), none off by more than 2.5°, the median within 0.5°. (100 / 99.93 %, worst
-    2.1° off; 99.91 / 99.81 %, worst 2.5° off, before ψ was squared face by face after its
-    transport; 98.5 %, worst 7.4° off, before the seeded distance field was mended and ψ carried
-    along its descent; parallels alone give 59 %.)"""
+    plane): every crossing inside the last perimeters (1.5 mm in from the boundary circle of
+    radius 19), the median within 0.5°. (Worst 0.94 / 1.23° off, layers 1/2 and 2/3; 3 of 8,542
+    outside, worst 2.1°, before the crossed parallels were smoothed and the crossing lines held
+    their places in the width solve; 98.5 %, worst 7.4° off, before the seeded distance field
+    was mended and ψ carried along its descent; parallels alone give 59 %.)"""
     tp, _, _ = skin
     for lower, upper in ((1, 2), (2, 3)):
         ang = crossing_angles(tp, lower, upper, (0.0, 0.0), 17.5)
         assert len(ang) > 2000
         assert abs(np.median(ang) - 90) <= 0.5, np.median(ang)
-        assert np.mean(np.abs(ang - 90) <= 2.0) >= 0.999, (lower, upper, np.percentile(ang, [0, 0.1, 1, 50]))
-        assert np.abs(ang - 90).max() <= 2.5, (lower, upper, np.abs(ang - 90).max())
+        off = np.abs(ang - 90)
+        assert off.max() <= 2.0, (lower, upper, int((off > 2.0).sum()), off.max(), np.percentile(ang, [0, 0.1, 1, 50]))
 
 
 def test_the_cli_says_what_is_wrong_with_layer_options(tmp_path):
