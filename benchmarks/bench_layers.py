@@ -5,8 +5,9 @@ cost the default single layer.
 
 Bars (the example buzzer, `layers: 3`): replaying the G-code through forward kinematics, layer k's
 tip lies k·h above the part's surface within ±0.01 mm; each layer covers ≥ 99.5 % of its region
-on its own surface; a 0°/90° zig-zag skin's lines cross at 90° ± 2° (share of the crossings more
-than 1.5 mm inside the boundary); the contour prints with one travel per layer.
+on its own surface; a 0°/90° zig-zag skin's lines cross at 90° ± 2° (every crossing more than 1.5
+mm inside the boundary, the lines brought down onto the part, and as printed); the contour prints
+with one travel per layer.
 
 --compare times the default single-layer slice of the 150k-face buzzer (as bench_slice.py) in
 fresh processes, alternately with this checkout and the other one, and prints the ratio.
@@ -111,7 +112,11 @@ def main() -> int:
     tmp = Path(tempfile.mkdtemp())
     out = {"load": os.getloadavg()[0]}
     zz, zz_text, zz_s = skin(tmp, "zigzag", "0,90")
-    ang = np.concatenate([crossing_angles(zz, a, b, (0.0, 0.0), 17.5) for a, b in ((1, 2), (2, 3))])
+    pairs = ((1, 2), (2, 3))
+    down = [crossing_angles(zz, a, b, (0.0, 0.0), 17.5) for a, b in pairs]
+    ang = np.concatenate(down)
+    # the beads' own directions at their heights, not brought down onto the part along the normals
+    printed = [crossing_angles(zz, a, b, (0.0, 0.0), 17.5, as_printed=True) for a, b in pairs]
     out["zigzag_0_90"] = {
         "seconds": round(zz_s, 2),
         "tip_error_mm_per_layer": [round(e, 5) for e in tip_errors(zz_text)] if zz_text else None,
@@ -119,7 +124,9 @@ def main() -> int:
         "crossings": int(len(ang)), "crossing_median_deg": round(float(np.median(ang)), 2),
         "crossing_share_within_2deg": round(float(np.mean(np.abs(ang - 90) <= 2)), 4),
         "crossing_p5_deg": round(float(np.percentile(ang, 5)), 2),
-        "crossing_worst_off_90_deg": round(float(np.abs(ang - 90).max()), 2)}
+        "crossing_worst_off_90_deg": round(float(np.abs(ang - 90).max()), 2),
+        "crossing_worst_off_90_deg_per_pair": [round(float(np.abs(x - 90).max()), 2) for x in down],
+        "crossing_worst_off_90_deg_as_printed_per_pair": [round(float(np.abs(x - 90).max()), 2) for x in printed]}
     ct, ct_text, ct_s = skin(tmp, "contour", None)
     out["contour"] = {"seconds": round(ct_s, 2),
                       "tip_error_mm_per_layer": [round(e, 5) for e in tip_errors(ct_text)],
@@ -129,7 +136,8 @@ def main() -> int:
     bars = {"tip_within_0.01": max((out["zigzag_0_90"]["tip_error_mm_per_layer"] or [1.0])
                                    + out["contour"]["tip_error_mm_per_layer"]) <= 0.01,
             "coverage_each_layer>=0.995": min(out["zigzag_0_90"]["coverage_per_layer"] + out["contour"]["coverage_per_layer"]) >= 0.995,
-            "crossings_all_within_2deg": out["zigzag_0_90"]["crossing_share_within_2deg"] == 1.0,
+            "crossings_all_within_2deg": out["zigzag_0_90"]["crossing_share_within_2deg"] == 1.0
+                                          and max(out["zigzag_0_90"]["crossing_worst_off_90_deg_as_printed_per_pair"]) <= 2.0,
             "contour_one_travel_per_layer": out["contour"]["travels"] <= 2}
     if args.compare:
         out["single_layer"] = compare(args.compare, args.repeat)

@@ -96,26 +96,30 @@ def test_only_layers_crossing_a_neighbour_square_are_kept_straight(settings, cro
     assert [s.for_layer(k)._crossing for k in range(1, s.layers + 1)] == crossing
 
 
-def _lines(tp, layer):
+def _lines(tp, layer, as_printed=False):
     """Infill segments of one layer brought down onto the part's surface, with their directions
-    over ±1 mm (a bead's direction, not one segment's) and normals."""
+    over 11 points, about 1.5 mm (a bead's direction, not one segment's), and normals. The
+    directions are those brought down too, or with `as_printed` the beads' own at their height:
+    bringing a layer down its normals turns its directions where the part curves unequally
+    (by up to (k − 1)·h·(κ1 − κ2)/2 for layer k, about 1° for the buzzer's layer 4 at its rim)."""
     a, b, n, t = [], [], [], []
     for p in tp["paths"]:
         if p["layer"] != layer or p["kind"] != "infill":
             continue
-        x, nn = np.array(p["points"]), np.array(p["normals"])
-        x = x - p["offset"] * nn
+        up, nn = np.array(p["points"]), np.array(p["normals"])
+        x = up - p["offset"] * nn
         i = np.arange(len(x) - 1)
         a.append(x[:-1]), b.append(x[1:]), n.append(nn[1:])
-        t.append(x[np.minimum(i + 6, len(x) - 1)] - x[np.maximum(i - 5, 0)])
+        d = up if as_printed else x
+        t.append(d[np.minimum(i + 6, len(x) - 1)] - d[np.maximum(i - 5, 0)])
     return [np.vstack(v) for v in (a, b, n, t)]
 
 
-def crossing_angles(tp, lower, upper, centre, inside):
+def crossing_angles(tp, lower, upper, centre, inside, as_printed=False):
     """The angle (degrees, in the surface's tangent plane) at every crossing of two layers'
     zig-zag lines more than `inside` mm from the centre's axis... within `inside` of it."""
-    a1, b1, _, t1 = _lines(tp, lower)
-    a2, b2, n2, t2 = _lines(tp, upper)
+    a1, b1, _, t1 = _lines(tp, lower, as_printed)
+    a2, b2, n2, t2 = _lines(tp, upper, as_printed)
     pairs = cKDTree((a1 + b1) / 2).query_ball_point((a2 + b2) / 2, 0.3)
     j2 = np.repeat(np.arange(len(a2)), [len(q) for q in pairs])
     j1 = np.concatenate([np.asarray(q, int) for q in pairs])
@@ -147,11 +151,15 @@ def test_crossing_layers_cross_square_on_the_curved_surface(skin):
     was mended and ψ carried along its descent; parallels alone give 59 %.)"""
     tp, _, _ = skin
     for lower, upper in ((1, 2), (2, 3)):
-        ang = crossing_angles(tp, lower, upper, (0.0, 0.0), 17.5)
-        assert len(ang) > 2000
-        assert abs(np.median(ang) - 90) <= 0.5, np.median(ang)
-        off = np.abs(ang - 90)
-        assert off.max() <= 2.0, (lower, upper, int((off > 2.0).sum()), off.max(), np.percentile(ang, [0, 0.1, 1, 50]))
+        # the lines brought down onto the part, and the beads' directions as printed (worst 0.94 /
+        # 1.04° off): both square
+        for as_printed in (False, True):
+            ang = crossing_angles(tp, lower, upper, (0.0, 0.0), 17.5, as_printed)
+            assert len(ang) > 2000
+            assert abs(np.median(ang) - 90) <= 0.5, np.median(ang)
+            off = np.abs(ang - 90)
+            assert off.max() <= 2.0, (lower, upper, as_printed, int((off > 2.0).sum()), off.max(),
+                                      np.percentile(ang, [0, 0.1, 1, 50]))
 
 
 def test_the_cli_says_what_is_wrong_with_layer_options(tmp_path):
