@@ -77,9 +77,8 @@ class Dashboard:
             raise conflict(f"job {job['id']} has no G-code yet ({job['state']})", "no_gcode")
         if not (cached.exists() and cached.stat().st_mtime >= gcode.stat().st_mtime):
             if self._pool is None:   # a worker process: the replay is seconds of CPU on a Pi
-                import multiprocessing
-                from concurrent.futures import ProcessPoolExecutor
-                self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("forkserver"))
+                from .slicer import batch_pool
+                self._pool = batch_pool()
             loop = asyncio.get_running_loop()
             problem = await loop.run_in_executor(self._pool, _write_paths, str(gcode),
                                                  self.server.machine.path, str(cached))

@@ -147,8 +147,8 @@ class ProgressModel:
                 table, source = data[:-1], ("m73" if data[-1] else "planned")
             else:
                 if self._pool is None:
-                    import multiprocessing
-                    self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("forkserver"))
+                    from .slicer import batch_pool
+                    self._pool = batch_pool()
                 loop = asyncio.get_running_loop()
                 machine = self.server.machine
                 table, marked = await loop.run_in_executor(

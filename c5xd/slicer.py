@@ -288,6 +288,14 @@ def _exit_with_daemon(daemon_pid: int) -> None:
     threading.Thread(target=watch, daemon=True, name="c5xd-daemon-watch").start()
 
 
+def batch_pool(nice: int = 10) -> ProcessPoolExecutor:
+    """A one-worker pool for the daemon's other batch work (replays, time tables): the same
+    start method and the same watch on the daemon, so a killed daemon leaves no worker (nor,
+    through it, a forkserver) behind."""
+    return ProcessPoolExecutor(max_workers=1, mp_context=worker_context(),
+                               initializer=_init_worker, initargs=(os.getpid(), nice))
+
+
 class WorkerRun:
     """One call in its own worker process, which ``kill`` ends at once.
 
