@@ -123,6 +123,7 @@ class Firmware:
         self.tool_temps = {}      # RRF tool temperatures: tool -> [active, standby, state 0/1/2]
         self.planner: deque[float] = deque()
         self.executed = 0
+        self.waited = False     # the last command waited real time (set by _wait)
 
     def pose(self) -> tuple:
         return tuple(self.pos.values())     # X Y Z, rotary axes, E: the dict keeps that order
@@ -180,6 +181,7 @@ class Firmware:
     # ---- execution -----------------------------------------------------------------------------
     async def execute(self, command: str, number: int | None) -> str:
         """Run one accepted command; returns the text of its ``ok`` line (the caller sends it)."""
+        self.waited = False
         before = self.pose()
         words = parse_words(command)
         word = command.split(None, 1)[0].upper() if command else ""
@@ -208,9 +210,16 @@ class Firmware:
         ok = self.dialect.ok(self.last_n, free)
         return f"{ok} {reply_extra}".strip() if reply_extra else ok
 
+    async def _wait(self, seconds: float) -> None:
+        """Every real-time wait of a command goes through here: a command that waited (motion,
+        dwell, heating) answers when the wait ends, one that did not after the wire's ``work``
+        alone, whatever this process's own CPU took (a board's is the ``work``)."""
+        self.waited = True
+        await asyncio.sleep(seconds)
+
     async def _sleep(self, seconds: float) -> None:
         if seconds > 0 and math.isfinite(self.sim_speed):
-            await asyncio.sleep(seconds / self.sim_speed)
+            await self._wait(seconds / self.sim_speed)
 
     async def _drain(self) -> None:
         """Wait for the planner to run out (M400 semantics)."""
@@ -224,7 +233,7 @@ class Firmware:
         """Wait real seconds, saying ``busy:`` every 2 s like Marlin's host keepalive."""
         end = time.monotonic() + wall_seconds
         while (left := end - time.monotonic()) > 0:
-            await asyncio.sleep(min(left, 2.0))
+            await self._wait(min(left, 2.0))
             if end - time.monotonic() > 0:
                 self.say(self.dialect.busy())
 
@@ -235,7 +244,7 @@ class Firmware:
         while self.planner and self.planner[0] <= now:
             self.planner.popleft()
         if len(self.planner) >= PLANNER_SLOTS:
-            await asyncio.sleep(self.planner[0] - now)
+            await self._wait(self.planner[0] - now)
             if self.planner:        # an emergency stop or a reboot may have emptied it meanwhile
                 self.planner.popleft()
             now = time.monotonic()
@@ -402,7 +411,7 @@ class Firmware:
         await self._drain()
         while self._heating(name, boots):
             left = abs(self.temperatures()[name][0] - self.heaters[name][1]) / (self.heat_rate * self.sim_speed)
-            await asyncio.sleep(min(1.0, left + 0.001))
+            await self._wait(min(1.0, left + 0.001))
             self.say(self.dialect.temperatures(self.temperatures(), self.tool))
 
     async def _M190(self, words):
@@ -415,7 +424,7 @@ class Firmware:
         await self._drain()
         for name in names:
             while self._heating(name, boots):
-                await asyncio.sleep(0.05)
+                await self._wait(0.05)
         return None
 
     def _heating(self, name: str, boots: int) -> bool:

@@ -32,6 +32,11 @@ from c5xd.sim.faults import Faults
 from c5xd.sim.firmware import Firmware, MachineLimits
 from c5xd.sim.geometry import MachineTruth
 
+# Behind a latency, the wire wakes this long before a line is due and spins to its time
+# (reading what the host says meanwhile): a select() wake-up comes 25 us late (median; p99 55 us)
+# on a 2-core VM under SCHED_FIFO, and a line leaving late would count against the host.
+SPIN_AHEAD = 100e-6
+
 
 class Simulator:
     def __init__(self, dialect: str = "rrf", *, sim_speed: float = math.inf,
@@ -51,6 +56,7 @@ class Simulator:
         self.latency, self.work = latency, work
         self._busy_until = 0.0        # the firmware's work on earlier commands ends then
         self._early = 0.0 if (latency or work) else 2e-4   # a line may leave this much early
+        self._ahead = SPIN_AHEAD if latency else 0.0      # ... and is woken this much before
         self._late = [0.0, 0.0, 0]    # lines' lateness leaving: sum, max, count
         self.rx_lines = rx_lines      # the board's receive buffer, in lines; more are lost
         self.overflowed_lines = 0
@@ -248,8 +254,14 @@ class Simulator:
         number = fw.last_n if line.startswith("N") else None
         start = max(arrival if arrival is not None else time.monotonic(), self._busy_until)
         ok = await fw.execute(command, number)
-        done = max(start + self.work, time.monotonic()) if self.work else None
-        if done is not None:
+        done = None
+        if self.latency or self.work:
+            # the board spends ``work`` on a command, however long this process took over it
+            # (its lateness shows in output_lateness); one that waited (a move at sim_speed, a
+            # dwell, heating) is done when its wait ended
+            done = start + self.work
+            if fw.waited:
+                done = max(done, time.monotonic())
             self._busy_until = done
         if faults.busy_storm_at == count:
             bursts = 20 if faults.busy_storm_seconds > 0 else 1
@@ -282,7 +294,7 @@ class Simulator:
         self._out.append((due, data))
         if self._flush_handle is None:      # one write for all a batch of lines has to say
             # (the loop's clock is time.monotonic: a due time is a loop time)
-            self._flush_handle = self._loop.call_at(self._out[0][0], self._flush) \
+            self._flush_handle = self._loop.call_at(self._out[0][0] - self._ahead, self._flush) \
                 if self.latency else self._loop.call_soon(self._flush)
 
     def _flush(self) -> None:
@@ -290,6 +302,11 @@ class Simulator:
             self._flush_handle.cancel()
             self._flush_handle = None
         now = time.monotonic()
+        if self._out and 0 < self._out[0][0] - now <= self._ahead and self._master is not None:
+            due = self._out[0][0]
+            while now < due:            # woken early on purpose: never send before the due time
+                self._read()
+                now = time.monotonic()
         while self._out and self._out[0][0] <= now + self._early:
             due, data = self._out.popleft()
             self._pending += data
@@ -311,8 +328,7 @@ class Simulator:
             else:
                 self._loop.remove_writer(self._master)
         if self._out and self._flush_handle is None and self._master is not None:
-            self._flush_handle = self._loop.call_at(
-                self._loop.time() + (self._out[0][0] - now), self._flush)
+            self._flush_handle = self._loop.call_at(self._out[0][0] - self._ahead, self._flush)
 
 
 def _is_emergency(line: str) -> bool:
