@@ -55,6 +55,8 @@ _OK_FIELD = re.compile(r"\b([NPB])(\d+)\b")
 # Marlin ADVANCED_OK as Marlin writes it, the answer to nearly every line of a job: matched whole
 # on the port's bytes, it needs none of parse_response's tests (see parse_advanced_ok)
 _ADVANCED_OK = re.compile(rb"ok N(\d+) P(\d+) B(\d+)\r?")
+# a chunk of nothing but whole plain or ADVANCED_OK oks: each frees one slot of the window
+ONLY_OKS = re.compile(rb"(?:ok(?: N\d+ P\d+ B\d+)?\r?\n)+")
 
 
 def checksum(text: str) -> int:

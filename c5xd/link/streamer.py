@@ -40,8 +40,8 @@ from collections import deque
 from typing import Callable, Sequence
 
 from c5xd.gcode import ModalState
-from c5xd.link.protocol import (LONG_COMMANDS, PAUSE_COMMANDS, History, Response, command_word,
-                                frame, parse_advanced_ok, parse_response)
+from c5xd.link.protocol import (LONG_COMMANDS, ONLY_OKS, PAUSE_COMMANDS, History, Response,
+                                command_word, frame, parse_advanced_ok, parse_response)
 from c5xd.link.results import LinkError, StreamResult
 
 MAX_REJECTIONS = 30      # the same line rejected this many times running: the link is unusable
@@ -170,6 +170,10 @@ class Streamer:
         self._tickles_out = 0
         self._renumber_pending = False
         self._untrusted_oks = 0
+        # the job's next lines framed ahead (numbered as they will be, not yet sent): a chunk of
+        # plain oks has them written before it is read (_send_ahead)
+        self._ahead: list[_Entry] = []
+        self._ahead_at: tuple[_Job | None, int] = (None, 0)    # for which job, from which line
         self.closed: asyncio.Future = asyncio.get_running_loop().create_future()
         self._tasks: list[asyncio.Task] = []
 
@@ -295,16 +299,23 @@ class Streamer:
     def _transmit(self, entries: list[_Entry]) -> None:
         # the lines go first, in one write; the book-keeping (modal state, the recorder's
         # lines) after, off the time between an ``ok`` and the next line
+        self._write(entries)
+        self._sent(entries)
+
+    def _write(self, entries: list[_Entry]) -> None:
         data = entries[0].data if len(entries) == 1 else b"".join([e.data for e in entries])
         try:
             self._writer.write(data)
         except Exception as exc:          # the port went away under us
             self._lost(f"port write failed: {exc}")
+
+    def _sent(self, entries: list[_Entry]) -> None:
         now = time.monotonic()
+        data_len = sum(len(e.data) for e in entries)
         if not self._outstanding:       # the clocks run from the first line nobody has answered
             self._last_rx = max(self._last_rx, now - self.stall_after())
             self._last_progress = now
-        self.bytes_sent += len(data)
+        self.bytes_sent += data_len
         self._outstanding.extend(entries)
         for e in entries:
             e.sent_at = now
@@ -408,6 +419,7 @@ class Streamer:
     def _on_data(self, chunk: bytes) -> None:
         """A chunk from the port (often several lines: one wake-up for many); the window is
         refilled once, after all of them, so several lines go out in one write."""
+        ahead = self._send_ahead(chunk) if self._ahead else None
         *complete, self._rx_pending = (self._rx_pending + chunk).split(b"\n")
         self._last_rx = time.monotonic()
         self._in_rx = True
@@ -426,6 +438,8 @@ class Streamer:
                 self._dispatch(r)
                 if not self.alive:
                     return
+            if ahead:
+                self._commit_ahead(ahead)
             if self._pump_wanted:
                 self._pump_wanted = False
                 self._pump()
@@ -435,6 +449,66 @@ class Streamer:
             self._in_rx = False
             if self._progress_due is not None:
                 self._report_progress()
+            if self.alive:
+                self._frame_ahead()
+
+    # ---- sending ahead ---------------------------------------------------------------------
+    # On a fast link the time from an ``ok`` to the next line is what keeps the window short of
+    # full. While nothing but a job streams, each ``ok`` frees one slot that ``_pump`` would
+    # fill with the job's next line; those lines are framed beforehand, and a chunk that is
+    # nothing but plain ``ok``s has them written before it is even parsed. Whatever else is
+    # going on (a resend, a command, a tickle, a pause, a renumbering, a window not full) the
+    # chunk takes the ordinary way. The lines are numbered only once they are sent
+    # (_commit_ahead, after the chunk's ``ok``s, as ``_pump`` would), so a framed line that
+    # did not go is simply framed again.
+    def _frame_ahead(self) -> None:
+        job = self._job
+        if job is None or job.held or job.done.done():
+            self._ahead.clear()
+            return
+        ahead = self._ahead
+        if self._ahead_at != (job, job.pos) or (ahead and ahead[0].number != self.next_number):
+            ahead.clear()
+            self._ahead_at = (job, job.pos)
+        pos = job.pos + len(ahead)
+        n = self.next_number + len(ahead)
+        end = min(len(job.commands), job.pos + self.window)
+        while pos < end:
+            command = job.commands[pos][1]
+            word = command_word(command)
+            if word in PAUSE_COMMANDS:      # the ordinary way holds the job there
+                break
+            ahead.append(_Entry(n, command, (frame(n, command) + "\n").encode("ascii", "replace"),
+                                None, word))
+            pos += 1
+            n += 1
+
+    def _send_ahead(self, chunk: bytes) -> list[_Entry] | None:
+        """Write the lines a chunk of plain ``ok``s makes room for, before it is parsed."""
+        job, ahead = self._job, self._ahead
+        if (self._rx_pending or self._resend or self._commands or self._tickles_out
+                or self._renumber_pending or self._untrusted_oks > 0
+                or len(self._outstanding) != self.window or job is None or job.held
+                or self._ahead_at != (job, job.pos) or ahead[0].number != self.next_number
+                or job.done.done() or ONLY_OKS.fullmatch(chunk) is None):
+            return None
+        k = chunk.count(b"\n")         # a full window: every ``ok`` frees one slot
+        sent, self._ahead = ahead[:k], ahead[k:]
+        self._write(sent)
+        return sent
+
+    def _commit_ahead(self, sent: list[_Entry]) -> None:
+        """The lines written ahead become what ``_pump`` would have sent: numbered, kept for
+        resends, the job's, in flight."""
+        job = self._job
+        for e in sent:
+            self.next_number += 1
+            self._history.add(e.number, e)
+            self._unapplied.append(e.command)
+            job.numbers.append(e.number)
+            job.pos += 1
+        self._ahead_at = (job, job.pos)
+        self._sent(sent)
 
     def _report_progress(self) -> None:
         """The job's progress callback (the daemon's recorder writes its file there): once the
