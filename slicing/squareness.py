@@ -19,7 +19,7 @@ beside the pole (by up to ±6° over 0.3 mm), differently on each layer's surfac
 solve's sideways shifts bent lines by up to 4° in their last 1.5 mm before the perimeter. So in
 a crossing skin the parallels and the field below are `smoothed`, and the crossing layers'
 lines hold their places in the width solve (pipeline, `_crossing`): every crossing within
-90 ± 2°, worst 0.94 / 1.23° off.
+90 ± 2°, worst 0.87 / 1.23° off.
 Their spacing follows the surface (closer on a dome away from C); the widths solve shares that out.
 """
 from __future__ import annotations
@@ -39,7 +39,10 @@ SOURCE_REACH = 0.3   # mm: vertices this near the curve take the arc length of t
 # below (_squared): on the buzzer's 8,542 crossings 0.1 and 0.2 leave 3 and 2 outside 90 ± 2°,
 # 0.01 lets ψ drift (11 outside), 0.4 and 1 hold it too hard (8, 7); 12 without squaring
 HOLD = 0.1
-SMOOTH_HOLD = 1.0   # 1/mm²: how near `smoothed` keeps the marched field (0.1 measured the same)
+# 1/mm²: how near `smoothed` keeps the marched field. Worst crossing off 90° (layers 1/2, 2/3) on
+# the buzzer's 0°/90°/0° skin and on a sphere cap's (radius 20, region radius 14): 0.1: 1.04/1.23,
+# 1.79/1.82°; 0.3: 0.87/1.23, 1.80/1.86°; 1: 0.94/1.23, 1.86/1.95°; 3: 1.05/1.23, 2.02/2.18°
+SMOOTH_HOLD = 0.3
 
 
 def along_normals(region, turn_deg: float, u: np.ndarray, v: np.ndarray, centre: np.ndarray) -> np.ndarray:

@@ -145,14 +145,14 @@ def crossing_angles(tp, lower, upper, centre, inside, as_printed=False):
 def test_crossing_layers_cross_square_on_the_curved_surface(skin):
     """The 0°/90° skin's zig-zag lines cross at 90° ± 2° on the dome (not only in the projection
     plane): every crossing inside the last perimeters (1.5 mm in from the boundary circle of
-    radius 19), the median within 0.5°. (Worst 0.94 / 1.23° off, layers 1/2 and 2/3; 3 of 8,542
+    radius 19), the median within 0.5°. (Worst 0.87 / 1.23° off, layers 1/2 and 2/3; 3 of 8,542
     outside, worst 2.1°, before the crossed parallels were smoothed and the crossing lines held
     their places in the width solve; 98.5 %, worst 7.4° off, before the seeded distance field
     was mended and ψ carried along its descent; parallels alone give 59 %.)"""
     tp, _, _ = skin
     for lower, upper in ((1, 2), (2, 3)):
-        # the lines brought down onto the part, and the beads' directions as printed (worst 0.94 /
-        # 1.04° off): both square
+        # the lines brought down onto the part, and the beads' directions as printed (worst 0.86 /
+        # 0.98° off): both square
         for as_printed in (False, True):
             ang = crossing_angles(tp, lower, upper, (0.0, 0.0), 17.5, as_printed)
             assert len(ang) > 2000
