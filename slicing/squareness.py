@@ -15,11 +15,11 @@ outside 90 ± 2°; made square to it face by face by least squares 0.14 / 0.26 %
 descent 0.09 / 0.19 %; carried, then squared face by face while held near the carried values,
 0 / 0.07 % (3 of 8,542, worst 2.1° off). The last of those came from the field below itself and
 from the width solve: fast marching's first-order error bends the parallels within a few faces
-beside the pole (by up to ±6° over 0.3 mm), differently on each layer's surface, and the width
-solve's sideways shifts bent lines by up to 4° in their last 1.5 mm before the perimeter. So in
-a crossing skin the parallels and the field below are `smoothed`, and the crossing layers'
-lines hold their places in the width solve (pipeline, `_crossing`): every crossing within
-90 ± 2°, worst 0.87 / 1.23° off.
+beside the pole (segments turning by up to 6° within 0.3 mm), differently on each layer's
+surface, and the width solve's sideways shifts bent lines by up to 4° in their last 1.5 mm
+before the perimeter. So in a crossing skin the parallels and the field below are `smoothed`,
+and the crossing layers' lines hold their places in the width solve (pipeline, `_crossing`):
+every crossing within 90 ± 2°, worst 0.87 / 1.23° off.
 Their spacing follows the surface (closer on a dome away from C); the widths solve shares that out.
 """
 from __future__ import annotations
