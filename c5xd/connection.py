@@ -158,6 +158,12 @@ class Connection:
         link = self.link
         return dict(link.status) if link is not None else {}
 
+    def temperatures(self) -> dict:
+        """The link's heaters alone, {firmware name: (actual, target)} (the history sampler's
+        read every 2 s: the whole status is ten times the work for four numbers)."""
+        link = self.link
+        return link.temperatures if link is not None else {}
+
     def set_pause_geometry(self, geometry) -> None:
         link = self.link
         if link is not None and geometry is not None:

@@ -83,7 +83,7 @@ class Heaters:
 
     async def _sample(self) -> None:
         while True:
-            self.history.add(time.time(), self.server.printer.status()["heaters"])
+            self.history.add(time.time(), self.server.printer.heaters())
             await asyncio.sleep(self.history.period)
 
     async def handle_history(self, request: web.Request) -> web.Response:

@@ -196,6 +196,11 @@ class Printer:
             self._conn_seen = (self.connection, time.time())
         return self._conn_seen[1]
 
+    def heaters(self) -> dict:
+        """Every configured heater's {"actual", "target", "tool"}, as status() gives them, read
+        without the rest of the status (the heater history's sample)."""
+        return self.machine.heater_status(self.conn.temperatures())
+
     def status(self) -> dict:
         link = self._link_status()
         if self.halted:

@@ -283,6 +283,11 @@ class PrinterLink:
         self.on_event("responsive" if responsive else "unresponsive", {"reason": reason})
 
     @property
+    def temperatures(self) -> dict:
+        """{firmware name: (actual, target)}: the heaters alone, without the rest of status."""
+        return dict(self._temperatures)   # one C-level copy: read from other threads too
+
+    @property
     def status(self) -> dict:
         s = self._streamer
         temperatures = dict(self._temperatures)   # one C-level copy: read from other threads too

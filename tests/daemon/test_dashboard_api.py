@@ -26,7 +26,11 @@ def test_heater_history_is_the_daemons_own_samples(daemon):
     assert len(bed["actual"]) == len(bed["target"]) == len(hist["time"])
     heated = [a for a, t in zip(bed["actual"], bed["target"]) if t == 60]
     assert abs(heated[-1] - 60) < 3, bed      # the simulator heats fast: at its target
-    assert set(hist["heaters"]) == set(daemon.get("/api/c5xd/printer").json()["heaters"])
+    status = daemon.get("/api/c5xd/printer").json()["heaters"]
+    assert set(hist["heaters"]) == set(status)
+    # the samples are the status's own numbers (read without the rest of the status)
+    assert {n: h["target"][-1] for n, h in hist["heaters"].items()} == \
+        {n: h["target"] for n, h in status.items()}
     daemon.post("/api/printer/heaters/bed", json={"target": 0})
 
 
