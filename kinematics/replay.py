@@ -24,10 +24,15 @@ def model_moves(machine: Machine, mv, unset_at_home: bool = False):
 
     Firmware values become model poses (tool offsets applied where the G-code selects tools);
     with ``unset_at_home`` an axis the G-code never sets (a three-axis file's A and B) is taken
-    at 0, where homing leaves it."""
+    at 0, where homing leaves it, and so is a rotary axis until the G-code first sets it: a
+    whole-part job's base is printed with A and B at home, before the conformal layers turn
+    them (without this its base was left out of the preview)."""
     kin = machine.kinematics
     seq = np.vstack([mv.start[:1], mv.end]) if len(mv.end) else np.zeros((0, len(kin.axes)))
     if unset_at_home:
+        rot = seq[:, kin.rotary]
+        rot[np.isnan(rot)] = 0.0
+        seq[:, kin.rotary] = rot
         seq[:, np.isnan(seq).all(axis=0)] = 0.0
     known = ~np.isnan(seq).any(axis=1)
     model = np.full_like(seq, np.nan)

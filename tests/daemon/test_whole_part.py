@@ -58,6 +58,19 @@ def test_the_base_then_three_conformal_layers_to_done(daemon):
     replay = daemon.get(f"/api/jobs/{job['id']}/paths.json")
     assert replay.status_code == 200, replay.text
     assert np.allclose(replay.json()["placement"], placed["matrix"], atol=1e-9)
+    # ... and the base with them, where it printed: A and B at home until the layers turn them.
+    # In the part's frame its perimeters are the mesh's rim (radius 20 less half a 0.45 mm
+    # line, about the mesh's axis, not 4 mm off it), up to the mesh's 18 mm; the layers above
+    end = next(i for i, ln in enumerate(gcode.splitlines(), 1) if "the base part ends here" in ln)
+    points = [(p, n) for path in replay.json()["paths"] for p, n in zip(path["points"], path["lines"])]
+    base = np.array([p for p, n in points if n <= end])
+    layers = np.array([p for p, n in points if n > end])
+    assert len(base) and len(layers), "the replay leaves the base out"
+    rim = base[np.abs(np.hypot(base[:, 0], base[:, 1]) - 19.775) < 0.01]
+    assert len(rim) > 1000 and rim[:, 2].max() == pytest.approx(18.0, abs=1e-6), len(rim)
+    centre = (rim[:, :2].min(axis=0) + rim[:, :2].max(axis=0)) / 2
+    assert np.abs(centre).max() < 0.05, centre
+    assert layers[:, 2].min() > 12.0 and np.hypot(layers[:, 0], layers[:, 1]).max() < 20.0
 
 
 @pytest.mark.parametrize("base, settings, message", [

@@ -93,6 +93,27 @@ def test_base_extents_match_what_cura_says_it_printed(name):
     assert base.moves == 30 * (4 + 1)  # walls and fill; not the prime lines or the skirt
 
 
+@pytest.mark.parametrize("name", MACHINES)
+def test_a_slicers_gcode_replays_in_the_preview_where_it_prints(name):
+    # a slicer's planar G-code is in the machine's bed coordinates (rotary axes at home, its Z
+    # offset on the platter top): the preview's replay puts it in P where base_extents, and
+    # the printer, put it; a disc sliced over the platter centre is about P's origin
+    from kinematics.replay import part_paths
+    machine = load_machine(ROOT / "config" / f"{name}.yaml")
+    T = machine_placement(machine)
+    centre = np.linalg.solve(T[:3, :3], -T[:3, 3])   # the platter centre in bed coordinates
+    text = prusa_style_disc(centre[0] + 3.0, centre[1], 12.0, 1.0, z0=centre[2])
+    base = base_extents(text, machine)
+    replay = part_paths(machine, text)
+    assert replay["placement"] is None      # a plain G-code: its moves are in P
+    pts = np.array([p for path in replay["paths"] for p in path["points"]])
+    part = pts[np.hypot(pts[:, 0] - 3.0, pts[:, 1]) < 12.0]     # not the purge line or skirt
+    assert np.allclose(part.min(axis=0), base.low, atol=0.02), (part.min(axis=0), base.low)
+    assert np.allclose(part.max(axis=0), base.high, atol=0.02), (part.max(axis=0), base.high)
+    assert np.allclose((base.low[:2] + base.high[:2]) / 2, [3.0, 0.0], atol=0.02)
+    assert base.low[2] == pytest.approx(0.2, abs=1e-6)
+
+
 def test_base_extents_count_an_arcs_bulge_and_skip_skirt_support_and_purge():
     machine = load_machine(ROOT / "config" / "e3d-toolchanger.yaml")
     T = machine_placement(machine)
