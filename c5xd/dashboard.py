@@ -49,8 +49,10 @@ class Dashboard:
         reg("GET", "/api/jobs/{id}/placement", self.handle_placement, tag="dashboard",
             summary="Where the job's part sits on the platter: the platter (frame P: its centre "
                     "on its top surface, z up the B axis) and the part -> platter 4x4 matrix, "
-                    "resolved (null until sliced for auto, machine and base)")
+                    "resolved from the settings before the job is sliced (auto, machine and "
+                    "base as the slicer will: in a worker process), or the reason it cannot be")
         self._pool = None
+        self._placed: dict[tuple, asyncio.Future] = {}   # (job, revision, calibration) -> facts
 
     async def handle_root(self, request: web.Request) -> web.Response:
         raise web.HTTPFound("/dashboard/" + (f"?{request.query_string}" if request.query_string else ""))
@@ -76,15 +78,21 @@ class Dashboard:
         if not gcode.exists():
             raise conflict(f"job {job['id']} has no G-code yet ({job['state']})", "no_gcode")
         if not (cached.exists() and cached.stat().st_mtime >= gcode.stat().st_mtime):
-            if self._pool is None:   # a worker process: the replay is seconds of CPU on a Pi
-                from .slicer import batch_pool
-                self._pool = batch_pool()
-            loop = asyncio.get_running_loop()
-            problem = await loop.run_in_executor(self._pool, _write_paths, str(gcode),
-                                                 self.server.machine.path, str(cached))
+            # a worker process: the replay is seconds of CPU on a Pi
+            problem = await self._in_worker(_write_paths, str(gcode), self.server.machine.path,
+                                            str(cached))
             if problem:
                 raise conflict(f"job {job['id']}: {problem}", "no_preview")
         return web.FileResponse(cached, headers={"Content-Type": "application/json"})
+
+    async def _in_worker(self, fn, *args):
+        """``fn(*args)`` in the dashboard's worker process. Its first call starts the process
+        (a forkserver fork; the first time, its imports: over a second), so the submit is made in
+        a thread: on the event loop it held every request and the printer's stream meanwhile."""
+        if self._pool is None:
+            from .slicer import batch_pool
+            self._pool = batch_pool()
+        return await asyncio.wrap_future(await asyncio.to_thread(self._pool.submit, fn, *args))
 
     def _platter(self) -> dict | None:
         model = self.server.machine.model
@@ -111,7 +119,7 @@ class Dashboard:
     async def handle_placement(self, request: web.Request) -> web.Response:
         """The slicer's resolved placement (the report's) when there is one; a G-code job's from
         its header (a plain slicer's G-code names none: its moves are in P, identity); before
-        slicing, the setting when it is the matrix itself."""
+        slicing, the setting resolved as the slicer will (``_resolve_placement``), or why not."""
         from .jobs import FILES
         job = self.server.jobs.get(request.match_info["id"])
         placed = ((job.get("report") or {}).get("gcode") or {}).get("placement")
@@ -130,7 +138,31 @@ class Dashboard:
         elif how in (None, "identity") or isinstance(how, list):
             out.update(resolved=True, matrix=how if isinstance(how, list) else
                        [[float(i == j) for j in range(4)] for i in range(4)])
+        elif job["kind"] == "conformal":    # auto, machine, base
+            facts = await self._resolve(job, how)
+            if "error" in facts:
+                out["reason"] = (f"{facts['error']} (the slice stops at the same, so the job "
+                                 "will fail: resubmit with another placement)")
+            else:
+                out.update(how=facts["how"], matrix=facts["matrix"], resolved=True)
         return web.json_response(out)
+
+    async def _resolve(self, job: dict, how) -> dict:
+        """The job's placement before it is sliced, once per job revision and calibration (the
+        machine's geometry is in it): auto and base are the mesh's work, in the worker."""
+        from .jobs import FILES, mesh_file
+        import json
+        calibration = self.server.machine.calibration
+        key = (job["id"], job["revision"], json.dumps(calibration, sort_keys=True, default=str))
+        if key not in self._placed:
+            folder = self.server.storage.job_dir(job["id"])
+            base = folder / FILES["base"]
+            self._placed[key] = asyncio.ensure_future(self._in_worker(
+                _resolve_placement, str(mesh_file(folder)), (job.get("settings") or {}).get("units"),
+                how, str(base) if base.exists() else None, self.server.machine.path, calibration))
+            while len(self._placed) > 64:   # a few jobs' worth: the report has it after slicing
+                self._placed.pop(next(iter(self._placed)))
+        return await asyncio.shield(self._placed[key])
 
     async def stop(self) -> None:
         if self._pool is not None:
@@ -175,6 +207,31 @@ def _header_placement(gcode: Path) -> list | None:
     except KinematicsError:
         return None
     return None if matrix is None else matrix.tolist()
+
+
+def _resolve_placement(mesh: str, units: str | None, how, base: str | None, machine: str,
+                       calibration: dict | None) -> dict:
+    """In a worker process: the placement's facts as the slicer resolves them (``slice_job``:
+    the same machine, calibration, mesh units and base), or {"error": the reason}."""
+    import numpy as np
+
+    from kinematics import load_machine
+    from kinematics.placement import base_extents, resolve_placement
+    from slicing.io import load_mesh
+    try:
+        model = load_machine(machine)
+        if calibration:
+            model = model.with_calibration(calibration)
+        extents = None if base is None else base_extents(
+            Path(base).read_text(encoding="utf-8", errors="replace"), model)
+        if how == "machine" and extents is None:    # the machine alone: no mesh to read
+            vertices, faces = np.zeros((0, 3)), np.zeros((0, 3), int)
+        else:
+            part = load_mesh(mesh, units=units or "mm")
+            vertices, faces = part.vertices, part.faces
+        return resolve_placement(how, vertices, faces, model, base=extents)[1]
+    except ValueError as exc:   # KinematicsError is one
+        return {"error": " ".join(str(exc).split())}
 
 
 def _write_paths(gcode: str, machine: str, out: str) -> str | None:

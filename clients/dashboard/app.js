@@ -567,8 +567,8 @@ async function loadPreview(job) {
 
 // Where the part sits on the platter (the daemon resolves the job's placement: identity, auto,
 // machine, base or a matrix): the view draws the platter and the part on it, in the platter's
-// frame, or the part alone in its own frame (the checkbox). Asked again until it is resolved
-// (auto, machine and base are resolved by the slicer).
+// frame, or the part alone in its own frame (the checkbox). The daemon resolves auto, machine
+// and base before the slice as the slicer will; one it cannot comes with its reason.
 async function loadPlacement(job) {
   const key = `${job.id}:${job.revision}:${job.state}`;
   if (preview.placementKey === key || (preview.placement && preview.placement.resolved)) return;
@@ -587,7 +587,7 @@ function showPlacement() {
   jobView.setPlatter(placed.platter, placed.matrix, on && placed.resolved);
   const p = placed.platter;
   $("j-placement").textContent = !p ? "" : !placed.resolved
-    ? `Placement ${placed.how}: resolved when the job is sliced; the part is shown in its own frame.`
+    ? `Placement ${placed.how}: ${placed.reason || "not resolved"}. The part is shown in its own frame.`
     : on ? `On the platter (⌀${p.diameter} mm, ${p.thickness} mm thick; the B axis in yellow). Placement: ${placed.how} — ${PLACEMENTS[placed.how] || ""}.`
       : "The part in its own frame (the platter hidden).";
 }

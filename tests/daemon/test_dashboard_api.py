@@ -67,20 +67,56 @@ def test_machine_tools_materials_and_platter(daemon):
 
 def test_placement_of_a_job_on_the_platter(daemon):
     turned = [[0.0, -1.0, 0.0, 3.0], [1.0, 0.0, 0.0, -2.0], [0.0, 0.0, 1.0, 0.0], [0, 0, 0, 1]]
-    auto = daemon.post("/api/jobs", files=conformal_files(settings={**FAST_SETTINGS, "placement": "auto"})).json()
-    early = daemon.get(f"/api/jobs/{auto['id']}/placement").json()
-    if early["resolved"] is False:   # auto is resolved by the slicer, not before
-        assert early["how"] == "auto" and early["matrix"] is None
-    assert early["platter"]["diameter"] == 45.0
+    early = {}
+    for how in ("auto", "machine"):
+        job = daemon.post("/api/jobs", files=conformal_files(settings={**FAST_SETTINGS, "placement": how})).json()
+        # resolved on submission, as the slicer will resolve it, not "unresolved" until sliced
+        early[how] = (job, daemon.get(f"/api/jobs/{job['id']}/placement").json())
+        assert early[how][1]["resolved"] and early[how][1]["how"] == how, early[how][1]
+        assert early[how][1]["platter"]["diameter"] == 45.0
+    # the E3D's bed seen from the platter: its centre (150, 100) on its top (z 52) is P's origin
+    assert np.allclose(np.array(early["machine"][1]["matrix"])[:3, 3], [-150.0, -100.0, -52.0])
     by_matrix = daemon.post("/api/jobs", files=conformal_files(settings={**FAST_SETTINGS, "placement": turned})).json()
     assert daemon.get(f"/api/jobs/{by_matrix['id']}/placement").json()["matrix"] == turned
-    for job, how in ((auto, "auto"), (by_matrix, "matrix")):
-        job = daemon.wait_state(job["id"], ("ready", "printing", "done", "failed"), timeout=180)
-        assert job["state"] != "failed", job["reason"]
+    for job, how in ((early["auto"][0], "auto"), (early["machine"][0], "machine"), (by_matrix, "matrix")):
+        job = daemon.wait_state(job["id"], ("ready", "printing", "done", "failed"), timeout=240)
         placed = daemon.get(f"/api/jobs/{job['id']}/placement").json()
         assert placed["resolved"] and placed["how"] == how
+        if job["state"] == "failed":   # the buzzer 150 mm off the platter may not reach: still placed
+            assert how == "machine", job["reason"]
+            continue
         assert np.allclose(placed["matrix"], job["report"]["gcode"]["placement"]["matrix"])
+        if how in early:   # the slicer placed it where the endpoint said before the slice
+            assert np.allclose(early[how][1]["matrix"], placed["matrix"], atol=1e-9)
     plain = daemon.post("/api/jobs", files={"gcode": ("plain.gcode", gcode_bytes())}).json()
     placed = daemon.get(f"/api/jobs/{plain['id']}/placement").json()
     assert placed["how"] == "identity" and np.allclose(placed["matrix"], np.eye(4))
     assert daemon.get("/api/jobs/nope/placement").status_code == 404
+
+
+def test_a_placement_that_cannot_be_resolved_says_why():
+    # in the daemon's worker, as the slicer would: a sphere has no flat face to stand on
+    import trimesh
+
+    from c5xd.dashboard import _resolve_placement
+    from c5xd.machines import resolve
+    import tempfile
+    with tempfile.TemporaryDirectory() as folder:
+        mesh = f"{folder}/ball.stl"
+        trimesh.creation.icosphere(3, radius=10.0).export(mesh)
+        machine = str(resolve("e3d-toolchanger"))
+        facts = _resolve_placement(mesh, "mm", "auto", None, machine, None)
+        assert "no flat face to stand on" in facts["error"], facts
+        assert _resolve_placement(mesh, "mm", "machine", None, machine, None)["how"] == "machine"
+
+
+def test_the_first_replay_does_not_hold_the_event_loop(daemon):
+    # the dashboard's worker process starts with the first paths.json: the submit that forks
+    # it runs in a thread (on the loop it held every request for 0.9-1.8 s)
+    job = daemon.post("/api/jobs", files={"gcode": ("plain.gcode", gcode_bytes(2000))}).json()
+    wait_until(lambda: daemon.get("/healthz").status_code == 200, "the daemon up")
+    time.sleep(1.0)
+    assert daemon.get(f"/api/jobs/{job['id']}/paths.json").status_code == 200
+    time.sleep(0.3)
+    lag = daemon.get("/healthz").json()["loop_lag_ms"]["max"]
+    assert lag < 400, f"the event loop was held {lag:.0f} ms"
