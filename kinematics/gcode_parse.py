@@ -48,19 +48,34 @@ def read_header(lines) -> dict:
     return out
 
 
+ARC_STEP_DEG = 10.0   # an arc's chords turn by at most this
+
+
+def arc_chords(a, b, ij, clockwise):
+    """Points along G2/G3 arcs in the XY plane, all at once: arc k from a[k] to b[k] about
+    a[k] + ij[k], every ARC_STEP_DEG at most, z interpolated linearly, a and b included.
+    Returns (points (sum n, 3), n (K,)): arc k's points are the n[k] rows after those of the
+    arcs before it. One numpy pass: a slicer's base has 10^5 arcs."""
+    a, b = np.asarray(a, float).reshape(-1, 3), np.asarray(b, float).reshape(-1, 3)
+    c = a[:, :2] + np.asarray(ij, float).reshape(-1, 2)
+    cw = np.asarray(clockwise, bool).reshape(-1)
+    t0 = np.arctan2(a[:, 1] - c[:, 1], a[:, 0] - c[:, 0])
+    t1 = np.arctan2(b[:, 1] - c[:, 1], b[:, 0] - c[:, 0])
+    sweep = np.where(cw, t0 - t1, t1 - t0) % (2 * np.pi)
+    sweep[sweep < 1e-9] = 2 * np.pi      # the same start and end: a whole circle
+    n = np.maximum(2, (np.degrees(sweep) / ARC_STEP_DEG).astype(np.int64) + 1)
+    arc = np.repeat(np.arange(len(n)), n)
+    first = np.cumsum(n) - n
+    f = (np.arange(len(arc)) - first[arc]) / (n[arc] - 1)   # 0 .. 1 along each arc
+    t = t0[arc] + np.where(cw[arc], -1.0, 1.0) * sweep[arc] * f
+    r = np.hypot(a[:, 0] - c[:, 0], a[:, 1] - c[:, 1])[arc]
+    z = a[arc, 2] + (b[arc, 2] - a[arc, 2]) * f
+    return np.column_stack([c[arc, 0] + r * np.cos(t), c[arc, 1] + r * np.sin(t), z]), n
+
+
 def arc_points(a, b, i, j, clockwise):
-    """Points along a G2/G3 arc in the XY plane from a to b about a + (i, j), every 10 degrees
-    at most, z interpolated linearly; a and b included."""
-    c = a[:2] + (i, j)
-    t0 = np.arctan2(*(a[:2] - c)[::-1])
-    t1 = np.arctan2(*(b[:2] - c)[::-1])
-    sweep = (t0 - t1) % (2 * np.pi) if clockwise else (t1 - t0) % (2 * np.pi)
-    if sweep < 1e-9:
-        sweep = 2 * np.pi
-    t = t0 + (-1 if clockwise else 1) * np.linspace(0, sweep, max(2, int(np.degrees(sweep) / 10) + 1))
-    r = np.linalg.norm(a[:2] - c)
-    z = np.linspace(a[2], b[2], len(t))
-    return list(np.column_stack([c[0] + r * np.cos(t), c[1] + r * np.sin(t), z]))
+    """One arc's points (``arc_chords`` of one arc), as a list of rows."""
+    return list(arc_chords(a, b, [(i, j)], [clockwise])[0])
 
 
 def parse_gcode(text: str, letters: tuple[str, ...], planar: bool = False) -> Moves:
@@ -72,6 +87,8 @@ def parse_gcode(text: str, letters: tuple[str, ...], planar: bool = False) -> Mo
     pos = np.full(len(letters), np.nan)
     absolute, e_relative, g93, feed, tool = True, False, False, np.nan, -1
     starts, ends, es, feeds, inv, tools, nums, bases = [], [], [], [], [], [], [], []
+    arc_of, arc_ij, arc_cw = [], [], []   # per move: its arc's index (-1: a line); the arcs
+    xyz = [col.get(L) for L in "XYZ"]
     base, e_last = 0.0, 0.0
     lines = text.splitlines()
     for num, raw in enumerate(lines, 1):
@@ -120,24 +137,21 @@ def parse_gcode(text: str, letters: tuple[str, ...], planar: bool = False) -> Mo
                 elif L == "F":
                     feed = v
             ij = {L: float(v) for L, v in args if L in "IJ"}
-            xyz = [col.get(L) for L in "XYZ"]
             if arc and ij and None not in xyz and not np.isnan(pos[xyz]).any():
-                chord = np.array(arc_points(pos[xyz], new[xyz], ij.get("I", 0.0), ij.get("J", 0.0),
-                                            g == 2.0))
-                way = np.repeat(pos[None], len(chord), axis=0)
-                way[:, xyz] = chord
-                way[-1] = new
+                # chords made after the loop, all arcs in one pass
+                arc_of.append(len(arc_ij))
+                arc_ij.append((ij.get("I", 0.0), ij.get("J", 0.0)))
+                arc_cw.append(g == 2.0)
             else:   # a line, or an arc whose start is unknown (drawn as its chord)
-                way = np.array([pos, new])
-            for a, b in zip(way[:-1], way[1:]):
-                starts.append(a)
-                ends.append(b)
-                es.append(e / (len(way) - 1))
-                feeds.append(feed)
-                inv.append(g93)
-                tools.append(tool)
-                nums.append(num)
-                bases.append(base)
+                arc_of.append(-1)
+            starts.append(pos)
+            ends.append(new)
+            es.append(e)
+            feeds.append(feed)
+            inv.append(g93)
+            tools.append(tool)
+            nums.append(num)
+            bases.append(base)
             pos = new
         elif g == 90.0:
             absolute = True
@@ -157,7 +171,31 @@ def parse_gcode(text: str, letters: tuple[str, ...], planar: bool = False) -> Mo
         elif g == 28.0:
             pos = np.full(len(letters), np.nan)  # homed: where exactly is the firmware's business
     k = len(letters)
-    return Moves(start=np.array(starts, float).reshape(-1, k), end=np.array(ends, float).reshape(-1, k),
-                 e=np.array(es, float), feed=np.array(feeds, float), inverse_time=np.array(inv, bool),
-                 tool=np.array(tools, int), line=np.array(nums, int), header=read_header(lines),
-                 base=np.array(bases, float))
+    moves = Moves(start=np.array(starts, float).reshape(-1, k), end=np.array(ends, float).reshape(-1, k),
+                  e=np.array(es, float), feed=np.array(feeds, float), inverse_time=np.array(inv, bool),
+                  tool=np.array(tools, int), line=np.array(nums, int), header=read_header(lines),
+                  base=np.array(bases, float))
+    return _arcs_as_chords(moves, np.array(arc_of, np.int64), arc_ij, arc_cw, xyz) if arc_ij else moves
+
+
+def _arcs_as_chords(mv: Moves, arc_of: np.ndarray, ij: list, cw: list, xyz: list) -> Moves:
+    """Each arc move as its chords (``arc_chords``), in place, the rest of the moves as they
+    are: a chord keeps its arc's other axes (those of its start), line, feed and tool, and a
+    share of its E; the last chord ends where the arc does."""
+    arcs = np.flatnonzero(arc_of >= 0)     # the arc moves, in the order of their arc indices
+    pts, n = arc_chords(mv.start[arcs][:, xyz], mv.end[arcs][:, xyz], ij, cw)
+    count = np.ones(len(arc_of), np.int64)
+    count[arcs] = n - 1
+    move = np.repeat(np.arange(len(arc_of)), count)     # each chord's (or line's) move
+    q = np.arange(len(move)) - np.repeat(np.cumsum(count) - count, count)   # chord in its move
+    start, end = mv.start[move], mv.end[move]
+    rows = np.flatnonzero(arc_of[move] >= 0)
+    k = arc_of[move[rows]]
+    p = (np.cumsum(n) - n)[k] + q[rows]    # the chord's first point in pts
+    start[np.ix_(rows, xyz)] = pts[p]
+    inner = rows[q[rows] < n[k] - 2]       # chords before the arc's last
+    end[inner] = mv.start[move[inner]]
+    end[np.ix_(inner, xyz)] = pts[p[q[rows] < n[k] - 2] + 1]
+    return Moves(start=start, end=end, e=mv.e[move] / count[move], feed=mv.feed[move],
+                 inverse_time=mv.inverse_time[move], tool=mv.tool[move], line=mv.line[move],
+                 header=mv.header, base=mv.base[move])

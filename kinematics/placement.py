@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kinematics.errors import KinematicsError
-from kinematics.gcode_parse import arc_points
+from kinematics.gcode_parse import arc_chords
 
 FLAT_DEG = 1.0        # faces within this of one plane are one flat face
 SUPPORT_MM = 1e-3     # a face the part can rest on lies on the part's supporting plane
@@ -174,6 +174,7 @@ def base_extents(text: str, machine) -> BaseExtents:
     pos = dict.fromkeys(letters, 0.0)
     absolute, e_absolute, e_last = True, True, 0.0
     pts, widths, last, moves = [], [], 0, 0
+    arcs: list[tuple] = []   # (start, end, (I, J), clockwise): their bulge in one pass at the end
     part = ";TYPE:" not in text.upper()
     for num, raw in enumerate(text.splitlines(), 1):
         m = _MOTION.match(raw)
@@ -230,11 +231,14 @@ def base_extents(text: str, machine) -> BaseExtents:
                 continue
             last, moves = num, moves + 1
             if code in ("G2", "G3") and ("I" in words or "J" in words):
-                pts.extend(arc_points(a, b, words.get("I", 0.0), words.get("J", 0.0), code == "G2"))
+                arcs.append((a, b, (words.get("I", 0.0), words.get("J", 0.0)), code == "G2"))
             pts.extend((a, b))
     if not pts:
         raise KinematicsError("base G-code: it extrudes nothing (no G1 with a positive E)")
     P = np.array(pts)
+    if arcs:
+        a, b, ij, cw = zip(*arcs)
+        P = np.vstack([P, arc_chords(np.array(a), np.array(b), ij, cw)[0]])
     zero = np.zeros((len(P), len(letters)))
     zero[:, :3] = P
     P = kin.unplace(P, zero)

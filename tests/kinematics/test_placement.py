@@ -165,3 +165,29 @@ def test_a_mesh_placed_on_its_base_print_agrees_and_a_wrong_one_is_refused():
     with pytest.raises(KinematicsError, match=r"z max side is 2\.00 mm beyond"):
         check_on_base(taller.vertices, placement_on_base(taller.vertices, base), base, width=0.4)
     assert base_mismatch(taller.vertices, T, base, 0.4)["sides_mm"]["z max"] == pytest.approx(2.0)
+
+
+def test_a_slicers_arcs_replay_as_chords_on_their_circles():
+    # G2/G3 as the firmware draws them: every chord's ends on the arc's circle, at most 10
+    # degrees apart, the arc's E shared among them, the last ending where the arc does; lines
+    # and the other axes as they were (the arcs are made into chords all at once, not per arc)
+    from kinematics.gcode_parse import parse_gcode
+    text = ("G28\nM83\nG1 X150 Y100 Z52.2 A0 B0 F600\nG2 X160 Y100 I5 J0 E1.8\n"
+            "G1 X165 Y100 E0.3\nG3 X165 Y100 I-3 J4 E5 F900\nG1 B10\nG2 X160 Y101 Z53 I-2.5 J0.5 E1\n")
+    mv = parse_gcode(text, ("X", "Y", "Z", "A", "B"), planar=True)
+    lines = mv.line
+    half = lines == 4                  # a half circle, clockwise about (155, 100)
+    assert half.sum() == 18 and np.isclose(mv.e[half].sum(), 1.8) and np.allclose(mv.e[half], 0.1)
+    r = np.hypot(mv.start[half, 0] - 155, mv.start[half, 1] - 100)
+    assert np.allclose(r, 5.0) and np.allclose(np.hypot(mv.end[half, 0] - 155, mv.end[half, 1] - 100), 5.0)
+    assert (mv.start[half, 1] >= 100 - 1e-9).all()     # clockwise from the left: over the top
+    assert np.allclose(mv.end[half][-1], [160, 100, 52.2, 0, 0]) and np.allclose(mv.start[half][1:], mv.end[half][:-1])
+    line = lines == 5
+    assert line.sum() == 1 and np.allclose(mv.end[line], [[165, 100, 52.2, 0, 0]])
+    circle = lines == 6                # the same start and end: a whole circle about (162, 104)
+    assert circle.sum() == 36 and np.allclose(mv.feed[circle], 900)
+    assert np.allclose(np.hypot(mv.end[circle, 0] - 162, mv.end[circle, 1] - 104), 5.0)
+    helix = lines == 8                 # with B turned: kept on every chord; z rises evenly
+    assert np.allclose(mv.start[helix, 4], 10) and np.allclose(mv.end[helix, 4], 10)
+    assert np.allclose(mv.end[helix][-1], [160, 101, 53, 0, 10])
+    assert np.all(np.diff(mv.end[helix, 2]) > 0)
