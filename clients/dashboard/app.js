@@ -541,7 +541,8 @@ async function loadPreview(job) {
     await loadPlacement(job);
     return;
   }
-  if (printing && !preview.replay && !preview.replayAsked && job.files.gcode) {
+  // a job that went by printing unseen (a short one) is drawn as printed when done
+  if ((printing || job.state === "done") && !preview.replay && !preview.replayAsked && job.files.gcode) {
     preview.replayAsked = true;   // for the printed-so-far overlay
     api("GET", `/api/jobs/${job.id}/paths.json`).then(r => { if (preview.id === job.id) { preview.replay = r; showPrinted(job); } })
       .catch(e => notice(`preview: ${e.message}`));

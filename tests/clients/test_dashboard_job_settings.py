@@ -97,6 +97,19 @@ def test_settings_tool_material_base_and_the_part_on_the_platter(open_page, daem
     assert b["x"] >= 0 and b["x"] + b["width"] <= PHONE["width"] + 0.5, b
     shot(phone, "platter-phone")
 
+    # printed: the overlay covers the base, not only the conformal layers (the base prints with
+    # A and B at home, before the layers set them: the replay once left all of it out)
+    page.click("#btn-j-start")
+    assert wait_job_state(page, "done", "failed", timeout=240_000) == "done", page.inner_text("#j-reason")
+    gcode = daemon.get(daemon.get(f"/api/jobs/{job_id}").json()["files"]["gcode"]).text.splitlines()
+    end = next(i for i, ln in enumerate(gcode, 1) if "the base part ends here" in ln)
+    replay = daemon.get(f"/api/jobs/{job_id}/paths.json").json()
+    base = sum(len(p["points"]) - 1 for p in replay["paths"] if p["lines"][-1] <= end)
+    total = sum(len(p["points"]) - 1 for p in replay["paths"])
+    assert base > 1000, base
+    page.wait_for_function("n => c5x.views.job.layers.printed && c5x.views.job.layers.printed.count === n",
+                           arg=2 * total)
+
 
 def test_refusals_show_the_daemons_message(open_page, daemon):
     page = open_page(PHONE)
