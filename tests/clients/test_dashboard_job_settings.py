@@ -136,3 +136,20 @@ def test_refusals_show_the_daemons_message(open_page, daemon):
     page.click("#btn-submit")
     page.wait_for_function("document.getElementById('f-result').textContent.includes('ninety')")
     assert "Angles per layer" in page.inner_text("#f-result")
+
+
+def test_an_auto_placement_is_shown_on_the_platter_before_the_slice(open_page, daemon):
+    # resolved on submission, in the daemon's worker, as the slicer will: not "unresolved"
+    # while the job slices (fine beads: the slice takes far longer than the placement)
+    page = open_page()
+    fill_conformal(page, **{"f-placement": "auto", "f-width": "0.5", "f-layer": "0.2"})
+    job_id = submit_form(page)
+    page.wait_for_function("/Placement: auto/.test(document.getElementById('j-placement').textContent)",
+                           timeout=60_000)
+    state = daemon.get(f"/api/jobs/{job_id}").json()["state"]
+    assert state in ("queued", "slicing"), state
+    assert page.evaluate("!!c5x.views.job.model") and page.evaluate("!!c5x.views.job.layers.platter")
+    assert wait_job_state(page, "ready", "failed", timeout=240_000) == "ready", page.inner_text("#j-reason")
+    report = daemon.get(f"/api/jobs/{job_id}").json()["report"]["gcode"]["placement"]
+    model = np.array(page.evaluate("Array.from(c5x.views.job.model)")).reshape(4, 4).T
+    assert np.allclose(model, report["matrix"], atol=1e-5)   # the slice put it there too
