@@ -173,7 +173,8 @@ class Streamer:
         # the job's next lines framed ahead (numbered as they will be, not yet sent): a chunk of
         # plain oks has them written before it is read (_send_ahead)
         self._ahead: list[_Entry] = []
-        self._ahead_at: tuple[_Job | None, int] = (None, 0)    # for which job, from which line
+        self._ahead_job: _Job | None = None      # ... of which job, from which of its lines
+        self._ahead_pos = 0
         self.closed: asyncio.Future = asyncio.get_running_loop().create_future()
         self._tasks: list[asyncio.Task] = []
 
@@ -299,23 +300,22 @@ class Streamer:
     def _transmit(self, entries: list[_Entry]) -> None:
         # the lines go first, in one write; the book-keeping (modal state, the recorder's
         # lines) after, off the time between an ``ok`` and the next line
-        self._write(entries)
-        self._sent(entries)
+        self._sent(entries, self._write(entries))
 
-    def _write(self, entries: list[_Entry]) -> None:
+    def _write(self, entries: list[_Entry]) -> int:
         data = entries[0].data if len(entries) == 1 else b"".join([e.data for e in entries])
         try:
             self._writer.write(data)
         except Exception as exc:          # the port went away under us
             self._lost(f"port write failed: {exc}")
+        return len(data)
 
-    def _sent(self, entries: list[_Entry]) -> None:
+    def _sent(self, entries: list[_Entry], size: int) -> None:
         now = time.monotonic()
-        data_len = sum(len(e.data) for e in entries)
         if not self._outstanding:       # the clocks run from the first line nobody has answered
             self._last_rx = max(self._last_rx, now - self.stall_after())
             self._last_progress = now
-        self.bytes_sent += data_len
+        self.bytes_sent += size
         self._outstanding.extend(entries)
         for e in entries:
             e.sent_at = now
@@ -419,11 +419,11 @@ class Streamer:
     def _on_data(self, chunk: bytes) -> None:
         """A chunk from the port (often several lines: one wake-up for many); the window is
         refilled once, after all of them, so several lines go out in one write."""
-        ahead = self._send_ahead(chunk) if self._ahead else None
-        *complete, self._rx_pending = (self._rx_pending + chunk).split(b"\n")
-        self._last_rx = time.monotonic()
         self._in_rx = True
         try:
+            ahead = self._send_ahead(chunk) if self._ahead else None
+            *complete, self._rx_pending = (self._rx_pending + chunk).split(b"\n")
+            self._last_rx = time.monotonic()
             for raw in complete:
                 r = parse_advanced_ok(raw)
                 if r is not None:
@@ -467,9 +467,10 @@ class Streamer:
             self._ahead.clear()
             return
         ahead = self._ahead
-        if self._ahead_at != (job, job.pos) or (ahead and ahead[0].number != self.next_number):
+        if self._ahead_job is not job or self._ahead_pos != job.pos or (
+                ahead and ahead[0].number != self.next_number):
             ahead.clear()
-            self._ahead_at = (job, job.pos)
+            self._ahead_job, self._ahead_pos = job, job.pos
         pos = job.pos + len(ahead)
         n = self.next_number + len(ahead)
         end = min(len(job.commands), job.pos + self.window)
@@ -483,23 +484,24 @@ class Streamer:
             pos += 1
             n += 1
 
-    def _send_ahead(self, chunk: bytes) -> list[_Entry] | None:
+    def _send_ahead(self, chunk: bytes) -> tuple[list[_Entry], int] | None:
         """Write the lines a chunk of plain ``ok``s makes room for, before it is parsed."""
         job, ahead = self._job, self._ahead
-        if (self._rx_pending or self._resend or self._commands or self._tickles_out
+        if (job is None or self._rx_pending or self._resend or self._commands or self._tickles_out
                 or self._renumber_pending or self._untrusted_oks > 0
-                or len(self._outstanding) != self.window or job is None or job.held
-                or self._ahead_at != (job, job.pos) or ahead[0].number != self.next_number
+                or len(self._outstanding) != self.window or job is not self._ahead_job
+                or job.held or job.pos != self._ahead_pos or ahead[0].number != self.next_number
                 or job.done.done() or ONLY_OKS.fullmatch(chunk) is None):
             return None
         k = chunk.count(b"\n")         # a full window: every ``ok`` frees one slot
-        sent, self._ahead = ahead[:k], ahead[k:]
-        self._write(sent)
-        return sent
+        sent = ahead[:k]
+        del ahead[:k]
+        return sent, self._write(sent)
 
-    def _commit_ahead(self, sent: list[_Entry]) -> None:
+    def _commit_ahead(self, ahead: tuple[list[_Entry], int]) -> None:
         """The lines written ahead become what ``_pump`` would have sent: numbered, kept for
         resends, the job's, in flight."""
+        sent, size = ahead
         job = self._job
         for e in sent:
             self.next_number += 1
@@ -507,8 +509,8 @@ class Streamer:
             self._unapplied.append(e.command)
             job.numbers.append(e.number)
             job.pos += 1
-        self._ahead_at = (job, job.pos)
-        self._sent(sent)
+        self._ahead_pos = job.pos
+        self._sent(sent, size)
 
     def _report_progress(self) -> None:
         """The job's progress callback (the daemon's recorder writes its file there): once the

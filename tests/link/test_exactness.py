@@ -54,3 +54,32 @@ def test_a_window_larger_than_the_firmware_buffer_costs_resends_not_lines():
     sim, job, result = asyncio.run(_run("marlin", 5000, dict(seed=4), in_flight=12, rx_lines=4))
     assert sim.overflowed_lines > 0 and result.resends > 0
     assert result.state == "done" and executed(sim) == job
+
+
+def test_console_commands_during_a_stream_go_between_its_lines_and_every_line_runs_once():
+    """While a job streams with a full window (its next lines written the moment an ``ok``
+    comes), console commands still go out at once, between the job's lines, and are answered;
+    the job's lines all run, once, in order."""
+    async def main():
+        sim = await start_simulator("marlin", latency=0.0005, work=0.0001)
+        link = PrinterLink(sim.port, in_flight=4)
+        try:
+            await link.connect()
+            job = plain_job(3000)
+            streaming = asyncio.create_task(link.stream(job))
+            answers = []
+            while not streaming.done():
+                answers.append(await link.command("M117 console"))
+                await asyncio.sleep(0.01)
+            return sim, job, await streaming, answers
+        finally:
+            await link.close()
+            await sim.close()
+
+    sim, job, result, answers = asyncio.run(main())
+    assert result.state == "done" and executed(sim, exclude=("M105", "M117")) == job
+    assert len(answers) > 5 and all(a and a[-1].startswith("ok") for a in answers), answers[:3]
+    cmds = [e.cmd.split()[0] for e in sim.log if e.n is not None]
+    first, last = cmds.index("G1"), len(cmds) - 1 - cmds[::-1].index("G1")
+    inside = cmds[first:last].count("M117")
+    assert inside >= len(answers) - 2, (inside, len(answers))   # between the job's lines
