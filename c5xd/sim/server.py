@@ -11,9 +11,11 @@ transit are what a UART and its FIFO would hold. Without it the link is as fast 
 Latency and work: ``latency`` (s) delays every line each way (a USB round trip, a network
 bridge); ``work`` (s) is what the firmware spends on each command, one at a time. A command's
 ``ok`` leaves when its work is done, counted from when the line arrived (not from when this
-process got round to it), and arrives ``latency`` later. Timers finer than a millisecond need
-the loop's selector to wait that finely (``c5x simulate`` uses ``select`` and a 1 ns timer slack
-then); ``output_lateness`` says how late the lines really left.
+process got round to it: a board's time on a command is ``work``, this process's CPU is not),
+and arrives ``latency`` later. Timers finer than a millisecond need the loop's selector to wait
+that finely (``c5x simulate`` uses ``select`` and a 1 ns timer slack then), and a wake-up still
+comes tens of µs late: a line is woken ``SPIN_AHEAD`` before it is due and spun to its time,
+never sent before it; ``output_lateness`` says how late the lines really left.
 """
 from __future__ import annotations
 
