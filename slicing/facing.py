@@ -87,39 +87,55 @@ def facing(points: list[np.ndarray], normals: list[np.ndarray], boundary: list[n
     B = np.vstack(boundary) if boundary else np.zeros((0, 3))
     allpts = np.vstack([P, B])
     is_edge = np.concatenate([np.zeros(len(P), bool), np.ones(len(B), bool)])
+    pid = along.path[curve] if along is not None else None
+
+    def across(rows, k):
+        """Per row and side: the nearest of the row's k nearest points that lies across (its
+        index into allpts, -1 none), and whether a farther point could still lie across."""
+        dist, nb = tree.query(P[rows], k=k, distance_upper_bound=reach, workers=-1)
+        dist, nb = dist.reshape(len(rows), k), nb.reshape(len(rows), k)
+        valid = np.isfinite(dist)
+        nb = np.where(valid, nb, 0)
+        nb_bead = np.minimum(nb, len(P) - 1)
+        own = valid & ~is_edge[nb] & (curve[nb_bead] == curve[rows, None])
+        if along is not None:
+            corner = (valid & ~is_edge[nb] & (pid[nb_bead] == pid[rows, None])
+                      & (np.abs(along.arc[nb_bead] - along.arc[rows, None]) < along.fold))
+            valid = valid & ~corner
+        delta = allpts[nb] - P[rows, None, :]
+        along_m = np.einsum("pkj,pj->pk", delta, m[rows])
+        length = np.sqrt(np.einsum("pkj,pkj->pk", delta, delta)).clip(1e-12)
+        r = np.arange(len(rows))
+        q = np.full((len(rows), 2), -1, dtype=np.int64)
+        for s, sign in enumerate((1.0, -1.0)):
+            ok = valid & (sign * along_m > cone * length)
+            # a point on the same bead counts only when it faces us across, not along, the bead
+            ok &= ~own | (np.abs(along_m) > 0.9 * length)
+            d = np.where(ok, length, np.inf)
+            j = d.argmin(axis=1)
+            q[:, s] = np.where(np.isfinite(d[r, j]), nb[r, j], -1)
+        return q, (q < 0).any(axis=1) & np.isfinite(dist[:, -1])
+
+    # the k nearest (k = 32) are looked at, but nearly always the nearest 16 hold what lies
+    # across on both sides, and anything farther is no nearer: only the rest look at all 32
+    tree = cKDTree(allpts)
     k = min(32, len(allpts))
-    dist, nb = cKDTree(allpts).query(P, k=k, distance_upper_bound=reach, workers=-1)
-    valid = np.isfinite(dist)
-    nb = np.where(valid, nb, 0)
-    nb_bead = np.minimum(nb, len(P) - 1)
-    own = valid & ~is_edge[nb] & (curve[nb_bead] == curve[:, None])
-    if along is not None:
-        pid = along.path[curve]
-        corner = (valid & ~is_edge[nb] & (pid[nb_bead] == pid[:, None])
-                  & (np.abs(along.arc[nb_bead] - along.arc[:, None]) < along.fold))
-        valid = valid & ~corner
-    delta = allpts[nb] - P[:, None, :]
-    along_m = np.einsum("pkj,pj->pk", delta, m)
-    length = np.sqrt(np.einsum("pkj,pkj->pk", delta, delta)).clip(1e-12)
+    rows = np.arange(len(P))
+    q, more = across(rows, min(16, k))
+    if k > 16 and more.any():
+        q[more] = across(rows[more], k)[0]
     gap = np.full((len(P), 2), np.inf)
     other = np.full((len(P), 2), -1, dtype=np.int64)
     tpar = np.zeros((len(P), 2))
-    for s, sign in enumerate((1.0, -1.0)):
-        ok = valid & (sign * along_m > cone * length)
-        # a point on the same bead counts only when it faces us across, not along, the bead
-        ok &= ~own | (np.abs(along_m) > 0.9 * length)
-        d = np.where(ok, length, np.inf)
-        j = d.argmin(axis=1)
-        r = np.arange(len(P))
-        hit = np.isfinite(d[r, j])
-        q = nb[r, j]
-        g = d[r, j]
-        edge = hit & is_edge[q]
-        gap[edge, s] = g[edge]
+    for s in range(2):
+        hit = q[:, s] >= 0
+        edge = hit & is_edge[np.maximum(q[:, s], 0)]
+        delta = allpts[q[edge, s]] - P[edge]
+        gap[edge, s] = np.sqrt(np.einsum("pj,pj->p", delta, delta)).clip(1e-12)
         other[edge, s] = -2
-        bead = hit & ~is_edge[q]
+        bead = hit & ~edge
         # refine on the facing bead: exact distance to its segments on either side of q
-        qb = q[bead]
+        qb = q[bead, s]
         best_g, best_i, best_t = _refine(P[bead], P, qb, seg_next[qb], seg_prev[qb])
         gap[bead, s], other[bead, s], tpar[bead, s] = best_g, best_i, best_t
     return Facing(gap, other, tpar, m)

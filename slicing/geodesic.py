@@ -87,10 +87,13 @@ def lay_rings(pattern: Pattern, region, w: float, levels: int | None) -> list[in
     previous = list(range(len(region.samples)))
     dmax = region.distance.max()
     step = ring_spacing(dmax, w) if levels is None else w
-    k = 0
-    while (levels is None or k < levels) and (k + 0.5) * step < dmax:
+    count = 0   # the levels (k + ½)·step below dmax, marched all at once
+    while (levels is None or count < levels) and (count + 0.5) * step < dmax:
+        count += 1
+    rings = region.iso_lines_at(region.distance, [(k + 0.5) * step for k in range(count)])
+    for k in range(count):
         current = []
-        for pts, _, _, _, closed in region.iso_lines(region.distance, (k + 0.5) * step):
+        for pts, _, _, _, closed in rings[k]:
             if _length(pts) < w:
                 continue  # a speck around the deepest point: its area is negligible
             idx = pattern.add(Curve(pts, closed, "perimeter", list(previous)))
@@ -99,7 +102,6 @@ def lay_rings(pattern: Pattern, region, w: float, levels: int | None) -> list[in
         if not current:
             break
         previous = current
-        k += 1
     return previous
 
 
@@ -150,8 +152,8 @@ def lay_zigzag(pattern, region, w, angle_deg, perimeters, d, square_to: float | 
     spacing = (hi_s - lo_s) / n_gaps if n_gaps else w
     levels = lo_s + np.arange(n_gaps + 1) * spacing if n_gaps else np.array([0.5 * (lo_s + hi_s)])
     pieces, line_of = [], []
-    for j, level in enumerate(levels):
-        for pts, a, b, t, _ in region.iso_lines(s, level):
+    for j, lines in enumerate(region.iso_lines_at(s, levels)):
+        for pts, a, b, t, _ in lines:
             f = (1 - t) * region.distance[a] + t * region.distance[b] - reach
             for piece in _runs_above(pts, f, BRIDGE * w):
                 if _length(piece) > 1e-6:

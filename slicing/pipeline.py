@@ -187,8 +187,10 @@ def prepare(mesh: trimesh.Trimesh, loops: list[np.ndarray], s: SliceSettings, gr
 def _size_check(mesh) -> tuple[float, list[str]]:
     """The part's size, and a warning when it suggests the file is not in the unit read."""
     v = np.asarray(mesh.vertices)
-    v = v[np.isfinite(v).all(axis=1)]
-    size = float(np.ptp(v, axis=0).max()) if len(v) else 0.0
+    if not np.isfinite(v.sum()):   # one pass tells a file with no NaN (nearly all) from one with
+        v = v[np.isfinite(v).all(axis=1)]
+    lo, hi = intake.bounds(v) if len(v) else (np.zeros(3), np.zeros(3))
+    size = float((hi - lo).max())
     warnings = []
     if size < 5.0:
         warnings.append(f"the mesh is only {size:.3g} mm across: if it was drawn in inches or metres, "

@@ -145,15 +145,27 @@ class SurfaceRegion:
     def iso_lines(self, field: np.ndarray, level: float):
         """Iso-lines of a vertex field: list of (points (N,3), a, b, t, closed), each point lying
         on the submesh edge from vertex a[i] to b[i] at parameter t[i]."""
+        return self.iso_lines_at(field, [level])[0]
+
+    def iso_lines_at(self, field: np.ndarray, levels) -> list[list]:
+        """iso_lines at each of the levels: the field's range over each face is found once, and
+        each level marches over the faces it crosses only (a ring crosses a few % of them)."""
+        d = field[self.triangles]
+        lo, hi = d.min(axis=1), d.max(axis=1)
         out = []
-        for pts, a, b, t, closed in marching.iso_lines(self.vertices, self.triangles, field, float(level)):
-            keep = np.ones(len(pts), dtype=bool)
-            keep[1:] = np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9
-            if closed:
-                keep[-1] = True  # closed curves end on their first point
-            pts, a, b, t = pts[keep], a[keep], b[keep], t[keep]
-            if len(pts) >= 2:
-                out.append((pts, a, b, t, bool(closed)))
+        for level in levels:
+            level = float(level)
+            faces = np.flatnonzero((lo < level) & (hi >= level))   # marching's own test, in face order
+            lines = []
+            for pts, a, b, t, closed in marching.iso_lines(self.vertices, self.triangles[faces], field, level):
+                keep = np.ones(len(pts), dtype=bool)
+                keep[1:] = np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9
+                if closed:
+                    keep[-1] = True  # closed curves end on their first point
+                pts, a, b, t = pts[keep], a[keep], b[keep], t[keep]
+                if len(pts) >= 2:
+                    lines.append((pts, a, b, t, bool(closed)))
+            out.append(lines)
         return out
 
     def edge_faces(self, a: np.ndarray, b: np.ndarray, t: np.ndarray):
