@@ -139,14 +139,21 @@ def _finite_part(mesh):
 SMALL_GCODE = 64 * 1024   # bytes: G-code this small is checked in a thread, not a process
 
 
-def gcode_file_error(path: str, name: str, max_line: int, extended: bool) -> str | None:
-    """The G-code upload check (c5xd/gcode_check.py), its error as text."""
+def gcode_file_error(path: str, name: str, max_line: int, extended: bool,
+                     machine=None) -> str | None:
+    """The G-code upload check (c5xd/gcode_check.py), its error as text; with the machine
+    model, a planar file's extrusion is also checked against the platter top and the travel
+    (kinematics/placement.py ``planar_range_error``, the reading ``base_extents`` does)."""
     from .gcode_check import GcodeError, check_gcode
     try:
         check_gcode(path, name, max_line, extended)
     except GcodeError as exc:
         return str(exc)
-    return None
+    if machine is None:
+        return None
+    from kinematics.placement import planar_range_error
+    error = planar_range_error(path, machine)
+    return None if error is None else f"G-code {name!r} {error}"
 
 
 TOOLPATH_OPTIONS = {"tool", "material", "placement", "units", "allow_collision"}
@@ -436,9 +443,10 @@ class Slicer:
         if path.stat().st_size <= SMALL_GCODE:
             # a fraction of a millisecond of scanning: a worker process (a fork, a pool, its
             # exit) would cost far more, at every submission of a flood, than the check itself
-            error = await asyncio.to_thread(gcode_file_error, str(path), name, max_line, extended)
+            error = await asyncio.to_thread(gcode_file_error, str(path), name, max_line, extended,
+                                            model)
         else:
-            error = await self.run_check(gcode_file_error, str(path), name, max_line, extended,
+            error = await self.run_check(gcode_file_error, str(path), name, max_line, extended, model,
                                          timeout=300, what=f"G-code {name!r}", code="invalid_gcode")
         if error:
             raise bad_request(error, "invalid_gcode")

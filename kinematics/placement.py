@@ -27,6 +27,8 @@ FLAT_DEG = 1.0        # faces within this of one plane are one flat face
 SUPPORT_MM = 1e-3     # a face the part can rest on lies on the part's supporting plane
 DOWN_DEG = 45.0       # a resting face "points down" within this of -Z
 MIN_AREA_FRACTION = 0.01  # of the part's surface, for a flat face to stand on
+PLATTER_SLACK = 0.05  # mm an extrusion may lie below the platter top (rounding, a first
+                      # layer squished into the sheet)
 DEFAULT_LINE = 0.4    # mm: a 0.4 mm nozzle's line, when the base G-code does not say its width
 
 
@@ -160,25 +162,31 @@ NOT_PART = ("custom", "skirt", "brim", "support", "wipe", "prime", "purge")
 _MOTION = re.compile(r"^\s*(?:N\d+\s+)?(G0*[0-3]|G9[012]|G28|M8[23])(?![0-9.])", re.I)
 
 
-def base_extents(text: str, machine) -> BaseExtents:
-    """The extents of a slicer's planar G-code (G0-G3, G90/G91, G92, M82/M83, G28), in P.
+class NotPlanar(KinematicsError):
+    """A G-code that extrudes with a rotary axis away from zero: not a plain planar file."""
 
-    Rotary axes must stay at zero while it extrudes: a base part is printed flat. Arcs count
-    with their bulge (sampled every 10 degrees). In a slicer's file that names what it extrudes
-    (``;TYPE:``), only the part counts: not the start script's purge line, skirt, brim,
-    supports or towers."""
+
+def _extrusion(lines, machine, part: bool, part_only: bool = True):
+    """The extruding moves of a planar G-code (G0-G3, G90/G91, G92, M82/M83, G28), read once:
+    (points (N, 3) in machine coordinates, arcs sampled with their bulge; the 1-based line of
+    each point; ;WIDTH: values; the line of the last extrusion; the number of moves).
+    ``part_only``: only what ``;TYPE:`` says is the part counts (``part``: whether the file starts
+    in the part, i.e. names no types). ``lines`` is any iterable of text lines (a file object
+    too: an upload of hundreds of MB is never held as one list of lines)."""
     kin = machine.kinematics
     letters = kin.letters
     lin = letters[:3]
     rotary = [L for L, r in zip(letters, kin.rotary) if r]
     pos = dict.fromkeys(letters, 0.0)
     absolute, e_absolute, e_last = True, True, 0.0
-    pts, widths, last, moves = [], [], 0, 0
-    arcs: list[tuple] = []   # (start, end, (I, J), clockwise): their bulge in one pass at the end
-    part = ";TYPE:" not in text.upper()
-    for num, raw in enumerate(text.splitlines(), 1):
+    # flat lists of floats (references to the same float objects): millions of moves fit
+    pts, nums, widths, last, moves = [], [], [], 0, 0
+    arcs: list[tuple] = []   # (start, end, (I, J), clockwise, line): their bulge at the end
+    for num, raw in enumerate(lines, 1):
         m = _MOTION.match(raw)
         if not m:
+            if not part_only:
+                continue
             t = _TYPE.match(raw)
             if t:
                 kind = t.group(1).strip().lower()
@@ -222,35 +230,102 @@ def base_extents(text: str, machine) -> BaseExtents:
                 continue
             for L in rotary:
                 if abs(pos[L]) > 1e-6 or abs(start[L]) > 1e-6:
-                    raise KinematicsError(f"base G-code line {num}: extrudes with {L} at "
-                                          f"{pos[L]:g}; a base part is printed with the rotary "
-                                          "axes at zero")
-            a = np.array([start[L] for L in lin])
-            b = np.array([pos[L] for L in lin])
-            if (a == b).all():  # an unretract, a prime in place: nothing laid anywhere new
+                    raise NotPlanar(f"base G-code line {num}: extrudes with {L} at "
+                                    f"{pos[L]:g}; a base part is printed with the rotary "
+                                    "axes at zero")
+            a = [start[L] for L in lin]
+            b = [pos[L] for L in lin]
+            if a == b:  # an unretract, a prime in place: nothing laid anywhere new
                 continue
             last, moves = num, moves + 1
             if code in ("G2", "G3") and ("I" in words or "J" in words):
-                arcs.append((a, b, (words.get("I", 0.0), words.get("J", 0.0)), code == "G2"))
-            pts.extend((a, b))
-    if not pts:
-        raise KinematicsError("base G-code: it extrudes nothing (no G1 with a positive E)")
-    P = np.array(pts)
+                arcs.append((a, b, (words.get("I", 0.0), words.get("J", 0.0)), code == "G2", num))
+            pts += a
+            pts += b
+            nums += (num, num)
+    P = np.array(pts, float).reshape(-1, 3)
+    at = np.array(nums, np.int64)
     if arcs:
-        a, b, ij, cw = zip(*arcs)
-        P = np.vstack([P, arc_chords(np.array(a), np.array(b), ij, cw)[0]])
-    zero = np.zeros((len(P), len(letters)))
+        a, b, ij, cw, num = zip(*arcs)
+        chords, n = arc_chords(np.array(a), np.array(b), ij, cw)
+        P = np.vstack([P, chords])
+        at = np.concatenate([at, np.repeat(np.array(num, np.int64), n)])
+    return P, at, widths, last, moves
+
+
+def _in_p(P: np.ndarray, kin) -> np.ndarray:
+    """Machine coordinates at rotary angles zero -> P."""
+    zero = np.zeros((len(P), len(kin.letters)))
     zero[:, :3] = P
-    P = kin.unplace(P, zero)
-    if P[:, 2].min() < -0.05:
-        z_top = float(kin.place(np.zeros((1, 3)), zero[:1])[0, 2])
+    return kin.unplace(P, zero)
+
+
+def _platter_top(kin) -> float:
+    """The machine Z of the platter top (rotary axes at zero)."""
+    return float(kin.place(np.zeros((1, 3)), np.zeros((1, len(kin.letters))))[0, 2])
+
+
+def base_extents(text: str, machine) -> BaseExtents:
+    """The extents of a slicer's planar G-code (G0-G3, G90/G91, G92, M82/M83, G28), in P.
+
+    Rotary axes must stay at zero while it extrudes: a base part is printed flat. Arcs count
+    with their bulge (sampled every 10 degrees). In a slicer's file that names what it extrudes
+    (``;TYPE:``), only the part counts: not the start script's purge line, skirt, brim,
+    supports or towers."""
+    kin = machine.kinematics
+    P, at, widths, last, moves = _extrusion(text.splitlines(), machine, ";TYPE:" not in text.upper())
+    if not len(P):
+        raise KinematicsError("base G-code: it extrudes nothing (no G1 with a positive E)")
+    P = _in_p(P, kin)
+    if P[:, 2].min() < -PLATTER_SLACK:
+        z_top = _platter_top(kin)
+        low = int(np.argmin(P[:, 2]))
         raise KinematicsError(
-            f"base G-code: its first layer is {-P[:, 2].min():.2f} mm below the platter (the "
-            f"platter top is at machine Z {z_top:g}): slice it with a Z offset of {z_top:g} mm "
-            "(PrusaSlicer: Printer Settings > General > Z offset), or give the firmware its Z "
-            "zero at the platter top")
+            f"base G-code line {at[low]}: its first layer is {-P[low, 2]:.2f} mm below the "
+            f"platter (the platter top is at machine Z {z_top:g}): slice it with a Z offset of "
+            f"{z_top:g} mm (PrusaSlicer: Printer Settings > General > Z offset), or give the "
+            "firmware its Z zero at the platter top")
     width = float(np.median(widths)) if widths else DEFAULT_LINE
     return BaseExtents(P.min(axis=0), P.max(axis=0), float(P[:, 2].min()), moves, width, last)
+
+
+def planar_range_error(path: str, machine) -> str | None:
+    """For a plain planar G-code file (the rotary axes at zero whenever it extrudes), the first
+    line whose extrusion lies below the platter top or outside the machine's travel, as one
+    line of text naming the value found and the range allowed; None when all is in range, or
+    when the file extrudes with a rotary axis turned (a 5-axis file: not a planar one).
+    All extrusion counts here, purge lines and skirts too: a nozzle driven into the platter
+    is one wherever it extrudes."""
+    kin = machine.kinematics
+    try:
+        with open(path, encoding="utf-8", errors="replace") as fh:
+            M, at, *_ = _extrusion(fh, machine, True, part_only=False)
+    except NotPlanar:
+        return None
+    if not len(M):
+        return None
+    found = []   # (line, why)
+    Z = _in_p(M, kin)[:, 2]
+    low = Z < -PLATTER_SLACK
+    if low.any():
+        i = int(np.argmin(np.where(low, at, at.max() + 1)))   # the first such line
+        z_top = _platter_top(kin)
+        found.append((int(at[i]), f"extrudes at Z {M[i, 2]:g}, {-Z[i]:.2f} mm below the platter "
+                                  f"top (allowed: Z {z_top:g} to {kin.lin_max[2]:g}: the platter "
+                                  f"top is at machine Z {z_top:g}); slice it with a Z offset of "
+                                  f"{z_top:g} mm (PrusaSlicer: Printer Settings > General > Z "
+                                  "offset)"))
+    out = (M < kin.lin_min - 1e-9) | (M > kin.lin_max + 1e-9)
+    if out.any():
+        rows = out.any(axis=1)
+        i = int(np.argmin(np.where(rows, at, at.max() + 1)))
+        j = int(np.flatnonzero(out[i])[0])
+        found.append((int(at[i]), f"extrudes at {kin.letters[j]} {M[i, j]:g}, outside the "
+                                  f"machine's travel [{kin.lin_min[j]:g}, {kin.lin_max[j]:g}]"))
+    if not found:
+        return None
+    line, why = min(found)
+    return f"line {line}: {why}"
 
 
 def _placed(vertices, placement) -> np.ndarray:

@@ -188,8 +188,11 @@ def wait_status(d, predicate, what, timeout=60.0):
 
 
 def gcode_bytes(n_moves: int = 50) -> bytes:
+    # on the platter top of every shipped machine (E3D: machine Z 52), as an upload must be:
+    # the first move travels there from the homed Z 0, the others extrude
     lines = ["; a plain test job", "G21", "G90", "M83", "G28"]
-    lines += [f"G1 X{i % 40:.1f} Y{(i * 7) % 40:.1f} Z1.0 E0.05 F3000" for i in range(n_moves)]
+    lines += [f"G1 X{i % 40:.1f} Y{(i * 7) % 40:.1f} Z53.0{' E0.05' if i else ''} F3000"
+              for i in range(n_moves)]
     lines += ["M400"]
     return ("\n".join(lines) + "\n").encode()
 

@@ -41,7 +41,7 @@ def test_m73_marks_shape_the_estimate(tmp_path):
 
 def gcode(fast: int, slow: int) -> bytes:
     """Fast lines first, slow ones last: a line-rate estimate is wrong by far near the end."""
-    lines = ["G21", "G90", "M83", "G1 X0 Y0 Z5 F6000"]
+    lines = ["G21", "G90", "M83", "G1 X0 Y0 Z52.3 F6000"]   # a first layer on the platter top
     lines += [f"G1 X{(i % 2):.1f} Y0 E0.01 F6000" for i in range(fast)]        # 1 mm at 100 mm/s
     lines += [f"G1 X{(i % 2):.1f} Y5 E0.01 F300" for i in range(slow)]     # ~1 mm at 5 mm/s
     return ("\n".join(lines + ["M400"]) + "\n").encode()   # done once the moves are
