@@ -1,6 +1,7 @@
 """A slicer's base of 10^5 arcs (PrusaSlicer's arc fitting: two G2 half circles a perimeter)
-through what reads it: parse_gcode(planar=True) (the preview's replay, verify) and base_extents
-(a whole-part job's submission check), against the same file with straight lines for the arcs.
+through what reads it: parse_gcode(planar=True) (verify's replay), base_extents (a whole-part
+job's submission check) and part_paths (the preview, its arcs as coarse chords as its move
+budget needs), against the same file with straight lines for the arcs.
 
     nice python3 benchmarks/bench_arcs.py [N_ARCS]
 """
@@ -16,6 +17,7 @@ sys.path.insert(0, str(ROOT))
 from kinematics import load_machine  # noqa: E402
 from kinematics.gcode_parse import parse_gcode  # noqa: E402
 from kinematics.placement import base_extents  # noqa: E402
+from kinematics.replay import part_paths  # noqa: E402
 
 
 def base(n_arcs: int, arcs: bool = True, cx=150.0, cy=100.0, z0=52.0, per_layer=100) -> str:
@@ -43,8 +45,12 @@ def main() -> None:
         t = time.perf_counter()
         base_extents(text, machine)
         extents = time.perf_counter() - t
+        t = time.perf_counter()
+        shown = part_paths(machine, text)
+        preview = time.perf_counter() - t
         print(f"{n} {'arcs' if arcs else 'lines'}: parse_gcode {parse:.2f} s ({len(mv.e)} moves), "
-              f"base_extents {extents:.2f} s")
+              f"base_extents {extents:.2f} s, preview {preview:.2f} s ({shown['moves']} moves, chords "
+              + (f"within {shown['chord_mm']} mm)" if shown["chord_mm"] else "every 10 degrees)"))
 
 
 if __name__ == "__main__":

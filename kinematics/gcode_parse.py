@@ -51,19 +51,45 @@ def read_header(lines) -> dict:
 ARC_STEP_DEG = 10.0   # an arc's chords turn by at most this
 
 
-def arc_chords(a, b, ij, clockwise):
-    """Points along G2/G3 arcs in the XY plane, all at once: arc k from a[k] to b[k] about
-    a[k] + ij[k], every ARC_STEP_DEG at most, z interpolated linearly, a and b included.
-    Returns (points (sum n, 3), n (K,)): arc k's points are the n[k] rows after those of the
-    arcs before it. One numpy pass: a slicer's base has 10^5 arcs."""
-    a, b = np.asarray(a, float).reshape(-1, 3), np.asarray(b, float).reshape(-1, 3)
+MAX_CHORD_DEG = 120.0  # with a chord tolerance: a whole circle is still three chords
+
+
+def _sweeps(a, b, ij, clockwise):
+    """Each arc's centre (K, 2), start angle, and sweep (radians, a whole circle where the
+    start is the end)."""
     c = a[:, :2] + np.asarray(ij, float).reshape(-1, 2)
     cw = np.asarray(clockwise, bool).reshape(-1)
     t0 = np.arctan2(a[:, 1] - c[:, 1], a[:, 0] - c[:, 0])
     t1 = np.arctan2(b[:, 1] - c[:, 1], b[:, 0] - c[:, 0])
     sweep = np.where(cw, t0 - t1, t1 - t0) % (2 * np.pi)
     sweep[sweep < 1e-9] = 2 * np.pi      # the same start and end: a whole circle
-    n = np.maximum(2, (np.degrees(sweep) / ARC_STEP_DEG).astype(np.int64) + 1)
+    return c, cw, t0, sweep
+
+
+def arc_counts(a, b, ij, clockwise, chord_mm: float | None = None) -> np.ndarray:
+    """How many points ``arc_chords`` gives each arc: every ARC_STEP_DEG, or with ``chord_mm``
+    as many as keep each chord within chord_mm of its arc (a preview's coarser chords: never
+    finer than ARC_STEP_DEG, never coarser than MAX_CHORD_DEG)."""
+    a, b = np.asarray(a, float).reshape(-1, 3), np.asarray(b, float).reshape(-1, 3)
+    c, _, _, sweep = _sweeps(a, b, ij, clockwise)
+    if chord_mm is None:
+        return np.maximum(2, (np.degrees(sweep) / ARC_STEP_DEG).astype(np.int64) + 1)
+    r = np.hypot(a[:, 0] - c[:, 0], a[:, 1] - c[:, 1])
+    # a chord turning by s strays r (1 - cos(s / 2)) from its arc
+    step = 2 * np.arccos(np.clip(1 - chord_mm / np.maximum(r, 1e-9), -1.0, 1.0))
+    step = np.clip(step, np.radians(ARC_STEP_DEG), np.radians(MAX_CHORD_DEG))
+    return np.ceil(sweep / step - 1e-9).astype(np.int64) + 1
+
+
+def arc_chords(a, b, ij, clockwise, chord_mm: float | None = None):
+    """Points along G2/G3 arcs in the XY plane, all at once: arc k from a[k] to b[k] about
+    a[k] + ij[k], every ARC_STEP_DEG at most (or as ``arc_counts`` says for ``chord_mm``), z
+    interpolated linearly, a and b included.
+    Returns (points (sum n, 3), n (K,)): arc k's points are the n[k] rows after those of the
+    arcs before it. One numpy pass: a slicer's base has 10^5 arcs."""
+    a, b = np.asarray(a, float).reshape(-1, 3), np.asarray(b, float).reshape(-1, 3)
+    c, cw, t0, sweep = _sweeps(a, b, ij, clockwise)
+    n = arc_counts(a, b, ij, clockwise, chord_mm)
     arc = np.repeat(np.arange(len(n)), n)
     first = np.cumsum(n) - n
     f = (np.arange(len(arc)) - first[arc]) / (n[arc] - 1)   # 0 .. 1 along each arc
@@ -78,10 +104,14 @@ def arc_points(a, b, i, j, clockwise):
     return list(arc_chords(a, b, [(i, j)], [clockwise])[0])
 
 
-def parse_gcode(text: str, letters: tuple[str, ...], planar: bool = False) -> Moves:
+def parse_gcode(text: str, letters: tuple[str, ...], planar: bool = False,
+                chord_mm: tuple[float, ...] = (), max_moves: int | None = None) -> Moves:
     """The moves of a G-code file. c5xd's own files are straight moves with relative E (the
     spec's); ``planar`` also reads what slicers write for a flat part (an uploaded job, a
-    whole-part job's base): arcs become chords, absolute E (M82) becomes each move's share."""
+    whole-part job's base): arcs become chords, absolute E (M82) becomes each move's share.
+    ``chord_mm`` (a preview's, finest first): the arcs' chords within the first of these
+    tolerances that keeps the moves within ``max_moves`` (the last if none does); without,
+    every ARC_STEP_DEG. The tolerance taken is ``header["chord_mm"]``."""
     letters = tuple(L.upper() for L in letters)
     col = {L: j for j, L in enumerate(letters)}
     pos = np.full(len(letters), np.nan)
@@ -175,15 +205,29 @@ def parse_gcode(text: str, letters: tuple[str, ...], planar: bool = False) -> Mo
                   e=np.array(es, float), feed=np.array(feeds, float), inverse_time=np.array(inv, bool),
                   tool=np.array(tools, int), line=np.array(nums, int), header=read_header(lines),
                   base=np.array(bases, float))
-    return _arcs_as_chords(moves, np.array(arc_of, np.int64), arc_ij, arc_cw, xyz) if arc_ij else moves
+    if not arc_ij:
+        return moves
+    arc_of = np.array(arc_of, np.int64)
+    tol = None
+    if chord_mm:
+        arcs = np.flatnonzero(arc_of >= 0)
+        laying = moves.e > 1e-9   # what a preview draws: the extruding moves
+        lines = int(laying[arc_of < 0].sum())
+        for tol in chord_mm:
+            n = arc_counts(moves.start[arcs][:, xyz], moves.end[arcs][:, xyz], arc_ij, arc_cw, tol)
+            if max_moves is None or lines + int((n - 1)[laying[arcs]].sum()) <= max_moves:
+                break
+        moves.header["chord_mm"] = tol
+    return _arcs_as_chords(moves, arc_of, arc_ij, arc_cw, xyz, tol)
 
 
-def _arcs_as_chords(mv: Moves, arc_of: np.ndarray, ij: list, cw: list, xyz: list) -> Moves:
+def _arcs_as_chords(mv: Moves, arc_of: np.ndarray, ij: list, cw: list, xyz: list,
+                    chord_mm: float | None = None) -> Moves:
     """Each arc move as its chords (``arc_chords``), in place, the rest of the moves as they
     are: a chord keeps its arc's other axes (those of its start), line, feed and tool, and a
     share of its E; the last chord ends where the arc does."""
     arcs = np.flatnonzero(arc_of >= 0)     # the arc moves, in the order of their arc indices
-    pts, n = arc_chords(mv.start[arcs][:, xyz], mv.end[arcs][:, xyz], ij, cw)
+    pts, n = arc_chords(mv.start[arcs][:, xyz], mv.end[arcs][:, xyz], ij, cw, chord_mm)
     count = np.ones(len(arc_of), np.int64)
     count[arcs] = n - 1
     move = np.repeat(np.arange(len(arc_of)), count)     # each chord's (or line's) move

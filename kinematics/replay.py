@@ -49,10 +49,18 @@ def model_moves(machine: Machine, mv, unset_at_home: bool = False):
     return start, end, np.flatnonzero(extruding)
 
 
+# mm a preview's chord may stray from its arc, finest first (None: every 10 degrees, as verify
+# replays them): the finest that keeps the preview within its budget
+PREVIEW_CHORD_MM = (None, 0.05, 0.1, 0.2, 0.5, 1.0, 1.5, 2.0)
+
+
 def part_paths(machine, gcode_text: str, max_points: int = 400_000) -> dict:
     machine = machine if isinstance(machine, Machine) else load_machine(machine)
     kin = machine.kinematics
-    mv = parse_gcode(gcode_text, kin.letters, planar=True)
+    # arcs as coarse chords as the move budget needs (verify's replay keeps every 10 degrees):
+    # a base of 10^5 arcs is 1.85M chords at 10 degrees, past what a preview shows
+    mv = parse_gcode(gcode_text, kin.letters, planar=True, chord_mm=PREVIEW_CHORD_MM,
+                     max_moves=max_points)
     start, end, ix = model_moves(machine, mv, unset_at_home=True)
     if not len(ix):
         raise KinematicsError("G-code: no extruding moves to show")
@@ -80,4 +88,5 @@ def part_paths(machine, gcode_text: str, max_points: int = 400_000) -> dict:
                       "widths": [0.0] * len(pts),
                       "lines": [int(lines[a]) - 1] + [int(v) for v in lines[a:b]]})
     return {"units": "mm", "frame": "part", "paths": paths, "moves": int(len(ix)),
-            "placement": None if mv.header.get("placement") is None else T.tolist()}
+            "placement": None if mv.header.get("placement") is None else T.tolist(),
+            "chord_mm": mv.header.get("chord_mm")}

@@ -191,3 +191,27 @@ def test_a_slicers_arcs_replay_as_chords_on_their_circles():
     assert np.allclose(mv.start[helix, 4], 10) and np.allclose(mv.end[helix, 4], 10)
     assert np.allclose(mv.end[helix][-1], [160, 101, 53, 0, 10])
     assert np.all(np.diff(mv.end[helix, 2]) > 0)
+
+
+def test_a_preview_draws_a_base_of_many_arcs_with_chords_within_a_tolerance():
+    # a base whose arcs at 10 degrees are past the preview's move budget is still drawn: its
+    # chords coarser, each within the tolerance the preview says (10^4 arcs, a 40,000-move
+    # budget: the shape of 10^5 arcs and the preview's 400,000)
+    import sys
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_arcs import base
+    from kinematics.gcode_parse import parse_gcode
+    from kinematics.replay import part_paths
+    machine = load_machine(ROOT / "config" / "e3d-toolchanger.yaml")
+    text = base(10_000)
+    assert len(parse_gcode(text, machine.kinematics.letters, planar=True).e) > 180_000
+    small = part_paths(machine, base(100))            # a small file: every 10 degrees, as before
+    assert small["chord_mm"] is None and small["moves"] == 1800
+    shown = part_paths(machine, text, max_points=40_000)
+    assert shown["moves"] <= 40_000 and shown["chord_mm"] is not None
+    tol = shown["chord_mm"]
+    for path in shown["paths"][:200]:
+        p = np.array(path["points"])[:, :2]
+        r = np.hypot(*p.T)        # rings about the platter's centre (machine X150 Y100): P's axis
+        sag = r.max() - np.hypot(*((p[1:] + p[:-1]) / 2).T)   # a chord's middle, off its arc
+        assert np.allclose(r, r.mean(), atol=1e-3) and sag.max() <= tol + 1e-3
