@@ -9,6 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from . import vec3
+
 
 @dataclass
 class Facing:
@@ -76,9 +78,9 @@ def facing(points: list[np.ndarray], normals: list[np.ndarray], boundary: list[n
     prev = np.where(idx_in > 0, i - 1, np.where(closed, first + last - 1, i))
     nxt = np.where(follows, i + 1, np.where(closed, first + 1, i))
     tangent = P[nxt] - P[prev]
-    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True).clip(1e-12)
-    m = np.cross(N, tangent)
-    m /= np.linalg.norm(m, axis=1, keepdims=True).clip(1e-12)
+    tangent /= vec3.norm(tangent).clip(1e-12)[:, None]
+    m = vec3.cross(N, tangent)
+    m /= vec3.norm(m).clip(1e-12)[:, None]
     # the segments on either side of each point, by their start, so a facing point found on
     # either copy of a seam is refined the same
     seg_next = np.where(follows, np.arange(len(P)), np.where(closed, first, -1))
@@ -144,7 +146,7 @@ def facing(points: list[np.ndarray], normals: list[np.ndarray], boundary: list[n
 def _refine(p, P, q, seg_next, seg_prev):
     """Distance from p to the segments starting at seg_next and seg_prev (-1: none) around
     point q; returns (gap, segment start, t)."""
-    out_g = np.linalg.norm(P[q] - p, axis=1)
+    out_g = vec3.norm(P[q] - p)
     out_i = np.where(seg_next >= 0, seg_next, np.maximum(seg_prev, 0))
     out_t = np.where(seg_next >= 0, 0.0, 1.0)
     for a in (seg_next, seg_prev):
@@ -153,7 +155,7 @@ def _refine(p, P, q, seg_next, seg_prev):
         b = np.minimum(a + 1, len(P) - 1)
         d = P[b] - P[a]
         t = np.clip(np.einsum("ij,ij->i", p - P[a], d) / np.einsum("ij,ij->i", d, d).clip(1e-300), 0, 1)
-        g = np.linalg.norm(P[a] + t[:, None] * d - p, axis=1)
+        g = vec3.norm(P[a] + t[:, None] * d - p)
         better = ok & (g < out_g)
         out_g[better], out_i[better], out_t[better] = g[better], a[better], t[better]
     return out_g, out_i, out_t

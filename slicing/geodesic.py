@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import patterns
+from . import patterns, vec3
 from .errors import SliceInputError
 from .patterns import Curve, Pattern
 from .polyline import densify
@@ -64,9 +64,9 @@ def plan(surface: Surface, loops: list[np.ndarray], settings) -> SurfacePlan:
 
 
 def _mean_normal(region: SurfaceRegion) -> np.ndarray:
-    inside = (region.distance[region.triangles] > 0).all(axis=1)
+    inside = vec3.all_corners(region.distance > 0, region.triangles)
     p = region.vertices[region.triangles[inside]]
-    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]).sum(axis=0)
+    n = vec3.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]).sum(axis=0)
     return n / np.linalg.norm(n)
 
 

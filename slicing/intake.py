@@ -22,12 +22,12 @@ import scipy.sparse as sp
 import trimesh
 from scipy.sparse.csgraph import connected_components
 
+from . import vec3
 from .errors import SliceInputError
 
 MERGE_DIGITS = 1e-6   # of the patch's size: vertices closer than this are one
 ZERO_AREA = 1e-12     # of the patch's size squared: a face smaller than this has no area
-MARGIN = 2.0          # mm beyond the loops' reach that the first ball takes in (1.1 x the reach
-                      # as well took in 4 mm more of the buzzer's wall: a fifth of the patch, for nothing)
+MARGIN = 2.0          # mm beyond the loops' reach that the first ball takes in
 TIE = 1e-6            # relative: lengths this close count as equal in refinement's choices
 
 
@@ -74,20 +74,18 @@ def patch(mesh: trimesh.Trimesh, loops: list[np.ndarray], grow: float = 1.0) -> 
     if f.min() < 0 or f.max() >= len(v):
         raise SliceInputError("mesh: a face refers to a vertex that does not exist")
     mended = {}
-    # (per-row tests over 3 columns are written out column by column: numpy's axis-1 reductions
-    # of rows that narrow take 5-9 times as long, 0.02-0.03 s each over a 150k-face STL)
     finite = np.isfinite(v[:, 0]) & np.isfinite(v[:, 1]) & np.isfinite(v[:, 2])
     mended["broken_vertices"] = int(len(v) - finite.sum())
     pts = np.vstack(loops)
     centre = pts.mean(axis=0)
     reach = float(np.linalg.norm(pts - centre, axis=1).max())
-    radius = (reach + MARGIN) * grow
+    radius = (1.1 * reach + MARGIN) * grow
     with np.errstate(invalid="ignore"):
         near = np.einsum("ij,ij->i", v - centre, v - centre) <= radius * radius   # a NaN corner is not
     if near.sum() == finite.sum():
         radius = np.inf
-    ok = finite[f[:, 0]] & finite[f[:, 1]] & finite[f[:, 2]]
-    keep = (near[f[:, 0]] | near[f[:, 1]] | near[f[:, 2]]) & ok
+    ok = vec3.all_corners(finite, f)
+    keep = vec3.any_corner(near, f) & ok
     if np.isfinite(radius):
         # a big facet can cross the ball with every corner outside it (a CAD face, a coarse
         # plate): faces whose bounding sphere reaches into the ball come along
@@ -158,7 +156,7 @@ def _merge(v, f, mended):
 
 def _drop_degenerate(v, f, mended):
     t = v[f]
-    area2 = np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+    area2 = vec3.norm(vec3.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]))
     lo, hi = bounds(v)
     size = float((hi - lo).max()) or 1.0
     ok = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0]) & (area2 > ZERO_AREA * size * size)
@@ -210,7 +208,7 @@ def _manifold(v, f, mended):
     many = np.flatnonzero(counts > 2)
     mended["nonmanifold_edges"] = int(len(many))
     if len(many):
-        n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        n = vec3.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
         n /= np.linalg.norm(n, axis=1, keepdims=True)
         for s, c in zip(starts[many], counts[many]):   # few: the edges of fins and seams
             members = order[s:s + c]
@@ -286,7 +284,7 @@ def _orientation(n_faces, fa, fb, same, v, f) -> np.ndarray:
     g = sp.coo_matrix((np.ones(len(src)), (src, dst)), shape=(2 * n_faces, 2 * n_faces))
     _, label = connected_components(g, directed=False)
     lu, ld = label[up], label[down]
-    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    area = 0.5 * vec3.norm(vec3.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]))
     # per component: the area of faces kept as they are if this component is the one kept
     kept_area = np.bincount(lu, weights=area, minlength=2 * n_faces)
     # a face is flipped when its pair's other component holds more unflipped area (ties: lower label)

@@ -282,20 +282,27 @@ def _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm):
     flat, shift, facing = solve(warm, SHIFT_MAX * s.width)
     if np.abs(shift).max(initial=0.0) > 1e-6:
         cuts = np.cumsum([len(plan.points[i]) for i in printed])[:-1]
-        moved = np.vstack([plan.points[i] for i in printed]) + shift[:, None] * facing.side
+        # only the beads a point of which moved are laid again (on the buzzer 5 of 40, 410 of
+        # 24,095 points): the rest keep their points, normals and widths as they are
+        warm_w = np.split(flat, cuts)
+        moved = [k for k, sh in enumerate(np.split(shift, cuts)) if np.abs(sh).max(initial=0.0) > 0.0]
         pieces = []
-        for p, n, wi in zip(np.split(moved, cuts), np.split(np.vstack([plan.normals[i] for i in printed]), cuts),
-                            np.split(flat, cuts)):
+        for k in moved:
+            i = printed[k]
+            p = plan.points[i] + np.split(shift, cuts)[k][:, None] * np.split(facing.side, cuts)[k]
+            n, wi = plan.normals[i], warm_w[k]
             dense, a, t = resample(p, s.max_segment)   # a bead shifted outwards grows longer
             b = np.minimum(a + 1, len(p) - 1)
             pieces.append((dense, (1 - t)[:, None] * n[a] + t[:, None] * n[b], (1 - t) * wi[a] + t * wi[b]))
         on, face, bary = _onto(surface, plan, np.vstack([q[0] for q in pieces]), np.vstack([q[1] for q in pieces]))
         nrm = surface.normals_at(face, bary)
-        cuts = np.cumsum([len(q[0]) for q in pieces])[:-1]
-        for i, p, q in zip(printed, np.split(on, cuts), np.split(nrm, cuts)):
+        at = np.cumsum([len(q[0]) for q in pieces])[:-1]
+        for k, p, q, piece in zip(moved, np.split(on, at), np.split(nrm, at), pieces):
+            i = printed[k]
             plan.points[i], plan.normals[i] = p, q
             plan.pattern.curves[i].points = p
-        flat, _, facing = solve(np.concatenate([q[2] for q in pieces]), 0.0)
+            warm_w[k] = piece[2]
+        flat, _, facing = solve(np.concatenate(warm_w), 0.0)
     return flat, facing
 
 

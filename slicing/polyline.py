@@ -4,9 +4,13 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from . import vec3
+
+PARALLEL = 4096   # queries: a batch at least this big is shared among the cores
+
 
 def segment_lengths(points: np.ndarray) -> np.ndarray:
-    return np.linalg.norm(np.diff(points, axis=0), axis=1)
+    return vec3.norm(np.diff(points, axis=0))
 
 
 def densify(points: np.ndarray, max_len: float) -> np.ndarray:
@@ -62,14 +66,16 @@ class SegmentSet:
     def candidates(self, query: np.ndarray, k: int = 8):
         """Distances, parameters and values on the k segments nearest (by midpoint) to each query."""
         k = min(k, len(self.a))
-        _, idx = self.tree.query(query, k=k, workers=-1)
+        # both cores for a big batch; a small one (the report's spacing: a ring against the one
+        # outside it, 40 a slice) costs more in starting threads than it saves
+        _, idx = self.tree.query(query, k=k, workers=-1 if len(query) >= PARALLEL else 1)
         idx = idx.reshape(len(query), k)
         a, b = self.a[idx], self.b[idx]
         d = b - a
         t = np.einsum("qkj,qkj->qk", query[:, None, :] - a, d) / np.maximum(np.einsum("qkj,qkj->qk", d, d), 1e-300)
         t = np.clip(t, 0.0, 1.0)
         foot = a + t[..., None] * d
-        dist = np.linalg.norm(query[:, None, :] - foot, axis=2)
+        dist = vec3.norm(query[:, None, :] - foot)
         value = self.va[idx] + t * (self.vb[idx] - self.va[idx])
         return dist, value, self.label[idx], idx
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pyclipper
 
-from . import clip
+from . import clip, vec3
 
 from .polyline import SegmentSet
 
@@ -62,7 +62,7 @@ def region_samples_3d(region, n_samples: int, band: float, seed: int = 0):
     """Area-weighted random samples of the region's submesh: inside (distance > 0) and the band
     within `band` outside the boundary. Intrinsic: no projection involved."""
     tri = region.vertices[region.triangles]
-    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1) / 2
+    area = vec3.norm(vec3.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])) / 2
     total = area.sum()
     n = int(n_samples * total / max(region.area, 1e-9))
     rng = np.random.default_rng(seed)

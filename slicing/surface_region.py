@@ -18,7 +18,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from . import marching
+from . import marching, vec3
 from .errors import SliceInputError
 from .intake import face_adjacency, split_fans
 from .io import loop_name
@@ -64,7 +64,7 @@ class SurfaceRegion:
         for k, (face, bary) in enumerate(curves):
             f, b, _ = self.to_submesh(face, bary)
             if len(f):
-                sub_curves.append([(int(x), y.tolist()) for x, y in zip(f, b)])
+                sub_curves.append(list(zip(f.tolist(), b.tolist())))   # potpourri3d's [(face, bary)]
                 polylines.append(np.einsum("ij,ijk->ik", b, self.vertices[self.triangles[f]]))
                 loops.append(True if closed is None else closed[k])
         if not sub_curves:
@@ -78,7 +78,7 @@ class SurfaceRegion:
             # the buzzer's pole, a kink in every zig-zag line across it)
             seeded = np.zeros(len(self.vertices), dtype=bool)
             seeded[seeds] = True
-            whole = np.flatnonzero(seeded[self.triangles].all(axis=1))
+            whole = np.flatnonzero(vec3.all_corners(seeded, self.triangles))
             face_of = np.full(len(self.vertices), -1)
             face_of[self.triangles[whole].ravel()] = np.repeat(whole, 3)
             keep = face_of[seeds] >= 0
@@ -86,7 +86,7 @@ class SurfaceRegion:
             if len(seeds):
                 corner_face = face_of[seeds]
                 corner = (self.triangles[corner_face] == seeds[:, None]).astype(np.float64)
-                sub_curves.append([(int(f), c.tolist()) for f, c in zip(corner_face, corner)])
+                sub_curves.append(list(zip(corner_face.tolist(), corner.tolist())))
                 distances.append(d_seed.tolist())
         return np.asarray(self.fmm.compute_distance(sub_curves, distances), dtype=np.float64)
 
@@ -125,11 +125,11 @@ class SurfaceRegion:
         f = round_v[np.repeat(start[v], count) + np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)]
         tri = self.vertices[self.triangles[f]]
         e1, e2, r = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0], points[q] - tri[:, 0]
-        n = np.cross(e1, e2)
+        n = vec3.cross(e1, e2)
         nn = np.einsum("ij,ij->i", n, n).clip(1e-300)
         # barycentrics of the point's projection on the face's plane (Cramer, via cross products)
-        b1 = np.einsum("ij,ij->i", np.cross(r, e2), n) / nn
-        b2 = np.einsum("ij,ij->i", np.cross(e1, r), n) / nn
+        b1 = np.einsum("ij,ij->i", vec3.cross(r, e2), n) / nn
+        b2 = np.einsum("ij,ij->i", vec3.cross(e1, r), n) / nn
         bary = np.stack([1.0 - b1 - b2, b1, b2], axis=1)
         off = np.abs(np.einsum("ij,ij->i", r, n)) / np.sqrt(nn)
         inside = bary.min(axis=1)
@@ -226,7 +226,7 @@ def build(surface: Surface, loops: list[np.ndarray], spacing: float | None = Non
     crossed[sample_face] = True
     touched = np.zeros(len(mesh.vertices), dtype=bool)
     touched[mesh.faces[crossed].ravel()] = True
-    band = touched[mesh.faces].any(axis=1)
+    band = vec3.any_corner(touched, mesh.faces)
     adj = face_adjacency(np.asarray(mesh.faces))
     keep = ~band[adj[:, 0]] & ~band[adj[:, 1]]
     graph = sp.coo_matrix((np.ones(keep.sum()), (adj[keep, 0], adj[keep, 1])), shape=(n_faces, n_faces))
@@ -358,10 +358,11 @@ def _inside_area(verts, tri, dist) -> float:
     """Area of {dist > 0}, clipping each triangle linearly."""
     p = verts[tri]
     d = dist[tri]
-    full = (d > 0).all(axis=1)
-    area = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1) / 2
+    pos = (d > 0)
+    full = pos[:, 0] & pos[:, 1] & pos[:, 2]
+    area = vec3.norm(vec3.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])) / 2
     total = area[full].sum()
-    mixed = ~full & (d > 0).any(axis=1)
+    mixed = ~full & (pos[:, 0] | pos[:, 1] | pos[:, 2])
     # sub-sample mixed triangles (a thin band along the boundary): exact enough at 64 samples
     if mixed.any():
         rng = np.random.default_rng(0)
