@@ -23,6 +23,8 @@ waiting). CPU time too moves with the load (a shared core, cold caches after eve
 ``--instructions`` (two minutes more) the streamer's machine instructions per line are counted
 under callgrind, the one figure the load cannot move. ``--repo`` runs another checkout's
 ``c5x stream`` and streamer (a before/after with the same simulator and bench).
+``benchmarks/window_trace.py`` splits a line's cycle into its parts (the ``ok``'s way to the host,
+the host, the line's way back, the simulator), from both processes' timestamps.
 """
 from __future__ import annotations
 
