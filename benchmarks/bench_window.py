@@ -159,13 +159,15 @@ def main(args) -> int:
         os.unlink(short.name)
     rate = statistics.median(rates)
     late = [x["mean_ms"] for x in lateness if x.get("mean_ms") is not None]
+    early = [x["woken_early_us"] for x in lateness if x.get("woken_early_us") is not None]
     who = "c5xd (the link on its own thread)" if args.daemon else "c5x stream"
     print(f"{who}, {args.lines} lines, {args.in_flight} in flight, latency {args.latency_ms} ms "
           f"each way, firmware work {args.work_ms} ms per command")
     print(f"ideal {ideal:.0f} lines/s; measured {rate:.0f} lines/s (median of {args.repeat}: "
           f"{', '.join(f'{r:.0f}' for r in rates)})")
     print(f"simulator's own lateness sending: mean {statistics.mean(late) if late else float('nan'):.3f}"
-          f" ms per line (counts against the host)")
+          f" ms per line (counts against the host)"
+          + (f"; it woke {', '.join(f'{e:.0f}' for e in early)} µs early and spun" if early else ""))
     print(f"simulator at {args.sim_priority}, the host streaming at nice {os.nice(0)}")
     if not args.daemon:
         def per_line(k: int) -> list[float]:

@@ -34,10 +34,14 @@ from c5xd.sim.faults import Faults
 from c5xd.sim.firmware import Firmware, MachineLimits
 from c5xd.sim.geometry import MachineTruth
 
-# Behind a latency, the wire wakes this long before a line is due and spins to its time
-# (reading what the host says meanwhile): a select() wake-up comes 25 us late (median; p99 55 us)
-# on a 2-core VM under SCHED_FIFO, and a line leaving late would count against the host.
+# Behind a latency, the wire wakes before a line is due and spins to its time (reading what the
+# host says meanwhile): a select() wake-up comes 25 us late (median; p99 55 us) on a 2-core VM
+# under SCHED_FIFO, and a line leaving late would count against the host. How early: the 90th
+# percentile of the last WAKE_SAMPLES wake-ups' lateness, within SPIN_AHEAD (at first) and the
+# bounds below, so that a quiet machine spins tens of microseconds a line, not a hundred.
 SPIN_AHEAD = 100e-6
+SPIN_BOUNDS = (30e-6, 250e-6)
+WAKE_SAMPLES = 64
 
 
 class Simulator:
@@ -59,6 +63,8 @@ class Simulator:
         self._busy_until = 0.0        # the firmware's work on earlier commands ends then
         self._early = 0.0 if (latency or work) else 2e-4   # a line may leave this much early
         self._ahead = SPIN_AHEAD if latency else 0.0      # ... and is woken this much before
+        self._wake_at = None            # when the flush timer was set to wake
+        self._wakes: list[float] = []   # how late it woke, the last few times
         self._late = [0.0, 0.0, 0]    # lines' lateness leaving: sum, max, count
         self.rx_lines = rx_lines      # the board's receive buffer, in lines; more are lost
         self.overflowed_lines = 0
@@ -225,10 +231,12 @@ class Simulator:
 
     @property
     def output_lateness(self) -> dict:
-        """How late lines left compared with when they were due (ms: mean, max, lines)."""
+        """How late lines left compared with when they were due (ms: mean, max, lines), and how
+        early the wire woke for them at the end (µs)."""
         total, worst, n = self._late
         return {"mean_ms": round(1000 * total / n, 4) if n else None,
-                "max_ms": round(1000 * worst, 3), "lines": n}
+                "max_ms": round(1000 * worst, 3), "lines": n,
+                "woken_early_us": round(1e6 * self._ahead, 1)}
 
     async def _handle(self, line: str, arrival: float | None = None) -> None:
         faults, fw = self.faults, self.firmware
@@ -296,14 +304,16 @@ class Simulator:
         self._out.append((due, data))
         if self._flush_handle is None:      # one write for all a batch of lines has to say
             # (the loop's clock is time.monotonic: a due time is a loop time)
-            self._flush_handle = self._loop.call_at(self._out[0][0] - self._ahead, self._flush) \
-                if self.latency else self._loop.call_soon(self._flush)
+            self._flush_handle = self._flush_timer() if self.latency else \
+                self._loop.call_soon(self._flush)
 
     def _flush(self) -> None:
         if self._flush_handle:
             self._flush_handle.cancel()
             self._flush_handle = None
         now = time.monotonic()
+        if self._wake_at is not None and now >= self._wake_at:     # the timer's, not the writer's
+            self._woke(now - self._wake_at)
         if self._out and 0 < self._out[0][0] - now <= self._ahead and self._master is not None:
             due = self._out[0][0]
             while now < due:            # woken early on purpose: never send before the due time
@@ -330,7 +340,21 @@ class Simulator:
             else:
                 self._loop.remove_writer(self._master)
         if self._out and self._flush_handle is None and self._master is not None:
-            self._flush_handle = self._loop.call_at(self._out[0][0] - self._ahead, self._flush)
+            self._flush_handle = self._flush_timer()
+
+    def _flush_timer(self) -> asyncio.TimerHandle:
+        self._wake_at = self._out[0][0] - self._ahead
+        return self._loop.call_at(self._wake_at, self._flush)
+
+    def _woke(self, late: float) -> None:
+        self._wake_at = None
+        wakes = self._wakes
+        wakes.append(late)
+        if len(wakes) >= WAKE_SAMPLES:
+            wakes.sort()
+            low, high = SPIN_BOUNDS
+            self._ahead = min(high, max(low, wakes[int(0.9 * len(wakes))] + 10e-6))
+            wakes.clear()
 
 
 def _is_emergency(line: str) -> bool:
