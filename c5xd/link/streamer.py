@@ -443,14 +443,13 @@ class Streamer:
             if self._pump_wanted:
                 self._pump_wanted = False
                 self._pump()
+            self._frame_ahead()          # the next chunk's lines, after this one's went out
         except Exception as exc:     # never the transport's problem: the link is unusable
             self._lost(f"link error ({type(exc).__name__}: {exc})")
         finally:
             self._in_rx = False
             if self._progress_due is not None:
                 self._report_progress()
-            if self.alive:
-                self._frame_ahead()
 
     # ---- sending ahead ---------------------------------------------------------------------
     # On a fast link the time from an ``ok`` to the next line is what keeps the window short of
