@@ -180,7 +180,8 @@ def print_pause_resume_done(page, daemon, job_id: str, tag: str, start: str = "#
     page.click(start)
     assert wait_job_state(page, "printing", "done") == "printing"
     page.click("#btn-pause")
-    assert wait_job_state(page, "paused") == "paused"
+    state = wait_job_state(page, "paused", "done", "failed", "cancelled")
+    assert state == "paused", f"the job was {state} before the pause took: {page.inner_text('#j-reason')}"
     page.wait_for_function("document.getElementById('p-state').textContent === 'paused'")
     page.wait_for_timeout(500)  # lines already in the firmware's queue may still be acknowledged
     line = daemon.get(f"/api/jobs/{job_id}").json()["progress"]["line"]
@@ -215,7 +216,9 @@ def submit_gcode_on_the_page(page, tmp_path, moves: int, name: str) -> str:
 def test_gcode_job_through_the_page_prints_pauses_resumes_and_finishes(open_page, daemon, tmp_path):
     page = open_page(PHONE)
     pause_queue(page)
-    job_id = submit_gcode_on_the_page(page, tmp_path, 6000, "plain from a phone")
+    # long enough that a click on a loaded machine still lands mid-print: the send-ahead streams
+    # thousands of lines a second, and 6,000 were once done before the pause took (CI, load ~5)
+    job_id = submit_gcode_on_the_page(page, tmp_path, 20000, "plain from a phone")
     assert page.inner_text("#j-title") == "plain from a phone (gcode)"
     print_pause_resume_done(page, daemon, job_id, "phone")
 
