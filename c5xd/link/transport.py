@@ -78,8 +78,21 @@ async def open_transport(port: str, baud: int = 250000):
         ser.close()
         raise OSError(f"printer port {port!r} is not a serial device (a path such as "
                       "/dev/ttyACM0) or a socket://host:port address")
+    _ask_low_latency(ser)
     source = Source()
     return source, _Port(loop, source, ser)
+
+
+def _ask_low_latency(ser) -> bool:
+    """Ask the driver to hand each byte on at once (ASYNC_LOW_LATENCY). An FTDI adapter
+    otherwise holds a short reply such as ``ok`` up to its 16 ms latency timer: one line per
+    16 ms, whatever the window. Drivers without the setting (CDC-ACM, CH340, a pty) refuse
+    it, and nothing changes for them."""
+    try:
+        ser.set_low_latency_mode(True)
+    except (ValueError, AttributeError, OSError):
+        return False
+    return True
 
 
 class _Port:

@@ -222,3 +222,21 @@ def test_an_emergency_stop_while_heating_leaves_a_board_that_answers_after_its_r
         await again.close()
         await sim.close()
     asyncio.run(main())
+
+
+def test_a_port_whose_driver_has_no_low_latency_setting_opens_as_before():
+    """The low-latency request (for FTDI adapters' 16 ms timer) is refused by a pty's driver,
+    as by CDC-ACM's: the port opens and is used all the same."""
+    import os
+    import serial
+    from c5xd.link.transport import _ask_low_latency
+    master, slave = os.openpty()
+    ser = serial.Serial(os.ttyname(slave), timeout=0)
+    try:
+        assert _ask_low_latency(ser) is False
+        ser.write(b"M105\n")
+        assert os.read(master, 64) == b"M105\n"
+    finally:
+        ser.close()
+        os.close(master)
+        os.close(slave)
