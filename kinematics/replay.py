@@ -77,16 +77,21 @@ def part_paths(machine, gcode_text: str, max_points: int = 400_000) -> dict:
     gap = np.ones(len(ix), bool)
     gap[1:] = (np.diff(ix) != 1) | (np.linalg.norm(p0[1:] - p1[:-1], axis=1) > 1e-6)
     starts = np.flatnonzero(gap)
-    ends = np.r_[starts[1:], len(ix)]
-    lines = mv.line[ix]
-    paths = []
-    for a, b in zip(starts, ends):
-        pts = np.vstack([p0[a:a + 1], p1[a:b]])
-        nrm = np.vstack([axis[a:a + 1], axis[a:b]])
-        paths.append({"kind": "gcode", "points": np.round(pts, 4).tolist(),
-                      "normals": np.round(nrm, 4).tolist(),
-                      "widths": [0.0] * len(pts),
-                      "lines": [int(lines[a]) - 1] + [int(v) for v in lines[a:b]]})
+    # each path is its first move's start, then every move's end: all paths' points in one
+    # array (path k's head at starts[k] + k), rounded and made lists once, then cut per path
+    # (a base's 10^5 paths took 2 s of Python per path before)
+    head = starts + np.arange(len(starts))
+    at = np.arange(len(ix)) + np.cumsum(gap)      # where each move's end goes
+    pts, nrm = np.empty((len(ix) + len(starts), 3)), np.empty((len(ix) + len(starts), 3))
+    lines = np.empty(len(ix) + len(starts), np.int64)
+    pts[head], pts[at] = p0[starts], p1
+    nrm[head], nrm[at] = axis[starts], axis
+    lines[head], lines[at] = mv.line[ix][starts] - 1, mv.line[ix]
+    pts, nrm = np.round(pts, 4).tolist(), np.round(nrm, 4).tolist()
+    lines = lines.tolist()
+    cut = np.r_[head, len(lines)].tolist()
+    paths = [{"kind": "gcode", "points": pts[a:b], "normals": nrm[a:b], "widths": [0.0] * (b - a),
+              "lines": lines[a:b]} for a, b in zip(cut[:-1], cut[1:])]
     return {"units": "mm", "frame": "part", "paths": paths, "moves": int(len(ix)),
             "placement": None if mv.header.get("placement") is None else T.tolist(),
             "chord_mm": mv.header.get("chord_mm")}
