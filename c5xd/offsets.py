@@ -12,6 +12,7 @@ import importlib
 import inspect
 import logging
 import pkgutil
+import threading
 import time
 from typing import TYPE_CHECKING, Any
 
@@ -48,6 +49,21 @@ class RoutineRun:
         self.commands = self.probes = 0
         self.command: str | None = None
         self.stop = False
+        # the routine runs on the link's thread and the stop comes from the HTTP loop: one lock
+        # makes "checked the stop, then sent" and "asked to stop, named the last command" atomic,
+        # so the command a stop reports is the last one the routine ever sends
+        self._lock = threading.Lock()
+
+    def begin(self, line: str) -> None:
+        with self._lock:
+            if self.stop:
+                raise CalibrationStopped(line)
+            self.command = line
+
+    def ask_stop(self) -> dict:
+        with self._lock:
+            self.stop = True
+            return self.describe()
 
     def describe(self) -> dict:
         return {"routine": self.routine, "started": self.started,
@@ -66,9 +82,7 @@ class _TrackedLink:
         return getattr(self._link, name)
 
     async def command(self, line: str):
-        if self._run.stop:
-            raise CalibrationStopped(line)
-        self._run.command = line
+        self._run.begin(line)
         self._changed()
         out = await self._link.command(line)
         self._run.commands += 1
@@ -276,9 +290,9 @@ class Calibration:
     async def handle_stop(self, request: web.Request) -> web.Response:
         if self.running is None:
             raise conflict("no calibration is running")
-        self.running.stop = True
+        described = self.running.ask_stop()
         self._progress()
-        return web.json_response({"running": self.running.describe()})
+        return web.json_response({"running": described})
 
     async def handle_get(self, request: web.Request) -> web.Response:
         return web.json_response({"current": self.current(),

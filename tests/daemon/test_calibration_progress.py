@@ -34,8 +34,13 @@ def test_a_running_calibration_shows_progress_and_stops(make_daemon):
     # the probe was lifted clear, straight up, before anything else moved: judged by what
     # the simulated board executed after the stop (its log holds each command's pose before
     # and after, on this process's clock), not by a status poll, which may be older than the
-    # probe's last move
-    moved = [e for e in d.server.printer.sim.firmware.log if e.t > stopped and e.before[:3] != e.after[:3]]
+    # probe's last move. The routine's current command when the stop came (the stop's answer
+    # names it) still runs to its end; nothing of the routine's after it
+    last = stop.json()["running"]["command"]
+    after = [e for e in d.server.printer.sim.firmware.log if e.t > stopped]
+    ran = [i for i, e in enumerate(after) if e.cmd.strip() == (last or "").strip()]
+    after = after[ran[-1] + 1:] if ran else after
+    moved = [e for e in after if e.before[:3] != e.after[:3]]
     assert moved, "nothing moved after the stop"
     lift = moved[0]
     assert lift.after[:2] == lift.before[:2] and lift.after[2] >= lift.before[2] + 4.99, \
