@@ -86,13 +86,11 @@ class Dashboard:
         return web.FileResponse(cached, headers={"Content-Type": "application/json"})
 
     async def _in_worker(self, fn, *args):
-        """``fn(*args)`` in the dashboard's worker process. Its first call starts the process
-        (a forkserver fork; the first time, its imports: over a second), so the submit is made in
-        a thread: on the event loop it held every request and the printer's stream meanwhile."""
+        """``fn(*args)`` in the dashboard's worker process (started by its first call)."""
+        from .slicer import batch_pool, in_pool
         if self._pool is None:
-            from .slicer import batch_pool
             self._pool = batch_pool()
-        return await asyncio.wrap_future(await asyncio.to_thread(self._pool.submit, fn, *args))
+        return await in_pool(self._pool, fn, *args)
 
     def _platter(self) -> dict | None:
         model = self.server.machine.model

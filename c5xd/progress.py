@@ -146,13 +146,14 @@ class ProgressModel:
                 data = await asyncio.to_thread(np.load, cached)
                 table, source = data[:-1], ("m73" if data[-1] else "planned")
             else:
+                from .slicer import batch_pool, in_pool
                 if self._pool is None:
-                    from .slicer import batch_pool
                     self._pool = batch_pool()
-                loop = asyncio.get_running_loop()
                 machine = self.server.machine
-                table, marked = await loop.run_in_executor(
-                    self._pool, planned_seconds, str(gcode), machine.linear, machine.rotary)
+                # the first print's submit starts the worker: off the loop, which it held for
+                # 2.7-3.0 s (the forkserver still importing) at a print's start under load
+                table, marked = await in_pool(self._pool, planned_seconds, str(gcode),
+                                              machine.linear, machine.rotary)
                 source = "m73" if marked else "planned"
                 await asyncio.to_thread(np.save, cached, np.append(table, float(marked)))
             self.tables[job_id] = (table, source)

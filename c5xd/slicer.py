@@ -303,6 +303,13 @@ def batch_pool(nice: int = 10) -> ProcessPoolExecutor:
                                initializer=_init_worker, initargs=(os.getpid(), nice))
 
 
+async def in_pool(pool: ProcessPoolExecutor, fn: Callable, *args):
+    """``fn(*args)`` in ``pool``'s worker. A pool starts its process on its first submit (a
+    forkserver fork; the first time, the forkserver's imports: seconds on a busy machine), so
+    the submit is made in a thread: on the event loop it held every request meanwhile."""
+    return await asyncio.wrap_future(await asyncio.to_thread(pool.submit, fn, *args))
+
+
 class WorkerRun:
     """One call in its own worker process, which ``kill`` ends at once.
 
