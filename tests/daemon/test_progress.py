@@ -9,7 +9,9 @@ import time
 import numpy as np
 import requests
 
-from c5xd.progress import planned_seconds
+from c5xd.progress import TABLE, planned_seconds
+
+from .conftest import wait_until
 
 
 def test_planned_seconds_of_moves_dwells_and_modes(tmp_path):
@@ -51,6 +53,13 @@ def test_live_figures_agree_and_time_left_is_right(make_daemon):
     speed = 20.0
     d = make_daemon(**{"simulator.speed": speed})
     d.wait_connected()
+    # The estimate comes from a worker that the first print starts (seconds on a loaded
+    # machine, its forkserver still importing: once only from line 1,334 of 1,405 on, past
+    # every sample this test judges). A short print first, its table built, so the one judged
+    # has its estimate from its start
+    first = d.post("/api/jobs", files={"gcode": ("first.gcode", gcode(10, 0))}).json()
+    d.wait_state(first["id"], "done")
+    wait_until(lambda: (d.state_dir / "jobs" / first["id"] / TABLE).exists(), "the first table", 60)
     events: list[dict] = []
 
     def follow():
