@@ -85,10 +85,11 @@ def test_live_figures_agree_and_time_left_is_right(make_daemon):
             # the printer's status and the job say the same (read a moment apart)
             assert abs(status["progress"] - mine["progress"]["fraction"]) < 0.05, (status, mine["progress"])
             assert status["finish_at"] - time.time() - status["time_left"] < 1.0
-            samples.append((time.monotonic(), status["line"], status["progress"], status["time_left"]))
+            samples.append((time.time(), status["line"], status["progress"], status["time_left"]))
         time.sleep(0.2)
-    finished = time.monotonic()
-    assert d.get(f"/api/jobs/{job['id']}").json()["state"] == "done"
+    done = d.get(f"/api/jobs/{job['id']}").json()
+    assert done["state"] == "done"
+    finished = done["finished"]    # the daemon's moment, not when this loop next looked
     # 1,000 lines of 0.01 s and 400 of 0.2 s planned: 90 s, 4.5 s on a simulator 20 times faster
     assert planned is not None and 3.0 < planned < 6.0, planned
     assert samples, "no sample with the planned estimate"
