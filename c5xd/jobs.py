@@ -427,7 +427,7 @@ class JobManager:
         base_path = None
         if base is not None:  # the whole part in one job: checked as any G-code upload
             sources["base"] = safe_name(base.filename, "base file name", "base.gcode")
-            await self.server.slicer.check_gcode(base.path, sources["base"])
+            await self.server.slicer.check_gcode(base.path, sources["base"], "invalid_base")
             base_path = staged / FILES["base"]
             base.path.rename(base_path)
         boundary.path.rename(staged / FILES["boundary"])

@@ -436,7 +436,7 @@ class Slicer:
                 "invalid_base" if error.startswith(("placement", "base")) else "invalid_mesh")
             raise bad_request(error, code)
 
-    async def check_gcode(self, path: Path, name: str) -> None:
+    async def check_gcode(self, path: Path, name: str, code: str = "invalid_gcode") -> None:
         max_line = int(self.server.config.limits.max_gcode_line_kb * 1024)
         model = self.server.machine.model
         extended = model is not None and model.config.flavour == "klipper"
@@ -447,9 +447,9 @@ class Slicer:
                                             model)
         else:
             error = await self.run_check(gcode_file_error, str(path), name, max_line, extended, model,
-                                         timeout=300, what=f"G-code {name!r}", code="invalid_gcode")
+                                         timeout=300, what=f"G-code {name!r}", code=code)
         if error:
-            raise bad_request(error, "invalid_gcode")
+            raise bad_request(error, code)
 
     # -- scheduling ------------------------------------------------------------------------
     def kick(self) -> None:

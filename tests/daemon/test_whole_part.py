@@ -87,6 +87,7 @@ def test_a_base_that_disagrees_with_the_mesh_is_refused_at_submission(daemon, ba
     resp = daemon.post("/api/jobs", files=whole_part({**FAST_SETTINGS, **settings}, base))
     assert resp.status_code == 400, resp.text
     assert message in resp.json()["error"]["message"], resp.json()
+    assert resp.json()["error"]["code"] == "invalid_base", resp.json()
     assert daemon.get("/api/jobs").json()["jobs"] == []
 
 
