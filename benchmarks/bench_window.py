@@ -91,13 +91,15 @@ def via_stream(path: str, port: str, in_flight: int, repo: Path) -> tuple[float,
     return summary["lines"] / summary["seconds"], cpu
 
 
-def via_daemon(path: str, port: str, in_flight: int, repo: Path) -> tuple[float, None]:
+def via_daemon(path: str, port: str, in_flight: int, repo: Path,
+               launcher: tuple[str, ...] = (sys.executable, "-m", "c5xd.main")) -> tuple[float, None]:
+    """The file as a job through ``repo``'s c5xd (started by ``launcher``, given its flags)."""
     import requests
     with tempfile.TemporaryDirectory() as state:
         config = Path(state) / "c5xd.yaml"
         config.write_text(f"printer:\n  port: {port}\n  in_flight: {in_flight}\n"
                           "queue:\n  autostart: true\n")
-        daemon = subprocess.Popen([sys.executable, "-m", "c5xd.main", "--config", str(config),
+        daemon = subprocess.Popen([*launcher, "--config", str(config),
                                    "--port", "0", "--state-dir", state, "--log-level", "WARNING"],
                                   cwd=repo, stdout=subprocess.PIPE, text=True,
                                   env={**os.environ, "PYTHONPATH": str(repo)})

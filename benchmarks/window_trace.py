@@ -5,6 +5,7 @@ on the port with ``time.monotonic_ns`` (one clock for both), the simulator also 
 ``ok`` is due by the link's model.
 
     nice -n 10 python benchmarks/window_trace.py [--lines 8000] [--in-flight 4] [--repo CHECKOUT]
+        [--daemon]
 
 With a window of ``w``, line ``n + w`` goes out when the ``ok`` of line ``n`` comes back, so a
 line's cycle (the ``ok`` of line ``n`` written, to the ``ok`` of line ``n + w`` written) is the
@@ -15,7 +16,9 @@ next line's ``os.write``), the line's way back (the pty, the simulator's wake-up
 ``os.read``), and the simulator (that read to the next ``ok`` written: the model's 2,200 µs, the
 firmware's queue when lines come closer than its work, and the simulator's own lateness, shown
 apart). Stamping costs each side about a microsecond a call, so the rate comes out a little under
-bench_window's.
+bench_window's. With ``--daemon`` the host is a c5xd streaming the file as a job (its link thread
+stamped the same way): the ``ok``'s way to the host then includes the link thread's wait for the
+GIL while the daemon's loop runs.
 """
 from __future__ import annotations
 
@@ -36,7 +39,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from bench_window import job  # noqa: E402
+from bench_window import job, via_daemon  # noqa: E402
 from simulator_first import add_arguments as add_sim_arguments, prioritise  # noqa: E402
 
 _OK = re.compile(rb"ok N(\d+)")
@@ -73,6 +76,9 @@ def _stamped(module: str, out: str, argv: list[str]) -> int:
                 events.append((ns(), "due", (int(text[4:].split()[0]), self._out[-1][0])))
         mod.Simulator._say = stamped_say
     atexit.register(lambda: pickle.dump(events, open(out, "wb")))
+    if argv[:1] == ["c5xd"]:
+        from c5xd.main import main as daemon
+        return daemon(argv[1:])
     from clients.cli import main
     return main(argv)
 
@@ -118,21 +124,25 @@ def main(args) -> int:
             env={**os.environ, "PYTHONPATH": str(ROOT)},
             preexec_fn=lambda: prioritise(args.sim_sched, args.sim_nice))
         port = sim.stdout.readline().strip()
+        stamp = [sys.executable, __file__, "--stamp", "c5xd.link.transport", host_out, "--"]
         try:
-            out = subprocess.run(
-                [sys.executable, __file__, "--stamp", "c5xd.link.transport", host_out, "--",
-                 "stream", gcode, "--port", port, "--in-flight", str(args.in_flight), "--quiet"],
-                cwd=repo, env={**os.environ, "PYTHONPATH": str(repo)}, capture_output=True,
-                text=True, timeout=900)
+            if args.daemon:
+                via_daemon(gcode, port, args.in_flight, repo, launcher=(*stamp, "c5xd"))
+            else:
+                out = subprocess.run(
+                    [*stamp, "stream", gcode, "--port", port, "--in-flight", str(args.in_flight),
+                     "--quiet"], cwd=repo, env={**os.environ, "PYTHONPATH": str(repo)},
+                    capture_output=True, text=True, timeout=900)
+                if out.returncode != 0:
+                    raise SystemExit(f"c5x stream failed: {out.stdout} {out.stderr}")
         finally:
             sim.terminate()
             sim.wait(30)
-        if out.returncode != 0:
-            raise SystemExit(f"c5x stream failed: {out.stdout} {out.stderr}")
         parts = breakdown(pickle.load(open(sim_out, "rb")), pickle.load(open(host_out, "rb")),
                           args.in_flight)
     ideal = 2 * args.latency_ms * 1000 + args.work_ms * 1000
-    print(f"c5x stream of {repo}, {args.lines} lines, {args.in_flight} in flight; µs a line "
+    who = "c5xd (a job, the link on its own thread)" if args.daemon else "c5x stream"
+    print(f"{who} of {repo}, {args.lines} lines, {args.in_flight} in flight; µs a line "
           f"(median / mean / p90 / p99); load average {os.getloadavg()[0]:.1f}")
     cycle = sum(v for k, v in parts.items() if not k.startswith("  "))
     for name, v in [*parts.items(), ("cycle (ideal %.0f)" % ideal, cycle)]:
@@ -151,5 +161,7 @@ if __name__ == "__main__":
     p.add_argument("--work-ms", type=float, default=0.2)
     p.add_argument("--in-flight", type=int, default=4)
     p.add_argument("--repo", default=str(ROOT), help="the checkout whose `c5x stream` runs")
+    p.add_argument("--daemon", action="store_true",
+                   help="the host is a c5xd printing the file as a job, not c5x stream")
     add_sim_arguments(p)
     sys.exit(main(p.parse_args()))

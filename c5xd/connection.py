@@ -4,9 +4,15 @@ the printer's connection state (one place).
 The link, its transport and the simulator live on a :class:`c5xd.link.thread.LinkThread`; this
 part is their narrow, thread-safe face to the daemon's loop: every coroutine here runs the link
 call over there and awaits it here, the link's events come back here (``on_event``, on the
-daemon's loop), and its lines too, batched (``on_console``). ``on_wire`` is the exception: it
-is called on the link thread for every line sent or received, so a print's timing statistics
-measure the link, not the daemon's loop. The status poll (M105 and M114 every 2 s) runs over
+daemon's loop), and its lines too, in batches (``on_console``): the daemon's loop takes them
+every ``HANDOVER_S``, and before any call's answer or event that follows them, so the console
+sees a command's lines before its answer. Handed over line by line, they woke the daemon's loop
+for every line of a print, and whenever it runs the link thread's next read or write waits for
+the GIL (measured, load 6: each ``os.write`` to the port 42 µs, each wake-up's own socket write
+118 µs, in a cycle of 2.2 ms for four lines); the link thread now makes no system call for
+them. ``on_wire`` is the exception: it is called on the link thread for
+every line sent or received, so a print's timing statistics measure the link, not the daemon's
+loop. The status poll (M105 and M114 every 2 s) runs over
 there as well, so a busy HTTP loop never delays it.
 
 Emits ``printer:ready`` (connected and answering) and ``printer:lost`` on the bus.
@@ -27,6 +33,7 @@ log = logging.getLogger("c5xd.connection")
 
 POLL_PERIOD = 2.0        # s between status polls (M105, M114)
 CONSOLE_BACKLOG = 20000  # lines held for the daemon's loop while it is busy
+HANDOVER_S = 0.02        # s: the link's lines reach the daemon's loop at most this late
 
 
 class Connection:
@@ -50,8 +57,8 @@ class Connection:
         self._on_event = on_event
         self._on_console = on_console
         self._lines: deque[tuple[str, str]] = deque(maxlen=CONSOLE_BACKLOG)
-        self._flush_due = False
         self._main: asyncio.AbstractEventLoop | None = None
+        self._hand_over: asyncio.Task | None = None    # on the daemon's loop
         self._poll_task = None          # on the link loop
         self._polled = None
 
@@ -62,16 +69,20 @@ class Connection:
     # -- lifecycle (daemon's loop) --------------------------------------------------------
     async def start(self) -> None:
         self._main = asyncio.get_running_loop()
+        self._hand_over = self._main.create_task(self._take_lines())
         self.thread.start()
         await self.thread.call(self._start_poll)
 
     async def close(self) -> None:
         if self.thread.running:
             try:
-                await self.thread.call(self._close_there)
+                await self._there(self._close_there)
             except Exception:
                 log.exception("closing the printer link")
         self.thread.stop()
+        if self._hand_over is not None:
+            self._hand_over.cancel()
+        self._flush_lines()
 
     async def connect(self) -> None:
         """(Re)open the link (starting the simulator first when it is the printer); the state
@@ -81,7 +92,7 @@ class Connection:
         try:
             truth = await asyncio.to_thread(self.machine.truth, self.SIM_AS_BUILT) \
                 if self.config.simulate and self.sim is None else None
-            port = await self.thread.call(self._connect_there, truth)
+            port = await self._there(self._connect_there, truth)
         except (LinkError, OSError) as exc:
             log.warning("cannot connect to the printer at %s: %s", port, exc)
             self._set("error", f"cannot connect to {port}: {exc}")
@@ -95,7 +106,7 @@ class Connection:
         self.server.bus.emit("printer:ready")
 
     async def disconnect(self, reason: str) -> None:
-        await self.thread.call(self._close_link)
+        await self._there(self._close_link)
         self._set("disconnected", reason)
 
     def _set(self, state: str, error: str | None) -> None:
@@ -103,6 +114,15 @@ class Connection:
         self._on_event("connection", {"state": state, "error": error})
 
     # -- the link's calls (daemon's loop -> link thread) ------------------------------------
+    async def _there(self, fn, *args, **kwargs) -> Any:
+        """``await fn(...)`` on the link thread; the lines it sent and received are given to the
+        console before its answer is seen here (a console command's echo and replies are
+        tagged while its window is open)."""
+        try:
+            return await self.thread.call(fn, *args, **kwargs)
+        finally:
+            self._flush_lines()
+
     def _live(self):
         from .link import LinkError
         if self.link is None:
@@ -110,7 +130,7 @@ class Connection:
         return self.link
 
     async def command(self, line: str) -> list[str]:
-        return await self.thread.call(self._live().command, line)
+        return await self._there(self._live().command, line)
 
     async def stream(self, commands, *, on_progress, on_start=None) -> Any:
         """The job streamed to its end; ``on_progress`` is called on the link thread, and so is
@@ -121,17 +141,17 @@ class Connection:
             if on_start is not None:
                 on_start()
             return await link.stream(commands, on_progress=on_progress)
-        return await self.thread.call(there)
+        return await self._there(there)
 
     async def pause(self) -> None:
-        await self.thread.call(self._live().pause)
+        await self._there(self._live().pause)
 
     async def resume(self) -> None:
-        await self.thread.call(self._live().resume)
+        await self._there(self._live().resume)
 
     async def cancel(self, end_script_lines=None, *, before=()) -> None:
         """As ``PrinterLink.cancel``; a callable ``end_script_lines`` runs on the link thread."""
-        await self.thread.call(self._live().cancel, end_script_lines, before=before)
+        await self._there(self._live().cancel, end_script_lines, before=before)
 
     async def emergency_stop(self) -> None:
         """M112 at the link loop's next turn, ahead of every line it has yet to send."""
@@ -151,7 +171,7 @@ class Connection:
     async def run_on_link(self, routine, **params) -> Any:
         """``await routine(link, **params)`` on the link thread (a calibration's probing: its
         hundreds of commands never cross threads one by one)."""
-        return await self.thread.call(routine, self._live(), **params)
+        return await self._there(routine, self._live(), **params)
 
     def status(self) -> dict:
         """The link's status (read from this thread: it copies what it reads)."""
@@ -237,10 +257,7 @@ class Connection:
         hook = self.on_wire
         if hook is not None:
             hook(direction, text)
-        self._lines.append((direction, text))
-        if not self._flush_due:
-            self._flush_due = True
-            to_loop(self._main, self._flush_lines)
+        self._lines.append((direction, text))     # taken by the daemon's loop (HANDOVER_S)
 
     def _event_there(self, name: str, data: dict) -> None:
         # after the lines that came before it, so the console and the state agree
@@ -248,10 +265,18 @@ class Connection:
         to_loop(self._main, self._event, name, data)
 
     # -- back on the daemon's loop ------------------------------------------------------------
+    async def _take_lines(self) -> None:
+        while True:
+            await asyncio.sleep(HANDOVER_S)
+            if self._lines:
+                try:
+                    self._flush_lines()
+                except Exception:      # the console's problem: the next batch still goes
+                    log.exception("handing the link's lines to the console")
+
     def _flush_lines(self) -> None:
-        self._flush_due = False
         lines = self._lines
-        while lines:
+        for _ in range(len(lines)):    # those there now: a stream adds more meanwhile
             direction, text = lines.popleft()
             self._on_console(direction, text)
 

@@ -2,8 +2,8 @@
 
 It streams a job through the connection part (:mod:`c5xd.connection`), mirrors pause and resume
 (the host's or the firmware's own), runs a cancel's stop lines, and records the last
-acknowledged line both in the database (every second) and in a small file rewritten on every
-acknowledgement (on the link thread, as the acknowledgement comes), so a daemon killed
+acknowledged line both in the database (every second) and in a small mapped file rewritten on
+every acknowledgement (on the link thread, as the acknowledgement comes), so a daemon killed
 mid-print can say exactly where the print stopped. It writes the job's state only through the
 job store and says ``print:finished`` on the bus when a print ends.
 """
@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import mmap
 import os
 import threading
 import time
@@ -34,30 +35,39 @@ class LineRecorder:
     """The last acknowledged line of the current print, in a file that outlives the daemon.
 
     One fixed-size record, "job_id acked total file_line", rewritten in place on every
-    acknowledgement (a pwrite, no fsync: it has to survive the daemon, not the machine).
+    acknowledgement. The file is mapped (shared): a record is a copy into the page cache, which
+    a killed daemon leaves behind as a pwrite would (no fsync: it has to survive the daemon,
+    not the machine), but without a system call, so the link thread never lets go of the GIL
+    for it (while the daemon's loop runs, every let-go is a wait to get it back).
     """
 
     def __init__(self, path: Path):
         self.path = path
         self.fd: int | None = None
-        # written on the link thread, closed on the daemon's: never a write to a closed fd
-        # (or to whatever file took its number)
+        self._map: mmap.mmap | None = None
+        # written on the link thread, closed on the daemon's: never a write to a closed map
         self._lock = threading.Lock()
 
     def open(self, job_id: str, total: int) -> None:
         with self._lock:
             self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            os.ftruncate(self.fd, _LINE_RECORD)
+            self._map = mmap.mmap(self.fd, _LINE_RECORD)
             self.job_id, self.total = job_id, total
         self.write(0, 0)
 
     def write(self, acked: int, file_line: int) -> None:
         with self._lock:
-            if self.fd is not None:
+            if self._map is not None:
+                # a 12-character id and three numbers: far inside the record's 63 characters
                 record = f"{self.job_id} {acked} {self.total} {file_line}".ljust(_LINE_RECORD - 1)
-                os.pwrite(self.fd, (record + "\n").encode(), 0)
+                self._map[:] = (record + "\n").encode()
 
     def close(self) -> None:
         with self._lock:
+            if self._map is not None:
+                self._map.close()
+                self._map = None
             if self.fd is not None:
                 os.close(self.fd)
                 self.fd = None
