@@ -105,6 +105,7 @@ def patch(mesh: trimesh.Trimesh, loops: list[np.ndarray], grow: float = 1.0) -> 
         raise SliceInputError("mesh: every triangle near the boundary has zero area")
     v, f, piece = _manifold(v, f, mended)
     f, piece = _close_triangle_holes(f, piece, mended)
+    v, f, piece = _canonical(v, f, piece)
     out = Patch(trimesh.Trimesh(v, f, process=False), centre, radius, mended, int(len(mesh.faces)), faces_read)
     out.piece = piece
     return out
@@ -152,6 +153,36 @@ def _merge(v, f, mended):
     out_v = np.empty_like(pv[first])
     out_v[rank] = pv[first]
     return out_v, rank[group].reshape(-1, 3)
+
+
+def _canonical(v, f, piece):
+    """The patch listed in an order its geometry alone decides: each face turned to start at its
+    lowest corner (by rounded coordinates, winding kept), the faces sorted by their corners, the
+    vertices numbered as the sorted faces first use them. Every later choice that falls to the
+    first or lowest index (a ray through an edge, a fast-marching tie, where a ring starts, which
+    face a sample is drawn from) then falls the same way however the file listed the part: the
+    wedge's faces shuffled gave tool-paths 0.02 mm apart and 3-8 gap-fill beads. Coordinates are
+    rounded for the order only (to MERGE_DIGITS of the patch's size on a power-of-two grid, so
+    1e-12 mm of noise does not reorder faces), never moved."""
+    lo, hi = bounds(v)
+    cell = 2.0 ** np.round(np.log2(MERGE_DIGITS * (float((hi - lo).max()) or 1.0)))
+    q = np.floor(v / cell + 0.5).astype(np.int64)
+    q -= np.array([c.min() for c in q.T])
+    span = np.array([c.max() for c in q.T]) + 1
+    key = np.unique((q[:, 0] * span[1] + q[:, 1]) * span[2] + q[:, 2], return_inverse=True)[1]   # rank
+    k = key[f]
+    first = k.argmin(axis=1)                      # a vertex split apart (equal keys): its first corner
+    r = np.arange(len(f))[:, None]
+    turn = (first[:, None] + np.arange(3)) % 3
+    f, k = f[r, turn], k[r, turn]
+    order = np.lexsort((k[:, 2], k[:, 1], k[:, 0]))
+    f, piece = f[order], piece[order]
+    _, first_use, inverse = np.unique(f.ravel(), return_index=True, return_inverse=True)
+    rank = np.empty(len(first_use), dtype=np.int64)
+    rank[np.argsort(first_use, kind="stable")] = np.arange(len(first_use))
+    new_v = np.empty((len(first_use), 3))
+    new_v[rank] = v[np.unique(f.ravel())]
+    return new_v, rank[inverse].reshape(-1, 3), piece
 
 
 def _drop_degenerate(v, f, mended):
