@@ -1,7 +1,8 @@
 """How much the wedge's slice (tests/slicing/test_geodesic.py, the spindles test) moves when its
 mesh does not: each vertex moved by 1e-12 mm of noise, or the faces listed in another order (each
 face's corners turned too). A robust slicer gives the same gap fill every time; the table says how
-far this one is from that, seed by seed, against the test's bars (coverage >= 99 %, spill <= 0.5 %).
+far this one is from that, seed by seed, against the test's bars (coverage >= 99 %, spill <= 0.5 %,
+double <= 5 %), and whether the tool-path is the one the mesh as listed gives.
 
 Run: python benchmarks/bench_slice_stability.py [--seeds 4] [--modes noise,perm]
 About 20 s a slice on one core.
@@ -9,6 +10,7 @@ About 20 s a slice on one core.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -49,17 +51,33 @@ def main() -> None:
     ap.add_argument("--modes", default="noise,perm")
     args = ap.parse_args()
     loops = wedge_loops()
-    print("| mesh | seed | gap-fill beads | coverage | spill | double | bars |")
-    print("|---|---|---|---|---|---|---|")
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print("| mesh | seed | gap-fill beads | coverage | spill | double | bars | tool-path vs as listed |")
+    print("|---|---|---|---|---|---|---|---|")
     runs = [("none", 0)] + [(m, k) for m in args.modes.split(",") for k in range(args.seeds)]
+    listed = None
     for mode, seed in runs:
         surface = plane(mode, seed)
         tp = slice_surface(surface, loops, SliceSettings())
         m = evaluate(surface, loops, tp, 0.5)
-        ok = m["coverage"] >= 0.99 and m["spill"] <= 0.005
+        ok = m["coverage"] >= 0.99 and m["spill"] <= 0.005 and m["double_coverage"] <= 0.05
+        listed = listed or tp
         print(f"| {mode} | {seed} | {tp.report['gapfill_paths']} | {100 * m['coverage']:.2f} % "
-              f"| {100 * m['spill']:.3f} % | {100 * m['double_coverage']:.2f} % | {'met' if ok else 'MISSED'} |",
-              flush=True)
+              f"| {100 * m['spill']:.3f} % | {100 * m['double_coverage']:.2f} % | {'met' if ok else 'MISSED'} "
+              f"| {_apart(tp, listed)} |", flush=True)
+    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+
+
+def _apart(tp, listed) -> str:
+    """'identical' when every path's points and widths are the same bit for bit, else how far
+    apart the paths' points lie (each point to the nearest of the listed tool-path's)."""
+    if len(tp.paths) == len(listed.paths) and all(
+            a.kind == b.kind and np.array_equal(a.points, b.points) and np.array_equal(a.widths, b.widths)
+            for a, b in zip(tp.paths, listed.paths)):
+        return "identical"
+    from scipy.spatial import cKDTree
+    d, _ = cKDTree(np.vstack([p.points for p in listed.paths])).query(np.vstack([p.points for p in tp.paths]))
+    return f"{len(tp.paths)} paths, points up to {d.max():.3f} mm off"
 
 
 if __name__ == "__main__":

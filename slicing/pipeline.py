@@ -23,6 +23,7 @@ from .surface import Surface
 from .toolpath import Path, Toolpath
 
 GAP_FILL_MIN = 0.2  # of w: narrower gaps are left to the width optimisation
+GAP_PASSES = 2      # rounds of gap fill found from coverage
 SHIFT_MAX = 0.5     # of w: how far a bead point may move sideways to share out space
 WIDTH_RATE = 0.3    # most a bead's width changes per mm along it (0.15 w over half a width)
 REFINE = 1.0        # of w: the longest edge of the patch planned on ...
@@ -231,6 +232,7 @@ def _global_widths(surface, plan, is_boundary, bead_w, s, lo, hi):
             warm = np.concatenate([flat, *[bead_w[i] for i in added]])
             printed.extend(added)
             flat, _ = _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm)
+        return added
 
     if s.gap_fill:
         pts = [plan.points[i] for i in printed]
@@ -239,8 +241,11 @@ def _global_widths(surface, plan, is_boundary, bead_w, s, lo, hi):
         # what no bead faces: the spindle ahead of a ring's tip where a region narrows, and the
         # notch a zig-zag leaves where two lines' ends are staggered along a slanting edge and
         # no connector joins them there (every other gap, at either side)
-        fill(gapfill.bare_strands(plan.region, [plan.points[i] for i in printed], _per_curve(flat, plan, printed),
-                                  s.width, lo, s.max_segment))
+        # again once: widths solved anew round the first pass's beads can open what they closed
+        for _ in range(GAP_PASSES):
+            if not fill(gapfill.bare_strands(plan.region, [plan.points[i] for i in printed],
+                                             _per_curve(flat, plan, printed), s.width, lo, s.max_segment)):
+                break
     for i, wi in zip(printed, _per_curve(flat, plan, printed)):
         bead_w[i] = wi
     return bead_w

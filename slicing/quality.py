@@ -79,6 +79,37 @@ def region_samples_3d(region, n_samples: int, band: float, seed: int = 0):
     return pts[inside], np.full(inside.sum(), each), pts[outside], np.full(outside.sum(), each)
 
 
+def lattice_samples(region, spacing: float):
+    """Samples of the region's inside (distance > 0) about `spacing` apart, each face cut into
+    m x m similar triangles (m from its area) and sampled at their centroids: (points, area each).
+    Unlike random samples, which faces the samples fall on and where does not depend on the
+    order the faces are listed in, nor on any face but the one sampled, so a mesh moved by float
+    noise or listed otherwise is sampled the same where it is the same."""
+    tri = region.vertices[region.triangles]
+    area = vec3.norm(vec3.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])) / 2
+    m = np.maximum(1, np.rint(np.sqrt(area) / spacing)).astype(np.int64)
+    pts, each, dist = [], [], []
+    for k in np.unique(m):
+        faces = np.flatnonzero(m == k)
+        bary = _subtriangle_centroids(int(k))
+        pts.append(np.einsum("sc,fcj->fsj", bary, tri[faces]).reshape(-1, 3))
+        dist.append((region.distance[region.triangles[faces]] @ bary.T).ravel())
+        each.append(np.repeat(area[faces] / (k * k), len(bary)))
+    pts, each, dist = np.vstack(pts), np.concatenate(each), np.concatenate(dist)
+    inside = dist > 0
+    return pts[inside], each[inside]
+
+
+def _subtriangle_centroids(m: int) -> np.ndarray:
+    """Barycentric centroids (m², 3) of the m² triangles an m-fold subdivision makes."""
+    ij = np.array([(a, b) for a in range(m) for b in range(m - a)], dtype=np.float64).reshape(-1, 2)
+    up = (ij + 1.0 / 3.0) / m
+    dn = np.array([(a, b) for a in range(m - 1) for b in range(m - 1 - a)], dtype=np.float64).reshape(-1, 2)
+    down = (dn + 2.0 / 3.0) / m
+    uv = np.vstack([up, down])
+    return np.c_[1.0 - uv.sum(axis=1), uv]
+
+
 def measure(inside, w_in, outside, w_out, beads: SegmentSet, region_area: float | None = None) -> dict:
     """Coverage, double coverage and spill from weighted samples and the beads' footprints."""
     def covering(pts):

@@ -2,6 +2,7 @@
 surface itself, widths chosen together without wide/thin alternation."""
 import numpy as np
 import pytest
+import trimesh
 
 from slicing import SliceSettings, Surface, shapes, slice_surface
 from slicing.evaluate import evaluate
@@ -181,21 +182,62 @@ def test_widths_change_gradually_along_every_bead(pattern):
         assert (np.abs(np.diff(p.widths)) <= WIDTH_RATE * seg + 1e-9).all(), p.kind
 
 
-def test_where_a_region_narrows_gap_fill_beads_take_the_spindles_ahead_of_ring_tips():
+def _wedge_plane(mode: str = "as listed", seed: int = 0) -> Surface:
+    """The plane the wedge lies on (its tip on the plane's grid), as listed, with its faces
+    shuffled (each face's corners turned too), or with 1e-12 mm of noise on every vertex."""
+    mesh = shapes.plane(20, 200)
+    v, f = mesh.vertices.copy(), mesh.faces.copy()
+    rng = np.random.default_rng(seed)
+    if mode == "shuffled":
+        f = np.roll(f[rng.permutation(len(f))], int(rng.integers(3)), axis=1)
+    elif mode == "noise":
+        v += rng.normal(scale=1e-12, size=v.shape)
+    return Surface(trimesh.Trimesh(v, f, process=False))
+
+
+WEDGE = np.array([[-15.0, -3.0], [15.0, 0.0], [-15.0, 3.0]])   # 30 mm long, 6 mm at its base
+
+
+@pytest.fixture(scope="module")
+def wedge():
+    xy = np.vstack([np.linspace(WEDGE[i], WEDGE[(i + 1) % 3], 60, endpoint=False) for i in range(3)])
+    loops = [np.c_[xy, np.zeros(len(xy))]]
+    plane = _wedge_plane()
+    return plane, loops, slice_surface(plane, loops, SliceSettings())
+
+
+def _wedge_bars(m):
+    """The wedge's bars: a region narrowing to a tip is covered, with the tip's spill held."""
+    assert 0.99 <= m["coverage"] and m["spill"] <= 0.005 and m["width_jump_over_w"] <= 0.15
+    assert m["double_coverage"] <= 0.05   # gap beads no narrower than 0.75 w overlap thin spindles
+
+
+def test_where_a_region_narrows_gap_fill_beads_take_the_spindles_ahead_of_ring_tips(wedge):
     """A wedge: each ring ends in a tip where the region gets too thin for it, and the strand
     ahead of the tip faces no bead sideways; it is found bare and gets a gap-fill bead."""
-    plane = Surface(shapes.plane(20, 200))
-    corners = np.array([[-15.0, -3.0], [15.0, 0.0], [-15.0, 3.0]])
-    xy = np.vstack([np.linspace(corners[i], corners[(i + 1) % 3], 60, endpoint=False) for i in range(3)])
-    loops = [np.c_[xy, np.zeros(len(xy))]]
-    tp = slice_surface(plane, loops, SliceSettings())
+    plane, loops, tp = wedge
     without = evaluate(plane, loops, slice_surface(plane, loops, SliceSettings(gap_fill=False)), 0.5)
     m = evaluate(plane, loops, tp, 0.5)
     assert tp.report["gapfill_paths"] >= 2
     # the last 1.9 mm of the tip is thinner than the narrowest bead: 0.4 % of the wedge stays bare
     assert without["coverage"] < 0.98 < 0.99 <= m["coverage"]
-    assert m["spill"] <= 0.005 and m["width_jump_over_w"] <= 0.15
-    assert m["double_coverage"] <= 0.05   # gap beads no narrower than 0.75 w overlap thin spindles
+    _wedge_bars(m)
+
+
+@pytest.mark.parametrize("mode, seed", [("shuffled", 1), ("noise", 0)])
+def test_the_wedge_slices_alike_listed_in_any_order_or_moved_by_float_noise(wedge, mode, seed):
+    """The same part with its faces listed in another order gives the same tool-path, bit for bit;
+    moved by 1e-12 mm of noise it still meets the wedge's bars. Before, the gap fill turned on the
+    listing (ties fell to the lowest face, its samples were drawn in face order) and on the noise:
+    this shuffle covered 98.68 % and this noise 98.80 %, under the bar, the listing 99.13 %."""
+    _, loops, listed = wedge
+    plane = _wedge_plane(mode, seed)
+    tp = slice_surface(plane, loops, SliceSettings())
+    if mode == "shuffled":
+        assert len(tp.paths) == len(listed.paths)
+        for a, b in zip(tp.paths, listed.paths):
+            assert a.kind == b.kind and np.array_equal(a.points, b.points) and np.array_equal(a.widths, b.widths)
+    _wedge_bars(evaluate(plane, loops, tp, 0.5))
 
 
 def test_a_field_seeded_near_its_curve_stays_true_past_the_seeded_band():
