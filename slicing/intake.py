@@ -156,33 +156,28 @@ def _merge(v, f, mended):
 
 
 def _canonical(v, f, piece):
-    """The patch listed in an order its geometry alone decides: each face turned to start at its
-    lowest corner (by rounded coordinates, winding kept), the faces sorted by their corners, the
-    vertices numbered as the sorted faces first use them. Every later choice that falls to the
-    first or lowest index (a ray through an edge, a fast-marching tie, where a ring starts, which
-    face a sample is drawn from) then falls the same way however the file listed the part: the
-    wedge's faces shuffled gave tool-paths 0.02 mm apart and 3-8 gap-fill beads. Coordinates are
-    rounded for the order only (to MERGE_DIGITS of the patch's size on a power-of-two grid, so
-    1e-12 mm of noise does not reorder faces), never moved."""
+    """The patch listed in an order its geometry alone decides: the vertices numbered by their
+    rounded coordinates, each face turned to start at its lowest corner (winding kept), the
+    faces sorted by their corners. Every later choice that falls to the first or lowest index (a
+    ray through an edge, a fast-marching tie, where a ring starts) then falls the same way however
+    the file listed the part: the wedge's faces shuffled gave tool-paths 0.02 mm apart and 3-8
+    gap-fill beads. Coordinates are rounded for the order only (to MERGE_DIGITS of the patch's
+    size on a power-of-two grid, so 1e-12 mm of noise does not reorder them), never moved."""
     lo, hi = bounds(v)
     cell = 2.0 ** np.round(np.log2(MERGE_DIGITS * (float((hi - lo).max()) or 1.0)))
     q = np.floor(v / cell + 0.5).astype(np.int64)
     q -= np.array([c.min() for c in q.T])
     span = np.array([c.max() for c in q.T]) + 1
-    key = np.unique((q[:, 0] * span[1] + q[:, 1]) * span[2] + q[:, 2], return_inverse=True)[1]   # rank
-    k = key[f]
-    first = k.argmin(axis=1)                      # a vertex split apart (equal keys): its first corner
+    by_place = np.argsort((q[:, 0] * span[1] + q[:, 1]) * span[2] + q[:, 2], kind="stable")
+    rank = np.empty(len(v), dtype=np.int64)
+    rank[by_place] = np.arange(len(v))
+    k = rank[f]
     r = np.arange(len(f))[:, None]
-    turn = (first[:, None] + np.arange(3)) % 3
-    f, k = f[r, turn], k[r, turn]
-    order = np.lexsort((k[:, 2], k[:, 1], k[:, 0]))
-    f, piece = f[order], piece[order]
-    _, first_use, inverse = np.unique(f.ravel(), return_index=True, return_inverse=True)
-    rank = np.empty(len(first_use), dtype=np.int64)
-    rank[np.argsort(first_use, kind="stable")] = np.arange(len(first_use))
-    new_v = np.empty((len(first_use), 3))
-    new_v[rank] = v[np.unique(f.ravel())]
-    return new_v, rank[inverse].reshape(-1, 3), piece
+    k = k[r, (k.argmin(axis=1)[:, None] + np.arange(3)) % 3]
+    n = len(v)
+    key = (k[:, 0] * n + k[:, 1]) * n + k[:, 2] if n < 2 ** 21 else None   # one int64 while n^3 fits
+    order = np.argsort(key, kind="stable") if key is not None else np.lexsort((k[:, 2], k[:, 1], k[:, 0]))
+    return v[by_place], k[order], piece[order]
 
 
 def _drop_degenerate(v, f, mended):
