@@ -27,8 +27,7 @@ from .errors import SliceInputError
 
 MERGE_DIGITS = 1e-6   # of the patch's size: vertices closer than this are one
 ZERO_AREA = 1e-12     # of the patch's size squared: a face smaller than this has no area
-MARGIN = 2.0          # mm beyond the loops' reach that the first ball takes in (1.1 x the reach
-                      # as well took in 4 mm more of the buzzer's wall: a fifth of the patch, for nothing)
+MARGIN = 2.0          # mm beyond the loops' reach that the first ball takes in
 TIE = 1e-6            # relative: lengths this close count as equal in refinement's choices
 
 
@@ -80,7 +79,7 @@ def patch(mesh: trimesh.Trimesh, loops: list[np.ndarray], grow: float = 1.0) -> 
     pts = np.vstack(loops)
     centre = pts.mean(axis=0)
     reach = float(np.linalg.norm(pts - centre, axis=1).max())
-    radius = (reach + MARGIN) * grow
+    radius = (1.1 * reach + MARGIN) * grow
     with np.errstate(invalid="ignore"):
         near = np.einsum("ij,ij->i", v - centre, v - centre) <= radius * radius   # a NaN corner is not
     if near.sum() == finite.sum():

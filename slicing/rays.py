@@ -7,19 +7,16 @@ origin (-1: none), `bary` (N, 3) the barycentric coordinates of the hit on it (z
 in float64. The slicer (`slicing.surface.Surface.cast`) and the G-code check
 (`kinematics.verify`) both cast through this one function.
 
-Two searches find the face, both from libigl's wheel (Linux x86_64 and aarch64 alike; embreex,
-used before, has no aarch64 wheel). A mesh cast on many times (the slicer's surface: seven
-batches a slice) builds an AABB tree once (`tree`, igl.AABB: 0.09 s for 100k faces) and casts each
-batch on it, forward only, at about 2.5 µs a ray; Embree 4 (`igl.embree`) builds its scene anew
-for every batch (0.045 s for 100k faces), which is what a single batch wants (the G-code check).
-Embree's batch call, `line_mesh_intersection`, is made for projecting points onto a mesh rather
-than for first hits: it looks both ways along each line and keeps the nearer hit, and each way
-is a "beam" of five rays 10 nm apart of which the nearest hit wins, so the face it names can be a
-neighbour of the one the ray meets. Both searches only find the place (in single precision):
-the ray is then intersected exactly (float64) with that face, or failing that with the
-faces around its corners, and the nearest of those it passes through is the hit. The rare ray
-with none there (Embree's nearer hit was behind it, or only a beam ray grazed the mesh) is cast
-again forward only, one at a time, with Embree's single-ray call, and placed exactly the same way.
+Embree 4 does the search, as bundled in libigl's wheel (`igl.embree`), which exists for Linux
+x86_64 and aarch64 alike (embreex, used before, has no aarch64 wheel). Its batch call,
+`line_mesh_intersection`, is made for projecting points onto a mesh rather than for first hits:
+it looks both ways along each line and keeps the nearer hit, and each way is a "beam" of five
+rays 10 nm apart of which the nearest hit wins, so the face it names can be a neighbour of the
+one the ray meets. So it only finds the place: the ray is then intersected exactly (float64)
+with that face, or failing that with the faces around its corners, and the nearest of those
+it passes through is the hit. The rare ray with none there (its nearer hit was behind it, or
+only a beam ray grazed the mesh) is cast again forward only, one at a time, with Embree's
+single-ray call, and placed exactly the same way.
 """
 from __future__ import annotations
 
@@ -29,21 +26,11 @@ _INSIDE_TOL = 1e-9  # barycentric slack: a ray through an edge or a corner hits 
 EDGE = 1e-7         # barycentric: a hit this near a face's edge is chosen among the faces round it
 
 
-def tree(vertices: np.ndarray, faces: np.ndarray):
-    """An AABB tree over the mesh, for many batches of `first_hits` on it."""
-    import igl
-
-    out = igl.AABB()
-    out.init(np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(faces, dtype=np.int64))
-    return out
-
-
 def first_hits(vertices: np.ndarray, faces: np.ndarray, origins: np.ndarray,
-               directions: np.ndarray, edges: bool = False, on=None) -> tuple[np.ndarray, np.ndarray]:
+               directions: np.ndarray, edges: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """With `edges`, a ray passing within EDGE of a face's edge takes the face chosen among all
-    those round it, not the one the search named: the answer is then the same whatever the
-    search, at the cost of testing those faces. `on`: a `tree` of these vertices and faces to
-    search (else Embree builds its scene for this batch)."""
+    those round it, not the one Embree named: the answer is then the same whatever the scene
+    (the whole mesh or the faces near the rays), at the cost of testing those faces."""
     import igl.embree
 
     vertices = np.ascontiguousarray(vertices, dtype=np.float64)
@@ -54,14 +41,6 @@ def first_hits(vertices: np.ndarray, faces: np.ndarray, origins: np.ndarray,
     face = np.full(n, -1, dtype=np.int64)
     bary = np.zeros((n, 3))
     if not n or not len(faces):
-        return face, bary
-    if on is not None:
-        near, _, uv = on.intersect_ray_first(vertices, faces, origins, dirs)
-        _place(vertices, faces, origins, dirs, np.flatnonzero(near >= 0), near, face, bary, edges)
-        # the exact test puts a hair off every face near it a ray the tree saw hit (a graze
-        # along an edge): keep the tree's answer rather than lose it
-        grazed = np.flatnonzero((near >= 0) & (face < 0))
-        face[grazed], bary[grazed] = near[grazed], np.c_[1.0 - uv[grazed].sum(axis=1), uv[grazed]]
         return face, bary
     # given N it casts from o + tol·N along −N and from o − tol·N along +N: N = −d looks ahead first
     near = igl.embree.line_mesh_intersection(origins, -dirs, vertices, faces)[:, 0].astype(np.int64)

@@ -6,6 +6,7 @@ object, trimesh-style. All queries take and return arrays.
 from __future__ import annotations
 
 from functools import cached_property
+from itertools import chain
 
 import numpy as np
 import trimesh
@@ -14,6 +15,14 @@ from scipy.spatial import cKDTree
 from slicing import rays, vec3
 
 CREASE_DEG = 50.0  # faces meeting at a sharper edge do not share a smooth normal
+LOCAL_RAYS = 64  # batches of up to this many short rays are cast on the faces near them ...
+# (a join, a gap-fill bead: each saves building the whole mesh's Embree scene, 45 ms on the
+# buzzer). Such batches place a ray through an edge among all the faces round it (rays.EDGE), not
+# on whichever Embree named, so the faces near the rays and the whole mesh give the same hits
+# (the corpus and the buzzer slice bit for bit the same with every batch local). Larger batches
+# are not sent that way: with 4,096 the changed hits moved the wedge's gap fill, chaotically
+# (6 beads instead of 5, spill 0.43 -> 0.51 %; its test asks for 0.5 %).
+LOCAL_SHARE = 0.25  # ... when those are at most this share of the mesh
 
 
 class Surface:
@@ -88,7 +97,7 @@ class Surface:
         """First hits of rays from `origins` along one or many directions.
 
         Returns (hit mask, points, face index, barycentric); rows without a hit hold NaN / -1.
-        Hit points are rebuilt from barycentric coordinates in float64, so the search's single
+        Hit points are rebuilt from barycentric coordinates in float64, so embree's float32
         precision affects only which point is hit, not where it is reported. With `within`,
         only hits up to `within` direction-lengths from the origin count (farther ones may be
         reported or not).
@@ -96,7 +105,19 @@ class Surface:
         origins = np.asarray(origins, dtype=np.float64)
         dirs = np.broadcast_to(np.asarray(direction, dtype=np.float64), origins.shape)
         n = len(origins)
-        face, bary = self._first_hits(origins, dirs)
+        # Embree builds its scene anew for every batch: for a few short rays (a snap of the
+        # boundary, a join between rings, a gap-fill bead) the faces they can reach are a scene
+        # a fraction of the size; such batches place rays through an edge by rays.EDGE's rule,
+        # so that scene and the whole mesh give the same hits
+        small = within is not None and n <= LOCAL_RAYS
+        near = self._faces_near_rays(origins, dirs, within) if small else None
+        if near is None:
+            face, bary = self._first_hits(origins, dirs, small)
+        elif not len(near):  # no face within reach of any ray: nothing to hit
+            face, bary = np.full(n, -1), np.full((n, 3), np.nan)
+        else:
+            face, bary = rays.first_hits(self.mesh.vertices, self.mesh.faces[near], origins, dirs, edges=True)
+            face = np.where(face >= 0, near[np.maximum(face, 0)], -1) if len(near) else face
         hit = face >= 0
         points = np.full((n, 3), np.nan)
         if hit.any():
@@ -104,16 +125,19 @@ class Surface:
         face[~hit] = -1
         return hit, points, face, bary
 
-    def _first_hits(self, origins: np.ndarray, dirs: np.ndarray):
-        # a ray through an edge takes the face chosen among all those round it (rays.EDGE), not
-        # whichever the search named: the same part gives the same hits however it was searched
-        return rays.first_hits(self.mesh.vertices, self.mesh.faces, origins, dirs, edges=True, on=self._tree)
+    def _faces_near_rays(self, origins, dirs, within: float) -> np.ndarray | None:
+        """Every face a ray could meet within `within` of its origin (the ordinary triangles
+        whose centroids lie near the ray's segment, and all the long ones), or None when that
+        is no small part of the mesh."""
+        tree, small, reach, big = self._centroid_index
+        length = within * np.linalg.norm(dirs, axis=1)
+        mid = origins + 0.5 * within * dirs
+        balls = tree.query_ball_point(mid, 0.5 * length + reach + 1e-9, return_sorted=False)
+        near = np.unique(np.concatenate([small[np.fromiter(chain.from_iterable(balls), dtype=np.int64)], big]))
+        return near if len(near) <= LOCAL_SHARE * len(self.mesh.faces) else None
 
-    @cached_property
-    def _tree(self):
-        """The AABB tree every cast on this surface searches (built once: a slice casts seven
-        batches, and Embree built its scene for each, 0.045 s apiece on the buzzer's patch)."""
-        return rays.tree(self.mesh.vertices, self.mesh.faces)
+    def _first_hits(self, origins: np.ndarray, dirs: np.ndarray, edges: bool = False):
+        return rays.first_hits(self.mesh.vertices, self.mesh.faces, origins, dirs, edges)
 
     @cached_property
     def _centroid_index(self):

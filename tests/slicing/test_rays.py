@@ -23,17 +23,14 @@ def _points(mesh, face, bary):
 
 
 def _agree(mesh, origins, dirs):
-    """Both searches (Embree's scene per batch, and the AABB tree the slicer's surface builds
-    once) against the exact caster."""
+    face, bary = rays.first_hits(mesh.vertices, mesh.faces, origins, dirs)
     ref_face, ref_points = _trimesh_first_hits(mesh, origins, dirs)
-    for on in (None, rays.tree(mesh.vertices, mesh.faces)):
-        face, bary = rays.first_hits(mesh.vertices, mesh.faces, origins, dirs, on=on)
-        assert np.array_equal(face >= 0, ref_face >= 0), "hit or miss differs from the exact caster"
-        got = _points(mesh, face, bary)
-        hit = face >= 0
-        assert np.abs(got[hit] - ref_points[hit]).max(initial=0.0) < 1e-9
-        assert np.allclose(bary.sum(axis=1)[hit], 1.0) and (bary[hit] > -1e-9).all()
-        assert (bary[~hit] == 0).all()
+    assert np.array_equal(face >= 0, ref_face >= 0), "hit or miss differs from the exact caster"
+    got = _points(mesh, face, bary)
+    hit = face >= 0
+    assert np.abs(got[hit] - ref_points[hit]).max(initial=0.0) < 1e-9
+    assert np.allclose(bary.sum(axis=1)[hit], 1.0) and (bary[hit] > -1e-9).all()
+    assert (bary[~hit] == 0).all()
     return face
 
 
@@ -88,10 +85,10 @@ def test_no_rays_and_no_faces():
     assert (face == -1).all() and (bary == 0).all()
 
 
-def test_short_rays_hit_what_the_whole_mesh_gives():
-    """Surface.cast(within=...) (joins between rings, gap-fill beads: a few rays each): every
-    hit within reach is the same face and point as an unbounded cast's, and as a one-off
-    batch's on Embree's scene (the G-code check's search) where the ray is not near an edge."""
+def test_short_rays_cast_on_the_faces_near_them_hit_what_the_whole_mesh_gives():
+    """Surface.cast(within=...) builds Embree's scene from the faces the rays can reach only
+    (joins between rings, gap-fill beads: a few rays each); every hit within reach is the same
+    face and point as on the whole mesh, and the batch really was cast on a small scene."""
     from slicing.surface import Surface
     surface = Surface(shapes.buzzer(60_000))
     rng = np.random.default_rng(3)
@@ -100,6 +97,8 @@ def test_short_rays_hit_what_the_whole_mesh_gives():
     lift = 0.2
     origins = on + lift * normals + rng.normal(0, 0.05, on.shape)
     dirs = -normals + rng.normal(0, 0.1, on.shape)
+    near = surface._faces_near_rays(origins[:5], dirs[:5], 3 * lift)
+    assert near is not None and len(near) < 0.01 * len(surface.mesh.faces)
     for batch in (slice(0, 2), slice(0, 5), slice(0, 300)):
         whole = surface.cast(origins[batch], dirs[batch])
         local = surface.cast(origins[batch], dirs[batch], within=3 * lift)
@@ -108,9 +107,6 @@ def test_short_rays_hit_what_the_whole_mesh_gives():
         assert reach.sum() >= 0.9 * len(t)
         assert np.array_equal(whole[2][reach], local[2][reach])
         assert np.abs(whole[1][reach] - local[1][reach]).max(initial=0.0) == 0.0
-        face, bary = rays.first_hits(surface.mesh.vertices, surface.mesh.faces, origins[batch], dirs[batch])
-        clear = reach & (bary.min(axis=1) > rays.EDGE)
-        assert clear.sum() >= 0.9 * reach.sum() and np.array_equal(face[clear], whole[2][clear])
 
 
 def test_short_rays_with_no_face_in_reach_miss_and_say_so():
