@@ -16,16 +16,17 @@ from c5xd.sim import start_simulator
 from .conftest import gcode_bytes
 
 
-def collect(url: str, seconds: float, event: str = "console") -> tuple[list[dict], threading.Thread]:
-    """The console's lines for ``seconds``, from ``console`` events (one a line) or
-    ``console_lines`` (gathered)."""
+def collect(url: str, until, event: str = "console") -> tuple[list[dict], threading.Thread]:
+    """The console's lines from now on, from ``console`` events (one a line) or
+    ``console_lines`` (gathered), until ``until(lines)`` holds (30 s at most): what the test
+    waits for, not a fixed time, which a busy machine can spend before the lines come."""
     lines: list[dict] = []
     started = threading.Event()
 
     def run():
         with requests.get(url + f"/api/events?events={event}", stream=True, timeout=60) as resp:
             started.set()
-            end = time.monotonic() + seconds
+            end = time.monotonic() + 30
             for raw in resp.iter_lines(decode_unicode=True):
                 if raw and raw.startswith("data:"):
                     data = json.loads(raw[5:])
@@ -35,8 +36,8 @@ def collect(url: str, seconds: float, event: str = "console") -> tuple[list[dict
                                      for d, s, line in data["data"]["lines"])
                     else:
                         lines.append(data["data"])
-                if time.monotonic() > end:
-                    return
+                    if until(lines) or time.monotonic() > end:
+                        return
     t = threading.Thread(target=run, daemon=True)
     t.start()
     started.wait(10)
@@ -44,12 +45,25 @@ def collect(url: str, seconds: float, event: str = "console") -> tuple[list[dict
     return lines, t
 
 
+def polled(lines: list[dict]) -> set[str]:
+    """The commands of the daemon's own polling among these lines."""
+    return {l["line"].split("*")[0].split()[-1] for l in lines
+            if l["source"] == "poll" and l["direction"] == "send"}
+
+
 def test_typed_commands_once_and_polling_tagged(daemon):
     daemon.wait_connected()
-    lines, t = collect(daemon.url, 5.0)
+    answered: dict = {}     # where the lines stood once the typed commands were answered
+
+    def polls_since(lines):   # both polls (every 2 s) out since then, and a report back
+        later = lines[answered["at"]:] if answered else []
+        return polled(later) >= {"M105", "M114"} and any(
+            l["source"] == "poll" and l["direction"] == "recv" and "T" in l["line"] for l in later)
+    lines, t = collect(daemon.url, polls_since)
     for command in ("M115", "M114"):
         r = daemon.post("/api/printer/gcode", json={"command": command})
         assert r.status_code == 200, r.text
+    answered["at"] = len(lines)
     t.join(20)
     assert lines and all(l["source"] in SOURCES for l in lines)
     user = [l for l in lines if l["source"] == "user"]
@@ -59,7 +73,7 @@ def test_typed_commands_once_and_polling_tagged(daemon):
     assert any(l["direction"] == "recv" and "FIRMWARE" in l["line"].upper() for l in user)
     # the daemon's own polling, M105 and M114 every 2 s, is there but tagged as such
     poll = [l for l in lines if l["source"] == "poll"]
-    assert {l["line"].split("*")[0].split()[-1] for l in poll if l["direction"] == "send"} >= {"M105", "M114"}
+    assert polled(lines) >= {"M105", "M114"}
     assert any(l["direction"] == "recv" and "T" in l["line"] for l in poll)
     assert not [l for l in lines if l["source"] not in ("user", "poll")], \
         [l for l in lines if l["source"] not in ("user", "poll")][:5]
@@ -67,7 +81,9 @@ def test_typed_commands_once_and_polling_tagged(daemon):
 
 def test_a_print_s_lines_are_the_job_s(daemon):
     daemon.wait_connected()
-    lines, t = collect(daemon.url, 3.0)
+    # until the job's last line (M400) has gone out
+    lines, t = collect(daemon.url, lambda lines: any(
+        l["source"] == "job" and l["direction"] == "send" and "M400" in l["line"] for l in lines))
     job = daemon.post("/api/jobs", files={"gcode": ("p.gcode", gcode_bytes(400))}).json()
     daemon.wait_state(job["id"], "done")
     t.join(20)
@@ -98,7 +114,12 @@ def test_a_print_s_lines_reach_the_console_whole_and_in_batches(make_daemon):
         def counted(*args, **kwargs):   # the real call, counted: each wakes the daemon's loop
             wakes.append(args[0])
             return real(*args, **kwargs)
-        lines, t = collect(daemon.url, 6.0, "console_lines")
+        def whole(lines):   # every line sent and answered
+            job = [l for l in lines if l["source"] == "job"]
+            sent = sum(l["direction"] == "send" for l in job)
+            return sum(l["direction"] == "send" and "G1 X" in l["line"] for l in job) >= 600 \
+                and sum(l["direction"] == "recv" for l in job) >= sent
+        lines, t = collect(daemon.url, whole, "console_lines")
         loop.call_soon_threadsafe = counted
         try:
             job = daemon.post("/api/jobs", files={"gcode": ("p.gcode", gcode_bytes(600))}).json()

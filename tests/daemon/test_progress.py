@@ -9,7 +9,9 @@ import time
 import numpy as np
 import requests
 
-from c5xd.progress import planned_seconds
+from c5xd.progress import TABLE, planned_seconds
+
+from .conftest import wait_until
 
 
 def test_planned_seconds_of_moves_dwells_and_modes(tmp_path):
@@ -51,6 +53,13 @@ def test_live_figures_agree_and_time_left_is_right(make_daemon):
     speed = 20.0
     d = make_daemon(**{"simulator.speed": speed})
     d.wait_connected()
+    # The estimate comes from a worker that the first print starts (seconds on a loaded
+    # machine, its forkserver still importing: once only from line 1,334 of 1,405 on, past
+    # every sample this test judges). A short print first, its table built, so the one judged
+    # has its estimate from its start
+    first = d.post("/api/jobs", files={"gcode": ("first.gcode", gcode(10, 0))}).json()
+    d.wait_state(first["id"], "done")
+    wait_until(lambda: (d.state_dir / "jobs" / first["id"] / TABLE).exists(), "the first table", 60)
     events: list[dict] = []
 
     def follow():
@@ -76,10 +85,11 @@ def test_live_figures_agree_and_time_left_is_right(make_daemon):
             # the printer's status and the job say the same (read a moment apart)
             assert abs(status["progress"] - mine["progress"]["fraction"]) < 0.05, (status, mine["progress"])
             assert status["finish_at"] - time.time() - status["time_left"] < 1.0
-            samples.append((time.monotonic(), status["line"], status["progress"], status["time_left"]))
+            samples.append((time.time(), status["line"], status["progress"], status["time_left"]))
         time.sleep(0.2)
-    finished = time.monotonic()
-    assert d.get(f"/api/jobs/{job['id']}").json()["state"] == "done"
+    done = d.get(f"/api/jobs/{job['id']}").json()
+    assert done["state"] == "done"
+    finished = done["finished"]    # the daemon's moment, not when this loop next looked
     # 1,000 lines of 0.01 s and 400 of 0.2 s planned: 90 s, 4.5 s on a simulator 20 times faster
     assert planned is not None and 3.0 < planned < 6.0, planned
     assert samples, "no sample with the planned estimate"
