@@ -93,7 +93,6 @@ def test_a_print_s_lines_are_the_job_s(daemon):
     assert not any("G1 X" in l["line"] for l in lines if l["source"] != "job")
 
 
-
 def test_a_print_s_lines_reach_the_console_whole_and_in_batches(make_daemon):
     """Every line of a print is in the console, in order, yet the link thread hands them to the
     daemon's loop in batches: waking that loop for each line made the link thread wait for the
@@ -114,6 +113,7 @@ def test_a_print_s_lines_reach_the_console_whole_and_in_batches(make_daemon):
         def counted(*args, **kwargs):   # the real call, counted: each wakes the daemon's loop
             wakes.append(args[0])
             return real(*args, **kwargs)
+
         def whole(lines):   # every line sent and answered
             job = [l for l in lines if l["source"] == "job"]
             sent = sum(l["direction"] == "send" for l in job)
