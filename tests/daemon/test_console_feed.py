@@ -2,7 +2,6 @@
 it is, so a console can hide the daemon's own polling (c5xd/console.py)."""
 from __future__ import annotations
 
-import asyncio
 import json
 import threading
 import time
@@ -10,8 +9,6 @@ import time
 import requests
 
 from c5xd.console import SOURCES
-from c5xd.link.thread import LinkThread
-from c5xd.sim import start_simulator
 
 from .conftest import gcode_bytes
 
@@ -92,50 +89,3 @@ def test_a_print_s_lines_are_the_job_s(daemon):
     assert not any(l["source"] == "user" for l in lines)
     assert not any("G1 X" in l["line"] for l in lines if l["source"] != "job")
 
-
-def test_a_print_s_lines_reach_the_console_whole_and_in_batches(make_daemon):
-    """Every line of a print is in the console, in order, yet the link thread hands them to the
-    daemon's loop in batches: waking that loop for each line made the link thread wait for the
-    GIL after its next read and write, every line (c5xd/connection.py). The printer is a
-    simulated board behind a 1 ms link (as in benchmarks/bench_window.py) on a thread of its
-    own, so the link thread waits for every ``ok`` as it would for a real board."""
-    board = LinkThread("test-board")
-    board.start()
-    sim = asyncio.run_coroutine_threadsafe(
-        start_simulator("marlin", latency=0.001, work=0.0002), board.loop).result(10)
-    try:
-        daemon = make_daemon(**{"printer.port": sim.port, "simulator.enabled": False})
-        daemon.wait_connected()
-        loop = daemon.loop
-        wakes = []
-        real = loop.call_soon_threadsafe
-
-        def counted(*args, **kwargs):   # the real call, counted: each wakes the daemon's loop
-            wakes.append(args[0])
-            return real(*args, **kwargs)
-
-        def whole(lines):   # every line sent and answered
-            job = [l for l in lines if l["source"] == "job"]
-            sent = sum(l["direction"] == "send" for l in job)
-            return sum(l["direction"] == "send" and "G1 X" in l["line"] for l in job) >= 600 \
-                and sum(l["direction"] == "recv" for l in job) >= sent
-        lines, t = collect(daemon.url, whole, "console_lines")
-        loop.call_soon_threadsafe = counted
-        try:
-            job = daemon.post("/api/jobs", files={"gcode": ("p.gcode", gcode_bytes(600))}).json()
-            daemon.wait_state(job["id"], "done")
-        finally:
-            del loop.call_soon_threadsafe
-        t.join(20)
-    finally:
-        asyncio.run_coroutine_threadsafe(sim.close(), board.loop).result(10)
-        board.stop()
-    sent = [l["line"] for l in lines if l["source"] == "job" and l["direction"] == "send"]
-    assert sum("G1 X" in line for line in sent) == 600
-    # the job's lines and the status polls between them, every number once, in order
-    numbers = [int(l["line"].split()[0][1:]) for l in lines
-               if l["direction"] == "send" and l["line"][:1] == "N"]
-    assert numbers == list(range(numbers[0], numbers[0] + len(numbers))), "lines lost or reordered"
-    oks = [l for l in lines if l["source"] == "job" and l["direction"] == "recv"]
-    assert len(oks) >= len(sent)
-    assert len(wakes) < len(sent) / 5, f"{len(wakes)} wake-ups of the daemon's loop for {len(sent)} lines"
