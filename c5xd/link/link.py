@@ -14,7 +14,7 @@ from typing import Callable, Iterable
 
 from c5xd.gcode import ModalState
 from c5xd.link.pause import PauseGeometry, pause_moves, resume_moves
-from c5xd.link.protocol import clean_line, parse_position
+from c5xd.link.protocol import clean_line, parse_position, targets_set_by
 from c5xd.link.results import LinkError, StreamResult
 from c5xd.link.streamer import Streamer
 from c5xd.link.transport import open_transport
@@ -146,7 +146,17 @@ class PrinterLink:
         if line.split()[0].upper() == "M112":
             await self.emergency_stop()
             return []
-        return await self._live().command(line)
+        return await self._command(self._live(), line)
+
+    async def _command(self, streamer: Streamer, line: str) -> list[str]:
+        """One command outside the job, the heater targets it set noted once it is acknowledged
+        (heaters the firmware's reports have named only: "M104 T2" on a board without a T2
+        is answered with an error, not a heater)."""
+        out = await streamer.command(line)
+        for name, target in targets_set_by(line, self._temperatures).items():
+            if name in self._temperatures:
+                self._temperatures[name] = (self._temperatures[name][0], target)
+        return out
 
     async def stream(self, lines: Iterable[str], *, on_progress=None) -> StreamResult:
         """Stream a job to the end (done, cancelled or failed); one job at a time."""
@@ -205,7 +215,7 @@ class PrinterLink:
                 raise LinkError(f"the position of {' '.join(missing)} is not known "
                                 "(not in the firmware's M114 report)")
             for line in pause_moves(saved, self.pause_geometry):
-                await streamer.command(line)
+                await self._command(streamer, line)
             await streamer.settle()
         except LinkError:
             # a pause that cannot be done leaves the print running, never held
@@ -227,7 +237,7 @@ class PrinterLink:
         targets = {k: v[1] for k, v in self._temperatures.items() if v[1] is not None}
         for line in resume_moves(self._saved, self.pause_geometry, current=current,
                                  heater_targets=targets or None):
-            await streamer.command(line)
+            await self._command(streamer, line)
         await streamer.settle()
         self._saved = None
         self._state = "printing"
@@ -249,13 +259,13 @@ class PrinterLink:
         streamer.end_job("cancelled", "cancelled by request")
         try:
             for line in _cleaned(before):
-                await streamer.command(line)
+                await self._command(streamer, line)
             if callable(end_script_lines):
                 await streamer.command("M400")
                 position = _position_in(await streamer.command("M114"))
                 end_script_lines = end_script_lines(position)
             for line in _cleaned(end_script_lines or ()):
-                await streamer.command(line)
+                await self._command(streamer, line)
         finally:
             self._saved = None
             self._state = "idle" if streamer.alive else "disconnected"

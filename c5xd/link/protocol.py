@@ -119,6 +119,35 @@ def parse_temperatures(text: str) -> dict | None:
     return found
 
 
+_SET_TEMP = re.compile(r"^M(104|109|140|190|141|191)(?![0-9.])", re.I)
+_TEMP_WORD = re.compile(r"\b([TSR])\s*(-?\d+(?:\.\d+)?)", re.I)
+_HEATER_OF = {"140": "B", "190": "B", "141": "C", "191": "C"}
+
+
+def targets_set_by(line: str, known) -> dict:
+    """The heater targets an acknowledged command has set, by the firmware's names ({"T1": 0.0}):
+    M104/M109 (T<n>, or the one extruder when only one is ``known``), M140/M190 the bed, M141/M191
+    the chamber; S or (M109/M190's wait-to-cool) R. Known at once, where an M105 poll would
+    say it up to two seconds later: a cancel's heaters off shows as off when the cancel is done."""
+    m = _SET_TEMP.match(line)
+    if not m:
+        return {}
+    words = {k.upper(): float(v) for k, v in _TEMP_WORD.findall(line[m.end():])}
+    target = words.get("S", words.get("R"))
+    if target is None:
+        return {}
+    name = _HEATER_OF.get(m.group(1))
+    if name is None:
+        if "T" in words:
+            name = f"T{int(words['T'])}"
+        else:
+            tools = [k for k in known if k[:1] == "T"]
+            if len(tools) != 1:
+                return {}   # which extruder is active the link does not know: the poll says
+            name = tools[0]
+    return {name: target}
+
+
 def parse_position(text: str) -> dict | None:
     head = re.split(r"\bCount\b", text, maxsplit=1)[0]
     found = {k: float(v) for k, v in _AXIS.findall(head)}

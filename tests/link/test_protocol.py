@@ -126,3 +126,17 @@ def test_positions_in_every_firmware_form(line, expected):
 ])
 def test_every_heater_of_a_multi_tool_printer(line, expected):
     assert parse_response(line).temperatures == expected
+
+
+def test_heater_targets_a_command_sets():
+    from c5xd.link.protocol import targets_set_by
+    two, one = {"T0": (20.0, 0.0), "T1": (20.0, 0.0), "B": (20.0, 0.0)}, {"T0": (20.0, 0.0)}
+    assert targets_set_by("M104 T1 S0", two) == {"T1": 0.0}
+    assert targets_set_by("M109 R150", one) == {"T0": 150.0}      # wait to cool: R
+    assert targets_set_by("M104 S200", one) == {"T0": 200.0}      # the one extruder
+    assert targets_set_by("M104 S200", two) == {}                 # which one is active: unknown
+    assert targets_set_by("M140 S60", two) == {"B": 60.0}
+    assert targets_set_by("M190 S60", two) == {"B": 60.0}
+    assert targets_set_by("M141 S40", two) == {"C": 40.0}
+    assert targets_set_by("M1040 S1", two) == targets_set_by("M104 T1", two) == {}
+    assert targets_set_by("G1 X1 S5", two) == {}

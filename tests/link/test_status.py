@@ -59,6 +59,13 @@ def test_the_simulator_heats_per_tool_and_reports_every_heater():
         assert abs(link.status["temperatures"]["T1"]["actual"] - 205) < 1.0
         reply = await link.command("M104 T2 S200")  # no heater on tool 2: the firmware says so
         assert any("no heater T2" in line for line in reply)
+        assert "T2" not in _targets(link)               # ... and the link makes none up
+        # a target set is known once its command is acknowledged, not at the next M105
+        await link.command("M104 T3 S0")
+        await link.command("M140 S0")
+        assert _targets(link) == {"T0": 150.0, "T1": 205.0, "T3": 0.0, "B": 0.0}
+        await link.command("M105")
+        assert _targets(link) == {"T0": 150.0, "T1": 205.0, "T3": 0.0, "B": 0.0}   # as the board says
         await link.close()
         await sim.close()
     asyncio.run(main())
