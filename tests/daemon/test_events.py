@@ -85,18 +85,25 @@ def test_websocket_sees_removal(daemon):
     assert daemon.get(f"/api/jobs/{job['id']}").status_code == 404
 
 
-def test_progress_and_console_events(daemon):
+def test_progress_and_console_events(make_daemon):
     from .conftest import FAST_SETTINGS, conformal_files
+    # print_progress goes out once a second of a print: at the tests' simulator speed (200) the
+    # job (9,306 lines, 66 s planned) is over when the link is done with its lines, 2.4 s at load
+    # 4.7, under 1 s on a link some 2.5 times faster, and none would come. At 20 its moves alone
+    # take 3.3 s, however fast the link
+    daemon = make_daemon(**{"simulator.speed": 20.0})
     daemon.wait_connected()
     names = "slicing_progress,print_progress,console,printer_status"
     with requests.get(daemon.url + f"/api/events?events={names}", stream=True, timeout=60) as resp:
         daemon.post("/api/printer/gcode", json={"command": "M114"})
         job = daemon.post("/api/jobs", files=conformal_files(settings=FAST_SETTINGS)).json()
         seen: dict[str, list] = {}
+        deadline = time.monotonic() + 240     # the slice included, on a loaded machine
         for ev in sse_events(resp):
             seen.setdefault(ev["event"], []).append(ev["data"]["data"])
-            if "print_progress" in seen:
+            if "print_progress" in seen or time.monotonic() > deadline:
                 break
+    assert "print_progress" in seen, f"no print_progress event; job {job['id']}, seen {sorted(seen)}"
     assert any(c["direction"] == "send" and c["line"] == "M114" for c in seen["console"])
     fractions = [e["progress"] for e in seen["slicing_progress"] if e["id"] == job["id"]]
     assert fractions and fractions == sorted(fractions)
