@@ -27,9 +27,13 @@ class Watcher:
             return [p for k, p in self.messages if k == kind]
 
 
-def test_octoprint_client_socket_watches_a_print(keyed):
+def test_octoprint_client_socket_watches_a_print(make_daemon):
     octoprint_client = pytest.importorskip("octoprint_client")
-    d, auth = keyed, {"X-Api-Key": KEY}
+    # The socket says "current" at most twice a second, so the print must outlast that: on a
+    # simulator at 20 its 400 moves take 2.8 s however fast the link. At 200 they took 0.54 s
+    # (load 7.9; less on a quiet machine or a faster link), and 100 moves were over before any
+    # "current" said printing, 3 times of 3
+    d, auth = make_daemon(**{"auth.api_keys": [KEY], "simulator.speed": 20.0}), {"X-Api-Key": KEY}
     wait_for(lambda: d.get("/api/c5xd/printer", headers=auth).json()["connection"] == "connected",
              "the printer to connect")
     watcher = Watcher()
