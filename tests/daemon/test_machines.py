@@ -49,7 +49,12 @@ def slab_files(tmp_path) -> dict:
 @pytest.mark.parametrize("name", list(MACHINES))
 def test_machine_end_to_end(name, make_daemon, tmp_path):
     path, letters, heaters = MACHINES[name]
-    d = make_daemon(machine=str(path))
+    # The slab's job is 1,874 lines of 18 s planned: at the tests' simulator speed (200) its
+    # print is as short as the link makes it (0.7-1.9 s at load 8, a fraction of that quiet),
+    # and the pause, the cancel and the stop below must land while it prints. At 10 its moves
+    # take 1.8 s however fast the link (the buzzer's: 9,306 lines, 1.2 s or more at 200)
+    speed = {"simulator.speed": 10.0} if name == "cartesian" else {}
+    d = make_daemon(machine=str(path), **speed)
     status = d.wait_connected()
     assert [a["letter"] for a in status["axes"]] == list(letters)
     assert list(status["position"]) == list(letters)
