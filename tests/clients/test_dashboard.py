@@ -47,16 +47,28 @@ def browser():
 
 
 @pytest.fixture
+def printing_daemon(tmp_path):
+    """A daemon of its own for a print the page pauses: at 2000 times real speed a job's moves
+    take next to nothing (the buzzer's 18,577 lines, 130 s planned: 0.07 s), so how long it
+    prints is how fast the link streams, and a faster stream ends it before a click's pause
+    lands (6,000 lines once did, CI at load ~5). At 20 the moves set the time, whatever the link."""
+    d = Daemon(tmp_path / "printing", sim_speed=20.0, autostart=False)
+    d.wait_connected()
+    yield d
+    d.terminate()
+
+
+@pytest.fixture
 def open_page(browser, daemon):
     pages = []
 
-    def open_(viewport=DESKTOP):
+    def open_(viewport=DESKTOP, on=None):
         context = browser.new_context(viewport=viewport)
         page = context.new_page()
         page.errors = []
         page.on("pageerror", lambda e: page.errors.append(str(e)))
         page.set_default_timeout(30_000)
-        page.goto(daemon.url + "/")
+        page.goto((on or daemon).url + "/")
         page.wait_for_function("document.getElementById('events-pill').textContent === 'live'")
         pages.append(page)
         return page
@@ -125,8 +137,9 @@ def submit_form(page) -> str:
     return text.split()[1]
 
 
-def test_upload_preview_print_pause_resume_done(open_page, daemon):
-    page = open_page()
+def test_upload_preview_print_pause_resume_done(open_page, printing_daemon):
+    daemon = printing_daemon          # its 6.5 s of moves
+    page = open_page(on=daemon)
     pause_queue(page)
     page.click("button[data-tab=new]")
     page.set_input_files("#f-mesh", str(EXAMPLE / "buzzer.stl"))
@@ -213,12 +226,13 @@ def submit_gcode_on_the_page(page, tmp_path, moves: int, name: str) -> str:
     return job_id
 
 
-def test_gcode_job_through_the_page_prints_pauses_resumes_and_finishes(open_page, daemon, tmp_path):
-    page = open_page(PHONE)
+def test_gcode_job_through_the_page_prints_pauses_resumes_and_finishes(open_page, printing_daemon,
+                                                                        tmp_path):
+    daemon = printing_daemon
+    page = open_page(PHONE, on=daemon)
     pause_queue(page)
-    # long enough that a click on a loaded machine still lands mid-print: the send-ahead streams
-    # thousands of lines a second, and 6,000 were once done before the pause took (CI, load ~5)
-    job_id = submit_gcode_on_the_page(page, tmp_path, 20000, "plain from a phone")
+    # 1,500 moves of 7 mm at 50 mm/s: 10.6 s of moves on this simulator, however fast the link
+    job_id = submit_gcode_on_the_page(page, tmp_path, 1500, "plain from a phone")
     assert page.inner_text("#j-title") == "plain from a phone (gcode)"
     print_pause_resume_done(page, daemon, job_id, "phone")
 
