@@ -103,7 +103,7 @@ def test_progress_and_console_events(make_daemon):
             seen.setdefault(ev["event"], []).append(ev["data"]["data"])
             if "print_progress" in seen or time.monotonic() > deadline:
                 break
-    assert "print_progress" in seen, f"no print_progress event; job {job['id']}, seen {sorted(seen)}"
+    assert "print_progress" in seen, f"no print_progress event for job {job['id']}: {sorted(seen)}"
     assert any(c["direction"] == "send" and c["line"] == "M114" for c in seen["console"])
     fractions = [e["progress"] for e in seen["slicing_progress"] if e["id"] == job["id"]]
     assert fractions and fractions == sorted(fractions)
