@@ -90,6 +90,7 @@ class PrintRun:
         self.job = job
         self.commands: Sequence[tuple[int, str]] = ()   # a GcodeFile once the print starts
         self.acked = 0
+        self.reported = -1   # the last acknowledged line stored and published
         self.started = time.time()
         self.paused_at: float | None = None
         self.paused_total = 0.0
@@ -258,6 +259,9 @@ class PrintRunner:
         finally:
             if saver:
                 saver.cancel()
+                # the last figures once more: a print shorter than the saver's second, and the
+                # end of every print, would otherwise never reach a follower (one at 82 % at done)
+                self._report_progress(run)
             self.recorder.close()
             if isinstance(run.commands, GcodeFile):
                 run.commands.close()
@@ -289,20 +293,27 @@ class PrintRunner:
 
     def _progress_cb(self, run: PrintRun):
         def on_progress(index: int, total: int) -> None:
+            # on disk first: a status naming a line the record does not hold yet would be
+            # wrong after a kill in between
+            self.recorder.write(index + 1, run.file_line(index))
             run.acked = index + 1  # the link reports the 0-based index of the last ack
-            self.recorder.write(run.acked, run.file_line(index))
         return on_progress
 
     async def _save_progress(self, run: PrintRun) -> None:
-        last = -1
         while True:
             await asyncio.sleep(1.0)
-            if run.acked != last:
-                last = run.acked
-                self.storage.update_job(run.job["id"], last_line=run.acked)
-                self.server.events.publish("print_progress", {
-                    "id": run.job["id"], "line": run.acked, "total_lines": run.total,
-                    **self.server.progress.figures(run.job["id"], run.acked, run.total)})
+            self._report_progress(run)
+
+    def _report_progress(self, run: PrintRun) -> None:
+        """The last acknowledged line stored and published, if it moved since it last was."""
+        acked = run.acked
+        if acked == run.reported:
+            return
+        run.reported = acked
+        self.storage.update_job(run.job["id"], last_line=acked)
+        self.server.events.publish("print_progress", {
+            "id": run.job["id"], "line": acked, "total_lines": run.total,
+            **self.server.progress.figures(run.job["id"], acked, run.total)})
 
     async def _require_run(self, job_id: str | None = None) -> PrintRun:
         run = self.run

@@ -110,3 +110,22 @@ def test_progress_and_console_events(make_daemon):
     assert seen["print_progress"][0]["id"] == job["id"] and seen["print_progress"][0]["line"] > 0
     assert any(s["state"] == "printing" for s in seen["printer_status"])
     daemon.post(f"/api/jobs/{job['id']}/cancel")
+
+
+def test_a_print_s_last_progress_is_its_end(daemon):
+    """A follower of print_progress sees where every print ended: a short print (under the
+    daemon's second between reports) too, its last report the file's last line (100 %)."""
+    daemon.wait_connected()
+    with requests.get(daemon.url + "/api/events?events=print_progress,job_changed",
+                      stream=True, timeout=60) as resp:
+        job = daemon.post("/api/jobs", files={"gcode": ("short.gcode", gcode_bytes(40))}).json()
+        progress, deadline = [], time.monotonic() + 60
+        for ev in sse_events(resp):
+            data = ev["data"]["data"]
+            if ev["event"] == "print_progress" and data["id"] == job["id"]:
+                progress.append(data)
+            elif data.get("id") == job["id"] and data.get("state") == "done":
+                break
+            assert time.monotonic() < deadline, "the job did not finish"
+    assert progress, "no print_progress for the print"
+    assert progress[-1]["line"] == progress[-1]["total_lines"] > 40, progress[-1]
