@@ -599,7 +599,9 @@ $("j-platter").addEventListener("change", showPlacement);
 function showPrinted(job) {
   const live = state.printer && state.printer.job;
   if (!preview.replay || preview.id !== job.id) return;
-  const line = live && live.id === job.id ? live.file_line : (job.state === "done" ? Infinity : null);
+  // a done job is printed whole, whatever the printer's last status said of it: that status
+  // (its job still named, a line short of the end) can reach the page after the job's "done"
+  const line = job.state === "done" ? Infinity : (live && live.id === job.id ? live.file_line : null);
   if (line === null) { if (jobView.layers.printed) jobView.clearLines("printed"); return; }
   if (preview.printedLine === line || Date.now() - (preview.printedAt || 0) < 1000 && line !== Infinity) return;
   preview.printedLine = line; preview.printedAt = Date.now();
