@@ -1,7 +1,7 @@
 """Which packages the wheel holds; everything else is in pyproject.toml.
 
 config/ stays at the repository's top level (machine configs, the URDF, the example daemon
-config) and is installed as the package ``c5xd.bundled``, which c5xd/machines.py reads with
+config) and is installed as the package ``c5xd.bundled``, which c5xd/machine/bundled.py reads with
 importlib.resources. pyproject.toml alone cannot add a mapped package to the ones it finds.
 """
 from setuptools import find_packages, setup

@@ -1,24 +1,19 @@
-"""c5xd: the printer-side daemon (HTTP API, job queue, printer link, calibration, storage).
+"""c5xd: the printer-side daemon, in parts that each own their state (docs/architecture.md).
 
-One file per concern, each component registering its own endpoints with the server
-(``server.register_endpoint``), which also feeds ``/openapi.json``:
-
-- ``main``       the ``c5xd`` command: flags, config, serve until SIGTERM
-- ``config``     the one YAML file, validated at load; errors name the option
-- ``server``     the aiohttp application, the components, the endpoint registry, ``/healthz``
-- ``storage``    SQLite (WAL) in the state directory: jobs, queue order, settings, history,
-                 calibration results; one folder of files per job
-- ``jobs``       what a job is, its states, submission, changes, export/import, recovery
-- ``queue``      print order, running/paused, starting the next job when the printer is free
-- ``slicer``     slicing and submission checks in worker processes, with progress and cancel
-- ``printer``    the printer link (or the simulator), status, the current print
-- ``offsets``    calibration: runs the probe routines (``calibration``), stores, applies
-- ``events``     live notifications over server-sent events and websockets
-- ``octoprint``  ``GET /api/version`` and ``POST /api/files/local`` for slicers' upload
-- ``auth``, ``uploads``, ``errors``, ``openapi``: who may call, safe uploads, JSON errors, the doc
-
-``link/`` (the serial protocol engine), ``sim/`` (the firmware simulator), ``calibration``
-(probe routines and fits), ``dashboard`` and ``sdnotify`` sit beside these.
+- ``main``, ``config``   the ``c5xd`` command; the one YAML file, validated at load
+- ``bus``, ``storage``    part-to-part events; SQLite (WAL) and one folder of files per job
+- ``http/``      the aiohttp server and endpoint registry, auth, origin checks, request bodies,
+                 JSON errors, the OpenAPI document, the client event stream, uploads
+- ``jobs/``      the job store and its state machine, the queue (print order), slicing workers,
+                 the upload check
+- ``printer/``   the printer's connection and state, the print run, heaters, console, progress,
+                 the G-code modal state and the job file read as it streams
+- ``probing/``   calibration routines and the stored offsets
+- ``machine/``   the machine model (with calibration) and the bundled machine configs
+- ``link/``      the serial line protocol, transport and streamer
+- ``sim/``       the firmware simulator on a pseudo-terminal
+- ``octoprint/`` the OctoPrint-compatible API for slicers and apps
+- ``dashboard/`` the bundled web dashboard's routes
 """
 
 __version__ = "0.1.0"

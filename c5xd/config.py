@@ -12,7 +12,8 @@ from typing import Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from . import DEFAULT_PORT, machines
+from c5xd import DEFAULT_PORT
+from c5xd.machine import bundled as machines
 
 
 class ConfigError(ValueError):
@@ -27,7 +28,7 @@ class ServerConfig(_Section):
     host: str = "127.0.0.1"
     port: int = Field(DEFAULT_PORT, ge=0, le=65535)
     # Host names (besides IP literals, localhost, this machine's name and `host`) that requests
-    # may be addressed to; "*" for any (behind a reverse proxy that checks it). c5xd/origin.py.
+    # may be addressed to; "*" for any (behind a reverse proxy that checks it). c5xd/http/origin.py.
     allowed_hosts: list[str] = []
     # Web origins other than the daemon's own whose pages may call the API ("*": any).
     allowed_origins: list[str] = []
@@ -35,7 +36,7 @@ class ServerConfig(_Section):
     @field_validator("allowed_hosts", "allowed_origins")
     @classmethod
     def _patterns(cls, values: list[str], info) -> list[str]:
-        from .origin import check_pattern
+        from c5xd.http.origin import check_pattern
         what = "origin" if info.field_name == "allowed_origins" else "host"
         return [check_pattern(v, what) for v in values]
 
@@ -93,7 +94,7 @@ class LimitsConfig(_Section):
 
 
 class QueueConfig(_Section):
-    # False: review, then print: a job prints only when someone starts it (c5xd/queue.py).
+    # False: review, then print: a job prints only when someone starts it (c5xd/jobs/queue.py).
     # Strict: "yes" or "1" in the file is an error naming queue.autostart, never a guess.
     autostart: bool = Field(False, strict=True)
 
@@ -115,7 +116,7 @@ class Config(_Section):
     server: ServerConfig = ServerConfig()
     printer: PrinterConfig = PrinterConfig()
     simulator: SimulatorConfig = SimulatorConfig()
-    machine: str = machines.DEFAULT  # a bundled machine's name or a path (c5xd/machines.py)
+    machine: str = machines.DEFAULT  # a bundled machine's name or a path (c5xd/machine/bundled.py)
     state_dir: str = "~/.local/state/c5xd"
     auth: AuthConfig = AuthConfig()
     limits: LimitsConfig = LimitsConfig()

@@ -7,7 +7,7 @@ import logging
 import signal
 import sys
 
-from . import DEFAULT_PORT
+from c5xd import DEFAULT_PORT
 from .config import ConfigError, check_machine, load_config
 
 
@@ -50,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
 
 async def _serve(config) -> int:
     from .sdnotify import Notifier, server_status
-    from .server import Server, run_server
+    from c5xd.http.server import Server, run_server
     notifier = Notifier.from_env()  # before Server(): its workers must not inherit NOTIFY_SOCKET
     server = Server(config)
     stop = asyncio.Event()

@@ -12,7 +12,7 @@ import asyncio
 import time
 from typing import Callable, Iterable
 
-from c5xd.gcode import ModalState
+from c5xd.printer.gcode import ModalState
 from c5xd.link.pause import PauseGeometry, pause_moves, resume_moves
 from c5xd.link.protocol import clean_line, parse_position, targets_set_by
 from c5xd.link.results import LinkError, StreamResult

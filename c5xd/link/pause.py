@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from c5xd.gcode import ModalState
+from c5xd.printer.gcode import ModalState
 
 
 @dataclass

@@ -29,7 +29,7 @@ import re
 from collections import OrderedDict
 from dataclasses import dataclass, field
 
-from c5xd.gcode import clean_line, command_word  # noqa: F401  (G-code text lives there)
+from c5xd.printer.gcode import clean_line, command_word
 
 #: Commands that may legitimately keep the firmware silent (or only ``busy:``) for a long time:
 #: the streamer suspends its response timeout while one is outstanding.

@@ -39,7 +39,7 @@ import time
 from collections import deque
 from typing import Callable, Sequence
 
-from c5xd.gcode import ModalState
+from c5xd.printer.gcode import ModalState
 from c5xd.link.protocol import (LONG_COMMANDS, ONLY_OKS, PAUSE_COMMANDS, History, Response,
                                 command_word, frame, parse_advanced_ok, parse_response)
 from c5xd.link.results import LinkError, StreamResult

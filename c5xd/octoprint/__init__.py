@@ -14,7 +14,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from ..server import Server
+    from c5xd.http.server import Server
 
 
 class OctoPrintCompat:

@@ -22,7 +22,7 @@ import sys
 import zlib
 from pathlib import Path
 
-from ..errors import ApiError, bad_request
+from c5xd.http.errors import ApiError, bad_request
 
 MAGIC = b"GCDE"
 TIMEOUT = 300.0

@@ -10,13 +10,13 @@ from typing import TYPE_CHECKING
 
 from aiohttp import web
 
-from ..errors import ApiError, bad_request
+from c5xd.http.errors import ApiError, bad_request
 from . import state
 from .common import TAG, command, no_content
 from .profiles import PROFILE_ID
 
 if TYPE_CHECKING:
-    from ..server import Server
+    from c5xd.http.server import Server
     from .profiles import PrinterProfile
 
 

@@ -18,13 +18,13 @@ from typing import TYPE_CHECKING
 
 from aiohttp import web
 
-from ..errors import ApiError, bad_request, conflict, not_found
-from ..uploads import safe_name
+from c5xd.http.errors import ApiError, bad_request, conflict, not_found
+from c5xd.http.uploads import safe_name
 from . import analysis, state
 from .common import TAG, base_url, command, file_url, is_true, no_content
 
 if TYPE_CHECKING:
-    from ..server import Server
+    from c5xd.http.server import Server
 
 C5XD_FOLDER = "c5xd"
 SELECTED = "octoprint.selected"
@@ -71,7 +71,7 @@ class Files:
 
     # -- the path <-> job index -----------------------------------------------------------
     def gcode_path(self, job: dict) -> Path:
-        from ..jobs import FILES
+        from c5xd.jobs.store import FILES
         return self.server.storage.job_dir(job["id"]) / FILES["gcode"]
 
     def path_of(self, job: dict) -> str | None:

@@ -12,12 +12,12 @@ from typing import TYPE_CHECKING
 
 from aiohttp import web
 
-from ..errors import bad_request, conflict
+from c5xd.http.errors import bad_request, conflict
 from . import state
 from .common import TAG, command, no_content
 
 if TYPE_CHECKING:
-    from ..server import Server
+    from c5xd.http.server import Server
     from .files import Files
 
 
@@ -58,7 +58,7 @@ class JobApi:
         progress = {"completion": None, "filepos": None, "printTime": None,
                     "printTimeLeft": None, "printTimeLeftOrigin": None}
         if run is not None:
-            # the daemon's one progress model (c5xd/progress.py): what its own clients show
+            # the daemon's one progress model (c5xd/printer/progress.py): what its own clients show
             figures = self.server.progress.figures(run.job["id"], run.acked, run.total)
             fraction = figures["progress"]
             size = self._file(job)["size"] or 0

@@ -15,12 +15,12 @@ from typing import TYPE_CHECKING
 
 from aiohttp import web
 
-from ..errors import bad_request, conflict, not_found
+from c5xd.http.errors import bad_request, conflict, not_found
 from . import state
 from .common import TAG, command, is_true, no_content
 
 if TYPE_CHECKING:
-    from ..server import Server
+    from c5xd.http.server import Server
     from .profiles import PrinterProfile
 
 log = logging.getLogger("c5xd.octoprint")
@@ -180,8 +180,8 @@ class PrinterApi:
         return no_content()
 
     async def handle_command(self, request: web.Request) -> web.Response:
-        from ..jobs import json_body
-        from ..printer import gcode_commands
+        from c5xd.jobs.store import json_body
+        from c5xd.printer.printer import gcode_commands
         self._require_operational()
         body = await json_body(request)
         if "script" in body:

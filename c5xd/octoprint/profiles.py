@@ -10,11 +10,11 @@ from typing import TYPE_CHECKING
 
 from aiohttp import web
 
-from ..errors import not_found
+from c5xd.http.errors import not_found
 from .common import TAG, base_url
 
 if TYPE_CHECKING:
-    from ..server import Server
+    from c5xd.http.server import Server
 
 PROFILE_ID = "_default"
 

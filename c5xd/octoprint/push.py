@@ -20,12 +20,12 @@ from typing import TYPE_CHECKING
 
 from aiohttp import web
 
-from .. import __version__
+from c5xd import __version__
 from . import state
 from .common import SERVER_VERSION, TAG
 
 if TYPE_CHECKING:
-    from ..server import Server
+    from c5xd.http.server import Server
     from .job import JobApi
     from .server_info import ServerInfo
 

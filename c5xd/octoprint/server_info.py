@@ -15,12 +15,12 @@ from typing import TYPE_CHECKING
 
 from aiohttp import web
 
-from .. import __version__
-from ..errors import ApiError, not_found
+from c5xd import __version__
+from c5xd.http.errors import ApiError, not_found
 from .common import API_VERSION, SERVER_VERSION, TAG, no_content
 
 if TYPE_CHECKING:
-    from ..server import Server
+    from c5xd.http.server import Server
     from .profiles import PrinterProfile
 
 UUID_SETTING = "octoprint.uuid"
@@ -66,7 +66,7 @@ class ServerInfo:
         return value
 
     def user(self, request: web.Request) -> dict:
-        from ..auth import USER
+        from c5xd.http.auth import USER
         name = request.get(USER) or DEFAULT_USER
         return {"name": name, "active": True, "user": True, "admin": True, "apikey": None,
                 "settings": {}, "groups": ["admins", "users"], "permissions": PERMISSIONS,
@@ -104,10 +104,10 @@ class ServerInfo:
                         "tracking": {"enabled": False, "unique_id": self.unique_id}}})
 
     async def handle_login(self, request: web.Request) -> web.Response:
-        from ..jobs import json_body
+        from c5xd.jobs.store import json_body
         if request.content_type == "application/x-www-form-urlencoded":
             # OctoPrint takes form values too (its own client posts a form)
-            from ..bodies import read_limited
+            from c5xd.http.bodies import read_limited
             from urllib.parse import parse_qsl
             raw = await read_limited(request, 64 * 1024, "a login form")
             body = dict(parse_qsl(raw.decode("utf-8", "replace")))

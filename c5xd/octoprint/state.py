@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from ..printer import Printer
+    from c5xd.printer.printer import Printer
 
 # c5xd's state -> OctoPrint's state text and the flags that are set in it
 _STATES = {

@@ -21,15 +21,15 @@ from typing import TYPE_CHECKING
 
 from aiohttp import web
 
-from ..bodies import depth_ok
-from ..errors import ApiError, bad_request, conflict
-from ..uploads import read_multipart, safe_name
+from c5xd.http.bodies import depth_ok
+from c5xd.http.errors import ApiError, bad_request, conflict
+from c5xd.http.uploads import read_multipart, safe_name
 from . import bgcode, state
 from .common import TAG, base_url, file_url, is_true
 from .files import ACTIVE, check_location, clean_folder
 
 if TYPE_CHECKING:
-    from ..server import Server
+    from c5xd.http.server import Server
     from .files import Files
 
 TEXT_PARTS = {"print", "select", "path", "filename", "userdata", "noOverwrite", "foldername"}

@@ -42,7 +42,7 @@ def read_toolpath(path: str):
 
 
 def run(args) -> int:
-    from c5xd import machines
+    from c5xd.machine import bundled as machines
 
     args.machine = str(machines.resolve(args.machine, (Path.cwd(),), option="--machine"))
     tp = read_toolpath(args.toolpath)

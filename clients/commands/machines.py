@@ -11,7 +11,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from c5xd import machines
+    from c5xd.machine import bundled as machines
     from kinematics import load_machine
 
     for entry in machines.bundled():

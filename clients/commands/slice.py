@@ -87,7 +87,7 @@ def settings_from_args(args) -> dict:
 
 
 def run(args) -> int:
-    from c5xd import machines
+    from c5xd.machine import bundled as machines
     from slicing import SliceSettings, slice_files
 
     if args.gcode and not args.machine:

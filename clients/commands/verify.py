@@ -32,7 +32,7 @@ def _load_mesh(path: str):
 
 
 def run(args) -> int:
-    from c5xd import machines
+    from c5xd.machine import bundled as machines
     from kinematics import load_machine
     from kinematics.verify import verify_gcode
 

@@ -1,1 +1,1 @@
-"""The web dashboard's static files (served by c5xd/dashboard.py); a package so installs carry them."""
+"""The web dashboard's static files (served by c5xd/dashboard/routes.py); a package so installs carry them."""

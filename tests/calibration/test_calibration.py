@@ -4,8 +4,7 @@ import asyncio
 import numpy as np
 import pytest
 
-from c5xd.calibration import (CalibrationError, fit_a_axis, fit_circle, run_a_axis,
-                              run_platter_centre, run_tool_z_offset)
+from c5xd.probing.calibration import CalibrationError, fit_a_axis, fit_circle, run_a_axis, run_platter_centre, run_tool_z_offset
 from c5xd.link import PrinterLink
 from c5xd.sim import Cylinder, MachineLimits, MachineTruth, start_simulator
 
@@ -144,7 +143,7 @@ def test_fits_on_exact_data_and_their_refusals():
 def test_the_b_axis_direction_is_recovered_to_a_hundredth_of_a_degree(lean_deg, toward):
     """A B axis a few hundredths of a degree off square (the case where slicing near the pole
     used to go wrong), found from the platter top; the reference block is stepped around."""
-    from c5xd.calibration import run_b_axis
+    from c5xd.probing.calibration import run_b_axis
     t, d = np.radians(lean_deg), np.radians(toward)
     u_b = (np.sin(t) * np.cos(d), np.sin(t) * np.sin(d), np.cos(t))
     truth = MachineTruth(c_a=(150.0, 100.3, 39.8), c_b=(150.2, 100.3, 52.25), u_b=u_b,

@@ -8,7 +8,7 @@ import sys
 import pytest
 import yaml
 
-from c5xd import machines
+from c5xd.machine import bundled as machines
 from c5xd.config import ConfigError, check_machine, load_config
 
 from .conftest import EXAMPLE, REPO

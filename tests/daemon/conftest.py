@@ -44,7 +44,7 @@ class Daemon:
         self._thread = threading.Thread(target=self._run, daemon=True)
 
     def _run(self) -> None:
-        from c5xd.server import Server, run_server
+        from c5xd.http.server import Server, run_server
 
         async def main():
             self.loop = asyncio.get_running_loop()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from c5xd.printer import Printer
+from c5xd.printer.printer import Printer
 
 from .conftest import FAST_SETTINGS, conformal_files
 

@@ -1,5 +1,5 @@
 """The console feed on the event stream: each typed command once, every line tagged with whose
-it is, so a console can hide the daemon's own polling (c5xd/console.py)."""
+it is, so a console can hide the daemon's own polling (c5xd/printer/console.py)."""
 from __future__ import annotations
 
 import json
@@ -8,7 +8,7 @@ import time
 
 import requests
 
-from c5xd.console import SOURCES
+from c5xd.printer.console import SOURCES
 
 from .conftest import gcode_bytes
 

@@ -8,7 +8,7 @@ import time
 import numpy as np
 import requests
 
-from c5xd.heaters import HeaterHistory
+from c5xd.printer.heaters import HeaterHistory
 
 from .conftest import FAST_SETTINGS, conformal_files, gcode_bytes, wait_until
 
@@ -98,8 +98,8 @@ def test_a_placement_that_cannot_be_resolved_says_why():
     # in the daemon's worker, as the slicer would: a sphere has no flat face to stand on
     import trimesh
 
-    from c5xd.dashboard import _resolve_placement
-    from c5xd.machines import resolve
+    from c5xd.dashboard.routes import _resolve_placement
+    from c5xd.machine.bundled import resolve
     import tempfile
     with tempfile.TemporaryDirectory() as folder:
         mesh = f"{folder}/ball.stl"

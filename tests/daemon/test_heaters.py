@@ -1,4 +1,4 @@
-"""Heaters by their configured names: set and off (c5xd/heaters.py), refused while printing,
+"""Heaters by their configured names: set and off (c5xd/printer/heaters.py), refused while printing,
 and the tool in use in the printer's status."""
 from __future__ import annotations
 

@@ -56,7 +56,7 @@ def test_a_job_s_lines_go_out_on_the_send_ahead_path(make_daemon, slow_board, mo
 def test_a_print_s_lines_reach_the_console_whole_and_in_batches(make_daemon, slow_board):
     """Every line of a print is in the console, in order, yet the link thread hands them to the
     daemon's loop in batches: waking that loop for each line made the link thread wait for the
-    GIL after its next read and write, every line (c5xd/connection.py)."""
+    GIL after its next read and write, every line (c5xd/printer/connection.py)."""
     daemon = make_daemon(**{"printer.port": slow_board.port, "simulator.enabled": False})
     daemon.wait_connected()
     loop = daemon.loop

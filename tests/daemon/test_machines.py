@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from c5xd.printer import Printer
+from c5xd.printer.printer import Printer
 
 from .conftest import FAST_SETTINGS, REPO, conformal_files, wait_status
 

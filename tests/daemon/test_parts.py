@@ -6,10 +6,10 @@ import logging
 import pytest
 
 from c5xd.bus import Bus
-from c5xd.jobs import STATES, TRANSITIONS, JobManager
-from c5xd.machine import Machine
-from c5xd.printer import Printer
-from c5xd.queue import JobQueue
+from c5xd.jobs.store import STATES, TRANSITIONS, JobManager
+from c5xd.machine.model import Machine
+from c5xd.printer.printer import Printer
+from c5xd.jobs.queue import JobQueue
 
 from .conftest import gcode_bytes
 

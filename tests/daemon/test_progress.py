@@ -1,4 +1,4 @@
-"""One progress model (c5xd/progress.py): fraction and time left from the G-code's own time
+"""One progress model (c5xd/printer/progress.py): fraction and time left from the G-code's own time
 estimate, the same figures in the printer's status, the print_progress events and the job."""
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import time
 import numpy as np
 import requests
 
-from c5xd.progress import TABLE, planned_seconds
+from c5xd.printer.progress import TABLE, planned_seconds
 
 from .conftest import wait_until
 

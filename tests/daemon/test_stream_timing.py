@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import time
 
-from c5xd.print_run import PrintRun
+from c5xd.printer.print_run import PrintRun
 
 
 def test_the_longest_gap_counts_from_the_link_having_the_job():

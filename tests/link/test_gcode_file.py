@@ -2,7 +2,7 @@
 and cleaned line by line, would: same order, same text, same file line numbers."""
 from __future__ import annotations
 
-from c5xd.gcode_file import BLOCK, GcodeFile
+from c5xd.printer.gcode_file import BLOCK, GcodeFile
 from c5xd.link.protocol import clean_line
 
 

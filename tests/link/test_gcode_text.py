@@ -1,10 +1,10 @@
-"""G-code text, once (c5xd.gcode): what the printer streams and counts, what the upload check
+"""G-code text, once (c5xd.printer.gcode): what the printer streams and counts, what the upload check
 accepts; and the simulator's own tokeniser, which must read every line as the host does."""
 from __future__ import annotations
 
 import pytest
 
-from c5xd.gcode import commands, is_command, words
+from c5xd.printer.gcode import commands, is_command, words
 from c5xd.sim.firmware import parse_words
 
 TEXT = """; a job

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from c5xd.link import PauseGeometry, PrinterLink
-from c5xd.gcode import ModalState
+from c5xd.printer.gcode import ModalState
 from c5xd.link.pause import pause_moves, resume_moves
 from c5xd.sim import Dome, MachineLimits, MachineTruth, start_simulator
 from tests.link.helpers import executed, segments_inside

@@ -23,12 +23,12 @@ import logging
 from collections import deque
 from typing import TYPE_CHECKING, Any, Callable
 
-from .link.thread import LinkThread, to_loop
+from c5xd.link.thread import LinkThread, to_loop
 
 if TYPE_CHECKING:
-    from .server import Server
+    from c5xd.http.server import Server
 
-log = logging.getLogger("c5xd.connection")
+log = logging.getLogger("c5xd.printer.connection")
 
 POLL_PERIOD = 2.0        # s between status polls (M105, M114)
 CONSOLE_BACKLOG = 20000  # lines held for the daemon's loop while it is busy
@@ -86,7 +86,7 @@ class Connection:
     async def connect(self) -> None:
         """(Re)open the link (starting the simulator first when it is the printer); the state
         says how it went (``connected``, or ``error`` with the reason)."""
-        from .link import LinkError
+        from c5xd.link import LinkError
         port = self.config.printer.port
         try:
             truth = await asyncio.to_thread(self.machine.truth, self.SIM_AS_BUILT) \
@@ -123,7 +123,7 @@ class Connection:
             self._flush_lines()
 
     def _live(self):
-        from .link import LinkError
+        from c5xd.link import LinkError
         if self.link is None:
             raise LinkError("the printer is not connected")
         return self.link
@@ -190,14 +190,14 @@ class Connection:
 
     # -- on the link thread -----------------------------------------------------------------
     async def _connect_there(self, truth) -> str:
-        from .link import PrinterLink
+        from c5xd.link import PrinterLink
         pc = self.config.printer
         port = pc.port
         if self.config.simulate:
             if self.sim is not None and self.halted:
                 self.sim.reset()  # the simulated board reboots, as a real one is reset
             if self.sim is None:
-                from .sim import start_simulator
+                from c5xd.sim import start_simulator
                 machine = self.machine
                 self.sim = await start_simulator(
                     dialect=self.config.simulator.dialect, sim_speed=self.config.simulator.speed,
@@ -235,7 +235,7 @@ class Connection:
     async def _poll(self) -> None:
         """Temperatures and position every POLL_PERIOD (a fresh link at once, so status shows a
         position from the start); not while a console command is under way."""
-        from .link import LinkError
+        from c5xd.link import LinkError
         tick = 0
         while True:
             await asyncio.sleep(0.5)

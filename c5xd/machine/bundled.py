@@ -15,7 +15,7 @@ from pathlib import Path
 import yaml
 
 DEFAULT = "e3d-toolchanger"
-_CHECKOUT = Path(__file__).resolve().parents[1]
+_CHECKOUT = Path(__file__).resolve().parents[2]
 _SUFFIXES = (".yaml", ".yml")
 
 

@@ -12,7 +12,7 @@ from typing import Callable
 from aiohttp import web
 from aiohttp.http_exceptions import HttpProcessingError
 
-log = logging.getLogger("c5xd.errors")
+log = logging.getLogger("c5xd.http.errors")
 
 # Which error shape a request gets: OctoPrint's endpoints answer as OctoPrint does
 # (``{"error": "message"}``), so its clients show the message; all others in c5xd's shape.

@@ -4,8 +4,8 @@
 machine's own command for that heater (``M104 T<n> S<t>`` for a tool, ``M140 S<t>`` for the bed)
 through the console, so it is guarded as the console is: refused (409) while a job prints (a
 changed temperature mid-print spoils the part; pause it first), refused while the printer is
-not connected. The names are the machine config's (``c5xd/machine.py``); the active tool is the
-last ``T<n>`` the link sent (``c5xd/console.py``), shown by the printer's status as ``tool``.
+not connected. The names are the machine config's (``c5xd/machine/model.py``); the active tool is the
+last ``T<n>`` the link sent (``c5xd/printer/console.py``), shown by the printer's status as ``tool``.
 
 The daemon keeps the last 10 minutes of every heater's temperature and target itself (a sample
 every 2 s, the status poll's period, in a bounded ring): ``GET /api/printer/heaters/history``
@@ -20,14 +20,14 @@ from typing import TYPE_CHECKING
 
 from aiohttp import web
 
-from .errors import bad_request, not_found
+from c5xd.http.errors import bad_request, not_found
 
 if TYPE_CHECKING:
-    from .server import Server
+    from c5xd.http.server import Server
 
 MAX_TARGET = {"tool": 350.0, "bed": 150.0}   # °C: beyond what any heater here may be asked
 HISTORY_S = 600.0    # the graph's window
-SAMPLE_S = 2.0       # the status poll's period (c5xd/connection.py): faster samples repeat it
+SAMPLE_S = 2.0       # the status poll's period (c5xd/printer/connection.py): faster samples repeat it
 
 
 class HeaterHistory:
@@ -103,7 +103,7 @@ class Heaters:
         return f"M140 S{value}" if heater.tool is None else f"M104 T{heater.tool} S{value}"
 
     async def handle_set(self, request: web.Request) -> web.Response:
-        from .jobs import json_body
+        from c5xd.jobs.store import json_body
         body = await json_body(request)
         if set(body) != {"target"}:
             raise bad_request("the body is {\"target\": °C} (0: off), nothing else")

@@ -17,8 +17,8 @@ from typing import Callable
 
 from aiohttp import web
 
-from .config import AuthConfig
-from .errors import error_style, render_error
+from c5xd.config import AuthConfig
+from c5xd.http.errors import error_style, render_error
 
 OPEN_PATHS = frozenset({"/healthz", "/"})
 # asking for a key, and OctoPrint's push socket (its clients authenticate inside it)

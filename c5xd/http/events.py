@@ -13,7 +13,7 @@ from typing import Any
 
 from aiohttp import web
 
-from .openapi import comma_list
+from c5xd.http.openapi import comma_list
 
 EVENT_NAMES = ("job_changed", "job_removed", "queue_changed", "printer_status",
                "slicing_progress", "print_progress", "console", "console_lines",
@@ -104,7 +104,7 @@ class EventBus:
         names = {n.strip() for n in raw.split(",") if n.strip()}
         unknown = names - set(EVENT_NAMES)
         if unknown:
-            from .errors import bad_request
+            from c5xd.http.errors import bad_request
             raise bad_request(f"unknown event name(s) {', '.join(sorted(unknown))}; "
                               f"known: {', '.join(EVENT_NAMES)}")
         return names

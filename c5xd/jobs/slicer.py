@@ -18,16 +18,16 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
-from .errors import ApiError, bad_request
+from c5xd.http.errors import ApiError, bad_request
 
 if TYPE_CHECKING:
-    from .server import Server
+    from c5xd.http.server import Server
 
-log = logging.getLogger("c5xd.slicer")
+log = logging.getLogger("c5xd.jobs.slicer")
 
 PROGRESS_FILE = "progress.json"
 BASE_FILE = "base.gcode"  # a whole-part job's base part (jobs.FILES["base"])
-PRELOAD = ["c5xd.slicer", "c5xd.gcode_check", "numpy", "scipy.spatial", "trimesh", "slicing", "kinematics",
+PRELOAD = ["c5xd.jobs.slicer", "c5xd.jobs.gcode_check", "numpy", "scipy.spatial", "trimesh", "slicing", "kinematics",
            "kinematics.gcode"]
 _context = None
 
@@ -141,10 +141,10 @@ SMALL_GCODE = 64 * 1024   # bytes: G-code this small is checked in a thread, not
 
 def gcode_file_error(path: str, name: str, max_line: int, extended: bool,
                      machine=None) -> str | None:
-    """The G-code upload check (c5xd/gcode_check.py), its error as text; with the machine
+    """The G-code upload check (c5xd/jobs/gcode_check.py), its error as text; with the machine
     model, a planar file's extrusion is also checked against the platter top and the travel
     (kinematics/placement.py ``planar_range_error``, the reading ``base_extents`` does)."""
-    from .gcode_check import GcodeError, check_gcode
+    from c5xd.jobs.gcode_check import GcodeError, check_gcode
     try:
         check_gcode(path, name, max_line, extended)
     except GcodeError as exc:
@@ -485,7 +485,7 @@ class Slicer:
             (job_dir / PROGRESS_FILE).unlink(missing_ok=True)
             self.progress[job_id] = 0.0
             jobs.set_state(job_id, "slicing", reason=None, position=job["position"])
-            from .jobs import mesh_file
+            from c5xd.jobs.store import mesh_file
             run = WorkerRun(self.context, slice_job, str(job_dir), str(mesh_file(job_dir)),
                             job["settings"], str(self.server.config.machine_path()),
                             calibration["offsets"] if calibration else None,

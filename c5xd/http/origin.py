@@ -24,7 +24,7 @@ from urllib.parse import urlsplit
 
 from aiohttp import web
 
-from .errors import error_response
+from c5xd.http.errors import error_response
 
 
 def wildcard(pattern: str) -> re.Pattern:

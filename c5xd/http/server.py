@@ -15,26 +15,27 @@ from typing import TYPE_CHECKING, Awaitable, Callable, TypeVar
 
 from aiohttp import web
 
-from . import __version__, openapi
-from .auth import Authorizer
-from .bodies import JSON_LIMIT_KEY
-from .config import Config
-from .errors import ERROR_STYLE, error_middleware
-from .bus import Bus
-from .events import EventBus
-from .origin import OriginGuard
-from .storage import Storage
+from c5xd import __version__
+from c5xd.http import openapi
+from c5xd.http.auth import Authorizer
+from c5xd.http.bodies import JSON_LIMIT_KEY
+from c5xd.config import Config
+from c5xd.http.errors import ERROR_STYLE, error_middleware
+from c5xd.bus import Bus
+from c5xd.http.events import EventBus
+from c5xd.http.origin import OriginGuard
+from c5xd.storage import Storage
 
 log = logging.getLogger("c5xd")
 
 if TYPE_CHECKING:
-    from .jobs import JobManager
-    from .machine import Machine
-    from .offsets import Calibration
-    from .printer import Printer
-    from .progress import ProgressModel
-    from .queue import JobQueue
-    from .slicer import Slicer
+    from c5xd.jobs.store import JobManager
+    from c5xd.machine.model import Machine
+    from c5xd.probing.offsets import Calibration
+    from c5xd.printer.printer import Printer
+    from c5xd.printer.progress import ProgressModel
+    from c5xd.jobs.queue import JobQueue
+    from c5xd.jobs.slicer import Slicer
 
 T = TypeVar("T")
 Handler = Callable[[web.Request], Awaitable[web.StreamResponse]]
@@ -104,25 +105,25 @@ class Server:
 
     def _load_components(self) -> None:
         # Imported here so each module stays importable on its own (tests, tools).
-        from .jobs import JobManager
-        from .machine import Machine
-        from .octoprint import OctoPrintCompat
-        from .offsets import Calibration
-        from .printer import Printer
-        from .queue import JobQueue
-        from .slicer import Slicer
+        from c5xd.jobs.store import JobManager
+        from c5xd.machine.model import Machine
+        from c5xd.octoprint import OctoPrintCompat
+        from c5xd.probing.offsets import Calibration
+        from c5xd.printer.printer import Printer
+        from c5xd.jobs.queue import JobQueue
+        from c5xd.jobs.slicer import Slicer
         self.components["machine"] = Machine(self)
         self.components["printer"] = Printer(self)
-        from .progress import ProgressModel
+        from c5xd.printer.progress import ProgressModel
         self.components["progress"] = ProgressModel(self)
-        from .heaters import Heaters
+        from c5xd.printer.heaters import Heaters
         self.components["heaters"] = Heaters(self)
         self.components["calibration"] = Calibration(self)
         self.components["slicer"] = Slicer(self)
         self.components["jobs"] = JobManager(self)
         self.components["queue"] = JobQueue(self)
         self.components["octoprint"] = OctoPrintCompat(self)
-        from .dashboard import Dashboard
+        from c5xd.dashboard.routes import Dashboard
         self.components["dashboard"] = Dashboard(self)
 
     # -- typed lookup: parts get each other by type, created in one place, in dependency order

@@ -18,14 +18,14 @@ from typing import TYPE_CHECKING, Any
 
 from aiohttp import web
 
-from .connection import Connection
-from .errors import ApiError, bad_request, conflict
-from .gcode import commands as gcode_commands
-from .print_run import LINE_FILE, LineRecorder, PrintRun, PrintRunner  # noqa: F401  (their home)
+from c5xd.printer.connection import Connection
+from c5xd.http.errors import ApiError, bad_request, conflict
+from c5xd.printer.gcode import commands as gcode_commands
+from c5xd.printer.print_run import LINE_FILE, LineRecorder, PrintRun, PrintRunner
 
 if TYPE_CHECKING:
-    from .machine import Machine
-    from .server import Server
+    from c5xd.machine.model import Machine
+    from c5xd.http.server import Server
 
 log = logging.getLogger("c5xd.printer")
 
@@ -44,7 +44,7 @@ class Printer:
         self._console_lock = asyncio.Lock()
         # when the connection last changed state, by the daemon's clock: a page's "lost since"
         self._conn_seen: tuple[str, float] = (self.conn.state, time.time())
-        from .console import ConsoleFeed   # every line once, tagged user / job / poll / ...
+        from c5xd.printer.console import ConsoleFeed
         self.feed = ConsoleFeed(server.events, printing=lambda: self.run is not None)
         server.bus.subscribe("machine:changed", self._machine_changed)
 
@@ -229,7 +229,7 @@ class Printer:
                                               for k, v in temperatures.items()}),
             "position": machine.position(position),   # keyed by the configured letters
             "rotary": machine.rotary_status(position),
-            "tool": self.feed.tool,   # the tool in use: the last T<n> sent (c5xd/console.py)
+            "tool": self.feed.tool,   # the tool in use: the last T<n> sent (c5xd/printer/console.py)
             "axes": [a.describe() for a in machine.axes],
             "job": None, "time": time.time(),
             "link": {k: link.get(k) for k in ("port", "lines", "disconnect_reason")}}
@@ -238,7 +238,7 @@ class Printer:
             line = r.file_line(r.acked - 1) if r.acked else 0
             out["job"] = {"id": r.job["id"], "name": r.job["name"], "line": r.acked,
                           "file_line": line, "total_lines": r.total,
-                          # progress, time_left, finish_at: the one model (c5xd/progress.py)
+                          # progress, time_left, finish_at: the one model (c5xd/printer/progress.py)
                           **self.server.progress.figures(r.job["id"], r.acked, r.total),
                           "elapsed": round(r.elapsed(), 1),
                           "max_line_gap_ms": round(r.max_gap * 1000, 2),
@@ -280,7 +280,7 @@ class Printer:
         return web.json_response(self.status())
 
     async def handle_gcode(self, request: web.Request) -> web.Response:
-        from .jobs import json_body
+        from c5xd.jobs.store import json_body
         body = await json_body(request)
         command = body.get("command")
         if not isinstance(command, str) or not command.strip():
@@ -301,7 +301,7 @@ class Printer:
 
     async def console(self, lines: list[str]) -> list[str]:
         """Send console lines one by one; the firmware's replies."""
-        from .link import LinkError
+        from c5xd.link import LinkError
         self.check_console()
         replies: list[str] = []
         async with self._console_lock, self.feed.user():

@@ -12,7 +12,7 @@ from typing import Any
 
 from aiohttp import web
 
-from .errors import ApiError, bad_request
+from c5xd.http.errors import ApiError, bad_request
 
 MAX_DEPTH = 32
 JSON_LIMIT = 1024 * 1024

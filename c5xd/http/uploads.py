@@ -13,7 +13,7 @@ from pathlib import Path
 from aiohttp import BodyPartReader, web
 from aiohttp.http_exceptions import HttpProcessingError
 
-from .errors import ApiError, bad_request
+from c5xd.http.errors import ApiError, bad_request
 
 CHUNK = 256 * 1024
 _UNSAFE = re.compile(r"[^\w.+\- ()\[\]]+")

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .link.protocol import clean_line
+from c5xd.link.protocol import clean_line
 
 BLOCK = 2048
 READ = 256 * 1024

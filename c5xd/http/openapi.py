@@ -8,10 +8,10 @@ from __future__ import annotations
 import re
 from typing import TYPE_CHECKING
 
-from . import __version__
+from c5xd import __version__
 
 if TYPE_CHECKING:
-    from .server import Endpoint
+    from c5xd.http.server import Endpoint
 
 _ERROR = {"type": "object", "required": ["error"], "properties": {"error": {
     "type": "object", "required": ["code", "message"],

@@ -18,12 +18,12 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
-from .errors import conflict
-from .gcode_file import GcodeFile
+from c5xd.http.errors import conflict
+from c5xd.printer.gcode_file import GcodeFile
 
 if TYPE_CHECKING:
-    from .connection import Connection
-    from .server import Server
+    from c5xd.printer.connection import Connection
+    from c5xd.http.server import Server
 
 log = logging.getLogger("c5xd.printer")
 
@@ -224,9 +224,9 @@ class PrintRunner:
         final, reason = "failed", None
         saver = result = None
         try:
-            from .jobs import FILES
+            from c5xd.jobs.store import FILES
             path = self.storage.job_dir(job_id) / FILES["gcode"]
-            # read from disk as it streams (c5xd/gcode_file.py), never held whole in memory
+            # read from disk as it streams (c5xd/printer/gcode_file.py), never held whole in memory
             run.commands = await asyncio.to_thread(GcodeFile.scan, path)
             self.storage.update_job(job_id, total_lines=run.total)
             self.recorder.open(job_id, run.total)
@@ -329,7 +329,7 @@ class PrintRunner:
         return run
 
     async def _link_call(self, what: str, coro) -> None:
-        from .link import LinkError
+        from c5xd.link import LinkError
         try:
             await coro
         except LinkError as exc:

@@ -25,10 +25,10 @@ import re
 from collections import deque
 from typing import TYPE_CHECKING, Callable
 
-from .gcode import clean_line, command_word
+from c5xd.printer.gcode import clean_line, command_word
 
 if TYPE_CHECKING:
-    from .events import EventBus
+    from c5xd.http.events import EventBus
 
 # console_lines: the same lines gathered for up to 50 ms (or 1,000 lines) into one event, each
 # [direction, source, line]: at print speed one event per line costs more than the lines.

@@ -31,12 +31,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .gcode_file import _command, _lines
+from c5xd.printer.gcode_file import _command, _lines
 
 if TYPE_CHECKING:
-    from .server import Server
+    from c5xd.http.server import Server
 
-log = logging.getLogger("c5xd.progress")
+log = logging.getLogger("c5xd.printer.progress")
 
 TABLE = "timetable.npy"
 _WORD = re.compile(r"([A-Z])\s*([-+]?\d*\.?\d+(?:[eE][-+]?\d+)?)")
@@ -138,7 +138,7 @@ class ProgressModel:
             self.tables.pop(id, None)     # re-sliced or finished: built again when it prints
 
     async def _build(self, job_id: str) -> None:
-        from .jobs import FILES
+        from c5xd.jobs.store import FILES
         try:
             folder = self.server.storage.job_dir(job_id)
             gcode, cached = folder / FILES["gcode"], folder / TABLE
@@ -146,7 +146,7 @@ class ProgressModel:
                 data = await asyncio.to_thread(np.load, cached)
                 table, source = data[:-1], ("m73" if data[-1] else "planned")
             else:
-                from .slicer import batch_pool, in_pool
+                from c5xd.jobs.slicer import batch_pool, in_pool
                 if self._pool is None:
                     self._pool = batch_pool()
                 machine = self.server.machine

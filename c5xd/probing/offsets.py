@@ -19,13 +19,13 @@ from typing import TYPE_CHECKING, Any
 from aiohttp import web
 import kinematics  # noqa: F401  (loaded with the daemon: see jobs.py)
 
-from .errors import ApiError, bad_request, conflict, not_found
-from .gcode import clean_line, command_word
+from c5xd.http.errors import ApiError, bad_request, conflict, not_found
+from c5xd.printer.gcode import clean_line, command_word
 
 if TYPE_CHECKING:
-    from .server import Server
+    from c5xd.http.server import Server
 
-log = logging.getLogger("c5xd.offsets")
+log = logging.getLogger("c5xd.probing.offsets")
 
 _VEC3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
 # What Machine.with_calibration takes; the machine model still judges the values.
@@ -194,16 +194,16 @@ class Calibration:
 
     # -- routines -------------------------------------------------------------------------
     def routines(self) -> dict[str, Any]:
-        """Public coroutine functions ``run_*`` in the c5xd.calibration* modules, by name."""
-        import c5xd
+        """Public coroutine functions ``run_*`` in the c5xd.probing.calibration* modules, by name."""
+        from c5xd import probing
         found: dict[str, Any] = {}
-        for info in pkgutil.iter_modules(c5xd.__path__):
+        for info in pkgutil.iter_modules(probing.__path__):
             if not info.name.startswith("calibration"):
                 continue
             try:
-                module = importlib.import_module(f"c5xd.{info.name}")
+                module = importlib.import_module(f"{probing.__name__}.{info.name}")
             except Exception as exc:
-                log.warning("cannot import c5xd.%s: %s", info.name, exc)
+                log.warning("cannot import %s.%s: %s", probing.__name__, info.name, exc)
                 continue
             for name, fn in vars(module).items():
                 if name.startswith("run_") and inspect.iscoroutinefunction(fn):
@@ -216,7 +216,7 @@ class Calibration:
             for name, fn in sorted(self.routines().items())]})
 
     async def handle_run(self, request: web.Request) -> web.Response:
-        from .jobs import json_body
+        from c5xd.jobs.store import json_body
         body = await json_body(request)
         routines = self.routines()
         name = body.get("routine")
@@ -241,7 +241,7 @@ class Calibration:
         run = self.running = RoutineRun(name)
         self._progress()
         try:
-            # the routine probes on the link's own thread (c5xd/connection.py); its progress
+            # the routine probes on the link's own thread (c5xd/printer/connection.py); its progress
             # comes back to this loop
             loop = asyncio.get_running_loop()
             changed = lambda: loop.call_soon_threadsafe(self._progress)  # noqa: E731
@@ -274,7 +274,7 @@ class Calibration:
 
     async def _lift_clear(self, printer) -> None:
         """After a stop: the probe lifted straight up, clear of the part, then the end script."""
-        from .link import LinkError
+        from c5xd.link import LinkError
         machine = self.server.machine
         try:
             # where the probe really is (moves done, then asked), so the lift reaches the
@@ -300,7 +300,7 @@ class Calibration:
                                   "running": self.running.describe() if self.running else None})
 
     async def handle_set(self, request: web.Request) -> web.Response:
-        from .jobs import json_body
+        from c5xd.jobs.store import json_body
         body = await json_body(request)
         method = body.get("method", "manual")
         if not isinstance(method, str):

@@ -22,13 +22,13 @@ from aiohttp import web
 # second, which would stall the event loop (and a print's stream) in the middle of a request.
 from slicing import SliceInputError, SliceSettings
 
-from .bodies import PAGING, json_body, page, parse_json, query_int  # noqa: F401  (json_body: used by the other components)
-from .errors import ApiError, bad_request, conflict, not_found
-from .openapi import comma_list
-from .uploads import NAME_SCHEMA, Part, content_disposition, read_multipart, safe_name
+from c5xd.http.bodies import PAGING, json_body, page, parse_json, query_int
+from c5xd.http.errors import ApiError, bad_request, conflict, not_found
+from c5xd.http.openapi import comma_list
+from c5xd.http.uploads import NAME_SCHEMA, Part, content_disposition, read_multipart, safe_name
 
 if TYPE_CHECKING:
-    from .server import Server
+    from c5xd.http.server import Server
 
 STATES = ("queued", "slicing", "ready", "printing", "paused", "done", "failed", "cancelled")
 WAITING = ("queued", "slicing", "ready")          # in the queue, not yet printing
@@ -365,7 +365,7 @@ class JobManager:
 
     async def accept_toolpath(self, parts: dict[str, Part], staged: Path, name: str | None) -> dict:
         """A tool-path file and its mesh, turned into G-code here (as `c5x gcode` does): a G-code job."""
-        from .slicer import TOOLPATH_OPTIONS, toolpath_gcode
+        from c5xd.jobs.slicer import TOOLPATH_OPTIONS, toolpath_gcode
         extra = sorted(set(parts) - {"toolpath", "mesh", "settings"})
         if extra or "mesh" not in parts:
             raise bad_request("a tool-path job takes the parts toolpath and mesh (and settings); "

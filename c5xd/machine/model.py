@@ -22,12 +22,12 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from .link.pause import PauseGeometry, num
+from c5xd.link.pause import PauseGeometry, num
 
 if TYPE_CHECKING:
-    from .server import Server
+    from c5xd.http.server import Server
 
-log = logging.getLogger("c5xd.machine")
+log = logging.getLogger("c5xd.machine.model")
 
 # a pause lifts to where no part up to this tall, at any tilt, can reach the nozzle
 PAUSE_PART_HEIGHT = 50.0
@@ -227,7 +227,7 @@ class Machine:
         """The simulator's travel: the machine config's axis ranges (None: the simulator's own)."""
         if self.nominal is None:
             return None
-        from .sim import MachineLimits
+        from c5xd.sim import MachineLimits
         ax = self.nominal.config.axes
         tilt = ax.tilt
         a = (tilt.min if tilt.min is not None else -math.inf,
@@ -259,7 +259,7 @@ class Machine:
         ever turns it) the size of its platter, its top ``shift["c_B"]`` off Z 0."""
         if self.nominal is None:
             return None
-        from .sim import MachineTruth
+        from c5xd.sim import MachineTruth
         c = self.nominal.config
         tool_error = {int(k): float(v) for k, v in (shift.get("tool_z_error") or {}).items()}
         g = c.geometry

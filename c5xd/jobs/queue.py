@@ -23,13 +23,13 @@ from typing import TYPE_CHECKING
 
 from aiohttp import web
 
-from .bodies import PAGE, PAGING, page
-from .errors import bad_request, conflict
+from c5xd.http.bodies import PAGE, PAGING, page
+from c5xd.http.errors import bad_request, conflict
 
 if TYPE_CHECKING:
-    from .server import Server
+    from c5xd.http.server import Server
 
-log = logging.getLogger("c5xd.queue")
+log = logging.getLogger("c5xd.jobs.queue")
 
 WAITING = ["queued", "slicing", "ready"]
 HELD = ("queue.autostart is off: each job waits at ready until it is started (Print on the job, "
@@ -175,7 +175,7 @@ class JobQueue:
         return web.json_response(self.describe())
 
     async def handle_order(self, request: web.Request) -> web.Response:
-        from .jobs import json_body
+        from c5xd.jobs.store import json_body
         body = await json_body(request)
         ids = body.get("jobs")
         if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):

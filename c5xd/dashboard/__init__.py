@@ -1,0 +1,1 @@
+"""The bundled web dashboard's routes."""

@@ -1,0 +1,1 @@
+"""Jobs: the store and its state machine, the queue, slicing workers, the upload check."""

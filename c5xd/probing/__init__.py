@@ -1,0 +1,1 @@
+"""Probing: calibration routines and the stored offsets."""
