@@ -17,7 +17,7 @@ from aiohttp import web
 from c5xd.http.errors import conflict, not_found
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
 
 # the package clients.dashboard, wherever it is installed (pip installs it as a plain folder)
 ROOT = Path(str(importlib.resources.files("clients.dashboard")))
@@ -26,7 +26,7 @@ TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css", ".s
 
 
 class Dashboard:
-    def __init__(self, server: "Server", root: Path = ROOT):
+    def __init__(self, server: "Daemon", root: Path = ROOT):
         self.server = server
         self.root = root
         reg = server.register_endpoint
@@ -71,7 +71,7 @@ class Dashboard:
                                                "Cache-Control": "no-cache"})
 
     async def handle_paths(self, request: web.Request) -> web.StreamResponse:
-        from c5xd.jobs.store import FILES
+        from c5xd.jobs.files import FILES
         job = self.server.jobs.get(request.match_info["id"])
         folder = self.server.storage.job_dir(job["id"])
         gcode, cached = folder / FILES["gcode"], folder / PATHS
@@ -87,7 +87,7 @@ class Dashboard:
 
     async def _in_worker(self, fn, *args):
         """``fn(*args)`` in the dashboard's worker process (started by its first call)."""
-        from c5xd.jobs.slicer import batch_pool, in_pool
+        from c5xd.jobs.workers import batch_pool, in_pool
         if self._pool is None:
             self._pool = batch_pool()
         return await in_pool(self._pool, fn, *args)
@@ -118,7 +118,7 @@ class Dashboard:
         """The slicer's resolved placement (the report's) when there is one; a G-code job's from
         its header (a plain slicer's G-code names none: its moves are in P, identity); before
         slicing, the setting resolved as the slicer will (``_resolve_placement``), or why not."""
-        from c5xd.jobs.store import FILES
+        from c5xd.jobs.files import FILES
         job = self.server.jobs.get(request.match_info["id"])
         placed = ((job.get("report") or {}).get("gcode") or {}).get("placement")
         how = (job.get("settings") or {}).get("placement")
@@ -148,7 +148,7 @@ class Dashboard:
     async def _resolve(self, job: dict, how) -> dict:
         """The job's placement before it is sliced, once per job revision and calibration (the
         machine's geometry is in it): auto and base are the mesh's work, in the worker."""
-        from c5xd.jobs.store import FILES, mesh_file
+        from c5xd.jobs.files import FILES, mesh_file
         import json
         calibration = self.server.machine.calibration
         key = (job["id"], job["revision"], json.dumps(calibration, sort_keys=True, default=str))
@@ -167,7 +167,7 @@ class Dashboard:
             self._pool.shutdown(wait=False, cancel_futures=True)
 
     async def handle_mesh_stl(self, request: web.Request) -> web.StreamResponse:
-        from c5xd.jobs.store import mesh_file
+        from c5xd.jobs.files import mesh_file
         job = self.server.jobs.get(request.match_info["id"])
         path = mesh_file(self.server.storage.job_dir(job["id"]))
         if path is None:

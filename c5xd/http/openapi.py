@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 from c5xd import __version__
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Endpoint
+    from c5xd.http.endpoints import Endpoint
 
 _ERROR = {"type": "object", "required": ["error"], "properties": {"error": {
     "type": "object", "required": ["code", "message"],

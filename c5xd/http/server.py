@@ -8,16 +8,15 @@ from __future__ import annotations
 import asyncio
 import gc
 import logging
-import re
 import time
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Awaitable, Callable, TypeVar
+from typing import TYPE_CHECKING, Callable, TypeVar
 
 from aiohttp import web
 
 from c5xd import __version__
 from c5xd.http import openapi
 from c5xd.http.auth import Authorizer
+from c5xd.http.endpoints import Endpoint, Handler
 from c5xd.http.bodies import JSON_LIMIT_KEY
 from c5xd.config import Config
 from c5xd.http.errors import ERROR_STYLE, error_middleware
@@ -38,35 +37,7 @@ if TYPE_CHECKING:
     from c5xd.jobs.slicer import Slicer
 
 T = TypeVar("T")
-Handler = Callable[[web.Request], Awaitable[web.StreamResponse]]
 SERVER_KEY: web.AppKey["Server"] = web.AppKey("server")
-
-
-@dataclass
-class Endpoint:
-    method: str
-    path: str
-    handler: Handler
-    summary: str
-    tag: str = "server"
-    description: str = ""
-    body: dict | None = None          # OpenAPI requestBody.content
-    params: dict[str, str | dict] = field(default_factory=dict)   # query: description or schema
-    path_schemas: dict[str, dict] = field(default_factory=dict)
-    response_schema: dict | None = None   # for a non-JSON response type
-    status: int = 200
-    schema: str = "Object"
-    response_type: str = "application/json"
-
-    @property
-    def doc_path(self) -> str:
-        """The path as documented: '{id:regex}' (the router's own match rule) is '{id}'."""
-        return re.sub(r"{(\w+):[^}]*}", r"{\1}", self.path)
-
-    @property
-    def operation_id(self) -> str:
-        words = [w.strip("{}") for w in self.doc_path.split("/") if w and w != "api"]
-        return self.method.lower() + "_" + "_".join(words).replace(".", "_")
 
 
 class Server:

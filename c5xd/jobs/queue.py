@@ -27,7 +27,7 @@ from c5xd.http.bodies import PAGE, PAGING, page
 from c5xd.http.errors import bad_request, conflict
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
 
 log = logging.getLogger("c5xd.jobs.queue")
 
@@ -37,7 +37,7 @@ HELD = ("queue.autostart is off: each job waits at ready until it is started (Pr
 
 
 class JobQueue:
-    def __init__(self, server: "Server"):
+    def __init__(self, server: "Daemon"):
         self.server = server
         self.storage = server.storage
         self.autostart = server.config.queue.autostart
@@ -175,7 +175,7 @@ class JobQueue:
         return web.json_response(self.describe())
 
     async def handle_order(self, request: web.Request) -> web.Response:
-        from c5xd.jobs.store import json_body
+        from c5xd.http.bodies import json_body
         body = await json_body(request)
         ids = body.get("jobs")
         if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):

@@ -10,7 +10,6 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
-import multiprocessing
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -19,28 +18,15 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
 from c5xd.http.errors import ApiError, bad_request
+from c5xd.jobs.workers import init_worker, noop, worker_context
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
 
 log = logging.getLogger("c5xd.jobs.slicer")
 
 PROGRESS_FILE = "progress.json"
 BASE_FILE = "base.gcode"  # a whole-part job's base part (jobs.FILES["base"])
-PRELOAD = ["c5xd.jobs.slicer", "c5xd.jobs.gcode_check", "numpy", "scipy.spatial", "trimesh", "slicing", "kinematics",
-           "kinematics.gcode"]
-_context = None
-
-
-def worker_context(method: str = "forkserver"):
-    global _context
-    if _context is None:
-        _context = multiprocessing.get_context(method)
-        if method == "forkserver":
-            _context.set_forkserver_preload(PRELOAD)
-    return _context
-
-
 # ---------------------------------------------------------------------------------------------
 # Worker side: plain functions, run in the child process. They return errors as data, since a
 # library's exception class may not survive pickling back to the daemon.
@@ -259,57 +245,6 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
 # ---------------------------------------------------------------------------------------------
 # Daemon side.
 
-def _noop() -> None:
-    return None
-
-
-def _init_worker(daemon_pid: int, nice: int) -> None:
-    """Worker initializer. Slicing is batch work: at a lower CPU priority it takes what the
-    daemon's event loop (status answers, the print stream) leaves, on a busy machine too."""
-    if nice:
-        try:
-            os.nice(nice)
-        except OSError:
-            pass
-    _exit_with_daemon(daemon_pid)
-
-
-def _exit_with_daemon(daemon_pid: int) -> None:
-    """End this worker when the daemon is gone.
-
-    A pool worker forked by the forkserver is not the daemon's child, and it holds both ends
-    of its task pipe, so a killed daemon would leave it waiting for work forever (and keep the
-    forkserver alive). A thread that polls the daemon's pid ends it instead.
-    """
-    import threading
-
-    def watch():
-        while True:
-            time.sleep(1.0)
-            try:
-                os.kill(daemon_pid, 0)
-            except ProcessLookupError:
-                os._exit(1)
-            except PermissionError:
-                pass
-    threading.Thread(target=watch, daemon=True, name="c5xd-daemon-watch").start()
-
-
-def batch_pool(nice: int = 10) -> ProcessPoolExecutor:
-    """A one-worker pool for the daemon's other batch work (replays, time tables): the same
-    start method and the same watch on the daemon, so a killed daemon leaves no worker (nor,
-    through it, a forkserver) behind."""
-    return ProcessPoolExecutor(max_workers=1, mp_context=worker_context(),
-                               initializer=_init_worker, initargs=(os.getpid(), nice))
-
-
-async def in_pool(pool: ProcessPoolExecutor, fn: Callable, *args):
-    """``fn(*args)`` in ``pool``'s worker. A pool starts its process on its first submit (a
-    forkserver fork; the first time, the forkserver's imports: seconds on a busy machine), so
-    the submit is made in a thread: on the event loop it held every request meanwhile."""
-    return await asyncio.wrap_future(await asyncio.to_thread(pool.submit, fn, *args))
-
-
 class WorkerRun:
     """One call in its own worker process, which ``kill`` ends at once.
 
@@ -326,7 +261,7 @@ class WorkerRun:
     async def start(self) -> "WorkerRun":
         def launch():
             executor = ProcessPoolExecutor(max_workers=1, mp_context=self.context,
-                                           initializer=_init_worker,
+                                           initializer=init_worker,
                                            initargs=(os.getpid(), self.nice))
             return executor, executor.submit(self.fn, *self.args)
         self.executor, future = await asyncio.to_thread(launch)
@@ -356,7 +291,7 @@ class WorkerRun:
 
 
 class Slicer:
-    def __init__(self, server: "Server"):
+    def __init__(self, server: "Daemon"):
         self.server = server
         self.storage = server.storage
         self.config = server.config.slicing
@@ -377,7 +312,7 @@ class Slicer:
 
     async def _warm_up(self) -> None:
         try:
-            run = await WorkerRun(self.context, _noop).start()
+            run = await WorkerRun(self.context, noop).start()
             await run.result()
         except Exception as exc:  # a broken worker setup shows again, with context, on use
             log.warning("warming the slicing workers failed: %s", exc)
@@ -485,7 +420,7 @@ class Slicer:
             (job_dir / PROGRESS_FILE).unlink(missing_ok=True)
             self.progress[job_id] = 0.0
             jobs.set_state(job_id, "slicing", reason=None, position=job["position"])
-            from c5xd.jobs.store import mesh_file
+            from c5xd.jobs.files import mesh_file
             run = WorkerRun(self.context, slice_job, str(job_dir), str(mesh_file(job_dir)),
                             job["settings"], str(self.server.config.machine_path()),
                             calibration["offsets"] if calibration else None,

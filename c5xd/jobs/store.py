@@ -25,10 +25,11 @@ from slicing import SliceInputError, SliceSettings
 from c5xd.http.bodies import PAGING, json_body, page, parse_json, query_int
 from c5xd.http.errors import ApiError, bad_request, conflict, not_found
 from c5xd.http.openapi import comma_list
+from c5xd.jobs.files import FILES, MESH_TYPES, mesh_file
 from c5xd.http.uploads import NAME_SCHEMA, Part, content_disposition, read_multipart, safe_name
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
 
 STATES = ("queued", "slicing", "ready", "printing", "paused", "done", "failed", "cancelled")
 WAITING = ("queued", "slicing", "ready")          # in the queue, not yet printing
@@ -48,10 +49,6 @@ TRANSITIONS = {
     "cancelled": {"queued"},
 }
 
-MESH_TYPES = ("stl", "obj", "ply", "3mf", "off", "glb", "gltf")
-# Fixed on-disk names: nothing a client sends becomes a path.
-FILES = {"boundary": "boundary.json", "gcode": "job.gcode", "toolpath": "toolpath.json",
-         "report": "report.json", "base": "base.gcode"}
 EXPORT_FORMAT = "c5xd-job/1"
 # /api/jobs/{id}, except that 'import' is not a job id: its own route (POST) answers other
 # methods with 405 and the right Allow, rather than "no job with id 'import'"
@@ -124,11 +121,6 @@ def new_id() -> str:
     return uuid.uuid4().hex[:12]
 
 
-def mesh_file(job_dir: Path) -> Path | None:
-    found = sorted(job_dir.glob("mesh.*"))
-    return found[0] if found else None
-
-
 def parse_settings(data: Any, where: str = "settings", with_base: bool = False) -> dict:
     """Validate conformal settings (the options of ``c5x slice``); returns them all, filled in."""
     if not isinstance(data, dict):
@@ -145,7 +137,7 @@ def parse_settings(data: Any, where: str = "settings", with_base: bool = False) 
 
 
 class JobManager:
-    def __init__(self, server: "Server"):
+    def __init__(self, server: "Daemon"):
         self.server = server
         self.storage = server.storage
         self.limits = server.config.limits

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 from c5xd.link.pause import PauseGeometry, num
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
 
 log = logging.getLogger("c5xd.machine.model")
 
@@ -92,7 +92,7 @@ def _heaters(config) -> tuple[Heater, ...]:
 class Machine:
     """What the printer side knows of the machine; ``model`` is the calibrated kinematics one."""
 
-    def __init__(self, server: "Server | None" = None, *, path: str | None = None):
+    def __init__(self, server: "Daemon | None" = None, *, path: str | None = None):
         self.server = server
         self.path = path if path is not None else str(server.config.machine_path())
         self.nominal = self._load()

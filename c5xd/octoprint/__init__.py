@@ -14,11 +14,11 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
 
 
 class OctoPrintCompat:
-    def __init__(self, server: "Server"):
+    def __init__(self, server: "Daemon"):
         from .appkeys import AppKeys
         from .connection import ConnectionApi
         from .files import Files

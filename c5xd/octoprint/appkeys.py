@@ -24,7 +24,7 @@ from c5xd.http.errors import ApiError, bad_request, not_found
 from .common import TAG, base_url, no_content
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
 
 KEYS_SETTING = "appkeys.keys"
 POLL_TIMEOUT = 10.0       # s without a poll before a request lapses
@@ -52,7 +52,7 @@ def _hash(key: str) -> str:
 
 
 class AppKeys:
-    def __init__(self, server: "Server"):
+    def __init__(self, server: "Daemon"):
         self.server = server
         self.pending: dict[str, Pending] = {}     # by app_token
         self.allowed: dict[str, str] = {}         # app_token -> key, until the app fetches it
@@ -133,7 +133,7 @@ class AppKeys:
         return no_content()
 
     async def handle_request(self, request: web.Request) -> web.Response:
-        from c5xd.jobs.store import json_body
+        from c5xd.http.bodies import json_body
         body = await json_body(request)
         app, user = body.get("app"), body.get("user") or None
         if not isinstance(app, str) or not app.strip():
@@ -169,7 +169,7 @@ class AppKeys:
         return web.json_response(self.describe())
 
     async def handle_decide(self, request: web.Request) -> web.Response:
-        from c5xd.jobs.store import json_body
+        from c5xd.http.bodies import json_body
         body = await json_body(request)
         if not isinstance(body.get("decision"), bool):
             raise bad_request("decision must be true (allow) or false (deny)")

@@ -41,7 +41,7 @@ def file_url(request: web.Request, path: str) -> str:
 
 async def command(request: web.Request, valid: dict[str, list[str]]) -> tuple[str, dict]:
     """OctoPrint's ``{"command": ..., <parameters>}`` body: the command and the whole body."""
-    from c5xd.jobs.store import json_body
+    from c5xd.http.bodies import json_body
     body = await json_body(request)
     name = body.get("command")
     if not isinstance(name, str) or name not in valid:

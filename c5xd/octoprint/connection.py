@@ -16,12 +16,12 @@ from .common import TAG, command, no_content
 from .profiles import PROFILE_ID
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
     from .profiles import PrinterProfile
 
 
 class ConnectionApi:
-    def __init__(self, server: "Server", profile: "PrinterProfile"):
+    def __init__(self, server: "Daemon", profile: "PrinterProfile"):
         self.server = server
         self.profile = profile
         reg = server.register_endpoint

@@ -24,7 +24,7 @@ from . import analysis, state
 from .common import TAG, base_url, command, file_url, is_true, no_content
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
 
 C5XD_FOLDER = "c5xd"
 SELECTED = "octoprint.selected"
@@ -49,7 +49,7 @@ def clean_folder(folder: str | None, what: str = "path") -> str:
 
 
 class Files:
-    def __init__(self, server: "Server"):
+    def __init__(self, server: "Daemon"):
         self.server = server
         self._analysis: dict[str, dict] = {}
         reg = server.register_endpoint
@@ -71,7 +71,7 @@ class Files:
 
     # -- the path <-> job index -----------------------------------------------------------
     def gcode_path(self, job: dict) -> Path:
-        from c5xd.jobs.store import FILES
+        from c5xd.jobs.files import FILES
         return self.server.storage.job_dir(job["id"]) / FILES["gcode"]
 
     def path_of(self, job: dict) -> str | None:

@@ -17,12 +17,12 @@ from . import state
 from .common import TAG, command, no_content
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
     from .files import Files
 
 
 class JobApi:
-    def __init__(self, server: "Server", files: "Files"):
+    def __init__(self, server: "Daemon", files: "Files"):
         self.server = server
         self.files = files
         reg = server.register_endpoint

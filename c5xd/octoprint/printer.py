@@ -20,7 +20,7 @@ from . import state
 from .common import TAG, command, is_true, no_content
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
     from .profiles import PrinterProfile
 
 log = logging.getLogger("c5xd.octoprint")
@@ -30,7 +30,7 @@ _NOT_OPERATIONAL = "Printer is not operational"
 
 
 class PrinterApi:
-    def __init__(self, server: "Server", profile: "PrinterProfile"):
+    def __init__(self, server: "Daemon", profile: "PrinterProfile"):
         self.server = server
         self.profile = profile
         self._sending: set[asyncio.Task] = set()
@@ -180,7 +180,7 @@ class PrinterApi:
         return no_content()
 
     async def handle_command(self, request: web.Request) -> web.Response:
-        from c5xd.jobs.store import json_body
+        from c5xd.http.bodies import json_body
         from c5xd.printer.printer import gcode_commands
         self._require_operational()
         body = await json_body(request)

@@ -14,13 +14,13 @@ from c5xd.http.errors import not_found
 from .common import TAG, base_url
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
 
 PROFILE_ID = "_default"
 
 
 class PrinterProfile:
-    def __init__(self, server: "Server"):
+    def __init__(self, server: "Daemon"):
         self.server = server
         reg = server.register_endpoint
         reg("GET", "/api/printerprofiles", self.handle_list, tag=TAG,

@@ -25,7 +25,7 @@ from . import state
 from .common import SERVER_VERSION, TAG
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
     from .job import JobApi
     from .server_info import ServerInfo
 
@@ -38,7 +38,7 @@ EVENTS = {"printing": "PrintStarted", "paused": "PrintPaused", "done": "PrintDon
 
 
 class Push:
-    def __init__(self, server: "Server", server_info: "ServerInfo", job: "JobApi"):
+    def __init__(self, server: "Daemon", server_info: "ServerInfo", job: "JobApi"):
         self.server = server
         self.server_info = server_info
         self.job = job

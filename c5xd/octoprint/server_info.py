@@ -20,7 +20,7 @@ from c5xd.http.errors import ApiError, not_found
 from .common import API_VERSION, SERVER_VERSION, TAG, no_content
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
     from .profiles import PrinterProfile
 
 UUID_SETTING = "octoprint.uuid"
@@ -32,7 +32,7 @@ PERMISSIONS = ["STATUS", "CONNECTION", "CONTROL", "FILES_LIST", "FILES_UPLOAD",
 
 
 class ServerInfo:
-    def __init__(self, server: "Server", profile: "PrinterProfile"):
+    def __init__(self, server: "Daemon", profile: "PrinterProfile"):
         self.server = server
         self.profile = profile
         self.sessions: dict[str, str] = {}   # passive-login session -> user, newest last
@@ -104,7 +104,7 @@ class ServerInfo:
                         "tracking": {"enabled": False, "unique_id": self.unique_id}}})
 
     async def handle_login(self, request: web.Request) -> web.Response:
-        from c5xd.jobs.store import json_body
+        from c5xd.http.bodies import json_body
         if request.content_type == "application/x-www-form-urlencoded":
             # OctoPrint takes form values too (its own client posts a form)
             from c5xd.http.bodies import read_limited

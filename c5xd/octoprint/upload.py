@@ -29,7 +29,7 @@ from .common import TAG, base_url, file_url, is_true
 from .files import ACTIVE, check_location, clean_folder
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
     from .files import Files
 
 TEXT_PARTS = {"print", "select", "path", "filename", "userdata", "noOverwrite", "foldername"}
@@ -49,7 +49,7 @@ BODY = {"multipart/form-data": {"schema": {"type": "object", "required": ["file"
 
 
 class Upload:
-    def __init__(self, server: "Server", files: "Files"):
+    def __init__(self, server: "Daemon", files: "Files"):
         self.server = server
         self.files = files
         server.register_endpoint(

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any, Callable
 from c5xd.link.thread import LinkThread, to_loop
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
 
 log = logging.getLogger("c5xd.printer.connection")
 
@@ -41,7 +41,7 @@ class Connection:
     SIM_AS_BUILT = {"c_A": (0.25, 0.35, -0.2), "c_B": (0.3, -0.25, 0.15),
                     "tool_z_error": {1: 0.12}}   # tool 1's tip 0.12 mm higher than configured
 
-    def __init__(self, server: "Server", *, on_event: Callable[[str, dict], None],
+    def __init__(self, server: "Daemon", *, on_event: Callable[[str, dict], None],
                  on_console: Callable[[str, str], None]):
         self.server = server
         self.config = server.config

@@ -23,7 +23,7 @@ from aiohttp import web
 from c5xd.http.errors import bad_request, not_found
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
 
 MAX_TARGET = {"tool": 350.0, "bed": 150.0}   # °C: beyond what any heater here may be asked
 HISTORY_S = 600.0    # the graph's window
@@ -56,7 +56,7 @@ class HeaterHistory:
 
 
 class Heaters:
-    def __init__(self, server: "Server"):
+    def __init__(self, server: "Daemon"):
         self.server = server
         self.history = HeaterHistory()
         self._task: asyncio.Task | None = None
@@ -103,7 +103,7 @@ class Heaters:
         return f"M140 S{value}" if heater.tool is None else f"M104 T{heater.tool} S{value}"
 
     async def handle_set(self, request: web.Request) -> web.Response:
-        from c5xd.jobs.store import json_body
+        from c5xd.http.bodies import json_body
         body = await json_body(request)
         if set(body) != {"target"}:
             raise bad_request("the body is {\"target\": °C} (0: off), nothing else")

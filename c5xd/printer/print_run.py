@@ -23,7 +23,7 @@ from c5xd.printer.gcode_file import GcodeFile
 
 if TYPE_CHECKING:
     from c5xd.printer.connection import Connection
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
 
 log = logging.getLogger("c5xd.printer")
 
@@ -153,7 +153,7 @@ class PrintRun:
 
 
 class PrintRunner:
-    def __init__(self, server: "Server", connection: "Connection", *, publish_status):
+    def __init__(self, server: "Daemon", connection: "Connection", *, publish_status):
         self.server = server
         self.storage = server.storage
         self.conn = connection
@@ -224,7 +224,7 @@ class PrintRunner:
         final, reason = "failed", None
         saver = result = None
         try:
-            from c5xd.jobs.store import FILES
+            from c5xd.jobs.files import FILES
             path = self.storage.job_dir(job_id) / FILES["gcode"]
             # read from disk as it streams (c5xd/printer/gcode_file.py), never held whole in memory
             run.commands = await asyncio.to_thread(GcodeFile.scan, path)

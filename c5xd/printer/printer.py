@@ -25,7 +25,7 @@ from c5xd.printer.print_run import LINE_FILE, LineRecorder, PrintRun, PrintRunne
 
 if TYPE_CHECKING:
     from c5xd.machine.model import Machine
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
 
 log = logging.getLogger("c5xd.printer")
 
@@ -33,7 +33,7 @@ log = logging.getLogger("c5xd.printer")
 class Printer:
     SIM_AS_BUILT = Connection.SIM_AS_BUILT
 
-    def __init__(self, server: "Server"):
+    def __init__(self, server: "Daemon"):
         self.server = server
         self.config = server.config
         self.storage = server.storage
@@ -280,7 +280,7 @@ class Printer:
         return web.json_response(self.status())
 
     async def handle_gcode(self, request: web.Request) -> web.Response:
-        from c5xd.jobs.store import json_body
+        from c5xd.http.bodies import json_body
         body = await json_body(request)
         command = body.get("command")
         if not isinstance(command, str) or not command.strip():

@@ -34,7 +34,7 @@ import numpy as np
 from c5xd.printer.gcode_file import _command, _lines
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
 
 log = logging.getLogger("c5xd.printer.progress")
 
@@ -112,7 +112,7 @@ def planned_seconds(path: str | Path, linear: str, rotary: str = "") -> tuple[np
 
 
 class ProgressModel:
-    def __init__(self, server: "Server"):
+    def __init__(self, server: "Daemon"):
         self.server = server
         self.tables: dict[str, tuple[np.ndarray, str]] = {}   # job id -> (cumulative s, source)
         self._pool: ProcessPoolExecutor | None = None
@@ -138,7 +138,7 @@ class ProgressModel:
             self.tables.pop(id, None)     # re-sliced or finished: built again when it prints
 
     async def _build(self, job_id: str) -> None:
-        from c5xd.jobs.store import FILES
+        from c5xd.jobs.files import FILES
         try:
             folder = self.server.storage.job_dir(job_id)
             gcode, cached = folder / FILES["gcode"], folder / TABLE
@@ -146,7 +146,7 @@ class ProgressModel:
                 data = await asyncio.to_thread(np.load, cached)
                 table, source = data[:-1], ("m73" if data[-1] else "planned")
             else:
-                from c5xd.jobs.slicer import batch_pool, in_pool
+                from c5xd.jobs.workers import batch_pool, in_pool
                 if self._pool is None:
                     self._pool = batch_pool()
                 machine = self.server.machine

@@ -23,7 +23,7 @@ from c5xd.http.errors import ApiError, bad_request, conflict, not_found
 from c5xd.printer.gcode import clean_line, command_word
 
 if TYPE_CHECKING:
-    from c5xd.http.server import Server
+    from c5xd.daemon import Daemon
 
 log = logging.getLogger("c5xd.probing.offsets")
 
@@ -93,7 +93,7 @@ class _TrackedLink:
 
 
 class Calibration:
-    def __init__(self, server: "Server"):
+    def __init__(self, server: "Daemon"):
         self.server = server
         self.storage = server.storage
         self.running: RoutineRun | None = None
@@ -216,7 +216,7 @@ class Calibration:
             for name, fn in sorted(self.routines().items())]})
 
     async def handle_run(self, request: web.Request) -> web.Response:
-        from c5xd.jobs.store import json_body
+        from c5xd.http.bodies import json_body
         body = await json_body(request)
         routines = self.routines()
         name = body.get("routine")
@@ -300,7 +300,7 @@ class Calibration:
                                   "running": self.running.describe() if self.running else None})
 
     async def handle_set(self, request: web.Request) -> web.Response:
-        from c5xd.jobs.store import json_body
+        from c5xd.http.bodies import json_body
         body = await json_body(request)
         method = body.get("method", "manual")
         if not isinstance(method, str):
