@@ -41,12 +41,13 @@ class Daemon(DaemonProcess):
 
     def wait_state(self, job_id: str, states, timeout: float = 60.0) -> dict:
         states = (states,) if isinstance(states, str) else tuple(states)
-        return self.wait(lambda: (lambda j: j if j["state"] in states else None)(
-            self.get(f"/api/jobs/{job_id}").json()), f"job {job_id} to reach {states}", timeout)
+        return wait_until(lambda: self.get(f"/api/jobs/{job_id}").json(),
+                          f"job {job_id} to reach {states}", timeout,
+                          until=lambda job: job["state"] in states)
 
     def wait_connected(self) -> dict:
-        return self.wait(lambda: (lambda s: s if s["connection"] == "connected" else None)(
-            self.get("/api/c5xd/printer").json()), "the printer to connect", 30)
+        return wait_until(lambda: self.get("/api/c5xd/printer").json(), "the printer to connect",
+                          30, until=lambda status: status["connection"] == "connected")
 
     def terminate(self) -> int:
         if self.proc.poll() is None:

@@ -23,8 +23,9 @@ import requests
 from .conftest import Daemon
 
 CHROMIUM = "/usr/bin/chromium"
-pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists() and not shutil.which("chromium"),
-                                reason="Debian's chromium is not installed (apt-get install chromium)")
+pytestmark = [pytest.mark.browser,
+              pytest.mark.skipif(not Path(CHROMIUM).exists() and not shutil.which("chromium"),
+                                 reason="Debian's chromium is not installed (apt-get install chromium)")]
 
 ATTACK = """<!doctype html><html><body>
 <form id="up" method="post" enctype="multipart/form-data" target="sink">

@@ -19,6 +19,7 @@ import pytest
 import requests
 
 from c5xd.config import load_config
+from tests.waiting import holds_for, wait_until  # noqa: F401 (the daemon tests import them here)
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "examples" / "buzzer"
@@ -83,24 +84,20 @@ class Daemon:
         return requests.request(method, self.url + path, timeout=60, **kw)
 
     def wait_state(self, job_id, states, timeout=60.0) -> dict:
+        """The job once it is in one of ``states``."""
         states = (states,) if isinstance(states, str) else tuple(states)
-        deadline = time.monotonic() + timeout
-        job = None
-        while time.monotonic() < deadline:
-            job = self.get(f"/api/jobs/{job_id}").json()
-            if job["state"] in states:
-                return job
-            time.sleep(0.05)
-        raise AssertionError(f"job {job_id} never reached {states}; last: {job}")
+        return wait_until(lambda: self.get(f"/api/jobs/{job_id}").json(),
+                          f"job {job_id} to reach {states}", timeout,
+                          until=lambda job: job["state"] in states)
 
     def wait_connected(self, timeout=30.0) -> dict:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            status = self.get("/api/c5xd/printer").json()
-            if status["connection"] == "connected":
-                return status
-            time.sleep(0.05)
-        raise AssertionError(f"printer never connected: {status}")
+        """The printer's status once its link is connected."""
+        return wait_status(self, lambda s: s["connection"] == "connected", "connected", timeout)
+
+    def wait_line(self, line: int, timeout=30.0) -> dict:
+        """The printer's status once its job's acknowledged line is at least ``line``."""
+        return wait_status(self, lambda s: s["job"] is not None and s["job"]["line"] >= line,
+                           f"the job at line {line}", timeout)
 
 
 @pytest.fixture
@@ -159,6 +156,7 @@ class DaemonProcess:
     post = Daemon.post
     wait_state = Daemon.wait_state
     wait_connected = Daemon.wait_connected
+    wait_line = Daemon.wait_line
 
 
 @pytest.fixture
@@ -178,13 +176,8 @@ def daemon_process(tmp_path):
 
 def wait_status(d, predicate, what, timeout=60.0):
     """The printer status once ``predicate(status)`` holds (AssertionError after ``timeout``)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        status = d.get("/api/c5xd/printer").json()
-        if predicate(status):
-            return status
-        time.sleep(0.02)
-    raise AssertionError(f"never {what}: {status}")
+    return wait_until(lambda: d.get("/api/c5xd/printer").json(), what, timeout, interval=0.02,
+                      until=predicate)
 
 
 def gcode_bytes(n_moves: int = 50) -> bytes:
@@ -204,14 +197,3 @@ def conformal_files(boundary: str = "boundary.json", settings: dict | None = Non
             "boundary": (boundary, (EXAMPLE / boundary).read_bytes()),
             "settings": (None, json.dumps(s))}
 
-
-def wait_until(predicate, what: str, timeout: float = 30.0):
-    """``predicate()``'s value once it is true (AssertionError after ``timeout``)."""
-    deadline = time.monotonic() + timeout
-    last = None
-    while time.monotonic() < deadline:
-        last = predicate()
-        if last:
-            return last
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what} (last: {last!r})")

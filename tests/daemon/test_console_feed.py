@@ -22,10 +22,11 @@ def collect(url: str, until, event: str = "console") -> tuple[list[dict], thread
 
     def run():
         with requests.get(url + f"/api/events?events={event}", stream=True, timeout=60) as resp:
-            started.set()
             end = time.monotonic() + 30
             for raw in resp.iter_lines(decode_unicode=True):
-                if raw and raw.startswith("data:"):
+                if raw == ": connected":   # the daemon's first word once it has subscribed us
+                    started.set()
+                elif raw and raw.startswith("data:"):
                     data = json.loads(raw[5:])
                     assert not data.get("dropped"), "the test's client fell behind"
                     if event == "console_lines":
@@ -37,8 +38,7 @@ def collect(url: str, until, event: str = "console") -> tuple[list[dict], thread
                         return
     t = threading.Thread(target=run, daemon=True)
     t.start()
-    started.wait(10)
-    time.sleep(0.2)
+    assert started.wait(30), "the event stream never said it was connected"
     return lines, t
 
 

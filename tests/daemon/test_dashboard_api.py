@@ -10,7 +10,7 @@ import requests
 
 from c5xd.printer.heaters import HeaterHistory
 
-from .conftest import FAST_SETTINGS, conformal_files, gcode_bytes, wait_until
+from .conftest import FAST_SETTINGS, conformal_files, gcode_bytes, holds_for, wait_until
 
 
 def test_heater_history_is_the_daemons_own_samples(daemon):
@@ -47,15 +47,16 @@ def test_connection_since_is_when_the_link_changed(daemon):
     status = daemon.wait_connected()
     connected_since = status["connection_since"]
     assert connected_since <= time.time()
-    time.sleep(2.5)   # a status poll or two later: still the same moment
-    assert daemon.get("/api/c5xd/printer").json()["connection_since"] == connected_since
+    # a status poll or two (every 2 s) later: still the same moment
+    holds_for(lambda: daemon.get("/api/c5xd/printer").json()["connection_since"] == connected_since,
+              "the moment it connected", 2.5)
     before = time.time()
     r = requests.post(daemon.url + "/api/connection", json={"command": "disconnect"}, timeout=10)
     assert r.status_code == 204, r.text
     lost = daemon.get("/api/c5xd/printer").json()
     assert lost["connection"] != "connected" and before - 0.01 <= lost["connection_since"] <= time.time()
-    time.sleep(1.0)
-    assert daemon.get("/api/c5xd/printer").json()["connection_since"] == lost["connection_since"]
+    holds_for(lambda: daemon.get("/api/c5xd/printer").json()["connection_since"]
+              == lost["connection_since"], "the moment it was lost", 1.0)
 
 
 def test_machine_tools_materials_and_platter(daemon):
@@ -117,6 +118,6 @@ def test_the_first_replay_does_not_hold_the_event_loop(daemon):
     wait_until(lambda: daemon.get("/healthz").status_code == 200, "the daemon up")
     time.sleep(1.0)
     assert daemon.get(f"/api/jobs/{job['id']}/paths.json").status_code == 200
-    time.sleep(0.3)
+    time.sleep(0.3)   # the lag watcher's turns (every 0.1 s) after the request: what it measures
     lag = daemon.get("/healthz").json()["loop_lag_ms"]["max"]
     assert lag < 400, f"the event loop was held {lag:.0f} ms"

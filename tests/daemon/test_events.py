@@ -9,7 +9,9 @@ import time
 import aiohttp
 import requests
 
-from .conftest import gcode_bytes
+from tests.waiting import await_until
+
+from .conftest import gcode_bytes, wait_until
 
 
 def sse_events(resp):
@@ -54,11 +56,9 @@ def test_queue_event_when_a_print_ends(daemon):
     reader.start()
     job = daemon.post("/api/jobs", files={"gcode": ("a.gcode", gcode_bytes())}).json()
     daemon.wait_state(job["id"], "done")
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline:
-        if job["id"] in currents and currents[-1] is None and currents.index(job["id"]) < len(currents) - 1:
-            break
-        time.sleep(0.05)
+    wait_until(lambda: list(currents), "a queue_changed event saying the printer is free again",
+               10, until=lambda c: job["id"] in c and c[-1] is None
+               and c.index(job["id"]) < len(c) - 1)
     resp.close()
     assert job["id"] in currents, currents
     assert currents[-1] is None, f"no queue_changed event said the printer was free again: {currents}"
@@ -73,10 +73,14 @@ def test_websocket_sees_removal(daemon):
     daemon.post("/api/queue/pause")
     job = daemon.post("/api/jobs", files={"gcode": ("a.gcode", gcode_bytes())}).json()
 
+    before = len(daemon.server.events.subscribers)
+
     async def watch():
         async with aiohttp.ClientSession() as s:
             async with s.ws_connect(daemon.url + "/api/websocket?events=job_removed") as ws:
-                await asyncio.sleep(0.1)
+                # the handshake's answer goes out a moment before the daemon subscribes it
+                await await_until(lambda: len(daemon.server.events.subscribers) > before,
+                                  "the websocket subscribed", 10)
                 await asyncio.to_thread(daemon.request, "DELETE", f"/api/jobs/{job['id']}")
                 msg = await asyncio.wait_for(ws.receive_json(), 10)
                 return msg

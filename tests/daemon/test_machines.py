@@ -5,14 +5,13 @@ nozzle lifted); an emergency stop and a reconnect; calibration where the kind ha
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
 
 from c5xd.printer.printer import Printer
 
-from .conftest import FAST_SETTINGS, REPO, conformal_files, wait_status
+from .conftest import FAST_SETTINGS, REPO, conformal_files, holds_for, wait_status, wait_until
 
 CARTESIAN = REPO / "tests" / "daemon" / "machines" / "cartesian.yaml"
 MACHINES = {
@@ -88,8 +87,8 @@ def test_machine_end_to_end(name, make_daemon, tmp_path):
                    and s["position"]["Z"] >= lift_z - 1e-3, "lifted")
     assert all(top["position"][a] == pytest.approx(saved[a]) for a in letters if a != "Z")
     line = paused["job"]["line"]
-    time.sleep(0.3)
-    assert d.get("/api/c5xd/printer").json()["job"]["line"] == line          # really held
+    holds_for(lambda: d.get("/api/c5xd/printer").json()["job"]["line"] == line,
+              "the paused line", 0.3)                                 # really held, for a while
     assert d.post("/api/printer/resume").status_code == 200
     job = d.wait_state(job["id"], ("done", "failed"), timeout=180)
     assert job["state"] == "done", job["reason"]
@@ -121,10 +120,7 @@ def test_machine_end_to_end(name, make_daemon, tmp_path):
     assert "emergency stop" in d.wait_state(third["id"], "failed")["reason"]
     # M112 is on the wire when the daemon answers; the board reads it a moment later (its
     # simulator runs on the link's thread, which may not have had its next turn yet)
-    deadline = time.monotonic() + 2.0
-    while not sim.firmware.halted and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert sim.firmware.halted
+    wait_until(lambda: sim.firmware.halted, "the board halted", 2.0, interval=0.01)
     resp = d.post("/api/printer/connect")
     assert resp.status_code == 200 and resp.json()["state"] == "idle", resp.text
 

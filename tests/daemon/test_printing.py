@@ -2,12 +2,10 @@
 queue order, re-slicing on a settings change, export and resubmission, OctoPrint upload."""
 from __future__ import annotations
 
-import time
-
 import pytest
 import requests
 
-from .conftest import FAST_SETTINGS, conformal_files, gcode_bytes
+from .conftest import FAST_SETTINGS, conformal_files, gcode_bytes, holds_for, wait_status
 
 
 def submit_gcode(d, name, n_moves=50):
@@ -49,28 +47,21 @@ def test_pause_resume_cancel(daemon):
     daemon.wait_connected()
     job = submit_gcode(daemon, "long", 20000)
     daemon.wait_state(job["id"], "printing")
-    deadline = time.monotonic() + 10   # past the homing, down at the job's Z1.0
-    while daemon.get("/api/c5xd/printer").json()["job"]["line"] < 20 and time.monotonic() < deadline:
-        time.sleep(0.02)
+    daemon.wait_line(20)   # past the homing, down at the job's Z
     resp = daemon.post("/api/printer/pause")
     assert resp.status_code == 200, resp.text
     assert daemon.get(f"/api/jobs/{job['id']}").json()["state"] == "paused"
     line = daemon.get("/api/c5xd/printer").json()["job"]["line"]
-    time.sleep(0.5)
-    assert daemon.get("/api/c5xd/printer").json()["job"]["line"] == line  # really held
+    holds_for(lambda: daemon.get("/api/c5xd/printer").json()["job"]["line"] == line,
+              "the paused line", 0.5)   # really held, for a while
     assert daemon.post("/api/printer/pause").status_code == 409
     # lifted clear of anything the platter can swing through: the A axis height plus its reach
     # to the platter's rim and a 50 mm part, plus margin (E3D config: 40 + 12 + 54.8 + 5 mm)
-    deadline = time.monotonic() + 10
-    while daemon.get("/api/c5xd/printer").json()["position"]["Z"] < 111 and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert daemon.get("/api/c5xd/printer").json()["position"]["Z"] == pytest.approx(40 + 12 + 54.8 + 5, abs=0.1)
+    top = wait_status(daemon, lambda s: s["position"]["Z"] >= 111, "lifted", 10)
+    assert top["position"]["Z"] == pytest.approx(40 + 12 + 54.8 + 5, abs=0.1)
     assert daemon.post("/api/printer/resume").status_code == 200
     daemon.wait_state(job["id"], "printing")
-    deadline = time.monotonic() + 10
-    while daemon.get("/api/c5xd/printer").json()["job"]["line"] <= line and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert daemon.get("/api/c5xd/printer").json()["job"]["line"] > line
+    daemon.wait_line(line + 1, timeout=10)
     resp = daemon.post(f"/api/jobs/{job['id']}/cancel")
     assert resp.status_code == 200, resp.text
     job = daemon.wait_state(job["id"], "cancelled")
@@ -97,8 +88,7 @@ def test_autostart_off_pauses_after_each_job(make_daemon):
     a, b = submit_gcode(d, "a")["id"], submit_gcode(d, "b")["id"]
     d.post("/api/queue/start")   # without autostart nothing prints unasked (test_review_then_print)
     d.wait_state(a, "done")
-    time.sleep(0.3)
-    assert d.get(f"/api/jobs/{b}").json()["state"] == "ready"
+    holds_for(lambda: d.get(f"/api/jobs/{b}").json()["state"] == "ready", "b waiting", 0.3)
     assert d.get("/api/queue").json()["state"] == "paused"
     d.post("/api/queue/start")
     d.wait_state(b, "done")
@@ -136,9 +126,9 @@ def test_cancel_while_slicing(daemon):
     daemon.wait_state(job["id"], "slicing", timeout=30)
     resp = daemon.post(f"/api/jobs/{job['id']}/cancel")
     assert resp.status_code == 200 and resp.json()["state"] == "cancelled"
-    time.sleep(0.5)
-    job = daemon.get(f"/api/jobs/{job['id']}").json()
-    assert job["state"] == "cancelled" and "gcode" not in job["files"]
+    # the slice it cut short lands nothing later on
+    holds_for(lambda: (lambda j: j["state"] == "cancelled" and "gcode" not in j["files"])(
+        daemon.get(f"/api/jobs/{job['id']}").json()), "cancelled, without G-code", 0.5)
 
 
 def test_octoprint_upload_prints(daemon):
@@ -191,8 +181,8 @@ def test_lost_port_fails_the_job_and_holds_the_queue(daemon):
     queue = daemon.get("/api/queue").json()
     assert queue["state"] == "paused" and job["id"] in queue["reason"]
     daemon.wait_connected(timeout=30)  # the link reopens the port by itself
-    time.sleep(0.5)
-    assert daemon.get(f"/api/jobs/{after['id']}").json()["state"] == "ready"
+    holds_for(lambda: daemon.get(f"/api/jobs/{after['id']}").json()["state"] == "ready",
+              "the next job waiting", 0.5)   # the held queue starts nothing
 
 
 def test_unreachable_part_fails_with_the_reason(make_daemon, tmp_path):

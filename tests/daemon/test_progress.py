@@ -61,16 +61,19 @@ def test_live_figures_agree_and_time_left_is_right(make_daemon):
     d.wait_state(first["id"], "done")
     wait_until(lambda: (d.state_dir / "jobs" / first["id"] / TABLE).exists(), "the first table", 60)
     events: list[dict] = []
+    subscribed = threading.Event()
 
     def follow():
         with requests.get(d.url + "/api/events?events=print_progress", stream=True, timeout=90) as r:
             for raw in r.iter_lines(decode_unicode=True):
-                if raw and raw.startswith("data:"):
+                if raw == ": connected":   # the daemon's first word once it has subscribed us
+                    subscribed.set()
+                elif raw and raw.startswith("data:"):
                     events.append(json.loads(raw[5:])["data"])
                     if events[-1]["progress"] >= 0.999:
                         return
     threading.Thread(target=follow, daemon=True).start()
-    time.sleep(0.3)
+    assert subscribed.wait(30), "the event stream never said it was connected"
     job = d.post("/api/jobs", files={"gcode": ("slow-end.gcode", gcode(1000, 400))}).json()
     d.wait_state(job["id"], "printing")
     planned = None
@@ -86,7 +89,7 @@ def test_live_figures_agree_and_time_left_is_right(make_daemon):
             assert abs(status["progress"] - mine["progress"]["fraction"]) < 0.05, (status, mine["progress"])
             assert status["finish_at"] - time.time() - status["time_left"] < 1.0
             samples.append((time.time(), status["line"], status["progress"], status["time_left"]))
-        time.sleep(0.2)
+        time.sleep(0.2)   # a sample every 0.2 s of the print: the samples' spacing is the point
     done = d.get(f"/api/jobs/{job['id']}").json()
     assert done["state"] == "done"
     finished = done["finished"]    # the daemon's moment, not when this loop next looked

@@ -4,8 +4,6 @@ These run the real ``c5xd`` command in a subprocess, stopped with SIGTERM or kil
 """
 from __future__ import annotations
 
-import time
-
 import requests
 
 from .conftest import gcode_bytes
@@ -43,12 +41,7 @@ def test_kill_mid_print_leaves_job_failed_with_reason(daemon_process):
     after = submit(d, "after")
     d.post("/api/queue/start")
     d.wait_state(long_job, "printing")
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline:
-        line = d.get("/api/c5xd/printer").json()["job"]["line"]
-        if line > 50:
-            break
-        time.sleep(0.05)
+    line = d.wait_line(51, timeout=30)["job"]["line"]
     d.kill()
 
     d2 = daemon_process()

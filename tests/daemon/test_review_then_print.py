@@ -6,13 +6,11 @@ job only); ``queue.autostart: true`` makes the queue print one job after another
 """
 from __future__ import annotations
 
-import time
-
 import pytest
 
 from c5xd.config import ConfigError, load_config
 
-from .conftest import FAST_SETTINGS, conformal_files, gcode_bytes
+from .conftest import FAST_SETTINGS, conformal_files, gcode_bytes, holds_for
 
 
 @pytest.fixture
@@ -31,8 +29,8 @@ def test_a_sliced_conformal_job_waits_at_ready_until_started(held):
     job = held.wait_state(job["id"], ("ready", "failed"), timeout=120)
     assert job["state"] == "ready", job["reason"]
     assert job["report"]["slicing"]["coverage"] > 0.9      # there to be read before it prints
-    time.sleep(2.0)   # queue kicks, status polls: still nothing moves
-    assert held.get(f"/api/jobs/{job['id']}").json()["state"] == "ready"
+    # queue kicks and status polls (every 2 s) for a while: still nothing moves
+    holds_for(lambda: held.get(f"/api/jobs/{job['id']}").json()["state"] == "ready", "ready", 2.0)
     status = held.get("/api/c5xd/printer").json()
     assert status["state"] == "idle" and status["job"] is None
     queue = held.get("/api/queue").json()
@@ -57,8 +55,8 @@ def test_print_true_on_the_upload_prints_it_once_sliced(held):
     assert now.status_code == 201 and now.json()["state"] in ("printing", "done")
     later = held.post("/api/jobs", files={"gcode": ("later.gcode", gcode_bytes())}).json()
     held.wait_state(now.json()["id"], "done")
-    time.sleep(1.0)
-    assert held.get(f"/api/jobs/{later['id']}").json()["state"] == "ready"
+    holds_for(lambda: held.get(f"/api/jobs/{later['id']}").json()["state"] == "ready",
+              "the later job waiting", 1.0)   # the freed printer takes nothing by itself
 
 
 def test_a_print_part_that_is_not_true_or_false_is_refused(held):
@@ -71,12 +69,12 @@ def test_a_print_part_that_is_not_true_or_false_is_refused(held):
 def test_starting_the_queue_prints_the_next_job_only(held):
     a = held.post("/api/jobs", files={"gcode": ("a.gcode", gcode_bytes())}).json()
     b = held.post("/api/jobs", files={"gcode": ("b.gcode", gcode_bytes())}).json()
-    time.sleep(1.0)
-    assert {held.get(f"/api/jobs/{j['id']}").json()["state"] for j in (a, b)} == {"ready"}
+    holds_for(lambda: {held.get(f"/api/jobs/{j['id']}").json()["state"] for j in (a, b)} == {"ready"},
+              "both jobs waiting", 1.0)   # an idle printer takes neither by itself
     assert held.post("/api/queue/start").json()["state"] in ("running", "paused")
     assert held.wait_state(a["id"], "done")["state"] == "done"
-    time.sleep(1.0)
-    assert held.get(f"/api/jobs/{b['id']}").json()["state"] == "ready"
+    holds_for(lambda: held.get(f"/api/jobs/{b['id']}").json()["state"] == "ready",
+              "the next job waiting", 1.0)   # the queue's start was for one job
     assert held.get("/api/queue").json()["state"] == "paused"
     # started by name while another prints: it prints next, once the printer is free
     c = held.post("/api/jobs", files={"gcode": ("c.gcode", gcode_bytes(3000))}).json()

@@ -3,11 +3,9 @@ a cancel turns every heater off and lifts the nozzle clear before the end script
 a pause that cannot be done answers 409 with the reason and the print goes on."""
 from __future__ import annotations
 
-import time
-
 import pytest
 
-from .conftest import gcode_bytes
+from .conftest import gcode_bytes, wait_status
 
 # E3D reference machine: the A axis at 40 mm, the platter 12 mm above it, 22.5 mm radius, a part
 # up to 50 mm tall, 5 mm margin: nothing reaches above this at any tilt
@@ -20,30 +18,17 @@ def heated_job(n_moves: int) -> bytes:
     return head + gcode_bytes(n_moves)
 
 
-def wait_line(d, line, timeout=20.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        job = d.get("/api/c5xd/printer").json()["job"]
-        if job and job["line"] >= line:
-            return job
-        time.sleep(0.02)
-    raise AssertionError(f"the print never reached line {line}")
-
-
 def test_cancel_turns_every_heater_off_and_lifts_clear_before_the_end_script(daemon):
     daemon.wait_connected()
     job = daemon.post("/api/jobs", files={"gcode": ("hot.gcode", heated_job(20000))}).json()
     daemon.wait_state(job["id"], "printing")
-    wait_line(daemon, 40)
+    daemon.wait_line(40)
     sim = daemon.server.printer.sim
     heaters = sim.firmware.temperatures()
     assert heaters["T0"][1] == 215 and heaters["T1"][1] == 205 and heaters["B"][1] == 60
-    deadline = time.monotonic() + 5      # the status polls temperatures every 2 s
-    while time.monotonic() < deadline:
-        status = daemon.get("/api/c5xd/printer").json()
-        if status["heaters"]["T1"]["target"] is not None:
-            break
-        time.sleep(0.1)
+    # the status polls temperatures every 2 s
+    status = wait_status(daemon, lambda s: s["heaters"]["T1"]["target"] is not None,
+                         "T1's target known", 5)
     # every heater of the machine, named as its config names them; the bed is not "B"
     assert set(status["heaters"]) == {"T0", "T1", "bed"}
     assert status["heaters"]["T1"]["target"] == 205 and status["heaters"]["bed"]["target"] == 60
@@ -82,7 +67,7 @@ def test_a_pause_that_cannot_be_done_says_why_and_the_print_goes_on(daemon):
     daemon.loop.call_soon_threadsafe(setattr, sim.firmware.dialect, "position", klipper_m114)
     job = daemon.post("/api/jobs", files={"gcode": ("plain.gcode", gcode_bytes(3000))}).json()
     daemon.wait_state(job["id"], "printing")
-    wait_line(daemon, 20)
+    daemon.wait_line(20)
     resp = daemon.post("/api/printer/pause")
     assert resp.status_code == 409, resp.text
     message = resp.json()["error"]["message"]
@@ -91,6 +76,6 @@ def test_a_pause_that_cannot_be_done_says_why_and_the_print_goes_on(daemon):
     # not frozen: still printing, lines still going, and it finishes
     line = daemon.get("/api/c5xd/printer").json()["job"]["line"]
     assert daemon.get(f"/api/jobs/{job['id']}").json()["state"] == "printing"
-    wait_line(daemon, line + 50)
+    daemon.wait_line(line + 50)
     assert daemon.wait_state(job["id"], ("done", "failed"), timeout=60)["state"] == "done"
     assert daemon.get("/api/c5xd/printer").json()["state"] == "idle"

@@ -11,6 +11,8 @@ import pytest
 from c5xd.link import PrinterLink
 from tests.link.virtual_printer import VirtualPrinterPort
 
+pytestmark = pytest.mark.firmware
+
 ADVANCED_OK = {"okFormatString": "ok N{lastN} P{buffer} B{buffer}"}
 # The VirtualPrinter's scripted errors, but for "105:resend_with_timeout": it asks for line 105
 # again and at once counts 105 as received (lastN = 105), so the line sent again is refused as

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from tests.daemon.conftest import Daemon, daemon, gcode_bytes, make_daemon  # noqa: F401
-from tests.daemon.conftest import wait_until as wait_for  # noqa: F401
+from tests.waiting import holds_for, wait_until as wait_for  # noqa: F401
 
 KEY = "octo-test-key-1"
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import asyncio
 import threading
-import time
 from urllib.parse import urlparse
 
 import aiohttp
@@ -29,7 +28,7 @@ def _person_decides(url: str, decision: bool, stop: threading.Event) -> threadin
                 requests.post(f"{url}/api/c5xd/appkeys/requests/{ha[0]['id']}",
                               json={"decision": decision}, headers={"X-Api-Key": KEY}, timeout=10)
                 return
-            time.sleep(0.2)
+            stop.wait(0.2)   # the person looks again, or the test is over
     t = threading.Thread(target=run, daemon=True)
     t.start()
     return t

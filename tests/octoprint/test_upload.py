@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import json
 import struct
-import time
 import zlib
 
-from tests.octoprint.conftest import KEY, gcode_bytes, hold_a_print, upload, wait_for
+from tests.octoprint.conftest import KEY, gcode_bytes, hold_a_print, holds_for, upload, wait_for
 
 
 def test_upload_without_print_is_stored_and_never_autostarted(daemon):
@@ -20,9 +19,9 @@ def test_upload_without_print_is_stored_and_never_autostarted(daemon):
     job = body["job"]
     assert job["state"] == "ready" and job["stored"] is True and job["queue_position"] is None
     explicit = upload(daemon, "explicit.gcode", print="false").json()["job"]
-    time.sleep(1.5)  # several queue kicks and status polls later
-    for j in (job, explicit):
-        assert daemon.get(f"/api/jobs/{j['id']}").json()["state"] == "ready"
+    # several queue kicks and status polls later, neither has started
+    holds_for(lambda: all(daemon.get(f"/api/jobs/{j['id']}").json()["state"] == "ready"
+                          for j in (job, explicit)), "both stored jobs ready", 1.5)
     assert daemon.get("/api/c5xd/printer").json()["state"] == "idle"
     queue = daemon.get("/api/queue").json()
     assert queue["jobs"] == [] and {s["id"] for s in queue["stored"]} == {job["id"], explicit["id"]}
@@ -37,9 +36,9 @@ def test_print_true_prints_that_file_not_the_older_waiting_ones(daemon):
     assert resp.status_code == 201 and resp.json()["effectivePrint"] is True
     newest = resp.json()["job"]
     daemon.wait_state(newest["id"], "done")
-    time.sleep(0.5)
-    assert daemon.get(f"/api/jobs/{stored['id']}").json()["state"] == "ready"
-    assert daemon.get(f"/api/jobs/{queued['id']}").json()["state"] == "ready"
+    # the freed printer takes neither older job by itself, for a while
+    holds_for(lambda: all(daemon.get(f"/api/jobs/{j['id']}").json()["state"] == "ready"
+                          for j in (stored, queued)), "the older jobs waiting", 0.5)
     assert daemon.get("/api/queue").json()["state"] == "paused"  # print=true did not start it
 
 
