@@ -7,7 +7,6 @@ import os
 import re
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -56,9 +55,10 @@ def test_watch_shows_a_live_bar_and_exits_with_done(start_daemon, tmp_path):
     watch = subprocess.Popen([sys.executable, "-m", "clients.cli", "watch", jid], cwd=REPO,
                              env={**os.environ, **env}, stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
-    time.sleep(0.5)
+    first = watch.stderr.readline()   # its first bar: subscribed, so it misses nothing from here
     assert c5x("queue", "start", env=env).returncode == 0
     out, err = watch.communicate(timeout=120)
+    err = first + err
     assert watch.returncode == 0, err
     bars = re.findall(r"^printing\s+\[([#.]{30})\]\s+([\d.]+)%\s+line (\d+)/(\d+)", err, re.M)
     assert len(bars) >= 3, err
@@ -81,9 +81,8 @@ def test_watch_on_a_terminal_redraws_one_line(start_daemon, tmp_path):
                              env={**os.environ, **env}, stdin=follower, stdout=follower,
                              stderr=follower)
     os.close(follower)
-    time.sleep(0.5)
+    screen = os.read(leader, 4096)   # its first draw: subscribed, so it misses nothing from here
     assert c5x("queue", "start", env=env).returncode == 0
-    screen = b""
     while True:
         try:
             chunk = os.read(leader, 4096)
@@ -108,10 +107,11 @@ def test_watch_exit_status_is_the_outcome_cancelled_and_failed(daemon, env, tmp_
     watch = subprocess.Popen([sys.executable, "-m", "clients.cli", "watch", jid], cwd=REPO,
                              env={**os.environ, **env}, stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
-    time.sleep(0.5)
+    first = watch.stderr.readline()   # its first bar: subscribed, so it sees the cancel come
     cancel = c5x("cancel", jid, env=env)
     assert cancel.returncode == 0 and "cancelled" in cancel.stdout, cancel.stderr
     _, err = watch.communicate(timeout=60)
+    err = first + err
     assert watch.returncode == 4, err
     assert f"job {jid} cancelled: cancelled by request" in err
     # A finished job answers at once, with the same status.

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import time
 
+from tests.waiting import wait_until
+
 from .conftest import gcode_text
 from .test_dashboard import DESKTOP, PHONE, browser, canvas_stats, pytestmark, shot  # noqa: F401
 from .test_dashboard_connection import open_live
@@ -78,7 +80,15 @@ def test_a_page_opened_or_reloaded_mid_print_draws_the_daemons_history(browser, 
     r = d.post("/api/jobs", files={"gcode": ("long.gcode", gcode_text(20000).encode()), "print": (None, "true")})
     assert r.status_code == 201, r.text
     d.wait_state(r.json()["id"], "printing")
-    time.sleep(12)   # six of the daemon's samples before any page looks
+
+    def history_the_page_must_show(h):   # what it is judged by below, with a second to spare
+        bed = [(t, a, g) for t, a, g in zip(h["time"], h["heaters"]["bed"]["actual"],
+                                            h["heaters"]["bed"]["target"]) if a is not None]
+        return (len(bed) >= 6 and time.time() - bed[0][0] > 10 and any(g == 60 for *_, g in bed)
+                and bed[-1][1] > bed[0][1])
+    # the daemon's samples (every 2 s) from before any page looks
+    wait_until(lambda: d.get("/api/printer/heaters/history").json(), "six samples, 10 s of them",
+               60, interval=0.5, until=history_the_page_must_show)
     for viewport, tag in ((DESKTOP, "1280"), (PHONE, "phone")):
         page = open_live(browser, d.url, viewport)
         for look in ("opened", "reloaded"):
