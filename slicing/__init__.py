@@ -8,7 +8,7 @@ A pure library: it knows nothing of HTTP, serial ports or machines.
 """
 from .errors import SliceInputError
 from .io import load_boundary, load_mesh
-from .pipeline import slice_files, slice_surface
+from .entry import slice_files, slice_surface
 from .settings import SliceSettings
 from .surface import Surface
 from .toolpath import Path, Toolpath

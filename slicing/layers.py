@@ -23,6 +23,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from .errors import SliceInputError
+from .pipeline import _span, slice_layer, snap_loops
 from .surface import Surface
 from .toolpath import Toolpath
 
@@ -134,7 +135,6 @@ def fold_holes(surface: Surface, radius: np.ndarray, inside: np.ndarray, depth: 
 
 
 def slice_layers(raw, given: list[np.ndarray], s, progress=None) -> Toolpath:
-    from .pipeline import _span, slice_layer, snap_loops
     n, h = s.layers, s.layer_height
     t0 = time.perf_counter()
     first = slice_layer(raw, given, s.for_layer(1), _span(progress, 0.0, 1.0 / n))

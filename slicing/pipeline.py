@@ -11,10 +11,10 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from . import compensation, gapfill, geodesic, intake, joining, patterns, projection, quality, split, widths
-from .boundary_check import check_loops, check_point_count
+from .boundary_check import check_loops
 from .errors import SliceInputError
 from .facing import Along, path_arcs
-from .io import UNITS, load_boundary, load_mesh, loop_name
+from .io import loop_name
 from .ordering import order_paths
 from .patterns import Curve
 from .polyline import SegmentSet, densify, resample
@@ -49,33 +49,6 @@ def snap_loops(surface: Surface, loops: list[np.ndarray], tolerance: float) -> l
                 f"boundary: {loop_name(k)} point {j} is {dd[j]:.3f} mm from the surface "
                 f"(tolerance {tolerance} mm){f'; {len(far) - 1} more points too' if len(far) > 1 else ''}")
     return np.split(closest, cuts)
-
-
-def slice_files(mesh_path, boundary_path, settings: SliceSettings | dict | None = None,
-                progress: Progress | None = None) -> Toolpath:
-    """Slice from files. `progress(fraction, stage)` is called as the stages finish."""
-    s = settings if isinstance(settings, SliceSettings) else SliceSettings.parse(settings or {})
-    t0 = time.perf_counter()
-    mesh = load_mesh(mesh_path, units=s.units, process=False)   # intake mends what it needs
-    loops = [l * UNITS[s.units] for l in load_boundary(boundary_path)]
-    t_load = time.perf_counter() - t0
-    if progress:
-        progress(0.05, "mesh loaded")
-    tp = slice_surface(mesh, loops, s, progress=_span(progress, 0.05, 1.0))
-    tp.report["timing_s"]["load"] = round(t_load, 4)
-    return tp
-
-
-def slice_surface(mesh: trimesh.Trimesh | Surface, loops: list[np.ndarray],
-                  settings: SliceSettings | dict | None = None, progress: Progress | None = None) -> Toolpath:
-    s = settings if isinstance(settings, SliceSettings) else SliceSettings.parse(settings or {})
-    raw = mesh.mesh if isinstance(mesh, Surface) else mesh
-    given = [np.asarray(l, dtype=np.float64) for l in loops]
-    check_point_count(given)
-    if s.layers > 1 or s.angles or s.patterns:
-        from .layers import slice_layers
-        return slice_layers(raw, given, s, progress)
-    return slice_layer(raw, given, s, progress).toolpath
 
 
 @dataclass

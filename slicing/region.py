@@ -9,7 +9,7 @@ import numpy as np
 import pyclipper
 
 from . import clip
-from .boundary_check import first_self_intersection
+from .crossings import first_self_intersection
 from .errors import SliceInputError
 from .io import loop_name
 

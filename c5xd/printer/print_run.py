@@ -1,6 +1,6 @@
 """The print-run part: one print at a time, from its G-code file to its outcome.
 
-It streams a job through the connection part (:mod:`c5xd.connection`), mirrors pause and resume
+It streams a job through the connection part (:mod:`c5xd.printer.connection`), mirrors pause and resume
 (the host's or the firmware's own), runs a cancel's stop lines, and records the last
 acknowledged line both in the database (every second) and in a small mapped file rewritten on
 every acknowledgement (on the link thread, as the acknowledgement comes), so a daemon killed

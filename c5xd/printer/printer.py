@@ -1,8 +1,8 @@
 """The printer component: what the HTTP side sees of the printer, over two parts.
 
-* the connection part (:mod:`c5xd.connection`): the link on its own thread, the simulator,
+* the connection part (:mod:`c5xd.printer.connection`): the link on its own thread, the simulator,
   status polling, the connection state;
-* the print-run part (:mod:`c5xd.print_run`): one print, its line recorder, pause, resume,
+* the print-run part (:mod:`c5xd.printer.print_run`): one print, its line recorder, pause, resume,
   cancel, emergency stop and its outcome.
 
 This module holds the printer's endpoints, its status (one dict from both parts and the machine
