@@ -1,4 +1,4 @@
-"""The README's curl recipes, run verbatim against a daemon with an API key."""
+"""The curl recipes of docs/http-api.md, run verbatim against a daemon with an API key."""
 from __future__ import annotations
 
 import re
@@ -9,13 +9,13 @@ import pytest
 
 from .conftest import REPO
 
-INSTALL = REPO / "README.md"
+RECIPES = REPO / "docs" / "http-api.md"
 KEY = "recipe-test-key-0123"
 
 
 def recipe_blocks() -> list[str]:
-    text = INSTALL.read_text()
-    return re.findall(r"^```sh\n(.*?)^```", text.split("### curl recipes", 1)[1].split("\n## ", 1)[0], re.M | re.S)
+    text = RECIPES.read_text()
+    return re.findall(r"^```sh\n(.*?)^```", text.split("\n## curl recipes\n", 1)[1].split("\n## ", 1)[0], re.M | re.S)
 
 
 def test_recipes_cover_the_common_actions():
