@@ -27,7 +27,11 @@ def test_default_port_clashes_with_neither_moonraker_nor_octoprint():
     assert f"default {DEFAULT_PORT};" in proc.stdout
 
 
-def test_readme_names_the_default_port_only():
-    text = (REPO / "README.md").read_text()
-    ports = {int(p) for p in re.findall(r"(?:127\.0\.0\.1|HOST|printer\.local|port): ?(\d{4})\b", text)}
-    assert ports == {DEFAULT_PORT}
+def _ports(doc) -> set[int]:
+    return {int(p) for p in re.findall(r"(?:127\.0\.0\.1|HOST|printer\.local|port): ?(\d{4})\b", doc.read_text())}
+
+
+def test_readme_and_docs_name_the_default_port_only():
+    assert _ports(REPO / "README.md") == {DEFAULT_PORT}
+    for doc in sorted((REPO / "docs").glob("*.md")):   # the reference moved out of the README
+        assert _ports(doc) <= {DEFAULT_PORT}, f"{doc.name} names the ports {_ports(doc)}"

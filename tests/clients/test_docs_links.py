@@ -1,0 +1,39 @@
+"""Every link between the README and docs/ leads somewhere: the file exists, and a #section names
+a heading of that file (GitHub's anchors). The reference moved out of the README into docs/, so a
+renamed page or heading would otherwise leave readers at a dead link."""
+from __future__ import annotations
+
+import re
+
+from .conftest import REPO
+
+DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+# written by the integrator with the house's new parts (issue 23): linked before it exists
+NOT_YET = {"docs/architecture.md"}
+
+
+def anchors(text: str) -> set[str]:
+    """GitHub's heading anchors: lower case, punctuation dropped, spaces to hyphens."""
+    text = re.sub(r"^(```|~~~).*?^\1", "", text, flags=re.M | re.S)
+    return {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-")
+            for h in re.findall(r"^#{1,6} (.+)$", text, re.M)}
+
+
+def test_every_relative_link_and_anchor_resolves():
+    broken, count = [], 0
+    for doc in DOCS:
+        for number, line in enumerate(doc.read_text().splitlines(), 1):
+            for target in re.findall(r"\]\(([^)\s]+)\)", line):
+                if re.match(r"[a-z]+:", target):
+                    continue   # http:, file:, mailto: are not this repository's
+                count += 1
+                path, _, anchor = target.partition("#")
+                file = (doc.parent / path).resolve() if path else doc
+                name = file.relative_to(REPO).as_posix() if file.is_relative_to(REPO) else str(file)
+                if not file.exists():
+                    if name not in NOT_YET:
+                        broken.append(f"{doc.relative_to(REPO)}:{number}: {target}: no such file")
+                elif anchor and anchor not in anchors(file.read_text()):
+                    broken.append(f"{doc.relative_to(REPO)}:{number}: {target}: no heading #{anchor} in {name}")
+    assert not broken, "\n".join(broken)
+    assert count >= 30, count
