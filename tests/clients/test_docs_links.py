@@ -1,6 +1,8 @@
 """Every link between the README and docs/ leads somewhere: the file exists, and a #section names
-a heading of that file (GitHub's anchors). The reference moved out of the README into docs/, so a
-renamed page or heading would otherwise leave readers at a dead link."""
+a heading of that file (GitHub's anchors); every file of the repository the docs name in code
+(`c5xd/printer/connection.py`, `slicing/rays.py`) exists. The reference moved out of the README
+into docs/ while the daemon's files moved into folders: a renamed page, heading or module would
+otherwise leave readers at a dead link or looking for a file that is not there."""
 from __future__ import annotations
 
 import re
@@ -8,6 +10,8 @@ import re
 from .conftest import REPO
 
 DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+TOP = "c5xd|slicing|kinematics|clients|benchmarks|tests|scripts|config|systemd|examples|docs"
+MADE_BY_TESTS = {"tests/artifacts/"}
 # written by the integrator with the house's new parts (issue 23): linked before it exists
 NOT_YET = {"docs/architecture.md"}
 
@@ -37,3 +41,17 @@ def test_every_relative_link_and_anchor_resolves():
                     broken.append(f"{doc.relative_to(REPO)}:{number}: {target}: no heading #{anchor} in {name}")
     assert not broken, "\n".join(broken)
     assert count >= 30, count
+
+
+def test_every_file_the_docs_name_exists():
+    missing, count = [], 0
+    for doc in DOCS:
+        for number, line in enumerate(doc.read_text().splitlines(), 1):
+            for path in re.findall(rf"`((?:{TOP})/[\w./-]*)`", line):
+                count += 1
+                # c5xd/jobs/slicer.validate_inputs names a function of c5xd/jobs/slicer.py
+                module = re.sub(r"\.\w+$", ".py", path)
+                if path not in MADE_BY_TESTS and not (REPO / path).exists() and not (REPO / module).is_file():
+                    missing.append(f"{doc.relative_to(REPO)}:{number}: {path}")
+    assert not missing, "files the docs name that do not exist:\n" + "\n".join(missing)
+    assert count >= 50, count
