@@ -10,17 +10,17 @@ from typing import TYPE_CHECKING
 
 from aiohttp import web
 
-from ..errors import not_found
+from c5xd.http.errors import not_found
 from .common import TAG, base_url
 
 if TYPE_CHECKING:
-    from ..server import Server
+    from c5xd.daemon import Daemon
 
 PROFILE_ID = "_default"
 
 
 class PrinterProfile:
-    def __init__(self, server: "Server"):
+    def __init__(self, server: "Daemon"):
         self.server = server
         reg = server.register_endpoint
         reg("GET", "/api/printerprofiles", self.handle_list, tag=TAG,
