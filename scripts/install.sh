@@ -13,8 +13,9 @@
 #   3. /etc/c5xd/c5xd.yaml, only if absent: listening on the LAN with a new API key, printed
 #      once; readable by root and c5xd only
 #   4. the unit /etc/systemd/system/c5xd.service with ExecStart= pointing into the virtualenv,
-#      enabled and (re)started; the README beside it for the unit's Documentation=
-# --uninstall stops and removes the unit, the virtualenv and the README; it keeps the config
+#      enabled and (re)started; the README beside it for the unit's Documentation=, with
+#      the docs/ it links to and the LICENSE
+# --uninstall stops and removes the unit, the virtualenv and the docs; it keeps the config
 # (/etc/c5xd), the jobs and database (/var/lib/c5xd) and the user, whose files those are.
 #
 # --root DIR does it all under DIR instead of / (no apt, no systemctl start, nothing outside
@@ -70,7 +71,8 @@ if [ "$UNINSTALL" = 1 ]; then
     if [ -e "$ROOT$UNIT" ]; then
         systemctl_ disable c5xd >/dev/null 2>&1 || true
     fi
-    rm -f "$ROOT$UNIT" "$ROOT$SYSUSERS" "$ROOT$DOC"
+    rm -f "$ROOT$UNIT" "$ROOT$SYSUSERS" "$ROOT$DOC" "$ROOT$(dirname "$DOC")/LICENSE"
+    rm -rf "$ROOT$(dirname "$DOC")/docs"
     rmdir "$ROOT$(dirname "$DOC")" 2>/dev/null || true
     rm -rf "$ROOT$VENV"
     [ -n "$ROOT" ] || systemctl daemon-reload
@@ -153,8 +155,14 @@ except ConfigError as exc:
     sys.exit(f"c5xd install: {exc}")
 PY
 
-# 4. the unit, pointing into the virtualenv, and the README it names
+# 4. the unit, pointing into the virtualenv, and the README it names with the docs it links to
+# (replaced whole, so an upgrade drops a page that was removed)
 install -D -m 644 "$SRC/README.md" "$ROOT$DOC"
+install -m 644 "$SRC/LICENSE" "$ROOT$(dirname "$DOC")/LICENSE"
+rm -rf "$ROOT$(dirname "$DOC")/docs"
+install -d "$ROOT$(dirname "$DOC")/docs/images"
+install -m 644 "$SRC"/docs/*.md "$ROOT$(dirname "$DOC")/docs/"
+install -m 644 "$SRC"/docs/images/*.png "$ROOT$(dirname "$DOC")/docs/images/"
 install -d "$ROOT$(dirname "$UNIT")"
 sed "s|^ExecStart=/opt/c5xd/bin/c5xd |ExecStart=$VENV/bin/c5xd |" "$SRC/systemd/c5xd.service" >"$ROOT$UNIT"
 chmod 644 "$ROOT$UNIT"

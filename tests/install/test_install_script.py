@@ -87,6 +87,13 @@ def test_install_lays_out_venv_user_config_and_enabled_unit(installed, tmp_path)
     assert wants.is_symlink() and os.readlink(wants) == "/etc/systemd/system/c5xd.service"
     doc = re.search(r"^Documentation=file://(\S+)$", text, re.M).group(1)
     assert (root / doc.lstrip("/")).read_text() == (REPO / "README.md").read_text()
+    # the pages and the picture the README links to are beside it, so its links work there too
+    beside = (root / doc.lstrip("/")).parent
+    pages = re.findall(r"\]\(((?:docs/|LICENSE)[^)#]*)", (REPO / "README.md").read_text())
+    assert "docs/install.md" in pages and "docs/images/dashboard.png" in pages and "LICENSE" in pages
+    for page in pages:
+        if (REPO / page).exists():
+            assert (beside / page).read_bytes() == (REPO / page).read_bytes(), page
     if shutil.which("systemd-analyze") is None:
         pytest.skip("systemd-analyze is not installed (apt-get install systemd)")
     # the unit as written, with its paths mapped into the temporary root
