@@ -55,3 +55,9 @@ def test_every_file_the_docs_name_exists():
                     missing.append(f"{doc.relative_to(REPO)}:{number}: {path}")
     assert not missing, "files the docs name that do not exist:\n" + "\n".join(missing)
     assert count >= 50, count
+
+
+def test_the_machines_page_lists_every_bundled_machine():
+    from c5xd.machine.bundled import bundled
+    rows = re.findall(r"^\| `([\w.-]+)`", (REPO / "docs" / "machines.md").read_text(), re.M)
+    assert sorted(rows) == sorted(b.name for b in bundled()), "docs/machines.md's table of bundled machines"
