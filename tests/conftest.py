@@ -6,8 +6,8 @@ Markers (registered in pyproject.toml; ``--strict-markers`` refuses a misspelt o
   fixture, marked here; skipped where Chromium is not installed).
 - ``firmware``: runs against firmware we did not write (OctoPrint's VirtualPrinter, marked by
   its module).
-- ``network``: needs PyPI (the install script's real install, the aarch64 wheel resolution:
-  everything under tests/install/).
+- ``network``: needs PyPI (the install script's real install, the aarch64 wheel resolution;
+  marked by their modules).
 - ``slow``: takes more than ~15 s on a loaded 2-core machine (marked at the test).
 
 A plain ``python3 -m pytest`` (no path, no ``-m``, no ``-k``) is the quick loop for development:
@@ -31,11 +31,8 @@ QUICK_LEAVES_OUT = ("slow", "browser", "network")
 @pytest.hookimpl(tryfirst=True)   # before ``-m`` selects by them
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        path = Path(str(item.path))
         if "browser" in item.fixturenames:
             item.add_marker(pytest.mark.browser)
-        if TESTS / "install" in path.parents:
-            item.add_marker(pytest.mark.network)
     if not _quick(config):
         return
     kept, left = [], []

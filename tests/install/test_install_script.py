@@ -24,7 +24,8 @@ SCRIPT = REPO / "scripts" / "install.sh"
 EXAMPLE = REPO / "examples" / "buzzer"
 KEY = re.compile(r"^    ([A-Za-z0-9_-]{40,})$", re.M)
 
-pytestmark = pytest.mark.skipif(os.geteuid() != 0, reason="scripts/install.sh runs as root")
+pytestmark = [pytest.mark.network, pytest.mark.slow,
+              pytest.mark.skipif(os.geteuid() != 0, reason="scripts/install.sh runs as root")]
 
 
 def _clean_env(**extra) -> dict:
