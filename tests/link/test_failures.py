@@ -1,6 +1,5 @@
 """What a job comes to when the printer misbehaves, and how the link comes back."""
 import asyncio
-import time
 import os
 
 import pytest
@@ -8,6 +7,7 @@ import pytest
 from c5xd.link import LinkError, PrinterLink
 from c5xd.sim import start_simulator
 from tests.link.helpers import executed, plain_job
+from tests.waiting import await_until
 
 
 def test_vanished_port_fails_the_job_at_the_last_acked_line_and_the_link_recovers():
@@ -62,7 +62,7 @@ def test_reboots_at_any_moment_never_cost_or_repeat_a_line():
         for k in range(5):
             sim.reset()
             if k % 2:
-                await asyncio.sleep(0.05)
+                await asyncio.sleep(0.05)   # every other job after a pause: the time is the point
             job = plain_job(300 + k)
             start = len(sim.log)
             result = await link.stream(job)
@@ -118,15 +118,12 @@ def test_emergency_stop_goes_out_of_band_ahead_of_queued_moves():
         await link.connect()
         slow = [f"G1 X{10 * (i % 2)} F600 " for i in range(40)]   # a second per move
         job = asyncio.create_task(link.stream(["G4 S2"] + slow))
-        await asyncio.sleep(0.5)
+        await asyncio.sleep(0.5)   # into the 2 s dwell, moves queued behind: the time is the point
         await link.emergency_stop()
         result = await job
         assert result.state == "cancelled" and "M112" in result.reason
-        for _ in range(100):
-            if sim.firmware.halted:
-                break
-            await asyncio.sleep(0.01)
-        assert sim.firmware.halted                    # within a moment, not after the queue
+        # within a moment, not after the queue
+        await await_until(lambda: sim.firmware.halted, "the board halted", 1.0)
         assert len([c for c in executed(sim) if c.startswith("G1")]) <= 4
         await link.close()
         await sim.close()
@@ -202,18 +199,14 @@ def test_an_emergency_stop_while_heating_leaves_a_board_that_answers_after_its_r
         link = PrinterLink(sim.port, timeout=1.0)
         await link.connect()
         stream = asyncio.create_task(link.stream(["M104 S200", "M109 S200", "G1 X1 F600"]))
-        while not sim.firmware.heaters["T0"][1]:
-            await asyncio.sleep(0.01)
-        await asyncio.sleep(0.2)
+        await await_until(lambda: sim.firmware.heaters["T0"][1], "T0's target set", 10)
+        await asyncio.sleep(0.2)   # into M109's wait (22 s long): the time is the point
         await link.emergency_stop()
         result = await asyncio.wait_for(stream, 5)
         assert result.state == "cancelled" and "emergency stop" in result.reason
         # the board reads M112 from the pty a moment after the host wrote it (the race this
         # test lost about one run in three when it looked at once)
-        deadline = time.monotonic() + 2.0
-        while sim.firmware.temperatures()["T0"][1] != 0 and time.monotonic() < deadline:
-            await asyncio.sleep(0.01)
-        assert sim.firmware.temperatures()["T0"][1] == 0
+        await await_until(lambda: sim.firmware.temperatures()["T0"][1] == 0, "T0 off", 2.0)
         sim.reset()
         await link.close()
         again = PrinterLink(sim.port, timeout=1.0)

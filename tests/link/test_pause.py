@@ -10,6 +10,7 @@ from c5xd.printer.gcode import ModalState
 from c5xd.link.pause import pause_moves, resume_moves
 from c5xd.sim import Dome, MachineLimits, MachineTruth, start_simulator
 from tests.link.helpers import executed, segments_inside
+from tests.waiting import await_until
 
 TRUTH = MachineTruth(c_a=(0.0, 0.0, 30.0), c_b=(0.0, 0.0, 34.0), block=None, part=Dome(15.0))
 LIMITS = MachineLimits(z=(0.0, 120.0))
@@ -76,11 +77,7 @@ def test_pause_from_gcode_then_resume_restores_the_pose_exactly_and_misses_the_p
         link = PrinterLink(sim.port, pause_geometry=GEOM)
         await link.connect()
         stream = asyncio.create_task(link.stream(job))
-        for _ in range(500):
-            if link.status["state"] == "paused":
-                break
-            await asyncio.sleep(0.01)
-        assert link.status["state"] == "paused"
+        await await_until(lambda: link.status["state"] == "paused", "paused", 5)
         assert sim.log[-1].after[:2] == GEOM.park_xy           # parked
         await link.resume()
         result = await stream
@@ -105,11 +102,11 @@ def test_live_pause_mid_job_at_speed():
         await link.connect()
         progress = []
         stream = asyncio.create_task(link.stream(job, on_progress=lambda i, n: progress.append(i)))
-        while not progress or progress[-1] < len(job) // 3:
-            await asyncio.sleep(0.005)
+        await await_until(lambda: progress and progress[-1] >= len(job) // 3, "a third printed",
+                          60, interval=0.005)
         await link.pause()
         paused_at = link.status["job"]["last_acked_line"]
-        await asyncio.sleep(0.1)
+        await asyncio.sleep(0.1)   # paused for a while: the time is the point
         await link.resume()
         result = await stream
         await link.close()
@@ -149,24 +146,22 @@ def test_firmware_action_pause_and_resume_and_cancel_with_end_script():
     job = dome_job(step=1.0)
     end_script = ["M104 S0", "G0 Z110 F3000"]
 
-    async def wait_state(link, state):
-        for _ in range(500):
-            if link.status["state"] == state:
-                return
-            await asyncio.sleep(0.01)
-        raise AssertionError(f"never {state}: {link.status['state']}")
+    def acked(link):
+        return (link.status["job"] or {}).get("last_acked_line") or 0
 
+    first_bead = next(i for i, c in enumerate(job) if "E0.05" in c)
     async def main():
         sim = await start_simulator("marlin", truth=TRUTH, machine=LIMITS, sim_speed=40.0)
         link = PrinterLink(sim.port, pause_geometry=GEOM)
         await link.connect()
         stream = asyncio.create_task(link.stream(job))
-        await asyncio.sleep(0.3)
+        await await_until(lambda: acked(link) > first_bead, "beads printed", 30)
         sim.host_action("pause")
-        await wait_state(link, "paused")
+        await await_until(lambda: link.status["state"] == "paused", "paused", 5)
         sim.host_action("resume")
-        await wait_state(link, "printing")
-        await asyncio.sleep(0.2)
+        await await_until(lambda: link.status["state"] == "printing", "printing again", 5)
+        resumed = acked(link)
+        await await_until(lambda: acked(link) > resumed + 5, "printing on after the resume", 30)
         await link.cancel(end_script)
         result = await stream
         await link.close()
@@ -205,11 +200,7 @@ def test_relative_moves_and_absolute_extrusion_carry_on_exactly_after_a_pause():
         await link.connect()
         stream = asyncio.create_task(link.stream(lines))
         if "M0" in lines:
-            for _ in range(500):
-                if link.status["state"] == "paused":
-                    break
-                await asyncio.sleep(0.01)
-            assert link.status["state"] == "paused"
+            await await_until(lambda: link.status["state"] == "paused", "paused", 5)
             await link.resume()
         result = await stream
         await link.close()
