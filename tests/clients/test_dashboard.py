@@ -457,7 +457,6 @@ def test_a_refused_submission_says_why_on_the_page(open_page, tmp_path):
 def _keep_polling(url: str) -> tuple[dict, "threading.Event", "threading.Thread"]:
     """What an app does after asking for a key: poll its Location until the answer."""
     import threading
-    import time
 
     import requests
     r = requests.post(url + "/plugin/appkeys/request", json={"app": "Home Assistant", "user": "admin"},
@@ -471,7 +470,7 @@ def _keep_polling(url: str) -> tuple[dict, "threading.Event", "threading.Thread"
             if answer.status_code != 202:
                 result["answer"] = answer
                 return
-            time.sleep(0.5)
+            stop.wait(0.5)   # the app asks again, or the test is over
     t = threading.Thread(target=run, daemon=True)
     t.start()
     return result, stop, t

@@ -89,7 +89,7 @@ def test_card_panel_and_queue_show_the_daemon_s_one_estimate(browser, tmp_path):
                     shot(page, "progress-1280")
                     shot(pages[1], "progress-phone")
                     shot_taken = True
-            time.sleep(0.3)
+            time.sleep(0.3)   # a look every 0.3 s of the print: the samples' spacing is the point
         # when the daemon said it was done, not when this loop next looked
         finished = d.wait_state(job["id"], "done")["finished"]
         stop.set()

@@ -1,8 +1,6 @@
 """A firmware that stops answering: the job fails, the printer says it is not ready, and no job
 starts into it (idle, mid-print or with the job paused); once it answers again the queue goes on."""
-import time
-
-from .conftest import gcode_bytes, wait_status
+from .conftest import gcode_bytes, holds_for, wait_status
 
 
 def submit(d, name, n_moves=50):
@@ -13,11 +11,8 @@ def submit(d, name, n_moves=50):
 
 def held_for(d, job_id, seconds):
     """The job stays where it is (not printing) for ``seconds``."""
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        job = d.get(f"/api/jobs/{job_id}").json()
-        assert job["state"] in ("queued", "slicing", "ready"), job
-        time.sleep(0.1)
+    holds_for(lambda: (lambda job: job if job["state"] in ("queued", "slicing", "ready") else None)(
+        d.get(f"/api/jobs/{job_id}").json()), f"job {job_id} not printing", seconds, interval=0.1)
 
 
 def hang(d):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 
-from .conftest import gcode_bytes
+from .conftest import gcode_bytes, wait_until
 
 
 def test_1020_waiting_jobs_page_and_reorder(make_daemon):
@@ -23,11 +23,8 @@ def test_1020_waiting_jobs_page_and_reorder(make_daemon):
                                 "settings": {}, "sources": {}, "position": "end",
                                 "created": now + k, "updated": now + k})
     d.loop.call_soon_threadsafe(insert)
-    deadline = time.monotonic() + 30
-    while d.get("/api/queue").json().get("total") != 1020 and time.monotonic() < deadline:
-        time.sleep(0.1)
-
-    q = d.get("/api/queue").json()
+    q = wait_until(lambda: d.get("/api/queue").json(), "the 1,020 jobs in the queue", 30,
+                   interval=0.1, until=lambda q: q.get("total") == 1020)
     assert q["total"] == 1020 and len(q["jobs"]) == 1000 and q["limit"] == 1000
     last = d.get("/api/queue", params={"limit": 50, "offset": 1000}).json()
     assert [j["id"] for j in last["jobs"]] == ids[1000:] and last["total"] == 1020

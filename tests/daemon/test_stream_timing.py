@@ -13,11 +13,11 @@ def test_the_longest_gap_counts_from_the_link_having_the_job():
     # the poll's M105 goes out and is answered while the file is being read (0.2 s here)
     run.note_send()
     run.note_ok()
-    time.sleep(0.2)
+    time.sleep(0.2)               # the file being read: a gap the timing must not count
     run.begin_timing()            # the link has the job: its first line goes
     for _ in range(5):
         run.note_send()
-        time.sleep(0.002)
+        time.sleep(0.002)         # each line 2 ms to its "ok"
         run.note_ok()
     run.note_send()
     stats = run.stats()
@@ -30,7 +30,7 @@ def test_a_stall_during_the_print_is_reported():
     run = PrintRun({"id": "j2", "name": "job.gcode"})
     run.begin_timing()
     run.note_send()
-    time.sleep(0.01)
+    time.sleep(0.01)              # 10 ms to the "ok"
     run.note_ok()
     time.sleep(0.15)              # the host sat on the "ok" for 150 ms
     run.note_send()

@@ -70,7 +70,7 @@ def test_console_commands_during_a_stream_go_between_its_lines_and_every_line_ru
             answers = []
             while not streaming.done():
                 answers.append(await link.command("M117 console"))
-                await asyncio.sleep(0.01)
+                await asyncio.sleep(0.01)   # a person's commands between the job's lines: spaced
             return sim, job, await streaming, answers
         finally:
             await link.close()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from c5xd.printer.gcode_file import BLOCK, GcodeFile
 from c5xd.link.protocol import clean_line
+from tests.waiting import wait_until
 
 
 def test_same_commands_as_the_whole_file(tmp_path):
@@ -31,7 +32,6 @@ def test_the_next_block_is_read_ahead_off_the_streams_thread(tmp_path):
     """The stream reads forward; the block after the one it is in is read in another thread
     meanwhile, so the link thread never stops to read 2,048 lines; close ends that thread."""
     import threading
-    import time
 
     path = tmp_path / "job.gcode"
     path.write_bytes(b"".join(b"G1 X%d F600\n" % i for i in range(3 * BLOCK + 5)))
@@ -48,7 +48,5 @@ def test_the_next_block_is_read_ahead_off_the_streams_thread(tmp_path):
     assert readers[0] == (0, True)                   # the first block: nothing read ahead yet
     assert sorted(b for b, here in readers[1:] if not here) == [1, 2, 3], readers
     w.close()
-    deadline = time.monotonic() + 5
-    while any(t.name.startswith("c5xd-gcode-ahead") for t in threading.enumerate()):
-        assert time.monotonic() < deadline, "the read-ahead thread outlived close()"
-        time.sleep(0.01)
+    wait_until(lambda: not any(t.name.startswith("c5xd-gcode-ahead") for t in threading.enumerate()),
+               "the read-ahead thread to end with close()", 5, interval=0.01)

@@ -9,6 +9,7 @@ import pytest
 from c5xd.link import PrinterLink
 from c5xd.link.thread import LinkThread
 from c5xd.sim import start_simulator
+from tests.waiting import await_until
 
 
 def moves(n):
@@ -46,8 +47,7 @@ def test_the_stream_goes_on_while_the_callers_loop_is_blocked():
         threads = (threading.get_native_id(), await lt.call(native_id))   # the caller's, the link's
         job = asyncio.ensure_future(lt.call(link.stream, moves(3000),
                                             on_progress=lambda i, total: acked.append(i)))
-        while len(acked) < 50:
-            await asyncio.sleep(0.01)
+        await await_until(lambda: len(acked) >= 50, "50 lines acknowledged", 30)
         before = len(acked)
         waited = [run_queue_wait(t) for t in threads]
         end = time.monotonic() + 0.6                      # this loop is stuck, busy: Python
@@ -96,7 +96,7 @@ def test_an_emergency_stop_posted_to_the_link_thread_goes_ahead_of_the_job():
         sim, link = await lt.call(open_there)
         slow = [f"G1 X{10 * (i % 2)} F600" for i in range(40)]     # a second per move
         job = asyncio.ensure_future(lt.call(link.stream, ["G4 S2"] + slow))
-        await asyncio.sleep(0.5)
+        await asyncio.sleep(0.5)   # into the 2 s dwell, moves queued behind: the time is the point
         t0 = time.monotonic()
         lt.post(link.emergency_stop_now)       # from this thread: the link's next turn
         result = await asyncio.wait_for(job, 5)

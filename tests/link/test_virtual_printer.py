@@ -10,6 +10,7 @@ import pytest
 
 from c5xd.link import PrinterLink
 from tests.link.virtual_printer import VirtualPrinterPort
+from tests.waiting import await_until
 
 pytestmark = pytest.mark.firmware
 
@@ -87,9 +88,8 @@ def test_a_resend_for_a_line_never_sent_mid_job_fails_it_clearly():
         link = PrinterLink(vp.port, timeout=3.0)
         await link.connect()
         stream = asyncio.create_task(link.stream(lines))
-        while link.status["job"]["last_acked_line"] in (None, 0) or \
-                link.status["job"]["last_acked_line"] < 100:
-            await asyncio.sleep(0.005)
+        await await_until(lambda: (link.status["job"]["last_acked_line"] or 0) >= 100,
+                          "100 lines acknowledged", 60, interval=0.005)
         vp.printer.lastN += 5000          # the firmware's counter jumps (another host, a bug)
         result = await asyncio.wait_for(stream, 30)
         # the link is usable afterwards: the numbering was put right
