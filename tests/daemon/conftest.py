@@ -107,6 +107,15 @@ def daemon(tmp_path):
     d.stop()
 
 
+@pytest.fixture(scope="module")
+def module_daemon(tmp_path_factory):
+    """One daemon for a whole module, for tests that leave nothing behind in it (every request
+    refused): a module overrides ``daemon`` with it. A fresh one costs ~0.3 s a test (load 15)."""
+    d = Daemon(tmp_path_factory.mktemp("module") / "state").start()
+    yield d
+    d.stop()
+
+
 @pytest.fixture
 def make_daemon(tmp_path):
     started = []

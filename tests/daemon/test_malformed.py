@@ -13,6 +13,12 @@ import pytest
 
 from .conftest import conformal_files, gcode_bytes
 
+
+@pytest.fixture
+def daemon(module_daemon):
+    """Every request here is refused: one daemon for them all (and none of them makes a job)."""
+    return module_daemon
+
 B = "XyZzY"
 UPLOADS = ["/api/files/local", "/api/jobs", "/api/jobs/import"]
 
