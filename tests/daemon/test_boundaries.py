@@ -6,6 +6,7 @@ import json
 import time
 
 import numpy as np
+import pytest
 
 from .conftest import EXAMPLE, conformal_files
 
@@ -32,6 +33,7 @@ def refused(daemon, loops) -> str:
     return err["message"]
 
 
+@pytest.mark.slow
 def test_bad_boundaries_are_400_at_submission(daemon):
     n = len(CIRCLE)
     bow_tie = CIRCLE[[0, n // 2, n // 4, 3 * n // 4]]

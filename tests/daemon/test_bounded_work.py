@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 
+import pytest
+
 from .conftest import conformal_files
 
 
@@ -16,6 +18,7 @@ def test_slicing_time_limit(make_daemon):
     assert d.get("/healthz").json()["ok"]
 
 
+@pytest.mark.slow
 def test_submission_checks_are_capped(make_daemon):
     d = make_daemon(**{"slicing.max_checks": 1, "slicing.max_waiting_checks": 2,
                        "queue.autostart": False})

@@ -9,6 +9,7 @@ from c5xd.printer.printer import Printer
 from .conftest import FAST_SETTINGS, conformal_files
 
 
+@pytest.mark.slow
 def test_probe_store_and_apply(daemon):
     daemon.wait_connected()
     daemon.post("/api/queue/pause")

@@ -6,6 +6,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pytest
 import requests
 
 from c5xd.printer.heaters import HeaterHistory
@@ -66,6 +67,7 @@ def test_machine_tools_materials_and_platter(daemon):
     assert m["platter"]["diameter"] == 45.0 and m["platter"]["thickness"] == 6.0
 
 
+@pytest.mark.slow
 def test_placement_of_a_job_on_the_platter(daemon):
     turned = [[0.0, -1.0, 0.0, 3.0], [1.0, 0.0, 0.0, -2.0], [0.0, 0.0, 1.0, 0.0], [0, 0, 0, 1]]
     early = {}

@@ -7,6 +7,7 @@ import threading
 import time
 
 import aiohttp
+import pytest
 import requests
 
 from tests.waiting import await_until
@@ -89,6 +90,7 @@ def test_websocket_sees_removal(daemon):
     assert daemon.get(f"/api/jobs/{job['id']}").status_code == 404
 
 
+@pytest.mark.slow
 def test_progress_and_console_events(make_daemon):
     from .conftest import FAST_SETTINGS, conformal_files
     # print_progress goes out once a second of a print: at the tests' simulator speed (200) the

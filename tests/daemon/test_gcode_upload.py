@@ -38,6 +38,7 @@ def test_what_slicers_write_is_accepted(daemon):
     assert upload(daemon, b"; only comments\n;\n").json()["error"]["message"].endswith("(only comments)")
 
 
+@pytest.mark.slow
 def test_a_large_upload_is_checked_off_the_event_loop(daemon_process):
     daemon = daemon_process()          # its own process: this test's client work is not its GIL
     daemon.post("/api/queue/pause")    # the check alone, not a print starting

@@ -2,9 +2,12 @@
 G-code selects the job's tool and heats its heater."""
 from __future__ import annotations
 
+import pytest
+
 from .conftest import conformal_files
 
 
+@pytest.mark.slow
 def test_the_daemon_refuses_a_tool_it_has_not_and_prints_with_the_one_asked(daemon):
     for settings, said in (({"tool": "T9"}, "setting 'tool'"), ({"material": "abs"}, "setting 'material'"),
                            ({"tool": "T2"}, "no tool 'T2' to print with")):

@@ -45,6 +45,7 @@ def slab_files(tmp_path) -> dict:
             "settings": (None, json.dumps(FAST_SETTINGS))}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(MACHINES))
 def test_machine_end_to_end(name, make_daemon, tmp_path):
     path, letters, heaters = MACHINES[name]

@@ -4,10 +4,12 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from .conftest import FAST_SETTINGS, conformal_files
 
 
+@pytest.mark.slow
 def test_a_job_placed_auto_and_one_placed_by_matrix(daemon):
     turned = [[0.0, -1.0, 0.0, 3.0], [1.0, 0.0, 0.0, -2.0], [0.0, 0.0, 1.0, 0.0], [0, 0, 0, 1]]
     jobs = {}

@@ -14,6 +14,7 @@ def submit_gcode(d, name, n_moves=50):
     return resp.json()
 
 
+@pytest.mark.slow
 def test_conformal_job_sliced_and_printed(daemon):
     daemon.wait_connected()
     resp = daemon.post("/api/jobs", files=conformal_files())
@@ -94,6 +95,7 @@ def test_autostart_off_pauses_after_each_job(make_daemon):
     d.wait_state(b, "done")
 
 
+@pytest.mark.slow
 def test_settings_change_reslices_and_export_roundtrip(daemon):
     daemon.post("/api/queue/pause")
     job = daemon.post("/api/jobs", files=conformal_files(settings=FAST_SETTINGS)).json()
@@ -185,6 +187,7 @@ def test_lost_port_fails_the_job_and_holds_the_queue(daemon):
               "the next job waiting", 0.5)   # the held queue starts nothing
 
 
+@pytest.mark.slow
 def test_unreachable_part_fails_with_the_reason(make_daemon, tmp_path):
     # a machine whose cradle tilts only 2 degrees cannot face the buzzer's flanks to the nozzle
     from .conftest import REPO

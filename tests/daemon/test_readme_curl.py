@@ -32,6 +32,7 @@ def curl_lines() -> tuple[str, list[str]]:
     pytest.fail("no curl section between the markers in README.md")
 
 
+@pytest.mark.slow
 def test_readme_curl_lines_run_verbatim(daemon_process, tmp_path):
     source, lines = curl_lines()
     assert lines and all(l.startswith("curl ") for l in lines), lines

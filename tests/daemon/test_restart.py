@@ -4,6 +4,7 @@ These run the real ``c5xd`` command in a subprocess, stopped with SIGTERM or kil
 """
 from __future__ import annotations
 
+import pytest
 import requests
 
 from .conftest import gcode_bytes
@@ -15,6 +16,7 @@ def submit(d, name, n_moves=50):
     return resp.json()["id"]
 
 
+@pytest.mark.slow
 def test_restart_keeps_the_queue(daemon_process):
     d = daemon_process()
     d.post("/api/queue/pause")
@@ -59,6 +61,7 @@ def test_kill_mid_print_leaves_job_failed_with_reason(daemon_process):
     assert d2.get(f"/api/jobs/{after}").json()["state"] == "ready"
 
 
+@pytest.mark.slow
 def test_kill_mid_slicing_slices_again_after_restart(daemon_process):
     from .conftest import FAST_SETTINGS, conformal_files
     d = daemon_process()
@@ -76,6 +79,7 @@ def test_kill_mid_slicing_slices_again_after_restart(daemon_process):
     assert d2.get(job["files"]["gcode"]).status_code == 200
 
 
+@pytest.mark.slow
 def test_sigterm_mid_print_fails_the_job_honestly(daemon_process):
     d = daemon_process()
     d.wait_connected()

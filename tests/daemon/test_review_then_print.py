@@ -24,6 +24,7 @@ def test_the_default_config_holds_jobs():
     assert load_config(None, {}).queue.autostart is False
 
 
+@pytest.mark.slow
 def test_a_sliced_conformal_job_waits_at_ready_until_started(held):
     job = held.post("/api/jobs", files=conformal_files(settings=FAST_SETTINGS)).json()
     job = held.wait_state(job["id"], ("ready", "failed"), timeout=120)
@@ -42,6 +43,7 @@ def test_a_sliced_conformal_job_waits_at_ready_until_started(held):
     assert held.wait_state(job["id"], ("done", "failed"), timeout=120)["state"] == "done"
 
 
+@pytest.mark.slow
 def test_print_true_on_the_upload_prints_it_once_sliced(held):
     files = {**conformal_files(settings=FAST_SETTINGS), "print": (None, "true")}
     resp = held.post("/api/jobs", files=files)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import json
 
+import pytest
 import trimesh
 
 from slicing import slice_files
@@ -18,6 +19,7 @@ def _stl(mesh) -> bytes:
     return buf.getvalue()
 
 
+@pytest.mark.slow
 def test_an_edited_tool_path_becomes_a_job_that_prints(daemon):
     tp = slice_files(EXAMPLE / "buzzer.stl", EXAMPLE / "boundary.json", {"join_contours": False}).to_dict()
     tp["paths"] = tp["paths"][1:]                    # the user's edit: the outer ring left out

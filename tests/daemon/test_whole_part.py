@@ -23,6 +23,7 @@ def whole_part(settings: dict, base: str) -> dict:
             "base": ("buzzer-base.gcode", base.encode())}
 
 
+@pytest.mark.slow
 def test_the_base_then_three_conformal_layers_to_done(daemon):
     daemon.wait_connected()
     # the buzzer's base as PrusaSlicer would print it: a 40 mm disc, 18 mm tall, 4 mm right of
@@ -82,6 +83,7 @@ def test_the_base_then_three_conformal_layers_to_done(daemon):
     # sliced for a bed at Z 0: below this platter
     (prusa_style_disc(CX, CY, 20.0, 18.0, z0=0.0), {}, "Z offset of 52 mm"),
 ])
+@pytest.mark.slow
 def test_a_base_that_disagrees_with_the_mesh_is_refused_at_submission(daemon, base, settings,
                                                                       message):
     resp = daemon.post("/api/jobs", files=whole_part({**FAST_SETTINGS, **settings}, base))
@@ -91,6 +93,7 @@ def test_a_base_that_disagrees_with_the_mesh_is_refused_at_submission(daemon, ba
     assert daemon.get("/api/jobs").json()["jobs"] == []
 
 
+@pytest.mark.slow
 def test_a_whole_part_job_exports_and_imports_with_its_base(daemon):
     daemon.post("/api/queue/pause")
     base = prusa_style_disc(CX - 3.0, CY + 1.0, 20.0, 18.0, z0=Z0)

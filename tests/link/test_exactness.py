@@ -1,6 +1,8 @@
 """Exactly once, in order, over a real pty, through injected line faults."""
 import asyncio
 
+import pytest
+
 from c5xd.link import PrinterLink
 from c5xd.sim import start_simulator
 from tests.link.helpers import executed, plain_job
@@ -19,6 +21,7 @@ async def _run(dialect, n, faults, in_flight=4, timeout=10.0, rx_lines=32):
         await sim.close()
 
 
+@pytest.mark.slow
 def test_100k_lines_with_checksum_errors_lost_oks_and_a_busy_storm_run_exactly_once():
     faults = dict(checksum_errors=0.02, dropped_oks=0.005, busy_storm_at=50_000,
                   busy_storm_lines=2000, busy_storm_seconds=1.5, seed=7)
@@ -35,6 +38,7 @@ def test_100k_lines_with_checksum_errors_lost_oks_and_a_busy_storm_run_exactly_o
     assert sim.max_queued <= 4 + 2               # the window (plus at most two tickles)
 
 
+@pytest.mark.slow
 def test_marlin_lost_lines_and_line_noise_also_come_out_exact():
     faults = dict(checksum_errors=0.01, line_errors=0.01, dropped_oks=0.01, garbage=0.01, seed=3)
     sim, job, result = asyncio.run(_run("marlin", 20_000, faults, in_flight=6))
