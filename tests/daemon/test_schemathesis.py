@@ -13,8 +13,9 @@ from pathlib import Path
 import pytest
 
 CONFIG = Path(__file__).with_name("schemathesis.toml")
-pytestmark = pytest.mark.skipif(shutil.which("schemathesis") is None,
-                                reason="schemathesis is not installed (pip install schemathesis)")
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(shutil.which("schemathesis") is None,
+                                 reason="schemathesis is not installed (pip install schemathesis)")]
 
 
 def test_schemathesis_finds_no_server_error_and_no_undocumented_response(make_daemon, tmp_path):
