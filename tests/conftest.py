@@ -8,7 +8,8 @@ Markers (registered in pyproject.toml; ``--strict-markers`` refuses a misspelt o
   its module).
 - ``network``: needs PyPI (the install script's real install, the aarch64 wheel resolution;
   marked by their modules).
-- ``slow``: takes more than ~15 s on a loaded 2-core machine (marked at the test).
+- ``slow``: takes more than ~15 s on a loaded 2-core machine (marked at the test), or starts a
+  ``c5xd`` process of its own (the ``start_daemon``/``daemon_process`` fixtures, marked here).
 
 A plain ``python3 -m pytest`` (no path, no ``-m``, no ``-k``) is the quick loop for development:
 it leaves out ``slow``, ``browser`` and ``network`` tests and says so at the end. Naming any
@@ -16,7 +17,6 @@ path, as the README's ``python3 -m pytest -q tests`` does, or choosing with ``-m
 exactly what was asked: ``-m firmware`` the firmware tests, ``tests/clients`` all of them.
 """
 import sys
-from pathlib import Path
 
 import pytest
 
@@ -24,8 +24,10 @@ import pytest
 # Embree): the tests run as if it were not installed, also on machines where it is
 sys.modules["embreex"] = None
 
-TESTS = Path(__file__).resolve().parent
 QUICK_LEAVES_OUT = ("slow", "browser", "network")
+# a real `c5xd` process per test (its interpreter, its forkserver importing the geometry stack:
+# 3-8 s before the test begins on a loaded machine): slow, whatever the test then does
+PROCESS_DAEMONS = {"start_daemon", "daemon_process"}
 
 
 @pytest.hookimpl(tryfirst=True)   # before ``-m`` selects by them
@@ -33,6 +35,8 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "browser" in item.fixturenames:
             item.add_marker(pytest.mark.browser)
+        if PROCESS_DAEMONS & set(item.fixturenames):
+            item.add_marker(pytest.mark.slow)
     if not _quick(config):
         return
     kept, left = [], []
