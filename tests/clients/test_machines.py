@@ -79,6 +79,7 @@ def test_c5xd_with_an_unknown_machine_exits_2_naming_it(tmp_path):
         "open5x-prusa; `c5x machines` lists them)"]
 
 
+@pytest.mark.slow
 def test_slice_to_gcode_for_a_bundled_machine_by_name_from_another_folder(tmp_path):
     proc = run("-m", "clients.cli", "slice", str(EXAMPLE / "buzzer.stl"), "--boundary",
                str(EXAMPLE / "boundary.json"), "--strategy", "projection", "--machine", "open5x-prusa",

@@ -44,6 +44,7 @@ def tilted(tmp_path_factory):
     return d
 
 
+@pytest.mark.slow
 def test_auto_placement_prints_a_tipped_export_on_the_part_standing_upright(tilted, tmp_path):
     out = c5x("slice", str(tilted / "tilted.stl"), "--boundary", str(tilted / "boundary.json"),
               "--machine", "e3d-toolchanger", "--placement", "auto", "--gcode", str(tmp_path / "a.gcode"),
@@ -62,6 +63,7 @@ def test_auto_placement_prints_a_tipped_export_on_the_part_standing_upright(tilt
         assert np.median(dist) > 5.0
 
 
+@pytest.mark.slow
 def test_a_base_print_places_the_part_and_a_wrong_placement_is_refused(tmp_path):
     base = tmp_path / "base.gcode"
     # the buzzer's base print, sliced 12 mm right of the platter centre (X 150 Y 100 on this
@@ -86,6 +88,7 @@ def test_a_base_print_places_the_part_and_a_wrong_placement_is_refused(tmp_path)
     assert not (tmp_path / "x.gcode").exists()
 
 
+@pytest.mark.slow
 def test_a_bad_placement_is_one_line(tmp_path):
     out = c5x("slice", str(EXAMPLE / "buzzer.stl"), "--boundary", str(EXAMPLE / "boundary.json"),
               "--machine", "e3d-toolchanger", "--placement", "sideways", "--gcode",

@@ -22,6 +22,7 @@ def with_job(daemon):
     return daemon, resp.json()
 
 
+@pytest.mark.slow
 def test_garbage_mesh_is_refused(daemon):
     files = conformal_files()
     files["mesh"] = ("part.stl", b"solid nonsense\nthis is not an stl at all\x00\x01" * 50)
