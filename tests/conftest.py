@@ -8,7 +8,7 @@ Markers (registered in pyproject.toml; ``--strict-markers`` refuses a misspelt o
   its module).
 - ``network``: needs PyPI (the install script's real install, the aarch64 wheel resolution;
   marked by their modules).
-- ``slow``: takes more than ~15 s on a loaded 2-core machine (marked at the test), or starts a
+- ``slow``: takes more than ~10 s on a loaded 2-core machine (marked at the test), or starts a
   ``c5xd`` process of its own (the ``start_daemon``/``daemon_process`` fixtures, marked here).
 
 A plain ``python3 -m pytest`` (no path, no ``-m``, no ``-k``) is the quick loop for development:

@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 
+import pytest
 import trimesh
 
 from tests.kinematics.conftest import machine_path
@@ -16,6 +17,7 @@ def c5x(*args, cwd):
                           text=True, timeout=300, cwd=cwd)
 
 
+@pytest.mark.slow
 def test_an_edited_buzzer_tool_path_becomes_gcode_that_verifies(tmp_path):
     from pathlib import Path
     repo = Path(__file__).resolve().parents[2]
@@ -71,6 +73,7 @@ def test_a_collision_is_refused_unless_allowed_and_then_recorded(tmp_path):
     assert "WARNING: collision allowed by the user: at travel to path 0: head solid 'heater block' hits the part" in header
 
 
+@pytest.mark.slow
 def test_bad_tool_path_files_are_one_line(tmp_path):
     wall = tmp_path / "wall.stl"
     trimesh.creation.box(extents=[5, 5, 5]).export(wall)
@@ -97,6 +100,7 @@ def _two_layer_toolpath(path, z2):
          "normals": [[0, 0, 1]] * 5, "widths": [0.5] * 5, "heights": [0.2] * 5, "speeds": [20.0] * 5}]}))
 
 
+@pytest.mark.slow
 def test_a_layer_is_checked_against_the_layers_below(tmp_path):
     """A second layer edited down into the first (its tip 0.05 mm under the first layer's top)
     ploughs through it: refused, naming the layers below; laid on top of it, it is written and

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import yaml
 
 REPO = Path(__file__).resolve().parents[2]
@@ -26,6 +27,7 @@ def _machine_with_petg(tmp_path) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_a_job_prints_with_its_own_tool_and_material(tmp_path):
     machine = _machine_with_petg(tmp_path)
     out = tmp_path / "petg.gcode"

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import trimesh
 
 from tests.slicing.conftest import write_job
@@ -28,6 +29,7 @@ def travels(gcode: str) -> int:
     return sum(1 for a, b in zip(lines, lines[1:]) if a.startswith("G1 E-") and b.startswith("G0")) - 1
 
 
+@pytest.mark.slow
 def test_the_buzzer_contour_is_one_extrusion_with_one_travel_per_layer(tmp_path):
     from slicing import Surface, load_mesh
     out = {}
@@ -69,6 +71,7 @@ def _plate_with_l_region(tmp_path):
     return write_job(tmp_path, trimesh.Trimesh(v, f, process=False), [np.column_stack([loop, np.zeros(len(loop))])], "L")
 
 
+@pytest.mark.slow
 def test_seams_go_where_asked(tmp_path):
     stl, boundary = _plate_with_l_region(tmp_path)
     starts = {}

@@ -34,6 +34,7 @@ def test_distance_field_matches_the_sphere(steep_cap):
     assert region.area == pytest.approx(2 * np.pi * R * R * (1 - np.cos(np.radians(85))), rel=0.005)
 
 
+@pytest.mark.slow
 def test_spacing_stays_w_at_85_degrees_where_projection_fails(steep_cap):
     surface, loops = steep_cap
     geo = slice_surface(surface, loops, SliceSettings(compensation=False, join_contours=False))  # rings as laid
@@ -99,6 +100,7 @@ def test_region_side_and_holes_found_on_the_surface():
     assert (r_hole > 4.0).all() and (np.hypot(inside[:, 0], inside[:, 1]) < 19).all()
 
 
+@pytest.mark.slow
 def test_skinny_triangles_crowding_a_pole_still_give_a_full_layer():
     """A plain polar grid (as CAD exports often are) has slivers a few µm wide at the pole;
     fast marching errs most on such triangles, so the layer is judged on it too."""
@@ -118,6 +120,7 @@ def _stadium_on_buzzer(half_length=12.0, radius=1.6):
     return np.c_[xy, h(np.hypot(xy[:, 0], xy[:, 1]))]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("pattern", ["contour", "zigzag"])
 @pytest.mark.parametrize("case", ["two holes", "long thin"])
 def test_where_fronts_meet_or_a_ring_faces_itself_the_layer_still_meets_every_bar(case, pattern):
@@ -212,6 +215,7 @@ def _wedge_bars(m):
     assert m["double_coverage"] <= 0.05   # gap beads no narrower than 0.75 w overlap thin spindles
 
 
+@pytest.mark.slow
 def test_where_a_region_narrows_gap_fill_beads_take_the_spindles_ahead_of_ring_tips(wedge):
     """A wedge: each ring ends in a tip where the region gets too thin for it, and the strand
     ahead of the tip faces no bead sideways; it is found bare and gets a gap-fill bead."""
@@ -224,6 +228,7 @@ def test_where_a_region_narrows_gap_fill_beads_take_the_spindles_ahead_of_ring_t
     _wedge_bars(m)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode, seed", [("shuffled", 1), ("noise", 0)])
 def test_the_wedge_slices_alike_listed_in_any_order_or_moved_by_float_noise(wedge, mode, seed):
     """The same part with its faces listed in another order gives the same tool-path, bit for bit;

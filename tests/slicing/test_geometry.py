@@ -6,6 +6,7 @@ from slicing import SliceSettings, shapes, slice_surface
 from slicing.polyline import SegmentSet
 
 
+@pytest.mark.slow
 def test_plane_gives_exact_spacing():
     phi = np.linspace(0, 2 * np.pi, 200, endpoint=False)
     loop = np.stack([12 * np.cos(phi), 8 * np.sin(phi), np.zeros_like(phi)], 1)
@@ -16,6 +17,7 @@ def test_plane_gives_exact_spacing():
     assert tp.report["coverage"] > 0.99
 
 
+@pytest.mark.slow
 def test_plane_zigzag_lines_are_w_apart_at_the_requested_angle():
     loop = np.array([[-10, -10, 0], [10, -10, 0], [10, 10, 0], [-10, 10, 0]], float)
     for angle in (0.0, 17.0, 45.0, 100.0):

@@ -40,6 +40,7 @@ def skin(tmp_path_factory):
     return json.loads(tp.read_text()), gcode.read_text(), json.loads(ctp.read_text())
 
 
+@pytest.mark.slow
 def test_each_layer_tip_rides_k_layer_heights_above_the_part(skin):
     """Replaying the G-code through forward kinematics: layer k's nozzle tip is k·h above the
     original surface (the buzzer's own mesh), within ±0.01 mm, on every extruding move."""
@@ -185,6 +186,7 @@ def _bowl(radius: float):
     return trimesh.Trimesh(v, f, process=False), lambda rr: np.full_like(rr, 0.0)
 
 
+@pytest.mark.slow
 def test_a_fold_of_the_offset_surfaces_is_refused_with_the_place_named(tmp_path):
     """A bowl of radius 2 mm: three layers of 0.2 mm (0.6 mm) stay clear of its fold; twelve
     (2.4 mm) fold in it, and the job is refused naming a point in the bowl."""
@@ -205,6 +207,7 @@ def test_a_fold_of_the_offset_surfaces_is_refused_with_the_place_named(tmp_path)
     assert 1.5 < radius < 2.5
 
 
+@pytest.mark.slow
 def test_a_fold_is_trimmed_away_from_each_layer_it_would_fold_with_folds_trim(tmp_path):
     """The same bowl and twelve layers with `--folds trim`: the layers whose tips would lie
     deeper than the bowl's radius (10 to 12: k × 0.2 mm from 2.0 mm, the bowl's estimated radius

@@ -65,6 +65,7 @@ def test_steep_cap_split_covers_what_one_direction_leaves_bare(slope, unsplit_be
     assert sum(info["area_mm2"]) == pytest.approx(case.region.area, rel=0.05)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["buzzer", "cap30", "plane"])
 def test_gentle_region_is_not_split_and_unchanged(which):
     if which == "buzzer":
@@ -136,6 +137,7 @@ def _border_and_rest(case, tp):
     return at
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("pattern", ["contour", "zigzag"])
 def test_no_gap_and_no_double_bead_along_the_borders(pattern, cap85):
     at = _border_and_rest(cap85, cap85.slice(pattern=pattern, angle=20))
@@ -154,6 +156,7 @@ def lopsided():
     return Case(shapes.sphere_cap(R, 110, 40_000), [np.vstack([cut, rim])])
 
 
+@pytest.mark.slow
 def test_a_lopsided_region_splits_as_well():
     case = lopsided()
     plain = case.evaluate(case.slice(split_angle=0))
@@ -170,6 +173,7 @@ def test_a_lopsided_region_splits_as_well():
         _border_and_rest(case, case.slice(**options))
 
 
+@pytest.mark.slow
 def test_zigzag_lines_run_on_across_the_borders(cap85):
     plain = cap85.evaluate(cap85.slice(pattern="zigzag", split_angle=0))
     tp = cap85.slice(pattern="zigzag", angle=20)
@@ -221,6 +225,7 @@ def test_bad_split_angle_is_one_line_naming_it(bad):
     assert "split_angle" in msg and "\n" not in msg
 
 
+@pytest.mark.slow
 def test_cli_takes_split_angle_and_refuses_a_bad_one(tmp_path):
     mesh, boundary = write_job(tmp_path, shapes.sphere_cap(R, 85, 20_000),
                                [shapes.circle(R * np.sin(np.radians(85)), shapes.sphere_height(R), 128)])

@@ -44,6 +44,7 @@ def test_compensation_widens_beads_on_the_slope(buzzer_files):
     assert 0.45 < np.percentile(w[r < 5], 5) and np.percentile(w[r < 5], 95) < 0.55
 
 
+@pytest.mark.slow
 def test_region_with_a_hole(tmp_path):
     from tests.slicing.conftest import write_job
     h = shapes.buzzer_height()
