@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 from pathlib import Path
@@ -16,9 +15,6 @@ from tests.daemon.conftest import DaemonProcess, wait_until
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "examples" / "buzzer"
 ARTIFACTS = REPO / "tests" / "artifacts"
-CHROMIUM = "/usr/bin/chromium"
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 
 
 class Daemon(DaemonProcess):
@@ -61,29 +57,6 @@ class Daemon(DaemonProcess):
             except subprocess.TimeoutExpired:
                 self.proc.kill()
         return self.proc.wait(10)
-
-
-def chromium() -> str | None:
-    return CHROMIUM if Path(CHROMIUM).exists() else shutil.which("chromium")
-
-
-@pytest.fixture(scope="package")
-def playwright_driver():
-    """Playwright's driver, started once for the client tests (its sync API cannot run two at a
-    time in one thread; the package scope ends it before other folders' tests use asyncio)."""
-    from playwright.sync_api import sync_playwright
-    with sync_playwright() as p:
-        yield p
-
-
-@pytest.fixture(scope="package")
-def browser(playwright_driver):
-    """One headless Chromium for every dashboard test: each test opens pages in a context of its
-    own (cookies, storage and viewport apart), so tests share the process, not the state."""
-    ARTIFACTS.mkdir(parents=True, exist_ok=True)
-    b = playwright_driver.chromium.launch(executable_path=chromium(), args=ARGS)
-    yield b
-    b.close()
 
 
 @pytest.fixture

@@ -11,17 +11,20 @@ pointing at the daemon's port) is refused by the Host check, while the dashboard
 """
 from __future__ import annotations
 
+import shutil
 import threading
 import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
 
 import pytest
 import requests
 
-from .conftest import Daemon, chromium
+from .conftest import Daemon
 
+CHROMIUM = "/usr/bin/chromium"
 pytestmark = [pytest.mark.browser,
-              pytest.mark.skipif(chromium() is None,
+              pytest.mark.skipif(not Path(CHROMIUM).exists() and not shutil.which("chromium"),
                                  reason="Debian's chromium is not installed (apt-get install chromium)")]
 
 ATTACK = """<!doctype html><html><body>
@@ -78,13 +81,15 @@ def attacker():
 
 
 @pytest.fixture(scope="module")
-def browser(playwright_driver):
-    # a Chromium of its own: the attacker's name resolved to loopback
-    b = playwright_driver.chromium.launch(
-        executable_path=chromium(), args=["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
-                                          "--host-resolver-rules=MAP evil.test 127.0.0.1"])
-    yield b
-    b.close()
+def browser():
+    from playwright.sync_api import sync_playwright
+    with sync_playwright() as p:
+        b = p.chromium.launch(
+            executable_path=CHROMIUM if Path(CHROMIUM).exists() else shutil.which("chromium"),
+            args=["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+                  "--host-resolver-rules=MAP evil.test 127.0.0.1"])
+        yield b
+        b.close()
 
 
 def _daemon(tmp_path, config: str = "") -> Daemon:

@@ -8,16 +8,21 @@ from __future__ import annotations
 
 import math
 import re
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from .conftest import ARTIFACTS, EXAMPLE, Daemon, chromium, gcode_text
+from .conftest import ARTIFACTS, EXAMPLE, Daemon, gcode_text
 
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 DESKTOP = {"width": 1280, "height": 800}
 PHONE = {"width": 390, "height": 844}
 
-pytestmark = pytest.mark.skipif(chromium() is None,
+pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists() and not shutil.which("chromium"),
                                 reason="Debian's chromium is not installed (apt-get install chromium)")
 
 
@@ -28,6 +33,17 @@ def daemon(tmp_path_factory):
     d.wait_connected()
     yield d
     d.terminate()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM if Path(CHROMIUM).exists()
+                              else shutil.which("chromium"), args=ARGS)
+        yield b
+        b.close()
 
 
 @pytest.fixture

@@ -2,7 +2,7 @@
 printer shown as calibrating, and Stop, after which nothing is stored."""
 from __future__ import annotations
 
-from .test_dashboard import DESKTOP, PHONE, pytestmark, shot  # noqa: F401 (fixtures)
+from .test_dashboard import DESKTOP, PHONE, browser, pytestmark, shot  # noqa: F401 (fixtures)
 from .test_dashboard_connection import open_live
 
 

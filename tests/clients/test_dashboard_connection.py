@@ -10,7 +10,7 @@ import socket
 import requests
 
 from .conftest import Daemon, gcode_text
-from .test_dashboard import DESKTOP, PHONE, pytestmark, shot  # noqa: F401 (fixtures)
+from .test_dashboard import DESKTOP, PHONE, browser, pytestmark, shot  # noqa: F401 (fixtures)
 
 
 def free_port() -> int:

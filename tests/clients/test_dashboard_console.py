@@ -9,7 +9,7 @@ import pytest
 from benchmarks.bench_console import measure_console, open_console, start_print
 
 from .conftest import Daemon
-from .test_dashboard import DESKTOP, PHONE, pytestmark, shot  # noqa: F401 (fixtures)
+from .test_dashboard import DESKTOP, PHONE, browser, pytestmark, shot  # noqa: F401 (fixtures)
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ import time
 from tests.waiting import wait_until
 
 from .conftest import gcode_text
-from .test_dashboard import DESKTOP, PHONE, canvas_stats, pytestmark, shot  # noqa: F401
+from .test_dashboard import DESKTOP, PHONE, browser, canvas_stats, pytestmark, shot  # noqa: F401
 from .test_dashboard_connection import open_live
 
 

@@ -9,7 +9,7 @@ import numpy as np
 from tests.slicer_gcode import prusa_style_disc
 
 from .conftest import EXAMPLE
-from .test_dashboard import (DESKTOP, PHONE, daemon, open_page, pytestmark, shot,  # noqa: F401
+from .test_dashboard import (DESKTOP, PHONE, browser, daemon, open_page, pytestmark, shot,  # noqa: F401
                              submit_form, wait_job_state)
 from .test_dashboard_preview import COUNT
 

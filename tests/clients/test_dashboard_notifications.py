@@ -3,7 +3,7 @@ page) is told in the page and through the browser's Notification API once it is 
 from __future__ import annotations
 
 from .conftest import gcode_text
-from .test_dashboard import DESKTOP, PHONE, pytestmark, shot  # noqa: F401 (fixtures)
+from .test_dashboard import DESKTOP, PHONE, browser, pytestmark, shot  # noqa: F401 (fixtures)
 
 # Every Notification the page creates is recorded (the real one is still made).
 RECORD = """(() => { window.notes = []; const Real = window.Notification;

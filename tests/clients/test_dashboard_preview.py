@@ -4,7 +4,7 @@ a boundary from a file drawn on the part, and boundaries drawn above the beads."
 from __future__ import annotations
 
 from .conftest import EXAMPLE
-from .test_dashboard import (DESKTOP, PHONE, daemon, open_page, pytestmark, shot,  # noqa: F401
+from .test_dashboard import (DESKTOP, PHONE, browser, daemon, open_page, pytestmark, shot,  # noqa: F401
                              submit_form, submit_gcode_on_the_page, wait_job_state)
 
 # pixels of a colour (within a tolerance) on a canvas

@@ -14,7 +14,7 @@ from tests.daemon.test_events import sse_events
 from tests.daemon.test_progress import gcode
 
 from .conftest import Daemon
-from .test_dashboard import DESKTOP, PHONE, pytestmark, shot  # noqa: F401 (fixtures)
+from .test_dashboard import DESKTOP, PHONE, browser, pytestmark, shot  # noqa: F401 (fixtures)
 from .test_dashboard_connection import open_live
 
 FIGURES = """id => {
