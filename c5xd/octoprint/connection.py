@@ -10,18 +10,18 @@ from typing import TYPE_CHECKING
 
 from aiohttp import web
 
-from ..errors import ApiError, bad_request
+from c5xd.http.errors import ApiError, bad_request
 from . import state
 from .common import TAG, command, no_content
 from .profiles import PROFILE_ID
 
 if TYPE_CHECKING:
-    from ..server import Server
+    from c5xd.daemon import Daemon
     from .profiles import PrinterProfile
 
 
 class ConnectionApi:
-    def __init__(self, server: "Server", profile: "PrinterProfile"):
+    def __init__(self, server: "Daemon", profile: "PrinterProfile"):
         self.server = server
         self.profile = profile
         reg = server.register_endpoint
