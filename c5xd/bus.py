@@ -6,7 +6,10 @@
 Events (the names a part may rely on):
 
 ========================  ==================================================================
+``job:created``           ``id, queued`` — a job was accepted (``queued``: it goes in the queue's
+                          order; a stored one does not)
 ``job:state_changed``     ``id, old, new`` — written by the job store, the only writer of state
+``job:removed``           ``id`` — a job and its files were removed
 ``print:finished``        ``id, state`` — a print run ended (done, failed, cancelled)
 ``printer:ready``         the printer is connected and idle (after a connect, a reconnect, a stop)
 ``printer:lost``          ``reason`` — the link is gone
@@ -24,7 +27,8 @@ from typing import Callable
 
 log = logging.getLogger("c5xd.bus")
 
-EVENTS = ("job:state_changed", "print:finished", "printer:ready", "printer:lost", "machine:changed")
+EVENTS = ("job:created", "job:state_changed", "job:removed", "print:finished", "printer:ready",
+          "printer:lost", "machine:changed")
 
 
 class Bus:

@@ -97,18 +97,18 @@ class Storage:
         cols = [c for c in JOB_COLUMNS if c in row]
         with self.db:
             self.db.execute("BEGIN IMMEDIATE")
-            if row.get("position") == "end":
-                row["position"] = self._next_position()
             self.db.execute(f"INSERT INTO jobs ({', '.join(cols)}) VALUES "
                             f"({', '.join('?' for _ in cols)})", [row[c] for c in cols])
             self._history(job["id"], job["state"], job.get("reason"))
 
     def update_job(self, job_id: str, history: str | None = None, **fields: Any) -> None:
-        """Update columns; a new ``state`` is also written to the history table."""
+        """Update columns; a new ``state`` is also written to the history table. Not the
+        position: the queue's order is written by the queue alone (the methods below)."""
+        if "position" in fields:
+            raise ValueError("a job's queue position is written by the queue (set_order, "
+                             "append_to_queue, leave_queue)")
         fields["updated"] = time.time()
         row = _encode(fields)
-        if row.get("position") == "end":
-            row["position"] = self._next_position()
         sets = ", ".join(f"{k} = ?" for k in row)
         with self.db:
             self.db.execute("BEGIN IMMEDIATE")
@@ -154,9 +154,34 @@ class Storage:
         return [r[0] for r in self.db.execute(
             "SELECT id FROM jobs WHERE position IS NOT NULL ORDER BY position")]
 
+    # The queue's order: written by the queue component only (c5xd/jobs/queue.py).
     def set_order(self, ids: list[str]) -> None:
         with self.db:
             self.db.execute("BEGIN IMMEDIATE")
+            self.db.executemany("UPDATE jobs SET position = ? WHERE id = ?",
+                                ((pos, job_id) for pos, job_id in enumerate(ids)))
+
+    def append_to_queue(self, job_id: str) -> None:
+        with self.db:
+            self.db.execute("BEGIN IMMEDIATE")
+            self.db.execute("UPDATE jobs SET position = ? WHERE id = ?",
+                            (self._next_position(), job_id))
+
+    def leave_queue(self, job_id: str) -> None:
+        with self.db:
+            self.db.execute("UPDATE jobs SET position = NULL WHERE id = ? AND position IS NOT NULL",
+                            (job_id,))
+
+    def compact_order(self, waiting: list[str]) -> None:
+        """Positions 0..n-1 for the jobs in these states that have one, in their order; none
+        for the others (a daemon killed between a job's state and its leaving the queue)."""
+        marks = ", ".join("?" for _ in waiting)
+        with self.db:
+            self.db.execute("BEGIN IMMEDIATE")
+            self.db.execute(f"UPDATE jobs SET position = NULL WHERE state NOT IN ({marks})",
+                            waiting)
+            ids = [r[0] for r in self.db.execute(
+                "SELECT id FROM jobs WHERE position IS NOT NULL ORDER BY position, created")]
             self.db.executemany("UPDATE jobs SET position = ? WHERE id = ?",
                                 ((pos, job_id) for pos, job_id in enumerate(ids)))
 

@@ -3,6 +3,12 @@
 The order is persisted (``jobs.position``) and so is whether the queue runs. Jobs print strictly
 in queue order: a head job still slicing holds the ones behind it.
 
+This part alone writes the order. It hears of jobs from the job store on the bus: a new one
+(``job:created``) goes last unless it is stored, one that goes to the printer or ends
+(``job:state_changed``) leaves the order, a finished one re-sliced goes last again; the
+slicer and the print run never touch positions, so a reorder made while a job slices holds.
+It is also the only sender of the clients' ``queue_changed``.
+
 Review, then print: with ``queue.autostart`` off (the default) nothing prints that nobody asked
 to print. Each job waits at ``ready``, its preview and quality report in front of the operator,
 until someone starts it (``POST /api/jobs/{id}/start``, ``c5x start``, the dashboard's Print,
@@ -32,6 +38,8 @@ if TYPE_CHECKING:
 log = logging.getLogger("c5xd.jobs.queue")
 
 WAITING = ["queued", "slicing", "ready"]
+ON_PRINTER = ("printing", "paused")
+FINAL = ("done", "failed", "cancelled")
 HELD = ("queue.autostart is off: each job waits at ready until it is started (Print on the job, "
         "or Start queue for the next one)")
 
@@ -42,9 +50,12 @@ class JobQueue:
         self.storage = server.storage
         self.autostart = server.config.queue.autostart
         self._pending: asyncio.Handle | None = None
+        self._publishing: asyncio.Handle | None = None
         server.bus.subscribe("print:finished", lambda id, state: self.print_finished(id, state))
         server.bus.subscribe("printer:ready", self.kick)
+        server.bus.subscribe("job:created", self._job_created)
         server.bus.subscribe("job:state_changed", self._job_changed)
+        server.bus.subscribe("job:removed", self._job_removed)
         reg = server.register_endpoint
         reg("GET", "/api/queue", self.handle_get, tag="queue", params=PAGING,
             summary="The queue: whether it runs, and its jobs in print order (paged: limit, "
@@ -98,11 +109,23 @@ class JobQueue:
         self._set("paused", reason)
 
     async def start(self) -> None:
+        self.storage.compact_order(WAITING)
         self.kick()
 
     async def stop(self) -> None:
-        if self._pending:
-            self._pending.cancel()
+        for handle in (self._pending, self._publishing):
+            if handle:
+                handle.cancel()
+
+    def publish_soon(self) -> None:
+        """``queue_changed`` once the change under way is complete (after its ``job_changed``;
+        the changes of one loop pass in one event)."""
+        if self._publishing is None:
+            self._publishing = asyncio.get_running_loop().call_soon(self._publish)
+
+    def _publish(self) -> None:
+        self._publishing = None
+        self.server.events.publish("queue_changed", self.describe())
 
     def kick(self) -> None:
         """Look for a job to start, soon (several kicks in one loop pass coalesce)."""
@@ -146,9 +169,27 @@ class JobQueue:
         self.kick()
         return "next"
 
-    def _job_changed(self, id: str, old: str, new: str) -> None:
+    # -- the job store's events: the order follows them, synchronously (before the store tells
+    # the clients of the job, whose queue_position is read from it)
+    def _job_created(self, id: str, queued: bool) -> None:
+        if queued:
+            self.storage.append_to_queue(id)
+        self.publish_soon()
+        self.kick()
+
+    def _job_changed(self, id: str, old: str | None, new: str) -> None:
+        if new in ON_PRINTER or new in FINAL:
+            self.storage.leave_queue(id)
+        elif new == "queued" and old in FINAL:    # a finished job re-sliced: last in the queue
+            self.storage.append_to_queue(id)
+        if not (old in ON_PRINTER and new in ON_PRINTER):    # a pause changes nothing here
+            self.publish_soon()
         if new == "ready":      # sliced (or re-sliced): it may be next
             self.kick()
+
+    def _job_removed(self, id: str) -> None:
+        self.publish_soon()
+        self.kick()
 
     def print_finished(self, job_id: str, state: str) -> None:
         if state == "failed":

@@ -419,7 +419,7 @@ class Slicer:
             calibration = self.server.calibration.current()
             (job_dir / PROGRESS_FILE).unlink(missing_ok=True)
             self.progress[job_id] = 0.0
-            jobs.set_state(job_id, "slicing", reason=None, position=job["position"])
+            jobs.set_state(job_id, "slicing", reason=None)
             from c5xd.jobs.files import mesh_file
             run = WorkerRun(self.context, slice_job, str(job_dir), str(mesh_file(job_dir)),
                             job["settings"], str(self.server.config.machine_path()),
@@ -436,9 +436,8 @@ class Slicer:
                 used = None if calibration is None else {
                     k: calibration[k] for k in ("id", "time", "method", "routine", "offsets")}
                 self.progress[job_id] = 1.0
-                jobs.set_state(job_id, "ready", report=result["report"], calibration=used,
-                               position=job["position"])
-            self.server.events.publish("queue_changed", self.server.queue.describe())
+                # "sliced": the job's place in the queue is the queue's, and may have moved
+                jobs.set_state(job_id, "ready", report=result["report"], calibration=used)
         except BrokenProcessPool:
             if not self.runs.get(job_id) or not self.runs[job_id].killed:
                 jobs.set_state(job_id, "failed", reason="slicing failed: the worker process died")

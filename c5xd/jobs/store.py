@@ -15,7 +15,7 @@ import uuid
 import zipfile
 import zlib
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Callable
 
 from aiohttp import web
 # Imported with the daemon, not on first use: importing the geometry stack takes most of a
@@ -253,9 +253,8 @@ class JobManager:
 
     def set_state(self, job_id: str, state: str, **fields) -> dict:
         old = self.transition(job_id, state, **fields)
-        job = self.changed(job_id)
-        self._announce(job_id, old, state)
-        return job
+        self._announce(job_id, old, state)     # first: the queue's order follows the state
+        return self.changed(job_id)
 
     def _announce(self, job_id: str, old: str | None, new: str) -> None:
         if old != new:
@@ -264,15 +263,14 @@ class JobManager:
     def transition(self, job_id: str, state: str, **fields) -> str | None:
         """The only writer of a job's state: ``old -> state`` must be in TRANSITIONS (a
         programming error otherwise, said as such); the old state back. No client event here:
-        :meth:`set_state` is the one that tells everyone."""
+        :meth:`set_state` is the one that tells everyone. The state is read here, at the write:
+        a caller that waited since it last looked decides again on what it gets back."""
         if state not in STATES:
             raise ValueError(f"unknown job state {state!r}")
         job = self.storage.get_job(job_id)
         old = job["state"] if job else None
         if job is not None and old != state and state not in TRANSITIONS[old]:
             raise RuntimeError(f"job {job_id}: no transition from {old} to {state}")
-        if state in FINAL or state in ACTIVE:
-            fields.setdefault("position", None)
         if state in FINAL:
             fields.setdefault("finished", time.time())
         self.storage.update_job(job_id, state=state, **fields)
@@ -294,14 +292,11 @@ class JobManager:
         state = "queued" if kind == "conformal" else "ready"
         self.storage.insert_job({"id": job_id, "name": name, "kind": kind, "state": state,
                                  "settings": settings, "sources": sources,
-                                 "position": None if store else "end",
                                  "created": now, "updated": now})
+        self.server.bus.emit("job:created", id=job_id, queued=not store)   # the queue places it
         job = self.changed(job_id)
-        self.server.events.publish("queue_changed", self.server.queue.describe())
         if kind == "conformal":
             self.server.slicer.kick()
-        else:
-            self.server.queue.kick()
         return job
 
     def staging_dir(self) -> Path:
@@ -346,11 +341,16 @@ class JobManager:
         return await self.accept_conformal(parts, staged, name or default_name)
 
     async def accept_gcode(self, part: Part, staged: Path, name: str | None,
-                           sources: dict | None = None, store: bool = False) -> dict:
+                           sources: dict | None = None, store: bool = False,
+                           admit: Callable[[], None] | None = None) -> dict:
+        """``admit``: called once the file is checked, just before the job is created (nothing
+        comes between them), to refuse it on what holds then (it raises)."""
         if part.path is None:
             raise bad_request("part 'gcode' must be a file upload", "invalid_gcode")
         src_name = safe_name(part.filename, "gcode file name", "job.gcode")
         await self.server.slicer.check_gcode(part.path, src_name)
+        if admit is not None:
+            admit()
         part.path.rename(staged / FILES["gcode"])
         return self.create("gcode", name or Path(src_name).stem, staged, {},
                            {"gcode": src_name, **(sources or {})}, store=store)
@@ -469,8 +469,9 @@ class JobManager:
 
     # -- changing -------------------------------------------------------------------------
     async def handle_patch(self, request: web.Request) -> web.Response:
-        job = self.get(request.match_info["id"])
+        self.get(request.match_info["id"])          # an unknown job is a 404 whatever the body
         body = await json_body(request)
+        job = self.get(request.match_info["id"])    # as it is now that the body is in
         unknown = set(body) - {"name", "settings"}
         if unknown:
             raise bad_request(f"unknown field(s) {', '.join(sorted(unknown))}; a job's name and "
@@ -495,18 +496,20 @@ class JobManager:
             self.check_tool(fields["settings"])
             reslice = True
         if reslice:
-            await self.server.slicer.cancel(job["id"])
+            if job["state"] == "slicing":
+                await self.server.slicer.cancel(job["id"])
+                job = self.get(job["id"])   # and from here to the write, nothing waits
+                if job["state"] in ACTIVE:
+                    raise conflict(f"job {job['id']} is {job['state']}: its settings cannot "
+                                   f"change now (cancel it first)")
             fields.update(reason=None, report=None, calibration=None,
                           finished=None, revision=job["revision"] + 1)
-            if job["state"] not in WAITING:
-                fields["position"] = "end"
-            for key in ("toolpath", "gcode", "report"):
-                (self.storage.job_dir(job["id"]) / FILES[key]).unlink(missing_ok=True)
             old = self.transition(job["id"], "queued", history="settings changed: re-slicing",
                                   **fields)
+            for key in ("toolpath", "gcode", "report"):   # the old slice's, never a print's
+                (self.storage.job_dir(job["id"]) / FILES[key]).unlink(missing_ok=True)
             self._announce(job["id"], old, "queued")
             self.server.slicer.kick()
-            self.server.events.publish("queue_changed", self.server.queue.describe())
         elif fields:
             self.storage.update_job(job["id"], **fields)
         return web.json_response(self.changed(job["id"]))
@@ -517,39 +520,39 @@ class JobManager:
         return web.json_response(self.public(self.get(job["id"])))
 
     async def handle_cancel(self, request: web.Request) -> web.Response:
-        job = self.get(request.match_info["id"])
-        return web.json_response(await self.cancel(job))
+        return web.json_response(await self.cancel(request.match_info["id"]))
 
-    async def cancel(self, job: dict) -> dict:
+    async def cancel(self, job_id: str) -> dict:
+        job = self.get(job_id)
+        if job["state"] == "slicing":
+            await self.server.slicer.cancel(job_id)
+            job = self.get(job_id)      # as it is after the wait
         state = job["state"]
         if state in FINAL:
-            raise conflict(f"job {job['id']} is already {state}")
+            raise conflict(f"job {job_id} is already {state}")
         if state in ACTIVE:
-            await self.server.printer.cancel_job(job["id"])
-            return self.public(self.get(job["id"]))
-        if state == "slicing":
-            await self.server.slicer.cancel(job["id"])
-        out = self.set_state(job["id"], "cancelled", reason="cancelled by request")
-        self.server.events.publish("queue_changed", self.server.queue.describe())
-        self.server.queue.kick()
-        return out
+            await self.server.printer.cancel_job(job_id)
+            return self.public(self.get(job_id))
+        return self.set_state(job_id, "cancelled", reason="cancelled by request")
 
     async def handle_delete(self, request: web.Request) -> web.Response:
-        job = self.get(request.match_info["id"])
-        await self.remove(job)
-        return web.json_response({"removed": job["id"]})
+        job_id = request.match_info["id"]
+        await self.remove(job_id)
+        return web.json_response({"removed": job_id})
 
-    async def remove(self, job: dict) -> None:
-        """Remove a job and its files (not while it prints)."""
-        if job["state"] in ACTIVE:
-            raise conflict(f"job {job['id']} is {job['state']}: cancel it before removing it")
+    async def remove(self, job_id: str) -> None:
+        """Remove a job and its files (not while it prints), decided on its state at the
+        removal: a slicing job's worker is stopped first, and the state read again after."""
+        job = self.get(job_id)
         if job["state"] == "slicing":
-            await self.server.slicer.cancel(job["id"])
-        self.storage.delete_job(job["id"])
-        self.server.slicer.progress.pop(job["id"], None)
-        self.server.events.publish("job_removed", {"id": job["id"]})
-        self.server.events.publish("queue_changed", self.server.queue.describe())
-        self.server.queue.kick()
+            await self.server.slicer.cancel(job_id)
+            job = self.get(job_id)
+        if job["state"] in ACTIVE:
+            raise conflict(f"job {job_id} is {job['state']}: cancel it before removing it")
+        self.storage.delete_job(job_id)
+        self.server.slicer.progress.pop(job_id, None)
+        self.server.events.publish("job_removed", {"id": job_id})
+        self.server.bus.emit("job:removed", id=job_id)
 
     # -- export / import ------------------------------------------------------------------
     async def handle_export(self, request: web.Request) -> web.Response:

@@ -260,6 +260,6 @@ class Files:
         if any(j["state"] in ACTIVE for j in doomed):
             raise conflict("Trying to delete a file that is currently being printed")
         for job in doomed:
-            await self.server.jobs.remove(job)
+            await self.server.jobs.remove(job["id"])   # refused if it started meanwhile
             self._analysis.pop(job["id"], None)
         return no_content()

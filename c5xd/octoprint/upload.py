@@ -76,15 +76,8 @@ class Upload:
                 raise bad_request("part 'file' must be a file upload", "invalid_gcode")
             path, name = self._target(text, upload.filename)
             userdata = self._userdata(text)
-            old = self.files.current(path)
-            selected = self.files.selected()
-            # OctoPrint reloads a selected file that an upload replaces
-            reselect = old is not None and selected is not None and selected["id"] == old["id"]
-            if old is not None and is_true(text.get("noOverwrite", "false")):
-                raise conflict("File already exists and noOverwrite was set", "exists")
-            if old is not None and old["state"] in ACTIVE:
-                raise conflict("Trying to overwrite file that is currently being printed",
-                               "printing")
+            no_overwrite = is_true(text.get("noOverwrite", "false"))
+            self._may_replace(path, no_overwrite)    # before the check: refused at once
             if name.lower().endswith(BINARY) or bgcode.is_bgcode(upload.path):
                 decoded = staged / "part-decoded"
                 await bgcode.decode(upload.path, decoded, name)
@@ -96,15 +89,38 @@ class Upload:
                                f".gco, .g or .bgcode)")
             upload.filename = name
             octo = {"path": path, **({"userdata": userdata} if userdata is not None else {})}
-            job = await jobs.accept_gcode(upload, staged, None, {"octoprint": octo}, store=True)
+            replaced: list = []
+
+            def admit() -> None:
+                # again after the check, which took a while: the file the path holds now (one
+                # that started printing meanwhile is never replaced), and from here the job is
+                # created and the old one removed without a wait between
+                replaced.append(self._may_replace(path, no_overwrite))
+            job = await jobs.accept_gcode(upload, staged, None, {"octoprint": octo}, store=True,
+                                          admit=admit)
         except BaseException:
             shutil.rmtree(staged, ignore_errors=True)
             raise
-        if old is not None and old["state"] in ("queued", "slicing", "ready"):
-            await jobs.remove(old)  # replaced, as OctoPrint overwrites the file
+        old = replaced[0]
+        selected = self.files.selected()
+        # OctoPrint reloads a selected file that an upload replaces
+        reselect = old is not None and selected is not None and selected["id"] == old["id"]
+        if old is not None:
+            await jobs.remove(old["id"])  # replaced, as OctoPrint overwrites the file
         return self._answer(request, job, path, name,
                             reselect or is_true(text.get("select", "false")),
                             is_true(text.get("print", "false")))
+
+    def _may_replace(self, path: str, no_overwrite: bool) -> dict | None:
+        """The waiting file at ``path`` that an upload replaces (None: there is none); a 409
+        if there is one that must stay."""
+        old = self.files.current(path)
+        if old is not None and no_overwrite:
+            raise conflict("File already exists and noOverwrite was set", "exists")
+        if old is not None and old["state"] in ACTIVE:
+            raise conflict("Trying to overwrite file that is currently being printed",
+                           "printing")
+        return old if old is not None and old["state"] in ("queued", "slicing", "ready") else None
 
     def _target(self, text: dict, uploaded: str | None) -> tuple[str, str]:
         """The file's path and name: ``path`` the folder, ``filename`` (or the upload's own

@@ -216,7 +216,6 @@ class PrintRunner:
         jobs.set_state(job["id"], "printing", started=time.time(), reason=None, last_line=0)
         self.run = PrintRun(job)
         self.run.task = asyncio.get_running_loop().create_task(self._print(self.run))
-        self.server.events.publish("queue_changed", self.server.queue.describe())
 
     async def _print(self, run: PrintRun) -> None:
         job_id = run.job["id"]

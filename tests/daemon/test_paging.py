@@ -20,8 +20,9 @@ def test_1020_waiting_jobs_page_and_reorder(make_daemon):
             storage.job_dir(jid).mkdir(parents=True, exist_ok=True)
             (storage.job_dir(jid) / "job.gcode").write_bytes(gcode_bytes(1))
             storage.insert_job({"id": jid, "name": f"j{k}", "kind": "gcode", "state": "ready",
-                                "settings": {}, "sources": {}, "position": "end",
+                                "settings": {}, "sources": {},
                                 "created": now + k, "updated": now + k})
+            storage.append_to_queue(jid)     # as the queue does with a new job
     d.loop.call_soon_threadsafe(insert)
     deadline = time.monotonic() + 30
     while d.get("/api/queue").json().get("total") != 1020 and time.monotonic() < deadline:

@@ -54,7 +54,6 @@ class HeldRequest:
         return self.response
 
 
-@pytest.mark.xfail(strict=True, reason="the slicer writes back the position it read when slicing began")
 def test_a_reorder_made_while_a_job_slices_stays_when_it_is_ready(make_daemon):
     d = make_daemon(**{"queue.autostart": False})
     a = d.post("/api/jobs", files=conformal_files(settings=FAST_SETTINGS)).json()["id"]
@@ -69,7 +68,6 @@ def test_a_reorder_made_while_a_job_slices_stays_when_it_is_ready(make_daemon):
     assert [d.get(f"/api/jobs/{i}").json()["queue_position"] for i in (b, c, a)] == [0, 1, 2]
 
 
-@pytest.mark.xfail(strict=True, reason="PATCH decides on the state read before its body arrived")
 def test_a_settings_change_whose_body_arrives_after_the_job_started_is_refused(make_daemon):
     # a print that lasts: the buzzer's FAST G-code at 20 takes tens of seconds
     d = make_daemon(**{"queue.autostart": False, "simulator.speed": 20})
@@ -119,7 +117,6 @@ def test_a_job_started_while_a_console_command_runs_waits_for_it(make_daemon):
     d.wait_state(job["id"], "done", timeout=60)
 
 
-@pytest.mark.xfail(strict=True, reason="the re-upload decides on the old job's state read before the check")
 def test_an_octoprint_reupload_never_removes_the_file_that_started_meanwhile(make_daemon):
     d = make_daemon(**{"queue.autostart": False, "simulator.speed": 20})
     d.wait_connected()

@@ -22,7 +22,6 @@ import os
 import random
 import time
 
-import pytest
 
 from .conftest import FAST_SETTINGS, conformal_files, gcode_bytes
 
@@ -92,7 +91,6 @@ def check(d, m: Model, step: str) -> dict[str, dict]:
     return jobs
 
 
-@pytest.mark.xfail(reason="the slicer writes back a stale position (seed 23 fails at step 96)")
 def test_random_traffic_keeps_every_invariant(make_daemon):
     rng = random.Random(SEED)
     # prints of a second or few (sim speed 20): steps land on printing jobs and finished ones
