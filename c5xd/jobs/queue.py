@@ -133,8 +133,8 @@ class JobQueue:
             self._pending = asyncio.get_running_loop().call_soon(self._advance)
 
     def _printer_free(self) -> bool:
-        """Connected, idle, no print and no calibration routine under way."""
-        return self.server.printer.can_start() and self.server.calibration.running is None
+        """Connected, idle, no print, no console command or calibration routine under way."""
+        return self.server.printer.can_start()
 
     def _advance(self) -> None:
         self._pending = None

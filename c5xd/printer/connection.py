@@ -10,17 +10,24 @@ sees a command's lines before its answer. Handed over line by line, they woke th
 for every line of a print, and whenever it runs the link thread's next read or write waits for
 the GIL (measured, load 6: each ``os.write`` to the port 42 µs, each wake-up's own socket write
 118 µs, in a cycle of 2.2 ms for four lines); the link thread now makes no system call for
-them. ``on_wire`` is the exception: it is called on the link thread for every line sent or
+them. The wire hook (``listen_wire``) is the exception: it is called on the link thread for every line sent or
 received, so a print's timing statistics measure the link, not the daemon's loop. The status
 poll (M105 and M114 every 2 s) runs over there as well, so a busy HTTP loop never delays it.
 
-Emits ``printer:ready`` (connected and answering) and ``printer:lost`` on the bus.
+This part owns the printer's state and is its only writer: the connection's state and error,
+a halt (an emergency stop, until a reconnect) and the work under way outside a print (console
+commands, a calibration routine), each changed by one method here (``connect``, ``disconnect``,
+``halt``, ``console_session``, ``routine_session``); the rest of the daemon reads them.
+
+Emits ``printer:ready`` (connected and answering, or free again after a console command or a
+routine) and ``printer:lost`` on the bus.
 """
 from __future__ import annotations
 
 import asyncio
 import logging
 from collections import deque
+from contextlib import asynccontextmanager
 from typing import TYPE_CHECKING, Any, Callable
 
 from c5xd.link.thread import LinkThread, to_loop
@@ -48,11 +55,13 @@ class Connection:
         self.thread = LinkThread()
         self.link = None
         self.sim = None
+        # the printer's state: read anywhere, written here only (the methods below)
         self.state = "disconnected"     # connected, disconnected, error
         self.error: str | None = None
-        self.halted: str | None = None  # set by an emergency stop until the link reconnects
-        self.console_busy = 0           # console commands under way: the poll waits for them
-        self.on_wire: Callable[[str, str], None] | None = None   # on the link thread
+        self._halted: str | None = None  # set by an emergency stop until the link reconnects
+        self._console = 0                # console commands under way: the poll waits for them
+        self._routine: str | None = None  # a calibration routine under way
+        self._on_wire: Callable[[str, str], None] | None = None   # on the link thread
         self._on_event = on_event
         self._on_console = on_console
         self._lines: deque[tuple[str, str]] = deque(maxlen=CONSOLE_BACKLOG)
@@ -64,6 +73,57 @@ class Connection:
     @property
     def machine(self):
         return self.server.machine
+
+    # -- the printer's state ----------------------------------------------------------------
+    @property
+    def halted(self) -> str | None:
+        return self._halted
+
+    @property
+    def console_busy(self) -> bool:
+        return self._console > 0
+
+    @property
+    def busy(self) -> str | None:
+        """What holds the printer outside a print (None: nothing): no job starts into it."""
+        if self._console:
+            return "a console command is running"
+        if self._routine is not None:
+            return f"calibration {self._routine} is running"
+        return None
+
+    def halt(self, reason: str) -> None:
+        """An emergency stop: nothing more goes to the firmware until a reconnect."""
+        self._halted = reason
+
+    def listen_wire(self, hook: Callable[[str, str], None] | None) -> None:
+        """``hook(direction, text)`` for every line sent or received, on the link thread."""
+        self._on_wire = hook
+
+    @asynccontextmanager
+    async def console_session(self):
+        """Around console commands: the status poll waits, no job starts, and the queue hears
+        when the printer is free again."""
+        self._console += 1
+        try:
+            yield
+        finally:
+            self._console -= 1
+            if not self.busy:
+                self.server.bus.emit("printer:ready")
+
+    @asynccontextmanager
+    async def routine_session(self, name: str):
+        """Around a calibration routine: no job starts until it ends."""
+        if self.busy:
+            raise RuntimeError(f"the printer is busy: {self.busy}")
+        self._routine = name
+        try:
+            yield
+        finally:
+            self._routine = None
+            if not self.busy:
+                self.server.bus.emit("printer:ready")
 
     # -- lifecycle (daemon's loop) --------------------------------------------------------
     async def start(self) -> None:
@@ -100,7 +160,7 @@ class Connection:
             log.exception("connecting to the printer at %s", port)
             self._set("error", f"cannot connect to {port}: {type(exc).__name__}: {exc}")
             return
-        self.halted = None
+        self._halted = None
         self._set("connected", None)
         self.server.bus.emit("printer:ready")
 
@@ -242,7 +302,7 @@ class Connection:
             tick += 1
             link = self.link
             due = tick % round(POLL_PERIOD / 0.5) == 0 or self._polled is not link
-            if link is None or self.state != "connected" or self.halted or self.console_busy \
+            if link is None or self.state != "connected" or self._halted or self._console \
                     or not due:
                 continue
             try:
@@ -253,7 +313,7 @@ class Connection:
                 pass
 
     def _line_there(self, direction: str, text: str) -> None:
-        hook = self.on_wire
+        hook = self._on_wire
         if hook is not None:
             hook(direction, text)
         self._lines.append((direction, text))     # taken by the daemon's loop (HANDOVER_S)
@@ -288,7 +348,7 @@ class Connection:
             self.state, self.error = "connected", None
             self.server.bus.emit("printer:ready")
         elif name == "emergency_stop":
-            self.halted = self.halted or "emergency stop"
+            self._halted = self._halted or "emergency stop"
         elif name == "responsive":
             self.server.bus.emit("printer:ready")      # it answers again: the queue may go on
         self._on_event(name, data)

@@ -160,7 +160,7 @@ class PrintRunner:
         self.run: PrintRun | None = None
         self.recorder = LineRecorder(self.storage.root / LINE_FILE)
         self._publish_status = publish_status
-        connection.on_wire = self._on_wire
+        connection.listen_wire(self._on_wire)
 
     @property
     def machine(self):
@@ -370,7 +370,7 @@ class PrintRunner:
         run = self.run  # the print may end (and self.run go None) while we wait below
         if run:
             run.estop = True
-        self.conn.halted = "emergency stop: reconnect (POST /api/printer/connect) once it is safe"
+        self.conn.halt("emergency stop: reconnect (POST /api/printer/connect) once it is safe")
         await self._link_call("stop", self.conn.emergency_stop())
         if run and run.task:
             try:

@@ -181,9 +181,11 @@ class Printer:
 
     # -- status ---------------------------------------------------------------------------
     def can_start(self) -> bool:
-        """Connected, idle and answering: a hung firmware is not ready, nothing starts into it."""
+        """Connected, idle and answering, and nothing else under way on the link (a console
+        command, a calibration routine): a job started into those would mix its lines with
+        theirs; a hung firmware is not ready, nothing starts into it."""
         if self.link is None or self.connection != "connected" or self.run is not None \
-                or self.halted is not None:
+                or self.halted is not None or self.conn.busy is not None:
             return False
         link = self._link_status()
         return link.get("state") == "idle" and bool(link.get("responsive"))
@@ -305,8 +307,8 @@ class Printer:
         self.check_console()
         replies: list[str] = []
         async with self._console_lock, self.feed.user():
-            self.conn.console_busy += 1       # the status poll waits (it runs on the link thread)
-            try:
+            self.check_console()    # again: a job may have started while this waited its turn
+            async with self.conn.console_session():   # the poll waits, no job starts
                 for line in lines:
                     self.feed.typed(line)
                     try:
@@ -317,6 +319,4 @@ class Printer:
                                        f"no answer to {line!r} in 60 s") from None
                     except LinkError as exc:
                         raise conflict(f"{line!r}: {exc}", "printer_error") from None
-            finally:
-                self.conn.console_busy -= 1
         return replies

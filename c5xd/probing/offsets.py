@@ -241,26 +241,30 @@ class Calibration:
         run = self.running = RoutineRun(name)
         self._progress()
         try:
-            # the routine probes on the link's own thread (c5xd/printer/connection.py); its progress
-            # comes back to this loop
-            loop = asyncio.get_running_loop()
-            changed = lambda: loop.call_soon_threadsafe(self._progress)  # noqa: E731
+            # the printer is the routine's until it ends: no job starts into it (the queue
+            # hears when it is free again)
+            async with printer.conn.routine_session(name):
+                try:
+                    # the routine probes on the link's own thread (c5xd/printer/connection.py);
+                    # its progress comes back to this loop
+                    loop = asyncio.get_running_loop()
+                    changed = lambda: loop.call_soon_threadsafe(self._progress)  # noqa: E731
 
-            async def tracked(link, **kw):
-                return await routines[name](_TrackedLink(link, run, changed), **kw)
-            result = await printer.conn.run_on_link(tracked, **params)
-        except CalibrationStopped:
-            await self._lift_clear(printer)
-            raise conflict(f"calibration {name} stopped by request after {run.commands} "
-                           f"command(s), {run.probes} probe(s); nothing stored", "stopped") from None
-        except TypeError as exc:
-            raise bad_request(f"routine {name}: {exc}") from None
-        except ValueError as exc:
-            raise ApiError(422, "calibration_failed", f"routine {name}: {exc}") from None
+                    async def tracked(link, **kw):
+                        return await routines[name](_TrackedLink(link, run, changed), **kw)
+                    result = await printer.conn.run_on_link(tracked, **params)
+                except CalibrationStopped:
+                    await self._lift_clear(printer)
+                    raise conflict(f"calibration {name} stopped by request after "
+                                   f"{run.commands} command(s), {run.probes} probe(s); nothing "
+                                   f"stored", "stopped") from None
+                except TypeError as exc:
+                    raise bad_request(f"routine {name}: {exc}") from None
+                except ValueError as exc:
+                    raise ApiError(422, "calibration_failed", f"routine {name}: {exc}") from None
         finally:
             self.running = None
             self._progress()
-            self.server.queue.kick()   # a job asked for meanwhile may start now
         offsets = _get(result, "offsets")
         residuals = _get(result, "residuals")
         details = {k: v for k, v in (_as_dict(result) or {}).items()

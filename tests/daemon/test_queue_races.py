@@ -10,7 +10,6 @@ import json
 import threading
 import time
 
-import pytest
 import requests
 
 from .conftest import FAST_SETTINGS, conformal_files, gcode_bytes, wait_until
@@ -90,7 +89,6 @@ def test_a_settings_change_whose_body_arrives_after_the_job_started_is_refused(m
     d.post(f"/api/jobs/{job['id']}/cancel")
 
 
-@pytest.mark.xfail(strict=True, reason="can_start ignores a running console command")
 def test_a_job_started_while_a_console_command_runs_waits_for_it(make_daemon):
     # at sim speed 1 a dwell takes its real time: the console command runs two seconds
     d = make_daemon(**{"queue.autostart": False, "simulator.speed": 1})
@@ -99,8 +97,8 @@ def test_a_job_started_while_a_console_command_runs_waits_for_it(make_daemon):
     console: dict = {}
 
     def send():
+        console["sent"] = time.time()
         console["response"] = d.post("/api/printer/gcode", json={"command": "G4 S2"})
-        console["answered"] = time.time()
     thread = threading.Thread(target=send, daemon=True)
     thread.start()
     time.sleep(HEADERS_SETTLE_S)      # the dwell is on the link (it lasts 2 s)
@@ -113,7 +111,7 @@ def test_a_job_started_while_a_console_command_runs_waits_for_it(make_daemon):
     # starts once the command is answered
     assert asked["state"] == "ready" and asked["queue_position"] == 0, asked
     printed = d.wait_state(job["id"], ("printing", "done"), timeout=30)
-    assert printed["started"] >= console["answered"] - 0.05
+    assert printed["started"] >= console["sent"] + 2.0, "the job started during the dwell"
     d.wait_state(job["id"], "done", timeout=60)
 
 
