@@ -79,7 +79,7 @@ class Dashboard:
             raise conflict(f"job {job['id']} has no G-code yet ({job['state']})", "no_gcode")
         if not (cached.exists() and cached.stat().st_mtime >= gcode.stat().st_mtime):
             # a worker process: the replay is seconds of CPU on a Pi
-            problem = await self._in_worker(_write_paths, str(gcode), self.server.machine.path,
+            problem = await self._in_worker(_write_paths, str(gcode), self.server.machine.shared(),
                                             str(cached))
             if problem:
                 raise conflict(f"job {job['id']}: {problem}", "no_preview")
@@ -157,7 +157,7 @@ class Dashboard:
             base = folder / FILES["base"]
             self._placed[key] = asyncio.ensure_future(self._in_worker(
                 _resolve_placement, str(mesh_file(folder)), (job.get("settings") or {}).get("units"),
-                how, str(base) if base.exists() else None, self.server.machine.path, calibration))
+                how, str(base) if base.exists() else None, self.server.machine.shared(), calibration))
             while len(self._placed) > 64:   # a few jobs' worth: the report has it after slicing
                 self._placed.pop(next(iter(self._placed)))
         return await asyncio.shield(self._placed[key])
@@ -207,17 +207,16 @@ def _header_placement(gcode: Path) -> list | None:
     return None if matrix is None else matrix.tolist()
 
 
-def _resolve_placement(mesh: str, units: str | None, how, base: str | None, machine: str,
+def _resolve_placement(mesh: str, units: str | None, how, base: str | None, machine,
                        calibration: dict | None) -> dict:
     """In a worker process: the placement's facts as the slicer resolves them (``slice_job``:
     the same machine, calibration, mesh units and base), or {"error": the reason}."""
     import numpy as np
 
-    from kinematics import load_machine
     from kinematics.placement import base_extents, resolve_placement
     from slicing.io import load_mesh
     try:
-        model = load_machine(machine)
+        model = machine
         if calibration:
             model = model.with_calibration(calibration)
         extents = None if base is None else base_extents(
@@ -232,7 +231,7 @@ def _resolve_placement(mesh: str, units: str | None, how, base: str | None, mach
         return {"error": " ".join(str(exc).split())}
 
 
-def _write_paths(gcode: str, machine: str, out: str) -> str | None:
+def _write_paths(gcode: str, machine, out: str) -> str | None:
     """In a worker process: the replay written to ``out``; the reason when there is none."""
     import json
     import os

@@ -64,7 +64,7 @@ class _Progress:
 
 
 def validate_inputs(mesh_path: str, boundary_path: str, settings: dict,
-                    base_path: str | None = None, machine_path: str | None = None) -> str | None:
+                    base_path: str | None = None, machine=None) -> str | None:
     """The checks a submission must pass: a readable mesh, a well-formed boundary on it, and
     with a base part's G-code, the mesh placed where that base was printed.
 
@@ -98,11 +98,9 @@ def validate_inputs(mesh_path: str, boundary_path: str, settings: dict,
             if not part.reaches_edge(region.vertices[region.distance > 0]):
                 break
         if base_path is not None:
-            from kinematics import load_machine
             from kinematics.placement import base_extents, resolve_placement
             vertices, faces = _finite_part(mesh)
             text = Path(base_path).read_text(encoding="utf-8", errors="replace")
-            machine = load_machine(machine_path)
             resolve_placement(s.placement or "base", vertices, faces, machine,
                               base=base_extents(text, machine))
     except ValueError as exc:
@@ -145,14 +143,13 @@ def gcode_file_error(path: str, name: str, max_line: int, extended: bool,
 TOOLPATH_OPTIONS = {"tool", "material", "placement", "units", "allow_collision"}
 
 
-def toolpath_gcode(toolpath_path: str, mesh_path: str, options: dict, machine_path: str,
+def toolpath_gcode(toolpath_path: str, mesh_path: str, options: dict, machine,
                    calibration: dict | None, out_path: str, job_name: str) -> dict:
     """A tool-path file (edited or not) into G-code with `c5x gcode`'s checks: readable, within
     the machine, no collision unless allowed (then recorded in the report and the header), and the
     closing verify. {"report": ...} or {"error": one line}."""
     try:
         import numpy as np
-        from kinematics import load_machine
         from kinematics.gcode import toolpath_to_gcode
         from kinematics.placement import resolve_placement
         from kinematics.verify import require_verified
@@ -161,7 +158,6 @@ def toolpath_gcode(toolpath_path: str, mesh_path: str, options: dict, machine_pa
             toolpath = json.loads(Path(toolpath_path).read_text())
         except (UnicodeDecodeError, ValueError) as exc:
             return {"error": f"not a JSON tool-path file ({exc})"}
-        machine = load_machine(machine_path)
         if calibration:
             machine = machine.with_calibration(calibration)
         machine = machine.with_job(options.get("tool"), options.get("material"))
@@ -183,17 +179,16 @@ def toolpath_gcode(toolpath_path: str, mesh_path: str, options: dict, machine_pa
         return {"error": f"not a tool-path file ({type(exc).__name__}: {exc})"}
 
 
-def slice_job(job_dir: str, mesh_path: str, settings: dict, machine_path: str,
+def slice_job(job_dir: str, mesh_path: str, settings: dict, machine,
               calibration: dict | None, job_name: str) -> dict:
-    """Slice one conformal job and write its tool-path file, G-code and report."""
+    """Slice one conformal job and write its tool-path file, G-code and report. ``machine``:
+    the daemon's nominal model (loaded once, sent here), ``calibration`` the offsets on it."""
     job_dir = Path(job_dir)
     progress = _Progress(job_dir)
     try:
-        from kinematics import load_machine
         from kinematics.gcode import toolpath_to_gcode
         from slicing import SliceSettings, slice_files
         progress(0.01, "loading machine")
-        machine = load_machine(machine_path)
         if calibration:
             machine = machine.with_calibration(calibration)
         progress(0.02, "slicing")
@@ -364,7 +359,7 @@ class Slicer:
                        names: dict[str, str], base_path: Path | None = None) -> None:
         error = await self.run_check(validate_inputs, str(mesh_path), str(boundary_path), settings,
                                      None if base_path is None else str(base_path),
-                                     str(self.server.config.machine_path()),
+                                     self.server.machine.shared(),
                                      timeout=120, what="the mesh", code="invalid_mesh")
         if error:
             # The libraries name our staging paths; the client knows its own file names.
@@ -422,7 +417,7 @@ class Slicer:
             jobs.set_state(job_id, "slicing", reason=None)
             from c5xd.jobs.files import mesh_file
             run = WorkerRun(self.context, slice_job, str(job_dir), str(mesh_file(job_dir)),
-                            job["settings"], str(self.server.config.machine_path()),
+                            job["settings"], self.server.machine.shared(),
                             calibration["offsets"] if calibration else None,
                             job["name"] or job_id, nice=self.config.nice)
             self.runs[job_id] = run

@@ -384,7 +384,7 @@ class JobManager:
         out = staged / "from-toolpath.gcode"
         result = await self.server.slicer.run_check(
             toolpath_gcode, str(staged / FILES["toolpath"]), str(mesh_path), options,
-            str(self.server.config.machine_path()), calibration["offsets"] if calibration else None,
+            self.server.machine.shared(), calibration["offsets"] if calibration else None,
             str(out), name or Path(tp_name).stem, timeout=600, what=f"tool-path {tp_name!r}", code="invalid_toolpath")
         if "error" in result:
             raise bad_request(f"tool-path {tp_name!r}: {result['error']}", "invalid_toolpath")

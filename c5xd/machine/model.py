@@ -114,6 +114,15 @@ class Machine:
         self.heaters = _heaters(config) if config is not None else (
             Heater("T0", "T0", 0), Heater(BED, "B", None))
 
+    def shared(self):
+        """The nominal model for a worker process (sent pickled: a few kB, about a millisecond,
+        where loading the YAML again takes tens); calibration goes with it as offsets."""
+        if self.nominal is None:
+            from c5xd.http.errors import ApiError
+            raise ApiError(503, "no_machine", f"the machine model {self.path} could not be "
+                                              f"loaded (see the daemon's log)")
+        return self.nominal
+
     async def start(self) -> None:
         if self.server is not None:
             current = self.server.calibration.current()

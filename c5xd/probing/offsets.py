@@ -135,7 +135,7 @@ class Calibration:
         """Store a result. A routine measures part of the geometry (the A axis, one tool), so the
         stored offsets are the current ones updated with what was measured; ``details.measured``
         keeps what this run alone found."""
-        await asyncio.to_thread(self._check_offsets, offsets)  # loads the machine model
+        await asyncio.to_thread(self._check_offsets, offsets)  # derives a calibrated model
         merged = merge_offsets((self.current() or {}).get("offsets") or {}, offsets)
         await asyncio.to_thread(self._check_offsets, merged)
         details = {**(details or {}), "measured": offsets}
@@ -151,16 +151,14 @@ class Calibration:
         if not isinstance(offsets.get("tool_offsets", {}), dict):
             raise bad_request("'offsets.tool_offsets' must be an object of tool: [x, y, z]",
                               "invalid_offsets")
+        nominal = self.server.machine.nominal
+        if nominal is None:
+            return  # no machine model: nothing to check against here
         try:  # the machine model is the judge of what an offset is
-            from kinematics import load_machine
-            load_machine(str(self.server.config.machine_path())).with_calibration(offsets)
-        except ImportError:
-            return
+            nominal.with_calibration(offsets)
         except (ValueError, TypeError, KeyError, AttributeError) as exc:
             raise bad_request(f"offsets rejected by the machine model: {exc}",
                               "invalid_offsets") from None
-        except OSError:
-            return  # no machine file: nothing to check against here
 
     def machine(self):
         """The machine model with the current offsets applied (None when it cannot load)."""

@@ -104,7 +104,8 @@ def test_a_placement_that_cannot_be_resolved_says_why():
     with tempfile.TemporaryDirectory() as folder:
         mesh = f"{folder}/ball.stl"
         trimesh.creation.icosphere(3, radius=10.0).export(mesh)
-        machine = str(resolve("e3d-toolchanger"))
+        from kinematics import load_machine
+        machine = load_machine(str(resolve("e3d-toolchanger")))   # the model, as the daemon sends it
         facts = _resolve_placement(mesh, "mm", "auto", None, machine, None)
         assert "no flat face to stand on" in facts["error"], facts
         assert _resolve_placement(mesh, "mm", "machine", None, machine, None)["how"] == "machine"
