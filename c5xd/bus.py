@@ -6,12 +6,14 @@
 Events (the names a part may rely on):
 
 ========================  ==================================================================
-``job:created``           ``id, queued`` — a job was accepted (``queued``: it goes in the queue's
-                          order; a stored one does not)
-``job:state_changed``     ``id, old, new`` — written by the job store, the only writer of state
-``job:removed``           ``id`` — a job and its files were removed
+``job:created``           ``id, queued`` — the job store accepted a job (``queued``: it goes in
+                          the queue's order; a stored one does not). Queue, slicer listen
+``job:state_changed``     ``id, old, new`` — written by the job store, the only writer of state.
+                          Queue (the order follows), slicer, progress listen
+``job:removed``           ``id`` — the job store removed a job and its files. Queue listens
 ``print:finished``        ``id, state`` — a print run ended (done, failed, cancelled)
-``printer:ready``         the printer is connected and idle (after a connect, a reconnect, a stop)
+``printer:ready``         the printer is connected and free (after a connect, a reconnect, a
+                          stop, a console command, a calibration routine). Queue listens
 ``printer:lost``          ``reason`` — the link is gone
 ``machine:changed``       the machine model was re-derived (calibration)
 ========================  ==================================================================

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 from aiohttp import web
 
 from c5xd.http.bodies import PAGE, PAGING, page
-from c5xd.http.errors import bad_request, conflict
+from c5xd.http.errors import bad_request, conflict, not_found
 
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
@@ -154,6 +154,11 @@ class JobQueue:
         queue. Without autostart the queue is started for it, so it prints once it is sliced
         and the printer is free (with autostart the queue runs already, unless someone paused
         it). Returns "started" or "next"."""
+        # the job as it is now: a caller's copy may be from before an await (a body, a copy)
+        fresh = self.storage.get_job(job["id"])
+        if fresh is None:
+            raise not_found(f"no job with id {job['id']!r}")
+        job = fresh
         if job["state"] not in ("queued", "slicing", "ready"):
             raise conflict(f"job {job['id']} is {job['state']}: only a waiting job can be "
                            f"started", "not_waiting")

@@ -298,6 +298,10 @@ class Slicer:
         self._checks = asyncio.Semaphore(self.config.max_checks)
         self._waiting = 0
         self._warm: asyncio.Task | None = None
+        # a new job, or one re-sliced, is told by the store on the bus: slicing starts on it
+        server.bus.subscribe("job:created", lambda id, queued: self.kick())
+        server.bus.subscribe("job:state_changed",
+                             lambda id, old, new: self.kick() if new == "queued" else None)
 
     async def start(self) -> None:
         # Start the forkserver and let it import the geometry libraries now, in the background,

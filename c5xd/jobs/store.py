@@ -187,8 +187,8 @@ class JobManager:
     # -- lifecycle ------------------------------------------------------------------------
     async def start(self) -> None:
         self._recover()
-        self.server.slicer.kick()  # jobs the recovery put back in the queue
-        self.server.queue.kick()
+        self.server.slicer.kick()  # jobs the recovery put back in the queue (the queue, started
+        # after the store, looks for the next print itself)
 
     def _recover(self) -> None:
         """Bring jobs left mid-way by a stopped daemon to an honest state."""
@@ -294,10 +294,7 @@ class JobManager:
                                  "settings": settings, "sources": sources,
                                  "created": now, "updated": now})
         self.server.bus.emit("job:created", id=job_id, queued=not store)   # the queue places it
-        job = self.changed(job_id)
-        if kind == "conformal":
-            self.server.slicer.kick()
-        return job
+        return self.changed(job_id)
 
     def staging_dir(self) -> Path:
         # Staged inside jobs/ so the final rename is atomic; an unaccepted one is swept at start.
@@ -508,8 +505,7 @@ class JobManager:
                                   **fields)
             for key in ("toolpath", "gcode", "report"):   # the old slice's, never a print's
                 (self.storage.job_dir(job["id"]) / FILES[key]).unlink(missing_ok=True)
-            self._announce(job["id"], old, "queued")
-            self.server.slicer.kick()
+            self._announce(job["id"], old, "queued")     # the slicer starts on it
         elif fields:
             self.storage.update_job(job["id"], **fields)
         return web.json_response(self.changed(job["id"]))

@@ -56,8 +56,8 @@ class Connection:
         self.link = None
         self.sim = None
         # the printer's state: read anywhere, written here only (the methods below)
-        self.state = "disconnected"     # connected, disconnected, error
-        self.error: str | None = None
+        self._state = "disconnected"    # connected, disconnected, error
+        self._error: str | None = None
         self._halted: str | None = None  # set by an emergency stop until the link reconnects
         self._console = 0                # console commands under way: the poll waits for them
         self._routine: str | None = None  # a calibration routine under way
@@ -75,6 +75,14 @@ class Connection:
         return self.server.machine
 
     # -- the printer's state ----------------------------------------------------------------
+    @property
+    def state(self) -> str:
+        return self._state
+
+    @property
+    def error(self) -> str | None:
+        return self._error
+
     @property
     def halted(self) -> str | None:
         return self._halted
@@ -169,7 +177,7 @@ class Connection:
         self._set("disconnected", reason)
 
     def _set(self, state: str, error: str | None) -> None:
-        self.state, self.error = state, error
+        self._state, self._error = state, error
         self._on_event("connection", {"state": state, "error": error})
 
     # -- the link's calls (daemon's loop -> link thread) ------------------------------------
@@ -302,7 +310,7 @@ class Connection:
             tick += 1
             link = self.link
             due = tick % round(POLL_PERIOD / 0.5) == 0 or self._polled is not link
-            if link is None or self.state != "connected" or self._halted or self._console \
+            if link is None or self._state != "connected" or self._halted or self._console \
                     or not due:
                 continue
             try:
@@ -342,10 +350,10 @@ class Connection:
     def _event(self, name: str, data: dict) -> None:
         if name == "disconnected":
             reason = (data or {}).get("reason") or "port closed"
-            self.state, self.error = "disconnected", reason
+            self._state, self._error = "disconnected", reason
             self.server.bus.emit("printer:lost", reason=reason)
         elif name in ("connected", "reconnected"):
-            self.state, self.error = "connected", None
+            self._state, self._error = "connected", None
             self.server.bus.emit("printer:ready")
         elif name == "emergency_stop":
             self._halted = self._halted or "emergency stop"
