@@ -213,8 +213,9 @@ def test_random_traffic_keeps_every_invariant(make_daemon):
         return sorted((i for i in jobs if jobs[i]["queue_position"] is not None),
                       key=lambda i: jobs[i]["queue_position"])
     assert order(after) == order(before) == m.order
-    # a stop puts slicing back to queued (it slices again) and fails a print it cut short
-    allowed = {"slicing": WAITING, "queued": WAITING, "printing": ("failed",),
+    # a stop puts slicing back to queued (it slices again) and fails a print it cut short (one
+    # that ended between the last look and the stop is done)
+    allowed = {"slicing": WAITING, "queued": WAITING, "printing": ("failed", "done"),
                "paused": ("failed",), "ready": ("ready",)}
     for job_id, job in before.items():
         now = after[job_id]
