@@ -157,7 +157,8 @@ class Dashboard:
             base = folder / FILES["base"]
             self._placed[key] = asyncio.ensure_future(self._in_worker(
                 _resolve_placement, str(mesh_file(folder)), (job.get("settings") or {}).get("units"),
-                how, str(base) if base.exists() else None, self.server.machine.shared(), calibration))
+                how, str(base) if base.exists() else None, self.server.machine.shared(),
+                calibration))
             while len(self._placed) > 64:   # a few jobs' worth: the report has it after slicing
                 self._placed.pop(next(iter(self._placed)))
         return await asyncio.shield(self._placed[key])

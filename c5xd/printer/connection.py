@@ -10,8 +10,9 @@ sees a command's lines before its answer. Handed over line by line, they woke th
 for every line of a print, and whenever it runs the link thread's next read or write waits for
 the GIL (measured, load 6: each ``os.write`` to the port 42 µs, each wake-up's own socket write
 118 µs, in a cycle of 2.2 ms for four lines); the link thread now makes no system call for
-them. The wire hook (``listen_wire``) is the exception: it is called on the link thread for every line sent or
-received, so a print's timing statistics measure the link, not the daemon's loop. The status
+them. The wire hook (``listen_wire``) is the exception: it is called on the link thread for
+every line sent or received, so a print's timing statistics measure the link, not the daemon's
+loop. The status
 poll (M105 and M114 every 2 s) runs over there as well, so a busy HTTP loop never delays it.
 
 This part owns the printer's state and is its only writer: the connection's state and error,
