@@ -1,8 +1,8 @@
 """Reading G-code back: what the firmware would do with each move (verify's input).
 
 Deliberately independent of the writer: it reads the text the way a firmware does (modal
-G90/G91, M82/M83, G92, G93/G94, tool selection, comments), knowing only the machine's axis
-letters.
+G90/G91, M82/M83, G92, G93/G94, tool selection), knowing only the machine's axis letters; the
+words are read by the one tokenizer (:mod:`kinematics.gcode_words`).
 """
 from __future__ import annotations
 
@@ -12,10 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kinematics import gcode_words
 from kinematics.errors import KinematicsError
 
-_WORD = re.compile(r"([A-Za-z])\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)")
-_COMMENT = re.compile(r"\([^)]*\)")
 # the writer's marker before each layer of a skin (kinematics/gcode.py)
 LAYER_MARK = re.compile(r"^\s*;\s*layer (\d+) of (\d+): surface offset ([-+0-9.eE]+) mm")
 
@@ -122,18 +121,17 @@ def parse_gcode(text: str, letters: tuple[str, ...], planar: bool = False,
     base, e_last = 0.0, 0.0
     lines = text.splitlines()
     for num, raw in enumerate(lines, 1):
-        s = _COMMENT.sub("", raw.split(";", 1)[0]).strip().upper()
-        if not s:
+        head, args = gcode_words.read(raw)
+        if not head:
             mark = LAYER_MARK.match(raw) if "layer" in raw else None
             if mark:
                 base = float(mark.group(3))
             continue
-        words = _WORD.findall(s)
-        if not words:
+        letter, code = head[0], head[1:]
+        if code[:1] not in "-0123456789":   # an extended (Klipper) command: no motion
             continue
-        letter, code = words[0]
         if letter == "T":
-            tool = int(float(code))
+            tool = int(code)
             continue
         if letter == "M":
             code = int(float(code))
@@ -145,7 +143,6 @@ def parse_gcode(text: str, letters: tuple[str, ...], planar: bool = False,
         if letter != "G":
             continue
         g = float(code)
-        args = words[1:]
         arc = g in (2.0, 3.0)
         if arc and not planar:
             raise KinematicsError(f"G-code line {num}: arcs (G2/G3) cannot be replayed; the "
@@ -153,8 +150,7 @@ def parse_gcode(text: str, letters: tuple[str, ...], planar: bool = False,
         if g in (0.0, 1.0) or arc:
             new = pos.copy()
             e = 0.0
-            for L, v in args:
-                v = float(v)
+            for L, v in args.items():
                 if L in col:
                     new[col[L]] = v if absolute else new[col[L]] + v
                 elif L == "E":
@@ -166,7 +162,7 @@ def parse_gcode(text: str, letters: tuple[str, ...], planar: bool = False,
                     e = v
                 elif L == "F":
                     feed = v
-            ij = {L: float(v) for L, v in args if L in "IJ"}
+            ij = {L: v for L, v in args.items() if L in "IJ"}
             if arc and ij and None not in xyz and not np.isnan(pos[xyz]).any():
                 # chords made after the loop, all arcs in one pass
                 arc_of.append(len(arc_ij))
@@ -188,12 +184,12 @@ def parse_gcode(text: str, letters: tuple[str, ...], planar: bool = False,
         elif g == 91.0:
             absolute = False
         elif g == 92.0:
-            for L, v in args:
+            for L, v in args.items():
                 if L == "E":
-                    e_last = float(v)
+                    e_last = v
                 elif L in col:
                     pos = pos.copy()
-                    pos[col[L]] = float(v)
+                    pos[col[L]] = v
         elif g == 93.0:
             g93 = True
         elif g == 94.0:

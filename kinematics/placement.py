@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kinematics import gcode_words
 from kinematics.errors import KinematicsError
 from kinematics.gcode_parse import arc_chords
 
@@ -153,13 +154,12 @@ class BaseExtents:
         return (self.low[:2] + self.high[:2]) / 2.0
 
 
-_WORD = re.compile(r"([A-Z])\s*([-+]?(?:\d+\.?\d*|\.\d+))")
 _TYPE = re.compile(r"^\s*;\s*TYPE:(.*)$", re.I)
 _WIDTH = re.compile(r"^\s*;\s*WIDTH:\s*([0-9.]+)", re.I)
 # what slicers extrude that is not the part (PrusaSlicer, Cura, Orca names of start/end scripts,
 # skirts, brims, supports, wipe and prime towers)
 NOT_PART = ("custom", "skirt", "brim", "support", "wipe", "prime", "purge")
-_MOTION = re.compile(r"^\s*(?:N\d+\s+)?(G0*[0-3]|G9[012]|G28|M8[23])(?![0-9.])", re.I)
+_MOTION = frozenset({"G0", "G1", "G2", "G3", "G90", "G91", "G92", "G28", "M82", "M83"})
 
 
 class NotPlanar(KinematicsError):
@@ -183,9 +183,9 @@ def _extrusion(lines, machine, part: bool, part_only: bool = True):
     pts, nums, widths, last, moves = [], [], [], 0, 0
     arcs: list[tuple] = []   # (start, end, (I, J), clockwise, line): their bulge at the end
     for num, raw in enumerate(lines, 1):
-        m = _MOTION.match(raw)
-        if not m:
-            if not part_only:
+        code, words = gcode_words.read(raw)
+        if code not in _MOTION:
+            if code or not part_only:
                 continue
             t = _TYPE.match(raw)
             if t:
@@ -196,9 +196,6 @@ def _extrusion(lines, machine, part: bool, part_only: bool = True):
                 if w:
                     widths.append(float(w.group(1)))
             continue
-        code = m.group(1).upper()
-        code = code[0] + str(int(code[1:]))
-        words = {k: float(v) for k, v in _WORD.findall(raw.split(";", 1)[0].upper()[m.end():])}
         if code == "M82":
             e_absolute = True
         elif code == "M83":
@@ -417,9 +414,6 @@ def resolve_placement(how, vertices, faces, machine, base: BaseExtents | None = 
 
 
 # -- the whole part in one job: the base print, then the conformal layers ----------------------
-_HOME = re.compile(r"^\s*(?:N\d+\s+)?G0*28(?![0-9.])", re.I)
-
-
 def join_base(base_gcode: str, base: BaseExtents, conformal_gcode: str,
               lift: float = 5.0) -> tuple[str, dict]:
     """One G-code: the base part up to its last extrusion, a lift, then the conformal layers
@@ -433,7 +427,7 @@ def join_base(base_gcode: str, base: BaseExtents, conformal_gcode: str,
     kept, dropped = lines[:base.last_line], lines[base.last_line:]
     out, homes = [], 0
     for line in conformal_gcode.splitlines():
-        if _HOME.match(line):
+        if gcode_words.command(gcode_words.clean(line)) == "G28":
             homes += 1
             out.append(f"; c5xd: '{line.strip()}' left out after the base part: the position "
                        "is known, and homing could hit the part")

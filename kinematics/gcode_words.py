@@ -1,0 +1,137 @@
+"""G-code text into commands and words: the one grammar every host-side reader of G-code uses
+(the upload check, the streamer and the pause/resume state, progress and estimates, base-part
+extents, verify). Standard library only; the grammar is in ``kinematics/README.md``.
+
+The simulator (:mod:`c5xd.sim.firmware`) keeps a small scanner of its own on purpose: a test
+double that shared this one could not catch its bugs. ``tests/gcode_spellings.py`` holds both to
+the same spellings.
+
+Speed matters: progress, estimates, extents and the upload check scan files of millions of
+lines. So a line is read by a few precompiled regular expressions over the whole line (no
+character loop in Python), and a command word's canonical spelling is looked up in a cache.
+"""
+from __future__ import annotations
+
+import re
+
+# -- the grammar's pieces (regular-expression source, shared by the str and bytes patterns) ----
+NUMBER = r"[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)"      # 5  -5  +5  5.  .5  5.25; no exponent
+LINE_NUMBER = r"[Nn][0-9]+[ \t]*"
+CLASSIC = r"[A-Za-z][ \t]*" + NUMBER              # G1  g01  G38.2  T-1  M 104
+# Klipper's extended commands: a name of two or more, not a letter and a number (SET_PIN, PRINT_START)
+EXTENDED = r"(?![A-Za-z][ \t]*[-+.0-9])[A-Za-z_][A-Za-z0-9_]+"
+
+#: Commands whose argument is text, not words (Marlin's and RepRapFirmware's string commands):
+#: ``M117 X marks the spot`` moves nothing, ``M23 x10.gcode`` has no X word.
+STRING_COMMANDS = frozenset({"M16", "M23", "M28", "M30", "M32", "M33", "M117", "M118", "M928"})
+
+_PAREN = re.compile(r"\([^)]*\)?")                         # ( ... ), or ( to the end of the line
+_CLEAN = re.compile(r"[ \t]*(?:" + LINE_NUMBER + r")?([^;*]*)")   # up to a comment or checksum
+_CLASSIC = re.compile(r"([A-Za-z])[ \t]*(" + NUMBER + ")")
+_EXTENDED = re.compile(EXTENDED)
+_WORD = re.compile(r"([A-Z])[ \t]*(" + NUMBER + ")")
+_LETTER = re.compile(r"[A-Z]")
+_PARAM = re.compile(r"(" + EXTENDED + r")=(\"[^\"]*\"|'[^']*'|\S*)")
+_heads: dict[str, str] = {}
+
+
+def clean(raw: str) -> str:
+    """A line's command text, its case kept: no comment (``;`` to the end of the line, ``( … )``),
+    no line number (``N12``), no checksum (``*71``), no surrounding blanks; '' for nothing to
+    send. A lone ``%`` (a tape's start or end) is nothing too."""
+    if "(" in raw:
+        raw = _PAREN.sub("", raw.split(";", 1)[0])
+    text = _CLEAN.match(raw).group(1).strip()
+    return "" if text == "%" else text
+
+
+def command(text: str) -> str:
+    """The command word of a cleaned line, canonical: upper case, no leading zeros, no ``+``
+    (``g01`` -> ``G1``, ``G38.2``, ``T-1``, ``SET_PIN``); '' for none."""
+    m = _CLASSIC.match(text)
+    if m is not None:
+        raw = m.group(0)
+        head = _heads.get(raw)
+        return head if head is not None else _canonical(raw, m.group(1), m.group(2))
+    m = _EXTENDED.match(text)
+    return m.group(0).upper() if m is not None else ""
+
+
+def _canonical(raw: str, letter: str, number: str) -> str:
+    sign = "-" if number[0] == "-" else ""
+    whole, _, frac = number.lstrip("+-").partition(".")
+    frac = frac.rstrip("0")
+    head = f"{letter.upper()}{sign}{int(whole or 0)}" + (f".{frac}" if frac else "")
+    if len(_heads) < 4096:     # a file of odd spellings cannot grow it without bound
+        _heads[raw] = head
+    return head
+
+
+def split(text: str) -> tuple[str, str]:
+    """(command word as :func:`command` spells it, the rest of the line as written)."""
+    m = _CLASSIC.match(text) or _EXTENDED.match(text)
+    if m is None:
+        return "", text
+    return command(text), text[m.end():].strip()
+
+
+def words(text: str) -> dict[str, float]:
+    """The letter words after the command word of a cleaned line: ``G1X10 y+20 E.5`` ->
+    ``{'X': 10.0, 'Y': 20.0, 'E': 0.5}``; the last of a repeated letter wins. A string command's
+    text and an extended command's ``KEY=VALUE`` are not words (``{}``; see :func:`params`)."""
+    m = _CLASSIC.match(text)
+    if m is None:
+        return {}
+    head = _heads.get(m.group(0)) or command(text)
+    if head in STRING_COMMANDS:
+        return {}
+    return {k: float(v) for k, v in _WORD.findall(text[m.end():].upper())}
+
+
+def read(raw: str) -> tuple[str, dict[str, float]]:
+    """(command word, words) of a raw line: :func:`clean`, :func:`command` and :func:`words`
+    in one go. ('', {}) for a comment or blank line."""
+    text = clean(raw)
+    m = _CLASSIC.match(text)
+    if m is None:
+        return command(text), {}
+    head = _heads.get(m.group(0)) or _canonical(m.group(0), m.group(1), m.group(2))
+    if head in STRING_COMMANDS:
+        return head, {}
+    return head, {k: float(v) for k, v in _WORD.findall(text[m.end():].upper())}
+
+
+def letters(text: str) -> str:
+    """Every letter named after the command word, with a number or without (``G28 X Y`` -> "XY"):
+    for the commands where a bare letter means something."""
+    m = _CLASSIC.match(text)
+    if m is None or command(text) in STRING_COMMANDS:
+        return ""
+    return "".join(_LETTER.findall(text[m.end():].upper()))
+
+
+def params(text: str) -> dict[str, str]:
+    """An extended (Klipper) command's ``KEY=VALUE`` parameters, keys upper-cased, values as
+    written (quotes removed): ``SET_FAN_SPEED FAN=part SPEED=0.5``."""
+    return {k.upper(): v[1:-1] if v[:1] in "\"'" and len(v) > 1 else v
+            for k, v in _PARAM.findall(split(text)[1])}
+
+
+def is_command(raw: str) -> bool:
+    """A G, M or T command with its number, after cleaning (``G1``, ``m104``, ``T0``)."""
+    m = _CLASSIC.match(clean(raw))
+    return m is not None and m.group(1) in "GMTgmt"
+
+
+# -- the upload check's line shapes: the same pieces, as bytes patterns over whole chunks ------
+def line_patterns(extended: bool) -> tuple[re.Pattern, re.Pattern]:
+    """(a line start that is no command, comment, blank nor ``%``; a line start that is a G, M
+    or T command) as multi-line bytes patterns: the upload check finds a chunk's first bad line
+    with one search, no loop over lines. ``extended``: Klipper's commands count as commands."""
+    command_ = r"[GMTgmt][ \t]*" + NUMBER
+    ok = command_ + r"|[;(%]|\r?$"
+    if extended:   # a name, then a blank, a comment, a checksum or the end of the line
+        ok += r"|" + EXTENDED + r"(?=[ \t;*(]|\r?$)"
+    start = r"[ \t\r]*(?:" + LINE_NUMBER + r")?"     # inside the look-ahead: no backtracking
+    return (re.compile((r"^(?!" + start + r"(?:" + ok + r"))").encode(), re.M),
+            re.compile((r"^" + start + r"(?:" + command_ + r")").encode(), re.M))
