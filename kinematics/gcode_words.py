@@ -88,10 +88,8 @@ def words(text: str) -> dict[str, float]:
     return {k: float(v) for k, v in _WORD.findall(text[m.end():].upper())}
 
 
-def read(raw: str) -> tuple[str, dict[str, float]]:
-    """(command word, words) of a raw line: :func:`clean`, :func:`command` and :func:`words`
-    in one go. ('', {}) for a comment or blank line."""
-    text = clean(raw)
+def parse(text: str) -> tuple[str, dict[str, float]]:
+    """(command word, words) of a cleaned line: :func:`command` and :func:`words` in one go."""
     m = _CLASSIC.match(text)
     if m is None:
         return command(text), {}
@@ -99,6 +97,12 @@ def read(raw: str) -> tuple[str, dict[str, float]]:
     if head in STRING_COMMANDS:
         return head, {}
     return head, {k: float(v) for k, v in _WORD.findall(text[m.end():].upper())}
+
+
+def read(raw: str) -> tuple[str, dict[str, float]]:
+    """(command word, words) of a raw line (:func:`clean`, then :func:`parse`); ('', {}) for a
+    comment or a blank line."""
+    return parse(clean(raw))
 
 
 def letters(text: str) -> str:

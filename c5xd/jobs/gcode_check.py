@@ -12,20 +12,16 @@ from __future__ import annotations
 
 import re
 
+from kinematics.gcode_words import line_patterns
+
 CHUNK = 4 * 1024 * 1024
 _CONTROL = re.compile(rb"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]")
-# a line start not followed by: blanks, an optional N number, then a command letter and digit,
-# a comment (';', '('), the '%' tape marker, or the end of the line
-# (T-1: no tool, as RepRapFirmware and our own end scripts write it)
-_BAD_LINE = re.compile(rb"^(?![ \t\r]*(?:[Nn][0-9]*[ \t]*)?(?:[GMgm][0-9]|[Tt]-?[0-9]|[;(%]|\r?$))", re.M)
-_COMMAND = re.compile(rb"^[ \t\r]*(?:[Nn][0-9]*[ \t]*)?(?:[GMgm][0-9]|[Tt]-?[0-9])", re.M)
-
-
-# Klipper's extended commands (TURN_OFF_HEATERS, PRINT_START, SET_VELOCITY_LIMIT VELOCITY=...):
-# accepted where the machine's flavour is klipper; a letter then digits is a classic command
-_BAD_LINE_KLIPPER = re.compile(
-    rb"^(?![ \t\r]*(?:[Nn][0-9]*[ \t]*)?(?:[GMgm][0-9]|[Tt]-?[0-9]|[;(%]|\r?$|"
-    rb"[A-Za-z][A-Za-z0-9_]*[A-Za-z_][A-Za-z0-9_]*(?:[ \t]|\r?$)))", re.M)
+# a line start not followed by: blanks, an optional N number, then a G, M or T command (T-1: no
+# tool, as RepRapFirmware and our own end scripts write it), a comment (';', '('), the '%' tape
+# marker, or the end of the line; where the machine's flavour is klipper, an extended command
+# (TURN_OFF_HEATERS, SET_VELOCITY_LIMIT VELOCITY=...) too. The tokenizer's grammar, as patterns.
+_BAD_LINE, _COMMAND = line_patterns(extended=False)
+_BAD_LINE_KLIPPER, _ = line_patterns(extended=True)
 
 
 class GcodeError(ValueError):

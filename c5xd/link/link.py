@@ -14,7 +14,7 @@ from typing import Callable, Iterable
 
 from c5xd.printer.gcode import ModalState
 from c5xd.link.pause import PauseGeometry, pause_moves, resume_moves
-from c5xd.link.protocol import clean_line, parse_position, targets_set_by
+from c5xd.link.protocol import clean_line, command_word, parse_position, targets_set_by
 from c5xd.link.results import LinkError, StreamResult
 from c5xd.link.streamer import Streamer
 from c5xd.link.transport import open_transport
@@ -143,7 +143,7 @@ class PrinterLink:
         line = clean_line(command)
         if not line:
             raise LinkError(f"nothing to send in {command!r}")
-        if line.split()[0].upper() == "M112":
+        if command_word(line) == "M112":
             await self.emergency_stop()
             return []
         return await self._command(self._live(), line)

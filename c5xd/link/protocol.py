@@ -1,7 +1,7 @@
 """The host side of the RepRap serial line protocol, with no I/O: pure functions and small records.
 
 Outgoing: ``N<n> <command>*<checksum>`` framing (:func:`frame`) and a bounded resend history
-(:class:`History`); comments and command words are :mod:`c5xd.gcode`'s.
+(:class:`History`); comments and command words are :mod:`kinematics.gcode_words`'s.
 
 Incoming: :func:`parse_response` turns one line the firmware sent into a :class:`Response` whose
 ``kind`` says what it means for flow control:
@@ -29,7 +29,8 @@ import re
 from collections import OrderedDict
 from dataclasses import dataclass, field
 
-from c5xd.printer.gcode import clean_line, command_word
+from kinematics import gcode_words
+from kinematics.gcode_words import clean as clean_line, command as command_word  # noqa: F401
 
 #: Commands that may legitimately keep the firmware silent (or only ``busy:``) for a long time:
 #: the streamer suspends its response timeout while one is outstanding.
@@ -119,9 +120,8 @@ def parse_temperatures(text: str) -> dict | None:
     return found
 
 
-_SET_TEMP = re.compile(r"^M(104|109|140|190|141|191)(?![0-9.])", re.I)
-_TEMP_WORD = re.compile(r"\b([TSR])\s*(-?\d+(?:\.\d+)?)", re.I)
-_HEATER_OF = {"140": "B", "190": "B", "141": "C", "191": "C"}
+_SETS_TEMP = frozenset({"M104", "M109", "M140", "M190", "M141", "M191"})
+_HEATER_OF = {"M140": "B", "M190": "B", "M141": "C", "M191": "C"}
 
 
 def targets_set_by(line: str, known) -> dict:
@@ -129,14 +129,13 @@ def targets_set_by(line: str, known) -> dict:
     M104/M109 (T<n>, or the one extruder when only one is ``known``), M140/M190 the bed, M141/M191
     the chamber; S or (M109/M190's wait-to-cool) R. Known at once, where an M105 poll would
     say it up to two seconds later: a cancel's heaters off shows as off when the cancel is done."""
-    m = _SET_TEMP.match(line)
-    if not m:
+    head, words = gcode_words.read(line)
+    if head not in _SETS_TEMP:
         return {}
-    words = {k.upper(): float(v) for k, v in _TEMP_WORD.findall(line[m.end():])}
     target = words.get("S", words.get("R"))
     if target is None:
         return {}
-    name = _HEATER_OF.get(m.group(1))
+    name = _HEATER_OF.get(head)
     if name is None:
         if "T" in words:
             name = f"T{int(words['T'])}"

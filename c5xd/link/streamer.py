@@ -43,6 +43,7 @@ from c5xd.printer.gcode import ModalState
 from c5xd.link.protocol import (LONG_COMMANDS, ONLY_OKS, PAUSE_COMMANDS, History, Response,
                                 command_word, frame, parse_advanced_ok, parse_response)
 from c5xd.link.results import LinkError, StreamResult
+from kinematics.gcode_words import words
 
 MAX_REJECTIONS = 30      # the same line rejected this many times running: the link is unusable
 MAX_RESYNCS = 3          # numbered M110s in a row the firmware does not follow: the same
@@ -761,7 +762,4 @@ class Streamer:
 
 
 def _m110_number(command: str) -> int:
-    for word in command.split()[1:]:
-        if word[:1] in "Nn" and word[1:].lstrip("-").isdigit():
-            return int(word[1:])
-    return 0
+    return int(words(command).get("N", 0))

@@ -206,7 +206,8 @@ class Machine:
             return []
         from kinematics.gcode import template_values
         text = self.model.config.gcode.end.format_map(template_values(self.model, job_name))
-        return [line for line in (raw.split(";", 1)[0].strip() for raw in text.splitlines()) if line]
+        from kinematics.gcode_words import clean
+        return [line for line in map(clean, text.splitlines()) if line]
 
     def stop_lines(self, z: float | None, job_name: str = "job") -> list[str]:
         """A cancel: every heater off first, then :meth:`lift_and_end`."""

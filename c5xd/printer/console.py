@@ -91,7 +91,7 @@ class ConsoleFeed:
         if direction == "send":
             command = clean_line(text).upper()
             word = command_word(command)
-            if word[:1] == "T" and word[1:].isdigit():   # a tool change: the tool in use
+            if word[:1] == "T" and word[1:].isdigit():   # a tool change: the tool in use (not T-1)
                 self.tool = int(word[1:])
             if self._user and self._echo is not None and command == self._echo:
                 self._echo = None   # the typed command, numbered for the wire: shown already

@@ -1,9 +1,9 @@
-"""G-code text, once: comments, command words, words, the commands of a file, and the modal
-state a line leaves the firmware in. Used by the upload check, the printer (the commands it
-streams and counts), the console and the link (framing, pause and resume); the machine's axis
-letters come from :mod:`c5xd.machine`. The simulator keeps a tokeniser of its own
-(:mod:`c5xd.sim.firmware`): a test double that shared the host's parser could not catch the
-host's parsing bugs.
+"""G-code on the printer side: the commands of a file, and the modal state a line leaves the
+firmware in. Lines are read by the one tokenizer (:mod:`kinematics.gcode_words`, its grammar in
+``kinematics/README.md``), whose functions are named here as the printer, the console and the
+link (framing, pause and resume) call them; the machine's axis letters come from
+:mod:`c5xd.machine`. The simulator keeps a scanner of its own (:mod:`c5xd.sim.firmware`): a test
+double that shared the host's parser could not catch the host's parsing bugs.
 
 Modal state: what the firmware's state is after the lines sent so far — positions, modes, feed,
 tool, heater targets. Updated with every line as it is first sent; at a pause (all sent lines
@@ -15,28 +15,15 @@ firmware for it.
 """
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 
-def clean_line(raw: str) -> str:
-    """A G-code line without its comment and surrounding blanks ('' for nothing to send).
+from kinematics import gcode_words
 
-    ``;`` starts a comment; so does ``(`` in the RepRap dialects we talk to. A ``*`` or ``N`` that
-    the file itself carries would clash with our own framing, so an existing checksum is dropped.
-    """
-    line = raw.split(";", 1)[0]
-    if "(" in line:
-        line = re.sub(r"\([^)]*\)?", "", line)
-    line = line.split("*", 1)[0].strip()
-    if line[:1] in ("N", "n") and len(line) > 1 and line[1].isdigit():
-        line = line.split(None, 1)[1] if " " in line else ""
-    return line
-
-
-def command_word(line: str) -> str:
-    """The command word, upper-cased: 'G1', 'M109', 'T0', 'G38.2' ('' for none)."""
-    word = line.split(None, 1)[0] if line else ""
-    return word.upper()
+# the one grammar (kinematics/gcode_words.py), under the names the printer side calls it by
+clean_line = gcode_words.clean          # no comment, line number or checksum: what is sent
+command_word = gcode_words.command      # 'G1', 'M109', 'T0', 'G38.2', 'SET_PIN' ('' for none)
+words = gcode_words.words               # {'X': 10.0, ...}: the letter words after the command
+is_command = gcode_words.is_command     # a G, M or T command with its number
 
 
 def commands(text: str) -> tuple[list[str], list[int]]:
@@ -51,19 +38,7 @@ def commands(text: str) -> tuple[list[str], list[int]]:
     return out, numbers
 
 
-def is_command(line: str) -> bool:
-    """A G, M or T command with its number (``G1``, ``M104``, ``T0``), after cleaning."""
-    word = command_word(clean_line(line))
-    return word[:1] in ("G", "M", "T") and word[1:2].isdigit()
-
-
 AXES = "XYZABE"     # the reference machine's; a machine's own letters come from c5xd.machine
-_WORD = re.compile(r"([A-Z])\s*(-?\d*\.?\d+(?:[eE][-+]?\d+)?)")
-
-
-def words(command: str) -> dict[str, float]:
-    parts = command.split(None, 1)
-    return {k: float(v) for k, v in _WORD.findall(parts[1].upper())} if len(parts) > 1 else {}
 
 
 @dataclass
@@ -89,9 +64,8 @@ class ModalState:
                           self.tool, dict(self.targets))
 
     def update(self, command: str) -> None:
-        head = command.split(None, 1)[0].upper() if command else ""
+        head, w = gcode_words.parse(command)
         if head in ("G0", "G1", "G2", "G3"):
-            w = words(command)
             if "F" in w:
                 self.feed = w["F"]
             for axis in self.position:
@@ -108,26 +82,24 @@ class ModalState:
         elif head == "M83":
             self.relative_e = True
         elif head == "G92":
-            w = words(command)
             for axis in self.position:
                 if axis in w:
                     self.position[axis] = w[axis]
         elif head == "G28":
-            w = words(command)      # the linear axes (Klipper's G28 leaves extra axes alone)
-            for axis in self.axes[:3]:
-                if not w or axis in w:
+            # "G28 X" homes X alone (a bare letter names it); "G28 O" (Marlin: if not homed) all
+            named = set(gcode_words.letters(command)) & set(self.axes)
+            for axis in self.axes[:3]:      # the linear axes (Klipper's G28 leaves extra axes alone)
+                if not named or axis in named:
                     self.position[axis] = None
         elif head[:1] == "T" and head[1:].isdigit():
             self.tool = int(head[1:])
         elif head in ("M104", "M109"):
-            w = words(command)
             self.targets[f"T{int(w.get('T', self.tool))}"] = w.get("S", w.get("R", 0.0))
-        elif head == "M568" or (head == "G10" and "S" in command.upper()):
-            w = words(command)      # RRF: M568 P<tool> S<active>; G10 P<tool> S<active> R<standby>
-            if "S" in w:
+        elif head == "M568" or (head == "G10" and "S" in w):
+            if "S" in w:            # RRF: M568 P<tool> S<active>; G10 P<tool> S<active> R<standby>
                 self.targets[f"T{int(w.get('P', self.tool))}"] = w["S"]
         elif head in ("M140", "M190"):
-            self.targets["B"] = words(command).get("S", words(command).get("R", 0.0))
+            self.targets["B"] = w.get("S", w.get("R", 0.0))
 
     def fill_unknown(self, reported: dict) -> None:
         """Take the firmware's word (an M114 report) for axes we cannot know."""

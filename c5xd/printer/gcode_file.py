@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from c5xd.link.protocol import clean_line
+from kinematics.gcode_words import clean as clean_line
 
 BLOCK = 2048
 READ = 256 * 1024
@@ -50,7 +50,7 @@ def _command(raw: bytes) -> str:
     s = raw.strip()
     if not s or s[:1] == b";":
         return ""
-    if b"(" not in s and b"*" not in s and b";" not in s and s[:1] not in b"Nn":
+    if b"(" not in s and b"*" not in s and b";" not in s and s[:1] not in b"Nn" and s != b"%":
         return s.decode("utf-8", "replace")     # what clean_line would leave, without its work
     return clean_line(raw.decode("utf-8", "replace"))
 

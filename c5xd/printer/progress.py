@@ -23,7 +23,6 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-import re
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -32,6 +31,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from c5xd.printer.gcode_file import _command, _lines
+from kinematics import gcode_words
 
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
@@ -39,7 +39,6 @@ if TYPE_CHECKING:
 log = logging.getLogger("c5xd.printer.progress")
 
 TABLE = "timetable.npy"
-_WORD = re.compile(r"([A-Z])\s*([-+]?\d*\.?\d+(?:[eE][-+]?\d+)?)")
 MOVES = frozenset({"G0", "G1", "G2", "G3"})
 
 
@@ -60,17 +59,15 @@ def planned_seconds(path: str | Path, linear: str, rotary: str = "") -> tuple[np
             cmd = _command(raw)
             if not cmd:
                 continue
-            upper = cmd.upper()
-            word = upper.split(None, 1)[0]
+            word, words = gcode_words.parse(cmd)
             t = 0.0
             if word in MOVES:
-                words = dict(_WORD.findall(upper[len(word):]))
-                if "F" in words and float(words["F"]) > 0:
-                    feed = float(words["F"]) / 60.0
+                if words.get("F", 0.0) > 0:
+                    feed = words["F"] / 60.0
                 lin = rot = 0.0
                 for a in axes:
                     if a in words:
-                        v = float(words[a])
+                        v = words[a]
                         delta = v - pos[a] if absolute else v
                         pos[a] = v if absolute else pos[a] + v
                         if a in linear:
@@ -78,11 +75,10 @@ def planned_seconds(path: str | Path, linear: str, rotary: str = "") -> tuple[np
                         else:
                             rot += delta * delta
                 if "E" in words:   # M83: relative extrusion, as c5xd's G-code and slicers write
-                    rot += float(words["E"]) ** 2
+                    rot += words["E"] ** 2
                 t = 1.0 / feed if inverse else math.sqrt(lin or rot) / feed
             elif word == "G4":
-                words = dict(_WORD.findall(upper[2:]))
-                t = float(words.get("S", 0.0)) + float(words.get("P", 0.0)) / 1000.0
+                t = words.get("S", 0.0) + words.get("P", 0.0) / 1000.0
             elif word == "G90":
                 absolute = True
             elif word == "G91":
@@ -90,9 +86,8 @@ def planned_seconds(path: str | Path, linear: str, rotary: str = "") -> tuple[np
             elif word in ("G93", "G94"):
                 inverse = word == "G93"
             elif word == "M73":
-                words = dict(_WORD.findall(upper[3:]))
                 if "R" in words:
-                    marks.append((len(per), float(words["R"]) * 60.0))
+                    marks.append((len(per), words["R"] * 60.0))
             per.append(t)
     planned = np.cumsum(np.asarray(per, dtype=np.float64))
     if len(marks) < 2 or not len(planned):

@@ -22,28 +22,78 @@ import numpy as np
 
 from c5xd.sim.geometry import MachineTruth
 
-def parse_words(command: str) -> dict[str, float]:
-    """The firmware's own reading of a command's words (a letter, then a number), scanned a
-    character at a time as a board does: not the host's parser, so it checks the host's."""
-    parts = command.upper().split(None, 1)
-    text = parts[1] if len(parts) > 1 else ""
-    out, i, n = {}, 0, len(text)
+# commands whose argument is text (a message, a file name), as the boards keep them
+_TEXT_COMMANDS = ("M16", "M23", "M28", "M30", "M32", "M33", "M117", "M118", "M928")
+
+
+def _number_end(text: str, i: int) -> int:
+    """Where a number starting at ``i`` ends: a sign, digits and one point, as a board's
+    strtod-less scanner takes them (an ``E`` after the digits is the next word, not an
+    exponent: Marlin's value_float stops there)."""
+    n = len(text)
+    if i < n and text[i] in "+-":
+        i += 1
+    point = False
+    while i < n and (text[i].isdigit() or (text[i] == "." and not point)):
+        point = point or text[i] == "."
+        i += 1
+    return i
+
+
+def read_command(command: str) -> tuple[str, dict[str, float]]:
+    """The firmware's own reading of a command: its command word (``G1``; ``G01`` is ``G1``) and
+    its words (a letter, then a number; spaces between words optional, either case), scanned a
+    character at a time as a board does: not the host's parser, so it checks the host's. ``;``
+    ends the line, ``( … )`` is skipped, a leading ``N`` number and a ``*`` checksum are no
+    words."""
+    text, i = command.upper(), 0
+    text = text.split(";", 1)[0].split("*", 1)[0]
+    while "(" in text:
+        a = text.index("(")
+        b = text.find(")", a)
+        text = text[:a] + ("" if b < 0 else text[b + 1:])
+    text = text.strip()
+    if text[:1] == "N" and text[1:2].isdigit():     # a line number the host left on
+        i = _number_end(text, 1)
+        while i < len(text) and text[i] in " \t":
+            i += 1
+    n = len(text)
+    if i >= n or not "A" <= text[i] <= "Z":
+        return "", {}
+    j = i + 1
+    while j < n and text[j] in " \t":
+        j += 1
+    end = _number_end(text, j)
+    if end == j or not any(c.isdigit() for c in text[j:end]):
+        # a name: Klipper's extended commands (TURN_OFF_HEATERS, SET_PIN PIN=x)
+        j = i
+        while j < n and (text[j].isalnum() or text[j] == "_"):
+            j += 1
+        return text[i:j], {}
+    number = text[j:end].lstrip("+")
+    whole, _, frac = number.lstrip("-").partition(".")
+    word = text[i] + ("-" if number[:1] == "-" else "") + str(int(whole or "0"))
+    word += "." + frac.rstrip("0") if frac.rstrip("0") else ""
+    out, i = {}, end
+    if word in _TEXT_COMMANDS:
+        return word, out
     while i < n:
         letter = text[i]
         i += 1
         if not "A" <= letter <= "Z":
             continue
-        while i < n and text[i] == " ":
+        while i < n and text[i] in " \t":
             i += 1
-        start = i
-        while i < n and (text[i].isdigit() or text[i] in ".-+"):
-            i += 1
-        if i > start:
-            try:
-                out[letter] = float(text[start:i])
-            except ValueError:      # "1.2.3", "-": no number, as a board would skip it
-                pass
-    return out
+        end = _number_end(text, i)
+        if any(c.isdigit() for c in text[i:end]):
+            out[letter] = float(text[i:end])
+        i = end
+    return word, out
+
+
+def parse_words(command: str) -> dict[str, float]:
+    """A command's words as the firmware reads them (:func:`read_command`)."""
+    return read_command(command)[1]
 
 
 def checksum(text: str) -> int:
@@ -152,11 +202,12 @@ class Firmware:
             return line
         star = line.rfind("*")
         head = line if star < 0 else line[:star]
+        end = _number_end(head, 1)      # "N12 G1 X1" and "N12G1X1" alike
         try:
-            number = int(head[1:].split(None, 1)[0])
-        except (ValueError, IndexError):
+            number = int(head[1:end])
+        except ValueError:
             return self._reject(self.dialect.line_error(self.last_n))
-        command = head.split(None, 1)[1].strip() if " " in head else ""
+        command = head[end:].strip()
         is_m110 = command.upper().startswith("M110")
         if number != self.last_n + 1 and not is_m110:
             return self._reject(self.dialect.line_error(self.last_n))
@@ -183,8 +234,7 @@ class Firmware:
         """Run one accepted command; returns the text of its ``ok`` line (the caller sends it)."""
         self.waited = False
         before = self.pose()
-        words = parse_words(command)
-        word = command.split(None, 1)[0].upper() if command else ""
+        word, words = read_command(command)
         reply_extra = ""
         handler = getattr(self, "_" + word.replace(".", "_"), None)
         if self.halted and word != "M999":

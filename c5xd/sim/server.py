@@ -31,7 +31,7 @@ import numpy as np
 
 from c5xd.sim.dialects import DIALECTS
 from c5xd.sim.faults import Faults
-from c5xd.sim.firmware import Firmware, MachineLimits
+from c5xd.sim.firmware import Firmware, MachineLimits, read_command
 from c5xd.sim.geometry import MachineTruth
 
 # Behind a latency, the wire wakes before a line is due and spins to its time (reading what the
@@ -358,10 +358,7 @@ class Simulator:
 
 
 def _is_emergency(line: str) -> bool:
-    body = line.split("*", 1)[0].split()
-    if body and body[0].startswith("N"):
-        body = body[1:]
-    return bool(body) and body[0].upper() == "M112"
+    return read_command(line)[0] == "M112"
 
 
 async def start_simulator(dialect: str = "rrf", sim_speed: float = math.inf, truth=None,
