@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from decimal import Decimal
 
 from c5xd.printer.gcode import ModalState
 
@@ -51,8 +52,11 @@ class PauseGeometry:
 
 
 def num(v: float) -> str:
-    """Shortest text that reads back as exactly ``v``."""
+    """Shortest text that reads back as exactly ``v``, never with an exponent: a firmware reads
+    ``E1.2e-05`` as E1.2, then E-05 (kinematics/README.md, "Reading G-code")."""
     text = repr(float(v))
+    if "e" in text:
+        text = format(Decimal(text), "f")
     return text[:-2] if text.endswith(".0") else text
 
 

@@ -7,7 +7,7 @@ import pytest
 
 from c5xd.link import PauseGeometry, PrinterLink
 from c5xd.printer.gcode import ModalState
-from c5xd.link.pause import pause_moves, resume_moves
+from c5xd.link.pause import num, pause_moves, resume_moves
 from c5xd.sim import Dome, MachineLimits, MachineTruth, start_simulator
 from tests.link.helpers import executed, segments_inside
 
@@ -221,3 +221,13 @@ def test_relative_moves_and_absolute_extrusion_carry_on_exactly_after_a_pause():
     paused = asyncio.run(run(job[:25] + ["M0"] + job[25:]))
     assert paused.log[-1].after == straight.log[-1].after       # X Y Z A B and E, exactly
     assert paused.firmware.relative_axes and not paused.firmware.relative_e
+
+
+@pytest.mark.parametrize("v", [1.2e-05, -3.5e-07, 0.1 + 0.2, 1e16, 123456789.123, 0.0, -0.0, 5.0])
+def test_resume_numbers_read_back_exactly_and_carry_no_exponent(v):
+    # an E position left by relative moves that nearly cancel is 1e-05 small; "G92 E1.2e-05"
+    # would set E1.2, then E-05 (firmwares read no exponent)
+    from kinematics.gcode_words import words
+    text = num(v)
+    assert "e" not in text.lower()
+    assert words(f"G92 E{text}") == {"E": v}
