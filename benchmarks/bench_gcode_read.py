@@ -8,7 +8,7 @@ Run it with PYTHONPATH at one checkout, then another, in the same shell, to comp
 readers are found under their old flat paths or their new folders). ``--compact`` first writes
 a copy of FILE without spaces between words (``G1X10Y20``), which every reader must read the
 same. The placement reader is given a copy with the rotary words dropped (a planar file).
-Prints one JSON object: seconds per reader (the best of --repeat runs).
+Prints one JSON object: CPU seconds per reader (the best of --repeat runs).
 """
 from __future__ import annotations
 
@@ -34,11 +34,13 @@ def _module(*names):
 
 
 def _best(fn, repeat: int) -> float:
+    """The least CPU seconds of ``repeat`` runs: this process's own time, so the figures of two
+    checkouts compare on a machine busy with other work (wall time would count the others)."""
     best = float("inf")
     for _ in range(repeat):
-        t = time.perf_counter()
+        t = time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t)
+        best = min(best, time.process_time() - t)
     return round(best, 4)
 
 

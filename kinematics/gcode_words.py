@@ -26,7 +26,7 @@ EXTENDED = r"(?![A-Za-z][ \t]*[-+.0-9])[A-Za-z_][A-Za-z0-9_]+"
 STRING_COMMANDS = frozenset({"M16", "M23", "M28", "M30", "M32", "M33", "M117", "M118", "M928"})
 
 _PAREN = re.compile(r"\([^)]*\)?")                         # ( ... ), or ( to the end of the line
-_CLEAN = re.compile(r"[ \t]*(?:" + LINE_NUMBER + r")?([^;*]*)")   # up to a comment or checksum
+_LINE_NUMBER = re.compile(LINE_NUMBER)
 _CLASSIC = re.compile(r"([A-Za-z])[ \t]*(" + NUMBER + ")")
 _EXTENDED = re.compile(EXTENDED)
 _WORD = re.compile(r"([A-Z])[ \t]*(" + NUMBER + ")")
@@ -39,9 +39,16 @@ def clean(raw: str) -> str:
     """A line's command text, its case kept: no comment (``;`` to the end of the line, ``( … )``),
     no line number (``N12``), no checksum (``*71``), no surrounding blanks; '' for nothing to
     send. A lone ``%`` (a tape's start or end) is nothing too."""
+    # plain string methods, no regular expression: the streamer cleans every line it sends
     if "(" in raw:
         raw = _PAREN.sub("", raw.split(";", 1)[0])
-    text = _CLEAN.match(raw).group(1).strip()
+    if ";" in raw:
+        raw = raw.split(";", 1)[0]
+    if "*" in raw:
+        raw = raw.split("*", 1)[0]
+    text = raw.strip()
+    if text[:1] in "Nn" and text[1:2].isdigit():
+        text = text[_LINE_NUMBER.match(text).end():]
     return "" if text == "%" else text
 
 

@@ -28,16 +28,40 @@ _TEXT_COMMANDS = ("M16", "M23", "M28", "M30", "M32", "M33", "M117", "M118", "M92
 
 def _number_end(text: str, i: int) -> int:
     """Where a number starting at ``i`` ends: a sign, digits and one point, as a board's
-    strtod-less scanner takes them (an ``E`` after the digits is the next word, not an
-    exponent: Marlin's value_float stops there)."""
-    n = len(text)
-    if i < n and text[i] in "+-":
-        i += 1
-    point = False
-    while i < n and (text[i].isdigit() or (text[i] == "." and not point)):
-        point = point or text[i] == "."
-        i += 1
-    return i
+    scanner takes them (an ``E`` after the digits is the next word, not an exponent: Marlin's
+    value_float stops there). ``i`` itself where no digit is there."""
+    n, j, point, digits = len(text), i, False, False
+    if j < n and text[j] in "+-":
+        j += 1
+    while j < n:
+        c = text[j]
+        if "0" <= c <= "9":
+            digits = True
+        elif c != "." or point:
+            break
+        else:
+            point = True
+        j += 1
+    return j if digits else i
+
+
+_HEADS: dict[str, str] = {}     # a command word as spelt -> as the board names it: "G01" -> "G1"
+
+
+def _head(text: str, i: int, j: int) -> tuple[str | None, int]:
+    """The command word whose letter is at ``i`` and number at ``j`` (None: no number there,
+    a name), and where it ends."""
+    end = _number_end(text, j)
+    if end == j:
+        return None, end
+    number = text[j:end].lstrip("+")
+    whole, _, frac = number.lstrip("-").partition(".")
+    frac = frac.rstrip("0")
+    word = text[i] + ("-" if number[0] == "-" else "") + str(int(whole or "0")) + \
+        ("." + frac if frac else "")
+    if len(_HEADS) < 4096:
+        _HEADS[text[i:end]] = word
+    return word, end
 
 
 def read_command(command: str) -> tuple[str, dict[str, float]]:
@@ -46,48 +70,54 @@ def read_command(command: str) -> tuple[str, dict[str, float]]:
     character at a time as a board does: not the host's parser, so it checks the host's. ``;``
     ends the line, ``( … )`` is skipped, a leading ``N`` number and a ``*`` checksum are no
     words."""
-    text, i = command.upper(), 0
-    text = text.split(";", 1)[0].split("*", 1)[0]
+    text = command.upper()
+    if ";" in text or "*" in text:
+        text = text.split(";", 1)[0].split("*", 1)[0]
     while "(" in text:
         a = text.index("(")
         b = text.find(")", a)
         text = text[:a] + ("" if b < 0 else text[b + 1:])
     text = text.strip()
+    i, n = 0, len(text)
     if text[:1] == "N" and text[1:2].isdigit():     # a line number the host left on
         i = _number_end(text, 1)
-        while i < len(text) and text[i] in " \t":
+        while i < n and text[i] in " \t":
             i += 1
-    n = len(text)
     if i >= n or not "A" <= text[i] <= "Z":
         return "", {}
     j = i + 1
     while j < n and text[j] in " \t":
         j += 1
-    end = _number_end(text, j)
-    if end == j or not any(c.isdigit() for c in text[j:end]):
-        # a name: Klipper's extended commands (TURN_OFF_HEATERS, SET_PIN PIN=x)
+    end = j
+    while end < n and text[end] in "0123456789.+-":
+        end += 1
+    word = _HEADS.get(text[i:end]) if end > j else None
+    if word is None:
+        word, end = _head(text, i, j)
+    if word is None:    # a name: Klipper's extended commands (TURN_OFF_HEATERS, SET_PIN PIN=x)
         j = i
         while j < n and (text[j].isalnum() or text[j] == "_"):
             j += 1
         return text[i:j], {}
-    number = text[j:end].lstrip("+")
-    whole, _, frac = number.lstrip("-").partition(".")
-    word = text[i] + ("-" if number[:1] == "-" else "") + str(int(whole or "0"))
-    word += "." + frac.rstrip("0") if frac.rstrip("0") else ""
-    out, i = {}, end
+    out: dict[str, float] = {}
     if word in _TEXT_COMMANDS:
         return word, out
-    while i < n:
+    i = end
+    while i < n:        # the words: the hot loop of a simulated print, kept to plain steps
         letter = text[i]
         i += 1
         if not "A" <= letter <= "Z":
             continue
         while i < n and text[i] in " \t":
             i += 1
-        end = _number_end(text, i)
-        if any(c.isdigit() for c in text[i:end]):
-            out[letter] = float(text[i:end])
-        i = end
+        start = i
+        while i < n and text[i] in "0123456789.+-":
+            i += 1
+        if i > start:
+            try:
+                out[letter] = float(text[start:i])
+            except ValueError:      # "-", "1.2.3": no number, as a board would skip it
+                pass
     return word, out
 
 
