@@ -3,12 +3,13 @@
 extents, verify). Standard library only; the grammar is in ``kinematics/README.md``.
 
 The simulator (:mod:`c5xd.sim.firmware`) keeps a small scanner of its own on purpose: a test
-double that shared this one could not catch its bugs. ``tests/gcode_spellings.py`` holds both to
-the same spellings.
+double that shared this one could not catch its bugs. ``tests/gcode/spellings.py`` holds both
+to the same spellings.
 
 Speed matters: progress, estimates, extents and the upload check scan files of millions of
-lines. So a line is read by a few precompiled regular expressions over the whole line (no
-character loop in Python), and a command word's canonical spelling is looked up in a cache.
+lines. So a line is cleaned by plain string methods, its words found by one precompiled regular
+expression over the rest of the line (no character loop in Python), and a command word's
+canonical spelling looked up in a cache.
 """
 from __future__ import annotations
 
@@ -17,7 +18,6 @@ import re
 # -- the grammar's pieces (regular-expression source, shared by the str and bytes patterns) ----
 NUMBER = r"[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)"      # 5  -5  +5  5.  .5  5.25; no exponent
 LINE_NUMBER = r"[Nn][0-9]+[ \t]*"
-CLASSIC = r"[A-Za-z][ \t]*" + NUMBER              # G1  g01  G38.2  T-1  M 104
 # Klipper's extended commands: a name of two or more, not a letter and a number (SET_PIN, PRINT_START)
 EXTENDED = r"(?![A-Za-z][ \t]*[-+.0-9])[A-Za-z_][A-Za-z0-9_]+"
 
@@ -27,11 +27,11 @@ STRING_COMMANDS = frozenset({"M16", "M23", "M28", "M30", "M32", "M33", "M117", "
 
 _PAREN = re.compile(r"\([^)]*\)?")                         # ( ... ), or ( to the end of the line
 _LINE_NUMBER = re.compile(LINE_NUMBER)
-_CLASSIC = re.compile(r"([A-Za-z])[ \t]*(" + NUMBER + ")")
+_CLASSIC = re.compile(r"([A-Za-z])[ \t]*(" + NUMBER + ")")   # G1  g01  G38.2  T-1  M 104
 _EXTENDED = re.compile(EXTENDED)
 _WORD = re.compile(r"([A-Z])[ \t]*(" + NUMBER + ")")
 _LETTER = re.compile(r"[A-Z]")
-_PARAM = re.compile(r"(" + EXTENDED + r")=(\"[^\"]*\"|'[^']*'|\S*)")
+_PARAM = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)=(\"[^\"]*\"|'[^']*'|\S*)")   # X=0 too
 _heads: dict[str, str] = {}
 
 
@@ -86,13 +86,7 @@ def words(text: str) -> dict[str, float]:
     """The letter words after the command word of a cleaned line: ``G1X10 y+20 E.5`` ->
     ``{'X': 10.0, 'Y': 20.0, 'E': 0.5}``; the last of a repeated letter wins. A string command's
     text and an extended command's ``KEY=VALUE`` are not words (``{}``; see :func:`params`)."""
-    m = _CLASSIC.match(text)
-    if m is None:
-        return {}
-    head = _heads.get(m.group(0)) or command(text)
-    if head in STRING_COMMANDS:
-        return {}
-    return {k: float(v) for k, v in _WORD.findall(text[m.end():].upper())}
+    return parse(text)[1]
 
 
 def parse(text: str) -> tuple[str, dict[str, float]]:

@@ -39,6 +39,7 @@ def test_bare_letters_and_extended_parameters():
     assert gw.letters("M117 X marks") == ""
     assert gw.params('SET_FAN_SPEED fan=part SPEED=0.5 NAME="a b"') == \
         {"FAN": "part", "SPEED": "0.5", "NAME": "a b"}
+    assert gw.params("SET_KINEMATIC_POSITION X=0 y=1.5") == {"X": "0", "Y": "1.5"}
     assert gw.split("M23 Big File.gcode") == ("M23", "Big File.gcode")
 
 
