@@ -162,7 +162,7 @@ def parse_gcode(text: str, letters: tuple[str, ...], planar: bool = False,
                     e = v
                 elif L == "F":
                     feed = v
-            ij = {L: v for L, v in args.items() if L in "IJ"}
+            ij = {L: args[L] for L in "IJ" if L in args}
             if arc and ij and None not in xyz and not np.isnan(pos[xyz]).any():
                 # chords made after the loop, all arcs in one pass
                 arc_of.append(len(arc_ij))
