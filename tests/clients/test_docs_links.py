@@ -13,7 +13,7 @@ DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
 TOP = "c5xd|slicing|kinematics|clients|benchmarks|tests|scripts|config|systemd|examples|docs"
 MADE_BY_TESTS = {"tests/artifacts/"}
 # written by the integrator with the house's new parts (issue 23): linked before it exists
-NOT_YET = {"docs/architecture.md"}
+NOT_YET: set[str] = set()
 
 
 def anchors(text: str) -> set[str]:
