@@ -3,7 +3,10 @@ nesting bounded.
 
 ``request.json()`` would buffer up to the upload limit (hundreds of MB) before parsing, and a
 document nested 100,000 deep overflows Python's recursion while decoding; both are a caller's
-mistake and get a 4xx here.
+mistake and get a 4xx here. So are numbers JSON has no spelling for: Python's decoder takes
+``NaN``, ``Infinity`` and ``1e999`` (a float that overflows), and raises ``ValueError`` on an
+integer longer than 4,300 digits; a non-finite offset or temperature would only fail later, far
+from the request, and come back out as a response no ``JSON.parse`` accepts.
 """
 from __future__ import annotations
 
@@ -13,6 +16,7 @@ from typing import Any
 from aiohttp import web
 
 from c5xd.http.errors import ApiError, bad_request
+from c5xd.http.finite import non_finite
 
 MAX_DEPTH = 32
 JSON_LIMIT = 1024 * 1024
@@ -50,8 +54,13 @@ def parse_json(text: str | bytes, what: str) -> Any:
         raise bad_request(f"{what} is not UTF-8 text") from None
     except RecursionError:
         raise too_deep(what) from None
+    except ValueError as exc:  # int(): "Exceeds the limit (4300 digits) for integer string conversion"
+        raise bad_request(f"{what} holds a number too long to read ({exc})") from None
     if not depth_ok(value):
         raise too_deep(what)
+    if (where := non_finite(value)) is not None:
+        raise bad_request(f"{what}: '{where}' must be a finite number (JSON has no NaN or "
+                          f"Infinity, and a number this large is neither)")
     return value
 
 

@@ -12,6 +12,8 @@ from typing import Callable
 from aiohttp import web
 from aiohttp.http_exceptions import HttpProcessingError
 
+from c5xd.http.finite import non_finite, nulled
+
 log = logging.getLogger("c5xd.http.errors")
 
 # Which error shape a request gets: OctoPrint's endpoints answer as OctoPrint does
@@ -60,10 +62,30 @@ _HTTP_CODES = {400: "bad_request", 401: "unauthorized", 403: "forbidden", 404: "
                405: "method_not_allowed", 413: "too_large", 415: "unsupported_media_type"}
 
 
+def finite_json(request: web.Request, resp: web.StreamResponse) -> web.StreamResponse:
+    """The answer with any NaN or infinity sent as null: ``json.dumps`` writes them bare, and a
+    client's ``JSON.parse`` then rejects the whole answer. Only an answer that spells one is
+    read again, so the usual cost is one search of its bytes."""
+    body = getattr(resp, "body", None)
+    if (not isinstance(body, bytes) or resp.content_type != "application/json"
+            or (b"NaN" not in body and b"Infinity" not in body)):
+        return resp
+    try:
+        value = json.loads(body)
+    except ValueError:
+        return resp
+    if (where := non_finite(value)) is None:
+        return resp  # the word was inside a string
+    log.warning("%s %s: a non-finite number at %r, sent as null", request.method, request.path,
+                where)
+    resp.body = json.dumps(nulled(value), allow_nan=False).encode()
+    return resp
+
+
 @web.middleware
 async def error_middleware(request: web.Request, handler):
     try:
-        return await handler(request)
+        return finite_json(request, await handler(request))
     except ApiError as exc:
         return render_error(request, exc.status, exc.code, exc.message)
     except web.HTTPException as exc:

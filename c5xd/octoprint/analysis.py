@@ -44,14 +44,15 @@ def analyse(path: Path, filament_diameter: float = 1.75) -> dict:
     seconds = float(m.group(1)) if m else None
     if seconds is None and (m := _PRUSA_TIME.search(text)):
         seconds = _duration(m.group(1))
-    if seconds is not None:
+    # ';TIME:' and 400 nines is a float of infinity: no estimate rather than one JSON cannot say
+    if seconds is not None and math.isfinite(seconds):
         out["estimatedPrintTime"] = seconds
     lengths = []
     if m := _PRUSA_MM.search(text):
         lengths = _numbers(m.group(1))
     elif m := _CURA_M.search(text):
         lengths = [v * 1000.0 for v in _numbers(m.group(1))]
-    if lengths:
+    if lengths and all(map(math.isfinite, lengths)):
         area_cm2 = math.pi * (filament_diameter / 20.0) ** 2  # mm -> cm radius
         out["filament"] = {f"tool{i}": {"length": length,
                                         "volume": round(length / 10.0 * area_cm2, 3)}

@@ -15,13 +15,12 @@ it), plus c5xd's ``job``. Binary G-code is decoded to text first (``bgcode``).
 """
 from __future__ import annotations
 
-import json
 import shutil
 from typing import TYPE_CHECKING
 
 from aiohttp import web
 
-from c5xd.http.bodies import depth_ok
+from c5xd.http.bodies import parse_json
 from c5xd.http.errors import ApiError, bad_request, conflict
 from c5xd.http.uploads import read_multipart, safe_name
 from . import bgcode, state
@@ -138,16 +137,10 @@ class Upload:
         if "userdata" not in text:
             return None
         try:
-            value = json.loads(text["userdata"])
-        except json.JSONDecodeError as exc:
-            raise bad_request(f"userdata contains invalid JSON ({exc.msg} at column "
-                              f"{exc.colno})", "invalid_userdata") from None
-        except RecursionError:
-            raise bad_request("userdata contains invalid JSON (nested too deep)",
-                              "invalid_userdata") from None
-        if not depth_ok(value):
-            raise bad_request("userdata contains invalid JSON (nested too deep)", "invalid_userdata")
-        return value
+            return parse_json(text["userdata"], "the part")
+        except ApiError as exc:
+            raise ApiError(exc.status, "invalid_userdata",
+                           f"userdata contains invalid JSON: {exc.message}") from None
 
     def _answer(self, request: web.Request, job: dict, path: str, name: str, select: bool,
                 start: bool) -> web.Response:

@@ -20,6 +20,7 @@ from aiohttp import web
 import kinematics  # noqa: F401  (loaded with the daemon: see jobs.py)
 
 from c5xd.http.errors import ApiError, bad_request, conflict, not_found
+from c5xd.http.finite import non_finite
 from c5xd.printer.gcode import clean_line, command_word
 
 if TYPE_CHECKING:
@@ -122,13 +123,19 @@ class Calibration:
         self.routines()  # import the routine modules now rather than inside a request
 
     def current(self) -> dict | None:
+        """The chosen result, else the newest; never one holding a NaN or an infinity (stored
+        before offsets were checked for them: the next job would fail on it)."""
         cal_id = self.storage.get_setting("calibration.current")
         if cal_id is not None:
             cal = self.storage.get_calibration(cal_id)
-            if cal is not None:
+            if cal is not None and _unusable(cal) is None:
                 return cal
-        latest = self.storage.calibrations(limit=1)
-        return latest[0] if latest else None
+        return next((c for c in self.storage.calibrations() if _unusable(c) is None), None)
+
+    def history(self) -> list[dict]:
+        """Every stored result, newest first; one that cannot be used says why."""
+        return [{**c, "invalid": why} if (why := _unusable(c)) else c
+                for c in self.storage.calibrations()]
 
     async def store(self, method: str, offsets: dict, residuals: Any = None,
                     routine: str | None = None, details: Any = None) -> dict:
@@ -148,6 +155,8 @@ class Calibration:
     def _check_offsets(self, offsets: Any) -> None:
         if not isinstance(offsets, dict) or not offsets:
             raise bad_request("'offsets' must be a non-empty JSON object", "invalid_offsets")
+        if (where := non_finite(offsets, "offsets")) is not None:  # a routine's fit, too
+            raise bad_request(f"'{where}' must be a finite number", "invalid_offsets")
         if not isinstance(offsets.get("tool_offsets", {}), dict):
             raise bad_request("'offsets.tool_offsets' must be an object of tool: [x, y, z]",
                               "invalid_offsets")
@@ -298,7 +307,7 @@ class Calibration:
 
     async def handle_get(self, request: web.Request) -> web.Response:
         return web.json_response({"current": self.current(),
-                                  "history": self.storage.calibrations(),
+                                  "history": self.history(),
                                   "running": self.running.describe() if self.running else None})
 
     async def handle_set(self, request: web.Request) -> web.Response:
@@ -318,10 +327,17 @@ class Calibration:
         cal = self.storage.get_calibration(cal_id)
         if cal is None:
             raise not_found(f"no calibration with id {cal_id}")
+        if (why := _unusable(cal)) is not None:
+            raise bad_request(f"calibration {cal_id} cannot be used: {why}", "invalid_offsets")
         self.storage.set_setting("calibration.current", cal_id)
         self.server.machine.set_calibration(cal.get("offsets") or {})
         self.server.events.publish("calibration_changed", cal)
         return web.json_response(cal)
+
+
+def _unusable(cal: dict) -> str | None:
+    where = non_finite(cal.get("offsets"), "offsets")
+    return None if where is None else f"'{where}' is not a finite number"
 
 
 def merge_offsets(base: dict, new: dict) -> dict:
