@@ -43,15 +43,24 @@ def check_pattern(pattern: str, what: str) -> str:
 
 
 def split_host(value: str) -> tuple[str, str | None]:
-    """'[::1]:7125' -> ('::1', '7125'); 'name:80' -> ('name', '80'); 'name' -> ('name', None)."""
+    """'[::1]:7125' -> ('::1', '7125'); 'name:80' -> ('name', '80'); 'name' -> ('name', None).
+
+    ValueError for anything else after the host than ':port' ('[::1]evil.example' would
+    otherwise pass as the IP literal ::1)."""
     value = value.strip().lower()
+    port: str | None = None
     if value.startswith("["):
-        host, _, rest = value[1:].partition("]")
-        return host, rest[1:] if rest.startswith(":") else None
-    if value.count(":") == 1:
+        host, bracket, rest = value[1:].partition("]")
+        if not bracket or (rest and not rest.startswith(":")):
+            raise ValueError(f"{value!r} is not [address] or [address]:port")
+        port = rest[1:] if rest else None
+    elif value.count(":") == 1:
         host, port = value.split(":")
-        return host, port
-    return value, None
+    else:
+        host = value
+    if port is not None and not (port.isascii() and port.isdigit()):
+        raise ValueError(f"{value!r} has a port that is not a number")
+    return host, port
 
 
 def _is_ip(host: str) -> bool:
@@ -76,7 +85,10 @@ class OriginGuard:
             return True
         if not host_header:
             return False  # HTTP/1.1 requires it; only an odd client leaves it out
-        host, _ = split_host(host_header)
+        try:
+            host, _ = split_host(host_header)
+        except ValueError:
+            return False
         return _is_ip(host) or any(p.match(host) for p in self.hosts)
 
     def origin_ok(self, origin: str, request: web.Request) -> bool:

@@ -40,6 +40,9 @@ NAME_SCHEMA = {"type": "string", "description": "shown shortened to 120 characte
                "pattern": "^(?![A-Za-z]:)(?!\\s*\\.\\.\\s*$)[^\\u0000-\\u001f\\u007f/\\\\]*$"}
 
 
+NAME_LIMIT = 120   # characters of a stored name
+
+
 def safe_name(name: str | None, what: str = "file name", default: str = "upload") -> str:
     """The client's file name, checked and cleaned for display.
 
@@ -54,7 +57,13 @@ def safe_name(name: str | None, what: str = "file name", default: str = "upload"
     if re.search(r"[\\/]", name) or re.match(r"^[A-Za-z]:", name) or name.strip() == "..":
         raise bad_request(f"{what} {name!r} must be a plain name, not a path")
     base = unicodedata.normalize("NFKC", name)
-    base = _UNSAFE.sub("_", base).strip(" .")[:120]
+    base = _UNSAFE.sub("_", base).strip(" .")
+    if len(base) > NAME_LIMIT:  # cut the stem: the extension says what kind of file it is
+        stem, dot, ext = base.rpartition(".")
+        if not (dot and stem and len(ext) <= 16):
+            stem, ext = base, ""
+        keep = f".{ext}" if ext else ""
+        base = stem[:NAME_LIMIT - len(keep)].rstrip(" .") + keep
     return base or default
 
 

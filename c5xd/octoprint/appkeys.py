@@ -29,7 +29,8 @@ if TYPE_CHECKING:
 KEYS_SETTING = "appkeys.keys"
 POLL_TIMEOUT = 10.0       # s without a poll before a request lapses
 CUTOFF = 600.0            # s a request may wait at most
-MAX_PENDING = 10          # requests waiting at once (anyone may ask: keep it bounded)
+MAX_PENDING = 100         # requests waiting at once (anyone may ask: keep it bounded)
+PER_CLIENT = 5            # of them from one address: one noisy client cannot shut the others out
 
 
 @dataclass
@@ -143,10 +144,15 @@ class AppKeys:
         if user is not None and (not isinstance(user, str) or len(user) > 100):
             raise bad_request("user must be a name of at most 100 characters")
         self._sweep()
+        remote = request.remote or "?"
+        if sum(p.remote == remote for p in self.pending.values()) >= PER_CLIENT:
+            raise ApiError(429, "too_many_requests",
+                           f"{PER_CLIENT} apps at {remote} are already waiting for a decision; "
+                           f"try later")
         if len(self.pending) >= MAX_PENDING:
             raise ApiError(429, "too_many_requests",
                            f"{MAX_PENDING} apps are already waiting for a decision; try later")
-        p = Pending(app.strip(), user, request.remote or "?")
+        p = Pending(app.strip(), user, remote)
         self.pending[p.app_token] = p
         self._publish()
         base = base_url(request)
