@@ -25,6 +25,14 @@ EXTENDED = r"(?![A-Za-z][ \t]*[-+.0-9])[A-Za-z_][A-Za-z0-9_]+"
 #: ``M117 X marks the spot`` moves nothing, ``M23 x10.gcode`` has no X word.
 STRING_COMMANDS = frozenset({"M16", "M23", "M28", "M30", "M32", "M33", "M117", "M118", "M928"})
 
+#: One line is one line. A line ends at ``\n`` (``\r\n`` too); a lone ``\r`` inside it is a
+#: line end to Marlin and RepRapFirmware, so what follows would reach the firmware as a line of
+#: its own, unchecked, and a checksum computed over both would land on the wrong one.
+LONE_CR = r"\r(?!\n|\Z)"
+#: Control characters no G-code holds (a tab is a blank; NUL and the rest are not text).
+CONTROL = r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]"
+_STRAY = re.compile(LONE_CR + "|" + CONTROL)
+
 _PAREN = re.compile(r"\([^)]*\)?")                         # ( ... ), or ( to the end of the line
 _LINE_NUMBER = re.compile(LINE_NUMBER)
 _CLASSIC = re.compile(r"([A-Za-z])[ \t]*(" + NUMBER + ")")   # G1  g01  G38.2  T-1  M 104
@@ -120,6 +128,20 @@ def params(text: str) -> dict[str, str]:
     written (quotes removed): ``SET_FAN_SPEED FAN=part SPEED=0.5``."""
     return {k.upper(): v[1:-1] if v[:1] in "\"'" and len(v) > 1 else v
             for k, v in _PARAM.findall(split(text)[1])}
+
+
+def lines(text: str):
+    """(line number, line) of a text, split where the firmware splits it: at ``\n``, a
+    ``\r`` before it dropped (``str.splitlines`` would also split at ``\r``, ``\x0b``,
+    ``\x1c`` …, hiding them). ValueError names the first line holding a lone ``\r`` or a
+    control character."""
+    for number, raw in enumerate(text.split("\n"), 1):
+        raw = raw[:-1] if raw.endswith("\r") else raw
+        if (m := _STRAY.search(raw)) is not None:
+            what = "a carriage return" if m.group(0) == "\r" else f"the control character {m.group(0)!r}"
+            raise ValueError(f"line {number} holds {what} inside it, which the firmware would "
+                             f"not read as part of the line (it reads {raw[:60]!r})")
+        yield number, raw
 
 
 def is_command(raw: str) -> bool:

@@ -12,10 +12,11 @@ from __future__ import annotations
 
 import re
 
-from kinematics.gcode_words import line_patterns
+from kinematics.gcode_words import CONTROL, LONE_CR, line_patterns
 
 CHUNK = 4 * 1024 * 1024
-_CONTROL = re.compile(rb"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]")
+_CONTROL = re.compile(CONTROL.encode())
+_LONE_CR = re.compile(LONE_CR.encode())   # a chunk ends after a \n (or at the file's end)
 # a line start not followed by: blanks, an optional N number, then a G, M or T command (T-1: no
 # tool, as RepRapFirmware and our own end scripts write it), a comment (';', '('), the '%' tape
 # marker, or the end of the line; where the machine's flavour is klipper, an extended command
@@ -53,6 +54,9 @@ def check_gcode(path: str, name: str, max_line: int, extended: bool = False) -> 
                 raise _line_error(name, lines + block.count(b"\n") + 1, carry, f"a line {limit}")
             found = [(m.start(), why) for m, why in (
                 (_CONTROL.search(block), "a control character: this is not text G-code"),
+                (_LONE_CR.search(block), "a carriage return inside the line: Marlin and "
+                 "RepRapFirmware end a line there, so the rest would reach the firmware "
+                 "unchecked"),
                 (bad_line.search(block), "not a G, M or T command, nor a comment")) if m]
             lengths = list(map(len, block.split(b"\n")))
             if max(lengths) > max_line:

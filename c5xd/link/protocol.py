@@ -69,7 +69,10 @@ def checksum(text: str) -> int:
 
 
 def frame(number: int, command: str) -> str:
-    """``N<number> <command>*<checksum>`` (without the newline)."""
+    """``N<number> <command>*<checksum>`` (without the newline). Never a line break inside:
+    the firmware would take the rest as a line of its own and the checksum as the wrong one's."""
+    if "\r" in command or "\n" in command:
+        raise ValueError(f"{command[:60]!r} holds a line break: it is not one line")
     body = f"N{number} {command}"
     return f"{body}*{checksum(body)}"
 

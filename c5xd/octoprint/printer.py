@@ -181,7 +181,7 @@ class PrinterApi:
 
     async def handle_command(self, request: web.Request) -> web.Response:
         from c5xd.http.bodies import json_body
-        from c5xd.printer.printer import gcode_commands
+        from c5xd.printer.printer import console_lines
         self._require_operational()
         body = await json_body(request)
         if "script" in body:
@@ -191,7 +191,7 @@ class PrinterApi:
         given = [body["command"]] if "command" in body else body["commands"]
         if not isinstance(given, list) or not all(isinstance(c, str) for c in given):
             raise bad_request("commands must be a list of G-code strings")
-        lines = gcode_commands("\n".join(given))[0]
+        lines = console_lines("\n".join(given), "the commands")
         if not lines:
             raise bad_request("no G-code to send (only comments or blank lines)")
         await self.send(lines)

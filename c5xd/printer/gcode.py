@@ -28,9 +28,10 @@ is_command = gcode_words.is_command     # a G, M or T command with its number
 
 def commands(text: str) -> tuple[list[str], list[int]]:
     """The commands of a G-code text (comments, blank lines, old line numbers and checksums
-    dropped) and each one's line number in the text."""
+    dropped) and each one's line number in the text. ValueError names a line with a lone
+    carriage return or a control character in it."""
     out, numbers = [], []
-    for number, raw in enumerate(text.splitlines(), 1):
+    for number, raw in gcode_words.lines(text):
         line = clean_line(raw)
         if line:
             out.append(line)

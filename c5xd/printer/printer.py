@@ -30,6 +30,16 @@ if TYPE_CHECKING:
 log = logging.getLogger("c5xd.printer")
 
 
+def console_lines(text: str, what: str) -> list[str]:
+    """The commands a console request sends, one line each; a line the firmware would read as
+    two (a lone carriage return) or not as text is a 400 naming it."""
+    try:
+        return gcode_commands(text)[0]
+    except ValueError as exc:
+        raise bad_request(f"{what}: {exc}; send each line as a line of its own",
+                          "invalid_gcode") from None
+
+
 class Printer:
     SIM_AS_BUILT = Connection.SIM_AS_BUILT
 
@@ -287,7 +297,7 @@ class Printer:
         command = body.get("command")
         if not isinstance(command, str) or not command.strip():
             raise bad_request("'command' must be a non-empty string of G-code")
-        lines, _ = gcode_commands(command)
+        lines = console_lines(command, "'command'")
         if not lines:
             raise bad_request("'command' holds only comments")
         self.check_console()
