@@ -1,7 +1,11 @@
-# A Voron/Jubilee-style 5-axis build on Klipper: the cradle tilts about machine Y (extra G-code
-# axis B, a manual_stepper with gcode_axis: B, motor turning the other way: sign -1) and the
-# platter rotates on C. Klipper reads F over X/Y/Z; the extra axes follow in the same time.
-# Values marked "probed" are measured by calibration and overridden by its results.
+# A Voron/Jubilee-style 5-axis build on Klipper: the cradle tilts about machine Y (G-code axis B,
+# motor turning the other way: sign -1) and the platter rotates on C. Klipper's printer.cfg has
+# B and C as [manual_stepper b] and [manual_stepper c] (config/klipper/printer.cfg: limits,
+# speeds and accelerations as here); a config file cannot make them G-code axes, so every job
+# does, after homing (MANUAL_STEPPER STEPPER=b GCODE_AXIS=B: {register_axes}), and hands them
+# back at its end and on a cancel ({release_axes}). Klipper reads F over X/Y/Z; the extra axes
+# follow in the same time. Values marked "probed" are measured by calibration and overridden by
+# its results.
 name: Klipper 5-axis (tilt about Y)
 kind: rotary_bed
 flavour: klipper
@@ -9,8 +13,9 @@ axes:
   x: {letter: X, min: 0, max: 350, max_speed: 300}
   y: {letter: Y, min: 0, max: 350, max_speed: 300}
   z: {letter: Z, min: 0, max: 300, max_speed: 25}
-  tilt: {letter: B, min: -100, max: 100, sign: -1, max_speed: 180}
-  rotate: {letter: C, max_speed: 720}
+  # stepper: the NAME of [manual_stepper NAME]; max_accel: its accel (deg/s²)
+  tilt: {letter: B, min: -100, max: 100, sign: -1, max_speed: 180, max_accel: 1000, stepper: b}
+  rotate: {letter: C, max_speed: 720, max_accel: 3000, stepper: c}
 geometry:
   c_A: [175.0, 175.0, 30.0]   # probed
   u_A: [0.0, 1.0, 0.0]        # tilt about machine Y
@@ -32,9 +37,11 @@ head:
 gcode:
   start: |
     G28
+    {register_axes}
     M190 S{bed_temperature}
     M109 S{temperature}
   end: |
     TURN_OFF_HEATERS
     G0 B0
+    {release_axes}
     M84

@@ -8,6 +8,7 @@ calibration results through ``Machine.with_calibration``.
 from __future__ import annotations
 
 import math
+import re
 import string
 from pathlib import Path
 from typing import Literal, Optional
@@ -18,12 +19,16 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from kinematics.errors import MachineConfigError
 
 Vec3 = tuple[float, float, float]
+_STEPPER_NAME = re.compile(r"[a-z0-9_]+")
 
 # Placeholders the start/end templates may use; the writer fills them in.
 TEMPLATE_FIELDS = (
     "job_name", "flavour", "machine", "tool", "tool_number", "temperature", "bed_temperature",
     "filament_diameter", "nozzle_diameter", "tool_offset_x", "tool_offset_y", "tool_offset_z",
     "estimated_seconds", "filament_mm",
+    # the flavour's lines that make the rotary axes G-code axes / hand them back (Klipper's
+    # MANUAL_STEPPER ... GCODE_AXIS; empty for firmwares whose config has them)
+    "register_axes", "release_axes",
 )
 
 
@@ -51,6 +56,17 @@ class RotaryAxis(_Strict):
     sign: Literal[1, -1] = 1  # a motor that turns the other way: -1, not a code change
     wrap: bool = False  # the firmware reads the angle modulo 360 and takes the short way
     max_speed: float = Field(360.0, gt=0, description="deg/s")
+    max_accel: Optional[float] = Field(None, gt=0, description="deg/s², None: the firmware's")
+    # Klipper: the [manual_stepper NAME] that drives this axis (None: the letter, lower-case)
+    stepper: Optional[str] = None
+
+    @field_validator("stepper")
+    @classmethod
+    def _stepper(cls, v):
+        if v is not None and not _STEPPER_NAME.fullmatch(v):
+            raise ValueError(f"a Klipper manual_stepper name is lower-case letters, digits and _ "
+                             f"(the NAME of [manual_stepper NAME]), got {v!r}")
+        return v
 
     @model_validator(mode="after")
     def _range(self):

@@ -74,7 +74,18 @@ def template_values(machine: Machine, job_name: str = "job", *, time_s: float = 
         "nozzle_diameter": tool.nozzle_diameter, "tool_offset_x": tool.offset[0],
         "tool_offset_y": tool.offset[1], "tool_offset_z": tool.offset[2],
         "estimated_seconds": round(time_s), "filament_mm": round(filament_mm, 2),
+        **machine.flavour.axis_fields(machine.config.axes),
     }
+
+
+def _script(template: str, values: dict, field: str) -> str:
+    """A start/end template filled in; the flavour's axis lines (``field``) go at the end where
+    the template does not place them itself, so a Klipper machine's own template cannot leave B
+    and C unregistered. A line the flavour left empty is dropped."""
+    text = template.format_map(values)
+    if "{" + field + "}" not in template and values[field]:
+        text = text.rstrip("\n") + "\n" + values[field]
+    return "\n".join(line for line in text.splitlines() if line.strip())
 
 
 class _Writer:
@@ -176,8 +187,9 @@ class _Writer:
     def text(self) -> str:
         c = self.fl.comment_prefix
         values = self._fields()
-        parts = ["\n".join(self.header()), self.cfg.gcode.start.format_map(values).rstrip("\n"),
-                 "G90\nM83\nG94"]
+        # G94 only where the firmware has it: to Klipper it is an unknown command
+        parts = ["\n".join(self.header()), _script(self.cfg.gcode.start, values, "register_axes"),
+                 "G90\nM83" + ("\nG94" if self.fl.inverse_time else "")]
         total = max(self.plan.report["time_s"], 1e-9)
         elapsed, last_pct = 0.0, -1
         travels = self._travel_blocks([pp.travel for pp in self.plan.paths] + [self.plan.end])
@@ -205,5 +217,5 @@ class _Writer:
         parts.append(travels[-1])
         if self.cfg.gcode.progress:
             parts.append(self.fl.progress(100, 0))
-        parts.append(self.cfg.gcode.end.format_map(values).rstrip("\n"))
+        parts.append(_script(self.cfg.gcode.end, values, "release_axes"))
         return "\n".join(p for p in parts if p) + "\n"

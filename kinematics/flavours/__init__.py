@@ -1,7 +1,8 @@
 """G-code flavours: one module per firmware, chosen by name from the machine config.
 
 A flavour module defines ``FLAVOUR``: a Flavour with the firmware's reading of F, how it shows
-progress, and what it calls inverse-time mode. Adding a firmware is adding a file here.
+progress, what it calls inverse-time mode, and what it must be told before it moves the extra
+axes. Adding a firmware is adding a file here.
 """
 from __future__ import annotations
 
@@ -22,6 +23,20 @@ class Flavour:
 
     def progress(self, percent: int, minutes_left: float) -> str:
         return f"M73 P{percent} R{max(0, round(minutes_left))}"
+
+    def register_axes(self, axes) -> list[str]:
+        """Lines that make the rotary axes G-code axes, run after homing (none: the firmware's
+        config already has them)."""
+        return []
+
+    def release_axes(self, axes) -> list[str]:
+        """Lines that hand the rotary axes back at the end of a job or a cancel."""
+        return []
+
+    def axis_fields(self, axes) -> dict[str, str]:
+        """The start/end templates' {register_axes} and {release_axes}."""
+        return {"register_axes": "\n".join(self.register_axes(axes)),
+                "release_axes": "\n".join(self.release_axes(axes))}
 
 
 def flavour_names() -> list[str]:

@@ -1,0 +1,171 @@
+"""Mainline Klipper's host (klippy) run on our G-code, and what its MCU was told, decoded.
+
+klippy comes from ``../shared/klipper`` (an unmodified extract; KLIPPER_DIR overrides), copied to
+a temporary folder because it compiles its C helper next to itself. The MCU is Klipper's
+linux-process target (its data dictionary ``out/klipper.dict``): in batch mode (``-i``) G-code
+goes in and the MCU's command stream comes out (``-o``), which ``klippy/parsedump.py`` decodes
+into every stepper's step counts and directions.
+"""
+from __future__ import annotations
+
+import configparser
+import os
+import re
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+SOURCE = Path(os.environ.get("KLIPPER_DIR", REPO.parent / "shared" / "klipper"))
+PRINTER_CFG = REPO / "config" / "klipper" / "printer.cfg"
+# which config section drives which G-code axis (the shipped printer.cfg's names)
+SECTIONS = {"X": "stepper_x", "Y": "stepper_y", "Z": "stepper_z", "E": "extruder",
+            "B": "manual_stepper b", "C": "manual_stepper c"}
+
+
+@dataclass
+class Batch:
+    returncode: int
+    log: str
+    serial: Path
+
+    @property
+    def unknown(self) -> list[str]:
+        return re.findall(r'Unknown command:"([^"]*)"', self.log)
+
+
+class Klippy:
+    """A private copy of Klipper, its C helper built once."""
+
+    def __init__(self, root: Path):
+        self.root = root
+        self.dict = root / "out" / "klipper.dict"
+
+    @classmethod
+    def copy_to(cls, folder: Path) -> "Klippy":
+        shutil.copytree(SOURCE, folder / "klipper")
+        return cls(folder / "klipper")
+
+    def batch(self, gcode: Path, cfg: Path = PRINTER_CFG, timeout: float = 300) -> Batch:
+        serial = gcode.with_suffix(".serial")
+        proc = subprocess.run([sys.executable, str(self.root / "klippy" / "klippy.py"), str(cfg),
+                               "-i", str(gcode), "-o", str(serial), "-d", str(self.dict)],
+                              capture_output=True, text=True, timeout=timeout)
+        return Batch(proc.returncode, proc.stdout + proc.stderr, serial)
+
+    def live(self, pty: Path, serial: Path, log: Path, cfg: Path = PRINTER_CFG) -> subprocess.Popen:
+        """klippy reading G-code from the pseudo-terminal ``pty`` (-I), the MCU to a file."""
+        return subprocess.Popen([sys.executable, str(self.root / "klippy" / "klippy.py"), str(cfg),
+                                 "-I", str(pty), "-o", str(serial), "-d", str(self.dict),
+                                 "-l", str(log)], stdout=subprocess.DEVNULL,
+                                stderr=subprocess.STDOUT, start_new_session=True)
+
+    def decode(self, serial: Path) -> str:
+        proc = subprocess.run([sys.executable, str(self.root / "klippy" / "parsedump.py"),
+                               str(self.dict), str(serial)], capture_output=True, text=True,
+                              check=True, timeout=120)
+        return proc.stdout
+
+
+def step_sizes(cfg: Path = PRINTER_CFG) -> dict[str, float]:
+    """Each axis's distance (mm or degrees) per microstep, from the config Klipper ran."""
+    parser = configparser.ConfigParser(inline_comment_prefixes=("#", ";"))
+    parser.read(cfg)
+    out = {}
+    for axis, section in SECTIONS.items():
+        s = parser[section]
+        steps = int(s.get("full_steps_per_rotation", "200")) * int(s["microsteps"])
+        out[axis] = float(s["rotation_distance"]) / steps
+    return out
+
+
+def step_pins(cfg: Path = PRINTER_CFG) -> dict[str, str]:
+    parser = configparser.ConfigParser(inline_comment_prefixes=("#", ";"))
+    parser.read(cfg)
+    return {axis: parser[section]["step_pin"] for axis, section in SECTIONS.items()}
+
+
+@dataclass
+class Travel:
+    final: float
+    low: float
+    high: float
+
+
+def stepper_travel(dump: str, cfg: Path = PRINTER_CFG) -> dict[str, Travel]:
+    """Every stepper's final, lowest and highest position in steps, from the decoded MCU
+    stream (``config_stepper`` names the pin, ``set_next_step_dir`` the sense of the next
+    ``queue_step`` counts)."""
+    oid_axis = {}
+    by_pin = {pin: axis for axis, pin in step_pins(cfg).items()}
+    for oid, pin in re.findall(r"config_stepper oid=(\d+) step_pin=\S*?/?(gpio\d+)", dump):
+        oid_axis[oid] = by_pin[pin]
+    pos = {a: 0 for a in oid_axis.values()}
+    low, high = dict(pos), dict(pos)
+    sense = {oid: 1 for oid in oid_axis}
+    for m in re.finditer(r"^(set_next_step_dir|queue_step) oid=(\d+) (?:dir=(\d)|interval=\S+ count=(\d+))",
+                         dump, re.M):
+        kind, oid = m.group(1), m.group(2)
+        if oid not in oid_axis:
+            continue
+        if kind == "set_next_step_dir":
+            sense[oid] = 1 if m.group(3) == "1" else -1
+        else:
+            axis = oid_axis[oid]
+            pos[axis] += sense[oid] * int(m.group(4))
+            low[axis] = min(low[axis], pos[axis])
+            high[axis] = max(high[axis], pos[axis])
+    return {a: Travel(pos[a], low[a], high[a]) for a in pos}
+
+
+_WORD = re.compile(r"([A-Z])([-+]?[0-9.]+)")
+
+
+def gcode_travel(text: str, axes: str = "XYZBCE") -> dict[str, Travel]:
+    """Each axis's last, lowest and highest position as the file commands it (G90 positions,
+    M83 relative extrusion, G28 homing X/Y/Z to 0; every axis starts at 0)."""
+    pos = {a: 0.0 for a in axes}
+    low, high = dict(pos), dict(pos)
+    for raw in text.splitlines():
+        line = raw.split(";", 1)[0].strip().upper()
+        if not line.startswith(("G0 ", "G1 ")):
+            continue
+        for letter, value in _WORD.findall(line[3:]):
+            if letter in pos:
+                pos[letter] = pos[letter] + float(value) if letter == "E" else float(value)
+                low[letter] = min(low[letter], pos[letter])
+                high[letter] = max(high[letter], pos[letter])
+    return {a: Travel(pos[a], low[a], high[a]) for a in axes}
+
+
+def documented_commands(doc: Path) -> set[str]:
+    """Every command Klipper's docs/G-Codes.md names: the standard G/M codes it lists, the
+    extended commands of its #### headings, and those its lists name in backquotes."""
+    text = doc.read_text()
+    names = set(re.findall(r"`([GM]\d+)\b", text)) | set(re.findall(r"\b([GM]\d+)\b", text))
+    names |= set(re.findall(r"^####\s+`?([A-Z][A-Z0-9_]+)`?", text, re.M))
+    names |= set(re.findall(r"`([A-Z][A-Z0-9]*_[A-Z0-9_]+)\b", text))
+    return names
+
+
+def position_errors(moved: dict[str, Travel], homing: dict[str, Travel], gcode: str,
+                    cfg: Path = PRINTER_CFG) -> list[str]:
+    """Where the steppers did not go where the file sends them, one line per axis: the final
+    position more than a step off the file's last, and for B and C (which no G28 moves) also
+    the lowest and highest. ``homing``: the steps a bare G28 makes (batch mode runs homing
+    moves their full length), taken off X/Y/Z."""
+    size, want, errors = step_sizes(cfg), gcode_travel(gcode), []
+    for axis in "XYZEBC":
+        home = homing[axis].final if axis in homing else 0
+        got = {"final": (moved[axis].final - home) * size[axis]}
+        if axis in "BC":
+            got.update(lowest=moved[axis].low * size[axis], highest=moved[axis].high * size[axis])
+        for what, value in got.items():
+            target = {"final": want[axis].final, "lowest": want[axis].low,
+                      "highest": want[axis].high}[what]
+            if abs(value - target) > size[axis] * (1 + 1e-9):
+                errors.append(f"{axis} {what}: stepper at {value:.4f}, the G-code {target:.4f} "
+                              f"(a step is {size[axis]:.4g})")
+    return errors
