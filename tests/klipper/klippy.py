@@ -9,11 +9,14 @@ into every stepper's step counts and directions.
 from __future__ import annotations
 
 import configparser
+import json
 import os
 import re
 import shutil
+import socket
 import subprocess
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,11 +58,13 @@ class Klippy:
                               capture_output=True, text=True, timeout=timeout)
         return Batch(proc.returncode, proc.stdout + proc.stderr, serial)
 
-    def live(self, pty: Path, serial: Path, log: Path, cfg: Path = PRINTER_CFG) -> subprocess.Popen:
-        """klippy reading G-code from the pseudo-terminal ``pty`` (-I), the MCU to a file."""
+    def live(self, pty: Path, serial: Path, log: Path, sock: Path,
+             cfg: Path = PRINTER_CFG) -> subprocess.Popen:
+        """klippy reading G-code from the pseudo-terminal ``pty`` (-I), the MCU to a file, its
+        API socket at ``sock`` (-a)."""
         return subprocess.Popen([sys.executable, str(self.root / "klippy" / "klippy.py"), str(cfg),
                                  "-I", str(pty), "-o", str(serial), "-d", str(self.dict),
-                                 "-l", str(log)], stdout=subprocess.DEVNULL,
+                                 "-l", str(log), "-a", str(sock)], stdout=subprocess.DEVNULL,
                                 stderr=subprocess.STDOUT, start_new_session=True)
 
     def decode(self, serial: Path) -> str:
@@ -169,3 +174,33 @@ def position_errors(moved: dict[str, Travel], homing: dict[str, Travel], gcode: 
                 errors.append(f"{axis} {what}: stepper at {value:.4f}, the G-code {target:.4f} "
                               f"(a step is {size[axis]:.4g})")
     return errors
+
+
+def until(poll, what: str, timeout: float = 60.0):
+    """``poll()``'s value once it is true; AssertionError naming ``what`` after ``timeout``."""
+    deadline = time.monotonic() + timeout
+    while True:
+        last = poll()
+        if last:
+            return last
+        if time.monotonic() >= deadline:
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what} (last: {last!r})")
+        time.sleep(0.05)
+
+
+def api(socket_path: Path, method: str, params: dict | None = None) -> dict:
+    """One request to klippy's API socket (-a; what Moonraker talks to): its result."""
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+        s.settimeout(10)
+        s.connect(str(socket_path))
+        s.sendall(json.dumps({"id": 1, "method": method, "params": params or {}}).encode() + b"\x03")
+        data = b""
+        while not data.endswith(b"\x03"):
+            chunk = s.recv(65536)
+            if not chunk:
+                break
+            data += chunk
+    reply = json.loads(data.rstrip(b"\x03"))
+    if "error" in reply:
+        raise AssertionError(f"klippy {method}: {reply['error']}")
+    return reply["result"]
