@@ -146,10 +146,13 @@ def gcode_travel(text: str, axes: str = "XYZBCE") -> dict[str, Travel]:
 
 
 def documented_commands(doc: Path) -> set[str]:
-    """Every command Klipper's docs/G-Codes.md names: the standard G/M codes it lists, the
-    extended commands of its #### headings, and those its lists name in backquotes."""
+    """Every command Klipper's docs/G-Codes.md names: the G/M codes its lists give ("- Move (G0
+    or G1): ...", "- Set build percentage: `M73 P<percent>`"; not the paragraph naming codes one
+    could write a macro for), the extended commands of its #### headings, and those its text
+    names in backquotes (`SET_DISPLAY_TEXT MSG=<message>`)."""
     text = doc.read_text()
-    names = set(re.findall(r"`([GM]\d+)\b", text)) | set(re.findall(r"\b([GM]\d+)\b", text))
+    items = "\n".join(line for line in text.splitlines() if line.lstrip().startswith("- "))
+    names = set(re.findall(r"\b([GM]\d+)\b", items))
     names |= set(re.findall(r"^####\s+`?([A-Z][A-Z0-9_]+)`?", text, re.M))
     names |= set(re.findall(r"`([A-Z][A-Z0-9]*_[A-Z0-9_]+)\b", text))
     return names
