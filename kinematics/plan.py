@@ -3,7 +3,7 @@ travel. Pure arrays; the G-code writer (``kinematics.gcode``) only formats what 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -11,6 +11,7 @@ from kinematics.errors import KinematicsError
 from kinematics.extrusion import filament_length
 from kinematics.feed import feed_words, move_times
 from kinematics.rotation import apply
+from kinematics.rotation_only import mergeable, rotation_only_mask, rotation_only_report
 from kinematics.toolpath import Points, read_toolpath
 
 MAX_PASSES = 8
@@ -168,6 +169,12 @@ def plan_job(toolpath: dict, machine, placement=None, mesh=None) -> Plan:
         shift[:3] = machine.tool.offset
     poses = np.round(poses - shift, cfg.gcode.decimals) + shift
     q = kin.tips(poses)
+    rot_before = int(rotation_only_mask(np.diff(poses, axis=0)[pts.path[1:] == pts.path[:-1]],
+                                        kin.rotary).sum())
+    n_subdivided = len(pts.path)
+    if machine.flavour.rotation_only_stops:     # each such move is a stop there: as few as can be
+        pts, poses, q = _merge_rotation_only(pts, poses, q, kin, motion)
+        seg = np.flatnonzero(pts.path[:-1] == pts.path[1:])
     P0, P1, q0, q1 = _take(poses, seg), _take(poses, seg + 1), _take(q, seg), _take(q, seg + 1)
     dev = kin.mid_deviation(P0, P1, q0, q1, SAFETY * motion.tolerance, exact_worst=True)
 
@@ -214,13 +221,21 @@ def plan_job(toolpath: dict, machine, placement=None, mesh=None) -> Plan:
         "paths": len(paths), "extrusion_moves": int(len(seg)),
         "subdivision": {"tolerance_mm": motion.tolerance, "max_rotary_step_deg": motion.max_rotary_step,
                         "worst_deviation_mm": float(dev.max()) if len(dev) else 0.0,
-                        "inserted_points": int(len(pts.path) - len(pts_in.path))},
+                        "inserted_points": int(n_subdivided - len(pts_in.path))},
         "largest_step_deg": {kin.letters[j]: float(r) for j, r in zip(np.flatnonzero(kin.rotary), rot)},
         "feed": {"clamped_moves": int(clamped.sum()),
                  "worst_slowdown": float(ratio.max()) if len(ratio) else 1.0},
         "time_s": float(seconds.sum() + travel_s), "print_time_s": float(seconds.sum()),
         "filament_mm": float(e.sum()), "safe_z": z_safe, "warnings": warnings,
+        "rotation_only": {"moves_before_merging": rot_before,
+                          "merged_points": int(n_subdivided - len(pts.path)),
+                          **rotation_only_report(delta, e, feed, seconds, machine)},
     }
+    rot = report["rotation_only"]
+    if rot["dwell_s"] > 0:
+        warnings.append(f"{rot['moves']} extrusion moves rotate with no X/Y/Z motion: "
+                        f"{machine.flavour.title} starts and stops each at zero speed, so the "
+                        f"nozzle dwells {rot['dwell_s']:.1f} s longer there than planned")
     if report["subdivision"]["worst_deviation_mm"] > motion.tolerance:
         warnings.append(f"worst mid-segment deviation {dev.max():.4f} mm is above the tolerance "
                         f"{motion.tolerance:g} mm after {MAX_PASSES} subdivision passes")
@@ -229,6 +244,19 @@ def plan_job(toolpath: dict, machine, placement=None, mesh=None) -> Plan:
         warnings.append(f"{int(clamped.sum())} moves slowed to the axis speed limits (first at "
                         f"{pts.where(int(seg[i]))}, up to {ratio.max():.2f}x slower)")
     return Plan(paths=paths, end=end, points=pts, poses=poses, report=report)
+
+
+def _merge_rotation_only(pts: Points, poses, q, kin, motion):
+    """Rotation-only moves joined to a neighbour, pass by pass, where the tip path allows."""
+    for _ in range(MAX_PASSES):
+        drop = mergeable(poses, q, pts.path, kin, SAFETY * motion.tolerance, motion.max_rotary_step)
+        if not drop.any():
+            break
+        keep = np.flatnonzero(~drop)
+        pts = replace(pts, s=pts.s[keep], n=pts.n[keep], w=pts.w[keep], h=pts.h[keep],
+                      v=pts.v[keep], path=pts.path[keep], local=pts.local[keep])
+        poses, q = poses[keep], q[keep]
+    return pts, poses, q
 
 
 def _mesh_in_platter(mesh, placement) -> np.ndarray:

@@ -20,6 +20,8 @@ class Flavour:
     feed_model: str  # default when the machine config does not say
     inverse_time: bool  # firmware understands G93/G94
     comment_prefix: str = ";"
+    # an extrusion move with no X/Y/Z motion starts and stops at zero speed (kinematics/rotation_only.py)
+    rotation_only_stops: bool = False
 
     def progress(self, percent: int, minutes_left: float) -> str:
         return f"M73 P{percent} R{max(0, round(minutes_left))}"

@@ -38,4 +38,6 @@ class _Klipper(Flavour):
         return [f"MANUAL_STEPPER STEPPER={stepper_name(a)} GCODE_AXIS=" for a in _rotary(axes)]
 
 
-FLAVOUR = _Klipper(name="klipper", title="Klipper", feed_model="xyz", inverse_time=False)
+# a move with no X/Y/Z motion is an extrude-only move to Klipper: from rest to rest
+FLAVOUR = _Klipper(name="klipper", title="Klipper", feed_model="xyz", inverse_time=False,
+                   rotation_only_stops=True)

@@ -1,0 +1,90 @@
+"""Extrusion moves that rotate with no X/Y/Z motion: how many, what a firmware that stops at
+each makes of them, and merging them into a neighbour where the tip path allows.
+
+Where the platter turns the bead under a still nozzle (a ring round the C axis), or where the
+carriage's few-micron motion rounds away in the G-code's decimals, a move changes only B/C (and
+E). Klipper plans such a move as an extrude-only move: it starts and stops at zero speed, held to
+the manual steppers' acceleration (``[manual_stepper] accel``, ``LIMIT_ACCEL``), and joins no
+neighbour at speed, so the nozzle lingers there while extruding: material pools. The flavour
+says whether its firmware does that (``Flavour.rotation_only_stops``).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def rotation_only_mask(delta: np.ndarray, rotary: np.ndarray) -> np.ndarray:
+    """Moves (rows of the quantised pose changes) with rotary motion and none of X/Y/Z."""
+    if not rotary.any():
+        return np.zeros(len(delta), bool)
+    return (np.abs(delta[:, ~rotary]).max(axis=1) == 0) & (np.abs(delta[:, rotary]).max(axis=1) > 0)
+
+
+def _rotary_accels(machine) -> np.ndarray:
+    """deg/s² per rotary column (inf where the YAML gives none), in the kinematics' order."""
+    by_letter = {a.letter.upper(): a for a in (machine.config.axes.tilt, machine.config.axes.rotate) if a}
+    kin = machine.kinematics
+    return np.array([by_letter[L.upper()].max_accel or np.inf
+                     for L, r in zip(kin.letters, kin.rotary) if r], float)
+
+
+def firmware_seconds(delta: np.ndarray, e: np.ndarray, feed: np.ndarray, machine) -> np.ndarray:
+    """How long Klipper takes for each rotation-only move: the move's length is its largest
+    extra-axis change (degrees, or E's mm), its speed F/60 held to each axis's max_speed and
+    its acceleration to each axis's max_accel (both scaled to that length), from rest to rest."""
+    kin = machine.kinematics
+    rot = np.abs(delta[:, kin.rotary])
+    d = np.maximum(rot.max(axis=1), np.abs(e))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        share = np.where(rot > 0, d[:, None] / rot, np.inf)     # length per degree of each axis
+        v = np.minimum(feed / 60.0, (kin.max_speeds[kin.rotary] * share).min(axis=1))
+        a = (_rotary_accels(machine) * share).min(axis=1)
+        cruise = d / v + v / a              # accelerate, cruise, decelerate
+        peak = 2.0 * np.sqrt(d / a)         # never reaches v: accelerate then decelerate
+        t = np.where(np.isinf(a), d / v, np.where(d >= v * v / a, cruise, peak))
+    return t
+
+
+def rotation_only_report(delta: np.ndarray, e: np.ndarray, feed: np.ndarray,
+                         seconds: np.ndarray, machine) -> dict:
+    """The job's rotation-only extrusion moves: count, the time the plan gives them, and where
+    the flavour stops at each, the time the firmware takes and the dwell (the difference)."""
+    mask = rotation_only_mask(delta, machine.kinematics.rotary)
+    planned = float(seconds[mask].sum())
+    stops = machine.flavour.rotation_only_stops
+    fw = float(firmware_seconds(delta[mask], e[mask], feed[mask], machine).sum()) if stops and mask.any() else planned
+    return {"moves": int(mask.sum()), "stops_at_each": stops, "planned_s": round(planned, 3),
+            "firmware_s": round(fw, 3), "dwell_s": round(max(fw - planned, 0.0), 3)}
+
+
+def mergeable(poses: np.ndarray, tips: np.ndarray, path: np.ndarray, kin, tolerance: float,
+              step: float) -> np.ndarray:
+    """Poses whose removal joins a rotation-only move to the move after it (or the one before),
+    keeping the tip within ``tolerance`` of the tool-path (the removed point's tip near the
+    joined move's chord, the joined move's mid-segment deviation in tolerance) and no rotary
+    step above ``step``. No two neighbours are chosen at once (the caller repeats)."""
+    n = len(poses)
+    if n < 3 or not kin.rotary.any():
+        return np.zeros(n, bool)
+    delta = poses[1:] - poses[:-1]
+    rot_only = rotation_only_mask(delta, kin.rotary) & (path[1:] == path[:-1])
+    drop = np.zeros(n, bool)
+    for shift in (1, 0):            # the pose after the move, then the one before it
+        cand = np.flatnonzero(rot_only) + shift
+        cand = cand[(cand > 0) & (cand < n - 1)]
+        cand = cand[(path[cand - 1] == path[cand]) & (path[cand] == path[cand + 1])]
+        cand = cand[~drop[cand] & ~drop[cand - 1] & ~drop[cand + 1]]
+        if not len(cand):
+            continue
+        P0, P1, q0, q1, qm = poses[cand - 1], poses[cand + 1], tips[cand - 1], tips[cand + 1], tips[cand]
+        turn = np.abs(P1 - P0)[:, kin.rotary].max(axis=1)
+        chord = q1 - q0
+        along = np.clip(np.einsum("ij,ij->i", qm - q0, chord) / np.maximum(np.einsum("ij,ij->i", chord, chord), 1e-300), 0, 1)
+        off = np.linalg.norm(q0 + along[:, None] * chord - qm, axis=1)
+        dev = kin.mid_deviation(P0, P1, q0, q1, tolerance)
+        ok = (turn <= step + 1e-9) & (off <= tolerance) & (dev <= tolerance)
+        ok_idx = cand[ok]
+        # not two neighbours in one go: the second's check assumed the first still there
+        keep = np.r_[True, np.diff(ok_idx) > 1] if len(ok_idx) else np.zeros(0, bool)
+        drop[ok_idx[keep]] = True
+    return drop
