@@ -249,7 +249,7 @@ def plan_job(toolpath: dict, machine, placement=None, mesh=None) -> Plan:
 def _merge_rotation_only(pts: Points, poses, q, kin, motion):
     """Rotation-only moves joined to a neighbour, pass by pass, where the tip path allows."""
     for _ in range(MAX_PASSES):
-        drop = mergeable(poses, q, pts.path, kin, SAFETY * motion.tolerance, motion.max_rotary_step)
+        drop = mergeable(poses, q, pts, kin, SAFETY * motion.tolerance, motion.max_rotary_step)
         if not drop.any():
             break
         keep = np.flatnonzero(~drop)

@@ -57,12 +57,21 @@ def rotation_only_report(delta: np.ndarray, e: np.ndarray, feed: np.ndarray,
             "firmware_s": round(fw, 3), "dwell_s": round(max(fw - planned, 0.0), 3)}
 
 
-def mergeable(poses: np.ndarray, tips: np.ndarray, path: np.ndarray, kin, tolerance: float,
+# how far a removed point's width, height and speed may be off the straight line between its
+# neighbours (relative): the joined move gets their mean, and verify holds a move's E to the
+# width asked for at its middle within 0.5 %, its F to the speed within 1 %
+LINEAR = {"w": 0.002, "h": 0.002, "v": 0.004}
+STRAIGHT = np.cos(np.radians(20.0))   # the most the tip path may turn at a removed point
+
+
+def mergeable(poses: np.ndarray, tips: np.ndarray, pts, kin, tolerance: float,
               step: float) -> np.ndarray:
     """Poses whose removal joins a rotation-only move to the move after it (or the one before),
     keeping the tip within ``tolerance`` of the tool-path (the removed point's tip near the
-    joined move's chord, the joined move's mid-segment deviation in tolerance) and no rotary
-    step above ``step``. No two neighbours are chosen at once (the caller repeats)."""
+    joined move's chord, the joined move's mid-segment deviation in tolerance), no rotary step
+    above ``step``, and the bead's width, height and speed what the point asked for. No two
+    neighbours are chosen at once (the caller repeats)."""
+    path = pts.path
     n = len(poses)
     if n < 3 or not kin.rotary.any():
         return np.zeros(n, bool)
@@ -83,6 +92,21 @@ def mergeable(poses: np.ndarray, tips: np.ndarray, path: np.ndarray, kin, tolera
         off = np.linalg.norm(q0 + along[:, None] * chord - qm, axis=1)
         dev = kin.mid_deviation(P0, P1, q0, q1, tolerance)
         ok = (turn <= step + 1e-9) & (off <= tolerance) & (dev <= tolerance)
+        # not at a corner: a joined move cutting a turn (a zig-zag's end) lies along neither side
+        a, b = qm - q0, q1 - qm
+        ok &= np.einsum("ij,ij->i", a, b) >= STRAIGHT * np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1)
+        # the joined move's mean of its ends against what the file asks for half-way along
+        # the two moves it replaces (each bead value is linear along each of them)
+        l0, l1 = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
+        half = 0.5 * (l0 + l1)
+        first = half <= l0
+        u0 = np.where(first, half / np.maximum(l0, 1e-300), 0.0)
+        u1 = np.where(first, 0.0, (half - l0) / np.maximum(l1, 1e-300))
+        for name, rel in LINEAR.items():
+            v = getattr(pts, name)
+            v0, vm, v1 = v[cand - 1], v[cand], v[cand + 1]
+            asked = np.where(first, v0 + u0 * (vm - v0), vm + u1 * (v1 - vm))
+            ok &= np.abs(0.5 * (v0 + v1) - asked) <= rel * np.abs(asked)
         ok_idx = cand[ok]
         # not two neighbours in one go: the second's check assumed the first still there
         keep = np.r_[True, np.diff(ok_idx) > 1] if len(ok_idx) else np.zeros(0, bool)
