@@ -17,6 +17,12 @@ JOBS = {"contour": [], "zigzag": ["--pattern", "zigzag"],
         "skin": ["--pattern", "zigzag", "--layers", "3", "--angles", "0,90"]}
 
 
+def pytest_configure(config):
+    # pyproject registers it too once the markers are there; --strict-markers takes either
+    config.addinivalue_line("markers", "firmware: runs against firmware we did not write "
+                            "(mainline Klipper here)")
+
+
 @pytest.fixture(scope="session")
 def klippy(tmp_path_factory):
     if not (SOURCE / "klippy" / "klippy.py").is_file():
