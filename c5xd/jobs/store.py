@@ -7,13 +7,9 @@ database row is written after the files, so an accepted job is complete on disk.
 from __future__ import annotations
 
 import asyncio
-import io
-import json
 import shutil
 import time
 import uuid
-import zipfile
-import zlib
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
@@ -25,6 +21,7 @@ from slicing import SliceInputError, SliceSettings
 from c5xd.http.bodies import PAGING, json_body, page, parse_json, query_int
 from c5xd.http.errors import ApiError, bad_request, conflict, not_found
 from c5xd.http.openapi import comma_list
+from c5xd.jobs import bundles
 from c5xd.jobs.files import FILES, MESH_TYPES, mesh_file
 from c5xd.http.uploads import NAME_SCHEMA, Part, content_disposition, read_multipart, safe_name
 
@@ -49,7 +46,6 @@ TRANSITIONS = {
     "cancelled": {"queued"},
 }
 
-EXPORT_FORMAT = "c5xd-job/1"
 # /api/jobs/{id}, except that 'import' is not a job id: its own route (POST) answers other
 # methods with 405 and the right Allow, rather than "no job with id 'import'"
 JOB_PATH = "/api/jobs/{id:(?!import$)[^/]+}"
@@ -553,24 +549,8 @@ class JobManager:
     # -- export / import ------------------------------------------------------------------
     async def handle_export(self, request: web.Request) -> web.Response:
         job = self.get(request.match_info["id"])
-        d = self.storage.job_dir(job["id"])
-        inputs = {"gcode": d / FILES["gcode"]} if job["kind"] == "gcode" else {
-            "mesh": mesh_file(d), "boundary": d / FILES["boundary"]}
-        if job["kind"] == "conformal" and (d / FILES["base"]).exists():  # a whole-part job
-            inputs["base"] = d / FILES["base"]
-        manifest = {"format": EXPORT_FORMAT, "name": job["name"], "kind": job["kind"],
-                    "settings": job["settings"], "sources": job.get("sources") or {},
-                    "files": {k: p.name for k, p in inputs.items()},
-                    "exported_from": job["id"], "report": job.get("report"),
-                    "calibration": job.get("calibration")}
-        def pack() -> bytes:  # deflating a mesh takes a while: not on the event loop
-            buf = io.BytesIO()
-            with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
-                zf.writestr("job.json", json.dumps(manifest, indent=1))
-                for path in inputs.values():
-                    zf.write(path, path.name)
-            return buf.getvalue()
-        body = await asyncio.to_thread(pack)
+        # deflating a mesh takes a while: not on the event loop
+        body = await asyncio.to_thread(bundles.pack, job, self.storage.job_dir(job["id"]))
         name = safe_name(f"{job['name'] or job['id']}.c5xjob.zip")
         return web.Response(body=body, content_type="application/zip",
                             headers={"Content-Disposition": content_disposition(name)})
@@ -586,7 +566,7 @@ class JobManager:
                 raise bad_request("missing part 'bundle' (a file from GET /api/jobs/{id}/export)",
                                   "missing_parts")
             bundle = parts.pop("bundle").path
-            unpacked = await asyncio.to_thread(unpack_bundle, bundle, staged,
+            unpacked = await asyncio.to_thread(bundles.unpack, bundle, staged,
                                                  int(self.limits.max_upload_mb * 1024 * 1024))
             bundle.unlink()
             job = await self.accept_parts(unpacked, staged)
@@ -594,56 +574,3 @@ class JobManager:
             shutil.rmtree(staged, ignore_errors=True)
             raise
         return web.json_response(job, status=201)
-
-
-def unpack_bundle(path: Path, staged: Path, limit: int) -> dict[str, Part]:
-    """Read an exported job back into submission parts (only its named members, no paths)."""
-    try:
-        zf = zipfile.ZipFile(path)
-    except (zipfile.BadZipFile, OSError, ValueError):
-        raise bad_request("part 'bundle' is not a job export (not a zip file)", "invalid_bundle") from None
-    with zf:
-        try:
-            manifest = parse_json(_member(zf, "job.json", staged / "job.json", 1024 * 1024).read_bytes(),
-                                  "the export's job.json")
-        except ApiError as exc:
-            raise bad_request(exc.message, "invalid_bundle") from None
-        if not isinstance(manifest, dict) or manifest.get("format") != EXPORT_FORMAT:
-            raise bad_request(f"part 'bundle' is not a {EXPORT_FORMAT} export", "invalid_bundle")
-        sources, files = manifest.get("sources") or {}, manifest.get("files") or {}
-        if not isinstance(sources, dict) or not isinstance(files, dict):
-            raise bad_request("job.json: 'sources' and 'files' must be objects", "invalid_bundle")
-        parts: dict[str, Part] = {}
-        for key, member in files.items():
-            if key not in ("mesh", "boundary", "gcode", "base") or not isinstance(member, str):
-                raise bad_request(f"job.json names an unknown file {key!r}", "invalid_bundle")
-            target = _member(zf, member, staged / f"part-{key}", limit, f"its {key} file")
-            source = sources.get(key)
-            parts[key] = Part(key, source if isinstance(source, str) else f"{key}{Path(member).suffix}",
-                              path=target, size=target.stat().st_size)
-        (staged / "job.json").unlink(missing_ok=True)
-        if manifest.get("kind") == "conformal":
-            parts["settings"] = Part("settings", None, data=json.dumps(manifest.get("settings") or {}).encode())
-        if manifest.get("name"):
-            parts["name"] = Part("name", None, data=str(manifest["name"]).encode())
-    return parts
-
-
-def _member(zf: zipfile.ZipFile, member: str, target: Path, limit: int, what: str = "job.json") -> Path:
-    """Unpack one member to ``target``, streamed, refused once it passes ``limit`` (a zip bomb
-    says it is small), and any damage in the archive a 400."""
-    try:
-        with zf.open(member) as src, open(target, "wb") as out:
-            size = 0
-            while chunk := src.read(256 * 1024):
-                size += len(chunk)
-                if size > limit:
-                    raise ApiError(413, "too_large", f"the export's {what} unpacks to more than "
-                                                     f"{limit / 1e6:.1f} MB")
-                out.write(chunk)
-    except KeyError:
-        raise bad_request(f"the export lacks {what} {member!r}", "invalid_bundle") from None
-    except (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, RuntimeError, ValueError) as exc:
-        raise bad_request(f"the export's {what} {member!r} cannot be unpacked ({exc})",
-                          "invalid_bundle") from None
-    return target
