@@ -6,9 +6,14 @@
 Events (the names a part may rely on):
 
 ========================  ==================================================================
-``job:state_changed``     ``id, old, new`` — written by the job store, the only writer of state
+``job:created``           ``id, queued`` — the job store accepted a job (``queued``: it goes in
+                          the queue's order; a stored one does not). Queue, slicer listen
+``job:state_changed``     ``id, old, new`` — written by the job store, the only writer of state.
+                          Queue (the order follows), slicer, progress listen
+``job:removed``           ``id`` — the job store removed a job and its files. Queue listens
 ``print:finished``        ``id, state`` — a print run ended (done, failed, cancelled)
-``printer:ready``         the printer is connected and idle (after a connect, a reconnect, a stop)
+``printer:ready``         the printer is connected and free (after a connect, a reconnect, a
+                          stop, a console command, a calibration routine). Queue listens
 ``printer:lost``          ``reason`` — the link is gone
 ``machine:changed``       the machine model was re-derived (calibration)
 ========================  ==================================================================
@@ -24,7 +29,8 @@ from typing import Callable
 
 log = logging.getLogger("c5xd.bus")
 
-EVENTS = ("job:state_changed", "print:finished", "printer:ready", "printer:lost", "machine:changed")
+EVENTS = ("job:created", "job:state_changed", "job:removed", "print:finished", "printer:ready",
+          "printer:lost", "machine:changed")
 
 
 class Bus:

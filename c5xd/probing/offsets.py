@@ -135,7 +135,7 @@ class Calibration:
         """Store a result. A routine measures part of the geometry (the A axis, one tool), so the
         stored offsets are the current ones updated with what was measured; ``details.measured``
         keeps what this run alone found."""
-        await asyncio.to_thread(self._check_offsets, offsets)  # loads the machine model
+        await asyncio.to_thread(self._check_offsets, offsets)  # derives a calibrated model
         merged = merge_offsets((self.current() or {}).get("offsets") or {}, offsets)
         await asyncio.to_thread(self._check_offsets, merged)
         details = {**(details or {}), "measured": offsets}
@@ -151,16 +151,14 @@ class Calibration:
         if not isinstance(offsets.get("tool_offsets", {}), dict):
             raise bad_request("'offsets.tool_offsets' must be an object of tool: [x, y, z]",
                               "invalid_offsets")
+        nominal = self.server.machine.nominal
+        if nominal is None:
+            return  # no machine model: nothing to check against here
         try:  # the machine model is the judge of what an offset is
-            from kinematics import load_machine
-            load_machine(str(self.server.config.machine_path())).with_calibration(offsets)
-        except ImportError:
-            return
+            nominal.with_calibration(offsets)
         except (ValueError, TypeError, KeyError, AttributeError) as exc:
             raise bad_request(f"offsets rejected by the machine model: {exc}",
                               "invalid_offsets") from None
-        except OSError:
-            return  # no machine file: nothing to check against here
 
     def machine(self):
         """The machine model with the current offsets applied (None when it cannot load)."""
@@ -241,26 +239,30 @@ class Calibration:
         run = self.running = RoutineRun(name)
         self._progress()
         try:
-            # the routine probes on the link's own thread (c5xd/printer/connection.py); its progress
-            # comes back to this loop
-            loop = asyncio.get_running_loop()
-            changed = lambda: loop.call_soon_threadsafe(self._progress)  # noqa: E731
+            # the printer is the routine's until it ends: no job starts into it (the queue
+            # hears when it is free again)
+            async with printer.conn.routine_session(name):
+                try:
+                    # the routine probes on the link's own thread (c5xd/printer/connection.py);
+                    # its progress comes back to this loop
+                    loop = asyncio.get_running_loop()
+                    changed = lambda: loop.call_soon_threadsafe(self._progress)  # noqa: E731
 
-            async def tracked(link, **kw):
-                return await routines[name](_TrackedLink(link, run, changed), **kw)
-            result = await printer.conn.run_on_link(tracked, **params)
-        except CalibrationStopped:
-            await self._lift_clear(printer)
-            raise conflict(f"calibration {name} stopped by request after {run.commands} "
-                           f"command(s), {run.probes} probe(s); nothing stored", "stopped") from None
-        except TypeError as exc:
-            raise bad_request(f"routine {name}: {exc}") from None
-        except ValueError as exc:
-            raise ApiError(422, "calibration_failed", f"routine {name}: {exc}") from None
+                    async def tracked(link, **kw):
+                        return await routines[name](_TrackedLink(link, run, changed), **kw)
+                    result = await printer.conn.run_on_link(tracked, **params)
+                except CalibrationStopped:
+                    await self._lift_clear(printer)
+                    raise conflict(f"calibration {name} stopped by request after "
+                                   f"{run.commands} command(s), {run.probes} probe(s); nothing "
+                                   f"stored", "stopped") from None
+                except TypeError as exc:
+                    raise bad_request(f"routine {name}: {exc}") from None
+                except ValueError as exc:
+                    raise ApiError(422, "calibration_failed", f"routine {name}: {exc}") from None
         finally:
             self.running = None
             self._progress()
-            self.server.queue.kick()   # a job asked for meanwhile may start now
         offsets = _get(result, "offsets")
         residuals = _get(result, "residuals")
         details = {k: v for k, v in (_as_dict(result) or {}).items()
