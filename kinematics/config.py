@@ -125,6 +125,8 @@ class Geometry(_Strict):
 class Platter(_Strict):
     diameter: float = Field(gt=0)
     thickness: float = Field(5.0, gt=0)
+    # the bed heater's: no door (console, dashboard, OctoPrint API) sets a target above it
+    max_temperature: float = Field(150.0, gt=0, description="°C the bed may be set to at most")
 
 
 class Feed(_Strict):
@@ -159,6 +161,8 @@ class Tool(_Strict):
     offset: Vec3 = (0.0, 0.0, 0.0)  # probed: tool tip relative to the reference tool
     material: Optional[str] = None
     temperature: Optional[float] = Field(None, ge=0)
+    # the tool heater's: no door (console, dashboard, OctoPrint API) sets a target above it
+    max_temperature: float = Field(350.0, gt=0, description="°C the heater may be set to at most")
 
 
 class Solid(_Strict):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import re
 
+from kinematics import gcode_words
 from kinematics.gcode_words import CONTROL, LONE_CR, line_patterns
 
 CHUNK = 4 * 1024 * 1024
@@ -76,3 +77,41 @@ def check_gcode(path: str, name: str, max_line: int, extended: bool = False) -> 
         raise GcodeError(f"G-code {name!r} is empty" if empty else
                          f"G-code {name!r} has no G, M or T command (only comments)")
     return lines
+
+
+# a heater's target: M104/M109 (a tool), M140/M190 (the bed), after blanks and a line number
+_HEATING = re.compile(rb"^[ \t]*(?:[Nn][0-9]+[ \t]*)?[Mm][ \t]*0*(?:104|109|140|190)(?![0-9.])[^\n]*",
+                      re.M)
+
+
+def heater_error(path: str, name: str, tools: dict[int, float], bed: float) -> str | None:
+    """The first line setting a heater above its limit (the machine config's
+    ``tools[].max_temperature``, ``platter.max_temperature``), or None. An ``M104`` without
+    ``T`` heats the tool in use, which only the firmware knows for sure: the highest tool
+    limit is the one it must stay under."""
+    lines = 0
+    with open(path, "rb") as fh:
+        carry = b""
+        while True:
+            chunk = fh.read(CHUNK)
+            data = carry + chunk
+            cut = len(data) if not chunk else data.rfind(b"\n") + 1
+            block, carry = data[:cut], data[cut:]
+            for m in _HEATING.finditer(block):
+                head, words = gcode_words.read(m.group(0).decode("utf-8", "replace"))
+                if head in ("M140", "M190"):
+                    limit, heater = bed, "the bed"
+                elif "T" in words:
+                    limit, heater = tools.get(int(words["T"]), max(tools.values(), default=bed)), \
+                        f"tool T{int(words['T'])}"
+                else:
+                    limit, heater = max(tools.values(), default=bed), "the tool"
+                target = max(words.get("S", 0.0), words.get("R", 0.0))
+                if target > limit:
+                    line = lines + block.count(b"\n", 0, m.start()) + 1
+                    return (f"G-code {name!r} line {line}: sets {heater} to {target:g} °C, over "
+                            f"its limit of {limit:g} °C in the machine config (it reads "
+                            f"{m.group(0)[:60].decode('utf-8', 'replace')!r})")
+            lines += block.count(b"\n")
+            if not chunk:
+                return None

@@ -135,6 +135,12 @@ def gcode_file_error(path: str, name: str, max_line: int, extended: bool,
         return str(exc)
     if machine is None:
         return None
+    from c5xd.jobs.gcode_check import heater_error
+    c = machine.config
+    error = heater_error(path, name, {t.number: t.max_temperature for t in c.tools},
+                         c.platter.max_temperature)
+    if error is not None:
+        return error
     from kinematics.placement import planar_range_error
     error = planar_range_error(path, machine)
     return None if error is None else f"G-code {name!r} {error}"

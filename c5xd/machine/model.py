@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from c5xd.link.pause import PauseGeometry, num
+from kinematics import gcode_words
 
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
@@ -58,6 +59,7 @@ class Heater:
     name: str                  # as the config names it: the tool's name, or "bed"
     firmware: str              # what the firmware calls it in M105 reports: T<n>, B
     tool: int | None           # the tool number (None for the bed)
+    limit: float = 350.0       # °C a target may be at most (the machine config's max_temperature)
 
     def off(self) -> str:
         return "M140 S0" if self.tool is None else f"M104 T{self.tool} S0"
@@ -85,8 +87,8 @@ def _heaters(config) -> tuple[Heater, ...]:
             material.temperature if material is not None else 0.0)
         # an extruder always has a heater; a syringe only if its material is printed warm
         if tool.kind == "extruder" or (tool.kind == "syringe" and temperature > 0):
-            out.append(Heater(tool.name, f"T{tool.number}", tool.number))
-    return tuple(out) + (Heater(BED, "B", None),)
+            out.append(Heater(tool.name, f"T{tool.number}", tool.number, tool.max_temperature))
+    return tuple(out) + (Heater(BED, "B", None, config.platter.max_temperature),)
 
 
 class Machine:
@@ -112,7 +114,7 @@ class Machine:
         config = self.model.config if self.model is not None else None
         self.axes = _axes(config) if config is not None else DEFAULT_AXES
         self.heaters = _heaters(config) if config is not None else (
-            Heater("T0", "T0", 0), Heater(BED, "B", None))
+            Heater("T0", "T0", 0), Heater(BED, "B", None, 150.0))
 
     def shared(self):
         """The nominal model for a worker process (sent pickled: a few kB, about a millisecond,
@@ -208,6 +210,25 @@ class Machine:
 
     def heaters_off(self) -> list[str]:
         return [h.off() for h in self.heaters]
+
+    def over_limit(self, line: str, tool: int | None) -> str | None:
+        """Why a line sets a heater above its limit (None: it does not); ``tool`` is the one in
+        use, which an ``M104`` without ``T`` heats. One check for every door a person or an
+        app sets a temperature by, so the limit is the same on all of them."""
+        head, words = gcode_words.read(line)
+        if head in ("M104", "M109"):
+            number = int(words.get("T", tool or 0))
+            heater = next((h for h in self.heaters if h.tool == number), None)
+        elif head in ("M140", "M190"):
+            heater = next((h for h in self.heaters if h.tool is None), None)
+        else:
+            return None
+        target = max(words.get("S", 0.0), words.get("R", 0.0))
+        if heater is None or target <= heater.limit:
+            return None
+        where = "platter.max_temperature" if heater.tool is None else "tools[].max_temperature"
+        return (f"{line.strip()!r} sets heater {heater.name!r} to {target:g} °C, over its limit "
+                f"of {heater.limit:g} °C ({where} in the machine config)")
 
     def end_script(self, job_name: str = "job") -> list[str]:
         """The machine's end script with its placeholders filled in for the conformal tool."""

@@ -25,7 +25,6 @@ from c5xd.http.errors import bad_request, not_found
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
 
-MAX_TARGET = {"tool": 350.0, "bed": 150.0}   # °C: beyond what any heater here may be asked
 HISTORY_S = 600.0    # the graph's window
 SAMPLE_S = 2.0       # the status poll's period (c5xd/printer/connection.py): faster samples repeat it
 
@@ -96,9 +95,10 @@ class Heaters:
             raise not_found(f"no heater {name!r}; this machine's heaters: {', '.join(heaters)}")
         kind = "bed" if heater.tool is None else "tool"
         if isinstance(target, bool) or not isinstance(target, (int, float)) or not \
-                0 <= target <= MAX_TARGET[kind]:
-            raise bad_request(f"'target' must be a number of °C from 0 to {MAX_TARGET[kind]:g} "
-                              f"for {kind} heater {name!r}, got {target!r}")
+                0 <= target <= heater.limit:
+            raise bad_request(f"'target' must be a number of °C from 0 to {heater.limit:g} "
+                              f"for {kind} heater {name!r} (its limit in the machine config), "
+                              f"got {target!r}")
         value = f"{float(target):g}"
         return f"M140 S{value}" if heater.tool is None else f"M104 T{heater.tool} S{value}"
 

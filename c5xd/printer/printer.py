@@ -312,8 +312,12 @@ class Printer:
             raise conflict("a job is printing: pause it before sending console commands")
 
     async def console(self, lines: list[str]) -> list[str]:
-        """Send console lines one by one; the firmware's replies."""
+        """Send console lines one by one; the firmware's replies. A line setting a heater above
+        the machine's limit is a 400 before any line is sent (every door comes here)."""
         from c5xd.link import LinkError
+        for line in lines:
+            if (why := self.machine.over_limit(line, self.feed.tool)) is not None:
+                raise bad_request(why, "over_limit")
         self.check_console()
         replies: list[str] = []
         async with self._console_lock, self.feed.user():
