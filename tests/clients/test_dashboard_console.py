@@ -16,9 +16,11 @@ from .test_dashboard import DESKTOP, PHONE, browser, pytestmark, shot  # noqa: F
 def fast_daemon(tmp_path_factory):
     # moves take no time: the print streams as fast as the link goes
     d = Daemon(tmp_path_factory.mktemp("console") / "state", sim_speed=1e9, autostart=False)
-    d.wait_connected()
-    yield d
-    d.terminate()
+    try:   # a daemon that never connects is still ended: a left-over process outlives the run
+        d.wait_connected()
+        yield d
+    finally:
+        d.terminate()
 
 
 def rows(page) -> list[str]:
