@@ -12,20 +12,18 @@ from __future__ import annotations
 
 import re
 
+from kinematics import gcode_words
+from kinematics.gcode_words import CONTROL, LONE_CR, line_patterns
+
 CHUNK = 4 * 1024 * 1024
-_CONTROL = re.compile(rb"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]")
-# a line start not followed by: blanks, an optional N number, then a command letter and digit,
-# a comment (';', '('), the '%' tape marker, or the end of the line
-# (T-1: no tool, as RepRapFirmware and our own end scripts write it)
-_BAD_LINE = re.compile(rb"^(?![ \t\r]*(?:[Nn][0-9]*[ \t]*)?(?:[GMgm][0-9]|[Tt]-?[0-9]|[;(%]|\r?$))", re.M)
-_COMMAND = re.compile(rb"^[ \t\r]*(?:[Nn][0-9]*[ \t]*)?(?:[GMgm][0-9]|[Tt]-?[0-9])", re.M)
-
-
-# Klipper's extended commands (TURN_OFF_HEATERS, PRINT_START, SET_VELOCITY_LIMIT VELOCITY=...):
-# accepted where the machine's flavour is klipper; a letter then digits is a classic command
-_BAD_LINE_KLIPPER = re.compile(
-    rb"^(?![ \t\r]*(?:[Nn][0-9]*[ \t]*)?(?:[GMgm][0-9]|[Tt]-?[0-9]|[;(%]|\r?$|"
-    rb"[A-Za-z][A-Za-z0-9_]*[A-Za-z_][A-Za-z0-9_]*(?:[ \t]|\r?$)))", re.M)
+_CONTROL = re.compile(CONTROL.encode())
+_LONE_CR = re.compile(LONE_CR.encode())   # a chunk ends after a \n (or at the file's end)
+# a line start not followed by: blanks, an optional N number, then a G, M or T command (T-1: no
+# tool, as RepRapFirmware and our own end scripts write it), a comment (';', '('), the '%' tape
+# marker, or the end of the line; where the machine's flavour is klipper, an extended command
+# (TURN_OFF_HEATERS, SET_VELOCITY_LIMIT VELOCITY=...) too. The tokenizer's grammar, as patterns.
+_BAD_LINE, _COMMAND = line_patterns(extended=False)
+_BAD_LINE_KLIPPER, _ = line_patterns(extended=True)
 
 
 class GcodeError(ValueError):
@@ -57,6 +55,9 @@ def check_gcode(path: str, name: str, max_line: int, extended: bool = False) -> 
                 raise _line_error(name, lines + block.count(b"\n") + 1, carry, f"a line {limit}")
             found = [(m.start(), why) for m, why in (
                 (_CONTROL.search(block), "a control character: this is not text G-code"),
+                (_LONE_CR.search(block), "a carriage return inside the line: Marlin and "
+                 "RepRapFirmware end a line there, so the rest would reach the firmware "
+                 "unchecked"),
                 (bad_line.search(block), "not a G, M or T command, nor a comment")) if m]
             lengths = list(map(len, block.split(b"\n")))
             if max(lengths) > max_line:
@@ -76,3 +77,41 @@ def check_gcode(path: str, name: str, max_line: int, extended: bool = False) -> 
         raise GcodeError(f"G-code {name!r} is empty" if empty else
                          f"G-code {name!r} has no G, M or T command (only comments)")
     return lines
+
+
+# a heater's target: M104/M109 (a tool), M140/M190 (the bed), after blanks and a line number
+_HEATING = re.compile(rb"^[ \t]*(?:[Nn][0-9]+[ \t]*)?[Mm][ \t]*0*(?:104|109|140|190)(?![0-9.])[^\n]*",
+                      re.M)
+
+
+def heater_error(path: str, name: str, tools: dict[int, float], bed: float) -> str | None:
+    """The first line setting a heater above its limit (the machine config's
+    ``tools[].max_temperature``, ``platter.max_temperature``), or None. An ``M104`` without
+    ``T`` heats the tool in use, which only the firmware knows for sure: the highest tool
+    limit is the one it must stay under."""
+    lines = 0
+    with open(path, "rb") as fh:
+        carry = b""
+        while True:
+            chunk = fh.read(CHUNK)
+            data = carry + chunk
+            cut = len(data) if not chunk else data.rfind(b"\n") + 1
+            block, carry = data[:cut], data[cut:]
+            for m in _HEATING.finditer(block):
+                head, words = gcode_words.read(m.group(0).decode("utf-8", "replace"))
+                if head in ("M140", "M190"):
+                    limit, heater = bed, "the bed"
+                elif "T" in words:
+                    limit, heater = tools.get(int(words["T"]), max(tools.values(), default=bed)), \
+                        f"tool T{int(words['T'])}"
+                else:
+                    limit, heater = max(tools.values(), default=bed), "the tool"
+                target = max(words.get("S", 0.0), words.get("R", 0.0))
+                if target > limit:
+                    line = lines + block.count(b"\n", 0, m.start()) + 1
+                    return (f"G-code {name!r} line {line}: sets {heater} to {target:g} °C, over "
+                            f"its limit of {limit:g} °C in the machine config (it reads "
+                            f"{m.group(0)[:60].decode('utf-8', 'replace')!r})")
+            lines += block.count(b"\n")
+            if not chunk:
+                return None

@@ -7,15 +7,11 @@ database row is written after the files, so an accepted job is complete on disk.
 from __future__ import annotations
 
 import asyncio
-import io
-import json
 import shutil
 import time
 import uuid
-import zipfile
-import zlib
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Callable
 
 from aiohttp import web
 # Imported with the daemon, not on first use: importing the geometry stack takes most of a
@@ -25,6 +21,7 @@ from slicing import SliceInputError, SliceSettings
 from c5xd.http.bodies import PAGING, json_body, page, parse_json, query_int
 from c5xd.http.errors import ApiError, bad_request, conflict, not_found
 from c5xd.http.openapi import comma_list
+from c5xd.jobs import bundles
 from c5xd.jobs.files import FILES, MESH_TYPES, mesh_file
 from c5xd.http.uploads import NAME_SCHEMA, Part, content_disposition, read_multipart, safe_name
 
@@ -49,7 +46,6 @@ TRANSITIONS = {
     "cancelled": {"queued"},
 }
 
-EXPORT_FORMAT = "c5xd-job/1"
 # /api/jobs/{id}, except that 'import' is not a job id: its own route (POST) answers other
 # methods with 405 and the right Allow, rather than "no job with id 'import'"
 JOB_PATH = "/api/jobs/{id:(?!import$)[^/]+}"
@@ -187,8 +183,8 @@ class JobManager:
     # -- lifecycle ------------------------------------------------------------------------
     async def start(self) -> None:
         self._recover()
-        self.server.slicer.kick()  # jobs the recovery put back in the queue
-        self.server.queue.kick()
+        self.server.slicer.kick()  # jobs the recovery put back in the queue (the queue, started
+        # after the store, looks for the next print itself)
 
     def _recover(self) -> None:
         """Bring jobs left mid-way by a stopped daemon to an honest state."""
@@ -253,9 +249,8 @@ class JobManager:
 
     def set_state(self, job_id: str, state: str, **fields) -> dict:
         old = self.transition(job_id, state, **fields)
-        job = self.changed(job_id)
-        self._announce(job_id, old, state)
-        return job
+        self._announce(job_id, old, state)     # first: the queue's order follows the state
+        return self.changed(job_id)
 
     def _announce(self, job_id: str, old: str | None, new: str) -> None:
         if old != new:
@@ -264,15 +259,14 @@ class JobManager:
     def transition(self, job_id: str, state: str, **fields) -> str | None:
         """The only writer of a job's state: ``old -> state`` must be in TRANSITIONS (a
         programming error otherwise, said as such); the old state back. No client event here:
-        :meth:`set_state` is the one that tells everyone."""
+        :meth:`set_state` is the one that tells everyone. The state is read here, at the write:
+        a caller that waited since it last looked decides again on what it gets back."""
         if state not in STATES:
             raise ValueError(f"unknown job state {state!r}")
         job = self.storage.get_job(job_id)
         old = job["state"] if job else None
         if job is not None and old != state and state not in TRANSITIONS[old]:
             raise RuntimeError(f"job {job_id}: no transition from {old} to {state}")
-        if state in FINAL or state in ACTIVE:
-            fields.setdefault("position", None)
         if state in FINAL:
             fields.setdefault("finished", time.time())
         self.storage.update_job(job_id, state=state, **fields)
@@ -294,15 +288,9 @@ class JobManager:
         state = "queued" if kind == "conformal" else "ready"
         self.storage.insert_job({"id": job_id, "name": name, "kind": kind, "state": state,
                                  "settings": settings, "sources": sources,
-                                 "position": None if store else "end",
                                  "created": now, "updated": now})
-        job = self.changed(job_id)
-        self.server.events.publish("queue_changed", self.server.queue.describe())
-        if kind == "conformal":
-            self.server.slicer.kick()
-        else:
-            self.server.queue.kick()
-        return job
+        self.server.bus.emit("job:created", id=job_id, queued=not store)   # the queue places it
+        return self.changed(job_id)
 
     def staging_dir(self) -> Path:
         # Staged inside jobs/ so the final rename is atomic; an unaccepted one is swept at start.
@@ -346,11 +334,16 @@ class JobManager:
         return await self.accept_conformal(parts, staged, name or default_name)
 
     async def accept_gcode(self, part: Part, staged: Path, name: str | None,
-                           sources: dict | None = None, store: bool = False) -> dict:
+                           sources: dict | None = None, store: bool = False,
+                           admit: Callable[[], None] | None = None) -> dict:
+        """``admit``: called once the file is checked, just before the job is created (nothing
+        comes between them), to refuse it on what holds then (it raises)."""
         if part.path is None:
             raise bad_request("part 'gcode' must be a file upload", "invalid_gcode")
         src_name = safe_name(part.filename, "gcode file name", "job.gcode")
         await self.server.slicer.check_gcode(part.path, src_name)
+        if admit is not None:
+            admit()
         part.path.rename(staged / FILES["gcode"])
         return self.create("gcode", name or Path(src_name).stem, staged, {},
                            {"gcode": src_name, **(sources or {})}, store=store)
@@ -384,7 +377,7 @@ class JobManager:
         out = staged / "from-toolpath.gcode"
         result = await self.server.slicer.run_check(
             toolpath_gcode, str(staged / FILES["toolpath"]), str(mesh_path), options,
-            str(self.server.config.machine_path()), calibration["offsets"] if calibration else None,
+            self.server.machine.shared(), calibration["offsets"] if calibration else None,
             str(out), name or Path(tp_name).stem, timeout=600, what=f"tool-path {tp_name!r}", code="invalid_toolpath")
         if "error" in result:
             raise bad_request(f"tool-path {tp_name!r}: {result['error']}", "invalid_toolpath")
@@ -469,8 +462,9 @@ class JobManager:
 
     # -- changing -------------------------------------------------------------------------
     async def handle_patch(self, request: web.Request) -> web.Response:
-        job = self.get(request.match_info["id"])
+        self.get(request.match_info["id"])          # an unknown job is a 404 whatever the body
         body = await json_body(request)
+        job = self.get(request.match_info["id"])    # as it is now that the body is in
         unknown = set(body) - {"name", "settings"}
         if unknown:
             raise bad_request(f"unknown field(s) {', '.join(sorted(unknown))}; a job's name and "
@@ -495,18 +489,19 @@ class JobManager:
             self.check_tool(fields["settings"])
             reslice = True
         if reslice:
-            await self.server.slicer.cancel(job["id"])
+            if job["state"] == "slicing":
+                await self.server.slicer.cancel(job["id"])
+                job = self.get(job["id"])   # and from here to the write, nothing waits
+                if job["state"] in ACTIVE:
+                    raise conflict(f"job {job['id']} is {job['state']}: its settings cannot "
+                                   f"change now (cancel it first)")
             fields.update(reason=None, report=None, calibration=None,
                           finished=None, revision=job["revision"] + 1)
-            if job["state"] not in WAITING:
-                fields["position"] = "end"
-            for key in ("toolpath", "gcode", "report"):
-                (self.storage.job_dir(job["id"]) / FILES[key]).unlink(missing_ok=True)
             old = self.transition(job["id"], "queued", history="settings changed: re-slicing",
                                   **fields)
-            self._announce(job["id"], old, "queued")
-            self.server.slicer.kick()
-            self.server.events.publish("queue_changed", self.server.queue.describe())
+            for key in ("toolpath", "gcode", "report"):   # the old slice's, never a print's
+                (self.storage.job_dir(job["id"]) / FILES[key]).unlink(missing_ok=True)
+            self._announce(job["id"], old, "queued")     # the slicer starts on it
         elif fields:
             self.storage.update_job(job["id"], **fields)
         return web.json_response(self.changed(job["id"]))
@@ -517,61 +512,45 @@ class JobManager:
         return web.json_response(self.public(self.get(job["id"])))
 
     async def handle_cancel(self, request: web.Request) -> web.Response:
-        job = self.get(request.match_info["id"])
-        return web.json_response(await self.cancel(job))
+        return web.json_response(await self.cancel(request.match_info["id"]))
 
-    async def cancel(self, job: dict) -> dict:
+    async def cancel(self, job_id: str) -> dict:
+        job = self.get(job_id)
+        if job["state"] == "slicing":
+            await self.server.slicer.cancel(job_id)
+            job = self.get(job_id)      # as it is after the wait
         state = job["state"]
         if state in FINAL:
-            raise conflict(f"job {job['id']} is already {state}")
+            raise conflict(f"job {job_id} is already {state}")
         if state in ACTIVE:
-            await self.server.printer.cancel_job(job["id"])
-            return self.public(self.get(job["id"]))
-        if state == "slicing":
-            await self.server.slicer.cancel(job["id"])
-        out = self.set_state(job["id"], "cancelled", reason="cancelled by request")
-        self.server.events.publish("queue_changed", self.server.queue.describe())
-        self.server.queue.kick()
-        return out
+            await self.server.printer.cancel_job(job_id)
+            return self.public(self.get(job_id))
+        return self.set_state(job_id, "cancelled", reason="cancelled by request")
 
     async def handle_delete(self, request: web.Request) -> web.Response:
-        job = self.get(request.match_info["id"])
-        await self.remove(job)
-        return web.json_response({"removed": job["id"]})
+        job_id = request.match_info["id"]
+        await self.remove(job_id)
+        return web.json_response({"removed": job_id})
 
-    async def remove(self, job: dict) -> None:
-        """Remove a job and its files (not while it prints)."""
-        if job["state"] in ACTIVE:
-            raise conflict(f"job {job['id']} is {job['state']}: cancel it before removing it")
+    async def remove(self, job_id: str) -> None:
+        """Remove a job and its files (not while it prints), decided on its state at the
+        removal: a slicing job's worker is stopped first, and the state read again after."""
+        job = self.get(job_id)
         if job["state"] == "slicing":
-            await self.server.slicer.cancel(job["id"])
-        self.storage.delete_job(job["id"])
-        self.server.slicer.progress.pop(job["id"], None)
-        self.server.events.publish("job_removed", {"id": job["id"]})
-        self.server.events.publish("queue_changed", self.server.queue.describe())
-        self.server.queue.kick()
+            await self.server.slicer.cancel(job_id)
+            job = self.get(job_id)
+        if job["state"] in ACTIVE:
+            raise conflict(f"job {job_id} is {job['state']}: cancel it before removing it")
+        self.storage.delete_job(job_id)
+        self.server.slicer.progress.pop(job_id, None)
+        self.server.events.publish("job_removed", {"id": job_id})
+        self.server.bus.emit("job:removed", id=job_id)
 
     # -- export / import ------------------------------------------------------------------
     async def handle_export(self, request: web.Request) -> web.Response:
         job = self.get(request.match_info["id"])
-        d = self.storage.job_dir(job["id"])
-        inputs = {"gcode": d / FILES["gcode"]} if job["kind"] == "gcode" else {
-            "mesh": mesh_file(d), "boundary": d / FILES["boundary"]}
-        if job["kind"] == "conformal" and (d / FILES["base"]).exists():  # a whole-part job
-            inputs["base"] = d / FILES["base"]
-        manifest = {"format": EXPORT_FORMAT, "name": job["name"], "kind": job["kind"],
-                    "settings": job["settings"], "sources": job.get("sources") or {},
-                    "files": {k: p.name for k, p in inputs.items()},
-                    "exported_from": job["id"], "report": job.get("report"),
-                    "calibration": job.get("calibration")}
-        def pack() -> bytes:  # deflating a mesh takes a while: not on the event loop
-            buf = io.BytesIO()
-            with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
-                zf.writestr("job.json", json.dumps(manifest, indent=1))
-                for path in inputs.values():
-                    zf.write(path, path.name)
-            return buf.getvalue()
-        body = await asyncio.to_thread(pack)
+        # deflating a mesh takes a while: not on the event loop
+        body = await asyncio.to_thread(bundles.pack, job, self.storage.job_dir(job["id"]))
         name = safe_name(f"{job['name'] or job['id']}.c5xjob.zip")
         return web.Response(body=body, content_type="application/zip",
                             headers={"Content-Disposition": content_disposition(name)})
@@ -587,7 +566,7 @@ class JobManager:
                 raise bad_request("missing part 'bundle' (a file from GET /api/jobs/{id}/export)",
                                   "missing_parts")
             bundle = parts.pop("bundle").path
-            unpacked = await asyncio.to_thread(unpack_bundle, bundle, staged,
+            unpacked = await asyncio.to_thread(bundles.unpack, bundle, staged,
                                                  int(self.limits.max_upload_mb * 1024 * 1024))
             bundle.unlink()
             job = await self.accept_parts(unpacked, staged)
@@ -595,56 +574,3 @@ class JobManager:
             shutil.rmtree(staged, ignore_errors=True)
             raise
         return web.json_response(job, status=201)
-
-
-def unpack_bundle(path: Path, staged: Path, limit: int) -> dict[str, Part]:
-    """Read an exported job back into submission parts (only its named members, no paths)."""
-    try:
-        zf = zipfile.ZipFile(path)
-    except (zipfile.BadZipFile, OSError, ValueError):
-        raise bad_request("part 'bundle' is not a job export (not a zip file)", "invalid_bundle") from None
-    with zf:
-        try:
-            manifest = parse_json(_member(zf, "job.json", staged / "job.json", 1024 * 1024).read_bytes(),
-                                  "the export's job.json")
-        except ApiError as exc:
-            raise bad_request(exc.message, "invalid_bundle") from None
-        if not isinstance(manifest, dict) or manifest.get("format") != EXPORT_FORMAT:
-            raise bad_request(f"part 'bundle' is not a {EXPORT_FORMAT} export", "invalid_bundle")
-        sources, files = manifest.get("sources") or {}, manifest.get("files") or {}
-        if not isinstance(sources, dict) or not isinstance(files, dict):
-            raise bad_request("job.json: 'sources' and 'files' must be objects", "invalid_bundle")
-        parts: dict[str, Part] = {}
-        for key, member in files.items():
-            if key not in ("mesh", "boundary", "gcode", "base") or not isinstance(member, str):
-                raise bad_request(f"job.json names an unknown file {key!r}", "invalid_bundle")
-            target = _member(zf, member, staged / f"part-{key}", limit, f"its {key} file")
-            source = sources.get(key)
-            parts[key] = Part(key, source if isinstance(source, str) else f"{key}{Path(member).suffix}",
-                              path=target, size=target.stat().st_size)
-        (staged / "job.json").unlink(missing_ok=True)
-        if manifest.get("kind") == "conformal":
-            parts["settings"] = Part("settings", None, data=json.dumps(manifest.get("settings") or {}).encode())
-        if manifest.get("name"):
-            parts["name"] = Part("name", None, data=str(manifest["name"]).encode())
-    return parts
-
-
-def _member(zf: zipfile.ZipFile, member: str, target: Path, limit: int, what: str = "job.json") -> Path:
-    """Unpack one member to ``target``, streamed, refused once it passes ``limit`` (a zip bomb
-    says it is small), and any damage in the archive a 400."""
-    try:
-        with zf.open(member) as src, open(target, "wb") as out:
-            size = 0
-            while chunk := src.read(256 * 1024):
-                size += len(chunk)
-                if size > limit:
-                    raise ApiError(413, "too_large", f"the export's {what} unpacks to more than "
-                                                     f"{limit / 1e6:.1f} MB")
-                out.write(chunk)
-    except KeyError:
-        raise bad_request(f"the export lacks {what} {member!r}", "invalid_bundle") from None
-    except (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, RuntimeError, ValueError) as exc:
-        raise bad_request(f"the export's {what} {member!r} cannot be unpacked ({exc})",
-                          "invalid_bundle") from None
-    return target

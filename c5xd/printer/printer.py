@@ -30,6 +30,16 @@ if TYPE_CHECKING:
 log = logging.getLogger("c5xd.printer")
 
 
+def console_lines(text: str, what: str) -> list[str]:
+    """The commands a console request sends, one line each; a line the firmware would read as
+    two (a lone carriage return) or not as text is a 400 naming it."""
+    try:
+        return gcode_commands(text)[0]
+    except ValueError as exc:
+        raise bad_request(f"{what}: {exc}; send each line as a line of its own",
+                          "invalid_gcode") from None
+
+
 class Printer:
     SIM_AS_BUILT = Connection.SIM_AS_BUILT
 
@@ -181,9 +191,11 @@ class Printer:
 
     # -- status ---------------------------------------------------------------------------
     def can_start(self) -> bool:
-        """Connected, idle and answering: a hung firmware is not ready, nothing starts into it."""
+        """Connected, idle and answering, and nothing else under way on the link (a console
+        command, a calibration routine): a job started into those would mix its lines with
+        theirs; a hung firmware is not ready, nothing starts into it."""
         if self.link is None or self.connection != "connected" or self.run is not None \
-                or self.halted is not None:
+                or self.halted is not None or self.conn.busy is not None:
             return False
         link = self._link_status()
         return link.get("state") == "idle" and bool(link.get("responsive"))
@@ -285,7 +297,7 @@ class Printer:
         command = body.get("command")
         if not isinstance(command, str) or not command.strip():
             raise bad_request("'command' must be a non-empty string of G-code")
-        lines, _ = gcode_commands(command)
+        lines = console_lines(command, "'command'")
         if not lines:
             raise bad_request("'command' holds only comments")
         self.check_console()
@@ -300,13 +312,17 @@ class Printer:
             raise conflict("a job is printing: pause it before sending console commands")
 
     async def console(self, lines: list[str]) -> list[str]:
-        """Send console lines one by one; the firmware's replies."""
+        """Send console lines one by one; the firmware's replies. A line setting a heater above
+        the machine's limit is a 400 before any line is sent (every door comes here)."""
         from c5xd.link import LinkError
+        for line in lines:
+            if (why := self.machine.over_limit(line, self.feed.tool)) is not None:
+                raise bad_request(why, "over_limit")
         self.check_console()
         replies: list[str] = []
         async with self._console_lock, self.feed.user():
-            self.conn.console_busy += 1       # the status poll waits (it runs on the link thread)
-            try:
+            self.check_console()    # again: a job may have started while this waited its turn
+            async with self.conn.console_session():   # the poll waits, no job starts
                 for line in lines:
                     self.feed.typed(line)
                     try:
@@ -317,6 +333,4 @@ class Printer:
                                        f"no answer to {line!r} in 60 s") from None
                     except LinkError as exc:
                         raise conflict(f"{line!r}: {exc}", "printer_error") from None
-            finally:
-                self.conn.console_busy -= 1
         return replies

@@ -20,6 +20,7 @@ from aiohttp import web
 import kinematics  # noqa: F401  (loaded with the daemon: see jobs.py)
 
 from c5xd.http.errors import ApiError, bad_request, conflict, not_found
+from c5xd.http.finite import non_finite
 from c5xd.printer.gcode import clean_line, command_word
 
 if TYPE_CHECKING:
@@ -122,20 +123,26 @@ class Calibration:
         self.routines()  # import the routine modules now rather than inside a request
 
     def current(self) -> dict | None:
+        """The chosen result, else the newest; never one holding a NaN or an infinity (stored
+        before offsets were checked for them: the next job would fail on it)."""
         cal_id = self.storage.get_setting("calibration.current")
         if cal_id is not None:
             cal = self.storage.get_calibration(cal_id)
-            if cal is not None:
+            if cal is not None and _unusable(cal) is None:
                 return cal
-        latest = self.storage.calibrations(limit=1)
-        return latest[0] if latest else None
+        return next((c for c in self.storage.calibrations() if _unusable(c) is None), None)
+
+    def history(self) -> list[dict]:
+        """Every stored result, newest first; one that cannot be used says why."""
+        return [{**c, "invalid": why} if (why := _unusable(c)) else c
+                for c in self.storage.calibrations()]
 
     async def store(self, method: str, offsets: dict, residuals: Any = None,
                     routine: str | None = None, details: Any = None) -> dict:
         """Store a result. A routine measures part of the geometry (the A axis, one tool), so the
         stored offsets are the current ones updated with what was measured; ``details.measured``
         keeps what this run alone found."""
-        await asyncio.to_thread(self._check_offsets, offsets)  # loads the machine model
+        await asyncio.to_thread(self._check_offsets, offsets)  # derives a calibrated model
         merged = merge_offsets((self.current() or {}).get("offsets") or {}, offsets)
         await asyncio.to_thread(self._check_offsets, merged)
         details = {**(details or {}), "measured": offsets}
@@ -148,19 +155,19 @@ class Calibration:
     def _check_offsets(self, offsets: Any) -> None:
         if not isinstance(offsets, dict) or not offsets:
             raise bad_request("'offsets' must be a non-empty JSON object", "invalid_offsets")
+        if (where := non_finite(offsets, "offsets")) is not None:  # a routine's fit, too
+            raise bad_request(f"'{where}' must be a finite number", "invalid_offsets")
         if not isinstance(offsets.get("tool_offsets", {}), dict):
             raise bad_request("'offsets.tool_offsets' must be an object of tool: [x, y, z]",
                               "invalid_offsets")
+        nominal = self.server.machine.nominal
+        if nominal is None:
+            return  # no machine model: nothing to check against here
         try:  # the machine model is the judge of what an offset is
-            from kinematics import load_machine
-            load_machine(str(self.server.config.machine_path())).with_calibration(offsets)
-        except ImportError:
-            return
+            nominal.with_calibration(offsets)
         except (ValueError, TypeError, KeyError, AttributeError) as exc:
             raise bad_request(f"offsets rejected by the machine model: {exc}",
                               "invalid_offsets") from None
-        except OSError:
-            return  # no machine file: nothing to check against here
 
     def machine(self):
         """The machine model with the current offsets applied (None when it cannot load)."""
@@ -241,26 +248,30 @@ class Calibration:
         run = self.running = RoutineRun(name)
         self._progress()
         try:
-            # the routine probes on the link's own thread (c5xd/printer/connection.py); its progress
-            # comes back to this loop
-            loop = asyncio.get_running_loop()
-            changed = lambda: loop.call_soon_threadsafe(self._progress)  # noqa: E731
+            # the printer is the routine's until it ends: no job starts into it (the queue
+            # hears when it is free again)
+            async with printer.conn.routine_session(name):
+                try:
+                    # the routine probes on the link's own thread (c5xd/printer/connection.py);
+                    # its progress comes back to this loop
+                    loop = asyncio.get_running_loop()
+                    changed = lambda: loop.call_soon_threadsafe(self._progress)  # noqa: E731
 
-            async def tracked(link, **kw):
-                return await routines[name](_TrackedLink(link, run, changed), **kw)
-            result = await printer.conn.run_on_link(tracked, **params)
-        except CalibrationStopped:
-            await self._lift_clear(printer)
-            raise conflict(f"calibration {name} stopped by request after {run.commands} "
-                           f"command(s), {run.probes} probe(s); nothing stored", "stopped") from None
-        except TypeError as exc:
-            raise bad_request(f"routine {name}: {exc}") from None
-        except ValueError as exc:
-            raise ApiError(422, "calibration_failed", f"routine {name}: {exc}") from None
+                    async def tracked(link, **kw):
+                        return await routines[name](_TrackedLink(link, run, changed), **kw)
+                    result = await printer.conn.run_on_link(tracked, **params)
+                except CalibrationStopped:
+                    await self._lift_clear(printer)
+                    raise conflict(f"calibration {name} stopped by request after "
+                                   f"{run.commands} command(s), {run.probes} probe(s); nothing "
+                                   f"stored", "stopped") from None
+                except TypeError as exc:
+                    raise bad_request(f"routine {name}: {exc}") from None
+                except ValueError as exc:
+                    raise ApiError(422, "calibration_failed", f"routine {name}: {exc}") from None
         finally:
             self.running = None
             self._progress()
-            self.server.queue.kick()   # a job asked for meanwhile may start now
         offsets = _get(result, "offsets")
         residuals = _get(result, "residuals")
         details = {k: v for k, v in (_as_dict(result) or {}).items()
@@ -296,7 +307,7 @@ class Calibration:
 
     async def handle_get(self, request: web.Request) -> web.Response:
         return web.json_response({"current": self.current(),
-                                  "history": self.storage.calibrations(),
+                                  "history": self.history(),
                                   "running": self.running.describe() if self.running else None})
 
     async def handle_set(self, request: web.Request) -> web.Response:
@@ -316,10 +327,17 @@ class Calibration:
         cal = self.storage.get_calibration(cal_id)
         if cal is None:
             raise not_found(f"no calibration with id {cal_id}")
+        if (why := _unusable(cal)) is not None:
+            raise bad_request(f"calibration {cal_id} cannot be used: {why}", "invalid_offsets")
         self.storage.set_setting("calibration.current", cal_id)
         self.server.machine.set_calibration(cal.get("offsets") or {})
         self.server.events.publish("calibration_changed", cal)
         return web.json_response(cal)
+
+
+def _unusable(cal: dict) -> str | None:
+    where = non_finite(cal.get("offsets"), "offsets")
+    return None if where is None else f"'{where}' is not a finite number"
 
 
 def merge_offsets(base: dict, new: dict) -> dict:

@@ -20,8 +20,9 @@ def test_1020_waiting_jobs_page_and_reorder(make_daemon):
             storage.job_dir(jid).mkdir(parents=True, exist_ok=True)
             (storage.job_dir(jid) / "job.gcode").write_bytes(gcode_bytes(1))
             storage.insert_job({"id": jid, "name": f"j{k}", "kind": "gcode", "state": "ready",
-                                "settings": {}, "sources": {}, "position": "end",
+                                "settings": {}, "sources": {},
                                 "created": now + k, "updated": now + k})
+            storage.append_to_queue(jid)     # as the queue does with a new job
     d.loop.call_soon_threadsafe(insert)
     q = wait_until(lambda: d.get("/api/queue").json(), "the 1,020 jobs in the queue", 30,
                    interval=0.1, until=lambda q: q.get("total") == 1020)
