@@ -6,7 +6,6 @@ from __future__ import annotations
 import pytest
 
 from .conftest import wait_until
-from .test_safe_stops import wait_line
 
 HEAD = ["G21", "G90", "M83", "G28"]
 
@@ -36,12 +35,12 @@ def test_a_pause_in_a_compact_or_signed_file_resumes_exactly_where_it_paused(dae
     body = ("\n".join(HEAD + moves) + "\n").encode()
     job = daemon.post("/api/jobs", files={"gcode": ("spelt.gcode", body)}).json()
     daemon.wait_state(job["id"], "printing")
-    wait_line(daemon, 40)
+    daemon.wait_line(40)
     resp = daemon.post("/api/printer/pause")
     assert resp.status_code == 200, resp.text
     assert daemon.post("/api/printer/resume").status_code == 200
     line = daemon.get("/api/c5xd/printer").json()["job"]["line"]
-    wait_line(daemon, line + 20)
+    daemon.wait_line(line + 20)
     assert daemon.post(f"/api/jobs/{job['id']}/cancel").status_code == 200
     daemon.wait_state(job["id"], "cancelled")
 
