@@ -3,8 +3,6 @@ a cancel turns every heater off and lifts the nozzle clear before the end script
 a pause that cannot be done answers 409 with the reason and the print goes on."""
 from __future__ import annotations
 
-import pytest
-
 from .conftest import gcode_bytes, wait_status
 
 # E3D reference machine: the A axis at 40 mm, the platter 12 mm above it, 22.5 mm radius, a part

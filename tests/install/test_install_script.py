@@ -13,10 +13,11 @@ import re
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+
+from tests.waiting import wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 SCRIPT = REPO / "scripts" / "install.sh"
@@ -134,12 +135,8 @@ def test_installed_daemon_prints_the_example_from_an_empty_folder(installed, tmp
         job = json.loads(_curl("-F", f"mesh=@{EXAMPLE / 'buzzer.stl'}", "-F", f"boundary=@{EXAMPLE / 'boundary.json'}",
                                "-F", f"settings=@{EXAMPLE / 'settings.json'}",
                                "-F", "print=true", url + "/api/jobs"))   # nothing prints unasked
-        deadline = time.monotonic() + 240
-        while time.monotonic() < deadline:
-            job = json.loads(_curl(f"{url}/api/jobs/{job['id']}"))
-            if job["state"] in ("done", "failed", "cancelled"):
-                break
-            time.sleep(0.5)
+        job = wait_until(lambda: json.loads(_curl(f"{url}/api/jobs/{job['id']}")), "the job's end",
+                         240, interval=0.5, until=lambda j: j["state"] in ("done", "failed", "cancelled"))
         assert job["state"] == "done", job
         assert job["report"]["slicing"]["coverage"] > 0.999 and job["report"]["slicing"]["paths"] == 1  # the contour rings, joined
         assert list(empty.iterdir()) == [], "c5xd wrote into the folder it was started from"
