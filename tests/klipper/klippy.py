@@ -16,9 +16,10 @@ import shutil
 import socket
 import subprocess
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
+
+from tests.waiting import wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 SOURCE = Path(os.environ.get("KLIPPER_DIR", REPO.parent / "shared" / "klipper"))
@@ -180,15 +181,9 @@ def position_errors(moved: dict[str, Travel], homing: dict[str, Travel], gcode: 
 
 
 def until(poll, what: str, timeout: float = 60.0):
-    """``poll()``'s value once it is true; AssertionError naming ``what`` after ``timeout``."""
-    deadline = time.monotonic() + timeout
-    while True:
-        last = poll()
-        if last:
-            return last
-        if time.monotonic() >= deadline:
-            raise AssertionError(f"timed out after {timeout:g} s waiting for {what} (last: {last!r})")
-        time.sleep(0.05)
+    """``wait_until`` with a minute by default: klippy's start and a print's steps are slower
+    than the daemon's own answers."""
+    return wait_until(poll, what, timeout)
 
 
 def api(socket_path: Path, method: str, params: dict | None = None) -> dict:
