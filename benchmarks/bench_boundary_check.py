@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from slicing.boundary_check import first_self_intersection
+from slicing.crossings import first_self_intersection
 
 
 def all_pairs(path: np.ndarray):

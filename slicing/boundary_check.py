@@ -15,8 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-# candidate_pairs and first_self_intersection are read from here too (tests, tools)
-from .crossings import candidate_pairs, first_self_intersection, loop_index, touching_edges  # noqa: F401
+from .crossings import loop_index, touching_edges
 from .errors import SliceInputError
 from .io import loop_name
 

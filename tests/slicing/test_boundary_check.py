@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from slicing import Surface, shapes
-from slicing.boundary_check import (MAX_POINTS, candidate_pairs, check_loops, check_point_count,
-                                    check_region, first_self_intersection)
+from slicing.boundary_check import MAX_POINTS, check_loops, check_point_count, check_region
+from slicing.crossings import candidate_pairs, first_self_intersection
 from slicing.errors import SliceInputError
 from slicing.pipeline import snap_loops
 
