@@ -31,15 +31,13 @@ from aiohttp import web
 
 from c5xd.http.bodies import PAGE, PAGING, page
 from c5xd.http.errors import bad_request, conflict, not_found
+from c5xd.jobs.store import ACTIVE, FINAL, WAITING
 
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
 
 log = logging.getLogger("c5xd.jobs.queue")
 
-WAITING = ["queued", "slicing", "ready"]
-ON_PRINTER = ("printing", "paused")
-FINAL = ("done", "failed", "cancelled")
 HELD = ("queue.autostart is off: each job waits at ready until it is started (Print on the job, "
         "or Start queue for the next one)")
 
@@ -183,11 +181,11 @@ class JobQueue:
         self.kick()
 
     def _job_changed(self, id: str, old: str | None, new: str) -> None:
-        if new in ON_PRINTER or new in FINAL:
+        if new in ACTIVE or new in FINAL:
             self.storage.leave_queue(id)
         elif new == "queued" and old in FINAL:    # a finished job re-sliced: last in the queue
             self.storage.append_to_queue(id)
-        if not (old in ON_PRINTER and new in ON_PRINTER):    # a pause changes nothing here
+        if not (old in ACTIVE and new in ACTIVE):    # a pause changes nothing here
             self.publish_soon()
         if new == "ready":      # sliced (or re-sliced): it may be next
             self.kick()
