@@ -138,7 +138,7 @@ class JobQueue:
         self._pending = None
         if not self.running or not self._printer_free():
             return
-        order = self.storage.list_jobs(states=["queued", "slicing", "ready"], limit=1)
+        order = self.storage.list_jobs(states=WAITING, limit=1)
         if not order or order[0]["position"] is None or order[0]["state"] != "ready":
             return
         job = order[0]

@@ -20,6 +20,7 @@ from aiohttp import web
 
 from c5xd.http.errors import ApiError, bad_request, conflict, not_found
 from c5xd.http.uploads import safe_name
+from c5xd.jobs.store import ACTIVE, FINAL
 from . import analysis, state
 from .common import TAG, base_url, command, file_url, is_true, no_content
 
@@ -28,8 +29,6 @@ if TYPE_CHECKING:
 
 C5XD_FOLDER = "c5xd"
 SELECTED = "octoprint.selected"
-ACTIVE = ("printing", "paused")
-FINAL = ("done", "failed", "cancelled")
 LOCATIONS = ("local", "sdcard")
 
 

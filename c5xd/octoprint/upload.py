@@ -23,9 +23,11 @@ from aiohttp import web
 from c5xd.http.bodies import parse_json
 from c5xd.http.errors import ApiError, bad_request, conflict
 from c5xd.http.uploads import read_multipart, safe_name
+from c5xd.jobs.store import ACTIVE
+
 from . import bgcode, state
 from .common import TAG, base_url, file_url, is_true
-from .files import ACTIVE, check_location, clean_folder
+from .files import check_location, clean_folder
 
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
