@@ -8,12 +8,7 @@ daemon does not already pull in.
 from __future__ import annotations
 
 import json
-import mimetypes
 import os
-import uuid
-import urllib.error
-import urllib.parse
-import urllib.request
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -79,6 +74,8 @@ class Client:
             headers["X-Api-Key"] = self.api_key
         if content_type:
             headers["Content-Type"] = content_type
+        import urllib.error
+        import urllib.request   # here: every `c5x` command imports this module, most never ask the daemon
         req = urllib.request.Request(self.url + path, data=body, method=method, headers=headers)
         try:
             return urllib.request.urlopen(req, timeout=timeout or self.timeout)
@@ -101,6 +98,8 @@ class Client:
 
     def upload(self, path: str, files: dict[str, Path], fields: dict[str, str]) -> Any:
         """POST multipart/form-data: ``files`` by part name, then plain text ``fields``."""
+        import mimetypes
+        import uuid
         boundary = uuid.uuid4().hex
         chunks: list[bytes] = []
         for name, file in files.items():
@@ -116,6 +115,7 @@ class Client:
 
     def events(self, names: list[str]) -> "EventStream":
         """Subscribe now to server-sent events; iterate the result for them, parsed."""
+        import urllib.parse
         query = urllib.parse.urlencode({"events": ",".join(names)})
         # The daemon sends a keep-alive every 5 s, so a silent 30 s means it is gone.
         return EventStream(self._open("GET", f"/api/events?{query}", timeout=30))

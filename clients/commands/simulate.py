@@ -1,7 +1,6 @@
 """`c5x simulate`: run the built-in printer simulator on a pty until interrupted."""
 from __future__ import annotations
 
-import asyncio
 import json
 import math
 import signal
@@ -26,6 +25,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
+    import asyncio   # here, not at the top: `c5x` reads every command module to list them
     try:
         faults = json.loads(args.faults)
     except json.JSONDecodeError as exc:
@@ -60,6 +60,7 @@ def _fine_timer_slack() -> None:
 
 
 async def _serve(args, faults) -> None:
+    import asyncio
     from c5xd.sim import start_simulator
 
     sim = await start_simulator(args.dialect, sim_speed=args.sim_speed, faults=faults,

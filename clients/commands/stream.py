@@ -1,7 +1,6 @@
 """`c5x stream`: send a G-code file straight to a printer (no daemon), with the daemon's engine."""
 from __future__ import annotations
 
-import asyncio
 import json
 import math
 import sys
@@ -26,6 +25,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
+    import asyncio   # here, not at the top: `c5x` reads every command module to list them
     if args.baud <= 0:
         raise ValueError(f"--baud must be positive, got {args.baud}")
     if args.in_flight < 1:
@@ -38,6 +38,7 @@ def run(args) -> int:
 
 
 async def _stream(args, lines: list[str]) -> dict:
+    import asyncio
     from c5xd.link import LinkError, PrinterLink
 
     sim = None
