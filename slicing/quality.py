@@ -120,9 +120,13 @@ def measure(inside, w_in, outside, w_out, beads: SegmentSet, region_area: float 
         hit = dist <= 0.5 * width + 1e-9
         k = hit.shape[1]
         i, j = np.triu_indices(k, 1)
-        reach = FOLD * np.maximum(width[:, i], width[:, j])
-        distinct = hit[:, i] & hit[:, j] & (beads.apart_along(idx[:, i], idx[:, j]) > reach)
-        return hit.any(axis=1).astype(np.int64) + distinct.any(axis=1)
+        # only pairs of segments that both cover the point are told apart (a tenth of the pairs)
+        q, pair = np.nonzero(hit[:, i] & hit[:, j])
+        i, j = i[pair], j[pair]
+        reach = FOLD * np.maximum(width[q, i], width[q, j])
+        distinct = np.zeros(len(pts), dtype=bool)
+        distinct[q[beads.apart_along(idx[q, i], idx[q, j]) > reach]] = True
+        return hit.any(axis=1).astype(np.int64) + distinct
 
     c_in = covering(inside)
     total = w_in.sum()

@@ -1,11 +1,13 @@
 """Ray casting: the first hit of each ray on a triangle mesh.
 
     first_hits(vertices, faces, origins, directions) -> (face, bary)
+    first_hits_among(vertices, faces, origins, directions, ray, candidate) -> (face, bary)
 
 Arrays in, arrays out: `face` (N,) is the first face each ray meets going forward from its
 origin (-1: none), `bary` (N, 3) the barycentric coordinates of the hit on it (zeros on a miss),
 in float64. The slicer (`slicing.surface.Surface.cast`) and the G-code check
-(`kinematics.verify`) both cast through this one function.
+(`kinematics.verify`) both cast through this one function; short rays, whose few candidate
+faces the caller knows, are intersected with those alone in numpy (`first_hits_among`).
 
 Embree 4 does the search, as bundled in libigl's wheel (`igl.embree`), which exists for Linux
 x86_64 and aarch64 alike (embreex, used before, has no aarch64 wheel). Its batch call,
@@ -54,6 +56,21 @@ def first_hits(vertices: np.ndarray, faces: np.ndarray, origins: np.ndarray,
         # along an edge): keep Embree's answer rather than lose it
         grazed = (found >= 0) & (face[lost] < 0)
         face[lost[grazed]], bary[lost[grazed]] = found[grazed], found_bary[grazed]
+    return face, bary
+
+
+def first_hits_among(vertices: np.ndarray, faces: np.ndarray, origins: np.ndarray, directions: np.ndarray,
+                     ray: np.ndarray, candidate: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First hits like first_hits(edges=True), with no Embree: each ray is intersected exactly
+    with the candidate faces given for it as (ray, candidate) pairs, and the nearest crossing
+    ahead of it is the hit. A ray none of its candidates is crossed by misses."""
+    origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
+    dirs = np.broadcast_to(np.asarray(directions, dtype=np.float64), origins.shape)
+    face = np.full(len(origins), -1, dtype=np.int64)
+    bary = np.zeros((len(origins), 3))
+    if len(ray):
+        _nearest_crossing(np.asarray(vertices, dtype=np.float64), np.asarray(faces), origins, dirs,
+                          ray, candidate, face, bary)
     return face, bary
 
 

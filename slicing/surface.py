@@ -15,14 +15,13 @@ from scipy.spatial import cKDTree
 from slicing import rays, vec3
 
 CREASE_DEG = 50.0  # faces meeting at a sharper edge do not share a smooth normal
-LOCAL_RAYS = 64  # batches of up to this many short rays are cast on the faces near them ...
-# (a join, a gap-fill bead: each saves building the whole mesh's Embree scene, 45 ms on the
-# buzzer). Such batches place a ray through an edge among all the faces round it (rays.EDGE), not
-# on whichever Embree named, so the faces near the rays and the whole mesh give the same hits
-# (the corpus and the buzzer slice bit for bit the same with every batch local). Larger batches
-# are not sent that way: with 4,096 the changed hits moved the wedge's gap fill, chaotically
-# (6 beads instead of 5, spill 0.43 -> 0.51 %; its test asks for 0.5 %).
-LOCAL_SHARE = 0.25  # ... when those are at most this share of the mesh
+PAIR_BUDGET = 500_000  # (ray, face) pairs: short rays are intersected in numpy with the faces
+# near each of them (every snap, drop and join of a slice: 78-2,560 rays, 20-100 faces each), up
+# to this many pairs; past it Embree's scene of the whole mesh is cheaper. Embree builds that scene
+# anew for every batch (0.045 s on the 150k-face buzzer, seven times a slice, and importing libigl
+# 0.1 s more). The exact crossing nearest along each ray is the hit, among equally near ones (a
+# ray through an edge) the face it is most inside, then the lowest: what rays.first_hits gives
+# with edges=True, whatever faces are looked at, so a hit does not turn on the scene.
 
 
 class Surface:
@@ -85,6 +84,18 @@ class Surface:
         dst = pair_self[keep]
         return np.stack([np.bincount(dst, weights=src[:, k], minlength=len(corners)) for k in range(3)], axis=1)
 
+    @cached_property
+    def edge_lengths(self) -> np.ndarray:
+        """Length of each edge, once however many faces share it: trimesh's edges_unique_length
+        (the same lengths, row_norm's), by one sort of integer keys instead of its row hashing
+        (0.06 -> 0.01 s on the buzzer's patch)."""
+        f = np.asarray(self.mesh.faces, dtype=np.int64)
+        a, b = f.ravel(), np.roll(f, -1, axis=1).ravel()
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        _, first = np.unique(lo * (int(f.max(initial=0)) + 1) + hi, return_index=True)
+        v = np.asarray(self.mesh.vertices)
+        return trimesh.util.row_norm(v[lo[first]] - v[hi[first]])
+
     def normals_at(self, faces: np.ndarray, bary: np.ndarray) -> np.ndarray:
         """Interpolated unit normals at points given by face index and barycentric coordinates."""
         n = np.einsum("ij,ijk->ik", bary, self.corner_normals[faces])
@@ -100,50 +111,99 @@ class Surface:
         Hit points are rebuilt from barycentric coordinates in float64, so embree's float32
         precision affects only which point is hit, not where it is reported. With `within`,
         only hits up to `within` direction-lengths from the origin count (farther ones may be
-        reported or not).
+        reported or not), and the rays are intersected in numpy with the faces near each
+        (PAIR_BUDGET); Embree casts the rest on the whole mesh.
         """
         origins = np.asarray(origins, dtype=np.float64)
         dirs = np.broadcast_to(np.asarray(direction, dtype=np.float64), origins.shape)
-        n = len(origins)
-        # Embree builds its scene anew for every batch: for a few short rays (a snap of the
-        # boundary, a join between rings, a gap-fill bead) the faces they can reach are a scene
-        # a fraction of the size; such batches place rays through an edge by rays.EDGE's rule,
-        # so that scene and the whole mesh give the same hits
-        small = within is not None and n <= LOCAL_RAYS
-        near = self._faces_near_rays(origins, dirs, within) if small else None
-        if near is None:
-            face, bary = self._first_hits(origins, dirs, small)
-        elif not len(near):  # no face within reach of any ray: nothing to hit
-            face, bary = np.full(n, -1), np.full((n, 3), np.nan)
+        pairs = self._pairs_near_rays(origins, dirs, within) if within is not None else None
+        if pairs is None:
+            face, bary = self._first_hits(origins, dirs)
         else:
-            face, bary = rays.first_hits(self.mesh.vertices, self.mesh.faces[near], origins, dirs, edges=True)
-            face = np.where(face >= 0, near[np.maximum(face, 0)], -1) if len(near) else face
+            face, bary = rays.first_hits_among(self.mesh.vertices, self.mesh.faces, origins, dirs, *pairs)
+        return self._hits(face, bary)
+
+    def _hits(self, face: np.ndarray, bary: np.ndarray):
         hit = face >= 0
-        points = np.full((n, 3), np.nan)
+        points = np.full((len(face), 3), np.nan)
         if hit.any():
             points[hit] = self.points_at(face[hit], bary[hit])
         face[~hit] = -1
         return hit, points, face, bary
 
-    def _faces_near_rays(self, origins, dirs, within: float) -> np.ndarray | None:
-        """Every face a ray could meet within `within` of its origin (the ordinary triangles
-        whose centroids lie near the ray's segment, and all the long ones), or None when that
-        is no small part of the mesh."""
-        tree, small, reach, big = self._centroid_index
-        length = within * np.linalg.norm(dirs, axis=1)
-        mid = origins + 0.5 * within * dirs
-        balls = tree.query_ball_point(mid, 0.5 * length + reach + 1e-9, return_sorted=False)
-        near = np.unique(np.concatenate([small[np.fromiter(chain.from_iterable(balls), dtype=np.int64)], big]))
-        return near if len(near) <= LOCAL_SHARE * len(self.mesh.faces) else None
+    def cast_along(self, origins: np.ndarray, direction: np.ndarray):
+        """cast() of rays that all run one way from anywhere (looking down into a loop), in
+        numpy: seen along the direction, the faces' centroids are binned on a grid of cells a
+        triangle's reach wide, and each ray is intersected with the faces of the 3 x 3 cells
+        round it (a face it crosses has its centroid within reach of it). Hits as
+        cast(within=...) gives them (an edge's by rays.first_hits_among's rule); past
+        PAIR_BUDGET pairs Embree casts them."""
+        origins = np.asarray(origins, dtype=np.float64)
+        d = np.asarray(direction, dtype=np.float64)
+        _, small, reach, big = self._centroid_index
+        across = np.linalg.svd(d[None, :])[2][1:].T      # two unit vectors across d
+        seen = self._centroids[small] @ across
+        lo = seen.min(axis=0) - reach
+        cell = max(reach, 1e-9)
+        rows = int((seen[:, 1].max() - lo[1]) // cell) + 3
+        key = ((seen - lo) // cell).astype(np.int64) @ np.array([rows, 1])
+        order = np.argsort(key, kind="stable")
+        key = key[order]
+        at = ((origins @ across - lo) // cell).astype(np.int64)
+        near = (at[:, None, :] + np.array([(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1)])[None]) @ np.array([rows, 1])
+        first, last = np.searchsorted(key, near, "left").ravel(), np.searchsorted(key, near, "right").ravel()
+        count = last - first
+        if count.sum() + len(big) * len(origins) > PAIR_BUDGET:
+            return self.cast(origins, d)
+        ray = np.repeat(np.arange(len(origins)), 9)
+        offset = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+        pairs = (np.concatenate([np.repeat(ray, count), np.repeat(np.arange(len(origins)), len(big))]),
+                 np.concatenate([small[order[np.repeat(first, count) + offset]], np.tile(big, len(origins))]))
+        face, bary = rays.first_hits_among(self.mesh.vertices, self.mesh.faces, origins, d, *pairs)
+        return self._hits(face, bary)
 
-    def _first_hits(self, origins: np.ndarray, dirs: np.ndarray, edges: bool = False):
-        return rays.first_hits(self.mesh.vertices, self.mesh.faces, origins, dirs, edges)
+    def _pairs_near_rays(self, origins, dirs, within: float):
+        """(ray, face) pairs: every face a ray could meet within `within` of its origin (the
+        ordinary triangles whose centroids lie near the ray's segment, and the long ones whose
+        bounding spheres reach it), or None when there are more than PAIR_BUDGET."""
+        tree, small, reach, big = self._centroid_index
+        half = 0.5 * within * np.linalg.norm(dirs, axis=1)
+        mid = origins + 0.5 * within * dirs
+        n_big = len(big) * len(origins)
+        if n_big > PAIR_BUDGET:
+            return None
+        balls = tree.query_ball_point(mid, half + reach + 1e-9, return_sorted=False)
+        count = np.fromiter((len(b) for b in balls), dtype=np.int64, count=len(balls))
+        if count.sum() + n_big > PAIR_BUDGET:
+            return None
+        ray = [np.repeat(np.arange(len(origins)), count)]
+        face = [small[np.fromiter(chain.from_iterable(balls), dtype=np.int64, count=int(count.sum()))]]
+        if len(big):
+            centres, radii = self._long_spheres
+            r, b = np.nonzero(vec3.norm(mid[:, None, :] - centres[None]) - radii[None] <= half[:, None] + 1e-9)
+            ray.append(r)
+            face.append(big[b])
+        return np.concatenate(ray), np.concatenate(face)
+
+    @cached_property
+    def _long_spheres(self):
+        """Centres and radii of the long triangles' bounding spheres (about their centroids)."""
+        big = self._centroid_index[3]
+        centres = self.triangles[big].mean(axis=1)
+        return centres, np.linalg.norm(self.triangles[big] - centres[:, None, :], axis=2).max(axis=1)
+
+    def _first_hits(self, origins: np.ndarray, dirs: np.ndarray):
+        return rays.first_hits(self.mesh.vertices, self.mesh.faces, origins, dirs)
+
+    @cached_property
+    def _centroids(self) -> np.ndarray:
+        return self.triangles.mean(axis=1)
 
     @cached_property
     def _centroid_index(self):
         """KD-tree over the centroids of ordinary triangles; the few long ones (fans, slivers)
         are kept apart and always tested, so the tree's reach bound stays tight."""
-        centres = self.triangles.mean(axis=1)
+        centres = self._centroids
         off = self.triangles - centres[:, None, :]
         reach = np.sqrt(np.einsum("fij,fij->fi", off, off).max(axis=1))
         n_big = min(4096, int((reach > 4.0 * np.median(reach)).sum()))
@@ -168,8 +228,7 @@ class Surface:
         qi = [np.repeat(np.arange(len(points)), [len(b) for b in balls])]
         fi = [small[np.concatenate([np.asarray(b, dtype=np.int64) for b in balls])]]
         if len(big):
-            centres = self.triangles[big].mean(axis=1)
-            big_reach = np.linalg.norm(self.triangles[big] - centres[:, None, :], axis=2).max(axis=1)
+            centres, big_reach = self._long_spheres
             lower = np.linalg.norm(points[:, None, :] - centres[None], axis=2) - big_reach[None]
             q, b = np.nonzero(lower <= bound[:, None] + 1e-9)
             qi.append(q)

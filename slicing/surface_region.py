@@ -214,7 +214,7 @@ def _spread(values: np.ndarray, pieces: np.ndarray) -> np.ndarray:
 def build(surface: Surface, loops: list[np.ndarray], spacing: float | None = None) -> SurfaceRegion:
     mesh = surface.mesh
     if spacing is None:
-        spacing = float(min(0.05, 0.25 * np.median(mesh.edges_unique_length)))
+        spacing = float(min(0.05, 0.25 * np.median(surface.edge_lengths)))
     dropped = sample_loops(surface, loops, spacing)
     samples = [d[0] for d in dropped]
     loop_of = np.concatenate([np.full(len(s), k) for k, s in enumerate(samples)])
@@ -304,7 +304,7 @@ def _side_seen_from_above(surface, loops, label, candidates) -> int | None:
     if not len(uv):
         return None
     height = float((surface.mesh.vertices @ d).max()) + 1.0
-    hit, _, face, _ = surface.cast(uv @ basis + height * d, -d)
+    hit, _, face, _ = surface.cast_along(uv @ basis + height * d, -d)
     votes = label[face[hit]]
     votes = votes[np.isin(votes, list(candidates))]
     if not len(votes):

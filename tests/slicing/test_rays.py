@@ -86,9 +86,10 @@ def test_no_rays_and_no_faces():
 
 
 def test_short_rays_cast_on_the_faces_near_them_hit_what_the_whole_mesh_gives():
-    """Surface.cast(within=...) builds Embree's scene from the faces the rays can reach only
-    (joins between rings, gap-fill beads: a few rays each); every hit within reach is the same
-    face and point as on the whole mesh, and the batch really was cast on a small scene."""
+    """Surface.cast(within=...) intersects each ray in numpy with the faces it can reach only
+    (snaps, drops, joins between rings: no Embree scene built for them); every hit within reach
+    is the same face and point as Embree's on the whole mesh, and each ray really was tested
+    against a few faces only. Rays cast one way from afar (cast_along) hit the same too."""
     from slicing.surface import Surface
     surface = Surface(shapes.buzzer(60_000))
     rng = np.random.default_rng(3)
@@ -97,8 +98,8 @@ def test_short_rays_cast_on_the_faces_near_them_hit_what_the_whole_mesh_gives():
     lift = 0.2
     origins = on + lift * normals + rng.normal(0, 0.05, on.shape)
     dirs = -normals + rng.normal(0, 0.1, on.shape)
-    near = surface._faces_near_rays(origins[:5], dirs[:5], 3 * lift)
-    assert near is not None and len(near) < 0.01 * len(surface.mesh.faces)
+    ray, _ = surface._pairs_near_rays(origins[:5], dirs[:5], 3 * lift)
+    assert 0 < len(ray) < 0.01 * len(surface.mesh.faces)   # 5 rays, each against a few faces
     for batch in (slice(0, 2), slice(0, 5), slice(0, 300)):
         whole = surface.cast(origins[batch], dirs[batch])
         local = surface.cast(origins[batch], dirs[batch], within=3 * lift)
@@ -107,6 +108,12 @@ def test_short_rays_cast_on_the_faces_near_them_hit_what_the_whole_mesh_gives():
         assert reach.sum() >= 0.9 * len(t)
         assert np.array_equal(whole[2][reach], local[2][reach])
         assert np.abs(whole[1][reach] - local[1][reach]).max(initial=0.0) == 0.0
+    down = np.array([0.0, 0.0, -1.0])
+    above = np.c_[rng.uniform(-25, 25, (400, 2)), np.full(400, 60.0)]   # some miss the buzzer
+    whole, along = surface.cast(above, down), surface.cast_along(above, down)
+    assert 0 < whole[0].sum() < len(above)
+    assert np.array_equal(whole[0], along[0]) and np.array_equal(whole[2], along[2])
+    assert np.abs(whole[1][whole[0]] - along[1][whole[0]]).max() == 0.0
 
 
 def test_short_rays_with_no_face_in_reach_miss_and_say_so():
