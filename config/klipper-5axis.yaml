@@ -10,9 +10,10 @@ name: Klipper 5-axis (tilt about Y)
 kind: rotary_bed
 flavour: klipper
 axes:
-  x: {letter: X, min: 0, max: 350, max_speed: 300}
-  y: {letter: Y, min: 0, max: 350, max_speed: 300}
-  z: {letter: Z, min: 0, max: 300, max_speed: 25}
+  # max_speed/max_accel: printer.cfg's max_velocity/max_accel (X, Y), max_z_velocity/max_z_accel
+  x: {letter: X, min: 0, max: 350, max_speed: 300, max_accel: 3000}
+  y: {letter: Y, min: 0, max: 350, max_speed: 300, max_accel: 3000}
+  z: {letter: Z, min: 0, max: 300, max_speed: 25, max_accel: 500}
   # stepper: the NAME of [manual_stepper NAME]; max_accel: its accel (deg/s²)
   tilt: {letter: B, min: -100, max: 100, sign: -1, max_speed: 180, max_accel: 1000, stepper: b}
   rotate: {letter: C, max_speed: 720, max_accel: 3000, stepper: c}
@@ -23,6 +24,8 @@ geometry:
   u_B: [0.0, 0.0, 1.0]
 platter: {diameter: 60.0, thickness: 6.0}
 feed: {model: xyz}
+# printer.cfg's [printer] (the time estimate plans moves as klippy does: kinematics/motion.py)
+planner: {square_corner_velocity: 5, minimum_cruise_ratio: 0.5}
 materials:
   pla: {filament_diameter: 1.75, flow: 0.98, temperature: 215, bed_temperature: 60}
 tools:

@@ -41,6 +41,12 @@ class LinearAxis(_Strict):
     min: float
     max: float
     max_speed: float = Field(200.0, gt=0, description="mm/s")
+    # the planner's (kinematics/motion.py); None: the flavour's default. Klipper: X's is the
+    # toolhead's max_accel, Z's its max_z_accel
+    max_accel: Optional[float] = Field(None, gt=0, description="mm/s², None: the firmware's")
+    jerk: Optional[float] = Field(None, ge=0, description="mm/s a junction may change the "
+                                  "axis's speed at once (RRF M566, Marlin's classic jerk)")
+    home: Optional[float] = Field(None, description="where G28 leaves the axis, None: min")
 
     @model_validator(mode="after")
     def _range(self):
@@ -57,6 +63,9 @@ class RotaryAxis(_Strict):
     wrap: bool = False  # the firmware reads the angle modulo 360 and takes the short way
     max_speed: float = Field(360.0, gt=0, description="deg/s")
     max_accel: Optional[float] = Field(None, gt=0, description="deg/s², None: the firmware's")
+    # deg/s a junction may change its speed at once (Klipper: INSTANTANEOUS_CORNER_VELOCITY of
+    # the registration, 1 unless set; RRF M566)
+    jerk: Optional[float] = Field(None, ge=0, description="deg/s, None: the firmware's")
     # Klipper: the [manual_stepper NAME] that drives this axis (None: the letter, lower-case)
     stepper: Optional[str] = None
 
@@ -146,6 +155,23 @@ class Motion(_Strict):
     small_rotation: float = Field(10.0, ge=0, description="deg a travel may turn at lift height")
 
 
+class Planner(_Strict):
+    """The firmware's motion planner settings the time estimate follows (kinematics/motion.py);
+    None: the flavour's default (its firmware's documented one)."""
+    accel: Optional[float] = Field(None, gt=0, description="mm/s², printing moves (M204 P)")
+    travel_accel: Optional[float] = Field(None, gt=0, description="mm/s², moves without E (M204 T)")
+    # Klipper [printer]
+    square_corner_velocity: Optional[float] = Field(None, ge=0, description="mm/s")
+    minimum_cruise_ratio: Optional[float] = Field(None, ge=0, lt=1)
+    # Marlin JUNCTION_DEVIATION_MM
+    junction_deviation: Optional[float] = Field(None, ge=0, description="mm")
+    # the extruder: Klipper's max_extrude_only_velocity/accel and instantaneous_corner_velocity,
+    # RRF/Marlin's E max speed, accel and jerk
+    extrude_speed: Optional[float] = Field(None, gt=0, description="mm/s of filament")
+    extrude_accel: Optional[float] = Field(None, gt=0, description="mm/s² of filament")
+    extrude_jerk: Optional[float] = Field(None, ge=0, description="mm/s of filament")
+
+
 class Material(_Strict):
     filament_diameter: float = Field(gt=0)
     flow: float = Field(1.0, gt=0)
@@ -223,6 +249,7 @@ class MachineConfig(_Strict):
     platter: Platter
     feed: Feed = Feed()
     motion: Motion = Motion()
+    planner: Planner = Planner()
     materials: dict[str, Material]
     tools: list[Tool]
     conformal_tool: str

@@ -1,8 +1,8 @@
 """G-code flavours: one module per firmware, chosen by name from the machine config.
 
 A flavour module defines ``FLAVOUR``: a Flavour with the firmware's reading of F, how it shows
-progress, what it calls inverse-time mode, and what it must be told before it moves the extra
-axes. Adding a firmware is adding a file here.
+progress, what it calls inverse-time mode, what it must be told before it moves the extra
+axes, and its motion planner's rules (``motion``: how long a move takes there). Adding a firmware is adding a file here.
 """
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import pkgutil
 from dataclasses import dataclass
 
 from kinematics.errors import MachineConfigError
+from kinematics.motion import Rules
 
 
 @dataclass(frozen=True)
@@ -22,6 +23,8 @@ class Flavour:
     comment_prefix: str = ";"
     # an extrusion move with no X/Y/Z motion starts and stops at zero speed (kinematics/rotation_only.py)
     rotation_only_stops: bool = False
+    # how its motion planner times moves (kinematics/motion.py): what the estimates follow
+    motion: Rules = Rules()
 
     def progress(self, percent: int, minutes_left: float) -> str:
         return f"M73 P{percent} R{max(0, round(minutes_left))}"

@@ -9,6 +9,7 @@ again is refused: "Must unregister axis first"). Registration first releases, so
 whose end never ran (a lost link, a daemon restart) still starts.
 """
 from kinematics.flavours import Flavour
+from kinematics.motion import Rules
 
 
 def _rotary(axes) -> list:
@@ -39,5 +40,14 @@ class _Klipper(Flavour):
 
 
 # a move with no X/Y/Z motion is an extrude-only move to Klipper: from rest to rest
+# toolhead.py: X/Y/Z share max_velocity/max_accel (Z also max_z_*), junction deviation from
+# square_corner_velocity, minimum_cruise_ratio 0.5; the extruder and each registered
+# manual_stepper limit a move by their share of it and a junction by their instantaneous corner
+# velocity (1 unless set); a move without X/Y/Z is extrude-only, from rest to rest
+MOTION = Rules(length_without_xyz="max", xy_vector=True, junction="deviation", extra_corner=True,
+               stops_without_xyz=True, extrude_only_limits=True, accel=3000.0,
+               minimum_cruise_ratio=0.5, square_corner_velocity=5.0, rotary_jerk=1.0,
+               extrude_jerk=1.0)
+
 FLAVOUR = _Klipper(name="klipper", title="Klipper", feed_model="xyz", inverse_time=False,
-                   rotation_only_stops=True)
+                   rotation_only_stops=True, motion=MOTION)
