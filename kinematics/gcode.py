@@ -15,7 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from kinematics.collision import check_collisions
+from kinematics import gcode_words
 from kinematics.errors import KinematicsError
+from kinematics.gcode_moves import gcode_seconds
 from kinematics.machine import Machine, load_machine
 from kinematics.plan import Move, Plan, plan_job
 from kinematics.textcols import format_lines
@@ -46,8 +48,33 @@ def toolpath_to_gcode(toolpath: dict, machine, *, job_name: str = "job", mesh=No
                                   "allow_collision to write the G-code anyway")
         # written anyway on the user's word: the report and the file's header both keep that word
         collision["allowed"] = True
-    text = _Writer(machine, plan, job_name, placement).text()
-    return GcodeResult(text=text, report=plan.report, plan=plan)
+    writer = _Writer(machine, plan, job_name, placement)
+    # The time is the firmware planner's over the file itself (start script, travel from home,
+    # every junction): a first text gives it, the second carries it in its header and progress.
+    draft = writer.text()
+    planned = planned_times(draft, machine, writer.fl.comment_prefix + " path ")
+    report = plan.report
+    report["estimate"] = {"planner": machine.flavour.name, "feed_only_s": report["time_s"],
+                          "feed_only_print_s": report["print_time_s"]}
+    report["time_s"], report["print_time_s"] = planned["total_s"], planned["extruding_s"]
+    text = writer.text(planned["at_path_s"])
+    return GcodeResult(text=text, report=report, plan=plan)
+
+
+def planned_times(text: str, machine: Machine, path_mark: str) -> dict:
+    """The firmware planner's seconds for a G-code text (kinematics/motion.py): the whole file,
+    its extruding moves, and the time at each line starting with ``path_mark``."""
+    commands, at_mark = [], []
+    for _, raw in gcode_words.lines(text):
+        if raw.startswith(path_mark):
+            at_mark.append(len(commands))
+        c = gcode_words.clean(raw)
+        if c:
+            commands.append(c)
+    per, moves, t = gcode_seconds(commands, machine)
+    done = np.r_[0.0, np.cumsum(per)]
+    return {"total_s": float(done[-1]), "extruding_s": float(t[moves.delta[:, -1] > 0].sum()),
+            "at_path_s": done[np.asarray(at_mark, np.int64)].tolist()}
 
 
 def _collision_text(c: dict) -> str:
@@ -184,7 +211,9 @@ class _Writer:
         bounds = off[np.cumsum([0] + [len(pp.e) for pp in paths])]
         return [text[a:b - 1].decode("ascii") for a, b in zip(bounds[:-1], bounds[1:])]
 
-    def text(self) -> str:
+    def text(self, at_path_s: list[float] | None = None) -> str:
+        """The G-code; ``at_path_s``: the planned time at each path's start (the planner's),
+        for the progress lines (without it, the F-only times of the plan)."""
         c = self.fl.comment_prefix
         values = self._fields()
         # G94 only where the firmware has it: to Klipper it is an unknown command
@@ -195,7 +224,9 @@ class _Writer:
         travels = self._travel_blocks([pp.travel for pp in self.plan.paths] + [self.plan.end])
         layers, layer = self.plan.points.layers, None
         n_layers = max((v[0] for v in layers.values()), default=1)
-        for pp, beads, travel in zip(self.plan.paths, self._beads(), travels):
+        for k, (pp, beads, travel) in enumerate(zip(self.plan.paths, self._beads(), travels)):
+            if at_path_s is not None:
+                elapsed = at_path_s[k]
             block = []
             if pp.index in layers and layers[pp.index][0] != layer:
                 # read back by verify (kinematics/gcode_parse.py): the layers below lift the surface

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kinematics import gcode_words
-from kinematics.motion import Limits, plan
+from kinematics.motion import Limits, limits, plan
 
 MOVES = frozenset({"G0", "G1"})
 # commands the firmware runs without waiting for the moves before them to finish
@@ -109,12 +109,13 @@ def read_moves(commands, letters: tuple[str, ...], home: dict[str, float]) -> Mo
                  inverse=np.asarray(inv, float), stop_before=np.asarray(stops, bool), dwell=waits)
 
 
-def command_seconds(moves: Moves, lim: Limits) -> np.ndarray:
-    """Seconds per command: its moves as the firmware plans them, plus its dwell."""
+def command_seconds(moves: Moves, lim: Limits) -> tuple[np.ndarray, np.ndarray]:
+    """(seconds per command: its moves as the firmware plans them, plus its dwell; seconds per
+    move)."""
     t = plan(moves.delta, moves.speed, moves.stop_before, lim, moves.inverse)
     out = moves.dwell.copy()
     np.add.at(out, moves.command, t)
-    return out
+    return out, t
 
 
 def home_position(machine) -> dict[str, float]:
@@ -125,8 +126,10 @@ def home_position(machine) -> dict[str, float]:
     return out
 
 
-def gcode_seconds(text_commands, machine, lim: Limits | None = None) -> np.ndarray:
-    """Seconds per command of a G-code text (cleaned commands, one per index) on ``machine``."""
-    from kinematics.motion import limits
-    lim = lim or limits(machine)
-    return command_seconds(read_moves(text_commands, lim.letters, home_position(machine)), lim)
+def gcode_seconds(commands, machine) -> tuple[np.ndarray, Moves, np.ndarray]:
+    """(seconds per command, the moves, seconds per move) of cleaned G-code commands (one per
+    index) on ``machine``: what its firmware's planner makes of them."""
+    lim = limits(machine)
+    moves = read_moves(commands, lim.letters, home_position(machine))
+    per, t = command_seconds(moves, lim)
+    return per, moves, t

@@ -255,7 +255,8 @@ class Machine:
         return lines + self.end_script(job_name)
 
     def sim_limits(self):
-        """The simulator's travel: the machine config's axis ranges (None: the simulator's own)."""
+        """The simulator's travel (the machine config's axis ranges) and motion planner (None:
+        the simulator's own)."""
         if self.nominal is None:
             return None
         from c5xd.sim import MachineLimits
@@ -263,8 +264,10 @@ class Machine:
         tilt = ax.tilt
         a = (tilt.min if tilt.min is not None else -math.inf,
              tilt.max if tilt.max is not None else math.inf) if tilt is not None else (-math.inf, math.inf)
+        from kinematics.motion import limits
+        # its clock: the machine firmware's planner, so a simulated print lasts a real one's
         return MachineLimits(x=(ax.x.min, ax.x.max), y=(ax.y.min, ax.y.max),
-                             z=(ax.z.min, ax.z.max), a=a)
+                             z=(ax.z.min, ax.z.max), a=a, motion=limits(self.nominal))
 
     def rotary_signs(self) -> tuple[int, int]:
         """The firmware's sense of the tilt and rotation axes (G-code value = sign × the model's

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import math
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -32,6 +31,7 @@ import numpy as np
 
 from c5xd.printer.gcode_file import _command, _lines
 from kinematics import gcode_words
+from kinematics.gcode_moves import gcode_seconds
 
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
@@ -39,56 +39,33 @@ if TYPE_CHECKING:
 log = logging.getLogger("c5xd.printer.progress")
 
 TABLE = "timetable.npy"
-MOVES = frozenset({"G0", "G1", "G2", "G3"})
 
 
-def planned_seconds(path: str | Path, linear: str, rotary: str = "") -> tuple[np.ndarray, bool]:
+def planned_seconds(path: str | Path, machine) -> tuple[np.ndarray, bool]:
     """The cumulative planned seconds at the end of each command of a G-code file (indexed as
     ``GcodeFile`` numbers its commands), and whether ``M73 R`` marks shaped it.
 
-    A move lasts its length over F, as the firmware plans it: the linear axes' distance, or
-    where they stay, the rotary axes' (and E's) in degrees; under G93 (inverse time, which
-    conformal jobs use for their tilted moves) it lasts 1/F minutes."""
-    per: list[float] = []
+    A command lasts what the machine's firmware makes of it (``machine``: the kinematics
+    model; its flavour's motion planner, kinematics/motion.py): each move's speed profile with
+    look-ahead and junction speeds, every axis held to its max speed and acceleration, G93
+    inverse time, G4 dwells, and the queue emptied where the firmware waits."""
     marks: list[tuple[int, float]] = []      # (command index, seconds remaining there)
-    axes = linear + rotary
-    pos = dict.fromkeys(axes + "E", 0.0)
-    absolute, inverse, feed = True, False, 3000.0 / 60.0   # the firmware's feed until an F
-    with open(path, "rb") as fh:
-        for _, raw in _lines(fh, 0):
-            cmd = _command(raw)
-            if not cmd:
-                continue
-            word, words = gcode_words.parse(cmd)
-            t = 0.0
-            if word in MOVES:
-                if words.get("F", 0.0) > 0:
-                    feed = words["F"] / 60.0
-                lin = rot = 0.0
-                for a in axes:
-                    if a in words:
-                        v = words[a]
-                        delta = v - pos[a] if absolute else v
-                        pos[a] = v if absolute else pos[a] + v
-                        if a in linear:
-                            lin += delta * delta
-                        else:
-                            rot += delta * delta
-                if "E" in words:   # M83: relative extrusion, as c5xd's G-code and slicers write
-                    rot += words["E"] ** 2
-                t = 1.0 / feed if inverse else math.sqrt(lin or rot) / feed
-            elif word == "G4":
-                t = words.get("S", 0.0) + words.get("P", 0.0) / 1000.0
-            elif word == "G90":
-                absolute = True
-            elif word == "G91":
-                absolute = False
-            elif word in ("G93", "G94"):
-                inverse = word == "G93"
-            elif word == "M73":
-                if "R" in words:
-                    marks.append((len(per), words["R"] * 60.0))
-            per.append(t)
+
+    def commands():
+        with open(path, "rb") as fh:
+            for _, raw in _lines(fh, 0):
+                cmd = _command(raw)
+                if not cmd:
+                    continue
+                if cmd[:3] in ("M73", "m73"):
+                    word, words = gcode_words.parse(cmd)
+                    if word == "M73" and "R" in words:
+                        marks.append((count[0], words["R"] * 60.0))
+                count[0] += 1
+                yield cmd
+
+    count = [0]
+    per = gcode_seconds(commands(), machine)[0]
     planned = np.cumsum(np.asarray(per, dtype=np.float64))
     if len(marks) < 2 or not len(planned):
         return planned, False
@@ -144,11 +121,10 @@ class ProgressModel:
                 from c5xd.jobs.workers import batch_pool, in_pool
                 if self._pool is None:
                     self._pool = batch_pool()
-                machine = self.server.machine
+                machine = self.server.machine.shared()
                 # the first print's submit starts the worker: off the loop, which it held for
                 # 2.7-3.0 s (the forkserver still importing) at a print's start under load
-                table, marked = await in_pool(self._pool, planned_seconds, str(gcode),
-                                              machine.linear, machine.rotary)
+                table, marked = await in_pool(self._pool, planned_seconds, str(gcode), machine)
                 source = "m73" if marked else "planned"
                 await asyncio.to_thread(np.save, cached, np.append(table, float(marked)))
             self.tables[job_id] = (table, source)

@@ -6,8 +6,9 @@ checked before the checksum, every rejected line is answered with an error, a re
 ``last + 1`` and an ``ok``), which is what makes the host's line numbers an exactly-once guarantee:
 a line is executed only when its number is ``last + 1`` and its checksum matches.
 
-Time: a move lasts its length over its feed rate, divided by ``sim_speed`` (``inf``: no time at
-all). Moves are queued in a 16-slot planner, so the ``ok`` of a move comes when it is *planned*,
+Time: a move lasts what the machine's firmware planner gives it (``MachineLimits.motion``, the
+machine's speeds, accelerations and junction rules: :mod:`c5xd.sim.clock`), or without a machine
+its length over its feed rate, divided by ``sim_speed`` (``inf``: no time at all). Moves are queued in a 16-slot planner, so the ``ok`` of a move comes when it is *planned*,
 as on a real board; ``M400``, probing, homing and dwell wait for the planner to empty.
 """
 from __future__ import annotations
@@ -20,8 +21,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from c5xd.sim.clock import MotionClock
 from c5xd.sim.geometry import MachineTruth
 
+# commands a board runs without emptying its move queue first (moves, queries, progress, set
+# temperatures): any other makes the held moves end at rest
+_NO_STOP = frozenset({"G0", "G1", "G2", "G3", "M105", "M114", "M115", "M27", "M73", "M117", "M118",
+                      "M104", "M140", "M106", "M107", "M110", "G90", "G91", "M82", "M83", "G93",
+                      "G94", ""})
 # commands whose argument is text (a message, a file name), as the boards keep them
 _TEXT_COMMANDS = ("M16", "M23", "M28", "M30", "M32", "M33", "M117", "M118", "M928")
 
@@ -156,6 +163,8 @@ class MachineLimits:
     y: tuple = (-300.0, 300.0)
     z: tuple = (0.0, 250.0)
     a: tuple = (-95.0, 95.0)
+    # the machine firmware's motion planner (kinematics.motion.Limits); None: length over F
+    motion: object = None
 
     def check(self, pos: dict, letters: str = AXES) -> str | None:
         for axis, (lo, hi) in zip(letters[:4], (self.x, self.y, self.z, self.a)):
@@ -184,6 +193,8 @@ class Firmware:
         self.log: list[LogEntry] = []
         self.resend_requests = 0
         self.rng = np.random.default_rng(0)
+        motion = getattr(self.limits, "motion", None)
+        self.clock = MotionClock(motion, self.letters) if motion is not None else None
         self.reboot()
 
     # ---- state -----------------------------------------------------------------------------
@@ -202,6 +213,8 @@ class Firmware:
         self.heaters = {**{f"T{t}": [20.0, 0.0, 0.0] for t in self.tools}, "B": [20.0, 0.0, 0.0]}
         self.tool_temps = {}      # RRF tool temperatures: tool -> [active, standby, state 0/1/2]
         self.planner: deque[float] = deque()
+        if getattr(self, "clock", None) is not None:
+            self.clock.reset()
         self.executed = 0
         self.waited = False     # the last command waited real time (set by _wait)
 
@@ -269,6 +282,9 @@ class Firmware:
         handler = getattr(self, "_" + word.replace(".", "_"), None)
         if self.halted and word != "M999":
             return ""
+        if self.clock is not None and word not in _NO_STOP and math.isfinite(self.sim_speed):
+            for seconds in self.clock.flush():     # the board plans what it holds, to rest
+                await self._plan(seconds)
         if handler is None:
             if word.startswith("T") and word[1:].lstrip("-").isdigit():
                 await self._drain()
@@ -303,6 +319,9 @@ class Firmware:
 
     async def _drain(self) -> None:
         """Wait for the planner to run out (M400 semantics)."""
+        if self.clock is not None and math.isfinite(self.sim_speed):
+            for seconds in self.clock.flush():
+                await self._plan(seconds)
         if self.planner:
             wait = self.planner[-1] - time.monotonic()
             self.planner.clear()
@@ -357,6 +376,12 @@ class Firmware:
         self.pos = target
         if math.isinf(self.sim_speed):
             return None                      # no motion time: the length does not matter
+        if self.clock is not None:
+            inverse = 60.0 / self.feed if self.inverse_time else None
+            for seconds in self.clock.add(tuple(old.values()), tuple(target.values()),
+                                          self.feed / 60.0, inverse):
+                await self._plan(seconds)
+            return None
         linear = math.dist([old[a] for a in self.lin], [target[a] for a in self.lin])
         rest = self.rot + "E"
         length = linear or math.dist([old[a] for a in rest], [target[a] for a in rest])
