@@ -8,10 +8,22 @@ import time
 
 import numpy as np
 import requests
+import yaml
 
 from c5xd.printer.progress import TABLE, planned_seconds
+from kinematics import load_machine
 
-from .conftest import wait_until
+from .conftest import REPO, wait_until
+
+
+def machine(accel: float, jerk: float = 1e9):
+    """The default E3D machine (RepRapFirmware), its accelerations and jerks set."""
+    raw = yaml.safe_load((REPO / "config" / "e3d-toolchanger.yaml").read_text())
+    for name, axis in raw["axes"].items():
+        axis.update(max_accel=accel, jerk=jerk, max_speed=1000.0)
+    raw["planner"] = {"accel": accel, "travel_accel": accel, "extrude_accel": accel,
+                      "extrude_speed": 1000.0, "extrude_jerk": jerk}
+    return load_machine(raw)
 
 
 def test_planned_seconds_of_moves_dwells_and_modes(tmp_path):
@@ -25,18 +37,32 @@ def test_planned_seconds_of_moves_dwells_and_modes(tmp_path):
         "G93", "G1 X0 A0 F30",    # inverse time: 1/30 min: 2 s
         "G94", "G1 E2 F120",      # extruder only: 2 mm at 2 mm/s: 1 s
     ]) + "\n")
-    table, marked = planned_seconds(path, "XYZ", "AB")
+    # accelerations and jerks so large the feeds are all there is
+    table, marked = planned_seconds(path, machine(1e9))
     assert not marked
     steps = np.diff(np.concatenate([[0.0], table]))
-    assert np.allclose(steps, [0, 0, 1, 0.5, 0, 0.5, 0, 1, 0, 2, 0, 1]), steps
-    assert abs(table[-1] - 6.0) < 1e-9
+    assert np.allclose(steps, [0, 0, 1, 0.5, 0, 0.5, 0, 1, 0, 2, 0, 1], atol=1e-3), steps
+    assert abs(table[-1] - 6.0) < 1e-3
+
+
+def test_planned_seconds_accelerate_and_stop_where_the_firmware_does(tmp_path):
+    path = tmp_path / "t.gcode"
+    # at 100 mm/s², 10 mm/s takes 0.1 s (0.5 mm) to reach and as long to lose: 1 s + 0.1 s;
+    # straight on at the same speed, a junction costs nothing; a dwell stops the head
+    path.write_text("G1 X10 F600\nG1 X20\nG4 P0\nG1 X30\nG1 X20\n")
+    table, _ = planned_seconds(path, machine(100.0, jerk=0.0))
+    steps = np.diff(np.concatenate([[0.0], table]))
+    assert np.allclose(steps[:2], [1.05, 1.05], atol=1e-6), steps   # one 20 mm move, in two
+    assert steps[2] == 0
+    # the reversal at X30 stops the head (jerk 0): two moves from rest to rest
+    assert np.allclose(steps[3:], [1.1, 1.1], atol=1e-6), steps
 
 
 def test_m73_marks_shape_the_estimate(tmp_path):
     path = tmp_path / "m73.gcode"
     # the slicer says 10 min, then 1 min left after the first move; planned, both moves are 1 s
     path.write_text("M73 P0 R10\nG1 X10 F600\nM73 P90 R1\nG1 X20\nM73 P100 R0\n")
-    table, marked = planned_seconds(path, "XYZ")
+    table, marked = planned_seconds(path, machine(1e9))
     assert marked
     assert abs(table[-1] - 600.0) < 1e-6 and abs(table[2] - 540.0) < 1e-6
 
@@ -44,8 +70,9 @@ def test_m73_marks_shape_the_estimate(tmp_path):
 def gcode(fast: int, slow: int) -> bytes:
     """Fast lines first, slow ones last: a line-rate estimate is wrong by far near the end."""
     lines = ["G21", "G90", "M83", "G1 X0 Y0 Z52.3 F6000"]   # a first layer on the platter top
-    lines += [f"G1 X{(i % 2):.1f} Y0 E0.01 F6000" for i in range(fast)]        # 1 mm at 100 mm/s
-    lines += [f"G1 X{(i % 2):.1f} Y5 E0.01 F300" for i in range(slow)]     # ~1 mm at 5 mm/s
+    # 1 mm at 100 mm/s, straight on (the firmware's jerk would hold 1 mm reversals to 7.5 mm/s)
+    lines += [f"G1 X{abs(i % 500 - 250):.1f} Y0 E0.01 F6000" for i in range(fast)]
+    lines += [f"G1 X{249 + i % 2:.1f} Y5 E0.01 F300" for i in range(slow)]     # ~1 mm at 5 mm/s
     return ("\n".join(lines + ["M400"]) + "\n").encode()   # done once the moves are
 
 
@@ -93,7 +120,8 @@ def test_live_figures_agree_and_time_left_is_right(make_daemon):
     done = d.get(f"/api/jobs/{job['id']}").json()
     assert done["state"] == "done"
     finished = done["finished"]    # the daemon's moment, not when this loop next looked
-    # 1,000 lines of 0.01 s and 400 of 0.2 s planned: 90 s, 4.5 s on a simulator 20 times faster
+    # the first move 2.7 s, 1,000 lines of ~0.013 s, 400 of 0.2 s, as RRF plans them (its
+    # accelerations and jerk): 97 s, 4.8 s on a simulator 20 times faster
     assert planned is not None and 3.0 < planned < 6.0, planned
     assert samples, "no sample with the planned estimate"
     for at, line, fraction, left in samples:
