@@ -1,10 +1,12 @@
 """OctoPrint's ``/api/job``: the current job (the print, else the selected file), its progress
 and estimates, and the start / pause / cancel commands.
 
-Progress is c5xd's own: the last acknowledged line of the G-code's commands; ``printTime`` is
-the time spent printing (pauses excluded) and ``printTimeLeft`` is extrapolated from it
-("linear"), or, before there is enough to go on, taken from the slicer's own estimate in the
-file ("analysis").
+Progress is c5xd's own model (c5xd/printer/progress.py): ``printTime`` is the time spent
+printing (pauses excluded), ``printTimeLeft`` the planned time of the rest ("estimate": the
+firmware's motion planner over the file, kinematics/motion.py), or, before that table is built,
+the file's own estimate times the share left ("analysis"). ``estimatedPrintTime`` is the whole
+job's planned time once the table is there, else the file's (c5xd's header carries the
+planner's figure too).
 """
 from __future__ import annotations
 
@@ -63,6 +65,8 @@ class JobApi:
             fraction = figures["progress"]
             size = self._file(job)["size"] or 0
             left, origin = figures["time_left"], "estimate"
+            if figures.get("planned_s") is not None:
+                estimate = figures["planned_s"]
             if left is None and estimate is not None:
                 left, origin = round(estimate * (1.0 - fraction)), "analysis"
             # filepos is a byte offset in OctoPrint (apps divide it by the size): the share of

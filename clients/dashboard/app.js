@@ -619,7 +619,8 @@ const REPORT_ROWS = [
   ["Width min / median / max", r => r.slicing?.widths_mm && `${num(r.slicing.widths_mm.min, 3)} / ${num(r.slicing.widths_mm.median, 3)} / ${num(r.slicing.widths_mm.max, 3)} mm`],
   ["At max width", r => pct(r.slicing?.widths_mm?.share_at_max)],
   ["Compensation", r => r.slicing?.compensation],
-  ["Print time", r => r.gcode?.print_time_s !== undefined && fmtTime(r.gcode.print_time_s).replace(" left", "")],
+  // the firmware planner's time for the whole file (kinematics/motion.py), what the header says
+  ["Print time", r => r.gcode?.time_s !== undefined && fmtTime(r.gcode.time_s).replace(" left", "")],
   ["Filament", r => num(r.gcode?.filament_mm, 1, " mm")],
   ["Collision", r => r.gcode?.collision && (r.gcode.collision.first ? `at ${JSON.stringify(r.gcode.collision.first)}` : "none found")],
   ["Warnings", r => r.gcode?.warnings && (r.gcode.warnings.join("; ") || "none")],

@@ -30,7 +30,8 @@ class _Klipper(Flavour):
         for a in _rotary(axes):
             name = stepper_name(a)
             limits = f" LIMIT_VELOCITY={a.max_speed:g}" + (
-                f" LIMIT_ACCEL={a.max_accel:g}" if a.max_accel is not None else "")
+                f" LIMIT_ACCEL={a.max_accel:g}" if a.max_accel is not None else "") + (
+                f" INSTANTANEOUS_CORNER_VELOCITY={a.jerk:g}" if a.jerk is not None else "")
             lines += [f"MANUAL_STEPPER STEPPER={name} GCODE_AXIS=",
                       f"MANUAL_STEPPER STEPPER={name} GCODE_AXIS={a.letter.upper()}{limits}"]
         return lines

@@ -180,6 +180,35 @@ def position_errors(moved: dict[str, Travel], homing: dict[str, Travel], gcode: 
     return errors
 
 
+# klippy's own clock: its toolhead's print_time once every move before is done (M400)
+MEASURE_CFG = """[include {printer_cfg}]
+
+[gcode_macro PLANNED_TIME]
+gcode:
+  M400
+  {{action_respond_info("PLANNED_TIME %.6f" % printer.toolhead.print_time)}}
+"""
+
+
+def planned_after_homing(klippy: Klippy, gcode: Path, work: Path, cfg: Path = PRINTER_CFG) -> float:
+    """The seconds klippy planned for a file after its G28 (homing, which batch mode runs at
+    its full length, left out): its clock read right after G28 and at the end of the file."""
+    measure = work / "measure.cfg"
+    if not measure.exists():
+        measure.write_text(MEASURE_CFG.format(printer_cfg=cfg))
+    marked = work / gcode.name
+    lines = gcode.read_text().splitlines()
+    home = lines.index("G28")
+    marked.write_text("\n".join(lines[:home + 1] + ["PLANNED_TIME"] + lines[home + 1:] +
+                                ["PLANNED_TIME"]) + "\n")
+    run = klippy.batch(marked, measure, timeout=1800)
+    times = [float(t) for t in re.findall(r"PLANNED_TIME ([0-9.]+)", run.log)]
+    if run.returncode != 0 or len(times) != 2:
+        raise AssertionError(f"klippy on {gcode.name}: exit {run.returncode}, marks {times}\n"
+                             f"{run.log[-2000:]}")
+    return times[1] - times[0]
+
+
 def until(poll, what: str, timeout: float = 60.0):
     """``wait_until`` with a minute by default: klippy's start and a print's steps are slower
     than the daemon's own answers."""

@@ -36,6 +36,13 @@ def test_the_shipped_printer_cfg_agrees_with_the_machine_yaml():
         assert (float(section["position_min"]), float(section["position_max"])) == (axis.min, axis.max)
     assert float(cfg["printer"]["max_velocity"]) == axes.x.max_speed == axes.y.max_speed
     assert float(cfg["printer"]["max_z_velocity"]) == axes.z.max_speed
+    # what the time estimate plans with (kinematics/motion.py) is what klippy plans with
+    printer, planner = cfg["printer"], load_machine(YAML).config.planner
+    assert float(printer["max_accel"]) == axes.x.max_accel == axes.y.max_accel
+    assert float(printer["max_z_accel"]) == axes.z.max_accel
+    assert float(printer.get("square_corner_velocity", "5")) == planner.square_corner_velocity
+    assert float(printer.get("minimum_cruise_ratio", "0.5")) == planner.minimum_cruise_ratio
+    assert float(cfg["extruder"].get("instantaneous_corner_velocity", "1")) == 1.0   # the flavour's
     # M73 P needs [display_status]; Mainsail's pause button [pause_resume]
     assert cfg.has_section("display_status") and cfg.has_section("pause_resume")
 
