@@ -86,7 +86,7 @@ def main() -> int:
            "seconds": {
                "modal_state": _best(modal, args.repeat),
                "stream_scan": _best(lambda: gcode_file.GcodeFile.scan(path), args.repeat),
-               "progress": _best(lambda: progress.planned_seconds(path, "XYZ", "AB"), args.repeat),
+               "progress": _best(lambda: progress.planned_seconds(path, machine), args.repeat),
                "upload_check": _best(lambda: check.check_gcode(str(path), "b", 1 << 20), args.repeat),
                "verify_parse": _best(lambda: parse_gcode(text, tuple("XYZAB")), args.repeat),
                "placement": _best(lambda: planar_range_error(str(planar), machine), args.repeat),

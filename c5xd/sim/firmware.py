@@ -455,6 +455,8 @@ class Firmware:
     def emergency_stop(self) -> None:
         self.halted = True
         self.planner.clear()
+        if self.clock is not None:
+            self.clock.reset()
         for heater in self.heaters.values():
             heater[:] = [20.0, 0.0, time.monotonic()]
         self.say(self.dialect.halted())

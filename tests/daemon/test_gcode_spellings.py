@@ -59,8 +59,10 @@ def test_progress_reads_a_compact_file_as_the_spaced_one(make_daemon):
     speed = 20.0
     d = make_daemon(**{"simulator.speed": speed})
     d.wait_connected()
-    # down 53 mm to the platter top, then 2,000 moves of 1 mm, all at 10 mm/s: 205.3 s planned,
-    # 10.3 s on a simulator 20 times faster (time enough for the estimate to be built)
+    # from home (X-20 Y-10 Z0: each axis's min) down to the platter top, then 2,000 moves of
+    # 1 mm, all at 10 mm/s, as RepRapFirmware plans them (500 mm/s², a reversal at the 7.5 mm/s
+    # its 15 mm/s jerk allows): 208.2 s planned, 10.4 s on a simulator 20 times faster (time
+    # enough for the estimate to be built)
     spaced = HEAD + ["G1 X0 Y0 Z53 F600"] + [f"G1 X{i % 2} Y0 E0.01" for i in range(2000)]
     compact = [line.replace(" ", "") for line in spaced]
     planned = {}
@@ -77,4 +79,4 @@ def test_progress_reads_a_compact_file_as_the_spaced_one(make_daemon):
         d.post(f"/api/jobs/{job['id']}/cancel")
         d.wait_state(job["id"], "cancelled")
     assert planned["compact"] == planned["spaced"]
-    assert planned["spaced"] == pytest.approx(205.3 / speed, abs=0.051)
+    assert planned["spaced"] == pytest.approx(208.2 / speed, abs=0.051)

@@ -95,7 +95,7 @@ def _readings(text: str, folder: Path, name: str) -> dict:
     moves = parse_gcode(text, tuple(LETTERS))
     return {"modal": states,
             "scan": [c for _, c in GcodeFile.scan(path)].__len__(),
-            "progress": planned_seconds(path, "XYZ", "AB")[0].tolist(),
+            "progress": planned_seconds(path, MACHINE)[0].tolist(),
             "check": (check_gcode(str(path), name, 1 << 16),
                       check_gcode(str(path), name, 1 << 16, extended=True)),
             "verify": [_comparable(a) for a in (moves.end, moves.e, moves.feed)],
