@@ -3,7 +3,8 @@ dwell, and where the firmware empties its move queue first; and the seconds each
 (:func:`command_seconds`: :mod:`kinematics.motion` over those arrays).
 
 One loop over the commands collects the words (``gcode_words``, the one grammar); everything
-after is arrays. Modal state as the firmware keeps it: G90/G91, M82/M83 (E), G92, G93/G94, F;
+after is arrays. Modal state as the firmware keeps it: G90/G91, M82/M83 (E; absolute until M83, and relative
+under G91), G92, G93/G94, F;
 G28 puts the homed axes at their home (``axes.*.home``, else the minimum) and so the travel from
 home to the part is planned like any move. A dwell (G4), M400, G28, G92, a heat-and-wait
 (M109/M190), a tool change and any command the firmware runs between moves (Klipper's extended
@@ -45,7 +46,7 @@ def read_moves(commands, letters: tuple[str, ...], home: dict[str, float]) -> Mo
     k = len(letters)
     pos = [0.0] * k
     e = col["E"]
-    absolute, absolute_e, inverse, feed = True, False, False, 3000.0 / 60.0
+    absolute, absolute_e, inverse, feed = True, True, False, 3000.0 / 60.0
     cmd_of, rows, speeds, inv, stops = [], [], [], [], []
     dwell: list[tuple[int, float]] = []
     stop = True
@@ -57,32 +58,29 @@ def read_moves(commands, letters: tuple[str, ...], home: dict[str, float]) -> Mo
         if word in MOVES:
             if "F" in words and words["F"] > 0:
                 feed = words["F"] / 60.0
-            new = list(pos)
+            row = [0.0] * k
             moved = False
             for L, v in words.items():
                 j = col.get(L)
                 if j is None:
                     continue
                 moved = True
-                if j == e:
-                    new[j] = (v if absolute_e else pos[j] + v)
-                else:
-                    new[j] = v if absolute else pos[j] + v
+                # E: M82/M83, and relative under G91 whatever M82 said (Klipper, RRF, Marlin)
+                target = v if (absolute and (absolute_e or j != e)) else pos[j] + v
+                row[j] = target - pos[j]
+                pos[j] = target
             if not moved:
                 continue
             cmd_of.append(i)
-            rows.append([a - b for a, b in zip(new, pos)])
+            rows.append(row)
             speeds.append(feed)
             inv.append(1.0 / feed if inverse else np.nan)     # G93: F is 1/minutes
             stops.append(stop)
             stop = False
-            pos = new
             continue
         if word in NO_STOP:
-            if word == "G90":
-                absolute, absolute_e = True, True
-            elif word == "G91":
-                absolute, absolute_e = False, False
+            if word in ("G90", "G91"):
+                absolute = word == "G90"
             elif word == "M82":
                 absolute_e = True
             elif word == "M83":
