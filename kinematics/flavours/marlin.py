@@ -4,7 +4,7 @@ No G93. M73 P/R shows progress on the LCD.
 
 Its motion planner (Marlin's documented rules, Configuration.h and M201/M203/M204/M205; no
 Marlin runs here to check it against, and OctoPrint's VirtualPrinter, Marlin-like, plans no
-motion): every axis has its own max feedrate and acceleration, each holding a move to its share
+motion: a move sleeps a tenth of its largest axis change over F): every axis has its own max feedrate and acceleration, each holding a move to its share
 of it; printing and travel accelerations (M204 P/T); junction deviation (JUNCTION_DEVIATION_MM,
 0.013 mm) over the X/Y/Z direction (a rotation-only move's rotary one); look-ahead over the
 block buffer (BLOCK_BUFFER_SIZE 16): a move must be able to stop by the end of the 16 queued.
