@@ -194,7 +194,9 @@ class Firmware:
         self.resend_requests = 0
         self.rng = np.random.default_rng(0)
         motion = getattr(self.limits, "motion", None)
-        self.clock = MotionClock(motion, self.letters) if motion is not None else None
+        # a planner for other letters than the board's cannot time its moves: length over F
+        usable = motion is not None and set(motion.letters) <= set(self.letters + "E")
+        self.clock = MotionClock(motion, self.letters) if usable else None
         self.reboot()
 
     # ---- state -----------------------------------------------------------------------------
