@@ -3,3 +3,8 @@
 
 class SliceInputError(ValueError):
     """Bad mesh, boundary or settings. The message is one line that says what and where."""
+
+
+class RegistrationError(ValueError):
+    """The probed part cannot be registered to the job's (too few touches, the wrong part, too
+    far off). The message is one line that says why and at which probe point."""

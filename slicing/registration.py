@@ -1,0 +1,484 @@
+"""Registering the real part: where to probe it, and the real surface fitted to what was touched.
+
+    plan_probes(mesh, loops, max_points=60, beyond_mm=1.0) -> ProbePlan
+    fit_registration(plan, measured, tolerance_mm=0.5, max_shift_mm=3.0) -> Registration
+    reg.apply_mesh(mesh) -> the real surface;  reg.apply_points(points) -> points on it
+
+Frames. Everything here is in the part (mesh) frame of the job, the frame its mesh and boundary
+are drawn in. The real part, as the probe finds it, is described in that same frame: a probe's
+trigger position turned into the part frame by forward kinematics with the job's *nominal*
+placement. The fit is then a map nominal -> real within the part frame,
+
+    x_real = R (x + d(x) n(x)) + t
+
+R, t the rigid pose (rotation about the origin of the part frame), n(x) the nominal mesh's
+outward unit normal, d(x) the deviation field along it (mm, outward positive).
+
+Slicing on the real surface: the caller slices ``reg.apply_mesh(mesh)`` with loops
+``[reg.apply_points(l) for l in loops]`` (``corrected_inputs`` does both), and makes the G-code
+with the job's nominal placement on that same corrected mesh (its collision model and its
+verify too). Nothing else in slicing/ knows about registration: one layer and every skin layer
+ride on whatever surface they are given.
+
+The fit: a robust (Huber-weighted, iteratively reweighted) point-to-plane least squares for the
+pose against the planned points' tangent planes, damped so a direction the surface cannot tell
+(a dome turning about its own centre) stays at zero; then a thin-plate spline of the normal
+residuals with its smoothing chosen by leave-one-out, which also finds the odd bad touch (a
+probe point its neighbours do not predict) and sets it aside. See docs/calibration.md.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from .errors import RegistrationError
+
+MIN_POINTS = 8          # touches needed: 6 for the pose, and some left to tell a warp from noise
+HUBER = 1.345           # of the residuals' robust spread: the Huber weight's knee
+SCALE_FLOOR = 0.005     # mm: the least spread Huber assumes (probe repeatability is ~3 µm)
+ICP_ITER = 60
+DAMPING = 1e-2          # of one touch's weight: how firmly an unseen pose direction is held
+ICP_STEP = 1e-7         # mm (and rad at 1 mm): updates smaller than this end the fit
+OUTLIER_MM = 0.04       # mm: a touch its neighbours miss by less than this is never an outlier
+OUTLIER_SPREAD = 6.0    # ... nor by less than this many robust spreads of the others' misses
+MAX_OUTLIER_SHARE = 0.05  # of the touches, at most this many (and at least one) may be outliers
+CURVE_WEIGHT = 1.0      # probe spacing shrinks by 1 + this × the angle (rad) the normal turns
+                        # over the spacing an even spread would have: more where it curves
+PROBE_CLEAR_DEG = 15.0  # a point whose normal turns more than this within PROBE_CLEAR_MM ...
+PROBE_CLEAR_MM = 0.75   # ... (a crease, a rim) is no place to touch
+BEYOND_SHARE = 0.1      # of the probes, placed beyond the boundary
+FADE = (1.0, 3.0)       # of the probe spacing: beyond the probes the deviation fades out, from
+                        # this far from the nearest to zero at this far (the rigid pose stays)
+
+
+@dataclass
+class ProbePlan:
+    """Where to touch, in the part frame: on the nominal mesh, with its outward normals."""
+    points: np.ndarray    # (n, 3)
+    normals: np.ndarray   # (n, 3) unit, outward
+    inside: np.ndarray    # (n,) bool: inside the boundary; False for the few beyond it
+
+    def to_json(self) -> dict:
+        return {"points": self.points.tolist(), "normals": self.normals.tolist(),
+                "inside": self.inside.tolist()}
+
+    @classmethod
+    def from_json(cls, d: dict) -> "ProbePlan":
+        return cls(np.asarray(d["points"], float).reshape(-1, 3),
+                   np.asarray(d["normals"], float).reshape(-1, 3),
+                   np.asarray(d["inside"], bool).reshape(-1))
+
+
+# ---------------------------------------------------------------------------------------------
+# The plan
+
+def plan_probes(mesh: trimesh.Trimesh, loops: list[np.ndarray], max_points: int = 60,
+                beyond_mm: float = 1.0) -> ProbePlan:
+    """Up to `max_points` probe points over the region inside `loops` (closer together where
+    the surface curves) and a few `beyond_mm` outside it, ordered as a short tour. The same
+    inputs give the same plan."""
+    from . import surface_region
+    from .boundary_check import check_point_count
+    from .intake import keep_pieces, patch
+    from .io import loop_name
+    from .pipeline import snap_loops
+    from .surface import Surface
+
+    if max_points < MIN_POINTS:
+        raise RegistrationError(f"max_points: at least {MIN_POINTS} probe points are needed (got {max_points})")
+    loops = [np.asarray(l, dtype=np.float64) for l in loops]
+    check_point_count(loops)
+    part = patch(mesh, loops, 1.0)
+    keep_pieces(part, loops, loop_name)
+    surface = Surface(part.mesh)
+    snapped = snap_loops(surface, loops, 0.5)
+    region = surface_region.build(surface, snapped)
+    verts, normals, dist = region.vertices, region.vertex_normals, region.distance
+    clear = _clear_to_touch(verts, normals)
+    n_beyond = max(0, min(int(round(BEYOND_SHARE * max_points)), max_points - MIN_POINTS)) if beyond_mm > 0 else 0
+    inside = np.flatnonzero((dist > 0.25 * PROBE_CLEAR_MM) & clear)
+    if len(inside) < MIN_POINTS:
+        raise RegistrationError(f"boundary: the region has too little surface clear of edges to probe "
+                                f"({len(inside)} places)")
+    curv = _curvature(verts, normals)
+    n_in = max_points - n_beyond
+    pick = _spread_points(verts[inside], 1.0 + CURVE_WEIGHT * curv[inside] * np.sqrt(region.area / n_in), n_in)
+    pts, nrm = verts[inside][pick], normals[inside][pick]
+    if n_beyond:
+        bp, bn = _beyond(surface, region, snapped, beyond_mm, n_beyond)
+        pts, nrm = np.vstack([pts, bp]), np.vstack([nrm, bn])
+    is_in = np.r_[np.ones(len(pick), bool), np.zeros(len(pts) - len(pick), bool)]
+    order = _tour(pts)
+    return ProbePlan(pts[order].copy(), nrm[order].copy(), is_in[order].copy())
+
+
+def _clear_to_touch(verts, normals):
+    """Vertices where the surface is smooth for a probe tip's reach round them."""
+    tree = cKDTree(verts)
+    pairs = tree.query_pairs(PROBE_CLEAR_MM, output_type="ndarray")
+    ok = np.ones(len(verts), bool)
+    if len(pairs):
+        bent = np.einsum("ij,ij->i", normals[pairs[:, 0]], normals[pairs[:, 1]]) < np.cos(np.radians(PROBE_CLEAR_DEG))
+        ok[pairs[bent].ravel()] = False
+    return ok
+
+
+def _curvature(verts, normals, k: int = 12):
+    """A per-vertex curvature (1/mm): how fast the normal turns across its nearest vertices."""
+    k = min(k, len(verts))
+    d, idx = cKDTree(verts).query(verts, k=k)
+    dn = np.linalg.norm(normals[idx] - normals[:, None, :], axis=2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rate = np.where(d > 1e-9, dn / np.maximum(d, 1e-9), 0.0)
+    return rate[:, 1:].mean(axis=1) if k > 1 else np.zeros(len(verts))
+
+
+def _spread_points(verts, scale, n):
+    """Farthest-point sampling with distances stretched by `scale`, so the points lie closer
+    where it is larger; starts at the vertex nearest the centroid (deterministic)."""
+    n = min(n, len(verts))
+    first = int(np.argmin(np.linalg.norm(verts - verts.mean(axis=0), axis=1)))
+    chosen = [first]
+    gap = np.linalg.norm(verts - verts[first], axis=1) * scale
+    for _ in range(n - 1):   # one pass per probe point (≤ 60), each vectorised over the region
+        nxt = int(np.argmax(gap))
+        chosen.append(nxt)
+        gap = np.minimum(gap, np.linalg.norm(verts - verts[nxt], axis=1) * scale)
+    return np.array(chosen)
+
+
+def _beyond(surface, region, loops, beyond_mm, n):
+    """n points about `beyond_mm` outside the boundary, spread along the outer loop: the outer
+    loop's samples stepped outward in the tangent plane and dropped onto the surface."""
+    from . import surface_region
+    samples = surface_region.sample_loops(surface, loops[:1], max(beyond_mm, 0.2))[0]
+    pts, face, bary = samples
+    nrm = surface.normals_at(face, bary)
+    tangent = np.roll(pts, -1, axis=0) - np.roll(pts, 1, axis=0)
+    out = np.cross(tangent, nrm)
+    out /= np.linalg.norm(out, axis=1, keepdims=True).clip(1e-12)
+    # outward is away from the region's inside: test one step each way against the distance field
+    probe = pts + out * beyond_mm
+    _, near = cKDTree(region.vertices).query(probe)
+    flip = region.distance[near] > 0
+    out[flip] *= -1
+    stepped, face, bary = surface.drop_onto(pts + out * beyond_mm, nrm, lift=beyond_mm)
+    sn = surface.normals_at(face, bary)
+    verts = surface.mesh.vertices
+    ok = _clear_to_touch(np.vstack([stepped, verts]), np.vstack([sn, surface.vertex_normals]))[:len(stepped)]
+    stepped, sn = stepped[ok], sn[ok]
+    if not len(stepped):
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    pick = np.linspace(0, len(stepped), n, endpoint=False).astype(int)
+    return stepped[pick], sn[pick]
+
+
+def _tour(pts):
+    """A nearest-neighbour tour from the first point: probe moves stay short."""
+    left = np.ones(len(pts), bool)
+    order = [0]
+    left[0] = False
+    for _ in range(len(pts) - 1):
+        d = np.where(left, np.linalg.norm(pts - pts[order[-1]], axis=1), np.inf)
+        order.append(int(np.argmin(d)))
+        left[order[-1]] = False
+    return np.array(order)
+
+
+# ---------------------------------------------------------------------------------------------
+# The fit
+
+def _skew(w):
+    return np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+
+
+def _rot(w):
+    """Rodrigues: the rotation by the vector w (rad)."""
+    th = float(np.linalg.norm(w))
+    if th < 1e-15:
+        return np.eye(3)
+    K = _skew(w / th)
+    return np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
+
+
+def _robust_scale(r):
+    return max(1.4826 * float(np.median(np.abs(r - np.median(r)))), SCALE_FLOOR)
+
+
+def _rigid(p, n, m, weights_fixed=None):
+    """Pose (R, t) taking the planes (p, n) through the points m, Huber-reweighted; returns
+    R, t and the normal residuals (nominal frame, outward positive) of m against the planes."""
+    centre = p.mean(axis=0)
+    # A pose the surface cannot tell from another (a dome turned about its own axis) must stay
+    # where it is, not run off on the touches' noise: each step is damped as if one touch in
+    # DAMPING's share held the region still (rotations scaled by the region's reach).
+    reach2 = float(np.mean(np.sum((p - centre) ** 2, axis=1)))
+    damp = DAMPING * np.diag([reach2] * 3 + [1.0] * 3)
+    R, t = np.eye(3), np.zeros(3)
+    for _ in range(ICP_ITER):
+        q = (m - t) @ R          # R^T (m - t): the touches in the nominal frame
+        r = np.einsum("ij,ij->i", q - p, n)
+        s = _robust_scale(r)
+        w = np.minimum(1.0, HUBER * s / np.maximum(np.abs(r), 1e-300))
+        if weights_fixed is not None:
+            w = w * weights_fixed
+        # x -> centre + (I + [ω]) (x - centre) + τ moves the plane at p by n·τ + ((p - c) × n)·ω
+        J = np.hstack([np.cross(p - centre, n), n])
+        A = J.T @ (J * w[:, None]) + damp
+        x = np.linalg.solve(A, J.T @ (w * r))
+        E = _rot(x[:3])
+        # real = R (c + E (x - c) + τ) + t
+        t = R @ (centre - E @ centre + x[3:]) + t
+        R = R @ E
+        if np.abs(x[3:]).max() < ICP_STEP and np.abs(x[:3]).max() * 1.0 < ICP_STEP:
+            break
+    q = (m - t) @ R
+    return R, t, np.einsum("ij,ij->i", q - p, n)
+
+
+class _Basis:
+    """The probe points' own axes (their principal directions): the spline's linear part is
+    built on the axes they span, so a flat region (all in one plane) is solvable too."""
+
+    def __init__(self, x):
+        self.origin = x.mean(axis=0)
+        _, s, vt = np.linalg.svd(x - self.origin, full_matrices=False)
+        self.axes = vt[s > 1e-3 * max(s[0], 1e-12)]
+
+    def poly(self, x):
+        return np.hstack([np.ones((len(x), 1)), (x - self.origin) @ self.axes.T])
+
+
+def _kernel(a, b):
+    r = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(r > 0, r * r * np.log(np.maximum(r, 1e-300)), 0.0)
+
+
+def _spline(x, d, basis, lam):
+    """Smoothing thin-plate spline d(x) ≈ K a + P b; returns (a, b, leave-one-out residuals)."""
+    n = len(x)
+    K, P = _kernel(x, x), basis.poly(x)
+    k = P.shape[1]
+    A = np.zeros((n + k, n + k))
+    A[:n, :n], A[:n, n:], A[n:, :n] = K + lam * np.eye(n), P, P.T
+    inv = np.linalg.pinv(A)
+    coef = inv[:, :n] @ d
+    a, b = coef[:n], coef[n:]
+    # fitted = d - lam·a, so the hat matrix is I - lam·inv[:n, :n]
+    h = 1.0 - lam * np.diag(inv[:n, :n])
+    loo = (lam * a) / np.maximum(1.0 - h, 1e-12)
+    return a, b, loo
+
+
+def _choose_smoothing(x, d, basis):
+    """The smoothing with the least leave-one-out error, over a log grid scaled to the kernel."""
+    K = _kernel(x, x)
+    scale = max(float(np.abs(K).mean()), 1e-12)
+    best = None
+    for lam in scale * np.logspace(-9, 1, 31):
+        a, b, loo = _spline(x, d, basis, lam)
+        err = float(np.mean(loo ** 2))
+        if best is None or err < best[0] - 1e-15:
+            best = (err, lam, a, b, loo)
+    return best[1:]
+
+
+@dataclass
+class Registration:
+    rotation: np.ndarray          # (3, 3): nominal part frame -> real, x_real = R x + t
+    translation: np.ndarray       # (3,)
+    centres: np.ndarray           # (m, 3) the spline's centres (touches on the nominal surface)
+    normals: np.ndarray           # (m, 3) the nominal normals there
+    weights: np.ndarray           # (m,) kernel coefficients
+    poly: np.ndarray              # (k,) linear part's coefficients on the basis below
+    origin: np.ndarray            # (3,) ...
+    axes: np.ndarray              # (k-1, 3)
+    spacing: float                # mm: the probes' typical spacing (the fade scales with it)
+    stats: dict = field(default_factory=dict)
+
+    # -- the deviation field ----------------------------------------------------------------
+    def deviation(self, x: np.ndarray) -> np.ndarray:
+        """d(x) (mm, along the nominal normal) at nominal points x, faded out beyond the probes."""
+        x = np.asarray(x, dtype=np.float64).reshape(-1, 3)
+        if not len(self.centres):
+            return np.zeros(len(x))
+        out = np.empty(len(x))
+        fade = self._fade(x)
+        for lo in range(0, len(x), 20000):   # K is (chunk, m): bounded memory for a big mesh
+            xs = x[lo:lo + 20000]
+            P = np.hstack([np.ones((len(xs), 1)), (xs - self.origin) @ self.axes.T])
+            out[lo:lo + 20000] = _kernel(xs, self.centres) @ self.weights + P @ self.poly
+        return out * fade
+
+    def _fade(self, x):
+        near, _ = cKDTree(self.centres).query(x)
+        lo, hi = FADE[0] * self.spacing, FADE[1] * self.spacing
+        return np.clip((hi - near) / max(hi - lo, 1e-9), 0.0, 1.0)
+
+    def rigid(self, x: np.ndarray) -> np.ndarray:
+        return np.asarray(x, dtype=np.float64) @ self.rotation.T + self.translation
+
+    def apply_points(self, points: np.ndarray) -> np.ndarray:
+        """Nominal surface points (a boundary loop) onto the real surface. Their normal is taken
+        from the nearest touches' (the boundary is snapped onto the sliced surface anyway)."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        if not len(self.centres):
+            return self.rigid(p)
+        k = min(4, len(self.centres))
+        d, idx = cKDTree(self.centres).query(p, k=k)
+        d, idx = d.reshape(len(p), k), idx.reshape(len(p), k)
+        w = 1.0 / np.maximum(d, 1e-6) ** 2
+        n = np.einsum("ij,ijk->ik", w, self.normals[idx])
+        n /= np.linalg.norm(n, axis=1, keepdims=True).clip(1e-12)
+        return self.rigid(p + self.deviation(p)[:, None] * n)
+
+    def apply_mesh(self, mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+        """The real surface: every vertex moved along its normal by the deviation, then by the
+        pose. Corners at one position (an STL's triangle soup) move together, so no seam opens."""
+        v = np.asarray(mesh.vertices, dtype=np.float64)
+        f = np.asarray(mesh.faces, dtype=np.int64)
+        finite = np.isfinite(v).all(axis=1)
+        key = np.where(finite[:, None], np.round(v, 6), np.inf)
+        _, inv = np.unique(key, axis=0, return_inverse=True)
+        inv = inv.reshape(-1)
+        tri = v[f]
+        fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])   # area-weighted
+        fn[~np.isfinite(fn).all(axis=1)] = 0.0
+        corner = inv[f].ravel()
+        acc = np.stack([np.bincount(corner, weights=np.repeat(fn[:, k], 3), minlength=inv.max() + 1)
+                        for k in range(3)], axis=1)
+        n = acc[inv]
+        n /= np.linalg.norm(n, axis=1, keepdims=True).clip(1e-300)
+        moved = v.copy()
+        moved[finite] = self.rigid(v[finite] + self.deviation(v[finite])[:, None] * n[finite])
+        return trimesh.Trimesh(moved, f.copy(), process=False)
+
+    # -- the report and storage ----------------------------------------------------------------
+    @property
+    def rotation_deg(self) -> float:
+        return float(np.degrees(np.arccos(np.clip((np.trace(self.rotation) - 1) / 2, -1, 1))))
+
+    @property
+    def shift_mm(self) -> float:
+        """How far the pose moves the probed region's centre."""
+        c = self.stats.get("centre", np.zeros(3))
+        return float(np.linalg.norm(self.rigid(np.asarray(c)) - np.asarray(c)))
+
+    def report(self) -> dict:
+        s = self.stats
+        return {"points": int(s.get("points", 0)), "outliers": list(s.get("outliers", [])),
+                "rms_mm": round(float(s.get("rms_mm", 0.0)), 4),
+                "max_mm": round(float(s.get("max_mm", 0.0)), 4),
+                "shift_mm": round(self.shift_mm, 4), "rotation_deg": round(self.rotation_deg, 4),
+                "deviation_max_mm": round(float(s.get("deviation_max_mm", 0.0)), 4),
+                "rigid_rms_mm": round(float(s.get("rigid_rms_mm", 0.0)), 4),
+                "loo_rms_mm": round(float(s.get("loo_rms_mm", 0.0)), 4)}
+
+    def to_json(self) -> dict:
+        stats = {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in self.stats.items()}
+        return {"version": 1, "rotation": self.rotation.tolist(), "translation": self.translation.tolist(),
+                "centres": self.centres.tolist(), "normals": self.normals.tolist(),
+                "weights": self.weights.tolist(), "poly": self.poly.tolist(), "origin": self.origin.tolist(),
+                "axes": self.axes.tolist(), "spacing": self.spacing, "stats": stats}
+
+    @classmethod
+    def from_json(cls, d: dict) -> "Registration":
+        try:
+            arr = lambda key, shape: np.asarray(d[key], dtype=np.float64).reshape(shape)  # noqa: E731
+            reg = cls(arr("rotation", (3, 3)), arr("translation", (3,)), arr("centres", (-1, 3)),
+                      arr("normals", (-1, 3)), arr("weights", (-1,)), arr("poly", (-1,)),
+                      arr("origin", (3,)), arr("axes", (-1, 3)), float(d["spacing"]), dict(d.get("stats", {})))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise RegistrationError(f"registration: not a stored registration ({type(exc).__name__}: {exc})") from None
+        if len(reg.weights) != len(reg.centres) or len(reg.poly) != len(reg.axes) + 1:
+            raise RegistrationError("registration: its spline's sizes do not agree")
+        return reg
+
+
+def fit_registration(plan: ProbePlan, measured: np.ndarray, *, tolerance_mm: float = 0.5,
+                     max_shift_mm: float = 3.0) -> Registration:
+    """The real part from the touches. `measured` (n, 3): where each of the plan's points was
+    touched, in the nominal part frame; a NaN row: the probe did not trigger there.
+
+    Refuses (RegistrationError) with too few touches, a probe that did not trigger inside the
+    boundary, a part further than `max_shift_mm` from where the job has it, or one whose shape
+    is not the job's: more than a few touches further than `tolerance_mm` from the nominal
+    surface once the pose is fitted."""
+    p = np.asarray(plan.points, np.float64).reshape(-1, 3)
+    n = np.asarray(plan.normals, np.float64).reshape(-1, 3)
+    m = np.asarray(measured, np.float64).reshape(-1, 3)
+    inside = np.asarray(plan.inside, bool).reshape(-1)
+    if len(m) != len(p):
+        raise RegistrationError(f"measured: {len(m)} points for a plan of {len(p)}")
+    missed = ~np.isfinite(m).all(axis=1)
+    missed_inside = np.flatnonzero(missed & inside)
+    if len(missed_inside):
+        k = int(missed_inside[0])
+        raise RegistrationError(
+            f"the probe did not trigger at point {k} ({_xyz(p[k])}) where the part should be"
+            f"{f' (nor at {len(missed_inside) - 1} more)' if len(missed_inside) > 1 else ''}: "
+            f"the part is missing, or not the one in the job, or more than a few mm off")
+    use = np.flatnonzero(~missed)
+    if len(use) < MIN_POINTS:
+        raise RegistrationError(f"only {len(use)} probe points touched the part; at least {MIN_POINTS} are needed")
+    pu, nu, mu = p[use], n[use], m[use]
+    R, t, r = _rigid(pu, nu, mu)
+    centre = pu.mean(axis=0)
+    shift = float(np.linalg.norm(centre @ R.T + t - centre))
+    if shift > max_shift_mm:
+        raise RegistrationError(f"the part is {shift:.2f} mm from where the job places it (more than "
+                                f"{max_shift_mm:g} mm): place it again, or check the job's placement")
+    max_out = max(1, int(MAX_OUTLIER_SHARE * len(use)))
+    far = np.flatnonzero(np.abs(r) > tolerance_mm)
+    if len(far) > max_out:
+        k = int(far[np.argmax(np.abs(r[far]))])
+        raise RegistrationError(
+            f"the part is not the one in the job: residual {abs(r[k]):.3f} mm after the rigid fit at "
+            f"point {int(use[k])} ({_xyz(pu[k])}), and {len(far) - 1} more beyond {tolerance_mm:g} mm")
+    keep = np.ones(len(use), bool)
+    keep[far] = False
+    outliers = list(far)
+    for _ in range(2):   # the pose without the outliers, then the field's own outliers, once more
+        R, t, r = _rigid(pu[keep], nu[keep], mu[keep])
+        r_all = np.einsum("ij,ij->i", (mu - t) @ R - pu, nu)
+        x = (mu - t) @ R - r_all[:, None] * nu   # the touch's foot on the nominal tangent plane
+        basis, field_ok = _Basis(x[keep]), True
+        while True:
+            lam, a, b, loo = _choose_smoothing(x[keep], r_all[keep], basis)
+            spread = _robust_scale(loo)
+            worst = int(np.argmax(np.abs(loo)))
+            if (abs(loo[worst]) > max(OUTLIER_MM, OUTLIER_SPREAD * spread) and len(outliers) < max_out
+                    and keep.sum() > MIN_POINTS):
+                idx = np.flatnonzero(keep)[worst]
+                keep[idx] = False
+                outliers.append(int(idx))
+                field_ok = False
+                continue
+            break
+        if field_ok:
+            break
+    xs = x[keep]
+    spacing = float(np.median(cKDTree(xs).query(xs, k=2)[0][:, 1])) if len(xs) > 1 else 1.0
+    fitted = r_all[keep] - lam * a
+    reg = Registration(R, t, xs, nu[keep], a, b, basis.origin, basis.axes, spacing)
+    resid = r_all[keep] - fitted
+    reg.stats = {"points": int(len(use)), "outliers": sorted(int(use[i]) for i in outliers),
+                 "rms_mm": float(np.sqrt(np.mean(resid ** 2))), "max_mm": float(np.abs(resid).max()),
+                 "rigid_rms_mm": float(np.sqrt(np.mean(r_all[keep] ** 2))),
+                 "loo_rms_mm": float(np.sqrt(np.mean(loo ** 2))),
+                 "deviation_max_mm": float(np.abs(fitted).max()), "smoothing": float(lam),
+                 "centre": centre.tolist()}
+    return reg
+
+
+def corrected_inputs(reg: Registration, mesh: trimesh.Trimesh, loops: list[np.ndarray]):
+    """The mesh and boundary loops to slice for the real part."""
+    return reg.apply_mesh(mesh), [reg.apply_points(l) for l in loops]
+
+
+def _xyz(p) -> str:
+    return "(" + ", ".join(f"{c:.3f}" for c in p) + ")"
