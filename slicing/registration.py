@@ -1,7 +1,7 @@
 """Registering the real part: where to probe it, and the real surface fitted to what was touched.
 
     plan_probes(mesh, loops, max_points=60, beyond_mm=1.0) -> ProbePlan
-    fit_registration(plan, measured, tolerance_mm=0.5, max_shift_mm=3.0) -> Registration
+    fit_registration(plan, measured, tolerance_mm=0.3, max_shift_mm=3.0) -> Registration
     reg.apply_mesh(mesh) -> the real surface;  reg.apply_points(points) -> points on it
 
 Frames. Everything here is in the part (mesh) frame of the job, the frame its mesh and boundary
@@ -36,6 +36,7 @@ from scipy.spatial import cKDTree
 
 from .errors import RegistrationError
 
+TOLERANCE_MM = 0.3      # the most the real surface may stand off the mesh once the pose is fitted
 MIN_POINTS = 8          # touches needed: 6 for the pose, and some left to tell a warp from noise
 HUBER = 1.345           # of the residuals' robust spread: the Huber weight's knee
 SCALE_FLOOR = 0.005     # mm: the least spread Huber assumes (probe repeatability is ~3 µm)
@@ -44,11 +45,13 @@ DAMPING = 1e-2          # of one touch's weight: how firmly an unseen pose direc
 ICP_STEP = 1e-7         # mm (and rad at 1 mm): updates smaller than this end the fit
 OUTLIER_MM = 0.04       # mm: a touch its neighbours miss by less than this is never an outlier
 OUTLIER_SPREAD = 6.0    # ... nor by less than this many robust spreads of the others' misses
+BEYOND_SLACK = 2.5      # ... times more for a point beyond the boundary (an extrapolation)
 MAX_OUTLIER_SHARE = 0.05  # of the touches, at most this many (and at least one) may be outliers
 CURVE_WEIGHT = 1.0      # probe spacing shrinks by 1 + this × the angle (rad) the normal turns
                         # over the spacing an even spread would have: more where it curves
 PROBE_CLEAR_DEG = 15.0  # a point whose normal turns more than this within PROBE_CLEAR_MM ...
 PROBE_CLEAR_MM = 0.75   # ... (a crease, a rim) is no place to touch
+INSET = 0.3            # of the probe spacing: inside points keep this far in from the boundary
 BEYOND_SHARE = 0.1      # of the probes, placed beyond the boundary
 FADE = (1.0, 3.0)       # of the probe spacing: beyond the probes the deviation fades out, from
                         # this far from the nearest to zero at this far (the rigid pose stays)
@@ -60,16 +63,25 @@ class ProbePlan:
     points: np.ndarray    # (n, 3)
     normals: np.ndarray   # (n, 3) unit, outward
     inside: np.ndarray    # (n,) bool: inside the boundary; False for the few beyond it
+    # (n, 3, 3) or None: the surface's bending at each point, so a touch a little to one side
+    # of it (the part moved) is measured against the surface there, not the tangent plane: at a
+    # tangential offset u the surface lies ½ uᵀ H u above the plane along the normal
+    hessians: np.ndarray | None = None
 
     def to_json(self) -> dict:
-        return {"points": self.points.tolist(), "normals": self.normals.tolist(),
-                "inside": self.inside.tolist()}
+        out = {"points": self.points.tolist(), "normals": self.normals.tolist(),
+               "inside": self.inside.tolist()}
+        if self.hessians is not None:
+            out["hessians"] = self.hessians.tolist()
+        return out
 
     @classmethod
     def from_json(cls, d: dict) -> "ProbePlan":
+        h = d.get("hessians")
         return cls(np.asarray(d["points"], float).reshape(-1, 3),
                    np.asarray(d["normals"], float).reshape(-1, 3),
-                   np.asarray(d["inside"], bool).reshape(-1))
+                   np.asarray(d["inside"], bool).reshape(-1),
+                   None if h is None else np.asarray(h, float).reshape(-1, 3, 3))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -99,20 +111,44 @@ def plan_probes(mesh: trimesh.Trimesh, loops: list[np.ndarray], max_points: int 
     verts, normals, dist = region.vertices, region.vertex_normals, region.distance
     clear = _clear_to_touch(verts, normals)
     n_beyond = max(0, min(int(round(BEYOND_SHARE * max_points)), max_points - MIN_POINTS)) if beyond_mm > 0 else 0
-    inside = np.flatnonzero((dist > 0.25 * PROBE_CLEAR_MM) & clear)
+    n_in = max_points - n_beyond
+    spacing = np.sqrt(region.area / n_in)   # an even spread's
+    # farthest-point sampling puts a ring on the region's rim; inset, it leaves the rim to the
+    # points beyond the boundary, and the field is fitted across the boundary, not up to it
+    inset = INSET * spacing if n_beyond else 0.25 * PROBE_CLEAR_MM
+    inside = np.flatnonzero((dist > inset) & clear)
     if len(inside) < MIN_POINTS:
         raise RegistrationError(f"boundary: the region has too little surface clear of edges to probe "
                                 f"({len(inside)} places)")
     curv = _curvature(verts, normals)
-    n_in = max_points - n_beyond
-    pick = _spread_points(verts[inside], 1.0 + CURVE_WEIGHT * curv[inside] * np.sqrt(region.area / n_in), n_in)
+    pick = _spread_points(verts[inside], 1.0 + CURVE_WEIGHT * curv[inside] * spacing, n_in)
     pts, nrm = verts[inside][pick], normals[inside][pick]
     if n_beyond:
         bp, bn = _beyond(surface, region, snapped, beyond_mm, n_beyond)
         pts, nrm = np.vstack([pts, bp]), np.vstack([nrm, bn])
     is_in = np.r_[np.ones(len(pick), bool), np.zeros(len(pts) - len(pick), bool)]
     order = _tour(pts)
-    return ProbePlan(pts[order].copy(), nrm[order].copy(), is_in[order].copy())
+    pts, nrm = pts[order], nrm[order]
+    return ProbePlan(pts, nrm, is_in[order], _hessians(pts, nrm, np.asarray(surface.mesh.vertices)))
+
+
+def _hessians(points, normals, verts, k: int = 24):
+    """Each point's surface bending: a quadric h = ½ uᵀ H u + (tilt, offset) fitted in its
+    tangent frame to its k nearest mesh vertices; H as a (3, 3) tangent tensor."""
+    k = min(k, len(verts))
+    _, idx = cKDTree(verts).query(points, k=k)
+    helper = np.where(np.abs(normals[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    t1 = np.cross(normals, helper)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(normals, t1)
+    d = verts[idx] - points[:, None, :]
+    u, v, h = (np.einsum("nkj,nj->nk", d, a) for a in (t1, t2, normals))
+    A = np.stack([0.5 * u * u, u * v, 0.5 * v * v, u, v, np.ones_like(u)], axis=2)
+    AtA = np.einsum("nki,nkj->nij", A, A) + 1e-12 * np.eye(6)
+    c = np.linalg.solve(AtA, np.einsum("nki,nk->ni", A, h)[..., None])[..., 0]
+    T = np.stack([t1, t2], axis=2)                                   # (n, 3, 2)
+    H2 = np.stack([np.stack([c[:, 0], c[:, 1]], 1), np.stack([c[:, 1], c[:, 2]], 1)], 1)
+    return np.einsum("nia,nab,njb->nij", T, H2, T)
 
 
 def _clear_to_touch(verts, normals):
@@ -208,9 +244,23 @@ def _robust_scale(r):
     return max(1.4826 * float(np.median(np.abs(r - np.median(r)))), SCALE_FLOOR)
 
 
-def _rigid(p, n, m, weights_fixed=None):
-    """Pose (R, t) taking the planes (p, n) through the points m, Huber-reweighted; returns
-    R, t and the normal residuals (nominal frame, outward positive) of m against the planes."""
+def _against_surface(R, t, p, n, H, m):
+    """The touches m against the nominal surface under the pose: per touch its normal residual
+    (outward positive), where it lies on the surface (its foot) and the surface's normal there
+    (not unit: first order)."""
+    q = (m - t) @ R          # R^T (m - t): the touches in the nominal frame
+    d = q - p
+    along = np.einsum("ij,ij->i", d, n)
+    u = d - along[:, None] * n
+    Hu = np.einsum("nij,nj->ni", H, u)
+    bend = 0.5 * np.einsum("ni,ni->n", u, Hu)
+    r = along - bend
+    return r, p + u + bend[:, None] * n, n - Hu
+
+
+def _rigid(p, n, H, m):
+    """Pose (R, t) putting the nominal surface (the planned points, normals and bending) through
+    the touches m, Huber-reweighted against an outlier."""
     centre = p.mean(axis=0)
     # A pose the surface cannot tell from another (a dome turned about its own axis) must stay
     # where it is, not run off on the touches' noise: each step is damped as if one touch in
@@ -219,24 +269,20 @@ def _rigid(p, n, m, weights_fixed=None):
     damp = DAMPING * np.diag([reach2] * 3 + [1.0] * 3)
     R, t = np.eye(3), np.zeros(3)
     for _ in range(ICP_ITER):
-        q = (m - t) @ R          # R^T (m - t): the touches in the nominal frame
-        r = np.einsum("ij,ij->i", q - p, n)
+        r, foot, ne = _against_surface(R, t, p, n, H, m)
         s = _robust_scale(r)
         w = np.minimum(1.0, HUBER * s / np.maximum(np.abs(r), 1e-300))
-        if weights_fixed is not None:
-            w = w * weights_fixed
-        # x -> centre + (I + [ω]) (x - centre) + τ moves the plane at p by n·τ + ((p - c) × n)·ω
-        J = np.hstack([np.cross(p - centre, n), n])
+        # x -> c + (I + [ω]) (x - c) + τ moves the surface at the foot by ne·τ + ((foot - c) × ne)·ω
+        J = np.hstack([np.cross(foot - centre, ne), ne])
         A = J.T @ (J * w[:, None]) + damp
         x = np.linalg.solve(A, J.T @ (w * r))
         E = _rot(x[:3])
         # real = R (c + E (x - c) + τ) + t
         t = R @ (centre - E @ centre + x[3:]) + t
         R = R @ E
-        if np.abs(x[3:]).max() < ICP_STEP and np.abs(x[:3]).max() * 1.0 < ICP_STEP:
+        if np.abs(x[3:]).max() < ICP_STEP and np.abs(x[:3]).max() < ICP_STEP:
             break
-    q = (m - t) @ R
-    return R, t, np.einsum("ij,ij->i", q - p, n)
+    return R, t
 
 
 class _Basis:
@@ -258,33 +304,30 @@ def _kernel(a, b):
         return np.where(r > 0, r * r * np.log(np.maximum(r, 1e-300)), 0.0)
 
 
-def _spline(x, d, basis, lam):
-    """Smoothing thin-plate spline d(x) ≈ K a + P b; returns (a, b, leave-one-out residuals)."""
-    n = len(x)
+def _smoothing_spline(x, d, basis):
+    """The smoothing thin-plate spline d(x) ≈ K a + P b whose smoothing has the least
+    leave-one-out error: (smoothing, a, b, leave-one-out residuals).
+
+    In the null space of Pᵀ (the side conditions Pᵀ a = 0) the spline is a ridge regression:
+    with Q2ᵀ K Q2 = U Λ Uᵀ and V = Q2 U, a = V (Λ + λ)⁻¹ Vᵀ d, the residual d - fit is λ a and
+    the hat matrix's I - H is λ V (Λ + λ)⁻¹ Vᵀ, so every leave-one-out residual a_i / (I - H)_ii
+    of a whole grid of λ comes from one eigen-decomposition."""
     K, P = _kernel(x, x), basis.poly(x)
     k = P.shape[1]
-    A = np.zeros((n + k, n + k))
-    A[:n, :n], A[:n, n:], A[n:, :n] = K + lam * np.eye(n), P, P.T
-    inv = np.linalg.pinv(A)
-    coef = inv[:, :n] @ d
-    a, b = coef[:n], coef[n:]
-    # fitted = d - lam·a, so the hat matrix is I - lam·inv[:n, :n]
-    h = 1.0 - lam * np.diag(inv[:n, :n])
-    loo = (lam * a) / np.maximum(1.0 - h, 1e-12)
-    return a, b, loo
-
-
-def _choose_smoothing(x, d, basis):
-    """The smoothing with the least leave-one-out error, over a log grid scaled to the kernel."""
-    K = _kernel(x, x)
-    scale = max(float(np.abs(K).mean()), 1e-12)
-    best = None
-    for lam in scale * np.logspace(-9, 1, 31):
-        a, b, loo = _spline(x, d, basis, lam)
-        err = float(np.mean(loo ** 2))
-        if best is None or err < best[0] - 1e-15:
-            best = (err, lam, a, b, loo)
-    return best[1:]
+    Q = np.linalg.qr(P, mode="complete")[0]
+    Q2 = Q[:, k:]
+    lam_k, U = np.linalg.eigh(Q2.T @ K @ Q2)
+    lam_k = np.maximum(lam_k, 0.0)
+    V = Q2 @ U
+    g = V.T @ d
+    grid = max(float(np.abs(lam_k).max()), 1e-12) * np.logspace(-10, 1, 45)
+    inv = 1.0 / (lam_k[:, None] + grid[None, :])          # (n-k, L)
+    a = V @ (g[:, None] * inv)                               # (n, L)
+    loo = a / np.maximum((V * V) @ inv, 1e-300)
+    best = int(np.argmin(np.mean(loo * loo, axis=0)))
+    lam, a, loo = float(grid[best]), a[:, best], loo[:, best]
+    b = np.linalg.lstsq(P, d - K @ a - lam * a, rcond=None)[0]
+    return lam, a, b, loo
 
 
 @dataclass
@@ -373,10 +416,10 @@ class Registration:
         return {"points": int(s.get("points", 0)), "outliers": list(s.get("outliers", [])),
                 "rms_mm": round(float(s.get("rms_mm", 0.0)), 4),
                 "max_mm": round(float(s.get("max_mm", 0.0)), 4),
+                "fit_rms_mm": round(float(s.get("fit_rms_mm", 0.0)), 4),
                 "shift_mm": round(self.shift_mm, 4), "rotation_deg": round(self.rotation_deg, 4),
                 "deviation_max_mm": round(float(s.get("deviation_max_mm", 0.0)), 4),
-                "rigid_rms_mm": round(float(s.get("rigid_rms_mm", 0.0)), 4),
-                "loo_rms_mm": round(float(s.get("loo_rms_mm", 0.0)), 4)}
+                "rigid_rms_mm": round(float(s.get("rigid_rms_mm", 0.0)), 4)}
 
     def to_json(self) -> dict:
         stats = {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in self.stats.items()}
@@ -399,7 +442,7 @@ class Registration:
         return reg
 
 
-def fit_registration(plan: ProbePlan, measured: np.ndarray, *, tolerance_mm: float = 0.5,
+def fit_registration(plan: ProbePlan, measured: np.ndarray, *, tolerance_mm: float = TOLERANCE_MM,
                      max_shift_mm: float = 3.0) -> Registration:
     """The real part from the touches. `measured` (n, 3): where each of the plan's points was
     touched, in the nominal part frame; a NaN row: the probe did not trigger there.
@@ -425,13 +468,11 @@ def fit_registration(plan: ProbePlan, measured: np.ndarray, *, tolerance_mm: flo
     use = np.flatnonzero(~missed)
     if len(use) < MIN_POINTS:
         raise RegistrationError(f"only {len(use)} probe points touched the part; at least {MIN_POINTS} are needed")
-    pu, nu, mu = p[use], n[use], m[use]
-    R, t, r = _rigid(pu, nu, mu)
-    centre = pu.mean(axis=0)
-    shift = float(np.linalg.norm(centre @ R.T + t - centre))
-    if shift > max_shift_mm:
-        raise RegistrationError(f"the part is {shift:.2f} mm from where the job places it (more than "
-                                f"{max_shift_mm:g} mm): place it again, or check the job's placement")
+    H = np.zeros((len(p), 3, 3)) if plan.hessians is None else np.asarray(plan.hessians, np.float64)
+    pu, nu, mu, Hu = p[use], n[use], m[use], H[use]
+    R, t = _rigid(pu, nu, Hu, mu)
+    r, foot, _ = _against_surface(R, t, pu, nu, Hu, mu)
+    # the shape first: a part that is not the job's can drag the pose far off as well
     max_out = max(1, int(MAX_OUTLIER_SHARE * len(use)))
     far = np.flatnonzero(np.abs(r) > tolerance_mm)
     if len(far) > max_out:
@@ -439,37 +480,44 @@ def fit_registration(plan: ProbePlan, measured: np.ndarray, *, tolerance_mm: flo
         raise RegistrationError(
             f"the part is not the one in the job: residual {abs(r[k]):.3f} mm after the rigid fit at "
             f"point {int(use[k])} ({_xyz(pu[k])}), and {len(far) - 1} more beyond {tolerance_mm:g} mm")
+    centre = pu.mean(axis=0)
+    shift = float(np.linalg.norm(centre @ R.T + t - centre))
+    if shift > max_shift_mm:
+        raise RegistrationError(f"the part is {shift:.2f} mm from where the job places it (more than "
+                                f"{max_shift_mm:g} mm): place it again, or check the job's placement")
     keep = np.ones(len(use), bool)
     keep[far] = False
     outliers = list(far)
-    for _ in range(2):   # the pose without the outliers, then the field's own outliers, once more
-        R, t, r = _rigid(pu[keep], nu[keep], mu[keep])
-        r_all = np.einsum("ij,ij->i", (mu - t) @ R - pu, nu)
-        x = (mu - t) @ R - r_all[:, None] * nu   # the touch's foot on the nominal tangent plane
-        basis, field_ok = _Basis(x[keep]), True
+    # a point beyond the boundary is predicted from one side only: it may miss by more
+    slack_all = np.where(inside[use], 1.0, BEYOND_SLACK)
+    for _ in range(2):   # the pose without the outliers; again if the field finds more of them
+        R, t = _rigid(pu[keep], nu[keep], Hu[keep], mu[keep])
+        r, foot, _ = _against_surface(R, t, pu, nu, Hu, mu)
+        basis, found = _Basis(foot[keep]), False
         while True:
-            lam, a, b, loo = _choose_smoothing(x[keep], r_all[keep], basis)
-            spread = _robust_scale(loo)
-            worst = int(np.argmax(np.abs(loo)))
-            if (abs(loo[worst]) > max(OUTLIER_MM, OUTLIER_SPREAD * spread) and len(outliers) < max_out
-                    and keep.sum() > MIN_POINTS):
-                idx = np.flatnonzero(keep)[worst]
-                keep[idx] = False
-                outliers.append(int(idx))
-                field_ok = False
-                continue
+            lam, a, b, loo = _smoothing_spline(foot[keep], r[keep], basis)
+            limit = max(OUTLIER_MM, OUTLIER_SPREAD * _robust_scale(loo)) * slack_all[keep]
+            worst = int(np.argmax(np.abs(loo) / limit))
+            if abs(loo[worst]) <= limit[worst] or len(outliers) >= max_out or keep.sum() <= MIN_POINTS:
+                break
+            idx = int(np.flatnonzero(keep)[worst])
+            keep[idx] = False
+            outliers.append(idx)
+            found = True
+        if not found:
             break
-        if field_ok:
-            break
+    x, r_all = foot, r
     xs = x[keep]
     spacing = float(np.median(cKDTree(xs).query(xs, k=2)[0][:, 1])) if len(xs) > 1 else 1.0
     fitted = r_all[keep] - lam * a
     reg = Registration(R, t, xs, nu[keep], a, b, basis.origin, basis.axes, spacing)
     resid = r_all[keep] - fitted
+    # rms_mm, max_mm: each touch against the surface fitted without it (leave-one-out): the
+    # fitted surface passes (nearly) through every touch, so its own residuals tell nothing
     reg.stats = {"points": int(len(use)), "outliers": sorted(int(use[i]) for i in outliers),
-                 "rms_mm": float(np.sqrt(np.mean(resid ** 2))), "max_mm": float(np.abs(resid).max()),
+                 "rms_mm": float(np.sqrt(np.mean(loo ** 2))), "max_mm": float(np.abs(loo).max()),
+                 "fit_rms_mm": float(np.sqrt(np.mean(resid ** 2))),
                  "rigid_rms_mm": float(np.sqrt(np.mean(r_all[keep] ** 2))),
-                 "loo_rms_mm": float(np.sqrt(np.mean(loo ** 2))),
                  "deviation_max_mm": float(np.abs(fitted).max()), "smoothing": float(lam),
                  "centre": centre.tolist()}
     return reg
