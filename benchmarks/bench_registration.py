@@ -177,6 +177,8 @@ def main() -> int:
             refused = bool(case.get("wrong"))
             ok &= refused
             print(f"\n{name}: refused in {t_fit * 1000:.0f} ms ({'as it must be' if refused else 'WRONGLY'}): {exc}")
+            print(f"  tip height error  without registration: median {before['median_mm']:.4f}  "
+                  f"p99 {before['p99_mm']:.4f} mm")
             rows.append({"case": name, "refused": str(exc), "before": before, "fit_s": t_fit})
             continue
         t_fit = time.perf_counter() - t
@@ -195,9 +197,13 @@ def main() -> int:
         rows.append({"case": name, "before": before, "after": after, "registration": reg.report(),
                      "plan_s": t_plan, "fit_s": t_fit, "slice_s": t_slice, "passed": passed})
         r = reg.report()
-        print(f"\n{name}: fit in {t_fit * 1000:.0f} ms: shift {r['shift_mm']:.3f} mm, rotation "
-              f"{r['rotation_deg']:.3f}°, deviation up to {r['deviation_max_mm']:.3f} mm, touches "
-              f"{r['points']} (outliers {r['outliers']}), leave-one-out rms {r['rms_mm']:.4f} mm")
+        c = np.asarray(reg.stats["centre"])
+        true_shift = np.linalg.norm(c @ _rot(np.radians(case.get("tilt", 0.0)) * TILT_AXIS).T
+                                    + np.asarray(case.get("shift", (0.0, 0.0, 0.0))) - c)
+        print(f"\n{name}: fit in {t_fit * 1000:.0f} ms: shift {r['shift_mm']:.3f} mm (made "
+              f"{true_shift:.3f}), rotation {r['rotation_deg']:.3f}° (made {case.get('tilt', 0.0):g}), "
+              f"deviation up to {r['deviation_max_mm']:.3f} mm, touches {r['points']} (outliers "
+              f"{r['outliers']}), leave-one-out rms {r['rms_mm']:.4f} mm")
         print(f"  tip height error  before: median {before['median_mm']:.4f}  p99 {before['p99_mm']:.4f}  "
               f"max {before['max_mm']:.4f} mm")
         print(f"                    after:  median {after['median_mm']:.4f}  p99 {after['p99_mm']:.4f}  "

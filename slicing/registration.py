@@ -20,11 +20,17 @@ with the job's nominal placement on that same corrected mesh (its collision mode
 verify too). Nothing else in slicing/ knows about registration: one layer and every skin layer
 ride on whatever surface they are given.
 
-The fit: a robust (Huber-weighted, iteratively reweighted) point-to-plane least squares for the
-pose against the planned points' tangent planes, damped so a direction the surface cannot tell
-(a dome turning about its own centre) stays at zero; then a thin-plate spline of the normal
-residuals with its smoothing chosen by leave-one-out, which also finds the odd bad touch (a
-probe point its neighbours do not predict) and sets it aside. See docs/calibration.md.
+The fit: a robust (Huber-weighted, iteratively reweighted) least squares of the touches'
+normal distances to the nominal surface near the planned points (taken to second order: the
+plan carries each point's bending), in which a pose direction the surface cannot tell (a dome
+turned about its own axis) stays at zero; then a thin-plate spline of the normal residuals with
+its smoothing chosen by leave-one-out, which also finds the odd bad touch (a probe point its
+neighbours do not predict) and sets it aside. Method, figures: docs/calibration.md.
+
+Beyond the brief's interface: ``ProbePlan.hessians`` (optional; None: tangent planes),
+``ProbePlan.to_json``/``from_json``, ``Registration.deviation(x)`` and ``rigid(x)``, and
+``corrected_inputs(reg, mesh, loops)``; the report also holds ``outliers``, ``fit_rms_mm`` and
+``rigid_rms_mm``, and ``rms_mm``/``max_mm`` are leave-one-out misses.
 """
 from __future__ import annotations
 
@@ -41,7 +47,8 @@ MIN_POINTS = 8          # touches needed: 6 for the pose, and some left to tell 
 HUBER = 1.345           # of the residuals' robust spread: the Huber weight's knee
 SCALE_FLOOR = 0.005     # mm: the least spread Huber assumes (probe repeatability is ~3 µm)
 ICP_ITER = 60
-DAMPING = 1e-2          # of one touch's weight: how firmly an unseen pose direction is held
+DAMPING = 1e-2          # of one touch's weight: how much each step of the pose fit is held back
+UNSEEN_MM2 = 1e-3       # mm²: a pose direction the touches tell less than this of stays put
 ICP_STEP = 1e-7         # mm (and rad at 1 mm): updates smaller than this end the fit
 OUTLIER_MM = 0.04       # mm: a touch its neighbours miss by less than this is never an outlier
 OUTLIER_SPREAD = 6.0    # ... nor by less than this many robust spreads of the others' misses
@@ -262,20 +269,25 @@ def _rigid(p, n, H, m):
     """Pose (R, t) putting the nominal surface (the planned points, normals and bending) through
     the touches m, Huber-reweighted against an outlier."""
     centre = p.mean(axis=0)
-    # A pose the surface cannot tell from another (a dome turned about its own axis) must stay
-    # where it is, not run off on the touches' noise: each step is damped as if one touch in
-    # DAMPING's share held the region still (rotations scaled by the region's reach).
-    reach2 = float(np.mean(np.sum((p - centre) ** 2, axis=1)))
-    damp = DAMPING * np.diag([reach2] * 3 + [1.0] * 3)
+    # The pose in terms of the motion it gives the region's points: a rotation scaled by the
+    # region's reach. Each step is damped (Levenberg-Marquardt) as if DAMPING's share of one
+    # touch held the region still, and takes no part in a direction whose millimetre of motion
+    # changes the touches' squared misses by less than UNSEEN_MM2 (the probe's own noise over
+    # a hundred touches): a pose the surface cannot tell from another (a dome turned about its
+    # own axis) stays at zero, rather than run off on the mesh's facets or the warp's pull.
+    reach = max(float(np.sqrt(np.mean(np.sum((p - centre) ** 2, axis=1)))), 1e-6)
+    unscale = np.r_[np.full(3, 1.0 / reach), np.ones(3)]
     R, t = np.eye(3), np.zeros(3)
     for _ in range(ICP_ITER):
         r, foot, ne = _against_surface(R, t, p, n, H, m)
         s = _robust_scale(r)
         w = np.minimum(1.0, HUBER * s / np.maximum(np.abs(r), 1e-300))
         # x -> c + (I + [ω]) (x - c) + τ moves the surface at the foot by ne·τ + ((foot - c) × ne)·ω
-        J = np.hstack([np.cross(foot - centre, ne), ne])
-        A = J.T @ (J * w[:, None]) + damp
-        x = np.linalg.solve(A, J.T @ (w * r))
+        J = np.hstack([np.cross(foot - centre, ne), ne]) * unscale
+        ev, V = np.linalg.eigh(J.T @ (J * w[:, None]))
+        seen = ev > UNSEEN_MM2
+        step = V[:, seen] @ ((V[:, seen].T @ (J.T @ (w * r))) / (ev[seen] + DAMPING))
+        x = step * unscale
         E = _rot(x[:3])
         # real = R (c + E (x - c) + τ) + t
         t = R @ (centre - E @ centre + x[3:]) + t
