@@ -57,6 +57,20 @@ class SimulatorConfig(_Section):
     # How many times faster than real time moves, dwells and heating run (inf: instantly).
     speed: float = Field(1.0, gt=0)
     dialect: Literal["rrf", "marlin"] = "rrf"
+    # The part really on the platter (a mesh in the job's mesh frame, placed as the job's
+    # placement says), which the simulated probe touches: a registration finds how it differs
+    # from the job's mesh. None: the part is the job's mesh itself.
+    part: str | None = None
+
+    @field_validator("part")
+    @classmethod
+    def _mesh_file(cls, v: str | None) -> str | None:
+        if v is None:
+            return v
+        from c5xd.jobs.files import MESH_TYPES
+        if Path(v).suffix.lower().lstrip(".") not in MESH_TYPES:
+            raise ValueError(f"{v!r} is not a mesh file ({', '.join(MESH_TYPES)})")
+        return v
 
 
 class AuthConfig(_Section):
@@ -216,6 +230,13 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
         config = Config.model_validate(data)
     except ValidationError as exc:
         raise ConfigError(describe_validation_error(exc, where)) from None
+    if config.simulator.part is not None:
+        part = Path(config.simulator.part).expanduser()
+        if not part.is_absolute():
+            part = (Path(path).resolve().parent if path is not None else Path.cwd()) / part
+        if not part.is_file():
+            raise ConfigError(f"{where}: option 'simulator.part': no mesh file {str(part)!r}")
+        config.simulator.part = str(part)
     if path is not None and not Path(config.machine).is_absolute():
         # fixed now, relative to the file; left as it is when nothing matches, for
         # check_machine to say so

@@ -18,6 +18,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="drive the built-in simulated printer (also when no printer port is set)")
     p.add_argument("--sim-speed", type=float, metavar="N",
                    help="the simulator runs N times faster than real time")
+    p.add_argument("--sim-part", metavar="FILE",
+                   help="the part really on the simulated platter (a mesh in the job's mesh "
+                        "frame), which its probe touches; default: the job's own mesh")
     p.add_argument("--host", help="listen on this address (default 127.0.0.1)")
     p.add_argument("--port", type=int, help=f"listen on this TCP port (default {DEFAULT_PORT}; 0 = any free)")
     p.add_argument("--state-dir", metavar="DIR", help="where the database and job files live")
@@ -34,6 +37,7 @@ def main(argv: list[str] | None = None) -> int:
         config = load_config(args.config, {
             "server.host": args.host, "server.port": args.port, "state_dir": args.state_dir,
             "simulator.enabled": args.simulate, "simulator.speed": args.sim_speed,
+            "simulator.part": args.sim_part,
             "machine": args.machine})
         check_machine(config)
     except ConfigError as exc:

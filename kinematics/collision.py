@@ -230,3 +230,34 @@ def check_collisions(plan, machine, mesh=None, placement=None) -> dict:
                  "pose": np.round(kin.to_firmware(poses[i:i + 1])[0], 4).tolist()}
     return {"checked_poses": int(len(poses)), "first": first,
             "solids": [s.name for s in head.solids], "part_checked": mesh is not None}
+
+
+def check_poses(machine, poses: np.ndarray, mesh=None, placement=None) -> np.ndarray:
+    """Rows of ``poses`` (model poses, each on its own: a probe's, not a path's) at which a head
+    solid reaches into the part (``mesh`` placed by ``placement``) or the platter; the nozzle
+    tip's own face may rest on a surface, as a probe's tip does at its touch."""
+    head = machine.config.head
+    kin = machine.kinematics
+    poses = np.atleast_2d(np.asarray(poses, float))
+    if not head.solids or not len(poses):
+        return np.zeros(0, np.int64)
+    targets = [_platter_samples(machine.config.platter.diameter)]
+    if mesh is not None:
+        targets.append(_part_samples(mesh, placement))
+    tip_M = poses[:, :3]
+    bad = np.zeros(len(poses), bool)
+    for solid in head.solids:
+        centre, radius = _bounding_ball(solid, head.clearance)
+        spacing = COARSE_MM if radius > LARGE_MM else SAMPLE_MM
+        centres_P = kin.unplace(tip_M + centre, poses)
+        for pts in targets:
+            pts = _thin(pts, spacing / 2)
+            lists = cKDTree(pts).query_ball_point(centres_P, radius)
+            counts = np.fromiter((len(x) for x in lists), np.int64, len(lists))
+            if not counts.any():
+                continue
+            cand = np.concatenate([np.asarray(x, np.int64) for x in lists if len(x)])
+            row = np.repeat(np.arange(len(poses)), counts)
+            depth = _inside(solid, kin.place(pts[cand], poses[row]) - tip_M[row], head.clearance)
+            bad[row[depth > 1e-6]] = True
+    return np.flatnonzero(bad)

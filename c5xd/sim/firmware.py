@@ -522,9 +522,13 @@ class Firmware:
         self.heaters_off()
 
     # ---- probing ---------------------------------------------------------------------------
-    def _probe_noise(self) -> float:
-        sigma = self.truth.probe_noise
+    def _probe_noise(self, on_part: bool = False) -> float:
+        sigma = self.truth.part_noise if on_part else self.truth.probe_noise
         return float(self.rng.normal(0.0, sigma)) if sigma > 0 else 0.0
+
+    def _touch(self, start, end):
+        return self.truth.touch(start, end, *self.angles(),
+                                self.truth.tool_z_error.get(self.tool, 0.0))
 
     async def _G30(self, words: dict):
         """Probe straight down at the current (or given) X Y; report the trigger height."""
@@ -532,13 +536,12 @@ class Firmware:
         x, y, z = self.lin
         start = [words.get(x, self.pos[x]), words.get(y, self.pos[y]), self.pos[z]]
         end = [start[0], start[1], self.limits.z[0]]
-        hit = self.truth.first_contact(start, end, *self.angles(),
-                                       self.truth.tool_z_error.get(self.tool, 0.0))
+        hit, on_part = self._touch(start, end)
         self.pos[x], self.pos[y] = start[0], start[1]
         if hit is None:
             self.say(self.dialect.probe_failed())
             return None
-        self.say(self.dialect.probe(start[0], start[1], float(hit[2]) + self._probe_noise()))
+        self.say(self.dialect.probe(start[0], start[1], float(hit[2]) + self._probe_noise(on_part)))
         return None
 
     async def _G38_2(self, words: dict):
@@ -546,13 +549,12 @@ class Firmware:
         await self._drain()
         target = self._target(words)
         start = [self.pos[a] for a in self.lin]
-        hit = self.truth.first_contact(start, [target[a] for a in self.lin], *self.angles(),
-                                       self.truth.tool_z_error.get(self.tool, 0.0))
+        end = [target[a] for a in self.lin]
+        hit, on_part = self._touch(start, end)
         if hit is None:
             self.say(self.dialect.probe_failed())
             return None
-        end = [target[a] for a in self.lin]
-        noisy = hit + self._probe_noise() * (np.asarray(end) - start) / max(1e-9, math.dist(start, end))
+        noisy = hit + self._probe_noise(on_part) * (np.asarray(end) - start) / max(1e-9, math.dist(start, end))
         self.pos.update(zip(self.lin, (float(v) for v in noisy)))
         return None
 

@@ -9,6 +9,11 @@ the difference.
 Solids (all in P, all vectorised ``contains(points (n, 3)) -> bool (n,)``): the platter disc, a
 cylindrical reference block standing on it, and an optional part (a dome) used to check that
 pause/resume moves never take the nozzle through the print.
+
+The real part a job prints on (``part_mesh``, a :class:`PartMesh` placed in P) is a surface, not
+a solid: a probe moving along a segment touches it where the segment first crosses one of its
+triangles (one vectorised Möller–Trumbore test over them all), with ``part_noise`` of repeatable
+noise along the probe's direction, as a touch probe repeats to a few microns.
 """
 from __future__ import annotations
 
@@ -49,6 +54,33 @@ class Dome:
 
 
 @dataclass
+class PartMesh:
+    """A triangle mesh in P (already placed): the part really on the platter."""
+    vertices: np.ndarray      # (n, 3)
+    faces: np.ndarray         # (m, 3)
+
+    def __post_init__(self):
+        tri = np.asarray(self.vertices, float)[np.asarray(self.faces, np.int64)]
+        self._v0 = tri[:, 0]
+        self._e1, self._e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+
+    def first_hit(self, start: np.ndarray, end: np.ndarray) -> float | None:
+        """The fraction along start->end (P) where it first crosses a triangle, or None."""
+        d = np.asarray(end, float) - np.asarray(start, float)
+        p = np.cross(d, self._e2)
+        det = np.einsum("ij,ij->i", self._e1, p)
+        ok = np.abs(det) > 1e-12
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        s = np.asarray(start, float) - self._v0
+        u = np.einsum("ij,ij->i", s, p) * inv
+        q = np.cross(s, self._e1)
+        v = (q @ d) * inv
+        t = np.einsum("ij,ij->i", self._e2, q) * inv
+        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= 1)
+        return float(t[hit].min()) if hit.any() else None
+
+
+@dataclass
 class MachineTruth:
     """Where the axes and the solids really are (machine frame M, mm)."""
     c_a: tuple = (0.0, 0.0, 0.0)
@@ -62,6 +94,8 @@ class MachineTruth:
     #: true tool-tip error per tool (mm, +z = tip higher than the firmware believes)
     tool_z_error: dict = field(default_factory=dict)
     probe_noise: float = 0.0
+    part_mesh: PartMesh | None = None
+    part_noise: float = 0.003       # mm (1 sigma) on a touch of part_mesh
 
     def to_platter(self, xyz: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Machine-frame tip points (n, 3) at angles (n,) -> platter-frame points (n, 3)."""
@@ -88,13 +122,25 @@ class MachineTruth:
         return inside
 
     def first_contact(self, start, end, a: float, b: float, tool_error: float = 0.0):
-        """First point on the machine-frame segment start->end where the true tip touches a solid.
+        """First point on the machine-frame segment start->end where the true tip touches a solid
+        or the part's surface: the commanded position at contact (numpy (3,)) or None."""
+        return self.touch(start, end, a, b, tool_error)[0]
 
-        Returns the commanded position at contact (numpy (3,)) or None. Sampling then bisection:
-        resolution far below a micron, no per-sample Python loop.
-        """
+    def touch(self, start, end, a: float, b: float, tool_error: float = 0.0):
+        """(commanded position at the first contact or None, whether it is the part's surface)."""
         start, end = np.asarray(start, float), np.asarray(end, float)
         offset = np.array([0.0, 0.0, tool_error])
+        on_part = self._part_contact(start + offset, end + offset, a, b)
+        if on_part is not None:     # a solid may still stand before the part along the way
+            end = start + on_part * (end - start)
+        solid = self._solid_contact(start, end, a, b, offset)
+        if solid is not None or on_part is None:
+            return solid, False
+        return end, True
+
+    def _solid_contact(self, start, end, a: float, b: float, offset):
+        """Sampling then bisection against the solids: resolution far below a micron, no
+        per-sample Python loop."""
         length = float(np.linalg.norm(end - start))
         n = max(2, int(length / 0.05) + 2)
         t = np.linspace(0.0, 1.0, n)
@@ -114,6 +160,12 @@ class MachineTruth:
             else:
                 lo = mid
         return start + lo * (end - start)
+
+    def _part_contact(self, start, end, a: float, b: float) -> float | None:
+        if self.part_mesh is None:
+            return None
+        ends = self.to_platter(np.array([start, end]), a, b)
+        return self.part_mesh.first_hit(ends[0], ends[1])
 
 
 def _rotations(axis, degrees: np.ndarray) -> np.ndarray:
