@@ -50,3 +50,6 @@ class Daemon(Protocol):
 
     @property
     def queue(self) -> Any: ...
+
+    @property
+    def registration(self) -> Any: ...

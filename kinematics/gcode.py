@@ -88,6 +88,14 @@ def _script(template: str, values: dict, field: str) -> str:
     return "\n".join(line for line in text.splitlines() if line.strip())
 
 
+def start_lines(machine: Machine, job_name: str = "job") -> list[str]:
+    """The start script's commands as a job's G-code has them (homing, heating, the job's tool
+    and, on Klipper, its extra axes registered): what the daemon runs before probing a part."""
+    from kinematics.gcode_words import clean
+    text = _script(machine.config.gcode.start, template_values(machine, job_name), "register_axes")
+    return [line for line in map(clean, text.splitlines()) if line]
+
+
 class _Writer:
     def __init__(self, machine: Machine, plan: Plan, job_name: str, placement):
         self.machine, self.plan, self.job = machine, plan, job_name

@@ -60,6 +60,11 @@ class SliceSettings(BaseModel):
                              description="the machine's tool to print with (default: its conformal_tool)")
     material: str | None = Field(None, min_length=1, max_length=64,
                                  description="one of the machine's materials (default: the tool's)")
+    # the daemon's, not slicing's: whether the part is probed and the layers re-sliced on its
+    # real surface before printing (c5xd/probing/registrations.py)
+    registration: Literal["off", "probe"] = Field(
+        "off", description="probe: before the first layer the daemon probes the part, fits its "
+                           "real pose and shape, and prints on that surface; off: on the mesh")
     # where the part sits on the platter; slicing works in the part frame and ignores it, the
     # kinematics, collision check and verify use it (kinematics/placement.py)
     placement: Literal["identity", "auto", "machine", "base"] | list[list[float]] | None = Field(

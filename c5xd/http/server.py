@@ -31,6 +31,7 @@ if TYPE_CHECKING:
     from c5xd.jobs.store import JobManager
     from c5xd.machine.model import Machine
     from c5xd.probing.offsets import Calibration
+    from c5xd.probing.registrations import PartRegistration
     from c5xd.printer.printer import Printer
     from c5xd.printer.progress import ProgressModel
     from c5xd.jobs.queue import JobQueue
@@ -90,6 +91,8 @@ class Server:
         from c5xd.printer.heaters import Heaters
         self.components["heaters"] = Heaters(self)
         self.components["calibration"] = Calibration(self)
+        from c5xd.probing.registrations import PartRegistration
+        self.components["registration"] = PartRegistration(self)
         self.components["slicer"] = Slicer(self)
         self.components["jobs"] = JobManager(self)
         self.components["queue"] = JobQueue(self)
@@ -119,6 +122,10 @@ class Server:
     @property
     def calibration(self) -> "Calibration":
         return self.components["calibration"]
+
+    @property
+    def registration(self) -> "PartRegistration":
+        return self.components["registration"]
 
     @property
     def slicer(self) -> "Slicer":

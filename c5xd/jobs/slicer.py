@@ -186,9 +186,15 @@ def toolpath_gcode(toolpath_path: str, mesh_path: str, options: dict, machine,
 
 
 def slice_job(job_dir: str, mesh_path: str, settings: dict, machine,
-              calibration: dict | None, job_name: str) -> dict:
+              calibration: dict | None, job_name: str, registration: str | None = None) -> dict:
     """Slice one conformal job and write its tool-path file, G-code and report. ``machine``:
-    the daemon's nominal model (loaded once, sent here), ``calibration`` the offsets on it."""
+    the daemon's nominal model (loaded once, sent here), ``calibration`` the offsets on it.
+
+    With ``registration`` (``slicing.registration.Registration.to_json()``: the part as probed,
+    in the mesh's frame) every layer is sliced on the corrected surface, and the tool-path's
+    kinematics, collision check and verify run against it; the placement stays the one the
+    nominal mesh resolves to, since that is where the part was put and the probing measured
+    its deviation from."""
     job_dir = Path(job_dir)
     progress = _Progress(job_dir)
     try:
@@ -200,20 +206,20 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine,
         progress(0.02, "slicing")
         parsed = SliceSettings.parse(settings)
         machine = machine.with_job(parsed.tool, parsed.material)   # the job's tool and material
-        tp = slice_files(mesh_path, str(job_dir / "boundary.json"), parsed,
-                         progress=progress.span(0.02, 0.7))
+        from slicing.io import load_mesh
+        nominal = mesh = load_mesh(mesh_path, units=parsed.units)
+        if registration is None:
+            tp = slice_files(mesh_path, str(job_dir / "boundary.json"), parsed,
+                             progress=progress.span(0.02, 0.7))
+        else:
+            tp, mesh = _slice_registered(nominal, job_dir / "boundary.json", parsed, registration,
+                                         progress.span(0.02, 0.7))
         toolpath = tp.to_dict()
         _write_json(job_dir / "toolpath.json", toolpath)
         progress(0.7, "writing G-code")
         from kinematics.verify import require_verified
-        from slicing.io import load_mesh
-        mesh = load_mesh(mesh_path, units=parsed.units)
-        from kinematics.placement import base_extents, join_base, resolve_placement
-        base_path = job_dir / BASE_FILE
-        base_text = base_path.read_text(encoding="utf-8", errors="replace") if base_path.exists() else None
-        base = base_extents(base_text, machine) if base_text is not None else None
-        how = parsed.placement if parsed.placement is not None or base is None else "base"
-        placement, placed = resolve_placement(how, mesh.vertices, mesh.faces, machine, base=base)
+        from kinematics.placement import join_base
+        placement, placed, base_text, base = job_placement(job_dir, parsed, nominal, machine)
         res = toolpath_to_gcode(toolpath, machine, job_name=job_name, mesh=mesh,
                                 placement=placement)
         res.report["placement"] = placed
@@ -241,6 +247,31 @@ def slice_job(job_dir: str, mesh_path: str, settings: dict, machine,
     except Exception as exc:
         return {"error": f"internal error while slicing ({type(exc).__name__}): {exc}",
                 "internal": True}
+
+
+def job_placement(job_dir: Path, parsed, mesh, machine):
+    """Where a job's part sits on the platter: (4x4, the report's facts, the base G-code's
+    text and extents, or None for both without a base part)."""
+    from kinematics.placement import base_extents, resolve_placement
+    base_path = Path(job_dir) / BASE_FILE
+    base_text = base_path.read_text(encoding="utf-8", errors="replace") if base_path.exists() else None
+    base = base_extents(base_text, machine) if base_text is not None else None
+    how = parsed.placement if parsed.placement is not None or base is None else "base"
+    placement, placed = resolve_placement(how, mesh.vertices, mesh.faces, machine, base=base)
+    return placement, placed, base_text, base
+
+
+def _slice_registered(mesh, boundary_path: Path, parsed, registration: str, progress):
+    """The tool-path on the surface a registration found, and that surface (a mesh in the
+    nominal part frame): the mesh and the boundary moved onto the part as probed."""
+    from slicing import load_boundary
+    from slicing.entry import slice_surface
+    from slicing.io import UNITS
+    from slicing.registration import Registration
+    reg = Registration.from_json(registration)
+    loops = [reg.apply_points(l * UNITS[parsed.units]) for l in load_boundary(str(boundary_path))]
+    corrected = reg.apply_mesh(mesh)
+    return slice_surface(corrected, loops, parsed, progress=progress), corrected
 
 
 # ---------------------------------------------------------------------------------------------

@@ -169,7 +169,8 @@ class JobManager:
             summary="Cancel a job: stop its slicing or its print, or take it off the queue")
         reg("GET", "/api/jobs/{id}/files/{file}", self.handle_file, tag="jobs",
             response_type="application/octet-stream",
-            summary="Download a job file: mesh, boundary, settings, toolpath, gcode, report, base")
+            summary="Download a job file: mesh, boundary, settings, toolpath, gcode, report, base; "
+                    "a registered job's nominal (its G-code before registration) and registration")
         reg("GET", "/api/jobs/{id}/export", self.handle_export, tag="jobs",
             response_type="application/zip",
             summary="Export the job as one self-contained file (zip) to submit again later")
@@ -443,8 +444,8 @@ class JobManager:
         if key == "settings":
             return web.json_response(job["settings"])
         if key not in (*FILES, "mesh"):
-            raise not_found(f"no file {key!r}; files are mesh, boundary, settings, toolpath, "
-                            f"gcode, report")
+            raise not_found(f"no file {key!r}; files are mesh, settings, "
+                            f"{', '.join(FILES)}")
         path = mesh_file(d) if key == "mesh" else d / FILES[key]
         if path is None or not path.exists():
             raise not_found(f"job {job['id']} has no {key} file (yet): it is {job['state']}")
@@ -499,7 +500,7 @@ class JobManager:
                           finished=None, revision=job["revision"] + 1)
             old = self.transition(job["id"], "queued", history="settings changed: re-slicing",
                                   **fields)
-            for key in ("toolpath", "gcode", "report"):   # the old slice's, never a print's
+            for key in ("toolpath", "gcode", "report", "nominal"):   # the old slice's, never a print's
                 (self.storage.job_dir(job["id"]) / FILES[key]).unlink(missing_ok=True)
             self._announce(job["id"], old, "queued")     # the slicer starts on it
         elif fields:

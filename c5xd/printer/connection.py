@@ -62,6 +62,10 @@ class Connection:
         self._halted: str | None = None  # set by an emergency stop until the link reconnects
         self._console = 0                # console commands under way: the poll waits for them
         self._routine: str | None = None  # a calibration routine under way
+        # one more each time the machine may have lost its homing or been handled: a (re)opened
+        # link, a reconnect after the port vanished, an emergency stop (what a part's
+        # registration is valid for: c5xd/probing/registrations.py)
+        self.generation = 0
         self._on_wire: Callable[[str, str], None] | None = None   # on the link thread
         self._on_event = on_event
         self._on_console = on_console
@@ -104,6 +108,7 @@ class Connection:
     def halt(self, reason: str) -> None:
         """An emergency stop: nothing more goes to the firmware until a reconnect."""
         self._halted = reason
+        self.generation += 1
 
     def listen_wire(self, hook: Callable[[str, str], None] | None) -> None:
         """``hook(direction, text)`` for every line sent or received, on the link thread."""
@@ -170,6 +175,7 @@ class Connection:
             self._set("error", f"cannot connect to {port}: {type(exc).__name__}: {exc}")
             return
         self._halted = None
+        self.generation += 1
         self._set("connected", None)
         self.server.bus.emit("printer:ready")
 
@@ -240,6 +246,19 @@ class Connection:
         """``await routine(link, **params)`` on the link thread (a calibration's probing: its
         hundreds of commands never cross threads one by one)."""
         return await self._there(routine, self._live(), **params)
+
+    async def place_sim_part(self, vertices, faces) -> bool:
+        """The simulated printer only: the part really on its platter (platter frame), which its
+        probe touches from now on. False (nothing done) when the printer is a real one."""
+        if self.sim is None:
+            return False
+        from c5xd.sim.geometry import PartMesh
+        part = await asyncio.to_thread(PartMesh, vertices, faces)
+
+        async def there():
+            self.sim.firmware.truth.part_mesh = part
+        await self._there(there)
+        return True
 
     def status(self) -> dict:
         """The link's status (read from this thread: it copies what it reads)."""
@@ -349,6 +368,8 @@ class Connection:
             self._on_console(direction, text)
 
     def _event(self, name: str, data: dict) -> None:
+        if name in ("disconnected", "reconnected", "emergency_stop"):
+            self.generation += 1
         if name == "disconnected":
             reason = (data or {}).get("reason") or "port closed"
             self._state, self._error = "disconnected", reason

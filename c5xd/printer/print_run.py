@@ -106,6 +106,7 @@ class PrintRun:
         self.max_delay = 0.0  # from an "ok" to the next line sent: the host's own reaction
         self.max_gap_at: tuple[int, float] | None = None  # (acked lines, wall time) at the gap
         self.timing = False   # set once the link has the job (begin_timing)
+        self.registering = None   # the part's probing under way (a RoutineRun), before streaming
 
     def begin_timing(self) -> None:
         """The link has the job: gaps count from here (on the link thread). Before, the file
@@ -223,6 +224,14 @@ class PrintRunner:
         final, reason = "failed", None
         saver = result = None
         try:
+            if (run.job.get("settings") or {}).get("registration") == "probe":
+                # probed and sliced on the part as it is, before its G-code is read: what
+                # prints is the corrected G-code (c5xd/probing/registrations.py)
+                failed = await self.server.registration.before_print(run)
+                if failed is not None:
+                    final = "cancelled" if run.cancel_requested else "failed"
+                    reason = f"{failed}; nothing was printed"
+                    return
             from c5xd.jobs.files import FILES
             path = self.storage.job_dir(job_id) / FILES["gcode"]
             # read from disk as it streams (c5xd/printer/gcode_file.py), never held whole in memory
@@ -321,6 +330,9 @@ class PrintRunner:
         if job_id is not None and run.job["id"] != job_id:
             raise conflict(f"job {job_id} is not the one printing")
         if not run.streaming.is_set() and not run.cancel_requested:
+            if run.registering is not None:
+                raise conflict(f"job {run.job['id']} is probing its part (registration): "
+                               "cancel it, or wait until it prints")
             try:  # the job was just started: its G-code is still being read
                 await asyncio.wait_for(run.streaming.wait(), 30)
             except asyncio.TimeoutError:
@@ -352,6 +364,8 @@ class PrintRunner:
         run = self.run
         if run is not None and not run.streaming.is_set():
             run.cancel_requested = True  # _print sees it before streaming
+            if run.registering is not None:     # probing the part: no command after this one
+                run.registering.ask_stop()
         run = await self._require_run(job_id)
         run.cancel_requested = True
         if run.streaming.is_set():

@@ -175,3 +175,81 @@ def probe_tool(machine) -> int:
         raise ProbingError("the machine config has no probe tool (a tool of kind: probe): "
                            "registration needs one")
     return int(tool.number)
+
+
+# ---- in a worker process (c5xd/jobs/workers.py): errors come back as data ---------------------
+MAX_PROBES = 60
+
+
+def prepare_probing(job_dir: str, mesh_path: str, settings: dict, machine, calibration,
+                    job_name: str, sim_part: str | None, simulated: bool,
+                    max_points: int = MAX_PROBES) -> dict:
+    """A job's probe plan (``slicing.registration.plan_probes``), its probe moves on the
+    calibrated machine, the part's placement, the start script's lines (homing, heating), the
+    probe tool, and on the simulator the real part placed in the platter frame (``sim_part``,
+    or the job's mesh)."""
+    try:
+        from pathlib import Path
+        from c5xd.jobs.slicer import job_placement
+        from kinematics.gcode import start_lines
+        from slicing import SliceSettings, load_boundary, load_mesh
+        from slicing.io import UNITS
+        from slicing.registration import plan_probes
+        if calibration:
+            machine = machine.with_calibration(calibration)
+        parsed = SliceSettings.parse(settings)
+        machine = machine.with_job(parsed.tool, parsed.material)
+        mesh = load_mesh(mesh_path, units=parsed.units)
+        loops = [l * UNITS[parsed.units] for l in load_boundary(str(Path(job_dir) / "boundary.json"))]
+        T, _, _, _ = job_placement(Path(job_dir), parsed, mesh, machine)
+        tool = probe_tool(machine)
+        plan = plan_probes(mesh, loops, max_points=max_points)
+        moves = probe_moves(machine, T, plan.points, plan.normals, mesh=mesh)
+        out = {"plan": plan, "moves": moves, "placement": np.asarray(T, float),
+               "start": start_lines(machine, job_name), "probe_tool": tool, "sim_part": None}
+        if simulated:
+            real = load_mesh(sim_part, units=parsed.units, process=False) if sim_part else mesh
+            out["sim_part"] = (placed(np.asarray(real.vertices, float), T),
+                               np.asarray(real.faces, np.int64))
+        return out
+    except ValueError as exc:       # the libraries' user-facing errors, RegistrationError too
+        return {"error": " ".join(str(exc).split())}
+
+
+def fit_probed(plan, moves: ProbeMoves, machine, calibration, placement, z_touch,
+               mesh_path: str, units: str) -> dict:
+    """The touches fitted (``slicing.registration.fit_registration``): the registration as
+    JSON, its report, and for the dashboard the probed points with their deviation along the
+    normal and the deviation at every face of the mesh (in the mesh's face order)."""
+    try:
+        from slicing import load_mesh
+        from slicing.registration import fit_registration
+        if calibration:
+            machine = machine.with_calibration(calibration)
+        measured = np.full((len(plan.points), 3), np.nan)
+        measured[moves.index] = contact_points(machine, placement, moves.poses, z_touch)
+        inside = np.asarray(plan.inside, bool)
+        probed = np.zeros(len(plan.points), bool)
+        probed[moves.index] = True
+        missing = np.flatnonzero(probed & inside & ~np.isfinite(measured).all(axis=1))
+        if len(missing):
+            p = np.round(np.asarray(plan.points)[missing[0]], 2).tolist()
+            raise ProbingError(
+                f"{len(missing)} of {int((probed & inside).sum())} probes inside the region did "
+                f"not touch the part within {OVERTRAVEL_MM:g} mm of where the mesh has it (the "
+                f"first at {p} in the part frame): the part is missing, it is the wrong part, "
+                "or it sits more than a few millimetres off; nothing was printed")
+        reg = fit_registration(plan, measured)
+        normals = np.asarray(plan.normals, float)
+        along = np.einsum("ij,ij->i", measured - np.asarray(plan.points, float), normals)
+        mesh = load_mesh(mesh_path, units=units, process=False)
+        centres = np.asarray(mesh.vertices, float)[np.asarray(mesh.faces)].mean(axis=1)
+        moved = reg.apply_points(centres) - centres
+        face_dev = np.einsum("ij,ij->i", moved, np.asarray(mesh.face_normals, float))
+        return {"json": reg.to_json(), "report": reg.report(),
+                "points": np.where(np.isfinite(measured), measured, None).tolist(),
+                "nominal": np.asarray(plan.points, float).tolist(),
+                "deviation_mm": [None if not np.isfinite(v) else round(float(v), 4) for v in along],
+                "face_deviation_mm": np.round(face_dev, 4).tolist()}
+    except ValueError as exc:
+        return {"error": " ".join(str(exc).split())}
