@@ -186,7 +186,7 @@ def toolpath_gcode(toolpath_path: str, mesh_path: str, options: dict, machine,
 
 
 def slice_job(job_dir: str, mesh_path: str, settings: dict, machine,
-              calibration: dict | None, job_name: str, registration: str | None = None) -> dict:
+              calibration: dict | None, job_name: str, registration: dict | None = None) -> dict:
     """Slice one conformal job and write its tool-path file, G-code and report. ``machine``:
     the daemon's nominal model (loaded once, sent here), ``calibration`` the offsets on it.
 
@@ -261,16 +261,15 @@ def job_placement(job_dir: Path, parsed, mesh, machine):
     return placement, placed, base_text, base
 
 
-def _slice_registered(mesh, boundary_path: Path, parsed, registration: str, progress):
+def _slice_registered(mesh, boundary_path: Path, parsed, registration: dict, progress):
     """The tool-path on the surface a registration found, and that surface (a mesh in the
     nominal part frame): the mesh and the boundary moved onto the part as probed."""
     from slicing import load_boundary
     from slicing.entry import slice_surface
     from slicing.io import UNITS
-    from slicing.registration import Registration
-    reg = Registration.from_json(registration)
-    loops = [reg.apply_points(l * UNITS[parsed.units]) for l in load_boundary(str(boundary_path))]
-    corrected = reg.apply_mesh(mesh)
+    from slicing.registration import Registration, corrected_inputs
+    loops = [l * UNITS[parsed.units] for l in load_boundary(str(boundary_path))]
+    corrected, loops = corrected_inputs(Registration.from_json(registration), mesh, loops)
     return slice_surface(corrected, loops, parsed, progress=progress), corrected
 
 

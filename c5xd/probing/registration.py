@@ -228,17 +228,6 @@ def fit_probed(plan, moves: ProbeMoves, machine, calibration, placement, z_touch
             machine = machine.with_calibration(calibration)
         measured = np.full((len(plan.points), 3), np.nan)
         measured[moves.index] = contact_points(machine, placement, moves.poses, z_touch)
-        inside = np.asarray(plan.inside, bool)
-        probed = np.zeros(len(plan.points), bool)
-        probed[moves.index] = True
-        missing = np.flatnonzero(probed & inside & ~np.isfinite(measured).all(axis=1))
-        if len(missing):
-            p = np.round(np.asarray(plan.points)[missing[0]], 2).tolist()
-            raise ProbingError(
-                f"{len(missing)} of {int((probed & inside).sum())} probes inside the region did "
-                f"not touch the part within {OVERTRAVEL_MM:g} mm of where the mesh has it (the "
-                f"first at {p} in the part frame): the part is missing, it is the wrong part, "
-                "or it sits more than a few millimetres off; nothing was printed")
         reg = fit_registration(plan, measured)
         normals = np.asarray(plan.normals, float)
         along = np.einsum("ij,ij->i", measured - np.asarray(plan.points, float), normals)
