@@ -220,7 +220,8 @@ class JobManager:
         jid = job["id"]
         d = self.storage.job_dir(jid)
         files = {}
-        for key in ("mesh", "boundary", "gcode", "toolpath", "report", "base"):
+        for key in ("mesh", "boundary", "gcode", "toolpath", "report", "base", "nominal",
+                    "registration"):
             path = mesh_file(d) if key == "mesh" else d / FILES[key]
             if path is not None and path.exists():
                 files[key] = f"/api/jobs/{jid}/files/{key}"

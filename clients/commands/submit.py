@@ -20,6 +20,9 @@ def add_arguments(p) -> None:
     p.add_argument("--gcode", action="store_true", help="FILE is G-code whatever its extension")
     p.add_argument("--name", help="the job's name (default: the file's name)")
     add_slicing_options(p)
+    p.add_argument("--registration", choices=("off", "probe"),
+                   help="probe: before the first layer the printer probes the part, fits its "
+                        "real pose and shape, and prints on that surface (default off)")
     p.add_argument("--print", action="store_true", dest="print_",
                    help="print it once it is ready (sliced) and the printer is free; otherwise "
                         "it waits at ready for `c5x start ID` (unless queue.autostart is on)")
@@ -62,6 +65,8 @@ def run(args) -> int:
         elif getattr(args, "placement", None):
             raise ValueError("c5x submit: --placement takes auto, machine, identity or base (a matrix goes in "
                              "--settings)")
+        if args.registration:
+            settings["registration"] = args.registration
         fields["settings"] = json.dumps(settings)
         files = {"mesh": path, "boundary": Path(args.boundary)}
         if getattr(args, "base", None):   # the whole part: the base's G-code printed first

@@ -475,6 +475,8 @@ function renderJob() {
   // one still slicing is asked for now and prints once it is sliced.
   $("btn-j-start").hidden = !WAITING.includes(job.state);
   $("btn-j-start").textContent = job.state === "ready" ? "Print" : "Print when sliced";
+  $("btn-j-register").hidden = job.kind !== "conformal" || !["ready", "done", "failed", "cancelled"].includes(job.state)
+    || !job.files.gcode;
   $("btn-j-cancel").disabled = FINAL.includes(job.state);
   $("btn-j-remove").disabled = printing;
   for (const [id, file] of [["j-gcode", job.files.gcode], ["j-export", `/api/jobs/${job.id}/export`]]) {
@@ -493,6 +495,14 @@ $("btn-j-cancel").addEventListener("click", act(async () => {
 $("btn-j-remove").addEventListener("click", act(() => removeJob(state.selected)));
 $("btn-j-start").addEventListener("click", act(async () => {
   onJob(await api("POST", `/api/jobs/${state.selected}/start`));
+}));
+$("btn-j-register").addEventListener("click", act(async () => {
+  const id = state.selected;
+  notice("Probing the part…", "info");
+  const r = await api("POST", `/api/jobs/${id}/register`);
+  notice(`Registered: ${r.registration.probes} probes, shift ${num(r.registration.shift_mm, 3)} mm, ` +
+         `tilt ${num(r.registration.rotation_deg, 3)}°.`, "info");
+  onJob(await api("GET", `/api/jobs/${id}`));
 }));
 
 // -- apps asking for a key (OctoPrint's application keys: Home Assistant, Cura, ...) ------------
@@ -523,11 +533,14 @@ function renderAppKeys(requests, keys) {
 }
 
 async function loadPreview(job) {
-  if (preview.id !== job.id || preview.revision !== job.revision) {
-    preview = {id: job.id, mesh: false, toolpath: false, revision: job.revision};
+  // a registration slices the job again on the part as probed: a new tool-path to draw
+  const registered = job.report?.registration?.time ?? null;
+  if (preview.id !== job.id || preview.revision !== job.revision || preview.registered !== registered) {
+    preview = {id: job.id, mesh: false, toolpath: false, revision: job.revision, registered};
     $("j-placement").textContent = "";
     jobView.clearMesh();
     $("j-legend").hidden = true;
+    $("j-devlegend").hidden = true;
   }
   const printing = job.state === "printing" || job.state === "paused";
   if (job.kind !== "conformal") {
@@ -562,8 +575,32 @@ async function loadPreview(job) {
     $("j-wmax").textContent = range.max.toFixed(2);
     $("j-legend").hidden = false;
   }
+  if (!preview.deviation && job.files.registration) {
+    preview.deviation = true;
+    showDeviation(await api("GET", job.files.registration));
+  }
   showPrinted(job);
   await loadPlacement(job);
+}
+
+// The part as probed (GET files/registration): the mesh coloured by how far the real surface
+// lies off it along its normals (blue in, red out, white on it), and the probed points as
+// dots in the same colours, so what the part really is shows before the layer prints.
+function showDeviation(reg) {
+  const faces = reg.face_deviation_mm || [], dev = reg.deviation_mm || [];
+  const span = Math.max(1e-3, ...faces.map(Math.abs), ...dev.filter(v => v !== null).map(Math.abs));
+  jobView.setMeshColours(faces.map(v => devColour(v / span)));
+  const pts = reg.points.map((p, i) => [p, dev[i]]).filter(([p]) => p && p[0] !== null);
+  jobView.setLines("probes", [pts.map(([p]) => p)], [pts.map(([, v]) => devColour((v || 0) / span))],
+                   {points: true, size: 9, over: true});
+  $("j-devmin").textContent = (-span).toFixed(3);
+  $("j-devmax").textContent = "+" + span.toFixed(3);
+  $("j-devlegend").hidden = false;
+}
+function devColour(t) {   // -1 blue, 0 white, +1 red (the legend's ramp)
+  t = Math.max(-1, Math.min(1, t));
+  const w = [0.92, 0.92, 0.92], end = t < 0 ? [0.16, 0.35, 0.86] : [0.86, 0.2, 0.16], f = Math.abs(t);
+  return [0, 1, 2].map(i => w[i] + (end[i] - w[i]) * f);
 }
 
 // Where the part sits on the platter (the daemon resolves the job's placement: identity, auto,
@@ -623,6 +660,10 @@ const REPORT_ROWS = [
   ["Filament", r => num(r.gcode?.filament_mm, 1, " mm")],
   ["Collision", r => r.gcode?.collision && (r.gcode.collision.first ? `at ${JSON.stringify(r.gcode.collision.first)}` : "none found")],
   ["Warnings", r => r.gcode?.warnings && (r.gcode.warnings.join("; ") || "none")],
+  ["Registration", r => r.registration && `${r.registration.probes} probes in ${num(r.registration.probe_seconds, 1, " s")}` +
+    `${r.registration.reused ? " (reused)" : ""}: shift ${num(r.registration.shift_mm, 3, " mm")}, ` +
+    `tilt ${num(r.registration.rotation_deg, 3, "°")}, deviation up to ${num(r.registration.deviation_max_mm, 3, " mm")}, ` +
+    `fit rms ${num(r.registration.loo_rms_mm ?? r.registration.rms_mm, 4, " mm")}`],
 ];
 const pct = v => (v === undefined || v === null) ? null : (v * 100).toFixed(2) + " %";
 const num = (v, d, unit = "") => (v === undefined || v === null) ? null : (+v).toFixed(d) + unit;
@@ -791,7 +832,8 @@ function jobSettings() {
   }
   const patterns = list("f-patterns");
   if (patterns.length) { out.patterns = patterns; delete out.pattern; }
-  for (const [key, id] of [["tool", "f-tool"], ["material", "f-material"], ["placement", "f-placement"]])
+  for (const [key, id] of [["tool", "f-tool"], ["material", "f-material"], ["placement", "f-placement"],
+                           ["registration", "f-registration"]])
     if ($(id).value) out[key] = $(id).value;
   return out;
 }

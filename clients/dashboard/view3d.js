@@ -58,11 +58,13 @@ function rampColour(t) {
   return [a[0] + (b[0] - a[0]) * f, a[1] + (b[1] - a[1]) * f, a[2] + (b[2] - a[2]) * f];
 }
 
-const MESH_VS = `attribute vec3 p; attribute vec3 n; uniform mat4 mvp; varying vec3 vn;
-void main() { vn = n; gl_Position = mvp * vec4(p, 1.0); }`;
-const MESH_FS = `precision mediump float; varying vec3 vn; uniform vec3 light;
-void main() { float d = abs(dot(normalize(vn), light));
-  gl_FragColor = vec4(vec3(0.35, 0.39, 0.45) + vec3(0.45, 0.45, 0.42) * d, 1.0); }`;
+const MESH_VS = `attribute vec3 p; attribute vec3 n; attribute vec3 c; uniform mat4 mvp;
+varying vec3 vn; varying vec3 vc; void main() { vn = n; vc = c; gl_Position = mvp * vec4(p, 1.0); }`;
+// tinted: the mesh's own colours (a deviation map), shaded; else the part's greys
+const MESH_FS = `precision mediump float; varying vec3 vn; varying vec3 vc; uniform vec3 light;
+uniform float tinted; void main() { float d = abs(dot(normalize(vn), light));
+  vec3 grey = vec3(0.35, 0.39, 0.45) + vec3(0.45, 0.45, 0.42) * d;
+  gl_FragColor = vec4(mix(grey, vc * (0.45 + 0.55 * d), tinted), 1.0); }`;
 const LINE_VS = `attribute vec3 p; attribute vec3 c; uniform mat4 mvp; uniform float size;
 varying vec3 vc; void main() { vc = c; gl_Position = mvp * vec4(p, 1.0); gl_PointSize = size; }`;
 const LINE_FS = `precision mediump float; varying vec3 vc; void main() { gl_FragColor = vec4(vc, 1.0); }`;
@@ -131,8 +133,22 @@ class View3D {
     if (this.gl) {
       this.mesh.pbuf = this._buffer(positions);
       this.mesh.nbuf = this._buffer(normals);
+      this.mesh.cbuf = this.mesh.nbuf;   // unused while untinted
     }
     this.fit();
+  }
+
+  // A colour [r, g, b] per triangle (in the mesh's triangle order); null: the part's greys.
+  setMeshColours(perTriangle) {
+    if (!this.mesh) return;
+    this.mesh.colours = perTriangle;
+    if (perTriangle && this.gl) {
+      const n = this.mesh.count / 3, c = new Float32Array(n * 9);
+      for (let t = 0; t < Math.min(n, perTriangle.length); t++)
+        for (let k = 0; k < 3; k++) c.set(perTriangle[t], t * 9 + 3 * k);
+      this.mesh.cbuf = this._buffer(c);
+    }
+    this.draw();
   }
 
   clearMesh() { this.mesh = null; this.bounds = null; this.layers = {}; this.model = null; this.draw(); }
@@ -409,6 +425,8 @@ class View3D {
       gl.uniform3fv(gl.getUniformLocation(p, "light"), V3.norm(V3.sub(this.eye(), this.target)));
       this._attr(p, "p", this.mesh.pbuf);
       this._attr(p, "n", this.mesh.nbuf);
+      this._attr(p, "c", this.mesh.cbuf);
+      gl.uniform1f(gl.getUniformLocation(p, "tinted"), this.mesh.colours ? 1 : 0);
       // Pushed back a little so lines lying on the surface are not hidden in it.
       gl.enable(gl.POLYGON_OFFSET_FILL);
       gl.polygonOffset(1, 1);

@@ -131,10 +131,12 @@ def test_submit_conformal_status_queue_move_and_remove(daemon, env, tmp_path):
     settings = tmp_path / "s.json"
     settings.write_text(json.dumps({"pattern": "contour", "width": 0.5}))
     r = c5x("submit", str(EXAMPLE / "buzzer.stl"), "--boundary", str(EXAMPLE / "boundary.json"),
-            "--settings", str(settings), "--width", "0.6", "--name", "cli buzzer", "--json", env=env)
+            "--settings", str(settings), "--width", "0.6", "--name", "cli buzzer",
+            "--registration", "probe", "--json", env=env)
     assert r.returncode == 0, r.stderr
     job = json.loads(r.stdout)
     assert job["name"] == "cli buzzer" and job["settings"]["width"] == 0.6  # the flag wins
+    assert job["settings"]["registration"] == "probe"
     a = job_id(c5x("submit", str(gcode_file(tmp_path, 20, "a.gcode")), env=env).stdout)
     b = job_id(c5x("submit", str(gcode_file(tmp_path, 20, "b.gcode")), env=env).stdout)
     listing = c5x("queue", env=env).stdout
