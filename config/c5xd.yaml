@@ -21,6 +21,9 @@ simulator:
   enabled: false           # true (or --simulate): the simulator even when printer.port is set
   speed: 1.0               # moves, dwells and heating run this many times faster (--sim-speed)
   dialect: rrf             # rrf or marlin
+  part: null               # the part really on the platter (a mesh in the job's mesh frame, placed
+                           # as the job says), which the simulated probe touches (--sim-part);
+                           # null: the job's own mesh
 
 # The machine model: a bundled machine's name (`c5x machines` lists them) or a kinematics YAML
 # file; a relative path is looked up next to this file, then in the current folder.

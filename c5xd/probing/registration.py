@@ -116,6 +116,29 @@ def probe_moves(machine, placement, points, normals, *, mesh=None, approach: flo
                       left_out=left_out)
 
 
+def probing_seconds(machine, moves: ProbeMoves, feed: float = PROBE_FEED) -> float:
+    """How long the probing takes on the machine at its axes' speed limits (each move as long
+    as its slowest axis, the travel feed capping the linear axes, the probe's descent at its
+    feed the whole way to the touch): the routine's own moves, from the safe height back to it."""
+    kin = machine.kinematics
+    limit = np.minimum(kin.max_speeds, np.where(kin.rotary, np.inf, TRAVEL_FEED / 60.0))
+    fw = moves.firmware
+    prev = np.r_[fw[0, :3], np.zeros(fw.shape[1] - 3)]
+    prev[2] = moves.safe_z
+    total = 0.0
+    for i, q in enumerate(fw):
+        up = prev.copy()
+        up[2] = moves.safe_z
+        turned = np.r_[up[:3], q[3:]]
+        over = np.r_[q[:2], moves.safe_z, q[3:]]
+        start = np.r_[q[:2], moves.z_start[i], q[3:]]
+        for a, b in ((prev, up), (up, turned), (turned, over), (over, start)):
+            total += float(np.max(np.abs(b - a) / limit))
+        total += 2.0 * (moves.z_start[i] - moves.poses[i, 2]) / (feed / 60.0)   # down, back up
+        prev = start
+    return total
+
+
 def contact_points(machine, placement, poses: np.ndarray, z_touch: np.ndarray) -> np.ndarray:
     """Touches (machine Z under each pose; NaN: none) -> contact points in the nominal part
     frame (NaN rows where there was no touch)."""
@@ -206,7 +229,8 @@ def prepare_probing(job_dir: str, mesh_path: str, settings: dict, machine, calib
         plan = plan_probes(mesh, loops, max_points=max_points)
         moves = probe_moves(machine, T, plan.points, plan.normals, mesh=mesh)
         out = {"plan": plan, "moves": moves, "placement": np.asarray(T, float),
-               "start": start_lines(machine, job_name), "probe_tool": tool, "sim_part": None}
+               "start": start_lines(machine, job_name), "probe_tool": tool, "sim_part": None,
+               "machine_seconds": probing_seconds(machine, moves)}
         if simulated:
             real = load_mesh(sim_part, units=parsed.units, process=False) if sim_part else mesh
             out["sim_part"] = (placed(np.asarray(real.vertices, float), T),

@@ -215,10 +215,13 @@ class PartRegistration:
         summary = {**_figures(fit["report"]), "probes": int(len(moves.poses)),
                    "left_out": [{"point": i, "why": w} for i, w in moves.left_out],
                    "probe_seconds": round(probe_seconds, 2),
+                   # what it takes at the machine's own speeds (the simulator runs faster)
+                   "probe_seconds_machine": round(prep["machine_seconds"], 1),
                    "seconds": round(time.monotonic() - started, 2),
                    "time": time.time(), "key": key, "reused": False}
         return {"json": fit["json"], "summary": summary,
-                "file": {"summary": summary, "fit": fit["report"], "points": fit["points"],
+                "file": {"summary": summary, "fit": fit["report"], "registration": fit["json"],
+                         "points": fit["points"],
                          "nominal": fit["nominal"], "deviation_mm": fit["deviation_mm"],
                          "face_deviation_mm": fit["face_deviation_mm"],
                          "placement": np.asarray(prep["placement"]).tolist()}}

@@ -95,11 +95,12 @@ def test_a_deviated_part_is_probed_fitted_and_printed_on(tmp_path, real_part):
             assert key in reg, (key, reg)
         assert 8 <= reg["points"] <= 60 and reg["probes"] <= 60
         assert probes(d) == reg["probes"]
-        # what was built in: 0.3 mm along X at the region, 0.6° of tilt, a warp of 0.15 mm
-        assert reg["rotation_deg"] == pytest.approx(TILT_DEG, abs=0.15)
-        assert 0.15 < reg["shift_mm"] < 0.6
+        # the part was found moved and warped (how the pose and the field share a dome's
+        # tilt is the fit's to choose: the surface they give is what is checked below)
+        assert 0.1 < reg["shift_mm"] < 1.0 and reg["rotation_deg"] > 0.1
         assert 0.03 < reg["deviation_max_mm"] < 0.3
         assert reg["rms_mm"] < 0.02 and not reg["reused"]
+        assert reg["probe_seconds_machine"] < 600
         printed = d.get(f"/api/jobs/{job_id}/files/gcode").text
         assert printed != unregistered
         assert d.get(f"/api/jobs/{job_id}/files/nominal").text == unregistered
@@ -113,6 +114,21 @@ def test_a_deviated_part_is_probed_fitted_and_printed_on(tmp_path, real_part):
         assert len(stored["points"]) == len(stored["nominal"]) == len(stored["deviation_mm"])
         mesh = trimesh.load(EXAMPLE / "buzzer.stl", process=False)
         assert len(stored["face_deviation_mm"]) == len(mesh.faces)
+        # the touches, by forward kinematics, lie on the real part (its 3 µm of probe noise)
+        real = trimesh.load(real_part, process=False)
+        touched = np.array([p for p in stored["points"] if p is not None and p[0] is not None])
+        assert len(touched) == reg["probes"]
+        assert np.abs(trimesh.proximity.closest_point(real, touched)[1]).max() < 0.015
+        # and the surface the layer was sliced on is the real one, where the mesh is not
+        from slicing.registration import Registration
+        corrected = Registration.from_json(stored["registration"]).apply_mesh(mesh)
+        v = np.asarray(mesh.vertices)
+        region = np.flatnonzero((np.hypot(v[:, 0], v[:, 1]) < 17.0) & (v[:, 2] > 12.6))[::7]
+        before = trimesh.proximity.closest_point(real, v[region])[1]
+        after = trimesh.proximity.closest_point(real, np.asarray(corrected.vertices)[region])[1]
+        assert np.percentile(before, 90) > 0.15      # a dome moved sideways is off mostly at its sides
+        assert np.percentile(after, 99) < 0.03 and np.median(after) < 0.01, \
+            (np.median(after), np.percentile(after, 99))
     finally:
         d.stop()
 
