@@ -9,12 +9,19 @@ next block is read ahead in a thread of its own: reading 2,048 lines is millisec
 (tens under load), which the link thread would otherwise spend with the firmware's buffer
 draining (the longest gap of a print came at block boundaries).
 
+The file is opened once per print and read by position (``os.pread``: the stream's thread and
+the read-ahead share the descriptor without a seek between them). Opening it again for every
+block made each block a chance to fail: with the daemon's descriptors used up (a flood of
+half-open connections), the print failed ``[Errno 24] Too many open files`` at its next block.
+
 Items are ``(index, command)``, the command as ``clean_line`` leaves it (no comment, no checksum
 or line number of the file's own): what ``Link.stream`` sends, as it numbers the lists it is
 given; ``file_line(index)`` is the command's line in the file.
 """
 from __future__ import annotations
 
+import os
+import threading
 from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
@@ -46,6 +53,22 @@ def _lines(fh, offset: int):
         rest = data[start:]
 
 
+class _At:
+    """A descriptor read by position: ``seek`` and ``read`` as ``_lines`` uses them, without
+    moving the descriptor's own offset (two threads read it)."""
+
+    def __init__(self, fd: int):
+        self.fd, self.pos = fd, 0
+
+    def seek(self, offset: int) -> None:
+        self.pos = offset
+
+    def read(self, size: int) -> bytes:
+        data = os.pread(self.fd, size, self.pos)
+        self.pos += len(data)
+        return data
+
+
 def _command(raw: bytes) -> str:
     s = raw.strip()
     if not s or s[:1] == b";":
@@ -58,8 +81,11 @@ def _command(raw: bytes) -> str:
 class GcodeFile(Sequence):
     cleaned = True      # Link.stream takes it as it is, without a cleaned copy
 
-    def __init__(self, path: Path, offsets: np.ndarray, lines: np.ndarray, count: int):
+    def __init__(self, path: Path, offsets: np.ndarray, lines: np.ndarray, count: int,
+                 fd: int | None = None):
         self.path = Path(path)
+        self._fd = fd           # owned from here: closed by close()
+        self._fd_lock = threading.Lock()
         self._offsets, self._first_lines, self._count = offsets, lines, count
         self._cache: dict[int, tuple[list[tuple[int, str]], list[int]]] = {}
         self._ahead: tuple[int, Future] | None = None     # (block, its read under way)
@@ -69,14 +95,19 @@ class GcodeFile(Sequence):
     def scan(cls, path: Path) -> "GcodeFile":
         """One pass: the byte offset and file line number of every BLOCK-th command."""
         offsets, first_lines, count = [], [], 0
-        with open(path, "rb") as fh:
-            for number, (offset, raw) in enumerate(_lines(fh, 0), 1):
+        fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC)
+        try:
+            for number, (offset, raw) in enumerate(_lines(_At(fd), 0), 1):
                 if _command(raw):
                     if count % BLOCK == 0:
                         offsets.append(offset)
                         first_lines.append(number)
                     count += 1
-        return cls(path, np.array(offsets, dtype=np.int64), np.array(first_lines, dtype=np.int64), count)
+        except BaseException:
+            os.close(fd)
+            raise
+        return cls(path, np.array(offsets, dtype=np.int64), np.array(first_lines, dtype=np.int64),
+                   count, fd)
 
     def __len__(self) -> int:
         return self._count
@@ -109,24 +140,41 @@ class GcodeFile(Sequence):
         return self._cache[block]
 
     def _read(self, block: int) -> tuple[list[tuple[int, str]], list[int]]:
-        """A block's commands and their file lines (a file handle of its own: the read ahead
-        runs in another thread)."""
+        """A block's commands and their file lines (read by position: the read ahead runs in
+        another thread on the same descriptor)."""
         commands: list[tuple[int, str]] = []
         lines: list[int] = []
         index, number = block * BLOCK, int(self._first_lines[block])
-        with open(self.path, "rb") as fh:
-            for _, raw in _lines(fh, int(self._offsets[block])):
-                command = _command(raw)
-                if command:
-                    commands.append((index + len(commands), command))
-                    lines.append(number)
-                    if len(commands) == BLOCK:
-                        break
-                number += 1
+        for _, raw in _lines(_At(self._descriptor()), int(self._offsets[block])):
+            command = _command(raw)
+            if command:
+                commands.append((index + len(commands), command))
+                lines.append(number)
+                if len(commands) == BLOCK:
+                    break
+            number += 1
         return commands, lines
 
+    def _descriptor(self) -> int:
+        with self._fd_lock:
+            if self._fd is None:
+                self._fd = os.open(self.path, os.O_RDONLY | os.O_CLOEXEC)
+            return self._fd
+
     def close(self) -> None:
+        ahead, self._ahead = self._ahead, None
         if self._reader is not None:
             self._reader.shutdown(wait=False, cancel_futures=True)
             self._reader = None
-        self._ahead = None
+        if ahead is not None and not ahead[1].done():
+            # a read under way ends before the descriptor it reads is closed (not waited for
+            # here: close runs on the daemon's loop)
+            ahead[1].add_done_callback(lambda _: self._close_descriptor())
+        else:
+            self._close_descriptor()
+
+    def _close_descriptor(self) -> None:
+        with self._fd_lock:
+            if self._fd is not None:
+                os.close(self._fd)
+                self._fd = None

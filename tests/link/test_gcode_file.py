@@ -50,3 +50,33 @@ def test_the_next_block_is_read_ahead_off_the_streams_thread(tmp_path):
     w.close()
     wait_until(lambda: not any(t.name.startswith("c5xd-gcode-ahead") for t in threading.enumerate()),
                "the read-ahead thread to end with close()", 5, interval=0.01)
+
+
+def test_reads_on_with_every_descriptor_in_use(tmp_path):
+    """The file is opened once, at the scan: a print whose daemon has no descriptor left (a
+    flood of connections) still reads every block, where opening the file per block failed
+    with "[Errno 24] Too many open files" at the next one."""
+    import errno
+    import os
+    import resource
+
+    path = tmp_path / "job.gcode"
+    path.write_bytes(b"".join(b"G1 X%d F600\n" % i for i in range(4 * BLOCK + 5)))
+    g = GcodeFile.scan(path)
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    held = []
+    resource.setrlimit(resource.RLIMIT_NOFILE, (min(soft, 4096), hard))
+    try:
+        while True:
+            try:
+                held.append(os.open(os.devnull, os.O_RDONLY))
+            except OSError as exc:
+                assert exc.errno == errno.EMFILE
+                break
+        commands = [c for _, c in g]
+    finally:
+        for fd in held:
+            os.close(fd)
+        resource.setrlimit(resource.RLIMIT_NOFILE, (soft, hard))
+        g.close()
+    assert commands == [f"G1 X{i} F600" for i in range(4 * BLOCK + 5)]
