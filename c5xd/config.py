@@ -32,6 +32,13 @@ class ServerConfig(_Section):
     allowed_hosts: list[str] = []
     # Web origins other than the daemon's own whose pages may call the API ("*": any).
     allowed_origins: list[str] = []
+    # A connection that has not sent a whole request head this many seconds after it opened,
+    # or after its last answer (idle keep-alive), is closed (c5xd/http/connections.py).
+    header_timeout: float = Field(10.0, gt=0, le=3600)
+    # HTTP connections held at once, from one client address and in all (never more than the
+    # process's descriptor limit less those kept for the printer, the database and the jobs).
+    max_connections: int = Field(512, ge=8, le=100000)
+    max_connections_per_client: int = Field(64, ge=1, le=100000)
 
     @field_validator("allowed_hosts", "allowed_origins")
     @classmethod

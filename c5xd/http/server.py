@@ -18,6 +18,7 @@ from c5xd.http import openapi
 from c5xd.http.auth import Authorizer
 from c5xd.http.endpoints import Endpoint, Handler
 from c5xd.http.bodies import JSON_LIMIT_KEY
+from c5xd.http.connections import ConnectionGuard, descriptor_limit as guard_limit
 from c5xd.config import Config
 from c5xd.http.errors import ERROR_STYLE, error_middleware
 from c5xd.bus import Bus
@@ -55,8 +56,12 @@ class Server:
         # "//api/printer/bed" (pyoctoprintapi's bed URL) is redirected (308) to the merged path,
         # as OctoPrint's Flask routing does
         merge = web.normalize_path_middleware(append_slash=False, merge_slashes=True)
+        self.connections = ConnectionGuard(
+            total=config.server.max_connections,
+            per_client=config.server.max_connections_per_client,
+            header_timeout=config.server.header_timeout)
         self.app = web.Application(
-            middlewares=[merge, error_middleware, self.origin_guard.middleware,
+            middlewares=[self.connections.middleware, merge, error_middleware, self.origin_guard.middleware,
                          self.authorizer.middleware],
             client_max_size=max_body)
         self.app[SERVER_KEY] = self
@@ -215,8 +220,14 @@ def _head_of_stream(ep: Endpoint) -> Handler:
 
 async def run_server(server: Server, stop: asyncio.Event, ready: Callable[[str], None] | None = None):
     """Serve until ``stop`` is set; ``ready`` receives the URL once listening."""
-    runner = web.AppRunner(server.app, access_log=None, handle_signals=False)
+    guard = server.connections
+    runner = web.AppRunner(server.app, access_log=None, handle_signals=False,
+                           keepalive_timeout=guard.header_timeout)
     await runner.setup()
+    guard.attach(runner.server)
+    log.info("HTTP: at most %d connections from one client, %d in all (descriptor limit %d); "
+             "a request head within %g s", guard.per_client, guard.total,
+             guard_limit(), guard.header_timeout)
     await server.start()
     site = web.TCPSite(runner, server.config.server.host, server.config.server.port)
     try:

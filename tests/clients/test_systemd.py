@@ -130,6 +130,17 @@ def test_unit_is_sandboxed(tmp_path):
     assert score <= 3.0, r.stdout[-2000:]
 
 
+def test_unit_leaves_descriptors_for_the_connection_cap():
+    """The service's descriptor limit holds the default HTTP connection cap and the 256 the
+    daemon keeps for the printer, the database and the jobs (c5xd/http/connections.py): the
+    default 1,024 was what a flood of half-open connections used up, failing the print."""
+    from c5xd.config import ServerConfig
+    from c5xd.http.connections import RESERVE
+    limit = [int(line.split("=", 1)[1]) for line in UNIT.read_text().splitlines()
+             if line.startswith("LimitNOFILE=")]
+    assert limit and limit[0] >= ServerConfig().max_connections + RESERVE + 1024, limit
+
+
 def _verify(unit: str):
     return subprocess.run(["systemd-analyze", "verify", "--man=no", unit], capture_output=True,
                           text=True, timeout=60)

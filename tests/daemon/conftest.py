@@ -132,7 +132,8 @@ def make_daemon(tmp_path):
 class DaemonProcess:
     """A real ``c5xd`` command in a subprocess, for restart and kill tests."""
 
-    def __init__(self, state_dir: Path, *extra: str, autostart: bool = False):
+    def __init__(self, state_dir: Path, *extra: str, autostart: bool = False,
+                 nofile: int | None = None, log_level: str = "WARNING"):
         self.state_dir = state_dir
         if autostart and "--config" not in extra:  # a test about printing, not about review
             state_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -141,14 +142,24 @@ class DaemonProcess:
             extra = ("--config", str(config), *extra)
         self.args = [sys.executable, "-m", "c5xd.main", "--simulate", "--port", "0",
                      "--state-dir", str(state_dir), "--sim-speed", str(SIM_SPEED),
-                     "--log-level", "WARNING", *extra]
-        self.proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True, cwd=REPO, start_new_session=True)
+                     "--log-level", log_level, *extra]
+
+        def limits():    # in the child: the descriptor limit a service gets by default
+            if nofile is not None:
+                import resource
+                resource.setrlimit(resource.RLIMIT_NOFILE, (nofile, nofile))
+        # its log to a file: a pipe nobody reads fills at 64 kB and then blocks the daemon
+        state_dir.parent.mkdir(parents=True, exist_ok=True)
+        self.log_path = state_dir.parent / f"{state_dir.name}-{len(list(state_dir.parent.glob('*.log')))}.log"
+        self._log = open(self.log_path, "w")
+        self.proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=self._log,
+                                     text=True, cwd=REPO, start_new_session=True,
+                                     preexec_fn=limits if nofile is not None else None)
         line = self.proc.stdout.readline()
         m = re.search(r"listening on (http://\S+)", line)
         if not m:
             self.proc.kill()
-            raise RuntimeError(f"c5xd did not start: {line!r} {self.proc.stderr.read()}")
+            raise RuntimeError(f"c5xd did not start: {line!r} {self.log_path.read_text()}")
         self.url = m.group(1)
 
     def kill(self) -> None:
@@ -172,8 +183,8 @@ class DaemonProcess:
 def daemon_process(tmp_path):
     procs = []
 
-    def start(*extra, autostart: bool = True) -> DaemonProcess:
-        p = DaemonProcess(tmp_path / "state", *extra, autostart=autostart)
+    def start(*extra, autostart: bool = True, **options) -> DaemonProcess:
+        p = DaemonProcess(tmp_path / "state", *extra, autostart=autostart, **options)
         procs.append(p)
         return p
     yield start
