@@ -41,9 +41,42 @@ class ServerConfig(_Section):
         return [check_pattern(v, what) for v in values]
 
 
+class MoonrakerConfig(_Section):
+    # Moonraker's address as Mainsail reaches it: http(s)://host[:port] (7125 by default)
+    url: str
+    # Moonraker's API key (its [authorization] section), sent as X-Api-Key; none on a trusted
+    # network (trusted_clients)
+    api_key: str | None = None
+
+    @field_validator("url")
+    @classmethod
+    def _http_url(cls, url: str) -> str:
+        from urllib.parse import urlsplit
+        parts = urlsplit(url.strip())
+        try:
+            port = parts.port
+        except ValueError:
+            port = -1
+        if parts.scheme not in ("http", "https") or not parts.hostname or port == -1 \
+                or parts.path not in ("", "/") or parts.query or parts.fragment:
+            raise ValueError(f"{url!r} is not Moonraker's address: give http://host[:port] "
+                             "(as Mainsail reaches it, e.g. http://printer.local:7125)")
+        return f"{parts.scheme}://{parts.netloc}"
+
+    @field_validator("api_key")
+    @classmethod
+    def _key(cls, key: str | None) -> str | None:
+        if key is not None and (not key.strip() or any(c.isspace() for c in key)):
+            raise ValueError("the API key is one word, as Moonraker's "
+                             "/access/api_key gives it")
+        return key
+
+
 class PrinterConfig(_Section):
     # A serial device (/dev/ttyACM0) or a pyserial URL (socket://host:port); None = simulator.
     port: str | None = None
+    # A Klipper printer behind Moonraker instead of a serial port (c5xd/printer/moonraker/)
+    moonraker: MoonrakerConfig | None = None
     baud: int = Field(115200, gt=0)
     in_flight: int = Field(4, ge=1, le=64)
     # seconds of silence (no answer at all) before a line counts as lost and the firmware as hung
@@ -131,9 +164,24 @@ class Config(_Section):
                 "configured: set auth.api_keys or auth.trusted_networks, or listen on 127.0.0.1")
         return self
 
+    @model_validator(mode="after")
+    def _one_printer(self) -> "Config":
+        if self.printer.moonraker is not None:
+            if self.printer.port:
+                raise ValueError("printer.port and printer.moonraker both set: a printer is "
+                                 "a serial port or a Klipper behind Moonraker, not both")
+            if self.simulator.enabled:
+                raise ValueError("simulator.enabled and printer.moonraker both set: the "
+                                 "simulator is a serial printer; drop one")
+        return self
+
     @property
     def simulate(self) -> bool:
-        return self.simulator.enabled or not self.printer.port
+        return self.simulator.enabled or (not self.printer.port and self.printer.moonraker is None)
+
+    @property
+    def moonraker(self) -> "MoonrakerConfig | None":
+        return self.printer.moonraker
 
     def machine_path(self, base: Path | None = None) -> Path:
         """The machine config file: ``machine`` as a path (next to the config file, then in the

@@ -18,6 +18,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="drive the built-in simulated printer (also when no printer port is set)")
     p.add_argument("--sim-speed", type=float, metavar="N",
                    help="the simulator runs N times faster than real time")
+    p.add_argument("--moonraker", metavar="URL",
+                   help="drive a Klipper printer through Moonraker at URL (http://host:7125) "
+                        "instead of a serial port (printer.moonraker.url)")
     p.add_argument("--host", help="listen on this address (default 127.0.0.1)")
     p.add_argument("--port", type=int, help=f"listen on this TCP port (default {DEFAULT_PORT}; 0 = any free)")
     p.add_argument("--state-dir", metavar="DIR", help="where the database and job files live")
@@ -34,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
         config = load_config(args.config, {
             "server.host": args.host, "server.port": args.port, "state_dir": args.state_dir,
             "simulator.enabled": args.simulate, "simulator.speed": args.sim_speed,
-            "machine": args.machine})
+            "machine": args.machine, "printer.moonraker.url": args.moonraker})
         check_machine(config)
     except ConfigError as exc:
         print(f"c5xd: {exc}", file=sys.stderr)
@@ -60,7 +63,8 @@ async def _serve(config) -> int:
 
     def ready(url: str) -> None:
         print(f"c5xd: listening on {url} (state in {server.storage.root}"
-              f"{', simulated printer' if config.simulate else ''})", flush=True)
+              f"{', simulated printer' if config.simulate else ''}"
+              f"{', Klipper through Moonraker at ' + config.moonraker.url if config.moonraker else ''})", flush=True)
         notifier.ready(f"listening on {url}")
         notifier.start(stop, lambda: server_status(server))
 

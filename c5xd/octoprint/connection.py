@@ -34,6 +34,8 @@ class ConnectionApi:
         printer = self.server.printer
         if self.server.config.simulate:
             return "VIRTUAL" if printer.sim is None else printer.sim.port
+        if self.server.config.moonraker is not None:   # Klipper behind Moonraker: its address
+            return self.server.config.moonraker.url
         return self.server.config.printer.port
 
     async def handle_get(self, request: web.Request) -> web.Response:

@@ -17,8 +17,9 @@ poll (M105 and M114 every 2 s) runs over there as well, so a busy HTTP loop neve
 
 This part owns the printer's state and is its only writer: the connection's state and error,
 a halt (an emergency stop, until a reconnect) and the work under way outside a print (console
-commands, a calibration routine), each changed by one method here (``connect``, ``disconnect``,
-``halt``, ``console_session``, ``routine_session``); the rest of the daemon reads them.
+commands, a calibration routine), each changed by one method (``connect``, ``disconnect``, and
+``halt``, ``console_session``, ``routine_session`` from c5xd/printer/sessions.py, which the
+Moonraker connection shares); the rest of the daemon reads them.
 
 Emits ``printer:ready`` (connected and answering, or free again after a console command or a
 routine) and ``printer:lost`` on the bus.
@@ -28,10 +29,10 @@ from __future__ import annotations
 import asyncio
 import logging
 from collections import deque
-from contextlib import asynccontextmanager
 from typing import TYPE_CHECKING, Any, Callable
 
 from c5xd.link.thread import LinkThread, to_loop
+from c5xd.printer.sessions import PrinterSessions
 
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
@@ -43,7 +44,7 @@ CONSOLE_BACKLOG = 20000  # lines held for the daemon's loop while it is busy
 HANDOVER_S = 0.02        # s: the link's lines reach the daemon's loop at most this late
 
 
-class Connection:
+class Connection(PrinterSessions):
     # The simulated machine is built "as built": its axes sit a little off the machine config's
     # nominal geometry, so probing finds something to correct, as on a real machine.
     SIM_AS_BUILT = {"c_A": (0.25, 0.35, -0.2), "c_B": (0.3, -0.25, 0.15),
@@ -56,12 +57,8 @@ class Connection:
         self.thread = LinkThread()
         self.link = None
         self.sim = None
-        # the printer's state: read anywhere, written here only (the methods below)
-        self._state = "disconnected"    # connected, disconnected, error
-        self._error: str | None = None
-        self._halted: str | None = None  # set by an emergency stop until the link reconnects
-        self._console = 0                # console commands under way: the poll waits for them
-        self._routine: str | None = None  # a calibration routine under way
+        # the printer's state: read anywhere, written here only (c5xd/printer/sessions.py)
+        self._init_sessions()
         self._on_wire: Callable[[str, str], None] | None = None   # on the link thread
         self._on_event = on_event
         self._on_console = on_console
@@ -75,64 +72,9 @@ class Connection:
     def machine(self):
         return self.server.machine
 
-    # -- the printer's state ----------------------------------------------------------------
-    @property
-    def state(self) -> str:
-        return self._state
-
-    @property
-    def error(self) -> str | None:
-        return self._error
-
-    @property
-    def halted(self) -> str | None:
-        return self._halted
-
-    @property
-    def console_busy(self) -> bool:
-        return self._console > 0
-
-    @property
-    def busy(self) -> str | None:
-        """What holds the printer outside a print (None: nothing): no job starts into it."""
-        if self._console:
-            return "a console command is running"
-        if self._routine is not None:
-            return f"calibration {self._routine} is running"
-        return None
-
-    def halt(self, reason: str) -> None:
-        """An emergency stop: nothing more goes to the firmware until a reconnect."""
-        self._halted = reason
-
     def listen_wire(self, hook: Callable[[str, str], None] | None) -> None:
         """``hook(direction, text)`` for every line sent or received, on the link thread."""
         self._on_wire = hook
-
-    @asynccontextmanager
-    async def console_session(self):
-        """Around console commands: the status poll waits, no job starts, and the queue hears
-        when the printer is free again."""
-        self._console += 1
-        try:
-            yield
-        finally:
-            self._console -= 1
-            if not self.busy:
-                self.server.bus.emit("printer:ready")
-
-    @asynccontextmanager
-    async def routine_session(self, name: str):
-        """Around a calibration routine: no job starts until it ends."""
-        if self.busy:
-            raise RuntimeError(f"the printer is busy: {self.busy}")
-        self._routine = name
-        try:
-            yield
-        finally:
-            self._routine = None
-            if not self.busy:
-                self.server.bus.emit("printer:ready")
 
     # -- lifecycle (daemon's loop) --------------------------------------------------------
     async def start(self) -> None:

@@ -219,22 +219,15 @@ class PrintRunner:
 
     async def _print(self, run: PrintRun) -> None:
         job_id = run.job["id"]
-        jobs = self.server.jobs
         final, reason = "failed", None
         saver = result = None
         try:
             from c5xd.jobs.files import FILES
             path = self.storage.job_dir(job_id) / FILES["gcode"]
             # read from disk as it streams (c5xd/printer/gcode_file.py), never held whole in memory
-            run.commands = await asyncio.to_thread(GcodeFile.scan, path)
-            self.storage.update_job(job_id, total_lines=run.total)
-            self.recorder.open(job_id, run.total)
-            saver = asyncio.get_running_loop().create_task(self._save_progress(run))
-            if run.estop:  # stopped while the file was being read
-                final, reason = "failed", "emergency stop before the print started"
-                return
-            if run.cancel_requested:
-                final, reason = "cancelled", "cancelled by request before it started"
+            saver = self._begin(run, await asyncio.to_thread(GcodeFile.scan, path))
+            if (early := self._stopped_early(run)) is not None:
+                final, reason = early
                 return
             stream = self.conn.stream(run.commands, on_progress=self._progress_cb(run),
                                       on_start=run.begin_timing)
@@ -256,25 +249,48 @@ class PrintRunner:
                 log.exception("printing %s", job_id)
                 reason = f"printing failed at line {run.acked} of {run.total}: {exc}"
         finally:
-            if saver:
-                saver.cancel()
-                # the last figures once more: a print shorter than the saver's second, and the
-                # end of every print, would otherwise never reach a follower (one at 82 % at done)
-                self._report_progress(run)
-            self.recorder.close()
-            if isinstance(run.commands, GcodeFile):
-                run.commands.close()
-            self.run = None
-            job = self.storage.get_job(job_id)
-            if job:
-                if result is not None:
-                    stats = {**run.stats(), "resends": result.resends, "link_seconds": result.seconds}
-                else:
-                    stats = run.stats()
-                jobs.set_state(job_id, final, reason=reason, last_line=run.acked,
-                               total_lines=run.total, report={**(job["report"] or {}), "print": stats})
-            self._publish_status()
-            self.server.bus.emit("print:finished", id=job_id, state=final)
+            extra = {"resends": result.resends, "link_seconds": result.seconds} \
+                if result is not None else {}
+            self._finish(run, saver, final, reason, extra)
+
+    def _finish(self, run: PrintRun, saver: asyncio.Task | None, final: str,
+                reason: str | None, extra: dict) -> None:
+        """The print's outcome written (its state, reason, line and statistics), the queue told."""
+        job_id = run.job["id"]
+        if saver:
+            saver.cancel()
+            # the last figures once more: a print shorter than the saver's second, and the
+            # end of every print, would otherwise never reach a follower (one at 82 % at done)
+            self._report_progress(run)
+        self.recorder.close()
+        if isinstance(run.commands, GcodeFile):
+            run.commands.close()
+        self.run = None
+        job = self.storage.get_job(job_id)
+        if job:
+            self.server.jobs.set_state(job_id, final, reason=reason, last_line=run.acked,
+                                       total_lines=run.total,
+                                       report={**(job["report"] or {}),
+                                               "print": {**run.stats(), **extra}})
+        self._publish_status()
+        self.server.bus.emit("print:finished", id=job_id, state=final)
+
+    def _begin(self, run: PrintRun, commands) -> asyncio.Task:
+        """The job's commands known: their count stored, the line record opened, progress
+        saved every second from now (the task that does it)."""
+        run.commands = commands
+        self.storage.update_job(run.job["id"], total_lines=run.total)
+        self.recorder.open(run.job["id"], run.total)
+        return asyncio.get_running_loop().create_task(self._save_progress(run))
+
+    @staticmethod
+    def _stopped_early(run: PrintRun) -> tuple[str, str] | None:
+        """(state, reason) when a stop came before the job reached the printer."""
+        if run.estop:
+            return "failed", "emergency stop before the print started"
+        if run.cancel_requested:
+            return "cancelled", "cancelled by request before it started"
+        return None
 
     def _outcome(self, run: PrintRun, result) -> tuple[str, str | None]:
         """The job's final state from the link's StreamResult."""

@@ -21,7 +21,8 @@ from aiohttp import web
 from c5xd.printer.connection import Connection
 from c5xd.http.errors import ApiError, bad_request, conflict
 from c5xd.printer.gcode import commands as gcode_commands
-from c5xd.printer.print_run import LINE_FILE, LineRecorder, PrintRun, PrintRunner
+from c5xd.printer import kinds
+from c5xd.printer.print_run import LINE_FILE, LineRecorder, PrintRun
 
 if TYPE_CHECKING:
     from c5xd.machine.model import Machine
@@ -47,8 +48,10 @@ class Printer:
         self.server = server
         self.config = server.config
         self.storage = server.storage
-        self.conn = Connection(server, on_event=self._on_event, on_console=self._on_console)
-        self.prints = PrintRunner(server, self.conn, publish_status=self.publish_status)
+        # a serial port or Klipper behind Moonraker: the same two faces (c5xd/printer/kinds.py)
+        self.conn, self.prints = kinds.make(server, on_event=self._on_event,
+                                            on_console=self._on_console,
+                                            publish_status=self.publish_status)
         self._status_task: asyncio.Task | None = None
         self._connect_task: asyncio.Task | None = None
         self._console_lock = asyncio.Lock()
@@ -244,7 +247,9 @@ class Printer:
             "tool": self.feed.tool,   # the tool in use: the last T<n> sent (c5xd/printer/console.py)
             "axes": [a.describe() for a in machine.axes],
             "job": None, "time": time.time(),
-            "link": {k: link.get(k) for k in ("port", "lines", "disconnect_reason")}}
+            "link": {k: link.get(k) for k in ("port", "lines", "disconnect_reason")},
+            # what the connection kind adds: Klipper's own state behind Moonraker (None: serial)
+            "firmware": link.get("firmware")}
         if self.run:
             r = self.run
             line = r.file_line(r.acked - 1) if r.acked else 0
