@@ -152,6 +152,13 @@ class Stack:
     def history(self) -> list[dict]:
         return self.get("/server/history/list?limit=100")["jobs"]
 
+    def klippy_decode(self) -> str:
+        """The MCU's command stream so far, decoded by klippy's parsedump.py."""
+        proc = subprocess.run([str(self.kpy), str(self.klipper / "klippy" / "parsedump.py"),
+                               str(self.klipper / "out" / "klipper.dict"), str(self.mcu)],
+                              capture_output=True, text=True, check=True, timeout=120)
+        return proc.stdout
+
     def close(self) -> None:
         self.stop_moonraker()
         self.stop_klippy()
