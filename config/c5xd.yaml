@@ -16,6 +16,11 @@ printer:
   in_flight: 4             # lines in flight before waiting for an ok
   timeout: 10.0            # s of silence: the line is lost, the firmware hung (not ready)
   stall_timeout: 120.0     # s without a job line accepted (busy, wait, polls are no progress)
+  # A Klipper printer behind Moonraker instead of a serial port (--moonraker URL; machine:
+  # klipper-5axis): jobs are uploaded to Moonraker's gcodes/c5xd/ and printed by Klipper.
+  #   moonraker: {url: http://printer.local:7125, api_key: null}
+  # docs/moonraker.md says what c5xd does there and what the printer.cfg needs.
+  moonraker: null
 
 simulator:
   enabled: false           # true (or --simulate): the simulator even when printer.port is set
