@@ -21,6 +21,19 @@ from .conftest import REPO, gcode_bytes
     ("server:\n  host: 0.0.0.0\n", ["server.host", "no auth"]),
     ("server: [1, 2\n", ["not valid YAML", "line"]),
     ("- 1\n- 2\n", ["mapping"]),
+    # a Klipper printer behind Moonraker (c5xd/printer/moonraker/)
+    ("printer:\n  moonraker: {url: 'ftp://printer:7125'}\n", ["printer.moonraker.url", "http://host"]),
+    ("printer:\n  moonraker: {url: 'http://printer:99999'}\n", ["printer.moonraker.url"]),
+    ("printer:\n  moonraker: {url: 'http://printer/api'}\n", ["printer.moonraker.url"]),
+    ("printer:\n  moonraker: {api_key: abcdef}\n", ["printer.moonraker.url", "required"]),
+    ("printer:\n  moonraker: {url: 'http://p', api_key: 'two words'}\n",
+     ["printer.moonraker.api_key", "one word"]),
+    ("printer:\n  moonraker: {url: 'http://p', apikey: x}\n",
+     ["printer.moonraker.apikey", "unknown option"]),
+    ("printer:\n  port: /dev/ttyACM0\n  moonraker: {url: 'http://p'}\n",
+     ["printer.port", "printer.moonraker", "not both"]),
+    ("simulator:\n  enabled: true\nprinter:\n  moonraker: {url: 'http://p'}\n",
+     ["simulator.enabled", "printer.moonraker"]),
 ])
 def test_config_errors_name_the_option(tmp_path, yaml_text, words):
     path = tmp_path / "c5xd.yaml"
