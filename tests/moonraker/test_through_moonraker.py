@@ -230,3 +230,38 @@ def test_klipper_not_ready_when_c5xd_starts_is_waited_for_and_said(stack, tmp_pa
         wait_until(lambda: c5xd.printer()["state"] == "idle", "Klipper restarted, idle", 90)
     finally:
         c5xd.close()
+
+
+@pytest.mark.parametrize("delivered", [True, False], ids=["start-delivered", "start-dropped"])
+def test_a_start_whose_answer_is_lost_is_never_sent_twice(stack, tmp_path, sliced, delivered):
+    """Upload done, start sent, its answer lost (a relay closes c5xd's websocket before it
+    comes): c5xd looks at what Klipper did instead of asking again. Delivered: Klipper prints
+    it, once, and the job is done. Dropped: Klipper never saw it, and the job fails saying so;
+    the start is not sent a second time."""
+    from .proxy import LosingProxy
+    stack.start_klippy()
+    stack.start_moonraker()
+    _ready(stack)
+    proxy = LosingProxy(stack.url, deliver=delivered)
+    c5xd = C5xd(tmp_path, proxy.url)
+    try:
+        wait_until(lambda: c5xd.printer()["state"] == "idle", "c5xd idle through the relay", 60)
+        job = c5xd.submit(sliced["contour"])
+        out = c5xd.state(job, ("done", "failed", "cancelled"), 300)
+        assert proxy.lost is not None, "the relay saw no start"
+        remote = proxy.lost["params"]["filename"]
+        if delivered:
+            assert out["state"] == "done", out["reason"]
+            assert _starts(stack, remote) == 1
+        else:
+            assert out["state"] == "failed"
+            assert "answer was lost" in out["reason"] and "not sent again" in out["reason"], \
+                out["reason"]
+            holds_for(lambda: stack.query(print_stats=["state"])["print_stats"]["state"] ==
+                      "standby", "Klipper not printing it", 3)
+            assert _starts(stack, remote) == 0
+        # the file is in Moonraker either way, in our folder
+        assert any(f["path"] == remote for f in stack.get("/server/files/list?root=gcodes"))
+    finally:
+        c5xd.close()
+        proxy.close()
