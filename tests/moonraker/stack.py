@@ -83,7 +83,8 @@ class Stack:
     their own. The printer config is c5xd's shipped Klipper config (``config/klipper/``) with
     ``[virtual_sdcard]`` pointed at Moonraker's gcodes root."""
 
-    def __init__(self, folder: Path, klipper: Path, moonraker: Path, pythons: tuple[Path, Path]):
+    def __init__(self, folder: Path, klipper: Path, moonraker: Path, pythons: tuple[Path, Path],
+                 extra_cfg: str = ""):
         self.folder, self.klipper, self.moonraker = folder, klipper, moonraker
         self.kpy, self.mpy = pythons
         self.data = folder / "data"
@@ -98,7 +99,7 @@ class Stack:
         # what a Mainsail user's printer.cfg has beside ours: the virtual SD card Moonraker
         # prints from (its gcodes root)
         self.cfg.write_text(PRINTER_CFG.read_text() +
-                            f"\n[virtual_sdcard]\npath: {self.data / 'gcodes'}\n")
+                            f"\n[virtual_sdcard]\npath: {self.data / 'gcodes'}\n" + extra_cfg)
         conf = (moonraker / "example" / "moonraker.conf").read_text()
         conf = conf.replace("DATA", str(self.data)).replace("port: 7125", f"port: {self.port}")
         (self.data / "config" / "moonraker.conf").write_text(conf)

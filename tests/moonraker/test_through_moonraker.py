@@ -265,3 +265,41 @@ def test_a_start_whose_answer_is_lost_is_never_sent_twice(stack, tmp_path, slice
     finally:
         c5xd.close()
         proxy.close()
+
+
+# A Z probe on a free pin of the linux-process MCU. With its commands going to a file, klippy's
+# probing moves run their whole way (no endstop fires), so every PROBE "touches" at the same
+# height: a flat platter.
+PROBE_CFG = "\n[probe]\npin: gpio27\nz_offset: 1.0\n"
+
+
+def test_calibration_probes_with_klippers_probe_and_reads_its_result(moonraker_stack_env, tmp_path):
+    klipper, moonraker, pythons = moonraker_stack_env
+    stack = Stack(tmp_path / "stack", klipper, moonraker, pythons, extra_cfg=PROBE_CFG)
+    stack.start_klippy()
+    stack.start_moonraker()
+    c5xd = None
+    try:
+        _ready(stack)
+        c5xd = C5xd(tmp_path, stack.url)
+        wait_until(lambda: c5xd.printer()["state"] == "idle", "c5xd idle", 60)
+        assert c5xd.post("/api/printer/gcode", json={"command": "G28"}).status_code == 200
+        resp = c5xd.post("/api/calibration/run", json={"routine": "b_axis"})
+        assert resp.status_code == 201, resp.text
+        cal = resp.json()
+        probes = stack.klippy_log.read_text().count("probe: at ")
+        found = cal["details"]["details"]      # the routine's own (CalibrationResult.details)
+        assert probes >= 20 and found["probes"] == probes, (probes, found)
+        # the flat platter Klipper's probe found: the rotation axis straight up
+        assert cal["details"]["measured"]["u_B"] == pytest.approx([0.0, 0.0, 1.0], abs=1e-6)
+        klipper_z = stack.query(probe=["last_z_result"])["probe"]["last_z_result"]
+        assert klipper_z is not None
+        assert c5xd.printer()["firmware"]["probe"]["last_z_result"] == pytest.approx(klipper_z)
+        # C really turned to each angle (registered for the routine, released after)
+        size, moved = step_sizes(), stepper_travel(stack.klippy_decode())
+        assert moved["C"].high * size["C"] == pytest.approx(270.0, abs=size["C"])
+        assert set(stack.query(gcode_move=["axis_map"])["gcode_move"]["axis_map"]) == set("XYZE")
+    finally:
+        if c5xd is not None:
+            c5xd.close()
+        stack.close()

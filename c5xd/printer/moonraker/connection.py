@@ -242,8 +242,9 @@ class MoonrakerConnection(PrinterSessions):
         return await self.command("\n".join(lines))
 
     async def run_on_link(self, routine, **params) -> Any:
-        """A calibration routine, its ``link.command`` going through the console path."""
-        return await routine(self, **params)
+        """A calibration routine, its probing as Klipper probes (:mod:`.probing`)."""
+        from c5xd.printer.moonraker.probing import run_routine
+        return await run_routine(self, routine, **params)
 
     async def upload(self, path, folder: str, name: str) -> dict:
         return await self.client.upload(path, folder, name)
