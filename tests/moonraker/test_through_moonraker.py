@@ -228,6 +228,12 @@ def test_klipper_not_ready_when_c5xd_starts_is_waited_for_and_said(stack, tmp_pa
         assert "Klipper shut down" in halted["error"]
         assert c5xd.post("/api/printer/connect").status_code == 200
         wait_until(lambda: c5xd.printer()["state"] == "idle", "Klipper restarted, idle", 90)
+        # and c5xd's own emergency stop is Klipper's, until a reconnect restarts it
+        assert c5xd.post("/api/printer/emergency_stop").status_code == 200
+        assert c5xd.printer()["state"] == "halted"
+        wait_until(lambda: stack.info()["klippy_state"] == "shutdown", "Klipper shut down", 30)
+        assert c5xd.post("/api/printer/connect").status_code == 200
+        wait_until(lambda: c5xd.printer()["state"] == "idle", "Klipper restarted again", 90)
     finally:
         c5xd.close()
 

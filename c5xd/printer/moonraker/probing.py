@@ -11,19 +11,17 @@ every job does), so a routine runs between the flavour's registration and its re
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from kinematics import gcode_words
-
-if TYPE_CHECKING:
-    from c5xd.printer.moonraker.connection import MoonrakerConnection
 
 Z_PROBES = frozenset({"G30", "PROBE"})
 TOUCHES = frozenset({"G38.2", "G38.3", "G38.4", "G38.5"})
 
 
 class KlipperProbing:
-    def __init__(self, conn: "MoonrakerConnection"):
+    def __init__(self, conn):
+        # conn: the MoonrakerConnection (not imported, even for typing: it imports this module)
         self.conn = conn
         self.probes = 0
 
@@ -48,7 +46,7 @@ class KlipperProbing:
         return replies + [f"Bed X: {pos[0]:.3f} Y: {pos[1]:.3f} Z: {float(z):.4f}"]
 
 
-async def run_routine(conn: "MoonrakerConnection", routine, **params) -> Any:
+async def run_routine(conn, routine, **params) -> Any:
     """``routine(link, **params)`` with the rotary axes registered around it."""
     model = conn.machine.model
     axes = model.config.axes if model is not None else None
