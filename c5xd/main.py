@@ -21,6 +21,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sim-part", metavar="FILE",
                    help="the part really on the simulated platter (a mesh in the job's mesh "
                         "frame), which its probe touches; default: the job's own mesh")
+    p.add_argument("--moonraker", metavar="URL",
+                   help="drive a Klipper printer through Moonraker at URL (http://host:7125) "
+                        "instead of a serial port (printer.moonraker.url)")
     p.add_argument("--host", help="listen on this address (default 127.0.0.1)")
     p.add_argument("--port", type=int, help=f"listen on this TCP port (default {DEFAULT_PORT}; 0 = any free)")
     p.add_argument("--state-dir", metavar="DIR", help="where the database and job files live")
@@ -38,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
             "server.host": args.host, "server.port": args.port, "state_dir": args.state_dir,
             "simulator.enabled": args.simulate, "simulator.speed": args.sim_speed,
             "simulator.part": args.sim_part,
-            "machine": args.machine})
+            "machine": args.machine, "printer.moonraker.url": args.moonraker})
         check_machine(config)
     except ConfigError as exc:
         print(f"c5xd: {exc}", file=sys.stderr)
@@ -64,7 +67,8 @@ async def _serve(config) -> int:
 
     def ready(url: str) -> None:
         print(f"c5xd: listening on {url} (state in {server.storage.root}"
-              f"{', simulated printer' if config.simulate else ''})", flush=True)
+              f"{', simulated printer' if config.simulate else ''}"
+              f"{', Klipper through Moonraker at ' + config.moonraker.url if config.moonraker else ''})", flush=True)
         notifier.ready(f"listening on {url}")
         notifier.start(stop, lambda: server_status(server))
 
