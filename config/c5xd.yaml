@@ -9,6 +9,12 @@ server:
   allowed_hosts: []        # e.g. [printer.lan, "*.example.lan"]
   # Web pages of other origins allowed to call the API (the daemon's own dashboard always is).
   allowed_origins: []      # e.g. ["http://octopi.local", "http://*.lan:8080"]
+  # A connection that has not sent a whole request head this long after it opened or after
+  # its last answer is closed; connections held at once, from one address and in all (kept
+  # under the descriptor limit less what the print needs).
+  header_timeout: 10.0     # s
+  max_connections: 512
+  max_connections_per_client: 64
 
 printer:
   port: null               # /dev/ttyACM0, or socket://host:port; null = the built-in simulator
