@@ -1090,7 +1090,7 @@ function onJob(job) {
 const events = {src: null, seen: {}, removed: new Set()};
 function connectEvents() {
   if (events.src) events.src.close();
-  const src = events.src = new EventSource(eventsURL("job_changed,job_removed,queue_changed,printer_status,slicing_progress,print_progress,calibration_changed,calibration_progress,appkeys_changed"));
+  const src = events.src = new EventSource(eventsURL("job_changed,job_removed,queue_changed,printer_status,slicing_progress,print_progress,calibration_changed,calibration_progress,registration_progress,appkeys_changed"));
   const pill = $("events-pill");
   src.onopen = () => {
     src.wasOpen = true;
@@ -1143,6 +1143,10 @@ function connectEvents() {
   });
   on("appkeys_changed", d => renderAppKeys(d.requests, d.keys));
   on("calibration_progress", d => renderCalRun(d.running));
+  // probing a job's part (its registration): how far, on the job's own line
+  on("registration_progress", d => {
+    if (state.selected === d.id) $("j-reason").textContent = `probing the part: ${d.probes} of ${d.of}`;
+  });
   on("calibration_changed", () => { if (!$("tab-calibration").hidden) loadCalibration().catch(e => notice(e.message)); });
 }
 

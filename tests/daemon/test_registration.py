@@ -16,7 +16,7 @@ import trimesh
 from c5xd.printer.connection import Connection
 from kinematics.gcode_words import clean
 
-from .conftest import EXAMPLE, FAST_SETTINGS, Daemon, conformal_files
+from .conftest import EXAMPLE, FAST_SETTINGS, Daemon, conformal_files, holds_for, wait_until
 
 pytestmark = pytest.mark.slow
 
@@ -214,3 +214,29 @@ def test_registration_setting_and_sim_part_are_checked(tmp_path, daemon):
         load_config(None, {"simulator.part": str(tmp_path / "part.txt")})
     job = json.loads(daemon.post("/api/jobs", files=conformal_files(settings=FAST_SETTINGS)).text)
     assert job["settings"]["registration"] == "off"
+
+
+def test_a_cancel_while_probing_stops_the_probe_and_prints_nothing(tmp_path, real_part):
+    # slow enough (10 times real speed: a probe about a second) to cancel mid-probing
+    d = Daemon(tmp_path / "state", **{"simulator.part": real_part, "queue.autostart": False,
+                                      "simulator.speed": 10.0}).start()
+    try:
+        d.wait_connected()
+        as_built(d)
+        job_id = submit(d)
+        assert d.post(f"/api/jobs/{job_id}/start").status_code == 200
+        wait_until(lambda: probes(d), "two probes", 240, until=lambda n: n >= 2)
+        resp = d.post(f"/api/jobs/{job_id}/cancel")
+        assert resp.status_code == 200, resp.text
+        job = d.wait_state(job_id, ("cancelled", "failed", "done"), timeout=120)
+        assert job["state"] == "cancelled", job["reason"]
+        assert "while probing" in job["reason"] and "nothing was printed" in job["reason"]
+        stopped_at = probes(d)
+        assert stopped_at < 20
+        holds_for(lambda: probes(d) == stopped_at, "no probe after the cancel", 1.0)
+        assert extrusions(d) == []
+        firmware = d.server.printer.sim.firmware
+        assert all(target == 0.0 for _, target, _ in firmware.heaters.values())
+        assert firmware.pos["Z"] >= 60.0
+    finally:
+        d.stop()
