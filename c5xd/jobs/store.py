@@ -390,8 +390,13 @@ class JobManager:
         return self.public(self.get(job["id"]))
 
     def check_tool(self, settings: dict) -> None:
-        """A job's tool and material are the printer's: one it does not have is the caller's 400."""
+        """A job's tool and material are the printer's: one it does not have is the caller's 400;
+        so is a registration on a machine without a probe tool to do it with."""
         model = self.server.machine.model
+        if model is not None and settings.get("registration") == "probe" and \
+                not any(t.kind == "probe" for t in model.config.tools):
+            raise bad_request(f"setting 'registration': probe needs a probe tool (a tool of kind: "
+                              f"probe), and the machine {model.name!r} has none", "invalid_settings")
         if model is None or (settings.get("tool") is None and settings.get("material") is None):
             return
         from kinematics.errors import MachineConfigError

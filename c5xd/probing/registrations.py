@@ -151,7 +151,7 @@ class PartRegistration:
             await self._apply(job, record)
             return record
 
-    def _worker_args(self, job: dict) -> tuple:
+    def _worker_args(self) -> tuple:
         cal = self.server.calibration.current()
         return (self.server.machine.shared(), cal["offsets"] if cal else None)
 
@@ -165,7 +165,7 @@ class PartRegistration:
         from c5xd.probing.registration import fit_probed, prepare_probing, run_probe_moves
         started = time.monotonic()
         d = self.storage.job_dir(job["id"])
-        machine, calibration = self._worker_args(job)
+        machine, calibration = self._worker_args()
         config = self.server.config
         prep = await self._in_worker(prepare_probing, str(d), str(mesh_file(d)), job["settings"],
                                      machine, calibration, job["name"] or job["id"],
@@ -240,7 +240,7 @@ class PartRegistration:
             nominal = d / NOMINAL_FILE
             if (d / FILES["gcode"]).exists() and not nominal.exists():
                 await asyncio.to_thread(_copy, d / FILES["gcode"], nominal)
-            machine, calibration = self._worker_args(job)
+            machine, calibration = self._worker_args()
             result = await self._in_worker(slice_job, str(d), str(mesh_file(d)), job["settings"],
                                            machine, calibration, job["name"] or job["id"],
                                            record["json"])
@@ -270,9 +270,9 @@ class PartRegistration:
 
 
 def _figures(report: dict) -> dict:
-    """The job report's figures from the fit's report, under the names the docs give."""
-    return {k: report[k] for k in report if not isinstance(report[k], (list, dict))
-            or k in ("shift_mm",)}
+    """The job report's figures: the fit's numbers (its lists, the outliers' indices, stay in
+    the registration file)."""
+    return {k: v for k, v in report.items() if not isinstance(v, (list, dict))}
 
 
 def _copy(src: Path, dst: Path) -> None:

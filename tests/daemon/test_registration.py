@@ -206,7 +206,7 @@ def test_register_on_its_own_is_reused_by_the_print_and_kept_over_a_restart(tmp_
 def test_registration_setting_and_sim_part_are_checked(tmp_path, daemon):
     bad = daemon.post("/api/jobs", files=conformal_files(settings={**FAST_SETTINGS,
                                                                    "registration": "yes"}))
-    assert bad.status_code == 400 and "registration" in bad.json()["error"]["message"]
+    assert bad.status_code == 400 and "registration" in bad.json()["error"]["message"], bad.text
     from c5xd.config import ConfigError, load_config
     with pytest.raises(ConfigError, match="simulator.part"):
         load_config(None, {"simulator.part": str(tmp_path / "missing.stl")})
@@ -240,3 +240,12 @@ def test_a_cancel_while_probing_stops_the_probe_and_prints_nothing(tmp_path, rea
         assert firmware.pos["Z"] >= 60.0
     finally:
         d.stop()
+
+
+def test_registration_needs_a_probe_tool(make_daemon):
+    d = make_daemon(machine="klipper-5axis")      # its tools all print: nothing to probe with
+    resp = d.post("/api/jobs", files=conformal_files(settings={**FAST_SETTINGS,
+                                                               "registration": "probe"}))
+    assert resp.status_code == 400, resp.text
+    err = resp.json()["error"]
+    assert err["code"] == "invalid_settings" and "probe tool" in err["message"], err
