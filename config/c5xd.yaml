@@ -9,6 +9,12 @@ server:
   allowed_hosts: []        # e.g. [printer.lan, "*.example.lan"]
   # Web pages of other origins allowed to call the API (the daemon's own dashboard always is).
   allowed_origins: []      # e.g. ["http://octopi.local", "http://*.lan:8080"]
+  # A connection that has not sent a whole request head this long after it opened or after
+  # its last answer is closed; connections held at once, from one address and in all (kept
+  # under the descriptor limit less what the print needs).
+  header_timeout: 10.0     # s
+  max_connections: 512
+  max_connections_per_client: 64
 
 printer:
   port: null               # /dev/ttyACM0, or socket://host:port; null = the built-in simulator
@@ -16,6 +22,11 @@ printer:
   in_flight: 4             # lines in flight before waiting for an ok
   timeout: 10.0            # s of silence: the line is lost, the firmware hung (not ready)
   stall_timeout: 120.0     # s without a job line accepted (busy, wait, polls are no progress)
+  # A Klipper printer behind Moonraker instead of a serial port (--moonraker URL; machine:
+  # klipper-5axis): jobs are uploaded to Moonraker's gcodes/c5xd/ and printed by Klipper.
+  #   moonraker: {url: http://printer.local:7125, api_key: null}
+  # docs/moonraker.md says what c5xd does there and what the printer.cfg needs.
+  moonraker: null
 
 simulator:
   enabled: false           # true (or --simulate): the simulator even when printer.port is set
