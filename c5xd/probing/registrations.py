@@ -134,8 +134,7 @@ class PartRegistration:
         return web.json_response(self._public(job["id"], record), status=201)
 
     def _public(self, job_id: str, record: dict) -> dict:
-        return {"job": job_id, "registration": record["summary"],
-                "job_report": (self.server.jobs.get(job_id).get("report") or {}).get("registration")}
+        return {"job": job_id, "registration": record["summary"]}
 
     # -- the work -----------------------------------------------------------------------------
     async def _register(self, job: dict, *, printing: bool, run=None, force: bool = False) -> dict:
@@ -156,10 +155,18 @@ class PartRegistration:
         return (self.server.machine.shared(), cal["offsets"] if cal else None)
 
     async def _in_worker(self, fn, *args):
+        """``fn(*args)`` in a worker process of its own (the geometry never runs on the event
+        loop); a worker that dies is the registration's failure, said as such."""
+        from concurrent.futures.process import BrokenProcessPool
         from c5xd.jobs.slicer import WorkerRun
-        slicer = self.server.slicer
-        worker = await WorkerRun(slicer.context, fn, *args, nice=0).start()
-        return await worker.result()
+        worker = await WorkerRun(self.server.slicer.context, fn, *args, nice=0).start()
+        try:
+            return await worker.result()
+        except BrokenProcessPool:
+            raise RegistrationFailed(f"registration: its worker process died ({fn.__name__})") from None
+        except asyncio.CancelledError:      # the daemon stopping, the print cancelled under it
+            worker.kill()
+            raise
 
     async def _probe_and_fit(self, job: dict, key: str, printing: bool, run) -> dict:
         from c5xd.probing.registration import fit_probed, prepare_probing, run_probe_moves
@@ -173,8 +180,9 @@ class PartRegistration:
         if "error" in prep:
             raise RegistrationFailed(f"registration: {prep['error']}")
         conn = self.server.printer.conn
-        if prep["sim_part"] is not None:
-            await conn.place_sim_part(*prep["sim_part"])
+        place = getattr(conn, "place_sim_part", None)   # the serial connection's simulator
+        if prep["sim_part"] is not None and place is not None:
+            await place(*prep["sim_part"])
         moves = prep["moves"]
         routine = self.running = RoutineRun("registration")
         if run is not None:
