@@ -107,6 +107,10 @@ def test_a_deviated_part_is_probed_fitted_and_printed_on(tmp_path, real_part):
         # the extrusions the simulator executed, after the probing, are the corrected file's
         sent = [e.cmd for e in d.server.printer.sim.log]
         last_probe = max(i for i, c in enumerate(sent) if c.startswith("G38.2"))
+        # probed once homed and heated, as the job's start script does it
+        first_probe = min(i for i, c in enumerate(sent) if c.startswith("G38.2"))
+        assert "G28" in sent[:first_probe]
+        assert {"M116 P1", "M190 S60.0"} <= set(sent[:first_probe]), sent[:first_probe][:12]
         extruded = [c for c in sent[last_probe:] if " E" in c]
         in_file = [c for c in map(clean, printed.splitlines()) if " E" in c]
         assert extruded and extruded == in_file
