@@ -57,15 +57,16 @@ BIG_SETTINGS = {"pattern": "contour", "width": 0.3, "layer_height": 0.15, "speed
 
 
 def start_daemon(state_dir: str, sim_speed: float, in_process: bool, repo: Path = REPO,
-                 sim_first: tuple[str, int] | None = None):
+                 sim_first: tuple[str, int] | None = None, extra: tuple[str, ...] = ()):
     """The daemon, and the simulated printer in its own process (as a real printer is its own
     machine; ``sim_first``: its priority, see simulator_first.py) unless ``in_process`` (the
     ``--simulate`` mode, simulator on the daemon's link thread). ``repo``: the c5xd tree both
-    run from (another checkout measures the daemon as it was, with this same script)."""
+    run from (another checkout measures the daemon as it was, with this same script); ``extra``:
+    more of the daemon's options."""
     procs = []
     env = {**os.environ, "PYTHONPATH": str(repo)}
     args = [sys.executable, "-m", "c5xd.main", "--port", "0", "--state-dir", state_dir,
-            "--log-level", "WARNING"]
+            "--log-level", "WARNING", *extra]
     if in_process:
         args += ["--simulate", "--sim-speed", str(sim_speed)]
     else:

@@ -1,7 +1,7 @@
 """Printing on the part that is there: the buzzer's layer on deviated real parts, without and
 with registration (issue 25).
 
-    python benchmarks/bench_registration.py [--cases NAME,...] [--layers 2] [--quick]
+    python benchmarks/bench_registration.py [--cases NAME,...] [--layers 2] [--daemon]
 
 Each case builds a real part from the buzzer example (examples/buzzer/): moved, tilted about
 the part frame's origin (the middle of its base), warped (the top bent by up to the amount
@@ -19,6 +19,15 @@ Printed per case: tip-height error |height - asked| at the median, p99 and max, 
 (sliced on the nominal mesh, as without registration) and after; probe count; plan and fit
 time. The bar (issue 25): after, p99 <= 0.03 mm and median <= 0.01 mm, at most 60 probes, the
 wrong part refused before anything is sliced. Exit status 1 when a bar is missed.
+
+``--daemon`` runs the same through a real daemon on the simulator instead: per case a
+``c5xd --simulate --sim-part FILE`` (the deviated part written to a file), calibrated to the
+simulated machine's true axes (what calibration would find), a job of the example with
+``"registration": "probe"`` submitted and printed to the end (the probing before the first
+layer is the daemon's: its plan, its probe moves, its touches by forward kinematics); then the
+job's G-code (``files/gcode``: what was printed) and the one sliced on the mesh
+(``files/nominal``) are measured against the real part as above, on the daemon's calibrated
+machine model. A wrong part must leave the job failed with nothing extruded.
 """
 from __future__ import annotations
 
@@ -133,12 +142,96 @@ def figures(height, asked) -> dict:
             "max_mm": float(err.max()), "moves": int(len(err))}
 
 
+def run_on_daemon(names, settings_raw: dict, parsed: SliceSettings, placed, machine) -> bool:
+    """The cases through a real daemon on the simulator (see the module's docstring)."""
+    import subprocess
+    import tempfile
+
+    import requests
+
+    from bench_daemon import start_daemon   # beside this script
+    from c5xd.printer.connection import Connection
+    from tests.waiting import wait_until
+
+    g = machine.config.geometry
+    offsets = {k: [a + b for a, b in zip(getattr(g, k), Connection.SIM_AS_BUILT[k])] for k in ("c_A", "c_B")}
+    calibrated = machine.with_calibration(offsets).with_job(parsed.tool, parsed.material)
+    settings = {**settings_raw, "registration": "probe"}
+    ok = True
+    for name in names:
+        case = CASES[name]
+        with tempfile.TemporaryDirectory() as state:
+            part = Path(state) / "real-part.stl"
+            real = deviated(placed, **case)
+            real.export(part)
+            t0 = time.perf_counter()
+            procs, url = start_daemon(state, 200.0, True, extra=("--sim-part", str(part)))
+            try:
+                wait_until(lambda: requests.get(url + "/api/c5xd/printer", timeout=30).json(),
+                           "the simulator connected", 60, until=lambda s: s["connection"] == "connected")
+                assert requests.post(url + "/api/calibration", json={"offsets": offsets},
+                                     timeout=60).status_code == 201
+                files = {"mesh": ("buzzer.stl", (EXAMPLE / "buzzer.stl").read_bytes()),
+                         "boundary": ("boundary.json", (EXAMPLE / "boundary.json").read_bytes()),
+                         "settings": (None, json.dumps(settings))}
+                resp = requests.post(url + "/api/jobs", files=files, timeout=120)
+                resp.raise_for_status()
+                job_id = resp.json()["id"]
+                job = wait_until(lambda: requests.get(f"{url}/api/jobs/{job_id}", timeout=30).json(),
+                                 f"job {job_id} sliced", 600, until=lambda j: j["state"] in ("ready", "failed"))
+                if job["state"] == "ready":   # the queue waits for a start (queue.autostart: false)
+                    requests.post(f"{url}/api/jobs/{job_id}/start", timeout=60).raise_for_status()
+                job = wait_until(lambda: requests.get(f"{url}/api/jobs/{job_id}", timeout=30).json(),
+                                 f"job {job_id} printed", 1200,
+                                 until=lambda j: j["state"] in ("done", "failed", "cancelled"))
+                seconds = time.perf_counter() - t0
+                if case.get("wrong"):
+                    refused = job["state"] == "failed" and "registration" in (job.get("reason") or "")
+                    ok &= refused
+                    print(f"\n{name} (daemon): {'refused' if refused else 'NOT refused'} "
+                          f"({job['state']}): {job.get('reason')}")
+                    continue
+                if job["state"] != "done":
+                    ok = False
+                    print(f"\n{name} (daemon): the job ended {job['state']}: {job.get('reason')}")
+                    continue
+                reg = job["report"]["registration"]
+                printed = requests.get(f"{url}/api/jobs/{job_id}/files/gcode", timeout=60).text
+                nominal = requests.get(f"{url}/api/jobs/{job_id}/files/nominal", timeout=60).text
+            finally:
+                for p in procs:   # a daemon stopping as it is told to, then made to
+                    p.terminate()
+                    try:
+                        p.wait(timeout=30)
+                    except subprocess.TimeoutExpired:
+                        p.kill()
+                        p.wait()
+        h = float(settings["layer_height"])
+        before = figures(*tip_heights(real, calibrated, nominal, h))
+        after = figures(*tip_heights(real, calibrated, printed, h))
+        probes = int(reg.get("probes", reg["points"]))
+        passed = after["p99_mm"] <= BAR_P99 and after["median_mm"] <= BAR_MEDIAN and probes <= BAR_PROBES
+        ok &= passed
+        print(f"\n{name} (daemon, {seconds:.0f} s in all): {probes} probes ({reg.get('left_out')} left out), "
+              f"probing {reg.get('probe_seconds')} s on the simulator ({reg.get('probe_seconds_machine')} s "
+              f"at the machine's own speeds), registration {reg.get('seconds')} s; shift "
+              f"{reg['shift_mm']} mm, rotation {reg['rotation_deg']}°, deviation up to "
+              f"{reg['deviation_max_mm']} mm, leave-one-out rms {reg['rms_mm']} mm")
+        print(f"  tip height error  nominal G-code: median {before['median_mm']:.4f}  p99 {before['p99_mm']:.4f}  "
+              f"max {before['max_mm']:.4f} mm")
+        print(f"                    printed G-code: median {after['median_mm']:.4f}  p99 {after['p99_mm']:.4f}  "
+              f"max {after['max_mm']:.4f} mm   ({after['moves']} moves; {'passes' if passed else 'MISSES'} the bar)")
+    return ok
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--cases", default=",".join(CASES), help="comma-separated case names")
     ap.add_argument("--layers", type=int, default=1, help="skin layers (each measured on the real part)")
     ap.add_argument("--machine", default=str(ROOT / "config" / "e3d-toolchanger.yaml"))
     ap.add_argument("--json", help="write the figures here too")
+    ap.add_argument("--daemon", action="store_true",
+                    help="through a real daemon on the simulator (c5xd --simulate --sim-part)")
     args = ap.parse_args()
     names = [n.strip() for n in args.cases.split(",") if n.strip()]
     unknown = [n for n in names if n not in CASES]
@@ -154,6 +247,12 @@ def main() -> int:
     print(f"buzzer, {len(loops)} loop(s), {settings.layers} layer(s) of {settings.layer_height} mm, "
           f"{settings.pattern}; machine {machine.name}")
 
+    if args.daemon:
+        raw = {**json.loads((EXAMPLE / "settings.json").read_text()), "layers": args.layers}
+        ok = run_on_daemon(names, raw, settings, placed, load_machine(args.machine))
+        print(f"\nbar (daemon): p99 <= {BAR_P99} mm, median <= {BAR_MEDIAN} mm, <= {BAR_PROBES} probes, "
+              f"the wrong part refused: {'met' if ok else 'NOT met'}")
+        return 0 if ok else 1
     t = time.perf_counter()
     _, text_nominal = gcode_for(nominal, loops, settings, machine, placement)
     print(f"sliced on the nominal mesh in {time.perf_counter() - t:.1f} s")
