@@ -199,3 +199,30 @@ def test_triangle_soup_moves_without_opening_seams(buzzer):
     assert len(merged.vertices) == len(mesh.vertices) and merged.is_watertight
     # the boundary lies on the corrected surface, within what slicing's snap would move it
     assert Surface(moved).closest(real_loops[0])[1].max() < 0.02
+
+
+@pytest.mark.slow   # two slices: 15 s on an idle machine, 45 s on this loaded one
+def test_the_layer_is_sliced_on_the_real_surface(part, plan):
+    """The tool-path's points and normals come from the corrected surface: on the real part,
+    where the one sliced on the mesh is a tenth of a millimetre and more off it."""
+    from slicing import slice_surface
+    mesh, loops = part
+    real = real_part(mesh, [0.3, -0.2, 0.2], [0.25, 0.1, -0.1],
+                     warp=lambda x, y: 0.12 * ((x / 13) ** 2 - 0.5 * (y / 11) ** 2))
+    reg = fit_registration(plan, touch(real, plan))
+    settings = {"pattern": "contour", "width": 1.0, "layer_height": 0.2}
+    surface = Surface(real)
+
+    def off_real(tp):
+        pts = np.vstack([p.points for p in tp.paths])
+        nrm = np.vstack([p.normals for p in tp.paths])
+        closest, dist, face, bary = surface.closest(pts)
+        turn = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", nrm, surface.normals_at(face, bary)), -1, 1)))
+        return dist, turn, np.concatenate([p.heights for p in tp.paths])
+
+    d_nominal, _, _ = off_real(slice_surface(mesh, loops, settings))
+    d, turn, heights = off_real(slice_surface(*corrected_inputs(reg, mesh, loops), settings))
+    assert np.median(d_nominal) > 0.1
+    assert np.percentile(d, 99) < 0.01 and np.median(d) < 0.004
+    assert np.percentile(turn, 99) < 0.5
+    assert np.allclose(heights, 0.2)
