@@ -226,3 +226,14 @@ def test_the_layer_is_sliced_on_the_real_surface(part, plan):
     assert np.percentile(d, 99) < 0.01 and np.median(d) < 0.004
     assert np.percentile(turn, 99) < 0.5
     assert np.allclose(heights, 0.2)
+
+
+def test_a_hole_in_the_region_is_not_probed(buzzer):
+    mesh, _ = buzzer
+    loops = load_boundary(EXAMPLE / "boundary-with-hole.json")
+    plan = plan_probes(mesh, loops)
+    hole = loops[1]
+    centre = hole.mean(axis=0)
+    radius = np.linalg.norm(hole[:, :2] - centre[:2], axis=1).max()
+    assert len(plan.points) <= 60
+    assert (np.linalg.norm(plan.points[:, :2] - centre[:2], axis=1) > radius).all()
