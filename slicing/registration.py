@@ -58,7 +58,7 @@ CURVE_WEIGHT = 1.0      # probe spacing shrinks by 1 + this × the angle (rad) t
                         # over the spacing an even spread would have: more where it curves
 PROBE_CLEAR_DEG = 15.0  # a point whose normal turns more than this within PROBE_CLEAR_MM ...
 PROBE_CLEAR_MM = 0.75   # ... (a crease, a rim) is no place to touch
-INSET = 0.3            # of the probe spacing: inside points keep this far in from the boundary
+INSET = 0.3             # of the probe spacing: inside points keep this far in from the boundary
 BEYOND_SHARE = 0.1      # of the probes, placed beyond the boundary
 FADE = (1.0, 3.0)       # of the probe spacing: beyond the probes the deviation fades out, from
                         # this far from the nearest to zero at this far (the rigid pose stays)
