@@ -160,6 +160,9 @@ def run_on_daemon(names, settings_raw: dict, parsed: SliceSettings, placed, mach
     ok = True
     for name in names:
         case = CASES[name]
+        if case.get("burr"):   # a touch this script spoils; the simulator's probe touches true
+            print(f"\n{name} (daemon): skipped: the simulator's part has no burr to touch")
+            continue
         with tempfile.TemporaryDirectory() as state:
             part = Path(state) / "real-part.stl"
             real = deviated(placed, **case)
