@@ -54,7 +54,8 @@ from kinematics.verify import require_verified  # noqa: E402
 from slicing import SliceSettings, load_boundary, load_mesh, slice_surface  # noqa: E402
 from slicing.errors import RegistrationError  # noqa: E402
 from slicing.rays import first_hits  # noqa: E402
-from slicing.registration import _rot, corrected_inputs, fit_registration, plan_probes  # noqa: E402
+from slicing.probe_plan import plan_probes  # noqa: E402
+from slicing.registration import _rot, corrected_inputs, fit_registration  # noqa: E402
 from slicing.surface import Surface  # noqa: E402
 
 EXAMPLE = ROOT / "examples" / "buzzer"

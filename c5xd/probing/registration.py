@@ -1,7 +1,7 @@
 """Probing the real part: the routine that touches a job's probe points and turns the touches
 into contact points in the nominal part frame, for ``slicing.registration`` to fit.
 
-For each point of a :class:`slicing.registration.ProbePlan` (part frame, with its outward
+For each point of a :class:`slicing.probe_plan.ProbePlan` (part frame, with its outward
 normal) the rotary axes turn the part so the normal points up the tool axis (machine +Z), the
 inverse kinematics of the nozzle-normal tool-path (``machine.kinematics.inverse``); the probe
 then comes down on it along -Z from ``approach`` above the nominal surface and may go
@@ -207,7 +207,7 @@ MAX_PROBES = 60
 def prepare_probing(job_dir: str, mesh_path: str, settings: dict, machine, calibration,
                     job_name: str, sim_part: str | None, simulated: bool,
                     max_points: int = MAX_PROBES) -> dict:
-    """A job's probe plan (``slicing.registration.plan_probes``), its probe moves on the
+    """A job's probe plan (``slicing.probe_plan.plan_probes``), its probe moves on the
     calibrated machine, the part's placement, the start script's lines (homing, heating), the
     probe tool, and on the simulator the real part placed in the platter frame (``sim_part``,
     or the job's mesh)."""
@@ -217,7 +217,7 @@ def prepare_probing(job_dir: str, mesh_path: str, settings: dict, machine, calib
         from kinematics.gcode import start_lines
         from slicing import SliceSettings, load_boundary, load_mesh
         from slicing.io import UNITS
-        from slicing.registration import plan_probes
+        from slicing.probe_plan import plan_probes
         if calibration:
             machine = machine.with_calibration(calibration)
         parsed = SliceSettings.parse(settings)

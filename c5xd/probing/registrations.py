@@ -5,7 +5,7 @@ script's homing and heating and before its first layer (:meth:`PartRegistration.
 called by the print run); ``POST /api/jobs/{id}/register`` runs one on its own (the printer
 homed and heated, the part probed, heaters off and the probe lifted clear after). Either way:
 
-1. in a worker process, ``slicing.registration.plan_probes`` picks the probe points and
+1. in a worker process, ``slicing.probe_plan.plan_probes`` picks the probe points and
    :func:`c5xd.probing.registration.probe_moves` turns them into machine moves;
 2. on the link's thread, the routine touches them (:func:`run_probe_moves`) with the machine's
    probe tool; on the simulator the part it touches is ``simulator.part`` (or the job's mesh),

@@ -11,8 +11,8 @@ import trimesh
 from slicing import load_boundary, load_mesh, shapes
 from slicing.errors import RegistrationError
 from slicing.rays import first_hits
-from slicing.registration import (ProbePlan, Registration, _rot, corrected_inputs, fit_registration,
-                                  plan_probes)
+from slicing.probe_plan import ProbePlan, plan_probes
+from slicing.registration import Registration, _rot, corrected_inputs, fit_registration
 from slicing.surface import Surface
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "buzzer"
