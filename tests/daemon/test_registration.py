@@ -187,6 +187,16 @@ def test_register_on_its_own_is_reused_by_the_print_and_kept_over_a_restart(tmp_
         assert done["report"]["registration"]["key"] == reg["key"]
         assert d.get(f"/api/jobs/{again}/files/gcode").text == corrected
 
+        # the link opened again (the firmware may have rebooted, its homing lost): a move too
+        assert d.post("/api/printer/connect").status_code in (200, 202)
+        d.wait_connected()
+        third = submit(d)
+        assert d.post(f"/api/jobs/{third}/start").status_code == 200
+        done = d.wait_state(third, ("done", "failed", "cancelled"), timeout=600)
+        assert done["state"] == "done", done["reason"]
+        assert done["report"]["registration"]["reused"] is False
+        assert probes(d) > before and done["report"]["registration"]["key"] != reg["key"]
+
         # a new calibration is a move: the next registration probes again
         assert d.post("/api/calibration", json={"offsets": {"tool_offsets": {"T1": [0, 0, 0.1]}}}
                       ).status_code == 201
