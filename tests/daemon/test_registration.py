@@ -16,7 +16,7 @@ import trimesh
 from c5xd.printer.connection import Connection
 from kinematics.gcode_words import clean
 
-from .conftest import EXAMPLE, FAST_SETTINGS, Daemon, conformal_files
+from .conftest import EXAMPLE, FAST_SETTINGS, Daemon, conformal_files, holds_for, wait_until
 
 pytestmark = pytest.mark.slow
 
@@ -107,6 +107,10 @@ def test_a_deviated_part_is_probed_fitted_and_printed_on(tmp_path, real_part):
         # the extrusions the simulator executed, after the probing, are the corrected file's
         sent = [e.cmd for e in d.server.printer.sim.log]
         last_probe = max(i for i, c in enumerate(sent) if c.startswith("G38.2"))
+        # probed once homed and heated, as the job's start script does it
+        first_probe = min(i for i, c in enumerate(sent) if c.startswith("G38.2"))
+        assert "G28" in sent[:first_probe]
+        assert {"M116 P1", "M190 S60.0"} <= set(sent[:first_probe]), sent[:first_probe][:12]
         extruded = [c for c in sent[last_probe:] if " E" in c]
         in_file = [c for c in map(clean, printed.splitlines()) if " E" in c]
         assert extruded and extruded == in_file
@@ -183,6 +187,16 @@ def test_register_on_its_own_is_reused_by_the_print_and_kept_over_a_restart(tmp_
         assert done["report"]["registration"]["key"] == reg["key"]
         assert d.get(f"/api/jobs/{again}/files/gcode").text == corrected
 
+        # the link opened again (the firmware may have rebooted, its homing lost): a move too
+        assert d.post("/api/printer/connect").status_code in (200, 202)
+        d.wait_connected()
+        third = submit(d)
+        assert d.post(f"/api/jobs/{third}/start").status_code == 200
+        done = d.wait_state(third, ("done", "failed", "cancelled"), timeout=600)
+        assert done["state"] == "done", done["reason"]
+        assert done["report"]["registration"]["reused"] is False
+        assert probes(d) > before and done["report"]["registration"]["key"] != reg["key"]
+
         # a new calibration is a move: the next registration probes again
         assert d.post("/api/calibration", json={"offsets": {"tool_offsets": {"T1": [0, 0, 0.1]}}}
                       ).status_code == 201
@@ -206,7 +220,7 @@ def test_register_on_its_own_is_reused_by_the_print_and_kept_over_a_restart(tmp_
 def test_registration_setting_and_sim_part_are_checked(tmp_path, daemon):
     bad = daemon.post("/api/jobs", files=conformal_files(settings={**FAST_SETTINGS,
                                                                    "registration": "yes"}))
-    assert bad.status_code == 400 and "registration" in bad.json()["error"]["message"]
+    assert bad.status_code == 400 and "registration" in bad.json()["error"]["message"], bad.text
     from c5xd.config import ConfigError, load_config
     with pytest.raises(ConfigError, match="simulator.part"):
         load_config(None, {"simulator.part": str(tmp_path / "missing.stl")})
@@ -214,3 +228,38 @@ def test_registration_setting_and_sim_part_are_checked(tmp_path, daemon):
         load_config(None, {"simulator.part": str(tmp_path / "part.txt")})
     job = json.loads(daemon.post("/api/jobs", files=conformal_files(settings=FAST_SETTINGS)).text)
     assert job["settings"]["registration"] == "off"
+
+
+def test_a_cancel_while_probing_stops_the_probe_and_prints_nothing(tmp_path, real_part):
+    # slow enough (10 times real speed: a probe about a second) to cancel mid-probing
+    d = Daemon(tmp_path / "state", **{"simulator.part": real_part, "queue.autostart": False,
+                                      "simulator.speed": 10.0}).start()
+    try:
+        d.wait_connected()
+        as_built(d)
+        job_id = submit(d)
+        assert d.post(f"/api/jobs/{job_id}/start").status_code == 200
+        wait_until(lambda: probes(d), "two probes", 240, until=lambda n: n >= 2)
+        resp = d.post(f"/api/jobs/{job_id}/cancel")
+        assert resp.status_code == 200, resp.text
+        job = d.wait_state(job_id, ("cancelled", "failed", "done"), timeout=120)
+        assert job["state"] == "cancelled", job["reason"]
+        assert "while probing" in job["reason"] and "nothing was printed" in job["reason"]
+        stopped_at = probes(d)
+        assert stopped_at < 20
+        holds_for(lambda: probes(d) == stopped_at, "no probe after the cancel", 1.0)
+        assert extrusions(d) == []
+        firmware = d.server.printer.sim.firmware
+        assert all(target == 0.0 for _, target, _ in firmware.heaters.values())
+        assert firmware.pos["Z"] >= 60.0
+    finally:
+        d.stop()
+
+
+def test_registration_needs_a_probe_tool(make_daemon):
+    d = make_daemon(machine="klipper-5axis")      # its tools all print: nothing to probe with
+    resp = d.post("/api/jobs", files=conformal_files(settings={**FAST_SETTINGS,
+                                                               "registration": "probe"}))
+    assert resp.status_code == 400, resp.text
+    err = resp.json()["error"]
+    assert err["code"] == "invalid_settings" and "probe tool" in err["message"], err
