@@ -279,3 +279,191 @@ def defects():
     split = trimesh.util.concatenate([a, b])
     yield "boundary on two bodies (part cut in two, 0.3 mm apart)", trimesh.Trimesh(split.vertices, split.faces,
                                                                                      process=False), loops, "refused"
+
+
+# ---------------------------------------------------------------- issue 26: the hard cases, made
+
+SHARED_MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
+
+
+def geodesic_disc(mesh: trimesh.Trimesh, centre, radius: float) -> np.ndarray:
+    """The loop at geodesic distance `radius` round the surface point nearest `centre` (the region
+    a user draws as "everything within r of here"), on the body that point lies on."""
+    import potpourri3d as pp3d
+    from slicing.marching import iso_lines
+    m = trimesh.Trimesh(mesh.vertices, mesh.faces, process=True)
+    body = m.split(only_watertight=False)
+    _, _, tri = trimesh.proximity.closest_point(m, [centre])
+    on = [b for b in body if np.isclose(trimesh.proximity.closest_point(b, [centre])[1][0],
+                                        trimesh.proximity.closest_point(m, [centre])[1][0])][0]
+    vi = int(np.argmin(np.linalg.norm(on.vertices - centre, axis=1)))
+    d = pp3d.MeshHeatMethodDistanceSolver(on.vertices, on.faces).compute_distance(vi)
+    lines = [l for l in iso_lines(on.vertices, on.faces, d, radius) if l[4]]
+    loop = max(lines, key=lambda l: len(l[0]))[0]
+    return _even(loop, 0.25)
+
+
+def _even(loop: np.ndarray, step: float) -> np.ndarray:
+    """A closed polyline resampled to points about `step` apart along it (on its chords)."""
+    closed = np.vstack([loop, loop[:1]])
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(closed, axis=0), axis=1))]
+    t = np.linspace(0.0, s[-1], max(int(s[-1] / step), 64), endpoint=False)
+    return np.stack([np.interp(t, s, closed[:, k]) for k in range(3)], 1)
+
+
+def _top_point(mesh, xy):
+    return lift(mesh, np.asarray([xy], dtype=float))[0]
+
+
+def _sphere(subdivisions: int, radius: float, bumps=(), seed: int = 0, noise: float = 0.0):
+    """An icosphere, its radius raised by gaussian bumps (direction, height, width) and noise."""
+    m = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+    u = m.vertices / np.linalg.norm(m.vertices, axis=1, keepdims=True)
+    r = np.full(len(u), radius)
+    for d, h, wdt in bumps:
+        d = np.asarray(d, float) / np.linalg.norm(d)
+        r += h * np.exp(-(1.0 - u @ d) / wdt)
+    if noise:
+        r += np.random.default_rng(seed).normal(0.0, noise, len(u))
+    return trimesh.Trimesh(u * r[:, None], m.faces, process=False)
+
+
+def _flaps(mesh: trimesh.Trimesh, pairs: np.ndarray, size: float, rng) -> tuple[np.ndarray, np.ndarray]:
+    """Two-face fins on the edges between the given face_adjacency pairs (each edge then has
+    three faces), as a scanner's hole filling leaves them: every other one standing up from the
+    edge, the rest folded down to half a degree over the second face of the pair, so they lie
+    flatter to it than the surface's own faces do to each other."""
+    adj = mesh.face_adjacency[pairs]
+    edges = mesh.face_adjacency_edges[pairs]
+    v0, v1 = mesh.vertices[edges[:, 0]], mesh.vertices[edges[:, 1]]
+    mid = 0.5 * (v0 + v1)
+    n2 = mesh.face_normals[adj[:, 1]]
+    over = mesh.triangles_center[adj[:, 1]] - mid
+    over = size * over / np.linalg.norm(over, axis=1, keepdims=True)
+    folded = (np.arange(len(pairs)) % 2 == 1)[:, None]
+    up = mesh.face_normals[adj[:, 0]] + mesh.face_normals[adj[:, 1]]
+    up = size * up / np.linalg.norm(up, axis=1, keepdims=True)
+    tip = mid + np.where(folded, over + n2 * size * np.tan(np.radians(0.5)), up * rng.uniform(0.5, 1.0, (len(pairs), 1)))
+    side = tip + (v1 - v0) * 0.3
+    k = len(mesh.vertices)
+    nv = np.vstack([mesh.vertices, tip, side])
+    a = k + np.arange(len(edges))
+    b = a + len(edges)
+    f = np.vstack([mesh.faces, np.c_[edges[:, 0], edges[:, 1], a], np.c_[edges[:, 1], b, a]])
+    return nv, f
+
+
+def scan_of_many_bodies(seed: int = 3):
+    """A scan as commonly distributed (the Stanford bunny's defects): a closed bumpy body with 93
+    stray shards beside and under it, and 150 edges shared by three faces, two-face fins of
+    0.1-0.5 mm² on them, some in the region and round its boundary."""
+    rng = np.random.default_rng(seed)
+    body = _sphere(5, 30.0, bumps=[((0, 0, 1), 4.0, 0.08), ((1, 0, 0.3), 6.0, 0.05)], seed=seed, noise=0.01)
+    loop = geodesic_disc(body, [0.0, 0.0, 40.0], 14.0)
+    mid = body.vertices[body.face_adjacency_edges].mean(axis=1)
+    near = np.flatnonzero(np.linalg.norm(mid - [0.0, 0.0, 34.0], axis=1) < 20.0)
+    pick = rng.choice(near, 100, replace=False)
+    far = rng.choice(np.setdiff1d(np.arange(len(mid)), near), 50, replace=False)
+    v, f = _flaps(body, np.r_[pick, far], 0.6, rng)
+    shards = []
+    for c in rng.normal(0.0, 25.0, (93, 3)):
+        t = trimesh.creation.icosphere(subdivisions=0, radius=rng.uniform(0.2, 1.5))
+        t.apply_translation(c)
+        shards.append(t)
+    s = trimesh.util.concatenate(shards)
+    return trimesh.Trimesh(np.vstack([v, s.vertices]), np.vstack([f, s.faces + len(v)]), process=False), [loop]
+
+
+def skin_over_inner_body():
+    """A sculpted head whose file holds an inner body 0.3 mm under its skin (an eye socket's
+    shell, a hollowing left in): the inner one finely meshed, so its vertices lie nearer many
+    boundary points than the coarse skin's do."""
+    skin = _sphere(4, 30.0, bumps=[((0, 0.3, 1), 3.0, 0.1)])
+    inner = _sphere(6, 29.7, bumps=[((0, 0.3, 1), 3.0, 0.1)])
+    inner.invert()
+    loop = geodesic_disc(skin, [0.0, 0.0, 40.0], 15.0)
+    both = trimesh.util.concatenate([skin, inner])
+    return trimesh.Trimesh(both.vertices, both.faces, process=False), [loop]
+
+
+def cap_to_the_rim(slope_deg: float = 85.0, radius: float = 20.0, gap: float = 0.03):
+    """An open heightfield cap (a sphere's, from its pole down to 85° of slope) and a region
+    whose boundary runs `gap` (30 µm) inside the mesh's rim: nothing of the mesh lies outside it
+    but a band narrower than any triangle."""
+    rings, sectors = 60, 256
+    top = np.radians(slope_deg)
+    th = np.linspace(0.0, top, rings + 1)[1:]
+    ph = np.linspace(0.0, 2 * np.pi, sectors, endpoint=False)
+    T, P = np.meshgrid(th, ph, indexing="ij")
+    v = np.vstack([[0.0, 0.0, radius], np.stack([radius * np.sin(T) * np.cos(P), radius * np.sin(T) * np.sin(P),
+                                                  radius * np.cos(T)], -1).reshape(-1, 3)])
+    ring = lambda k: 1 + k * sectors + np.arange(sectors)        # noqa: E731
+    f = [np.c_[np.zeros(sectors, int), ring(0), np.roll(ring(0), -1)]]
+    for k in range(rings - 1):
+        a, b = ring(k), ring(k + 1)
+        f += [np.c_[a, b, np.roll(b, -1)], np.c_[a, np.roll(b, -1), np.roll(a, -1)]]
+    mesh = trimesh.Trimesh(v, np.vstack(f), process=False)
+    if mesh.face_normals[:, 2].mean() < 0:
+        mesh.invert()
+    a = top - gap / radius
+    q = np.linspace(0, 2 * np.pi, 720, endpoint=False)
+    loop = np.c_[radius * np.sin(a) * np.cos(q), radius * np.sin(a) * np.sin(q), np.full(len(q), radius * np.cos(a))]
+    return mesh, [trimesh.proximity.closest_point(mesh, loop)[0]]
+
+
+def steep_creases():
+    """A machined part with 60°, 70°, 80° and 90° creases: a flat top, four sides at those
+    slopes, exported as a few big triangles; the region a geodesic disc over the top and sides."""
+    top, h = 8.0, 10.0
+    run = [h / np.tan(np.radians(a)) for a in (60.0, 70.0, 80.0, 90.0)]
+    sq = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=float)
+    # side i (between corners i and i+1) steps out by run[i]
+    out = np.array([[-run[3], -run[0]], [run[1], -run[0]], [run[1], run[2]], [-run[3], run[2]]])
+    v = np.vstack([np.c_[top * sq, np.full(4, h)], np.c_[top * sq + out, np.zeros(4)]])
+    f = [[0, 1, 2], [0, 2, 3], [4, 6, 5], [4, 7, 6]]
+    for i in range(4):
+        j = (i + 1) % 4
+        f += [[i, 4 + i, 4 + j], [i, 4 + j, j]]
+    mesh = _outward(trimesh.Trimesh(v, np.array(f), process=False))
+    fine = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, 0.5)[:2], process=False)
+    return mesh, [geodesic_disc(fine, [0.0, 0.0, h], 12.0)]
+
+
+def sculpted_bust(seed: int = 5):
+    """A sculpted bust's crown: a fine scan-like head with brow, nose and cheek bumps."""
+    head = _sphere(6, 25.0, bumps=[((0, 1, 0.6), 5.0, 0.03), ((0.4, 1, 0.2), 3.0, 0.02), ((-0.4, 1, 0.2), 3.0, 0.02),
+                                   ((0, 0.4, 1), 2.0, 0.2)], seed=seed, noise=0.005)
+    return head, [geodesic_disc(head, [0.0, 12.0, 30.0], 14.0)]
+
+
+def low_poly_solid(seed: int = 7):
+    """A low-poly print (the monkey's kind): 320 facets pushed in and out by up to 15 %, so every
+    edge is a crease of its own and facets are 5-8 mm across."""
+    rng = np.random.default_rng(seed)
+    m = trimesh.creation.icosphere(subdivisions=2, radius=20.0)
+    v = m.vertices * rng.uniform(0.85, 1.15, (len(m.vertices), 1))
+    mesh = trimesh.Trimesh(v, m.faces, process=False)
+    fine = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, 0.5)[:2], process=False)
+    return mesh, [geodesic_disc(fine, [0.0, 0.0, 30.0], 13.0)]
+
+
+def public():
+    """The public meshes in ../shared/meshes (absent: nothing), each with a geodesic disc on a
+    smooth upward-facing area, in mm (the horse is drawn in metres)."""
+    from slicing import load_mesh
+    if (SHARED_MESHES / "beast.obj").is_file():
+        beast = load_mesh(SHARED_MESHES / "beast.obj", process=False)
+        yield "beast.obj (20 open bodies)", beast, [geodesic_disc(beast, _top_point(beast, (0.0, 120.0)), 12.0)]
+    if (SHARED_MESHES / "horse.ply").is_file():
+        horse = load_mesh(SHARED_MESHES / "horse.ply", units="m", process=False)
+        yield "horse.ply (a scan in metres)", horse, [geodesic_disc(horse, _top_point(horse, (0.0, 0.0)), 12.0)]
+
+
+def hard():
+    """(name, mesh, loops) for issue 26's hard cases, every one made here."""
+    yield "scan of 94 bodies, 150 three-face edges", *scan_of_many_bodies()
+    yield "skin over an inner body 0.3 mm under it", *skin_over_inner_body()
+    yield "open cap, boundary 30 µm inside its rim", *cap_to_the_rim()
+    yield "machined part, 60-90° creases", *steep_creases()
+    yield "sculpted bust's crown", *sculpted_bust()
+    yield "low-poly solid (320 facets)", *low_poly_solid()

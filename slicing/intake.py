@@ -47,8 +47,10 @@ class Patch:
                     and (np.linalg.norm(points - self.centre, axis=1) > self.radius - 1e-9).any())
 
     def lines(self) -> list[str]:
-        faces = self.mended.get("other_piece_faces", 0)
-        return [MENDS[k].format(n=v, faces=faces) for k, v in self.mended.items() if v and k in MENDS]
+        m = self.mended
+        facts = {"faces": m.get("other_piece_faces", 0), "area": m.get("other_piece_area_mm2", 0.0),
+                 "fin_area": m.get("fin_area_mm2", 0.0)}
+        return [MENDS[k].format(n=v, **facts) for k, v in m.items() if v and k in MENDS]
 
 
 MENDS = {
@@ -60,7 +62,9 @@ MENDS = {
     "flipped_faces": "flipped {n} faces to a consistent winding",
     "nonmanifold_edges": "cut {n} edges shared by more than two faces apart",
     "split_vertices": "split {n} non-manifold vertices apart",
-    "other_pieces": "set aside {n} pieces not connected to the region (other bodies, fins: {faces} faces)",
+    "other_pieces": "set aside {n} pieces not connected to the region (other bodies, fins: {faces} faces, "
+                    "{area:.3g} mm²)",
+    "fin_faces": "dropped {n} faces of fins on edges still shared by three or more faces ({fin_area:.3g} mm²)",
     "refined_faces": "refined the patch to {n} faces",
 }
 
@@ -227,20 +231,19 @@ def _manifold(v, f, mended):
     k_sorted = key[order]
     starts = np.flatnonzero(np.r_[True, k_sorted[1:] != k_sorted[:-1]])
     counts = np.diff(np.r_[starts, len(key)])
-    # each edge joins at most one pair of faces: of three or more, the pair lying flattest
+    # each edge joins at most one pair of faces: of three or more, the pair `_surface_pair` picks
     pair_a, pair_b = [], []
     two = starts[counts == 2]
     pair_a.append(order[two]), pair_b.append(order[two + 1])
     many = np.flatnonzero(counts > 2)
     mended["nonmanifold_edges"] = int(len(many))
     if len(many):
+        comp, comp_area = _pieces_by_area(v, f, face[order[two]], face[order[two + 1]])
         n = vec3.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
         n /= np.linalg.norm(n, axis=1, keepdims=True)
         for s, c in zip(starts[many], counts[many]):   # few: the edges of fins and seams
             members = order[s:s + c]
-            nm = n[face[members]]
-            dots = np.abs(nm @ nm.T) - 2 * np.eye(c)
-            i, j = np.unravel_index(np.argmax(dots), dots.shape)
+            i, j = _surface_pair(face[members], n, comp, comp_area)
             pair_a.append(members[[i]]), pair_b.append(members[[j]])
     ea, eb = np.concatenate(pair_a), np.concatenate(pair_b)   # half-edge ids (3F indexing)
     fa, fb = face[ea], face[eb]
@@ -260,6 +263,29 @@ def _manifold(v, f, mended):
     n = len(f)
     _, piece = connected_components(sp.coo_matrix((np.ones(len(fa)), (fa, fb)), shape=(n, n)), directed=False)
     return v[orig], f, piece
+
+
+def _pieces_by_area(v, f, fa, fb):
+    """Per face, its piece joined across the given (two-face) edges only, and each piece's area."""
+    n = len(f)
+    _, comp = connected_components(sp.coo_matrix((np.ones(len(fa)), (fa, fb)), shape=(n, n)), directed=False)
+    area = 0.5 * vec3.norm(vec3.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]))
+    return comp, np.bincount(comp, weights=area)
+
+
+def _surface_pair(members, normals, comp, comp_area):
+    """Of the faces on an edge shared by three or more, the two that are the surface's: both on
+    one piece (joined by their other edges), the piece of most area, and of those the pair lying
+    flattest. Flatness alone picks a fin folded down over the surface (a scanner's hole filling
+    leaves them lying within a degree of it), cutting the surface's own face off the edge."""
+    c = len(members)
+    same = comp[members][:, None] == comp[members][None, :]
+    area = np.minimum(comp_area[comp[members]][:, None], comp_area[comp[members]][None, :])
+    nm = normals[members]
+    flat = np.abs(nm @ nm.T)
+    score = np.where(np.eye(c, dtype=bool), -np.inf, same * 4.0 * comp_area.max() + area + flat * 1e-9 * comp_area.max())
+    i, j = np.unravel_index(np.argmax(score), score.shape)
+    return int(i), int(j)
 
 
 def split_fans(f: np.ndarray):
@@ -350,43 +376,99 @@ def _close_triangle_holes(f, piece, mended):
     return np.vstack([f, new]), np.concatenate([piece, cand_piece[first]])
 
 
-def keep_pieces(p: Patch, loops: list[np.ndarray], loop_names) -> Patch:
-    """Only the connected piece carrying the boundary (each loop point's nearest vertex says which
-    piece it is on); a boundary on two pieces is an error."""
-    from scipy.spatial import cKDTree
+def keep_pieces(p: Patch, loops: list[np.ndarray], loop_names, tolerance: float = 0.5) -> Patch:
+    """Only the connected piece carrying the boundary, made edge-manifold (`_drop_fins`).
+
+    The piece is found by the closest point on the surface, not the nearest vertex: where a fin
+    or a three-face edge was cut apart, copies of the surface's vertices sit on it, and an inner
+    body's fine vertices can lie nearer a point than the coarse skin's it lies on. The piece
+    nearest to most boundary points is the one; a point whose nearest surface is another piece
+    belongs to it all the same when that piece is within `tolerance` (the snap tolerance) of it,
+    as far as it would be snapped anyway. A point farther is a boundary that truly crosses
+    bodies: an error naming the loop and the points."""
+    from .surface import Surface
     mesh = p.mesh
     label = p.piece
-    if label.max() == 0:
-        return p
-    vertex_label = np.zeros(len(mesh.vertices), dtype=np.int64)
-    vertex_label[mesh.faces.ravel()] = np.repeat(label, 3)
-    _, nearest = cKDTree(mesh.vertices).query(np.vstack(loops))
-    lab = vertex_label[nearest]
-    loop_sizes = [len(l) for l in loops]
-    pieces, share = np.unique(lab, return_counts=True)
-    if len(pieces) > 1:
-        cuts = np.cumsum(loop_sizes)[:-1]
+    if label.max() > 0:
+        pts = np.vstack(loops)
+        _, dist, face, _ = Surface(mesh).closest(pts)
+        lab = label[face]
+        pieces, share = np.unique(lab, return_counts=True)
         main = pieces[np.argmax(share)]
-        for k, ll in enumerate(np.split(lab, cuts)):
-            off = np.flatnonzero(ll != main)
-            if len(off):
+        if len(pieces) > 1:
+            off = np.flatnonzero(lab != main)
+            sub = Surface(_faces_of(mesh, label == main))
+            _, d_main, _, _ = sub.closest(pts[off])
+            far = off[d_main > dist[off] + tolerance]
+            if len(far):
+                k = int(np.searchsorted(np.cumsum([len(l) for l in loops]), far[0], side="right"))
+                start = sum(len(l) for l in loops[:k])
+                mine = far[far < start + len(loops[k])] - start
                 raise SliceInputError(
-                    f"boundary: {loop_names(k)} runs over {len(pieces)} separate bodies of the mesh (points "
-                    f"{off[0]}..{off[-1]} lie on another than the rest); a boundary must stay on one surface")
-    keep = label == pieces[0]
-    # pieces the ball's cut made are no news; the ones wholly inside it are other bodies, fins
-    cut = np.zeros(label.max() + 1, dtype=bool)
-    if np.isfinite(p.radius):
-        far = np.linalg.norm(mesh.vertices - p.centre, axis=1) > p.radius
-        cut[label[far[mesh.faces].any(axis=1)]] = True
-    other = ~keep & ~cut[label]
-    p.mended["other_pieces"] = int(len(np.unique(label[other])))
-    p.mended["other_piece_faces"] = int(other.sum())
-    if (~keep).any():
-        sub = mesh.faces[keep]
-        used, inv = np.unique(sub, return_inverse=True)
-        p.mesh = trimesh.Trimesh(mesh.vertices[used], inv.reshape(-1, 3), process=False)
+                    f"boundary: {loop_names(k)} runs over {len(np.unique(lab[far])) + 1} separate bodies of the mesh "
+                    f"(points {mine[0]}..{mine[-1]} lie on another body, {d_main[off == far[0]][0]:.3g} mm or more "
+                    "from the one the rest is on); a boundary must stay on one surface")
+        keep = label == main
+        # pieces the ball's cut made are no news; the ones wholly inside it are other bodies, fins
+        cut = np.zeros(label.max() + 1, dtype=bool)
+        if np.isfinite(p.radius):
+            far_v = np.linalg.norm(mesh.vertices - p.centre, axis=1) > p.radius
+            cut[label[far_v[mesh.faces].any(axis=1)]] = True
+        other = ~keep & ~cut[label]
+        p.mended["other_pieces"] = int(len(np.unique(label[other])))
+        p.mended["other_piece_faces"] = int(other.sum())
+        p.mended["other_piece_area_mm2"] = round(float(mesh.area_faces[other].sum()), 3)
+        if (~keep).any():
+            p.mesh = _faces_of(mesh, keep)
+    _drop_fins(p)
     return p
+
+
+def _faces_of(mesh: trimesh.Trimesh, keep: np.ndarray) -> trimesh.Trimesh:
+    sub = mesh.faces[keep]
+    used, inv = np.unique(sub, return_inverse=True)
+    return trimesh.Trimesh(mesh.vertices[used], inv.reshape(-1, 3), process=False)
+
+
+def _drop_fins(p: Patch, rounds: int = 4) -> None:
+    """Edges still shared by three or more faces after the cut (a fin whose faces the fans round
+    its ends joined back to the surface) made two-face again: on each, the faces that are not
+    the surface's pair (`_surface_pair`) go, and what that leaves hanging (the rest of the fin)
+    with them, as a piece apart from the one carrying the most area. Every solver downstream (the geodesic
+    distance's among them) needs each edge to join two faces at most."""
+    dropped, area = 0, 0.0
+    for _ in range(rounds):
+        mesh = p.mesh
+        f = np.asarray(mesh.faces)
+        key, face, _ = _edges(f)
+        order = np.argsort(key, kind="stable")
+        ks = key[order]
+        starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+        counts = np.diff(np.r_[starts, len(ks)])
+        many = np.flatnonzero(counts > 2)
+        if not len(many):
+            break
+        two = starts[counts == 2]
+        comp, comp_area = _pieces_by_area(mesh.vertices, f, face[order[two]], face[order[two + 1]])
+        bad = np.zeros(len(f), dtype=bool)
+        for s, c in zip(starts[many], counts[many]):   # few: the edges of fins
+            members = face[order[s:s + c]]
+            i, j = _surface_pair(members, mesh.face_normals, comp, comp_area)
+            bad[np.delete(members, [i, j])] = True
+        keep = ~bad
+        adj = face_adjacency(f[keep])
+        k = int(keep.sum())
+        _, comp = connected_components(sp.coo_matrix((np.ones(len(adj)), (adj[:, 0], adj[:, 1])), shape=(k, k)),
+                                       directed=False)
+        big = np.argmax(np.bincount(comp, weights=mesh.area_faces[keep]))
+        keep[np.flatnonzero(keep)[comp != big]] = False
+        dropped += int((~keep).sum())
+        area += float(mesh.area_faces[~keep].sum())
+        sub = _faces_of(mesh, keep)
+        faces, orig = split_fans(np.asarray(sub.faces))   # what dropping faces left touching at a vertex
+        p.mesh = trimesh.Trimesh(sub.vertices[orig], faces, process=False)
+    p.mended["fin_faces"] = dropped
+    p.mended["fin_area_mm2"] = round(area, 3)
 
 
 def refine(mesh: trimesh.Trimesh, max_edge: float, keep_below: float | None = None,

@@ -29,7 +29,7 @@ def load_mesh(path: str | os.PathLike, file_type: str | None = None, units: str 
     if file_type not in MESH_TYPES:
         raise SliceInputError(f"mesh {path}: unknown mesh type '.{file_type}' (use one of {', '.join(MESH_TYPES)})")
     try:
-        loaded = trimesh.load(str(path), file_type=file_type, force="mesh", process=process)
+        loaded = _geometry(trimesh.load(str(path), file_type=file_type, process=process), process)
     except Exception as exc:  # trimesh raises many kinds for malformed files
         raise SliceInputError(f"mesh {path}: not a readable {file_type.upper()} mesh ({_short(exc)})") from None
     if units not in UNITS:
@@ -41,6 +41,27 @@ def load_mesh(path: str | os.PathLike, file_type: str | None = None, units: str 
             raise SliceInputError(f"{path}: contains no triangles")
         return loaded
     return check_mesh(loaded, str(path))
+
+
+def _geometry(loaded, process: bool):
+    """A scene's meshes as one, each placed by its node's transform, triangles only: trimesh's own
+    force="mesh" copies textures and materials too, and so does every later copy of a mesh that
+    keeps them: both need Pillow, so a textured OBJ (a scan with UVs) failed on a host without it."""
+    if isinstance(loaded, trimesh.Trimesh):
+        return trimesh.Trimesh(loaded.vertices, loaded.faces, process=False)
+    if not isinstance(loaded, trimesh.Scene):
+        return loaded
+    parts = []
+    for node in loaded.graph.nodes_geometry:
+        transform, name = loaded.graph[node]
+        g = loaded.geometry[name]
+        if isinstance(g, trimesh.Trimesh) and len(g.faces):
+            m = trimesh.Trimesh(g.vertices, g.faces, process=process)
+            m.apply_transform(transform)
+            parts.append(m)
+    if not parts:
+        return trimesh.Trimesh()
+    return parts[0] if len(parts) == 1 else trimesh.util.concatenate(parts)
 
 
 def check_mesh(mesh, where: str = "mesh") -> trimesh.Trimesh:

@@ -152,7 +152,7 @@ def prepare(mesh: trimesh.Trimesh, loops: list[np.ndarray], s: SliceSettings, gr
     """The surface planned on: the mended patch of the mesh round the boundary, refined to edges
     no longer than REFINE·w; and the patch (what was mended, where it was cut from the mesh)."""
     part = intake.patch(mesh, loops, np.inf if s.strategy == "projection" else grow)
-    intake.keep_pieces(part, loops, loop_name)
+    intake.keep_pieces(part, loops, loop_name, s.snap_tolerance)
     refined = intake.refine(part.mesh, REFINE * s.width, REFINE_FROM * s.width)
     part.mended["refined_faces"] = len(refined.faces) if len(refined.faces) > len(part.mesh.faces) else 0
     return Surface(refined), part

@@ -275,8 +275,15 @@ def _pick_inside(surface, loops, label, band, adj, sample_face, loop_of, n_loops
     if not candidates:
         raise SliceInputError("boundary: the outer loop does not divide the surface into an inside and an outside")
     if len(candidates) < 2:
-        raise SliceInputError("region too small for one bead, or the mesh is too coarse to resolve it: "
-                              "the outer loop encloses no whole triangle of the surface")
+        # one side only: the loop runs within a band of the mesh's rim (or a hole's), so all
+        # that lies outside it is band; or the loop encloses no whole triangle. Looking down
+        # into the loop tells which: the inside is whatever the loop encloses, and the band's
+        # triangles are split by the loop's distance field like any other band's
+        seen = _side_seen_from_above(surface, loops, label, set(candidates), share=0.5)
+        if seen is None:
+            raise SliceInputError("region too small for one bead, or the mesh is too coarse to resolve it: "
+                                  "the outer loop encloses no whole triangle of the surface")
+        candidates = [seen]
     inside = _side_seen_from_above(surface, loops, label, set(candidates))
     if inside is None:  # nothing decisive seen: take the smaller side
         areas = mesh.area_faces
@@ -288,9 +295,11 @@ def _pick_inside(surface, loops, label, band, adj, sample_face, loop_of, n_loops
     return inside
 
 
-def _side_seen_from_above(surface, loops, label, candidates) -> int | None:
+def _side_seen_from_above(surface, loops, label, candidates, share: float = 0.0) -> int | None:
     """The side of the outer loop one sees looking down the boundary's mean normal into the
-    loop: rays cast through points inside the flattened loops hit that side first."""
+    loop: rays cast through points inside the flattened loops hit that side first. With
+    `share`, only a side more than that share of all the rays hit first (the band's faces
+    included) counts."""
     from .projection import boundary_direction, plane_basis
     from .quality import region_samples
     from .region import build_region
@@ -306,10 +315,13 @@ def _side_seen_from_above(surface, loops, label, candidates) -> int | None:
     height = float((surface.mesh.vertices @ d).max()) + 1.0
     hit, _, face, _ = surface.cast(uv @ basis + height * d, -d)
     votes = label[face[hit]]
+    n_hits = len(votes)
     votes = votes[np.isin(votes, list(candidates))]
     if not len(votes):
         return None
     values, counts = np.unique(votes, return_counts=True)
+    if counts.max() <= share * n_hits:
+        return None
     return int(values[counts.argmax()])
 
 
