@@ -312,7 +312,14 @@ def _side_seen_from_above(surface, loops, label, candidates, share: float = 0.0)
     uv, _ = region_samples(flat, 400)
     if not len(uv):
         return None
-    height = float((surface.mesh.vertices @ d).max()) + 1.0
+    # from just above the surface round the loop (the ball round it that intake reads), not above
+    # the whole part: on a closed scan a head or a leg overhanging the region is hit first, and
+    # the outside was taken for the inside (the horse's disc judged as the rest of the horse)
+    v = np.asarray(surface.mesh.vertices)
+    centre = loops[0].mean(axis=0)
+    reach = float(np.linalg.norm(loops[0] - centre, axis=1).max())
+    near = np.einsum("ij,ij->i", v - centre, v - centre) <= (1.1 * reach + 1.0) ** 2
+    height = float((v[near] @ d).max() if near.any() else (v @ d).max()) + 1.0
     hit, _, face, _ = surface.cast(uv @ basis + height * d, -d)
     votes = label[face[hit]]
     n_hits = len(votes)
