@@ -447,23 +447,40 @@ def low_poly_solid(seed: int = 7):
     return mesh, [geodesic_disc(fine, [0.0, 0.0, 30.0], 13.0)]
 
 
-def public():
-    """The public meshes in ../shared/meshes (absent: nothing), each with a geodesic disc on a
-    smooth upward-facing area, in mm (the horse is drawn in metres)."""
+def _beast():
     from slicing import load_mesh
-    if (SHARED_MESHES / "beast.obj").is_file():
-        beast = load_mesh(SHARED_MESHES / "beast.obj", process=False)
-        yield "beast.obj (20 open bodies)", beast, [geodesic_disc(beast, _top_point(beast, (0.0, 120.0)), 12.0)]
-    if (SHARED_MESHES / "horse.ply").is_file():
-        horse = load_mesh(SHARED_MESHES / "horse.ply", units="m", process=False)
-        yield "horse.ply (a scan in metres)", horse, [geodesic_disc(horse, _top_point(horse, (0.0, 0.0)), 12.0)]
+    beast = load_mesh(SHARED_MESHES / "beast.obj", process=False)
+    return beast, [geodesic_disc(beast, _top_point(beast, (0.0, 120.0)), 12.0)]
+
+
+def _horse():
+    from slicing import load_mesh
+    horse = load_mesh(SHARED_MESHES / "horse.ply", units="m", process=False)
+    return horse, [geodesic_disc(horse, _top_point(horse, (0.0, 0.0)), 12.0)]
+
+
+# the public meshes in ../shared/meshes (read from there, never copied), each with a geodesic disc
+# on a smooth area, in mm (the horse is drawn in metres): name -> (file, maker)
+PUBLIC = {"beast.obj (20 open bodies)": ("beast.obj", _beast),
+          "horse.ply (a scan in metres)": ("horse.ply", _horse)}
+
+# issue 26's hard cases, every one made here: name -> maker
+HARD = {"scan of 94 bodies, 150 three-face edges": scan_of_many_bodies,
+        "skin over an inner body 0.3 mm under it": skin_over_inner_body,
+        "open cap, boundary 30 µm inside its rim": cap_to_the_rim,
+        "machined part, 60-90° creases": steep_creases,
+        "sculpted bust's crown": sculpted_bust,
+        "low-poly solid (320 facets)": low_poly_solid}
+
+
+def public():
+    """(name, mesh, loops) for each public mesh present (absent: nothing)."""
+    for name, (file, make) in PUBLIC.items():
+        if (SHARED_MESHES / file).is_file():
+            yield name, *make()
 
 
 def hard():
-    """(name, mesh, loops) for issue 26's hard cases, every one made here."""
-    yield "scan of 94 bodies, 150 three-face edges", *scan_of_many_bodies()
-    yield "skin over an inner body 0.3 mm under it", *skin_over_inner_body()
-    yield "open cap, boundary 30 µm inside its rim", *cap_to_the_rim()
-    yield "machined part, 60-90° creases", *steep_creases()
-    yield "sculpted bust's crown", *sculpted_bust()
-    yield "low-poly solid (320 facets)", *low_poly_solid()
+    """(name, mesh, loops) for issue 26's hard cases."""
+    for name, make in HARD.items():
+        yield name, *make()
