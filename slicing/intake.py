@@ -420,7 +420,8 @@ def keep_pieces(p: Patch, loops: list[np.ndarray], loop_names, tolerance: float 
         p.mended["other_piece_area_mm2"] = round(float(mesh.area_faces[other].sum()), 3)
         if (~keep).any():
             p.mesh = _faces_of(mesh, keep)
-    _drop_fins(p)
+    if p.mended.get("nonmanifold_edges"):   # else none can be left: cutting faces out makes no three-face edge
+        _drop_fins(p)
     return p
 
 

@@ -49,7 +49,7 @@ def test_a_fin_left_on_the_kept_piece_is_dropped_and_its_area_reported():
     v = np.vstack([v, [[5.5, 5.0, 1.0], [6.0, 5.0, 1.0]]])
     f = np.vstack([f, [[e0, e1, len(v) - 2], [e1, len(v) - 1, len(v) - 2]]])
     mesh = trimesh.Trimesh(v, f, process=False)
-    p = Patch(mesh, np.array([5.0, 5.0, 0.0]), np.inf, {})
+    p = Patch(mesh, np.array([5.0, 5.0, 0.0]), np.inf, {"nonmanifold_edges": 1})   # as intake counted it
     p.piece = np.zeros(len(f), dtype=np.int64)
     loop = np.c_[5 + 3 * np.cos(np.linspace(0, 6.28, 64)), 5 + 3 * np.sin(np.linspace(0, 6.28, 64)), np.zeros(64)]
     keep_pieces(p, [loop], loop_name)
