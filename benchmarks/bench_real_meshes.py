@@ -75,7 +75,7 @@ def cells(m) -> list[str]:
 
 def table(rows) -> str:
     head = "| mesh | faces in / planned on | " + " | ".join(
-        f"{p} {k}" for p in ("contour", "zig-zag") for k in ("cov %", "double %", "spill %", "width/w", "jump/w")) + " |"
+        f"{p} {k}" for p in ("contour", "zig-zag") for k in ("paths", "cov %", "double %", "spill %", "width/w", "jump/w")) + " |"
     lines = [head, "|" + "---|" * 14]
     for r in rows:
         lines.append(f"| {r['mesh']} | {r['faces_in']} / {r['contour'].get('faces', '-')} | "
