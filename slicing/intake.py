@@ -406,8 +406,8 @@ def keep_pieces(p: Patch, loops: list[np.ndarray], loop_names, tolerance: float 
                 mine = far[far < start + len(loops[k])] - start
                 raise SliceInputError(
                     f"boundary: {loop_names(k)} runs over {len(np.unique(lab[far])) + 1} separate bodies of the mesh "
-                    f"(points {mine[0]}..{mine[-1]} lie on another body, {d_main[off == far[0]][0]:.3g} mm or more "
-                    "from the one the rest is on); a boundary must stay on one surface")
+                    f"(points {mine[0]}..{mine[-1]} lie on another body; point {mine[0]} is "
+                    f"{d_main[off == far[0]][0]:.3g} mm from the one the rest is on); a boundary must stay on one surface")
         keep = label == main
         # pieces the ball's cut made are no news; the ones wholly inside it are other bodies, fins
         cut = np.zeros(label.max() + 1, dtype=bool)
