@@ -15,6 +15,11 @@ A plain ``python3 -m pytest`` (no path, no ``-m``, no ``-k``) is the quick loop 
 it leaves out ``slow``, ``browser`` and ``network`` tests and says so at the end. Naming any
 path, as the README's ``python3 -m pytest -q tests`` does, or choosing with ``-m``/``-k``, runs
 exactly what was asked: ``-m firmware`` the firmware tests, ``tests/clients`` all of them.
+
+Parallel runs (pytest-xdist, ``-n 4 --dist loadgroup`` in pyproject.toml; ``-n 0`` runs in this
+process): a test's own fixtures are per test, so tests go to whichever worker is free; tests that
+share a fixture set up once for many of them (a module's daemon and Chromium, a session's compiled
+Klipper) go to one worker together, so it is set up once, not once per worker (``_group``).
 """
 import sys
 
@@ -37,6 +42,12 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.browser)
         if PROCESS_DAEMONS & set(item.fixturenames):
             item.add_marker(pytest.mark.slow)
+    for item in items:
+        group = _group(item)
+        if group:
+            item.add_marker(pytest.mark.xdist_group(group))
+    if hasattr(config, "workerinput"):
+        _slow_first(items)
     if not _quick(config):
         return
     kept, left = [], []
@@ -46,9 +57,51 @@ def pytest_collection_modifyitems(config, items):
         config.hook.pytest_deselected(items=left)
         items[:] = kept
     config.stash[_QUICK] = len(left)
+    if hasattr(config, "workeroutput"):    # an xdist worker: its controller writes the summary
+        config.workeroutput["quick_left_out"] = len(left)
 
 
 _QUICK = pytest.StashKey[int]()
+# set up once per process (pytest's and plugins' own, e.g. tmp_path_factory, are not shared state)
+_SHARED_SCOPES = ("session", "package", "module", "class")
+
+
+def _group(item) -> str | None:
+    """The worker group of a test: the widest-scoped fixture of this suite it uses, named by where
+    it is defined (a conftest's folder for a session fixture, the module for a module's), or
+    None when all its fixtures are its own (any worker will do)."""
+    widest = None
+    for defs in item._fixtureinfo.name2fixturedefs.values():
+        fixturedef = defs[-1]
+        if fixturedef.scope not in _SHARED_SCOPES or not fixturedef.baseid:
+            continue
+        rank = _SHARED_SCOPES.index(fixturedef.scope)
+        if widest is None or rank < widest[0]:
+            widest = (rank, fixturedef.baseid if rank < 2 else item.nodeid.split("::")[0])
+    return widest and widest[1]
+
+
+def _slow_first(items) -> None:
+    """xdist hands out work in this order (``--no-loadscope-reorder``): the units (a group, or a
+    test of its own) with the most slow tests first, so that no long one starts last and keeps
+    the run going on one worker after the others are done. Stable: a file's tests keep their
+    order."""
+    def unit(item):
+        mark = item.get_closest_marker("xdist_group")
+        return mark.args[0] if mark else item.nodeid
+    weight: dict[str, int] = {}
+    for item in items:
+        slow = any(item.get_closest_marker(m) for m in ("slow", "browser"))
+        weight[unit(item)] = weight.get(unit(item), 0) + slow
+    items.sort(key=lambda item: -weight[unit(item)])
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error):
+    """xdist's controller: the quick selection's count, from a worker (each left out the same)."""
+    left = getattr(node, "workeroutput", {}).get("quick_left_out")
+    if left is not None:
+        node.config.stash[_QUICK] = left
 
 
 def _quick(config) -> bool:
