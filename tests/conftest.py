@@ -18,8 +18,9 @@ exactly what was asked: ``-m firmware`` the firmware tests, ``tests/clients`` al
 
 Parallel runs (pytest-xdist, ``-n 4 --dist loadgroup`` in pyproject.toml; ``-n 0`` runs in this
 process): a test's own fixtures are per test, so tests go to whichever worker is free; tests that
-share a fixture set up once for many of them (a module's daemon and Chromium, a session's compiled
-Klipper) go to one worker together, so it is set up once, not once per worker (``_group``).
+share a fixture set up once for many of them (a module's daemon, a session's compiled Klipper) go
+to one worker together, so it is set up once, not once per worker (``_group``); the browser tests
+all go to one worker, one Chromium at a time.
 """
 import sys
 
@@ -43,7 +44,10 @@ def pytest_collection_modifyitems(config, items):
         if PROCESS_DAEMONS & set(item.fixturenames):
             item.add_marker(pytest.mark.slow)
     for item in items:
-        group = _group(item)
+        # one Chromium at a time: side by side, their software-rendered pages starve each other
+        # (page clicks and screenshots past 30 s at load 25); a module's own daemon and browser
+        # are still set up once, the group's tests running one after another
+        group = "browser" if item.get_closest_marker("browser") else _group(item)
         if group:
             item.add_marker(pytest.mark.xdist_group(group))
     if hasattr(config, "workerinput"):
