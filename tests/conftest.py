@@ -9,7 +9,8 @@ Markers (registered in pyproject.toml; ``--strict-markers`` refuses a misspelt o
 - ``network``: needs PyPI (the install script's real install, the aarch64 wheel resolution;
   marked by their modules).
 - ``slow``: takes more than ~10 s on a loaded 2-core machine (marked at the test), or starts a
-  ``c5xd`` process of its own (the ``start_daemon``/``daemon_process`` fixtures, marked here).
+  ``c5xd`` process of its own (the ``start_daemon``/``daemon_process`` fixtures, marked here), or
+  uses tests/klipper's compiled Klipper or its sliced jobs (``klippy``, ``sliced``, marked here).
 
 A plain ``python3 -m pytest`` (no path, no ``-m``, no ``-k``) is the quick loop for development:
 it leaves out ``slow``, ``browser`` and ``network`` tests and says so at the end. Naming any
@@ -32,8 +33,10 @@ sys.modules["embreex"] = None
 
 QUICK_LEAVES_OUT = ("slow", "browser", "network")
 # a real `c5xd` process per test (its interpreter, its forkserver importing the geometry stack:
-# 3-8 s before the test begins on a loaded machine): slow, whatever the test then does
-PROCESS_DAEMONS = {"start_daemon", "daemon_process"}
+# 3-8 s before the test begins on a loaded machine): slow, whatever the test then does; and
+# tests/klipper's session fixtures (klippy builds and runs mainline Klipper's C helper, sliced
+# runs three `c5x slice` processes: 190 s of setup at load 15, charged to whichever test is first)
+PROCESS_DAEMONS = {"start_daemon", "daemon_process", "klippy", "sliced"}
 
 
 @pytest.hookimpl(tryfirst=True)   # before ``-m`` selects by them
