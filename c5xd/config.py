@@ -32,6 +32,13 @@ class ServerConfig(_Section):
     allowed_hosts: list[str] = []
     # Web origins other than the daemon's own whose pages may call the API ("*": any).
     allowed_origins: list[str] = []
+    # A connection that has not sent a whole request head this many seconds after it opened,
+    # or after its last answer (idle keep-alive), is closed (c5xd/http/connections.py).
+    header_timeout: float = Field(10.0, gt=0, le=3600)
+    # HTTP connections held at once, from one client address and in all (never more than the
+    # process's descriptor limit less those kept for the printer, the database and the jobs).
+    max_connections: int = Field(512, ge=8, le=100000)
+    max_connections_per_client: int = Field(64, ge=1, le=100000)
 
     @field_validator("allowed_hosts", "allowed_origins")
     @classmethod
@@ -41,9 +48,42 @@ class ServerConfig(_Section):
         return [check_pattern(v, what) for v in values]
 
 
+class MoonrakerConfig(_Section):
+    # Moonraker's address as Mainsail reaches it: http(s)://host[:port] (7125 by default)
+    url: str
+    # Moonraker's API key (its [authorization] section), sent as X-Api-Key; none on a trusted
+    # network (trusted_clients)
+    api_key: str | None = None
+
+    @field_validator("url")
+    @classmethod
+    def _http_url(cls, url: str) -> str:
+        from urllib.parse import urlsplit
+        parts = urlsplit(url.strip())
+        try:
+            port = parts.port
+        except ValueError:
+            port = -1
+        if parts.scheme not in ("http", "https") or not parts.hostname or port == -1 \
+                or parts.path not in ("", "/") or parts.query or parts.fragment:
+            raise ValueError(f"{url!r} is not Moonraker's address: give http://host[:port] "
+                             "(as Mainsail reaches it, e.g. http://printer.local:7125)")
+        return f"{parts.scheme}://{parts.netloc}"
+
+    @field_validator("api_key")
+    @classmethod
+    def _key(cls, key: str | None) -> str | None:
+        if key is not None and (not key.strip() or any(c.isspace() for c in key)):
+            raise ValueError("the API key is one word, as Moonraker's "
+                             "/access/api_key gives it")
+        return key
+
+
 class PrinterConfig(_Section):
     # A serial device (/dev/ttyACM0) or a pyserial URL (socket://host:port); None = simulator.
     port: str | None = None
+    # A Klipper printer behind Moonraker instead of a serial port (c5xd/printer/moonraker/)
+    moonraker: MoonrakerConfig | None = None
     baud: int = Field(115200, gt=0)
     in_flight: int = Field(4, ge=1, le=64)
     # seconds of silence (no answer at all) before a line counts as lost and the firmware as hung
@@ -57,6 +97,20 @@ class SimulatorConfig(_Section):
     # How many times faster than real time moves, dwells and heating run (inf: instantly).
     speed: float = Field(1.0, gt=0)
     dialect: Literal["rrf", "marlin"] = "rrf"
+    # The part really on the platter (a mesh in the job's mesh frame, placed as the job's
+    # placement says), which the simulated probe touches: a registration finds how it differs
+    # from the job's mesh. None: the part is the job's mesh itself.
+    part: str | None = None
+
+    @field_validator("part")
+    @classmethod
+    def _mesh_file(cls, v: str | None) -> str | None:
+        if v is None:
+            return v
+        from c5xd.jobs.files import MESH_TYPES
+        if Path(v).suffix.lower().lstrip(".") not in MESH_TYPES:
+            raise ValueError(f"{v!r} is not a mesh file ({', '.join(MESH_TYPES)})")
+        return v
 
 
 class AuthConfig(_Section):
@@ -131,9 +185,24 @@ class Config(_Section):
                 "configured: set auth.api_keys or auth.trusted_networks, or listen on 127.0.0.1")
         return self
 
+    @model_validator(mode="after")
+    def _one_printer(self) -> "Config":
+        if self.printer.moonraker is not None:
+            if self.printer.port:
+                raise ValueError("printer.port and printer.moonraker both set: a printer is "
+                                 "a serial port or a Klipper behind Moonraker, not both")
+            if self.simulator.enabled:
+                raise ValueError("simulator.enabled and printer.moonraker both set: the "
+                                 "simulator is a serial printer; drop one")
+        return self
+
     @property
     def simulate(self) -> bool:
-        return self.simulator.enabled or not self.printer.port
+        return self.simulator.enabled or (not self.printer.port and self.printer.moonraker is None)
+
+    @property
+    def moonraker(self) -> "MoonrakerConfig | None":
+        return self.printer.moonraker
 
     def machine_path(self, base: Path | None = None) -> Path:
         """The machine config file: ``machine`` as a path (next to the config file, then in the
@@ -216,6 +285,13 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
         config = Config.model_validate(data)
     except ValidationError as exc:
         raise ConfigError(describe_validation_error(exc, where)) from None
+    if config.simulator.part is not None:
+        part = Path(config.simulator.part).expanduser()
+        if not part.is_absolute():
+            part = (Path(path).resolve().parent if path is not None else Path.cwd()) / part
+        if not part.is_file():
+            raise ConfigError(f"{where}: option 'simulator.part': no mesh file {str(part)!r}")
+        config.simulator.part = str(part)
     if path is not None and not Path(config.machine).is_absolute():
         # fixed now, relative to the file; left as it is when nothing matches, for
         # check_machine to say so

@@ -106,6 +106,7 @@ class PrintRun:
         self.max_delay = 0.0  # from an "ok" to the next line sent: the host's own reaction
         self.max_gap_at: tuple[int, float] | None = None  # (acked lines, wall time) at the gap
         self.timing = False   # set once the link has the job (begin_timing)
+        self.registering = None   # the part's probing under way (a RoutineRun), before streaming
 
     def begin_timing(self) -> None:
         """The link has the job: gaps count from here (on the link thread). Before, the file
@@ -219,22 +220,23 @@ class PrintRunner:
 
     async def _print(self, run: PrintRun) -> None:
         job_id = run.job["id"]
-        jobs = self.server.jobs
         final, reason = "failed", None
         saver = result = None
         try:
+            if (run.job.get("settings") or {}).get("registration") == "probe":
+                # probed and sliced on the part as it is, before its G-code is read: what
+                # prints is the corrected G-code (c5xd/probing/registrations.py)
+                failed = await self.server.registration.before_print(run)
+                if failed is not None:
+                    final = "cancelled" if run.cancel_requested else "failed"
+                    reason = f"{failed}; nothing was printed"
+                    return
             from c5xd.jobs.files import FILES
             path = self.storage.job_dir(job_id) / FILES["gcode"]
             # read from disk as it streams (c5xd/printer/gcode_file.py), never held whole in memory
-            run.commands = await asyncio.to_thread(GcodeFile.scan, path)
-            self.storage.update_job(job_id, total_lines=run.total)
-            self.recorder.open(job_id, run.total)
-            saver = asyncio.get_running_loop().create_task(self._save_progress(run))
-            if run.estop:  # stopped while the file was being read
-                final, reason = "failed", "emergency stop before the print started"
-                return
-            if run.cancel_requested:
-                final, reason = "cancelled", "cancelled by request before it started"
+            saver = self._begin(run, await asyncio.to_thread(GcodeFile.scan, path))
+            if (early := self._stopped_early(run)) is not None:
+                final, reason = early
                 return
             stream = self.conn.stream(run.commands, on_progress=self._progress_cb(run),
                                       on_start=run.begin_timing)
@@ -256,25 +258,48 @@ class PrintRunner:
                 log.exception("printing %s", job_id)
                 reason = f"printing failed at line {run.acked} of {run.total}: {exc}"
         finally:
-            if saver:
-                saver.cancel()
-                # the last figures once more: a print shorter than the saver's second, and the
-                # end of every print, would otherwise never reach a follower (one at 82 % at done)
-                self._report_progress(run)
-            self.recorder.close()
-            if isinstance(run.commands, GcodeFile):
-                run.commands.close()
-            self.run = None
-            job = self.storage.get_job(job_id)
-            if job:
-                if result is not None:
-                    stats = {**run.stats(), "resends": result.resends, "link_seconds": result.seconds}
-                else:
-                    stats = run.stats()
-                jobs.set_state(job_id, final, reason=reason, last_line=run.acked,
-                               total_lines=run.total, report={**(job["report"] or {}), "print": stats})
-            self._publish_status()
-            self.server.bus.emit("print:finished", id=job_id, state=final)
+            extra = {"resends": result.resends, "link_seconds": result.seconds} \
+                if result is not None else {}
+            self._finish(run, saver, final, reason, extra)
+
+    def _finish(self, run: PrintRun, saver: asyncio.Task | None, final: str,
+                reason: str | None, extra: dict) -> None:
+        """The print's outcome written (its state, reason, line and statistics), the queue told."""
+        job_id = run.job["id"]
+        if saver:
+            saver.cancel()
+            # the last figures once more: a print shorter than the saver's second, and the
+            # end of every print, would otherwise never reach a follower (one at 82 % at done)
+            self._report_progress(run)
+        self.recorder.close()
+        if isinstance(run.commands, GcodeFile):
+            run.commands.close()
+        self.run = None
+        job = self.storage.get_job(job_id)
+        if job:
+            self.server.jobs.set_state(job_id, final, reason=reason, last_line=run.acked,
+                                       total_lines=run.total,
+                                       report={**(job["report"] or {}),
+                                               "print": {**run.stats(), **extra}})
+        self._publish_status()
+        self.server.bus.emit("print:finished", id=job_id, state=final)
+
+    def _begin(self, run: PrintRun, commands) -> asyncio.Task:
+        """The job's commands known: their count stored, the line record opened, progress
+        saved every second from now (the task that does it)."""
+        run.commands = commands
+        self.storage.update_job(run.job["id"], total_lines=run.total)
+        self.recorder.open(run.job["id"], run.total)
+        return asyncio.get_running_loop().create_task(self._save_progress(run))
+
+    @staticmethod
+    def _stopped_early(run: PrintRun) -> tuple[str, str] | None:
+        """(state, reason) when a stop came before the job reached the printer."""
+        if run.estop:
+            return "failed", "emergency stop before the print started"
+        if run.cancel_requested:
+            return "cancelled", "cancelled by request before it started"
+        return None
 
     def _outcome(self, run: PrintRun, result) -> tuple[str, str | None]:
         """The job's final state from the link's StreamResult."""
@@ -321,6 +346,9 @@ class PrintRunner:
         if job_id is not None and run.job["id"] != job_id:
             raise conflict(f"job {job_id} is not the one printing")
         if not run.streaming.is_set() and not run.cancel_requested:
+            if run.registering is not None:
+                raise conflict(f"job {run.job['id']} is probing its part (registration): "
+                               "cancel it, or wait until it prints")
             try:  # the job was just started: its G-code is still being read
                 await asyncio.wait_for(run.streaming.wait(), 30)
             except asyncio.TimeoutError:
@@ -352,6 +380,8 @@ class PrintRunner:
         run = self.run
         if run is not None and not run.streaming.is_set():
             run.cancel_requested = True  # _print sees it before streaming
+            if run.registering is not None:     # probing the part: no command after this one
+                run.registering.ask_stop()
         run = await self._require_run(job_id)
         run.cancel_requested = True
         if run.streaming.is_set():
