@@ -183,9 +183,10 @@ def plan_job(toolpath: dict, machine, placement=None, mesh=None) -> Plan:
     speed = 0.5 * (pts.v[seg] + pts.v[seg + 1])
     delta = P1 - P0
     seconds, clamped = move_times(delta, length / speed, kin.max_speeds)
-    feed = feed_words(delta, seconds, machine.feed_model, kin.rotary)
     e = filament_length(length, 0.5 * (pts.w[seg] + pts.w[seg + 1]), 0.5 * (pts.h[seg] + pts.h[seg + 1]),
                         machine.material.filament_diameter, machine.material.flow)
+    feed = feed_words(delta, seconds, machine.feed_model, kin.rotary, e,
+                      machine.flavour.motion.length_without_xyz)
 
     radius = max(float(np.linalg.norm(q, axis=1).max()), cfg.platter.diameter / 2.0)
     if mesh is not None:
@@ -272,6 +273,7 @@ class _Traveller:
     def __init__(self, machine, z_safe: float):
         self.kin, self.m = machine.kinematics, machine.config.motion
         self.model = "all" if machine.feed_model == "all" else "xyz"  # travel runs in G94
+        self.without_xyz = machine.flavour.motion.length_without_xyz
         self.z_safe = z_safe
         self.z_max = float(self.kin.lin_max[2])
 
@@ -280,7 +282,7 @@ class _Traveller:
         delta = b - a
         req = np.linalg.norm(delta[:, :3], axis=1) / self.m.travel_speed
         t, _ = move_times(delta, req, self.kin.max_speeds)
-        return t, feed_words(delta, t, self.model, self.kin.rotary)
+        return t, feed_words(delta, t, self.model, self.kin.rotary, without_xyz=self.without_xyz)
 
     def _filament(self, sign: float) -> list[Move]:
         r = self.m.retract_length

@@ -6,11 +6,14 @@ carriage's few-micron motion rounds away in the G-code's decimals, a move change
 E). Klipper plans such a move as an extrude-only move: it starts and stops at zero speed, held to
 the manual steppers' acceleration (``[manual_stepper] accel``, ``LIMIT_ACCEL``), and joins no
 neighbour at speed, so the nozzle lingers there while extruding: material pools. The flavour
-says whether its firmware does that (``Flavour.rotation_only_stops``).
+says whether its firmware does that (``Flavour.rotation_only_stops``, its planner's
+rule), and how long the firmware takes for them is its planner's (kinematics/motion.py).
 """
 from __future__ import annotations
 
 import numpy as np
+
+from kinematics.motion import limits, plan
 
 
 def rotation_only_mask(delta: np.ndarray, rotary: np.ndarray) -> np.ndarray:
@@ -20,39 +23,22 @@ def rotation_only_mask(delta: np.ndarray, rotary: np.ndarray) -> np.ndarray:
     return (np.abs(delta[:, ~rotary]).max(axis=1) == 0) & (np.abs(delta[:, rotary]).max(axis=1) > 0)
 
 
-def _rotary_accels(machine) -> np.ndarray:
-    """deg/s² per rotary column (inf where the YAML gives none), in the kinematics' order."""
-    by_letter = {a.letter.upper(): a for a in (machine.config.axes.tilt, machine.config.axes.rotate) if a}
-    kin = machine.kinematics
-    return np.array([by_letter[L.upper()].max_accel or np.inf
-                     for L, r in zip(kin.letters, kin.rotary) if r], float)
-
-
-def firmware_seconds(delta: np.ndarray, e: np.ndarray, feed: np.ndarray, machine) -> np.ndarray:
-    """How long Klipper takes for each rotation-only move: the move's length is its largest
-    extra-axis change (degrees, or E's mm), its speed F/60 held to each axis's max_speed and
-    its acceleration to each axis's max_accel (both scaled to that length), from rest to rest."""
-    kin = machine.kinematics
-    rot = np.abs(delta[:, kin.rotary])
-    d = np.maximum(rot.max(axis=1), np.abs(e))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        share = np.where(rot > 0, d[:, None] / rot, np.inf)     # length per degree of each axis
-        v = np.minimum(feed / 60.0, (kin.max_speeds[kin.rotary] * share).min(axis=1))
-        a = (_rotary_accels(machine) * share).min(axis=1)
-        cruise = d / v + v / a              # accelerate, cruise, decelerate
-        peak = 2.0 * np.sqrt(d / a)         # never reaches v: accelerate then decelerate
-        t = np.where(np.isinf(a), d / v, np.where(d >= v * v / a, cruise, peak))
-    return t
-
-
 def rotation_only_report(delta: np.ndarray, e: np.ndarray, feed: np.ndarray,
                          seconds: np.ndarray, machine) -> dict:
     """The job's rotation-only extrusion moves: count, the time the plan gives them, and where
-    the flavour stops at each, the time the firmware takes and the dwell (the difference)."""
+    the flavour stops at each, the time the firmware takes and the dwell (the difference).
+
+    The firmware's time is its motion planner's (kinematics/motion.py, the one model of it):
+    each such move from rest to rest, at the F written for it, held to the axes' limits and,
+    on Klipper, to ``minimum_cruise_ratio``'s pseudo-acceleration."""
     mask = rotation_only_mask(delta, machine.kinematics.rotary)
     planned = float(seconds[mask].sum())
     stops = machine.flavour.rotation_only_stops
-    fw = float(firmware_seconds(delta[mask], e[mask], feed[mask], machine).sum()) if stops and mask.any() else planned
+    fw = planned
+    if stops and mask.any():
+        lim = limits(machine)
+        n = int(mask.sum())
+        fw = float(plan(np.c_[delta[mask], e[mask]], feed[mask] / 60.0, np.ones(n, bool), lim).sum())
     return {"moves": int(mask.sum()), "stops_at_each": stops, "planned_s": round(planned, 3),
             "firmware_s": round(fw, 3), "dwell_s": round(max(fw - planned, 0.0), 3)}
 

@@ -183,7 +183,8 @@ def verify_gcode(mesh, machine, gcode_text: str, layer_height: float | None = 0.
     g94_model = "all" if machine.feed_model == "all" else "xyz"
     secs = np.where(mv.inverse_time[ix],
                     move_seconds(P1 - P0, mv.feed[ix], "inverse_time", kin.rotary),
-                    move_seconds(P1 - P0, mv.feed[ix], g94_model, kin.rotary))
+                    move_seconds(P1 - P0, mv.feed[ix], g94_model, kin.rotary, mv.e[ix],
+                                 machine.flavour.motion.length_without_xyz))
     speed = length / secs
 
     checks = {

@@ -21,10 +21,14 @@ class Flavour:
     feed_model: str  # default when the machine config does not say
     inverse_time: bool  # firmware understands G93/G94
     comment_prefix: str = ";"
-    # an extrusion move with no X/Y/Z motion starts and stops at zero speed (kinematics/rotation_only.py)
-    rotation_only_stops: bool = False
     # how its motion planner times moves (kinematics/motion.py): what the estimates follow
     motion: Rules = Rules()
+
+    @property
+    def rotation_only_stops(self) -> bool:
+        """An extrusion move with no X/Y/Z motion starts and stops at zero speed
+        (kinematics/rotation_only.py): its planner's rule, said once there."""
+        return self.motion.stops_without_xyz
 
     def progress(self, percent: int, minutes_left: float) -> str:
         return f"M73 P{percent} R{max(0, round(minutes_left))}"

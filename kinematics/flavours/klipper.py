@@ -51,4 +51,4 @@ MOTION = Rules(length_without_xyz="max", xy_vector=True, junction="deviation", e
                extrude_jerk=1.0)
 
 FLAVOUR = _Klipper(name="klipper", title="Klipper", feed_model="xyz", inverse_time=False,
-                   rotation_only_stops=True, motion=MOTION)
+                   motion=MOTION)

@@ -8,7 +8,7 @@ import pytest
 
 from kinematics import load_machine
 from kinematics.gcode import toolpath_to_gcode
-from kinematics.rotation_only import firmware_seconds
+from kinematics.rotation_only import rotation_only_report
 from tests.kinematics.conftest import machine_path
 from tests.kinematics.synthetic import rings
 
@@ -20,9 +20,16 @@ def test_klipper_takes_a_rotation_only_move_from_rest_to_rest_at_the_stepper_s_a
     c = list(m.kinematics.letters).index("C")
     delta = np.zeros((2, len(m.kinematics.letters)))
     delta[:, c] = [10.0, 0.01]          # degrees of C; the YAML: C at 720 deg/s, 3000 deg/s²
-    t = firmware_seconds(delta, np.array([0.01, 0.0001]), np.array([600.0, 600.0]), m)
-    # 10 deg at 10 deg/s: accelerate for 1/300 s, cruise, decelerate; 0.01 deg never reaches 10 deg/s
-    assert t == pytest.approx([10 / 10 + 10 / 3000, 2 * np.sqrt(0.01 / 3000)])
+    planned = np.array([0.5, 0.0005])
+    r = rotation_only_report(delta, np.array([0.01, 0.0001]), np.array([600.0, 600.0]), planned, m)
+    # 10 deg at 10 deg/s: accelerate for 1/300 s, cruise, decelerate. 0.01 deg: Klipper's
+    # minimum_cruise_ratio 0.5 holds its peak to v² = L·1500 (half of X/Y's 3000 mm/s²), reached
+    # at 3000 deg/s² and held for the middle half of the move (not a triangle up to L·3000)
+    v = np.sqrt(0.01 * 1500.0)
+    small = 2 * v / 3000 + 0.005 / v
+    assert r["moves"] == 2 and r["stops_at_each"]
+    assert r["firmware_s"] == pytest.approx(10 / 10 + 10 / 3000 + small, abs=1e-3)
+    assert r["dwell_s"] == pytest.approx(r["firmware_s"] - planned.sum(), abs=1e-3)
 
 
 def test_rings_round_the_c_axis_are_rotation_only_and_their_dwell_is_reported():

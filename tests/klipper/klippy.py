@@ -180,7 +180,9 @@ def position_errors(moved: dict[str, Travel], homing: dict[str, Travel], gcode: 
     return errors
 
 
-# klippy's own clock: its toolhead's print_time once every move before is done (M400)
+# klippy's own clock: its toolhead's print_time once every move before is done. The macro's
+# template is rendered before its lines run, so the M400 that flushes the look-ahead queue is
+# the file's line before the mark (planned_after_homing writes it), not the macro's own.
 MEASURE_CFG = """[include {printer_cfg}]
 
 [gcode_macro PLANNED_TIME]
@@ -199,8 +201,8 @@ def planned_after_homing(klippy: Klippy, gcode: Path, work: Path, cfg: Path = PR
     marked = work / gcode.name
     lines = gcode.read_text().splitlines()
     home = lines.index("G28")
-    marked.write_text("\n".join(lines[:home + 1] + ["PLANNED_TIME"] + lines[home + 1:] +
-                                ["PLANNED_TIME"]) + "\n")
+    marked.write_text("\n".join(lines[:home + 1] + ["M400", "PLANNED_TIME"] + lines[home + 1:] +
+                                ["M400", "PLANNED_TIME"]) + "\n")
     run = klippy.batch(marked, measure, timeout=1800)
     times = [float(t) for t in re.findall(r"PLANNED_TIME ([0-9.]+)", run.log)]
     if run.returncode != 0 or len(times) != 2:
