@@ -172,6 +172,21 @@ def test_a_pause_klipper_makes_shows_then_a_cancel_turns_the_heaters_off(running
     wait_until(lambda: c5xd.printer()["state"] == "idle", "c5xd idle after the cancel")
 
 
+def test_a_klipper_shutdown_mid_job_fails_it_with_klippers_words_and_a_restart_recovers(
+        running, sliced):
+    stack, c5xd = running
+    text = _with_pause(sliced["contour"].read_text()).replace("PAUSE\n", "M112\n", 1)
+    job = c5xd.submit(sliced["contour"], text)
+    out = c5xd.state(job, ("failed", "done", "cancelled"), 120)
+    assert out["state"] == "failed" and "Klipper shut down" in out["reason"], out["reason"]
+    assert 0 < out["progress"]["line"] < out["progress"]["total_lines"]
+    status = c5xd.printer()
+    assert status["state"] == "halted" and status["firmware"]["state"] == "shutdown"
+    assert c5xd.get("/api/printer")["state"]["flags"]["error"]      # OctoPrint's view too
+    assert c5xd.post("/api/printer/connect").status_code == 200
+    wait_until(lambda: c5xd.printer()["state"] == "idle", "Klipper restarted, idle", 90)
+
+
 def test_a_moonraker_restart_mid_job_is_shown_and_recovered_without_a_second_start(running, sliced):
     stack, c5xd = running
     text = _with_pause(sliced["zigzag"].read_text())

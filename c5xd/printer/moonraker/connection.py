@@ -33,6 +33,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("c5xd.printer.moonraker")
 
 READY_WAIT_S = 90.0     # a FIRMWARE_RESTART's wait for Klipper to be ready again
+CONNECT_WAIT_S = 10.0   # a (re)connect's wait for Moonraker's first answers
 
 
 class MoonrakerConnection(PrinterSessions):
@@ -56,6 +57,7 @@ class MoonrakerConnection(PrinterSessions):
         self._ready = asyncio.Event()
         self._subscribed = False
         self.klippy_disconnects = 0    # klippy gone and back: a print of ours cannot survive that
+        self.shutdown_asked = False    # Klipper shut down, its message not here yet
 
     @property
     def machine(self):
@@ -104,6 +106,11 @@ class MoonrakerConnection(PrinterSessions):
         ready. The state says how it went."""
         if self._task is None or self._task.done():
             self._task = asyncio.get_running_loop().create_task(self.client.run())
+            # a moment for the first answer, so a reconnect request can say how it went
+            deadline = asyncio.get_running_loop().time() + CONNECT_WAIT_S
+            while not self.ready and self._task is not None and not self._task.done() and \
+                    asyncio.get_running_loop().time() < deadline:
+                await asyncio.sleep(0.05)
             return
         if self.client.connected and (self._halted or self.klipper.klippy in ("shutdown", "error")):
             self._halted = None
@@ -180,9 +187,11 @@ class MoonrakerConnection(PrinterSessions):
                 self.klipper.update({"webhooks": {"state": "shutdown"}})
             self._ready.clear()
             self.server.bus.emit("printer:lost", reason=f"Klipper: {method[13:]}")
+            if method == "notify_klippy_shutdown":
+                # its message is asked for, not pushed: the print's outcome waits for it
+                self.shutdown_asked = True
+                asyncio.get_running_loop().create_task(self._refresh("webhooks", "print_stats"))
             self._changed()
-            if method == "notify_klippy_shutdown":   # its message: asked, not pushed
-                asyncio.get_running_loop().create_task(self._refresh("webhooks"))
 
     async def _resubscribe(self) -> None:
         try:
@@ -198,6 +207,10 @@ class MoonrakerConnection(PrinterSessions):
             self._changed()
         except MoonrakerError as exc:
             log.info("asking Klipper for %s: %s", ", ".join(objects), exc)
+        finally:
+            if self.shutdown_asked:
+                self.shutdown_asked = False
+                self._changed()
 
     def _set(self, state: str, error: str | None) -> None:
         self._state, self._error = state, error

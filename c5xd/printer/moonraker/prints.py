@@ -176,6 +176,8 @@ class MoonrakerPrints(PrintRunner):
         if not conn.client.connected:
             return      # shown as offline; the subscription's first answer tells the rest
         if k.klippy == "shutdown":
+            if conn.shutdown_asked:
+                return      # Klipper's words for it are on their way
             run.end("failed", f"Klipper shut down at line {run.acked} of {run.total}: "
                               f"{k.klippy_message or 'no reason given'}")
             return
