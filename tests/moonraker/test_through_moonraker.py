@@ -135,6 +135,8 @@ def test_two_conformal_jobs_print_to_done_through_moonraker_with_b_and_c_turning
         done = c5xd.state(job, ("done", "failed", "cancelled"), 300)
         assert done["state"] == "done", done["reason"]
         assert done["progress"]["line"] == done["progress"]["total_lines"] > 10000
+        klipper = done["report"]["print"]      # Klipper's own account, in the job's history
+        assert klipper["klipper_file"] == remote and klipper["klipper_filament_used"] > 50
         print(f"{name}: submitted to done in {time.monotonic() - started:.1f} s")
         # Klipper printed it, once, from our folder
         assert stack.query(print_stats=["state", "filename"])["print_stats"] == \
@@ -182,7 +184,7 @@ def test_a_klipper_shutdown_mid_job_fails_it_with_klippers_words_and_a_restart_r
     assert 0 < out["progress"]["line"] < out["progress"]["total_lines"]
     status = c5xd.printer()
     assert status["state"] == "halted" and status["firmware"]["state"] == "shutdown"
-    assert c5xd.get("/api/printer")["state"]["flags"]["error"]      # OctoPrint's view too
+    assert c5xd.get("/api/job")["state"].startswith("Error: Klipper shut down")   # OctoPrint API
     assert c5xd.post("/api/printer/connect").status_code == 200
     wait_until(lambda: c5xd.printer()["state"] == "idle", "Klipper restarted, idle", 90)
 

@@ -115,7 +115,18 @@ class MoonrakerPrints(PrintRunner):
             reason = f"printing failed at line {run.acked} of {run.total}: {exc}"
         finally:
             run.streaming.set()
-            self._finish(run, saver, final, reason, {"klipper_file": run.remote})
+            self._finish(run, saver, final, reason, self._klipper_report(run))
+
+    def _klipper_report(self, run: KlipperRun) -> dict:
+        """What the job's history keeps of Klipper's own account of the print."""
+        out: dict = {"klipper_file": run.remote}
+        k = self.conn.klipper
+        if run.armed and (run.seen or self._newer_print(run)):
+            for field in ("print_duration", "total_duration", "filament_used"):
+                value = k.get("print_stats", field)
+                if isinstance(value, (int, float)):
+                    out[f"klipper_{field}"] = round(float(value), 3)
+        return out
 
     async def _start(self, run: KlipperRun) -> tuple[bool, str | None]:
         """``printer.print.start``, sent once; (started, why not)."""
@@ -236,6 +247,9 @@ class MoonrakerPrints(PrintRunner):
         run = await self._require_run()
         if run.paused_at:
             raise conflict(f"job {run.job['id']} is already paused")
+        await self._pause(run)
+
+    async def _pause(self, run: KlipperRun) -> None:
         await self._call("pause", "printer.print.pause")   # Klipper's PAUSE (and its macros)
         await self._until(run, lambda: run.paused_at is not None, "pause")
 
@@ -252,16 +266,23 @@ class MoonrakerPrints(PrintRunner):
             run.cancel_requested = True   # _print sees it before the start
         run = await self._require_run(job_id)
         run.cancel_requested = True
-        if isinstance(run, KlipperRun) and run.armed and not run.ended.done():
-            await self._call("cancel", "printer.print.cancel")   # CANCEL_PRINT
-            await self._stop_lines(run)
+        await self._stop_lines(run)
+
+    async def _stop_lines(self, run: KlipperRun) -> None:
+        """Klipper's CANCEL_PRINT, then as on every stop path: heaters off, the nozzle lifted
+        from where it really is, the end script (which hands B and C back to Klipper); the
+        queue told once the print has ended."""
+        if run.armed and not run.streaming.is_set():
+            # the start is on its way: a CANCEL_PRINT before it lands would cancel nothing
+            await asyncio.wait_for(run.streaming.wait(), CONFIRM_WAIT_S + 90)
+        if run.armed and not run.ended.done():
+            await self._call("cancel", "printer.print.cancel")
+            await self._after_cancel(run)
         if run.task:
             await asyncio.gather(run.task, return_exceptions=True)
         self.server.bus.emit("printer:ready")
 
-    async def _stop_lines(self, run: KlipperRun) -> None:
-        """As every stop path: heaters off, the nozzle lifted from where it really is, the end
-        script (which hands B and C back to Klipper)."""
+    async def _after_cancel(self, run: KlipperRun) -> None:
         machine = self.machine
         z = None
         try:
