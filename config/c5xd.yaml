@@ -9,6 +9,12 @@ server:
   allowed_hosts: []        # e.g. [printer.lan, "*.example.lan"]
   # Web pages of other origins allowed to call the API (the daemon's own dashboard always is).
   allowed_origins: []      # e.g. ["http://octopi.local", "http://*.lan:8080"]
+  # A connection that has not sent a whole request head this long after it opened or after
+  # its last answer is closed; connections held at once, from one address and in all (kept
+  # under the descriptor limit less what the print needs).
+  header_timeout: 10.0     # s
+  max_connections: 512
+  max_connections_per_client: 64
 
 printer:
   port: null               # /dev/ttyACM0, or socket://host:port; null = the built-in simulator
@@ -26,6 +32,9 @@ simulator:
   enabled: false           # true (or --simulate): the simulator even when printer.port is set
   speed: 1.0               # moves, dwells and heating run this many times faster (--sim-speed)
   dialect: rrf             # rrf or marlin
+  part: null               # the part really on the platter (a mesh in the job's mesh frame, placed
+                           # as the job says), which the simulated probe touches (--sim-part);
+                           # null: the job's own mesh
 
 # The machine model: a bundled machine's name (`c5x machines` lists them) or a kinematics YAML
 # file; a relative path is looked up next to this file, then in the current folder.

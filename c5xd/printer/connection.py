@@ -112,6 +112,7 @@ class Connection(PrinterSessions):
             self._set("error", f"cannot connect to {port}: {type(exc).__name__}: {exc}")
             return
         self._halted = None
+        self.generation += 1
         self._set("connected", None)
         self.server.bus.emit("printer:ready")
 
@@ -182,6 +183,19 @@ class Connection(PrinterSessions):
         """``await routine(link, **params)`` on the link thread (a calibration's probing: its
         hundreds of commands never cross threads one by one)."""
         return await self._there(routine, self._live(), **params)
+
+    async def place_sim_part(self, vertices, faces) -> bool:
+        """The simulated printer only: the part really on its platter (platter frame), which its
+        probe touches from now on. False (nothing done) when the printer is a real one."""
+        if self.sim is None:
+            return False
+        from c5xd.sim.geometry import PartMesh
+        part = await asyncio.to_thread(PartMesh, vertices, faces)
+
+        async def there():
+            self.sim.firmware.truth.part_mesh = part
+        await self._there(there)
+        return True
 
     def status(self) -> dict:
         """The link's status (read from this thread: it copies what it reads)."""
@@ -291,6 +305,8 @@ class Connection(PrinterSessions):
             self._on_console(direction, text)
 
     def _event(self, name: str, data: dict) -> None:
+        if name in ("disconnected", "reconnected", "emergency_stop"):
+            self.generation += 1
         if name == "disconnected":
             reason = (data or {}).get("reason") or "port closed"
             self._state, self._error = "disconnected", reason

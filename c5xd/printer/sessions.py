@@ -17,6 +17,10 @@ class PrinterSessions:
         self._halted: str | None = None  # set by an emergency stop until the link reconnects
         self._console = 0                # console commands under way: the poll waits for them
         self._routine: str | None = None  # a calibration routine under way
+        # one more each time the machine may have lost its homing or been handled: a (re)opened
+        # link, a reconnect after the port vanished, an emergency stop (what a part's
+        # registration is valid for: c5xd/probing/registrations.py)
+        self.generation = 0
 
     @property
     def state(self) -> str:
@@ -46,6 +50,7 @@ class PrinterSessions:
     def halt(self, reason: str) -> None:
         """An emergency stop: nothing more goes to the firmware until a reconnect."""
         self._halted = reason
+        self.generation += 1
 
     @asynccontextmanager
     async def console_session(self):
