@@ -223,14 +223,9 @@ class PrintRunner:
         final, reason = "failed", None
         saver = result = None
         try:
-            if (run.job.get("settings") or {}).get("registration") == "probe":
-                # probed and sliced on the part as it is, before its G-code is read: what
-                # prints is the corrected G-code (c5xd/probing/registrations.py)
-                failed = await self.server.registration.before_print(run)
-                if failed is not None:
-                    final = "cancelled" if run.cancel_requested else "failed"
-                    reason = f"{failed}; nothing was printed"
-                    return
+            if (unregistered := await self._registered(run)) is not None:
+                final, reason = unregistered
+                return
             from c5xd.jobs.files import FILES
             path = self.storage.job_dir(job_id) / FILES["gcode"]
             # read from disk as it streams (c5xd/printer/gcode_file.py), never held whole in memory
@@ -283,6 +278,18 @@ class PrintRunner:
                                                "print": {**run.stats(), **extra}})
         self._publish_status()
         self.server.bus.emit("print:finished", id=job_id, state=final)
+
+    async def _registered(self, run: PrintRun) -> tuple[str, str] | None:
+        """A job with registration on is probed and sliced on the part as it is, before its
+        G-code is read: what prints is the corrected G-code (c5xd/probing/registrations.py).
+        None: it may print; else (state, reason)."""
+        if (run.job.get("settings") or {}).get("registration") != "probe":
+            return None
+        failed = await self.server.registration.before_print(run)
+        if failed is None:
+            return None
+        return ("cancelled" if run.cancel_requested else "failed",
+                f"{failed}; nothing was printed")
 
     def _begin(self, run: PrintRun, commands) -> asyncio.Task:
         """The job's commands known: their count stored, the line record opened, progress

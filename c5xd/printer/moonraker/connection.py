@@ -136,6 +136,8 @@ class MoonrakerConnection(PrinterSessions):
             "client_name": "c5xd", "version": str(__version__), "type": "other",
             "url": "https://github.com/c5xd/c5xd",
             **({"api_key": self.client.api_key} if self.client.api_key else {})})
+        # Moonraker was away: what happened to the machine meanwhile is not known here
+        self.generation += 1
         self._set("connected", None)
         info = await self.client.call("server.info")
         state = info.get("klippy_state", "disconnected")
@@ -176,8 +178,10 @@ class MoonrakerConnection(PrinterSessions):
                     self._replies.append(line)
                 self._on_console("recv", line)
         elif method == "notify_klippy_ready":
+            self.generation += 1      # a restarted Klipper has lost its homing
             asyncio.get_running_loop().create_task(self._resubscribe())
         elif method in ("notify_klippy_shutdown", "notify_klippy_disconnected"):
+            self.generation += 1
             if method == "notify_klippy_disconnected":
                 self.klippy_disconnects += 1
                 self._subscribed = False

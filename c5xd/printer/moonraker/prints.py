@@ -84,6 +84,9 @@ class MoonrakerPrints(PrintRunner):
         final, reason, saver = "failed", None, None
         run.ended = asyncio.get_running_loop().create_future()
         try:
+            if (unregistered := await self._registered(run)) is not None:
+                final, reason = unregistered
+                return
             path = self.storage.job_dir(run.job["id"]) / FILES["gcode"]
             saver = self._begin(run, await asyncio.to_thread(CommandIndex.scan, path))
             if (early := self._stopped_early(run)) is not None:
@@ -264,6 +267,8 @@ class MoonrakerPrints(PrintRunner):
         run = self.run
         if run is not None and not run.streaming.is_set():
             run.cancel_requested = True   # _print sees it before the start
+            if run.registering is not None:     # probing the part: no command after this one
+                run.registering.ask_stop()
         run = await self._require_run(job_id)
         run.cancel_requested = True
         await self._stop_lines(run)
