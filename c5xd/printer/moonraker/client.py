@@ -20,7 +20,10 @@ import aiohttp
 
 log = logging.getLogger("c5xd.printer.moonraker")
 
-RETRY_S = (0.5, 1.0, 2.0, 5.0)     # between reconnects: quick at first, then every 5 s
+# between reconnects: quick at first, then every 2 s (one TCP connect to a host that is up,
+# Moonraker restarting on it: from its stop to c5xd resubscribed 8.8-9.0 s with a 5 s step
+# here, 6.8 s with this; tests/moonraker, one run each)
+RETRY_S = (0.25, 0.5, 1.0, 2.0)
 CALL_TIMEOUT = 30.0
 
 
