@@ -16,6 +16,7 @@ import signal
 import subprocess
 import sys
 import time
+import urllib.error
 
 import pytest
 import requests
@@ -326,3 +327,60 @@ def test_calibration_probes_with_klippers_probe_and_reads_its_result(moonraker_s
         if c5xd is not None:
             c5xd.close()
         stack.close()
+
+
+def test_an_api_key_reaches_a_moonraker_that_trusts_no_one(stack, tmp_path):
+    """printer.moonraker.api_key: Moonraker's own key (asked for while loopback was trusted),
+    then Moonraker restarted trusting no client: without the key c5xd says it is refused, with
+    it c5xd connects, uploads and prints."""
+    stack.start_klippy()
+    stack.start_moonraker()
+    _ready(stack)
+    key = stack.get("/access/api_key")
+    stack.stop_moonraker()
+    conf = stack.data / "config" / "moonraker.conf"
+    conf.write_text(conf.read_text().replace("trusted_clients:\n    127.0.0.0/8\n", ""))
+    stack.start_moonraker()
+    wait_until(lambda: _refused(stack), "Moonraker up, refusing a request without a key", 60)
+
+    (tmp_path / "no-key").mkdir()
+    refused = C5xd(tmp_path / "no-key", stack.url)
+    try:
+        why = wait_until(lambda: (p := refused.printer())["error"] and "refused" in p["error"]
+                         and p, "c5xd saying Moonraker refused it", 60)
+        assert "printer.moonraker.api_key" in why["error"], why["error"]
+        assert why["connection"] != "connected"
+    finally:
+        refused.close()
+
+    folder = tmp_path / "key"
+    folder.mkdir()
+    (folder / "c5xd.yaml").write_text(f"queue:\n  autostart: true\nprinter:\n  moonraker:\n"
+                                      f"    url: {stack.url}\n    api_key: {key}\n")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "c5xd.main", "--machine", "klipper-5axis", "--port", "0",
+         "--config", str(folder / "c5xd.yaml"), "--state-dir", str(folder / "state")],
+        cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL, text=True, start_new_session=True)
+    try:
+        url = re.search(r"listening on (http://\S+)", proc.stdout.readline()).group(1)
+        wait_until(lambda: requests.get(url + "/api/c5xd/printer", timeout=30).json()["state"]
+                   == "idle", "c5xd connected with the key", 60)
+        job = requests.post(url + "/api/jobs", timeout=60, files={
+            "gcode": ("home.gcode", b"G28\nG1 X10 Y10 F3000\n")}).json()["id"]
+        done = wait_until(lambda: (j := requests.get(f"{url}/api/jobs/{job}", timeout=30).json())
+                          ["state"] in ("done", "failed") and j, "the job printed", 120)
+        assert done["state"] == "done", done["reason"]
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(30)
+
+
+def _refused(stack: Stack) -> bool:
+    try:
+        stack.get("/server/info")
+    except urllib.error.HTTPError as exc:
+        return exc.code == 401
+    except OSError:
+        return False
+    return False

@@ -58,6 +58,7 @@ class MoonrakerClient:
         self._ids = itertools.count(1)
         self.connected = False
         self.last_error: str | None = None
+        self._logged: str | None = None
 
     @property
     def session(self) -> aiohttp.ClientSession:
@@ -88,7 +89,12 @@ class MoonrakerClient:
                     finally:
                         reader.cancel()
                     reason = f"Moonraker closed the connection (code {ws.close_code})"
-            except (aiohttp.ClientError, OSError, asyncio.TimeoutError, MoonrakerError) as exc:
+            except MoonrakerError as exc:
+                reason = f"Moonraker at {self.url} refused c5xd: {exc}" + (
+                    f" (error {exc.code}): is printer.moonraker.api_key Moonraker's key?"
+                    # Moonraker's JSON-RPC says 401 as -32602 "Unauthorized"
+                    if exc.code in (401, 403) or "unauthorized" in str(exc).lower() else "")
+            except (aiohttp.ClientError, OSError, asyncio.TimeoutError) as exc:
                 reason = f"cannot reach Moonraker at {self.url}: {type(exc).__name__}: {exc}"
             self._lost(reason)
             await asyncio.sleep(RETRY_S[min(failures, len(RETRY_S) - 1)])
@@ -98,8 +104,9 @@ class MoonrakerClient:
         was, self.connected, self._ws = self.connected, False, None
         self.last_error = reason
         self._fail_pending(reason)
-        if was:
+        if was and reason != self._logged:    # once, not at every retry
             log.warning("%s", reason)
+            self._logged = reason
         self._on_close(reason)
 
     async def _read(self, ws: aiohttp.ClientWebSocketResponse) -> None:
