@@ -164,7 +164,7 @@ def test_a_pause_klipper_makes_shows_then_a_cancel_turns_the_heaters_off(running
     assert c5xd.post("/api/printer/pause").status_code == 409     # paused already
 
     resp = c5xd.post("/api/printer/cancel")
-    assert resp.status_code == 200, resp.text
+    assert resp.ok, resp.text     # 200 once done, or 202 once begun: the outcome is below
     out = c5xd.state(job, ("cancelled", "failed", "done"), 60)
     assert out["state"] == "cancelled", out["reason"]
     klipper = stack.query(print_stats=["state"], extruder=["target"], heater_bed=["target"],
