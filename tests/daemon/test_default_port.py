@@ -28,7 +28,10 @@ def test_default_port_clashes_with_neither_moonraker_nor_octoprint():
 
 
 def _ports(doc) -> set[int]:
-    return {int(p) for p in re.findall(r"(?:127\.0\.0\.1|HOST|printer\.local|port): ?(\d{4})\b", doc.read_text())}
+    """The ports the doc addresses c5xd at: a Moonraker's URL (``--moonraker URL``,
+    ``printer.moonraker.url``) is another service's address, not c5xd's."""
+    text = re.sub(r"(?:--moonraker\s+|url:\s*)https?://\S+", "", doc.read_text())
+    return {int(p) for p in re.findall(r"(?:127\.0\.0\.1|HOST|printer\.local|port): ?(\d{4})\b", text)}
 
 
 def test_readme_and_docs_name_the_default_port_only():
