@@ -16,6 +16,7 @@ import signal
 import subprocess
 import sys
 import time
+import urllib.error
 
 import pytest
 import requests
@@ -135,6 +136,8 @@ def test_two_conformal_jobs_print_to_done_through_moonraker_with_b_and_c_turning
         done = c5xd.state(job, ("done", "failed", "cancelled"), 300)
         assert done["state"] == "done", done["reason"]
         assert done["progress"]["line"] == done["progress"]["total_lines"] > 10000
+        klipper = done["report"]["print"]      # Klipper's own account, in the job's history
+        assert klipper["klipper_file"] == remote and klipper["klipper_filament_used"] > 50
         print(f"{name}: submitted to done in {time.monotonic() - started:.1f} s")
         # Klipper printed it, once, from our folder
         assert stack.query(print_stats=["state", "filename"])["print_stats"] == \
@@ -161,7 +164,7 @@ def test_a_pause_klipper_makes_shows_then_a_cancel_turns_the_heaters_off(running
     assert c5xd.post("/api/printer/pause").status_code == 409     # paused already
 
     resp = c5xd.post("/api/printer/cancel")
-    assert resp.status_code == 200, resp.text
+    assert resp.ok, resp.text     # 200 once done, or 202 once begun: the outcome is below
     out = c5xd.state(job, ("cancelled", "failed", "done"), 60)
     assert out["state"] == "cancelled", out["reason"]
     klipper = stack.query(print_stats=["state"], extruder=["target"], heater_bed=["target"],
@@ -170,6 +173,21 @@ def test_a_pause_klipper_makes_shows_then_a_cancel_turns_the_heaters_off(running
     assert klipper["extruder"]["target"] == 0 and klipper["heater_bed"]["target"] == 0
     assert set(klipper["gcode_move"]["axis_map"]) == set("XYZE")   # the end script ran
     wait_until(lambda: c5xd.printer()["state"] == "idle", "c5xd idle after the cancel")
+
+
+def test_a_klipper_shutdown_mid_job_fails_it_with_klippers_words_and_a_restart_recovers(
+        running, sliced):
+    stack, c5xd = running
+    text = _with_pause(sliced["contour"].read_text()).replace("PAUSE\n", "M112\n", 1)
+    job = c5xd.submit(sliced["contour"], text)
+    out = c5xd.state(job, ("failed", "done", "cancelled"), 120)
+    assert out["state"] == "failed" and "Klipper shut down" in out["reason"], out["reason"]
+    assert 0 < out["progress"]["line"] < out["progress"]["total_lines"]
+    status = c5xd.printer()
+    assert status["state"] == "halted" and status["firmware"]["state"] == "shutdown"
+    assert c5xd.get("/api/job")["state"].startswith("Error: Klipper shut down")   # OctoPrint API
+    assert c5xd.post("/api/printer/connect").status_code == 200
+    wait_until(lambda: c5xd.printer()["state"] == "idle", "Klipper restarted, idle", 90)
 
 
 def test_a_moonraker_restart_mid_job_is_shown_and_recovered_without_a_second_start(running, sliced):
@@ -309,3 +327,60 @@ def test_calibration_probes_with_klippers_probe_and_reads_its_result(moonraker_s
         if c5xd is not None:
             c5xd.close()
         stack.close()
+
+
+def test_an_api_key_reaches_a_moonraker_that_trusts_no_one(stack, tmp_path):
+    """printer.moonraker.api_key: Moonraker's own key (asked for while loopback was trusted),
+    then Moonraker restarted trusting no client: without the key c5xd says it is refused, with
+    it c5xd connects, uploads and prints."""
+    stack.start_klippy()
+    stack.start_moonraker()
+    _ready(stack)
+    key = stack.get("/access/api_key")
+    stack.stop_moonraker()
+    conf = stack.data / "config" / "moonraker.conf"
+    conf.write_text(conf.read_text().replace("trusted_clients:\n    127.0.0.0/8\n", ""))
+    stack.start_moonraker()
+    wait_until(lambda: _refused(stack), "Moonraker up, refusing a request without a key", 60)
+
+    (tmp_path / "no-key").mkdir()
+    refused = C5xd(tmp_path / "no-key", stack.url)
+    try:
+        why = wait_until(lambda: (p := refused.printer())["error"] and "refused" in p["error"]
+                         and p, "c5xd saying Moonraker refused it", 60)
+        assert "printer.moonraker.api_key" in why["error"], why["error"]
+        assert why["connection"] != "connected"
+    finally:
+        refused.close()
+
+    folder = tmp_path / "key"
+    folder.mkdir()
+    (folder / "c5xd.yaml").write_text(f"queue:\n  autostart: true\nprinter:\n  moonraker:\n"
+                                      f"    url: {stack.url}\n    api_key: {key}\n")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "c5xd.main", "--machine", "klipper-5axis", "--port", "0",
+         "--config", str(folder / "c5xd.yaml"), "--state-dir", str(folder / "state")],
+        cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL, text=True, start_new_session=True)
+    try:
+        url = re.search(r"listening on (http://\S+)", proc.stdout.readline()).group(1)
+        wait_until(lambda: requests.get(url + "/api/c5xd/printer", timeout=30).json()["state"]
+                   == "idle", "c5xd connected with the key", 60)
+        job = requests.post(url + "/api/jobs", timeout=60, files={
+            "gcode": ("home.gcode", b"G28\nG1 X10 Y10 F3000\n")}).json()["id"]
+        done = wait_until(lambda: (j := requests.get(f"{url}/api/jobs/{job}", timeout=30).json())
+                          ["state"] in ("done", "failed") and j, "the job printed", 120)
+        assert done["state"] == "done", done["reason"]
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(30)
+
+
+def _refused(stack: Stack) -> bool:
+    try:
+        stack.get("/server/info")
+    except urllib.error.HTTPError as exc:
+        return exc.code == 401
+    except OSError:
+        return False
+    return False
