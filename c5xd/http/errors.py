@@ -17,7 +17,8 @@ from c5xd.http.finite import non_finite, nulled
 log = logging.getLogger("c5xd.http.errors")
 
 # Which error shape a request gets: OctoPrint's endpoints answer as OctoPrint does
-# (``{"error": "message"}``), so its clients show the message; all others in c5xd's shape.
+# (``{"error": "message"}``), so its clients show the message, Moonraker's as Moonraker does
+# (``{"error": {"code": <HTTP status>, "message"}}``); all others in c5xd's shape.
 ERROR_STYLE: web.AppKey[Callable[[web.Request], str]] = web.AppKey("error_style")
 
 
@@ -44,7 +45,12 @@ def conflict(message: str, code: str = "invalid_state") -> ApiError:
 
 
 def error_response(status: int, code: str, message: str, style: str = "c5xd") -> web.Response:
-    body = {"error": message} if style == "octoprint" else {"error": {"code": code, "message": message}}
+    if style == "octoprint":
+        body: dict = {"error": message}
+    elif style == "moonraker":   # Moonraker's: the HTTP status is the code
+        body = {"error": {"code": status, "message": message}}
+    else:
+        body = {"error": {"code": code, "message": message}}
     return web.Response(status=status, text=json.dumps(body), content_type="application/json")
 
 

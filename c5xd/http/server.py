@@ -67,7 +67,8 @@ class Server:
             client_max_size=max_body)
         self.app[SERVER_KEY] = self
         self.app[JSON_LIMIT_KEY] = int(config.limits.max_json_kb * 1024)
-        self._octoprint_resources: set = set()   # routes answering in OctoPrint's shapes
+        # routes answering errors in another API's shapes: resource -> "octoprint" / "moonraker"
+        self._styled_resources: dict = {}
         self.app[ERROR_STYLE] = self._error_style
         self.components: dict[str, object] = {}
         self.loop_lag = (0.0, 0.0)  # (last, max) seconds
@@ -102,6 +103,8 @@ class Server:
         self.components["jobs"] = JobManager(self)
         self.components["queue"] = JobQueue(self)
         self.components["octoprint"] = OctoPrintCompat(self)
+        from c5xd.moonraker import MoonrakerApi
+        self.components["moonraker"] = MoonrakerApi(self)
         from c5xd.dashboard.routes import Dashboard
         self.components["dashboard"] = Dashboard(self)
 
@@ -148,15 +151,15 @@ class Server:
         ep = Endpoint(method, path, handler, **doc)
         self.endpoints.append(ep)
         route = self.app.router.add_route(method, path, handler)
-        if ep.tag == "octoprint":
-            self._octoprint_resources.add(route.resource)
+        if ep.tag in ("octoprint", "moonraker"):
+            self._styled_resources[route.resource] = ep.tag
         if method == "GET":  # HEAD wherever GET is: the same headers, no body (aiohttp drops it)
             streams = ep.response_type in ("text/event-stream", "websocket")
             self.app.router.add_route("HEAD", path, _head_of_stream(ep) if streams else handler)
 
     def _error_style(self, request: web.Request) -> str:
         resource = getattr(request.match_info.route, "resource", None)
-        return "octoprint" if resource in self._octoprint_resources else "c5xd"
+        return self._styled_resources.get(resource, "c5xd")
 
     async def start(self) -> None:
         for name, comp in self.components.items():

@@ -1,0 +1,57 @@
+"""Moonraker's API, served: so Mainsail, Fluidd, KlipperScreen and the other Moonraker clients
+drive a printer c5xd runs itself (Marlin, RRF, the simulator) as they drive Klipper.
+
+Not to be confused with c5xd/printer/moonraker/, the *client* of a real Moonraker (c5xd driving
+a Klipper printer); the two share nothing but Moonraker's spellings.
+
+One module per concern (as c5xd/octoprint/): ``rpc`` (the method registry: JSON-RPC 2.0 and
+each method's HTTP twin, Moonraker's error codes), ``websocket`` (``/websocket``: per-connection
+subscriptions, notifications), ``objects`` (Klipper's printer objects from our printer's
+state), ``status`` (``printer.objects.*``), ``server_info`` (``server.info``, ``server.config``,
+``printer.info``, ``server.connection.identify``), ``files`` (the ``gcodes`` root: our G-code
+jobs), ``gcode`` (``printer.gcode.script`` through the console, print controls). They keep no
+state of their own but each connection's subscription and the last printed job (print_stats
+after a print), which the jobs' events set.
+"""
+from __future__ import annotations
+
+import asyncio
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from c5xd.daemon import Daemon
+
+
+class MoonrakerApi:
+    def __init__(self, server: "Daemon"):
+        from .files import FileManager
+        from .gcode import GcodeApi
+        from .objects import PrinterObjects
+        from .rpc import Registry
+        from .server_info import ServerInfo
+        from .status import StatusApi
+        from .websocket import Websockets
+        self.server = server
+        self.rpc = Registry(server)
+        self.objects = PrinterObjects(server)
+        self.websockets = Websockets(server, self.rpc, self.objects)
+        self.server_info = ServerInfo(server, self.rpc, self.websockets)
+        self.status = StatusApi(server, self.rpc, self.objects)
+        self.files = FileManager(server, self.rpc)
+        self.gcode = GcodeApi(server, self.rpc)
+        self._jobs_task: asyncio.Task | None = None
+
+    async def start(self) -> None:
+        self._jobs_task = asyncio.get_running_loop().create_task(self._follow_jobs())
+
+    async def stop(self) -> None:
+        if self._jobs_task is not None:
+            self._jobs_task.cancel()
+
+    async def _follow_jobs(self) -> None:
+        sub = self.server.events.subscribe({"job_changed"})
+        try:
+            while (event := await sub.queue.get()) is not None:
+                self.objects.job_changed(event["data"])
+        finally:
+            self.server.events.unsubscribe(sub)

@@ -1,0 +1,61 @@
+"""Moonraker's file manager, as far as the ``gcodes`` root: c5xd's G-code jobs.
+
+A path is the one OctoPrint's door gives the same job (c5xd/octoprint/files.py: an upload keeps
+its path, c5xd's own jobs appear under ``c5xd/<name>-<id>.gcode``), so a file shows under one
+name whichever front end looks; a conformal job appears once it is sliced to G-code. Only the
+``gcodes`` root exists.
+"""
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from .rpc import RpcError
+
+if TYPE_CHECKING:
+    from c5xd.daemon import Daemon
+    from c5xd.octoprint.files import Files as OctoFiles
+    from .rpc import Registry
+
+ROOTS = ("gcodes",)
+
+
+def _octo_files(server: "Daemon") -> "OctoFiles":
+    from c5xd.octoprint import OctoPrintCompat
+    return server.lookup(OctoPrintCompat).files
+
+
+def job_path(server: "Daemon", job: dict) -> str | None:
+    return _octo_files(server).path_of(job)
+
+
+class FileManager:
+    def __init__(self, server: "Daemon", rpc: "Registry"):
+        self.server = server
+        rpc.method("server.files.list", self.list_files, ("GET", "/server/files/list"),
+                   summary="every G-code job of the gcodes root, as {path, modified, size, "
+                           "permissions}")
+        rpc.method("server.files.roots", self.roots, ("GET", "/server/files/roots"),
+                   summary="the registered roots (gcodes)")
+
+    @staticmethod
+    def check_root(params: dict) -> str:
+        root = params.get("root", "gcodes")
+        if root not in ROOTS:
+            # Moonraker: a 400 "Invalid root request: <root>"
+            raise RpcError(400, f"Invalid root request: {root}")
+        return root
+
+    async def list_files(self, params: dict, conn: Any) -> list[dict]:
+        self.check_root(params)
+        files = _octo_files(self.server)
+        out = []
+        for path, jobs in sorted(files.index().items()):
+            gcode = files.gcode_path(jobs[0])
+            stat = gcode.stat()
+            out.append({"path": path, "modified": round(stat.st_mtime, 3),
+                        "size": stat.st_size, "permissions": "rw"})
+        return out
+
+    async def roots(self, params: dict, conn: Any) -> list[dict]:
+        return [{"name": "gcodes", "path": str(self.server.storage.jobs_dir),
+                 "permissions": "rw"}]

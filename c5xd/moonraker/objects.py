@@ -1,0 +1,180 @@
+"""Klipper's printer objects, made from c5xd's own state: what ``printer.objects.query`` and
+``subscribe`` answer and ``notify_status_update`` pushes.
+
+Every object is computed from the printer's status (one dict: c5xd/printer/printer.py) and the
+job that printed last; nothing here is a second copy of the printer's state. Klipper's
+``toolhead.position`` is ``[x, y, z, e]``; a 5-axis machine's rotary axes follow as
+``[x, y, z, e, a, b]`` (by the machine config's letters, ``toolhead.axes`` names them), so a
+front end that reads the first four sees what it expects and nothing hides the rotary axes.
+"""
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING, Any, Callable
+
+if TYPE_CHECKING:
+    from c5xd.daemon import Daemon
+
+# c5xd's job state -> Klipper's print_stats.state
+PRINT_STATES = {"printing": "printing", "paused": "paused", "done": "complete",
+                "failed": "error", "cancelled": "cancelled"}
+
+
+def heater_object(tool: int | None) -> str:
+    """Klipper's name for a heater: extruder, extruder1 ... for tools, heater_bed."""
+    if tool is None:
+        return "heater_bed"
+    return "extruder" if tool == 0 else f"extruder{tool}"
+
+
+def klippy_state(status: dict) -> tuple[str, str]:
+    """(Klipper's state, its message) for the printer's status."""
+    state = status["state"]
+    if state == "halted":
+        return "shutdown", f"Printer is halted: {status.get('error') or 'emergency stop'}"
+    if state == "unresponsive":
+        return "error", status.get("error") or "the firmware does not answer"
+    if state == "offline":
+        return "startup", f"Printer is not connected: {status.get('error') or 'connecting'}"
+    return "ready", "Printer is ready"
+
+
+class PrinterObjects:
+    def __init__(self, server: "Daemon"):
+        self.server = server
+        self.last_job: dict | None = None    # the job that printed last (print_stats after it)
+        self.makers: dict[str, Callable[[dict], dict]] = {
+            "webhooks": self._webhooks, "print_stats": self._print_stats,
+            "virtual_sdcard": self._virtual_sdcard, "toolhead": self._toolhead,
+            "gcode_move": self._gcode_move, "heaters": self._heaters}
+
+    def job_changed(self, job: dict) -> None:
+        if job.get("state") in PRINT_STATES:
+            self.last_job = job
+
+    def names(self) -> list[str]:
+        heaters = [heater_object(h.tool) for h in self.server.machine.heaters]
+        return [*self.makers, *heaters]
+
+    def snapshot(self, wanted: dict[str, list[str] | None]) -> dict[str, dict]:
+        """The objects asked for, each whole (None) or only the named fields; an unknown object
+        or field is left out, as Klipper does."""
+        status = self.server.printer.status()
+        heaters = {heater_object(h["tool"]): h for h in (status.get("heaters") or {}).values()}
+        out: dict[str, dict] = {}
+        for name, fields in wanted.items():
+            if name in self.makers:
+                obj = self.makers[name](status)
+            elif name in heaters:
+                obj = self._heater(heaters[name], status)
+            else:
+                continue
+            out[name] = obj if fields is None else {f: obj[f] for f in fields if f in obj}
+        return out
+
+    # -- the objects --------------------------------------------------------------------------
+    def _webhooks(self, status: dict) -> dict:
+        state, message = klippy_state(status)
+        return {"state": state, "state_message": message}
+
+    def _job(self, status: dict) -> tuple[dict | None, dict | None]:
+        """(the job now on the printer as the status has it, its record or the last one)"""
+        live = status.get("job")
+        if live is not None:
+            record = self.last_job if self.last_job and self.last_job["id"] == live["id"] else None
+            return live, record or self.server.storage.get_job(live["id"])
+        return None, self.last_job
+
+    def _print_stats(self, status: dict) -> dict:
+        live, record = self._job(status)
+        if record is None:
+            return {"filename": "", "total_duration": 0.0, "print_duration": 0.0,
+                    "filament_used": 0.0, "state": "standby", "message": "",
+                    "info": {"total_layer": None, "current_layer": None}}
+        state = PRINT_STATES.get(record.get("state"), "standby")
+        if live is not None:
+            state = "paused" if live.get("paused_at") else "printing"
+            duration = float(live.get("elapsed") or 0.0)
+        elif record.get("started") and record.get("finished"):
+            duration = record["finished"] - record["started"]
+        else:
+            duration = 0.0
+        return {"filename": self.filename(record), "total_duration": round(duration, 3),
+                "print_duration": round(duration, 3), "filament_used": 0.0, "state": state,
+                "message": (record.get("reason") or "") if state in ("error", "cancelled") else "",
+                "info": {"total_layer": None, "current_layer": None}}
+
+    def filename(self, job: dict) -> str:
+        from .files import job_path
+        return job_path(self.server, job) or job.get("name") or ""
+
+    def _virtual_sdcard(self, status: dict) -> dict:
+        live, record = self._job(status)
+        progress = 0.0
+        if live is not None:
+            progress = float(live.get("progress") or 0.0)
+        elif record is not None and record.get("state") == "done":
+            progress = 1.0
+        line, total = (live or {}).get("line") or 0, (live or {}).get("total_lines") or 0
+        return {"file_path": self.filename(record) if record else None,
+                "progress": round(min(max(progress, 0.0), 1.0), 4),
+                "is_active": live is not None and not live.get("paused_at"),
+                # c5xd streams lines, it reads no file: positions are in lines
+                "file_position": line, "file_size": total}
+
+    def _axes(self) -> list:
+        axes = list(self.server.machine.axes)
+        linear = [a for a in axes if not a.rotary]
+        return [*linear[:3], None, *[a for a in axes if a.rotary]]   # None: E's place
+
+    def _toolhead(self, status: dict) -> dict:
+        position = status.get("position") or {}
+        axes = self._axes()
+        pos = [0.0 if a is None else float(position.get(a.letter) or 0.0) for a in axes]
+        low = [0.0 if a is None or a.min is None else float(a.min) for a in axes]
+        high = [0.0 if a is None or a.max is None else float(a.max) for a in axes]
+        tool = status.get("tool")
+        return {"homed_axes": "", "position": pos, "axis_minimum": low, "axis_maximum": high,
+                "axes": ["e" if a is None else a.letter.lower() for a in axes],
+                "extruder": heater_object(tool or 0), "print_time": 0.0,
+                "estimated_print_time": 0.0, "stalls": 0,
+                "max_velocity": 300.0, "max_accel": 3000.0, "minimum_cruise_ratio": 0.5,
+                "square_corner_velocity": 5.0}
+
+    def _gcode_move(self, status: dict) -> dict:
+        pos = self._toolhead(status)["position"]
+        return {"speed_factor": 1.0, "speed": 1500.0, "extrude_factor": 1.0,
+                "absolute_coordinates": True, "absolute_extrude": True,
+                "homing_origin": [0.0] * len(pos), "position": pos, "gcode_position": pos}
+
+    def _heaters(self, status: dict) -> dict:
+        names = [heater_object(h.tool) for h in self.server.machine.heaters]
+        return {"available_heaters": names, "available_sensors": names, "available_monitors": []}
+
+    @staticmethod
+    def _heater(h: dict, status: dict) -> dict:
+        out: dict[str, Any] = {"temperature": round(float(h.get("actual") or 0.0), 2),
+                               "target": float(h.get("target") or 0.0), "power": 0.0}
+        if h.get("tool") is not None:
+            out["can_extrude"] = (h.get("actual") or 0.0) >= 170.0   # Klipper's min_extrude_temp
+            out["pressure_advance"], out["smooth_time"] = 0.0, 0.04
+        return out
+
+
+def changed(old: dict[str, dict], new: dict[str, dict]) -> dict[str, dict]:
+    """The fields of ``new`` that differ from ``old`` (notify_status_update's params)."""
+    out = {}
+    for name, obj in new.items():
+        before = old.get(name, {})
+        diff = {k: v for k, v in obj.items() if before.get(k, _MISSING) != v}
+        if diff:
+            out[name] = diff
+    return out
+
+
+_MISSING = object()
+
+
+def eventtime() -> float:
+    """Klipper's eventtime is its monotonic clock; front ends only compare them."""
+    return round(time.monotonic(), 6)
