@@ -42,6 +42,10 @@ _JOB = {"type": "object", "properties": {
 _OBJ = {"type": "object"}
 _OCTOPRINT_ERROR = {"type": "object", "required": ["error"],
                     "properties": {"error": {"type": "string"}}}
+# Moonraker's: the HTTP status as the code
+_MOONRAKER_ERROR = {"type": "object", "required": ["error"], "properties": {"error": {
+    "type": "object", "required": ["code", "message"],
+    "properties": {"code": {"type": "integer"}, "message": {"type": "string"}}}}}
 
 
 def _settings_schema() -> dict:
@@ -60,7 +64,7 @@ def schemas() -> dict:
         "total": {"type": "integer", "description": "jobs matching, on every page"},
         "limit": {"type": "integer"}, "offset": {"type": "integer"}}},
             "Settings": _settings_schema(), "Object": _OBJ,
-            "OctoPrintError": _OCTOPRINT_ERROR}
+            "OctoPrintError": _OCTOPRINT_ERROR, "MoonrakerError": _MOONRAKER_ERROR}
 
 
 def build(endpoints: list["Endpoint"]) -> dict:
@@ -133,8 +137,9 @@ def _responses(ep: "Endpoint") -> dict:
     if ep.status in (101, 204):  # a websocket upgrade, or an empty answer: no body
         out = {ok: {"description": ep.summary}}
     schema: dict = {"$ref": "#/components/schemas/Error"}
-    if ep.tag == "octoprint":  # OctoPrint's own {"error": "..."}; ours where no handler ran
-        schema = {"anyOf": [{"$ref": "#/components/schemas/OctoPrintError"}, schema]}
+    if ep.tag in ("octoprint", "moonraker"):  # theirs; ours where no handler ran
+        own = "OctoPrintError" if ep.tag == "octoprint" else "MoonrakerError"
+        schema = {"anyOf": [{"$ref": f"#/components/schemas/{own}"}, schema]}
     err = {"content": {"application/json": {"schema": schema}}}
     out["4XX"] = {"description": "the request was wrong; the message says how", **err}
     out["5XX"] = {"description": "the daemon failed", **err}

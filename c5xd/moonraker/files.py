@@ -33,7 +33,9 @@ class FileManager:
         self.server = server
         rpc.method("server.files.list", self.list_files, ("GET", "/server/files/list"),
                    summary="every G-code job of the gcodes root, as {path, modified, size, "
-                           "permissions}")
+                           "permissions}",
+                   params={"root": {"type": "string", "enum": list(ROOTS),
+                                    "description": "the root (gcodes, the default)"}})
         rpc.method("server.files.roots", self.roots, ("GET", "/server/files/roots"),
                    summary="the registered roots (gcodes)")
 

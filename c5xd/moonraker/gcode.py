@@ -22,7 +22,10 @@ class GcodeApi:
     def __init__(self, server: "Daemon", rpc: "Registry"):
         self.server = server
         rpc.method("printer.gcode.script", self.script, ("POST", "/printer/gcode/script"),
-                   summary="run G-code on the console (lines separated by newlines); 'ok'")
+                   summary="run G-code on the console (lines separated by newlines); 'ok'",
+                   params={"script": {"type": "string", "pattern": "^\\s*[A-Za-z]",
+                                      "description": "G-code, one command a line (also in a "
+                                                     "JSON body: {\"script\": ...})"}})
         rpc.method("printer.print.pause", self.pause, ("POST", "/printer/print/pause"),
                    summary="pause the print")
         rpc.method("printer.print.resume", self.resume, ("POST", "/printer/print/resume"),

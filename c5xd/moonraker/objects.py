@@ -58,7 +58,7 @@ class PrinterObjects:
 
     def snapshot(self, wanted: dict[str, list[str] | None]) -> dict[str, dict]:
         """The objects asked for, each whole (None) or only the named fields; an unknown object
-        or field is left out, as Klipper does."""
+        is ``{}`` and an unknown field None, as Klipper answers them."""
         status = self.server.printer.status()
         heaters = {heater_object(h["tool"]): h for h in (status.get("heaters") or {}).values()}
         out: dict[str, dict] = {}
@@ -68,8 +68,9 @@ class PrinterObjects:
             elif name in heaters:
                 obj = self._heater(heaters[name], status)
             else:
+                out[name] = {}
                 continue
-            out[name] = obj if fields is None else {f: obj[f] for f in fields if f in obj}
+            out[name] = obj if fields is None else {f: obj.get(f) for f in fields}
         return out
 
     # -- the objects --------------------------------------------------------------------------

@@ -52,13 +52,15 @@ class Registry:
         self.server = server
         self.methods: dict[str, Entry] = {}
 
-    def method(self, name: str, handler: Method, *http: tuple[str, str], summary: str) -> None:
+    def method(self, name: str, handler: Method, *http: tuple[str, str], summary: str,
+               **doc) -> None:
         """Register ``name`` for JSON-RPC and each (HTTP method, path) twin (none: the
-        websocket only, as ``server.connection.identify``)."""
+        websocket only, as ``server.connection.identify``); ``doc`` documents the twins'
+        query parameters (``params``) for /openapi.json."""
         self.methods[name] = Entry(handler, list(http))
         for verb, path in http:
             self.server.register_endpoint(verb, path, self._http(name, handler), tag=TAG,
-                                          summary=f"Moonraker {name}: {summary}")
+                                          summary=f"Moonraker {name}: {summary}", **doc)
 
     def _http(self, name: str, handler: Method):
         async def serve(request: web.Request) -> web.Response:

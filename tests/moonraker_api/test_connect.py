@@ -67,10 +67,14 @@ async def _connect_sequence(url: str) -> None:
         assert isinstance(files, list)
         assert all({"path", "modified", "size", "permissions"} <= f.keys() for f in files)
 
-        # a fields list gives those fields only; an unknown object is left out, no error
+        # a fields list gives those fields only; an unknown object is empty and an unknown
+        # field null, no error (what Klipper answers; Moonraker's docs say "omitted")
         query = await client.call("printer.objects.query",
-                                  {"objects": {"extruder": ["target"], "no_such_object": None}})
-        assert query["status"] == {"extruder": {"target": status["extruder"]["target"]}}
+                                  {"objects": {"extruder": ["target", "no_such_field"],
+                                               "no_such_object": None}})
+        assert query["status"] == {"extruder": {"target": status["extruder"]["target"],
+                                                "no_such_field": None},
+                                   "no_such_object": {}}
 
         # the keepalive Mainsail counts on (it drops a socket silent for 10 s)
         await client.wait_notification("notify_proc_stat_update", timeout=5)

@@ -1,0 +1,127 @@
+"""What only c5xd's Moonraker API has to show: the rotary axes in ``toolhead``, a print of our
+own jobs followed through ``print_stats``/``virtual_sdcard`` pushes, the console's checks on
+``printer.gcode.script``, and the same key and Origin checks as every other door."""
+from __future__ import annotations
+
+import asyncio
+import time
+
+import aiohttp
+import pytest
+import requests
+
+from tests.daemon.conftest import gcode_bytes
+from .rpc_client import MAINSAIL, RpcClient
+
+KEY = "moon-test-key-1"
+
+
+def test_toolhead_shows_the_rotary_axes(make_daemon):
+    d = make_daemon()
+    d.wait_connected()
+    axes = d.server.machine.axes
+    status = requests.get(f"{d.url}/printer/objects/query?toolhead", timeout=30).json()
+    toolhead = status["result"]["status"]["toolhead"]
+    rotary = [a.letter.lower() for a in axes if a.rotary]
+    assert rotary, "the example machine has rotary axes"
+    # Klipper's [x, y, z, e], then the rotary axes, by the machine's letters
+    assert toolhead["axes"] == ["x", "y", "z", "e", *rotary]
+    assert len(toolhead["position"]) == len(toolhead["axis_maximum"]) == 4 + len(rotary)
+    by_letter = {a.letter.lower(): a for a in axes}
+    for i, name in enumerate(toolhead["axes"]):
+        if name != "e" and by_letter[name].max is not None:
+            assert toolhead["axis_maximum"][i] == float(by_letter[name].max)
+
+
+def test_a_print_is_followed_over_the_socket(make_daemon):
+    # slow enough that the socket sees it printing (400 moves at 20: ~3 s)
+    d = make_daemon(**{"simulator.speed": 20.0})
+    d.wait_connected()
+    asyncio.run(_follow_a_print(d))
+
+
+async def _follow_a_print(d) -> None:
+    client = await RpcClient.connect(d.url)
+    try:
+        await client.call("server.connection.identify", MAINSAIL)
+        await client.call("printer.objects.subscribe", {"objects": {
+            "print_stats": None, "virtual_sdcard": ["progress", "is_active", "file_path"]}})
+        since = time.monotonic()
+        job = d.post("/api/jobs", files={"gcode": ("followed.gcode", gcode_bytes(400))}).json()
+        printing = await client.wait_notification(
+            "notify_status_update",
+            lambda p: p[0].get("print_stats", {}).get("state") == "printing", 60, since)
+        filename = printing[0]["print_stats"]["filename"]
+        assert filename.endswith(".gcode") and "followed" in filename
+        await client.wait_notification(
+            "notify_status_update",
+            lambda p: p[0].get("print_stats", {}).get("state") == "complete", 120, since)
+        done = (await client.call("printer.objects.query", {"objects": {
+            "print_stats": None, "virtual_sdcard": None}}))["status"]
+        assert done["virtual_sdcard"]["progress"] == 1.0
+        assert done["virtual_sdcard"]["is_active"] is False
+        assert done["print_stats"]["filename"] == filename
+        assert done["print_stats"]["print_duration"] > 0
+        assert d.get(f"/api/jobs/{job['id']}").json()["state"] == "done"
+        # the job is a file of the gcodes root, under the same name
+        files = await client.call("server.files.list")
+        assert filename in [f["path"] for f in files]
+    finally:
+        await client.close()
+
+
+def test_gcode_script_has_the_consoles_checks(make_daemon):
+    d = make_daemon()
+    d.wait_connected()
+    asyncio.run(_console_checks(d))
+
+
+async def _console_checks(d) -> None:
+    client = await RpcClient.connect(d.url)
+    try:
+        over = await client.request("printer.gcode.script", {"script": "M104 S999"})
+        assert over["error"]["code"] == 400 and "limit" in over["error"]["message"]
+        empty = await client.request("printer.gcode.script", {"script": "  "})
+        assert empty["error"]["code"] == -32602
+        sub = await client.call("printer.objects.subscribe", {"objects": {"extruder": ["target"]}})
+        assert sub["status"]["extruder"]["target"] == 0.0
+        assert await client.call("printer.gcode.script", {"script": "M104 S60"}) == "ok"
+        # pushed once the printer's temperature poll has read it back
+        await client.wait_notification(
+            "notify_status_update", lambda p: p[0].get("extruder", {}).get("target") == 60.0,
+            timeout=15)
+    finally:
+        await client.close()
+
+
+def test_websocket_and_routes_need_a_key(make_daemon):
+    d = make_daemon(**{"auth.api_keys": [KEY], "auth.trusted_networks": []})
+    refused = requests.get(f"{d.url}/server/info", timeout=30)
+    assert refused.status_code == 401
+    assert refused.json()["error"]["code"] == 401   # Moonraker's shape
+    assert requests.get(f"{d.url}/server/info", headers={"X-Api-Key": KEY},
+                        timeout=30).status_code == 200
+
+    async def handshake(headers) -> int:
+        async with aiohttp.ClientSession() as session:
+            try:
+                async with session.ws_connect(d.url.replace("http", "ws") + "/websocket",
+                                              headers=headers) as ws:
+                    await ws.close()
+                    return 101
+            except aiohttp.WSServerHandshakeError as exc:
+                return exc.status
+
+    assert asyncio.run(handshake({})) == 401
+    assert asyncio.run(handshake({"X-Api-Key": KEY})) == 101
+    # a page on another site may not open it (the Origin check), key or not
+    assert asyncio.run(handshake({"X-Api-Key": KEY, "Origin": "http://evil.example"})) == 403
+
+
+@pytest.mark.parametrize("method,path", [("GET", "/printer/objects/query?webhooks"),
+                                         ("POST", "/printer/gcode/script?script=M115")])
+def test_foreign_origin_is_refused(make_daemon, method, path):
+    d = make_daemon()
+    resp = requests.request(method, d.url + path, headers={"Origin": "http://evil.example"},
+                            timeout=30)
+    assert resp.status_code == 403
