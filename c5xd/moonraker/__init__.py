@@ -8,8 +8,11 @@ One module per concern (as c5xd/octoprint/): ``rpc`` (the method registry: JSON-
 each method's HTTP twin, Moonraker's error codes), ``websocket`` (``/websocket``: per-connection
 subscriptions, notifications), ``objects`` (Klipper's printer objects from our printer's
 state), ``status`` (``printer.objects.*``), ``server_info`` (``server.info``, ``server.config``,
-``printer.info``, ``server.connection.identify``), ``files`` (the ``gcodes`` root: our G-code
-jobs), ``gcode`` (``printer.gcode.script`` through the console, print controls). They keep no
+``printer.info``, ``server.connection.identify``, ``server.webcams.list``), ``files`` (the
+``gcodes`` root: our G-code jobs), ``gcode`` (``printer.gcode.script`` through the console, print
+controls), ``machine`` (``machine.system_info``, ``proc_stats``), ``database``
+(``server.database.*``, in our SQLite), ``stores`` (``server.temperature_store``,
+``gcode_store``, the console feed ``notify_gcode_response``). They keep no
 state of their own but each connection's subscription and the last printed job (print_stats
 after a print), which the jobs' events set.
 """
@@ -24,12 +27,15 @@ if TYPE_CHECKING:
 
 class MoonrakerApi:
     def __init__(self, server: "Daemon"):
+        from .database import Database
         from .files import FileManager
         from .gcode import GcodeApi
+        from .machine import MachineInfo
         from .objects import PrinterObjects
         from .rpc import Registry
         from .server_info import ServerInfo
         from .status import StatusApi
+        from .stores import Stores
         from .websocket import Websockets
         self.server = server
         self.rpc = Registry(server)
@@ -39,12 +45,17 @@ class MoonrakerApi:
         self.status = StatusApi(server, self.rpc, self.objects)
         self.files = FileManager(server, self.rpc)
         self.gcode = GcodeApi(server, self.rpc)
+        self.machine = MachineInfo(server, self.rpc, self.websockets)
+        self.database = Database(server, self.rpc)
+        self.stores = Stores(server, self.rpc, self.websockets)
         self._jobs_task: asyncio.Task | None = None
 
     async def start(self) -> None:
         self._jobs_task = asyncio.get_running_loop().create_task(self._follow_jobs())
+        await self.stores.start()
 
     async def stop(self) -> None:
+        await self.stores.stop()
         if self._jobs_task is not None:
             self._jobs_task.cancel()
 

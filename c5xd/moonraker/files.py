@@ -7,6 +7,7 @@ name whichever front end looks; a conformal job appears once it is sliced to G-c
 """
 from __future__ import annotations
 
+import shutil
 from typing import TYPE_CHECKING, Any
 
 from .rpc import RpcError
@@ -36,6 +37,10 @@ class FileManager:
                            "permissions}",
                    params={"root": {"type": "string", "enum": list(ROOTS),
                                     "description": "the root (gcodes, the default)"}})
+        rpc.method("server.files.get_directory", self.get_directory,
+                   ("GET", "/server/files/directory"),
+                   summary="one folder of the gcodes root: its folders and files, disk usage",
+                   params={"path": "gcodes, or gcodes/<folder> (the default: gcodes)"})
         rpc.method("server.files.roots", self.roots, ("GET", "/server/files/roots"),
                    summary="the registered roots (gcodes)")
 
@@ -47,16 +52,47 @@ class FileManager:
             raise RpcError(400, f"Invalid root request: {root}")
         return root
 
-    async def list_files(self, params: dict, conn: Any) -> list[dict]:
-        self.check_root(params)
+    def _files(self) -> list[dict]:
+        """Every file of the gcodes root: {path, modified, size, permissions}."""
         files = _octo_files(self.server)
         out = []
         for path, jobs in sorted(files.index().items()):
-            gcode = files.gcode_path(jobs[0])
-            stat = gcode.stat()
+            stat = files.gcode_path(jobs[0]).stat()
             out.append({"path": path, "modified": round(stat.st_mtime, 3),
                         "size": stat.st_size, "permissions": "rw"})
         return out
+
+    async def list_files(self, params: dict, conn: Any) -> list[dict]:
+        self.check_root(params)
+        return self._files()
+
+    async def get_directory(self, params: dict, conn: Any) -> dict:
+        path = params.get("path", "gcodes")
+        if not isinstance(path, str):
+            raise RpcError(400, f"Invalid path: {path!r}")
+        root, _, folder = path.strip("/").partition("/")
+        self.check_root({"root": root})
+        prefix = f"{folder}/" if folder else ""
+        dirs: dict[str, dict] = {}
+        files = []
+        for f in self._files():
+            if not f["path"].startswith(prefix):
+                continue
+            rest = f["path"][len(prefix):]
+            if "/" in rest:   # in a folder below: the folder, as new as its newest file
+                name = rest.split("/", 1)[0]
+                d = dirs.setdefault(name, {"dirname": name, "modified": 0.0, "size": 4096,
+                                           "permissions": "rw"})
+                d["modified"] = max(d["modified"], f["modified"])
+            else:
+                files.append({"filename": rest, "modified": f["modified"], "size": f["size"],
+                              "permissions": "rw"})
+        if folder and not dirs and not files:
+            raise RpcError(400, f"Directory does not exist ({path})")
+        usage = shutil.disk_usage(self.server.storage.jobs_dir)
+        return {"dirs": sorted(dirs.values(), key=lambda d: d["dirname"]), "files": files,
+                "disk_usage": {"total": usage.total, "used": usage.used, "free": usage.free},
+                "root_info": {"name": root, "permissions": "rw"}}
 
     async def roots(self, params: dict, conn: Any) -> list[dict]:
         return [{"name": "gcodes", "path": str(self.server.storage.jobs_dir),

@@ -107,7 +107,7 @@ class Registry:
         try:
             result = await entry.handler(params, conn)
         except RpcError as exc:
-            return _error(exc.code, exc.message, req_id)
+            return _error(_rpc_code(exc.code), exc.message, req_id)
         except ApiError as exc:
             return _error(_rpc_code(exc.status), exc.message, req_id)
         except Exception as exc:  # our fault: said as Moonraker says it, and logged

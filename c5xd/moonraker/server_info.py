@@ -27,7 +27,8 @@ API_VERSION = (1, 5, 0)
 # What front ends compare against their minimum (Mainsail warns below its own): the Moonraker
 # release this API matches, then who really answers
 MOONRAKER_VERSION = f"v0.9.3-c5xd-{__version__}"
-COMPONENTS = ["klippy_apis", "file_manager", "proc_stats", "websockets"]
+COMPONENTS = ["klippy_apis", "file_manager", "proc_stats", "websockets", "database", "machine",
+              "webcam"]
 CLIENT_TYPES = ("web", "mobile", "desktop", "display", "bot", "agent", "other")
 
 
@@ -43,6 +44,8 @@ class ServerInfo:
                    summary="the printer host's state, in Klipper's words")
         rpc.method("server.connection.identify", self.identify,
                    summary="a websocket client names itself (websocket only)")
+        rpc.method("server.webcams.list", self.webcams, ("GET", "/server/webcams/list"),
+                   summary="the configured webcams (c5xd configures none)")
 
     async def info(self, params: dict, conn: Any) -> dict:
         status = self.server.printer.status()
@@ -74,6 +77,9 @@ class ServerInfo:
                 "user_id": os.getuid(), "group_id": os.getgid(),
                 "log_file": "", "config_file": str(self.server.config.machine or ""),
                 "software_version": f"c5xd-{__version__}", "cpu_info": f"{os.cpu_count()} core"}
+
+    async def webcams(self, params: dict, conn: Any) -> dict:
+        return {"webcams": []}
 
     async def identify(self, params: dict, conn: Any) -> dict:
         if conn is None:

@@ -61,6 +61,13 @@ class Websockets:
     def count(self) -> int:
         return len(self.open)
 
+    async def broadcast(self, text: str) -> None:
+        for conn in list(self.open):
+            try:
+                await conn.send(text)
+            except ConnectionResetError:
+                pass   # closing: its handler ends it
+
     async def handle(self, request: web.Request) -> web.WebSocketResponse:
         ws = web.WebSocketResponse(heartbeat=None, max_msg_size=4 * 1024 * 1024)
         await ws.prepare(request)
