@@ -144,3 +144,59 @@ def test_http_twins(api_url):
     assert bad.json()["error"]["code"] == 400 and "no_such_root" in bad.json()["error"]["message"]
     script = requests.post(f"{api_url}/printer/gcode/script", json={"script": "M115"}, timeout=60)
     assert script.status_code == 200 and script.json()["result"] == "ok"
+
+
+def test_what_mainsail_reads_at_start(api_url):
+    """The rest of what Mainsail asks before it shows its dashboard: the host, the database
+    (its settings), the gcodes folder, the webcams, the temperature and console stores."""
+    asyncio.run(_start_reads(api_url))
+
+
+async def _start_reads(url: str) -> None:
+    client = await RpcClient.connect(url)
+    try:
+        system = (await client.call("machine.system_info"))["system_info"]
+        assert isinstance(system["cpu_info"]["cpu_count"], int)
+        assert isinstance(system["python"]["version_string"], str)
+        stats = await client.call("machine.proc_stats")
+        assert isinstance(stats["moonraker_stats"], list) and stats["websocket_connections"] >= 1
+
+        # the database: a key set, read whole and by path, deleted; missing ones refused
+        ns = "c5xd_test"
+        posted = await client.call("server.database.post_item",
+                                   {"namespace": ns, "key": "general.name", "value": "five"})
+        assert posted["value"] == "five"
+        assert ns in (await client.call("server.database.list"))["namespaces"]
+        whole = await client.call("server.database.get_item", {"namespace": ns})
+        assert whole["value"] == {"general": {"name": "five"}}
+        one = await client.call("server.database.get_item",
+                                {"namespace": ns, "key": "general.name"})
+        assert one["value"] == "five"
+        missing = await client.request("server.database.get_item",
+                                       {"namespace": ns, "key": "general.nothing"})
+        assert missing["error"]["code"] == -32601   # Moonraker's 404, over JSON-RPC
+        deleted = await client.call("server.database.delete_item",
+                                    {"namespace": ns, "key": "general.name"})
+        assert deleted["value"] == "five"
+
+        folder = await client.call("server.files.get_directory", {"path": "gcodes"})
+        assert isinstance(folder["dirs"], list) and isinstance(folder["files"], list)
+        assert folder["disk_usage"]["total"] > 0 and folder["root_info"]["name"] == "gcodes"
+
+        assert isinstance((await client.call("server.webcams.list"))["webcams"], list)
+
+        temps = await client.call("server.temperature_store", {"include_monitors": True})
+        for heater in ("extruder", "heater_bed"):
+            assert {"temperatures", "targets"} <= set(temps[heater])
+            assert all(isinstance(t, float) for t in temps[heater]["temperatures"])
+
+        # a console command and its answer, in the store and pushed as they come
+        since = time.monotonic()
+        assert await client.call("printer.gcode.script", {"script": "M115"}) == "ok"
+        await client.wait_notification("notify_gcode_response",
+                                       lambda p: "FIRMWARE_NAME" in p[0], 15, since)
+        store = (await client.call("server.gcode_store", {"count": 50}))["gcode_store"]
+        assert any(e["message"] == "M115" and e["type"] == "command" for e in store)
+        assert any("FIRMWARE_NAME" in e["message"] and e["type"] == "response" for e in store)
+    finally:
+        await client.close()
