@@ -73,6 +73,17 @@ class RpcClient:
         assert "error" not in answer, f"{method}: {answer['error']}"
         return answer["result"]
 
+    async def call_until(self, method: str, params, until, what: str, timeout: float = 30,
+                         interval: float = 0.1):
+        """``call``'s result once ``until(result)`` holds (a server filling in after start)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            result = await self.call(method, params)
+            if until(result):
+                return result
+            assert time.monotonic() < deadline, f"{what}: not in {timeout} s (last: {result!r})"
+            await asyncio.sleep(interval)
+
     async def batch(self, calls: list[tuple[str, dict | None]], timeout: float = 30) -> list[dict]:
         body = []
         for method, params in calls:

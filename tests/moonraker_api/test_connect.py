@@ -185,7 +185,10 @@ async def _start_reads(url: str) -> None:
 
         assert isinstance((await client.call("server.webcams.list"))["webcams"], list)
 
-        temps = await client.call("server.temperature_store", {"include_monitors": True})
+        # (Moonraker fills its store in once klippy is ready, after it answers)
+        temps = await client.call_until(
+            "server.temperature_store", {"include_monitors": True},
+            lambda t: {"extruder", "heater_bed"} <= set(t), "the heaters in the store")
         for heater in ("extruder", "heater_bed"):
             assert {"temperatures", "targets"} <= set(temps[heater])
             assert all(isinstance(t, float) for t in temps[heater]["temperatures"])
