@@ -20,13 +20,13 @@ if TYPE_CHECKING:
 ROOTS = ("gcodes",)
 
 
-def _octo_files(server: "Daemon") -> "OctoFiles":
+def octo_files(server: "Daemon") -> "OctoFiles":
     from c5xd.octoprint import OctoPrintCompat
     return server.lookup(OctoPrintCompat).files
 
 
 def job_path(server: "Daemon", job: dict) -> str | None:
-    return _octo_files(server).path_of(job)
+    return octo_files(server).path_of(job)
 
 
 class FileManager:
@@ -54,7 +54,7 @@ class FileManager:
 
     def _files(self) -> list[dict]:
         """Every file of the gcodes root: {path, modified, size, permissions}."""
-        files = _octo_files(self.server)
+        files = octo_files(self.server)
         out = []
         for path, jobs in sorted(files.index().items()):
             stat = files.gcode_path(jobs[0]).stat()

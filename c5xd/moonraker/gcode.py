@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 from c5xd.http.errors import conflict
 from c5xd.printer.printer import console_lines
-from .rpc import invalid_params
+from .rpc import RpcError, invalid_params
 
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
@@ -26,6 +26,10 @@ class GcodeApi:
                    params={"script": {"type": "string", "pattern": "^\\s*[A-Za-z]",
                                       "description": "G-code, one command a line (also in a "
                                                      "JSON body: {\"script\": ...})"}})
+        rpc.method("printer.print.start", self.start, ("POST", "/printer/print/start"),
+                   summary="print a file of the gcodes root (its job, or a fresh copy of a "
+                           "finished one)",
+                   params={"filename": "the file's path in the gcodes root"})
         rpc.method("printer.print.pause", self.pause, ("POST", "/printer/print/pause"),
                    summary="pause the print")
         rpc.method("printer.print.resume", self.resume, ("POST", "/printer/print/resume"),
@@ -43,6 +47,23 @@ class GcodeApi:
         if not lines:
             raise invalid_params("'script' holds only comments")
         await self.server.printer.console(lines)
+        return "ok"
+
+    async def start(self, params: dict, conn: Any) -> str:
+        from .files import octo_files
+        path = params.get("filename")
+        if not isinstance(path, str) or not path.strip("/"):
+            raise invalid_params("'filename' must be a file's path in the gcodes root")
+        path = path.strip("/").removeprefix("gcodes/")
+        files = octo_files(self.server)
+        job = files.current(path)
+        if job is None:
+            raise RpcError(400, f"File does not exist: gcodes/{path}")   # as Moonraker says it
+        printer = self.server.printer
+        if printer.run is not None or not printer.can_start():
+            raise RpcError(400, "Printer is busy or not ready: a print can start only when it "
+                                "is connected and idle")
+        await files.select_and_print(job, True)
         return "ok"
 
     async def pause(self, params: dict, conn: Any) -> str:

@@ -125,3 +125,33 @@ def test_foreign_origin_is_refused(make_daemon, method, path):
     resp = requests.request(method, d.url + path, headers={"Origin": "http://evil.example"},
                             timeout=30)
     assert resp.status_code == 403
+
+
+def test_a_file_is_printed_with_print_start(make_daemon):
+    """Mainsail's "Start Job": a file of the gcodes root (here a job waiting for review) is
+    printed, and a second start while it prints is refused."""
+    d = make_daemon(**{"queue.autostart": False})
+    d.wait_connected()
+    job = d.post("/api/jobs", files={"gcode": ("started.gcode", gcode_bytes(200))}).json()
+    d.wait_state(job["id"], "ready")
+    asyncio.run(_print_start(d, job["id"]))
+
+
+async def _print_start(d, job_id: str) -> None:
+    client = await RpcClient.connect(d.url)
+    try:
+        files = await client.call("server.files.list")
+        path = next(f["path"] for f in files if "started" in f["path"])
+        missing = await client.request("printer.print.start", {"filename": "no/such.gcode"})
+        assert missing["error"]["code"] == 400 and "no/such.gcode" in missing["error"]["message"]
+        await client.call("printer.objects.subscribe", {"objects": {"print_stats": ["state"]}})
+        since = time.monotonic()
+        assert await client.call("printer.print.start", {"filename": path}) == "ok"
+        busy = await client.request("printer.print.start", {"filename": path})
+        assert busy["error"]["code"] == 400 and "busy" in busy["error"]["message"]
+        await client.wait_notification(
+            "notify_status_update",
+            lambda p: p[0].get("print_stats", {}).get("state") == "complete", 120, since)
+        assert d.get(f"/api/jobs/{job_id}").json()["state"] == "done"
+    finally:
+        await client.close()
