@@ -51,7 +51,7 @@ class MoonrakerApi:
         self._jobs_task: asyncio.Task | None = None
 
     async def start(self) -> None:
-        self._jobs_task = asyncio.get_running_loop().create_task(self._follow_jobs())
+        self._jobs_task = asyncio.get_running_loop().create_task(self._follow())
         await self.stores.start()
 
     async def stop(self) -> None:
@@ -59,10 +59,26 @@ class MoonrakerApi:
         if self._jobs_task is not None:
             self._jobs_task.cancel()
 
-    async def _follow_jobs(self) -> None:
-        sub = self.server.events.subscribe({"job_changed"})
+    async def _follow(self) -> None:
+        """The jobs (print_stats after a print) and the printer's state: each change of it in
+        Klipper's words is told to every socket (notify_klippy_ready / shutdown /
+        disconnected), as Moonraker tells them; front ends start again on ready."""
+        from .objects import server_state
+        from .rpc import notification
+        sub = self.server.events.subscribe({"job_changed", "printer_status"})
+        last = server_state(self.server.printer.status())
         try:
             while (event := await sub.queue.get()) is not None:
-                self.objects.job_changed(event["data"])
+                if event["event"] == "job_changed":
+                    self.objects.job_changed(event["data"])
+                    continue
+                now = server_state(event["data"])
+                if now != last and now in KLIPPY_NOTIFICATIONS:
+                    await self.websockets.broadcast(notification(KLIPPY_NOTIFICATIONS[now]))
+                last = now
         finally:
             self.server.events.unsubscribe(sub)
+
+
+KLIPPY_NOTIFICATIONS = {"ready": "notify_klippy_ready", "shutdown": "notify_klippy_shutdown",
+                        "disconnected": "notify_klippy_disconnected"}

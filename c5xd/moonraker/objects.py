@@ -39,6 +39,11 @@ def klippy_state(status: dict) -> tuple[str, str]:
     return "ready", "Printer is ready"
 
 
+def server_state(status: dict) -> str:
+    """server.info's klippy_state: Klipper's state, or "disconnected" without a printer."""
+    return "disconnected" if status["state"] == "offline" else klippy_state(status)[0]
+
+
 class PrinterObjects:
     def __init__(self, server: "Daemon"):
         self.server = server

@@ -15,7 +15,7 @@ import sys
 from typing import TYPE_CHECKING, Any
 
 from c5xd import __version__
-from .objects import klippy_state
+from .objects import klippy_state, server_state
 from .rpc import RpcError, invalid_params
 
 if TYPE_CHECKING:
@@ -48,10 +48,8 @@ class ServerInfo:
                    summary="the configured webcams (c5xd configures none)")
 
     async def info(self, params: dict, conn: Any) -> dict:
-        status = self.server.printer.status()
-        connected = status["state"] != "offline"
-        return {"klippy_connected": connected,
-                "klippy_state": klippy_state(status)[0] if connected else "disconnected",
+        state = server_state(self.server.printer.status())
+        return {"klippy_connected": state != "disconnected", "klippy_state": state,
                 "components": COMPONENTS, "failed_components": [],
                 "registered_directories": ["gcodes"], "warnings": [],
                 "websocket_count": self.connections.count(),

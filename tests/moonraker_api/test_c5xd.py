@@ -155,3 +155,30 @@ async def _print_start(d, job_id: str) -> None:
         assert d.get(f"/api/jobs/{job_id}").json()["state"] == "done"
     finally:
         await client.close()
+
+
+def test_the_socket_is_told_of_a_shutdown_and_of_ready(make_daemon):
+    """An emergency stop is Klipper's shutdown (notify_klippy_shutdown, webhooks and
+    server.info say so); the printer connected again is ready (notify_klippy_ready)."""
+    d = make_daemon()
+    d.wait_connected()
+    asyncio.run(_shutdown_and_ready(d))
+
+
+async def _shutdown_and_ready(d) -> None:
+    client = await RpcClient.connect(d.url)
+    try:
+        await client.call("printer.objects.subscribe", {"objects": {"webhooks": None}})
+        since = time.monotonic()
+        assert await client.call("printer.emergency_stop") == "ok"
+        await client.wait_notification("notify_klippy_shutdown", timeout=30, since=since)
+        await client.wait_notification(
+            "notify_status_update",
+            lambda p: p[0].get("webhooks", {}).get("state") == "shutdown", 30, since)
+        assert (await client.call("server.info"))["klippy_state"] == "shutdown"
+        since = time.monotonic()
+        assert d.post("/api/printer/connect").status_code == 200
+        await client.wait_notification("notify_klippy_ready", timeout=30, since=since)
+        assert (await client.call("printer.info"))["state"] == "ready"
+    finally:
+        await client.close()
