@@ -41,6 +41,10 @@ class FileManager:
                    ("GET", "/server/files/directory"),
                    summary="one folder of the gcodes root: its folders and files, disk usage",
                    params={"path": "gcodes, or gcodes/<folder> (the default: gcodes)"})
+        rpc.method("server.files.metadata", self.metadata, ("GET", "/server/files/metadata"),
+                   summary="a file's size, dates, its slicer's time and filament estimates, "
+                           "when it last printed",
+                   params={"filename": "the file's path in the gcodes root"})
         rpc.method("server.files.roots", self.roots, ("GET", "/server/files/roots"),
                    summary="the registered roots (gcodes)")
 
@@ -93,6 +97,30 @@ class FileManager:
         return {"dirs": sorted(dirs.values(), key=lambda d: d["dirname"]), "files": files,
                 "disk_usage": {"total": usage.total, "used": usage.used, "free": usage.free},
                 "root_info": {"name": root, "permissions": "rw"}}
+
+    async def metadata(self, params: dict, conn: Any) -> dict:
+        path = params.get("filename")
+        if not isinstance(path, str) or not path.strip("/"):
+            raise RpcError(-32602, "Invalid params: 'filename' must be a path in the gcodes root")
+        path = path.strip("/").removeprefix("gcodes/")
+        files = octo_files(self.server)
+        jobs = files.index().get(path)
+        if not jobs:
+            raise RpcError(404, f"Metadata not available for <{path}>")   # Moonraker's words
+        stat = files.gcode_path(jobs[0]).stat()
+        # the slicer's own figures, as the file states them (c5xd/octoprint/analysis.py)
+        analysed = files.analysis(jobs[0])
+        printed = [j for j in jobs if j.get("started")]
+        out: dict[str, Any] = {"filename": path, "size": stat.st_size,
+                               "modified": round(stat.st_mtime, 3), "file_processors": [],
+                               "thumbnails": [],
+                               "print_start_time": printed[0]["started"] if printed else None,
+                               "job_id": printed[0]["id"] if printed else None}
+        if analysed.get("estimatedPrintTime") is not None:
+            out["estimated_time"] = analysed["estimatedPrintTime"]
+        if analysed.get("filament"):
+            out["filament_total"] = round(sum(t["length"] for t in analysed["filament"].values()), 2)
+        return out
 
     async def roots(self, params: dict, conn: Any) -> list[dict]:
         return [{"name": "gcodes", "path": str(self.server.storage.jobs_dir),

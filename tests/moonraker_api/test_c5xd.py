@@ -142,6 +142,13 @@ async def _print_start(d, job_id: str) -> None:
     try:
         files = await client.call("server.files.list")
         path = next(f["path"] for f in files if "started" in f["path"])
+        # what Mainsail asks of each file, in one batch
+        meta = await client.batch([("server.files.metadata", {"filename": path}),
+                                   ("server.files.metadata", {"filename": "no/such.gcode"})])
+        assert meta[0]["result"]["filename"] == path
+        assert meta[0]["result"]["size"] == next(f["size"] for f in files if f["path"] == path)
+        assert meta[0]["result"]["print_start_time"] is None   # not printed yet
+        assert meta[1]["error"]["code"] == -32601              # Moonraker's 404
         missing = await client.request("printer.print.start", {"filename": "no/such.gcode"})
         assert missing["error"]["code"] == 400 and "no/such.gcode" in missing["error"]["message"]
         await client.call("printer.objects.subscribe", {"objects": {"print_stats": ["state"]}})
@@ -153,6 +160,8 @@ async def _print_start(d, job_id: str) -> None:
             "notify_status_update",
             lambda p: p[0].get("print_stats", {}).get("state") == "complete", 120, since)
         assert d.get(f"/api/jobs/{job_id}").json()["state"] == "done"
+        again = await client.call("server.files.metadata", {"filename": path})
+        assert again["job_id"] == job_id and again["print_start_time"] > 0
     finally:
         await client.close()
 
