@@ -18,6 +18,8 @@ if TYPE_CHECKING:
     from .rpc import Registry
 
 SETTING = "moonraker.database"
+_NAMESPACE = {"type": "string", "minLength": 1, "description": "the namespace"}
+_KEY = {"type": "string", "pattern": "^[^.]+(\\.[^.]+)*$", "description": "a dotted key"}
 
 
 def _parts(key: Any) -> list[str]:
@@ -43,12 +45,13 @@ class Database:
         item = "/server/database/item"
         rpc.method("server.database.get_item", self.get_item, ("GET", item),
                    summary="a namespace's value, or one key's", params={
-                       "namespace": "the namespace", "key": "a dotted key (none: all)"})
+                       "namespace": _NAMESPACE, "key": {**_KEY, "description": "a dotted key "
+                                                        "(none: the whole namespace)"}})
         rpc.method("server.database.post_item", self.post_item, ("POST", item),
                    summary="set a key's value (a JSON body: namespace, key, value)")
         rpc.method("server.database.delete_item", self.delete_item, ("DELETE", item),
                    summary="delete a key; answers its value", params={
-                       "namespace": "the namespace", "key": "a dotted key"})
+                       "namespace": _NAMESPACE, "key": _KEY})
 
     def _load(self) -> dict:
         return self.storage.get_setting(SETTING, {}) or {}

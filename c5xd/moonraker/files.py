@@ -40,7 +40,8 @@ class FileManager:
         rpc.method("server.files.get_directory", self.get_directory,
                    ("GET", "/server/files/directory"),
                    summary="one folder of the gcodes root: its folders and files, disk usage",
-                   params={"path": "gcodes, or gcodes/<folder> (the default: gcodes)"})
+                   params={"path": {"type": "string", "pattern": "^/?gcodes(/.*)?$",
+                                    "description": "gcodes, or gcodes/<folder> (the default)"}})
         rpc.method("server.files.metadata", self.metadata, ("GET", "/server/files/metadata"),
                    summary="a file's size, dates, its slicer's time and filament estimates, "
                            "when it last printed",

@@ -16,7 +16,7 @@ from collections import deque
 from typing import TYPE_CHECKING, Any
 
 from .objects import heater_object
-from .rpc import notification
+from .rpc import invalid_params, notification
 
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
@@ -67,10 +67,12 @@ class Stores:
         lines = list(self.gcode)
         if count is not None:
             try:
-                lines = lines[-max(1, int(count)):]
+                count = int(count)
             except (TypeError, ValueError):
-                from .rpc import invalid_params
-                raise invalid_params(f"count must be a whole number (got {count!r})") from None
+                count = 0
+            if count < 1:
+                raise invalid_params(f"count must be a whole number from 1 (got {params['count']!r})")
+            lines = lines[-count:]
         return {"gcode_store": lines}
 
     async def _follow_console(self) -> None:
