@@ -3,9 +3,10 @@
 Each connection has its own subscription (``printer.objects.subscribe``) and what it was last
 sent of it, so ``notify_status_update`` carries only fields that changed, at most every
 ``STATUS_PERIOD`` (Klipper's own rate). ``notify_proc_stat_update`` goes out every
-``PROC_STAT_PERIOD`` whatever happens: Mainsail drops a socket silent for 10 s. Requests run
-one at a time per connection in arrival order (a long ``printer.gcode.script`` holds the ones
-behind it, as Moonraker's single-threaded dispatch does for one client), while the pushes go on.
+``PROC_STAT_PERIOD`` whatever happens: Mainsail drops a socket silent for 10 s. Each message
+is answered on its own task, as Moonraker does (``on_message`` schedules each): a
+``printer.gcode.script`` waiting for a heater holds none of the requests sent after it; the
+answers of one batch stay in one list, in its order.
 The upgrade request passes the same Origin, Host and key checks as every other route.
 """
 from __future__ import annotations
@@ -74,21 +75,32 @@ class Websockets:
         conn = Connection(ws)
         self.open.add(conn)
         pusher = asyncio.ensure_future(self._push(conn))
+        answering: set[asyncio.Task] = set()
         try:
             async for msg in ws:
                 if msg.type == web.WSMsgType.TEXT:
-                    answer = await self.rpc.dispatch(msg.data, conn)
-                    if answer is not None:
-                        await conn.send(answer)
+                    task = asyncio.ensure_future(self._answer(conn, msg.data))
+                    answering.add(task)
+                    task.add_done_callback(answering.discard)
                 elif msg.type in (web.WSMsgType.CLOSE, web.WSMsgType.ERROR):
                     break
         except (ConnectionResetError, asyncio.CancelledError):
             pass
         finally:
             pusher.cancel()
+            for task in list(answering):
+                task.cancel()
             self.open.discard(conn)
             await ws.close()
         return ws
+
+    async def _answer(self, conn: Connection, data: str) -> None:
+        try:
+            answer = await self.rpc.dispatch(data, conn)
+            if answer is not None:
+                await conn.send(answer)
+        except ConnectionResetError:
+            pass   # the client left before its answer
 
     async def _push(self, conn: Connection) -> None:
         """Status changes (woken by the printer's and the jobs' events, or each period) and

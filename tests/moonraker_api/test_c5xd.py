@@ -191,3 +191,25 @@ async def _shutdown_and_ready(d) -> None:
         assert (await client.call("printer.info"))["state"] == "ready"
     finally:
         await client.close()
+
+
+def test_a_slow_script_holds_no_other_request(make_daemon):
+    """Heating with M109 takes a while; Mainsail meanwhile asks for objects and expects them
+    (Moonraker answers each message on its own)."""
+    d = make_daemon(**{"simulator.speed": 1.0})
+    d.wait_connected()
+    asyncio.run(_slow_script(d))
+
+
+async def _slow_script(d) -> None:
+    client = await RpcClient.connect(d.url)
+    try:
+        heating = asyncio.ensure_future(
+            client.request("printer.gcode.script", {"script": "M109 S120"}, timeout=120))
+        started = time.monotonic()
+        info = await client.call("server.info", timeout=10)
+        assert info["klippy_state"] == "ready" and not heating.done()
+        assert time.monotonic() - started < 5
+        heating.cancel()
+    finally:
+        await client.close()
