@@ -106,12 +106,12 @@ def _job_links(endpoints: list["Endpoint"]) -> dict:
 
 def query_param(name: str, spec: str | dict) -> dict:
     """A query parameter: a plain description (a free string), or its schema with a
-    ``description``; an array schema is sent comma-separated (``?state=ready,done``)."""
+    ``description`` (and ``required``: true for one the endpoint cannot do without); an array schema is sent comma-separated (``?state=ready,done``)."""
     if isinstance(spec, str):
         return {"name": name, "in": "query", "required": False, "description": spec,
                 "schema": {"type": "string"}}
     spec = dict(spec)
-    out = {"name": name, "in": "query", "required": False,
+    out = {"name": name, "in": "query", "required": bool(spec.pop("required", False)),
            "description": spec.pop("description", "")}
     if spec.get("type") == "array":
         out.update(style="form", explode=False)

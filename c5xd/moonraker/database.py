@@ -18,7 +18,8 @@ if TYPE_CHECKING:
     from .rpc import Registry
 
 SETTING = "moonraker.database"
-_NAMESPACE = {"type": "string", "minLength": 1, "description": "the namespace"}
+_NAMESPACE = {"type": "string", "minLength": 1, "description": "the namespace",
+              "required": True}
 _KEY = {"type": "string", "pattern": "^[^.]+(\\.[^.]+)*$", "description": "a dotted key"}
 
 
@@ -51,7 +52,7 @@ class Database:
                    summary="set a key's value (a JSON body: namespace, key, value)")
         rpc.method("server.database.delete_item", self.delete_item, ("DELETE", item),
                    summary="delete a key; answers its value", params={
-                       "namespace": _NAMESPACE, "key": _KEY})
+                       "namespace": _NAMESPACE, "key": {**_KEY, "required": True}})
 
     def _load(self) -> dict:
         return self.storage.get_setting(SETTING, {}) or {}

@@ -45,7 +45,9 @@ class FileManager:
         rpc.method("server.files.metadata", self.metadata, ("GET", "/server/files/metadata"),
                    summary="a file's size, dates, its slicer's time and filament estimates, "
                            "when it last printed",
-                   params={"filename": "the file's path in the gcodes root"})
+                   params={"filename": {"type": "string", "pattern": "[^/]",
+                                        "required": True,
+                                        "description": "the file's path in the gcodes root"}})
         rpc.method("server.files.roots", self.roots, ("GET", "/server/files/roots"),
                    summary="the registered roots (gcodes)")
 

@@ -29,7 +29,8 @@ class GcodeApi:
         rpc.method("printer.print.start", self.start, ("POST", "/printer/print/start"),
                    summary="print a file of the gcodes root (its job, or a fresh copy of a "
                            "finished one)",
-                   params={"filename": "the file's path in the gcodes root"})
+                   params={"filename": {"type": "string", "pattern": "[^/]", "required": True,
+                                        "description": "the file's path in the gcodes root"}})
         rpc.method("printer.print.pause", self.pause, ("POST", "/printer/print/pause"),
                    summary="pause the print")
         rpc.method("printer.print.resume", self.resume, ("POST", "/printer/print/resume"),
