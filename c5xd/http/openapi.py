@@ -42,6 +42,10 @@ _JOB = {"type": "object", "properties": {
 _OBJ = {"type": "object"}
 _OCTOPRINT_ERROR = {"type": "object", "required": ["error"],
                     "properties": {"error": {"type": "string"}}}
+# Moonraker's: the HTTP status as the code
+_MOONRAKER_ERROR = {"type": "object", "required": ["error"], "properties": {"error": {
+    "type": "object", "required": ["code", "message"],
+    "properties": {"code": {"type": "integer"}, "message": {"type": "string"}}}}}
 
 
 def _settings_schema() -> dict:
@@ -60,7 +64,7 @@ def schemas() -> dict:
         "total": {"type": "integer", "description": "jobs matching, on every page"},
         "limit": {"type": "integer"}, "offset": {"type": "integer"}}},
             "Settings": _settings_schema(), "Object": _OBJ,
-            "OctoPrintError": _OCTOPRINT_ERROR}
+            "OctoPrintError": _OCTOPRINT_ERROR, "MoonrakerError": _MOONRAKER_ERROR}
 
 
 def build(endpoints: list["Endpoint"]) -> dict:
@@ -102,12 +106,12 @@ def _job_links(endpoints: list["Endpoint"]) -> dict:
 
 def query_param(name: str, spec: str | dict) -> dict:
     """A query parameter: a plain description (a free string), or its schema with a
-    ``description``; an array schema is sent comma-separated (``?state=ready,done``)."""
+    ``description`` (and ``required``: true for one the endpoint cannot do without); an array schema is sent comma-separated (``?state=ready,done``)."""
     if isinstance(spec, str):
         return {"name": name, "in": "query", "required": False, "description": spec,
                 "schema": {"type": "string"}}
     spec = dict(spec)
-    out = {"name": name, "in": "query", "required": False,
+    out = {"name": name, "in": "query", "required": bool(spec.pop("required", False)),
            "description": spec.pop("description", "")}
     if spec.get("type") == "array":
         out.update(style="form", explode=False)
@@ -133,8 +137,9 @@ def _responses(ep: "Endpoint") -> dict:
     if ep.status in (101, 204):  # a websocket upgrade, or an empty answer: no body
         out = {ok: {"description": ep.summary}}
     schema: dict = {"$ref": "#/components/schemas/Error"}
-    if ep.tag == "octoprint":  # OctoPrint's own {"error": "..."}; ours where no handler ran
-        schema = {"anyOf": [{"$ref": "#/components/schemas/OctoPrintError"}, schema]}
+    if ep.tag in ("octoprint", "moonraker"):  # theirs; ours where no handler ran
+        own = "OctoPrintError" if ep.tag == "octoprint" else "MoonrakerError"
+        schema = {"anyOf": [{"$ref": f"#/components/schemas/{own}"}, schema]}
     err = {"content": {"application/json": {"schema": schema}}}
     out["4XX"] = {"description": "the request was wrong; the message says how", **err}
     out["5XX"] = {"description": "the daemon failed", **err}
