@@ -57,6 +57,9 @@ class PrinterConfig(_Section):
     timeout: float = Field(10.0, gt=0, le=3600)
     # seconds without a job line accepted (busy:, wait and answered polls are not progress)
     stall_timeout: float = Field(120.0, gt=0, le=86400)
+    # planned seconds of motion a print may have sent ahead of the machine (as Klipper's
+    # buffer_time_high): what a pause or a cancel waits for, besides the move under way
+    motion_ahead: float = Field(2.0, gt=0, le=600)
 
 
 class SimulatorConfig(_Section):

@@ -9,6 +9,9 @@ server:
   allowed_hosts: []        # e.g. [printer.lan, "*.example.lan"]
   # Web pages of other origins allowed to call the API (the daemon's own dashboard always is).
   allowed_origins: []      # e.g. ["http://octopi.local", "http://*.lan:8080"]
+  header_timeout: 10.0     # s to send a whole request head after connecting (or idle after one)
+  max_connections: 512     # HTTP connections at once, in all (kept under the descriptor limit)
+  max_connections_per_client: 64   # ... from one client address
 
 printer:
   port: null               # /dev/ttyACM0, or socket://host:port; null = the built-in simulator
@@ -16,6 +19,7 @@ printer:
   in_flight: 4             # lines in flight before waiting for an ok
   timeout: 10.0            # s of silence: the line is lost, the firmware hung (not ready)
   stall_timeout: 120.0     # s without a job line accepted (busy, wait, polls are no progress)
+  motion_ahead: 2.0        # s of planned motion sent ahead of the machine: what a pause waits for
 
 simulator:
   enabled: false           # true (or --simulate): the simulator even when printer.port is set

@@ -23,6 +23,7 @@ class Endpoint:
     path_schemas: dict[str, dict] = field(default_factory=dict)
     response_schema: dict | None = None   # for a non-JSON response type
     status: int = 200
+    also: tuple[int, ...] = ()        # other success statuses, with the same body
     schema: str = "Object"
     response_type: str = "application/json"
 

@@ -17,7 +17,8 @@ from c5xd.http.openapi import comma_list
 
 EVENT_NAMES = ("job_changed", "job_removed", "queue_changed", "printer_status",
                "slicing_progress", "print_progress", "console", "console_lines",
-               "calibration_changed", "calibration_progress", "appkeys_changed")
+               "calibration_changed", "calibration_progress", "appkeys_changed",
+               "print_action")
 
 
 class Subscriber:

@@ -130,6 +130,8 @@ def _responses(ep: "Endpoint") -> dict:
     else:
         content = {ep.response_type: {"schema": {"type": "string"}}}
     out = {ok: {"description": ep.summary, "content": content}}
+    for other in ep.also:
+        out[str(other)] = {"description": ep.summary, "content": content}
     if ep.status in (101, 204):  # a websocket upgrade, or an empty answer: no body
         out = {ok: {"description": ep.summary}}
     schema: dict = {"$ref": "#/components/schemas/Error"}

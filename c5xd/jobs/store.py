@@ -166,7 +166,11 @@ class JobManager:
             summary="Print this job: now if the printer is free, else next in the queue "
                     "(also a stored upload, which the queue never starts by itself)")
         reg("POST", "/api/jobs/{id}/cancel", self.handle_cancel, tag="jobs", schema="Job",
-            summary="Cancel a job: stop its slicing or its print, or take it off the queue")
+            also=(202,),
+            summary="Cancel a job: stop its slicing or its print, or take it off the queue",
+            description="A print's cancel answers 202 at once (the job still printing): the "
+                        "heaters go off, the moves already planned run out, the nozzle lifts, "
+                        "and the job ends cancelled (job_changed, print_action).")
         reg("GET", "/api/jobs/{id}/files/{file}", self.handle_file, tag="jobs",
             response_type="application/octet-stream",
             summary="Download a job file: mesh, boundary, settings, toolpath, gcode, report, base")
@@ -512,7 +516,9 @@ class JobManager:
         return web.json_response(self.public(self.get(job["id"])))
 
     async def handle_cancel(self, request: web.Request) -> web.Response:
-        return web.json_response(await self.cancel(request.match_info["id"]))
+        job = await self.cancel(request.match_info["id"])
+        # a print's cancel is under way (the job ends "cancelled": job_changed says when)
+        return web.json_response(job, status=202 if job["state"] in ACTIVE else 200)
 
     async def cancel(self, job_id: str) -> dict:
         job = self.get(job_id)

@@ -13,6 +13,7 @@ import time
 from typing import Callable, Iterable
 
 from c5xd.printer.gcode import ModalState
+from c5xd.link.motion import MotionClock
 from c5xd.link.pause import PauseGeometry, pause_moves, resume_moves
 from c5xd.link.protocol import clean_line, command_word, parse_position, targets_set_by
 from c5xd.link.results import LinkError, StreamResult
@@ -158,8 +159,13 @@ class PrinterLink:
                 self._temperatures[name] = (self._temperatures[name][0], target)
         return out
 
-    async def stream(self, lines: Iterable[str], *, on_progress=None) -> StreamResult:
-        """Stream a job to the end (done, cancelled or failed); one job at a time."""
+    async def stream(self, lines: Iterable[str], *, on_progress=None,
+                     clock: MotionClock | None = None) -> StreamResult:
+        """Stream a job to the end (done, cancelled or failed); one job at a time.
+
+        ``clock`` (c5xd/link/motion.py) keeps the planned motion sent ahead of the machine
+        under its ``ahead`` seconds, so a pause or a cancel waits that long at most (plus the
+        move under way)."""
         streamer = self._live()
         if streamer.job_active:
             raise LinkError("a job is already streaming")
@@ -184,7 +190,7 @@ class PrinterLink:
         self._saved = None
         self.on_event("job_started", {"lines": len(commands)})
         try:
-            result = await streamer.run_job(commands, progress)
+            result = await streamer.run_job(commands, progress, clock=clock)
         finally:
             if self._state in ("printing", "paused", "pausing", "cancelling"):
                 self._state = "idle" if streamer.alive else "disconnected"

@@ -54,7 +54,7 @@ _PLAIN_OK = parse_response("ok")      # most of what a firmware says; parsed onc
 class _Entry:
     """One transmission of one line."""
     __slots__ = ("number", "command", "data", "stale", "sent_at", "long", "m105", "m110", "waiter",
-                 "tickle", "query")
+                 "tickle", "query", "index")
 
     def __init__(self, number, command, data, waiter=None, word=None):
         self.number = number
@@ -69,10 +69,11 @@ class _Entry:
         self.query = word in QUERY_COMMANDS   # a status poll: its answer is not progress
         self.waiter = waiter
         self.tickle = False
-
+        self.index: int | None = None     # a job line's position in the job
     def again(self) -> "_Entry":
         e = _Entry(self.number, self.command, self.data, word="")
         e.long, e.m105, e.m110, e.query = self.long, self.m105, self.m110, self.query
+        e.index = self.index
         return e
 
 
@@ -104,8 +105,12 @@ class _SentNumbers:
 
 
 class _Job:
-    def __init__(self, commands: Sequence[tuple[int, str]], on_progress):
+    def __init__(self, commands: Sequence[tuple[int, str]], on_progress, clock=None):
         self.commands = commands          # a list, or a GcodeFile read from disk as it goes
+        # the planned motion time sent ahead of the machine (c5xd/link/motion.py), or None:
+        # the window alone bounds what is in flight
+        self.clock = clock
+        self.clock_held = False           # a line waits for the machine to catch up
         self.numbers = _SentNumbers()     # line number of each command sent so far
         self.pos = 0                      # next command to send
         self.acked = 0                    # commands acknowledged
@@ -261,6 +266,8 @@ class Streamer:
         used = self._window_used()
         out: list[_Entry] = []
         job = self._job
+        clock = job.clock if job is not None else None
+        now = time.monotonic() if clock is not None else 0.0
         while used < self.window:
             if self._resend:
                 n = self._resend.popleft()
@@ -280,6 +287,9 @@ class Streamer:
                     self._waiters[e.number] = waiter
             elif job is not None and not job.held and job.pos < len(job.commands) \
                     and not job.done.done():      # an ended job sends nothing more
+                if clock is not None and not clock.room(now):
+                    job.clock_held = True         # the watchdog sends it once there is room
+                    break
                 command = job.commands[job.pos][1]
                 word = command_word(command)
                 if word in PAUSE_COMMANDS:
@@ -289,8 +299,11 @@ class Streamer:
                     self._on_pause_request(f"{word} in the job")
                     break
                 e = self._new_entry(command, word=word)
+                e.index = job.pos
                 job.numbers.append(e.number)
                 job.pos += 1
+                if clock is not None:
+                    clock.sent(job.pos - 1, job.pos, now)
             else:
                 break
             out.append(e)
@@ -356,12 +369,15 @@ class Streamer:
         return await waiter
 
     # ---- jobs ------------------------------------------------------------------------------
-    async def run_job(self, commands: list[tuple[int, str]], on_progress=None) -> StreamResult:
+    async def run_job(self, commands: list[tuple[int, str]], on_progress=None, *,
+                      clock=None) -> StreamResult:
+        """Stream a job to its end; ``clock`` (a :class:`c5xd.link.motion.MotionClock`) also
+        bounds the planned motion time sent ahead of the machine."""
         if self._job is not None:
             raise LinkError("a job is already streaming")
         if not self.alive:
             raise LinkError(f"printer not connected ({self.closed.result()})")
-        job = self._job = _Job(commands, on_progress)
+        job = self._job = _Job(commands, on_progress, clock)
         job.resends_at_start, job.tickles_at_start = self.resends, self.tickles
         job.bytes_at_start = self.bytes_sent
         if not commands:
@@ -479,8 +495,9 @@ class Streamer:
             word = command_word(command)
             if word in PAUSE_COMMANDS:      # the ordinary way holds the job there
                 break
-            ahead.append(_Entry(n, command, (frame(n, command) + "\n").encode("ascii", "replace"),
-                                None, word))
+            e = _Entry(n, command, (frame(n, command) + "\n").encode("ascii", "replace"), None, word)
+            e.index = pos
+            ahead.append(e)
             pos += 1
             n += 1
 
@@ -494,6 +511,9 @@ class Streamer:
                 or job.done.done() or ONLY_OKS.fullmatch(chunk) is None):
             return None
         k = chunk.count(b"\n")         # a full window: every ``ok`` frees one slot
+        if job.clock is not None and not job.clock.fits(job.pos, job.pos + min(k, len(ahead)),
+                                                        time.monotonic()):
+            return None                 # the ordinary way sends what the motion time allows
         sent = ahead[:k]
         del ahead[:k]
         return sent, self._write(sent)
@@ -503,6 +523,7 @@ class Streamer:
         resends, the job's, in flight."""
         sent, size = ahead
         job = self._job
+        first = job.pos
         for e in sent:
             self.next_number += 1
             self._history.add(e.number, e)
@@ -510,6 +531,8 @@ class Streamer:
             job.numbers.append(e.number)
             job.pos += 1
         self._ahead_pos = job.pos
+        if job.clock is not None:
+            job.clock.sent(first, job.pos, time.monotonic())
         self._sent(sent, size)
 
     def _report_progress(self) -> None:
@@ -593,6 +616,10 @@ class Streamer:
         if waiter is not None and not waiter.done():
             waiter.set_result(lines)
         if e.number is not None:
+            if e.long and e.index is not None:
+                job = self._job
+                if job is not None and job.clock is not None:
+                    job.clock.synced(e.index + 1, job.pos, time.monotonic())
             self._advance(e.number)
 
     def _advance(self, n: int) -> None:
@@ -612,6 +639,8 @@ class Streamer:
             job.acked = job.numbers.forget_upto(n)
             if job.acked != before:
                 self._last_progress = time.monotonic()    # progress: job lines, nothing else
+                if job.clock is not None:
+                    job.clock.acked(job.acked, job.pos, self._last_progress)
                 if job.on_progress is not None:
                     self._progress_due = job
                     if not self._in_rx:      # else once the chunk's lines are answered
@@ -737,6 +766,10 @@ class Streamer:
     async def _watchdog(self) -> None:
         while self.alive:
             await asyncio.sleep(0.005)
+            job = self._job
+            if job is not None and job.clock_held and job.clock.room(time.monotonic()):
+                job.clock_held = False
+                self._pump()
             if not (self._outstanding or self.unsettled):
                 continue
             now = time.monotonic()

@@ -116,6 +116,12 @@ class Machine:
         self.heaters = _heaters(config) if config is not None else (
             Heater("T0", "T0", 0), Heater(BED, "B", None, 150.0))
 
+    @property
+    def flavour(self):
+        """The firmware flavour (its planner's size, whether it times its own queue)."""
+        from kinematics.flavours import Flavour
+        return self.model.flavour if self.model is not None else Flavour
+
     def shared(self):
         """The nominal model for a worker process (sent pickled: a few kB, about a millisecond,
         where loading the YAML again takes tens); calibration goes with it as offsets."""

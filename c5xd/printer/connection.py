@@ -200,15 +200,16 @@ class Connection:
     async def command(self, line: str) -> list[str]:
         return await self._there(self._live().command, line)
 
-    async def stream(self, commands, *, on_progress, on_start=None) -> Any:
+    async def stream(self, commands, *, on_progress, on_start=None, clock=None) -> Any:
         """The job streamed to its end; ``on_progress`` is called on the link thread, and so is
-        ``on_start``, just before the job's first line can go out."""
+        ``on_start``, just before the job's first line can go out. ``clock``: the motion time
+        sent ahead (``PrinterLink.stream``)."""
         link = self._live()
 
         async def there():
             if on_start is not None:
                 on_start()
-            return await link.stream(commands, on_progress=on_progress)
+            return await link.stream(commands, on_progress=on_progress, clock=clock)
         return await self._there(there)
 
     async def pause(self) -> None:

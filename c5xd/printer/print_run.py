@@ -18,7 +18,10 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
+import numpy as np
+
 from c5xd.http.errors import conflict
+from c5xd.link.motion import MotionClock
 from c5xd.printer.gcode_file import GcodeFile
 
 if TYPE_CHECKING:
@@ -28,6 +31,9 @@ if TYPE_CHECKING:
 log = logging.getLogger("c5xd.printer")
 
 LINE_FILE = "printing.line"
+# commands whose planned times are read before a print's first line (~0.1 s; the whole job's
+# come from a worker, 6 s of CPU a million lines, long before the stream gets this far)
+HEAD_COMMANDS = 20_000
 _LINE_RECORD = 64  # fixed-size record: "job_id line total" padded, rewritten in place
 
 
@@ -95,6 +101,11 @@ class PrintRun:
         self.paused_at: float | None = None
         self.paused_total = 0.0
         self.cancel_requested = False
+        # "pausing" / "cancelling" from the request until the printer gets there: the request
+        # answers at once, the stop runs as a task of its own (PrintRunner._in_background)
+        self.stopping: str | None = None
+        self.actions: set[asyncio.Task] = set()
+        self.last_action: dict | None = None     # how the last pause or cancel ended
         self.estop = False
         self.task: asyncio.Task | None = None
         # The longest wait between two lines sent while printing: a stalled event loop shows
@@ -158,6 +169,9 @@ class PrintRunner:
         self.storage = server.storage
         self.conn = connection
         self.run: PrintRun | None = None
+        # a cancel whose stop lines still run: the print's stream ends at once, its lift and
+        # end script after the moves already planned
+        self.cancelling: PrintRun | None = None
         self.recorder = LineRecorder(self.storage.root / LINE_FILE)
         self._publish_status = publish_status
         connection.listen_wire(self._on_wire)
@@ -185,6 +199,8 @@ class PrintRunner:
                 run.note_ok()
 
     async def stop(self) -> None:
+        for task in list(self.run.actions) if self.run else ():
+            task.cancel()
         if self.run and self.run.task:
             # A graceful stop mid-print: the job is failed honestly, as after a crash.
             self.run.task.cancel()
@@ -221,7 +237,7 @@ class PrintRunner:
         job_id = run.job["id"]
         jobs = self.server.jobs
         final, reason = "failed", None
-        saver = result = None
+        saver = result = timer = None
         try:
             from c5xd.jobs.files import FILES
             path = self.storage.job_dir(job_id) / FILES["gcode"]
@@ -236,8 +252,20 @@ class PrintRunner:
             if run.cancel_requested:
                 final, reason = "cancelled", "cancelled by request before it started"
                 return
+            # the link keeps the planned motion it sends ahead of the machine under
+            # printer.motion_ahead seconds, so a pause never trails minutes of moves: the first
+            # commands' planned times now, the whole job's from a worker while they go
+            clock = None
+            if not self.machine.flavour.bounds_queue_time:
+                clock = await self._motion_clock(path)
+                timer = asyncio.get_running_loop().create_task(self._load_clock(run, clock))
+            if run.estop or run.cancel_requested:
+                final, reason = (("failed", "emergency stop before the print started")
+                                 if run.estop else
+                                 ("cancelled", "cancelled by request before it started"))
+                return
             stream = self.conn.stream(run.commands, on_progress=self._progress_cb(run),
-                                      on_start=run.begin_timing)
+                                      on_start=run.begin_timing, clock=clock)
             # the link loop runs calls in the order they come: the stream takes the job before a
             # pause or cancel sent after this can look for it
             run.streaming.set()
@@ -256,6 +284,8 @@ class PrintRunner:
                 log.exception("printing %s", job_id)
                 reason = f"printing failed at line {run.acked} of {run.total}: {exc}"
         finally:
+            if timer:
+                timer.cancel()
             if saver:
                 saver.cancel()
                 # the last figures once more: a print shorter than the saver's second, and the
@@ -275,6 +305,21 @@ class PrintRunner:
                                total_lines=run.total, report={**(job["report"] or {}), "print": stats})
             self._publish_status()
             self.server.bus.emit("print:finished", id=job_id, state=final)
+
+    async def _motion_clock(self, path: Path) -> MotionClock:
+        from c5xd.printer.progress import command_seconds
+        clock = MotionClock(None, self.server.config.printer.motion_ahead,
+                            self.machine.flavour.planner_moves)
+        machine = self.machine
+        head, _ = await asyncio.to_thread(command_seconds, path, machine.linear, machine.rotary,
+                                          HEAD_COMMANDS)
+        clock.load(np.cumsum(head) * self.server.progress.speed)
+        return clock
+
+    async def _load_clock(self, run: PrintRun, clock: MotionClock) -> None:
+        seconds = await self.server.progress.motion_seconds(run.job["id"], run.total)
+        if seconds is not None:
+            clock.load(seconds)
 
     def _outcome(self, run: PrintRun, result) -> tuple[str, str | None]:
         """The job's final state from the link's StreamResult."""
@@ -334,10 +379,45 @@ class PrintRunner:
         except LinkError as exc:
             raise conflict(f"cannot {what}: {exc}", "printer_error") from None
 
-    async def pause_job(self) -> None:
+    def _in_background(self, run: PrintRun, action: str, coro) -> None:
+        """A pause or cancel goes on after its request is answered: it ends in ``print_action``
+        (``state``: where it got, or ``failed`` with the error) and a status."""
+        task = asyncio.get_running_loop().create_task(coro)
+        run.actions.add(task)
+
+        def done(t: asyncio.Task) -> None:
+            run.actions.discard(t)
+            if run.stopping == {"pause": "pausing", "cancel": "cancelling"}[action]:
+                run.stopping = None
+            error = None if t.cancelled() else t.exception()
+            if error is not None:
+                log.warning("%s of job %s: %s", action, run.job["id"], error)
+            run.last_action = {
+                "action": action, "id": run.job["id"],
+                "state": "failed" if error or t.cancelled() else
+                ("paused" if action == "pause" else "cancelled"),
+                "error": (str(getattr(error, "message", error)) if error else
+                          "stopped" if t.cancelled() else None)}
+            self.server.events.publish("print_action", run.last_action)
+            self._publish_status()
+        task.add_done_callback(done)
+
+    async def pause_job(self) -> str:
+        """Start a pause; "pausing" at once (the request is answered). The lines in flight
+        and the planned motion ahead (printer.motion_ahead) run first, then the nozzle
+        lifts; ``print_action`` and the job's ``paused`` say when it got there."""
         run = await self._require_run()
         if run.paused_at:
             raise conflict(f"job {run.job['id']} is already paused")
+        if run.stopping == "cancelling":
+            raise conflict(f"job {run.job['id']} is being cancelled")
+        if run.stopping != "pausing":
+            run.stopping = "pausing"
+            self._in_background(run, "pause", self._pause(run))
+            self._publish_status()
+        return "pausing"
+
+    async def _pause(self, run: PrintRun) -> None:
         await self._link_call("pause", self.conn.pause())
         self.mirror_pause(True)
 
@@ -348,12 +428,30 @@ class PrintRunner:
         await self._link_call("resume", self.conn.resume())
         self.mirror_pause(False)
 
-    async def cancel_job(self, job_id: str | None = None) -> None:
+    async def cancel_job(self, job_id: str | None = None) -> str:
+        """Start a cancel; "cancelling" at once. The unsent lines are dropped and the heaters
+        switched off now; the moves already planned run out, then the nozzle lifts and the
+        job ends ``cancelled`` (``print_action``, ``job_changed``)."""
         run = self.run
         if run is not None and not run.streaming.is_set():
             run.cancel_requested = True  # _print sees it before streaming
         run = await self._require_run(job_id)
-        run.cancel_requested = True
+        if run.stopping != "cancelling":
+            run.cancel_requested = True
+            run.stopping = "cancelling"
+            self._in_background(run, "cancel", self._cancel(run))
+            self._publish_status()
+        return "cancelling"
+
+    async def _cancel(self, run: PrintRun) -> None:
+        self.cancelling = run
+        try:
+            await self._stop_lines(run)
+        finally:
+            if self.cancelling is run:
+                self.cancelling = None
+
+    async def _stop_lines(self, run: PrintRun) -> None:
         if run.streaming.is_set():
             machine = self.machine
             z = machine.linear[2:3] or "Z"

@@ -64,12 +64,16 @@ class Printer:
                     "line, progress, time left",
             description="c5xd's own, richer status. `GET /api/printer` answers in OctoPrint's "
                         "shape for OctoPrint clients.")
-        reg("POST", "/api/printer/pause", self.handle_pause, tag="printer",
-            summary="Pause the current print")
+        reg("POST", "/api/printer/pause", self.handle_pause, tag="printer", status=202,
+            summary="Pause the current print: answered at once, state pausing",
+            description="The lines in flight and the planned motion sent ahead "
+                        "(printer.motion_ahead seconds, plus the move under way) run first, "
+                        "then the nozzle lifts; the printer_status and print_action events "
+                        "say when it is paused.")
         reg("POST", "/api/printer/resume", self.handle_resume, tag="printer",
             summary="Resume the paused print")
-        reg("POST", "/api/printer/cancel", self.handle_cancel, tag="printer",
-            summary="Cancel the current print")
+        reg("POST", "/api/printer/cancel", self.handle_cancel, tag="printer", status=202,
+            summary="Cancel the current print: answered at once, state cancelling")
         reg("POST", "/api/printer/emergency_stop", self.handle_estop, tag="printer",
             summary="Emergency stop: halt the firmware at once (M112); the print fails")
         reg("POST", "/api/printer/connect", self.handle_connect, tag="printer",
@@ -128,14 +132,16 @@ class Printer:
     def start_job(self, job: dict) -> None:
         self.prints.start_job(job)
 
-    async def pause_job(self) -> None:
-        await self.prints.pause_job()
+    async def pause_job(self) -> str:
+        """Start a pause: "pausing" at once, ``print_action`` once paused (c5xd/printer/print_run.py)."""
+        return await self.prints.pause_job()
 
     async def resume_job(self) -> None:
         await self.prints.resume_job()
 
-    async def cancel_job(self, job_id: str | None = None) -> None:
-        await self.prints.cancel_job(job_id)
+    async def cancel_job(self, job_id: str | None = None) -> str:
+        """Start a cancel: "cancelling" at once, ``print_action`` once the stop lines ran."""
+        return await self.prints.cancel_job(job_id)
 
     # -- lifecycle ------------------------------------------------------------------------
     async def start(self) -> None:
@@ -223,6 +229,12 @@ class Printer:
             state = "unresponsive"
         else:
             state = link.get("state") or "idle"
+            run = self.run or self.prints.cancelling
+            # asked for, and answered: the link thread gets to it next (a paused print too
+            # can be cancelled)
+            if run is not None and run.stopping and (
+                    state in ("printing", "idle") or run.stopping == "cancelling"):
+                state = run.stopping
         position = link.get("position") or {}
         temperatures = link.get("temperatures") or {}
         machine = self.machine
@@ -255,6 +267,8 @@ class Printer:
                           "elapsed": round(r.elapsed(), 1),
                           "max_line_gap_ms": round(r.max_gap * 1000, 2),
                           "max_send_delay_ms": round(r.max_delay * 1000, 2),
+                          # how the last pause or cancel asked for ended (they answer at once)
+                          "action": r.last_action,
                           # paused: where the job stopped, by the machine's letters (and E)
                           "paused_at": ({**machine.position(link["saved_position"]),
                                          "E": link["saved_position"].get("E")}
@@ -267,7 +281,7 @@ class Printer:
 
     async def handle_pause(self, request: web.Request) -> web.Response:
         await self.pause_job()
-        return web.json_response(self.status())
+        return web.json_response(self.status(), status=202)
 
     async def handle_resume(self, request: web.Request) -> web.Response:
         await self.resume_job()
@@ -275,7 +289,7 @@ class Printer:
 
     async def handle_cancel(self, request: web.Request) -> web.Response:
         await self.cancel_job()
-        return web.json_response(self.status())
+        return web.json_response(self.status(), status=202)
 
     async def handle_estop(self, request: web.Request) -> web.Response:
         if self.link is None:

@@ -42,13 +42,17 @@ TABLE = "timetable.npy"
 MOVES = frozenset({"G0", "G1", "G2", "G3"})
 
 
-def planned_seconds(path: str | Path, linear: str, rotary: str = "") -> tuple[np.ndarray, bool]:
-    """The cumulative planned seconds at the end of each command of a G-code file (indexed as
-    ``GcodeFile`` numbers its commands), and whether ``M73 R`` marks shaped it.
+def command_seconds(path: str | Path, linear: str, rotary: str = "", limit: int | None = None
+                    ) -> tuple[np.ndarray, list[tuple[int, float]]]:
+    """Each command's planned seconds (indexed as ``GcodeFile`` numbers its commands; the first
+    ``limit`` only, if given), and the file's ``M73 R`` marks as (command index, seconds
+    remaining there).
 
-    A move lasts its length over F, as the firmware plans it: the linear axes' distance, or
-    where they stay, the rotary axes' (and E's) in degrees; under G93 (inverse time, which
-    conformal jobs use for their tilted moves) it lasts 1/F minutes."""
+    The one estimate of how long a command takes, for progress and for the streamer's motion
+    clock (c5xd/link/motion.py); a better motion model replaces this function alone. A move
+    lasts its length over F, as the firmware plans it: the linear axes' distance, or where they
+    stay, the rotary axes' (and E's) in degrees; under G93 (inverse time, which conformal jobs
+    use for their tilted moves) it lasts 1/F minutes."""
     per: list[float] = []
     marks: list[tuple[int, float]] = []      # (command index, seconds remaining there)
     axes = linear + rotary
@@ -89,7 +93,29 @@ def planned_seconds(path: str | Path, linear: str, rotary: str = "") -> tuple[np
                 if "R" in words:
                     marks.append((len(per), words["R"] * 60.0))
             per.append(t)
-    planned = np.cumsum(np.asarray(per, dtype=np.float64))
+            if limit is not None and len(per) >= limit:
+                break
+    return np.asarray(per, dtype=np.float64), marks
+
+
+def planned_seconds(path: str | Path, linear: str, rotary: str = "") -> tuple[np.ndarray, bool]:
+    """The cumulative planned seconds at the end of each command of a G-code file, and whether
+    ``M73 R`` marks shaped it."""
+    shaped, marked, _ = planned_timetable(path, linear, rotary)
+    return shaped, marked
+
+
+def planned_timetable(path: str | Path, linear: str, rotary: str = ""
+                      ) -> tuple[np.ndarray, bool, np.ndarray]:
+    """(cumulative seconds shaped by the slicer's ``M73 R`` marks where the file has them,
+    whether it has, cumulative planned seconds as the moves' own times say)."""
+    per, marks = command_seconds(path, linear, rotary)
+    planned = np.cumsum(per)
+    shaped, marked = _shaped(planned, marks)
+    return shaped, marked, planned
+
+
+def _shaped(planned: np.ndarray, marks: list[tuple[int, float]]) -> tuple[np.ndarray, bool]:
     if len(marks) < 2 or not len(planned):
         return planned, False
     # The slicer's marks: the time done at each is its first "remaining" minus this one; the
@@ -110,6 +136,7 @@ class ProgressModel:
     def __init__(self, server: "Daemon"):
         self.server = server
         self.tables: dict[str, tuple[np.ndarray, str]] = {}   # job id -> (cumulative s, source)
+        self.planned: dict[str, np.ndarray] = {}   # job id -> cumulative s, the moves' own
         self._pool: ProcessPoolExecutor | None = None
         self._building: dict[str, asyncio.Task] = {}
         server.bus.subscribe("job:state_changed", self._job_changed)
@@ -131,15 +158,21 @@ class ProgressModel:
             self._building[id] = asyncio.get_running_loop().create_task(self._build(id))
         elif new in ("done", "failed", "cancelled", "queued"):
             self.tables.pop(id, None)     # re-sliced or finished: built again when it prints
+            self.planned.pop(id, None)
 
     async def _build(self, job_id: str) -> None:
         from c5xd.jobs.files import FILES
         try:
             folder = self.server.storage.job_dir(job_id)
             gcode, cached = folder / FILES["gcode"], folder / TABLE
+            data = None
             if cached.exists() and cached.stat().st_mtime >= gcode.stat().st_mtime:
                 data = await asyncio.to_thread(np.load, cached)
-                table, source = data[:-1], ("m73" if data[-1] else "planned")
+                if data.ndim != 2:      # a table from before it kept the moves' own times
+                    data = None
+            if data is not None:
+                table, source = data[0, :-1], ("m73" if data[0, -1] else "planned")
+                planned = data[1, :-1]
             else:
                 from c5xd.jobs.workers import batch_pool, in_pool
                 if self._pool is None:
@@ -147,15 +180,34 @@ class ProgressModel:
                 machine = self.server.machine
                 # the first print's submit starts the worker: off the loop, which it held for
                 # 2.7-3.0 s (the forkserver still importing) at a print's start under load
-                table, marked = await in_pool(self._pool, planned_seconds, str(gcode),
-                                              machine.linear, machine.rotary)
+                table, marked, planned = await in_pool(
+                    self._pool, planned_timetable, str(gcode), machine.linear, machine.rotary)
                 source = "m73" if marked else "planned"
-                await asyncio.to_thread(np.save, cached, np.append(table, float(marked)))
+                await asyncio.to_thread(np.save, cached, np.stack(
+                    [np.append(table, float(marked)), np.append(planned, 0.0)]))
             self.tables[job_id] = (table, source)
+            self.planned[job_id] = planned
         except Exception as exc:   # no estimate: progress by lines, time left unknown
             log.warning("no time estimate for job %s: %s", job_id, exc)
         finally:
             self._building.pop(job_id, None)
+
+    async def motion_seconds(self, job_id: str, total: int, timeout: float = 60.0
+                             ) -> np.ndarray | None:
+        """The print's cumulative planned seconds per command in the machine's time (the
+        simulator's speed counted), for the streamer's motion clock; None when there is no
+        table for ``total`` commands within ``timeout`` (the window alone bounds the print)."""
+        building = self._building.get(job_id)
+        if building is not None:
+            try:
+                await asyncio.wait_for(asyncio.shield(building), timeout)
+            except asyncio.TimeoutError:
+                log.warning("job %s: no time table after %g s; its pause waits for the "
+                            "window of lines, not a motion time", job_id, timeout)
+        planned = self.planned.get(job_id)
+        if planned is None or len(planned) != total:
+            return None
+        return planned * self.speed
 
     def figures(self, job_id: str, acked: int, total: int) -> dict:
         """The print's progress, time left and finish time: the one model every client shows."""

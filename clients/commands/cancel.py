@@ -1,6 +1,9 @@
 """`c5x cancel`: cancel a job (its slicing, its print, or its place in the queue)."""
 from __future__ import annotations
 
+import time
+
+from clients.commands.resume import WAIT_S
 from clients.http import Client, add_connection_arguments
 from clients.show import job_line
 
@@ -21,5 +24,11 @@ def run(args) -> int:
         if not current:
             raise ValueError("nothing is printing: name the job to cancel")
         job_id = current["id"]
-    print(job_line(client.post(f"/api/jobs/{job_id}/cancel")))
+    job = client.post(f"/api/jobs/{job_id}/cancel")
+    # a print's cancel is answered at once: its stop lines run after the moves already planned
+    deadline = time.monotonic() + WAIT_S
+    while job["state"] in ("printing", "paused") and time.monotonic() < deadline:
+        time.sleep(0.2)
+        job = client.get(f"/api/jobs/{job_id}")
+    print(job_line(job))
     return 0

@@ -224,7 +224,8 @@ function renderPrinter(s) {
   printerSeen(s);
   const pill = $("printer-pill");
   pill.textContent = `printer ${s.state}`;
-  pill.className = "pill " + ({printing: "ok", idle: "ok", paused: "warn"}[s.state] || "bad");
+  pill.className = "pill " + ({printing: "ok", idle: "ok", paused: "warn", pausing: "warn",
+                                cancelling: "warn"}[s.state] || "bad");
   $("p-connection").textContent = s.connection + (s.error ? ` — ${s.error}` : "") + (s.simulated ? " (simulated)" : "");
   $("p-state").textContent = s.state;
   renderHeaters(s);
@@ -249,7 +250,8 @@ function renderPrinter(s) {
     renderCardProgress();
   }
   const paused = s.state === "paused";
-  $("btn-pause").disabled = !job || paused;
+  // a pause or cancel is answered at once; the moves already planned run out first
+  $("btn-pause").disabled = !job || paused || s.state === "pausing" || s.state === "cancelling";
   $("btn-resume").disabled = !job || !paused;
   $("btn-cancel").disabled = !job;
   const offline = s.connection !== "connected";

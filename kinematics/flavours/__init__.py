@@ -22,6 +22,13 @@ class Flavour:
     comment_prefix: str = ";"
     # an extrusion move with no X/Y/Z motion starts and stops at zero speed (kinematics/rotation_only.py)
     rotation_only_stops: bool = False
+    # moves the firmware plans ahead beyond the lines it has yet to answer (Marlin's
+    # BLOCK_BUFFER_SIZE): the streamer's motion clock takes it as an upper bound
+    # (c5xd/link/motion.py), so too many only weakens a correction, too few would not be safe
+    planner_moves: int = 16
+    # the firmware bounds its own queue by time (Klipper: buffer_time_high, 2 s), so the host
+    # adds no motion clock of its own
+    bounds_queue_time: bool = False
 
     def progress(self, percent: int, minutes_left: float) -> str:
         return f"M73 P{percent} R{max(0, round(minutes_left))}"

@@ -40,4 +40,5 @@ class _Klipper(Flavour):
 
 # a move with no X/Y/Z motion is an extrude-only move to Klipper: from rest to rest
 FLAVOUR = _Klipper(name="klipper", title="Klipper", feed_model="xyz", inverse_time=False,
-                   rotation_only_stops=True)
+                   rotation_only_stops=True, planner_moves=64,   # its lookahead queue
+                   bounds_queue_time=True)    # buffer_time_high: 2 s of moves planned ahead

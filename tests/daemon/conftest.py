@@ -200,6 +200,14 @@ def wait_status(d, predicate, what, timeout=60.0):
                       until=predicate)
 
 
+def pause_print(d, timeout: float = 30.0) -> dict:
+    """Pause the print as a client does: the request answers 202 "pausing" at once; the
+    printer's status once it is paused."""
+    resp = d.post("/api/printer/pause")
+    assert resp.status_code == 202 and resp.json()["state"] in ("pausing", "paused"), resp.text
+    return wait_status(d, lambda s: s["state"] == "paused", "the print paused", timeout)
+
+
 def gcode_bytes(n_moves: int = 50) -> bytes:
     # on the platter top of every shipped machine (E3D: machine Z 52), as an upload must be:
     # the first move travels there from the homed Z 0, the others extrude

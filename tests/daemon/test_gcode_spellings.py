@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from .conftest import wait_until
+from .conftest import pause_print, wait_until
 
 HEAD = ["G21", "G90", "M83", "G28"]
 
@@ -36,12 +36,11 @@ def test_a_pause_in_a_compact_or_signed_file_resumes_exactly_where_it_paused(dae
     job = daemon.post("/api/jobs", files={"gcode": ("spelt.gcode", body)}).json()
     daemon.wait_state(job["id"], "printing")
     daemon.wait_line(40)
-    resp = daemon.post("/api/printer/pause")
-    assert resp.status_code == 200, resp.text
+    pause_print(daemon)
     assert daemon.post("/api/printer/resume").status_code == 200
     line = daemon.get("/api/c5xd/printer").json()["job"]["line"]
     daemon.wait_line(line + 20)
-    assert daemon.post(f"/api/jobs/{job['id']}/cancel").status_code == 200
+    assert daemon.post(f"/api/jobs/{job['id']}/cancel").status_code == 202
     daemon.wait_state(job["id"], "cancelled")
 
     ours = set(moves)

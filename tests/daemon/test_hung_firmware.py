@@ -1,6 +1,6 @@
 """A firmware that stops answering: the job fails, the printer says it is not ready, and no job
 starts into it (idle, mid-print or with the job paused); once it answers again the queue goes on."""
-from .conftest import gcode_bytes, holds_for, wait_status
+from .conftest import gcode_bytes, holds_for, pause_print, wait_status
 
 
 def submit(d, name, n_moves=50):
@@ -57,7 +57,7 @@ def test_a_paused_job_on_a_firmware_that_hangs_fails_and_nothing_follows(make_da
     d = make_daemon(**{"printer.timeout": 1.0})
     d.wait_connected()
     first, second = printing_with_one_waiting(d)
-    assert d.post("/api/printer/pause").status_code == 200
+    pause_print(d)
     assert d.get(f"/api/jobs/{first['id']}").json()["state"] == "paused"
     hang(d)                                      # only the status polls go out now
     failed = d.wait_state(first["id"], "failed", timeout=30)

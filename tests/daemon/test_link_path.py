@@ -17,6 +17,12 @@ from .conftest import gcode_bytes
 from .test_console_feed import collect
 
 
+# the board moves in no time (a simulator at infinite speed on a port of its own), where the
+# daemon plans a real printer's: its motion clock (printer.motion_ahead) would hold the board to
+# the moves' real time, so it is set past the whole job's
+INSTANT_BOARD = {"simulator.enabled": False, "printer.motion_ahead": 600}
+
+
 @pytest.fixture
 def slow_board():
     board = LinkThread("test-board")
@@ -43,7 +49,7 @@ def test_a_job_s_lines_go_out_on_the_send_ahead_path(make_daemon, slow_board, mo
         return commit(self, sent)
     monkeypatch.setattr(Streamer, "_on_data", counted_data)
     monkeypatch.setattr(Streamer, "_commit_ahead", counted_commit)
-    daemon = make_daemon(**{"printer.port": slow_board.port, "simulator.enabled": False})
+    daemon = make_daemon(**INSTANT_BOARD, **{"printer.port": slow_board.port})
     daemon.wait_connected()
     job = daemon.post("/api/jobs", files={"gcode": ("p.gcode", gcode_bytes(600))}).json()
     done = daemon.wait_state(job["id"], "done")
@@ -57,7 +63,7 @@ def test_a_print_s_lines_reach_the_console_whole_and_in_batches(make_daemon, slo
     """Every line of a print is in the console, in order, yet the link thread hands them to the
     daemon's loop in batches: waking that loop for each line made the link thread wait for the
     GIL after its next read and write, every line (c5xd/printer/connection.py)."""
-    daemon = make_daemon(**{"printer.port": slow_board.port, "simulator.enabled": False})
+    daemon = make_daemon(**INSTANT_BOARD, **{"printer.port": slow_board.port})
     daemon.wait_connected()
     loop = daemon.loop
     wakes = []

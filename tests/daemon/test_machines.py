@@ -11,7 +11,8 @@ import pytest
 
 from c5xd.printer.printer import Printer
 
-from .conftest import FAST_SETTINGS, REPO, conformal_files, holds_for, wait_status, wait_until
+from .conftest import (FAST_SETTINGS, REPO, conformal_files, holds_for, pause_print, wait_status,
+                       wait_until)
 
 CARTESIAN = REPO / "tests" / "daemon" / "machines" / "cartesian.yaml"
 MACHINES = {
@@ -70,8 +71,7 @@ def test_machine_end_to_end(name, make_daemon, tmp_path):
     start_lines = len([ln for ln in machine.model.config.gcode.start.splitlines() if ln.strip()])
     wait_status(d, lambda s: s["job"] and s["job"]["line"] > start_lines + 30, "past the start script")
     mark = len(sim.log)
-    resp = d.post("/api/printer/pause")
-    assert resp.status_code == 200, resp.text
+    pause_print(d)
     assert d.get(f"/api/jobs/{job['id']}").json()["state"] == "paused"
     paused = d.get("/api/c5xd/printer").json()
     saved = paused["job"]["paused_at"]
@@ -101,8 +101,9 @@ def test_machine_end_to_end(name, make_daemon, tmp_path):
     d.wait_state(again["id"], "printing")
     wait_status(d, lambda s: s["job"] and s["job"]["line"] > start_lines + 30, "past the start script")
     mark = len(sim.log)
-    assert d.post("/api/printer/cancel").status_code == 200
+    assert d.post("/api/printer/cancel").status_code == 202
     assert d.wait_state(again["id"], "cancelled")["state"] == "cancelled"
+    wait_status(d, lambda s: s["state"] == "idle", "the stop lines run", 30)
     after = sim.log[mark:]
     assert all(target == 0 for _, target in sim.firmware.temperatures().values())
     lift = next(e for e in after if e.after[2] > e.before[2] + 0.5)

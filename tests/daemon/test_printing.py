@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 import requests
 
-from .conftest import FAST_SETTINGS, conformal_files, gcode_bytes, holds_for, wait_status
+from .conftest import (FAST_SETTINGS, conformal_files, gcode_bytes, holds_for, pause_print,
+                       wait_status)
 
 
 def submit_gcode(d, name, n_moves=50):
@@ -49,8 +50,7 @@ def test_pause_resume_cancel(daemon):
     job = submit_gcode(daemon, "long", 20000)
     daemon.wait_state(job["id"], "printing")
     daemon.wait_line(20)   # past the homing, down at the job's Z
-    resp = daemon.post("/api/printer/pause")
-    assert resp.status_code == 200, resp.text
+    pause_print(daemon)
     assert daemon.get(f"/api/jobs/{job['id']}").json()["state"] == "paused"
     line = daemon.get("/api/c5xd/printer").json()["job"]["line"]
     holds_for(lambda: daemon.get("/api/c5xd/printer").json()["job"]["line"] == line,
@@ -64,10 +64,10 @@ def test_pause_resume_cancel(daemon):
     daemon.wait_state(job["id"], "printing")
     daemon.wait_line(line + 1, timeout=10)
     resp = daemon.post(f"/api/jobs/{job['id']}/cancel")
-    assert resp.status_code == 200, resp.text
+    assert resp.status_code == 202, resp.text
     job = daemon.wait_state(job["id"], "cancelled")
     assert job["progress"]["line"] < job["progress"]["total_lines"]
-    assert daemon.get("/api/c5xd/printer").json()["state"] == "idle"
+    wait_status(daemon, lambda s: s["state"] == "idle", "idle once the stop lines ran", 10)
 
 
 def test_queue_order_respected(daemon):

@@ -1,6 +1,6 @@
 """Stopping a print leaves the machine safe, judged by what the simulated firmware received and did:
 a cancel turns every heater off and lifts the nozzle clear before the end script turns anything;
-a pause that cannot be done answers 409 with the reason and the print goes on."""
+a pause that cannot be done says why (its status and event) and the print goes on."""
 from __future__ import annotations
 
 from .conftest import gcode_bytes, wait_status
@@ -32,8 +32,9 @@ def test_cancel_turns_every_heater_off_and_lifts_clear_before_the_end_script(dae
     assert status["heaters"]["T1"]["target"] == 205 and status["heaters"]["bed"]["target"] == 60
     mark = len(sim.log)
     resp = daemon.post("/api/printer/cancel")
-    assert resp.status_code == 200, resp.text
+    assert resp.status_code == 202, resp.text
     assert daemon.wait_state(job["id"], "cancelled")["state"] == "cancelled"
+    wait_status(daemon, lambda s: s["state"] == "idle", "the stop lines run", 30)
 
     after = sim.log[mark:]
     cmds = [e.cmd for e in after]
@@ -66,9 +67,14 @@ def test_a_pause_that_cannot_be_done_says_why_and_the_print_goes_on(daemon):
     job = daemon.post("/api/jobs", files={"gcode": ("plain.gcode", gcode_bytes(3000))}).json()
     daemon.wait_state(job["id"], "printing")
     daemon.wait_line(20)
+    # the pause is answered at once; what it finds once the moves in flight ran is said in
+    # the status (and the print_action event), and the print goes on
     resp = daemon.post("/api/printer/pause")
-    assert resp.status_code == 409, resp.text
-    message = resp.json()["error"]["message"]
+    assert resp.status_code == 202 and resp.json()["state"] == "pausing", resp.text
+    status = wait_status(daemon, lambda s: s["job"]["action"] is not None, "the pause's end", 30)
+    action = status["job"]["action"]
+    assert action["action"] == "pause" and action["state"] == "failed", action
+    message = action["error"]
     assert "cannot pause" in message and "A B" in message and "M114" in message
     assert message.count("cannot pause") == 1
     # not frozen: still printing, lines still going, and it finishes

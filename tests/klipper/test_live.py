@@ -107,8 +107,8 @@ def test_pause_resume_cancel_on_klipper_then_the_next_job_prints(stack, sliced):
 
     before = stack.klipper(toolhead=["position"])["toolhead"]["position"]
     resp = stack.post("/api/printer/pause")
-    assert resp.status_code == 200, resp.text
-    assert stack.get(f"/api/jobs/{job}")["state"] == "paused"
+    assert resp.status_code == 202 and resp.json()["state"] == "pausing", resp.text
+    stack.state(job, ("paused",))
     held = stack.line()
     lifted = stack.klipper(toolhead=["position"])["toolhead"]["position"]
     assert lifted[2] > before[2] + 1 and lifted[:2] == pytest.approx(before[:2], abs=0.5)
@@ -119,7 +119,7 @@ def test_pause_resume_cancel_on_klipper_then_the_next_job_prints(stack, sliced):
     stack.state(job, ("printing",))
     until(lambda: stack.line() > held + 100, "the print going on after the resume")
     resp = stack.post(f"/api/jobs/{job}/cancel")
-    assert resp.status_code == 200, resp.text
+    assert resp.status_code == 202, resp.text
     cancelled = stack.state(job, ("cancelled",))
     assert cancelled["progress"]["line"] < cancelled["progress"]["total_lines"]
     off = stack.klipper(extruder=["target"], heater_bed=["target"])

@@ -24,7 +24,7 @@ def hold_a_print(d) -> str:
     d.wait_connected()
     job = d.post("/api/jobs", files={"gcode": ("long.gcode", gcode_bytes(4000))}).json()
     d.wait_state(job["id"], "printing")
-    wait_for(lambda: d.post("/api/printer/pause").status_code == 200, "the pause")
+    wait_for(lambda: d.post("/api/printer/pause").status_code == 202, "the pause")
     d.wait_state(job["id"], "paused")
     return job["id"]
 

@@ -116,7 +116,7 @@ def test_overwrite_of_the_printing_file_is_refused(daemon):
     daemon.wait_connected()
     body = upload(daemon, "busy.gcode", data=gcode_bytes(4000), print="true").json()
     daemon.wait_state(body["job"]["id"], "printing")
-    wait_for(lambda: daemon.post("/api/printer/pause").status_code == 200, "the pause")
+    wait_for(lambda: daemon.post("/api/printer/pause").status_code == 202, "the pause")
     resp = upload(daemon, "busy.gcode")
     assert resp.status_code == 409 and "currently being printed" in resp.json()["error"]
     daemon.post("/api/printer/cancel")
