@@ -148,6 +148,9 @@ class LimitsConfig(_Section):
     max_settings_kb: float = Field(64.0, gt=0)
     max_json_kb: float = Field(1024.0, gt=0)       # a JSON request body, counted as it arrives
     max_gcode_line_kb: float = Field(64.0, gt=0)   # one line of an uploaded G-code file
+    # free space an upload must leave on the state folder's disk: for the database and the
+    # print's records (c5xd/http/disk.py); an upload that would not is a 507
+    disk_reserve_mb: float = Field(32.0, ge=0)
 
 
 class QueueConfig(_Section):

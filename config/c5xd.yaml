@@ -52,6 +52,7 @@ limits:
   max_settings_kb: 64
   max_json_kb: 1024        # a JSON request body (counted as it streams in)
   max_gcode_line_kb: 64    # one line of an uploaded G-code file
+  disk_reserve_mb: 32      # free space an upload must leave (database, print records): else 507
 
 queue:
   autostart: false         # false: each job waits at ready until started (review, then print);

@@ -18,6 +18,7 @@ from c5xd.http import openapi
 from c5xd.http.auth import Authorizer
 from c5xd.http.endpoints import Endpoint, Handler
 from c5xd.http.bodies import JSON_LIMIT_KEY
+from c5xd.http.disk import DISK_KEY, describe as describe_disk
 from c5xd.http.connections import ConnectionGuard, descriptor_limit as guard_limit
 from c5xd.config import Config
 from c5xd.http.errors import ERROR_STYLE, error_middleware
@@ -67,6 +68,7 @@ class Server:
             client_max_size=max_body)
         self.app[SERVER_KEY] = self
         self.app[JSON_LIMIT_KEY] = int(config.limits.max_json_kb * 1024)
+        self.app[DISK_KEY] = (self.storage.root, int(config.limits.disk_reserve_mb * 1e6))
         self._octoprint_resources: set = set()   # routes answering in OctoPrint's shapes
         self.app[ERROR_STYLE] = self._error_style
         self.components: dict[str, object] = {}
@@ -214,6 +216,7 @@ class Server:
         return web.json_response({
             "version": __version__, "state_dir": str(self.storage.root),
             "machine": str(self.config.machine), "simulate": self.config.simulate,
+            "disk": describe_disk(*self.app[DISK_KEY]),
             "components": list(self.components)})
 
 

@@ -13,6 +13,7 @@ from pathlib import Path
 from aiohttp import BodyPartReader, web
 from aiohttp.http_exceptions import HttpProcessingError
 
+from c5xd.http.disk import check_room, full_disk_error, is_disk_full
 from c5xd.http.errors import ApiError, bad_request
 
 CHUNK = 256 * 1024
@@ -110,6 +111,7 @@ async def read_multipart(request: web.Request, dest: Path, limit: int, text_limi
         raise ApiError(415, "unsupported_media_type",
                        f"{endpoint} takes multipart/form-data (got {request.content_type or 'no body'})")
     check_length(request, limit)
+    check_room(request, request.content_length or 0)     # before a byte of the body is stored
     dest.mkdir(parents=True, exist_ok=True)
     parts: dict[str, Part] = {}
     total = 0
@@ -144,6 +146,7 @@ async def read_multipart(request: web.Request, dest: Path, limit: int, text_limi
                     if buf is not None:
                         buf += chunk
                     else:
+                        check_room(request, len(chunk))   # chunked, or another writer
                         fh.write(chunk)
             finally:
                 if fh:
@@ -153,6 +156,10 @@ async def read_multipart(request: web.Request, dest: Path, limit: int, text_limi
             else:
                 part.path = dest / f"part-{name}"
             parts[name] = part
+    except OSError as exc:
+        if is_disk_full(exc):
+            raise full_disk_error(request) from None
+        raise
     except (ValueError, AssertionError, HttpProcessingError) as exc:
         # aiohttp's complaints about a malformed body: a bad or over-long part header, a missing
         # boundary, a body cut short

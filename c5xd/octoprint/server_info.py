@@ -78,7 +78,10 @@ class ServerInfo:
                                   "text": f"OctoPrint {SERVER_VERSION} (c5xd {__version__})"})
 
     async def handle_server(self, request: web.Request) -> web.Response:
-        return web.json_response({"version": SERVER_VERSION, "safemode": None})
+        from c5xd.http.disk import DISK_KEY, describe
+        # OctoPrint's two fields, and the state folder's free space (c5xd/http/disk.py)
+        return web.json_response({"version": SERVER_VERSION, "safemode": None,
+                                  "disk": describe(*request.app[DISK_KEY])})
 
     async def handle_settings(self, request: web.Request) -> web.Response:
         config = self.server.config

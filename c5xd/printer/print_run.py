@@ -366,9 +366,16 @@ class PrintRunner:
         return on_progress
 
     async def _save_progress(self, run: PrintRun) -> None:
+        warned = False
         while True:
             await asyncio.sleep(1.0)
-            self._report_progress(run)
+            try:
+                self._report_progress(run)
+            except Exception as exc:   # a full disk: the line record (mapped) still holds it
+                if not warned:
+                    log.warning("job %s: progress not stored (%s); the print goes on",
+                                run.job["id"], exc)
+                    warned = True
 
     def _report_progress(self, run: PrintRun) -> None:
         """The last acknowledged line stored and published, if it moved since it last was."""

@@ -1149,6 +1149,17 @@ function connectEvents() {
   on("calibration_changed", () => { if (!$("tab-calibration").hidden) loadCalibration().catch(e => notice(e.message)); });
 }
 
+// the state folder's free space (GET /api/c5xd/server): a full disk refuses uploads (507)
+async function renderDisk() {
+  const disk = (await api("GET", "/api/c5xd/server")).disk;
+  const mb = n => `${(n / 1e6).toFixed(n < 1e8 ? 1 : 0)} MB`;
+  const low = disk.free_for_uploads < 50e6;
+  $("p-disk").textContent = `${mb(disk.free)} free of ${mb(disk.total)}` +
+    (low ? ` — ${mb(disk.free_for_uploads)} left for uploads` : "");
+  $("p-disk").className = low ? "bad" : "";
+}
+setInterval(() => { if (conn.daemon !== "lost") renderDisk().catch(() => {}); }, 30000);
+
 async function refresh() {
   // An answer older than an event must not overwrite what the event said: each part of the
   // answer is taken only if no event of its kind came while it was on its way (jobs one by
@@ -1172,6 +1183,7 @@ async function refresh() {
   for (const [id, j] of fresh) notifyMissed(state.jobs.get(id), j, away, offset);
   state.jobs = fresh;
   if (seen("printer_status") === before.printer) renderPrinter(printer); else renderPrinter(state.printer);
+  renderDisk().catch(() => {});
   if (seen("queue_changed") === before.queue) renderQueue(queue); else renderQueue();
   if (!state.selected && printer.job) state.selected = printer.job.id;
   renderJob();
