@@ -7,12 +7,12 @@ oldest events rather than slowing the daemon (it gets a ``dropped`` count instea
 from __future__ import annotations
 
 import asyncio
-import json
 import time
 from typing import Any
 
 from aiohttp import web
 
+from c5xd.http.finite import finite_dumps
 from c5xd.http.openapi import comma_list
 
 EVENT_NAMES = ("job_changed", "job_removed", "queue_changed", "printer_status",
@@ -130,7 +130,7 @@ class EventBus:
                 while batch[-1] is not None and not sub.queue.empty() and len(batch) < 500:
                     batch.append(sub.queue.get_nowait())
                 chunk = "".join(f"event: {e['event']}\nid: {e['seq']}\n"
-                                f"data: {json.dumps({**e, 'dropped': sub.dropped})}\n\n"
+                                f"data: {finite_dumps({**e, 'dropped': sub.dropped})}\n\n"
                                 for e in batch if e is not None)
                 if chunk:
                     await resp.write(chunk.encode())
@@ -162,7 +162,7 @@ class EventBus:
                     continue
                 if getter.result() is None:
                     break
-                await ws.send_str(json.dumps({**getter.result(), "dropped": sub.dropped}))
+                await ws.send_str(finite_dumps({**getter.result(), "dropped": sub.dropped}))
         except (ConnectionResetError, asyncio.CancelledError):
             pass
         finally:

@@ -5,6 +5,7 @@ a client that got one would fail on every later answer holding the same value.
 """
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
@@ -22,6 +23,16 @@ def non_finite(value: Any, path: str = "") -> str | None:
         elif isinstance(node, (list, tuple)):
             stack.extend((v, f"{where}[{i}]") for i, v in enumerate(node))
     return None
+
+
+def finite_dumps(value: Any) -> str:
+    """``json.dumps`` that never writes NaN or Infinity: the pushed events (SSE, websockets)
+    are JSON a client parses, one bad number would end its stream. The usual document costs
+    one ``dumps``; one that holds such a number is written again with it as null."""
+    try:
+        return json.dumps(value, allow_nan=False)
+    except ValueError:
+        return json.dumps(nulled(value), allow_nan=False)
 
 
 def nulled(value: Any) -> Any:

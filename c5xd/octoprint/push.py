@@ -22,6 +22,7 @@ from aiohttp import web
 
 from c5xd import __version__
 from . import state
+from c5xd.http.finite import finite_dumps
 from .common import SERVER_VERSION, TAG
 
 if TYPE_CHECKING:
@@ -85,7 +86,7 @@ class Push:
             # as OctoPrint's sockjs-tornado frames them: the message object inside the array
             # (its own Python client reads them so, not as JSON strings)
             async with lock:
-                await ws.send_str("a" + json.dumps([message]) if sockjs else json.dumps(message))
+                await ws.send_str("a" + finite_dumps([message]) if sockjs else finite_dumps(message))
 
         if sockjs:
             await ws.send_str("o")

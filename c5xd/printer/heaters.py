@@ -59,6 +59,11 @@ class Heaters:
         self.server = server
         self.history = HeaterHistory()
         self._task: asyncio.Task | None = None
+        # the schema's bounds are the machine YAML's, as the handler checks them (the hottest
+        # heater's limit for the one endpoint; each heater's own in the description)
+        heaters = server.machine.heaters
+        hottest = max((h.limit for h in heaters), default=0.0)
+        limits = ", ".join(f"{h.name} {h.limit:g}" for h in heaters)
         server.register_endpoint(
             "GET", "/api/printer/heaters/history", self.handle_history, tag="printer",
             summary="Every heater's temperature and target over the last 10 minutes, sampled "
@@ -70,8 +75,9 @@ class Heaters:
                     "refused while a job prints",
             body={"application/json": {"schema": {
                 "type": "object", "required": ["target"], "additionalProperties": False,
-                "properties": {"target": {"type": "number", "minimum": 0, "maximum": 350,
-                                          "description": "°C; 0 turns the heater off"}}}}})
+                "properties": {"target": {"type": "number", "minimum": 0, "maximum": hottest,
+                                          "description": f"°C; 0 turns the heater off; at most "
+                                                         f"the heater's limit ({limits})"}}}}})
 
     async def start(self) -> None:
         self._task = asyncio.get_running_loop().create_task(self._sample())

@@ -42,6 +42,12 @@ def test_the_machine_yaml_sets_the_limits(make_daemon, tmp_path):
     resp = d.post("/api/printer/bed", json={"command": "target", "target": 110})
     assert resp.status_code == 400 and "limit of 100" in resp.text, resp.text
     assert d.post(f"/api/printer/heaters/{name}", json={"target": 250}).status_code == 200
+    # the API's own description says the machine's limits, not a fixed 350
+    op = d.get("/openapi.json").json()["paths"]["/api/printer/heaters/{name}"]["post"]
+    target = op["requestBody"]["content"]["application/json"]["schema"]["properties"]["target"]
+    limits = {h.name: h.limit for h in d.server.machine.heaters}
+    assert limits[name] == 260 and 100 in limits.values()
+    assert target["maximum"] == max(limits.values()) and f"{name} 260" in target["description"]
 
 
 def test_an_uploaded_file_over_a_limit_is_refused_naming_the_line(daemon):

@@ -68,8 +68,8 @@ def test_pyoctoprintapi_every_call(keyed):
             await asyncio.to_thread(wait_for, lambda: state() == "printing", "printing")
             info = await client.get_job_info()
             assert info.job.file.name == "ha.gcode" and info.state in ("Printing", "Starting")
-            await client.pause_job()
-            assert state() == "paused"
+            await client.pause_job()     # answered at once, as OctoPrint's: "Pausing" first
+            await asyncio.to_thread(wait_for, lambda: state() == "paused", "paused")
             assert (await client.get_printer_info()).state.flags.paused
             await client.resume_job()
             assert state() == "printing"
