@@ -63,6 +63,7 @@ def test_a_full_disk_is_a_507_the_print_goes_on_and_nothing_accepted_is_lost(
     assert error["code"] == "insufficient_storage"
     assert "MB free" in error["message"] and "limits.disk_reserve_mb" in error["message"]
     assert len(accepted) >= 3
+    print(f"disk: {len(accepted)} uploads of 1.3 MB accepted, the next 507: {error['message']}")
     # refused before its body was stored: nothing of it left, the reserve still free
     free = shutil.disk_usage(small_disk).free
     assert free >= 2e6 - 64 * 1024, free
@@ -91,6 +92,7 @@ def test_a_full_disk_is_a_507_the_print_goes_on_and_nothing_accepted_is_lost(
     assert all(r.status_code < 500 or r.status_code == 507 for _, r in answers), \
         [(p, r.status_code, r.text) for p, r in answers]
     full = [r for _, r in answers if r.status_code == 507]
+    print("disk full, state changes:", [(p, r.status_code) for p, r in answers])
     assert all(r.json()["error"]["code"] == "insufficient_storage" for r in full)
     assert upload(d, 99).status_code == 507
     # the print goes on with the disk full
