@@ -5,7 +5,7 @@ script's homing and heating and before its first layer (:meth:`PartRegistration.
 called by the print run); ``POST /api/jobs/{id}/register`` runs one on its own (the printer
 homed and heated, the part probed, heaters off and the probe lifted clear after). Either way:
 
-1. in a worker process, ``slicing.registration.plan_probes`` picks the probe points and
+1. in a worker process, ``slicing.probe_plan.plan_probes`` picks the probe points and
    :func:`c5xd.probing.registration.probe_moves` turns them into machine moves;
 2. on the link's thread, the routine touches them (:func:`run_probe_moves`) with the machine's
    probe tool; on the simulator the part it touches is ``simulator.part`` (or the job's mesh),
@@ -134,8 +134,7 @@ class PartRegistration:
         return web.json_response(self._public(job["id"], record), status=201)
 
     def _public(self, job_id: str, record: dict) -> dict:
-        return {"job": job_id, "registration": record["summary"],
-                "job_report": (self.server.jobs.get(job_id).get("report") or {}).get("registration")}
+        return {"job": job_id, "registration": record["summary"]}
 
     # -- the work -----------------------------------------------------------------------------
     async def _register(self, job: dict, *, printing: bool, run=None, force: bool = False) -> dict:
@@ -151,21 +150,29 @@ class PartRegistration:
             await self._apply(job, record)
             return record
 
-    def _worker_args(self, job: dict) -> tuple:
+    def _worker_args(self) -> tuple:
         cal = self.server.calibration.current()
         return (self.server.machine.shared(), cal["offsets"] if cal else None)
 
     async def _in_worker(self, fn, *args):
+        """``fn(*args)`` in a worker process of its own (the geometry never runs on the event
+        loop); a worker that dies is the registration's failure, said as such."""
+        from concurrent.futures.process import BrokenProcessPool
         from c5xd.jobs.slicer import WorkerRun
-        slicer = self.server.slicer
-        worker = await WorkerRun(slicer.context, fn, *args, nice=0).start()
-        return await worker.result()
+        worker = await WorkerRun(self.server.slicer.context, fn, *args, nice=0).start()
+        try:
+            return await worker.result()
+        except BrokenProcessPool:
+            raise RegistrationFailed(f"registration: its worker process died ({fn.__name__})") from None
+        except asyncio.CancelledError:      # the daemon stopping, the print cancelled under it
+            worker.kill()
+            raise
 
     async def _probe_and_fit(self, job: dict, key: str, printing: bool, run) -> dict:
         from c5xd.probing.registration import fit_probed, prepare_probing, run_probe_moves
         started = time.monotonic()
         d = self.storage.job_dir(job["id"])
-        machine, calibration = self._worker_args(job)
+        machine, calibration = self._worker_args()
         config = self.server.config
         prep = await self._in_worker(prepare_probing, str(d), str(mesh_file(d)), job["settings"],
                                      machine, calibration, job["name"] or job["id"],
@@ -173,8 +180,9 @@ class PartRegistration:
         if "error" in prep:
             raise RegistrationFailed(f"registration: {prep['error']}")
         conn = self.server.printer.conn
-        if prep["sim_part"] is not None:
-            await conn.place_sim_part(*prep["sim_part"])
+        place = getattr(conn, "place_sim_part", None)   # the serial connection's simulator
+        if prep["sim_part"] is not None and place is not None:
+            await place(*prep["sim_part"])
         moves = prep["moves"]
         routine = self.running = RoutineRun("registration")
         if run is not None:
@@ -240,7 +248,7 @@ class PartRegistration:
             nominal = d / NOMINAL_FILE
             if (d / FILES["gcode"]).exists() and not nominal.exists():
                 await asyncio.to_thread(_copy, d / FILES["gcode"], nominal)
-            machine, calibration = self._worker_args(job)
+            machine, calibration = self._worker_args()
             result = await self._in_worker(slice_job, str(d), str(mesh_file(d)), job["settings"],
                                            machine, calibration, job["name"] or job["id"],
                                            record["json"])
@@ -270,9 +278,9 @@ class PartRegistration:
 
 
 def _figures(report: dict) -> dict:
-    """The job report's figures from the fit's report, under the names the docs give."""
-    return {k: report[k] for k in report if not isinstance(report[k], (list, dict))
-            or k in ("shift_mm",)}
+    """The job report's figures: the fit's numbers (its lists, the outliers' indices, stay in
+    the registration file)."""
+    return {k: v for k, v in report.items() if not isinstance(v, (list, dict))}
 
 
 def _copy(src: Path, dst: Path) -> None:
