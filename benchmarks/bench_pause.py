@@ -59,12 +59,14 @@ def run(move_s: float, motion_ahead: float) -> dict:
             t0 = time.monotonic()
             resp = requests.post(url + "/api/printer/pause", timeout=600)
             answered = time.monotonic() - t0
-            while status()["state"] != "paused":
+            # paused, or the job's end came first (every move of it was already planned)
+            while (s := status())["state"] != "paused" and s["job"] is not None:
                 time.sleep(0.05)
             paused = time.monotonic() - t0
             return {"motion_ahead_s": motion_ahead, "move_s": move_s,
                     "status": resp.status_code, "answered_ms": round(answered * 1000, 1),
                     "paused_after_s": round(paused, 2),
+                    "job_ended_first": s["state"] != "paused",
                     "bound_s": round(motion_ahead + move_s, 1),
                     "load": round(os.getloadavg()[0], 1)}
         finally:
@@ -84,7 +86,9 @@ def main() -> int:
         results.append(run(args.move_s, 600.0))
     for r in results:
         print(json.dumps(r))
-    ok = results[0]["answered_ms"] < 1000 and results[0]["paused_after_s"] <= results[0]["bound_s"] + 1
+    first = results[0]
+    ok = (first["answered_ms"] < 1000 and not first["job_ended_first"]
+          and first["paused_after_s"] <= first["bound_s"] + 1)
     print("bar (answer < 1 s, paused within motion_ahead + a move):", "met" if ok else "NOT met")
     return 0 if ok else 1
 

@@ -260,6 +260,7 @@ class PrintRunner:
             clock = None
             if not self.machine.flavour.bounds_queue_time:
                 clock = await self._motion_clock(path)
+            if clock is not None:
                 timer = asyncio.get_running_loop().create_task(self._load_clock(run, clock))
             if (early := self._stopped_early(run)) is not None:
                 final, reason = early
@@ -329,12 +330,17 @@ class PrintRunner:
             return "cancelled", "cancelled by request before it started"
         return None
 
-    async def _motion_clock(self, path: Path) -> MotionClock:
+    async def _motion_clock(self, path: Path) -> MotionClock | None:
         from c5xd.printer.progress import command_seconds
         clock = MotionClock(None, self.server.config.printer.motion_ahead,
                             self.machine.flavour.planner_moves)
-        head, _ = await asyncio.to_thread(command_seconds, path, self.machine.shared(),
-                                          HEAD_COMMANDS)
+        try:
+            head, _ = await asyncio.to_thread(command_seconds, path, self.machine.shared(),
+                                              HEAD_COMMANDS)
+        except Exception as exc:     # no machine model, an unreadable move: the window alone
+            log.warning("no motion times for %s (%s): a pause waits for the lines in flight",
+                        path, exc)
+            return None
         clock.load(np.cumsum(head) * self.server.progress.speed)
         return clock
 
