@@ -6,7 +6,8 @@
 A daemon (``python -m c5xd.main``, the simulator at speed 1, so a move takes its real time)
 prints moves of ``--move-s`` seconds each; once two of them have run the bench posts
 ``/api/printer/pause`` and times its answer, then polls the status until it says ``paused``
-(the lift went out after the moves already planned ran out). ``--compare`` runs it again with
+(the moves already planned ran out, then the lift: its time at the pause's Z feed is taken off
+for ``stopped_after_s``). ``--compare`` runs it again with
 ``printer.motion_ahead`` at its maximum (600 s: the lines in flight bounded by count alone, as
 before the motion clock) in the same run, for a before/after on the same machine.
 """
@@ -51,7 +52,7 @@ def run(move_s: float, motion_ahead: float) -> dict:
                 return requests.get(url + "/api/c5xd/printer", timeout=30).json()
             while status()["connection"] != "connected":
                 time.sleep(0.1)
-            job = requests.post(url + "/api/jobs", files={"gcode": ("m.gcode", moves(40, move_s))},
+            job = requests.post(url + "/api/jobs", files={"gcode": ("m.gcode", moves(30, move_s))},
                                 timeout=30).json()
             requests.post(url + f"/api/jobs/{job['id']}/start", timeout=30)
             while not ((s := status())["job"] and s["job"]["line"] >= 8):
@@ -63,7 +64,12 @@ def run(move_s: float, motion_ahead: float) -> dict:
             while (s := status())["state"] != "paused" and s["job"] is not None:
                 time.sleep(0.05)
             paused = time.monotonic() - t0
-            return {"motion_ahead_s": motion_ahead, "move_s": move_s,
+            # "paused" comes once the lift is done: its time (Z at the pause's z_feed, 600
+            # mm/min) is not the moves' the pause waited for
+            lift = 0.0
+            if s["state"] == "paused" and s["job"]["paused_at"]:
+                lift = (s["position"]["Z"] - s["job"]["paused_at"]["Z"]) / (600 / 60)
+            return {"stopped_after_s": round(paused - lift, 2), "lift_s": round(lift, 2),"motion_ahead_s": motion_ahead, "move_s": move_s,
                     "status": resp.status_code, "answered_ms": round(answered * 1000, 1),
                     "paused_after_s": round(paused, 2),
                     "job_ended_first": s["state"] != "paused",
@@ -88,7 +94,7 @@ def main() -> int:
         print(json.dumps(r))
     first = results[0]
     ok = (first["answered_ms"] < 1000 and not first["job_ended_first"]
-          and first["paused_after_s"] <= first["bound_s"] + 1)
+          and first["stopped_after_s"] <= first["bound_s"] + 1)
     print("bar (answer < 1 s, paused within motion_ahead + a move):", "met" if ok else "NOT met")
     return 0 if ok else 1
 

@@ -18,8 +18,6 @@ from pathlib import Path
 
 from aiohttp import web
 
-from c5xd.http.errors import ApiError
-
 DISK_KEY: web.AppKey[tuple] = web.AppKey("disk", tuple)     # (state folder, reserve bytes)
 
 
@@ -39,22 +37,19 @@ def _mb(n: int) -> str:
     return f"{n / 1e6:.1f} MB"
 
 
-def insufficient(free: int, reserve: int, need: int | None = None) -> ApiError:
-    needs = f"; this needs {_mb(need)}" if need else ""
-    return ApiError(507, "insufficient_storage",
-                    f"not enough disk space: {_mb(free)} free, of which {_mb(reserve)} are kept "
-                    f"for the database and the print's records (limits.disk_reserve_mb){needs}")
-
-
-def check_room(request: web.Request, need: int = 0) -> None:
-    """507 unless ``need`` more bytes leave the reserve free."""
+def shortfall(request: web.Request, need: int = 0) -> str | None:
+    """Why ``need`` more bytes may not be stored (they would eat into the reserve), or None.
+    (A message: c5xd/http/uploads.py and the error middleware make it a 507.)"""
     found = request.app.get(DISK_KEY)
     if found is None:
-        return
+        return None
     root, reserve = found
     free = shutil.disk_usage(root).free
     if free - need < reserve:
-        raise insufficient(free, reserve, need or None)
+        needs = f"; this needs {_mb(need)}" if need else ""
+        return (f"not enough disk space: {_mb(free)} free, of which {_mb(reserve)} are kept "
+                f"for the database and the print's records (limits.disk_reserve_mb){needs}")
+    return None
 
 
 def is_disk_full(exc: BaseException) -> bool:
@@ -63,9 +58,12 @@ def is_disk_full(exc: BaseException) -> bool:
     return isinstance(exc, sqlite3.OperationalError) and "full" in str(exc)
 
 
-def full_disk_error(request: web.Request) -> ApiError:
+def full_disk_message(request: web.Request) -> str:
+    """What a write that found the disk full says: the free space and the reserve."""
     found = request.app.get(DISK_KEY)
     if found is None:
-        return ApiError(507, "insufficient_storage", "the disk is full")
+        return "the disk is full"
     root, reserve = found
-    return insufficient(shutil.disk_usage(root).free, reserve)
+    return (f"the disk is full: {_mb(shutil.disk_usage(root).free)} free, of which "
+            f"{_mb(reserve)} are kept for the database and the print's records "
+            f"(limits.disk_reserve_mb)")

@@ -12,6 +12,7 @@ from typing import Callable
 from aiohttp import web
 from aiohttp.http_exceptions import HttpProcessingError
 
+from c5xd.http.disk import full_disk_message, is_disk_full
 from c5xd.http.finite import non_finite, nulled
 
 log = logging.getLogger("c5xd.http.errors")
@@ -109,10 +110,9 @@ async def error_middleware(request: web.Request, handler):
     except (ConnectionResetError, web.HTTPException):
         raise
     except Exception as exc:  # the daemon's own fault: log it, answer 500, stay up
-        from c5xd.http.disk import full_disk_error, is_disk_full
         if is_disk_full(exc):     # not a fault: the disk is full, said as such (507)
-            err = full_disk_error(request)
-            log.warning("%s %s: %s", request.method, request.path, err.message)
-            return render_error(request, err.status, err.code, err.message)
+            message = full_disk_message(request)
+            log.warning("%s %s: %s", request.method, request.path, message)
+            return render_error(request, 507, "insufficient_storage", message)
         log.exception("internal error on %s %s", request.method, request.path)
         return render_error(request, 500, "internal", f"internal error ({type(exc).__name__}): {exc}")

@@ -13,7 +13,7 @@ from pathlib import Path
 from aiohttp import BodyPartReader, web
 from aiohttp.http_exceptions import HttpProcessingError
 
-from c5xd.http.disk import check_room, full_disk_error, is_disk_full
+from c5xd.http.disk import full_disk_message, is_disk_full, shortfall
 from c5xd.http.errors import ApiError, bad_request
 
 CHUNK = 256 * 1024
@@ -94,6 +94,12 @@ def _reason(exc: Exception) -> str:
     return text[:160] + "..." if len(text) > 160 else text
 
 
+def check_room(request: web.Request, need: int = 0) -> None:
+    """507 unless ``need`` more bytes leave the disk reserve free (c5xd/http/disk.py)."""
+    if (why := shortfall(request, need)) is not None:
+        raise ApiError(507, "insufficient_storage", why)
+
+
 def check_length(request: web.Request, limit: int) -> None:
     if request.content_length is not None and request.content_length > limit:
         raise too_large(request.content_length, limit)
@@ -158,7 +164,7 @@ async def read_multipart(request: web.Request, dest: Path, limit: int, text_limi
             parts[name] = part
     except OSError as exc:
         if is_disk_full(exc):
-            raise full_disk_error(request) from None
+            raise ApiError(507, "insufficient_storage", full_disk_message(request)) from None
         raise
     except (ValueError, AssertionError, HttpProcessingError) as exc:
         # aiohttp's complaints about a malformed body: a bad or over-long part header, a missing
