@@ -21,8 +21,6 @@ class Flavour:
     feed_model: str  # default when the machine config does not say
     inverse_time: bool  # firmware understands G93/G94
     comment_prefix: str = ";"
-    # an extrusion move with no X/Y/Z motion starts and stops at zero speed (kinematics/rotation_only.py)
-    rotation_only_stops: bool = False
     # moves the firmware plans ahead beyond the lines it has yet to answer (Marlin's
     # BLOCK_BUFFER_SIZE): the streamer's motion clock takes it as an upper bound
     # (c5xd/link/motion.py), so too many only weakens a correction, too few would not be safe
@@ -32,6 +30,12 @@ class Flavour:
     bounds_queue_time: bool = False
     # how its motion planner times moves (kinematics/motion.py): what the estimates follow
     motion: Rules = Rules()
+
+    @property
+    def rotation_only_stops(self) -> bool:
+        """An extrusion move with no X/Y/Z motion starts and stops at zero speed
+        (kinematics/rotation_only.py): its planner's rule, said once there."""
+        return self.motion.stops_without_xyz
 
     def progress(self, percent: int, minutes_left: float) -> str:
         return f"M73 P{percent} R{max(0, round(minutes_left))}"
