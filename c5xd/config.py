@@ -90,6 +90,9 @@ class PrinterConfig(_Section):
     timeout: float = Field(10.0, gt=0, le=3600)
     # seconds without a job line accepted (busy:, wait and answered polls are not progress)
     stall_timeout: float = Field(120.0, gt=0, le=86400)
+    # planned seconds of motion a print may have sent ahead of the machine (as Klipper's
+    # buffer_time_high): what a pause or a cancel waits for, besides the move under way
+    motion_ahead: float = Field(2.0, gt=0, le=600)
 
 
 class SimulatorConfig(_Section):
@@ -145,6 +148,9 @@ class LimitsConfig(_Section):
     max_settings_kb: float = Field(64.0, gt=0)
     max_json_kb: float = Field(1024.0, gt=0)       # a JSON request body, counted as it arrives
     max_gcode_line_kb: float = Field(64.0, gt=0)   # one line of an uploaded G-code file
+    # free space an upload must leave on the state folder's disk: for the database and the
+    # print's records (c5xd/http/disk.py); an upload that would not is a 507
+    disk_reserve_mb: float = Field(32.0, ge=0)
 
 
 class QueueConfig(_Section):

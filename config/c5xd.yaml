@@ -22,6 +22,7 @@ printer:
   in_flight: 4             # lines in flight before waiting for an ok
   timeout: 10.0            # s of silence: the line is lost, the firmware hung (not ready)
   stall_timeout: 120.0     # s without a job line accepted (busy, wait, polls are no progress)
+  motion_ahead: 2.0        # s of planned motion sent ahead of the machine: what a pause waits for
   # A Klipper printer behind Moonraker instead of a serial port (--moonraker URL; machine:
   # klipper-5axis): jobs are uploaded to Moonraker's gcodes/c5xd/ and printed by Klipper.
   #   moonraker: {url: http://printer.local:7125, api_key: null}
@@ -51,6 +52,7 @@ limits:
   max_settings_kb: 64
   max_json_kb: 1024        # a JSON request body (counted as it streams in)
   max_gcode_line_kb: 64    # one line of an uploaded G-code file
+  disk_reserve_mb: 32      # free space an upload must leave (database, print records): else 507
 
 queue:
   autostart: false         # false: each job waits at ready until started (review, then print);

@@ -21,6 +21,13 @@ class Flavour:
     feed_model: str  # default when the machine config does not say
     inverse_time: bool  # firmware understands G93/G94
     comment_prefix: str = ";"
+    # moves the firmware plans ahead beyond the lines it has yet to answer (Marlin's
+    # BLOCK_BUFFER_SIZE): the streamer's motion clock takes it as an upper bound
+    # (c5xd/link/motion.py), so too many only weakens a correction, too few would not be safe
+    planner_moves: int = 16
+    # the firmware bounds its own queue by time (Klipper: buffer_time_high, 2 s), so the host
+    # adds no motion clock of its own
+    bounds_queue_time: bool = False
     # how its motion planner times moves (kinematics/motion.py): what the estimates follow
     motion: Rules = Rules()
 

@@ -16,4 +16,4 @@ MOTION = Rules(length_without_xyz="norm", junction="jerk", lookahead=40, accel=5
                extrude_jerk=2.0, extrude_speed=20.0, extrude_accel=250.0)
 
 FLAVOUR = Flavour(name="rrf", title="RepRapFirmware", feed_model="xyz", inverse_time=True,
-                  motion=MOTION)
+                  motion=MOTION, planner_moves=64)   # the move ring: 40 (Duet 2) to 60 (Duet 3)
