@@ -6,9 +6,15 @@ A board plans a move only once it knows some of the moves after it (its look-ahe
 clock holds back the last ``LOOK`` moves it was given and times the ones before them, in one
 planner pass over a window: ``CONTEXT`` moves already timed (whose direction and speed the next
 junction depends on), then the held ones. A dwell, M400, homing or anything the firmware waits
-for empties it: the held moves are timed ending at rest, and the next move starts from rest.
-Timing ``LOOK`` at a time keeps its cost near 0.1 ms a move (one planner pass is ~2.5 ms
-whatever its length, on this shared machine).
+for empties it, and so does a lull in the lines (``Firmware.idle``: a starved board runs what it
+holds): the held moves are timed ending at rest, and the next move starts from rest.
+The held moves are moves the board has answered, so they sit in its planner slots
+(``c5xd.sim.firmware.PLANNER_SLOTS``, 16): at most ``2 * LOOK - 1`` are held, so the board never
+answers more moves ahead than a real one, and a move's look-ahead is the 8 to 15 moves after it,
+as a 16-block planner's is (on a job of very short moves that is slower than planning the whole
+file: a real board's small buffer is too). Timing ``LOOK`` at a time costs ~0.2 ms a move (one
+planner pass is ~2.5 ms whatever its length, on this shared machine; with ``LOOK`` 32 it was
+~0.06 ms, but the board then answered up to 79 moves ahead).
 """
 from __future__ import annotations
 
@@ -16,7 +22,7 @@ import numpy as np
 
 from kinematics.motion import Limits, plan
 
-LOOK = 32
+LOOK = 8      # 2 * LOOK - 1 moves held at most: within the board's 16 planner slots
 CONTEXT = 8
 
 
@@ -33,6 +39,11 @@ class MotionClock:
         self._speed: list[float] = []
         self._inverse: list[float] = []
         self._timed = 0              # of the rows, how many lead (the context, already timed)
+
+    @property
+    def held(self) -> int:
+        """Moves given and not yet timed (each fills one of the board's planner slots)."""
+        return len(self._rows) - self._timed
 
     def add(self, old: tuple, new: tuple, feed_per_s: float, inverse_s: float | None) -> list[float]:
         """A move from pose ``old`` to ``new`` (the board's letters then E); the durations of

@@ -8,8 +8,9 @@ a line is executed only when its number is ``last + 1`` and its checksum matches
 
 Time: a move lasts what the machine's firmware planner gives it (``MachineLimits.motion``, the
 machine's speeds, accelerations and junction rules: :mod:`c5xd.sim.clock`), or without a machine
-its length over its feed rate, divided by ``sim_speed`` (``inf``: no time at all). Moves are queued in a 16-slot planner, so the ``ok`` of a move comes when it is *planned*,
-as on a real board; ``M400``, probing, homing and dwell wait for the planner to empty.
+its length over its feed rate, divided by ``sim_speed`` (``inf``: no time at all). Moves are queued
+in a 16-slot planner (the clock's held moves among them), so the ``ok`` of a move comes when it
+is *planned*, as on a real board, never more than 16 moves ahead of the one running; ``M400``, probing, homing and dwell wait for the planner to empty.
 """
 from __future__ import annotations
 
@@ -330,6 +331,14 @@ class Firmware:
             if wait > 0:
                 await self._keepalive(wait)
 
+    async def idle(self) -> None:
+        """No line came for a while: a starved board plans what it holds to rest and runs it
+        (Marlin starts a lone block after a short delay), rather than holding moves it answered
+        until the host sends more."""
+        if self.clock is not None and math.isfinite(self.sim_speed) and not self.halted:
+            for seconds in self.clock.flush():
+                await self._plan(seconds)
+
     async def _keepalive(self, wall_seconds: float) -> None:
         """Wait real seconds, saying ``busy:`` every 2 s like Marlin's host keepalive."""
         end = time.monotonic() + wall_seconds
@@ -342,15 +351,24 @@ class Firmware:
         if not math.isfinite(self.sim_speed) or duration <= 0:
             return
         now = time.monotonic()
-        while self.planner and self.planner[0] <= now:
-            self.planner.popleft()
-        if len(self.planner) >= PLANNER_SLOTS:
-            await self._wait(self.planner[0] - now)
-            if self.planner:        # an emergency stop or a reboot may have emptied it meanwhile
-                self.planner.popleft()
-            now = time.monotonic()
         start = max(now, self.planner[-1]) if self.planner else now
         self.planner.append(start + duration / self.sim_speed)
+        await self._room()
+
+    async def _room(self) -> None:
+        """Hold the ``ok`` until the queue has room: the timed moves and the ones the clock still
+        holds (its look-ahead is the board's planner, not more) fill ``PLANNER_SLOTS``, so the
+        board answers no more moves ahead of the one running than a real one does."""
+        held = self.clock.held if self.clock is not None else 0
+        while self.planner:
+            now = time.monotonic()
+            while self.planner and self.planner[0] <= now:
+                self.planner.popleft()
+            if not self.planner or len(self.planner) + held <= PLANNER_SLOTS:
+                return
+            await self._wait(self.planner[0] - now)
+            # an emergency stop or a reboot may have emptied the queue meanwhile
+            held = self.clock.held if self.clock is not None else 0
 
     # ---- motion ----------------------------------------------------------------------------
     def _target(self, words: dict) -> dict:
@@ -383,6 +401,7 @@ class Firmware:
             for seconds in self.clock.add(tuple(old.values()), tuple(target.values()),
                                           self.feed / 60.0, inverse):
                 await self._plan(seconds)
+            await self._room()      # the move just held takes a slot too
             return None
         linear = math.dist([old[a] for a in self.lin], [target[a] for a in self.lin])
         rest = self.rot + "E"

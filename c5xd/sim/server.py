@@ -42,6 +42,8 @@ from c5xd.sim.geometry import MachineTruth
 SPIN_AHEAD = 100e-6
 SPIN_BOUNDS = (30e-6, 250e-6)
 WAKE_SAMPLES = 64
+# no line for this long: the firmware runs what its planner holds (Firmware.idle)
+IDLE_S = 0.1
 
 
 class Simulator:
@@ -219,7 +221,11 @@ class Simulator:
         while True:
             if not self._queue:
                 self._wake.clear()
-                await self._wake.wait()
+                try:
+                    await asyncio.wait_for(self._wake.wait(), IDLE_S)
+                except asyncio.TimeoutError:
+                    await self.firmware.idle()
+                    await self._wake.wait()
                 continue
             arrival, line = self._queue[0]
             wait = arrival - time.monotonic()

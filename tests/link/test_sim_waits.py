@@ -13,7 +13,9 @@ import pytest
 from c5xd.config import Config
 from c5xd.machine.model import Machine
 from c5xd.sim import start_simulator
+from c5xd.sim.firmware import PLANNER_SLOTS
 from kinematics.gcode_moves import gcode_seconds
+from tests.waiting import await_until
 
 SPEED = 20.0
 START = "G92 X0 Y0 Z50"          # the simulator's and the planner's start alike
@@ -91,3 +93,32 @@ def test_a_wait_is_answered_after_the_queued_moves_have_taken_their_time(last, e
     took = done - t0
     assert took >= expect - 0.05, (last, took, expect)
     assert took < expect + 2.0, (last, took, expect)
+
+
+def test_moves_are_answered_no_more_than_the_planner_ahead_of_the_one_running():
+    """The end of a print (its last ``ok``) comes once all but the planner's last 16 moves
+    have run, not at once: the clock's held moves are in the board's 16 slots."""
+    moves = job(30, 6.0)
+    m, t0, acks, done = asyncio.run(_run(moves, "M400"))
+    for k, ack in enumerate(acks):
+        run = planned(m, moves[:max(0, k + 1 - PLANNER_SLOTS)]) / SPEED
+        assert ack - t0 >= run - 0.05, (k, ack - t0, run)
+    assert acks[-1] - t0 >= planned(m, moves[:-PLANNER_SLOTS]) / SPEED - 0.05 > 4.0
+
+
+def test_a_board_left_without_lines_runs_what_it_answered():
+    async def run():
+        m = machine()
+        sim = await start_simulator(dialect="marlin", sim_speed=SPEED, axes=m.letters,
+                                    machine=m.sim_limits())
+        host = Host(sim.port)
+        try:
+            for line in ("G90", "M83", START, *job(3, 6.0)):
+                await host.send(line)
+            # no more lines: the three moves run, as a starved Marlin runs its last block
+            await await_until(lambda: len(sim.firmware.planner) == 3, "the held moves running", timeout=5)
+            assert sim.firmware.clock.held == 0
+        finally:
+            host.close()
+            await sim.close()
+    asyncio.run(run())
