@@ -157,6 +157,7 @@ def _excursions(paths: list[dict], surface, width: float, max_segment: float) ->
         n = len(p["points"])
         visits.sort(key=lambda x: x[0])
         tree = trees[h]
+        arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(p["points"], axis=0), axis=1))]
         cursor, seq = 0, []
         for at, i, ring in visits:
             if at < cursor + 1:
@@ -166,6 +167,12 @@ def _excursions(paths: list[dict], surface, width: float, max_segment: float) ->
             back = min(max(back, at + 1), n - 1)
             if np.linalg.norm(p["points"][back] - cut["points"][-1]) > JOIN_REACH * WIDEST * width:
                 continue   # an open piece whose far end lies away from the path: a path of its own
+            if arc[back] - arc[at] > JOIN_REACH * WIDEST * width:
+                # the path resumes at `back`, so all of it between is left unprinted: a piece
+                # whose ends lie next to the path far apart along it (the wedge's inner joined
+                # rings, ending at its tip) stays a path of its own (taking it in lost 18 % of
+                # the wedge's coverage, the outer rings' run beside it)
+                continue
             before = {key: p[key][cursor:at + 1] for key in ARRAY_KEYS}
             seq += [before, len(steps), cut, len(steps) + 1]
             steps += [(before, 0, cut), (cut, back, p)]
