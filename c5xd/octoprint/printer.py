@@ -70,7 +70,7 @@ class PrinterApi:
 
     async def send(self, lines: list[str]) -> None:
         """Send G-code on the console; errors within ``SEND_WAIT`` are the caller's answer."""
-        self.printer.check_console()
+        await self.printer.console_ready()
         task = asyncio.get_running_loop().create_task(self.printer.console(lines))
         self._sending.add(task)
         task.add_done_callback(self._sent)

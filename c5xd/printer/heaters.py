@@ -115,7 +115,7 @@ class Heaters:
             raise bad_request("the body is {\"target\": °C} (0: off), nothing else")
         line = self.command(request.match_info["name"], body["target"])
         printer = self.server.printer
-        printer.check_console()   # 409 while printing or not connected: pause it first
+        await printer.console_ready()   # 409 while printing or not connected: pause it first
         response = await printer.console([line])
         return web.json_response({"command": line, "response": response,
                                   "status": printer.status()})

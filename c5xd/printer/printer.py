@@ -30,6 +30,10 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("c5xd.printer")
 
+# how long a console command waits for a pause on its way: the planned motion ahead (2 s by
+# default) and the lift, with room for a slow firmware; after it, the usual 409
+PAUSE_SETTLE_S = 30.0
+
 
 def console_lines(text: str, what: str) -> list[str]:
     """The commands a console request sends, one line each; a line the firmware would read as
@@ -319,8 +323,17 @@ class Printer:
         lines = console_lines(command, "'command'")
         if not lines:
             raise bad_request("'command' holds only comments")
-        self.check_console()
+        await self.console_ready()
         return web.json_response({"command": lines, "response": await self.console(lines)})
+
+    async def console_ready(self) -> None:
+        """check_console, once a pause on its way has landed: OctoPrint's clients show a
+        printer "paused" from the pausing flag on (Cura does), so a command typed then waits
+        for the moves already planned (printer.motion_ahead) and the lift, not a 409."""
+        run = self.run
+        if run is not None and run.stopping == "pausing" and run.actions:
+            await asyncio.wait(set(run.actions), timeout=PAUSE_SETTLE_S)
+        self.check_console()
 
     def check_console(self) -> None:
         """Console commands go to an idle or paused printer only: mid-print they would land
@@ -337,7 +350,7 @@ class Printer:
         for line in lines:
             if (why := self.machine.over_limit(line, self.feed.tool)) is not None:
                 raise bad_request(why, "over_limit")
-        self.check_console()
+        await self.console_ready()
         replies: list[str] = []
         async with self._console_lock, self.feed.user():
             self.check_console()    # again: a job may have started while this waited its turn

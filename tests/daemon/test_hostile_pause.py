@@ -116,3 +116,31 @@ def test_octoprint_pause_and_cancel_answer_204_at_once(make_daemon):
         wait_status(d, lambda s: s["state"] in ("paused", "idle"), reached, BOUND_S + 20)
         assert d.get("/api/job").json()["state"] == reached
     assert d.wait_state(job_id, "cancelled")["state"] == "cancelled"
+
+
+@pytest.mark.slow
+def test_a_console_command_while_pausing_runs_once_paused(make_daemon):
+    """Cura and other OctoPrint clients show "paused" from the pausing flag on: a command typed
+    then is answered once the pause has landed, after the lift, never between the job's moves
+    and never as a 409 for a print that is stopping anyway."""
+    d = make_daemon(**{"simulator.speed": 1.0})
+    job_id, sim = _start(d)
+    mark = len(sim.log)
+    t0 = time.monotonic()
+    assert d.post("/api/printer/pause").status_code == 202
+    # M117: a line the daemon sends only when asked (its own poll sends M105)
+    resp = requests.post(d.url + "/api/printer/gcode", json={"command": "M117 typed"},
+                         timeout=BOUND_S + 30)
+    assert resp.status_code == 200, resp.text
+    assert d.get("/api/c5xd/printer").json()["state"] == "paused"
+    cmds = [e.cmd for e in sim.log[mark:]]
+    lift = _first_lift(sim, mark)
+    assert lift is not None and lift.t - t0 <= BOUND_S + 0.5
+    # the command went out after the lift: nothing of it landed between the job's moves
+    typed = [i for i, c in enumerate(cmds) if c.startswith("M117")]
+    assert len(typed) == 1 and typed[0] > cmds.index(lift.cmd), cmds
+    # a printer that is printing, not pausing, still refuses it
+    assert d.post("/api/printer/resume").status_code == 200
+    wait_status(d, lambda s: s["state"] == "printing", "printing again", 30)
+    refused = d.post("/api/printer/gcode", json={"command": "M117 typed"})
+    assert refused.status_code == 409, refused.text

@@ -163,8 +163,12 @@ def test_random_traffic_keeps_every_invariant(make_daemon):
         elif action == "cancel":
             target = pick(ids)
             resp = d.post(f"/api/jobs/{target}/cancel")
-            assert resp.status_code in (200, 409), resp.text
-            if resp.status_code == 200:
+            # 202: it was printing (or probing), and the cancel takes effect once the moves
+            # already planned have run out; 200: it was waiting, cancelled there and then
+            assert resp.status_code in (200, 202, 409), resp.text
+            if resp.status_code == 202:
+                assert resp.json()["state"] in ACTIVE, resp.text
+            if resp.status_code in (200, 202):
                 m.leave(target)
         elif action == "delete":
             target = pick(ids)

@@ -241,7 +241,8 @@ def test_a_cancel_while_probing_stops_the_probe_and_prints_nothing(tmp_path, rea
         assert d.post(f"/api/jobs/{job_id}/start").status_code == 200
         wait_until(lambda: probes(d), "two probes", 240, until=lambda n: n >= 2)
         resp = d.post(f"/api/jobs/{job_id}/cancel")
-        assert resp.status_code == 200, resp.text
+        # answered at once, the job printing (its probing under way); the probe stops after it
+        assert resp.status_code == 202 and resp.json()["state"] == "printing", resp.text
         job = d.wait_state(job_id, ("cancelled", "failed", "done"), timeout=120)
         assert job["state"] == "cancelled", job["reason"]
         assert "while probing" in job["reason"] and "nothing was printed" in job["reason"]

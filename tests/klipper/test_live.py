@@ -5,6 +5,7 @@ Jobs print to done with B and C turning, a pause holds and lifts, a resume carri
 heaters-off reaches Klipper (asked over klippy's own API socket), and the next job still prints."""
 from __future__ import annotations
 
+import math
 import os
 import re
 import signal
@@ -111,7 +112,13 @@ def test_pause_resume_cancel_on_klipper_then_the_next_job_prints(stack, sliced):
     stack.state(job, ("paused",))
     held = stack.line()
     lifted = stack.klipper(toolhead=["position"])["toolhead"]["position"]
-    assert lifted[2] > before[2] + 1 and lifted[:2] == pytest.approx(before[:2], abs=0.5)
+    # the pause answers at once and the moves already planned run out (at most
+    # printer.motion_ahead of motion, 2 s at the contour's 20 mm/s), then the nozzle lifts
+    # straight up from where the print stopped, which is where c5xd says it paused
+    stopped = stack.get("/api/c5xd/printer")["job"]["paused_at"]
+    assert lifted[2] > before[2] + 1
+    assert lifted[:2] == pytest.approx([stopped["X"], stopped["Y"]], abs=0.01)
+    assert math.dist(lifted[:2], before[:2]) <= 2.0 * 20 + 0.5
     assert stack.post("/api/printer/pause").status_code == 409
     assert stack.line() == held        # really held: nothing more went to Klipper
 

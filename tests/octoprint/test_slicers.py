@@ -168,7 +168,7 @@ def test_cura_connect_upload_print_and_queue(keyed):
     wait_for(lambda: cura.connect()["state"] == "printing", "Cura to see it printing")
     assert cura.post_json("job", {"command": "pause"}).status_code == 204
     wait_for(lambda: cura.connect()["state"] == "paused", "Cura to see it paused")
-    assert cura.post_json("printer/command", {"commands": ["M105"]}).status_code == 204
+    _r = cura.post_json("printer/command", {"commands": ["M105"]}); assert _r.status_code == 204, _r.text
     assert cura.post_json("job", {"command": "pause"}).status_code == 204  # Cura's resume
     wait_for(lambda: cura.connect()["state"] == "printing", "printing again")
     # upload while busy, queued by the user ("Queue job"): stored, not printed (Cura's select
