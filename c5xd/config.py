@@ -35,6 +35,9 @@ class ServerConfig(_Section):
     # A connection that has not sent a whole request head this many seconds after it opened,
     # or after its last answer (idle keep-alive), is closed (c5xd/http/connections.py).
     header_timeout: float = Field(10.0, gt=0, le=3600)
+    # A request body that sends nothing for this many seconds (between two reads, as nginx's
+    # client_body_timeout) is answered 408 and its connection closed (c5xd/http/bodies.py).
+    body_timeout: float = Field(60.0, gt=0, le=3600)
     # HTTP connections held at once, from one client address and in all (never more than the
     # process's descriptor limit less those kept for the printer, the database and the jobs).
     max_connections: int = Field(512, ge=8, le=100000)

@@ -13,6 +13,8 @@ server:
   # its last answer is closed; connections held at once, from one address and in all (kept
   # under the descriptor limit less what the print needs).
   header_timeout: 10.0     # s
+  # A request body that sends nothing for this long between two reads is answered 408.
+  body_timeout: 60.0       # s
   max_connections: 512
   max_connections_per_client: 64
 

@@ -10,6 +10,8 @@ from the request, and come back out as a response no ``JSON.parse`` accepts.
 """
 from __future__ import annotations
 
+import asyncio
+
 import json
 from typing import Any
 
@@ -21,6 +23,8 @@ from c5xd.http.finite import non_finite
 MAX_DEPTH = 32
 JSON_LIMIT = 1024 * 1024
 JSON_LIMIT_KEY: web.AppKey[int] = web.AppKey("json_limit", int)   # limits.max_json_kb, set by Server
+BODY_TIMEOUT_KEY: web.AppKey[float] = web.AppKey("body_timeout", float)   # server.body_timeout
+BODY_TIMEOUT = 60.0
 CHUNK = 64 * 1024
 
 
@@ -73,11 +77,25 @@ async def read_limited(request: web.Request, limit: int, what: str) -> bytes:
     if request.content_length is not None and request.content_length > limit:
         raise ApiError(413, "too_large", f"{what} is limited to {limit // 1024} kB")
     buf = bytearray()
-    async for chunk in request.content.iter_chunked(CHUNK):
+    while chunk := await next_chunk(request, request.content.read(CHUNK), len(buf)):
         buf += chunk
         if len(buf) > limit:
             raise ApiError(413, "too_large", f"{what} is limited to {limit // 1024} kB")
     return bytes(buf)
+
+
+async def next_chunk(request: web.Request, read, so_far: int) -> bytes:
+    """One read of a request body, bounded by ``server.body_timeout``: a client that sends
+    headers and then trickles nothing holds a busy connection (never closed to make room,
+    c5xd/http/connections.py) and a handler for as long as it likes otherwise."""
+    timeout = request.app.get(BODY_TIMEOUT_KEY, BODY_TIMEOUT)
+    try:
+        return await asyncio.wait_for(read, timeout)
+    except asyncio.TimeoutError:
+
+        raise ApiError(408, "body_timeout",
+                       f"the request body stalled: nothing for {timeout:g} s after "
+                       f"{so_far} bytes (server.body_timeout)") from None
 
 
 async def json_body(request: web.Request, limit: int | None = None) -> dict:

@@ -94,7 +94,15 @@ async def error_middleware(request: web.Request, handler):
     try:
         return finite_json(request, await handler(request))
     except ApiError as exc:
-        return render_error(request, exc.status, exc.code, exc.message)
+        resp = render_error(request, exc.status, exc.code, exc.message)
+        if exc.status == 408:
+            # a stalled body's rest will not be read: send the answer and close at once
+            # (aiohttp would otherwise linger up to 10 s reading it)
+            resp.force_close()
+            await resp.prepare(request)
+            await resp.write_eof()
+            request.protocol.force_close()
+        return resp
     except web.HTTPException as exc:
         if exc.status < 400:
             raise

@@ -17,7 +17,7 @@ from c5xd import __version__
 from c5xd.http import openapi
 from c5xd.http.auth import Authorizer
 from c5xd.http.endpoints import Endpoint, Handler
-from c5xd.http.bodies import JSON_LIMIT_KEY
+from c5xd.http.bodies import BODY_TIMEOUT_KEY, JSON_LIMIT_KEY
 from c5xd.http.disk import DISK_KEY, describe as describe_disk
 from c5xd.http.connections import ConnectionGuard, descriptor_limit as guard_limit
 from c5xd.config import Config
@@ -68,6 +68,7 @@ class Server:
             client_max_size=max_body)
         self.app[SERVER_KEY] = self
         self.app[JSON_LIMIT_KEY] = int(config.limits.max_json_kb * 1024)
+        self.app[BODY_TIMEOUT_KEY] = float(config.server.body_timeout)
         self.app[DISK_KEY] = (self.storage.root, int(config.limits.disk_reserve_mb * 1e6))
         # routes answering errors in another API's shapes: resource -> "octoprint" / "moonraker"
         self._styled_resources: dict = {}

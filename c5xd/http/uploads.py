@@ -13,6 +13,7 @@ from pathlib import Path
 from aiohttp import BodyPartReader, web
 from aiohttp.http_exceptions import HttpProcessingError
 
+from c5xd.http.bodies import next_chunk
 from c5xd.http.disk import full_disk_message, is_disk_full, shortfall
 from c5xd.http.errors import ApiError, bad_request
 
@@ -141,7 +142,7 @@ async def read_multipart(request: web.Request, dest: Path, limit: int, text_limi
             buf = bytearray() if cap == text_limit else None
             fh = None if buf is not None else open(dest / f"part-{name}", "wb")
             try:
-                while chunk := await field.read_chunk(CHUNK):
+                while chunk := await next_chunk(request, field.read_chunk(CHUNK), total):
                     part.size += len(chunk)
                     total += len(chunk)
                     if total > limit:

@@ -237,3 +237,58 @@ def test_connection_caps_make_room_or_refuse(make_daemon):
             s.close()
     wait_until(lambda: requests.get(d.url + "/api/version", timeout=10).status_code,
                "a stream's slot to come free", 10, until=lambda code: code == 200)
+
+
+def _read_to_close(s: socket.socket) -> bytes:
+    """Everything the daemon sends on ``s`` until it closes it (10 s at most)."""
+    got = b""
+    try:
+        while chunk := s.recv(4096):
+            got += chunk
+    except ConnectionResetError:
+        pass
+    return got
+
+
+def _stalled_request(host: str, port: int, head: bytes, sent: bytes) -> socket.socket:
+    s = socket.create_connection((host, port))
+    s.sendall(head + sent)
+    s.settimeout(10)
+    return s
+
+
+def test_a_body_that_stalls_is_a_408_and_frees_its_connection(make_daemon):
+    """Headers, then a few bytes of the body, then nothing: a busy connection the caps never
+    close to make room. Each read of a body (JSON, a multipart upload) waits at most
+    ``server.body_timeout`` (nginx's client_body_timeout), then answers 408 and closes."""
+    d = make_daemon(**{"server.body_timeout": 1.0, "server.max_connections_per_client": 2,
+                       "server.header_timeout": 60})
+    parts = urlsplit(d.url)
+    host, port = parts.hostname, parts.port
+    json_head = (b"POST /api/printer/gcode HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+                 b"Content-Type: application/json\r\nContent-Length: 40\r\n\r\n")
+    upload_head = (b"POST /api/jobs HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 5000\r\n"
+                   b"Content-Type: multipart/form-data; boundary=XyZ\r\n\r\n")
+    upload_part = (b"--XyZ\r\nContent-Disposition: form-data; name=\"gcode\"; "
+                   b"filename=\"a.gcode\"\r\n\r\nG1 X1\n")
+    t0 = time.monotonic()
+    stalled = [_stalled_request(host, port, json_head, b'{"command": '),
+               _stalled_request(host, port, upload_head, upload_part)]
+    # both slots busy, so a third request from this address is refused while they hang ...
+    time.sleep(0.3)     # both handlers reading their bodies
+    assert requests.get(d.url + "/api/version", timeout=10).status_code == 503
+    for s, sent in zip(stalled, (12, None)):
+        answer = _read_to_close(s)
+        took = time.monotonic() - t0
+        assert answer.startswith(b"HTTP/1.1 408"), answer[:200]
+        body = json.loads(answer.split(b"\r\n\r\n", 1)[1])
+        assert body["error"]["code"] == "body_timeout", body
+        assert "server.body_timeout" in body["error"]["message"]
+        if sent:
+            assert f"after {sent} bytes" in body["error"]["message"], body
+        assert 0.9 <= took < 5.0, took
+        s.close()
+    # ... and answered again once they are gone; nothing of the upload became a job
+    wait_until(lambda: requests.get(d.url + "/api/version", timeout=10).status_code,
+               "the stalled requests' slots to come free", 10, until=lambda code: code == 200)
+    assert d.get("/api/jobs").json()["jobs"] == []
