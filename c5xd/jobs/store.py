@@ -197,7 +197,13 @@ class JobManager:
         for job in self.storage.list_jobs(states=["slicing"]):
             self.transition(job["id"], "queued",
                             history="slicing restarts: the daemon stopped while slicing")
-        for job in self.storage.list_jobs(states=list(ACTIVE)):
+        # newest first: a print that can outlive the daemon (Klipper's, behind Moonraker) is
+        # taken back by the printer rather than failed, and only one can be on the printer
+        active = sorted(self.storage.list_jobs(states=list(ACTIVE)),
+                        key=lambda j: j.get("started") or 0, reverse=True)
+        for job in active:
+            if self.server.printer.reclaim(job):
+                continue
             line, file_line = self.server.printer.recovered_line(job["id"],
                                                                  job.get("last_line") or 0)
             total = job.get("total_lines") or "?"

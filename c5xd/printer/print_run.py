@@ -227,6 +227,10 @@ class PrintRunner:
             return default, None
         return found
 
+    def reclaim(self, job: dict) -> bool:
+        """A serial print ends with the daemon (the line stream stops): nothing to take back."""
+        return False
+
     # -- printing -------------------------------------------------------------------------
     def start_job(self, job: dict) -> None:
         jobs = self.server.jobs

@@ -132,6 +132,11 @@ class Printer:
     def recovered_line(self, job_id: str, default: int) -> tuple[int, int | None]:
         return self.prints.recovered_line(job_id, default)
 
+    def reclaim(self, job: dict) -> bool:
+        """A job a stopped daemon left printing: True if its print goes on and is followed
+        again (Klipper's, behind Moonraker), False if it ended with the daemon (a serial one)."""
+        return self.prints.reclaim(job)
+
     def start_job(self, job: dict) -> None:
         self.prints.start_job(job)
 

@@ -40,7 +40,7 @@ class C5xd:
              moonraker_url, "--port", "0", "--config", str(config),
              "--state-dir", str(folder / "state"), "--log-level", "INFO"],
             cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, stdout=subprocess.PIPE,
-            stderr=open(folder / "c5xd.log", "w"), text=True, start_new_session=True)
+            stderr=open(folder / "c5xd.log", "a"), text=True, start_new_session=True)
         m = re.search(r"listening on (http://\S+)", self.proc.stdout.readline())
         assert m, "c5xd did not start"
         self.url = m.group(1)

@@ -24,7 +24,7 @@ import logging
 from typing import TYPE_CHECKING, Any, Callable
 
 from c5xd.printer.moonraker.client import AnswerLost, MoonrakerClient, MoonrakerError
-from c5xd.printer.moonraker.objects import KlipperState
+from c5xd.printer.moonraker.objects import ACTIVE, KlipperState
 from c5xd.printer.sessions import PrinterSessions
 
 if TYPE_CHECKING:
@@ -170,8 +170,13 @@ class MoonrakerConnection(PrinterSessions):
 
     def _notify(self, method: str, params: list) -> None:
         if method == "notify_status_update" and params:
+            was = self.klipper.print_state in ACTIVE
             self.klipper.update(params[0])
             self._changed()
+            if was and self.klipper.print_state not in ACTIVE and self.ready and not self.busy:
+                # a print ended (another client's too, which held the printer): the queue
+                # may go on
+                self.server.bus.emit("printer:ready")
         elif method == "notify_gcode_response" and params:
             for line in str(params[0]).splitlines():
                 if self._replies is not None:

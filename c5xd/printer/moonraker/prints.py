@@ -15,6 +15,14 @@ in a print newer than the one before the start (its durations reset), or a new e
 file in Moonraker's job history, means it started, and it is followed as any print; otherwise
 the job fails saying the start's answer was lost and it was not sent again.
 
+Never lost to a daemon restart either: a print outlives c5xd, so a daemon that stops while
+Klipper prints one of its jobs leaves the job as it is (``printing`` or ``paused``), and the
+next one takes it back (:meth:`MoonrakerPrints.reclaim`, from the job store's recovery) without
+starting anything: ``print_stats`` naming the job's file in our folder, in a print newer than
+the one before its start (kept in the database as the start goes out), is followed on as any
+print; one that ended meanwhile ends the job as Klipper (or Moonraker's job history) says it
+did. While it is being taken back, nothing else starts.
+
 Progress is the job's commands Klipper has run (``virtual_sdcard.file_position`` by
 :mod:`.file_index`), recorded as the serial print run records acknowledged lines, so the
 progress model, the dashboard and the OctoPrint API show the same figures.
@@ -42,6 +50,11 @@ log = logging.getLogger("c5xd.printer.moonraker")
 FOLDER = "c5xd"               # ours, in Moonraker's gcodes root
 CONFIRM_WAIT_S = 120.0        # how long a lost start's answer waits for Moonraker to look
 STATE_WAIT_S = 15.0           # a pause's or resume's wait for print_stats to follow
+# the database's record of the print whose start went to Klipper: what a restarted daemon
+# needs to take it back (its file, Moonraker's history count and print_stats before the start)
+RECORD = "moonraker.print"
+# Moonraker's job history statuses for a print that ended, as c5xd's job states
+HISTORY_STATES = {"completed": "done", "cancelled": "cancelled"}
 
 
 def remote_name(job: dict) -> str:
@@ -60,6 +73,7 @@ class KlipperRun(PrintRun):
         self.seen = False          # Klipper has shown it printing (or paused)
         self.ended: asyncio.Future | None = None   # (state, reason) once Klipper says so
         self.disconnects = 0       # klippy's disconnects when the start went out
+        self.reclaiming = False    # a restarted daemon's: Klipper not yet asked where it is
 
     def end(self, state: str, reason: str | None) -> None:
         if self.ended is not None and not self.ended.done():
@@ -81,7 +95,7 @@ class MoonrakerPrints(PrintRunner):
 
     async def _print(self, run: KlipperRun) -> None:
         from c5xd.jobs.files import FILES
-        final, reason, saver = "failed", None, None
+        final, reason, saver, left = "failed", None, None, False
         run.ended = asyncio.get_running_loop().create_future()
         try:
             if (unregistered := await self._registered(run)) is not None:
@@ -110,15 +124,131 @@ class MoonrakerPrints(PrintRunner):
             self._follow()           # it may have ended before the start's answer came
             final, reason = await run.ended
         except asyncio.CancelledError:
-            reason = (f"the daemon stopped while Klipper printed {run.remote} (at line "
-                      f"{run.acked} of {run.total}); c5xd no longer follows it: see Mainsail")
+            if run.armed:       # Klipper prints on: the next daemon takes it back
+                left = True
+            reason = (f"the daemon stopped before {run.remote} was started on Klipper; "
+                      "nothing was printed")
             raise
         except Exception as exc:
             log.exception("printing %s through Moonraker", run.job["id"])
             reason = f"printing failed at line {run.acked} of {run.total}: {exc}"
         finally:
             run.streaming.set()
-            self._finish(run, saver, final, reason, self._klipper_report(run))
+            if left:
+                self._leave(run, saver)
+            else:
+                self._finish(run, saver, final, reason, self._klipper_report(run))
+
+    def _leave(self, run: KlipperRun, saver: asyncio.Task | None) -> None:
+        """The daemon stops under a print Klipper goes on with: the job stays printing (or
+        paused) at its last line, and the record stays for the next daemon to take it back."""
+        if saver:
+            saver.cancel()
+        self.storage.update_job(run.job["id"], last_line=run.acked)
+        self.recorder.close()
+        self.run = None
+        log.info("job %s: the daemon stops while Klipper has %s (line %d of %d): the next "
+                 "start takes it back", run.job["id"], run.remote, run.acked, run.total)
+
+    def _finish(self, run, saver, final, reason, extra) -> None:
+        record = self.storage.get_setting(RECORD)
+        if record and record.get("job") == run.job["id"]:
+            self.storage.set_setting(RECORD, None)
+        super()._finish(run, saver, final, reason, extra)
+
+    # -- a restarted daemon taking a print back -----------------------------------------------
+    def reclaim(self, job: dict) -> bool:
+        """A job a stopped daemon left printing or paused: taken back if its start went to
+        Klipper (True: followed from here, nothing else starts meanwhile); False: it never
+        reached Klipper, and the job store fails it as after any crash."""
+        record = self.storage.get_setting(RECORD)
+        if not record or record.get("job") != job["id"] or self.run is not None:
+            return False
+        run = self.run = KlipperRun(job)
+        run.remote = str(record["remote"])
+        run.before = tuple(record["before"]) if record.get("before") else None
+        run.reclaiming = True
+        found = self.recorder.read(job["id"])
+        run.acked = max(int(job.get("last_line") or 0), found[0] if found else 0)
+        run.started = float(job.get("started") or time.time())
+        if job["state"] == "paused":
+            run.paused_at = time.time()
+        run.task = asyncio.get_running_loop().create_task(self._reclaim(run, record))
+        return True
+
+    async def _reclaim(self, run: KlipperRun, record: dict) -> None:
+        from c5xd.jobs.files import FILES
+        final, reason, saver, left = "failed", None, None, False
+        run.ended = asyncio.get_running_loop().create_future()
+        try:
+            path = self.storage.job_dir(run.job["id"]) / FILES["gcode"]
+            acked = run.acked
+            saver = self._begin(run, await asyncio.to_thread(CommandIndex.scan, path))
+            run.acked = min(acked, run.total)
+            self.recorder.write(run.acked, run.file_line(run.acked - 1) if run.acked else 0)
+            log.info("job %s: the daemon restarted while Klipper had %s; asking Klipper where "
+                     "it is", run.job["id"], run.remote)
+            # however long it takes: Klipper prints on without Moonraker and without us
+            k = self.conn.klipper
+            while not self.conn.ready and not (self.conn.client.connected and
+                                               k.klippy in ("shutdown", "error")):
+                await asyncio.sleep(0.2)
+            if not self.conn.ready:
+                final, reason = "failed", (
+                    f"Klipper is {k.klippy} ({k.klippy_message or 'no reason given'}) after the "
+                    f"daemon restarted: the print of {run.remote} stopped at line {run.acked} "
+                    f"of {run.total} or earlier")
+                return
+            if not self._newer_print(run):
+                final, reason = await self._ended_meanwhile(run, record)
+                return
+            log.info("job %s: Klipper is %s %s: followed again at line %d of %d", run.job["id"],
+                     k.print_state, run.remote, run.acked, run.total)
+            # armed only now: the watcher (_follow) must not judge the print before this did
+            run.armed, run.seen, run.reclaiming = True, True, False
+            run.disconnects = self.conn.klippy_disconnects
+            run.streaming.set()
+            run.begin_timing()
+            self._follow()
+            final, reason = await run.ended
+        except asyncio.CancelledError:
+            left = True         # stopped again: the record stays, the next daemon looks again
+            raise
+        except Exception as exc:
+            log.exception("taking back %s from Klipper", run.job["id"])
+            reason = f"taking the print back from Klipper failed at line {run.acked}: {exc}"
+        finally:
+            run.reclaiming = False
+            run.streaming.set()
+            if left:
+                self._leave(run, saver)
+            else:
+                self._finish(run, saver, final, reason, self._klipper_report(run))
+
+    async def _ended_meanwhile(self, run: KlipperRun, record: dict) -> tuple[str, str | None]:
+        """Klipper shows no print of our file newer than the one before its start: it ended
+        while no daemon followed it (Moonraker's job history says how), or it never began."""
+        k = self.conn.klipper
+        try:
+            found = await self.conn.call("server.history.list", {"limit": 50, "order": "desc"})
+        except MoonrakerError as exc:
+            return "failed", (f"the daemon restarted and Klipper shows no print of {run.remote}"
+                              f" ({k.print_state}, {k.filename or 'no file'}); Moonraker's job "
+                              f"history cannot say how it ended ({exc})")
+        ours = [j for j in found.get("jobs", []) if j.get("filename") == run.remote]
+        before = record.get("history")
+        if before is not None and len(ours) <= int(before):
+            return "failed", (f"the daemon stopped as it started {run.remote}: Klipper shows no "
+                              "print of it, and it is not sent again (a job never starts "
+                              "twice): start the job again")
+        status = str(ours[0].get("status") or "unknown") if ours else "unknown"
+        final = HISTORY_STATES.get(status, "failed")
+        if final == "done":
+            run.acked = run.total
+            return "done", None
+        return final, (f"Klipper's print of {run.remote} ended while the daemon was stopped: "
+                       f"{status} in Moonraker's job history (last line seen {run.acked} of "
+                       f"{run.total})")
 
     def _klipper_report(self, run: KlipperRun) -> dict:
         """What the job's history keeps of Klipper's own account of the print."""
@@ -136,6 +266,10 @@ class MoonrakerPrints(PrintRunner):
         history = await self._history_count(run.remote)
         run.before = self.conn.klipper.print_snapshot()
         run.disconnects = self.conn.klippy_disconnects
+        # in the database before the start goes out: a daemon killed from here on leaves
+        # what the next one needs to take the print back, or to know it never began
+        self.storage.set_setting(RECORD, {"job": run.job["id"], "remote": run.remote,
+                                          "history": history, "before": list(run.before)})
         run.armed = True
         try:
             await self.conn.call("printer.print.start", {"filename": run.remote}, timeout=60)
@@ -145,6 +279,7 @@ class MoonrakerPrints(PrintRunner):
             return await self._confirm(run, history, str(exc))
         except MoonrakerError as exc:   # NotSent among them: nothing went out
             run.armed = False
+            self.storage.set_setting(RECORD, None)
             return False, f"Klipper did not start {run.remote}: {exc}"
 
     async def _confirm(self, run: KlipperRun, history: int | None,
@@ -246,6 +381,18 @@ class MoonrakerPrints(PrintRunner):
             raise conflict(f"Klipper was asked to {what} and does not show it yet "
                            f"(print_stats: {self.conn.klipper.print_state})", "printer_error")
 
+    async def _require_run(self, job_id: str | None = None) -> KlipperRun:
+        run = self.run
+        if isinstance(run, KlipperRun) and run.reclaiming and (job_id is None or
+                                                               run.job["id"] == job_id):
+            # Klipper may be printing it: nothing is sent until it says where the print is
+            raise conflict(f"job {run.job['id']} is being taken back after a daemon restart: "
+                           f"c5xd waits for Klipper to say where {run.remote} is ("
+                           f"{self.conn.error or 'Klipper ' + self.conn.klipper.klippy}); use "
+                           "Mainsail meanwhile, or try again once the printer is connected",
+                           "printer_error")
+        return await super()._require_run(job_id)
+
     async def pause_job(self) -> None:
         run = await self._require_run()
         if run.paused_at:
@@ -265,6 +412,8 @@ class MoonrakerPrints(PrintRunner):
 
     async def cancel_job(self, job_id: str | None = None) -> None:
         run = self.run
+        if isinstance(run, KlipperRun) and run.reclaiming:
+            await self._require_run(job_id)     # says why not
         if run is not None and not run.streaming.is_set():
             run.cancel_requested = True   # _print sees it before the start
             if run.registering is not None:     # probing the part: no command after this one
