@@ -186,7 +186,8 @@ async def _turning_flat(link, z: float, angles, axes: str, signs=(1, 1)):
 
 
 def requires(*needs: str):
-    """What a routine needs of the machine (``"rotary"``: tilt and rotation axes)."""
+    """What a routine needs of the machine (``"rotary"``: tilt and rotation axes) and of its
+    firmware (``"sideways_touch"``: a touch along X and Y, ``G38.2``, which Klipper has not)."""
     def mark(fn):
         fn.requires = frozenset(needs)
         return fn
@@ -280,7 +281,7 @@ async def run_a_axis(link, *, c_A=(0.0, 0.0, 30.0), c_B=(0.0, 0.0, 35.0), u_A=(1
                                           **direction})
 
 
-@requires("rotary")
+@requires("rotary", "sideways_touch")
 async def run_platter_centre(link, *, c_B=(0.0, 0.0, 35.0), block_xy=(12.0, 0.0),
                              block_radius: float = 4.0, block_height: float = 8.0,
                              b_angles=(0.0, 60.0, 120.0, 180.0, 240.0, 300.0), clearance: float = 3.0,

@@ -238,8 +238,13 @@ class Calibration:
             raise conflict(f"the {self.server.machine.kind} machine has no rotary axes: "
                            f"there is no axis geometry to calibrate ({name}); "
                            "tool_z_offset works on it")
-        params = {**await asyncio.to_thread(self.nominal, routines[name], params), **params}
         printer = self.server.printer
+        if "sideways_touch" in getattr(routines[name], "requires", ()) and \
+                (missing := getattr(printer.conn, "no_sideways_touch", None)):
+            raise ApiError(422, "calibration_unsupported",
+                           f"routine {name} touches its reference block from the side (G38.2 "
+                           f"along X and Y): {missing}; nothing was moved")
+        params = {**await asyncio.to_thread(self.nominal, routines[name], params), **params}
         if self.running is not None:
             raise conflict(f"calibration {self.running.routine} is running: stop it or wait")
         if not printer.can_start():

@@ -10,6 +10,8 @@ import pytest
 
 from tests.klipper.conftest import sliced  # noqa: F401  (a fixture, shared)
 
+from tests.waiting import wait_until
+
 from . import stack as st
 
 
@@ -33,3 +35,24 @@ def moonraker_stack_env(tmp_path_factory):
     print(f"\nmoonraker stack: virtualenvs ready in {took:.1f} s, sources copied in "
           f"{time.monotonic() - started - took:.1f} s")
     return root / "klipper", root / "moonraker", pythons
+
+
+@pytest.fixture
+def ready_stack(moonraker_stack_env, tmp_path):
+    """``make(extra_cfg)``: a stack of its own (printer.cfg with ``extra_cfg`` added), klippy and
+    Moonraker up and Klipper ready; stopped after the test."""
+    made: list[st.Stack] = []
+
+    def make(extra_cfg: str = "") -> st.Stack:
+        klipper, moonraker, pythons = moonraker_stack_env
+        s = st.Stack(tmp_path / f"stack{len(made) or ''}", klipper, moonraker, pythons,
+                     extra_cfg=extra_cfg)
+        made.append(s)
+        s.start_klippy()
+        s.start_moonraker()
+        wait_until(lambda: (i := s.info()) and i.get("klippy_state") == "ready" and i,
+                   "Moonraker up with klippy ready", 90)
+        return s
+    yield make
+    for s in made:
+        s.close()

@@ -297,15 +297,10 @@ def test_a_start_whose_answer_is_lost_is_never_sent_twice(stack, tmp_path, slice
 PROBE_CFG = "\n[probe]\npin: gpio27\nz_offset: 1.0\n"
 
 
-def test_calibration_probes_with_klippers_probe_and_reads_its_result(moonraker_stack_env, tmp_path):
-    klipper, moonraker, pythons = moonraker_stack_env
-    stack = Stack(tmp_path / "stack", klipper, moonraker, pythons, extra_cfg=PROBE_CFG)
-    stack.start_klippy()
-    stack.start_moonraker()
-    c5xd = None
+def test_calibration_probes_with_klippers_probe_and_reads_its_result(ready_stack, tmp_path):
+    stack = ready_stack(PROBE_CFG)
+    c5xd = C5xd(tmp_path, stack.url)
     try:
-        _ready(stack)
-        c5xd = C5xd(tmp_path, stack.url)
         wait_until(lambda: c5xd.printer()["state"] == "idle", "c5xd idle", 60)
         assert c5xd.post("/api/printer/gcode", json={"command": "G28"}).status_code == 200
         resp = c5xd.post("/api/calibration/run", json={"routine": "b_axis"})
@@ -324,9 +319,7 @@ def test_calibration_probes_with_klippers_probe_and_reads_its_result(moonraker_s
         assert moved["C"].high * size["C"] == pytest.approx(270.0, abs=size["C"])
         assert set(stack.query(gcode_move=["axis_map"])["gcode_move"]["axis_map"]) == set("XYZE")
     finally:
-        if c5xd is not None:
-            c5xd.close()
-        stack.close()
+        c5xd.close()
 
 
 def test_an_api_key_reaches_a_moonraker_that_trusts_no_one(stack, tmp_path):

@@ -38,6 +38,10 @@ CONNECT_WAIT_S = 10.0   # a (re)connect's wait for Moonraker's first answers
 
 class MoonrakerConnection(PrinterSessions):
     sim = None     # no simulator behind Moonraker
+    # what a routine touching sideways is refused with (c5xd/printer/moonraker/probing.py)
+    no_sideways_touch = ("Klipper has no touch probing along X or Y (its probe, [probe] and "
+                         "PROBE, only comes down along Z), so this routine cannot run on a "
+                         "Klipper printer")
 
     def __init__(self, server: "Daemon", *, on_event: Callable[[str, dict], None],
                  on_console: Callable[[str, str], None]):
