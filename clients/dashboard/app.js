@@ -228,6 +228,7 @@ function renderPrinter(s) {
                                 cancelling: "warn"}[s.state] || "bad");
   $("p-connection").textContent = s.connection + (s.error ? ` — ${s.error}` : "") + (s.simulated ? " (simulated)" : "");
   $("p-state").textContent = s.state;
+  renderFirmware(s);
   renderHeaters(s);
   const letters = (s.axes || []).map(a => a.letter);
   const rotary = s.rotary || {};
@@ -264,6 +265,28 @@ function renderPrinter(s) {
   renderConnection();
   renderQueue();
   if (state.selected) renderJob();
+}
+
+// What the connection kind adds (status.firmware): a Klipper printer's own state and message,
+// the Moonraker it is reached through, and a print Klipper runs that is not a c5xd job (which
+// holds the printer: nothing of ours starts into it). A serial printer has none: hidden.
+function renderFirmware(s) {
+  const fw = s.firmware;
+  $("p-firmware-label").hidden = $("p-firmware").hidden = !fw;
+  if (!fw) return;
+  const ready = fw.state === "ready" && fw.moonraker_connected;
+  const parts = [el("span", {class: "tag" + (ready ? "" : " heat"), "data-klipper": fw.state},
+                    `Klipper ${fw.moonraker_connected ? fw.state : "unknown"}`)];
+  // Klipper's first line (a shutdown's reason); the rest of its message on hover
+  if (fw.moonraker_connected && fw.message)
+    parts.push(el("span", {title: fw.message}, ` ${fw.message.split("\n")[0]}`));
+  parts.push(el("div", {class: "muted"}, `via Moonraker ${fw.moonraker}` +
+                (fw.moonraker_connected ? "" : " (not connected)")));
+  if (fw.filename && ["printing", "paused"].includes(fw.print_state))
+    parts.push(el("div", {"data-klipper-file": fw.filename}, s.job
+      ? `${fw.print_state}: ${fw.filename}`
+      : `Klipper is ${fw.print_state} ${fw.filename}, not a c5xd job: no job of ours starts until it ends`));
+  $("p-firmware").replaceChildren(...parts);
 }
 
 // -- heaters: every one by its configured name, the tool in use marked, set and off (refused by
