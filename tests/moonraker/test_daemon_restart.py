@@ -1,9 +1,10 @@
-"""c5xd restarted (killed with SIGKILL, as a crash or a power cut to the host does) while Klipper
-prints one of its jobs through Moonraker: Klipper goes on printing, and the restarted daemon
-takes the print back (the job stays paused or printing, its progress goes on from where Klipper
-is, it ends as Klipper says) without ever failing it or starting it a second time (Moonraker's
-own job history counts the starts). A print Klipper runs that is not c5xd's shows the printer
-busy, and no c5xd job starts into it.
+"""c5xd restarted while Klipper prints one of its jobs through Moonraker (killed with SIGKILL,
+as a crash or a power cut to the host does, or stopped with SIGTERM, as a systemctl restart
+does): Klipper goes on printing, and the restarted daemon takes the print back (the job stays
+paused or printing, its progress goes on from where Klipper is, it ends as Klipper says)
+without ever failing it or starting it a second time (Moonraker's own job history counts the
+starts). A print Klipper runs that is not c5xd's shows the printer busy, and no c5xd job
+starts into it.
 
 Klipper's MCU side is a file here, so a print runs in seconds: the jobs hold with Klipper's own
 ``PAUSE`` (as a filament-change macro does) where the test needs them mid-print, and Mainsail's
@@ -85,13 +86,14 @@ def test_c5xd_killed_mid_print_takes_the_print_back_and_never_starts_it_twice(ru
         # the queue goes on once the printer is free
         assert c5xd.state(other, ("done", "failed"), 120)["state"] == "done"
 
-        # 2. killed paused again; meanwhile Klipper finishes it and Mainsail starts a file of
-        # its own: the restarted daemon finds its job done (Moonraker's history says so) and
-        # shows the printer busy with the other file, starting nothing into it
+        # 2. stopped gracefully this time (SIGTERM: a systemctl restart) with the job paused;
+        # meanwhile Klipper finishes it and Mainsail starts a file of its own: the restarted
+        # daemon finds its job done (Moonraker's history says so) and shows the printer busy
+        # with the other file, starting nothing into it
         job = c5xd.submit(tmp_path / "second.gcode", _job_text(pauses=(0.5,)))
         c5xd.state(job, ("paused",), 120)
         remote = c5xd.printer()["firmware"]["filename"]
-        _kill(c5xd)
+        c5xd.close()
         stack.post("/printer/print/resume")
         wait_until(lambda: _klipper(stack)["state"] == "complete", "Klipper done with it", 60)
         resp = requests.post(stack.url + "/server/files/upload", timeout=60, data={"print": "true"},
@@ -105,6 +107,7 @@ def test_c5xd_killed_mid_print_takes_the_print_back_and_never_starts_it_twice(ru
         done = c5xd.state(job, ("done", "failed", "cancelled"), 60)
         assert done["state"] == "done", done["reason"]
         assert _starts(stack, remote) == 1
+        assert "failed" not in _states(c5xd, job)      # not at the stop, not at the restart
         busy = c5xd.printer()
         assert busy["job"] is None and busy["state"] == "paused"
         assert busy["firmware"]["filename"] == "theirs.gcode"
