@@ -9,16 +9,19 @@ its end, Z's ``position_min`` (klippy/mcu.py, ``TriggerDispatch.wait_end`` compl
 ``MCU_endstop.home_wait`` returns the move's end), and ``QUERY_PROBE`` always says open. So
 here the probe "touches" at ``position_min``, which the test sets (-2): a touch reaching
 below it finds it, one ending above it finds nothing, as G38.2 says of a part that is not
-there. The real daemon runs in this process (tests/daemon/conftest.py), its connection to the
+there; a part's registration, whose touches all end far above it, touches nothing and prints
+nothing. The real daemon runs in this process (tests/daemon/conftest.py), its connection to the
 real Moonraker, and the routine on it as calibration and registration run theirs."""
 from __future__ import annotations
 
 import asyncio
+import re
 
 import pytest
 
 from c5xd.link.protocol import parse_position
-from tests.daemon.conftest import Daemon
+from tests.daemon.conftest import FAST_SETTINGS, Daemon, conformal_files
+from tests.klipper.klippy import REPO, step_sizes, stepper_travel
 from tests.waiting import wait_until
 
 
@@ -31,8 +34,24 @@ TRIGGER_Z = -2.0
 
 @pytest.fixture
 def daemon(ready_stack, tmp_path):
-    stack = ready_stack(PROBE_CFG)
-    d = Daemon(tmp_path / "state", **{"machine": "klipper-5axis",
+    yield from _daemon(ready_stack(PROBE_CFG), tmp_path, "klipper-5axis")
+
+
+@pytest.fixture
+def with_probe_tool(ready_stack, tmp_path):
+    """The Klipper machine with a probe tool (what a registration needs), T1 on the same head."""
+    text = (REPO / "config" / "klipper-5axis.yaml").read_text()
+    tool = "  - {name: T0, number: 0,"
+    assert tool in text
+    text = text.replace(tool, "  - {name: T1, number: 1, kind: probe, offset: [0.0, 0.0, 0.0]}\n"
+                        + tool, 1)
+    machine = tmp_path / "klipper-5axis-probe.yaml"
+    machine.write_text(text)
+    yield from _daemon(ready_stack(PROBE_CFG), tmp_path, str(machine))
+
+
+def _daemon(stack, tmp_path, machine: str):
+    d = Daemon(tmp_path / "state", **{"machine": machine,
                                       "printer.moonraker.url": stack.url}).start()
     try:
         wait_until(lambda: d.get("/api/c5xd/printer").json()["state"] == "idle",
@@ -122,3 +141,36 @@ def test_a_sideways_touch_routine_is_refused_before_anything_moves(daemon):
     assert "nothing was moved" in message
     after = stack.get("/server/gcode_store?count=200")["gcode_store"]
     assert [e for e in after if e not in before] == []      # not one line reached Klipper
+
+
+def test_a_registration_probes_every_point_with_klippers_probe_and_prints_nothing_untouched(
+        with_probe_tool):
+    """A job with registration on, printed through Moonraker: each planned point is probed with
+    Klipper's PROBE (the part turned under it by B and C); here every probe triggers at Z's
+    position_min (-2, far under the part), below each touch's reach, so no point touched and the
+    job fails before its G-code goes to Klipper, as with a part that is not there."""
+    d, stack = with_probe_tool
+    before = stack.klippy_log.read_text().count("probe: at ")
+    resp = d.post("/api/jobs", files=conformal_files(
+        settings={**FAST_SETTINGS, "registration": "probe"}))
+    assert resp.status_code == 201, resp.text
+    job = d.wait_state(resp.json()["id"], ("failed", "done", "cancelled"), timeout=420)
+    assert job["state"] == "failed", job["reason"]
+    m = re.search(r"the probe did not trigger at point \d+ .* \(nor at (\d+) more\)", job["reason"])
+    assert m and "nothing was printed" in job["reason"], job["reason"]
+    untouched = int(m.group(1)) + 1
+    wait_until(lambda: stack.klippy_log.read_text().count("probe: at ") - before >= untouched,
+               f"Klipper's log showing {untouched} probes", 10)
+    probes = stack.klippy_log.read_text().count("probe: at ") - before
+    assert untouched >= 6 and probes >= untouched, (probes, untouched)
+    # the part turned under the probe between points: B and C moved (Klipper's MCU stream)
+    size, moved = step_sizes(), stepper_travel(stack.klippy_decode())
+    for axis in "BC":
+        assert (moved[axis].high - moved[axis].low) * size[axis] > 10, (axis, moved[axis])
+    # nothing of the job reached Klipper's print: no upload, no print
+    files = [f["path"] for f in stack.get("/server/files/list?root=gcodes")]
+    assert not [f for f in files if job["id"] in f], files
+    assert stack.query(print_stats=["state"])["print_stats"]["state"] == "standby"
+    # B and C handed back after the probing (the heaters off, the probe lifted: the stop path)
+    assert set(stack.query(gcode_move=["axis_map"])["gcode_move"]["axis_map"]) == set("XYZE")
+    assert stack.query(extruder=["target"])["extruder"]["target"] == 0
