@@ -118,3 +118,37 @@ def test_c5xd_killed_mid_print_takes_the_print_back_and_never_starts_it_twice(ru
         assert c5xd.state(mine, ("done", "failed"), 120)["state"] == "done"
     finally:
         c5xd.close()
+
+
+def test_c5xd_killed_while_klipper_prints_follows_the_print_on_to_done(running, tmp_path):
+    """The plain case, no pause: killed while Klipper is printing, restarted, the job is still
+    printing where Klipper is (it moved on meanwhile) and reaches done; one start."""
+    stack, c5xd = running
+    # long enough that Klipper (its MCU a file, no real-time pacing) is still at it after
+    # c5xd's restart: ~20 s of Klipper's time here
+    job = c5xd.submit(tmp_path / "long.gcode", _job_text(moves=200_000))
+    seen = wait_until(lambda: (p := c5xd.printer())["job"] and p["job"]["line"] > 1000 and p,
+                      "the job under way on Klipper", 180)
+    assert seen["state"] == "printing"
+    remote = seen["firmware"]["filename"]
+    _kill(c5xd)
+    at_kill = _klipper(stack)
+    assert at_kill["state"] == "printing" and at_kill["filename"] == remote
+
+    c5xd = C5xd(tmp_path, stack.url)
+    try:
+        back = wait_until(lambda: (p := c5xd.printer())["job"] and p["state"] == "printing"
+                          and p["job"]["line"] > seen["job"]["line"] and p,
+                          "the restarted c5xd following the print", 60)
+        assert back["job"]["id"] == job
+        later = wait_until(lambda: (p := c5xd.printer())["job"] and
+                           p["job"]["line"] > back["job"]["line"] and p,
+                           "the job's progress going on", 60)
+        assert later["job"]["id"] == job
+        done = c5xd.state(job, ("done", "failed", "cancelled"), 300)
+        assert done["state"] == "done", done["reason"]
+        assert done["progress"]["line"] == done["progress"]["total_lines"]
+        assert _starts(stack, remote) == 1
+        assert "failed" not in _states(c5xd, job)
+    finally:
+        c5xd.close()
