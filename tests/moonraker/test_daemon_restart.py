@@ -111,6 +111,7 @@ def test_c5xd_killed_mid_print_takes_the_print_back_and_never_starts_it_twice(ru
         busy = c5xd.printer()
         assert busy["job"] is None and busy["state"] == "paused"
         assert busy["firmware"]["filename"] == "theirs.gcode"
+        assert c5xd.get("/api/job")["state"] == "Paused"     # busy to OctoPrint's clients too
         mine = c5xd.submit(tmp_path / "mine.gcode", _job_text(200))
         holds_for(lambda: c5xd.job(mine)["state"] == "ready",
                   "c5xd's job waiting while Klipper holds another file", 2)
@@ -150,5 +151,40 @@ def test_c5xd_killed_while_klipper_prints_follows_the_print_on_to_done(running, 
         assert done["progress"]["line"] == done["progress"]["total_lines"]
         assert _starts(stack, remote) == 1
         assert "failed" not in _states(c5xd, job)
+    finally:
+        c5xd.close()
+
+
+def test_c5xd_restarted_while_moonraker_is_down_waits_for_it_then_takes_the_print_back(
+        running, tmp_path):
+    """Killed with Klipper paused in its job, and Moonraker gone too when c5xd comes back: the
+    job stays paused, shown as the current job on an offline printer, and a cancel is refused
+    (Klipper may be printing it: nothing is sent before Klipper says where it is); Moonraker
+    back, the print is taken back, and a cancel through c5xd reaches Klipper."""
+    stack, c5xd = running
+    job = c5xd.submit(tmp_path / "held.gcode", _job_text(pauses=(0.5,)))
+    c5xd.state(job, ("paused",), 120)
+    remote = c5xd.printer()["firmware"]["filename"]
+    _kill(c5xd)
+    stack.stop_moonraker()
+
+    c5xd = C5xd(tmp_path, stack.url)
+    try:
+        waiting = wait_until(lambda: (p := c5xd.printer())["job"] and p, "the job shown", 60)
+        assert waiting["state"] == "offline" and waiting["job"]["id"] == job
+        refused = c5xd.post("/api/printer/cancel")
+        assert refused.status_code == 409, refused.text
+        assert "taken back after a daemon restart" in refused.text, refused.text
+        holds_for(lambda: c5xd.job(job)["state"] == "paused",
+                  "the job waiting for Moonraker, neither failed nor restarted", 3)
+        stack.start_moonraker()
+        wait_until(lambda: (p := c5xd.printer())["state"] == "paused" and p["job"] and p,
+                   "Moonraker back, the print taken back", 90)
+        resp = c5xd.post("/api/printer/cancel")
+        assert resp.ok, resp.text
+        out = c5xd.state(job, ("cancelled", "failed", "done"), 60)
+        assert out["state"] == "cancelled", out["reason"]
+        assert _klipper(stack)["state"] == "cancelled"
+        assert _starts(stack, remote) == 1
     finally:
         c5xd.close()

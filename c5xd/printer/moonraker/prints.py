@@ -74,6 +74,7 @@ class KlipperRun(PrintRun):
         self.ended: asyncio.Future | None = None   # (state, reason) once Klipper says so
         self.disconnects = 0       # klippy's disconnects when the start went out
         self.reclaiming = False    # a restarted daemon's: Klipper not yet asked where it is
+        self.decided = asyncio.Event()     # set once a reclaimed print's fate is known
 
     def end(self, state: str, reason: str | None) -> None:
         if self.ended is not None and not self.ended.done():
@@ -206,6 +207,7 @@ class MoonrakerPrints(PrintRunner):
                      k.print_state, run.remote, run.acked, run.total)
             # armed only now: the watcher (_follow) must not judge the print before this did
             run.armed, run.seen, run.reclaiming = True, True, False
+            run.decided.set()
             run.disconnects = self.conn.klippy_disconnects
             run.streaming.set()
             run.begin_timing()
@@ -219,6 +221,7 @@ class MoonrakerPrints(PrintRunner):
             reason = f"taking the print back from Klipper failed at line {run.acked}: {exc}"
         finally:
             run.reclaiming = False
+            run.decided.set()
             run.streaming.set()
             if left:
                 self._leave(run, saver)
@@ -383,6 +386,13 @@ class MoonrakerPrints(PrintRunner):
 
     async def _require_run(self, job_id: str | None = None) -> KlipperRun:
         run = self.run
+        if isinstance(run, KlipperRun) and run.reclaiming and self.conn.ready:
+            # Klipper has just said where it is (the status shows it): the decision is a
+            # moment away
+            try:
+                await asyncio.wait_for(run.decided.wait(), 10)
+            except asyncio.TimeoutError:
+                pass
         if isinstance(run, KlipperRun) and run.reclaiming and (job_id is None or
                                                                run.job["id"] == job_id):
             # Klipper may be printing it: nothing is sent until it says where the print is
