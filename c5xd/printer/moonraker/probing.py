@@ -75,7 +75,7 @@ class KlipperProbing:
         found = await self._where()
         if found is None:
             return ["Error: Klipper's gcode_move has no position"]
-        zi, z_now, _ = found
+        _, z_now, _ = found
         if end >= z_now:
             return [f"Error: {word} {z_letter}{end:.4f} from {z_letter}{z_now:.4f} goes up: "
                     + SIDEWAYS.format(axes=f"+{z_letter}")]
@@ -87,7 +87,7 @@ class KlipperProbing:
         found = await self._where(probe=True)
         if found is None:
             return replies + ["Error: Klipper's probe object has no result"]
-        zi, z_now, touched = found
+        touched = found[2]
         self.probes += 1
         if touched < end - 1e-4:
             # PROBE went on past the touch's end (it stops only at Z's position_min): no
@@ -107,8 +107,13 @@ class KlipperProbing:
         objects = {"gcode_move": ["gcode_position", "axis_map"], "toolhead": ["position"]}
         if probe:
             objects["probe"] = ["last_z_result"]
-        status = (await self.conn.call("printer.objects.query", {"objects": objects})
-                  ).get("status") or {}
+        from c5xd.link import LinkError
+        from c5xd.printer.moonraker.client import MoonrakerError
+        try:
+            found = await self.conn.call("printer.objects.query", {"objects": objects})
+        except MoonrakerError as exc:   # as a console line's failure says it (conn.command)
+            raise LinkError(f"asking Klipper where the probe is: {exc}") from None
+        status = found.get("status") or {}
         gm = status.get("gcode_move") or {}
         pos, axes = gm.get("gcode_position"), gm.get("axis_map") or {"Z": 2}
         zi = axes.get(self.conn.machine.linear[2:3] or "Z", 2)
