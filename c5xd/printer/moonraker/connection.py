@@ -14,7 +14,8 @@ Console commands are ``printer.gcode.script``; Klipper's replies come as
 line goes to the console feed as a serial link's would (``send``, the replies, ``ok``), so the
 console tags them the same way.
 
-Emits ``printer:ready`` (Klipper ready, or free again after a console command or a routine) and
+Emits ``printer:ready`` (Klipper ready, free again after a console command or a routine, or a
+print ended, another client's too: it held the printer) and
 ``printer:lost`` (Moonraker's websocket closed, or Klipper no longer ready) on the bus.
 """
 from __future__ import annotations
