@@ -13,7 +13,8 @@ Events (the names a part may rely on):
 ``job:removed``           ``id`` — the job store removed a job and its files. Queue listens
 ``print:finished``        ``id, state`` — a print run ended (done, failed, cancelled)
 ``printer:ready``         the printer is connected and free (after a connect, a reconnect, a
-                          stop, a console command, a calibration routine). Queue listens
+                          stop, a console command, a calibration routine, a print Klipper ran
+                          for another client). Queue listens
 ``printer:lost``          ``reason`` — the link is gone
 ``machine:changed``       the machine model was re-derived (calibration)
 ========================  ==================================================================
