@@ -250,6 +250,7 @@ class Calibration:
         if not printer.can_start():
             raise conflict("the printer must be connected and idle to calibrate "
                            f"(it is {printer.status()['state']})")
+        from c5xd.link import LinkError
         run = self.running = RoutineRun(name)
         self._progress()
         try:
@@ -274,6 +275,11 @@ class Calibration:
                     raise bad_request(f"routine {name}: {exc}") from None
                 except ValueError as exc:
                     raise ApiError(422, "calibration_failed", f"routine {name}: {exc}") from None
+                except LinkError as exc:    # the printer went away under the routine
+                    raise ApiError(502, "printer_unreachable",
+                                   f"routine {name}: the printer was lost after "
+                                   f"{run.commands} command(s), {run.probes} probe(s): {exc}; "
+                                   "nothing stored") from None
         finally:
             self.running = None
             self._progress()

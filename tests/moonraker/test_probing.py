@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import re
+import threading
 
 import pytest
 
@@ -174,3 +175,26 @@ def test_a_registration_probes_every_point_with_klippers_probe_and_prints_nothin
     # B and C handed back after the probing (the heaters off, the probe lifted: the stop path)
     assert set(stack.query(gcode_move=["axis_map"])["gcode_move"]["axis_map"]) == set("XYZE")
     assert stack.query(extruder=["target"])["extruder"]["target"] == 0
+
+
+def test_moonraker_lost_under_a_calibration_routine_is_said_and_nothing_stored(daemon):
+    """Moonraker stopped while b_axis probes: the routine's request ends in a 502 naming the
+    routine, how far it got and what was lost (not a 500), and no calibration is stored."""
+    d, stack = daemon
+    assert d.post("/api/printer/gcode", json={"command": "G28"}).status_code == 200
+    stored = d.get("/api/calibration").json()
+    before = stack.klippy_log.read_text().count("probe: at ")
+    answer = {}
+    call = threading.Thread(target=lambda: answer.update(
+        resp=d.post("/api/calibration/run", json={"routine": "b_axis"})))
+    call.start()
+    wait_until(lambda: stack.klippy_log.read_text().count("probe: at ") - before >= 3,
+               "the routine probing on Klipper", 60)
+    stack.stop_moonraker()
+    call.join(120)
+    resp = answer["resp"]
+    assert resp.status_code == 502, resp.text
+    message = resp.json()["error"]["message"]
+    assert "routine b_axis: the printer was lost after" in message and "probe(s)" in message
+    assert "nothing stored" in message
+    assert d.get("/api/calibration").json() == stored
