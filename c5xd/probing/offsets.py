@@ -238,13 +238,19 @@ class Calibration:
             raise conflict(f"the {self.server.machine.kind} machine has no rotary axes: "
                            f"there is no axis geometry to calibrate ({name}); "
                            "tool_z_offset works on it")
-        params = {**await asyncio.to_thread(self.nominal, routines[name], params), **params}
         printer = self.server.printer
+        if "sideways_touch" in getattr(routines[name], "requires", ()) and \
+                (missing := getattr(printer.conn, "no_sideways_touch", None)):
+            raise ApiError(422, "calibration_unsupported",
+                           f"routine {name} touches its reference block from the side (G38.2 "
+                           f"along X and Y): {missing}; nothing was moved")
+        params = {**await asyncio.to_thread(self.nominal, routines[name], params), **params}
         if self.running is not None:
             raise conflict(f"calibration {self.running.routine} is running: stop it or wait")
         if not printer.can_start():
             raise conflict("the printer must be connected and idle to calibrate "
                            f"(it is {printer.status()['state']})")
+        from c5xd.link import LinkError
         run = self.running = RoutineRun(name)
         self._progress()
         try:
@@ -269,6 +275,11 @@ class Calibration:
                     raise bad_request(f"routine {name}: {exc}") from None
                 except ValueError as exc:
                     raise ApiError(422, "calibration_failed", f"routine {name}: {exc}") from None
+                except LinkError as exc:    # the printer went away under the routine
+                    raise ApiError(502, "printer_unreachable",
+                                   f"routine {name}: the printer was lost after "
+                                   f"{run.commands} command(s), {run.probes} probe(s): {exc}; "
+                                   "nothing stored") from None
         finally:
             self.running = None
             self._progress()

@@ -14,7 +14,8 @@ Console commands are ``printer.gcode.script``; Klipper's replies come as
 line goes to the console feed as a serial link's would (``send``, the replies, ``ok``), so the
 console tags them the same way.
 
-Emits ``printer:ready`` (Klipper ready, or free again after a console command or a routine) and
+Emits ``printer:ready`` (Klipper ready, free again after a console command or a routine, or a
+print ended, another client's too: it held the printer) and
 ``printer:lost`` (Moonraker's websocket closed, or Klipper no longer ready) on the bus.
 """
 from __future__ import annotations
@@ -24,7 +25,7 @@ import logging
 from typing import TYPE_CHECKING, Any, Callable
 
 from c5xd.printer.moonraker.client import AnswerLost, MoonrakerClient, MoonrakerError
-from c5xd.printer.moonraker.objects import KlipperState
+from c5xd.printer.moonraker.objects import ACTIVE, KlipperState
 from c5xd.printer.sessions import PrinterSessions
 
 if TYPE_CHECKING:
@@ -38,6 +39,10 @@ CONNECT_WAIT_S = 10.0   # a (re)connect's wait for Moonraker's first answers
 
 class MoonrakerConnection(PrinterSessions):
     sim = None     # no simulator behind Moonraker
+    # what a routine touching sideways is refused with (c5xd/printer/moonraker/probing.py)
+    no_sideways_touch = ("Klipper has no touch probing along X or Y (its probe, [probe] and "
+                         "PROBE, only comes down along Z), so this routine cannot run on a "
+                         "Klipper printer")
 
     def __init__(self, server: "Daemon", *, on_event: Callable[[str, dict], None],
                  on_console: Callable[[str, str], None]):
@@ -170,8 +175,13 @@ class MoonrakerConnection(PrinterSessions):
 
     def _notify(self, method: str, params: list) -> None:
         if method == "notify_status_update" and params:
+            was = self.klipper.print_state in ACTIVE
             self.klipper.update(params[0])
             self._changed()
+            if was and self.klipper.print_state not in ACTIVE and self.ready and not self.busy:
+                # a print ended (another client's too, which held the printer): the queue
+                # may go on
+                self.server.bus.emit("printer:ready")
         elif method == "notify_gcode_response" and params:
             for line in str(params[0]).splitlines():
                 if self._replies is not None:
