@@ -23,6 +23,10 @@ from c5xd.http.errors import error_style, render_error
 OPEN_PATHS = frozenset({"/healthz", "/"})
 # asking for a key, and OctoPrint's push socket (its clients authenticate inside it)
 OPEN_ANY_METHOD = ("/plugin/appkeys/", "/sockjs/")
+# Moonraker's socket: a browser cannot put a key on the upgrade request, so its page opens the
+# socket and names the key in server.connection.identify; until then the socket answers
+# nothing else and is told nothing (c5xd/moonraker/websocket.py)
+OPEN_SOCKETS = frozenset({"/websocket"})
 # who the request's key acts as (read by OctoPrint's login/currentuser)
 USER = web.RequestKey("c5xd_user", str) if hasattr(web, "RequestKey") else "c5xd_user"
 # the dashboard's own files hold no data (every API call it makes is checked): open, so a
@@ -55,7 +59,8 @@ class Authorizer:
     def check(self, request: web.Request) -> web.Response | None:
         """None when the request may proceed, else the error response to send."""
         if request.path in OPEN_PATHS or request.path.startswith(OPEN_ANY_METHOD) or (
-                request.method == "GET" and request.path.startswith(OPEN_PREFIXES)):
+                request.method == "GET" and (request.path.startswith(OPEN_PREFIXES)
+                                             or request.path in OPEN_SOCKETS)):
             return None
         return self.decide(request)
 

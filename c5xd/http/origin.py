@@ -14,6 +14,14 @@ machine. So ``Host`` must be an IP literal, ``localhost``, this machine's host n
 ``.local``), ``server.host``, or a name in ``server.allowed_hosts``. Patterns use ``*`` the way
 Moonraker's ``cors_domains`` does (``*.lan``, ``http://*.local:7125``), and like Moonraker we refuse
 a wildcard in the top-level domain, which would let any registrable name through.
+
+A page from an allowed origin (Mainsail served by another web server) also needs the browser's
+leave to *read* the answers: CORS, as Moonraker gives its ``cors_domains``. Every answer to
+such a page, errors too, carries ``Access-Control-Allow-Origin`` naming it (``Vary: Origin``),
+and its preflights (``OPTIONS`` with ``Access-Control-Request-Method``) are answered 204 with
+the methods and headers it may use, before the key check (a browser sends no credentials
+with a preflight; the request after it is checked as any other). Pages from elsewhere get no
+CORS headers: their browser keeps the answers from them.
 """
 from __future__ import annotations
 
@@ -25,6 +33,13 @@ from urllib.parse import urlsplit
 from aiohttp import web
 
 from c5xd.http.errors import error_response
+
+CORS_ORIGIN = web.RequestKey("c5xd_cors_origin", str) if hasattr(web, "RequestKey") \
+    else "c5xd_cors_origin"
+# what Moonraker lets a cross-origin page use (its application.py _set_cors_headers)
+CORS_METHODS = "GET, POST, PUT, DELETE, OPTIONS"
+CORS_HEADERS = ("Origin, Accept, Content-Type, X-Requested-With, X-CRSF-Token, Authorization, "
+                "X-Access-Token, X-Api-Key")
 
 
 def wildcard(pattern: str) -> re.Pattern:
@@ -97,6 +112,34 @@ class OriginGuard:
             return True  # the daemon's own pages (the dashboard); Host was checked already
         return self.any_origin or any(p.match(origin) for p in self.origins)
 
+    def cross_origin(self, request: web.Request) -> str | None:
+        """The Origin of a page on another origin that is let in (None: not cross-origin, or
+        not allowed: no CORS headers)."""
+        origin = request.headers.get("Origin")
+        if origin is None:
+            return None
+        clean = origin.strip().rstrip("/").lower()
+        if clean == f"{request.scheme}://{request.host}".lower():
+            return None   # the daemon's own pages: not cross-origin
+        if self.any_origin or any(p.match(clean) for p in self.origins):
+            return origin.strip()
+        return None
+
+    def _preflight(self, request: web.Request, origin: str) -> web.Response:
+        headers = {"Access-Control-Allow-Origin": origin, "Vary": "Origin",
+                   "Access-Control-Allow-Methods": CORS_METHODS,
+                   "Access-Control-Allow-Headers": CORS_HEADERS}
+        if request.headers.get("Access-Control-Request-Private-Network") == "true":
+            headers["Access-Control-Allow-Private-Network"] = "true"
+        return web.Response(status=204, headers=headers)
+
+    async def add_cors(self, request: web.Request, response: web.StreamResponse) -> None:
+        """``on_response_prepare``: every answer to an allowed page names it, errors too."""
+        origin = request.get(CORS_ORIGIN)
+        if origin is not None and "Access-Control-Allow-Origin" not in response.headers:
+            response.headers["Access-Control-Allow-Origin"] = origin
+            response.headers.add("Vary", "Origin")
+
     def check(self, request: web.Request) -> web.Response | None:
         if not self.host_ok(request.headers.get("Host")):
             return error_response(
@@ -114,4 +157,13 @@ class OriginGuard:
     @web.middleware
     async def middleware(self, request: web.Request, handler):
         denied = self.check(request)
-        return denied if denied is not None else await handler(request)
+        if denied is not None:
+            return denied
+        origin = self.cross_origin(request)
+        if origin is not None:
+            request[CORS_ORIGIN] = origin
+            # any path's: the preflight only asks leave; the request after it is answered as
+            # it is (a 404 too, which the page may then read)
+            if request.method == "OPTIONS" and "Access-Control-Request-Method" in request.headers:
+                return self._preflight(request, origin)
+        return await handler(request)

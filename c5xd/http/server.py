@@ -67,6 +67,7 @@ class Server:
                          self.authorizer.middleware],
             client_max_size=max_body)
         self.app[SERVER_KEY] = self
+        self.app.on_response_prepare.append(self.origin_guard.add_cors)
         self.app[JSON_LIMIT_KEY] = int(config.limits.max_json_kb * 1024)
         self.app[DISK_KEY] = (self.storage.root, int(config.limits.disk_reserve_mb * 1e6))
         # routes answering errors in another API's shapes: resource -> "octoprint" / "moonraker"

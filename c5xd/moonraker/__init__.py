@@ -10,7 +10,8 @@ subscriptions, notifications), ``objects`` (Klipper's printer objects from our p
 state), ``status`` (``printer.objects.*``), ``server_info`` (``server.info``, ``server.config``,
 ``printer.info``, ``server.connection.identify``, ``server.webcams.list``), ``files`` (the
 ``gcodes`` root: our G-code jobs), ``gcode`` (``printer.gcode.script`` through the console, print
-controls), ``machine`` (``machine.system_info``, ``proc_stats``), ``database``
+controls), ``commands`` (Klipper's text commands for the machine's firmware), ``configfile``
+(Klipper's ``configfile`` object from the machine YAML), ``machine`` (``machine.system_info``, ``proc_stats``), ``database``
 (``server.database.*``, in our SQLite), ``stores`` (``server.temperature_store``,
 ``gcode_store``, the console feed ``notify_gcode_response``). They keep no
 state of their own but each connection's subscription and the last printed job (print_stats
@@ -44,7 +45,7 @@ class MoonrakerApi:
         self.server_info = ServerInfo(server, self.rpc, self.websockets)
         self.status = StatusApi(server, self.rpc, self.objects)
         self.files = FileManager(server, self.rpc)
-        self.gcode = GcodeApi(server, self.rpc)
+        self.gcode = GcodeApi(server, self.rpc, self.objects)
         self.machine = MachineInfo(server, self.rpc, self.websockets)
         self.database = Database(server, self.rpc)
         self.stores = Stores(server, self.rpc, self.websockets)

@@ -6,6 +6,12 @@ job that printed last; nothing here is a second copy of the printer's state. Kli
 ``toolhead.position`` is ``[x, y, z, e]``; a 5-axis machine's rotary axes follow as
 ``[x, y, z, e, a, b]`` (by the machine config's letters, ``toolhead.axes`` names them), so a
 front end that reads the first four sees what it expects and nothing hides the rotary axes.
+
+What no firmware report tells (the axes homed, the fans, babysteps, the display message, the
+modes and factors) is the printer's ``commanded`` status: what the lines sent have set, kept
+by its console feed (c5xd/printer/console.py), the one writer. ``configfile`` is the machine
+YAML in Klipper's sections (configfile.py), ``gcode`` the commands c5xd takes
+(commands.py).
 """
 from __future__ import annotations
 
@@ -49,13 +55,22 @@ class PrinterObjects:
         self.server = server
         self.last_job: dict | None = None    # the job that printed last (print_stats after it)
         self.makers: dict[str, Callable[[dict], dict]] = {
-            "webhooks": self._webhooks, "print_stats": self._print_stats,
-            "virtual_sdcard": self._virtual_sdcard, "toolhead": self._toolhead,
-            "gcode_move": self._gcode_move, "heaters": self._heaters}
+            "webhooks": self._webhooks, "configfile": self._configfile, "gcode": self._gcode,
+            "print_stats": self._print_stats, "virtual_sdcard": self._virtual_sdcard,
+            "pause_resume": self._pause_resume, "display_status": self._display_status,
+            "idle_timeout": self._idle_timeout, "toolhead": self._toolhead,
+            "gcode_move": self._gcode_move, "fan": self._fan, "heaters": self._heaters}
+        self._config: tuple[Any, dict] | None = None   # (the machine model, its configfile)
+        self._motion: tuple[Any, dict] | None = None   # (the machine model, its speeds)
+        self._commands: tuple[Any, dict] | None = None  # (the machine model, its commands)
 
     def job_changed(self, job: dict) -> None:
         if job.get("state") in PRINT_STATES:
             self.last_job = job
+
+    def reset_print_stats(self) -> None:
+        """Klipper's SDCARD_RESET_FILE (Mainsail's "clear job"): print_stats back to standby."""
+        self.last_job = None
 
     def names(self) -> list[str]:
         heaters = [heater_object(h.tool) for h in self.server.machine.heaters]
@@ -140,18 +155,85 @@ class PrinterObjects:
         low = [0.0 if a is None or a.min is None else float(a.min) for a in axes]
         high = [0.0 if a is None or a.max is None else float(a.max) for a in axes]
         tool = status.get("tool")
-        return {"homed_axes": "", "position": pos, "axis_minimum": low, "axis_maximum": high,
+        motion = self.motion()
+        return {"homed_axes": self._commanded(status)["homed"].lower(), "position": pos,
+                "axis_minimum": low, "axis_maximum": high,
                 "axes": ["e" if a is None else a.letter.lower() for a in axes],
                 "extruder": heater_object(tool or 0), "print_time": 0.0,
-                "estimated_print_time": 0.0, "stalls": 0,
-                "max_velocity": 300.0, "max_accel": 3000.0, "minimum_cruise_ratio": 0.5,
-                "square_corner_velocity": 5.0}
+                "estimated_print_time": 0.0, "stalls": 0, **motion}
+
+    def motion(self) -> dict:
+        """Klipper's [printer] speeds from the machine YAML (the flavour's defaults where it is
+        silent, as the time estimates take them: kinematics/motion.py); made once a model."""
+        model = self.server.machine.model
+        if self._motion is not None and self._motion[0] is model:
+            return self._motion[1]
+        out = {"max_velocity": 300.0, "max_accel": 3000.0, "minimum_cruise_ratio": 0.5,
+               "square_corner_velocity": 5.0}
+        if model is not None:
+            from kinematics.motion import limits
+            lim = limits(model)
+            out = {"max_velocity": float(max(lim.max_speed[:2])), "max_accel": lim.accel,
+                   "minimum_cruise_ratio": lim.minimum_cruise_ratio,
+                   "square_corner_velocity": lim.square_corner_velocity}
+        self._motion = (model, out)
+        return out
+
+    @staticmethod
+    def _commanded(status: dict) -> dict:
+        from c5xd.printer.console import Commanded
+        return status.get("commanded") or Commanded().describe("")
 
     def _gcode_move(self, status: dict) -> dict:
         pos = self._toolhead(status)["position"]
-        return {"speed_factor": 1.0, "speed": 1500.0, "extrude_factor": 1.0,
-                "absolute_coordinates": True, "absolute_extrude": True,
-                "homing_origin": [0.0] * len(pos), "position": pos, "gcode_position": pos}
+        done = self._commanded(status)
+        step = done["babystep"]
+        # Klipper's homing_origin is SET_GCODE_OFFSET's; here the babysteps it became
+        origin = [float(step.get(a.letter, 0.0)) if a is not None and a.role in "xyz" else 0.0
+                  for a in self._axes()]
+        return {"speed_factor": done["speed_factor"], "speed": 1500.0,
+                "extrude_factor": done["extrude_factor"],
+                "absolute_coordinates": not done["relative"],
+                "absolute_extrude": not done["relative_e"],
+                "homing_origin": origin, "position": pos, "gcode_position": pos}
+
+    def _fan(self, status: dict) -> dict:
+        """The part cooling fan (M106/M107 without P, or P0)."""
+        return {"speed": float(self._commanded(status)["fans"].get("0", 0.0)), "rpm": None}
+
+    def _pause_resume(self, status: dict) -> dict:
+        live = status.get("job")
+        return {"is_paused": bool(live and live.get("paused_at"))}
+
+    def _display_status(self, status: dict) -> dict:
+        return {"progress": self._virtual_sdcard(status)["progress"],
+                "message": self._commanded(status)["message"]}
+
+    def _idle_timeout(self, status: dict) -> dict:
+        """Klipper's "Printing" while a job runs (not paused) or a console command or routine
+        holds the printer; "Ready" otherwise. c5xd turns no motors off by itself: no
+        timeout."""
+        live = status.get("job")
+        printing = bool(live and not live.get("paused_at")) or \
+            self.server.printer.conn.busy is not None
+        return {"state": "Printing" if printing else "Ready",
+                "printing_time": float(live.get("elapsed") or 0.0) if live else 0.0,
+                "idle_timeout": 0.0}
+
+    def _gcode(self, status: dict) -> dict:
+        model = self.server.machine.model
+        if self._commands is None or self._commands[0] is not model:
+            from .commands import help_texts
+            self._commands = (model, {"commands": {
+                name: {"help": text} for name, text in help_texts(self.server).items()}})
+        return self._commands[1]
+
+    def _configfile(self, status: dict) -> dict:
+        model = self.server.machine.model
+        if self._config is None or self._config[0] is not model:
+            from .configfile import configfile
+            self._config = (model, configfile(self.server, self.motion()))
+        return self._config[1]
 
     def _heaters(self, status: dict) -> dict:
         names = [heater_object(h.tool) for h in self.server.machine.heaters]

@@ -23,6 +23,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("c5xd.moonraker")
 TAG = "moonraker"
+# what a socket not yet authenticated may ask (Moonraker's auth_required=False methods)
+OPEN_METHODS = frozenset({"server.connection.identify"})
 Method = Callable[[dict, Any], Awaitable[Any]]   # (params, the websocket connection or None)
 
 
@@ -101,6 +103,8 @@ class Registry:
         entry = self.methods.get(name)
         if entry is None:
             return _error(-32601, "Method not found", req_id)
+        if conn is not None and not conn.authed and name not in OPEN_METHODS:
+            return _error(_rpc_code(401), "Unauthorized", req_id)
         params = obj.get("params", {})
         if not isinstance(params, dict):
             return _error(-32602, "Invalid params:", req_id)

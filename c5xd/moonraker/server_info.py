@@ -79,6 +79,21 @@ class ServerInfo:
     async def webcams(self, params: dict, conn: Any) -> dict:
         return {"webcams": []}
 
+    def _authenticate(self, params: dict, conn: Any) -> None:
+        """identify's ``access_token`` or ``api_key`` (a browser's page cannot put a key on the
+        upgrade request): a key c5xd takes makes the socket authenticated; a wrong one is a
+        401, as Moonraker answers it; none leaves it as it was."""
+        for name in ("access_token", "api_key"):
+            key = params.get(name)
+            if key is None:
+                continue
+            if not isinstance(key, str) or self.server.authorizer.user_for(key) is None:
+                raise RpcError(401, f"Invalid {name}")
+            conn.authed = True
+            return
+        if not conn.authed:
+            raise RpcError(401, "Unauthorized")
+
     async def identify(self, params: dict, conn: Any) -> dict:
         if conn is None:
             raise RpcError(-32601, "Method not found for transport HTTP")
@@ -90,5 +105,6 @@ class ServerInfo:
         if conn.identity is not None:
             # Moonraker: identifying twice is an error
             raise RpcError(400, f"Connection already identified: {conn.identity['client_name']}")
+        self._authenticate(params, conn)
         conn.identity = {k: params[k] for k in ("client_name", "version", "type", "url")}
         return {"connection_id": conn.id}

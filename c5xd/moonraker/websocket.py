@@ -7,7 +7,12 @@ sent of it, so ``notify_status_update`` carries only fields that changed, at mos
 is answered on its own task, as Moonraker does (``on_message`` schedules each): a
 ``printer.gcode.script`` waiting for a heater holds none of the requests sent after it; the
 answers of one batch stay in one list, in its order.
-The upgrade request passes the same Origin, Host and key checks as every other route.
+The upgrade request passes the same Origin and Host checks as every other route. The key
+check is the upgrade's too, but a browser cannot add a key to it: a socket whose upgrade did
+not pass it is opened *unauthenticated*, as Moonraker opens it, and until
+``server.connection.identify`` names a valid ``api_key`` (or ``access_token``: the same key,
+as ``Authorization: Bearer`` takes it) every other method is refused (``Unauthorized``) and no
+notification is sent to it.
 """
 from __future__ import annotations
 
@@ -31,9 +36,10 @@ _ids = itertools.count(int(time.time() * 1000) % 1_000_000_000)
 
 
 class Connection:
-    def __init__(self, ws: web.WebSocketResponse):
+    def __init__(self, ws: web.WebSocketResponse, authed: bool = True):
         self.ws = ws
         self.id = next(_ids)
+        self.authed = authed      # the upgrade passed the key check, or identify named a key
         self.identity: dict | None = None
         self.wanted: dict[str, list[str] | None] = {}
         self.sent: dict[str, dict] = {}
@@ -64,6 +70,8 @@ class Websockets:
 
     async def broadcast(self, text: str) -> None:
         for conn in list(self.open):
+            if not conn.authed:
+                continue   # told nothing before it authenticates, as Moonraker does
             try:
                 await conn.send(text)
             except ConnectionResetError:
@@ -72,7 +80,7 @@ class Websockets:
     async def handle(self, request: web.Request) -> web.WebSocketResponse:
         ws = web.WebSocketResponse(heartbeat=None, max_msg_size=4 * 1024 * 1024)
         await ws.prepare(request)
-        conn = Connection(ws)
+        conn = Connection(ws, authed=self.server.authorizer.decide(request) is None)
         self.open.add(conn)
         pusher = asyncio.ensure_future(self._push(conn))
         answering: set[asyncio.Task] = set()
@@ -111,7 +119,7 @@ class Websockets:
         try:
             while not conn.ws.closed:
                 now = loop.time()
-                if now >= next_stat:
+                if now >= next_stat and conn.authed:
                     await conn.send(notification("notify_proc_stat_update", self.proc_stats()))
                     next_stat = now + PROC_STAT_PERIOD
                 if conn.wanted:

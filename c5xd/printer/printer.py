@@ -58,7 +58,12 @@ class Printer:
         # when the connection last changed state, by the daemon's clock: a page's "lost since"
         self._conn_seen: tuple[str, float] = (self.conn.state, time.time())
         from c5xd.printer.console import ConsoleFeed
-        self.feed = ConsoleFeed(server.events, printing=lambda: self.run is not None)
+        self.feed = ConsoleFeed(server.events, printing=lambda: self.run is not None,
+                                linear=lambda: self.machine.linear,
+                                fraction_fans=lambda: self.machine.flavour.name == "rrf")
+        # the link's generation the feed's ``commanded`` belongs to: a new one (reconnected,
+        # halted) is a firmware that starts afresh
+        self._generation = getattr(self.conn, "generation", 0)
         server.bus.subscribe("machine:changed", self._machine_changed)
 
         reg = server.register_endpoint
@@ -180,6 +185,10 @@ class Printer:
 
     def _on_event(self, name: str, data: dict) -> None:
         self._connection_since()   # every change of the connection's state comes this way
+        generation = getattr(self.conn, "generation", 0)
+        if generation != self._generation or self.connection != "connected":
+            self._generation = generation
+            self.feed.forget()
         if name in ("paused", "resumed"):
             self.prints.mirror_pause(name == "paused")
         self.publish_status()
@@ -257,6 +266,9 @@ class Printer:
             "position": machine.position(position),   # keyed by the configured letters
             "rotary": machine.rotary_status(position),
             "tool": self.feed.tool,   # the tool in use: the last T<n> sent (c5xd/printer/console.py)
+            # what the lines sent have set and no report tells: homed axes, fans, babysteps,
+            # the display message, modes, factors (c5xd/printer/console.py)
+            "commanded": self.feed.commanded.describe(machine.linear),
             "axes": [a.describe() for a in machine.axes],
             "job": None, "time": time.time(),
             "link": {k: link.get(k) for k in ("port", "lines", "disconnect_reason")},

@@ -215,6 +215,8 @@ class Firmware:
         # actual, target, since: one heater per tool, and the bed
         self.heaters = {**{f"T{t}": [20.0, 0.0, 0.0] for t in self.tools}, "B": [20.0, 0.0, 0.0]}
         self.tool_temps = {}      # RRF tool temperatures: tool -> [active, standby, state 0/1/2]
+        self.fans: dict[int, float] = {}      # fan index -> S as sent (M106/M107)
+        self.babystep = dict.fromkeys(self.lin, 0.0)   # M290: steps, not a coordinate change
         self.planner: deque[float] = deque()
         if getattr(self, "clock", None) is not None:
             self.clock.reset()
@@ -472,6 +474,24 @@ class Firmware:
 
     async def _M112(self, words):
         self.emergency_stop()
+
+    async def _M117(self, words):
+        return None     # the display message: nothing to show it on
+
+    async def _M106(self, words):
+        self.fans[int(words.get("P", 0))] = words.get("S", 255.0)
+
+    async def _M107(self, words):
+        self.fans[int(words.get("P", 0))] = 0.0
+
+    async def _M290(self, words):
+        # a babystep moves the motors, not the coordinates (M114 reports the same position),
+        # on Marlin and RRF alike; relative unless RRF's R0
+        for i, axis in enumerate(self.lin):
+            value = words.get(axis, words.get("S") if i == 2 else None)
+            if value is not None:
+                base = 0.0 if words.get("R") == 0.0 else self.babystep[axis]
+                self.babystep[axis] = base + value
 
     def emergency_stop(self) -> None:
         self.halted = True

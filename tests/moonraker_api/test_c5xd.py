@@ -101,7 +101,10 @@ def test_websocket_and_routes_need_a_key(make_daemon):
     assert refused.json()["error"]["code"] == 401   # Moonraker's shape
     assert requests.get(f"{d.url}/server/info", headers={"X-Api-Key": KEY},
                         timeout=30).status_code == 200
+    asyncio.run(_socket_keys(d))
 
+
+async def _socket_keys(d) -> None:
     async def handshake(headers) -> int:
         async with aiohttp.ClientSession() as session:
             try:
@@ -112,10 +115,35 @@ def test_websocket_and_routes_need_a_key(make_daemon):
             except aiohttp.WSServerHandshakeError as exc:
                 return exc.status
 
-    assert asyncio.run(handshake({})) == 401
-    assert asyncio.run(handshake({"X-Api-Key": KEY})) == 101
+    assert await handshake({"X-Api-Key": KEY}) == 101
     # a page on another site may not open it (the Origin check), key or not
-    assert asyncio.run(handshake({"X-Api-Key": KEY, "Origin": "http://evil.example"})) == 403
+    assert await handshake({"X-Api-Key": KEY, "Origin": "http://evil.example"}) == 403
+    # without a key it opens (a browser cannot put one on the upgrade), but answers nothing
+    # and tells nothing until identify names a key, as Moonraker's does
+    client = await RpcClient.connect(d.url)
+    try:
+        refused = await client.request("server.info")
+        assert refused["error"] == {"code": -32602, "message": "Unauthorized"}
+        since = time.monotonic()
+        bad = await client.request("server.connection.identify", {**MAINSAIL, "api_key": "wrong"})
+        assert bad["error"]["code"] == -32602 and "api_key" in bad["error"]["message"]
+        assert (await client.request("printer.gcode.script", {"script": "M115"}))["error"][
+            "message"] == "Unauthorized"
+        await asyncio.sleep(1.5)   # a keepalive's period: an authenticated socket has one by now
+        assert not [n for _, n, _ in client.notifications], client.notifications
+        ident = await client.call("server.connection.identify", {**MAINSAIL, "api_key": KEY})
+        assert isinstance(ident["connection_id"], int)
+        assert (await client.call("server.info"))["klippy_state"] == "ready"
+        await client.wait_notification("notify_proc_stat_update", timeout=5, since=since)
+    finally:
+        await client.close()
+    # access_token: the same key, as Authorization: Bearer takes it
+    client = await RpcClient.connect(d.url)
+    try:
+        await client.call("server.connection.identify", {**MAINSAIL, "access_token": KEY})
+        assert (await client.call("printer.info"))["state"] == "ready"
+    finally:
+        await client.close()
 
 
 @pytest.mark.parametrize("method,path", [("GET", "/printer/objects/query?webhooks"),

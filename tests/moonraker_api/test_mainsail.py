@@ -19,11 +19,12 @@ from tests.waiting import wait_until
 
 MAINSAIL = Path(REPO.parent / "shared" / "mainsail" / "dist")
 CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_MISSING = pytest.mark.skipif(not Path(CHROMIUM).exists() and not shutil.which("chromium"),
+                                      reason="Chromium is not installed")
 pytestmark = [
     pytest.mark.skipif(not (MAINSAIL / "index.html").is_file(),
                        reason=f"no built Mainsail at {MAINSAIL}"),
-    pytest.mark.skipif(not Path(CHROMIUM).exists() and not shutil.which("chromium"),
-                       reason="Chromium is not installed")]
+    CHROMIUM_MISSING]
 
 
 @pytest.fixture(scope="module")
