@@ -19,7 +19,7 @@ from tests.waiting import wait_until
 
 @contextlib.contextmanager
 def moonraker_stack(env, folder: Path, cors_origin: str | None = None, extra_cfg: str = ""):
-    """The real klippy + Moonraker in ``folder``, klippy ready: its URL. ``cors_origin``: a
+    """The real klippy + Moonraker in ``folder``, klippy ready: the Stack. ``cors_origin``: a
     page's origin let in by Moonraker's own setting for it (``cors_domains``); ``extra_cfg``:
     more of a Klipper user's printer.cfg."""
     klipper, moonraker, pythons = env
@@ -33,7 +33,7 @@ def moonraker_stack(env, folder: Path, cors_origin: str | None = None, extra_cfg
     try:
         wait_until(lambda: (i := stack.info()) and i.get("klippy_state") == "ready",
                    "Moonraker up with klippy ready", 90)
-        yield stack.url
+        yield stack
     finally:
         stack.close()
 
@@ -69,8 +69,8 @@ def c5xd_url(make_daemon):
 
 @pytest.fixture
 def moonraker_url(moonraker_stack_env, tmp_path):
-    with moonraker_stack(moonraker_stack_env, tmp_path / "stack") as url:
-        yield url
+    with moonraker_stack(moonraker_stack_env, tmp_path / "stack") as stack:
+        yield stack.url
 
 
 @pytest.fixture(params=["c5xd", pytest.param("moonraker", marks=pytest.mark.firmware)])

@@ -29,8 +29,8 @@ def c5xd_cors(make_daemon, page_port):
 @pytest.fixture
 def moonraker_cors(moonraker_stack_env, tmp_path, page_port):
     with moonraker_stack(moonraker_stack_env, tmp_path / "stack",
-                         cors_origin=f"http://127.0.0.1:{page_port}") as url:
-        yield url
+                         cors_origin=f"http://127.0.0.1:{page_port}") as stack:
+        yield stack.url
 
 
 @pytest.fixture(params=["c5xd", pytest.param("moonraker", marks=pytest.mark.firmware)])

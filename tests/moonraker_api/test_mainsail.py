@@ -1,21 +1,24 @@
 """The real Mainsail (built, ``../shared/mainsail/dist``, served from a temporary copy on a port
 of its own, so it is another origin) in headless Chromium against c5xd on its simulator and
 against the real Moonraker: it connects (no "Cannot connect to Moonraker"), shows the printer
-standing by with its heaters, and answers ``M115`` in its console."""
+standing by with its heaters and no "Missing configuration", answers ``M115`` in its console,
+prints a file started from its file list to "Complete"; against c5xd also its pause, resume
+and cancel buttons, and the page told when the printer's link is lost.
+
+Every wait is for what the page shows (Playwright's waits), never a fixed time."""
 from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import pytest
-import requests
 
 from tests.daemon.conftest import REPO
 from tests.moonraker.stack import free_port
-from tests.waiting import wait_until
+from .conftest import moonraker_stack, static_site
 
 MAINSAIL = Path(REPO.parent / "shared" / "mainsail" / "dist")
 CHROMIUM = "/usr/bin/chromium"
@@ -25,6 +28,18 @@ pytestmark = [
     pytest.mark.skipif(not (MAINSAIL / "index.html").is_file(),
                        reason=f"no built Mainsail at {MAINSAIL}"),
     CHROMIUM_MISSING]
+PAGE_S = 60_000     # ms: Mainsail's first paint on a loaded 2-core machine
+# A Klipper user's macros, as Mainsail's own mainsail.cfg has them: what it checks for
+KLIPPER_MACROS = "".join(f"\n[gcode_macro {name}]\nrename_existing: {name}_BASE\ngcode: {name}_BASE\n"
+                         for name in ("PAUSE", "RESUME", "CANCEL_PRINT"))
+
+
+def travel_job(moves: int) -> bytes:
+    """Moves without extrusion (a cold Klipper refuses to extrude), above the platter top of
+    every shipped machine, as c5xd's upload check wants them."""
+    lines = ["G21", "G90", "G28"]
+    lines += [f"G1 X{5 + i % 40:.1f} Y{5 + (i * 7) % 40:.1f} Z53.0 F3000" for i in range(moves)]
+    return ("\n".join(lines + ["M400"]) + "\n").encode()
 
 
 @pytest.fixture(scope="module")
@@ -48,75 +63,136 @@ def mainsail(tmp_path, web_port):
     """Serve a copy of Mainsail; ``open(api_url)`` points it at that server and gives its URL."""
     dist = tmp_path / "mainsail"
     shutil.copytree(MAINSAIL, dist)
-    proc = subprocess.Popen([sys.executable, "-m", "http.server", str(web_port), "--bind",
-                             "127.0.0.1"], cwd=dist, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
-
-    def serve(api_url: str) -> str:
-        host, port = api_url.rsplit("//", 1)[1].rsplit(":", 1)
-        config = json.loads((dist / "config.json").read_text())
-        config.update(hostname=host, port=int(port))   # its printer: no instance dialog
-        (dist / "config.json").write_text(json.dumps(config))
-        url = f"http://127.0.0.1:{web_port}/"
-        wait_until(lambda: _answers(url), "Mainsail's files served", 30)
-        return url
-    yield serve
-    proc.terminate()
-    proc.wait(10)
+    with static_site(dist, web_port) as url:
+        def serve(api_url: str) -> str:
+            host, port = api_url.rsplit("//", 1)[1].rsplit(":", 1)
+            config = json.loads((dist / "config.json").read_text())
+            config.update(hostname=host, port=int(port))   # its printer: no instance dialog
+            (dist / "config.json").write_text(json.dumps(config))
+            return url
+        yield serve
 
 
-def _answers(url: str) -> bool:
-    try:
-        return requests.get(url, timeout=5).ok
-    except requests.ConnectionError:
-        return False
+@dataclass
+class Served:
+    """A server of Moonraker's API for Mainsail: its URL, and how a G-code file gets into its
+    gcodes root (c5xd: a job waiting for review; Moonraker: a file in its folder)."""
+    url: str
+    add_file: Callable[[str, bytes], None]
+    daemon: object = None
 
 
 @pytest.fixture
 def c5xd_for_mainsail(make_daemon, web_port):
-    d = make_daemon(**{"server.allowed_origins": [f"http://127.0.0.1:{web_port}"]})
+    d = make_daemon(**{"server.allowed_origins": [f"http://127.0.0.1:{web_port}"],
+                       "queue.autostart": False})
     d.wait_connected()
-    return d.url
+
+    def add(name: str, data: bytes) -> None:
+        job = d.post("/api/jobs", files={"gcode": (name, data)}).json()
+        d.wait_state(job["id"], "ready")
+    return Served(d.url, add, d)
 
 
 @pytest.fixture
 def moonraker_for_mainsail(moonraker_stack_env, tmp_path, web_port):
-    from tests.moonraker.stack import Stack
-    klipper, moonraker, pythons = moonraker_stack_env
-    stack = Stack(tmp_path / "stack", klipper, moonraker, pythons)
-    conf = stack.data / "config" / "moonraker.conf"
-    # Moonraker's own setting for a front end served from another origin
-    conf.write_text(conf.read_text().replace(
-        "[authorization]\n", f"[authorization]\ncors_domains:\n    http://127.0.0.1:{web_port}\n"))
-    stack.start_klippy()
-    stack.start_moonraker()
-    try:
-        wait_until(lambda: (i := stack.info()) and i.get("klippy_state") == "ready",
-                   "Moonraker up with klippy ready", 90)
-        yield stack.url
-    finally:
-        stack.close()
+    with moonraker_stack(moonraker_stack_env, tmp_path / "stack",
+                         cors_origin=f"http://127.0.0.1:{web_port}",
+                         extra_cfg=KLIPPER_MACROS) as stack:
+        yield Served(stack.url, lambda name, data: (stack.data / "gcodes" / name).write_bytes(data))
 
 
 @pytest.fixture(params=["c5xd", pytest.param("moonraker", marks=pytest.mark.firmware)])
-def server_url(request):
+def served(request):
     return request.getfixturevalue(f"{request.param}_for_mainsail")
 
 
-def test_mainsail_connects_and_runs_m115(browser, mainsail, server_url):
-    page = browser.new_page()
+def _dashboard(browser, mainsail, served: Served):
+    page = browser.new_page(viewport={"width": 1400, "height": 1000})
+    page.goto(mainsail(served.url))
+    # the dashboard's temperature panel, filled from the printer's objects
+    page.get_by_text("Heater Bed").first.wait_for(timeout=PAGE_S)
+    page.get_by_text("Extruder").first.wait_for(timeout=10000)
+    return page
+
+
+def test_mainsail_connects_and_runs_m115(browser, mainsail, served):
+    page = _dashboard(browser, mainsail, served)
     try:
-        page.goto(mainsail(server_url))
-        # the dashboard's temperature panel, filled from the printer's objects
-        page.get_by_text("Heater Bed").first.wait_for(timeout=60000)
-        page.get_by_text("Extruder").first.wait_for(timeout=10000)
         body = page.inner_text("body")
         assert "Cannot connect to Moonraker" not in body
         assert "Standby" in body
+        # configfile is in the same subscription as the heaters: its check has run
+        assert "Missing configuration" not in body
         box = page.get_by_label("Send code...").first
         box.fill("M115")
         box.press("Enter")
         # the firmware's answer, in Mainsail's console (notify_gcode_response)
         page.get_by_text("FIRMWARE_NAME", exact=False).first.wait_for(timeout=30000)
+    finally:
+        page.close()
+
+
+def test_a_file_started_from_mainsails_list_completes(browser, mainsail, served):
+    served.add_file("from_mainsail.gcode", travel_job(60))
+    page = _dashboard(browser, mainsail, served)
+    try:
+        # the status panel's file list, then its start dialog
+        page.get_by_text("from_mainsail", exact=False).first.click()
+        dialog = page.locator(".v-dialog--active")
+        dialog.get_by_text("from_mainsail", exact=False).first.wait_for(timeout=10000)
+        dialog.locator("button", has_text="Print").last.click()
+        page.get_by_text("Complete", exact=True).first.wait_for(timeout=120_000)
+        if served.daemon is not None:
+            jobs = served.daemon.get("/api/jobs").json()["jobs"]
+            assert [j["state"] for j in jobs if "from_mainsail" in j["name"]] == ["done"]
+    finally:
+        page.close()
+
+
+@pytest.fixture
+def slow_c5xd(make_daemon, web_port):
+    # slow enough to be caught printing: 2000 moves at speed 5 take minutes
+    d = make_daemon(**{"server.allowed_origins": [f"http://127.0.0.1:{web_port}"],
+                       "queue.autostart": False, "simulator.speed": 5.0})
+    d.wait_connected()
+    return d
+
+
+def test_pause_resume_and_cancel_from_mainsails_buttons(browser, mainsail, slow_c5xd):
+    d = slow_c5xd
+    job = d.post("/api/jobs", files={"gcode": ("buttons.gcode", travel_job(2000))}).json()
+    d.wait_state(job["id"], "ready")
+    page = _dashboard(browser, mainsail, Served(d.url, None, d))
+    try:
+        page.get_by_text("buttons", exact=False).first.click()
+        page.locator(".v-dialog--active button", has_text="Print").last.click()
+        page.get_by_text("Printing", exact=False).first.wait_for(timeout=60000)
+        # the status panel's toolbar: pause (warning), resume (success), cancel (error)
+        page.locator("button.v-btn--icon.warning--text").first.click()
+        page.get_by_text("Paused", exact=False).first.wait_for(timeout=60000)
+        assert d.get(f"/api/jobs/{job['id']}").json()["state"] == "paused"
+        page.locator("button.v-btn--icon.success--text").first.click()
+        page.get_by_text("Printing", exact=False).first.wait_for(timeout=60000)
+        d.wait_state(job["id"], "printing")
+        page.locator("button.v-btn--icon.warning--text").first.click()
+        page.get_by_text("Paused", exact=False).first.wait_for(timeout=60000)
+        page.locator("button.v-btn--icon.error--text").first.click()
+        page.get_by_text("Cancelled", exact=True).first.wait_for(timeout=60000)
+        assert d.wait_state(job["id"], "cancelled")["state"] == "cancelled"
+    finally:
+        page.close()
+
+
+def test_mainsail_is_told_when_the_printer_is_lost(browser, mainsail, c5xd_for_mainsail):
+    served = c5xd_for_mainsail
+    page = _dashboard(browser, mainsail, served)
+    try:
+        printer = served.daemon.server.printer
+        printer.conn.thread.post(printer.sim.vanish, None)   # the USB cable pulled, for good
+        # Klipper's "disconnected", in Mainsail's words
+        page.get_by_text("Moonraker can't connect to Klipper!").first.wait_for(timeout=60000)
+        assert "DISCONNECTED" in page.inner_text("body").upper()
+        assert served.daemon.get("/api/c5xd/printer").json()["connection"] != "connected"
     finally:
         page.close()
