@@ -8,6 +8,7 @@ import pytest
 import requests
 
 from tests.moonraker.stack import free_port
+from tests.waiting import wait_until
 from .conftest import moonraker_stack, static_site
 from .test_mainsail import CHROMIUM_MISSING, browser  # noqa: F401  (the module's Chromium)
 
@@ -105,6 +106,11 @@ def page_site(tmp_path, page_port):
         yield url
 
 
+def _connected(d) -> None:
+    wait_until(lambda: d.get("/api/c5xd/printer", headers={"X-Api-Key": KEY}).json(),
+               "the printer connected", 30, until=lambda s: s["connection"] == "connected")
+
+
 @CHROMIUM_MISSING
 def test_a_page_on_another_origin_authenticates_in_the_socket(browser, page_site, make_daemon,
                                                               page_port):
@@ -112,7 +118,7 @@ def test_a_page_on_another_origin_authenticates_in_the_socket(browser, page_site
     and is answered only after identify names one."""
     allowed = make_daemon(**{"server.allowed_origins": [f"http://127.0.0.1:{page_port}"],
                              "auth.api_keys": [KEY], "auth.trusted_networks": []})
-    allowed.wait_connected()
+    _connected(allowed)
     page = browser.new_page()
     try:
         page.goto(page_site)
@@ -130,7 +136,7 @@ def test_a_page_on_another_origin_authenticates_in_the_socket(browser, page_site
 @CHROMIUM_MISSING
 def test_a_page_from_an_origin_not_allowed_reads_nothing(browser, page_site, make_daemon):
     d = make_daemon(**{"auth.api_keys": [KEY], "auth.trusted_networks": []})
-    d.wait_connected()
+    _connected(d)
     page = browser.new_page()
     try:
         page.goto(page_site)
