@@ -26,15 +26,14 @@ actions are taken from it.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Awaitable, Callable
+from typing import TYPE_CHECKING, Any, Awaitable, Callable
 
 from c5xd.http.errors import ApiError
 from kinematics import gcode_words
-from .objects import heater_object
+from .names import heater_object
 
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
-    from .objects import PrinterObjects
 
 FLAVOUR_TITLES = {"rrf": "RepRapFirmware", "marlin": "Marlin", "klipper": "Klipper"}
 
@@ -96,7 +95,8 @@ class Action:
 
 
 class Commands:
-    def __init__(self, server: "Daemon", objects: "PrinterObjects"):
+    def __init__(self, server: "Daemon", objects: Any):
+        """``objects``: the PrinterObjects (objects.py, which reads this module's help)."""
         self.server = server
         self.objects = objects
         self.states: dict[str, tuple[bool, bool]] = {}   # SAVE_GCODE_STATE NAME -> modes

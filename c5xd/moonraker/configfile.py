@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from .objects import heater_object
+from .names import heater_object
 
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon

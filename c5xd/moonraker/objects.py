@@ -18,19 +18,14 @@ from __future__ import annotations
 import time
 from typing import TYPE_CHECKING, Any, Callable
 
+from .names import heater_object
+
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
 
 # c5xd's job state -> Klipper's print_stats.state
 PRINT_STATES = {"printing": "printing", "paused": "paused", "done": "complete",
                 "failed": "error", "cancelled": "cancelled"}
-
-
-def heater_object(tool: int | None) -> str:
-    """Klipper's name for a heater: extruder, extruder1 ... for tools, heater_bed."""
-    if tool is None:
-        return "heater_bed"
-    return "extruder" if tool == 0 else f"extruder{tool}"
 
 
 def klippy_state(status: dict) -> tuple[str, str]:
