@@ -2,8 +2,9 @@
 of its own, so it is another origin) in headless Chromium against c5xd on its simulator and
 against the real Moonraker: it connects (no "Cannot connect to Moonraker"), shows the printer
 standing by with its heaters and no "Missing configuration", answers ``M115`` in its console,
-prints a file started from its file list to "Complete"; against c5xd also its pause, resume
-and cancel buttons, and the page told when the printer's link is lost.
+prints a file started from its file list to "Complete", sets a heater from its temperature
+panel, homes and jogs from its toolhead panel; against c5xd also its pause, resume and cancel
+buttons, and the page told when the printer's link is lost.
 
 Every wait is for what the page shows (Playwright's waits), never a fixed time."""
 from __future__ import annotations
@@ -15,9 +16,11 @@ from pathlib import Path
 from typing import Callable
 
 import pytest
+import requests
 
 from tests.daemon.conftest import REPO
 from tests.moonraker.stack import free_port
+from tests.waiting import wait_until
 from .conftest import moonraker_stack, static_site
 
 MAINSAIL = Path(REPO.parent / "shared" / "mainsail" / "dist")
@@ -194,5 +197,40 @@ def test_mainsail_is_told_when_the_printer_is_lost(browser, mainsail, c5xd_for_m
         page.get_by_text("Moonraker can't connect to Klipper!").first.wait_for(timeout=60000)
         assert "DISCONNECTED" in page.inner_text("body").upper()
         assert served.daemon.get("/api/c5xd/printer").json()["connection"] != "connected"
+    finally:
+        page.close()
+
+
+def _objects(served: Served, **objects) -> dict:
+    query = "&".join(f"{k}={','.join(v)}" for k, v in objects.items())
+    return requests.get(f"{served.url}/printer/objects/query?{query}",
+                        timeout=30).json()["result"]["status"]
+
+
+def test_mainsails_heater_field_home_and_jog_buttons(browser, mainsail, served):
+    """What its panels send (SET_HEATER_TEMPERATURE, G28, the SAVE/RESTORE_GCODE_STATE jog)
+    reaches the printer, the same on both servers."""
+    page = _dashboard(browser, mainsail, served)
+    try:
+        field = page.locator("tr", has_text="Extruder").first.locator("input").first
+        field.fill("60")
+        field.press("Enter")
+        wait_until(lambda: _objects(served, extruder=["target"]), "extruder at 60", 30,
+                   until=lambda s: s["extruder"]["target"] == 60.0)
+        page.get_by_role("button", name="ALL").first.click()      # home all
+        wait_until(lambda: _objects(served, toolhead=["homed_axes"]), "homed", 60,
+                   until=lambda s: s["toolhead"]["homed_axes"] == "xyz")
+        x0 = wait_until(lambda: _objects(served, toolhead=["position"]), "X at home", 30,
+                        until=lambda s: s["toolhead"]["position"][0] == 0.0)
+        assert x0
+        page.get_by_role("button", name="+10").first.click()       # X +10
+        moved = wait_until(lambda: _objects(served, toolhead=["position"],
+                                            gcode_move=["absolute_coordinates"]),
+                           "X at 10", 30, until=lambda s: s["toolhead"]["position"][0] == 10.0)
+        assert moved["gcode_move"]["absolute_coordinates"] is True   # the jog's G91 undone
+        field.fill("0")
+        field.press("Enter")
+        wait_until(lambda: _objects(served, extruder=["target"]), "extruder off", 30,
+                   until=lambda s: s["extruder"]["target"] == 0.0)
     finally:
         page.close()
