@@ -4,7 +4,7 @@ against the real Moonraker: it connects (no "Cannot connect to Moonraker"), show
 standing by with its heaters and no "Missing configuration", answers ``M115`` in its console,
 prints a file started from its file list to "Complete", sets a heater from its temperature
 panel, homes and jogs from its toolhead panel; against c5xd also its pause, resume and cancel
-buttons, and the page told when the printer's link is lost.
+buttons, and the page told when the printer's link is lost and when it is back.
 
 Every wait is for what the page shows (Playwright's waits), never a fixed time."""
 from __future__ import annotations
@@ -187,7 +187,7 @@ def test_pause_resume_and_cancel_from_mainsails_buttons(browser, mainsail, slow_
         page.close()
 
 
-def test_mainsail_is_told_when_the_printer_is_lost(browser, mainsail, c5xd_for_mainsail):
+def test_mainsail_is_told_when_the_printer_is_lost_and_back(browser, mainsail, c5xd_for_mainsail):
     served = c5xd_for_mainsail
     page = _dashboard(browser, mainsail, served)
     try:
@@ -197,6 +197,12 @@ def test_mainsail_is_told_when_the_printer_is_lost(browser, mainsail, c5xd_for_m
         page.get_by_text("Moonraker can't connect to Klipper!").first.wait_for(timeout=60000)
         assert "DISCONNECTED" in page.inner_text("body").upper()
         assert served.daemon.get("/api/c5xd/printer").json()["connection"] != "connected"
+        # the cable back: the link reopens the port by itself, the page its dashboard
+        printer.conn.thread.post(printer.sim.restore)
+        page.get_by_text("Moonraker can't connect to Klipper!").first.wait_for(
+            state="detached", timeout=60000)
+        page.get_by_text("Heater Bed").first.wait_for(timeout=60000)
+        assert "Standby" in page.inner_text("body")
     finally:
         page.close()
 
