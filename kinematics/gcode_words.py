@@ -39,6 +39,7 @@ _CLASSIC = re.compile(r"([A-Za-z])[ \t]*(" + NUMBER + ")")   # G1  g01  G38.2  T
 _EXTENDED = re.compile(EXTENDED)
 _WORD = re.compile(r"([A-Z])[ \t]*(" + NUMBER + ")")
 _LETTER = re.compile(r"[A-Z]")
+_FEED = re.compile(r"[Ff][ \t]*(" + NUMBER + ")")
 _PARAM = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)=(\"[^\"]*\"|'[^']*'|\S*)")   # X=0 too
 _heads: dict[str, str] = {}
 
@@ -95,6 +96,16 @@ def words(text: str) -> dict[str, float]:
     ``{'X': 10.0, 'Y': 20.0, 'E': 0.5}``; the last of a repeated letter wins. A string command's
     text and an extended command's ``KEY=VALUE`` are not words (``{}``; see :func:`params`)."""
     return parse(text)[1]
+
+
+def feed(text: str) -> float | None:
+    """The F word of a cleaned move line, as :func:`words` would give it (the last one), read
+    without the other words: the host follows the feed of every line it streams."""
+    if "F" not in text and "f" not in text:
+        return None
+    m = _CLASSIC.match(text)
+    found = _FEED.findall(text, m.end() if m is not None else 0)
+    return float(found[-1]) if found else None
 
 
 def parse(text: str) -> tuple[str, dict[str, float]]:

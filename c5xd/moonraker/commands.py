@@ -9,7 +9,7 @@ one of three things:
   over the machine's limit refused before any line of the script is sent. G, M and T codes go
   as typed; ``SET_HEATER_TEMPERATURE`` becomes ``M104 T<n>`` / ``M140``, ``SET_FAN_SPEED`` an
   ``M106``, ``SET_GCODE_OFFSET`` a babystep (``M290``), ``RESTORE_GCODE_STATE`` the modes
-  ``SAVE_GCODE_STATE`` saw (``G90``/``G91``, ``M82``/``M83``), ``TURN_OFF_HEATERS`` every
+  ``SAVE_GCODE_STATE`` saw (``G90``/``G91``, ``M82``/``M83``, the feed), ``TURN_OFF_HEATERS`` every
   heater off, ``SET_DISPLAY_TEXT`` an ``M117``;
 - **c5xd's own action**, which works mid-print too: ``PAUSE``, ``RESUME``, ``CANCEL_PRINT``
   (c5xd's pause, resume and cancel, as Mainsail's buttons call them), ``M112`` (the emergency
@@ -43,9 +43,10 @@ KLIPPER_HELP = {
                               "TARGET=<°C> (sent as M104 T<n> / M140)",
     "TURN_OFF_HEATERS": "Turns every heater off",
     "SET_FAN_SPEED": "Sets the part fan: FAN=fan SPEED=<0..1> (sent as M106/M107)",
-    "SAVE_GCODE_STATE": "Saves the absolute/relative modes (G90/G91, M82/M83): [NAME=<name>]",
-    "RESTORE_GCODE_STATE": "Restores the modes SAVE_GCODE_STATE saved: [NAME=<name>] (MOVE=1 "
-                           "is not supported)",
+    "SAVE_GCODE_STATE": "Saves the absolute/relative modes (G90/G91, M82/M83) and the feed: "
+                        "[NAME=<name>]",
+    "RESTORE_GCODE_STATE": "Restores the modes and the feed SAVE_GCODE_STATE saved: "
+                           "[NAME=<name>] (MOVE=1 is not supported)",
     "SET_GCODE_OFFSET": "Babysteps the nozzle: [X|Y|Z=<mm>] [X_ADJUST|Y_ADJUST|Z_ADJUST=<mm>] "
                         "(sent as M290; it moves at once, MOVE or not)",
     "SET_DISPLAY_TEXT": "Sets the display message: MSG=<text> (sent as M117)",
@@ -99,7 +100,8 @@ class Commands:
         """``objects``: the PrinterObjects (objects.py, which reads this module's help)."""
         self.server = server
         self.objects = objects
-        self.states: dict[str, tuple[bool, bool]] = {}   # SAVE_GCODE_STATE NAME -> modes
+        # SAVE_GCODE_STATE NAME -> (relative, relative E, feed)
+        self.states: dict[str, tuple[bool, bool, float]] = {}
 
     @property
     def flavour(self) -> str:
@@ -197,7 +199,7 @@ class Commands:
 
         async def save() -> None:
             done = self.server.printer.feed.commanded
-            self.states[name] = (done.relative, done.relative_e)
+            self.states[name] = (done.relative, done.relative_e, done.feed)
         return Action(line, save)
 
     def _restore_gcode_state(self, line: str, params: dict) -> Action:
@@ -209,9 +211,10 @@ class Commands:
         async def restore() -> None:
             if name not in self.states:
                 raise Refused(f"Unknown g-code state: {name}")
-            relative, relative_e = self.states[name]
+            relative, relative_e, feed = self.states[name]
+            # a G1 with F alone moves nothing: it sets the feed back, as Klipper restores it
             await self.server.printer.console(["G91" if relative else "G90",
-                                               "M83" if relative_e else "M82"])
+                                               "M83" if relative_e else "M82", f"G1 F{feed:g}"])
         return Action(line, restore)
 
     def _set_gcode_offset(self, line: str, params: dict) -> list[str]:

@@ -186,7 +186,7 @@ class PrinterObjects:
         # Klipper's homing_origin is SET_GCODE_OFFSET's; here the babysteps it became
         origin = [float(step.get(a.letter, 0.0)) if a is not None and a.role in "xyz" else 0.0
                   for a in self._axes()]
-        return {"speed_factor": done["speed_factor"], "speed": 1500.0,
+        return {"speed_factor": done["speed_factor"], "speed": float(done.get("feed", 1500.0)),
                 "extrude_factor": done["extrude_factor"],
                 "absolute_coordinates": not done["relative"],
                 "absolute_extrude": not done["relative_e"],

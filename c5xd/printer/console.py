@@ -47,8 +47,9 @@ POLL_COMMANDS = frozenset({"M105", "M114"})
 # them: "ok T:20.0 /0.0 B:...", " T0:21.30/ 0.00", "ok B:...", "X:0.00 Y:... Count ...", "C: X:..."
 _REPORT = re.compile(r"^\s*(?:ok\s+)?(?:C:\s*)?(?:T\d*|B|X)\s*:")
 # the commands whose effect ``Commanded`` keeps (a set lookup per line sent, nothing more)
-TRACKED = frozenset({"G28", "M84", "M18", "M106", "M107", "M290", "M117", "G90", "G91", "M82",
-                     "M83", "M220", "M221"})
+TRACKED = frozenset({"G0", "G1", "G2", "G3", "G28", "M84", "M18", "M106", "M107", "M290",
+                     "M117", "G90", "G91", "M82", "M83", "M220", "M221"})
+MOVES = frozenset({"G0", "G1", "G2", "G3"})
 
 
 @dataclass
@@ -62,17 +63,24 @@ class Commanded:
     relative_e: bool = False                       # M83
     speed_factor: float = 1.0                      # M220 S / 100
     extrude_factor: float = 1.0                    # M221 S / 100
+    feed: float = 1500.0                           # mm/min, the last F (Klipper's start: 25 mm/s)
 
     def describe(self, linear: str) -> dict:
         return {"homed": "".join(a for a in linear if a in self.homed),
                 "fans": {str(k): v for k, v in sorted(self.fans.items())},
                 "babystep": dict(self.babystep), "message": self.message,
                 "relative": self.relative, "relative_e": self.relative_e,
-                "speed_factor": self.speed_factor, "extrude_factor": self.extrude_factor}
+                "speed_factor": self.speed_factor, "extrude_factor": self.extrude_factor,
+                "feed": self.feed}
 
     def update(self, word: str, raw: str, linear: str, fraction_fans: bool) -> None:
         """One sent line (``raw``: cleaned, its case kept) whose command ``word`` is TRACKED;
         ``fraction_fans``: the firmware reads an M106 S of 1 or less as a fraction (RRF)."""
+        if word in MOVES:     # most lines of a job: only an F is read, and only if there is one
+            feed = gcode_words.feed(raw)
+            if feed is not None and feed > 0:
+                self.feed = feed
+            return
         if word == "M117":
             self.message = gcode_words.split(raw)[1] or None
             return

@@ -26,6 +26,8 @@ def test_the_pause_state_takes_every_spelling_of_a_move(line, head, words):
     state.update(clean_line(line))
     assert state.position == {axis: words.get(axis) for axis in state.position}
     assert state.feed == words.get("F")
+    # the console feed's own read of F (the status's commanded feed)
+    assert gcode_words.feed(clean_line(line)) == words.get("F")
 
 
 def test_homing_one_axis_forgets_that_axis_alone():

@@ -121,11 +121,15 @@ async def _jogs(url: str) -> None:
                              "at X25 Y30")
         assert moved["gcode_move"]["absolute_coordinates"] is False
         assert await client.call("printer.gcode.script", {"script": "G90"}) == "ok"
-        # its jog button: relative for the one move, absolute again after
+        assert await client.call("printer.gcode.script", {"script": "G1 F4200"}) == "ok"
+        await _until(client, {"gcode_move": ["speed"]},
+                     lambda s: s["gcode_move"]["speed"] == 4200.0, "the feed at F4200")
+        # its jog button: relative for the one move at its own feed, then as before
         assert await client.call("printer.gcode.script", {"script": JOG}) == "ok"
         jogged = await _until(client, {"toolhead": ["position"], "gcode_move": None},
                               lambda s: s["toolhead"]["position"][0] == 35.0, "at X35")
         assert jogged["gcode_move"]["absolute_coordinates"] is True
+        assert jogged["gcode_move"]["speed"] == 4200.0
         # its babystep buttons and "clear"
         assert await client.call("printer.gcode.script",
                                  {"script": "SET_GCODE_OFFSET Z_ADJUST=+0.05 MOVE=1"}) == "ok"
