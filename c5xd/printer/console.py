@@ -20,7 +20,7 @@ subscribes to it.
 
 The feed also keeps what the lines sent so far have set and no report of the firmware tells
 (``commanded``: the axes homed, the fans, the babystep offsets, the display message, the modes,
-the speed and flow factors), since it is the one place every line to the firmware passes, a
+the feed, the speed and flow factors), since it is the one place every line to the firmware passes, a
 job's, a console's or the daemon's own. It is forgotten when the firmware starts afresh (a
 reconnect, an emergency stop: ``forget``), as the firmware forgets it.
 """
