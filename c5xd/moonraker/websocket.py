@@ -119,8 +119,10 @@ class Websockets:
         try:
             while not conn.ws.closed:
                 now = loop.time()
-                if now >= next_stat and conn.authed:
-                    await conn.send(notification("notify_proc_stat_update", self.proc_stats()))
+                if now >= next_stat:
+                    if conn.authed:   # a socket not yet authenticated is told nothing
+                        await conn.send(notification("notify_proc_stat_update",
+                                                     self.proc_stats()))
                     next_stat = now + PROC_STAT_PERIOD
                 if conn.wanted:
                     new = self.objects.snapshot(conn.wanted)
