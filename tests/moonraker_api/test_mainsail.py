@@ -3,7 +3,8 @@ of its own, so it is another origin) in headless Chromium against c5xd on its si
 against the real Moonraker: it connects (no "Cannot connect to Moonraker"), shows the printer
 standing by with its heaters and no "Missing configuration", answers ``M115`` in its console,
 prints a file started from its file list to "Complete", sets a heater from its temperature
-panel, homes and jogs from its toolhead panel; against c5xd also its pause, resume and cancel
+panel, homes and jogs from its toolhead panel, halts with its emergency stop and comes back
+with its "Firmware Restart"; against c5xd also its pause, resume and cancel
 buttons, and the page told when the printer's link is lost and when it is back.
 
 Every wait is for what the page shows (Playwright's waits), never a fixed time."""
@@ -238,5 +239,22 @@ def test_mainsails_heater_field_home_and_jog_buttons(browser, mainsail, served):
         field.press("Enter")
         wait_until(lambda: _objects(served, extruder=["target"]), "extruder off", 30,
                    until=lambda s: s["extruder"]["target"] == 0.0)
+    finally:
+        page.close()
+
+
+def test_mainsails_emergency_stop_and_firmware_restart(browser, mainsail, served):
+    """Its top bar's emergency stop halts the printer (Klipper's shutdown, said on the page),
+    and its "Firmware Restart" brings the printer back to its dashboard."""
+    page = _dashboard(browser, mainsail, served)
+    try:
+        page.get_by_text("EMERGENCY STOP").first.click()
+        page.get_by_text("SHUTDOWN", exact=False).first.wait_for(timeout=30000)
+        assert _objects(served, webhooks=["state"])["webhooks"]["state"] == "shutdown"
+        page.get_by_role("button", name="Firmware Restart").first.click()
+        page.get_by_text("Heater Bed").first.wait_for(timeout=90000)
+        wait_until(lambda: _objects(served, webhooks=["state"]), "ready again", 60,
+                   until=lambda s: s["webhooks"]["state"] == "ready")
+        assert "Standby" in page.inner_text("body")
     finally:
         page.close()
