@@ -14,7 +14,7 @@ one of three things:
 - **c5xd's own action**, which works mid-print too: ``PAUSE``, ``RESUME``, ``CANCEL_PRINT``
   (c5xd's pause, resume and cancel, as Mainsail's buttons call them), ``M112`` (the emergency
   stop), ``FIRMWARE_RESTART``/``RESTART`` (the printer reconnected), ``SDCARD_RESET_FILE``
-  (print_stats back to standby);
+  (print_stats back to standby), ``HELP`` (the commands, on the console as Klipper lists them);
 - **refused**, before any line of the script is sent, with a console line ``!! why``
   (``notify_gcode_response``, as Klipper says its errors) and the request's error: a heater,
   fan or state name the machine has not, a value out of range, what c5xd cannot do
@@ -57,6 +57,7 @@ KLIPPER_HELP = {
     "FIRMWARE_RESTART": "Reconnects to the printer (after an emergency stop)",
     "RESTART": "Reconnects to the printer (after an emergency stop)",
     "M112": "Emergency stop: halts the firmware at once",
+    "HELP": "Lists the commands a script may hold",
 }
 GCODE_HELP = {
     "G0": "Move", "G1": "Move", "G4": "Dwell", "G28": "Home axes", "G90": "Absolute positioning",
@@ -69,7 +70,7 @@ GCODE_HELP = {
     "M221": "Extrude factor (S percent)", "M400": "Wait for the moves to finish",
 }
 ACTIONS = frozenset({"PAUSE", "RESUME", "CANCEL_PRINT", "M112", "FIRMWARE_RESTART", "RESTART",
-                     "SDCARD_RESET_FILE"})
+                     "SDCARD_RESET_FILE", "HELP"})
 
 
 def help_texts(server: "Daemon") -> dict[str, str]:
@@ -272,6 +273,13 @@ class Commands:
                           f"{printer.connection_error or printer.connection}")
 
     _restart = _firmware_restart
+
+    async def _help(self) -> None:
+        """Klipper's HELP: the commands and their help, one console answer (Mainsail's console
+        tells its user to type it)."""
+        lines = ["Available extended commands:"]
+        lines += [f"{name:<10}: {text}" for name, text in help_texts(self.server).items()]
+        self.server.printer.feed.said("// " + "\n// ".join(lines))
 
     async def _sdcard_reset_file(self) -> None:
         if self.server.printer.run is not None:

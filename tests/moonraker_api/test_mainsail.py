@@ -133,6 +133,9 @@ def test_mainsail_connects_and_runs_m115(browser, mainsail, served):
         box.press("Enter")
         # the firmware's answer, in Mainsail's console (notify_gcode_response)
         page.get_by_text("FIRMWARE_NAME", exact=False).first.wait_for(timeout=30000)
+        box.fill("HELP")    # what its console says to type
+        box.press("Enter")
+        page.get_by_text("Available extended commands", exact=False).first.wait_for(timeout=30000)
     finally:
         page.close()
 

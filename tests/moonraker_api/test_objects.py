@@ -54,6 +54,12 @@ async def _objects(url: str) -> None:
         assert status["pause_resume"] == {"is_paused": False}
         assert status["display_status"]["progress"] == 0.0
         assert status["idle_timeout"]["state"] in ("Idle", "Ready")
+        # what Mainsail's console tells its user to type: the list, as one console answer
+        since = time.monotonic()
+        assert await client.call("printer.gcode.script", {"script": "HELP"}) == "ok"
+        listed = await client.wait_notification(
+            "notify_gcode_response", lambda p: "Available extended commands" in p[0], 10, since)
+        assert "SET_HEATER_TEMPERATURE" in listed[0]
     finally:
         await client.close()
 
