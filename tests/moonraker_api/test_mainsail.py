@@ -217,9 +217,9 @@ def _objects(served: Served, **objects) -> dict:
                         timeout=30).json()["result"]["status"]
 
 
-def test_mainsails_heater_field_home_and_jog_buttons(browser, mainsail, served):
-    """What its panels send (SET_HEATER_TEMPERATURE, G28, the SAVE/RESTORE_GCODE_STATE jog)
-    reaches the printer, the same on both servers."""
+def test_mainsails_heater_field_home_jog_and_babystep_buttons(browser, mainsail, served):
+    """What its panels send (SET_HEATER_TEMPERATURE, G28, the SAVE/RESTORE_GCODE_STATE jog,
+    SET_GCODE_OFFSET's babystep) reaches the printer, the same on both servers."""
     page = _dashboard(browser, mainsail, served)
     try:
         field = page.locator("tr", has_text="Extruder").first.locator("input").first
@@ -238,6 +238,10 @@ def test_mainsails_heater_field_home_and_jog_buttons(browser, mainsail, served):
                                             gcode_move=["absolute_coordinates"]),
                            "X at 10", 30, until=lambda s: s["toolhead"]["position"][0] == 10.0)
         assert moved["gcode_move"]["absolute_coordinates"] is True   # the jog's G91 undone
+        page.get_by_role("button", name="+0.05").first.click()     # its babystep up
+        wait_until(lambda: _objects(served, gcode_move=["homing_origin"]), "0.05 mm up", 30,
+                   until=lambda s: abs(s["gcode_move"]["homing_origin"][2] - 0.05) < 1e-9)
+        page.get_by_text("Z-Offset: 0.050", exact=False).first.wait_for(timeout=30000)
         field.fill("0")
         field.press("Enter")
         wait_until(lambda: _objects(served, extruder=["target"]), "extruder off", 30,
