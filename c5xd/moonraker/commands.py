@@ -95,7 +95,6 @@ class Action:
     run: Callable[[], Awaitable[None]]
 
 
-
 class Commands:
     def __init__(self, server: "Daemon", objects: Any):
         """``objects``: the PrinterObjects (objects.py, which reads this module's help)."""
@@ -131,7 +130,7 @@ class Commands:
 
     # -- one line ---------------------------------------------------------------------------
     def translate(self, line: str) -> "list[str] | Action":
-        head, rest = gcode_words.split(line)
+        head = gcode_words.command(line)
         if head in ACTIONS:
             return Action(line, getattr(self, "_" + head.lower()))
         if gcode_words.is_command(line):     # G, M and T codes: as typed
@@ -159,7 +158,8 @@ class Commands:
         except ValueError:
             raise Refused(f"Error on '{line}': unable to parse {name}={raw!r}") from None
         if value != value or (low is not None and value < low) or (high is not None and value > high):
-            span = f"{low:g} to {high:g}" if high is not None else f"at least {low:g}"
+            span = (f"{low:g} to {high:g}" if low is not None and high is not None
+                    else f"at least {low:g}" if low is not None else "a number")
             raise Refused(f"Error on '{line}': {name} must be {span} (got {raw})")
         return value
 

@@ -7,6 +7,8 @@ from __future__ import annotations
 import asyncio
 import time
 
+import pytest
+
 from tests.daemon.conftest import gcode_bytes, wait_status
 from .rpc_client import MAINSAIL, RpcClient
 
@@ -256,5 +258,48 @@ async def _pause_resume(d) -> None:
         assert await client.call("printer.gcode.script", {"script": "SDCARD_RESET_FILE"}) == "ok"
         cleared = await _status(client, print_stats=["state", "filename"])
         assert cleared["print_stats"] == {"state": "standby", "filename": ""}
+    finally:
+        await client.close()
+
+
+MARLIN_FAN = [("SET_FAN_SPEED FAN=fan SPEED=0.5", "M106 S128"),
+              ("SET_HEATER_TEMPERATURE HEATER=extruder1 TARGET=55", "M104 T1 S55"),
+              ("SET_GCODE_OFFSET Z_ADJUST=-0.02", "M290 Z-0.02"),
+              ("SET_DISPLAY_TEXT MSG=layer_two", "M117 layer_two"),
+              ("SET_FAN_SPEED FAN=fan SPEED=0", "M107")]
+RRF_FAN = [("SET_FAN_SPEED FAN=fan SPEED=0.5", "M106 P0 S0.5"), *MARLIN_FAN[1:]]
+
+
+@pytest.mark.parametrize("flavour,expected", [("rrf", RRF_FAN), ("marlin", MARLIN_FAN)])
+def test_each_flavour_gets_its_own_spelling(make_daemon, tmp_path, flavour, expected):
+    """What a Klipper command becomes is the firmware's spelling (the console's store shows
+    the lines sent), and the objects read it back in the firmware's sense (a fan of 0.5 is
+    128/255 to Marlin, S0.5 to RepRapFirmware)."""
+    from tests.daemon.conftest import REPO
+    machine = tmp_path / f"{flavour}.yaml"
+    text = (REPO / "config" / "e3d-toolchanger.yaml").read_text()
+    machine.write_text(text.replace("flavour: rrf ", f"flavour: {flavour} ", 1))
+    d = make_daemon(machine=str(machine))
+    d.wait_connected()
+    asyncio.run(_spellings(d, expected))
+
+
+async def _spellings(d, expected) -> None:
+    client = await RpcClient.connect(d.url)
+    try:
+        for script, line in expected:
+            assert await client.call("printer.gcode.script", {"script": script}) == "ok"
+            # (the store follows the console feed, which gathers its lines for up to 50 ms)
+            await client.call_until(
+                "server.gcode_store", {"count": 5},
+                lambda r: line in [e["message"] for e in r["gcode_store"] if e["type"] == "command"],
+                f"{line!r} on the console for {script!r}", 10)
+            if line.startswith("M106"):
+                status = await _until(client, {"fan": ["speed"]},
+                                      lambda s: s["fan"]["speed"] > 0, "the fan on")
+                assert abs(status["fan"]["speed"] - 0.5) < 0.005, status
+        done = await _status(client, display_status=["message"], gcode_move=["homing_origin"])
+        assert done["display_status"]["message"] == "layer_two"
+        assert abs(done["gcode_move"]["homing_origin"][2] + 0.02) < 1e-9
     finally:
         await client.close()
