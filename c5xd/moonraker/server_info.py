@@ -82,10 +82,11 @@ class ServerInfo:
     def _authenticate(self, params: dict, conn: Any) -> None:
         """identify's ``access_token`` or ``api_key`` (a browser's page cannot put a key on the
         upgrade request): a key c5xd takes makes the socket authenticated; a wrong one is a
-        401, as Moonraker answers it; none leaves it as it was."""
+        401, as Moonraker answers it; none leaves it as it was. As in Moonraker, a token is
+        checked always, an API key only on a socket not yet authenticated."""
         for name in ("access_token", "api_key"):
             key = params.get(name)
-            if key is None:
+            if key is None or (name == "api_key" and conn.authed):
                 continue
             if not isinstance(key, str) or self.server.authorizer.user_for(key) is None:
                 raise RpcError(401, f"Invalid {name}")
