@@ -14,8 +14,9 @@ controls), ``commands`` (Klipper's text commands for the machine's firmware), ``
 (Klipper's ``configfile`` object from the machine YAML), ``machine`` (``machine.system_info``, ``proc_stats``), ``database``
 (``server.database.*``, in our SQLite), ``stores`` (``server.temperature_store``,
 ``gcode_store``, the console feed ``notify_gcode_response``). They keep no
-state of their own but each connection's subscription and the last printed job (print_stats
-after a print), which the jobs' events set.
+state of their own but each connection's subscription (and whether it is authenticated), the
+last printed job (print_stats after a print), which the jobs' events set, and the modes
+``SAVE_GCODE_STATE`` saved.
 """
 from __future__ import annotations
 
