@@ -37,6 +37,9 @@ class Authorizer:
         self.configured = config.configured
         # further key checks (granted application keys), each ``key -> its user, or None``
         self.key_checks: list[Callable[[str], str | None]] = []
+        # credentials other than a key, each ``request -> its user, or None``: Moonraker's
+        # one-shot tokens (c5xd/moonraker/access.py), which stand in for the key on one request
+        self.request_checks: list[Callable[[web.Request], str | None]] = []
 
     def _peer(self, request: web.Request):
         try:
@@ -57,6 +60,10 @@ class Authorizer:
         if request.path in OPEN_PATHS or request.path.startswith(OPEN_ANY_METHOD) or (
                 request.method == "GET" and request.path.startswith(OPEN_PREFIXES)):
             return None
+        for found in self.request_checks:
+            if (user := found(request)) is not None:
+                request[USER] = user
+                return None
         return self.decide(request)
 
     def decide(self, request: web.Request) -> web.Response | None:

@@ -9,12 +9,17 @@ each method's HTTP twin, Moonraker's error codes), ``websocket`` (``/websocket``
 subscriptions, notifications), ``objects`` (Klipper's printer objects from our printer's
 state), ``status`` (``printer.objects.*``), ``server_info`` (``server.info``, ``server.config``,
 ``printer.info``, ``server.connection.identify``, ``server.webcams.list``), ``files`` (the
-``gcodes`` root: our G-code jobs), ``gcode`` (``printer.gcode.script`` through the console, print
+``gcodes`` root: our G-code jobs, their metadata; ``thumbnails`` their preview images),
+``upload`` (``/server/files/upload``, through OctoPrint's upload path), ``download`` (the file
+route), ``access`` (``access.oneshot_token``), ``file_ops`` (delete, move, copy, folders),
+``filelist`` (``notify_filelist_changed``), ``history`` (``server.history.*`` from the job
+store, ``notify_history_changed``), ``gcode`` (``printer.gcode.script`` through the console, print
 controls), ``machine`` (``machine.system_info``, ``proc_stats``), ``database``
 (``server.database.*``, in our SQLite), ``stores`` (``server.temperature_store``,
 ``gcode_store``, the console feed ``notify_gcode_response``). They keep no
-state of their own but each connection's subscription and the last printed job (print_stats
-after a print), which the jobs' events set.
+state of their own but each connection's subscription, the last printed job (print_stats
+after a print), which the jobs' events set, the one-shot tokens in flight and the file list
+last told to the sockets.
 """
 from __future__ import annotations
 
@@ -27,8 +32,13 @@ if TYPE_CHECKING:
 
 class MoonrakerApi:
     def __init__(self, server: "Daemon"):
+        from .access import OneshotTokens
         from .database import Database
+        from .download import Downloads
+        from .file_ops import FileOps
+        from .filelist import FileList
         from .files import FileManager
+        from .history import History
         from .gcode import GcodeApi
         from .machine import MachineInfo
         from .objects import PrinterObjects
@@ -36,6 +46,7 @@ class MoonrakerApi:
         from .server_info import ServerInfo
         from .status import StatusApi
         from .stores import Stores
+        from .upload import MoonrakerUpload
         from .websocket import Websockets
         self.server = server
         self.rpc = Registry(server)
@@ -44,6 +55,13 @@ class MoonrakerApi:
         self.server_info = ServerInfo(server, self.rpc, self.websockets)
         self.status = StatusApi(server, self.rpc, self.objects)
         self.files = FileManager(server, self.rpc)
+        self.filelist = FileList(server, self.websockets)
+        self.files.on_estimated = self.filelist.modified
+        self.file_ops = FileOps(server, self.rpc, self.filelist)
+        self.upload = MoonrakerUpload(server, self.files, self.filelist)
+        self.downloads = Downloads(server, self.files, self.file_ops)
+        self.access = OneshotTokens(server, self.rpc)
+        self.history = History(server, self.rpc, self.files, self.websockets)
         self.gcode = GcodeApi(server, self.rpc)
         self.machine = MachineInfo(server, self.rpc, self.websockets)
         self.database = Database(server, self.rpc)
@@ -53,8 +71,11 @@ class MoonrakerApi:
     async def start(self) -> None:
         self._jobs_task = asyncio.get_running_loop().create_task(self._follow())
         await self.stores.start()
+        await self.filelist.start()
 
     async def stop(self) -> None:
+        await self.history.stop()
+        await self.filelist.stop()
         await self.stores.stop()
         if self._jobs_task is not None:
             self._jobs_task.cancel()

@@ -1,16 +1,29 @@
-"""Moonraker's file manager, as far as the ``gcodes`` root: c5xd's G-code jobs.
+"""Moonraker's file manager, as far as the ``gcodes`` root: c5xd's G-code jobs (listing, one
+folder, metadata). Uploads, downloads and the changes (delete, move, copy, folders) have their
+own modules (upload.py, download.py, file_ops.py); filelist.py tells the sockets of changes.
 
 A path is the one OctoPrint's door gives the same job (c5xd/octoprint/files.py: an upload keeps
 its path, c5xd's own jobs appear under ``c5xd/<name>-<id>.gcode``), so a file shows under one
 name whichever front end looks; a conformal job appears once it is sliced to G-code. Only the
 ``gcodes`` root exists.
+
+Metadata carries c5xd's own figures where it has them: ``estimated_time`` and
+``filament_total`` from the firmware's motion planner over the file (c5xd/printer/progress.py,
+planned once per file in a worker, the first ``metadata`` asking for it; until then the
+slicer's own figures from its comments, and ``notify_filelist_changed`` ``modify_file`` says
+when the planner's are in), and the slicer's preview images as ``thumbnails``.
 """
 from __future__ import annotations
 
+import asyncio
+import logging
 import shutil
 from typing import TYPE_CHECKING, Any
 
+from . import thumbnails
 from .rpc import RpcError
+
+log = logging.getLogger("c5xd.moonraker")
 
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
@@ -29,9 +42,19 @@ def job_path(server: "Daemon", job: dict) -> str | None:
     return octo_files(server).path_of(job)
 
 
+def clean_path(value: Any, what: str = "filename") -> str:
+    """A file's path in the gcodes root as a client gives it (``gcodes/`` or a slash in front,
+    or neither)."""
+    if not isinstance(value, str) or not value.strip("/"):
+        raise RpcError(-32602, f"Invalid params: '{what}' must be a path in the gcodes root")
+    return value.strip("/").removeprefix("gcodes/")
+
+
 class FileManager:
     def __init__(self, server: "Daemon", rpc: "Registry"):
         self.server = server
+        self._planning: dict[str, asyncio.Task] = {}   # job id -> the planner on its file
+        self.on_estimated = None   # called with a path once its planner figures are in
         rpc.method("server.files.list", self.list_files, ("GET", "/server/files/list"),
                    summary="every G-code job of the gcodes root, as {path, modified, size, "
                            "permissions}",
@@ -50,6 +73,11 @@ class FileManager:
                                         "description": "the file's path in the gcodes root"}})
         rpc.method("server.files.roots", self.roots, ("GET", "/server/files/roots"),
                    summary="the registered roots (gcodes)")
+        rpc.method("server.files.thumbnails", self.list_thumbnails,
+                   ("GET", "/server/files/thumbnails"),
+                   summary="a file's preview images (its slicer's), with their paths",
+                   params={"filename": {"type": "string", "pattern": "[^/]", "required": True,
+                                        "description": "the file's path in the gcodes root"}})
 
     @staticmethod
     def check_root(params: dict) -> str:
@@ -102,28 +130,79 @@ class FileManager:
                 "root_info": {"name": root, "permissions": "rw"}}
 
     async def metadata(self, params: dict, conn: Any) -> dict:
-        path = params.get("filename")
-        if not isinstance(path, str) or not path.strip("/"):
-            raise RpcError(-32602, "Invalid params: 'filename' must be a path in the gcodes root")
-        path = path.strip("/").removeprefix("gcodes/")
+        path = clean_path(params.get("filename"))
         files = octo_files(self.server)
         jobs = files.index().get(path)
         if not jobs:
             raise RpcError(404, f"Metadata not available for <{path}>")   # Moonraker's words
-        stat = files.gcode_path(jobs[0]).stat()
-        # the slicer's own figures, as the file states them (c5xd/octoprint/analysis.py)
-        analysed = files.analysis(jobs[0])
+        return await self.describe(path, jobs)
+
+    async def describe(self, path: str, jobs: list[dict]) -> dict:
+        """Moonraker's metadata of the file at ``path`` (``jobs``: those holding it, newest
+        first)."""
+        files = octo_files(self.server)
+        job = jobs[0]
+        gcode = files.gcode_path(job)
+        stat = gcode.stat()
         printed = [j for j in jobs if j.get("started")]
         out: dict[str, Any] = {"filename": path, "size": stat.st_size,
                                "modified": round(stat.st_mtime, 3), "file_processors": [],
-                               "thumbnails": [],
                                "print_start_time": printed[0]["started"] if printed else None,
                                "job_id": printed[0]["id"] if printed else None}
-        if analysed.get("estimatedPrintTime") is not None:
+        planned = self.planned(job, path)
+        # the slicer's own figures, as the file states them (c5xd/octoprint/analysis.py), where
+        # the planner has not been over the file yet
+        analysed = files.analysis(job)
+        if planned is not None:
+            out["estimated_time"] = planned["seconds"]
+        elif analysed.get("estimatedPrintTime") is not None:
             out["estimated_time"] = analysed["estimatedPrintTime"]
-        if analysed.get("filament"):
+        if planned is not None and planned["filament_mm"] > 0:
+            out["filament_total"] = planned["filament_mm"]
+        elif analysed.get("filament"):
             out["filament_total"] = round(sum(t["length"] for t in analysed["filament"].values()), 2)
+        material = (job.get("settings") or {}).get("material")
+        if material:
+            out["filament_name"] = material
+        out["thumbnails"] = thumbnails.listed(path, await self.pictures(job))
         return out
+
+    def planned(self, job: dict, path: str) -> dict | None:
+        """The planner's figures of the job's file if they are in; else None, and they are
+        asked for (once): ``on_estimated(path)`` when they are."""
+        found = self.server.progress.known_estimate(job["id"])
+        if found is None and job["id"] not in self._planning:
+            self._planning[job["id"]] = asyncio.ensure_future(self._plan(job["id"], path))
+        return found
+
+    async def _plan(self, job_id: str, path: str) -> None:
+        try:
+            found = await self.server.progress.file_estimate(job_id)
+        finally:
+            self._planning.pop(job_id, None)
+        if found is not None and self.on_estimated is not None:
+            await self.on_estimated(path)
+
+    async def pictures(self, job: dict) -> list[dict]:
+        """The job's preview images (decoded once, in a thread: the G-code's first MiB)."""
+        files = octo_files(self.server)
+        try:
+            return await asyncio.to_thread(thumbnails.extract, files.gcode_path(job),
+                                           self.server.storage.job_dir(job["id"]))
+        except OSError as exc:   # the job went meanwhile
+            log.warning("thumbnails of job %s: %s", job["id"], exc)
+            return []
+
+    async def list_thumbnails(self, params: dict, conn: Any) -> list[dict]:
+        path = clean_path(params.get("filename"))
+        jobs = octo_files(self.server).index().get(path)
+        if not jobs:
+            return []    # Moonraker: no metadata, no thumbnails
+        folder = path.rpartition("/")[0]
+        return [{"width": t["width"], "height": t["height"], "size": t["size"],
+                 "thumbnail_path": f"{folder}/{t['relative_path']}" if folder
+                 else t["relative_path"]}
+                for t in thumbnails.listed(path, await self.pictures(jobs[0]))]
 
     async def roots(self, params: dict, conn: Any) -> list[dict]:
         return [{"name": "gcodes", "path": str(self.server.storage.jobs_dir),

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Awaitable, Callable
 
@@ -24,6 +25,14 @@ if TYPE_CHECKING:
 log = logging.getLogger("c5xd.moonraker")
 TAG = "moonraker"
 Method = Callable[[dict, Any], Awaitable[Any]]   # (params, the websocket connection or None)
+# the HTTP request an HTTP twin answers (a websocket method has its connection's upgrade
+# request): for the few methods that need who asked, from where (access.oneshot_token)
+http_request: ContextVar[web.Request | None] = ContextVar("moonraker_http_request", default=None)
+
+
+def caller(conn: Any) -> web.Request | None:
+    """The request behind a call: the HTTP twin's, or the websocket's upgrade request."""
+    return conn.request if conn is not None else http_request.get()
 
 
 class RpcError(Exception):
@@ -31,6 +40,13 @@ class RpcError(Exception):
         super().__init__(message)
         self.code = code
         self.message = message
+
+
+def http_error(exc: RpcError) -> ApiError:
+    """A method's failure as its HTTP twin answers it: the status it named, -32601 a 404, the
+    other JSON-RPC codes a 400."""
+    status = exc.code if exc.code > 0 else 404 if exc.code == -32601 else 400
+    return ApiError(status, str(status), exc.message)
 
 
 def invalid_params(message: str) -> RpcError:
@@ -68,11 +84,11 @@ class Registry:
             if request.method != "GET" and request.can_read_body:
                 from c5xd.http.bodies import json_body
                 params.update(await json_body(request))
+            http_request.set(request)   # this handler's task's own context
             try:
                 result = await handler(params, None)
             except RpcError as exc:
-                status = exc.code if exc.code > 0 else 404 if exc.code == -32601 else 400
-                raise ApiError(status, str(status), exc.message) from None
+                raise http_error(exc) from None
             return web.json_response({"result": result})
         serve.__name__ = name.replace(".", "_")
         return serve

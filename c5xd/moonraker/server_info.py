@@ -28,7 +28,7 @@ API_VERSION = (1, 5, 0)
 # release this API matches, then who really answers
 MOONRAKER_VERSION = f"v0.9.3-c5xd-{__version__}"
 COMPONENTS = ["klippy_apis", "file_manager", "proc_stats", "websockets", "database", "machine",
-              "webcam"]
+              "webcam", "history"]     # Mainsail shows its history panel only with "history"
 CLIENT_TYPES = ("web", "mobile", "desktop", "display", "bot", "agent", "other")
 
 

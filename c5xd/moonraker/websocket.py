@@ -31,8 +31,9 @@ _ids = itertools.count(int(time.time() * 1000) % 1_000_000_000)
 
 
 class Connection:
-    def __init__(self, ws: web.WebSocketResponse):
+    def __init__(self, ws: web.WebSocketResponse, request: web.Request):
         self.ws = ws
+        self.request = request     # the upgrade request: who connected, from where
         self.id = next(_ids)
         self.identity: dict | None = None
         self.wanted: dict[str, list[str] | None] = {}
@@ -72,7 +73,7 @@ class Websockets:
     async def handle(self, request: web.Request) -> web.WebSocketResponse:
         ws = web.WebSocketResponse(heartbeat=None, max_msg_size=4 * 1024 * 1024)
         await ws.prepare(request)
-        conn = Connection(ws)
+        conn = Connection(ws, request)
         self.open.add(conn)
         pusher = asyncio.ensure_future(self._push(conn))
         answering: set[asyncio.Task] = set()

@@ -189,6 +189,11 @@ class Files:
         """The job to print for this file: itself while it waits, else a fresh copy."""
         if job["state"] in ("queued", "slicing", "ready"):
             return job
+        return await self.duplicate(job, self.path_of(job))
+
+    async def duplicate(self, job: dict, path: str) -> dict:
+        """A new stored job with ``job``'s G-code, the file at ``path`` (a reprint's fresh copy
+        at the same path, or a copy elsewhere)."""
         jobs = self.server.jobs
         staged = jobs.staging_dir()
         staged.mkdir(parents=True)
@@ -197,12 +202,29 @@ class Files:
             await asyncio.to_thread(shutil.copyfile, self.gcode_path(job),
                                     staged / self.gcode_path(job).name)
             sources = dict(job.get("sources") or {})
-            if not (sources.get("octoprint") or {}).get("path"):
-                sources["octoprint"] = {"path": self.path_of(job)}
+            sources["octoprint"] = {**(sources.get("octoprint") or {}), "path": path}
             return jobs.create("gcode", job["name"], staged, {}, sources, store=True)
         except BaseException:
             shutil.rmtree(staged, ignore_errors=True)
             raise
+
+    def move(self, jobs: list[dict], path: str) -> None:
+        """The file these jobs hold (its prints' records too) is at ``path`` from now on."""
+        for job in jobs:
+            sources = dict(job.get("sources") or {})
+            sources["octoprint"] = {**(sources.get("octoprint") or {}), "path": path}
+            self.server.storage.update_job(job["id"], sources=sources)
+
+    def under(self, folder: str) -> dict[str, list[dict]]:
+        """The files in ``folder`` and the folders below it, each with its jobs."""
+        return {p: jobs for p, jobs in self.index().items() if p.startswith(folder + "/")}
+
+    async def remove_jobs(self, doomed: list[dict]) -> None:
+        """Remove a file's (or a folder's) jobs; the store refuses one that started printing
+        since the caller looked (409)."""
+        for job in doomed:
+            await self.server.jobs.remove(job["id"])
+            self._analysis.pop(job["id"], None)
 
     async def select_and_print(self, job: dict, start: bool) -> tuple[dict, bool]:
         """Select a file's job and, if asked, print it; (the job, whether it started)."""
@@ -253,12 +275,10 @@ class Files:
         if doomed is None:
             if path == C5XD_FOLDER:
                 raise conflict("c5xd's own jobs are removed one by one (or DELETE /api/jobs/{id})")
-            doomed = [j for p, jobs in index.items() if p.startswith(path + "/") for j in jobs]
+            doomed = [j for jobs in self.under(path).values() for j in jobs]
             if not doomed:
                 raise not_found(f"no file or folder {path!r}")
         if any(j["state"] in ACTIVE for j in doomed):
             raise conflict("Trying to delete a file that is currently being printed")
-        for job in doomed:
-            await self.server.jobs.remove(job["id"])   # refused if it started meanwhile
-            self._analysis.pop(job["id"], None)
+        await self.remove_jobs(doomed)
         return no_content()

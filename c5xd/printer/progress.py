@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import asyncio
 import itertools
+import json
 import logging
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -40,6 +41,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("c5xd.printer.progress")
 
 TABLE = "timetable.npy"
+ESTIMATE = "estimate.json"   # the file's planned seconds and filament, for its metadata
 
 
 def command_seconds(path: str | Path, machine, limit: int | None = None
@@ -53,6 +55,12 @@ def command_seconds(path: str | Path, machine, limit: int | None = None
     model; its flavour's motion planner, kinematics/motion.py): each move's speed profile with
     look-ahead and junction speeds, every axis held to its max speed and acceleration, G93
     inverse time, G4 dwells, and the queue emptied where the firmware waits."""
+    per, marks, _ = _command_moves(path, machine, limit)
+    return per, marks
+
+
+def _command_moves(path: str | Path, machine, limit: int | None = None):
+    """:func:`command_seconds` and the moves it planned (kinematics/gcode_moves.py)."""
     marks: list[tuple[int, float]] = []      # (command index, seconds remaining there)
 
     def commands():
@@ -69,8 +77,8 @@ def command_seconds(path: str | Path, machine, limit: int | None = None
                 yield cmd
 
     count = [0]
-    per = gcode_seconds(itertools.islice(commands(), limit), machine)[0]
-    return np.asarray(per, dtype=np.float64), marks
+    per, moves, _ = gcode_seconds(itertools.islice(commands(), limit), machine)
+    return np.asarray(per, dtype=np.float64), marks, moves
 
 
 def planned_seconds(path: str | Path, machine) -> tuple[np.ndarray, bool]:
@@ -87,6 +95,16 @@ def planned_timetable(path: str | Path, machine) -> tuple[np.ndarray, bool, np.n
     planned = np.cumsum(per)
     shaped, marked = _shaped(planned, marks)
     return shaped, marked, planned
+
+
+def planned_figures(path: str | Path, machine) -> tuple[np.ndarray, bool, np.ndarray, float]:
+    """:func:`planned_timetable` and the filament the file feeds (mm of E: the sum of every
+    move's E change, retractions netted out), from the one planner pass."""
+    per, marks, moves = _command_moves(path, machine)
+    planned = np.cumsum(per)
+    shaped, marked = _shaped(planned, marks)
+    filament = float(moves.delta[:, -1].sum()) if len(moves.delta) else 0.0   # E is last
+    return shaped, marked, planned, filament
 
 
 def _shaped(planned: np.ndarray, marks: list[tuple[int, float]]) -> tuple[np.ndarray, bool]:
@@ -113,6 +131,7 @@ class ProgressModel:
         self.planned: dict[str, np.ndarray] = {}   # job id -> cumulative s, the moves' own
         self._pool: ProcessPoolExecutor | None = None
         self._building: dict[str, asyncio.Task] = {}
+        self._estimating: dict[str, asyncio.Future] = {}
         server.bus.subscribe("job:state_changed", self._job_changed)
 
     @property
@@ -122,7 +141,7 @@ class ProgressModel:
         return 1.0 / cfg.simulator.speed if cfg.simulate else 1.0
 
     async def stop(self) -> None:
-        for task in self._building.values():
+        for task in [*self._building.values(), *self._estimating.values()]:
             task.cancel()
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)
@@ -135,36 +154,79 @@ class ProgressModel:
             self.planned.pop(id, None)
 
     async def _build(self, job_id: str) -> None:
-        from c5xd.jobs.files import FILES
         try:
-            folder = self.server.storage.job_dir(job_id)
-            gcode, cached = folder / FILES["gcode"], folder / TABLE
-            data = None
-            if cached.exists() and cached.stat().st_mtime >= gcode.stat().st_mtime:
-                data = await asyncio.to_thread(np.load, cached)
-                if data.ndim != 2:      # a table from before it kept the moves' own times
-                    data = None
-            if data is not None:
-                table, source = data[0, :-1], ("m73" if data[0, -1] else "planned")
-                planned = data[1, :-1]
-            else:
-                from c5xd.jobs.workers import batch_pool, in_pool
-                if self._pool is None:
-                    self._pool = batch_pool()
-                machine = self.server.machine.shared()
-                # the first print's submit starts the worker: off the loop, which it held for
-                # 2.7-3.0 s (the forkserver still importing) at a print's start under load
-                table, marked, planned = await in_pool(self._pool, planned_timetable,
-                                                       str(gcode), machine)
-                source = "m73" if marked else "planned"
-                await asyncio.to_thread(np.save, cached, np.stack(
-                    [np.append(table, float(marked)), np.append(planned, 0.0)]))
+            table, source, planned = await self._table(job_id)
             self.tables[job_id] = (table, source)
             self.planned[job_id] = planned
         except Exception as exc:   # no estimate: progress by lines, time left unknown
             log.warning("no time estimate for job %s: %s", job_id, exc)
         finally:
             self._building.pop(job_id, None)
+
+    async def _table(self, job_id: str) -> tuple[np.ndarray, str, np.ndarray]:
+        """The job's table from its cache beside the G-code, else planned in a worker (which
+        writes the cache and the file's summary, :data:`ESTIMATE`)."""
+        from c5xd.jobs.files import FILES
+        folder = self.server.storage.job_dir(job_id)
+        gcode, cached = folder / FILES["gcode"], folder / TABLE
+        if cached.exists() and cached.stat().st_mtime >= gcode.stat().st_mtime:
+            data = await asyncio.to_thread(np.load, cached)
+            if data.ndim == 2:      # not a table from before it kept the moves' own times
+                return data[0, :-1], ("m73" if data[0, -1] else "planned"), data[1, :-1]
+        table, marked, planned = await self._plan(job_id)
+        return table, ("m73" if marked else "planned"), planned
+
+    async def _plan(self, job_id: str) -> tuple[np.ndarray, bool, np.ndarray]:
+        from c5xd.jobs.files import FILES
+        from c5xd.jobs.workers import batch_pool, in_pool
+        folder = self.server.storage.job_dir(job_id)
+        if self._pool is None:
+            self._pool = batch_pool()
+        machine = self.server.machine.shared()
+        # the first print's submit starts the worker: off the loop, which it held for
+        # 2.7-3.0 s (the forkserver still importing) at a print's start under load
+        table, marked, planned, filament = await in_pool(
+            self._pool, planned_figures, str(folder / FILES["gcode"]), machine)
+        await asyncio.to_thread(np.save, folder / TABLE, np.stack(
+            [np.append(table, float(marked)), np.append(planned, 0.0)]))
+        summary = {"seconds": float(table[-1]) if len(table) else 0.0,
+                   "estimate": "m73" if marked else "planned",
+                   "filament_mm": round(filament, 2), "commands": int(len(table))}
+        await asyncio.to_thread((folder / ESTIMATE).write_text, json.dumps(summary))
+        return table, marked, planned
+
+    def known_estimate(self, job_id: str) -> dict | None:
+        """A job's G-code as the planner sees it before it prints (what Moonraker's file
+        metadata shows), if it has been planned since the file last changed: ``seconds`` the
+        whole job in the machine's time (the simulator's speed counted, as :meth:`figures`),
+        ``filament_mm``, ``estimate`` (m73 or planned). A few hundred bytes read."""
+        from c5xd.jobs.files import FILES
+        folder = self.server.storage.job_dir(job_id)
+        try:
+            if (folder / ESTIMATE).stat().st_mtime < (folder / FILES["gcode"]).stat().st_mtime:
+                return None
+            found = json.loads((folder / ESTIMATE).read_text())
+            return {"seconds": round(found["seconds"] * self.speed, 1),
+                    "filament_mm": found["filament_mm"], "estimate": found["estimate"]}
+        except (OSError, ValueError, KeyError):
+            return None     # not planned yet (or the job went)
+
+    async def file_estimate(self, job_id: str) -> dict | None:
+        """:meth:`known_estimate`, planned first if need be (once per file, in a worker: the
+        same run that gives the print's table); None when the file cannot be planned."""
+        if (found := self.known_estimate(job_id)) is not None:
+            return found
+        building = self._estimating.get(job_id)
+        if building is None:
+            building = asyncio.ensure_future(self._plan(job_id))
+            self._estimating[job_id] = building
+            building.add_done_callback(lambda _: self._estimating.pop(job_id, None))
+        try:
+            await asyncio.shield(building)
+        except Exception as exc:   # gone meanwhile, or the planner's complaint: no estimate
+            log.warning("no time estimate for job %s's file: %s", job_id, exc)
+            return None
+        return self.known_estimate(job_id)
 
     async def motion_seconds(self, job_id: str, total: int, timeout: float = 600.0
                              ) -> np.ndarray | None:

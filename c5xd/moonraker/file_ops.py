@@ -1,0 +1,197 @@
+"""Changes to the gcodes root: ``server.files.delete_file``, ``move``, ``copy``,
+``post_directory`` and ``delete_directory``, in our namespace (c5xd's jobs; files.py).
+
+- **delete_file**: the file's jobs go (the waiting one and the records of its earlier prints,
+  as OctoPrint's door deletes a file); a file printing now is refused with Moonraker's 403
+  "File currently in use".
+- **move**: the file (a folder: every file in it) is at the new path from now on, its earlier
+  prints' records with it; a waiting file at the destination is replaced, as Moonraker
+  overwrites it; a printing source or destination is refused (403). A destination that is a
+  folder takes the file under its own name. The new name must be G-code (.gcode, .gco, .g):
+  anything else would leave the root.
+- **copy**: a new stored job with the same G-code at the destination (a folder: each file).
+- **folders** are the common paths of their files, as in OctoPrint's door: one exists while a
+  file is in it, so ``post_directory`` is refused, saying so (upload a file with ``path``, or
+  move one into the folder, to make one); ``delete_directory`` deletes a folder's files with
+  ``force`` (Moonraker's rule for a folder that is not empty), never one printing, and not
+  ``c5xd/``, whose jobs are c5xd's own (removed one by one through its API).
+
+Each answers Moonraker's ``{"item", "action"}`` (``source_item`` for a move) and is told to
+every socket as ``notify_filelist_changed`` (filelist.py).
+"""
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from c5xd.http.uploads import safe_name
+from c5xd.jobs.store import ACTIVE
+from .files import clean_path, octo_files
+from .rpc import RpcError, invalid_params
+
+if TYPE_CHECKING:
+    from c5xd.daemon import Daemon
+    from .filelist import FileList
+    from .rpc import Registry
+
+GCODE_TYPES = (".gcode", ".gco", ".g")
+IN_USE = "File currently in use"      # Moonraker's words, with its 403
+
+
+def root_path(value: Any, what: str) -> str:
+    """A path of a request (``gcodes/...``) -> the path in the gcodes root ('' for the root
+    itself); another root is Moonraker's 400."""
+    if not isinstance(value, str) or not value.strip("/"):
+        raise invalid_params(f"'{what}' must be a path such as gcodes/<file>")
+    parts = [p for p in value.strip("/").split("/") if p]
+    if parts[0] != "gcodes":
+        raise RpcError(400, f"Invalid root path ({parts[0]}): c5xd has the gcodes root only")
+    rest = parts[1:]
+    if any(p in (".", "..") for p in rest):
+        raise RpcError(400, f"Invalid path request, '{value}' is outside root 'gcodes'")
+    for p in rest:
+        safe_name(p, what)      # control characters: a 400 naming them
+    return "/".join(rest)
+
+
+class FileOps:
+    def __init__(self, server: "Daemon", rpc: "Registry", filelist: "FileList"):
+        self.server = server
+        self.filelist = filelist
+        path_param = {"type": "string", "pattern": "^/?gcodes/", "required": True}
+        rpc.method("server.files.delete_file", self.delete_file,
+                   summary="delete a file of the gcodes root (its jobs); 403 while it prints "
+                           "(HTTP: DELETE /server/files/gcodes/<path>)")
+        rpc.method("server.files.move", self.move, ("POST", "/server/files/move"),
+                   summary="move or rename a file or folder of the gcodes root",
+                   params={"source": {**path_param, "description": "gcodes/<path>"},
+                           "dest": {**path_param, "description": "gcodes/<new path>, or a "
+                                                                 "folder to move it into"}})
+        rpc.method("server.files.copy", self.copy, ("POST", "/server/files/copy"),
+                   summary="copy a file or folder of the gcodes root (a new stored job each)",
+                   params={"source": {**path_param, "description": "gcodes/<path>"},
+                           "dest": {**path_param, "description": "gcodes/<new path>"}})
+        rpc.method("server.files.post_directory", self.post_directory,
+                   ("POST", "/server/files/directory"),
+                   summary="refused: a folder of the gcodes root exists while a file is in it",
+                   params={"path": {**path_param, "description": "gcodes/<folder>"}})
+        rpc.method("server.files.delete_directory", self.delete_directory,
+                   ("DELETE", "/server/files/directory"),
+                   summary="delete a folder of the gcodes root with its files (force=true)",
+                   params={"path": {**path_param, "description": "gcodes/<folder>"},
+                           "force": {"type": "boolean", "description": "true: with its files "
+                                     "(a folder holds files, or it is not there)"}})
+
+    def _check_free(self, jobs: list[dict]) -> None:
+        if any(j["state"] in ACTIVE for j in jobs):
+            raise RpcError(403, IN_USE)
+
+    # -- files ----------------------------------------------------------------------------
+    async def delete_file(self, params: dict, conn: Any) -> dict:
+        path = root_path(params.get("path"), "path")
+        files = octo_files(self.server)
+        jobs = files.index().get(path)
+        if not jobs:
+            raise RpcError(400, f"Invalid file path: gcodes/{path}")   # Moonraker's words
+        self._check_free(jobs)
+        note = self.filelist.note("delete_file", path)
+        async with self.filelist.change([note]):
+            await files.remove_jobs(jobs)
+        return {"item": dict(note["item"]), "action": "delete_file"}
+
+    def _sources(self, params: dict) -> tuple[str, str, dict[str, list[dict]], bool]:
+        """(source, destination, the files moved or copied: {path: jobs}, whether the source
+        is a folder), the destination's folder form resolved."""
+        source = root_path(params.get("source"), "source")
+        dest = root_path(params.get("dest"), "dest")
+        if not source:
+            raise RpcError(400, "Cannot move or copy the root folder")
+        files = octo_files(self.server)
+        index = files.index()
+        if source in index:
+            found, is_dir = {source: index[source]}, False
+        else:
+            found, is_dir = files.under(source), True
+            if not found:
+                raise RpcError(400, f"File gcodes/{source} does not exist")
+        dest_is_dir = not dest or any(p.startswith(dest + "/") for p in index)
+        if dest_is_dir:       # into a folder, under its own name (shutil.move's rule)
+            dest = "/".join(filter(None, [dest, source.rsplit("/", 1)[-1]]))
+        if dest == source or (is_dir and dest.startswith(source + "/")):
+            raise RpcError(400, f"Cannot move or copy gcodes/{source} onto itself")
+        return source, dest, found, is_dir
+
+    @staticmethod
+    def _target(path: str, source: str, dest: str) -> str:
+        return dest + path[len(source):]
+
+    def _check_targets(self, targets: list[str], index: dict) -> list[dict]:
+        """The jobs the destinations replace (a 403 if one prints, a 400 for a name that is
+        not G-code)."""
+        replaced = []
+        for target in targets:
+            if not target.lower().endswith(GCODE_TYPES):
+                raise RpcError(400, f"gcodes/{target}: not a G-code file name (.gcode, .gco, "
+                                    f".g): it would leave the gcodes root")
+            replaced += index.get(target, [])
+        self._check_free(replaced)
+        return replaced
+
+    async def move(self, params: dict, conn: Any) -> dict:
+        source, dest, found, is_dir = self._sources(params)
+        files = octo_files(self.server)
+        self._check_free([j for jobs in found.values() for j in jobs])
+        moves = {p: self._target(p, source, dest) for p in found}
+        replaced = self._check_targets(list(moves.values()), files.index())
+        note = self.filelist.note("move_dir" if is_dir else "move_file", dest, source, is_dir)
+        note["_covers"] = [*moves, *moves.values()]
+        async with self.filelist.change([note]):
+            await files.remove_jobs(replaced)
+            for path, jobs in found.items():
+                files.move(jobs, moves[path])
+        return {"item": {k: v for k, v in note["item"].items()},
+                "source_item": note["source_item"], "action": note["action"]}
+
+    async def copy(self, params: dict, conn: Any) -> dict:
+        source, dest, found, is_dir = self._sources(params)
+        files = octo_files(self.server)
+        copies = {p: self._target(p, source, dest) for p in found}
+        replaced = self._check_targets(list(copies.values()), files.index())
+        exists = any(files.index().get(t) for t in copies.values())
+        action = "create_dir" if is_dir else "modify_file" if exists else "create_file"
+        note = self.filelist.note(action, dest, is_dir=is_dir)
+        note["_covers"] = list(copies.values())
+        async with self.filelist.change([note]):
+            for path, jobs in found.items():
+                await files.duplicate(jobs[0], copies[path])
+            await files.remove_jobs(replaced)
+        return {"item": dict(note["item"]), "action": action}
+
+    # -- folders ----------------------------------------------------------------------------
+    async def post_directory(self, params: dict, conn: Any) -> dict:
+        path = root_path(params.get("path"), "path")
+        raise RpcError(400, f"c5xd keeps no empty folders: a folder of the gcodes root is "
+                            f"there while a file is in it; upload a file with path={path} "
+                            f"(or move one to gcodes/{path}/<name>) to make gcodes/{path}")
+
+    async def delete_directory(self, params: dict, conn: Any) -> dict:
+        from c5xd.octoprint.files import C5XD_FOLDER
+        from c5xd.octoprint.common import is_true
+        path = root_path(params.get("path"), "path")
+        if not path:
+            raise RpcError(400, "Cannot delete root directory")       # Moonraker's words
+        files = octo_files(self.server)
+        found = files.under(path)
+        if not found:
+            raise RpcError(400, f"Directory does not exist (gcodes/{path})")
+        if not is_true(params.get("force", False)):
+            raise RpcError(400, f"Directory not empty: gcodes/{path} (force=true deletes it "
+                                f"with its {len(found)} file(s))")
+        if path == C5XD_FOLDER or path.startswith(C5XD_FOLDER + "/"):
+            raise RpcError(409, "c5xd's own jobs are removed one by one (DELETE /api/jobs/{id})")
+        doomed = [j for jobs in found.values() for j in jobs]
+        self._check_free(doomed)
+        note = self.filelist.note("delete_dir", path, is_dir=True)
+        note["_covers"] = list(found)
+        async with self.filelist.change([note]):
+            await files.remove_jobs(doomed)
+        return {"item": dict(note["item"]), "action": "delete_dir"}

@@ -1,0 +1,110 @@
+"""Moonraker's upload, ``POST /server/files/upload``, as Mainsail, Fluidd and the slicers'
+Klipper mode send it: a multipart ``file``, ``root`` (gcodes), ``path`` (the folder), ``print``
+(``true``: print it), ``checksum`` (its SHA-256, checked).
+
+The upload becomes a job exactly as an OctoPrint upload does: the same reading of the body (size
+limit, disk reserve, a 413 or 507 before it is stored), the same checks of the G-code, the same
+naming (c5xd/octoprint/upload.py ``receive``, ``target``, ``store``: one path for both doors), a
+waiting file at the same path replaced, a printing one never. With ``print=true`` the file
+prints at once when the printer is free, else it goes first in the queue (``print_queued``),
+as OctoPrint's door does. The answer is Moonraker's 201 ``{"item", "print_started",
+"print_queued", "action"}`` with a ``Location`` header naming the file's download.
+"""
+from __future__ import annotations
+
+import asyncio
+import hashlib
+from pathlib import Path
+from typing import TYPE_CHECKING
+from urllib.parse import quote
+
+from aiohttp import web
+
+from c5xd.http.errors import ApiError, bad_request
+from .rpc import TAG
+
+if TYPE_CHECKING:
+    from c5xd.daemon import Daemon
+    from .filelist import FileList
+    from .files import FileManager
+
+TEXT_PARTS = {"root", "path", "print", "checksum"}
+BODY = {"multipart/form-data": {"schema": {"type": "object", "required": ["file"], "properties": {
+    "file": {"type": "string", "format": "binary",
+             "description": "G-code (.gcode, .gco, .g) or binary G-code (.bgcode)"},
+    "root": {"type": "string", "enum": ["gcodes"], "description": "the root (gcodes)"},
+    "path": {"type": "string", "description": "the folder in the root"},
+    "print": {"type": "string", "description": "true: print it now if the printer is free, "
+              "else first in the queue"},
+    "checksum": {"type": "string", "description": "the file's SHA-256 (hex): a 422 if it "
+                 "differs"}}}}}
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while chunk := fh.read(1024 * 1024):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+class MoonrakerUpload:
+    def __init__(self, server: "Daemon", files: "FileManager", filelist: "FileList"):
+        self.server = server
+        self.files = files
+        self.filelist = filelist
+        server.register_endpoint(
+            "POST", "/server/files/upload", self.handle, tag=TAG, status=201, body=BODY,
+            summary="Moonraker upload: a G-code file into the gcodes root (a stored job, as an "
+                    "OctoPrint upload), printed with print=true")
+
+    async def handle(self, request: web.Request) -> web.Response:
+        from c5xd.octoprint import OctoPrintCompat
+        door = self.server.lookup(OctoPrintCompat).upload
+
+        async def accept(parts, text, staged):
+            root = text.get("root", "gcodes").strip().lower() or "gcodes"
+            if root != "gcodes":
+                raise bad_request(f"Root {root} not available: c5xd has the gcodes root only")
+            upload = parts.get("file")
+            if upload is None:
+                raise bad_request("No file to upload: missing part 'file'", "missing_parts")
+            if upload.path is None:
+                raise bad_request("part 'file' must be a file upload", "invalid_gcode")
+            if not (upload.filename or "").strip():
+                raise bad_request("Multipart filename omitted")     # Moonraker's words
+            if text.get("checksum"):
+                given = text["checksum"].strip().lower()
+                found = await asyncio.to_thread(_sha256, upload.path)
+                if given != found:
+                    raise ApiError(422, "checksum_mismatch", f"File checksum mismatch: "
+                                   f"expected {given}, calculated {found}")
+            # Moonraker's "path" is the folder and the upload's name the file: OctoPrint's
+            # door reads them the same way (a name holding folders is refused in both)
+            path, name = door.target({"path": text.get("path")}, upload.filename)
+            job, old = await door.store(upload, staged, path, name, no_overwrite=False)
+            return job, old, path
+        async with self.filelist.change([]) as told:
+            text, (job, old, path) = await door.receive(request, TEXT_PARTS,
+                                                        "POST /server/files/upload", accept)
+            await door.drop_replaced(old)
+            told.append(self.filelist.note("create_file", path))   # Moonraker's, replaced or not
+            print_started = print_queued = False
+            if text.get("print", "false").strip().lower() == "true":   # Moonraker's one spelling
+                outcome = self.server.queue.print_now_or_next(self.server.jobs.get(job["id"]))
+                print_started, print_queued = outcome == "started", outcome == "next"
+        # the planner's figures for its metadata, ahead of the front end asking
+        self.files.planned(job, path)
+        stat = octo_gcode(self.server, job).stat()
+        body = {"item": {"path": path, "root": "gcodes", "modified": round(stat.st_mtime, 3),
+                         "size": stat.st_size, "permissions": "rw"},
+                "print_started": print_started, "print_queued": print_queued,
+                "action": "create_file"}
+        location = (f"{request.scheme}://{request.host}/server/files/gcodes/"
+                    f"{'/'.join(quote(p) for p in path.split('/'))}")
+        return web.json_response(body, status=201, headers={"Location": location})
+
+
+def octo_gcode(server: "Daemon", job: dict) -> Path:
+    from .files import octo_files
+    return octo_files(server).gcode_path(job)

@@ -1,0 +1,234 @@
+"""What only c5xd's files have to show: an upload through Moonraker's door is a job exactly as
+an OctoPrint upload is (the same job, the same refusals and statuses, the same naming), prints
+with ``print=true``; a printing file cannot be deleted, moved or replaced; the metadata carries
+the planner's estimate (which the simulated print then takes) and filament; files coming and
+going through any door are told as ``notify_filelist_changed``; folders are what they are in
+our namespace; downloads take a one-shot token where a key is needed."""
+from __future__ import annotations
+
+import asyncio
+import time
+
+import requests
+
+from tests.daemon.conftest import gcode_bytes
+from tests.waiting import holds_for
+from .files_helpers import aupload, sliced_gcode, upload
+from .rpc_client import RpcClient
+
+KEY = "moon-files-key-1"
+
+
+def _octo_upload(d, name: str, data: bytes, **fields) -> requests.Response:
+    return requests.post(f"{d.url}/api/files/local", files={"file": (name, data)}, data=fields,
+                         timeout=60)
+
+
+def test_an_upload_is_a_stored_job_as_through_octoprints_door(make_daemon):
+    d = make_daemon()     # autostart on: a stored upload still never starts by itself
+    d.wait_connected()
+    body = upload(d.url, "Würfel groß (2).gcode", sliced_gcode(), path="box").json()
+    path = body["item"]["path"]
+    octo = _octo_upload(d, "Würfel groß (2).gcode", sliced_gcode(), path="octo").json()
+    assert path == "box/" + octo["files"]["local"]["path"].removeprefix("octo/")   # one naming
+    jobs = {j["sources"]["octoprint"]["path"]: j for j in d.get("/api/jobs").json()["jobs"]}
+    job = jobs[path]
+    assert job["kind"] == "gcode" and job["state"] == "ready" and job["stored"] is True
+    assert job["queue_position"] is None
+    # OctoPrint's door sees the same file under the same path
+    assert d.get(f"/api/files/local/{path}").json()["c5xd"]["job"] == job["id"]
+    holds_for(lambda: d.get(f"/api/jobs/{job['id']}").json()["state"] == "ready",
+              "the stored upload waits, unstarted", 1.0)
+
+
+def test_the_same_refusals_as_octoprints_upload(make_daemon):
+    d = make_daemon(**{"limits.max_upload_mb": 1})
+    cases = [("part.stl", b"solid x\nendsolid x\n", 415),            # not G-code
+             ("far.gcode", b"G28\nG1 X99999 Y0 Z53 F3000\n", 400),   # off the machine
+             ("big.gcode", b"G1 X1\n" * 400_000, 413)]               # limits.max_upload_mb
+    for name, data, status in cases:
+        ours = upload(d.url, name, data)
+        theirs = _octo_upload(d, name, data)
+        assert ours.status_code == theirs.status_code == status, (name, ours.text, theirs.text)
+        error = ours.json()["error"]       # Moonraker's shape, the same words
+        assert error["code"] == status and error["message"].split(":")[0] in theirs.json()["error"]
+    assert d.get("/api/jobs").json()["jobs"] == []      # nothing kept
+    full = make_daemon(**{"limits.disk_reserve_mb": 10**9, "state_dir": str(d.state_dir) + "2"})
+    ours, theirs = upload(full.url, "a.gcode", sliced_gcode()), _octo_upload(full, "a.gcode",
+                                                                             sliced_gcode())
+    assert ours.status_code == theirs.status_code == 507
+    assert "limits.disk_reserve_mb" in ours.json()["error"]["message"]
+
+
+def test_print_true_prints_now_or_next(make_daemon):
+    d = make_daemon(**{"simulator.speed": 20.0, "queue.autostart": False})
+    d.wait_connected()
+    first = upload(d.url, "first.gcode", gcode_bytes(400), print="true").json()
+    assert first["print_started"] is True and first["print_queued"] is False
+    second = upload(d.url, "second.gcode", gcode_bytes(20), print="true").json()
+    assert second["print_started"] is False and second["print_queued"] is True
+    jobs = {j["sources"]["octoprint"]["path"]: j for j in d.get("/api/jobs").json()["jobs"]}
+    assert jobs["first.gcode"]["state"] == "printing"
+    d.wait_state(jobs["first.gcode"]["id"], "done", 120)
+    d.wait_state(jobs["second.gcode"]["id"], "done", 120)       # next, as it said
+
+
+def test_a_printing_file_is_not_deleted_moved_or_replaced(make_daemon):
+    d = make_daemon(**{"simulator.speed": 5.0})
+    d.wait_connected()
+    asyncio.run(_printing_file(d))
+
+
+async def _printing_file(d) -> None:
+    client = await RpcClient.connect(d.url)
+    try:
+        resp = await aupload(d.url, "busy.gcode", gcode_bytes(2000), print="true")
+        assert resp.json()["print_started"] is True
+        for method, params in (("server.files.delete_file", {"path": "gcodes/busy.gcode"}),
+                               ("server.files.move", {"source": "gcodes/busy.gcode",
+                                                      "dest": "gcodes/moved.gcode"})):
+            refused = await client.request(method, params)
+            assert refused["error"] == {"code": 403, "message": "File currently in use"}, method
+        http = await asyncio.to_thread(requests.delete,
+                                       f"{d.url}/server/files/gcodes/busy.gcode", timeout=30)
+        assert http.status_code == 403
+        assert http.json()["error"]["message"] == "File currently in use"
+        again = await aupload(d.url, "busy.gcode", gcode_bytes(20))
+        assert again.status_code == 409 and "being printed" in again.json()["error"]["message"]
+        assert "busy.gcode" in {f["path"] for f in await client.call("server.files.list")}
+        await client.call("printer.print.cancel")
+    finally:
+        await client.close()
+
+
+def test_metadata_has_the_planners_estimate_and_filament(make_daemon):
+    d = make_daemon(**{"simulator.speed": 20.0, "queue.autostart": False})
+    d.wait_connected()
+    asyncio.run(_planned(d))
+
+
+async def _planned(d) -> None:
+    client = await RpcClient.connect(d.url)
+    try:
+        # the slicer's comments claim 9 hours and 5 m of filament; the moves say otherwise
+        data = sliced_gcode(moves=300, claimed_time="9h 0m 0s", claimed_mm=5000.0, extrude=True)
+        since = time.monotonic()
+        resp = await aupload(d.url, "claims.gcode", data)
+        assert resp.status_code == 201
+        await client.wait_notification(
+            "notify_filelist_changed",
+            lambda p: p[0]["action"] == "modify_file" and p[0]["item"]["path"] == "claims.gcode",
+            timeout=60, since=since)
+        meta = await client.call("server.files.metadata", {"filename": "claims.gcode"})
+        assert 0 < meta["estimated_time"] < 600, meta      # not the slicer's 9 h
+        assert abs(meta["filament_total"] - 300 * 0.05) < 0.01    # what the moves feed
+        await client.call("printer.objects.subscribe", {"objects": {"print_stats": None}})
+        since = time.monotonic()
+        assert await client.call("printer.print.start", {"filename": "claims.gcode"}) == "ok"
+        done = await client.wait_notification(
+            "notify_status_update",
+            lambda p: p[0].get("print_stats", {}).get("state") == "complete", 180, since)
+        took = (await client.call("printer.objects.query", {"objects": {"print_stats": None}})
+                )["status"]["print_stats"]["print_duration"]
+        assert done and abs(took - meta["estimated_time"]) <= max(2.0, 0.35 * took), \
+            (took, meta["estimated_time"])
+        print(f"planner's estimate {meta['estimated_time']} s, the simulated print {took:.1f} s")
+    finally:
+        await client.close()
+
+
+def test_every_door_is_told_as_a_filelist_change(make_daemon):
+    d = make_daemon(**{"queue.autostart": False})
+    asyncio.run(_every_door(d))
+
+
+async def _every_door(d) -> None:
+    client = await RpcClient.connect(d.url)
+    try:
+        def told(action, test):
+            return client.wait_notification(
+                "notify_filelist_changed",
+                lambda p: p[0]["action"] == action and test(p[0]["item"]["path"]), 15, since)
+        since = time.monotonic()
+        octo = await asyncio.to_thread(_octo_upload, d, "from-octo.gcode", gcode_bytes())
+        assert octo.status_code == 201
+        await told("create_file", lambda p: p == "from-octo.gcode")
+        since = time.monotonic()
+        job = (await asyncio.to_thread(d.post, "/api/jobs",
+                                       files={"gcode": ("own.gcode", gcode_bytes())})).json()
+        created = await told("create_file", lambda p: p.startswith("c5xd/own-"))
+        assert created[0]["item"]["size"] == len(gcode_bytes())
+        since = time.monotonic()
+        assert (await asyncio.to_thread(d.request, "DELETE", f"/api/jobs/{job['id']}")
+                ).status_code == 200
+        await told("delete_file", lambda p: p.startswith("c5xd/own-"))
+    finally:
+        await client.close()
+
+
+def test_folders_are_the_paths_of_their_files(make_daemon):
+    d = make_daemon(**{"queue.autostart": False})
+    asyncio.run(_folders(d))
+
+
+async def _folders(d) -> None:
+    client = await RpcClient.connect(d.url)
+    try:
+        made = await client.request("server.files.post_directory", {"path": "gcodes/new"})
+        assert made["error"]["code"] == 400
+        assert "upload a file with path=new" in made["error"]["message"]
+        await aupload(d.url, "a.gcode", gcode_bytes(), path="new")   # so a folder is made
+        top = await client.call("server.files.get_directory", {"path": "gcodes"})
+        assert "new" in [f["dirname"] for f in top["dirs"]]
+        (await asyncio.to_thread(d.post, "/api/jobs",
+                                 files={"gcode": ("own.gcode", gcode_bytes())})).raise_for_status()
+        own = await client.request("server.files.delete_directory",
+                                   {"path": "gcodes/c5xd", "force": True})
+        assert own["error"]["code"] == 409 and "one by one" in own["error"]["message"]
+        # a whole folder moves, its files with it
+        moved = await client.call("server.files.move", {"source": "gcodes/new",
+                                                        "dest": "gcodes/old"})
+        assert moved["action"] == "move_dir"
+        paths = {f["path"] for f in await client.call("server.files.list")}
+        assert "old/a.gcode" in paths and "new/a.gcode" not in paths
+        odd = await client.request("server.files.move", {"source": "gcodes/old/a.gcode",
+                                                         "dest": "gcodes/a.txt"})
+        assert odd["error"]["code"] == 400 and "G-code" in odd["error"]["message"]
+        escape = await client.request("server.files.move", {"source": "gcodes/old/a.gcode",
+                                                            "dest": "gcodes/../../etc/a.gcode"})
+        assert escape["error"]["code"] == 400
+    finally:
+        await client.close()
+
+
+def test_a_download_takes_a_oneshot_token_once(make_daemon):
+    d = make_daemon(**{"auth.api_keys": [KEY], "auth.trusted_networks": []})
+    keyed = {"X-Api-Key": KEY}
+    resp = requests.post(f"{d.url}/server/files/upload", headers=keyed,
+                         files={"file": ("t.gcode", gcode_bytes())}, timeout=30)
+    assert resp.status_code == 201, resp.text
+    url = f"{d.url}/server/files/gcodes/t.gcode"
+    assert requests.get(url, timeout=30).status_code == 401
+    token = requests.get(f"{d.url}/access/oneshot_token", headers=keyed,
+                         timeout=30).json()["result"]
+    assert isinstance(token, str) and len(token) >= 32
+    got = requests.get(url, params={"token": token}, timeout=30)
+    assert got.status_code == 200 and got.content == gcode_bytes()
+    assert requests.get(url, params={"token": token}, timeout=30).status_code == 401   # once
+    late = requests.get(f"{d.url}/access/oneshot_token", headers=keyed, timeout=30).json()["result"]
+    time.sleep(5.5)
+    assert requests.get(url, params={"token": late}, timeout=30).status_code == 401
+    assert requests.get(url, params={"token": "made-up"}, timeout=30).status_code == 401
+    # over the websocket too (its upgrade request carried the key)
+    asyncio.run(_token_over_socket(d, url))
+
+
+async def _token_over_socket(d, url: str) -> None:
+    import aiohttp
+    async with aiohttp.ClientSession() as session:
+        async with session.ws_connect(d.url.replace("http", "ws") + "/websocket",
+                                      headers={"X-Api-Key": KEY}) as ws:
+            await ws.send_json({"jsonrpc": "2.0", "method": "access.oneshot_token", "id": 1})
+            token = (await ws.receive_json(timeout=30))["result"]
+    got = await asyncio.to_thread(requests.get, url, params={"token": token}, timeout=30)
+    assert got.status_code == 200

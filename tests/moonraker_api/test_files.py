@@ -1,0 +1,150 @@
+"""Moonraker's files, as Mainsail and Fluidd use them: an upload (``/server/files/upload``) into
+a folder, its notification, the file listed, downloaded (and its HEAD), its metadata with the
+slicer's preview image downloaded from its ``relative_path``; moving, copying and deleting files
+and a folder; the errors. Each against c5xd on its simulator and against the real Moonraker:
+the same assertions on both keep c5xd honest about what Moonraker says."""
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import time
+
+import requests
+
+from .files_helpers import aupload, png, sliced_gcode
+from .rpc_client import MAINSAIL, RpcClient
+
+
+def test_an_upload_is_listed_told_downloaded_and_shows_its_preview(api_url):
+    asyncio.run(_upload_and_read(api_url))
+
+
+async def _upload_and_read(url: str) -> None:
+    picture = png()
+    data = sliced_gcode(picture=picture)
+    client = await RpcClient.connect(url)
+    try:
+        await client.call("server.connection.identify", MAINSAIL)
+        since = time.monotonic()
+        resp = await aupload(url, "cube.gcode", data, root="gcodes", path="mfiles",
+                             checksum=hashlib.sha256(data).hexdigest())
+        assert resp.status_code == 201, resp.text
+        body = resp.json()
+        assert body["action"] == "create_file"
+        assert body["print_started"] is False and body["print_queued"] is False
+        item = body["item"]
+        assert (item["path"], item["root"], item["size"]) == ("mfiles/cube.gcode", "gcodes",
+                                                              len(data))
+        assert resp.headers["Location"].endswith("/server/files/gcodes/mfiles/cube.gcode")
+        told = await client.wait_notification(
+            "notify_filelist_changed",
+            lambda p: p[0]["action"] == "create_file" and p[0]["item"]["path"] == item["path"],
+            timeout=15, since=since)
+        assert told[0]["item"]["root"] == "gcodes" and told[0]["item"]["size"] == len(data)
+
+        files = await client.call("server.files.list", {"root": "gcodes"})
+        assert item["path"] in [f["path"] for f in files]
+        folder = await client.call("server.files.get_directory", {"path": "gcodes/mfiles"})
+        assert [f["filename"] for f in folder["files"]] == ["cube.gcode"]
+
+        download = await asyncio.to_thread(
+            requests.get, f"{url}/server/files/gcodes/mfiles/cube.gcode", timeout=30)
+        assert download.status_code == 200 and download.content == data
+        assert "cube.gcode" in download.headers["Content-Disposition"]
+        head = await asyncio.to_thread(
+            requests.head, f"{url}/server/files/gcodes/mfiles/cube.gcode", timeout=30)
+        assert head.status_code == 200 and int(head.headers["Content-Length"]) == len(data)
+        missing = await asyncio.to_thread(
+            requests.get, f"{url}/server/files/gcodes/mfiles/none.gcode", timeout=30)
+        assert missing.status_code == 404
+
+        meta = await client.call_until(
+            "server.files.metadata", {"filename": item["path"]},
+            lambda m: "estimated_time" in m and m.get("thumbnails"), "metadata parsed")
+        assert meta["size"] == len(data) and isinstance(meta["estimated_time"], (int, float))
+        assert isinstance(meta["filament_total"], (int, float))
+        thumb = next(t for t in meta["thumbnails"] if (t["width"], t["height"]) == (16, 16))
+        assert thumb["relative_path"].startswith(".thumbs/cube-16x16")
+        # what Mainsail shows: the picture from the file's folder and its relative path
+        shown = await asyncio.to_thread(
+            requests.get, f"{url}/server/files/gcodes/mfiles/{thumb['relative_path']}",
+            timeout=30)
+        assert shown.status_code == 200 and shown.content == picture
+        listed = await client.call("server.files.thumbnails", {"filename": item["path"]})
+        assert f"mfiles/{thumb['relative_path']}" in [t["thumbnail_path"] for t in listed]
+    finally:
+        await client.close()
+
+
+def test_bad_uploads_are_refused_with_nothing_kept(api_url):
+    data = sliced_gcode()
+    wrong = requests.post(f"{api_url}/server/files/upload",
+                          files={"file": ("sum.gcode", data)},
+                          data={"checksum": hashlib.sha256(b"other").hexdigest()}, timeout=30)
+    assert wrong.status_code == 422 and "checksum" in wrong.json()["error"]["message"]
+    unnamed = requests.post(f"{api_url}/server/files/upload", files={"file": ("", data)},
+                            timeout=30)
+    assert unnamed.status_code == 400
+    files = requests.get(f"{api_url}/server/files/list", timeout=30).json()["result"]
+    assert "sum.gcode" not in [f["path"] for f in files]
+
+
+def test_move_copy_and_delete_files_and_a_folder(api_url):
+    asyncio.run(_move_copy_delete(api_url))
+
+
+async def _move_copy_delete(url: str) -> None:
+    client = await RpcClient.connect(url)
+    try:
+        for name, path in (("a.gcode", ""), ("x.gcode", "box")):
+            resp = await aupload(url, name, sliced_gcode(), path=path)
+            assert resp.status_code == 201, resp.text
+
+        async def paths() -> set[str]:
+            return {f["path"] for f in await client.call("server.files.list")}
+
+        since = time.monotonic()
+        moved = await client.call("server.files.move", {"source": "gcodes/a.gcode",
+                                                        "dest": "gcodes/box/a2.gcode"})
+        assert moved["action"] == "move_file"
+        assert moved["item"]["path"] == "box/a2.gcode" and moved["item"]["root"] == "gcodes"
+        assert moved["source_item"] == {"path": "a.gcode", "root": "gcodes"}
+        await client.wait_notification(
+            "notify_filelist_changed",
+            lambda p: p[0]["action"] == "move_file" and p[0]["item"]["path"] == "box/a2.gcode"
+            and p[0]["source_item"]["path"] == "a.gcode", timeout=15, since=since)
+        now = await paths()
+        assert "box/a2.gcode" in now and "a.gcode" not in now
+
+        copied = await client.call("server.files.copy", {"source": "gcodes/box/a2.gcode",
+                                                         "dest": "gcodes/c.gcode"})
+        assert copied["action"] == "create_file" and copied["item"]["path"] == "c.gcode"
+        assert {"box/a2.gcode", "c.gcode"} <= await paths()
+        same = await asyncio.to_thread(requests.get, f"{url}/server/files/gcodes/c.gcode",
+                                       timeout=30)
+        assert same.content == sliced_gcode()
+
+        since = time.monotonic()
+        deleted = await client.call("server.files.delete_file", {"path": "gcodes/c.gcode"})
+        assert deleted["action"] == "delete_file" and deleted["item"]["path"] == "c.gcode"
+        await client.wait_notification(
+            "notify_filelist_changed",
+            lambda p: p[0]["action"] == "delete_file" and p[0]["item"]["path"] == "c.gcode",
+            timeout=15, since=since)
+        assert "c.gcode" not in await paths()
+        again = await client.request("server.files.delete_file", {"path": "gcodes/c.gcode"})
+        assert again["error"]["code"] == 400
+        other = await client.request("server.files.delete_file", {"path": "nope/c.gcode"})
+        assert other["error"]["code"] == 400
+
+        full = await client.request("server.files.delete_directory", {"path": "gcodes/box"})
+        assert full["error"]["code"] == 400          # not empty, without force
+        assert {"box/a2.gcode", "box/x.gcode"} <= await paths()
+        gone = await client.call("server.files.delete_directory",
+                                 {"path": "gcodes/box", "force": True})
+        assert gone["action"] == "delete_dir" and gone["item"]["path"] == "box"
+        assert not {p for p in await paths() if p.startswith("box/")}
+        root = await client.request("server.files.delete_directory", {"path": "gcodes"})
+        assert root["error"]["code"] == 400
+    finally:
+        await client.close()

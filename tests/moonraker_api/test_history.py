@@ -1,0 +1,120 @@
+"""Moonraker's print history as Mainsail's history panel uses it: a print (an upload with
+``print=true``) told as ``notify_history_changed`` when it starts and when it ends, listed with
+Moonraker's fields, one entry read, the totals, an entry deleted and the totals reset; against
+c5xd on its simulator and against the real Moonraker. c5xd's own: the entry is the job, a
+deleted entry leaves the job, a cancelled print is ``cancelled``."""
+from __future__ import annotations
+
+import asyncio
+import time
+
+from tests.daemon.conftest import gcode_bytes
+from .files_helpers import aupload, sliced_gcode
+from .rpc_client import MAINSAIL, RpcClient
+
+FIELDS = {"job_id", "filename", "status", "start_time", "end_time", "print_duration",
+          "total_duration", "filament_used", "metadata", "exists"}
+
+
+def test_a_print_is_in_the_history_and_its_totals(api_url):
+    asyncio.run(_history(api_url))
+
+
+async def _history(url: str) -> None:
+    client = await RpcClient.connect(url)
+    try:
+        await client.call("server.connection.identify", MAINSAIL)
+        info = await client.call("server.info")
+        assert "history" in info["components"]          # Mainsail's history panel needs it
+        await client.call("printer.objects.subscribe", {"objects": {"print_stats": ["state"]}})
+        since = time.monotonic()
+        resp = await aupload(url, "hist.gcode", sliced_gcode(moves=40), print="true")
+        assert resp.status_code == 201 and resp.json()["print_started"] is True, resp.text
+        added = await client.wait_notification(
+            "notify_history_changed", lambda p: p[0]["action"] == "added", 60, since)
+        assert added[0]["job"]["filename"] == "hist.gcode"
+        assert added[0]["job"]["status"] == "in_progress"
+        finished = await client.wait_notification(
+            "notify_history_changed", lambda p: p[0]["action"] == "finished", 120, since)
+        entry = finished[0]["job"]
+        assert entry["status"] == "completed" and entry["job_id"] == added[0]["job"]["job_id"]
+
+        listed = await client.call("server.history.list", {"limit": 10})
+        assert listed["count"] == len(listed["jobs"]) >= 1
+        newest = listed["jobs"][0]
+        assert FIELDS <= newest.keys(), FIELDS - newest.keys()
+        assert newest["job_id"] == entry["job_id"] and newest["filename"] == "hist.gcode"
+        assert newest["status"] == "completed" and newest["exists"] is True
+        assert newest["end_time"] >= newest["start_time"] > 0
+        assert newest["total_duration"] >= newest["print_duration"] >= 0
+        assert isinstance(newest["filament_used"], float)
+        assert newest["metadata"]["size"] == len(sliced_gcode(moves=40))
+        since_later = await client.call("server.history.list",
+                                        {"since": newest["start_time"] + 1})
+        assert entry["job_id"] not in [j["job_id"] for j in since_later["jobs"]]
+
+        one = await client.call("server.history.get_job", {"uid": entry["job_id"]})
+        assert one["job"]["job_id"] == entry["job_id"] and one["job"]["status"] == "completed"
+        unknown = await client.request("server.history.get_job", {"uid": "ABCDEF"})
+        assert unknown["error"]["code"] == -32601          # Moonraker's 404
+        bad_order = await client.request("server.history.list", {"order": "sideways"})
+        assert bad_order["error"]["code"] == 400
+
+        totals = (await client.call("server.history.totals"))["job_totals"]
+        assert totals["total_jobs"] >= 1 and totals["longest_job"] >= newest["total_duration"] - 0.01
+        assert totals["total_time"] >= newest["total_duration"] - 0.01
+
+        deleted = await client.call("server.history.delete_job", {"uid": entry["job_id"]})
+        assert deleted["deleted_jobs"] == [entry["job_id"]]
+        gone = await client.request("server.history.get_job", {"uid": entry["job_id"]})
+        assert gone["error"]["code"] == -32601
+        after = await client.call("server.history.list")
+        assert entry["job_id"] not in [j["job_id"] for j in after["jobs"]]
+        # the file stays (a history entry is not the file)
+        assert "hist.gcode" in {f["path"] for f in await client.call("server.files.list")}
+
+        reset = await client.call("server.history.reset_totals")
+        assert reset["last_totals"]["total_jobs"] == totals["total_jobs"]
+        assert (await client.call("server.history.totals"))["job_totals"]["total_jobs"] == 0
+    finally:
+        await client.close()
+
+
+def test_a_cancelled_print_and_a_deleted_entry_in_c5xd(make_daemon):
+    d = make_daemon(**{"simulator.speed": 5.0})
+    d.wait_connected()
+    asyncio.run(_cancelled(d))
+
+
+async def _cancelled(d) -> None:
+    client = await RpcClient.connect(d.url)
+    try:
+        since = time.monotonic()
+        resp = await aupload(d.url, "long.gcode", gcode_bytes(2000), print="true")
+        assert resp.json()["print_started"] is True
+        added = await client.wait_notification(
+            "notify_history_changed", lambda p: p[0]["action"] == "added", 60, since)
+        uid = added[0]["job"]["job_id"]
+        assert (await client.call("server.history.get_job", {"uid": uid}))["job"]["status"] \
+            == "in_progress"
+        busy = await client.request("server.history.reset_totals")
+        assert busy["error"]["code"] == 400 and "in progress" in busy["error"]["message"]
+        await client.call("printer.print.cancel")
+        finished = await client.wait_notification(
+            "notify_history_changed", lambda p: p[0]["action"] == "finished", 60, since)
+        entry = finished[0]["job"]
+        assert entry["status"] == "cancelled" and entry["end_time"] >= entry["start_time"]
+        # the entry is c5xd's job
+        job = (await asyncio.to_thread(d.get, f"/api/jobs/{uid}")).json()
+        assert job["state"] == "cancelled" and job["started"] == entry["start_time"]
+        # a part of the moves ran: a share of the file's filament
+        meta = await client.call("server.files.metadata", {"filename": "long.gcode"})
+        whole = meta.get("filament_total", 0.0)
+        assert 0.0 <= entry["filament_used"] < whole or whole == 0.0
+        await client.call("server.history.delete_job", {"uid": uid})
+        assert (await asyncio.to_thread(d.get, f"/api/jobs/{uid}")).status_code == 200
+        every = await client.call("server.history.delete_job", {"all": True})
+        assert uid not in every["deleted_jobs"]
+        assert (await client.call("server.history.list"))["count"] == 0
+    finally:
+        await client.close()
