@@ -7,6 +7,7 @@ our namespace; downloads take a one-shot token where a key is needed."""
 from __future__ import annotations
 
 import asyncio
+import hashlib
 import time
 
 import requests
@@ -52,6 +53,12 @@ def test_the_same_refusals_as_octoprints_upload(make_daemon):
         assert ours.status_code == theirs.status_code == status, (name, ours.text, theirs.text)
         error = ours.json()["error"]       # Moonraker's shape, the same words
         assert error["code"] == status and error["message"].split(":")[0] in theirs.json()["error"]
+    data = sliced_gcode()
+    wrong = upload(d.url, "sum.gcode", data, checksum="0" * 64)
+    assert wrong.status_code == 422      # and it says what differs (Moonraker: only the status)
+    assert wrong.json()["error"]["message"] == (
+        f"File checksum mismatch: expected {'0' * 64}, calculated "
+        f"{hashlib.sha256(data).hexdigest()}")
     assert d.get("/api/jobs").json()["jobs"] == []      # nothing kept
     full = make_daemon(**{"limits.disk_reserve_mb": 10**9, "state_dir": str(d.state_dir) + "2"})
     ours, theirs = upload(full.url, "a.gcode", sliced_gcode()), _octo_upload(full, "a.gcode",

@@ -11,7 +11,7 @@ import time
 
 import requests
 
-from .files_helpers import aupload, png, sliced_gcode
+from .files_helpers import SIZE, aupload, png, sliced_gcode
 from .rpc_client import MAINSAIL, RpcClient
 
 
@@ -63,8 +63,8 @@ async def _upload_and_read(url: str) -> None:
             lambda m: "estimated_time" in m and m.get("thumbnails"), "metadata parsed")
         assert meta["size"] == len(data) and isinstance(meta["estimated_time"], (int, float))
         assert isinstance(meta["filament_total"], (int, float))
-        thumb = next(t for t in meta["thumbnails"] if (t["width"], t["height"]) == (16, 16))
-        assert thumb["relative_path"].startswith(".thumbs/cube-16x16")
+        thumb = next(t for t in meta["thumbnails"] if (t["width"], t["height"]) == SIZE)
+        assert thumb["relative_path"] == ".thumbs/cube-48x48.png"
         # what Mainsail shows: the picture from the file's folder and its relative path
         shown = await asyncio.to_thread(
             requests.get, f"{url}/server/files/gcodes/mfiles/{thumb['relative_path']}",
@@ -81,7 +81,7 @@ def test_bad_uploads_are_refused_with_nothing_kept(api_url):
     wrong = requests.post(f"{api_url}/server/files/upload",
                           files={"file": ("sum.gcode", data)},
                           data={"checksum": hashlib.sha256(b"other").hexdigest()}, timeout=30)
-    assert wrong.status_code == 422 and "checksum" in wrong.json()["error"]["message"]
+    assert wrong.status_code == 422 and wrong.json()["error"]["code"] == 422
     unnamed = requests.post(f"{api_url}/server/files/upload", files={"file": ("", data)},
                             timeout=30)
     assert unnamed.status_code == 400
