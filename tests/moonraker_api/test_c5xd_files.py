@@ -45,7 +45,7 @@ def test_an_upload_is_a_stored_job_as_through_octoprints_door(make_daemon):
 def test_the_same_refusals_as_octoprints_upload(make_daemon):
     d = make_daemon(**{"limits.max_upload_mb": 1})
     cases = [("part.stl", b"solid x\nendsolid x\n", 415),            # not G-code
-             ("far.gcode", b"G28\nG1 X99999 Y0 Z53 F3000\n", 400),   # off the machine
+             ("bad.gcode", b"G28\nhello printer\n", 400),               # not G-code lines
              ("big.gcode", b"G1 X1\n" * 400_000, 413)]               # limits.max_upload_mb
     for name, data, status in cases:
         ours = upload(d.url, name, data)
@@ -60,7 +60,10 @@ def test_the_same_refusals_as_octoprints_upload(make_daemon):
         f"File checksum mismatch: expected {'0' * 64}, calculated "
         f"{hashlib.sha256(data).hexdigest()}")
     assert d.get("/api/jobs").json()["jobs"] == []      # nothing kept
-    full = make_daemon(**{"limits.disk_reserve_mb": 10**9, "state_dir": str(d.state_dir) + "2"})
+
+
+def test_a_full_disk_is_the_same_507(make_daemon):
+    full = make_daemon(**{"limits.disk_reserve_mb": 10**9})
     ours, theirs = upload(full.url, "a.gcode", sliced_gcode()), _octo_upload(full, "a.gcode",
                                                                              sliced_gcode())
     assert ours.status_code == theirs.status_code == 507
@@ -236,6 +239,8 @@ async def _token_over_socket(d, url: str) -> None:
         async with session.ws_connect(d.url.replace("http", "ws") + "/websocket",
                                       headers={"X-Api-Key": KEY}) as ws:
             await ws.send_json({"jsonrpc": "2.0", "method": "access.oneshot_token", "id": 1})
-            token = (await ws.receive_json(timeout=30))["result"]
+            while (answer := await ws.receive_json(timeout=30)).get("id") != 1:
+                pass    # the keepalive's notifications
+            token = answer["result"]
     got = await asyncio.to_thread(requests.get, url, params={"token": token}, timeout=30)
     assert got.status_code == 200
