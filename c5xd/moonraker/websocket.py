@@ -36,8 +36,9 @@ _ids = itertools.count(int(time.time() * 1000) % 1_000_000_000)
 
 
 class Connection:
-    def __init__(self, ws: web.WebSocketResponse, authed: bool = True):
+    def __init__(self, ws: web.WebSocketResponse, request: web.Request, authed: bool = True):
         self.ws = ws
+        self.request = request     # the upgrade request: who connected, from where
         self.id = next(_ids)
         self.authed = authed      # the upgrade passed the key check, or identify named a key
         self.identity: dict | None = None
@@ -80,7 +81,7 @@ class Websockets:
     async def handle(self, request: web.Request) -> web.WebSocketResponse:
         ws = web.WebSocketResponse(heartbeat=None, max_msg_size=4 * 1024 * 1024)
         await ws.prepare(request)
-        conn = Connection(ws, authed=self.server.authorizer.decide(request) is None)
+        conn = Connection(ws, request, authed=self.server.authorizer.decide(request) is None)
         self.open.add(conn)
         pusher = asyncio.ensure_future(self._push(conn))
         answering: set[asyncio.Task] = set()
