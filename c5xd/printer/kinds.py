@@ -48,6 +48,7 @@ class PrinterConnection(Protocol):
 class PrintControl(Protocol):
     """One print at a time: start, pause, resume, cancel, emergency stop and its outcome."""
     run: "PrintRun | None"
+    cancelling: "PrintRun | None"      # a cancel's stop lines under way (the job has ended)
     recorder: "LineRecorder"
     current_job_id: str | None
 

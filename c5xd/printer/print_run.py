@@ -501,6 +501,8 @@ class PrintRunner:
         finally:
             if self.cancelling is run:
                 self.cancelling = None
+            # the next job waited for the stop lines (can_start: none while cancelling)
+            self.server.bus.emit("printer:ready")
 
     async def _stop_lines(self, run: PrintRun) -> None:
         if run.streaming.is_set():
@@ -512,7 +514,6 @@ class PrintRunner:
                 before=machine.heaters_off()))
         if run.task:
             await asyncio.gather(run.task, return_exceptions=True)
-        self.server.bus.emit("printer:ready")    # the next job waited for the stop lines
 
     async def emergency_stop(self) -> None:
         """M112 ahead of everything, whatever the print is doing; the print fails."""

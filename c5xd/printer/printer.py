@@ -220,8 +220,12 @@ class Printer:
     def can_start(self) -> bool:
         """Connected, idle and answering, and nothing else under way on the link (a console
         command, a calibration routine): a job started into those would mix its lines with
-        theirs; a hung firmware is not ready, nothing starts into it."""
+        theirs; a hung firmware is not ready, nothing starts into it. Nor does a job start
+        while a cancel's stop lines (heaters off, the lift, the end script) still go out: the
+        cancelled job has ended by then, but its next would home and heat between them (the
+        end script's M84 landed in the middle of the next job's start)."""
         if self.link is None or self.connection != "connected" or self.run is not None \
+                or self.prints.cancelling is not None \
                 or self.halted is not None or self.conn.busy is not None:
             return False
         link = self._link_status()

@@ -83,3 +83,24 @@ def test_a_pause_that_cannot_be_done_says_why_and_the_print_goes_on(daemon):
     daemon.wait_line(line + 50)
     assert daemon.wait_state(job["id"], ("done", "failed"), timeout=60)["state"] == "done"
     assert daemon.get("/api/c5xd/printer").json()["state"] == "idle"
+
+
+def test_the_next_job_starts_only_once_the_cancels_stop_lines_have_run(daemon):
+    """A cancel ends the job at once (its state, the queue told), but its heaters-off, lift and
+    end script still go out after that: the queue's next job must not start into them (its
+    start script's heat-up would land between the end script's lines)."""
+    daemon.wait_connected()
+    sim = daemon.server.printer.sim
+    first = daemon.post("/api/jobs", files={"gcode": ("hot.gcode", heated_job(20000))}).json()
+    second = daemon.post("/api/jobs", files={"gcode": ("next.gcode",
+                                                        b"M117 second job\n" + gcode_bytes(20))}).json()
+    daemon.wait_state(first["id"], "printing")
+    daemon.wait_line(40)
+    mark = len(sim.log)
+    assert daemon.post(f"/api/jobs/{first['id']}/cancel").status_code == 202
+    assert daemon.wait_state(second["id"], ("done", "failed", "cancelled"), timeout=120)["state"] == "done"
+    cmds = [e.cmd for e in sim.log[mark:]]
+    begun = next(i for i, c in enumerate(cmds) if c.startswith("M117 second job"))
+    # the end script's last line (motors off) went out before the next job's first
+    assert "M84" in cmds[:begun], cmds[:begun + 1]
+    assert not any(c.startswith(("M104 T0 S0", "M140 S0", "M84")) for c in cmds[begun:]), cmds[begun:]

@@ -162,14 +162,24 @@ def test_a_pause_klipper_makes_shows_then_a_cancel_turns_the_heaters_off(running
     heated = stack.query(extruder=["target"], heater_bed=["target"])
     assert heated["extruder"]["target"] == 215 and heated["heater_bed"]["target"] == 60
     assert c5xd.post("/api/printer/pause").status_code == 409     # paused already
+    # a job waiting behind it: it must not start before the cancel's stop lines have run
+    following = c5xd.submit(sliced["contour"], "G28\nG1 Z60 F600\nM400\n")
 
     resp = c5xd.post("/api/printer/cancel")
     assert resp.ok, resp.text     # 200 once done, or 202 once begun: the outcome is below
     out = c5xd.state(job, ("cancelled", "failed", "done"), 60)
     assert out["state"] == "cancelled", out["reason"]
-    klipper = stack.query(print_stats=["state"], extruder=["target"], heater_bed=["target"],
-                          gcode_move=["axis_map"])
-    assert klipper["print_stats"]["state"] == "cancelled"
+    assert c5xd.state(following, ("done", "failed", "cancelled"), 120)["state"] == "done"
+    # Klipper's own records: the end script's last line (B and C handed back) came before
+    # the next print began (before, the next job started while the lift and end script ran)
+    store = stack.get("/server/gcode_store?count=1000")["gcode_store"]
+    released = [e["time"] for e in store if e["type"] == "command" and any(
+        ln.startswith("MANUAL_STEPPER") and ln.rstrip().endswith("GCODE_AXIS=")
+        for ln in e["message"].splitlines())]
+    prints = sorted(stack.history(), key=lambda j: j["start_time"])
+    assert [j["status"] for j in prints[-2:]] == ["cancelled", "completed"], prints
+    assert released and max(released) < prints[-1]["start_time"], (released, prints[-1])
+    klipper = stack.query(extruder=["target"], heater_bed=["target"], gcode_move=["axis_map"])
     assert klipper["extruder"]["target"] == 0 and klipper["heater_bed"]["target"] == 0
     assert set(klipper["gcode_move"]["axis_map"]) == set("XYZE")   # the end script ran
     wait_until(lambda: c5xd.printer()["state"] == "idle", "c5xd idle after the cancel")

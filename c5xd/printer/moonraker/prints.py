@@ -430,7 +430,13 @@ class MoonrakerPrints(PrintRunner):
                 run.registering.ask_stop()
         run = await self._require_run(job_id)
         run.cancel_requested = True
-        await self._stop_lines(run)
+        self.cancelling = run      # no job starts until the stop lines have gone (can_start)
+        try:
+            await self._stop_lines(run)
+        finally:
+            if self.cancelling is run:
+                self.cancelling = None
+            self.server.bus.emit("printer:ready")
 
     async def _stop_lines(self, run: KlipperRun) -> None:
         """Klipper's CANCEL_PRINT, then as on every stop path: heaters off, the nozzle lifted
@@ -444,7 +450,6 @@ class MoonrakerPrints(PrintRunner):
             await self._after_cancel(run)
         if run.task:
             await asyncio.gather(run.task, return_exceptions=True)
-        self.server.bus.emit("printer:ready")
 
     async def _after_cancel(self, run: KlipperRun) -> None:
         machine = self.machine
