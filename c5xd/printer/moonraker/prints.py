@@ -430,13 +430,7 @@ class MoonrakerPrints(PrintRunner):
                 run.registering.ask_stop()
         run = await self._require_run(job_id)
         run.cancel_requested = True
-        self.cancelling = run      # no job starts until the stop lines have gone (can_start)
-        try:
-            await self._stop_lines(run)
-        finally:
-            if self.cancelling is run:
-                self.cancelling = None
-            self.server.bus.emit("printer:ready")
+        await self._cancel(run)    # this kind's stop lines; no job starts until they have gone
 
     async def _stop_lines(self, run: KlipperRun) -> None:
         """Klipper's CANCEL_PRINT, then as on every stop path: heaters off, the nozzle lifted
