@@ -125,7 +125,9 @@ class History:
             return printing, max(printing, time.time() - job["started"])
         total = (job.get("finished") or time.time()) - job["started"]
         printed = ((job.get("report") or {}).get("print") or {}).get("seconds")
-        return (float(printed) if printed is not None else total), total
+        printing = float(printed) if printed is not None else total
+        # the print's own clock stopped a moment before the job's end was written
+        return printing, max(total, printing)
 
     def _filament(self, job: dict, metadata: dict) -> float:
         whole = float(metadata.get("filament_total") or 0.0)

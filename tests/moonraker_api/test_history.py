@@ -1,7 +1,7 @@
-"""Moonraker's print history as Mainsail's history panel uses it: a print (an upload with
-``print=true``) told as ``notify_history_changed`` when it starts and when it ends, listed with
-Moonraker's fields, one entry read, the totals, an entry deleted and the totals reset; against
-c5xd on its simulator and against the real Moonraker. c5xd's own: the entry is the job, a
+"""Moonraker's print history as Mainsail's history panel uses it: a print of an uploaded file
+listed with Moonraker's fields, one entry read, the totals, an entry deleted (the file stays)
+and the totals reset; against c5xd on its simulator and against the real Moonraker. c5xd's
+own: ``notify_history_changed`` as a print starts and as it ends, the entry is the job, a
 deleted entry leaves the job, a cancelled print is ``cancelled``."""
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import asyncio
 import time
 
 from tests.daemon.conftest import gcode_bytes
-from .files_helpers import aupload, sliced_gcode
+from .files_helpers import aupload, long_gcode
 from .rpc_client import MAINSAIL, RpcClient
 
 FIELDS = {"job_id", "filename", "status", "start_time", "end_time", "print_duration",
@@ -27,28 +27,40 @@ async def _history(url: str) -> None:
         info = await client.call("server.info")
         assert "history" in info["components"]          # Mainsail's history panel needs it
         await client.call("printer.objects.subscribe", {"objects": {"print_stats": ["state"]}})
-        since = time.monotonic()
-        resp = await aupload(url, "hist.gcode", sliced_gcode(moves=40), print="true")
-        assert resp.status_code == 201 and resp.json()["print_started"] is True, resp.text
-        added = await client.wait_notification(
-            "notify_history_changed", lambda p: p[0]["action"] == "added", 60, since)
-        assert added[0]["job"]["filename"] == "hist.gcode"
-        assert added[0]["job"]["status"] == "in_progress"
-        finished = await client.wait_notification(
-            "notify_history_changed", lambda p: p[0]["action"] == "finished", 120, since)
-        entry = finished[0]["job"]
-        assert entry["status"] == "completed" and entry["job_id"] == added[0]["job"]["job_id"]
-
+        # Klipper here runs a print in seconds, and Moonraker's history misses one at times
+        # (it hears of its start too late: the first after Moonraker starts, often): printed
+        # again, under another name, until the history has one (c5xd's has the first); the
+        # notifications are c5xd's test below
+        for attempt in range(1, 4):
+            name = f"hist{attempt}.gcode"
+            resp = await aupload(url, name, long_gcode())
+            assert resp.status_code == 201, resp.text
+            since = time.monotonic()
+            # Mainsail's "Start Job" on an uploaded file
+            assert await client.call("printer.print.start", {"filename": name}) == "ok"
+            await client.wait_notification(
+                "notify_status_update",
+                lambda p: p[0].get("print_stats", {}).get("state") == "complete", 120, since)
+            try:
+                listed = await client.call_until(
+                    "server.history.list", {"limit": 10},
+                    lambda r: any(j["filename"] == name and j["status"] == "completed"
+                                  for j in r["jobs"]), "the print's history entry", 10)
+                break
+            except AssertionError:
+                if attempt == 3:
+                    raise
+        entry = next(j for j in listed["jobs"] if j["filename"] == name)
         listed = await client.call("server.history.list", {"limit": 10})
         assert listed["count"] == len(listed["jobs"]) >= 1
         newest = listed["jobs"][0]
         assert FIELDS <= newest.keys(), FIELDS - newest.keys()
-        assert newest["job_id"] == entry["job_id"] and newest["filename"] == "hist.gcode"
+        assert newest["job_id"] == entry["job_id"] and newest["filename"] == name
         assert newest["status"] == "completed" and newest["exists"] is True
         assert newest["end_time"] >= newest["start_time"] > 0
         assert newest["total_duration"] >= newest["print_duration"] >= 0
         assert isinstance(newest["filament_used"], float)
-        assert newest["metadata"]["size"] == len(sliced_gcode(moves=40))
+        assert newest["metadata"]["size"] == len(long_gcode())
         since_later = await client.call("server.history.list",
                                         {"since": newest["start_time"] + 1})
         assert entry["job_id"] not in [j["job_id"] for j in since_later["jobs"]]
@@ -71,7 +83,7 @@ async def _history(url: str) -> None:
         after = await client.call("server.history.list")
         assert entry["job_id"] not in [j["job_id"] for j in after["jobs"]]
         # the file stays (a history entry is not the file)
-        assert "hist.gcode" in {f["path"] for f in await client.call("server.files.list")}
+        assert name in {f["path"] for f in await client.call("server.files.list")}
 
         reset = await client.call("server.history.reset_totals")
         assert reset["last_totals"]["total_jobs"] == totals["total_jobs"]
