@@ -244,3 +244,54 @@ async def _token_over_socket(d, url: str) -> None:
             token = answer["result"]
     got = await asyncio.to_thread(requests.get, url, params={"token": token}, timeout=30)
     assert got.status_code == 200
+
+
+BAD_CALLS = [
+    ("server.files.delete_file", {}), ("server.files.delete_file", {"path": 7}),
+    ("server.files.delete_file", {"path": "gcodes"}),
+    ("server.files.delete_file", {"path": "gcodes/a\u0000b.gcode"}),
+    ("server.files.move", {"source": "gcodes/x.gcode"}),
+    ("server.files.move", {"source": ["gcodes/x.gcode"], "dest": "gcodes/y.gcode"}),
+    ("server.files.move", {"source": "gcodes", "dest": "gcodes/y"}),
+    ("server.files.move", {"source": "gcodes/nothing.gcode", "dest": "gcodes/y.gcode"}),
+    ("server.files.copy", {"source": "gcodes/../x.gcode", "dest": "gcodes/y.gcode"}),
+    ("server.files.copy", {"source": "config/printer.cfg", "dest": "gcodes/y.gcode"}),
+    ("server.files.delete_directory", {"path": None}),
+    ("server.files.delete_directory", {"path": "gcodes/none", "force": "yes"}),
+    ("server.files.post_directory", {"path": 3}),
+    ("server.files.metadata", {"filename": {"a": 1}}),
+    ("server.files.thumbnails", {"filename": ""}),
+    ("server.history.list", {"limit": "many"}), ("server.history.list", {"start": -1}),
+    ("server.history.list", {"before": "NaN"}), ("server.history.list", {"order": 5}),
+    ("server.history.get_job", {}), ("server.history.get_job", {"uid": 12}),
+    ("server.history.get_job", {"uid": "../../x"}),
+    ("server.history.delete_job", {"uid": "nope"}), ("server.history.delete_job", {}),
+]
+
+
+def test_bad_input_is_moonrakers_error_never_a_500(make_daemon):
+    d = make_daemon()
+    asyncio.run(_bad_input(d))
+
+
+async def _bad_input(d) -> None:
+    client = await RpcClient.connect(d.url)
+    try:
+        for method, params in BAD_CALLS:
+            answer = await client.request(method, params)
+            assert "error" in answer, (method, params, answer)
+            assert answer["error"]["code"] in (-32602, -32601, 400, 403, 409), \
+                (method, params, answer)
+            assert answer["error"]["message"], (method, params)
+    finally:
+        await client.close()
+    # and over HTTP: Moonraker's shape, a 4xx
+    for method, path in (("GET", "/server/files/gcodes/..%2F..%2Fetc%2Fpasswd"),
+                         ("GET", "/server/files/config/printer.cfg"),
+                         ("DELETE", "/server/files/gcodes/none.gcode"),
+                         ("GET", "/server/history/list?limit=x"),
+                         ("POST", "/server/files/move?source=gcodes/a.gcode"),
+                         ("GET", "/server/files/gcodes/.thumbs/x-9x9.png")):
+        resp = requests.request(method, d.url + path, timeout=30)
+        assert 400 <= resp.status_code < 500, (method, path, resp.status_code, resp.text)
+        assert resp.json()["error"]["code"] == resp.status_code
