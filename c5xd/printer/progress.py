@@ -173,8 +173,18 @@ class ProgressModel:
             data = await asyncio.to_thread(np.load, cached)
             if data.ndim == 2:      # not a table from before it kept the moves' own times
                 return data[0, :-1], ("m73" if data[0, -1] else "planned"), data[1, :-1]
-        table, marked, planned = await self._plan(job_id)
+        table, marked, planned = await asyncio.shield(self._plan_once(job_id))
         return table, ("m73" if marked else "planned"), planned
+
+    def _plan_once(self, job_id: str) -> asyncio.Future:
+        """The planner's run over the job's file: one at a time per job, whoever asks (the
+        print's table, the file's metadata)."""
+        building = self._estimating.get(job_id)
+        if building is None:
+            building = asyncio.ensure_future(self._plan(job_id))
+            self._estimating[job_id] = building
+            building.add_done_callback(lambda _: self._estimating.pop(job_id, None))
+        return building
 
     async def _plan(self, job_id: str) -> tuple[np.ndarray, bool, np.ndarray]:
         from c5xd.jobs.files import FILES
@@ -216,13 +226,8 @@ class ProgressModel:
         same run that gives the print's table); None when the file cannot be planned."""
         if (found := self.known_estimate(job_id)) is not None:
             return found
-        building = self._estimating.get(job_id)
-        if building is None:
-            building = asyncio.ensure_future(self._plan(job_id))
-            self._estimating[job_id] = building
-            building.add_done_callback(lambda _: self._estimating.pop(job_id, None))
         try:
-            await asyncio.shield(building)
+            await asyncio.shield(self._plan_once(job_id))
         except Exception as exc:   # gone meanwhile, or the planner's complaint: no estimate
             log.warning("no time estimate for job %s's file: %s", job_id, exc)
             return None
