@@ -3,7 +3,8 @@
 Written from the format's public description (libbgcode's ``doc/specifications.md``): a
 10-byte file header (``GCDE``, version, checksum type), then blocks, each a header (type,
 compression, sizes), its parameters, its payload and a CRC32 of the three. Only G-code blocks
-matter to a printer; metadata and thumbnails are checked and skipped. Compression is none,
+matter to a printer; metadata is checked and skipped, thumbnails are kept as the comment
+blocks text G-code carries them in (``decode_file``). Compression is none,
 Deflate (zlib) or Heatshrink with a 2^11 or 2^12 window (the ISC-licensed heatshrink2 wheel, a
 C extension with aarch64 wheels); the G-code inside is plain text or MeatPack, which PrusaSlicer
 uses by default. Our own code, so no GPL library sits in the daemon.
@@ -193,9 +194,35 @@ def decode_text(data: bytes) -> str:
     return "".join(parts)
 
 
+THUMBNAIL_WORDS = {0: "thumbnail", 1: "thumbnail_JPG", 2: "thumbnail_QOI"}
+
+
+def thumbnail_comments(data: bytes) -> str:
+    """A .bgcode file's preview images as the comment blocks a text G-code carries them in
+    (``; thumbnail begin WxH N`` ... ``; thumbnail end``, base64 in lines of 78, as PrusaSlicer
+    writes them), so the decoded file keeps its pictures for whoever shows them (Moonraker's
+    thumbnails: c5xd/moonraker/thumbnails.py)."""
+    import base64
+    out = []
+    for kind, params, payload in blocks(data):
+        if kind != BLOCK_THUMBNAIL:
+            continue
+        fmt, width, height = struct.unpack("<HHH", params)
+        word = THUMBNAIL_WORDS.get(fmt)
+        if word is None:
+            continue
+        encoded = base64.b64encode(payload).decode()
+        out += [f"; {word} begin {width}x{height} {len(encoded)}",
+                *(f"; {encoded[i:i + 78]}" for i in range(0, len(encoded), 78)),
+                f"; {word} end", ";"]
+    return "".join(line + "\n" for line in out)
+
+
 def decode_file(src: Path, dst: Path) -> int:
-    """Write the text G-code of ``src`` to ``dst``; the number of lines."""
-    text = decode_text(Path(src).read_bytes())
+    """Write the text G-code of ``src`` to ``dst``, its preview images first as comments; the
+    number of lines."""
+    data = Path(src).read_bytes()
+    text = thumbnail_comments(data) + decode_text(data)
     Path(dst).write_text(text, encoding="utf-8")
     return text.count("\n")
 

@@ -295,3 +295,27 @@ async def _bad_input(d) -> None:
         resp = requests.request(method, d.url + path, timeout=30)
         assert 400 <= resp.status_code < 500, (method, path, resp.status_code, resp.text)
         assert resp.json()["error"]["code"] == resp.status_code
+
+
+def test_a_binary_gcodes_preview_image_is_kept(make_daemon):
+    """PrusaSlicer's binary G-code (written here by gcode-lib, not by our decoder's code) keeps
+    its picture once decoded: Mainsail shows it as for a text file."""
+    import struct
+    from gcode_lib import Thumbnail, write_bgcode
+    from .files_helpers import SIZE, png
+    d = make_daemon()
+    picture = png()
+    text = gcode_bytes(30).decode()
+    data = write_bgcode(text, [Thumbnail(struct.pack("<HHH", 0, *SIZE), picture, b"")])
+    resp = upload(d.url, "prusa.bgcode", data)
+    assert resp.status_code == 201, resp.text
+    path = resp.json()["item"]["path"]
+    meta = requests.get(f"{d.url}/server/files/metadata", params={"filename": path},
+                        timeout=30).json()["result"]
+    thumb = next(t for t in meta["thumbnails"] if (t["width"], t["height"]) == SIZE)
+    shown = requests.get(f"{d.url}/server/files/gcodes/{thumb['relative_path']}", timeout=30)
+    assert shown.status_code == 200 and shown.content == picture
+    # the G-code itself is the file's, the picture only in comments before it
+    stored = requests.get(f"{d.url}/server/files/gcodes/{path}", timeout=30).text
+    commands = [ln for ln in stored.splitlines() if ln.strip() and not ln.startswith(";")]
+    assert commands == [ln for ln in text.splitlines() if ln.strip() and not ln.startswith(";")]
