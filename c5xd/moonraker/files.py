@@ -157,7 +157,7 @@ class FileManager:
             out["estimated_time"] = planned["seconds"]
         elif analysed.get("estimatedPrintTime") is not None:
             out["estimated_time"] = analysed["estimatedPrintTime"]
-        if planned is not None and planned["filament_mm"] > 0:
+        if planned is not None:      # what the moves feed, 0 for a file that extrudes nothing
             out["filament_total"] = planned["filament_mm"]
         elif analysed.get("filament"):
             out["filament_total"] = round(sum(t["length"] for t in analysed["filament"].values()), 2)
