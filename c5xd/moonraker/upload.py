@@ -84,9 +84,12 @@ class MoonrakerUpload:
             path, name = door.target({"path": text.get("path")}, upload.filename)
             job, old = await door.store(upload, staged, path, name, no_overwrite=False)
             return job, old, path
+        text, (job, old, path) = await door.receive(request, TEXT_PARTS,
+                                                    "POST /server/files/upload", accept)
+        # held from here, not while the body streams in (other doors' changes are told
+        # meanwhile); nothing waits between the job's creation and here, so the file list's
+        # look after it comes after this
         async with self.filelist.change([]) as told:
-            text, (job, old, path) = await door.receive(request, TEXT_PARTS,
-                                                        "POST /server/files/upload", accept)
             await door.drop_replaced(old)
             told.append(self.filelist.note("create_file", path))   # Moonraker's, replaced or not
             print_started = print_queued = False
