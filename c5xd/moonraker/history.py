@@ -236,6 +236,8 @@ class History:
 
     # -- notify_history_changed -----------------------------------------------------------
     def _job_changed(self, id: str, old: str | None, new: str) -> None:
+        if not self.websockets.open:
+            return    # nobody to tell: no entry made (it reads the file) at a print's start
         if new == "printing" and old not in ACTIVE:
             action = "added"
         elif new in FINAL and old in ACTIVE:
