@@ -125,7 +125,9 @@ class History:
             return printing, max(printing, time.time() - job["started"])
         total = (job.get("finished") or time.time()) - job["started"]
         printed = ((job.get("report") or {}).get("print") or {}).get("seconds")
-        return (float(printed) if printed is not None else total), total
+        printing = float(printed) if printed is not None else total
+        # the print's own clock stopped a moment before the job's end was written
+        return printing, max(total, printing)
 
     def _filament(self, job: dict, metadata: dict) -> float:
         whole = float(metadata.get("filament_total") or 0.0)
@@ -234,6 +236,8 @@ class History:
 
     # -- notify_history_changed -----------------------------------------------------------
     def _job_changed(self, id: str, old: str | None, new: str) -> None:
+        if not self.websockets.open:
+            return    # nobody to tell: no entry made (it reads the file) at a print's start
         if new == "printing" and old not in ACTIVE:
             action = "added"
         elif new in FINAL and old in ACTIVE:

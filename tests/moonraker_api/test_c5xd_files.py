@@ -244,3 +244,78 @@ async def _token_over_socket(d, url: str) -> None:
             token = answer["result"]
     got = await asyncio.to_thread(requests.get, url, params={"token": token}, timeout=30)
     assert got.status_code == 200
+
+
+BAD_CALLS = [
+    ("server.files.delete_file", {}), ("server.files.delete_file", {"path": 7}),
+    ("server.files.delete_file", {"path": "gcodes"}),
+    ("server.files.delete_file", {"path": "gcodes/a\u0000b.gcode"}),
+    ("server.files.move", {"source": "gcodes/x.gcode"}),
+    ("server.files.move", {"source": ["gcodes/x.gcode"], "dest": "gcodes/y.gcode"}),
+    ("server.files.move", {"source": "gcodes", "dest": "gcodes/y"}),
+    ("server.files.move", {"source": "gcodes/nothing.gcode", "dest": "gcodes/y.gcode"}),
+    ("server.files.copy", {"source": "gcodes/../x.gcode", "dest": "gcodes/y.gcode"}),
+    ("server.files.copy", {"source": "config/printer.cfg", "dest": "gcodes/y.gcode"}),
+    ("server.files.delete_directory", {"path": None}),
+    ("server.files.delete_directory", {"path": "gcodes/none", "force": "yes"}),
+    ("server.files.post_directory", {"path": 3}),
+    ("server.files.metadata", {"filename": {"a": 1}}),
+    ("server.files.thumbnails", {"filename": ""}),
+    ("server.history.list", {"limit": "many"}), ("server.history.list", {"start": -1}),
+    ("server.history.list", {"before": "NaN"}), ("server.history.list", {"order": 5}),
+    ("server.history.get_job", {}), ("server.history.get_job", {"uid": 12}),
+    ("server.history.get_job", {"uid": "../../x"}),
+    ("server.history.delete_job", {"uid": "nope"}), ("server.history.delete_job", {}),
+]
+
+
+def test_bad_input_is_moonrakers_error_never_a_500(make_daemon):
+    d = make_daemon()
+    asyncio.run(_bad_input(d))
+
+
+async def _bad_input(d) -> None:
+    client = await RpcClient.connect(d.url)
+    try:
+        for method, params in BAD_CALLS:
+            answer = await client.request(method, params)
+            assert "error" in answer, (method, params, answer)
+            assert answer["error"]["code"] in (-32602, -32601, 400, 403, 409), \
+                (method, params, answer)
+            assert answer["error"]["message"], (method, params)
+    finally:
+        await client.close()
+    # and over HTTP: Moonraker's shape, a 4xx
+    for method, path in (("GET", "/server/files/gcodes/..%2F..%2Fetc%2Fpasswd"),
+                         ("GET", "/server/files/config/printer.cfg"),
+                         ("DELETE", "/server/files/gcodes/none.gcode"),
+                         ("GET", "/server/history/list?limit=x"),
+                         ("POST", "/server/files/move?source=gcodes/a.gcode"),
+                         ("GET", "/server/files/gcodes/.thumbs/x-9x9.png")):
+        resp = requests.request(method, d.url + path, timeout=30)
+        assert 400 <= resp.status_code < 500, (method, path, resp.status_code, resp.text)
+        assert resp.json()["error"]["code"] == resp.status_code
+
+
+def test_a_binary_gcodes_preview_image_is_kept(make_daemon):
+    """PrusaSlicer's binary G-code (written here by gcode-lib, not by our decoder's code) keeps
+    its picture once decoded: Mainsail shows it as for a text file."""
+    import struct
+    from gcode_lib import Thumbnail, write_bgcode
+    from .files_helpers import SIZE, png
+    d = make_daemon()
+    picture = png()
+    text = gcode_bytes(30).decode()
+    data = write_bgcode(text, [Thumbnail(struct.pack("<HHH", 0, *SIZE), picture, b"")])
+    resp = upload(d.url, "prusa.bgcode", data)
+    assert resp.status_code == 201, resp.text
+    path = resp.json()["item"]["path"]
+    meta = requests.get(f"{d.url}/server/files/metadata", params={"filename": path},
+                        timeout=30).json()["result"]
+    thumb = next(t for t in meta["thumbnails"] if (t["width"], t["height"]) == SIZE)
+    shown = requests.get(f"{d.url}/server/files/gcodes/{thumb['relative_path']}", timeout=30)
+    assert shown.status_code == 200 and shown.content == picture
+    # the G-code itself is the file's, the picture only in comments before it
+    stored = requests.get(f"{d.url}/server/files/gcodes/{path}", timeout=30).text
+    commands = [ln for ln in stored.splitlines() if ln.strip() and not ln.startswith(";")]
+    assert commands == [ln for ln in text.splitlines() if ln.strip() and not ln.startswith(";")]
