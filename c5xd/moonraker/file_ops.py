@@ -77,7 +77,8 @@ class FileOps:
         rpc.method("server.files.delete_directory", self.delete_directory,
                    ("DELETE", "/server/files/directory"),
                    summary="delete a folder of the gcodes root with its files (force=true)",
-                   params={"path": {**path_param, "description": "gcodes/<folder>"},
+                   params={"path": {**path_param, "pattern": "^/?gcodes/+[^/]",
+                                    "description": "gcodes/<folder> (not the root itself)"},
                            "force": {"type": "boolean", "description": "true: with its files "
                                      "(a folder holds files, or it is not there)"}})
 

@@ -87,11 +87,11 @@ class History:
                            "order": {"type": "string", "enum": ["asc", "desc"]}})
         rpc.method("server.history.get_job", self.get_job, ("GET", "/server/history/job"),
                    summary="one history entry",
-                   params={"uid": {"type": "string", "required": True,
+                   params={"uid": {"type": "string", "required": True, "minLength": 1,
                                    "description": "the job's id"}})
         rpc.method("server.history.delete_job", self.delete_job, ("DELETE", "/server/history/job"),
                    summary="take entries out of the history (the jobs themselves stay)",
-                   params={"uid": {"type": "string", "description": "the job's id"},
+                   params={"uid": {"type": "string", "minLength": 1, "description": "the job's id"},
                            "all": {"type": "boolean", "description": "true: every entry"}})
         rpc.method("server.history.totals", self.totals, ("GET", "/server/history/totals"),
                    summary="totals of the finished prints since the last reset")
@@ -196,6 +196,8 @@ class History:
     async def delete_job(self, params: dict, conn: Any) -> dict:
         from c5xd.octoprint.common import is_true
         deleted = self._deleted()
+        if "uid" in params and (not isinstance(params["uid"], str) or not params["uid"]):
+            raise invalid_params("'uid' must be a job's id (or left out, with all=true)")
         if is_true(params.get("all", False)):
             gone = [j["id"] for j in self._printed() if self._visible(j, deleted)]
             self.server.storage.set_setting(DELETED, {"ids": [], "before": time.time()})
