@@ -16,7 +16,7 @@ route), ``access`` (``access.oneshot_token``), ``file_ops`` (delete, move, copy,
 store, ``notify_history_changed``), ``gcode`` (``printer.gcode.script`` through the console, print
 controls), ``commands`` (Klipper's text commands for the machine's firmware), ``configfile``
 (Klipper's ``configfile`` object from the machine YAML), ``machine`` (``machine.system_info``,
-``proc_stats``), ``database`` (``server.database.*``, in our SQLite), ``stores``
+``proc_stats``, ``update.status``: nothing managed), ``announcements`` (none), ``database`` (``server.database.*``, in our SQLite), ``stores``
 (``server.temperature_store``, ``gcode_store``, the console feed ``notify_gcode_response``).
 They keep no state of their own but each connection's subscription (and whether it is
 authenticated), the last printed job (print_stats after a print), which the jobs' events set,
@@ -35,6 +35,7 @@ if TYPE_CHECKING:
 class MoonrakerApi:
     def __init__(self, server: "Daemon"):
         from .access import OneshotTokens
+        from .announcements import Announcements
         from .database import Database
         from .download import Downloads
         from .file_ops import FileOps
@@ -67,6 +68,7 @@ class MoonrakerApi:
         self.gcode = GcodeApi(server, self.rpc, self.objects)
         self.machine = MachineInfo(server, self.rpc, self.websockets)
         self.database = Database(server, self.rpc)
+        self.announcements = Announcements(self.rpc)
         self.stores = Stores(server, self.rpc, self.websockets)
         self._jobs_task: asyncio.Task | None = None
 

@@ -1,6 +1,12 @@
 """``machine.system_info`` and ``machine.proc_stats``: the host c5xd runs on, as Moonraker
 describes it (front ends show it and wait for both on connect). What c5xd does not manage (OS
-services, CAN buses, a Pi's throttling) is empty, not invented."""
+services, CAN buses, a Pi's throttling) is empty, not invented.
+
+``machine.update.status`` / ``refresh``: Moonraker's update manager updates Moonraker, Klipper
+and the front ends from their git repositories. c5xd updates none of them (it is installed as a
+Python package), so the update manager is there to say that nothing is managed: no
+``version_info`` entry, never busy, no GitHub requests made (Fluidd asks on connect when the
+component is listed, and shows an empty "Software updates" card)."""
 from __future__ import annotations
 
 import os
@@ -8,6 +14,8 @@ import platform
 import sys
 import time
 from typing import TYPE_CHECKING, Any
+
+from .rpc import RpcError
 
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
@@ -47,6 +55,11 @@ class MachineInfo:
                    summary="the host: CPU, memory, OS, Python")
         rpc.method("machine.proc_stats", self.proc_stats, ("GET", "/machine/proc_stats"),
                    summary="this process's recent CPU and memory, the host's uptime")
+        rpc.method("machine.update.status", self.update_status, ("GET", "/machine/update/status"),
+                   summary="software updates (c5xd manages none: no entries)")
+        rpc.method("machine.update.refresh", self.update_refresh,
+                   ("POST", "/machine/update/refresh"),
+                   summary="refresh the update state (nothing managed)")
 
     async def system_info(self, params: dict, conn: Any) -> dict:
         mem = _meminfo()
@@ -73,3 +86,13 @@ class MachineInfo:
                 "network": {}, "system_cpu_usage": {},
                 "system_memory": mem, "system_uptime": _uptime(),
                 "websocket_connections": self.websockets.count(), "time": time.time()}
+
+    async def update_status(self, params: dict, conn: Any) -> dict:
+        return {"github_rate_limit": None, "github_requests_remaining": None,
+                "github_limit_reset_time": None, "version_info": {}, "busy": False}
+
+    async def update_refresh(self, params: dict, conn: Any) -> dict:
+        name = params.get("name")
+        if name is not None:   # Moonraker's answer for a name it does not manage
+            raise RpcError(400, f"No updater registered for '{name}'")
+        return await self.update_status(params, conn)

@@ -27,8 +27,10 @@ API_VERSION = (1, 5, 0)
 # What front ends compare against their minimum (Mainsail warns below its own): the Moonraker
 # release this API matches, then who really answers
 MOONRAKER_VERSION = f"v0.9.3-c5xd-{__version__}"
+# Front ends ask a component's methods only when it is listed: Mainsail shows its history
+# panel only with "history"; Fluidd's initComponents asks announcements and update_manager
 COMPONENTS = ["klippy_apis", "file_manager", "proc_stats", "websockets", "database", "machine",
-              "webcam", "history"]     # Mainsail shows its history panel only with "history"
+              "webcam", "history", "announcements", "update_manager"]
 CLIENT_TYPES = ("web", "mobile", "desktop", "display", "bot", "agent", "other")
 
 
