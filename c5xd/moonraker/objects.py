@@ -54,7 +54,8 @@ class PrinterObjects:
             "print_stats": self._print_stats, "virtual_sdcard": self._virtual_sdcard,
             "pause_resume": self._pause_resume, "display_status": self._display_status,
             "idle_timeout": self._idle_timeout, "toolhead": self._toolhead,
-            "gcode_move": self._gcode_move, "fan": self._fan, "heaters": self._heaters}
+            "gcode_move": self._gcode_move, "fan": self._fan, "heaters": self._heaters,
+            "motion_report": self._motion_report}
         self._config: tuple[Any, dict] | None = None   # (the machine model, its configfile)
         self._motion: tuple[Any, dict] | None = None   # (the machine model, its speeds)
         self._commands: tuple[Any, dict] | None = None  # (the machine model, its commands)
@@ -191,6 +192,27 @@ class PrinterObjects:
                 "absolute_coordinates": not done["relative"],
                 "absolute_extrude": not done["relative_e"],
                 "homing_origin": origin, "position": pos, "gcode_position": pos}
+
+    def _motion_report(self, status: dict) -> dict:
+        """Klipper's motion_report: ``live_position`` as toolhead's (the rotary axes after E,
+        where Klipper puts its extra axes too); ``live_velocity`` / ``live_extruder_velocity``
+        the planned speed of the command under way while a job prints (c5xd's planner, the
+        progress model's: c5xd/printer/progress.py ``velocity``), 0 when idle or paused, as
+        Klipper's is when nothing moves. ``steppers`` the stepper sections of ``configfile``
+        (Fluidd lists its steppers from it), ``trapq`` Klipper's two queues."""
+        live = status.get("job")
+        v = ve = 0.0
+        if live is not None and not live.get("paused_at"):
+            v, ve = self.server.progress.velocity(live["id"], int(live.get("line") or 0),
+                                                  int(live.get("total_lines") or 0))
+        sections = self._configfile(status)["settings"]
+        extruders = [heater_object(h.tool) for h in self.server.machine.heaters
+                     if h.tool is not None]
+        steppers = [name for name in sections
+                    if name.startswith(("stepper_", "manual_stepper "))] + extruders
+        return {"live_position": self._toolhead(status)["position"], "live_velocity": v,
+                "live_extruder_velocity": ve, "steppers": steppers,
+                "trapq": ["toolhead", *extruders]}
 
     def _fan(self, status: dict) -> dict:
         """The part cooling fan (M106/M107 without P, or P0)."""

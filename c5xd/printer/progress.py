@@ -55,12 +55,13 @@ def command_seconds(path: str | Path, machine, limit: int | None = None
     model; its flavour's motion planner, kinematics/motion.py): each move's speed profile with
     look-ahead and junction speeds, every axis held to its max speed and acceleration, G93
     inverse time, G4 dwells, and the queue emptied where the firmware waits."""
-    per, marks, _ = _command_moves(path, machine, limit)
+    per, marks, _, _ = _command_moves(path, machine, limit)
     return per, marks
 
 
 def _command_moves(path: str | Path, machine, limit: int | None = None):
-    """:func:`command_seconds` and the moves it planned (kinematics/gcode_moves.py)."""
+    """:func:`command_seconds`, the moves it planned (kinematics/gcode_moves.py) and each
+    move's planned seconds."""
     marks: list[tuple[int, float]] = []      # (command index, seconds remaining there)
 
     def commands():
@@ -77,8 +78,36 @@ def _command_moves(path: str | Path, machine, limit: int | None = None):
                 yield cmd
 
     count = [0]
-    per, moves, _ = gcode_seconds(itertools.islice(commands(), limit), machine)
-    return np.asarray(per, dtype=np.float64), marks, moves
+    per, moves, move_t = gcode_seconds(itertools.islice(commands(), limit), machine)
+    return np.asarray(per, dtype=np.float64), marks, moves, np.asarray(move_t, np.float64)
+
+
+def command_speeds(moves, move_t: np.ndarray, dwell: np.ndarray) -> np.ndarray:
+    """(2, commands): each command's planned speed, mm/s in planned time, as the toolhead
+    (X/Y/Z) and the extruder (E) move under it, Klipper's ``live_velocity`` and
+    ``live_extruder_velocity`` (motion_report) for the command under way. A move's is its
+    length over its planned time (its speed profile's mean: acceleration and the junctions
+    counted, as the firmware plans it); a command that moves nothing holds the last move's
+    (an ``M106`` between two moves does not stop the head), but a dwell (``G4``) is 0."""
+    n = len(dwell)
+    xyz = np.sqrt(np.einsum("ij,ij->i", moves.delta[:, :3], moves.delta[:, :3]))
+    length = np.bincount(moves.command, weights=xyz, minlength=n)[:n]
+    feed = np.bincount(moves.command, weights=np.abs(moves.delta[:, -1]), minlength=n)[:n]
+    secs = np.bincount(moves.command, weights=move_t, minlength=n)[:n]
+    moved = np.zeros(n, bool)
+    moved[moves.command[moves.command < n]] = True
+    timed = secs > 0
+    out = np.zeros((2, n))
+    np.divide(length, secs, out=out[0], where=timed)
+    np.divide(feed, secs, out=out[1], where=timed)
+    # each command takes the values of the last command that moved or dwelt (forward fill)
+    source = np.where(moved | (dwell > 0), np.arange(n), -1)
+    np.maximum.accumulate(source, out=source)
+    held = source >= 0
+    out[:, held] = out[:, source[held]]
+    out[:, ~held] = 0.0
+    out[:, dwell > 0] = 0.0
+    return out
 
 
 def planned_seconds(path: str | Path, machine) -> tuple[np.ndarray, bool]:
@@ -97,14 +126,16 @@ def planned_timetable(path: str | Path, machine) -> tuple[np.ndarray, bool, np.n
     return shaped, marked, planned
 
 
-def planned_figures(path: str | Path, machine) -> tuple[np.ndarray, bool, np.ndarray, float]:
-    """:func:`planned_timetable` and the filament the file feeds (mm of E: the sum of every
-    move's E change, retractions netted out), from the one planner pass."""
-    per, marks, moves = _command_moves(path, machine)
+def planned_figures(path: str | Path, machine
+                    ) -> tuple[np.ndarray, bool, np.ndarray, float, np.ndarray]:
+    """:func:`planned_timetable`, the filament the file feeds (mm of E: the sum of every
+    move's E change, retractions netted out) and each command's speeds
+    (:func:`command_speeds`), from the one planner pass."""
+    per, marks, moves, move_t = _command_moves(path, machine)
     planned = np.cumsum(per)
     shaped, marked = _shaped(planned, marks)
     filament = float(moves.delta[:, -1].sum()) if len(moves.delta) else 0.0   # E is last
-    return shaped, marked, planned, filament
+    return shaped, marked, planned, filament, command_speeds(moves, move_t, moves.dwell)
 
 
 def _shaped(planned: np.ndarray, marks: list[tuple[int, float]]) -> tuple[np.ndarray, bool]:
@@ -129,6 +160,7 @@ class ProgressModel:
         self.server = server
         self.tables: dict[str, tuple[np.ndarray, str]] = {}   # job id -> (cumulative s, source)
         self.planned: dict[str, np.ndarray] = {}   # job id -> cumulative s, the moves' own
+        self.speeds: dict[str, np.ndarray] = {}    # job id -> (2, commands) planned mm/s
         self._pool: ProcessPoolExecutor | None = None
         self._building: dict[str, asyncio.Task] = {}
         self._estimating: dict[str, asyncio.Future] = {}
@@ -152,18 +184,20 @@ class ProgressModel:
         elif new in ("done", "failed", "cancelled", "queued"):
             self.tables.pop(id, None)     # re-sliced or finished: built again when it prints
             self.planned.pop(id, None)
+            self.speeds.pop(id, None)
 
     async def _build(self, job_id: str) -> None:
         try:
-            table, source, planned = await self._table(job_id)
+            table, source, planned, speeds = await self._table(job_id)
             self.tables[job_id] = (table, source)
             self.planned[job_id] = planned
+            self.speeds[job_id] = speeds
         except Exception as exc:   # no estimate: progress by lines, time left unknown
             log.warning("no time estimate for job %s: %s", job_id, exc)
         finally:
             self._building.pop(job_id, None)
 
-    async def _table(self, job_id: str) -> tuple[np.ndarray, str, np.ndarray]:
+    async def _table(self, job_id: str) -> tuple[np.ndarray, str, np.ndarray, np.ndarray]:
         """The job's table from its cache beside the G-code, else planned in a worker (which
         writes the cache and the file's summary, :data:`ESTIMATE`)."""
         from c5xd.jobs.files import FILES
@@ -171,12 +205,14 @@ class ProgressModel:
         gcode, cached = folder / FILES["gcode"], folder / TABLE
         if cached.exists() and cached.stat().st_mtime >= gcode.stat().st_mtime:
             data = await asyncio.to_thread(np.load, cached)
-            if data.ndim == 2:      # not a table from before it kept the moves' own times
-                return data[0, :-1], ("m73" if data[0, -1] else "planned"), data[1, :-1]
-        table, marked, planned = await self._plan(job_id)
-        return table, ("m73" if marked else "planned"), planned
+            # not a table from before it kept the moves' own times and the speeds
+            if data.ndim == 2 and len(data) == 4:
+                return (data[0, :-1], ("m73" if data[0, -1] else "planned"), data[1, :-1],
+                        data[2:, :-1])
+        table, marked, planned, speeds = await self._plan(job_id)
+        return table, ("m73" if marked else "planned"), planned, speeds
 
-    async def _plan(self, job_id: str) -> tuple[np.ndarray, bool, np.ndarray]:
+    async def _plan(self, job_id: str) -> tuple[np.ndarray, bool, np.ndarray, np.ndarray]:
         from c5xd.jobs.files import FILES
         from c5xd.jobs.workers import batch_pool, in_pool
         folder = self.server.storage.job_dir(job_id)
@@ -185,15 +221,16 @@ class ProgressModel:
         machine = self.server.machine.shared()
         # the first print's submit starts the worker: off the loop, which it held for
         # 2.7-3.0 s (the forkserver still importing) at a print's start under load
-        table, marked, planned, filament = await in_pool(
+        table, marked, planned, filament, speeds = await in_pool(
             self._pool, planned_figures, str(folder / FILES["gcode"]), machine)
-        await asyncio.to_thread(np.save, folder / TABLE, np.stack(
-            [np.append(table, float(marked)), np.append(planned, 0.0)]))
+        await asyncio.to_thread(np.save, folder / TABLE, np.vstack(
+            [np.append(table, float(marked)), np.append(planned, 0.0),
+             np.hstack([speeds, np.zeros((2, 1))])]))
         summary = {"seconds": float(table[-1]) if len(table) else 0.0,
                    "estimate": "m73" if marked else "planned",
                    "filament_mm": round(filament, 2), "commands": int(len(table))}
         await asyncio.to_thread((folder / ESTIMATE).write_text, json.dumps(summary))
-        return table, marked, planned
+        return table, marked, planned, speeds
 
     def known_estimate(self, job_id: str) -> dict | None:
         """A job's G-code as the planner sees it before it prints (what Moonraker's file
@@ -243,6 +280,18 @@ class ProgressModel:
         if planned is None or len(planned) != total:
             return None
         return planned * self.speed
+
+    def velocity(self, job_id: str, acked: int, total: int) -> tuple[float, float]:
+        """(toolhead, extruder) mm/s of the command under way, in the machine's time (the
+        simulator's speed counted, as :meth:`figures`' times): the planned speed of the last
+        command the firmware acknowledged, which it has planned and is running (or queued
+        behind the moves still running: as close as a host that sees only the acks gets).
+        (0, 0) before the table is built or before the first ack."""
+        speeds = self.speeds.get(job_id)
+        if speeds is None or speeds.shape[1] != total or not 0 < acked <= total:
+            return 0.0, 0.0
+        v, ve = speeds[:, acked - 1] / self.speed
+        return round(float(v), 3), round(float(ve), 3)
 
     def figures(self, job_id: str, acked: int, total: int) -> dict:
         """The print's progress, time left and finish time: the one model every client shows."""

@@ -5,7 +5,7 @@ standing by with its heaters and no "Missing configuration", answers ``M115`` in
 prints a file started from its file list to "Complete", sets a heater from its temperature
 panel, homes and jogs from its toolhead panel, halts with its emergency stop and comes back
 with its "Firmware Restart"; against c5xd also its pause, resume and cancel
-buttons, and the page told when the printer's link is lost and when it is back.
+buttons, its status panel's speed mid-print, and the page told when the printer's link is lost and when it is back.
 
 Every wait is for what the page shows (Playwright's waits), never a fixed time."""
 from __future__ import annotations
@@ -166,15 +166,26 @@ def slow_c5xd(make_daemon, web_port):
     return d
 
 
-def test_pause_resume_and_cancel_from_mainsails_buttons(browser, mainsail, slow_c5xd):
-    d = slow_c5xd
-    job = d.post("/api/jobs", files={"gcode": ("buttons.gcode", travel_job(2000))}).json()
+def _printing_from_mainsail(browser, mainsail, d, name: str, moves: int) -> tuple[dict, object]:
+    """A waiting job of ``moves`` travel moves started from Mainsail's file list and start
+    dialog, the page showing it printing: (the job, the page)."""
+    job = d.post("/api/jobs", files={"gcode": (f"{name}.gcode", travel_job(moves))}).json()
     d.wait_state(job["id"], "ready")
     page = _dashboard(browser, mainsail, Served(d.url, None, d))
     try:
-        page.get_by_text("buttons", exact=False).first.click()
+        page.get_by_text(name, exact=False).first.click()
         page.locator(".v-dialog--active button", has_text="Print").last.click()
         page.get_by_text("Printing", exact=False).first.wait_for(timeout=60000)
+    except BaseException:
+        page.close()
+        raise
+    return job, page
+
+
+def test_pause_resume_and_cancel_from_mainsails_buttons(browser, mainsail, slow_c5xd):
+    d = slow_c5xd
+    job, page = _printing_from_mainsail(browser, mainsail, d, "buttons", 2000)
+    try:
         # the status panel's toolbar: pause (warning), resume (success), cancel (error)
         page.locator("button.v-btn--icon.warning--text").first.click()
         page.get_by_text("Paused", exact=False).first.wait_for(timeout=60000)
@@ -280,5 +291,30 @@ def test_a_refused_command_is_said_in_mainsails_console(browser, mainsail, c5xd_
         store = requests.get(f"{c5xd_for_mainsail.url}/server/gcode_store", timeout=30).json()
         sent = [e["message"] for e in store["result"]["gcode_store"] if e["type"] == "command"]
         assert "BED_MESH_CALIBRATE" not in sent
+    finally:
+        page.close()
+
+
+def test_mainsails_status_panel_shows_the_speed_mid_print(browser, mainsail, make_daemon,
+                                                         web_port):
+    """Its status panel's "Speed" is motion_report's live_velocity (a number of mm/s, not
+    "NaN mm/s"): the planned speed of the move under way, in the simulator's time (F3000 at
+    speed 20: up to 1000 mm/s). (At speed 5 this print failed partway, "failed while
+    printing": a fault outside this panel, reported, not fixed here.)"""
+    import re
+    d = make_daemon(**{"server.allowed_origins": [f"http://127.0.0.1:{web_port}"],
+                       "queue.autostart": False, "simulator.speed": 20.0})
+    d.wait_connected()
+    job, page = _printing_from_mainsail(browser, mainsail, d, "velocityjob", 1000)
+    try:
+        # the status panel's "Speed" column, once the moves at F3000 run
+        speed = page.locator("strong", has_text="Speed").first.locator("xpath=..")
+        wait_until(lambda: re.search(r"(\d+) mm/s", speed.inner_text()), "a speed shown", 60,
+                   until=lambda m: m is not None and 500 <= int(m[1]) <= 1000)
+        assert "NaN" not in page.inner_text("body")
+        assert d.get(f"/api/jobs/{job['id']}").json()["state"] == "printing"
+        # done with it (Mainsail offers its cancel button once paused)
+        assert requests.post(f"{d.url}/printer/print/cancel", timeout=30).ok
+        page.get_by_text("Cancelled", exact=True).first.wait_for(timeout=60000)
     finally:
         page.close()
