@@ -116,10 +116,22 @@ class PrinterObjects:
             duration = record["finished"] - record["started"]
         else:
             duration = 0.0
+        info = self._layers(live, record)
         return {"filename": self.filename(record), "total_duration": round(duration, 3),
                 "print_duration": round(duration, 3), "filament_used": 0.0, "state": state,
                 "message": (record.get("reason") or "") if state in ("error", "cancelled") else "",
-                "info": {"total_layer": None, "current_layer": None}}
+                "info": info}
+
+    def _layers(self, live: dict | None, record: dict) -> dict:
+        """print_stats.info: the layer of how many, from the file's marks while it prints
+        (c5xd/printer/layers.py, as Klipper's SET_PRINT_STATS_INFO sets it); after it, where
+        it ended, as Klipper keeps it until the next print or SDCARD_RESET_FILE."""
+        if live is not None:
+            job, line = live, live.get("line")
+        else:   # the job event's (public) record says it under progress, the store's row not
+            job, line = record, record.get("last_line", (record.get("progress") or {}).get("line"))
+        current, total = self.server.progress.layer(job["id"], int(line or 0))
+        return {"total_layer": total, "current_layer": current}
 
     def filename(self, job: dict) -> str:
         from .files import job_path

@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from c5xd.printer.gcode_file import _command, _lines
+from c5xd.printer.layers import LayerMarks, layer_at
 from kinematics import gcode_words
 from kinematics.gcode_moves import gcode_seconds
 
@@ -41,6 +42,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("c5xd.printer.progress")
 
 TABLE = "timetable.npy"
+LAYERS = "layers.npy"        # the file's layer marks (c5xd/printer/layers.py), beside it
 ESTIMATE = "estimate.json"   # the file's planned seconds and filament, for its metadata
 
 
@@ -59,15 +61,18 @@ def command_seconds(path: str | Path, machine, limit: int | None = None
     return per, marks
 
 
-def _command_moves(path: str | Path, machine, limit: int | None = None):
+def _command_moves(path: str | Path, machine, limit: int | None = None,
+                   layers: LayerMarks | None = None):
     """:func:`command_seconds`, the moves it planned (kinematics/gcode_moves.py) and each
-    move's planned seconds."""
+    move's planned seconds; ``layers`` fed every line on the way (the same read)."""
     marks: list[tuple[int, float]] = []      # (command index, seconds remaining there)
 
     def commands():
         with open(path, "rb") as fh:
             for _, raw in _lines(fh, 0):
                 cmd = _command(raw)
+                if layers is not None:
+                    layers.feed(count[0], raw, cmd)
                 if not cmd:
                     continue
                 if cmd[:3] in ("M73", "m73"):
@@ -127,15 +132,17 @@ def planned_timetable(path: str | Path, machine) -> tuple[np.ndarray, bool, np.n
 
 
 def planned_figures(path: str | Path, machine
-                    ) -> tuple[np.ndarray, bool, np.ndarray, float, np.ndarray]:
+                    ) -> tuple[np.ndarray, bool, np.ndarray, float, np.ndarray, np.ndarray]:
     """:func:`planned_timetable`, the filament the file feeds (mm of E: the sum of every
-    move's E change, retractions netted out) and each command's speeds
-    (:func:`command_speeds`), from the one planner pass."""
-    per, marks, moves, move_t = _command_moves(path, machine)
+    move's E change, retractions netted out), each command's speeds (:func:`command_speeds`)
+    and the layer marks (c5xd/printer/layers.py), from the one pass over the file."""
+    layers = LayerMarks()
+    per, marks, moves, move_t = _command_moves(path, machine, layers=layers)
     planned = np.cumsum(per)
     shaped, marked = _shaped(planned, marks)
     filament = float(moves.delta[:, -1].sum()) if len(moves.delta) else 0.0   # E is last
-    return shaped, marked, planned, filament, command_speeds(moves, move_t, moves.dwell)
+    return (shaped, marked, planned, filament, command_speeds(moves, move_t, moves.dwell),
+            layers.table())
 
 
 def _shaped(planned: np.ndarray, marks: list[tuple[int, float]]) -> tuple[np.ndarray, bool]:
@@ -161,6 +168,8 @@ class ProgressModel:
         self.tables: dict[str, tuple[np.ndarray, str]] = {}   # job id -> (cumulative s, source)
         self.planned: dict[str, np.ndarray] = {}   # job id -> cumulative s, the moves' own
         self.speeds: dict[str, np.ndarray] = {}    # job id -> (2, commands) planned mm/s
+        self.layers: dict[str, np.ndarray] = {}    # job id -> its layer marks
+        self.finished_layers: tuple[str, np.ndarray] | None = None   # the last print's
         self._pool: ProcessPoolExecutor | None = None
         self._building: dict[str, asyncio.Task] = {}
         self._estimating: dict[str, asyncio.Future] = {}
@@ -185,34 +194,40 @@ class ProgressModel:
             self.tables.pop(id, None)     # re-sliced or finished: built again when it prints
             self.planned.pop(id, None)
             self.speeds.pop(id, None)
+            marks = self.layers.pop(id, None)
+            if marks is not None and new != "queued":
+                self.finished_layers = (id, marks)   # print_stats.info after the print
 
     async def _build(self, job_id: str) -> None:
         try:
-            table, source, planned, speeds = await self._table(job_id)
+            table, source, planned, speeds, layers = await self._table(job_id)
             self.tables[job_id] = (table, source)
             self.planned[job_id] = planned
             self.speeds[job_id] = speeds
+            self.layers[job_id] = layers
         except Exception as exc:   # no estimate: progress by lines, time left unknown
             log.warning("no time estimate for job %s: %s", job_id, exc)
         finally:
             self._building.pop(job_id, None)
 
-    async def _table(self, job_id: str) -> tuple[np.ndarray, str, np.ndarray, np.ndarray]:
+    async def _table(self, job_id: str
+                     ) -> tuple[np.ndarray, str, np.ndarray, np.ndarray, np.ndarray]:
         """The job's table from its cache beside the G-code, else planned in a worker (which
         writes the cache and the file's summary, :data:`ESTIMATE`)."""
         from c5xd.jobs.files import FILES
         folder = self.server.storage.job_dir(job_id)
-        gcode, cached = folder / FILES["gcode"], folder / TABLE
-        if cached.exists() and cached.stat().st_mtime >= gcode.stat().st_mtime:
+        gcode, cached, marks = folder / FILES["gcode"], folder / TABLE, folder / LAYERS
+        if cached.exists() and marks.exists() and cached.stat().st_mtime >= gcode.stat().st_mtime:
             data = await asyncio.to_thread(np.load, cached)
             # not a table from before it kept the moves' own times and the speeds
             if data.ndim == 2 and len(data) == 4:
                 return (data[0, :-1], ("m73" if data[0, -1] else "planned"), data[1, :-1],
-                        data[2:, :-1])
-        table, marked, planned, speeds = await self._plan(job_id)
-        return table, ("m73" if marked else "planned"), planned, speeds
+                        data[2:, :-1], await asyncio.to_thread(np.load, marks))
+        table, marked, planned, speeds, layers = await self._plan(job_id)
+        return table, ("m73" if marked else "planned"), planned, speeds, layers
 
-    async def _plan(self, job_id: str) -> tuple[np.ndarray, bool, np.ndarray, np.ndarray]:
+    async def _plan(self, job_id: str
+                    ) -> tuple[np.ndarray, bool, np.ndarray, np.ndarray, np.ndarray]:
         from c5xd.jobs.files import FILES
         from c5xd.jobs.workers import batch_pool, in_pool
         folder = self.server.storage.job_dir(job_id)
@@ -221,8 +236,9 @@ class ProgressModel:
         machine = self.server.machine.shared()
         # the first print's submit starts the worker: off the loop, which it held for
         # 2.7-3.0 s (the forkserver still importing) at a print's start under load
-        table, marked, planned, filament, speeds = await in_pool(
+        table, marked, planned, filament, speeds, layers = await in_pool(
             self._pool, planned_figures, str(folder / FILES["gcode"]), machine)
+        await asyncio.to_thread(np.save, folder / LAYERS, layers)
         await asyncio.to_thread(np.save, folder / TABLE, np.vstack(
             [np.append(table, float(marked)), np.append(planned, 0.0),
              np.hstack([speeds, np.zeros((2, 1))])]))
@@ -230,7 +246,7 @@ class ProgressModel:
                    "estimate": "m73" if marked else "planned",
                    "filament_mm": round(filament, 2), "commands": int(len(table))}
         await asyncio.to_thread((folder / ESTIMATE).write_text, json.dumps(summary))
-        return table, marked, planned, speeds
+        return table, marked, planned, speeds, layers
 
     def known_estimate(self, job_id: str) -> dict | None:
         """A job's G-code as the planner sees it before it prints (what Moonraker's file
@@ -292,6 +308,15 @@ class ProgressModel:
             return 0.0, 0.0
         v, ve = speeds[:, acked - 1] / self.speed
         return round(float(v), 3), round(float(ve), 3)
+
+    def layer(self, job_id: str, acked: int) -> tuple[int | None, int | None]:
+        """(current, total) layer once ``acked`` commands are acknowledged, from the file's
+        marks (c5xd/printer/layers.py), for the print under way or the last one; (None, None)
+        where the file has none, or before the table is built."""
+        marks = self.layers.get(job_id)
+        if marks is None and self.finished_layers and self.finished_layers[0] == job_id:
+            marks = self.finished_layers[1]
+        return (None, None) if marks is None else layer_at(marks, acked)
 
     def figures(self, job_id: str, acked: int, total: int) -> dict:
         """The print's progress, time left and finish time: the one model every client shows."""
