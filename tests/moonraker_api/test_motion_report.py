@@ -80,3 +80,32 @@ async def _while_printing(url: str, time_scale: float) -> None:
         assert after["live_extruder_velocity"] == 0.0
     finally:
         await client.close()
+
+
+def test_motion_report_is_still_while_paused(make_daemon):
+    d = make_daemon(**{"simulator.speed": SIM_SPEED})
+    d.wait_connected()
+    asyncio.run(_paused(d.url))
+
+
+async def _paused(url: str) -> None:
+    client = await RpcClient.connect(url)
+    try:
+        await client.call("server.connection.identify", MAINSAIL)
+        await client.call("printer.objects.subscribe", {"objects": {
+            "motion_report": ["live_velocity"], "print_stats": ["state"]}})
+        since = time.monotonic()
+        answer = await aupload(url, "paused.gcode", sliced_gcode(moves=400), print="true")
+        assert answer.status_code == 201, answer.text
+        await client.wait_notification(
+            "notify_status_update",
+            lambda p: p[0].get("motion_report", {}).get("live_velocity", 0) > 0, 60, since)
+        assert await client.call("printer.print.pause") == "ok"
+        paused = await client.call_until(
+            "printer.objects.query", {"objects": {"motion_report": ["live_velocity"],
+                                                  "print_stats": ["state"]}},
+            lambda r: r["status"]["print_stats"]["state"] == "paused", "paused", 60)
+        assert paused["status"]["motion_report"]["live_velocity"] == 0.0
+        assert await client.call("printer.print.cancel") == "ok"
+    finally:
+        await client.close()
