@@ -3,8 +3,9 @@
 when it opens.
 
 Temperatures come from the daemon's own heater history (c5xd/printer/heaters.py: 10 minutes, a
-sample every 2 s; Moonraker keeps 20 minutes at 1 s), named as Klipper names the heaters; a
-sample where the printer did not report a heater is 0. The G-code store is the console's
+sample every 2 s; Moonraker keeps 20 minutes at 1 s), given one a second as Moonraker's store
+has them (each sample held until the next), named as Klipper names the heaters; a sample where
+the printer did not report a heater is 0. The G-code store is the console's
 traffic typed at any door (c5xd/printer/console.py's ``user`` lines: the commands and the
 firmware's answers), the last ``GCODE_STORE`` of them, not a job's lines.
 """
@@ -15,6 +16,8 @@ import time
 from collections import deque
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from .objects import heater_object
 from .rpc import invalid_params, notification
 
@@ -24,6 +27,20 @@ if TYPE_CHECKING:
     from .websocket import Websockets
 
 GCODE_STORE = 1000    # Moonraker's default gcode_store_size
+
+
+def _per_second(times: list[float], now: float) -> np.ndarray:
+    """Indexes into the history's samples giving one a second, the newest last, as Moonraker's
+    store has them: Fluidd and Mainsail draw the store on a 1 Hz timeline ending now (Fluidd's
+    charts/thermal-history.ts), so a sample every 2 s drawn as is would be a history twice as
+    fast. Each second takes the last sample at or before it (a heater's reading holds until
+    the next); the seconds before the first sample are left out."""
+    if not times:
+        return np.zeros(0, dtype=np.int64)
+    t = np.asarray(times, dtype=float)
+    seconds = np.arange(np.floor(now - t[0]), -1, -1)
+    at = np.searchsorted(t, now - seconds, side="right") - 1
+    return at[at >= 0]
 
 
 class Stores:
@@ -52,14 +69,16 @@ class Stores:
         from c5xd.printer.heaters import Heaters
         history = self.server.lookup(Heaters).history.describe()
         tools = {h.name: h.tool for h in self.server.machine.heaters}
+        pick = _per_second(history["time"], history["now"])
         out = {}
         for name, series in history["heaters"].items():
             if name not in tools:
                 continue
+            actual = np.array([v or 0.0 for v in series["actual"]], dtype=float)[pick]
+            target = np.array([v or 0.0 for v in series["target"]], dtype=float)[pick]
             out[heater_object(tools[name])] = {
-                "temperatures": [float(v or 0.0) for v in series["actual"]],
-                "targets": [float(v or 0.0) for v in series["target"]],
-                "powers": [0.0] * len(series["actual"])}
+                "temperatures": actual.tolist(), "targets": target.tolist(),
+                "powers": [0.0] * len(pick)}
         return out
 
     async def gcode_store(self, params: dict, conn: Any) -> dict:

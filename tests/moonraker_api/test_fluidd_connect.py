@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import re
+import time
 
 from .rpc_client import RpcClient
 
@@ -237,6 +238,13 @@ async def _fluidd_connects(url: str) -> None:
             assert heater in temps, f"no temperature history for {heater}"
             for field in ("temperatures", "targets"):
                 assert all(isinstance(v, (int, float)) for v in temps[heater][field])
+        # ... on a 1 Hz timeline ending now: a sample a second, as Moonraker keeps them (4 more
+        # take 3-5 s; a store sampled every 2 s would take 8 and draw a history twice as fast)
+        first, start = len(temps[heaters[0]]["temperatures"]), time.monotonic()
+        await client.call_until(
+            "server.temperature_store", None,
+            lambda t: len(t[heaters[0]]["temperatures"]) >= first + 4, "4 samples more", 15, 0.05)
+        assert 3.0 <= time.monotonic() - start <= 5.5, time.monotonic() - start
 
         # the dashboard's jobs card (src/components/widgets/filesystem/FileSystem.vue), then
         # src/store/files/actions.ts onServerFilesGetDirectory: dirs, files, disk_usage
