@@ -219,11 +219,12 @@ class ProgressModel:
         gcode, cached, marks = folder / FILES["gcode"], folder / TABLE, folder / LAYERS
         if cached.exists() and marks.exists() and cached.stat().st_mtime >= gcode.stat().st_mtime:
             data = await asyncio.to_thread(np.load, cached)
-<<<<<<< HEAD
-            if data.ndim == 2:      # not a table from before it kept the moves' own times
-                return data[0, :-1], ("m73" if data[0, -1] else "planned"), data[1, :-1]
-        table, marked, planned = await asyncio.shield(self._plan_once(job_id))
-        return table, ("m73" if marked else "planned"), planned
+            # not a table from before it kept the moves' own times and the speeds
+            if data.ndim == 2 and len(data) == 4:
+                return (data[0, :-1], ("m73" if data[0, -1] else "planned"), data[1, :-1],
+                        data[2:, :-1], await asyncio.to_thread(np.load, marks))
+        table, marked, planned, speeds, layers = await asyncio.shield(self._plan_once(job_id))
+        return table, ("m73" if marked else "planned"), planned, speeds, layers
 
     def _plan_once(self, job_id: str) -> asyncio.Future:
         """The planner's run over the job's file: one at a time per job, whoever asks (the
@@ -235,18 +236,8 @@ class ProgressModel:
             building.add_done_callback(lambda _: self._estimating.pop(job_id, None))
         return building
 
-    async def _plan(self, job_id: str) -> tuple[np.ndarray, bool, np.ndarray]:
-=======
-            # not a table from before it kept the moves' own times and the speeds
-            if data.ndim == 2 and len(data) == 4:
-                return (data[0, :-1], ("m73" if data[0, -1] else "planned"), data[1, :-1],
-                        data[2:, :-1], await asyncio.to_thread(np.load, marks))
-        table, marked, planned, speeds, layers = await self._plan(job_id)
-        return table, ("m73" if marked else "planned"), planned, speeds, layers
-
     async def _plan(self, job_id: str
                     ) -> tuple[np.ndarray, bool, np.ndarray, np.ndarray, np.ndarray]:
->>>>>>> mrest
         from c5xd.jobs.files import FILES
         from c5xd.jobs.workers import batch_pool, in_pool
         folder = self.server.storage.job_dir(job_id)
