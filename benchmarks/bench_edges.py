@@ -35,7 +35,12 @@ SETS = ("base", "hard", "public")
 
 
 def _meshes(sets: str, only: str | None):
-    from benchmarks import corpus
+    # this tree's corpus, whichever tree slices: the same meshes, and ../shared/meshes found
+    # from here (an exported tree lies elsewhere)
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("bench_edges_corpus", HERE / "benchmarks" / "corpus.py")
+    corpus = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(corpus)
     makers = {"base": corpus.meshes, "hard": corpus.hard, "public": corpus.public}
     for k in sets.split(","):
         for name, mesh, loops in makers[k]():
