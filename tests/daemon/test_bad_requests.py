@@ -135,7 +135,8 @@ def test_actions_invalid_in_state(with_job):
     # nothing prints on a queue that was paused before the job arrived? it may print: cancel it
     daemon.post("/api/queue/pause")
     resp = daemon.post(f"/api/jobs/{job['id']}/cancel")
-    if resp.status_code == 200:
+    # 200: it was waiting; 202: it had started, and the cancel lands once its moves have run
+    if resp.status_code in (200, 202):
         job = daemon.wait_state(job["id"], "cancelled")
     err = error_of(daemon.post(f"/api/jobs/{job['id']}/cancel"), 409)
     assert "already cancelled" in err["message"]
