@@ -131,7 +131,9 @@ def test_pause_resume_cancel_on_klipper_then_the_next_job_prints(stack, sliced):
     assert cancelled["progress"]["line"] < cancelled["progress"]["total_lines"]
     off = stack.klipper(extruder=["target"], heater_bed=["target"])
     assert off["extruder"]["target"] == 0 and off["heater_bed"]["target"] == 0
-    assert stack.get("/api/c5xd/printer")["state"] == "idle"
+    # the job ends cancelled at once; the printer says "cancelling" until the lift and the end
+    # script have gone out, then "idle"
+    until(lambda: stack.get("/api/c5xd/printer")["state"] == "idle", "idle after the stop lines", 30)
     # the cancel's end script released B and C
     until(lambda: set(stack.klipper(gcode_move=["axis_map"])["gcode_move"]["axis_map"]) == set("XYZE"),
           "B and C released", 30)
