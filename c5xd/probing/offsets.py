@@ -28,6 +28,22 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("c5xd.probing.offsets")
 
+
+async def lift_clear(printer, stop_lines, what: str) -> None:
+    """After a routine stopped: ``stop_lines(z)`` sent from where the probe really is (moves
+    done, then asked), so the lift reaches the clearance above it, as a cancel's does; a link
+    that fails meanwhile is logged, not raised (this runs on the way out of a failure)."""
+    from c5xd.link import LinkError
+    machine = printer.machine
+    try:
+        for line in ("M400", "M114"):
+            await asyncio.wait_for(printer.conn.command(line), 60)
+        z = printer.status()["position"].get(machine.linear[2:3] or "Z")
+        for line in stop_lines(z):
+            await asyncio.wait_for(printer.conn.command(line), 60)
+    except (LinkError, asyncio.TimeoutError) as exc:
+        log.warning("lifting clear after %s: %s", what, exc)
+
 _VEC3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
 # What Machine.with_calibration takes; the machine model still judges the values.
 OFFSETS_SCHEMA = {"type": "object", "minProperties": 1, "additionalProperties": False,
@@ -296,18 +312,9 @@ class Calibration:
 
     async def _lift_clear(self, printer) -> None:
         """After a stop: the probe lifted straight up, clear of the part, then the end script."""
-        from c5xd.link import LinkError
         machine = self.server.machine
-        try:
-            # where the probe really is (moves done, then asked), so the lift reaches the
-            # pause clearance above it, as a cancel's does
-            for line in ("M400", "M114"):
-                await asyncio.wait_for(printer.conn.command(line), 60)
-            z = printer.status()["position"].get(machine.linear[2:3] or "Z")
-            for line in machine.lift_and_end(z, "calibration"):
-                await asyncio.wait_for(printer.conn.command(line), 60)
-        except (LinkError, asyncio.TimeoutError) as exc:
-            log.warning("lifting clear after a stopped calibration: %s", exc)
+        await lift_clear(printer, lambda z: machine.lift_and_end(z, "calibration"),
+                         "a stopped calibration")
 
     async def handle_stop(self, request: web.Request) -> web.Response:
         if self.running is None:

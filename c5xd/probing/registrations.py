@@ -42,7 +42,7 @@ from aiohttp import web
 
 from c5xd.http.errors import ApiError, conflict
 from c5xd.jobs.files import FILES, mesh_file
-from c5xd.probing.offsets import CalibrationStopped, RoutineRun, _TrackedLink
+from c5xd.probing.offsets import CalibrationStopped, RoutineRun, _TrackedLink, lift_clear
 
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
@@ -264,17 +264,9 @@ class PartRegistration:
 
     async def _safe_stop(self) -> None:
         """As every stop path: heaters off, the probe lifted clear, the end script."""
-        from c5xd.link import LinkError
-        printer = self.server.printer
         machine = self.server.machine
-        try:
-            for line in ("M400", "M114"):
-                await asyncio.wait_for(printer.conn.command(line), 60)
-            z = printer.status()["position"].get(machine.linear[2:3] or "Z")
-            for line in machine.stop_lines(z, "registration"):
-                await asyncio.wait_for(printer.conn.command(line), 60)
-        except (LinkError, asyncio.TimeoutError) as exc:
-            log.warning("stopping safely after a registration: %s", exc)
+        await lift_clear(self.server.printer, lambda z: machine.stop_lines(z, "registration"),
+                         "a registration")
 
 
 def _figures(report: dict) -> dict:
