@@ -183,11 +183,14 @@ def test_upload_preview_print_pause_resume_done(open_page, printing_daemon):
     page.wait_for_timeout(1500)
     assert page.inner_text("#j-state") == "ready" and page.inner_text("#p-state") == "idle"
     assert daemon.get(f"/api/jobs/{job_id}").json()["state"] == "ready"
-    # the state folder's free space, as GET /api/c5xd/server says it
-    free = daemon.get("/api/c5xd/server").json()["disk"]["free"]
+    # the state folder's free space, as GET /api/c5xd/server says it; other tests on the same
+    # disk write hundreds of MB a minute, so the page's figure is read fresh between two of ours
     assert re.match(r"[\d.]+ MB free of [\d.]+ MB", page.inner_text("#p-disk"))
+    before = daemon.get("/api/c5xd/server").json()["disk"]["free"] / 1e6
+    page.evaluate("renderDisk()")
+    after = daemon.get("/api/c5xd/server").json()["disk"]["free"] / 1e6
     shown = float(page.inner_text("#p-disk").split()[0])
-    assert abs(shown - free / 1e6) < 200, (shown, free)
+    assert min(before, after) - 1 <= shown <= max(before, after) + 1, (before, shown, after)
     assert page.is_visible("#btn-j-start") and page.inner_text("#btn-j-start") == "Print"
     print_pause_resume_done(page, daemon, job_id, "1280", start="#btn-j-start")
 

@@ -2,8 +2,6 @@
 use marked, set and off from the page, refused (disabled) while a job prints, and a live graph."""
 from __future__ import annotations
 
-import time
-
 from tests.waiting import wait_until
 
 from .conftest import gcode_text
@@ -32,8 +30,9 @@ def test_heaters_by_name_set_off_guarded_and_graphed(browser, start_daemon):
     page.wait_for_function("n => document.querySelector(`#p-temps tr[data-heater='${n}']`).textContent.includes('/ 200 °C')", arg=tool)
     page.wait_for_function("n => document.querySelector(`#p-temps tr[data-heater='${n}']`).textContent.includes('heating')", arg=tool)
     assert d.get("/api/c5xd/printer").json()["heaters"][tool]["target"] == 200
-    page.wait_for_timeout(2500)   # a few samples on the graph
-    assert canvas_stats(page, "heater-graph")["coloured"] > 50
+    # a few samples on the graph (one a poll; a loaded machine polls late)
+    wait_until(lambda: canvas_stats(page, "heater-graph")["coloured"], "a graph of a few samples",
+               20, 0.25, until=lambda coloured: coloured > 50)
     # the tool in use is marked
     tool_no = status["heaters"][tool]["tool"]
     assert d.post("/api/printer/gcode", json={"command": f"T{tool_no}"}).status_code == 200

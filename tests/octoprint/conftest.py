@@ -24,6 +24,8 @@ def hold_a_print(d) -> str:
     d.wait_connected()
     job = d.post("/api/jobs", files={"gcode": ("long.gcode", gcode_bytes(4000))}).json()
     d.wait_state(job["id"], "printing")
+    # paused once some of it has printed (a loaded machine may take a while for the first move)
+    wait_for(lambda: (d.get("/api/job").json()["progress"]["completion"] or 0) > 0, "progress", 30)
     wait_for(lambda: d.post("/api/printer/pause").status_code == 202, "the pause")
     d.wait_state(job["id"], "paused")
     return job["id"]
