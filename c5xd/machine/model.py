@@ -270,10 +270,14 @@ class Machine:
         tilt = ax.tilt
         a = (tilt.min if tilt.min is not None else -math.inf,
              tilt.max if tilt.max is not None else math.inf) if tilt is not None else (-math.inf, math.inf)
+        from kinematics.gcode_moves import home_position
         from kinematics.motion import limits
-        # its clock: the machine firmware's planner, so a simulated print lasts a real one's
+        # its clock: the machine firmware's planner, so a simulated print lasts a real one's;
+        # and it homes where that planner takes G28 to leave the head
+        home = home_position(self.nominal)
         return MachineLimits(x=(ax.x.min, ax.x.max), y=(ax.y.min, ax.y.max),
-                             z=(ax.z.min, ax.z.max), a=a, motion=limits(self.nominal))
+                             z=(ax.z.min, ax.z.max), a=a, motion=limits(self.nominal),
+                             home=(home["X"], home["Y"], home["Z"]))
 
     def rotary_signs(self) -> tuple[int, int]:
         """The firmware's sense of the tilt and rotation axes (G-code value = sign × the model's

@@ -166,6 +166,9 @@ class MachineLimits:
     a: tuple = (-95.0, 95.0)
     # the machine firmware's motion planner (kinematics.motion.Limits); None: length over F
     motion: object = None
+    # where G28 leaves X, Y and Z: a configured machine's (each axis's ``home``, else its
+    # minimum, as the host's planner takes it); None: the bare board's X 0, Y 0, Z at the top
+    home: tuple | None = None
 
     def check(self, pos: dict, letters: str = AXES) -> str | None:
         for axis, (lo, hi) in zip(letters[:4], (self.x, self.y, self.z, self.a)):
@@ -426,9 +429,10 @@ class Firmware:
     async def _G28(self, words: dict):
         await self._drain()
         await self._keepalive(3.0 / self.sim_speed if math.isfinite(self.sim_speed) else 0.0)
-        for axis in self.lin:
+        home = self.limits.home or (0.0, 0.0, self.limits.z[1])
+        for axis, at in zip(self.lin, home):
             if not words or axis in words:
-                self.pos[axis] = self.limits.z[1] if axis == self.lin[2] else 0.0
+                self.pos[axis] = float(at)
 
     async def _G93(self, words):
         self.inverse_time = True
