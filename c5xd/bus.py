@@ -17,6 +17,10 @@ Events (the names a part may rely on):
                           for another client). Queue listens
 ``printer:lost``          ``reason`` — the link is gone
 ``machine:changed``       the machine model was re-derived (calibration)
+``file:moved``            ``path, dest, folder, paths`` — an OctoPrint client moved a file or
+                          folder (``paths``: every file's old and new path; the
+                          jobs' stored path changed, no job event). Moonraker's file list
+                          listens
 ========================  ==================================================================
 
 Listeners run synchronously, in the order they subscribed; one that raises is logged and the
@@ -31,7 +35,7 @@ from typing import Callable
 log = logging.getLogger("c5xd.bus")
 
 EVENTS = ("job:created", "job:state_changed", "job:removed", "print:finished", "printer:ready",
-          "printer:lost", "machine:changed")
+          "printer:lost", "machine:changed", "file:moved")
 
 
 class Bus:

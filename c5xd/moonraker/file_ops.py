@@ -108,12 +108,9 @@ class FileOps:
             raise RpcError(400, "Cannot move or copy the root folder")
         files = octo_files(self.server)
         index = files.index()
-        if source in index:
-            found, is_dir = {source: index[source]}, False
-        else:
-            found, is_dir = files.under(source), True
-            if not found:
-                raise RpcError(400, f"File gcodes/{source} does not exist")
+        found, is_dir = files.lookup(source, index)
+        if not found:
+            raise RpcError(400, f"File gcodes/{source} does not exist")
         dest_is_dir = not dest or any(p.startswith(dest + "/") for p in index)
         if dest_is_dir:       # into a folder, under its own name (shutil.move's rule)
             dest = "/".join(filter(None, [dest, source.rsplit("/", 1)[-1]]))

@@ -35,6 +35,7 @@ class FileList:
         self._tasks: set[asyncio.Task] = set()
         for event in ("job:created", "job:removed", "job:state_changed"):
             server.bus.subscribe(event, self._job_event)
+        server.bus.subscribe("file:moved", self._moved)
 
     async def start(self) -> None:
         self.known = self._snapshot()
@@ -62,6 +63,14 @@ class FileList:
         if self._held or self._pending is not None:
             return   # a change under way tells its own, or a look is already due
         self._pending = asyncio.get_running_loop().call_later(SETTLE, self._look)
+
+    def _moved(self, path: str, dest: str, folder: bool, paths: list[str]) -> None:
+        """Another door (OctoPrint's) moved a file or folder: told in Moonraker's words, as a
+        move made here is, at the next look."""
+        note = self.note("move_dir" if folder else "move_file", dest, path, folder)
+        note["_covers"] = list(paths)
+        self._told.append(note)
+        self._job_event()
 
     def _look(self) -> None:
         self._pending = None

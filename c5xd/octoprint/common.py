@@ -30,6 +30,9 @@ def no_content() -> web.Response:
     return web.Response(status=204)
 
 
+# the names a G-code file may have (an upload, a copy or move's destination)
+GCODE_TYPES = (".gcode", ".gco", ".g")
+
 def base_url(request: web.Request) -> str:
     return f"{request.scheme}://{request.host}"
 

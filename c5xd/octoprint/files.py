@@ -1,4 +1,5 @@
-"""OctoPrint's files, as c5xd's G-code jobs: the listing, one file, select/print, delete.
+"""OctoPrint's files, as c5xd's G-code jobs: the listing, one file, select/print, copy, move,
+delete.
 
 An OctoPrint file is a path (``folder/name.gcode``) that can be printed again and again; a c5xd
 job prints once and keeps its record. So a path names the *newest* job holding it: an upload
@@ -22,7 +23,7 @@ from c5xd.http.errors import ApiError, bad_request, conflict, not_found
 from c5xd.http.uploads import safe_name
 from c5xd.jobs.store import ACTIVE, FINAL
 from . import analysis, state
-from .common import TAG, base_url, command, file_url, is_true, no_content
+from .common import GCODE_TYPES, TAG, base_url, command, file_url, is_true, no_content
 
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
@@ -61,10 +62,16 @@ class Files:
         reg("GET", "/api/files/{location}/{path:.+}", self.handle_one, tag=TAG,
             summary="OctoPrint: one file (or folder)")
         reg("POST", "/api/files/{location}/{path:.+}", self.handle_command, tag=TAG, status=204,
-            summary="OctoPrint file command: select (and print), unselect",
+            also=(201,),
+            summary="OctoPrint file command: select (and print), unselect, analyse, copy and "
+                    "move (201 with the new file's name, path and refs)",
             body={"application/json": {"schema": {"type": "object", "required": ["command"],
-                  "properties": {"command": {"type": "string", "enum": ["select", "unselect"]},
-                                 "print": {"type": "boolean"}}}}})
+                  "properties": {"command": {"type": "string", "enum": [
+                                     "select", "unselect", "analyse", "copy", "move"]},
+                                 "print": {"type": "boolean"},
+                                 "destination": {"type": "string", "description":
+                                                 "copy, move: the new path, or a folder to "
+                                                 "put it in under its own name"}}}}})
         reg("DELETE", "/api/files/{location}/{path:.+}", self.handle_delete, tag=TAG, status=204,
             summary="OctoPrint: delete a file (its jobs) or a folder of uploads")
 
@@ -215,9 +222,18 @@ class Files:
             sources["octoprint"] = {**(sources.get("octoprint") or {}), "path": path}
             self.server.storage.update_job(job["id"], sources=sources)
 
-    def under(self, folder: str) -> dict[str, list[dict]]:
+    def under(self, folder: str, index: dict | None = None) -> dict[str, list[dict]]:
         """The files in ``folder`` and the folders below it, each with its jobs."""
-        return {p: jobs for p, jobs in self.index().items() if p.startswith(folder + "/")}
+        return {p: jobs for p, jobs in (self.index() if index is None else index).items()
+                if p.startswith(folder + "/")}
+
+    def lookup(self, path: str, index: dict | None = None) -> tuple[dict[str, list[dict]], bool]:
+        """(the file at ``path``, or the files of the folder there, each with its jobs; whether
+        it is a folder): nothing found is ``({}, True)``."""
+        index = self.index() if index is None else index
+        if path in index:
+            return {path: index[path]}, False
+        return self.under(path, index), True
 
     async def remove_jobs(self, doomed: list[dict]) -> None:
         """Remove a file's (or a folder's) jobs; the store refuses one that started printing
@@ -246,6 +262,8 @@ class Files:
                 raise conflict("Printer is already printing, cannot unselect current file")
             self.select(None)
             return no_content()
+        if name in ("copy", "move"):
+            return await self._copy_or_move(request, name, path, body["destination"])
         job = self.current(path)
         if job is None:
             raise not_found(f"no file {path!r}")
@@ -265,7 +283,54 @@ class Files:
             raise ApiError(415, "unsupported_media_type",
                            "Cannot slice file, not a model file: c5xd slices conformal jobs "
                            "submitted to POST /api/jobs (mesh, boundary, settings)")
-        raise bad_request(f"command {name!r} is not supported by c5xd (select, unselect, analyse)")
+        raise bad_request(f"command {name!r} is not supported by c5xd (select, unselect, analyse, "
+                          "copy, move)")
+
+    async def _copy_or_move(self, request: web.Request, name: str, path: str,
+                            destination) -> web.Response:
+        """OctoPrint's copy and move (its ``files.py`` rules): a destination that is a folder
+        takes the file or folder under its own name; one already there is a 409; a file in use
+        does not move. A copy is a new stored job with the same G-code, a move changes the
+        path its jobs hold (their prints' records go with it)."""
+        if not isinstance(destination, str) or not destination.strip("/ "):
+            raise bad_request("'destination' must be a non-empty path")
+        index = self.index()
+        found, is_folder = self.lookup(path, index)
+        if not found:
+            raise not_found(f"no file or folder {path!r}")
+        dest = clean_folder(destination, "'destination'")
+        folders = {p.rsplit("/", 1)[0] for p in index if "/" in p}
+        folders |= {"/".join(p.split("/")[:i]) for p in folders for i in range(1, p.count("/") + 1)}
+        if dest in folders and dest != path:
+            dest = f"{dest}/{path.rsplit('/', 1)[-1]}"
+        if dest == path or (is_folder and dest.startswith(path + "/")):
+            raise conflict(f"cannot {name} {path!r} onto itself")
+        if dest in index or dest in folders:
+            raise conflict("File or folder does already exist")
+        targets = {p: dest + p[len(path):] for p in found}
+        bad = [t for t in targets.values() if not t.lower().endswith(GCODE_TYPES)]
+        if bad:
+            raise ApiError(415, "unsupported_media_type", f"Could not {name} {path} to {dest}, "
+                           f"invalid type: {bad[0]!r} is not a G-code file name (.gcode, .gco, .g)")
+        if name == "copy":
+            for source, jobs in found.items():
+                await self.duplicate(jobs[0], targets[source])
+        else:
+            if any(j["state"] in ACTIVE for jobs in found.values() for j in jobs):
+                raise conflict("Trying to move a file or folder that is currently in use")
+            selected = self.selected()
+            for source, jobs in found.items():
+                if selected is not None and any(j["id"] == selected["id"] for j in jobs):
+                    self.select(None)   # as OctoPrint: the file moved is no longer loaded
+                self.move(jobs, targets[source])
+            self.server.bus.emit("file:moved", path=path, dest=dest, folder=is_folder,
+                                 paths=[*targets, *targets.values()])
+        result = {"name": dest.rsplit("/", 1)[-1], "path": dest, "origin": "local",
+                  "refs": {"resource": file_url(request, dest)}}
+        if not is_folder:
+            job = self.current(dest)
+            result["refs"]["download"] = f"{base_url(request)}/api/jobs/{job['id']}/files/gcode"
+        return web.json_response(result, status=201, headers={"Location": result["refs"]["resource"]})
 
     async def handle_delete(self, request: web.Request) -> web.Response:
         check_location(request.match_info["location"])

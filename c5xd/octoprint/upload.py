@@ -27,7 +27,7 @@ from c5xd.http.uploads import Part, read_multipart, safe_name
 from c5xd.jobs.store import ACTIVE
 
 from . import bgcode, state
-from .common import TAG, base_url, file_url, is_true
+from .common import GCODE_TYPES as TYPES, TAG, base_url, file_url, is_true
 from .files import check_location, clean_folder
 
 if TYPE_CHECKING:
@@ -35,7 +35,6 @@ if TYPE_CHECKING:
     from .files import Files
 
 TEXT_PARTS = {"print", "select", "path", "filename", "userdata", "noOverwrite", "foldername"}
-TYPES = (".gcode", ".gco", ".g")
 BINARY = ".bgcode"
 
 BODY = {"multipart/form-data": {"schema": {"type": "object", "required": ["file"], "properties": {

@@ -164,6 +164,13 @@ async def _every_door(d) -> None:
         assert octo.status_code == 201
         await told("create_file", lambda p: p == "from-octo.gcode")
         since = time.monotonic()
+        moved = await asyncio.to_thread(d.post, "/api/files/local/from-octo.gcode",
+                                        json={"command": "move", "destination": "o/moved.gcode"})
+        assert moved.status_code == 201, moved.text
+        note = await told("move_file", lambda p: p == "o/moved.gcode")
+        assert note[0]["source_item"] == {"path": "from-octo.gcode", "root": "gcodes"}
+        assert note[0]["item"]["size"] == len(gcode_bytes())
+        since = time.monotonic()
         job = (await asyncio.to_thread(d.post, "/api/jobs",
                                        files={"gcode": ("own.gcode", gcode_bytes())})).json()
         created = await told("create_file", lambda p: p.startswith("c5xd/own-"))

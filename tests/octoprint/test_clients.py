@@ -131,6 +131,15 @@ def test_octorest(keyed):
     profiles = client.printer_profiles()["profiles"]
     assert profiles["_default"]["current"] and profiles["_default"]["volume"]["height"] == 250
     assert client.settings()["feature"]["sdSupport"] is False
+    # copy and move, as OctoPrint's UI and apps rename and file things
+    client.copy("octorest.gcode", "parts/copy.gcode")
+    copy = client.files("parts/copy.gcode")
+    assert copy["size"] == len(gcode_bytes()) and copy["c5xd"]["job"] != job_id
+    client.move("parts/copy.gcode", "renamed.gcode")
+    assert client.files("renamed.gcode")["c5xd"]["job"] == copy["c5xd"]["job"]
+    assert d.get("/api/files/local/parts/copy.gcode", headers=auth).status_code == 404
+    assert client.files("octorest.gcode")["prints"]["success"] == 1   # the original untouched
+    client.delete("renamed.gcode")
     client.delete("octorest.gcode")
     assert client.files()["files"] == []
     assert d.get(f"/api/jobs/{job_id}", headers=auth).status_code == 404

@@ -3,6 +3,8 @@ select/unselect, delete), job commands, printer commands reaching the firmware, 
 profiles, settings and users, and the refusals a client must be able to read."""
 from __future__ import annotations
 
+import requests
+
 from tests.octoprint.conftest import gcode_bytes, hold_a_print, upload, wait_for
 
 
@@ -46,6 +48,63 @@ def test_job_progress_and_commands_on_a_print(daemon):
     assert daemon.post("/api/job", json={"command": "cancel"}).status_code == 204
     daemon.wait_state(held, "cancelled")
     assert daemon.post("/api/job", json={"command": "cancel"}).status_code == 409
+
+
+def test_copy_and_move_follow_octoprints_rules(daemon):
+    def command(path, **body):
+        return daemon.post(f"/api/files/local/{path}", json=body)
+    first = upload(daemon, "a.gcode", path="box").json()["job"]
+    upload(daemon, "b.gcode", path="box")
+    upload(daemon, "c.gcode", path="shelf")
+    # a copy is a new job with the same G-code; the answer names it, as OctoPrint's does
+    r = command("box/a.gcode", command="copy", destination="shelf/a2.gcode")
+    assert r.status_code == 201, r.text
+    assert r.json()["path"] == "shelf/a2.gcode" and r.headers["Location"] == r.json()["refs"]["resource"]
+    copy = daemon.get("/api/files/local/shelf/a2.gcode").json()
+    assert copy["c5xd"]["job"] != first["id"]
+    assert requests.get(r.json()["refs"]["download"], timeout=30).content == \
+        daemon.get(f"/api/jobs/{first['id']}/files/gcode").content
+    # onto a folder: into it, under its own name; onto a file or folder there: 409
+    assert command("box/b.gcode", command="move", destination="shelf").json()["path"] == "shelf/b.gcode"
+    assert command("box/a.gcode", command="copy", destination="shelf").status_code == 201
+    for verb, destination in (("copy", "shelf/c.gcode"), ("copy", "shelf"), ("move", "shelf/b.gcode")):
+        r = command("box/a.gcode", command=verb, destination=destination)
+        assert r.status_code == 409 and "already exist" in r.json()["error"], (destination, r.text)
+    # a whole folder moves with its files; their jobs keep their records
+    r = command("shelf", command="move", destination="store/shelf")
+    assert r.status_code == 201 and "download" not in r.json()["refs"]
+    listing = daemon.get("/api/files/local/store/shelf").json()
+    assert sorted(c["name"] for c in listing["children"]) == ["a.gcode", "a2.gcode", "b.gcode", "c.gcode"]
+    assert daemon.get("/api/files/local/shelf/c.gcode").status_code == 404
+    # what cannot be: not G-code, not there, into itself, no destination
+    assert command("box/a.gcode", command="copy", destination="notes.txt").status_code == 415
+    assert command("box/none.gcode", command="copy", destination="x.gcode").status_code == 404
+    assert command("store", command="move", destination="store/inner").status_code == 409
+    r = command("box/a.gcode", command="move")
+    assert r.status_code == 400 and "destination" in r.json()["error"]
+    # a file that prints does not move; the selected one moved is unselected, as in OctoPrint
+    held = hold_a_print(daemon)
+    printing = next(p for p, j in _paths(daemon).items() if j == held)
+    r = command(printing, command="move", destination="elsewhere.gcode")
+    assert r.status_code == 409 and "in use" in r.json()["error"]
+    assert daemon.post("/api/job", json={"command": "cancel"}).status_code == 204
+    daemon.wait_state(held, "cancelled")
+    assert command("box/a.gcode", command="select").status_code == 204
+    assert command("box/a.gcode", command="move", destination="moved.gcode").status_code == 201
+    assert daemon.get("/api/job").json()["job"]["file"]["name"] is None
+
+
+def _paths(d) -> dict:
+    out = {}
+
+    def walk(entries):
+        for e in entries:
+            if e["type"] == "folder":
+                walk(e.get("children", []))
+            else:
+                out[e["path"]] = e["c5xd"]["job"]
+    walk(d.get("/api/files?recursive=true").json()["files"])
+    return out
 
 
 def test_printer_commands_reach_the_firmware(daemon):
