@@ -15,6 +15,8 @@ YAML in Klipper's sections (configfile.py), ``gcode`` the commands c5xd takes
 """
 from __future__ import annotations
 
+import re
+
 import time
 from typing import TYPE_CHECKING, Any, Callable
 
@@ -32,7 +34,12 @@ def klippy_state(status: dict) -> tuple[str, str]:
     """(Klipper's state, its message) for the printer's status."""
     state = status["state"]
     if state == "halted":
-        return "shutdown", f"Printer is halted: {status.get('error') or 'emergency stop'}"
+        # the way back in this door's words: Mainsail and Fluidd offer FIRMWARE_RESTART (their
+        # "Firmware Restart" button), not c5xd's own route
+        why = re.sub(r"\s*\(POST /api/printer/connect[^)]*\)", "",
+                     status.get("error") or "emergency stop")
+        return "shutdown", (f"Printer is halted: {why}\nOnce the underlying issue is corrected, "
+                            'use the "FIRMWARE_RESTART" command to reconnect the printer.')
     if state == "unresponsive":
         return "error", status.get("error") or "the firmware does not answer"
     if state == "offline":

@@ -213,6 +213,9 @@ async def _shutdown_and_ready(d) -> None:
             "notify_status_update",
             lambda p: p[0].get("webhooks", {}).get("state") == "shutdown", 30, since)
         assert (await client.call("server.info"))["klippy_state"] == "shutdown"
+        # the way back as Mainsail's user can take it: its Firmware Restart, not a c5xd route
+        message = (await client.call("printer.info"))["state_message"]
+        assert "FIRMWARE_RESTART" in message and "/api/" not in message, message
         since = time.monotonic()
         assert d.post("/api/printer/connect").status_code == 200
         await client.wait_notification("notify_klippy_ready", timeout=30, since=since)
