@@ -10,11 +10,12 @@
   folder takes the file under its own name. The new name must be G-code (.gcode, .gco, .g):
   anything else would leave the root.
 - **copy**: a new stored job with the same G-code at the destination (a folder: each file).
-- **folders** are the common paths of their files, as in OctoPrint's door: one exists while a
-  file is in it, so ``post_directory`` is refused, saying so (upload a file with ``path``, or
-  move one into the folder, to make one); ``delete_directory`` deletes a folder's files with
-  ``force`` (Moonraker's rule for a folder that is not empty), never one printing, and not
-  ``c5xd/``, whose jobs are c5xd's own (removed one by one through its API).
+- **folders** are the common paths of their files, as in OctoPrint's door, and the folders
+  kept without a file (files.py ``Folders``): one ``post_directory`` made, or one whose last
+  file was moved or deleted out of it (a real folder stays, under Moonraker). A folder is made
+  in a folder that exists, not twice, and not in ``c5xd/``; ``delete_directory`` removes an
+  empty one, and one with files or folders in it with ``force`` (Moonraker's rule), never one
+  printing, and not ``c5xd/``, whose jobs are c5xd's own (removed one by one through its API).
 
 Each answers Moonraker's ``{"item", "action"}`` (``source_item`` for a move) and is told to
 every socket as ``notify_filelist_changed`` (filelist.py).
@@ -31,6 +32,7 @@ from .rpc import RpcError, invalid_params
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
     from .filelist import FileList
+    from .files import Folders
     from .rpc import Registry
 
 GCODE_TYPES = (".gcode", ".gco", ".g")
@@ -54,9 +56,11 @@ def root_path(value: Any, what: str) -> str:
 
 
 class FileOps:
-    def __init__(self, server: "Daemon", rpc: "Registry", filelist: "FileList"):
+    def __init__(self, server: "Daemon", rpc: "Registry", filelist: "FileList",
+                 folders: "Folders"):
         self.server = server
         self.filelist = filelist
+        self.folders = folders
         path_param = {"type": "string", "pattern": "^/?gcodes/", "required": True}
         rpc.method("server.files.delete_file", self.delete_file,
                    summary="delete a file of the gcodes root (its jobs); 403 while it prints "
@@ -72,15 +76,16 @@ class FileOps:
                            "dest": {**path_param, "description": "gcodes/<new path>"}})
         rpc.method("server.files.post_directory", self.post_directory,
                    ("POST", "/server/files/directory"),
-                   summary="refused: a folder of the gcodes root exists while a file is in it",
+                   summary="make a folder in the gcodes root (listed while empty)",
                    params={"path": {**path_param, "description": "gcodes/<folder>"}})
         rpc.method("server.files.delete_directory", self.delete_directory,
                    ("DELETE", "/server/files/directory"),
-                   summary="delete a folder of the gcodes root with its files (force=true)",
+                   summary="delete a folder of the gcodes root: an empty one, or with its "
+                           "files and folders (force=true)",
                    params={"path": {**path_param, "pattern": "^/?gcodes/+[^/]",
                                     "description": "gcodes/<folder> (not the root itself)"},
                            "force": {"type": "boolean", "description": "true: with its files "
-                                     "(a folder holds files, or it is not there)"}})
+                                     "and folders"}})
 
     def _check_free(self, jobs: list[dict]) -> None:
         if any(j["state"] in ACTIVE for j in jobs):
@@ -97,7 +102,15 @@ class FileOps:
         note = self.filelist.note("delete_file", path)
         async with self.filelist.change([note]):
             await files.remove_jobs(jobs)
+            self._keep_parent(path)
         return {"item": dict(note["item"]), "action": "delete_file"}
+
+    def _keep_parent(self, path: str) -> None:
+        """The folder a file left stays (not ``c5xd/``, a view of c5xd's own jobs)."""
+        from c5xd.octoprint.files import C5XD_FOLDER
+        parent = path.rpartition("/")[0]
+        if parent and parent.split("/", 1)[0] != C5XD_FOLDER:
+            self.folders.add(parent)
 
     def _sources(self, params: dict) -> tuple[str, str, dict[str, list[dict]], bool]:
         """(source, destination, the files moved or copied: {path: jobs}, whether the source
@@ -112,9 +125,9 @@ class FileOps:
             found, is_dir = {source: index[source]}, False
         else:
             found, is_dir = files.under(source), True
-            if not found:
+            if not found and not self.folders.under(source):
                 raise RpcError(400, f"File gcodes/{source} does not exist")
-        dest_is_dir = not dest or any(p.startswith(dest + "/") for p in index)
+        dest_is_dir = self.folders.exists(dest, index)
         if dest_is_dir:       # into a folder, under its own name (shutil.move's rule)
             dest = "/".join(filter(None, [dest, source.rsplit("/", 1)[-1]]))
         if dest == source or (is_dir and dest.startswith(source + "/")):
@@ -149,6 +162,11 @@ class FileOps:
             await files.remove_jobs(replaced)
             for path, jobs in found.items():
                 files.move(jobs, moves[path])
+            if is_dir:
+                self.folders.moved(source, dest)
+                self.folders.add(dest)
+            else:
+                self._keep_parent(source)
         return {"item": {k: v for k, v in note["item"].items()},
                 "source_item": note["source_item"], "action": note["action"]}
 
@@ -165,14 +183,28 @@ class FileOps:
             for path, jobs in found.items():
                 await files.duplicate(jobs[0], copies[path])
             await files.remove_jobs(replaced)
+            if is_dir:
+                self.folders.moved(source, dest, copy=True)
+                self.folders.add(dest)
         return {"item": dict(note["item"]), "action": action}
 
     # -- folders ----------------------------------------------------------------------------
     async def post_directory(self, params: dict, conn: Any) -> dict:
+        from c5xd.octoprint.files import C5XD_FOLDER
         path = root_path(params.get("path"), "path")
-        raise RpcError(400, f"c5xd keeps no empty folders: a folder of the gcodes root is "
-                            f"there while a file is in it; upload a file with path={path} "
-                            f"(or move one to gcodes/{path}/<name>) to make gcodes/{path}")
+        index = octo_files(self.server).index()
+        if self.folders.exists(path, index) or path in index:
+            raise RpcError(400, f"File exists: gcodes/{path}")    # Moonraker's (os.mkdir)
+        parent = path.rpartition("/")[0]
+        if not self.folders.exists(parent, index):
+            raise RpcError(400, f"No such file or directory: gcodes/{parent} (make it first)")
+        if path.split("/", 1)[0] == C5XD_FOLDER:
+            raise RpcError(409, f"gcodes/{C5XD_FOLDER}/ shows c5xd's own jobs: no folders "
+                                f"are made in it")
+        note = self.filelist.note("create_dir", path, is_dir=True)
+        async with self.filelist.change([note]):
+            self.folders.add(path)
+        return {"item": dict(note["item"]), "action": "create_dir"}
 
     async def delete_directory(self, params: dict, conn: Any) -> dict:
         from c5xd.octoprint.files import C5XD_FOLDER
@@ -182,11 +214,13 @@ class FileOps:
             raise RpcError(400, "Cannot delete root directory")       # Moonraker's words
         files = octo_files(self.server)
         found = files.under(path)
-        if not found:
+        kept = self.folders.under(path)
+        if not found and not kept:
             raise RpcError(400, f"Directory does not exist (gcodes/{path})")
-        if not is_true(params.get("force", False)):
+        if (found or kept != [path]) and not is_true(params.get("force", False)):
             raise RpcError(400, f"Directory not empty: gcodes/{path} (force=true deletes it "
-                                f"with its {len(found)} file(s))")
+                                f"with its {len(found)} file(s) and "
+                                f"{len([k for k in kept if k != path])} folder(s))")
         if path == C5XD_FOLDER or path.startswith(C5XD_FOLDER + "/"):
             raise RpcError(409, "c5xd's own jobs are removed one by one (DELETE /api/jobs/{id})")
         doomed = [j for jobs in found.values() for j in jobs]
@@ -195,4 +229,6 @@ class FileOps:
         note["_covers"] = list(found)
         async with self.filelist.change([note]):
             await files.remove_jobs(doomed)
+            self.folders.remove(path)
+            self._keep_parent(path)
         return {"item": dict(note["item"]), "action": "delete_dir"}

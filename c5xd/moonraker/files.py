@@ -31,6 +31,9 @@ if TYPE_CHECKING:
     from .rpc import Registry
 
 ROOTS = ("gcodes",)
+FILENAME = {"type": "string", "pattern": "[^/]", "required": True,
+            "description": "the file's path in the gcodes root"}
+FOLDERS = "moonraker.folders"   # setting: {path: modified} of folders made here (see Folders)
 
 
 def octo_files(server: "Daemon") -> "OctoFiles":
@@ -50,9 +53,59 @@ def clean_path(value: Any, what: str = "filename") -> str:
     return value.strip("/").removeprefix("gcodes/")
 
 
+class Folders:
+    """The folders of the gcodes root that stay without a file in them. The root is a view of
+    the job store, where a folder is the common path of its files; a front end also makes one
+    before it uploads into it (``post_directory``, Mainsail's "New Folder"), and one stays when
+    its last file is moved or deleted out of it, as a real folder does under Moonraker. Those
+    are kept here (in c5xd's settings, so they survive a restart): a folder exists while it is
+    kept or a file is in it."""
+
+    def __init__(self, server: "Daemon"):
+        self.storage = server.storage
+
+    def kept(self) -> dict[str, float]:
+        return dict(self.storage.get_setting(FOLDERS, {}) or {})
+
+    def _save(self, kept: dict[str, float]) -> None:
+        self.storage.set_setting(FOLDERS, dict(sorted(kept.items())))
+
+    def exists(self, path: str, index: dict) -> bool:
+        if not path:
+            return True
+        below = path + "/"
+        return (any(k == path or k.startswith(below) for k in self.kept())
+                or any(p.startswith(below) for p in index))
+
+    def add(self, path: str, when: float | None = None) -> None:
+        import time
+        if path:
+            kept = self.kept()
+            kept.setdefault(path, round(time.time() if when is None else when, 3))
+            self._save(kept)
+
+    def under(self, path: str) -> list[str]:
+        """The kept folders at ``path`` and below it."""
+        return [k for k in self.kept() if k == path or k.startswith(path + "/")]
+
+    def remove(self, path: str) -> None:
+        """``path`` and every kept folder below it go."""
+        self._save({k: v for k, v in self.kept().items()
+                    if not (k == path or k.startswith(path + "/"))})
+
+    def moved(self, source: str, dest: str, copy: bool = False) -> None:
+        """The kept folders at and below ``source`` now (also, for a copy) under ``dest``."""
+        kept = self.kept()
+        for k in self.under(source):
+            when = kept[k] if copy else kept.pop(k)
+            kept.setdefault(dest + k[len(source):], when)
+        self._save(kept)
+
+
 class FileManager:
     def __init__(self, server: "Daemon", rpc: "Registry"):
         self.server = server
+        self.folders = Folders(server)
         self._planning: dict[str, asyncio.Task] = {}   # job id -> the planner on its file
         self.on_estimated = None   # called with a path once its planner figures are in
         rpc.method("server.files.list", self.list_files, ("GET", "/server/files/list"),
@@ -62,22 +115,28 @@ class FileManager:
                                     "description": "the root (gcodes, the default)"}})
         rpc.method("server.files.get_directory", self.get_directory,
                    ("GET", "/server/files/directory"),
-                   summary="one folder of the gcodes root: its folders and files, disk usage",
+                   summary="one folder of the gcodes root: its folders and files (with "
+                           "extended=true each file with its metadata), disk usage",
                    params={"path": {"type": "string", "pattern": "^/?gcodes(/.*)?$",
-                                    "description": "gcodes, or gcodes/<folder> (the default)"}})
+                                    "description": "gcodes, or gcodes/<folder> (the default)"},
+                           "extended": {"type": "boolean",
+                                        "description": "true: each file entry carries its "
+                                                       "metadata (server.files.metadata's "
+                                                       "fields), as Fluidd asks"}})
         rpc.method("server.files.metadata", self.metadata, ("GET", "/server/files/metadata"),
                    summary="a file's size, dates, its slicer's time and filament estimates, "
                            "when it last printed",
-                   params={"filename": {"type": "string", "pattern": "[^/]",
-                                        "required": True,
-                                        "description": "the file's path in the gcodes root"}})
+                   params={"filename": FILENAME})
+        rpc.method("server.files.metascan", self.metascan, ("POST", "/server/files/metascan"),
+                   summary="a file's metadata read again (its preview images decoded anew, "
+                           "the planner's figures waited for), as server.files.metadata answers",
+                   params={"filename": FILENAME})
         rpc.method("server.files.roots", self.roots, ("GET", "/server/files/roots"),
                    summary="the registered roots (gcodes)")
         rpc.method("server.files.thumbnails", self.list_thumbnails,
                    ("GET", "/server/files/thumbnails"),
                    summary="a file's preview images (its slicer's), with their paths",
-                   params={"filename": {"type": "string", "pattern": "[^/]", "required": True,
-                                        "description": "the file's path in the gcodes root"}})
+                   params={"filename": FILENAME})
 
     @staticmethod
     def check_root(params: dict) -> str:
@@ -102,28 +161,44 @@ class FileManager:
         return self._files()
 
     async def get_directory(self, params: dict, conn: Any) -> dict:
+        from c5xd.octoprint.common import is_true
         path = params.get("path", "gcodes")
         if not isinstance(path, str):
             raise RpcError(400, f"Invalid path: {path!r}")
         root, _, folder = path.strip("/").partition("/")
         self.check_root({"root": root})
+        folder = folder.strip("/")
         prefix = f"{folder}/" if folder else ""
+        index = octo_files(self.server).index()
+        if not self.folders.exists(folder, index):
+            raise RpcError(400, f"Directory does not exist ({path})")
         dirs: dict[str, dict] = {}
+
+        def subfolder(name: str, modified: float) -> None:
+            d = dirs.setdefault(name, {"dirname": name, "modified": 0.0, "size": 4096,
+                                       "permissions": "rw"})
+            d["modified"] = max(d["modified"], modified)
+
+        for kept, when in self.folders.kept().items():
+            if kept.startswith(prefix) and kept != folder:
+                subfolder(kept[len(prefix):].split("/", 1)[0], when)
         files = []
         for f in self._files():
             if not f["path"].startswith(prefix):
                 continue
             rest = f["path"][len(prefix):]
             if "/" in rest:   # in a folder below: the folder, as new as its newest file
-                name = rest.split("/", 1)[0]
-                d = dirs.setdefault(name, {"dirname": name, "modified": 0.0, "size": 4096,
-                                           "permissions": "rw"})
-                d["modified"] = max(d["modified"], f["modified"])
-            else:
-                files.append({"filename": rest, "modified": f["modified"], "size": f["size"],
-                              "permissions": "rw"})
-        if folder and not dirs and not files:
-            raise RpcError(400, f"Directory does not exist ({path})")
+                subfolder(rest.split("/", 1)[0], f["modified"])
+                continue
+            entry = {"filename": rest, "modified": f["modified"], "size": f["size"],
+                     "permissions": "rw"}
+            if is_true(params.get("extended", False)) and f["path"] in index:
+                # Moonraker lays the file's metadata over its entry (its own filename kept:
+                # the name in this folder, not the path)
+                meta = await self.describe(f["path"], index[f["path"]])
+                meta.pop("filename", None)
+                entry.update(meta)
+            files.append(entry)
         usage = shutil.disk_usage(self.server.storage.jobs_dir)
         return {"dirs": sorted(dirs.values(), key=lambda d: d["dirname"]), "files": files,
                 "disk_usage": {"total": usage.total, "used": usage.used, "free": usage.free},
@@ -135,6 +210,18 @@ class FileManager:
         jobs = files.index().get(path)
         if not jobs:
             raise RpcError(404, f"Metadata not available for <{path}>")   # Moonraker's words
+        return await self.describe(path, jobs)
+
+    async def metascan(self, params: dict, conn: Any) -> dict:
+        path = clean_path(params.get("filename"))
+        jobs = octo_files(self.server).index().get(path)
+        if not jobs:
+            raise RpcError(404, f"File '{path}' does not exist")        # Moonraker's words
+        # the pictures are decoded again; the planner's figures are kept while the file is
+        # unchanged (they are the same figures), else planned now, and waited for: a scan
+        # answers the metadata it made
+        thumbnails.forget(self.server.storage.job_dir(jobs[0]["id"]))
+        await self.server.progress.file_estimate(jobs[0]["id"])
         return await self.describe(path, jobs)
 
     async def describe(self, path: str, jobs: list[dict]) -> dict:

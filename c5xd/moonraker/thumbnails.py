@@ -56,6 +56,11 @@ def extract(gcode: Path, folder: Path) -> list[dict]:
     return found
 
 
+def forget(folder: Path) -> None:
+    """The next :func:`extract` decodes the pictures again."""
+    (folder / FOLDER / INDEX).unlink(missing_ok=True)
+
+
 def listed(path: str, found: list[dict]) -> list[dict]:
     """Moonraker's entries for a file at ``path`` in the gcodes root: ``relative_path`` is
     relative to the file's folder, as Moonraker has it."""

@@ -176,7 +176,7 @@ async def _every_door(d) -> None:
         await client.close()
 
 
-def test_folders_are_the_paths_of_their_files(make_daemon):
+def test_folders_in_our_namespace(make_daemon):
     d = make_daemon(**{"queue.autostart": False})
     asyncio.run(_folders(d))
 
@@ -184,14 +184,13 @@ def test_folders_are_the_paths_of_their_files(make_daemon):
 async def _folders(d) -> None:
     client = await RpcClient.connect(d.url)
     try:
-        made = await client.request("server.files.post_directory", {"path": "gcodes/new"})
-        assert made["error"]["code"] == 400
-        assert "upload a file with path=new" in made["error"]["message"]
-        await aupload(d.url, "a.gcode", gcode_bytes(), path="new")   # so a folder is made
+        await aupload(d.url, "a.gcode", gcode_bytes(), path="new")   # a folder by its file
         top = await client.call("server.files.get_directory", {"path": "gcodes"})
         assert "new" in [f["dirname"] for f in top["dirs"]]
         (await asyncio.to_thread(d.post, "/api/jobs",
                                  files={"gcode": ("own.gcode", gcode_bytes())})).raise_for_status()
+        inside = await client.request("server.files.post_directory", {"path": "gcodes/c5xd/x"})
+        assert inside["error"]["code"] == 409 and "c5xd's own jobs" in inside["error"]["message"]
         own = await client.request("server.files.delete_directory",
                                    {"path": "gcodes/c5xd", "force": True})
         assert own["error"]["code"] == 409 and "one by one" in own["error"]["message"]
@@ -207,6 +206,23 @@ async def _folders(d) -> None:
         escape = await client.request("server.files.move", {"source": "gcodes/old/a.gcode",
                                                             "dest": "gcodes/../../etc/a.gcode"})
         assert escape["error"]["code"] == 400
+    finally:
+        await client.close()
+
+
+def test_an_empty_folder_survives_a_restart(make_daemon):
+    d = make_daemon(**{"queue.autostart": False})
+    asyncio.run(_call(d.url, "server.files.post_directory", {"path": "gcodes/kept"}))
+    d.stop()
+    again = make_daemon(**{"queue.autostart": False})      # the same state folder
+    top = asyncio.run(_call(again.url, "server.files.get_directory", {"path": "gcodes"}))
+    assert "kept" in [f["dirname"] for f in top["dirs"]]
+
+
+async def _call(url: str, method: str, params: dict):
+    client = await RpcClient.connect(url)
+    try:
+        return await client.call(method, params)
     finally:
         await client.close()
 

@@ -148,3 +148,133 @@ async def _move_copy_delete(url: str) -> None:
         assert root["error"]["code"] == 400
     finally:
         await client.close()
+
+
+def test_fluidds_extended_listing_carries_each_files_metadata(api_url):
+    asyncio.run(_extended(api_url))
+
+
+async def _extended(url: str) -> None:
+    client = await RpcClient.connect(url)
+    try:
+        data = sliced_gcode(picture=png())
+        resp = await aupload(url, "ext.gcode", data, path="jobs")
+        assert resp.status_code == 201, resp.text
+        # what Fluidd's jobs card asks for: the folder with each file's metadata laid over it
+        listing = await client.call_until(
+            "server.files.get_directory", {"path": "gcodes/jobs", "extended": True},
+            lambda d: d["files"] and "estimated_time" in d["files"][0]
+            and d["files"][0].get("thumbnails"), "the metadata in the listing")
+        entry = listing["files"][0]
+        assert entry["filename"] == "ext.gcode" and entry["size"] == len(data)
+        assert isinstance(entry["estimated_time"], (int, float)) and entry["estimated_time"] > 0
+        assert isinstance(entry["filament_total"], (int, float))
+        assert entry["permissions"] == "rw" and isinstance(entry["modified"], float)
+        assert ".thumbs/ext-48x48.png" in [t["relative_path"] for t in entry["thumbnails"]]
+        meta = await client.call("server.files.metadata", {"filename": "jobs/ext.gcode"})
+        assert entry["estimated_time"] == meta["estimated_time"]
+        # over HTTP too (Fluidd's query string), and without it the plain entries
+        http = await asyncio.to_thread(
+            requests.get, f"{url}/server/files/directory",
+            params={"path": "gcodes/jobs", "extended": "true"}, timeout=30)
+        assert http.json()["result"]["files"][0]["estimated_time"] == entry["estimated_time"]
+        plain = await client.call("server.files.get_directory", {"path": "gcodes/jobs"})
+        assert "estimated_time" not in plain["files"][0]
+        assert plain["files"][0]["filename"] == "ext.gcode"
+    finally:
+        await client.close()
+
+
+def test_metascan_reads_a_file_again(api_url):
+    asyncio.run(_metascan(api_url))
+
+
+async def _metascan(url: str) -> None:
+    client = await RpcClient.connect(url)
+    try:
+        data = sliced_gcode(picture=png())
+        resp = await aupload(url, "scan.gcode", data)
+        assert resp.status_code == 201, resp.text
+        # a scan answers the metadata it made, whether or not it was parsed before
+        scanned = await client.call("server.files.metascan", {"filename": "scan.gcode"})
+        assert scanned["filename"] == "scan.gcode" and scanned["size"] == len(data)
+        assert isinstance(scanned["estimated_time"], (int, float))
+        assert ".thumbs/scan-48x48.png" in [t["relative_path"] for t in scanned["thumbnails"]]
+        again = await asyncio.to_thread(requests.post, f"{url}/server/files/metascan",
+                                        params={"filename": "scan.gcode"}, timeout=60)
+        assert again.status_code == 200
+        assert again.json()["result"]["estimated_time"] == scanned["estimated_time"]
+        shown = await asyncio.to_thread(
+            requests.get, f"{url}/server/files/gcodes/.thumbs/scan-48x48.png", timeout=30)
+        assert shown.status_code == 200 and shown.content == png()
+        missing = await asyncio.to_thread(requests.post, f"{url}/server/files/metascan",
+                                          params={"filename": "none.gcode"}, timeout=30)
+        assert missing.status_code == 404
+        assert "does not exist" in missing.json()["error"]["message"]
+    finally:
+        await client.close()
+
+
+def test_an_empty_folder_is_made_listed_kept_and_removed(api_url):
+    asyncio.run(_empty_folder(api_url))
+
+
+async def _empty_folder(url: str) -> None:
+    client = await RpcClient.connect(url)
+    try:
+        await client.call("server.connection.identify", MAINSAIL)
+        since = time.monotonic()
+        # Mainsail's "New Folder"
+        made = await client.call("server.files.post_directory", {"path": "gcodes/empty"})
+        assert made["action"] == "create_dir"
+        assert (made["item"]["path"], made["item"]["root"]) == ("empty", "gcodes")
+        await client.wait_notification(
+            "notify_filelist_changed",
+            lambda p: p[0]["action"] == "create_dir" and p[0]["item"]["path"] == "empty",
+            timeout=15, since=since)
+        top = await client.call("server.files.get_directory", {"path": "gcodes"})
+        assert "empty" in [d["dirname"] for d in top["dirs"]]
+        inside = await client.call("server.files.get_directory", {"path": "gcodes/empty"})
+        assert inside["files"] == [] and inside["dirs"] == []
+        twice = await client.request("server.files.post_directory", {"path": "gcodes/empty"})
+        assert twice["error"]["code"] == 400
+        orphan = await client.request("server.files.post_directory",
+                                      {"path": "gcodes/none/deeper"})
+        assert orphan["error"]["code"] == 400
+        nested = await client.call("server.files.post_directory",
+                                   {"path": "gcodes/empty/inner"})
+        assert nested["item"]["path"] == "empty/inner"
+        listed = await client.call("server.files.get_directory", {"path": "gcodes/empty"})
+        assert [d["dirname"] for d in listed["dirs"]] == ["inner"]
+        full = await client.request("server.files.delete_directory", {"path": "gcodes/empty"})
+        assert full["error"]["code"] == 400          # a folder in it, without force
+        await client.call("server.files.delete_directory", {"path": "gcodes/empty/inner"})
+
+        # a file uploaded into it and deleted again: the folder stays, as a real one does
+        resp = await aupload(url, "one.gcode", sliced_gcode(), path="empty")
+        assert resp.status_code == 201, resp.text
+        await client.call("server.files.delete_file", {"path": "gcodes/empty/one.gcode"})
+        kept = await client.call("server.files.get_directory", {"path": "gcodes"})
+        assert "empty" in [d["dirname"] for d in kept["dirs"]]
+        moved = await client.call("server.files.move", {"source": "gcodes/empty",
+                                                        "dest": "gcodes/renamed"})
+        assert moved["action"] == "move_dir"
+        names = [d["dirname"] for d in
+                 (await client.call("server.files.get_directory", {"path": "gcodes"}))["dirs"]]
+        assert "renamed" in names and "empty" not in names
+
+        since = time.monotonic()
+        # force: Moonraker leaves the .thumbs folder its scan of one.gcode made in it
+        gone = await client.call("server.files.delete_directory", {"path": "gcodes/renamed",
+                                                                   "force": True})
+        assert gone["action"] == "delete_dir" and gone["item"]["path"] == "renamed"
+        await client.wait_notification(
+            "notify_filelist_changed",
+            lambda p: p[0]["action"] == "delete_dir" and p[0]["item"]["path"] == "renamed",
+            timeout=15, since=since)
+        after = await client.call("server.files.get_directory", {"path": "gcodes"})
+        assert "renamed" not in [d["dirname"] for d in after["dirs"]]
+        absent = await client.request("server.files.get_directory", {"path": "gcodes/renamed"})
+        assert absent["error"]["code"] == 400
+    finally:
+        await client.close()
