@@ -60,7 +60,8 @@ class MoonrakerApi:
         self.files = FileManager(server, self.rpc)
         self.filelist = FileList(server, self.websockets)
         self.files.on_estimated = self.filelist.modified
-        self.file_ops = FileOps(server, self.rpc, self.filelist, self.files.folders)
+        self.file_ops = FileOps(server, self.rpc, self.filelist, self.files.folders,
+                                self.files.disk)
         self.upload = MoonrakerUpload(server, self.files, self.filelist)
         self.downloads = Downloads(server, self.files, self.file_ops)
         self.access = OneshotTokens(server, self.rpc)

@@ -35,25 +35,39 @@ class Downloads:
         server.register_endpoint(
             "GET", ROUTE, self.handle_get, tag=TAG, response_type="application/octet-stream",
             summary="Moonraker file download: a file of the gcodes root (its job's G-code) or "
-                    "one of its preview images (.thumbs/...); ?token= from "
-                    "access.oneshot_token")
+                    "one of its preview images (.thumbs/...), or of the config or logs root; "
+                    "?token= from access.oneshot_token")
         server.register_endpoint(
             "DELETE", ROUTE, self.handle_delete, tag=TAG,
             summary="Moonraker: delete a file of the gcodes root (its jobs; not while it "
-                    "prints)")
+                    "prints) or of the config root")
 
-    @staticmethod
-    def _root(request: web.Request) -> str:
+    def _root(self, request: web.Request) -> str:
         root = request.match_info["root"]
-        if root != "gcodes":
-            # a root c5xd does not have (Mainsail asks for config/.theme/ files): not found
-            raise not_found(f"no file {root}/{request.match_info['path']}: c5xd has the gcodes "
-                            f"root only")
+        if root != "gcodes" and self.files.disk.get(root) is None:
+            raise not_found(f"no file {root}/{request.match_info['path']}: no root {root}")
         return root
+
+    def _on_disk(self, request: web.Request):
+        """The file a config or logs path names (roots.py), or None for gcodes."""
+        from .roots import split
+        root = self._root(request)
+        disk = self.files.disk.get(root)
+        if disk is None:
+            return None
+        try:
+            found = disk.path(split(f"{root}/{request.match_info['path']}", "path")[1])
+        except RpcError as exc:
+            raise http_error(exc) from None
+        if not found.is_file():
+            raise not_found(f"no file {root}/{request.match_info['path']}")
+        return found
 
     async def handle_get(self, request: web.Request) -> web.StreamResponse:
         from .files import octo_files
-        self._root(request)
+        if (found := self._on_disk(request)) is not None:
+            return web.FileResponse(found, headers={
+                "Content-Disposition": content_disposition(found.name)})
         path = request.match_info["path"].strip("/")
         files = octo_files(self.server)
         jobs = files.index().get(path)
@@ -85,10 +99,10 @@ class Downloads:
         return None
 
     async def handle_delete(self, request: web.Request) -> web.Response:
-        self._root(request)
+        root = self._root(request)
         path = request.match_info["path"].strip("/")
         try:
-            result = await self.ops.delete_file({"path": f"gcodes/{path}"}, None)
+            result = await self.ops.delete_file({"path": f"{root}/{path}"}, None)
         except RpcError as exc:
             raise http_error(exc) from None
         return web.json_response({"result": result})

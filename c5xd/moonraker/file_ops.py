@@ -33,6 +33,7 @@ if TYPE_CHECKING:
     from c5xd.daemon import Daemon
     from .filelist import FileList
     from .files import Folders
+    from .roots import DiskRoots
     from .rpc import Registry
 
 GCODE_TYPES = (".gcode", ".gco", ".g")
@@ -46,7 +47,7 @@ def root_path(value: Any, what: str) -> str:
         raise invalid_params(f"'{what}' must be a path such as gcodes/<file>")
     parts = [p for p in value.strip("/").split("/") if p]
     if parts[0] != "gcodes":
-        raise RpcError(400, f"Invalid root path ({parts[0]}): c5xd has the gcodes root only")
+        raise RpcError(400, f"Invalid root path ({parts[0]})")        # Moonraker's words
     rest = parts[1:]
     if any(p in (".", "..") for p in rest):
         raise RpcError(400, f"Invalid path request, '{value}' is outside root 'gcodes'")
@@ -57,11 +58,12 @@ def root_path(value: Any, what: str) -> str:
 
 class FileOps:
     def __init__(self, server: "Daemon", rpc: "Registry", filelist: "FileList",
-                 folders: "Folders"):
+                 folders: "Folders", disk: "DiskRoots"):
         self.server = server
+        self.disk = disk
         self.filelist = filelist
         self.folders = folders
-        path_param = {"type": "string", "pattern": "^/?gcodes/", "required": True}
+        path_param = {"type": "string", "pattern": "^/?(gcodes|config)/", "required": True}
         rpc.method("server.files.delete_file", self.delete_file,
                    summary="delete a file of the gcodes root (its jobs); 403 while it prints "
                            "(HTTP: DELETE /server/files/gcodes/<path>)")
@@ -91,8 +93,49 @@ class FileOps:
         if any(j["state"] in ACTIVE for j in jobs):
             raise RpcError(403, IN_USE)
 
+    # -- the config and logs roots (folders on disk, roots.py) -------------------------------
+    async def _on_disk(self, action: str, params: dict) -> dict | None:
+        """The change done, when its paths are in the config or logs root; None for gcodes."""
+        from c5xd.octoprint.common import is_true
+        from .rpc import notification
+        from .roots import split
+        keys = ("source", "dest") if action in ("move", "copy") else ("path",)
+        paths = [split(params.get(k), k) for k in keys]
+        disks = {r for r, _ in paths if self.disk.get(r) is not None}
+        if not disks:
+            return None             # gcodes (or a root that is not there: its own 400)
+        if len({r for r, _ in paths}) > 1:
+            raise RpcError(400, "c5xd moves and copies within a root: the gcodes root holds "
+                                "its G-code jobs, config and logs their own files")
+        disk = self.disk.get(paths[0][0])
+        rel = paths[0][1]
+        out: dict
+        if action == "delete_file":
+            disk.delete_file(rel)
+            out = {"item": disk.item(rel), "action": "delete_file"}
+        elif action == "post_directory":
+            disk.mkdir(rel)
+            out = {"item": disk.item(rel), "action": "create_dir"}
+        elif action == "delete_directory":
+            await disk.rmdir(rel, is_true(params.get("force", False)))
+            out = {"item": disk.item(rel), "action": "delete_dir"}
+        else:
+            copy = action == "copy"
+            existed = disk.path(paths[1][1]).is_file() if paths[1][1] else False
+            dest, is_dir = await disk.move_or_copy(rel, paths[1][1], copy)
+            kind = "dir" if is_dir else "file"
+            out = {"item": disk.item(dest),
+                   "action": (f"move_{kind}" if not copy else "modify_file"
+                              if existed and not is_dir else f"create_{kind}")}
+            if not copy:
+                out["source_item"] = {"path": rel, "root": disk.name}
+        await self.filelist.websockets.broadcast(notification("notify_filelist_changed", out))
+        return out
+
     # -- files ----------------------------------------------------------------------------
     async def delete_file(self, params: dict, conn: Any) -> dict:
+        if (done := await self._on_disk("delete_file", params)) is not None:
+            return done
         path = root_path(params.get("path"), "path")
         files = octo_files(self.server)
         jobs = files.index().get(path)
@@ -151,6 +194,8 @@ class FileOps:
         return replaced
 
     async def move(self, params: dict, conn: Any) -> dict:
+        if (done := await self._on_disk("move", params)) is not None:
+            return done
         source, dest, found, is_dir = self._sources(params)
         files = octo_files(self.server)
         self._check_free([j for jobs in found.values() for j in jobs])
@@ -171,6 +216,8 @@ class FileOps:
                 "source_item": note["source_item"], "action": note["action"]}
 
     async def copy(self, params: dict, conn: Any) -> dict:
+        if (done := await self._on_disk("copy", params)) is not None:
+            return done
         source, dest, found, is_dir = self._sources(params)
         files = octo_files(self.server)
         copies = {p: self._target(p, source, dest) for p in found}
@@ -191,6 +238,8 @@ class FileOps:
     # -- folders ----------------------------------------------------------------------------
     async def post_directory(self, params: dict, conn: Any) -> dict:
         from c5xd.octoprint.files import C5XD_FOLDER
+        if (done := await self._on_disk("post_directory", params)) is not None:
+            return done
         path = root_path(params.get("path"), "path")
         index = octo_files(self.server).index()
         if self.folders.exists(path, index) or path in index:
@@ -209,6 +258,8 @@ class FileOps:
     async def delete_directory(self, params: dict, conn: Any) -> dict:
         from c5xd.octoprint.files import C5XD_FOLDER
         from c5xd.octoprint.common import is_true
+        if (done := await self._on_disk("delete_directory", params)) is not None:
+            return done
         path = root_path(params.get("path"), "path")
         if not path:
             raise RpcError(400, "Cannot delete root directory")       # Moonraker's words

@@ -1,11 +1,10 @@
-"""Moonraker's file manager, as far as the ``gcodes`` root: c5xd's G-code jobs (listing, one
-folder, metadata). Uploads, downloads and the changes (delete, move, copy, folders) have their
+"""Moonraker's file manager: the ``gcodes`` root, c5xd's G-code jobs (listing, one folder,
+metadata), and the ``config`` and ``logs`` roots, folders on disk (roots.py). Uploads, downloads and the changes (delete, move, copy, folders) have their
 own modules (upload.py, download.py, file_ops.py); filelist.py tells the sockets of changes.
 
 A path is the one OctoPrint's door gives the same job (c5xd/octoprint/files.py: an upload keeps
 its path, c5xd's own jobs appear under ``c5xd/<name>-<id>.gcode``), so a file shows under one
-name whichever front end looks; a conformal job appears once it is sliced to G-code. Only the
-``gcodes`` root exists.
+name whichever front end looks; a conformal job appears once it is sliced to G-code.
 
 Metadata carries c5xd's own figures where it has them: ``estimated_time`` and
 ``filament_total`` from the firmware's motion planner over the file (c5xd/printer/progress.py,
@@ -30,7 +29,7 @@ if TYPE_CHECKING:
     from c5xd.octoprint.files import Files as OctoFiles
     from .rpc import Registry
 
-ROOTS = ("gcodes",)
+ROOTS = ("gcodes", "config", "logs")
 FILENAME = {"type": "string", "pattern": "[^/]", "required": True,
             "description": "the file's path in the gcodes root"}
 FOLDERS = "moonraker.folders"   # setting: {path: modified} of folders made here (see Folders)
@@ -106,19 +105,24 @@ class FileManager:
     def __init__(self, server: "Daemon", rpc: "Registry"):
         self.server = server
         self.folders = Folders(server)
+        from .roots import DiskRoots
+        self.disk = DiskRoots(server)
         self._planning: dict[str, asyncio.Task] = {}   # job id -> the planner on its file
         self.on_estimated = None   # called with a path once its planner figures are in
         rpc.method("server.files.list", self.list_files, ("GET", "/server/files/list"),
-                   summary="every G-code job of the gcodes root, as {path, modified, size, "
-                           "permissions}",
+                   summary="every file of a root (gcodes: every G-code job), as {path, "
+                           "modified, size, permissions}",
                    params={"root": {"type": "string", "enum": list(ROOTS),
-                                    "description": "the root (gcodes, the default)"}})
+                                    "description": "the root (gcodes, the default; config, "
+                                                   "logs)"}})
         rpc.method("server.files.get_directory", self.get_directory,
                    ("GET", "/server/files/directory"),
-                   summary="one folder of the gcodes root: its folders and files (with "
-                           "extended=true each file with its metadata), disk usage",
-                   params={"path": {"type": "string", "pattern": "^/?gcodes(/.*)?$",
-                                    "description": "gcodes, or gcodes/<folder> (the default)"},
+                   summary="one folder of a root: its folders and files (with extended=true "
+                           "each G-code file with its metadata), disk usage",
+                   params={"path": {"type": "string",
+                                    "pattern": "^/?(gcodes|config|logs)(/.*)?$",
+                                    "description": "gcodes (the default), gcodes/<folder>, "
+                                                   "config/..., logs/..."},
                            "extended": {"type": "boolean",
                                         "description": "true: each file entry carries its "
                                                        "metadata (server.files.metadata's "
@@ -132,7 +136,7 @@ class FileManager:
                            "the planner's figures waited for), as server.files.metadata answers",
                    params={"filename": FILENAME})
         rpc.method("server.files.roots", self.roots, ("GET", "/server/files/roots"),
-                   summary="the registered roots (gcodes)")
+                   summary="the registered roots (gcodes, config, logs)")
         rpc.method("server.files.thumbnails", self.list_thumbnails,
                    ("GET", "/server/files/thumbnails"),
                    summary="a file's preview images (its slicer's), with their paths",
@@ -157,7 +161,9 @@ class FileManager:
         return out
 
     async def list_files(self, params: dict, conn: Any) -> list[dict]:
-        self.check_root(params)
+        root = self.check_root(params)
+        if (disk := self.disk.get(root)) is not None:
+            return await asyncio.to_thread(disk.list_files)
         return self._files()
 
     async def get_directory(self, params: dict, conn: Any) -> dict:
@@ -167,6 +173,9 @@ class FileManager:
             raise RpcError(400, f"Invalid path: {path!r}")
         root, _, folder = path.strip("/").partition("/")
         self.check_root({"root": root})
+        if (disk := self.disk.get(root)) is not None:
+            from .roots import split
+            return await asyncio.to_thread(disk.directory, split(path, "path")[1])
         folder = folder.strip("/")
         prefix = f"{folder}/" if folder else ""
         index = octo_files(self.server).index()
@@ -293,4 +302,6 @@ class FileManager:
 
     async def roots(self, params: dict, conn: Any) -> list[dict]:
         return [{"name": "gcodes", "path": str(self.server.storage.jobs_dir),
-                 "permissions": "rw"}]
+                 "permissions": "rw"},
+                *({"name": r.name, "path": str(r.folder), "permissions": r.permissions}
+                  for r in self.disk.roots.values())]

@@ -53,7 +53,7 @@ class ServerInfo:
         state = server_state(self.server.printer.status())
         return {"klippy_connected": state != "disconnected", "klippy_state": state,
                 "components": COMPONENTS, "failed_components": [],
-                "registered_directories": ["gcodes"], "warnings": [],
+                "registered_directories": ["config", "logs", "gcodes"], "warnings": [],
                 "websocket_count": self.connections.count(),
                 "moonraker_version": MOONRAKER_VERSION, "missing_klippy_requirements": [],
                 "api_version": list(API_VERSION),

@@ -32,7 +32,8 @@ TEXT_PARTS = {"root", "path", "print", "checksum"}
 BODY = {"multipart/form-data": {"schema": {"type": "object", "required": ["file"], "properties": {
     "file": {"type": "string", "format": "binary",
              "description": "G-code (.gcode, .gco, .g) or binary G-code (.bgcode)"},
-    "root": {"type": "string", "enum": ["gcodes"], "description": "the root (gcodes)"},
+    "root": {"type": "string", "enum": ["gcodes", "config"],
+             "description": "the root (gcodes, the default: a job; config: a file as it is)"},
     "path": {"type": "string", "description": "the folder in the root"},
     "print": {"type": "string", "description": "true: print it now if the printer is free, "
               "else first in the queue"},
@@ -64,8 +65,11 @@ class MoonrakerUpload:
 
         async def accept(parts, text, staged):
             root = text.get("root", "gcodes").strip().lower() or "gcodes"
-            if root != "gcodes":
-                raise bad_request(f"Root {root} not available: c5xd has the gcodes root only")
+            if root not in ("gcodes", "config"):
+                # Moonraker's words (logs is read-only there too)
+                raise ApiError(403 if root == "logs" else 400, "root_not_writable",
+                               f"Root {root} not available" if root != "logs"
+                               else "Destination path is read-only: logs")
             upload = parts.get("file")
             if upload is None:
                 raise bad_request("No file to upload: missing part 'file'", "missing_parts")
@@ -79,13 +83,18 @@ class MoonrakerUpload:
                 if given != found:
                     raise ApiError(422, "checksum_mismatch", f"File checksum mismatch: "
                                    f"expected {given}, calculated {found}")
+            if root == "config":
+                return await self._to_config(upload, staged, text.get("path"))
             # Moonraker's "path" is the folder and the upload's name the file: OctoPrint's
             # door reads them the same way (a name holding folders is refused in both)
             path, name = door.target({"path": text.get("path")}, upload.filename)
             job, old = await door.store(upload, staged, path, name, no_overwrite=False)
             return job, old, path
-        text, (job, old, path) = await door.receive(request, TEXT_PARTS,
-                                                    "POST /server/files/upload", accept)
+        text, stored = await door.receive(request, TEXT_PARTS, "POST /server/files/upload",
+                                          accept)
+        if isinstance(stored, dict):          # a file of the config root
+            return web.json_response(stored, status=201)
+        job, old, path = stored
         # held from here, not while the body streams in (other doors' changes are told
         # meanwhile); nothing waits between the job's creation and here, so the file list's
         # look after it comes after this
@@ -106,6 +115,33 @@ class MoonrakerUpload:
         location = (f"{request.scheme}://{request.host}/server/files/gcodes/"
                     f"{'/'.join(quote(p) for p in path.split('/'))}")
         return web.json_response(body, status=201, headers={"Location": location})
+
+
+    async def _to_config(self, upload, staged: Path, folder: str | None) -> dict:
+        """An upload into the config root (a theme's files for Mainsail, Fluidd's saved
+        config): stored as it came, folders made, an existing file replaced; never over the
+        machine config (403, roots.py)."""
+        import shutil
+        from .roots import split
+        from .rpc import RpcError, http_error, notification
+        disk = self.files.disk.get("config")
+        try:
+            _, rel = split("/".join(filter(None, ["config", (folder or "").strip("/"),
+                                                  upload.filename.strip("/")])), "path")
+            target = disk.writable_path(rel)
+        except RpcError as exc:
+            raise http_error(exc) from None
+
+        def store() -> None:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.move(upload.path, target)
+            shutil.rmtree(staged, ignore_errors=True)
+        await asyncio.to_thread(store)
+        body = {"item": disk.item(rel), "print_started": False, "print_queued": False,
+                "action": "create_file"}
+        await self.filelist.websockets.broadcast(notification(
+            "notify_filelist_changed", {"action": "create_file", "item": body["item"]}))
+        return body
 
 
 def octo_gcode(server: "Daemon", job: dict) -> Path:

@@ -335,3 +335,59 @@ def test_a_binary_gcodes_preview_image_is_kept(make_daemon):
     stored = requests.get(f"{d.url}/server/files/gcodes/{path}", timeout=30).text
     commands = [ln for ln in stored.splitlines() if ln.strip() and not ln.startswith(";")]
     assert commands == [ln for ln in text.splitlines() if ln.strip() and not ln.startswith(";")]
+
+
+def test_the_machine_config_is_read_in_the_config_root_never_written(make_daemon):
+    d = make_daemon(**{"queue.autostart": False})
+    asyncio.run(_machine_config(d))
+
+
+async def _machine_config(d) -> None:
+    from pathlib import Path
+    machine = Path(d.server.config.machine_path())
+    client = await RpcClient.connect(d.url)
+    try:
+        # what Fluidd's config list shows: the machine config the daemon runs on, read-only
+        top = await client.call("server.files.get_directory", {"path": "config"})
+        shown = {f["filename"]: f for f in top["files"]}
+        assert shown[machine.name]["permissions"] == "r"
+        assert shown[machine.name]["size"] == machine.stat().st_size
+        listed = {f["path"]: f["permissions"] for f in
+                  await client.call("server.files.list", {"root": "config"})}
+        assert listed[machine.name] == "r"
+        got = await asyncio.to_thread(requests.get,
+                                      f"{d.url}/server/files/config/{machine.name}", timeout=30)
+        assert got.status_code == 200 and got.content == machine.read_bytes()
+        over = await asyncio.to_thread(
+            requests.post, f"{d.url}/server/files/upload",
+            files={"file": (machine.name, b"kinematics: none\n")}, data={"root": "config"},
+            timeout=60)
+        assert over.status_code == 403, over.text
+        assert "machine config" in over.json()["error"]["message"]
+        # a copy of it is the user's own file, written where they may change it
+        copy = await client.call("server.files.copy", {"source": f"config/{machine.name}",
+                                                       "dest": "config/mine.yaml"})
+        assert copy["item"]["path"] == "mine.yaml" and copy["item"]["permissions"] == "rw"
+        for method, params in (
+                ("server.files.delete_file", {"path": f"config/{machine.name}"}),
+                ("server.files.move", {"source": f"config/{machine.name}",
+                                       "dest": "config/other.yaml"}),
+                ("server.files.copy", {"source": "config/mine.yaml",
+                                       "dest": f"config/{machine.name}"}),
+        ):
+            refused = await client.request(method, params)
+            assert refused["error"]["code"] == 403, (method, refused)
+            assert machine.name in refused["error"]["message"]
+        assert machine.read_bytes() == got.content          # untouched
+        # the logs root is read-only; a gcodes file does not move into config
+        logs = await asyncio.to_thread(
+            requests.post, f"{d.url}/server/files/upload", files={"file": ("x.log", b"x")},
+            data={"root": "logs"}, timeout=60)
+        assert logs.status_code == 403
+        assert "read-only" in logs.json()["error"]["message"]
+        await aupload(d.url, "a.gcode", gcode_bytes())
+        across = await client.request("server.files.move", {"source": "gcodes/a.gcode",
+                                                            "dest": "config/a.gcode"})
+        assert across["error"]["code"] == 400 and "within a root" in across["error"]["message"]
+    finally:
+        await client.close()

@@ -278,3 +278,72 @@ async def _empty_folder(url: str) -> None:
         assert absent["error"]["code"] == 400
     finally:
         await client.close()
+
+
+CSS = b":root { --c5xd-theme-test: 1; }\n"
+
+
+def test_the_config_root_keeps_mainsails_theme(api_url):
+    asyncio.run(_config_root(api_url))
+
+
+async def _config_root(url: str) -> None:
+    client = await RpcClient.connect(url)
+    try:
+        await client.call("server.connection.identify", MAINSAIL)
+        roots = {r["name"]: r["permissions"] for r in await client.call("server.files.roots")}
+        assert roots["config"] == "rw" and roots["logs"] == "r" and roots["gcodes"] == "rw"
+        # a theme as a Mainsail user puts it there: config/.theme/custom.css
+        since = time.monotonic()
+        resp = await asyncio.to_thread(
+            requests.post, f"{url}/server/files/upload",
+            files={"file": ("custom.css", CSS)}, data={"root": "config", "path": ".theme"},
+            timeout=60)
+        assert resp.status_code == 201, resp.text
+        item = resp.json()["item"]
+        assert (item["path"], item["root"], item["size"]) == (".theme/custom.css", "config",
+                                                              len(CSS))
+        await client.wait_notification(
+            "notify_filelist_changed",
+            lambda p: p[0]["item"]["root"] == "config"
+            and p[0]["item"]["path"] == ".theme/custom.css", timeout=15, since=since)
+        top = await client.call("server.files.get_directory", {"path": "config"})
+        assert ".theme" in [d["dirname"] for d in top["dirs"]]
+        assert top["root_info"] == {"name": "config", "permissions": "rw"}
+        theme = await client.call("server.files.get_directory", {"path": "config/.theme"})
+        assert [f["filename"] for f in theme["files"]] == ["custom.css"]
+        assert theme["files"][0]["permissions"] == "rw"
+        listed = await client.call("server.files.list", {"root": "config"})
+        assert ".theme/custom.css" in [f["path"] for f in listed]
+        got = await asyncio.to_thread(requests.get,
+                                      f"{url}/server/files/config/.theme/custom.css", timeout=30)
+        assert got.status_code == 200 and got.content == CSS
+
+        made = await client.call("server.files.post_directory", {"path": "config/extra"})
+        assert made["action"] == "create_dir" and made["item"]["root"] == "config"
+        copied = await client.call("server.files.copy", {"source": "config/.theme/custom.css",
+                                                         "dest": "config/extra/old.css"})
+        assert copied["action"] == "create_file" and copied["item"]["path"] == "extra/old.css"
+        moved = await client.call("server.files.move", {"source": "config/extra/old.css",
+                                                        "dest": "config/kept.css"})
+        assert moved["action"] == "move_file"
+        assert moved["source_item"] == {"path": "extra/old.css", "root": "config"}
+        full = await client.request("server.files.delete_directory", {"path": "config/.theme"})
+        assert full["error"]["code"] == 400                  # not empty, without force
+        deleted = await client.call("server.files.delete_file", {"path": "config/kept.css"})
+        assert deleted["action"] == "delete_file" and deleted["item"]["root"] == "config"
+        await client.call("server.files.delete_directory", {"path": "config/extra"})
+        outside = await client.request("server.files.get_directory", {"path": "config/../.."})
+        assert outside["error"]["code"] == 400
+        logs = await client.call("server.files.get_directory", {"path": "logs"})
+        assert logs["root_info"] == {"name": "logs", "permissions": "r"}
+        gone = await asyncio.to_thread(requests.delete,
+                                       f"{url}/server/files/config/.theme/custom.css",
+                                       timeout=30)
+        assert gone.status_code == 200 and gone.json()["result"]["action"] == "delete_file"
+        missing = await asyncio.to_thread(requests.get,
+                                          f"{url}/server/files/config/.theme/custom.css",
+                                          timeout=30)
+        assert missing.status_code == 404
+    finally:
+        await client.close()

@@ -171,13 +171,12 @@ async def _fluidd_connects(url: str) -> None:
         assert isinstance(system["distribution"]["name"], str)
         assert isinstance(system["sd_info"], dict)
 
-        # src/store/files/actions.ts onServerFilesListRoot: a list; a server without the
-        # config root refuses it, as Moonraker refuses an unregistered root (allSettled)
-        if "config" in info["registered_directories"]:
-            assert isinstance(config_files["result"], list), config_files
-        else:
-            assert config_files["error"]["code"] == 400, config_files
-            assert "config" in config_files["error"]["message"]
+        # src/store/files/actions.ts onServerFilesListRoot: the config root's files, a list
+        # (c5xd's machine config among them, read-only)
+        assert {"config", "logs", "gcodes"} <= set(info["registered_directories"])
+        assert isinstance(config_files["result"], list), config_files
+        assert all({"path", "modified", "size", "permissions"} <= set(f)
+                   for f in config_files["result"])
 
         # onServerInfo, klippy connected: printer.info and printer.objects.list, and each
         # listed component's init
