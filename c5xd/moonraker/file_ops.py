@@ -22,6 +22,10 @@ every socket as ``notify_filelist_changed`` (filelist.py).
 """
 from __future__ import annotations
 
+import asyncio
+import os
+import zipfile
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from c5xd.http.uploads import safe_name
@@ -89,6 +93,18 @@ class FileOps:
                            "force": {"type": "boolean", "description": "true: with its files "
                                      "and folders"}})
 
+        rpc.method("server.files.zip", self.zip_files, ("POST", "/server/files/zip"),
+                   summary="a zip archive of files and folders (each folder's own files) of "
+                           "any root, written into the config root",
+                   params={"items": {"type": "string", "required": True,
+                                     "description": "root/path of each file or folder, "
+                                                    "comma-separated (a JSON list in a body)"},
+                           "dest": {"type": "string", "pattern": "^/?config/+[^/]",
+                                    "description": "config/<name>.zip (default "
+                                                   "config/collection-<date>-<time>.zip)"},
+                           "store_only": {"type": "boolean",
+                                          "description": "true: stored, not deflated"}})
+
     def _check_free(self, jobs: list[dict]) -> None:
         if any(j["state"] in ACTIVE for j in jobs):
             raise RpcError(403, IN_USE)
@@ -130,6 +146,65 @@ class FileOps:
             if not copy:
                 out["source_item"] = {"path": rel, "root": disk.name}
         await self.filelist.websockets.broadcast(notification("notify_filelist_changed", out))
+        return out
+
+    # -- archives ---------------------------------------------------------------------------
+    def _zip_sources(self, item: Any) -> list[tuple[Path, str]]:
+        """(file on disk, its name in the archive ``root/path``) for one item: a file, or a
+        folder's own files (not its folders', as Moonraker zips one)."""
+        from .roots import split
+        root, rel = split(item, "items")
+        disk = self.disk.get(root)
+        if disk is not None:
+            found = disk.path(rel)
+            if found.is_file():
+                return [(found, f"{root}/{rel}")]
+            if found.is_dir():
+                return [(p, f"{root}/{p.relative_to(disk.folder).as_posix()}")
+                        for p in sorted(found.iterdir()) if p.is_file()]
+        elif root == "gcodes":
+            files = octo_files(self.server)
+            index = files.index()
+            if rel in index:
+                return [(files.gcode_path(index[rel][0]), f"gcodes/{rel}")]
+            if self.folders.exists(rel, index):
+                prefix = f"{rel}/" if rel else ""
+                return [(files.gcode_path(jobs[0]), f"gcodes/{p}") for p, jobs in
+                        sorted(index.items()) if p.startswith(prefix)
+                        and "/" not in p[len(prefix):]]
+        else:
+            raise RpcError(400, f"Invalid root path ({root})")
+        raise RpcError(400, f"No file/directory exists at '{item}'")
+
+    async def zip_files(self, params: dict, conn: Any) -> dict:
+        import time
+        from c5xd.octoprint.common import is_true
+        from .rpc import notification
+        from .roots import split
+        items = params.get("items")
+        if isinstance(items, str):      # over HTTP's query: comma-separated, as Moonraker
+            items = [i.strip() for i in items.split(",") if i.strip()]
+        if not isinstance(items, list) or not items:
+            raise RpcError(400, "At least one file or directory must be specified")
+        dest = params.get("dest") or f"config/collection-{time.strftime('%Y%m%d-%H%M%S')}.zip"
+        root, rel = split(dest, "dest")
+        if root != "config":
+            raise RpcError(400, f"Destination Root '{root}' is read-only" if root == "logs"
+                           else f"Cannot create archive at '{dest}': archives go in the "
+                                f"config root (gcodes holds G-code jobs)")
+        disk = self.disk.get("config")
+        target = disk.writable_path(rel)
+        if target.is_dir():
+            raise RpcError(400, f"Cannot create archive at '{dest}'.  Path exists as a "
+                                f"directory.")
+        if not target.parent.is_dir():
+            raise RpcError(400, f"Cannot create archive at '{dest}'.  Parent directory does "
+                                f"not exist.")
+        sources = [found for item in items for found in self._zip_sources(item)]
+        await asyncio.to_thread(_write_zip, sources, target, is_true(params.get("store_only")))
+        out = {"destination": disk.item(rel), "action": "zip_files"}
+        await self.filelist.websockets.broadcast(notification(
+            "notify_filelist_changed", {"action": "create_file", "item": out["destination"]}))
         return out
 
     # -- files ----------------------------------------------------------------------------
@@ -283,3 +358,20 @@ class FileOps:
             self.folders.remove(path)
             self._keep_parent(path)
         return {"item": dict(note["item"]), "action": "delete_dir"}
+
+
+def _write_zip(sources: list[tuple[Path, str]], target: Path, store_only: bool) -> None:
+    """The archive written beside its place, then put there (a reader never sees half of one);
+    each file once. Blocking: in a thread."""
+    partial = target.with_name(f".{target.name}.partial")
+    seen: set[str] = set()
+    try:
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_STORED if store_only
+                             else zipfile.ZIP_DEFLATED) as zf:
+            for path, name in sources:
+                if name not in seen:
+                    seen.add(name)
+                    zf.write(path, arcname=name)
+        os.replace(partial, target)
+    finally:
+        partial.unlink(missing_ok=True)

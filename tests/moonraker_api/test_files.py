@@ -347,3 +347,54 @@ async def _config_root(url: str) -> None:
         assert missing.status_code == 404
     finally:
         await client.close()
+
+
+def test_zip_archives_files_of_two_roots(api_url):
+    asyncio.run(_zip(api_url))
+
+
+async def _zip(url: str) -> None:
+    import io
+    import zipfile
+    client = await RpcClient.connect(url)
+    try:
+        data = sliced_gcode()
+        assert (await aupload(url, "z.gcode", data, path="arch")).status_code == 201
+        css = await asyncio.to_thread(
+            requests.post, f"{url}/server/files/upload", files={"file": ("custom.css", CSS)},
+            data={"root": "config", "path": ".theme"}, timeout=60)
+        assert css.status_code == 201, css.text
+        since = time.monotonic()
+        made = await client.call("server.files.zip", {
+            "items": ["gcodes/arch/z.gcode", "config/.theme"], "dest": "config/backup.zip"})
+        assert made["action"] == "zip_files"
+        assert (made["destination"]["path"], made["destination"]["root"]) == ("backup.zip",
+                                                                              "config")
+        await client.wait_notification(
+            "notify_filelist_changed",
+            lambda p: p[0]["action"] == "create_file" and p[0]["item"]["path"] == "backup.zip",
+            timeout=15, since=since)
+        got = await asyncio.to_thread(requests.get, f"{url}/server/files/config/backup.zip",
+                                      timeout=30)
+        assert got.status_code == 200
+        with zipfile.ZipFile(io.BytesIO(got.content)) as zf:
+            assert sorted(zf.namelist()) == ["config/.theme/custom.css", "gcodes/arch/z.gcode"]
+            assert zf.read("gcodes/arch/z.gcode") == data
+            assert zf.read("config/.theme/custom.css") == CSS
+        # over HTTP, a folder of the gcodes root, the default name
+        http = await asyncio.to_thread(requests.post, f"{url}/server/files/zip",
+                                       json={"items": ["gcodes/arch"], "store_only": True},
+                                       timeout=60)
+        assert http.status_code == 200, http.text
+        name = http.json()["result"]["destination"]["path"]
+        assert name.startswith("collection-") and name.endswith(".zip")
+        missing = await client.request("server.files.zip", {"items": ["gcodes/none.gcode"],
+                                                            "dest": "config/x.zip"})
+        assert missing["error"]["code"] == 400
+        empty = await client.request("server.files.zip", {"items": []})
+        assert empty["error"]["code"] == 400
+        nowhere = await client.request("server.files.zip", {"items": ["config/.theme"],
+                                                            "dest": "config/no/x.zip"})
+        assert nowhere["error"]["code"] == 400 and "Parent" in nowhere["error"]["message"]
+    finally:
+        await client.close()
