@@ -93,7 +93,9 @@ class GcodeApi:
         if printer.run is not None or not printer.can_start():
             raise RpcError(400, "Printer is busy or not ready: a print can start only when it "
                                 "is connected and idle")
-        await files.select_and_print(job, True)
+        from .history import record_user
+        printed, _ = await files.select_and_print(job, True)
+        record_user(self.server, printed["id"], conn)
         return "ok"
 
     async def pause(self, params: dict, conn: Any) -> str:

@@ -9,7 +9,11 @@ emergency stop ended), ``start_time``/``end_time`` its
 times, ``print_duration`` the time spent printing (pauses out), ``total_duration`` start to
 end, ``filament_used`` the planner's filament of its file (the share of its commands run, for a
 print that stopped early), ``metadata`` its file's (files.py), ``exists`` whether the file is
-still in the gcodes root.
+still in the gcodes root, ``user`` who started it through this API, in Moonraker's words:
+``_TRUSTED_USER_`` for a client of a trusted network (or loopback, no auth configured),
+``_API_KEY_USER_`` for one of the config's keys, a granted application key's user by name;
+"No User" for a print started otherwise (c5xd's own API, OctoPrint's door, the queue), as
+Moonraker says it of a print Klipper started by itself.
 
 - ``delete_job`` takes the entry out of this history only: the job (its file, its record in
   c5xd's own API) stays, as Moonraker's history delete leaves the file. The deleted entries
@@ -38,9 +42,29 @@ if TYPE_CHECKING:
 
 DELETED = "moonraker.history.deleted"          # {"ids": [...], "before": epoch s or None}
 TOTALS_RESET = "moonraker.history.totals_reset"   # epoch s of the last reset_totals
+USERS = "moonraker.history.users"      # {job id: who started it through this API}
+NO_USER = "No User"
 INTERRUPTED = "the daemon stopped while this job was"   # the job store's recovery reason
 BASE_TOTALS = {"total_jobs": 0, "total_time": 0.0, "total_print_time": 0.0,
                "total_filament_used": 0.0, "longest_job": 0.0, "longest_print": 0.0}
+
+
+def record_user(server: "Daemon", job_id: str, conn: Any = None, request: Any = None) -> None:
+    """Who started the job through Moonraker's API (a websocket ``conn``, or the HTTP
+    ``request``; neither: the HTTP twin's request), for its history entry."""
+    from c5xd.http.auth import USER
+    from .rpc import caller
+    if conn is not None:
+        user = conn.user
+    else:
+        request = request if request is not None else caller(None)
+        user = request.get(USER) if request is not None else None
+    name = ("_TRUSTED_USER_" if user is None else "_API_KEY_USER_" if user == "c5xd"
+            else user)
+    known = server.storage.get_setting(USERS, {}) or {}
+    live = {j["id"] for j in server.storage.brief_jobs(limit=100000)}
+    server.storage.set_setting(USERS, {**{k: v for k, v in known.items() if k in live},
+                                       job_id: name})
 
 
 def status_of(job: dict) -> str:
@@ -151,7 +175,8 @@ class History:
             for key in ("print_start_time", "job_id", "filename"):
                 metadata.pop(key, None)      # Moonraker keeps these out of a job's metadata
         printing, total = self._durations(job)
-        return {"job_id": job["id"], "user": "No User", "filename": path,
+        user = (self.server.storage.get_setting(USERS, {}) or {}).get(job["id"], NO_USER)
+        return {"job_id": job["id"], "user": user, "filename": path,
                 "status": status_of(job), "start_time": job["started"],
                 "end_time": job.get("finished") if job["state"] in FINAL else None,
                 "print_duration": round(printing, 3), "total_duration": round(total, 3),

@@ -90,9 +90,10 @@ class ServerInfo:
             key = params.get(name)
             if key is None or (name == "api_key" and conn.authed):
                 continue
-            if not isinstance(key, str) or self.server.authorizer.user_for(key) is None:
+            user = self.server.authorizer.user_for(key) if isinstance(key, str) else None
+            if user is None:
                 raise RpcError(401, f"Invalid {name}")
-            conn.authed = True
+            conn.authed, conn.user = True, user
             return
         if not conn.authed:
             raise RpcError(401, "Unauthorized")

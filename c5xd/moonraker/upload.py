@@ -103,7 +103,9 @@ class MoonrakerUpload:
             told.append(self.filelist.note("create_file", path))   # Moonraker's, replaced or not
             print_started = print_queued = False
             if text.get("print", "false").strip().lower() == "true":   # Moonraker's one spelling
+                from .history import record_user
                 outcome = self.server.queue.print_now_or_next(self.server.jobs.get(job["id"]))
+                record_user(self.server, job["id"], request=request)
                 print_started, print_queued = outcome == "started", outcome == "next"
         # the planner's figures for its metadata, ahead of the front end asking
         self.files.planned(job, path)

@@ -41,6 +41,8 @@ class Connection:
         self.request = request     # the upgrade request: who connected, from where
         self.id = next(_ids)
         self.authed = authed      # the upgrade passed the key check, or identify named a key
+        from c5xd.http.auth import USER
+        self.user: str | None = request.get(USER)   # whom the key acts as (None: no key)
         self.identity: dict | None = None
         self.wanted: dict[str, list[str] | None] = {}
         self.sent: dict[str, dict] = {}

@@ -8,7 +8,10 @@ from __future__ import annotations
 import asyncio
 import time
 
+import requests
+
 from tests.daemon.conftest import gcode_bytes
+from tests.waiting import wait_until
 from .files_helpers import aupload, long_gcode
 from .rpc_client import MAINSAIL, RpcClient
 
@@ -57,6 +60,7 @@ async def _history(url: str) -> None:
         assert FIELDS <= newest.keys(), FIELDS - newest.keys()
         assert newest["job_id"] == entry["job_id"] and newest["filename"] == name
         assert newest["status"] == "completed" and newest["exists"] is True
+        assert newest["user"] == "_TRUSTED_USER_"       # a loopback client, no key
         assert newest["end_time"] >= newest["start_time"] > 0
         assert newest["total_duration"] >= newest["print_duration"] >= 0
         assert isinstance(newest["filament_used"], float)
@@ -130,3 +134,32 @@ async def _cancelled(d) -> None:
         assert (await client.call("server.history.list"))["count"] == 0
     finally:
         await client.close()
+
+
+def test_the_history_names_who_started_a_print(make_daemon):
+    key = "moon-history-key-1"
+    d = make_daemon(**{"auth.api_keys": [key], "auth.trusted_networks": [],
+                       "queue.autostart": False})
+    headers = {"X-Api-Key": key}
+    wait_until(lambda: requests.get(f"{d.url}/server/info", headers=headers, timeout=30)
+               .json()["result"]["klippy_state"] == "ready", "the printer ready", 30)
+    assert requests.post(f"{d.url}/server/files/upload", headers=headers, timeout=60,
+                         files={"file": ("who.gcode", gcode_bytes())}).status_code == 201
+    started = requests.post(f"{d.url}/printer/print/start", params={"filename": "who.gcode"},
+                            headers=headers, timeout=60)
+    assert started.status_code == 200, started.text
+
+    def users() -> dict[str, str]:
+        jobs = requests.get(f"{d.url}/server/history/list", headers=headers,
+                            timeout=30).json()["result"]["jobs"]
+        return {j["filename"]: j["user"] for j in jobs if j["status"] == "completed"}
+    wait_until(lambda: "who.gcode" in users(), "the print done", 60)
+    # started from c5xd's own API: not through Moonraker's, so no user, as Moonraker says of a
+    # print Klipper started by itself
+    own = d.post("/api/jobs", headers=headers, files={"gcode": ("own.gcode", gcode_bytes())})
+    own.raise_for_status()
+    d.post(f"/api/jobs/{own.json()['id']}/start", headers=headers).raise_for_status()
+    wait_until(lambda: any(f.startswith("c5xd/own") for f in users()), "the own print done", 60)
+    found = users()
+    assert found["who.gcode"] == "_API_KEY_USER_"
+    assert next(u for f, u in found.items() if f.startswith("c5xd/own")) == "No User"
