@@ -14,11 +14,15 @@ one of three things:
 - **c5xd's own action**, which works mid-print too: ``PAUSE``, ``RESUME``, ``CANCEL_PRINT``
   (c5xd's pause, resume and cancel, as Mainsail's buttons call them), ``M112`` (the emergency
   stop), ``FIRMWARE_RESTART``/``RESTART`` (the printer reconnected), ``SDCARD_RESET_FILE``
-  (print_stats back to standby), ``HELP`` (the commands, on the console as Klipper lists them);
+  (print_stats back to standby), ``HELP`` (the commands, on the console as Klipper lists them),
+  ``STATUS``, ``RESPOND``, ``SET_VELOCITY_LIMIT`` without parameters (the limits c5xd plans
+  with, in Klipper's words), ``CLEAR_PAUSE`` (nothing to clear unless a print is paused);
 - **refused**, before any line of the script is sent, with a console line ``!! why``
   (``notify_gcode_response``, as Klipper says its errors) and the request's error: a heater,
   fan or state name the machine has not, a value out of range, what c5xd cannot do
-  (``RESTORE_GCODE_STATE MOVE=1``), a Klipper command this firmware has no equivalent for.
+  (``RESTORE_GCODE_STATE MOVE=1``, ``SET_VELOCITY_LIMIT`` with values), a Klipper command this
+  firmware has no equivalent for, in Klipper's words (``Unknown command:"BED_MESH_CALIBRATE"``)
+  and why (c5xd's own probing instead of a bed mesh, no such pin or LED ...).
 
 A machine whose flavour is Klipper's own takes the Klipper commands as typed; only c5xd's own
 actions are taken from it.
@@ -58,6 +62,33 @@ KLIPPER_HELP = {
     "RESTART": "Reconnects to the printer (after an emergency stop)",
     "M112": "Emergency stop: halts the firmware at once",
     "HELP": "Lists the commands a script may hold",
+    "STATUS": "Reports the printer's state (Klipper state: Ready)",
+    "RESPOND": "Says a line on the console: [TYPE=echo|echo_no_space|command|error] "
+               "[PREFIX=<text>] MSG=<text>",
+    "GET_POSITION": "Reports the position (sent as M114)",
+    "SET_VELOCITY_LIMIT": "Reports the speed and acceleration limits c5xd plans with (the "
+                          "machine config's; changing them is refused)",
+    "CLEAR_PAUSE": "Clears a pause without resuming: nothing to do when no print is paused "
+                   "(a paused c5xd print ends with RESUME or CANCEL_PRINT)",
+}
+# Klipper commands Mainsail and Fluidd show for what a Klipper config has and this printer has
+# not: refused in Klipper's words (Unknown command:"..."), with what c5xd does instead
+NOT_HERE = {
+    **dict.fromkeys(("BED_MESH_CALIBRATE", "BED_MESH_PROFILE", "BED_MESH_CLEAR",
+                     "BED_MESH_MAP", "Z_TILT_ADJUST", "QUAD_GANTRY_LEVEL",
+                     "SCREWS_TILT_CALCULATE", "BED_SCREWS_ADJUST", "PROBE", "PROBE_CALIBRATE",
+                     "PROBE_ACCURACY", "Z_ENDSTOP_CALIBRATE", "ACCEPT", "ABORT", "TESTZ"),
+                    "c5xd measures the part itself, not a bed mesh: a job with "
+                    "\"registration\": \"probe\" (POST /api/jobs/{id}/register)"),
+    "SAVE_CONFIG": "c5xd's machine config is its YAML file (the config root), which c5xd "
+                   "does not rewrite: there is nothing to save",
+    "EXCLUDE_OBJECT": "a c5xd job prints one part, so there is no object to leave out",
+    **dict.fromkeys(("SET_PIN", "SET_LED", "SET_SERVO", "SET_TEMPERATURE_FAN_TARGET"),
+                    "this printer has no such output configured"),
+    **dict.fromkeys(("SET_PRESSURE_ADVANCE", "SET_RETRACTION", "SET_INPUT_SHAPER",
+                     "SET_STEPPER_ENABLE", "FORCE_MOVE", "SET_KINEMATIC_POSITION",
+                     "SET_IDLE_TIMEOUT"),
+                    "c5xd sets this from the machine config, not at run time"),
 }
 GCODE_HELP = {
     "G0": "Move", "G1": "Move", "G4": "Dwell", "G28": "Home axes", "G90": "Absolute positioning",
@@ -70,7 +101,7 @@ GCODE_HELP = {
     "M221": "Extrude factor (S percent)", "M400": "Wait for the moves to finish",
 }
 ACTIONS = frozenset({"PAUSE", "RESUME", "CANCEL_PRINT", "M112", "FIRMWARE_RESTART", "RESTART",
-                     "SDCARD_RESET_FILE", "HELP"})
+                     "SDCARD_RESET_FILE", "HELP", "STATUS", "CLEAR_PAUSE"})
 
 
 def help_texts(server: "Daemon") -> dict[str, str]:
@@ -141,9 +172,11 @@ class Commands:
         translate = getattr(self, "_" + head.lower(), None) if head in KLIPPER_HELP else None
         if translate is None:
             title = FLAVOUR_TITLES.get(self.flavour, self.flavour)
-            raise Refused(f"Unknown command: {head or line!r} is a Klipper command this "
-                          f"printer's firmware ({title}) has no equivalent of; c5xd takes "
-                          f"{', '.join(k for k in KLIPPER_HELP if not k.startswith('M'))}")
+            why = NOT_HERE.get(head, f"a Klipper command this printer's firmware ({title}) "
+                                     f"has no equivalent of")
+            # Klipper's words for a command it does not know, then why, then where to look
+            raise Refused(f'Unknown command:"{head or line}": {why} (a {title} printer; '
+                          f'HELP lists the commands c5xd takes)')
         return translate(line, params)
 
     def _number(self, line: str, params: dict, name: str, default: float | None = None,
@@ -238,7 +271,53 @@ class Commands:
                 words.append(f"{axis}{round(delta, 6):g}")
         return [f"M290 {' '.join(words)}"] if words else []
 
+    def _get_position(self, line: str, params: dict) -> list[str]:
+        return ["M114"]
+
+    def _respond(self, line: str, params: dict) -> Action:
+        """Klipper's [respond]: the message on the console, as its TYPE prefixes it."""
+        kind = params.get("TYPE", "echo").lower()
+        prefixes = {"echo": "echo:", "echo_no_space": "echo:", "command": "//", "error": "!!"}
+        if kind not in prefixes:
+            raise Refused(f"Error on '{line}': RESPOND TYPE '{params.get('TYPE')}' is invalid. "
+                          f"Must be one of 'echo', 'echo_no_space', 'command' or 'error'")
+        prefix = params.get("PREFIX", prefixes[kind])
+        space = "" if kind == "echo_no_space" else " "
+        message = f"{prefix}{space}{params.get('MSG', '')}"
+
+        async def say() -> None:
+            self.server.printer.feed.said(message)
+        return Action(line, say)
+
+    def _set_velocity_limit(self, line: str, params: dict) -> Action:
+        if params:
+            raise Refused(f"Error on '{line}': c5xd plans every move with the machine config's "
+                          f"limits (its time estimates and the print's progress follow them): "
+                          f"change them there, not at run time")
+        limits = self.objects.motion()
+
+        async def report() -> None:
+            self.server.printer.feed.said("// " + "\n// ".join(
+                f"{k}: {limits[k]:.6f}" for k in ("max_velocity", "max_accel",
+                                                  "minimum_cruise_ratio",
+                                                  "square_corner_velocity")))
+        return Action(line, report)
+
     # -- c5xd's own actions -----------------------------------------------------------------
+    async def _status(self) -> None:
+        printer = self.server.printer
+        if printer.connection != "connected":
+            raise Refused(f"{printer.connection_error or printer.connection}\n"
+                          f"Klipper state: Not ready")
+        printer.feed.said("// Klipper state: Ready")
+
+    async def _clear_pause(self) -> None:
+        run = self.server.printer.run
+        if run is not None and self.server.printer.status().get("state") in ("paused",
+                                                                            "pausing"):
+            raise Refused("c5xd's pause ends with RESUME or CANCEL_PRINT: a paused print "
+                          "cannot be left paused and forgotten")
+
     async def _pause(self) -> None:
         await self._act(self.server.printer.pause_job(), "Print is not printing: nothing to pause")
 

@@ -279,15 +279,16 @@ def test_mainsails_emergency_stop_and_firmware_restart(browser, mainsail, served
 
 
 def test_a_refused_command_is_said_in_mainsails_console(browser, mainsail, c5xd_for_mainsail):
-    """A Klipper command the firmware has no equivalent of: Mainsail's console shows why (the
-    "!!" answer), and nothing reached the firmware."""
+    """A Klipper command the printer has not: Mainsail's console shows it in Klipper's words
+    and why (the "!!" answer), and nothing reached the firmware."""
     page = _dashboard(browser, mainsail, c5xd_for_mainsail)
     try:
         box = page.get_by_label("Send code...").first
         box.fill("BED_MESH_CALIBRATE")
         box.press("Enter")
-        page.get_by_text("has no equivalent of", exact=False).first.wait_for(timeout=30000)
-        assert "RepRapFirmware" in page.inner_text("body")
+        page.get_by_text('Unknown command:"BED_MESH_CALIBRATE"',
+                         exact=False).first.wait_for(timeout=30000)
+        assert "c5xd measures the part itself" in page.inner_text("body")
         store = requests.get(f"{c5xd_for_mainsail.url}/server/gcode_store", timeout=30).json()
         sent = [e["message"] for e in store["result"]["gcode_store"] if e["type"] == "command"]
         assert "BED_MESH_CALIBRATE" not in sent

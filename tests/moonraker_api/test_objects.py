@@ -178,7 +178,10 @@ async def _fan(d) -> None:
         # each refused with its reason, on the console too, and nothing of the script is sent
         for script, words in (("SET_FAN_SPEED FAN=fan SPEED=2", "SPEED must be 0 to 1"),
                               ("SET_FAN_SPEED FAN=hotend_fan SPEED=1", "unknown fan 'hotend_fan'"),
-                              ("M104 S60\nBED_MESH_CALIBRATE", "RepRapFirmware"),
+                              ("M104 S60\nBED_MESH_CALIBRATE",
+                               'Unknown command:"BED_MESH_CALIBRATE": c5xd measures the part'),
+                              ("SET_PIN PIN=led VALUE=1", "RepRapFirmware printer"),
+                              ("SET_VELOCITY_LIMIT VELOCITY=100", "machine config's limits"),
                               ("RESTORE_GCODE_STATE MOVE=1", "MOVE=1 is not supported")):
             answer = await client.request("printer.gcode.script", {"script": script})
             assert answer["error"]["code"] == 400 and words in answer["error"]["message"], answer
@@ -186,6 +189,10 @@ async def _fan(d) -> None:
                 "notify_gcode_response", lambda p: p[0].startswith("!! ") and words in p[0],
                 10, since)
         assert (await _status(client, extruder=["target"]))["extruder"]["target"] == 0.0
+        since = time.monotonic()     # Klipper's GET_POSITION: the firmware's own report
+        assert await client.call("printer.gcode.script", {"script": "GET_POSITION"}) == "ok"
+        await client.wait_notification("notify_gcode_response", lambda p: "X:" in p[0], 10,
+                                       since)
         over = await client.request("printer.gcode.script",
                                     {"script": "SET_HEATER_TEMPERATURE HEATER=extruder TARGET=999"})
         assert over["error"]["code"] == 400 and "limit" in over["error"]["message"]
@@ -301,5 +308,56 @@ async def _spellings(d, expected) -> None:
         done = await _status(client, display_status=["message"], gcode_move=["homing_origin"])
         assert done["display_status"]["message"] == "layer_two"
         assert abs(done["gcode_move"]["homing_origin"][2] + 0.02) < 1e-9
+    finally:
+        await client.close()
+
+
+@pytest.fixture(params=["c5xd", pytest.param("moonraker", marks=pytest.mark.firmware)])
+def respond_url(request, tmp_path):
+    """c5xd's URL, or the real stack's with Klipper's [respond] configured (Mainsail users'
+    macros use RESPOND; Klipper has it only with that section)."""
+    if request.param == "c5xd":
+        return request.getfixturevalue("c5xd_url")
+    from .conftest import moonraker_stack
+    env = request.getfixturevalue("moonraker_stack_env")
+    stack = moonraker_stack(env, tmp_path / "stack", extra_cfg="\n[respond]\n")
+    request.addfinalizer(lambda: stack.__exit__(None, None, None))
+    return stack.__enter__().url
+
+
+def test_status_respond_and_the_limits_on_the_console(respond_url):
+    asyncio.run(_console_commands(respond_url))
+
+
+async def _console_commands(url: str) -> None:
+    client = await RpcClient.connect(url)
+    try:
+        await client.call("server.connection.identify", MAINSAIL)
+
+        async def said(script: str, test) -> str:
+            since = time.monotonic()
+            assert await client.call("printer.gcode.script", {"script": script}) == "ok"
+            return (await client.wait_notification("notify_gcode_response",
+                                                   lambda p: test(p[0]), 10, since))[0]
+
+        await said("STATUS", lambda line: line == "// Klipper state: Ready")
+        await said('RESPOND MSG="hello five axes"', lambda line: line == "echo: hello five axes")
+        await said("RESPOND TYPE=command MSG=homed", lambda line: line == "// homed")
+        await said("RESPOND TYPE=error MSG=careful", lambda line: line == "!! careful")
+        await said("RESPOND PREFIX=c5x: MSG=hi", lambda line: line == "c5x: hi")
+        # what Mainsail's machine limits show, in Klipper's words: the toolhead's figures
+        limits = await said("SET_VELOCITY_LIMIT", lambda line: "max_velocity:" in line)
+        toolhead = (await client.call("printer.objects.query", {"objects": {"toolhead": [
+            "max_velocity", "max_accel", "square_corner_velocity"]}}))["status"]["toolhead"]
+        for name, value in toolhead.items():
+            assert f"// {name}: {value:.6f}" in limits.split("\n"), (name, limits)
+        assert await client.call("printer.gcode.script", {"script": "CLEAR_PAUSE"}) == "ok"
+        # a command the printer does not have: Klipper's words on both consoles (Klipper says
+        # it and runs the rest; c5xd refuses the script, sending nothing)
+        since = time.monotonic()
+        await client.request("printer.gcode.script", {"script": "BED_MESH_CALIBRATE"})
+        await client.wait_notification(
+            "notify_gcode_response", lambda p: 'Unknown command:"BED_MESH_CALIBRATE"' in p[0],
+            10, since)
     finally:
         await client.close()
