@@ -70,6 +70,12 @@ async def _upload_and_read(url: str) -> None:
             requests.get, f"{url}/server/files/gcodes/mfiles/{thumb['relative_path']}",
             timeout=30)
         assert shown.status_code == 200 and shown.content == picture
+        # and the miniature both make of it (KlipperScreen's and Mainsail's list icon)
+        mini = next(t for t in meta["thumbnails"] if t["relative_path"] == ".thumbs/cube-32x32.png")
+        assert (mini["width"], mini["height"]) == (32, 32)
+        small = await asyncio.to_thread(
+            requests.get, f"{url}/server/files/gcodes/mfiles/.thumbs/cube-32x32.png", timeout=30)
+        assert small.status_code == 200 and len(small.content) == mini["size"]
         listed = await client.call("server.files.thumbnails", {"filename": item["path"]})
         assert f"mfiles/{thumb['relative_path']}" in [t["thumbnail_path"] for t in listed]
     finally:
@@ -396,5 +402,45 @@ async def _zip(url: str) -> None:
         nowhere = await client.request("server.files.zip", {"items": ["config/.theme"],
                                                             "dest": "config/no/x.zip"})
         assert nowhere["error"]["code"] == 400 and "Parent" in nowhere["error"]["message"]
+    finally:
+        await client.close()
+
+
+def test_a_qoi_preview_becomes_a_png_with_its_miniature(api_url):
+    asyncio.run(_qoi(api_url))
+
+
+async def _qoi(url: str) -> None:
+    import numpy as np
+    from c5xd.moonraker.images import decode_png, shrink
+    from .files_helpers import picture, qoi, qoi_gcode
+    width, height = 48, 40
+    rgba = picture(width, height)
+    client = await RpcClient.connect(url)
+    try:
+        resp = await aupload(url, "q.gcode", qoi_gcode(width, height, qoi(width, height, rgba)))
+        assert resp.status_code == 201, resp.text
+        meta = await client.call_until("server.files.metadata", {"filename": "q.gcode"},
+                                       lambda m: m.get("thumbnails"), "the pictures")
+        shown = {t["relative_path"]: t for t in meta["thumbnails"]}
+        # the QOI picture as a PNG, and the miniature first (the aspect kept: 32x27)
+        assert set(shown) == {".thumbs/q-48x40.png", ".thumbs/q-32x32.png"}, shown
+        assert meta["thumbnails"][0]["relative_path"] == ".thumbs/q-32x32.png"
+        assert (shown[".thumbs/q-32x32.png"]["width"],
+                shown[".thumbs/q-32x32.png"]["height"]) == (32, 27)
+        expected = np.frombuffer(rgba, np.uint8).reshape(height, width, 4)
+        full = await asyncio.to_thread(requests.get, f"{url}/server/files/gcodes/.thumbs/"
+                                       "q-48x40.png", timeout=30)
+        assert full.status_code == 200 and full.content[:8] == b"\x89PNG\r\n\x1a\n"
+        assert shown[".thumbs/q-48x40.png"]["size"] == len(full.content)
+        assert np.array_equal(decode_png(full.content), expected)     # every pixel as sent
+        mini = await asyncio.to_thread(requests.get, f"{url}/server/files/gcodes/.thumbs/"
+                                       "q-32x32.png", timeout=30)
+        small = decode_png(mini.content)
+        assert small.shape == (27, 32, 4)
+        # the same picture made small (Moonraker's Pillow filters it its own way)
+        diff = np.abs(small.astype(int) - shrink(expected, (32, 27)).astype(int))
+        print(f"miniature: mean difference {diff.mean():.2f}, largest {diff.max()}")
+        assert diff.mean() < 8
     finally:
         await client.close()
