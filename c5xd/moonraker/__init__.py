@@ -9,9 +9,11 @@ each method's HTTP twin, Moonraker's error codes), ``websocket`` (``/websocket``
 subscriptions, notifications), ``objects`` (Klipper's printer objects from our printer's
 state), ``status`` (``printer.objects.*``), ``server_info`` (``server.info``, ``server.config``,
 ``printer.info``, ``server.connection.identify``, ``server.webcams.list``), ``files`` (the
-``gcodes`` root: our G-code jobs, their metadata; ``thumbnails`` their preview images),
+``gcodes`` root: our G-code jobs, their metadata, the folders kept empty; ``thumbnails``
+their preview images, ``images`` the QOI and PNG work they need), ``roots`` (the ``config``
+and ``logs`` roots, folders on disk),
 ``upload`` (``/server/files/upload``, through OctoPrint's upload path), ``download`` (the file
-route), ``access`` (``access.oneshot_token``), ``file_ops`` (delete, move, copy, folders),
+route), ``access`` (``access.oneshot_token``), ``file_ops`` (delete, move, copy, folders, zip),
 ``filelist`` (``notify_filelist_changed``), ``history`` (``server.history.*`` from the job
 store, ``notify_history_changed``), ``gcode`` (``printer.gcode.script`` through the console, print
 controls), ``commands`` (Klipper's text commands for the machine's firmware), ``configfile``
@@ -21,7 +23,8 @@ controls), ``commands`` (Klipper's text commands for the machine's firmware), ``
 They keep no state of their own but each connection's subscription (and whether it is
 authenticated), the last printed job (print_stats after a print), which the jobs' events set,
 the modes ``SAVE_GCODE_STATE`` saved, the one-shot tokens in flight and the file list last
-told to the sockets.
+told to the sockets; the folders kept empty and who started each print are in the settings
+table.
 """
 from __future__ import annotations
 

@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any
 from c5xd.http.uploads import safe_name
 from c5xd.jobs.store import ACTIVE
 from .files import clean_path, octo_files
-from .rpc import RpcError, invalid_params
+from .rpc import RpcError, boolean, invalid_params
 
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
@@ -112,7 +112,6 @@ class FileOps:
     # -- the config and logs roots (folders on disk, roots.py) -------------------------------
     async def _on_disk(self, action: str, params: dict) -> dict | None:
         """The change done, when its paths are in the config or logs root; None for gcodes."""
-        from c5xd.octoprint.common import is_true
         from .rpc import notification
         from .roots import split
         keys = ("source", "dest") if action in ("move", "copy") else ("path",)
@@ -133,7 +132,7 @@ class FileOps:
             disk.mkdir(rel)
             out = {"item": disk.item(rel), "action": "create_dir"}
         elif action == "delete_directory":
-            await disk.rmdir(rel, is_true(params.get("force", False)))
+            await disk.rmdir(rel, boolean(params, "force"))
             out = {"item": disk.item(rel), "action": "delete_dir"}
         else:
             copy = action == "copy"
@@ -178,7 +177,6 @@ class FileOps:
 
     async def zip_files(self, params: dict, conn: Any) -> dict:
         import time
-        from c5xd.octoprint.common import is_true
         from .rpc import notification
         from .roots import split
         items = params.get("items")
@@ -201,7 +199,7 @@ class FileOps:
             raise RpcError(400, f"Cannot create archive at '{dest}'.  Parent directory does "
                                 f"not exist.")
         sources = [found for item in items for found in self._zip_sources(item)]
-        await asyncio.to_thread(_write_zip, sources, target, is_true(params.get("store_only")))
+        await asyncio.to_thread(_write_zip, sources, target, boolean(params, "store_only"))
         out = {"destination": disk.item(rel), "action": "zip_files"}
         await self.filelist.websockets.broadcast(notification(
             "notify_filelist_changed", {"action": "create_file", "item": out["destination"]}))

@@ -20,7 +20,7 @@ import shutil
 from typing import TYPE_CHECKING, Any
 
 from . import thumbnails
-from .rpc import RpcError
+from .rpc import RpcError, boolean
 
 log = logging.getLogger("c5xd.moonraker")
 
@@ -167,8 +167,8 @@ class FileManager:
         return self._files()
 
     async def get_directory(self, params: dict, conn: Any) -> dict:
-        from c5xd.octoprint.common import is_true
         path = params.get("path", "gcodes")
+        extended = boolean(params, "extended")
         if not isinstance(path, str):
             raise RpcError(400, f"Invalid path: {path!r}")
         root, _, folder = path.strip("/").partition("/")
@@ -201,7 +201,7 @@ class FileManager:
                 continue
             entry = {"filename": rest, "modified": f["modified"], "size": f["size"],
                      "permissions": "rw"}
-            if is_true(params.get("extended", False)) and f["path"] in index:
+            if extended and f["path"] in index:
                 # Moonraker lays the file's metadata over its entry (its own filename kept:
                 # the name in this folder, not the path)
                 meta = await self.describe(f["path"], index[f["path"]])

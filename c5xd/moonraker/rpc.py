@@ -55,6 +55,18 @@ def invalid_params(message: str) -> RpcError:
     return RpcError(-32602, f"Invalid params: {message}")
 
 
+def boolean(params: dict, key: str, default: bool = False) -> bool:
+    """A boolean argument as Moonraker reads one: a JSON boolean, or "true"/"false" in any
+    case (a query string's); anything else its 400."""
+    value = params.get(key, default)
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, str) and value.lower() in ("true", "false"):
+        return value.lower() == "true"
+    raise RpcError(400, f"Unable to convert argument [{key}] to <class 'bool'>: value "
+                        f"received: {value}")                     # Moonraker's words
+
+
 @dataclass
 class Entry:
     handler: Method
