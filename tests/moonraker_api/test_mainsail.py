@@ -4,7 +4,7 @@ against the real Moonraker: it connects (no "Cannot connect to Moonraker"), show
 standing by with its heaters and no "Missing configuration", answers ``M115`` in its console,
 prints a file started from its file list to "Complete", sets a heater from its temperature
 panel, homes and jogs from its toolhead panel, halts with its emergency stop and comes back
-with its "Firmware Restart"; against c5xd also its pause, resume and cancel
+with its "Firmware Restart", wears its user's theme from the config root; against c5xd also its pause, resume and cancel
 buttons, its status panel's speed mid-print, and the page told when the printer's link is lost and when it is back.
 
 Every wait is for what the page shows (Playwright's waits), never a fixed time."""
@@ -317,5 +317,26 @@ def test_mainsails_status_panel_shows_the_speed_mid_print(browser, mainsail, mak
         # done with it (Mainsail offers its cancel button once paused)
         assert requests.post(f"{d.url}/printer/print/cancel", timeout=30).ok
         page.get_by_text("Cancelled", exact=True).first.wait_for(timeout=60000)
+    finally:
+        page.close()
+
+
+THEME_CSS = b"body { outline: 3px solid rgb(1, 2, 3) !important; }\n"
+
+
+def test_mainsail_takes_its_theme_from_the_config_root(browser, mainsail, served):
+    """A Mainsail user's theme (config/.theme/custom.css, uploaded as Moonraker takes it):
+    Mainsail finds it in the config root on connect, links it, and the page wears it."""
+    up = requests.post(f"{served.url}/server/files/upload", timeout=60,
+                       files={"file": ("custom.css", THEME_CSS)},
+                       data={"root": "config", "path": ".theme"})
+    assert up.status_code == 201, up.text
+    page = _dashboard(browser, mainsail, served)
+    try:
+        link = page.locator("link#customStylesheet")
+        link.wait_for(state="attached", timeout=30000)
+        assert "/server/files/config/.theme/custom.css" in link.get_attribute("href")
+        page.wait_for_function("getComputedStyle(document.body).outlineColor === "
+                               "'rgb(1, 2, 3)'", timeout=30000)
     finally:
         page.close()
