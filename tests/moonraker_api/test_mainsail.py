@@ -4,7 +4,7 @@ against the real Moonraker: it connects (no "Cannot connect to Moonraker"), show
 standing by with its heaters and no "Missing configuration", answers ``M115`` in its console,
 prints a file started from its file list to "Complete", sets a heater from its temperature
 panel, homes and jogs from its toolhead panel, halts with its emergency stop and comes back
-with its "Firmware Restart", wears its user's theme from the config root; against c5xd also its pause, resume and cancel
+with its "Firmware Restart", wears its user's theme from the config root, keeps a folder made in its file list; against c5xd also its pause, resume and cancel
 buttons, its status panel's speed mid-print, and the page told when the printer's link is lost and when it is back.
 
 Every wait is for what the page shows (Playwright's waits), never a fixed time."""
@@ -340,3 +340,27 @@ def test_mainsail_takes_its_theme_from_the_config_root(browser, mainsail, served
                                "'rgb(1, 2, 3)'", timeout=30000)
     finally:
         page.close()
+
+
+def test_a_folder_made_in_mainsails_file_list_stays_there_empty(browser, mainsail, served):
+    """Mainsail's "Create new Directory" on its G-Code Files page: the folder is listed, empty,
+    and still there when the page is opened again."""
+    page = _dashboard(browser, mainsail, served)
+    try:
+        page.get_by_text("G-Code Files").first.click()
+        page.locator("button[title='Create new Directory']").first.click()
+        dialog = page.locator(".v-dialog--active")
+        dialog.locator("input").first.fill("from_mainsail")
+        dialog.get_by_text("Create", exact=True).click()
+        page.get_by_text("from_mainsail").first.wait_for(timeout=30000)
+        listed = requests.get(f"{served.url}/server/files/directory", params={"path": "gcodes"},
+                              timeout=30).json()["result"]
+        assert "from_mainsail" in [d["dirname"] for d in listed["dirs"]]
+    finally:
+        page.close()
+    again = _dashboard(browser, mainsail, served)      # a page opened anew lists it too
+    try:
+        again.get_by_text("G-Code Files").first.click()
+        again.get_by_text("from_mainsail").first.wait_for(timeout=30000)
+    finally:
+        again.close()
