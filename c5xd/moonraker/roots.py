@@ -3,7 +3,8 @@ is a view of c5xd's jobs, files.py).
 
 - **config** is ``<state_dir>/config/``: what the front ends keep there (Mainsail reads its
   theme from ``.theme/``: ``custom.css``, ``sidebar-logo.png`` ...; Fluidd lists and edits the
-  root), uploaded, moved, copied and deleted as under Moonraker (``rw``). The machine config
+  root), uploaded, moved, copied and deleted as under Moonraker (``rw``); an uploaded YAML file
+  is checked first (upload.py ``check_yaml``: YAML, and a machine config c5xd would load). The machine config
   the daemon runs on shows at its top as read-only (``r``), as Moonraker shows a file it will
   not write: readable and downloadable, so Fluidd's editor opens it, but never written through
   the API (the daemon loaded it at start; a changed machine needs its own checks and a restart,

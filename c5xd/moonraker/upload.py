@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import hashlib
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 from urllib.parse import quote
@@ -134,16 +135,56 @@ class MoonrakerUpload:
         except RpcError as exc:
             raise http_error(exc) from None
 
-        def store() -> None:
+        def store() -> str | None:
             target.parent.mkdir(parents=True, exist_ok=True)
+            if target.suffix.lower() in (".yaml", ".yml"):
+                # checked where it will be (a machine config's base: and urdf: are relative
+                # to it), under a name no listing shows, and put in place only if it is good
+                checking = target.with_name(f".{target.name}.checking{target.suffix}")
+                shutil.move(upload.path, checking)
+                try:
+                    if (why := check_yaml(checking, f"config/{rel}")) is not None:
+                        return why
+                    os.replace(checking, target)
+                finally:
+                    checking.unlink(missing_ok=True)
+                    shutil.rmtree(staged, ignore_errors=True)
+                return None
             shutil.move(upload.path, target)
             shutil.rmtree(staged, ignore_errors=True)
-        await asyncio.to_thread(store)
+            return None
+        if (why := await asyncio.to_thread(store)) is not None:
+            raise bad_request(why, "invalid_config")
         body = {"item": disk.item(rel), "print_started": False, "print_queued": False,
                 "action": "create_file"}
         await self.filelist.websockets.broadcast(notification(
             "notify_filelist_changed", {"action": "create_file", "item": body["item"]}))
         return body
+
+
+MACHINE_KEYS = {"kind", "axes", "base", "urdf"}   # what only a machine config holds at its top
+
+
+def check_yaml(path: Path, shown: str) -> str | None:
+    """Why a YAML file uploaded into the config root is refused, or None: it must be YAML, and
+    a machine config (c5xd's kind of file there) must be one c5xd would load, so an editor's
+    slip is said at once, naming the line or the option, not when c5xd next starts on it."""
+    import yaml
+    try:
+        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        return f"{shown}: not UTF-8 text"
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        return f"{shown}: not valid YAML" + (f" at line {mark.line + 1}" if mark else "")
+    if isinstance(raw, dict) and MACHINE_KEYS & raw.keys():
+        from kinematics import load_machine
+        try:
+            load_machine(str(path))
+        except (ValueError, OSError) as exc:
+            return (f"{shown}: not a machine config c5xd can load: "
+                    f"{str(exc).replace(path.name, Path(shown).name)}")
+    return None
 
 
 def octo_gcode(server: "Daemon", job: dict) -> Path:

@@ -397,6 +397,28 @@ async def _machine_config(d) -> None:
             assert refused["error"]["code"] == 403, (method, refused)
             assert machine.name in refused["error"]["message"]
         assert machine.read_bytes() == got.content          # untouched
+        # what Fluidd's editor saves there is checked first: YAML, and a machine config c5xd
+        # would load (the option named), else refused with nothing written
+        def put(name: str, data: bytes) -> requests.Response:
+            return requests.post(f"{d.url}/server/files/upload", data={"root": "config"},
+                                 files={"file": (name, data)}, timeout=60)
+        broken = await asyncio.to_thread(put, "broken.yaml", b"a: [1, 2\nb: 3\n")
+        assert broken.status_code == 400 and "not valid YAML at line" in \
+            broken.json()["error"]["message"], broken.text
+        text = machine.read_text()
+        assert "\nflavour: rrf" in text
+        wrong = await asyncio.to_thread(put, "mine.yaml",
+                                        text.replace("\nflavour: rrf", "\nflavour: nonsense").encode())
+        assert wrong.status_code == 400, wrong.text
+        said = wrong.json()["error"]["message"]
+        assert "config/mine.yaml: not a machine config" in said and "flavour" in said, said
+        assert (d.server.storage.root / "config" / "mine.yaml").read_text() == text  # kept
+        names = [f["filename"] for f in (await client.call(
+            "server.files.get_directory", {"path": "config"}))["files"]]
+        assert "broken.yaml" not in names and not [n for n in names if "checking" in n]
+        good = await asyncio.to_thread(put, "mine.yaml",
+                                       text.replace("TAMS)", "TAMS, mine)").encode())
+        assert good.status_code == 201, good.text
         # the logs root is read-only; a gcodes file does not move into config
         logs = await asyncio.to_thread(
             requests.post, f"{d.url}/server/files/upload", files={"file": ("x.log", b"x")},
