@@ -74,11 +74,10 @@ class DiskRoot:
         if rel in self.fixed:
             return self.fixed[rel]
         target = (self.folder / rel) if rel else self.folder
-        real, base = target.resolve(), self.folder.resolve()
-        if real != base and base not in real.parents:
+        if not self.inside(target):
             raise RpcError(400, f"Invalid path request, '{self.name}/{rel}' is outside root "
                                 f"'{self.name}'")
-        if ".git" in real.relative_to(base).parts:
+        if ".git" in target.resolve().relative_to(self.folder.resolve()).parts:
             raise RpcError(403, "Access to .git folders is forbidden")    # Moonraker's words
         return target
 
@@ -105,7 +104,7 @@ class DiskRoot:
             for name in sorted(filenames):
                 full = Path(dirpath) / name
                 rel = full.relative_to(self.folder).as_posix()
-                if rel in self.fixed or not full.is_file():
+                if rel in self.fixed or not full.is_file() or not self.inside(full):
                     continue
                 out.append({"path": rel, **_info(full, self.permissions)})
         return out
@@ -119,7 +118,8 @@ class DiskRoot:
             files = [{"filename": name, **_info(p, "r")} for name, p in sorted(self.fixed.items())
                      if p.is_file()]
         for entry in sorted(folder.iterdir()):
-            if rel == "" and entry.name in self.fixed or entry.name == ".git":
+            if (rel == "" and entry.name in self.fixed or entry.name == ".git"
+                    or not self.inside(entry)):
                 continue
             if entry.is_dir():
                 dirs.append({"dirname": entry.name, **_info(entry, self.permissions)})
@@ -153,7 +153,10 @@ class DiskRoot:
         if not target.is_dir():
             raise RpcError(400, f"Directory does not exist ({self.name}/{rel})")
         if force:
-            await asyncio.to_thread(shutil.rmtree, target)
+            try:
+                await asyncio.to_thread(shutil.rmtree, target)
+            except OSError as exc:
+                raise RpcError(400, f"{exc.strerror or exc}: {self.name}/{rel}") from None
             return
         try:
             target.rmdir()
@@ -164,7 +167,16 @@ class DiskRoot:
         target = self.writable_path(rel)
         if not target.is_file():
             raise RpcError(400, f"Invalid file path: {self.name}/{rel}")  # Moonraker's words
-        target.unlink()
+        try:
+            target.unlink()
+        except OSError as exc:
+            raise RpcError(400, f"{exc.strerror or exc}: {self.name}/{rel}") from None
+
+    def inside(self, path: Path) -> bool:
+        """Whether ``path`` resolves inside the root (a symlink out of it is not listed)."""
+        base = self.folder.resolve()
+        real = path.resolve()
+        return real == base or base in real.parents
 
     async def move_or_copy(self, source: str, dest: str, copy: bool) -> tuple[str, bool]:
         """(the destination's path, whether the source is a folder): a destination that is a
@@ -180,10 +192,13 @@ class DiskRoot:
         if not target.parent.is_dir():
             raise RpcError(400, f"No such file or directory: {self.name}/{dest}")
         is_dir = src.is_dir()
-        if copy:
-            await asyncio.to_thread(shutil.copytree if is_dir else shutil.copy2, src, target)
-        else:
-            await asyncio.to_thread(shutil.move, src, target)
+        try:
+            if copy:
+                await asyncio.to_thread(shutil.copytree if is_dir else shutil.copy2, src, target)
+            else:
+                await asyncio.to_thread(shutil.move, src, target)
+        except OSError as exc:     # a folder there already, a file in a folder's way ...
+            raise RpcError(400, f"{exc.strerror or exc}: {self.name}/{dest}") from None
         return dest, is_dir
 
 

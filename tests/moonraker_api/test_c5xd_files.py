@@ -419,6 +419,22 @@ async def _machine_config(d) -> None:
         good = await asyncio.to_thread(put, "mine.yaml",
                                        text.replace("TAMS)", "TAMS, mine)").encode())
         assert good.status_code == 201, good.text
+        # a link out of the root (put there by hand) is neither listed nor read
+        import os
+        os.symlink("/etc/passwd", d.server.storage.root / "config" / "out.cfg")
+        names = [f["filename"] for f in (await client.call(
+            "server.files.get_directory", {"path": "config"}))["files"]]
+        assert "out.cfg" not in names and "mine.yaml" in names
+        out = await asyncio.to_thread(requests.get, f"{d.url}/server/files/config/out.cfg",
+                                      timeout=30)
+        assert out.status_code == 400 and b"root:" not in out.content
+        # a folder copied onto one that is there: Moonraker's 400, never a 500
+        await client.call("server.files.post_directory", {"path": "config/a"})
+        await client.call("server.files.post_directory", {"path": "config/b"})
+        await client.call("server.files.post_directory", {"path": "config/b/a"})
+        onto = await client.request("server.files.copy", {"source": "config/a",
+                                                          "dest": "config/b"})
+        assert onto["error"]["code"] == 400, onto
         # the logs root is read-only; a gcodes file does not move into config
         logs = await asyncio.to_thread(
             requests.post, f"{d.url}/server/files/upload", files={"file": ("x.log", b"x")},
