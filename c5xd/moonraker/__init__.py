@@ -80,8 +80,10 @@ class MoonrakerApi:
         self._jobs_task = asyncio.get_running_loop().create_task(self._follow())
         await self.stores.start()
         await self.filelist.start()
+        self.files.disk.start()
 
     async def stop(self) -> None:
+        self.files.disk.stop()
         await self.history.stop()
         await self.filelist.stop()
         await self.stores.stop()

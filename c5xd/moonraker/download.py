@@ -56,7 +56,10 @@ class Downloads:
         if disk is None:
             return None
         try:
-            found = disk.path(split(f"{root}/{request.match_info['path']}", "path")[1])
+            rel = split(f"{root}/{request.match_info['path']}", "path")[1]
+            if rel in disk.virtual:
+                return disk.virtual[rel]
+            found = disk.path(rel)
         except RpcError as exc:
             raise http_error(exc) from None
         if not found.is_file():
@@ -66,6 +69,11 @@ class Downloads:
     async def handle_get(self, request: web.Request) -> web.StreamResponse:
         from .files import octo_files
         if (found := self._on_disk(request)) is not None:
+            if callable(found):      # a file made when read (the daemon's log)
+                body, _ = found()
+                return web.Response(body=body, content_type="text/plain", headers={
+                    "Content-Disposition": content_disposition(
+                        request.match_info["path"].rsplit("/", 1)[-1])})
             return web.FileResponse(found, headers={
                 "Content-Disposition": content_disposition(found.name)})
         path = request.match_info["path"].strip("/")

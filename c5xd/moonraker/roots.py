@@ -10,9 +10,10 @@ is a view of c5xd's jobs, files.py).
   the API (the daemon loaded it at start; a changed machine needs its own checks and a restart,
   so an upload, move, copy or delete over it is a 403 naming the file to edit instead). c5xd's
   own config file is not shown: it holds the API keys.
-- **logs** is ``<state_dir>/logs/``, read-only (Moonraker's ``logs`` root is ``r`` too). c5xd
-  writes its log to standard error (the journal, under systemd), so this is where log files
-  a user puts beside the state (or a supervisor writes there) are offered for download.
+- **logs** is ``<state_dir>/logs/``, read-only (Moonraker's ``logs`` root is ``r`` too), with
+  ``c5xd.log`` at its top: the daemon's last log lines (:class:`LogTail`, held in memory:
+  c5xd writes its log to standard error, the journal under systemd, and nothing to the SD
+  card a Pi runs from), beside whatever log files are put in the folder.
 
 A path is ``root/part/part``: no ``.`` or ``..`` part, no control characters, nothing that
 resolves outside the root (a symlink out of it is refused as Moonraker refuses a path outside
@@ -22,10 +23,13 @@ its root). Every call is short file-system work on small files; the few that can
 from __future__ import annotations
 
 import asyncio
+import collections
+import logging
 import os
 import shutil
+import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Callable
 
 from .rpc import RpcError, invalid_params
 
@@ -55,15 +59,46 @@ def _info(path: Path, permissions: str) -> dict:
     return {"modified": st.st_mtime, "size": st.st_size, "permissions": permissions}
 
 
+class LogTail(logging.Handler):
+    """The daemon's last log lines (c5xd's loggers), as the logs root's ``c5xd.log``: a
+    bounded queue a record is appended to, formatted as the daemon's standard error has it."""
+
+    def __init__(self, lines: int = 5000):
+        super().__init__()
+        self.lines: collections.deque[str] = collections.deque(maxlen=lines)
+        self.last = time.time()
+        self.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            self.lines.append(self.format(record))
+            self.last = record.created
+        except Exception:       # a record that cannot be formatted: logging's own rule
+            self.handleError(record)
+
+    def text(self) -> tuple[bytes, float]:
+        return "".join(f"{line}\n" for line in list(self.lines)).encode(), self.last
+
+
 class DiskRoot:
     def __init__(self, name: str, folder: Path, writable: bool,
-                 fixed: dict[str, Path] | None = None):
+                 fixed: dict[str, Path] | None = None,
+                 virtual: dict[str, Callable[[], tuple[bytes, float]]] | None = None):
         self.name = name
         self.folder = folder
         self.writable = writable
         # read-only files shown at the top of the root (the machine config): name -> real path
         self.fixed = fixed or {}
+        # read-only files made when read (the daemon's log): name -> (content, modified)
+        self.virtual = virtual or {}
         folder.mkdir(parents=True, exist_ok=True)
+
+    def _virtual_entries(self, key: str) -> list[dict]:
+        out = []
+        for name, make in sorted(self.virtual.items()):
+            body, modified = make()
+            out.append({key: name, "modified": modified, "size": len(body), "permissions": "r"})
+        return out
 
     @property
     def permissions(self) -> str:
@@ -88,6 +123,8 @@ class DiskRoot:
         if not rel:
             raise RpcError(400, f"Cannot change the root folder {self.name}")
         top = rel.split("/", 1)[0]
+        if top in self.virtual:
+            raise RpcError(403, f"{self.name}/{top} is the daemon's own log: read-only")
         if top in self.fixed:
             raise RpcError(403, f"{self.name}/{top} is the machine config c5xd runs on: it is "
                                 f"read here, not written (edit {self.fixed[top]} and restart "
@@ -97,14 +134,16 @@ class DiskRoot:
     # -- reading --------------------------------------------------------------------------
     def list_files(self) -> list[dict]:
         """Every file, as server.files.list answers: {path, modified, size, permissions}."""
-        out = [{"path": name, **_info(p, "r")} for name, p in sorted(self.fixed.items())
-               if p.is_file()]
+        out = self._virtual_entries("path") + [
+            {"path": name, **_info(p, "r")} for name, p in sorted(self.fixed.items())
+            if p.is_file()]
         for dirpath, dirnames, filenames in os.walk(self.folder):
             dirnames[:] = sorted(d for d in dirnames if d != ".git")
             for name in sorted(filenames):
                 full = Path(dirpath) / name
                 rel = full.relative_to(self.folder).as_posix()
-                if rel in self.fixed or not full.is_file() or not self.inside(full):
+                if (rel in self.fixed or rel in self.virtual or not full.is_file()
+                        or not self.inside(full)):
                     continue
                 out.append({"path": rel, **_info(full, self.permissions)})
         return out
@@ -115,10 +154,12 @@ class DiskRoot:
             raise RpcError(400, f"Directory does not exist ({self.name}/{rel})".rstrip("/"))
         dirs, files = [], []
         if not rel:
-            files = [{"filename": name, **_info(p, "r")} for name, p in sorted(self.fixed.items())
-                     if p.is_file()]
+            files = self._virtual_entries("filename") + [
+                {"filename": name, **_info(p, "r")} for name, p in sorted(self.fixed.items())
+                if p.is_file()]
         for entry in sorted(folder.iterdir()):
-            if (rel == "" and entry.name in self.fixed or entry.name == ".git"
+            if (rel == "" and (entry.name in self.fixed or entry.name in self.virtual)
+                    or entry.name == ".git"
                     or not self.inside(entry)):
                 continue
             if entry.is_dir():
@@ -208,10 +249,17 @@ class DiskRoots:
     def __init__(self, server: "Daemon"):
         machine = Path(server.config.machine_path())
         state = server.storage.root
+        self.log = LogTail()
         self.roots = {
             "config": DiskRoot("config", state / "config", True, {machine.name: machine}),
-            "logs": DiskRoot("logs", state / "logs", False),
+            "logs": DiskRoot("logs", state / "logs", False, virtual={"c5xd.log": self.log.text}),
         }
+
+    def start(self) -> None:
+        logging.getLogger("c5xd").addHandler(self.log)
+
+    def stop(self) -> None:
+        logging.getLogger("c5xd").removeHandler(self.log)
 
     def get(self, name: str) -> DiskRoot | None:
         return self.roots.get(name)

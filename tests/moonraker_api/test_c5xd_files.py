@@ -447,3 +447,18 @@ async def _machine_config(d) -> None:
         assert across["error"]["code"] == 400 and "within a root" in across["error"]["message"]
     finally:
         await client.close()
+
+
+def test_the_logs_root_offers_the_daemons_log(make_daemon):
+    import logging
+    d = make_daemon()
+    d.wait_connected()
+    logging.getLogger("c5xd.printer").warning("a line for the logs root, %s", "told")
+    logs = asyncio.run(_call(d.url, "server.files.get_directory", {"path": "logs"}))
+    entry = next(f for f in logs["files"] if f["filename"] == "c5xd.log")
+    assert entry["permissions"] == "r" and entry["size"] > 0
+    got = requests.get(f"{d.url}/server/files/logs/c5xd.log", timeout=30)
+    assert got.status_code == 200 and "c5xd.log" in got.headers["Content-Disposition"]
+    assert "c5xd.printer WARNING a line for the logs root, told" in got.text
+    gone = requests.delete(f"{d.url}/server/files/logs/c5xd.log", timeout=30)
+    assert gone.status_code == 403
