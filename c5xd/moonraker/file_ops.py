@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 
 from c5xd.http.uploads import safe_name
 from c5xd.jobs.store import ACTIVE
-from .files import clean_path, octo_files
+from .files import octo_files
 from .rpc import RpcError, boolean, invalid_params
 
 if TYPE_CHECKING:

@@ -22,7 +22,7 @@ from c5xd.printer.connection import Connection
 from c5xd.http.errors import ApiError, bad_request, conflict
 from c5xd.printer.gcode import commands as gcode_commands
 from c5xd.printer import kinds
-from c5xd.printer.print_run import LINE_FILE, LineRecorder, PrintRun
+from c5xd.printer.print_run import LineRecorder, PrintRun
 
 if TYPE_CHECKING:
     from c5xd.machine.model import Machine
