@@ -87,12 +87,12 @@ def settings_from_args(args) -> dict:
 
 
 def run(args) -> int:
-    from c5xd.machine import bundled as machines
     from slicing import SliceSettings, slice_files
 
     if args.gcode and not args.machine:
         raise ValueError("--gcode needs --machine (a bundled machine or a machine config YAML)")
     if args.machine:  # said now, not after slicing
+        from c5xd.machine import bundled as machines   # (and YAML) only for a run that has a machine
         args.machine = str(machines.resolve(args.machine, (Path.cwd(),), option="--machine"))
     settings = SliceSettings.parse(settings_from_args(args))
     if args.machine:
