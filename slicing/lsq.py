@@ -70,6 +70,7 @@ def _block_jacobi(M, pairs):
 def _pcg(M, b, x, precondition, rtol: float = 1e-7, maxiter: int = 500):
     """Jacobi-preconditioned conjugate gradients. Written out so the vector products are plain
     element-wise sums: BLAS's threaded dot spins badly when the machine is busy (10x slower)."""
+    x = x.copy()   # updated in place below (the same sums as x + alpha p, without a new array each)
     r = b - M @ x
     z = precondition(r)
     p = z.copy()
@@ -80,10 +81,11 @@ def _pcg(M, b, x, precondition, rtol: float = 1e-7, maxiter: int = 500):
             break
         q = M @ p
         alpha = rz / float(np.sum(p * q))
-        x = x + alpha * p
-        r = r - alpha * q
+        x += alpha * p
+        r -= alpha * q
         z = precondition(r)
         rz_new = float(np.sum(r * z))
-        p = z + (rz_new / rz) * p
+        p *= rz_new / rz
+        p += z
         rz = rz_new
     return x

@@ -62,6 +62,10 @@ class SegmentSet:
         self.arc = np.concatenate(arc)      # arc length along its polyline at each segment's middle
         self.loop = np.concatenate(loop)    # the polyline's length when closed, else inf
         self.tree = cKDTree(0.5 * (self.a + self.b))
+        # per segment once, not per (query, candidate) pair: the same numbers, bit for bit
+        self.d = self.b - self.a
+        self.dd = np.maximum(np.einsum("sj,sj->s", self.d, self.d), 1e-300)
+        self.dv = self.vb - self.va
 
     def candidates(self, query: np.ndarray, k: int = 8):
         """Distances, parameters and values on the k segments nearest (by midpoint) to each query."""
@@ -70,13 +74,12 @@ class SegmentSet:
         # outside it, 40 a slice) costs more in starting threads than it saves
         _, idx = self.tree.query(query, k=k, workers=-1 if len(query) >= PARALLEL else 1)
         idx = idx.reshape(len(query), k)
-        a, b = self.a[idx], self.b[idx]
-        d = b - a
-        t = np.einsum("qkj,qkj->qk", query[:, None, :] - a, d) / np.maximum(np.einsum("qkj,qkj->qk", d, d), 1e-300)
+        a, d = self.a[idx], self.d[idx]
+        t = np.einsum("qkj,qkj->qk", query[:, None, :] - a, d) / self.dd[idx]
         t = np.clip(t, 0.0, 1.0)
         foot = a + t[..., None] * d
         dist = vec3.norm(query[:, None, :] - foot)
-        value = self.va[idx] + t * (self.vb[idx] - self.va[idx])
+        value = self.va[idx] + t * self.dv[idx]
         return dist, value, self.label[idx], idx
 
     def apart_along(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
