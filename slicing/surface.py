@@ -209,7 +209,11 @@ class Surface:
         n_big = min(4096, int((reach > 4.0 * np.median(reach)).sum()))
         order = np.argsort(reach)
         small, big = order[:len(order) - n_big], order[len(order) - n_big:]
-        return cKDTree(centres[small]), small, float(reach[small].max()), big
+        # built by sliding midpoints, not medians: half the build (0.05 -> 0.025 s on the
+        # buzzer's 100-140k faces, twice a slice) and the same answers, as every query of it is
+        # order-free (balls sorted by index or met by an order-free test, nearest sets for a bound)
+        tree = cKDTree(centres[small], balanced_tree=False, compact_nodes=False)
+        return tree, small, float(reach[small].max()), big
 
     def closest(self, points: np.ndarray, k: int = 8):
         """Closest surface points: (points, distance, face index, barycentric).
