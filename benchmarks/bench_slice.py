@@ -2,7 +2,8 @@
 
 Issue 2's bar: the `projection` pipeline <= 1.0 s median, peak memory < 500 MB, and its ratio
 against the same pipeline on trimesh's own (non-embree) triangle ray caster.
-Issue 7's bar: the default strategy (`geodesic`) <= 2.0 s median.
+Issue 7's bar: the default strategy (`geodesic`) <= 2.0 s median; issue 26's: <= 1.0 s.
+`c5x slice` end to end, imports included: benchmarks/bench_cli_slice.py.
 
 Run: python benchmarks/bench_slice.py [--faces 150000] [--repeat 7]
 Mesh loading (reading the STL) is timed and reported apart; everything after it is "slice":
@@ -83,7 +84,7 @@ def run(args):
         "default_stages_last_run_s": gtp.report["timing_s"],
         "default_coverage": round(gtp.report["coverage"], 4),
         "bar": {"projection_median_s<=1.0": med <= 1.0, "peak_rss_mb<500": peak_mb < 500,
-                "default_median_s<=2.0": med_geo <= 2.0},
+                "default_median_s<=2.0": med_geo <= 2.0, "default_median_s<=1.0 (issue 26)": med_geo <= 1.0},
     }
     print(json.dumps(result, indent=2))
     return 0 if all(result["bar"].values()) else 1
