@@ -2,6 +2,8 @@
 use marked, set and off from the page, refused (disabled) while a job prints, and a live graph."""
 from __future__ import annotations
 
+import time
+
 from tests.waiting import wait_until
 
 from .conftest import gcode_text
