@@ -165,7 +165,8 @@ class Dashboard:
 
     async def stop(self) -> None:
         if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
+            from c5xd.jobs.workers import close_pool
+            close_pool(self._pool)
 
     async def handle_mesh_stl(self, request: web.Request) -> web.StreamResponse:
         from c5xd.jobs.files import mesh_file

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
 from c5xd.http.errors import ApiError, bad_request
-from c5xd.jobs.workers import init_worker, noop, worker_context
+from c5xd.jobs.workers import discard, init_worker, noop, off_loop, worker_context
 
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
@@ -280,7 +280,8 @@ class WorkerRun:
     """One call in its own worker process, which ``kill`` ends at once.
 
     Starting a process waits for the forkserver to fork it (and, the first time, to import the
-    preloaded libraries: seconds), so the launch happens in a thread, never on the event loop.
+    preloaded libraries: seconds), so the launch happens in a thread, never on the event loop
+    (``workers.off_loop``).
     """
 
     def __init__(self, context, fn: Callable, *args, nice: int = 10):
@@ -290,12 +291,12 @@ class WorkerRun:
         self.killed = False
 
     async def start(self) -> "WorkerRun":
-        def launch():
+        def start():
             executor = ProcessPoolExecutor(max_workers=1, mp_context=self.context,
                                            initializer=init_worker,
                                            initargs=(os.getpid(), self.nice))
             return executor, executor.submit(self.fn, *self.args)
-        self.executor, future = await asyncio.to_thread(launch)
+        self.executor, future = await off_loop(start, abandon=lambda run: discard(run[0]))
         self.future = asyncio.wrap_future(future)
         if self.killed:
             self.kill()
@@ -307,10 +308,7 @@ class WorkerRun:
         self.killed = self.killed or cancelled
         if self.executor is None:
             return  # still launching: start() kills it once it exists
-        for proc in list(getattr(self.executor, "_processes", {}).values()):
-            if proc.is_alive():
-                proc.kill()
-        self.executor.shutdown(wait=False, cancel_futures=True)
+        discard(self.executor)
 
     async def result(self, timeout: float | None = None):
         """The call's result; on timeout (TimeoutError) the call keeps running."""

@@ -185,7 +185,8 @@ class ProgressModel:
         for task in [*self._building.values(), *self._estimating.values()]:
             task.cancel()
         if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
+            from c5xd.jobs.workers import close_pool
+            close_pool(self._pool)
 
     def _job_changed(self, id: str, old: str | None, new: str) -> None:
         if new == "printing" and id not in self.tables and id not in self._building:
