@@ -14,6 +14,7 @@ from slicing.evaluate import evaluate
 from slicing.intake import Patch, keep_pieces
 from slicing.io import loop_name
 from slicing.pipeline import prepare, snap_loops
+from slicing.surface_region import build
 
 
 def _edge_face_counts(faces: np.ndarray) -> np.ndarray:
@@ -78,12 +79,43 @@ def test_a_boundary_that_truly_crosses_two_bodies_is_refused_naming_its_points()
         intake.keep_pieces(part, [crossing], loop_name, 0.1)
 
 
-def _judge(mesh, loops, pattern):
+def _judge(mesh, loops, pattern, judged_on=None):
+    """The evaluator's figures for the mesh sliced with ``pattern``, and its paths but gap fill.
+    ``judged_on``: what it is judged on, made once for both patterns (``_judged_on``)."""
     s = SliceSettings(pattern=pattern)
     tp = slice_surface(mesh.copy(), loops, s)
-    surface, _ = prepare(mesh.copy(), loops, s, np.inf)
-    m = evaluate(surface, snap_loops(surface, loops, s.snap_tolerance), tp, s.width)
+    surface, snapped, region = judged_on or _judgement_surface(mesh, loops)
+    m = evaluate(surface, snapped, tp, s.width, region)
     return m, sum(1 for p in tp.paths if p.kind != "gapfill")
+
+
+def _judgement_surface(mesh, loops):
+    """What a tool-path is judged on, whatever its pattern: the whole mesh mended and refined
+    (the width and snap tolerance are the pattern's defaults either way), the boundary snapped
+    to it, the region found on it."""
+    s = SliceSettings()
+    surface, _ = prepare(mesh.copy(), loops, s, np.inf)
+    snapped = snap_loops(surface, loops, s.snap_tolerance)
+    return surface, snapped, build(surface, snapped)
+
+
+_JUDGED_ON: dict = {}
+
+
+def _judged_on(name, make):
+    """The mesh ``make()`` reads, its loops and its ``_judgement_surface``, once for the two
+    patterns of a mesh (12-14 s of CPU on beast.obj, of its 25 s a pattern): their tests run
+    one after the other on one worker (``_by_mesh``'s group). One mesh held at a time."""
+    if name not in _JUDGED_ON:
+        _JUDGED_ON.clear()
+        mesh, loops = make()
+        _JUDGED_ON[name] = mesh, loops, _judgement_surface(mesh, loops)
+    return _JUDGED_ON[name]
+
+
+def _by_mesh(names):
+    """The mesh names as parameters, each mesh's tests in a worker group of their own."""
+    return [pytest.param(n, marks=pytest.mark.xdist_group(f"hard mesh {n}")) for n in names]
 
 
 def _check(m, paths, pattern):
@@ -94,23 +126,24 @@ def _check(m, paths, pattern):
         assert paths <= 3, paths
 
 
+# (the pattern varies first: a mesh's two tests are next to each other)
 @pytest.mark.slow
 @pytest.mark.parametrize("pattern", ["contour", "zigzag"])
-@pytest.mark.parametrize("name", list(corpus.HARD))
+@pytest.mark.parametrize("name", _by_mesh(corpus.HARD))
 def test_every_hard_mesh_meets_the_bars(name, pattern):
-    mesh, loops = corpus.HARD[name]()
-    _check(*_judge(mesh, loops, pattern), pattern)
+    mesh, loops, judged_on = _judged_on(name, corpus.HARD[name])
+    _check(*_judge(mesh, loops, pattern, judged_on), pattern)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("pattern", ["contour", "zigzag"])
-@pytest.mark.parametrize("name", list(corpus.PUBLIC))
+@pytest.mark.parametrize("name", _by_mesh(corpus.PUBLIC))
 def test_every_public_mesh_meets_the_bars(name, pattern):
     file, make = corpus.PUBLIC[name]
     if not (corpus.SHARED_MESHES / file).is_file():
         pytest.skip(f"{corpus.SHARED_MESHES / file} is absent: the public test meshes are read from there")
-    mesh, loops = make()
-    _check(*_judge(mesh, loops, pattern), pattern)
+    mesh, loops, judged_on = _judged_on(name, make)
+    _check(*_judge(mesh, loops, pattern, judged_on), pattern)
 
 
 @pytest.mark.slow
