@@ -9,7 +9,9 @@ import sys
 
 import pytest
 
-from .klippy import REPO, SOURCE, Klippy, stepper_travel
+from tests.once import once
+
+from .klippy import REPO, SOURCE, Klippy, build_once, stepper_travel
 
 EXAMPLE = REPO / "examples" / "buzzer"
 # the three jobs issue 24 was measured on: contour, zig-zag, a 3-layer 0/90 skin
@@ -28,10 +30,10 @@ def klippy(tmp_path_factory):
     if not (SOURCE / "klippy" / "klippy.py").is_file():
         pytest.skip(f"no Klipper extract at {SOURCE} (set KLIPPER_DIR): the tests against "
                     "mainline Klipper need it")
-    k = Klippy.copy_to(tmp_path_factory.mktemp("klipper"))
-    home = k.root.parent / "home.gcode"
+    k = Klippy(build_once(tmp_path_factory))
+    home = tmp_path_factory.mktemp("klipper") / "home.gcode"
     home.write_text("G28\n")
-    run = k.batch(home)       # builds klippy/chelper/c_helper.so next to the copy
+    run = k.batch(home)
     assert run.returncode == 0, run.log[-2000:]
     k.homing = stepper_travel(k.decode(run.serial))
     return k
@@ -39,16 +41,18 @@ def klippy(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def sliced(tmp_path_factory):
-    """name -> the G-code file, all three sliced side by side."""
-    out = tmp_path_factory.mktemp("klipper-jobs")
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    procs = {name: subprocess.Popen(
-        [sys.executable, "-m", "clients.cli", "slice", str(EXAMPLE / "buzzer.stl"),
-         "--boundary", str(EXAMPLE / "boundary.json"), "--machine", "klipper-5axis", *extra,
-         "--gcode", str(out / f"{name}.gcode"), "--toolpath", str(out / f"{name}.json")],
-        cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        for name, extra in JOBS.items()}
-    for name, p in procs.items():
-        stdout, stderr = p.communicate(timeout=600)
-        assert p.returncode == 0, f"c5x slice {name}: {stderr[-2000:]}"
+    """name -> the G-code file, all three sliced side by side, once for the whole run (the
+    tests only read the files; tests/moonraker's share them)."""
+    def slice_all(out):
+        env = {**os.environ, "PYTHONPATH": str(REPO)}
+        procs = {name: subprocess.Popen(
+            [sys.executable, "-m", "clients.cli", "slice", str(EXAMPLE / "buzzer.stl"),
+             "--boundary", str(EXAMPLE / "boundary.json"), "--machine", "klipper-5axis", *extra,
+             "--gcode", str(out / f"{name}.gcode"), "--toolpath", str(out / f"{name}.json")],
+            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            for name, extra in JOBS.items()}
+        for name, p in procs.items():
+            stdout, stderr = p.communicate(timeout=600)
+            assert p.returncode == 0, f"c5x slice {name}: {stderr[-2000:]}"
+    out = once(tmp_path_factory, "klipper-jobs", slice_all)
     return {name: out / f"{name}.gcode" for name in JOBS}

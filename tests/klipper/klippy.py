@@ -1,10 +1,11 @@
 """Mainline Klipper's host (klippy) run on our G-code, and what its MCU was told, decoded.
 
 klippy comes from ``../shared/klipper`` (an unmodified extract; KLIPPER_DIR overrides), copied to
-a temporary folder because it compiles its C helper next to itself. The MCU is Klipper's
-linux-process target (its data dictionary ``out/klipper.dict``): in batch mode (``-i``) G-code
-goes in and the MCU's command stream comes out (``-o``), which ``klippy/parsedump.py`` decodes
-into every stepper's step counts and directions.
+a temporary folder because it compiles its C helper next to itself: once for the whole run, for
+every worker (``build_once``). The MCU is Klipper's linux-process target (its data dictionary
+``out/klipper.dict``): in batch mode (``-i``) G-code goes in and the MCU's command stream comes
+out (``-o``), which ``klippy/parsedump.py`` decodes into every stepper's step counts and
+directions.
 """
 from __future__ import annotations
 
@@ -49,11 +50,14 @@ class Klippy:
 
     @classmethod
     def copy_to(cls, folder: Path) -> "Klippy":
+        """A copy of its own (benchmarks/bench_motion.py; the tests' is ``build_once``'s)."""
         shutil.copytree(SOURCE, folder / "klipper")
         return cls(folder / "klipper")
 
-    def batch(self, gcode: Path, cfg: Path = PRINTER_CFG, timeout: float = 300) -> Batch:
-        serial = gcode.with_suffix(".serial")
+    def batch(self, gcode: Path, cfg: Path = PRINTER_CFG, timeout: float = 300,
+              serial: Path | None = None) -> Batch:
+        """klippy run on ``gcode``; the MCU's stream to ``serial`` (by default beside it)."""
+        serial = serial or gcode.with_suffix(".serial")
         proc = subprocess.run([sys.executable, str(self.root / "klippy" / "klippy.py"), str(cfg),
                                "-i", str(gcode), "-o", str(serial), "-d", str(self.dict)],
                               capture_output=True, text=True, timeout=timeout)
@@ -73,6 +77,22 @@ class Klippy:
                                str(self.dict), str(serial)], capture_output=True, text=True,
                               check=True, timeout=120)
         return proc.stdout
+
+
+def build_once(tmp_path_factory) -> Path:
+    """A copy of the Klipper extract with its C helper compiled, made once for the whole run
+    and used by every worker's klippy and Moonraker stack: gcc's LTO build of ``c_helper.so``
+    is 5 s of CPU, and was a minute and more of each fixture's time on a loaded machine, once
+    per fixture (three) and per worker. Nothing writes into it afterwards but Python's caches."""
+    from tests.once import once
+
+    def build(folder: Path) -> None:
+        shutil.copytree(SOURCE, folder, dirs_exist_ok=True)
+        # what klippy itself does on its first start (klippy/chelper/__init__.py)
+        proc = subprocess.run([sys.executable, "-c", "import chelper; chelper.get_ffi()"],
+                              cwd=folder / "klippy", capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    return once(tmp_path_factory, "klipper-built", build)
 
 
 def step_sizes(cfg: Path = PRINTER_CFG) -> dict[str, float]:

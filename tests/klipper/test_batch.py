@@ -11,9 +11,10 @@ pytestmark = pytest.mark.firmware
 
 
 @pytest.mark.parametrize("job", list(JOBS))
-def test_klipper_runs_the_job_and_every_stepper_ends_where_the_gcode_does(klippy, sliced, job):
+def test_klipper_runs_the_job_and_every_stepper_ends_where_the_gcode_does(klippy, sliced, job,
+                                                                           tmp_path):
     text = sliced[job].read_text()
-    run = klippy.batch(sliced[job])
+    run = klippy.batch(sliced[job], serial=tmp_path / f"{job}.serial")
     assert run.returncode == 0, run.log[-3000:]
     assert run.unknown == []
     moved = stepper_travel(klippy.decode(run.serial))

@@ -1,5 +1,6 @@
 """Session fixtures for the tests through Moonraker: the two virtualenvs (built once, cached by
-their requirements: tests/moonraker/stack.py), one private copy of Klipper and Moonraker, and
+their requirements: tests/moonraker/stack.py), Klipper with its C helper built once for the run
+(tests/klipper/klippy.py's ``build_once``), a private copy of Moonraker, and
 the example jobs sliced for the Klipper machine (tests/klipper/conftest.py's ``sliced``)."""
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import time
 import pytest
 
 from tests.klipper.conftest import sliced  # noqa: F401  (a fixture, shared)
+from tests.klipper.klippy import build_once
 
 from tests.waiting import wait_until
 
@@ -29,12 +31,12 @@ def moonraker_stack_env(tmp_path_factory):
     started = time.monotonic()
     pythons = st.venvs()
     took = time.monotonic() - started
+    klipper = build_once(tmp_path_factory)      # its C helper compiled once for the run
     root = tmp_path_factory.mktemp("moonraker-stack")
-    shutil.copytree(st.KLIPPER, root / "klipper")
     shutil.copytree(st.MOONRAKER, root / "moonraker")
-    print(f"\nmoonraker stack: virtualenvs ready in {took:.1f} s, sources copied in "
-          f"{time.monotonic() - started - took:.1f} s")
-    return root / "klipper", root / "moonraker", pythons
+    print(f"\nmoonraker stack: virtualenvs ready in {took:.1f} s, Klipper built and Moonraker "
+          f"copied in {time.monotonic() - started - took:.1f} s")
+    return klipper, root / "moonraker", pythons
 
 
 @pytest.fixture

@@ -2,7 +2,8 @@
 commands to a file) and an unmodified Moonraker in front of it, each in its own virtualenv.
 
 Both come from ``../shared/`` (``KLIPPER_DIR`` and ``MOONRAKER_DIR`` override) and are copied to
-a temporary folder: klippy compiles its C helper next to itself, and ``../shared`` is read-only.
+a temporary folder, ``../shared`` being read-only: Klipper once for the run, with its C helper
+compiled there (klippy builds it next to itself; tests/klipper/klippy.py's ``build_once``).
 The virtualenvs take minutes to build, so they are kept under the system's temporary folder,
 keyed by the Python version and both requirement files: a later session with the same
 requirements reuses them (``venvs``). How to run the stack by hand:
