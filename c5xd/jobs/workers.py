@@ -137,12 +137,13 @@ def batch_pool(nice: int = 10) -> ProcessPoolExecutor:
 
 
 def close_pool(pool: ProcessPoolExecutor) -> None:
-    """``pool.shutdown`` without waiting, and without blocking the loop: while a submit is still
-    starting the pool's process (``in_pool``: the forkserver importing, seconds), ``shutdown``
-    waits for its lock, so it is made in a thread of its own, which the daemon's stop does not
-    wait for either."""
-    threading.Thread(target=pool.shutdown, kwargs={"wait": False, "cancel_futures": True},
-                     name="c5xd-pool-close", daemon=True).start()
+    """A batch pool ended at a daemon's stop: its worker killed (what it computes is for a
+    daemon that is going: a shut-down pool's running call is still waited for at exit, the
+    time table of a 900,000-line print seconds of CPU), without blocking the loop: while a
+    submit is still starting the pool's process (``in_pool``: the forkserver importing,
+    seconds), ``shutdown`` waits for its lock, so it is made in a thread of its own, which the
+    daemon's stop does not wait for either."""
+    threading.Thread(target=discard, args=(pool,), name="c5xd-pool-close", daemon=True).start()
 
 
 async def in_pool(pool: ProcessPoolExecutor, fn: Callable, *args):
