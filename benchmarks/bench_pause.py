@@ -30,7 +30,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def moves(n: int, move_s: float) -> bytes:
     feed = 40 / move_s * 60        # 40 mm a move
-    lines = ["G21", "G90", "M83", "G28", "G1 Z53 F3000", "M400"]
+    lines = ["G21", "G90", "M83", "G28", "G1 X0 Y0 Z53 F3000", "M400"]
     lines += [f"G1 X{40 if i % 2 == 0 else 0} Y0 F{feed:g}" for i in range(n)]
     return ("\n".join(lines) + "\n").encode()
 

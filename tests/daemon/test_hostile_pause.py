@@ -21,10 +21,10 @@ BOUND_S = 2.0 + MOVE_S      # printer.motion_ahead + the move under way
 
 
 def six_second_moves(n: int) -> bytes:
-    # 40 mm at 400 mm/min: 6 s a move, on the platter top (machine Z 52 on the E3D machine).
-    # Where homing leaves Z the plan cannot know, so the first move's time is a guess; the
-    # M400 after it (as start scripts wait for their moves) is where the clock is exact again.
-    lines = ["G21", "G90", "M83", "G28", "G1 Z53 F3000", "M400"]
+    # 40 mm at 400 mm/min: 6 s a move, on the platter top (machine Z 52 on the E3D machine),
+    # from X 0 Y 0: the first move goes there from wherever homing left the head, and the M400
+    # after it (as start scripts wait for their moves) is where the clock is exact again.
+    lines = ["G21", "G90", "M83", "G28", "G1 X0 Y0 Z53 F3000", "M400"]
     lines += [f"G1 X{40 if i % 2 == 0 else 0} Y0 F400" for i in range(n)]
     return ("\n".join(lines) + "\n").encode()
 

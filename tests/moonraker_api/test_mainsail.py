@@ -238,16 +238,21 @@ def test_mainsails_heater_field_home_jog_and_babystep_buttons(browser, mainsail,
         field.press("Enter")
         wait_until(lambda: _objects(served, extruder=["target"]), "extruder at 60", 30,
                    until=lambda s: s["extruder"]["target"] == 60.0)
+        # where G28 leaves X, as each server's configfile says it (Klipper's position_endstop;
+        # c5xd's from the machine file: its home, else its minimum)
+        home = float(_objects(served, configfile=["settings"])["configfile"]["settings"]
+                     ["stepper_x"]["position_endstop"])
         page.get_by_role("button", name="ALL").first.click()      # home all
         wait_until(lambda: _objects(served, toolhead=["homed_axes"]), "homed", 60,
                    until=lambda s: s["toolhead"]["homed_axes"] == "xyz")
         x0 = wait_until(lambda: _objects(served, toolhead=["position"]), "X at home", 30,
-                        until=lambda s: s["toolhead"]["position"][0] == 0.0)
+                        until=lambda s: s["toolhead"]["position"][0] == home)
         assert x0
         page.get_by_role("button", name="+10").first.click()       # X +10
         moved = wait_until(lambda: _objects(served, toolhead=["position"],
                                             gcode_move=["absolute_coordinates"]),
-                           "X at 10", 30, until=lambda s: s["toolhead"]["position"][0] == 10.0)
+                           f"X at {home + 10:g}", 30,
+                           until=lambda s: s["toolhead"]["position"][0] == home + 10)
         assert moved["gcode_move"]["absolute_coordinates"] is True   # the jog's G91 undone
         page.get_by_role("button", name="+0.05").first.click()     # its babystep up
         wait_until(lambda: _objects(served, gcode_move=["homing_origin"]), "0.05 mm up", 30,
