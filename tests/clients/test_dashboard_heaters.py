@@ -63,14 +63,21 @@ def test_heaters_by_name_set_off_guarded_and_graphed(browser, start_daemon):
     page.context.close()
 
 
-# the graph's drawn share in a band of its width: x0..x1 as fractions, 0 the left (−10 min)
-BAND = """([x0, x1]) => {
+# (columns holding a coloured pixel, columns) of the graph between two times, drawn now: the
+# page's own mapping of a time to x (the last 10 minutes over the width less 30 px)
+SPAN = """([t0, t1]) => {
+    const now = Date.now() / 1000;
+    drawHeaterGraph(now);
     const c = document.getElementById('heater-graph'), g = c.getContext('2d');
-    const d = g.getImageData(Math.round(c.width * x0), 0, Math.round(c.width * (x1 - x0)), c.height).data;
-    let n = 0;
+    const dpr = window.devicePixelRatio || 1, w = c.clientWidth;
+    const px = t => Math.round((w - (now - t) / 600 * (w - 30)) * dpr);
+    const x0 = px(t0), x1 = px(t1);
+    const d = g.getImageData(x0, 0, Math.max(1, x1 - x0), c.height).data, cols = Math.max(1, x1 - x0);
+    const hit = new Set();
     for (let i = 0; i < d.length; i += 4)
-        if (d[i + 3] > 0 && Math.max(d[i], d[i + 1], d[i + 2]) - Math.min(d[i], d[i + 1], d[i + 2]) > 60) n++;
-    return n;
+        if (d[i + 3] > 0 && Math.max(d[i], d[i + 1], d[i + 2]) - Math.min(d[i], d[i + 1], d[i + 2]) > 60)
+            hit.add((i / 4) % cols);
+    return [hit.size, x1 - x0];
 }"""
 
 
@@ -101,9 +108,10 @@ def test_a_page_opened_or_reloaded_mid_print_draws_the_daemons_history(browser, 
             bed = page.evaluate("c5x.heat.history.get('bed')")
             assert opened - bed[0][0] > 9, (look, opened, bed[:3])   # from before the page was
             assert any(p[2] == 60 for p in bed) and bed[-1][1] > bed[0][1], bed
-            page.wait_for_timeout(1100)
-            # drawn: the bed's line in the last tenth before "now" includes what the page never saw
-            assert page.evaluate(BAND, [0.9, 0.985]) > 20, look
+            # drawn: every column of the graph between the first sample and the page's opening
+            # (what the page never saw itself) holds a heater's line
+            drawn, columns = page.evaluate(SPAN, [bed[0][0] + 0.5, opened - 0.5])
+            assert columns >= 3 and drawn == columns, (look, drawn, columns)
             shot(page, f"heater-history-{look}-{tag}")
         assert not page.errors, page.errors
         page.context.close()
