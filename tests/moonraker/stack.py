@@ -122,9 +122,16 @@ class Stack:
     # -- Moonraker -------------------------------------------------------------------------
     def start_moonraker(self) -> None:
         out = open(self.moonraker_log, "ab")
+        # Moonraker names an upload's temporary file by the machine's monotonic clock in whole
+        # seconds (file_manager's gen_temp_upload_path), in the system's temp folder: two stacks
+        # of a parallel run uploading in the same second took each other's file (a 500). A
+        # printer host runs one Moonraker; each stack here gets a temp folder of its own.
+        tmp = self.folder / "tmp"
+        tmp.mkdir(exist_ok=True)
         self.server = subprocess.Popen(
             [str(self.mpy), str(self.moonraker / "moonraker" / "moonraker.py"), "-d", str(self.data),
-             "-n"], stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+             "-n"], stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
+            env={**os.environ, "TMPDIR": str(tmp)})
         out.close()
 
     def stop_moonraker(self) -> None:
