@@ -21,6 +21,9 @@ Events (the names a part may rely on):
                           folder (``paths``: every file's old and new path; the
                           jobs' stored path changed, no job event). Moonraker's file list
                           listens
+``folder:changed``        ``path, action, paths`` — an OctoPrint client made a folder
+                          (``created``) or deleted one (``deleted``; ``paths``: the files that
+                          went with it). Moonraker's file list listens
 ========================  ==================================================================
 
 Listeners run synchronously, in the order they subscribed; one that raises is logged and the
@@ -35,7 +38,7 @@ from typing import Callable
 log = logging.getLogger("c5xd.bus")
 
 EVENTS = ("job:created", "job:state_changed", "job:removed", "print:finished", "printer:ready",
-          "printer:lost", "machine:changed", "file:moved")
+          "printer:lost", "machine:changed", "file:moved", "folder:changed")
 
 
 class Bus:

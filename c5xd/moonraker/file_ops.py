@@ -11,7 +11,7 @@
   anything else would leave the root.
 - **copy**: a new stored job with the same G-code at the destination (a folder: each file).
 - **folders** are the common paths of their files, as in OctoPrint's door, and the folders
-  kept without a file (files.py ``Folders``): one ``post_directory`` made, or one whose last
+  kept without a file (c5xd/octoprint/folders.py): one ``post_directory`` made, or one whose last
   file was moved or deleted out of it (a real folder stays, under Moonraker). A folder is made
   in a folder that exists, not twice, and not in ``c5xd/``; ``delete_directory`` removes an
   empty one, and one with files or folders in it with ``force`` (Moonraker's rule), never one
@@ -36,7 +36,7 @@ from .rpc import RpcError, boolean, invalid_params
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
     from .filelist import FileList
-    from .files import Folders
+    from c5xd.octoprint.folders import Folders
     from .roots import DiskRoots
     from .rpc import Registry
 
@@ -218,15 +218,8 @@ class FileOps:
         note = self.filelist.note("delete_file", path)
         async with self.filelist.change([note]):
             await files.remove_jobs(jobs)
-            self._keep_parent(path)
+            self.folders.keep_parent(path)
         return {"item": dict(note["item"]), "action": "delete_file"}
-
-    def _keep_parent(self, path: str) -> None:
-        """The folder a file left stays (not ``c5xd/``, a view of c5xd's own jobs)."""
-        from c5xd.octoprint.files import C5XD_FOLDER
-        parent = path.rpartition("/")[0]
-        if parent and parent.split("/", 1)[0] != C5XD_FOLDER:
-            self.folders.add(parent)
 
     def _sources(self, params: dict) -> tuple[str, str, dict[str, list[dict]], bool]:
         """(source, destination, the files moved or copied: {path: jobs}, whether the source
@@ -281,7 +274,7 @@ class FileOps:
                 self.folders.moved(source, dest)
                 self.folders.add(dest)
             else:
-                self._keep_parent(source)
+                self.folders.keep_parent(source)
         return {"item": {k: v for k, v in note["item"].items()},
                 "source_item": note["source_item"], "action": note["action"]}
 
@@ -351,7 +344,7 @@ class FileOps:
         async with self.filelist.change([note]):
             await files.remove_jobs(doomed)
             self.folders.remove(path)
-            self._keep_parent(path)
+            self.folders.keep_parent(path)
         return {"item": dict(note["item"]), "action": "delete_dir"}
 
 

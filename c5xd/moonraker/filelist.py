@@ -36,6 +36,7 @@ class FileList:
         for event in ("job:created", "job:removed", "job:state_changed"):
             server.bus.subscribe(event, self._job_event)
         server.bus.subscribe("file:moved", self._moved)
+        server.bus.subscribe("folder:changed", self._folder)
 
     async def start(self) -> None:
         self.known = self._snapshot()
@@ -68,6 +69,14 @@ class FileList:
         """Another door (OctoPrint's) moved a file or folder: told in Moonraker's words, as a
         move made here is, at the next look."""
         note = self.note("move_dir" if folder else "move_file", dest, path, folder)
+        note["_covers"] = list(paths)
+        self._told.append(note)
+        self._job_event()
+
+    def _folder(self, path: str, action: str, paths: list[str]) -> None:
+        """Another door (OctoPrint's) made or deleted a folder: ``create_dir``/``delete_dir``
+        (the files that went with it not told one by one), as a change made here is."""
+        note = self.note("create_dir" if action == "created" else "delete_dir", path, is_dir=True)
         note["_covers"] = list(paths)
         self._told.append(note)
         self._job_event()

@@ -32,7 +32,6 @@ if TYPE_CHECKING:
 ROOTS = ("gcodes", "config", "logs")
 FILENAME = {"type": "string", "pattern": "[^/]", "required": True,
             "description": "the file's path in the gcodes root"}
-FOLDERS = "moonraker.folders"   # setting: {path: modified} of folders made here (see Folders)
 
 
 def octo_files(server: "Daemon") -> "OctoFiles":
@@ -52,59 +51,10 @@ def clean_path(value: Any, what: str = "filename") -> str:
     return value.strip("/").removeprefix("gcodes/")
 
 
-class Folders:
-    """The folders of the gcodes root that stay without a file in them. The root is a view of
-    the job store, where a folder is the common path of its files; a front end also makes one
-    before it uploads into it (``post_directory``, Mainsail's "New Folder"), and one stays when
-    its last file is moved or deleted out of it, as a real folder does under Moonraker. Those
-    are kept here (in c5xd's settings, so they survive a restart): a folder exists while it is
-    kept or a file is in it."""
-
-    def __init__(self, server: "Daemon"):
-        self.storage = server.storage
-
-    def kept(self) -> dict[str, float]:
-        return dict(self.storage.get_setting(FOLDERS, {}) or {})
-
-    def _save(self, kept: dict[str, float]) -> None:
-        self.storage.set_setting(FOLDERS, dict(sorted(kept.items())))
-
-    def exists(self, path: str, index: dict) -> bool:
-        if not path:
-            return True
-        below = path + "/"
-        return (any(k == path or k.startswith(below) for k in self.kept())
-                or any(p.startswith(below) for p in index))
-
-    def add(self, path: str, when: float | None = None) -> None:
-        import time
-        if path:
-            kept = self.kept()
-            kept.setdefault(path, round(time.time() if when is None else when, 3))
-            self._save(kept)
-
-    def under(self, path: str) -> list[str]:
-        """The kept folders at ``path`` and below it."""
-        return [k for k in self.kept() if k == path or k.startswith(path + "/")]
-
-    def remove(self, path: str) -> None:
-        """``path`` and every kept folder below it go."""
-        self._save({k: v for k, v in self.kept().items()
-                    if not (k == path or k.startswith(path + "/"))})
-
-    def moved(self, source: str, dest: str, copy: bool = False) -> None:
-        """The kept folders at and below ``source`` now (also, for a copy) under ``dest``."""
-        kept = self.kept()
-        for k in self.under(source):
-            when = kept[k] if copy else kept.pop(k)
-            kept.setdefault(dest + k[len(source):], when)
-        self._save(kept)
-
-
 class FileManager:
     def __init__(self, server: "Daemon", rpc: "Registry"):
         self.server = server
-        self.folders = Folders(server)
+        self.folders = octo_files(server).folders   # one record of folders for both doors
         from .roots import DiskRoots
         self.disk = DiskRoots(server)
         self._planning: dict[str, asyncio.Task] = {}   # job id -> the planner on its file

@@ -24,11 +24,11 @@ from c5xd.http.uploads import safe_name
 from c5xd.jobs.store import ACTIVE, FINAL
 from . import analysis, state
 from .common import GCODE_TYPES, TAG, base_url, command, file_url, is_true, no_content
+from .folders import C5XD_FOLDER, Folders
 
 if TYPE_CHECKING:
     from c5xd.daemon import Daemon
 
-C5XD_FOLDER = "c5xd"
 SELECTED = "octoprint.selected"
 LOCATIONS = ("local", "sdcard")
 
@@ -51,6 +51,7 @@ def clean_folder(folder: str | None, what: str = "path") -> str:
 class Files:
     def __init__(self, server: "Daemon"):
         self.server = server
+        self.folders = Folders(server.storage)
         self._analysis: dict[str, dict] = {}
         reg = server.register_endpoint
         reg("GET", "/api/files", self.handle_list_all, tag=TAG,
@@ -152,6 +153,8 @@ class Files:
                 folders.add(rest.split("/", 1)[0])
             else:
                 files.append(self.entry(request, path, jobs))
+        folders |= {k[len(prefix):].split("/", 1)[0] for k in self.folders.kept()
+                    if k.startswith(prefix)}
         for folder in sorted(folders):
             full = prefix + folder
             entry = {"name": folder, "display": folder, "path": full, "type": "folder",
@@ -183,7 +186,7 @@ class Files:
             return web.json_response(self.entry(request, path, jobs))
         recursive = is_true(request.query.get("recursive", "true"))
         children = self.tree(request, recursive, path)
-        if not children:
+        if not children and not self.folders.exists(path, {}):
             raise not_found(f"no file or folder {path!r}")
         name = path.rsplit("/", 1)[-1]
         return web.json_response({"name": name, "display": name, "path": path,
@@ -296,11 +299,10 @@ class Files:
             raise bad_request("'destination' must be a non-empty path")
         index = self.index()
         found, is_folder = self.lookup(path, index)
-        if not found:
+        folders = self.folders.every(index)
+        if not found and path not in folders:
             raise not_found(f"no file or folder {path!r}")
         dest = clean_folder(destination, "'destination'")
-        folders = {p.rsplit("/", 1)[0] for p in index if "/" in p}
-        folders |= {"/".join(p.split("/")[:i]) for p in folders for i in range(1, p.count("/") + 1)}
         if dest in folders and dest != path:
             dest = f"{dest}/{path.rsplit('/', 1)[-1]}"
         if dest == path or (is_folder and dest.startswith(path + "/")):
@@ -315,6 +317,8 @@ class Files:
         if name == "copy":
             for source, jobs in found.items():
                 await self.duplicate(jobs[0], targets[source])
+            if is_folder:
+                self.folders.moved(path, dest, copy=True)   # the empty folders in it too
         else:
             if any(j["state"] in ACTIVE for jobs in found.values() for j in jobs):
                 raise conflict("Trying to move a file or folder that is currently in use")
@@ -323,6 +327,9 @@ class Files:
                 if selected is not None and any(j["id"] == selected["id"] for j in jobs):
                     self.select(None)   # as OctoPrint: the file moved is no longer loaded
                 self.move(jobs, targets[source])
+            if is_folder:
+                self.folders.moved(path, dest)
+            self.folders.keep_parent(path)
             self.server.bus.emit("file:moved", path=path, dest=dest, folder=is_folder,
                                  paths=[*targets, *targets.values()])
         result = {"name": dest.rsplit("/", 1)[-1], "path": dest, "origin": "local",
@@ -337,13 +344,32 @@ class Files:
         path = request.match_info["path"].strip("/")
         index = self.index()
         doomed = index.get(path)
-        if doomed is None:
+        folder = doomed is None
+        if folder:
             if path == C5XD_FOLDER:
                 raise conflict("c5xd's own jobs are removed one by one (or DELETE /api/jobs/{id})")
-            doomed = [j for jobs in self.under(path).values() for j in jobs]
-            if not doomed:
+            gone = self.under(path, index)
+            doomed = [j for jobs in gone.values() for j in jobs]
+            if not doomed and not self.folders.under(path):
                 raise not_found(f"no file or folder {path!r}")
         if any(j["state"] in ACTIVE for j in doomed):
             raise conflict("Trying to delete a file that is currently being printed")
         await self.remove_jobs(doomed)
+        if folder:
+            self.folders.remove(path)
+            self.server.bus.emit("folder:changed", path=path, action="deleted", paths=list(gone))
+        self.folders.keep_parent(path)
         return no_content()
+
+    def make_folder(self, path: str) -> bool:
+        """OctoPrint's ``foldername`` upload: the folder (and those it is in) exists from now
+        on; False if it did already."""
+        if path.split("/", 1)[0] == C5XD_FOLDER:
+            raise conflict("c5xd/ holds c5xd's own jobs: no folder is made there")
+        if path in self.index():
+            raise conflict(f"a file {path!r} is there already")
+        if self.folders.exists(path, self.index()):
+            return False
+        self.folders.add(path)
+        self.server.bus.emit("folder:changed", path=path, action="created", paths=[])
+        return True

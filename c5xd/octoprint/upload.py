@@ -63,9 +63,10 @@ class Upload:
         async def accept(parts, text, staged):
             if "file" not in parts:
                 if "foldername" in text:
-                    raise bad_request("c5xd keeps no empty folders: upload a file with "
-                                      "path=FOLDER to make one", "missing_parts")
-                raise bad_request("No file to upload: missing part 'file'", "missing_parts")
+                    shutil.rmtree(staged, ignore_errors=True)   # nothing to store
+                    return None, None, self.folder_target(text), None
+                raise bad_request("No file to upload and no folder to create: missing part "
+                                  "'file' (or 'foldername')", "missing_parts")
             path, name = self.target(text, parts["file"].filename)
             userdata = self._userdata(text)
             job, old = await self.store(parts["file"], staged, path, name,
@@ -74,6 +75,8 @@ class Upload:
             return job, old, path, name
         text, (job, old, path, name) = await self.receive(request, TEXT_PARTS,
                                                           "POST /api/files/local", accept)
+        if job is None:
+            return self._folder_made(request, path)
         selected = self.files.selected()
         # OctoPrint reloads a selected file that an upload replaces
         reselect = old is not None and selected is not None and selected["id"] == old["id"]
@@ -160,6 +163,26 @@ class Upload:
                                         clean_folder(folder, "filename")]))
         name = safe_name(base, "file name", "upload.gcode")
         return (f"{folder}/{name}" if folder else name), name
+
+    def folder_target(self, text: dict) -> str:
+        """OctoPrint's folder upload: ``foldername`` (which may hold folders) in ``path`` (which
+        then stands for the folders it holds), its files.py rules."""
+        given = text["foldername"].replace("\\", "/").strip("/ ")
+        folder, _, base = given.rpartition("/")
+        if not base.strip():
+            raise bad_request("folder name is empty", "invalid_foldername")
+        if base.lower().endswith(TYPES):
+            raise conflict("Can't create folder, please try another name")
+        parent = clean_folder(text["path"] if text.get("path") else folder, "path")
+        name = clean_folder(base, "foldername")
+        return f"{parent}/{name}" if parent else name
+
+    def _folder_made(self, request: web.Request, path: str) -> web.Response:
+        self.files.make_folder(path)     # one there already is made again, as OctoPrint does
+        folder = {"name": path.rsplit("/", 1)[-1], "path": path, "origin": "local",
+                  "refs": {"resource": file_url(request, path)}}
+        return web.json_response({"folder": folder, "done": True}, status=201,
+                                 headers={"Location": folder["refs"]["resource"]})
 
     @staticmethod
     def _userdata(text: dict):

@@ -469,3 +469,84 @@ def test_the_logs_root_offers_the_daemons_log(make_daemon):
     assert "c5xd.printer WARNING a line for the logs root, told" in got.text
     gone = requests.delete(f"{d.url}/server/files/logs/c5xd.log", timeout=30)
     assert gone.status_code == 403
+
+
+def test_an_empty_folder_is_one_folder_whichever_door_made_it(make_daemon):
+    d = make_daemon(**{"queue.autostart": False})
+    asyncio.run(_both_doors(d))
+
+
+def _octo_folder(d, **fields) -> requests.Response:
+    """OctoPrint's "create folder": an upload with ``foldername`` and no file."""
+    return requests.post(f"{d.url}/api/files/local", files={k: (None, v) for k, v in fields.items()},
+                         timeout=60)
+
+
+def _octo_folders(d) -> set[str]:
+    out = set()
+
+    def walk(entries):
+        for e in entries:
+            if e["type"] == "folder":
+                out.add(e["path"])
+                walk(e.get("children", []))
+    walk(d.get("/api/files?recursive=true").json()["files"])
+    return out
+
+
+async def _both_doors(d) -> None:
+    client = await RpcClient.connect(d.url)
+
+    async def moon_dirs(path="gcodes"):
+        return {f["dirname"] for f in (await client.call("server.files.get_directory",
+                                                         {"path": path}))["dirs"]}
+    try:
+        since = time.monotonic()
+        made = await asyncio.to_thread(_octo_folder, d, foldername="bench")
+        assert made.status_code == 201, made.text
+        body = made.json()
+        assert body["done"] is True and body["folder"]["path"] == "bench"
+        assert made.headers["Location"] == body["folder"]["refs"]["resource"]
+        # Moonraker's sockets are told, and both doors list it, empty
+        await client.wait_notification("notify_filelist_changed", lambda p: p[0]["action"] ==
+                                       "create_dir" and p[0]["item"]["path"] == "bench", 15, since)
+        assert "bench" in await moon_dirs()
+        assert _octo_folders(d) == {"bench"}
+        one = d.get("/api/files/local/bench").json()
+        assert one["type"] == "folder" and one["children"] == []
+        # in a folder given as path; made again it is still one; refusals name what is wrong
+        assert (await asyncio.to_thread(_octo_folder, d, foldername="inner", path="bench")
+                ).json()["folder"]["path"] == "bench/inner"
+        assert (await asyncio.to_thread(_octo_folder, d, foldername="bench")).status_code == 201
+        assert await moon_dirs("gcodes/bench") == {"inner"}
+        for fields, status, words in (({"foldername": "part.gcode"}, 409, "another name"),
+                                      ({"foldername": " "}, 400, "empty"),
+                                      ({"foldername": "c5xd"}, 409, "c5xd's own jobs"),
+                                      ({"foldername": "../up"}, 400, "..")):
+            r = await asyncio.to_thread(_octo_folder, d, **fields)
+            assert r.status_code == status and words in r.json()["error"], (fields, r.text)
+        # one Moonraker makes is OctoPrint's too; OctoPrint moves a folder with nothing in it
+        await client.call("server.files.post_directory", {"path": "gcodes/shelf"})
+        assert _octo_folders(d) == {"bench", "bench/inner", "shelf"}
+        moved = await asyncio.to_thread(d.post, "/api/files/local/bench",
+                                        json={"command": "move", "destination": "shelf"})
+        assert moved.status_code == 201 and moved.json()["path"] == "shelf/bench", moved.text
+        assert _octo_folders(d) == {"shelf", "shelf/bench", "shelf/bench/inner"}
+        assert await moon_dirs("gcodes/shelf/bench") == {"inner"}
+        # a file's folder stays when the file goes, as a real folder does
+        up = await asyncio.to_thread(_octo_upload, d, "a.gcode", gcode_bytes(), path="box")
+        assert up.status_code == 201
+        assert (await asyncio.to_thread(d.request, "DELETE", "/api/files/local/box/a.gcode")
+                ).status_code == 204
+        assert "box" in _octo_folders(d) and "box" in await moon_dirs()
+        # deleted through OctoPrint's door: gone from both, the sockets told delete_dir
+        since = time.monotonic()
+        assert (await asyncio.to_thread(d.request, "DELETE", "/api/files/local/shelf")
+                ).status_code == 204
+        await client.wait_notification("notify_filelist_changed", lambda p: p[0]["action"] ==
+                                       "delete_dir" and p[0]["item"]["path"] == "shelf", 15, since)
+        assert _octo_folders(d) == {"box"} and await moon_dirs() == {"box"}
+        assert d.get("/api/files/local/shelf").status_code == 404
+        assert d.request("DELETE", "/api/files/local/shelf").status_code == 404
+    finally:
+        await client.close()

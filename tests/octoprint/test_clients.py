@@ -141,6 +141,9 @@ def test_octorest(keyed):
     assert client.files("octorest.gcode")["prints"]["success"] == 1   # the original untouched
     client.delete("renamed.gcode")
     client.delete("octorest.gcode")
+    # the folder the copy left stays, empty, as OctoPrint's own (a folder on disk) does
+    assert [(e["path"], e["type"]) for e in client.files()["files"]] == [("parts", "folder")]
+    client.delete("parts")
     assert client.files()["files"] == []
     assert d.get(f"/api/jobs/{job_id}", headers=auth).status_code == 404
 
@@ -184,5 +187,9 @@ def test_octoprint_client_command(keyed, tmp_path):
                              "-s", "x", "y")  # a wrong body: OctoPrint's 400
     assert _status_and_body(out)[0] == 400
     rc, out = _octoprint_cli(d, tmp_path, "delete", "/api/files/local/cli/from-cli.gcode")
+    assert _status_and_body(out)[0] == 204
+    # its folder stays, empty, as on OctoPrint (a folder on disk)
+    assert [e["path"] for e in d.get("/api/files", headers=auth).json()["files"]] == ["cli"]
+    rc, out = _octoprint_cli(d, tmp_path, "delete", "/api/files/local/cli")
     assert _status_and_body(out)[0] == 204
     assert d.get("/api/files", headers=auth).json()["files"] == []
