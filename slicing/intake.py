@@ -69,6 +69,13 @@ MENDS = {
 }
 
 
+def ball(loops: list[np.ndarray], grow: float = 1.0) -> tuple[np.ndarray, float]:
+    """(centre, radius) of the ball round the loops a first patch takes in, `grow` times it."""
+    pts = np.vstack(loops)
+    centre = pts.mean(axis=0)
+    return centre, (1.1 * float(np.linalg.norm(pts - centre, axis=1).max()) + MARGIN) * grow
+
+
 def patch(mesh: trimesh.Trimesh, loops: list[np.ndarray], grow: float = 1.0) -> Patch:
     """The mended patch of `mesh` round the loops; `grow` scales the ball (inf: the whole mesh)."""
     v = np.asarray(mesh.vertices, dtype=np.float64)
@@ -80,10 +87,7 @@ def patch(mesh: trimesh.Trimesh, loops: list[np.ndarray], grow: float = 1.0) -> 
     mended = {}
     finite = np.isfinite(v[:, 0]) & np.isfinite(v[:, 1]) & np.isfinite(v[:, 2])
     mended["broken_vertices"] = int(len(v) - finite.sum())
-    pts = np.vstack(loops)
-    centre = pts.mean(axis=0)
-    reach = float(np.linalg.norm(pts - centre, axis=1).max())
-    radius = (1.1 * reach + MARGIN) * grow
+    centre, radius = ball(loops, grow)
     with np.errstate(invalid="ignore"):
         near = np.einsum("ij,ij->i", v - centre, v - centre) <= radius * radius   # a NaN corner is not
     if near.sum() == finite.sum():
@@ -473,11 +477,15 @@ def _drop_fins(p: Patch, rounds: int = 4) -> None:
 
 
 def refine(mesh: trimesh.Trimesh, max_edge: float, keep_below: float | None = None,
-           max_rounds: int = 64) -> trimesh.Trimesh:
+           max_rounds: int = 64, within: tuple[np.ndarray, float] | None = None) -> trimesh.Trimesh:
     """Split every edge longer than max_edge at its midpoint, each face by those of its edges
     that were split (into 2, 3 or 4), until none is longer. Conforming and exact: no vertex moves.
     The file's own edges up to `keep_below` are left whole (a fine mesh is planned on as it is);
-    the edges that splitting makes are split down to max_edge all the same."""
+    the edges that splitting makes are split down to max_edge all the same. With `within`
+    (centre, radius) only edges whose midpoint lies in that ball are split: the rest of a whole
+    mesh kept for what it hides (the projection's rays) stays as the file has it, rather than
+    a block's 30 mm walls and base cut into half-millimetre slivers (a 21k-face height field
+    became 896k faces, 3 s to refine and 0.6 s each ray cast)."""
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
     n0 = len(v)
@@ -499,6 +507,9 @@ def refine(mesh: trimesh.Trimesh, max_edge: float, keep_below: float | None = No
         # triangles by their longest edge turns on float rounding (a file's float32 against the
         # same part in memory gave tool-paths 0.03 mm apart), splitting all of them does not
         too_long = length > max_edge
+        if within is not None:
+            mid = 0.5 * (v[a] + v[b]) - within[0]
+            too_long &= np.einsum("fij,fij->fi", mid, mid) <= within[1] ** 2
         if len(fine) and too_long.any():
             old = (hi_v < n0) & too_long
             too_long[old] = ~np.isin(lo_v[old] * n0 + hi_v[old], fine)

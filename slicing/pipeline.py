@@ -153,7 +153,10 @@ def prepare(mesh: trimesh.Trimesh, loops: list[np.ndarray], s: SliceSettings, gr
     no longer than REFINE·w; and the patch (what was mended, where it was cut from the mesh)."""
     part = intake.patch(mesh, loops, np.inf if s.strategy == "projection" else grow)
     intake.keep_pieces(part, loops, loop_name, s.snap_tolerance)
-    refined = intake.refine(part.mesh, REFINE * s.width, REFINE_FROM * s.width)
+    # the projection keeps the whole mesh (what lies over the region hides it from the rays),
+    # but plans only on the region: finer faces are needed round it alone
+    within = intake.ball(loops) if not np.isfinite(part.radius) else None
+    refined = intake.refine(part.mesh, REFINE * s.width, REFINE_FROM * s.width, within=within)
     part.mended["refined_faces"] = len(refined.faces) if len(refined.faces) > len(part.mesh.faces) else 0
     return Surface(refined), part
 

@@ -102,3 +102,20 @@ def test_a_corner_of_one_path_is_not_double_coverage():
     path = np.vstack([np.linspace(zig[i], zig[i + 1], 30) for i in range(3)])
     m = _measure_on_strip([path], [np.full(len(path), 0.5)])
     assert m["double_coverage"] == 0.0
+
+
+def test_the_projection_refines_round_the_region_only():
+    # a block's top is fine already; its 30 mm walls and base lie far from a loop on it, and
+    # cut into half-millimetre slivers they made a 21,200-face block 896,400 faces (7 s a slice)
+    block = shapes.plane()
+    phi = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    loop = np.stack([15 * np.cos(phi), 15 * np.sin(phi), np.zeros_like(phi)], 1)
+    tp = slice_surface(block, [loop], SliceSettings(strategy="projection"))
+    assert tp.report["mesh_intake"]["faces_planned_on"] == len(block.faces)
+    assert tp.report["coverage"] > 0.999
+    # a coarse top is still refined where the region is, and only there
+    coarse = shapes.plane(20.0, 10)      # 4 mm cells
+    tp = slice_surface(coarse, [loop], SliceSettings(strategy="projection"))
+    planned = tp.report["mesh_intake"]["faces_planned_on"]
+    assert len(coarse.faces) * 10 < planned < 40_000, planned
+    assert tp.report["coverage"] > 0.999
