@@ -9,7 +9,10 @@ import scipy.sparse as sp
 
 def bounded_lsq(A, b, W, x0, lower, upper, pairs=None):
     """min |W (A x - b)|² with lower <= x <= upper, by clamping and re-solving (an active set)."""
-    Aw = sp.diags(W) @ A
+    A = A.tocsr()
+    # W's rows scaled in place: the products W_r A_rc diags(W) @ A gives, without its sparse product
+    Aw = sp.csr_matrix((A.data * W[np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))], A.indices, A.indptr),
+                       shape=A.shape)
     M = (Aw.T @ Aw).tocsr()
     y = Aw.T @ (W * b)
     x = x0.copy()
@@ -38,12 +41,15 @@ def _solve(M, y, x, free, pairs=None):
 
 def _held(M, free):
     """M with the rows and columns of the entries not free replaced by the identity's: the
-    entries zeroed in place (no sparse products: a solve makes up to eight of these)."""
+    entries zeroed and the diagonal set on M's own pattern (M = AᵀA holds every diagonal entry),
+    so no sparse sum or copy of the pattern: a solve makes up to eight of these. The zeros stay
+    stored; a product adds them as +0, the same sums as without them."""
     M = M.tocsr()
     rows = np.repeat(np.arange(M.shape[0]), np.diff(M.indptr))
-    data = M.data * (free[rows] & free[M.indices])
-    return (sp.csr_matrix((data, M.indices, M.indptr), shape=M.shape)
-            + sp.diags((~free).astype(np.float64))).tocsr()
+    keep = free[rows] & free[M.indices]
+    data = M.data * keep
+    data[(rows == M.indices) & ~keep] = 1.0
+    return sp.csr_matrix((data, M.indices, M.indptr), shape=M.shape)
 
 
 def _block_jacobi(M, pairs):
