@@ -19,6 +19,20 @@ class Facing:
     other: np.ndarray      # (P, 2) index of the facing bead point (segment start), -1 none, -2 edge
     t: np.ndarray          # (P, 2) parameter on the facing segment
     side: np.ndarray       # (P, 3) unit side vector m = n x tangent
+    seen: Seen | None = None   # what was looked at, for a later look after some beads moved
+
+
+@dataclass
+class Seen:
+    """One look across, kept so a look after some beads moved redoes only the points it must."""
+    points: list           # the curves' point and normal arrays looked from (compared by identity)
+    normals: list
+    boundary: list
+    reach: float
+    cone: float
+    fold: float | None
+    q: np.ndarray          # (P, 2) what lies across as an index into points then boundary, -1 none
+    ball: np.ndarray       # (P,) radius of the neighbours looked at (the k-th's, or reach)
 
 
 @dataclass
@@ -58,11 +72,15 @@ def has_next(sizes: np.ndarray) -> np.ndarray:
 
 
 def facing(points: list[np.ndarray], normals: list[np.ndarray], boundary: list[np.ndarray],
-           reach: float, cone: float = 0.6, along: Along | None = None) -> Facing:
+           reach: float, cone: float = 0.6, along: Along | None = None, before: Facing | None = None) -> Facing:
     """Look across every bead point, both sides, up to `reach`. With `along`, a point of the
     same path less than `along.fold` away along it is the same bead round a corner (a zig-zag
     line and its connector), or a hair beside it (an iso-line's points crowding a vertex), not
-    a bead facing this one: it is not seen. So the evaluator tells one bead from two."""
+    a bead facing this one: it is not seen. So the evaluator tells one bead from two.
+
+    With `before` (a look at the same curves before some of them were laid again: the others'
+    point and normal arrays the very same objects), a point whose neighbours looked at then
+    are its neighbours now keeps what it saw (`_kept`): the same answer as looking again."""
     sizes = np.array([len(p) for p in points])
     P = np.vstack(points)
     N = np.vstack(normals)
@@ -116,16 +134,23 @@ def facing(points: list[np.ndarray], normals: list[np.ndarray], boundary: list[n
             d = np.where(ok, length, np.inf)
             j = d.argmin(axis=1)
             q[:, s] = np.where(np.isfinite(d[r, j]), nb[r, j], -1)
-        return q, (q < 0).any(axis=1) & np.isfinite(dist[:, -1])
+        far = np.isfinite(dist[:, -1])
+        return q, (q < 0).any(axis=1) & far, np.where(far, dist[:, -1], reach)
 
     # the k nearest (k = 32) are looked at, but nearly always the nearest 16 hold what lies
     # across on both sides, and anything farther is no nearer: only the rest look at all 32
     tree = cKDTree(allpts)
     k = min(32, len(allpts))
-    rows = np.arange(len(P))
-    q, more = across(rows, min(16, k))
+    q = np.full((len(P), 2), -1, dtype=np.int64)
+    ball = np.full(len(P), float(reach))
+    todo = np.ones(len(P), dtype=bool)
+    if before is not None and before.seen is not None and k == 32:
+        kept, q_kept, ball_kept = _kept(before.seen, points, normals, boundary, reach, cone, along, P, sizes, curve)
+        q[kept], ball[kept], todo[kept] = q_kept, ball_kept, False
+    rows = np.flatnonzero(todo)
+    q[rows], more, ball[rows] = across(rows, min(16, k))
     if k > 16 and more.any():
-        q[more] = across(rows[more], k)[0]
+        q[rows[more]], _, ball[rows[more]] = across(rows[more], k)
     gap = np.full((len(P), 2), np.inf)
     other = np.full((len(P), 2), -1, dtype=np.int64)
     tpar = np.zeros((len(P), 2))
@@ -140,7 +165,50 @@ def facing(points: list[np.ndarray], normals: list[np.ndarray], boundary: list[n
         qb = q[bead, s]
         best_g, best_i, best_t = _refine(P[bead], P, qb, seg_next[qb], seg_prev[qb])
         gap[bead, s], other[bead, s], tpar[bead, s] = best_g, best_i, best_t
-    return Facing(gap, other, tpar, m)
+    seen = Seen(list(points), list(normals), list(boundary), reach, cone, along.fold if along is not None else None, q, ball)
+    return Facing(gap, other, tpar, m, seen)
+
+
+def _kept(seen: Seen, points, normals, boundary, reach, cone, along, P, sizes, curve):
+    """The points whose look across can be kept from `seen`: (rows, their q, their ball radius).
+
+    A point's answer depends only on its own curve (its side vector), the points within its ball
+    (the k nearest it looked at) and, with `along`, its path's arc lengths. So it is kept when its
+    curve is the same arrays as then, no curve of its path was laid again, and no point of a
+    curve laid again, where it lay then or lies now, is within its ball: its neighbours are the
+    same points, in the same order, and it sees the same one across."""
+    none = np.zeros(0, dtype=np.int64)
+    if (len(seen.points) != len(points) or seen.reach != reach or seen.cone != cone
+            or seen.fold != (along.fold if along is not None else None)
+            or len(seen.boundary) != len(boundary) or any(a is not b for a, b in zip(seen.boundary, boundary))):
+        return none, none.reshape(0, 2), np.zeros(0)
+    same = np.array([a is b and c is d for a, b, c, d in zip(seen.points, points, seen.normals, normals)], dtype=bool)
+    old_sizes = np.array([len(p) for p in seen.points])
+    n_old, n_new = int(old_sizes.sum()), len(P)
+    ok = same[curve]
+    if along is not None:
+        ok &= ~np.isin(along.path[curve], along.path[~same])
+    new_start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    old_start = np.concatenate([[0], np.cumsum(old_sizes)[:-1]])
+    rows = np.flatnonzero(ok)
+    if not len(rows):   # a zig-zag is one path: a line laid again moves the arcs of all
+        return none, none.reshape(0, 2), np.zeros(0)
+    old_rows = rows - new_start[curve[rows]] + old_start[curve[rows]]
+    ball = seen.ball[old_rows]
+    changed = np.flatnonzero(~same)
+    if len(changed):
+        moved = np.vstack([seen.points[c] for c in changed] + [points[c] for c in changed])
+        d, _ = cKDTree(moved).query(P[rows])
+        clear = d > ball * (1.0 + 1e-9) + 1e-12
+        rows, old_rows, ball = rows[clear], old_rows[clear], ball[clear]
+    # old index -> new: the same curves' points moved along by the curves laid again before
+    # them, the boundary's by the change in the number of bead points
+    old_curve = np.repeat(np.arange(len(old_sizes)), old_sizes)
+    remap = np.arange(n_old) - old_start[old_curve] + new_start[old_curve]
+    q = seen.q[old_rows]
+    bead = (q >= 0) & (q < n_old)
+    q = np.where(bead, remap[np.clip(q, 0, max(n_old - 1, 0))], np.where(q >= n_old, q - n_old + n_new, q))
+    return rows, q, ball
 
 
 def _refine(p, P, q, seg_next, seg_prev):

@@ -251,12 +251,12 @@ def _add_gapfill(surface, plan, centres, bead_w, lo, s) -> list[int]:
 def _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm):
     """One joint solve of widths and shifts, the beads moved onto their shifted places on the
     surface, and the widths solved again there (the shifts were chosen to first order)."""
-    def solve(x0, move):
+    def solve(x0, move, before=None):
         path, arc = path_arcs(lambda i: _cumulative(plan.points[i]), plan.pattern.paths, printed)
         along = Along(path, arc, quality.FOLD * s.width)   # as the evaluator tells one bead from two
         return widths.optimise([plan.points[i] for i in printed], [plan.normals[i] for i in printed], boundary,
                                plan.nominal_width, lo, hi, s.max_width_jump * s.width, x0=x0, move=move,
-                               along=along)
+                               along=along, before=before)
     # lines crossing another layer's square hold their places: a shift bends them off square
     flat, shift, facing = solve(warm, 0.0 if getattr(s, "_crossing", False) else SHIFT_MAX * s.width)
     if np.abs(shift).max(initial=0.0) > 1e-6:
@@ -281,7 +281,8 @@ def _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm):
             plan.points[i], plan.normals[i] = p, q
             plan.pattern.curves[i].points = p
             warm_w[k] = piece[2]
-        flat, _, facing = solve(np.concatenate(warm_w), 0.0)
+        # the beads not laid again, away from those that were, face what they faced
+        flat, _, facing = solve(np.concatenate(warm_w), 0.0, before=facing)
     return flat, facing
 
 

@@ -35,7 +35,8 @@ UNEVEN, ZONE = 0.03, 3.0  # shifts are free within ZONE·w of spacing off nomina
 
 
 def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump: float | None = None,
-             x0: np.ndarray | None = None, move: float = 0.0, along: Along | None = None):
+             x0: np.ndarray | None = None, move: float = 0.0, along: Along | None = None,
+             before: Facing | None = None):
     """Widths for every bead point (flattened in curve order), sideways offsets, and the facing
     data used.
 
@@ -48,9 +49,10 @@ def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump
     left with a gap are reweighted for a few rounds; with max_jump, so are neighbouring beads
     whose widths still differ by more than it: smoothness wins where it must. `along` says which
     points are one bead round a corner (facing.Along), so a zig-zag line does not squeeze its
-    own connector."""
+    own connector. `before`: the facing of an earlier solve of the same curves, some laid
+    again since (facing.facing keeps what did not change)."""
     reach = 2.0 * hi
-    f = facing(points, normals, boundary, reach, along=along)
+    f = facing(points, normals, boundary, reach, along=along, before=before)
     P = np.vstack(points)
     n = len(P)
     sizes = np.array([len(p) for p in points])
