@@ -391,23 +391,25 @@ def keep_pieces(p: Patch, loops: list[np.ndarray], loop_names, tolerance: float 
     label = p.piece
     if label.max() > 0:
         pts = np.vstack(loops)
-        _, dist, face, _ = Surface(mesh).closest(pts)
-        lab = label[face]
-        pieces, share = np.unique(lab, return_counts=True)
-        main = pieces[np.argmax(share)]
-        if len(pieces) > 1:
-            off = np.flatnonzero(lab != main)
-            sub = Surface(_faces_of(mesh, label == main))
-            _, d_main, _, _ = sub.closest(pts[off])
-            far = off[d_main > dist[off] + tolerance]
-            if len(far):
-                k = int(np.searchsorted(np.cumsum([len(l) for l in loops]), far[0], side="right"))
-                start = sum(len(l) for l in loops[:k])
-                mine = far[far < start + len(loops[k])] - start
-                raise SliceInputError(
-                    f"boundary: {loop_names(k)} runs over {len(np.unique(lab[far])) + 1} separate bodies of the mesh "
-                    f"(points {mine[0]}..{mine[-1]} lie on another body; point {mine[0]} is "
-                    f"{d_main[off == far[0]][0]:.3g} mm from the one the rest is on); a boundary must stay on one surface")
+        main = _only_piece_near(mesh, label, pts)
+        if main is None:
+            _, dist, face, _ = Surface(mesh).closest(pts)
+            lab = label[face]
+            pieces, share = np.unique(lab, return_counts=True)
+            main = pieces[np.argmax(share)]
+            if len(pieces) > 1:
+                off = np.flatnonzero(lab != main)
+                sub = Surface(_faces_of(mesh, label == main))
+                _, d_main, _, _ = sub.closest(pts[off])
+                far = off[d_main > dist[off] + tolerance]
+                if len(far):
+                    k = int(np.searchsorted(np.cumsum([len(l) for l in loops]), far[0], side="right"))
+                    start = sum(len(l) for l in loops[:k])
+                    mine = far[far < start + len(loops[k])] - start
+                    raise SliceInputError(
+                        f"boundary: {loop_names(k)} runs over {len(np.unique(lab[far])) + 1} separate bodies of the mesh "
+                        f"(points {mine[0]}..{mine[-1]} lie on another body; point {mine[0]} is "
+                        f"{d_main[off == far[0]][0]:.3g} mm from the one the rest is on); a boundary must stay on one surface")
         keep = label == main
         # pieces the ball's cut made are no news; the ones wholly inside it are other bodies, fins
         cut = np.zeros(label.max() + 1, dtype=bool)
@@ -423,6 +425,45 @@ def keep_pieces(p: Patch, loops: list[np.ndarray], loop_names, tolerance: float 
     if p.mended.get("nonmanifold_edges"):   # else none can be left: cutting faces out makes no three-face edge
         _drop_fins(p)
     return p
+
+
+def _only_piece_near(mesh: trimesh.Trimesh, label: np.ndarray, pts: np.ndarray):
+    """The piece every point's closest surface point lies on, when that is plain without finding
+    the closest points (None when it is not): for each point, the pieces whose bounding boxes
+    come within its distance to the nearest vertex are the only ones its closest point can lie
+    on; when that is one and the same piece for every point, it is that piece (the rest are
+    strictly farther: no tie between pieces to break). A ball's cut leaves pieces of the part
+    far from the region (the buzzer's wall, 12.5 mm from its top's boundary) and this skips the
+    closest-point index over the whole patch (0.09 s on the 150k-face buzzer)."""
+    from scipy.spatial import cKDTree
+    faces = np.asarray(mesh.faces)
+    v = np.asarray(mesh.vertices)
+    near, vert = cKDTree(v).query(pts)
+    # each vertex's piece (a vertex of faces of two pieces: no plain answer)
+    vlab = np.full(len(v), -1, dtype=np.int64)
+    vlab[faces.ravel()] = np.repeat(label, 3)
+    mixed = np.zeros(len(v), dtype=bool)
+    mixed[faces.ravel()] = vlab[faces.ravel()] != np.repeat(label, 3)
+    if mixed[vert].any() or (vlab[vert] < 0).any() or len(np.unique(vlab[vert])) != 1:
+        return None
+    main = int(vlab[vert[0]])
+    if len(pts) * int(label.max()) > 2_000_000:   # many bodies (a scan's): the closest points are cheaper
+        return None
+    # the other pieces' bounding boxes, over their vertices: a lower bound on any of their
+    # points' distance (a column at a time: see `bounds`)
+    used = np.flatnonzero(vlab >= 0)
+    order = used[np.argsort(vlab[used], kind="stable")]
+    sl = vlab[order]
+    starts = np.flatnonzero(np.r_[True, sl[1:] != sl[:-1]])
+    others = sl[starts] != main
+    gap2 = np.zeros((len(pts), int(others.sum())))
+    for c in range(3):
+        col = v[order, c]
+        lo = np.minimum.reduceat(col, starts)[others]
+        hi = np.maximum.reduceat(col, starts)[others]
+        gap2 += np.maximum(0.0, np.maximum(lo[None] - pts[:, c, None], pts[:, c, None] - hi[None])) ** 2
+    box = np.sqrt(gap2)
+    return main if (box > near[:, None] * (1.0 + 1e-9) + 1e-12).all() else None
 
 
 def _faces_of(mesh: trimesh.Trimesh, keep: np.ndarray) -> trimesh.Trimesh:
