@@ -95,8 +95,8 @@ def patch(mesh: trimesh.Trimesh, loops: list[np.ndarray], grow: float = 1.0) -> 
         # plate): faces whose bounding sphere reaches into the ball come along
         rest = np.flatnonzero(ok & ~keep)   # the faces with a corner inside are in already
         t = v[f[rest]]
-        c = t.mean(axis=1)
-        r = np.sqrt(np.einsum("fij,fij->fi", t - c[:, None], t - c[:, None]).max(axis=1))
+        c = vec3.corner_mean(t)
+        r = np.sqrt(vec3.row_max(np.einsum("fij,fij->fi", t - c[:, None], t - c[:, None])))
         keep[rest[np.linalg.norm(c - centre, axis=1) - r <= radius]] = True
     f = f[keep]
     if not len(f):

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import vec3
+
 _INSIDE_TOL = 1e-9  # barycentric slack: a ray through an edge or a corner hits either face
 EDGE = 1e-7         # barycentric: a hit this near a face's edge is chosen among the faces round it
 
@@ -95,7 +97,7 @@ def _nearest_crossing(vertices, faces, origins, dirs, ray, cand, face, bary):
     """Intersect each (ray, candidate face) pair exactly and write the nearest crossing ahead of
     each ray into `face` and `bary`; among equally near ones (an edge) the face it is most inside."""
     t, b = _intersect(vertices[faces[cand]], origins[ray], dirs[ray])
-    ok = np.isfinite(t) & (t >= 0.0) & (b.min(axis=1) >= -_INSIDE_TOL)
+    ok = np.isfinite(t) & (t >= 0.0) & (vec3.row_min(b) >= -_INSIDE_TOL)
     ray, cand, t, b = ray[ok], cand[ok], t[ok], b[ok]
     if not len(ray):
         return
@@ -105,7 +107,7 @@ def _nearest_crossing(vertices, faces, origins, dirs, ray, cand, face, bary):
     t_min[ray[lead]] = t[lead]
     keep = t <= t_min[ray] + 1e-12 * (1.0 + t_min[ray])
     ray, cand, b = ray[keep], cand[keep], b[keep]
-    order = np.lexsort((cand, -b.min(axis=1), ray))   # the lowest face of equals: any scene's
+    order = np.lexsort((cand, -vec3.row_min(b), ray))   # the lowest face of equals: any scene's
     first = order[np.unique(ray[order], return_index=True)[1]]
     face[ray[first]], bary[ray[first]] = cand[first], b[first]
 

@@ -197,7 +197,7 @@ class Surface:
 
     @cached_property
     def _centroids(self) -> np.ndarray:
-        return self.triangles.mean(axis=1)
+        return vec3.corner_mean(self.triangles)
 
     @cached_property
     def _centroid_index(self):
@@ -205,7 +205,7 @@ class Surface:
         are kept apart and always tested, so the tree's reach bound stays tight."""
         centres = self._centroids
         off = self.triangles - centres[:, None, :]
-        reach = np.sqrt(np.einsum("fij,fij->fi", off, off).max(axis=1))
+        reach = np.sqrt(vec3.row_max(np.einsum("fij,fij->fi", off, off)))
         n_big = min(4096, int((reach > 4.0 * np.median(reach)).sum()))
         order = np.argsort(reach)
         small, big = order[:len(order) - n_big], order[len(order) - n_big:]

@@ -151,7 +151,7 @@ class SurfaceRegion:
         """iso_lines at each of the levels: the field's range over each face is found once, and
         each level marches over the faces it crosses only (a ring crosses a few % of them)."""
         d = field[self.triangles]
-        lo, hi = d.min(axis=1), d.max(axis=1)
+        lo, hi = vec3.row_min(d), vec3.row_max(d)
         out = []
         for level in levels:
             level = float(level)

@@ -35,3 +35,24 @@ def any_corner(mark: np.ndarray, faces: np.ndarray) -> np.ndarray:
 def all_corners(mark: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """mark[faces].all(axis=1): faces with every corner marked."""
     return mark[faces[:, 0]] & mark[faces[:, 1]] & mark[faces[:, 2]]
+
+
+def row_min(a: np.ndarray) -> np.ndarray:
+    """a.min(axis=1) of an (N, k) array with few columns."""
+    out = a[:, 0]
+    for c in range(1, a.shape[1]):
+        out = np.minimum(out, a[:, c])
+    return out
+
+
+def row_max(a: np.ndarray) -> np.ndarray:
+    """a.max(axis=1) of an (N, k) array with few columns."""
+    out = a[:, 0]
+    for c in range(1, a.shape[1]):
+        out = np.maximum(out, a[:, c])
+    return out
+
+
+def corner_mean(t: np.ndarray) -> np.ndarray:
+    """t.mean(axis=1) of (F, 3, 3) triangles: their centroids (the same sum, in order, over 3)."""
+    return (t[:, 0] + t[:, 1] + t[:, 2]) / 3.0
