@@ -33,6 +33,7 @@ class Seen:
     fold: float | None
     q: np.ndarray          # (P, 2) what lies across as an index into points then boundary, -1 none
     ball: np.ndarray       # (P,) radius of the neighbours looked at (the k-th's, or reach)
+    k: int                 # the most neighbours looked at
 
 
 @dataclass
@@ -146,7 +147,7 @@ def facing(points: list[np.ndarray], normals: list[np.ndarray], boundary: list[n
     q = np.full((len(P), 2), -1, dtype=np.int64)
     ball = np.full(len(P), float(reach))
     todo = np.ones(len(P), dtype=bool)
-    if before is not None and before.seen is not None and k == 32:
+    if before is not None and before.seen is not None and before.seen.k == k == 32:
         kept, q_kept, ball_kept = _kept(before.seen, points, normals, boundary, reach, cone, along, P, sizes, curve)
         q[kept], ball[kept], todo[kept] = q_kept, ball_kept, False
     rows = np.flatnonzero(todo)
@@ -167,7 +168,7 @@ def facing(points: list[np.ndarray], normals: list[np.ndarray], boundary: list[n
         qb = q[bead, s]
         best_g, best_i, best_t = _refine(P[bead], P, qb, seg_next[qb], seg_prev[qb])
         gap[bead, s], other[bead, s], tpar[bead, s] = best_g, best_i, best_t
-    seen = Seen(list(points), list(normals), list(boundary), reach, cone, along.fold if along is not None else None, q, ball)
+    seen = Seen(list(points), list(normals), list(boundary), reach, cone, along.fold if along is not None else None, q, ball, k)
     return Facing(gap, other, tpar, m, seen)
 
 

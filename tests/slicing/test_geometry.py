@@ -102,3 +102,44 @@ def test_a_corner_of_one_path_is_not_double_coverage():
     path = np.vstack([np.linspace(zig[i], zig[i + 1], 30) for i in range(3)])
     m = _measure_on_strip([path], [np.full(len(path), 0.5)])
     assert m["double_coverage"] == 0.0
+
+
+@pytest.mark.parametrize("one_path", [False, True], ids=["rings own paths", "rings one path"])
+def test_a_look_across_after_a_bead_moved_is_the_look_taken_again(one_path):
+    """The width solve looks across again after the shifts and keeps what unmoved beads saw far
+    from the moved ones: it must answer exactly as looking again from scratch."""
+    from slicing.facing import Along, _kept, facing
+
+    def ring(r, n=None):
+        phi = np.linspace(0, 2 * np.pi, n or int(60 * r) + 1)
+        return np.stack([r * np.cos(phi), r * np.sin(phi), 0.02 * np.sin(3 * phi)], 1)
+
+    radii = [0.5 * k + (0.12 if k == 9 else 0.0) for k in range(1, 20)]   # one ring off its place
+    points = [ring(r) for r in radii]
+    normals = [np.tile([0.0, 0.0, 1.0], (len(p), 1)) for p in points]
+    boundary = [ring(10.0, 800)]
+
+    def along_for(pts):
+        arcs = [np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))] for p in pts]
+        if one_path:
+            offsets = np.cumsum([0.0] + [a[-1] for a in arcs[:-1]])
+            return Along(np.zeros(len(pts), dtype=np.int64), np.concatenate([a + o for a, o in zip(arcs, offsets)]), 0.6)
+        return Along(np.arange(len(pts)), np.concatenate(arcs), 0.6)
+
+    first = facing(points, normals, boundary, 1.5, along=along_for(points))
+    moved = list(points)
+    moved[8] = ring(radii[8] - 0.1, 301)   # laid again: moved and resampled
+    moved_n = list(normals)
+    moved_n[8] = np.tile([0.0, 0.0, 1.0], (301, 1))
+    kept = facing(moved, moved_n, boundary, 1.5, along=along_for(moved), before=first)
+    fresh = facing(moved, moved_n, boundary, 1.5, along=along_for(moved))
+    for name in ("gap", "other", "t", "side"):
+        assert np.array_equal(getattr(kept, name), getattr(fresh, name)), name
+    assert not np.array_equal(first.gap[:len(fresh.gap)], fresh.gap)   # the move was seen
+    # and the look kept what it could (else this compared a full look with itself): most
+    # points when each ring is its own path, none when a ring laid again moves the arcs of all
+    P = np.vstack(moved)
+    sizes = np.array([len(p) for p in moved])
+    rows = _kept(first.seen, moved, moved_n, boundary, 1.5, 0.6, along_for(moved), P, sizes,
+                 np.repeat(np.arange(len(moved)), sizes))[0]
+    assert (len(rows) == 0) if one_path else (len(rows) > 0.6 * len(P))
