@@ -33,6 +33,10 @@ class FileList:
         self._told: list[dict] = []     # what changes made here say, until none is under way
         self._pending: asyncio.TimerHandle | None = None
         self._tasks: set[asyncio.Task] = set()
+        # with no socket open nobody is told, so the root is not compared either (a stat of
+        # every file at each job event); the first socket to open has it looked at afresh
+        self._stale = False
+        websockets.on_first_open = self._afresh
         for event in ("job:created", "job:removed", "job:state_changed"):
             server.bus.subscribe(event, self._job_event)
         server.bus.subscribe("file:moved", self._moved)
@@ -60,7 +64,15 @@ class FileList:
                          "modified": round(stat.st_mtime, 3)}
         return out
 
+    def _afresh(self) -> None:
+        if self._stale:
+            self._stale = False
+            self.known = self._snapshot()
+
     def _job_event(self, **_) -> None:
+        if not self.websockets.count():
+            self._stale, self._told = True, []
+            return
         if self._held or self._pending is not None:
             return   # a change under way tells its own, or a look is already due
         self._pending = asyncio.get_running_loop().call_later(SETTLE, self._look)
@@ -104,6 +116,9 @@ class FileList:
         """Tell the sockets what changed since the last look (what the changes made here said
         first, and the paths they cover not again)."""
         if self._held:
+            return
+        if not self.websockets.count():
+            self._stale, self._told = True, []
             return
         told, self._told = self._told, []
         before, now = self.known, self._snapshot()

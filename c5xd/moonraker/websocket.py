@@ -20,7 +20,7 @@ import asyncio
 import itertools
 import os
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 from aiohttp import web
 
@@ -63,6 +63,7 @@ class Websockets:
         self.rpc = rpc
         self.objects = objects
         self.open: set[Connection] = set()
+        self.on_first_open: Callable[[], None] | None = None   # the file list, to look again
         self._proc = (time.monotonic(), time.process_time())
         server.register_endpoint("GET", "/websocket", self.handle, tag=TAG, status=101,
                                  response_type="websocket",
@@ -84,6 +85,8 @@ class Websockets:
         ws = web.WebSocketResponse(heartbeat=None, max_msg_size=4 * 1024 * 1024)
         await ws.prepare(request)
         conn = Connection(ws, request, authed=self.server.authorizer.decide(request) is None)
+        if not self.open and self.on_first_open is not None:
+            self.on_first_open()
         self.open.add(conn)
         pusher = asyncio.ensure_future(self._push(conn))
         answering: set[asyncio.Task] = set()

@@ -550,3 +550,31 @@ async def _both_doors(d) -> None:
         assert d.request("DELETE", "/api/files/local/shelf").status_code == 404
     finally:
         await client.close()
+
+
+def test_what_changed_while_no_socket_was_open_is_not_told_to_the_next_one(make_daemon):
+    # with no socket open the file list is not compared at each job event (nobody to tell);
+    # the first socket to open starts from the root as it is then
+    d = make_daemon(**{"queue.autostart": False})
+    assert _octo_upload(d, "before.gcode", gcode_bytes()).status_code == 201
+    assert d.request("DELETE", "/api/files/local/before.gcode").status_code == 204
+    assert _octo_upload(d, "kept.gcode", gcode_bytes()).status_code == 201
+    asyncio.run(_told_from_now(d))
+
+
+async def _told_from_now(d) -> None:
+    client = await RpcClient.connect(d.url)
+    try:
+        up = await asyncio.to_thread(_octo_upload, d, "after.gcode", gcode_bytes())
+        assert up.status_code == 201
+        await client.wait_notification("notify_filelist_changed", lambda p: p[0]["action"] ==
+                                       "create_file" and p[0]["item"]["path"] == "after.gcode", 15)
+        gone = await asyncio.to_thread(d.request, "DELETE", "/api/files/local/kept.gcode")
+        assert gone.status_code == 204
+        await client.wait_notification("notify_filelist_changed", lambda p: p[0]["action"] ==
+                                       "delete_file" and p[0]["item"]["path"] == "kept.gcode", 15)
+        told = [(p[0]["action"], p[0]["item"]["path"]) for _, m, p in client.notifications
+                if m == "notify_filelist_changed"]
+        assert told == [("create_file", "after.gcode"), ("delete_file", "kept.gcode")]
+    finally:
+        await client.close()
