@@ -154,8 +154,9 @@ def prepare(mesh: trimesh.Trimesh, loops: list[np.ndarray], s: SliceSettings, gr
     part = intake.patch(mesh, loops, np.inf if s.strategy == "projection" else grow)
     intake.keep_pieces(part, loops, loop_name, s.snap_tolerance)
     # the projection keeps the whole mesh (what lies over the region hides it from the rays),
-    # but plans only on the region: finer faces are needed round it alone
-    within = intake.ball(loops) if not np.isfinite(part.radius) else None
+    # but plans only on the region: finer faces are needed round it alone. (A geodesic plan on
+    # the whole mesh is one whose region outgrew every ball: all of it is refined.)
+    within = intake.ball(loops) if s.strategy == "projection" else None
     refined = intake.refine(part.mesh, REFINE * s.width, REFINE_FROM * s.width, within=within)
     part.mended["refined_faces"] = len(refined.faces) if len(refined.faces) > len(part.mesh.faces) else 0
     return Surface(refined), part

@@ -47,8 +47,11 @@ def test_websockets_null_non_finite_numbers(daemon):
                     except asyncio.TimeoutError:
                         continue
                     event = _strict(msg.data)
-                    if event.get("event") == "printer_status" and \
-                            event["data"]["temperatures"]["T0"]["actual"] is None:
+                    # the daemon's own statuses come too (before the printer connects, with
+                    # no heaters in them): only the one published here has T0 nulled
+                    if event.get("event") == "printer_status" and (event["data"].get(
+                            "temperatures") or {}).get("T0", {}).get("actual", 0) is None:
+                        assert event["data"]["temperatures"]["T0"]["target"] is None
                         return
                 raise AssertionError("no printer_status with the nulled number came")
     asyncio.run(run())
