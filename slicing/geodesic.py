@@ -26,6 +26,15 @@ from .surface_region import NEAR_EXACT, SurfaceRegion, build as build_region
 EDGE_INSET = 0.15  # of w: the outermost zig-zag lines sit this far inside the core's edge
 EXTENT_TRIM = 0.01  # share of the core's edge, at either end across the lines, left out of its extent
 LINE_OVERLAP = 0.15  # of w: zig-zag lines reach this far into the last perimeter
+# A joined line end (a U-turn's corner) leaves a notch on its far side from the connector, between
+# its round end, the next line's and the perimeter; on a slanting line, the side where the line
+# meets the perimeter at an obtuse angle, a large one. So the line's last TIP_BEND bends its tip
+# along the edge, away from its connector, by TIP_SHIFT (plus TIP_SHIFT_SLANT times the sine of
+# the angle it meets the edge's normal at, towards that obtuse side; 0 to TIP_SHIFT_MAX): the
+# round end then covers the notch. Cheaper than reaching deeper, which doubles the perimeter
+# under the whole end and also under the connector's side, where nothing is bare.
+TIP_SHIFT, TIP_SHIFT_SLANT, TIP_SHIFT_MAX = 0.05, 0.45, 0.3   # of w
+TIP_BEND = 0.5    # of w
 CONNECTOR_OVERLAP = 0.05  # of w: ... and the connectors running along it this far
 BRIDGE = 0.25     # of w: a zig-zag line dipping out of the core by less than this is not cut
 
@@ -179,7 +188,63 @@ def lay_zigzag(pattern, region, w, angle_deg, perimeters, d, square_to: float | 
     edge = [pts[:-1] if closed else pts for pts, _, _, _, closed in edge]
     links = patterns.connectors(pieces, line_of, edge, w)
     patterns.chain(pattern, pieces, piece_ids, line_of, links, last, tails=bool(perimeters), width=w)
+    if perimeters:
+        _tips_into_notches(pattern, region, w)
     return spacing
+
+
+def _tips_into_notches(pattern: Pattern, region, w: float) -> None:
+    """Every line end a connector leaves from bent, over its last TIP_BEND·w, to a tip moved
+    along the edge away from that connector (see TIP_SHIFT), dropped onto the surface."""
+    ends = []   # (curve, its last point (1) or first (0), the connector's direction from there)
+    for kind, members in pattern.paths:
+        for k in range(1, len(members) - 1):
+            if kind != "infill" or pattern.curves[members[k]].kind != "connector":
+                continue
+            c = pattern.curves[members[k]].points
+            before, after = members[k - 1], members[k + 1]
+            ends.append((before if before >= 0 else -before - 1, 1 if before >= 0 else 0, c[-1] - c[0]))
+            ends.append((after if after >= 0 else -after - 1, 0 if after >= 0 else 1, c[0] - c[-1]))
+    if not ends:
+        return
+    curve = np.array([e[0] for e in ends])
+    last = np.array([e[1] for e in ends])
+    # each end's line as it runs into the end, cut TIP_BEND·w (at most 0.4 of the line) before it
+    runs = [pattern.curves[i].points if j else pattern.curves[i].points[::-1] for i, j in zip(curve, last)]
+    bend = np.array([min(TIP_BEND * w, 0.4 * _length(r)) for r in runs])
+    cut = [_point_back(r, b) for r, b in zip(runs, bend)]
+    tip = np.array([r[-1] for r in runs])
+    bend_at = np.array([c[1] for c in cut])
+    _, v = region.vertex_tree.query(tip)
+    n = region.vertex_normals[v]
+    along = np.array([e[2] for e in ends])
+    along -= np.einsum("ij,ij->i", along, n)[:, None] * n
+    along /= np.linalg.norm(along, axis=1).clip(1e-12)[:, None]
+    heading = tip - bend_at
+    heading /= np.linalg.norm(heading, axis=1).clip(1e-12)[:, None]
+    slant = np.einsum("ij,ij->i", heading, along)   # > 0: the line leans towards its connector
+    shift = np.clip(TIP_SHIFT + TIP_SHIFT_SLANT * slant, 0.0, TIP_SHIFT_MAX) * w
+    moved, _, _ = region.surface.drop_onto(tip - shift[:, None] * along, n, lift=0.1 * w)
+    new = {}
+    for k, (i, j) in enumerate(zip(curve, last)):
+        r = new.get(i, pattern.curves[i].points)
+        r = r if j else r[::-1]
+        keep, b = _point_back(r, bend[k])
+        r = np.vstack([r[:keep], b[None], moved[k][None]])
+        new[i] = r if j else r[::-1]
+    for i, r in new.items():
+        pattern.curves[i].points = r
+
+
+def _point_back(p: np.ndarray, back: float) -> tuple[int, np.ndarray]:
+    """The point `back` along the polyline from its last point, and how many of its points lie
+    before it."""
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    at = s[-1] - back
+    k = int(np.clip(np.searchsorted(s, at, side="right"), 1, len(p) - 1))
+    t = float(np.clip((at - s[k - 1]) / max(seg[k - 1], 1e-12), 0.0, 1.0))
+    return (k - 1 if t < 1e-9 else k), p[k - 1] + t * (p[k] - p[k - 1])
 
 
 def _runs_above(points: np.ndarray, f: np.ndarray, slack: float = 0.0) -> list[np.ndarray]:

@@ -25,6 +25,7 @@ from .toolpath import Path, Toolpath
 GAP_FILL_MIN = 0.2  # of w: narrower gaps are left to the width optimisation
 GAP_PASSES = 2      # rounds of gap fill found from coverage
 SHIFT_MAX = 0.5     # of w: how far a bead point may move sideways to share out space
+TIP_FLOOR = 0.5     # of w: a zig-zag line's ends this long are at least w wide
 WIDTH_RATE = 0.3    # most a bead's width changes per mm along it (0.15 w over half a width)
 REFINE = 1.0        # of w: the longest edge of the patch planned on ...
 REFINE_FROM = 1.5   # of w: ... where the file's edges are longer than this (finer ones are kept)
@@ -256,7 +257,7 @@ def _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm):
         along = Along(path, arc, quality.FOLD * s.width)   # as the evaluator tells one bead from two
         return widths.optimise([plan.points[i] for i in printed], [plan.normals[i] for i in printed], boundary,
                                plan.nominal_width, lo, hi, s.max_width_jump * s.width, x0=x0, move=move,
-                               along=along)
+                               along=along, floor=_tip_floor(plan, printed, s.width))
     # lines crossing another layer's square hold their places: a shift bends them off square
     flat, shift, facing = solve(warm, 0.0 if getattr(s, "_crossing", False) else SHIFT_MAX * s.width)
     if np.abs(shift).max(initial=0.0) > 1e-6:
@@ -283,6 +284,22 @@ def _widths_and_shifts(surface, plan, printed, boundary, s, lo, hi, warm):
             warm_w[k] = piece[2]
         flat, _, facing = solve(np.concatenate(warm_w), 0.0)
     return flat, facing
+
+
+def _tip_floor(plan, printed, w):
+    """The least width of each point: w over a zig-zag line's last TIP_FLOOR·w at either end
+    (lo elsewhere). Squeezed by the perimeter they dip into, line ends came out 0.9-0.95 w wide,
+    and a round end that much narrower leaves the notch beside it, between it, the next line's
+    end and the perimeter, that much wider."""
+    out = []
+    for i in printed:
+        c = plan.pattern.curves[i]
+        if c.kind != "infill":
+            out.append(np.zeros(len(plan.points[i])))
+            continue
+        arc = _cumulative(plan.points[i])
+        out.append(np.where((arc < TIP_FLOOR * w) | (arc[-1] - arc < TIP_FLOOR * w), w, 0.0))
+    return np.concatenate(out)
 
 
 def _onto(surface, plan, points, normals):
@@ -323,6 +340,16 @@ def _assemble(plan, widths_, s: SliceSettings) -> list[dict]:
             p, n, wd = plan.points[i][sl], plan.normals[i][sl], widths_[i][sl]
             if pts and len(p) and np.allclose(pts[-1][-1], p[0], atol=1e-9):
                 p, n, wd = p[1:], n[1:], wd[1:]  # a joint is one point, not two
+            elif pts and len(p):
+                # a step between two curves (a zig-zag line's tip, bent aside, to its connector)
+                # is split as every segment is, no longer than max_segment
+                step, a, t = resample(np.vstack([pts[-1][-1], p[0]]), s.max_segment)
+                if len(step) > 2:
+                    t = t[1:-1, None]
+                    sn = (1 - t) * nrm[-1][-1] + t * n[0]
+                    p = np.vstack([step[1:-1], p])
+                    n = np.vstack([sn / np.linalg.norm(sn, axis=1, keepdims=True), n])
+                    wd = np.concatenate([(1 - t[:, 0]) * wid[-1][-1] + t[:, 0] * wd[0], wd])
             pts.append(p), nrm.append(n), wid.append(wd), cid.append(np.full(len(p), i))
         points = np.vstack(pts)
         if len(points) < 2:

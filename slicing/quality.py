@@ -58,9 +58,10 @@ def planar_samples(surface, region2d, basis, d, height, n_samples: int, band: fl
     return out
 
 
-def region_samples_3d(region, n_samples: int, band: float, seed: int = 0):
+def region_samples_3d(region, n_samples: int, band: float, seed: int = 0, distances: bool = False):
     """Area-weighted random samples of the region's submesh: inside (distance > 0) and the band
-    within `band` outside the boundary. Intrinsic: no projection involved."""
+    within `band` outside the boundary. Intrinsic: no projection involved. With `distances`, the
+    inside samples' distance from the boundary too (a fifth array)."""
     tri = region.vertices[region.triangles]
     area = vec3.norm(vec3.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])) / 2
     total = area.sum()
@@ -76,7 +77,8 @@ def region_samples_3d(region, n_samples: int, band: float, seed: int = 0):
     each = total / n
     inside = dist > 0
     outside = (dist <= 0) & (dist > -band)
-    return pts[inside], np.full(inside.sum(), each), pts[outside], np.full(outside.sum(), each)
+    out = (pts[inside], np.full(inside.sum(), each), pts[outside], np.full(outside.sum(), each))
+    return (*out, dist[inside]) if distances else out
 
 
 def lattice_samples(region, spacing: float):

@@ -35,7 +35,8 @@ UNEVEN, ZONE = 0.03, 3.0  # shifts are free within ZONE·w of spacing off nomina
 
 
 def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump: float | None = None,
-             x0: np.ndarray | None = None, move: float = 0.0, along: Along | None = None):
+             x0: np.ndarray | None = None, move: float = 0.0, along: Along | None = None,
+             floor: np.ndarray | None = None):
     """Widths for every bead point (flattened in curve order), sideways offsets, and the facing
     data used.
 
@@ -130,8 +131,9 @@ def optimise(points, normals, boundary, w: float, lo: float, hi: float, max_jump
     fits = np.concatenate(fits)
     # a bead never reaches past the boundary it faces: w_p <= 2 g (but never below lo)
     edge_gap = np.where(f.other == -2, f.gap, np.inf).min(axis=1)
-    lower = np.concatenate([np.full(n, lo), -held[free] if len(free) else []])
     upper = np.concatenate([np.clip(2.0 * edge_gap, lo, hi), held[free] if len(free) else []])
+    least = np.full(n, lo) if floor is None else np.minimum(np.maximum(floor, lo), upper[:n])
+    lower = np.concatenate([least, -held[free] if len(free) else []])
     x = np.zeros(cols_n)
     x[:n] = w if x0 is None else np.asarray(x0, dtype=np.float64)
     x = x.clip(lower, upper)

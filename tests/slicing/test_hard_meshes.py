@@ -120,3 +120,21 @@ def test_a_disc_region_of_the_first_corpus_is_a_contour_of_at_most_three_paths(n
     (rings broken open by its holes)."""
     mesh, loops = getattr(corpus, name)()
     _check(*_judge(mesh, loops, "contour"), "contour")
+
+
+@pytest.mark.slow
+def test_zigzag_reaches_the_edge_of_the_creased_part():
+    """Issue 26's zig-zag to the edge, as one looking at the print checks it: the bare slivers
+    within 1 mm of the boundary (the notches beside each U-turn's round corner, on the side away
+    from its connector, where the line ends meet the perimeter) come to under 0.18 % of the region
+    on the part with 60-90° creases. Before the line ends bent their tips into those notches and
+    held their width: 0.22 % (0.99 mm²), after 0.16 % (0.72 mm²)."""
+    from slicing.evaluate import misses
+    mesh, loops = corpus.steep_creases()
+    s = SliceSettings(pattern="zigzag")
+    tp = slice_surface(mesh.copy(), loops, s)
+    surface, _ = prepare(mesh.copy(), loops, s, np.inf)
+    snapped = snap_loops(surface, loops, s.snap_tolerance)
+    m = misses(surface, snapped, tp)
+    assert m["miss_near_edge"] < 0.0018, m
+    _check(evaluate(surface, snapped, tp, s.width), 1, "zigzag")
