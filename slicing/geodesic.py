@@ -199,7 +199,10 @@ def _tips_into_notches(pattern: Pattern, region, w: float) -> None:
     ends = []   # (curve, its last point (1) or first (0), the connector's direction from there)
     for kind, members in pattern.paths:
         for k in range(1, len(members) - 1):
-            if kind != "infill" or pattern.curves[members[k]].kind != "connector":
+            # a negative member is a line run backwards (-i - 1), never a connector: as an index
+            # it would pick a curve from the end of the list, often some far connector, and
+            # bend that connector's ends and the ends of its neighbours there
+            if kind != "infill" or members[k] < 0 or pattern.curves[members[k]].kind != "connector":
                 continue
             c = pattern.curves[members[k]].points
             before, after = members[k - 1], members[k + 1]
