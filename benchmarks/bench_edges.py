@@ -1,10 +1,10 @@
 """Zig-zag to the edge (issue 26, item 3): per corpus mesh and pattern, coverage, double coverage
 and spill (slicing.evaluate), and where the misses are (slicing.evaluate.misses: how much of the
 bare area lies within 1 mm of the boundary and of a crease, the bare strands' median and largest
-width), for this tree and, with --compare, for another revision sliced in the same run.
+width), for this tree and, with --compare, for other revisions sliced in the same run.
 
 Run: python benchmarks/bench_edges.py [--sets base,hard,public] [--only NAME,...]
-     [--patterns contour,zigzag] [--compare REV] [--markdown]
+     [--patterns contour,zigzag] [--compare REV[,REV...]] [--markdown]
 The meshes are bench_real_meshes's (benchmarks/corpus.py: issue 11's corpus, issue 26's hard cases,
 the public meshes in ../shared/meshes when present). Each revision slices in a process of its own
 (the other one's tree exported with `git archive`, never checked out); every tool-path is judged
@@ -149,8 +149,9 @@ def main(args) -> int:
     if args.slice_to:
         return worker(args)
     sliced = {}
-    if args.compare:
-        sliced[args.compare] = _slice_with(_export(args.compare), args, args.compare)
+    for rev in (args.compare or "").split(","):
+        if rev:
+            sliced[rev] = _slice_with(_export(rev), args, rev)
     sliced["this tree"] = _slice_with(HERE, args, "this tree")
     print(f"load average {os.getloadavg()}", file=sys.stderr)
     rows = judge(sliced, args)
@@ -166,7 +167,7 @@ if __name__ == "__main__":
     p.add_argument("--sets", default=",".join(SETS))
     p.add_argument("--only")
     p.add_argument("--patterns", default="contour,zigzag")
-    p.add_argument("--compare", help="a revision to slice beside this tree, e.g. main")
+    p.add_argument("--compare", help="revisions to slice beside this tree, e.g. main or main,zigzag")
     p.add_argument("--markdown", action="store_true")
     p.add_argument("--root", help=argparse.SUPPRESS)
     p.add_argument("--slice-to", help=argparse.SUPPRESS)

@@ -35,6 +35,13 @@ LINE_OVERLAP = 0.15  # of w: zig-zag lines reach this far into the last perimete
 # under the whole end and also under the connector's side, where nothing is bare.
 TIP_SHIFT, TIP_SHIFT_SLANT, TIP_SHIFT_MAX = 0.05, 0.45, 0.3   # of w
 TIP_BEND = 0.5    # of w
+# A line point the bend leaves closer to it than TIP_STEP_MIN·w goes, and the connector starts at
+# the moved tip, its old first point dropped where that lies within TIP_STEP_OFF·w of the way on
+# (else kept: the tip's step back to it is a segment of the connector). Segments of microns
+# beside the tip's corners, where widths change fastest, are moves the platter's rotation alone
+# makes (a rotary bed rolls the part under the nozzle), each one a stop on Klipper that its
+# joining of such moves (kinematics/rotation_only.py) cannot remove at a corner.
+TIP_STEP_MIN, TIP_STEP_OFF = 0.25, 0.02
 CONNECTOR_OVERLAP = 0.05  # of w: ... and the connectors running along it this far
 BRIDGE = 0.25     # of w: a zig-zag line dipping out of the core by less than this is not cut
 
@@ -197,6 +204,7 @@ def _tips_into_notches(pattern: Pattern, region, w: float) -> None:
     """Every line end a connector leaves from bent, over its last TIP_BEND·w, to a tip moved
     along the edge away from that connector (see TIP_SHIFT), dropped onto the surface."""
     ends = []   # (curve, its last point (1) or first (0), the connector's direction from there)
+    joins = []  # (the connector, its first point (0) or last (1)) at each of those ends
     for kind, members in pattern.paths:
         for k in range(1, len(members) - 1):
             # a negative member is a line run backwards (-i - 1), never a connector: as an index
@@ -208,6 +216,7 @@ def _tips_into_notches(pattern: Pattern, region, w: float) -> None:
             before, after = members[k - 1], members[k + 1]
             ends.append((before if before >= 0 else -before - 1, 1 if before >= 0 else 0, c[-1] - c[0]))
             ends.append((after if after >= 0 else -after - 1, 0 if after >= 0 else 1, c[0] - c[-1]))
+            joins += [(members[k], 0), (members[k], 1)]
     if not ends:
         return
     curve = np.array([e[0] for e in ends])
@@ -233,10 +242,28 @@ def _tips_into_notches(pattern: Pattern, region, w: float) -> None:
         r = new.get(i, pattern.curves[i].points)
         r = r if j else r[::-1]
         keep, b = _point_back(r, bend[k])
+        if keep >= 2 and np.linalg.norm(r[keep - 1] - b) < TIP_STEP_MIN * w:
+            keep -= 1
         r = np.vstack([r[:keep], b[None], moved[k][None]])
         new[i] = r if j else r[::-1]
+        # the connector leaves from the moved tip itself; its old first point goes where it lies
+        # on the way from there to its next one (the tip moved along the edge, as it runs)
+        ci, cj = joins[k]
+        c = new.get(ci, pattern.curves[ci].points)
+        c = c[::-1] if cj else c
+        if len(c) > 2 and _off_segment(c[0], moved[k], c[1]) <= TIP_STEP_OFF * w:
+            c = c[1:]
+        c = np.vstack([moved[k][None], c])
+        new[ci] = c[::-1] if cj else c
     for i, r in new.items():
         pattern.curves[i].points = r
+
+
+def _off_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """How far p lies from the segment a-b."""
+    ab = b - a
+    t = np.clip((p - a) @ ab / max(ab @ ab, 1e-300), 0.0, 1.0)
+    return float(np.linalg.norm(a + t * ab - p))
 
 
 def _point_back(p: np.ndarray, back: float) -> tuple[int, np.ndarray]:

@@ -340,16 +340,6 @@ def _assemble(plan, widths_, s: SliceSettings) -> list[dict]:
             p, n, wd = plan.points[i][sl], plan.normals[i][sl], widths_[i][sl]
             if pts and len(p) and np.allclose(pts[-1][-1], p[0], atol=1e-9):
                 p, n, wd = p[1:], n[1:], wd[1:]  # a joint is one point, not two
-            elif pts and len(p):
-                # a step between two curves (a zig-zag line's tip, bent aside, to its connector)
-                # is split as every segment is, no longer than max_segment
-                step, a, t = resample(np.vstack([pts[-1][-1], p[0]]), s.max_segment)
-                if len(step) > 2:
-                    t = t[1:-1, None]
-                    sn = (1 - t) * nrm[-1][-1] + t * n[0]
-                    p = np.vstack([step[1:-1], p])
-                    n = np.vstack([sn / np.linalg.norm(sn, axis=1, keepdims=True), n])
-                    wd = np.concatenate([(1 - t[:, 0]) * wid[-1][-1] + t[:, 0] * wd[0], wd])
             pts.append(p), nrm.append(n), wid.append(wd), cid.append(np.full(len(p), i))
         points = np.vstack(pts)
         if len(points) < 2:
