@@ -267,3 +267,33 @@ def test_a_field_seeded_near_its_curve_stays_true_past_the_seeded_band():
     assert band.sum() > 50
     err = np.abs(field[band] - exact[band])
     assert err.max() < 0.15 and np.percentile(err, 90) < 0.03, np.percentile(err, [90, 100])
+
+
+def test_a_zigzag_turns_along_the_edge_and_bends_only_its_line_tips():
+    """Each U-turn of the example buzzer's zig-zag: the connector runs from one line's bent tip
+    along the edge it was walked on to the next line's, and every point of it but its two ends
+    lies on that edge. A line run backwards in a path (the member -i - 1) was once taken for a
+    connector by indexing the curves from the end: each of the 39 bent the ends of the two real
+    connectors beside it (so one end of every one of the 78) along some far curve's direction,
+    up to 57 µm off the edge (corners of 20-50° and segments of microns there, where Klipper
+    stops at each move the platter's turn alone makes)."""
+    from pathlib import Path
+    from slicing import geodesic, load_boundary, load_mesh
+    example = Path(__file__).resolve().parents[2] / "examples" / "buzzer"
+    s = SliceSettings(pattern="zigzag")
+    surface = Surface(load_mesh(str(example / "buzzer.stl")))
+    plan = geodesic.plan(surface, snap_loops(surface, load_boundary(str(example / "boundary.json")), 0.5), s)
+    w = s.width
+    edge = [pts for pts, *_ in plan.region.iso_lines(plan.region.distance,
+                                                        (s.perimeters + 0.5 - geodesic.CONNECTOR_OVERLAP) * w)]
+    curves = plan.pattern.curves
+    turns = [(m[k - 1], m[k], m[k + 1]) for kind, m in plan.pattern.paths if kind == "infill"
+             for k in range(1, len(m) - 1) if m[k] >= 0 and curves[m[k]].kind == "connector"]
+    assert len(turns) > 50
+    for before, c, after in turns:
+        line_end = curves[before].points[-1] if before >= 0 else curves[-before - 1].points[0]
+        line_start = curves[after].points[0] if after >= 0 else curves[-after - 1].points[-1]
+        p = curves[c].points
+        assert np.array_equal(p[0], line_end) and np.array_equal(p[-1], line_start)
+        off, _ = SegmentSet(edge).nearest(p[1:-1])
+        assert off.max(initial=0.0) < 1e-3 * w, (c, off.max())
