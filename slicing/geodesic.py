@@ -35,13 +35,13 @@ LINE_OVERLAP = 0.15  # of w: zig-zag lines reach this far into the last perimete
 # under the whole end and also under the connector's side, where nothing is bare.
 TIP_SHIFT, TIP_SHIFT_SLANT, TIP_SHIFT_MAX = 0.05, 0.45, 0.3   # of w
 TIP_BEND = 0.5    # of w
-# A line point the bend leaves closer to it than TIP_STEP_MIN·w goes, and the connector starts at
-# the moved tip, its old first point dropped where that lies within TIP_STEP_OFF·w of the way on
-# (else kept: the tip's step back to it is a segment of the connector). Segments of microns
-# beside the tip's corners, where widths change fastest, are moves the platter's rotation alone
-# makes (a rotary bed rolls the part under the nozzle), each one a stop on Klipper that its
-# joining of such moves (kinematics/rotation_only.py) cannot remove at a corner.
-TIP_STEP_MIN, TIP_STEP_OFF = 0.25, 0.02
+# The connector starts at the moved tip, its old first point dropped where that lies within
+# TIP_STEP_OFF·w of the way on (else kept: the tip's step back to it is a segment of the
+# connector, planned and solved as every one is). Segments of microns beside the tip's corners,
+# where widths change fastest, are moves the platter's rotation alone makes (a rotary bed rolls
+# the part under the nozzle), each one a stop on Klipper that its joining of such moves
+# (kinematics/rotation_only.py) cannot remove at a corner.
+TIP_STEP_OFF = 0.02
 CONNECTOR_OVERLAP = 0.05  # of w: ... and the connectors running along it this far
 BRIDGE = 0.25     # of w: a zig-zag line dipping out of the core by less than this is not cut
 
@@ -242,8 +242,6 @@ def _tips_into_notches(pattern: Pattern, region, w: float) -> None:
         r = new.get(i, pattern.curves[i].points)
         r = r if j else r[::-1]
         keep, b = _point_back(r, bend[k])
-        if keep >= 2 and np.linalg.norm(r[keep - 1] - b) < TIP_STEP_MIN * w:
-            keep -= 1
         r = np.vstack([r[:keep], b[None], moved[k][None]])
         new[i] = r if j else r[::-1]
         # the connector leaves from the moved tip itself; its old first point goes where it lies
