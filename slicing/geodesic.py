@@ -202,7 +202,8 @@ def lay_zigzag(pattern, region, w, angle_deg, perimeters, d, square_to: float | 
 
 def _tips_into_notches(pattern: Pattern, region, w: float) -> None:
     """Every line end a connector leaves from bent, over its last TIP_BEND·w, to a tip moved
-    along the edge away from that connector (see TIP_SHIFT), dropped onto the surface."""
+    along the edge away from that connector (see TIP_SHIFT), dropped onto the surface; the
+    connector then leaves from the moved tip (see TIP_STEP_OFF)."""
     ends = []   # (curve, its last point (1) or first (0), the connector's direction from there)
     joins = []  # (the connector, its first point (0) or last (1)) at each of those ends
     for kind, members in pattern.paths:
