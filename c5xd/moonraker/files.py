@@ -1,11 +1,10 @@
-"""Moonraker's file manager, as far as the ``gcodes`` root: c5xd's G-code jobs (listing, one
-folder, metadata). Uploads, downloads and the changes (delete, move, copy, folders) have their
+"""Moonraker's file manager: the ``gcodes`` root, c5xd's G-code jobs (listing, one folder,
+metadata), and the ``config`` and ``logs`` roots, folders on disk (roots.py). Uploads, downloads and the changes (delete, move, copy, folders) have their
 own modules (upload.py, download.py, file_ops.py); filelist.py tells the sockets of changes.
 
 A path is the one OctoPrint's door gives the same job (c5xd/octoprint/files.py: an upload keeps
 its path, c5xd's own jobs appear under ``c5xd/<name>-<id>.gcode``), so a file shows under one
-name whichever front end looks; a conformal job appears once it is sliced to G-code. Only the
-``gcodes`` root exists.
+name whichever front end looks; a conformal job appears once it is sliced to G-code.
 
 Metadata carries c5xd's own figures where it has them: ``estimated_time`` and
 ``filament_total`` from the firmware's motion planner over the file (c5xd/printer/progress.py,
@@ -21,7 +20,7 @@ import shutil
 from typing import TYPE_CHECKING, Any
 
 from . import thumbnails
-from .rpc import RpcError
+from .rpc import RpcError, boolean
 
 log = logging.getLogger("c5xd.moonraker")
 
@@ -30,7 +29,10 @@ if TYPE_CHECKING:
     from c5xd.octoprint.files import Files as OctoFiles
     from .rpc import Registry
 
-ROOTS = ("gcodes",)
+ROOTS = ("gcodes", "config", "logs")
+FILENAME = {"type": "string", "pattern": "[^/]", "required": True,
+            "description": "the file's path in the gcodes root"}
+FOLDERS = "moonraker.folders"   # setting: {path: modified} of folders made here (see Folders)
 
 
 def octo_files(server: "Daemon") -> "OctoFiles":
@@ -50,34 +52,95 @@ def clean_path(value: Any, what: str = "filename") -> str:
     return value.strip("/").removeprefix("gcodes/")
 
 
+class Folders:
+    """The folders of the gcodes root that stay without a file in them. The root is a view of
+    the job store, where a folder is the common path of its files; a front end also makes one
+    before it uploads into it (``post_directory``, Mainsail's "New Folder"), and one stays when
+    its last file is moved or deleted out of it, as a real folder does under Moonraker. Those
+    are kept here (in c5xd's settings, so they survive a restart): a folder exists while it is
+    kept or a file is in it."""
+
+    def __init__(self, server: "Daemon"):
+        self.storage = server.storage
+
+    def kept(self) -> dict[str, float]:
+        return dict(self.storage.get_setting(FOLDERS, {}) or {})
+
+    def _save(self, kept: dict[str, float]) -> None:
+        self.storage.set_setting(FOLDERS, dict(sorted(kept.items())))
+
+    def exists(self, path: str, index: dict) -> bool:
+        if not path:
+            return True
+        below = path + "/"
+        return (any(k == path or k.startswith(below) for k in self.kept())
+                or any(p.startswith(below) for p in index))
+
+    def add(self, path: str, when: float | None = None) -> None:
+        import time
+        if path:
+            kept = self.kept()
+            kept.setdefault(path, round(time.time() if when is None else when, 3))
+            self._save(kept)
+
+    def under(self, path: str) -> list[str]:
+        """The kept folders at ``path`` and below it."""
+        return [k for k in self.kept() if k == path or k.startswith(path + "/")]
+
+    def remove(self, path: str) -> None:
+        """``path`` and every kept folder below it go."""
+        self._save({k: v for k, v in self.kept().items()
+                    if not (k == path or k.startswith(path + "/"))})
+
+    def moved(self, source: str, dest: str, copy: bool = False) -> None:
+        """The kept folders at and below ``source`` now (also, for a copy) under ``dest``."""
+        kept = self.kept()
+        for k in self.under(source):
+            when = kept[k] if copy else kept.pop(k)
+            kept.setdefault(dest + k[len(source):], when)
+        self._save(kept)
+
+
 class FileManager:
     def __init__(self, server: "Daemon", rpc: "Registry"):
         self.server = server
+        self.folders = Folders(server)
+        from .roots import DiskRoots
+        self.disk = DiskRoots(server)
         self._planning: dict[str, asyncio.Task] = {}   # job id -> the planner on its file
         self.on_estimated = None   # called with a path once its planner figures are in
         rpc.method("server.files.list", self.list_files, ("GET", "/server/files/list"),
-                   summary="every G-code job of the gcodes root, as {path, modified, size, "
-                           "permissions}",
+                   summary="every file of a root (gcodes: every G-code job), as {path, "
+                           "modified, size, permissions}",
                    params={"root": {"type": "string", "enum": list(ROOTS),
-                                    "description": "the root (gcodes, the default)"}})
+                                    "description": "the root (gcodes, the default; config, "
+                                                   "logs)"}})
         rpc.method("server.files.get_directory", self.get_directory,
                    ("GET", "/server/files/directory"),
-                   summary="one folder of the gcodes root: its folders and files, disk usage",
-                   params={"path": {"type": "string", "pattern": "^/?gcodes(/.*)?$",
-                                    "description": "gcodes, or gcodes/<folder> (the default)"}})
+                   summary="one folder of a root: its folders and files (with extended=true "
+                           "each G-code file with its metadata), disk usage",
+                   params={"path": {"type": "string",
+                                    "pattern": "^/?(gcodes|config|logs)(/.*)?$",
+                                    "description": "gcodes (the default), gcodes/<folder>, "
+                                                   "config/..., logs/..."},
+                           "extended": {"type": "boolean",
+                                        "description": "true: each file entry carries its "
+                                                       "metadata (server.files.metadata's "
+                                                       "fields), as Fluidd asks"}})
         rpc.method("server.files.metadata", self.metadata, ("GET", "/server/files/metadata"),
                    summary="a file's size, dates, its slicer's time and filament estimates, "
                            "when it last printed",
-                   params={"filename": {"type": "string", "pattern": "[^/]",
-                                        "required": True,
-                                        "description": "the file's path in the gcodes root"}})
+                   params={"filename": FILENAME})
+        rpc.method("server.files.metascan", self.metascan, ("POST", "/server/files/metascan"),
+                   summary="a file's metadata read again (its preview images decoded anew, "
+                           "the planner's figures waited for), as server.files.metadata answers",
+                   params={"filename": FILENAME})
         rpc.method("server.files.roots", self.roots, ("GET", "/server/files/roots"),
-                   summary="the registered roots (gcodes)")
+                   summary="the registered roots (gcodes, config, logs)")
         rpc.method("server.files.thumbnails", self.list_thumbnails,
                    ("GET", "/server/files/thumbnails"),
                    summary="a file's preview images (its slicer's), with their paths",
-                   params={"filename": {"type": "string", "pattern": "[^/]", "required": True,
-                                        "description": "the file's path in the gcodes root"}})
+                   params={"filename": FILENAME})
 
     @staticmethod
     def check_root(params: dict) -> str:
@@ -98,32 +161,53 @@ class FileManager:
         return out
 
     async def list_files(self, params: dict, conn: Any) -> list[dict]:
-        self.check_root(params)
+        root = self.check_root(params)
+        if (disk := self.disk.get(root)) is not None:
+            return await asyncio.to_thread(disk.list_files)
         return self._files()
 
     async def get_directory(self, params: dict, conn: Any) -> dict:
         path = params.get("path", "gcodes")
+        extended = boolean(params, "extended")
         if not isinstance(path, str):
             raise RpcError(400, f"Invalid path: {path!r}")
         root, _, folder = path.strip("/").partition("/")
         self.check_root({"root": root})
+        if (disk := self.disk.get(root)) is not None:
+            from .roots import split
+            return await asyncio.to_thread(disk.directory, split(path, "path")[1])
+        folder = folder.strip("/")
         prefix = f"{folder}/" if folder else ""
+        index = octo_files(self.server).index()
+        if not self.folders.exists(folder, index):
+            raise RpcError(400, f"Directory does not exist ({path})")
         dirs: dict[str, dict] = {}
+
+        def subfolder(name: str, modified: float) -> None:
+            d = dirs.setdefault(name, {"dirname": name, "modified": 0.0, "size": 4096,
+                                       "permissions": "rw"})
+            d["modified"] = max(d["modified"], modified)
+
+        for kept, when in self.folders.kept().items():
+            if kept.startswith(prefix) and kept != folder:
+                subfolder(kept[len(prefix):].split("/", 1)[0], when)
         files = []
         for f in self._files():
             if not f["path"].startswith(prefix):
                 continue
             rest = f["path"][len(prefix):]
             if "/" in rest:   # in a folder below: the folder, as new as its newest file
-                name = rest.split("/", 1)[0]
-                d = dirs.setdefault(name, {"dirname": name, "modified": 0.0, "size": 4096,
-                                           "permissions": "rw"})
-                d["modified"] = max(d["modified"], f["modified"])
-            else:
-                files.append({"filename": rest, "modified": f["modified"], "size": f["size"],
-                              "permissions": "rw"})
-        if folder and not dirs and not files:
-            raise RpcError(400, f"Directory does not exist ({path})")
+                subfolder(rest.split("/", 1)[0], f["modified"])
+                continue
+            entry = {"filename": rest, "modified": f["modified"], "size": f["size"],
+                     "permissions": "rw"}
+            if extended and f["path"] in index:
+                # Moonraker lays the file's metadata over its entry (its own filename kept:
+                # the name in this folder, not the path)
+                meta = await self.describe(f["path"], index[f["path"]])
+                meta.pop("filename", None)
+                entry.update(meta)
+            files.append(entry)
         usage = shutil.disk_usage(self.server.storage.jobs_dir)
         return {"dirs": sorted(dirs.values(), key=lambda d: d["dirname"]), "files": files,
                 "disk_usage": {"total": usage.total, "used": usage.used, "free": usage.free},
@@ -135,6 +219,18 @@ class FileManager:
         jobs = files.index().get(path)
         if not jobs:
             raise RpcError(404, f"Metadata not available for <{path}>")   # Moonraker's words
+        return await self.describe(path, jobs)
+
+    async def metascan(self, params: dict, conn: Any) -> dict:
+        path = clean_path(params.get("filename"))
+        jobs = octo_files(self.server).index().get(path)
+        if not jobs:
+            raise RpcError(404, f"File '{path}' does not exist")        # Moonraker's words
+        # the pictures are decoded again; the planner's figures are kept while the file is
+        # unchanged (they are the same figures), else planned now, and waited for: a scan
+        # answers the metadata it made
+        thumbnails.forget(self.server.storage.job_dir(jobs[0]["id"]))
+        await self.server.progress.file_estimate(jobs[0]["id"])
         return await self.describe(path, jobs)
 
     async def describe(self, path: str, jobs: list[dict]) -> dict:
@@ -206,4 +302,6 @@ class FileManager:
 
     async def roots(self, params: dict, conn: Any) -> list[dict]:
         return [{"name": "gcodes", "path": str(self.server.storage.jobs_dir),
-                 "permissions": "rw"}]
+                 "permissions": "rw"},
+                *({"name": r.name, "path": str(r.folder), "permissions": r.permissions}
+                  for r in self.disk.roots.values())]

@@ -20,7 +20,7 @@ import asyncio
 import itertools
 import os
 import time
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from aiohttp import web
 
@@ -41,6 +41,8 @@ class Connection:
         self.request = request     # the upgrade request: who connected, from where
         self.id = next(_ids)
         self.authed = authed      # the upgrade passed the key check, or identify named a key
+        from c5xd.http.auth import USER
+        self.user: str | None = request.get(USER)   # whom the key acts as (None: no key)
         self.identity: dict | None = None
         self.wanted: dict[str, list[str] | None] = {}
         self.sent: dict[str, dict] = {}

@@ -164,6 +164,13 @@ async def _every_door(d) -> None:
         assert octo.status_code == 201
         await told("create_file", lambda p: p == "from-octo.gcode")
         since = time.monotonic()
+        moved = await asyncio.to_thread(d.post, "/api/files/local/from-octo.gcode",
+                                        json={"command": "move", "destination": "o/moved.gcode"})
+        assert moved.status_code == 201, moved.text
+        note = await told("move_file", lambda p: p == "o/moved.gcode")
+        assert note[0]["source_item"] == {"path": "from-octo.gcode", "root": "gcodes"}
+        assert note[0]["item"]["size"] == len(gcode_bytes())
+        since = time.monotonic()
         job = (await asyncio.to_thread(d.post, "/api/jobs",
                                        files={"gcode": ("own.gcode", gcode_bytes())})).json()
         created = await told("create_file", lambda p: p.startswith("c5xd/own-"))
@@ -176,7 +183,7 @@ async def _every_door(d) -> None:
         await client.close()
 
 
-def test_folders_are_the_paths_of_their_files(make_daemon):
+def test_folders_in_our_namespace(make_daemon):
     d = make_daemon(**{"queue.autostart": False})
     asyncio.run(_folders(d))
 
@@ -184,14 +191,13 @@ def test_folders_are_the_paths_of_their_files(make_daemon):
 async def _folders(d) -> None:
     client = await RpcClient.connect(d.url)
     try:
-        made = await client.request("server.files.post_directory", {"path": "gcodes/new"})
-        assert made["error"]["code"] == 400
-        assert "upload a file with path=new" in made["error"]["message"]
-        await aupload(d.url, "a.gcode", gcode_bytes(), path="new")   # so a folder is made
+        await aupload(d.url, "a.gcode", gcode_bytes(), path="new")   # a folder by its file
         top = await client.call("server.files.get_directory", {"path": "gcodes"})
         assert "new" in [f["dirname"] for f in top["dirs"]]
         (await asyncio.to_thread(d.post, "/api/jobs",
                                  files={"gcode": ("own.gcode", gcode_bytes())})).raise_for_status()
+        inside = await client.request("server.files.post_directory", {"path": "gcodes/c5xd/x"})
+        assert inside["error"]["code"] == 409 and "c5xd's own jobs" in inside["error"]["message"]
         own = await client.request("server.files.delete_directory",
                                    {"path": "gcodes/c5xd", "force": True})
         assert own["error"]["code"] == 409 and "one by one" in own["error"]["message"]
@@ -207,6 +213,23 @@ async def _folders(d) -> None:
         escape = await client.request("server.files.move", {"source": "gcodes/old/a.gcode",
                                                             "dest": "gcodes/../../etc/a.gcode"})
         assert escape["error"]["code"] == 400
+    finally:
+        await client.close()
+
+
+def test_an_empty_folder_survives_a_restart(make_daemon):
+    d = make_daemon(**{"queue.autostart": False})
+    asyncio.run(_call(d.url, "server.files.post_directory", {"path": "gcodes/kept"}))
+    d.stop()
+    again = make_daemon(**{"queue.autostart": False})      # the same state folder
+    top = asyncio.run(_call(again.url, "server.files.get_directory", {"path": "gcodes"}))
+    assert "kept" in [f["dirname"] for f in top["dirs"]]
+
+
+async def _call(url: str, method: str, params: dict):
+    client = await RpcClient.connect(url)
+    try:
+        return await client.call(method, params)
     finally:
         await client.close()
 
@@ -266,6 +289,24 @@ BAD_CALLS = [
     ("server.history.get_job", {}), ("server.history.get_job", {"uid": 12}),
     ("server.history.get_job", {"uid": "../../x"}),
     ("server.history.delete_job", {"uid": "nope"}), ("server.history.delete_job", {}),
+    ("server.files.metascan", {}), ("server.files.metascan", {"filename": 4}),
+    ("server.files.zip", {}), ("server.files.zip", {"items": "gcodes/x.gcode"}),
+    ("server.files.zip", {"items": [None]}), ("server.files.zip", {"items": [{"a": 1}]}),
+    ("server.files.zip", {"items": ["logs"], "dest": "logs/x.zip"}),
+    ("server.files.zip", {"items": ["logs"], "dest": 5}),
+    ("server.files.zip", {"items": ["nowhere/x"]}),
+    ("server.files.get_directory", {"path": "config/\u0001"}),
+    ("server.files.get_directory", {"path": "logs/none"}),
+    ("server.files.get_directory", {"path": "gcodes", "extended": "maybe"}),
+    ("server.files.list", {"root": "nowhere"}),
+    ("server.files.post_directory", {"path": "logs/x"}),
+    ("server.files.post_directory", {"path": "config"}),
+    ("server.files.delete_directory", {"path": "config"}),
+    ("server.files.delete_directory", {"path": "config/none"}),
+    ("server.files.move", {"source": "config/none.cfg", "dest": "config/a.cfg"}),
+    ("server.files.copy", {"source": "config", "dest": "config/x"}),
+    ("server.files.delete_file", {"path": "logs/x.log"}),
+    ("server.files.delete_file", {"path": "config/.git/x"}),
 ]
 
 
@@ -319,3 +360,112 @@ def test_a_binary_gcodes_preview_image_is_kept(make_daemon):
     stored = requests.get(f"{d.url}/server/files/gcodes/{path}", timeout=30).text
     commands = [ln for ln in stored.splitlines() if ln.strip() and not ln.startswith(";")]
     assert commands == [ln for ln in text.splitlines() if ln.strip() and not ln.startswith(";")]
+
+
+def test_the_machine_config_is_read_in_the_config_root_never_written(make_daemon):
+    d = make_daemon(**{"queue.autostart": False})
+    asyncio.run(_machine_config(d))
+
+
+async def _machine_config(d) -> None:
+    from pathlib import Path
+    machine = Path(d.server.config.machine_path())
+    client = await RpcClient.connect(d.url)
+    try:
+        # what Fluidd's config list shows: the machine config the daemon runs on, read-only
+        top = await client.call("server.files.get_directory", {"path": "config"})
+        shown = {f["filename"]: f for f in top["files"]}
+        assert shown[machine.name]["permissions"] == "r"
+        assert shown[machine.name]["size"] == machine.stat().st_size
+        listed = {f["path"]: f["permissions"] for f in
+                  await client.call("server.files.list", {"root": "config"})}
+        assert listed[machine.name] == "r"
+        got = await asyncio.to_thread(requests.get,
+                                      f"{d.url}/server/files/config/{machine.name}", timeout=30)
+        assert got.status_code == 200 and got.content == machine.read_bytes()
+        over = await asyncio.to_thread(
+            requests.post, f"{d.url}/server/files/upload",
+            files={"file": (machine.name, b"kinematics: none\n")}, data={"root": "config"},
+            timeout=60)
+        assert over.status_code == 403, over.text
+        assert "machine config" in over.json()["error"]["message"]
+        # a copy of it is the user's own file, written where they may change it
+        copy = await client.call("server.files.copy", {"source": f"config/{machine.name}",
+                                                       "dest": "config/mine.yaml"})
+        assert copy["item"]["path"] == "mine.yaml" and copy["item"]["permissions"] == "rw"
+        for method, params in (
+                ("server.files.delete_file", {"path": f"config/{machine.name}"}),
+                ("server.files.move", {"source": f"config/{machine.name}",
+                                       "dest": "config/other.yaml"}),
+                ("server.files.copy", {"source": "config/mine.yaml",
+                                       "dest": f"config/{machine.name}"}),
+        ):
+            refused = await client.request(method, params)
+            assert refused["error"]["code"] == 403, (method, refused)
+            assert machine.name in refused["error"]["message"]
+        assert machine.read_bytes() == got.content          # untouched
+        # what Fluidd's editor saves there is checked first: YAML, and a machine config c5xd
+        # would load (the option named), else refused with nothing written
+        def put(name: str, data: bytes) -> requests.Response:
+            return requests.post(f"{d.url}/server/files/upload", data={"root": "config"},
+                                 files={"file": (name, data)}, timeout=60)
+        broken = await asyncio.to_thread(put, "broken.yaml", b"a: [1, 2\nb: 3\n")
+        assert broken.status_code == 400 and "not valid YAML at line" in \
+            broken.json()["error"]["message"], broken.text
+        text = machine.read_text()
+        assert "\nflavour: rrf" in text
+        wrong = await asyncio.to_thread(put, "mine.yaml",
+                                        text.replace("\nflavour: rrf", "\nflavour: nonsense").encode())
+        assert wrong.status_code == 400, wrong.text
+        said = wrong.json()["error"]["message"]
+        assert "config/mine.yaml: not a machine config" in said and "flavour" in said, said
+        assert (d.server.storage.root / "config" / "mine.yaml").read_text() == text  # kept
+        names = [f["filename"] for f in (await client.call(
+            "server.files.get_directory", {"path": "config"}))["files"]]
+        assert "broken.yaml" not in names and not [n for n in names if "checking" in n]
+        good = await asyncio.to_thread(put, "mine.yaml",
+                                       text.replace("TAMS)", "TAMS, mine)").encode())
+        assert good.status_code == 201, good.text
+        # a link out of the root (put there by hand) is neither listed nor read
+        import os
+        os.symlink("/etc/passwd", d.server.storage.root / "config" / "out.cfg")
+        names = [f["filename"] for f in (await client.call(
+            "server.files.get_directory", {"path": "config"}))["files"]]
+        assert "out.cfg" not in names and "mine.yaml" in names
+        out = await asyncio.to_thread(requests.get, f"{d.url}/server/files/config/out.cfg",
+                                      timeout=30)
+        assert out.status_code == 400 and b"root:" not in out.content
+        # a folder copied onto one that is there: Moonraker's 400, never a 500
+        await client.call("server.files.post_directory", {"path": "config/a"})
+        await client.call("server.files.post_directory", {"path": "config/b"})
+        await client.call("server.files.post_directory", {"path": "config/b/a"})
+        onto = await client.request("server.files.copy", {"source": "config/a",
+                                                          "dest": "config/b"})
+        assert onto["error"]["code"] == 400, onto
+        # the logs root is read-only; a gcodes file does not move into config
+        logs = await asyncio.to_thread(
+            requests.post, f"{d.url}/server/files/upload", files={"file": ("x.log", b"x")},
+            data={"root": "logs"}, timeout=60)
+        assert logs.status_code == 403
+        assert "read-only" in logs.json()["error"]["message"]
+        await aupload(d.url, "a.gcode", gcode_bytes())
+        across = await client.request("server.files.move", {"source": "gcodes/a.gcode",
+                                                            "dest": "config/a.gcode"})
+        assert across["error"]["code"] == 400 and "within a root" in across["error"]["message"]
+    finally:
+        await client.close()
+
+
+def test_the_logs_root_offers_the_daemons_log(make_daemon):
+    import logging
+    d = make_daemon()
+    d.wait_connected()
+    logging.getLogger("c5xd.printer").warning("a line for the logs root, %s", "told")
+    logs = asyncio.run(_call(d.url, "server.files.get_directory", {"path": "logs"}))
+    entry = next(f for f in logs["files"] if f["filename"] == "c5xd.log")
+    assert entry["permissions"] == "r" and entry["size"] > 0
+    got = requests.get(f"{d.url}/server/files/logs/c5xd.log", timeout=30)
+    assert got.status_code == 200 and "c5xd.log" in got.headers["Content-Disposition"]
+    assert "c5xd.printer WARNING a line for the logs root, told" in got.text
+    gone = requests.delete(f"{d.url}/server/files/logs/c5xd.log", timeout=30)
+    assert gone.status_code == 403

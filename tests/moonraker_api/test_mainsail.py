@@ -4,7 +4,7 @@ against the real Moonraker: it connects (no "Cannot connect to Moonraker"), show
 standing by with its heaters and no "Missing configuration", answers ``M115`` in its console,
 prints a file started from its file list to "Complete", sets a heater from its temperature
 panel, homes and jogs from its toolhead panel, halts with its emergency stop and comes back
-with its "Firmware Restart"; against c5xd also its pause, resume and cancel
+with its "Firmware Restart", wears its user's theme from the config root, keeps a folder made in its file list; against c5xd also its pause, resume and cancel
 buttons, its status panel's speed mid-print, and the page told when the printer's link is lost and when it is back.
 
 Every wait is for what the page shows (Playwright's waits), never a fixed time."""
@@ -238,16 +238,21 @@ def test_mainsails_heater_field_home_jog_and_babystep_buttons(browser, mainsail,
         field.press("Enter")
         wait_until(lambda: _objects(served, extruder=["target"]), "extruder at 60", 30,
                    until=lambda s: s["extruder"]["target"] == 60.0)
+        # where G28 leaves X, as each server's configfile says it (Klipper's position_endstop;
+        # c5xd's from the machine file: its home, else its minimum)
+        home = float(_objects(served, configfile=["settings"])["configfile"]["settings"]
+                     ["stepper_x"]["position_endstop"])
         page.get_by_role("button", name="ALL").first.click()      # home all
         wait_until(lambda: _objects(served, toolhead=["homed_axes"]), "homed", 60,
                    until=lambda s: s["toolhead"]["homed_axes"] == "xyz")
         x0 = wait_until(lambda: _objects(served, toolhead=["position"]), "X at home", 30,
-                        until=lambda s: s["toolhead"]["position"][0] == 0.0)
+                        until=lambda s: s["toolhead"]["position"][0] == home)
         assert x0
         page.get_by_role("button", name="+10").first.click()       # X +10
         moved = wait_until(lambda: _objects(served, toolhead=["position"],
                                             gcode_move=["absolute_coordinates"]),
-                           "X at 10", 30, until=lambda s: s["toolhead"]["position"][0] == 10.0)
+                           f"X at {home + 10:g}", 30,
+                           until=lambda s: s["toolhead"]["position"][0] == home + 10)
         assert moved["gcode_move"]["absolute_coordinates"] is True   # the jog's G91 undone
         page.get_by_role("button", name="+0.05").first.click()     # its babystep up
         wait_until(lambda: _objects(served, gcode_move=["homing_origin"]), "0.05 mm up", 30,
@@ -279,15 +284,16 @@ def test_mainsails_emergency_stop_and_firmware_restart(browser, mainsail, served
 
 
 def test_a_refused_command_is_said_in_mainsails_console(browser, mainsail, c5xd_for_mainsail):
-    """A Klipper command the firmware has no equivalent of: Mainsail's console shows why (the
-    "!!" answer), and nothing reached the firmware."""
+    """A Klipper command the printer has not: Mainsail's console shows it in Klipper's words
+    and why (the "!!" answer), and nothing reached the firmware."""
     page = _dashboard(browser, mainsail, c5xd_for_mainsail)
     try:
         box = page.get_by_label("Send code...").first
         box.fill("BED_MESH_CALIBRATE")
         box.press("Enter")
-        page.get_by_text("has no equivalent of", exact=False).first.wait_for(timeout=30000)
-        assert "RepRapFirmware" in page.inner_text("body")
+        page.get_by_text('Unknown command:"BED_MESH_CALIBRATE"',
+                         exact=False).first.wait_for(timeout=30000)
+        assert "c5xd measures the part itself" in page.inner_text("body")
         store = requests.get(f"{c5xd_for_mainsail.url}/server/gcode_store", timeout=30).json()
         sent = [e["message"] for e in store["result"]["gcode_store"] if e["type"] == "command"]
         assert "BED_MESH_CALIBRATE" not in sent
@@ -318,3 +324,48 @@ def test_mainsails_status_panel_shows_the_speed_mid_print(browser, mainsail, mak
         page.get_by_text("Cancelled", exact=True).first.wait_for(timeout=60000)
     finally:
         page.close()
+
+
+THEME_CSS = b"body { outline: 3px solid rgb(1, 2, 3) !important; }\n"
+
+
+def test_mainsail_takes_its_theme_from_the_config_root(browser, mainsail, served):
+    """A Mainsail user's theme (config/.theme/custom.css, uploaded as Moonraker takes it):
+    Mainsail finds it in the config root on connect, links it, and the page wears it."""
+    up = requests.post(f"{served.url}/server/files/upload", timeout=60,
+                       files={"file": ("custom.css", THEME_CSS)},
+                       data={"root": "config", "path": ".theme"})
+    assert up.status_code == 201, up.text
+    page = _dashboard(browser, mainsail, served)
+    try:
+        link = page.locator("link#customStylesheet")
+        link.wait_for(state="attached", timeout=30000)
+        assert "/server/files/config/.theme/custom.css" in link.get_attribute("href")
+        page.wait_for_function("getComputedStyle(document.body).outlineColor === "
+                               "'rgb(1, 2, 3)'", timeout=30000)
+    finally:
+        page.close()
+
+
+def test_a_folder_made_in_mainsails_file_list_stays_there_empty(browser, mainsail, served):
+    """Mainsail's "Create new Directory" on its G-Code Files page: the folder is listed, empty,
+    and still there when the page is opened again."""
+    page = _dashboard(browser, mainsail, served)
+    try:
+        page.get_by_text("G-Code Files").first.click()
+        page.locator("button[title='Create new Directory']").first.click()
+        dialog = page.locator(".v-dialog--active")
+        dialog.locator("input").first.fill("from_mainsail")
+        dialog.get_by_text("Create", exact=True).click()
+        page.get_by_text("from_mainsail").first.wait_for(timeout=30000)
+        listed = requests.get(f"{served.url}/server/files/directory", params={"path": "gcodes"},
+                              timeout=30).json()["result"]
+        assert "from_mainsail" in [d["dirname"] for d in listed["dirs"]]
+    finally:
+        page.close()
+    again = _dashboard(browser, mainsail, served)      # a page opened anew lists it too
+    try:
+        again.get_by_text("G-Code Files").first.click()
+        again.get_by_text("from_mainsail").first.wait_for(timeout=30000)
+    finally:
+        again.close()
