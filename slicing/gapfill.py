@@ -26,6 +26,7 @@ SAMPLE = 0.25      # of w: sample spacing over the region
 MIN_LENGTH = 0.4   # of w: shorter strands are specks a neighbour's width covers
 MIN_THICK = 0.5    # of the smallest width: thinner strands (or ends of one) are hairlines, not gaps
 EXTEND = 0.5       # of the smallest width: a centreline cut short by a bead runs on into it this far
+NOTCH_EXTEND = 0.15  # ... and one of a notch closed by beads at both ends this far (_reach_beads)
 NEAR = 2.0         # of the sample spacing: a centreline point must lie this close to its strand
 
 
@@ -60,11 +61,12 @@ def bare_strands(region, points: list[np.ndarray], widths: list[np.ndarray], w: 
             # it would spill past the edge more than it covers, nor into a hairline between beads,
             # where it only doubles them; a notch that is thick on average but nowhere as thick
             # across its middle (a triangle between a line's end and the perimeter) is filled where
-            # the region is
+            # the region is (and run on into the beads that close it less far: _reach_beads)
             runs = [r for r in _runs(thick >= MIN_THICK * lo) if len(r) >= 2]
-            if not runs and thick_on_average:
+            notch = not runs and thick_on_average
+            if notch:
                 runs = [r for r in _runs(across >= MIN_THICK * lo) if len(r) >= 2]
-            out += [_reach_beads(line[r], beads, edge, EXTEND * lo) for r in runs]
+            out += [_reach_beads(line[r], beads, edge, lo, notch) for r in runs]
     return out
 
 
@@ -86,13 +88,20 @@ def _runs(mask: np.ndarray) -> list[np.ndarray]:
     return [r for r in runs if len(r) and mask[r[0]]]
 
 
-def _reach_beads(line: np.ndarray, beads: SegmentSet, edge: SegmentSet, by: float) -> np.ndarray:
-    """The centreline carried on by `by` at either end that a bead (not the boundary) cut short:
-    a gap bead ending just short of a ring's tip leaves a notch either side between the two round
-    ends; run into the ring's end, its sides meet the ring's."""
+def _reach_beads(line: np.ndarray, beads: SegmentSet, edge: SegmentSet, lo: float,
+                 notch: bool = False) -> np.ndarray:
+    """The centreline carried on by EXTEND·lo at either end that a bead (not the boundary) cut
+    short: a gap bead ending just short of a ring's tip leaves a notch either side between the two
+    round ends; run into the ring's end, its sides meet the ring's. A `notch` (thick on average,
+    nowhere across its middle: a triangle between a zig-zag line's end, the next line and the
+    perimeter, one along a crease, the spindle between two ring tips) that beads close at both
+    ends is run on by NOTCH_EXTEND·lo only: its corners already meet them, and the rest of the
+    way it doubles them (the sliver wall's two such beads at the shoulders of its ellipse, 0.8 mm
+    long, 0.61 % of the region doubled)."""
     ends = line[[0, -1]]
     dist, width, _, _ = beads.candidates(ends, k=8)
     by_bead = (dist - 0.5 * width).min(axis=1) < edge.nearest(ends)[0]
+    by = (NOTCH_EXTEND if notch and by_bead.all() else EXTEND) * lo
     step = ends - line[[1, -2]]
     step *= (by / np.linalg.norm(step, axis=1).clip(1e-12))[:, None]
     head, tail = [ends[0] + step[0]] if by_bead[0] else [], [ends[1] + step[1]] if by_bead[1] else []

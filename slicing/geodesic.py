@@ -17,7 +17,7 @@ import numpy as np
 from . import patterns, vec3
 from .errors import SliceInputError
 from .patterns import Curve, Pattern
-from .polyline import densify
+from .polyline import densify, simplify
 from .projection import plane_basis
 from .surface import Surface
 from .surface_region import NEAR_EXACT, SurfaceRegion, build as build_region
@@ -28,20 +28,24 @@ EXTENT_TRIM = 0.01  # share of the core's edge, at either end across the lines, 
 LINE_OVERLAP = 0.15  # of w: zig-zag lines reach this far into the last perimeter
 # A joined line end (a U-turn's corner) leaves a notch on its far side from the connector, between
 # its round end, the next line's and the perimeter; on a slanting line, the side where the line
-# meets the perimeter at an obtuse angle, a large one. So the line's last TIP_BEND bends its tip
-# along the edge, away from its connector, by TIP_SHIFT (plus TIP_SHIFT_SLANT times the sine of
-# the angle it meets the edge's normal at, towards that obtuse side; 0 to TIP_SHIFT_MAX): the
-# round end then covers the notch. Cheaper than reaching deeper, which doubles the perimeter
-# under the whole end and also under the connector's side, where nothing is bare.
+# meets the perimeter at an obtuse angle, a large one. So the line runs on from its end to a tip
+# on the edge the connectors walk (CONNECTOR_OVERLAP deep), moved along it away from the connector
+# by TIP_SHIFT (plus TIP_SHIFT_SLANT times the sine of the angle the line meets the edge's normal
+# at, over its last TIP_HEADING, towards that obtuse side; 0 to TIP_SHIFT_MAX): the round end then
+# covers the notch, and the connector leaves from the tip at its own depth, back along its edge.
+# Cheaper than reaching deeper, which doubles the perimeter under the whole end and also under
+# the connector's side, where nothing is bare. (A tip at the line's depth made the way back a
+# slope out of the perimeter, doubling it; a tip at the connectors' depth that the line's last
+# w/2 bent to cost its end the reach into the perimeter, where the notch is.)
 TIP_SHIFT, TIP_SHIFT_SLANT, TIP_SHIFT_MAX = 0.05, 0.45, 0.3   # of w
-TIP_BEND = 0.5    # of w
-# The connector starts at the moved tip, its old first point dropped where that lies within
-# TIP_STEP_OFF·w of the way on (else kept: the tip's step back to it is a segment of the
-# connector, planned and solved as every one is). Segments of microns beside the tip's corners,
-# where widths change fastest, are moves the platter's rotation alone makes (a rotary bed rolls
-# the part under the nozzle), each one a stop on Klipper that its joining of such moves
-# (kinematics/rotation_only.py) cannot remove at a corner.
-TIP_STEP_OFF = 0.02
+TIP_HEADING = 0.5    # of w
+# The way back from the tip runs through the edge's points it passes, kept only where a chord
+# would leave the edge by more than TIP_CHORD·w (Douglas-Peucker): the connector stays on its
+# edge, and no segment of microns is left beside the tip's corners, where widths change fastest:
+# such a move the platter's rotation alone makes (a rotary bed rolls the part under the nozzle),
+# each one a stop on Klipper that its joining of such moves (kinematics/rotation_only.py) cannot
+# remove at a corner. With every edge point kept, 94 of the buzzer skin's 462 such moves stayed.
+TIP_CHORD = 4e-4     # of w
 CONNECTOR_OVERLAP = 0.05  # of w: ... and the connectors running along it this far
 BRIDGE = 0.25     # of w: a zig-zag line dipping out of the core by less than this is not cut
 
@@ -196,14 +200,14 @@ def lay_zigzag(pattern, region, w, angle_deg, perimeters, d, square_to: float | 
     links = patterns.connectors(pieces, line_of, edge, w)
     patterns.chain(pattern, pieces, piece_ids, line_of, links, last, tails=bool(perimeters), width=w)
     if perimeters:
-        _tips_into_notches(pattern, region, w)
+        _tips_into_notches(pattern, region, w, edge)
     return spacing
 
 
-def _tips_into_notches(pattern: Pattern, region, w: float) -> None:
-    """Every line end a connector leaves from bent, over its last TIP_BEND·w, to a tip moved
-    along the edge away from that connector (see TIP_SHIFT), dropped onto the surface; the
-    connector then leaves from the moved tip (see TIP_STEP_OFF)."""
+def _tips_into_notches(pattern: Pattern, region, w: float, edge: list[np.ndarray]) -> None:
+    """Every line end a connector leaves from run on to a tip on `edge` (the loops the connectors
+    walk), moved along it away from that connector (see TIP_SHIFT); the connector then leaves
+    from the tip, back along the edge (see TIP_CHORD)."""
     ends = []   # (curve, its last point (1) or first (0), the connector's direction from there)
     joins = []  # (the connector, its first point (0) or last (1)) at each of those ends
     for kind, members in pattern.paths:
@@ -222,47 +226,66 @@ def _tips_into_notches(pattern: Pattern, region, w: float) -> None:
         return
     curve = np.array([e[0] for e in ends])
     last = np.array([e[1] for e in ends])
-    # each end's line as it runs into the end, cut TIP_BEND·w (at most 0.4 of the line) before it
+    # each end's line as it runs into the end, and where it is TIP_HEADING·w (at most 0.4 of the
+    # line) before it
     runs = [pattern.curves[i].points if j else pattern.curves[i].points[::-1] for i, j in zip(curve, last)]
-    bend = np.array([min(TIP_BEND * w, 0.4 * _length(r)) for r in runs])
-    cut = [_point_back(r, b) for r, b in zip(runs, bend)]
     tip = np.array([r[-1] for r in runs])
-    bend_at = np.array([c[1] for c in cut])
+    reach = np.array([min(TIP_HEADING * w, 0.4 * _length(r)) for r in runs])
+    back = np.array([_point_back(r, b)[1] for r, b in zip(runs, reach)])
     _, v = region.vertex_tree.query(tip)
     n = region.vertex_normals[v]
     along = np.array([e[2] for e in ends])
     along -= np.einsum("ij,ij->i", along, n)[:, None] * n
     along /= np.linalg.norm(along, axis=1).clip(1e-12)[:, None]
-    heading = tip - bend_at
+    heading = tip - back
     heading /= np.linalg.norm(heading, axis=1).clip(1e-12)[:, None]
     slant = np.einsum("ij,ij->i", heading, along)   # > 0: the line leans towards its connector
     shift = np.clip(TIP_SHIFT + TIP_SHIFT_SLANT * slant, 0.0, TIP_SHIFT_MAX) * w
-    moved, _, _ = region.surface.drop_onto(tip - shift[:, None] * along, n, lift=0.1 * w)
+    moved, ways = _walk_from(tip, -shift, along, edge)
     new = {}
     for k, (i, j) in enumerate(zip(curve, last)):
+        # the line's last TIP_HEADING·w a chord to its end (no segment of microns at the corner),
+        # and on from there to the tip
         r = new.get(i, pattern.curves[i].points)
         r = r if j else r[::-1]
-        keep, b = _point_back(r, bend[k])
-        r = np.vstack([r[:keep], b[None], moved[k][None]])
+        keep, b = _point_back(r, reach[k])
+        r = np.vstack([r[:keep], b[None], r[-1:], moved[k][None]])
         new[i] = r if j else r[::-1]
-        # the connector leaves from the moved tip itself; its old first point goes where it lies
-        # on the way from there to its next one (the tip moved along the edge, as it runs)
+        # the connector leaves from the tip, back along the edge to its old first point and on:
+        # that head simplified, the rest as walked
         ci, cj = joins[k]
         c = new.get(ci, pattern.curves[ci].points)
         c = c[::-1] if cj else c
-        if len(c) > 2 and _off_segment(c[0], moved[k], c[1]) <= TIP_STEP_OFF * w:
-            c = c[1:]
-        c = np.vstack([moved[k][None], c])
+        head = len(ways[k]) + 3          # the tip, the way, the old first point and the next
+        c = np.vstack([moved[k][None], ways[k], c])
+        c = np.vstack([simplify(c[:head], TIP_CHORD * w), c[head:]])
         new[ci] = c[::-1] if cj else c
     for i, r in new.items():
         pattern.curves[i].points = r
 
 
-def _off_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-    """How far p lies from the segment a-b."""
-    ab = b - a
-    t = np.clip((p - a) @ ab / max(ab @ ab, 1e-300), 0.0, 1.0)
-    return float(np.linalg.norm(a + t * ab - p))
+def _walk_from(points: np.ndarray, by: np.ndarray, towards: np.ndarray, loops: list[np.ndarray]):
+    """Each point's nearest place on the loops (closed, as patterns.connectors walks them), walked
+    on along its loop by `by` (signed: > 0 the way `towards` points there); and the loop's points
+    passed on the way, in order back from there to the nearest place."""
+    lid, param, seg = patterns._locate_on_loops(points, loops)
+    out = np.empty_like(points)
+    ways = [np.zeros((0, points.shape[1]))] * len(points)
+    for k, (loop, length) in enumerate(zip(loops, seg)):
+        on = np.flatnonzero(lid == k)
+        if not len(on):
+            continue
+        cum = np.concatenate([[0.0], np.cumsum(length)])
+        i = np.clip(np.searchsorted(cum, param[on], side="right") - 1, 0, len(length) - 1)
+        tangent = loop[(i + 1) % len(loop)] - loop[i]
+        sign = np.where(np.einsum("ij,ij->i", tangent, towards[on]) >= 0, 1.0, -1.0)
+        at = (param[on] + sign * by[on]) % cum[-1]
+        ring = np.vstack([loop, loop[:1]])
+        out[on] = np.stack([np.interp(at, cum, ring[:, d]) for d in range(ring.shape[1])], axis=1)
+        for q, a, b, fwd in zip(on, param[on], at, sign * by[on] > 0):
+            way = patterns._walk(loop, length, a, b)[::-1] if fwd else patterns._walk(loop, length, b, a)
+            ways[q] = way[1:-1]
+    return out, ways
 
 
 def _point_back(p: np.ndarray, back: float) -> tuple[int, np.ndarray]:

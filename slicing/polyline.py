@@ -29,6 +29,29 @@ def resample(points: np.ndarray, max_len: float):
     return np.vstack([out, points[-1:]]), np.append(start, len(seg) - 1), np.append(t, 1.0)
 
 
+def simplify(points: np.ndarray, tol: float) -> np.ndarray:
+    """Douglas-Peucker: the fewest of the points (both ends kept) with every point left out
+    within tol of the segment kept over it, so the kept segments lie within tol of the polyline."""
+    if len(points) < 3:
+        return points
+    keep = np.zeros(len(points), dtype=bool)
+    keep[[0, -1]] = True
+    stack = [(0, len(points) - 1)]
+    while stack:
+        a, b = stack.pop()
+        if b - a < 2:
+            continue
+        ab = points[b] - points[a]
+        q = points[a + 1:b] - points[a]
+        t = np.clip(q @ ab / max(ab @ ab, 1e-300), 0.0, 1.0)
+        off = np.linalg.norm(q - t[:, None] * ab, axis=1)
+        k = int(off.argmax())
+        if off[k] > tol:
+            keep[a + 1 + k] = True
+            stack += [(a, a + 1 + k), (a + 1 + k, b)]
+    return points[keep]
+
+
 def _fractions(n: np.ndarray) -> np.ndarray:
     total = int(n.sum())
     first = np.repeat(np.cumsum(n) - n, n)
