@@ -270,7 +270,7 @@ def test_a_field_seeded_near_its_curve_stays_true_past_the_seeded_band():
 
 
 def test_a_zigzag_turns_along_the_edge_and_bends_only_its_line_tips():
-    """Each U-turn of the example buzzer's zig-zag: the connector runs from one line's bent tip
+    """Each U-turn of the example buzzer's zig-zag: the connector runs from one line's tip
     along the edge it was walked on to the next line's, and every point of it but its two ends
     lies on that edge. A line run backwards in a path (the member -i - 1) was once taken for a
     connector by indexing the curves from the end: each of the 39 bent the ends of the two real
