@@ -26,7 +26,7 @@ SAMPLE = 0.25      # of w: sample spacing over the region
 MIN_LENGTH = 0.4   # of w: shorter strands are specks a neighbour's width covers
 MIN_THICK = 0.5    # of the smallest width: thinner strands (or ends of one) are hairlines, not gaps
 EXTEND = 0.5       # of the smallest width: a centreline cut short by a bead runs on into it this far
-NOTCH_EXTEND = 0.15  # ... and one of a notch closed by beads at both ends this far (_reach_beads)
+NOTCH_EXTEND = 0.25  # ... and one of a notch closed by beads at both ends this far (_reach_beads)
 NEAR = 2.0         # of the sample spacing: a centreline point must lie this close to its strand
 
 
@@ -97,7 +97,8 @@ def _reach_beads(line: np.ndarray, beads: SegmentSet, edge: SegmentSet, lo: floa
     perimeter, one along a crease, the spindle between two ring tips) that beads close at both
     ends is run on by NOTCH_EXTEND·lo only: its corners already meet them, and the rest of the
     way it doubles them (the sliver wall's two such beads at the shoulders of its ellipse, 0.8 mm
-    long, 0.61 % of the region doubled)."""
+    long, 0.61 % of the region doubled). Not at all, the spindles between ring tips go bare
+    (a wedge's, a bowl's layer whose fold is trimmed: 99.45 % covered at 0.15 lo, 99.53 here)."""
     ends = line[[0, -1]]
     dist, width, _, _ = beads.candidates(ends, k=8)
     by_bead = (dist - 0.5 * width).min(axis=1) < edge.nearest(ends)[0]
