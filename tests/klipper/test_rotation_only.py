@@ -27,9 +27,9 @@ def test_rotation_only_moves_are_joined_to_a_neighbour_where_the_tip_path_allows
     rrf = toolpath_to_gcode(toolpath, m, flavour="rrf").report    # no stops there: not joined
     k, r = klipper["rotation_only"], rrf["rotation_only"]
     assert r["moves"] == r["moves_before_merging"] == k["moves_before_merging"] > 100
-    assert k["moves"] <= 0.12 * r["moves"]     # contour 2,169 -> 244, zig-zag 108 -> 5, skin 386 -> 41
+    assert k["moves"] <= 0.12 * r["moves"]     # contour 2,169 -> 244, zig-zag 108 -> 6, skin 386 -> 40
     # the dwell Klipper's planner gives them (kinematics/motion.py): contour 8.14 s, zig-zag
-    # 0.08 s, skin 0.80 s (0.83 s with the tips bent at the lines' depth, 0.90 s before any) (a simpler model without minimum_cruise_ratio said 7.56, 0.05, 0.84
+    # 0.09 s, skin 0.79 s (0.83 s with the tips bent at the lines' depth, 0.90 s before any) (a simpler model without minimum_cruise_ratio said 7.56, 0.05, 0.84
     # joined and 46.6, 1.5, 5.7 unjoined; this bar was 8.0 on it); unjoined 50.2, 1.6, 6.0 s
     assert k["dwell_s"] < 8.5
     assert klipper["subdivision"]["worst_deviation_mm"] <= m.config.motion.tolerance
