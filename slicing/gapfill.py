@@ -26,12 +26,14 @@ SAMPLE = 0.25      # of w: sample spacing over the region
 MIN_LENGTH = 0.4   # of w: shorter strands are specks a neighbour's width covers
 MIN_THICK = 0.5    # of the smallest width: thinner strands (or ends of one) are hairlines, not gaps
 EXTEND = 0.5       # of the smallest width: a centreline cut short by a bead runs on into it this far
-NOTCH_EXTEND = 0.25  # ... and one of a notch closed by beads at both ends this far (_reach_beads)
+# ... and one of a notch closed by beads at both ends this far (_reach_beads): a zig-zag's
+# notches (line end, next line, perimeter) less far than the spindles between contour rings' tips
+NOTCH_EXTEND = {"zigzag": 0.25, "contour": 0.5}
 NEAR = 2.0         # of the sample spacing: a centreline point must lie this close to its strand
 
 
 def bare_strands(region, points: list[np.ndarray], widths: list[np.ndarray], w: float, lo: float,
-                 slab: float) -> list[np.ndarray]:
+                 slab: float, pattern: str = "contour") -> list[np.ndarray]:
     """Centrelines (N, 3) of the strands of the region no bead covers."""
     h = SAMPLE * w
     inside, cell = quality.lattice_samples(region, h)
@@ -65,7 +67,8 @@ def bare_strands(region, points: list[np.ndarray], widths: list[np.ndarray], w: 
             notch = not runs and thick_on_average
             if notch:
                 runs = [r for r in _runs(across >= MIN_THICK * lo) if len(r) >= 2]
-            out += [_reach_beads(line[r], beads, edge, lo, notch) for r in runs]
+            out += [_reach_beads(line[r], beads, edge, lo, notch and NOTCH_EXTEND[pattern])
+                    for r in runs]
     return out
 
 
@@ -102,20 +105,23 @@ def _runs(mask: np.ndarray) -> list[np.ndarray]:
 
 
 def _reach_beads(line: np.ndarray, beads: SegmentSet, edge: SegmentSet, lo: float,
-                 notch: bool = False) -> np.ndarray:
+                 notch: float = 0.0) -> np.ndarray:
     """The centreline carried on by EXTEND·lo at either end that a bead (not the boundary) cut
     short: a gap bead ending just short of a ring's tip leaves a notch either side between the two
     round ends; run into the ring's end, its sides meet the ring's. A `notch` (thick on average,
     nowhere across its middle: a triangle between a zig-zag line's end, the next line and the
     perimeter, one along a crease, the spindle between two ring tips) that beads close at both
-    ends is run on by NOTCH_EXTEND·lo only: its corners already meet them, and the rest of the
-    way it doubles them (the sliver wall's two such beads at the shoulders of its ellipse, 0.8 mm
-    long, 0.61 % of the region doubled). Not at all, the spindles between ring tips go bare
-    (a wedge's, a bowl's layer whose fold is trimmed: 99.45 % covered at 0.15 lo, 99.53 here)."""
+    ends is run on by `notch`·lo only (NOTCH_EXTEND, by pattern): a zig-zag's corners already
+    meet them, and the rest of the way it doubles them (the sliver wall's two such beads at the
+    shoulders of its ellipse, 0.8 mm long, 0.61 % of the region doubled: 0.25 lo); not at all,
+    the spindles between ring tips go bare (a wedge's, a bowl's layer whose fold is trimmed:
+    99.45 % covered at 0.15 lo), and where contour rings of a split projection meet along a
+    border less than 0.5 lo doubles there (the lopsided cap: 1.86 % at 0.25 against 1.32 % away
+    from the borders, the bar +0.5 %), so contour keeps 0.5 lo."""
     ends = line[[0, -1]]
     dist, width, _, _ = beads.candidates(ends, k=8)
     by_bead = (dist - 0.5 * width).min(axis=1) < edge.nearest(ends)[0]
-    by = (NOTCH_EXTEND if notch and by_bead.all() else EXTEND) * lo
+    by = (notch if notch and by_bead.all() else EXTEND) * lo
     step = ends - line[[1, -2]]
     step *= (by / np.linalg.norm(step, axis=1).clip(1e-12))[:, None]
     head, tail = [ends[0] + step[0]] if by_bead[0] else [], [ends[1] + step[1]] if by_bead[1] else []

@@ -222,7 +222,8 @@ def _global_widths(surface, plan, is_boundary, bead_w, s, lo, hi):
         # again once: widths solved anew round the first pass's beads can open what they closed
         for _ in range(GAP_PASSES):
             if not fill(gapfill.bare_strands(plan.region, [plan.points[i] for i in printed],
-                                             _per_curve(flat, plan, printed), s.width, lo, s.max_segment)):
+                                             _per_curve(flat, plan, printed), s.width, lo, s.max_segment,
+                                             s.pattern)):
                 break
     for i, wi in zip(printed, _per_curve(flat, plan, printed)):
         bead_w[i] = wi
