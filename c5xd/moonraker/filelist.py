@@ -69,9 +69,15 @@ class FileList:
             self._stale = False
             self.known = self._snapshot()
 
+    def _nobody(self) -> bool:
+        """No socket is open: nothing is told or compared, and the next one starts afresh."""
+        if self.websockets.count():
+            return False
+        self._stale, self._told = True, []
+        return True
+
     def _job_event(self, **_) -> None:
-        if not self.websockets.count():
-            self._stale, self._told = True, []
+        if self._nobody():
             return
         if self._held or self._pending is not None:
             return   # a change under way tells its own, or a look is already due
@@ -80,16 +86,17 @@ class FileList:
     def _moved(self, path: str, dest: str, folder: bool, paths: list[str]) -> None:
         """Another door (OctoPrint's) moved a file or folder: told in Moonraker's words, as a
         move made here is, at the next look."""
-        note = self.note("move_dir" if folder else "move_file", dest, path, folder)
-        note["_covers"] = list(paths)
-        self._told.append(note)
-        self._job_event()
+        self._tell(self.note("move_dir" if folder else "move_file", dest, path, folder), paths)
 
     def _folder(self, path: str, action: str, paths: list[str]) -> None:
         """Another door (OctoPrint's) made or deleted a folder: ``create_dir``/``delete_dir``
         (the files that went with it not told one by one), as a change made here is."""
-        note = self.note("create_dir" if action == "created" else "delete_dir", path, is_dir=True)
-        note["_covers"] = list(paths)
+        self._tell(self.note("create_dir" if action == "created" else "delete_dir", path,
+                             is_dir=True), paths)
+
+    def _tell(self, note: dict, covers: list[str]) -> None:
+        """A change another door made, told at the next look (its files not told again)."""
+        note["_covers"] = list(covers)
         self._told.append(note)
         self._job_event()
 
@@ -115,10 +122,7 @@ class FileList:
     async def sync(self) -> None:
         """Tell the sockets what changed since the last look (what the changes made here said
         first, and the paths they cover not again)."""
-        if self._held:
-            return
-        if not self.websockets.count():
-            self._stale, self._told = True, []
+        if self._held or self._nobody():
             return
         told, self._told = self._told, []
         before, now = self.known, self._snapshot()

@@ -361,15 +361,14 @@ class Files:
         self.folders.keep_parent(path)
         return no_content()
 
-    def make_folder(self, path: str) -> bool:
+    def make_folder(self, path: str) -> None:
         """OctoPrint's ``foldername`` upload: the folder (and those it is in) exists from now
-        on; False if it did already."""
+        on (one there already is left as it is)."""
         if path.split("/", 1)[0] == C5XD_FOLDER:
             raise conflict("c5xd/ holds c5xd's own jobs: no folder is made there")
-        if path in self.index():
+        index = self.index()
+        if path in index:
             raise conflict(f"a file {path!r} is there already")
-        if self.folders.exists(path, self.index()):
-            return False
-        self.folders.add(path)
-        self.server.bus.emit("folder:changed", path=path, action="created", paths=[])
-        return True
+        if not self.folders.exists(path, index):
+            self.folders.add(path)
+            self.server.bus.emit("folder:changed", path=path, action="created", paths=[])
